@@ -1,0 +1,10 @@
+"""waitr_warp: certifiably safe motion planning for arms carrying unsecured objects.
+
+WAITR (Brei et al. 2023) on ARMOUR's polynomial-zonotope reachability, in Warp kernels.
+"""
+
+__version__ = "0.1.0"
+
+from .errors import CapacityError, InputError, WaitrError  # noqa: F401
+from .objects import ObjectSpec, TraySpec  # noqa: F401
+from .robot import ExtendedArm, InertialParams, load_robot  # noqa: F401

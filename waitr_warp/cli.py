@@ -1,0 +1,78 @@
+"""The ``waitr`` command line. Every command accepts TOML scenarios and CSV worlds.
+
+Bad input prints one line naming the file, field and value, and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .errors import InputError, WaitrError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="WAITR: certifiably safe planning for arms carrying unsecured objects.")
+worlds_app = typer.Typer(no_args_is_help=True, help="Random obstacle worlds (WAITR Sec. V-C protocol).")
+app.add_typer(worlds_app, name="worlds")
+
+
+def _fail(e: Exception, code: int = 2):
+    typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(code)
+
+
+@app.command()
+def demo(
+    seconds: float = typer.Option(3.0, help="Length of the demo trajectory [s]."),
+    scenario: Optional[Path] = typer.Option(None, help="Scenario (TOML or CSV); default: the embedded one."),
+):
+    """Carry the object along a fixed smooth trajectory in MuJoCo and report the measured slip."""
+    try:
+        from .demo import run_demo
+        run_demo(scenario=scenario, seconds=seconds)
+    except (InputError, WaitrError) as e:
+        _fail(e)
+
+
+@app.command()
+def show(
+    scenario: Path = typer.Argument(..., help="Scenario TOML or CSV world."),
+    out: Optional[Path] = typer.Option(None, help="Picture to write (.png via MuJoCo, .rrd via rerun); default next to the scenario."),
+):
+    """Print a summary of a world and write a picture of it."""
+    try:
+        from .show import show_world
+        show_world(scenario, out)
+    except (InputError, WaitrError) as e:
+        _fail(e)
+
+
+@worlds_app.command("generate")
+def worlds_generate(
+    n: int = typer.Option(..., "--n", help="Number of worlds."),
+    seed: int = typer.Option(0, help="Random seed (the same seed gives the same worlds)."),
+    out: Path = typer.Option(..., help="Output folder (CSV worlds, WAITR format)."),
+    obstacles: int = typer.Option(10, help="Box obstacles per world."),
+    size_min: float = typer.Option(0.01, help="Smallest obstacle side length [m]."),
+    size_max: float = typer.Option(0.05, help="Largest obstacle side length [m]."),
+    region: str = typer.Option("-0.8,0.8,-0.8,0.8,0.0,1.2", help="Obstacle centre region xmin,xmax,ymin,ymax,zmin,zmax [m]."),
+    fmt: str = typer.Option("csv", "--format", help="csv or toml."),
+):
+    """Generate random worlds: start/goal uniform within joint limits, collision-free, object at rest."""
+    try:
+        from .worlds import generate_cli
+        generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
+                     region=region, fmt=fmt)
+    except (InputError, WaitrError) as e:
+        _fail(e)
+
+
+def main():
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,321 @@
+"""The robot description (one source of truth) and the WAITR extended arm built from it.
+
+The description lives in a TOML file (``waitr_warp/data/kinova_gen3.toml`` by default). From it,
+:func:`waitr_warp.pinocchio_model.build_model` makes the Pinocchio model and
+:func:`waitr_warp.mjcf.world_mjcf` makes the MuJoCo MJCF, so the two cannot drift.
+
+The *extended arm* (WAITR Sec. III-A) appends the object as body ``n_q + 1`` on a fixed joint whose
+frame is the contact frame (origin at p_CoM on the contact plane, z along the contact normal): the
+reaction through that joint is the contact wrench w_o.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .objects import ObjectSpec, TraySpec
+from .spatial import combine_bodies, inertia_matrix, is_physical_inertia, rpy_to_matrix
+
+DATA = Path(__file__).parent / "data"
+DEFAULT_ROBOT = DATA / "kinova_gen3.toml"
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """Collision capsule: the segment a -> b in the link frame [m] swept by a ball of ``radius`` [m]."""
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One revolute joint (about its own z) and the link it moves.
+
+    Attributes:
+        name, child: joint and child-link names.
+        xyz, rpy: child frame in the parent frame at q = 0 [m], [rad].
+        lower, upper: position limits [rad] (-inf, inf for continuous joints).
+        velocity_limit [rad/s], torque_limit [N m], armature (reflected rotor inertia) [kg m^2].
+        mass [kg], com (3,) [m] in the child frame, inertia six entries about the COM [kg m^2].
+    """
+
+    name: str
+    child: str
+    xyz: np.ndarray
+    rpy: np.ndarray
+    lower: float
+    upper: float
+    velocity_limit: float
+    torque_limit: float
+    armature: float
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+    @property
+    def continuous(self) -> bool:
+        return not (math.isfinite(self.lower) and math.isfinite(self.upper))
+
+
+@dataclass(frozen=True)
+class FixedBody:
+    """A rigid body fixed to a link: pose in the parent frame, inertials in its own frame."""
+
+    name: str
+    parent: str
+    xyz: np.ndarray
+    rpy: np.ndarray
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """A serial arm of revolute joints, its collision capsules and the lumped gripper."""
+
+    name: str
+    gravity: float
+    base: FixedBody
+    base_capsule: Capsule
+    joints: tuple
+    capsules: tuple  # one Capsule per moving link, in joint order
+    gripper: FixedBody
+    source: str = "<api>"
+
+    @property
+    def n_q(self) -> int:
+        return len(self.joints)
+
+
+# --------------------------------------------------------------------------------------------------
+# Loading with validation
+
+
+def _vec(src, d, key, n, where, default=None):
+    if key not in d:
+        if default is not None:
+            return np.asarray(default, float)
+        raise InputError(src, f"{where}.{key}", None, "missing")
+    v = d[key]
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise InputError(src, f"{where}.{key}", v, f"expected a list of {n} numbers")
+    try:
+        arr = np.asarray(v, float)
+    except (TypeError, ValueError):
+        raise InputError(src, f"{where}.{key}", v, "expected numbers") from None
+    if not np.all(np.isfinite(arr)):
+        raise InputError(src, f"{where}.{key}", v, "must be finite")
+    return arr
+
+
+def _num(src, d, key, where, default=None, positive=False, nonneg=False):
+    if key not in d:
+        if default is not None:
+            return float(default)
+        raise InputError(src, f"{where}.{key}", None, "missing")
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(src, f"{where}.{key}", v, "expected a finite number")
+    if positive and v <= 0:
+        raise InputError(src, f"{where}.{key}", v, "must be > 0")
+    if nonneg and v < 0:
+        raise InputError(src, f"{where}.{key}", v, "must be >= 0")
+    return float(v)
+
+
+def _inertia(src, d, where):
+    six = _vec(src, d, "inertia", 6, where)
+    if not is_physical_inertia(inertia_matrix(six), tol=1e-12):
+        raise InputError(src, f"{where}.inertia", list(six), "not positive semi-definite / physical")
+    return six
+
+
+def _capsule(src, d, where) -> Capsule:
+    if not isinstance(d, dict):
+        raise InputError(src, where, d, "expected a table {a, b, radius}")
+    return Capsule(_vec(src, d, "a", 3, where), _vec(src, d, "b", 3, where),
+                   _num(src, d, "radius", where, positive=True))
+
+
+def _fixed(src, d, where, parent=None) -> FixedBody:
+    return FixedBody(
+        name=str(d.get("name", where)),
+        parent=str(d.get("parent", parent or "")),
+        xyz=_vec(src, d, "xyz", 3, where, default=(0, 0, 0)),
+        rpy=_vec(src, d, "rpy", 3, where, default=(0, 0, 0)),
+        mass=_num(src, d, "mass", where, positive=True),
+        com=_vec(src, d, "com", 3, where),
+        inertia=_inertia(src, d, where),
+    )
+
+
+def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
+    """Validate a parsed robot TOML table and build the description (errors name field and value)."""
+    joints = []
+    if not isinstance(d.get("joints"), list) or not d["joints"]:
+        raise InputError(source, "joints", d.get("joints"), "expected a non-empty array of tables")
+    for i, jd in enumerate(d["joints"]):
+        w = f"joints[{i}]"
+        lower = _num(source, jd, "lower", w, default=-math.inf) if "lower" in jd else -math.inf
+        upper = _num(source, jd, "upper", w, default=math.inf) if "upper" in jd else math.inf
+        if lower >= upper:
+            raise InputError(source, f"{w}.lower", lower, f"must be below upper = {upper}")
+        joints.append(JointSpec(
+            name=str(jd.get("name", f"joint_{i + 1}")), child=str(jd.get("child", f"link_{i + 1}")),
+            xyz=_vec(source, jd, "xyz", 3, w), rpy=_vec(source, jd, "rpy", 3, w),
+            lower=lower, upper=upper,
+            velocity_limit=_num(source, jd, "velocity_limit", w, positive=True),
+            torque_limit=_num(source, jd, "torque_limit", w, positive=True),
+            armature=_num(source, jd, "armature", w, default=0.0, nonneg=True),
+            mass=_num(source, jd, "mass", w, positive=True), com=_vec(source, jd, "com", 3, w),
+            inertia=_inertia(source, jd, w)))
+    if len(joints) > 7:
+        raise InputError(source, "joints", len(joints), "at most 7 joints (one PZ factor per joint)")
+    caps = d.get("capsules", {})
+    capsules = []
+    for j in joints:
+        if j.child not in caps:
+            raise InputError(source, f"capsules.{j.child}", None, "missing collision capsule")
+        capsules.append(_capsule(source, caps[j.child], f"capsules.{j.child}"))
+    base = d.get("base")
+    if not isinstance(base, dict):
+        raise InputError(source, "base", base, "missing [base] table")
+    grip = d.get("gripper")
+    if not isinstance(grip, dict):
+        raise InputError(source, "gripper", grip, "missing [gripper] table")
+    return RobotDescription(
+        name=str(d.get("name", "robot")),
+        gravity=_num(source, d, "gravity", "robot", default=9.81, positive=True),
+        base=_fixed(source, base, "base"),
+        base_capsule=_capsule(source, base.get("capsule"), "base.capsule"),
+        joints=tuple(joints), capsules=tuple(capsules),
+        gripper=_fixed(source, grip, "gripper", parent=joints[-1].child), source=source)
+
+
+def load_robot(path: str | Path | None = None) -> RobotDescription:
+    """Read a robot description TOML (default: the Kinova Gen3 shipped with the package)."""
+    path = Path(path) if path is not None else DEFAULT_ROBOT
+    try:
+        d = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "robot", str(path), "file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(path, "<toml>", None, f"not valid TOML: {e}") from None
+    return robot_from_dict(d, str(path))
+
+
+# --------------------------------------------------------------------------------------------------
+# The extended arm
+
+
+@dataclass(frozen=True)
+class InertialParams:
+    """Point inertial parameters of the extended arm's moving bodies.
+
+    Body j < n_q is link j + 1 in its joint frame (the last link lumps bracelet, gripper and tray);
+    body n_q is the object, in the contact frame.
+
+    Attributes:
+        mass: (n_b,) [kg]. com: (n_b, 3) [m]. inertia: (n_b, 3, 3) about the COM [kg m^2].
+    """
+
+    mass: np.ndarray
+    com: np.ndarray
+    inertia: np.ndarray
+
+    @property
+    def n_bodies(self) -> int:
+        return int(self.mass.shape[0])
+
+
+def _homog(xyz, rpy) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = rpy_to_matrix(rpy)
+    t[:3, 3] = xyz
+    return t
+
+
+@dataclass
+class ExtendedArm:
+    """Robot + tray + object, with the fixed transforms and nominal parameters that every model uses.
+
+    Attributes:
+        robot, tray, obj: the specs.
+        joint_R: (n_q + 1, 3, 3) fixed rotation of frame j in frame j-1 at q_j = 0; the last entry
+            places the contact frame (object joint) in the last link's frame.
+        joint_p: (n_q + 1, 3) matching translations [m].
+        T_link_gripper, T_link_tray, T_link_contact: (4, 4) poses in the last link's frame.
+        nominal: InertialParams with n_q + 1 bodies.
+    """
+
+    robot: RobotDescription
+    tray: TraySpec = field(default_factory=TraySpec)
+    obj: ObjectSpec = field(default_factory=ObjectSpec)
+
+    def __post_init__(self):
+        r = self.robot
+        g = r.gripper
+        self.T_link_gripper = _homog(g.xyz, g.rpy)
+        self.T_link_tray = self.T_link_gripper @ _homog(self.tray.xyz, self.tray.rpy)
+        self.T_link_contact = self.T_link_tray @ _homog(self.tray.contact_xyz, (0, 0, 0))
+        self.joint_R = np.stack([rpy_to_matrix(j.rpy) for j in r.joints] + [self.T_link_contact[:3, :3]])
+        self.joint_p = np.stack([j.xyz for j in r.joints] + [self.T_link_contact[:3, 3]])
+        self.nominal = self._nominal()
+
+    @property
+    def n_q(self) -> int:
+        return self.robot.n_q
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.array([j.lower for j in self.robot.joints])
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.array([j.upper for j in self.robot.joints])
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        return np.array([j.velocity_limit for j in self.robot.joints])
+
+    @property
+    def torque_limit(self) -> np.ndarray:
+        return np.array([j.torque_limit for j in self.robot.joints])
+
+    @property
+    def armature(self) -> np.ndarray:
+        return np.array([j.armature for j in self.robot.joints])
+
+    def _nominal(self) -> InertialParams:
+        r = self.robot
+        masses, coms, inerts = [], [], []
+        for j in r.joints[:-1]:
+            masses.append(j.mass)
+            coms.append(j.com)
+            inerts.append(inertia_matrix(j.inertia))
+        # last link: bracelet + gripper + tray, all expressed in the bracelet frame
+        last = r.joints[-1]
+        Tg, Tt = self.T_link_gripper, self.T_link_tray
+        g = r.gripper
+        parts_m = [last.mass, g.mass, self.tray.mass]
+        parts_c = [last.com, Tg[:3, :3] @ g.com + Tg[:3, 3], Tt[:3, :3] @ np.asarray(self.tray.com) + Tt[:3, 3]]
+        parts_i = [inertia_matrix(last.inertia),
+                   Tg[:3, :3] @ inertia_matrix(g.inertia) @ Tg[:3, :3].T,
+                   Tt[:3, :3] @ self.tray.inertia_matrix @ Tt[:3, :3].T]
+        m7, c7, i7 = combine_bodies(parts_m, parts_c, parts_i)
+        masses.append(m7)
+        coms.append(c7)
+        inerts.append(i7)
+        masses.append(self.obj.mass)
+        coms.append(self.obj.com)
+        inerts.append(self.obj.inertia_matrix)
+        return InertialParams(np.array(masses), np.array(coms), np.array(inerts))
