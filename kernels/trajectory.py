@@ -1,0 +1,100 @@
+"""Trajectory PZs per time interval (WAITR Sec. IV-B, Lemma 7; ARMOUR's degree-5 Bernstein family).
+
+q_d,j(s; k) with s = t / t_f has Bernstein coefficients (q0, q0 + t_f qd0 / 5,
+q0 + 2 t_f qd0 / 5 + t_f^2 qdd0 / 20, q0 + kr_j k_j, q0 + kr_j k_j, q0 + kr_j k_j): it matches
+(q0, qd0, qdd0) at t = 0 and rests at q0 + kr k at t_f, and is affine in k_j:
+q_d,j = A_j(s) + kr_j C(s) k_j. Over each interval the ranges of A, C and their derivatives come
+from Bernstein coefficients on the sub-interval (a sound enclosure); the spread goes to the radius.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
+
+from .layout import COS, Q, QD, QDA, QDDA, SIN, TD, TP
+from .pz import Arena, pz_cos_sin, pz_set_factor
+
+vec6d = wp.types.vector(length=6, dtype=wp.float64)
+
+
+@wp.func
+def bern_range(b: vec6d, deg: int, s0: wp.float64, s1: wp.float64) -> wp.vec2d:
+    """Enclosure [lo, hi] of a degree-``deg`` Bernstein polynomial (coefficients b) on [s0, s1]."""
+    one = wp.float64(1.0)
+    c = b + vec6d()  # a copy: b stays untouched
+    # right part at s0: the curve on [s0, 1]
+    for r in range(1, deg + 1):
+        for i in range(0, deg - r + 1):
+            c[i] = (one - s0) * c[i] + s0 * c[i + 1]
+    if s0 < one:
+        tau = (s1 - s0) / (one - s0)
+        # left part at tau: the curve on [s0, s1]
+        for r in range(1, deg + 1):
+            i = deg
+            while i >= r:
+                c[i] = (one - tau) * c[i - 1] + tau * c[i]
+                i -= 1
+    lo = c[0]
+    hi = c[0]
+    mx = wp.abs(c[0])
+    for i in range(1, deg + 1):
+        lo = wp.min(lo, c[i])
+        hi = wp.max(hi, c[i])
+        mx = wp.max(mx, wp.abs(c[i]))
+    pad = wp.float64(1e-14) * (mx + one)  # rounding of the subdivision
+    return wp.vec2d(lo - pad, hi + pad)
+
+
+@wp.func
+def _diff(b: vec6d, deg: int, scale: wp.float64) -> vec6d:
+    """Bernstein coefficients of the derivative (degree deg - 1), times ``scale``."""
+    d = vec6d()
+    for i in range(deg):
+        d[i] = scale * wp.float64(deg) * (b[i + 1] - b[i])
+    return d
+
+
+@wp.func
+def _set_affine(A: Arena, t: int, s: int, j: int, ra: wp.vec2d, rc: wp.vec2d, kr: wp.float64,
+                extra: wp.float64):
+    half = wp.float64(0.5)
+    pz_set_factor(A, t, s, half * (ra[0] + ra[1]), j, kr * half * (rc[0] + rc[1]),
+                  half * (ra[1] - ra[0]) + kr * half * (rc[1] - rc[0]) + extra)
+
+
+@wp.kernel(enable_backward=False)
+def trajectory_pz(A: Arena, q0: wp.array(dtype=wp.float64), qd0: wp.array(dtype=wp.float64),
+                  qdd0: wp.array(dtype=wp.float64), kr: wp.array(dtype=wp.float64),
+                  t_f: wp.float64, eps_p: wp.float64, eps_v: wp.float64, k_r: wp.float64,
+                  taylor_order: int):
+    """Per interval t (thread): q, qd, qd_a, qdd_a PZs for every joint, and cos q, sin q."""
+    t = wp.tid()
+    n_t = A.cnt.shape[0]
+    s0 = wp.float64(t) / wp.float64(n_t)
+    s1 = wp.float64(t + 1) / wp.float64(n_t)
+    inv_tf = wp.float64(1.0) / t_f
+    for j in range(q0.shape[0]):
+        a = vec6d()
+        a[0] = q0[j]
+        a[1] = q0[j] + t_f * qd0[j] / wp.float64(5.0)
+        a[2] = q0[j] + wp.float64(2.0) * t_f * qd0[j] / wp.float64(5.0) + t_f * t_f * qdd0[j] / wp.float64(20.0)
+        a[3] = q0[j]
+        a[4] = q0[j]
+        a[5] = q0[j]
+        c = vec6d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(1.0),
+                  wp.float64(1.0), wp.float64(1.0))
+        da = _diff(a, 5, inv_tf)
+        dc = _diff(c, 5, inv_tf)
+        dda = _diff(da, 4, inv_tf)
+        ddc = _diff(dc, 4, inv_tf)
+        ra = bern_range(a, 5, s0, s1)
+        rc = bern_range(c, 5, s0, s1)
+        rda = bern_range(da, 4, s0, s1)
+        rdc = bern_range(dc, 4, s0, s1)
+        rdda = bern_range(dda, 3, s0, s1)
+        rddc = bern_range(ddc, 3, s0, s1)
+        _set_affine(A, t, Q + j, j, ra, rc, kr[j], eps_p)
+        _set_affine(A, t, QD + j, j, rda, rdc, kr[j], eps_v)
+        _set_affine(A, t, QDA + j, j, rda, rdc, kr[j], k_r * eps_p)
+        _set_affine(A, t, QDDA + j, j, rdda, rddc, kr[j], k_r * eps_v)
+        pz_cos_sin(A, t, Q + j, COS + j, SIN + j, TD, TP, taylor_order)

@@ -1,0 +1,185 @@
+"""Reachable sets of one planning iteration: trajectory PZs, PZ forward kinematics, link volumes.
+
+Model/Data split as in MuJoCo-Warp: :class:`ReachModel` holds the constants on the device
+(kinematics, trajectory family, tracking-error bounds); :class:`ReachData` holds the arena and
+outputs for a fixed number of time intervals and a fixed PZ term budget. The host functions launch
+one kernel each and never copy to the host.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .arena import make_arena, read_arena
+from .kernels import fk as kfk
+from .kernels import layout as L
+from .kernels import trajectory as ktraj
+from .kernels.pz import Arena
+from .robot import ExtendedArm
+
+
+def tracking_bounds(V_M: float = 0.015, sigma_m: float = 8.29982, K_r: float = 5.0):
+    """Ultimate tracking-error bounds of the robust controller (WAITR Lemma 5, eq. 10).
+
+    Returns (eps_p [rad], eps_v [rad/s]) with eps = sqrt(2 V_M / sigma_m), eps_p = eps / K_r, eps_v = 2 eps.
+    """
+    eps = math.sqrt(2.0 * V_M / sigma_m)
+    return eps / K_r, 2.0 * eps
+
+
+@dataclass
+class ReachModel:
+    """Device constants of the reachability computation.
+
+    Attributes:
+        rfix, pfix: (8,) mat33d / vec3d: frame f in its parent at q = 0 (f = 7 is the contact frame).
+        kr: (n_q,) trajectory-parameter scale [rad] (final position q0 + kr * k).
+        t_f: trajectory duration [s]. eps_p [rad], eps_v [rad/s]: tracking-error bounds. k_r: K_r [1/s].
+        vol_frame (n_vol,) int32, vol_mid (n_vol,) vec3d, vol_gen (n_vol,) mat33d: volumes in frame f.
+        vol_ball: (n_vol,) numpy, ball radius of each volume [m].
+        taylor_order: order of the cos/sin Taylor enclosures.
+    """
+
+    arm: ExtendedArm
+    rfix: wp.array
+    pfix: wp.array
+    kr: wp.array
+    t_f: float
+    eps_p: float
+    eps_v: float
+    k_r: float
+    vol_frame: wp.array
+    vol_mid: wp.array
+    vol_gen: wp.array
+    vol_ball: np.ndarray
+    vol_names: list
+    taylor_order: int
+    device: str
+
+    @property
+    def n_q(self) -> int:
+        return self.arm.n_q
+
+    @property
+    def kr_np(self) -> np.ndarray:
+        return self.kr.numpy()
+
+
+def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: float = 0.015,
+               sigma_m: float = 8.29982, K_r: float = 5.0, taylor_order: int = 3, device=None) -> ReachModel:
+    """Build the device constants from the extended arm and the planner/controller settings."""
+    if arm.n_q != L.NQ:
+        raise ValueError(f"the kernels are laid out for {L.NQ} joints, got {arm.n_q}")
+    device = device or wp.get_device().alias
+    kr = np.broadcast_to(np.asarray(k_range, float), (arm.n_q,)).copy()
+    eps_p, eps_v = tracking_bounds(V_M, sigma_m, K_r)
+    frames, mids, gens, balls, names = [], [], [], [], []
+    for j, cap in enumerate(arm.robot.capsules):
+        frames.append(j)
+        mids.append(0.5 * (cap.a + cap.b))
+        g = np.zeros((3, 3))
+        g[:, 0] = 0.5 * (cap.b - cap.a)
+        gens.append(g)
+        balls.append(cap.radius)
+        names.append(arm.robot.joints[j].child)
+    T = arm.T_link_tray
+    frames.append(arm.n_q - 1)
+    mids.append(T[:3, :3] @ np.asarray(arm.tray.center) + T[:3, 3])
+    gens.append(T[:3, :3] @ np.diag(0.5 * np.asarray(arm.tray.size)))
+    balls.append(0.0)
+    names.append("tray")
+    return ReachModel(
+        arm=arm,
+        rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
+        pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
+        kr=wp.array(kr, dtype=wp.float64, device=device),
+        t_f=float(t_f), eps_p=eps_p, eps_v=eps_v, k_r=float(K_r),
+        vol_frame=wp.array(np.array(frames, np.int32), dtype=wp.int32, device=device),
+        vol_mid=wp.array(np.array(mids), dtype=wp.vec3d, device=device),
+        vol_gen=wp.array(np.array(gens), dtype=wp.mat33d, device=device),
+        vol_ball=np.array(balls), vol_names=names, taylor_order=int(taylor_order), device=device)
+
+
+@dataclass
+class ReachData:
+    """Per-iteration state: the arena (n_t threads) and the volume buffers.
+
+    Attributes:
+        arena: PZ storage (see waitr_warp.kernels.layout for the slots).
+        n_t: number of time intervals over [0, t_f].
+        q0, qd0, qdd0: (n_q,) initial desired state on the device.
+        vol_gen: (n_t, n_vol) mat33d nominal world generators [m]; vol_box: (n_t, n_vol) vec3d [m].
+    """
+
+    arena: Arena
+    n_t: int
+    nmono: int
+    q0: wp.array
+    qd0: wp.array
+    qdd0: wp.array
+    vol_gen: wp.array
+    vol_box: wp.array
+    n_slots: int = L.N_SLOTS_FK
+
+    def flags(self) -> dict:
+        return read_arena(self.arena).flag_dict()
+
+
+def make_data(m: ReachModel, n_t: int = 40, nmono: int = 32, tol: float = 0.0, n_slots: int = L.N_SLOTS_FK) -> ReachData:
+    """Allocate the arena for ``n_t`` intervals with ``nmono`` terms per PZ (fixed capacities)."""
+    if n_t < 1:
+        raise ValueError(f"n_t must be >= 1, got {n_t}")
+    dev = m.device
+    nv = int(m.vol_frame.shape[0])
+    return ReachData(
+        arena=make_arena(n_t, n_slots, nmono, tol, device=dev), n_t=n_t, nmono=nmono,
+        q0=wp.zeros(m.n_q, dtype=wp.float64, device=dev), qd0=wp.zeros(m.n_q, dtype=wp.float64, device=dev),
+        qdd0=wp.zeros(m.n_q, dtype=wp.float64, device=dev),
+        vol_gen=wp.zeros((n_t, nv), dtype=wp.mat33d, device=dev),
+        vol_box=wp.zeros((n_t, nv), dtype=wp.vec3d, device=dev), n_slots=n_slots)
+
+
+def set_initial_state(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
+    """Copy the initial desired state (n_q,) [rad, rad/s, rad/s^2] to the device."""
+    z = np.zeros(m.n_q)
+    for dst, src in ((d.q0, q0), (d.qd0, z if qd0 is None else qd0), (d.qdd0, z if qdd0 is None else qdd0)):
+        a = np.asarray(src, float)
+        if a.shape != (m.n_q,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"initial state must be {m.n_q} finite numbers, got {a!r}")
+        wp.copy(dst, wp.array(a, dtype=wp.float64, device=m.device))
+
+
+def trajectory(m: ReachModel, d: ReachData):
+    """Trajectory PZs (q, qd, qd_a, qdd_a) and cos/sin q per interval."""
+    d.arena.flags.zero_()
+    wp.launch(ktraj.trajectory_pz, dim=d.n_t, device=m.device,
+              inputs=[d.arena, d.q0, d.qd0, d.qdd0, m.kr, m.t_f, m.eps_p, m.eps_v, m.k_r, m.taylor_order])
+
+
+def fk(m: ReachModel, d: ReachData):
+    """World rotations/origins of the link frames and the contact frame per interval."""
+    wp.launch(kfk.fk_pz, dim=d.n_t, device=m.device, inputs=[d.arena, m.rfix, m.pfix])
+
+
+def volumes(m: ReachModel, d: ReachData):
+    """Occupancy zonotopes of the link capsules and the tray per interval."""
+    wp.launch(kfk.volumes_pz, dim=d.n_t, device=m.device,
+              inputs=[d.arena, m.vol_frame, m.vol_mid, m.vol_gen, d.vol_gen, d.vol_box])
+
+
+def reach(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
+    """All stages of the kinematic reachable set from the initial desired state."""
+    set_initial_state(m, d, q0, qd0, qdd0)
+    trajectory(m, d)
+    fk(m, d)
+    volumes(m, d)
+
+
+def interval_times(m: ReachModel, d: ReachData) -> np.ndarray:
+    """(n_t, 2) start and end time of each interval [s]."""
+    e = np.linspace(0.0, m.t_f, d.n_t + 1)
+    return np.stack([e[:-1], e[1:]], axis=1)
