@@ -1,33 +1,44 @@
 """PZ forward kinematics per time interval and link occupancy zonotopes (ARMTD Sec. IV-B, eq. 28).
 
-Frame f's world rotation R0_f = R0_{f-1} Rfix_f Rz(q_f), with Rz's cos/sin PZs from the trajectory
-kernel; origins P0_f = P0_{f-1} + R0_{f-1} pfix_f. The contact frame (f = 7) is fixed to link 7.
+Frame f's world rotation R0_f = (R0_{f-1} Rfix_f) Rz(q_f), with Rz assembled from the cos/sin PZs of
+the trajectory kernel; origins P0_f = P0_{f-1} + R0_{f-1} pfix_f. The contact frame (f = 7) is fixed
+to link 7.
 
 Each volume (a link capsule or the tray box) becomes, per interval, a zonotope split into
-- a sliceable centre c(k) (3 PZ slots at VOLC, radius zero): evaluated at k by the optimizer,
-- a buffer that does not depend on k: nominal generators G (3 x 3, columns; unused ones zero),
-  a box of half-widths bounding every k-dependent generator part and every radius, and the
-  capsule's ball radius (0 for the tray).
-Then for every k, the volume is inside c(k) + G [-1, 1]^3 + box + ball.
+- a sliceable centre c(k) (a vector PZ at VOLC + v, radius zero), evaluated at k by the optimizer;
+- a buffer independent of k: nominal generators G (columns, unused ones zero), a box of half-widths
+  bounding every k-dependent part of the generators and every radius, and the capsule's ball
+  radius (0 for the tray).
+For every k the volume lies inside c(k) + G [-1, 1]^3 + box + ball.
 """
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False, "max_unroll": 1})
+from .layout import COS, NQ, P0, R0, RZ, SIN, TA, TG, TV, VOLC
+from .pz import (OP_MM, OP_MV, OP_SM, Arena, mat9, pz_add, pz_add_const, pz_dev_bound, pz_lin_const,
+                 pz_prod, pz_set_mat, pz_set_vec, vec9, vec9d)
 
-from .layout import COS, NQ, P0, R0, SIN, TA, TV, VOLC
-from .pz import (Arena, pz_axpby, pz_copy, pz_dev_bound, pz_matmul_const, pz_matvec_const, pz_mul,
-                 pz_set_const)
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 
 @wp.func
-def _set_mat_const(A: Arena, t: int, s: int, M: wp.mat33d):
-    for i in range(3):
-        for j in range(3):
-            pz_set_const(A, t, s + 3 * i + j, M[i, j])
+def rz_pz(A: Arena, t: int, out: int, c: int, s: int, tmp: int):
+    """out = Rz(q) = [[c, -s, 0], [s, c, 0], [0, 0, 1]] from the cos/sin PZs c, s."""
+    e1 = vec9d()
+    e1[0] = wp.float64(1.0)
+    e1[4] = wp.float64(1.0)
+    e2 = vec9d()
+    e2[1] = wp.float64(-1.0)
+    e2[3] = wp.float64(1.0)
+    e3 = vec9d()
+    e3[8] = wp.float64(1.0)
+    pz_lin_const(A, t, out, c, OP_SM, e1, 0)
+    pz_lin_const(A, t, tmp, s, OP_SM, e2, 0)
+    pz_add(A, t, out, out, tmp)
+    pz_add_const(A, t, out, e3)
 
 
-@wp.kernel(enable_backward=False)
+@wp.kernel
 def fk_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.vec3d)):
     """World rotations R0 and origins P0 of the 7 link frames and the contact frame (thread = t).
 
@@ -36,64 +47,49 @@ def fk_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.vec
     t = wp.tid()
     one = wp.float64(1.0)
     for f in range(NQ):
-        R = R0 + 9 * f
         if f == 0:
-            _set_mat_const(A, t, TA, rfix[0])
-            for i in range(3):
-                pz_set_const(A, t, P0 + i, pfix[0][i])
+            pz_set_mat(A, t, TA, rfix[0], wp.mat33d())
+            pz_set_vec(A, t, P0, pfix[0], wp.vec3d())
         else:
-            Rp = R0 + 9 * (f - 1)
-            pz_matmul_const(A, t, TA, Rp, rfix[f])
-            pz_matvec_const(A, t, TV, Rp, pfix[f])
-            for i in range(3):
-                pz_axpby(A, t, P0 + 3 * f + i, P0 + 3 * (f - 1) + i, one, TV + i, one)
-        c = COS + f
-        s = SIN + f
-        for i in range(3):
-            a0 = TA + 3 * i
-            # [A0 A1 A2] Rz = [A0 c + A1 s, A1 c - A0 s, A2]
-            pz_mul(A, t, R + 3 * i, a0, c, one, 0)
-            pz_mul(A, t, R + 3 * i, a0 + 1, s, one, 1)
-            pz_mul(A, t, R + 3 * i + 1, a0 + 1, c, one, 0)
-            pz_mul(A, t, R + 3 * i + 1, a0, s, -one, 1)
-            pz_copy(A, t, R + 3 * i + 2, a0 + 2)
+            pz_lin_const(A, t, TA, R0 + f - 1, OP_MM, mat9(rfix[f]), 0)
+            pz_lin_const(A, t, TV, R0 + f - 1, OP_MV, vec9(pfix[f]), 0)
+            pz_add(A, t, P0 + f, P0 + f - 1, TV)
+        rz_pz(A, t, RZ, COS + f, SIN + f, TG)
+        pz_prod(A, t, R0 + f, TA, RZ, OP_MM, one, 0)
     # contact frame, fixed to the last link
-    Rl = R0 + 9 * (NQ - 1)
-    pz_matmul_const(A, t, R0 + 9 * NQ, Rl, rfix[NQ])
-    pz_matvec_const(A, t, TV, Rl, pfix[NQ])
-    for i in range(3):
-        pz_axpby(A, t, P0 + 3 * NQ + i, P0 + 3 * (NQ - 1) + i, one, TV + i, one)
+    pz_lin_const(A, t, R0 + NQ, R0 + NQ - 1, OP_MM, mat9(rfix[NQ]), 0)
+    pz_lin_const(A, t, TV, R0 + NQ - 1, OP_MV, vec9(pfix[NQ]), 0)
+    pz_add(A, t, P0 + NQ, P0 + NQ - 1, TV)
 
 
-@wp.kernel(enable_backward=False)
+@wp.kernel
 def volumes_pz(A: Arena, vol_frame: wp.array(dtype=wp.int32), vol_mid: wp.array(dtype=wp.vec3d),
                vol_gen: wp.array(dtype=wp.mat33d), gen_out: wp.array2d(dtype=wp.mat33d),
                box_out: wp.array2d(dtype=wp.vec3d)):
     """Occupancy zonotopes of the volumes (thread = t, loops over volumes).
 
-    vol_frame: (n_vol,) frame index f carrying each volume; vol_mid: (n_vol,) centre in that frame [m];
+    vol_frame: (n_vol,) frame f carrying each volume; vol_mid: (n_vol,) centre in that frame [m];
     vol_gen: (n_vol,) generator columns in that frame [m]. Outputs per (t, v): gen_out nominal world
-    generators (columns), box_out box half-widths [m]; the centre PZ goes to slots VOLC + 3 v.
+    generators (columns) and box_out box half-widths [m]; the centre PZ goes to slot VOLC + v.
     """
     t = wp.tid()
-    one = wp.float64(1.0)
     for v in range(vol_frame.shape[0]):
         f = vol_frame[v]
-        R = R0 + 9 * f
-        out = VOLC + 3 * v
-        pz_matvec_const(A, t, TV, R, vol_mid[v])
-        box = wp.vec3d()
-        for i in range(3):
-            pz_axpby(A, t, out + i, P0 + 3 * f + i, one, TV + i, one)
-            box[i] = A.rad[t, out + i]
-            A.rad[t, out + i] = wp.float64(0.0)
+        out = VOLC + v
+        pz_lin_const(A, t, TV, R0 + f, OP_MV, vec9(vol_mid[v]), 0)
+        pz_add(A, t, out, P0 + f, TV)
+        r = A.rad[t, out]
+        box = wp.vec3d(r[0], r[1], r[2])
+        A.rad[t, out] = vec9d()
         G = wp.mat33d()
         for g in range(3):
             col = wp.vec3d(vol_gen[v][0, g], vol_gen[v][1, g], vol_gen[v][2, g])
             if wp.length(col) > wp.float64(0.0):
-                pz_matvec_const(A, t, TV, R, col)
+                pz_lin_const(A, t, TG, R0 + f, OP_MV, vec9(col), 0)
+                c0 = A.coef[t, TG, 0]
+                dev = pz_dev_bound(A, t, TG)
                 for i in range(3):
-                    G[i, g] = A.coef[t, TV + i, 0]
-                    box[i] = box[i] + pz_dev_bound(A, t, TV + i)
+                    G[i, g] = c0[i]
+                    box[i] = box[i] + dev[i]
         gen_out[t, v] = G
         box_out[t, v] = box

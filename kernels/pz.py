@@ -1,11 +1,19 @@
 """Polynomial-zonotope algebra as Warp functions (device code only).
 
-A scalar PZ lives in one *slot* of a per-thread arena (one thread per time interval): up to
-``nmono`` terms (packed exponent key, float64 coefficient), sorted by key with the centre (key 0)
-first, plus a non-negative radius that soundly absorbs all other uncertainty. Vector PZs are 3
-consecutive slots, matrices 9 (row-major). The rules are those of ``waitr_warp.reference.pz``:
-exact polynomial arithmetic, radius propagation r = r1 B2 + r2 B1 + r1 r2, exponent overflow and
-truncation moved into the radius by |coefficient|, and a relative rounding inflation per operation.
+A PZ lives in one *slot* of a per-thread arena (one thread per time interval). A slot holds a
+scalar, a 3-vector or a 3x3 matrix (row-major) PZ as up to ``nmono`` terms that *share* packed
+exponent keys (sorted, the centre key 0 first), each with a coefficient of up to 9 components,
+plus a non-negative radius per component that soundly absorbs everything that is not a
+polynomial in the factors k (time inside the interval, tracking error, interval inertias,
+truncated terms). Sharing keys across components makes a matrix product one merge, not nine.
+
+Rules (those of ``waitr_warp.reference.pz``, applied per component):
+- sums merge terms and add radii; products are exact polynomial products with radius
+  r = |P1| (x) r2 + r1 (x) |P2| + r1 (x) r2, where (x) is the same bilinear map on magnitudes and
+  |P| the entrywise sum of |coefficients|;
+- a product term whose exponent of some factor exceeds 15 goes to the radius (counted);
+- terms below ``tol`` and, beyond the budget, the smallest (sum of |components|) go to the radius;
+- every operation adds ROUND * (bound of its result) to the radius to cover float64 rounding.
 
 Flags per thread (``Arena.flags[t, :]``): [0] exponent overflows, [1] scratch overflows (must stay
 0), [2] truncations (terms moved to the radius by the budget), [3] most terms seen before reduction.
@@ -14,6 +22,8 @@ Flags per thread (``Arena.flags[t, :]``): [0] exponent overflows, [1] scratch ov
 import warp as wp
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
+
+vec9d = wp.types.vector(length=9, dtype=wp.float64)
 
 BITS = wp.constant(4)
 EMAX = wp.constant(15)
@@ -28,28 +38,97 @@ FLAG_SCRATCH_OVERFLOW = wp.constant(1)
 FLAG_TRUNCATED = wp.constant(2)
 FLAG_MAX_TERMS = wp.constant(3)
 
+# bilinear maps z = op(x, y) on coefficient vectors (s: scalar, v: 3-vector, m: 3x3 row-major)
+OP_SS = wp.constant(0)  # s * s -> s
+OP_SV = wp.constant(1)  # s * v -> v
+OP_SM = wp.constant(2)  # s * m -> m
+OP_MV = wp.constant(3)  # m v -> v
+OP_MTV = wp.constant(4)  # m^T v -> v
+OP_MM = wp.constant(5)  # m m -> m
+OP_CROSS = wp.constant(6)  # v x v -> v
+OP_DOT = wp.constant(7)  # v . v -> s
+OP_VS = wp.constant(8)  # v * s -> v
+OP_MTM = wp.constant(9)  # m^T m -> m
+
 
 @wp.struct
 class Arena:
-    """Per-thread storage of scalar PZs.
+    """Per-thread PZ storage.
 
-    key: (n_t, n_slots, cap) int32 packed exponents; coef: (n_t, n_slots, cap) float64;
-    cnt: (n_t, n_slots) int32 number of terms (>= 1, the centre); rad: (n_t, n_slots) float64 >= 0;
+    key: (n_t, n_slots, cap) int32 packed exponents (4 bits per factor); coef: (n_t, n_slots, cap)
+    vec9d coefficients; cnt: (n_t, n_slots) int32 terms (>= 1, the centre); rad: (n_t, n_slots)
+    vec9d radii >= 0; wid: (n_t, n_slots) int32 components in use (1, 3 or 9);
     skey/scoef: (n_t, 2, n_scratch) ping-pong scratch; mag: (n_t, n_scratch) selection scratch;
-    flags: (n_t, 4) int32; nmono: term budget per PZ (centre included, <= cap); tol: terms with
-    |coefficient| below it go to the radius.
+    flags: (n_t, 4) int32; nmono: term budget (centre included, <= cap); tol: terms whose
+    components sum below it in magnitude go to the radius.
     """
 
     key: wp.array3d(dtype=wp.int32)
-    coef: wp.array3d(dtype=wp.float64)
+    coef: wp.array3d(dtype=vec9d)
     cnt: wp.array2d(dtype=wp.int32)
-    rad: wp.array2d(dtype=wp.float64)
+    rad: wp.array2d(dtype=vec9d)
+    wid: wp.array2d(dtype=wp.int32)
     skey: wp.array3d(dtype=wp.int32)
-    scoef: wp.array3d(dtype=wp.float64)
+    scoef: wp.array3d(dtype=vec9d)
     mag: wp.array2d(dtype=wp.float64)
     flags: wp.array2d(dtype=wp.int32)
     nmono: int
     tol: wp.float64
+
+
+@wp.func
+def vabs(x: vec9d) -> vec9d:
+    y = vec9d()
+    for i in range(9):
+        y[i] = wp.abs(x[i])
+    return y
+
+
+@wp.func
+def op_width(op: int, wa: int, wb: int) -> int:
+    if op == OP_SS or op == OP_DOT:
+        return 1
+    if op == OP_SM or op == OP_MM or op == OP_MTM:
+        return 9
+    return 3
+
+
+@wp.func
+def bil(op: int, x: vec9d, y: vec9d, sg: wp.float64) -> vec9d:
+    """z = op(x, y); sg = -1 for the map itself, +1 for its magnitude bound (used on |x|, |y|)."""
+    z = vec9d()
+    if op == OP_SS:
+        z[0] = x[0] * y[0]
+    elif op == OP_SV:
+        for i in range(3):
+            z[i] = x[0] * y[i]
+    elif op == OP_VS:
+        for i in range(3):
+            z[i] = x[i] * y[0]
+    elif op == OP_SM:
+        for i in range(9):
+            z[i] = x[0] * y[i]
+    elif op == OP_MV:
+        for r in range(3):
+            z[r] = x[3 * r] * y[0] + x[3 * r + 1] * y[1] + x[3 * r + 2] * y[2]
+    elif op == OP_MTV:
+        for r in range(3):
+            z[r] = x[r] * y[0] + x[3 + r] * y[1] + x[6 + r] * y[2]
+    elif op == OP_MM:
+        for r in range(3):
+            for c in range(3):
+                z[3 * r + c] = x[3 * r] * y[c] + x[3 * r + 1] * y[3 + c] + x[3 * r + 2] * y[6 + c]
+    elif op == OP_MTM:
+        for r in range(3):
+            for c in range(3):
+                z[3 * r + c] = x[r] * y[c] + x[3 + r] * y[3 + c] + x[6 + r] * y[6 + c]
+    elif op == OP_CROSS:
+        z[0] = x[1] * y[2] + sg * x[2] * y[1]
+        z[1] = x[2] * y[0] + sg * x[0] * y[2]
+        z[2] = x[0] * y[1] + sg * x[1] * y[0]
+    elif op == OP_DOT:
+        z[0] = x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+    return z
 
 
 # ------------------------------------------------------------------------------------------------
@@ -57,25 +136,58 @@ class Arena:
 
 
 @wp.func
-def pz_set_const(A: Arena, t: int, s: int, c: wp.float64):
+def pz_set_const(A: Arena, t: int, s: int, c: vec9d, w: int):
     A.key[t, s, 0] = 0
     A.coef[t, s, 0] = c
     A.cnt[t, s] = 1
-    A.rad[t, s] = wp.float64(0.0)
+    A.rad[t, s] = vec9d()
+    A.wid[t, s] = w
+
+
+@wp.func
+def pz_set_scalar(A: Arena, t: int, s: int, c: wp.float64, r: wp.float64):
+    """Scalar c + [-r, r] (interval conversion)."""
+    v = vec9d()
+    v[0] = c
+    pz_set_const(A, t, s, v, 1)
+    rr = vec9d()
+    rr[0] = r
+    A.rad[t, s] = rr
 
 
 @wp.func
 def pz_set_factor(A: Arena, t: int, s: int, c: wp.float64, i: int, g: wp.float64, r: wp.float64):
-    """c + g x_i + [-r, r] (exact)."""
-    A.key[t, s, 0] = 0
-    A.coef[t, s, 0] = c
-    n = int(1)
+    """Scalar c + g x_i + [-r, r] (exact)."""
+    pz_set_scalar(A, t, s, c, r)
     if g != wp.float64(0.0):
         A.key[t, s, 1] = 1 << (BITS * i)
-        A.coef[t, s, 1] = g
-        n = 2
-    A.cnt[t, s] = n
-    A.rad[t, s] = r
+        v = vec9d()
+        v[0] = g
+        A.coef[t, s, 1] = v
+        A.cnt[t, s] = 2
+
+
+@wp.func
+def pz_set_vec(A: Arena, t: int, s: int, c: wp.vec3d, r: wp.vec3d):
+    v = vec9d()
+    rr = vec9d()
+    for i in range(3):
+        v[i] = c[i]
+        rr[i] = r[i]
+    pz_set_const(A, t, s, v, 3)
+    A.rad[t, s] = rr
+
+
+@wp.func
+def pz_set_mat(A: Arena, t: int, s: int, c: wp.mat33d, r: wp.mat33d):
+    v = vec9d()
+    rr = vec9d()
+    for i in range(3):
+        for j in range(3):
+            v[3 * i + j] = c[i, j]
+            rr[3 * i + j] = r[i, j]
+    pz_set_const(A, t, s, v, 9)
+    A.rad[t, s] = rr
 
 
 @wp.func
@@ -86,41 +198,39 @@ def pz_copy(A: Arena, t: int, dst: int, src: int):
         A.coef[t, dst, m] = A.coef[t, src, m]
     A.cnt[t, dst] = n
     A.rad[t, dst] = A.rad[t, src]
+    A.wid[t, dst] = A.wid[t, src]
 
 
 @wp.func
-def pz_add_rad(A: Arena, t: int, s: int, r: wp.float64):
-    A.rad[t, s] = A.rad[t, s] + r
+def pz_add_rad(A: Arena, t: int, s: int, c: int, r: wp.float64):
+    v = A.rad[t, s]
+    v[c] = v[c] + r
+    A.rad[t, s] = v
 
 
 @wp.func
-def pz_center(A: Arena, t: int, s: int) -> wp.float64:
-    return A.coef[t, s, 0]
-
-
-@wp.func
-def pz_poly_bound(A: Arena, t: int, s: int) -> wp.float64:
-    """sum |g_m| over the terms (centre included), radius excluded."""
-    b = wp.float64(0.0)
+def pz_poly_bound(A: Arena, t: int, s: int) -> vec9d:
+    """Entrywise sum of |coefficients| (centre included), radius excluded."""
+    b = vec9d()
     for m in range(A.cnt[t, s]):
-        b += wp.abs(A.coef[t, s, m])
+        b = b + vabs(A.coef[t, s, m])
     return b
 
 
 @wp.func
-def pz_dev_bound(A: Arena, t: int, s: int) -> wp.float64:
-    """Bound of |P - centre|: non-centre |g_m| plus the radius."""
+def pz_dev_bound(A: Arena, t: int, s: int) -> vec9d:
+    """Entrywise bound of |P - centre|: non-centre |coefficients| plus the radius."""
     b = A.rad[t, s]
     for m in range(1, A.cnt[t, s]):
-        b += wp.abs(A.coef[t, s, m])
+        b = b + vabs(A.coef[t, s, m])
     return b
 
 
 @wp.func
-def pz_sup(A: Arena, t: int, s: int) -> wp.float64:
-    v = A.coef[t, s, 0] + A.rad[t, s]
+def pz_sup(A: Arena, t: int, s: int, c: int) -> wp.float64:
+    v = A.coef[t, s, 0][c] + A.rad[t, s][c]
     for m in range(1, A.cnt[t, s]):
-        g = A.coef[t, s, m]
+        g = A.coef[t, s, m][c]
         if (A.key[t, s, m] & ODD_MASK) == 0:
             v += wp.max(g, wp.float64(0.0))
         else:
@@ -129,10 +239,10 @@ def pz_sup(A: Arena, t: int, s: int) -> wp.float64:
 
 
 @wp.func
-def pz_inf(A: Arena, t: int, s: int) -> wp.float64:
-    v = A.coef[t, s, 0] - A.rad[t, s]
+def pz_inf(A: Arena, t: int, s: int, c: int) -> wp.float64:
+    v = A.coef[t, s, 0][c] - A.rad[t, s][c]
     for m in range(1, A.cnt[t, s]):
-        g = A.coef[t, s, m]
+        g = A.coef[t, s, m][c]
         if (A.key[t, s, m] & ODD_MASK) == 0:
             v += wp.min(g, wp.float64(0.0))
         else:
@@ -167,11 +277,11 @@ def monomial_dx(key: int, x: wp.array(dtype=wp.float64), nf: int, d: int) -> wp.
 
 
 @wp.func
-def pz_eval(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.float64:
-    """Polynomial part at the slice point x (radius excluded)."""
-    v = wp.float64(0.0)
+def pz_eval(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> vec9d:
+    """Polynomial part at the slice point x (radius excluded), all components."""
+    v = vec9d()
     for m in range(A.cnt[t, s]):
-        v += A.coef[t, s, m] * monomial(A.key[t, s, m], x, nf)
+        v = v + A.coef[t, s, m] * monomial(A.key[t, s, m], x, nf)
     return v
 
 
@@ -256,18 +366,22 @@ def _kth_largest(A: Arena, t: int, n: int, k: int) -> wp.float64:
 
 
 @wp.func
-def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: wp.float64):
-    """Combine equal keys of sorted scratch ``buf`` [0, n), reduce to the budget, write slot ``out``.
+def _mag(c: vec9d, w: int) -> wp.float64:
+    a = wp.float64(0.0)
+    for i in range(w):
+        a += wp.abs(c[i])
+    return a
 
-    Terms below ``A.tol`` and, beyond the budget, the smallest ones go to the radius by |g|.
-    """
+
+@wp.func
+def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: vec9d, w: int):
+    """Combine equal keys of sorted scratch ``buf`` [0, n), reduce to the budget, write slot ``out``."""
     rad = rad_in
     i = int(0)
-    center = wp.float64(0.0)
+    center = vec9d()
     while i < n and A.skey[t, buf, i] == 0:
-        center += A.scoef[t, buf, i]
+        center = center + A.scoef[t, buf, i]
         i += 1
-    # compact the non-centre terms into the other buffer
     dst = 1 - buf
     nk = int(0)
     j = i
@@ -276,12 +390,13 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: wp.float64):
         c = A.scoef[t, buf, j]
         j += 1
         while j < n and A.skey[t, buf, j] == k:
-            c += A.scoef[t, buf, j]
+            c = c + A.scoef[t, buf, j]
             j += 1
-        if c == wp.float64(0.0):
+        a = _mag(c, w)
+        if a == wp.float64(0.0):
             continue
-        if wp.abs(c) < A.tol:
-            rad += wp.abs(c)
+        if a < A.tol:
+            rad = rad + vabs(c)
             continue
         A.skey[t, dst, nk] = k
         A.scoef[t, dst, nk] = c
@@ -293,21 +408,21 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: wp.float64):
     n_at_thr = int(0)
     if nk > keep:
         for q in range(nk):
-            A.mag[t, q] = wp.abs(A.scoef[t, dst, q])
+            A.mag[t, q] = _mag(A.scoef[t, dst, q], w)
         thr = _kth_largest(A, t, nk, keep)
         above = int(0)
         for q in range(nk):
-            if wp.abs(A.scoef[t, dst, q]) > thr:
+            if _mag(A.scoef[t, dst, q], w) > thr:
                 above += 1
         n_at_thr = keep - above
         A.flags[t, FLAG_TRUNCATED] = A.flags[t, FLAG_TRUNCATED] + 1
     A.key[t, out, 0] = 0
     A.coef[t, out, 0] = center
-    bound = wp.abs(center)
+    bound = vabs(center)
     cnt = int(1)
     for q in range(nk):
         c = A.scoef[t, dst, q]
-        a = wp.abs(c)
+        a = _mag(c, w)
         take = True
         if thr >= wp.float64(0.0):
             if a < thr:
@@ -321,10 +436,11 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: wp.float64):
             A.key[t, out, cnt] = A.skey[t, dst, q]
             A.coef[t, out, cnt] = c
             cnt += 1
-            bound += a
+            bound = bound + vabs(c)
         else:
-            rad += a
+            rad = rad + vabs(c)
     A.cnt[t, out] = cnt
+    A.wid[t, out] = w
     A.rad[t, out] = rad + ROUND * (bound + rad)
 
 
@@ -334,7 +450,7 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: wp.float64):
 
 @wp.func
 def pz_axpby(A: Arena, t: int, out: int, a: int, wa: wp.float64, b: int, wb: wp.float64):
-    """out = wa * a + wb * b (out may alias a or b)."""
+    """out = wa a + wb b for PZs of equal width (out may alias a or b)."""
     na = A.cnt[t, a]
     nb = A.cnt[t, b]
     for m in range(na):
@@ -345,37 +461,79 @@ def pz_axpby(A: Arena, t: int, out: int, a: int, wa: wp.float64, b: int, wb: wp.
         A.scoef[t, 0, na + m] = wb * A.coef[t, b, m]
     _merge(A, t, 0, 0, na, na + nb)
     rad = wp.abs(wa) * A.rad[t, a] + wp.abs(wb) * A.rad[t, b]
-    _store(A, t, 1, na + nb, out, rad)
+    _store(A, t, 1, na + nb, out, rad, wp.max(A.wid[t, a], A.wid[t, b]))
+
+
+@wp.func
+def pz_add(A: Arena, t: int, out: int, a: int, b: int):
+    pz_axpby(A, t, out, a, wp.float64(1.0), b, wp.float64(1.0))
 
 
 @wp.func
 def pz_scale(A: Arena, t: int, out: int, a: int, w: wp.float64):
-    """out = w * a (out may alias a)."""
+    """out = w a (out may alias a)."""
     n = A.cnt[t, a]
-    bound = wp.float64(0.0)
+    bound = vec9d()
     for m in range(n):
         A.key[t, out, m] = A.key[t, a, m]
         c = w * A.coef[t, a, m]
         A.coef[t, out, m] = c
-        bound += wp.abs(c)
+        bound = bound + vabs(c)
     A.cnt[t, out] = n
+    A.wid[t, out] = A.wid[t, a]
     r = wp.abs(w) * A.rad[t, a]
     A.rad[t, out] = r + ROUND * (bound + r)
 
 
 @wp.func
-def pz_add_const(A: Arena, t: int, s: int, c: wp.float64):
+def pz_add_const(A: Arena, t: int, s: int, c: vec9d):
     """s += c (centre shift)."""
-    A.coef[t, s, 0] = A.coef[t, s, 0] + c
-    A.rad[t, s] = A.rad[t, s] + ROUND * wp.abs(A.coef[t, s, 0])
+    v = A.coef[t, s, 0] + c
+    A.coef[t, s, 0] = v
+    A.rad[t, s] = A.rad[t, s] + ROUND * vabs(v)
 
 
 @wp.func
-def pz_mul(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
-    """out = w * a * b (+ out when acc != 0). out may alias a or b when acc == 0."""
+def pz_lin_const(A: Arena, t: int, out: int, a: int, op: int, C: vec9d, const_left: int):
+    """out = op(C, a) (const_left != 0) or op(a, C) with a constant C: keys unchanged, no merge.
+
+    out may alias a.
+    """
+    n = A.cnt[t, a]
+    w = op_width(op, 9, 9)
+    Cabs = vabs(C)
+    one = wp.float64(1.0)
+    bound = vec9d()
+    for m in range(n):
+        c = vec9d()
+        if const_left != 0:
+            c = bil(op, C, A.coef[t, a, m], -one)
+        else:
+            c = bil(op, A.coef[t, a, m], C, -one)
+        A.key[t, out, m] = A.key[t, a, m]
+        A.coef[t, out, m] = c
+        bound = bound + vabs(c)
+    r = vec9d()
+    if const_left != 0:
+        r = bil(op, Cabs, A.rad[t, a], one)
+    else:
+        r = bil(op, A.rad[t, a], Cabs, one)
+    A.cnt[t, out] = n
+    A.wid[t, out] = w
+    A.rad[t, out] = r + ROUND * (bound + r)
+
+
+@wp.func
+def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, acc: int):
+    """out = w op(a, b) (+ out when acc != 0): exact polynomial product, sound radius.
+
+    out may alias a or b.
+    """
     na = A.cnt[t, a]
     nb = A.cnt[t, b]
     nscr = A.mag.shape[1]
+    wout = op_width(op, A.wid[t, a], A.wid[t, b])
+    one = wp.float64(1.0)
     no = int(0)
     if acc != 0:
         no = A.cnt[t, out]
@@ -383,7 +541,7 @@ def pz_mul(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
     bb = pz_poly_bound(A, t, b)
     ra = A.rad[t, a]
     rb = A.rad[t, b]
-    rad = wp.abs(w) * (ra * bb + rb * ba + ra * rb)
+    rad = wp.abs(w) * (bil(op, ba, rb, one) + bil(op, ra, bb, one) + bil(op, ra, rb, one))
     if na * nb + no > nscr:
         # cannot happen with n_scratch >= cap^2 + cap; stay sound anyway: centre product only
         A.flags[t, FLAG_SCRATCH_OVERFLOW] = A.flags[t, FLAG_SCRATCH_OVERFLOW] + 1
@@ -391,12 +549,13 @@ def pz_mul(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
         cb = A.coef[t, b, 0]
         da = pz_dev_bound(A, t, a)
         db = pz_dev_bound(A, t, b)
-        extra = wp.abs(w) * (wp.abs(ca) * db + wp.abs(cb) * da + da * db)
+        extra = wp.abs(w) * (bil(op, vabs(ca), db, one) + bil(op, da, vabs(cb), one) + bil(op, da, db, one))
+        cc = w * bil(op, ca, cb, -one)
         if acc != 0:
-            A.coef[t, out, 0] = A.coef[t, out, 0] + w * ca * cb
+            A.coef[t, out, 0] = A.coef[t, out, 0] + cc
             A.rad[t, out] = A.rad[t, out] + extra
         else:
-            pz_set_const(A, t, out, w * ca * cb)
+            pz_set_const(A, t, out, cc, wout)
             A.rad[t, out] = extra
         return
     n = int(0)
@@ -407,9 +566,9 @@ def pz_mul(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
         for j in range(nb):
             kb = A.key[t, b, j]
             k = ka + kb
-            c = ca * A.coef[t, b, j]
+            c = bil(op, ca, A.coef[t, b, j], -one)
             if ((ka ^ kb ^ k) & CARRY_MASK) != 0:
-                rad += wp.abs(c)
+                rad = rad + vabs(c)
                 overflow += 1
             else:
                 A.skey[t, 0, n] = k
@@ -427,27 +586,34 @@ def pz_mul(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
             A.skey[t, 0, n + m] = A.key[t, out, m]
             A.scoef[t, 0, n + m] = A.coef[t, out, m]
         n += no
-        rad += A.rad[t, out]
+        rad = rad + A.rad[t, out]
     buf = _sort(A, t, n, width)
-    _store(A, t, buf, n, out, rad)
+    _store(A, t, buf, n, out, rad, wout)
+
+
+@wp.func
+def pz_mul(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
+    """Scalar product out = w a b (+ out)."""
+    pz_prod(A, t, out, a, b, OP_SS, w, acc)
 
 
 @wp.func
 def pz_cos_sin(A: Arena, t: int, a: int, out_c: int, out_s: int, tmp_d: int, tmp_p: int, order: int):
-    """Taylor enclosures of cos(a), sin(a) about a's centre with the Lagrange remainder.
+    """Taylor enclosures of cos(a), sin(a) (scalar) about a's centre with the Lagrange remainder.
 
+    cos(c + d) = sum_{m <= order} cos^(m)(c) d^m / m! + R, |R| <= |d|^(order+1) / (order+1)!.
     Uses two scratch slots (tmp_d: deviation a - centre, tmp_p: its powers).
     """
-    c0 = A.coef[t, a, 0]
+    c0 = A.coef[t, a, 0][0]
     cs = wp.cos(c0)
     sn = wp.sin(c0)
-    # d = a - centre
     pz_copy(A, t, tmp_d, a)
-    A.coef[t, tmp_d, 0] = wp.float64(0.0)
-    dmax = pz_dev_bound(A, t, tmp_d)
-    pz_set_const(A, t, out_c, cs)
-    pz_set_const(A, t, out_s, sn)
-    pz_set_const(A, t, tmp_p, wp.float64(1.0))
+    A.coef[t, tmp_d, 0] = vec9d()
+    dmax = pz_dev_bound(A, t, tmp_d)[0]
+    z = wp.float64(0.0)
+    pz_set_scalar(A, t, out_c, cs, z)
+    pz_set_scalar(A, t, out_s, sn, z)
+    pz_set_scalar(A, t, tmp_p, wp.float64(1.0), z)
     fact = wp.float64(1.0)
     for m in range(1, order + 1):
         pz_mul(A, t, tmp_p, tmp_p, tmp_d, wp.float64(1.0), 0)
@@ -469,57 +635,23 @@ def pz_cos_sin(A: Arena, t: int, a: int, out_c: int, out_s: int, tmp_d: int, tmp
     rem = wp.float64(1.0)
     for _ in range(order + 1):
         rem = rem * dmax
-    rem = rem / (fact * wp.float64(order + 1))
-    A.rad[t, out_c] = A.rad[t, out_c] + rem * (wp.float64(1.0) + ROUND)
-    A.rad[t, out_s] = A.rad[t, out_s] + rem * (wp.float64(1.0) + ROUND)
+    rem = rem / (fact * wp.float64(order + 1)) * (wp.float64(1.0) + ROUND)
+    pz_add_rad(A, t, out_c, 0, rem)
+    pz_add_rad(A, t, out_s, 0, rem)
 
 
 @wp.func
-def pz_lincomb3(A: Arena, t: int, out: int, a: int, wa: wp.float64, b: int, wb: wp.float64,
-                c: int, wc: wp.float64):
-    """out = wa a + wb b + wc c (out must not alias c)."""
-    pz_axpby(A, t, out, a, wa, b, wb)
-    pz_axpby(A, t, out, out, wp.float64(1.0), c, wc)
-
-
-@wp.func
-def pz_set_vec_const(A: Arena, t: int, s: int, v: wp.vec3d):
-    for i in range(3):
-        pz_set_const(A, t, s + i, v[i])
-
-
-@wp.func
-def pz_matvec_const(A: Arena, t: int, out: int, R: int, v: wp.vec3d):
-    """out (3 slots) = R (9 slots, PZ) @ v (constant vector)."""
-    for i in range(3):
-        pz_lincomb3(A, t, out + i, R + 3 * i, v[0], R + 3 * i + 1, v[1], R + 3 * i + 2, v[2])
-
-
-@wp.func
-def pz_matmul_const(A: Arena, t: int, out: int, R: int, C: wp.mat33d):
-    """out (9 slots) = R (9 slots, PZ) @ C (constant matrix). out must not alias R."""
+def mat9(M: wp.mat33d) -> vec9d:
+    v = vec9d()
     for i in range(3):
         for j in range(3):
-            pz_lincomb3(A, t, out + 3 * i + j, R + 3 * i, C[0, j], R + 3 * i + 1, C[1, j],
-                        R + 3 * i + 2, C[2, j])
+            v[3 * i + j] = M[i, j]
+    return v
 
 
 @wp.func
-def pz_matvec(A: Arena, t: int, out: int, R: int, v: int, transpose: int):
-    """out (3) = R @ v (or R^T @ v when transpose != 0), PZ x PZ. out must not alias v or R."""
+def vec9(v3: wp.vec3d) -> vec9d:
+    v = vec9d()
     for i in range(3):
-        for j in range(3):
-            r = R + 3 * i + j
-            if transpose != 0:
-                r = R + 3 * j + i
-            pz_mul(A, t, out + i, r, v + j, wp.float64(1.0), wp.where(j == 0, 0, 1))
-
-
-@wp.func
-def pz_cross(A: Arena, t: int, out: int, a: int, b: int, w: wp.float64, acc: int):
-    """out (3) = w (a x b) (+ out when acc != 0). out must not alias a or b."""
-    for i in range(3):
-        j = (i + 1) % 3
-        k = (i + 2) % 3
-        pz_mul(A, t, out + i, a + j, b + k, w, acc)
-        pz_mul(A, t, out + i, a + k, b + j, -w, 1)
+        v[i] = v3[i]
+    return v
