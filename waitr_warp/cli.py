@@ -40,12 +40,15 @@ def demo(
 @app.command()
 def show(
     scenario: Path = typer.Argument(..., help="Scenario TOML or CSV world."),
-    out: Optional[Path] = typer.Option(None, help="Picture to write (.png via MuJoCo, .rrd via rerun); default next to the scenario."),
+    out: Optional[Path] = typer.Option(None, help="Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or .svg/.pdf (matplotlib); default <scenario>.png next to the scenario."),
+    renderer: str = typer.Option("auto", help="PNG renderer: auto, mujoco or matplotlib."),
 ):
-    """Print a summary of a world and write a picture of it."""
+    """Print a summary of a world (object, uncertainty, start/goal tilt and clearances, obstacles, settings) and write a picture of it at start and goal."""
     try:
+        if renderer not in ("auto", "mujoco", "matplotlib"):
+            raise InputError("<command line>", "--renderer", renderer, "expected auto, mujoco or matplotlib")
         from .show import show_world
-        show_world(scenario, out)
+        show_world(scenario, out, renderer=renderer)
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -53,19 +56,23 @@ def show(
 @worlds_app.command("generate")
 def worlds_generate(
     n: int = typer.Option(..., "--n", help="Number of worlds."),
-    seed: int = typer.Option(0, help="Random seed (the same seed gives the same worlds)."),
-    out: Path = typer.Option(..., help="Output folder (CSV worlds, WAITR format)."),
+    seed: int = typer.Option(0, help="Random seed (the same seed gives the same worlds; world i depends only on seed and i)."),
+    out: Path = typer.Option(..., help="Output folder: writes world_000.csv, world_001.csv, ..."),
     obstacles: int = typer.Option(10, help="Box obstacles per world."),
     size_min: float = typer.Option(0.01, help="Smallest obstacle side length [m]."),
     size_max: float = typer.Option(0.05, help="Largest obstacle side length [m]."),
-    region: str = typer.Option("-0.8,0.8,-0.8,0.8,0.0,1.2", help="Obstacle centre region xmin,xmax,ymin,ymax,zmin,zmax [m]."),
-    fmt: str = typer.Option("csv", "--format", help="csv or toml."),
+    region: str = typer.Option("-0.9,0.9,-0.9,0.9,0.0,1.2", help="Box for obstacle centres xmin,xmax,ymin,ymax,zmin,zmax [m] (also kept within 0.9 m of the shoulder and above the floor)."),
+    max_tilt: float = typer.Option(17.0, help="Largest tilt of the tray's contact normal from vertical at start and goal [deg]."),
+    min_separation: float = typer.Option(0.5, help="Smallest ||q_goal - q_start|| [rad]."),
+    between: float = typer.Option(0.3, help="Fraction of obstacles placed near the straight joint-space path from start to goal."),
+    fmt: str = typer.Option("csv", "--format", help="csv (WAITR world format) or toml (full scenario)."),
 ):
-    """Generate random worlds: start/goal uniform within joint limits, collision-free, object at rest."""
+    """Generate random worlds (WAITR Sec. V-C): start/goal uniform within joint limits, collision-free, tray near level, object at rest."""
     try:
         from .worlds import generate_cli
         generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
-                     region=region, fmt=fmt)
+                     region=region, fmt=fmt, max_tilt_deg=max_tilt, min_separation=min_separation,
+                     between=between)
     except (InputError, WaitrError) as e:
         _fail(e)
 
