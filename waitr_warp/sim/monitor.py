@@ -1,0 +1,124 @@
+"""Accumulate :class:`~waitr_warp.sim.world.StepReport` s over a trial and classify failures.
+
+Thresholds (chosen by experiment, MuJoCo 4.0.1, 1 ms step, contact settings of waitr_warp.mjcf; the
+numbers are re-measured by tests/test_sim_physics.py):
+
+- ``SLIP_THRESHOLD = 2 mm``: below the friction limit the object creeps by at most ~0.1 mm during a
+  1 s, 0.5 rad joint-1 swing and by ~0.02 mm in 0.5 s at 0.99 mu g on the rig; 1% above the limit it
+  slides ~10 mm in 0.5 s. 2 mm is 20x the creep and is crossed ~0.25 s after a 5% overshoot.
+- ``TILT_THRESHOLD = 0.05 rad`` (2.9 deg): soft-contact rocking stays below 0.015 rad away from the
+  tipping limit (0.025 rad at 97% of it); a box that tips passes 0.05 rad within ~0.1 s.
+- ``GAP_THRESHOLD = 1 mm``: the resting soft contact penetrates ~0.11 mm (gap ~ -0.1 mm); a tray
+  falling at 1.1 g leaves the object 44 mm behind in 0.3 s.
+- collisions: any arm/tray-obstacle or object-obstacle contact (geom margins are 0, so a contact
+  means penetration).
+
+Event kinds (``KINDS``): "slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit"
+(position limit) and "velocity_limit" (kept separate from "joint_limit"). Once an object slides
+MuJoCo's box contacts chatter, so a slip is often followed by tip/lift_off events: the primary cause
+is :attr:`TrialMonitor.first_event`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .world import StepReport
+
+SLIP_THRESHOLD = 0.002  # [m]
+TILT_THRESHOLD = 0.05  # [rad]
+GAP_THRESHOLD = 0.001  # [m]
+KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit")
+_BREACH_KIND = {"position": "joint_limit", "velocity": "velocity_limit", "torque": "torque_limit"}
+
+
+@dataclass
+class Event:
+    """First occurrence of one failure kind.
+
+    Attributes:
+        kind: one of KINDS. time: first time it was seen [s]. value: the measurement then (slip [m],
+            tilt [rad], gap [m], penetration [m], or the joint value). detail: e.g. geom or joint names.
+        count: number of steps on which it was seen.
+    """
+
+    kind: str
+    time: float
+    value: float
+    detail: str = ""
+    count: int = 1
+
+
+@dataclass
+class TrialMonitor:
+    """Running maxima and failure events over a trial.
+
+    Attributes:
+        slip_threshold [m], tilt_threshold [rad], gap_threshold [m]: event thresholds.
+        max_slip [m], max_tilt [rad], max_gap [m] (lowest-point height above the contact plane),
+        max_penetration [m] of obstacle contacts, collisions: set of (geom, obstacle) pairs seen,
+        events: {kind: Event}, steps: reports seen.
+    """
+
+    slip_threshold: float = SLIP_THRESHOLD
+    tilt_threshold: float = TILT_THRESHOLD
+    gap_threshold: float = GAP_THRESHOLD
+    max_slip: float = 0.0
+    max_tilt: float = 0.0
+    max_gap: float = float("-inf")
+    max_penetration: float = 0.0
+    collisions: set = field(default_factory=set)
+    events: dict = field(default_factory=dict)
+    steps: int = 0
+
+    def _event(self, kind, t, value, detail=""):
+        ev = self.events.get(kind)
+        if ev is None:
+            self.events[kind] = Event(kind, t, float(value), detail)
+        else:
+            ev.count += 1
+
+    def update(self, r: StepReport) -> None:
+        """Fold in one report."""
+        self.steps += 1
+        self.max_slip = max(self.max_slip, r.slip)
+        self.max_tilt = max(self.max_tilt, r.tilt)
+        self.max_gap = max(self.max_gap, r.gap)
+        if r.slip > self.slip_threshold:
+            self._event("slip", r.time, r.slip)
+        if r.tilt > self.tilt_threshold:
+            self._event("tip", r.time, r.tilt)
+        if r.gap > self.gap_threshold:
+            self._event("lift_off", r.time, r.gap)
+        hits = [(a, b, p) for a, b, p in r.arm_contacts] + [("object", b, p) for b, p in r.object_contacts]
+        for a, b, p in hits:
+            self.collisions.add((a, b))
+            self.max_penetration = max(self.max_penetration, p)
+        if hits:
+            a, b, p = max(hits, key=lambda h: h[2])
+            self._event("collision", r.time, p, f"{a} - {b}")
+        for br in r.breaches:
+            self._event(_BREACH_KIND[br.kind], r.time, br.value, f"joint {br.joint + 1} limit {br.limit:g}")
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.events)
+
+    @property
+    def first_event(self) -> Event | None:
+        """The earliest event (the primary cause of failure), or None."""
+        return min(self.events.values(), key=lambda e: e.time, default=None)
+
+    def summary(self) -> dict:
+        """Plain-JSON summary: maxima (SI units), event kinds with first time and value."""
+        first = self.first_event
+        return {
+            "max_slip_m": self.max_slip, "max_tilt_rad": self.max_tilt,
+            "max_gap_m": self.max_gap if self.steps else 0.0,
+            "max_penetration_m": self.max_penetration,
+            "collisions": sorted(f"{a} - {b}" for a, b in self.collisions),
+            "events": {k: {"time": e.time, "value": e.value, "detail": e.detail, "steps": e.count}
+                       for k, e in self.events.items()},
+            "first_event": None if first is None else first.kind,
+            "failed": self.failed, "steps": self.steps,
+        }

@@ -1,0 +1,230 @@
+"""MuJoCo world of the arm carrying a free object on its tray, and per-step measurements.
+
+:class:`SimWorld` wraps ``mujoco.MjModel``/``MjData`` built by :func:`waitr_warp.mjcf.world_mjcf`;
+:meth:`SimWorld.report` measures the object relative to the tray's contact frame, arm-obstacle
+contacts and limit breaches. :class:`waitr_warp.sim.monitor.TrialMonitor` accumulates reports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ..mjcf import world_mjcf
+from ..robot import ExtendedArm
+
+
+@dataclass(frozen=True)
+class Breach:
+    """A joint limit exceeded at one step.
+
+    Attributes:
+        joint: joint index (0-based). kind: "position" [rad], "velocity" [rad/s] or "torque" [N m].
+        value: the measured value; limit: the bound it crossed (signed: lower/upper, -/+ limit).
+    """
+
+    joint: int
+    kind: str
+    value: float
+    limit: float
+
+
+@dataclass
+class StepReport:
+    """Measurements at one instant.
+
+    Attributes:
+        time: simulation time [s].
+        rel: (3,) object bottom-face centre in the contact frame [m] (z: along the contact normal).
+        slip: planar distance of the bottom-face centre from its initial contact point, in the contact
+            plane [m].
+        tilt: angle between the object's z axis and the contact normal [rad].
+        gap: normal height of the object's lowest bottom point above the contact plane [m]; negative
+            while the soft contact penetrates, ~0 while tipping on an edge, > 0 only after lift-off.
+        arm_contacts: (arm or tray geom name, obstacle geom name, penetration [m]) per contact.
+        object_contacts: (obstacle geom name, penetration [m]) per object-obstacle contact.
+        breaches: joint position/velocity/torque limits exceeded.
+        q, qd: (n_q,) arm joint positions [rad], velocities [rad/s]; tau: (n_q,) last torques [N m].
+    """
+
+    time: float
+    rel: np.ndarray
+    slip: float
+    tilt: float
+    gap: float
+    arm_contacts: list = field(default_factory=list)
+    object_contacts: list = field(default_factory=list)
+    breaches: list = field(default_factory=list)
+    q: np.ndarray | None = None
+    qd: np.ndarray | None = None
+    tau: np.ndarray | None = None
+
+
+def object_bottom_points(obj, n_rim: int = 16) -> np.ndarray:
+    """(k, 3) points of the object's bottom outline in its body frame (box corners / cylinder rim) [m]."""
+    if obj.shape == "box":
+        hx, hy = obj.size[0] / 2, obj.size[1] / 2
+        return np.array([[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    a = np.linspace(0, 2 * np.pi, n_rim, endpoint=False)
+    r = obj.size[0] / 2
+    return np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(a)], 1)
+
+
+class SimWorld:
+    """The arm, tray, free object and box obstacles in MuJoCo, torque-controlled.
+
+    Args:
+        arm: the extended arm (one description for both models).
+        obstacles: boxes (center (3,), full size (3,)) [m] in the base frame, or objects with
+            ``.center``/``.size``.
+        q0: (n_q,) initial configuration [rad] (zeros when None).
+        timestep: [s].
+    Attributes:
+        model, data: the MuJoCo structures. n_q: number of arm joints.
+    """
+
+    def __init__(self, arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001):
+        self.arm = arm
+        self.n_q = arm.n_q
+        q0 = np.zeros(self.n_q) if q0 is None else np.asarray(q0, float)
+        self.xml = world_mjcf(arm, obstacles, q0, timestep, object_mode="free")
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        name = lambda kind, i: mujoco.mj_id2name(m, kind, i)  # noqa: E731
+        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in arm.robot.joints]
+        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self._vadr = np.array([m.jnt_dofadr[j] for j in jids])
+        fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
+        self._oq, self._ov = m.jnt_qposadr[fj], m.jnt_dofadr[fj]
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "contact")
+        self._obody = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+        self.geom_names = [name(mujoco.mjtObj.mjOBJ_GEOM, i) or f"geom_{i}" for i in range(m.ngeom)]
+        self._obstacle = np.array([g.startswith("obstacle_") for g in self.geom_names])
+        self._armside = np.array([bool(m.geom_contype[i] & 3) for i in range(m.ngeom)])  # arm + tray bits
+        self._object_geom = self.geom_names.index("object")
+        self._bottom = object_bottom_points(arm.obj)
+        self._lower, self._upper = arm.lower, arm.upper
+        self._vlim, self._tlim = arm.velocity_limit, arm.torque_limit
+        self.tau = np.zeros(self.n_q)
+        self.reset(q0)
+
+    # --- state ---------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self._qadr].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.data.qvel[self._vadr].copy()
+
+    def contact_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Contact frame origin (3,) [m] and rotation (3, 3) in the world at the current qpos."""
+        d = self.data
+        return d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
+
+    def reset(self, q0, qd0=None):
+        """Arm at (q0, qd0); the object at rest relative to the tray, its bottom on the contact plane."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._qadr] = q0
+        d.qvel[self._vadr] = 0.0 if qd0 is None else qd0
+        mujoco.mj_forward(m, d)
+        p, R = self.contact_frame()
+        d.qpos[self._oq:self._oq + 3] = p
+        mujoco.mju_mat2Quat(d.qpos[self._oq + 3:self._oq + 7], R.ravel())
+        vel = np.zeros(6)  # [angular, linear] of the contact site, world orientation
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
+        d.qvel[self._ov:self._ov + 3] = vel[3:]  # free joint: linear velocity in the world frame
+        d.qvel[self._ov + 3:self._ov + 6] = R.T @ vel[:3]  # angular velocity in the body frame
+        mujoco.mj_forward(m, d)
+        self.tau = np.zeros(self.n_q)
+        self._rel0 = self._object_rel()[0]
+
+    def step(self, tau):
+        """Apply joint torques ``tau`` (n_q,) [N m] for one step."""
+        self.tau = np.asarray(tau, float).copy()
+        self.data.ctrl[:] = self.tau
+        mujoco.mj_step(self.model, self.data)
+
+    # --- measurements --------------------------------------------------------------------------
+    def _object_rel(self):
+        d = self.data
+        p, R = self.contact_frame()
+        po, Ro = d.xpos[self._obody], d.xmat[self._obody].reshape(3, 3)
+        rel = R.T @ (po - p)
+        Rrel = R.T @ Ro
+        return rel, Rrel
+
+    def report(self) -> StepReport:
+        """Measure the current state (positions consistent with qpos; contacts of the last step)."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        rel, Rrel = self._object_rel()
+        slip = float(np.linalg.norm(rel[:2] - self._rel0[:2]))
+        tilt = float(np.arccos(np.clip(Rrel[2, 2], -1.0, 1.0)))
+        gap = float(np.min(rel[2] + self._bottom @ Rrel[2]))
+        arm_c, obj_c = [], []
+        for c in d.contact[: d.ncon]:
+            g1, g2 = int(c.geom1), int(c.geom2)
+            pen = max(0.0, -float(c.dist))
+            for a, b in ((g1, g2), (g2, g1)):
+                if self._obstacle[b]:
+                    if self._armside[a]:
+                        arm_c.append((self.geom_names[a], self.geom_names[b], pen))
+                    elif a == self._object_geom:
+                        obj_c.append((self.geom_names[b], pen))
+        q, qd = self.q, self.qd
+        return StepReport(time=float(d.time), rel=rel, slip=slip, tilt=tilt, gap=gap, arm_contacts=arm_c,
+                          object_contacts=obj_c, breaches=self.breaches(q, qd, self.tau), q=q, qd=qd,
+                          tau=self.tau.copy())
+
+    def breaches(self, q, qd, tau) -> list:
+        """Joint position, velocity and torque limits exceeded by (q, qd, tau)."""
+        out = []
+        for j in np.flatnonzero(q < self._lower):
+            out.append(Breach(int(j), "position", float(q[j]), float(self._lower[j])))
+        for j in np.flatnonzero(q > self._upper):
+            out.append(Breach(int(j), "position", float(q[j]), float(self._upper[j])))
+        for j in np.flatnonzero(np.abs(qd) > self._vlim):
+            out.append(Breach(int(j), "velocity", float(qd[j]), float(np.sign(qd[j]) * self._vlim[j])))
+        for j in np.flatnonzero(np.abs(tau) > self._tlim):
+            out.append(Breach(int(j), "torque", float(tau[j]), float(np.sign(tau[j]) * self._tlim[j])))
+        return out
+
+    def tray_object_wrench(self) -> np.ndarray:
+        """Total tray -> object contact wrench of the last step, in the contact frame, about its origin.
+
+        Returns (6,) = (force [N], moment [N m]), comparable with ``rnea_extended``'s w_o.
+        Uses the contact frame pose at the state the contacts were computed for (call before
+        :meth:`report`, which moves the kinematics to the new qpos — or after ``mj_forward``).
+        """
+        return contact_wrench(self.model, self.data, self.geom_names.index("tray"), self._object_geom,
+                              *self.contact_frame())
+
+
+def contact_wrench(m: mujoco.MjModel, d: mujoco.MjData, geom_a: int, geom_b: int, origin, R) -> np.ndarray:
+    """Sum of the contact wrenches that geom_a applies to geom_b, in frame (origin (3,), R (3, 3)).
+
+    Returns (6,) = (force [N], moment about ``origin`` [N m]), both expressed in frame R.
+    """
+    f6 = np.zeros(6)
+    F, N = np.zeros(3), np.zeros(3)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        g1, g2 = int(c.geom1), int(c.geom2)
+        if {g1, g2} != {geom_a, geom_b}:
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        fw = c.frame.reshape(3, 3).T @ f6[:3]  # force on geom2 from geom1, world frame
+        if g1 == geom_b:
+            fw = -fw
+        F += fw
+        N += np.cross(c.pos - origin, fw)
+    return np.concatenate([R.T @ F, R.T @ N])
