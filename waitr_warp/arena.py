@@ -129,3 +129,52 @@ class Program:
         ops = wp.array(np.array(self.ops, dtype=np.int32).reshape(-1, 7), dtype=wp.int32, device=device)
         fp = wp.array(np.array(self.fp, dtype=np.float64).reshape(-1, 9), dtype=wp.float64, device=device)
         wp.launch(prog.run_program, dim=n_t, inputs=[A, ops, fp], device=device)
+
+
+def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
+    """Vectorised slice of slot ``s`` for many (interval, factor) samples.
+
+    Args:
+        H: arena read-back; t_idx: (N,) interval of each sample; X: (N, nf) factor values.
+    Returns:
+        (val (N, w), rad (N, w)): polynomial part at X and the radius, per component.
+    """
+    w = int(H.wid[t_idx[0], s])
+    keys = H.key[t_idx, s, :].astype(np.int64)  # (N, M)
+    coef = H.coef[t_idx, s, :, :w]  # (N, M, w)
+    cnt = H.cnt[t_idx, s]
+    nf = X.shape[1]
+    alpha = (keys[:, :, None] >> (4 * np.arange(nf))[None, None, :]) & 15  # (N, M, nf)
+    mono = np.prod(X[:, None, :] ** alpha, axis=2)  # (N, M)
+    mono = np.where(np.arange(keys.shape[1])[None, :] < cnt[:, None], mono, 0.0)
+    return np.einsum("nm,nmw->nw", mono, coef), H.rad[t_idx, s, :w]
+
+
+def upload_pzs(A: Arena, items: dict):
+    """Write reference PZs into arena slots (tests and tools; slow, copies the arena arrays).
+
+    Args:
+        items: {(t, slot): PZ | (3,) | (3, 3) object array of PZs}. Components share the union of
+            their keys; a slot must fit the arena's capacity.
+    """
+    key, coef, cnt, rad, wid = (A.key.numpy(), A.coef.numpy(), A.cnt.numpy(), A.rad.numpy(), A.wid.numpy())
+    cap = key.shape[2]
+    for (t, s), v in items.items():
+        comps = [v] if isinstance(v, PZ) else list(np.ravel(v))
+        keys = sorted(set().union(*[set(c.terms) for c in comps]) | {0})
+        if len(keys) > cap:
+            raise ValueError(f"slot {s}: {len(keys)} terms exceed the capacity {cap}")
+        key[t, s, :] = 0
+        coef[t, s] = 0.0
+        rad[t, s] = 0.0
+        for m, k in enumerate(keys):
+            key[t, s, m] = k
+            for c, p in enumerate(comps):
+                coef[t, s, m, c] = p.terms.get(k, 0.0)
+        for c, p in enumerate(comps):
+            rad[t, s, c] = p.rad
+        cnt[t, s] = len(keys)
+        wid[t, s] = len(comps)
+    dev = A.key.device
+    for dst, src in ((A.key, key), (A.coef, coef), (A.cnt, cnt), (A.rad, rad), (A.wid, wid)):
+        wp.copy(dst, wp.array(src, dtype=dst.dtype, device=dev))
