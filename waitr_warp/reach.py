@@ -15,11 +15,14 @@ import numpy as np
 import warp as wp
 
 from .arena import make_arena, read_arena
+from .kernels import constraints as kcon
 from .kernels import fk as kfk
 from .kernels import layout as L
+from .kernels import rnea as krnea
 from .kernels import trajectory as ktraj
 from .kernels.pz import Arena
 from .robot import ExtendedArm
+from .uncertainty import InertialIntervals, intervals_from_percent
 
 
 def tracking_bounds(V_M: float = 0.015, sigma_m: float = 8.29982, K_r: float = 5.0):
@@ -42,6 +45,11 @@ class ReachModel:
         vol_frame (n_vol,) int32, vol_mid (n_vol,) vec3d, vol_gen (n_vol,) mat33d: volumes in frame f.
         vol_ball: (n_vol,) numpy, ball radius of each volume [m].
         taylor_order: order of the cos/sin Taylor enclosures.
+        m_mid, m_rad (2, n_b), c_mid, c_rad (2, n_b) vec3d, i_mid, i_rad (2, n_b) mat33d: inertial
+            parameters as midpoint/radius, row 0 the nominal point Delta_0, row 1 the intervals [Delta].
+        armature: (n_q,) [kg m^2]. gravity [m/s^2]. u_lim: (n_q,) torque limits [N m].
+        mu, contact_radius: the object's friction coefficient and contact radius [m].
+        alpha_eps_dsigma: alpha * eps * (sigma_M - sigma_m), the first term of ARMOUR's input bound [N m].
     """
 
     arm: ExtendedArm
@@ -59,6 +67,19 @@ class ReachModel:
     vol_names: list
     taylor_order: int
     device: str
+    intervals: InertialIntervals = None
+    m_mid: wp.array = None
+    m_rad: wp.array = None
+    c_mid: wp.array = None
+    c_rad: wp.array = None
+    i_mid: wp.array = None
+    i_rad: wp.array = None
+    armature: wp.array = None
+    gravity: float = 9.81
+    u_lim: wp.array = None
+    mu: float = 0.6
+    contact_radius: float = 0.029
+    alpha_eps_dsigma: float = 0.0
 
     @property
     def n_q(self) -> int:
@@ -69,9 +90,32 @@ class ReachModel:
         return self.kr.numpy()
 
 
+def _param_arrays(iv: InertialIntervals, device):
+    """(2, n_b) midpoint/radius arrays: row 0 the nominal point, row 1 the intervals."""
+    from .spatial import inertia_matrix
+
+    nom = iv.nominal
+    n = iv.n_bodies
+    lo_i, hi_i = iv.inertia_matrix_bounds()
+    m_mid = np.stack([nom.mass, 0.5 * (iv.mass_lo + iv.mass_hi)])
+    m_rad = np.stack([np.zeros(n), 0.5 * (iv.mass_hi - iv.mass_lo)])
+    c_mid = np.stack([nom.com, 0.5 * (iv.com_lo + iv.com_hi)])
+    c_rad = np.stack([np.zeros((n, 3)), 0.5 * (iv.com_hi - iv.com_lo)])
+    i_mid = np.stack([nom.inertia, 0.5 * (lo_i + hi_i)])
+    i_rad = np.stack([np.zeros((n, 3, 3)), 0.5 * (hi_i - lo_i)])
+    f = lambda a, dt: wp.array(np.ascontiguousarray(a), dtype=dt, device=device)  # noqa: E731
+    return (f(m_mid, wp.float64), f(m_rad, wp.float64), f(c_mid, wp.vec3d), f(c_rad, wp.vec3d),
+            f(i_mid, wp.mat33d), f(i_rad, wp.mat33d))
+
+
 def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: float = 0.015,
-               sigma_m: float = 8.29982, K_r: float = 5.0, taylor_order: int = 3, device=None) -> ReachModel:
-    """Build the device constants from the extended arm and the planner/controller settings."""
+               sigma_m: float = 8.29982, K_r: float = 5.0, taylor_order: int = 3, device=None,
+               intervals: InertialIntervals | None = None, alpha: float = 10.0,
+               sigma_M: float = 18.2726) -> ReachModel:
+    """Build the device constants from the extended arm and the planner/controller settings.
+
+    ``intervals`` defaults to +-3 % on every body's mass and inertia (the WAITR simulation setup).
+    """
     if arm.n_q != L.NQ:
         raise ValueError(f"the kernels are laid out for {L.NQ} joints, got {arm.n_q}")
     device = device or wp.get_device().alias
@@ -92,7 +136,16 @@ def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: fl
     gens.append(T[:3, :3] @ np.diag(0.5 * np.asarray(arm.tray.size)))
     balls.append(0.0)
     names.append("tray")
+    iv = intervals if intervals is not None else intervals_from_percent(arm.nominal, 3.0)
+    if iv.n_bodies != arm.n_q + 1:
+        raise ValueError(f"intervals have {iv.n_bodies} bodies, the extended arm {arm.n_q + 1}")
+    m_mid, m_rad, c_mid, c_rad, i_mid, i_rad = _param_arrays(iv, device)
+    eps = math.sqrt(2.0 * V_M / sigma_m) if V_M > 0 else 0.0
     return ReachModel(
+        intervals=iv, m_mid=m_mid, m_rad=m_rad, c_mid=c_mid, c_rad=c_rad, i_mid=i_mid, i_rad=i_rad,
+        armature=wp.array(arm.armature, dtype=wp.float64, device=device), gravity=arm.robot.gravity,
+        u_lim=wp.array(arm.torque_limit, dtype=wp.float64, device=device), mu=float(arm.obj.mu),
+        contact_radius=float(arm.obj.contact_radius), alpha_eps_dsigma=float(alpha * eps * (sigma_M - sigma_m)),
         arm=arm,
         rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
         pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
@@ -123,13 +176,15 @@ class ReachData:
     qdd0: wp.array
     vol_gen: wp.array
     vol_box: wp.array
-    n_slots: int = L.N_SLOTS_FK
+    n_slots: int = L.N_SLOTS
+    wm: wp.array = None
+    con_sup: wp.array = None
 
     def flags(self) -> dict:
         return read_arena(self.arena).flag_dict()
 
 
-def make_data(m: ReachModel, n_t: int = 40, nmono: int = 32, tol: float = 0.0, n_slots: int = L.N_SLOTS_FK) -> ReachData:
+def make_data(m: ReachModel, n_t: int = 40, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS) -> ReachData:
     """Allocate the arena for ``n_t`` intervals with ``nmono`` terms per PZ (fixed capacities)."""
     if n_t < 1:
         raise ValueError(f"n_t must be >= 1, got {n_t}")
@@ -140,7 +195,9 @@ def make_data(m: ReachModel, n_t: int = 40, nmono: int = 32, tol: float = 0.0, n
         q0=wp.zeros(m.n_q, dtype=wp.float64, device=dev), qd0=wp.zeros(m.n_q, dtype=wp.float64, device=dev),
         qdd0=wp.zeros(m.n_q, dtype=wp.float64, device=dev),
         vol_gen=wp.zeros((n_t, nv), dtype=wp.mat33d, device=dev),
-        vol_box=wp.zeros((n_t, nv), dtype=wp.vec3d, device=dev), n_slots=n_slots)
+        vol_box=wp.zeros((n_t, nv), dtype=wp.vec3d, device=dev), n_slots=n_slots,
+        wm=wp.zeros((n_t, m.n_q), dtype=wp.float64, device=dev),
+        con_sup=wp.zeros((n_t, L.NCON), dtype=wp.float64, device=dev))
 
 
 def set_initial_state(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
@@ -183,3 +240,61 @@ def interval_times(m: ReachModel, d: ReachData) -> np.ndarray:
     """(n_t, 2) start and end time of each interval [s]."""
     e = np.linspace(0.0, m.t_f, d.n_t + 1)
     return np.stack([e[:-1], e[1:]], axis=1)
+
+
+def rnea(m: ReachModel, d: ReachData):
+    """PZ-RNEA (nominal and interval parameters): joint torques and the contact wrench per interval."""
+    if d.n_slots < L.N_SLOTS:
+        raise ValueError(f"the arena has {d.n_slots} slots, PZ-RNEA needs {L.N_SLOTS}")
+    wp.launch(krnea.rnea_pz, dim=d.n_t, device=m.device,
+              inputs=[d.arena, m.rfix, m.pfix, m.gravity, m.m_mid, m.m_rad, m.c_mid, m.c_rad, m.i_mid, m.i_rad,
+                      m.armature])
+
+
+def constraints(m: ReachModel, d: ReachData):
+    """Constraint PZs (separation, slip, tip, torque limits with the robust-input bound) and their
+    sup over the whole box K (``d.con_sup``, (n_t, NCON))."""
+    wp.launch(kcon.constraints_pz, dim=d.n_t, device=m.device,
+              inputs=[d.arena, m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, d.wm])
+    wp.launch(kcon.constraint_sup, dim=(d.n_t, L.NCON), device=m.device, inputs=[d.arena, d.con_sup])
+
+
+def reach_all(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
+    """Every set of one planning iteration: trajectory, FK, volumes, PZ-RNEA, constraints."""
+    reach(m, d, q0, qd0, qdd0)
+    rnea(m, d)
+    constraints(m, d)
+
+
+CONSTRAINT_NAMES = ["h_sep", "h_slip", "h_tip"] + [f"tau_hi_{j + 1}" for j in range(7)] + [
+    f"tau_lo_{j + 1}" for j in range(7)]
+
+
+def screen(d: ReachData) -> np.ndarray:
+    """Flattened rows t * NCON + c of the constraints that may bind somewhere in K (sup > 0).
+
+    The others hold for every k and are dropped soundly before the optimizer sees them.
+    """
+    sup = d.con_sup.numpy()
+    return np.flatnonzero(sup.ravel() > 0.0).astype(np.int32)
+
+
+class ConstraintSlicer:
+    """Evaluates the active constraints and their Jacobian at k in one launch, into fixed buffers."""
+
+    def __init__(self, m: ReachModel, d: ReachData, rows: np.ndarray):
+        self.m, self.d = m, d
+        self.rows = wp.array(np.asarray(rows, np.int32), dtype=wp.int32, device=m.device)
+        n = max(len(rows), 1)
+        self.n = len(rows)
+        self.x = wp.zeros(m.n_q, dtype=wp.float64, device=m.device)
+        self.val = wp.zeros(n, dtype=wp.float64, device=m.device)
+        self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=m.device)
+
+    def __call__(self, k: np.ndarray):
+        """Returns (values (n,), jacobian (n, n_q)) of sup h(k) for the active rows."""
+        self.x.assign(np.asarray(k, float))
+        if self.n:
+            wp.launch(kcon.slice_constraints, dim=self.n, device=self.m.device,
+                      inputs=[self.d.arena, self.x, self.rows, self.val, self.jac])
+        return self.val.numpy()[: self.n], self.jac.numpy()[: self.n]

@@ -97,13 +97,15 @@ class ControllerSettings:
     Attributes:
         alpha: robust-input gain [-]. V_M: bound on the Lyapunov function [J-like units].
         K_r: gain of the modified reference (1/s). sigma_m: lower bound on the smallest eigenvalue of
-            the mass matrix over Q and [Delta] [kg m^2].
+            the mass matrix over Q and [Delta] [kg m^2]. sigma_M: upper bound on its largest
+            eigenvalue [kg m^2] (enters the robust-input bound of the torque constraints).
     """
 
     alpha: float = 10.0
     V_M: float = 0.015
     K_r: float = 5.0
     sigma_m: float = 8.29982
+    sigma_M: float = 18.2726
 
     @property
     def eps(self) -> float:

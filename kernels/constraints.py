@@ -1,0 +1,85 @@
+"""Constraint PZs per interval and their slicing with Jacobians (WAITR eq. 16-19, ARMOUR input bound).
+
+Constraints (each must be <= 0 for every t in the interval and every Delta in [Delta]):
+  0 h_sep  = -f_z
+  1 h_slip = f_x^2 + f_y^2 - mu^2 f_z^2
+  2 h_tip  = n_x^2 + n_y^2 - r^2 f_z^2       ((n_hat x n_o)^2 - r^2 (n_hat . f_o)^2, n_hat = z)
+  3+j      =  tau_j(Delta_0) + v_bound_j - u_lim_j
+  10+j     = -tau_j(Delta_0) + v_bound_j - u_lim_j
+with the robust input bound |v_j| <= alpha eps (sigma_M - sigma_m) + (||w_M|| + w_M,j) / 2 and
+w_M,j = sup over the interval's reachable set of |tau_j(Delta) - tau_j(Delta_0)|.
+The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
+"""
+
+import warp as wp
+
+from .layout import CON, NCON, NQ, TAU, TS1, TS2, TS3, WOF, WON
+from .pz import (Arena, monomial_dx, pz_add_const, pz_axpby, pz_eval, pz_inf, pz_mul, pz_scale, pz_sup,
+                 vec9d)
+from .rnea import pz_component
+
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
+
+
+@wp.kernel
+def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtype=wp.float64),
+                   alpha_eps_dsigma: wp.float64, wm_out: wp.array2d(dtype=wp.float64)):
+    """Build the NCON constraint PZs of interval t (thread) from TAU and WOF/WON."""
+    t = wp.tid()
+    one = wp.float64(1.0)
+    # contact constraints from the interval-parameter wrench
+    pz_component(A, t, TS1, WOF, 0)
+    pz_component(A, t, TS2, WOF, 1)
+    pz_component(A, t, TS3, WOF, 2)
+    pz_scale(A, t, CON, TS3, -one)
+    pz_mul(A, t, CON + 1, TS1, TS1, one, 0)
+    pz_mul(A, t, CON + 1, TS2, TS2, one, 1)
+    pz_mul(A, t, CON + 1, TS3, TS3, -mu * mu, 1)
+    pz_mul(A, t, CON + 2, TS3, TS3, -r * r, 0)
+    pz_component(A, t, TS1, WON, 0)
+    pz_component(A, t, TS2, WON, 1)
+    pz_mul(A, t, CON + 2, TS1, TS1, one, 1)
+    pz_mul(A, t, CON + 2, TS2, TS2, one, 1)
+    # model-mismatch bound w_M per joint over the whole interval set
+    norm2 = wp.float64(0.0)
+    for j in range(NQ):
+        pz_axpby(A, t, TS1, TAU + 7 + j, one, TAU + j, -one)
+        wm = wp.max(pz_sup(A, t, TS1, 0), -pz_inf(A, t, TS1, 0))
+        wm_out[t, j] = wm
+        norm2 += wm * wm
+    norm = wp.sqrt(norm2)
+    for j in range(NQ):
+        vb = alpha_eps_dsigma + wp.float64(0.5) * (norm + wm_out[t, j])
+        c = vec9d()
+        c[0] = vb - u_lim[j]
+        pz_scale(A, t, CON + 3 + j, TAU + j, one)
+        pz_add_const(A, t, CON + 3 + j, c)
+        pz_scale(A, t, CON + 10 + j, TAU + j, -one)
+        pz_add_const(A, t, CON + 10 + j, c)
+
+
+@wp.kernel
+def constraint_sup(A: Arena, sup_out: wp.array2d(dtype=wp.float64)):
+    """sup over the whole box K of every constraint PZ (n_t, NCON): <= 0 means it holds for all k."""
+    t, c = wp.tid()
+    sup_out[t, c] = pz_sup(A, t, CON + c, 0)
+
+
+@wp.kernel
+def slice_constraints(A: Arena, x: wp.array(dtype=wp.float64), rows: wp.array(dtype=wp.int32),
+                      val: wp.array(dtype=wp.float64), jac: wp.array2d(dtype=wp.float64)):
+    """Active constraints at k = x in one launch: val[i] = sup h(k) (slice + radius), jac[i, :] = dh/dk.
+
+    rows: (n_rows,) flattened indices t * NCON + c of the constraints the optimizer sees.
+    """
+    i = wp.tid()
+    row = rows[i]
+    t = row // NCON
+    s = CON + row % NCON
+    nf = x.shape[0]
+    val[i] = pz_eval(A, t, s, x, nf)[0] + A.rad[t, s][0]
+    for d in range(nf):
+        g = wp.float64(0.0)
+        for m in range(1, A.cnt[t, s]):
+            g += A.coef[t, s, m][0] * monomial_dx(A.key[t, s, m], x, nf, d)
+        jac[i, d] = g
