@@ -77,6 +77,31 @@ def worlds_generate(
         _fail(e)
 
 
+@app.command()
+def bench(
+    device: str = typer.Option("cpu", help="Warp device: cpu, cuda or cuda:N."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the records (a JSON list) to this file."),
+    repeats: int = typer.Option(20, help="Timed calls per stage (after the warm-up)."),
+    stages: Optional[str] = typer.Option(None, help="Comma-separated stages (default: all that run on the device): trajectory, fk, trajectory+fk, trajectory+fk/graph (CUDA)."),
+    nmono: str = typer.Option("16", help="PZ term budget(s), e.g. 16 or 16,32."),
+    intervals: str = typer.Option("40,128", help="Numbers of time intervals, e.g. 40,128."),
+    ref_repeats: int = typer.Option(3, help="Timed runs of the numpy reference."),
+    ref_intervals: int = typer.Option(10, help="Time the reference FK on this many intervals, scaled linearly (0: all)."),
+    reference: bool = typer.Option(True, help="Time the numpy reference in the same run (ratio column)."),
+    tightness: bool = typer.Option(True, help="Print the tightness table (PZ widths over sampled ranges)."),
+    tightness_json: Optional[Path] = typer.Option(None, help="Write the tightness rows to this JSON file."),
+    cold: bool = typer.Option(False, help="Use an empty kernel cache so the load column includes compiles."),
+):
+    """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
+    try:
+        from .bench import run_cli
+        run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
+                intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
+                tightness_report=tightness, tightness_json=tightness_json, cold=cold)
+    except (InputError, WaitrError) as e:
+        _fail(e)
+
+
 def main():
     app()
 

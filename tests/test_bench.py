@@ -1,0 +1,68 @@
+"""The benchmark harness: records, JSON, the stage registry, and the tightness report's soundness."""
+
+import json
+
+import numpy as np
+import pytest
+
+from waitr_warp import bench
+
+FIELDS = {"stage", "device", "n_intervals", "median_s", "p10_s", "p90_s", "reference", "ratio", "nmono",
+          "compile_s", "repeats", "device_name"}
+
+
+def test_bench_cpu_records_and_json(tmp_path):
+    out = tmp_path / "bench.json"
+    recs = bench.run_cli(device="cpu", json_out=out, repeats=3, stages="trajectory,fk,trajectory+fk",
+                         nmono="8", intervals="4", ref_repeats=1, ref_intervals=2, tightness_report=False)
+    assert [r.stage for r in recs] == ["trajectory", "fk", "trajectory+fk"]
+    data = json.loads(out.read_text())
+    assert isinstance(data, list) and len(data) == 3
+    for d in data:
+        assert FIELDS <= set(d)
+        assert d["device"] == "cpu" and d["n_intervals"] == 4 and d["nmono"] == 8 and d["repeats"] == 3
+        assert 0 < d["p10_s"] <= d["median_s"] <= d["p90_s"]
+        assert d["compile_s"] >= 0 and d["ratio"] > 0 and d["reference_s"] > 0
+        assert "reference" in d["reference"]
+    assert "2 of 4" in data[1]["reference"]  # FK reference on a subset, scaled
+
+
+def test_registry_and_unknown_stage():
+    calls = []
+
+    @bench.register_stage("dummy_test_stage", devices=("cpu",))
+    def dummy(ctx):
+        t = bench.time_calls(lambda: calls.append(1), ctx.device, 2)
+        return [ctx.record("dummy_test_stage", 1, 1, t, 0.0, False)]
+
+    try:
+        recs = bench.run_bench(bench.BenchConfig(device="cpu", repeats=2), ["dummy_test_stage"])
+        assert len(recs) == 1 and recs[0].ratio is None and len(calls) == 2
+        with pytest.raises(ValueError):
+            bench.run_bench(bench.BenchConfig(device="cpu"), ["no_such_stage"])
+    finally:
+        bench.STAGES.pop("dummy_test_stage")
+
+
+def test_desired_batch_matches_reference():
+    from waitr_warp.reference.reach import desired_state
+
+    rng = np.random.default_rng(0)
+    q0, qd0, qdd0 = np.array(bench.LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05)
+    kr = np.full(7, np.pi / 72)
+    k = rng.uniform(-1, 1, (5, 7))
+    t = rng.uniform(0, 2.0, 5)
+    q, qd = bench.desired_batch(q0, qd0, qdd0, kr, k, t, 2.0)
+    for i in range(5):
+        qr, qdr, _ = desired_state(q0, qd0, qdd0, kr, k[i], t[i], 2.0)
+        np.testing.assert_allclose(q[i], qr, atol=1e-12)
+        np.testing.assert_allclose(qd[i], qdr, atol=1e-12)
+
+
+def test_tightness_sound():
+    rows = bench.tightness(device="cpu", n_t=4, nmono=16, n_box=64, n_k=3, n_slice=16)
+    assert len(rows) == 7 + 7 + 8
+    for r in rows:
+        assert r.outside == 0, r
+        if not np.isnan(r.box_ratio_min):
+            assert r.box_ratio_min >= 1.0 - 1e-9 and r.slice_ratio_min >= 1.0 - 1e-9, r
