@@ -43,8 +43,7 @@ def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtyp
     # model-mismatch bound w_M per joint over the whole interval set
     norm2 = wp.float64(0.0)
     for j in range(NQ):
-        pz_axpby(A, t, TS1, TAU + 7 + j, one, TAU + j, -one)
-        wm = wp.max(pz_sup(A, t, TS1, 0), -pz_inf(A, t, TS1, 0))
+        wm = wp.max(pz_sup(A, t, TAU + 7 + j, 0), -pz_inf(A, t, TAU + 7 + j, 0))
         wm_out[t, j] = wm
         norm2 += wm * wm
     norm = wp.sqrt(norm2)

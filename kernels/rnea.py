@@ -2,18 +2,25 @@
 
 Passivity form: the forward pass carries w (from qd), w_a (from qd_a), w_dot (from qdd_a and the
 coupling (R^T w_a) x qd z) and the origin acceleration a (gravity as a_0 = (0, 0, g)); each body
-gives F = m a_c and N = I w_dot + w_a x (I w). The backward pass accumulates the wrench through
-every joint; the object's fixed joint (the last) carries the contact wrench w_o, the arm joints the
-torques tau_j = n_j . z + armature_j qdd_a,j. Two parameter sets share the forward kinematics: the
-nominal point parameters Delta_0 (what the controller applies) and the interval parameters [Delta]
-(masses, COMs, inertias with radii), whose PZs contain the values for every Delta in [Delta].
+gives F = m a_c and N = I w_dot + w_a x (I w) with a_c = a + w_dot x c + w x (w_a x c). The backward
+pass accumulates the wrench through every joint: the object's fixed joint (the last) carries the
+contact wrench w_o, the arm joints the torques tau_j = n_j . z + armature_j qdd_a,j.
+
+Three parameter uses share the forward kinematics:
+- the nominal point Delta_0 -> tau(Delta_0) (what the controller applies), slots TAU + j;
+- the intervals [Delta] -> the object's contact wrench WOF/WON, containing it for every Delta;
+- the mismatch tau(Delta) - tau(Delta_0), slots TAU + 7 + j, from body force/moment differences
+  dF = dm a_c([c]) + m_0 (w_dot x dc + w x (w_a x dc)) and
+  dN = dI w_dot + w_a x (dI w) + dc x F([Delta]) + c_0 x dF (about the frame origin), which scale
+  with the parameter deltas only: the tracking error does not inflate ARMOUR's bound w_M.
+Parameter arrays are (3, n_b) midpoint/radius: rows nominal, interval, interval - nominal.
 """
 
 import warp as wp
 
 from .fk import rz_pz
-from .layout import (CV, FB, FC, FO, FWD, IM, MS, NB, NBM, NC, NO, NQ, QD, QDA, QDDA, RL, RZ, T1, T2, T3,
-                     T4, TAU, TG, WOF, WON, COS, SIN)
+from .layout import (COS, CV, DF, DN, FB, FC, FO, FWD, IM, MS, NB, NBM, NC, NO, NQ, QD, QDA, QDDA, RL, RZ,
+                     SIN, T1, T2, T3, T4, TAU, TG, WOF, WON)
 from .pz import (OP_CROSS, OP_MM, OP_MTV, OP_MV, OP_SV, OP_VS, Arena, mat9, pz_add, pz_axpby, pz_copy,
                  pz_lin_const, pz_prod, pz_set_mat, pz_set_scalar, pz_set_vec, vec9, vec9d)
 
@@ -82,7 +89,7 @@ def _forward_step(A: Arena, t: int, f: int, src: int, dst: int, p: wp.vec3d):
 
 @wp.func
 def _body_wrench(A: Arena, t: int, st: int, outF: int, outN: int):
-    """F = m a_c, N = I w_dot + w_a x (I w) with a_c = a + w_dot x c + w x (w_a x c); MS/CV/IM set."""
+    """F = m a_c, N = I w_dot + w_a x (I w) with MS/CV/IM set; leaves a_c in T4."""
     one = wp.float64(1.0)
     pz_prod(A, t, T1, st + 1, CV, OP_CROSS, one, 0)
     pz_prod(A, t, T2, st, T1, OP_CROSS, one, 0)
@@ -96,6 +103,26 @@ def _body_wrench(A: Arena, t: int, st: int, outF: int, outN: int):
 
 
 @wp.func
+def _body_mismatch(A: Arena, t: int, st: int, f: int, m0: wp.float64, c0: wp.vec3d, F1: int):
+    """dF, dN of body f (MS/CV/IM hold dm, dc, dI; T4 holds a_c with the interval COM)."""
+    one = wp.float64(1.0)
+    dF = DF + f
+    dN = DN + f
+    pz_prod(A, t, dF, MS, T4, OP_SV, one, 0)
+    pz_prod(A, t, T1, st + 1, CV, OP_CROSS, one, 0)
+    pz_prod(A, t, T2, st, T1, OP_CROSS, one, 0)
+    pz_prod(A, t, T3, st + 2, CV, OP_CROSS, one, 0)
+    pz_add(A, t, T3, T3, T2)
+    pz_axpby(A, t, dF, dF, one, T3, m0)
+    pz_prod(A, t, dN, IM, st + 2, OP_MV, one, 0)
+    pz_prod(A, t, T1, IM, st, OP_MV, one, 0)
+    pz_prod(A, t, dN, st + 1, T1, OP_CROSS, one, 1)
+    pz_prod(A, t, dN, CV, F1, OP_CROSS, one, 1)
+    pz_lin_const(A, t, T2, dF, OP_CROSS, vec9(c0), 1)
+    pz_add(A, t, dN, dN, T2)
+
+
+@wp.func
 def _set_params(A: Arena, t: int, f: int, m_mid: wp.array2d(dtype=wp.float64), m_rad: wp.array2d(dtype=wp.float64),
                 c_mid: wp.array2d(dtype=wp.vec3d), c_rad: wp.array2d(dtype=wp.vec3d),
                 i_mid: wp.array2d(dtype=wp.mat33d), i_rad: wp.array2d(dtype=wp.mat33d), ps: int):
@@ -104,26 +131,59 @@ def _set_params(A: Arena, t: int, f: int, m_mid: wp.array2d(dtype=wp.float64), m
     pz_set_mat(A, t, IM, i_mid[ps, f], i_rad[ps, f])
 
 
+@wp.func
+def _backward(A: Arena, t: int, Fb: int, Nb: int, tau: int, c_mid: wp.array2d(dtype=wp.vec3d),
+              c_rad: wp.array2d(dtype=wp.vec3d), pfix: wp.array(dtype=wp.vec3d), with_cf: int,
+              armature: wp.array(dtype=wp.float64)):
+    """Backward pass over body forces/moments Fb + f, Nb + f into joint torques tau + j.
+
+    with_cf != 0 adds the moment c x F of each body (row 0 COMs) and the armature term; otherwise
+    Nb already holds moments about the frame origins.
+    """
+    one = wp.float64(1.0)
+    f = int(NB - 1)
+    while f >= 0:
+        F = Fb + f
+        N = Nb + f
+        if f == NB - 1:
+            pz_copy(A, t, FO, F)
+            pz_copy(A, t, NO, N)
+        else:
+            pz_prod(A, t, T1, RL + f + 1, FC, OP_MV, one, 0)
+            pz_add(A, t, FO, F, T1)
+            pz_prod(A, t, NO, RL + f + 1, NC, OP_MV, one, 0)
+            pz_add(A, t, NO, NO, N)
+            pz_lin_const(A, t, T2, T1, OP_CROSS, vec9(pfix[f + 1]), 1)
+            pz_add(A, t, NO, NO, T2)
+        if with_cf != 0:
+            pz_lin_const(A, t, T3, F, OP_CROSS, vec9(c_mid[0, f]), 1)
+            pz_add(A, t, NO, NO, T3)
+        if f < NB - 1:
+            s = tau + f
+            pz_component(A, t, s, NO, 2)
+            if with_cf != 0:
+                pz_axpby(A, t, s, s, one, QDDA + f, armature[f])
+        pz_copy(A, t, FC, FO)
+        pz_copy(A, t, NC, NO)
+        f -= 1
+
+
 @wp.kernel
 def rnea_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.vec3d), gravity: wp.float64,
             m_mid: wp.array2d(dtype=wp.float64), m_rad: wp.array2d(dtype=wp.float64),
             c_mid: wp.array2d(dtype=wp.vec3d), c_rad: wp.array2d(dtype=wp.vec3d),
             i_mid: wp.array2d(dtype=wp.mat33d), i_rad: wp.array2d(dtype=wp.mat33d),
             armature: wp.array(dtype=wp.float64)):
-    """PZ-RNEA for both parameter sets (ps = 0 nominal, 1 interval). Thread = time interval.
+    """PZ-RNEA of interval t (thread): nominal torques, torque mismatch and the contact wrench.
 
-    Parameter arrays are (2, n_b): mass [kg], COM [m] (body frame), COM inertia [kg m^2], each as
-    midpoint and radius. Needs the trajectory kernel's slots (q, qd, qd_a, qdd_a, cos, sin).
-    Writes TAU (2 x 7 scalars) and the contact wrench WOF/WON (interval set).
+    Needs the trajectory kernel's slots (q, qd, qd_a, qdd_a, cos, sin).
     """
     t = wp.tid()
     one = wp.float64(1.0)
-    # local rotations
     for f in range(NQ):
         rz_pz(A, t, RZ, COS + f, SIN + f, TG)
         pz_lin_const(A, t, RL + f, RZ, OP_MM, mat9(rfix[f]), 1)
     pz_set_mat(A, t, RL + NQ, rfix[NQ], wp.mat33d())
-    # forward pass, with body wrenches for both parameter sets
     src = FWD
     dst = FWD + 4
     z3 = wp.vec3d()
@@ -132,38 +192,19 @@ def rnea_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.v
     pz_set_vec(A, t, src + 3, wp.vec3d(wp.float64(0.0), wp.float64(0.0), gravity), z3)
     for f in range(NB):
         _forward_step(A, t, f, src, dst, pfix[f])
-        for ps in range(2):
-            _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, ps)
-            _body_wrench(A, t, dst, FB + 8 * ps + f, NBM + 8 * ps + f)
+        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, 0)
+        _body_wrench(A, t, dst, FB + f, NBM + f)
+        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, 1)
+        _body_wrench(A, t, dst, FB + 8 + f, NBM + 8 + f)
+        if f == NB - 1:
+            # the object's wrench through its fixed joint, for every Delta in [Delta]
+            pz_copy(A, t, WOF, FB + 8 + f)
+            pz_copy(A, t, WON, NBM + 8 + f)
+            pz_prod(A, t, WON, CV, WOF, OP_CROSS, one, 1)
+        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, 2)
+        _body_mismatch(A, t, dst, f, m_mid[0, f], c_mid[0, f], FB + 8 + f)
         tmp = src
         src = dst
         dst = tmp
-    # backward pass per parameter set
-    for ps in range(2):
-        f = int(NB - 1)
-        while f >= 0:
-            F = FB + 8 * ps + f
-            N = NBM + 8 * ps + f
-            pz_set_vec(A, t, CV, c_mid[ps, f], c_rad[ps, f])
-            if f == NB - 1:
-                pz_copy(A, t, FO, F)
-                pz_copy(A, t, NO, N)
-            else:
-                pz_prod(A, t, T1, RL + f + 1, FC, OP_MV, one, 0)
-                pz_add(A, t, FO, F, T1)
-                pz_prod(A, t, NO, RL + f + 1, NC, OP_MV, one, 0)
-                pz_add(A, t, NO, NO, N)
-                pz_lin_const(A, t, T2, T1, OP_CROSS, vec9(pfix[f + 1]), 1)
-                pz_add(A, t, NO, NO, T2)
-            pz_prod(A, t, NO, CV, F, OP_CROSS, one, 1)
-            if f == NB - 1:
-                if ps == 1:
-                    pz_copy(A, t, WOF, FO)
-                    pz_copy(A, t, WON, NO)
-            else:
-                s = TAU + 7 * ps + f
-                pz_component(A, t, s, NO, 2)
-                pz_axpby(A, t, s, s, one, QDDA + f, armature[f])
-            pz_copy(A, t, FC, FO)
-            pz_copy(A, t, NC, NO)
-            f -= 1
+    _backward(A, t, FB, NBM, TAU, c_mid, c_rad, pfix, 1, armature)
+    _backward(A, t, DF, DN, TAU + 7, c_mid, c_rad, pfix, 0, armature)

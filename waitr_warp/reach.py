@@ -45,8 +45,9 @@ class ReachModel:
         vol_frame (n_vol,) int32, vol_mid (n_vol,) vec3d, vol_gen (n_vol,) mat33d: volumes in frame f.
         vol_ball: (n_vol,) numpy, ball radius of each volume [m].
         taylor_order: order of the cos/sin Taylor enclosures.
-        m_mid, m_rad (2, n_b), c_mid, c_rad (2, n_b) vec3d, i_mid, i_rad (2, n_b) mat33d: inertial
-            parameters as midpoint/radius, row 0 the nominal point Delta_0, row 1 the intervals [Delta].
+        m_mid, m_rad (3, n_b), c_mid, c_rad (3, n_b) vec3d, i_mid, i_rad (3, n_b) mat33d: inertial
+            parameters as midpoint/radius: rows the nominal point Delta_0, the intervals [Delta], and
+            [Delta] - Delta_0.
         armature: (n_q,) [kg m^2]. gravity [m/s^2]. u_lim: (n_q,) torque limits [N m].
         mu, contact_radius: the object's friction coefficient and contact radius [m].
         alpha_eps_dsigma: alpha * eps * (sigma_M - sigma_m), the first term of ARMOUR's input bound [N m].
@@ -91,18 +92,20 @@ class ReachModel:
 
 
 def _param_arrays(iv: InertialIntervals, device):
-    """(2, n_b) midpoint/radius arrays: row 0 the nominal point, row 1 the intervals."""
+    """(3, n_b) midpoint/radius arrays: rows nominal point, intervals, intervals - nominal."""
     from .spatial import inertia_matrix
 
     nom = iv.nominal
     n = iv.n_bodies
     lo_i, hi_i = iv.inertia_matrix_bounds()
-    m_mid = np.stack([nom.mass, 0.5 * (iv.mass_lo + iv.mass_hi)])
-    m_rad = np.stack([np.zeros(n), 0.5 * (iv.mass_hi - iv.mass_lo)])
-    c_mid = np.stack([nom.com, 0.5 * (iv.com_lo + iv.com_hi)])
-    c_rad = np.stack([np.zeros((n, 3)), 0.5 * (iv.com_hi - iv.com_lo)])
-    i_mid = np.stack([nom.inertia, 0.5 * (lo_i + hi_i)])
-    i_rad = np.stack([np.zeros((n, 3, 3)), 0.5 * (hi_i - lo_i)])
+    mm, cm, im = 0.5 * (iv.mass_lo + iv.mass_hi), 0.5 * (iv.com_lo + iv.com_hi), 0.5 * (lo_i + hi_i)
+    mr, cr, ir = 0.5 * (iv.mass_hi - iv.mass_lo), 0.5 * (iv.com_hi - iv.com_lo), 0.5 * (hi_i - lo_i)
+    m_mid = np.stack([nom.mass, mm, mm - nom.mass])
+    m_rad = np.stack([np.zeros(n), mr, mr])
+    c_mid = np.stack([nom.com, cm, cm - nom.com])
+    c_rad = np.stack([np.zeros((n, 3)), cr, cr])
+    i_mid = np.stack([nom.inertia, im, im - nom.inertia])
+    i_rad = np.stack([np.zeros((n, 3, 3)), ir, ir])
     f = lambda a, dt: wp.array(np.ascontiguousarray(a), dtype=dt, device=device)  # noqa: E731
     return (f(m_mid, wp.float64), f(m_rad, wp.float64), f(c_mid, wp.vec3d), f(c_rad, wp.vec3d),
             f(i_mid, wp.mat33d), f(i_rad, wp.mat33d))
@@ -297,4 +300,4 @@ class ConstraintSlicer:
         if self.n:
             wp.launch(kcon.slice_constraints, dim=self.n, device=self.m.device,
                       inputs=[self.d.arena, self.x, self.rows, self.val, self.jac])
-        return self.val.numpy()[: self.n], self.jac.numpy()[: self.n]
+        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()
