@@ -6,6 +6,8 @@ Constraints (each must be <= 0 for every t in the interval and every Delta in [D
   2 h_tip  = n_x^2 + n_y^2 - r^2 f_z^2       ((n_hat x n_o)^2 - r^2 (n_hat . f_o)^2, n_hat = z)
   3+j      =  tau_j(Delta_0) + v_bound_j - u_lim_j
   10+j     = -tau_j(Delta_0) + v_bound_j - u_lim_j
+  17+j, 24+j = q_j - q_hi_j, q_lo_j - q_j       (position limits; continuous joints get +-1e3)
+  31+j, 38+j = qd_j - qd_lim_j, -qd_lim_j - qd_j (velocity limits)
 with the robust input bound |v_j| <= alpha eps (sigma_M - sigma_m) + (||w_M|| + w_M,j) / 2 and
 w_M,j = sup over the interval's reachable set of |tau_j(Delta) - tau_j(Delta_0)|.
 The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
@@ -13,7 +15,7 @@ The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 
 import warp as wp
 
-from .layout import CON, NCON, NQ, TAU, TS1, TS2, TS3, WOF, WON
+from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
 from .pz import (Arena, monomial_dx, pz_add_const, pz_axpby, pz_eval, pz_inf, pz_mul, pz_scale, pz_sup,
                  vec9d)
 from .rnea import pz_component
@@ -23,7 +25,9 @@ wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 @wp.kernel
 def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtype=wp.float64),
-                   alpha_eps_dsigma: wp.float64, wm_out: wp.array2d(dtype=wp.float64)):
+                   alpha_eps_dsigma: wp.float64, wm_out: wp.array2d(dtype=wp.float64),
+                   q_lo: wp.array(dtype=wp.float64), q_hi: wp.array(dtype=wp.float64),
+                   qd_lim: wp.array(dtype=wp.float64)):
     """Build the NCON constraint PZs of interval t (thread) from TAU and WOF/WON."""
     t = wp.tid()
     one = wp.float64(1.0)
@@ -55,6 +59,21 @@ def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtyp
         pz_add_const(A, t, CON + 3 + j, c)
         pz_scale(A, t, CON + 10 + j, TAU + j, -one)
         pz_add_const(A, t, CON + 10 + j, c)
+    # joint position and velocity limits over the interval (PZ bounds with the tracking error)
+    for j in range(NQ):
+        for side in range(2):
+            sg = one - wp.float64(2.0 * float(side))
+            c = vec9d()
+            lim = vec9d()
+            pz_scale(A, t, CON + 17 + 7 * side + j, Q + j, sg)
+            if side == 0:
+                c[0] = -q_hi[j]
+            else:
+                c[0] = q_lo[j]
+            pz_add_const(A, t, CON + 17 + 7 * side + j, c)
+            pz_scale(A, t, CON + 31 + 7 * side + j, QD + j, sg)
+            lim[0] = -qd_lim[j]
+            pz_add_const(A, t, CON + 31 + 7 * side + j, lim)
 
 
 @wp.kernel

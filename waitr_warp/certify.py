@@ -25,8 +25,8 @@ from .sim.rollout import run_tracking
 from .sim.world import SimWorld
 
 #: Constraint kinds reported by :func:`certify_k`: the three contact constraints and "tau" (the
-#: largest of the 14 torque-limit rows tau_hi_j / tau_lo_j).
-KINDS = ("h_sep", "h_slip", "h_tip", "tau")
+#: largest of the 14 torque-limit rows tau_hi_j / tau_lo_j) and "joint" (position and velocity limits).
+KINDS = ("h_sep", "h_slip", "h_tip", "tau", "joint")
 
 
 def all_rows(d: R.ReachData) -> np.ndarray:
@@ -46,7 +46,7 @@ def worst_by_kind(values: np.ndarray) -> dict:
     """{kind: max over the intervals} of (n, NCON) constraint values (kinds in :data:`KINDS`)."""
     v = np.asarray(values).reshape(-1, L.NCON)
     return {"h_sep": float(v[:, 0].max()), "h_slip": float(v[:, 1].max()), "h_tip": float(v[:, 2].max()),
-            "tau": float(v[:, 3:].max())}
+            "tau": float(v[:, 3:17].max()), "joint": float(v[:, 17:].max())}
 
 
 def certify_k(m: R.ReachModel, d: R.ReachData, k, slicer: R.ConstraintSlicer | None = None):
@@ -95,7 +95,11 @@ def point_constraints(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, times, params
         tau, w = passivity_rnea(arm, params, q, qd, qd, qdd)
         out[i, :3] = contact_constraints(w, arm.obj.mu, arm.obj.contact_radius)
         out[i, 3:10] = tau - ulim
-        out[i, 10:] = -tau - ulim
+        out[i, 10:17] = -tau - ulim
+        lo = np.where(np.isfinite(arm.lower), arm.lower, -1e3)
+        hi = np.where(np.isfinite(arm.upper), arm.upper, 1e3)
+        out[i, 17:24], out[i, 24:31] = q - hi, lo - q
+        out[i, 31:38], out[i, 38:45] = qd - arm.velocity_limit, -arm.velocity_limit - qd
     return out
 
 

@@ -81,6 +81,9 @@ class ReachModel:
     mu: float = 0.6
     contact_radius: float = 0.029
     alpha_eps_dsigma: float = 0.0
+    q_lo: wp.array = None
+    q_hi: wp.array = None
+    qd_lim: wp.array = None
 
     @property
     def n_q(self) -> int:
@@ -149,6 +152,9 @@ def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: fl
         armature=wp.array(arm.armature, dtype=wp.float64, device=device), gravity=arm.robot.gravity,
         u_lim=wp.array(arm.torque_limit, dtype=wp.float64, device=device), mu=float(arm.obj.mu),
         contact_radius=float(arm.obj.contact_radius), alpha_eps_dsigma=float(alpha * eps * (sigma_M - sigma_m)),
+        q_lo=wp.array(np.where(np.isfinite(arm.lower), arm.lower, -1e3), dtype=wp.float64, device=device),
+        q_hi=wp.array(np.where(np.isfinite(arm.upper), arm.upper, 1e3), dtype=wp.float64, device=device),
+        qd_lim=wp.array(arm.velocity_limit, dtype=wp.float64, device=device),
         arm=arm,
         rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
         pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
@@ -258,7 +264,7 @@ def constraints(m: ReachModel, d: ReachData):
     """Constraint PZs (separation, slip, tip, torque limits with the robust-input bound) and their
     sup over the whole box K (``d.con_sup``, (n_t, NCON))."""
     wp.launch(kcon.constraints_pz, dim=d.n_t, device=m.device,
-              inputs=[d.arena, m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, d.wm])
+              inputs=[d.arena, m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, d.wm, m.q_lo, m.q_hi, m.qd_lim])
     wp.launch(kcon.constraint_sup, dim=(d.n_t, L.NCON), device=m.device, inputs=[d.arena, d.con_sup])
 
 
@@ -269,8 +275,8 @@ def reach_all(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
     constraints(m, d)
 
 
-CONSTRAINT_NAMES = ["h_sep", "h_slip", "h_tip"] + [f"tau_hi_{j + 1}" for j in range(7)] + [
-    f"tau_lo_{j + 1}" for j in range(7)]
+CONSTRAINT_NAMES = ["h_sep", "h_slip", "h_tip"] + [
+    f"{kind}_{j + 1}" for kind in ("tau_hi", "tau_lo", "q_hi", "q_lo", "qd_hi", "qd_lo") for j in range(7)]
 
 
 def screen(d: ReachData) -> np.ndarray:
