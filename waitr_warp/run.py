@@ -1,0 +1,202 @@
+"""One closed-loop trial (WAITR Alg. 3): receding-horizon planning, robust tracking in MuJoCo.
+
+Each iteration plans the next trajectory from the current plan's desired state at t_p (Remark 6)
+while the arm tracks the current plan for t_p. When no plan is certified in time, the arm executes
+the current plan's braking tail (every plan ends at rest at t_f) and the trial counts a safe stop;
+it then plans again from rest, and ends after ``max_failures`` consecutive failures. Violations are
+measured in the physics (object pose relative to the tray, contacts, limits, tracking bounds), never
+taken from the planner's model.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .certify import plan_reference
+from .planner import WaitrPlanner
+from .reference.reach import desired_state
+from .sim.monitor import TrialMonitor
+from .sim.world import SimWorld
+from .uncertainty import sample_params
+
+VIOLATION_KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit",
+                   "tracking_bound")
+
+
+def wrap_diff(a, b, continuous):
+    """a - b with continuous joints wrapped to (-pi, pi]."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    return np.where(continuous, (d + np.pi) % (2 * np.pi) - np.pi, d)
+
+
+@dataclass
+class TrialConfig:
+    """Settings of one trial.
+
+    Attributes:
+        planner: "waitr" or "armour" (no contact constraints). hlp: "sl" or "graph".
+        device: Warp device. max_failures: consecutive failed iterations before the trial ends.
+        max_iterations: planning iterations before giving up (default the world's).
+        goal_tolerance [rad]: ||q_end - q_goal|| (wrapped) that counts as reached.
+        V_M: planner/controller Lyapunov bound override (None keeps the world's).
+        time_limit: per-iteration planning budget [s] (None: the world's t_plan).
+        true_params: "sample" (drawn in [Delta] from the world's seed) or "nominal".
+        timestep: MuJoCo step [s].
+    """
+
+    planner: str = "waitr"
+    hlp: str = "sl"
+    device: str = "cpu"
+    max_failures: int = 3
+    max_iterations: int | None = None
+    goal_tolerance: float | None = None
+    V_M: float | None = None
+    time_limit: float | None = None
+    true_params: str = "sample"
+    timestep: float = 0.001
+    seed: int | None = None
+
+
+def make_hlp(kind: str, world):
+    from . import hlp
+
+    if kind == "sl":
+        return hlp.StraightLineHLP()
+    if kind == "graph":
+        return hlp.GraphHLP(world)
+    raise ValueError(f"unknown high-level planner {kind!r} (sl or graph)")
+
+
+def make_controller(world, params, V_M):
+    """The robust passivity controller (Lemma 5) when available, else nominal computed torque."""
+    try:
+        from .control import RobustController
+        import dataclasses
+
+        settings = world.controller if V_M is None else dataclasses.replace(world.controller, V_M=V_M)
+        ctrl = RobustController(world.arm, world.intervals, settings)
+        return lambda q, qd, qdes, qddes, qdddes: ctrl.step(q, qd, qdes, qddes, qdddes)[0], "robust"
+    except ImportError:
+        from .sim.control import ComputedTorque
+
+        return ComputedTorque(world.arm), "computed_torque"
+
+
+def _stats(x):
+    if not x:
+        return {"median": None, "p95": None, "max": None}
+    a = np.asarray(x)
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+
+
+def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) -> dict:
+    """Run one trial; returns the JSON-ready result (outcome, violations, timing, maxima)."""
+    t_wall = time.perf_counter()
+    arm = world.arm
+    cont = ~np.isfinite(arm.lower)
+    planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
+                           time_limit=cfg.time_limit, V_M=cfg.V_M)
+    hlp = make_hlp(cfg.hlp, world)
+    rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
+    params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
+    try:
+        sim = SimWorld(arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep, params=params)
+    except TypeError:  # simulator without true-parameter support: nominal parameters
+        sim = SimWorld(arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep)
+    controller, ctrl_kind = make_controller(world, params, cfg.V_M)
+    eps_p, eps_v = planner.m.eps_p, planner.m.eps_v
+    monitor = TrialMonitor()
+    tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
+    t_p, t_f = planner.t_plan, planner.t_final
+    kr = planner.m.kr_np
+    max_it = cfg.max_iterations or world.planner.max_iterations
+    tol = cfg.goal_tolerance or world.planner.goal_tolerance
+
+    def execute(state, k, duration, t_in=0.0):
+        """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
+        ref = plan_reference(*state, kr, k, t_f)
+        t0 = sim.time - t_in
+        steps = int(round(duration / sim.model.opt.timestep))
+        for _ in range(steps):
+            q_d, qd_d, qdd_d = ref(sim.time - t0)
+            q, qd = sim.q, sim.qd
+            e = np.abs(wrap_diff(q_d, q, cont)).max()
+            ed = np.abs(qd_d - qd).max()
+            tracking["max_e"] = max(tracking["max_e"], float(e))
+            tracking["max_edot"] = max(tracking["max_edot"], float(ed))
+            if tracking["event"] is None and (e > eps_p or ed > eps_v):
+                tracking["event"] = {"kind": "tracking_bound", "time": sim.time,
+                                     "detail": f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"}
+            sim.step(controller(q, qd, q_d, qd_d, qdd_d))
+            monitor.update(sim.report())
+            if recorder is not None:
+                recorder.step(sim)
+
+    plan_times, breakdown = [], []
+    iterations = safe_stops = failures = 0
+    outcome = "safe_stop"
+    stop_reason = ""
+    z = np.zeros(arm.n_q)
+    state = (world.q_start.copy(), z.copy(), z.copy())
+    k_cur = None
+    while iterations < max_it:
+        q_from = desired_state(*state, kr, k_cur, t_p, t_f) if k_cur is not None else state
+        q_now = q_from[0]
+        waypoint = hlp.waypoint(q_now, world.q_goal)
+        # unwrap the waypoint of continuous joints next to the current configuration
+        waypoint = q_now + wrap_diff(waypoint, q_now, cont)
+        res = planner.plan(*q_from, waypoint, k_init=None)
+        iterations += 1
+        plan_times.append(res.times.get("total", 0.0))
+        breakdown.append(res.times)
+        if log:
+            log(iterations, res)
+        if recorder is not None:
+            recorder.plan(planner, res, sim.time)
+        if k_cur is not None:
+            execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
+        if res.ok:
+            failures = 0
+            state, k_cur = tuple(np.array(x) for x in q_from), res.k
+            q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
+            if np.linalg.norm(wrap_diff(q_end, world.q_goal, cont)) <= tol:
+                execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
+                outcome = "goal"
+                break
+        else:
+            failures += 1
+            safe_stops += 1
+            stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
+            if k_cur is not None:
+                execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
+                state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
+                k_cur = None
+            if failures >= cfg.max_failures:
+                break
+        if monitor.failed:
+            break
+    if k_cur is not None and outcome != "goal" and not monitor.failed:
+        execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
+    violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]
+    if tracking["event"] is not None:
+        violations.append(tracking["event"])
+    if violations:
+        outcome = "violation"
+    q_final = sim.q
+    mon = monitor.summary()
+    keys = sorted({k for b in breakdown for k in b})
+    return {
+        "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": cfg.device,
+        "outcome": outcome, "violations": violations, "iterations": iterations, "safe_stops": safe_stops,
+        "stop_reason": stop_reason if outcome != "goal" else "",
+        "planning_time_s": _stats(plan_times),
+        "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
+        "max_slip_m": mon["max_slip_m"], "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
+        "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
+        "eps_p": eps_p, "eps_v": eps_v, "controller": ctrl_kind,
+        "goal_distance_rad": float(np.linalg.norm(wrap_diff(q_final, world.q_goal, cont))),
+        "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
+    }
