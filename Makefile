@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 study: $(STAMP)
-	$(BIN)/waitr demo
+	$(BIN)/waitr study --random 3 --seed 0 --workers 2 --max-iterations 40 --out runs/study
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -103,7 +103,7 @@ def test_reachable_sets_contain_sampled_truth(arm, config, rng, capsys):
     and origin (Pinocchio FK) and every volume's points lie inside the sliced PZ bounds."""
     q0, qd0, qdd0 = CONFIGS[config]
     n_t, n = 40, 100_000
-    m = R.make_model(arm, device="cpu")
+    m = R.make_model(arm, device="cpu", V_M=0.015)  # the authors' (wider) tracking bounds: a harder test
     d = R.make_data(m, n_t=n_t, nmono=16)
     R.reach(m, d, q0, qd0, qdd0)
     H = read_arena(d.arena)

@@ -115,7 +115,7 @@ def test_sets_contain_true_torques_wrench_and_constraints(arm, config, rng, caps
     sliced PZs, and the mismatch stays below ARMOUR's w_M."""
     q0, qd0, qdd0 = CONFIGS[config]
     iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
-    m = R.make_model(arm, device="cpu", intervals=iv)
+    m = R.make_model(arm, device="cpu", intervals=iv, V_M=0.015)  # the authors' wider tracking bounds
     n_t, n = 40, 100_000
     d = R.make_data(m, n_t=n_t, nmono=12)
     R.reach_all(m, d, q0, qd0, qdd0)

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from .errors import InputError, WaitrError
@@ -102,7 +103,133 @@ def bench(
         _fail(e)
 
 
+@app.command()
+def run(
+    scenario: Path = typer.Argument(..., help="Scenario TOML or CSV world."),
+    planner: str = typer.Option("waitr", help="waitr, or armour (no contact constraints)."),
+    hlp: str = typer.Option("sl", help="High-level planner: sl (straight line) or graph."),
+    device: str = typer.Option("cpu", help="Warp device for the reachable sets: cpu or cuda."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the trial result as JSON."),
+    rrd: Optional[Path] = typer.Option(None, help="Write a rerun recording (.rrd) of the run."),
+    png: Optional[Path] = typer.Option(None, help="Write a PNG of the contact-constraint margins."),
+    max_iterations: Optional[int] = typer.Option(None, help="Planning iterations before giving up."),
+    v_m: Optional[float] = typer.Option(None, "--v-m", help="Override the controller's V_M [J]."),
+    quiet: bool = typer.Option(False, help="No per-iteration lines."),
+):
+    """Run one closed-loop trial: plan in receding horizon, track in MuJoCo, measure violations."""
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    if planner not in ("waitr", "armour"):
+        _fail(InputError("<cli>", "--planner", planner, "expected waitr or armour"))
+    if hlp not in ("sl", "graph"):
+        _fail(InputError("<cli>", "--hlp", hlp, "expected sl or graph"))
+    dev = {"cuda": "cuda:0"}.get(device, device)
+    console = Console()
+    try:
+        from .run import TrialConfig, run_trial
+        from .scenario import load_scenario
+
+        world = load_scenario(scenario)
+        cfg = TrialConfig(planner=planner, hlp=hlp, device=dev, max_iterations=max_iterations, V_M=v_m)
+
+        def log(i, res):
+            if not quiet:
+                console.print(f"iter {i:3d}  {res.status:10s} {1e3 * res.times.get('total', 0):7.1f} ms  "
+                              f"active {res.n_active:4d}/{res.n_rows}  {res.reason}")
+
+        if rrd is not None or png is not None:
+            from .record import record_trial
+
+            result = record_trial(world, cfg, rrd=rrd, png=png, log=log)
+        else:
+            result = run_trial(world, cfg, log=log)
+    except (InputError, WaitrError) as e:
+        _fail(e)
+    t = Table(title=f"{world.name}: {planner}+{hlp} on {dev}")
+    t.add_column("field")
+    t.add_column("value")
+    pt = result["planning_time_s"]
+    rows = [("outcome", result["outcome"]), ("iterations", result["iterations"]),
+            ("safe stops", result["safe_stops"]),
+            ("violations", ", ".join(f"{v['kind']}@{v['time']:.2f}s" for v in result["violations"]) or "none"),
+            ("planning time median/p95/max [ms]",
+             "/".join(f"{1e3 * pt[k]:.1f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))),
+            ("max slip [mm]", f"{1e3 * result['max_slip_m']:.3f}"), ("max tilt [deg]", f"{np.degrees(result['max_tilt_rad']):.3f}"),
+            ("goal distance [rad]", f"{result['goal_distance_rad']:.3f}"), ("stop reason", result["stop_reason"] or "-"),
+            ("wall time [s]", f"{result['wall_time_s']:.1f}")]
+    for a, b in rows:
+        t.add_row(a, str(b))
+    console.print(t)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(result, indent=2))
+        console.print(f"wrote {json_out}")
+
+
+@app.command()
+def study(
+    worlds: Optional[Path] = typer.Option(None, help="Folder of TOML/CSV worlds (default: random worlds)."),
+    random: int = typer.Option(3, "--random", help="Number of random worlds when --worlds is not given."),
+    seed: int = typer.Option(0, help="Seed of the random worlds."),
+    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help="Comma-separated planner+hlp."),
+    device: str = typer.Option("cpu", help="Warp device: cpu or cuda."),
+    workers: int = typer.Option(1, help="Parallel trial processes (local backend)."),
+    backend: str = typer.Option("local", help="local or ray."),
+    out: Path = typer.Option(Path("runs/study"), help="Output folder (re-running resumes it)."),
+    max_iterations: Optional[int] = typer.Option(None, help="Planning iterations per trial."),
+    v_m: Optional[float] = typer.Option(None, "--v-m", help="Override the controller's V_M [J]."),
+):
+    """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
+    import time as _time
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from . import study as S
+
+    console = Console()
+    if backend not in ("local", "ray"):
+        _fail(InputError("<cli>", "--backend", backend, "expected local or ray"))
+    dev = {"cuda": "cuda:0"}.get(device, device)
+    t0 = _time.perf_counter()
+    try:
+        mlist = S.parse_methods(methods)
+        specs = S.make_specs(out, mlist, worlds_dir=worlds, n_random=random, seed=seed, device=dev,
+                             max_iterations=max_iterations, V_M=v_m)
+        with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      TextColumn("{task.description}"), console=console) as prog:
+            task = prog.add_task("", total=len(specs))
+
+            def progress(done, total, res):
+                desc = "" if res is None else f"{res['world']} {res['method']}: {res['outcome']}"
+                prog.update(task, completed=done, description=desc)
+
+            results = S.run_study(specs, workers=workers, backend=backend, progress=progress)
+        summary = S.summarize(results, mlist)
+        S.write_outputs(out, results, summary)
+    except (InputError, WaitrError) as e:
+        _fail(e)
+    t = Table(title=f"study: {len(specs) // len(mlist)} worlds, device {dev}, simulator MuJoCo C (CPU)")
+    for c in ("method", "trials", "goals", "safe stops", "violations", "by kind", "plan median/p95/max [ms]"):
+        t.add_column(c)
+    for name, r in summary.items():
+        pt = r["planning_time_s"]
+        kinds = ", ".join(f"{k} {v}" for k, v in r["violations_by_kind"].items() if v) or "-"
+        times = "/".join(f"{1e3 * pt[k]:.0f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))
+        t.add_row(name, str(r["trials"]), str(r["goals"]), str(r["safe_stops"]), str(r["violations"]), kinds, times)
+    console.print(t)
+    console.print(f"wrote {out}/summary.json, trials.csv, outcomes.png, planning_time.png, max_slip.png "
+                  f"({_time.perf_counter() - t0:.0f} s)")
+
+
 def main():
+    import warp as wp
+
+    wp.config.quiet = True
     app()
 
 

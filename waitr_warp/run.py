@@ -192,7 +192,7 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
         "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": cfg.device,
         "outcome": outcome, "violations": violations, "iterations": iterations, "safe_stops": safe_stops,
         "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": _stats(plan_times),
+        "planning_time_s": _stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
         "max_slip_m": mon["max_slip_m"], "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],

@@ -95,14 +95,18 @@ class ControllerSettings:
     """Robust passivity-based controller constants (ARMOUR Sec. VII, WAITR Lemma 5).
 
     Attributes:
-        alpha: robust-input gain [-]. V_M: bound on the Lyapunov function [J-like units].
+        alpha: robust-input gain [-]. V_M: bound on the Lyapunov function [J]. The default 1e-3 is
+            tighter than the WAITR authors' 0.015: our PZ-RNEA keeps tracking errors in independent
+            radii (about 2x wider wrench sets than sampled), and with V_M = 0.015 the contact
+            constraints cannot be certified even at rest in tilted starts. 1e-3 gives
+            eps_p = 3.1 mrad and eps_v = 31 mrad/s.
         K_r: gain of the modified reference (1/s). sigma_m: lower bound on the smallest eigenvalue of
             the mass matrix over Q and [Delta] [kg m^2]. sigma_M: upper bound on its largest
             eigenvalue [kg m^2] (enters the robust-input bound of the torque constraints).
     """
 
     alpha: float = 10.0
-    V_M: float = 0.015
+    V_M: float = 0.001
     K_r: float = 5.0
     sigma_m: float = 8.29982
     sigma_M: float = 18.2726

@@ -1,0 +1,106 @@
+"""Python API for use inside other planners.
+
+    from waitr_warp.api import Engine
+    eng = Engine.from_scenario("scenarios/default.toml")        # or Engine(world)
+    eng.reachable_sets(q0, qd0, qdd0)                          # all sets of one iteration over K
+    b = eng.bounds(k)                                          # per-interval bounds at k
+    b["q"].lo, b["q"].hi        # (n_t, 7) joint positions [rad] (tracking error included)
+    b["tau"], b["wrench"]       # nominal input torques [N m], contact wrench (f [N], n [N m])
+    model = eng.pinocchio_model(params)                        # extended arm for given parameters
+    res = eng.plan(q0, qd0, qdd0, waypoint)                    # one certified planning iteration
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from . import reach as R
+from .kernels import layout as L
+from .kernels import pz_program as prog
+from .kernels.pz import vec9d
+from .pinocchio_model import build_model
+from .planner import PlanResult, WaitrPlanner
+from .robot import InertialParams
+from .scenario import World, load_scenario
+
+
+@dataclass
+class Bounds:
+    """Per-interval bounds: lo, hi of shape (n_t, n) and the interval times (n_t, 2) [s]."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    times: np.ndarray
+
+
+class Engine:
+    """The reachability engine and planner of one world.
+
+    Args:
+        world: a World (see :func:`waitr_warp.scenario.load_scenario`).
+        device: Warp device ("cpu", "cuda:0"). contact: False gives the ARMOUR baseline.
+        nmono: PZ term budget. V_M: override of the controller's Lyapunov bound.
+    """
+
+    def __init__(self, world: World, device: str = "cpu", contact: bool = True, nmono: int = 8,
+                 V_M: float | None = None):
+        self.world = world
+        self.planner = WaitrPlanner(world, device=device, contact=contact, nmono=nmono, V_M=V_M)
+        self.m, self.d = self.planner.m, self.planner.d
+        slots = ([L.Q + j for j in range(7)] + [L.QD + j for j in range(7)] + [L.TAU + j for j in range(7)]
+                 + [L.TAU + 7 + j for j in range(7)] + [L.WOF, L.WON] + [L.CON + c for c in range(L.NCON)])
+        self._slots = wp.array(np.array(slots, np.int32), dtype=wp.int32, device=self.m.device)
+        n_t, ns = self.d.n_t, len(slots)
+        dev = self.m.device
+        self._x = wp.zeros(self.m.n_q, dtype=wp.float64, device=dev)
+        self._val = wp.zeros((n_t, ns), dtype=vec9d, device=dev)
+        self._rad = wp.zeros((n_t, ns), dtype=vec9d, device=dev)
+        self._grad = wp.zeros((n_t, ns, self.m.n_q), dtype=vec9d, device=dev)
+        self._ready = False
+
+    @classmethod
+    def from_scenario(cls, path: str | Path, **kw) -> "Engine":
+        return cls(load_scenario(path), **kw)
+
+    def reachable_sets(self, q0, qd0=None, qdd0=None):
+        """Compute every set of one iteration from the initial desired state (n_q,) each."""
+        R.reach_all(self.m, self.d, q0, qd0, qdd0)
+        self._ready = True
+
+    def bounds(self, k) -> dict:
+        """Bounds at trajectory parameter k in [-1, 1]^n_q, per time interval.
+
+        Returns {"q", "qd", "tau" (nominal input torque), "tau_mismatch", "wrench" (f_o, n_o in the
+        contact frame), "constraints" (NCON columns, see reach.CONSTRAINT_NAMES)}: Bounds each.
+        """
+        if not self._ready:
+            raise RuntimeError("call reachable_sets(q0, qd0, qdd0) first")
+        k = np.asarray(k, float)
+        if k.shape != (self.m.n_q,) or np.any(np.abs(k) > 1.0):
+            raise ValueError(f"k must be {self.m.n_q} numbers in [-1, 1], got {k!r}")
+        self._x.assign(k)
+        wp.launch(prog.slice_slots, dim=(self.d.n_t, self._slots.shape[0]), device=self.m.device,
+                  inputs=[self.d.arena, self._slots, self._x, self._val, self._rad, self._grad])
+        val, rad = self._val.numpy(), self._rad.numpy()
+        times = R.interval_times(self.m, self.d)
+
+        def scalar(a, b):
+            v, r = val[:, a:b, 0], rad[:, a:b, 0]
+            return Bounds(v - r, v + r, times)
+
+        w = np.concatenate([val[:, 28, :3], val[:, 29, :3]], axis=1)
+        wr = np.concatenate([rad[:, 28, :3], rad[:, 29, :3]], axis=1)
+        return {"q": scalar(0, 7), "qd": scalar(7, 14), "tau": scalar(14, 21), "tau_mismatch": scalar(21, 28),
+                "wrench": Bounds(w - wr, w + wr, times), "constraints": scalar(30, 30 + L.NCON)}
+
+    def pinocchio_model(self, params: InertialParams | None = None, extended: bool = True):
+        """Pinocchio model of the (extended) arm with the given inertial parameters (nominal if None)."""
+        return build_model(self.world.arm, params, extended=extended)
+
+    def plan(self, q0, qd0, qdd0, waypoint) -> PlanResult:
+        """One certified planning iteration (or a reason why none was found)."""
+        return self.planner.plan(q0, qd0, qdd0, waypoint)

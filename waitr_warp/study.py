@@ -1,0 +1,220 @@
+"""The Monte Carlo study (WAITR Table II): every method on every world, physics-measured outcomes.
+
+Trials are independent: each writes ``OUT/trials/<world>__<method>.json`` when it finishes, so an
+interrupted study resumes by skipping the trials already on disk. At the end the study writes
+``OUT/summary.json`` (per method: trials, goals, safe_stops, violations, counts by kind, planning
+time median/p95/max over all iterations), ``OUT/trials.csv`` and plots (``outcomes.png``,
+``planning_time.png``, ``max_slip.png``).
+
+Backends: "local" runs trials in this process (workers = 1) or in a process pool; "ray" sends the
+same trial function to a Ray cluster (address from the usual RAY_ADDRESS / ray.init settings).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .run import VIOLATION_KINDS, TrialConfig
+
+METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
+
+
+def parse_methods(text: str) -> list[tuple[str, str]]:
+    out = []
+    for item in [s.strip() for s in text.split(",") if s.strip()]:
+        planner, _, hlp = item.partition("+")
+        if planner not in ("waitr", "armour") or hlp not in ("sl", "graph"):
+            raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour, hlp sl|graph")
+        out.append((planner, hlp))
+    if not out:
+        raise InputError("<cli>", "--methods", text, "no method given")
+    return out
+
+
+def world_files(folder: Path) -> list[Path]:
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(folder, "--worlds", str(folder), "not a folder")
+    files = sorted([p for p in folder.iterdir() if p.suffix.lower() in (".toml", ".csv")])
+    if not files:
+        raise InputError(folder, "--worlds", str(folder), "no .toml or .csv worlds in it")
+    return files
+
+
+def _trial_name(world_name: str, planner: str, hlp: str) -> str:
+    return f"{world_name}__{planner}+{hlp}"
+
+
+def run_one(spec: dict) -> dict:
+    """Run one trial from a picklable spec (world source or random index, method, config)."""
+    import warp as wp
+
+    wp.config.quiet = True
+    from .run import run_trial
+    from .scenario import load_scenario
+    from .worlds import generate_world
+
+    if spec.get("path"):
+        world = load_scenario(spec["path"])
+    else:
+        world = generate_world(spec["index"], spec["seed"])
+        world.name = spec["world"]
+    cfg = TrialConfig(**spec["cfg"])
+    res = run_trial(world, cfg)
+    res["world"] = spec["world"]
+    res["method"] = spec["method"]
+    out = Path(spec["out"])
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(res, indent=1))
+    os.replace(tmp, out)  # atomic: a killed trial leaves no half-written result
+    return res
+
+
+def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
+               device: str = "cpu", max_iterations: int | None = None, V_M: float | None = None) -> list[dict]:
+    trials = out / "trials"
+    trials.mkdir(parents=True, exist_ok=True)
+    worlds = []
+    if worlds_dir is not None:
+        from .scenario import load_scenario
+
+        for p in world_files(worlds_dir):
+            load_scenario(p)  # validate every world before any trial starts
+            worlds.append({"world": p.stem, "path": str(p)})
+    else:
+        worlds = [{"world": f"random_{seed}_{i:03d}", "index": i, "seed": seed} for i in range(n_random)]
+    specs = []
+    for w in worlds:
+        for planner, hlp in methods:
+            name = _trial_name(w["world"], planner, hlp)
+            cfg = asdict(TrialConfig(planner=planner, hlp=hlp, device=device, max_iterations=max_iterations, V_M=V_M))
+            specs.append({**w, "method": f"{planner}+{hlp}", "cfg": cfg, "out": str(trials / f"{name}.json")})
+    return specs
+
+
+def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progress=None) -> list[dict]:
+    """Run the specs whose result file is missing; returns every result (old and new)."""
+    todo = [s for s in specs if not Path(s["out"]).exists()]
+    done = len(specs) - len(todo)
+    if progress:
+        progress(done, len(specs), None)
+    if backend == "ray":
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True, log_to_driver=False)
+        remote = ray.remote(run_one)
+        pending = [remote.remote(s) for s in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            res = ray.get(ready[0])
+            done += 1
+            if progress:
+                progress(done, len(specs), res)
+    elif workers > 1 and len(todo) > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for res in pool.imap_unordered(run_one, todo):
+                done += 1
+                if progress:
+                    progress(done, len(specs), res)
+    else:
+        for s in todo:
+            res = run_one(s)
+            done += 1
+            if progress:
+                progress(done, len(specs), res)
+    return [json.loads(Path(s["out"]).read_text()) for s in specs]
+
+
+def summarize(results: list[dict], methods) -> dict:
+    """Per method: trials, goals, safe_stops, violations (trials with any), counts by kind, times."""
+    summary = {}
+    for planner, hlp in methods:
+        name = f"{planner}+{hlp}"
+        rs = [r for r in results if r["method"] == name]
+        times = [t for r in rs for t in r.get("planning_times_s", [])]
+        by_kind = {k: 0 for k in VIOLATION_KINDS}
+        for r in rs:
+            for kind in {v["kind"] for v in r["violations"]}:
+                by_kind[kind] = by_kind.get(kind, 0) + 1
+        summary[name] = {
+            "trials": len(rs), "goals": sum(r["outcome"] == "goal" for r in rs),
+            "safe_stops": sum(r["outcome"] == "safe_stop" for r in rs),
+            "violations": sum(r["outcome"] == "violation" for r in rs), "violations_by_kind": by_kind,
+            "planning_time_s": {"median": float(np.median(times)) if times else None,
+                                "p95": float(np.percentile(times, 95)) if times else None,
+                                "max": float(np.max(times)) if times else None},
+            "max_slip_m": max((r["max_slip_m"] for r in rs), default=0.0),
+        }
+    return summary
+
+
+CSV_FIELDS = ("world", "method", "outcome", "iterations", "safe_stops", "violation_kinds", "max_slip_m",
+              "max_tilt_rad", "goal_distance_rad", "planning_median_s", "planning_max_s", "wall_time_s")
+
+
+def write_outputs(out: Path, results: list[dict], summary: dict):
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    with open(out / "trials.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_FIELDS)
+        for r in sorted(results, key=lambda r: (r["world"], r["method"])):
+            pt = r["planning_time_s"]
+            w.writerow([r["world"], r["method"], r["outcome"], r["iterations"], r["safe_stops"],
+                        ";".join(sorted({v["kind"] for v in r["violations"]})), f"{r['max_slip_m']:.6g}",
+                        f"{r['max_tilt_rad']:.6g}", f"{r['goal_distance_rad']:.4g}", pt["median"], pt["max"],
+                        f"{r['wall_time_s']:.2f}"])
+    _plots(out, results, summary)
+
+
+def _plots(out: Path, results, summary):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summary)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    x = np.arange(len(names))
+    for i, (key, color) in enumerate((("goals", "tab:green"), ("safe_stops", "tab:blue"), ("violations", "tab:red"))):
+        ax.bar(x + (i - 1) * 0.27, [summary[n][key] for n in names], 0.27, label=key, color=color)
+    ax.set_xticks(x, names)
+    ax.set_ylabel("trials")
+    ax.legend()
+    ax.set_title("Outcomes per method")
+    fig.tight_layout()
+    fig.savefig(out / "outcomes.png", dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for n in names:
+        t = [1e3 * v for r in results if r["method"] == n for v in r.get("planning_times_s", [])]
+        if t:
+            ax.hist(t, bins=30, alpha=0.5, label=n)
+    ax.set_xlabel("planning time per iteration [ms]")
+    ax.set_ylabel("iterations")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "planning_time.png", dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for n in names:
+        rs = sorted([r for r in results if r["method"] == n], key=lambda r: r["world"])
+        ax.plot([1e3 * r["max_slip_m"] for r in rs], "o-", label=n)
+    ax.axhline(2.0, color="red", lw=1, ls="--", label="slip threshold")
+    ax.set_xlabel("trial (world)")
+    ax.set_ylabel("max slip [mm]")
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "max_slip.png", dpi=120)
+    plt.close(fig)
