@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from .objects import ObjectSpec, TraySpec
-from .robot import ExtendedArm
+from .robot import ExtendedArm, InertialParams
 
 # contact bits (see the module docstring)
 BIT_ARM, BIT_TRAY, BIT_OBJECT, BIT_OBSTACLE = 1, 2, 4, 8
@@ -171,7 +171,7 @@ def _capsule_xml(name, cap, bits) -> str:
 
 
 def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
-               object_mode: str = "free") -> str:
+               object_mode: str = "free", params: InertialParams | None = None) -> str:
     """MJCF of the arm, tray, object and box obstacles.
 
     Args:
@@ -183,6 +183,8 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
         timestep: simulation step [s].
         object_mode: "free" (object on a free joint resting on the tray), "welded" (object rigidly
             fixed at the contact frame: matches ``build_model(arm, extended=True)``) or "none".
+        params: inertial parameters of the n_q links and the object (``arm.nominal`` when None), e.g.
+            "true" parameters drawn inside [Delta] by ``uncertainty.sample_params``.
     Returns:
         The MJCF XML string. Names: joints ``arm.robot.joints[j].name``, actuators ``<joint>_motor``
         (torque, gear 1, unlimited), geoms ``<link>_capsule``, ``base_capsule``, ``tray``, ``object``,
@@ -192,7 +194,7 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
         raise ValueError(f"object_mode {object_mode!r}: expected one of {OBJECT_MODES}")
     r, n = arm.robot, arm.n_q
     q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
-    nom = arm.nominal
+    nom = arm.nominal if params is None else params
     arm_bits, tray_bits = (BIT_ARM, BIT_OBSTACLE), (BIT_TRAY, BIT_OBSTACLE)
     obj_bits = (BIT_OBJECT, BIT_OBSTACLE)
     x = [f'<mujoco model="{r.name}_world">',
@@ -259,9 +261,9 @@ def _free_qpos(arm, q0, object_mode) -> list:
 
 
 def world_model(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
-                object_mode: str = "free") -> mujoco.MjModel:
+                object_mode: str = "free", params: InertialParams | None = None) -> mujoco.MjModel:
     """Compiled :func:`world_mjcf`."""
-    return mujoco.MjModel.from_xml_string(world_mjcf(arm, obstacles, q0, timestep, object_mode))
+    return mujoco.MjModel.from_xml_string(world_mjcf(arm, obstacles, q0, timestep, object_mode, params))
 
 
 # --------------------------------------------------------------------------------------------------

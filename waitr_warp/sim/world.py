@@ -81,15 +81,17 @@ class SimWorld:
             ``.center``/``.size``.
         q0: (n_q,) initial configuration [rad] (zeros when None).
         timestep: [s].
+        params: inertial parameters simulated (``arm.nominal`` when None; see ``mjcf.world_mjcf``).
     Attributes:
         model, data: the MuJoCo structures. n_q: number of arm joints.
     """
 
-    def __init__(self, arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001):
+    def __init__(self, arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001, params=None):
         self.arm = arm
         self.n_q = arm.n_q
         q0 = np.zeros(self.n_q) if q0 is None else np.asarray(q0, float)
-        self.xml = world_mjcf(arm, obstacles, q0, timestep, object_mode="free")
+        self.params = arm.nominal if params is None else params
+        self.xml = world_mjcf(arm, obstacles, q0, timestep, object_mode="free", params=params)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
