@@ -1,0 +1,196 @@
+"""Obstacle-avoidance constraints of the link volumes (ARMTD Sec. IV-B, eq. 27-31; device code only).
+
+Per interval t, volume v (a link capsule or the tray) and box obstacle o:
+
+* Buffered obstacle. The volume lies inside c(k) + G [-1, 1]^3 + box + ball for every k
+  (``volumes_pz``); the ball of radius r is over-approximated by the cube [-r, r]^3 (sound). The
+  buffer Z_buf = G [-1, 1]^3 + box + cube is a zero-centred zonotope, so the volume at k meets the
+  obstacle O only if c(k) lies in O_buf = O (+) Z_buf (ARMTD Lem. 15: Z_buf is symmetric). O_buf is a
+  zonotope with centre c_o and <= 6 generators: the 3 axis generators (h_o + box + r) e_i (all
+  axis-aligned parts merge) and the non-zero columns of G.
+* Half-space representation. For every pair of generators (g_i, g_j) with n = g_i x g_j != 0 the
+  unit normal n / |n| gives the two rows (+n, n.c_o + sum_l |n.g_l|) and (-n, -n.c_o + sum_l |n.g_l|)
+  (ARMTD Rem. 16; in 3-D the facet normals of a zonotope are exactly these cross products). Every
+  row is the support half-space of O_buf in its direction, so any subset of rows (degenerate,
+  near-parallel pairs are skipped) still describes a superset of O_buf: c(k) in O_buf implies
+  A c(k) - b <= 0 row-wise. A small rounding pad is added to b.
+* Constraint. h(k) = -max_i (A_i c(k) - b_i) (eq. 31), subgradient -A_{i*} dc/dk at the maximising
+  row i* (the first one on ties). Sign convention: h < 0 means c(k) is strictly outside the
+  half-space polytope, hence outside O_buf, hence the volume at k cannot touch the obstacle during
+  the interval (collision-free, certified); h >= 0 means "not certified" (possible collision). With
+  unit normals, -h is a lower bound on the distance from c(k) to O_buf [m]. ARMTD demands h < 0; the
+  optimizer is asked for h <= -MARGIN with MARGIN = 1e-6 m (``waitr_warp.collision.MARGIN``), which
+  turns the strict inequality into a closed one and covers the float64 rounding of slicing c(k)
+  (~1e-15 m) and of A c - b.
+* Screening (sound, for the whole box K): a pair is dropped when no k can bring c(k) into O_buf:
+  (1) the axis-aligned bounds of c(k) over K (pz_inf / pz_sup per component) grown by the buffer
+  extents (|G| row sums + box + r) miss the obstacle box by more than SCREEN_TOL, or (2) some row has
+  inf_K (A_i c(k)) - b_i > SCREEN_TOL (the row's polynomial A_i c(k) bounded like pz_inf). Test (2)
+  with the axis rows is test (1); both are kept, (1) being the cheap one the brief asks for.
+"""
+
+import warp as wp
+
+from .pz import ODD_MASK, Arena, monomial_dx, pz_eval, pz_inf, pz_sup
+
+wp.set_module_options({"enable_backward": False, "max_unroll": 1})
+
+NGEN = 6
+mat63d = wp.types.matrix(shape=(6, 3), dtype=wp.float64)
+
+# cross products below this fraction of |g_i| |g_j| count as parallel (pair skipped: still sound)
+PARALLEL_TOL = wp.constant(wp.float64(1e-9))
+# relative pad on b covering the rounding of n.c_o + sum |n.g| (about 8 ulp)
+B_PAD = wp.constant(wp.float64(4.0e-15))
+# a pair is screened out only when separated by more than this [m] (covers rounding of the bounds)
+SCREEN_TOL = wp.constant(wp.float64(1e-9))
+# value reported when a pair has no rows (cannot happen for boxes of positive size): not certified
+H_NONE = wp.constant(wp.float64(1e300))
+
+
+@wp.func
+def _row_inf(A: Arena, t: int, s: int, n: wp.vec3d) -> wp.float64:
+    """Lower bound over the box K of n . P(k) for the vector PZ in slot s (radius included)."""
+    c0 = A.coef[t, s, 0]
+    r = A.rad[t, s]
+    v = n[0] * c0[0] + n[1] * c0[1] + n[2] * c0[2]
+    v -= wp.abs(n[0]) * r[0] + wp.abs(n[1]) * r[1] + wp.abs(n[2]) * r[2]
+    for m in range(1, A.cnt[t, s]):
+        cf = A.coef[t, s, m]
+        g = n[0] * cf[0] + n[1] * cf[1] + n[2] * cf[2]
+        if (A.key[t, s, m] & ODD_MASK) == 0:
+            v += wp.min(g, wp.float64(0.0))
+        else:
+            v -= wp.abs(g)
+    return v
+
+
+@wp.kernel
+def build_collision(A: Arena, slot0: int, gen: wp.array2d(dtype=wp.mat33d), box: wp.array2d(dtype=wp.vec3d),
+                    ball: wp.array(dtype=wp.float64), obs_c: wp.array(dtype=wp.vec3d),
+                    obs_h: wp.array(dtype=wp.vec3d), hn: wp.array4d(dtype=wp.vec3d),
+                    hb: wp.array4d(dtype=wp.float64), nrow: wp.array3d(dtype=wp.int32),
+                    need: wp.array3d(dtype=wp.int32), active: wp.array3d(dtype=wp.int32),
+                    aabb_active: wp.array3d(dtype=wp.int32)):
+    """Half-space representation of O_buf and the screening flags (thread = (t, v, o)).
+
+    slot0: first volume-centre slot (VOLC); gen, box: (n_t, n_v) from ``volumes_pz``; ball: (n_v,)
+    ball radii [m]; obs_c, obs_h: (n_o,) obstacle centres and half side lengths [m].
+    Outputs: hn (n_t, n_v, n_o, cap) unit normals and hb (..., cap) offsets of the rows; nrow (t, v, o)
+    rows stored (<= cap); need rows required (> cap: overflow, the host raises); active 1 when the
+    pair may collide for some k in K (both screening tests fail), aabb_active the same for test (1).
+    """
+    t, v, o = wp.tid()
+    s = slot0 + v
+    cap = hn.shape[3]
+    G = gen[t, v]
+    bx = box[t, v]
+    rb = ball[v]
+    rc = A.rad[t, s]  # zero by construction of volumes_pz; added to the buffer to stay sound anyway
+    co = obs_c[o]
+    ho = obs_h[o]
+    zero = wp.float64(0.0)
+    # generators of O_buf (rows of gm)
+    gm = mat63d()
+    ng = int(0)
+    ext = wp.vec3d()
+    for i in range(3):
+        ext[i] = bx[i] + rb + rc[i] + wp.abs(G[i, 0]) + wp.abs(G[i, 1]) + wp.abs(G[i, 2])
+        g = wp.vec3d()
+        g[i] = ho[i] + bx[i] + rb + rc[i]
+        if g[i] > zero:
+            gm[ng] = g
+            ng += 1
+    for j in range(3):
+        col = wp.vec3d(G[0, j], G[1, j], G[2, j])
+        if wp.length(col) > zero:
+            gm[ng] = col
+            ng += 1
+    # screening test (1): axis-aligned bounds of the whole reachable volume against the box
+    overlap = int(1)
+    for i in range(3):
+        lo = pz_inf(A, t, s, i) - ext[i]
+        hi = pz_sup(A, t, s, i) + ext[i]
+        if lo - (co[i] + ho[i]) > SCREEN_TOL or (co[i] - ho[i]) - hi > SCREEN_TOL:
+            overlap = 0
+    # half-space rows, with screening test (2) on each
+    cnt = int(0)
+    req = int(0)
+    sep = int(0)
+    for i in range(ng):
+        gi = gm[i]
+        for j in range(i + 1, ng):
+            gj = gm[j]
+            n = wp.cross(gi, gj)
+            ln = wp.length(n)
+            if ln <= PARALLEL_TOL * wp.length(gi) * wp.length(gj):
+                continue
+            n = n / ln
+            spread = zero
+            for l in range(ng):
+                spread += wp.abs(wp.dot(n, gm[l]))
+            nc = wp.dot(n, co)
+            pad = B_PAD * (wp.abs(n[0] * co[0]) + wp.abs(n[1] * co[1]) + wp.abs(n[2] * co[2]) + spread)
+            req += 2
+            for sg in range(2):
+                nn = n
+                off = nc + spread + pad
+                if sg == 1:
+                    nn = -n
+                    off = -nc + spread + pad
+                if _row_inf(A, t, s, nn) - off > SCREEN_TOL:
+                    sep = 1
+                if cnt < cap:
+                    hn[t, v, o, cnt] = nn
+                    hb[t, v, o, cnt] = off
+                    cnt += 1
+    nrow[t, v, o] = cnt
+    need[t, v, o] = req
+    aabb_active[t, v, o] = overlap
+    if overlap == 1 and sep == 0:
+        active[t, v, o] = 1
+    else:
+        active[t, v, o] = 0
+
+
+@wp.kernel
+def slice_collision(A: Arena, slot0: int, x: wp.array(dtype=wp.float64), rows: wp.array(dtype=wp.int32),
+                    hn: wp.array4d(dtype=wp.vec3d), hb: wp.array4d(dtype=wp.float64),
+                    nrow: wp.array3d(dtype=wp.int32), val: wp.array(dtype=wp.float64),
+                    jac: wp.array2d(dtype=wp.float64)):
+    """h(k) = -max_i (A_i c(k) - b_i) and its subgradient at k = x for the listed pairs (thread = row).
+
+    rows: (n_rows,) flattened pair indices (t * n_v + v) * n_o + o. Outputs val (n_rows,) and
+    jac (n_rows, n_k) = -A_{i*} dc/dk. h < 0: certified collision-free (see the module docstring).
+    """
+    i = wp.tid()
+    r = rows[i]
+    n_o = hn.shape[2]
+    n_v = hn.shape[1]
+    o = r % n_o
+    tv = r // n_o
+    v = tv % n_v
+    t = tv // n_v
+    s = slot0 + v
+    nf = x.shape[0]
+    c9 = pz_eval(A, t, s, x, nf)
+    c = wp.vec3d(c9[0], c9[1], c9[2])
+    best = -H_NONE
+    ib = int(-1)
+    for q in range(nrow[t, v, o]):
+        e = wp.dot(hn[t, v, o, q], c) - hb[t, v, o, q]
+        if e > best:
+            best = e
+            ib = q
+    val[i] = -best
+    if ib < 0:
+        for d in range(nf):
+            jac[i, d] = wp.float64(0.0)
+        return
+    n = hn[t, v, o, ib]
+    for d in range(nf):
+        g = wp.float64(0.0)
+        for m in range(1, A.cnt[t, s]):
+            cf = A.coef[t, s, m]
+            g += (n[0] * cf[0] + n[1] * cf[1] + n[2] * cf[2]) * monomial_dx(A.key[t, s, m], x, nf, d)
+        jac[i, d] = -g

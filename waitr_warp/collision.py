@@ -1,0 +1,185 @@
+"""Obstacle-avoidance constraints of one planning iteration (ARMTD Sec. IV-B, eq. 27-31).
+
+For every interval t, volume v (link capsules 0..6, tray 7) and box obstacle o the build kernel
+(``waitr_warp.kernels.collision``) buffers the obstacle by the k-independent part of the volume's
+zonotope, stores the half-space representation (A, b) of the buffered obstacle and a sound
+screening flag; the slice kernel evaluates h(k) = -max(A c(k) - b) and its subgradient for the
+pairs the optimizer sees, in one launch.
+
+Sign convention: h(k) < 0 certifies that volume v cannot touch obstacle o during interval t for
+the plan k; the optimizer imposes h(k) <= -MARGIN (:data:`MARGIN`, 1e-6 m: ARMTD's strict
+inequality made closed, and room for float64 rounding). Pairs screened out hold for every k in K.
+
+Typical use, after :func:`waitr_warp.reach.reach_all`::
+
+    cd = make_collision_data(m, d, world.obstacles)
+    build(m, d, cd)
+    slicer = CollisionSlicer(m, d, cd, active_rows(cd))
+    h, dh = slicer(k)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels import collision as kcol
+from .kernels import layout as L
+from .reach import ReachData, ReachModel
+
+#: the optimizer requires h(k) <= -MARGIN [m] for every active pair
+MARGIN = 1e-6
+#: half-space rows per pair: 2 x C(6, 2) for the 3 axis generators and up to 3 volume generators
+MAX_ROWS = 30
+
+
+class CollisionCapacityError(RuntimeError):
+    """More half-space rows were needed than the buffers hold."""
+
+
+def _obstacle_arrays(obstacles) -> tuple[np.ndarray, np.ndarray]:
+    """(n_o, 3) centres and (n_o, 3) half side lengths from Obstacle objects or (center, size) pairs."""
+    c, h = [], []
+    for o in obstacles:
+        center, size = (o.center, o.size) if hasattr(o, "center") else o
+        center = np.asarray(center, float).reshape(3)
+        size = np.asarray(size, float).reshape(3)
+        if not (np.all(np.isfinite(center)) and np.all(np.isfinite(size)) and np.all(size > 0)):
+            raise ValueError(f"obstacle needs a finite centre and positive finite sizes, got {center}, {size}")
+        c.append(center)
+        h.append(0.5 * size)
+    return np.array(c, float).reshape(-1, 3), np.array(h, float).reshape(-1, 3)
+
+
+@dataclass
+class CollisionData:
+    """Obstacles on the device and the per-pair buffers (fixed capacities).
+
+    Attributes:
+        n_t, n_v, n_o: intervals, volumes, obstacles. max_rows: half-space rows per pair.
+        obs_c, obs_h: (n_o,) vec3d obstacle centres / half side lengths [m]. ball: (n_v,) radii [m].
+        A: (n_t, n_v, n_o, max_rows) vec3d unit normals; b: (n_t, n_v, n_o, max_rows) offsets [m].
+        n_rows: (n_t, n_v, n_o) rows stored; need: rows required (checked against max_rows).
+        active: (n_t, n_v, n_o) 1 where the pair may collide for some k (0: screened out).
+        aabb_active: the same for the axis-aligned-bounds test alone.
+    """
+
+    n_t: int
+    n_v: int
+    n_o: int
+    max_rows: int
+    obs_c: wp.array
+    obs_h: wp.array
+    ball: wp.array
+    A: wp.array
+    b: wp.array
+    n_rows: wp.array
+    need: wp.array
+    active: wp.array
+    aabb_active: wp.array
+
+    @property
+    def n_pairs(self) -> int:
+        return self.n_t * self.n_v * self.n_o
+
+    def pair_index(self, t, v, o):
+        """Flattened pair index (t * n_v + v) * n_o + o (the rows of the slicer)."""
+        return (np.asarray(t) * self.n_v + np.asarray(v)) * self.n_o + np.asarray(o)
+
+    def unflatten(self, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, v, o) of flattened pair indices."""
+        rows = np.asarray(rows)
+        return rows // (self.n_v * self.n_o), (rows // self.n_o) % self.n_v, rows % self.n_o
+
+
+def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = MAX_ROWS) -> CollisionData:
+    """Upload the obstacles (Obstacle objects or (center, size) pairs [m]) and allocate the buffers."""
+    if max_rows < 1:
+        raise ValueError(f"max_rows must be >= 1, got {max_rows}")
+    dev = m.device
+    c, h = _obstacle_arrays(obstacles)
+    n_t, n_v, n_o = d.n_t, int(m.vol_frame.shape[0]), len(c)
+    shape = (n_t, n_v, n_o)
+    return CollisionData(
+        n_t=n_t, n_v=n_v, n_o=n_o, max_rows=int(max_rows),
+        obs_c=wp.array(c, dtype=wp.vec3d, device=dev), obs_h=wp.array(h, dtype=wp.vec3d, device=dev),
+        ball=wp.array(np.asarray(m.vol_ball, float), dtype=wp.float64, device=dev),
+        A=wp.zeros(shape + (max_rows,), dtype=wp.vec3d, device=dev),
+        b=wp.zeros(shape + (max_rows,), dtype=wp.float64, device=dev),
+        n_rows=wp.zeros(shape, dtype=wp.int32, device=dev), need=wp.zeros(shape, dtype=wp.int32, device=dev),
+        active=wp.zeros(shape, dtype=wp.int32, device=dev), aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev))
+
+
+def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True):
+    """Half-space representations and screening flags of every (t, v, o) (after ``reach``/``reach_all``).
+
+    With ``check`` (one small copy to the host) raises :class:`CollisionCapacityError` when a pair
+    needed more than ``cd.max_rows`` rows (the stored subset would still be sound, but incomplete).
+    """
+    if cd.n_t != d.n_t or cd.n_v != int(m.vol_frame.shape[0]):
+        raise ValueError("CollisionData was made for another ReachData/ReachModel")
+    if cd.n_o == 0:
+        return
+    wp.launch(kcol.build_collision, dim=(cd.n_t, cd.n_v, cd.n_o), device=m.device,
+              inputs=[d.arena, int(L.VOLC), d.vol_gen, d.vol_box, cd.ball, cd.obs_c, cd.obs_h, cd.A, cd.b,
+                      cd.n_rows, cd.need, cd.active, cd.aabb_active])
+    if check:
+        need = int(cd.need.numpy().max())
+        if need > cd.max_rows:
+            raise CollisionCapacityError(f"a pair needs {need} half-space rows, the buffers hold {cd.max_rows}")
+
+
+def active_rows(cd: CollisionData) -> np.ndarray:
+    """Flattened pair indices (t * n_v + v) * n_o + o that may collide somewhere in K (int32)."""
+    if cd.n_o == 0:
+        return np.zeros(0, np.int32)
+    return np.flatnonzero(cd.active.numpy().ravel()).astype(np.int32)
+
+
+def all_rows(cd: CollisionData) -> np.ndarray:
+    """Every flattened pair index (int32)."""
+    return np.arange(cd.n_pairs, dtype=np.int32)
+
+
+def screened_fraction(cd: CollisionData) -> dict:
+    """Fractions of pairs screened out: {"total": both tests, "aabb": the axis-aligned test alone}."""
+    if cd.n_o == 0:
+        return {"total": 1.0, "aabb": 1.0}
+    return {"total": 1.0 - float(cd.active.numpy().mean()), "aabb": 1.0 - float(cd.aabb_active.numpy().mean())}
+
+
+def collision_free(values, margin: float = MARGIN) -> bool:
+    """True when every sliced value satisfies the optimizer's constraint h <= -margin."""
+    return bool(np.all(np.asarray(values) <= -margin))
+
+
+class CollisionSlicer:
+    """h(k) and its subgradient for fixed pairs in one launch, into fixed buffers (cf. reach.ConstraintSlicer)."""
+
+    def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray):
+        self.m, self.d, self.cd = m, d, cd
+        rows = np.asarray(rows, np.int32).ravel()
+        if len(rows) and (rows.min() < 0 or rows.max() >= cd.n_pairs):
+            raise ValueError(f"pair indices must lie in [0, {cd.n_pairs})")
+        self.n = len(rows)
+        n = max(self.n, 1)
+        self.rows = wp.array(rows if self.n else np.zeros(1, np.int32), dtype=wp.int32, device=m.device)
+        self.x = wp.zeros(m.n_q, dtype=wp.float64, device=m.device)
+        self.val = wp.zeros(n, dtype=wp.float64, device=m.device)
+        self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=m.device)
+
+    def launch(self, k: np.ndarray):
+        """Slice at k without copying back (results stay in ``self.val`` / ``self.jac``)."""
+        self.x.assign(np.asarray(k, float))
+        if self.n:
+            cd = self.cd
+            wp.launch(kcol.slice_collision, dim=self.n, device=self.m.device,
+                      inputs=[self.d.arena, int(L.VOLC), self.x, self.rows, cd.A, cd.b, cd.n_rows, self.val,
+                              self.jac])
+
+    def __call__(self, k: np.ndarray):
+        """Returns (values (n,), jacobian (n, n_q)) of h at k in [-1, 1]^n_q (copies)."""
+        self.launch(k)
+        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()
