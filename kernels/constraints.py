@@ -8,8 +8,12 @@ Constraints (each must be <= 0 for every t in the interval and every Delta in [D
   10+j     = -tau_j(Delta_0) + v_bound_j - u_lim_j
   17+j, 24+j = q_j - q_hi_j, q_lo_j - q_j       (position limits; continuous joints get +-1e3)
   31+j, 38+j = qd_j - qd_lim_j, -qd_lim_j - qd_j (velocity limits)
-with the robust input bound |v_j| <= alpha eps (sigma_M - sigma_m) + (||w_M|| + w_M,j) / 2 and
-w_M,j = sup over the interval's reachable set of |tau_j(Delta) - tau_j(Delta_0)|.
+with the robust input bound v_bound_j = max(ARMOUR's alpha eps (sigma_M - sigma_m) + (||w_M|| + w_M,j) / 2,
+||w_M|| + alpha eps (sigma_M - sigma_m) / 2) and w_M,j = sup over the interval's reachable set of
+|tau_j(Delta) - tau_j(Delta_0)|. The second term is what the control law itself implies
+(|v_j| <= lambda <= ||w_M|| + alpha (sigma_M - sigma_m) ||r|| / 2 with ||r|| <= eps): ARMOUR's form alone does
+not follow from the law when alpha eps (sigma_M - sigma_m) < ||w_M|| - w_M,j (a counterexample is in
+tests/test_control.py), so the constraint takes the larger of the two.
 The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 """
 
@@ -52,7 +56,8 @@ def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtyp
         norm2 += wm * wm
     norm = wp.sqrt(norm2)
     for j in range(NQ):
-        vb = alpha_eps_dsigma + wp.float64(0.5) * (norm + wm_out[t, j])
+        vb = wp.max(alpha_eps_dsigma + wp.float64(0.5) * (norm + wm_out[t, j]),
+                    norm + wp.float64(0.5) * alpha_eps_dsigma)
         c = vec9d()
         c[0] = vb - u_lim[j]
         pz_scale(A, t, CON + 3 + j, TAU + j, one)

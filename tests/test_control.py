@@ -151,10 +151,7 @@ def test_mass_matrix_eigenvalue_bounds(arm, iv, settings, rng):
 
 def test_shipped_sigma_m_is_a_lower_bound(arm, iv):
     lmin, _ = mass_matrix_bounds(arm, iv, n_samples=400, seed=1)
-    if ControllerSettings().sigma_m > lmin:
-        pytest.xfail(f"ControllerSettings().sigma_m = {ControllerSettings().sigma_m} (ARMOUR's Gen3) exceeds this "
-                     f"model's sampled lambda_min = {lmin:.4f}; use sigma_m_lower_bound(arm) = "
-                     f"{sigma_m_lower_bound(arm):.4f}")
+    assert ControllerSettings().sigma_m <= sigma_m_lower_bound(arm) + 1e-12  # proven bound
     assert ControllerSettings().sigma_m <= lmin
 
 

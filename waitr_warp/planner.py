@@ -133,6 +133,13 @@ class WaitrPlanner:
         self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows)
         self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows)
 
+    def warmup(self, q0):
+        """Load (compile on a cache miss) every kernel once, outside any time budget."""
+        R.reach_all(self.m, self.d, q0)
+        col.build(self.m, self.d, self.cd)
+        self.recheck(np.zeros(self.m.n_q))
+        R.ConstraintSlicer(self.m, self.d, self.all_con_rows[:1])(np.zeros(self.m.n_q))
+
     def plan_position(self, q0, qd0, qdd0):
         """q_d(t_p; k) = q_tp0 + dq_dk * k (affine in k): returns (q_tp0, dq_dk) (n_q,) each."""
         kr = self.m.kr_np

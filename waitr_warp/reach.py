@@ -25,7 +25,7 @@ from .robot import ExtendedArm
 from .uncertainty import InertialIntervals, intervals_from_percent
 
 
-def tracking_bounds(V_M: float = 0.001, sigma_m: float = 8.29982, K_r: float = 5.0):
+def tracking_bounds(V_M: float = 0.001, sigma_m: float = 8.03, K_r: float = 5.0):
     """Ultimate tracking-error bounds of the robust controller (WAITR Lemma 5, eq. 10).
 
     Returns (eps_p [rad], eps_v [rad/s]) with eps = sqrt(2 V_M / sigma_m), eps_p = eps / K_r, eps_v = 2 eps.
@@ -115,7 +115,7 @@ def _param_arrays(iv: InertialIntervals, device):
 
 
 def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: float = 0.001,
-               sigma_m: float = 8.29982, K_r: float = 5.0, taylor_order: int = 3, device=None,
+               sigma_m: float = 8.03, K_r: float = 5.0, taylor_order: int = 3, device=None,
                intervals: InertialIntervals | None = None, alpha: float = 10.0,
                sigma_M: float = 18.2726) -> ReachModel:
     """Build the device constants from the extended arm and the planner/controller settings.

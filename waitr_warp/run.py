@@ -99,6 +99,7 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
     cont = ~np.isfinite(arm.lower)
     planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
                            time_limit=cfg.time_limit, V_M=cfg.V_M)
+    planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     hlp = make_hlp(cfg.hlp, world)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal

@@ -108,7 +108,7 @@ class ControllerSettings:
     alpha: float = 10.0
     V_M: float = 0.001
     K_r: float = 5.0
-    sigma_m: float = 8.29982
+    sigma_m: float = 8.03
     sigma_M: float = 18.2726
 
     @property
