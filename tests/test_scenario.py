@@ -39,7 +39,7 @@ def test_default_scenario_loads(world):
     iv = world.intervals
     np.testing.assert_allclose(iv.mass_hi / iv.nominal.mass, 1.03)
     np.testing.assert_allclose(iv.mass_lo / iv.nominal.mass, 0.97)
-    assert world.controller.eps_p == pytest.approx(0.0120, abs=1e-4)
+    assert world.controller.eps_p == pytest.approx(0.00316, abs=1e-5)  # V_M = 1e-3, sigma_m = 8.03, K_r = 5
 
 
 def _same_world(a, b):

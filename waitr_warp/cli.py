@@ -230,6 +230,7 @@ def main():
     import warp as wp
 
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     app()
 
 

@@ -179,6 +179,8 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
                 break
         if monitor.failed:
             break
+    if outcome != "goal" and iterations >= max_it and failures < cfg.max_failures:
+        stop_reason = f"iteration limit ({max_it}) reached"
     if k_cur is not None and outcome != "goal" and not monitor.failed:
         execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
     violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -57,6 +58,7 @@ def run_one(spec: dict) -> dict:
     import warp as wp
 
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
     from .run import run_trial
     from .scenario import load_scenario
     from .worlds import generate_world
@@ -67,14 +69,33 @@ def run_one(spec: dict) -> dict:
         world = generate_world(spec["index"], spec["seed"])
         world.name = spec["world"]
     cfg = TrialConfig(**spec["cfg"])
+    started_at = time.time()
     res = run_trial(world, cfg)
     res["world"] = spec["world"]
     res["method"] = spec["method"]
+    res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
+    res["pid"] = os.getpid()
     out = Path(spec["out"])
     tmp = out.with_suffix(".tmp")
     tmp.write_text(json.dumps(res, indent=1))
     os.replace(tmp, out)  # atomic: a killed trial leaves no half-written result
     return res
+
+
+def _exit_with_parent(parent_pid: int, period: float = 0.5):
+    """Pool-worker initializer: end this worker as soon as the study process is gone.
+
+    A killed study (SIGKILL or SIGTERM of the main process only) would otherwise leave its workers
+    finishing their current trials, which a prompt rerun would then run a second time.
+    """
+    import threading
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
