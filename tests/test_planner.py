@@ -1,0 +1,73 @@
+"""The planner in closed loop: every iteration returns a re-checked k or brakes; WAITR reaches a
+goal in MuJoCo with no physics-measured violation."""
+
+import numpy as np
+import pytest
+
+from waitr_warp.planner import WaitrPlanner
+from waitr_warp.run import TrialConfig, run_trial
+from waitr_warp.scenario import load_scenario, make_world
+from waitr_warp.worlds import generate_worlds
+
+
+@pytest.fixture(scope="module")
+def default_world():
+    return load_scenario("scenarios/default.toml")
+
+
+def test_iteration_returns_rechecked_k_or_brakes(default_world, rng):
+    """Random initial states (some infeasible: fast, near obstacles): each result either carries a k
+    that passes an independent re-check of every row, or no k with a status that says why."""
+    worlds = [default_world] + generate_worlds(2, seed=3)
+    seen = set()
+    for w in worlds:
+        p = WaitrPlanner(w, time_limit=5.0)
+        p.warmup(w.q_start)
+        for trial in range(6):
+            qd0 = rng.uniform(-0.6, 0.6, 7) * (trial % 3 == 2)
+            q0 = w.q_start + rng.uniform(-0.05, 0.05, 7)
+            wp_ = q0 + rng.uniform(-0.5, 0.5, 7)
+            res = p.plan(q0, qd0, np.zeros(7), wp_)
+            seen.add(res.status)
+            if res.ok:
+                assert np.all(np.abs(res.k) <= 1.0)
+                ok, why = p.recheck(res.k)
+                assert ok, why
+            else:
+                assert res.k is None and res.status in ("infeasible", "timeout", "solver_error") and res.reason
+    assert "certified" in seen and len(seen) >= 2, seen  # both branches exercised
+
+
+def test_recheck_rejects_a_colliding_k(default_world):
+    """A box placed where the tray ends up for k = e_1: the independent re-check refuses that k."""
+    from waitr_warp import collision as col
+    from waitr_warp import geometry
+    from waitr_warp import reach as R
+
+    w0 = default_world
+    q_end = w0.q_start.copy()
+    q_end[0] += np.pi / 72  # where the plan k = e_1 comes to rest
+    _, p_tray, _ = geometry.tray_box(w0.arm, q_end)
+    w = make_world(w0.q_start, w0.q_goal, [(p_tray, (0.03, 0.03, 0.03))], arm=w0.arm, validate=False)
+    p = WaitrPlanner(w)
+    R.reach_all(p.m, p.d, w.q_start)
+    col.build(p.m, p.d, p.cd)
+    k = np.zeros(7)
+    k[0] = 1.0
+    ok, why = p.recheck(k)
+    assert not ok and "collision" in why, why
+
+
+def test_waitr_reaches_a_goal_without_violations(default_world):
+    """Closed loop in MuJoCo (robust controller, true parameters drawn in [Delta]): a goal 0.15 rad
+    away along joint 1 (which keeps the tray level) is reached; no slip, tip, lift-off, collision,
+    limit or tracking-bound violation is measured."""
+    w0 = default_world
+    goal = w0.q_start.copy()
+    goal[0] += 0.15
+    w = make_world(w0.q_start, goal, w0.obstacles, arm=w0.arm, name="near_goal")
+    r = run_trial(w, TrialConfig(planner="waitr", hlp="sl", max_iterations=12))
+    assert r["outcome"] == "goal", r["stop_reason"]
+    assert r["violations"] == []
+    assert r["max_slip_m"] < 0.002 and r["max_tracking_error_rad"] <= r["eps_p"]
+    assert r["planning_time_s"]["max"] < 1.0
