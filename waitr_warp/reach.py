@@ -289,7 +289,12 @@ def screen(d: ReachData) -> np.ndarray:
 
 
 class ConstraintSlicer:
-    """Evaluates the active constraints and their Jacobian at k in one launch, into fixed buffers."""
+    """Evaluates the active constraints and their Jacobian at k in one launch, into fixed buffers.
+
+    The launch is recorded once (``record_cmd``) and replayed per call; on the CPU the slice point
+    is written through a zero-copy view and the results are copied out, on CUDA they travel by
+    pinned host buffers.
+    """
 
     def __init__(self, m: ReachModel, d: ReachData, rows: np.ndarray):
         self.m, self.d = m, d
@@ -299,11 +304,19 @@ class ConstraintSlicer:
         self.x = wp.zeros(m.n_q, dtype=wp.float64, device=m.device)
         self.val = wp.zeros(n, dtype=wp.float64, device=m.device)
         self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=m.device)
+        self._cpu = wp.get_device(m.device).is_cpu
+        self._xv = self.x.numpy() if self._cpu else None
+        self._cmd = None
+        if self.n:
+            self._cmd = wp.launch(kcon.slice_constraints, dim=self.n, device=m.device, record_cmd=True,
+                                  inputs=[d.arena, self.x, self.rows, self.val, self.jac])
 
     def __call__(self, k: np.ndarray):
         """Returns (values (n,), jacobian (n, n_q)) of sup h(k) for the active rows."""
-        self.x.assign(np.asarray(k, float))
-        if self.n:
-            wp.launch(kcon.slice_constraints, dim=self.n, device=self.m.device,
-                      inputs=[self.d.arena, self.x, self.rows, self.val, self.jac])
+        if self._cpu:
+            self._xv[:] = k
+        else:
+            self.x.assign(np.asarray(k, float))
+        if self._cmd is not None:
+            self._cmd.launch()
         return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()

@@ -44,7 +44,8 @@ class TrialConfig:
         V_M: planner/controller Lyapunov bound override (None keeps the world's).
         time_limit: per-iteration planning budget [s] (None: the world's t_plan).
         true_params: "sample" (drawn in [Delta] from the world's seed) or "nominal".
-        timestep: MuJoCo step [s].
+        timestep: MuJoCo step [s]. nmono: PZ term budget of the planner (8 suits k ranges of a few
+            degrees; larger k ranges keep more k-monomials sliceable with 16-32).
     """
 
     planner: str = "waitr"
@@ -58,6 +59,7 @@ class TrialConfig:
     true_params: str = "sample"
     timestep: float = 0.001
     seed: int | None = None
+    nmono: int = 8
 
 
 def make_hlp(kind: str, world):
@@ -98,7 +100,7 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
     arm = world.arm
     cont = ~np.isfinite(arm.lower)
     planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M)
+                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     hlp = make_hlp(cfg.hlp, world)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
