@@ -71,3 +71,28 @@ def test_waitr_reaches_a_goal_without_violations(default_world):
     assert r["violations"] == []
     assert r["max_slip_m"] < 0.002 and r["max_tracking_error_rad"] <= r["eps_p"]
     assert r["planning_time_s"]["max"] < 1.0
+
+
+def test_armour_slips_where_waitr_does_not():
+    """Low friction (mu = 0.08), a wide k range (0.25 rad) and a 1 s horizon: ARMOUR's plans, blind
+    to the contact wrench, make the object slide in MuJoCo; WAITR certifies no such plan and brakes
+    (here it cannot move at all), so the object stays put."""
+    from waitr_warp.objects import ObjectSpec
+    from waitr_warp.robot import ExtendedArm, load_robot
+    from waitr_warp.scenario import PlannerSettings
+    from waitr_warp.sim.configs import HOME_LEVEL
+
+    arm = ExtendedArm(load_robot(), obj=ObjectSpec(mu=0.08))
+    q0 = np.array(HOME_LEVEL, float)
+    goal = q0.copy()
+    goal[0] += 1.2
+    ps = PlannerSettings(t_plan=0.5, t_final=1.0, n_intervals=40, k_range=tuple([0.25] * 7))
+    w = make_world(q0, goal, [], arm=arm, planner=ps, name="low_friction")
+    out = {}
+    for planner in ("armour", "waitr"):
+        out[planner] = run_trial(w, TrialConfig(planner=planner, hlp="sl", max_iterations=6, nmono=16))
+    armour, waitr = out["armour"], out["waitr"]
+    assert armour["outcome"] == "violation" and "slip" in {v["kind"] for v in armour["violations"]}
+    assert armour["max_slip_m"] > 0.002
+    assert waitr["outcome"] != "violation" and waitr["violations"] == []
+    assert waitr["max_slip_m"] < 0.002
