@@ -142,7 +142,7 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
     elif workers > 1 and len(todo) > 1:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(workers) as pool:
+        with mp.get_context("spawn").Pool(workers, initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
             for res in pool.imap_unordered(run_one, todo):
                 done += 1
                 if progress:

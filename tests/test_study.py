@@ -1,0 +1,245 @@
+"""The Monte Carlo study (issue "The 100-world study as the main job", tests section).
+
+Summary counts equal the per-trial records; resume after a kill runs no trial twice and loses none;
+the same seed gives the same trials; the Ray and local backends agree on a tiny study. The studies
+are tiny (random worlds of seed 0, waitr+sl and armour+sl, 2 planning iterations) so that the file
+runs in well under two minutes on two cores with a warm kernel cache.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from waitr_warp import study as S
+from waitr_warp.run import VIOLATION_KINDS
+
+METHODS = [("waitr", "sl"), ("armour", "sl")]
+ITERS = 2
+OUTPUT_FILES = ("summary.json", "trials.csv", "outcomes.png", "planning_time.png", "max_slip.png")
+# fields that must agree between two runs of one trial (timing fields, pid and started_at excluded)
+EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "safe_stops", "controller")
+FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s",
+          "eps_p", "eps_v")
+
+
+def tiny_specs(out: Path, n_worlds: int = 1) -> list[dict]:
+    specs = S.make_specs(out, METHODS, n_random=n_worlds, seed=0, max_iterations=ITERS)
+    for s in specs:  # a budget far above the ~0.1 s plans: outcomes must not depend on machine load
+        s["cfg"]["time_limit"] = 5.0
+    return specs
+
+
+def fingerprint(r: dict) -> dict:
+    out = {k: r[k] for k in EXACT}
+    out["violations"] = [(v["kind"], pytest.approx(v["time"], abs=1e-9)) for v in r["violations"]]
+    out.update({k: pytest.approx(r[k], rel=1e-6, abs=1e-12) for k in FLOATS})
+    return out
+
+
+def by_trial(results: list[dict]) -> dict:
+    return {(r["world"], r["method"]): r for r in results}
+
+
+@pytest.fixture(scope="module")
+def local_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study_local")
+    specs = tiny_specs(out)
+    results = S.run_study(specs, workers=1)
+    return out, specs, results
+
+
+def expected_summary(results: list[dict], methods) -> dict:
+    """The counts of summarize(), recomputed from the records by a different route."""
+    exp = {}
+    for planner, hlp in methods:
+        name = f"{planner}+{hlp}"
+        outcomes = [r["outcome"] for r in results if r["method"] == name]
+        kinds = {k: 0 for k in VIOLATION_KINDS}
+        for r in results:
+            if r["method"] == name:
+                for k in set(v["kind"] for v in r["violations"]):
+                    kinds[k] += 1
+        exp[name] = {"trials": len(outcomes), "goals": outcomes.count("goal"),
+                     "safe_stops": outcomes.count("safe_stop"), "violations": outcomes.count("violation"),
+                     "violations_by_kind": kinds}
+    return exp
+
+
+def check_summary(summary: dict, results: list[dict], methods):
+    exp = expected_summary(results, methods)
+    assert list(summary) == list(exp)
+    for name, e in exp.items():
+        s = summary[name]
+        for key in ("trials", "goals", "safe_stops", "violations"):
+            assert s[key] == e[key], (name, key)
+        assert s["goals"] + s["safe_stops"] + s["violations"] == s["trials"], name
+        assert {k: v for k, v in s["violations_by_kind"].items() if v} == {k: v for k, v in e["violations_by_kind"].items() if v}, name
+
+
+def test_summary_counts_equal_records(local_study, tmp_path):
+    out, specs, results = local_study
+    assert len(results) == len(specs) == len(METHODS)
+    for s, r in zip(specs, results):
+        assert (r["world"], r["method"]) == (s["world"], s["method"])
+        assert r["outcome"] in ("goal", "safe_stop", "violation")
+        assert 1 <= r["iterations"] <= ITERS
+        assert len(r["planning_times_s"]) == r["iterations"]
+        assert (r["outcome"] == "violation") == bool(r["violations"])
+    summary = S.summarize(results, METHODS)
+    check_summary(summary, results, METHODS)
+    assert sum(v["trials"] for v in summary.values()) == len(results)
+    S.write_outputs(out, results, summary)
+    for f in OUTPUT_FILES:
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summary))
+    with open(out / "trials.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(results)
+    assert sorted((r["world"], r["method"]) for r in rows) == sorted(by_trial(results))
+    recs = by_trial(results)
+    for row in rows:
+        rec = recs[(row["world"], row["method"])]
+        assert row["outcome"] == rec["outcome"] and int(row["iterations"]) == rec["iterations"]
+        assert row["violation_kinds"] == ";".join(sorted({v["kind"] for v in rec["violations"]}))
+
+
+def test_summary_counts_mixed_outcomes(local_study, tmp_path):
+    """Every outcome and repeated violation events of one kind: each trial counts once per kind."""
+    _, _, results = local_study
+    base = results[0]
+    recs = []
+    plan = [("waitr+sl", "goal", []), ("waitr+sl", "safe_stop", []), ("waitr+sl", "violation", ["slip", "slip", "tip"]),
+            ("armour+sl", "violation", ["slip"]), ("armour+sl", "violation", ["collision", "tracking_bound"]),
+            ("armour+sl", "goal", [])]
+    for i, (method, outcome, kinds) in enumerate(plan):
+        r = copy.deepcopy(base)
+        r.update(world=f"w{i}", method=method, outcome=outcome,
+                 violations=[{"kind": k, "time": 0.1 * j, "detail": ""} for j, k in enumerate(kinds)])
+        recs.append(r)
+    summary = S.summarize(recs, METHODS)
+    check_summary(summary, recs, METHODS)
+    assert summary["waitr+sl"]["violations_by_kind"]["slip"] == 1
+    assert summary["armour+sl"]["violations_by_kind"]["slip"] == 1
+    assert (summary["armour+sl"]["goals"], summary["armour+sl"]["violations"]) == (1, 2)
+    S.write_outputs(tmp_path, recs, summary)
+    with open(tmp_path / "trials.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == len(recs)
+
+
+def test_resume_skips_finished_trials(local_study):
+    out, specs, results = local_study
+    before = {s["out"]: Path(s["out"]).read_bytes() for s in specs}
+    calls = []
+    again = S.run_study(specs, workers=1, progress=lambda done, total, res: calls.append((done, total, res)))
+    assert calls == [(len(specs), len(specs), None)]  # nothing ran
+    assert {s["out"]: Path(s["out"]).read_bytes() for s in specs} == before
+    assert [fingerprint(r) for r in again] == [fingerprint(r) for r in results]
+
+
+def test_same_seed_same_trials(local_study, tmp_path):
+    _, _, results = local_study
+    again = S.run_study(tiny_specs(tmp_path), workers=1)
+    assert [fingerprint(r) for r in again] == [fingerprint(r) for r in results]
+
+
+def _study_cmd(out: Path, workers: int) -> list[str]:
+    return [sys.executable, "-m", "waitr_warp.cli", "study", "--random", "2", "--seed", "0", "--workers", str(workers),
+            "--methods", "waitr+sl,armour+sl", "--max-iterations", str(ITERS), "--out", str(out)]
+
+
+def _trial_files(out: Path) -> dict[str, bytes]:
+    files = {}
+    for p in glob.glob(str(out / "trials" / "*.json")):
+        try:
+            files[Path(p).name] = Path(p).read_bytes()
+        except FileNotFoundError:  # replaced between glob and read
+            pass
+    return files
+
+
+def test_resume_after_kill(tmp_path):
+    """SIGKILL the study (its main process only, as an OOM killer or a lost job would) once the first
+    trial is on disk; the rerun runs only the missing trials and the study ends complete. Every
+    version of every trial file seen from the kill to the end of the rerun is recorded: a trial run
+    twice (by the rerun, or by a worker of the killed study still running) shows as a second version."""
+    out = tmp_path / "study"
+    expected = {Path(s["out"]).name for s in S.make_specs(out, METHODS, n_random=2, seed=0)}
+    assert len(expected) == 4
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    t_start = time.time()
+    p = subprocess.Popen(_study_cmd(out, workers=2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    try:
+        deadline = time.time() + 240
+        while not _trial_files(out):
+            assert p.poll() is None, f"study ended (rc {p.returncode}) before the kill: {p.stderr.read()[-2000:]}"
+            assert time.time() < deadline, "no trial finished within 240 s"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGKILL)
+    finally:
+        p.kill()
+        p.wait()
+        p.stderr.close()
+    time.sleep(1.5)  # pool workers notice the lost parent within 0.5 s and exit without writing more
+    first = _trial_files(out)
+    assert 1 <= len(first) < len(expected), sorted(first)
+    for data in first.values():
+        assert json.loads(data)["started_at"] >= t_start - 1  # complete, valid results only
+    seen = {name: {data} for name, data in first.items()}
+    t_rerun = time.time()
+    rerun = subprocess.Popen(_study_cmd(out, workers=2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             text=True, env=env)
+    try:
+        deadline = time.time() + 300
+        while rerun.poll() is None:
+            for name, data in _trial_files(out).items():
+                seen.setdefault(name, set()).add(data)
+            assert time.time() < deadline, "the rerun took over 300 s"
+            time.sleep(0.05)
+        err = rerun.stderr.read()
+    finally:
+        rerun.kill()
+        rerun.wait()
+        rerun.stderr.close()
+    assert rerun.returncode == 0, err[-3000:]
+    final = _trial_files(out)
+    for name, data in final.items():
+        seen.setdefault(name, set()).add(data)
+    assert set(final) == expected  # none lost
+    assert not list((out / "trials").glob("*.tmp"))
+    twice = {name: len(v) for name, v in seen.items() if len(v) > 1}
+    assert not twice, f"trials written more than once: {twice}"
+    for name in expected - set(first):
+        rec = json.loads(final[name])
+        assert rec["started_at"] >= t_rerun, f"{name} was run by the killed study after the kill"
+    results = [json.loads(d) for d in final.values()]
+    summary = json.loads((out / "summary.json").read_text())
+    check_summary(summary, results, METHODS)
+    assert sum(v["trials"] for v in summary.values()) == len(expected)
+    with open(out / "trials.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == len(expected)
+
+
+def test_ray_backend_agrees_with_local(local_study, tmp_path, monkeypatch):
+    import ray  # a declared dependency (pyproject): no skip when it is missing
+
+    _, _, results = local_study
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        got = S.run_study(tiny_specs(tmp_path), backend="ray")
+    finally:
+        ray.shutdown()
+    assert [fingerprint(r) for r in got] == [fingerprint(r) for r in results]
+    assert len({r["pid"] for r in got} - {os.getpid()}) >= 1  # the trials ran in Ray worker processes
