@@ -1,0 +1,646 @@
+"""Batched simulation of many arm worlds with MuJoCo-Warp, and the choice between it and MuJoCo C.
+
+:class:`BatchSim` steps ``nworld`` worlds together (one ``mujoco_warp.step`` per step; on CUDA one
+captured CUDA graph launch) and fills, per world, the measurements of
+:meth:`waitr_warp.sim.world.SimWorld.report`: the object pose relative to the contact frame (slip,
+tilt, gap), arm/tray-obstacle and object-obstacle contacts, and joint limit breaches.
+
+One model for all worlds
+    MuJoCo-Warp steps nworld copies of ONE ``mujoco_warp.Model``; a model field whose spec begins with
+    ``"*"`` may carry a leading per-world dimension (``put_model(mjm, batch_sizes={name: nworld})``;
+    kernels read ``field[worldid % field.shape[0]]``). Among those are ``geom_pos``, ``geom_size``,
+    ``geom_aabb``, ``geom_rbound``, ``geom_quat`` (obstacle boxes), ``body_mass``, ``body_inertia``,
+    ``body_ipos``, ``body_iquat``, ``body_invweight0``, ``dof_invweight0`` (sampled true inertial
+    parameters) and ``qpos0``. :meth:`BatchSim.from_worlds` therefore pads every world's obstacle list
+    to the same count with placeholder boxes (1 mm cubes 10 m below the floor: they never touch
+    anything, and static-static pairs are never collided), compiles each world's MJCF with MuJoCo C,
+    checks that the compiled models agree in every field that cannot be batched, and batches exactly
+    the fields that differ. Static geoms (the obstacles hang from the world body) get their world pose
+    once, when the data is made, so :class:`BatchSim` writes each world's obstacle ``geom_xpos`` /
+    ``geom_xmat`` into the data too. Fields that cannot be batched (contact bits, geom types, the
+    number of geoms, the option struct) must be equal across the worlds of one batch; a batch that
+    differs in them raises ValueError naming the fields (split such worlds into several batches).
+
+Precision
+    MuJoCo-Warp computes in float32 (MuJoCo C in float64), and clamps the solver tolerance to >= 1e-6.
+    tests/test_batch_sim.py measures the agreement with MuJoCo C on the same world, state and torques.
+
+Backend choice
+    :func:`pick_backend` returns "mujoco" (MuJoCo C, one ``mj_step`` per world in a loop) or
+    "mujoco_warp" (:class:`BatchSim`), from a measurement (``measure=True``) or from the rule measured
+    here on CPU (:data:`CPU_MIN_NWORLD_REPORT`: MuJoCo-Warp wins on CPU only with many worlds and a
+    report per step) and estimated for CUDA (:data:`CUDA_MIN_NWORLD_REPORT`). :func:`simulator_name`
+    gives the string to print ("MuJoCo C" / "MuJoCo-Warp"), :func:`describe_backend` a log line.
+    :func:`make_batch` builds either backend behind one interface (:class:`LoopSim` is the MuJoCo C
+    one: a list of :class:`SimWorld`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from ..mjcf import _obstacle_list, world_mjcf
+from ..robot import ExtendedArm
+from .world import Breach, SimWorld, StepReport, object_bottom_points
+
+BACKENDS = ("mujoco", "mujoco_warp")
+_NAMES = {"mujoco": "MuJoCo C", "mujoco_warp": "MuJoCo-Warp"}
+
+# placeholder obstacle boxes that pad a world's obstacle list (far below the floor, never touched)
+PLACEHOLDER_CENTER = np.array([0.0, 0.0, -10.0])
+PLACEHOLDER_SIZE = np.array([1e-3, 1e-3, 1e-3])
+
+# Model fields that may differ between worlds but are never read by mujoco_warp.step (keyframes).
+_IGNORED_FIELDS = {"key_qpos", "key_qvel", "key_act", "key_time", "key_ctrl", "key_mpos", "key_mquat"}
+
+# Backend rule (world-steps per second of the default scenario, benchmarks/bench_batch_sim.py; this
+# machine: 2-core AMD EPYC, shared, so +-40 % run to run; MuJoCo 4.0.1, mujoco-warp 4.0.0, warp 1.19):
+#
+#   nworld                      1      8     32     64    128    512
+#   MuJoCo C, step only     49-74k  33k  36-55k  30-63k 33-61k   38k
+#   MuJoCo C, step + report   2.2-3.3k (flat: SimWorld.report costs ~300 us, the step ~20-30 us)
+#   MuJoCo-Warp CPU, step      49-98  416  1.6-2.5k 2.7-3.8k 4.1-4.7k 12k
+#   MuJoCo-Warp CPU, + reports 53-89  434  1.3-2.2k 2.3-3.6k 3.4-4.7k 7.8k
+#
+# A MuJoCo-Warp step on CPU costs ~10-20 ms whatever nworld up to ~32 (launch overhead of some
+# hundred single-threaded kernel launches), then ~80 us per world (float32, vs MuJoCo C's ~25 us).
+# So on CPU: stepping alone, MuJoCo C always; stepping with a report of every world after every
+# step (what a closed-loop trial does), MuJoCo-Warp from CPU_MIN_NWORLD_REPORT worlds on.
+CPU_MIN_NWORLD_REPORT = 64
+CPU_MIN_NWORLD_STEP = None  # never
+# CUDA: NOT measured for this model in this work (no GPU here). Estimated from DESIGN.md's H100
+# numbers for a smaller model (one world with a CUDA graph 3,900 steps/s, flat in nworld up to
+# thousands): with reports MuJoCo-Warp beats MuJoCo C's ~2-3k world-steps/s from a few worlds on;
+# stepping alone, from a few tens. pick_backend(measure=True) or benchmarks/bench_batch_sim.py
+# --device cuda:0 measures it on the machine at hand.
+CUDA_MIN_NWORLD_REPORT = 4
+CUDA_MIN_NWORLD_STEP = 32
+
+
+def simulator_name(backend: str) -> str:
+    """'MuJoCo C' or 'MuJoCo-Warp' for a backend key ("mujoco" / "mujoco_warp")."""
+    if backend not in _NAMES:
+        raise ValueError(f"backend {backend!r}: expected one of {BACKENDS}")
+    return _NAMES[backend]
+
+
+def pad_obstacles(obstacles, n: int) -> list:
+    """The (center, size) boxes of ``obstacles`` followed by placeholder boxes up to ``n`` in all."""
+    obs = _obstacle_list(obstacles)
+    if len(obs) > n:
+        raise ValueError(f"{len(obs)} obstacles do not fit into {n} slots")
+    return obs + [(PLACEHOLDER_CENTER.copy(), PLACEHOLDER_SIZE.copy()) for _ in range(n - len(obs))]
+
+
+def _mjw():
+    import mujoco_warp as mjw
+
+    return mjw
+
+
+def _field_specs():
+    from mujoco_warp._src import types, warp_util
+
+    return {f.name: f.type for f in dataclasses.fields(types.Model) if warp_util.is_array_spec(f.type)}
+
+
+def batched_fields(models: Sequence[mujoco.MjModel]) -> tuple[list[str], list[str]]:
+    """Model fields that differ across ``models``: (batchable by MuJoCo-Warp, not batchable).
+
+    Only fields of ``mujoco_warp.Model`` that are arrays copied from the MjModel by name are compared;
+    keyframe fields are ignored (the step never reads them).
+    """
+    specs = _field_specs()
+    ok, bad = [], []
+    m0 = models[0]
+    for name, spec in specs.items():
+        a0 = getattr(m0, name, None)
+        if not isinstance(a0, np.ndarray) or name in _IGNORED_FIELDS:
+            continue
+        for m in models[1:]:
+            a = getattr(m, name)
+            if a.shape != a0.shape or not np.array_equal(a, a0):
+                (ok if getattr(spec, "shape", ("",))[0] == "*" else bad).append(name)
+                break
+    return ok, bad
+
+
+def _check_same_structure(models: Sequence[mujoco.MjModel]):
+    m0 = models[0]
+    for k, m in enumerate(models[1:], 1):
+        for size in ("nq", "nv", "nu", "nbody", "ngeom", "nsite", "njnt", "npair", "nexclude", "neq"):
+            if getattr(m, size) != getattr(m0, size):
+                raise ValueError(f"world {k}: {size} = {getattr(m, size)} but world 0 has {getattr(m0, size)}: "
+                                 f"MuJoCo-Warp batches copies of one model (pad obstacles with pad_obstacles)")
+        for f in ("timestep", "integrator", "cone", "impratio", "solver", "iterations", "ls_iterations",
+                  "tolerance", "disableflags", "enableflags"):
+            if not np.array_equal(getattr(m.opt, f), getattr(m0.opt, f)):
+                raise ValueError(f"world {k}: opt.{f} differs from world 0's (one option struct per batch)")
+        if not np.array_equal(m.opt.gravity, m0.opt.gravity):
+            raise ValueError(f"world {k}: opt.gravity differs from world 0's")
+
+
+def _quat2mat(q) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, float))
+    return out.reshape(3, 3)
+
+
+class BatchSim:
+    """``nworld`` worlds of the arm, tray, free object and box obstacles, stepped by MuJoCo-Warp.
+
+    Args:
+        arm: the extended arm the worlds were built from (joint names, object shape, limits).
+        models: one MjModel or MJCF string per world, all of the same structure (same geoms: pad the
+            obstacles, see :meth:`from_worlds`); fields that differ are batched per world.
+        device: Warp device ("cpu", "cuda:0", ...).
+        q0: (nworld, n_q) or (n_q,) initial arm configurations [rad] (each model's keyframe "q0" if
+            None, see :meth:`start_q`).
+        nconmax: contacts per world to allocate (all worlds share ``nconmax * nworld``).
+        njmax: constraint rows per world (3 per elliptic condim-3 contact).
+        graph: capture one step as a CUDA graph (default: on CUDA devices; never on CPU).
+    Attributes:
+        nworld, n_q, device, model (host MjModel of world 0), models (host MjModels),
+        batched (names of the per-world model fields), mw / dw (``mujoco_warp`` Model / Data),
+        time (nworld,) [s] (float64, counted on the host), tau (nworld, n_q) last torques [N m],
+        compile_s (first-step time, kernel compile included [s]), overflow (an overflow was flagged).
+    """
+
+    def __init__(self, arm: ExtendedArm, models, device: str = "cpu", q0=None, nconmax: int = 48,
+                 njmax: int = 96, graph: bool | None = None):
+        import warp as wp
+
+        mjw = _mjw()
+        self.arm = arm
+        self.n_q = arm.n_q
+        self.models = [mujoco.MjModel.from_xml_string(m) if isinstance(m, str) else m for m in models]
+        if not self.models:
+            raise ValueError("BatchSim needs at least one world")
+        _check_same_structure(self.models)
+        self.batched, bad = batched_fields(self.models)
+        if bad:
+            raise ValueError(f"worlds differ in model fields MuJoCo-Warp cannot batch: {bad}")
+        self.nworld = nw = len(self.models)
+        self.model = m = self.models[0]
+        self.device = str(wp.get_device(device))
+        self._wp = wp
+        self._host = mujoco.MjData(m)  # scratch for rest states (kinematics only: same for all worlds)
+        name = lambda kind, i: mujoco.mj_id2name(m, kind, i)  # noqa: E731
+        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in arm.robot.joints]
+        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self._vadr = np.array([m.jnt_dofadr[j] for j in jids])
+        fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
+        self._oq, self._ov = m.jnt_qposadr[fj], m.jnt_dofadr[fj]
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "contact")
+        self._obody = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+        self.geom_names = [name(mujoco.mjtObj.mjOBJ_GEOM, i) or f"geom_{i}" for i in range(m.ngeom)]
+        self._obstacle = np.array([g.startswith("obstacle_") for g in self.geom_names])
+        self._armside = np.array([bool(m.geom_contype[i] & 3) for i in range(m.ngeom)])
+        self._object_geom = self.geom_names.index("object")
+        self._bottom = object_bottom_points(arm.obj)
+        self._lower, self._upper = arm.lower, arm.upper
+        self._vlim, self._tlim = arm.velocity_limit, arm.torque_limit
+        self.tau = np.zeros((nw, self.n_q))
+        self.time = np.zeros(nw)
+        self.overflow = False
+        self._cuda = wp.get_device(device).is_cuda
+        self._use_graph = self._cuda if graph is None else bool(graph and self._cuda)
+        self._graph = None
+        with wp.ScopedDevice(device):
+            self.mw = mjw.put_model(m, batch_sizes={f: nw for f in self.batched})
+            specs = _field_specs()
+            for f in self.batched:
+                arr = getattr(self.mw, f)
+                vals = np.stack([np.asarray(getattr(mm, f)) for mm in self.models])
+                tail = tuple(getattr(specs[f].dtype, "_shape_", ()))
+                arr.assign(vals.reshape(tuple(arr.shape) + tail).astype(arr.numpy().dtype))
+            mujoco.mj_forward(m, self._host)
+            self.dw = mjw.put_data(m, self._host, nworld=nw, nconmax=nconmax, njmax=njmax)
+            self._set_static_geoms()
+        q0 = np.stack([self.start_q(w) for w in range(nw)]) if q0 is None else q0
+        self.reset(q0)
+        # first step compiles the kernels (seconds per module when cold); then capture the graph
+        t = time.perf_counter()
+        saved = self._save()
+        self._launch_eager()
+        wp.synchronize_device(self.device)
+        self.compile_s = time.perf_counter() - t
+        if self._use_graph:
+            with wp.ScopedDevice(self.device):
+                with wp.ScopedCapture() as cap:
+                    self._launch_eager()
+            self._graph = cap.graph
+        self._restore(saved)
+
+    def start_q(self, world: int) -> np.ndarray:
+        """(n_q,) start configuration of a world's model: its keyframe "q0" (world_mjcf), else qpos0."""
+        mm = self.models[world]
+        k = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_KEY, "q0")
+        return (mm.key_qpos[k] if k >= 0 else mm.qpos0)[self._qadr].copy()
+
+    # --- construction ----------------------------------------------------------------------------
+    @classmethod
+    def from_worlds(cls, arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001,
+                    params: Sequence | None = None, device: str = "cpu", n_obstacles: int | None = None,
+                    **kw) -> "BatchSim":
+        """One world per obstacle set: obstacles padded to ``n_obstacles`` (default: the largest set).
+
+        Args:
+            obstacle_sets: per world, boxes as in :func:`waitr_warp.mjcf.world_mjcf` (Obstacle objects or
+                (center, size) pairs).
+            q0s: (nworld, n_q) or (n_q,) start configurations [rad] (zeros when None).
+            params: per world, true inertial parameters (``arm.nominal`` where None).
+        """
+        nw = len(obstacle_sets)
+        q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
+        params = [None] * nw if params is None else list(params)
+        n = max(len(list(o)) for o in obstacle_sets) if n_obstacles is None else n_obstacles
+        xml = [world_mjcf(arm, pad_obstacles(obs, n), q0s[i], timestep, "free", params[i])
+               for i, obs in enumerate(obstacle_sets)]
+        return cls(arm, xml, device=device, q0=q0s, **kw)
+
+    def _set_static_geoms(self):
+        """World poses of static geoms (obstacles), per world (mujoco_warp sets them once, from world 0)."""
+        m, hd = self.model, self._host
+        static = [g for g in range(m.ngeom) if m.body_weldid[m.geom_bodyid[g]] == 0]
+        if not static:
+            return
+        xpos = self.dw.geom_xpos.numpy()
+        xmat = self.dw.geom_xmat.numpy().reshape(self.nworld, m.ngeom, 3, 3)
+        for w, mm in enumerate(self.models):
+            for g in static:
+                b = m.geom_bodyid[g]
+                Rb = hd.xmat[b].reshape(3, 3)
+                xpos[w, g] = hd.xpos[b] + Rb @ mm.geom_pos[g]
+                xmat[w, g] = Rb @ _quat2mat(mm.geom_quat[g])
+        self.dw.geom_xpos.assign(xpos.astype(np.float32))
+        self.dw.geom_xmat.assign(xmat.reshape(self.nworld, m.ngeom, 9).astype(np.float32))
+
+    # --- state -----------------------------------------------------------------------------------
+    def _rest_state(self, q0, qd0):
+        """(qpos, qvel) of SimWorld.reset: arm at (q0, qd0), object at rest on the tray (float64)."""
+        m, d = self.model, self._host
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._qadr] = q0
+        d.qvel[self._vadr] = qd0
+        mujoco.mj_forward(m, d)
+        p, R = d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
+        d.qpos[self._oq:self._oq + 3] = p
+        mujoco.mju_mat2Quat(d.qpos[self._oq + 3:self._oq + 7], R.ravel())
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
+        d.qvel[self._ov:self._ov + 3] = vel[3:]
+        d.qvel[self._ov + 3:self._ov + 6] = R.T @ vel[:3]
+        return d.qpos.copy(), d.qvel.copy()
+
+    def reset(self, q0, qd0=None, worlds=None):
+        """Arm at (q0, qd0) (each (n_q,) or (len(worlds), n_q)), object at rest on the tray, time 0.
+
+        ``worlds``: indices to reset (all when None); the others keep their state.
+        """
+        idx = np.arange(self.nworld) if worlds is None else np.atleast_1d(np.asarray(worlds, int))
+        q0 = np.broadcast_to(np.asarray(q0, float), (len(idx), self.n_q))
+        qd0 = np.zeros_like(q0) if qd0 is None else np.broadcast_to(np.asarray(qd0, float), q0.shape)
+        d = self.dw
+        qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
+        ws = d.qacc_warmstart.numpy()
+        ctrl, tm = d.ctrl.numpy(), d.time.numpy()
+        for k, w in enumerate(idx):
+            qpos[w], qvel[w] = self._rest_state(q0[k], qd0[k])
+            ws[w] = 0.0
+            ctrl[w] = 0.0
+            tm[w] = 0.0
+            self.time[w] = 0.0
+            self.tau[w] = 0.0
+        d.qpos.assign(qpos)
+        d.qvel.assign(qvel)
+        d.qacc_warmstart.assign(ws)
+        d.ctrl.assign(ctrl)
+        d.time.assign(tm)
+        with self._wp.ScopedDevice(self.device):
+            _mjw().kinematics(self.mw, d)
+        rel, _ = self._object_rel()
+        if not hasattr(self, "_rel0"):
+            self._rel0 = rel.copy()
+        self._rel0[idx] = rel[idx]
+
+    def _save(self):
+        d = self.dw
+        return {k: getattr(d, k).numpy().copy() for k in ("qpos", "qvel", "qacc_warmstart", "ctrl", "time", "act")}
+
+    def _restore(self, s):
+        for k, v in s.items():
+            getattr(self.dw, k).assign(v)
+        self.dw.overflow.zero_()
+        with self._wp.ScopedDevice(self.device):
+            _mjw().kinematics(self.mw, self.dw)
+
+    @property
+    def q(self) -> np.ndarray:
+        """(nworld, n_q) arm joint positions [rad]."""
+        return self.dw.qpos.numpy()[:, self._qadr].astype(float)
+
+    @property
+    def qd(self) -> np.ndarray:
+        """(nworld, n_q) arm joint velocities [rad/s]."""
+        return self.dw.qvel.numpy()[:, self._vadr].astype(float)
+
+    @property
+    def qpos(self) -> np.ndarray:
+        return self.dw.qpos.numpy().astype(float)
+
+    # --- stepping --------------------------------------------------------------------------------
+    def _launch_eager(self):
+        mjw = _mjw()
+        with self._wp.ScopedDevice(self.device):
+            mjw.step(self.mw, self.dw)
+            mjw.kinematics(self.mw, self.dw)  # positions at the new qpos, as SimWorld.report measures
+
+    def step(self, tau, nsteps: int = 1):
+        """Apply joint torques ``tau`` ((nworld, n_q) or (n_q,)) [N m] to every world for ``nsteps`` steps."""
+        tau = np.broadcast_to(np.asarray(tau, float), (self.nworld, self.n_q))
+        self.tau = tau.copy()
+        ctrl = np.zeros((self.nworld, self.model.nu), np.float32)
+        ctrl[:, :self.n_q] = tau  # actuators are the arm joints' motors, in joint order
+        self.dw.ctrl.assign(ctrl)
+        for _ in range(nsteps):
+            if self._graph is not None:
+                self._wp.capture_launch(self._graph)
+            else:
+                self._launch_eager()
+        self.time += nsteps * self.model.opt.timestep
+
+    def check_overflow(self) -> bool:
+        """True (and a warning) if MuJoCo-Warp flagged a contact or constraint overflow in any world."""
+        ov = self.dw.overflow.numpy()
+        if ov.any():
+            self.overflow = True
+            warnings.warn(f"MuJoCo-Warp overflow flags {np.unique(ov[ov != 0]).tolist()} in worlds "
+                          f"{np.flatnonzero(ov).tolist()}: raise nconmax / njmax", RuntimeWarning, stacklevel=2)
+            self.dw.overflow.zero_()
+            return True
+        return False
+
+    # --- measurements ----------------------------------------------------------------------------
+    def _object_rel(self):
+        d = self.dw
+        p = d.site_xpos.numpy()[:, self._site].astype(float)
+        R = d.site_xmat.numpy()[:, self._site].reshape(-1, 3, 3).astype(float)
+        po = d.xpos.numpy()[:, self._obody].astype(float)
+        Ro = d.xmat.numpy()[:, self._obody].reshape(-1, 3, 3).astype(float)
+        rel = np.einsum("wji,wj->wi", R, po - p)
+        Rrel = np.einsum("wji,wjk->wik", R, Ro)
+        return rel, Rrel
+
+    def measure(self) -> dict:
+        """Vectorised measurements of every world now: arrays over worlds.
+
+        Returns dict with time (nworld,) [s], q, qd (nworld, n_q), rel (nworld, 3) [m], slip [m],
+        tilt [rad], gap [m] (nworld,), as in :class:`~waitr_warp.sim.world.StepReport`.
+        """
+        rel, Rrel = self._object_rel()
+        slip = np.linalg.norm(rel[:, :2] - self._rel0[:, :2], axis=1)
+        # = arccos(Rrel[2, 2]) for an exact rotation; atan2 keeps float32 matrices from quantising
+        # small tilts (arccos near 1 resolves only ~3e-4 rad in float32)
+        tilt = np.arctan2(np.hypot(Rrel[:, 0, 2], Rrel[:, 1, 2]), Rrel[:, 2, 2])
+        gap = np.min(rel[:, 2:3] + np.einsum("kj,wj->wk", self._bottom, Rrel[:, 2]), axis=1)
+        return {"time": self.time.copy(), "q": self.q, "qd": self.qd, "rel": rel, "slip": slip, "tilt": tilt,
+                "gap": gap}
+
+    def contacts(self) -> list[tuple[list, list]]:
+        """Per world: (arm_contacts, object_contacts) of the last step, named as in StepReport."""
+        d = self.dw
+        n = min(int(d.nacon.numpy()[0]), d.naconmax)
+        out = [([], []) for _ in range(self.nworld)]
+        if n == 0:
+            return out
+        geom = d.contact.geom.numpy()[:n]
+        dist = d.contact.dist.numpy()[:n]
+        wid = d.contact.worldid.numpy()[:n]
+        for (g1, g2), dd, w in zip(geom, dist, wid):
+            g1, g2 = int(g1), int(g2)
+            if g1 < 0 or g2 < 0:
+                continue
+            pen = max(0.0, -float(dd))
+            for a, b in ((g1, g2), (g2, g1)):
+                if self._obstacle[b]:
+                    if self._armside[a]:
+                        out[w][0].append((self.geom_names[a], self.geom_names[b], pen))
+                    elif a == self._object_geom:
+                        out[w][1].append((self.geom_names[b], pen))
+        return out
+
+    def breaches(self, q, qd, tau) -> list:
+        """Joint position, velocity and torque limits exceeded by one world's (q, qd, tau)."""
+        out = []
+        for j in np.flatnonzero(q < self._lower):
+            out.append(Breach(int(j), "position", float(q[j]), float(self._lower[j])))
+        for j in np.flatnonzero(q > self._upper):
+            out.append(Breach(int(j), "position", float(q[j]), float(self._upper[j])))
+        for j in np.flatnonzero(np.abs(qd) > self._vlim):
+            out.append(Breach(int(j), "velocity", float(qd[j]), float(np.sign(qd[j]) * self._vlim[j])))
+        for j in np.flatnonzero(np.abs(tau) > self._tlim):
+            out.append(Breach(int(j), "torque", float(tau[j]), float(np.sign(tau[j]) * self._tlim[j])))
+        return out
+
+    def reports(self) -> list[StepReport]:
+        """One :class:`StepReport` per world (same fields and meaning as ``SimWorld.report``)."""
+        self.check_overflow()
+        mm = self.measure()
+        con = self.contacts()
+        return [StepReport(time=float(mm["time"][w]), rel=mm["rel"][w], slip=float(mm["slip"][w]),
+                           tilt=float(mm["tilt"][w]), gap=float(mm["gap"][w]), arm_contacts=con[w][0],
+                           object_contacts=con[w][1],
+                           breaches=self.breaches(mm["q"][w], mm["qd"][w], self.tau[w]),
+                           q=mm["q"][w], qd=mm["qd"][w], tau=self.tau[w].copy())
+                for w in range(self.nworld)]
+
+    def report(self, world: int) -> StepReport:
+        """The :class:`StepReport` of one world."""
+        return self.reports()[world]
+
+
+class LoopSim:
+    """The MuJoCo C backend behind BatchSim's interface: one :class:`SimWorld` per world, stepped in a loop.
+
+    Args: as :meth:`BatchSim.from_worlds` (obstacles are not padded: each world is its own model).
+    """
+
+    def __init__(self, arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001,
+                 params: Sequence | None = None):
+        nw = len(obstacle_sets)
+        q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
+        params = [None] * nw if params is None else list(params)
+        self.worlds = [SimWorld(arm, obs, q0=q0s[i], timestep=timestep, params=params[i])
+                       for i, obs in enumerate(obstacle_sets)]
+        self.nworld, self.n_q = nw, arm.n_q
+        self.device = "cpu"
+
+    @property
+    def time(self) -> np.ndarray:
+        return np.array([w.time for w in self.worlds])
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.stack([w.q for w in self.worlds])
+
+    @property
+    def qd(self) -> np.ndarray:
+        return np.stack([w.qd for w in self.worlds])
+
+    def reset(self, q0, qd0=None, worlds=None):
+        idx = np.arange(self.nworld) if worlds is None else np.atleast_1d(np.asarray(worlds, int))
+        q0 = np.broadcast_to(np.asarray(q0, float), (len(idx), self.n_q))
+        for k, w in enumerate(idx):
+            self.worlds[w].reset(q0[k], None if qd0 is None else np.broadcast_to(qd0, q0.shape)[k])
+
+    def step(self, tau, nsteps: int = 1):
+        tau = np.broadcast_to(np.asarray(tau, float), (self.nworld, self.n_q))
+        for w, sim in enumerate(self.worlds):
+            for _ in range(nsteps):
+                sim.step(tau[w])
+
+    def reports(self) -> list[StepReport]:
+        return [w.report() for w in self.worlds]
+
+    def report(self, world: int) -> StepReport:
+        return self.worlds[world].report()
+
+
+# --------------------------------------------------------------------------------------------------
+# Backend choice
+
+
+def _default_world(arm: ExtendedArm):
+    """Obstacles and start of the packaged default scenario (the timing workload), or none."""
+    from pathlib import Path
+
+    from ..scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "default.toml"
+    if path.exists():
+        w = load_scenario(path)
+        return w.obstacles, w.q_start
+    return [], np.zeros(arm.n_q)
+
+
+def gravity_torque(arm: ExtendedArm, q) -> np.ndarray:
+    """(n_q,) joint torques [N m] that hold the arm with the object welded at q (nominal, MuJoCo C)."""
+    m = mujoco.MjModel.from_xml_string(world_mjcf(arm, (), q, object_mode="welded"))
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(q, float)
+    mujoco.mj_forward(m, d)
+    return d.qfrc_bias[:arm.n_q].copy()
+
+
+def time_backends(nworld: int, device: str = "cpu", steps: int = 50, arm: ExtendedArm | None = None,
+                  obstacles=None, q0=None, backends=BACKENDS, report: bool = True) -> dict:
+    """Measured world-steps per second of each backend for ``nworld`` worlds on ``device``.
+
+    MuJoCo C: ``steps`` ``mj_step`` calls on each of ``nworld`` worlds in a loop (host CPU, whatever
+    ``device`` is; at most 64 distinct worlds are built, the rate is per world-step). MuJoCo-Warp:
+    ``steps`` batched steps of ``nworld`` worlds on ``device``; the first step (kernel load, or
+    compile when the cache is cold) is excluded and returned as ``compile_s``. The torque is gravity
+    compensation at q0 (the arm holds still, the object rests on the tray: its contacts are active).
+    Each is timed stepping only (``<backend>``) and, with ``report``, stepping plus every world's
+    :class:`StepReport` after every step (``<backend>_report``: what a closed-loop trial needs).
+
+    Returns:
+        {"mujoco": world-steps/s, "mujoco_report": ..., "mujoco_warp": ..., "mujoco_warp_report": ...,
+        "compile_s": s, "nworld": n, "device": str}.
+    """
+    from ..robot import load_robot
+
+    arm = arm or ExtendedArm(load_robot())
+    if obstacles is None:
+        obstacles, q0d = _default_world(arm)
+        q0 = q0d if q0 is None else q0
+    q0 = np.zeros(arm.n_q) if q0 is None else np.asarray(q0, float)
+    g = gravity_torque(arm, q0)
+    out = {"nworld": int(nworld), "device": str(device), "steps": int(steps)}
+    if "mujoco" in backends:
+        sims = [SimWorld(arm, obstacles, q0=q0) for _ in range(min(nworld, 64))]
+        for s in sims:
+            s.step(g)
+        for rep in (False, True) if report else (False,):
+            t = time.perf_counter()
+            for s in sims:
+                for _ in range(steps):
+                    s.step(g)
+                    if rep:
+                        s.report()
+            out["mujoco_report" if rep else "mujoco"] = len(sims) * steps / (time.perf_counter() - t)
+    if "mujoco_warp" in backends:
+        import warp as wp
+
+        b = BatchSim.from_worlds(arm, [obstacles] * nworld, q0, device=device)
+        out["compile_s"] = b.compile_s
+        b.step(g)
+        wp.synchronize_device(b.device)
+        t = time.perf_counter()
+        b.step(g, nsteps=steps)
+        wp.synchronize_device(b.device)
+        out["mujoco_warp"] = nworld * steps / (time.perf_counter() - t)
+        if report:
+            t = time.perf_counter()
+            for _ in range(steps):
+                b.step(g)
+                b.reports()
+            out["mujoco_warp_report"] = nworld * steps / (time.perf_counter() - t)
+    return out
+
+
+def pick_backend(device: str = "cpu", nworld: int = 1, measure: bool = False, report: bool = True,
+                 **kw) -> str:
+    """"mujoco" (MuJoCo C in a loop) or "mujoco_warp" (BatchSim) for ``nworld`` worlds on ``device``.
+
+    Args:
+        report: the caller reads every world's StepReport after every step (a closed-loop trial
+            does); False when only stepping counts.
+        measure: time both with :func:`time_backends` (``kw`` go to it, e.g. ``steps``) and take the
+            faster; costs MuJoCo-Warp's kernel compile when the cache is cold (~40-70 s on CPU,
+            minutes on CUDA). Without it, the rule measured on CPU / estimated on CUDA (see
+            :data:`CPU_MIN_NWORLD_REPORT`, :data:`CUDA_MIN_NWORLD_REPORT` and the table above them).
+    """
+    import warp as wp
+
+    if measure:
+        r = time_backends(nworld, device, report=report, **kw)
+        key = "_report" if report else ""
+        return "mujoco_warp" if r["mujoco_warp" + key] > r["mujoco" + key] else "mujoco"
+    if wp.get_device(device).is_cuda:
+        n_min = CUDA_MIN_NWORLD_REPORT if report else CUDA_MIN_NWORLD_STEP
+    else:
+        n_min = CPU_MIN_NWORLD_REPORT if report else CPU_MIN_NWORLD_STEP
+    return "mujoco_warp" if n_min is not None and nworld >= n_min else "mujoco"
+
+
+def describe_backend(backend: str, device: str = "cpu", nworld: int = 1) -> str:
+    """One line for logs: e.g. 'simulator: MuJoCo-Warp (cuda:0, 64 worlds, float32)'."""
+    if backend == "mujoco":
+        return f"simulator: MuJoCo C (host CPU, {nworld} world{'s' * (nworld != 1)} in a loop, float64)"
+    return f"simulator: MuJoCo-Warp ({device}, {nworld} world{'s' * (nworld != 1)} batched, float32)"
+
+
+def make_batch(arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001,
+               params: Sequence | None = None, device: str = "cpu", backend: str | None = None, **kw):
+    """BatchSim or LoopSim for these worlds; ``backend`` None picks with :func:`pick_backend`.
+
+    Both have ``step(tau (nworld, n_q))``, ``reports()``, ``report(i)``, ``reset(q0, qd0, worlds)``,
+    ``q``, ``qd``, ``time``; the returned object's ``backend`` attribute names the one used.
+    """
+    backend = backend or pick_backend(device, len(obstacle_sets))
+    if backend == "mujoco":
+        sim = LoopSim(arm, obstacle_sets, q0s, timestep, params)
+    elif backend == "mujoco_warp":
+        sim = BatchSim.from_worlds(arm, obstacle_sets, q0s, timestep, params, device=device, **kw)
+    else:
+        raise ValueError(f"backend {backend!r}: expected one of {BACKENDS}")
+    sim.backend = backend
+    return sim
