@@ -181,6 +181,7 @@ def study(
     out: Path = typer.Option(Path("runs/study"), help="Output folder (re-running resumes it)."),
     max_iterations: Optional[int] = typer.Option(None, help="Planning iterations per trial."),
     v_m: Optional[float] = typer.Option(None, "--v-m", help="Override the controller's V_M [J]."),
+    sim: str = typer.Option("auto", help="Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched)."),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time
@@ -200,6 +201,14 @@ def study(
         mlist = S.parse_methods(methods)
         specs = S.make_specs(out, mlist, worlds_dir=worlds, n_random=random, seed=seed, device=dev,
                              max_iterations=max_iterations, V_M=v_m)
+        from .sim.batch import describe_backend, pick_backend
+
+        if sim not in ("auto", "mujoco", "mujoco_warp"):
+            raise InputError("<cli>", "--sim", sim, "expected auto, mujoco or mujoco_warp")
+        n_worlds = len(specs) // len(mlist)
+        sim_backend = pick_backend(dev, n_worlds) if sim == "auto" else sim
+        sim_line = describe_backend(sim_backend, dev, n_worlds if sim_backend == "mujoco_warp" else 1)
+        console.print(sim_line + (" [picked as the faster for this device and world count]" if sim == "auto" else ""))
         with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       TextColumn("{task.description}"), console=console) as prog:
             task = prog.add_task("", total=len(specs))
@@ -208,12 +217,15 @@ def study(
                 desc = "" if res is None else f"{res['world']} {res['method']}: {res['outcome']}"
                 prog.update(task, completed=done, description=desc)
 
-            results = S.run_study(specs, workers=workers, backend=backend, progress=progress)
+            if sim_backend == "mujoco_warp":
+                results = S.run_batched(specs, dev, progress=progress)
+            else:
+                results = S.run_study(specs, workers=workers, backend=backend, progress=progress)
         summary = S.summarize(results, mlist)
         S.write_outputs(out, results, summary)
     except (InputError, WaitrError) as e:
         _fail(e)
-    t = Table(title=f"study: {len(specs) // len(mlist)} worlds, device {dev}, simulator MuJoCo C (CPU)")
+    t = Table(title=f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}")
     for c in ("method", "trials", "goals", "safe stops", "violations", "by kind", "plan median/p95/max [ms]"):
         t.add_column(c)
     for name, r in summary.items():

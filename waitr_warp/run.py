@@ -94,8 +94,15 @@ def _stats(x):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
-def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) -> dict:
-    """Run one trial; returns the JSON-ready result (outcome, violations, timing, maxima)."""
+def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None):
+    """One trial as a generator, so that a driver can step one world or many worlds together.
+
+    Protocol: the first ``next()`` yields ("init", params) with the true inertial parameters the
+    simulator must use; the driver then sends the initial StepReport. From then on the generator
+    yields joint torques (n_q,) and receives the StepReport after each step (its ``q``, ``qd`` and
+    ``time`` fields are read). Planning iterations run between steps. The generator returns the
+    JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
+    """
     t_wall = time.perf_counter()
     arm = world.arm
     cont = ~np.isfinite(arm.lower)
@@ -105,10 +112,7 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
     hlp = make_hlp(cfg.hlp, world)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
-    try:
-        sim = SimWorld(arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep, params=params)
-    except TypeError:  # simulator without true-parameter support: nominal parameters
-        sim = SimWorld(arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep)
+    rep = yield ("init", params)
     controller, ctrl_kind = make_controller(world, params, cfg.V_M)
     eps_p, eps_v = planner.m.eps_p, planner.m.eps_v
     monitor = TrialMonitor()
@@ -120,23 +124,22 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
 
     def execute(state, k, duration, t_in=0.0):
         """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
+        nonlocal rep
         ref = plan_reference(*state, kr, k, t_f)
-        t0 = sim.time - t_in
-        steps = int(round(duration / sim.model.opt.timestep))
+        t0 = rep.time - t_in
+        steps = int(round(duration / cfg.timestep))
         for _ in range(steps):
-            q_d, qd_d, qdd_d = ref(sim.time - t0)
-            q, qd = sim.q, sim.qd
+            q_d, qd_d, qdd_d = ref(rep.time - t0)
+            q, qd = rep.q, rep.qd
             e = np.abs(wrap_diff(q_d, q, cont)).max()
             ed = np.abs(qd_d - qd).max()
             tracking["max_e"] = max(tracking["max_e"], float(e))
             tracking["max_edot"] = max(tracking["max_edot"], float(ed))
             if tracking["event"] is None and (e > eps_p or ed > eps_v):
-                tracking["event"] = {"kind": "tracking_bound", "time": sim.time,
+                tracking["event"] = {"kind": "tracking_bound", "time": rep.time,
                                      "detail": f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"}
-            sim.step(controller(q, qd, q_d, qd_d, qdd_d))
-            monitor.update(sim.report())
-            if recorder is not None:
-                recorder.step(sim)
+            rep = yield controller(q, qd, q_d, qd_d, qdd_d)
+            monitor.update(rep)
 
     plan_times, breakdown = [], []
     iterations = safe_stops = failures = 0
@@ -157,16 +160,16 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
         breakdown.append(res.times)
         if log:
             log(iterations, res)
-        if recorder is not None:
-            recorder.plan(planner, res, sim.time)
+        if on_plan is not None:
+            on_plan(planner, res, rep.time)
         if k_cur is not None:
-            execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
+            yield from execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
         if res.ok:
             failures = 0
             state, k_cur = tuple(np.array(x) for x in q_from), res.k
             q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
             if np.linalg.norm(wrap_diff(q_end, world.q_goal, cont)) <= tol:
-                execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
+                yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
                 outcome = "goal"
                 break
         else:
@@ -174,7 +177,7 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
             safe_stops += 1
             stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
             if k_cur is not None:
-                execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
+                yield from execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
                 state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
                 k_cur = None
             if failures >= cfg.max_failures:
@@ -184,13 +187,13 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
     if outcome != "goal" and iterations >= max_it and failures < cfg.max_failures:
         stop_reason = f"iteration limit ({max_it}) reached"
     if k_cur is not None and outcome != "goal" and not monitor.failed:
-        execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
+        yield from execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
     violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]
     if tracking["event"] is not None:
         violations.append(tracking["event"])
     if violations:
         outcome = "violation"
-    q_final = sim.q
+    q_final = rep.q
     mon = monitor.summary()
     keys = sorted({k for b in breakdown for k in b})
     return {
@@ -203,5 +206,23 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
         "eps_p": eps_p, "eps_v": eps_v, "controller": ctrl_kind,
         "goal_distance_rad": float(np.linalg.norm(wrap_diff(q_final, world.q_goal, cont))),
-        "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
+        "sim_time_s": rep.time, "wall_time_s": time.perf_counter() - t_wall,
     }
+
+
+def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) -> dict:
+    """Run one trial in its own MuJoCo world; returns the JSON-ready result (outcome, violations,
+    timing, maxima). ``recorder`` (waitr_warp.record.Recorder) sees every step and iteration."""
+    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan)
+    _, params = next(gen)
+    sim = SimWorld(world.arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep, params=params)
+    try:
+        u = gen.send(sim.report())
+        while True:
+            sim.step(u)
+            rep = sim.report()
+            if recorder is not None:
+                recorder.step(sim)
+            u = gen.send(rep)
+    except StopIteration as stop:
+        return stop.value

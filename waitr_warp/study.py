@@ -8,6 +8,11 @@ time median/p95/max over all iterations), ``OUT/trials.csv`` and plots (``outcom
 
 Backends: "local" runs trials in this process (workers = 1) or in a process pool; "ray" sends the
 same trial function to a Ray cluster (address from the usual RAY_ADDRESS / ray.init settings).
+
+Simulator: ``sim="auto"`` asks :func:`waitr_warp.sim.batch.pick_backend` which is faster for the
+number of worlds on the device. MuJoCo C runs each trial in its own world (parallel over workers);
+MuJoCo-Warp steps all worlds of a method together in one batch (:func:`run_batched`), the trials'
+planning iterations running between the batched steps.
 """
 
 from __future__ import annotations
@@ -239,3 +244,62 @@ def _plots(out: Path, results, summary):
     fig.tight_layout()
     fig.savefig(out / "max_slip.png", dpi=120)
     plt.close(fig)
+
+
+def _load_world(spec):
+    from .scenario import load_scenario
+    from .worlds import generate_world
+
+    if spec.get("path"):
+        return load_scenario(spec["path"])
+    w = generate_world(spec["index"], spec["seed"])
+    w.name = spec["world"]
+    return w
+
+
+def run_batched(specs: list[dict], device: str, progress=None, backend: str = "mujoco_warp") -> list[dict]:
+    """Run the unfinished specs of each method in lockstep: one batched simulator per method.
+
+    Worlds of one batch must share the robot, tray and object (true parameters and obstacles may
+    differ); trials that finish hold their last pose with gravity torques until the batch ends.
+    """
+    from .run import TrialConfig, trial_process
+    from .sim.batch import gravity_torque, make_batch
+
+    todo = [s for s in specs if not Path(s["out"]).exists()]
+    done = len(specs) - len(todo)
+    if progress:
+        progress(done, len(specs), None)
+    for method in sorted({s["method"] for s in todo}):
+        group = [s for s in todo if s["method"] == method]
+        worlds = [_load_world(s) for s in group]
+        arm = worlds[0].arm
+        gens = [trial_process(w, TrialConfig(**s["cfg"])) for w, s in zip(worlds, group)]
+        params = [next(g)[1] for g in gens]
+        sim = make_batch(arm, [w.obstacles for w in worlds], [w.q_start for w in worlds],
+                         timestep=group[0]["cfg"]["timestep"], params=params, device=device, backend=backend)
+        reps = sim.reports()
+        us = [g.send(r) for g, r in zip(gens, reps)]
+        live = [True] * len(gens)
+        while any(live):
+            sim.step(np.stack(us))
+            reps = sim.reports()
+            for i, g in enumerate(gens):
+                if not live[i]:
+                    continue
+                try:
+                    us[i] = g.send(reps[i])
+                except StopIteration as stop:
+                    res = stop.value
+                    res["world"], res["method"] = group[i]["world"], method
+                    res["simulator"] = sim.backend
+                    out = Path(group[i]["out"])
+                    tmp = out.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(res, indent=1))
+                    os.replace(tmp, out)
+                    live[i] = False
+                    us[i] = gravity_torque(arm, reps[i].q)
+                    done += 1
+                    if progress:
+                        progress(done, len(specs), res)
+    return [json.loads(Path(s["out"]).read_text()) for s in specs]
