@@ -127,7 +127,7 @@ def run(
     if hlp not in ("sl", "graph"):
         _fail(InputError("<cli>", "--hlp", hlp, "expected sl or graph"))
     dev = {"cuda": "cuda:0"}.get(device, device)
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 140)
     try:
         from .run import TrialConfig, run_trial
         from .scenario import load_scenario
@@ -192,7 +192,7 @@ def study(
 
     from . import study as S
 
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 140)
     if backend not in ("local", "ray"):
         _fail(InputError("<cli>", "--backend", backend, "expected local or ray"))
     dev = {"cuda": "cuda:0"}.get(device, device)
