@@ -47,7 +47,7 @@ import numpy as np
 
 from ..mjcf import _obstacle_list, world_mjcf
 from ..robot import ExtendedArm
-from .world import Breach, SimWorld, StepReport, object_bottom_points
+from .world import SimWorld, StepReport, limit_breaches, object_bottom_points
 
 BACKENDS = ("mujoco", "mujoco_warp")
 _NAMES = {"mujoco": "MuJoCo C", "mujoco_warp": "MuJoCo-Warp"}
@@ -438,16 +438,7 @@ class BatchSim:
 
     def breaches(self, q, qd, tau) -> list:
         """Joint position, velocity and torque limits exceeded by one world's (q, qd, tau)."""
-        out = []
-        for j in np.flatnonzero(q < self._lower):
-            out.append(Breach(int(j), "position", float(q[j]), float(self._lower[j])))
-        for j in np.flatnonzero(q > self._upper):
-            out.append(Breach(int(j), "position", float(q[j]), float(self._upper[j])))
-        for j in np.flatnonzero(np.abs(qd) > self._vlim):
-            out.append(Breach(int(j), "velocity", float(qd[j]), float(np.sign(qd[j]) * self._vlim[j])))
-        for j in np.flatnonzero(np.abs(tau) > self._tlim):
-            out.append(Breach(int(j), "torque", float(tau[j]), float(np.sign(tau[j]) * self._tlim[j])))
-        return out
+        return limit_breaches(q, qd, tau, self._lower, self._upper, self._vlim, self._tlim)
 
     def reports(self) -> list[StepReport]:
         """One :class:`StepReport` per world (same fields and meaning as ``SimWorld.report``)."""

@@ -62,6 +62,20 @@ class StepReport:
     tau: np.ndarray | None = None
 
 
+def limit_breaches(q, qd, tau, lower, upper, vlim, tlim) -> list:
+    """Breaches of joint position [rad], velocity [rad/s] and torque [N m] limits, each (n_q,)."""
+    out = []
+    for j in np.flatnonzero(q < lower):
+        out.append(Breach(int(j), "position", float(q[j]), float(lower[j])))
+    for j in np.flatnonzero(q > upper):
+        out.append(Breach(int(j), "position", float(q[j]), float(upper[j])))
+    for j in np.flatnonzero(np.abs(qd) > vlim):
+        out.append(Breach(int(j), "velocity", float(qd[j]), float(np.sign(qd[j]) * vlim[j])))
+    for j in np.flatnonzero(np.abs(tau) > tlim):
+        out.append(Breach(int(j), "torque", float(tau[j]), float(np.sign(tau[j]) * tlim[j])))
+    return out
+
+
 def object_bottom_points(obj, n_rim: int = 16) -> np.ndarray:
     """(k, 3) points of the object's bottom outline in its body frame (box corners / cylinder rim) [m]."""
     if obj.shape == "box":
@@ -189,16 +203,7 @@ class SimWorld:
 
     def breaches(self, q, qd, tau) -> list:
         """Joint position, velocity and torque limits exceeded by (q, qd, tau)."""
-        out = []
-        for j in np.flatnonzero(q < self._lower):
-            out.append(Breach(int(j), "position", float(q[j]), float(self._lower[j])))
-        for j in np.flatnonzero(q > self._upper):
-            out.append(Breach(int(j), "position", float(q[j]), float(self._upper[j])))
-        for j in np.flatnonzero(np.abs(qd) > self._vlim):
-            out.append(Breach(int(j), "velocity", float(qd[j]), float(np.sign(qd[j]) * self._vlim[j])))
-        for j in np.flatnonzero(np.abs(tau) > self._tlim):
-            out.append(Breach(int(j), "torque", float(tau[j]), float(np.sign(tau[j]) * self._tlim[j])))
-        return out
+        return limit_breaches(q, qd, tau, self._lower, self._upper, self._vlim, self._tlim)
 
     def tray_object_wrench(self) -> np.ndarray:
         """Total tray -> object contact wrench of the last step, in the contact frame, about its origin.
