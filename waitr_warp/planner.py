@@ -57,10 +57,19 @@ class PlanResult:
 
 
 class _NLP:
-    """cyipopt problem: cost ||q_d(t_p; k) - waypoint||^2, constraints sup h(k) <= 0."""
+    """cyipopt problem: cost ||q_d(t_p; k) - wp||^2 + end_weight ||q_end(k) - wp||^2, sup h(k) <= 0.
 
-    def __init__(self, q_tp0: np.ndarray, dq_dk: np.ndarray, waypoint: np.ndarray, con_slicer, col_slicer):
+    WAITR's cost is the first term. Alone it lets a plan pass the waypoint at t_p at speed and come
+    to rest beyond it, and near the goal successive plans then overshoot back and forth; the second
+    term (q_end = q0 + kr k, where the plan rests) damps that. Both are affine in k.
+    """
+
+    def __init__(self, q_tp0: np.ndarray, dq_dk: np.ndarray, waypoint: np.ndarray, con_slicer, col_slicer,
+                 q_end0: np.ndarray | None = None, dq_end_dk: np.ndarray | None = None, end_weight: float = 0.0):
         self.q0, self.g, self.wp = q_tp0, dq_dk, waypoint
+        self.e0 = q_tp0 if q_end0 is None else q_end0
+        self.ge = np.zeros_like(dq_dk) if dq_end_dk is None else dq_end_dk
+        self.we = float(end_weight)
         self.con, self.col = con_slicer, col_slicer
         self._x = None
         self.t_callbacks = 0.0
@@ -87,10 +96,11 @@ class _NLP:
 
     def objective(self, x):
         r = self.q0 + self.g * x - self.wp
-        return float(r @ r)
+        re = self.e0 + self.ge * x - self.wp
+        return float(r @ r + self.we * (re @ re))
 
     def gradient(self, x):
-        return 2.0 * self.g * (self.q0 + self.g * x - self.wp)
+        return 2.0 * self.g * (self.q0 + self.g * x - self.wp) + 2.0 * self.we * self.ge * (self.e0 + self.ge * x - self.wp)
 
     def constraints(self, x):
         self._eval(x)
@@ -112,7 +122,9 @@ class WaitrPlanner:
     """
 
     def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None):
+                 time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
+                 end_weight: float = 1.0):
+        self.end_weight = end_weight
         self.world = world
         ps, cs = world.planner, world.controller
         self.contact = contact
@@ -188,7 +200,8 @@ class WaitrPlanner:
         con_sl = R.ConstraintSlicer(self.m, self.d, con_rows)
         col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows)
         q_tp0, dq_dk = self.plan_position(q0, qd0, qdd0)
-        nlp = _NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl)
+        nlp = _NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl, q_end0=np.asarray(q0, float),
+                   dq_end_dk=self.m.kr_np, end_weight=self.end_weight)
         n_con = len(con_rows) + len(col_rows)
         n = self.m.n_q
         res = PlanResult(k=None, status="infeasible", n_active=n_con,
@@ -215,8 +228,11 @@ class WaitrPlanner:
             except Exception as e:  # noqa: BLE001 - solver failures must brake, not crash
                 x, res.status, res.reason = None, "solver_error", str(e)
         else:
-            # nothing can bind: the unconstrained minimiser, clipped to the box
-            x = np.clip(np.divide(np.asarray(waypoint) - q_tp0, dq_dk, out=np.zeros(n), where=dq_dk != 0), -1, 1)
+            # nothing can bind: the unconstrained minimiser (separable per joint), clipped to the box
+            wpt = np.asarray(waypoint, float)
+            num = dq_dk * (wpt - q_tp0) + self.end_weight * self.m.kr_np * (wpt - np.asarray(q0, float))
+            den = dq_dk ** 2 + self.end_weight * self.m.kr_np ** 2
+            x = np.clip(np.divide(num, den, out=np.zeros(n), where=den > 0), -1, 1)
             res.ipopt_status = "no active constraints"
             res.cost = nlp.objective(x)
         t4 = time.perf_counter()
