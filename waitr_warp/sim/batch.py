@@ -47,7 +47,7 @@ import numpy as np
 
 from ..mjcf import _obstacle_list, world_mjcf
 from ..robot import ExtendedArm
-from .world import SimWorld, StepReport, limit_breaches, object_bottom_points
+from .world import SimWorld, StepReport, bind_model_indices, limit_breaches
 
 BACKENDS = ("mujoco", "mujoco_warp")
 _NAMES = {"mujoco": "MuJoCo C", "mujoco_warp": "MuJoCo-Warp"}
@@ -191,19 +191,7 @@ class BatchSim:
         self.device = str(wp.get_device(device))
         self._wp = wp
         self._host = mujoco.MjData(m)  # scratch for rest states (kinematics only: same for all worlds)
-        name = lambda kind, i: mujoco.mj_id2name(m, kind, i)  # noqa: E731
-        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in arm.robot.joints]
-        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
-        self._vadr = np.array([m.jnt_dofadr[j] for j in jids])
-        fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
-        self._oq, self._ov = m.jnt_qposadr[fj], m.jnt_dofadr[fj]
-        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "contact")
-        self._obody = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
-        self.geom_names = [name(mujoco.mjtObj.mjOBJ_GEOM, i) or f"geom_{i}" for i in range(m.ngeom)]
-        self._obstacle = np.array([g.startswith("obstacle_") for g in self.geom_names])
-        self._armside = np.array([bool(m.geom_contype[i] & 3) for i in range(m.ngeom)])
-        self._object_geom = self.geom_names.index("object")
-        self._bottom = object_bottom_points(arm.obj)
+        bind_model_indices(self, m, arm)
         self._lower, self._upper = arm.lower, arm.upper
         self._vlim, self._tlim = arm.velocity_limit, arm.torque_limit
         self.tau = np.zeros((nw, self.n_q))

@@ -62,6 +62,25 @@ class StepReport:
     tau: np.ndarray | None = None
 
 
+def bind_model_indices(obj, m: mujoco.MjModel, arm: ExtendedArm):
+    """Set the MuJoCo addresses and geom tables a simulator reads on ``obj``: arm joint qpos/dof
+    addresses, the object's free joint, the contact site, geom names and the obstacle, arm/tray and
+    object geom masks, and the object's bottom points (shared by SimWorld and the batched sims)."""
+    name = lambda kind, i: mujoco.mj_id2name(m, kind, i)  # noqa: E731
+    jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in arm.robot.joints]
+    obj._qadr = np.array([m.jnt_qposadr[j] for j in jids])
+    obj._vadr = np.array([m.jnt_dofadr[j] for j in jids])
+    fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
+    obj._oq, obj._ov = m.jnt_qposadr[fj], m.jnt_dofadr[fj]
+    obj._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "contact")
+    obj._obody = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    obj.geom_names = [name(mujoco.mjtObj.mjOBJ_GEOM, i) or f"geom_{i}" for i in range(m.ngeom)]
+    obj._obstacle = np.array([g.startswith("obstacle_") for g in obj.geom_names])
+    obj._armside = np.array([bool(m.geom_contype[i] & 3) for i in range(m.ngeom)])  # arm + tray bits
+    obj._object_geom = obj.geom_names.index("object")
+    obj._bottom = object_bottom_points(arm.obj)
+
+
 def limit_breaches(q, qd, tau, lower, upper, vlim, tlim) -> list:
     """Breaches of joint position [rad], velocity [rad/s] and torque [N m] limits, each (n_q,)."""
     out = []
@@ -108,20 +127,7 @@ class SimWorld:
         self.xml = world_mjcf(arm, obstacles, q0, timestep, object_mode="free", params=params)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
-        m = self.model
-        name = lambda kind, i: mujoco.mj_id2name(m, kind, i)  # noqa: E731
-        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in arm.robot.joints]
-        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
-        self._vadr = np.array([m.jnt_dofadr[j] for j in jids])
-        fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
-        self._oq, self._ov = m.jnt_qposadr[fj], m.jnt_dofadr[fj]
-        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "contact")
-        self._obody = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
-        self.geom_names = [name(mujoco.mjtObj.mjOBJ_GEOM, i) or f"geom_{i}" for i in range(m.ngeom)]
-        self._obstacle = np.array([g.startswith("obstacle_") for g in self.geom_names])
-        self._armside = np.array([bool(m.geom_contype[i] & 3) for i in range(m.ngeom)])  # arm + tray bits
-        self._object_geom = self.geom_names.index("object")
-        self._bottom = object_bottom_points(arm.obj)
+        bind_model_indices(self, self.model, arm)
         self._lower, self._upper = arm.lower, arm.upper
         self._vlim, self._tlim = arm.velocity_limit, arm.torque_limit
         self.tau = np.zeros(self.n_q)
