@@ -6,12 +6,14 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: study test bench clean
+.PHONY: study test bench clean upgrade-deps
 
-$(STAMP): pyproject.toml
+# constraints.txt pins every package to the versions the suite was last run with, so a new
+# release upstream cannot change a fresh install; `make upgrade-deps` moves the pins.
+$(STAMP): pyproject.toml constraints.txt
 	test -d $(VENV) || $(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e .
+	$(BIN)/pip install -q "pip==26.3.1"
+	$(BIN)/pip install -q -c constraints.txt -e .
 	touch $(STAMP)
 
 study: $(STAMP)
@@ -25,3 +27,15 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+# Re-resolve every dependency to the newest release pyproject.toml allows, run the suite, and
+# write the new pins to constraints.txt (commit it when the suite passes).
+upgrade-deps:
+	rm -rf $(VENV)
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	$(BIN)/python -m pytest -q
+	( sed -n '1,2p' constraints.txt; $(BIN)/pip freeze --exclude-editable ) > constraints.txt.new
+	mv constraints.txt.new constraints.txt
+	touch $(STAMP)

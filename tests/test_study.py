@@ -235,8 +235,7 @@ def test_ray_backend_agrees_with_local(local_study, tmp_path, monkeypatch):
 
     _, _, results = local_study
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
-    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    S.connect_ray(num_cpus=2)  # a local cluster, with Ray's default authentication for the installed version
     try:
         got = S.run_study(tiny_specs(tmp_path), backend="ray")
     finally:

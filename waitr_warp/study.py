@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, WaitrError
 from .run import VIOLATION_KINDS, TrialConfig
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
@@ -125,6 +125,30 @@ def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int
     return specs
 
 
+def connect_ray(address: str | None = None, num_cpus: int | None = None) -> str:
+    """Join the Ray cluster at ``address`` (or ``RAY_ADDRESS``), or start a local one; returns its GCS address.
+
+    Follows Ray's own rules for the installed version (>= 2.52): token authentication is left to
+    Ray (local clusters generate and use their token, on by default since 2.59; a remote cluster's
+    token comes from ``RAY_AUTH_TOKEN`` / ``RAY_AUTH_TOKEN_PATH`` / ``~/.ray/auth_token``), and
+    ``RAY_AUTH_MODE`` is never changed here, since Ray reads it once at ``import ray``. A local
+    cluster starts without the dashboard. A driver that already called ``ray.init`` is kept.
+    """
+    import ray
+
+    if not ray.is_initialized():
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+        if address is None and num_cpus is not None:
+            kw["num_cpus"] = int(num_cpus)
+        try:
+            ray.init(address=address, **kw)
+        except Exception as e:  # a cluster that cannot be reached or refuses the token: one clear line
+            raise WaitrError(f"ray: cannot {'join ' + address if address else 'start a local cluster'}: "
+                             f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from e
+    return ray.get_runtime_context().gcs_address
+
+
 def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progress=None) -> list[dict]:
     """Run the specs whose result file is missing; returns every result (old and new)."""
     todo = [s for s in specs if not Path(s["out"]).exists()]
@@ -134,8 +158,7 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
     if backend == "ray":
         import ray
 
-        if not ray.is_initialized():
-            ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True, log_to_driver=False)
+        connect_ray()
         remote = ray.remote(run_one)
         pending = [remote.remote(s) for s in todo]
         while pending:
