@@ -22,13 +22,14 @@ from pathlib import Path
 import pytest
 
 from waitr_warp import study as S
+from waitr_warp.protocol import paper_columns
 from waitr_warp.run import VIOLATION_KINDS
 
 METHODS = [("waitr", "sl"), ("armour", "sl")]
 ITERS = 2
 OUTPUT_FILES = ("summary.json", "trials.csv", "outcomes.png", "planning_time.png", "max_slip.png")
 # fields that must agree between two runs of one trial (timing fields, pid and started_at excluded)
-EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "safe_stops", "controller")
+EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol")
 FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s",
           "eps_p", "eps_v")
 
@@ -71,7 +72,8 @@ def expected_summary(results: list[dict], methods) -> dict:
                 for k in set(v["kind"] for v in r["violations"]):
                     kinds[k] += 1
         exp[name] = {"trials": len(outcomes), "goals": outcomes.count("goal"),
-                     "safe_stops": outcomes.count("safe_stop"), "violations": outcomes.count("violation"),
+                     "safe_stops": outcomes.count("safe_stop"), "iteration_limits": outcomes.count("iteration_limit"),
+                     "violations": outcomes.count("violation"), "errors": outcomes.count("error"),
                      "violations_by_kind": kinds}
     return exp
 
@@ -81,9 +83,11 @@ def check_summary(summary: dict, results: list[dict], methods):
     assert list(summary) == list(exp)
     for name, e in exp.items():
         s = summary[name]
-        for key in ("trials", "goals", "safe_stops", "violations"):
+        for key in ("trials", "goals", "safe_stops", "iteration_limits", "violations", "errors"):
             assert s[key] == e[key], (name, key)
-        assert s["goals"] + s["safe_stops"] + s["violations"] == s["trials"], name
+        assert s["goals"] + s["safe_stops"] + s["iteration_limits"] + s["violations"] + s["errors"] == s["trials"], name
+        goals, stops, viol = paper_columns(s)  # Table II's columns: the cap counts as a safe stop
+        assert (goals, stops, viol) == (e["goals"], e["safe_stops"] + e["iteration_limits"], e["violations"]), name
         assert {k: v for k, v in s["violations_by_kind"].items() if v} == {k: v for k, v in e["violations_by_kind"].items() if v}, name
 
 
@@ -92,8 +96,11 @@ def test_summary_counts_equal_records(local_study, tmp_path):
     assert len(results) == len(specs) == len(METHODS)
     for s, r in zip(specs, results):
         assert (r["world"], r["method"]) == (s["world"], s["method"])
-        assert r["outcome"] in ("goal", "safe_stop", "violation")
+        assert r["outcome"] in ("goal", "safe_stop", "iteration_limit", "violation")
         assert 1 <= r["iterations"] <= ITERS
+        assert r["protocol"]["max_iterations"] == ITERS and r["protocol"]["hlp"] == s["method"].split("+")[1]
+        if r["outcome"] == "iteration_limit":
+            assert r["iterations"] == ITERS and "iteration limit" in r["stop_reason"]
         assert len(r["planning_times_s"]) == r["iterations"]
         assert (r["outcome"] == "violation") == bool(r["violations"])
     summary = S.summarize(results, METHODS)
@@ -119,7 +126,8 @@ def test_summary_counts_mixed_outcomes(local_study, tmp_path):
     _, _, results = local_study
     base = results[0]
     recs = []
-    plan = [("waitr+sl", "goal", []), ("waitr+sl", "safe_stop", []), ("waitr+sl", "violation", ["slip", "slip", "tip"]),
+    plan = [("waitr+sl", "goal", []), ("waitr+sl", "safe_stop", []), ("waitr+sl", "iteration_limit", []),
+            ("waitr+sl", "error", []), ("waitr+sl", "violation", ["slip", "slip", "tip"]),
             ("armour+sl", "violation", ["slip"]), ("armour+sl", "violation", ["collision", "tracking_bound"]),
             ("armour+sl", "goal", [])]
     for i, (method, outcome, kinds) in enumerate(plan):
@@ -132,6 +140,8 @@ def test_summary_counts_mixed_outcomes(local_study, tmp_path):
     assert summary["waitr+sl"]["violations_by_kind"]["slip"] == 1
     assert summary["armour+sl"]["violations_by_kind"]["slip"] == 1
     assert (summary["armour+sl"]["goals"], summary["armour+sl"]["violations"]) == (1, 2)
+    assert paper_columns(summary["waitr+sl"]) == (1, 2, 1)  # the capped trial is a safe stop; the error is in none
+    assert (summary["waitr+sl"]["iteration_limits"], summary["waitr+sl"]["errors"]) == (1, 1)
     S.write_outputs(tmp_path, recs, summary)
     with open(tmp_path / "trials.csv", newline="") as f:
         assert len(list(csv.DictReader(f))) == len(recs)

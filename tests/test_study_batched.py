@@ -23,7 +23,7 @@ def test_batched_driver_matches_per_trial(tmp_path):
         assert y["simulator"] == "mujoco"
         sx, sy = _strip(x), _strip(y)
         assert sx.keys() == sy.keys()
-        for key in ("outcome", "iterations", "safe_stops", "violations", "stop_reason"):
+        for key in ("outcome", "iterations", "braking_iterations", "violations", "stop_reason", "protocol"):
             assert sx[key] == sy[key], key
         assert abs(x["max_slip_m"] - y["max_slip_m"]) < 1e-9
         assert abs(x["goal_distance_rad"] - y["goal_distance_rad"]) < 1e-9

@@ -153,7 +153,7 @@ def run(
     t.add_column("value")
     pt = result["planning_time_s"]
     rows = [("outcome", result["outcome"]), ("iterations", result["iterations"]),
-            ("safe stops", result["safe_stops"]),
+            ("braking iterations", result["braking_iterations"]),
             ("violations", ", ".join(f"{v['kind']}@{v['time']:.2f}s" for v in result["violations"]) or "none"),
             ("planning time median/p95/max [ms]",
              "/".join(f"{1e3 * pt[k]:.1f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))),
@@ -226,14 +226,23 @@ def study(
     except (InputError, WaitrError) as e:
         _fail(e)
     t = Table(title=f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}")
-    for c in ("method", "trials", "goals", "safe stops", "violations", "by kind", "plan median/p95/max [ms]"):
-        t.add_column(c)
+    from rich.markup import escape
+
+    from .protocol import TABLE_II, paper_columns
+
+    for c in ("method", "trials", "goals / safe stops / violations", "of the safe stops: cap", "errors",
+              "paper (100 worlds)", "violations by kind", "plan median/p95/max [ms]"):
+        t.add_column(escape(c))
     for name, r in summary.items():
         pt = r["planning_time_s"]
         kinds = ", ".join(f"{k} {v}" for k, v in r["violations_by_kind"].items() if v) or "-"
         times = "/".join(f"{1e3 * pt[k]:.0f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))
-        t.add_row(name, str(r["trials"]), str(r["goals"]), str(r["safe_stops"]), str(r["violations"]), kinds, times)
+        paper = "/".join(map(str, TABLE_II[name])) if name in TABLE_II else "-"
+        t.add_row(name, str(r["trials"]), "/".join(map(str, paper_columns(r))), str(r["iteration_limits"]),
+                  str(r["errors"]), paper, kinds, times)
     console.print(t)
+    console.print("goals / safe stops / violations as WAITR Table II counts them (a trial ended by the iteration "
+                  "cap is a safe stop); 'cap' shows how many of the safe stops the cap ended.")
     console.print(f"wrote {out}/summary.json, trials.csv, outcomes.png, planning_time.png, max_slip.png "
                   f"({_time.perf_counter() - t0:.0f} s)")
 

@@ -38,9 +38,11 @@ class TrialConfig:
 
     Attributes:
         planner: "waitr" or "armour" (no contact constraints). hlp: "sl" or "graph".
-        device: Warp device. max_failures: consecutive failed iterations before the trial ends.
-        max_iterations: planning iterations before giving up (default the world's).
-        goal_tolerance [rad]: ||q_end - q_goal|| (wrapped) that counts as reached.
+        device: Warp device. max_failures: consecutive failed iterations that end the trial with a
+            safe stop, max_iterations: planning iterations before the trial ends at its cap (each None:
+            the world's [planner] value, else the protocol's for the HLP, waitr_warp.protocol).
+        goal_tolerance [rad]: largest per-joint distance (wrapped) to q_goal, at rest, that counts as
+            reached (None: the world's).
         V_M: planner/controller Lyapunov bound override (None keeps the world's).
         time_limit: per-iteration planning budget [s] (None: the world's t_plan).
         true_params: "sample" (drawn in [Delta] from the world's seed) or "nominal".
@@ -51,7 +53,7 @@ class TrialConfig:
     planner: str = "waitr"
     hlp: str = "sl"
     device: str = "cpu"
-    max_failures: int = 3
+    max_failures: int | None = None
     max_iterations: int | None = None
     goal_tolerance: float | None = None
     V_M: float | None = None
@@ -94,6 +96,26 @@ def _stats(x):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
+def resolve_protocol(world, cfg: TrialConfig, planner=None) -> dict:
+    """The settings a trial runs with: the config's overrides, else the world's [planner] values, else
+    the protocol's (waitr_warp.protocol). Stored in the trial record as ``result["protocol"]``."""
+    from .protocol import method_protocol
+
+    p, c, mp = world.planner, world.controller, method_protocol(cfg.hlp)
+    pick = lambda *vals: next(v for v in vals if v is not None)  # noqa: E731
+    return {
+        "planner": cfg.planner, "hlp": cfg.hlp,
+        "max_iterations": int(pick(cfg.max_iterations, p.max_iterations, mp.max_iterations)),
+        "max_failures": int(pick(cfg.max_failures, p.max_failures, mp.max_failures)),
+        "goal_tolerance": float(pick(cfg.goal_tolerance, p.goal_tolerance)),
+        "t_plan": float(p.t_plan), "t_final": float(p.t_final), "n_intervals": int(p.n_intervals),
+        "k_range": [float(x) for x in (planner.m.kr_np if planner is not None else p.k_range)],
+        "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
+        "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
+        "nmono": int(cfg.nmono), "true_params": cfg.true_params,
+    }
+
+
 def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None):
     """One trial as a generator, so that a driver can step one world or many worlds together.
 
@@ -119,8 +141,8 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
     t_p, t_f = planner.t_plan, planner.t_final
     kr = planner.m.kr_np
-    max_it = cfg.max_iterations or world.planner.max_iterations
-    tol = cfg.goal_tolerance or world.planner.goal_tolerance
+    proto = resolve_protocol(world, cfg, planner)
+    max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
 
     def execute(state, k, duration, t_in=0.0):
         """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
@@ -142,8 +164,8 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
             monitor.update(rep)
 
     plan_times, breakdown = [], []
-    iterations = safe_stops = failures = 0
-    outcome = "safe_stop"
+    iterations = braking = failures = 0
+    outcome = "iteration_limit"
     stop_reason = ""
     z = np.zeros(arm.n_q)
     state = (world.q_start.copy(), z.copy(), z.copy())
@@ -168,23 +190,25 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
             failures = 0
             state, k_cur = tuple(np.array(x) for x in q_from), res.k
             q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
-            if np.linalg.norm(wrap_diff(q_end, world.q_goal, cont)) <= tol:
+            if np.abs(wrap_diff(q_end, world.q_goal, cont)).max() <= tol:
                 yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
                 outcome = "goal"
                 break
         else:
             failures += 1
-            safe_stops += 1
+            braking += 1
             stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
             if k_cur is not None:
                 yield from execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
                 state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
                 k_cur = None
-            if failures >= cfg.max_failures:
+            if failures >= max_fail:
+                outcome = "safe_stop"
+                stop_reason = f"{max_fail} consecutive failed plans; last: {stop_reason}"
                 break
         if monitor.failed:
             break
-    if outcome != "goal" and iterations >= max_it and failures < cfg.max_failures:
+    if outcome == "iteration_limit":
         stop_reason = f"iteration limit ({max_it}) reached"
     if k_cur is not None and outcome != "goal" and not monitor.failed:
         yield from execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
@@ -198,14 +222,16 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     keys = sorted({k for b in breakdown for k in b})
     return {
         "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": cfg.device,
-        "outcome": outcome, "violations": violations, "iterations": iterations, "safe_stops": safe_stops,
+        "outcome": outcome, "violations": violations, "iterations": iterations, "braking_iterations": braking,
         "stop_reason": stop_reason if outcome != "goal" else "",
         "planning_time_s": _stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
         "max_slip_m": mon["max_slip_m"], "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
         "eps_p": eps_p, "eps_v": eps_v, "controller": ctrl_kind,
-        "goal_distance_rad": float(np.linalg.norm(wrap_diff(q_final, world.q_goal, cont))),
+        "goal_distance_rad": float(np.abs(wrap_diff(q_final, world.q_goal, cont)).max()),
+        "final_speed_rad_s": float(np.abs(rep.qd).max()),
+        "protocol": proto,
         "sim_time_s": rep.time, "wall_time_s": time.perf_counter() - t_wall,
     }
 

@@ -20,6 +20,7 @@ import numpy as np
 from . import geometry
 from .errors import InputError
 from .objects import ObjectSpec, TraySpec
+from .protocol import GOAL_TOLERANCE
 from .robot import DEFAULT_ROBOT, ExtendedArm, load_robot
 from .spatial import inertia_matrix, is_physical_inertia
 from .uncertainty import InertialIntervals, intervals_from_percent
@@ -67,9 +68,12 @@ class PlannerSettings:
         n_intervals: time intervals over [0, t_f] for the reachable sets (50 ms each by default).
         k_range: (n_q,) half-widths of the trajectory parameter box K per joint [rad]: the plan ends
             at rest at q0 + k_range * k, k in [-1, 1]^n_q.
-        max_iterations: planning iterations before a trial is given up.
-        goal_tolerance: a trial reaches its goal when ||q - q_goal|| (continuous joints wrapped)
-            falls below this [rad].
+        max_iterations: planning iterations before a trial is given up (None: the protocol's cap
+            for the trial's high-level planner, waitr_warp.protocol.HLP_PROTOCOL).
+        max_failures: consecutive failed planning iterations that end a trial with a safe stop
+            (None: the protocol's value for the high-level planner).
+        goal_tolerance: a trial reaches its goal when every joint is within this of q_goal
+            (continuous joints wrapped) at rest [rad]; the protocol's pi/30 by default.
         hlp: high-level planner giving waypoints: "straight_line" (SL-HLP) or "graph" (GB-HLP).
     """
 
@@ -77,8 +81,9 @@ class PlannerSettings:
     t_final: float = 2.0
     n_intervals: int = 40
     k_range: tuple = field(default_factory=_default_k_range)
-    max_iterations: int = 150
-    goal_tolerance: float = 0.05
+    max_iterations: int | None = None
+    max_failures: int | None = None
+    goal_tolerance: float = GOAL_TOLERANCE
     hlp: str = "straight_line"
 
     @property
@@ -378,6 +383,7 @@ def _planner(r: _Reader, d, n_q) -> PlannerSettings:
         n_intervals=r.num(t, "n_intervals", "planner.n_intervals", b.n_intervals, integer=True),
         k_range=kr,
         max_iterations=r.num(t, "max_iterations", "planner.max_iterations", b.max_iterations, integer=True),
+        max_failures=r.num(t, "max_failures", "planner.max_failures", b.max_failures, integer=True),
         goal_tolerance=r.num(t, "goal_tolerance", "planner.goal_tolerance", b.goal_tolerance, positive=True),
         hlp=hlp)
     return p
@@ -464,8 +470,10 @@ def validate_world(w: World) -> None:
         raise InputError(src, "planner.t_plan", p.t_plan, f"must be below planner.t_final = {p.t_final}")
     if p.n_intervals < 1:
         raise InputError(src, "planner.n_intervals", p.n_intervals, "must be >= 1")
-    if p.max_iterations < 1:
+    if p.max_iterations is not None and p.max_iterations < 1:
         raise InputError(src, "planner.max_iterations", p.max_iterations, "must be >= 1")
+    if p.max_failures is not None and p.max_failures < 1:
+        raise InputError(src, "planner.max_failures", p.max_failures, "must be >= 1")
     arm = w.arm
     n = arm.n_q
     lower, upper = arm.lower, arm.upper

@@ -45,7 +45,7 @@ def summary_tables(w: World):
                         f"COM +-{u.link_com_abs} m; object: mass +-{u.object_mass_percent}%, "
                         f"inertia +-{u.object_inertia_percent}%, COM +-{u.object_com_abs} m"),
         ("planner", f"t_p = {p.t_plan} s, t_f = {p.t_final} s, {p.n_intervals} intervals, "
-                    f"k_range = {vec(p.k_range, '{:.4f}')} rad, {p.hlp}, max {p.max_iterations} iterations, "
+                    f"k_range = {vec(p.k_range, '{:.4f}')} rad, {p.hlp}, max {p.max_iterations if p.max_iterations is not None else 'protocol (per HLP)'} iterations, "
                     f"goal tolerance {p.goal_tolerance} rad"),
         ("controller", f"alpha = {c.alpha}, V_M = {c.V_M}, K_r = {c.K_r}, sigma_m = {c.sigma_m} "
                        f"-> eps_p = {c.eps_p:.4f} rad, eps_v = {c.eps_v:.4f} rad/s"),

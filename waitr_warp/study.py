@@ -2,7 +2,7 @@
 
 Trials are independent: each writes ``OUT/trials/<world>__<method>.json`` when it finishes, so an
 interrupted study resumes by skipping the trials already on disk. At the end the study writes
-``OUT/summary.json`` (per method: trials, goals, safe_stops, violations, counts by kind, planning
+``OUT/summary.json`` (per method: trials, outcome counts, violations by kind, planning
 time median/p95/max over all iterations), ``OUT/trials.csv`` and plots (``outcomes.png``,
 ``planning_time.png``, ``max_slip.png``).
 
@@ -185,7 +185,8 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
 
 
 def summarize(results: list[dict], methods) -> dict:
-    """Per method: trials, goals, safe_stops, violations (trials with any), counts by kind, times."""
+    """Per method: trials, outcome counts (goals, safe_stops, iteration_limits, violations, errors;
+    see waitr_warp.protocol.OUTCOMES), violation counts by kind (a trial counts once per kind), times."""
     summary = {}
     for planner, hlp in methods:
         name = f"{planner}+{hlp}"
@@ -198,7 +199,9 @@ def summarize(results: list[dict], methods) -> dict:
         summary[name] = {
             "trials": len(rs), "goals": sum(r["outcome"] == "goal" for r in rs),
             "safe_stops": sum(r["outcome"] == "safe_stop" for r in rs),
-            "violations": sum(r["outcome"] == "violation" for r in rs), "violations_by_kind": by_kind,
+            "iteration_limits": sum(r["outcome"] == "iteration_limit" for r in rs),
+            "violations": sum(r["outcome"] == "violation" for r in rs),
+            "errors": sum(r["outcome"] == "error" for r in rs), "violations_by_kind": by_kind,
             "planning_time_s": {"median": float(np.median(times)) if times else None,
                                 "p95": float(np.percentile(times, 95)) if times else None,
                                 "max": float(np.max(times)) if times else None},
@@ -207,7 +210,7 @@ def summarize(results: list[dict], methods) -> dict:
     return summary
 
 
-CSV_FIELDS = ("world", "method", "outcome", "iterations", "safe_stops", "violation_kinds", "max_slip_m",
+CSV_FIELDS = ("world", "method", "outcome", "iterations", "braking_iterations", "violation_kinds", "max_slip_m",
               "max_tilt_rad", "goal_distance_rad", "planning_median_s", "planning_max_s", "wall_time_s")
 
 
@@ -219,7 +222,7 @@ def write_outputs(out: Path, results: list[dict], summary: dict):
         w.writerow(CSV_FIELDS)
         for r in sorted(results, key=lambda r: (r["world"], r["method"])):
             pt = r["planning_time_s"]
-            w.writerow([r["world"], r["method"], r["outcome"], r["iterations"], r["safe_stops"],
+            w.writerow([r["world"], r["method"], r["outcome"], r["iterations"], r["braking_iterations"],
                         ";".join(sorted({v["kind"] for v in r["violations"]})), f"{r['max_slip_m']:.6g}",
                         f"{r['max_tilt_rad']:.6g}", f"{r['goal_distance_rad']:.4g}", pt["median"], pt["max"],
                         f"{r['wall_time_s']:.2f}"])
@@ -235,8 +238,10 @@ def _plots(out: Path, results, summary):
     names = list(summary)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     x = np.arange(len(names))
-    for i, (key, color) in enumerate((("goals", "tab:green"), ("safe_stops", "tab:blue"), ("violations", "tab:red"))):
-        ax.bar(x + (i - 1) * 0.27, [summary[n][key] for n in names], 0.27, label=key, color=color)
+    bars = (("goals", "tab:green"), ("safe_stops", "tab:blue"), ("iteration_limits", "tab:cyan"),
+            ("violations", "tab:red"), ("errors", "tab:gray"))
+    for i, (key, color) in enumerate(bars):
+        ax.bar(x + (i - 2) * 0.17, [summary[n][key] for n in names], 0.17, label=key, color=color)
     ax.set_xticks(x, names)
     ax.set_ylabel("trials")
     ax.legend()
