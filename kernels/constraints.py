@@ -6,7 +6,8 @@ Constraints (each must be <= 0 for every t in the interval and every Delta in [D
   2 h_tip  = n_x^2 + n_y^2 - r^2 f_z^2       ((n_hat x n_o)^2 - r^2 (n_hat . f_o)^2, n_hat = z)
   3+j      =  tau_j(Delta_0) + v_bound_j - u_lim_j
   10+j     = -tau_j(Delta_0) + v_bound_j - u_lim_j
-  17+j, 24+j = q_j - q_hi_j, q_lo_j - q_j       (position limits; continuous joints get +-1e3)
+  17+j, 24+j = q_j - q_hi_j, q_lo_j - q_j       (position limits; a continuous joint's limits are
+                                                 +-inf and its rows the constant -1: never binding)
   31+j, 38+j = qd_j - qd_lim_j, -qd_lim_j - qd_j (velocity limits)
 with the robust input bound v_bound_j = max(ARMOUR's alpha eps (sigma_M - sigma_m) + (||w_M|| + w_M,j) / 2,
 ||w_M|| + alpha eps (sigma_M - sigma_m) / 2) and w_M,j = sup over the interval's reachable set of
@@ -20,8 +21,8 @@ The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 import warp as wp
 
 from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
-from .pz import (Arena, monomial_dx, pz_add_const, pz_axpby, pz_eval, pz_inf, pz_mul, pz_scale, pz_sup,
-                 vec9d)
+from .pz import (Arena, monomial_dx, pz_add_const, pz_axpby, pz_eval, pz_inf, pz_mul, pz_scale, pz_set_scalar,
+                 pz_sup, vec9d)
 from .rnea import pz_component
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
@@ -70,12 +71,16 @@ def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtyp
             sg = one - wp.float64(2.0 * float(side))
             c = vec9d()
             lim = vec9d()
-            pz_scale(A, t, CON + 17 + 7 * side + j, Q + j, sg)
-            if side == 0:
-                c[0] = -q_hi[j]
+            lim_q = q_hi[j]
+            if side == 1:
+                lim_q = -q_lo[j]
+            if wp.isfinite(lim_q):
+                pz_scale(A, t, CON + 17 + 7 * side + j, Q + j, sg)
+                c[0] = -lim_q
+                pz_add_const(A, t, CON + 17 + 7 * side + j, c)
             else:
-                c[0] = q_lo[j]
-            pz_add_const(A, t, CON + 17 + 7 * side + j, c)
+                # no position limit (continuous joint): a constant -1 row, screened out as always satisfied
+                pz_set_scalar(A, t, CON + 17 + 7 * side + j, -one, wp.float64(0.0))
             pz_scale(A, t, CON + 31 + 7 * side + j, QD + j, sg)
             lim[0] = -qd_lim[j]
             pz_add_const(A, t, CON + 31 + 7 * side + j, lim)

@@ -96,9 +96,10 @@ def point_constraints(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, times, params
         out[i, :3] = contact_constraints(w, arm.obj.mu, arm.obj.contact_radius)
         out[i, 3:10] = tau - ulim
         out[i, 10:17] = -tau - ulim
-        lo = np.where(np.isfinite(arm.lower), arm.lower, -1e3)
-        hi = np.where(np.isfinite(arm.upper), arm.upper, 1e3)
-        out[i, 17:24], out[i, 24:31] = q - hi, lo - q
+        lo, hi = arm.lower, arm.upper
+        with np.errstate(invalid="ignore"):
+            out[i, 17:24] = np.where(np.isfinite(hi), q - hi, -1.0)  # continuous joints: -1, never binding
+            out[i, 24:31] = np.where(np.isfinite(lo), lo - q, -1.0)
         out[i, 31:38], out[i, 38:45] = qd - arm.velocity_limit, -arm.velocity_limit - qd
     return out
 

@@ -152,8 +152,9 @@ def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: fl
         armature=wp.array(arm.armature, dtype=wp.float64, device=device), gravity=arm.robot.gravity,
         u_lim=wp.array(arm.torque_limit, dtype=wp.float64, device=device), mu=float(arm.obj.mu),
         contact_radius=float(arm.obj.contact_radius), alpha_eps_dsigma=float(alpha * eps * (sigma_M - sigma_m)),
-        q_lo=wp.array(np.where(np.isfinite(arm.lower), arm.lower, -1e3), dtype=wp.float64, device=device),
-        q_hi=wp.array(np.where(np.isfinite(arm.upper), arm.upper, 1e3), dtype=wp.float64, device=device),
+        # continuous joints keep their +-inf limits: the constraint kernel makes those rows never bind
+        q_lo=wp.array(np.asarray(arm.lower, float), dtype=wp.float64, device=device),
+        q_hi=wp.array(np.asarray(arm.upper, float), dtype=wp.float64, device=device),
         qd_lim=wp.array(arm.velocity_limit, dtype=wp.float64, device=device),
         arm=arm,
         rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
