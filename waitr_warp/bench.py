@@ -272,17 +272,11 @@ def device_name(device: str) -> str:
 
 
 def resolve_device(device: str) -> str:
-    """'cpu', 'cuda' or 'cuda:N' -> Warp device alias; clear error when CUDA is missing."""
-    from .errors import InputError
+    """'cpu', 'cuda' or 'cuda:N' -> Warp device alias; clear error when CUDA is missing (the check
+    every command shares: :func:`waitr_warp.checks.resolve_device`)."""
+    from .checks import resolve_device as check
 
-    if device.split(":")[0] not in ("cpu", "cuda"):
-        raise InputError("<command line>", "--device", device, "expected cpu, cuda or cuda:N")
-    if device.startswith("cuda") and not wp.is_cuda_available():
-        raise InputError("<command line>", "--device", device, "no CUDA device on this machine")
-    try:
-        return wp.get_device(device).alias
-    except (ValueError, RuntimeError) as e:
-        raise InputError("<command line>", "--device", device, str(e)) from None
+    return check(device)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -19,7 +19,10 @@ class InputError(WaitrError, ValueError):
 
     def __init__(self, file: str, field: str, value, reason: str):
         self.file, self.field, self.value, self.reason = str(file), field, value, reason
-        super().__init__(f"{self.file}: {field} = {value!r}: {reason}")
+        shown = repr(value)
+        if len(shown) > 200:  # one readable line, whatever the value
+            shown = shown[:160] + f"... ({len(shown)} characters)"
+        super().__init__(" ".join(f"{self.file}: {field} = {shown}: {reason}".split()))
 
 
 class CapacityError(WaitrError, RuntimeError):

@@ -165,6 +165,8 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
         raise InputError(source, "joints", d.get("joints"), "expected a non-empty array of tables")
     for i, jd in enumerate(d["joints"]):
         w = f"joints[{i}]"
+        if not isinstance(jd, dict):
+            raise InputError(source, w, jd, "expected a table [[joints]]")
         lower = _num(source, jd, "lower", w, default=-math.inf) if "lower" in jd else -math.inf
         upper = _num(source, jd, "upper", w, default=math.inf) if "upper" in jd else math.inf
         if lower >= upper:
@@ -181,6 +183,8 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
     if len(joints) > 7:
         raise InputError(source, "joints", len(joints), "at most 7 joints (one PZ factor per joint)")
     caps = d.get("capsules", {})
+    if not isinstance(caps, dict):
+        raise InputError(source, "capsules", caps, "expected a table [capsules]")
     capsules = []
     for j in joints:
         if j.child not in caps:
@@ -204,13 +208,25 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
 def load_robot(path: str | Path | None = None) -> RobotDescription:
     """Read a robot description TOML (default: the Kinova Gen3 shipped with the package)."""
     path = Path(path) if path is not None else DEFAULT_ROBOT
+    if path.is_dir():
+        raise InputError(path, "robot", str(path), "is a folder; expected a robot description .toml file")
     try:
-        d = tomllib.loads(path.read_text())
+        if path.stat().st_size > 1_000_000:
+            raise InputError(path, "robot", str(path), "file too large for a robot description (> 1 MB)")
+        d = tomllib.loads(path.read_bytes().decode("utf-8-sig"))
     except FileNotFoundError:
         raise InputError(path, "robot", str(path), "file not found") from None
+    except UnicodeDecodeError as e:
+        raise InputError(path, "robot", str(path), f"not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise InputError(path, "robot", str(path), f"cannot read: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
-        raise InputError(path, "<toml>", None, f"not valid TOML: {e}") from None
+        raise InputError(path, "<toml>", None, f"not valid TOML: {_one_line(e)}") from None
     return robot_from_dict(d, str(path))
+
+
+def _one_line(e) -> str:
+    return " ".join(str(e).split())
 
 
 # --------------------------------------------------------------------------------------------------

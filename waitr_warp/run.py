@@ -119,7 +119,11 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
     t_p, t_f = planner.t_plan, planner.t_final
     kr = planner.m.kr_np
-    max_it = cfg.max_iterations or world.planner.max_iterations
+    max_it = world.planner.max_iterations if cfg.max_iterations is None else cfg.max_iterations
+    if max_it < 1:
+        from .errors import InputError
+
+        raise InputError("<api>", "TrialConfig.max_iterations", max_it, "must be >= 1")
     tol = cfg.goal_tolerance or world.planner.goal_tolerance
 
     def execute(state, k, duration, t_in=0.0):

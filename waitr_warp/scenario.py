@@ -25,6 +25,34 @@ from .spatial import inertia_matrix, is_physical_inertia
 from .uncertainty import InertialIntervals, intervals_from_percent
 
 # --------------------------------------------------------------------------------------------------
+# Caps and physical ranges (documented in scenarios/README.md); checked before any expensive work
+
+MAX_FILE_BYTES = 1_000_000  # a scenario or CSV world file; 1000 obstacles take about 80 kB
+MAX_OBSTACLES = 1000
+MAX_N_INTERVALS = 1000
+MAX_ITERATIONS = 100_000
+OBJECT_SIZE_RANGE = (0.005, 0.5)  # each side of the object [m]
+OBJECT_MASS_RANGE = (0.001, 10.0)  # [kg]
+TRAY_SIZE_RANGE = (1e-4, 1.0)  # each side of the tray plate [m]
+TRAY_MASS_RANGE = (0.001, 10.0)  # [kg]
+MU_RANGE = (0.0, 2.0)  # static friction coefficient, (0, 2]
+OBSTACLE_SIZE_MAX = 10.0  # each side [m]
+OBSTACLE_CENTER_MAX = 100.0  # |each coordinate| [m]
+T_FINAL_MAX = 60.0  # [s]
+CONTROLLER_RANGES = {  # (exclusive lower, inclusive upper); sigma_m must also stay <= sigma_M
+    "alpha": (0.0, 1e3), "V_M": (0.0, 1.0), "K_r": (0.0, 1e3), "sigma_m": (0.0, 1e3), "sigma_M": (0.0, 1e3)}
+
+
+def wrap_continuous(arm, q) -> np.ndarray:
+    """q with the continuous joints (no position limits) wrapped to (-pi, pi]."""
+    q = np.asarray(q, float).copy()
+    cont = ~(np.isfinite(arm.lower) & np.isfinite(arm.upper))
+    if q.shape == cont.shape and np.all(np.isfinite(q)):
+        q[cont] = math.pi - np.mod(math.pi - q[cont], 2 * math.pi)
+    return q
+
+
+# --------------------------------------------------------------------------------------------------
 # Data
 
 
@@ -194,7 +222,7 @@ def make_world(q_start, q_goal, obstacles=(), arm: ExtendedArm | None = None, na
     unc = uncertainty or UncertaintySpec()
     obs = [o if isinstance(o, Obstacle) else Obstacle(*o) for o in obstacles]
     w = World(name=name, source=source, arm=arm, intervals=unc.intervals(arm, source), obstacles=obs,
-              q_start=np.asarray(q_start, float), q_goal=np.asarray(q_goal, float),
+              q_start=wrap_continuous(arm, q_start), q_goal=wrap_continuous(arm, q_goal),
               planner=planner or PlannerSettings(), controller=controller or ControllerSettings(),
               seed=int(seed), uncertainty=unc)
     if validate:
@@ -393,7 +421,9 @@ def _controller(r: _Reader, d) -> ControllerSettings:
 def _obstacles(r: _Reader, d) -> list[Obstacle]:
     obs = d.get("obstacles", [])
     if not isinstance(obs, list):
-        raise r.err("obstacles", obs, "expected an array of tables [[obstacles]]")
+        raise r.err("obstacles", f"<{type(obs).__name__}>", "expected an array of tables [[obstacles]]")
+    if len(obs) > MAX_OBSTACLES:
+        raise r.err("obstacles", f"<{len(obs)} obstacles>", f"at most {MAX_OBSTACLES} obstacles per world")
     out = []
     for i, o in enumerate(obs):
         w = f"obstacles[{i}]"
@@ -431,14 +461,16 @@ def world_from_dict(d: dict, source: str = "<api>", base_dir: Path | None = None
             rp = base_dir / rp
         if not rp.exists():
             raise r.err("robot.file", rt["file"], f"file not found ({rp})")
+        if not rp.is_file():
+            raise r.err("robot.file", rt["file"], f"not a file ({rp} is a folder or a device)")
         robot = load_robot(rp)
     else:
         robot = load_robot()
     arm = ExtendedArm(robot, _tray(r, d), _object(r, d))
     n = arm.n_q
     unc = _uncertainty(r, d, n)
-    q_start = r.vec(d, "start", "start", n)
-    q_goal = r.vec(d, "goal", "goal", n)
+    q_start = wrap_continuous(arm, r.vec(d, "start", "start", n))
+    q_goal = wrap_continuous(arm, r.vec(d, "goal", "goal", n))
     world = World(name=name, source=source, arm=arm, intervals=unc.intervals(arm, source),
                   obstacles=_obstacles(r, d), q_start=q_start, q_goal=q_goal,
                   planner=_planner(r, d, n), controller=_controller(r, d), seed=seed, uncertainty=unc)
@@ -466,6 +498,17 @@ def validate_world(w: World) -> None:
         raise InputError(src, "planner.n_intervals", p.n_intervals, "must be >= 1")
     if p.max_iterations < 1:
         raise InputError(src, "planner.max_iterations", p.max_iterations, "must be >= 1")
+    if p.n_intervals > MAX_N_INTERVALS:
+        raise InputError(src, "planner.n_intervals", p.n_intervals, f"must be <= {MAX_N_INTERVALS}")
+    if p.max_iterations > MAX_ITERATIONS:
+        raise InputError(src, "planner.max_iterations", p.max_iterations, f"must be <= {MAX_ITERATIONS}")
+    if p.t_final > T_FINAL_MAX:
+        raise InputError(src, "planner.t_final", p.t_final, f"must be <= {T_FINAL_MAX:g} s")
+    if max(p.k_range) > math.pi:
+        raise InputError(src, "planner.k_range", list(p.k_range), "every entry must be <= pi rad")
+    if p.goal_tolerance > math.pi:
+        raise InputError(src, "planner.goal_tolerance", p.goal_tolerance, "must be <= pi rad")
+    _check_physical(w)
     arm = w.arm
     n = arm.n_q
     lower, upper = arm.lower, arm.upper
@@ -507,6 +550,41 @@ def validate_world(w: World) -> None:
                              f"object cannot rest on the tray: {detail}; tray tilt {tilt:.1f} deg from level")
 
 
+def _in_range(src, fld, value, rng, unit, shown=None):
+    lo, hi = rng
+    a = np.atleast_1d(np.asarray(value, float))
+    if np.any(a < lo) or np.any(a > hi):
+        raise InputError(src, fld, value if shown is None else shown,
+                         f"outside the physically sensible range [{lo:g}, {hi:g}] {unit}".rstrip())
+
+
+def _check_physical(w: World) -> None:
+    """Object, tray and controller constants within the documented ranges; obstacle count and sizes."""
+    src, arm = w.source, w.arm
+    obj, tray, c = arm.obj, arm.tray, w.controller
+    _in_range(src, "object.size", list(obj.size), OBJECT_SIZE_RANGE, "m (each side)")
+    _in_range(src, "object.mass", obj.mass, OBJECT_MASS_RANGE, "kg")
+    if not MU_RANGE[0] < obj.mu <= MU_RANGE[1]:
+        raise InputError(src, "object.mu", obj.mu, f"must be in ({MU_RANGE[0]:g}, {MU_RANGE[1]:g}]")
+    _in_range(src, "tray.size", list(tray.size), TRAY_SIZE_RANGE, "m (each side)")
+    _in_range(src, "tray.mass", tray.mass, TRAY_MASS_RANGE, "kg")
+    for k, (lo, hi) in CONTROLLER_RANGES.items():
+        v = getattr(c, k)
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise InputError(src, f"controller.{k}", v, f"must be in ({lo:g}, {hi:g}]")
+    if c.sigma_m > c.sigma_M:
+        raise InputError(src, "controller.sigma_m", c.sigma_m,
+                         f"must be <= controller.sigma_M = {c.sigma_M:g} kg m^2 (bounds on M's eigenvalues)")
+    if len(w.obstacles) > MAX_OBSTACLES:
+        raise InputError(src, "obstacles", f"<{len(w.obstacles)} obstacles>", f"at most {MAX_OBSTACLES} obstacles per world")
+    for i, o in enumerate(w.obstacles):
+        if np.all(np.isfinite(o.size)) and np.any(o.size > OBSTACLE_SIZE_MAX):
+            raise InputError(src, f"obstacles[{i}].size", o.size.tolist(), f"every side must be <= {OBSTACLE_SIZE_MAX:g} m")
+        if np.all(np.isfinite(o.center)) and np.any(np.abs(o.center) > OBSTACLE_CENTER_MAX):
+            raise InputError(src, f"obstacles[{i}].center", o.center.tolist(),
+                             f"every coordinate must be within +-{OBSTACLE_CENTER_MAX:g} m")
+
+
 def _obs_value(o: Obstacle):
     return {"center": o.center.tolist(), "size": o.size.tolist()}
 
@@ -516,8 +594,13 @@ def _obs_value(o: Obstacle):
 
 
 def _parse_csv(text: str, src: str, n_q: int) -> dict:
+    lines = text.splitlines()
+    n_rows = sum(1 for ln in lines if ln.strip())
+    if n_rows > MAX_OBSTACLES + 3:
+        raise InputError(src, "rows", n_rows, f"too many rows: at most {MAX_OBSTACLES} obstacles "
+                                              f"({MAX_OBSTACLES + 3} rows with start, goal and the NaN row)")
     rows = []
-    for line_no, line in enumerate(text.splitlines(), 1):
+    for line_no, line in enumerate(lines, 1):
         if not line.strip():
             continue
         cells = [c.strip() for c in line.split(",")]
@@ -623,6 +706,35 @@ def world_to_toml(w: World) -> str:
 # Entry point
 
 
+def read_text_file(path: Path, src: str, field: str = "scenario", max_bytes: int = MAX_FILE_BYTES) -> str:
+    """The text of a UTF-8 file (a byte-order mark is dropped), refusing folders, binary files, empty
+    files and files over ``max_bytes`` before reading them whole."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(src, field, src, "file not found")
+    if path.is_dir():
+        raise InputError(src, field, src, "is a folder; expected a .toml or .csv file")
+    if not path.is_file():
+        raise InputError(src, field, src, "not a regular file")
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise InputError(src, field, src, f"file too large ({size} bytes; at most {max_bytes}, "
+                                          f"about {MAX_OBSTACLES} obstacles)")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise InputError(src, field, src, f"cannot read: {e.strerror or e}") from None
+    if b"\0" in data:
+        raise InputError(src, field, src, "a binary file, not a text scenario (TOML or CSV)")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(src, field, src, f"not UTF-8 text (byte {e.start})") from None
+    if not text.strip():
+        raise InputError(src, field, src, "empty file")
+    return text
+
+
 def load_scenario(path: str | Path) -> World:
     """Read a TOML scenario or a CSV world and validate it.
 
@@ -631,12 +743,7 @@ def load_scenario(path: str | Path) -> World:
     """
     path = Path(path)
     src = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise InputError(src, "scenario", src, "file not found") from None
-    except (IsADirectoryError, UnicodeDecodeError, PermissionError) as e:
-        raise InputError(src, "scenario", src, f"cannot read: {e}") from None
+    text = read_text_file(path, src, "scenario")
     suffix = path.suffix.lower()
     if suffix not in (".toml", ".csv"):
         first = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
@@ -647,12 +754,12 @@ def load_scenario(path: str | Path) -> World:
         r = _Reader(src)
         unc = UncertaintySpec()
         world = World(name=path.stem, source=src, arm=arm, intervals=unc.intervals(arm, src),
-                      obstacles=_obstacles(r, d), q_start=np.asarray(d["start"], float),
-                      q_goal=np.asarray(d["goal"], float), uncertainty=unc)
+                      obstacles=_obstacles(r, d), q_start=wrap_continuous(arm, d["start"]),
+                      q_goal=wrap_continuous(arm, d["goal"]), uncertainty=unc)
         validate_world(world)
         return world
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise InputError(src, "<toml>", None, f"not valid TOML: {e}") from None
+        raise InputError(src, "<toml>", None, f"not valid TOML: {' '.join(str(e).split())}") from None
     return world_from_dict(d, src, base_dir=path.parent, default_name=path.stem)

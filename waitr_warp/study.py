@@ -38,6 +38,8 @@ def parse_methods(text: str) -> list[tuple[str, str]]:
         planner, _, hlp = item.partition("+")
         if planner not in ("waitr", "armour") or hlp not in ("sl", "graph"):
             raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour, hlp sl|graph")
+        if (planner, hlp) in out:
+            raise InputError("<command line>", "--methods", text, f"{item} given twice (each trial would count twice)")
         out.append((planner, hlp))
     if not out:
         raise InputError("<cli>", "--methods", text, "no method given")
@@ -48,14 +50,89 @@ def world_files(folder: Path) -> list[Path]:
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(folder, "--worlds", str(folder), "not a folder")
-    files = sorted([p for p in folder.iterdir() if p.suffix.lower() in (".toml", ".csv")])
+    files = sorted([p for p in folder.iterdir() if p.suffix.lower() in (".toml", ".csv") and p.is_file()])
     if not files:
         raise InputError(folder, "--worlds", str(folder), "no .toml or .csv worlds in it")
+    stems = {}
+    for p in files:
+        if p.stem in stems:
+            raise InputError(folder, "--worlds", str(folder), f"{stems[p.stem].name} and {p.name} have the same "
+                             "world name (trial records are named after the file stem)")
+        stems[p.stem] = p
     return files
 
 
 def _trial_name(world_name: str, planner: str, hlp: str) -> str:
     return f"{world_name}__{planner}+{hlp}"
+
+
+def world_source(spec: dict) -> str:
+    """Where a spec's world comes from: the file (absolute path and content hash) or the random index."""
+    if spec.get("path"):
+        import hashlib
+
+        p = Path(spec["path"])
+        try:
+            digest = hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        except OSError:
+            digest = "unreadable"
+        return f"file {p.resolve()} sha256:{digest}"
+    return f"random world {spec['index']} of seed {spec['seed']}"
+
+
+def trial_config(spec: dict) -> dict:
+    """The full configuration of one trial, stored in its record: the TrialConfig fields, the method
+    and the world source. A resumed study compares it with the record on disk."""
+    return {**spec["cfg"], "method": spec["method"], "world_source": world_source(spec)}
+
+
+def _write_record(out: Path, res: dict, spec: dict):
+    res["config"] = trial_config(spec)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(res, indent=1))
+    os.replace(tmp, out)  # atomic: a killed trial leaves no half-written result
+
+
+def _differences(old: dict | None, new: dict) -> list[str]:
+    if not isinstance(old, dict):
+        return ["config (not recorded: an older record)"]
+    return [f"{k} {old.get(k, '<missing>')!r} -> {new.get(k, '<missing>')!r}"
+            for k in sorted(set(old) | set(new)) if old.get(k, "<missing>") != new.get(k, "<missing>")]
+
+
+def resume(specs: list[dict], rerun: bool = False) -> tuple[int, int]:
+    """Check the trial records already on disk against these specs, before any trial starts.
+
+    A record whose stored configuration differs from its spec's (other --max-iterations, --v-m,
+    --device, world file contents, ...) is refused with one InputError naming the differing fields,
+    or, with ``rerun``, deleted so that the trial runs again. Unreadable records also count as
+    differing. Returns (trials already done and kept, trials to re-run)."""
+    changed = []
+    done = 0
+    for s in specs:
+        out = Path(s["out"])
+        if not out.exists():
+            continue
+        try:
+            rec = json.loads(out.read_text())
+            diff = _differences(rec.get("config"), trial_config(s))
+        except (OSError, ValueError, AttributeError):
+            diff = ["record (unreadable)"]
+        if diff:
+            changed.append((s, diff))
+        else:
+            done += 1
+    if changed and not rerun:
+        fields = sorted({x.split(" ")[0] for _, diffs in changed for x in diffs})
+        s, diff = changed[0]
+        out_dir = Path(s["out"]).parent.parent
+        raise InputError("<command line>", "--out", str(out_dir),
+                         f"{len(changed)} trial record(s) there were run with other settings "
+                         f"({', '.join(fields)}; e.g. {s['world']} {s['method']}: {'; '.join(diff)}); "
+                         "use a new --out, or --rerun to run those trials again")
+    for s, _ in changed:
+        Path(s["out"]).unlink()
+    return done, len(changed)
 
 
 def run_one(spec: dict) -> dict:
@@ -80,10 +157,7 @@ def run_one(spec: dict) -> dict:
     res["method"] = spec["method"]
     res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
     res["pid"] = os.getpid()
-    out = Path(spec["out"])
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(res, indent=1))
-    os.replace(tmp, out)  # atomic: a killed trial leaves no half-written result
+    _write_record(Path(spec["out"]), res, spec)
     return res
 
 
@@ -106,6 +180,8 @@ def _exit_with_parent(parent_pid: int, period: float = 0.5):
 def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
                device: str = "cpu", max_iterations: int | None = None, V_M: float | None = None) -> list[dict]:
     trials = out / "trials"
+    if trials.exists() and not trials.is_dir():
+        raise InputError("<command line>", "--out", str(out), f"{trials} is a file, not a folder")
     trials.mkdir(parents=True, exist_ok=True)
     worlds = []
     if worlds_dir is not None:
@@ -316,10 +392,7 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
                     res = stop.value
                     res["world"], res["method"] = group[i]["world"], method
                     res["simulator"] = sim.backend
-                    out = Path(group[i]["out"])
-                    tmp = out.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(res, indent=1))
-                    os.replace(tmp, out)
+                    _write_record(Path(group[i]["out"]), res, group[i])
                     live[i] = False
                     us[i] = gravity_torque(arm, reps[i].q)
                     done += 1

@@ -1,0 +1,115 @@
+"""Checks of command-line values, run before any expensive work starts.
+
+Each check raises :class:`~waitr_warp.errors.InputError` naming the option and the value, which the
+command line prints as one line ``error: <command line>: --opt = value: reason`` (exit code 2).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from .errors import InputError
+
+CLI = "<command line>"
+
+# documented caps (README "Command line")
+MAX_WORKERS = 256
+MAX_RANDOM_WORLDS = 100_000
+MAX_ITERATIONS = 100_000
+V_M_RANGE = (0.0, 1.0)  # (exclusive, inclusive) [J], the same range as controller.V_M in a scenario
+
+
+def int_range(flag: str, value, lo: int | None = None, hi: int | None = None):
+    """``value`` (an int or None) within [lo, hi]; None passes."""
+    if value is None:
+        return None
+    if lo is not None and value < lo:
+        raise InputError(CLI, flag, value, f"must be >= {lo}")
+    if hi is not None and value > hi:
+        raise InputError(CLI, flag, value, f"must be <= {hi}")
+    return value
+
+
+def float_range(flag: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+                unit: str = ""):
+    """``value`` (a float or None) finite and within [lo, hi] ((lo, hi] with ``lo_open``); None passes."""
+    if value is None:
+        return None
+    if not math.isfinite(value):
+        raise InputError(CLI, flag, value, "must be a finite number")
+    u = f" {unit}" if unit else ""
+    if lo is not None and (value <= lo if lo_open else value < lo):
+        raise InputError(CLI, flag, value, f"must be {'>' if lo_open else '>='} {lo:g}{u}")
+    if hi is not None and value > hi:
+        raise InputError(CLI, flag, value, f"must be <= {hi:g}{u}")
+    return value
+
+
+def resolve_device(device: str, flag: str = "--device") -> str:
+    """'cpu', 'cuda' or 'cuda:N' -> the Warp device alias; a clear error when CUDA is missing.
+
+    CUDA is only probed when it was asked for, so a CPU run prints no CUDA warning."""
+    base, _, idx = device.partition(":")
+    if base not in ("cpu", "cuda") or (base == "cpu" and idx) or (idx and not idx.isdigit()):
+        raise InputError(CLI, flag, device, "expected cpu, cuda or cuda:N")
+    if base == "cpu":
+        return "cpu"
+    import warp as wp
+
+    if not wp.is_cuda_available():
+        raise InputError(CLI, flag, device, "no CUDA device on this machine (use --device cpu)")
+    n = wp.get_cuda_device_count()
+    if idx and int(idx) >= n:
+        raise InputError(CLI, flag, device, f"this machine has {n} CUDA device(s): cuda:0 ... cuda:{n - 1}")
+    return f"cuda:{idx or 0}"
+
+
+def _nearest_existing(p: Path) -> Path:
+    p = p.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = None) -> Path | None:
+    """An output file that can be written: not a folder, its folder creatable and writable."""
+    if path is None:
+        return None
+    path = Path(path)
+    if str(path) in ("", ".") or path.is_dir():
+        raise InputError(CLI, flag, str(path), "is a folder; expected a file name")
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise InputError(CLI, flag, str(path), f"expected a {' or '.join(suffixes)} file")
+    base = _nearest_existing(path.parent)
+    if not base.is_dir():
+        raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
+    if not os.access(base, os.W_OK):
+        raise InputError(CLI, flag, str(path), f"cannot write into {base}")
+    return path
+
+
+def out_dir(flag: str, path: Path) -> Path:
+    """An output folder: an existing folder, or one that can be created (not an existing file)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(CLI, flag, str(path), "is a file; expected a folder")
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
+    if not os.access(base, os.W_OK):
+        raise InputError(CLI, flag, str(path), f"cannot write into {base}")
+    return path
+
+
+def in_dir(flag: str, path: Path | None) -> Path | None:
+    """An input folder that exists."""
+    if path is None:
+        return None
+    path = Path(path)
+    if not path.exists():
+        raise InputError(CLI, flag, str(path), "folder not found")
+    if not path.is_dir():
+        raise InputError(CLI, flag, str(path), "is a file; expected a folder of .toml/.csv worlds")
+    return path
