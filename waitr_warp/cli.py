@@ -11,13 +11,53 @@ from typing import Optional
 
 import numpy as np
 import typer
+from rich.markup import escape
+from typer.core import TyperGroup
 
+from . import checks as C
 from .errors import InputError, WaitrError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+
+# typer may carry its own copy of click: take its exception classes from the one it exports
+_CLICK_ERRORS = {c.__name__: c for c in typer.BadParameter.__mro__}
+_ClickException, _UsageError = _CLICK_ERRORS["ClickException"], _CLICK_ERRORS["UsageError"]
+
+
+class _OneLineErrors(TyperGroup):
+    """Usage errors (unknown option, a value of the wrong type, a missing argument) as one line
+    ``error: <command line>: ...`` with exit code 2, like every other bad input."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
+                              standalone_mode=False, **extra)
+        except _ClickException as e:
+            if not standalone_mode:
+                raise
+            cmd = f" (see: {e.ctx.command_path} --help)" if getattr(e, "ctx", None) is not None else ""
+            msg = " ".join(e.format_message().split())
+            typer.echo(f"error: {C.CLI}: {msg}{cmd}", err=True)
+            sys.exit(2 if isinstance(e, _UsageError) else e.exit_code)
+        except typer.Abort:
+            if not standalone_mode:
+                raise
+            typer.echo("Aborted!", err=True)
+            sys.exit(1)
+        if standalone_mode:
+            sys.exit(rv if isinstance(rv, int) else 0)
+        return rv
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
                   help="WAITR: certifiably safe planning for arms carrying unsecured objects.")
-worlds_app = typer.Typer(no_args_is_help=True, help="Random obstacle worlds (WAITR Sec. V-C protocol).")
+worlds_app = typer.Typer(no_args_is_help=True, cls=_OneLineErrors,
+                         help="Random obstacle worlds (WAITR Sec. V-C protocol).")
 app.add_typer(worlds_app, name="worlds")
+
+
+def H(text: str) -> str:
+    """Help text with its bracketed units ([m], [s], [rad], ...) kept literal (not Rich markup)."""
+    return escape(text)
 
 
 def _fail(e: Exception, code: int = 2):
@@ -25,13 +65,22 @@ def _fail(e: Exception, code: int = 2):
     raise typer.Exit(code)
 
 
+PICTURE_SUFFIXES = (".png", ".rrd", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
+
+
+
 @app.command()
 def demo(
-    seconds: float = typer.Option(3.0, help="Length of the demo trajectory [s]."),
-    scenario: Optional[Path] = typer.Option(None, help="Scenario (TOML or CSV); default: the embedded one."),
+    seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in (0, 60].")),
+    scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV); default: the embedded one.")),
 ):
     """Carry the object along a fixed smooth trajectory in MuJoCo and report the measured slip."""
     try:
+        C.float_range("--seconds", seconds, 0.0, 60.0, lo_open=True, unit="s")
+        if scenario is not None:
+            from .scenario import load_scenario
+
+            load_scenario(scenario)  # one clear line for a bad file, before MuJoCo starts
         from .demo import run_demo
         run_demo(scenario=scenario, seconds=seconds)
     except (InputError, WaitrError) as e:
@@ -40,14 +89,15 @@ def demo(
 
 @app.command()
 def show(
-    scenario: Path = typer.Argument(..., help="Scenario TOML or CSV world."),
-    out: Optional[Path] = typer.Option(None, help="Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or .svg/.pdf (matplotlib); default <scenario>.png next to the scenario."),
-    renderer: str = typer.Option("auto", help="PNG renderer: auto, mujoco or matplotlib."),
+    scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
+    out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or .svg/.pdf (matplotlib). [default: <scenario>.png next to the scenario]")),
+    renderer: str = typer.Option("auto", help=H("PNG renderer: auto, mujoco or matplotlib.")),
 ):
     """Print a summary of a world (object, uncertainty, start/goal tilt and clearances, obstacles, settings) and write a picture of it at start and goal."""
     try:
         if renderer not in ("auto", "mujoco", "matplotlib"):
-            raise InputError("<command line>", "--renderer", renderer, "expected auto, mujoco or matplotlib")
+            raise InputError(C.CLI, "--renderer", renderer, "expected auto, mujoco or matplotlib")
+        C.out_file("--out", out if out is not None else Path(scenario).with_suffix(".png"), PICTURE_SUFFIXES)
         from .show import show_world
         show_world(scenario, out, renderer=renderer)
     except (InputError, WaitrError) as e:
@@ -56,20 +106,29 @@ def show(
 
 @worlds_app.command("generate")
 def worlds_generate(
-    n: int = typer.Option(..., "--n", help="Number of worlds."),
-    seed: int = typer.Option(0, help="Random seed (the same seed gives the same worlds; world i depends only on seed and i)."),
-    out: Path = typer.Option(..., help="Output folder: writes world_000.csv, world_001.csv, ..."),
-    obstacles: int = typer.Option(10, help="Box obstacles per world."),
-    size_min: float = typer.Option(0.01, help="Smallest obstacle side length [m]."),
-    size_max: float = typer.Option(0.05, help="Largest obstacle side length [m]."),
-    region: str = typer.Option("-0.9,0.9,-0.9,0.9,0.0,1.2", help="Box for obstacle centres xmin,xmax,ymin,ymax,zmin,zmax [m] (also kept within 0.9 m of the shoulder and above the floor)."),
-    max_tilt: float = typer.Option(17.0, help="Largest tilt of the tray's contact normal from vertical at start and goal [deg]."),
-    min_separation: float = typer.Option(0.5, help="Smallest ||q_goal - q_start|| [rad]."),
-    between: float = typer.Option(0.3, help="Fraction of obstacles placed near the straight joint-space path from start to goal."),
-    fmt: str = typer.Option("csv", "--format", help="csv (WAITR world format) or toml (full scenario)."),
+    n: int = typer.Option(..., "--n", help=H("Number of worlds, 1 to 100000.")),
+    seed: int = typer.Option(0, help=H("Random seed >= 0 (the same seed gives the same worlds; world i depends only on seed and i).")),
+    out: Path = typer.Option(..., help=H("Output folder: writes world_000.csv, world_001.csv, ...")),
+    obstacles: int = typer.Option(10, help=H("Box obstacles per world (at most 1000).")),
+    size_min: float = typer.Option(0.01, help=H("Smallest obstacle side length [m].")),
+    size_max: float = typer.Option(0.05, help=H("Largest obstacle side length [m].")),
+    region: str = typer.Option("-0.9,0.9,-0.9,0.9,0.0,1.2", help=H("Box for obstacle centres xmin,xmax,ymin,ymax,zmin,zmax [m] (also kept within 0.9 m of the shoulder and above the floor).")),
+    max_tilt: float = typer.Option(17.0, help=H("Largest tilt of the tray's contact normal from vertical at start and goal [deg], in (0, 90].")),
+    min_separation: float = typer.Option(0.5, help=H("Smallest ||q_goal - q_start|| [rad].")),
+    between: float = typer.Option(0.3, help=H("Fraction of obstacles placed near the straight joint-space path from start to goal, in [0, 1].")),
+    fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario).")),
 ):
     """Generate random worlds (WAITR Sec. V-C): start/goal uniform within joint limits, collision-free, tray near level, object at rest."""
     try:
+        from .scenario import MAX_OBSTACLES
+
+        C.int_range("--n", n, 1, C.MAX_RANDOM_WORLDS)
+        C.int_range("--seed", seed, 0)
+        C.int_range("--obstacles", obstacles, 0, MAX_OBSTACLES)
+        for flag, v in (("--size-min", size_min), ("--size-max", size_max), ("--max-tilt", max_tilt),
+                        ("--min-separation", min_separation), ("--between", between)):
+            C.float_range(flag, v)
+        C.out_dir("--out", out)
         from .worlds import generate_cli
         generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
                      region=region, fmt=fmt, max_tilt_deg=max_tilt, min_separation=min_separation,
@@ -80,21 +139,27 @@ def worlds_generate(
 
 @app.command()
 def bench(
-    device: str = typer.Option("cpu", help="Warp device: cpu, cuda or cuda:N."),
-    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the records (a JSON list) to this file."),
-    repeats: int = typer.Option(20, help="Timed calls per stage (after the warm-up)."),
-    stages: Optional[str] = typer.Option(None, help="Comma-separated stages (default: all that run on the device): trajectory, fk, trajectory+fk, trajectory+fk/graph (CUDA)."),
-    nmono: str = typer.Option("16", help="PZ term budget(s), e.g. 16 or 16,32."),
-    intervals: str = typer.Option("40,128", help="Numbers of time intervals, e.g. 40,128."),
-    ref_repeats: int = typer.Option(3, help="Timed runs of the numpy reference."),
-    ref_intervals: int = typer.Option(10, help="Time the reference FK on this many intervals, scaled linearly (0: all)."),
-    reference: bool = typer.Option(True, help="Time the numpy reference in the same run (ratio column)."),
-    tightness: bool = typer.Option(True, help="Print the tightness table (PZ widths over sampled ranges)."),
-    tightness_json: Optional[Path] = typer.Option(None, help="Write the tightness rows to this JSON file."),
-    cold: bool = typer.Option(False, help="Use an empty kernel cache so the load column includes compiles."),
+    device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
+    json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the records (a JSON list) to this file.")),
+    repeats: int = typer.Option(20, help=H("Timed calls per stage (after the warm-up), >= 1.")),
+    stages: Optional[str] = typer.Option(None, help=H("Comma-separated stages: trajectory, fk, trajectory+fk, trajectory+fk/graph (CUDA). [default: all that run on the device]")),
+    nmono: str = typer.Option("16", help=H("PZ term budget(s), e.g. 16 or 16,32.")),
+    intervals: str = typer.Option("40,128", help=H("Numbers of time intervals, e.g. 40,128.")),
+    ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy reference, >= 1.")),
+    ref_intervals: int = typer.Option(10, help=H("Time the reference FK on this many intervals, scaled linearly (0: all).")),
+    reference: bool = typer.Option(True, help=H("Time the numpy reference in the same run (ratio column).")),
+    tightness: bool = typer.Option(True, help=H("Print the tightness table (PZ widths over sampled ranges).")),
+    tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file.")),
+    cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
+        device = C.resolve_device(device)
+        C.int_range("--repeats", repeats, 1)
+        C.int_range("--ref-repeats", ref_repeats, 1)
+        C.int_range("--ref-intervals", ref_intervals, 0)
+        C.out_file("--json", json_out)
+        C.out_file("--tightness-json", tightness_json)
         from .bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
@@ -103,18 +168,29 @@ def bench(
         _fail(e)
 
 
+def _check_trial_options(max_iterations, v_m, device) -> str:
+    C.int_range("--max-iterations", max_iterations, 1, C.MAX_ITERATIONS)
+    lo, hi = C.V_M_RANGE
+    C.float_range("--v-m", v_m, lo, hi, lo_open=True, unit="J")
+    return C.resolve_device(device)
+
+
+MAX_IT_HELP = H("Planning iterations per trial, 1 to 100000. [default: the scenario's planner.max_iterations, 150 for CSV worlds]")
+V_M_HELP = H("Override the controller's V_M [J], in (0, 1]. [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
+
+
 @app.command()
 def run(
-    scenario: Path = typer.Argument(..., help="Scenario TOML or CSV world."),
-    planner: str = typer.Option("waitr", help="waitr, or armour (no contact constraints)."),
-    hlp: str = typer.Option("sl", help="High-level planner: sl (straight line) or graph."),
-    device: str = typer.Option("cpu", help="Warp device for the reachable sets: cpu or cuda."),
-    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the trial result as JSON."),
-    rrd: Optional[Path] = typer.Option(None, help="Write a rerun recording (.rrd) of the run."),
-    png: Optional[Path] = typer.Option(None, help="Write a PNG of the contact-constraint margins."),
-    max_iterations: Optional[int] = typer.Option(None, help="Planning iterations before giving up."),
-    v_m: Optional[float] = typer.Option(None, "--v-m", help="Override the controller's V_M [J]."),
-    quiet: bool = typer.Option(False, help="No per-iteration lines."),
+    scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
+    planner: str = typer.Option("waitr", help=H("waitr, or armour (no contact constraints).")),
+    hlp: str = typer.Option("sl", help=H("High-level planner: sl (straight line) or graph.")),
+    device: str = typer.Option("cpu", help=H("Warp device for the reachable sets: cpu, cuda or cuda:N.")),
+    json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the trial result as JSON to this file.")),
+    rrd: Optional[Path] = typer.Option(None, help=H("Write a rerun recording (.rrd) of the run.")),
+    png: Optional[Path] = typer.Option(None, help=H("Write a PNG of the contact-constraint margins.")),
+    max_iterations: Optional[int] = typer.Option(None, help=MAX_IT_HELP, show_default=False),
+    v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
+    quiet: bool = typer.Option(False, help=H("No per-iteration lines.")),
 ):
     """Run one closed-loop trial: plan in receding horizon, track in MuJoCo, measure violations."""
     import json
@@ -122,13 +198,16 @@ def run(
     from rich.console import Console
     from rich.table import Table
 
-    if planner not in ("waitr", "armour"):
-        _fail(InputError("<cli>", "--planner", planner, "expected waitr or armour"))
-    if hlp not in ("sl", "graph"):
-        _fail(InputError("<cli>", "--hlp", hlp, "expected sl or graph"))
-    dev = {"cuda": "cuda:0"}.get(device, device)
     console = Console(width=None if sys.stdout.isatty() else 140)
-    try:
+    try:  # every check before the scenario's kernels load
+        if planner not in ("waitr", "armour"):
+            raise InputError(C.CLI, "--planner", planner, "expected waitr or armour")
+        if hlp not in ("sl", "graph"):
+            raise InputError(C.CLI, "--hlp", hlp, "expected sl or graph")
+        dev = _check_trial_options(max_iterations, v_m, device)
+        C.out_file("--json", json_out)
+        C.out_file("--rrd", rrd, (".rrd",))
+        C.out_file("--png", png, (".png",))
         from .run import TrialConfig, run_trial
         from .scenario import load_scenario
 
@@ -137,8 +216,8 @@ def run(
 
         def log(i, res):
             if not quiet:
-                console.print(f"iter {i:3d}  {res.status:10s} {1e3 * res.times.get('total', 0):7.1f} ms  "
-                              f"active {res.n_active:4d}/{res.n_rows}  {res.reason}")
+                console.print(escape(f"iter {i:3d}  {res.status:10s} {1e3 * res.times.get('total', 0):7.1f} ms  "
+                                     f"active {res.n_active:4d}/{res.n_rows}  {res.reason}"))
 
         if rrd is not None or png is not None:
             from .record import record_trial
@@ -148,7 +227,7 @@ def run(
             result = run_trial(world, cfg, log=log)
     except (InputError, WaitrError) as e:
         _fail(e)
-    t = Table(title=f"{world.name}: {planner}+{hlp} on {dev}")
+    t = Table(title=escape(f"{world.name}: {planner}+{hlp} on {dev}"))
     t.add_column("field")
     t.add_column("value")
     pt = result["planning_time_s"]
@@ -161,27 +240,28 @@ def run(
             ("goal distance [rad]", f"{result['goal_distance_rad']:.3f}"), ("stop reason", result["stop_reason"] or "-"),
             ("wall time [s]", f"{result['wall_time_s']:.1f}")]
     for a, b in rows:
-        t.add_row(a, str(b))
+        t.add_row(escape(a), escape(str(b)))
     console.print(t)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(result, indent=2))
-        console.print(f"wrote {json_out}")
+        console.print(escape(f"wrote {json_out}"))
 
 
 @app.command()
 def study(
-    worlds: Optional[Path] = typer.Option(None, help="Folder of TOML/CSV worlds (default: random worlds)."),
-    random: int = typer.Option(3, "--random", help="Number of random worlds when --worlds is not given."),
-    seed: int = typer.Option(0, help="Seed of the random worlds."),
-    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help="Comma-separated planner+hlp."),
-    device: str = typer.Option("cpu", help="Warp device: cpu or cuda."),
-    workers: int = typer.Option(1, help="Parallel trial processes (local backend)."),
-    backend: str = typer.Option("local", help="local or ray."),
-    out: Path = typer.Option(Path("runs/study"), help="Output folder (re-running resumes it)."),
-    max_iterations: Optional[int] = typer.Option(None, help="Planning iterations per trial."),
-    v_m: Optional[float] = typer.Option(None, "--v-m", help="Override the controller's V_M [J]."),
-    sim: str = typer.Option("auto", help="Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched)."),
+    worlds: Optional[Path] = typer.Option(None, help=H("Folder of TOML/CSV worlds. [default: random worlds]"), show_default=False),
+    random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given. [default: 3]"), show_default=False),
+    seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
+    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour, hlp sl|graph).")),
+    device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
+    workers: int = typer.Option(1, help=H("Parallel trial processes (local backend), 1 to 256.")),
+    backend: str = typer.Option("local", help=H("local or ray.")),
+    out: Path = typer.Option(Path("runs/study"), help=H("Output folder. Re-running resumes it: trials already done with the same settings are skipped; trials done with other settings are refused (see --rerun).")),
+    max_iterations: Optional[int] = typer.Option(None, help=MAX_IT_HELP, show_default=False),
+    v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
+    sim: str = typer.Option("auto", help=H("Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched).")),
+    rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time
@@ -193,24 +273,35 @@ def study(
     from . import study as S
 
     console = Console(width=None if sys.stdout.isatty() else 140)
-    if backend not in ("local", "ray"):
-        _fail(InputError("<cli>", "--backend", backend, "expected local or ray"))
-    dev = {"cuda": "cuda:0"}.get(device, device)
     t0 = _time.perf_counter()
-    try:
+    try:  # every check before the first world loads
+        if backend not in ("local", "ray"):
+            raise InputError(C.CLI, "--backend", backend, "expected local or ray")
+        if sim not in ("auto", "mujoco", "mujoco_warp"):
+            raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
+        C.int_range("--workers", workers, 1, C.MAX_WORKERS)
+        C.int_range("--seed", seed, 0)
+        if worlds is not None and random is not None:
+            raise InputError(C.CLI, "--random", random, "give either --worlds or --random, not both")
+        C.in_dir("--worlds", worlds)
+        n_random = 3 if random is None else C.int_range("--random", random, 1, C.MAX_RANDOM_WORLDS)
         mlist = S.parse_methods(methods)
-        specs = S.make_specs(out, mlist, worlds_dir=worlds, n_random=random, seed=seed, device=dev,
+        dev = _check_trial_options(max_iterations, v_m, device)
+        C.out_dir("--out", out)
+        specs = S.make_specs(out, mlist, worlds_dir=worlds, n_random=n_random, seed=seed, device=dev,
                              max_iterations=max_iterations, V_M=v_m)
+        kept, again = S.resume(specs, rerun=rerun)
+        if kept or again:
+            console.print(escape(f"resuming {out}: {kept} of {len(specs)} trials already done, skipped"
+                                 + (f"; {again} with other settings run again (--rerun)" if again else "")))
         from .sim.batch import describe_backend, pick_backend
 
-        if sim not in ("auto", "mujoco", "mujoco_warp"):
-            raise InputError("<cli>", "--sim", sim, "expected auto, mujoco or mujoco_warp")
         n_worlds = len(specs) // len(mlist)
         sim_backend = pick_backend(dev, n_worlds) if sim == "auto" else sim
         sim_line = describe_backend(sim_backend, dev, n_worlds if sim_backend == "mujoco_warp" else 1)
-        console.print(sim_line + (" [picked as the faster for this device and world count]" if sim == "auto" else ""))
+        console.print(escape(sim_line + (" [picked as the faster for this device and world count]" if sim == "auto" else "")))
         with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      TextColumn("{task.description}"), console=console) as prog:
+                      TextColumn("{task.description}", markup=False), console=console) as prog:
             task = prog.add_task("", total=len(specs))
 
             def progress(done, total, res):
@@ -225,17 +316,17 @@ def study(
         S.write_outputs(out, results, summary)
     except (InputError, WaitrError) as e:
         _fail(e)
-    t = Table(title=f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}")
+    t = Table(title=escape(f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}"))
     for c in ("method", "trials", "goals", "safe stops", "violations", "by kind", "plan median/p95/max [ms]"):
-        t.add_column(c)
+        t.add_column(escape(c))
     for name, r in summary.items():
         pt = r["planning_time_s"]
         kinds = ", ".join(f"{k} {v}" for k, v in r["violations_by_kind"].items() if v) or "-"
         times = "/".join(f"{1e3 * pt[k]:.0f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))
         t.add_row(name, str(r["trials"]), str(r["goals"]), str(r["safe_stops"]), str(r["violations"]), kinds, times)
     console.print(t)
-    console.print(f"wrote {out}/summary.json, trials.csv, outcomes.png, planning_time.png, max_slip.png "
-                  f"({_time.perf_counter() - t0:.0f} s)")
+    console.print(escape(f"wrote {out}/summary.json, trials.csv, outcomes.png, planning_time.png, max_slip.png "
+                         f"({_time.perf_counter() - t0:.0f} s)"))
 
 
 def main():

@@ -180,9 +180,6 @@ def _exit_with_parent(parent_pid: int, period: float = 0.5):
 def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
                device: str = "cpu", max_iterations: int | None = None, V_M: float | None = None) -> list[dict]:
     trials = out / "trials"
-    if trials.exists() and not trials.is_dir():
-        raise InputError("<command line>", "--out", str(out), f"{trials} is a file, not a folder")
-    trials.mkdir(parents=True, exist_ok=True)
     worlds = []
     if worlds_dir is not None:
         from .scenario import load_scenario
@@ -192,6 +189,9 @@ def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int
             worlds.append({"world": p.stem, "path": str(p)})
     else:
         worlds = [{"world": f"random_{seed}_{i:03d}", "index": i, "seed": seed} for i in range(n_random)]
+    if trials.exists() and not trials.is_dir():
+        raise InputError("<command line>", "--out", str(out), f"{trials} is a file, not a folder")
+    trials.mkdir(parents=True, exist_ok=True)  # only once every world is valid
     specs = []
     for w in worlds:
         for planner, hlp in methods:
