@@ -55,15 +55,59 @@ def resolve_device(device: str, flag: str = "--device") -> str:
     if base not in ("cpu", "cuda") or (base == "cpu" and idx) or (idx and not idx.isdigit()):
         raise InputError(CLI, flag, device, "expected cpu, cuda or cuda:N")
     if base == "cpu":
+        quiet_warp_init()
         return "cpu"
     import warp as wp
 
-    if not wp.is_cuda_available():
+    with _native_output_silenced():  # Warp's own "could not load the CUDA driver" line: ours says it
+        available = wp.is_cuda_available()
+    if not available:
         raise InputError(CLI, flag, device, "no CUDA device on this machine (use --device cpu)")
     n = wp.get_cuda_device_count()
     if idx and int(idx) >= n:
         raise InputError(CLI, flag, device, f"this machine has {n} CUDA device(s): cuda:0 ... cuda:{n - 1}")
     return f"cuda:{idx or 0}"
+
+
+def quiet_warp_init():
+    """Initialise Warp for CPU work without its CUDA-driver warning (CUDA was not asked for)."""
+    import warp as wp
+
+    wp.config.quiet = True
+    with _native_output_silenced():
+        wp.init()
+
+
+class _native_output_silenced:
+    """Send file descriptors 1 and 2 to /dev/null meanwhile (messages printed by native code)."""
+
+    def __enter__(self):
+        import sys
+
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except (AttributeError, ValueError, OSError):
+                pass
+        self.saved = []
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+        except OSError:
+            return self
+        for fd in (1, 2):
+            try:
+                self.saved.append((fd, os.dup(fd)))
+                os.dup2(null, fd)
+            except OSError:
+                pass
+        os.close(null)
+        return self
+
+    def __exit__(self, *exc):
+        for fd, keep in self.saved:
+            os.dup2(keep, fd)
+            os.close(keep)
+        return False
 
 
 def _nearest_existing(p: Path) -> Path:

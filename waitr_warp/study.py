@@ -141,6 +141,10 @@ def run_one(spec: dict) -> dict:
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
+    if str(spec["cfg"].get("device", "cpu")).startswith("cpu"):
+        from .checks import quiet_warp_init
+
+        quiet_warp_init()  # no CUDA warning in a CPU study's worker processes
     from .run import run_trial
     from .scenario import load_scenario
     from .worlds import generate_world
