@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .certify import plan_reference
+from .errors import InputError
 from .planner import WaitrPlanner
 from .reference.reach import desired_state
 from .sim.monitor import TrialMonitor
@@ -103,6 +104,12 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None) -> dict:
 
     p, c, mp = world.planner, world.controller, method_protocol(cfg.hlp)
     pick = lambda *vals: next(v for v in vals if v is not None)  # noqa: E731
+    for name in ("max_iterations", "max_failures"):
+        v = getattr(cfg, name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
+            raise InputError("<api>", f"TrialConfig.{name}", v, "must be an integer >= 1")
+    if cfg.goal_tolerance is not None and not (0 < cfg.goal_tolerance <= np.pi):
+        raise InputError("<api>", "TrialConfig.goal_tolerance", cfg.goal_tolerance, "must be in (0, pi] rad")
     return {
         "planner": cfg.planner, "hlp": cfg.hlp,
         "max_iterations": int(pick(cfg.max_iterations, p.max_iterations, mp.max_iterations)),
