@@ -2,14 +2,14 @@
 
 A slot holds one scalar, 3-vector or 3x3-matrix PZ. n_q = 7 joints (one factor k_j each); frames
 f = 0..6 are the link frames 1..7 and f = 7 the contact frame; volumes v = 0..6 are the link
-capsules and v = 7 the tray.
+capsules, v = 7 the tray, v = 8 the object and v = 9 the gripper (see ``waitr_warp.reach.make_model``).
 """
 
 import warp as wp
 
 NQ = 7
 NFRAME = 8
-NVOL = 8
+NVOL = 10
 
 Q = wp.constant(0)  # q_j = q_d + eps_p                 7 scalars
 QD = wp.constant(7)  # qd_j = qd_d + eps_v              7 scalars
@@ -24,36 +24,36 @@ TV = wp.constant(59)  # temporary vector
 TD = wp.constant(60)  # Taylor scratch
 TP = wp.constant(61)  # Taylor scratch
 RZ = wp.constant(62)  # joint rotation Rz(q_f)          matrix
-VOLC = wp.constant(63)  # volume centres (sliceable)     8 vectors
-TG = wp.constant(71)  # temporary vector
-N_SLOTS_FK = 72
+VOLC = wp.constant(63)  # volume centres (sliceable)     NVOL = 10 vectors
+TG = wp.constant(73)  # temporary vector
+N_SLOTS_FK = 74
 
 # --- PZ-RNEA (kernels/rnea.py) and contact/torque constraints (kernels/constraints.py) ---
 NB = 8  # moving bodies of the extended arm: 7 links + the object
-RL = wp.constant(72)  # local rotation R_f^{f-1}        8 matrices
-FWD = wp.constant(80)  # forward state, two buffers of [w, w_a, w_dot, a] (8 vectors)
-T1 = wp.constant(88)  # temporary vectors T1..T4
-T2 = wp.constant(89)
-T3 = wp.constant(90)
-T4 = wp.constant(91)
-MS = wp.constant(92)  # body mass (scalar PZ with interval radius)
-CV = wp.constant(93)  # body COM (vector)
-IM = wp.constant(94)  # body inertia about the COM (matrix)
-FB = wp.constant(95)  # body forces F_f, two parameter sets x 8 vectors (nominal, interval [Delta])
-NBM = wp.constant(111)  # body moments N_f, two sets x 8 vectors
-FC = wp.constant(127)  # backward running force / moment (child), and the parent's
-NC = wp.constant(128)
-FO = wp.constant(129)
-NO = wp.constant(130)
-TAU = wp.constant(131)  # joint torques: nominal tau(Delta_0) (131..137), mismatch tau(Delta) - tau(Delta_0) (138..144)
-WOF = wp.constant(145)  # contact force f_o (interval parameters), contact frame
-WON = wp.constant(146)  # contact moment n_o about the contact-frame origin
+RL = wp.constant(74)  # local rotation R_f^{f-1}        8 matrices
+FWD = wp.constant(82)  # forward state, two buffers of [w, w_a, w_dot, a] (8 vectors)
+T1 = wp.constant(90)  # temporary vectors T1..T4
+T2 = wp.constant(91)
+T3 = wp.constant(92)
+T4 = wp.constant(93)
+MS = wp.constant(94)  # body mass (scalar PZ with interval radius)
+CV = wp.constant(95)  # body COM (vector)
+IM = wp.constant(96)  # body inertia about the COM (matrix)
+FB = wp.constant(97)  # body forces F_f, two parameter sets x 8 vectors (nominal, interval [Delta])
+NBM = wp.constant(113)  # body moments N_f, two sets x 8 vectors
+FC = wp.constant(129)  # backward running force / moment (child), and the parent's
+NC = wp.constant(130)
+FO = wp.constant(131)
+NO = wp.constant(132)
+TAU = wp.constant(133)  # joint torques: nominal tau(Delta_0) (133..139), mismatch tau(Delta) - tau(Delta_0) (140..146)
+WOF = wp.constant(147)  # contact force f_o (interval parameters), contact frame
+WON = wp.constant(148)  # contact moment n_o about the contact-frame origin
 # constraints per interval: h_sep, h_slip, h_tip, tau_hi (7), tau_lo (7), q_hi (7), q_lo (7), qd_hi (7), qd_lo (7)
 NCON = 45
-TS1 = wp.constant(147)  # temporary scalars
-TS2 = wp.constant(148)
-TS3 = wp.constant(149)
-DF = wp.constant(150)  # body force mismatch F(Delta) - F(Delta_0), 8 vectors
-DN = wp.constant(158)  # body moment mismatch about the frame origin, 8 vectors
-CON = wp.constant(166)  # NCON scalars
-N_SLOTS = 211
+TS1 = wp.constant(149)  # temporary scalars
+TS2 = wp.constant(150)
+TS3 = wp.constant(151)
+DF = wp.constant(152)  # body force mismatch F(Delta) - F(Delta_0), 8 vectors
+DN = wp.constant(160)  # body moment mismatch about the frame origin, 8 vectors
+CON = wp.constant(168)  # NCON scalars
+N_SLOTS = 213

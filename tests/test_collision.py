@@ -1,8 +1,8 @@
 """Obstacle-avoidance constraints (ARMTD eq. 27-31): soundness against exact geometry, screening,
 subgradients, the half-space representation, and simple geometric cases.
 
-The truth is ``waitr_warp.geometry`` (Pinocchio FK of the link capsules and the tray plate, exact
-segment-box and box-box distances), independent of the PZ code. A sample is (k, t, eps_p): the arm at
+The truth is ``waitr_warp.geometry`` (Pinocchio FK of the link capsules, the tray plate, the object's
+box and the gripper's box, exact segment-box and box-box distances), independent of the PZ code. A sample is (k, t, eps_p): the arm at
 q = q_d(t; k) + eps_p; wherever a true volume meets an obstacle (distance <= 0) the constraint of
 that (interval, volume, obstacle) at k must not certify (h >= 0), and the pair must not be screened.
 """
@@ -29,8 +29,9 @@ def _true_q(m, q0, qd0, qdd0, k, t, ep):
 
 
 def _true_dist(arm, q, obstacles):
-    """(8, n_o) exact clearance of the 7 capsules and the tray to each obstacle (<= 0: they meet)."""
-    return geometry.arm_obstacle_distances(arm, q, obstacles)[:8]
+    """(10, n_o) exact clearance of the 7 capsules, the tray, the object and the gripper to each
+    obstacle (<= 0: they meet); rows in the order of the planner's volumes."""
+    return geometry.arm_obstacle_distances(arm, q, obstacles)
 
 
 def _world(arm, m, q0, qd0, qdd0, rng, n_hit=7, n_rand=5):
@@ -41,12 +42,13 @@ def _world(arm, m, q0, qd0, qdd0, rng, n_hit=7, n_rand=5):
         k = rng.uniform(-1, 1, 7)
         t = rng.uniform(0, m.t_f)
         q = _true_q(m, q0, qd0, qdd0, k, [t], rng.uniform(-1, 1, 7) * m.eps_p)[0]
-        v = rng.integers(0, 8)
+        v = rng.integers(0, L.NVOL)
         if v < 7:
             a, b, r = geometry.capsule_points(arm, q)
             p = a[v] + rng.uniform() * (b[v] - a[v])
         else:
-            Rt, c, half = geometry.tray_box(arm, q)
+            box = (geometry.tray_box, geometry.object_box, geometry.gripper_box)[v - 7]
+            Rt, c, half = box(arm, q)
             p = c + Rt @ (half * rng.uniform(-1, 1, 3))
         sigma = 0.04 if h < n_hit else 0.25
         obs.append(Obstacle(p + rng.normal(0, sigma, 3), rng.uniform(0.01, 0.08, 3)))
@@ -110,7 +112,7 @@ def test_sampled_collisions_are_never_certified(arm, worlds, capsys):
             ep[::3] = np.sign(ep[::3]) * m.eps_p
             q = _true_q(m, q0, qd0, qdd0, k, t, ep)
             for s in range(len(i)):
-                dist = _true_dist(arm, q[s], obs)                      # (8, n_o)
+                dist = _true_dist(arm, q[s], obs)                      # (10, n_o)
                 hit = dist <= 0.0
                 bad = hit & ((h[i[s]] < 0.0) | (active[i[s]] == 0))
                 checks += dist.size
@@ -207,7 +209,7 @@ def test_halfspaces_describe_the_buffered_obstacle(arm, worlds):
         g += [gen[t, v][:, j] for j in range(3) if np.linalg.norm(gen[t, v][:, j]) > 0]
         g = np.array(g)
         n = nr[t, v, o]
-        assert n == (30 if v == 7 else 12)
+        assert n == (30 if v >= 7 else 12)  # boxes (tray, object, gripper): 6 generators; capsules 4
         An, bn = A[t, v, o, :n], b[t, v, o, :n]
         np.testing.assert_allclose(np.linalg.norm(An, axis=1), 1.0, atol=1e-14)
         sup_pts = co[o] + np.sign(An @ g.T) @ g                       # (n, 3) support points

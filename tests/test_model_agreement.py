@@ -176,7 +176,7 @@ def test_contact_masks_and_pair_friction(arm):
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(m.ngeom)]
     kind = {}
     for i, n in enumerate(names):
-        kind[i] = ("arm" if n.endswith("_capsule") else "tray" if n == "tray" else "object" if n == "object"
+        kind[i] = ("arm" if n.endswith("_capsule") or n == "gripper" else "tray" if n == "tray" else "object" if n == "object"
                    else "obstacle" if n.startswith("obstacle_") else "visual")
     expected = {("arm", "obstacle"), ("tray", "obstacle"), ("object", "obstacle")}
     for i, j in itertools.combinations(range(m.ngeom), 2):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import waitr_warp.run as run_mod
+from waitr_warp.reach import vol_geom_name
 from waitr_warp.record import CONTACT_NAMES, Recorder, _quat_rotate, record_trial
 from waitr_warp.run import TrialConfig
 from waitr_warp.scenario import load_scenario
@@ -92,7 +93,7 @@ def test_arm_stays_inside_the_recorded_reach_boxes(trial):
         for s in np.flatnonzero((st["t"] >= p["t_start"]) & (st["t"] < end)):
             i = min(int((st["t"][s] - p["t_start"]) / dt), p["n_t"] - 1)
             for v, name in enumerate(rec.vol_names):
-                g = geoms["tray" if name == "tray" else f"{name}_capsule"]
+                g = geoms[vol_geom_name(name)]
                 size = g["size"]
                 if g["type"] == 3:  # capsule: the segment's ends
                     loc = [g["pos"] + _quat_rotate(g["quat"], [0.0, 0.0, e * size[1]]) for e in (-1, 1)]

@@ -5,8 +5,9 @@ one configuration q with Pinocchio forward kinematics on the model built by
 :func:`waitr_warp.pinocchio_model.build_model`.
 
 Bodies checked against obstacles, in this row order (see :func:`body_names`):
-    the n_q link capsules (in each link frame), the tray plate (a box in the tray frame) and the
-    object (its bounding box in the contact frame: a cylinder is replaced by its bounding box).
+    the n_q link capsules (in each link frame), the tray plate (a box in the tray frame), the
+    object (its bounding box in the contact frame: a cylinder is replaced by its bounding box) and
+    the gripper's collision box (``RobotDescription.gripper_box``, in the gripper frame).
 The fixed base capsule (in the world frame) is handled apart by :func:`base_obstacle_distances`.
 
 Obstacles are axis-aligned boxes in the world (robot base) frame, given by centre and full side
@@ -187,13 +188,20 @@ def object_box(arm: ExtendedArm, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
     The box stands on the contact plane (contact-frame z from 0 to the object's height)."""
     R, p = frame_pose(arm, q, "contact")
-    half = 0.5 * np.asarray(arm.obj.size, float)
-    return R, p + R @ np.array([0.0, 0.0, half[2]]), half
+    return R, p + R @ arm.obj.box_center, arm.obj.box_half
+
+
+def gripper_box(arm: ExtendedArm, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The gripper's collision box in the world at q: rotation, centre [m], half side lengths [m]."""
+    R, p = frame_pose(arm, q, "gripper_base")
+    b = arm.robot.gripper_box
+    return R, p + R @ np.asarray(b.center, float), b.half
 
 
 def body_names(arm: ExtendedArm) -> list[str]:
-    """Row names of :func:`arm_obstacle_distances`: the links, then ``tray`` and ``object``."""
-    return [j.child for j in arm.robot.joints] + ["tray", "object"]
+    """Row names of :func:`arm_obstacle_distances`: the links, then ``tray``, ``object``, ``gripper``
+    (the order of the planner's volumes, ``ReachModel.vol_names``)."""
+    return [j.child for j in arm.robot.joints] + ["tray", "object", "gripper"]
 
 
 def _obstacle_bounds(obstacles):
@@ -210,19 +218,20 @@ def arm_obstacle_distances(arm: ExtendedArm, q, obstacles) -> np.ndarray:
     Args:
         q: (n_q,) joint positions [rad]; obstacles: sequence with ``center`` (3,) and ``size`` (3,) [m].
     Returns:
-        (n_q + 2, n_obs) distances [m]; rows as in :func:`body_names` (links, tray, object).
+        (n_q + 3, n_obs) distances [m]; rows as in :func:`body_names` (links, tray, object, gripper).
         Capsule rows are segment distance minus radius (clipped at -radius when the segment
         enters the box); box rows are clipped at 0.
     """
     lo, hi = _obstacle_bounds(obstacles)
     n = arm.n_q
-    out = np.empty((n + 2, len(lo)))
+    out = np.empty((n + 3, len(lo)))
     if len(lo) == 0:
         return out
     a, b, r = capsule_points(arm, q)
     out[:n] = segment_box_distance(a[:, None], b[:, None], lo[None], hi[None]) - r[:, None]
     out[n] = obb_box_distance(*tray_box(arm, q), lo, hi)
     out[n + 1] = obb_box_distance(*object_box(arm, q), lo, hi)
+    out[n + 2] = obb_box_distance(*gripper_box(arm, q), lo, hi)
     return out
 
 
@@ -234,19 +243,19 @@ def base_obstacle_distances(arm: ExtendedArm, obstacles) -> np.ndarray:
 
 
 def in_collision(arm: ExtendedArm, q, obstacles, margin: float = 0.0) -> bool:
-    """True when a link capsule, the tray or the object is within ``margin`` [m] of an obstacle."""
+    """True when a link capsule, the tray, the object or the gripper is within ``margin`` [m] of an obstacle."""
     if len(obstacles) == 0:
         return False
     return bool(np.any(arm_obstacle_distances(arm, q, obstacles) <= margin))
 
 
 def min_height(arm: ExtendedArm, q) -> float:
-    """Lowest world z [m] reached by the link capsules (from the elbow on), tray and object at q.
+    """Lowest world z [m] reached by the link capsules (from the elbow on), tray, object and gripper at q.
 
     The first two links are left out: they hang from the base and never reach below it."""
     a, b, r = capsule_points(arm, q)
     z = [np.minimum(a[2:, 2], b[2:, 2]) - r[2:]]
-    for R, p, half in (tray_box(arm, q), object_box(arm, q)):
+    for R, p, half in (tray_box(arm, q), object_box(arm, q), gripper_box(arm, q)):
         ca, cb = box_edges(R, p, half)
         z.append(np.array([min(ca[:, 2].min(), cb[:, 2].min())]))
     return float(np.concatenate(z).min())

@@ -11,7 +11,7 @@ Contact bit masks (a pair collides when ``contype1 & conaffinity2 or contype2 & 
 =========  =======  ===========  ===========================================
 geom       contype  conaffinity  collides with
 =========  =======  ===========  ===========================================
-arm        1        8            obstacles
+arm        1        8            obstacles (link capsules, base capsule, gripper box)
 tray       2        8            obstacles (the object through the <pair>)
 object     4        8            obstacles (the tray through the <pair>)
 obstacle   8        1|2|4        arm, tray, object
@@ -187,7 +187,7 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
             "true" parameters drawn inside [Delta] by ``uncertainty.sample_params``.
     Returns:
         The MJCF XML string. Names: joints ``arm.robot.joints[j].name``, actuators ``<joint>_motor``
-        (torque, gear 1, unlimited), geoms ``<link>_capsule``, ``base_capsule``, ``tray``, ``object``,
+        (torque, gear 1, unlimited), geoms ``<link>_capsule``, ``base_capsule``, ``gripper``, ``tray``, ``object``,
         ``obstacle_<i>``; sites ``gripper_base``, ``tray``, ``contact``; free joint ``object_free``.
     """
     if object_mode not in OBJECT_MODES:
@@ -212,13 +212,12 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
         x.append(f'<joint name="{spec.name}" type="hinge" axis="0 0 1" armature="{spec.armature!r}"/>')
         x.append(_inertial_xml(nom.mass[j], nom.com[j], nom.inertia[j]))
         x.append(_capsule_xml(f"{spec.child}_capsule", r.capsules[j], arm_bits))
-    # last link: frames, visual gripper, the tray plate, optionally the welded object
+    # last link: frames, the gripper's collision box, the tray plate, optionally the welded object
     for name, T in (("gripper_base", arm.T_link_gripper), ("tray", arm.T_link_tray), ("contact", arm.T_link_contact)):
         x.append(f'<site name="{name}" pos="{_f(T[:3, 3])}" quat="{_f(_quat(T[:3, :3]))}" size="0.005"/>')
-    Tg = arm.T_link_gripper
-    x.append(f'<geom name="gripper_visual" type="cylinder" size="0.04 0.06" '
-             f'pos="{_f(Tg[:3, :3] @ [0, 0, 0.06] + Tg[:3, 3])}" quat="{_f(_quat(Tg[:3, :3]))}" '
-             f'contype="0" conaffinity="0" group="2" rgba="0.2 0.2 0.2 1"/>')
+    Rg, cg, hg = arm.gripper_box_in_link()
+    x.append(f'<geom name="gripper" type="box" size="{_f(hg)}" pos="{_f(cg)}" quat="{_f(_quat(Rg))}" '
+             f'contype="{arm_bits[0]}" conaffinity="{arm_bits[1]}" rgba="0.2 0.2 0.2 1"/>')
     tray = arm.tray
     Tt = arm.T_link_tray
     x.append(f'<geom name="tray" type="box" size="{_f(np.asarray(tray.size) / 2)}" '

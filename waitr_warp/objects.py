@@ -79,3 +79,19 @@ class ObjectSpec:
     @property
     def height(self) -> float:
         return float(self.size[2])
+
+    @property
+    def box_center(self) -> np.ndarray:
+        """Centre of the object's solid in the contact frame [m] (it stands on the contact plane)."""
+        return np.array([0.0, 0.0, 0.5 * self.height])
+
+    @property
+    def box_half(self) -> np.ndarray:
+        """(3,) half side lengths of the smallest contact-frame box containing the object [m].
+
+        A box: its own half sizes. A cylinder (axis along the contact normal, radius size[0] / 2 as
+        in the MuJoCo geom of :mod:`waitr_warp.mjcf`): the circumscribed square prism."""
+        if self.shape == "box":
+            return 0.5 * np.asarray(self.size, float)
+        r = 0.5 * float(self.size[0])
+        return np.array([r, r, 0.5 * self.height])

@@ -34,6 +34,20 @@ def tracking_bounds(V_M: float = 0.001, sigma_m: float = 8.03, K_r: float = 5.0)
     return eps / K_r, 2.0 * eps
 
 
+#: MuJoCo geom of each planner volume (``ReachModel.vol_names`` -> geom name in :mod:`waitr_warp.mjcf`)
+def vol_geom_name(name: str) -> str:
+    return name if name in ("tray", "object", "gripper") else f"{name}_capsule"
+
+
+#: growth of the object's volume [m] on every side. WAITR's contact constraints rule out relative
+#: motion, so the object sits at its nominal pose on the contact frame; MuJoCo's soft contacts do
+#: not hold it exactly there: the resting contact penetrates ~0.11 mm along the normal and the
+#: regularised friction lets it creep ~0.1 mm per 0.5 rad swing (numbers of waitr_warp.sim.monitor,
+#: re-measured by tests/test_sim_physics.py). 1 mm covers both with a wide margin; the obstacle
+#: buffer itself adds nothing (collision.MARGIN is 1e-6 m).
+OBJECT_PAD = 1e-3
+
+
 @dataclass
 class ReachModel:
     """Device constants of the reachability computation.
@@ -43,7 +57,8 @@ class ReachModel:
         kr: (n_q,) trajectory-parameter scale [rad] (final position q0 + kr * k).
         t_f: trajectory duration [s]. eps_p [rad], eps_v [rad/s]: tracking-error bounds. k_r: K_r [1/s].
         vol_frame (n_vol,) int32, vol_mid (n_vol,) vec3d, vol_gen (n_vol,) mat33d: volumes in frame f.
-        vol_ball: (n_vol,) numpy, ball radius of each volume [m].
+        vol_ball: (n_vol,) numpy, ball radius of each volume [m]. vol_names: (n_vol,) the link names,
+            then ``tray``, ``object``, ``gripper`` (:func:`vol_geom_name` gives the MuJoCo geom).
         taylor_order: order of the cos/sin Taylor enclosures.
         m_mid, m_rad (3, n_b), c_mid, c_rad (3, n_b) vec3d, i_mid, i_rad (3, n_b) mat33d: inertial
             parameters as midpoint/radius: rows the nominal point Delta_0, the intervals [Delta], and
@@ -117,11 +132,21 @@ def _param_arrays(iv: InertialIntervals, device):
 def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: float = 0.001,
                sigma_m: float = 8.03, K_r: float = 5.0, taylor_order: int = 3, device=None,
                intervals: InertialIntervals | None = None, alpha: float = 10.0,
-               sigma_M: float = 18.2726) -> ReachModel:
+               sigma_M: float = 18.2726, object_pad: float = None) -> ReachModel:
     """Build the device constants from the extended arm and the planner/controller settings.
 
     ``intervals`` defaults to +-3 % on every body's mass and inertia (the WAITR simulation setup).
+
+    Volumes (``vol_names``; every body that moves, WAITR's and ARMOUR's guarantee alike): the n_q
+    link capsules, then three boxes fixed to the last link: the tray plate, the object's enclosing
+    box at its nominal pose on the contact frame (``ExtendedArm.object_box_in_link``; every half
+    size grown by ``object_pad``, default :data:`OBJECT_PAD`) and the gripper's collision box
+    (``RobotDescription.gripper_box``). The boxes are exactly the MuJoCo collision geoms of
+    :mod:`waitr_warp.mjcf` (the object's: its geom or, for a cylinder, the circumscribed prism).
     """
+    object_pad = OBJECT_PAD if object_pad is None else float(object_pad)
+    if not (math.isfinite(object_pad) and object_pad >= 0.0):
+        raise ValueError(f"object_pad must be a finite length >= 0, got {object_pad}")
     if arm.n_q != L.NQ:
         raise ValueError(f"the kernels are laid out for {L.NQ} joints, got {arm.n_q}")
     device = device or wp.get_device().alias
@@ -136,12 +161,21 @@ def make_model(arm: ExtendedArm, k_range=math.pi / 72, t_f: float = 2.0, V_M: fl
         gens.append(g)
         balls.append(cap.radius)
         names.append(arm.robot.joints[j].child)
+    # boxes fixed to the last link (3 generators each: the half sizes along the box axes)
     T = arm.T_link_tray
-    frames.append(arm.n_q - 1)
-    mids.append(T[:3, :3] @ np.asarray(arm.tray.center) + T[:3, 3])
-    gens.append(T[:3, :3] @ np.diag(0.5 * np.asarray(arm.tray.size)))
-    balls.append(0.0)
-    names.append("tray")
+    Ro, co, ho = arm.object_box_in_link()
+    boxes = [("tray", T[:3, :3], T[:3, :3] @ np.asarray(arm.tray.center) + T[:3, 3],
+              0.5 * np.asarray(arm.tray.size, float)),
+             ("object", Ro, co, ho + float(object_pad)),
+             ("gripper", *arm.gripper_box_in_link())]
+    for name, Rb, cb, hb in boxes:
+        frames.append(arm.n_q - 1)
+        mids.append(cb)
+        gens.append(Rb @ np.diag(hb))
+        balls.append(0.0)
+        names.append(name)
+    if len(frames) != L.NVOL:
+        raise ValueError(f"{len(frames)} volumes, the arena layout has slots for {L.NVOL}")
     iv = intervals if intervals is not None else intervals_from_percent(arm.nominal, 3.0)
     if iv.n_bodies != arm.n_q + 1:
         raise ValueError(f"intervals have {iv.n_bodies} bodies, the extended arm {arm.n_q + 1}")
@@ -232,7 +266,7 @@ def fk(m: ReachModel, d: ReachData):
 
 
 def volumes(m: ReachModel, d: ReachData):
-    """Occupancy zonotopes of the link capsules and the tray per interval."""
+    """Occupancy zonotopes of the link capsules, the tray, the object and the gripper per interval."""
     wp.launch(kfk.volumes_pz, dim=d.n_t, device=m.device,
               inputs=[d.arena, m.vol_frame, m.vol_mid, m.vol_gen, d.vol_gen, d.vol_box])
 

@@ -9,7 +9,7 @@
   for a certified plan, the contact constraints sliced at k on every interval (h_sep [N],
   h_slip [N^2], h_tip [N^2 m^2], each the sup over the interval's set: slice value + radius, exactly
   the rows the planner's re-check certified <= 0) and the interval-wise axis-aligned boxes around the
-  link and tray volumes at k (centre c(k) from arena slot VOLC + v; half widths |G| row sums + the
+  planner's volumes at k (link capsules, tray, object, gripper) (centre c(k) from arena slot VOLC + v; half widths |G| row sums + the
   k-independent box + the capsule's ball radius).
 
 Plan timing follows run_trial's schedule (Alg. 3): an iteration that starts while a certified plan is
@@ -27,7 +27,7 @@ rest (all of [0, t_f]) otherwise.
                                    Cylinders3D / Ellipsoids3D (links, gripper, tray, object)
 ``world/static/<geom>``            static world geoms (base capsule)
 ``world/obstacles``                static Boxes3D of the world's obstacles
-``world/plan/reach``               Boxes3D: the current plan's reachable link/tray boxes, all
+``world/plan/reach``               Boxes3D: the current plan's reachable volume boxes, all
                                    intervals, logged at the plan's start time
 ``margins/h_sep|h_slip|h_tip``     Scalars: the executed windows of the certified plans (StepAfter)
 ``measured/slip_mm|tilt_deg|gap_mm``  Scalars from the physics
@@ -80,7 +80,7 @@ class Recorder:
             ``t_start`` (when the plan begins), ``status``, ``reason``, ``ok``, ``k``, ``plan_time``,
             and for certified plans ``h`` (n_t, 3) contact constraint values, ``box_c``, ``box_h``
             (n_t, n_vol, 3) box centres / half widths [m]; ``n_t``, ``t_f``.
-        vol_names: names of the volumes (links, then ``tray``).
+        vol_names: names of the volumes (links, then ``tray``, ``object``, ``gripper``).
     """
 
     def __init__(self, world, every_n_steps: int = 20):

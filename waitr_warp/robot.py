@@ -36,6 +36,22 @@ class Capsule:
 
 
 @dataclass(frozen=True)
+class CollisionBox:
+    """Collision box fixed to a body: centre (3,) and full side lengths size (3,) in the body frame [m].
+
+    The one description from which the MuJoCo collision geom (:mod:`waitr_warp.mjcf`) and the
+    planner's occupancy volume (:func:`waitr_warp.reach.make_model`) are both built.
+    """
+
+    center: np.ndarray
+    size: np.ndarray
+
+    @property
+    def half(self) -> np.ndarray:
+        return 0.5 * np.asarray(self.size, float)
+
+
+@dataclass(frozen=True)
 class JointSpec:
     """One revolute joint (about its own z) and the link it moves.
 
@@ -80,7 +96,11 @@ class FixedBody:
 
 @dataclass(frozen=True)
 class RobotDescription:
-    """A serial arm of revolute joints, its collision capsules and the lumped gripper."""
+    """A serial arm of revolute joints, its collision capsules and the lumped gripper.
+
+    ``gripper_box`` is the gripper's collision box in the gripper frame (``gripper.xyz/rpy`` in the
+    last link): a MuJoCo collision geom of the last link and an occupancy volume of the planner.
+    """
 
     name: str
     gravity: float
@@ -89,6 +109,7 @@ class RobotDescription:
     joints: tuple
     capsules: tuple  # one Capsule per moving link, in joint order
     gripper: FixedBody
+    gripper_box: CollisionBox
     source: str = "<api>"
 
     @property
@@ -146,6 +167,15 @@ def _capsule(src, d, where) -> Capsule:
                    _num(src, d, "radius", where, positive=True))
 
 
+def _box(src, d, where) -> CollisionBox:
+    if not isinstance(d, dict):
+        raise InputError(src, where, d, "expected a table {center, size}")
+    size = _vec(src, d, "size", 3, where)
+    if not np.all(size > 0):
+        raise InputError(src, f"{where}.size", list(size), "every side must be > 0")
+    return CollisionBox(_vec(src, d, "center", 3, where), size)
+
+
 def _fixed(src, d, where, parent=None) -> FixedBody:
     return FixedBody(
         name=str(d.get("name", where)),
@@ -198,7 +228,8 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
         base=_fixed(source, base, "base"),
         base_capsule=_capsule(source, base.get("capsule"), "base.capsule"),
         joints=tuple(joints), capsules=tuple(capsules),
-        gripper=_fixed(source, grip, "gripper", parent=joints[-1].child), source=source)
+        gripper=_fixed(source, grip, "gripper", parent=joints[-1].child),
+        gripper_box=_box(source, grip.get("collision"), "gripper.collision"), source=source)
 
 
 def load_robot(path: str | Path | None = None) -> RobotDescription:
@@ -274,6 +305,17 @@ class ExtendedArm:
     @property
     def n_q(self) -> int:
         return self.robot.n_q
+
+    def gripper_box_in_link(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The gripper's collision box in the last link's frame: rotation (3, 3), centre (3,), half sizes (3,) [m]."""
+        T, b = self.T_link_gripper, self.robot.gripper_box
+        return T[:3, :3].copy(), T[:3, :3] @ np.asarray(b.center, float) + T[:3, 3], b.half
+
+    def object_box_in_link(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The object's enclosing box at its nominal pose (resting at the contact frame) in the last
+        link's frame: rotation (3, 3), centre (3,), half sizes (3,) [m] (see ``ObjectSpec.box_half``)."""
+        T = self.T_link_contact
+        return T[:3, :3].copy(), T[:3, :3] @ self.obj.box_center + T[:3, 3], self.obj.box_half
 
     @property
     def lower(self) -> np.ndarray:

@@ -107,7 +107,7 @@ def config_ok(arm: ExtendedArm, q, opts: GeneratorOptions, base_box: Obstacle | 
     if geometry.min_height(arm, q) < opts.floor_z:
         return False
     bb = base_box or _base_box(arm)
-    d = geometry.arm_obstacle_distances(arm, q, [bb])[3:, 0]      # forearm onward, tray, object
+    d = geometry.arm_obstacle_distances(arm, q, [bb])[3:, 0]      # forearm onward, tray, object, gripper
     return bool(np.all(d > 0.0))
 
 
