@@ -1,6 +1,6 @@
 """Obstacle-avoidance constraints of the link volumes (ARMTD Sec. IV-B, eq. 27-31; device code only).
 
-Per interval t, volume v (a link capsule or the tray) and box obstacle o:
+Per interval t, volume v (a link capsule, the tray, the object or the gripper) and box obstacle o:
 
 * Buffered obstacle. The volume lies inside c(k) + G [-1, 1]^3 + box + ball for every k
   (``volumes_pz``); the ball of radius r is over-approximated by the cube [-r, r]^3 (sound). The

@@ -4,11 +4,11 @@ Frame f's world rotation R0_f = (R0_{f-1} Rfix_f) Rz(q_f), with Rz assembled fro
 the trajectory kernel; origins P0_f = P0_{f-1} + R0_{f-1} pfix_f. The contact frame (f = 7) is fixed
 to link 7.
 
-Each volume (a link capsule or the tray box) becomes, per interval, a zonotope split into
+Each volume (a link capsule, or the tray, object or gripper box) becomes, per interval, a zonotope split into
 - a sliceable centre c(k) (a vector PZ at VOLC + v, radius zero), evaluated at k by the optimizer;
 - a buffer independent of k: nominal generators G (columns, unused ones zero), a box of half-widths
   bounding every k-dependent part of the generators and every radius, and the capsule's ball
-  radius (0 for the tray).
+  radius (0 for the boxes).
 For every k the volume lies inside c(k) + G [-1, 1]^3 + box + ball.
 """
 

@@ -6,11 +6,13 @@ the tray, the object stays put):
 
   0, 1  the default scenario (two identical copies)
   2     the default scenario plus one box placed in the path of the half_arm_2 link (it bumps at ~0.28 s)
-  3     random world 0 of seed 0 (10 obstacles, its own start, true inertial parameters drawn in
-        [Delta]: obstacles and body masses/inertias batched per world)
+  3     random world 0 of seed 1 (10 obstacles, its own start, true inertial parameters drawn in
+        [Delta]: obstacles and body masses/inertias batched per world). (World 0 of seed 0 was used
+        until the gripper became a collision body: its generated obstacles changed, and one of them
+        now stands where the forearm passes, so the arm bumps it and the object slides.)
 
 Observed on this machine (MuJoCo 4.0.1, mujoco-warp 4.0.0, warp 1.19, CPU; MuJoCo-Warp computes in
-float32, MuJoCo C in float64) over the 0.4 s:
+float32, MuJoCo C in float64) over the 0.4 s (the random row: measured on world 0 of seed 0):
 
   world    max|dq| [rad]  max|dqd| [rad/s]  slip [m]  tilt [rad]  gap [m]
   default  2.0e-6         1.4e-7            8e-7      5e-7        4e-7
@@ -107,7 +109,7 @@ def runs(request):
 
     device = request.param
     default = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
-    rand = generate_world(0, 0, arm=default.arm)
+    rand = generate_world(0, 1, arm=default.arm)
     arm = default.arm
     p_rand = sample_params(rand.intervals, np.random.default_rng(7))
     ct = ComputedTorque(arm)

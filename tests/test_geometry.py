@@ -139,7 +139,7 @@ def test_distances_match_sampling_and_collision_flags(arm):
     q = _random_q(arm, rng)
     obstacles = [Obstacle(rng.uniform([-0.6, -0.6, 0.0], [0.6, 0.6, 1.0]), rng.uniform(0.01, 0.1, 3)) for _ in range(8)]
     d = g.arm_obstacle_distances(arm, q, obstacles)
-    assert d.shape == (arm.n_q + 2, 8) and len(g.body_names(arm)) == d.shape[0]
+    assert d.shape == (arm.n_q + 3, 8) and len(g.body_names(arm)) == d.shape[0]
     a, b, r = g.capsule_points(arm, q)
     t = np.linspace(0, 1, 4001)[:, None]
     for j in range(arm.n_q):

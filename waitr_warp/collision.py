@@ -1,6 +1,6 @@
 """Obstacle-avoidance constraints of one planning iteration (ARMTD Sec. IV-B, eq. 27-31).
 
-For every interval t, volume v (link capsules 0..6, tray 7) and box obstacle o the build kernel
+For every interval t, volume v (link capsules 0..6, tray 7, object 8, gripper 9) and box obstacle o the build kernel
 (``waitr_warp.kernels.collision``) buffers the obstacle by the k-independent part of the volume's
 zonotope, stores the half-space representation (A, b) of the buffered obstacle and a sound
 screening flag; the slice kernel evaluates h(k) = -max(A c(k) - b) and its subgradient for the
