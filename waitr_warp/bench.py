@@ -787,3 +787,91 @@ def main(argv=None) -> int:
         print(f"error: {e}")
         return 2
     return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# contact-wrench tightness: PZ slice width at fixed k over the sampled spread (tracking errors sampled)
+
+
+def desired_batch3(q0, qd0, qdd0, kr, k: np.ndarray, t: np.ndarray, t_f: float):
+    """Desired q_d, qd_d, qdd_d (N, n_q) at times t (N,) [s] for parameters k (N, n_q)."""
+    from .reference.reach import bernstein_coefficients
+
+    a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
+    s = np.clip(t / t_f, 0.0, 1.0)
+    b5, b4, b3 = _bern_basis(s, 5), _bern_basis(s, 4), _bern_basis(s, 3)
+    da, dc = 5.0 * np.diff(a, axis=1) / t_f, 5.0 * np.diff(c) / t_f
+    dda, ddc = 4.0 * np.diff(da, axis=1) / t_f, 4.0 * np.diff(dc) / t_f
+    kk = np.asarray(kr) * k
+    return (b5 @ a.T + (b5 @ c)[:, None] * kk, b4 @ da.T + (b4 @ dc)[:, None] * kk,
+            b3 @ dda.T + (b3 @ ddc)[:, None] * kk)
+
+
+def tracked_state(m, q_d, qd_d, qdd_d, e, e_dot):
+    """Actual (q, qd) and the passivity references (qd_a, qdd_a) for tracking errors e, e_dot
+    (the controller's convention, waitr_warp.control: e = q_d - q, qd_a = qd_d + K_r e)."""
+    return q_d - e, qd_d - e_dot, qd_d + m.k_r * e, qdd_d + m.k_r * e_dot
+
+
+WRENCH_NAMES = ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")
+
+
+def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nmono: int = 8, n_k: int = 8,
+                     n_slice: int = 64, seed: int = 0, q0=LEVEL_TRAY_Q0, qd0=(0.1,) * 7, qdd0=(0.05,) * 7,
+                     device: str = "cpu", arm=None) -> dict:
+    """Contact-wrench PZ slices against the point passivity RNEA, per component.
+
+    For ``n_k`` fixed k (two corners) and every interval, ``n_slice`` samples of (t in the interval,
+    tracking errors e, e_dot within eps_p / eps_v, half of them at corners, true parameters inside
+    [Delta]): ratio = (slice width 2 r at (interval, k)) / (sampled spread there), mean over
+    (interval, k). Returns {"ratio": {name: mean}, "ratio_min": {...}, "outside": samples outside}.
+    """
+    from . import reach
+    from .arena import eval_batch, read_arena
+    from .dynamics import passivity_rnea_batch
+    from .robot import ExtendedArm, load_robot
+    from .uncertainty import sample_params, vertex_params
+
+    arm = arm or ExtendedArm(load_robot())
+    m = reach.make_model(arm, k_range=k_range, V_M=V_M, device=resolve_device(device))
+    d = reach.make_data(m, n_t, nmono)
+    reach.reach_all(m, d, q0, qd0, qdd0)
+    H = read_arena(d.arena)
+    rng = np.random.default_rng(seed)
+    n_q = m.n_q
+    ks = _extreme_uniform(rng, (n_k, n_q))
+    ks[0], ks[1 % n_k] = 1.0, -1.0
+    ti = np.repeat(np.arange(n_t), n_k * n_slice)
+    ki = np.tile(np.repeat(np.arange(n_k), n_slice), n_t)
+    k = ks[ki]
+    edges = reach.interval_times(m, d)
+    u = np.clip(rng.uniform(-0.1, 1.1, len(ti)), 0.0, 1.0)
+    t = edges[ti, 0] + u * (edges[ti, 1] - edges[ti, 0])
+    q_d, qd_d, qdd_d = desired_batch3(q0, qd0, qdd0, m.kr_np, k, t, m.t_f)
+    e = m.eps_p * _extreme_uniform(rng, q_d.shape)
+    ed = m.eps_v * _extreme_uniform(rng, q_d.shape)
+    iv = m.intervals
+    pool = [sample_params(iv, rng) for _ in range(50)] + [vertex_params(iv, rng) for _ in range(50)]
+    pick = rng.integers(0, len(pool), size=len(ti))
+    mass = np.stack([p.mass for p in pool])[pick]
+    com = np.stack([p.com for p in pool])[pick]
+    inert = np.stack([p.inertia for p in pool])[pick]
+    _, wr = passivity_rnea_batch(arm, mass, com, inert, *tracked_state(m, q_d, qd_d, qdd_d, e, ed))
+    vf, rf = eval_batch(H, ti, reach.L.WOF, k)
+    vn, rn = eval_batch(H, ti, reach.L.WON, k)
+    val, rad = np.concatenate([vf, vn], 1), np.concatenate([rf, rn], 1)
+    outside = int((np.abs(wr - val) > rad + 1e-9).sum())
+    g = ti * n_k + ki
+    ng = n_t * n_k
+    hi = np.full((ng, 6), -np.inf)
+    lo = np.full((ng, 6), np.inf)
+    np.maximum.at(hi, g, wr)
+    np.minimum.at(lo, g, wr)
+    width = np.zeros((ng, 6))
+    width[g] = 2.0 * rad
+    r = width / np.maximum(hi - lo, 1e-12)
+    return {"ratio": {n: float(r[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
+            "ratio_min": {n: float(r[:, c].min()) for c, n in enumerate(WRENCH_NAMES)},
+            "width": {n: float(width[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
+            "spread": {n: float((hi - lo)[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
+            "outside": outside, "eps_p": m.eps_p, "eps_v": m.eps_v, "flags": d.flags()}
