@@ -57,6 +57,14 @@ CONDIM = 3
 SOLREF = (0.02, 1.0)  # normal: time constant [s], damping ratio
 SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
 SOLREF_FRICTION = (0.002, 1.0)  # friction rows: time constant [s], damping ratio
+# - noslip_iterations=10: MuJoCo's post-solver that re-solves the friction rows without
+#   regularisation. Without it the soft friction lets a resting object creep downhill: on a static
+#   tray tilted 5 / 10 / 15 / 20 deg (mu 0.6) it drifts 0.023 / 0.044 / 0.065 / 0.088 mm per 10 s,
+#   the same on the slip rig and the arm world, in MuJoCo C and in MuJoCo-Warp, i.e. ~1 mm over a
+#   120 s trial. With it: <= 2e-4 mm per 10 s in both (MuJoCo-Warp >= 4.0 implements the noslip
+#   solver; put_model rejects it only with the discrete integrator). Slip onset stays at a = mu g
+#   (tests/test_sim_physics.py). Measured by tests/test_sim_physics.py::test_static_tilt_*.
+NOSLIP_ITERATIONS = 10
 
 OBJECT_MODES = ("free", "welded", "none")
 
@@ -134,7 +142,7 @@ def _obstacle_list(obstacles):
 
 def _option_xml(timestep: float, gravity: float) -> str:
     return (f'<option timestep="{timestep!r}" gravity="0 0 {-gravity!r}" cone="{CONE}" '
-            f'impratio="{IMPRATIO!r}" integrator="implicitfast"/>')
+            f'impratio="{IMPRATIO!r}" noslip_iterations="{NOSLIP_ITERATIONS}" integrator="implicitfast"/>')
 
 
 def _pair_xml(geom1: str, geom2: str, mu: float) -> str:

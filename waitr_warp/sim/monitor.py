@@ -23,9 +23,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from .world import StepReport
 
-SLIP_THRESHOLD = 0.002  # [m]
+SLIP_THRESHOLD = 0.00025  # [m] slide beyond creep
+CREEP_SPEED = 0.002  # [m/s] relative speed tolerated as creep
 TILT_THRESHOLD = 0.05  # [rad]
 GAP_THRESHOLD = 0.001  # [m]
 KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit")
@@ -55,7 +58,13 @@ class TrialMonitor:
 
     Attributes:
         slip_threshold [m], tilt_threshold [rad], gap_threshold [m]: event thresholds.
-        max_slip [m], max_tilt [rad], max_gap [m] (lowest-point height above the contact plane),
+        creep_speed [m/s]: relative object speed the slip measure tolerates as creep.
+        slip [m]: the current slide (creep-tolerant, see the module docstring); max_slip [m]: its
+            maximum; total_slip [m]: the sum of its increases (the distance slid in excess of creep);
+            max_drift [m]: the largest ``StepReport.slip`` (distance from the trial's start pose,
+            creep included); plan_slips [m] / plan_starts [s]: max slide per plan window
+            (:meth:`new_plan` starts one; the first window starts with the first report).
+        max_tilt [rad], max_gap [m] (lowest-point height above the contact plane),
         max_penetration [m] of obstacle contacts, collisions: set of (geom, obstacle) pairs seen,
         events: {kind: Event}, steps: reports seen.
     """
@@ -63,13 +72,21 @@ class TrialMonitor:
     slip_threshold: float = SLIP_THRESHOLD
     tilt_threshold: float = TILT_THRESHOLD
     gap_threshold: float = GAP_THRESHOLD
+    creep_speed: float = CREEP_SPEED
     max_slip: float = 0.0
+    total_slip: float = 0.0
+    max_drift: float = 0.0
+    plan_slips: list = field(default_factory=list)
+    plan_starts: list = field(default_factory=list)
     max_tilt: float = 0.0
     max_gap: float = float("-inf")
     max_penetration: float = 0.0
     collisions: set = field(default_factory=set)
     events: dict = field(default_factory=dict)
     steps: int = 0
+    slip: float = 0.0
+    _anchor: np.ndarray | None = None
+    _last_t: float = 0.0
 
     def _event(self, kind, t, value, detail=""):
         ev = self.events.get(kind)
@@ -78,14 +95,47 @@ class TrialMonitor:
         else:
             ev.count += 1
 
+    def new_plan(self, t: float | None = None) -> None:
+        """Mark a plan boundary at time ``t`` [s] (default: the last report's time): the following
+        reports count towards a new entry of :attr:`plan_slips`. The slip measure itself runs on
+        across plan boundaries (a slide that straddles one is measured whole)."""
+        self.plan_starts.append(self._last_t if t is None else float(t))
+        self.plan_slips.append(0.0)
+
+    def _update_slip(self, r: StepReport) -> float:
+        """Creep-tolerant slide: distance of the object from an anchor that follows it at most
+        ``creep_speed`` (see the module docstring)."""
+        p = np.asarray(r.rel, float)[:2]
+        dt = r.time - self._last_t
+        if self._anchor is None or dt < 0.0:  # first report, or a reset world
+            self._anchor, self._last_t = p.copy(), r.time
+            return 0.0
+        d = p - self._anchor
+        n = float(np.hypot(d[0], d[1]))
+        step = self.creep_speed * dt
+        if n <= step:
+            self._anchor = p.copy()
+        else:
+            self._anchor = self._anchor + d * (step / n)
+        self._last_t = r.time
+        return float(np.hypot(*(p - self._anchor)))
+
     def update(self, r: StepReport) -> None:
         """Fold in one report."""
         self.steps += 1
-        self.max_slip = max(self.max_slip, r.slip)
+        slip = self._update_slip(r)
+        self.total_slip += max(0.0, slip - self.slip)
+        self.slip = slip
+        self.max_slip = max(self.max_slip, slip)
+        if not self.plan_slips:
+            self.plan_starts.append(r.time)
+            self.plan_slips.append(0.0)
+        self.plan_slips[-1] = max(self.plan_slips[-1], slip)
+        self.max_drift = max(self.max_drift, r.slip)
         self.max_tilt = max(self.max_tilt, r.tilt)
         self.max_gap = max(self.max_gap, r.gap)
-        if r.slip > self.slip_threshold:
-            self._event("slip", r.time, r.slip)
+        if slip > self.slip_threshold:
+            self._event("slip", r.time, slip, f"drift from start {1e3 * r.slip:.3g} mm")
         if r.tilt > self.tilt_threshold:
             self._event("tip", r.time, r.tilt)
         if r.gap > self.gap_threshold:
@@ -113,7 +163,8 @@ class TrialMonitor:
         """Plain-JSON summary: maxima (SI units), event kinds with first time and value."""
         first = self.first_event
         return {
-            "max_slip_m": self.max_slip, "max_tilt_rad": self.max_tilt,
+            "max_slip_m": self.max_slip, "total_slip_m": self.total_slip, "max_drift_m": self.max_drift,
+            "plan_max_slip_m": list(self.plan_slips), "max_tilt_rad": self.max_tilt,
             "max_gap_m": self.max_gap if self.steps else 0.0,
             "max_penetration_m": self.max_penetration,
             "collisions": sorted(f"{a} - {b}" for a, b in self.collisions),

@@ -2,6 +2,9 @@
 
 Used to check MuJoCo's friction model against Coulomb's law (slip onset at |a| = mu g for every
 planar direction) with the same contact settings as the arm world (:func:`waitr_warp.mjcf.slip_rig_mjcf`).
+A static tilted tray is the same plate held still under tilted gravity (:meth:`SlipRig.hold_tilted`
+on MuJoCo C, :func:`hold_tilted_warp` on MuJoCo-Warp, several tilts batched); :meth:`RigResult.reports`
+feeds a run to :class:`waitr_warp.sim.monitor.TrialMonitor`.
 """
 
 from __future__ import annotations
@@ -22,17 +25,96 @@ class RigResult:
     Attributes:
         t: (n,) times [s]. slip: (n,) planar object displacement relative to the plate [m].
         tilt: (n,) object tilt [rad]. gap: (n,) height of the object's body origin above the plate
-            surface [m] (negative = penetration).
+            surface [m] (negative = penetration). rel: (n, 3) object body origin relative to the plate
+            surface centre, plate frame [m] (None where not recorded).
     """
 
     t: np.ndarray
     slip: np.ndarray
     tilt: np.ndarray
     gap: np.ndarray
+    rel: np.ndarray | None = None
 
     @property
     def max_slip(self) -> float:
         return float(self.slip.max())
+
+    def reports(self) -> list:
+        """The run as :class:`~waitr_warp.sim.world.StepReport` s (time, rel, slip, tilt, gap)."""
+        from .world import StepReport
+
+        return [StepReport(time=float(t), rel=r, slip=float(s), tilt=float(a), gap=float(g))
+                for t, r, s, a, g in zip(self.t, self.rel, self.slip, self.tilt, self.gap)]
+
+
+def tilted_gravity(tilt: float, gravity: float = 9.81) -> np.ndarray:
+    """(3,) gravity [m/s^2] in the frame of a plate tilted by ``tilt`` [rad] about its y axis (downhill +x)."""
+    return gravity * np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
+
+
+def _rig_sample(qpos, oq, plate, height):
+    """(rel (3,), tilt) of the object relative to the plate from one world's qpos."""
+    rel = qpos[oq:oq + 3] - qpos[plate] - [0.0, 0.0, height]
+    qw = qpos[oq + 3:oq + 7]
+    zz = 1.0 - 2.0 * (qw[1] ** 2 + qw[2] ** 2)  # R[2, 2] of the object
+    return rel, float(np.arctan2(2.0 * np.hypot(qw[1] * qw[3] + qw[0] * qw[2], qw[2] * qw[3] - qw[0] * qw[1]), zz))
+
+
+def _result(ts, rels, tilts) -> RigResult:
+    rels = np.array(rels)
+    slip = np.linalg.norm(rels[:, :2] - rels[0, :2], axis=1)
+    return RigResult(np.array(ts), slip, np.array(tilts), rels[:, 2].copy(), rels)
+
+
+def hold_tilted_warp(tilts, duration: float, obj: ObjectSpec = ObjectSpec(), timestep: float = 0.001,
+                     every: int = 10, settle: float = 0.2, device: str = "cpu", gravity: float = 9.81,
+                     noslip_iterations: int | None = None) -> list[RigResult]:
+    """:meth:`SlipRig.hold_tilted` on MuJoCo-Warp: one world per tilt [rad], all stepped together.
+
+    The plate is held by a constant force (gravity is per world: ``Model.opt.gravity`` is batched).
+    ``every`` steps are captured once as a Warp graph and replayed between samples (Warp >= 1.20
+    replays CPU graphs in C++: ~0.1-0.2 ms per step of this 4-world model on this machine instead of
+    ~6 ms when mujoco_warp.step is launched from Python). ``noslip_iterations`` overrides the
+    model's (None keeps waitr_warp.mjcf's). Returns one RigResult per tilt.
+    """
+    import warp as wp
+
+    import mujoco_warp as mjw
+
+    rig = SlipRig(obj, timestep=timestep, gravity=gravity)
+    m, d = rig.model, rig.data
+    if noslip_iterations is not None:
+        m.opt.noslip_iterations = noslip_iterations
+    mujoco.mj_resetData(m, d)
+    mujoco.mj_forward(m, d)
+    nw = len(tilts)
+    g = np.stack([tilted_gravity(a, gravity) for a in tilts])
+    force = np.zeros((nw, m.nv))
+    force[:, rig._pv] = -(rig.rig.tray_mass + obj.mass) * g
+    n_settle, n_total = int(round(settle / timestep)), int(round((settle + duration) / timestep))
+    out = [([], [], []) for _ in range(nw)]
+    with wp.ScopedDevice(device):
+        mw = mjw.put_model(m)
+        mw.opt.gravity = wp.array(g.astype(np.float32), dtype=wp.vec3)
+        dw = mjw.put_data(m, d, nworld=nw, nconmax=16, njmax=64)
+        dw.qfrc_applied.assign(force.astype(np.float32))
+        with wp.ScopedCapture() as cap:  # recording runs the steps once
+            for _ in range(every):
+                mjw.step(mw, dw)
+        k = every
+        while True:
+            if k >= n_settle:
+                qp = dw.qpos.numpy().astype(float)
+                for w in range(nw):
+                    rel, tilt = _rig_sample(qp[w], rig._oq, rig._plate, rig.rig.height)
+                    out[w][0].append((k - n_settle) * timestep)
+                    out[w][1].append(rel)
+                    out[w][2].append(tilt)
+            if k >= n_total:
+                break
+            wp.capture_launch(cap.graph)
+            k += every
+    return [_result(*o) for o in out]
 
 
 class SlipRig:
@@ -86,6 +168,42 @@ class SlipRig:
                 tilts.append(float(np.arccos(np.clip(zz, -1, 1))))
                 gaps.append(float(rel[2]))
         return RigResult(np.array(ts), np.array(slips), np.array(tilts), np.array(gaps))
+
+    def hold_tilted(self, tilt, duration: float, settle: float = 0.2, every: int = 1,
+                    noslip_iterations: int | None = None) -> RigResult:
+        """Hold the plate still under gravity tilted by ``tilt`` [rad] (a float, or t [s] -> rad with
+        t from the end of the settling phase): the static tilted tray of the arm world, without an arm.
+
+        The plate's actuating force cancels gravity on the plate and the object, so it stays at rest.
+        Samples every ``every`` steps from the end of ``settle``; slip is measured from the first
+        sample. ``noslip_iterations`` overrides the model's (None keeps waitr_warp.mjcf's).
+        """
+        m, d = self.model, self.data
+        saved = m.opt.noslip_iterations
+        if noslip_iterations is not None:
+            m.opt.noslip_iterations = noslip_iterations
+        mujoco.mj_resetData(m, d)
+        h = m.opt.timestep
+        n_settle, n_run = int(round(settle / h)), int(round(duration / h))
+        mass = self.rig.tray_mass + self.obj.mass
+        fn = tilt if callable(tilt) else (lambda t: tilt)
+        ts, rels, tilts = [], [], []
+        try:
+            for k in range(n_settle + n_run):
+                t = max(0.0, (k - n_settle) * h)
+                m.opt.gravity[:] = tilted_gravity(fn(t), self.gravity)
+                d.qfrc_applied[self._pv] = -mass * m.opt.gravity
+                mujoco.mj_step(m, d)
+                k1 = k + 1 - n_settle
+                if k1 >= 0 and k1 % every == 0:
+                    rel, tl = _rig_sample(d.qpos, self._oq, self._plate, self.rig.height)
+                    ts.append(k1 * h)
+                    rels.append(rel)
+                    tilts.append(tl)
+        finally:
+            m.opt.noslip_iterations = saved
+            m.opt.gravity[:] = [0.0, 0.0, -self.gravity]
+        return _result(ts, rels, tilts)
 
     def slips(self, ratio: float, direction_deg: float, duration: float = 0.5, threshold: float = 0.002) -> bool:
         """True when planar acceleration ``ratio * mu * g`` along ``direction_deg`` moves the object
