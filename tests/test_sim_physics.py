@@ -1,5 +1,6 @@
 """MuJoCo contact physics of the object on the tray: rest, Coulomb slip onset, tipping, lift-off,
-creep on a rotating tray, collisions and limit breaches, and the tracking controller."""
+creep on a static tilted tray and on a rotating tray vs. real slides (the slip rule of
+waitr_warp.sim.monitor), collisions and limit breaches, and the tracking controller."""
 
 from __future__ import annotations
 
@@ -100,9 +101,69 @@ def test_cylinder_slip_onset():
 
 
 def test_creep_below_threshold_is_small(rig):
-    """2 s at 0.99 mu g: soft-contact creep stays far below SLIP_THRESHOLD."""
+    """2 s at 0.99 mu g: soft-contact creep stays far below SLIP_THRESHOLD and is not a slip."""
     res = rig.run(_planar(0.99, 0.6, 30.0), 2.0)
     assert res.max_slip < 0.1 * SLIP_THRESHOLD
+    assert not _monitor(res).failed
+
+
+# --- static tilt: creep vs. slides (the slip rule) ------------------------------------------------
+
+def _monitor(res):
+    mon = TrialMonitor()
+    for r in res.reports():
+        mon.update(r)
+    return mon
+
+
+def _bump(peak_deg, T, base_deg=20.0):
+    """Tilt [rad] at t: base, raised to peak and back as base + (peak - base) sin^2(pi t / T) for t < T."""
+    return lambda t: np.radians(base_deg + (peak_deg - base_deg) * np.sin(np.pi * min(t, T) / T) ** 2)
+
+
+def test_static_tilt_120s_no_slip_mujoco_c(rig):
+    """A tray held at 20 deg (below atan 0.6 = 31 deg) for 120 s: no slip event. With noslip (the
+    MJCF default) the object drifts ~1e-4 mm; without it MuJoCo's soft friction creeps ~0.09 mm per
+    10 s (~1 mm in 120 s, half the old 2 mm distance-from-start threshold): the slip rule tolerates
+    that too."""
+    on = rig.hold_tilted(np.radians(20.0), 120.0, every=10)
+    off = rig.hold_tilted(np.radians(20.0), 120.0, every=10, noslip_iterations=0)
+    m_on, m_off = _monitor(on), _monitor(off)
+    print(f"\n20 deg 120 s, MuJoCo C: drift {on.slip[-1] * 1e3:.5f} mm with noslip, {off.slip[-1] * 1e3:.3f} mm "
+          f"without; slide {m_on.max_slip * 1e3:.4f} / {m_off.max_slip * 1e3:.4f} mm")
+    assert on.slip.max() < 5e-6 and not m_on.failed and m_on.max_slip < 1e-6
+    assert 0.5e-3 < off.slip[-1] < 2e-3  # the creep noslip removes (~0.09 mm / 10 s)
+    assert not m_off.failed and m_off.max_slip < 1e-6
+
+
+def test_static_tilt_arm_world_120s_no_slip(arm):
+    """The arm world (world_mjcf, noslip on) holding its tray at 20 deg for 120 s: no slip event."""
+    q0 = HOME_LEVEL.copy()
+    q0[5] += np.radians(20.0)
+    assert tray_tilt(arm, q0) == pytest.approx(np.radians(20.0), abs=1e-3)
+    world, ctrl, z = SimWorld(arm, q0=q0), ComputedTorque(arm), np.zeros(7)
+    assert world.model.opt.noslip_iterations > 0
+    mon = TrialMonitor()
+    for k in range(120_000):
+        world.step(ctrl(world.q, world.qd, q0, z, z))
+        if k % 10 == 9:
+            mon.update(world.report())
+    print(f"\narm world 20 deg 120 s: drift {mon.max_drift * 1e3:.5f} mm, slide {mon.max_slip * 1e3:.5f} mm")
+    assert mon.max_drift < 2e-5 and not mon.failed
+
+
+@pytest.mark.parametrize("noslip", [None, 0])
+def test_half_mm_slide_caught_creep_not(rig, noslip):
+    """Tilt raised from 20 to 33 deg (> the 31 deg friction angle) and back within 170 ms: the object
+    slides ~0.5 mm and the slip event fires; the same 1 s held at 20 deg (creep only) does not."""
+    slide = rig.hold_tilted(_bump(33.0, 0.17), 1.0, noslip_iterations=noslip)
+    creep = rig.hold_tilted(np.radians(20.0), 1.0, noslip_iterations=noslip)
+    ms, mc = _monitor(slide), _monitor(creep)
+    print(f"\nnoslip {noslip}: bump slide {slide.slip.max() * 1e3:.3f} mm (measure {ms.max_slip * 1e3:.3f} mm), "
+          f"20 deg creep {creep.slip.max() * 1e3:.5f} mm (measure {mc.max_slip * 1e3:.5f} mm)")
+    assert 0.4e-3 < slide.slip.max() < 0.7e-3
+    assert ms.first_event.kind == "slip" and ms.max_slip > SLIP_THRESHOLD
+    assert not mc.failed and mc.max_slip < 1e-6
 
 
 # --- tipping and lift-off ----------------------------------------------------------------------
@@ -136,8 +197,20 @@ def test_rotating_tray_creep_is_small(arm):
     world = SimWorld(arm, q0=HOME_LEVEL)
     ref = Quintic(HOME_LEVEL, HOME_LEVEL + [0.5, 0, 0, 0, 0, 0, 0], 1.0)
     mon = run_tracking(world, ComputedTorque(arm), ref, 1.2)
-    print(f"\njoint-1 swing creep {mon.max_slip * 1e3:.3f} mm")
-    assert mon.max_slip < 3e-4 and not mon.failed
+    print(f"\njoint-1 swing creep {mon.max_drift * 1e3:.3f} mm (slide measure {mon.max_slip * 1e3:.4f} mm)")
+    assert mon.max_drift < 3e-4 and not mon.failed
+
+
+def test_fast_rotation_creep_is_not_a_slip(arm):
+    """Joints 1, 2, 4 swung together near their velocity limits (1.34 rad/s peak, 1.4 s): the
+    rotating-tray creep (noslip does not remove it) moves the object ~0.47 mm at <= ~0.85 mm/s,
+    which the slip rule (CREEP_SPEED 2 mm/s) must not flag."""
+    world = SimWorld(arm, q0=HOME_LEVEL)
+    ref = Quintic(HOME_LEVEL, HOME_LEVEL + [1.0, 0.5, 0, 0.8, 0, 0, 0], 1.4)
+    mon = run_tracking(world, ComputedTorque(arm), ref, 1.7)
+    print(f"\nfast swing creep {mon.max_drift * 1e3:.3f} mm (slide measure {mon.max_slip * 1e3:.4f} mm)")
+    assert 0.2e-3 < mon.max_drift < 1e-3  # the creep is there ...
+    assert mon.max_slip < 0.2 * SLIP_THRESHOLD and not mon.failed  # ... and is not a slip
 
 
 def test_computed_torque_tracks(arm):
@@ -193,14 +266,23 @@ def test_limit_breaches_classified(arm):
 def test_monitor_thresholds_and_summary():
     from waitr_warp.sim.world import StepReport
     mon = TrialMonitor()
-    mon.update(StepReport(0.1, np.zeros(3), 0.5 * SLIP_THRESHOLD, 0.5 * TILT_THRESHOLD, -1e-4))
-    assert not mon.failed
-    mon.update(StepReport(0.2, np.zeros(3), 2 * SLIP_THRESHOLD, 0.0, -1e-4))
-    mon.update(StepReport(0.3, np.zeros(3), 0.0, 2 * TILT_THRESHOLD, 2 * GAP_THRESHOLD,
-                          arm_contacts=[("tray", "obstacle_3", 1e-3)]))
+    x = lambda d: np.array([d, 0.0, 0.0])  # noqa: E731  object position in the contact frame [m]
+    mon.update(StepReport(0.0, x(0.0), 0.0, 0.0, -1e-4))
+    mon.update(StepReport(0.1, x(0.5 * SLIP_THRESHOLD), 0.5 * SLIP_THRESHOLD, 0.5 * TILT_THRESHOLD, -1e-4))
+    assert not mon.failed  # 0.125 mm in 0.1 s, 0.2 mm tolerated as creep: slide 0 (the anchor caught up)
+    assert mon.max_slip == pytest.approx(0.0, abs=1e-12)
+    mon.new_plan(0.1)
+    mon.update(StepReport(0.11, x(0.5 * SLIP_THRESHOLD + 3 * SLIP_THRESHOLD), 4 * SLIP_THRESHOLD, 0.0, -1e-4))
+    slide = 3 * SLIP_THRESHOLD - 0.01 * mon.creep_speed
+    assert mon.max_slip == pytest.approx(slide) and mon.events["slip"].time == 0.11
+    mon.update(StepReport(0.3, x(0.5 * SLIP_THRESHOLD + 3 * SLIP_THRESHOLD), 4 * SLIP_THRESHOLD,
+                          2 * TILT_THRESHOLD, 2 * GAP_THRESHOLD, arm_contacts=[("tray", "obstacle_3", 1e-3)]))
     s = mon.summary()
     assert s["first_event"] == "slip" and set(s["events"]) == {"slip", "tip", "lift_off", "collision"}
-    assert s["collisions"] == ["tray - obstacle_3"] and s["max_slip_m"] == 2 * SLIP_THRESHOLD
+    assert s["collisions"] == ["tray - obstacle_3"] and s["max_slip_m"] == pytest.approx(slide)
+    assert s["max_drift_m"] == 4 * SLIP_THRESHOLD and s["total_slip_m"] == pytest.approx(slide)
+    assert s["plan_max_slip_m"] == pytest.approx([0.0, slide]) and mon.plan_starts == [0.0, 0.1]
+    assert mon.slip == pytest.approx(slide - 0.19 * mon.creep_speed)  # the anchor follows at creep_speed
 
 
 # --- demo --------------------------------------------------------------------------------------

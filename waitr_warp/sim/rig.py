@@ -150,7 +150,7 @@ class SlipRig:
         mass = self.rig.tray_mass + self.obj.mass
         h = m.opt.timestep
         n_settle, n_run = int(round(settle / h)), int(round(duration / h))
-        ts, slips, tilts, gaps = [], [], [], []
+        ts, slips, tilts, gaps, rels = [], [], [], [], []
         rel0 = None
         for k in range(n_settle + n_run):
             t = max(0.0, (k - n_settle) * h)
@@ -167,7 +167,8 @@ class SlipRig:
                 slips.append(float(np.linalg.norm((rel - rel0)[:2])))
                 tilts.append(float(np.arccos(np.clip(zz, -1, 1))))
                 gaps.append(float(rel[2]))
-        return RigResult(np.array(ts), np.array(slips), np.array(tilts), np.array(gaps))
+                rels.append(rel.copy())
+        return RigResult(np.array(ts), np.array(slips), np.array(tilts), np.array(gaps), np.array(rels))
 
     def hold_tilted(self, tilt, duration: float, settle: float = 0.2, every: int = 1,
                     noslip_iterations: int | None = None) -> RigResult:
