@@ -246,3 +246,24 @@ def test_make_batch_loop_backend(arm):
     sim.step(np.zeros((2, 7)))
     reps = sim.reports()
     assert len(reps) == 2 and reps[0].time == pytest.approx(0.001)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_static_tilt_120s_no_slip_mujoco_warp(device):
+    """Trays held at 5 / 10 / 15 / 20 deg for 120 s on MuJoCo-Warp (one batch of 4 worlds, noslip on
+    as in waitr_warp.mjcf; mujoco-warp >= 4.0 has the noslip solver): no slip event, drift ~1e-4 mm
+    (without noslip the soft friction creeps 0.022 / 0.045 / 0.066 / 0.088 mm per 10 s, as MuJoCo C).
+    The steps are replayed from a captured Warp graph (CPU graphs: Warp >= 1.20), ~25-35 s on 2 cores."""
+    from waitr_warp.sim.monitor import TrialMonitor
+    from waitr_warp.sim.rig import hold_tilted_warp
+
+    degs = (5.0, 10.0, 15.0, 20.0)
+    res = hold_tilted_warp(np.radians(degs), 120.0, every=10, device=device)
+    for deg, r in zip(degs, res):
+        mon = TrialMonitor()
+        for rep in r.reports():
+            mon.update(rep)
+        print(f"\nMuJoCo-Warp {deg:g} deg 120 s: drift {r.slip.max() * 1e3:.5f} mm, slide {mon.max_slip * 1e3:.5f} mm, "
+              f"tilt {r.tilt.max():.1e} rad")
+        assert r.t[-1] == pytest.approx(120.0)
+        assert r.slip.max() < 2e-5 and not mon.failed and mon.max_slip < 1e-6
