@@ -127,6 +127,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
         nonlocal rep
         ref = plan_reference(*state, kr, k, t_f)
         t0 = rep.time - t_in
+        monitor.new_plan(rep.time)  # plan boundary: per-plan slide reporting (TrialMonitor.plan_slips)
         steps = int(round(duration / cfg.timestep))
         for _ in range(steps):
             q_d, qd_d, qdd_d = ref(rep.time - t0)

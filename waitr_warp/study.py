@@ -28,6 +28,7 @@ import numpy as np
 
 from .errors import InputError, WaitrError
 from .run import VIOLATION_KINDS, TrialConfig
+from .sim.monitor import SLIP_THRESHOLD
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
 
@@ -259,7 +260,7 @@ def _plots(out: Path, results, summary):
     for n in names:
         rs = sorted([r for r in results if r["method"] == n], key=lambda r: r["world"])
         ax.plot([1e3 * r["max_slip_m"] for r in rs], "o-", label=n)
-    ax.axhline(2.0, color="red", lw=1, ls="--", label="slip threshold")
+    ax.axhline(1e3 * SLIP_THRESHOLD, color="red", lw=1, ls="--", label="slip threshold")
     ax.set_xlabel("trial (world)")
     ax.set_ylabel("max slip [mm]")
     ax.set_yscale("symlog", linthresh=0.01)

@@ -1,11 +1,31 @@
 """Accumulate :class:`~waitr_warp.sim.world.StepReport` s over a trial and classify failures.
 
-Thresholds (chosen by experiment, MuJoCo 4.0.1, 1 ms step, contact settings of waitr_warp.mjcf; the
-numbers are re-measured by tests/test_sim_physics.py):
+Thresholds (chosen by experiment, MuJoCo 4.1.0 / mujoco-warp 4.0.0, 1 ms step, contact settings of
+waitr_warp.mjcf, noslip on; the numbers are re-measured by tests/test_sim_physics.py and
+tests/test_batch_sim.py):
 
-- ``SLIP_THRESHOLD = 2 mm``: below the friction limit the object creeps by at most ~0.1 mm during a
-  1 s, 0.5 rad joint-1 swing and by ~0.02 mm in 0.5 s at 0.99 mu g on the rig; 1% above the limit it
-  slides ~10 mm in 0.5 s. 2 mm is 20x the creep and is crossed ~0.25 s after a 5% overshoot.
+- Slip: measured as relative sliding, not as distance from the trial's start pose. ``StepReport.slip``
+  (distance from the start pose) also grows by creep, which is not sliding: (1) on a static tilted
+  tray MuJoCo's soft friction creeps downhill 0.023 / 0.044 / 0.065 / 0.088 mm per 10 s at 5 / 10 /
+  15 / 20 deg (mu 0.6; the same in MuJoCo C and MuJoCo-Warp, rig and arm world), i.e. ~1 mm over
+  a 120 s trial; waitr_warp.mjcf's noslip_iterations = 10 removes it (<= 2e-4 mm per 10 s in both,
+  drift <= 0.005 mm in 120 s). (2) On a rotating tray the object drifts outward at a speed growing
+  with the centripetal acceleration (a step-discretisation effect that noslip does NOT remove):
+  0.11 mm during a 1 s, 0.5 rad joint-1 swing (<= 0.27 mm/s), 0.47 mm at <= 0.83 mm/s when joints
+  1, 2, 4 swing together near their velocity limits (1.34 rad/s), 0.7 mm per 1 s at 1.6 rad/s of
+  joint 1 (above its limit). That creep is as large as the slides to be caught, so a per-plan
+  displacement threshold cannot separate them; speed can: real slides move at tens of mm/s.
+  Rule: the monitor keeps an anchor that follows the object (its position ``StepReport.rel`` in
+  the contact plane) at most ``CREEP_SPEED = 2 mm/s`` (2.4x the fastest creep measured); the slide
+  is the distance of the object from the anchor, and ``SLIP_THRESHOLD = 0.25 mm`` of slide is a
+  slip event. Creep never accumulates a slide (measured slide 0 on every creep case above); a slide
+  at speed v accumulates at v - 2 mm/s. Measured on the rig with the tilt raised from 20 deg past
+  the 31 deg friction angle and back (sin^2 bump, real slides at 20-90 mm/s peak): a 0.28 mm slide
+  (33 deg, 140 ms) measures 0.21 mm and is not flagged, 0.42 mm (160 ms) measures 0.32 mm and is
+  flagged, 0.49 mm (170 ms) 0.38 mm, 0.61 mm (40 deg, 50 ms) 0.54 mm: the smallest slide caught is
+  ~0.3-0.4 mm. Reported: ``max_slip`` (the largest slide), ``total_slip`` (the sum of its
+  increases), ``plan_slips`` (largest slide per plan window, see :meth:`TrialMonitor.new_plan`)
+  and ``max_drift`` (largest distance from the start pose, creep included).
 - ``TILT_THRESHOLD = 0.05 rad`` (2.9 deg): soft-contact rocking stays below 0.015 rad away from the
   tipping limit (0.025 rad at 97% of it); a box that tips passes 0.05 rad within ~0.1 s.
 - ``GAP_THRESHOLD = 1 mm``: the resting soft contact penetrates ~0.11 mm (gap ~ -0.1 mm); a tray

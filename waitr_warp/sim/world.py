@@ -39,7 +39,9 @@ class StepReport:
         time: simulation time [s].
         rel: (3,) object bottom-face centre in the contact frame [m] (z: along the contact normal).
         slip: planar distance of the bottom-face centre from its initial contact point, in the contact
-            plane [m].
+            plane [m]: the drift since the start pose, creep included. The slip event is not decided
+            on it but on TrialMonitor's creep-tolerant slide, computed from ``rel`` (see
+            waitr_warp.sim.monitor).
         tilt: angle between the object's z axis and the contact normal [rad].
         gap: normal height of the object's lowest bottom point above the contact plane [m]; negative
             while the soft contact penetrates, ~0 while tipping on an edge, > 0 only after lift-off.
