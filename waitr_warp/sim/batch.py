@@ -138,7 +138,8 @@ def _check_same_structure(models: Sequence[mujoco.MjModel]):
             if getattr(m, size) != getattr(m0, size):
                 raise ValueError(f"world {k}: {size} = {getattr(m, size)} but world 0 has {getattr(m0, size)}: "
                                  f"MuJoCo-Warp batches copies of one model (pad obstacles with pad_obstacles)")
-        for f in ("timestep", "integrator", "cone", "impratio", "solver", "iterations", "ls_iterations", "noslip_iterations",
+        for f in ("timestep", "integrator", "cone", "impratio", "solver", "iterations", "ls_iterations",
+                  "noslip_iterations",
                   "tolerance", "disableflags", "enableflags"):
             if not np.array_equal(getattr(m.opt, f), getattr(m0.opt, f)):
                 raise ValueError(f"world {k}: opt.{f} differs from world 0's (one option struct per batch)")
