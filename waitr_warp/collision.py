@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .errors import CapacityError
 from .kernels import collision as kcol
 from .kernels import layout as L
 from .reach import ReachData, ReachModel
@@ -35,7 +36,7 @@ MARGIN = 1e-6
 MAX_ROWS = 30
 
 
-class CollisionCapacityError(RuntimeError):
+class CollisionCapacityError(CapacityError):
     """More half-space rows were needed than the buffers hold."""
 
 

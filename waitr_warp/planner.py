@@ -20,10 +20,13 @@ import numpy as np
 
 from . import collision as col
 from . import reach as R
+from .errors import CapacityError
 from .kernels import layout as L
 from .reference.reach import desired_state
 
 CONTACT_ROWS = (0, 1, 2)
+#: IPOPT ApplicationReturnStatus values of a solve cut off by a time limit (CPU time, wall time)
+IPOPT_TIME_LIMIT = (-4, -5)
 
 
 @dataclass
@@ -33,7 +36,10 @@ class PlanResult:
     Attributes:
         k: (n_q,) certified trajectory parameter, or None when no plan is certified.
         status: "certified", or why not: "infeasible" (IPOPT found nothing that passes the re-check),
-            "timeout" (over the time budget), "solver_error".
+            "timeout" (over the time budget: the reachable sets took it all, IPOPT was stopped at its
+            wall-time limit, or the re-check ended after it; the reason names the time limit),
+            "solver_error" (IPOPT raised), "capacity" (a fixed PZ or collision capacity was exceeded:
+            the sets are not trusted, nothing is certified; see :meth:`WaitrPlanner.arena_faults`).
         reason: human-readable detail (the worst violated constraint on rejection).
         times: seconds per stage: reach (sets + constraint build), collision (build), ipopt (solve,
             callbacks included), callbacks, recheck, total.
@@ -148,7 +154,7 @@ class WaitrPlanner:
     def warmup(self, q0):
         """Load (compile on a cache miss) every kernel once, outside any time budget."""
         R.reach_all(self.m, self.d, q0)
-        col.build(self.m, self.d, self.cd)
+        col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
         self.recheck(np.zeros(self.m.n_q))
         R.ConstraintSlicer(self.m, self.d, self.all_con_rows[:1])(np.zeros(self.m.n_q))
 
@@ -161,17 +167,19 @@ class WaitrPlanner:
 
     def recheck(self, k) -> tuple[bool, str]:
         """Independent check of every constraint row at k (no screening, no solver state)."""
+        if not np.all(np.isfinite(k)):
+            return False, f"non-finite k {np.asarray(k).tolist()}"
         v, _ = self.recheck_con(k)
         bad = ""
         ok = True
-        if v.size and v.max() > 0.0:
+        if v.size and not v.max() <= 0.0:  # NaN rows fail too
             i = int(np.argmax(v))
             row = int(self.all_con_rows[i])
             ok = False
             bad = f"{R.CONSTRAINT_NAMES[row % L.NCON]} = {v[i]:.3g} in interval {row // L.NCON}"
         if self.recheck_col.n:
             vc, _ = self.recheck_col(k)
-            if vc.size and vc.max() > 0.0:
+            if vc.size and not vc.max() <= 0.0:
                 i = int(np.argmax(vc))
                 t, vol, o = self.cd.unflatten(np.array([self.all_col_rows[i]]))
                 ok = False
@@ -180,14 +188,39 @@ class WaitrPlanner:
                     f"{int(t[0])} (h = {vc[i]:.3g})")
         return ok, bad
 
+    def arena_faults(self) -> str:
+        """Why the arena's sets of the last ``reach_all`` cannot be trusted ("" when they can).
+
+        Exponent overflows and truncations move terms to the radius (sound, counted in the flags);
+        a scratch overflow means a product did not fit its buffer, which the capacities rule out:
+        its result is not relied on.
+        """
+        flags = self.d.arena.flags.numpy()
+        n = int(np.count_nonzero(flags[:, 1]))
+        if n:
+            return (f"PZ scratch overflow in {n} of {flags.shape[0]} intervals ({int(flags[:, 1].sum())} products; "
+                    f"nmono {self.d.nmono}): arena capacity exceeded")
+        return ""
+
     def plan(self, q0, qd0, qdd0, waypoint, k_init=None) -> PlanResult:
-        """One iteration from the initial desired state (q0, qd0, qdd0) towards ``waypoint``."""
+        """One iteration from the initial desired state (q0, qd0, qdd0) towards ``waypoint``.
+
+        Never raises for a capacity overflow: it returns status "capacity" with the reason, no k.
+        """
         t_start = time.perf_counter()
+        try:
+            return self._plan(q0, qd0, qdd0, waypoint, k_init, t_start)
+        except CapacityError as e:
+            return PlanResult(k=None, status="capacity", reason=f"{type(e).__name__}: {e}",
+                              times={"total": time.perf_counter() - t_start},
+                              n_rows=len(self.all_con_rows) + len(self.all_col_rows))
+
+    def _plan(self, q0, qd0, qdd0, waypoint, k_init, t_start) -> PlanResult:
         times = {}
         R.reach_all(self.m, self.d, q0, qd0, qdd0)
-        flags = self.d.arena.flags.numpy()
-        if flags[:, 1].any():
-            raise RuntimeError("PZ scratch overflow: the arena capacity is too small (never expected)")
+        why = self.arena_faults()
+        if why:
+            raise CapacityError(why)
         t1 = time.perf_counter()
         times["reach"] = t1 - t_start
         col.build(self.m, self.d, self.cd)
@@ -209,7 +242,8 @@ class WaitrPlanner:
         x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
         remaining = self.time_limit - (time.perf_counter() - t_start)
         if remaining <= 0.01:
-            res.status, res.reason = "timeout", "reachable sets took the whole time budget"
+            res.status, res.reason = "timeout", (f"time limit: the reachable sets took "
+                                                 f"{self.time_limit - remaining:.3f} s of {self.time_limit:.3f} s")
             times["total"] = time.perf_counter() - t_start
             res.times = times
             return res
@@ -225,6 +259,12 @@ class WaitrPlanner:
                 x, info = prob.solve(x0)
                 res.ipopt_status = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
                 res.cost = float(info["obj_val"])
+                if int(info["status"]) in IPOPT_TIME_LIMIT:
+                    # cut off by the budget: its iterate is not a finished solve, and is not used
+                    res.ipopt_status = "Maximum wall time exceeded" if info["status"] == -5 else "Maximum CPU time exceeded"
+                    x, res.status = None, "timeout"
+                    res.reason = (f"time limit: IPOPT stopped at its {max(remaining - 0.02, 0.01):.3f} s limit "
+                                  f"({res.ipopt_status}, IPOPT status {int(info['status'])})")
             except Exception as e:  # noqa: BLE001 - solver failures must brake, not crash
                 x, res.status, res.reason = None, "solver_error", str(e)
         else:
@@ -246,7 +286,7 @@ class WaitrPlanner:
             if ok and total <= self.time_limit:
                 res.k, res.status = np.clip(x, -1, 1), "certified"
             elif ok:
-                res.status, res.reason = "timeout", f"certified but after {total:.3f} s > {self.time_limit:.3f} s"
+                res.status, res.reason = "timeout", f"time limit: certified after {total:.3f} s > {self.time_limit:.3f} s"
             else:
                 res.reason = why
         times["total"] = time.perf_counter() - t_start

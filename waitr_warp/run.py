@@ -6,6 +6,22 @@ the current plan's braking tail (every plan ends at rest at t_f) and the trial c
 it then plans again from rest, and ends after ``max_failures`` consecutive failures. Violations are
 measured in the physics (object pose relative to the tray, contacts, limits, tracking bounds), never
 taken from the planner's model.
+
+Outcomes (``OUTCOMES``): "goal", "safe_stop", "violation" (a physics-measured failure, in
+``violations``) and "error": the trial could not be completed as an experiment, and its result
+says why in ``error`` = {"kind", "time", "detail"} and ``stop_reason``. Error kinds (``ERROR_KINDS``):
+
+- "sim_diverged": the simulator's state stopped being physics (NaN/inf/huge values, MuJoCo's
+  instability warnings and auto-reset, time running backwards; see :func:`sim_fault`). The trial
+  ends at that step; everything measured before it (violations included) is kept, but the trial
+  counts as an error, not as a goal, safe stop or violation: the physics after the fault is unknown.
+- "controller_nonfinite": the controller returned a NaN/inf torque from a finite state.
+- "exception" / "worker_crashed" / "trial_timeout": set by the study driver
+  (:mod:`waitr_warp.study`) when a trial raised, its worker process died or it overran its time.
+
+A planner that raises inside an iteration does not end the trial: that iteration fails with status
+"planner_error" (the arm brakes as for any failed iteration), since an uncertified plan is never
+executed.
 """
 
 from __future__ import annotations
@@ -22,6 +38,8 @@ from .sim.monitor import TrialMonitor
 from .sim.world import SimWorld
 from .uncertainty import sample_params
 
+OUTCOMES = ("goal", "safe_stop", "violation", "error")
+ERROR_KINDS = ("sim_diverged", "controller_nonfinite", "exception", "worker_crashed", "trial_timeout")
 VIOLATION_KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit",
                    "tracking_bound")
 
@@ -60,6 +78,43 @@ class TrialConfig:
     timestep: float = 0.001
     seed: int | None = None
     nmono: int = 8
+
+
+class TrialFault(Exception):
+    """Ends a trial as outcome "error" (raised inside :func:`trial_process`, never escapes it)."""
+
+    def __init__(self, kind: str, time: float, detail: str):
+        super().__init__(f"{kind} at t = {time:.4f} s: {detail}")
+        self.kind, self.time, self.detail = kind, float(time), detail
+
+
+def sim_fault(rep, t_prev: float | None = None) -> str:
+    """Why the StepReport ``rep`` is not a usable state ("" if it is): the simulator's own ``fault``
+    (MuJoCo warnings), a non-finite time, q, qd or object measurement, or time not advancing
+    (MuJoCo's auto-reset sets it back to 0)."""
+    why = getattr(rep, "fault", "") or ""
+    if why:
+        return why
+    if rep.q is None or rep.qd is None:
+        return "the report carries no joint state"
+    for name in ("q", "qd"):
+        x = np.asarray(getattr(rep, name), float)
+        if not np.all(np.isfinite(x)):
+            return f"non-finite {name} {x.tolist()}"
+    for name in ("time", "slip", "tilt", "gap"):
+        if not np.isfinite(getattr(rep, name)):
+            return f"non-finite {name}"
+    if rep.rel is not None and not np.all(np.isfinite(rep.rel)):
+        return "non-finite object pose"
+    if t_prev is not None and not rep.time > t_prev:
+        return f"time went from {t_prev:.4f} s to {rep.time:.4f} s (a simulator reset)"
+    return ""
+
+
+def _failed_plan(status: str, reason: str):
+    from .planner import PlanResult
+
+    return PlanResult(k=None, status=status, reason=reason)
 
 
 def make_hlp(kind: str, world):
@@ -113,6 +168,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
     rep = yield ("init", params)
+    last = rep  # the last report that passed sim_fault (q_final, sim_time)
     controller, ctrl_kind = make_controller(world, params, cfg.V_M)
     eps_p, eps_v = planner.m.eps_p, planner.m.eps_v
     monitor = TrialMonitor()
@@ -124,7 +180,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
 
     def execute(state, k, duration, t_in=0.0):
         """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
-        nonlocal rep
+        nonlocal rep, last
         ref = plan_reference(*state, kr, k, t_f)
         t0 = rep.time - t_in
         steps = int(round(duration / cfg.timestep))
@@ -138,7 +194,14 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
             if tracking["event"] is None and (e > eps_p or ed > eps_v):
                 tracking["event"] = {"kind": "tracking_bound", "time": rep.time,
                                      "detail": f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"}
-            rep = yield controller(q, qd, q_d, qd_d, qdd_d)
+            u = controller(q, qd, q_d, qd_d, qdd_d)
+            if not np.all(np.isfinite(u)):
+                raise TrialFault("controller_nonfinite", rep.time, f"torque {np.asarray(u).tolist()} at q {q.tolist()}")
+            rep = yield u
+            why = sim_fault(rep, last.time)
+            if why:
+                raise TrialFault("sim_diverged", last.time, why)
+            last = rep
             monitor.update(rep)
 
     plan_times, breakdown = [], []
@@ -148,65 +211,79 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     z = np.zeros(arm.n_q)
     state = (world.q_start.copy(), z.copy(), z.copy())
     k_cur = None
-    while iterations < max_it:
-        q_from = desired_state(*state, kr, k_cur, t_p, t_f) if k_cur is not None else state
-        q_now = q_from[0]
-        waypoint = hlp.waypoint(q_now, world.q_goal)
-        # unwrap the waypoint of continuous joints next to the current configuration
-        waypoint = q_now + wrap_diff(waypoint, q_now, cont)
-        res = planner.plan(*q_from, waypoint, k_init=None)
-        iterations += 1
-        plan_times.append(res.times.get("total", 0.0))
-        breakdown.append(res.times)
-        if log:
-            log(iterations, res)
-        if on_plan is not None:
-            on_plan(planner, res, rep.time)
-        if k_cur is not None:
-            yield from execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
-        if res.ok:
-            failures = 0
-            state, k_cur = tuple(np.array(x) for x in q_from), res.k
-            q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
-            if np.linalg.norm(wrap_diff(q_end, world.q_goal, cont)) <= tol:
-                yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
-                outcome = "goal"
-                break
-        else:
-            failures += 1
-            safe_stops += 1
-            stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
+    error = None
+    try:
+        why = sim_fault(rep)
+        if why:
+            raise TrialFault("sim_diverged", rep.time if np.isfinite(rep.time) else 0.0, why)
+        while iterations < max_it:
+            q_from = desired_state(*state, kr, k_cur, t_p, t_f) if k_cur is not None else state
+            q_now = q_from[0]
+            waypoint = hlp.waypoint(q_now, world.q_goal)
+            # unwrap the waypoint of continuous joints next to the current configuration
+            waypoint = q_now + wrap_diff(waypoint, q_now, cont)
+            try:
+                res = planner.plan(*q_from, waypoint, k_init=None)
+            except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends the trial unsafely
+                res = _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+            iterations += 1
+            plan_times.append(res.times.get("total", 0.0))
+            breakdown.append(res.times)
+            if log:
+                log(iterations, res)
+            if on_plan is not None:
+                on_plan(planner, res, rep.time)
             if k_cur is not None:
-                yield from execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
-                state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
-                k_cur = None
-            if failures >= cfg.max_failures:
+                yield from execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
+            if res.ok:
+                failures = 0
+                state, k_cur = tuple(np.array(x) for x in q_from), res.k
+                q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
+                if np.linalg.norm(wrap_diff(q_end, world.q_goal, cont)) <= tol:
+                    yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
+                    outcome = "goal"
+                    break
+            else:
+                failures += 1
+                safe_stops += 1
+                stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
+                if k_cur is not None:
+                    yield from execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
+                    state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
+                    k_cur = None
+                if failures >= cfg.max_failures:
+                    break
+            if monitor.failed:
                 break
-        if monitor.failed:
-            break
-    if outcome != "goal" and iterations >= max_it and failures < cfg.max_failures:
-        stop_reason = f"iteration limit ({max_it}) reached"
-    if k_cur is not None and outcome != "goal" and not monitor.failed:
-        yield from execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
+        if outcome != "goal" and iterations >= max_it and failures < cfg.max_failures:
+            stop_reason = f"iteration limit ({max_it}) reached"
+        if k_cur is not None and outcome != "goal" and not monitor.failed:
+            yield from execute(state, k_cur, t_f + 0.1)  # the last certified plan, unexecuted so far, to rest
+    except TrialFault as f:
+        error = {"kind": f.kind, "time": f.time, "detail": f.detail}
+        stop_reason = f"{f.kind} at t = {f.time:.4f} s: {f.detail}"
     violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]
     if tracking["event"] is not None:
         violations.append(tracking["event"])
     if violations:
         outcome = "violation"
-    q_final = rep.q
+    if error is not None:
+        outcome = "error"
+    q_final = last.q
     mon = monitor.summary()
     keys = sorted({k for b in breakdown for k in b})
     return {
         "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": cfg.device,
-        "outcome": outcome, "violations": violations, "iterations": iterations, "safe_stops": safe_stops,
+        "outcome": outcome, "error": error, "violations": violations, "iterations": iterations, "safe_stops": safe_stops,
         "stop_reason": stop_reason if outcome != "goal" else "",
         "planning_time_s": _stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
         "max_slip_m": mon["max_slip_m"], "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
         "eps_p": eps_p, "eps_v": eps_v, "controller": ctrl_kind,
-        "goal_distance_rad": float(np.linalg.norm(wrap_diff(q_final, world.q_goal, cont))),
-        "sim_time_s": rep.time, "wall_time_s": time.perf_counter() - t_wall,
+        "goal_distance_rad": float(np.linalg.norm(wrap_diff(q_final, world.q_goal, cont)))
+        if q_final is not None else float("nan"),
+        "sim_time_s": last.time, "wall_time_s": time.perf_counter() - t_wall,
     }
 
 
@@ -219,8 +296,12 @@ def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) 
     try:
         u = gen.send(sim.report())
         while True:
-            sim.step(u)
-            rep = sim.report()
+            try:
+                sim.step(u)
+                rep = sim.report()
+            except Exception as e:  # noqa: BLE001 - a simulator that raises ends the trial with its reason
+                gen.throw(TrialFault("sim_diverged", sim.time, f"the simulator raised {type(e).__name__}: {e}"))
+                raise  # unreachable: trial_process returns on a TrialFault
             if recorder is not None:
                 recorder.step(sim)
             u = gen.send(rep)

@@ -321,7 +321,9 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
                     tmp.write_text(json.dumps(res, indent=1))
                     os.replace(tmp, out)
                     live[i] = False
-                    us[i] = gravity_torque(arm, reps[i].q)
+                    q = reps[i].q
+                    # a diverged world gets no torque: NaNs stay out of the batch
+                    us[i] = gravity_torque(arm, q) if np.all(np.isfinite(q)) else np.zeros(arm.n_q)
                     done += 1
                     if progress:
                         progress(done, len(specs), res)

@@ -47,6 +47,9 @@ class StepReport:
         object_contacts: (obstacle geom name, penetration [m]) per object-obstacle contact.
         breaches: joint position/velocity/torque limits exceeded.
         q, qd: (n_q,) arm joint positions [rad], velocities [rad/s]; tau: (n_q,) last torques [N m].
+        fault: why the simulation can no longer be trusted ("" while it can): MuJoCo's instability
+            warnings (NaN, inf or huge qpos/qvel/qacc/ctrl, after which MuJoCo resets the state or
+            zeroes the controls) or a non-finite state; sticky from the first step it is seen.
     """
 
     time: float
@@ -60,6 +63,7 @@ class StepReport:
     q: np.ndarray | None = None
     qd: np.ndarray | None = None
     tau: np.ndarray | None = None
+    fault: str = ""
 
 
 def bind_model_indices(obj, m: mujoco.MjModel, arm: ExtendedArm):
@@ -79,6 +83,32 @@ def bind_model_indices(obj, m: mujoco.MjModel, arm: ExtendedArm):
     obj._armside = np.array([bool(m.geom_contype[i] & 3) for i in range(m.ngeom)])  # arm + tray bits
     obj._object_geom = obj.geom_names.index("object")
     obj._bottom = object_bottom_points(arm.obj)
+
+
+#: MuJoCo warnings after which a state is no longer physics: (warning, what was bad, what MuJoCo did)
+UNSTABLE_WARNINGS = (
+    (mujoco.mjtWarning.mjWARN_BADQPOS, "qpos", "reset the simulation"),
+    (mujoco.mjtWarning.mjWARN_BADQVEL, "qvel", "reset the simulation"),
+    (mujoco.mjtWarning.mjWARN_BADQACC, "qacc", "reset the simulation"),
+    (mujoco.mjtWarning.mjWARN_BADCTRL, "ctrl", "zeroed the controls"),
+    (mujoco.mjtWarning.mjWARN_CONTACTFULL, "contacts", "dropped contacts (buffer full)"),
+    (mujoco.mjtWarning.mjWARN_CNSTRFULL, "constraints", "dropped constraints (buffer full)"),
+)
+
+
+def divergence(d: mujoco.MjData) -> str:
+    """Why ``d`` no longer holds a trustworthy state ("" if it does): an instability warning
+    (MuJoCo's NaN/inf/huge-value checks, counted in ``d.warning`` and kept across its auto-reset)
+    or a non-finite qpos/qvel."""
+    for w, what, action in UNSTABLE_WARNINGS:
+        info = d.warning[w]
+        if info.number:
+            return f"MuJoCo: NaN, inf or huge value in {what} (index {info.lastinfo}); MuJoCo {action}"
+    for name, x in (("qpos", d.qpos), ("qvel", d.qvel)):
+        bad = np.flatnonzero(~np.isfinite(x))
+        if bad.size:
+            return f"non-finite {name} at index {int(bad[0])}"
+    return ""
 
 
 def limit_breaches(q, qd, tau, lower, upper, vlim, tlim) -> list:
@@ -131,6 +161,7 @@ class SimWorld:
         self._lower, self._upper = arm.lower, arm.upper
         self._vlim, self._tlim = arm.velocity_limit, arm.torque_limit
         self.tau = np.zeros(self.n_q)
+        self.fault = ""
         self.reset(q0)
 
     # --- state ---------------------------------------------------------------------------------
@@ -167,13 +198,19 @@ class SimWorld:
         d.qvel[self._ov + 3:self._ov + 6] = R.T @ vel[:3]  # angular velocity in the body frame
         mujoco.mj_forward(m, d)
         self.tau = np.zeros(self.n_q)
+        self.fault = ""
         self._rel0 = self._object_rel()[0]
 
     def step(self, tau):
         """Apply joint torques ``tau`` (n_q,) [N m] for one step."""
         self.tau = np.asarray(tau, float).copy()
         self.data.ctrl[:] = self.tau
+        t = self.data.time
         mujoco.mj_step(self.model, self.data)
+        if not self.fault:
+            why = divergence(self.data)
+            if why:  # MuJoCo may have reset the time: name the step's
+                self.fault = f"{why}, in the step from t = {t:.4f} s"
 
     # --- measurements --------------------------------------------------------------------------
     def _object_rel(self):
@@ -205,7 +242,7 @@ class SimWorld:
         q, qd = self.q, self.qd
         return StepReport(time=float(d.time), rel=rel, slip=slip, tilt=tilt, gap=gap, arm_contacts=arm_c,
                           object_contacts=obj_c, breaches=self.breaches(q, qd, self.tau), q=q, qd=qd,
-                          tau=self.tau.copy())
+                          tau=self.tau.copy(), fault=self.fault)
 
     def breaches(self, q, qd, tau) -> list:
         """Joint position, velocity and torque limits exceeded by (q, qd, tau)."""
