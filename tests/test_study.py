@@ -72,7 +72,7 @@ def expected_summary(results: list[dict], methods) -> dict:
                     kinds[k] += 1
         exp[name] = {"trials": len(outcomes), "goals": outcomes.count("goal"),
                      "safe_stops": outcomes.count("safe_stop"), "violations": outcomes.count("violation"),
-                     "violations_by_kind": kinds}
+                     "errors": outcomes.count("error"), "violations_by_kind": kinds}
     return exp
 
 
@@ -83,7 +83,8 @@ def check_summary(summary: dict, results: list[dict], methods):
         s = summary[name]
         for key in ("trials", "goals", "safe_stops", "violations"):
             assert s[key] == e[key], (name, key)
-        assert s["goals"] + s["safe_stops"] + s["violations"] == s["trials"], name
+        assert s["errors"] == e["errors"], name
+        assert s["goals"] + s["safe_stops"] + s["violations"] + s["errors"] == s["trials"], name
         assert {k: v for k, v in s["violations_by_kind"].items() if v} == {k: v for k, v in e["violations_by_kind"].items() if v}, name
 
 

@@ -6,8 +6,15 @@ interrupted study resumes by skipping the trials already on disk. At the end the
 time median/p95/max over all iterations), ``OUT/trials.csv`` and plots (``outcomes.png``,
 ``planning_time.png``, ``max_slip.png``).
 
-Backends: "local" runs trials in this process (workers = 1) or in a process pool; "ray" sends the
-same trial function to a Ray cluster (address from the usual RAY_ADDRESS / ray.init settings).
+Backends: "local" runs trials in this process (workers = 1) or in worker processes (see
+:func:`run_study`); "ray" sends the same trial function to a Ray cluster (address from the usual
+RAY_ADDRESS / ray.init settings).
+
+Faults: a trial that raises, whose worker process dies (killed, out of memory, a crash in native
+code) or that overruns ``trial_timeout`` is written as outcome "error" with ``error`` = {"kind":
+"exception" | "worker_crashed" | "trial_timeout", "detail"} (after ``retries`` reruns for the
+last two); the other trials go on. ``summarize`` counts errors apart from goals, safe stops and
+violations. Deleting an error's trial file reruns it on resume.
 
 Simulator: ``sim="auto"`` asks :func:`waitr_warp.sim.batch.pick_backend` which is faster for the
 number of worlds on the device. MuJoCo C runs each trial in its own world (parallel over workers);
@@ -27,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError, WaitrError
-from .run import VIOLATION_KINDS, TrialConfig
+from .run import VIOLATION_KINDS, TrialConfig, _stats
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
 
@@ -58,8 +65,52 @@ def _trial_name(world_name: str, planner: str, hlp: str) -> str:
     return f"{world_name}__{planner}+{hlp}"
 
 
+def _write_result(spec: dict, res: dict):
+    out = Path(spec["out"])
+    tmp = out.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(res, indent=1))
+    os.replace(tmp, out)  # atomic: a killed trial leaves no half-written result
+
+
+def error_record(spec: dict, kind: str, detail: str, started_at: float | None = None, **extra) -> dict:
+    """The result of a trial that produced none: outcome "error", why, and empty measurements."""
+    cfg = spec.get("cfg", {})
+    rec = {"world": spec["world"], "method": spec["method"], "planner": cfg.get("planner"), "hlp": cfg.get("hlp"),
+           "device": cfg.get("device"), "outcome": "error", "error": {"kind": kind, "time": None, "detail": detail},
+           "violations": [], "iterations": 0, "safe_stops": 0, "stop_reason": f"{kind}: {detail}",
+           "planning_time_s": _stats([]), "planning_times_s": [], "planning_breakdown_median_s": {},
+           "max_slip_m": None, "max_tilt_rad": None, "max_gap_m": None, "max_tracking_error_rad": None,
+           "max_tracking_velocity_error_rad_s": None, "goal_distance_rad": None, "sim_time_s": None,
+           "wall_time_s": 0.0 if started_at is None else time.time() - started_at,
+           "started_at": started_at, "pid": os.getpid()}
+    rec.update(extra)
+    return rec
+
+
 def run_one(spec: dict) -> dict:
-    """Run one trial from a picklable spec (world source or random index, method, config)."""
+    """Run one trial from a picklable spec (world source or random index, method, config).
+
+    Writes and returns its result; a trial that raises gives an "error" record (kind "exception",
+    the exception in ``detail``) instead of an exception, so one bad trial stops no study.
+    """
+    started_at = time.time()
+    try:
+        res = _run_one(spec)
+    except Exception as e:  # noqa: BLE001 - recorded, with its reason, as the trial's outcome
+        import traceback
+
+        tb = traceback.extract_tb(e.__traceback__)
+        where = f" ({tb[-1].filename}:{tb[-1].lineno})" if tb else ""
+        res = error_record(spec, "exception", f"{type(e).__name__}: {e}{where}", started_at)
+    res["world"] = spec["world"]
+    res["method"] = spec["method"]
+    res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
+    res["pid"] = os.getpid()
+    _write_result(spec, res)
+    return res
+
+
+def _run_one(spec: dict) -> dict:
     import warp as wp
 
     wp.config.quiet = True
@@ -74,17 +125,7 @@ def run_one(spec: dict) -> dict:
         world = generate_world(spec["index"], spec["seed"])
         world.name = spec["world"]
     cfg = TrialConfig(**spec["cfg"])
-    started_at = time.time()
-    res = run_trial(world, cfg)
-    res["world"] = spec["world"]
-    res["method"] = spec["method"]
-    res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
-    res["pid"] = os.getpid()
-    out = Path(spec["out"])
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(res, indent=1))
-    os.replace(tmp, out)  # atomic: a killed trial leaves no half-written result
-    return res
+    return run_trial(world, cfg)
 
 
 def _exit_with_parent(parent_pid: int, period: float = 0.5):
@@ -101,6 +142,140 @@ def _exit_with_parent(parent_pid: int, period: float = 0.5):
         os._exit(1)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _worker_main(conn, parent_pid: int, trial_fn):
+    """A study worker: runs the specs the study sends over ``conn`` until it sends None or goes."""
+    _exit_with_parent(parent_pid)
+    while True:
+        try:
+            spec = conn.recv()
+        except (EOFError, OSError):
+            return
+        if spec is None:
+            return
+        res = trial_fn(spec)
+        try:
+            conn.send(res)
+        except (BrokenPipeError, OSError):
+            return
+
+
+def _death(proc) -> str:
+    import signal
+
+    code = proc.exitcode
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = "unknown"
+        return f"worker process {proc.pid} died from signal {-code} ({name})"
+    return f"worker process {proc.pid} exited with code {code} without a result"
+
+
+def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: int, trial_timeout: float | None):
+    """Run ``todo`` on ``workers`` spawned processes, one trial per process at a time.
+
+    Each worker holds one trial, so a worker that dies is known by its trial: that trial is run
+    again (at most ``retries`` times) or written as an "error" record ("worker_crashed", or
+    "trial_timeout" for one killed after ``trial_timeout`` seconds), a new worker takes its place,
+    and the other workers go on undisturbed. Workers end with the study (``_exit_with_parent``).
+    """
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")
+    queue = list(todo)
+    attempts: dict[str, int] = {}
+    idle, busy, everyone = [], {}, []  # busy: conn -> (proc, spec, started)
+
+    def start():
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), trial_fn), daemon=True,
+                           name="waitr-study-worker")
+        proc.start()
+        child.close()
+        everyone.append((proc, parent))
+        return proc, parent
+
+    def lost(proc, conn, spec, started, why, kind):
+        conn.close()
+        proc.join(5)
+        if Path(spec["out"]).exists():  # it died after its result was written: that result stands
+            on_result(json.loads(Path(spec["out"]).read_text()))
+            return
+        n = attempts[spec["out"]] = attempts.get(spec["out"], 0) + 1
+        if n <= retries:
+            queue.insert(0, spec)
+            return
+        detail = why + (f" (after {n} attempts)" if n > 1 else "")
+        rec = error_record(spec, kind, detail, started_at=started, attempts=n)
+        _write_result(spec, rec)
+        on_result(rec)
+
+    try:
+        for _ in range(min(workers, len(queue))):
+            idle.append(start())
+        while queue or busy:
+            while idle and queue:
+                proc, conn = idle.pop()
+                if not proc.is_alive():
+                    conn.close()
+                    idle.append(start())
+                    continue
+                spec = queue.pop(0)
+                try:
+                    conn.send(spec)
+                except (BrokenPipeError, OSError):  # died idle: the spec was never started
+                    queue.insert(0, spec)
+                    conn.close()
+                    idle.append(start())
+                    continue
+                busy[conn] = (proc, spec, time.time())
+            if not busy:
+                if queue and not idle:
+                    idle.append(start())
+                continue
+            timeout = None
+            if trial_timeout is not None:
+                timeout = max(0.0, min(st + trial_timeout for _, _, st in busy.values()) - time.time())
+            ready = wait(list(busy) + [p.sentinel for p, _, _ in busy.values()], timeout=timeout)
+            for conn, (proc, spec, started) in list(busy.items()):
+                res = None
+                if conn in ready or proc.sentinel in ready:
+                    try:
+                        if conn.poll():
+                            res = conn.recv()
+                    except (EOFError, OSError):
+                        res = None
+                    del busy[conn]
+                    if res is not None:
+                        on_result(res)
+                        idle.append((proc, conn))
+                    else:
+                        lost(proc, conn, spec, started, _death(proc), "worker_crashed")
+                elif trial_timeout is not None and time.time() - started >= trial_timeout:
+                    del busy[conn]
+                    proc.kill()
+                    lost(proc, conn, spec, started, f"killed after {trial_timeout:g} s (trial_timeout)",
+                         "trial_timeout")
+                else:
+                    continue
+                if queue and len(idle) + len(busy) < min(workers, len(queue) + len(busy)):
+                    idle.append(start())
+    finally:
+        for proc, conn in everyone:
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for proc, conn in everyone:
+            proc.join(5)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            conn.close()
 
 
 def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
@@ -149,8 +324,18 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> str:
     return ray.get_runtime_context().gcs_address
 
 
-def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progress=None) -> list[dict]:
-    """Run the specs whose result file is missing; returns every result (old and new)."""
+def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progress=None, retries: int = 1,
+              trial_timeout: float | None = None, trial_fn=None) -> list[dict]:
+    """Run the specs whose result file is missing; returns every result (old and new).
+
+    With ``workers`` > 1 (local backend) each trial runs in a worker process; a trial whose worker
+    dies is rerun up to ``retries`` times, then written as outcome "error" (kind "worker_crashed"),
+    and one still running after ``trial_timeout`` seconds is killed and treated alike (kind
+    "trial_timeout"); the other trials are not affected. A trial that raises is an "error" record
+    (kind "exception") on every backend. ``trial_fn`` (a picklable module-level function of a spec,
+    default :func:`run_one`) must write the spec's result file and return the result.
+    """
+    trial_fn = run_one if trial_fn is None else trial_fn
     todo = [s for s in specs if not Path(s["out"]).exists()]
     done = len(specs) - len(todo)
     if progress:
@@ -159,25 +344,30 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
         import ray
 
         connect_ray()
-        remote = ray.remote(run_one)
-        pending = [remote.remote(s) for s in todo]
+        remote = ray.remote(trial_fn)
+        pending = {remote.remote(s): s for s in todo}
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            res = ray.get(ready[0])
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            spec = pending.pop(ready[0])
+            try:
+                res = ray.get(ready[0])
+            except Exception as e:  # noqa: BLE001 - a lost worker (after Ray's own retries) is an error record
+                res = error_record(spec, "worker_crashed", f"ray: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+                _write_result(spec, res)
             done += 1
             if progress:
                 progress(done, len(specs), res)
     elif workers > 1 and len(todo) > 1:
-        import multiprocessing as mp
+        def on_result(res):
+            nonlocal done
+            done += 1
+            if progress:
+                progress(done, len(specs), res)
 
-        with mp.get_context("spawn").Pool(workers, initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
-            for res in pool.imap_unordered(run_one, todo):
-                done += 1
-                if progress:
-                    progress(done, len(specs), res)
+        _run_workers(todo, workers, trial_fn, on_result, retries, trial_timeout)
     else:
         for s in todo:
-            res = run_one(s)
+            res = trial_fn(s)
             done += 1
             if progress:
                 progress(done, len(specs), res)
@@ -199,12 +389,28 @@ def summarize(results: list[dict], methods) -> dict:
             "trials": len(rs), "goals": sum(r["outcome"] == "goal" for r in rs),
             "safe_stops": sum(r["outcome"] == "safe_stop" for r in rs),
             "violations": sum(r["outcome"] == "violation" for r in rs), "violations_by_kind": by_kind,
+            # trials with no usable result (see the module docstring): apart from the paper's three counts
+            "errors": sum(r["outcome"] == "error" for r in rs),
+            "errors_by_kind": _count_errors(rs),
             "planning_time_s": {"median": float(np.median(times)) if times else None,
                                 "p95": float(np.percentile(times, 95)) if times else None,
                                 "max": float(np.max(times)) if times else None},
-            "max_slip_m": max((r["max_slip_m"] for r in rs), default=0.0),
+            "max_slip_m": max((r["max_slip_m"] for r in rs if r["max_slip_m"] is not None), default=0.0),
         }
     return summary
+
+
+def _count_errors(rs) -> dict:
+    out = {}
+    for r in rs:
+        if r["outcome"] == "error":
+            kind = (r.get("error") or {}).get("kind", "unknown")
+            out[kind] = out.get(kind, 0) + 1
+    return out
+
+
+def _num(x, fmt: str) -> str:
+    return "" if x is None else format(x, fmt)
 
 
 CSV_FIELDS = ("world", "method", "outcome", "iterations", "safe_stops", "violation_kinds", "max_slip_m",
@@ -220,9 +426,9 @@ def write_outputs(out: Path, results: list[dict], summary: dict):
         for r in sorted(results, key=lambda r: (r["world"], r["method"])):
             pt = r["planning_time_s"]
             w.writerow([r["world"], r["method"], r["outcome"], r["iterations"], r["safe_stops"],
-                        ";".join(sorted({v["kind"] for v in r["violations"]})), f"{r['max_slip_m']:.6g}",
-                        f"{r['max_tilt_rad']:.6g}", f"{r['goal_distance_rad']:.4g}", pt["median"], pt["max"],
-                        f"{r['wall_time_s']:.2f}"])
+                        ";".join(sorted({v["kind"] for v in r["violations"]})), _num(r["max_slip_m"], ".6g"),
+                        _num(r["max_tilt_rad"], ".6g"), _num(r["goal_distance_rad"], ".4g"), pt["median"], pt["max"],
+                        _num(r["wall_time_s"], ".2f")])
     _plots(out, results, summary)
 
 
@@ -235,8 +441,12 @@ def _plots(out: Path, results, summary):
     names = list(summary)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     x = np.arange(len(names))
-    for i, (key, color) in enumerate((("goals", "tab:green"), ("safe_stops", "tab:blue"), ("violations", "tab:red"))):
-        ax.bar(x + (i - 1) * 0.27, [summary[n][key] for n in names], 0.27, label=key, color=color)
+    bars = [("goals", "tab:green"), ("safe_stops", "tab:blue"), ("violations", "tab:red")]
+    if any(summary[n].get("errors") for n in names):
+        bars.append(("errors", "tab:gray"))
+    w = 0.8 / len(bars)
+    for i, (key, color) in enumerate(bars):
+        ax.bar(x + (i - (len(bars) - 1) / 2) * w, [summary[n].get(key, 0) for n in names], w, label=key, color=color)
     ax.set_xticks(x, names)
     ax.set_ylabel("trials")
     ax.legend()
@@ -258,7 +468,7 @@ def _plots(out: Path, results, summary):
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for n in names:
         rs = sorted([r for r in results if r["method"] == n], key=lambda r: r["world"])
-        ax.plot([1e3 * r["max_slip_m"] for r in rs], "o-", label=n)
+        ax.plot([np.nan if r["max_slip_m"] is None else 1e3 * r["max_slip_m"] for r in rs], "o-", label=n)
     ax.axhline(2.0, color="red", lw=1, ls="--", label="slip threshold")
     ax.set_xlabel("trial (world)")
     ax.set_ylabel("max slip [mm]")
