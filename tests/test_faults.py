@@ -330,12 +330,15 @@ def test_collision_capacity_refuses_to_certify(world):
 
 
 def test_tiny_nmono_is_sound_or_refused(world):
-    """nmono = 1 truncates nearly everything into radii (sound, counted): each iteration either
-    refuses with a reason or returns a k that passes the independent re-check."""
+    """nmono = 2 (the least that holds a factor) truncates nearly everything into radii (sound,
+    counted): the iteration either refuses with a reason or returns a k that passes the independent
+    re-check. nmono = 1 is refused before any kernel runs (a factor would overrun its slot)."""
     from waitr_warp.arena import read_arena
     from waitr_warp.planner import WaitrPlanner
 
-    p = WaitrPlanner(world, time_limit=5.0, nmono=1)
+    with pytest.raises(ValueError, match="nmono must be in"):
+        WaitrPlanner(world, nmono=1)
+    p = WaitrPlanner(world, time_limit=5.0, nmono=2)
     p.warmup(world.q_start)
     res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)
     assert read_arena(p.d.arena).flag_dict()["truncations"] > 0

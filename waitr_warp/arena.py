@@ -26,9 +26,11 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
+    ``nmono`` >= 2: the kernels write a factor (centre + one term) into a slot without reduction,
+    and a 1-term slot would be overrun (memory corruption, not a sound truncation).
     """
-    if nmono < 1 or nmono > 4096:
-        raise ValueError(f"nmono must be in [1, 4096], got {nmono}")
+    if nmono < 2 or nmono > 4096:
+        raise ValueError(f"nmono must be in [2, 4096] (a factor PZ has 2 terms), got {nmono}")
     A = Arena()
     nscr = nmono * nmono + nmono
     A.key = wp.zeros((n_t, n_slots, nmono), dtype=wp.int32, device=device)
