@@ -29,3 +29,41 @@ def arm():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def assert_arenas_agree(H0, H1, slots=slice(None), rtol=1e-9, atol=1e-12, rtol_bound_flipped=1e-6):
+    """Two arena read-backs of the same computation on two devices (CPU and CUDA, float64 both).
+
+    They differ by ulps (FMA contraction, another summation order), and an ulp can flip a tie in
+    the truncation order (two terms of equal magnitude: which one goes to the radius) or leave a
+    term that cancels to exactly 0.0 on one device only; the key sets of such a slot, and of the
+    slots computed from it, then differ although both results are sound. So: slots whose keys
+    agree must agree coefficient for coefficient and radius for radius (rtol, atol); every slot,
+    flipped or not, must agree in its centre (rtol, atol) and in its bound |centre| + sum |coef| +
+    radius per component (moving a term to the radius leaves the bound unchanged up to rounding;
+    downstream products over-approximate differently, hence rtol_bound_flipped). Bugs show up as
+    centres or bounds that differ at O(1).
+    """
+    cnt0, cnt1 = H0.cnt[:, slots], H1.cnt[:, slots]
+    k0, k1 = H0.key[:, slots], H1.key[:, slots]
+    nm = k0.shape[-1]
+    live0 = np.arange(nm) < cnt0[..., None]
+    live1 = np.arange(nm) < cnt1[..., None]
+    same = (cnt0 == cnt1) & np.all(np.where(live0, k0, -1) == np.where(live1, k1, -1), axis=-1)
+    c0, c1 = H0.coef[:, slots], H1.coef[:, slots]
+    r0, r1 = H0.rad[:, slots], H1.rad[:, slots]
+    np.testing.assert_allclose(np.where(live0[..., None] & same[..., None, None], c1, 0.0),
+                               np.where(live0[..., None] & same[..., None, None], c0, 0.0), rtol=rtol, atol=atol)
+    np.testing.assert_allclose(np.where(same[..., None], r1, 0.0), np.where(same[..., None], r0, 0.0),
+                               rtol=rtol, atol=atol)
+    np.testing.assert_allclose(c1[..., 0, :], c0[..., 0, :], rtol=rtol, atol=atol)
+    b0 = np.where(live0[..., None], np.abs(c0), 0.0).sum(-2) + r0
+    b1 = np.where(live1[..., None], np.abs(c1), 0.0).sum(-2) + r1
+    _assert_close_masked(b1, b0, same, rtol, rtol_bound_flipped, atol)
+    return float(same.mean())
+
+
+def _assert_close_masked(b1, b0, same, rtol, rtol_flipped, atol):
+    r = np.where(same[..., None], rtol, rtol_flipped)
+    bad = np.abs(b1 - b0) > atol + r * np.abs(b0)
+    assert not bad.any(), f"{int(bad.sum())} bound components differ, e.g. at {np.argwhere(bad)[:3].tolist()}"

@@ -20,9 +20,39 @@ float32, MuJoCo C in float64) over the 0.4 s:
 The random world's tray starts 16 deg from level and the box settles into the soft contact by
 ~1e-3 rad; MuJoCo-Warp settles ~20 % deeper, a difference of the size MuJoCo C itself shows when its
 solver tolerance goes from 1e-8 to MuJoCo-Warp's floor 1e-6. Tilt is measured with atan2 of the
-relative rotation (arccos of float32 entries resolves only ~3e-4 rad). The asserted tolerances are
-~5-10x the observed values, far below the event thresholds (2 mm slip, 0.05 rad tilt, 1 mm gap).
+relative rotation (arccos of float32 entries resolves only ~3e-4 rad).
 World 2 equals world 0 bit for bit (CPU) until its first contact.
+
+Tolerances are derived per world from float32 error, not fixed (an H100 once gave max|dqd| 1.07e-4
+rad/s in the random world against a fixed 1e-4). With eps = 2^-23 (float32), n = 7 joints, dt, T
+steps and, from the float64 MuJoCo C run, per step k: M_k the arm's joint-space inertia, kappa_k
+its condition number, tau_k, bias_k (Coriolis + gravity), f_k the constraint torques on the arm and
+c_k = |x_contact| / penetration (the contact force rests on a ~0.1 mm difference of ~1 m world
+coordinates: float32 carries it with relative error eps c_k ~ 1e-3), three terms add up:
+
+  E_store   float32 *storage* of the state: MuJoCo C rerun with qpos/qvel rounded to float32 after
+            every step, max deviation from the float64 run (this run reproduces the CPU numbers above
+            within a factor 2: default 1.9e-6 rad / 1.7e-7 rad/s, random 3.4e-6 / 1.6e-6);
+  E_arith   float32 *arithmetic* inside a step, a worst-case bound (linear accumulation over steps,
+            Higham's gamma_n = n eps per chained dot product / triangular solve):
+              a_k     = ||M_k^-1|| (kappa_k (||tau_k|| + ||bias_k||) + c_k ||f_k||)   [rad/s^2]
+              E_qd(T) = sum_k dt gamma_n a_k,   E_q(T) = sum_k dt E_qd(k);
+  E_solver  the constraint solver's float32 floor: MuJoCo-Warp stops at a tolerance >= 1e-6 (its
+            clamp: float32 cannot resolve the scaled cost improvement below ~10 eps), so the MuJoCo C
+            run with tolerance 1e-6 instead of 1e-8 bounds what its termination may change.
+
+TOL_x = SAFETY (E_store + E_arith + E_solver) for q and qd (SAFETY = 2); for slip, tilt and gap
+(measured relative to the tray: the soft contact is restoring, errors do not accumulate and E_arith
+is not bounded separately) TOL_x = SAFETY_OBJ (E_store + E_solver) + 2 eps |x_world| (SAFETY_OBJ = 4
+covers the in-step arithmetic), but never below OBJ_FLOOR, the tolerances these checks had before
+(5-10x the CPU observations): in the default world the solver term is 0 (MuJoCo C terminates alike
+at 1e-6 and 1e-8) and the derived value alone (~3e-6) would be tighter than anything yet observed
+on a GPU. Values on this machine (CPU): default q 6.8e-5 rad, qd 3.0e-4 rad/s; random q 2.0e-4
+rad, qd 9.1e-4 rad/s (8.5x the H100's 1.07e-4), slip 2.1e-4 m, tilt 3.5e-3 rad, gap 1.3e-4 m. Each is asserted to stay
+far below the event thresholds (2 mm slip, 0.05 rad tilt, 1 mm gap) and the tracking bounds, so a
+derived tolerance can never make the comparison vacuous. Comparisons between MuJoCo-Warp worlds of
+one batch (identical copies on CUDA, where contact sums may run in another order) use
+SAFETY (E_arith + E_solver) of the default world: the same inputs, a different rounding order.
 Cost (2 CPU cores): cold kernel compile 40-70 s once (the Warp kernel cache then loads in ~1-2 s),
 the rest ~8 s.
 """
@@ -39,12 +69,14 @@ T = 400  # steps of 1 ms
 A = 0.03 * np.array([1, -1, 1, 1, -1, 1, 1.0])
 OMEGA = 2 * np.pi
 
-# tolerances (see the module docstring for the observed values)
-TOL_Q = 2e-5  # rad
-TOL_QD = 1e-4  # rad/s
-TOL_SLIP = 2e-5  # m
-TOL_GAP = 5e-5  # m
-TOL_TILT = 3e-3  # rad
+DT = 1e-3
+EPS32 = float(np.finfo(np.float32).eps)
+SOLVER_FLOOR_F32 = 1e-6  # MuJoCo-Warp's smallest solver tolerance (waitr_warp.sim.batch)
+SAFETY = 2.0
+SAFETY_OBJ = 4.0
+OBJ_FLOOR = {"slip": 2e-5, "tilt": 3e-3, "gap": 5e-5}  # [m, rad, m]
+# ceilings no derived tolerance may reach (far below the events and the tracking bounds)
+CEIL = {"q": 2e-3, "qd": 5e-3, "slip": 5e-4, "tilt": 1e-2, "gap": 2.5e-4}
 BUMP_LINK = "half_arm_2_link_capsule"
 
 
@@ -80,19 +112,67 @@ def _bump_obstacle(arm, world, tau):
     return c, np.full(3, 0.04)
 
 
-def _run_c(arm, obstacles, q0, tau, params=None):
+def _run_c(arm, obstacles, q0, tau, params=None, mode="float64"):
+    """MuJoCo C run. mode "float64" (also records the per-step scales of the float32 bound),
+    "store32" (qpos/qvel rounded to float32 after each step) or "solver32" (solver tolerance at
+    MuJoCo-Warp's floor)."""
     from waitr_warp.sim.world import SimWorld
 
     s = SimWorld(arm, obstacles, q0=q0, params=params)
-    rec = {k: [] for k in ("q", "qd", "slip", "tilt", "gap", "contact")}
+    m, d = s.model, s.data
+    if mode == "solver32":
+        m.opt.tolerance = max(m.opt.tolerance, SOLVER_FLOOR_F32)
+    v = s._vadr
+    Mf = np.zeros((m.nv, m.nv))
+    rec = {k: [] for k in ("q", "qd", "slip", "tilt", "gap", "contact", "a", "x")}
     for k in range(T):
         s.step(tau[k])
+        if mode == "store32":
+            d.qpos[:] = d.qpos.astype(np.float32)
+            d.qvel[:] = d.qvel.astype(np.float32)
+        if mode == "float64":
+            mujoco.mj_fullM(m, d, Mf)
+            M = Mf[np.ix_(v, v)]
+            pens = [-c.dist for c in d.contact[: d.ncon] if c.dist < 0]
+            xmax = max([np.abs(c.pos).max() for c in d.contact[: d.ncon]], default=0.0)
+            c_k = xmax / np.mean(pens) if pens else 0.0
+            rec["a"].append(np.abs(np.linalg.inv(M)).sum(1).max()
+                            * (np.linalg.cond(M) * (np.abs(tau[k]).max() + np.abs(d.qfrc_bias[v]).max())
+                               + c_k * np.abs(d.qfrc_constraint[v]).max()))
+            rec["x"].append(np.abs(d.xpos).max())
         r = s.report()
         for key in ("q", "qd", "slip", "tilt", "gap"):
             rec[key].append(getattr(r, key))
         rec["contact"].append(sorted({(a, b) for a, b, _ in r.arm_contacts}
                                      | {("object", b) for b, _ in r.object_contacts}))
     return {k: (v if k == "contact" else np.array(v)) for k, v in rec.items()}
+
+
+def _arith_bound(c, n_q=7):
+    """E_arith per step (module docstring): (E_q (T,) [rad], E_qd (T,) [rad/s])."""
+    e_qd = np.cumsum(DT * n_q * EPS32 * c["a"])
+    return np.cumsum(DT * e_qd), e_qd
+
+
+def _tolerances(arm, obstacles, q0, tau, params, c):
+    """TOL per measured quantity for one world (module docstring), from its float64 run ``c``."""
+    dev = {}
+    for mode in ("store32", "solver32"):
+        r = _run_c(arm, obstacles, q0, tau, params, mode=mode)
+        dev[mode] = {k: np.abs(r[k] - c[k]).max() for k in ("q", "qd", "slip", "tilt", "gap")}
+    e_q, e_qd = _arith_bound(c)
+    st, so = dev["store32"], dev["solver32"]
+    tol = {"q": SAFETY * (st["q"] + e_q[-1] + so["q"]), "qd": SAFETY * (st["qd"] + e_qd[-1] + so["qd"])}
+    meas = 2 * EPS32 * c["x"].max()
+    for k in ("slip", "tilt", "gap"):
+        tol[k] = max(OBJ_FLOOR[k], SAFETY_OBJ * (st[k] + so[k]) + (meas if k != "tilt" else 2 * EPS32))
+    tol["batch_q"] = SAFETY * (e_q[-1] + so["q"])  # MuJoCo-Warp vs itself: rounding order only
+    return tol
+
+
+def _check_ceilings(tol, keys):
+    for k in keys:
+        assert tol[k] < CEIL[k], f"derived tolerance for {k} ({tol[k]:.3g}) reaches its ceiling {CEIL[k]:g}"
 
 
 @pytest.fixture(scope="module", params=DEVICES)
@@ -130,12 +210,17 @@ def runs(request):
                                       | {("object", c) for c, _ in r.object_contacts}) for r in reps])
     step_s = (time.perf_counter() - t) / T
     warp = {k: (v if k == "contact" else np.array(v)) for k, v in rec.items()}
-    c = {"default": _run_c(arm, default.obstacles, default.q_start, tau_d),
-         "bump": _run_c(arm, bump, default.q_start, tau_d),
-         "random": _run_c(arm, rand.obstacles, rand.q_start, tau_r, params=p_rand)}
+    cases = {"default": (default.obstacles, default.q_start, tau_d, None),
+             "bump": (bump, default.q_start, tau_d, None),
+             "random": (rand.obstacles, rand.q_start, tau_r, p_rand)}
+    c = {name: _run_c(arm, obs, q0, tq, params=pp) for name, (obs, q0, tq, pp) in cases.items()}
+    tol = {name: _tolerances(arm, obs, q0, tq, pp, c[name]) for name, (obs, q0, tq, pp) in cases.items()}
+    for name, t in tol.items():
+        print(f"\n[{device}] derived tolerances {name}: " + ", ".join(f"{k} {v:.2e}" for k, v in t.items()))
     print(f"\n[{device}] BatchSim build {build_s:.1f} s (first step incl. kernel load/compile {b.compile_s:.1f} s), "
           f"{1e3 * step_s:.1f} ms per batched step + reports (nworld {b.nworld}); batched fields {b.batched}")
-    return {"b": b, "warp": warp, "c": c, "device": device, "bump_geom": f"obstacle_{len(default.obstacles)}"}
+    return {"b": b, "warp": warp, "c": c, "tol": tol, "device": device,
+            "bump_geom": f"obstacle_{len(default.obstacles)}"}
 
 
 def _diff(runs, w, name, key):
@@ -148,11 +233,15 @@ def test_parity_with_mujoco_c(runs, w, name):
     ds, dt, dg = (_diff(runs, w, name, k) for k in ("slip", "tilt", "gap"))
     print(f"\n[{runs['device']}] {name}: max|dq| {dq:.2e} rad, max|dqd| {dqd:.2e} rad/s, slip {ds:.2e} m, "
           f"tilt {dt:.2e} rad, gap {dg:.2e} m")
-    assert dq < TOL_Q and dqd < TOL_QD
-    assert ds < TOL_SLIP and dg < TOL_GAP and dt < TOL_TILT
+    tol = runs["tol"][name]
+    _check_ceilings(tol, CEIL)
+    got = {"q": dq, "qd": dqd, "slip": ds, "tilt": dt, "gap": dg}
+    bad = {k: f"{v:.3g} >= {tol[k]:.3g}" for k, v in got.items() if not v < tol[k]}
+    assert not bad, bad
     # the arm really moved and the object stayed put (no slip/tip/lift-off event in either)
     assert np.abs(runs["c"][name]["q"][-1] - runs["c"][name]["q"][0]).max() > 0.03
-    assert runs["c"][name]["slip"].max() < 1e-4 and np.asarray(runs["warp"]["slip"])[:, w].max() < 1e-4
+    c_slip = runs["c"][name]["slip"].max()
+    assert c_slip < 1e-4 and np.asarray(runs["warp"]["slip"])[:, w].max() < c_slip + tol["slip"]
     assert not any(runs["c"][name]["contact"]) and not any(cc[w] for cc in runs["warp"]["contact"])
 
 
@@ -160,8 +249,8 @@ def test_identical_copies(runs):
     q = runs["warp"]["q"]
     if runs["device"] == "cpu":  # Warp CPU kernels run serially: bitwise reproducible
         assert np.array_equal(q[:, 0], q[:, 1])
-    else:
-        assert np.abs(q[:, 0] - q[:, 1]).max() < 1e-6
+    else:  # the same inputs; contact sums may run in another order on CUDA
+        assert np.abs(q[:, 0] - q[:, 1]).max() < runs["tol"]["default"]["batch_q"]
 
 
 def test_different_obstacles_differ_only_at_contact(runs):
@@ -176,10 +265,11 @@ def test_different_obstacles_differ_only_at_contact(runs):
     assert not any(con[k][0] or con[k][1] for k in range(T))  # the other copies never touch anything
     # identical to world 0 before the contact (bitwise on CPU), different after
     before = np.abs(q[:first_w, 2] - q[:first_w, 0]).max()
-    assert before == 0.0 if runs["device"] == "cpu" else before < 1e-6
+    assert before == 0.0 if runs["device"] == "cpu" else before < runs["tol"]["default"]["batch_q"]
     assert np.abs(q[-1, 2] - q[-1, 0]).max() > 1e-3
     # and it follows MuJoCo C's bump world: the bump is resolved alike
-    assert np.abs(q[:, 2] - runs["c"]["bump"]["q"]).max() < 1e-4
+    _check_ceilings(runs["tol"]["bump"], ["q"])
+    assert np.abs(q[:, 2] - runs["c"]["bump"]["q"]).max() < runs["tol"]["bump"]["q"]
 
 
 def test_reset_one_world_reproduces(runs):
@@ -198,6 +288,7 @@ def test_reset_one_world_reproduces(runs):
         tt[:] = ct.gravity(q_before[0])  # arbitrary torques for the other worlds
         tt[3] = tau[k]
         b.step(tt)
+    # 10 steps: the float32 bounds of the module docstring stay below 1e-9 rad here, 1e-6 is ~10 ulps of q
     assert np.abs(b.q[3] - runs["warp"]["q"][9, 3]).max() < 1e-6
     r = b.report(3)
     assert r.slip < 1e-5 and r.time == pytest.approx(0.010)

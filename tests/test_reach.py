@@ -11,7 +11,7 @@ from waitr_warp.kernels import layout as L
 from waitr_warp.pinocchio_model import build_model
 from waitr_warp.reference import reach as RR
 
-from conftest import DEVICES
+from conftest import DEVICES, assert_arenas_agree
 from test_pz_algebra import assert_same
 
 
@@ -164,9 +164,8 @@ def test_128_intervals_and_devices_agree(arm, device):
         out.append((read_arena(d.arena), d.vol_box.numpy()))
     (H0, b0), (H1, b1) = out
     assert H0.flag_dict()["scratch_overflow"] == 0
-    np.testing.assert_allclose(H1.coef, H0.coef, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(H1.rad, H0.rad, rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(H1.key, H0.key)
+    same = assert_arenas_agree(H0, H1)  # keys, coefficients, radii; ulp-level truncation flips tolerated
+    print(f"\n[{device}] slots with identical terms: {100 * same:.2f} %")
     np.testing.assert_allclose(b1, b0, rtol=1e-9, atol=1e-12)
     # later intervals end at rest: the last interval's velocity PZ is small around 0
     v = H0.pz(127, L.QD + 6)

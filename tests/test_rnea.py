@@ -14,7 +14,7 @@ from waitr_warp.reference.pz import PZ
 from waitr_warp.reference.reach import bernstein_coefficients
 from waitr_warp.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
 
-from conftest import DEVICES
+from conftest import DEVICES, assert_arenas_agree
 
 
 def _point_state_rnea(m, q, qd, qd_a, qdd_a, device):
@@ -191,8 +191,7 @@ def test_rnea_devices_agree(arm, device):
         R.reach_all(m, d, *CONFIGS[0])
         out.append((read_arena(d.arena), d.con_sup.numpy()))
     (H0, s0), (H1, s1) = out
-    np.testing.assert_array_equal(H1.key[:, L.TAU:], H0.key[:, L.TAU:])
-    np.testing.assert_allclose(H1.coef[:, L.TAU:], H0.coef[:, L.TAU:], rtol=1e-9, atol=1e-12)
+    assert_arenas_agree(H0, H1, slots=slice(L.TAU, None))  # ulp-level truncation flips tolerated
     np.testing.assert_allclose(s1, s0, rtol=1e-9, atol=1e-12)
     assert H0.flag_dict()["scratch_overflow"] == 0 and H0.flag_dict()["exponent_overflow"] == 0
 
