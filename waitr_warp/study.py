@@ -201,7 +201,9 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
 
     def lost(proc, conn, spec, started, why, kind):
         conn.close()
-        proc.join(5)
+        proc.join(5)  # reaped first: its exit code (the signal) is known only then
+        if why is None:
+            why = _death(proc)
         if Path(spec["out"]).exists():  # it died after its result was written: that result stands
             on_result(json.loads(Path(spec["out"]).read_text()))
             return
@@ -254,7 +256,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
                         on_result(res)
                         idle.append((proc, conn))
                     else:
-                        lost(proc, conn, spec, started, _death(proc), "worker_crashed")
+                        lost(proc, conn, spec, started, None, "worker_crashed")
                 elif trial_timeout is not None and time.time() - started >= trial_timeout:
                     del busy[conn]
                     proc.kill()
