@@ -725,7 +725,7 @@ def _int_list(s, what: str) -> tuple:
 def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optional[str] = None,
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
-            console=None) -> list:
+            console=None, opt_level: Optional[int] = None) -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -737,6 +737,8 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     if repeats < 1:
         raise InputError("<command line>", "--repeats", repeats, "expected >= 1")
     wp.config.log_level = max(wp.config.log_level, 30)  # warnings only: no banner, no module-load lines
+    if opt_level is not None:  # Warp's compiler optimisation level (0-3; default -O3 on CUDA, -O2 on CPU)
+        wp.config.optimization_level = int(opt_level)
     wp.init()
     if cold:
         console.print(f"fresh kernel cache: {use_fresh_kernel_cache()}", style="dim")
@@ -780,6 +782,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-tightness", dest="tightness_report", action="store_false")
     p.add_argument("--tightness-json", default=None)
     p.add_argument("--cold", action="store_true", help="use an empty kernel cache (compile_s includes compiles)")
+    p.add_argument("--opt-level", type=int, default=None, choices=range(4),
+                   help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)")
     a = p.parse_args(argv)
     try:
         run_cli(**vars(a))
