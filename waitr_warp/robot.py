@@ -20,7 +20,8 @@ import numpy as np
 
 from .errors import InputError
 from .objects import ObjectSpec, TraySpec
-from .spatial import combine_bodies, inertia_matrix, is_physical_inertia, rpy_to_matrix
+from .spatial import (combine_bodies, inertia_matrix, inertia_six, is_physical_inertia, matrix_to_rpy,
+                      quat_to_matrix, rpy_to_matrix)
 
 DATA = Path(__file__).parent / "data"
 DEFAULT_ROBOT = DATA / "kinova_gen3.toml"
@@ -133,10 +134,33 @@ def _num(src, d, key, where, default=None, positive=False, nonneg=False):
 
 
 def _inertia(src, d, where):
+    if "principal_inertia" in d:  # MuJoCo form: principal moments + principal-axes quaternion (w x y z)
+        moments = _vec(src, d, "principal_inertia", 3, where)
+        R = quat_to_matrix(_quat(src, d, "principal_quat", where))
+        six = inertia_six(R @ np.diag(moments) @ R.T)
+        if not is_physical_inertia(inertia_matrix(six), tol=1e-12):
+            raise InputError(src, f"{where}.principal_inertia", list(moments), "not physical")
+        return six
     six = _vec(src, d, "inertia", 6, where)
     if not is_physical_inertia(inertia_matrix(six), tol=1e-12):
         raise InputError(src, f"{where}.inertia", list(six), "not positive semi-definite / physical")
     return six
+
+
+def _quat(src, d, key, where):
+    qv = _vec(src, d, key, 4, where)
+    if not 0.9 < np.linalg.norm(qv) < 1.1:
+        raise InputError(src, f"{where}.{key}", list(qv), "not a unit quaternion (w x y z)")
+    return qv
+
+
+def _orientation(src, d, where, default=None):
+    """Frame orientation as rpy [rad]: from ``rpy`` or from a quaternion ``quat`` (w x y z, MuJoCo's form)."""
+    if "quat" in d:
+        if "rpy" in d:
+            raise InputError(src, f"{where}.quat", d["quat"], "give either rpy or quat, not both")
+        return matrix_to_rpy(quat_to_matrix(_quat(src, d, "quat", where)))
+    return _vec(src, d, "rpy", 3, where, default=default)
 
 
 def _capsule(src, d, where) -> Capsule:
@@ -146,13 +170,13 @@ def _capsule(src, d, where) -> Capsule:
                    _num(src, d, "radius", where, positive=True))
 
 
-def _fixed(src, d, where, parent=None) -> FixedBody:
+def _fixed(src, d, where, parent=None, massless_ok=False) -> FixedBody:
     return FixedBody(
         name=str(d.get("name", where)),
         parent=str(d.get("parent", parent or "")),
         xyz=_vec(src, d, "xyz", 3, where, default=(0, 0, 0)),
-        rpy=_vec(src, d, "rpy", 3, where, default=(0, 0, 0)),
-        mass=_num(src, d, "mass", where, positive=True),
+        rpy=_orientation(src, d, where, default=(0, 0, 0)),
+        mass=_num(src, d, "mass", where, positive=not massless_ok, nonneg=massless_ok),
         com=_vec(src, d, "com", 3, where),
         inertia=_inertia(src, d, where),
     )
@@ -173,7 +197,7 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
             raise InputError(source, f"{w}.lower", lower, f"must be below upper = {upper}")
         joints.append(JointSpec(
             name=str(jd.get("name", f"joint_{i + 1}")), child=str(jd.get("child", f"link_{i + 1}")),
-            xyz=_vec(source, jd, "xyz", 3, w), rpy=_vec(source, jd, "rpy", 3, w),
+            xyz=_vec(source, jd, "xyz", 3, w), rpy=_orientation(source, jd, w),
             lower=lower, upper=upper,
             velocity_limit=_num(source, jd, "velocity_limit", w, positive=True),
             torque_limit=_num(source, jd, "torque_limit", w, positive=True),
@@ -202,7 +226,7 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
         base=_fixed(source, base, "base"),
         base_capsule=_capsule(source, base.get("capsule"), "base.capsule"),
         joints=tuple(joints), capsules=tuple(capsules),
-        gripper=_fixed(source, grip, "gripper", parent=joints[-1].child), source=source)
+        gripper=_fixed(source, grip, "gripper", parent=joints[-1].child, massless_ok=True), source=source)
 
 
 def load_robot(path: str | Path | None = None) -> RobotDescription:
@@ -223,6 +247,48 @@ def load_robot(path: str | Path | None = None) -> RobotDescription:
     except tomllib.TOMLDecodeError as e:
         raise InputError(path, "<toml>", None, f"not valid TOML: {_one_line(e)}") from None
     return robot_from_dict(d, str(path))
+
+
+def load_arm(path: str | Path | None = None) -> "ExtendedArm":
+    """Robot description plus the optional ``[tray]`` and ``[object]`` tables of the same TOML file.
+
+    A file without those tables gets the default TraySpec / ObjectSpec (the Gen3 WAITR setup). Tray keys:
+    size, center, mass, com, inertia, xyz, rpy, contact_xyz; object keys: shape, size, mass, inertia,
+    com_height, contact_radius, mu (units as in :mod:`waitr_warp.objects`).
+    """
+    robot = load_robot(path)
+    d = tomllib.loads(Path(robot.source).read_bytes().decode("utf-8-sig"))
+    src = robot.source
+    tray, obj = TraySpec(), ObjectSpec()
+    if "tray" in d:
+        t = d["tray"]
+        if not isinstance(t, dict):
+            raise InputError(src, "tray", t, "expected a table [tray]")
+        size = _vec(src, t, "size", 3, "tray")
+        if np.any(size <= 0):
+            raise InputError(src, "tray.size", list(size), "side lengths must be > 0")
+        tray = TraySpec(size=tuple(size), center=tuple(_vec(src, t, "center", 3, "tray")),
+                        mass=_num(src, t, "mass", "tray", positive=True), com=tuple(_vec(src, t, "com", 3, "tray")),
+                        inertia=tuple(_inertia(src, t, "tray")),
+                        xyz=tuple(_vec(src, t, "xyz", 3, "tray", default=(0, 0, 0))),
+                        rpy=tuple(_vec(src, t, "rpy", 3, "tray", default=(0, 0, 0))),
+                        contact_xyz=tuple(_vec(src, t, "contact_xyz", 3, "tray")))
+    if "object" in d:
+        o = d["object"]
+        if not isinstance(o, dict):
+            raise InputError(src, "object", o, "expected a table [object]")
+        shape = o.get("shape", "box")
+        if shape not in ("box", "cylinder"):
+            raise InputError(src, "object.shape", shape, "expected 'box' or 'cylinder'")
+        size = _vec(src, o, "size", 3, "object")
+        if np.any(size <= 0):
+            raise InputError(src, "object.size", list(size), "side lengths must be > 0")
+        obj = ObjectSpec(shape=shape, size=tuple(size), mass=_num(src, o, "mass", "object", positive=True),
+                         inertia=tuple(_inertia(src, o, "object")),
+                         com_height=_num(src, o, "com_height", "object", positive=True),
+                         contact_radius=_num(src, o, "contact_radius", "object", positive=True),
+                         mu=_num(src, o, "mu", "object", positive=True))
+    return ExtendedArm(robot, tray, obj)
 
 
 def _one_line(e) -> str:

@@ -18,6 +18,30 @@ def rpy_to_matrix(rpy) -> np.ndarray:
     )
 
 
+def matrix_to_rpy(R) -> np.ndarray:
+    """Rotation matrix (3, 3) -> URDF roll-pitch-yaw [rad] with ``rpy_to_matrix(matrix_to_rpy(R)) == R``.
+
+    At gimbal lock (pitch = +-pi/2) yaw is set to 0 and roll absorbs the remaining rotation.
+    """
+    R = np.asarray(R, float)
+    sp = -R[2, 0]
+    if abs(sp) < 1.0 - 1e-12:
+        return np.array([np.arctan2(R[2, 1], R[2, 2]), np.arcsin(sp), np.arctan2(R[1, 0], R[0, 0])])
+    pitch = np.copysign(np.pi / 2, sp)
+    # R = Ry(+-pi/2) Rx(roll): R[0, 1] = +-sin(roll), R[1, 1] = cos(roll)
+    return np.array([np.arctan2(np.sign(sp) * R[0, 1], R[1, 1]), pitch, 0.0])
+
+
+def quat_to_matrix(wxyz) -> np.ndarray:
+    """Quaternion (w, x, y, z), normalised first (MuJoCo's convention) -> rotation matrix (3, 3)."""
+    w, x, y, z = np.asarray(wxyz, float) / np.linalg.norm(wxyz)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
 def rot_z(angle: float) -> np.ndarray:
     """Rotation about z by ``angle`` [rad], shape (3, 3)."""
     c, s = np.cos(angle), np.sin(angle)
