@@ -1,0 +1,226 @@
+"""NoT constants (Model) and the per-step dynamics terms (Data) of the arm, tray and object.
+
+Frames and conventions (paper Sec. II-III): the task point is the object's centre of mass, its twist
+xd = (v, w) (6,) and acceleration xdd (6,) are expressed in the world (= robot base) axes ("spatial"
+in the paper; Pinocchio's LOCAL_WORLD_ALIGNED). The controller's model of the object is the nominal
+one: at rest on the tray, its frame = the tray's contact frame lifted by the COM height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ..pinocchio_model import build_model
+from ..robot import DATA, ExtendedArm, load_arm
+
+IIWA = DATA / "kuka_iiwa7.toml"
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Task and posture gains of eq. (11) and (16) (paper Table I).
+
+    Attributes:
+        kp: (6,) position [1/s^2] and orientation [1/s^2] stiffness of eq. (11).
+        kd: (6,) damping [1/s]; Table I: 2 sqrt(kp).
+        kp_posture [1/s^2], kd_posture [1/s]: link-4 COM height task, eq. (16); kd = sqrt(kp).
+    """
+
+    kp: tuple = (35.0, 35.0, 35.0, 380.0, 380.0, 380.0)
+    kd: tuple = tuple(2.0 * np.sqrt([35.0, 35.0, 35.0, 380.0, 380.0, 380.0]))
+    kp_posture: float = 5.0
+    kd_posture: float = float(np.sqrt(5.0))
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Diagonal weights of the QP cost (7): ||xd||_W1 + ||xdd - xdd_c||_W2 + ||F||_W3 + ||Lambda||_W4 + ||s||_W5.
+
+    Table I values, except where Table I cannot be applied as printed (see ``grasp_slack`` and
+    ``lam``): W4 is printed as 2e4 I_6 but Lambda has k n_c = 16 entries; with the printed unit weight
+    on the 3 n_c grasp slacks the QP would put the whole object wrench into that slack (Lambda -> 0
+    costs less than any tracking error) and the friction constraint would never act.
+
+    Attributes:
+        xd (W1), xdd (W2), force (W3): (6,) each.
+        lam: W4 on each of the 16 pyramid coefficients [1/N^2].
+        lam_slack, q_slack, qd_slack, dyn_slack, grasp_slack: the W5 blocks (Table I order: Lambda 4 n_c
+            x 5e4, q n x 200, qd n x 100, F 6 x 100, grasp 3 n_c x 1 as printed).
+    """
+
+    xd: tuple = (1.0,) * 6
+    xdd: tuple = (100.0, 100.0, 325.0, 250.0, 250.0, 250.0)
+    force: tuple = (0.025,) * 6
+    lam: float = 1.0
+    lam_slack: float = 5e4
+    q_slack: float = 200.0
+    qd_slack: float = 100.0
+    dyn_slack: float = 100.0
+    grasp_slack: float = 1e6
+
+
+def grasp_matrix(points: np.ndarray) -> np.ndarray:
+    """Grasp matrix G (6, 3 n_c) mapping contact forces (body frame) to the object wrench about its COM.
+
+    Args:
+        points: (n_c, 3) contact points relative to the COM, in the object frame [m].
+    """
+    n_c = points.shape[0]
+    G = np.zeros((6, 3 * n_c))
+    for i, p in enumerate(points):
+        G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        G[3:, 3 * i:3 * i + 3] = pin.skew(p)
+    return G
+
+
+def pyramid(mu: float, n_c: int, k: int = 4) -> np.ndarray:
+    """Friction pyramid generators F_hat (3 n_c, k n_c): unit edges (mu cos a, mu sin a, 1) / sqrt(1 + mu^2).
+
+    The pyramid is inscribed in Coulomb's cone (exact along the object's x and y axes, mu / sqrt(2)
+    along the diagonals for k = 4): any F_c = F_hat Lambda with Lambda >= 0 lies inside the cone.
+    """
+    a = 2 * np.pi * np.arange(k) / k
+    edges = np.stack([mu * np.cos(a), mu * np.sin(a), np.ones(k)]) / np.sqrt(1 + mu * mu)
+    F = np.zeros((3 * n_c, k * n_c))
+    for i in range(n_c):
+        F[3 * i:3 * i + 3, k * i:k * i + k] = edges
+    return F
+
+
+@dataclass
+class NotModel:
+    """Constants of the NoT controller for one arm + tray + object.
+
+    Attributes:
+        arm: the extended arm (robot, tray, object specs).
+        pin_model: Pinocchio model of arm + tray (object excluded: eq. 5 adds it in task space).
+        frame_task: frame id of the object COM (task point); frame_posture: link-4 COM (posture task).
+        posture_link: index of the link whose COM height the posture task holds (3 = link 4).
+        n: joint count. mass_o [kg], inertia_o (3, 3) [kg m^2] about the COM in the object frame.
+        points: (n_c, 3) contact points (bottom-face corners) relative to the COM [m].
+        G: (6, 3 n_c) grasp matrix; G_pinv: (3 n_c, 6); F_hat: (3 n_c, k n_c) pyramid generators.
+        q_lower, q_upper, qd_limit, tau_limit: (n,) joint limits [rad], [rad/s], [N m].
+        gains, weights: Table I parameters. dt: control period [s] (the QP's delta t).
+        xdd_limit: (6,) |xdd| bound of the QP [m/s^2, rad/s^2] (the paper gives no value).
+    """
+
+    arm: ExtendedArm
+    dt: float = 1e-3
+    gains: Gains = field(default_factory=Gains)
+    weights: Weights = field(default_factory=Weights)
+    xdd_limit: tuple = (30.0, 30.0, 30.0, 100.0, 100.0, 100.0)
+    posture_link: int = 3
+    k_faces: int = 4
+
+    def __post_init__(self):
+        arm = self.arm
+        m = build_model(arm, extended=False)
+        last = m.njoints - 1
+        T = arm.T_link_contact.copy()
+        T[:3, 3] = T[:3, 3] + T[:3, :3] @ arm.obj.com
+        self.frame_task = m.addFrame(pin.Frame("object_com", last, 0, pin.SE3(T[:3, :3], T[:3, 3]),
+                                               pin.FrameType.OP_FRAME))
+        j = self.posture_link + 1
+        self.frame_posture = m.addFrame(pin.Frame("posture_com", j, 0, pin.SE3(np.eye(3), m.inertias[j].lever),
+                                                  pin.FrameType.OP_FRAME))
+        self.pin_model = m
+        self.n = arm.n_q
+        self.mass_o = float(arm.obj.mass)
+        self.inertia_o = arm.obj.inertia_matrix
+        hx, hy = arm.obj.size[0] / 2, arm.obj.size[1] / 2
+        h = arm.obj.com_height
+        self.points = np.array([[sx * hx, sy * hy, -h] for sx in (-1, 1) for sy in (-1, 1)])
+        self.G = grasp_matrix(self.points)
+        self.G_pinv = np.linalg.pinv(self.G)
+        self.F_hat = pyramid(arm.obj.mu, len(self.points), self.k_faces)
+        self.q_lower, self.q_upper = arm.lower, arm.upper
+        self.qd_limit, self.tau_limit = arm.velocity_limit, arm.torque_limit
+        self.gravity = float(arm.robot.gravity)
+
+    @property
+    def n_c(self) -> int:
+        return int(self.points.shape[0])
+
+    @property
+    def mu(self) -> float:
+        return float(self.arm.obj.mu)
+
+    def make_data(self) -> "NotData":
+        return NotData(self)
+
+
+def iiwa_model(**kw) -> NotModel:
+    """NoT model of the KUKA iiwa 7 with the paper's simulation tray and cube (data/kuka_iiwa7.toml)."""
+    return NotModel(load_arm(IIWA), **kw)
+
+
+class NotData:
+    """Per-step dynamics terms (filled by :func:`dynamics_terms`); n = joints.
+
+    Attributes:
+        pin_data: Pinocchio workspace.
+        M: (n, n) arm + tray joint inertia [kg m^2]; h: (n,) c + g [N m].
+        J: (6, n) task Jacobian (object COM, world axes); Jdqd: (6,) Jdot qd [m/s^2, rad/s^2].
+        x_p: (3,) task point [m]; R: (3, 3) object frame; xd: (6,) task twist J qd.
+        Mbar: (6, 6) arm task inertia (J M^-1 J^T)^-1; bbar: (6,) cbar + gbar (eq. 2).
+        Mo: (6, 6) object spatial inertia at its COM; bo: (6,) C_o^s v + g_o^s (eq. 4).
+        Mu: (6, 6) = Mbar + Mo; bu: (6,) = bbar + bo (eq. 5-6).
+        Rb: (6, 6) blockdiag(R^T, R^T): spatial wrench at the COM -> object body frame.
+        Mw: (n, n) joint inertia with the object welded, M + J^T Mo J; hw: (n,) its c + g.
+        Jp: (1, n) posture Jacobian (link-4 COM height); Jpdqd: (1,); xp_z: posture height [m].
+    """
+
+    def __init__(self, model: NotModel):
+        self.pin_data = model.pin_model.createData()
+        n = model.n
+        self.M = np.zeros((n, n))
+        self.h = np.zeros(n)
+        self.J = np.zeros((6, n))
+
+
+def dynamics_terms(model: NotModel, data: NotData, q, qd) -> NotData:
+    """Fill ``data`` with the dynamics of eq. (2)-(6) at joint state (q (n,) [rad], qd (n,) [rad/s])."""
+    pm, pd = model.pin_model, data.pin_data
+    q, qd = np.asarray(q, float), np.asarray(qd, float)
+    pin.computeAllTerms(pm, pd, q, qd)
+    M = pd.M
+    M = np.triu(M) + np.triu(M, 1).T
+    h = pd.nle.copy()
+    pin.forwardKinematics(pm, pd, q, qd, np.zeros(pm.nv))
+    pin.updateFramePlacements(pm, pd)
+    ft, fp = model.frame_task, model.frame_posture
+    J = pin.getFrameJacobian(pm, pd, ft, LWA)
+    Jdqd = pin.getFrameClassicalAcceleration(pm, pd, ft, LWA).vector
+    Jp = pin.getFrameJacobian(pm, pd, fp, LWA)[2:3]
+    Jpdqd = pin.getFrameClassicalAcceleration(pm, pd, fp, LWA).linear[2:3]
+    oMf = pd.oMf[ft]
+    R = oMf.rotation.copy()
+    Minv = np.linalg.inv(M)
+    JMi = J @ Minv
+    Mbar = np.linalg.inv(JMi @ J.T)
+    bbar = Mbar @ (JMi @ h - Jdqd)
+    xd = J @ qd
+    w = xd[3:]
+    Iw = R @ model.inertia_o @ R.T
+    Mo = np.zeros((6, 6))
+    Mo[:3, :3] = model.mass_o * np.eye(3)
+    Mo[3:, 3:] = Iw
+    bo = np.concatenate([[0.0, 0.0, model.mass_o * model.gravity], np.cross(w, Iw @ w)])
+    Rb = np.zeros((6, 6))
+    Rb[:3, :3] = R.T
+    Rb[3:, 3:] = R.T
+    d = data
+    d.M, d.h, d.Minv, d.J, d.Jdqd = M, h, Minv, J, Jdqd
+    d.x_p, d.R, d.xd = oMf.translation.copy(), R, xd
+    d.Mbar, d.bbar, d.Mo, d.bo = Mbar, bbar, Mo, bo
+    d.Mu, d.bu, d.Rb = Mbar + Mo, bbar + bo, Rb
+    d.Mw = M + J.T @ Mo @ J
+    d.hw = h + J.T @ (Mo @ Jdqd + bo)
+    d.Jp, d.Jpdqd = Jp, Jpdqd
+    d.xp_z = float(pd.oMf[fp].translation[2])
+    d.xpd_z = float((Jp @ qd)[0])
+    return d

@@ -1,0 +1,167 @@
+"""Controllers: NoT (QP (7) + multi-task OSC, paper Sec. V) and the baselines of Sec. VI-D.
+
+All map (t [s], q (n,) [rad], qd (n,) [rad/s]) to joint torques tau (n,) [N m] at the control rate.
+
+- :class:`NotController`: eq. (11) commanded acceleration from the (tilted) desired trajectory, the QP
+  (7) gives F*, tau = J^T F* + (I - J^T Jbar^T) J_pos^T F_pos with the posture task (14)-(16) on the
+  link-4 COM height. ``use_qp=False, tilt=False`` is the paper's OSC baseline: F = M_u xdd_c + b_u (6).
+- :class:`IdController`: classical inverse dynamics (1) with tau_ext = 0 (no object model): joint
+  references from closed-loop inverse kinematics of the same task trajectory, computed-torque tracking.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .model import NotModel, dynamics_terms, LWA
+from .motions import TestMotion, level_rotation
+from .qp import NotQP
+from .tilting import TiltProfile
+
+
+def axis_rotation(k, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` [rad] about the unit axis k (3,)."""
+    return pin.exp3(np.asarray(k, float) * angle)
+
+
+@dataclass
+class TaskReference:
+    """Desired object COM trajectory: the test motion plus (optionally) the tilt about k = u x z.
+
+    Attributes:
+        motion: the straight-line motion. tilt: TiltProfile or None (tray kept level).
+        R0: (3, 3) initial orientation. k: (3,) tilt axis (world).
+    """
+
+    motion: TestMotion
+    tilt: TiltProfile | None
+    R0: np.ndarray = field(default_factory=level_rotation)
+
+    def __post_init__(self):
+        u = np.asarray(self.motion.direction, float)
+        self.k = np.cross(u, [0.0, 0.0, 1.0])
+
+    def __call__(self, t: float):
+        """(p (3,), R (3, 3), twist (6,), acceleration (6,)) desired at t [s], world axes."""
+        p, v, a = self.motion.position(t)
+        phi, phid, phidd = self.tilt(t) if self.tilt is not None else (0.0, 0.0, 0.0)
+        R = axis_rotation(self.k, phi) @ self.R0
+        return p, R, np.concatenate([v, phid * self.k]), np.concatenate([a, phidd * self.k])
+
+
+def make_reference(model: NotModel, motion: TestMotion, tilt: bool) -> TaskReference:
+    """The desired trajectory; with ``tilt`` the tilt knots come from eq. (10) at the peak accelerations."""
+    prof = None
+    if tilt:
+        t1, t2 = motion.peak_times
+        a = motion.peak_acceleration
+        prof = TiltProfile.from_motion(model.mu, t1, a, t2, -a, motion.duration, model.gravity)
+    return TaskReference(motion, prof)
+
+
+class NotController:
+    """NoT (or, with use_qp=False, the OSC-with-object-dynamics baseline).
+
+    Args:
+        model: constants. reference: desired task trajectory. use_qp: solve (7) for F (else eq. 6).
+        system_constraints: the QP's joint limit rows (wSC / woSC).
+    Attributes (last step): info: dict of xdd_c, xdd, F, the object's body-frame wrench from the QP
+        (fo_opt) and from xdd_c (fo_des), the QP result.
+    """
+
+    def __init__(self, model: NotModel, reference: TaskReference, use_qp: bool = True,
+                 system_constraints: bool = True, **qp_settings):
+        self.model, self.ref, self.use_qp = model, reference, use_qp
+        self.data = model.make_data()
+        self.qp = NotQP(model, system_constraints, **qp_settings) if use_qp else None
+        self.posture_z = None
+        self.info: dict = {}
+
+    def reset(self, q0):
+        d = dynamics_terms(self.model, self.data, q0, np.zeros(self.model.n))
+        self.posture_z = d.xp_z
+
+    def commanded_acceleration(self, t: float, d) -> np.ndarray:
+        """Eq. (11): xdd_c = xdd_d + K_p e + K_d e_dot (6,), errors in world axes (orientation: log3)."""
+        g = self.model.gains
+        p_d, R_d, v_d, a_d = self.ref(t)
+        e = np.concatenate([p_d - d.x_p, pin.log3(R_d @ d.R.T)])
+        ed = v_d - d.xd
+        return a_d + np.asarray(g.kp) * e + np.asarray(g.kd) * ed
+
+    def __call__(self, t: float, q, qd) -> np.ndarray:
+        m = self.model
+        if self.posture_z is None:
+            self.reset(q)
+        d = dynamics_terms(m, self.data, q, qd)
+        xdd_c = self.commanded_acceleration(t, d)
+        info = {"xdd_c": xdd_c}
+        if self.use_qp:
+            r = self.qp.solve(d, xdd_c, d.xd, q)
+            F, xdd = r.F, r.xdd
+            info["qp"] = r
+        else:
+            xdd = xdd_c
+            F = d.Mu @ xdd_c + d.bu
+        info.update(xdd=xdd, F=F, fo_opt=d.Rb @ (d.Mo @ xdd + d.bo), fo_des=d.Rb @ (d.Mo @ xdd_c + d.bo))
+        # posture task (14)-(16) in the null space of the transport task
+        g = m.gains
+        Mw_inv = np.linalg.inv(d.Mw)
+        Jp = d.Jp
+        Mp = 1.0 / float((Jp @ Mw_inv @ Jp.T)[0, 0])
+        xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
+        F_pos = Mp * xr + Mp * float((Jp @ Mw_inv @ d.hw)[0] - d.Jpdqd[0])
+        tau_pos = Jp[0] * F_pos
+        Jbar = Mw_inv @ d.J.T @ d.Mu  # dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1
+        tau = d.J.T @ F + (tau_pos - d.J.T @ (Jbar.T @ tau_pos))
+        self.info = info
+        return tau
+
+
+class IdController:
+    """Classical inverse dynamics (computed torque) on joint references from inverse kinematics.
+
+    The references q_d(t), qd_d(t), qdd_d(t) come from closed-loop differential IK of the level (untilted)
+    task trajectory at the control period: qd_d = J^+ (xd_d + K_ik e), integrated; qdd_d by differences.
+    tau = M (qdd_d + K_d (qd_d - qd) + K_p (q_d - q)) + h, with the arm + tray model only (eq. 1 with
+    tau_ext = 0: the object is not modelled).
+
+    Args:
+        kp [1/s^2], kd [1/s]: joint gains (the paper gives none; chosen stiff: 400 and 40).
+    """
+
+    def __init__(self, model: NotModel, reference: TaskReference, q0, horizon: float,
+                 kp: float = 400.0, kd: float = 40.0, k_ik: float = 50.0):
+        self.model, self.ref, self.kp, self.kd = model, reference, kp, kd
+        self.data = model.make_data()
+        pm, pd = model.pin_model, model.pin_model.createData()
+        dt = model.dt
+        n_steps = int(round(horizon / dt)) + 2
+        q = np.asarray(q0, float).copy()
+        qs, qds = [q.copy()], []
+        for i in range(n_steps):
+            p_d, R_d, v_d, _ = reference(i * dt)
+            pin.forwardKinematics(pm, pd, q)
+            pin.updateFramePlacements(pm, pd)
+            T = pd.oMf[model.frame_task]
+            e = np.concatenate([p_d - T.translation, pin.log3(R_d @ T.rotation.T)])
+            pin.computeJointJacobians(pm, pd, q)
+            J = pin.getFrameJacobian(pm, pd, model.frame_task, LWA)
+            qd = np.linalg.pinv(J) @ (v_d + k_ik * e)
+            qds.append(qd)
+            q = q + qd * dt
+            qs.append(q.copy())
+        self.q_ref = np.array(qs[:-1])
+        self.qd_ref = np.array(qds)
+        self.qdd_ref = np.gradient(self.qd_ref, dt, axis=0)
+        self.info: dict = {}
+
+    def __call__(self, t: float, q, qd) -> np.ndarray:
+        i = min(int(round(t / self.model.dt)), len(self.q_ref) - 1)
+        d = dynamics_terms(self.model, self.data, q, qd)
+        a = self.qdd_ref[i] + self.kd * (self.qd_ref[i] - qd) + self.kp * (self.q_ref[i] - q)
+        self.info = {"xdd": d.J @ a + d.Jdqd}
+        return d.M @ a + d.h
