@@ -40,10 +40,12 @@ class Gains:
 class Weights:
     """Diagonal weights of the QP cost (7): ||xd||_W1 + ||xdd - xdd_c||_W2 + ||F||_W3 + ||Lambda||_W4 + ||s||_W5.
 
-    Table I values, except where Table I cannot be applied as printed (see ``grasp_slack`` and
-    ``lam``): W4 is printed as 2e4 I_6 but Lambda has k n_c = 16 entries; with the printed unit weight
-    on the 3 n_c grasp slacks the QP would put the whole object wrench into that slack (Lambda -> 0
-    costs less than any tracking error) and the friction constraint would never act.
+    Table I values, except where Table I cannot be applied as printed: W4 is printed as 2e4 I_6 but
+    Lambda has k n_c = 16 entries, and 2e4 on each Lambda [N] biases xdd_z downwards (it pays to shrink
+    the normal force), so ``lam`` = 1; with the printed unit weight on the 3 n_c grasp slacks the QP
+    would put the whole object wrench into that slack (Lambda -> 0 costs less than any tracking error)
+    and the friction constraint would never act, so ``grasp_slack`` = 1e5 (chosen on test motion 2:
+    1e4 let the untilted run slip 36 mm, 1e6 made OSQP need ~10x more iterations).
 
     Attributes:
         xd (W1), xdd (W2), force (W3): (6,) each.
@@ -60,7 +62,7 @@ class Weights:
     q_slack: float = 200.0
     qd_slack: float = 100.0
     dyn_slack: float = 100.0
-    grasp_slack: float = 1e6
+    grasp_slack: float = 1e5
 
 
 def grasp_matrix(points: np.ndarray) -> np.ndarray:
@@ -106,6 +108,9 @@ class NotModel:
         q_lower, q_upper, qd_limit, tau_limit: (n,) joint limits [rad], [rad/s], [N m].
         gains, weights: Table I parameters. dt: control period [s] (the QP's delta t).
         xdd_limit: (6,) |xdd| bound of the QP [m/s^2, rad/s^2] (the paper gives no value).
+        nullspace_damping: joint damping -k M_w qd added to the posture torque before the null-space
+            projection [1/s] (not in the paper: the 1-D self-motion is otherwise held only by the soft
+            posture task, kp = 5, and drifts fast enough to break joint velocity limits; 0 disables).
     """
 
     arm: ExtendedArm
@@ -115,6 +120,7 @@ class NotModel:
     xdd_limit: tuple = (30.0, 30.0, 30.0, 100.0, 100.0, 100.0)
     posture_link: int = 3
     k_faces: int = 4
+    nullspace_damping: float = 10.0
 
     def __post_init__(self):
         arm = self.arm

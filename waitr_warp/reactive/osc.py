@@ -114,7 +114,7 @@ class NotController:
         Mp = 1.0 / float((Jp @ Mw_inv @ Jp.T)[0, 0])
         xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
         F_pos = Mp * xr + Mp * float((Jp @ Mw_inv @ d.hw)[0] - d.Jpdqd[0])
-        tau_pos = Jp[0] * F_pos
+        tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
         Jbar = Mw_inv @ d.J.T @ d.Mu  # dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1
         tau = d.J.T @ F + (tau_pos - d.J.T @ (Jbar.T @ tau_pos))
         self.info = info

@@ -137,8 +137,8 @@ class NotQP:
         xl = np.asarray(model.xdd_limit, float)
         self.l[R["xdd"]], self.u[R["xdd"]] = -xl, xl
         self.q = np.zeros(self.nz)
-        opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=1e-5, eps_rel=1e-5,
-                    max_iter=4000, check_termination=10, adaptive_rho=True)
+        opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
+                    max_iter=200, check_termination=10, adaptive_rho=True)
         opts.update(settings)
         self.solver = osqp.OSQP()
         self.solver.setup(P, self.q, self._csc(), self.l, self.u, **opts)
