@@ -346,6 +346,45 @@ def study(
                          f"({_time.perf_counter() - t0:.0f} s)"))
 
 
+@app.command("not")
+def not_(
+    motion: str = typer.Argument(..., help=H("Test motion of the NoT paper: 1 (0.6 m along +Y in 1 s) or 2 (0.6 m in 0.85 s).")),
+    controller: str = typer.Option("not", help=H("not (QP + OSC, adaptive tilting), id (inverse dynamics on IK references) or osc (OSC with object dynamics).")),
+    no_tilt: bool = typer.Option(False, "--no-tilt", help=H("NoT without the adaptive tilting function (tray kept level).")),
+    no_constraints: bool = typer.Option(False, "--no-constraints", help=H("NoT without the system constraints (joint position, velocity, torque rows of the QP).")),
+    json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the summary and the curves (slip, tracking, tilt, f_y, joint velocities) as JSON.")),
+    png: Optional[Path] = typer.Option(None, "--png", help=H("Write the curves as a PNG plot (as the paper's Fig. 4-7).")),
+):
+    """Simulate the NoT paper's test motion on the KUKA iiwa 7 in MuJoCo (1 kHz control) and report slip and tracking."""
+    try:
+        if motion not in ("1", "2"):
+            raise InputError(C.CLI, "MOTION", motion, "expected 1 or 2")
+        if controller not in ("not", "id", "osc"):
+            raise InputError(C.CLI, "--controller", controller, "expected not, id or osc")
+        if controller != "not" and (no_tilt or no_constraints):
+            raise InputError(C.CLI, "--no-tilt/--no-constraints", controller, "only apply to --controller not")
+        C.out_file("--json", json_out, (".json",))
+        C.out_file("--png", png, (".png",))
+        from .reactive.experiment import plot, run, write_json
+
+        r = run(motion, controller, tilt=not no_tilt, constraints=not no_constraints)
+        for p in (json_out, png):
+            if p is not None:
+                Path(p).parent.mkdir(parents=True, exist_ok=True)
+        if json_out is not None:
+            write_json(r, json_out)
+        if png is not None:
+            plot(r, png)
+        s = r.summary()
+        typer.echo(f"test motion {motion}, {controller}: max slip {s['max_slip_m'] * 1e3:.1f} mm, "
+                   f"max tracking error {s['max_tracking_error_m'] * 1e3:.1f} mm, "
+                   f"tilt about X [{np.degrees(s['tilt_x_min_rad']):.1f}, {np.degrees(s['tilt_x_max_rad']):.1f}] deg, "
+                   f"max |qd|/limit {s['max_qd_over_limit']:.2f}"
+                   + (f", QP solve median {s['qp_solve_median_s'] * 1e3:.3f} ms" if "qp_solve_median_s" in s else ""))
+    except (InputError, WaitrError) as e:
+        _fail(e)
+
+
 def main():
     import warp as wp
 
