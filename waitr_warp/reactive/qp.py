@@ -173,7 +173,7 @@ class NotQP:
         t0 = time.perf_counter()
         self._fill(d, np.asarray(xdd_c, float), np.asarray(xd0, float), np.asarray(q0, float))
         self.solver.update(q=self.q, l=self.l, u=self.u, Ax=self._A.T[self._mask_T])
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         wall = time.perf_counter() - t0
         self.wall_times.append(wall)
         x = res.x

@@ -1,0 +1,282 @@
+"""NoT reactive controller (Subburaman et al. 2023) on the KUKA iiwa 7: model, QP, tilting, closed loop, CLI."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+from typer.testing import CliRunner
+
+from waitr_warp import cli
+from waitr_warp.mjcf import world_model
+from waitr_warp.pinocchio_model import build_model
+from waitr_warp.reactive.experiment import run
+from waitr_warp.reactive.model import dynamics_terms, iiwa_model
+from waitr_warp.reactive.motions import MOTIONS, quintic, start_configuration
+from waitr_warp.reactive.osc import NotController, make_reference
+from waitr_warp.reactive.qp import NotQP
+from waitr_warp.reactive.tilting import TiltProfile, lean_angle, tilt_angle
+from waitr_warp.robot import DATA, load_arm
+from waitr_warp.spatial import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
+
+
+@pytest.fixture(scope="module")
+def model():
+    return iiwa_model()
+
+
+@pytest.fixture(scope="module")
+def configs(model):
+    rng = np.random.default_rng(11)
+    return rng.uniform(model.q_lower, model.q_upper, size=(15, 7))
+
+
+# ---------------------------------------------------------------------------------------------------
+# description and model agreement
+
+
+def test_description_values():
+    arm = load_arm(DATA / "kuka_iiwa7.toml")
+    assert arm.n_q == 7 and arm.robot.name == "kuka_iiwa7"
+    assert np.allclose(arm.torque_limit, [176, 176, 110, 110, 110, 40, 40])
+    assert np.allclose(np.degrees(arm.velocity_limit), [98, 98, 100, 130, 140, 180, 180], atol=1e-4)
+    assert arm.tray.mass == 0.15 and np.allclose(arm.tray.size, (0.35, 0.35, 0.0025))
+    assert arm.obj.mass == 0.1 and arm.obj.mu == 0.35 and np.allclose(arm.obj.size, 0.04)
+    # last link lumps link_7 (3.129 kg), the massless flange and the tray
+    assert arm.nominal.mass[6] == pytest.approx(3.129 + 0.15)
+    # principal inertia of link_1 rebuilt from (moments, axes): same eigenvalues
+    I1 = arm.nominal.inertia[0]
+    assert np.allclose(np.sort(np.linalg.eigvalsh(I1)), np.sort([0.0218946, 0.02183, 0.00663837]), atol=1e-6)
+    # straight-up configuration: KUKA's 0.34 + 0.4 + 0.4 + 0.126 m (this model: 0.125 to the flange) + tray
+    from waitr_warp.mjcf import contact_pose
+
+    assert contact_pose(arm, np.zeros(7))[2, 3] == pytest.approx(0.34 + 0.4 + 0.4 + 0.125 + 0.0025, abs=1e-9)
+
+
+def test_rotation_conversions_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        q = rng.normal(size=4)
+        R = quat_to_matrix(q)
+        assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1)
+        assert np.allclose(rpy_to_matrix(matrix_to_rpy(R)), R, atol=1e-12)
+    for R in (quat_to_matrix([0, 0, 0.707107, 0.707107]), quat_to_matrix([0.707107, 0.707107, 0, 0]),
+              rpy_to_matrix([0.3, np.pi / 2, 0.2]), rpy_to_matrix([0.3, -np.pi / 2, -1.0])):
+        assert np.allclose(rpy_to_matrix(matrix_to_rpy(R)), R, atol=1e-9)
+    # 180 deg about (0, 1, 1)/sqrt 2: x -> -x, y <-> z
+    assert np.allclose(quat_to_matrix([0, 0, 1, 1]), [[-1, 0, 0], [0, 0, 1], [0, 1, 0]])
+
+
+def test_pinocchio_agrees_with_mujoco(configs):
+    arm = load_arm(DATA / "kuka_iiwa7.toml")
+    m = world_model(arm, object_mode="welded")
+    pm = build_model(arm, extended=True)
+    pd = pm.createData()
+    rng = np.random.default_rng(5)
+    errM = errB = errT = 0.0
+    tray = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tray")
+    for q in configs:
+        qd = rng.uniform(-1.5, 1.5, 7)
+        d = mujoco.MjData(m)
+        d.qpos[:7], d.qvel[:7] = q, qd
+        mujoco.mj_forward(m, d)
+        M = np.zeros((7, 7))
+        mujoco.mj_fullM(m, d, M)
+        qq, vv = np.append(q, 0.0), np.append(qd, 0.0)
+        Mp = pin.crba(pm, pd, qq)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        errM = max(errM, np.abs(M - Mp[:7, :7]).max())
+        errB = max(errB, np.abs(d.qfrc_bias - pin.nonLinearEffects(pm, pd, qq, vv)[:7]).max())
+        pin.forwardKinematics(pm, pd, qq)
+        pin.updateFramePlacements(pm, pd)
+        oMt = pd.oMf[pm.getFrameId("tray")]
+        errT = max(errT, np.abs(d.site_xpos[tray] - oMt.translation).max(),
+                   np.abs(d.site_xmat[tray].reshape(3, 3) - oMt.rotation).max())
+    assert errM < 1e-6 and errB < 1e-6 and errT < 1e-9, (errM, errB, errT)
+
+
+def test_task_dynamics_match_the_welded_object_model(model, configs):
+    """Eq. (5): Mbar + M_o^s equals (J Mw^-1 J^T)^-1 of the arm with the object welded (independent model)."""
+    arm = model.arm
+    pw = build_model(arm, extended=True)
+    pdw = pw.createData()
+    fid = pw.getFrameId("object")
+    d = model.make_data()
+    rng = np.random.default_rng(2)
+    for q in configs[:8]:
+        qd = rng.uniform(-1, 1, 7)
+        dynamics_terms(model, d, q, qd)
+        qq, vv = np.append(q, 0.0), np.append(qd, 0.0)
+        Mw = pin.crba(pw, pdw, qq)
+        Mw = (np.triu(Mw) + np.triu(Mw, 1).T)[:7, :7]
+        hw = pin.nonLinearEffects(pw, pdw, qq, vv)[:7]
+        pin.computeJointJacobians(pw, pdw, qq)
+        pin.updateFramePlacements(pw, pdw)
+        # object frame is at the bottom face: shift the Jacobian to the COM (world axes)
+        T = pdw.oMf[fid]
+        com = T.translation + T.rotation @ arm.obj.com
+        J = pin.getFrameJacobian(pw, pdw, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, :7]
+        J[:3] += pin.skew(com - T.translation).T @ J[3:]
+        assert np.allclose(J, d.J, atol=1e-10)
+        assert np.allclose(com, d.x_p, atol=1e-12)
+        assert np.allclose(np.linalg.inv(J @ np.linalg.solve(Mw, J.T)), d.Mu, rtol=1e-7, atol=1e-8)
+        assert np.allclose(Mw, d.Mw, atol=1e-9) and np.allclose(hw, d.hw, atol=1e-8)
+
+
+# ---------------------------------------------------------------------------------------------------
+# QP
+
+
+def test_qp_solution_satisfies_its_constraints(model):
+    qp = NotQP(model, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
+    d = model.make_data()
+    rng = np.random.default_rng(3)
+    q0 = start_configuration(model, MOTIONS["2"])
+    nc = model.n_c
+    for _ in range(12):
+        q = np.clip(q0 + rng.normal(scale=0.3, size=7), model.q_lower + 0.05, model.q_upper - 0.05)
+        qd = rng.uniform(-0.5, 0.5, 7) * model.qd_limit
+        dynamics_terms(model, d, q, qd)
+        xdd_c = rng.normal(scale=[4, 4, 2, 10, 10, 10])
+        r = qp.solve(d, xdd_c, d.xd, q)
+        assert r.status == "solved", r.status
+        A, lo, hi = qp.matrices(d, xdd_c, d.xd, q)
+        z = np.concatenate([r.xd, r.xdd, r.F, r.lam] + [r.slacks[k] for k in ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q")])
+        Az = A @ z
+        scale = 1 + np.abs(lo).clip(max=1e6)
+        assert np.all(Az >= lo - 1e-4 * scale) and np.all(Az <= hi + 1e-4 * scale)
+        # independent checks: hard torque limits, integration, friction faces of the applied contact forces
+        assert np.all(np.abs(d.J.T @ r.F) <= model.tau_limit + 1e-4)
+        assert np.allclose(r.xd, d.xd + model.dt * r.xdd, atol=1e-5)
+        lam = r.lam + r.slacks["s_lam"]
+        assert np.all(lam >= -1e-4), lam.min()
+        fc = (model.F_hat @ r.lam).reshape(nc, 3)
+        soft = np.abs(r.slacks["s_lam"]).max()
+        for f in fc:  # inside the pyramid (within what the Lambda slack allowed)
+            assert abs(f[0]) <= model.mu * f[2] + 4 * soft + 1e-5 and abs(f[1]) <= model.mu * f[2] + 4 * soft + 1e-5
+        # joint velocity rows: J^+ xd within limits up to the slack the QP paid for
+        v = np.linalg.pinv(d.J) @ r.xd + r.slacks["s_qd"]
+        assert np.all(np.abs(v) <= model.qd_limit + 1e-4)
+
+
+def test_qp_limits_lateral_force_to_friction(model):
+    """Level tray at rest, a lateral command beyond mu g: the contact forces stay in the pyramid."""
+    qp = NotQP(model, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
+    d = model.make_data()
+    q0 = start_configuration(model, MOTIONS["2"])
+    dynamics_terms(model, d, q0, np.zeros(7))
+    r = qp.solve(d, np.array([0.0, 6.0, 0, 0, 0, 0]), d.xd, q0)
+    # the friction rows are soft (W5: 5e4 on the Lambda slack): small violations are traded for tracking
+    assert np.abs(r.slacks["s_lam"]).max() < 0.05
+    a_y = r.xdd[1]
+    mug = model.mu * model.gravity
+    assert 0.8 * mug < a_y < 1.3 * mug, a_y  # reduced from 6 m/s^2 to about mu g
+
+
+# ---------------------------------------------------------------------------------------------------
+# tilting function
+
+
+def test_tilt_angle_matches_eq10_hand_values():
+    # eq. (10), mu = 0.35, g = 9.81: a = 0 -> atan(0.35) = 0.336675 rad
+    assert tilt_angle(0.35, 0.0) == pytest.approx(0.3366748, abs=1e-6)
+    # a = mu g = 3.4335 -> 0 (friction alone just holds)
+    assert tilt_angle(0.35, 3.4335) == pytest.approx(0.0, abs=1e-12)
+    # a = 4.7946 (peak of test motion 2): (3.4335 - 4.7946) / (9.81 + 1.67811) = -0.1184793 -> -0.1179295 rad
+    assert tilt_angle(0.35, 4.7946) == pytest.approx(-0.1179295, abs=1e-6)
+    # a = g: (0.35 g - g) / (1.35 g) = -0.481481 -> atan = -0.448723 rad
+    assert tilt_angle(0.35, 9.81) == pytest.approx(-0.4487233, abs=1e-6)
+    # vectorised
+    assert np.allclose(tilt_angle(0.35, np.array([0.0, 3.4335])), [0.3366748, 0.0], atol=1e-6)
+
+
+def test_lean_angle_saturates_friction():
+    """At the commanded lean, the object's required force (gravity + inertia) sits on the cone boundary."""
+    mu, g = 0.35, 9.81
+    assert lean_angle(mu, 2.0) == 0.0 and lean_angle(mu, -2.0) == 0.0
+    for a in (4.0, 4.7946, 7.0, -5.0):
+        phi = lean_angle(mu, a)
+        assert np.sign(phi) == -np.sign(a)
+        R = pin.exp3(np.array([phi, 0.0, 0.0]))  # tray rotated about world X
+        f = R.T @ np.array([0.0, a, g])  # force per unit mass the tray must apply, tray frame
+        assert abs(f[1]) / f[2] == pytest.approx(mu, rel=1e-9)
+
+
+def test_tilt_profile_knots_and_smoothness():
+    mo = MOTIONS["2"]
+    t1, t2 = mo.peak_times
+    a = mo.peak_acceleration
+    prof = TiltProfile.from_motion(0.35, t1, a, t2, -a, mo.duration)
+    for t, want in ((0.0, 0.0), (t1, lean_angle(0.35, a)), (t2, lean_angle(0.35, -a)), (mo.duration, 0.0)):
+        phi, phid, phidd = prof(t)
+        assert phi == pytest.approx(want, abs=1e-12) and abs(phid) < 1e-9 and abs(phidd) < 1e-6
+    # quintic helper: boundary values and the peak acceleration formula
+    x, xd, xdd = quintic(t1, mo.duration, 0.0, mo.distance)
+    assert xdd == pytest.approx(a, rel=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------------
+# closed loop (test motion 2 in MuJoCo)
+
+
+@pytest.fixture(scope="module")
+def motion2(model):
+    return {name: run("2", ctrl, tilt=tilt, model=model) for name, ctrl, tilt in
+            (("not", "not", True), ("not_no_tilt", "not", False), ("id", "id", False))}
+
+
+def test_tilting_reduces_slip(motion2):
+    s_t, s_n = motion2["not"].slip.max(), motion2["not_no_tilt"].slip.max()
+    assert s_t < 5e-3, s_t  # the paper's < 5 mm
+    assert s_n > 10e-3 and s_t < 0.25 * s_n, (s_t, s_n)
+    # the tray really tilts, about -X while accelerating along +Y, then the other way
+    r = motion2["not"]
+    assert r.tilt_x.min() < -0.09 and r.tilt_x.max() > 0.09
+    assert abs(motion2["not_no_tilt"].tilt_x).max() < 0.02
+
+
+def test_inverse_dynamics_slips_more_than_not(motion2):
+    s_id, s_not = motion2["id"].slip.max(), motion2["not"].slip.max()
+    assert s_id > 25e-3 and s_id > 5 * s_not, (s_id, s_not)
+    # ID tracks the tray path well: the object's error is its slip
+    r = motion2["id"]
+    err = np.linalg.norm(r.p - r.p_des, axis=1)
+    assert np.abs(err - r.slip).max() < 5e-3
+
+
+def test_not_tracks_the_motion(motion2):
+    r = motion2["not"]
+    assert np.linalg.norm(r.p[-1] - r.p_des[-1]) < 0.02
+    assert np.all(np.isfinite(r.qp_solve_s)) and r.qp_solve_s.size == r.t.size
+
+
+# ---------------------------------------------------------------------------------------------------
+# CLI
+
+
+@pytest.mark.parametrize("args,field", [
+    (["not", "3"], "MOTION"),
+    (["not", "2", "--controller", "mpc"], "--controller"),
+    (["not", "2", "--controller", "id", "--no-tilt"], "--no-tilt"),
+    (["not", "2", "--json", "{tmp}/out.txt"], "--json"),
+    (["not", "2", "--png", "{tmp}"], "--png"),
+])
+def test_bad_cli_inputs(tmp_path, args, field):
+    res = CliRunner().invoke(cli.app, [a.format(tmp=tmp_path) for a in args])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and field in lines[0], res.output
+
+
+def test_cli_writes_json_and_png(tmp_path):
+    import json
+
+    res = CliRunner().invoke(cli.app, ["not", "1", "--controller", "osc", "--json", str(tmp_path / "r.json"),
+                                       "--png", str(tmp_path / "r.png")])
+    assert res.exit_code == 0, res.output
+    j = json.loads((tmp_path / "r.json").read_text())
+    assert j["summary"]["controller"] == "osc" and len(j["curves"]["slip"]) == len(j["curves"]["t"])
+    assert (tmp_path / "r.png").stat().st_size > 1000
