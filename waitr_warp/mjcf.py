@@ -223,9 +223,10 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
     # last link: frames, the gripper's collision box, the tray plate, optionally the welded object
     for name, T in (("gripper_base", arm.T_link_gripper), ("tray", arm.T_link_tray), ("contact", arm.T_link_contact)):
         x.append(f'<site name="{name}" pos="{_f(T[:3, 3])}" quat="{_f(_quat(T[:3, :3]))}" size="0.005"/>')
-    Rg, cg, hg = arm.gripper_box_in_link()
-    x.append(f'<geom name="gripper" type="box" size="{_f(hg)}" pos="{_f(cg)}" quat="{_f(_quat(Rg))}" '
-             f'contype="{arm_bits[0]}" conaffinity="{arm_bits[1]}" rgba="0.2 0.2 0.2 1"/>')
+    if r.gripper_box is not None:  # a robot description without a gripper box has no gripper geom
+        Rg, cg, hg = arm.gripper_box_in_link()
+        x.append(f'<geom name="gripper" type="box" size="{_f(hg)}" pos="{_f(cg)}" quat="{_f(_quat(Rg))}" '
+                 f'contype="{arm_bits[0]}" conaffinity="{arm_bits[1]}" rgba="0.2 0.2 0.2 1"/>')
     tray = arm.tray
     Tt = arm.T_link_tray
     x.append(f'<geom name="tray" type="box" size="{_f(np.asarray(tray.size) / 2)}" '
