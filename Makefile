@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 study: $(STAMP)
-	$(BIN)/waitr study --random 3 --seed 0 --workers 2 --max-iterations 40 --out runs/study
+	$(BIN)/waitr study --worlds scenarios/main --workers 2 --out runs/study
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

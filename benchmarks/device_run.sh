@@ -2,9 +2,9 @@
 # One full call on the GPU machine (device tool), after the wheel parts were copied to /root/dev
 # (see ../shared/tools/device-pack): installs them, then runs side by side, on its 16 cores,
 #   1. the CUDA tests (PZ engine, PZ-RNEA, reach, batched simulation)      -> $OUT/cuda_tests.txt
-#   2. cold CUDA compile + timing of rnea+constraints at -O3 (Warp's default) and -O1 -> $OUT/bench_*.txt
+#   2. cold compile + timing of rnea+constraints and the batch stage (nworld 1, 100) on cuda:0, then the CPU -> $OUT/bench.txt
 #   3. `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
-#      resuming runs/study100 (carry it back in: the tarball $OUT/study100.tgz unpacks to runs/study100)
+#      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
 set -uo pipefail
 export PYTHONUNBUFFERED=1 NCCL_NVLS_ENABLE=0
@@ -16,15 +16,17 @@ fi
 ln -sfn ../kernels waitr_warp/kernels   # the source tree imports like the installed package
 PY="import site, sys; site.addsitedir('/root/site'); sys.path.insert(0, '.')"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu.txt"
-[ -f runs.tgz ] && tar -xzf runs.tgz
-( python3 -c "$PY
+[ -f runs/carry.tgz ] && tar -xzf runs/carry.tgz   # an earlier call's $OUT/study100.tgz
+LIM=${LIMIT_S:-540}
+( timeout "$LIM" python3 -c "$PY
 import pytest
-sys.exit(pytest.main(['-q', '-rs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda']))" > "$OUT/cuda_tests.txt" 2>&1 ) &
-( for lvl in 3 1; do python3 -c "$PY
+sys.exit(pytest.main(['-v', '--tb=line', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda']))" > "$OUT/cuda_tests.txt" 2>&1 ) &
+( for dev in ${BENCH_DEVICES:-cuda:0 cpu}; do timeout "$LIM" python3 -c "$PY
 from waitr_warp.bench import main
-sys.exit(main(['--device', 'cuda:0', '--cold', '--opt-level', '$lvl', '--stages', 'rnea+constraints',
-               '--intervals', '40', '--nmono', '8', '--repeats', '20', '--no-tightness', '--no-reference']))"
-  done > "$OUT/bench_cuda_opt.txt" 2>&1 ) &
+sys.exit(main(['--device', '$dev', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
+               '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
+               '--no-tightness', '--no-reference']))"
+  done > "$OUT/bench.txt" 2>&1 ) &
 ( timeout --signal=TERM "${STUDY_S:-480}" python3 -c "$PY
 from waitr_warp.cli import main
 sys.argv = ['waitr', 'study', '--random', '100', '--seed', '0', '--workers', '${WORKERS:-12}', '--sim', 'mujoco',

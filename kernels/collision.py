@@ -31,7 +31,7 @@ Per interval t, volume v (a link capsule, the tray, the object or the gripper) a
 
 import warp as wp
 
-from .pz import ODD_MASK, Arena, monomial_dx, pz_eval, pz_inf, pz_sup
+from .pz import Arena, mono_lo, monomial_dx, pz_eval, pz_inf, pz_sup
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -57,38 +57,57 @@ def _row_inf(A: Arena, t: int, s: int, n: wp.vec3d) -> wp.float64:
     v -= wp.abs(n[0]) * r[0] + wp.abs(n[1]) * r[1] + wp.abs(n[2]) * r[2]
     for m in range(1, A.cnt[t, s]):
         cf = A.coef[t, s, m]
-        g = n[0] * cf[0] + n[1] * cf[1] + n[2] * cf[2]
-        if (A.key[t, s, m] & ODD_MASK) == 0:
-            v += wp.min(g, wp.float64(0.0))
-        else:
-            v -= wp.abs(g)
+        v += mono_lo(A.key[t, s, m], n[0] * cf[0] + n[1] * cf[1] + n[2] * cf[2])
     return v
 
 
 @wp.kernel
-def build_collision(A: Arena, slot0: int, gen: wp.array2d(dtype=wp.mat33d), box: wp.array2d(dtype=wp.vec3d),
-                    ball: wp.array(dtype=wp.float64), obs_c: wp.array(dtype=wp.vec3d),
-                    obs_h: wp.array(dtype=wp.vec3d), hn: wp.array4d(dtype=wp.vec3d),
-                    hb: wp.array4d(dtype=wp.float64), nrow: wp.array3d(dtype=wp.int32),
-                    need: wp.array3d(dtype=wp.int32), active: wp.array3d(dtype=wp.int32),
-                    aabb_active: wp.array3d(dtype=wp.int32)):
-    """Half-space representation of O_buf and the screening flags (thread = (t, v, o)).
+def build_collision(
+    # Model:
+    ball: wp.array(dtype=wp.float64),
+    # Data in:
+    n_t: int,
+    slot0: int,
+    A: Arena,
+    gen: wp.array2d(dtype=wp.mat33d),
+    box: wp.array2d(dtype=wp.vec3d),
+    obs_c: wp.array2d(dtype=wp.vec3d),
+    obs_h: wp.array2d(dtype=wp.vec3d),
+    obs_n: wp.array(dtype=wp.int32),
+    # Data out:
+    hn: wp.array4d(dtype=wp.vec3d),
+    hb: wp.array4d(dtype=wp.float64),
+    nrow: wp.array3d(dtype=wp.int32),
+    need: wp.array3d(dtype=wp.int32),
+    active: wp.array3d(dtype=wp.int32),
+    aabb_active: wp.array3d(dtype=wp.int32),
+):
+    """Half-space representation of O_buf and the screening flags (thread = (w, t, v, o)).
 
-    slot0: first volume-centre slot (VOLC); gen, box: (n_t, n_v) from ``volumes_pz``; ball: (n_v,)
-    ball radii [m]; obs_c, obs_h: (n_o,) obstacle centres and half side lengths [m].
-    Outputs: hn (n_t, n_v, n_o, cap) unit normals and hb (..., cap) offsets of the rows; nrow (t, v, o)
-    rows stored (<= cap); need rows required (> cap: overflow, the host raises); active 1 when the
-    pair may collide for some k in K (both screening tests fail), aabb_active the same for test (1).
+    ball: (n_v,) ball radii [m]; slot0: first volume-centre slot (VOLC); gen, box: (nworld * n_t, n_v)
+    from ``volumes_pz``; obs_c, obs_h: (nworld, max_o) obstacle centres and half side lengths [m],
+    the first obs_n[w] of world w in use (the rest padding, never read).
+    Outputs, first axis the arena row w * n_t + t: hn (.., n_v, max_o, cap) unit normals and hb
+    (..., cap) offsets of the rows; nrow (row, v, o) rows stored (<= cap); need rows required
+    (> cap: overflow, the host raises); active 1 when the pair may collide for some k in K (both
+    screening tests fail), aabb_active the same for test (1). Padding pairs: all 0.
     """
-    t, v, o = wp.tid()
+    w, it, v, o = wp.tid()
+    t = w * n_t + it
+    if o >= obs_n[w]:
+        nrow[t, v, o] = 0
+        need[t, v, o] = 0
+        active[t, v, o] = 0
+        aabb_active[t, v, o] = 0
+        return
     s = slot0 + v
     cap = hn.shape[3]
     G = gen[t, v]
     bx = box[t, v]
     rb = ball[v]
     rc = A.rad[t, s]  # zero by construction of volumes_pz; added to the buffer to stay sound anyway
-    co = obs_c[o]
-    ho = obs_h[o]
+    co = obs_c[w, o]
+    ho = obs_h[w, o]
     zero = wp.float64(0.0)
     # generators of O_buf (rows of gm)
     gm = mat63d()
@@ -154,13 +173,24 @@ def build_collision(A: Arena, slot0: int, gen: wp.array2d(dtype=wp.mat33d), box:
 
 
 @wp.kernel
-def slice_collision(A: Arena, slot0: int, x: wp.array(dtype=wp.float64), rows: wp.array(dtype=wp.int32),
-                    hn: wp.array4d(dtype=wp.vec3d), hb: wp.array4d(dtype=wp.float64),
-                    nrow: wp.array3d(dtype=wp.int32), val: wp.array(dtype=wp.float64),
-                    jac: wp.array2d(dtype=wp.float64)):
-    """h(k) = -max_i (A_i c(k) - b_i) and its subgradient at k = x for the listed pairs (thread = row).
+def slice_collision(
+    # Data in:
+    n_t: int,
+    slot0: int,
+    A: Arena,
+    x: wp.array2d(dtype=wp.float64),
+    rows: wp.array(dtype=wp.int32),
+    hn: wp.array4d(dtype=wp.vec3d),
+    hb: wp.array4d(dtype=wp.float64),
+    nrow: wp.array3d(dtype=wp.int32),
+    # Data out:
+    val: wp.array(dtype=wp.float64),
+    jac: wp.array2d(dtype=wp.float64),
+):
+    """h(k) = -max_i (A_i c(k) - b_i) and its subgradient at each pair's world's k (thread = row).
 
-    rows: (n_rows,) flattened pair indices (t * n_v + v) * n_o + o. Outputs val (n_rows,) and
+    rows: (n_rows,) flattened pair indices (t * n_v + v) * max_o + o with t the arena row
+    w * n_t + interval; x: (nx, n_q), world w's pairs sliced at x[w % nx]. Outputs val (n_rows,) and
     jac (n_rows, n_k) = -A_{i*} dc/dk. h < 0: certified collision-free (see the module docstring).
     """
     i = wp.tid()
@@ -172,8 +202,9 @@ def slice_collision(A: Arena, slot0: int, x: wp.array(dtype=wp.float64), rows: w
     v = tv % n_v
     t = tv // n_v
     s = slot0 + v
-    nf = x.shape[0]
-    c9 = pz_eval(A, t, s, x, nf)
+    xw = x[(t // n_t) % x.shape[0]]
+    nf = xw.shape[0]
+    c9 = pz_eval(A, t, s, xw, nf)
     c = wp.vec3d(c9[0], c9[1], c9[2])
     best = -H_NONE
     ib = int(-1)
@@ -192,5 +223,5 @@ def slice_collision(A: Arena, slot0: int, x: wp.array(dtype=wp.float64), rows: w
         g = wp.float64(0.0)
         for m in range(1, A.cnt[t, s]):
             cf = A.coef[t, s, m]
-            g += (n[0] * cf[0] + n[1] * cf[1] + n[2] * cf[2]) * monomial_dx(A.key[t, s, m], x, nf, d)
+            g += (n[0] * cf[0] + n[1] * cf[1] + n[2] * cf[2]) * monomial_dx(A.key[t, s, m], xw, nf, d)
         jac[i, d] = -g

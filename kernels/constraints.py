@@ -21,34 +21,48 @@ The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 import warp as wp
 
 from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
-from .pz import (Arena, monomial_dx, pz_add_const, pz_axpby, pz_eval, pz_inf, pz_mul, pz_scale, pz_set_scalar,
-                 pz_sup, vec9d)
+from .pz import (Arena, monomial_dx, pz_add_const, pz_eval, pz_inf, pz_mul, pz_scale, pz_set_scalar, pz_sup,
+                 vec9d)
 from .rnea import pz_component
+from .rows import C_Q_HI, C_QD_HI, C_SEP, C_SLIP, C_TAU_HI, C_TAU_LO, C_TIP
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 
 @wp.kernel
-def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtype=wp.float64),
-                   alpha_eps_dsigma: wp.float64, wm_out: wp.array2d(dtype=wp.float64),
-                   q_lo: wp.array(dtype=wp.float64), q_hi: wp.array(dtype=wp.float64),
-                   qd_lim: wp.array(dtype=wp.float64)):
-    """Build the NCON constraint PZs of interval t (thread) from TAU and WOF/WON."""
-    t = wp.tid()
+def constraints_pz(
+    # Model:
+    mu: wp.float64,
+    r: wp.float64,
+    u_lim: wp.array(dtype=wp.float64),
+    alpha_eps_dsigma: wp.float64,
+    q_lo: wp.array(dtype=wp.float64),
+    q_hi: wp.array(dtype=wp.float64),
+    qd_lim: wp.array(dtype=wp.float64),
+    # Data in:
+    n_t: int,
+    # Data out:
+    A: Arena,
+    wm_out: wp.array2d(dtype=wp.float64),
+):
+    """Build the NCON constraint PZs (table: kernels/rows.py) of world w, interval t (thread) from TAU
+    and WOF/WON. A: arena rows w * n_t + t; wm_out: (nworld * n_t, n_q) mismatch bounds w_M [N m]."""
+    w, it = wp.tid()
+    t = w * n_t + it
     one = wp.float64(1.0)
     # contact constraints from the interval-parameter wrench
     pz_component(A, t, TS1, WOF, 0)
     pz_component(A, t, TS2, WOF, 1)
     pz_component(A, t, TS3, WOF, 2)
-    pz_scale(A, t, CON, TS3, -one)
-    pz_mul(A, t, CON + 1, TS1, TS1, one, 0)
-    pz_mul(A, t, CON + 1, TS2, TS2, one, 1)
-    pz_mul(A, t, CON + 1, TS3, TS3, -mu * mu, 1)
-    pz_mul(A, t, CON + 2, TS3, TS3, -r * r, 0)
+    pz_scale(A, t, CON + C_SEP, TS3, -one)
+    pz_mul(A, t, CON + C_SLIP, TS1, TS1, one, 0)
+    pz_mul(A, t, CON + C_SLIP, TS2, TS2, one, 1)
+    pz_mul(A, t, CON + C_SLIP, TS3, TS3, -mu * mu, 1)
+    pz_mul(A, t, CON + C_TIP, TS3, TS3, -r * r, 0)
     pz_component(A, t, TS1, WON, 0)
     pz_component(A, t, TS2, WON, 1)
-    pz_mul(A, t, CON + 2, TS1, TS1, one, 1)
-    pz_mul(A, t, CON + 2, TS2, TS2, one, 1)
+    pz_mul(A, t, CON + C_TIP, TS1, TS1, one, 1)
+    pz_mul(A, t, CON + C_TIP, TS2, TS2, one, 1)
     # model-mismatch bound w_M per joint over the whole interval set
     norm2 = wp.float64(0.0)
     for j in range(NQ):
@@ -61,11 +75,12 @@ def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtyp
                     norm + wp.float64(0.5) * alpha_eps_dsigma)
         c = vec9d()
         c[0] = vb - u_lim[j]
-        pz_scale(A, t, CON + 3 + j, TAU + j, one)
-        pz_add_const(A, t, CON + 3 + j, c)
-        pz_scale(A, t, CON + 10 + j, TAU + j, -one)
-        pz_add_const(A, t, CON + 10 + j, c)
-    # joint position and velocity limits over the interval (PZ bounds with the tracking error)
+        pz_scale(A, t, CON + C_TAU_HI + j, TAU + j, one)
+        pz_add_const(A, t, CON + C_TAU_HI + j, c)
+        pz_scale(A, t, CON + C_TAU_LO + j, TAU + j, -one)
+        pz_add_const(A, t, CON + C_TAU_LO + j, c)
+    # joint position and velocity limits over the interval (PZ bounds with the tracking error);
+    # side 1 is the _LO kind, NQ rows after the _HI kind (kernels/rows.py)
     for j in range(NQ):
         for side in range(2):
             sg = one - wp.float64(2.0 * float(side))
@@ -75,39 +90,56 @@ def constraints_pz(A: Arena, mu: wp.float64, r: wp.float64, u_lim: wp.array(dtyp
             if side == 1:
                 lim_q = -q_lo[j]
             if wp.isfinite(lim_q):
-                pz_scale(A, t, CON + 17 + 7 * side + j, Q + j, sg)
+                pz_scale(A, t, CON + C_Q_HI + NQ * side + j, Q + j, sg)
                 c[0] = -lim_q
-                pz_add_const(A, t, CON + 17 + 7 * side + j, c)
+                pz_add_const(A, t, CON + C_Q_HI + NQ * side + j, c)
             else:
                 # no position limit (continuous joint): a constant -1 row, screened out as always satisfied
-                pz_set_scalar(A, t, CON + 17 + 7 * side + j, -one, wp.float64(0.0))
-            pz_scale(A, t, CON + 31 + 7 * side + j, QD + j, sg)
+                pz_set_scalar(A, t, CON + C_Q_HI + NQ * side + j, -one, wp.float64(0.0))
+            pz_scale(A, t, CON + C_QD_HI + NQ * side + j, QD + j, sg)
             lim[0] = -qd_lim[j]
-            pz_add_const(A, t, CON + 31 + 7 * side + j, lim)
+            pz_add_const(A, t, CON + C_QD_HI + NQ * side + j, lim)
 
 
 @wp.kernel
-def constraint_sup(A: Arena, sup_out: wp.array2d(dtype=wp.float64)):
-    """sup over the whole box K of every constraint PZ (n_t, NCON): <= 0 means it holds for all k."""
-    t, c = wp.tid()
+def constraint_sup(
+    # Data in:
+    n_t: int,
+    A: Arena,
+    # Data out:
+    sup_out: wp.array2d(dtype=wp.float64),
+):
+    """sup over the whole box K of every constraint PZ, (nworld * n_t, NCON): <= 0 holds for all k."""
+    w, it, c = wp.tid()
+    t = w * n_t + it
     sup_out[t, c] = pz_sup(A, t, CON + c, 0)
 
 
 @wp.kernel
-def slice_constraints(A: Arena, x: wp.array(dtype=wp.float64), rows: wp.array(dtype=wp.int32),
-                      val: wp.array(dtype=wp.float64), jac: wp.array2d(dtype=wp.float64)):
-    """Active constraints at k = x in one launch: val[i] = sup h(k) (slice + radius), jac[i, :] = dh/dk.
+def slice_constraints(
+    # Data in:
+    n_t: int,
+    A: Arena,
+    x: wp.array2d(dtype=wp.float64),
+    rows: wp.array(dtype=wp.int32),
+    # Data out:
+    val: wp.array(dtype=wp.float64),
+    jac: wp.array2d(dtype=wp.float64),
+):
+    """Listed constraints at their world's k: val[i] = sup h(k) (slice + radius), jac[i, :] = dh/dk.
 
-    rows: (n_rows,) flattened indices t * NCON + c of the constraints the optimizer sees.
+    rows: (n_rows,) flattened indices (w * n_t + t) * NCON + c; x: (nx, n_q) slice points, row i of
+    world w is sliced at x[w % nx] (nx = 1: one point for every listed row).
     """
     i = wp.tid()
     row = rows[i]
     t = row // NCON
     s = CON + row % NCON
-    nf = x.shape[0]
-    val[i] = pz_eval(A, t, s, x, nf)[0] + A.rad[t, s][0]
+    xw = x[(t // n_t) % x.shape[0]]
+    nf = xw.shape[0]
+    val[i] = pz_eval(A, t, s, xw, nf)[0] + A.rad[t, s][0]
     for d in range(nf):
         g = wp.float64(0.0)
         for m in range(1, A.cnt[t, s]):
-            g += A.coef[t, s, m][0] * monomial_dx(A.key[t, s, m], x, nf, d)
+            g += A.coef[t, s, m][0] * monomial_dx(A.key[t, s, m], xw, nf, d)
         jac[i, d] = g

@@ -39,12 +39,22 @@ def rz_pz(A: Arena, t: int, out: int, c: int, s: int, tmp: int):
 
 
 @wp.kernel
-def fk_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.vec3d)):
-    """World rotations R0 and origins P0 of the 7 link frames and the contact frame (thread = t).
+def fk_pz(
+    # Model:
+    rfix: wp.array(dtype=wp.mat33d),
+    pfix: wp.array(dtype=wp.vec3d),
+    # Data in:
+    n_t: int,
+    # Data out:
+    A: Arena,
+):
+    """World rotations R0 and origins P0 of the 7 link frames and the contact frame (thread = (w, t)).
 
     rfix, pfix: (8,) fixed rotation/translation of frame f in its parent at q = 0 (f = 7: contact).
+    A: arena rows w * n_t + t (reads COS/SIN, writes R0/P0).
     """
-    t = wp.tid()
+    w, it = wp.tid()
+    t = w * n_t + it
     one = wp.float64(1.0)
     for f in range(NQ):
         if f == 0:
@@ -63,16 +73,27 @@ def fk_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.vec
 
 
 @wp.kernel
-def volumes_pz(A: Arena, vol_frame: wp.array(dtype=wp.int32), vol_mid: wp.array(dtype=wp.vec3d),
-               vol_gen: wp.array(dtype=wp.mat33d), gen_out: wp.array2d(dtype=wp.mat33d),
-               box_out: wp.array2d(dtype=wp.vec3d)):
-    """Occupancy zonotopes of the volumes (thread = t, loops over volumes).
+def volumes_pz(
+    # Model:
+    vol_frame: wp.array(dtype=wp.int32),
+    vol_mid: wp.array(dtype=wp.vec3d),
+    vol_gen: wp.array(dtype=wp.mat33d),
+    # Data in:
+    n_t: int,
+    # Data out:
+    A: Arena,
+    gen_out: wp.array2d(dtype=wp.mat33d),
+    box_out: wp.array2d(dtype=wp.vec3d),
+):
+    """Occupancy zonotopes of the volumes (thread = (w, t), loops over volumes).
 
     vol_frame: (n_vol,) frame f carrying each volume; vol_mid: (n_vol,) centre in that frame [m];
-    vol_gen: (n_vol,) generator columns in that frame [m]. Outputs per (t, v): gen_out nominal world
-    generators (columns) and box_out box half-widths [m]; the centre PZ goes to slot VOLC + v.
+    vol_gen: (n_vol,) generator columns in that frame [m]. Outputs per (row w * n_t + t, v): gen_out
+    (nworld * n_t, n_vol) nominal world generators (columns) and box_out (nworld * n_t, n_vol) box
+    half-widths [m]; the centre PZ goes to arena slot VOLC + v.
     """
-    t = wp.tid()
+    w, it = wp.tid()
+    t = w * n_t + it
     for v in range(vol_frame.shape[0]):
         f = vol_frame[v]
         out = VOLC + v

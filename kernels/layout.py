@@ -7,7 +7,8 @@ capsules, v = 7 the tray, v = 8 the object and v = 9 the gripper (see ``waitr_wa
 
 import warp as wp
 
-NQ = 7
+from .rows import NCON, NQ  # noqa: F401  (the constraint table: kernels/rows.py)
+
 NFRAME = 8
 NVOL = 10
 
@@ -48,12 +49,11 @@ NO = wp.constant(132)
 TAU = wp.constant(133)  # joint torques: nominal tau(Delta_0) (133..139), mismatch tau(Delta) - tau(Delta_0) (140..146)
 WOF = wp.constant(147)  # contact force f_o (interval parameters), contact frame
 WON = wp.constant(148)  # contact moment n_o about the contact-frame origin
-# constraints per interval: h_sep, h_slip, h_tip, tau_hi (7), tau_lo (7), q_hi (7), q_lo (7), qd_hi (7), qd_lo (7)
-NCON = 45
+# constraints per interval: NCON rows of the table in kernels/rows.py
 TS1 = wp.constant(149)  # temporary scalars
 TS2 = wp.constant(150)
 TS3 = wp.constant(151)
 DF = wp.constant(152)  # body force mismatch F(Delta) - F(Delta_0), 8 vectors
 DN = wp.constant(160)  # body moment mismatch about the frame origin, 8 vectors
 CON = wp.constant(168)  # NCON scalars
-N_SLOTS = 213
+N_SLOTS = 168 + NCON

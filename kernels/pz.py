@@ -15,6 +15,13 @@ Rules (those of ``waitr_warp.reference.pz``, applied per component):
 - terms below ``tol`` and, beyond the budget, the smallest (sum of |components|) go to the radius;
 - every operation adds ROUND * (bound of its result) to the radius to cover float64 rounding.
 
+Compile shape: ``pz_prod`` and ``pz_axpby`` are out of line (``@wp.func(inline=False)``), one copy each
+with the sort/merge/reduce machinery inlined into it, called with a runtime op code; everything else is
+left to the compiler. NVRTC otherwise inlines every product and sum of a kernel (the PZ-RNEA has
+hundreds), which took the rnea module's first CUDA compile to minutes (``benchmarks/bench_compile.py``).
+Out-of-line calls pass the Arena struct by value, so the small, frequent routines (copy, lin_const,
+merge, sort, store) stay inlinable: the CPU path keeps its speed and its results bit for bit.
+
 Flags per thread (``Arena.flags[t, :]``): [0] exponent overflows, [1] scratch overflows (must stay
 0), [2] truncations (terms moved to the radius by the budget), [3] most terms seen before reduction.
 """
@@ -53,7 +60,8 @@ OP_MTM = wp.constant(9)  # m^T m -> m
 
 @wp.struct
 class Arena:
-    """Per-thread PZ storage.
+    """Per-thread PZ storage. Row t of every array is one thread's: with a world axis the host lays
+    the rows out world-major, t = w * n_t + interval (``waitr_warp.arena.make_arena``).
 
     key: (n_t, n_slots, cap) int32 packed exponents (4 bits per factor); coef: (n_t, n_slots, cap)
     vec9d coefficients; cnt: (n_t, n_slots) int32 terms (>= 1, the centre); rad: (n_t, n_slots)
@@ -227,14 +235,27 @@ def pz_dev_bound(A: Arena, t: int, s: int) -> vec9d:
 
 
 @wp.func
+def mono_hi(key: int, g: wp.float64) -> wp.float64:
+    """sup over the box [-1, 1]^nf of g x^alpha (key = alpha, not the centre): g^+ when every exponent
+    is even (x^alpha in [0, 1]), |g| otherwise (x^alpha in [-1, 1]). The one even/odd rule of the engine."""
+    if (key & ODD_MASK) == 0:
+        return wp.max(g, wp.float64(0.0))
+    return wp.abs(g)
+
+
+@wp.func
+def mono_lo(key: int, g: wp.float64) -> wp.float64:
+    """inf over the box of g x^alpha: -(-g)^+ for even exponents, -|g| otherwise (see mono_hi)."""
+    if (key & ODD_MASK) == 0:
+        return wp.min(g, wp.float64(0.0))
+    return -wp.abs(g)
+
+
+@wp.func
 def pz_sup(A: Arena, t: int, s: int, c: int) -> wp.float64:
     v = A.coef[t, s, 0][c] + A.rad[t, s][c]
     for m in range(1, A.cnt[t, s]):
-        g = A.coef[t, s, m][c]
-        if (A.key[t, s, m] & ODD_MASK) == 0:
-            v += wp.max(g, wp.float64(0.0))
-        else:
-            v += wp.abs(g)
+        v += mono_hi(A.key[t, s, m], A.coef[t, s, m][c])
     return v
 
 
@@ -242,11 +263,7 @@ def pz_sup(A: Arena, t: int, s: int, c: int) -> wp.float64:
 def pz_inf(A: Arena, t: int, s: int, c: int) -> wp.float64:
     v = A.coef[t, s, 0][c] - A.rad[t, s][c]
     for m in range(1, A.cnt[t, s]):
-        g = A.coef[t, s, m][c]
-        if (A.key[t, s, m] & ODD_MASK) == 0:
-            v += wp.min(g, wp.float64(0.0))
-        else:
-            v -= wp.abs(g)
+        v += mono_lo(A.key[t, s, m], A.coef[t, s, m][c])
     return v
 
 
@@ -448,7 +465,7 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: vec9d, w: int):
 # arithmetic
 
 
-@wp.func
+@wp.func(inline=False)
 def pz_axpby(A: Arena, t: int, out: int, a: int, wa: wp.float64, b: int, wb: wp.float64):
     """out = wa a + wb b for PZs of equal width (out may alias a or b)."""
     na = A.cnt[t, a]
@@ -523,7 +540,7 @@ def pz_lin_const(A: Arena, t: int, out: int, a: int, op: int, C: vec9d, const_le
     A.rad[t, out] = r + ROUND * (bound + r)
 
 
-@wp.func
+@wp.func(inline=False)
 def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, acc: int):
     """out = w op(a, b) (+ out when acc != 0): exact polynomial product, sound radius.
 

@@ -13,7 +13,8 @@ Three parameter uses share the forward kinematics:
   dF = dm a_c([c]) + m_0 (w_dot x dc + w x (w_a x dc)) and
   dN = dI w_dot + w_a x (dI w) + dc x F([Delta]) + c_0 x dF (about the frame origin), which scale
   with the parameter deltas only: the tracking error does not inflate ARMOUR's bound w_M.
-Parameter arrays are (3, n_b) midpoint/radius: rows nominal, interval, interval - nominal.
+Parameter arrays are (nparam, 3, n_b) midpoint/radius: per parameter set (world w reads w % nparam)
+rows nominal, interval, interval - nominal.
 """
 
 import warp as wp
@@ -123,18 +124,17 @@ def _body_mismatch(A: Arena, t: int, st: int, f: int, m0: wp.float64, c0: wp.vec
 
 
 @wp.func
-def _set_params(A: Arena, t: int, f: int, m_mid: wp.array2d(dtype=wp.float64), m_rad: wp.array2d(dtype=wp.float64),
-                c_mid: wp.array2d(dtype=wp.vec3d), c_rad: wp.array2d(dtype=wp.vec3d),
-                i_mid: wp.array2d(dtype=wp.mat33d), i_rad: wp.array2d(dtype=wp.mat33d), ps: int):
-    pz_set_scalar(A, t, MS, m_mid[ps, f], m_rad[ps, f])
-    pz_set_vec(A, t, CV, c_mid[ps, f], c_rad[ps, f])
-    pz_set_mat(A, t, IM, i_mid[ps, f], i_rad[ps, f])
+def _set_params(A: Arena, t: int, f: int, m_mid: wp.array3d(dtype=wp.float64), m_rad: wp.array3d(dtype=wp.float64),
+                c_mid: wp.array3d(dtype=wp.vec3d), c_rad: wp.array3d(dtype=wp.vec3d),
+                i_mid: wp.array3d(dtype=wp.mat33d), i_rad: wp.array3d(dtype=wp.mat33d), pw: int, ps: int):
+    pz_set_scalar(A, t, MS, m_mid[pw, ps, f], m_rad[pw, ps, f])
+    pz_set_vec(A, t, CV, c_mid[pw, ps, f], c_rad[pw, ps, f])
+    pz_set_mat(A, t, IM, i_mid[pw, ps, f], i_rad[pw, ps, f])
 
 
 @wp.func
-def _backward(A: Arena, t: int, Fb: int, Nb: int, tau: int, c_mid: wp.array2d(dtype=wp.vec3d),
-              c_rad: wp.array2d(dtype=wp.vec3d), pfix: wp.array(dtype=wp.vec3d), with_cf: int,
-              armature: wp.array(dtype=wp.float64)):
+def _backward(A: Arena, t: int, Fb: int, Nb: int, tau: int, c_mid: wp.array3d(dtype=wp.vec3d), pw: int,
+              pfix: wp.array(dtype=wp.vec3d), with_cf: int, armature: wp.array(dtype=wp.float64)):
     """Backward pass over body forces/moments Fb + f, Nb + f into joint torques tau + j.
 
     with_cf != 0 adds the moment c x F of each body (row 0 COMs) and the armature term; otherwise
@@ -156,7 +156,7 @@ def _backward(A: Arena, t: int, Fb: int, Nb: int, tau: int, c_mid: wp.array2d(dt
             pz_lin_const(A, t, T2, T1, OP_CROSS, vec9(pfix[f + 1]), 1)
             pz_add(A, t, NO, NO, T2)
         if with_cf != 0:
-            pz_lin_const(A, t, T3, F, OP_CROSS, vec9(c_mid[0, f]), 1)
+            pz_lin_const(A, t, T3, F, OP_CROSS, vec9(c_mid[pw, 0, f]), 1)
             pz_add(A, t, NO, NO, T3)
         if f < NB - 1:
             s = tau + f
@@ -169,16 +169,31 @@ def _backward(A: Arena, t: int, Fb: int, Nb: int, tau: int, c_mid: wp.array2d(dt
 
 
 @wp.kernel
-def rnea_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.vec3d), gravity: wp.float64,
-            m_mid: wp.array2d(dtype=wp.float64), m_rad: wp.array2d(dtype=wp.float64),
-            c_mid: wp.array2d(dtype=wp.vec3d), c_rad: wp.array2d(dtype=wp.vec3d),
-            i_mid: wp.array2d(dtype=wp.mat33d), i_rad: wp.array2d(dtype=wp.mat33d),
-            armature: wp.array(dtype=wp.float64)):
-    """PZ-RNEA of interval t (thread): nominal torques, torque mismatch and the contact wrench.
+def rnea_pz(
+    # Model:
+    rfix: wp.array(dtype=wp.mat33d),
+    pfix: wp.array(dtype=wp.vec3d),
+    gravity: wp.float64,
+    m_mid: wp.array3d(dtype=wp.float64),
+    m_rad: wp.array3d(dtype=wp.float64),
+    c_mid: wp.array3d(dtype=wp.vec3d),
+    c_rad: wp.array3d(dtype=wp.vec3d),
+    i_mid: wp.array3d(dtype=wp.mat33d),
+    i_rad: wp.array3d(dtype=wp.mat33d),
+    armature: wp.array(dtype=wp.float64),
+    # Data in:
+    n_t: int,
+    # Data out:
+    A: Arena,
+):
+    """PZ-RNEA of world w, interval t (thread): nominal torques, torque mismatch and the contact wrench.
 
-    Needs the trajectory kernel's slots (q, qd, qd_a, qdd_a, cos, sin).
+    m_mid ... i_rad: (nparam, 3, n_b) inertial parameters, world w reads w % nparam. A: arena rows
+    w * n_t + t; needs the trajectory kernel's slots (q, qd, qd_a, qdd_a, cos, sin).
     """
-    t = wp.tid()
+    w, it = wp.tid()
+    t = w * n_t + it
+    pw = w % m_mid.shape[0]
     one = wp.float64(1.0)
     for f in range(NQ):
         rz_pz(A, t, RZ, COS + f, SIN + f, TG)
@@ -192,19 +207,19 @@ def rnea_pz(A: Arena, rfix: wp.array(dtype=wp.mat33d), pfix: wp.array(dtype=wp.v
     pz_set_vec(A, t, src + 3, wp.vec3d(wp.float64(0.0), wp.float64(0.0), gravity), z3)
     for f in range(NB):
         _forward_step(A, t, f, src, dst, pfix[f])
-        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, 0)
+        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, pw, 0)
         _body_wrench(A, t, dst, FB + f, NBM + f)
-        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, 1)
+        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, pw, 1)
         _body_wrench(A, t, dst, FB + 8 + f, NBM + 8 + f)
         if f == NB - 1:
             # the object's wrench through its fixed joint, for every Delta in [Delta]
             pz_copy(A, t, WOF, FB + 8 + f)
             pz_copy(A, t, WON, NBM + 8 + f)
             pz_prod(A, t, WON, CV, WOF, OP_CROSS, one, 1)
-        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, 2)
-        _body_mismatch(A, t, dst, f, m_mid[0, f], c_mid[0, f], FB + 8 + f)
+        _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, pw, 2)
+        _body_mismatch(A, t, dst, f, m_mid[pw, 0, f], c_mid[pw, 0, f], FB + 8 + f)
         tmp = src
         src = dst
         dst = tmp
-    _backward(A, t, FB, NBM, TAU, c_mid, c_rad, pfix, 1, armature)
-    _backward(A, t, DF, DN, TAU + 7, c_mid, c_rad, pfix, 0, armature)
+    _backward(A, t, FB, NBM, TAU, c_mid, pw, pfix, 1, armature)
+    _backward(A, t, DF, DN, TAU + 7, c_mid, pw, pfix, 0, armature)

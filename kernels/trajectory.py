@@ -63,24 +63,45 @@ def _set_affine(A: Arena, t: int, s: int, j: int, ra: wp.vec2d, rc: wp.vec2d, kr
 
 
 @wp.kernel(enable_backward=False)
-def trajectory_pz(A: Arena, q0: wp.array(dtype=wp.float64), qd0: wp.array(dtype=wp.float64),
-                  qdd0: wp.array(dtype=wp.float64), kr: wp.array(dtype=wp.float64),
-                  t_f: wp.float64, eps_p: wp.float64, eps_v: wp.float64, k_r: wp.float64,
-                  taylor_order: int):
-    """Per interval t (thread): q, qd, qd_a, qdd_a PZs for every joint, and cos q, sin q."""
-    t = wp.tid()
-    n_t = A.cnt.shape[0]
+def trajectory_pz(
+    # Model:
+    kr: wp.array2d(dtype=wp.float64),
+    t_f: wp.float64,
+    eps_p: wp.float64,
+    eps_v: wp.float64,
+    k_r: wp.float64,
+    taylor_order: int,
+    # Data in:
+    q0_in: wp.array2d(dtype=wp.float64),
+    qd0_in: wp.array2d(dtype=wp.float64),
+    qdd0_in: wp.array2d(dtype=wp.float64),
+    # Data out:
+    A: Arena,
+):
+    """Per (world w, interval t): q, qd, qd_a, qdd_a PZs for every joint, and cos q, sin q.
+
+    kr: (nkr, n_q) trajectory-parameter scale [rad], world w reads row w % nkr. q0_in, qd0_in,
+    qdd0_in: (nworld, n_q) initial desired state. A: arena rows w * n_t + t (written).
+    """
+    w, t = wp.tid()
+    nworld = q0_in.shape[0]
+    n_t = A.cnt.shape[0] // nworld
+    row = w * n_t + t
+    krw = w % kr.shape[0]
     s0 = wp.float64(t) / wp.float64(n_t)
     s1 = wp.float64(t + 1) / wp.float64(n_t)
     inv_tf = wp.float64(1.0) / t_f
-    for j in range(q0.shape[0]):
+    for j in range(q0_in.shape[1]):
+        q0 = q0_in[w, j]
+        qd0 = qd0_in[w, j]
+        qdd0 = qdd0_in[w, j]
         a = vec6d()
-        a[0] = q0[j]
-        a[1] = q0[j] + t_f * qd0[j] / wp.float64(5.0)
-        a[2] = q0[j] + wp.float64(2.0) * t_f * qd0[j] / wp.float64(5.0) + t_f * t_f * qdd0[j] / wp.float64(20.0)
-        a[3] = q0[j]
-        a[4] = q0[j]
-        a[5] = q0[j]
+        a[0] = q0
+        a[1] = q0 + t_f * qd0 / wp.float64(5.0)
+        a[2] = q0 + wp.float64(2.0) * t_f * qd0 / wp.float64(5.0) + t_f * t_f * qdd0 / wp.float64(20.0)
+        a[3] = q0
+        a[4] = q0
+        a[5] = q0
         c = vec6d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(1.0),
                   wp.float64(1.0), wp.float64(1.0))
         da = _diff(a, 5, inv_tf)
@@ -93,8 +114,9 @@ def trajectory_pz(A: Arena, q0: wp.array(dtype=wp.float64), qd0: wp.array(dtype=
         rdc = bern_range(dc, 4, s0, s1)
         rdda = bern_range(dda, 3, s0, s1)
         rddc = bern_range(ddc, 3, s0, s1)
-        _set_affine(A, t, Q + j, j, ra, rc, kr[j], eps_p)
-        _set_affine(A, t, QD + j, j, rda, rdc, kr[j], eps_v)
-        _set_affine(A, t, QDA + j, j, rda, rdc, kr[j], k_r * eps_p)
-        _set_affine(A, t, QDDA + j, j, rdda, rddc, kr[j], k_r * eps_v)
-        pz_cos_sin(A, t, Q + j, COS + j, SIN + j, TD, TP, taylor_order)
+        krj = kr[krw, j]
+        _set_affine(A, row, Q + j, j, ra, rc, krj, eps_p)
+        _set_affine(A, row, QD + j, j, rda, rdc, krj, eps_v)
+        _set_affine(A, row, QDA + j, j, rda, rdc, krj, k_r * eps_p)
+        _set_affine(A, row, QDDA + j, j, rdda, rddc, krj, k_r * eps_v)
+        pz_cos_sin(A, row, Q + j, COS + j, SIN + j, TD, TP, taylor_order)

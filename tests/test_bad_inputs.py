@@ -286,7 +286,7 @@ def test_continuous_joint_rows_never_bind():
     from waitr_warp.scenario import load_scenario
 
     w = load_scenario(ROOT / "scenarios/default.toml")
-    m = R.make_model(w.arm, intervals=w.intervals, device="cpu")
+    m = R.model_with(w.arm, intervals=w.intervals, device="cpu")
     lo, hi = m.q_lo.numpy(), m.q_hi.numpy()
     cont = ~np.isfinite(w.arm.lower)
     assert cont.any() and np.all(np.isinf(lo[cont])) and np.all(np.isinf(hi[cont]))

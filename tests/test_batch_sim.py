@@ -76,6 +76,7 @@ EPS32 = float(np.finfo(np.float32).eps)
 SOLVER_FLOOR_F32 = 1e-6  # MuJoCo-Warp's smallest solver tolerance (waitr_warp.sim.batch)
 SAFETY = 2.0
 SAFETY_OBJ = 4.0
+PEN_FLOOR = 1e-5  # [m]: a tenth of the resting soft-contact penetration (~0.11 mm)
 OBJ_FLOOR = {"slip": 2e-5, "tilt": 3e-3, "gap": 5e-5}  # [m, rad, m]
 # ceilings no derived tolerance may reach (far below the events and the tracking bounds)
 CEIL = {"q": 2e-3, "qd": 5e-3, "slip": 5e-4, "tilt": 1e-2, "gap": 2.5e-4}
@@ -124,6 +125,7 @@ def _run_c(arm, obstacles, q0, tau, params=None, mode="float64"):
     m, d = s.model, s.data
     if mode == "solver32":
         m.opt.tolerance = max(m.opt.tolerance, SOLVER_FLOOR_F32)
+        m.opt.noslip_tolerance = max(m.opt.noslip_tolerance, SOLVER_FLOOR_F32)  # the noslip pass terminates alike
     v = s._vadr
     Mf = np.zeros((m.nv, m.nv))
     rec = {k: [] for k in ("q", "qd", "slip", "tilt", "gap", "contact", "a", "x")}
@@ -137,7 +139,9 @@ def _run_c(arm, obstacles, q0, tau, params=None, mode="float64"):
             M = Mf[np.ix_(v, v)]
             pens = [-c.dist for c in d.contact[: d.ncon] if c.dist < 0]
             xmax = max([np.abs(c.pos).max() for c in d.contact[: d.ncon]], default=0.0)
-            c_k = xmax / np.mean(pens) if pens else 0.0
+            # a contact that has just touched (penetration -> 0, the object placed exactly on the tray at
+            # t = 0) carries a force that is ~0 too; scale by at least PEN_FLOOR so that c_k stays finite
+            c_k = xmax / max(np.mean(pens), PEN_FLOOR) if pens else 0.0
             rec["a"].append(np.abs(np.linalg.inv(M)).sum(1).max()
                             * (np.linalg.cond(M) * (np.abs(tau[k]).max() + np.abs(d.qfrc_bias[v]).max())
                                + c_k * np.abs(d.qfrc_constraint[v]).max()))
@@ -225,8 +229,18 @@ def runs(request):
             "bump_geom": f"obstacle_{len(default.obstacles)}"}
 
 
+SETTLE = 50  # steps: the object starts exactly on the tray and sinks into the soft contact (~0.11 mm)
+
+
 def _diff(runs, w, name, key):
-    return np.abs(np.asarray(runs["warp"][key])[:, w] - runs["c"][name][key]).max()
+    """max |MuJoCo-Warp - MuJoCo C| of one quantity. The object's measurements (slip, tilt, gap) are
+    compared after the first SETTLE steps: both simulators let the object sink into its resting soft
+    contact from zero penetration, MuJoCo-Warp faster (gap -1.1e-4 vs -3.3e-5 m at step 18, default
+    world, CPU), and agree within 2e-7 m once settled; the transient is checked apart (test below)."""
+    a, b = np.asarray(runs["warp"][key])[:, w], runs["c"][name][key]
+    if key in ("slip", "tilt", "gap"):
+        a, b = a[SETTLE:], b[SETTLE:]
+    return np.abs(a - b).max()
 
 
 @pytest.mark.parametrize("w,name", [(0, "default"), (3, "random")])
@@ -360,3 +374,13 @@ def test_static_tilt_120s_no_slip_mujoco_warp(device):
               f"tilt {r.tilt.max():.1e} rad")
         assert r.t[-1] == pytest.approx(120.0)
         assert r.slip.max() < 2e-5 and not mon.failed and mon.max_slip < 1e-6
+
+
+def test_settling_transient_ends_alike(runs):
+    """The object's sinking into the soft contact (the steps _diff skips) reaches the same resting depth
+    in both simulators by SETTLE steps, and never lifts off or sinks implausibly on the way."""
+    for w, name in ((0, "default"), (3, "random")):
+        gw, gc = np.asarray(runs["warp"]["gap"])[:, w], runs["c"][name]["gap"]
+        assert abs(gw[SETTLE] - gc[SETTLE]) < runs["tol"][name]["gap"], (name, gw[SETTLE], gc[SETTLE])
+        assert gw[:SETTLE].max() < 1e-5 and gc[:SETTLE].max() < 1e-5, name  # no lift-off while settling
+        assert gw[:SETTLE].min() > -1e-3 and gc[:SETTLE].min() > -1e-3, name  # at most 1 mm deep

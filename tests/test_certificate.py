@@ -47,7 +47,7 @@ MU = 0.15
 V_M = 1e-4
 N_T, NMONO = 40, 16
 HOLD = 0.3  # [s] at rest after the plan
-MODELS = {"gentle": dict(t_f=1.0, k_range=np.pi / 72), "aggressive": dict(t_f=0.5, k_range=0.1)}
+MODELS = {"gentle": dict(t_final=1.0, k_range=np.pi / 72), "aggressive": dict(t_final=0.5, k_range=0.1)}
 K_GENTLE = {"joint1": np.array([0.5, 0, 0, 0, 0, 0, 0.0]), "joints1+4": np.array([0.6, 0, 0, -0.6, 0, 0, 0.0])}
 K_AGGRESSIVE = np.array([1.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0])
 Z = np.zeros(7)
@@ -63,7 +63,7 @@ def models(low_mu_arm):
     """{name: (m, d, slicer over all rows)} with every set computed from rest at HOME_LEVEL."""
     out = {}
     for name, kw in MODELS.items():
-        m = R.make_model(low_mu_arm, V_M=V_M, device="cpu", **kw)
+        m = R.model_with(low_mu_arm, V_M=V_M, device="cpu", **kw)
         d = R.make_data(m, n_t=N_T, nmono=NMONO)
         R.reach_all(m, d, HOME_LEVEL)
         out[name] = (m, d, R.ConstraintSlicer(m, d, C.all_rows(d)))

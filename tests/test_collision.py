@@ -63,7 +63,7 @@ def _states(rng, n):
 
 
 def _setup(arm, q0, qd0, qdd0, obstacles, **kw):
-    m = R.make_model(arm, device="cpu", **kw)
+    m = R.model_with(arm, device="cpu", **kw)
     d = R.make_data(m, n_t=N_T, nmono=NMONO)
     R.reach(m, d, q0, qd0, qdd0)
     cd = C.make_collision_data(m, d, obstacles)
@@ -87,7 +87,7 @@ def worlds(arm):
     rng = np.random.default_rng(7)
     out = []
     for (q0, qd0, qdd0), kw in zip(_states(rng, len(MODEL_KW)), MODEL_KW):
-        obs = _world(arm, R.make_model(arm, device="cpu", **kw), q0, qd0, qdd0, rng)
+        obs = _world(arm, R.model_with(arm, device="cpu", **kw), q0, qd0, qdd0, rng)
         m, d, cd = _setup(arm, q0, qd0, qdd0, obs, **kw)
         out.append((q0, qd0, qdd0, obs, m, d, cd))
     return out
@@ -202,7 +202,7 @@ def test_halfspaces_describe_the_buffered_obstacle(arm, worlds):
     *_, m, d, cd = worlds[1]
     A, b, nr = cd.A.numpy(), cd.b.numpy(), cd.n_rows.numpy()
     gen, box = d.vol_gen.numpy(), d.vol_box.numpy()
-    co, ho = cd.obs_c.numpy(), cd.obs_h.numpy()
+    co, ho = cd.obs_c.numpy()[0], cd.obs_h.numpy()[0]  # world 0's obstacles
     for _ in range(60):
         t, v, o = rng.integers(0, cd.n_t), rng.integers(0, cd.n_v), rng.integers(0, cd.n_o)
         g = [e * (ho[o][i] + box[t, v][i] + m.vol_ball[v]) for i, e in enumerate(np.eye(3))]

@@ -168,7 +168,7 @@ def test_object_and_gripper_points_inside_their_volumes(arm, obj, rng, capsys):
               (rng.uniform(-2, 2, 7), rng.uniform(-0.6, 0.6, 7), rng.uniform(-1, 1, 7))]
     n_pts = misses = 0
     for q0, qd0, qdd0 in states:
-        m = R.make_model(a, device="cpu", V_M=0.015, k_range=0.1)
+        m = R.model_with(a, device="cpu", V_M=0.015, k_range=0.1)
         d = R.make_data(m, n_t=40, nmono=16)
         R.reach(m, d, q0, qd0, qdd0)
         H = read_arena(d.arena)
@@ -230,7 +230,7 @@ def test_volumes_are_the_mujoco_geoms(arm):
     (object: its welded geom; a cylinder's volume is its circumscribed prism), up to the object pad."""
     for obj in (ObjectSpec(), CYLINDER):
         a = ExtendedArm(arm.robot, arm.tray, obj)
-        m = R.make_model(a, device="cpu")
+        m = R.model_with(a, device="cpu")
         mj = world_model(a, object_mode="welded")
         dm = mujoco.MjData(mj)
         mujoco.mj_kinematics(mj, dm)

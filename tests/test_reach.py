@@ -18,7 +18,7 @@ from test_pz_algebra import assert_same
 @pytest.mark.parametrize("device", DEVICES)
 def test_point_pz_reproduces_pinocchio_fk(arm, device, rng):
     """No generators (k range 0, no tracking error, at rest): FK equals Pinocchio to 1e-9."""
-    m = R.make_model(arm, k_range=0.0, V_M=0.0, device=device)
+    m = R.model_with(arm, k_range=0.0, V_M=0.0, device=device)
     d = R.make_data(m, n_t=3, nmono=8)
     model = build_model(arm)
     data = model.createData()
@@ -43,7 +43,7 @@ def test_point_pz_reproduces_pinocchio_fk(arm, device, rng):
 def test_kernels_match_numpy_reference(arm, device, rng):
     """Taylor order 1 keeps FK multilinear (<= 128 terms): with a budget of 256 nothing is cut and
     kernel and reference must agree term by term."""
-    m = R.make_model(arm, taylor_order=1, device=device)
+    m = R.model_with(arm, taylor_order=1, device=device)
     d = R.make_data(m, n_t=3, nmono=256)
     q0, qd0, qdd0 = rng.uniform(-1, 1, 7), rng.uniform(-0.3, 0.3, 7), rng.uniform(-0.5, 0.5, 7)
     R.reach(m, d, q0, qd0, qdd0)
@@ -103,7 +103,7 @@ def test_reachable_sets_contain_sampled_truth(arm, config, rng, capsys):
     and origin (Pinocchio FK) and every volume's points lie inside the sliced PZ bounds."""
     q0, qd0, qdd0 = CONFIGS[config]
     n_t, n = 40, 100_000
-    m = R.make_model(arm, device="cpu", V_M=0.015)  # the authors' (wider) tracking bounds: a harder test
+    m = R.model_with(arm, device="cpu", V_M=0.015)  # the authors' (wider) tracking bounds: a harder test
     d = R.make_data(m, n_t=n_t, nmono=16)
     R.reach(m, d, q0, qd0, qdd0)
     H = read_arena(d.arena)
@@ -158,7 +158,7 @@ def test_128_intervals_and_devices_agree(arm, device):
     q0, qd0, qdd0 = CONFIGS[1]
     out = []
     for dev in ("cpu", device):
-        m = R.make_model(arm, device=dev)
+        m = R.model_with(arm, device=dev)
         d = R.make_data(m, n_t=128, nmono=16)
         R.reach(m, d, q0, qd0, qdd0)
         out.append((read_arena(d.arena), d.vol_box.numpy()))

@@ -39,7 +39,7 @@ def _point_state_rnea(m, q, qd, qd_a, qdd_a, device):
 @pytest.mark.parametrize("device", DEVICES)
 def test_point_pz_reproduces_pinocchio_rnea(arm, device, rng):
     """No generators, point parameters: torques and contact wrench equal Pinocchio to 1e-9."""
-    m = R.make_model(arm, device=device, intervals=point_intervals(arm.nominal))
+    m = R.model_with(arm, device=device, intervals=point_intervals(arm.nominal))
     model = build_model(arm)
     data = model.createData()
     for _ in range(4):
@@ -115,7 +115,7 @@ def test_sets_contain_true_torques_wrench_and_constraints(arm, config, rng, caps
     sliced PZs, and the mismatch stays below ARMOUR's w_M."""
     q0, qd0, qdd0 = CONFIGS[config]
     iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
-    m = R.make_model(arm, device="cpu", intervals=iv, V_M=0.015)  # the authors' wider tracking bounds
+    m = R.model_with(arm, device="cpu", intervals=iv, V_M=0.015)  # the authors' wider tracking bounds
     n_t, n = 40, 100_000
     d = R.make_data(m, n_t=n_t, nmono=12)
     R.reach_all(m, d, q0, qd0, qdd0)
@@ -165,7 +165,7 @@ def test_sets_contain_true_torques_wrench_and_constraints(arm, config, rng, caps
 
 @pytest.mark.parametrize("device", DEVICES)
 def test_slice_gradients_match_finite_differences(arm, device, rng):
-    m = R.make_model(arm, device=device)
+    m = R.model_with(arm, device=device)
     d = R.make_data(m, n_t=8, nmono=12)
     R.reach_all(m, d, *CONFIGS[1])
     rows = np.arange(8 * L.NCON, dtype=np.int32)
@@ -186,7 +186,7 @@ def test_slice_gradients_match_finite_differences(arm, device, rng):
 def test_rnea_devices_agree(arm, device):
     out = []
     for dev in ("cpu", device):
-        m = R.make_model(arm, device=dev)
+        m = R.model_with(arm, device=dev)
         d = R.make_data(m, n_t=40, nmono=12)
         R.reach_all(m, d, *CONFIGS[0])
         out.append((read_arena(d.arena), d.con_sup.numpy()))
@@ -197,7 +197,7 @@ def test_rnea_devices_agree(arm, device):
 
 
 def test_screening_drops_only_constraints_that_hold_everywhere(arm, rng):
-    m = R.make_model(arm, device="cpu")
+    m = R.model_with(arm, device="cpu")
     d = R.make_data(m, n_t=40, nmono=12)
     R.reach_all(m, d, *CONFIGS[0])
     active = R.screen(d)

@@ -267,3 +267,17 @@ def test_readme_example_loads(tmp_path):
     w = load_scenario(p)
     assert w.name == "example" and w.arm.obj.shape == "cylinder" and w.arm.obj.mu == 0.36
     assert w.planner.k_range[0] == 0.0982 and w.uncertainty.object_mass_percent == 5.0
+
+
+def test_every_shipped_scenario_loads():
+    """The example worlds and the main job's embedded worlds (scenarios/main/) are all valid."""
+    from pathlib import Path
+
+    from waitr_warp.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    files = sorted(p for p in root.rglob("*") if p.suffix in (".toml", ".csv"))
+    assert len([p for p in files if p.parent.name == "main"]) == 3
+    for p in files:
+        w = load_scenario(p)
+        assert w.q_start.shape == (7,), p

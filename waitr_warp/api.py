@@ -8,6 +8,10 @@
     b["tau"], b["wrench"]       # nominal input torques [N m], contact wrench (f [N], n [N m])
     model = eng.pinocchio_model(params)                        # extended arm for given parameters
     res = eng.plan(q0, qd0, qdd0, waypoint)                    # one certified planning iteration
+
+    from waitr_warp.api import EngineBatch                     # many worlds at once
+    eb = EngineBatch([world_a, world_b, ...])                  # shared arm/controller, own states/obstacles/[Delta]/K
+    results = eb.plan(Q0, QD0, QDD0, waypoints)                # (nworld, 7) each -> [PlanResult per world]
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from .kernels import layout as L
 from .kernels import pz_program as prog
 from .kernels.pz import vec9d
 from .pinocchio_model import build_model
-from .planner import PlanResult, WaitrPlanner
+from .planner import BatchPlanner, PlanResult, WaitrPlanner
 from .robot import InertialParams
 from .scenario import World, load_scenario
 
@@ -104,3 +108,46 @@ class Engine:
     def plan(self, q0, qd0, qdd0, waypoint) -> PlanResult:
         """One certified planning iteration (or a reason why none was found)."""
         return self.planner.plan(q0, qd0, qdd0, waypoint)
+
+
+class EngineBatch:
+    """The reachability engine and planner of a batch of worlds (one launch per stage for all).
+
+    Args:
+        worlds: World objects sharing the arm (kinematics, tray, object), the controller settings
+            and t_plan / t_final / n_intervals; each has its own obstacles, [Delta] and k_range.
+        device, contact, nmono, V_M: as for :class:`Engine`. time_limit: budget of one batched
+            iteration [s] (default t_plan). max_obstacles: obstacle slots per world (default the most).
+    """
+
+    def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
+                 V_M: float | None = None, time_limit: float | None = None, max_obstacles: int | None = None):
+        self.planner = BatchPlanner(worlds, device=device, contact=contact, nmono=nmono, V_M=V_M,
+                                    time_limit=time_limit, max_obstacles=max_obstacles)
+        self.worlds = self.planner.worlds
+        self.m, self.d = self.planner.m, self.planner.d
+
+    @property
+    def nworld(self) -> int:
+        return self.planner.nworld
+
+    def reachable_sets(self, q0, qd0=None, qdd0=None):
+        """Every set of one iteration of every world: (nworld, n_q) each (or (n_q,) for all)."""
+        R.reach_all(self.m, self.d, q0, qd0, qdd0)
+
+    def constraint_sup(self) -> np.ndarray:
+        """(nworld, n_t, NCON) sup over the whole box K of every constraint row (<= 0: holds for every k)."""
+        return self.d.con_sup.numpy().reshape(self.nworld, self.d.n_t, L.NCON)
+
+    def constraints(self, K) -> np.ndarray:
+        """(nworld, n_t, NCON) sup of every constraint row of world w at K[w] (K: (nworld, n_q) in [-1, 1])."""
+        K = np.asarray(K, float)
+        if K.shape != (self.nworld, self.m.n_q) or np.any(np.abs(K) > 1.0):
+            raise ValueError(f"K must be ({self.nworld}, {self.m.n_q}) numbers in [-1, 1], got shape {K.shape}")
+        v, _ = self.planner.recheck_con(K) if self.planner.contact else R.ConstraintSlicer(
+            self.m, self.d, np.arange(self.d.n_rows * L.NCON, dtype=np.int32), nx=self.nworld)(K)
+        return v.reshape(self.nworld, self.d.n_t, L.NCON)
+
+    def plan(self, q0, qd0, qdd0, waypoints, k_init=None) -> list:
+        """One certified planning iteration of every world: a PlanResult per world."""
+        return self.planner.plan(q0, qd0, qdd0, waypoints, k_init)

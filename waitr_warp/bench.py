@@ -36,7 +36,7 @@ import numpy as np
 import warp as wp
 
 # modules (besides this one) that register stages at import; later issues append theirs
-STAGE_MODULES: list[str] = ["waitr_warp.bench_planning"]
+STAGE_MODULES: list[str] = ["waitr_warp.bench_planning", "waitr_warp.bench_loop"]
 
 LEVEL_TRAY_Q0 = (0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0)
 
@@ -82,6 +82,7 @@ class BenchConfig:
     n_intervals: time intervals per trajectory (each a record); nmono: PZ term budget(s);
     repeats/warmup: timed/untimed calls of each stage; ref_repeats: timed reference runs;
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
+    nworld: batch sizes of the ``batch`` stage;
     q0 [rad], qd0 [rad/s], qdd0 [rad/s^2]: initial desired state (a level-tray pose, moving).
     """
 
@@ -93,6 +94,7 @@ class BenchConfig:
     ref_repeats: int = 3
     ref_intervals: int = 10
     reference: bool = True
+    nworld: tuple = (1, 16)
     q0: tuple = LEVEL_TRAY_Q0
     qd0: tuple = (0.1,) * 7
     qdd0: tuple = (0.05,) * 7
@@ -685,6 +687,11 @@ def print_records(records: Sequence[Record], console=None) -> None:
     refs = sorted({r.reference for r in records if r.reference})
     for ref in refs:
         console.print(f"  ref: {ref}", style="dim")
+    for r in records:
+        if "rtf" in r.info:  # the closed_loop stage: real-time factors
+            rtf = ", ".join(f"{k} {v:.2f}x" for k, v in r.info["rtf"].items())
+            console.print(f"{r.stage}: real-time factor (simulated s / wall s, one core) {rtf}; "
+                          f"us/step " + ", ".join(f"{k} {v:.1f}" for k, v in r.info["us_per_step"].items()))
 
 
 def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", console=None) -> None:
@@ -725,7 +732,7 @@ def _int_list(s, what: str) -> tuple:
 def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optional[str] = None,
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
-            console=None, opt_level: Optional[int] = None) -> list:
+            console=None, opt_level: Optional[int] = None, nworld: str = "1,16") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -744,7 +751,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
         console.print(f"fresh kernel cache: {use_fresh_kernel_cache()}", style="dim")
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
-                      ref_intervals=ref_intervals, reference=reference)
+                      ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -784,6 +791,7 @@ def main(argv=None) -> int:
     p.add_argument("--cold", action="store_true", help="use an empty kernel cache (compile_s includes compiles)")
     p.add_argument("--opt-level", type=int, default=None, choices=range(4),
                    help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)")
+    p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
     a = p.parse_args(argv)
     try:
         run_cli(**vars(a))
@@ -837,7 +845,7 @@ def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nm
     from .uncertainty import sample_params, vertex_params
 
     arm = arm or ExtendedArm(load_robot())
-    m = reach.make_model(arm, k_range=k_range, V_M=V_M, device=resolve_device(device))
+    m = reach.model_with(arm, k_range=k_range, V_M=V_M, device=resolve_device(device))
     d = reach.make_data(m, n_t, nmono)
     reach.reach_all(m, d, q0, qd0, qdd0)
     H = read_arena(d.arena)

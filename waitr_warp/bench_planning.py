@@ -135,3 +135,65 @@ def stage_iteration(ctx: BenchContext) -> list:
                                   compile_s, compiled, None, None, obstacles=len(w.obstacles),
                                   status=parts[-1][0], breakdown_median_s=br))
     return out
+
+
+def _batch_problems(ctx: BenchContext, nworld: int, n_obstacles: int = 10):
+    """nworld moving initial states near the level-tray pose, 10 box obstacles each (1-5 cm, within
+    reach), and per-world [Delta] (3-8 %): deterministic."""
+    from .uncertainty import intervals_from_percent
+
+    rng = np.random.default_rng(1234)
+    q0 = np.asarray(ctx.cfg.q0) + rng.uniform(-0.3, 0.3, (nworld, 7))
+    qd0 = np.tile(ctx.cfg.qd0, (nworld, 1)) * rng.uniform(0.5, 1.5, (nworld, 7))
+    qdd0 = np.tile(ctx.cfg.qdd0, (nworld, 1)) * rng.uniform(0.5, 1.5, (nworld, 7))
+    obs = [[(rng.uniform((-0.7, -0.7, 0.05), (0.7, 0.7, 1.0)), rng.uniform(0.01, 0.05, 3)) for _ in range(n_obstacles)]
+           for _ in range(nworld)]
+    ivs = [intervals_from_percent(ctx.arm.nominal, float(p)) for p in rng.uniform(3.0, 8.0, nworld)]
+    return q0, qd0, qdd0, obs, ivs
+
+
+@register_stage("batch", "nworld worlds' sets + every constraint and collision row + screening: one launch per "
+                         "stage (ratio: the same worlds one after another)")
+def stage_batch(ctx: BenchContext) -> list:
+    from . import collision as col
+    from . import reach
+    from .kernels import collision as kcol
+    from .kernels import constraints as kcon
+    from .kernels import fk as kfk
+    from .kernels import rnea as krnea
+    from .kernels import trajectory as ktraj
+
+    out = []
+    for nworld in ctx.cfg.nworld:
+        q0, qd0, qdd0, obs, ivs = _batch_problems(ctx, nworld)
+        for nmono in ctx.cfg.nmono:
+            for n_t in ctx.cfg.n_intervals:
+                m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
+                d = reach.make_data(m, n_t, nmono, nworld=nworld)
+                cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
+                singles = []
+                for w in range(nworld):
+                    mw = reach.make_model(ctx.arm, intervals=ivs[w], device=ctx.device)
+                    dw = reach.make_data(mw, n_t, nmono)
+                    singles.append((mw, dw, col.make_collision_data(mw, dw, obs[w])))
+                compile_s, compiled = load_modules((ktraj, kfk, krnea, kcon, kcol), ctx.device)
+
+                def fn():
+                    reach.reach_all(m, d, q0, qd0, qdd0)
+                    col.build(m, d, cd, check=False)
+
+                def seq():
+                    for w, (mw, dw, cw) in enumerate(singles):
+                        reach.reach_all(mw, dw, q0[w], qd0[w], qdd0[w])
+                        col.build(mw, dw, cw, check=False)
+
+                reps = max(1, ctx.cfg.repeats)
+                timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
+                ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
+                rec = ctx.record(f"batch/nworld={nworld}", n_t, nmono, timing, compile_s, compiled,
+                                 f"the same {nworld} worlds one after another (median of {reps})", ref.median,
+                                 nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
+                                 sequential_per_world_ms=1e3 * ref.median / nworld,
+                                 con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
+                out.append(rec)
+    return out

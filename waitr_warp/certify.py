@@ -17,6 +17,7 @@ import numpy as np
 from . import reach as R
 from .dynamics import contact_constraints, passivity_rnea
 from .kernels import layout as L
+from .kernels import rows as ROWS
 from .reference.reach import desired_state
 from .robot import ExtendedArm, InertialParams
 from .sim.control import ComputedTorque
@@ -45,8 +46,9 @@ def constraint_values(m: R.ReachModel, d: R.ReachData, k, slicer: R.ConstraintSl
 def worst_by_kind(values: np.ndarray) -> dict:
     """{kind: max over the intervals} of (n, NCON) constraint values (kinds in :data:`KINDS`)."""
     v = np.asarray(values).reshape(-1, L.NCON)
-    return {"h_sep": float(v[:, 0].max()), "h_slip": float(v[:, 1].max()), "h_tip": float(v[:, 2].max()),
-            "tau": float(v[:, 3:17].max()), "joint": float(v[:, 17:].max())}
+    out = {ROWS.NAMES[c]: float(v[:, c].max()) for c in ROWS.CONTACT_ROWS}
+    out.update({g: float(v[:, ROWS.rows_of_group(g)].max()) for g in ("tau", "joint")})
+    return out
 
 
 def certify_k(m: R.ReachModel, d: R.ReachData, k, slicer: R.ConstraintSlicer | None = None):

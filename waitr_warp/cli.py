@@ -151,6 +151,7 @@ def bench(
     tightness: bool = typer.Option(True, help=H("Print the tightness table (PZ widths over sampled ranges).")),
     tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file.")),
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
+    nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
@@ -163,7 +164,7 @@ def bench(
         from .bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
-                tightness_report=tightness, tightness_json=tightness_json, cold=cold)
+                tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld)
     except (InputError, WaitrError) as e:
         _fail(e)
 

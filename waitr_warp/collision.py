@@ -54,16 +54,32 @@ def _obstacle_arrays(obstacles) -> tuple[np.ndarray, np.ndarray]:
     return np.array(c, float).reshape(-1, 3), np.array(h, float).reshape(-1, 3)
 
 
+def _world_obstacles(d: ReachData, obstacles) -> list:
+    """One obstacle list per world: ``obstacles`` is one world's list when d.nworld == 1, else a
+    sequence of d.nworld lists."""
+    if d.nworld == 1:
+        return [list(obstacles)]
+    per = list(obstacles)
+    if len(per) != d.nworld:
+        raise ValueError(f"{d.nworld} worlds need {d.nworld} obstacle lists, got {len(per)}")
+    return [list(o) for o in per]
+
+
 @dataclass
 class CollisionData:
-    """Obstacles on the device and the per-pair buffers (fixed capacities).
+    """Obstacles on the device and the per-pair buffers of ``nworld`` worlds (fixed capacities).
+
+    A pair is (arena row r = w * n_t + t, volume v, obstacle slot o); each world's obstacles are
+    padded to ``n_o`` = max_obstacles slots, the first ``obs_count[w]`` in use.
 
     Attributes:
-        n_t, n_v, n_o: intervals, volumes, obstacles. max_rows: half-space rows per pair.
-        obs_c, obs_h: (n_o,) vec3d obstacle centres / half side lengths [m]. ball: (n_v,) radii [m].
-        A: (n_t, n_v, n_o, max_rows) vec3d unit normals; b: (n_t, n_v, n_o, max_rows) offsets [m].
-        n_rows: (n_t, n_v, n_o) rows stored; need: rows required (checked against max_rows).
-        active: (n_t, n_v, n_o) 1 where the pair may collide for some k (0: screened out).
+        nworld, n_t, n_v, n_o: worlds, intervals, volumes, obstacle slots per world. max_rows: rows per pair.
+        obs_c, obs_h: (nworld, n_o) vec3d obstacle centres / half side lengths [m] (padding: zeros).
+        obs_n: (nworld,) int32 obstacles per world on the device; obs_count the same in numpy.
+        ball: (n_v,) radii [m].
+        A: (nworld * n_t, n_v, n_o, max_rows) vec3d unit normals; b: (..., max_rows) offsets [m].
+        n_rows: (nworld * n_t, n_v, n_o) rows stored; need: rows required (checked against max_rows).
+        active: (nworld * n_t, n_v, n_o) 1 where the pair may collide for some k (0: screened out or padding).
         aabb_active: the same for the axis-aligned-bounds test alone.
     """
 
@@ -80,32 +96,61 @@ class CollisionData:
     need: wp.array
     active: wp.array
     aabb_active: wp.array
+    nworld: int = 1
+    obs_n: wp.array = None
+    obs_count: np.ndarray = None
 
     @property
     def n_pairs(self) -> int:
+        """Flattened pair slots of all worlds (padding included)."""
+        return self.nworld * self.n_t * self.n_v * self.n_o
+
+    @property
+    def pairs_per_world(self) -> int:
         return self.n_t * self.n_v * self.n_o
 
-    def pair_index(self, t, v, o):
-        """Flattened pair index (t * n_v + v) * n_o + o (the rows of the slicer)."""
-        return (np.asarray(t) * self.n_v + np.asarray(v)) * self.n_o + np.asarray(o)
+    def pair_index(self, t, v, o, w=0):
+        """Flattened pair index (r * n_v + v) * n_o + o with r = w * n_t + t (the rows of the slicer)."""
+        r = np.asarray(w) * self.n_t + np.asarray(t)
+        return (r * self.n_v + np.asarray(v)) * self.n_o + np.asarray(o)
 
     def unflatten(self, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t, v, o) of flattened pair indices."""
+        """(interval t, v, o) of flattened pair indices (the world is ``world_of``)."""
         rows = np.asarray(rows)
-        return rows // (self.n_v * self.n_o), (rows // self.n_o) % self.n_v, rows % self.n_o
+        r = rows // (self.n_v * self.n_o)
+        return r % self.n_t, (rows // self.n_o) % self.n_v, rows % self.n_o
+
+    def world_of(self, rows) -> np.ndarray:
+        return np.asarray(rows) // self.pairs_per_world
 
 
-def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = MAX_ROWS) -> CollisionData:
-    """Upload the obstacles (Obstacle objects or (center, size) pairs [m]) and allocate the buffers."""
+def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = MAX_ROWS,
+                        max_obstacles: int | None = None) -> CollisionData:
+    """Upload the obstacles and allocate the buffers.
+
+    ``obstacles``: Obstacle objects or (center, size) pairs [m]; one list when d.nworld == 1, else one
+    list per world. Every world gets ``max_obstacles`` slots (default: the largest count).
+    """
     if max_rows < 1:
         raise ValueError(f"max_rows must be >= 1, got {max_rows}")
     dev = m.device
-    c, h = _obstacle_arrays(obstacles)
-    n_t, n_v, n_o = d.n_t, int(m.vol_frame.shape[0]), len(c)
-    shape = (n_t, n_v, n_o)
+    per = [_obstacle_arrays(o) for o in _world_obstacles(d, obstacles)]
+    counts = np.array([len(c) for c, _ in per], np.int32)
+    n_o = int(counts.max()) if max_obstacles is None else int(max_obstacles)
+    if n_o < counts.max():
+        raise ValueError(f"max_obstacles = {n_o} is less than a world's {int(counts.max())} obstacles")
+    cap = max(n_o, 1)
+    c = np.zeros((d.nworld, cap, 3))
+    h = np.zeros((d.nworld, cap, 3))
+    for w, (cw, hw) in enumerate(per):
+        c[w, : len(cw)] = cw
+        h[w, : len(hw)] = hw
+    n_t, n_v = d.n_t, int(m.vol_frame.shape[0])
+    shape = (d.nworld * n_t, n_v, n_o)
     return CollisionData(
-        n_t=n_t, n_v=n_v, n_o=n_o, max_rows=int(max_rows),
+        n_t=n_t, n_v=n_v, n_o=n_o, max_rows=int(max_rows), nworld=d.nworld,
         obs_c=wp.array(c, dtype=wp.vec3d, device=dev), obs_h=wp.array(h, dtype=wp.vec3d, device=dev),
+        obs_n=wp.array(counts, dtype=wp.int32, device=dev), obs_count=counts,
         ball=wp.array(np.asarray(m.vol_ball, float), dtype=wp.float64, device=dev),
         A=wp.zeros(shape + (max_rows,), dtype=wp.vec3d, device=dev),
         b=wp.zeros(shape + (max_rows,), dtype=wp.float64, device=dev),
@@ -114,18 +159,19 @@ def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = 
 
 
 def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True):
-    """Half-space representations and screening flags of every (t, v, o) (after ``reach``/``reach_all``).
+    """Half-space representations and screening flags of every (w, t, v, o) in one launch (after
+    ``reach``/``reach_all``).
 
     With ``check`` (one small copy to the host) raises :class:`CollisionCapacityError` when a pair
     needed more than ``cd.max_rows`` rows (the stored subset would still be sound, but incomplete).
     """
-    if cd.n_t != d.n_t or cd.n_v != int(m.vol_frame.shape[0]):
+    if cd.n_t != d.n_t or cd.nworld != d.nworld or cd.n_v != int(m.vol_frame.shape[0]):
         raise ValueError("CollisionData was made for another ReachData/ReachModel")
     if cd.n_o == 0:
         return
-    wp.launch(kcol.build_collision, dim=(cd.n_t, cd.n_v, cd.n_o), device=m.device,
-              inputs=[d.arena, int(L.VOLC), d.vol_gen, d.vol_box, cd.ball, cd.obs_c, cd.obs_h, cd.A, cd.b,
-                      cd.n_rows, cd.need, cd.active, cd.aabb_active])
+    wp.launch(kcol.build_collision, dim=(cd.nworld, cd.n_t, cd.n_v, cd.n_o), device=m.device,
+              inputs=[cd.ball, d.n_t, int(L.VOLC), d.arena, d.vol_gen, d.vol_box, cd.obs_c, cd.obs_h, cd.obs_n],
+              outputs=[cd.A, cd.b, cd.n_rows, cd.need, cd.active, cd.aabb_active])
     if check:
         need = int(cd.need.numpy().max())
         if need > cd.max_rows:
@@ -133,22 +179,30 @@ def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True):
 
 
 def active_rows(cd: CollisionData) -> np.ndarray:
-    """Flattened pair indices (t * n_v + v) * n_o + o that may collide somewhere in K (int32)."""
+    """Flattened pair indices of every world that may collide somewhere in K (int32, world-major)."""
     if cd.n_o == 0:
         return np.zeros(0, np.int32)
     return np.flatnonzero(cd.active.numpy().ravel()).astype(np.int32)
 
 
-def all_rows(cd: CollisionData) -> np.ndarray:
-    """Every flattened pair index (int32)."""
-    return np.arange(cd.n_pairs, dtype=np.int32)
+def all_rows(cd: CollisionData, w: int | None = None) -> np.ndarray:
+    """Every flattened pair index of real obstacles (int32): of world w, or of all worlds (None)."""
+    worlds = range(cd.nworld) if w is None else [w]
+    out = [cd.pair_index(*np.meshgrid(np.arange(cd.n_t), np.arange(cd.n_v), np.arange(cd.obs_count[i]),
+                                      indexing="ij"), w=i).ravel() for i in worlds]
+    return np.sort(np.concatenate(out)).astype(np.int32) if out else np.zeros(0, np.int32)
 
 
-def screened_fraction(cd: CollisionData) -> dict:
-    """Fractions of pairs screened out: {"total": both tests, "aabb": the axis-aligned test alone}."""
-    if cd.n_o == 0:
+def screened_fraction(cd: CollisionData, w: int | None = None) -> dict:
+    """Fractions of (real) pairs screened out: {"total": both tests, "aabb": the axis-aligned test
+    alone}, of world w or of all worlds."""
+    counts = cd.obs_count if w is None else cd.obs_count[w : w + 1]
+    n_real = cd.n_t * cd.n_v * int(np.sum(counts))
+    if cd.n_o == 0 or n_real == 0:
         return {"total": 1.0, "aabb": 1.0}
-    return {"total": 1.0 - float(cd.active.numpy().mean()), "aabb": 1.0 - float(cd.aabb_active.numpy().mean())}
+    sel = slice(None) if w is None else slice(w * cd.n_t, (w + 1) * cd.n_t)
+    act, aabb = cd.active.numpy()[sel], cd.aabb_active.numpy()[sel]
+    return {"total": 1.0 - float(act.sum() / n_real), "aabb": 1.0 - float(aabb.sum() / n_real)}
 
 
 def collision_free(values, margin: float = MARGIN) -> bool:
@@ -157,9 +211,10 @@ def collision_free(values, margin: float = MARGIN) -> bool:
 
 
 class CollisionSlicer:
-    """h(k) and its subgradient for fixed pairs in one launch, into fixed buffers (cf. reach.ConstraintSlicer)."""
+    """h(k) and its subgradient for fixed pairs in one launch, into fixed buffers (cf. reach.ConstraintSlicer;
+    ``nx`` slice points: 1 for all pairs, or one per world)."""
 
-    def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray):
+    def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray, nx: int = 1):
         self.m, self.d, self.cd = m, d, cd
         rows = np.asarray(rows, np.int32).ravel()
         if len(rows) and (rows.min() < 0 or rows.max() >= cd.n_pairs):
@@ -167,18 +222,18 @@ class CollisionSlicer:
         self.n = len(rows)
         n = max(self.n, 1)
         self.rows = wp.array(rows if self.n else np.zeros(1, np.int32), dtype=wp.int32, device=m.device)
-        self.x = wp.zeros(m.n_q, dtype=wp.float64, device=m.device)
+        self.x = wp.zeros((nx, m.n_q), dtype=wp.float64, device=m.device)
         self.val = wp.zeros(n, dtype=wp.float64, device=m.device)
         self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=m.device)
 
     def launch(self, k: np.ndarray):
-        """Slice at k without copying back (results stay in ``self.val`` / ``self.jac``)."""
-        self.x.assign(np.asarray(k, float))
+        """Slice at k ((n_q,) or (nx, n_q)) without copying back (results stay in ``self.val`` / ``self.jac``)."""
+        self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self.n:
             cd = self.cd
             wp.launch(kcol.slice_collision, dim=self.n, device=self.m.device,
-                      inputs=[self.d.arena, int(L.VOLC), self.x, self.rows, cd.A, cd.b, cd.n_rows, self.val,
-                              self.jac])
+                      inputs=[self.d.n_t, int(L.VOLC), self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows],
+                      outputs=[self.val, self.jac])
 
     def __call__(self, k: np.ndarray):
         """Returns (values (n,), jacobian (n, n_q)) of h at k in [-1, 1]^n_q (copies)."""

@@ -47,8 +47,9 @@ import numpy as np
 
 from .arena import eval_batch, read_arena
 from .kernels import layout as L
+from .kernels import rows as ROWS
 
-CONTACT_NAMES = ("h_sep", "h_slip", "h_tip")
+CONTACT_NAMES = ROWS.CONTACT_NAMES  # columns ROWS.CONTACT_ROWS of the constraint table
 CONTACT_LABELS = ("separation  $h_{sep} = -f_z$ [N]", "slip  $h_{slip} = f_x^2 + f_y^2 - \\mu^2 f_z^2$ [N$^2$]",
                   "tip  $h_{tip} = n_x^2 + n_y^2 - r^2 f_z^2$ [N$^2$ m$^2$]")
 # MuJoCo geom types (mjtGeom)
@@ -138,7 +139,7 @@ class Recorder:
             from .reach import ConstraintSlicer
 
             n_t = planner.d.n_t
-            rows = (np.arange(n_t)[:, None] * L.NCON + np.arange(len(CONTACT_NAMES))[None, :]).ravel()
+            rows = (np.arange(n_t)[:, None] * L.NCON + np.array(ROWS.CONTACT_ROWS)[None, :]).ravel()
             self._slicer = ConstraintSlicer(planner.m, planner.d, rows.astype(np.int32))
             self._planner = planner
             self.vol_names = list(planner.m.vol_names)

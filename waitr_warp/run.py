@@ -26,12 +26,14 @@ executed.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .certify import plan_reference
+from .control_fast import S_E, S_ED, S_FINITE
 from .errors import InputError
 from .planner import WaitrPlanner
 from .reference.reach import desired_state
@@ -98,6 +100,20 @@ def sim_fault(rep, t_prev: float | None = None) -> str:
     why = getattr(rep, "fault", "") or ""
     if why:
         return why
+    q, qd, rel = rep.q, rep.qd, rep.rel
+    # fast path: everything finite (a sum of squares overflowing is decided by the detailed check)
+    if not (isinstance(q, np.ndarray) and isinstance(qd, np.ndarray) and isinstance(rel, np.ndarray)
+            and math.isfinite(rep.time + rep.slip + rep.tilt + rep.gap + (q @ q) + (qd @ qd) + (rel @ rel))):
+        why = _nonfinite(rep)
+        if why:
+            return why
+    if t_prev is not None and not rep.time > t_prev:
+        return f"time went from {t_prev:.4f} s to {rep.time:.4f} s (a simulator reset)"
+    return ""
+
+
+def _nonfinite(rep) -> str:
+    """sim_fault's detailed finiteness checks."""
     if rep.q is None or rep.qd is None:
         return "the report carries no joint state"
     for name in ("q", "qd"):
@@ -109,8 +125,6 @@ def sim_fault(rep, t_prev: float | None = None) -> str:
             return f"non-finite {name}"
     if rep.rel is not None and not np.all(np.isfinite(rep.rel)):
         return "non-finite object pose"
-    if t_prev is not None and not rep.time > t_prev:
-        return f"time went from {t_prev:.4f} s to {rep.time:.4f} s (a simulator reset)"
     return ""
 
 
@@ -130,13 +144,22 @@ def make_hlp(kind: str, world):
     raise ValueError(f"unknown high-level planner {kind!r} (sl or graph)")
 
 
-def make_controller(world, params, V_M):
-    """The robust passivity controller (Lemma 5) when available, else nominal computed torque."""
+def make_controller(world, params, V_M, reference: bool = False):
+    """The robust passivity controller (Lemma 5) when available, else nominal computed torque.
+
+    Returns (controller, kind): a callable (q, qd, q_d, qd_d, qdd_d) -> u. By default the Warp
+    :class:`~waitr_warp.control_fast.FastRobustController` (which also has ``set_plan``/``track``,
+    the closed-loop path of :func:`trial_process`); ``reference=True``: the numpy
+    :class:`~waitr_warp.control.RobustController` (same results; the test oracle)."""
     try:
         from .control import RobustController
         import dataclasses
 
         settings = world.controller if V_M is None else dataclasses.replace(world.controller, V_M=V_M)
+        if not reference:
+            from .control_fast import FastRobustController
+
+            return FastRobustController(world.arm, world.intervals, settings), "robust"
         ctrl = RobustController(world.arm, world.intervals, settings)
         return lambda q, qd, qdes, qddes, qdddes: ctrl.step(q, qd, qdes, qddes, qdddes)[0], "robust"
     except ImportError:
@@ -178,43 +201,47 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None) -> dict:
     }
 
 
-def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None):
-    """One trial as a generator, so that a driver can step one world or many worlds together.
+class PlanTracker:
+    """The per-step loop of a trial: track one plan at a time in the simulator (a generator protocol
+    step per simulator step, see :func:`trial_process`), check the tracking bound and fold the
+    reports into the monitor.
 
-    Protocol: the first ``next()`` yields ("init", params) with the true inertial parameters the
-    simulator must use; the driver then sends the initial StepReport. From then on the generator
-    yields joint torques (n_q,) and receives the StepReport after each step (its ``q``, ``qd`` and
-    ``time`` fields are read). Planning iterations run between steps. The generator returns the
-    JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
+    Args:
+        controller: callable (q, qd, q_d, qd_d, qdd_d) -> u; one with ``set_plan``/``track``
+            (:class:`~waitr_warp.control_fast.FastRobustController`) runs the fast path.
+        monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
+        eps_p, eps_v: the tracking bounds. kr, t_f: the plans' k scale and final time.
+        timestep [s]. rep: the current StepReport (already checked by sim_fault).
+    Attributes:
+        rep: the latest report; last: the latest that passed sim_fault; tracking: {"max_e",
+        "max_edot", "event"} (the first tracking-bound breach, or None).
     """
-    t_wall = time.perf_counter()
-    arm = world.arm
-    cont = ~np.isfinite(arm.lower)
-    planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
-    planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
-    hlp = make_hlp(cfg.hlp, world)
-    rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
-    params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
-    rep = yield ("init", params)
-    last = rep  # the last report that passed sim_fault (q_final, sim_time)
-    controller, ctrl_kind = make_controller(world, params, cfg.V_M)
-    eps_p, eps_v = planner.m.eps_p, planner.m.eps_v
-    monitor = TrialMonitor()
-    tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
-    t_p, t_f = planner.t_plan, planner.t_final
-    kr = planner.m.kr_np
-    proto = resolve_protocol(world, cfg, planner)
-    max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
 
-    def execute(state, k, duration, t_in=0.0):
+    def __init__(self, controller, monitor, cont, eps_p, eps_v, kr, t_f, timestep, rep):
+        self.controller, self.monitor, self.cont = controller, monitor, cont
+        self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep = eps_p, eps_v, kr, t_f, timestep
+        self.fast = controller if hasattr(controller, "track") else None
+        self.rep = self.last = rep
+        self.tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
+
+    def execute(self, state, k, duration, t_in=0.0):
         """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
-        nonlocal rep, last
-        ref = plan_reference(*state, kr, k, t_f)
+        if self.fast is not None:
+            yield from self._execute_fast(state, k, duration, t_in)
+        else:
+            yield from self._execute_reference(state, k, duration, t_in)
+
+    def _execute_reference(self, state, k, duration, t_in):
+        """The reference loop: plan_reference, numpy tracking check, any controller callable."""
+        cont, eps_p, eps_v, tracking, monitor = self.cont, self.eps_p, self.eps_v, self.tracking, self.monitor
+        controller = self.controller
+        ref = plan_reference(*state, self.kr, k, self.t_f)
+        rep = self.rep
         t0 = rep.time - t_in
         monitor.new_plan(rep.time)  # plan boundary: per-plan slide reporting (TrialMonitor.plan_slips)
-        steps = int(round(duration / cfg.timestep))
+        steps = int(round(duration / self.timestep))
         for _ in range(steps):
+            rep = self.rep
             q_d, qd_d, qdd_d = ref(rep.time - t0)
             q, qd = rep.q, rep.qd
             e = np.abs(wrap_diff(q_d, q, cont)).max()
@@ -227,12 +254,87 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
             u = controller(q, qd, q_d, qd_d, qdd_d)
             if not np.all(np.isfinite(u)):
                 raise TrialFault("controller_nonfinite", rep.time, f"torque {np.asarray(u).tolist()} at q {q.tolist()}")
-            rep = yield u
-            why = sim_fault(rep, last.time)
+            rep = self.rep = yield u
+            why = sim_fault(rep, self.last.time)
             if why:
-                raise TrialFault("sim_diverged", last.time, why)
-            last = rep
+                raise TrialFault("sim_diverged", self.last.time, why)
+            self.last = rep
             monitor.update(rep)
+
+    def _execute_fast(self, state, k, duration, t_in):
+        """The same loop with the plan evaluated, the tracking bound checked and the torque computed
+        in one FastRobustController launch per step (the same numbers as the reference loop)."""
+        fast, tracking, eps_p, eps_v = self.fast, self.tracking, self.eps_p, self.eps_v
+        fast.set_plan(*state, self.kr, k, self.t_f)
+        sc = fast.sc
+        rep = self.rep
+        t0 = rep.time - t_in
+        self.monitor.new_plan(rep.time)
+        steps = int(round(duration / self.timestep))
+        max_e, max_ed = tracking["max_e"], tracking["max_edot"]
+        update = self.monitor.update
+        last = self.last
+        try:
+            for _ in range(steps):
+                q = rep.q
+                u = fast.track(rep.time - t0, q, rep.qd)
+                e, ed, finite = sc[S_E], sc[S_ED], sc[S_FINITE]
+                if e > max_e:
+                    max_e = float(e)
+                if ed > max_ed:
+                    max_ed = float(ed)
+                if (e > eps_p or ed > eps_v) and tracking["event"] is None:
+                    tracking["event"] = {"kind": "tracking_bound", "time": rep.time,
+                                         "detail": f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"}
+                if finite == 0.0:
+                    raise TrialFault("controller_nonfinite", rep.time, f"torque {u.tolist()} at q {q.tolist()}")
+                rep = self.rep = yield u.copy()
+                why = sim_fault(rep, last.time)
+                if why:
+                    raise TrialFault("sim_diverged", last.time, why)
+                last = self.last = rep
+                update(rep)
+        finally:
+            tracking["max_e"], tracking["max_edot"] = max_e, max_ed
+
+
+def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None, reference: bool = False):
+    """One trial as a generator, so that a driver can step one world or many worlds together.
+
+    Protocol: the first ``next()`` yields ("init", params) with the true inertial parameters the
+    simulator must use; the driver then sends the initial StepReport. From then on the generator
+    yields joint torques (n_q,) and receives the StepReport after each step (its ``q``, ``qd`` and
+    ``time`` fields are read). Planning iterations run between steps. The generator returns the
+    JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
+
+    ``reference=True`` runs the per-step loop on the reference implementations (numpy
+    RobustController, plan_reference, the per-step numpy tracking check): same results, ~50x
+    slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
+    desired state, tracking measurements and torque).
+    """
+    t_wall = time.perf_counter()
+    arm = world.arm
+    cont = ~np.isfinite(arm.lower)
+    planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
+                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
+    planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
+    hlp = make_hlp(cfg.hlp, world)
+    rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
+    params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
+    rep = yield ("init", params)
+    if reference:
+        controller, ctrl_kind = make_controller(world, params, cfg.V_M, reference=True)
+    else:  # (the three-argument call: tests wrap make_controller)
+        controller, ctrl_kind = make_controller(world, params, cfg.V_M)
+    eps_p, eps_v = planner.m.eps_p, planner.m.eps_v
+    monitor = TrialMonitor()
+    t_p, t_f = planner.t_plan, planner.t_final
+    kr = planner.m.kr_np
+    proto = resolve_protocol(world, cfg, planner)
+    max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
+
+    trk = PlanTracker(controller, monitor, cont, eps_p, eps_v, kr, t_f, cfg.timestep, rep)
+    execute = trk.execute
 
     plan_times, breakdown = [], []
     iterations = braking = failures = 0
@@ -262,7 +364,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
             if log:
                 log(iterations, res)
             if on_plan is not None:
-                on_plan(planner, res, rep.time)
+                on_plan(planner, res, trk.rep.time)
             if k_cur is not None:
                 yield from execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
             if res.ok:
@@ -294,6 +396,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     except TrialFault as f:
         error = {"kind": f.kind, "time": f.time, "detail": f.detail}
         stop_reason = f"{f.kind} at t = {f.time:.4f} s: {f.detail}"
+    last, tracking = trk.last, trk.tracking
     violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]
     if tracking["event"] is not None:
         violations.append(tracking["event"])
@@ -325,18 +428,21 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     }
 
 
-def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None) -> dict:
+def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None, reference: bool = False) -> dict:
     """Run one trial in its own MuJoCo world; returns the JSON-ready result (outcome, violations,
-    timing, maxima). ``recorder`` (waitr_warp.record.Recorder) sees every step and iteration."""
-    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan)
+    timing, maxima). ``recorder`` (waitr_warp.record.Recorder) sees every step and iteration.
+    ``reference=True``: the reference per-step implementations (trial_process's, and
+    SimWorld.report_reference), for tests and the closed-loop benchmark's baseline."""
+    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan, reference=reference)
     _, params = next(gen)
     sim = SimWorld(world.arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep, params=params)
+    report = sim.report_reference if reference else sim.report
     try:
-        u = gen.send(sim.report())
+        u = gen.send(report())
         while True:
             try:
                 sim.step(u)
-                rep = sim.report()
+                rep = report()
             except Exception as e:  # noqa: BLE001 - a simulator that raises ends the trial with its reason
                 gen.throw(TrialFault("sim_diverged", sim.time, f"the simulator raised {type(e).__name__}: {e}"))
                 raise  # unreachable: trial_process returns on a TrialFault

@@ -41,6 +41,7 @@ is :attr:`TrialMonitor.first_event`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,7 +106,8 @@ class TrialMonitor:
     events: dict = field(default_factory=dict)
     steps: int = 0
     slip: float = 0.0
-    _anchor: np.ndarray | None = None
+    _ax: float | None = None  # the slip anchor (x, y) in the contact plane [m]
+    _ay: float = 0.0
     _last_t: float = 0.0
 
     def _event(self, kind, t, value, detail=""):
@@ -124,47 +126,61 @@ class TrialMonitor:
 
     def _update_slip(self, r: StepReport) -> float:
         """Creep-tolerant slide: distance of the object from an anchor that follows it at most
-        ``creep_speed`` (see the module docstring)."""
-        p = np.asarray(r.rel, float)[:2]
-        dt = r.time - self._last_t
-        if self._anchor is None or dt < 0.0:  # first report, or a reset world
-            self._anchor, self._last_t = p.copy(), r.time
+        ``creep_speed`` (see the module docstring). Plain float math (the anchor is kept as two
+        floats; ``_anchor`` gives it as an array)."""
+        rel = r.rel
+        px, py = float(rel[0]), float(rel[1])
+        t = r.time
+        dt = t - self._last_t
+        if self._ax is None or dt < 0.0:  # first report, or a reset world
+            self._ax, self._ay, self._last_t = px, py, t
             return 0.0
-        d = p - self._anchor
-        n = float(np.hypot(d[0], d[1]))
+        dx, dy = px - self._ax, py - self._ay
+        n = math.hypot(dx, dy)
         step = self.creep_speed * dt
         if n <= step:
-            self._anchor = p.copy()
+            self._ax, self._ay = px, py
         else:
-            self._anchor = self._anchor + d * (step / n)
-        self._last_t = r.time
-        return float(np.hypot(*(p - self._anchor)))
+            f = step / n
+            self._ax, self._ay = self._ax + dx * f, self._ay + dy * f
+        self._last_t = t
+        return math.hypot(px - self._ax, py - self._ay)
+
+    @property
+    def _anchor(self) -> np.ndarray | None:
+        return None if self._ax is None else np.array([self._ax, self._ay])
 
     def update(self, r: StepReport) -> None:
         """Fold in one report."""
         self.steps += 1
         slip = self._update_slip(r)
-        self.total_slip += max(0.0, slip - self.slip)
+        if slip > self.slip:
+            self.total_slip += slip - self.slip
         self.slip = slip
-        self.max_slip = max(self.max_slip, slip)
+        if slip > self.max_slip:
+            self.max_slip = slip
         if not self.plan_slips:
             self.plan_starts.append(r.time)
             self.plan_slips.append(0.0)
-        self.plan_slips[-1] = max(self.plan_slips[-1], slip)
-        self.max_drift = max(self.max_drift, r.slip)
-        self.max_tilt = max(self.max_tilt, r.tilt)
-        self.max_gap = max(self.max_gap, r.gap)
+        if slip > self.plan_slips[-1]:
+            self.plan_slips[-1] = slip
+        if r.slip > self.max_drift:
+            self.max_drift = r.slip
+        if r.tilt > self.max_tilt:
+            self.max_tilt = r.tilt
+        if r.gap > self.max_gap:
+            self.max_gap = r.gap
         if slip > self.slip_threshold:
             self._event("slip", r.time, slip, f"drift from start {1e3 * r.slip:.3g} mm")
         if r.tilt > self.tilt_threshold:
             self._event("tip", r.time, r.tilt)
         if r.gap > self.gap_threshold:
             self._event("lift_off", r.time, r.gap)
-        hits = [(a, b, p) for a, b, p in r.arm_contacts] + [("object", b, p) for b, p in r.object_contacts]
-        for a, b, p in hits:
-            self.collisions.add((a, b))
-            self.max_penetration = max(self.max_penetration, p)
-        if hits:
+        if r.arm_contacts or r.object_contacts:
+            hits = [(a, b, p) for a, b, p in r.arm_contacts] + [("object", b, p) for b, p in r.object_contacts]
+            for a, b, p in hits:
+                self.collisions.add((a, b))
+                self.max_penetration = max(self.max_penetration, p)
             a, b, p = max(hits, key=lambda h: h[2])
             self._event("collision", r.time, p, f"{a} - {b}")
         for br in r.breaches:

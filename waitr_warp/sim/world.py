@@ -162,9 +162,38 @@ class SimWorld:
         bind_model_indices(self, self.model, arm)
         self._lower, self._upper = arm.lower, arm.upper
         self._vlim, self._tlim = arm.velocity_limit, arm.torque_limit
-        self.tau = np.zeros(self.n_q)
+        self.tau = np.zeros(self.n_q)  # one buffer for the run (the measurement kernel reads it)
+        self._rel0 = np.zeros(3)
+        self._measure = None  # the Warp measurement launch (built on the first report)
+        self._warn_idx = np.array([int(w) for w, _, _ in UNSTABLE_WARNINGS])
+        self._obstacle_ids = frozenset(np.flatnonzero(self._obstacle).tolist())
+        self._pending = None  # time before the last step while its divergence check is pending
         self.fault = ""
         self.reset(q0)
+
+    @property
+    def fault(self) -> str:
+        """Why the simulation can no longer be trusted ("" while it can; sticky): see StepReport."""
+        if self._pending is not None:
+            self._check_step(None)
+        return self._fault
+
+    @fault.setter
+    def fault(self, why: str):
+        self._fault = why
+
+    def _check_step(self, suspect):
+        """The divergence check of the last step (``suspect``: the measurement kernel's pre-check,
+        None: compute it here)."""
+        t, self._pending = self._pending, None
+        if self._fault:
+            return
+        if suspect is None:
+            suspect = self._suspect(self.data)
+        if suspect:
+            why = divergence(self.data)
+            if why:  # MuJoCo may have reset the time: name the step's
+                self._fault = f"{why}, in the step from t = {t:.4f} s"
 
     # --- state ---------------------------------------------------------------------------------
     @property
@@ -199,20 +228,25 @@ class SimWorld:
         d.qvel[self._ov:self._ov + 3] = vel[3:]  # free joint: linear velocity in the world frame
         d.qvel[self._ov + 3:self._ov + 6] = R.T @ vel[:3]  # angular velocity in the body frame
         mujoco.mj_forward(m, d)
-        self.tau = np.zeros(self.n_q)
+        self.tau[:] = 0.0
+        self._pending = None
         self.fault = ""
-        self._rel0 = self._object_rel()[0]
+        self._rel0[:] = self._object_rel()[0]
 
     def step(self, tau):
         """Apply joint torques ``tau`` (n_q,) [N m] for one step."""
-        self.tau = np.asarray(tau, float).copy()
-        self.data.ctrl[:] = self.tau
-        t = self.data.time
-        mujoco.mj_step(self.model, self.data)
-        if not self.fault:
-            why = divergence(self.data)
-            if why:  # MuJoCo may have reset the time: name the step's
-                self.fault = f"{why}, in the step from t = {t:.4f} s"
+        if self._pending is not None:  # the previous step was not reported: check it now
+            self._check_step(None)
+        d = self.data
+        self.tau[:] = tau
+        d.ctrl[:] = self.tau
+        self._pending = d.time  # checked by the next report (its kernel's pre-check) or access to fault
+        mujoco.mj_step(self.model, d)
+
+    def _suspect(self, d) -> bool:
+        """Cheap pre-check of :func:`divergence`: an unstable warning counted, or a non-finite sum of
+        qpos and qvel (a huge finite state can overflow the sum: then divergence() decides)."""
+        return bool(d.warning.number[self._warn_idx].any()) or not np.isfinite(d.qpos.sum() + d.qvel.sum())
 
     # --- measurements --------------------------------------------------------------------------
     def _object_rel(self):
@@ -224,13 +258,35 @@ class SimWorld:
         return rel, Rrel
 
     def report(self) -> StepReport:
-        """Measure the current state (positions consistent with qpos; contacts of the last step)."""
-        m, d = self.model, self.data
-        mujoco.mj_kinematics(m, d)
-        rel, Rrel = self._object_rel()
-        slip = float(np.linalg.norm(rel[:2] - self._rel0[:2]))
-        tilt = float(np.arccos(np.clip(Rrel[2, 2], -1.0, 1.0)))
-        gap = float(np.min(rel[2] + self._bottom @ Rrel[2]))
+        """Measure the current state (positions consistent with qpos; contacts of the last step).
+
+        The same fields as :meth:`report_reference` (the plain numpy version, kept as the test
+        oracle), measured by one Warp launch (:mod:`waitr_warp.sim.measure`); the contact list is
+        built only when some contact touches an obstacle, the breach list only when a limit is
+        exceeded."""
+        ms = self._measure
+        if ms is None:
+            from .measure import Measure
+
+            ms = self._measure = Measure(self)
+        ms()
+        if self._pending is not None:
+            self._check_step(ms.sc[4] != 0.0)
+        d = self.data
+        arm_c = obj_c = ()
+        ncon = d.ncon
+        if ncon and self._obstacle_ids and not self._obstacle_ids.isdisjoint(d.contact.geom.ravel().tolist()):
+            arm_c, obj_c = self._obstacle_contacts()
+        slip, tilt, gap, breach, _ = ms.sc.tolist()
+        q, qd, tau = ms.q.copy(), ms.qd.copy(), self.tau.copy()
+        return StepReport(time=float(d.time), rel=ms.rel.copy(), slip=slip, tilt=tilt, gap=gap,
+                          arm_contacts=list(arm_c), object_contacts=list(obj_c),
+                          breaches=self.breaches(q, qd, tau) if breach else [], q=q, qd=qd, tau=tau,
+                          fault=self._fault)
+
+    def _obstacle_contacts(self):
+        """(arm_contacts, object_contacts) of the last step (StepReport's fields)."""
+        d = self.data
         arm_c, obj_c = [], []
         for c in d.contact[: d.ncon]:
             g1, g2 = int(c.geom1), int(c.geom2)
@@ -241,6 +297,17 @@ class SimWorld:
                         arm_c.append((self.geom_names[a], self.geom_names[b], pen))
                     elif a == self._object_geom:
                         obj_c.append((self.geom_names[b], pen))
+        return arm_c, obj_c
+
+    def report_reference(self) -> StepReport:
+        """:meth:`report` in plain numpy (the reference implementation; same fields)."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        rel, Rrel = self._object_rel()
+        slip = float(np.linalg.norm(rel[:2] - self._rel0[:2]))
+        tilt = float(np.arccos(np.clip(Rrel[2, 2], -1.0, 1.0)))
+        gap = float(np.min(rel[2] + self._bottom @ Rrel[2]))
+        arm_c, obj_c = self._obstacle_contacts()  # the same contact listing as report()
         q, qd = self.q, self.qd
         return StepReport(time=float(d.time), rel=rel, slip=slip, tilt=tilt, gap=gap, arm_contacts=arm_c,
                           object_contacts=obj_c, breaches=self.breaches(q, qd, self.tau), q=q, qd=qd,

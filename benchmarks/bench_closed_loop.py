@@ -1,0 +1,11 @@
+"""Real-time factor of the closed loop on one core: the reference loop, the fast loop, bare mj_step.
+
+    python benchmarks/bench_closed_loop.py [--repeats 3] [--no-reference] [--profile]
+
+The same measurement as ``waitr bench --stages closed_loop`` (waitr_warp/bench_loop.py).
+"""
+
+from waitr_warp.bench_loop import main
+
+if __name__ == "__main__":
+    raise SystemExit(main())
