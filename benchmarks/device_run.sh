@@ -6,6 +6,7 @@
 #   3. `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
+# PARTS picks what runs (default "tests bench study"), e.g. PARTS=study for the study alone.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 NCCL_NVLS_ENABLE=0
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -18,19 +19,21 @@ PY="import site, sys; site.addsitedir('/root/site'); sys.path.insert(0, '.')"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu.txt"
 [ -f runs/carry.tgz ] && tar -xzf runs/carry.tgz   # an earlier call's $OUT/study100.tgz
 LIM=${LIMIT_S:-540}
-( timeout "$LIM" python3 -c "$PY
+PARTS=${PARTS:-tests bench study}
+has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
+has tests && ( timeout "$LIM" python3 -c "$PY
 import pytest
 sys.exit(pytest.main(['-v', '--tb=line', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda']))" > "$OUT/cuda_tests.txt" 2>&1 ) &
-( for dev in ${BENCH_DEVICES:-cuda:0 cpu}; do timeout "$LIM" python3 -c "$PY
+has bench && ( for dev in ${BENCH_DEVICES:-cuda:0 cpu}; do timeout "$LIM" python3 -c "$PY
 from waitr_warp.bench import main
 sys.exit(main(['--device', '$dev', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
                '--no-tightness', '--no-reference']))"
   done > "$OUT/bench.txt" 2>&1 ) &
-( timeout --signal=TERM "${STUDY_S:-480}" python3 -c "$PY
+has study && ( timeout --signal=TERM "${STUDY_S:-480}" python3 -c "$PY
 from waitr_warp.cli import main
 sys.argv = ['waitr', 'study', '--random', '100', '--seed', '0', '--workers', '${WORKERS:-12}', '--sim', 'mujoco',
             '--out', 'runs/study100']
 main()" > "$OUT/study.txt" 2>&1; tar -czf "$OUT/study100.tgz" runs/study100 ) &
 wait
-ls runs/study100/trials | wc -l >> "$OUT/study.txt"
+has study && ls runs/study100/trials | wc -l >> "$OUT/study.txt"
