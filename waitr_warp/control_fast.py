@@ -1,6 +1,7 @@
 """The robust passivity controller of :mod:`waitr_warp.control` as one Warp CPU kernel per step.
 
-Same math as :class:`waitr_warp.control.RobustController` (the reference and test oracle): the
+Same math as :class:`waitr_warp.control.RobustController` (the reference and test oracle), written
+once as :func:`waitr_warp.kernels.robust.robust_law` (shared with the batched GPU loop): the
 passivity-RNEA forward pass and body Jacobians, the torque and energy regressors contracted on the
 fly with Delta_0 and with the interval box (exact w_M and sup V over [Delta], as
 ``BoxBound.range``), and the law u = tau(Delta_0) + v. Results agree with the reference to
@@ -27,93 +28,15 @@ import numpy as np
 import warp as wp
 
 from .control import BoxBound, theta_of
+from .kernels.robust import (B_CHI, B_CLO, B_IHI, B_ILO, B_MHI, B_MLO, B_PHI, B_PLO, N_BOX, N_PRM, N_SC,  # noqa: F401
+                             P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE,
+                             S_H, S_LAM, S_NR, S_VNOM, S_VNORM, S_VSUP, S_WN, robust_law)
 from .reference.reach import bernstein_coefficients
 
 wp.config.quiet = True
 wp.set_module_options({"enable_backward": False})
 
-# prm layout (float64): constants, then per-launch values
-P_KR, P_ALPHA, P_VM, P_ROBUST, P_G, P_TF, P_MODE, P_T, P_RMIN = range(9)
-N_PRM = 9
-# sc layout (float64 scalar outputs)
-S_VNOM, S_VSUP, S_H, S_LAM, S_VNORM, S_E, S_ED, S_FINITE, S_NR, S_WN = range(10)
-N_SC = 10
-# box columns per body: m_lo, m_hi, c_lo (3), c_hi (3), p_lo (6), p_hi (6), i_lo (6), i_hi (6)
-B_MLO, B_MHI, B_CLO, B_CHI, B_PLO, B_PHI, B_ILO, B_IHI = 0, 1, 2, 5, 8, 14, 20, 26
-N_BOX = 32
-
 f64 = wp.float64
-
-
-@wp.func
-def _bern5(c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, c5: f64, s: f64):
-    u = f64(1.0) - s
-    return (c0 * u * u * u * u * u + f64(5.0) * c1 * s * u * u * u * u + f64(10.0) * c2 * s * s * u * u * u
-            + f64(10.0) * c3 * s * s * s * u * u + f64(5.0) * c4 * s * s * s * s * u + c5 * s * s * s * s * s)
-
-
-@wp.func
-def _bern4(c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, s: f64):
-    u = f64(1.0) - s
-    return (c0 * u * u * u * u + f64(4.0) * c1 * s * u * u * u + f64(6.0) * c2 * s * s * u * u
-            + f64(4.0) * c3 * s * s * s * u + c4 * s * s * s * s)
-
-
-@wp.func
-def _bern3(c0: f64, c1: f64, c2: f64, c3: f64, s: f64):
-    u = f64(1.0) - s
-    return c0 * u * u * u + f64(3.0) * c1 * s * u * u + f64(3.0) * c2 * s * s * u + c3 * s * s * s
-
-
-@wp.func
-def _rng(coef: f64, lo: f64, hi: f64):
-    """(min, max) of coef * x over x in [lo, hi]."""
-    a = coef * lo
-    b = coef * hi
-    return wp.vec2d(wp.min(a, b), wp.max(a, b))
-
-
-@wp.func
-def _bil(x: wp.vec3d, y: wp.vec3d, k: int):
-    """k-th six-coordinate of x^T I y (I symmetric): [x0y0, x1y1, x2y2, x0y1+x1y0, x0y2+x2y0, x1y2+x2y1]."""
-    if k < 3:
-        return x[k] * y[k]
-    if k == 3:
-        return x[0] * y[1] + x[1] * y[0]
-    if k == 4:
-        return x[0] * y[2] + x[2] * y[0]
-    return x[1] * y[2] + x[2] * y[1]
-
-
-@wp.func
-def _box_range(y: wp.array2d(dtype=f64), row: int, box: wp.array2d(dtype=f64), b: int):
-    """(lo, hi) of y[row] . theta_b over body b's box (BoxBound.range for one body)."""
-    hl = f64(0.0)
-    hh = f64(0.0)
-    for i in range(3):
-        r = _rng(y[row, 1 + i], box[b, B_CLO + i], box[b, B_CHI + i])
-        hl += r[0]
-        hh += r[1]
-    pl = f64(0.0)
-    ph = f64(0.0)
-    il = f64(0.0)
-    ih = f64(0.0)
-    for i in range(6):
-        r = _rng(y[row, 10 + i], box[b, B_PLO + i], box[b, B_PHI + i])
-        pl += r[0]
-        ph += r[1]
-        ri = _rng(y[row, 4 + i], box[b, B_ILO + i], box[b, B_IHI + i])
-        il += ri[0]
-        ih += ri[1]
-    g_lo = y[row, 0] + hl + pl
-    g_hi = y[row, 0] + hh + ph
-    mg_lo = g_lo * box[b, B_MLO]
-    if g_lo < f64(0.0):
-        mg_lo = g_lo * box[b, B_MHI]
-    mg_hi = g_hi * box[b, B_MLO]
-    if g_hi > f64(0.0):
-        mg_hi = g_hi * box[b, B_MHI]
-    return wp.vec2d(mg_lo + il, mg_hi + ih)
 
 
 @wp.struct
@@ -158,199 +81,10 @@ class StepData:
 
 @wp.kernel
 def robust_step_kernel(d: StepData):
-    n = d.q.shape[0]
-    nb = n + 1
-    K_r = d.prm[P_KR]
-    zero = f64(0.0)
-    # --- desired state (mode 1: the segment's Bernstein plan at time d.prm[P_T]) ---
-    if d.prm[P_MODE] > f64(0.5):
-        t_f = d.prm[P_TF]
-        t = d.prm[P_T]
-        for j in range(n):
-            if t >= t_f:
-                d.q_d[j] = d.beta[j, 5]
-                d.qd_d[j] = zero
-                d.qdd_d[j] = zero
-            else:
-                s = wp.max(t, zero) / t_f
-                b0 = d.beta[j, 0]
-                b1 = d.beta[j, 1]
-                b2 = d.beta[j, 2]
-                b3 = d.beta[j, 3]
-                b4 = d.beta[j, 4]
-                b5 = d.beta[j, 5]
-                d.q_d[j] = _bern5(b0, b1, b2, b3, b4, b5, s)
-                d0 = f64(5.0) * (b1 - b0) / t_f
-                d1 = f64(5.0) * (b2 - b1) / t_f
-                d2 = f64(5.0) * (b3 - b2) / t_f
-                d3 = f64(5.0) * (b4 - b3) / t_f
-                d4 = f64(5.0) * (b5 - b4) / t_f
-                d.qd_d[j] = _bern4(d0, d1, d2, d3, d4, s)
-                d.qdd_d[j] = _bern3(f64(4.0) * (d1 - d0) / t_f, f64(4.0) * (d2 - d1) / t_f,
-                                  f64(4.0) * (d3 - d2) / t_f, f64(4.0) * (d4 - d3) / t_f, s)
-    # --- errors, tracking-bound measurements ---
-    e_max = zero
-    ed_max = zero
-    pi = wp.acos(f64(-1.0))  # (a Python float literal would enter the kernel as float32)
-    two_pi = f64(2.0) * pi
-    rr = zero
-    for j in range(n):
-        ej = d.q_d[j] - d.q[j]
-        edj = d.qd_d[j] - d.qd[j]
-        d.e[j] = ej
-        d.e_dot[j] = edj
-        d.qd_a[j] = d.qd_d[j] + K_r * ej
-        d.qdd_a[j] = d.qdd_d[j] + K_r * edj
-        d.r[j] = d.qd_a[j] - d.qd[j]
-        rr += d.r[j] * d.r[j]
-        ew = ej
-        if d.cont[j] != 0:  # numpy's (d + pi) % (2 pi) - pi (floor modulo)
-            m = wp.mod(ej + pi, two_pi)
-            if m != zero and m < zero:
-                m = m + two_pi
-            ew = m - pi
-        e_max = wp.max(e_max, wp.abs(ew))
-        ed_max = wp.max(ed_max, wp.abs(edj))
-    d.sc[S_E] = e_max
-    d.sc[S_ED] = ed_max
-    # --- forward pass (control.kinematics) ---
-    a = wp.vec3d(zero, zero, d.prm[P_G])
-    w = wp.vec3d()
-    wa = wp.vec3d()
-    wd = wp.vec3d()
-    Rw = wp.identity(n=3, dtype=f64)
-    pw = wp.vec3d()
-    for f in range(nb):
-        R = d.joint_R[f]
-        if f < n:
-            c = wp.cos(d.q[f])
-            s = wp.sin(d.q[f])
-            R = R * wp.mat33d(c, -s, zero, s, c, zero, zero, zero, f64(1.0))
-        p = d.joint_p[f]
-        Rt = wp.transpose(R)
-        a = Rt * (a + wp.cross(wd, p) + wp.cross(w, wp.cross(wa, p)))
-        wa_prev = Rt * wa
-        if f < n:
-            w = Rt * w + wp.vec3d(zero, zero, d.qd[f])
-            wa = wa_prev + wp.vec3d(zero, zero, d.qd_a[f])
-            wd = Rt * wd + wp.vec3d(d.qd[f] * wa_prev[1], -d.qd[f] * wa_prev[0], d.qdd_a[f])
-        else:
-            w = Rt * w
-            wa = wa_prev
-            wd = Rt * wd
-        pw = pw + Rw * p
-        Rw = Rw * R
-        d.A[f] = a
-        d.W[f] = w
-        d.WA[f] = wa
-        d.WD[f] = wd
-        d.RW[f] = Rw
-        d.PW[f] = pw
-    # --- body Jacobians (body frame), zero for joints after the body ---
-    for b in range(nb):
-        RbT = wp.transpose(d.RW[b])
-        for j in range(n):
-            if j <= b:
-                zj = wp.vec3d(d.RW[j][0, 2], d.RW[j][1, 2], d.RW[j][2, 2])
-                d.Jv[b, j] = RbT * wp.cross(zj, d.PW[b] - d.PW[j])
-                d.Jw[b, j] = RbT * zj
-            else:
-                d.Jv[b, j] = wp.vec3d()
-                d.Jw[b, j] = wp.vec3d()
-    # --- torque regressor rows (one body at a time), tau0 and the box range per joint ---
-    wn2 = zero
-    for j in range(n):
-        t0 = zero
-        lo = zero
-        hi = zero
-        for b in range(j, nb):  # Jv, Jw vanish for bodies before joint j (exact: the terms are zeros)
-            jv = d.Jv[b, j]
-            jw = d.Jw[b, j]
-            ab = d.A[b]
-            wb = d.W[b]
-            wab = d.WA[b]
-            wdb = d.WD[b]
-            d.Y[b, 0] = wp.dot(jv, ab)
-            yh = wp.cross(jv, wdb) + wp.cross(wp.cross(jv, wb), wab) - wp.cross(jw, ab)
-            d.Y[b, 1] = yh[0]
-            d.Y[b, 2] = yh[1]
-            d.Y[b, 3] = yh[2]
-            uu = wp.cross(jw, wab)
-            jwd = wp.dot(jw, wdb)
-            for k in range(6):
-                yi = _bil(jw, wdb, k) + _bil(uu, wb, k)
-                d.Y[b, 4 + k] = yi
-                yp = -yi
-                if k < 3:
-                    yp = jwd - yi
-                d.Y[b, 10 + k] = yp
-            for k in range(16):
-                t0 += d.Y[b, k] * d.theta0[b, k]
-            rg = _box_range(d.Y, b, d.box, b)
-            lo += rg[0]
-            hi += rg[1]
-        ta = d.armature[j] * d.qdd_a[j]
-        t0 = t0 + ta
-        d.tau0[j] = t0
-        wm = wp.max(hi + ta - t0, t0 - (lo + ta))
-        d.w_M[j] = wm
-        wn2 += wm * wm
-    # --- energy regressor at r, V at Delta_0 and its sup over the box ---
-    vnom = zero
-    vsup = zero
-    for b in range(nb):
-        vb = wp.vec3d()
-        ob = wp.vec3d()
-        for j in range(wp.min(b + 1, n)):
-            vb = vb + d.Jv[b, j] * d.r[j]
-            ob = ob + d.Jw[b, j] * d.r[j]
-        d.E[b, 0] = wp.dot(vb, vb)
-        x = f64(2.0) * wp.cross(vb, ob)
-        d.E[b, 1] = x[0]
-        d.E[b, 2] = x[1]
-        d.E[b, 3] = x[2]
-        oo = wp.dot(ob, ob)
-        for k in range(6):
-            qk = _bil(ob, ob, k)
-            d.E[b, 4 + k] = qk
-            if k < 3:
-                d.E[b, 10 + k] = oo - qk
-            else:
-                d.E[b, 10 + k] = -qk
-        for k in range(16):
-            vnom += d.E[b, k] * d.theta0[b, k]
-        vsup += _box_range(d.E, b, d.box, b)[1]
-    rar = zero
-    for j in range(n):
-        rar += d.armature[j] * d.r[j] * d.r[j]
-    V_nom = f64(0.5) * (vnom + rar)
-    V_sup = f64(0.5) * (vsup + rar)
-    h = d.prm[P_VM] - V_sup
-    nr = wp.sqrt(rr)
-    wn = wp.sqrt(wn2)
-    lam = zero
-    if d.prm[P_ROBUST] > f64(0.5) and nr > f64(1e-12):
-        lam = wp.max(zero, wn - d.prm[P_ALPHA] * h / nr)
-    finite = f64(1.0)
-    vn2 = zero
-    for j in range(n):
-        vj = zero
-        if lam != zero:
-            vj = lam * d.r[j] / nr
-        d.v[j] = vj
-        vn2 += vj * vj
-        uj = d.tau0[j] + vj
-        d.u[j] = uj
-        if not wp.isfinite(uj):
-            finite = zero
-    d.sc[S_VNOM] = V_nom
-    d.sc[S_VSUP] = V_sup
-    d.sc[S_H] = h
-    d.sc[S_LAM] = lam
-    d.sc[S_VNORM] = wp.sqrt(vn2)
-    d.sc[S_FINITE] = finite
-    d.sc[S_NR] = nr
-    d.sc[S_WN] = wn
+    """One controller step (kernels.robust.robust_law) on the buffers of one FastRobustController."""
+    robust_law(d.joint_R, d.joint_p, d.theta0, d.box, d.armature, d.cont, d.prm, d.beta, d.q, d.qd, d.q_d, d.qd_d,
+               d.qdd_d, d.RW, d.PW, d.A, d.W, d.WA, d.WD, d.Jv, d.Jw, d.Y, d.e, d.e_dot, d.r, d.qd_a, d.qdd_a, d.u,
+               d.tau0, d.w_M, d.v, d.E, d.sc)
 
 
 def direct_launcher(cmd):
