@@ -281,3 +281,13 @@ def test_gpu_loop_nonfinite_torque_ends_segment(arm):
     assert res.ctrl_fault_step[1] == 0 and res.fault(1)[0] == "controller_nonfinite"
     assert np.all(res.ctrl_fault_step[[0, 2, 3]] == -1) and np.all(np.isfinite(res.q))
     assert res.failed(1) and not res.failed(0)
+
+
+def test_gpu_loop_bench_stage():
+    """`waitr bench --stages closed_loop_batch` runs (CPU, one world): a loop and a bare rate, finite states."""
+    from waitr_warp import bench
+
+    (r,) = bench.run_bench(bench.BenchConfig(device="cpu", repeats=1, nworld=(1,)), ["closed_loop_batch"])
+    assert r.stage == "closed_loop_batch" and r.info["ok"] and r.info["nworld"] == 1 and r.median_s > 0
+    rates = r.info["sim_s_per_wall_s"]
+    assert rates["loop"] > 0 and rates["bare"] > 0 and r.reference_s > 0

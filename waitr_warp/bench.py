@@ -36,7 +36,7 @@ import numpy as np
 import warp as wp
 
 # modules (besides this one) that register stages at import; later issues append theirs
-STAGE_MODULES: list[str] = ["waitr_warp.bench_planning", "waitr_warp.bench_loop"]
+STAGE_MODULES: list[str] = ["waitr_warp.bench_planning", "waitr_warp.bench_loop", "waitr_warp.bench_gpu_loop"]
 
 LEVEL_TRAY_Q0 = (0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0)
 
