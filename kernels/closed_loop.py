@@ -23,6 +23,8 @@ import warp as wp
 
 from .robust import N_PRM, P_MODE, P_T, P_VM, S_E, S_ED, S_FINITE, robust_law  # noqa: F401
 
+wp.set_module_options({"enable_backward": False})  # forward only: halves the compile
+
 f64 = wp.float64
 
 # event kinds, in waitr_warp.sim.monitor.KINDS order

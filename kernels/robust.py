@@ -20,6 +20,8 @@ N_SC = 10
 B_MLO, B_MHI, B_CLO, B_CHI, B_PLO, B_PHI, B_ILO, B_IHI = 0, 1, 2, 5, 8, 14, 20, 26
 N_BOX = 32
 
+wp.set_module_options({"enable_backward": False})  # forward only: halves the compile
+
 f64 = wp.float64
 
 

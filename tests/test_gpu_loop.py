@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from conftest import DEVICES
+from conftest import DEVICES, HAS_CUDA
 from waitr_warp.certify import plan_reference
 from waitr_warp.control import RobustController, theta_of
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
@@ -291,3 +291,26 @@ def test_gpu_loop_bench_stage():
     assert r.stage == "closed_loop_batch" and r.info["ok"] and r.info["nworld"] == 1 and r.median_s > 0
     rates = r.info["sim_s_per_wall_s"]
     assert rates["loop"] > 0 and rates["bare"] > 0 and r.reference_s > 0
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not HAS_CUDA, reason="no CUDA device on this machine")
+def test_gpu_loop_graph_modes_agree(arm):
+    """CUDA: the segment as unrolled steps in one graph and as a device-side loop (wp.capture_while,
+    MuJoCo-Warp's own conditional solver loop nested inside) give the same worlds' results; the
+    unrolled graph is captured once per nsteps and replayed."""
+    out = {}
+    for mode in ("unroll", "while"):
+        sim, w, params, sets, nominal, robust, ks = build_worlds(arm, "cuda:0")
+        trk = BatchTracker(sim, w.intervals, sets, EPS_P, EPS_V, true_params=params, robust=robust, nominal=nominal,
+                           kr=KR, graph=mode)
+        z = np.zeros(7)
+        trk.set_plans(None, w.q_start, z, z, ks, T_F)
+        out[mode] = [trk.segment(60), trk.segment(60)]
+        assert len(trk.graphs) == 1
+    tol = _tol("cuda:0")
+    for a, b in zip(out["unroll"], out["while"]):
+        np.testing.assert_allclose(a.q, b.q, atol=tol["q"])
+        np.testing.assert_allclose(a.time, b.time, atol=1e-12)
+        np.testing.assert_allclose(a.max_e, b.max_e, atol=tol["e"])
+        assert np.array_equal(a.events["collision"]["step"] >= 0, b.events["collision"]["step"] >= 0)

@@ -75,7 +75,8 @@ class SegmentResult:
     """Per-world results of one segment (arrays over worlds; steps counted from 0 in the segment).
 
     Attributes:
-        nsteps: steps simulated. t_start (nworld,) [s]: simulator time at the start. max_e [rad], max_edot [rad/s] (nworld,): max |wrap(q_d - q)| and
+        nsteps: steps simulated. t_start (nworld,) [s]: simulator time at the start.
+        max_e [rad], max_edot [rad/s] (nworld,): max |wrap(q_d - q)| and
             max |qd_d - qd| over the segment's pre-step states. breach_step (nworld,) int: first step
             with |e| > eps_p or |e_dot| > eps_v (-1: none); breach_time [s], breach_e, breach_edot.
         max_V_ratio (nworld,): max V(true parameters) / V_M; lyapunov_step: first step above 1 (-1).
@@ -136,7 +137,8 @@ class SegmentResult:
                             "count": ci(o + K.E_CNT), "aux": ci(o + K.E_AUX), "aux2": ci(o + K.E_AUX2),
                             "extra": c(o + K.E_EXTRA)}
         f = K.N_FIXED
-        return cls(nsteps=nsteps, t_start=np.array(t_start, float), max_e=c(K.O_MAX_E), max_edot=c(K.O_MAX_ED), breach_step=ci(K.O_BREACH_STEP),
+        return cls(nsteps=nsteps, t_start=np.array(t_start, float), max_e=c(K.O_MAX_E), max_edot=c(K.O_MAX_ED),
+                   breach_step=ci(K.O_BREACH_STEP),
                    breach_time=c(K.O_BREACH_T), breach_e=c(K.O_BREACH_E), breach_edot=c(K.O_BREACH_ED),
                    max_V_ratio=c(K.O_MAX_V), lyapunov_step=ci(K.O_LYAP_STEP), max_slip=c(K.O_MAX_SLIP),
                    total_slip=c(K.O_TOTAL_SLIP), slip=c(K.O_SLIP), max_drift=c(K.O_MAX_DRIFT),
@@ -175,12 +177,15 @@ class SegmentResult:
     def fold(self, w: int, monitor: _mon.TrialMonitor, tracking: dict | None = None, geom_names=None,
              limits=None, eps=None) -> None:
         """Add world ``w``'s segment into ``monitor`` (what its per-step updates would have done) and
-        into ``tracking`` ({"max_e", "max_edot", "event"} of PlanTracker).
+        into ``tracking`` ({"max_e", "max_edot", "event"} of PlanTracker). Plan windows stay the
+        caller's: call ``monitor.new_plan(t)`` at a plan boundary, as PlanTracker does; the segment's
+        largest slide goes into the current window.
 
         geom_names: BatchSim.geom_names (collision details); limits: (lower, upper, vlim, tlim) of
         the arm (breach details); eps: (eps_p, eps_v) (the tracking event's detail)."""
         m = monitor
-        m.steps += int(self.steps_monitored[w]) if self.sim_fault_step[w] < 0 else int(self.sim_fault_step[w])
+        ends = [int(x) for x in (self.ctrl_fault_step[w], self.sim_fault_step[w]) if x >= 0]
+        m.steps += min(ends) if ends else int(self.steps_monitored[w])  # reports folded before a fault
         m.total_slip += float(self.total_slip[w])
         m.slip = float(self.slip[w])
         m.max_slip = max(m.max_slip, float(self.max_slip[w]))
@@ -240,6 +245,9 @@ class BatchTracker:
         nominal: override Delta_0 (one or per world; None entries keep intervals.nominal).
         kr: (n_q,) default k scale of :meth:`set_plans`.
         graph: "unroll" (default on CUDA) or "while" (device-side loop); ignored on CPU.
+    Every world is stepped in every segment (MuJoCo-Warp steps the whole batch): a world without a
+    plan holds its pose at construction (or :meth:`hold`), and one whose plan ended holds the plan's
+    final position at rest; a driver simply ignores the results of worlds whose trials are over.
     Attributes:
         nworld, n_q, device, data (kernels.closed_loop.LoopData), compile_s (first-segment kernel
         load/compile time [s]), graphs ({nsteps: captured graph}).
