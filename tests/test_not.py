@@ -123,6 +123,11 @@ def test_task_dynamics_match_the_welded_object_model(model, configs):
         assert np.allclose(J, d.J, atol=1e-10)
         assert np.allclose(com, d.x_p, atol=1e-12)
         assert np.allclose(np.linalg.inv(J @ np.linalg.solve(Mw, J.T)), d.Mu, rtol=1e-7, atol=1e-8)
+        # eq. (5)-(6) as the paper writes them: arm task dynamics (2) plus the object's (4)
+        Mbar = np.linalg.inv(J @ np.linalg.solve(d.M, J.T))
+        bbar = Mbar @ (J @ np.linalg.solve(d.M, d.h) - d.Jdqd)
+        assert np.allclose(Mbar + d.Mo, d.Mu, rtol=1e-7, atol=1e-8)
+        assert np.allclose(bbar + d.bo, d.bu, rtol=1e-7, atol=1e-7)
         assert np.allclose(Mw, d.Mw, atol=1e-9) and np.allclose(hw, d.hw, atol=1e-8)
 
 
@@ -141,15 +146,19 @@ def test_qp_solution_satisfies_its_constraints(model):
         qd = rng.uniform(-0.5, 0.5, 7) * model.qd_limit
         dynamics_terms(model, d, q, qd)
         xdd_c = rng.normal(scale=[4, 4, 2, 10, 10, 10])
-        r = qp.solve(d, xdd_c, d.xd, q)
+        tau_n = rng.normal(scale=2.0, size=7)  # a posture torque the QP must account for
+        r = qp.solve(d, xdd_c, d.xd, q, qd, tau_n)
         assert r.status == "solved", r.status
-        A, lo, hi = qp.matrices(d, xdd_c, d.xd, q)
-        z = np.concatenate([r.xd, r.xdd, r.F, r.lam] + [r.slacks[k] for k in ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q")])
+        A, lo, hi = qp.matrices(d, xdd_c, d.xd, q, qd, tau_n)
+        names = ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q", "a_null")
+        z = np.concatenate([r.xd, r.xdd, r.F, r.lam] + [r.slacks[k] for k in names])
+        assert z.size == qp.nz
         Az = A @ z
         scale = 1 + np.abs(lo).clip(max=1e6)
         assert np.all(Az >= lo - 1e-4 * scale) and np.all(Az <= hi + 1e-4 * scale)
-        # independent checks: hard torque limits, integration, friction faces of the applied contact forces
-        assert np.all(np.abs(d.J.T @ r.F) <= model.tau_limit + 1e-4)
+        # independent checks: hard torque limits on the whole torque, integration, friction faces
+        tau = d.J.T @ r.F + tau_n + r.tau_null
+        assert np.all(np.abs(tau) <= model.tau_limit + 1e-4)
         assert np.allclose(r.xd, d.xd + model.dt * r.xdd, atol=1e-5)
         lam = r.lam + r.slacks["s_lam"]
         assert np.all(lam >= -1e-4), lam.min()
@@ -157,9 +166,13 @@ def test_qp_solution_satisfies_its_constraints(model):
         soft = np.abs(r.slacks["s_lam"]).max()
         for f in fc:  # inside the pyramid (within what the Lambda slack allowed)
             assert abs(f[0]) <= model.mu * f[2] + 4 * soft + 1e-5 and abs(f[1]) <= model.mu * f[2] + 4 * soft + 1e-5
-        # joint velocity rows: J^+ xd within limits up to the slack the QP paid for
-        v = np.linalg.pinv(d.J) @ r.xd + r.slacks["s_qd"]
-        assert np.all(np.abs(v) <= model.qd_limit + 1e-4)
+        # the self-motion torque moves no task coordinate
+        assert np.allclose(d.J @ np.linalg.solve(d.Mw, r.tau_null), 0.0, atol=1e-8)
+        # joint velocity h_v ahead under the whole torque (welded model), from an independent solve
+        qdd = np.linalg.solve(d.Mw, tau - d.hw)
+        v = qd + model.qd_horizon * qdd + r.slacks["s_qd"]
+        assert np.all(np.abs(v) <= (1 - model.limit_margin) * model.qd_limit + 1e-3), np.abs(v) / model.qd_limit
+        assert np.abs(r.slacks["s_qd"]).max() < 1e-3 and np.abs(r.slacks["s_q"]).max() < 1e-3
 
 
 def test_qp_limits_lateral_force_to_friction(model):
@@ -224,8 +237,9 @@ def test_tilt_profile_knots_and_smoothness():
 
 @pytest.fixture(scope="module")
 def motion2(model):
-    return {name: run("2", ctrl, tilt=tilt, model=model) for name, ctrl, tilt in
-            (("not", "not", True), ("not_no_tilt", "not", False), ("id", "id", False))}
+    return {name: run("2", ctrl, tilt=tilt, constraints=cons, model=model) for name, ctrl, tilt, cons in
+            (("not", "not", True, True), ("not_no_tilt", "not", False, True), ("id", "id", False, True),
+             ("not_woSC", "not", True, False))}
 
 
 def test_tilting_reduces_slip(motion2):
@@ -251,6 +265,20 @@ def test_not_tracks_the_motion(motion2):
     r = motion2["not"]
     assert np.linalg.norm(r.p[-1] - r.p_des[-1]) < 0.02
     assert np.all(np.isfinite(r.qp_solve_s)) and r.qp_solve_s.size == r.t.size
+
+
+def test_system_constraints_hold_the_joint_limits_in_physics(model, motion2):
+    """wSC: every simulated joint velocity and torque within its limit, positions inside their range;
+    woSC (the same run without the rows) breaks the velocity limits, so the rows are what hold them."""
+    for name in ("not", "not_no_tilt"):
+        r = motion2[name]
+        assert np.all(np.abs(r.qd) <= r.qd_limit), (name, (np.abs(r.qd) / r.qd_limit).max())
+        assert np.all(np.abs(r.tau) <= r.tau_limit), (name, (np.abs(r.tau) / r.tau_limit).max())
+        assert np.all(r.q >= model.q_lower) and np.all(r.q <= model.q_upper), name
+    free = motion2["not_woSC"]
+    assert (np.abs(free.qd) / free.qd_limit).max() > 1.1
+    # the limits cost no slip
+    assert motion2["not"].slip.max() < 1.5 * free.slip.max() + 1e-3
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -33,7 +33,9 @@ class RunResult:
         fy_opt, fy_des: (k,) object body-frame force along y from the applied (QP) and the commanded
             accelerations [N] (NaN for ID). qd: (k, n) joint velocities [rad/s]; tau: (k, n) [N m].
         qp_solve_s, qp_wall_s: (k,) OSQP solve time and update+solve wall time [s] (empty without QP).
-        control_wall_s: (k,) the whole controller call [s].
+        control_wall_s: (k,) the whole controller call [s]; control_cpu_s: (k,) its CPU time on this
+            thread [s] (wall time less the time the core spent on other processes).
+        q: (k, n) joint positions [rad].
     """
 
     settings: dict
@@ -52,6 +54,8 @@ class RunResult:
     control_wall_s: np.ndarray
     qd_limit: np.ndarray
     tau_limit: np.ndarray
+    control_cpu_s: np.ndarray | None = None
+    q: np.ndarray | None = None
 
     def summary(self) -> dict:
         """Max slip [m], max / final tracking error of the object COM [m], tilt extremes [rad],
@@ -67,7 +71,13 @@ class RunResult:
                "max_qd_over_limit": float(np.max(np.abs(self.qd) / self.qd_limit)),
                "max_tau_over_limit": float(np.max(np.abs(self.tau) / self.tau_limit)),
                "control_median_s": float(np.median(self.control_wall_s)),
-               "control_p95_s": float(np.percentile(self.control_wall_s, 95))}
+               "control_p95_s": float(np.percentile(self.control_wall_s, 95)),
+               "control_p99_s": float(np.percentile(self.control_wall_s, 99)),
+               "control_max_s": float(np.max(self.control_wall_s))}
+        if self.control_cpu_s is not None:
+            c = self.control_cpu_s
+            out.update(control_cpu_median_s=float(np.median(c)), control_cpu_p95_s=float(np.percentile(c, 95)),
+                       control_cpu_p99_s=float(np.percentile(c, 99)), control_cpu_max_s=float(c.max()))
         if self.qp_solve_s.size:
             out.update(qp_solve_median_s=float(np.median(self.qp_solve_s)),
                        qp_solve_p95_s=float(np.percentile(self.qp_solve_s, 95)),
@@ -118,16 +128,17 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
     n_steps = int(round(horizon / model.dt))
     k, n = n_steps, model.n
     rec = {name: np.full(k, np.nan) for name in ("t", "slip", "tilt_x", "tilt_x_des", "fy_opt", "fy_des",
-                                                 "ctrl")}
-    P, Pd, QD, TAU = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, n)), np.zeros((k, n))
+                                                 "ctrl", "cpu")}
+    P, Pd, QD, TAU, Q = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, n))
     qp_solve, qp_wall = [], []
     ob = world._obody
     for i in range(n_steps):
         t = world.time
         q, qd = world.q, world.qd
-        c0 = time.perf_counter()
+        c0, k0 = time.perf_counter(), time.thread_time()
         tau = ctrl(t, q, qd)
         rec["ctrl"][i] = time.perf_counter() - c0
+        rec["cpu"][i] = time.thread_time() - k0
         info = ctrl.info
         if "qp" in info:
             qp_solve.append(info["qp"].solve_s)
@@ -140,12 +151,12 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
         rec["t"][i], rec["slip"][i] = world.time, r.slip
         rec["tilt_x"][i] = _tilt_x(world.contact_frame()[1])
         rec["tilt_x_des"][i] = _tilt_x(R_d)
-        P[i], Pd[i], QD[i], TAU[i] = world.data.xipos[ob], p_d, r.qd, tau
+        P[i], Pd[i], QD[i], TAU[i], Q[i] = world.data.xipos[ob], p_d, r.qd, tau, r.q
     settings = {"motion": motion, "controller": controller, "tilt": bool(use_tilt),
                 "constraints": bool(constraints) if controller == "not" else None}
     return RunResult(settings, rec["t"], rec["slip"], P, Pd, rec["tilt_x"], rec["tilt_x_des"], rec["fy_opt"],
                      rec["fy_des"], QD, TAU, np.array(qp_solve), np.array(qp_wall), rec["ctrl"],
-                     model.qd_limit, model.tau_limit)
+                     model.qd_limit, model.tau_limit, rec["cpu"], Q)
 
 
 def write_json(result: RunResult, path: Path):

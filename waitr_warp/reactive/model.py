@@ -40,7 +40,8 @@ class Gains:
 class Weights:
     """Diagonal weights of the QP cost (7): ||xd||_W1 + ||xdd - xdd_c||_W2 + ||F||_W3 + ||Lambda||_W4 + ||s||_W5.
 
-    Table I values, except where Table I cannot be applied as printed: W4 is printed as 2e4 I_6 but
+    Table I values, except where Table I cannot be applied as printed (and the joint-limit slacks,
+    see below): W4 is printed as 2e4 I_6 but
     Lambda has k n_c = 16 entries, and 2e4 on each Lambda [N] biases xdd_z downwards (it pays to shrink
     the normal force), so ``lam`` = 1; with the printed unit weight on the 3 n_c grasp slacks the QP
     would put the whole object wrench into that slack (Lambda -> 0 costs less than any tracking error)
@@ -51,7 +52,12 @@ class Weights:
         xd (W1), xdd (W2), force (W3): (6,) each.
         lam: W4 on each of the 16 pyramid coefficients [1/N^2].
         lam_slack, q_slack, qd_slack, dyn_slack, grasp_slack: the W5 blocks (Table I order: Lambda 4 n_c
-            x 5e4, q n x 200, qd n x 100, F 6 x 100, grasp 3 n_c x 1 as printed).
+            x 5e4, q n x 200, qd n x 100, F 6 x 100, grasp 3 n_c x 1 as printed). q_slack and qd_slack
+            are 1e6, not Table I's 200 / 100: at those a 0.5 rad/s velocity overrun costs 25, less
+            than a 1 m/s^2 tracking error (100), so the QP bought tracking with limit breaches; at
+            1e6 the slack only keeps the QP feasible.
+        null_acc: weight on the self-motion acceleration a_null [1/(rad/s^2)^2] (not in the paper;
+            see waitr_warp.reactive.qp).
     """
 
     xd: tuple = (1.0,) * 6
@@ -59,10 +65,11 @@ class Weights:
     force: tuple = (0.025,) * 6
     lam: float = 1.0
     lam_slack: float = 5e4
-    q_slack: float = 200.0
-    qd_slack: float = 100.0
+    q_slack: float = 1e6
+    qd_slack: float = 1e6
     dyn_slack: float = 100.0
     grasp_slack: float = 1e5
+    null_acc: float = 1e-2
 
 
 def grasp_matrix(points: np.ndarray) -> np.ndarray:
@@ -108,6 +115,10 @@ class NotModel:
         q_lower, q_upper, qd_limit, tau_limit: (n,) joint limits [rad], [rad/s], [N m].
         gains, weights: Table I parameters. dt: control period [s] (the QP's delta t).
         xdd_limit: (6,) |xdd| bound of the QP [m/s^2, rad/s^2] (the paper gives no value).
+        qd_horizon [s], q_horizon [s]: look-ahead of the QP's joint velocity and position rows
+            (qd + h_v qdd within the velocity limits, q + h_q (qd + h_v qdd) within the position
+            limits; see waitr_warp.reactive.qp). limit_margin: fraction the velocity limits and the
+            position range are shrunk by in those rows (model/physics mismatch).
         nullspace_damping: joint damping -k M_w qd added to the posture torque before the null-space
             projection [1/s] (not in the paper: the 1-D self-motion is otherwise held only by the soft
             posture task, kp = 5, and drifts fast enough to break joint velocity limits; 0 disables).
@@ -121,6 +132,9 @@ class NotModel:
     posture_link: int = 3
     k_faces: int = 4
     nullspace_damping: float = 10.0
+    qd_horizon: float = 0.01
+    q_horizon: float = 0.1
+    limit_margin: float = 0.03
 
     def __post_init__(self):
         arm = self.arm
@@ -146,6 +160,9 @@ class NotModel:
         self.q_lower, self.q_upper = arm.lower, arm.upper
         self.qd_limit, self.tau_limit = arm.velocity_limit, arm.torque_limit
         self.gravity = float(arm.robot.gravity)
+        mid, half = 0.5 * (self.q_upper + self.q_lower), 0.5 * (self.q_upper - self.q_lower)
+        self.q_lower_m = mid - (1.0 - self.limit_margin) * half
+        self.q_upper_m = mid + (1.0 - self.limit_margin) * half
 
     @property
     def n_c(self) -> int:
@@ -165,36 +182,49 @@ def iiwa_model(**kw) -> NotModel:
 
 
 class NotData:
-    """Per-step dynamics terms (filled by :func:`dynamics_terms`); n = joints.
+    """Per-step dynamics terms (filled by :func:`dynamics_terms`); n = joints. Arrays are reused
+    between steps (filled in place): copy what must outlive the next call.
 
     Attributes:
         pin_data: Pinocchio workspace.
         M: (n, n) arm + tray joint inertia [kg m^2]; h: (n,) c + g [N m].
         J: (6, n) task Jacobian (object COM, world axes); Jdqd: (6,) Jdot qd [m/s^2, rad/s^2].
         x_p: (3,) task point [m]; R: (3, 3) object frame; xd: (6,) task twist J qd.
-        Mbar: (6, 6) arm task inertia (J M^-1 J^T)^-1; bbar: (6,) cbar + gbar (eq. 2).
         Mo: (6, 6) object spatial inertia at its COM; bo: (6,) C_o^s v + g_o^s (eq. 4).
-        Mu: (6, 6) = Mbar + Mo; bu: (6,) = bbar + bo (eq. 5-6).
+        Mu: (6, 6) = Mbar + M_o (eq. 5), computed as (J Mw^-1 J^T)^-1 (the same matrix: Mbar =
+            (J M^-1 J^T)^-1 and Mw = M + J^T M_o J); bu: (6,) = bbar + bo (eq. 6), computed as
+            Mu (J Mw^-1 hw - Jdqd) (the same vector).
         Rb: (6, 6) blockdiag(R^T, R^T): spatial wrench at the COM -> object body frame.
-        Mw: (n, n) joint inertia with the object welded, M + J^T Mo J; hw: (n,) its c + g.
-        Jp: (1, n) posture Jacobian (link-4 COM height); Jpdqd: (1,); xp_z: posture height [m].
+        Mw: (n, n) joint inertia with the object welded, M + J^T Mo J; hw: (n,) its c + g;
+        Mw_inv: (n, n); MwiJT: (n, 6) Mw^-1 J^T (joint acceleration per unit task force).
+        Jp: (1, n) posture Jacobian (link-4 COM height); Jpdqd: (1,); xp_z: posture height [m];
+        xpd_z: its rate [m/s].
     """
 
     def __init__(self, model: NotModel):
         self.pin_data = model.pin_model.createData()
         n = model.n
-        self.M = np.zeros((n, n))
-        self.h = np.zeros(n)
-        self.J = np.zeros((6, n))
+        self._tril = np.tril_indices(n, -1)
+        self.Mo = np.zeros((6, 6))
+        self.Mo[:3, :3] = model.mass_o * np.eye(3)
+        self.bo = np.zeros(6)
+        self.bo[2] = model.mass_o * model.gravity
+        self.Rb = np.zeros((6, 6))
+        self._mg = model.mass_o * model.gravity
 
 
 def dynamics_terms(model: NotModel, data: NotData, q, qd) -> NotData:
-    """Fill ``data`` with the dynamics of eq. (2)-(6) at joint state (q (n,) [rad], qd (n,) [rad/s])."""
-    pm, pd = model.pin_model, data.pin_data
-    q, qd = np.asarray(q, float), np.asarray(qd, float)
+    """Fill ``data`` with the dynamics of eq. (2)-(6) at joint state (q (n,) [rad], qd (n,) [rad/s]).
+
+    Pinocchio calls: computeAllTerms (M, h, J, placements) and one forwardKinematics with zero
+    joint acceleration (Jdot qd as the frames' classical acceleration); the rest is small dense
+    algebra with one n x n and one 6 x 6 inverse.
+    """
+    pm, d = model.pin_model, data
+    pd = d.pin_data
     pin.computeAllTerms(pm, pd, q, qd)
-    M = pd.M
-    M = np.triu(M) + np.triu(M, 1).T
+    M = pd.M.copy()
+    M[d._tril] = M.T[d._tril]  # Pinocchio fills the upper triangle
     h = pd.nle.copy()
     pin.forwardKinematics(pm, pd, q, qd, np.zeros(pm.nv))
     pin.updateFramePlacements(pm, pd)
@@ -204,29 +234,28 @@ def dynamics_terms(model: NotModel, data: NotData, q, qd) -> NotData:
     Jp = pin.getFrameJacobian(pm, pd, fp, LWA)[2:3]
     Jpdqd = pin.getFrameClassicalAcceleration(pm, pd, fp, LWA).linear[2:3]
     oMf = pd.oMf[ft]
-    R = oMf.rotation.copy()
-    Minv = np.linalg.inv(M)
-    JMi = J @ Minv
-    Mbar = np.linalg.inv(JMi @ J.T)
-    bbar = Mbar @ (JMi @ h - Jdqd)
+    R = oMf.rotation
     xd = J @ qd
     w = xd[3:]
     Iw = R @ model.inertia_o @ R.T
-    Mo = np.zeros((6, 6))
-    Mo[:3, :3] = model.mass_o * np.eye(3)
+    Mo, bo, Rb = d.Mo, d.bo, d.Rb
     Mo[3:, 3:] = Iw
-    bo = np.concatenate([[0.0, 0.0, model.mass_o * model.gravity], np.cross(w, Iw @ w)])
-    Rb = np.zeros((6, 6))
-    Rb[:3, :3] = R.T
-    Rb[3:, 3:] = R.T
-    d = data
-    d.M, d.h, d.Minv, d.J, d.Jdqd = M, h, Minv, J, Jdqd
-    d.x_p, d.R, d.xd = oMf.translation.copy(), R, xd
-    d.Mbar, d.bbar, d.Mo, d.bo = Mbar, bbar, Mo, bo
-    d.Mu, d.bu, d.Rb = Mbar + Mo, bbar + bo, Rb
-    d.Mw = M + J.T @ Mo @ J
-    d.hw = h + J.T @ (Mo @ Jdqd + bo)
+    Iww = Iw @ w
+    bo[3] = w[1] * Iww[2] - w[2] * Iww[1]  # w x (I w)
+    bo[4] = w[2] * Iww[0] - w[0] * Iww[2]
+    bo[5] = w[0] * Iww[1] - w[1] * Iww[0]
+    Rb[:3, :3] = Rb[3:, 3:] = R.T
+    JT = J.T
+    Mw = M + JT @ Mo @ J
+    hw = h + JT @ (Mo @ Jdqd + bo)
+    Mw_inv = np.linalg.inv(Mw)
+    MwiJT = Mw_inv @ JT
+    Mu = np.linalg.inv(J @ MwiJT)
+    d.M, d.h, d.J, d.Jdqd = M, h, J, Jdqd
+    d.x_p, d.R, d.xd = oMf.translation.copy(), R.copy(), xd
+    d.Mu, d.bu = Mu, Mu @ (MwiJT.T @ hw - Jdqd)
+    d.Mw, d.hw, d.Mw_inv, d.MwiJT = Mw, hw, Mw_inv, MwiJT
     d.Jp, d.Jpdqd = Jp, Jpdqd
     d.xp_z = float(pd.oMf[fp].translation[2])
-    d.xpd_z = float((Jp @ qd)[0])
+    d.xpd_z = float(Jp[0] @ qd)
     return d

@@ -98,25 +98,29 @@ class NotController:
             self.reset(q)
         d = dynamics_terms(m, self.data, q, qd)
         xdd_c = self.commanded_acceleration(t, d)
+        # posture task (14)-(16) projected into the null space of the transport task: fixed before the
+        # QP, whose joint rows bound the motion of the whole torque J^T F + tau_null
+        g = m.gains
+        Mw_inv = d.Mw_inv
+        Jp = d.Jp
+        JpMi = Jp @ Mw_inv
+        Mp = 1.0 / float((JpMi @ Jp.T)[0, 0])
+        xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
+        F_pos = Mp * xr + Mp * float((JpMi @ d.hw)[0] - d.Jpdqd[0])
+        tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
+        # N^T tau_pos with Jbar = Mw^-1 J^T Mu (dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1)
+        tau_null = tau_pos - d.J.T @ (d.Mu @ (d.MwiJT.T @ tau_pos))
         info = {"xdd_c": xdd_c}
         if self.use_qp:
-            r = self.qp.solve(d, xdd_c, d.xd, q)
+            r = self.qp.solve(d, xdd_c, d.xd, q, qd, tau_null)
             F, xdd = r.F, r.xdd
+            tau_null = tau_null + r.tau_null
             info["qp"] = r
         else:
             xdd = xdd_c
             F = d.Mu @ xdd_c + d.bu
         info.update(xdd=xdd, F=F, fo_opt=d.Rb @ (d.Mo @ xdd + d.bo), fo_des=d.Rb @ (d.Mo @ xdd_c + d.bo))
-        # posture task (14)-(16) in the null space of the transport task
-        g = m.gains
-        Mw_inv = np.linalg.inv(d.Mw)
-        Jp = d.Jp
-        Mp = 1.0 / float((Jp @ Mw_inv @ Jp.T)[0, 0])
-        xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
-        F_pos = Mp * xr + Mp * float((Jp @ Mw_inv @ d.hw)[0] - d.Jpdqd[0])
-        tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
-        Jbar = Mw_inv @ d.J.T @ d.Mu  # dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1
-        tau = d.J.T @ F + (tau_pos - d.J.T @ (Jbar.T @ tau_pos))
+        tau = d.J.T @ F + tau_null
         self.info = info
         return tau
 

@@ -1,6 +1,6 @@
 """The NoT quadratic program (paper eq. 7), solved by OSQP with fixed sparsity and per-step values.
 
-Variables z (82,) in this order (``NotQP.slices``):
+Variables z (83,) for the 7-joint arm, in this order (``NotQP.slices``):
 
 =======  ====  ==========================================================  =======
 name     size  meaning                                                     unit
@@ -14,20 +14,44 @@ s_grasp  12    slack of the grasp relation G^+ F_o = F_hat Lambda          N
 s_lam    16    slack of Lambda >= 0                                        N
 s_qd     7     slack of the joint velocity limits                          rad/s
 s_q      7     slack of the joint position limits                          rad
+a_null   n-6   self-motion acceleration along the null-space basis of J   rad/s^2
 =======  ====  ==========================================================  =======
 
 Constraint rows (67): dynamics (6, =), grasp (12, =), Lambda (16, >= 0), xdd box (6), xd = xd0 + xdd dt
-(6, =), torque tau_l <= J^T F <= tau_u (7), velocity qd_l <= J^+ xd + s_qd <= qd_u (7), position
-q_l - q0 <= J^+ xd dt + s_q <= q_u - q0 (7). The torque rows have no slack (W5 of Table I has none),
-so F = 0 keeps the problem feasible. Without system constraints the last 21 rows get infinite bounds.
-P (the weights) is constant; A's dense blocks (M_u, the object wrench map, J^T, J^+) and the vectors
-are rewritten each step through ``OSQP.update`` (warm-started from the previous solution).
+(6, =), and the system constraints on the joint motion that the torque tau = J^T F + tau_N really
+produces (tau_N: the null-space posture torque, fixed before the solve):
+
+- torque: tau_l - tau_N <= J^T F + M_w N a_null <= tau_u - tau_N (7, no slack: W5 of Table I has none);
+- velocity: qd_l <= qd + h_v qdd(F, a_null) + s_qd <= qd_u (7), with
+  qdd = M_w^-1 (J^T F + tau_N - h_w) + N a_null the joint acceleration of the welded arm + tray +
+  object model, N (n, n-6) an orthonormal basis of the null space of J;
+- position: q_l <= q + h_q (qd + h_v qdd) + s_q <= q_u (7).
+
+a_null is not in the paper: its torque M_w N a_null moves the self-motion only (J N = 0, so the
+task acceleration is unchanged) and lets the QP steer the redundant joint away from a limit the
+fixed posture torque would drive it into; its small weight (``Weights.null_acc``) keeps it zero
+otherwise.
+
+Why not the paper's rows ``qd_l <= J^+ xd <= qd_u``, ``q_l <= q0 + J^+ xd dt <= q_u``: on a 7-joint arm
+J^+ xd is only the minimum-norm joint velocity of the task twist; the self-motion (the null space of J,
+driven by the posture task) is invisible to it, and on the iiwa it took joint 3 to 1.35x its velocity
+limit with those rows active. A position row over one 1 ms step also acts far too late to stop a joint
+moving at speed. The rows above bound the joint velocity the whole torque produces, h_v ahead
+(``NotModel.qd_horizon``: the velocity approaches its limit with time constant h_v, never past it in the
+model), and the position h_q ahead (``NotModel.q_horizon``: a braking distance), inside the limits
+shrunk by ``NotModel.limit_margin`` for the model/physics mismatch. Their slacks are weighted 1e6
+(``Weights.qd_slack``/``q_slack``): they exist only to keep the problem feasible.
+Without system constraints the last 21 rows get infinite bounds.
+P (the weights) is constant; A's dense blocks (M_u, the object wrench map, J^T, h_v M_w^-1 J^T and its
+h_q multiple) and the vectors are rewritten each step through ``OSQP.update`` (sparsity fixed at
+set-up, warm-started from the previous solution).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import osqp
@@ -44,6 +68,7 @@ class QPResult:
 
     Attributes:
         xd, xdd, F: (6,) optimal twist, acceleration, task force; lam: (16,) Lambda*; slacks: dict of arrays.
+        tau_null: (n,) the torque M_w N a_null* of the self-motion acceleration [N m], added to J^T F.
         status: OSQP status string; iterations; solve_s: OSQP's own solve time [s]; wall_s: update +
         solve wall time measured around the Python call [s].
     """
@@ -52,6 +77,7 @@ class QPResult:
     xdd: np.ndarray
     F: np.ndarray
     lam: np.ndarray
+    tau_null: np.ndarray
     slacks: dict
     status: str
     iterations: int
@@ -73,7 +99,7 @@ class NotQP:
         self.system_constraints = system_constraints
         n, nc, k = model.n, model.n_c, model.k_faces
         sizes = [("xd", 6), ("xdd", 6), ("F", 6), ("lam", k * nc), ("s_dyn", 6), ("s_grasp", 3 * nc),
-                 ("s_lam", k * nc), ("s_qd", n), ("s_q", n)]
+                 ("s_lam", k * nc), ("s_qd", n), ("s_q", n), ("a_null", n - 6)]
         self.slices, o = {}, 0
         for name, s in sizes:
             self.slices[name] = slice(o, o + s)
@@ -98,6 +124,11 @@ class NotQP:
         diag[S["s_lam"]] = w.lam_slack
         diag[S["s_qd"]] = w.qd_slack
         diag[S["s_q"]] = w.q_slack
+        diag[S["a_null"]] = w.null_acc
+        self.n_null = n - 6
+        self._minor_idx = np.array([[j for j in range(n) if j != i] for i in range(n)])
+        self._minor_sign = (-1.0) ** np.arange(n)
+        self._null_prev = None
         self.w_xdd = np.asarray(w.xdd, float)
         P = sp.diags(2.0 * diag, format="csc")
         # constant part of A and the pattern of the per-step blocks
@@ -107,9 +138,12 @@ class NotQP:
         A = self._A
 
         def block(r, c, value=None):
-            mask[r, c] = True
-            if value is not None:
+            """A per-step dense block (value None) or a constant one (only its nonzeros enter the pattern)."""
+            if value is None:
+                mask[r, c] = True
+            else:
                 A[r, c] = value
+                mask[r, c] = value != 0
 
         block(R["dyn"], S["xdd"])                      # M_u
         block(R["dyn"], S["F"], -np.eye(6))
@@ -123,10 +157,13 @@ class NotQP:
         block(R["integ"], S["xd"], np.eye(6))
         block(R["integ"], S["xdd"], -model.dt * np.eye(6))
         block(R["tau"], S["F"])                        # J^T
-        block(R["qd"], S["xd"])                        # J^+
+        block(R["qd"], S["F"])                         # h_v M_w^-1 J^T
         block(R["qd"], S["s_qd"], np.eye(n))
-        block(R["q"], S["xd"])                         # J^+ dt
+        block(R["q"], S["F"])                          # h_q h_v M_w^-1 J^T
         block(R["q"], S["s_q"], np.eye(n))
+        block(R["tau"], S["a_null"])                   # M_w N
+        block(R["qd"], S["a_null"])                    # h_v N
+        block(R["q"], S["a_null"])                     # h_q h_v N
         self._mask_T = mask.T.copy()  # CSC data order = column-major over the pattern
         pattern = sp.csc_matrix(mask.astype(float))
         pattern.sort_indices()
@@ -137,55 +174,99 @@ class NotQP:
         xl = np.asarray(model.xdd_limit, float)
         self.l[R["xdd"]], self.u[R["xdd"]] = -xl, xl
         self.q = np.zeros(self.nz)
+        # max_iter 100 and a fixed rho-adaptation interval bound the per-step time: OSQP's default
+        # interval is set from measured setup time, so on a loaded core it refactors at random
+        # steps; at the cap the warm-started iterate is used (on test motion 2: same slip and limits
+        # as 200 iterations, median 20 iterations)
         opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
-                    max_iter=200, check_termination=10, adaptive_rho=True)
+                    max_iter=100, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25)
         opts.update(settings)
         self.solver = osqp.OSQP()
         self.solver.setup(P, self.q, self._csc(), self.l, self.u, **opts)
+        self._ext = self.solver._solver
         self.wall_times: list = []
 
     def _csc(self) -> sp.csc_matrix:
         return sp.csc_matrix((self._A.T[self._mask_T], self._indices, self._indptr), shape=(self.nrow, self.nz))
 
-    def _fill(self, d: NotData, xdd_c, xd0, q0):
+    def _fill(self, d: NotData, xdd_c, xd0, q0, qd0, tau_null):
         m, R, S, A = self.model, self.rows, self.slices, self._A
         A[R["dyn"], S["xdd"]] = d.Mu
-        A[R["grasp"], S["xdd"]] = -m.G_pinv @ d.Rb @ d.Mo
+        GRM = m.G_pinv @ d.Rb
+        A[R["grasp"], S["xdd"]] = -GRM @ d.Mo
         A[R["tau"], S["F"]] = d.J.T
-        Jp = np.linalg.pinv(d.J)
-        A[R["qd"], S["xd"]] = Jp
-        A[R["q"], S["xd"]] = Jp * m.dt
         self.l[R["dyn"]] = self.u[R["dyn"]] = -d.bu
-        self.l[R["grasp"]] = self.u[R["grasp"]] = m.G_pinv @ d.Rb @ d.bo
+        self.l[R["grasp"]] = self.u[R["grasp"]] = GRM @ d.bo
         self.l[R["integ"]] = self.u[R["integ"]] = xd0
         if self.system_constraints:
-            self.l[R["tau"]], self.u[R["tau"]] = -m.tau_limit, m.tau_limit
-            self.l[R["qd"]], self.u[R["qd"]] = -m.qd_limit, m.qd_limit
-            self.l[R["q"]], self.u[R["q"]] = m.q_lower - q0, m.q_upper - q0
+            hv, hq = m.qd_horizon, m.q_horizon
+            B = d.MwiJT * hv                                 # (n, 6): h_v qdd per unit F
+            qd_free = qd0 + hv * (d.Mw_inv @ (tau_null - d.hw))  # h_v ahead with F = 0
+            A[R["qd"], S["F"]] = B
+            A[R["q"], S["F"]] = B * hq
+            N = self.null_basis(d.J)
+            A[R["tau"], S["a_null"]] = d.Mw @ N
+            A[R["qd"], S["a_null"]] = N * hv
+            A[R["q"], S["a_null"]] = N * (hv * hq)
+            self.l[R["tau"]], self.u[R["tau"]] = -m.tau_limit - tau_null, m.tau_limit - tau_null
+            vl = m.qd_limit * (1.0 - m.limit_margin)
+            self.l[R["qd"]], self.u[R["qd"]] = -vl - qd_free, vl - qd_free
+            q_free = q0 + hq * qd_free
+            self.l[R["q"]], self.u[R["q"]] = m.q_lower_m - q_free, m.q_upper_m - q_free
         else:
             for r in ("tau", "qd", "q"):
                 self.l[R[r]], self.u[R[r]] = -INF, INF
         self.q[S["xdd"]] = -2.0 * self.w_xdd * xdd_c
 
-    def solve(self, d: NotData, xdd_c, xd0, q0) -> QPResult:
-        """Solve (7) at the state in ``d`` for commanded acceleration xdd_c (6,), current twist xd0 (6,)
-        and joint positions q0 (n,) [rad]."""
+    def solve(self, d: NotData, xdd_c, xd0, q0, qd0=None, tau_null=None) -> QPResult:
+        """Solve (7) at the state in ``d`` for commanded acceleration xdd_c (6,), current twist xd0 (6,),
+        joint positions q0 (n,) [rad], velocities qd0 (n,) [rad/s] (default: zero) and the null-space
+        torque tau_null (n,) [N m] added to J^T F (default: zero)."""
         t0 = time.perf_counter()
-        self._fill(d, np.asarray(xdd_c, float), np.asarray(xd0, float), np.asarray(q0, float))
-        self.solver.update(q=self.q, l=self.l, u=self.u, Ax=self._A.T[self._mask_T])
-        res = self.solver.solve(raise_error=False)
+        self._fill(d, *self._args(xdd_c, xd0, q0, qd0, tau_null))
+        # the extension object directly (osqp 1.x, pinned): OSQP.update/solve add ~25 us of Python
+        # bookkeeping (bound clipping, derivative caches, a namespace of every info field) per step
+        ext = self._ext
+        ext.update_data_vec(q=self.q, l=self.l, u=self.u)
+        ext.update_data_mat(P_x=None, P_i=None, A_x=self._A.T[self._mask_T], A_i=None)
+        ext.solve()
+        info = ext.info
+        x = ext.solution.x
         wall = time.perf_counter() - t0
         self.wall_times.append(wall)
-        x = res.x
         S = self.slices
         if x is None or not np.all(np.isfinite(x)):
-            raise RuntimeError(f"OSQP returned no solution ({res.info.status})")
+            raise RuntimeError(f"OSQP returned no solution ({info.status})")
+        res = SimpleNamespace(info=info)
+        tau_sys = self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]] if self.system_constraints else None
         return QPResult(xd=x[S["xd"]].copy(), xdd=x[S["xdd"]].copy(), F=x[S["F"]].copy(), lam=x[S["lam"]].copy(),
-                        slacks={k: x[S[k]].copy() for k in ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q")},
+                        tau_null=np.zeros(self.model.n) if tau_sys is None else tau_sys,
+                        slacks={k: x[S[k]].copy() for k in ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q", "a_null")},
                         status=str(res.info.status), iterations=int(res.info.iter),
                         solve_s=float(res.info.solve_time), wall_s=wall)
 
-    def matrices(self, d: NotData, xdd_c, xd0, q0):
+    def null_basis(self, J) -> np.ndarray:
+        """(n, n-6) orthonormal basis of the null space of J (6, n), its sign kept continuous from
+        the previous step (so that the warm start of a_null stays meaningful). For n = 7 the
+        generalised cross product of J's rows (signed 6 x 6 minors; half the time of an SVD)."""
+        if self.n_null == 1:
+            v = self._minor_sign * np.linalg.det(J[:, self._minor_idx].transpose(1, 0, 2))
+            N = (v / np.sqrt(v @ v))[:, None]
+        else:
+            N = np.linalg.svd(J)[2][6:].T
+        prev = self._null_prev
+        if prev is not None:
+            N = N * np.where(np.sum(N * prev, axis=0) < 0.0, -1.0, 1.0)
+        self._null_prev = N
+        return N
+
+    def _args(self, xdd_c, xd0, q0, qd0, tau_null):
+        n = self.model.n
+        z = np.zeros(n)
+        return (np.asarray(xdd_c, float), np.asarray(xd0, float), np.asarray(q0, float),
+                z if qd0 is None else np.asarray(qd0, float), z if tau_null is None else np.asarray(tau_null, float))
+
+    def matrices(self, d: NotData, xdd_c, xd0, q0, qd0=None, tau_null=None):
         """(A (nrow, nz) dense, l, u) of the problem at this state, for checks."""
-        self._fill(d, np.asarray(xdd_c, float), np.asarray(xd0, float), np.asarray(q0, float))
+        self._fill(d, *self._args(xdd_c, xd0, q0, qd0, tau_null))
         return self._A.copy(), self.l.copy(), self.u.copy()
