@@ -276,7 +276,8 @@ def test_system_constraints_hold_the_joint_limits_in_physics(model, motion2):
         assert np.all(np.abs(r.tau) <= r.tau_limit), (name, (np.abs(r.tau) / r.tau_limit).max())
         assert np.all(r.q >= model.q_lower) and np.all(r.q <= model.q_upper), name
     free = motion2["not_woSC"]
-    assert (np.abs(free.qd) / free.qd_limit).max() > 1.1
+    assert 1.1 < (np.abs(free.qd) / free.qd_limit).max() < 2.0
+    assert free.slip.max() < 5e-3
     # the limits cost no slip
     assert motion2["not"].slip.max() < 1.5 * free.slip.max() + 1e-3
 

@@ -125,6 +125,8 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
         ctrl = NotController(model, ref, use_qp=(controller == "not"), system_constraints=constraints,
                              **qp_settings)
     world = SimWorld(model.arm, q0=q0, timestep=model.dt)
+    if hasattr(ctrl, "reset"):
+        ctrl.reset(q0)  # set-up before the loop: every timed call is a control step
     n_steps = int(round(horizon / model.dt))
     k, n = n_steps, model.n
     rec = {name: np.full(k, np.nan) for name in ("t", "slip", "tilt_x", "tilt_x_des", "fy_opt", "fy_des",

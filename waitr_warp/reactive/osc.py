@@ -43,9 +43,23 @@ class TaskReference:
     def __post_init__(self):
         u = np.asarray(self.motion.direction, float)
         self.k = np.cross(u, [0.0, 0.0, 1.0])
+        self._table = None
+
+    def tabulate(self, dt: float):
+        """Evaluate the trajectory once on the grid t = i dt up to the motion's end (constant after):
+        a call at a grid time then costs a lookup (the per-step budget of a 1 kHz loop)."""
+        n = int(np.ceil(self.motion.duration / dt)) + 1
+        self._table = None
+        self._table = (dt, [self(i * dt) for i in range(n)])
 
     def __call__(self, t: float):
         """(p (3,), R (3, 3), twist (6,), acceleration (6,)) desired at t [s], world axes."""
+        if self._table is not None:
+            dt, rows = self._table
+            f = t / dt
+            i = int(round(f))
+            if abs(f - i) < 1e-6:
+                return rows[min(max(i, 0), len(rows) - 1)]
         p, v, a = self.motion.position(t)
         phi, phid, phidd = self.tilt(t) if self.tilt is not None else (0.0, 0.0, 0.0)
         R = axis_rotation(self.k, phi) @ self.R0
@@ -77,12 +91,18 @@ class NotController:
         self.model, self.ref, self.use_qp = model, reference, use_qp
         self.data = model.make_data()
         self.qp = NotQP(model, system_constraints, **qp_settings) if use_qp else None
+        if hasattr(reference, "tabulate"):
+            reference.tabulate(model.dt)
         self.posture_z = None
         self.info: dict = {}
 
-    def reset(self, q0):
+    def reset(self, q0, t0: float = 0.0):
+        """Start at rest at q0 (n,) [rad]: posture target, and the QP set up (OSQP's one-off set-up
+        and factorisation happen here, before the control loop, not in its first step)."""
         d = dynamics_terms(self.model, self.data, q0, np.zeros(self.model.n))
         self.posture_z = d.xp_z
+        if self.qp is not None and self.qp.solver is None:
+            self.qp.solve(d, self.commanded_acceleration(t0, d), d.xd, q0, np.zeros(self.model.n))
 
     def commanded_acceleration(self, t: float, d) -> np.ndarray:
         """Eq. (11): xdd_c = xdd_d + K_p e + K_d e_dot (6,), errors in world axes (orientation: log3)."""

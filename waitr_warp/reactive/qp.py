@@ -42,7 +42,8 @@ model), and the position h_q ahead (``NotModel.q_horizon``: a braking distance),
 shrunk by ``NotModel.limit_margin`` for the model/physics mismatch. Their slacks are weighted 1e6
 (``Weights.qd_slack``/``q_slack``): they exist only to keep the problem feasible.
 Without system constraints the last 21 rows get infinite bounds.
-P (the weights) is constant; A's dense blocks (M_u, the object wrench map, J^T, h_v M_w^-1 J^T and its
+OSQP is set up at the first solve (its scaling from that step's A); P (the weights) is constant; A's
+dense blocks (M_u, the object wrench map, J^T, h_v M_w^-1 J^T and its
 h_q multiple) and the vectors are rewritten each step through ``OSQP.update`` (sparsity fixed at
 set-up, warm-started from the previous solution).
 """
@@ -51,7 +52,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 import osqp
@@ -59,7 +59,7 @@ import scipy.sparse as sp
 
 from .model import NotData, NotModel
 
-INF = 1e20  # OSQP's infinity (values above 1e30 are treated as infinite; 1e20 is plenty)
+INF = 1e30  # OSQP_INFTY: a bound at or beyond it is no bound (1e20 would be a finite row, poorly scaled)
 
 
 @dataclass
@@ -93,6 +93,8 @@ class NotQP:
         system_constraints: include the joint torque / velocity / position rows (the paper's wSC).
         settings: OSQP settings overriding the defaults below.
     """
+
+    SLACKS = ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q", "a_null")
 
     def __init__(self, model: NotModel, system_constraints: bool = True, **settings):
         self.model = model
@@ -164,15 +166,20 @@ class NotQP:
         block(R["tau"], S["a_null"])                   # M_w N
         block(R["qd"], S["a_null"])                    # h_v N
         block(R["q"], S["a_null"])                     # h_q h_v N
-        self._mask_T = mask.T.copy()  # CSC data order = column-major over the pattern
         pattern = sp.csc_matrix(mask.astype(float))
         pattern.sort_indices()
         self._indices, self._indptr = pattern.indices, pattern.indptr
+        # flat (row-major) positions in A of the CSC values, in CSC order: Ax = A.ravel()[_ax_idx]
+        cols = np.repeat(np.arange(self.nz), np.diff(self._indptr))
+        self._ax_idx = self._indices * self.nz + cols
         self.l = np.zeros(self.nrow)
         self.u = np.zeros(self.nrow)
         self.l[R["lam"]], self.u[R["lam"]] = 0.0, INF
         xl = np.asarray(model.xdd_limit, float)
         self.l[R["xdd"]], self.u[R["xdd"]] = -xl, xl
+        if not system_constraints:
+            for r in ("tau", "qd", "q"):
+                self.l[R[r]], self.u[R[r]] = -INF, INF
         self.q = np.zeros(self.nz)
         # max_iter 100 and a fixed rho-adaptation interval bound the per-step time: OSQP's default
         # interval is set from measured setup time, so on a loaded core it refactors at random
@@ -181,13 +188,17 @@ class NotQP:
         opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
                     max_iter=100, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25)
         opts.update(settings)
-        self.solver = osqp.OSQP()
-        self.solver.setup(P, self.q, self._csc(), self.l, self.u, **opts)
-        self._ext = self.solver._solver
+        self._P, self._opts = P, opts
+        self.solver = None  # set up at the first solve, on that step's values
+        self._ext = None
         self.wall_times: list = []
 
     def _csc(self) -> sp.csc_matrix:
-        return sp.csc_matrix((self._A.T[self._mask_T], self._indices, self._indptr), shape=(self.nrow, self.nz))
+        return sp.csc_matrix((self._Ax(), self._indices, self._indptr), shape=(self.nrow, self.nz))
+
+    def _Ax(self) -> np.ndarray:
+        """A's values in the fixed CSC order (the pattern set at construction)."""
+        return self._A.ravel().take(self._ax_idx)
 
     def _fill(self, d: NotData, xdd_c, xd0, q0, qd0, tau_null):
         m, R, S, A = self.model, self.rows, self.slices, self._A
@@ -213,9 +224,6 @@ class NotQP:
             self.l[R["qd"]], self.u[R["qd"]] = -vl - qd_free, vl - qd_free
             q_free = q0 + hq * qd_free
             self.l[R["q"]], self.u[R["q"]] = m.q_lower_m - q_free, m.q_upper_m - q_free
-        else:
-            for r in ("tau", "qd", "q"):
-                self.l[R[r]], self.u[R[r]] = -INF, INF
         self.q[S["xdd"]] = -2.0 * self.w_xdd * xdd_c
 
     def solve(self, d: NotData, xdd_c, xd0, q0, qd0=None, tau_null=None) -> QPResult:
@@ -227,23 +235,29 @@ class NotQP:
         # the extension object directly (osqp 1.x, pinned): OSQP.update/solve add ~25 us of Python
         # bookkeeping (bound clipping, derivative caches, a namespace of every info field) per step
         ext = self._ext
-        ext.update_data_vec(q=self.q, l=self.l, u=self.u)
-        ext.update_data_mat(P_x=None, P_i=None, A_x=self._A.T[self._mask_T], A_i=None)
+        if ext is None:
+            # set-up on the first step's matrix: OSQP's Ruiz scaling is computed once, here, from
+            # the values of A (a set-up on the zero per-step blocks scales them wrongly for good)
+            self.solver = osqp.OSQP()
+            self.solver.setup(self._P, self.q, self._csc(), self.l, self.u, **self._opts)
+            ext = self._ext = self.solver._solver
+        else:
+            ext.update_data_vec(q=self.q, l=self.l, u=self.u)
+            ext.update_data_mat(P_x=None, P_i=None, A_x=self._Ax(), A_i=None)
         ext.solve()
         info = ext.info
         x = ext.solution.x
+        if x is None or not np.isfinite(x @ x):
+            raise RuntimeError(f"OSQP returned no solution ({info.status})")
+        x = np.array(x)  # the results below are views of this copy
+        S = self.slices
+        tau_sys = (self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]] if self.system_constraints
+                   else np.zeros(self.model.n))
         wall = time.perf_counter() - t0
         self.wall_times.append(wall)
-        S = self.slices
-        if x is None or not np.all(np.isfinite(x)):
-            raise RuntimeError(f"OSQP returned no solution ({info.status})")
-        res = SimpleNamespace(info=info)
-        tau_sys = self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]] if self.system_constraints else None
-        return QPResult(xd=x[S["xd"]].copy(), xdd=x[S["xdd"]].copy(), F=x[S["F"]].copy(), lam=x[S["lam"]].copy(),
-                        tau_null=np.zeros(self.model.n) if tau_sys is None else tau_sys,
-                        slacks={k: x[S[k]].copy() for k in ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q", "a_null")},
-                        status=str(res.info.status), iterations=int(res.info.iter),
-                        solve_s=float(res.info.solve_time), wall_s=wall)
+        return QPResult(xd=x[S["xd"]], xdd=x[S["xdd"]], F=x[S["F"]], lam=x[S["lam"]], tau_null=tau_sys,
+                        slacks={k: x[S[k]] for k in self.SLACKS}, status=info.status, iterations=info.iter,
+                        solve_s=info.solve_time, wall_s=wall)
 
     def null_basis(self, J) -> np.ndarray:
         """(n, n-6) orthonormal basis of the null space of J (6, n), its sign kept continuous from
