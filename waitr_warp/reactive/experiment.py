@@ -7,6 +7,7 @@ elliptic cone, impratio 10, 1 ms step, the controller called every step (1 kHz).
 
 from __future__ import annotations
 
+import gc
 import json
 import time
 from dataclasses import dataclass
@@ -134,6 +135,21 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
     P, Pd, QD, TAU, Q = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, n))
     qp_solve, qp_wall = [], []
     ob = world._obody
+    gc.collect()
+    gc.freeze()  # as a real-time loop would: no collection of the set-up's objects inside a step
+    try:
+        _loop(n_steps, world, ctrl, ref, rec, P, Pd, QD, TAU, Q, qp_solve, qp_wall, ob)
+    finally:
+        gc.unfreeze()
+    settings = {"motion": motion, "controller": controller, "tilt": bool(use_tilt),
+                "constraints": bool(constraints) if controller == "not" else None}
+    return RunResult(settings, rec["t"], rec["slip"], P, Pd, rec["tilt_x"], rec["tilt_x_des"], rec["fy_opt"],
+                     rec["fy_des"], QD, TAU, np.array(qp_solve), np.array(qp_wall), rec["ctrl"],
+                     model.qd_limit, model.tau_limit, rec["cpu"], Q)
+
+
+def _loop(n_steps, world, ctrl, ref, rec, P, Pd, QD, TAU, Q, qp_solve, qp_wall, ob):
+    """The 1 kHz loop of :func:`run`: control, step, measure; fills the records in place."""
     for i in range(n_steps):
         t = world.time
         q, qd = world.q, world.qd
@@ -154,11 +170,7 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
         rec["tilt_x"][i] = _tilt_x(world.contact_frame()[1])
         rec["tilt_x_des"][i] = _tilt_x(R_d)
         P[i], Pd[i], QD[i], TAU[i], Q[i] = world.data.xipos[ob], p_d, r.qd, tau, r.q
-    settings = {"motion": motion, "controller": controller, "tilt": bool(use_tilt),
-                "constraints": bool(constraints) if controller == "not" else None}
-    return RunResult(settings, rec["t"], rec["slip"], P, Pd, rec["tilt_x"], rec["tilt_x_des"], rec["fy_opt"],
-                     rec["fy_des"], QD, TAU, np.array(qp_solve), np.array(qp_wall), rec["ctrl"],
-                     model.qd_limit, model.tau_limit, rec["cpu"], Q)
+
 
 
 def write_json(result: RunResult, path: Path):

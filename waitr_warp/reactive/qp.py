@@ -181,12 +181,12 @@ class NotQP:
             for r in ("tau", "qd", "q"):
                 self.l[R[r]], self.u[R[r]] = -INF, INF
         self.q = np.zeros(self.nz)
-        # max_iter 100 and a fixed rho-adaptation interval bound the per-step time: OSQP's default
+        # max_iter 50 and a fixed rho-adaptation interval bound the per-step time: OSQP's default
         # interval is set from measured setup time, so on a loaded core it refactors at random
-        # steps; at the cap the warm-started iterate is used (on test motion 2: same slip and limits
-        # as 200 iterations, median 20 iterations)
+        # steps; at the cap the warm-started iterate is used (tests 1 and 2: the same slip within
+        # 0.5 mm and the same limits as with 200 iterations; median 20 iterations)
         opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
-                    max_iter=100, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25)
+                    max_iter=50, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25)
         opts.update(settings)
         self._P, self._opts = P, opts
         self.solver = None  # set up at the first solve, on that step's values
