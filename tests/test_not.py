@@ -309,3 +309,54 @@ def test_cli_writes_json_and_png(tmp_path):
     j = json.loads((tmp_path / "r.json").read_text())
     assert j["summary"]["controller"] == "osc" and len(j["curves"]["slip"]) == len(j["curves"]["t"])
     assert (tmp_path / "r.png").stat().st_size > 1000
+
+
+# ---------------------------------------------------------------------------------------------------
+# NoT as a study method (not+graph on a Gen3 world)
+
+
+def test_not_trial_on_a_study_world(tmp_path):
+    """One Gen3 world, 2 waypoints: the trial record has the WAITR trial's fields, measured in physics."""
+    from waitr_warp import study as S
+    from waitr_warp.reactive.trial import JointPathReference, segment_duration
+    from waitr_warp.reactive.model import NotModel
+
+    world_dir = tmp_path / "worlds"
+    world_dir.mkdir()
+    src = DATA.parent.parent / "scenarios" / "main" / "random_0_000.toml"
+    (world_dir / "w0.toml").write_text(src.read_text())
+    assert S.parse_methods("not+graph,waitr+graph") == [("not", "graph"), ("waitr", "graph")]
+    specs = S.make_specs(tmp_path / "out", S.parse_methods("not+graph"), worlds_dir=world_dir, max_iterations=2)
+    res = S.run_study(specs)[0]
+    assert res["method"] == "not+graph" and res["controller"] == "not" and res["planner"] == "not"
+    assert res["outcome"] in ("goal", "iteration_limit", "violation"), res["stop_reason"]
+    assert res["iterations"] == 2 and len(res["planning_times_s"]) == 2
+    for k in ("violations", "max_slip_m", "max_tilt_rad", "goal_distance_rad", "sim_time_s", "wall_time_s", "error"):
+        assert k in res, k
+    if res["outcome"] == "violation":
+        assert res["violations"] and res["stop_reason"]
+    else:  # two waypoints tracked within the limits; the object stays put on the tray
+        assert res["max_qd_over_limit"] <= 1.0 and res["max_slip_m"] < 2.5e-4
+        assert res["sim_time_s"] > 2 * 0.3
+    assert 0 < res["control_time_s"]["median"] < 0.01
+    summary = S.summarize([res], [("not", "graph")])
+    assert summary["not+graph"]["trials"] == 1
+    # segment timing: the object's horizontal acceleration along a segment scales as 1 / T^2
+    world = S._load_world(specs[0])
+    m = NotModel(world.arm)
+    ref = JointPathReference(m, world.q_start)
+    q_b = world.q_start + 0.2
+    T = segment_duration(m, ref, world.q_start, q_b)
+    a = max(np.hypot(*ref.task_state(*quintic(s * T, T, world.q_start, q_b))[3][:2]) for s in np.linspace(0, 1, 21))
+    assert a <= 0.5 * m.mu * m.gravity * (1 + 1e-6)
+    ref.append(q_b, T)
+    p, R, tw, acc = ref(T + 1.0)  # held at the end
+    assert np.allclose(tw, 0.0) and np.allclose(acc[:3], 0.0, atol=1e-12)
+
+
+def test_bad_study_method():
+    from waitr_warp import study as S
+    from waitr_warp.errors import InputError
+
+    with pytest.raises(InputError, match="--methods"):
+        S.parse_methods("nott+graph")

@@ -38,14 +38,15 @@ from .run import VIOLATION_KINDS, TrialConfig, _stats
 from .sim.monitor import SLIP_THRESHOLD
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
+PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.reactive.trial)
 
 
 def parse_methods(text: str) -> list[tuple[str, str]]:
     out = []
     for item in [s.strip() for s in text.split(",") if s.strip()]:
         planner, _, hlp = item.partition("+")
-        if planner not in ("waitr", "armour") or hlp not in ("sl", "graph"):
-            raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour, hlp sl|graph")
+        if planner not in PLANNERS or hlp not in ("sl", "graph"):
+            raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour|not, hlp sl|graph")
         if (planner, hlp) in out:
             raise InputError("<command line>", "--methods", text, f"{item} given twice (each trial would count twice)")
         out.append((planner, hlp))
@@ -203,6 +204,10 @@ def _run_one(spec: dict) -> dict:
         world = generate_world(spec["index"], spec["seed"])
         world.name = spec["world"]
     cfg = TrialConfig(**spec["cfg"])
+    if cfg.planner == "not":
+        from .reactive.trial import run_not_trial
+
+        return run_not_trial(world, cfg)
     return run_trial(world, cfg)
 
 
@@ -589,6 +594,13 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
         progress(done, len(specs), None)
     for method in sorted({s["method"] for s in todo}):
         group = [s for s in todo if s["method"] == method]
+        if method.partition("+")[0] == "not":  # NoT has no batched controller: MuJoCo C, trial by trial
+            for s in group:
+                res = run_one(s)
+                done += 1
+                if progress:
+                    progress(done, len(specs), res)
+            continue
         worlds = [_load_world(s) for s in group]
         arm = worlds[0].arm
         gens = [trial_process(w, TrialConfig(**s["cfg"])) for w, s in zip(worlds, group)]

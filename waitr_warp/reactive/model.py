@@ -160,9 +160,11 @@ class NotModel:
         self.q_lower, self.q_upper = arm.lower, arm.upper
         self.qd_limit, self.tau_limit = arm.velocity_limit, arm.torque_limit
         self.gravity = float(arm.robot.gravity)
-        mid, half = 0.5 * (self.q_upper + self.q_lower), 0.5 * (self.q_upper - self.q_lower)
-        self.q_lower_m = mid - (1.0 - self.limit_margin) * half
-        self.q_upper_m = mid + (1.0 - self.limit_margin) * half
+        bounded = np.isfinite(self.q_lower) & np.isfinite(self.q_upper)  # continuous joints: no row bound
+        lo, hi = np.where(bounded, self.q_lower, 0.0), np.where(bounded, self.q_upper, 0.0)
+        mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
+        self.q_lower_m = np.where(bounded, mid - (1.0 - self.limit_margin) * half, -1e30)
+        self.q_upper_m = np.where(bounded, mid + (1.0 - self.limit_margin) * half, 1e30)
 
     @property
     def n_c(self) -> int:

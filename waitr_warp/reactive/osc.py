@@ -82,13 +82,18 @@ class NotController:
     Args:
         model: constants. reference: desired task trajectory. use_qp: solve (7) for F (else eq. 6).
         system_constraints: the QP's joint limit rows (wSC / woSC).
+        joint_posture: None (the paper's posture task: link-4 COM height, eq. 14-16) or a callable
+            t -> (q_r, qd_r, qdd_r) (n,) each: a joint-space posture task tau_pos = M_w (qdd_r +
+            kp (q_r - q) + kd (qd_r - qd)) + h_w, in the same null space, with joint_gains = (kp
+            [1/s^2], kd [1/s]) (used where the task comes from a joint-space path, e.g. the study).
     Attributes (last step): info: dict of xdd_c, xdd, F, the object's body-frame wrench from the QP
         (fo_opt) and from xdd_c (fo_des), the QP result.
     """
 
     def __init__(self, model: NotModel, reference: TaskReference, use_qp: bool = True,
-                 system_constraints: bool = True, **qp_settings):
+                 system_constraints: bool = True, joint_posture=None, joint_gains=(25.0, 10.0), **qp_settings):
         self.model, self.ref, self.use_qp = model, reference, use_qp
+        self.joint_posture, self.joint_gains = joint_posture, joint_gains
         self.data = model.make_data()
         self.qp = NotQP(model, system_constraints, **qp_settings) if use_qp else None
         if hasattr(reference, "tabulate"):
@@ -120,14 +125,18 @@ class NotController:
         xdd_c = self.commanded_acceleration(t, d)
         # posture task (14)-(16) projected into the null space of the transport task: fixed before the
         # QP, whose joint rows bound the motion of the whole torque J^T F + tau_null
-        g = m.gains
-        Mw_inv = d.Mw_inv
-        Jp = d.Jp
-        JpMi = Jp @ Mw_inv
-        Mp = 1.0 / float((JpMi @ Jp.T)[0, 0])
-        xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
-        F_pos = Mp * xr + Mp * float((JpMi @ d.hw)[0] - d.Jpdqd[0])
-        tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
+        if self.joint_posture is not None:
+            q_r, qd_r, qdd_r = self.joint_posture(t)
+            kp, kd = self.joint_gains
+            tau_pos = d.Mw @ (qdd_r + kp * (q_r - q) + kd * (qd_r - qd)) + d.hw
+        else:
+            g = m.gains
+            Jp = d.Jp
+            JpMi = Jp @ d.Mw_inv
+            Mp = 1.0 / float((JpMi @ Jp.T)[0, 0])
+            xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
+            F_pos = Mp * xr + Mp * float((JpMi @ d.hw)[0] - d.Jpdqd[0])
+            tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
         # N^T tau_pos with Jbar = Mw^-1 J^T Mu (dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1)
         tau_null = tau_pos - d.J.T @ (d.Mu @ (d.MwiJT.T @ tau_pos))
         info = {"xdd_c": xdd_c}
