@@ -10,4 +10,6 @@ Modules, each named for what it holds:
 - :mod:`.qp`: the QP (7), sparse matrices built once, OSQP warm-started, values updated per step.
 - :mod:`.osc`: the controllers: NoT (QP + multi-task OSC, eq. 11-16) and the baselines ID and OSC.
 - :mod:`.experiment`: closed-loop MuJoCo runs, slip / tracking / tilt curves, JSON and plots.
+- :mod:`.trial`: NoT on a study world (``not+graph`` in ``waitr study``): the HLP's waypoints as a
+  joint path, tracked with the carried object; the WAITR trial's record fields.
 """
