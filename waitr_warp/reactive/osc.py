@@ -43,9 +43,23 @@ class TaskReference:
     def __post_init__(self):
         u = np.asarray(self.motion.direction, float)
         self.k = np.cross(u, [0.0, 0.0, 1.0])
+        self._table = None
+
+    def tabulate(self, dt: float):
+        """Evaluate the trajectory once on the grid t = i dt up to the motion's end (constant after):
+        a call at a grid time then costs a lookup (the per-step budget of a 1 kHz loop)."""
+        n = int(np.ceil(self.motion.duration / dt)) + 1
+        self._table = None
+        self._table = (dt, [self(i * dt) for i in range(n)])
 
     def __call__(self, t: float):
         """(p (3,), R (3, 3), twist (6,), acceleration (6,)) desired at t [s], world axes."""
+        if self._table is not None:
+            dt, rows = self._table
+            f = t / dt
+            i = int(round(f))
+            if abs(f - i) < 1e-6:
+                return rows[min(max(i, 0), len(rows) - 1)]
         p, v, a = self.motion.position(t)
         phi, phid, phidd = self.tilt(t) if self.tilt is not None else (0.0, 0.0, 0.0)
         R = axis_rotation(self.k, phi) @ self.R0
@@ -68,21 +82,32 @@ class NotController:
     Args:
         model: constants. reference: desired task trajectory. use_qp: solve (7) for F (else eq. 6).
         system_constraints: the QP's joint limit rows (wSC / woSC).
+        joint_posture: None (the paper's posture task: link-4 COM height, eq. 14-16) or a callable
+            t -> (q_r, qd_r, qdd_r) (n,) each: a joint-space posture task tau_pos = M_w (qdd_r +
+            kp (q_r - q) + kd (qd_r - qd)) + h_w, in the same null space, with joint_gains = (kp
+            [1/s^2], kd [1/s]) (used where the task comes from a joint-space path, e.g. the study).
     Attributes (last step): info: dict of xdd_c, xdd, F, the object's body-frame wrench from the QP
         (fo_opt) and from xdd_c (fo_des), the QP result.
     """
 
     def __init__(self, model: NotModel, reference: TaskReference, use_qp: bool = True,
-                 system_constraints: bool = True, **qp_settings):
+                 system_constraints: bool = True, joint_posture=None, joint_gains=(25.0, 10.0), **qp_settings):
         self.model, self.ref, self.use_qp = model, reference, use_qp
+        self.joint_posture, self.joint_gains = joint_posture, joint_gains
         self.data = model.make_data()
         self.qp = NotQP(model, system_constraints, **qp_settings) if use_qp else None
+        if hasattr(reference, "tabulate"):
+            reference.tabulate(model.dt)
         self.posture_z = None
         self.info: dict = {}
 
-    def reset(self, q0):
+    def reset(self, q0, t0: float = 0.0):
+        """Start at rest at q0 (n,) [rad]: posture target, and the QP set up (OSQP's one-off set-up
+        and factorisation happen here, before the control loop, not in its first step)."""
         d = dynamics_terms(self.model, self.data, q0, np.zeros(self.model.n))
         self.posture_z = d.xp_z
+        if self.qp is not None and self.qp.solver is None:
+            self.qp.solve(d, self.commanded_acceleration(t0, d), d.xd, q0, np.zeros(self.model.n))
 
     def commanded_acceleration(self, t: float, d) -> np.ndarray:
         """Eq. (11): xdd_c = xdd_d + K_p e + K_d e_dot (6,), errors in world axes (orientation: log3)."""
@@ -98,25 +123,33 @@ class NotController:
             self.reset(q)
         d = dynamics_terms(m, self.data, q, qd)
         xdd_c = self.commanded_acceleration(t, d)
+        # posture task (14)-(16) projected into the null space of the transport task: fixed before the
+        # QP, whose joint rows bound the motion of the whole torque J^T F + tau_null
+        if self.joint_posture is not None:
+            q_r, qd_r, qdd_r = self.joint_posture(t)
+            kp, kd = self.joint_gains
+            tau_pos = d.Mw @ (qdd_r + kp * (q_r - q) + kd * (qd_r - qd)) + d.hw
+        else:
+            g = m.gains
+            Jp = d.Jp
+            JpMi = Jp @ d.Mw_inv
+            Mp = 1.0 / float((JpMi @ Jp.T)[0, 0])
+            xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
+            F_pos = Mp * xr + Mp * float((JpMi @ d.hw)[0] - d.Jpdqd[0])
+            tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
+        # N^T tau_pos with Jbar = Mw^-1 J^T Mu (dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1)
+        tau_null = tau_pos - d.J.T @ (d.Mu @ (d.MwiJT.T @ tau_pos))
         info = {"xdd_c": xdd_c}
         if self.use_qp:
-            r = self.qp.solve(d, xdd_c, d.xd, q)
+            r = self.qp.solve(d, xdd_c, d.xd, q, qd, tau_null)
             F, xdd = r.F, r.xdd
+            tau_null = tau_null + r.tau_null
             info["qp"] = r
         else:
             xdd = xdd_c
             F = d.Mu @ xdd_c + d.bu
         info.update(xdd=xdd, F=F, fo_opt=d.Rb @ (d.Mo @ xdd + d.bo), fo_des=d.Rb @ (d.Mo @ xdd_c + d.bo))
-        # posture task (14)-(16) in the null space of the transport task
-        g = m.gains
-        Mw_inv = np.linalg.inv(d.Mw)
-        Jp = d.Jp
-        Mp = 1.0 / float((Jp @ Mw_inv @ Jp.T)[0, 0])
-        xr = g.kp_posture * (self.posture_z - d.xp_z) + g.kd_posture * (0.0 - d.xpd_z)
-        F_pos = Mp * xr + Mp * float((Jp @ Mw_inv @ d.hw)[0] - d.Jpdqd[0])
-        tau_pos = Jp[0] * F_pos - m.nullspace_damping * (d.Mw @ qd)
-        Jbar = Mw_inv @ d.J.T @ d.Mu  # dynamically consistent inverse; Mu = (J Mw^-1 J^T)^-1
-        tau = d.J.T @ F + (tau_pos - d.J.T @ (Jbar.T @ tau_pos))
+        tau = d.J.T @ F + tau_null
         self.info = info
         return tau
 
