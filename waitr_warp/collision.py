@@ -214,8 +214,10 @@ class CollisionSlicer:
     """h(k) and its subgradient for fixed pairs in one launch, into fixed buffers (cf. reach.ConstraintSlicer;
     ``nx`` slice points: 1 for all pairs, or one per world)."""
 
-    def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray, nx: int = 1):
+    def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray, nx: int = 1,
+                 slot0: int | None = None):
         self.m, self.d, self.cd = m, d, cd
+        self.slot0 = int(L.VOLC) if slot0 is None else int(slot0)  # arena slot of volume / pair 0
         rows = np.asarray(rows, np.int32).ravel()
         if len(rows) and (rows.min() < 0 or rows.max() >= cd.n_pairs):
             raise ValueError(f"pair indices must lie in [0, {cd.n_pairs})")
@@ -232,7 +234,7 @@ class CollisionSlicer:
         if self.n:
             cd = self.cd
             wp.launch(kcol.slice_collision, dim=self.n, device=self.m.device,
-                      inputs=[self.d.n_t, int(L.VOLC), self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows],
+                      inputs=[self.d.n_t, self.slot0, self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows],
                       outputs=[self.val, self.jac])
 
     def __call__(self, k: np.ndarray):

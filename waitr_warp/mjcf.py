@@ -172,8 +172,9 @@ def _inertial_xml(mass, com, inertia) -> str:
 def _capsule_xml(name, cap, bits) -> str:
     a, b = np.asarray(cap.a, float), np.asarray(cap.b, float)
     ct, ca = bits
+    kind = getattr(cap, "kind", "capsule")
     shape = (f'type="sphere" pos="{_f(a)}"' if np.linalg.norm(b - a) < 1e-9
-             else f'type="capsule" fromto="{_f(a)} {_f(b)}"')
+             else f'type="{kind}" fromto="{_f(a)} {_f(b)}"')
     return (f'<geom name="{name}" {shape} size="{cap.radius!r}" contype="{ct}" conaffinity="{ca}" '
             f'group="1" rgba="0.6 0.6 0.7 0.5"/>')
 

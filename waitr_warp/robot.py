@@ -34,6 +34,7 @@ class Capsule:
     a: np.ndarray
     b: np.ndarray
     radius: float
+    kind: str = "capsule"  # "capsule", or "cylinder" (flat ends; ``kind = "cylinder"`` in the TOML table)
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,10 @@ class JointSpec:
     @property
     def continuous(self) -> bool:
         return not (math.isfinite(self.lower) and math.isfinite(self.upper))
+
+    #: (3, 3) rotation of this frame in the source's (URDF) link frame: identity unless the joint was
+    #: given with ``axis`` (see :func:`robot_from_dict`); a point p_urdf of the link is R^T p_urdf here.
+    axis_R: np.ndarray = field(default_factory=lambda: np.eye(3))
 
 
 @dataclass(frozen=True)
@@ -187,8 +192,11 @@ def _orientation(src, d, where, default=None):
 def _capsule(src, d, where) -> Capsule:
     if not isinstance(d, dict):
         raise InputError(src, where, d, "expected a table {a, b, radius}")
+    kind = d.get("kind", "capsule")
+    if kind not in ("capsule", "cylinder"):
+        raise InputError(src, f"{where}.kind", kind, "expected 'capsule' or 'cylinder'")
     return Capsule(_vec(src, d, "a", 3, where), _vec(src, d, "b", 3, where),
-                   _num(src, d, "radius", where, positive=True))
+                   _num(src, d, "radius", where, positive=True), kind)
 
 
 def _box(src, d, where) -> CollisionBox:
@@ -236,6 +244,10 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
             inertia=_inertia(source, jd, w)))
     if len(joints) > 7:
         raise InputError(source, "joints", len(joints), "at most 7 joints (one PZ factor per joint)")
+    axes = [_axis(source, jd, f"joints[{i}]") for i, jd in enumerate(d["joints"])]
+    urdf = any("axis" in jd for jd in d["joints"])
+    if urdf:
+        joints = _about_z(joints, axes)
     caps = d.get("capsules", {})
     if not isinstance(caps, dict):
         raise InputError(source, "capsules", caps, "expected a table [capsules]")
@@ -243,22 +255,71 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
     for j in joints:
         if j.child not in caps:
             raise InputError(source, f"capsules.{j.child}", None, "missing collision capsule")
-        capsules.append(_capsule(source, caps[j.child], f"capsules.{j.child}"))
+        c = _capsule(source, caps[j.child], f"capsules.{j.child}")
+        if urdf:  # given in the URDF link frame
+            c = Capsule(j.axis_R.T @ c.a, j.axis_R.T @ c.b, c.radius, c.kind)
+        capsules.append(c)
     base = d.get("base")
     if not isinstance(base, dict):
         raise InputError(source, "base", base, "missing [base] table")
     grip = d.get("gripper")
     if not isinstance(grip, dict):
         raise InputError(source, "gripper", grip, "missing [gripper] table")
+    gripper = _fixed(source, grip, "gripper", parent=joints[-1].child, massless_ok=True)
+    if urdf:  # the gripper's pose was given in the last URDF link frame
+        Ra = joints[-1].axis_R
+        gripper = FixedBody(gripper.name, gripper.parent, Ra.T @ gripper.xyz,
+                            matrix_to_rpy(Ra.T @ rpy_to_matrix(gripper.rpy)), gripper.mass, gripper.com, gripper.inertia)
     return RobotDescription(
         name=str(d.get("name", "robot")),
         gravity=_num(source, d, "gravity", "robot", default=9.81, positive=True),
         base=_fixed(source, base, "base"),
         base_capsule=_capsule(source, base.get("capsule"), "base.capsule"),
         joints=tuple(joints), capsules=tuple(capsules),
-        gripper=_fixed(source, grip, "gripper", parent=joints[-1].child, massless_ok=True),
+        gripper=gripper,
         gripper_box=_box(source, grip["collision"], "gripper.collision") if "collision" in grip else None,
         source=source)
+
+
+def _axis(src, d, where) -> np.ndarray:
+    """A joint's rotation axis in its URDF child frame (unit; default z)."""
+    if "axis" not in d:
+        return np.array([0.0, 0.0, 1.0])
+    a = _vec(src, d, "axis", 3, where)
+    n = np.linalg.norm(a)
+    if n < 1e-9:
+        raise InputError(src, f"{where}.axis", list(a), "must be a non-zero vector")
+    return a / n
+
+
+def axis_frame(axis) -> np.ndarray:
+    """(3, 3) rotation R with R e_z = axis (unit), the identity for the z axis: the columns of a frame
+    whose z is the joint axis, written in the URDF link frame."""
+    z = np.asarray(axis, float) / np.linalg.norm(axis)
+    if np.allclose(z, [0.0, 0.0, 1.0], atol=1e-15):
+        return np.eye(3)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = ref - (ref @ z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _about_z(joints, axes) -> list:
+    """URDF joints (origin xyz/rpy in the parent link frame, rotation about ``axis``) rewritten in this
+    package's convention (every joint about its own z): frame j is URDF link j rotated by
+    Ra_j = axis_frame(axis_j), so its origin in frame j-1 is Ra_{j-1}^T xyz, its orientation
+    Ra_{j-1}^T R(rpy) Ra_j, and the link's COM and inertia turn by Ra_j^T. The same rigid motions,
+    so Pinocchio, MuJoCo and the PZ kernels see the URDF arm exactly (tests/test_armtd.py)."""
+    out, Rp = [], np.eye(3)
+    for j, a in zip(joints, axes):
+        Ra = axis_frame(a)
+        out.append(JointSpec(
+            name=j.name, child=j.child, xyz=Rp.T @ j.xyz, rpy=matrix_to_rpy(Rp.T @ rpy_to_matrix(j.rpy) @ Ra),
+            lower=j.lower, upper=j.upper, velocity_limit=j.velocity_limit, torque_limit=j.torque_limit,
+            armature=j.armature, mass=j.mass, com=Ra.T @ j.com,
+            inertia=inertia_six(Ra.T @ inertia_matrix(j.inertia) @ Ra), axis_R=Ra))
+        Rp = Ra
+    return out
 
 
 def load_robot(path: str | Path | None = None) -> RobotDescription:

@@ -1,0 +1,293 @@
+"""ARMTD's Model/Data on the engine's PZ arena: settings, link volumes, joint reachable sets, volumes,
+self-intersection and obstacle constraints for a batch of worlds.
+
+Model = device constants shared by every world (kinematics of the arm, the volumes, the settings);
+Data = ``nworld``-first state (initial states, the k^a boxes, the arena laid out world-major, row
+``w * n_t + t``, the collision and self-intersection buffers). Every stage is one launch over
+``dim=(nworld, n_t)``: trajectory/JRS (``kernels/armtd.py``), FK and volumes (``kernels/fk.py``),
+self-intersection rows (``kernels/armtd.py``), obstacle rows (``kernels/collision.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from .. import collision as col
+from .. import reach as R
+from ..errors import InputError
+from ..kernels import armtd as karmtd
+from ..kernels import layout as L
+from ..robot import DATA, ExtendedArm, load_arm
+
+FETCH = DATA / "fetch.toml"
+#: half-space rows of a self-intersection pair: 2 x C(9, 2)
+SELF_ROWS = 72
+
+
+@dataclass(frozen=True)
+class ArmtdSettings:
+    """ARMTD's planning constants (paper, Sec. V-A 3): the only place their defaults live.
+
+    Attributes:
+        t_plan, t_final [s]: planning horizon and the time the plan is at rest; dt [s]: JRS interval.
+        qd_lim [rad/s], qdd_lim [rad/s^2]: speed and acceleration limits of every joint.
+        ka_center [rad/s^2]: centre of k^a; r_a1 [-], r_a2 [rad/s^2]: eq. 36,
+            dk^a = max(r_a2, r_a1 |qd0|), clipped to [-qdd_lim, qdd_lim] by eq. 37.
+        taylor_order: cos/sin Taylor order; nmono: PZ term budget.
+        time_limit [s]: wall-time budget per iteration (default t_plan).
+    """
+
+    t_plan: float = 0.5
+    t_final: float = 1.0
+    dt: float = 0.01
+    qd_lim: float = math.pi
+    qdd_lim: float = math.pi / 3
+    ka_center: float = 0.0
+    r_a1: float = 1.0 / 3.0
+    r_a2: float = math.pi / 24
+    taylor_order: int = 3
+    nmono: int = 8
+    time_limit: float | None = None
+
+    def __post_init__(self):
+        for name in ("t_plan", "t_final", "dt", "qd_lim", "qdd_lim", "r_a1", "r_a2"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError("<settings>", f"armtd.{name}", v, "must be a finite number > 0")
+        if not self.t_plan < self.t_final:
+            raise InputError("<settings>", "armtd.t_plan", self.t_plan, f"must be below t_final = {self.t_final}")
+        n = self.t_final / self.dt
+        if abs(n - round(n)) > 1e-9 or round(n) < 1 or round(n) > 1000:
+            raise InputError("<settings>", "armtd.dt", self.dt, "t_final / dt must be a whole number in [1, 1000]")
+
+    @property
+    def n_intervals(self) -> int:
+        return int(round(self.t_final / self.dt))
+
+    def ka_box(self, qd0) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, half-width) of K^a per joint (eq. 36-37) at the current velocity qd0 (n_q,) [rad/s^2]."""
+        dk = np.maximum(self.r_a2, self.r_a1 * np.abs(np.asarray(qd0, float)))
+        lo = np.maximum(-self.qdd_lim, self.ka_center - dk)
+        hi = np.minimum(self.qdd_lim, self.ka_center + dk)
+        return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+@dataclass(frozen=True)
+class Volume:
+    """A cylinder of ``radius`` [m] around the segment a -> b [m] in the frame of joint ``frame`` (the
+    package's frame, joint about z). Planned as its circumscribed square prism (3 generators)."""
+
+    name: str
+    frame: int
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+
+    def prism(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre (3,), generators (3, 3) as columns): the square prism circumscribing the cylinder."""
+        u = self.b - self.a
+        h = np.linalg.norm(u)
+        u = u / h
+        ref = np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0])
+        e1 = ref - (ref @ u) * u
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        return 0.5 * (self.a + self.b), np.column_stack([0.5 * h * u, self.radius * e1, self.radius * e2])
+
+
+def load_volumes(arm: ExtendedArm) -> tuple[list, list]:
+    """ARMTD's volumes and self-intersection pairs from the ``[armtd]`` table of the robot's TOML."""
+    src = arm.robot.source
+    try:
+        d = tomllib.loads(Path(src).read_bytes().decode("utf-8-sig"))
+    except OSError as e:
+        raise InputError(src, "armtd", None, f"cannot read the robot description: {e}") from None
+    t = d.get("armtd")
+    if not isinstance(t, dict) or not isinstance(t.get("volumes"), list) or not t["volumes"]:
+        raise InputError(src, "armtd.volumes", t, "missing: ARMTD needs [armtd] volumes = [{name, link, a, b, radius}]")
+    links = {j.child: i for i, j in enumerate(arm.robot.joints)}
+    vols = []
+    for i, v in enumerate(t["volumes"]):
+        w = f"armtd.volumes[{i}]"
+        if not isinstance(v, dict):
+            raise InputError(src, w, v, "expected a table {name, link, a, b, radius}")
+        if v.get("link") not in links:
+            raise InputError(src, f"{w}.link", v.get("link"), f"not a link of the arm ({', '.join(links)})")
+        f = links[v["link"]]
+        Ra = arm.robot.joints[f].axis_R
+        pts = []
+        for key in ("a", "b"):
+            x = v.get(key)
+            if not (isinstance(x, list) and len(x) == 3 and all(isinstance(c, (int, float)) for c in x)):
+                raise InputError(src, f"{w}.{key}", x, "expected a list of 3 numbers [m]")
+            pts.append(Ra.T @ np.asarray(x, float))
+        r = v.get("radius")
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise InputError(src, f"{w}.radius", r, "must be a finite number > 0 [m]")
+        if np.linalg.norm(pts[1] - pts[0]) < 1e-9:
+            raise InputError(src, f"{w}.b", v.get("b"), "must differ from a")
+        vols.append(Volume(str(v.get("name", f"volume_{i}")), f, pts[0], pts[1], float(r)))
+    names = [v.name for v in vols]
+    pairs = []
+    for i, p in enumerate(t.get("self_pairs", [])):
+        if not (isinstance(p, list) and len(p) == 2 and all(x in names for x in p) and p[0] != p[1]):
+            raise InputError(src, f"armtd.self_pairs[{i}]", p, f"expected two different volume names of {names}")
+        pairs.append((names.index(p[0]), names.index(p[1])))
+    if len(vols) + len(pairs) > L.NVOL:
+        raise InputError(src, "armtd.volumes", len(vols), f"volumes + self pairs must fit the {L.NVOL} arena slots")
+    return vols, pairs
+
+
+@dataclass
+class ArmtdModel:
+    """Device constants of ARMTD for one arm.
+
+    Attributes:
+        arm: the robot (kinematics, limits). settings: ArmtdSettings. volumes: list of Volume.
+        pairs: (n_p, 2) int self-intersection volume pairs. reach: the engine's ReachModel (rfix, pfix,
+            vol_frame, vol_mid, vol_gen, vol_ball zeros; no dynamics fields).
+        pair_a, pair_b: (n_p,) int32 device copies of ``pairs``.
+        q_lo, q_hi: (n_q,) position limits [rad] (+-inf: continuous). qd_lim: (n_q,) [rad/s].
+        diff_slot: arena slot of self pair 0's difference PZ (VOLC + n_vol).
+    """
+
+    arm: ExtendedArm
+    settings: ArmtdSettings
+    volumes: list
+    pairs: np.ndarray
+    reach: R.ReachModel
+    pair_a: wp.array
+    pair_b: wp.array
+    q_lo: np.ndarray
+    q_hi: np.ndarray
+    qd_lim: np.ndarray
+    diff_slot: int
+
+    @property
+    def n_q(self) -> int:
+        return self.arm.n_q
+
+    @property
+    def device(self) -> str:
+        return self.reach.device
+
+
+def make_model(arm: ExtendedArm | None = None, settings: ArmtdSettings | None = None, device=None) -> ArmtdModel:
+    """ARMTD's model of ``arm`` (default: the Fetch of ``data/fetch.toml``)."""
+    arm = load_arm(FETCH) if arm is None else arm
+    s = ArmtdSettings() if settings is None else settings
+    if arm.n_q != L.NQ:
+        raise ValueError(f"the kernels are laid out for {L.NQ} joints, got {arm.n_q}")
+    device = device or wp.get_device().alias
+    vols, pairs = load_volumes(arm)
+    mids, gens = zip(*(v.prism() for v in vols))
+    rm = R.ReachModel(
+        arm=arm, rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
+        pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
+        kr=wp.zeros((1, arm.n_q), dtype=wp.float64, device=device), t_f=float(s.t_final), eps_p=0.0, eps_v=0.0,
+        k_r=0.0, vol_frame=wp.array(np.array([v.frame for v in vols], np.int32), dtype=wp.int32, device=device),
+        vol_mid=wp.array(np.array(mids), dtype=wp.vec3d, device=device),
+        vol_gen=wp.array(np.array(gens), dtype=wp.mat33d, device=device), vol_ball=np.zeros(len(vols)),
+        vol_names=[v.name for v in vols], taylor_order=int(s.taylor_order), device=device)
+    pa = np.array([p[0] for p in pairs] or [0], np.int32)[: len(pairs)]
+    pb = np.array([p[1] for p in pairs] or [0], np.int32)[: len(pairs)]
+    return ArmtdModel(arm=arm, settings=s, volumes=vols, pairs=np.array(pairs, int).reshape(-1, 2), reach=rm,
+                      pair_a=wp.array(pa, dtype=wp.int32, device=device), pair_b=wp.array(pb, dtype=wp.int32, device=device),
+                      q_lo=np.asarray(arm.lower, float), q_hi=np.asarray(arm.upper, float),
+                      qd_lim=np.full(arm.n_q, float(s.qd_lim)), diff_slot=int(L.VOLC) + len(vols))
+
+
+@dataclass
+class ArmtdData:
+    """Per-iteration state of ``nworld`` worlds.
+
+    Attributes:
+        rd: the engine's ReachData (arena (nworld * n_t, N_SLOTS_FK, nmono), vol_gen / vol_box
+            (nworld * n_t, n_vol)).
+        q0, qd0: (nworld, n_q) numpy initial states [rad, rad/s]; ca, dka: (nworld, n_q) K^a centre and
+            half-width [rad/s^2] (host copies; device copies in ca_dev / dka_dev).
+        cd: obstacle CollisionData (pairs (row, volume, obstacle)); sd: self-intersection
+            CollisionData (pairs (row, self pair, 0), rows of ``kernels.armtd.build_self``).
+    """
+
+    rd: R.ReachData
+    nworld: int
+    q0: np.ndarray
+    qd0: np.ndarray
+    ca: np.ndarray
+    dka: np.ndarray
+    ca_dev: wp.array
+    dka_dev: wp.array
+    cd: col.CollisionData = None
+    sd: col.CollisionData = None
+
+    @property
+    def n_t(self) -> int:
+        return self.rd.n_t
+
+
+def _self_data(m: ArmtdModel, n_t: int, nworld: int) -> col.CollisionData:
+    dev, n_p = m.device, max(len(m.pairs), 1)
+    shape = (nworld * n_t, n_p, 1)
+    z3 = wp.zeros((nworld, 1), dtype=wp.vec3d, device=dev)
+    return col.CollisionData(
+        n_t=n_t, n_v=n_p, n_o=1, max_rows=SELF_ROWS, obs_c=z3, obs_h=z3,
+        ball=wp.zeros(n_p, dtype=wp.float64, device=dev),
+        A=wp.zeros(shape + (SELF_ROWS,), dtype=wp.vec3d, device=dev),
+        b=wp.zeros(shape + (SELF_ROWS,), dtype=wp.float64, device=dev),
+        n_rows=wp.zeros(shape, dtype=wp.int32, device=dev), need=wp.zeros(shape, dtype=wp.int32, device=dev),
+        active=wp.zeros(shape, dtype=wp.int32, device=dev), aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev),
+        nworld=nworld, obs_n=wp.ones(nworld, dtype=wp.int32, device=dev),
+        obs_count=np.full(nworld, 1 if len(m.pairs) else 0, np.int32))
+
+
+def make_data(m: ArmtdModel, obstacles, nworld: int = 1, max_obstacles: int | None = None) -> ArmtdData:
+    """Allocate the arena and buffers; ``obstacles``: one world's list of boxes (nworld 1) or one list
+    per world (Obstacle objects or (center, size) pairs [m])."""
+    n_t = m.settings.n_intervals
+    rd = R.make_data(m.reach, n_t=n_t, nmono=m.settings.nmono, n_slots=L.N_SLOTS_FK, nworld=nworld)
+    z = np.zeros((nworld, m.n_q))
+    d = ArmtdData(rd=rd, nworld=nworld, q0=z.copy(), qd0=z.copy(), ca=z.copy(), dka=z.copy(),
+                  ca_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
+                  dka_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device))
+    d.cd = col.make_collision_data(m.reach, rd, obstacles, max_obstacles=max_obstacles)
+    d.sd = _self_data(m, n_t, nworld)
+    return d
+
+
+def set_state(m: ArmtdModel, d: ArmtdData, q0, qd0):
+    """Initial states (n_q,) or (nworld, n_q) [rad, rad/s] and the K^a boxes they imply (eq. 36-37)."""
+    shape = (d.nworld, m.n_q)
+    q0 = np.ascontiguousarray(np.broadcast_to(np.asarray(q0, float), shape))
+    qd0 = np.ascontiguousarray(np.broadcast_to(np.asarray(qd0, float), shape))
+    if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(qd0))):
+        raise ValueError("initial state must be finite")
+    d.q0[:], d.qd0[:] = q0, qd0
+    d.ca[:], d.dka[:] = m.settings.ka_box(qd0)
+    R.set_initial_state(m.reach, d.rd, q0, qd0)
+    d.ca_dev.assign(d.ca)
+    d.dka_dev.assign(d.dka)
+
+
+def reach(m: ArmtdModel, d: ArmtdData, q0, qd0):
+    """JRS (cos/sin per joint), FK, volumes, self-intersection rows and obstacle rows of every world."""
+    set_state(m, d, q0, qd0)
+    rd, s = d.rd, m.settings
+    rd.arena.flags.zero_()
+    wp.launch(karmtd.armtd_trajectory_pz, dim=(d.nworld, rd.n_t), device=m.device,
+              inputs=[float(s.t_plan), float(s.t_final), int(s.taylor_order), rd.q0, rd.qd0, d.ca_dev, d.dka_dev],
+              outputs=[rd.arena])
+    R.fk(m.reach, rd)
+    R.volumes(m.reach, rd)
+    if len(m.pairs):
+        sd = d.sd
+        wp.launch(karmtd.build_self, dim=(d.nworld, rd.n_t), device=m.device,
+                  inputs=[m.pair_a, m.pair_b, rd.n_t, int(L.VOLC), m.diff_slot, rd.vol_gen, rd.vol_box],
+                  outputs=[rd.arena, sd.A, sd.b, sd.n_rows, sd.need, sd.active])
+    col.build(m.reach, rd, d.cd)

@@ -1,0 +1,180 @@
+"""One ARMTD planning iteration (Alg. 2 + the NLP of eq. 35) for a batch of worlds.
+
+Per iteration: one launch per stage for all worlds (JRS, FK, volumes, self-intersection rows,
+obstacle rows; :func:`waitr_warp.armtd.model.reach`), sound screening of the pairs that hold for all
+of K, then IPOPT per world on x (k^a = ca + dka x) with the cost ||q(t_f; k) - q_des||^2 (affine in
+x) and the constraints: obstacle pairs h <= -MARGIN, self-intersection pairs h <= -MARGIN, joint
+position/speed limits (exact, :class:`~waitr_warp.armtd.trajectory.LimitRows`). A returned x is
+accepted only after an independent re-check of *every* row (screened pairs included) at x.
+
+Assumption (the paper's): the arm tracks the planned trajectory exactly (kinematic tracking), so the
+sets carry no tracking-error term; ``waitr_warp.armtd.run`` plays the plans back in MuJoCo that way.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import collision as col
+from ..planner import PlanResult, _NLP, _solve
+from . import model as M
+from .trajectory import LimitRows, final_affine
+
+
+class _Concat:
+    """Row sources concatenated into the slicer face (``n``, ``__call__(x) -> (values, jacobian)``)."""
+
+    def __init__(self, parts):
+        self.parts = [p for p in parts if p is not None and p.n]
+        self.n = sum(p.n for p in self.parts)
+
+    def __call__(self, x):
+        out = [p(x) for p in self.parts]
+        if not out:
+            return np.zeros(0), np.zeros((0, len(x)))
+        return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+
+
+def _world_rows(rows: np.ndarray, w: int, per_world: int) -> np.ndarray:
+    return rows[(rows >= w * per_world) & (rows < (w + 1) * per_world)]
+
+
+class ArmtdPlanner:
+    """ARMTD for ``nworld`` worlds sharing one arm and settings (obstacles differ per world).
+
+    Args:
+        obstacles: one world's boxes, or a list of lists with ``nworld`` > 1 (Obstacle objects or
+            (center, size) pairs [m], robot base frame).
+        arm, settings: the arm (default Fetch) and ArmtdSettings. device: Warp device.
+        margin: IPOPT is asked for h <= -margin on obstacle and self pairs (the re-check needs h <= 0).
+    """
+
+    def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
+                 nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None):
+        self.m = M.make_model(arm, settings, device=device)
+        self.nworld = nworld
+        self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
+        s = self.m.settings
+        self.t_plan, self.t_final = s.t_plan, s.t_final
+        self.time_limit = s.t_plan if s.time_limit is None else s.time_limit
+        self.margin = margin
+        self.all_col = col.all_rows(self.d.cd)
+        self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
+
+    def warmup(self, q0):
+        """Load (compile on a cache miss) every kernel once, outside any time budget."""
+        q0 = np.asarray(q0, float)
+        M.reach(self.m, self.d, q0, np.zeros_like(q0))
+        self._slicers(self.all_col[:1], self.all_self[:1])[0](np.zeros(self.m.n_q))
+
+    def _slicers(self, col_rows, self_rows):
+        m, d = self.m, self.d
+        cs = col.CollisionSlicer(m.reach, d.rd, d.cd, col_rows)
+        ss = col.CollisionSlicer(m.reach, d.rd, d.sd, self_rows, slot0=m.diff_slot) if len(m.pairs) else None
+        return _Concat([cs, ss]), cs, ss
+
+    def limit_rows(self, w: int) -> LimitRows:
+        m, d, s = self.m, self.d, self.m.settings
+        return LimitRows(d.q0[w], d.qd0[w], d.ca[w], d.dka[w], m.q_lo, m.q_hi, m.qd_lim, s.t_plan, s.t_final)
+
+    def ka(self, w: int, x) -> np.ndarray:
+        """k^a [rad/s^2] of world w's current iteration at x."""
+        return self.d.ca[w] + self.d.dka[w] * np.asarray(x, float)
+
+    def recheck(self, w: int, x) -> tuple[bool, str]:
+        """Independent check of every row of world w at x (no screening, no solver state)."""
+        if not np.all(np.isfinite(x)) or np.abs(x).max() > 1.0:
+            return False, f"x outside [-1, 1]: {np.asarray(x).tolist()}"
+        lim = self.limit_rows(w)
+        v, _ = lim(x)
+        if v.max() > 0.0:
+            i = int(np.argmax(v))
+            return False, f"{lim.names[i]} = {v[i]:.3g}"
+        cd = self.d.cd
+        rows = _world_rows(self.all_col, w, cd.pairs_per_world)
+        _, cs, ss = self._slicers(rows, _world_rows(self.all_self, w, self.d.sd.pairs_per_world))
+        if cs.n:
+            h = cs(x)[0]
+            if not h.max() <= 0.0:
+                i = int(np.argmax(h))
+                t, vol, o = cd.unflatten(np.array([rows[i]]))
+                return False, (f"collision of {self.m.volumes[int(vol[0])].name} with obstacle {int(o[0])} in "
+                               f"interval {int(t[0])} (h = {h[i]:.3g})")
+        if ss is not None and ss.n:
+            h = ss(x)[0]
+            if not h.max() <= 0.0:
+                return False, f"self-intersection (h = {h.max():.3g})"
+        return True, ""
+
+    def plan(self, q0, qd0, waypoints, k_init=None) -> list:
+        """One iteration of every world from (q0, qd0) ((nworld, n_q) or (n_q,)) towards ``waypoints``.
+
+        Returns one PlanResult per world; ``res.k`` is x in [-1, 1]^n_q (k^a = :meth:`ka`).
+        """
+        t_start = time.perf_counter()
+        nw, n = self.nworld, self.m.n_q
+        WP = np.broadcast_to(np.asarray(waypoints, float), (nw, n))
+        M.reach(self.m, self.d, q0, qd0)
+        flags = self.d.rd.arena.flags.numpy()
+        if np.any(flags[:, 1]):
+            return [PlanResult(k=None, status="capacity", reason="PZ scratch overflow: arena capacity exceeded",
+                               times={"total": time.perf_counter() - t_start}) for _ in range(nw)]
+        t1 = time.perf_counter()
+        col_rows = col.active_rows(self.d.cd)
+        self_rows = col.active_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
+        s = self.m.settings
+        out = []
+        t_sets = t1 - t_start
+        for w in range(nw):
+            tw = time.perf_counter()
+            cr = _world_rows(col_rows, w, self.d.cd.pairs_per_world)
+            sr = _world_rows(self_rows, w, self.d.sd.pairs_per_world)
+            geo, _, _ = self._slicers(cr, sr)
+            lim = self.limit_rows(w)
+            f0, f1 = final_affine(self.d.q0[w], self.d.qd0[w], self.d.ca[w], self.d.dka[w], s.t_plan, s.t_final)
+            nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
+            # the limit rows are exact and need no back-off; IPOPT's cu is -margin for every row, so
+            # they are shifted by +margin here and the re-check uses the unshifted values
+            nlp.con = _Shift(lim, self.margin)
+            n_con = lim.n + geo.n
+            res = PlanResult(k=None, status="infeasible", n_active=n_con,
+                             n_rows=lim.n + len(_world_rows(self.all_col, w, self.d.cd.pairs_per_world))
+                             + len(_world_rows(self.all_self, w, self.d.sd.pairs_per_world)))
+            remaining = self.time_limit - (time.perf_counter() - t_start)
+            t3 = time.perf_counter()
+            x = None
+            if remaining <= 0.01:
+                res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
+            else:
+                ki = None if k_init is None else np.asarray(k_init, float).reshape(nw, n)[w]
+                x = _solve(nlp, res, n, n_con, ki, remaining, self.margin)
+            t4 = time.perf_counter()
+            if x is not None:
+                x = np.clip(x, -1.0, 1.0)
+                ok, why = self.recheck(w, x)
+                total = time.perf_counter() - t_start
+                if ok and total <= self.time_limit:
+                    res.k, res.status = x, "certified"
+                elif ok:
+                    res.status, res.reason = "timeout", f"time limit: certified after {total:.3f} s"
+                else:
+                    res.reason = why
+            res.iterations = nlp.n_eval
+            res.times = {"reach": t_sets, "ipopt": t4 - t3, "callbacks": nlp.t_callbacks,
+                         "recheck": time.perf_counter() - t4,
+                         "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start}
+            out.append(res)
+        return out
+
+
+class _Shift:
+    """Rows + offset: lets exact rows (<= 0 needed) share IPOPT's upper bound -margin."""
+
+    def __init__(self, rows, off: float):
+        self.rows, self.off, self.n = rows, float(off), rows.n
+
+    def __call__(self, x):
+        v, j = self.rows(x)
+        return v - self.off, j

@@ -1,0 +1,191 @@
+"""One ARMTD trial: receding-horizon planning (Alg. 1 of the paper) with plans played back in MuJoCo.
+
+Each iteration plans from the current plan's state at t_p while the arm moves along the current plan
+for t_p; when no plan is certified the arm follows the current plan's braking tail to rest and plans
+again from rest; ``max_failures`` consecutive failures end the trial as a safe stop (stuck).
+
+Tracking is kinematic, as ARMTD assumes (perfect tracking of the planned trajectory): at every
+MuJoCo step (1 ms) the arm's qpos/qvel are set to the plan's, MuJoCo's collision detection looks for
+contacts of the arm's geoms (the three cylinders of radius 0.146 m, ``data/fetch.toml``) with the
+obstacles and, through explicit pairs, between the first and third physical links; ``mj_inverse``
+gives the torques the motion needs (reported against the URDF efforts, not enforced: ARMTD has no
+torque model). A crash is any such contact; joint position/speed limits are checked at every step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import mujoco
+import numpy as np
+
+from ..hlp import wrap_diff
+from ..mjcf import world_mjcf
+from . import trajectory as T
+from .planner import ArmtdPlanner
+
+GOAL_TOLERANCE = math.pi / 30  # every joint within this of the goal [rad], at rest
+
+
+def _with_self_pairs(xml: str, geoms: list) -> str:
+    pairs = "".join(f'<pair geom1="{a}" geom2="{b}"/>' for a, b in geoms)
+    return xml.replace("<actuator>", f"<contact>{pairs}</contact><actuator>", 1) if pairs else xml
+
+
+class Playback:
+    """MuJoCo model of the Fetch and the scene's boxes, driven kinematically along plans."""
+
+    def __init__(self, arm, volumes, pairs, obstacles, q0, timestep: float = 0.001):
+        names = [j.child for j in arm.robot.joints]
+        geoms = []  # each ARMTD volume is the cylinders of its frame and the frame before it
+        for a, b in pairs:
+            ga = [f"{names[f]}_capsule" for f in (volumes[a].frame - 1, volumes[a].frame)]
+            gb = [f"{names[f]}_capsule" for f in (volumes[b].frame - 1, volumes[b].frame)]
+            geoms += [(x, y) for x in ga for y in gb]
+        xml = _with_self_pairs(world_mjcf(arm, obstacles, q0, timestep, object_mode="none"), geoms)
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        self.dt = timestep
+        self.time = 0.0
+        self.n_q = arm.n_q
+        self.obst = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{i}") for i in range(len(obstacles))}
+        self.lo, self.hi = np.asarray(arm.lower), np.asarray(arm.upper)
+        self.effort = np.asarray(arm.torque_limit)
+        self.events: list = []
+        self.max_torque_ratio = 0.0
+        self.max_speed = 0.0
+        self.path_length = 0.0
+        self.q = np.asarray(q0, float).copy()
+        self.set(self.q, np.zeros(self.n_q), np.zeros(self.n_q))
+
+    def set(self, q, qd, qdd):
+        d = self.data
+        d.qpos[: self.n_q], d.qvel[: self.n_q], d.qacc[: self.n_q] = q, qd, qdd
+        mujoco.mj_forward(self.model, d)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist < 0.0:
+                g1, g2 = int(c.geom1), int(c.geom2)
+                kind = "collision" if (g1 in self.obst or g2 in self.obst) else "self_intersection"
+                self._event(kind, f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g1)} / "
+                                  f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g2)}, depth {-c.dist:.2e} m")
+        mujoco.mj_inverse(self.model, d)
+        self.max_torque_ratio = max(self.max_torque_ratio, float(np.max(np.abs(d.qfrc_inverse[: self.n_q]) / self.effort)))
+        bad = np.flatnonzero((q < self.lo - 1e-9) | (q > self.hi + 1e-9))
+        if bad.size:
+            self._event("joint_limit", f"joint {int(bad[0]) + 1} at {q[bad[0]]:.4f}")
+        self.path_length += float(np.linalg.norm(np.asarray(q) - self.q))
+        self.q = np.asarray(q, float).copy()
+        self.max_speed = max(self.max_speed, float(np.abs(qd).max()))
+
+    def _event(self, kind, detail):
+        if not any(e["kind"] == kind for e in self.events):
+            self.events.append({"kind": kind, "time": self.time, "detail": detail})
+
+    def follow(self, q0, qd0, ka, t_from: float, t_to: float, t_p: float, t_f: float):
+        """Move along the plan (q0, qd0, ka) from plan time t_from to t_to, one MuJoCo step at a time."""
+        n = max(int(round((t_to - t_from) / self.dt)), 0)
+        for i in range(1, n + 1):
+            q, qd, qdd = T.state(q0, qd0, ka, t_from + i * self.dt, t_p, t_f)
+            self.time += self.dt
+            self.set(q, qd, qdd)
+
+
+class StraightLineHLP:
+    """Waypoint on the straight joint-space line to the goal, ``step`` [rad] (max norm) ahead."""
+
+    def __init__(self, goal, cont, step: float = 1.0):
+        self.goal, self.cont, self.step = np.asarray(goal, float), cont, float(step)
+
+    def waypoint(self, q):
+        d = wrap_diff(self.goal - q, self.cont)
+        n = np.abs(d).max()
+        return q + (d if n <= self.step else d * (self.step / n))
+
+
+def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
+              max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
+              rrt_seed: int = 0) -> dict:
+    """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the RRT
+    ("rrt") high-level planner; returns a JSON-ready result (outcome, violations, times, path)."""
+    t_wall = time.perf_counter()
+    pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
+    m = pl.m
+    arm, s = m.arm, m.settings
+    t_p, t_f = s.t_plan, s.t_final
+    cont = ~np.isfinite(arm.lower)
+    pl.warmup(scene.start)
+    if hlp == "sl":
+        H = StraightLineHLP(scene.goal, cont)
+        hlp_info = {}
+    elif hlp == "rrt":
+        from .rrt import RRTConnectHLP
+
+        H = RRTConnectHLP(m, scene, seed=rrt_seed)
+        hlp_info = H.info
+    else:
+        raise ValueError(f"unknown high-level planner {hlp!r} (sl or rrt)")
+    sim = Playback(arm, m.volumes, m.pairs, scene.obstacles, scene.start)
+    z = np.zeros(arm.n_q)
+    q, qd = scene.start.copy(), z.copy()
+    plan = None  # (q0, qd0, ka) of the plan being executed
+    times, iterations, failures, braking = [], 0, 0, 0
+    outcome, stop_reason = "iteration_limit", f"iteration limit ({max_iterations}) reached"
+    while iterations < max_iterations:
+        if plan is not None:
+            q, qd, _ = T.state(*plan, t_p, t_p, t_f)
+        res = pl.plan(q, qd, H.waypoint(q))[0]
+        iterations += 1
+        times.append(res.times.get("total", 0.0))
+        if log:
+            log(iterations, res)
+        if plan is not None:
+            sim.follow(*plan, 0.0, t_p, t_p, t_f)
+        if sim.events:
+            break
+        if res.ok:
+            failures = 0
+            plan = (q.copy(), qd.copy(), pl.ka(0, res.k))
+            q_end = T.state(*plan, t_f, t_p, t_f)[0]
+            if np.abs(wrap_diff(q_end - scene.goal, cont)).max() <= goal_tolerance:
+                sim.follow(*plan, 0.0, t_f, t_p, t_f)
+                outcome, stop_reason = "goal", ""
+                break
+        else:
+            failures += 1
+            braking += 1
+            stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
+            if plan is not None:
+                sim.follow(*plan, t_p, t_f, t_p, t_f)
+                q, qd = T.state(*plan, t_f, t_p, t_f)[0], z.copy()
+                plan = None
+            if failures >= max_failures:
+                outcome, stop_reason = "safe_stop", f"{max_failures} consecutive failed plans; last: {stop_reason}"
+                break
+        if sim.events:
+            break
+    if plan is not None and outcome not in ("goal",) and not sim.events:
+        sim.follow(*plan, 0.0, t_f, t_p, t_f)
+    if sim.events:
+        outcome = "violation"
+        e = sim.events[0]
+        stop_reason = f"{e['kind']} at t = {e['time']:.3f} s ({e['detail']})"
+    dist = float(np.linalg.norm(wrap_diff(scene.goal - scene.start, cont)))
+    arr = np.array(times)
+    return {
+        "world": scene.name, "planner": "armtd", "hlp": hlp, "device": device, "outcome": outcome,
+        "crashed": any(e["kind"] in ("collision", "self_intersection") for e in sim.events),
+        "error": None, "violations": sim.events, "iterations": iterations, "braking_iterations": braking,
+        "stop_reason": stop_reason,
+        "planning_time_s": {"mean": float(arr.mean()) if arr.size else None,
+                            "median": float(np.median(arr)) if arr.size else None,
+                            "p95": float(np.percentile(arr, 95)) if arr.size else None,
+                            "max": float(arr.max()) if arr.size else None},
+        "planning_times_s": [float(x) for x in times],
+        "normalized_path_distance": sim.path_length / dist if outcome == "goal" and dist > 0 else None,
+        "goal_distance_rad": float(np.abs(wrap_diff(sim.q - scene.goal, cont)).max()),
+        "max_torque_ratio": sim.max_torque_ratio, "max_speed_rad_s": sim.max_speed,
+        "max_slip_m": None, "hlp_info": hlp_info,
+        "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
+    }
