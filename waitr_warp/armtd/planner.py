@@ -18,7 +18,9 @@ import time
 import numpy as np
 
 from .. import collision as col
-from ..planner import PlanResult, _NLP, _solve
+import cyipopt
+
+from ..planner import IPOPT_TIME_LIMIT, PlanResult, _NLP
 from . import model as M
 from .trajectory import LimitRows, final_affine
 
@@ -49,10 +51,13 @@ class ArmtdPlanner:
             (center, size) pairs [m], robot base frame).
         arm, settings: the arm (default Fetch) and ArmtdSettings. device: Warp device.
         margin: IPOPT is asked for h <= -margin on obstacle and self pairs (the re-check needs h <= 0).
+        hessian: "cost" (IPOPT's exact mode with the cost's Hessian only, constraint curvature left
+            out: a Gauss-Newton-like step, fast for these near-linear constraints) or "lbfgs".
     """
 
     def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
-                 nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None):
+                 nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
+                 hessian: str = "cost"):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -60,8 +65,12 @@ class ArmtdPlanner:
         self.t_plan, self.t_final = s.t_plan, s.t_final
         self.time_limit = s.t_plan if s.time_limit is None else s.time_limit
         self.margin = margin
+        self.hessian = hessian
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
+        # re-check slicers over every row of each world (fixed for the planner's life)
+        self._rc = [self._slicers(_world_rows(self.all_col, w, self.d.cd.pairs_per_world),
+                                  _world_rows(self.all_self, w, self.d.sd.pairs_per_world)) for w in range(nworld)]
 
     def warmup(self, q0):
         """Load (compile on a cache miss) every kernel once, outside any time budget."""
@@ -94,7 +103,7 @@ class ArmtdPlanner:
             return False, f"{lim.names[i]} = {v[i]:.3g}"
         cd = self.d.cd
         rows = _world_rows(self.all_col, w, cd.pairs_per_world)
-        _, cs, ss = self._slicers(rows, _world_rows(self.all_self, w, self.d.sd.pairs_per_world))
+        _, cs, ss = self._rc[w]
         if cs.n:
             h = cs(x)[0]
             if not h.max() <= 0.0:
@@ -149,7 +158,7 @@ class ArmtdPlanner:
                 res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
             else:
                 ki = None if k_init is None else np.asarray(k_init, float).reshape(nw, n)[w]
-                x = _solve(nlp, res, n, n_con, ki, remaining, self.margin)
+                x = _solve(nlp, res, n, n_con, ki, remaining, self.margin, self.hessian)
             t4 = time.perf_counter()
             if x is not None:
                 x = np.clip(x, -1.0, 1.0)
@@ -178,3 +187,49 @@ class _Shift:
     def __call__(self, x):
         v, j = self.rows(x)
         return v - self.off, j
+
+
+class _CostHessianNLP(_NLP):
+    """_NLP with the Hessian of the (quadratic, separable) cost: 2 obj_factor f1^2 on the diagonal."""
+
+    def hessianstructure(self):
+        n = self.g.shape[0]
+        return np.arange(n), np.arange(n)
+
+    def hessian(self, x, lagrange, obj_factor):
+        return 2.0 * obj_factor * self.g ** 2 + 1e-9
+
+
+OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-6), ("constr_viol_tol", 1e-8), ("max_iter", 60),
+           ("mu_strategy", "adaptive"))
+
+
+def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str):
+    """IPOPT on ``nlp`` from k_init (or 0), bounds x in [-1, 1]; fills res and returns x (None on error
+    or when IPOPT's wall-time limit cut it off). With no rows the separable minimiser, clipped."""
+    x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
+    if not n_con:
+        den = nlp.g ** 2
+        x = np.clip(np.divide(nlp.g * (nlp.wp - nlp.q0), den, out=np.zeros(n), where=den > 0), -1, 1)
+        res.ipopt_status, res.cost = "no active constraints", nlp.objective(x)
+        return x
+    if hessian == "cost":
+        nlp.__class__ = _CostHessianNLP
+    prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
+                           cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
+    opts = OPTIONS + (("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
+                      ("max_wall_time", float(max(remaining - 0.02, 0.01))))
+    for key, val in opts:
+        prob.add_option(key, val)
+    try:
+        x, info = prob.solve(x0)
+    except Exception as e:  # noqa: BLE001 - solver failures brake, they never crash the trial
+        res.status, res.reason = "solver_error", str(e)
+        return None
+    msg = info["status_msg"]
+    res.ipopt_status = msg.decode() if isinstance(msg, bytes) else str(msg)
+    res.cost = float(info["obj_val"])
+    if int(info["status"]) in IPOPT_TIME_LIMIT:
+        res.status, res.reason = "timeout", f"time limit: IPOPT stopped at its limit ({res.ipopt_status})"
+        return None
+    return x

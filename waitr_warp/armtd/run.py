@@ -63,6 +63,7 @@ class Playback:
         d = self.data
         d.qpos[: self.n_q], d.qvel[: self.n_q], d.qacc[: self.n_q] = q, qd, qdd
         mujoco.mj_forward(self.model, d)
+        d.qacc[: self.n_q] = qdd  # mj_forward overwrote it with the free (unactuated) acceleration
         for i in range(d.ncon):
             c = d.contact[i]
             if c.dist < 0.0:
