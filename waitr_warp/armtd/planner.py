@@ -143,10 +143,9 @@ class ArmtdPlanner:
             geo, _, _ = self._slicers(cr, sr)
             lim = self.limit_rows(w)
             f0, f1 = final_affine(self.d.q0[w], self.d.qd0[w], self.d.ca[w], self.d.dka[w], s.t_plan, s.t_final)
+            # every row, the exact limit rows included, is asked for <= -margin (IPOPT's tolerances
+            # would otherwise let a limit row end a hair above 0 and fail the re-check)
             nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
-            # the limit rows are exact and need no back-off; IPOPT's cu is -margin for every row, so
-            # they are shifted by +margin here and the re-check uses the unshifted values
-            nlp.con = _Shift(lim, self.margin)
             n_con = lim.n + geo.n
             res = PlanResult(k=None, status="infeasible", n_active=n_con,
                              n_rows=lim.n + len(_world_rows(self.all_col, w, self.d.cd.pairs_per_world))
@@ -176,17 +175,6 @@ class ArmtdPlanner:
                          "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start}
             out.append(res)
         return out
-
-
-class _Shift:
-    """Rows + offset: lets exact rows (<= 0 needed) share IPOPT's upper bound -margin."""
-
-    def __init__(self, rows, off: float):
-        self.rows, self.off, self.n = rows, float(off), rows.n
-
-    def __call__(self, x):
-        v, j = self.rows(x)
-        return v - self.off, j
 
 
 class _CostHessianNLP(_NLP):

@@ -1,0 +1,74 @@
+"""ARMTD on the Fetch, Random Obstacles (paper Table I): goals, crashes, mean solve time per iteration
+(MST) and mean normalized path distance (MNPD), beside the paper's numbers.
+
+    .venv/bin/python benchmarks/bench_armtd.py                 # 100 scenes of seed 0, straight-line HLP
+    .venv/bin/python benchmarks/bench_armtd.py --n 20 --hlp rrt --json runs/armtd.json
+
+Scenes: waitr_warp.armtd.scene.random_scene (the same as ``waitr worlds generate --robot fetch``).
+Everything runs in this process on the Warp CPU device (one core: Warp CPU kernels are single-threaded,
+IPOPT/MUMPS is run single-threaded). Solve time = one planning iteration (reachable sets, constraint
+build, IPOPT, re-check), wall clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+PAPER = {"goals": 84, "crashes": 0, "mst_s": 0.273, "mnpd": 1.076}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=100, help="scenes (0..n-1 of the seed)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hlp", default="sl", choices=("sl", "rrt"))
+    ap.add_argument("--json", default=None, help="write every trial's result here")
+    a = ap.parse_args()
+    import warp as wp
+
+    wp.config.quiet = True
+    from waitr_warp.armtd.model import make_model
+    from waitr_warp.armtd.run import run_trial
+    from waitr_warp.armtd.scene import random_scene
+
+    m = make_model()
+    results = []
+    t0 = time.perf_counter()
+    for i in range(a.n):
+        s = random_scene(i, a.seed, m)
+        r = run_trial(s, hlp=a.hlp)
+        r["n_obstacles"] = len(s.obstacles)
+        results.append(r)
+        print(f"{s.name} ({len(s.obstacles):2d} boxes): {r['outcome']:15s} it {r['iterations']:3d}  "
+              f"MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  {r['stop_reason'][:90]}", flush=True)
+    times = [t for r in results for t in r["planning_times_s"]]
+    goals = sum(r["outcome"] == "goal" for r in results)
+    crashes = sum(r["crashed"] for r in results)
+    viol = sum(r["outcome"] == "violation" for r in results)
+    npd = [r["normalized_path_distance"] for r in results if r["normalized_path_distance"] is not None]
+    print()
+    print(f"Random Obstacles, ARMTD + {a.hlp.upper()}, {a.n} scenes of seed {a.seed}, Warp cpu, "
+          f"{platform.processor() or platform.machine()}, {time.perf_counter() - t0:.0f} s")
+    print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}")
+    print(f"{'this engine':22s}{f'{goals}/{a.n}':>10s}{f'{crashes}/{a.n}':>10s}{np.mean(times):10.4f}"
+          f"{(np.mean(npd) if npd else float('nan')):8.3f}")
+    print(f"{'paper (Table I, GPU)':22s}{'84/100':>10s}{'0/100':>10s}{PAPER['mst_s']:10.3f}{PAPER['mnpd']:8.3f}")
+    print(f"iterations {len(times)}; solve time median {1e3 * np.median(times):.1f} ms, p95 "
+          f"{1e3 * np.percentile(times, 95):.1f} ms; safe stops {sum(r['outcome'] == 'safe_stop' for r in results)}, "
+          f"iteration limits {sum(r['outcome'] == 'iteration_limit' for r in results)}, violations {viol}")
+    if a.json:
+        os.makedirs(os.path.dirname(a.json) or ".", exist_ok=True)
+        with open(a.json, "w") as f:
+            json.dump(results, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

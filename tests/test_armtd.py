@@ -1,0 +1,268 @@
+"""ARMTD on the Fetch: the description (URDF numbers -> Pinocchio/MuJoCo), the JRS and volume containment
+against independent point computations, exact joint-limit rows, certified constraints against exact
+geometry, scenes, a closed-loop trial and the CLI."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from waitr_warp.armtd import geometry as G
+from waitr_warp.armtd import model as M
+from waitr_warp.armtd import trajectory as T
+from waitr_warp.armtd.planner import ArmtdPlanner
+from waitr_warp.armtd.scene import load_scene, random_scene, scene_from_dict, scene_to_toml
+from waitr_warp.arena import read_arena
+from waitr_warp.errors import InputError
+from waitr_warp.kernels import layout as L
+from waitr_warp.pinocchio_model import build_model
+from waitr_warp.robot import load_arm
+
+# fetch_arm.md, URDF form: origin xyz in the parent link, axis in the child link
+URDF = [((0.03265, 0, 0.72601), (0, 0, 1)), ((0.117, 0, 0.06), (0, 1, 0)), ((0.219, 0, 0), (1, 0, 0)),
+        ((0.133, 0, 0), (0, 1, 0)), ((0.197, 0, 0), (1, 0, 0)), ((0.1245, 0, 0), (0, 1, 0)),
+        ((0.1385, 0, 0), (1, 0, 0))]
+CYL = [(2, (-0.219, 0, 0), (0.133, 0, 0)), (4, (-0.197, 0, 0), (0.1245, 0, 0)), (6, (-0.1385, 0, 0), (0.16645, 0, 0))]
+R_CYL = 0.146
+
+
+def _rot(axis, a):
+    k = np.asarray(axis, float)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+
+def urdf_fk(q):
+    """URDF link poses (R, p) from the fact sheet's numbers (independent of the loader)."""
+    R, p, out = np.eye(3), np.zeros(3), []
+    for (xyz, axis), qj in zip(URDF, q):
+        p = p + R @ np.asarray(xyz, float)
+        R = R @ _rot(axis, qj)
+        out.append((R.copy(), p.copy()))
+    return out
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return load_arm(M.FETCH)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return M.make_model(device="cpu")
+
+
+def _rand_q(arm, rng):
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -math.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, math.pi)
+    return rng.uniform(lo, hi)
+
+
+def test_fetch_description_matches_urdf_in_pinocchio_and_mujoco(arm):
+    import mujoco
+
+    from waitr_warp.mjcf import world_model
+
+    pm = build_model(arm, extended=False)
+    pd = pm.createData()
+    mm = world_model(arm, object_mode="none")
+    md = mujoco.MjData(mm)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = _rand_q(arm, rng)
+        pin.forwardKinematics(pm, pd, q)
+        md.qpos[:7] = q
+        mujoco.mj_kinematics(mm, md)
+        for j, (Ru, pu) in enumerate(urdf_fk(q)):
+            Tp = pd.oMi[j + 1]
+            assert np.allclose(Tp.translation, pu, atol=1e-12)
+            # same link: our frame is the URDF link turned by axis_R
+            assert np.allclose(Tp.rotation, Ru @ arm.robot.joints[j].axis_R, atol=1e-12)
+            b = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_BODY, arm.robot.joints[j].child)
+            assert np.allclose(md.xpos[b], pu, atol=1e-9)
+    # inertia: the link's COM lands on the same world point
+    q = _rand_q(arm, rng)
+    pin.forwardKinematics(pm, pd, q)
+    com_urdf = urdf_fk(q)[1][0] @ np.array([0.1432, 0.0072, -0.0001]) + urdf_fk(q)[1][1]
+    assert np.allclose(pd.oMi[2].act(pm.inertias[2].lever), com_urdf, atol=1e-12)
+
+
+def test_ka_box_eq_36_37():
+    s = M.ArmtdSettings()
+    c, d = s.ka_box([0.0, 0.3, -1.0, 3.0, math.pi, -0.05, 0.0])
+    assert np.allclose(c, 0.0)
+    assert np.allclose(d, [math.pi / 24, math.pi / 24, 1 / 3, 1.0, math.pi / 3, math.pi / 24, math.pi / 24])
+
+
+def _eval(H, r, s, x):
+    """Value (components) and radius of arena PZ (row r, slot s) at x (numpy evaluator)."""
+    n, w = H.cnt[r, s], H.wid[r, s]
+    val = np.zeros(w)
+    for m in range(n):
+        k = int(H.key[r, s, m])
+        mono = np.prod([x[i] ** ((k >> (4 * i)) & 15) for i in range(7)])
+        val += H.coef[r, s, m, :w] * mono
+    return val, H.rad[r, s, :w]
+
+
+def _in_zonotope(p, c, gens, tol=1e-9):
+    """p in c + sum_l g_l [-1, 1] (3-D: facet normals are cross products of generator pairs)."""
+    gens = [g for g in gens if np.linalg.norm(g) > 0]
+    d = p - c
+    for i in range(len(gens)):
+        for j in range(i + 1, len(gens)):
+            nrm = np.cross(gens[i], gens[j])
+            if np.linalg.norm(nrm) < 1e-12:
+                continue
+            nrm /= np.linalg.norm(nrm)
+            if abs(nrm @ d) > sum(abs(nrm @ g) for g in gens) + tol:
+                return False
+    return True
+
+
+@pytest.mark.parametrize("speed", [0.0, 1.0, 3.0])
+def test_jrs_and_volumes_contain_sampled_motion(model, arm, speed):
+    """Sampled x, t in every interval, points in each cylinder via Pinocchio FK: 0 misses."""
+    rng = np.random.default_rng(int(10 * speed) + 1)
+    d = M.make_data(model, [])
+    s = model.settings
+    pm = build_model(arm, extended=False)
+    pd = pm.createData()
+    q0 = _rand_q(arm, rng)
+    qd0 = rng.uniform(-1, 1, 7) * speed
+    M.reach(model, d, q0, qd0)
+    H = read_arena(d.rd.arena)
+    gen, box = d.rd.vol_gen.numpy(), d.rd.vol_box.numpy()
+    n_t = d.n_t
+    misses = checks = 0
+    width = []
+    for it in rng.choice(n_t, 16, replace=False).tolist() + [0, n_t - 1]:
+        for _ in range(6):
+            x = rng.uniform(-1, 1, 7)
+            x[rng.random(7) < 0.3] = rng.choice([-1.0, 1.0])
+            t = (it + rng.random()) * s.dt
+            q, _, _ = T.state(q0, qd0, d.ca[0] + d.dka[0] * x, t, s.t_plan, s.t_final)
+            for j in range(7):
+                for slot, val in ((L.Q + j, q[j]), (L.COS + j, math.cos(q[j])), (L.SIN + j, math.sin(q[j]))):
+                    v, r = _eval(H, it, int(slot), x)
+                    checks += 1
+                    misses += not (abs(val - v[0]) <= r[0] + 1e-12)
+                    width.append(r[0])
+            pin.forwardKinematics(pm, pd, q)
+            for v_i, (f, a, b) in enumerate(CYL):
+                c, _ = _eval(H, it, int(L.VOLC) + v_i, x)
+                gens = [gen[it, v_i][:, k] for k in range(3)] + [box[it, v_i][k] * np.eye(3)[k] for k in range(3)]
+                Ru, pu = urdf_fk(q)[f]
+                for _ in range(8):  # points of the cylinder (URDF frame of link f)
+                    u = rng.random()
+                    ang = rng.uniform(0, 2 * math.pi)
+                    rad = R_CYL * math.sqrt(rng.random()) if rng.random() < 0.5 else R_CYL
+                    pl = (1 - u) * np.asarray(a) + u * np.asarray(b) + rad * np.array([0, math.cos(ang), math.sin(ang)])
+                    pw = pd.oMi[f + 1].act(arm.robot.joints[f].axis_R.T @ pl)
+                    assert np.allclose(pw, pu + Ru @ pl, atol=1e-12)
+                    checks += 1
+                    misses += not _in_zonotope(pw, c, gens)
+    assert checks > 3000
+    assert misses == 0, f"{misses} of {checks} samples outside the sets"
+    assert d.rd.arena.flags.numpy()[:, 1].max() == 0
+
+
+def test_limit_rows_are_exact_and_differentiate(model):
+    rng = np.random.default_rng(3)
+    s = model.settings
+    lo, hi = model.q_lo, model.q_hi
+    tt = np.linspace(0, s.t_final, 4001)
+    agree = 0
+    for _ in range(200):
+        q0 = rng.uniform(np.where(np.isfinite(lo), lo + 0.02, -3), np.where(np.isfinite(hi), hi - 0.02, 3))
+        qd0 = rng.uniform(-2.5, 2.5, 7)
+        ca, dk = s.ka_box(qd0)
+        rows = T.LimitRows(q0, qd0, ca, dk, lo, hi, model.qd_lim, s.t_plan, s.t_final)
+        x = rng.uniform(-1, 1, 7)
+        v, J = rows(x)
+        q, qd, _ = T.state(q0, qd0, ca + dk * x, tt, s.t_plan, s.t_final)
+        L_ = rows.lim
+        dense = np.concatenate([q[:, L_].max(0) - hi[L_], q[-1, L_] - hi[L_], lo[L_] - q[:, L_].min(0), lo[L_] - q[-1, L_],
+                                qd.max(0) - model.qd_lim, -model.qd_lim - qd.min(0)])
+        n = len(L_)
+        # the plan-phase rows bound the whole plan together with the final rows
+        assert np.all(np.maximum(v[:n], v[n:2 * n]) >= dense[:n] - 1e-9)
+        assert np.all(np.maximum(v[2 * n:3 * n], v[3 * n:4 * n]) >= dense[2 * n:3 * n] - 1e-9)
+        assert np.all(np.abs(np.maximum(v[:n], v[n:2 * n]) - dense[:n]) < 1e-5)
+        # speed: max over the plan is max(qd0, v_p, 0) (rest at t_f); the rows bound v_p, |qd0| <= qd_lim is the state's
+        lim = model.qd_lim
+        assert np.allclose(np.maximum(v[4 * n:4 * n + 7], np.maximum(qd0, 0) - lim), dense[4 * n:4 * n + 7], atol=1e-9)
+        assert np.allclose(np.maximum(v[4 * n + 7:], -lim - np.minimum(qd0, 0)), dense[4 * n + 7:], atol=1e-9)
+        agree += 1
+        e = 1e-6
+        for i in range(7):
+            dx = np.zeros(7)
+            dx[i] = e
+            fd = (rows(x + dx)[0] - rows(x - dx)[0]) / (2 * e)
+            ok = np.abs(fd - J[:, i]) < 1e-4 * (1 + np.abs(fd))
+            assert ok.mean() > 0.97  # kinks (argmax switches) may sit between the two points
+    assert agree == 200
+
+
+def test_certified_plans_clear_obstacles_and_self_exactly(model):
+    """Where the sliced constraints certify x, the exact prisms at sampled times clear every box and
+    each other (SAT on the oriented boxes at the sampled configuration)."""
+    rng = np.random.default_rng(7)
+    s = model.settings
+    scene = random_scene(2, 0, model)
+    pl = ArmtdPlanner(scene.obstacles)
+    q0, qd0 = scene.start, np.zeros(7)
+    res = pl.plan(q0, qd0, scene.goal)[0]
+    assert res.ok, res.reason
+    n_cert = 0
+    for i in range(30):
+        x = res.k if i == 0 else np.clip(res.k + rng.uniform(-0.3, 0.3, 7), -1, 1)
+        ok, _ = pl.recheck(0, x)
+        if not ok:
+            continue
+        n_cert += 1
+        tt = rng.uniform(0, s.t_final, 60)
+        Q, _, _ = T.state(q0, qd0, pl.ka(0, x), tt, s.t_plan, s.t_final)
+        hit, selfx = G.config_checks(pl.m.arm, pl.m.volumes, pl.m.pairs, Q, scene.obstacles)
+        assert not hit.any() and not selfx.any()
+    assert n_cert >= 3
+
+
+def test_scene_validation_and_round_trip(tmp_path, model):
+    s = random_scene(3, 0, model)
+    assert len(s.obstacles) == 4
+    hit, selfx = G.config_checks(model.arm, model.volumes, model.pairs, np.stack([s.start, s.goal]), s.obstacles)
+    assert not hit.any() and not selfx.any()
+    p = tmp_path / "s.toml"
+    p.write_text(scene_to_toml(s))
+    s2 = load_scene(p)
+    assert np.allclose(s2.start, s.start) and len(s2.obstacles) == 4
+    base = {"robot": "fetch", "start": [0.0] * 7, "goal": [0.0] * 7}
+    with pytest.raises(InputError, match=r"start\[0\]"):
+        scene_from_dict({**base, "start": [2.0] + [0.0] * 6}, "f.toml")
+    with pytest.raises(InputError, match=r"obstacles\[0\]\.size"):
+        scene_from_dict({**base, "obstacles": [{"center": [1, 0, 1], "size": [0.1, -1, 0.1]}]}, "f.toml")
+    with pytest.raises(InputError, match="goal"):
+        scene_from_dict({**base, "goal": [0.0] * 6}, "f.toml")
+
+
+def test_closed_loop_reaches_goal_without_crash(model):
+    from waitr_warp.armtd.run import run_trial
+
+    r = run_trial(random_scene(2, 0, model))
+    assert r["outcome"] == "goal", r["stop_reason"]
+    assert not r["violations"] and not r["crashed"]
+    assert r["normalized_path_distance"] >= 1.0 - 1e-9
+
+
+def test_playback_detects_a_crash(model):
+    """The crash detector can fail: an obstacle on the arm's path is reported."""
+    from waitr_warp.armtd.run import Playback
+
+    q0 = np.zeros(7)
+    cs, _, _ = G.prisms(model.arm, model.volumes, q0[None])
+    sim = Playback(model.arm, model.volumes, model.pairs, [(cs[0, 1], np.full(3, 0.05))], q0)
+    assert sim.events and sim.events[0]["kind"] == "collision"
