@@ -2,7 +2,7 @@
 (MST) and mean normalized path distance (MNPD), beside the paper's numbers.
 
     .venv/bin/python benchmarks/bench_armtd.py                 # 100 scenes of seed 0, straight-line HLP
-    .venv/bin/python benchmarks/bench_armtd.py --n 20 --hlp rrt --json runs/armtd.json
+    .venv/bin/python benchmarks/bench_armtd.py --n 20 --json runs/armtd.json
 
 Scenes: waitr_warp.armtd.scene.random_scene (the same as ``waitr worlds generate --robot fetch``).
 Everything runs in this process on the Warp CPU device (one core: Warp CPU kernels are single-threaded,
@@ -29,7 +29,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100, help="scenes (0..n-1 of the seed)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--hlp", default="sl", choices=("sl", "rrt"))
+    ap.add_argument("--hlp", default="sl", choices=("sl",))
     ap.add_argument("--json", default=None, help="write every trial's result here")
     a = ap.parse_args()
     import warp as wp

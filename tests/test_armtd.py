@@ -266,3 +266,16 @@ def test_playback_detects_a_crash(model):
     cs, _, _ = G.prisms(model.arm, model.volumes, q0[None])
     sim = Playback(model.arm, model.volumes, model.pairs, [(cs[0, 1], np.full(3, 0.05))], q0)
     assert sim.events and sim.events[0]["kind"] == "collision"
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from waitr_warp.cli import app
+
+    p = tmp_path / "bad.toml"
+    p.write_text('robot = "fetch"\nstart = [0, 0, 0, 0, 0, 0, 0]\ngoal = [0, 0, 0, 0, 0, 0]\n')
+    r = CliRunner().invoke(app, ["run", str(p), "--planner", "armtd"])
+    assert r.exit_code != 0 and "goal" in r.output
+    r = CliRunner().invoke(app, ["study", "--methods", "armtd+graph", "--random", "1", "--out", str(tmp_path / "s")])
+    assert r.exit_code != 0 and "armtd+sl" in r.output

@@ -117,6 +117,7 @@ def worlds_generate(
     min_separation: float = typer.Option(0.5, help=H("Smallest ||q_goal - q_start|| [rad].")),
     between: float = typer.Option(0.3, help=H("Fraction of obstacles placed near the straight joint-space path from start to goal, in [0, 1].")),
     fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario).")),
+    robot: str = typer.Option("gen3", help=H("gen3 (WAITR worlds), or fetch: ARMTD's Random Obstacles (4, 8, ..., 40 boxes of 1-50 cm by world index; --obstacles and the tray options do not apply).")),
 ):
     """Generate random worlds (WAITR Sec. V-C): start/goal uniform within joint limits, collision-free, tray near level, object at rest."""
     try:
@@ -124,6 +125,14 @@ def worlds_generate(
 
         C.int_range("--n", n, 1, C.MAX_RANDOM_WORLDS)
         C.int_range("--seed", seed, 0)
+        if robot not in ("gen3", "fetch"):
+            raise InputError(C.CLI, "--robot", robot, "expected gen3 or fetch")
+        if robot == "fetch":
+            C.out_dir("--out", out)
+            from .armtd.scene import generate_cli as fetch_generate
+            paths = fetch_generate(n=n, seed=seed, out=out)
+            print(f"wrote {len(paths)} ARMTD scenes to {out}")
+            return
         C.int_range("--obstacles", obstacles, 0, MAX_OBSTACLES)
         for flag, v in (("--size-min", size_min), ("--size-max", size_max), ("--max-tilt", max_tilt),
                         ("--min-separation", min_separation), ("--between", between)):
@@ -187,7 +196,7 @@ V_M_HELP = H("Override the controller's V_M [J], in (0, 1]. [default: the scenar
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
-    planner: str = typer.Option("waitr", help=H("waitr, or armour (no contact constraints).")),
+    planner: str = typer.Option("waitr", help=H("waitr, armour (no contact constraints) or armtd (ARMTD on the Fetch; a Fetch scene, hlp sl).")),
     hlp: str = typer.Option("sl", help=H("High-level planner: sl (straight line) or graph.")),
     device: str = typer.Option("cpu", help=H("Warp device for the reachable sets: cpu, cuda or cuda:N.")),
     json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the trial result as JSON to this file.")),
@@ -207,8 +216,11 @@ def run(
 
     console = Console(width=None if sys.stdout.isatty() else 140)
     try:  # every check before the scenario's kernels load
+        if planner == "armtd":  # ARMTD on the Fetch (waitr_warp.armtd): its own scene format and trial
+            from .armtd.cli import run_armtd
+            return run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console)
         if planner not in ("waitr", "armour"):
-            raise InputError(C.CLI, "--planner", planner, "expected waitr or armour")
+            raise InputError(C.CLI, "--planner", planner, "expected waitr, armour or armtd")
         if hlp not in ("sl", "graph"):
             raise InputError(C.CLI, "--hlp", hlp, "expected sl or graph")
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)

@@ -44,8 +44,9 @@ def parse_methods(text: str) -> list[tuple[str, str]]:
     out = []
     for item in [s.strip() for s in text.split(",") if s.strip()]:
         planner, _, hlp = item.partition("+")
-        if planner not in ("waitr", "armour") or hlp not in ("sl", "graph"):
-            raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour, hlp sl|graph")
+        if not ((planner in ("waitr", "armour") and hlp in ("sl", "graph")) or (planner == "armtd" and hlp == "sl")):
+            raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour, hlp sl|graph, "
+                             "or armtd+sl")
         if (planner, hlp) in out:
             raise InputError("<command line>", "--methods", text, f"{item} given twice (each trial would count twice)")
         out.append((planner, hlp))
@@ -193,6 +194,9 @@ def _run_one(spec: dict) -> dict:
         from .checks import quiet_warp_init
 
         quiet_warp_init()  # no CUDA warning in a CPU study's worker processes
+    if spec["cfg"].get("planner") == "armtd":  # ARMTD on the Fetch: its scenes and trial loop
+        from .armtd.run import run_spec
+        return run_spec(spec)
     from .run import run_trial
     from .scenario import load_scenario
     from .worlds import generate_world
@@ -367,8 +371,10 @@ def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int
     if worlds_dir is not None:
         from .scenario import load_scenario
 
+        from .armtd.scene import is_armtd_scene, load_scene
+
         for p in world_files(worlds_dir):
-            load_scenario(p)  # validate every world before any trial starts
+            load_scene(p) if is_armtd_scene(p) else load_scenario(p)  # validate every world before any trial starts
             worlds.append({"world": p.stem, "path": str(p)})
     else:
         worlds = [{"world": f"random_{seed}_{i:03d}", "index": i, "seed": seed} for i in range(n_random)]

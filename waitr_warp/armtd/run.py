@@ -106,10 +106,9 @@ class StraightLineHLP:
 
 
 def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
-              max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
-              rrt_seed: int = 0) -> dict:
-    """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the RRT
-    ("rrt") high-level planner; returns a JSON-ready result (outcome, violations, times, path)."""
+              max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None) -> dict:
+    """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") high-level
+    planner; returns a JSON-ready result (outcome, violations, times, path)."""
     t_wall = time.perf_counter()
     pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
     m = pl.m
@@ -120,13 +119,8 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     if hlp == "sl":
         H = StraightLineHLP(scene.goal, cont)
         hlp_info = {}
-    elif hlp == "rrt":
-        from .rrt import RRTConnectHLP
-
-        H = RRTConnectHLP(m, scene, seed=rrt_seed)
-        hlp_info = H.info
-    else:
-        raise ValueError(f"unknown high-level planner {hlp!r} (sl or rrt)")
+    else:  # the sampling-based path planner of issue 13 part 5 is not built yet
+        raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl)")
     sim = Playback(arm, m.volumes, m.pairs, scene.obstacles, scene.start)
     z = np.zeros(arm.n_q)
     q, qd = scene.start.copy(), z.copy()
@@ -187,6 +181,18 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
         "normalized_path_distance": sim.path_length / dist if outcome == "goal" and dist > 0 else None,
         "goal_distance_rad": float(np.abs(wrap_diff(sim.q - scene.goal, cont)).max()),
         "max_torque_ratio": sim.max_torque_ratio, "max_speed_rad_s": sim.max_speed,
-        "max_slip_m": None, "hlp_info": hlp_info,
+        "max_slip_m": None, "max_tilt_rad": None, "hlp_info": hlp_info,
         "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
     }
+
+
+def run_spec(spec: dict) -> dict:
+    """A study spec (waitr_warp.study) of method armtd+sl / armtd+rrt: a scene file or a Random
+    Obstacles index of a seed."""
+    from .scene import load_scene, random_scene
+
+    cfg = spec["cfg"]
+    scene = load_scene(spec["path"]) if spec.get("path") else random_scene(spec["index"], spec["seed"])
+    scene.name = spec["world"]
+    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance") if cfg.get(k) is not None}
+    return run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)
