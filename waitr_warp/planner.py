@@ -468,29 +468,40 @@ class BatchPlanner:
         col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
         self.recheck(np.zeros((self.nworld, self.m.n_q)))
 
-    def plan(self, q0, qd0, qdd0, waypoints, k_init=None) -> list:
+    def plan(self, q0, qd0, qdd0, waypoints, k_init=None, worlds=None) -> list:
         """One iteration of every world: q0, qd0, qdd0, waypoints (nworld, n_q) (or (n_q,) for all);
-        k_init None or (nworld, n_q). Returns one PlanResult per world."""
+        k_init None or (nworld, n_q). Returns one PlanResult per world.
+
+        ``worlds``: indices of the worlds to plan (None: all). The others' rows are not screened
+        into the NLP rounds, no NLP runs for them and their result is None: a study whose trials end
+        keeps its batch (the sets are still computed for every world, from the inputs given) until
+        rebuilding a smaller one pays (waitr_warp.lockstep)."""
         t_start = time.perf_counter()
         nw, n = self.nworld, self.m.n_q
+        live = list(range(nw)) if worlds is None else sorted({int(w) for w in worlds})
+        if any(not 0 <= w < nw for w in live):
+            raise ValueError(f"worlds {live} out of range for a batch of {nw}")
         bc = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (nw, n)))  # noqa: E731
         Q0, QD0, QDD0, WP = bc(q0), bc(np.zeros(n) if qd0 is None else qd0), bc(np.zeros(n) if qdd0 is None else qdd0), bc(waypoints)
         R.reach_all(self.m, self.d, Q0, QD0, QDD0)
         why = _arena_faults(self.d)
         if why:  # every world's sets share the arena: none of them is relied on
             return [PlanResult(k=None, status="capacity", reason=f"CapacityError: {why}",
-                               times={"total": time.perf_counter() - t_start}) for _ in range(nw)]
+                               times={"total": time.perf_counter() - t_start}) if w in live else None for w in range(nw)]
         t1 = time.perf_counter()
         try:
             col.build(self.m, self.d, self.cd)
         except CapacityError as e:
             return [PlanResult(k=None, status="capacity", reason=f"{type(e).__name__}: {e}",
-                               times={"total": time.perf_counter() - t_start}) for _ in range(nw)]
+                               times={"total": time.perf_counter() - t_start}) if w in live else None for w in range(nw)]
         t2 = time.perf_counter()
         con_rows = R.screen(self.d)
         if not self.contact:
             con_rows = con_rows[~np.isin(con_rows % L.NCON, CONTACT_ROWS)]
         col_rows = col.active_rows(self.cd)
+        if len(live) < nw:
+            con_rows = con_rows[np.isin(con_rows // self._con_per, live)]
+            col_rows = col_rows[np.isin(col_rows // self.cd.pairs_per_world, live)]
         con_w = R.split_rows(con_rows, nw, self._con_per)
         col_w = R.split_rows(col_rows, nw, self.cd.pairs_per_world)
         sls = [R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw),
@@ -500,6 +511,8 @@ class BatchPlanner:
             ends = np.cumsum([0] + [len(p) for p in parts])
             segs.append([(int(ends[w]), int(ends[w + 1])) for w in range(nw)])
         ls = _Lockstep(nw, n, sls, segs)
+        ls.live = set(live)
+        ls.live_set = frozenset(live)
         n_rows = [len(self._rc_con[w]) + len(self._rc_col[w]) for w in range(nw)]
         results = [PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w])
                    for w in range(nw)]
@@ -522,10 +535,10 @@ class BatchPlanner:
                 finally:
                     ls.finish(w)
 
-            if nw == 1:
-                run(0)
+            if len(live) == 1:
+                run(live[0])
             else:
-                threads = [threading.Thread(target=run, args=(w,), daemon=True) for w in range(nw)]
+                threads = [threading.Thread(target=run, args=(w,), daemon=True) for w in live]
                 for th in threads:
                     th.start()
                 for th in threads:
@@ -546,4 +559,4 @@ class BatchPlanner:
             r.iterations = nlps[w].n_eval
             r.times = {"reach": t1 - t_start, "collision": t2 - t1, "ipopt": t4 - t3,
                        "callbacks": nlps[w].t_callbacks, "recheck": t5 - t4, "total": t5 - t_start}
-        return results
+        return results if len(live) == nw else [r if w in ls.live_set else None for w, r in enumerate(results)]

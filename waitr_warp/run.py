@@ -26,6 +26,7 @@ executed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -175,9 +176,10 @@ def _stats(x):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
-def resolve_protocol(world, cfg: TrialConfig, planner=None) -> dict:
+def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
     """The settings a trial runs with: the config's overrides, else the world's [planner] values, else
-    the protocol's (waitr_warp.protocol). Stored in the trial record as ``result["protocol"]``."""
+    the protocol's (waitr_warp.protocol). Stored in the trial record as ``result["protocol"]``.
+    k_range: ``kr`` (n_q,), else the planner model's, else the world's."""
     from .protocol import method_protocol
 
     p, c, mp = world.planner, world.controller, method_protocol(cfg.hlp)
@@ -194,7 +196,7 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None) -> dict:
         "max_failures": int(pick(cfg.max_failures, p.max_failures, mp.max_failures)),
         "goal_tolerance": float(pick(cfg.goal_tolerance, p.goal_tolerance)),
         "t_plan": float(p.t_plan), "t_final": float(p.t_final), "n_intervals": int(p.n_intervals),
-        "k_range": [float(x) for x in (planner.m.kr_np if planner is not None else p.k_range)],
+        "k_range": [float(x) for x in (kr if kr is not None else planner.m.kr_np if planner is not None else p.k_range)],
         "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
         "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
         "nmono": int(cfg.nmono), "true_params": cfg.true_params,
@@ -223,6 +225,8 @@ class PlanTracker:
         self.fast = controller if hasattr(controller, "track") else None
         self.rep = self.last = rep
         self.tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
+        self.fault: TrialFault | None = None  # how the last segment ended, when in a fault (drivers set it)
+        self.controller_kind = "robust" if self.fast is not None else "unknown"
 
     def execute(self, state, k, duration, t_in=0.0):
         """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
@@ -298,43 +302,104 @@ class PlanTracker:
             tracking["max_e"], tracking["max_edot"] = max_e, max_ed
 
 
-def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None, reference: bool = False):
-    """One trial as a generator, so that a driver can step one world or many worlds together.
+@dataclass
+class TrialSetup:
+    """A trial's first request: build its simulator and tracker (:class:`PlanTracker` or a batched one).
 
-    Protocol: the first ``next()`` yields ("init", params) with the true inertial parameters the
-    simulator must use; the driver then sends the initial StepReport. From then on the generator
-    yields joint torques (n_q,) and receives the StepReport after each step (its ``q``, ``qd`` and
-    ``time`` fields are read). Planning iterations run between steps. The generator returns the
-    JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
+    Attributes:
+        world, cfg: the trial's World and TrialConfig. params: the true inertial parameters the
+            simulator must use. eps_p [rad], eps_v [rad/s]: tracking bounds. kr: (n_q,) plan k scale
+            [rad]. t_f: plan duration [s]. cont: (n_q,) continuous-joint mask.
+    The answer is the trial's tracking state (a PlanTracker or the same attributes: ``rep``,
+    ``last``, ``monitor``, ``tracking``, ``fault``, ``controller_kind``), ``rep`` the initial report.
+    """
 
-    ``reference=True`` runs the per-step loop on the reference implementations (numpy
-    RobustController, plan_reference, the per-step numpy tracking check): same results, ~50x
-    slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
-    desired state, tracking measurements and torque).
+    world: object
+    cfg: TrialConfig
+    params: object
+    eps_p: float
+    eps_v: float
+    kr: np.ndarray
+    t_f: float
+    cont: np.ndarray
+
+
+@dataclass
+class PlanRequest:
+    """Plan from the desired state (q0, qd0, qdd0) (n_q,) each towards ``waypoint`` (n_q,) [rad];
+    answered with a :class:`~waitr_warp.planner.PlanResult` (:func:`answer_plan` for one planner)."""
+
+    q0: np.ndarray
+    qd0: np.ndarray
+    qdd0: np.ndarray
+    waypoint: np.ndarray
+
+
+@dataclass
+class TrackRequest:
+    """Track the plan (state = (q0, qd0, qdd0), k) from its time ``t_in`` [s] for ``duration`` [s] of
+    simulation; answered with the trial's tracking state once the segment ran (its ``fault`` set,
+    a TrialFault, when the segment ended in one)."""
+
+    state: tuple
+    k: np.ndarray
+    duration: float
+    t_in: float = 0.0
+
+
+def answer_plan(planner, req: PlanRequest):
+    """One planner's answer to a PlanRequest; a planner that raises fails the iteration ("planner_error")."""
+    try:
+        return planner.plan(req.q0, req.qd0, req.qdd0, req.waypoint, k_init=None)
+    except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends the trial unsafely
+        return _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+
+
+def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
+    """(eps_p [rad], eps_v [rad/s], kr (n_q,) [rad]) of a trial: what its planner's model holds."""
+    cs = world.controller if cfg.V_M is None else dataclasses.replace(world.controller, V_M=float(cfg.V_M))
+    kr = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
+    return float(cs.eps_p), float(cs.eps_v), kr
+
+
+def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker:
+    """The per-trial tracking state of :class:`TrialSetup` on a per-step simulator whose first report is ``rep``."""
+    if reference:
+        controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M, reference=True)
+    else:  # (the three-argument call: tests wrap make_controller)
+        controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
+    trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.kr, setup.t_f,
+                      setup.cfg.timestep, rep)
+    trk.controller_kind = kind
+    return trk
+
+
+def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
+    """One trial (WAITR Alg. 3) as a generator of requests, the one trial logic of every driver.
+
+    Protocol: yields a :class:`TrialSetup` (answer: the tracking state), then :class:`PlanRequest`
+    (answer: a PlanResult) and :class:`TrackRequest` (answer: the tracking state after the segment)
+    until it returns the JSON-ready result (StopIteration.value). Per iteration it asks for one plan
+    and then tracks the current plan for t_p (the plan was computed while the arm moved on), so a
+    driver can answer every live trial's PlanRequest in one batched call and then run every
+    trial's segment together (:mod:`waitr_warp.lockstep`); :func:`trial_process` answers one trial.
     """
     t_wall = time.perf_counter()
     arm = world.arm
     cont = ~np.isfinite(arm.lower)
-    planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
-    planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     hlp = make_hlp(cfg.hlp, world)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
-    rep = yield ("init", params)
-    if reference:
-        controller, ctrl_kind = make_controller(world, params, cfg.V_M, reference=True)
-    else:  # (the three-argument call: tests wrap make_controller)
-        controller, ctrl_kind = make_controller(world, params, cfg.V_M)
-    eps_p, eps_v = planner.m.eps_p, planner.m.eps_v
-    monitor = TrialMonitor()
-    t_p, t_f = planner.t_plan, planner.t_final
-    kr = planner.m.kr_np
-    proto = resolve_protocol(world, cfg, planner)
+    eps_p, eps_v, kr = tracking_bounds(world, cfg)
+    t_p, t_f = world.planner.t_plan, world.planner.t_final
+    proto = resolve_protocol(world, cfg, kr=kr)
+    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, kr, t_f, cont)
     max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
 
-    trk = PlanTracker(controller, monitor, cont, eps_p, eps_v, kr, t_f, cfg.timestep, rep)
-    execute = trk.execute
+    def execute(state, k, duration, t_in=0.0):
+        done = yield TrackRequest(state, k, duration, t_in)
+        if done.fault is not None:
+            raise done.fault
 
     plan_times, breakdown = [], []
     iterations = braking = failures = 0
@@ -344,27 +409,23 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     state = (world.q_start.copy(), z.copy(), z.copy())
     k_cur = None
     error = None
+    monitor = trk.monitor
     try:
-        why = sim_fault(rep)
+        why = sim_fault(trk.rep)
         if why:
-            raise TrialFault("sim_diverged", rep.time if np.isfinite(rep.time) else 0.0, why)
+            raise TrialFault("sim_diverged", trk.rep.time if np.isfinite(trk.rep.time) else 0.0, why)
         while iterations < max_it:
             q_from = desired_state(*state, kr, k_cur, t_p, t_f) if k_cur is not None else state
             q_now = q_from[0]
             waypoint = hlp.waypoint(q_now, world.q_goal)
             # unwrap the waypoint of continuous joints next to the current configuration
             waypoint = q_now + wrap_diff(waypoint, q_now, cont)
-            try:
-                res = planner.plan(*q_from, waypoint, k_init=None)
-            except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends the trial unsafely
-                res = _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+            res = yield PlanRequest(*q_from, waypoint)
             iterations += 1
             plan_times.append(res.times.get("total", 0.0))
             breakdown.append(res.times)
             if log:
                 log(iterations, res)
-            if on_plan is not None:
-                on_plan(planner, res, trk.rep.time)
             if k_cur is not None:
                 yield from execute(state, k_cur, t_p)  # the arm tracks the current plan while the next was planned
             if res.ok:
@@ -419,13 +480,54 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
         "max_slip_m": mon["max_slip_m"], "total_slip_m": mon["total_slip_m"], "max_drift_m": mon["max_drift_m"],
         "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
-        "eps_p": eps_p, "eps_v": eps_v, "controller": ctrl_kind,
+        "eps_p": eps_p, "eps_v": eps_v, "controller": trk.controller_kind,
         "goal_distance_rad": float(np.abs(wrap_diff(q_final, world.q_goal, cont)).max())
         if q_final is not None else float("nan"),
         "final_speed_rad_s": float(np.abs(last.qd).max()) if q_final is not None else float("nan"),
         "protocol": proto,
         "sim_time_s": last.time, "wall_time_s": time.perf_counter() - t_wall,
     }
+
+
+def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None, reference: bool = False):
+    """One trial as a per-step generator: :func:`trial_logic` answered by its own WaitrPlanner and
+    :class:`PlanTracker`, so that a driver steps the simulator.
+
+    Protocol: the first ``next()`` yields ("init", params) with the true inertial parameters the
+    simulator must use; the driver then sends the initial StepReport. From then on the generator
+    yields joint torques (n_q,) and receives the StepReport after each step (its ``q``, ``qd`` and
+    ``time`` fields are read). Planning iterations run between steps. The generator returns the
+    JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
+
+    ``reference=True`` runs the per-step loop on the reference implementations (numpy
+    RobustController, plan_reference, the per-step numpy tracking check): same results, ~50x
+    slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
+    desired state, tracking measurements and torque).
+    """
+    planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
+                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
+    planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
+    logic = trial_logic(world, cfg, log)
+    setup = next(logic)
+    rep = yield ("init", setup.params)
+    trk = make_tracker(setup, rep, reference)
+    try:
+        req = logic.send(trk)
+        while True:
+            if isinstance(req, PlanRequest):
+                res = answer_plan(planner, req)
+                if on_plan is not None:
+                    on_plan(planner, res, trk.rep.time)
+                req = logic.send(res)
+            else:
+                trk.fault = None
+                try:
+                    yield from trk.execute(req.state, req.k, req.duration, req.t_in)
+                except TrialFault as f:
+                    trk.fault = f
+                req = logic.send(trk)
+    except StopIteration as stop:
+        return stop.value
 
 
 def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None, reference: bool = False) -> dict:

@@ -184,15 +184,20 @@ def run_one(spec: dict) -> dict:
     return res
 
 
-def _run_one(spec: dict) -> dict:
+def _quiet_warp(device: str) -> None:
+    """Warp without per-module load lines (and, for a CPU study, without the CUDA warning)."""
     import warp as wp
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
-    if str(spec["cfg"].get("device", "cpu")).startswith("cpu"):
+    if str(device).startswith("cpu"):
         from .checks import quiet_warp_init
 
         quiet_warp_init()  # no CUDA warning in a CPU study's worker processes
+
+
+def _run_one(spec: dict) -> dict:
+    _quiet_warp(spec["cfg"].get("device", "cpu"))
     from .run import run_trial
     from .scenario import load_scenario
     from .worlds import generate_world
