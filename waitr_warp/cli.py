@@ -272,6 +272,7 @@ def study(
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
     sim: str = typer.Option("auto", help=H("Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched).")),
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
+    driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time
@@ -287,6 +288,11 @@ def study(
     try:  # every check before the first world loads
         if backend not in ("local", "ray"):
             raise InputError(C.CLI, "--backend", backend, "expected local or ray")
+        if driver not in ("auto", "lockstep", "process"):
+            raise InputError(C.CLI, "--driver", driver, "expected auto, lockstep or process")
+        driver = ("process" if backend == "ray" else "lockstep") if driver == "auto" else driver
+        if driver == "lockstep" and backend == "ray":
+            raise InputError(C.CLI, "--driver", driver, "the Ray backend runs one trial per task: use --driver process")
         if sim not in ("auto", "mujoco", "mujoco_warp"):
             raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
         C.int_range("--workers", workers, 1, C.MAX_WORKERS)
@@ -319,7 +325,11 @@ def study(
                 desc = "" if res is None else f"{res['world']} {res['method']}: {res['outcome']}"
                 prog.update(task, completed=done, description=desc)
 
-            if sim_backend == "mujoco_warp":
+            if driver == "lockstep":
+                from .lockstep import run_lockstep_study
+
+                results = run_lockstep_study(specs, workers=workers, sim=sim_backend, device=dev, progress=progress)
+            elif sim_backend == "mujoco_warp":
                 results = S.run_batched(specs, dev, progress=progress)
             else:
                 results = S.run_study(specs, workers=workers, backend=backend, progress=progress)

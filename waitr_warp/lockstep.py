@@ -305,12 +305,13 @@ class LockstepStats:
 
 
 def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on_result=None,
-                 stats: LockstepStats | None = None) -> list[dict]:
+                 stats: LockstepStats | None = None, log=None) -> list[dict]:
     """Run the lockstep-capable specs (:func:`lockstep_capable`) whose record is missing, in this process.
 
     Every record is written (``OUT/trials/<world>__<method>.json``, as study.run_one does) as soon
     as its trial ends; ``on_result(res)`` sees it. ``sim``: "mujoco" (CpuTracker) or "mujoco_warp"
-    (one BatchSimTracker per method on ``device``). Returns the new results.
+    (one BatchSimTracker per method on ``device``). ``log(spec, iteration, PlanResult)`` sees
+    every planning iteration. Returns the new results.
     """
     from .study import _load_world, _write_result, error_record
 
@@ -342,7 +343,7 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
         t = _Trial(tid, s, None, TrialConfig(**s["cfg"]), None)
         try:
             t.world = _load_world(s)
-            t.gen = trial_logic(t.world, t.cfg)
+            t.gen = trial_logic(t.world, t.cfg, None if log is None else (lambda i, r, s=s: log(s, i, r)))
             setups[tid] = next(t.gen)
             live[tid] = t
         except Exception as e:  # noqa: BLE001 - one bad trial stops no study

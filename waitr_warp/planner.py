@@ -425,7 +425,8 @@ class BatchPlanner:
                               k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,))
                                                 for w in worlds]), device=device)
         self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld)
-        self.cd = col.make_collision_data(self.m, self.d, [w.obstacles for w in worlds], max_obstacles=max_obstacles)
+        obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
+        self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final
         self.time_limit = ps.t_plan if time_limit is None else time_limit
         n_t = ps.n_intervals
