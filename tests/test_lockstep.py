@@ -52,7 +52,7 @@ def both(tmp_path_factory):
         S._write_result(s, res)
     lock, ks_lock = specs_of(root / "lock"), {}
     stats = LS.LockstepStats()
-    LS.run_lockstep(lock, stats=stats,
+    LS.run_lockstep(lock, stats=stats, rebuild_fraction=0.5,
                     log=lambda s, i, r: ks_lock.setdefault(s["out"], []).append(None if r.k is None else np.array(r.k)))
     load = lambda sp: [json.loads(Path(s["out"]).read_text()) for s in sp]  # noqa: E731
     return load(single), load(lock), ks_single, ks_lock, stats
@@ -83,8 +83,8 @@ def test_lockstep_batches_and_shrinks(both):
     *_, stats = both
     # two groups (WAITR and ARMOUR) x max(CAPS) rounds, one BatchPlanner call per group and round
     assert stats.rounds == max(CAPS) and stats.plan_calls == 2 * max(CAPS)
-    # per group: built once for 3 worlds; after the cap-2 trial ends 2 of 3 are live (masked); after
-    # the cap-3 trial 1 of 3 (rebuilt for it)
+    # rebuild_fraction 0.5, per group: built once for 3 worlds; after the cap-2 trial ends 2 of 3 are
+    # live (masked); after the cap-3 trial 1 of 3 (rebuilt for it)
     assert stats.builds == 4
 
 
@@ -160,3 +160,21 @@ def test_cli_driver_option(tmp_path):
     assert r.exit_code == 2 and "--driver" in r.output and "lockstep" in r.output
     r = CliRunner().invoke(cli.app, ["study", "--driver", "lockstep", "--backend", "ray", "--out", str(tmp_path / "y")])
     assert r.exit_code == 2 and "Ray" in r.output
+
+
+def test_batched_tracker_matches_one_trial_driver(both, tmp_path):
+    """BatchSimTracker (one batch of MuJoCo C worlds, segments of every trial stepped together,
+    idle worlds untouched) gives the one-trial driver's trials too."""
+    single = both[0]
+    lock = specs_of(tmp_path / "lock")
+    stats = LS.LockstepStats()
+    LS.run_lockstep(lock, sim="mujoco_loop", stats=stats)
+    assert LS.REBUILD_FRACTION == 1.0 and stats.builds == 6  # default: rebuilt whenever a trial ends
+    for a, s in zip(single, lock):
+        b = json.loads(Path(s["out"]).read_text())
+        for k in EXACT[:-1]:
+            assert a[k] == b[k], (a["world"], a["method"], k)
+        for k in FLOATS:
+            assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (a["world"], a["method"], k)
+    with pytest.raises(ValueError, match="sim"):
+        LS.run_lockstep(specs_of(tmp_path / "bad"), sim="bullet")

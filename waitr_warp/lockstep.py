@@ -38,8 +38,13 @@ from .run import PlanRequest, TrackRequest, TrialConfig, TrialFault, TrialSetup,
 
 #: planners whose trials this driver runs (other methods run one trial per process, study.run_study)
 LOCKSTEP_PLANNERS = ("waitr", "armour")
-#: a batch is rebuilt for its live worlds once at most this fraction of it is still live
-REBUILD_FRACTION = 0.5
+#: simulators of run_lockstep (see there)
+SIMS = ("mujoco", "mujoco_warp", "mujoco_loop")
+#: a batch is rebuilt for its live worlds once at most this fraction of it is still live (1.0: whenever
+#: a trial ends). Measured (benchmarks/notes/lockstep.md): a rebuild costs 6-31 ms, while planning 1 live
+#: world of 6 through the mask costs 333 ms against 105 ms in a rebuilt batch of 1 (the sets of every
+#: world are still computed), so the default rebuilds at once.
+REBUILD_FRACTION = 1.0
 
 
 def lockstep_capable(spec: dict) -> bool:
@@ -80,7 +85,8 @@ class PlanBatches:
 
         g = self.groups.get(key)
         ids = sorted(members)
-        if g is not None and set(ids) <= set(g["ids"]) and len(ids) > self.rebuild_fraction * len(g["ids"]):
+        if g is not None and (ids == g["ids"] or (set(ids) <= set(g["ids"])
+                                                  and len(ids) > self.rebuild_fraction * len(g["ids"]))):
             return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
         t0 = time.perf_counter()
         world0, cfg = members[ids[0]][0], members[ids[0]][1]
@@ -305,13 +311,15 @@ class LockstepStats:
 
 
 def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on_result=None,
-                 stats: LockstepStats | None = None, log=None) -> list[dict]:
+                 stats: LockstepStats | None = None, log=None,
+                 rebuild_fraction: float = REBUILD_FRACTION) -> list[dict]:
     """Run the lockstep-capable specs (:func:`lockstep_capable`) whose record is missing, in this process.
 
     Every record is written (``OUT/trials/<world>__<method>.json``, as study.run_one does) as soon
-    as its trial ends; ``on_result(res)`` sees it. ``sim``: "mujoco" (CpuTracker) or "mujoco_warp"
-    (one BatchSimTracker per method on ``device``). ``log(spec, iteration, PlanResult)`` sees
-    every planning iteration. Returns the new results.
+    as its trial ends; ``on_result(res)`` sees it. ``sim``: "mujoco" (CpuTracker), "mujoco_warp"
+    (one BatchSimTracker per method on ``device``) or "mujoco_loop" (BatchSimTracker over MuJoCo C
+    worlds: the batched path's logic with the CPU tracker's physics, for tests). ``log(spec, iteration, PlanResult)`` sees
+    every planning iteration. ``rebuild_fraction``: see :class:`PlanBatches`. Returns the new results.
     """
     from .study import _load_world, _write_result, error_record
 
@@ -349,10 +357,13 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
         except Exception as e:  # noqa: BLE001 - one bad trial stops no study
             fail(t, e)
     trackers: dict = {}
-    if sim == "mujoco_warp":
+    if sim not in SIMS:
+        raise ValueError(f"run_lockstep: sim {sim!r}, expected one of {SIMS}")
+    if sim != "mujoco":
         for method in sorted({live[t].spec["method"] for t in live}):
             ids = [t for t in live if live[t].spec["method"] == method]
-            tr = BatchSimTracker({t: setups[t] for t in ids}, device=device)
+            tr = BatchSimTracker({t: setups[t] for t in ids}, device=device,
+                                 backend="mujoco" if sim == "mujoco_loop" else "mujoco_warp")
             trackers.update({t: tr for t in ids})
     else:
         cpu = CpuTracker()
@@ -378,7 +389,7 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
             fail(t, e)
             continue
         advance(live[tid], trk)
-    batches = PlanBatches()
+    batches = PlanBatches(rebuild_fraction)
     while live:
         asking = {tid: (t.world, t.cfg, t.req) for tid, t in live.items() if isinstance(t.req, PlanRequest)}
         if asking:
