@@ -228,6 +228,10 @@ class BatchSimTracker(SegmentTracker):
     def start(self, tid, setup):
         return self.trk[tid]
 
+    def _snap(self):
+        """(device state arrays, per-world times) of every world (BatchSim keeps the times on the host)."""
+        return self.sim._save(), np.array(self.sim.time, float)
+
     def track(self, segments):
         from .sim.batch import gravity_torque
 
@@ -243,7 +247,7 @@ class BatchSimTracker(SegmentTracker):
                 gens[t] = g
             except StopIteration:
                 pass
-        snap = self.sim._save() if per_world is None else None  # frozen worlds' state at the call's start
+        snap = self._snap() if per_world is None else None  # frozen worlds' state at the call's start
         frozen = {i: snap for t, i in self.index.items() if t not in gens}
         hold: dict = {}
         while gens:
@@ -272,13 +276,15 @@ class BatchSimTracker(SegmentTracker):
                     self.trk[t].fault = f
                 del gens[t]
                 if per_world is None:
-                    frozen[i] = self.sim._save()
+                    frozen[i] = self._snap()
         if per_world is None and frozen:
-            cur = self.sim._save()
-            for i, s in frozen.items():
+            cur, times = self._snap()
+            for i, (s, t) in frozen.items():
                 for k in cur:
                     cur[k][i] = s[k][i]
+                times[i] = t[i]
             self.sim._restore(cur)
+            self.sim.time[:] = times
         return {t: self.trk[t] for t in segments}
 
 
