@@ -16,6 +16,10 @@ code) or that overruns ``trial_timeout`` is written as outcome "error" with ``er
 last two); the other trials go on. ``summarize`` counts errors apart from goals, safe stops and
 violations. Deleting an error's trial file reruns it on resume.
 
+Drivers: :func:`run_study` runs one trial per worker process (or Ray task); the default driver of
+``waitr study`` is :func:`waitr_warp.lockstep.run_lockstep_study`, which plans every live trial in
+one batched call per iteration and writes the same records.
+
 Simulator: ``sim="auto"`` asks :func:`waitr_warp.sim.batch.pick_backend` which is faster for the
 number of worlds on the device. MuJoCo C runs each trial in its own world (parallel over workers);
 MuJoCo-Warp steps all worlds of a method together in one batch (:func:`run_batched`), the trials'
