@@ -16,6 +16,10 @@ code) or that overruns ``trial_timeout`` is written as outcome "error" with ``er
 last two); the other trials go on. ``summarize`` counts errors apart from goals, safe stops and
 violations. Deleting an error's trial file reruns it on resume.
 
+Drivers: :func:`run_study` runs one trial per worker process (or Ray task); the default driver of
+``waitr study`` is :func:`waitr_warp.lockstep.run_lockstep_study`, which plans every live trial in
+one batched call per iteration and writes the same records.
+
 Simulator: ``sim="auto"`` asks :func:`waitr_warp.sim.batch.pick_backend` which is faster for the
 number of worlds on the device. MuJoCo C runs each trial in its own world (parallel over workers);
 MuJoCo-Warp steps all worlds of a method together in one batch (:func:`run_batched`), the trials'
@@ -186,15 +190,20 @@ def run_one(spec: dict) -> dict:
     return res
 
 
-def _run_one(spec: dict) -> dict:
+def _quiet_warp(device: str) -> None:
+    """Warp without per-module load lines (and, for a CPU study, without the CUDA warning)."""
     import warp as wp
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
-    if str(spec["cfg"].get("device", "cpu")).startswith("cpu"):
+    if str(device).startswith("cpu"):
         from .checks import quiet_warp_init
 
         quiet_warp_init()  # no CUDA warning in a CPU study's worker processes
+
+
+def _run_one(spec: dict) -> dict:
+    _quiet_warp(spec["cfg"].get("device", "cpu"))
     if spec["cfg"].get("planner") == "armtd":  # ARMTD on the Fetch: its scenes and trial loop
         from .armtd.run import run_spec
         return run_spec(spec)
