@@ -273,7 +273,7 @@ def study(
     worlds: Optional[Path] = typer.Option(None, help=H("Folder of TOML/CSV worlds. [default: random worlds]"), show_default=False),
     random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given. [default: 3]"), show_default=False),
     seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
-    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour|not, hlp sl|graph; not = the NoT reactive controller).")),
+    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour|not, hlp sl|graph; not = the NoT reactive controller; or armtd+sl on Fetch scenes).")),
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
     workers: int = typer.Option(1, help=H("Parallel trial processes (local backend), 1 to 256.")),
     backend: str = typer.Option("local", help=H("local or ray.")),
