@@ -360,3 +360,23 @@ def test_bad_study_method():
 
     with pytest.raises(InputError, match="--methods"):
         S.parse_methods("nott+graph")
+
+
+def test_not_follows_the_joint_path_through_the_elbow_singularity():
+    """NoT on the first 6 graph-HLP segments of random_0_000 (3.7 s): the path takes Gen3 joint 4
+    through 0 (the arm stretched, J rank-deficient); with the exact task inertia NoT (and OSC) left
+    it there by > 0.25 rad (1.6 rad by 7 s); the joints must stay within 0.05 rad of it."""
+    from waitr_warp.reactive import trial as T
+    from waitr_warp.run import TrialConfig
+    from waitr_warp.scenario import load_scenario
+
+    world = load_scenario(DATA.parent.parent / "scenarios" / "main" / "random_0_000.toml")
+    seen = []
+    res = T.run_not_trial(world, TrialConfig(planner="not", hlp="graph", max_iterations=6),
+                          log=lambda i, w: seen.append(np.array(w)))
+    assert res["error"] is None and res["iterations"] == 6, res["stop_reason"]
+    assert res["sim_time_s"] > 3.0
+    q4 = np.array([world.q_start[3]] + [w[3] for w in seen])
+    assert q4.max() > 0.05 and q4.min() < -0.05  # the segments do cross the singularity
+    assert res["max_tracking_error_rad"] < 0.05, res["max_tracking_error_rad"]
+    assert res["max_slip_m"] < 1e-3 and res["max_qd_over_limit"] <= 1.0

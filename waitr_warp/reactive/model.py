@@ -122,6 +122,15 @@ class NotModel:
         nullspace_damping: joint damping -k M_w qd added to the posture torque before the null-space
             projection [1/s] (not in the paper: the 1-D self-motion is otherwise held only by the soft
             posture task, kp = 5, and drifts fast enough to break joint velocity limits; 0 disables).
+        task_damping: d added to the diagonal of the inverse task inertia before it is inverted,
+            Mu = (J Mw^-1 J^T + d I)^-1 [1/kg on the linear rows, 1/(kg m^2) on the angular; one value
+            for both] (not in the paper; 0, the default, is the exact Mu). Near a kinematic singularity
+            an eigenvalue s of J Mw^-1 J^T goes to 0 and the exact task inertia 1/s to infinity: the
+            task force along that direction then swamps every other torque (and the QP's W3 ||F||^2
+            with it) while the posture task, projected out of it, has no say; with d the inertia there
+            is at most 1/d, the projector N^T = I - J^T Mu J Mw^-1 no longer removes that direction,
+            and the posture task steers it (an exact projector wherever s >> d). Used by the study's
+            joint-path tracking (waitr_warp.reactive.trial), where the path itself fixes the branch.
     """
 
     arm: ExtendedArm
@@ -132,6 +141,7 @@ class NotModel:
     posture_link: int = 3
     k_faces: int = 4
     nullspace_damping: float = 10.0
+    task_damping: float = 0.0
     qd_horizon: float = 0.01
     q_horizon: float = 0.1
     limit_margin: float = 0.03
@@ -194,7 +204,8 @@ class NotData:
         x_p: (3,) task point [m]; R: (3, 3) object frame; xd: (6,) task twist J qd.
         Mo: (6, 6) object spatial inertia at its COM; bo: (6,) C_o^s v + g_o^s (eq. 4).
         Mu: (6, 6) = Mbar + M_o (eq. 5), computed as (J Mw^-1 J^T)^-1 (the same matrix: Mbar =
-            (J M^-1 J^T)^-1 and Mw = M + J^T M_o J); bu: (6,) = bbar + bo (eq. 6), computed as
+            (J M^-1 J^T)^-1 and Mw = M + J^T M_o J; with NotModel.task_damping d > 0,
+            (J Mw^-1 J^T + d I)^-1); bu: (6,) = bbar + bo (eq. 6), computed as
             Mu (J Mw^-1 hw - Jdqd) (the same vector).
         Rb: (6, 6) blockdiag(R^T, R^T): spatial wrench at the COM -> object body frame.
         Mw: (n, n) joint inertia with the object welded, M + J^T Mo J; hw: (n,) its c + g;
@@ -252,7 +263,10 @@ def dynamics_terms(model: NotModel, data: NotData, q, qd) -> NotData:
     hw = h + JT @ (Mo @ Jdqd + bo)
     Mw_inv = np.linalg.inv(Mw)
     MwiJT = Mw_inv @ JT
-    Mu = np.linalg.inv(J @ MwiJT)
+    Lam_inv = J @ MwiJT
+    if model.task_damping > 0.0:  # singularity-robust task inertia (see NotModel.task_damping)
+        Lam_inv[np.diag_indices(6)] += model.task_damping
+    Mu = np.linalg.inv(Lam_inv)
     d.M, d.h, d.J, d.Jdqd = M, h, J, Jdqd
     d.x_p, d.R, d.xd = oMf.translation.copy(), R.copy(), xd
     d.Mu, d.bu = Mu, Mu @ (MwiJT.T @ hw - Jdqd)

@@ -44,6 +44,12 @@ JOINT_GAINS = (100.0, 20.0)  # posture task on the joint path: kp [1/s^2], kd [1
 # ~1e3 kg in the study's configurations, and 0.025 ||F||^2 then biases the task acceleration by up to
 # 5 m/s^2 (measured: the object 0.15 m and the joints 1.5 rad off the path in 3 s); 1e-4 removes the bias
 FORCE_WEIGHT = 1e-4
+# singularity-robust task inertia (NotModel.task_damping): the graph HLP's Gen3 paths cross the
+# elbow singularity (joint 4 through 0, arm stretched); with the exact task inertia the task force
+# there holds the elbow on the wrong branch and the joints leave the path by 1.6 rad in 5 s
+# (random_0_000, osc and not alike); 1e-3 caps the task inertia at 1e3 kg and hands the singular
+# direction to the joint posture task (max joint error 0.017 rad on that path)
+TASK_DAMPING = 1e-3
 MIN_SEGMENT = 0.3  # [s]
 SETTLE = 0.3  # [s] simulated at the goal after the last segment
 
@@ -143,7 +149,7 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
     arm = world.arm
     cont = ~np.isfinite(arm.lower)
     # nominal parameters (as WAITR's controller model)
-    model = NotModel(arm, dt=cfg.timestep, weights=Weights(force=(FORCE_WEIGHT,) * 6))
+    model = NotModel(arm, dt=cfg.timestep, weights=Weights(force=(FORCE_WEIGHT,) * 6), task_damping=TASK_DAMPING)
     hlp = make_hlp(cfg.hlp, world)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
