@@ -27,6 +27,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# A spawned study worker re-imports this module to find its trial function: this delay (set by a
+# test through the environment, which workers inherit) makes such a worker slow to start.
+if float(os.environ.get("WAITR_TEST_WORKER_IMPORT_DELAY", "0")) > 0:
+    time.sleep(float(os.environ["WAITR_TEST_WORKER_IMPORT_DELAY"]))
+
 ITERS = 3
 
 
@@ -492,6 +497,19 @@ def test_hung_trial_is_timed_out(tmp_path):
     results = S.run_study(specs, workers=2, retries=0, trial_timeout=8.0, trial_fn=fake_trial)
     assert time.time() - t0 < 40
     _check_study(specs, results, {"w1": ("trial_timeout", "killed after 8 s")})
+
+
+def test_slow_worker_start_is_not_a_trial_timeout(tmp_path, monkeypatch):
+    """trial_timeout counts from the worker's acknowledgement that it began the trial: a worker that
+    takes longer than the timeout to start (spawn + imports on a loaded host) runs its trials."""
+    from waitr_warp import study as S
+
+    monkeypatch.setenv("WAITR_TEST_WORKER_IMPORT_DELAY", "4")
+    specs = fake_specs(tmp_path, 2)
+    t0 = time.time()
+    results = S.run_study(specs, workers=2, retries=0, trial_timeout=2.0, trial_fn=fake_trial)
+    assert time.time() - t0 > 4.0  # the worker did start slowly
+    _check_study(specs, results, {})
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -240,6 +240,10 @@ def _exit_with_parent(parent_pid: int, period: float = 0.5):
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
+STARTED = ("started",)  # a worker's acknowledgement that it has begun the spec it was sent
+STARTUP_GRACE_S = 120.0  # [s] allowed for a new worker process to start (spawn + imports) before its first trial
+
+
 def _worker_main(conn, parent_pid: int, trial_fn):
     """A study worker: runs the specs the study sends over ``conn`` until it sends None or goes."""
     _exit_with_parent(parent_pid)
@@ -249,6 +253,10 @@ def _worker_main(conn, parent_pid: int, trial_fn):
         except (EOFError, OSError):
             return
         if spec is None:
+            return
+        try:
+            conn.send(STARTED)  # the trial's clock starts now, not while this process was starting
+        except (BrokenPipeError, OSError):
             return
         res = trial_fn(spec)
         try:
@@ -284,7 +292,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
     ctx = mp.get_context("spawn")
     queue = list(todo)
     attempts: dict[str, int] = {}
-    idle, busy, everyone = [], {}, []  # busy: conn -> (proc, spec, started)
+    idle, busy, everyone = [], {}, []  # busy: conn -> (proc, spec, started, deadline)
 
     def start():
         parent, child = ctx.Pipe()
@@ -330,16 +338,17 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
                     conn.close()
                     idle.append(start())
                     continue
-                busy[conn] = (proc, spec, time.time())
+                now = time.time()
+                busy[conn] = (proc, spec, now, None if trial_timeout is None else now + trial_timeout + STARTUP_GRACE_S)
             if not busy:
                 if queue and not idle:
                     idle.append(start())
                 continue
             timeout = None
             if trial_timeout is not None:
-                timeout = max(0.0, min(st + trial_timeout for _, _, st in busy.values()) - time.time())
-            ready = wait(list(busy) + [p.sentinel for p, _, _ in busy.values()], timeout=timeout)
-            for conn, (proc, spec, started) in list(busy.items()):
+                timeout = max(0.0, min(dl for *_, dl in busy.values()) - time.time())
+            ready = wait(list(busy) + [b[0].sentinel for b in busy.values()], timeout=timeout)
+            for conn, (proc, spec, started, deadline) in list(busy.items()):
                 res = None
                 if conn in ready or proc.sentinel in ready:
                     try:
@@ -347,13 +356,17 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
                             res = conn.recv()
                     except (EOFError, OSError):
                         res = None
+                    if res == STARTED:  # the trial began: its clock starts now
+                        now = time.time()
+                        busy[conn] = (proc, spec, now, None if trial_timeout is None else now + trial_timeout)
+                        continue
                     del busy[conn]
                     if res is not None:
                         on_result(res)
                         idle.append((proc, conn))
                     else:
                         lost(proc, conn, spec, started, None, "worker_crashed")
-                elif trial_timeout is not None and time.time() - started >= trial_timeout:
+                elif deadline is not None and time.time() >= deadline:
                     del busy[conn]
                     proc.kill()
                     lost(proc, conn, spec, started, f"killed after {trial_timeout:g} s (trial_timeout)",
