@@ -3,6 +3,8 @@
 
     .venv/bin/python benchmarks/bench_armtd.py                 # 100 scenes of seed 0, straight-line HLP
     .venv/bin/python benchmarks/bench_armtd.py --n 20 --json runs/armtd.json
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2          # 20 scenes: 2 per box count
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
 
 Scenes: waitr_warp.armtd.scene.random_scene (the same as ``waitr worlds generate --robot fetch``).
 Everything runs in this process on the Warp CPU device (one core: Warp CPU kernels are single-threaded,
@@ -31,20 +33,26 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--hlp", default="sl", choices=("sl",))
     ap.add_argument("--json", default=None, help="write every trial's result here")
+    ap.add_argument("--per-count", type=int, default=None,
+                    help="only the first K scenes of each box count (of scenes 0..n-1)")
+    ap.add_argument("--boxed", action="store_true",
+                    help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
     import warp as wp
 
     wp.config.quiet = True
-    from waitr_warp.armtd.model import make_model
+    from waitr_warp.armtd.model import ArmtdSettings, make_model
     from waitr_warp.armtd.run import run_trial
     from waitr_warp.armtd.scene import random_scene
 
-    m = make_model()
+    settings = ArmtdSettings(sliced=not a.boxed)
+    m = make_model(settings=settings)
+    idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
     results = []
     t0 = time.perf_counter()
-    for i in range(a.n):
+    for i in idx:
         s = random_scene(i, a.seed, m)
-        r = run_trial(s, hlp=a.hlp)
+        r = run_trial(s, hlp=a.hlp, settings=settings)
         r["n_obstacles"] = len(s.obstacles)
         results.append(r)
         print(f"{s.name} ({len(s.obstacles):2d} boxes): {r['outcome']:15s} it {r['iterations']:3d}  "
@@ -55,10 +63,12 @@ def main():
     viol = sum(r["outcome"] == "violation" for r in results)
     npd = [r["normalized_path_distance"] for r in results if r["normalized_path_distance"] is not None]
     print()
-    print(f"Random Obstacles, ARMTD + {a.hlp.upper()}, {a.n} scenes of seed {a.seed}, Warp cpu, "
+    n = len(idx)
+    sets = "boxed" if a.boxed else "sliced"
+    print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
           f"{platform.processor() or platform.machine()}, {time.perf_counter() - t0:.0f} s")
     print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}")
-    print(f"{'this engine':22s}{f'{goals}/{a.n}':>10s}{f'{crashes}/{a.n}':>10s}{np.mean(times):10.4f}"
+    print(f"{'this engine':22s}{f'{goals}/{n}':>10s}{f'{crashes}/{n}':>10s}{np.mean(times):10.4f}"
           f"{(np.mean(npd) if npd else float('nan')):8.3f}")
     print(f"{'paper (Table I, GPU)':22s}{'84/100':>10s}{'0/100':>10s}{PAPER['mst_s']:10.3f}{PAPER['mnpd']:8.3f}")
     print(f"iterations {len(times)}; solve time median {1e3 * np.median(times):.1f} ms, p95 "

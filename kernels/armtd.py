@@ -29,9 +29,9 @@ module evaluates h(x) = -max(A d(x) - b) on the difference PZ's slot (h < 0: cer
 
 import warp as wp
 
-from .collision import _row_inf
+from .collision import H_NONE, _row_inf
 from .layout import COS, Q, SIN, TD, TP
-from .pz import Arena, pz_axpby, pz_cos_sin, pz_set_factor
+from .pz import Arena, monomial_dx, pz_axpby, pz_cos_sin, pz_eval, pz_set_factor
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -214,3 +214,189 @@ def build_self(
             active[t, p, 0] = 1
         else:
             active[t, p, 0] = 0
+
+
+# ------------------------------------------------------------------------------------------------
+# Obstacle rows with the volume's generators sliced at k (ARMTD Alg. 1-2: the k-sliceable generators
+# evaluated at k instead of boxed over K) and the cylinder's exact cross-section.
+#
+# For every k the cylinder v lies in c(k) + g0(k) [-1, 1] + {g1(k) u + g2(k) w : u^2 + w^2 <= 1} + res
+# (``volumes_pz`` with kept generators: g0 the half-axis, g1 g2 the radial pair, res the centre's and
+# generators' radii). Its support function in a unit direction n is
+#     s_V(n) = |n.g0| + sqrt((n.g1)^2 + (n.g2)^2) + sum_i |n_i| res_i
+# (the disk's image under the linear map [g1 g2] is an ellipse). Any unit n with
+#     e(n) = n.(c - c_o) - s_V(n) - sum_i |n_i| h_o,i > 0
+# separates the volume from the box obstacle (c_o, h_o), so h(k) = -max_n e(n) over a finite candidate
+# set is sound for any choice of candidates. Candidates: cross products of pairs of
+# {e_x, e_y, e_z, g0, g1, g2, g1 + g2, g1 - g2} (the facet normals of the octagonal prism's buffered
+# box) and the centre direction c - c_o.
+
+NDIR = 8
+mat83d = wp.types.matrix(shape=(8, 3), dtype=wp.float64)
+# sqrt argument below which the disk term's derivative is dropped (subgradient; the value stays exact)
+RHO_TOL = wp.constant(wp.float64(1e-12))
+
+
+@wp.func
+def _dirs(g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d) -> mat83d:
+    D = mat83d()
+    D[0] = wp.vec3d(wp.float64(1.0), wp.float64(0.0), wp.float64(0.0))
+    D[1] = wp.vec3d(wp.float64(0.0), wp.float64(1.0), wp.float64(0.0))
+    D[2] = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(1.0))
+    D[3] = g0
+    D[4] = g1
+    D[5] = g2
+    D[6] = g1 + g2
+    D[7] = g1 - g2
+    return D
+
+
+@wp.func
+def _support_gap(n: wp.vec3d, dc: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d, hb: wp.vec3d) -> wp.float64:
+    """e(n) for a unit n: n.dc - |n.g0| - |(n.g1, n.g2)| - sum |n_i| hb_i (hb = h_o + res)."""
+    p1 = wp.dot(n, g1)
+    p2 = wp.dot(n, g2)
+    s = wp.abs(wp.dot(n, g0)) + wp.sqrt(p1 * p1 + p2 * p2)
+    s += wp.abs(n[0]) * hb[0] + wp.abs(n[1]) * hb[1] + wp.abs(n[2]) * hb[2]
+    return wp.dot(n, dc) - s
+
+
+@wp.func
+def _pz_vec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.vec3d:
+    v = pz_eval(A, t, s, x, nf)
+    return wp.vec3d(v[0], v[1], v[2])
+
+
+@wp.func
+def _pz_dvec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int, d: int) -> wp.vec3d:
+    """d/dx_d of the vector PZ in slot s at x."""
+    g = wp.vec3d()
+    for m in range(1, A.cnt[t, s]):
+        cf = A.coef[t, s, m]
+        md = monomial_dx(A.key[t, s, m], x, nf, d)
+        g += wp.vec3d(cf[0], cf[1], cf[2]) * md
+    return g
+
+
+@wp.kernel
+def slice_obstacles_sliced(
+    # Data in:
+    n_t: int,
+    n_v: int,
+    n_o: int,
+    slot0: int,
+    gen_slot0: int,
+    A: Arena,
+    res: wp.array2d(dtype=wp.vec3d),
+    obs_c: wp.array2d(dtype=wp.vec3d),
+    obs_h: wp.array2d(dtype=wp.vec3d),
+    x: wp.array2d(dtype=wp.float64),
+    rows: wp.array(dtype=wp.int32),
+    # Data out:
+    val: wp.array(dtype=wp.float64),
+    jac: wp.array2d(dtype=wp.float64),
+):
+    """h(k) = -max_n e(n) (see the section comment) and its gradient at the maximising candidate.
+
+    rows: (n_rows,) flattened pairs (r * n_v + v) * n_o + o, r = w * n_t + interval (as
+    ``kernels/collision.py``); the centre of volume v in slot slot0 + v, its generators in
+    gen_slot0 + 3 v + (0, 1, 2) (half-axis, radial, radial); res (nworld * n_t, n_v) [m];
+    obs_c, obs_h (nworld, n_o) obstacle centres and half sides [m]; x (nx, n_q) slice points, world w
+    at x[w % nx]. Outputs val (n_rows,) [m] (h < 0: certified apart) and jac (n_rows, n_q) [m].
+    """
+    i = wp.tid()
+    r = rows[i]
+    o = r % n_o
+    tv = r // n_o
+    v = tv % n_v
+    t = tv // n_v
+    w = t // n_t
+    xw = x[w % x.shape[0]]
+    nf = xw.shape[0]
+    sc = slot0 + v
+    sg = gen_slot0 + 3 * v
+    c = _pz_vec(A, t, sc, xw, nf)
+    g0 = _pz_vec(A, t, sg, xw, nf)
+    g1 = _pz_vec(A, t, sg + 1, xw, nf)
+    g2 = _pz_vec(A, t, sg + 2, xw, nf)
+    co = obs_c[w, o]
+    hb = obs_h[w, o] + res[t, v]
+    dc = c - co
+    D = _dirs(g0, g1, g2)
+    best = -H_NONE
+    bi = int(-1)
+    bj = int(-1)
+    for a in range(NDIR):
+        for b in range(a + 1, NDIR):
+            n = wp.cross(D[a], D[b])
+            ln = wp.length(n)
+            if ln <= PARALLEL_TOL * wp.length(D[a]) * wp.length(D[b]) or ln == wp.float64(0.0):
+                continue
+            n = n / ln
+            for sgn in range(2):
+                nn = n
+                if sgn == 1:
+                    nn = -n
+                e = _support_gap(nn, dc, g0, g1, g2, hb)
+                if e > best:
+                    best = e
+                    bi = a
+                    bj = b + NDIR * sgn
+    ldc = wp.length(dc)
+    if ldc > wp.float64(0.0):
+        e = _support_gap(dc / ldc, dc, g0, g1, g2, hb)
+        if e > best:
+            best = e
+            bi = NDIR
+            bj = 0
+    # rounding pad: float64 error of the dot products and sums (relative, about 20 ulp)
+    scale = wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]) + wp.abs(co[0]) + wp.abs(co[1]) + wp.abs(co[2])
+    scale += wp.length(g0) + wp.length(g1) + wp.length(g2) + hb[0] + hb[1] + hb[2]
+    val[i] = -(best - B_PAD * scale)
+    for d in range(nf):
+        jac[i, d] = wp.float64(0.0)
+    if bi < 0:
+        return
+    # gradient of e at the chosen candidate (normal a function of k through the generators)
+    sgf = wp.float64(1.0)
+    b = bj
+    if b >= NDIR:
+        b = b - NDIR
+        sgf = wp.float64(-1.0)
+    for d in range(nf):
+        ddc = _pz_dvec(A, t, sc, xw, nf, d)
+        dg0 = _pz_dvec(A, t, sg, xw, nf, d)
+        dg1 = _pz_dvec(A, t, sg + 1, xw, nf, d)
+        dg2 = _pz_dvec(A, t, sg + 2, xw, nf, d)
+        n = wp.vec3d()
+        dn = wp.vec3d()
+        if bi == NDIR:
+            n = dc
+            dn = ddc
+        else:
+            dD = _dirs(dg0, dg1, dg2)
+            for l in range(3):
+                dD[l] = wp.vec3d()
+            n = wp.cross(D[bi], D[b]) * sgf
+            dn = (wp.cross(dD[bi], D[b]) + wp.cross(D[bi], dD[b])) * sgf
+        ln = wp.length(n)
+        u = n / ln
+        du = (dn - u * wp.dot(u, dn)) / ln
+        de = wp.dot(du, dc) + wp.dot(u, ddc)
+        p0 = wp.dot(u, g0)
+        dp0 = wp.dot(du, g0) + wp.dot(u, dg0)
+        if p0 >= wp.float64(0.0):
+            de -= dp0
+        else:
+            de += dp0
+        p1 = wp.dot(u, g1)
+        p2 = wp.dot(u, g2)
+        rho = wp.sqrt(p1 * p1 + p2 * p2)
+        if rho > RHO_TOL:
+            de -= (p1 * (wp.dot(du, g1) + wp.dot(u, dg1)) + p2 * (wp.dot(du, g2) + wp.dot(u, dg2))) / rho
+        for l in range(3):
+            if u[l] >= wp.float64(0.0):
+                de -= du[l] * hb[l]
+            else:
+                de += du[l] * hb[l]
+        jac[i, d] = -de

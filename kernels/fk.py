@@ -80,10 +80,12 @@ def volumes_pz(
     vol_gen: wp.array(dtype=wp.mat33d),
     # Data in:
     n_t: int,
+    gen_slot0: int,
     # Data out:
     A: Arena,
     gen_out: wp.array2d(dtype=wp.mat33d),
     box_out: wp.array2d(dtype=wp.vec3d),
+    res_out: wp.array2d(dtype=wp.vec3d),
 ):
     """Occupancy zonotopes of the volumes (thread = (w, t), loops over volumes).
 
@@ -91,6 +93,12 @@ def volumes_pz(
     vol_gen: (n_vol,) generator columns in that frame [m]. Outputs per (row w * n_t + t, v): gen_out
     (nworld * n_t, n_vol) nominal world generators (columns) and box_out (nworld * n_t, n_vol) box
     half-widths [m]; the centre PZ goes to arena slot VOLC + v.
+
+    With gen_slot0 >= 0 the world generator PZs R0_f g (g = 0..2) are kept, sliceable, in arena slots
+    gen_slot0 + 3 v + g, and res_out (nworld * n_t, n_vol) receives the k-independent part of the
+    buffer [m]: the centre's radius plus the generators' radii (so for every k the volume lies in
+    c(k) + sum_g G_g(k) [-1, 1] + res, G_g(k) sliced from those slots). With gen_slot0 < 0 the
+    generators go through scratch and res_out is not written (it may be a (1, 1) placeholder).
     """
     w, it = wp.tid()
     t = w * n_t + it
@@ -101,16 +109,25 @@ def volumes_pz(
         pz_add(A, t, out, P0 + f, TV)
         r = A.rad[t, out]
         box = wp.vec3d(r[0], r[1], r[2])
+        res = box
         A.rad[t, out] = vec9d()
         G = wp.mat33d()
         for g in range(3):
             col = wp.vec3d(vol_gen[v][0, g], vol_gen[v][1, g], vol_gen[v][2, g])
-            if wp.length(col) > wp.float64(0.0):
-                pz_lin_const(A, t, TG, R0 + f, OP_MV, vec9(col), 0)
-                c0 = A.coef[t, TG, 0]
-                dev = pz_dev_bound(A, t, TG)
+            gs = TG
+            if gen_slot0 >= 0:
+                gs = gen_slot0 + 3 * v + g
+            # a zero column still writes its (zero) slot when kept, so slicing it is defined
+            if wp.length(col) > wp.float64(0.0) or gen_slot0 >= 0:
+                pz_lin_const(A, t, gs, R0 + f, OP_MV, vec9(col), 0)
+                c0 = A.coef[t, gs, 0]
+                dev = pz_dev_bound(A, t, gs)
+                rg = A.rad[t, gs]
                 for i in range(3):
                     G[i, g] = c0[i]
                     box[i] = box[i] + dev[i]
+                    res[i] = res[i] + rg[i]
         gen_out[t, v] = G
         box_out[t, v] = box
+        if gen_slot0 >= 0:
+            res_out[t, v] = res

@@ -353,10 +353,18 @@ def fk(m: ReachModel, d: ReachData):
               outputs=[d.arena])
 
 
-def volumes(m: ReachModel, d: ReachData):
-    """Occupancy zonotopes of the link capsules, the tray, the object and the gripper per world and interval."""
+def volumes(m: ReachModel, d: ReachData, gen_slot0: int = -1, res=None):
+    """Occupancy zonotopes of the link capsules, the tray, the object and the gripper per world and interval.
+
+    ``gen_slot0`` >= 0 keeps the rotated generators as sliceable PZs in arena slots gen_slot0 + 3 v + g
+    and writes their k-independent buffer to ``res`` ((nworld * n_t, n_vol) vec3d), see ``volumes_pz``."""
+    if res is None:
+        if gen_slot0 >= 0:
+            raise ValueError("gen_slot0 >= 0 needs a res array")
+        res = wp.zeros((1, 1), dtype=wp.vec3d, device=m.device)
     wp.launch(kfk.volumes_pz, dim=(d.nworld, d.n_t), device=m.device,
-              inputs=[m.vol_frame, m.vol_mid, m.vol_gen, d.n_t], outputs=[d.arena, d.vol_gen, d.vol_box])
+              inputs=[m.vol_frame, m.vol_mid, m.vol_gen, d.n_t, int(gen_slot0)],
+              outputs=[d.arena, d.vol_gen, d.vol_box, res])
 
 
 def reach(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):

@@ -41,6 +41,9 @@ class ArmtdSettings:
             dk^a = max(r_a2, r_a1 |qd0|), clipped to [-qdd_lim, qdd_lim] by eq. 37.
         taylor_order: cos/sin Taylor order; nmono: PZ term budget.
         time_limit [s]: wall-time budget per iteration (default t_plan).
+        sliced: obstacle constraints with the volumes' generators sliced at k and the cylinders'
+            exact cross-section (``kernels.armtd.slice_obstacles_sliced``); False: the generators'
+            k-dependence boxed over K and the square prism (``kernels.collision.slice_collision``).
     """
 
     t_plan: float = 0.5
@@ -54,6 +57,7 @@ class ArmtdSettings:
     taylor_order: int = 3
     nmono: int = 8
     time_limit: float | None = None
+    sliced: bool = True
 
     def __post_init__(self):
         for name in ("t_plan", "t_final", "dt", "qd_lim", "qdd_lim", "r_a1", "r_a2"):
@@ -155,6 +159,8 @@ class ArmtdModel:
         pair_a, pair_b: (n_p,) int32 device copies of ``pairs``.
         q_lo, q_hi: (n_q,) position limits [rad] (+-inf: continuous). qd_lim: (n_q,) [rad/s].
         diff_slot: arena slot of self pair 0's difference PZ (VOLC + n_vol).
+        gen_slot: arena slot of volume 0's first kept generator PZ (volume v, generator g at
+            gen_slot + 3 v + g); n_slots: arena slots (the FK layout plus 3 per volume).
     """
 
     arm: ExtendedArm
@@ -168,6 +174,11 @@ class ArmtdModel:
     q_hi: np.ndarray
     qd_lim: np.ndarray
     diff_slot: int
+    gen_slot: int = int(L.N_SLOTS_FK)
+
+    @property
+    def n_slots(self) -> int:
+        return self.gen_slot + 3 * len(self.volumes)
 
     @property
     def n_q(self) -> int:
@@ -208,8 +219,9 @@ class ArmtdData:
     """Per-iteration state of ``nworld`` worlds.
 
     Attributes:
-        rd: the engine's ReachData (arena (nworld * n_t, N_SLOTS_FK, nmono), vol_gen / vol_box
-            (nworld * n_t, n_vol)).
+        rd: the engine's ReachData (arena (nworld * n_t, n_slots, nmono), vol_gen / vol_box
+            (nworld * n_t, n_vol)). res: (nworld * n_t, n_vol) vec3d k-independent buffer of the
+            sliced volumes [m] (``volumes_pz`` with kept generators).
         q0, qd0: (nworld, n_q) numpy initial states [rad, rad/s]; ca, dka: (nworld, n_q) K^a centre and
             half-width [rad/s^2] (host copies; device copies in ca_dev / dka_dev).
         cd: obstacle CollisionData (pairs (row, volume, obstacle)); sd: self-intersection
@@ -224,6 +236,7 @@ class ArmtdData:
     dka: np.ndarray
     ca_dev: wp.array
     dka_dev: wp.array
+    res: wp.array = None
     cd: col.CollisionData = None
     sd: col.CollisionData = None
 
@@ -251,11 +264,12 @@ def make_data(m: ArmtdModel, obstacles, nworld: int = 1, max_obstacles: int | No
     """Allocate the arena and buffers; ``obstacles``: one world's list of boxes (nworld 1) or one list
     per world (Obstacle objects or (center, size) pairs [m])."""
     n_t = m.settings.n_intervals
-    rd = R.make_data(m.reach, n_t=n_t, nmono=m.settings.nmono, n_slots=L.N_SLOTS_FK, nworld=nworld)
+    rd = R.make_data(m.reach, n_t=n_t, nmono=m.settings.nmono, n_slots=m.n_slots, nworld=nworld)
     z = np.zeros((nworld, m.n_q))
     d = ArmtdData(rd=rd, nworld=nworld, q0=z.copy(), qd0=z.copy(), ca=z.copy(), dka=z.copy(),
                   ca_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
-                  dka_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device))
+                  dka_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
+                  res=wp.zeros((nworld * n_t, len(m.volumes)), dtype=wp.vec3d, device=m.device))
     d.cd = col.make_collision_data(m.reach, rd, obstacles, max_obstacles=max_obstacles)
     d.sd = _self_data(m, n_t, nworld)
     return d
@@ -284,10 +298,40 @@ def reach(m: ArmtdModel, d: ArmtdData, q0, qd0):
               inputs=[float(s.t_plan), float(s.t_final), int(s.taylor_order), rd.q0, rd.qd0, d.ca_dev, d.dka_dev],
               outputs=[rd.arena])
     R.fk(m.reach, rd)
-    R.volumes(m.reach, rd)
+    R.volumes(m.reach, rd, m.gen_slot, d.res)
     if len(m.pairs):
         sd = d.sd
         wp.launch(karmtd.build_self, dim=(d.nworld, rd.n_t), device=m.device,
                   inputs=[m.pair_a, m.pair_b, rd.n_t, int(L.VOLC), m.diff_slot, rd.vol_gen, rd.vol_box],
                   outputs=[rd.arena, sd.A, sd.b, sd.n_rows, sd.need, sd.active])
     col.build(m.reach, rd, d.cd)
+
+
+class SlicedObstacleSlicer:
+    """Obstacle constraints with the generators sliced at k (``kernels.armtd.slice_obstacles_sliced``),
+    the face of ``collision.CollisionSlicer`` (``n``, ``launch``, ``__call__(k) -> (values, jacobian)``)
+    over the same flattened pairs of ``d.cd``; h < 0 certifies the pair at k."""
+
+    def __init__(self, m: ArmtdModel, d: ArmtdData, rows: np.ndarray, nx: int = 1):
+        self.m, self.d = m, d
+        rows = np.asarray(rows, np.int32).ravel()
+        if len(rows) and (rows.min() < 0 or rows.max() >= d.cd.n_pairs):
+            raise ValueError(f"pair indices must lie in [0, {d.cd.n_pairs})")
+        self.n = len(rows)
+        n, dev = max(self.n, 1), m.device
+        self.rows = wp.array(rows if self.n else np.zeros(1, np.int32), dtype=wp.int32, device=dev)
+        self.x = wp.zeros((nx, m.n_q), dtype=wp.float64, device=dev)
+        self.val = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=dev)
+
+    def launch(self, k: np.ndarray):
+        self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
+        if self.n:
+            d, cd = self.d, self.d.cd
+            wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device,
+                      inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
+                              cd.obs_h, self.x, self.rows], outputs=[self.val, self.jac])
+
+    def __call__(self, k: np.ndarray):
+        self.launch(k)
+        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()

@@ -80,7 +80,10 @@ class ArmtdPlanner:
 
     def _slicers(self, col_rows, self_rows):
         m, d = self.m, self.d
-        cs = col.CollisionSlicer(m.reach, d.rd, d.cd, col_rows)
+        if m.settings.sliced:
+            cs = M.SlicedObstacleSlicer(m, d, col_rows)
+        else:
+            cs = col.CollisionSlicer(m.reach, d.rd, d.cd, col_rows)
         ss = col.CollisionSlicer(m.reach, d.rd, d.sd, self_rows, slot0=m.diff_slot) if len(m.pairs) else None
         return _Concat([cs, ss]), cs, ss
 
