@@ -400,3 +400,178 @@ def slice_obstacles_sliced(
             else:
                 de += du[l] * hb[l]
         jac[i, d] = -de
+
+
+# Self-intersection with both volumes sliced at k: volumes a and b can meet only if
+# d(k) = c_a(k) - c_b(k) lies in Z_a(k) (+) Z_b(k) (+) (res_a + res_b) (both zero-centred and symmetric),
+# so any unit n with n.d - s_a(n) - s_b(n) - sum |n_i| (res_a + res_b)_i > 0 certifies the pair.
+# Candidates: cross products of pairs of {e_x, e_y, e_z, a0, a1, a2, a1 +- a2, b0, b1, b2, b1 +- b2}
+# and the direction of d.
+
+NDIR_SELF = 13
+mat133d = wp.types.matrix(shape=(13, 3), dtype=wp.float64)
+
+
+@wp.func
+def _disk_support(n: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d) -> wp.float64:
+    p1 = wp.dot(n, g1)
+    p2 = wp.dot(n, g2)
+    return wp.abs(wp.dot(n, g0)) + wp.sqrt(p1 * p1 + p2 * p2)
+
+
+@wp.func
+def _disk_support_d(u: wp.vec3d, du: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d, dg0: wp.vec3d,
+                    dg1: wp.vec3d, dg2: wp.vec3d) -> wp.float64:
+    """Directional derivative of _disk_support along (du, dg) (subgradient at the kinks)."""
+    p0 = wp.dot(u, g0)
+    dp0 = wp.dot(du, g0) + wp.dot(u, dg0)
+    out = dp0
+    if p0 < wp.float64(0.0):
+        out = -dp0
+    p1 = wp.dot(u, g1)
+    p2 = wp.dot(u, g2)
+    rho = wp.sqrt(p1 * p1 + p2 * p2)
+    if rho > RHO_TOL:
+        out += (p1 * (wp.dot(du, g1) + wp.dot(u, dg1)) + p2 * (wp.dot(du, g2) + wp.dot(u, dg2))) / rho
+    return out
+
+
+@wp.func
+def _dirs_self(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d,
+               axes: wp.float64) -> mat133d:
+    """Candidate directions (axes = 1: e_x, e_y, e_z first; 0: zeros there, for derivatives)."""
+    D = mat133d()
+    D[0] = wp.vec3d(axes, wp.float64(0.0), wp.float64(0.0))
+    D[1] = wp.vec3d(wp.float64(0.0), axes, wp.float64(0.0))
+    D[2] = wp.vec3d(wp.float64(0.0), wp.float64(0.0), axes)
+    D[3] = a0
+    D[4] = a1
+    D[5] = a2
+    D[6] = a1 + a2
+    D[7] = a1 - a2
+    D[8] = b0
+    D[9] = b1
+    D[10] = b2
+    D[11] = b1 + b2
+    D[12] = b1 - b2
+    return D
+
+
+@wp.func
+def _gap_self(n: wp.vec3d, dd: wp.vec3d, a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d,
+              b2: wp.vec3d, hb: wp.vec3d) -> wp.float64:
+    s = _disk_support(n, a0, a1, a2) + _disk_support(n, b0, b1, b2)
+    s += wp.abs(n[0]) * hb[0] + wp.abs(n[1]) * hb[1] + wp.abs(n[2]) * hb[2]
+    return wp.dot(n, dd) - s
+
+
+@wp.kernel
+def slice_self_sliced(
+    # Model:
+    pair_a: wp.array(dtype=wp.int32),
+    pair_b: wp.array(dtype=wp.int32),
+    # Data in:
+    slot0: int,
+    gen_slot0: int,
+    n_t: int,
+    A: Arena,
+    res: wp.array2d(dtype=wp.vec3d),
+    x: wp.array2d(dtype=wp.float64),
+    rows: wp.array(dtype=wp.int32),
+    # Data out:
+    val: wp.array(dtype=wp.float64),
+    jac: wp.array2d(dtype=wp.float64),
+):
+    """h(k) of self pairs with both volumes sliced at k (see the comment above) and its gradient.
+
+    rows: (n_rows,) flattened r * n_p + p (r = w * n_t + interval, the ``sd`` layout with one
+    obstacle slot); volume centres in slot0 + v, generators in gen_slot0 + 3 v + g; res
+    (nworld * n_t, n_vol) [m]; x (nx, n_q). Outputs val (n_rows,) [m], h < 0 certified; jac (n_rows, n_q).
+    """
+    i = wp.tid()
+    r = rows[i]
+    n_p = pair_a.shape[0]
+    p = r % n_p
+    t = r // n_p
+    xw = x[(t // n_t) % x.shape[0]]
+    nf = xw.shape[0]
+    va = pair_a[p]
+    vb = pair_b[p]
+    sa = gen_slot0 + 3 * va
+    sb = gen_slot0 + 3 * vb
+    dd = _pz_vec(A, t, slot0 + va, xw, nf) - _pz_vec(A, t, slot0 + vb, xw, nf)
+    a0 = _pz_vec(A, t, sa, xw, nf)
+    a1 = _pz_vec(A, t, sa + 1, xw, nf)
+    a2 = _pz_vec(A, t, sa + 2, xw, nf)
+    b0 = _pz_vec(A, t, sb, xw, nf)
+    b1 = _pz_vec(A, t, sb + 1, xw, nf)
+    b2 = _pz_vec(A, t, sb + 2, xw, nf)
+    hb = res[t, va] + res[t, vb]
+    D = _dirs_self(a0, a1, a2, b0, b1, b2, wp.float64(1.0))
+    best = -H_NONE
+    bi = int(-1)
+    bj = int(-1)
+    for a in range(NDIR_SELF):
+        for b in range(a + 1, NDIR_SELF):
+            n = wp.cross(D[a], D[b])
+            ln = wp.length(n)
+            if ln <= PARALLEL_TOL * wp.length(D[a]) * wp.length(D[b]) or ln == wp.float64(0.0):
+                continue
+            n = n / ln
+            for sgn in range(2):
+                nn = n
+                if sgn == 1:
+                    nn = -n
+                e = _gap_self(nn, dd, a0, a1, a2, b0, b1, b2, hb)
+                if e > best:
+                    best = e
+                    bi = a
+                    bj = b + NDIR_SELF * sgn
+    ld = wp.length(dd)
+    if ld > wp.float64(0.0):
+        e = _gap_self(dd / ld, dd, a0, a1, a2, b0, b1, b2, hb)
+        if e > best:
+            best = e
+            bi = NDIR_SELF
+            bj = 0
+    scale = wp.abs(dd[0]) + wp.abs(dd[1]) + wp.abs(dd[2]) + hb[0] + hb[1] + hb[2]
+    scale += wp.length(a0) + wp.length(a1) + wp.length(a2) + wp.length(b0) + wp.length(b1) + wp.length(b2)
+    val[i] = -(best - B_PAD * scale)
+    for d in range(nf):
+        jac[i, d] = wp.float64(0.0)
+    if bi < 0:
+        return
+    sgf = wp.float64(1.0)
+    b = bj
+    if b >= NDIR_SELF:
+        b = b - NDIR_SELF
+        sgf = wp.float64(-1.0)
+    for d in range(nf):
+        ddd = _pz_dvec(A, t, slot0 + va, xw, nf, d) - _pz_dvec(A, t, slot0 + vb, xw, nf, d)
+        da0 = _pz_dvec(A, t, sa, xw, nf, d)
+        da1 = _pz_dvec(A, t, sa + 1, xw, nf, d)
+        da2 = _pz_dvec(A, t, sa + 2, xw, nf, d)
+        db0 = _pz_dvec(A, t, sb, xw, nf, d)
+        db1 = _pz_dvec(A, t, sb + 1, xw, nf, d)
+        db2 = _pz_dvec(A, t, sb + 2, xw, nf, d)
+        n = wp.vec3d()
+        dn = wp.vec3d()
+        if bi == NDIR_SELF:
+            n = dd
+            dn = ddd
+        else:
+            dD = _dirs_self(da0, da1, da2, db0, db1, db2, wp.float64(0.0))
+            n = wp.cross(D[bi], D[b]) * sgf
+            dn = (wp.cross(dD[bi], D[b]) + wp.cross(D[bi], dD[b])) * sgf
+        ln = wp.length(n)
+        u = n / ln
+        du = (dn - u * wp.dot(u, dn)) / ln
+        de = wp.dot(du, dd) + wp.dot(u, ddd)
+        de -= _disk_support_d(u, du, a0, a1, a2, da0, da1, da2)
+        de -= _disk_support_d(u, du, b0, b1, b2, db0, db1, db2)
+        for l in range(3):
+            if u[l] >= wp.float64(0.0):
+                de -= du[l] * hb[l]
+            else:
+                de += du[l] * hb[l]
+        jac[i, d] = -de

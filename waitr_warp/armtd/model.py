@@ -335,3 +335,26 @@ class SlicedObstacleSlicer:
     def __call__(self, k: np.ndarray):
         self.launch(k)
         return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()
+
+
+class SlicedSelfSlicer(SlicedObstacleSlicer):
+    """Self-intersection constraints with both volumes sliced at k (``kernels.armtd.slice_self_sliced``)
+    over the flattened pairs of ``d.sd`` (r * n_p + p); h < 0 certifies the pair at k."""
+
+    def __init__(self, m: ArmtdModel, d: ArmtdData, rows: np.ndarray, nx: int = 1):
+        rows = np.asarray(rows, np.int32).ravel()
+        if len(rows) and (rows.min() < 0 or rows.max() >= d.sd.n_pairs):
+            raise ValueError(f"pair indices must lie in [0, {d.sd.n_pairs})")
+        super().__init__(m, d, np.zeros(0, np.int32), nx)
+        self.n = len(rows)
+        self.rows = wp.array(rows if self.n else np.zeros(1, np.int32), dtype=wp.int32, device=m.device)
+        self.val = wp.zeros(max(self.n, 1), dtype=wp.float64, device=m.device)
+        self.jac = wp.zeros((max(self.n, 1), m.n_q), dtype=wp.float64, device=m.device)
+
+    def launch(self, k: np.ndarray):
+        self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
+        if self.n:
+            m, d = self.m, self.d
+            wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device,
+                      inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x,
+                              self.rows], outputs=[self.val, self.jac])

@@ -84,7 +84,12 @@ class ArmtdPlanner:
             cs = M.SlicedObstacleSlicer(m, d, col_rows)
         else:
             cs = col.CollisionSlicer(m.reach, d.rd, d.cd, col_rows)
-        ss = col.CollisionSlicer(m.reach, d.rd, d.sd, self_rows, slot0=m.diff_slot) if len(m.pairs) else None
+        if not len(m.pairs):
+            ss = None
+        elif m.settings.sliced:
+            ss = M.SlicedSelfSlicer(m, d, self_rows)
+        else:
+            ss = col.CollisionSlicer(m.reach, d.rd, d.sd, self_rows, slot0=m.diff_slot)
         return _Concat([cs, ss]), cs, ss
 
     def limit_rows(self, w: int) -> LimitRows:
