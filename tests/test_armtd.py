@@ -136,8 +136,12 @@ def test_jrs_and_volumes_contain_sampled_motion(model, arm, speed):
     M.reach(model, d, q0, qd0)
     H = read_arena(d.rd.arena)
     gen, box = d.rd.vol_gen.numpy(), d.rd.vol_box.numpy()
+    res = d.res.numpy()
     n_t = d.n_t
     misses = checks = 0
+    sl_misses = sl_checks = 0
+    dirs = rng.normal(size=(48, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     width = []
     for it in rng.choice(n_t, 16, replace=False).tolist() + [0, n_t - 1]:
         for _ in range(6):
@@ -155,6 +159,8 @@ def test_jrs_and_volumes_contain_sampled_motion(model, arm, speed):
             for v_i, (f, a, b) in enumerate(CYL):
                 c, _ = _eval(H, it, int(L.VOLC) + v_i, x)
                 gens = [gen[it, v_i][:, k] for k in range(3)] + [box[it, v_i][k] * np.eye(3)[k] for k in range(3)]
+                # the sliced set: generators evaluated at x, the disk's ellipse, the k-independent res
+                g0, g1, g2 = (_eval(H, it, model.gen_slot + 3 * v_i + k, x)[0] for k in range(3))
                 Ru, pu = urdf_fk(q)[f]
                 for _ in range(8):  # points of the cylinder (URDF frame of link f)
                     u = rng.random()
@@ -165,8 +171,15 @@ def test_jrs_and_volumes_contain_sampled_motion(model, arm, speed):
                     assert np.allclose(pw, pu + Ru @ pl, atol=1e-12)
                     checks += 1
                     misses += not _in_zonotope(pw, c, gens)
+                    # support-function test of the sliced set in 48 random directions and along pw - c
+                    dv = pw - c
+                    nn = np.vstack([dirs, dv / max(np.linalg.norm(dv), 1e-300)])
+                    sup = (np.abs(nn @ g0) + np.hypot(nn @ g1, nn @ g2) + np.abs(nn) @ res[it, v_i])
+                    sl_checks += 1
+                    sl_misses += bool(np.any(nn @ dv > sup + 1e-12))
     assert checks > 3000
     assert misses == 0, f"{misses} of {checks} samples outside the sets"
+    assert sl_checks > 1000 and sl_misses == 0, f"{sl_misses} of {sl_checks} samples outside the sliced sets"
     assert d.rd.arena.flags.numpy()[:, 1].max() == 0
 
 
@@ -208,27 +221,89 @@ def test_limit_rows_are_exact_and_differentiate(model):
 
 
 def test_certified_plans_clear_obstacles_and_self_exactly(model):
-    """Where the sliced constraints certify x, the exact prisms at sampled times clear every box and
-    each other (SAT on the oriented boxes at the sampled configuration)."""
+    """Where the sliced constraints certify x, the exact cylinders (MuJoCo contacts, every 1 ms of the
+    whole plan to rest) clear every box and each other; a moving start included."""
+    from waitr_warp.armtd.run import Playback
+
     rng = np.random.default_rng(7)
     s = model.settings
     scene = random_scene(2, 0, model)
     pl = ArmtdPlanner(scene.obstacles)
-    q0, qd0 = scene.start, np.zeros(7)
-    res = pl.plan(q0, qd0, scene.goal)[0]
-    assert res.ok, res.reason
+    q0 = scene.start
     n_cert = 0
-    for i in range(30):
-        x = res.k if i == 0 else np.clip(res.k + rng.uniform(-0.3, 0.3, 7), -1, 1)
-        ok, _ = pl.recheck(0, x)
-        if not ok:
-            continue
-        n_cert += 1
-        tt = rng.uniform(0, s.t_final, 60)
-        Q, _, _ = T.state(q0, qd0, pl.ka(0, x), tt, s.t_plan, s.t_final)
-        hit, selfx = G.config_checks(pl.m.arm, pl.m.volumes, pl.m.pairs, Q, scene.obstacles)
-        assert not hit.any() and not selfx.any()
-    assert n_cert >= 3
+    for qd0 in (np.zeros(7), 0.4 * (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()):
+        res = pl.plan(q0, qd0, scene.goal)[0]
+        assert res.ok, res.reason
+        for i in range(8):
+            x = res.k if i == 0 else np.clip(res.k + rng.uniform(-0.5, 0.5, 7), -1, 1)
+            ok, _ = pl.recheck(0, x)
+            if not ok:
+                continue
+            n_cert += 1
+            sim = Playback(pl.m.arm, pl.m.volumes, pl.m.pairs, scene.obstacles, q0)
+            sim.follow(q0, qd0, pl.ka(0, x), 0.0, s.t_final, s.t_plan, s.t_final)
+            assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+    assert n_cert >= 4
+
+
+def test_sliced_constraints_tighter_sound_and_differentiable(model):
+    """The sliced obstacle and self rows are never looser than the boxed ones, certify no sampled
+    cylinder point inside a box, and their Jacobians match central differences."""
+    from waitr_warp import collision as col
+
+    rng = np.random.default_rng(11)
+    s = model.settings
+    arm = model.arm
+    pm = build_model(arm, extended=False)
+    pd = pm.createData()
+    scene = random_scene(40, 0, model)
+    d = M.make_data(model, scene.obstacles)
+    qd0 = rng.uniform(-1, 1, 7)
+    M.reach(model, d, scene.start, qd0)
+    rows = col.all_rows(d.cd)
+    boxed = col.CollisionSlicer(model.reach, d.rd, d.cd, rows)
+    sliced = M.SlicedObstacleSlicer(model, d, rows)
+    srows = col.all_rows(d.sd)
+    sboxed = col.CollisionSlicer(model.reach, d.rd, d.sd, srows, slot0=model.diff_slot)
+    ssliced = M.SlicedSelfSlicer(model, d, srows)
+    t_idx, v_idx, o_idx = d.cd.unflatten(rows)
+    n_gain = n_cert = 0
+    for _ in range(3):
+        x = rng.uniform(-1, 1, 7)
+        hb, _ = boxed(x)
+        hs, J = sliced(x)
+        assert np.all(hs <= hb + 1e-12)
+        n_gain += int(np.sum((hs < 0) & (hb >= 0)))
+        sb, _ = sboxed(x)
+        ss, SJ = ssliced(x)
+        assert np.all(ss <= sb + 1e-12)
+        e = 1e-6
+        for i in range(7):
+            dx = e * np.eye(7)[i]
+            fd = (sliced(x + dx)[0] - sliced(x - dx)[0]) / (2 * e)
+            assert np.mean(np.abs(fd - J[:, i]) < 1e-5) > 0.97
+            fd = (ssliced(x + dx)[0] - ssliced(x - dx)[0]) / (2 * e)
+            assert np.mean(np.abs(fd - SJ[:, i]) < 1e-5) > 0.97
+        # certified pairs: points of the cylinder at sampled times in the interval stay out of the box
+        ka = d.ca[0] + d.dka[0] * x
+        cert = np.flatnonzero(hs < 0)
+        for j in rng.choice(cert, min(40, len(cert)), replace=False):
+            t, v, o = int(t_idx[j]), int(v_idx[j]), int(o_idx[j])
+            oc, osz = (np.asarray(a, float) for a in scene.obstacles[o])
+            f, a, b = CYL[v]
+            for tt in (t + rng.random(4)) * s.dt:
+                q, _, _ = T.state(scene.start, qd0, ka, tt, s.t_plan, s.t_final)
+                pin.forwardKinematics(pm, pd, q)
+                u = rng.random(200)
+                ang = rng.uniform(0, 2 * math.pi, 200)
+                rad = R_CYL * np.sqrt(rng.random(200))
+                pl = (1 - u)[:, None] * np.asarray(a) + u[:, None] * np.asarray(b)
+                pl = pl + rad[:, None] * np.stack([0 * ang, np.cos(ang), np.sin(ang)], 1)
+                M_ = pd.oMi[f + 1]
+                pw = (M_.rotation @ (arm.robot.joints[f].axis_R.T @ pl.T)).T + M_.translation
+                assert not np.any(np.all(np.abs(pw - oc) <= 0.5 * osz, axis=1))
+            n_cert += 1
+    assert n_gain > 0 and n_cert > 20
 
 
 def test_scene_validation_and_round_trip(tmp_path, model):
