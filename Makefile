@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 study: $(STAMP)
-	$(BIN)/waitr study --worlds scenarios/main --workers 2 --out runs/study
+	$(BIN)/waitr study --worlds scenarios/main --methods waitr+sl,waitr+graph,armour+graph,not+graph --workers 2 --out runs/study
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
