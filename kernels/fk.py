@@ -16,7 +16,7 @@ import warp as wp
 
 from .layout import COS, NQ, P0, R0, RZ, SIN, TA, TG, TV, VOLC
 from .pz import (OP_MM, OP_MV, OP_SM, Arena, mat9, pz_add, pz_add_const, pz_dev_bound, pz_lin_const,
-                 pz_prod, pz_set_mat, pz_set_vec, vec9, vec9d)
+                 pz_flatten_err, pz_prod, pz_set_mat, pz_set_vec, vec9, vec9d)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -70,6 +70,10 @@ def fk_pz(
     pz_lin_const(A, t, R0 + NQ, R0 + NQ - 1, OP_MM, mat9(rfix[NQ]), 0)
     pz_lin_const(A, t, TV, R0 + NQ - 1, OP_MV, vec9(pfix[NQ]), 0)
     pz_add(A, t, P0 + NQ, P0 + NQ - 1, TV)
+    # the occupancy/collision kernels read k-only PZs: tracking-error terms (if any) become radius
+    for f in range(NQ + 1):
+        pz_flatten_err(A, t, R0 + f)
+        pz_flatten_err(A, t, P0 + f)
 
 
 @wp.kernel

@@ -22,19 +22,24 @@ OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv"
        "mm": kpz.OP_MM, "cross": kpz.OP_CROSS, "dot": kpz.OP_DOT, "vs": kpz.OP_VS, "mtm": kpz.OP_MTM}
 
 
-def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None) -> Arena:
+def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, nmono_e: int = 0) -> Arena:
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
     ``nmono`` >= 2: the kernels write a factor (centre + one term) into a slot without reduction,
     and a 1-term slot would be overrun (memory corruption, not a sound truncation).
+    ``nmono_e`` > 0 adds a separate budget for terms linear in a tracking-error factor (capacity
+    nmono + nmono_e; see kernels/pz.py, ESHIFT); 0 keeps every error effect in the radius.
     """
+    if nmono_e < 0 or nmono_e > 4096:
+        raise ValueError(f"nmono_e must be in [0, 4096], got {nmono_e}")
     if nmono < 2 or nmono > 4096:
         raise ValueError(f"nmono must be in [2, 4096] (a factor PZ has 2 terms), got {nmono}")
     A = Arena()
-    nscr = nmono * nmono + nmono
-    A.key = wp.zeros((n_t, n_slots, nmono), dtype=wp.int32, device=device)
-    A.coef = wp.zeros((n_t, n_slots, nmono), dtype=vec9d, device=device)
+    cap = nmono + nmono_e
+    nscr = cap * cap + cap
+    A.key = wp.zeros((n_t, n_slots, cap), dtype=wp.int32, device=device)
+    A.coef = wp.zeros((n_t, n_slots, cap), dtype=vec9d, device=device)
     A.cnt = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
     A.rad = wp.zeros((n_t, n_slots), dtype=vec9d, device=device)
     A.wid = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
@@ -43,6 +48,7 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     A.mag = wp.zeros((n_t, nscr), dtype=wp.float64, device=device)
     A.flags = wp.zeros((n_t, 4), dtype=wp.int32, device=device)
     A.nmono = int(nmono)
+    A.nmono_e = int(nmono_e)
     A.tol = float(tol)
     return A
 
@@ -139,7 +145,8 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     Args:
         H: arena read-back; t_idx: (N,) interval of each sample; X: (N, nf) factor values.
     Returns:
-        (val (N, w), rad (N, w)): polynomial part at X and the radius, per component.
+        (val (N, w), rad (N, w)): polynomial part at X and the radius, per component; terms in a
+        tracking-error factor (key bits 28..31) add sum_i |G_i(X)| to the radius.
     """
     w = int(H.wid[t_idx[0], s])
     keys = H.key[t_idx, s, :].astype(np.int64)  # (N, M)
@@ -149,7 +156,12 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     alpha = (keys[:, :, None] >> (4 * np.arange(nf))[None, None, :]) & 15  # (N, M, nf)
     mono = np.prod(X[:, None, :] ** alpha, axis=2)  # (N, M)
     mono = np.where(np.arange(keys.shape[1])[None, :] < cnt[:, None], mono, 0.0)
-    return np.einsum("nm,nmw->nw", mono, coef), H.rad[t_idx, s, :w]
+    ie = (keys >> 28) & 15  # (N, M): 0 for k-only terms
+    val = np.einsum("nm,nmw->nw", np.where(ie == 0, mono, 0.0), coef)
+    rad = H.rad[t_idx, s, :w].copy()
+    for i in np.unique(ie[ie > 0]):
+        rad += np.abs(np.einsum("nm,nmw->nw", np.where(ie == i, mono, 0.0), coef))
+    return val, rad
 
 
 def upload_pzs(A: Arena, items: dict):
