@@ -35,6 +35,9 @@ def main():
     ap.add_argument("--json", default=None, help="write every trial's result here")
     ap.add_argument("--per-count", type=int, default=None,
                     help="only the first K scenes of each box count (of scenes 0..n-1)")
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="wall-time budget per planning iteration [s] (default t_plan = 0.5 s, the paper's); a large "
+                         "value separates the sets' tightness from this machine's speed")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
@@ -45,7 +48,9 @@ def main():
     from waitr_warp.armtd.run import run_trial
     from waitr_warp.armtd.scene import random_scene
 
-    settings = ArmtdSettings(sliced=not a.boxed)
+    if a.time_limit is not None and not a.time_limit > 0:
+        ap.error(f"--time-limit = {a.time_limit}: must be > 0 s")
+    settings = ArmtdSettings(sliced=not a.boxed, time_limit=a.time_limit)
     m = make_model(settings=settings)
     idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
     results = []
