@@ -270,14 +270,21 @@ def test_readme_example_loads(tmp_path):
 
 
 def test_every_shipped_scenario_loads():
-    """The example worlds and the main job's embedded worlds (scenarios/main/) are all valid."""
+    """The example worlds, the main job's embedded worlds (scenarios/main/) and ARMTD's Fetch scenes
+    (scenarios/armtd/, read by waitr_warp.armtd.scene) are all valid."""
     from pathlib import Path
 
+    from waitr_warp.armtd.scene import is_armtd_scene, load_scene
     from waitr_warp.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
     files = sorted(p for p in root.rglob("*") if p.suffix in (".toml", ".csv"))
     assert len([p for p in files if p.parent.name == "main"]) == 3
+    assert len([p for p in files if p.parent.name == "armtd"]) >= 6
     for p in files:
+        if is_armtd_scene(p):
+            sc = load_scene(p)
+            assert sc.start.shape == (7,) and sc.goal.shape == (7,) and len(sc.obstacles) > 0, p
+            continue
         w = load_scenario(p)
         assert w.q_start.shape == (7,), p
