@@ -2,11 +2,15 @@
 
 Obstacles are shaped from the paper's descriptions (dimensions are ours: the paper gives none); start
 and goal are drawn (fixed seed) among configurations whose wrist volume lies in the scenario's start /
-goal region and which are free of collision and self-intersection for ARMTD's prisms (which contain
-the cylinders). Then every scene runs with the straight-line HLP:
+goal region and which are clear of collision and self-intersection for ARMTD's prisms (which contain
+the cylinders) by the RRT's default margin (2 cm), so that the RRT can start from them. Each scene draws
+from its own generator ([seed, scene number]), so adding or changing one leaves the others as they are.
+Then every scene runs with the chosen high-level planner and the table of outcomes is printed:
 
-    .venv/bin/python benchmarks/make_hard_scenarios.py            # write the scenes and run SL on each
-    .venv/bin/python benchmarks/make_hard_scenarios.py --no-run   # only write the scenes
+    .venv/bin/python benchmarks/make_hard_scenarios.py                    # write the scenes, run ARMTD+SL
+    .venv/bin/python benchmarks/make_hard_scenarios.py --hlp rrt          # ... ARMTD+RRT (waitr_warp/armtd/rrt.py)
+    .venv/bin/python benchmarks/make_hard_scenarios.py --no-write --hlp rrt --json runs/hard_rrt.json
+    .venv/bin/python benchmarks/make_hard_scenarios.py --no-run           # only write the scenes
 """
 
 from __future__ import annotations
@@ -48,15 +52,17 @@ def scenarios():
     sk = [_b((0.35, 0, 0.6), (0.3, 1.2, 0.04)), _b((1.2, 0, 0.6), (0.3, 1.2, 0.04)),
           _b((0.775, 0.5, 0.6), (0.55, 0.2, 0.04)), _b((0.775, -0.5, 0.6), (0.55, 0.2, 0.04)),
           _b((0.775, 0, 0.15), (0.55, 0.8, 0.02)),
-          _b((0.8, 0, 1.75), (0.5, 1.0, 0.02)), _b((0.8, 0, 1.3), (0.5, 1.0, 0.02)), _b((1.06, 0, 1.52), (0.02, 1.0, 0.46))]
-    S["hard_6_sink_to_cupboard"] = (sk, ((0.6, -0.25, 0.25), (0.95, 0.25, 0.58)), ((0.6, -0.4, 1.35), (0.95, 0.4, 1.65)))
+          # cupboard: open front at x = 0.55, 0.5 m deep, 1 m wide, opening 0.5 m tall (z 1.1 to 1.6); a
+          # 0.45 m opening at z 1.3 left no free goal for the prisms, so it was widened and lowered
+          _b((0.8, 0, 1.6), (0.5, 1.0, 0.02)), _b((0.8, 0, 1.1), (0.5, 1.0, 0.02)), _b((1.06, 0, 1.35), (0.02, 1.0, 0.52))]
+    S["hard_6_sink_to_cupboard"] = (sk, ((0.6, -0.25, 0.25), (0.95, 0.25, 0.58)), ((0.6, -0.4, 1.15), (0.95, 0.4, 1.45)))
     win = [_b((0.75, 0.0, 0.35), (0.04, 1.6, 0.7)), _b((0.75, 0.0, 1.45), (0.04, 1.6, 0.5)),
            _b((0.75, 0.6, 0.95), (0.04, 0.4, 0.5)), _b((0.75, -0.6, 0.95), (0.04, 0.4, 0.5))]
     S["hard_7_small_window"] = (win, ((0.3, -0.2, 0.8), (0.55, 0.2, 1.1)), ((0.9, -0.2, 0.8), (1.1, 0.2, 1.1)))
     return S
 
 
-def _pick(m, obstacles, region, rng, n=20000, tries=40):
+def _pick(m, obstacles, region, rng, margin=0.0, n=20000, tries=40):
     from waitr_warp.armtd import geometry as G
 
     arm = m.arm
@@ -70,51 +76,87 @@ def _pick(m, obstacles, region, rng, n=20000, tries=40):
         inside = np.all((w >= region[0]) & (w <= region[1]), axis=1)
         Q = Q[inside]
         if len(Q):
-            hit, selfx = G.config_checks(arm, m.volumes, m.pairs, Q, obstacles)
+            hit, selfx = G.config_checks(arm, m.volumes, m.pairs, Q, obstacles, margin)
             ok = Q[~hit & ~selfx]
             if len(ok):
                 return ok[0]
     return None
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--no-run", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    a = ap.parse_args()
-    import warp as wp
+PAPER = {"sl": "ARMTD+SL 0/7 completed, 0 crashes", "rrt": "ARMTD+RRT* 5/7 completed, 0 crashes"}
 
-    wp.config.quiet = True
+
+def write_scenes(seed: int) -> list[Path]:
+    """Write scenarios/armtd/hard_*.toml; returns the paths written (a scene without a free start or
+    goal is reported and skipped)."""
     from waitr_warp.armtd.model import make_model
-    from waitr_warp.armtd.run import run_trial
-    from waitr_warp.armtd.scene import Scene, load_scene, scene_to_toml
+    from waitr_warp.armtd.rrt import RrtOptions
+    from waitr_warp.armtd.scene import Scene, scene_to_toml
 
     m = make_model()
-    rng = np.random.default_rng(a.seed)
+    margin = RrtOptions().margin
     OUT.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, (obs, r0, r1) in scenarios().items():
-        q0 = _pick(m, obs, r0, rng)
-        q1 = _pick(m, obs, r1, rng)
+        rng = np.random.default_rng([seed, int(name.split("_")[1])])
+        q0 = _pick(m, obs, r0, rng, margin)
+        q1 = _pick(m, obs, r1, rng, margin)
         if q0 is None or q1 is None:
             print(f"{name}: no free {'start' if q0 is None else 'goal'} found")
             continue
         s = Scene(name=name, start=q0, goal=q1, obstacles=[(np.array(c), np.array(z)) for c, z in obs])
         p = OUT / f"{name}.toml"
-        p.write_text(scene_to_toml(s, f"ARMTD Hard Scenario ({name}), shaped from the paper's Fig. 4; "
-                                      "written by benchmarks/make_hard_scenarios.py"))
+        p.write_text(scene_to_toml(s, f"ARMTD Hard Scenario ({name}), shaped from the paper's Fig. 4 (dimensions ours); "
+                                      f"written by benchmarks/make_hard_scenarios.py (seed {seed})"))
         paths.append(p)
+    return paths
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-run", action="store_true", help="only write the scenes")
+    ap.add_argument("--no-write", action="store_true", help="run on the scenes already in scenarios/armtd/")
+    ap.add_argument("--seed", type=int, default=0, help="scene generator seed")
+    ap.add_argument("--hlp", choices=("sl", "rrt"), default="sl")
+    ap.add_argument("--hlp-options", default="", help="RRT options key=value,... (waitr_warp/armtd/rrt.py RrtOptions)")
+    ap.add_argument("--only", default="", help="comma-separated substrings of scene names to run")
+    ap.add_argument("--json", type=Path, default=None, help="write the per-scene results here")
+    a = ap.parse_args()
+    import json
+
+    import warp as wp
+
+    wp.config.quiet = True
+    from waitr_warp.armtd.run import run_trial
+    from waitr_warp.armtd.scene import load_scene
+
+    paths = sorted(OUT.glob("hard_*.toml")) if a.no_write else write_scenes(a.seed)
     if a.no_run:
         return
-    done = crashes = 0
+    if a.only:
+        paths = [p for p in paths if any(k in p.stem for k in a.only.split(","))]
+    rows = []
     for p in paths:
         s = load_scene(p)
-        r = run_trial(s, hlp="sl")
-        done += r["outcome"] == "goal"
-        crashes += bool(r["crashed"])
+        r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options)
+        rows.append(r)
+        h = r["hlp_info"]
+        extra = (f"  path {'found' if h.get('found') else 'NOT found'} in {h.get('time_s', 0):.1f} s" if a.hlp == "rrt" else "")
         print(f"{s.name:26s} {r['outcome']:15s} it {r['iterations']:3d} crashed {r['crashed']}  "
-              f"MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  {r['stop_reason'][:80]}", flush=True)
-    print(f"Hard Scenarios, ARMTD + SL: {done}/{len(paths)} completed, {crashes} crashes (paper: SL 0/7, 0 crashes)")
+              f"MST {1e3 * r['planning_time_s']['mean']:6.1f} ms{extra}  {r['stop_reason'][:70]}", flush=True)
+    done = sum(r["outcome"] == "goal" for r in rows)
+    crashes = sum(bool(r["crashed"]) for r in rows)
+    print(f"\n| scene | outcome | iterations | crashed | {'path found | ' if a.hlp == 'rrt' else ''}stop reason |")
+    print(f"|---|---|---|---|{'---|' if a.hlp == 'rrt' else ''}---|")
+    for r in rows:
+        pf = (("yes" if r["hlp_info"].get("found") else "no") + " | ") if a.hlp == "rrt" else ""
+        print(f"| {r['world']} | {r['outcome']} | {r['iterations']} | {'yes' if r['crashed'] else 'no'} | {pf}"
+              f"{(r['stop_reason'] or '-')[:60]} |")
+    print(f"\nHard Scenarios, ARMTD + {a.hlp.upper()}: {done}/{len(rows)} completed, {crashes} crashes "
+          f"(paper Table II: {PAPER[a.hlp]})")
+    if a.json is not None:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(rows, indent=1))
 
 
 if __name__ == "__main__":

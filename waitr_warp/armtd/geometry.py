@@ -6,20 +6,25 @@ planner; the planner's guarantees never rest on it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..hlp import batch_link_frames
 
 
-def prisms(arm, volumes, Q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World oriented boxes of the volumes' prisms at configurations Q (N, n_q).
+def prisms(arm, volumes, Q, turn: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World oriented boxes of the volumes' prisms at configurations Q (N, n_q), each prism turned by
+    ``turn`` [rad] about its cylinder's axis (any turn still contains the cylinder).
 
     Returns centres (N, n_v, 3) [m], axes (N, n_v, 3, 3) (unit columns) and half sizes (n_v, 3) [m].
     """
     Rf, pf = batch_link_frames(arm, Q)
     cs, axes, halves = [], [], []
+    ct, st = np.cos(turn), np.sin(turn)
     for v in volumes:
         mid, G = v.prism()
+        G = np.column_stack([G[:, 0], ct * G[:, 1] + st * G[:, 2], -st * G[:, 1] + ct * G[:, 2]])
         h = np.linalg.norm(G, axis=0)
         U = G / h
         R = Rf[:, v.frame]
@@ -52,16 +57,33 @@ def obb_overlap(c1, A1, h1, c2, A2, h2, eps: float = 1e-12) -> np.ndarray:
     return ~sep
 
 
-def config_checks(arm, volumes, pairs, Q, obstacles) -> tuple[np.ndarray, np.ndarray]:
-    """(collides (N,), self_intersects (N,)) of configurations Q against box obstacles
-    [(center, size)] [m], with the prisms (which contain ARMTD's cylinders)."""
+def config_checks(arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(collides (N,), self_intersects (N,)) of configurations Q (N, n_q) [rad] against box obstacles
+    [(center, size)] [m], with the prisms (which contain ARMTD's cylinders).
+
+    ``margin`` [m] >= 0 demands clearance: each box is grown by it on every side and, for the
+    self-intersection pairs, the first volume's prism by 2 margin (both volumes may move); a volume
+    point moved by at most ``margin`` then still cannot touch what the check said it was clear of.
+
+    ``octagon``: each cylinder is also bounded by its prism turned by pi/4 (the two prisms' intersection
+    is an octagonal prism, circumradius 1.08 r instead of 1.41 r); a pair is clear when either prism of
+    a volume is clear of it, which is still conservative for the cylinders (they lie in both).
+    """
     Q = np.atleast_2d(np.asarray(Q, float))
-    c, A, h = prisms(arm, volumes, Q)
+    boxes = [prisms(arm, volumes, Q)] + ([prisms(arm, volumes, Q, math.pi / 4)] if octagon else [])
     hit = np.zeros(Q.shape[0], bool)
-    eye = np.eye(3)
-    for oc, os in obstacles:
-        hit |= obb_overlap(c, A, h[None], np.asarray(oc, float), eye, 0.5 * np.asarray(os, float)).any(-1)
+    if len(obstacles):
+        oc = np.array([o[0] for o in obstacles], float)  # (n_o, 3)
+        oh = 0.5 * np.array([o[1] for o in obstacles], float) + margin
+        pair_hit = np.ones((Q.shape[0], len(volumes), len(obstacles)), bool)
+        for c, A, h in boxes:
+            pair_hit &= obb_overlap(c[:, :, None], A[:, :, None], h[None, :, None], oc[None, None], np.eye(3), oh[None, None])
+        hit = pair_hit.any((-1, -2))
     selfx = np.zeros(Q.shape[0], bool)
     for a, b in pairs:
-        selfx |= obb_overlap(c[:, a], A[:, a], h[a], c[:, b], A[:, b], h[b])
+        both = np.ones(Q.shape[0], bool)
+        for ca, Aa, ha in boxes:
+            for cb, Ab, hb in boxes:
+                both &= obb_overlap(ca[:, a], Aa[:, a], ha[a] + 2.0 * margin, cb[:, b], Ab[:, b], hb[b])
+        selfx |= both
     return hit, selfx

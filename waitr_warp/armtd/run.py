@@ -106,9 +106,12 @@ class StraightLineHLP:
 
 
 def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
-              max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None) -> dict:
-    """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") high-level
-    planner; returns a JSON-ready result (outcome, violations, times, path)."""
+              max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
+              hlp_options=None) -> dict:
+    """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
+    RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
+    violations, times, path). ``hlp_options``: RrtOptions, a dict or a "key=value,..." string (rrt only).
+    When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false)."""
     t_wall = time.perf_counter()
     pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
     m = pl.m
@@ -119,8 +122,18 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     if hlp == "sl":
         H = StraightLineHLP(scene.goal, cont)
         hlp_info = {}
-    else:  # the sampling-based path planner of issue 13 part 5 is not built yet
-        raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl)")
+    elif hlp == "rrt":
+        from .rrt import PathFollowerHLP, RrtOptions, RrtPlanner
+
+        opt = hlp_options if isinstance(hlp_options, RrtOptions) else (
+            RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
+        r = RrtPlanner(m, scene.obstacles, opt).plan(scene.start, scene.goal)
+        H = PathFollowerHLP(r["path"], cont, opt.lookahead) if r["found"] else StraightLineHLP(scene.goal, cont)
+        hlp_info = {k: v for k, v in r.items() if k != "path"}
+        hlp_info["path"] = r["path"].tolist() if r["found"] else None
+        hlp_info["options"] = {k: getattr(opt, k) for k in opt.__dataclass_fields__}
+    else:
+        raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl and rrt)")
     sim = Playback(arm, m.volumes, m.pairs, scene.obstacles, scene.start)
     z = np.zeros(arm.n_q)
     q, qd = scene.start.copy(), z.copy()
@@ -194,5 +207,5 @@ def run_spec(spec: dict) -> dict:
     cfg = spec["cfg"]
     scene = load_scene(spec["path"]) if spec.get("path") else random_scene(spec["index"], spec["seed"])
     scene.name = spec["world"]
-    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance") if cfg.get(k) is not None}
+    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options") if cfg.get(k) is not None}
     return run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)
