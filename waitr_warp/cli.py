@@ -196,8 +196,8 @@ V_M_HELP = H("Override the controller's V_M [J], in (0, 1]. [default: the scenar
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
-    planner: str = typer.Option("waitr", help=H("waitr, armour (no contact constraints) or armtd (ARMTD on the Fetch; a Fetch scene, hlp sl).")),
-    hlp: str = typer.Option("sl", help=H("High-level planner: sl (straight line) or graph.")),
+    planner: str = typer.Option("waitr", help=H("waitr, armour (no contact constraints) or armtd (ARMTD on the Fetch; a Fetch scene, hlp sl or rrt).")),
+    hlp: str = typer.Option("sl", help=H("High-level planner: sl (straight line) or graph; rrt for armtd.")),
     device: str = typer.Option("cpu", help=H("Warp device for the reachable sets: cpu, cuda or cuda:N.")),
     json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the trial result as JSON to this file.")),
     rrd: Optional[Path] = typer.Option(None, help=H("Write a rerun recording (.rrd) of the run.")),
@@ -207,6 +207,7 @@ def run(
     goal_tolerance: Optional[float] = typer.Option(None, help=GOAL_TOL_HELP, show_default=False),
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
     quiet: bool = typer.Option(False, help=H("No per-iteration lines.")),
+    hlp_options: Optional[str] = typer.Option(None, help=H("ARMTD's --hlp rrt options, key=value,... (seed, step, margin, max_samples, shortcut, lookahead, planned)."), show_default=False),
 ):
     """Run one closed-loop trial: plan in receding horizon, track in MuJoCo, measure violations."""
     import json
@@ -218,9 +219,11 @@ def run(
     try:  # every check before the scenario's kernels load
         if planner == "armtd":  # ARMTD on the Fetch (waitr_warp.armtd): its own scene format and trial
             from .armtd.cli import run_armtd
-            return run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console)
+            return run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console, hlp_options)
         if planner not in ("waitr", "armour"):
             raise InputError(C.CLI, "--planner", planner, "expected waitr, armour or armtd")
+        if hlp_options is not None:
+            raise InputError(C.CLI, "--hlp-options", hlp_options, "only --planner armtd --hlp rrt takes options")
         if hlp not in ("sl", "graph"):
             raise InputError(C.CLI, "--hlp", hlp, "expected sl or graph")
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
@@ -273,7 +276,7 @@ def study(
     worlds: Optional[Path] = typer.Option(None, help=H("Folder of TOML/CSV worlds. [default: random worlds]"), show_default=False),
     random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given. [default: 3]"), show_default=False),
     seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
-    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour|not, hlp sl|graph; not = the NoT reactive controller; or armtd+sl on Fetch scenes).")),
+    methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour|not, hlp sl|graph; not = the NoT reactive controller; or armtd+sl, armtd+rrt on Fetch scenes).")),
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
     workers: int = typer.Option(1, help=H("Parallel trial processes (local backend), 1 to 256.")),
     backend: str = typer.Option("local", help=H("local or ray.")),

@@ -49,9 +49,9 @@ def parse_methods(text: str) -> list[tuple[str, str]]:
     out = []
     for item in [s.strip() for s in text.split(",") if s.strip()]:
         planner, _, hlp = item.partition("+")
-        if not ((planner in PLANNERS and hlp in ("sl", "graph")) or (planner == "armtd" and hlp == "sl")):
+        if not ((planner in PLANNERS and hlp in ("sl", "graph")) or (planner == "armtd" and hlp in ("sl", "rrt"))):
             raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour|not, "
-                             "hlp sl|graph, or armtd+sl")
+                             "hlp sl|graph, or armtd+sl|armtd+rrt")
         if (planner, hlp) in out:
             raise InputError("<command line>", "--methods", text, f"{item} given twice (each trial would count twice)")
         out.append((planner, hlp))

@@ -13,13 +13,14 @@ import numpy as np
 from ..hlp import batch_link_frames
 
 
-def prisms(arm, volumes, Q, turn: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def prisms(arm, volumes, Q, turn: float = 0.0, frames=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World oriented boxes of the volumes' prisms at configurations Q (N, n_q), each prism turned by
-    ``turn`` [rad] about its cylinder's axis (any turn still contains the cylinder).
+    ``turn`` [rad] about its cylinder's axis (any turn still contains the cylinder). ``frames``: the
+    (R, p) of hlp.batch_link_frames(arm, Q) when already computed.
 
     Returns centres (N, n_v, 3) [m], axes (N, n_v, 3, 3) (unit columns) and half sizes (n_v, 3) [m].
     """
-    Rf, pf = batch_link_frames(arm, Q)
+    Rf, pf = batch_link_frames(arm, Q) if frames is None else frames
     cs, axes, halves = [], [], []
     ct, st = np.cos(turn), np.sin(turn)
     for v in volumes:
@@ -57,6 +58,25 @@ def obb_overlap(c1, A1, h1, c2, A2, h2, eps: float = 1e-12) -> np.ndarray:
     return ~sep
 
 
+def sat_overlap(t, R, ha, hb, eps: float = 1e-9) -> np.ndarray:
+    """Separating-axis test of box a (axis-aligned in its own frame, half sizes ha (..., 3)) and box b
+    (centre t (..., 3) and unit axes as the columns of R (..., 3, 3), both in a's frame, half sizes
+    hb (..., 3)) [m]: True where they may overlap. The 15 axes in closed form (|R| + eps guards the
+    near-parallel cross axes, so the test errs only toward "overlap")."""
+    aR = np.abs(R) + eps
+    sep = np.any(np.abs(t) > ha + np.einsum("...kj,...j->...k", aR, hb), -1)
+    tb = np.einsum("...k,...kj->...j", t, R)
+    sep |= np.any(np.abs(tb) > np.einsum("...k,...kj->...j", ha, aR) + hb, -1)
+    for k in range(3):
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            ra = ha[..., k1] * aR[..., k2, j] + ha[..., k2] * aR[..., k1, j]
+            rb = hb[..., j1] * aR[..., k, j2] + hb[..., j2] * aR[..., k, j1]
+            sep |= np.abs(t[..., k2] * R[..., k1, j] - t[..., k1] * R[..., k2, j]) > ra + rb
+    return ~sep
+
+
 def config_checks(arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(collides (N,), self_intersects (N,)) of configurations Q (N, n_q) [rad] against box obstacles
     [(center, size)] [m], with the prisms (which contain ARMTD's cylinders).
@@ -70,20 +90,24 @@ def config_checks(arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octago
     a volume is clear of it, which is still conservative for the cylinders (they lie in both).
     """
     Q = np.atleast_2d(np.asarray(Q, float))
-    boxes = [prisms(arm, volumes, Q)] + ([prisms(arm, volumes, Q, math.pi / 4)] if octagon else [])
+    fr = batch_link_frames(arm, Q)
+    boxes = [prisms(arm, volumes, Q, 0.0, fr)] + ([prisms(arm, volumes, Q, math.pi / 4, fr)] if octagon else [])
     hit = np.zeros(Q.shape[0], bool)
     if len(obstacles):
         oc = np.array([o[0] for o in obstacles], float)  # (n_o, 3)
         oh = 0.5 * np.array([o[1] for o in obstacles], float) + margin
         pair_hit = np.ones((Q.shape[0], len(volumes), len(obstacles)), bool)
-        for c, A, h in boxes:
-            pair_hit &= obb_overlap(c[:, :, None], A[:, :, None], h[None, :, None], oc[None, None], np.eye(3), oh[None, None])
+        for c, A, h in boxes:  # each box (axis-aligned) is box a; the prism is box b
+            pair_hit &= sat_overlap(c[:, :, None] - oc[None, None], A[:, :, None], oh[None, None],
+                                    np.broadcast_to(h[:, None], (len(volumes), len(obstacles), 3)))
         hit = pair_hit.any((-1, -2))
     selfx = np.zeros(Q.shape[0], bool)
     for a, b in pairs:
         both = np.ones(Q.shape[0], bool)
         for ca, Aa, ha in boxes:
             for cb, Ab, hb in boxes:
-                both &= obb_overlap(ca[:, a], Aa[:, a], ha[a] + 2.0 * margin, cb[:, b], Ab[:, b], hb[b])
+                AaT = np.swapaxes(Aa[:, a], -1, -2)
+                both &= sat_overlap(np.einsum("nij,nj->ni", AaT, cb[:, b] - ca[:, a]), AaT @ Ab[:, b],
+                                    np.broadcast_to(ha[a] + 2.0 * margin, (Q.shape[0], 3)), np.broadcast_to(hb[b], (Q.shape[0], 3)))
         selfx |= both
     return hit, selfx

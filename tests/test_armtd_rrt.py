@@ -1,0 +1,115 @@
+"""ARMTD's RRT-Connect high-level planner (waitr_warp/armtd/rrt.py): paths clear by an independent
+check (MuJoCo's exact cylinders at dense interpolation), goal reached, determinism, option errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from waitr_warp.armtd import geometry as G
+from waitr_warp.armtd import model as M
+from waitr_warp.armtd import rrt as R
+from waitr_warp.errors import InputError
+from waitr_warp.hlp import wrap_diff
+
+START = np.array([0.8, 0, 0, 0, 0, 0, 0.0])
+GOAL = np.array([-0.8, 0, 0, 0, 0, 0, 0.0])
+OBS = [(np.array([0.7, 0.0, 0.95]), np.array([0.1, 0.1, 0.2]))]  # above the arm, on the pan sweep
+
+
+@pytest.fixture(scope="module")
+def model():
+    return M.make_model(device="cpu")
+
+
+@pytest.fixture(scope="module")
+def planned(model):
+    return R.RrtPlanner(model, OBS, R.RrtOptions(seed=1, shortcut=100)).plan(START, GOAL)
+
+
+def _contacts(model, path, step=0.005):
+    """MuJoCo contacts (exact cylinders) along the polyline ``path`` sampled every ``step`` [rad]."""
+    from waitr_warp.armtd.run import Playback
+
+    cont = ~np.isfinite(model.arm.lower)
+    sim = Playback(model.arm, model.volumes, model.pairs, OBS, path[0])
+    for a, b in zip(path[:-1], path[1:]):
+        d = wrap_diff(b - a, cont)
+        n = max(int(np.ceil(np.abs(d).max() / step)), 1)
+        for t in np.arange(1, n + 1) / n:
+            sim.set(a + t * d, np.zeros(7), np.zeros(7))
+    return [e for e in sim.events if e["kind"] != "joint_limit"]
+
+
+def test_path_clear_by_mujoco_and_reaches_goal(model, planned):
+    assert planned["found"]
+    P = planned["path"]
+    cont = ~np.isfinite(model.arm.lower)
+    assert np.allclose(P[0], START) and np.abs(wrap_diff(P[-1] - GOAL, cont)).max() < 1e-9
+    assert not _contacts(model, P)
+    # the independent check can fail: the straight line start -> goal hits the box
+    assert _contacts(model, np.stack([START, GOAL]))
+    assert planned["length_rad"] > np.linalg.norm(GOAL - START)  # went around
+
+
+def test_deterministic_for_a_seed(model, planned):
+    again = R.RrtPlanner(model, OBS, R.RrtOptions(seed=1, shortcut=100)).plan(START, GOAL)
+    assert np.array_equal(again["path"], planned["path"]) and again["samples"] == planned["samples"]
+
+
+def test_octagon_check_is_conservative_and_fast_sat_matches(model):
+    """config_checks(octagon=True) clear => MuJoCo finds no contact (200 random configurations near
+    the box); the closed-form SAT agrees with the generic one on the square prisms."""
+    from waitr_warp.armtd.run import Playback
+
+    rng = np.random.default_rng(3)
+    arm = model.arm
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    Q = rng.uniform(lo, hi, (400, 7))
+    cs, A, h = G.prisms(arm, model.volumes, Q)
+    obs = [(cs[i, 1] + rng.normal(0, 0.15, 3), rng.uniform(0.05, 0.3, 3)) for i in range(4)]
+    hit, sx = G.config_checks(arm, model.volumes, model.pairs, Q, obs, octagon=True)
+    ref = np.zeros(len(Q), bool)
+    for oc, os in obs:
+        ref |= G.obb_overlap(cs, A, h[None], oc, np.eye(3), 0.5 * os).any(-1)
+    hit1, _ = G.config_checks(arm, model.volumes, model.pairs, Q, obs)
+    assert np.array_equal(hit1, ref) and not (hit & ~hit1).any() and (hit1 & ~hit).any()
+    clear = np.flatnonzero(~hit & ~sx)[:200]
+    assert len(clear) > 50
+    sim = Playback(arm, model.volumes, model.pairs, obs, Q[clear[0]])
+    for i in clear:
+        sim.set(Q[i], np.zeros(7), np.zeros(7))
+    assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+
+
+def test_follower_waypoints_progress_to_goal(planned):
+    P = planned["path"]
+    H = R.PathFollowerHLP(P, np.zeros(7, bool), 0.6)
+    assert H.s[-1] > 0.6
+    assert np.allclose(H.waypoint(P[0]), R._at(P, H.s, 0.6))  # 0.6 rad along the path
+    assert np.allclose(H.waypoint(P[-1]), P[-1])
+    assert np.allclose(H.waypoint(P[0]), P[-1])  # progress never goes back
+
+
+def test_bad_options_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from waitr_warp.cli import app
+
+    for text, word in (("step=-1", "step"), ("bogus=1", "bogus"), ("seed=1.5", "seed"), ("step", "key=value")):
+        with pytest.raises(InputError, match=word):
+            R.RrtOptions.parse(text)
+    r = CliRunner().invoke(app, ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--hlp", "rrt",
+                                 "--hlp-options", "margin=5"])
+    assert r.exit_code == 2 and "margin" in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    r = CliRunner().invoke(app, ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--hlp", "rrx"])
+    assert r.exit_code == 2 and "rrt" in r.output and len(r.output.strip().splitlines()) == 1, r.output
+
+
+def test_study_accepts_armtd_rrt():
+    from waitr_warp.study import parse_methods
+
+    assert parse_methods("armtd+rrt,armtd+sl") == [("armtd", "rrt"), ("armtd", "sl")]
+    with pytest.raises(InputError):
+        parse_methods("waitr+rrt")
