@@ -292,6 +292,7 @@ def slice_obstacles_sliced(
     obs_h: wp.array2d(dtype=wp.vec3d),
     x: wp.array2d(dtype=wp.float64),
     rows: wp.array(dtype=wp.int32),
+    need_jac: int,
     # Data out:
     val: wp.array(dtype=wp.float64),
     jac: wp.array2d(dtype=wp.float64),
@@ -302,7 +303,8 @@ def slice_obstacles_sliced(
     ``kernels/collision.py``); the centre of volume v in slot slot0 + v, its generators in
     gen_slot0 + 3 v + (0, 1, 2) (half-axis, radial, radial); res (nworld * n_t, n_v) [m];
     obs_c, obs_h (nworld, n_o) obstacle centres and half sides [m]; x (nx, n_q) slice points, world w
-    at x[w % nx]. Outputs val (n_rows,) [m] (h < 0: certified apart) and jac (n_rows, n_q) [m].
+    at x[w % nx]. Outputs val (n_rows,) [m] (h < 0: certified apart) and, with need_jac != 0,
+    jac (n_rows, n_q) [m] (need_jac 0: jac is left untouched; values only, for the re-check).
     """
     i = wp.tid()
     r = rows[i]
@@ -353,6 +355,8 @@ def slice_obstacles_sliced(
     scale = wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]) + wp.abs(co[0]) + wp.abs(co[1]) + wp.abs(co[2])
     scale += wp.length(g0) + wp.length(g1) + wp.length(g2) + hb[0] + hb[1] + hb[2]
     val[i] = -(best - B_PAD * scale)
+    if need_jac == 0:
+        return
     for d in range(nf):
         jac[i, d] = wp.float64(0.0)
     if bi < 0:
@@ -478,6 +482,7 @@ def slice_self_sliced(
     res: wp.array2d(dtype=wp.vec3d),
     x: wp.array2d(dtype=wp.float64),
     rows: wp.array(dtype=wp.int32),
+    need_jac: int,
     # Data out:
     val: wp.array(dtype=wp.float64),
     jac: wp.array2d(dtype=wp.float64),
@@ -486,7 +491,7 @@ def slice_self_sliced(
 
     rows: (n_rows,) flattened r * n_p + p (r = w * n_t + interval, the ``sd`` layout with one
     obstacle slot); volume centres in slot0 + v, generators in gen_slot0 + 3 v + g; res
-    (nworld * n_t, n_vol) [m]; x (nx, n_q). Outputs val (n_rows,) [m], h < 0 certified; jac (n_rows, n_q).
+    (nworld * n_t, n_vol) [m]; x (nx, n_q). Outputs val (n_rows,) [m], h < 0 certified; jac (n_rows, n_q) only with need_jac != 0.
     """
     i = wp.tid()
     r = rows[i]
@@ -537,6 +542,8 @@ def slice_self_sliced(
     scale = wp.abs(dd[0]) + wp.abs(dd[1]) + wp.abs(dd[2]) + hb[0] + hb[1] + hb[2]
     scale += wp.length(a0) + wp.length(a1) + wp.length(a2) + wp.length(b0) + wp.length(b1) + wp.length(b2)
     val[i] = -(best - B_PAD * scale)
+    if need_jac == 0:
+        return
     for d in range(nf):
         jac[i, d] = wp.float64(0.0)
     if bi < 0:

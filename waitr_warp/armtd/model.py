@@ -11,6 +11,7 @@ self-intersection rows (``kernels/armtd.py``), obstacle rows (``kernels/collisio
 from __future__ import annotations
 
 import math
+import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -289,8 +290,12 @@ def set_state(m: ArmtdModel, d: ArmtdData, q0, qd0):
     d.dka_dev.assign(d.dka)
 
 
-def reach(m: ArmtdModel, d: ArmtdData, q0, qd0):
-    """JRS (cos/sin per joint), FK, volumes, self-intersection rows and obstacle rows of every world."""
+def reach(m: ArmtdModel, d: ArmtdData, q0, qd0, times: dict | None = None):
+    """JRS (cos/sin per joint), FK, volumes, self-intersection rows and obstacle rows of every world.
+
+    ``times``, when given, receives the wall time [s] of the sets ("sets": JRS, FK, volumes, self
+    rows) and of the obstacle half-spaces with their screening flags ("screen")."""
+    t0 = time.perf_counter()
     set_state(m, d, q0, qd0)
     rd, s = d.rd, m.settings
     rd.arena.flags.zero_()
@@ -304,7 +309,10 @@ def reach(m: ArmtdModel, d: ArmtdData, q0, qd0):
         wp.launch(karmtd.build_self, dim=(d.nworld, rd.n_t), device=m.device,
                   inputs=[m.pair_a, m.pair_b, rd.n_t, int(L.VOLC), m.diff_slot, rd.vol_gen, rd.vol_box],
                   outputs=[rd.arena, sd.A, sd.b, sd.n_rows, sd.need, sd.active])
+    t1 = time.perf_counter()
     col.build(m.reach, rd, d.cd)
+    if times is not None:
+        times["sets"], times["screen"] = t1 - t0, time.perf_counter() - t1
 
 
 class SlicedObstacleSlicer:
@@ -324,17 +332,24 @@ class SlicedObstacleSlicer:
         self.val = wp.zeros(n, dtype=wp.float64, device=dev)
         self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=dev)
 
-    def launch(self, k: np.ndarray):
+    def launch(self, k: np.ndarray, jac: bool = True):
+        """One launch over every row at k ((n_q,) or (nx, n_q)): values, and the Jacobian with ``jac``."""
         self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self.n:
             d, cd = self.d, self.d.cd
             wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device,
                       inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
-                              cd.obs_h, self.x, self.rows], outputs=[self.val, self.jac])
+                              cd.obs_h, self.x, self.rows, int(bool(jac))], outputs=[self.val, self.jac])
 
     def __call__(self, k: np.ndarray):
+        """(values (n,) [m], Jacobian (n, n_q) [m]) at k."""
         self.launch(k)
         return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()
+
+    def values(self, k: np.ndarray) -> np.ndarray:
+        """Values (n,) [m] at k only (the Jacobian is not computed: about half the kernel's work)."""
+        self.launch(k, jac=False)
+        return self.val.numpy()[: self.n].copy()
 
 
 class SlicedSelfSlicer(SlicedObstacleSlicer):
@@ -351,10 +366,10 @@ class SlicedSelfSlicer(SlicedObstacleSlicer):
         self.val = wp.zeros(max(self.n, 1), dtype=wp.float64, device=m.device)
         self.jac = wp.zeros((max(self.n, 1), m.n_q), dtype=wp.float64, device=m.device)
 
-    def launch(self, k: np.ndarray):
+    def launch(self, k: np.ndarray, jac: bool = True):
         self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self.n:
             m, d = self.m, self.d
             wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device,
                       inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x,
-                              self.rows], outputs=[self.val, self.jac])
+                              self.rows, int(bool(jac))], outputs=[self.val, self.jac])

@@ -38,6 +38,17 @@ class _Concat:
             return np.zeros(0), np.zeros((0, len(x)))
         return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
+    def values(self, x):
+        """Values only (n,) (the sliced kernels then skip the Jacobian)."""
+        out = [_values(p, x) for p in self.parts]
+        return np.concatenate(out) if out else np.zeros(0)
+
+
+def _values(slicer, x) -> np.ndarray:
+    """Row values of a slicer at x, without the Jacobian where the slicer can skip it."""
+    f = getattr(slicer, "values", None)
+    return f(x) if f is not None else slicer(x)[0]
+
 
 def _world_rows(rows: np.ndarray, w: int, per_world: int) -> np.ndarray:
     return rows[(rows >= w * per_world) & (rows < (w + 1) * per_world)]
@@ -53,11 +64,17 @@ class ArmtdPlanner:
         margin: IPOPT is asked for h <= -margin on obstacle and self pairs (the re-check needs h <= 0).
         hessian: "cost" (IPOPT's exact mode with the cost's Hessian only, constraint curvature left
             out: a Gauss-Newton-like step, fast for these near-linear constraints) or "lbfgs".
+        select_pad [m]: working-set selection of the screened rows (None: IPOPT sees every screened
+            row). A row enters IPOPT's working set when its linearisation at x0 can reach above
+            -margin - select_pad somewhere on [-1, 1]^n; after each solve every screened row is
+            evaluated at the solution and the dropped rows above -margin - select_pad are added and
+            IPOPT re-solved from there (at most ``select_rounds`` rounds). Only a speed heuristic: the
+            re-check still evaluates every row (screened pairs included) before a plan is accepted.
     """
 
     def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
                  nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
-                 hessian: str = "cost"):
+                 hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -66,6 +83,10 @@ class ArmtdPlanner:
         self.time_limit = s.t_plan if s.time_limit is None else s.time_limit
         self.margin = margin
         self.hessian = hessian
+        if select_pad is not None and not (np.isfinite(select_pad) and select_pad >= 0):
+            raise ValueError(f"select_pad = {select_pad}: must be None or a finite number >= 0 [m]")
+        self.select_pad = select_pad
+        self.select_rounds = max(int(select_rounds), 1)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -113,14 +134,14 @@ class ArmtdPlanner:
         rows = _world_rows(self.all_col, w, cd.pairs_per_world)
         _, cs, ss = self._rc[w]
         if cs.n:
-            h = cs(x)[0]
+            h = _values(cs, x)
             if not h.max() <= 0.0:
                 i = int(np.argmax(h))
                 t, vol, o = cd.unflatten(np.array([rows[i]]))
                 return False, (f"collision of {self.m.volumes[int(vol[0])].name} with obstacle {int(o[0])} in "
                                f"interval {int(t[0])} (h = {h[i]:.3g})")
         if ss is not None and ss.n:
-            h = ss(x)[0]
+            h = _values(ss, x)
             if not h.max() <= 0.0:
                 return False, f"self-intersection (h = {h.max():.3g})"
         return True, ""
@@ -129,11 +150,15 @@ class ArmtdPlanner:
         """One iteration of every world from (q0, qd0) ((nworld, n_q) or (n_q,)) towards ``waypoints``.
 
         Returns one PlanResult per world; ``res.k`` is x in [-1, 1]^n_q (k^a = :meth:`ka`).
+        ``res.times`` [s]: sets (JRS, FK, volumes, self rows), screen (obstacle half-spaces and
+        screening flags, the active-row lists, working-set selection), ipopt (all solves, callbacks
+        included), callbacks, recheck, reach (sets + screen, shared by all worlds), total.
         """
         t_start = time.perf_counter()
         nw, n = self.nworld, self.m.n_q
         WP = np.broadcast_to(np.asarray(waypoints, float), (nw, n))
-        M.reach(self.m, self.d, q0, qd0)
+        tr = {}
+        M.reach(self.m, self.d, q0, qd0, times=tr)
         flags = self.d.rd.arena.flags.numpy()
         if np.any(flags[:, 1]):
             return [PlanResult(k=None, status="capacity", reason="PZ scratch overflow: arena capacity exceeded",
@@ -143,30 +168,50 @@ class ArmtdPlanner:
         self_rows = col.active_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         s = self.m.settings
         out = []
-        t_sets = t1 - t_start
+        t_rows = time.perf_counter() - t1
+        t_sets = time.perf_counter() - t_start
         for w in range(nw):
             tw = time.perf_counter()
             cr = _world_rows(col_rows, w, self.d.cd.pairs_per_world)
             sr = _world_rows(self_rows, w, self.d.sd.pairs_per_world)
-            geo, _, _ = self._slicers(cr, sr)
             lim = self.limit_rows(w)
             f0, f1 = final_affine(self.d.q0[w], self.d.qd0[w], self.d.ca[w], self.d.dka[w], s.t_plan, s.t_final)
-            # every row, the exact limit rows included, is asked for <= -margin (IPOPT's tolerances
-            # would otherwise let a limit row end a hair above 0 and fail the re-check)
-            nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
-            n_con = lim.n + geo.n
-            res = PlanResult(k=None, status="infeasible", n_active=n_con,
+            ki = None if k_init is None else np.asarray(k_init, float).reshape(nw, n)[w]
+            x0 = np.zeros(n) if ki is None else np.clip(ki, -1.0, 1.0)
+            res = PlanResult(k=None, status="infeasible", n_active=lim.n + len(cr) + len(sr),
                              n_rows=lim.n + len(_world_rows(self.all_col, w, self.d.cd.pairs_per_world))
                              + len(_world_rows(self.all_self, w, self.d.sd.pairs_per_world)))
-            remaining = self.time_limit - (time.perf_counter() - t_start)
+            full, _, _ = self._slicers(cr, sr)
+            keep_c, keep_s = self._select(cr, sr, full, x0)
+            t_sel = time.perf_counter() - tw
             t3 = time.perf_counter()
-            x = None
-            if remaining <= 0.01:
-                res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
-            else:
-                ki = None if k_init is None else np.asarray(k_init, float).reshape(nw, n)[w]
-                x = _solve(nlp, res, n, n_con, ki, remaining, self.margin, self.hessian)
+            x, t_cb, n_eval, rounds, n_work = None, 0.0, 0, 0, 0
+            while True:
+                rounds += 1
+                geo, _, _ = self._slicers(cr[keep_c], sr[keep_s])
+                # every row, the exact limit rows included, is asked for <= -margin (IPOPT's tolerances
+                # would otherwise let a limit row end a hair above 0 and fail the re-check)
+                nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
+                n_con = lim.n + geo.n
+                n_work = n_con
+                remaining = self.time_limit - (time.perf_counter() - t_start)
+                if remaining <= 0.01:
+                    res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
+                    x = None
+                    break
+                x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian)
+                t_cb += nlp.t_callbacks
+                n_eval += nlp.n_eval
+                if x is None or self.select_pad is None or rounds >= self.select_rounds:
+                    break
+                # rows left out of the working set that the solution comes close to: add and re-solve
+                x = np.clip(x, -1.0, 1.0)
+                add_c, add_s = self._near(cr, sr, full, keep_c, keep_s, x)
+                if not (add_c.any() or add_s.any()):
+                    break
+                keep_c, keep_s, x0 = keep_c | add_c, keep_s | add_s, x
             t4 = time.perf_counter()
+            res.n_active = n_work
             if x is not None:
                 x = np.clip(x, -1.0, 1.0)
                 ok, why = self.recheck(w, x)
@@ -177,12 +222,29 @@ class ArmtdPlanner:
                     res.status, res.reason = "timeout", f"time limit: certified after {total:.3f} s"
                 else:
                     res.reason = why
-            res.iterations = nlp.n_eval
-            res.times = {"reach": t_sets, "ipopt": t4 - t3, "callbacks": nlp.t_callbacks,
-                         "recheck": time.perf_counter() - t4,
+            res.iterations = n_eval
+            res.times = {"reach": t_sets, "sets": tr.get("sets", 0.0), "screen": tr.get("screen", 0.0) + t_rows + t_sel,
+                         "ipopt": t4 - t3, "callbacks": t_cb, "recheck": time.perf_counter() - t4,
+                         "rounds": rounds,
                          "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start}
             out.append(res)
         return out
+
+    def _select(self, cr, sr, full, x0):
+        """Working-set masks (obstacle rows, self rows): rows whose linearisation at x0 can exceed
+        -margin - select_pad on the box [-1, 1]^n (all rows when select_pad is None)."""
+        kc, ks = np.ones(len(cr), bool), np.ones(len(sr), bool)
+        if self.select_pad is None or not full.n:
+            return kc, ks
+        v, J = full(x0)
+        reach_max = v - J @ x0 + np.abs(J).sum(axis=1)
+        keep = reach_max > -self.margin - self.select_pad
+        return keep[: len(cr)], keep[len(cr):]
+
+    def _near(self, cr, sr, full, kc, ks, x):
+        """Masks of the rows outside the working set with value > -margin - select_pad at x."""
+        v = full.values(x) > -self.margin - self.select_pad
+        return v[: len(cr)] & ~kc, v[len(cr):] & ~ks
 
 
 class _CostHessianNLP(_NLP):
