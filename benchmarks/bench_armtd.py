@@ -5,6 +5,14 @@
     .venv/bin/python benchmarks/bench_armtd.py --n 20 --json runs/armtd.json
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2          # 20 scenes: 2 per box count
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
+
+``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
+ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6) (every screened row in IPOPT, Jacobians
+at every evaluation, IPOPT tol 1e-6), "after" the defaults (working-set rows, values-only launches,
+tol 1e-4). Both print goals, crashes, MST and the mean per-stage times of an iteration [ms]: sets
+(JRS, FK, volumes, self rows), screen (obstacle half-spaces, screening, row selection), ipopt
+(callbacks included), callbacks, recheck (every row at the solution).
 
 Scenes: waitr_warp.armtd.scene.random_scene (the same as ``waitr worlds generate --robot fetch``).
 Everything runs in this process on the Warp CPU device (one core: Warp CPU kernels are single-threaded,
@@ -38,6 +46,8 @@ def main():
     ap.add_argument("--time-limit", type=float, default=None,
                     help="wall-time budget per planning iteration [s] (default t_plan = 0.5 s, the paper's); a large "
                          "value separates the sets' tightness from this machine's speed")
+    ap.add_argument("--compare", action="store_true",
+                    help="run each scene with the planner before the speed-ups and with the defaults, side by side")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
@@ -45,6 +55,7 @@ def main():
 
     wp.config.quiet = True
     from waitr_warp.armtd.model import ArmtdSettings, make_model
+    from waitr_warp.armtd.planner import ArmtdPlanner
     from waitr_warp.armtd.run import run_trial
     from waitr_warp.armtd.scene import random_scene
 
@@ -53,36 +64,52 @@ def main():
     settings = ArmtdSettings(sliced=not a.boxed, time_limit=a.time_limit)
     m = make_model(settings=settings)
     idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
-    results = []
+    variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6), "after": {}} if a.compare else {"": {}}
+    results = {v: [] for v in variants}
+    stages = {v: [] for v in variants}
     t0 = time.perf_counter()
     for i in idx:
         s = random_scene(i, a.seed, m)
-        r = run_trial(s, hlp=a.hlp, settings=settings)
-        r["n_obstacles"] = len(s.obstacles)
-        results.append(r)
-        print(f"{s.name} ({len(s.obstacles):2d} boxes): {r['outcome']:15s} it {r['iterations']:3d}  "
-              f"MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  {r['stop_reason'][:90]}", flush=True)
-    times = [t for r in results for t in r["planning_times_s"]]
-    goals = sum(r["outcome"] == "goal" for r in results)
-    crashes = sum(r["crashed"] for r in results)
-    viol = sum(r["outcome"] == "violation" for r in results)
-    npd = [r["normalized_path_distance"] for r in results if r["normalized_path_distance"] is not None]
+        for v, kw in variants.items():
+            rec = stages[v]
+            r = run_trial(s, hlp=a.hlp, settings=settings,
+                          planner=ArmtdPlanner(s.obstacles, settings=settings, **kw),
+                          log=lambda it, res, rec=rec: rec.append(res.times))
+            r["n_obstacles"] = len(s.obstacles)
+            r["variant"] = v
+            results[v].append(r)
+            print(f"{s.name} ({len(s.obstacles):2d} boxes){' ' + v if v else ''}: {r['outcome']:15s} it "
+                  f"{r['iterations']:3d}  MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  {r['stop_reason'][:80]}",
+                  flush=True)
     print()
     n = len(idx)
     sets = "boxed" if a.boxed else "sliced"
     print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
-          f"{platform.processor() or platform.machine()}, {time.perf_counter() - t0:.0f} s")
-    print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}")
-    print(f"{'this engine':22s}{f'{goals}/{n}':>10s}{f'{crashes}/{n}':>10s}{np.mean(times):10.4f}"
-          f"{(np.mean(npd) if npd else float('nan')):8.3f}")
+          f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
+          f"{time.perf_counter() - t0:.0f} s")
+    print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"
+          f"{'caps':>6s}{'timeouts':>10s}")
+    for v, res in results.items():
+        times = [t for r in res for t in r["planning_times_s"]]
+        goals = sum(r["outcome"] == "goal" for r in res)
+        crashes = sum(r["crashed"] for r in res)
+        npd = [r["normalized_path_distance"] for r in res if r["normalized_path_distance"] is not None]
+        tmo = sum("time limit" in r["stop_reason"] for r in res)
+        print(f"{('this engine ' + v):22s}{f'{goals}/{n}':>10s}{f'{crashes}/{n}':>10s}{np.mean(times):10.4f}"
+              f"{(np.mean(npd) if npd else float('nan')):8.3f}{1e3 * np.median(times):7.1f}ms"
+              f"{1e3 * np.percentile(times, 95):6.0f}ms{sum(r['outcome'] == 'safe_stop' for r in res):7d}"
+              f"{sum(r['outcome'] == 'iteration_limit' for r in res):6d}{tmo:10d}")
     print(f"{'paper (Table I, GPU)':22s}{'84/100':>10s}{'0/100':>10s}{PAPER['mst_s']:10.3f}{PAPER['mnpd']:8.3f}")
-    print(f"iterations {len(times)}; solve time median {1e3 * np.median(times):.1f} ms, p95 "
-          f"{1e3 * np.percentile(times, 95):.1f} ms; safe stops {sum(r['outcome'] == 'safe_stop' for r in results)}, "
-          f"iteration limits {sum(r['outcome'] == 'iteration_limit' for r in results)}, violations {viol}")
+    print("\nper-stage mean per iteration [ms] (timeouts: safe stops whose last failure was the time limit)")
+    keys = ("sets", "screen", "ipopt", "callbacks", "recheck", "total")
+    print(f"{'':22s}" + "".join(f"{k:>10s}" for k in keys) + f"{'iterations':>12s}")
+    for v, rec in stages.items():
+        print(f"{('this engine ' + v):22s}" + "".join(f"{1e3 * np.mean([t.get(k, 0.0) for t in rec]):10.1f}"
+                                                      for k in keys) + f"{len(rec):12d}")
     if a.json:
         os.makedirs(os.path.dirname(a.json) or ".", exist_ok=True)
         with open(a.json, "w") as f:
-            json.dump(results, f, indent=1)
+            json.dump([r for res in results.values() for r in res], f, indent=1)
 
 
 if __name__ == "__main__":

@@ -70,11 +70,17 @@ class ArmtdPlanner:
             evaluated at the solution and the dropped rows above -margin - select_pad are added and
             IPOPT re-solved from there (at most ``select_rounds`` rounds). Only a speed heuristic: the
             re-check still evaluates every row (screened pairs included) before a plan is accepted.
+        lazy: values-only kernel launches where IPOPT asks for constraint values alone and in the
+            re-check (False: every evaluation computes the Jacobian too, the earlier behaviour).
+        ipopt_tol: IPOPT's ``tol`` (optimality; the constraint tolerance is fixed at 1e-8).
+        (``select_pad=None, lazy=False, ipopt_tol=1e-6`` is the planner before these speed-ups,
+        ``bench_armtd.py --compare`` runs both.)
     """
 
     def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
                  nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
-                 hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4):
+                 hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
+                 lazy: bool = True, ipopt_tol: float = 1e-4):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -87,6 +93,7 @@ class ArmtdPlanner:
             raise ValueError(f"select_pad = {select_pad}: must be None or a finite number >= 0 [m]")
         self.select_pad = select_pad
         self.select_rounds = max(int(select_rounds), 1)
+        self.lazy, self.ipopt_tol = bool(lazy), float(ipopt_tol)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -133,15 +140,16 @@ class ArmtdPlanner:
         cd = self.d.cd
         rows = _world_rows(self.all_col, w, cd.pairs_per_world)
         _, cs, ss = self._rc[w]
+        val = _values if self.lazy else (lambda sl, y: sl(y)[0])
         if cs.n:
-            h = _values(cs, x)
+            h = val(cs, x)
             if not h.max() <= 0.0:
                 i = int(np.argmax(h))
                 t, vol, o = cd.unflatten(np.array([rows[i]]))
                 return False, (f"collision of {self.m.volumes[int(vol[0])].name} with obstacle {int(o[0])} in "
                                f"interval {int(t[0])} (h = {h[i]:.3g})")
         if ss is not None and ss.n:
-            h = _values(ss, x)
+            h = val(ss, x)
             if not h.max() <= 0.0:
                 return False, f"self-intersection (h = {h.max():.3g})"
         return True, ""
@@ -199,10 +207,13 @@ class ArmtdPlanner:
                     res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
                     x = None
                     break
-                x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian)
+                x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol)
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
-                if x is None or self.select_pad is None or rounds >= self.select_rounds:
+                # a sub-problem IPOPT did not solve (infeasible, iteration cap) is not re-solved with
+                # more rows: the re-check decides on its point
+                if (x is None or self.select_pad is None or rounds >= self.select_rounds
+                        or getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED):
                     break
                 # rows left out of the working set that the solution comes close to: add and re-solve
                 x = np.clip(x, -1.0, 1.0)
@@ -231,24 +242,75 @@ class ArmtdPlanner:
         return out
 
     def _select(self, cr, sr, full, x0):
-        """Working-set masks (obstacle rows, self rows): rows whose linearisation at x0 can exceed
-        -margin - select_pad on the box [-1, 1]^n (all rows when select_pad is None)."""
+        """Working-set masks (obstacle rows, self rows) at the start point x0: the rows that are a
+        local maximum over the intervals of their (volume, obstacle) or self pair (neighbouring
+        intervals' rows differ little, so the maximum stands for them) and whose linearisation at x0
+        can exceed -margin - select_pad on the box [-1, 1]^n (all rows when select_pad is None)."""
         kc, ks = np.ones(len(cr), bool), np.ones(len(sr), bool)
         if self.select_pad is None or not full.n:
             return kc, ks
         v, J = full(x0)
         reach_max = v - J @ x0 + np.abs(J).sum(axis=1)
-        keep = reach_max > -self.margin - self.select_pad
+        keep = (reach_max > -self.margin - self.select_pad) & self._local_max(cr, sr, v)
         return keep[: len(cr)], keep[len(cr):]
 
     def _near(self, cr, sr, full, kc, ks, x):
-        """Masks of the rows outside the working set with value > -margin - select_pad at x."""
-        v = full.values(x) > -self.margin - self.select_pad
-        return v[: len(cr)] & ~kc, v[len(cr):] & ~ks
+        """Masks of the rows outside the working set to add after a solve at x: every row above
+        -margin (IPOPT's bound) and the interval-wise local maxima above -margin - select_pad."""
+        v = full.values(x)
+        add = (v > -self.margin) | ((v > -self.margin - self.select_pad) & self._local_max(cr, sr, v))
+        return add[: len(cr)] & ~kc, add[len(cr):] & ~ks
+
+    def _local_max(self, cr, sr, v):
+        """(len(cr) + len(sr),) bool: the row's value is >= those of the same pair's rows in the two
+        neighbouring intervals (rows not in cr/sr count as -inf)."""
+        cd, sd = self.d.cd, self.d.sd
+        return np.concatenate([_interval_local_max(cr, v[: len(cr)], cd.n_v * cd.n_o),
+                               _interval_local_max(sr, v[len(cr):], sd.n_v * sd.n_o)])
 
 
-class _CostHessianNLP(_NLP):
-    """_NLP with the Hessian of the (quadratic, separable) cost: 2 obj_factor f1^2 on the diagonal."""
+def _interval_local_max(rows, v, period: int) -> np.ndarray:
+    """Rows flattened as r * period + pair (r = world * n_t + interval): True where v is >= the
+    values of the same pair in intervals r - 1 and r + 1 (absent rows: -inf)."""
+    if not len(rows):
+        return np.zeros(0, bool)
+    key, r = rows % period, rows // period
+    order = np.lexsort((r, key))
+    ks, rs, vs = key[order], r[order], v[order]
+    same_prev = np.r_[False, (ks[1:] == ks[:-1]) & (rs[1:] == rs[:-1] + 1)]
+    same_next = np.r_[same_prev[1:], False]
+    prev = np.where(same_prev, np.r_[-np.inf, vs[:-1]], -np.inf)
+    nxt = np.where(same_next, np.r_[vs[1:], -np.inf], -np.inf)
+    out = np.empty(len(rows), bool)
+    out[order] = (vs >= prev) & (vs >= nxt)
+    return out
+
+
+class _LazyNLP(_NLP):
+    """_NLP whose constraint values are computed without the Jacobian where IPOPT asks for values
+    only (its line-search trial points); the Jacobian call at a point computes both (one launch)."""
+
+    _xv = None
+
+    def constraints(self, x):
+        if self._x is not None and np.array_equal(x, self._x):
+            return self._v
+        if self._xv is not None and np.array_equal(x, self._xv):
+            return self._vv
+        t0 = time.perf_counter()
+        parts = [p(x)[0] if not hasattr(p, "values") else p.values(x)
+                 for p in (self.con, self.col) if p is not None and p.n]
+        self._vv = np.concatenate(parts) if parts else np.zeros(0)
+        self._xv = np.array(x, copy=True)
+        self.t_callbacks += time.perf_counter() - t0
+        self.n_values += 1
+        return self._vv
+
+    n_values = 0
+
+
+class _CostHessianNLP(_LazyNLP):
+    """_LazyNLP with the Hessian of the (quadratic, separable) cost: 2 obj_factor f1^2 on the diagonal."""
 
     def hessianstructure(self):
         n = self.g.shape[0]
@@ -258,11 +320,23 @@ class _CostHessianNLP(_NLP):
         return 2.0 * obj_factor * self.g ** 2 + 1e-9
 
 
-OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-6), ("constr_viol_tol", 1e-8), ("max_iter", 60),
+#: tol is ArmtdPlanner(ipopt_tol=1e-4) (was 1e-6): the cost is in rad^2 and a plan's acceptance is the
+#: re-check, not IPOPT's optimality (the constraint tolerance stays 1e-8, every row asked for <= -margin)
+class _EagerCostHessianNLP(_NLP):
+    """_NLP (values and Jacobian at every evaluation) with the cost's Hessian (the earlier behaviour)."""
+
+    hessianstructure = _CostHessianNLP.hessianstructure
+    hessian = _CostHessianNLP.hessian
+
+
+#: IPOPT statuses of a solved problem (Solve_Succeeded, Solved_To_Acceptable_Level)
+IPOPT_SOLVED = (0, 1)
+OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_iter", 60),
            ("mu_strategy", "adaptive"))
 
 
-def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str):
+def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str,
+           lazy: bool = True, tol: float = 1e-4):
     """IPOPT on ``nlp`` from k_init (or 0), bounds x in [-1, 1]; fills res and returns x (None on error
     or when IPOPT's wall-time limit cut it off). With no rows the separable minimiser, clipped."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
@@ -271,11 +345,11 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
         x = np.clip(np.divide(nlp.g * (nlp.wp - nlp.q0), den, out=np.zeros(n), where=den > 0), -1, 1)
         res.ipopt_status, res.cost = "no active constraints", nlp.objective(x)
         return x
-    if hessian == "cost":
-        nlp.__class__ = _CostHessianNLP
+    nlp.__class__ = {(True, True): _CostHessianNLP, (True, False): _EagerCostHessianNLP,
+                     (False, True): _LazyNLP, (False, False): _NLP}[(hessian == "cost", lazy)]
     prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                            cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
-    opts = OPTIONS + (("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
+    opts = OPTIONS + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
                       ("max_wall_time", float(max(remaining - 0.02, 0.01))))
     for key, val in opts:
         prob.add_option(key, val)
@@ -284,6 +358,7 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
     except Exception as e:  # noqa: BLE001 - solver failures brake, they never crash the trial
         res.status, res.reason = "solver_error", str(e)
         return None
+    nlp.ipopt_code = int(info["status"])
     msg = info["status_msg"]
     res.ipopt_status = msg.decode() if isinstance(msg, bytes) else str(msg)
     res.cost = float(info["obj_val"])
