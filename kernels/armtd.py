@@ -303,8 +303,10 @@ def slice_obstacles_sliced(
     ``kernels/collision.py``); the centre of volume v in slot slot0 + v, its generators in
     gen_slot0 + 3 v + (0, 1, 2) (half-axis, radial, radial); res (nworld * n_t, n_v) [m];
     obs_c, obs_h (nworld, n_o) obstacle centres and half sides [m]; x (nx, n_q) slice points, world w
-    at x[w % nx]. Outputs val (n_rows,) [m] (h < 0: certified apart) and, with need_jac != 0,
-    jac (n_rows, n_q) [m] (need_jac 0: jac is left untouched; values only, for the re-check).
+    at x[w % nx]. need_jac 1: outputs val (n_rows,) [m] (h < 0: certified apart) and jac
+    (n_rows, n_q) [m]; 0: val only (jac untouched); 2: sign only, for the re-check: the search over
+    the normals stops at the first that certifies the pair (val < 0 then is that normal's value, a
+    sound certificate >= the full search's h; h >= 0 only where no normal certifies, as with 0/1).
     """
     i = wp.tid()
     r = rows[i]
@@ -324,12 +326,28 @@ def slice_obstacles_sliced(
     co = obs_c[w, o]
     hb = obs_h[w, o] + res[t, v]
     dc = c - co
+    # rounding pad: float64 error of the dot products and sums (relative, about 20 ulp)
+    scale = wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]) + wp.abs(co[0]) + wp.abs(co[1]) + wp.abs(co[2])
+    scale += wp.length(g0) + wp.length(g1) + wp.length(g2) + hb[0] + hb[1] + hb[2]
+    pad = B_PAD * scale
+    ldc = wp.length(dc)
+    if need_jac == 2 and ldc > wp.float64(0.0):
+        # sign only: the centre direction certifies most far pairs at once
+        e = _support_gap(dc / ldc, dc, g0, g1, g2, hb)
+        if e > pad:
+            val[i] = -(e - pad)
+            return
     D = _dirs(g0, g1, g2)
     best = -H_NONE
     bi = int(-1)
     bj = int(-1)
+    done = int(0)
     for a in range(NDIR):
+        if done == 1:
+            break
         for b in range(a + 1, NDIR):
+            if done == 1:
+                break
             n = wp.cross(D[a], D[b])
             ln = wp.length(n)
             if ln <= PARALLEL_TOL * wp.length(D[a]) * wp.length(D[b]) or ln == wp.float64(0.0):
@@ -344,18 +362,16 @@ def slice_obstacles_sliced(
                     best = e
                     bi = a
                     bj = b + NDIR * sgn
-    ldc = wp.length(dc)
-    if ldc > wp.float64(0.0):
+                    if need_jac == 2 and best > pad:
+                        done = 1
+    if ldc > wp.float64(0.0) and done == 0:
         e = _support_gap(dc / ldc, dc, g0, g1, g2, hb)
         if e > best:
             best = e
             bi = NDIR
             bj = 0
-    # rounding pad: float64 error of the dot products and sums (relative, about 20 ulp)
-    scale = wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]) + wp.abs(co[0]) + wp.abs(co[1]) + wp.abs(co[2])
-    scale += wp.length(g0) + wp.length(g1) + wp.length(g2) + hb[0] + hb[1] + hb[2]
-    val[i] = -(best - B_PAD * scale)
-    if need_jac == 0:
+    val[i] = -(best - pad)
+    if need_jac != 1:
         return
     for d in range(nf):
         jac[i, d] = wp.float64(0.0)
@@ -491,7 +507,7 @@ def slice_self_sliced(
 
     rows: (n_rows,) flattened r * n_p + p (r = w * n_t + interval, the ``sd`` layout with one
     obstacle slot); volume centres in slot0 + v, generators in gen_slot0 + 3 v + g; res
-    (nworld * n_t, n_vol) [m]; x (nx, n_q). Outputs val (n_rows,) [m], h < 0 certified; jac (n_rows, n_q) only with need_jac != 0.
+    (nworld * n_t, n_vol) [m]; x (nx, n_q). Outputs val (n_rows,) [m], h < 0 certified; jac (n_rows, n_q) only with need_jac 1.
     """
     i = wp.tid()
     r = rows[i]
@@ -542,7 +558,7 @@ def slice_self_sliced(
     scale = wp.abs(dd[0]) + wp.abs(dd[1]) + wp.abs(dd[2]) + hb[0] + hb[1] + hb[2]
     scale += wp.length(a0) + wp.length(a1) + wp.length(a2) + wp.length(b0) + wp.length(b1) + wp.length(b2)
     val[i] = -(best - B_PAD * scale)
-    if need_jac == 0:
+    if need_jac != 1:
         return
     for d in range(nf):
         jac[i, d] = wp.float64(0.0)

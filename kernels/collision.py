@@ -74,6 +74,7 @@ def build_collision(
     obs_c: wp.array2d(dtype=wp.vec3d),
     obs_h: wp.array2d(dtype=wp.vec3d),
     obs_n: wp.array(dtype=wp.int32),
+    far_rows: int,
     # Data out:
     hn: wp.array4d(dtype=wp.vec3d),
     hb: wp.array4d(dtype=wp.float64),
@@ -86,7 +87,9 @@ def build_collision(
 
     ball: (n_v,) ball radii [m]; slot0: first volume-centre slot (VOLC); gen, box: (nworld * n_t, n_v)
     from ``volumes_pz``; obs_c, obs_h: (nworld, max_o) obstacle centres and half side lengths [m],
-    the first obs_n[w] of world w in use (the rest padding, never read).
+    the first obs_n[w] of world w in use (the rest padding, never read). far_rows 0: pairs that
+    screening test (1) separates get no rows (nrow = need = 0; certified for all of K by that test),
+    for callers that read only the flags; 1: every pair's rows.
     Outputs, first axis the arena row w * n_t + t: hn (.., n_v, max_o, cap) unit normals and hb
     (..., cap) offsets of the rows; nrow (row, v, o) rows stored (<= cap); need rows required
     (> cap: overflow, the host raises); active 1 when the pair may collide for some k in K (both
@@ -132,6 +135,12 @@ def build_collision(
         hi = pz_sup(A, t, s, i) + ext[i]
         if lo - (co[i] + ho[i]) > SCREEN_TOL or (co[i] - ho[i]) - hi > SCREEN_TOL:
             overlap = 0
+    if overlap == 0 and far_rows == 0:
+        nrow[t, v, o] = 0
+        need[t, v, o] = 0
+        aabb_active[t, v, o] = 0
+        active[t, v, o] = 0
+        return
     # half-space rows, with screening test (2) on each
     cnt = int(0)
     req = int(0)

@@ -259,7 +259,7 @@ def test_sliced_constraints_tighter_sound_and_differentiable(model):
     scene = random_scene(40, 0, model)
     d = M.make_data(model, scene.obstacles)
     qd0 = rng.uniform(-1, 1, 7)
-    M.reach(model, d, scene.start, qd0)
+    M.reach(model, d, scene.start, qd0, half_spaces=True)
     rows = col.all_rows(d.cd)
     boxed = col.CollisionSlicer(model.reach, d.rd, d.cd, rows)
     sliced = M.SlicedObstacleSlicer(model, d, rows)

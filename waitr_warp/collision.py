@@ -158,9 +158,13 @@ def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = 
         active=wp.zeros(shape, dtype=wp.int32, device=dev), aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev))
 
 
-def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True):
+def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True, far_rows: bool = True):
     """Half-space representations and screening flags of every (w, t, v, o) in one launch (after
     ``reach``/``reach_all``).
+
+    ``far_rows=False``: pairs that the axis-aligned test separates over all of K get no half-space
+    rows (their flags are still set; a slicer over them reads no rows), for callers that use only
+    the flags (ARMTD's sliced constraints); it skips most of the kernel's work in sparse scenes.
 
     With ``check`` (one small copy to the host) raises :class:`CollisionCapacityError` when a pair
     needed more than ``cd.max_rows`` rows (the stored subset would still be sound, but incomplete).
@@ -170,7 +174,8 @@ def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True):
     if cd.n_o == 0:
         return
     wp.launch(kcol.build_collision, dim=(cd.nworld, cd.n_t, cd.n_v, cd.n_o), device=m.device,
-              inputs=[cd.ball, d.n_t, int(L.VOLC), d.arena, d.vol_gen, d.vol_box, cd.obs_c, cd.obs_h, cd.obs_n],
+              inputs=[cd.ball, d.n_t, int(L.VOLC), d.arena, d.vol_gen, d.vol_box, cd.obs_c, cd.obs_h, cd.obs_n,
+                      int(bool(far_rows))],
               outputs=[cd.A, cd.b, cd.n_rows, cd.need, cd.active, cd.aabb_active])
     if check:
         need = int(cd.need.numpy().max())

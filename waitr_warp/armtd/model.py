@@ -290,8 +290,12 @@ def set_state(m: ArmtdModel, d: ArmtdData, q0, qd0):
     d.dka_dev.assign(d.dka)
 
 
-def reach(m: ArmtdModel, d: ArmtdData, q0, qd0, times: dict | None = None):
+def reach(m: ArmtdModel, d: ArmtdData, q0, qd0, times: dict | None = None, half_spaces: bool | None = None):
     """JRS (cos/sin per joint), FK, volumes, self-intersection rows and obstacle rows of every world.
+
+    ``half_spaces``: the boxed obstacle half-space rows of every pair (default: only with
+    ``settings.sliced`` False; the sliced constraints read only the screening flags, so pairs the
+    axis-aligned test separates then get no boxed rows).
 
     ``times``, when given, receives the wall time [s] of the sets ("sets": JRS, FK, volumes, self
     rows) and of the obstacle half-spaces with their screening flags ("screen")."""
@@ -310,7 +314,7 @@ def reach(m: ArmtdModel, d: ArmtdData, q0, qd0, times: dict | None = None):
                   inputs=[m.pair_a, m.pair_b, rd.n_t, int(L.VOLC), m.diff_slot, rd.vol_gen, rd.vol_box],
                   outputs=[rd.arena, sd.A, sd.b, sd.n_rows, sd.need, sd.active])
     t1 = time.perf_counter()
-    col.build(m.reach, rd, d.cd)
+    col.build(m.reach, rd, d.cd, far_rows=(not s.sliced) if half_spaces is None else bool(half_spaces))
     if times is not None:
         times["sets"], times["screen"] = t1 - t0, time.perf_counter() - t1
 
@@ -332,14 +336,15 @@ class SlicedObstacleSlicer:
         self.val = wp.zeros(n, dtype=wp.float64, device=dev)
         self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=dev)
 
-    def launch(self, k: np.ndarray, jac: bool = True):
-        """One launch over every row at k ((n_q,) or (nx, n_q)): values, and the Jacobian with ``jac``."""
+    def launch(self, k: np.ndarray, jac: bool | int = True):
+        """One launch over every row at k ((n_q,) or (nx, n_q)): values, and the Jacobian with ``jac``
+        (the kernel's need_jac: 1/True, 0/False, or 2: certificate signs only, see :meth:`signs`)."""
         self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self.n:
             d, cd = self.d, self.d.cd
             wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device,
                       inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
-                              cd.obs_h, self.x, self.rows, int(bool(jac))], outputs=[self.val, self.jac])
+                              cd.obs_h, self.x, self.rows, int(jac)], outputs=[self.val, self.jac])
 
     def __call__(self, k: np.ndarray):
         """(values (n,) [m], Jacobian (n, n_q) [m]) at k."""
@@ -349,6 +354,12 @@ class SlicedObstacleSlicer:
     def values(self, k: np.ndarray) -> np.ndarray:
         """Values (n,) [m] at k only (the Jacobian is not computed: about half the kernel's work)."""
         self.launch(k, jac=False)
+        return self.val.numpy()[: self.n].copy()
+
+    def signs(self, k: np.ndarray) -> np.ndarray:
+        """(n,) [m] for the re-check: < 0 exactly where :meth:`values` is < 0 (the search stops at the
+        first certifying normal, so a negative entry may be above the full value), otherwise the value."""
+        self.launch(k, jac=2)
         return self.val.numpy()[: self.n].copy()
 
 
@@ -372,4 +383,4 @@ class SlicedSelfSlicer(SlicedObstacleSlicer):
             m, d = self.m, self.d
             wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device,
                       inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x,
-                              self.rows, int(bool(jac))], outputs=[self.val, self.jac])
+                              self.rows, int(jac)], outputs=[self.val, self.jac])

@@ -73,14 +73,17 @@ class ArmtdPlanner:
         lazy: values-only kernel launches where IPOPT asks for constraint values alone and in the
             re-check (False: every evaluation computes the Jacobian too, the earlier behaviour).
         ipopt_tol: IPOPT's ``tol`` (optimality; the constraint tolerance is fixed at 1e-8).
-        (``select_pad=None, lazy=False, ipopt_tol=1e-6`` is the planner before these speed-ups,
+        half_spaces: :func:`waitr_warp.armtd.model.reach`'s argument (None: boxed rows of the pairs
+            the axis-aligned test separates only with ``settings.sliced`` False).
+        (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True`` is the planner before
+        these speed-ups,
         ``bench_armtd.py --compare`` runs both.)
     """
 
     def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
                  nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
                  hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
-                 lazy: bool = True, ipopt_tol: float = 1e-4):
+                 lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -93,7 +96,7 @@ class ArmtdPlanner:
             raise ValueError(f"select_pad = {select_pad}: must be None or a finite number >= 0 [m]")
         self.select_pad = select_pad
         self.select_rounds = max(int(select_rounds), 1)
-        self.lazy, self.ipopt_tol = bool(lazy), float(ipopt_tol)
+        self.lazy, self.ipopt_tol, self.half_spaces = bool(lazy), float(ipopt_tol), half_spaces
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -103,7 +106,7 @@ class ArmtdPlanner:
     def warmup(self, q0):
         """Load (compile on a cache miss) every kernel once, outside any time budget."""
         q0 = np.asarray(q0, float)
-        M.reach(self.m, self.d, q0, np.zeros_like(q0))
+        M.reach(self.m, self.d, q0, np.zeros_like(q0), half_spaces=self.half_spaces)
         self._slicers(self.all_col[:1], self.all_self[:1])[0](np.zeros(self.m.n_q))
 
     def _slicers(self, col_rows, self_rows):
@@ -140,7 +143,9 @@ class ArmtdPlanner:
         cd = self.d.cd
         rows = _world_rows(self.all_col, w, cd.pairs_per_world)
         _, cs, ss = self._rc[w]
-        val = _values if self.lazy else (lambda sl, y: sl(y)[0])
+        # signs(): the kernel stops at the first certifying normal (same h <= 0 decisions as values())
+        val = (lambda sl, y: sl.signs(y) if hasattr(sl, "signs") else _values(sl, y)) if self.lazy else (
+            lambda sl, y: sl(y)[0])
         if cs.n:
             h = val(cs, x)
             if not h.max() <= 0.0:
@@ -166,7 +171,7 @@ class ArmtdPlanner:
         nw, n = self.nworld, self.m.n_q
         WP = np.broadcast_to(np.asarray(waypoints, float), (nw, n))
         tr = {}
-        M.reach(self.m, self.d, q0, qd0, times=tr)
+        M.reach(self.m, self.d, q0, qd0, times=tr, half_spaces=self.half_spaces)
         flags = self.d.rd.arena.flags.numpy()
         if np.any(flags[:, 1]):
             return [PlanResult(k=None, status="capacity", reason="PZ scratch overflow: arena capacity exceeded",

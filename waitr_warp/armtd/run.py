@@ -107,11 +107,13 @@ class StraightLineHLP:
 
 def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
               max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
-              hlp_options=None) -> dict:
+              hlp_options=None, warm_start: bool = False) -> dict:
     """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
     RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
     violations, times, path). ``hlp_options``: RrtOptions, a dict or a "key=value,..." string (rrt only).
-    When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false)."""
+    When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false).
+    ``warm_start``: IPOPT starts from the executing plan's k^a (in the new K^a's coordinates,
+    clipped), else from the centre of K^a."""
     t_wall = time.perf_counter()
     pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
     m = pl.m
@@ -143,7 +145,12 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     while iterations < max_iterations:
         if plan is not None:
             q, qd, _ = T.state(*plan, t_p, t_p, t_f)
-        res = pl.plan(q, qd, H.waypoint(q))[0]
+        k_init = None
+        if warm_start and plan is not None:
+            # the executing plan's acceleration in the new iteration's K^a coordinates (eq. 36-37)
+            c, dk = s.ka_box(qd)
+            k_init = np.clip((plan[2] - c) / dk, -1.0, 1.0)
+        res = pl.plan(q, qd, H.waypoint(q), k_init=k_init)[0]
         iterations += 1
         times.append(res.times.get("total", 0.0))
         if log:
