@@ -8,9 +8,10 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
-ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True) (every screened row in
-IPOPT, Jacobians at every evaluation, IPOPT tol 1e-6, boxed half-spaces of every pair), "after" the
-defaults (working-set rows, values-only launches, tol 1e-4, no half-spaces for far pairs). Both print goals, crashes, MST and the mean per-stage times of an iteration [ms]: sets
+ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
+screened row in IPOPT, Jacobians at every evaluation, IPOPT tol 1e-6 and no acceptable-level stop,
+boxed half-spaces of every pair), "after" the defaults (working-set rows, values-only and sign-only
+launches, tol 1e-4 with the acceptable-level stop, no half-spaces for far pairs). Both print goals, crashes, MST and the mean per-stage times of an iteration [ms]: sets
 (JRS, FK, volumes, self rows), screen (obstacle half-spaces, screening, row selection), ipopt
 (callbacks included), callbacks, recheck (every row at the solution).
 
@@ -64,7 +65,8 @@ def main():
     settings = ArmtdSettings(sliced=not a.boxed, time_limit=a.time_limit)
     m = make_model(settings=settings)
     idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
-    variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True), "after": {}} if a.compare else {"": {}}
+    variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
+                "after": {}} if a.compare else {"": {}}
     results = {v: [] for v in variants}
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()

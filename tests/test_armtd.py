@@ -354,3 +354,77 @@ def test_cli_errors_are_one_line(tmp_path):
     assert r.exit_code != 0 and "goal" in r.output
     r = CliRunner().invoke(app, ["study", "--methods", "armtd+graph", "--random", "1", "--out", str(tmp_path / "s")])
     assert r.exit_code != 0 and "armtd+sl" in r.output
+
+
+def test_value_only_and_sign_modes_agree_with_full_evaluation(model):
+    """The kernels' values-only mode returns the full evaluation's values; the re-check's sign mode
+    makes the same h <= 0 decisions on every row and never reports below the full value; the
+    obstacle screening flags do not depend on whether far pairs get boxed half-spaces."""
+    from waitr_warp import collision as col
+
+    rng = np.random.default_rng(5)
+    scene = random_scene(45, 0, model)
+    d = M.make_data(model, scene.obstacles)
+    n_diff = n_pos = 0
+    for _ in range(2):
+        q0, qd0 = scene.start + rng.uniform(-0.3, 0.3, 7), rng.uniform(-1.5, 1.5, 7)
+        M.reach(model, d, q0, qd0, half_spaces=True)
+        act, aabb, nrow = d.cd.active.numpy().copy(), d.cd.aabb_active.numpy().copy(), d.cd.n_rows.numpy().copy()
+        M.reach(model, d, q0, qd0)  # sliced default: no rows for AABB-separated pairs
+        assert np.array_equal(act, d.cd.active.numpy()) and np.array_equal(aabb, d.cd.aabb_active.numpy())
+        far = aabb == 0
+        assert far.any() and np.all(d.cd.n_rows.numpy()[far] == 0) and np.all(nrow[far] > 0)
+        assert np.array_equal(d.cd.n_rows.numpy()[~far], nrow[~far])
+        sl = M.SlicedObstacleSlicer(model, d, col.all_rows(d.cd))
+        ss = M.SlicedSelfSlicer(model, d, col.all_rows(d.sd))
+        for _ in range(3):
+            x = rng.uniform(-1, 1, 7)
+            full, _ = sl(x)
+            v, s = sl.values(x), sl.signs(x)
+            assert np.array_equal(v, full)
+            assert np.array_equal(s <= 0, full <= 0) and np.all(s >= full)
+            assert np.array_equal(s[full >= 0], full[full >= 0])
+            n_diff += int(np.sum(s != full))
+            n_pos += int(np.sum(full > 0))
+            assert np.array_equal(ss.values(x), ss(x)[0])
+    assert n_diff > 0 and n_pos > 0  # the early exit happened, and some rows are not certified
+
+
+def test_interval_local_max():
+    from waitr_warp.armtd.planner import _interval_local_max
+
+    period = 4  # rows r * 4 + pair
+    rows = np.array([0 * 4 + 1, 1 * 4 + 1, 2 * 4 + 1, 3 * 4 + 1, 5 * 4 + 1, 1 * 4 + 2, 2 * 4 + 2])
+    v = np.array([0.1, 0.3, 0.2, 0.0, -0.5, -1.0, -2.0])
+    got = _interval_local_max(rows[::-1], v[::-1], period)[::-1]
+    # pair 1: r 1 is the peak; r 3 is above its absent r 4 but below r 2; r 5 stands alone; pair 2: r 1
+    assert got.tolist() == [False, True, False, False, True, True, False]
+
+
+def test_working_set_plans_pass_every_row(model):
+    """With the working set (rows that are interval-wise maxima, grown after each solve) IPOPT sees
+    fewer rows than screening leaves, and the certified plans satisfy every screened row and the
+    re-check of all rows; the planner without the working set certifies the same states."""
+    from waitr_warp import collision as col
+
+    scene = random_scene(52, 0, model)
+    fast = ArmtdPlanner(scene.obstacles)
+    full = ArmtdPlanner(scene.obstacles, select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True)
+    n_cert = n_fewer = 0
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    for i in range(4):
+        # along the way to the goal, moving towards it
+        q0 = scene.start + 0.1 * i * u
+        qd0 = 0.3 * i * u
+        wp_ = q0 + 0.5 * (scene.goal - q0) / max(np.abs(scene.goal - q0).max(), 1e-9)
+        r_full = full.plan(q0, qd0, wp_)[0]
+        r = fast.plan(q0, qd0, wp_)[0]
+        screened = len(col.active_rows(fast.d.cd)) + len(col.active_rows(fast.d.sd))
+        n_fewer += int(r.n_active < r_full.n_active and screened > 0)
+        assert r.ok == r_full.ok, (i, r.reason, r_full.reason)
+        if r.ok:
+            n_cert += 1
+            assert fast.recheck(0, r.k)[0] and full.recheck(0, r.k)[0]
+            geo, _, _ = fast._slicers(col.active_rows(fast.d.cd), col.active_rows(fast.d.sd))
+            assert geo.n == 0 or geo(r.k)[0].max() <= 0.0
+    assert n_cert >= 2 and n_fewer >= 1

@@ -73,9 +73,14 @@ class ArmtdPlanner:
         lazy: values-only kernel launches where IPOPT asks for constraint values alone and in the
             re-check (False: every evaluation computes the Jacobian too, the earlier behaviour).
         ipopt_tol: IPOPT's ``tol`` (optimality; the constraint tolerance is fixed at 1e-8).
+        acceptable: IPOPT's "acceptable" stop (:data:`ACCEPTABLE`): 4 consecutive iterates feasible to
+            1e-8 with the objective's relative change below 1e-4 end the solve; the dual infeasibility
+            is not required (the sliced rows are max-type, non-smooth, and IPOPT otherwise often spends
+            its 60 iterations polishing a feasible point). The re-check decides acceptance as before.
         half_spaces: :func:`waitr_warp.armtd.model.reach`'s argument (None: boxed rows of the pairs
             the axis-aligned test separates only with ``settings.sliced`` False).
-        (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True`` is the planner before
+        (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False`` is the
+        planner before
         these speed-ups,
         ``bench_armtd.py --compare`` runs both.)
     """
@@ -83,7 +88,8 @@ class ArmtdPlanner:
     def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
                  nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
                  hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
-                 lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None):
+                 lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None,
+                 acceptable: bool = True):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -97,6 +103,7 @@ class ArmtdPlanner:
         self.select_pad = select_pad
         self.select_rounds = max(int(select_rounds), 1)
         self.lazy, self.ipopt_tol, self.half_spaces = bool(lazy), float(ipopt_tol), half_spaces
+        self.acceptable = bool(acceptable)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -212,7 +219,8 @@ class ArmtdPlanner:
                     res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
                     x = None
                     break
-                x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol)
+                x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol,
+                           self.acceptable)
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
                 # a sub-problem IPOPT did not solve (infeasible, iteration cap) is not re-solved with
@@ -334,6 +342,11 @@ class _EagerCostHessianNLP(_NLP):
     hessian = _CostHessianNLP.hessian
 
 
+#: IPOPT's acceptable-level stop for ArmtdPlanner(acceptable=True): feasibility kept at 1e-8, the
+#: objective's relative change < 1e-4 over 4 iterates, complementarity < 1e-2, no dual-infeasibility test
+ACCEPTABLE = (("acceptable_iter", 4), ("acceptable_tol", 1e10), ("acceptable_dual_inf_tol", 1e10),
+              ("acceptable_constr_viol_tol", 1e-8), ("acceptable_compl_inf_tol", 1e-2),
+              ("acceptable_obj_change_tol", 1e-4))
 #: IPOPT statuses of a solved problem (Solve_Succeeded, Solved_To_Acceptable_Level)
 IPOPT_SOLVED = (0, 1)
 OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_iter", 60),
@@ -341,7 +354,7 @@ OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_i
 
 
 def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str,
-           lazy: bool = True, tol: float = 1e-4):
+           lazy: bool = True, tol: float = 1e-4, acceptable: bool = True):
     """IPOPT on ``nlp`` from k_init (or 0), bounds x in [-1, 1]; fills res and returns x (None on error
     or when IPOPT's wall-time limit cut it off). With no rows the separable minimiser, clipped."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
@@ -354,7 +367,7 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
                      (False, True): _LazyNLP, (False, False): _NLP}[(hessian == "cost", lazy)]
     prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                            cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
-    opts = OPTIONS + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
+    opts = OPTIONS + (ACCEPTABLE if acceptable else ()) + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
                       ("max_wall_time", float(max(remaining - 0.02, 0.01))))
     for key, val in opts:
         prob.add_option(key, val)
