@@ -335,16 +335,30 @@ class SlicedObstacleSlicer:
         self.x = wp.zeros((nx, m.n_q), dtype=wp.float64, device=dev)
         self.val = wp.zeros(n, dtype=wp.float64, device=dev)
         self.jac = wp.zeros((n, m.n_q), dtype=wp.float64, device=dev)
+        # on the CPU the slice point is written through a zero-copy view; launches are recorded once
+        # per mode (``record_cmd``) and replayed (a plain wp.launch packs every argument each call)
+        self._xv = self.x.numpy() if wp.get_device(dev).is_cpu else None
+        self._cmds = {}
+
+    def _record(self, mode: int):
+        d, cd = self.d, self.d.cd
+        return wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device, record_cmd=True,
+                         inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
+                                 cd.obs_h, self.x, self.rows, mode], outputs=[self.val, self.jac])
 
     def launch(self, k: np.ndarray, jac: bool | int = True):
         """One launch over every row at k ((n_q,) or (nx, n_q)): values, and the Jacobian with ``jac``
         (the kernel's need_jac: 1/True, 0/False, or 2: certificate signs only, see :meth:`signs`)."""
-        self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
+        if self._xv is not None:
+            self._xv[:] = k
+        else:
+            self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self.n:
-            d, cd = self.d, self.d.cd
-            wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device,
-                      inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
-                              cd.obs_h, self.x, self.rows, int(jac)], outputs=[self.val, self.jac])
+            mode = int(jac)
+            cmd = self._cmds.get(mode)
+            if cmd is None:
+                cmd = self._cmds[mode] = self._record(mode)
+            cmd.launch()
 
     def __call__(self, k: np.ndarray):
         """(values (n,) [m], Jacobian (n, n_q) [m]) at k."""
@@ -377,10 +391,8 @@ class SlicedSelfSlicer(SlicedObstacleSlicer):
         self.val = wp.zeros(max(self.n, 1), dtype=wp.float64, device=m.device)
         self.jac = wp.zeros((max(self.n, 1), m.n_q), dtype=wp.float64, device=m.device)
 
-    def launch(self, k: np.ndarray, jac: bool = True):
-        self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
-        if self.n:
-            m, d = self.m, self.d
-            wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device,
-                      inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x,
-                              self.rows, int(jac)], outputs=[self.val, self.jac])
+    def _record(self, mode: int):
+        m, d = self.m, self.d
+        return wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device, record_cmd=True,
+                         inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x,
+                                 self.rows, mode], outputs=[self.val, self.jac])

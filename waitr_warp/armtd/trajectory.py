@@ -60,6 +60,16 @@ class LimitRows:
                       + [f"q_lo_plan_{j + 1}" for j in self.lim] + [f"q_lo_final_{j + 1}" for j in self.lim]
                       + [f"qd_hi_{j + 1}" for j in range(nq)] + [f"qd_lo_{j + 1}" for j in range(nq)])
         self.n = len(self.names)
+        # the affine rows' parts (final position, speed at t_p) and the Jacobian's constant rows
+        self._f0, self._f1 = final_affine(self.q0, self.qd0, self.ca, self.dka, self.t_p, self.t_f)
+        self._gvp = self.dka * self.t_p
+        L, nl = self.lim, len(self.lim)
+        self._jac0 = np.zeros((self.n, nq))
+        for r, (g, sign) in ((1, (self._f1, 1.0)), (3, (self._f1, -1.0))):
+            self._jac0[r * nl + np.arange(nl), L] = sign * g[L]
+        self._jac0[4 * nl + np.arange(nq), np.arange(nq)] = self._gvp
+        self._jac0[4 * nl + nq + np.arange(nq), np.arange(nq)] = -self._gvp
+        self._rhi, self._rlo = np.arange(nl), 2 * nl + np.arange(nl)
 
     def _plan_extrema(self, x):
         """(max, d max/dx, min, d min/dx) of q over [0, t_p], per joint."""
@@ -80,19 +90,13 @@ class LimitRows:
 
     def __call__(self, x):
         x = np.asarray(x, float)
-        nq = self.q0.shape[0]
         hi, ghi, lo, glo = self._plan_extrema(x)
-        f0, f1 = final_affine(self.q0, self.qd0, self.ca, self.dka, self.t_p, self.t_f)
-        qf = f0 + f1 * x
+        qf = self._f0 + self._f1 * x
         vp = self.qd0 + (self.ca + self.dka * x) * self.t_p
-        gvp = self.dka * self.t_p
         L = self.lim
         vals = np.concatenate([hi[L] - self.q_hi[L], qf[L] - self.q_hi[L], self.q_lo[L] - lo[L], self.q_lo[L] - qf[L],
                                vp - self.qd_lim, -self.qd_lim - vp])
-        jac = np.zeros((self.n, nq))
-        nl = len(L)
-        for r, (g, sign) in enumerate(((ghi, 1.0), (f1, 1.0), (glo, -1.0), (f1, -1.0))):
-            jac[r * nl + np.arange(nl), L] = sign * g[L]
-        jac[4 * nl + np.arange(nq), np.arange(nq)] = gvp
-        jac[4 * nl + nq + np.arange(nq), np.arange(nq)] = -gvp
+        jac = self._jac0.copy()
+        jac[self._rhi, L] = ghi[L]
+        jac[self._rlo, L] = -glo[L]
         return vals, jac
