@@ -4,8 +4,10 @@ Per iteration: one launch per stage for all worlds (JRS, FK, volumes, self-inter
 obstacle rows; :func:`waitr_warp.armtd.model.reach`), sound screening of the pairs that hold for all
 of K, then IPOPT per world on x (k^a = ca + dka x) with the cost ||q(t_f; k) - q_des||^2 (affine in
 x) and the constraints: obstacle pairs h <= -MARGIN, self-intersection pairs h <= -MARGIN, joint
-position/speed limits (exact, :class:`~waitr_warp.armtd.trajectory.LimitRows`). A returned x is
-accepted only after an independent re-check of *every* row (screened pairs included) at x.
+position/speed limits (exact, :class:`~waitr_warp.armtd.trajectory.LimitRows`). IPOPT sees a working
+set of the screened rows (interval-wise maxima that can come near the bound, grown after each solve by
+the rows the solution comes close to; ``ArmtdPlanner(select_pad=...)``). A returned x is accepted only
+after an independent re-check of *every* row (screened pairs included) at x.
 
 Assumption (the paper's): the arm tracks the planned trajectory exactly (kinematic tracking), so the
 sets carry no tracking-error term; ``waitr_warp.armtd.run`` plays the plans back in MuJoCo that way.
@@ -216,7 +218,8 @@ class ArmtdPlanner:
                 n_work = n_con
                 remaining = self.time_limit - (time.perf_counter() - t_start)
                 if remaining <= 0.01:
-                    res.status, res.reason = "timeout", "time limit: the reachable sets took the whole budget"
+                    res.status, res.reason = "timeout", ("time limit: the reachable sets took the whole budget"
+                                                         if rounds == 1 else f"time limit: before IPOPT round {rounds}")
                     x = None
                     break
                 x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol,
