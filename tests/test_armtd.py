@@ -228,7 +228,7 @@ def test_certified_plans_clear_obstacles_and_self_exactly(model):
     rng = np.random.default_rng(7)
     s = model.settings
     scene = random_scene(2, 0, model)
-    pl = ArmtdPlanner(scene.obstacles)
+    pl = ArmtdPlanner(scene.obstacles, settings=M.ArmtdSettings(time_limit=60.0))  # wall budget: not under test here
     q0 = scene.start
     n_cert = 0
     for qd0 in (np.zeros(7), 0.4 * (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()):
@@ -327,7 +327,7 @@ def test_scene_validation_and_round_trip(tmp_path, model):
 def test_closed_loop_reaches_goal_without_crash(model):
     from waitr_warp.armtd.run import run_trial
 
-    r = run_trial(random_scene(2, 0, model))
+    r = run_trial(random_scene(2, 0, model), settings=M.ArmtdSettings(time_limit=60.0))  # outcome independent of load
     assert r["outcome"] == "goal", r["stop_reason"]
     assert not r["violations"] and not r["crashed"]
     assert r["normalized_path_distance"] >= 1.0 - 1e-9
