@@ -381,6 +381,13 @@ class Roadmap:
     build_time: float = 0.0
     stats: dict = field(default_factory=dict)
 
+    def edge_index(self) -> dict:
+        """{(a, b): edge index} of the edges (a < b); built once per roadmap (roadmaps are cached)."""
+        idx = self.__dict__.get("_edge_index")
+        if idx is None:
+            idx = self.__dict__["_edge_index"] = {(a, b): i for i, (a, b) in enumerate(self.edges.tolist())}
+        return idx
+
 
 _ROADMAPS: dict = {}
 
@@ -483,12 +490,18 @@ def build_roadmap(arm: ExtendedArm, n_nodes: int = 1000, seed: int = 0, max_tilt
 # Graph search
 
 
-def dijkstra(n: int, edges, weights, source: int, target: int) -> list[int] | None:
-    """Shortest path (node list) from source to target on an undirected graph, None if unreachable."""
-    adj = [[] for _ in range(n)]
-    for (a, b), w in zip(np.asarray(edges).tolist(), np.asarray(weights, float).tolist()):
-        adj[a].append((b, w))
-        adj[b].append((a, w))
+def dijkstra(n: int, edges, weights, source: int, target: int, alive=None, adj=None) -> list[int] | None:
+    """Shortest path (node list) from source to target on an undirected graph, None if unreachable.
+
+    Args:
+        n: node count. edges: (E, 2) node pairs; weights: (E,) lengths. alive: optional (E,) bools,
+            the edges to use (the others are skipped: the same path as a search on the alive edges
+            alone, their order kept). adj: :func:`adjacency` of (n, edges, weights), reused across
+            searches (then edges and weights are not read).
+    """
+    if adj is None:
+        adj = adjacency(n, edges, weights)
+    ok = [True] * len(adj.edges) if alive is None else list(alive)
     dist = [math.inf] * n
     prev = [-1] * n
     dist[source] = 0.0
@@ -499,7 +512,9 @@ def dijkstra(n: int, edges, weights, source: int, target: int) -> list[int] | No
             continue
         if u == target:
             break
-        for v, w in adj[u]:
+        for v, w, e in adj[u]:
+            if not ok[e]:
+                continue
             nd = d + w
             if nd < dist[v]:
                 dist[v], prev[v] = nd, u
@@ -510,6 +525,22 @@ def dijkstra(n: int, edges, weights, source: int, target: int) -> list[int] | No
     while path[-1] != source:
         path.append(prev[path[-1]])
     return path[::-1]
+
+
+class _Adjacency(list):
+    """Per node, the (neighbour, weight, edge index) of its edges in edge order; ``edges``: (E, 2)."""
+
+    edges: np.ndarray
+
+
+def adjacency(n: int, edges, weights) -> _Adjacency:
+    """The adjacency lists of the undirected graph (edges (E, 2), weights (E,)) for :func:`dijkstra`."""
+    adj = _Adjacency([] for _ in range(n))
+    adj.edges = np.asarray(edges).reshape(-1, 2)
+    for e, ((a, b), w) in enumerate(zip(adj.edges.tolist(), np.asarray(weights, float).tolist())):
+        adj[a].append((b, w, e))
+        adj[b].append((a, w, e))
+    return adj
 
 
 def _boxes_overlap(lo, hi, olo, ohi, margin) -> np.ndarray:
@@ -610,12 +641,13 @@ class GraphHLP(HighLevelPlanner):
         term_w = np.array(term_w, float)
 
         # search (lazy: check the unknown edges of each candidate path, repeat)
-        index = {(int(a), int(b)): i for i, (a, b) in enumerate(rm.edges)}
+        index = rm.edge_index()
+        # one adjacency of roadmap + terminal edges; each search skips the dead roadmap edges
+        adj = adjacency(N + 2, np.concatenate([rm.edges, term_edges]), np.concatenate([rm.length, term_w]))
+        term_alive = [True] * len(term_edges)
         searches = 0
         while True:
-            alive = status >= 0
-            route = dijkstra(N + 2, np.concatenate([rm.edges[alive], term_edges]),
-                             np.concatenate([rm.length[alive], term_w]), N, N + 1)
+            route = dijkstra(N + 2, None, None, N, N + 1, alive=(status >= 0).tolist() + term_alive, adj=adj)
             searches += 1
             if route is None:
                 break
