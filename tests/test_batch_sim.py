@@ -325,7 +325,7 @@ def test_backend_rule_and_names():
     from waitr_warp.sim.batch import describe_backend, pick_backend, simulator_name
 
     assert pick_backend("cpu", 1) == pick_backend("cpu", 32) == "mujoco"
-    assert pick_backend("cpu", 256) == "mujoco_warp"  # with a report of every world per step
+    assert pick_backend("cpu", 256) == "mujoco"  # with a report of every world per step too (re-measured)
     assert pick_backend("cpu", 4096, report=False) == "mujoco"  # stepping alone: MuJoCo C on CPU
     assert simulator_name("mujoco") == "MuJoCo C" and simulator_name("mujoco_warp") == "MuJoCo-Warp"
     assert describe_backend("mujoco_warp", "cuda:0", 64).startswith("simulator: MuJoCo-Warp")

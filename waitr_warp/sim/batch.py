@@ -28,8 +28,8 @@ Precision
 Backend choice
     :func:`pick_backend` returns "mujoco" (MuJoCo C, one ``mj_step`` per world in a loop) or
     "mujoco_warp" (:class:`BatchSim`), from a measurement (``measure=True``) or from the rule measured
-    here on CPU (:data:`CPU_MIN_NWORLD_REPORT`: MuJoCo-Warp wins on CPU only with many worlds and a
-    report per step) and estimated for CUDA (:data:`CUDA_MIN_NWORLD_REPORT`). :func:`simulator_name`
+    here on CPU (:data:`CPU_MIN_NWORLD_REPORT`: since the report became one launch, MuJoCo C wins on
+    CPU at every size) and estimated for CUDA (:data:`CUDA_MIN_NWORLD_REPORT`). :func:`simulator_name`
     gives the string to print ("MuJoCo C" / "MuJoCo-Warp"), :func:`describe_backend` a log line.
     :func:`make_batch` builds either backend behind one interface (:class:`LoopSim` is the MuJoCo C
     one: a list of :class:`SimWorld`).
@@ -64,15 +64,22 @@ _IGNORED_FIELDS = {"key_qpos", "key_qvel", "key_act", "key_time", "key_ctrl", "k
 #
 #   nworld                      1      8     32     64    128    512
 #   MuJoCo C, step only     49-74k  33k  36-55k  30-63k 33-61k   38k
-#   MuJoCo C, step + report   2.2-3.3k (flat: SimWorld.report costs ~300 us, the step ~20-30 us)
+#   MuJoCo C, step + report   2.2-3.3k (flat: SimWorld.report cost ~300 us then, the step ~20-30 us)
 #   MuJoCo-Warp CPU, step      49-98  416  1.6-2.5k 2.7-3.8k 4.1-4.7k 12k
 #   MuJoCo-Warp CPU, + reports 53-89  434  1.3-2.2k 2.3-3.6k 3.4-4.7k 7.8k
 #
 # A MuJoCo-Warp step on CPU costs ~10-20 ms whatever nworld up to ~32 (launch overhead of some
 # hundred single-threaded kernel launches), then ~80 us per world (float32, vs MuJoCo C's ~25 us).
-# So on CPU: stepping alone, MuJoCo C always; stepping with a report of every world after every
-# step (what a closed-loop trial does), MuJoCo-Warp from CPU_MIN_NWORLD_REPORT worlds on.
-CPU_MIN_NWORLD_REPORT = 64
+# Since the report became one Warp launch (sim/measure.py, 2026-12-16) MuJoCo C's step + report is
+# no longer flat at 2-3k: re-measured 2026-12-17 (same machine, `time_backends(n, "cpu", steps=20)`,
+# world-steps/s, after a warm-up call):
+#
+#   nworld                      8      64     256    512
+#   MuJoCo C, step + report    -    22-27k   27k    26k
+#   MuJoCo-Warp CPU, + reports 0.9k 5.5-5.8k 11.6k  13.2k
+#
+# So on CPU MuJoCo C is the faster at every size, with or without reports.
+CPU_MIN_NWORLD_REPORT = None  # never
 CPU_MIN_NWORLD_STEP = None  # never
 # CUDA: NOT measured for this model in this work (no GPU here). Estimated from DESIGN.md's H100
 # numbers for a smaller model (one world with a CUDA graph 3,900 steps/s, flat in nworld up to
