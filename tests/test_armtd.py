@@ -408,8 +408,10 @@ def test_working_set_plans_pass_every_row(model):
     from waitr_warp import collision as col
 
     scene = random_scene(52, 0, model)
-    fast = ArmtdPlanner(scene.obstacles)
-    full = ArmtdPlanner(scene.obstacles, select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True)
+    st = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    fast = ArmtdPlanner(scene.obstacles, settings=st)
+    full = ArmtdPlanner(scene.obstacles, settings=st, select_pad=None, lazy=False, ipopt_tol=1e-6,
+                        half_spaces=True, acceptable=False)
     n_cert = n_fewer = 0
     u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
     for i in range(4):
