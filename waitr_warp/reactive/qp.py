@@ -59,6 +59,10 @@ import scipy.sparse as sp
 
 from .model import NotData, NotModel
 
+# the torque rows bound |tau| by (1 - TAU_MARGIN) of the limit: OSQP's eps_abs/eps_rel 1e-4 (and its
+# 50-iteration cap) leave an active row up to ~2e-3 N m past its bound, which the monitor counts as a
+# torque_limit violation (issue 14: 29.4018 N m on the Gen3 wrist at t = 0)
+TAU_MARGIN = 2e-3
 INF = 1e30  # OSQP_INFTY: a bound at or beyond it is no bound (1e20 would be a finite row, poorly scaled)
 
 
@@ -219,11 +223,18 @@ class NotQP:
             A[R["tau"], S["a_null"]] = d.Mw @ N
             A[R["qd"], S["a_null"]] = N * hv
             A[R["q"], S["a_null"]] = N * (hv * hq)
-            self.l[R["tau"]], self.u[R["tau"]] = -m.tau_limit - tau_null, m.tau_limit - tau_null
+            tl = m.tau_limit * (1.0 - TAU_MARGIN)
+            self.l[R["tau"]], self.u[R["tau"]] = -tl - tau_null, tl - tau_null
+            # inside the margin band (a start, waypoint or overshoot between the shrunk and the true
+            # limit) the row's bound is the current value: no further out, but no demand to be back
+            # inside the shrunk limit within h_v (h_q h_v): that demand (e.g. 0.04 rad in 1 ms^2-scale
+            # horizons, ~40 rad/s^2) drove the hard torque rows to their bounds (issue 14)
             vl = m.qd_limit * (1.0 - m.limit_margin)
-            self.l[R["qd"]], self.u[R["qd"]] = -vl - qd_free, vl - qd_free
+            vu, vlo = np.maximum(vl, qd0), np.minimum(-vl, qd0)
+            self.l[R["qd"]], self.u[R["qd"]] = vlo - qd_free, vu - qd_free
             q_free = q0 + hq * qd_free
-            self.l[R["q"]], self.u[R["q"]] = m.q_lower_m - q_free, m.q_upper_m - q_free
+            qu, ql = np.maximum(m.q_upper_m, q0), np.minimum(m.q_lower_m, q0)
+            self.l[R["q"]], self.u[R["q"]] = ql - q_free, qu - q_free
         self.q[S["xdd"]] = -2.0 * self.w_xdd * xdd_c
 
     def solve(self, d: NotData, xdd_c, xd0, q0, qd0=None, tau_null=None) -> QPResult:
