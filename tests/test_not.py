@@ -380,3 +380,33 @@ def test_not_follows_the_joint_path_through_the_elbow_singularity():
     assert q4.max() > 0.05 and q4.min() < -0.05  # the segments do cross the singularity
     assert res["max_tracking_error_rad"] < 0.05, res["max_tracking_error_rad"]
     assert res["max_slip_m"] < 1e-3 and res["max_qd_over_limit"] <= 1.0
+
+
+def test_start_inside_the_limit_margin_band_keeps_the_torque_within_limits():
+    """Issue 14: random world 41 of seed 0 starts with Gen3 joint 6 at 2.203 rad, between the QP's
+    shrunk limit (2.163, limit_margin 3%) and the true one (2.23). The position row then demanded the
+    joint back inside 2.163 within its h_q h_v horizon (~40 rad/s^2); at rest and with no commanded
+    task acceleration, the QP drove joint 5 to its 29.4 N m torque bound and OSQP's tolerance put it
+    past (29.4018): a torque_limit violation at t = 1 ms. At rest the torque must be ~ gravity, and
+    the first segment tracked in physics without a torque_limit event."""
+    from waitr_warp.reactive import trial as T
+    from waitr_warp.reactive.model import NotModel, Weights
+    from waitr_warp.run import TrialConfig
+    from waitr_warp.worlds import generate_world
+
+    world = generate_world(41, 0)
+    m = NotModel(world.arm, weights=Weights(force=(T.FORCE_WEIGHT,) * 6), task_damping=T.TASK_DAMPING)
+    q = world.q_start
+    assert m.q_upper_m[5] < q[5] < m.q_upper[5]  # the world still has the start in the band
+    ref = T.JointPathReference(m, q)
+    ref.append(q + 0.1, 1.0)
+    ctrl = T.NotController(m, ref, joint_posture=ref.joint, joint_gains=T.JOINT_GAINS)
+    ctrl.reset(q)
+    tau = ctrl(0.0, q, np.zeros(7))
+    d = dynamics_terms(m, m.make_data(), q, np.zeros(7))
+    assert np.all(np.abs(tau) < m.tau_limit), tau
+    assert np.allclose(tau, d.hw, atol=0.5), tau - d.hw  # ~ gravity (was 27.7 N m off on joint 5)
+    res = T.run_not_trial(world, TrialConfig(planner="not", hlp="graph", max_iterations=1))
+    kinds = [v["kind"] for v in res["violations"]]
+    assert "torque_limit" not in kinds and "joint_limit" not in kinds, res["violations"]
+    assert res["error"] is None and res["sim_time_s"] > 0.5, res["stop_reason"]
