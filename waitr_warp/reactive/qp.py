@@ -21,7 +21,8 @@ Constraint rows (67): dynamics (6, =), grasp (12, =), Lambda (16, >= 0), xdd box
 (6, =), and the system constraints on the joint motion that the torque tau = J^T F + tau_N really
 produces (tau_N: the null-space posture torque, fixed before the solve):
 
-- torque: tau_l - tau_N <= J^T F + M_w N a_null <= tau_u - tau_N (7, no slack: W5 of Table I has none);
+- torque: tau_l - tau_N <= J^T F + M_w N a_null <= tau_u - tau_N (7, no slack: W5 of Table I has none;
+  bounds (1 - TAU_MARGIN) of the limit);
 - velocity: qd_l <= qd + h_v qdd(F, a_null) + s_qd <= qd_u (7), with
   qdd = M_w^-1 (J^T F + tau_N - h_w) + N a_null the joint acceleration of the welded arm + tray +
   object model, N (n, n-6) an orthonormal basis of the null space of J;
@@ -39,7 +40,9 @@ limit with those rows active. A position row over one 1 ms step also acts far to
 moving at speed. The rows above bound the joint velocity the whole torque produces, h_v ahead
 (``NotModel.qd_horizon``: the velocity approaches its limit with time constant h_v, never past it in the
 model), and the position h_q ahead (``NotModel.q_horizon``: a braking distance), inside the limits
-shrunk by ``NotModel.limit_margin`` for the model/physics mismatch. Their slacks are weighted 1e6
+shrunk by ``NotModel.limit_margin`` for the model/physics mismatch. A joint already between the shrunk and
+the true limit (a start or goal there) has its current value as the bound: no further out, no forced
+return. The torque rows sit ``TAU_MARGIN`` inside the limit (OSQP's tolerance). Their slacks are weighted 1e6
 (``Weights.qd_slack``/``q_slack``): they exist only to keep the problem feasible.
 Without system constraints the last 21 rows get infinite bounds.
 OSQP is set up at the first solve (its scaling from that step's A); P (the weights) is constant; A's
