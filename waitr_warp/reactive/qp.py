@@ -21,7 +21,8 @@ Constraint rows (67): dynamics (6, =), grasp (12, =), Lambda (16, >= 0), xdd box
 (6, =), and the system constraints on the joint motion that the torque tau = J^T F + tau_N really
 produces (tau_N: the null-space posture torque, fixed before the solve):
 
-- torque: tau_l - tau_N <= J^T F + M_w N a_null <= tau_u - tau_N (7, no slack: W5 of Table I has none);
+- torque: tau_l - tau_N <= J^T F + M_w N a_null <= tau_u - tau_N (7, no slack: W5 of Table I has none;
+  bounds (1 - TAU_MARGIN) of the limit);
 - velocity: qd_l <= qd + h_v qdd(F, a_null) + s_qd <= qd_u (7), with
   qdd = M_w^-1 (J^T F + tau_N - h_w) + N a_null the joint acceleration of the welded arm + tray +
   object model, N (n, n-6) an orthonormal basis of the null space of J;
@@ -39,7 +40,9 @@ limit with those rows active. A position row over one 1 ms step also acts far to
 moving at speed. The rows above bound the joint velocity the whole torque produces, h_v ahead
 (``NotModel.qd_horizon``: the velocity approaches its limit with time constant h_v, never past it in the
 model), and the position h_q ahead (``NotModel.q_horizon``: a braking distance), inside the limits
-shrunk by ``NotModel.limit_margin`` for the model/physics mismatch. Their slacks are weighted 1e6
+shrunk by ``NotModel.limit_margin`` for the model/physics mismatch. A joint already between the shrunk and
+the true limit (a start or goal there) has its current value as the bound: no further out, no forced
+return. The torque rows sit ``TAU_MARGIN`` inside the limit (OSQP's tolerance). Their slacks are weighted 1e6
 (``Weights.qd_slack``/``q_slack``): they exist only to keep the problem feasible.
 Without system constraints the last 21 rows get infinite bounds.
 OSQP is set up at the first solve (its scaling from that step's A); P (the weights) is constant; A's
@@ -59,6 +62,10 @@ import scipy.sparse as sp
 
 from .model import NotData, NotModel
 
+# the torque rows bound |tau| by (1 - TAU_MARGIN) of the limit: OSQP's eps_abs/eps_rel 1e-4 (and its
+# 50-iteration cap) leave an active row up to ~2e-3 N m past its bound, which the monitor counts as a
+# torque_limit violation (issue 14: 29.4018 N m on the Gen3 wrist at t = 0)
+TAU_MARGIN = 2e-3
 INF = 1e30  # OSQP_INFTY: a bound at or beyond it is no bound (1e20 would be a finite row, poorly scaled)
 
 
@@ -219,11 +226,18 @@ class NotQP:
             A[R["tau"], S["a_null"]] = d.Mw @ N
             A[R["qd"], S["a_null"]] = N * hv
             A[R["q"], S["a_null"]] = N * (hv * hq)
-            self.l[R["tau"]], self.u[R["tau"]] = -m.tau_limit - tau_null, m.tau_limit - tau_null
+            tl = m.tau_limit * (1.0 - TAU_MARGIN)
+            self.l[R["tau"]], self.u[R["tau"]] = -tl - tau_null, tl - tau_null
+            # inside the margin band (a start, waypoint or overshoot between the shrunk and the true
+            # limit) the row's bound is the current value: no further out, but no demand to be back
+            # inside the shrunk limit within h_v (h_q h_v): that demand (e.g. 0.04 rad in 1 ms^2-scale
+            # horizons, ~40 rad/s^2) drove the hard torque rows to their bounds (issue 14)
             vl = m.qd_limit * (1.0 - m.limit_margin)
-            self.l[R["qd"]], self.u[R["qd"]] = -vl - qd_free, vl - qd_free
+            vu, vlo = np.maximum(vl, qd0), np.minimum(-vl, qd0)
+            self.l[R["qd"]], self.u[R["qd"]] = vlo - qd_free, vu - qd_free
             q_free = q0 + hq * qd_free
-            self.l[R["q"]], self.u[R["q"]] = m.q_lower_m - q_free, m.q_upper_m - q_free
+            qu, ql = np.maximum(m.q_upper_m, q0), np.minimum(m.q_lower_m, q0)
+            self.l[R["q"]], self.u[R["q"]] = ql - q_free, qu - q_free
         self.q[S["xdd"]] = -2.0 * self.w_xdd * xdd_c
 
     def solve(self, d: NotData, xdd_c, xd0, q0, qd0=None, tau_null=None) -> QPResult:
