@@ -164,8 +164,12 @@ def test_same_seed_same_trials(local_study, tmp_path):
 
 
 def _study_cmd(out: Path, workers: int) -> list[str]:
+    # the process driver: one trial per worker, so trials end one by one and the kill lands between them
+    # (the lockstep driver ends a worker's trials in the same round; its kill test, with trials of
+    # different lengths, is tests/test_lockstep.py::test_killed_lockstep_study_resumes)
     return [sys.executable, "-m", "waitr_warp.cli", "study", "--random", "2", "--seed", "0", "--workers", str(workers),
-            "--methods", "waitr+sl,armour+sl", "--max-iterations", str(ITERS), "--out", str(out)]
+            "--methods", "waitr+sl,armour+sl", "--max-iterations", str(ITERS), "--driver", "process",
+            "--out", str(out)]
 
 
 def _trial_files(out: Path) -> dict[str, bytes]:
