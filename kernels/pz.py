@@ -417,26 +417,6 @@ def _merge(A: Arena, t: int, src: int, lo: int, mid: int, hi: int):
 
 
 @wp.func
-def _sort(A: Arena, t: int, n: int, width: int) -> int:
-    """Bottom-up merge sort of buffer 0 [0, n) whose aligned runs of ``width`` are sorted.
-
-    Returns the buffer (0 or 1) that holds the sorted sequence.
-    """
-    src = int(0)
-    w = width
-    while w < n:
-        lo = int(0)
-        while lo < n:
-            mid = wp.min(lo + w, n)
-            hi = wp.min(lo + 2 * w, n)
-            _merge(A, t, src, lo, mid, hi)
-            lo += 2 * w
-        src = 1 - src
-        w = 2 * w
-    return src
-
-
-@wp.func
 def _sort_seg(A: Arena, t: int, lo0: int, hi0: int, width: int) -> int:
     """Bottom-up merge sort of buffer 0 [lo0, hi0) whose aligned runs (from lo0) of ``width`` are
     sorted; returns the buffer holding the sorted segment."""
@@ -453,6 +433,15 @@ def _sort_seg(A: Arena, t: int, lo0: int, hi0: int, width: int) -> int:
         src = 1 - src
         w = 2 * w
     return src
+
+
+@wp.func
+def _sort(A: Arena, t: int, n: int, width: int) -> int:
+    """Bottom-up merge sort of buffer 0 [0, n) whose aligned runs of ``width`` are sorted.
+
+    Returns the buffer (0 or 1) that holds the sorted sequence.
+    """
+    return _sort_seg(A, t, 0, n, width)
 
 
 @wp.func

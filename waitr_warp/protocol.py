@@ -52,6 +52,19 @@ def method_protocol(hlp: str) -> MethodProtocol:
         raise ValueError(f"unknown high-level planner {hlp!r} (sl or graph)") from None
 
 
+def final_outcome(outcome: str, stop_reason: str, violations: list[dict], error: dict | None) -> tuple[str, str]:
+    """The trial's outcome and stop reason once its loop has ended: an error (the trial could not run to
+    its end) wins over everything, then any measured violation (the earliest names the reason), else
+    the loop's own ``outcome`` / ``stop_reason``. ``violations``: dicts with kind, time [s], detail."""
+    if violations and error is None:
+        outcome = "violation"
+        first = min(violations, key=lambda v: v["time"])
+        stop_reason = f"{first['kind']} at t = {first['time']:.3f} s" + (f" ({first['detail']})" if first["detail"] else "")
+    if error is not None:
+        outcome = "error"
+    return outcome, stop_reason
+
+
 def paper_columns(summary_row: dict) -> tuple[int, int, int]:
     """(goals, safe stops, violations) as Table II counts them: the iteration cap is a safe stop.
 

@@ -37,6 +37,7 @@ from .certify import plan_reference
 from .control_fast import S_E, S_ED, S_FINITE
 from .errors import InputError
 from .planner import WaitrPlanner
+from .protocol import final_outcome
 from .reference.reach import desired_state
 from .sim.monitor import TrialMonitor
 from .sim.world import SimWorld
@@ -461,12 +462,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]
     if tracking["event"] is not None:
         violations.append(tracking["event"])
-    if violations and error is None:
-        outcome = "violation"
-        first = min(violations, key=lambda v: v["time"])
-        stop_reason = f"{first['kind']} at t = {first['time']:.3f} s" + (f" ({first['detail']})" if first["detail"] else "")
-    if error is not None:
-        outcome = "error"
+    outcome, stop_reason = final_outcome(outcome, stop_reason, violations, error)
     q_final = last.q
     mon = monitor.summary()
     keys = sorted({k for b in breakdown for k in b})

@@ -28,6 +28,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from ..protocol import final_outcome
 from ..run import TrialConfig, TrialFault, _stats, make_hlp, resolve_protocol, sim_fault, wrap_diff
 from ..sim.monitor import TrialMonitor
 from ..sim.world import SimWorld
@@ -223,12 +224,7 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
     goal_dist = float(np.abs(wrap_diff(last.q, world.q_goal, cont)).max())
     if outcome == "goal" and goal_dist > tol:  # the arm did not get there (tracking error)
         outcome, stop_reason = "iteration_limit", f"path ended {goal_dist:.3g} rad from the goal (tolerance {tol:.3g})"
-    if violations and error is None:
-        outcome = "violation"
-        first = min(violations, key=lambda v: v["time"])
-        stop_reason = f"{first['kind']} at t = {first['time']:.3f} s" + (f" ({first['detail']})" if first["detail"] else "")
-    if error is not None:
-        outcome = "error"
+    outcome, stop_reason = final_outcome(outcome, stop_reason, violations, error)
     mon = monitor.summary()
     qp = ctrl.qp
     return {
