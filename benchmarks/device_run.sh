@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # One full call on the GPU machine (device tool), after the wheel parts were copied to /root/dev
 # (see ../shared/tools/device-pack): installs them, then runs side by side, on its 16 cores,
-#   1. the CUDA tests (PZ engine, PZ-RNEA, reach, batched simulation)      -> $OUT/cuda_tests.txt
-#   2. cold compile + timing of rnea+constraints and the batch stage (nworld 1, 100) on cuda:0, then the CPU -> $OUT/bench.txt
-#   3. `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
+#   bench:   cold compile + timing of rnea+constraints and the batch stage (nworld 1, 100) on cuda:0
+#            -> $OUT/bench.txt, and on the CPU beside it -> $OUT/bench_cpu.txt
+#   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, both graph forms -> $OUT/gpuloop.txt
+#   tests:   every CUDA test (-k "cuda or gpu_loop")                          -> $OUT/cuda_tests.txt
+# (the GPU parts run one after another, in that order)
+#   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
-# PARTS picks what runs (default "tests bench study"), e.g. PARTS=study for the study alone.
+# PARTS picks what runs (default "tests bench study"; add gpuloop), e.g. PARTS=study for the study alone.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 NCCL_NVLS_ENABLE=0
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -21,15 +24,28 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu
 LIM=${LIMIT_S:-540}
 PARTS=${PARTS:-tests bench study}
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
-has tests && ( timeout "$LIM" python3 -c "$PY
-import pytest
-sys.exit(pytest.main(['-v', '--tb=line', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda']))" > "$OUT/cuda_tests.txt" 2>&1 ) &
-has bench && ( for dev in ${BENCH_DEVICES:-cuda:0 cpu}; do timeout "$LIM" python3 -c "$PY
+# GPU work runs one step after another (timings clean); the CPU bench and the study run beside it.
+gpu_seq() {
+  if has bench; then timeout "${BENCH_S:-240}" python3 -c "$PY
 from waitr_warp.bench import main
-sys.exit(main(['--device', '$dev', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
+sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
-               '--no-tightness', '--no-reference']))"
-  done > "$OUT/bench.txt" 2>&1 ) &
+               '--no-tightness', '--no-reference']))" > "$OUT/bench.txt" 2>&1; fi
+  if has gpuloop; then for g in unroll while; do timeout "${LOOP_S:-150}" python3 -c "$PY
+from waitr_warp.bench_gpu_loop import main
+sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"
+    done > "$OUT/gpuloop.txt" 2>&1; fi
+  if has tests; then timeout "$LIM" python3 -c "$PY
+import pytest
+sys.exit(pytest.main(['-v', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda or gpu_loop']))" \
+    > "$OUT/cuda_tests.txt" 2>&1; fi
+}
+gpu_seq &
+has bench && ( timeout "$LIM" python3 -c "$PY
+from waitr_warp.bench import main
+sys.exit(main(['--device', 'cpu', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
+               '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
+               '--no-tightness', '--no-reference']))" > "$OUT/bench_cpu.txt" 2>&1 ) &
 has study && ( timeout --signal=TERM "${STUDY_S:-480}" python3 -c "$PY
 from waitr_warp.cli import main
 sys.argv = ['waitr', 'study', '--random', '100', '--seed', '0', '--workers', '${WORKERS:-12}', '--sim', 'mujoco',
