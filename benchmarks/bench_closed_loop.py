@@ -2,10 +2,10 @@
 
     python benchmarks/bench_closed_loop.py [--repeats 3] [--no-reference] [--profile]
 
-The same measurement as ``waitr bench --stages closed_loop`` (waitr_warp/bench_loop.py).
+The same measurement as ``waitr bench --stages closed_loop`` (waitr_warp/bench/loop.py).
 """
 
-from waitr_warp.bench_loop import main
+from waitr_warp.bench.loop import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

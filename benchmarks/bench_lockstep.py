@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from waitr_warp import lockstep as LS
-from waitr_warp import study as S
+from waitr_warp.trials import lockstep as LS
+from waitr_warp.trials import study as S
 
 METHODS = "waitr+sl,waitr+graph,armour+graph"
 
@@ -43,8 +43,8 @@ def run(driver: str, workers: int, args, root: Path):
 def mask_costs(n: int, seed: int) -> dict:
     """Seconds of: BatchPlanner build for n worlds; plan with all n live; plan with 1 of n live
     (mask); build for 1; plan of that 1 (median of 3 each)."""
-    from waitr_warp.planner import BatchPlanner
-    from waitr_warp.worlds import generate_worlds
+    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.scenes.worlds import generate_worlds
 
     ws = generate_worlds(n, seed=seed)
     q0 = np.array([w.q_start for w in ws])

@@ -13,9 +13,9 @@ import json
 import pstats
 import time
 
-from waitr_warp.bench_loop import one_core
-from waitr_warp.run import TrialConfig, run_trial
-from waitr_warp.worlds import generate_world
+from waitr_warp.bench.loop import one_core
+from waitr_warp.trials.run import TrialConfig, run_trial
+from waitr_warp.scenes.worlds import generate_world
 
 
 def main(argv=None):

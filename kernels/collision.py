@@ -19,7 +19,7 @@ Per interval t, volume v (a link capsule, the tray, the object or the gripper) a
   half-space polytope, hence outside O_buf, hence the volume at k cannot touch the obstacle during
   the interval (collision-free, certified); h >= 0 means "not certified" (possible collision). With
   unit normals, -h is a lower bound on the distance from c(k) to O_buf [m]. ARMTD demands h < 0; the
-  optimizer is asked for h <= -MARGIN with MARGIN = 1e-6 m (``waitr_warp.collision.MARGIN``), which
+  optimizer is asked for h <= -MARGIN with MARGIN = 1e-6 m (``waitr_warp.reachability.collision.MARGIN``), which
   turns the strict inequality into a closed one and covers the float64 rounding of slicing c(k)
   (~1e-15 m) and of A c - b.
 * Screening (sound, for the whole box K): a pair is dropped when no k can bring c(k) into O_buf:

@@ -2,7 +2,7 @@
 
 A slot holds one scalar, 3-vector or 3x3-matrix PZ. n_q = 7 joints (one factor k_j each); frames
 f = 0..6 are the link frames 1..7 and f = 7 the contact frame; volumes v = 0..6 are the link
-capsules, v = 7 the tray, v = 8 the object and v = 9 the gripper (see ``waitr_warp.reach.make_model``).
+capsules, v = 7 the tray, v = 8 the object and v = 9 the gripper (see ``waitr_warp.reachability.reach.make_model``).
 """
 
 import warp as wp

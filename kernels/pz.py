@@ -66,7 +66,7 @@ OP_MTM = wp.constant(9)  # m^T m -> m
 @wp.struct
 class Arena:
     """Per-thread PZ storage. Row t of every array is one thread's: with a world axis the host lays
-    the rows out world-major, t = w * n_t + interval (``waitr_warp.arena.make_arena``).
+    the rows out world-major, t = w * n_t + interval (``waitr_warp.reachability.arena.make_arena``).
 
     key: (n_t, n_slots, cap) int32 packed exponents (4 bits per factor); coef: (n_t, n_slots, cap)
     vec9d coefficients; cnt: (n_t, n_slots) int32 terms (>= 1, the centre); rad: (n_t, n_slots)

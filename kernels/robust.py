@@ -1,8 +1,8 @@
 """The robust passivity controller's per-step math as Warp functions (device code, any device).
 
-Shared by :mod:`waitr_warp.control_fast` (one world, one CPU launch per step) and
+Shared by :mod:`waitr_warp.tracking.control_fast` (one world, one CPU launch per step) and
 :mod:`waitr_warp.kernels.closed_loop` (all worlds of a MuJoCo-Warp batch per launch, CPU or CUDA).
-The math is :class:`waitr_warp.control.RobustController`'s (the numpy reference and test oracle):
+The math is :class:`waitr_warp.tracking.control.RobustController`'s (the numpy reference and test oracle):
 passivity-RNEA forward pass, body Jacobians, torque and energy regressors contracted on the fly with
 Delta_0 and with the interval box (exact w_M and sup V over [Delta]), u = tau(Delta_0) + v.
 All float64. Layout constants of the ``prm``, ``sc`` and ``box`` arrays live here.
@@ -332,3 +332,55 @@ def robust_law(
     sc[S_FINITE] = finite
     sc[S_NR] = nr
     sc[S_WN] = wn
+
+
+# ------------------------------------------------------------------------------------------------
+# one world, one CPU launch per step (waitr_warp.tracking.control_fast)
+
+
+@wp.struct
+class StepData:
+    """All buffers of one controller (one struct: a single launch argument; ctypes marshals
+    each kernel argument separately, ~0.5 us apiece)."""
+
+    joint_R: wp.array(dtype=wp.mat33d)
+    joint_p: wp.array(dtype=wp.vec3d)
+    theta0: wp.array2d(dtype=f64)
+    box: wp.array2d(dtype=f64)
+    armature: wp.array(dtype=f64)
+    cont: wp.array(dtype=wp.int32)
+    prm: wp.array(dtype=f64)
+    beta: wp.array2d(dtype=f64)
+    q: wp.array(dtype=f64)
+    qd: wp.array(dtype=f64)
+    q_d: wp.array(dtype=f64)
+    qd_d: wp.array(dtype=f64)
+    qdd_d: wp.array(dtype=f64)
+    RW: wp.array(dtype=wp.mat33d)
+    PW: wp.array(dtype=wp.vec3d)
+    A: wp.array(dtype=wp.vec3d)
+    W: wp.array(dtype=wp.vec3d)
+    WA: wp.array(dtype=wp.vec3d)
+    WD: wp.array(dtype=wp.vec3d)
+    Jv: wp.array2d(dtype=wp.vec3d)
+    Jw: wp.array2d(dtype=wp.vec3d)
+    Y: wp.array2d(dtype=f64)
+    e: wp.array(dtype=f64)
+    e_dot: wp.array(dtype=f64)
+    r: wp.array(dtype=f64)
+    qd_a: wp.array(dtype=f64)
+    qdd_a: wp.array(dtype=f64)
+    u: wp.array(dtype=f64)
+    tau0: wp.array(dtype=f64)
+    w_M: wp.array(dtype=f64)
+    v: wp.array(dtype=f64)
+    E: wp.array2d(dtype=f64)
+    sc: wp.array(dtype=f64)
+
+
+@wp.kernel
+def robust_step_kernel(d: StepData):
+    """One controller step (kernels.robust.robust_law) on the buffers of one FastRobustController."""
+    robust_law(d.joint_R, d.joint_p, d.theta0, d.box, d.armature, d.cont, d.prm, d.beta, d.q, d.qd, d.q_d, d.qd_d,
+               d.qdd_d, d.RW, d.PW, d.A, d.W, d.WA, d.WD, d.Jv, d.Jw, d.Y, d.e, d.e_dot, d.r, d.qd_a, d.qdd_a, d.u,
+               d.tau0, d.w_M, d.v, d.E, d.sc)

@@ -21,7 +21,7 @@ DEVICES = [
 
 @pytest.fixture(scope="session")
 def arm():
-    from waitr_warp.robot import ExtendedArm, load_robot
+    from waitr_warp.model.robot import ExtendedArm, load_robot
 
     return ExtendedArm(load_robot())
 

@@ -15,11 +15,11 @@ from waitr_warp.armtd import model as M
 from waitr_warp.armtd import trajectory as T
 from waitr_warp.armtd.planner import ArmtdPlanner
 from waitr_warp.armtd.scene import load_scene, random_scene, scene_from_dict, scene_to_toml
-from waitr_warp.arena import read_arena
+from waitr_warp.reachability.arena import read_arena
 from waitr_warp.errors import InputError
 from waitr_warp.kernels import layout as L
-from waitr_warp.pinocchio_model import build_model
-from waitr_warp.robot import load_arm
+from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.model.robot import load_arm
 
 # fetch_arm.md, URDF form: origin xyz in the parent link, axis in the child link
 URDF = [((0.03265, 0, 0.72601), (0, 0, 1)), ((0.117, 0, 0.06), (0, 1, 0)), ((0.219, 0, 0), (1, 0, 0)),
@@ -64,7 +64,7 @@ def _rand_q(arm, rng):
 def test_fetch_description_matches_urdf_in_pinocchio_and_mujoco(arm):
     import mujoco
 
-    from waitr_warp.mjcf import world_model
+    from waitr_warp.model.mjcf import world_model
 
     pm = build_model(arm, extended=False)
     pd = pm.createData()
@@ -249,7 +249,7 @@ def test_certified_plans_clear_obstacles_and_self_exactly(model):
 def test_sliced_constraints_tighter_sound_and_differentiable(model):
     """The sliced obstacle and self rows are never looser than the boxed ones, certify no sampled
     cylinder point inside a box, and their Jacobians match central differences."""
-    from waitr_warp import collision as col
+    from waitr_warp.reachability import collision as col
 
     rng = np.random.default_rng(11)
     s = model.settings
@@ -360,7 +360,7 @@ def test_value_only_and_sign_modes_agree_with_full_evaluation(model):
     """The kernels' values-only mode returns the full evaluation's values; the re-check's sign mode
     makes the same h <= 0 decisions on every row and never reports below the full value; the
     obstacle screening flags do not depend on whether far pairs get boxed half-spaces."""
-    from waitr_warp import collision as col
+    from waitr_warp.reachability import collision as col
 
     rng = np.random.default_rng(5)
     scene = random_scene(45, 0, model)
@@ -405,7 +405,7 @@ def test_working_set_plans_pass_every_row(model):
     """With the working set (rows that are interval-wise maxima, grown after each solve) IPOPT sees
     fewer rows than screening leaves, and the certified plans satisfy every screened row and the
     re-check of all rows; the planner without the working set certifies the same states."""
-    from waitr_warp import collision as col
+    from waitr_warp.reachability import collision as col
 
     scene = random_scene(52, 0, model)
     st = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here

@@ -10,7 +10,7 @@ from waitr_warp.armtd import geometry as G
 from waitr_warp.armtd import model as M
 from waitr_warp.armtd import rrt as R
 from waitr_warp.errors import InputError
-from waitr_warp.hlp import wrap_diff
+from waitr_warp.planning.hlp import wrap_diff
 
 START = np.array([0.8, 0, 0, 0, 0, 0, 0.0])
 GOAL = np.array([-0.8, 0, 0, 0, 0, 0, 0.0])
@@ -108,7 +108,7 @@ def test_bad_options_one_line(tmp_path):
 
 
 def test_study_accepts_armtd_rrt():
-    from waitr_warp.study import parse_methods
+    from waitr_warp.trials.study import parse_methods
 
     assert parse_methods("armtd+rrt,armtd+sl") == [("armtd", "rrt"), ("armtd", "sl")]
     with pytest.raises(InputError):

@@ -243,7 +243,7 @@ def test_same_world_name_twice_in_study_folder(runner, tmp_path):
 
 
 def test_csv_with_byte_order_mark_loads(tmp_path):
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.scenes.scenario import load_scenario
 
     p = tmp_path / "bom.csv"
     p.write_bytes(b"\xef\xbb\xbf" + CSV.encode())
@@ -256,7 +256,7 @@ def test_continuous_joints_wrapped_at_load(tmp_path, value):
 
     import numpy as np
 
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.scenes.scenario import load_scenario
 
     ref = load_scenario(ROOT / "scenarios/random/world_000.csv")
     p = tmp_path / "w.csv"
@@ -282,8 +282,8 @@ def test_continuous_joint_rows_never_bind():
     """Position-limit rows of continuous joints are constant -1 (screened out), others are real limits."""
     import numpy as np
 
-    from waitr_warp import reach as R
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.reachability import reach as R
+    from waitr_warp.scenes.scenario import load_scenario
 
     w = load_scenario(ROOT / "scenarios/default.toml")
     m = R.model_with(w.arm, intervals=w.intervals, device="cpu")

@@ -8,16 +8,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp import collision as C
-from waitr_warp import reach as R
-from waitr_warp.arena import eval_batch, read_arena
-from waitr_warp.dynamics import contact_constraints
+from waitr_warp.reachability import collision as C
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
+from waitr_warp.model.dynamics import contact_constraints
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
-from waitr_warp.pinocchio_model import build_model, rnea_extended
-from waitr_warp.planner import BatchPlanner, WaitrPlanner
+from waitr_warp.model.pinocchio_model import build_model, rnea_extended
+from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.uncertainty import intervals_from_percent, sample_params, vertex_params
+from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
 
 from conftest import DEVICES
 
@@ -186,7 +186,7 @@ def test_constraint_table():
 
 
 def test_batch_planner_matches_single_world_planner():
-    from waitr_warp.worlds import generate_worlds
+    from waitr_warp.scenes.worlds import generate_worlds
 
     worlds = generate_worlds(3, seed=0)
     # per-world boxes and [Delta] differ

@@ -185,11 +185,11 @@ def _check_ceilings(tol, keys):
 def runs(request):
     import time
 
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.sim.batch import BatchSim
     from waitr_warp.sim.control import ComputedTorque
-    from waitr_warp.uncertainty import sample_params
-    from waitr_warp.worlds import generate_world
+    from waitr_warp.model.uncertainty import sample_params
+    from waitr_warp.scenes.worlds import generate_world
 
     device = request.param
     default = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
@@ -311,7 +311,7 @@ def test_reset_one_world_reproduces(runs):
 
 
 def test_structure_mismatch_raises(arm):
-    from waitr_warp.mjcf import world_mjcf
+    from waitr_warp.model.mjcf import world_mjcf
     from waitr_warp.sim.batch import BatchSim
 
     xml = [world_mjcf(arm, []), world_mjcf(arm, [((0.5, 0, 0.2), (0.1, 0.1, 0.1))])]
@@ -358,7 +358,7 @@ def test_make_batch_loop_backend(arm):
 @pytest.mark.parametrize("device", DEVICES)
 def test_static_tilt_120s_no_slip_mujoco_warp(device):
     """Trays held at 5 / 10 / 15 / 20 deg for 120 s on MuJoCo-Warp (one batch of 4 worlds, noslip on
-    as in waitr_warp.mjcf; mujoco-warp >= 4.0 has the noslip solver): no slip event, drift ~1e-4 mm
+    as in waitr_warp.model.mjcf; mujoco-warp >= 4.0 has the noslip solver): no slip event, drift ~1e-4 mm
     (without noslip the soft friction creeps 0.022 / 0.045 / 0.066 / 0.088 mm per 10 s, as MuJoCo C).
     The steps are replayed from a captured Warp graph (CPU graphs: Warp >= 1.20), ~25-35 s on 2 cores."""
     from waitr_warp.sim.monitor import TrialMonitor

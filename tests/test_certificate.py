@@ -34,14 +34,14 @@ are <= 0 at 200 random k).
 import numpy as np
 import pytest
 
-from waitr_warp import certify as C
-from waitr_warp import reach as R
+from waitr_warp.planning import certify as C
+from waitr_warp.reachability import reach as R
 from waitr_warp.kernels import layout as L
-from waitr_warp.objects import ObjectSpec
-from waitr_warp.robot import ExtendedArm, load_robot
+from waitr_warp.model.objects import ObjectSpec
+from waitr_warp.model.robot import ExtendedArm, load_robot
 from waitr_warp.sim.configs import HOME_LEVEL, tray_tilt
 from waitr_warp.sim.monitor import GAP_THRESHOLD, SLIP_THRESHOLD, TILT_THRESHOLD
-from waitr_warp.uncertainty import sample_params, vertex_params
+from waitr_warp.model.uncertainty import sample_params, vertex_params
 
 MU = 0.15
 V_M = 1e-4

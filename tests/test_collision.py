@@ -1,7 +1,7 @@
 """Obstacle-avoidance constraints (ARMTD eq. 27-31): soundness against exact geometry, screening,
 subgradients, the half-space representation, and simple geometric cases.
 
-The truth is ``waitr_warp.geometry`` (Pinocchio FK of the link capsules, the tray plate, the object's
+The truth is ``waitr_warp.scenes.geometry`` (Pinocchio FK of the link capsules, the tray plate, the object's
 box and the gripper's box, exact segment-box and box-box distances), independent of the PZ code. A sample is (k, t, eps_p): the arm at
 q = q_d(t; k) + eps_p; wherever a true volume meets an obstacle (distance <= 0) the constraint of
 that (interval, volume, obstacle) at k must not certify (h >= 0), and the pair must not be screened.
@@ -10,13 +10,13 @@ that (interval, volume, obstacle) at k must not certify (h >= 0), and the pair m
 import numpy as np
 import pytest
 
-from waitr_warp import collision as C
-from waitr_warp import geometry
-from waitr_warp import reach as R
-from waitr_warp.arena import eval_batch, read_arena
+from waitr_warp.reachability import collision as C
+from waitr_warp.scenes import geometry
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.kernels import layout as L
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.scenario import Obstacle
+from waitr_warp.scenes.scenario import Obstacle
 
 N_T = 40
 NMONO = 16

@@ -1,4 +1,4 @@
-"""The robust passivity-based controller (WAITR Lemma 5 / ARMOUR Sec. VII) in waitr_warp.control:
+"""The robust passivity-based controller (WAITR Lemma 5 / ARMOUR Sec. VII) in waitr_warp.tracking.control:
 regressor exactness, sound and tight per-step bounds (w_M, sup V), mass-matrix eigenvalue bounds,
 the Lemma-5 guarantees in MuJoCo with true parameters inside [Delta], and controllers that must fail."""
 
@@ -10,17 +10,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp.control import (RobustController, armour_input_bound, derived_input_bound, energy_regressor,
+from waitr_warp.tracking.control import (RobustController, armour_input_bound, derived_input_bound, energy_regressor,
                                 kinematics, mass_matrix, mass_matrix_bounds, run_robust_tracking,
                                 sigma_m_lower_bound, theta_of, torque_regressor)
-from waitr_warp.dynamics import passivity_rnea
-from waitr_warp.pinocchio_model import build_model
+from waitr_warp.model.dynamics import passivity_rnea
+from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.robot import InertialParams
-from waitr_warp.scenario import ControllerSettings, UncertaintySpec
+from waitr_warp.model.robot import InertialParams
+from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec
 from waitr_warp.sim.configs import HOME_LEVEL
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
-from waitr_warp.uncertainty import sample_params, vertex_params
+from waitr_warp.model.uncertainty import sample_params, vertex_params
 
 # The ARMOUR constants ControllerSettings ships with (reported for Kinova's Gen3 in ARMOUR)
 ARMOUR_SIGMA_M, ARMOUR_SIGMA_m = 18.2726, 8.29982
@@ -162,7 +162,7 @@ def test_mujoco_world_uses_true_parameters(arm, iv, rng):
     equals Pinocchio's for those parameters, and differs from the nominal one."""
     import mujoco
 
-    from waitr_warp.mjcf import world_model
+    from waitr_warp.model.mjcf import world_model
     from waitr_warp.sim.world import SimWorld
 
     p = vertex_params(iv, rng)

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 
-from waitr_warp import reach as R
-from waitr_warp.arena import eval_batch, read_arena
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.bench import LEVEL_TRAY_Q0, desired_batch3, tracked_state
-from waitr_warp.dynamics import contact_constraints, passivity_rnea_batch
+from waitr_warp.model.dynamics import contact_constraints, passivity_rnea_batch
 from waitr_warp.kernels import layout as L
-from waitr_warp.uncertainty import intervals_from_percent, sample_params, vertex_params
+from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
 
 KA = np.array([math.pi / 32, math.pi / 32, math.pi / 72, math.pi / 72, math.pi / 72, math.pi / 32, math.pi / 72])
 START = (np.array(LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05))

@@ -11,15 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from waitr_warp.certify import plan_reference
-from waitr_warp.control import RobustController, run_robust_tracking, sigma_m_lower_bound
-from waitr_warp.control_fast import S_E, S_ED, S_FINITE, FastRobustController
+from waitr_warp.planning.certify import plan_reference
+from waitr_warp.tracking.control import RobustController, run_robust_tracking, sigma_m_lower_bound
+from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.run import TrialConfig, run_trial, wrap_diff
-from waitr_warp.scenario import ControllerSettings, UncertaintySpec, load_scenario
+from waitr_warp.trials.run import TrialConfig, run_trial, wrap_diff
+from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec, load_scenario
 from waitr_warp.sim.configs import HOME_LEVEL
 from waitr_warp.sim.world import SimWorld
-from waitr_warp.uncertainty import sample_params
+from waitr_warp.model.uncertainty import sample_params
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"
 RTOL = 1e-9

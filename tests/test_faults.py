@@ -37,13 +37,13 @@ ITERS = 3
 
 @pytest.fixture(scope="module")
 def world():
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.scenes.scenario import load_scenario
 
     return load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
 
 
 def cfg(**kw):
-    from waitr_warp.run import TrialConfig
+    from waitr_warp.trials.run import TrialConfig
 
     base = dict(max_iterations=ITERS, time_limit=5.0, max_failures=1)
     base.update(kw)
@@ -54,7 +54,7 @@ def drive(world, config, on_plan=None, before_step=None, after_step=None):
     """run_trial's loop with hooks: before_step(i, sim, u) -> u, after_step(i, sim, rep) -> rep.
 
     Returns (result, trace) with trace[i] = (time, q, qd) of the report after step i as sent."""
-    from waitr_warp.run import trial_process
+    from waitr_warp.trials.run import trial_process
     from waitr_warp.sim.world import SimWorld
 
     gen = trial_process(world, config, on_plan=on_plan)
@@ -79,7 +79,7 @@ def drive(world, config, on_plan=None, before_step=None, after_step=None):
 
 def check_error_result(res, kind, *phrases):
     """Outcome "error" with its kind and reason, JSON-clean, counted apart by summarize."""
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     assert res["outcome"] == "error", res["outcome"]
     assert res["error"]["kind"] == kind, res["error"]
@@ -113,7 +113,7 @@ def cutting_cyipopt(cut_from: int):
 
 
 def test_ipopt_cut_off_is_a_timeout(world, monkeypatch):
-    import waitr_warp.planner as P
+    import waitr_warp.planning.planner as P
 
     p = P.WaitrPlanner(world, time_limit=5.0)
     p.warmup(world.q_start)
@@ -132,7 +132,7 @@ def test_ipopt_cut_off_is_a_timeout(world, monkeypatch):
 def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
     """The real budget: callbacks slowed to 0.3 s each, a 1 s time limit. IPOPT (or, on a very
     loaded machine, the reachable sets) runs out of it; the iteration is a timeout, no k."""
-    import waitr_warp.planner as P
+    import waitr_warp.planning.planner as P
 
     p = P.WaitrPlanner(world, time_limit=1.0)
     p.warmup(world.q_start)
@@ -154,7 +154,7 @@ def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
 def test_trial_brakes_when_ipopt_is_cut_off(world, monkeypatch):
     """Iteration 1 is certified, iteration 2's solve is cut off: the arm runs plan 1's braking tail
     to rest and the trial stops safely with the reason; every accepted k passes the re-check."""
-    import waitr_warp.planner as P
+    import waitr_warp.planning.planner as P
     from waitr_warp.reference.reach import desired_state
 
     shim, Problem = cutting_cyipopt(2)
@@ -239,7 +239,7 @@ def test_velocity_blow_up_ends_trial_as_error(world):
 
 def test_simulator_reset_without_warning_is_caught():
     """A simulator that resets silently (time goes back) or reports inf: sim_fault says so."""
-    from waitr_warp.run import sim_fault
+    from waitr_warp.trials.run import sim_fault
     from waitr_warp.sim.world import StepReport
 
     ok = StepReport(time=0.5, rel=np.zeros(3), slip=0.0, tilt=0.0, gap=0.0, q=np.zeros(7), qd=np.zeros(7))
@@ -251,7 +251,7 @@ def test_simulator_reset_without_warning_is_caught():
 
 
 def test_run_trial_with_a_raising_simulator(world, monkeypatch):
-    import waitr_warp.run as run
+    import waitr_warp.trials.run as run
     from waitr_warp.sim.world import SimWorld
 
     class Broken(SimWorld):
@@ -266,7 +266,7 @@ def test_run_trial_with_a_raising_simulator(world, monkeypatch):
 
 
 def test_nonfinite_controller_torque_ends_trial(world, monkeypatch):
-    import waitr_warp.run as run
+    import waitr_warp.trials.run as run
 
     real = run.make_controller
 
@@ -292,7 +292,7 @@ def test_nonfinite_controller_torque_ends_trial(world, monkeypatch):
 def inject_scratch_overflow(monkeypatch, from_call: int):
     """After the real reach_all (from its ``from_call``-th call on) mark a scratch overflow in
     interval 3, as the product kernel does when a product does not fit."""
-    from waitr_warp import reach as R
+    from waitr_warp.reachability import reach as R
 
     real = R.reach_all
     calls = [0]
@@ -310,7 +310,7 @@ def inject_scratch_overflow(monkeypatch, from_call: int):
 
 
 def test_scratch_overflow_refuses_to_certify(world, monkeypatch):
-    from waitr_warp.planner import WaitrPlanner
+    from waitr_warp.planning.planner import WaitrPlanner
 
     p = WaitrPlanner(world, time_limit=5.0)
     p.warmup(world.q_start)
@@ -322,8 +322,8 @@ def test_scratch_overflow_refuses_to_certify(world, monkeypatch):
 
 
 def test_collision_capacity_refuses_to_certify(world):
-    from waitr_warp import collision as col
-    from waitr_warp.planner import WaitrPlanner
+    from waitr_warp.reachability import collision as col
+    from waitr_warp.planning.planner import WaitrPlanner
 
     p = WaitrPlanner(world, time_limit=5.0)
     p.cd = col.make_collision_data(p.m, p.d, world.obstacles, max_rows=1)  # a pair needs up to 30
@@ -338,8 +338,8 @@ def test_tiny_nmono_is_sound_or_refused(world):
     """nmono = 2 (the least that holds a factor) truncates nearly everything into radii (sound,
     counted): the iteration either refuses with a reason or returns a k that passes the independent
     re-check. nmono = 1 is refused before any kernel runs (a factor would overrun its slot)."""
-    from waitr_warp.arena import read_arena
-    from waitr_warp.planner import WaitrPlanner
+    from waitr_warp.reachability.arena import read_arena
+    from waitr_warp.planning.planner import WaitrPlanner
 
     with pytest.raises(ValueError, match="nmono must be in"):
         WaitrPlanner(world, nmono=1)
@@ -365,7 +365,7 @@ def test_trial_brakes_on_capacity_overflow(world, monkeypatch):
 
 def test_planner_exception_brakes(world, monkeypatch):
     """A planner that raises (a bug) fails its iteration ("planner_error") and the arm brakes."""
-    import waitr_warp.run as run
+    import waitr_warp.trials.run as run
 
     real = run.WaitrPlanner.plan
     n = [0]
@@ -388,7 +388,7 @@ def test_planner_exception_brakes(world, monkeypatch):
 def fake_trial(spec):
     """A study trial stand-in (runs in the worker processes): writes its pid, sleeps, writes a
     result; spec["fault"] = "hang" sleeps for ever, "self_kill" SIGKILLs its own worker."""
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     out = Path(spec["out"])
     out.with_suffix(".pid").write_text(str(os.getpid()))
@@ -438,7 +438,7 @@ def kill_when_started(spec, times: int = 1):
 
 
 def _check_study(specs, results, errors: dict):
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     assert [(r["world"], r["method"]) for r in results] == [(s["world"], s["method"]) for s in specs]
     for s, r in zip(specs, results):
@@ -455,7 +455,7 @@ def _check_study(specs, results, errors: dict):
 
 
 def test_killed_worker_is_reported(tmp_path):
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     specs = fake_specs(tmp_path, 5, w1={"sleep": 30.0})
     th = kill_when_started(specs[1])
@@ -468,7 +468,7 @@ def test_killed_worker_is_reported(tmp_path):
 
 
 def test_killed_worker_trial_is_rerun(tmp_path):
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     specs = fake_specs(tmp_path, 4, w2={"sleep": 1.0})
     th = kill_when_started(specs[2])
@@ -481,7 +481,7 @@ def test_killed_worker_trial_is_rerun(tmp_path):
 
 
 def test_self_killing_trial_reported_after_retries(tmp_path):
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     specs = fake_specs(tmp_path, 3, w0={"fault": "self_kill"})
     results = S.run_study(specs, workers=2, retries=1, trial_fn=fake_trial)
@@ -490,7 +490,7 @@ def test_self_killing_trial_reported_after_retries(tmp_path):
 
 
 def test_hung_trial_is_timed_out(tmp_path):
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     specs = fake_specs(tmp_path, 3, w1={"fault": "hang"})
     t0 = time.time()
@@ -502,7 +502,7 @@ def test_hung_trial_is_timed_out(tmp_path):
 def test_slow_worker_start_is_not_a_trial_timeout(tmp_path, monkeypatch):
     """trial_timeout counts from the worker's acknowledgement that it began the trial: a worker that
     takes longer than the timeout to start (spawn + imports on a loaded host) runs its trials."""
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     monkeypatch.setenv("WAITR_TEST_WORKER_IMPORT_DELAY", "4")
     specs = fake_specs(tmp_path, 2)
@@ -516,7 +516,7 @@ def test_slow_worker_start_is_not_a_trial_timeout(tmp_path, monkeypatch):
 def test_raising_trial_is_an_error_record(tmp_path, workers):
     """The real run_one: a world file that cannot be read raises inside the trial; it becomes an
     error record (kind "exception", the exception named) and the other trial is unaffected."""
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     specs = fake_specs(tmp_path, 2)
     specs[0]["path"] = str(tmp_path / "missing.toml")
@@ -526,6 +526,6 @@ def test_raising_trial_is_an_error_record(tmp_path, workers):
 
 
 def mixed_trial(spec):
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
 
     return S.run_one(spec) if spec.get("path") else fake_trial(spec)

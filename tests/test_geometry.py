@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp import geometry as g
-from waitr_warp.robot import ExtendedArm, load_robot
-from waitr_warp.scenario import Obstacle
-from waitr_warp.spatial import rot_z, rpy_to_matrix
+from waitr_warp.scenes import geometry as g
+from waitr_warp.model.robot import ExtendedArm, load_robot
+from waitr_warp.scenes.scenario import Obstacle
+from waitr_warp.model.spatial import rot_z, rpy_to_matrix
 
 
 @pytest.fixture(scope="module")

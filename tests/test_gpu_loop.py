@@ -27,16 +27,16 @@ import numpy as np
 import pytest
 
 from conftest import DEVICES, HAS_CUDA
-from waitr_warp.certify import plan_reference
-from waitr_warp.control import RobustController, theta_of
+from waitr_warp.planning.certify import plan_reference
+from waitr_warp.tracking.control import RobustController, theta_of
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
-from waitr_warp.mjcf import world_mjcf
-from waitr_warp.run import PlanTracker, wrap_diff
-from waitr_warp.scenario import load_scenario
+from waitr_warp.model.mjcf import world_mjcf
+from waitr_warp.trials.run import PlanTracker, wrap_diff
+from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.sim.batch import BatchSim, pad_obstacles
 from waitr_warp.sim.monitor import SLIP_THRESHOLD, TrialMonitor
 from waitr_warp.sim.segment import BatchTracker
-from waitr_warp.uncertainty import sample_params
+from waitr_warp.model.uncertainty import sample_params
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"
 NW = 4

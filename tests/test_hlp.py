@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp import geometry, hlp
-from waitr_warp.scenario import make_world
-from waitr_warp.worlds import generate_world
+from waitr_warp.scenes import geometry
+
+from waitr_warp.planning import hlp
+from waitr_warp.scenes.scenario import make_world
+from waitr_warp.scenes.worlds import generate_world
 
 MAX_TILT = hlp.DEFAULT_MAX_TILT
 
@@ -39,7 +41,7 @@ def _dense(path, cont, step=0.01):
 
 
 # --------------------------------------------------------------------------------------------------
-# batched geometry against waitr_warp.geometry
+# batched geometry against waitr_warp.scenes.geometry
 
 
 def test_batched_kinematics_and_clearance_match_geometry(arm, worlds, rng):

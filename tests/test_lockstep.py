@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from waitr_warp import lockstep as LS
-from waitr_warp import study as S
+from waitr_warp.trials import lockstep as LS
+from waitr_warp.trials import study as S
 
 METHODS = [("waitr", "sl"), ("armour", "sl")]
 CAPS = (2, 4, 3)  # per world: trials end in different rounds, so the batch first masks, then rebuilds
@@ -42,7 +42,7 @@ def specs_of(out: Path) -> list[dict]:
 def both(tmp_path_factory):
     root = tmp_path_factory.mktemp("lockstep")
     single, ks_single = specs_of(root / "single"), {}
-    from waitr_warp.run import TrialConfig, run_trial
+    from waitr_warp.trials.run import TrialConfig, run_trial
 
     for s in single:  # the one-trial driver, with every iteration's k seen
         ks = ks_single[s["out"].replace("single", "lock")] = []
@@ -89,8 +89,8 @@ def test_lockstep_batches_and_shrinks(both):
 
 
 def test_batch_planner_world_mask():
-    from waitr_warp.planner import BatchPlanner
-    from waitr_warp.worlds import generate_worlds
+    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.scenes.worlds import generate_worlds
 
     worlds = generate_worlds(3, seed=0)
     q0 = np.array([w.q_start for w in worlds])
@@ -111,8 +111,8 @@ def test_batch_planner_world_mask():
 KILLED = textwrap.dedent("""
     import json, os, signal, sys
     from pathlib import Path
-    from waitr_warp import study as S
-    from waitr_warp.lockstep import run_lockstep_study
+    from waitr_warp.trials import study as S
+    from waitr_warp.trials.lockstep import run_lockstep_study
     def progress(done, total, res):
         if res is not None and sys.argv[2] == "kill":
             os.kill(os.getpid(), signal.SIGKILL)  # the study dies right after its first record

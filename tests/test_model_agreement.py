@@ -9,11 +9,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp.mjcf import (BIT_ARM, BIT_OBJECT, BIT_OBSTACLE, BIT_TRAY, contact_pose, link_poses,
+from waitr_warp.model.mjcf import (BIT_ARM, BIT_OBJECT, BIT_OBSTACLE, BIT_TRAY, contact_pose, link_poses,
                              object_pose, world_mjcf, world_model)
-from waitr_warp.objects import ObjectSpec
-from waitr_warp.pinocchio_model import build_model
-from waitr_warp.robot import ExtendedArm, load_robot
+from waitr_warp.model.objects import ObjectSpec
+from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.model.robot import ExtendedArm, load_robot
 from waitr_warp.sim.world import SimWorld
 
 N_CONFIGS = 25

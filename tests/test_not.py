@@ -11,16 +11,16 @@ import pytest
 from typer.testing import CliRunner
 
 from waitr_warp import cli
-from waitr_warp.mjcf import world_model
-from waitr_warp.pinocchio_model import build_model
+from waitr_warp.model.mjcf import world_model
+from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.reactive.experiment import run
 from waitr_warp.reactive.model import dynamics_terms, iiwa_model
 from waitr_warp.reactive.motions import MOTIONS, quintic, start_configuration
 from waitr_warp.reactive.osc import NotController, make_reference
 from waitr_warp.reactive.qp import NotQP
 from waitr_warp.reactive.tilting import TiltProfile, lean_angle, tilt_angle
-from waitr_warp.robot import DATA, load_arm
-from waitr_warp.spatial import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
+from waitr_warp.model.robot import DATA, load_arm
+from waitr_warp.model.spatial import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,7 @@ def test_description_values():
     I1 = arm.nominal.inertia[0]
     assert np.allclose(np.sort(np.linalg.eigvalsh(I1)), np.sort([0.0218946, 0.02183, 0.00663837]), atol=1e-6)
     # straight-up configuration: KUKA's 0.34 + 0.4 + 0.4 + 0.126 m (this model: 0.125 to the flange) + tray
-    from waitr_warp.mjcf import contact_pose
+    from waitr_warp.model.mjcf import contact_pose
 
     assert contact_pose(arm, np.zeros(7))[2, 3] == pytest.approx(0.34 + 0.4 + 0.4 + 0.125 + 0.0025, abs=1e-9)
 
@@ -317,7 +317,7 @@ def test_cli_writes_json_and_png(tmp_path):
 
 def test_not_trial_on_a_study_world(tmp_path):
     """One Gen3 world, 2 waypoints: the trial record has the WAITR trial's fields, measured in physics."""
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
     from waitr_warp.reactive.trial import JointPathReference, segment_duration
     from waitr_warp.reactive.model import NotModel
 
@@ -355,7 +355,7 @@ def test_not_trial_on_a_study_world(tmp_path):
 
 
 def test_bad_study_method():
-    from waitr_warp import study as S
+    from waitr_warp.trials import study as S
     from waitr_warp.errors import InputError
 
     with pytest.raises(InputError, match="--methods"):
@@ -367,8 +367,8 @@ def test_not_follows_the_joint_path_through_the_elbow_singularity():
     through 0 (the arm stretched, J rank-deficient); with the exact task inertia NoT (and OSC) left
     it there by > 0.25 rad (1.6 rad by 7 s); the joints must stay within 0.05 rad of it."""
     from waitr_warp.reactive import trial as T
-    from waitr_warp.run import TrialConfig
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.trials.run import TrialConfig
+    from waitr_warp.scenes.scenario import load_scenario
 
     world = load_scenario(DATA.parent.parent / "scenarios" / "main" / "random_0_000.toml")
     seen = []
@@ -391,8 +391,8 @@ def test_start_inside_the_limit_margin_band_keeps_the_torque_within_limits():
     the first segment tracked in physics without a torque_limit event."""
     from waitr_warp.reactive import trial as T
     from waitr_warp.reactive.model import NotModel, Weights
-    from waitr_warp.run import TrialConfig
-    from waitr_warp.worlds import generate_world
+    from waitr_warp.trials.run import TrialConfig
+    from waitr_warp.scenes.worlds import generate_world
 
     world = generate_world(41, 0)
     m = NotModel(world.arm, weights=Weights(force=(T.FORCE_WEIGHT,) * 6), task_damping=T.TASK_DAMPING)

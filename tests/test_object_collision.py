@@ -14,17 +14,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from waitr_warp import collision as C
-from waitr_warp import geometry
-from waitr_warp import reach as R
-from waitr_warp.arena import eval_batch, read_arena
+from waitr_warp.reachability import collision as C
+from waitr_warp.scenes import geometry
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.kernels import layout as L
-from waitr_warp.mjcf import world_model
-from waitr_warp.objects import ObjectSpec
-from waitr_warp.planner import WaitrPlanner
+from waitr_warp.model.mjcf import world_model
+from waitr_warp.model.objects import ObjectSpec
+from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.robot import ExtendedArm
-from waitr_warp.scenario import Obstacle, load_scenario, make_world
+from waitr_warp.model.robot import ExtendedArm
+from waitr_warp.scenes.scenario import Obstacle, load_scenario, make_world
 from waitr_warp.sim.world import SimWorld
 
 

@@ -4,10 +4,10 @@ goal in MuJoCo with no physics-measured violation."""
 import numpy as np
 import pytest
 
-from waitr_warp.planner import WaitrPlanner
-from waitr_warp.run import TrialConfig, run_trial
-from waitr_warp.scenario import load_scenario, make_world
-from waitr_warp.worlds import generate_worlds
+from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.trials.run import TrialConfig, run_trial
+from waitr_warp.scenes.scenario import load_scenario, make_world
+from waitr_warp.scenes.worlds import generate_worlds
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +40,9 @@ def test_iteration_returns_rechecked_k_or_brakes(default_world, rng):
 
 def test_recheck_rejects_a_colliding_k(default_world):
     """A box placed where the tray ends up for k = e_1: the independent re-check refuses that k."""
-    from waitr_warp import collision as col
-    from waitr_warp import geometry
-    from waitr_warp import reach as R
+    from waitr_warp.reachability import collision as col
+    from waitr_warp.scenes import geometry
+    from waitr_warp.reachability import reach as R
 
     w0 = default_world
     q_end = w0.q_start.copy()
@@ -77,9 +77,9 @@ def test_armour_slips_where_waitr_does_not():
     """Low friction (mu = 0.08), a wide k range (0.25 rad) and a 1 s horizon: ARMOUR's plans, blind
     to the contact wrench, make the object slide in MuJoCo; WAITR certifies no such plan and brakes
     (here it cannot move at all), so the object stays put."""
-    from waitr_warp.objects import ObjectSpec
-    from waitr_warp.robot import ExtendedArm, load_robot
-    from waitr_warp.scenario import PlannerSettings
+    from waitr_warp.model.objects import ObjectSpec
+    from waitr_warp.model.robot import ExtendedArm, load_robot
+    from waitr_warp.scenes.scenario import PlannerSettings
     from waitr_warp.sim.configs import HOME_LEVEL
 
     arm = ExtendedArm(load_robot(), obj=ObjectSpec(mu=0.08))

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp import planner as P
-from waitr_warp.protocol import GOAL_TOLERANCE, HLP_PROTOCOL, OUTCOMES, method_protocol
-from waitr_warp.run import TrialConfig, resolve_protocol, run_trial
+from waitr_warp.planning import planner as P
+from waitr_warp.trials.protocol import GOAL_TOLERANCE, HLP_PROTOCOL, OUTCOMES, method_protocol
+from waitr_warp.trials.run import TrialConfig, resolve_protocol, run_trial
 from pathlib import Path
 
-from waitr_warp.scenario import load_scenario
+from waitr_warp.scenes.scenario import load_scenario
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "default.toml"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from waitr_warp.arena import Program, eval_batch, make_arena, read_arena, upload_pzs
+from waitr_warp.reachability.arena import Program, eval_batch, make_arena, read_arena, upload_pzs
 from waitr_warp.reference import pz as ref
 from waitr_warp.reference.pz import PZ
 

@@ -5,10 +5,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp import reach as R
-from waitr_warp.arena import eval_batch, read_arena
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.kernels import layout as L
-from waitr_warp.pinocchio_model import build_model
+from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.reference import reach as RR
 
 from conftest import DEVICES, assert_arenas_agree

@@ -1,4 +1,4 @@
-"""Trial recording (waitr_warp.record): .rrd contents, the margin PNG, recorded values vs the planner's."""
+"""Trial recording (waitr_warp.trials.record): .rrd contents, the margin PNG, recorded values vs the planner's."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import waitr_warp.run as run_mod
-from waitr_warp.reach import vol_geom_name
-from waitr_warp.record import CONTACT_NAMES, Recorder, _quat_rotate, record_trial
-from waitr_warp.run import TrialConfig
-from waitr_warp.scenario import load_scenario
+import waitr_warp.trials.run as run_mod
+from waitr_warp.reachability.reach import vol_geom_name
+from waitr_warp.trials.record import CONTACT_NAMES, Recorder, _quat_rotate, record_trial
+from waitr_warp.trials.run import TrialConfig
+from waitr_warp.scenes.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT / "scenarios" / "default.toml"
@@ -19,7 +19,7 @@ N_ITER = 3
 
 
 class _TowardGoal:
-    """Stand-in high-level planner (where waitr_warp.hlp is missing): a point 0.2 rad towards the goal."""
+    """Stand-in high-level planner (where waitr_warp.planning.hlp is missing): a point 0.2 rad towards the goal."""
 
     def waypoint(self, q_now, q_goal):
         d = np.asarray(q_goal, float) - q_now

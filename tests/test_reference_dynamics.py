@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from waitr_warp.mjcf import contact_pose
-from waitr_warp.pinocchio_model import build_model, rnea_extended
-from waitr_warp.robot import ExtendedArm, load_robot
+from waitr_warp.model.mjcf import contact_pose
+from waitr_warp.model.pinocchio_model import build_model, rnea_extended
+from waitr_warp.model.robot import ExtendedArm, load_robot
 from waitr_warp.sim.configs import HOME_LEVEL
 from waitr_warp.sim.control import ComputedTorque
 from waitr_warp.sim.trajectory import Quintic

@@ -5,14 +5,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp import reach as R
-from waitr_warp.arena import Program, eval_batch, read_arena, upload_pzs
-from waitr_warp.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import Program, eval_batch, read_arena, upload_pzs
+from waitr_warp.model.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
 from waitr_warp.kernels import layout as L
-from waitr_warp.pinocchio_model import build_model, rnea_extended
+from waitr_warp.model.pinocchio_model import build_model, rnea_extended
 from waitr_warp.reference.pz import PZ
 from waitr_warp.reference.reach import bernstein_coefficients
-from waitr_warp.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
+from waitr_warp.model.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
 
 from conftest import DEVICES, assert_arenas_agree
 

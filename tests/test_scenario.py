@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from waitr_warp import geometry
+from waitr_warp.scenes import geometry
 from waitr_warp.cli import app
 from waitr_warp.errors import InputError
-from waitr_warp.robot import DEFAULT_ROBOT
-from waitr_warp.scenario import (Obstacle, PlannerSettings, UncertaintySpec, load_scenario, make_world,
+from waitr_warp.model.robot import DEFAULT_ROBOT
+from waitr_warp.scenes.scenario import (Obstacle, PlannerSettings, UncertaintySpec, load_scenario, make_world,
                                  world_to_csv, world_to_toml)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -275,7 +275,7 @@ def test_every_shipped_scenario_loads():
     from pathlib import Path
 
     from waitr_warp.armtd.scene import is_armtd_scene, load_scene
-    from waitr_warp.scenario import load_scenario
+    from waitr_warp.scenes.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
     files = sorted(p for p in root.rglob("*") if p.suffix in (".toml", ".csv"))

@@ -10,8 +10,8 @@ import types
 import numpy as np
 import pytest
 
-from waitr_warp.objects import ObjectSpec
-from waitr_warp.robot import ExtendedArm, load_robot
+from waitr_warp.model.objects import ObjectSpec
+from waitr_warp.model.robot import ExtendedArm, load_robot
 from waitr_warp.sim.configs import HOME_LEVEL, level_config, tray_tilt
 from waitr_warp.sim.control import ComputedTorque
 from waitr_warp.sim.monitor import GAP_THRESHOLD, SLIP_THRESHOLD, TILT_THRESHOLD, TrialMonitor
@@ -226,7 +226,7 @@ def test_computed_torque_tracks(arm):
 
 def test_collision_detected_with_names(arm):
     # a box in the path of the tray during a joint-1 swing
-    from waitr_warp.mjcf import contact_pose
+    from waitr_warp.model.mjcf import contact_pose
     q1 = HOME_LEVEL + [0.5, 0, 0, 0, 0, 0, 0]
     box_c = contact_pose(arm, q1)[:3, 3] + [0.0, 0.0, -0.021]  # top 1 mm above the tray bottom
     world = SimWorld(arm, [(box_c, (0.08, 0.08, 0.04))], q0=HOME_LEVEL)
@@ -240,7 +240,7 @@ def test_collision_detected_with_names(arm):
 
 
 def test_object_obstacle_contact_reported(arm):
-    from waitr_warp.mjcf import contact_pose
+    from waitr_warp.model.mjcf import contact_pose
     Tc = contact_pose(arm, HOME_LEVEL)
     top = Tc[:3, 3] + [0, 0, 0.058 + 0.02 - 0.002]  # box overlapping the object's top by 2 mm
     world = SimWorld(arm, [(top, (0.02, 0.02, 0.04))], q0=HOME_LEVEL)
@@ -297,13 +297,13 @@ def test_demo_runs_clean(capsys):
 
 
 def test_demo_with_scenario(monkeypatch, tmp_path, arm):
-    """The scenario path uses waitr_warp.scenario.load_scenario (stubbed here)."""
+    """The scenario path uses waitr_warp.scenes.scenario.load_scenario (stubbed here)."""
     from waitr_warp.demo import run_demo
     sc = types.SimpleNamespace(arm=arm, obstacles=[types.SimpleNamespace(center=np.array([-0.6, 0.5, 0.2]),
                                                                            size=np.array([0.1, 0.1, 0.1]))],
                                q_start=HOME_LEVEL.copy(), q_goal=HOME_LEVEL + [1.0, 0, 0, 0, 0, 0, 0])
-    stub = types.ModuleType("waitr_warp.scenario")
+    stub = types.ModuleType("waitr_warp.scenes.scenario")
     stub.load_scenario = lambda path: sc
-    monkeypatch.setitem(sys.modules, "waitr_warp.scenario", stub)
+    monkeypatch.setitem(sys.modules, "waitr_warp.scenes.scenario", stub)
     out = run_demo(scenario=tmp_path / "x.toml", seconds=1.0, quiet=True)
     assert out["collisions"] == [] and out["max_slip_mm"] < 1.0

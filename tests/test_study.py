@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from waitr_warp import study as S
-from waitr_warp.protocol import paper_columns
-from waitr_warp.run import VIOLATION_KINDS
+from waitr_warp.trials import study as S
+from waitr_warp.trials.protocol import paper_columns
+from waitr_warp.trials.run import VIOLATION_KINDS
 
 METHODS = [("waitr", "sl"), ("armour", "sl")]
 ITERS = 2

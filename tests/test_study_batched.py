@@ -2,7 +2,7 @@
 
 import json
 
-from waitr_warp import study as S
+from waitr_warp.trials import study as S
 
 
 def _strip(r):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from waitr_warp import geometry
+from waitr_warp.scenes import geometry
 from waitr_warp.cli import app
-from waitr_warp.scenario import load_scenario, world_to_csv
-from waitr_warp.worlds import DEFAULT_REGION, GeneratorOptions, generate_cli, generate_worlds
+from waitr_warp.scenes.scenario import load_scenario, world_to_csv
+from waitr_warp.scenes.worlds import DEFAULT_REGION, GeneratorOptions, generate_cli, generate_worlds
 
 ROOT = Path(__file__).resolve().parents[1]
 

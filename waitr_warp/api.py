@@ -22,14 +22,14 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from . import reach as R
-from .kernels import layout as L
-from .kernels import pz_program as prog
-from .kernels.pz import vec9d
-from .pinocchio_model import build_model
-from .planner import BatchPlanner, PlanResult, WaitrPlanner
-from .robot import InertialParams
-from .scenario import World, load_scenario
+from waitr_warp.reachability import reach as R
+from waitr_warp.kernels import layout as L
+from waitr_warp.kernels import pz_program as prog
+from waitr_warp.kernels.pz import vec9d
+from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.planning.planner import BatchPlanner, PlanResult, WaitrPlanner
+from waitr_warp.model.robot import InertialParams
+from waitr_warp.scenes.scenario import World, load_scenario
 
 
 @dataclass
@@ -45,7 +45,7 @@ class Engine:
     """The reachability engine and planner of one world.
 
     Args:
-        world: a World (see :func:`waitr_warp.scenario.load_scenario`).
+        world: a World (see :func:`waitr_warp.scenes.scenario.load_scenario`).
         device: Warp device ("cpu", "cuda:0"). contact: False gives the ARMOUR baseline.
         nmono: PZ term budget. V_M: override of the controller's Lyapunov bound.
     """

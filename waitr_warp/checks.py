@@ -10,7 +10,7 @@ import math
 import os
 from pathlib import Path
 
-from .errors import InputError
+from waitr_warp.errors import InputError
 
 CLI = "<command line>"
 

@@ -14,8 +14,8 @@ import typer
 from rich.markup import escape
 from typer.core import TyperGroup
 
-from . import checks as C
-from .errors import InputError, WaitrError
+from waitr_warp import checks as C
+from waitr_warp.errors import InputError, WaitrError
 
 
 # typer may carry its own copy of click: take its exception classes from the one it exports
@@ -78,10 +78,10 @@ def demo(
     try:
         C.float_range("--seconds", seconds, 0.0, 60.0, lo_open=True, unit="s")
         if scenario is not None:
-            from .scenario import load_scenario
+            from waitr_warp.scenes.scenario import load_scenario
 
             load_scenario(scenario)  # one clear line for a bad file, before MuJoCo starts
-        from .demo import run_demo
+        from waitr_warp.demo import run_demo
         run_demo(scenario=scenario, seconds=seconds)
     except (InputError, WaitrError) as e:
         _fail(e)
@@ -98,7 +98,7 @@ def show(
         if renderer not in ("auto", "mujoco", "matplotlib"):
             raise InputError(C.CLI, "--renderer", renderer, "expected auto, mujoco or matplotlib")
         C.out_file("--out", out if out is not None else Path(scenario).with_suffix(".png"), PICTURE_SUFFIXES)
-        from .show import show_world
+        from waitr_warp.scenes.show import show_world
         show_world(scenario, out, renderer=renderer)
     except (InputError, WaitrError) as e:
         _fail(e)
@@ -121,7 +121,7 @@ def worlds_generate(
 ):
     """Generate random worlds (WAITR Sec. V-C): start/goal uniform within joint limits, collision-free, tray near level, object at rest."""
     try:
-        from .scenario import MAX_OBSTACLES
+        from waitr_warp.scenes.scenario import MAX_OBSTACLES
 
         C.int_range("--n", n, 1, C.MAX_RANDOM_WORLDS)
         C.int_range("--seed", seed, 0)
@@ -129,7 +129,7 @@ def worlds_generate(
             raise InputError(C.CLI, "--robot", robot, "expected gen3 or fetch")
         if robot == "fetch":
             C.out_dir("--out", out)
-            from .armtd.scene import generate_cli as fetch_generate
+            from waitr_warp.armtd.scene import generate_cli as fetch_generate
             paths = fetch_generate(n=n, seed=seed, out=out)
             print(f"wrote {len(paths)} ARMTD scenes to {out}")
             return
@@ -138,7 +138,7 @@ def worlds_generate(
                         ("--min-separation", min_separation), ("--between", between)):
             C.float_range(flag, v)
         C.out_dir("--out", out)
-        from .worlds import generate_cli
+        from waitr_warp.scenes.worlds import generate_cli
         generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
                      region=region, fmt=fmt, max_tilt_deg=max_tilt, min_separation=min_separation,
                      between=between)
@@ -171,7 +171,7 @@ def bench(
         C.int_range("--ref-intervals", ref_intervals, 0)
         C.out_file("--json", json_out)
         C.out_file("--tightness-json", tightness_json)
-        from .bench import run_cli
+        from waitr_warp.bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
@@ -220,7 +220,7 @@ def run(
     console = Console(width=None if sys.stdout.isatty() else 140)
     try:  # every check before the scenario's kernels load
         if planner == "armtd":  # ARMTD on the Fetch (waitr_warp.armtd): its own scene format and trial
-            from .armtd.cli import run_armtd
+            from waitr_warp.armtd.cli import run_armtd
             return run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console, hlp_options)
         if planner not in ("waitr", "armour"):
             raise InputError(C.CLI, "--planner", planner, "expected waitr, armour or armtd")
@@ -232,8 +232,8 @@ def run(
         C.out_file("--json", json_out)
         C.out_file("--rrd", rrd, (".rrd",))
         C.out_file("--png", png, (".png",))
-        from .run import TrialConfig, run_trial
-        from .scenario import load_scenario
+        from waitr_warp.trials.run import TrialConfig, run_trial
+        from waitr_warp.scenes.scenario import load_scenario
 
         world = load_scenario(scenario)
         cfg = TrialConfig(planner=planner, hlp=hlp, device=dev, max_iterations=max_iterations, V_M=v_m,
@@ -245,7 +245,7 @@ def run(
                                      f"active {res.n_active:4d}/{res.n_rows}  {res.reason}"))
 
         if rrd is not None or png is not None:
-            from .record import record_trial
+            from waitr_warp.trials.record import record_trial
 
             result = record_trial(world, cfg, rrd=rrd, png=png, log=log)
         else:
@@ -298,7 +298,7 @@ def study(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from . import study as S
+    from waitr_warp.trials import study as S
 
     console = Console(width=None if sys.stdout.isatty() else 140)
     t0 = _time.perf_counter()
@@ -328,7 +328,7 @@ def study(
         if kept or again:
             console.print(escape(f"resuming {out}: {kept} of {len(specs)} trials already done, skipped"
                                  + (f"; {again} with other settings run again (--rerun)" if again else "")))
-        from .sim.batch import describe_backend, pick_backend
+        from waitr_warp.sim.batch import describe_backend, pick_backend
 
         n_worlds = len(specs) // len(mlist)
         sim_backend = pick_backend(dev, n_worlds) if sim == "auto" else sim
@@ -343,7 +343,7 @@ def study(
                 prog.update(task, completed=done, description=desc)
 
             if driver == "lockstep":
-                from .lockstep import run_lockstep_study
+                from waitr_warp.trials.lockstep import run_lockstep_study
 
                 results = run_lockstep_study(specs, workers=workers, sim=sim_backend, device=dev, progress=progress)
             elif sim_backend == "mujoco_warp":
@@ -354,7 +354,7 @@ def study(
         S.write_outputs(out, results, summary)
     except (InputError, WaitrError) as e:
         _fail(e)
-    from .protocol import TABLE_II, paper_columns
+    from waitr_warp.trials.protocol import TABLE_II, paper_columns
 
     t = Table(title=escape(f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}"))
     for c in ("method", "trials", "goals / safe stops / violations", "of the safe stops: cap", "errors",
@@ -393,7 +393,7 @@ def not_(
             raise InputError(C.CLI, "--no-tilt/--no-constraints", controller, "only apply to --controller not")
         C.out_file("--json", json_out, (".json",))
         C.out_file("--png", png, (".png",))
-        from .reactive.experiment import plot, run, write_json
+        from waitr_warp.reactive.experiment import plot, run, write_json
 
         r = run(motion, controller, tilt=not no_tilt, constraints=not no_constraints)
         for p in (json_out, png):

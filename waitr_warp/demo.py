@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import WaitrError
-from .robot import ExtendedArm, load_robot
-from .sim.configs import HOME_LEVEL
-from .sim.control import ComputedTorque
-from .sim.monitor import TrialMonitor
-from .sim.rollout import run_tracking
-from .sim.trajectory import Quintic
-from .sim.world import SimWorld
+from waitr_warp.errors import WaitrError
+from waitr_warp.model.robot import ExtendedArm, load_robot
+from waitr_warp.sim.configs import HOME_LEVEL
+from waitr_warp.sim.control import ComputedTorque
+from waitr_warp.sim.monitor import TrialMonitor
+from waitr_warp.sim.rollout import run_tracking
+from waitr_warp.sim.trajectory import Quintic
+from waitr_warp.sim.world import SimWorld
 
 #: Default move from HOME_LEVEL [rad]: joints 2 and 4 together keep the tray level, joint 6 tilts it
 #: by 0.2 rad (below atan(mu) = 0.54 rad for mu = 0.6), joints 1 and 7 swing and turn it.
@@ -33,7 +33,7 @@ def _load(scenario):
         arm = ExtendedArm(load_robot())
         return arm, [], HOME_LEVEL.copy(), HOME_LEVEL + DEMO_DELTA
     try:
-        from .scenario import load_scenario
+        from waitr_warp.scenes.scenario import load_scenario
     except ImportError as e:  # the scenario module is written separately
         raise WaitrError(f"cannot load {scenario}: scenario support is not available ({e})") from None
     sc = load_scenario(Path(scenario))

@@ -3,10 +3,10 @@
 # of scenarios/default.toml and a tilted one (joint 6 of the start + 0.2 rad), radii vs error factors.
 import dataclasses, math, sys, time
 import numpy as np
-from waitr_warp.scenario import load_scenario
-from waitr_warp.planner import WaitrPlanner
-from waitr_warp import reach as R
-from waitr_warp.collision import build
+from waitr_warp.scenes.scenario import load_scenario
+from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.collision import build
 from waitr_warp.sim.configs import tray_tilt
 KA = (math.pi/32, math.pi/32, math.pi/72, math.pi/72, math.pi/72, math.pi/32, math.pi/72)
 w = load_scenario("scenarios/default.toml")

@@ -1,10 +1,10 @@
 # Experiment for benchmarks/notes/error_factors.md (run from the repo root with .venv/bin/python).
 """Worst slip ratio |f_t|/(mu f_n) over the tracking-error box at rest (k = 0), nominal params."""
 import math, numpy as np
-from waitr_warp.robot import ExtendedArm, load_robot
-from waitr_warp import reach
+from waitr_warp.model.robot import ExtendedArm, load_robot
+from waitr_warp.reachability import reach
 from waitr_warp.bench import tracked_state, LEVEL_TRAY_Q0
-from waitr_warp.dynamics import passivity_rnea_batch
+from waitr_warp.model.dynamics import passivity_rnea_batch
 arm = ExtendedArm(load_robot())
 p = arm.nominal
 mu = arm.object.mu if hasattr(arm, "object") else 0.6

@@ -7,8 +7,8 @@ import json
 from rich.markup import escape
 from rich.table import Table
 
-from .. import checks as C
-from ..errors import InputError
+from waitr_warp import checks as C
+from waitr_warp.errors import InputError
 
 
 def run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console,

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..hlp import batch_link_frames
+from waitr_warp.planning.hlp import batch_link_frames
 
 
 def prisms(arm, volumes, Q, turn: float = 0.0, frames=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

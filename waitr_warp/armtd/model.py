@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .. import collision as col
-from .. import reach as R
-from ..errors import InputError
-from ..kernels import armtd as karmtd
-from ..kernels import layout as L
-from ..robot import DATA, ExtendedArm, load_arm
+from waitr_warp.reachability import collision as col
+from waitr_warp.reachability import reach as R
+from waitr_warp.errors import InputError
+from waitr_warp.kernels import armtd as karmtd
+from waitr_warp.kernels import layout as L
+from waitr_warp.model.robot import DATA, ExtendedArm, load_arm
 
 FETCH = DATA / "fetch.toml"
 #: half-space rows of a self-intersection pair: 2 x C(9, 2)

@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from .. import collision as col
+from waitr_warp.reachability import collision as col
 import cyipopt
 
-from ..planner import IPOPT_TIME_LIMIT, PlanResult, _NLP
+from waitr_warp.planning.planner import IPOPT_TIME_LIMIT, PlanResult, _NLP
 from . import model as M
 from .trajectory import LimitRows, final_affine
 

@@ -27,8 +27,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..errors import InputError
-from ..hlp import wrap_diff
+from waitr_warp.errors import InputError
+from waitr_warp.planning.hlp import wrap_diff
 from .geometry import config_checks
 
 

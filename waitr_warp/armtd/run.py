@@ -20,8 +20,8 @@ import time
 import mujoco
 import numpy as np
 
-from ..hlp import wrap_diff
-from ..mjcf import world_mjcf
+from waitr_warp.planning.hlp import wrap_diff
+from waitr_warp.model.mjcf import world_mjcf
 from . import trajectory as T
 from .planner import ArmtdPlanner
 
@@ -207,7 +207,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
 
 
 def run_spec(spec: dict) -> dict:
-    """A study spec (waitr_warp.study) of method armtd+sl / armtd+rrt: a scene file or a Random
+    """A study spec (waitr_warp.trials.study) of method armtd+sl / armtd+rrt: a scene file or a Random
     Obstacles index of a seed."""
     from .scene import load_scene, random_scene
 

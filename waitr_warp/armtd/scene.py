@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from waitr_warp.errors import InputError
 from .geometry import config_checks
 
 MAX_OBSTACLES = 1000
@@ -72,7 +72,7 @@ def _vec(src, d, key, n, where):
 def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
     """Validate a parsed scene table (errors name the file, field and value)."""
     from .model import FETCH
-    from ..robot import load_arm
+    from waitr_warp.model.robot import load_arm
 
     arm = load_arm(FETCH) if arm is None else arm
     if d.get("robot") != "fetch":

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim.world import SimWorld
+from waitr_warp.sim.world import SimWorld
 from .model import NotModel, iiwa_model
 from .motions import MOTIONS, start_configuration
 from .osc import IdController, NotController, make_reference

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ..pinocchio_model import build_model
-from ..robot import DATA, ExtendedArm, load_arm
+from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.model.robot import DATA, ExtendedArm, load_arm
 
 IIWA = DATA / "kuka_iiwa7.toml"
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

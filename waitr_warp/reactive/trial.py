@@ -1,8 +1,8 @@
 """NoT on a study world (the ``not+graph`` / ``not+sl`` methods of ``waitr study``): one trial record.
 
-The controller tracks the waypoints the high-level planner gives (:func:`waitr_warp.run.make_hlp`),
+The controller tracks the waypoints the high-level planner gives (:func:`waitr_warp.trials.run.make_hlp`),
 with the carried object, in the same MuJoCo world, true parameters and monitor as a WAITR trial
-(:func:`waitr_warp.run.trial_process`); the record has the same fields. NoT has no certificate: a
+(:func:`waitr_warp.trials.run.trial_process`); the record has the same fields. NoT has no certificate: a
 trial's violations are only what the physics shows (slip, tip, lift-off, collisions with the
 obstacles it does not know about, joint limits).
 
@@ -28,11 +28,11 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from ..protocol import final_outcome
-from ..run import TrialConfig, TrialFault, _stats, make_hlp, resolve_protocol, sim_fault, wrap_diff
-from ..sim.monitor import TrialMonitor
-from ..sim.world import SimWorld
-from ..uncertainty import sample_params
+from waitr_warp.trials.protocol import final_outcome
+from waitr_warp.trials.run import TrialConfig, TrialFault, _stats, make_hlp, resolve_protocol, sim_fault, wrap_diff
+from waitr_warp.sim.monitor import TrialMonitor
+from waitr_warp.sim.world import SimWorld
+from waitr_warp.model.uncertainty import sample_params
 from .model import LWA, NotModel, Weights
 from .motions import quintic
 from .osc import NotController
@@ -140,10 +140,10 @@ def segment_duration(model: NotModel, ref: JointPathReference, q_a, q_b, samples
 
 
 def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
-    """One NoT trial on ``world`` (a :class:`waitr_warp.scenario.World`), MuJoCo C at cfg.timestep.
+    """One NoT trial on ``world`` (a :class:`waitr_warp.scenes.scenario.World`), MuJoCo C at cfg.timestep.
 
     The controller runs every simulator step (1 kHz at the default 1 ms). Returns the JSON-ready record
-    (the fields of :func:`waitr_warp.run.trial_process`; ``planning_times_s`` are the per-waypoint HLP
+    (the fields of :func:`waitr_warp.trials.run.trial_process`; ``planning_times_s`` are the per-waypoint HLP
     + segment timing times, ``control_time_s`` the per-step controller times).
     """
     t_wall = time.perf_counter()

@@ -45,8 +45,8 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from ..mjcf import _obstacle_list, world_mjcf
-from ..robot import ExtendedArm
+from waitr_warp.model.mjcf import _obstacle_list, world_mjcf
+from waitr_warp.model.robot import ExtendedArm
 from .world import SimWorld, StepReport, bind_model_indices, limit_breaches
 
 BACKENDS = ("mujoco", "mujoco_warp")
@@ -248,7 +248,7 @@ class BatchSim:
         """One world per obstacle set: obstacles padded to ``n_obstacles`` (default: the largest set).
 
         Args:
-            obstacle_sets: per world, boxes as in :func:`waitr_warp.mjcf.world_mjcf` (Obstacle objects or
+            obstacle_sets: per world, boxes as in :func:`waitr_warp.model.mjcf.world_mjcf` (Obstacle objects or
                 (center, size) pairs).
             q0s: (nworld, n_q) or (n_q,) start configurations [rad] (zeros when None).
             params: per world, true inertial parameters (``arm.nominal`` where None).
@@ -508,7 +508,7 @@ def _default_world(arm: ExtendedArm):
     """Obstacles and start of the packaged default scenario (the timing workload), or none."""
     from pathlib import Path
 
-    from ..scenario import load_scenario
+    from waitr_warp.scenes.scenario import load_scenario
 
     path = Path(__file__).resolve().parents[2] / "scenarios" / "default.toml"
     if path.exists():
@@ -542,7 +542,7 @@ def time_backends(nworld: int, device: str = "cpu", steps: int = 50, arm: Extend
         {"mujoco": world-steps/s, "mujoco_report": ..., "mujoco_warp": ..., "mujoco_warp_report": ...,
         "compile_s": s, "nworld": n, "device": str}.
     """
-    from ..robot import load_robot
+    from waitr_warp.model.robot import load_robot
 
     arm = arm or ExtendedArm(load_robot())
     if obstacles is None:

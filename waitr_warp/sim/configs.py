@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mjcf import contact_pose
-from ..robot import ExtendedArm
+from waitr_warp.model.mjcf import contact_pose
+from waitr_warp.model.robot import ExtendedArm
 
 #: Kinova's "home" posture with joint 7 turned so that the tray is level (normal within 5e-6 rad of +z) [rad].
 _EZ = np.array([0.0, 0.0, 1.0])

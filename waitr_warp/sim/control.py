@@ -1,6 +1,6 @@
 """Tracking controller for the simulated arm: computed torque on the nominal Pinocchio model + PD.
 
-The model is :func:`waitr_warp.pinocchio_model.build_model` (extended: the object rigidly attached at
+The model is :func:`waitr_warp.model.pinocchio_model.build_model` (extended: the object rigidly attached at
 the contact frame, as WAITR assumes while it does not slip), so with exact parameters the feedforward
 cancels the arm + object dynamics and the error obeys e'' + kd e' + kp e = 0.
 """
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..pinocchio_model import build_model, rnea_passivity
-from ..robot import ExtendedArm, InertialParams
+from waitr_warp.model.pinocchio_model import build_model, rnea_passivity
+from waitr_warp.model.robot import ExtendedArm, InertialParams
 
 
 class ComputedTorque:

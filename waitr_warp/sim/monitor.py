@@ -1,14 +1,14 @@
 """Accumulate :class:`~waitr_warp.sim.world.StepReport` s over a trial and classify failures.
 
 Thresholds (chosen by experiment, MuJoCo 4.1.0 / mujoco-warp 4.0.0, 1 ms step, contact settings of
-waitr_warp.mjcf, noslip on; the numbers are re-measured by tests/test_sim_physics.py and
+waitr_warp.model.mjcf, noslip on; the numbers are re-measured by tests/test_sim_physics.py and
 tests/test_batch_sim.py):
 
 - Slip: measured as relative sliding, not as distance from the trial's start pose. ``StepReport.slip``
   (distance from the start pose) also grows by creep, which is not sliding: (1) on a static tilted
   tray MuJoCo's soft friction creeps downhill 0.023 / 0.044 / 0.065 / 0.088 mm per 10 s at 5 / 10 /
   15 / 20 deg (mu 0.6; the same in MuJoCo C and MuJoCo-Warp, rig and arm world), i.e. ~1 mm over
-  a 120 s trial; waitr_warp.mjcf's noslip_iterations = 10 removes it (<= 2e-4 mm per 10 s in both,
+  a 120 s trial; waitr_warp.model.mjcf's noslip_iterations = 10 removes it (<= 2e-4 mm per 10 s in both,
   drift <= 0.005 mm in 120 s). (2) On a rotating tray the object drifts outward at a speed growing
   with the centripetal acceleration (a step-discretisation effect that noslip does NOT remove):
   0.11 mm during a 1 s, 0.5 rad joint-1 swing (<= 0.27 mm/s), 0.47 mm at <= 0.83 mm/s when joints

@@ -1,7 +1,7 @@
 """Slip test rig: a level plate driven kinematically along x/y/z carrying the free object.
 
 Used to check MuJoCo's friction model against Coulomb's law (slip onset at |a| = mu g for every
-planar direction) with the same contact settings as the arm world (:func:`waitr_warp.mjcf.slip_rig_mjcf`).
+planar direction) with the same contact settings as the arm world (:func:`waitr_warp.model.mjcf.slip_rig_mjcf`).
 A static tilted tray is the same plate held still under tilted gravity (:meth:`SlipRig.hold_tilted`
 on MuJoCo C, :func:`hold_tilted_warp` on MuJoCo-Warp, several tilts batched); :meth:`RigResult.reports`
 feeds a run to :class:`waitr_warp.sim.monitor.TrialMonitor`.
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..mjcf import RigSpec, slip_rig_mjcf
-from ..objects import ObjectSpec, TraySpec
+from waitr_warp.model.mjcf import RigSpec, slip_rig_mjcf
+from waitr_warp.model.objects import ObjectSpec, TraySpec
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ def hold_tilted_warp(tilts, duration: float, obj: ObjectSpec = ObjectSpec(), tim
     ``every`` steps are captured once as a Warp graph and replayed between samples (Warp >= 1.20
     replays CPU graphs in C++: ~0.1-0.2 ms per step of this 4-world model on this machine instead of
     ~6 ms when mujoco_warp.step is launched from Python). ``noslip_iterations`` overrides the
-    model's (None keeps waitr_warp.mjcf's). Returns one RigResult per tilt.
+    model's (None keeps waitr_warp.model.mjcf's). Returns one RigResult per tilt.
     """
     import warp as wp
 
@@ -177,7 +177,7 @@ class SlipRig:
 
         The plate's actuating force cancels gravity on the plate and the object, so it stays at rest.
         Samples every ``every`` steps from the end of ``settle``; slip is measured from the first
-        sample. ``noslip_iterations`` overrides the model's (None keeps waitr_warp.mjcf's).
+        sample. ``noslip_iterations`` overrides the model's (None keeps waitr_warp.model.mjcf's).
         """
         m, d = self.model, self.data
         saved = m.opt.noslip_iterations

@@ -1,7 +1,7 @@
 """Every world of a MuJoCo-Warp batch tracks its plan for one segment (e.g. t_p) in one call.
 
 :class:`BatchTracker` runs, next to :class:`waitr_warp.sim.batch.BatchSim`, the closed loop of
-:class:`waitr_warp.run.PlanTracker` for all worlds at once as Warp kernels
+:class:`waitr_warp.trials.run.PlanTracker` for all worlds at once as Warp kernels
 (:mod:`waitr_warp.kernels.closed_loop`): the robust passivity controller (exact w_M and sup V over
 [Delta] per step, :func:`waitr_warp.kernels.robust.robust_law`), the tracking-bound check
 (|wrap(q_d - q)| <= eps_p, |qd_d - qd| <= eps_v) and the contact monitor (creep-tolerant slide,
@@ -25,7 +25,7 @@ t_k + dt) into the monitor. A non-finite torque (``controller_nonfinite``) or st
 
 :class:`SegmentResult` holds the per-world results; :meth:`SegmentResult.fold` adds one world's into
 a TrialMonitor and a PlanTracker-style tracking dict, so a lockstep driver keeps the per-trial
-records of :func:`waitr_warp.run.trial_process`.
+records of :func:`waitr_warp.trials.run.trial_process`.
 """
 
 from __future__ import annotations
@@ -35,16 +35,16 @@ from typing import Sequence
 
 import numpy as np
 
-from ..control import BoxBound, theta_of
-from ..control_fast import box_table
-from ..reference.reach import bernstein_coefficients
+from waitr_warp.tracking.control import BoxBound, theta_of
+from waitr_warp.tracking.control_fast import box_table
+from waitr_warp.reference.reach import bernstein_coefficients
 from . import monitor as _mon
 
 GRAPH_MODES = ("unroll", "while")
 
 
 def _kernels():
-    from ..kernels import closed_loop as K
+    from waitr_warp.kernels import closed_loop as K
 
     return K
 
@@ -281,7 +281,7 @@ class BatchTracker:
         theta_true = np.stack([theta_of(tp) if tp is not None else th for tp, th in zip(trues, theta0)])
         box = np.stack([box_table(BoxBound(iv)) for iv in ivs])
         prm = np.zeros((nw, K.N_PRM))
-        from ..kernels import robust as R
+        from waitr_warp.kernels import robust as R
 
         for w, s in enumerate(sets):
             prm[w, [R.P_KR, R.P_ALPHA, R.P_VM, R.P_ROBUST, R.P_G, R.P_TF, R.P_MODE, R.P_RMIN]] = [
@@ -498,7 +498,7 @@ class BatchTracker:
 
 
 def make_tracker(sim, worlds: Sequence, eps_p, eps_v, kr, params=None, V_M=None, **kw) -> BatchTracker:
-    """A BatchTracker for scenario worlds (waitr_warp.scenario.World, one per BatchSim world):
+    """A BatchTracker for scenario worlds (waitr_warp.scenes.scenario.World, one per BatchSim world):
     their intervals and controller settings (V_M overridden when given), true ``params``."""
     import dataclasses
 

@@ -1,6 +1,6 @@
 """MuJoCo world of the arm carrying a free object on its tray, and per-step measurements.
 
-:class:`SimWorld` wraps ``mujoco.MjModel``/``MjData`` built by :func:`waitr_warp.mjcf.world_mjcf`;
+:class:`SimWorld` wraps ``mujoco.MjModel``/``MjData`` built by :func:`waitr_warp.model.mjcf.world_mjcf`;
 :meth:`SimWorld.report` measures the object relative to the tray's contact frame, arm-obstacle
 contacts and limit breaches. :class:`waitr_warp.sim.monitor.TrialMonitor` accumulates reports.
 """
@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ..mjcf import world_mjcf
-from ..robot import ExtendedArm
+from waitr_warp.model.mjcf import world_mjcf
+from waitr_warp.model.robot import ExtendedArm
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,219 @@
+"""The ``closed_loop`` benchmark stage: real-time factor of a trial's per-step loop on one core.
+
+One certified plan of ``scenarios/default.toml`` (planned once, untimed) is tracked to rest
+(t_f + 0.2 s of simulation) by the trial's own loop (:class:`waitr_warp.trials.run.PlanTracker` driven as
+:func:`waitr_warp.trials.run.run_trial` drives it: SimWorld.step, report, generator send, monitor,
+tracking check, robust controller), in three ways, all in this process, pinned to one core:
+
+- ``reference``: the reference implementations (numpy RobustController, plan_reference,
+  SimWorld.report_reference) -- the loop as it was before the fast path;
+- ``fast``: the default path (FastRobustController.track and the Warp-measured report);
+- ``bare``: MuJoCo C alone (``mj_step`` of the same model replaying the fast run's torques): the
+  ceiling of any closed loop on this simulator.
+
+Real-time factor = simulated seconds / wall seconds. ``python -m waitr_warp.bench.loop`` (or
+``benchmarks/bench_closed_loop.py``, ``waitr bench --stages closed_loop``) prints them;
+``--profile`` adds a cProfile of the fast loop.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from waitr_warp.bench import BenchContext, Timing, register_stage
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "default.toml"
+
+
+@contextmanager
+def one_core():
+    """Pin this process to one CPU (the one it runs on) for the block, where the OS allows it."""
+    if not hasattr(os, "sched_getaffinity"):
+        yield None
+        return
+    old = os.sched_getaffinity(0)
+    cpu = min(old)
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except OSError:
+        cpu = None
+    try:
+        yield cpu
+    finally:
+        if cpu is not None:
+            os.sched_setaffinity(0, old)
+
+
+class LoopSetup:
+    """A world, its true parameters and one certified plan from the start pose (planned here)."""
+
+    def __init__(self, scenario=DEFAULT_SCENARIO, timestep: float = 0.001):
+        from waitr_warp.planning.hlp import StraightLineHLP
+        from waitr_warp.planning.planner import WaitrPlanner
+        from waitr_warp.scenes.scenario import load_scenario
+        from waitr_warp.model.uncertainty import sample_params
+
+        self.world = w = load_scenario(scenario)
+        self.timestep = timestep
+        self.params = sample_params(w.intervals, np.random.default_rng(w.seed))
+        planner = WaitrPlanner(w, device="cpu", contact=True)
+        planner.warmup(w.q_start)
+        z = np.zeros(w.arm.n_q)
+        self.state = (w.q_start.copy(), z.copy(), z.copy())
+        res = planner.plan(*self.state, StraightLineHLP().waypoint(w.q_start, w.q_goal))
+        if not res.ok:
+            raise RuntimeError(f"no certified plan for the closed-loop benchmark: {res.status} ({res.reason})")
+        self.k = res.k
+        self.kr, self.t_f = planner.m.kr_np, planner.t_final
+        self.eps_p, self.eps_v = planner.m.eps_p, planner.m.eps_v
+        self.duration = self.t_f + 0.2
+
+    def run(self, reference: bool = False, record_u: bool = False) -> dict:
+        """Track the plan once; {"sim_s", "wall_s", "rtf", "steps", "tracking", "monitor", "u"}."""
+        from waitr_warp.trials.run import PlanTracker, make_controller
+        from waitr_warp.sim.monitor import TrialMonitor
+        from waitr_warp.sim.world import SimWorld
+
+        w = self.world
+        sim = SimWorld(w.arm, w.obstacles, q0=w.q_start, timestep=self.timestep, params=self.params)
+        ctrl, _ = make_controller(w, self.params, None, reference=reference)
+        report = sim.report_reference if reference else sim.report
+        mon = TrialMonitor()
+        cont = ~np.isfinite(w.arm.lower)
+        rep = report()
+        trk = PlanTracker(ctrl, mon, cont, self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep, rep)
+        gen = trk.execute(self.state, self.k, self.duration)
+        us = []
+        t0 = time.perf_counter()
+        try:
+            u = next(gen)
+            while True:
+                if record_u:
+                    us.append(np.array(u))
+                sim.step(u)
+                u = gen.send(report())
+        except StopIteration:
+            pass
+        wall = time.perf_counter() - t0
+        sim_s = sim.time
+        return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "steps": mon.steps,
+                "tracking": dict(trk.tracking), "monitor": mon.summary(), "u": us}
+
+    def bare(self, torques) -> dict:
+        """mj_step alone on the same model, replaying ``torques``: {"sim_s", "wall_s", "rtf"}."""
+        from waitr_warp.sim.world import SimWorld
+
+        w = self.world
+        sim = SimWorld(w.arm, w.obstacles, q0=w.q_start, timestep=self.timestep, params=self.params)
+        m, d = sim.model, sim.data
+        ctrl = d.ctrl
+        t0 = time.perf_counter()
+        for u in torques:
+            ctrl[:] = u
+            mujoco.mj_step(m, d)
+        wall = time.perf_counter() - t0
+        return {"sim_s": d.time, "wall_s": wall, "rtf": d.time / wall}
+
+
+def closed_loop_rtf(repeats: int = 3, reference: bool = True, setup: LoopSetup | None = None) -> dict:
+    """Real-time factors (best of ``repeats`` runs each, the reference once) of the reference loop,
+    the fast loop and bare mj_step, measured pinned to one core. Also checks that the fast and
+    reference loops agree (max tracking errors, max slip)."""
+    s = setup or LoopSetup()
+    with one_core() as cpu:
+        s.run()  # warm: kernel loads, first-call costs
+        fast = [s.run(record_u=(i == 0)) for i in range(repeats)]
+        torques = fast[0]["u"]
+        bare = [s.bare(torques) for _ in range(repeats)]
+        ref = s.run(reference=True) if reference else None
+    best = lambda runs: min(runs, key=lambda r: r["wall_s"])  # noqa: E731
+    out = {"cpu": cpu, "sim_s": fast[0]["sim_s"], "steps": fast[0]["steps"],
+           "fast": {k: best(fast)[k] for k in ("wall_s", "rtf")}, "fast_wall_s": [r["wall_s"] for r in fast],
+           "bare": {k: best(bare)[k] for k in ("wall_s", "rtf")}, "bare_wall_s": [r["wall_s"] for r in bare]}
+    if ref is not None:
+        out["reference"] = {k: ref[k] for k in ("wall_s", "rtf")}
+        f, r = fast[0], ref
+        out["agreement"] = {
+            "max_e": abs(f["tracking"]["max_e"] - r["tracking"]["max_e"]),
+            "max_edot": abs(f["tracking"]["max_edot"] - r["tracking"]["max_edot"]),
+            "max_slip": abs(f["monitor"]["max_slip_m"] - r["monitor"]["max_slip_m"]),
+            "events": sorted(f["monitor"]["events"]) == sorted(r["monitor"]["events"]),
+        }
+    us = 1e6 / out["steps"]
+    out["us_per_step"] = {"fast": out["fast"]["wall_s"] * us, "bare": out["bare"]["wall_s"] * us}
+    if ref is not None:
+        out["us_per_step"]["reference"] = out["reference"]["wall_s"] * us
+    return out
+
+
+def format_rtf(r: dict) -> str:
+    lines = [f"closed loop, scenarios/default.toml, one certified plan to rest: {r['sim_s']:.3f} s simulated, "
+             f"{r['steps']} steps, pinned to cpu {r['cpu']}"]
+    for name in ("reference", "fast", "bare"):
+        if name in r:
+            lines.append(f"  {name:9s}  wall {r[name]['wall_s']:7.3f} s   {r['us_per_step'][name]:8.1f} us/step   "
+                         f"real-time factor {r[name]['rtf']:7.2f}x")
+    if "agreement" in r:
+        a = r["agreement"]
+        lines.append(f"  fast vs reference: |d max_e| {a['max_e']:.2e}, |d max_edot| {a['max_edot']:.2e}, "
+                     f"|d max_slip| {a['max_slip']:.2e}, same events {a['events']}")
+    return "\n".join(lines)
+
+
+@register_stage("closed_loop", "one trial's closed loop (controller, report, monitor, mj_step) vs the "
+                "reference loop and bare mj_step: real-time factors on one core", devices=("cpu",))
+def stage_closed_loop(ctx: BenchContext) -> list:
+    repeats = max(1, min(ctx.cfg.repeats, 5))
+    r = closed_loop_rtf(repeats=repeats, reference=ctx.cfg.reference)
+    walls = sorted(r["fast_wall_s"])
+    timing = Timing(np.asarray(walls))
+    ref_s = r["reference"]["wall_s"] if "reference" in r else None
+    return [ctx.record("closed_loop", 0, 0, timing, 0.0, False,
+                       reference="reference loop (numpy RobustController, plan_reference, report_reference), "
+                                 "one run" if ref_s is not None else None,
+                       reference_s=ref_s, sim_s=r["sim_s"], steps=r["steps"],
+                       rtf={k: r[k]["rtf"] for k in ("reference", "fast", "bare") if k in r},
+                       us_per_step=r["us_per_step"], agreement=r.get("agreement"), cpu=r["cpu"])]
+
+
+def profile_fast(setup: LoopSetup | None = None, top: int = 18) -> str:
+    """cProfile of one fast run (tottime order, the top entries)."""
+    import cProfile
+    import io
+    import pstats
+
+    s = setup or LoopSetup()
+    s.run()
+    pr = cProfile.Profile()
+    with one_core():
+        pr.enable()
+        s.run()
+        pr.disable()
+    buf = io.StringIO()
+    pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(top)
+    return buf.getvalue()
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description="Real-time factor of the closed loop (see waitr_warp/bench/loop.py).")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--no-reference", action="store_true", help="skip the (slow) reference loop")
+    p.add_argument("--profile", action="store_true", help="also print a cProfile of the fast loop")
+    a = p.parse_args(argv)
+    setup = LoopSetup()
+    print(format_rtf(closed_loop_rtf(a.repeats, not a.no_reference, setup)))
+    if a.profile:
+        print(profile_fast(setup))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

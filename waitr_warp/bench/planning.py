@@ -1,0 +1,199 @@
+"""Benchmark stages of the PZ-RNEA, constraint slicing, collision constraints and a whole planning
+iteration (registered into :mod:`waitr_warp.bench`)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import warp as wp
+
+from waitr_warp.bench import BenchContext, load_modules, register_stage, time_calls
+
+PLAN_NMONO = 8
+
+
+def _ready(ctx: BenchContext, n_t: int, nmono: int):
+    from waitr_warp.reachability import reach
+
+    m = ctx.model
+    d = ctx.data(n_t, nmono)
+    reach.trajectory(m, d)
+    reach.fk(m, d)
+    reach.volumes(m, d)
+    return m, d
+
+
+def _pinocchio_loop(ctx: BenchContext, n_t: int, per_interval: int = 10) -> float:
+    """Seconds for ``per_interval`` point RNEA calls (Pinocchio, extended arm) per interval: what a
+    sampling check of the wrench would cost, with no guarantee between samples."""
+    import pinocchio as pin
+
+    from waitr_warp.model.pinocchio_model import build_model
+
+    model = build_model(ctx.arm)
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (n_t * per_interval, 8))
+    q[:, 7] = 0.0
+    t0 = time.perf_counter()
+    for x in q:
+        pin.rnea(model, data, x, x, x)
+        _ = data.f[8]
+    return time.perf_counter() - t0
+
+
+@register_stage("rnea+constraints", "PZ-RNEA (nominal, interval, mismatch) + constraint PZs + sup: 3 kernels")
+def stage_rnea(ctx: BenchContext) -> list:
+    from waitr_warp.reachability import reach
+    from waitr_warp.kernels import constraints as kcon
+    from waitr_warp.kernels import rnea as krnea
+
+    out = []
+    for nmono in sorted(set(ctx.cfg.nmono) | {PLAN_NMONO}):
+        for n_t in ctx.cfg.n_intervals:
+            m, d = _ready(ctx, n_t, nmono)
+            compile_s, compiled = load_modules((krnea, kcon), ctx.device)
+
+            def fn():
+                reach.rnea(m, d)
+                reach.constraints(m, d)
+
+            timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
+            ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
+            out.append(ctx.record("rnea+constraints", n_t, nmono, timing, compile_s, compiled,
+                                  f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
+                                  ref_s, **d.flags()))
+    return out
+
+
+@register_stage("slice+jacobian", "all active constraint values and Jacobians at k: 1 kernel + copy back")
+def stage_slice(ctx: BenchContext) -> list:
+    from waitr_warp.reachability import reach
+    from waitr_warp.reachability.arena import eval_batch, read_arena
+    from waitr_warp.kernels import constraints as kcon
+    from waitr_warp.kernels import layout as L
+
+    out = []
+    for n_t in ctx.cfg.n_intervals:
+        m, d = _ready(ctx, n_t, PLAN_NMONO)
+        reach.rnea(m, d)
+        reach.constraints(m, d)
+        rows = reach.screen(d)
+        sl = reach.ConstraintSlicer(m, d, rows)
+        compile_s, compiled = load_modules((kcon,), ctx.device)
+        k = np.full(m.n_q, 0.3)
+        timing = time_calls(lambda: sl(k), ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
+        ref_s = None
+        if ctx.cfg.reference and len(rows):
+            H = read_arena(d.arena)
+            t_idx, c_idx = rows // L.NCON, rows % L.NCON
+            t0 = time.perf_counter()
+            for c in np.unique(c_idx):
+                sel = c_idx == c
+                eval_batch(H, t_idx[sel], L.CON + int(c), np.tile(k, (int(sel.sum()), 1)))
+            ref_s = time.perf_counter() - t0
+        out.append(ctx.record("slice+jacobian", n_t, PLAN_NMONO, timing, compile_s, compiled,
+                              "numpy slice of the same rows (values only)" if ref_s else None, ref_s,
+                              active_rows=int(len(rows)), all_rows=int(n_t * L.NCON)))
+    return out
+
+
+def _bench_world():
+    from waitr_warp.scenes.worlds import generate_worlds
+
+    return generate_worlds(1, seed=0)[0]
+
+
+@register_stage("planning_iteration", "one WAITR iteration: sets, collision build, screening, IPOPT, re-check")
+def stage_iteration(ctx: BenchContext) -> list:
+    from waitr_warp.kernels import collision as kcol
+    from waitr_warp.kernels import constraints as kcon
+    from waitr_warp.kernels import rnea as krnea
+    from waitr_warp.planning.planner import WaitrPlanner
+
+    world = _bench_world()
+    out = []
+    for n_t in ctx.cfg.n_intervals:
+        import dataclasses
+
+        w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, n_intervals=n_t))
+        for contact in (True, False):
+            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0)
+            compile_s, compiled = load_modules((krnea, kcon, kcol), ctx.device)
+            q0 = w.q_start
+            wpnt = q0 + 0.2 * (w.q_goal - q0) / np.linalg.norm(w.q_goal - q0)
+            parts = []
+
+            def fn():
+                r = p.plan(q0, np.zeros(7), np.zeros(7), wpnt)
+                parts.append((r.status, r.times))
+
+            timing = time_calls(fn, ctx.device, max(1, min(ctx.cfg.repeats, 10)), 1)
+            br = {k: float(np.median([t[k] for _, t in parts if k in t])) for k in parts[-1][1]}
+            out.append(ctx.record("planning_iteration" + ("" if contact else "/armour"), n_t, PLAN_NMONO, timing,
+                                  compile_s, compiled, None, None, obstacles=len(w.obstacles),
+                                  status=parts[-1][0], breakdown_median_s=br))
+    return out
+
+
+def _batch_problems(ctx: BenchContext, nworld: int, n_obstacles: int = 10):
+    """nworld moving initial states near the level-tray pose, 10 box obstacles each (1-5 cm, within
+    reach), and per-world [Delta] (3-8 %): deterministic."""
+    from waitr_warp.model.uncertainty import intervals_from_percent
+
+    rng = np.random.default_rng(1234)
+    q0 = np.asarray(ctx.cfg.q0) + rng.uniform(-0.3, 0.3, (nworld, 7))
+    qd0 = np.tile(ctx.cfg.qd0, (nworld, 1)) * rng.uniform(0.5, 1.5, (nworld, 7))
+    qdd0 = np.tile(ctx.cfg.qdd0, (nworld, 1)) * rng.uniform(0.5, 1.5, (nworld, 7))
+    obs = [[(rng.uniform((-0.7, -0.7, 0.05), (0.7, 0.7, 1.0)), rng.uniform(0.01, 0.05, 3)) for _ in range(n_obstacles)]
+           for _ in range(nworld)]
+    ivs = [intervals_from_percent(ctx.arm.nominal, float(p)) for p in rng.uniform(3.0, 8.0, nworld)]
+    return q0, qd0, qdd0, obs, ivs
+
+
+@register_stage("batch", "nworld worlds' sets + every constraint and collision row + screening: one launch per "
+                         "stage (ratio: the same worlds one after another)")
+def stage_batch(ctx: BenchContext) -> list:
+    from waitr_warp.reachability import collision as col
+    from waitr_warp.reachability import reach
+    from waitr_warp.kernels import collision as kcol
+    from waitr_warp.kernels import constraints as kcon
+    from waitr_warp.kernels import fk as kfk
+    from waitr_warp.kernels import rnea as krnea
+    from waitr_warp.kernels import trajectory as ktraj
+
+    out = []
+    for nworld in ctx.cfg.nworld:
+        q0, qd0, qdd0, obs, ivs = _batch_problems(ctx, nworld)
+        for nmono in ctx.cfg.nmono:
+            for n_t in ctx.cfg.n_intervals:
+                m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
+                d = reach.make_data(m, n_t, nmono, nworld=nworld)
+                cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
+                singles = []
+                for w in range(nworld):
+                    mw = reach.make_model(ctx.arm, intervals=ivs[w], device=ctx.device)
+                    dw = reach.make_data(mw, n_t, nmono)
+                    singles.append((mw, dw, col.make_collision_data(mw, dw, obs[w])))
+                compile_s, compiled = load_modules((ktraj, kfk, krnea, kcon, kcol), ctx.device)
+
+                def fn():
+                    reach.reach_all(m, d, q0, qd0, qdd0)
+                    col.build(m, d, cd, check=False)
+
+                def seq():
+                    for w, (mw, dw, cw) in enumerate(singles):
+                        reach.reach_all(mw, dw, q0[w], qd0[w], qdd0[w])
+                        col.build(mw, dw, cw, check=False)
+
+                reps = max(1, ctx.cfg.repeats)
+                timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
+                ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
+                rec = ctx.record(f"batch/nworld={nworld}", n_t, nmono, timing, compile_s, compiled,
+                                 f"the same {nworld} worlds one after another (median of {reps})", ref.median,
+                                 nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
+                                 sequential_per_world_ms=1e3 * ref.median / nworld,
+                                 con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
+                out.append(rec)
+    return out

@@ -1,0 +1,565 @@
+"""One WAITR planning iteration (Alg. 2): reachable sets, screening, IPOPT, independent re-check.
+
+Everything set-valued is computed once per iteration over the whole box K; IPOPT then only slices:
+each callback evaluates all constraints and their Jacobian at k in two launches (contact/torque/
+joint rows and collision rows), cached per k so ``constraints`` and ``jacobian`` at the same k cost
+one evaluation. The returned k is accepted only if it passes an independent re-check of *every*
+row (screened ones included) at k, whatever IPOPT's status says.
+
+``contact=False`` gives the ARMOUR baseline: the same planner without the separation, slip and
+tip constraints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from dataclasses import dataclass, field
+
+import cyipopt
+import numpy as np
+
+from waitr_warp.reachability import collision as col
+from waitr_warp.reachability import reach as R
+from waitr_warp.errors import CapacityError
+from waitr_warp.kernels import layout as L
+from waitr_warp.kernels import rows as ROWS
+from waitr_warp.reference.reach import desired_state
+
+CONTACT_ROWS = ROWS.CONTACT_ROWS
+#: IPOPT ApplicationReturnStatus values of a solve cut off by a time limit (CPU time, wall time)
+IPOPT_TIME_LIMIT = (-4, -5)
+
+
+@dataclass
+class PlanResult:
+    """Outcome of one planning iteration.
+
+    Attributes:
+        k: (n_q,) certified trajectory parameter, or None when no plan is certified.
+        status: "certified", or why not: "infeasible" (IPOPT found nothing that passes the re-check),
+            "timeout" (over the time budget: the reachable sets took it all, IPOPT was stopped at its
+            wall-time limit, or the re-check ended after it; the reason names the time limit),
+            "solver_error" (IPOPT raised), "capacity" (a fixed PZ or collision capacity was exceeded:
+            the sets are not trusted, nothing is certified; see :meth:`WaitrPlanner.arena_faults`).
+        reason: human-readable detail (the worst violated constraint on rejection).
+        times: seconds per stage: reach (sets + constraint build), collision (build), ipopt (solve,
+            callbacks included), callbacks, recheck, total.
+        n_active: constraint rows the optimizer saw (after screening); n_rows: all rows.
+        ipopt_status: IPOPT's own status message; cost: final cost.
+    """
+
+    k: np.ndarray | None
+    status: str
+    reason: str = ""
+    times: dict = field(default_factory=dict)
+    n_active: int = 0
+    n_rows: int = 0
+    ipopt_status: str = ""
+    cost: float = float("nan")
+    iterations: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.k is not None
+
+
+class _NLP:
+    """cyipopt problem: cost ||q_d(t_p; k) - wp||^2 + end_weight ||q_end(k) - wp||^2, sup h(k) <= 0.
+
+    WAITR's cost is the first term. Alone it lets a plan pass the waypoint at t_p at speed and come
+    to rest beyond it, and near the goal successive plans then overshoot back and forth; the second
+    term (q_end = q0 + kr k, where the plan rests) damps that. Both are affine in k.
+    """
+
+    def __init__(self, q_tp0: np.ndarray, dq_dk: np.ndarray, waypoint: np.ndarray, con_slicer, col_slicer,
+                 q_end0: np.ndarray | None = None, dq_end_dk: np.ndarray | None = None, end_weight: float = 0.0):
+        self.q0, self.g, self.wp = q_tp0, dq_dk, waypoint
+        self.e0 = q_tp0 if q_end0 is None else q_end0
+        self.ge = np.zeros_like(dq_dk) if dq_end_dk is None else dq_end_dk
+        self.we = float(end_weight)
+        self.con, self.col = con_slicer, col_slicer
+        self._x = None
+        self.t_callbacks = 0.0
+        self.n_eval = 0
+
+    def _eval(self, x):
+        if self._x is not None and np.array_equal(x, self._x):
+            return
+        t0 = time.perf_counter()
+        parts_v, parts_j = [], []
+        if self.con is not None and self.con.n:
+            v, j = self.con(x)
+            parts_v.append(v)
+            parts_j.append(j)
+        if self.col is not None and self.col.n:
+            v, j = self.col(x)
+            parts_v.append(v)
+            parts_j.append(j)
+        self._v = np.concatenate(parts_v) if parts_v else np.zeros(0)
+        self._j = np.concatenate(parts_j) if parts_j else np.zeros((0, x.shape[0]))
+        self._x = np.array(x, copy=True)
+        self.t_callbacks += time.perf_counter() - t0
+        self.n_eval += 1
+
+    def objective(self, x):
+        r = self.q0 + self.g * x - self.wp
+        re = self.e0 + self.ge * x - self.wp
+        return float(r @ r + self.we * (re @ re))
+
+    def gradient(self, x):
+        return 2.0 * self.g * (self.q0 + self.g * x - self.wp) + 2.0 * self.we * self.ge * (self.e0 + self.ge * x - self.wp)
+
+    def constraints(self, x):
+        self._eval(x)
+        return self._v
+
+    def jacobian(self, x):
+        self._eval(x)
+        return self._j.ravel()
+
+
+class WaitrPlanner:
+    """WAITR (or ARMOUR with ``contact=False``) planner for one world.
+
+    Args:
+        world: a :class:`waitr_warp.scenes.scenario.World` (robot, object, [Delta], obstacles, settings).
+        device: Warp device for the reachable sets. nmono: PZ term budget.
+        nmono_e: budget of tracking-error terms (0, the default: the errors are radii; e.g. 56 with
+            nmono 16 certifies V_M = 0.015 with the authors' k range, see benchmarks/notes/error_factors.md).
+        time_limit: wall-time budget per iteration [s] (default the world's t_plan).
+        margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
+    """
+
+    def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
+                 time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
+                 end_weight: float = 1.0, nmono_e: int = 0):
+        self.end_weight = end_weight
+        self.world = world
+        ps, cs = world.planner, world.controller
+        self.contact = contact
+        if V_M is not None:
+            cs = dataclasses.replace(cs, V_M=float(V_M))
+        self.m = R.make_model(world.arm, ps, cs, intervals=world.intervals, device=device)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nmono_e=nmono_e)
+        self.cd = col.make_collision_data(self.m, self.d, world.obstacles)
+        self.t_plan, self.t_final = ps.t_plan, ps.t_final
+        self.time_limit = ps.t_plan if time_limit is None else time_limit
+        self.margin = margin
+        n_t = ps.n_intervals
+        rows = np.arange(n_t * L.NCON, dtype=np.int32)
+        if not contact:
+            rows = rows[~np.isin(rows % L.NCON, CONTACT_ROWS)]
+        self.all_con_rows = rows
+        self.all_col_rows = col.all_rows(self.cd)
+        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows)
+        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows)
+
+    def warmup(self, q0):
+        """Load (compile on a cache miss) every kernel once, outside any time budget."""
+        R.reach_all(self.m, self.d, q0)
+        col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
+        self.recheck(np.zeros(self.m.n_q))
+        R.ConstraintSlicer(self.m, self.d, self.all_con_rows[:1])(np.zeros(self.m.n_q))
+
+    def plan_position(self, q0, qd0, qdd0):
+        """q_d(t_p; k) = q_tp0 + dq_dk * k (affine in k): returns (q_tp0, dq_dk) (n_q,) each."""
+        kr = self.m.kr_np
+        q_tp0 = desired_state(q0, qd0, qdd0, kr, np.zeros_like(kr), self.t_plan, self.t_final)[0]
+        q_tp1 = desired_state(q0, qd0, qdd0, kr, np.ones_like(kr), self.t_plan, self.t_final)[0]
+        return q_tp0, q_tp1 - q_tp0
+
+    def recheck(self, k) -> tuple[bool, str]:
+        """Independent check of every constraint row at k (no screening, no solver state)."""
+        if not np.all(np.isfinite(k)):
+            return False, f"non-finite k {np.asarray(k).tolist()}"
+        v, _ = self.recheck_con(k)
+        vc = self.recheck_col(k)[0] if self.recheck_col.n else np.zeros(0)
+        return _verdict(self.m, self.cd, v, self.all_con_rows, vc, self.all_col_rows, self.d.n_t)
+
+    def arena_faults(self) -> str:
+        """Why the arena's sets of the last ``reach_all`` cannot be trusted ("" when they can).
+
+        Exponent overflows and truncations move terms to the radius (sound, counted in the flags);
+        a scratch overflow means a product did not fit its buffer, which the capacities rule out:
+        its result is not relied on.
+        """
+        return _arena_faults(self.d)
+
+    def plan(self, q0, qd0, qdd0, waypoint, k_init=None) -> PlanResult:
+        """One iteration from the initial desired state (q0, qd0, qdd0) towards ``waypoint``.
+
+        Never raises for a capacity overflow: it returns status "capacity" with the reason, no k.
+        """
+        t_start = time.perf_counter()
+        try:
+            return self._plan(q0, qd0, qdd0, waypoint, k_init, t_start)
+        except CapacityError as e:
+            return PlanResult(k=None, status="capacity", reason=f"{type(e).__name__}: {e}",
+                              times={"total": time.perf_counter() - t_start},
+                              n_rows=len(self.all_con_rows) + len(self.all_col_rows))
+
+    def _plan(self, q0, qd0, qdd0, waypoint, k_init, t_start) -> PlanResult:
+        times = {}
+        R.reach_all(self.m, self.d, q0, qd0, qdd0)
+        why = self.arena_faults()
+        if why:
+            raise CapacityError(why)
+        t1 = time.perf_counter()
+        times["reach"] = t1 - t_start
+        col.build(self.m, self.d, self.cd)
+        t2 = time.perf_counter()
+        times["collision"] = t2 - t1
+        con_rows = R.screen(self.d)
+        if not self.contact:
+            con_rows = con_rows[~np.isin(con_rows % L.NCON, CONTACT_ROWS)]
+        col_rows = col.active_rows(self.cd)
+        con_sl = R.ConstraintSlicer(self.m, self.d, con_rows)
+        col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows)
+        q_tp0, dq_dk = self.plan_position(q0, qd0, qdd0)
+        nlp = _NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl, q_end0=np.asarray(q0, float),
+                   dq_end_dk=self.m.kr_np, end_weight=self.end_weight)
+        n_con = len(con_rows) + len(col_rows)
+        res = PlanResult(k=None, status="infeasible", n_active=n_con,
+                         n_rows=len(self.all_con_rows) + len(self.all_col_rows))
+        remaining = self.time_limit - (time.perf_counter() - t_start)
+        if remaining <= 0.01:
+            res.status, res.reason = "timeout", (f"time limit: the reachable sets took "
+                                                 f"{self.time_limit - remaining:.3f} s of {self.time_limit:.3f} s")
+            times["total"] = time.perf_counter() - t_start
+            res.times = times
+            return res
+        t3 = time.perf_counter()
+        x = _solve(nlp, res, self.m.n_q, n_con, k_init, remaining, self.margin)
+        t4 = time.perf_counter()
+        times["ipopt"] = t4 - t3
+        times["callbacks"] = nlp.t_callbacks
+        res.iterations = nlp.n_eval
+        if x is not None:
+            ok, why = self.recheck(np.clip(x, -1, 1))
+            times["recheck"] = time.perf_counter() - t4
+            _accept(res, x, ok, why, time.perf_counter() - t_start, self.time_limit)
+        times["total"] = time.perf_counter() - t_start
+        res.times = times
+        return res
+
+
+def _arena_faults(d) -> str:
+    flags = d.arena.flags.numpy()
+    n = int(np.count_nonzero(flags[:, 1]))
+    if n:
+        return (f"PZ scratch overflow in {n} of {flags.shape[0]} intervals ({int(flags[:, 1].sum())} products; "
+                f"nmono {d.nmono}): arena capacity exceeded")
+    return ""
+
+
+def _verdict(m, cd, v, con_rows, vc, col_rows, n_t) -> tuple[bool, str]:
+    """(ok, worst violation) of re-check values v (constraint rows ``con_rows``) and vc (pairs ``col_rows``)."""
+    bad = ""
+    ok = True
+    if v.size and not v.max() <= 0.0:  # NaN rows fail too
+        i = int(np.argmax(v))
+        row = int(con_rows[i])
+        ok = False
+        bad = f"{R.CONSTRAINT_NAMES[row % L.NCON]} = {v[i]:.3g} in interval {(row // L.NCON) % n_t}"
+    if vc.size and not vc.max() <= 0.0:
+        i = int(np.argmax(vc))
+        t, vol, o = cd.unflatten(np.array([col_rows[i]]))
+        ok = False
+        bad = (bad + "; " if bad else "") + (
+            f"collision of {m.vol_names[int(vol[0])]} with obstacle {int(o[0])} in interval "
+            f"{int(t[0])} (h = {vc[i]:.3g})")
+    return ok, bad
+
+
+IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("hessian_approximation", "limited-memory"), ("tol", 1e-5),
+                 ("constr_viol_tol", 1e-7), ("max_iter", 100), ("mu_strategy", "adaptive"))
+
+
+def _solve(nlp: _NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float):
+    """IPOPT on ``nlp`` from k_init (or 0), or the closed-form minimiser when nothing can bind; fills
+    res.ipopt_status / cost / status / reason and returns x (None on a solver error)."""
+    x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
+    if n_con:
+        prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
+                               cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
+        for key, val in IPOPT_OPTIONS[:6] + (("max_wall_time", float(max(remaining - 0.02, 0.01))),) + IPOPT_OPTIONS[6:]:
+            prob.add_option(key, val)
+        try:
+            x, info = prob.solve(x0)
+            res.ipopt_status = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
+            res.cost = float(info["obj_val"])
+            if int(info["status"]) in IPOPT_TIME_LIMIT:
+                # cut off by the budget: its iterate is not a finished solve, and is not used
+                res.ipopt_status = "Maximum wall time exceeded" if info["status"] == -5 else "Maximum CPU time exceeded"
+                x, res.status = None, "timeout"
+                res.reason = (f"time limit: IPOPT stopped at its {max(remaining - 0.02, 0.01):.3f} s limit "
+                              f"({res.ipopt_status}, IPOPT status {int(info['status'])})")
+        except Exception as e:  # noqa: BLE001 - solver failures must brake, not crash
+            x, res.status, res.reason = None, "solver_error", str(e)
+        return x
+    # nothing can bind: the unconstrained minimiser (separable per joint), clipped to the box
+    wpt, q0, g, ge, we = nlp.wp, nlp.e0, nlp.g, nlp.ge, nlp.we
+    num = g * (wpt - nlp.q0) + we * ge * (wpt - q0)
+    den = g ** 2 + we * ge ** 2
+    x = np.clip(np.divide(num, den, out=np.zeros(n), where=den > 0), -1, 1)
+    res.ipopt_status = "no active constraints"
+    res.cost = nlp.objective(x)
+    return x
+
+
+def _accept(res: PlanResult, x, ok: bool, why: str, total: float, time_limit: float):
+    if ok and total <= time_limit:
+        res.k, res.status = np.clip(x, -1, 1), "certified"
+    elif ok:
+        res.status, res.reason = "timeout", f"time limit: certified after {total:.3f} s > {time_limit:.3f} s"
+    else:
+        res.reason = why
+
+
+# ------------------------------------------------------------------------------------------------
+# a batch of worlds
+
+
+def _arm_signature(arm) -> tuple:
+    """What the shared ReachModel takes from an arm (kinematics, volumes, limits, object, gravity)."""
+    return tuple(np.round(np.ravel(np.asarray(a, float)), 15).tobytes() for a in (
+        arm.joint_R, arm.joint_p, arm.torque_limit, arm.velocity_limit, arm.armature, arm.lower, arm.upper,
+        arm.T_link_tray, *arm.object_box_in_link(), *arm.gripper_box_in_link(), arm.tray.center, arm.tray.size,
+        [arm.obj.mu, arm.obj.contact_radius, arm.robot.gravity]))
+
+
+class _Lockstep:
+    """Per-world IPOPT runs in lockstep: each callback posts its world's k and waits; when every live
+    world has posted, one launch per slicer evaluates all their rows and one copy brings the values
+    and Jacobians to the host (cyipopt holds the GIL inside IPOPT, so threads give no parallel
+    solves, but the slicing of all worlds shares launches and copies)."""
+
+    def __init__(self, nworld: int, n_q: int, slicers: list, segments: list):
+        self.cv = threading.Condition()
+        self.live = set(range(nworld))
+        self.pending: dict = {}
+        self.results: dict = {}
+        self.X = np.zeros((nworld, n_q))
+        self.slicers, self.segments = slicers, segments  # segments[i][w] = (start, stop) in slicer i
+        self.rounds = 0
+
+    def _launch(self):
+        if not self.pending or len(self.pending) < len(self.live):
+            return
+        for w, x in self.pending.items():
+            self.X[w] = x
+        outs = [sl(self.X) if sl.n else (np.zeros(0), np.zeros((0, self.X.shape[1]))) for sl in self.slicers]
+        for w in self.pending:
+            v = [o[0][seg[w][0]:seg[w][1]] for o, seg in zip(outs, self.segments)]
+            j = [o[1][seg[w][0]:seg[w][1]] for o, seg in zip(outs, self.segments)]
+            self.results[w] = (np.concatenate(v), np.concatenate(j))
+        self.pending.clear()
+        self.rounds += 1
+        self.cv.notify_all()
+
+    def request(self, w: int, x: np.ndarray):
+        with self.cv:
+            self.pending[w] = np.array(x, float)
+            self._launch()
+            while w not in self.results:
+                self.cv.wait()
+            return self.results.pop(w)
+
+    def finish(self, w: int):
+        with self.cv:
+            self.live.discard(w)
+            self._launch()
+
+
+class _WorldRows:
+    """The slicer face _NLP expects (``n`` and ``__call__(x)``) for one world of a :class:`_Lockstep`."""
+
+    def __init__(self, ls: _Lockstep, w: int, n: int):
+        self.ls, self.w, self.n = ls, w, n
+
+    def __call__(self, x):
+        return self.ls.request(self.w, x)
+
+
+class BatchPlanner:
+    """One WAITR planning iteration for a batch of worlds (one per trial), batched on the device.
+
+    Every world's reachable sets, constraint rows, collision rows and screening come from one launch
+    per stage (``nworld`` leading axis, see :mod:`waitr_warp.reachability.reach`); the NLPs run per world with
+    IPOPT, in lockstep: each callback round slices every live world's rows at its own k in one
+    launch (contact/torque/joint rows) plus one (collision rows), one copy back each. Every
+    returned k is re-checked independently against all of its world's rows (screened ones
+    included), as :meth:`WaitrPlanner.recheck` does, in one batched launch.
+
+    The worlds may differ in start state, waypoint, obstacles (padded to the largest count),
+    inertial intervals [Delta] and trajectory box k_range; they must share the arm (kinematics,
+    tray, object), the controller settings and t_plan / t_final / n_intervals (the model's constants).
+    ``time_limit`` (default t_plan) bounds the whole batch's iteration: a plan certified after it is
+    reported as a timeout.
+
+    Results are per world identical to :class:`WaitrPlanner` (values, Jacobians, screening and the
+    accepted k; tests/test_batch_planner.py), as long as no time limit cuts a solve.
+    """
+
+    def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
+                 time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
+                 end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0):
+        worlds = list(worlds)
+        if not worlds:
+            raise ValueError("BatchPlanner needs at least one world")
+        w0 = worlds[0]
+        ps, cs = w0.planner, w0.controller
+        sig = _arm_signature(w0.arm)
+        for i, w in enumerate(worlds[1:], 1):
+            if w.controller != cs:
+                raise ValueError(f"world {i}: controller settings differ from world 0's (one model per batch)")
+            if (w.planner.t_plan, w.planner.t_final, w.planner.n_intervals) != (ps.t_plan, ps.t_final, ps.n_intervals):
+                raise ValueError(f"world {i}: t_plan / t_final / n_intervals differ from world 0's")
+            if w.arm is not w0.arm and _arm_signature(w.arm) != sig:
+                raise ValueError(f"world {i}: the arm, tray or object differs from world 0's")
+        if V_M is not None:
+            cs = dataclasses.replace(cs, V_M=float(V_M))
+        self.worlds, self.contact, self.margin, self.end_weight = worlds, contact, margin, end_weight
+        self.nworld = len(worlds)
+        self.m = R.make_model(w0.arm, ps, cs, intervals=[w.intervals for w in worlds],
+                              k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,))
+                                                for w in worlds]), device=device)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, nmono_e=nmono_e)
+        obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
+        self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
+        self.t_plan, self.t_final = ps.t_plan, ps.t_final
+        self.time_limit = ps.t_plan if time_limit is None else time_limit
+        n_t = ps.n_intervals
+        rows = np.arange(self.nworld * n_t * L.NCON, dtype=np.int32)
+        if not contact:
+            rows = rows[~np.isin(rows % L.NCON, CONTACT_ROWS)]
+        self.all_con_rows = rows
+        self.all_col_rows = col.all_rows(self.cd)
+        self._con_per = n_t * L.NCON
+        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, nx=self.nworld)
+        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=self.nworld)
+        self._rc_con = R.split_rows(self.all_con_rows, self.nworld, self._con_per)
+        self._rc_col = R.split_rows(self.all_col_rows, self.nworld, self.cd.pairs_per_world)
+        self.last_rounds = 0
+
+    def plan_position(self, w: int, q0, qd0, qdd0):
+        """World w's q_d(t_p; k) = q_tp0 + dq_dk * k: (q_tp0, dq_dk)."""
+        kr = self.m.kr_of(w)
+        q_tp0 = desired_state(q0, qd0, qdd0, kr, np.zeros_like(kr), self.t_plan, self.t_final)[0]
+        q_tp1 = desired_state(q0, qd0, qdd0, kr, np.ones_like(kr), self.t_plan, self.t_final)[0]
+        return q_tp0, q_tp1 - q_tp0
+
+    def recheck(self, K) -> list:
+        """Independent check of every row of every world at its k (K: (nworld, n_q)); [(ok, why)]."""
+        K = np.asarray(K, float).reshape(self.nworld, self.m.n_q)
+        v, _ = self.recheck_con(K)
+        vc = self.recheck_col(K)[0] if self.recheck_col.n else np.zeros(0)
+        out, a, b = [], 0, 0
+        for w in range(self.nworld):
+            rc, rl = self._rc_con[w], self._rc_col[w]
+            out.append(_verdict(self.m, self.cd, v[a:a + len(rc)], rc, vc[b:b + len(rl)], rl, self.d.n_t))
+            a += len(rc)
+            b += len(rl)
+        return out
+
+    def warmup(self, q0=None):
+        """Load (compile on a cache miss) every kernel once, outside any time budget."""
+        q0 = np.array([w.q_start for w in self.worlds]) if q0 is None else q0
+        R.reach_all(self.m, self.d, q0)
+        col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
+        self.recheck(np.zeros((self.nworld, self.m.n_q)))
+
+    def plan(self, q0, qd0, qdd0, waypoints, k_init=None, worlds=None) -> list:
+        """One iteration of every world: q0, qd0, qdd0, waypoints (nworld, n_q) (or (n_q,) for all);
+        k_init None or (nworld, n_q). Returns one PlanResult per world.
+
+        ``worlds``: indices of the worlds to plan (None: all). The others' rows are not screened
+        into the NLP rounds, no NLP runs for them and their result is None: a study whose trials end
+        keeps its batch (the sets are still computed for every world, from the inputs given) until
+        rebuilding a smaller one pays (waitr_warp.trials.lockstep)."""
+        t_start = time.perf_counter()
+        nw, n = self.nworld, self.m.n_q
+        live = list(range(nw)) if worlds is None else sorted({int(w) for w in worlds})
+        if any(not 0 <= w < nw for w in live):
+            raise ValueError(f"worlds {live} out of range for a batch of {nw}")
+        bc = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (nw, n)))  # noqa: E731
+        Q0, QD0, QDD0, WP = bc(q0), bc(np.zeros(n) if qd0 is None else qd0), bc(np.zeros(n) if qdd0 is None else qdd0), bc(waypoints)
+        R.reach_all(self.m, self.d, Q0, QD0, QDD0)
+        why = _arena_faults(self.d)
+        if why:  # every world's sets share the arena: none of them is relied on
+            return [PlanResult(k=None, status="capacity", reason=f"CapacityError: {why}",
+                               times={"total": time.perf_counter() - t_start}) if w in live else None for w in range(nw)]
+        t1 = time.perf_counter()
+        try:
+            col.build(self.m, self.d, self.cd)
+        except CapacityError as e:
+            return [PlanResult(k=None, status="capacity", reason=f"{type(e).__name__}: {e}",
+                               times={"total": time.perf_counter() - t_start}) if w in live else None for w in range(nw)]
+        t2 = time.perf_counter()
+        con_rows = R.screen(self.d)
+        if not self.contact:
+            con_rows = con_rows[~np.isin(con_rows % L.NCON, CONTACT_ROWS)]
+        col_rows = col.active_rows(self.cd)
+        if len(live) < nw:
+            con_rows = con_rows[np.isin(con_rows // self._con_per, live)]
+            col_rows = col_rows[np.isin(col_rows // self.cd.pairs_per_world, live)]
+        con_w = R.split_rows(con_rows, nw, self._con_per)
+        col_w = R.split_rows(col_rows, nw, self.cd.pairs_per_world)
+        sls = [R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw),
+               col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw)]
+        segs = []
+        for parts in (con_w, col_w):
+            ends = np.cumsum([0] + [len(p) for p in parts])
+            segs.append([(int(ends[w]), int(ends[w + 1])) for w in range(nw)])
+        ls = _Lockstep(nw, n, sls, segs)
+        ls.live = set(live)
+        ls.live_set = frozenset(live)
+        n_rows = [len(self._rc_con[w]) + len(self._rc_col[w]) for w in range(nw)]
+        results = [PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w])
+                   for w in range(nw)]
+        nlps, xs = [], [None] * nw
+        for w in range(nw):
+            q_tp0, dq_dk = self.plan_position(w, Q0[w], QD0[w], QDD0[w])
+            rows = _WorldRows(ls, w, results[w].n_active)
+            nlps.append(_NLP(q_tp0, dq_dk, WP[w], rows, None, q_end0=Q0[w], dq_end_dk=self.m.kr_of(w),
+                             end_weight=self.end_weight))
+        remaining = self.time_limit - (time.perf_counter() - t_start)
+        t3 = time.perf_counter()
+        if remaining <= 0.01:
+            for r in results:
+                r.status, r.reason = "timeout", "time limit: the reachable sets took the whole time budget"
+        else:
+            def run(w):
+                try:
+                    ki = None if k_init is None else np.asarray(k_init, float)[w]
+                    xs[w] = _solve(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin)
+                finally:
+                    ls.finish(w)
+
+            if len(live) == 1:
+                run(live[0])
+            else:
+                threads = [threading.Thread(target=run, args=(w,), daemon=True) for w in live]
+                for th in threads:
+                    th.start()
+                for th in threads:
+                    th.join()
+        t4 = time.perf_counter()
+        self.last_rounds = ls.rounds
+        got = [w for w in range(nw) if xs[w] is not None]
+        if got:
+            K = np.zeros((nw, n))
+            for w in got:
+                K[w] = np.clip(xs[w], -1, 1)
+            verdicts = self.recheck(K)
+            total = time.perf_counter() - t_start
+            for w in got:
+                _accept(results[w], xs[w], *verdicts[w], total, self.time_limit)
+        t5 = time.perf_counter()
+        for w, r in enumerate(results):
+            r.iterations = nlps[w].n_eval
+            r.times = {"reach": t1 - t_start, "collision": t2 - t1, "ipopt": t4 - t3,
+                       "callbacks": nlps[w].t_callbacks, "recheck": t5 - t4, "total": t5 - t_start}
+        return results if len(live) == nw else [r if w in ls.live_set else None for w, r in enumerate(results)]

@@ -1,0 +1,194 @@
+"""Host side of the PZ arena: allocation, read-back into reference PZs, and an op builder.
+
+The arena holds every PZ of a reachability computation, per time interval (see
+``waitr_warp.kernels.pz``). Capacities are fixed at allocation; the kernels report exponent
+overflow, truncation and (never expected) scratch overflow in ``flags``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from waitr_warp.kernels import pz as kpz
+from waitr_warp.kernels import pz_program as prog
+from waitr_warp.kernels.pz import Arena, vec9d
+from waitr_warp.reference.pz import PZ
+
+FLAG_NAMES = ("exponent_overflow", "scratch_overflow", "truncations", "max_terms")
+OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv": kpz.OP_MTV,
+       "mm": kpz.OP_MM, "cross": kpz.OP_CROSS, "dot": kpz.OP_DOT, "vs": kpz.OP_VS, "mtm": kpz.OP_MTM}
+
+
+def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, nmono_e: int = 0) -> Arena:
+    """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
+
+    Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
+    ``nmono`` >= 2: the kernels write a factor (centre + one term) into a slot without reduction,
+    and a 1-term slot would be overrun (memory corruption, not a sound truncation).
+    ``nmono_e`` > 0 adds a separate budget for terms linear in a tracking-error factor (capacity
+    nmono + nmono_e; see kernels/pz.py, ESHIFT); 0 keeps every error effect in the radius.
+    """
+    if nmono_e < 0 or nmono_e > 4096:
+        raise ValueError(f"nmono_e must be in [0, 4096], got {nmono_e}")
+    if nmono < 2 or nmono > 4096:
+        raise ValueError(f"nmono must be in [2, 4096] (a factor PZ has 2 terms), got {nmono}")
+    A = Arena()
+    cap = nmono + nmono_e
+    nscr = cap * cap + cap
+    A.key = wp.zeros((n_t, n_slots, cap), dtype=wp.int32, device=device)
+    A.coef = wp.zeros((n_t, n_slots, cap), dtype=vec9d, device=device)
+    A.cnt = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
+    A.rad = wp.zeros((n_t, n_slots), dtype=vec9d, device=device)
+    A.wid = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
+    A.skey = wp.zeros((n_t, 2, nscr), dtype=wp.int32, device=device)
+    A.scoef = wp.zeros((n_t, 2, nscr), dtype=vec9d, device=device)
+    A.mag = wp.zeros((n_t, nscr), dtype=wp.float64, device=device)
+    A.flags = wp.zeros((n_t, 4), dtype=wp.int32, device=device)
+    A.nmono = int(nmono)
+    A.nmono_e = int(nmono_e)
+    A.tol = float(tol)
+    return A
+
+
+@dataclass
+class ArenaHost:
+    """numpy copy of an arena (for tests and inspection)."""
+
+    key: np.ndarray
+    coef: np.ndarray
+    cnt: np.ndarray
+    rad: np.ndarray
+    wid: np.ndarray
+    flags: np.ndarray
+
+    def pz(self, t: int, s: int):
+        """Slot s of interval t as reference PZs: a PZ (scalar), (3,) or (3, 3) object array."""
+        n = int(self.cnt[t, s])
+        w = int(self.wid[t, s])
+        comps = []
+        for c in range(w):
+            terms = {}
+            for k, cf in zip(self.key[t, s, :n], self.coef[t, s, :n, c]):
+                terms[int(k)] = terms.get(int(k), 0.0) + float(cf)
+            comps.append(PZ(terms, float(self.rad[t, s, c])))
+        if w == 1:
+            return comps[0]
+        arr = np.array(comps, dtype=object)
+        return arr.reshape(3, 3) if w == 9 else arr
+
+    def flag_dict(self) -> dict:
+        return {n: int(self.flags[:, i].max() if n == "max_terms" else self.flags[:, i].sum())
+                for i, n in enumerate(FLAG_NAMES)}
+
+
+def read_arena(A: Arena) -> ArenaHost:
+    return ArenaHost(A.key.numpy(), A.coef.numpy(), A.cnt.numpy(), A.rad.numpy(), A.wid.numpy(),
+                     A.flags.numpy())
+
+
+class Program:
+    """Builds an instruction stream for ``kernels.pz_program.run_program`` (op-by-op testing)."""
+
+    def __init__(self):
+        self.ops: list[list[int]] = []
+        self.fp: list[list[float]] = []
+
+    def _add(self, code, out=0, a=0, b=0, c=0, d=0, e=0, fp=()):
+        f = [0.0] * 9
+        f[: len(fp)] = [float(x) for x in fp]
+        self.ops.append([int(code), out, a, b, c, d, e])
+        self.fp.append(f)
+        return self
+
+    def const(self, out, value):
+        """Constant scalar, (3,) vector or (3, 3) matrix."""
+        v = np.ravel(np.asarray(value, float))
+        return self._add(prog.OP_SET_CONST, out, a=v.size, fp=v)
+
+    def factor(self, out, i, c=0.0, g=1.0, r=0.0):
+        return self._add(prog.OP_SET_FACTOR, out, a=i, fp=(c, g, r))
+
+    def axpby(self, out, a, wa, b, wb):
+        return self._add(prog.OP_AXPBY, out, a, b, fp=(wa, wb))
+
+    def prod(self, out, a, b, op="ss", w=1.0, acc=False):
+        return self._add(prog.OP_PROD, out, a, b, OPS[op], int(acc), fp=(w,))
+
+    def cos_sin(self, a, out_c, out_s, tmp_d, tmp_p, order=3):
+        return self._add(prog.OP_COS_SIN, out_c, a, out_s, tmp_d, tmp_p, order)
+
+    def copy(self, out, a):
+        return self._add(prog.OP_COPY, out, a)
+
+    def scale(self, out, a, w):
+        return self._add(prog.OP_SCALE, out, a, fp=(w,))
+
+    def lin_const(self, out, a, op, C, const_left=True):
+        v = np.ravel(np.asarray(C, float))
+        return self._add(prog.OP_LIN_CONST, out, a, 0, OPS[op], int(const_left), fp=v)
+
+    def add_rad(self, out, comp, r):
+        return self._add(prog.OP_ADD_RAD, out, comp, fp=(r,))
+
+    def run(self, A: Arena, n_t: int, device=None):
+        ops = wp.array(np.array(self.ops, dtype=np.int32).reshape(-1, 7), dtype=wp.int32, device=device)
+        fp = wp.array(np.array(self.fp, dtype=np.float64).reshape(-1, 9), dtype=wp.float64, device=device)
+        wp.launch(prog.run_program, dim=n_t, inputs=[A, ops, fp], device=device)
+
+
+def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
+    """Vectorised slice of slot ``s`` for many (interval, factor) samples.
+
+    Args:
+        H: arena read-back; t_idx: (N,) interval of each sample; X: (N, nf) factor values.
+    Returns:
+        (val (N, w), rad (N, w)): polynomial part at X and the radius, per component; terms in a
+        tracking-error factor (key bits 28..31) add sum_i |G_i(X)| to the radius.
+    """
+    w = int(H.wid[t_idx[0], s])
+    keys = H.key[t_idx, s, :].astype(np.int64)  # (N, M)
+    coef = H.coef[t_idx, s, :, :w]  # (N, M, w)
+    cnt = H.cnt[t_idx, s]
+    nf = X.shape[1]
+    alpha = (keys[:, :, None] >> (4 * np.arange(nf))[None, None, :]) & 15  # (N, M, nf)
+    mono = np.prod(X[:, None, :] ** alpha, axis=2)  # (N, M)
+    mono = np.where(np.arange(keys.shape[1])[None, :] < cnt[:, None], mono, 0.0)
+    ie = (keys >> 28) & 15  # (N, M): 0 for k-only terms
+    val = np.einsum("nm,nmw->nw", np.where(ie == 0, mono, 0.0), coef)
+    rad = H.rad[t_idx, s, :w].copy()
+    for i in np.unique(ie[ie > 0]):
+        rad += np.abs(np.einsum("nm,nmw->nw", np.where(ie == i, mono, 0.0), coef))
+    return val, rad
+
+
+def upload_pzs(A: Arena, items: dict):
+    """Write reference PZs into arena slots (tests and tools; slow, copies the arena arrays).
+
+    Args:
+        items: {(t, slot): PZ | (3,) | (3, 3) object array of PZs}. Components share the union of
+            their keys; a slot must fit the arena's capacity.
+    """
+    key, coef, cnt, rad, wid = (A.key.numpy(), A.coef.numpy(), A.cnt.numpy(), A.rad.numpy(), A.wid.numpy())
+    cap = key.shape[2]
+    for (t, s), v in items.items():
+        comps = [v] if isinstance(v, PZ) else list(np.ravel(v))
+        keys = sorted(set().union(*[set(c.terms) for c in comps]) | {0})
+        if len(keys) > cap:
+            raise ValueError(f"slot {s}: {len(keys)} terms exceed the capacity {cap}")
+        key[t, s, :] = 0
+        coef[t, s] = 0.0
+        rad[t, s] = 0.0
+        for m, k in enumerate(keys):
+            key[t, s, m] = k
+            for c, p in enumerate(comps):
+                coef[t, s, m, c] = p.terms.get(k, 0.0)
+        for c, p in enumerate(comps):
+            rad[t, s, c] = p.rad
+        cnt[t, s] = len(keys)
+        wid[t, s] = len(comps)
+    dev = A.key.device
+    for dst, src in ((A.key, key), (A.coef, coef), (A.cnt, cnt), (A.rad, rad), (A.wid, wid)):
+        wp.copy(dst, wp.array(src, dtype=dst.dtype, device=dev))

@@ -1,0 +1,537 @@
+"""The lockstep study driver: every live trial plans in one batched call per iteration, then every
+trial tracks its plan for its segment; finished trials drop out.
+
+Each trial is :func:`waitr_warp.trials.run.trial_logic` (the one trial logic; :func:`~waitr_warp.trials.run.run_trial`
+answers the same generator for one trial). Its requests are answered here:
+
+- :class:`PlanRequest` by a :class:`PlanBatches`: the live trials are grouped by what one
+  :class:`~waitr_warp.planning.planner.BatchPlanner` must share (:func:`group_key`: planner kind (WAITR's
+  contact rows or ARMOUR), device, nmono, time limit, V_M, arm, controller settings, t_plan /
+  t_final / n_intervals) and each group plans in one ``BatchPlanner.plan`` call.
+- :class:`TrackRequest` by a :class:`SegmentTracker`: "track every listed trial's plan for one
+  segment". :class:`CpuTracker` gives each trial its own MuJoCo C :class:`~waitr_warp.sim.world.SimWorld`
+  and fast tracker (:class:`~waitr_warp.trials.run.PlanTracker`); :class:`BatchSimTracker` steps the
+  trials of one :class:`~waitr_warp.sim.batch.BatchSim` (``--sim mujoco_warp``) together, worlds
+  without a segment frozen. A GPU tracker (controller and monitor in kernels) implements the same
+  two methods.
+
+Time limit: a batch of n trials gets n times the per-trial budget for its iteration (the solves run
+one after another on one core; each trial's own budget is what a robot with its own computer would
+have). Results per trial are identical to the one-trial driver's as long as no time limit cuts a solve.
+
+Workers: :func:`run_lockstep_study` splits the trials over ``workers`` processes, each a lockstep
+driver of its share (cyipopt holds the GIL during a solve and the per-step tracker is Python, so
+threads would not run in parallel; see benchmarks/notes/lockstep.md).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from waitr_warp.trials.run import PlanRequest, TrackRequest, TrialConfig, TrialFault, TrialSetup, make_tracker, trial_logic
+
+#: planners whose trials this driver runs (other methods run one trial per process, study.run_study)
+LOCKSTEP_PLANNERS = ("waitr", "armour")
+#: simulators of run_lockstep (see there)
+SIMS = ("mujoco", "mujoco_warp", "mujoco_loop")
+#: a batch is rebuilt for its live worlds once at most this fraction of it is still live (1.0: whenever
+#: a trial ends). Measured (benchmarks/notes/lockstep.md): a rebuild costs 6-31 ms, while planning 1 live
+#: world of 6 through the mask costs 333 ms against 105 ms in a rebuilt batch of 1 (the sets of every
+#: world are still computed), so the default rebuilds at once.
+REBUILD_FRACTION = 1.0
+
+
+def lockstep_capable(spec: dict) -> bool:
+    """Whether a study spec's trial is a :func:`~waitr_warp.trials.run.trial_logic` trial planned by BatchPlanner."""
+    return spec["cfg"].get("planner") in LOCKSTEP_PLANNERS
+
+
+def group_key(world, cfg: TrialConfig) -> tuple:
+    """What the trials of one BatchPlanner must share (BatchPlanner's own checks plus its arguments)."""
+    from waitr_warp.planning.planner import _arm_signature
+
+    p = world.planner
+    return (cfg.planner == "waitr", cfg.device, cfg.nmono, cfg.time_limit, cfg.V_M, _arm_signature(world.arm),
+            repr(world.controller), p.t_plan, p.t_final, p.n_intervals)
+
+
+# ------------------------------------------------------------------------------------------------
+# planning
+
+
+class PlanBatches:
+    """Answers the PlanRequests of many trials with one BatchPlanner call per group and iteration.
+
+    A group's BatchPlanner is built for its members when first needed; trials that end are masked
+    out of it (``BatchPlanner.plan(worlds=...)``), and it is rebuilt for the live members once at
+    most ``rebuild_fraction`` of its worlds are still live (or a new trial joins). Attributes:
+    ``builds`` (BatchPlanner constructions) and ``build_s`` / ``plan_s`` (seconds spent in each).
+    """
+
+    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION):
+        self.rebuild_fraction = rebuild_fraction
+        self.groups: dict = {}  # key -> {"planner", "ids": [trial ids in world order]}
+        self.builds, self.build_s, self.plan_s, self.calls = 0, 0.0, 0.0, 0
+
+    def _planner(self, key, members: dict):
+        """The group's BatchPlanner and the world index of each trial id (rebuilt when it does not fit)."""
+        from waitr_warp.planning.planner import BatchPlanner
+
+        g = self.groups.get(key)
+        ids = sorted(members)
+        if g is not None and (ids == g["ids"] or (set(ids) <= set(g["ids"])
+                                                  and len(ids) > self.rebuild_fraction * len(g["ids"]))):
+            return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
+        t0 = time.perf_counter()
+        world0, cfg = members[ids[0]][0], members[ids[0]][1]
+        planner = BatchPlanner([members[t][0] for t in ids], device=cfg.device, contact=(cfg.planner == "waitr"),
+                               nmono=cfg.nmono, time_limit=cfg.time_limit, V_M=cfg.V_M)
+        if g is None:
+            planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
+        g = self.groups[key] = {"planner": planner, "ids": ids, "worlds": [members[t][0] for t in ids],
+                                "budget": planner.time_limit}
+        self.builds += 1
+        self.build_s += time.perf_counter() - t0
+        return planner, {tid: i for i, tid in enumerate(ids)}, g
+
+    def plan(self, requests: dict) -> dict:
+        """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult."""
+        from waitr_warp.trials.run import _failed_plan
+
+        by_key: dict = {}
+        for tid, (world, cfg, req) in requests.items():
+            by_key.setdefault(group_key(world, cfg), {})[tid] = (world, cfg, req)
+        out = {}
+        for key, members in by_key.items():
+            try:
+                planner, index, g = self._planner(key, members)
+                nw, n = planner.nworld, planner.m.n_q
+                # worlds not planned get their start at rest: sets that fit (they did at warmup) and no result
+                Q0 = np.array([w.q_start for w in g["worlds"]], float)
+                QD0, QDD0, WP = np.zeros((nw, n)), np.zeros((nw, n)), Q0.copy()
+                for tid, (_, _, req) in members.items():
+                    i = index[tid]
+                    Q0[i], QD0[i], QDD0[i], WP[i] = req.q0, req.qd0, req.qdd0, req.waypoint
+                planner.time_limit = g["budget"] * len(members)
+                t0 = time.perf_counter()
+                res = planner.plan(Q0, QD0, QDD0, WP, worlds=sorted(index.values()))
+                self.plan_s += time.perf_counter() - t0
+                self.calls += 1
+                for tid, i in index.items():
+                    out[tid] = res[i]
+            except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends a trial unsafely
+                for tid in members:
+                    out[tid] = _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+        return out
+
+
+# ------------------------------------------------------------------------------------------------
+# tracking
+
+
+class SegmentTracker:
+    """Interface: the simulators and trackers of many trials, one segment per trial and call.
+
+    ``start(tid, setup)`` builds trial ``tid``'s simulator (true parameters ``setup.params``) and
+    returns its tracking state (attributes ``rep`` and ``last`` (StepReport), ``monitor``
+    (TrialMonitor), ``tracking`` (dict max_e, max_edot, event), ``fault`` (TrialFault or None),
+    ``controller_kind``); ``track({tid: TrackRequest})`` runs every listed trial's segment and
+    returns {tid: tracking state}; ``close(tid)`` frees a finished trial's simulator.
+    """
+
+    def start(self, tid, setup: TrialSetup):
+        raise NotImplementedError
+
+    def track(self, segments: dict) -> dict:
+        raise NotImplementedError
+
+    def close(self, tid) -> None:
+        pass
+
+
+def _drive(trk, segment, step, report):
+    """Run one PlanTracker segment against a per-step simulator (``step(u)``, ``report()``)."""
+    trk.fault = None
+    gen = trk.execute(segment.state, segment.k, segment.duration, segment.t_in)
+    try:
+        u = next(gen)
+        while True:
+            try:
+                step(u)
+                rep = report()
+            except Exception as e:  # noqa: BLE001 - a simulator that raises ends the trial with its reason
+                gen.throw(TrialFault("sim_diverged", trk.last.time, f"the simulator raised {type(e).__name__}: {e}"))
+                raise AssertionError("unreachable")  # the throw leaves execute with the TrialFault
+            u = gen.send(rep)
+    except StopIteration:
+        pass
+    except TrialFault as f:
+        trk.fault = f
+    return trk
+
+
+class CpuTracker(SegmentTracker):
+    """MuJoCo C: each trial its own SimWorld and fast tracker (PlanTracker); segments run one after another."""
+
+    def __init__(self):
+        self.trials: dict = {}
+
+    def start(self, tid, setup):
+        from waitr_warp.sim.world import SimWorld
+
+        w = setup.world
+        sim = SimWorld(w.arm, w.obstacles, q0=w.q_start, timestep=setup.cfg.timestep, params=setup.params)
+        trk = make_tracker(setup, sim.report())
+        self.trials[tid] = (sim, trk)
+        return trk
+
+    def track(self, segments):
+        out = {}
+        for tid, seg in segments.items():
+            sim, trk = self.trials[tid]
+            out[tid] = _drive(trk, seg, sim.step, sim.report)
+        return out
+
+    def close(self, tid):
+        self.trials.pop(tid, None)
+
+
+class BatchSimTracker(SegmentTracker):
+    """The trials of one batched simulator (``sim.batch.make_batch``: MuJoCo-Warp, or LoopSim) stepped
+    together: each step sends every tracking world's torque in one ``step``; a world whose segment
+    has ended, or that has none, gets gravity torques and is put back to its saved state when the
+    call ends, so it is frozen in time exactly as a one-trial driver would leave it.
+
+    Args: setups (TrialSetup per trial id, every trial of the batch), device, backend.
+    """
+
+    def __init__(self, setups: dict, device: str = "cpu", backend: str = "mujoco_warp"):
+        from waitr_warp.sim.batch import make_batch
+
+        self.ids = list(setups)
+        ws = [setups[t].world for t in self.ids]
+        self.arm = ws[0].arm
+        self.sim = make_batch(self.arm, [w.obstacles for w in ws], [w.q_start for w in ws],
+                              timestep=setups[self.ids[0]].cfg.timestep, params=[setups[t].params for t in self.ids],
+                              device=device, backend=backend)
+        self.backend = self.sim.backend if hasattr(self.sim, "backend") else backend
+        reps = self.sim.reports()
+        self.trk = {t: make_tracker(setups[t], reps[i]) for i, t in enumerate(self.ids)}
+        self.index = {t: i for i, t in enumerate(self.ids)}
+
+    def start(self, tid, setup):
+        return self.trk[tid]
+
+    def _snap(self):
+        """(device state arrays, per-world times) of every world (BatchSim keeps the times on the host)."""
+        return self.sim._save(), np.array(self.sim.time, float)
+
+    def track(self, segments):
+        from waitr_warp.sim.batch import gravity_torque
+
+        nw, n = len(self.ids), self.arm.n_q
+        per_world = getattr(self.sim, "worlds", None)  # LoopSim: step only the tracking worlds
+        gens, us = {}, np.zeros((nw, n))
+        for t in segments:
+            trk, seg = self.trk[t], segments[t]
+            trk.fault = None
+            g = trk.execute(seg.state, seg.k, seg.duration, seg.t_in)
+            try:
+                us[self.index[t]] = next(g)
+                gens[t] = g
+            except StopIteration:
+                pass
+        snap = self._snap() if per_world is None else None  # frozen worlds' state at the call's start
+        frozen = {i: snap for t, i in self.index.items() if t not in gens}
+        hold: dict = {}
+        while gens:
+            if per_world is None:
+                for i in frozen:
+                    if i not in hold:
+                        q = self.sim.report(i).q
+                        hold[i] = gravity_torque(self.arm, q) if np.all(np.isfinite(q)) else np.zeros(n)
+                    us[i] = hold[i]
+                self.sim.step(us)
+                reps = self.sim.reports()
+            else:
+                reps = {}
+                for t in gens:
+                    i = self.index[t]
+                    per_world[i].step(us[i])
+                    reps[i] = per_world[i].report()
+            for t in list(gens):
+                i = self.index[t]
+                try:
+                    us[i] = gens[t].send(reps[i])
+                    continue
+                except StopIteration:
+                    pass
+                except TrialFault as f:
+                    self.trk[t].fault = f
+                del gens[t]
+                if per_world is None:
+                    frozen[i] = self._snap()
+        if per_world is None and frozen:
+            cur, times = self._snap()
+            for i, (s, t) in frozen.items():
+                for k in cur:
+                    cur[k][i] = s[k][i]
+                times[i] = t[i]
+            self.sim._restore(cur)
+            self.sim.time[:] = times
+        return {t: self.trk[t] for t in segments}
+
+
+# ------------------------------------------------------------------------------------------------
+# the driver
+
+
+@dataclass
+class _Trial:
+    tid: int
+    spec: dict
+    world: object
+    cfg: TrialConfig
+    gen: object
+    req: object = None
+    started_at: float = field(default_factory=time.time)
+
+
+@dataclass
+class LockstepStats:
+    """What one driver run did: iterations (batched planning rounds), plan calls, BatchPlanner builds
+    and the seconds in planning, tracking and batch builds."""
+
+    rounds: int = 0
+    plan_calls: int = 0
+    builds: int = 0
+    plan_s: float = 0.0
+    track_s: float = 0.0
+    build_s: float = 0.0
+
+
+def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on_result=None,
+                 stats: LockstepStats | None = None, log=None,
+                 rebuild_fraction: float = REBUILD_FRACTION) -> list[dict]:
+    """Run the lockstep-capable specs (:func:`lockstep_capable`) whose record is missing, in this process.
+
+    Every record is written (``OUT/trials/<world>__<method>.json``, as study.run_one does) as soon
+    as its trial ends; ``on_result(res)`` sees it. ``sim``: "mujoco" (CpuTracker), "mujoco_warp"
+    (one BatchSimTracker per method on ``device``) or "mujoco_loop" (BatchSimTracker over MuJoCo C
+    worlds: the batched path's logic with the CPU tracker's physics, for tests). ``log(spec, iteration, PlanResult)`` sees
+    every planning iteration. ``rebuild_fraction``: see :class:`PlanBatches`. Returns the new results.
+    """
+    from waitr_warp.trials.study import _load_world, _write_result, error_record
+
+    todo = [s for s in specs if not Path(s["out"]).exists()]
+    bad = [s["method"] for s in todo if not lockstep_capable(s)]
+    if bad:
+        raise ValueError(f"run_lockstep: methods {sorted(set(bad))} are not planned by BatchPlanner")
+    stats = LockstepStats() if stats is None else stats
+    results: list[dict] = []
+
+    def finish(t: _Trial, res: dict):
+        res["world"], res["method"] = t.spec["world"], t.spec["method"]
+        res["started_at"], res["pid"] = t.started_at, os.getpid()
+        _write_result(t.spec, res)
+        results.append(res)
+        if on_result is not None:
+            on_result(res)
+
+    def fail(t: _Trial, e: Exception):
+        import traceback
+
+        tb = traceback.extract_tb(e.__traceback__)
+        where = f" ({tb[-1].filename}:{tb[-1].lineno})" if tb else ""
+        finish(t, error_record(t.spec, "exception", f"{type(e).__name__}: {e}{where}", t.started_at))
+
+    live: dict[int, _Trial] = {}
+    setups: dict[int, TrialSetup] = {}
+    for tid, s in enumerate(todo):
+        t = _Trial(tid, s, None, TrialConfig(**s["cfg"]), None)
+        try:
+            t.world = _load_world(s)
+            t.gen = trial_logic(t.world, t.cfg, None if log is None else (lambda i, r, s=s: log(s, i, r)))
+            setups[tid] = next(t.gen)
+            live[tid] = t
+        except Exception as e:  # noqa: BLE001 - one bad trial stops no study
+            fail(t, e)
+    trackers: dict = {}
+    if sim not in SIMS:
+        raise ValueError(f"run_lockstep: sim {sim!r}, expected one of {SIMS}")
+    if sim != "mujoco":
+        for method in sorted({live[t].spec["method"] for t in live}):
+            ids = [t for t in live if live[t].spec["method"] == method]
+            tr = BatchSimTracker({t: setups[t] for t in ids}, device=device,
+                                 backend="mujoco" if sim == "mujoco_loop" else "mujoco_warp")
+            trackers.update({t: tr for t in ids})
+    else:
+        cpu = CpuTracker()
+        trackers = {t: cpu for t in live}
+
+    def advance(t: _Trial, answer) -> None:
+        try:
+            t.req = t.gen.send(answer)
+        except StopIteration as stop:
+            trackers[t.tid].close(t.tid)
+            del live[t.tid]
+            finish(t, stop.value)
+        except Exception as e:  # noqa: BLE001
+            trackers[t.tid].close(t.tid)
+            del live[t.tid]
+            fail(t, e)
+
+    for tid in list(live):
+        try:
+            trk = trackers[tid].start(tid, setups[tid])
+        except Exception as e:  # noqa: BLE001
+            t = live.pop(tid)
+            fail(t, e)
+            continue
+        advance(live[tid], trk)
+    batches = PlanBatches(rebuild_fraction)
+    while live:
+        asking = {tid: (t.world, t.cfg, t.req) for tid, t in live.items() if isinstance(t.req, PlanRequest)}
+        if asking:
+            t0 = time.perf_counter()
+            answers = batches.plan(asking)
+            stats.plan_s += time.perf_counter() - t0
+            stats.rounds += 1
+            for tid, res in answers.items():
+                advance(live[tid], res)
+        t0 = time.perf_counter()
+        while True:  # every trial tracks until it asks for its next plan (or ends)
+            segs = {tid: t.req for tid, t in live.items() if isinstance(t.req, TrackRequest)}
+            if not segs:
+                break
+            by_tracker: dict = {}
+            for tid, seg in segs.items():
+                by_tracker.setdefault(id(trackers[tid]), (trackers[tid], {}))[1][tid] = seg
+            for tr, group in by_tracker.values():
+                try:
+                    done = tr.track(group)
+                except Exception as e:  # noqa: BLE001 - a tracker that raises ends its trials as errors
+                    for tid in group:
+                        trackers[tid].close(tid)
+                        fail(live.pop(tid), e)
+                    continue
+                for tid, trk in done.items():
+                    advance(live[tid], trk)
+        stats.track_s += time.perf_counter() - t0
+    stats.plan_calls, stats.builds, stats.build_s = (stats.plan_calls + batches.calls, stats.builds + batches.builds,
+                                                     stats.build_s + batches.build_s)
+    return results
+
+
+def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str):
+    """A worker process: one lockstep driver over its share of the trials, results sent as they end."""
+    from waitr_warp.trials.study import _exit_with_parent, _quiet_warp
+
+    _exit_with_parent(parent_pid)
+    _quiet_warp(device)
+    stats = LockstepStats()
+    run_lockstep(specs, sim=sim, device=device, on_result=lambda r: conn.send(("result", r)), stats=stats)
+    conn.send(("stats", stats.__dict__))
+    conn.close()
+
+
+def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco", device: str = "cpu",
+                       progress=None, retries: int = 1, stats: LockstepStats | None = None) -> list[dict]:
+    """Run the specs whose record is missing with the lockstep driver; returns every result (old and new).
+
+    Methods the driver does not plan (:func:`lockstep_capable`) run one trial per process
+    (study.run_study). With ``workers`` > 1 the trials are dealt round-robin to ``workers`` spawned
+    processes, each a lockstep driver of its share (``sim="mujoco_warp"`` stays in this process: one
+    device batch). A process that dies has its unfinished trials run again (at most ``retries``
+    times), then written as "error" records (kind "worker_crashed"); records already written stand.
+    """
+    from waitr_warp.trials.study import _write_result, error_record, run_study
+
+    todo = [s for s in specs if not Path(s["out"]).exists()]
+    done = len(specs) - len(todo)
+    stats = LockstepStats() if stats is None else stats
+    if progress:
+        progress(done, len(specs), None)
+
+    def on_result(res):
+        nonlocal done
+        done += 1
+        if progress:
+            progress(done, len(specs), res)
+
+    other = [s for s in todo if not lockstep_capable(s)]
+    mine = [s for s in todo if lockstep_capable(s)]
+    if other:
+        run_study(other, workers=workers, progress=lambda d, t, r: r is not None and on_result(r))
+    nproc = min(workers, len(mine)) if sim != "mujoco_warp" else 1
+    if nproc <= 1:
+        if mine:
+            run_lockstep(mine, sim=sim, device=device, on_result=on_result, stats=stats)
+    else:
+        _run_shards(mine, nproc, sim, device, on_result, retries, stats, _write_result, error_record)
+    return [json.loads(Path(s["out"]).read_text()) for s in specs]
+
+
+def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_result, error_record):
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    from waitr_warp.trials.study import _death
+
+    ctx = mp.get_context("spawn")
+    attempts: dict[str, int] = {}
+    running = {}  # conn -> (proc, specs)
+
+    def launch(share):
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_shard_main, args=(child, os.getpid(), share, sim, device), daemon=True,
+                           name="waitr-lockstep-worker")
+        proc.start()
+        child.close()
+        running[parent] = (proc, share)
+
+    try:
+        for i in range(nproc):
+            launch(todo[i::nproc])
+        while running:
+            ready = wait(list(running))
+            for conn in ready:
+                proc, share = running[conn]
+                try:
+                    kind, payload = conn.recv()
+                except (EOFError, OSError):
+                    kind, payload = "died", None
+                if kind == "result":
+                    on_result(payload)
+                    continue
+                del running[conn]
+                conn.close()
+                proc.join(5)
+                if kind == "stats":
+                    for k, v in payload.items():
+                        setattr(stats, k, getattr(stats, k) + v)
+                    continue
+                lost = [s for s in share if not Path(s["out"]).exists()]
+                again = []
+                for s in lost:
+                    n = attempts[s["out"]] = attempts.get(s["out"], 0) + 1
+                    if n <= retries:
+                        again.append(s)
+                    else:
+                        rec = error_record(s, "worker_crashed", _death(proc) + (f" (after {n} attempts)" if n > 1 else ""),
+                                           attempts=n)
+                        write_result(s, rec)
+                        on_result(rec)
+                if again:
+                    launch(again)
+    finally:
+        for conn, (proc, _) in running.items():
+            proc.kill()
+            proc.join()
+            conn.close()
