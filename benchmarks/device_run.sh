@@ -31,11 +31,11 @@ from waitr_warp.bench import main
 sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
                '--no-tightness', '--no-reference']))" > "$OUT/bench.txt" 2>&1; fi
-  if has gpuloop; then for g in unroll while; do timeout "${LOOP_S:-150}" python3 -c "$PY
+  if has gpuloop; then for g in ${LOOP_GRAPHS:-unroll while}; do timeout "${LOOP_S:-150}" python3 -c "$PY
 from waitr_warp.bench.gpu_loop import main
 sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"
     done > "$OUT/gpuloop.txt" 2>&1; fi
-  if has tests; then timeout "$LIM" python3 -c "$PY
+  if has tests; then timeout "${TESTS_S:-$LIM}" python3 -c "$PY
 import pytest
 sys.exit(pytest.main(['-v', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda or gpu_loop']))" \
     > "$OUT/cuda_tests.txt" 2>&1; fi
