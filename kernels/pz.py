@@ -44,6 +44,15 @@ ROUND = wp.constant(wp.float64(8.881784197001252e-16))  # 2^-50
 # Keys order as unsigned integers, so k-only terms come first; a product of two error terms is
 # second order and goes to the radius; error terms have their own budget (nmono_e).
 ESHIFT = wp.constant(28)
+# dense affine error layer (opt-in, ``Arena.edense != 0``): per slot a fixed block of NE x NEC
+# coefficients, ecoef[t, s, i * NEC + c]: c = 0 the constant, c = 1 + j the k_j coefficient of the
+# generator G_i(k) of error factor x_i in [-1, 1] (i = 0..6: e_1..e_7, 7..13: e_dot_1..e_dot_7), so
+# the slot is P(k) + sum_i G_i(k) x_i + [-rad, rad] with G_i affine in k. Products keep the part of
+# P (x) G that is affine in k; the rest (k x k x e, e x e) goes to the radius. enz[t, s] = 0 marks a
+# slot whose block is zero (not read).
+NE = wp.constant(14)
+NEC = wp.constant(8)
+NEB = wp.constant(112)
 
 FLAG_EXP_OVERFLOW = wp.constant(0)
 FLAG_SCRATCH_OVERFLOW = wp.constant(1)
@@ -74,7 +83,9 @@ class Arena:
     skey/scoef: (n_t, 2, n_scratch) ping-pong scratch; mag: (n_t, n_scratch) selection scratch;
     flags: (n_t, 4) int32; nmono: term budget of k-only terms (centre included); nmono_e: budget of
     error terms (cap = nmono + nmono_e); tol: terms whose components sum below it in magnitude go
-    to the radius.
+    to the radius. Dense error layer (edense != 0, see NE): ecoef (n_t, n_slots, NEB) vec9d, enz
+    (n_t, n_slots) int32 (block in use), escr (n_t, NEB) scratch; with edense = 0 they are (1, ...)
+    placeholders and never read.
     """
 
     key: wp.array3d(dtype=wp.int32)
@@ -89,6 +100,10 @@ class Arena:
     nmono: int
     tol: wp.float64
     nmono_e: int
+    edense: int
+    ecoef: wp.array3d(dtype=vec9d)
+    enz: wp.array2d(dtype=wp.int32)
+    escr: wp.array2d(dtype=vec9d)
 
 
 @wp.func
@@ -147,6 +162,146 @@ def bil(op: int, x: vec9d, y: vec9d, sg: wp.float64) -> vec9d:
 
 
 # ------------------------------------------------------------------------------------------------
+# dense affine error layer (edense != 0; see NE)
+
+
+@wp.func
+def has_err(A: Arena, t: int, s: int) -> int:
+    """1 if slot s carries a (possibly) non-zero dense error block."""
+    if A.edense == 0:
+        return 0
+    return A.enz[t, s]
+
+
+@wp.func
+def _err_clear(A: Arena, t: int, s: int):
+    if A.edense != 0:
+        A.enz[t, s] = 0
+
+
+@wp.func
+def pz_err_box(A: Arena, t: int, s: int) -> vec9d:
+    """Entrywise bound of |sum_i G_i(k) x_i| over the box: the sum of every |block coefficient|."""
+    b = vec9d()
+    if has_err(A, t, s) != 0:
+        for q in range(NEB):
+            b = b + vabs(A.ecoef[t, s, q])
+    return b
+
+
+@wp.func
+def pz_set_err(A: Arena, t: int, s: int, ie: int, g: wp.float64):
+    """Give scalar slot s the dense error part g x_ie (ie in 0..13), replacing any block. Needs edense."""
+    for q in range(NEB):
+        A.ecoef[t, s, q] = vec9d()
+    v = vec9d()
+    v[0] = g
+    A.ecoef[t, s, ie * NEC] = v
+    A.enz[t, s] = 1
+
+
+@wp.func
+def _lin_index(key: int) -> int:
+    """j if key is the monomial k_j (exponent 1 of one factor j < NEC - 1), else -1."""
+    for j in range(NEC - 1):
+        if key == (1 << (BITS * j)):
+            return j
+    return -1
+
+
+@wp.func
+def _err_side(A: Arena, t: int, p: int, e: int, op: int, w: wp.float64, p_left: int) -> vec9d:
+    """escr[t] += the part of w op(P_p(k), E_e(k) x) (p_left != 0) or w op(E_e(k) x, P_p(k)) that is
+    affine in k; returns the entrywise bound of the dropped part (P's k_j terms times G's k_l terms,
+    and P's terms of degree >= 2 times all of G: |k^alpha| <= 1 on the box)."""
+    one = wp.float64(1.0)
+    e0 = vec9d()
+    el = vec9d()
+    for i in range(NE):
+        e0 = e0 + vabs(A.ecoef[t, e, i * NEC])
+        for c in range(1, NEC):
+            el = el + vabs(A.ecoef[t, e, i * NEC + c])
+    plin = vec9d()
+    phi = vec9d()
+    for m in range(A.cnt[t, p]):
+        cf = w * A.coef[t, p, m]
+        if m == 0:
+            for q in range(NEB):
+                if p_left != 0:
+                    A.escr[t, q] = A.escr[t, q] + bil(op, cf, A.ecoef[t, e, q], -one)
+                else:
+                    A.escr[t, q] = A.escr[t, q] + bil(op, A.ecoef[t, e, q], cf, -one)
+        else:
+            j = _lin_index(A.key[t, p, m])
+            if j >= 0:
+                for i in range(NE):
+                    q = i * NEC + 1 + j
+                    if p_left != 0:
+                        A.escr[t, q] = A.escr[t, q] + bil(op, cf, A.ecoef[t, e, i * NEC], -one)
+                    else:
+                        A.escr[t, q] = A.escr[t, q] + bil(op, A.ecoef[t, e, i * NEC], cf, -one)
+                plin = plin + vabs(cf)
+            else:
+                phi = phi + vabs(cf)
+    if p_left != 0:
+        return bil(op, plin, el, one) + bil(op, phi, e0 + el, one)
+    return bil(op, el, plin, one) + bil(op, e0 + el, phi, one)
+
+
+@wp.func
+def _err_write(A: Arena, t: int, out: int, acc_e: int):
+    """Slot out's block = escr[t] (+ its own block when acc_e != 0); rounding to its radius."""
+    eb = vec9d()
+    for q in range(NEB):
+        c = A.escr[t, q]
+        if acc_e != 0:
+            c = c + A.ecoef[t, out, q]
+        A.ecoef[t, out, q] = c
+        eb = eb + vabs(c)
+    A.enz[t, out] = 1
+    A.rad[t, out] = A.rad[t, out] + ROUND * eb
+
+
+@wp.func
+def _err_component(A: Arena, t: int, out: int, v: int, c: int):
+    """Block of scalar slot out = component c of slot v's block (out != v)."""
+    if has_err(A, t, v) != 0:
+        for q in range(NEB):
+            x = vec9d()
+            x[0] = A.ecoef[t, v, q][c]
+            A.ecoef[t, out, q] = x
+        A.enz[t, out] = 1
+    else:
+        _err_clear(A, t, out)
+
+
+@wp.func
+def pz_dense_sup(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int) -> wp.float64:
+    """sup over the error factors of component c's dense error part at k = x: sum_i |G_i(x)|."""
+    tot = wp.float64(0.0)
+    if has_err(A, t, s) != 0:
+        for i in range(NE):
+            g = A.ecoef[t, s, i * NEC][c]
+            for j in range(NEC - 1):
+                g += A.ecoef[t, s, i * NEC + 1 + j][c] * x[j]
+            tot += wp.abs(g)
+    return tot
+
+
+@wp.func
+def pz_dense_sup_dx(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int, d: int) -> wp.float64:
+    """A subgradient in x_d of pz_dense_sup: sum_i sign(G_i(x)) dG_i/dx_d (0 for d >= NEC - 1)."""
+    tot = wp.float64(0.0)
+    if has_err(A, t, s) != 0 and d < NEC - 1:
+        for i in range(NE):
+            g = A.ecoef[t, s, i * NEC][c]
+            for j in range(NEC - 1):
+                g += A.ecoef[t, s, i * NEC + 1 + j][c] * x[j]
+            tot += wp.sign(g) * A.ecoef[t, s, i * NEC + 1 + d][c]
+    return tot
+
+
+# ------------------------------------------------------------------------------------------------
 # setters and queries
 
 
@@ -157,6 +312,7 @@ def pz_set_const(A: Arena, t: int, s: int, c: vec9d, w: int):
     A.cnt[t, s] = 1
     A.rad[t, s] = vec9d()
     A.wid[t, s] = w
+    _err_clear(A, t, s)
 
 
 @wp.func
@@ -202,9 +358,10 @@ def pz_set_factor_err(A: Arena, t: int, s: int, c: wp.float64, i: int, g: wp.flo
 
 @wp.func
 def pz_flatten_err(A: Arena, t: int, s: int):
-    """Move every error term of slot s into its radius (|coefficient|): a k-only PZ again."""
+    """Move every error term of slot s (keyed or dense) into its radius (|coefficient|): a k-only PZ again."""
     n = A.cnt[t, s]
-    rad = A.rad[t, s]
+    rad = A.rad[t, s] + pz_err_box(A, t, s)
+    _err_clear(A, t, s)
     cnt = int(0)
     for m in range(n):
         k = A.key[t, s, m]
@@ -248,6 +405,12 @@ def pz_copy(A: Arena, t: int, dst: int, src: int):
     A.cnt[t, dst] = n
     A.rad[t, dst] = A.rad[t, src]
     A.wid[t, dst] = A.wid[t, src]
+    if A.edense != 0 and dst != src:
+        nz = A.enz[t, src]
+        A.enz[t, dst] = nz
+        if nz != 0:
+            for q in range(NEB):
+                A.ecoef[t, dst, q] = A.ecoef[t, src, q]
 
 
 @wp.func
@@ -268,8 +431,8 @@ def pz_poly_bound(A: Arena, t: int, s: int) -> vec9d:
 
 @wp.func
 def pz_dev_bound(A: Arena, t: int, s: int) -> vec9d:
-    """Entrywise bound of |P - centre|: non-centre |coefficients| plus the radius."""
-    b = A.rad[t, s]
+    """Entrywise bound of |P - centre|: non-centre |coefficients|, the dense error block and the radius."""
+    b = A.rad[t, s] + pz_err_box(A, t, s)
     for m in range(1, A.cnt[t, s]):
         b = b + vabs(A.coef[t, s, m])
     return b
@@ -294,7 +457,7 @@ def mono_lo(key: int, g: wp.float64) -> wp.float64:
 
 @wp.func
 def pz_sup(A: Arena, t: int, s: int, c: int) -> wp.float64:
-    v = A.coef[t, s, 0][c] + A.rad[t, s][c]
+    v = A.coef[t, s, 0][c] + A.rad[t, s][c] + pz_err_box(A, t, s)[c]
     for m in range(1, A.cnt[t, s]):
         v += mono_hi(A.key[t, s, m], A.coef[t, s, m][c])
     return v
@@ -302,7 +465,7 @@ def pz_sup(A: Arena, t: int, s: int, c: int) -> wp.float64:
 
 @wp.func
 def pz_inf(A: Arena, t: int, s: int, c: int) -> wp.float64:
-    v = A.coef[t, s, 0][c] - A.rad[t, s][c]
+    v = A.coef[t, s, 0][c] - A.rad[t, s][c] - pz_err_box(A, t, s)[c]
     for m in range(1, A.cnt[t, s]):
         v += mono_lo(A.key[t, s, m], A.coef[t, s, m][c])
     return v
@@ -597,6 +760,22 @@ def pz_axpby(A: Arena, t: int, out: int, a: int, wa: wp.float64, b: int, wb: wp.
     _merge(A, t, 0, 0, na, na + nb)
     rad = wp.abs(wa) * A.rad[t, a] + wp.abs(wb) * A.rad[t, b]
     _store(A, t, 1, na + nb, out, rad, wp.max(A.wid[t, a], A.wid[t, b]))
+    ha = has_err(A, t, a)
+    hb = has_err(A, t, b)
+    if ha != 0 or hb != 0:
+        eb = vec9d()
+        for q in range(NEB):
+            c = vec9d()
+            if ha != 0:
+                c = wa * A.ecoef[t, a, q]
+            if hb != 0:
+                c = c + wb * A.ecoef[t, b, q]
+            A.ecoef[t, out, q] = c
+            eb = eb + vabs(c)
+        A.enz[t, out] = 1
+        A.rad[t, out] = A.rad[t, out] + ROUND * eb
+    else:
+        _err_clear(A, t, out)
 
 
 @wp.func
@@ -617,6 +796,14 @@ def pz_scale(A: Arena, t: int, out: int, a: int, w: wp.float64):
     A.cnt[t, out] = n
     A.wid[t, out] = A.wid[t, a]
     r = wp.abs(w) * A.rad[t, a]
+    if has_err(A, t, a) != 0:
+        for q in range(NEB):
+            c = w * A.ecoef[t, a, q]
+            A.ecoef[t, out, q] = c
+            bound = bound + vabs(c)
+        A.enz[t, out] = 1
+    else:
+        _err_clear(A, t, out)
     A.rad[t, out] = r + ROUND * (bound + r)
 
 
@@ -653,9 +840,34 @@ def pz_lin_const(A: Arena, t: int, out: int, a: int, op: int, C: vec9d, const_le
         r = bil(op, Cabs, A.rad[t, a], one)
     else:
         r = bil(op, A.rad[t, a], Cabs, one)
+    if has_err(A, t, a) != 0:
+        for q in range(NEB):
+            c = vec9d()
+            if const_left != 0:
+                c = bil(op, C, A.ecoef[t, a, q], -one)
+            else:
+                c = bil(op, A.ecoef[t, a, q], C, -one)
+            A.ecoef[t, out, q] = c
+            bound = bound + vabs(c)
+        A.enz[t, out] = 1
+    else:
+        _err_clear(A, t, out)
     A.cnt[t, out] = n
     A.wid[t, out] = w
     A.rad[t, out] = r + ROUND * (bound + r)
+
+
+@wp.func
+def _prod_finish(A: Arena, t: int, out: int, he: int, acc: int, acc_e: int, csq: wp.float64):
+    """After a product's _store: write its dense error block (escr) and a square's centre shift."""
+    if he != 0:
+        _err_write(A, t, out, acc_e)
+        if csq != wp.float64(0.0):
+            c = vec9d()
+            c[0] = csq
+            pz_add_const(A, t, out, c)
+    elif acc == 0:
+        _err_clear(A, t, out)
 
 
 @wp.func(inline=False)
@@ -672,11 +884,28 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
     no = int(0)
     if acc != 0:
         no = A.cnt[t, out]
-    ba = pz_poly_bound(A, t, a)
-    bb = pz_poly_bound(A, t, b)
+    ha = has_err(A, t, a)
+    hb = has_err(A, t, b)
+    ea = pz_err_box(A, t, a)
+    eb = pz_err_box(A, t, b)
+    pa = pz_poly_bound(A, t, a)
+    ba = pa + ea
+    bb = pz_poly_bound(A, t, b) + eb
     ra = A.rad[t, a]
     rb = A.rad[t, b]
-    rad = wp.abs(w) * (bil(op, ba, rb, one) + bil(op, ra, bb, one) + bil(op, ra, rb, one))
+    square = int(0)
+    if ha != 0 and a == b and op == OP_SS:
+        square = 1
+    rad = vec9d()
+    csq = wp.float64(0.0)
+    if square != 0:
+        # a^2 = P^2 + 2 P D + D^2 with D = E x + rho: D^2 in [0, (|E| + r)^2] (centre shift csq)
+        dd = ea + ra
+        half = wp.float64(0.5)
+        rad = wp.abs(w) * (wp.float64(2.0) * bil(op, pa, ra, one) + half * bil(op, dd, dd, one))
+        csq = w * half * bil(op, dd, dd, one)[0]
+    else:
+        rad = wp.abs(w) * (bil(op, ba, rb, one) + bil(op, ra, bb, one) + bil(op, ra, rb, one) + bil(op, ea, eb, one))
     if na * nb + no > nscr:
         # cannot happen with n_scratch >= cap^2 + cap; stay sound anyway: centre product only
         A.flags[t, FLAG_SCRATCH_OVERFLOW] = A.flags[t, FLAG_SCRATCH_OVERFLOW] + 1
@@ -693,6 +922,19 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
             pz_set_const(A, t, out, cc, wout)
             A.rad[t, out] = extra
         return
+    # dense error layer: the affine-in-k part of P_a (x) E_b and E_a (x) P_b, the rest to the radius
+    he = int(0)
+    acc_e = int(0)
+    if ha != 0 or hb != 0:
+        he = 1
+        if acc != 0:
+            acc_e = has_err(A, t, out)
+        for q in range(NEB):
+            A.escr[t, q] = vec9d()
+        if hb != 0:
+            rad = rad + _err_side(A, t, a, b, op, w, 1)
+        if ha != 0:
+            rad = rad + _err_side(A, t, b, a, op, w, 0)
     # error terms sit after the k-only terms (unsigned key order); error x error is second order
     nka = int(0)
     while nka < na and not is_err(A.key[t, a, nka]):
@@ -744,6 +986,7 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
             width = 1
         buf = _sort(A, t, n, width)
         _store(A, t, buf, n, out, rad, wout)
+        _prod_finish(A, t, out, he, acc, acc_e, csq)
         return
     if n1 == n:
         width = nb
@@ -757,6 +1000,7 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
         rad = rad + A.rad[t, out]
         buf = _sort(A, t, n, width)
         _store(A, t, buf, n, out, rad, wout)
+        _prod_finish(A, t, out, he, acc, acc_e, csq)
         return
     # segments: [0, n1) runs of nb, [n1, n2) runs of nkb, [n2, n) out's sorted terms
     n2 = n
@@ -782,6 +1026,7 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
     _move(A, t, b1, 1 - b1, n2, n)
     _merge(A, t, 1 - b1, 0, n2, n)
     _store(A, t, b1, n, out, rad, wout)
+    _prod_finish(A, t, out, he, acc, acc_e, csq)
 
 
 @wp.func

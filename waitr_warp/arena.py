@@ -22,7 +22,8 @@ OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv"
        "mm": kpz.OP_MM, "cross": kpz.OP_CROSS, "dot": kpz.OP_DOT, "vs": kpz.OP_VS, "mtm": kpz.OP_MTM}
 
 
-def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, nmono_e: int = 0) -> Arena:
+def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, nmono_e: int = 0,
+               dense_err: bool = False) -> Arena:
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
@@ -30,7 +31,11 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     and a 1-term slot would be overrun (memory corruption, not a sound truncation).
     ``nmono_e`` > 0 adds a separate budget for terms linear in a tracking-error factor (capacity
     nmono + nmono_e; see kernels/pz.py, ESHIFT); 0 keeps every error effect in the radius.
+    ``dense_err`` adds the dense affine error layer instead (a fixed block of NE x NEC coefficients per
+    slot, kernels/pz.py, NE; n_t * n_slots * 112 * 72 bytes); not together with ``nmono_e``.
     """
+    if dense_err and nmono_e:
+        raise ValueError("dense_err and nmono_e > 0 are two forms of the error layer: choose one")
     if nmono_e < 0 or nmono_e > 4096:
         raise ValueError(f"nmono_e must be in [0, 4096], got {nmono_e}")
     if nmono < 2 or nmono > 4096:
@@ -50,6 +55,11 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     A.nmono = int(nmono)
     A.nmono_e = int(nmono_e)
     A.tol = float(tol)
+    A.edense = int(bool(dense_err))
+    ne = (n_t, n_slots, kpz.NEB) if dense_err else (1, 1, 1)
+    A.ecoef = wp.zeros(ne, dtype=vec9d, device=device)
+    A.enz = wp.zeros(ne[:2], dtype=wp.int32, device=device)
+    A.escr = wp.zeros((ne[0], ne[2]), dtype=vec9d, device=device)
     return A
 
 
@@ -63,9 +73,14 @@ class ArenaHost:
     rad: np.ndarray
     wid: np.ndarray
     flags: np.ndarray
+    ecoef: np.ndarray | None = None  # (n_t, n_slots, NEB, 9) dense error blocks, or None
+    enz: np.ndarray | None = None  # (n_t, n_slots) block in use
 
     def pz(self, t: int, s: int):
-        """Slot s of interval t as reference PZs: a PZ (scalar), (3,) or (3, 3) object array."""
+        """Slot s of interval t as reference PZs: a PZ (scalar), (3,) or (3, 3) object array.
+        A dense error block is not representable there: it raises ValueError."""
+        if self.enz is not None and self.enz[t, s]:
+            raise ValueError(f"slot {s} of interval {t} has a dense error block: use eval_batch")
         n = int(self.cnt[t, s])
         w = int(self.wid[t, s])
         comps = []
@@ -85,8 +100,9 @@ class ArenaHost:
 
 
 def read_arena(A: Arena) -> ArenaHost:
+    dense = A.edense != 0
     return ArenaHost(A.key.numpy(), A.coef.numpy(), A.cnt.numpy(), A.rad.numpy(), A.wid.numpy(),
-                     A.flags.numpy())
+                     A.flags.numpy(), A.ecoef.numpy() if dense else None, A.enz.numpy() if dense else None)
 
 
 class Program:
@@ -146,7 +162,8 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
         H: arena read-back; t_idx: (N,) interval of each sample; X: (N, nf) factor values.
     Returns:
         (val (N, w), rad (N, w)): polynomial part at X and the radius, per component; terms in a
-        tracking-error factor (key bits 28..31) add sum_i |G_i(X)| to the radius.
+        tracking-error factor (key bits 28..31) add sum_i |G_i(X)| to the radius, and so does a
+        dense error block (G_i affine in the first NEC - 1 factors).
     """
     w = int(H.wid[t_idx[0], s])
     keys = H.key[t_idx, s, :].astype(np.int64)  # (N, M)
@@ -161,6 +178,11 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     rad = H.rad[t_idx, s, :w].copy()
     for i in np.unique(ie[ie > 0]):
         rad += np.abs(np.einsum("nm,nmw->nw", np.where(ie == i, mono, 0.0), coef))
+    if H.ecoef is not None:
+        ne, nec = int(kpz.NE), int(kpz.NEC)
+        E = H.ecoef[t_idx, s, :, :w].reshape(len(t_idx), ne, nec, w)
+        G = E[:, :, 0, :] + np.einsum("nj,nijw->niw", X[:, : nec - 1], E[:, :, 1:, :])
+        rad += np.where(H.enz[t_idx, s][:, None] != 0, np.abs(G).sum(axis=1), 0.0)
     return val, rad
 
 

@@ -1,0 +1,136 @@
+"""Dense affine error layer (``make_data(..., dense_err=True)``, issue 10 part 2): every PZ carries
+14 tracking-error generators G_i(k) affine in k. Containment with e, e_dot sampled at the corners of
+their box in the controller's convention (as tests/test_error_factors.py) against the independent
+point dynamics, on torques, mismatch, w_M, q, the wrench and every constraint row; the device slice
+equals the host's ``eval_batch``; its subgradient matches finite differences; the layer is tighter
+than the radii and bad settings raise."""
+
+import math
+
+import numpy as np
+import pytest
+
+from waitr_warp import reach as R
+from waitr_warp.arena import eval_batch, make_arena, read_arena
+from waitr_warp.bench import LEVEL_TRAY_Q0, desired_batch3, tracked_state
+from waitr_warp.dynamics import contact_constraints, passivity_rnea_batch
+from waitr_warp.kernels import layout as L
+from waitr_warp.uncertainty import intervals_from_percent, sample_params, vertex_params
+
+KA = np.array([math.pi / 32, math.pi / 32, math.pi / 72, math.pi / 72, math.pi / 72, math.pi / 32, math.pi / 72])
+START = (np.array(LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05))
+
+
+def _setup(arm, n_t=10, nmono=8, dense=True, start=START):
+    iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
+    m = R.model_with(arm, device="cpu", intervals=iv, V_M=0.015, k_range=KA)
+    d = R.make_data(m, n_t=n_t, nmono=nmono, dense_err=dense)
+    R.reach_all(m, d, *start)
+    return iv, m, d
+
+
+def _truth(arm, iv, m, rng, n, n_t, start):
+    """Samples (interval, k, e, e_dot, parameters) and the point torques, wrench and contact rows."""
+    i = rng.integers(0, n_t, size=n)
+    u = rng.uniform(0, 1, size=n)
+    u[: n // 10] = rng.choice([0.0, 1.0], size=n // 10)
+    t = (i + u) * m.t_f / n_t
+    k = rng.uniform(-1, 1, size=(n, 7))
+    k[: n // 4] = np.sign(k[: n // 4])
+    k[n // 4: n // 3] = 0.0
+    x = rng.uniform(-1, 1, (n, 14))
+    corner = rng.uniform(size=n) < 0.7
+    x[corner] = np.sign(x[corner])
+    e, ed = x[:, :7] * m.eps_p, x[:, 7:] * m.eps_v
+    q_d, qd_d, qdd_d = desired_batch3(*start, m.kr_np, k, t, m.t_f)
+    args = tracked_state(m, q_d, qd_d, qdd_d, e, ed)
+    pool = [sample_params(iv, rng) for _ in range(50)] + [vertex_params(iv, rng) for _ in range(50)]
+    pick = rng.integers(0, len(pool), size=n)
+    mass, com, inert = (np.stack([getattr(p, a) for p in pool])[pick] for a in ("mass", "com", "inertia"))
+    nom = arm.nominal
+    tau_i, wr = passivity_rnea_batch(arm, mass, com, inert, *args)
+    tau_n, _ = passivity_rnea_batch(arm, nom.mass, nom.com, nom.inertia, *args)
+    hc = contact_constraints(wr, arm.obj.mu, arm.obj.contact_radius)
+    return i, k, args, tau_i, tau_n, wr, hc
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.2])
+def test_dense_sets_contain_true_values_at_error_corners(arm, rng, tilt):
+    start = (START[0] + np.eye(7)[5] * tilt, START[1], START[2])
+    iv, m, d = _setup(arm, start=start)
+    n_t, n = d.n_t, 20_000
+    H = read_arena(d.arena)
+    assert H.flag_dict()["scratch_overflow"] == 0
+    assert H.enz[:, L.WOF].all() and np.abs(H.ecoef[:, L.WOF]).max() > 0  # the wrench carries the layer
+    assert np.abs(H.ecoef[:, L.WOF].reshape(n_t, 14, 8, 9)[:, :, 1:]).max() > 0  # ... with k-dependence
+    i, k, args, tau_i, tau_n, wr, hc = _truth(arm, iv, m, rng, n, n_t, start)
+    wm = d.wm.numpy()
+    misses = {}
+    for j in range(7):
+        for name, base, truth in (("tau_nom", L.TAU, tau_n), ("tau_mismatch", L.TAU + 7, tau_i - tau_n)):
+            val, rad = eval_batch(H, i, base + j, k)
+            misses[f"{name}{j}"] = int((np.abs(truth[:, j] - val[:, 0]) > rad[:, 0] + 1e-9).sum())
+        misses[f"wM{j}"] = int((np.abs(tau_i[:, j] - tau_n[:, j]) > wm[i, j] + 1e-9).sum())
+        for name, slot, truth in (("q", L.Q, args[0]), ("qd", L.QD, args[1])):
+            val, rad = eval_batch(H, i, slot + j, k)
+            misses[f"{name}{j}"] = int((np.abs(truth[:, j] - val[:, 0]) > rad[:, 0] + 1e-12).sum())
+    for slot, sl in ((L.WOF, slice(0, 3)), (L.WON, slice(3, 6))):
+        val, rad = eval_batch(H, i, slot, k)
+        misses[f"wrench{slot}"] = int((np.abs(wr[:, sl] - val) > rad + 1e-9).sum())
+    for c in range(3):
+        val, rad = eval_batch(H, i, L.CON + c, k)
+        misses[f"h{c}"] = int((np.abs(hc[:, c] - val[:, 0]) > rad[:, 0] + 1e-9).sum())
+    # torque rows: tau_nom + v_bound - u_lim >= the true nominal torque's row value
+    u_lim = m.u_lim.numpy()
+    for j in range(7):
+        norm = np.linalg.norm(wm[i], axis=1)
+        vb = np.maximum(m.alpha_eps_dsigma + 0.5 * (norm + wm[i, j]), norm + 0.5 * m.alpha_eps_dsigma)
+        for c, sg in ((L.CON + 3 + j, 1.0), (L.CON + 10 + j, -1.0)):
+            val, rad = eval_batch(H, i, c, k)
+            misses[f"tau_row{c - L.CON}"] = int((sg * tau_n[:, j] + vb - u_lim[j] > val[:, 0] + rad[:, 0] + 1e-9).sum())
+    # position / velocity rows (the limits that are finite)
+    q_hi, q_lo, qd_lim = m.q_hi.numpy(), m.q_lo.numpy(), m.qd_lim.numpy()
+    for j in range(7):
+        for c, truth in ((17 + j, args[0][:, j] - q_hi[j]), (24 + j, q_lo[j] - args[0][:, j]),
+                         (31 + j, args[1][:, j] - qd_lim[j]), (38 + j, -qd_lim[j] - args[1][:, j])):
+            if not np.isfinite(truth).all():
+                continue
+            val, rad = eval_batch(H, i, L.CON + c, k)
+            misses[f"row{c}"] = int((truth > val[:, 0] + rad[:, 0] + 1e-9).sum())
+    assert len(misses) >= 70  # every family of rows was checked
+    assert sum(misses.values()) == 0, {a: b for a, b in misses.items() if b}
+
+
+def test_dense_slices_match_host_and_finite_differences(arm, rng):
+    _, m, d = _setup(arm, n_t=6)
+    rows = np.arange(d.n_t * L.NCON, dtype=np.int32)
+    sl = R.ConstraintSlicer(m, d, rows)
+    H = read_arena(d.arena)
+    t_idx, c_idx = rows // L.NCON, rows % L.NCON
+    for _ in range(4):
+        k = rng.uniform(-0.9, 0.9, 7)
+        v0, J = sl(k)
+        ref = np.empty(len(rows))
+        for c in np.unique(c_idx):
+            s = c_idx == c
+            val, rad = eval_batch(H, t_idx[s], L.CON + int(c), np.tile(k, (int(s.sum()), 1)))
+            ref[s] = val[:, 0] + rad[:, 0]
+        np.testing.assert_allclose(v0, ref, rtol=1e-12, atol=1e-12)
+        h = 1e-6
+        Jfd = np.stack([(sl(k + h * e)[0] - sl(k - h * e)[0]) / (2 * h) for e in np.eye(7)], axis=1)
+        np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * (1 + np.abs(v0).max()))
+
+
+def test_dense_layer_is_tighter_than_radii_at_k0(arm):
+    _, m, d = _setup(arm, n_t=10)
+    _, _, d0 = _setup(arm, n_t=10, dense=False)
+    rows = np.arange(d.n_t * L.NCON, dtype=np.int32)
+    v, _ = R.ConstraintSlicer(m, d, rows)(np.zeros(7))
+    v0, _ = R.ConstraintSlicer(m, d0, rows)(np.zeros(7))
+    slip = rows % L.NCON == 1
+    assert v[slip].max() < v0[slip].max() - 0.5
+
+
+def test_dense_bad_settings_raise():
+    with pytest.raises(ValueError, match="choose one"):
+        make_arena(2, 4, nmono=4, nmono_e=8, dense_err=True)
