@@ -162,6 +162,7 @@ def bench(
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
     nmono_e: int = typer.Option(0, help=H("Term budget of the tracking-error factors (0: the errors are radii).")),
+    dense_err: bool = typer.Option(False, help=H("Tracking errors in the dense affine error layer (not with --nmono-e).")),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
@@ -175,7 +176,7 @@ def bench(
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
-                nmono_e=nmono_e)
+                nmono_e=nmono_e, dense_err=dense_err)
     except (InputError, WaitrError) as e:
         _fail(e)
 

@@ -128,13 +128,14 @@ class WaitrPlanner:
         device: Warp device for the reachable sets. nmono: PZ term budget.
         nmono_e: budget of tracking-error terms (0, the default: the errors are radii; e.g. 56 with
             nmono 16 certifies V_M = 0.015 with the authors' k range, see benchmarks/notes/error_factors.md).
+        dense_err: the tracking errors in the dense affine error layer (off by default; not with nmono_e).
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
     """
 
     def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, nmono_e: int = 0):
+                 end_weight: float = 1.0, nmono_e: int = 0, dense_err: bool = False):
         self.end_weight = end_weight
         self.world = world
         ps, cs = world.planner, world.controller
@@ -142,7 +143,7 @@ class WaitrPlanner:
         if V_M is not None:
             cs = dataclasses.replace(cs, V_M=float(V_M))
         self.m = R.make_model(world.arm, ps, cs, intervals=world.intervals, device=device)
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nmono_e=nmono_e)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nmono_e=nmono_e, dense_err=dense_err)
         self.cd = col.make_collision_data(self.m, self.d, world.obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final
         self.time_limit = ps.t_plan if time_limit is None else time_limit
@@ -405,7 +406,8 @@ class BatchPlanner:
 
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0):
+                 end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0,
+                 dense_err: bool = False):
         worlds = list(worlds)
         if not worlds:
             raise ValueError("BatchPlanner needs at least one world")
@@ -426,7 +428,8 @@ class BatchPlanner:
         self.m = R.make_model(w0.arm, ps, cs, intervals=[w.intervals for w in worlds],
                               k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,))
                                                 for w in worlds]), device=device)
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, nmono_e=nmono_e)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, nmono_e=nmono_e,
+                             dense_err=dense_err)
         obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
         self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final
