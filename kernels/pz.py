@@ -201,6 +201,14 @@ def pz_set_err(A: Arena, t: int, s: int, ie: int, g: wp.float64):
 
 
 @wp.func
+def pz_add_err(A: Arena, t: int, s: int, ie: int, g: wp.float64):
+    """Add g x_ie to the dense error part of scalar slot s (which has a block: pz_set_err first)."""
+    v = A.ecoef[t, s, ie * NEC]
+    v[0] = v[0] + g
+    A.ecoef[t, s, ie * NEC] = v
+
+
+@wp.func
 def _lin_index(key: int) -> int:
     """j if key is the monomial k_j (exponent 1 of one factor j < NEC - 1), else -1."""
     for j in range(NEC - 1):

@@ -12,7 +12,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 from .layout import COS, Q, QD, QDA, QDDA, SIN, TD, TP
-from .pz import Arena, pz_cos_sin, pz_set_err, pz_set_factor, pz_set_factor_err
+from .pz import Arena, pz_add_err, pz_cos_sin, pz_set_err, pz_set_factor, pz_set_factor_err
 
 vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
@@ -97,7 +97,8 @@ def trajectory_pz(
     err_mode 0: the tracking errors as radii; 1: as factors (the controller's convention e = q_d - q,
     e_dot = qd_d - qd, qd_a = qd_d + K_r e, qdd_a = qdd_d + K_r e_dot; e_j = eps_p x_{1+j},
     e_dot_j = eps_v x_{8+j}; needs A.nmono_e >= 1); 2: the same convention in the dense error layer
-    (error factor j for e_j, 7 + j for e_dot_j; needs A.edense).
+    (error factor j for e_j, 7 + j for e_dot_j; needs A.edense); 3: dense with the factors (e, r),
+    r = e_dot + K_r e (error factor j for e_j = eps_p x_j, 7 + j for r_j = K_r eps_p x_{7+j}).
     """
     w, t = wp.tid()
     nworld = q0_in.shape[0]
@@ -131,7 +132,22 @@ def trajectory_pz(
         rdda = bern_range(dda, 3, s0, s1)
         rddc = bern_range(ddc, 3, s0, s1)
         krj = kr[krw, j]
-        if err_mode == 2:
+        if err_mode == 3:
+            # (e, r) factors: e_j = eps_p x_j, r_j = e_dot_j + K_r e_j = eps_r x_{7+j} (eps_r = K_r eps_p),
+            # so qd = qd_d - r + K_r e, qd_a = qd_d + K_r e, qdd_a = qdd_d + K_r r - K_r^2 e
+            z = wp.float64(0.0)
+            eps_r = k_r * eps_p
+            _set_affine(A, row, Q + j, j, ra, rc, krj, z)
+            pz_set_err(A, row, Q + j, j, -eps_p)
+            _set_affine(A, row, QD + j, j, rda, rdc, krj, z)
+            pz_set_err(A, row, QD + j, 7 + j, -eps_r)
+            pz_add_err(A, row, QD + j, j, k_r * eps_p)
+            _set_affine(A, row, QDA + j, j, rda, rdc, krj, z)
+            pz_set_err(A, row, QDA + j, j, k_r * eps_p)
+            _set_affine(A, row, QDDA + j, j, rdda, rddc, krj, z)
+            pz_set_err(A, row, QDDA + j, 7 + j, k_r * eps_r)
+            pz_add_err(A, row, QDDA + j, j, -k_r * k_r * eps_p)
+        elif err_mode == 2:
             z = wp.float64(0.0)
             _set_affine(A, row, Q + j, j, ra, rc, krj, z)
             pz_set_err(A, row, Q + j, j, -eps_p)

@@ -1,10 +1,11 @@
-"""Dense affine error layer (``make_data(..., dense_err=True)``, issue 10 part 2): every PZ carries
-14 tracking-error generators G_i(k) affine in k. Containment with e, e_dot sampled at the corners of
-their box in the controller's convention (as tests/test_error_factors.py) against the independent
-point dynamics, on torques, mismatch, w_M, q, the wrench and every constraint row; the device slice
+"""Dense affine error layer (``make_data(..., dense_err="er" | "box")``, issue 10 part 2): every PZ
+carries 14 tracking-error generators G_i(k) affine in k. Containment with the errors sampled at the
+corners of their box in the controller's convention (as tests/test_error_factors.py; "box": e, e_dot;
+"er": e and r = e_dot + K_r e, the set the controller guarantees) against the independent point dynamics, on torques, mismatch, w_M, q, the wrench and every constraint row; the device slice
 equals the host's ``eval_batch``; its subgradient matches finite differences; the layer is tighter
 than the radii and bad settings raise."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ KA = np.array([math.pi / 32, math.pi / 32, math.pi / 72, math.pi / 72, math.pi /
 START = (np.array(LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05))
 
 
-def _setup(arm, n_t=10, nmono=8, dense=True, start=START):
+def _setup(arm, n_t=10, nmono=8, dense="er", start=START):
     iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
     m = R.model_with(arm, device="cpu", intervals=iv, V_M=0.015, k_range=KA)
     d = R.make_data(m, n_t=n_t, nmono=nmono, dense_err=dense)
@@ -29,7 +30,7 @@ def _setup(arm, n_t=10, nmono=8, dense=True, start=START):
     return iv, m, d
 
 
-def _truth(arm, iv, m, rng, n, n_t, start):
+def _truth(arm, iv, m, rng, n, n_t, start, mode):
     """Samples (interval, k, e, e_dot, parameters) and the point torques, wrench and contact rows."""
     i = rng.integers(0, n_t, size=n)
     u = rng.uniform(0, 1, size=n)
@@ -41,7 +42,8 @@ def _truth(arm, iv, m, rng, n, n_t, start):
     x = rng.uniform(-1, 1, (n, 14))
     corner = rng.uniform(size=n) < 0.7
     x[corner] = np.sign(x[corner])
-    e, ed = x[:, :7] * m.eps_p, x[:, 7:] * m.eps_v
+    e = x[:, :7] * m.eps_p
+    ed = x[:, 7:] * m.eps_v if mode == "box" else x[:, 7:] * m.k_r * m.eps_p - m.k_r * e
     q_d, qd_d, qdd_d = desired_batch3(*start, m.kr_np, k, t, m.t_f)
     args = tracked_state(m, q_d, qd_d, qdd_d, e, ed)
     pool = [sample_params(iv, rng) for _ in range(50)] + [vertex_params(iv, rng) for _ in range(50)]
@@ -54,16 +56,16 @@ def _truth(arm, iv, m, rng, n, n_t, start):
     return i, k, args, tau_i, tau_n, wr, hc
 
 
-@pytest.mark.parametrize("tilt", [0.0, 0.2])
-def test_dense_sets_contain_true_values_at_error_corners(arm, rng, tilt):
+@pytest.mark.parametrize("mode,tilt", [("er", 0.0), ("er", 0.2), ("box", 0.0)])
+def test_dense_sets_contain_true_values_at_error_corners(arm, rng, mode, tilt):
     start = (START[0] + np.eye(7)[5] * tilt, START[1], START[2])
-    iv, m, d = _setup(arm, start=start)
+    iv, m, d = _setup(arm, start=start, dense=mode)
     n_t, n = d.n_t, 20_000
     H = read_arena(d.arena)
     assert H.flag_dict()["scratch_overflow"] == 0
     assert H.enz[:, L.WOF].all() and np.abs(H.ecoef[:, L.WOF]).max() > 0  # the wrench carries the layer
     assert np.abs(H.ecoef[:, L.WOF].reshape(n_t, 14, 8, 9)[:, :, 1:]).max() > 0  # ... with k-dependence
-    i, k, args, tau_i, tau_n, wr, hc = _truth(arm, iv, m, rng, n, n_t, start)
+    i, k, args, tau_i, tau_n, wr, hc = _truth(arm, iv, m, rng, n, n_t, start, mode)
     wm = d.wm.numpy()
     misses = {}
     for j in range(7):
@@ -121,16 +123,36 @@ def test_dense_slices_match_host_and_finite_differences(arm, rng):
         np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * (1 + np.abs(v0).max()))
 
 
-def test_dense_layer_is_tighter_than_radii_at_k0(arm):
-    _, m, d = _setup(arm, n_t=10)
-    _, _, d0 = _setup(arm, n_t=10, dense=False)
-    rows = np.arange(d.n_t * L.NCON, dtype=np.int32)
-    v, _ = R.ConstraintSlicer(m, d, rows)(np.zeros(7))
-    v0, _ = R.ConstraintSlicer(m, d0, rows)(np.zeros(7))
-    slip = rows % L.NCON == 1
-    assert v[slip].max() < v0[slip].max() - 0.5
+def test_dense_layer_is_tighter_than_radii_at_k0():
+    """scenarios/default.toml's start at rest, V_M 0.015, the authors' k range: sup h_slip at k = 0
+    (benchmarks/notes/error_factors.md: +1.58 radii, -0.02 box, -0.12 (e, r) at nmono 8)."""
+    from waitr_warp.planner import WaitrPlanner
+    from waitr_warp.scenario import load_scenario
+
+    w = load_scenario("scenarios/default.toml")
+    w.planner = dataclasses.replace(w.planner, k_range=tuple(KA))
+    z = np.zeros(7)
+    sup = {}
+    for mode in (False, "box", "er"):
+        pl = WaitrPlanner(w, V_M=0.015, nmono=8, dense_err=mode)
+        R.reach_all(pl.m, pl.d, np.array(w.q_start, float), z, z)
+        rows = np.arange(pl.d.n_t * L.NCON, dtype=np.int32)
+        v, _ = R.ConstraintSlicer(pl.m, pl.d, rows)(z)
+        sup[mode] = v[rows % L.NCON == 1].max()
+    assert sup["box"] < sup[False] - 1.0, sup  # the layer itself
+    assert sup["er"] < sup["box"] - 0.05, sup  # and the (e, r) factors
+    assert sup["er"] < 0.0, sup
 
 
-def test_dense_bad_settings_raise():
+def test_dense_bad_settings_raise(arm):
     with pytest.raises(ValueError, match="choose one"):
         make_arena(2, 4, nmono=4, nmono_e=8, dense_err=True)
+    m = R.model_with(arm, device="cpu", V_M=0.015)
+    with pytest.raises(ValueError, match="off, er or box"):
+        R.make_data(m, n_t=2, nmono=4, dense_err="yes")
+    # (e, r) factors need eps_v = 2 K_r eps_p (ARMOUR eq. 10); other bounds must use "box"
+    m.eps_v = 1.5 * m.eps_v
+    d = R.make_data(m, n_t=2, nmono=4, dense_err="er")
+    with pytest.raises(ValueError, match="eps_v = 2 K_r eps_p"):
+        R.reach(m, d, np.array(LEVEL_TRAY_Q0))
+    R.reach(m, R.make_data(m, n_t=2, nmono=4, dense_err="box"), np.array(LEVEL_TRAY_Q0))

@@ -31,7 +31,7 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     and a 1-term slot would be overrun (memory corruption, not a sound truncation).
     ``nmono_e`` > 0 adds a separate budget for terms linear in a tracking-error factor (capacity
     nmono + nmono_e; see kernels/pz.py, ESHIFT); 0 keeps every error effect in the radius.
-    ``dense_err`` adds the dense affine error layer instead (a fixed block of NE x NEC coefficients per
+    ``dense_err`` (bool) adds the dense affine error layer instead (a fixed block of NE x NEC coefficients per
     slot, kernels/pz.py, NE; n_t * n_slots * 112 * 72 bytes); not together with ``nmono_e``.
     """
     if dense_err and nmono_e:

@@ -99,7 +99,7 @@ class BenchConfig:
     qd0: tuple = (0.1,) * 7
     qdd0: tuple = (0.05,) * 7
     nmono_e: int = 0
-    dense_err: bool = False
+    dense_err: str = ""
 
 
 class BenchContext:
@@ -735,7 +735,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16", nmono_e: int = 0,
-            dense_err: bool = False) -> list:
+            dense_err: str = "") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -755,7 +755,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
-                      nmono_e=int(nmono_e), dense_err=bool(dense_err))
+                      nmono_e=int(nmono_e), dense_err=dense_err)
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -834,13 +834,15 @@ WRENCH_NAMES = ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")
 
 def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nmono: int = 8, n_k: int = 8,
                      n_slice: int = 64, seed: int = 0, q0=LEVEL_TRAY_Q0, qd0=(0.1,) * 7, qdd0=(0.05,) * 7,
-                     device: str = "cpu", arm=None, nmono_e: int = 0, dense_err: bool = False) -> dict:
+                     device: str = "cpu", arm=None, nmono_e: int = 0, dense_err: bool | str = False,
+                     sample: str | None = None) -> dict:
     """Contact-wrench PZ slices against the point passivity RNEA, per component.
 
     For ``n_k`` fixed k (two corners) and every interval, ``n_slice`` samples of (t in the interval,
     tracking errors e, e_dot within eps_p / eps_v, half of them at corners, true parameters inside
     [Delta]): ratio = (slice width 2 r at (interval, k)) / (sampled spread there), mean over
-    (interval, k). Returns {"ratio": {name: mean}, "ratio_min": {...}, "outside": samples outside}.
+    (interval, k). ``sample`` "box": e, e_dot in their box; "er": e and r = e_dot + K_r e in theirs
+    (the controller's guarantee, a subset); default "er" with dense_err "er", else "box". Returns {"ratio": {name: mean}, "ratio_min": {...}, "outside": samples outside}.
     """
     from . import reach
     from .arena import eval_batch, read_arena
@@ -864,8 +866,14 @@ def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nm
     u = np.clip(rng.uniform(-0.1, 1.1, len(ti)), 0.0, 1.0)
     t = edges[ti, 0] + u * (edges[ti, 1] - edges[ti, 0])
     q_d, qd_d, qdd_d = desired_batch3(q0, qd0, qdd0, m.kr_np, k, t, m.t_f)
+    sample = sample or ("er" if reach.dense_mode(dense_err) == "er" else "box")
     e = m.eps_p * _extreme_uniform(rng, q_d.shape)
-    ed = m.eps_v * _extreme_uniform(rng, q_d.shape)
+    if sample == "er":
+        ed = m.k_r * m.eps_p * _extreme_uniform(rng, q_d.shape) - m.k_r * e  # r - K_r e, |r| <= K_r eps_p
+    elif sample == "box":
+        ed = m.eps_v * _extreme_uniform(rng, q_d.shape)
+    else:
+        raise ValueError(f"sample must be box or er, got {sample!r}")
     iv = m.intervals
     pool = [sample_params(iv, rng) for _ in range(50)] + [vertex_params(iv, rng) for _ in range(50)]
     pick = rng.integers(0, len(pool), size=len(ti))

@@ -162,7 +162,7 @@ def bench(
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
     nmono_e: int = typer.Option(0, help=H("Term budget of the tracking-error factors (0: the errors are radii).")),
-    dense_err: bool = typer.Option(False, help=H("Tracking errors in the dense affine error layer (not with --nmono-e).")),
+    dense_err: str = typer.Option("off", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)); not with --nmono-e.")),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
@@ -172,6 +172,8 @@ def bench(
         C.int_range("--ref-intervals", ref_intervals, 0)
         C.out_file("--json", json_out)
         C.out_file("--tightness-json", tightness_json)
+        if dense_err not in ("off", "er", "box"):
+            raise InputError("<command line>", "--dense-err", dense_err, "expected off, er or box")
         from .bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,

@@ -128,14 +128,15 @@ class WaitrPlanner:
         device: Warp device for the reachable sets. nmono: PZ term budget.
         nmono_e: budget of tracking-error terms (0, the default: the errors are radii; e.g. 56 with
             nmono 16 certifies V_M = 0.015 with the authors' k range, see benchmarks/notes/error_factors.md).
-        dense_err: the tracking errors in the dense affine error layer (off by default; not with nmono_e).
+        dense_err: the tracking errors in the dense affine error layer: "er" (or True), "box", off by
+            default (see ``reach.make_data``; not with nmono_e).
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
     """
 
     def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, nmono_e: int = 0, dense_err: bool = False):
+                 end_weight: float = 1.0, nmono_e: int = 0, dense_err: bool | str = False):
         self.end_weight = end_weight
         self.world = world
         ps, cs = world.planner, world.controller
@@ -407,7 +408,7 @@ class BatchPlanner:
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
                  end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0,
-                 dense_err: bool = False):
+                 dense_err: bool | str = False):
         worlds = list(worlds)
         if not worlds:
             raise ValueError("BatchPlanner needs at least one world")
