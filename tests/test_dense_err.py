@@ -156,3 +156,34 @@ def test_dense_bad_settings_raise(arm):
     with pytest.raises(ValueError, match="eps_v = 2 K_r eps_p"):
         R.reach(m, d, np.array(LEVEL_TRAY_Q0))
     R.reach(m, R.make_data(m, n_t=2, nmono=4, dense_err="box"), np.array(LEVEL_TRAY_Q0))
+
+
+@pytest.mark.parametrize("mode", ["er", "box"])
+def test_dense_generators_are_the_point_derivatives_at_rest(arm, mode):
+    """At rest (qd0 = qdd0 = 0) and k = 0 the desired trajectory is the point q0 on every interval, so
+    G_i(0) of the nominal torques and the nominal object force must be their exact derivatives in the
+    error factor x_i at e = 0 (central differences of the point dynamics): a sharp check of every
+    first-order coefficient that sampled containment, with its slack, cannot give."""
+    q0 = np.array(LEVEL_TRAY_Q0) + np.eye(7)[5] * 0.2
+    iv, m, d = _setup(arm, n_t=4, dense=mode, start=(q0, np.zeros(7), np.zeros(7)))
+    H = read_arena(d.arena)
+    nom = arm.nominal
+    eps_r = m.k_r * m.eps_p
+
+    def point(x):
+        e = x[:, :7] * m.eps_p
+        ed = x[:, 7:] * m.eps_v if mode == "box" else x[:, 7:] * eps_r - m.k_r * e
+        z = np.zeros_like(e)
+        args = tracked_state(m, np.repeat(q0[None], len(x), 0), z, z, e, ed)
+        tau, wr = passivity_rnea_batch(arm, nom.mass, nom.com, nom.inertia, *args)
+        return np.concatenate([tau, wr[:, :3]], axis=1)  # (n, 10)
+
+    h = 1e-4
+    X = np.concatenate([h * np.eye(14), -h * np.eye(14)])
+    P = point(X)
+    D = (P[:14] - P[14:]) / (2 * h)  # (14 factors, 10 quantities)
+    for t in range(d.n_t):
+        G = np.concatenate([H.ecoef[t, L.TAU + j, :, :1] for j in range(7)] + [H.ecoef[t, L.FB + 7, :, :3]], axis=1)
+        G0 = G.reshape(14, 8, 10)[:, 0, :]
+        scale = np.abs(D).max(axis=0) + 1e-12
+        np.testing.assert_allclose(G0 / scale, D / scale, rtol=0, atol=2e-6)
