@@ -48,8 +48,8 @@ ESHIFT = wp.constant(28)
 # coefficients, ecoef[t, s, i * NEC + c]: c = 0 the constant, c = 1 + j the k_j coefficient of the
 # generator G_i(k) of error factor x_i in [-1, 1] (i = 0..6: e_1..e_7, 7..13: e_dot_1..e_dot_7), so
 # the slot is P(k) + sum_i G_i(k) x_i + [-rad, rad] with G_i affine in k. Products keep the part of
-# P (x) G that is affine in k; the rest (k x k x e, e x e) goes to the radius. enz[t, s] = 0 marks a
-# slot whose block is zero (not read).
+# P (x) G that is affine in k; the rest (k x k x e, e x e) goes to the radius. enz[t, s] is the
+# mask of the factors present (0: no block).
 NE = wp.constant(14)
 NEC = wp.constant(8)
 NEB = wp.constant(112)
@@ -84,7 +84,7 @@ class Arena:
     flags: (n_t, 4) int32; nmono: term budget of k-only terms (centre included); nmono_e: budget of
     error terms (cap = nmono + nmono_e); tol: terms whose components sum below it in magnitude go
     to the radius. Dense error layer (edense != 0, see NE): ecoef (n_t, n_slots, NEB) vec9d, enz
-    (n_t, n_slots) int32 (block in use), escr (n_t, NEB) scratch; with edense = 0 they are (1, ...)
+    (n_t, n_slots) int32 (mask of the factors in use), escr (n_t, NEB) scratch; with edense = 0 they are (1, ...)
     placeholders and never read.
     """
 
@@ -162,12 +162,14 @@ def bil(op: int, x: vec9d, y: vec9d, sg: wp.float64) -> vec9d:
 
 
 # ------------------------------------------------------------------------------------------------
-# dense affine error layer (edense != 0; see NE)
+# dense affine error layer (edense != 0; see NE). enz[t, s] is a bit mask of the error factors
+# present: factor i's NEC coefficients are valid only when bit i is set (zero otherwise, whatever
+# the array holds), so a slot that depends on few joints' errors costs little.
 
 
 @wp.func
 def has_err(A: Arena, t: int, s: int) -> int:
-    """1 if slot s carries a (possibly) non-zero dense error block."""
+    """Mask of the error factors slot s carries (0: none, or the layer is off)."""
     if A.edense == 0:
         return 0
     return A.enz[t, s]
@@ -183,29 +185,37 @@ def _err_clear(A: Arena, t: int, s: int):
 def pz_err_box(A: Arena, t: int, s: int) -> vec9d:
     """Entrywise bound of |sum_i G_i(k) x_i| over the box: the sum of every |block coefficient|."""
     b = vec9d()
-    if has_err(A, t, s) != 0:
-        for q in range(NEB):
-            b = b + vabs(A.ecoef[t, s, q])
+    mk = has_err(A, t, s)
+    if mk != 0:
+        for i in range(NE):
+            if ((mk >> i) & 1) != 0:
+                for c in range(NEC):
+                    b = b + vabs(A.ecoef[t, s, i * NEC + c])
     return b
 
 
 @wp.func
 def pz_set_err(A: Arena, t: int, s: int, ie: int, g: wp.float64):
     """Give scalar slot s the dense error part g x_ie (ie in 0..13), replacing any block. Needs edense."""
-    for q in range(NEB):
-        A.ecoef[t, s, q] = vec9d()
+    for c in range(NEC):
+        A.ecoef[t, s, ie * NEC + c] = vec9d()
     v = vec9d()
     v[0] = g
     A.ecoef[t, s, ie * NEC] = v
-    A.enz[t, s] = 1
+    A.enz[t, s] = 1 << ie
 
 
 @wp.func
 def pz_add_err(A: Arena, t: int, s: int, ie: int, g: wp.float64):
-    """Add g x_ie to the dense error part of scalar slot s (which has a block: pz_set_err first)."""
+    """Add g x_ie to the dense error part of scalar slot s. Needs edense."""
+    mk = A.enz[t, s]
+    if ((mk >> ie) & 1) == 0:
+        for c in range(NEC):
+            A.ecoef[t, s, ie * NEC + c] = vec9d()
     v = A.ecoef[t, s, ie * NEC]
     v[0] = v[0] + g
     A.ecoef[t, s, ie * NEC] = v
+    A.enz[t, s] = mk | (1 << ie)
 
 
 @wp.func
@@ -220,34 +230,41 @@ def _lin_index(key: int) -> int:
 @wp.func
 def _err_side(A: Arena, t: int, p: int, e: int, op: int, w: wp.float64, p_left: int) -> vec9d:
     """escr[t] += the part of w op(P_p(k), E_e(k) x) (p_left != 0) or w op(E_e(k) x, P_p(k)) that is
-    affine in k; returns the entrywise bound of the dropped part (P's k_j terms times G's k_l terms,
-    and P's terms of degree >= 2 times all of G: |k^alpha| <= 1 on the box)."""
+    affine in k, for the factors of e (escr zeroed there before); returns the entrywise bound of the
+    dropped part (P's k_j terms times G's k_l terms, and P's terms of degree >= 2 times all of G:
+    |k^alpha| <= 1 on the box)."""
     one = wp.float64(1.0)
+    mk = A.enz[t, e]
     e0 = vec9d()
     el = vec9d()
     for i in range(NE):
-        e0 = e0 + vabs(A.ecoef[t, e, i * NEC])
-        for c in range(1, NEC):
-            el = el + vabs(A.ecoef[t, e, i * NEC + c])
+        if ((mk >> i) & 1) != 0:
+            e0 = e0 + vabs(A.ecoef[t, e, i * NEC])
+            for c in range(1, NEC):
+                el = el + vabs(A.ecoef[t, e, i * NEC + c])
     plin = vec9d()
     phi = vec9d()
     for m in range(A.cnt[t, p]):
         cf = w * A.coef[t, p, m]
         if m == 0:
-            for q in range(NEB):
-                if p_left != 0:
-                    A.escr[t, q] = A.escr[t, q] + bil(op, cf, A.ecoef[t, e, q], -one)
-                else:
-                    A.escr[t, q] = A.escr[t, q] + bil(op, A.ecoef[t, e, q], cf, -one)
+            for i in range(NE):
+                if ((mk >> i) & 1) != 0:
+                    for c in range(NEC):
+                        q = i * NEC + c
+                        if p_left != 0:
+                            A.escr[t, q] = A.escr[t, q] + bil(op, cf, A.ecoef[t, e, q], -one)
+                        else:
+                            A.escr[t, q] = A.escr[t, q] + bil(op, A.ecoef[t, e, q], cf, -one)
         else:
             j = _lin_index(A.key[t, p, m])
             if j >= 0:
                 for i in range(NE):
-                    q = i * NEC + 1 + j
-                    if p_left != 0:
-                        A.escr[t, q] = A.escr[t, q] + bil(op, cf, A.ecoef[t, e, i * NEC], -one)
-                    else:
-                        A.escr[t, q] = A.escr[t, q] + bil(op, A.ecoef[t, e, i * NEC], cf, -one)
+                    if ((mk >> i) & 1) != 0:
+                        q = i * NEC + 1 + j
+                        if p_left != 0:
+                            A.escr[t, q] = A.escr[t, q] + bil(op, cf, A.ecoef[t, e, i * NEC], -one)
+                        else:
+                            A.escr[t, q] = A.escr[t, q] + bil(op, A.ecoef[t, e, i * NEC], cf, -one)
                 plin = plin + vabs(cf)
             else:
                 phi = phi + vabs(cf)
@@ -257,28 +274,46 @@ def _err_side(A: Arena, t: int, p: int, e: int, op: int, w: wp.float64, p_left: 
 
 
 @wp.func
-def _err_write(A: Arena, t: int, out: int, acc_e: int):
-    """Slot out's block = escr[t] (+ its own block when acc_e != 0); rounding to its radius."""
+def _err_zero_scr(A: Arena, t: int, mk: int):
+    for i in range(NE):
+        if ((mk >> i) & 1) != 0:
+            for c in range(NEC):
+                A.escr[t, i * NEC + c] = vec9d()
+
+
+@wp.func
+def _err_write(A: Arena, t: int, out: int, mk: int, mk_acc: int):
+    """Slot out's block = escr[t] on the factors mk (+ out's own block on mk_acc); rounding to its radius."""
     eb = vec9d()
-    for q in range(NEB):
-        c = A.escr[t, q]
-        if acc_e != 0:
-            c = c + A.ecoef[t, out, q]
-        A.ecoef[t, out, q] = c
-        eb = eb + vabs(c)
-    A.enz[t, out] = 1
+    for i in range(NE):
+        bs = (mk >> i) & 1
+        bo = (mk_acc >> i) & 1
+        if bs != 0 or bo != 0:
+            for c in range(NEC):
+                q = i * NEC + c
+                v = vec9d()
+                if bs != 0:
+                    v = A.escr[t, q]
+                if bo != 0:
+                    v = v + A.ecoef[t, out, q]
+                A.ecoef[t, out, q] = v
+                eb = eb + vabs(v)
+    A.enz[t, out] = mk | mk_acc
     A.rad[t, out] = A.rad[t, out] + ROUND * eb
 
 
 @wp.func
 def _err_component(A: Arena, t: int, out: int, v: int, c: int):
     """Block of scalar slot out = component c of slot v's block (out != v)."""
-    if has_err(A, t, v) != 0:
-        for q in range(NEB):
-            x = vec9d()
-            x[0] = A.ecoef[t, v, q][c]
-            A.ecoef[t, out, q] = x
-        A.enz[t, out] = 1
+    mk = has_err(A, t, v)
+    if mk != 0:
+        for i in range(NE):
+            if ((mk >> i) & 1) != 0:
+                for cc in range(NEC):
+                    x = vec9d()
+                    x[0] = A.ecoef[t, v, i * NEC + cc][c]
+                    A.ecoef[t, out, i * NEC + cc] = x
+        A.enz[t, out] = mk
     else:
         _err_clear(A, t, out)
 
@@ -287,8 +322,9 @@ def _err_component(A: Arena, t: int, out: int, v: int, c: int):
 def pz_dense_sup(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int) -> wp.float64:
     """sup over the error factors of component c's dense error part at k = x: sum_i |G_i(x)|."""
     tot = wp.float64(0.0)
-    if has_err(A, t, s) != 0:
-        for i in range(NE):
+    mk = has_err(A, t, s)
+    for i in range(NE):
+        if ((mk >> i) & 1) != 0:
             g = A.ecoef[t, s, i * NEC][c]
             for j in range(NEC - 1):
                 g += A.ecoef[t, s, i * NEC + 1 + j][c] * x[j]
@@ -300,12 +336,14 @@ def pz_dense_sup(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int
 def pz_dense_sup_dx(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int, d: int) -> wp.float64:
     """A subgradient in x_d of pz_dense_sup: sum_i sign(G_i(x)) dG_i/dx_d (0 for d >= NEC - 1)."""
     tot = wp.float64(0.0)
-    if has_err(A, t, s) != 0 and d < NEC - 1:
+    mk = has_err(A, t, s)
+    if d < NEC - 1:
         for i in range(NE):
-            g = A.ecoef[t, s, i * NEC][c]
-            for j in range(NEC - 1):
-                g += A.ecoef[t, s, i * NEC + 1 + j][c] * x[j]
-            tot += wp.sign(g) * A.ecoef[t, s, i * NEC + 1 + d][c]
+            if ((mk >> i) & 1) != 0:
+                g = A.ecoef[t, s, i * NEC][c]
+                for j in range(NEC - 1):
+                    g += A.ecoef[t, s, i * NEC + 1 + j][c] * x[j]
+                tot += wp.sign(g) * A.ecoef[t, s, i * NEC + 1 + d][c]
     return tot
 
 
@@ -414,11 +452,12 @@ def pz_copy(A: Arena, t: int, dst: int, src: int):
     A.rad[t, dst] = A.rad[t, src]
     A.wid[t, dst] = A.wid[t, src]
     if A.edense != 0 and dst != src:
-        nz = A.enz[t, src]
-        A.enz[t, dst] = nz
-        if nz != 0:
-            for q in range(NEB):
-                A.ecoef[t, dst, q] = A.ecoef[t, src, q]
+        mk = A.enz[t, src]
+        A.enz[t, dst] = mk
+        for i in range(NE):
+            if ((mk >> i) & 1) != 0:
+                for c in range(NEC):
+                    A.ecoef[t, dst, i * NEC + c] = A.ecoef[t, src, i * NEC + c]
 
 
 @wp.func
@@ -772,15 +811,20 @@ def pz_axpby(A: Arena, t: int, out: int, a: int, wa: wp.float64, b: int, wb: wp.
     hb = has_err(A, t, b)
     if ha != 0 or hb != 0:
         eb = vec9d()
-        for q in range(NEB):
-            c = vec9d()
-            if ha != 0:
-                c = wa * A.ecoef[t, a, q]
-            if hb != 0:
-                c = c + wb * A.ecoef[t, b, q]
-            A.ecoef[t, out, q] = c
-            eb = eb + vabs(c)
-        A.enz[t, out] = 1
+        for i in range(NE):
+            ba = (ha >> i) & 1
+            bb = (hb >> i) & 1
+            if ba != 0 or bb != 0:
+                for cc in range(NEC):
+                    q = i * NEC + cc
+                    c = vec9d()
+                    if ba != 0:
+                        c = wa * A.ecoef[t, a, q]
+                    if bb != 0:
+                        c = c + wb * A.ecoef[t, b, q]
+                    A.ecoef[t, out, q] = c
+                    eb = eb + vabs(c)
+        A.enz[t, out] = ha | hb
         A.rad[t, out] = A.rad[t, out] + ROUND * eb
     else:
         _err_clear(A, t, out)
@@ -804,12 +848,15 @@ def pz_scale(A: Arena, t: int, out: int, a: int, w: wp.float64):
     A.cnt[t, out] = n
     A.wid[t, out] = A.wid[t, a]
     r = wp.abs(w) * A.rad[t, a]
-    if has_err(A, t, a) != 0:
-        for q in range(NEB):
-            c = w * A.ecoef[t, a, q]
-            A.ecoef[t, out, q] = c
-            bound = bound + vabs(c)
-        A.enz[t, out] = 1
+    mk = has_err(A, t, a)
+    if mk != 0:
+        for i in range(NE):
+            if ((mk >> i) & 1) != 0:
+                for cc in range(NEC):
+                    c = w * A.ecoef[t, a, i * NEC + cc]
+                    A.ecoef[t, out, i * NEC + cc] = c
+                    bound = bound + vabs(c)
+        A.enz[t, out] = mk
     else:
         _err_clear(A, t, out)
     A.rad[t, out] = r + ROUND * (bound + r)
@@ -848,16 +895,20 @@ def pz_lin_const(A: Arena, t: int, out: int, a: int, op: int, C: vec9d, const_le
         r = bil(op, Cabs, A.rad[t, a], one)
     else:
         r = bil(op, A.rad[t, a], Cabs, one)
-    if has_err(A, t, a) != 0:
-        for q in range(NEB):
-            c = vec9d()
-            if const_left != 0:
-                c = bil(op, C, A.ecoef[t, a, q], -one)
-            else:
-                c = bil(op, A.ecoef[t, a, q], C, -one)
-            A.ecoef[t, out, q] = c
-            bound = bound + vabs(c)
-        A.enz[t, out] = 1
+    mk = has_err(A, t, a)
+    if mk != 0:
+        for i in range(NE):
+            if ((mk >> i) & 1) != 0:
+                for cc in range(NEC):
+                    q = i * NEC + cc
+                    c = vec9d()
+                    if const_left != 0:
+                        c = bil(op, C, A.ecoef[t, a, q], -one)
+                    else:
+                        c = bil(op, A.ecoef[t, a, q], C, -one)
+                    A.ecoef[t, out, q] = c
+                    bound = bound + vabs(c)
+        A.enz[t, out] = mk
     else:
         _err_clear(A, t, out)
     A.cnt[t, out] = n
@@ -867,9 +918,10 @@ def pz_lin_const(A: Arena, t: int, out: int, a: int, op: int, C: vec9d, const_le
 
 @wp.func
 def _prod_finish(A: Arena, t: int, out: int, he: int, acc: int, acc_e: int, csq: wp.float64):
-    """After a product's _store: write its dense error block (escr) and a square's centre shift."""
+    """After a product's _store: write its dense error block (escr on the factors he, out's own on
+    acc_e) and a square's centre shift."""
     if he != 0:
-        _err_write(A, t, out, acc_e)
+        _err_write(A, t, out, he, acc_e)
         if csq != wp.float64(0.0):
             c = vec9d()
             c[0] = csq
@@ -934,11 +986,10 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
     he = int(0)
     acc_e = int(0)
     if ha != 0 or hb != 0:
-        he = 1
+        he = ha | hb
         if acc != 0:
             acc_e = has_err(A, t, out)
-        for q in range(NEB):
-            A.escr[t, q] = vec9d()
+        _err_zero_scr(A, t, he)
         if hb != 0:
             rad = rad + _err_side(A, t, a, b, op, w, 1)
         if ha != 0:

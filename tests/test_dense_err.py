@@ -63,8 +63,9 @@ def test_dense_sets_contain_true_values_at_error_corners(arm, rng, mode, tilt):
     n_t, n = d.n_t, 20_000
     H = read_arena(d.arena)
     assert H.flag_dict()["scratch_overflow"] == 0
-    assert H.enz[:, L.WOF].all() and np.abs(H.ecoef[:, L.WOF]).max() > 0  # the wrench carries the layer
-    assert np.abs(H.ecoef[:, L.WOF].reshape(n_t, 14, 8, 9)[:, :, 1:]).max() > 0  # ... with k-dependence
+    assert (H.enz[:, L.WOF] == (1 << 14) - 1).all()  # the wrench carries every error factor ...
+    E = H.err_blocks(np.arange(n_t), L.WOF)
+    assert np.abs(E[:, :, 0]).min(axis=(0, 2)).max() > 0 and np.abs(E[:, :, 1:]).max() > 0  # ... with k-dependence
     i, k, args, tau_i, tau_n, wr, hc = _truth(arm, iv, m, rng, n, n_t, start, mode)
     wm = d.wm.numpy()
     misses = {}
@@ -183,7 +184,7 @@ def test_dense_generators_are_the_point_derivatives_at_rest(arm, mode):
     P = point(X)
     D = (P[:14] - P[14:]) / (2 * h)  # (14 factors, 10 quantities)
     for t in range(d.n_t):
-        G = np.concatenate([H.ecoef[t, L.TAU + j, :, :1] for j in range(7)] + [H.ecoef[t, L.FB + 7, :, :3]], axis=1)
-        G0 = G.reshape(14, 8, 10)[:, 0, :]
+        G = np.concatenate([H.err_blocks(t, L.TAU + j) for j in range(7)] + [H.err_blocks(t, L.FB + 7)], axis=3)
+        G0 = G[0, :, 0, :]  # (14, 10)
         scale = np.abs(D).max(axis=0) + 1e-12
         np.testing.assert_allclose(G0 / scale, D / scale, rtol=0, atol=2e-6)

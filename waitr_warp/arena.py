@@ -74,7 +74,17 @@ class ArenaHost:
     wid: np.ndarray
     flags: np.ndarray
     ecoef: np.ndarray | None = None  # (n_t, n_slots, NEB, 9) dense error blocks, or None
-    enz: np.ndarray | None = None  # (n_t, n_slots) block in use
+    enz: np.ndarray | None = None  # (n_t, n_slots) mask of the error factors in use (bit i: factor i)
+
+    def err_blocks(self, t_idx, s: int) -> np.ndarray:
+        """(N, NE, NEC, w) dense error blocks of slot s at intervals t_idx, factors not in the mask
+        zeroed: [..., i, 0, :] the constant and [..., i, 1 + j, :] the k_j coefficient of G_i."""
+        t_idx = np.atleast_1d(t_idx)
+        w = int(self.wid[t_idx[0], s])
+        ne, nec = int(kpz.NE), int(kpz.NEC)
+        E = self.ecoef[t_idx, s, :, :w].reshape(len(t_idx), ne, nec, w)
+        on = (self.enz[t_idx, s][:, None] >> np.arange(ne)[None, :]) & 1  # (N, NE)
+        return np.where(on[:, :, None, None] != 0, E, 0.0)
 
     def pz(self, t: int, s: int):
         """Slot s of interval t as reference PZs: a PZ (scalar), (3,) or (3, 3) object array.
@@ -179,10 +189,10 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     for i in np.unique(ie[ie > 0]):
         rad += np.abs(np.einsum("nm,nmw->nw", np.where(ie == i, mono, 0.0), coef))
     if H.ecoef is not None:
-        ne, nec = int(kpz.NE), int(kpz.NEC)
-        E = H.ecoef[t_idx, s, :, :w].reshape(len(t_idx), ne, nec, w)
+        E = H.err_blocks(t_idx, s)
+        nec = E.shape[2]
         G = E[:, :, 0, :] + np.einsum("nj,nijw->niw", X[:, : nec - 1], E[:, :, 1:, :])
-        rad += np.where(H.enz[t_idx, s][:, None] != 0, np.abs(G).sum(axis=1), 0.0)
+        rad += np.abs(G).sum(axis=1)
     return val, rad
 
 
