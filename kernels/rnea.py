@@ -22,8 +22,8 @@ import warp as wp
 from .fk import rz_pz
 from .layout import (COS, CV, DF, DN, FB, FC, FO, FWD, IM, MS, NB, NBM, NC, NO, NQ, QD, QDA, QDDA, RL, RZ,
                      SIN, T1, T2, T3, T4, TAU, TG, WOF, WON)
-from .pz import (OP_CROSS, OP_MM, OP_MTV, OP_MV, OP_SV, OP_VS, Arena, _err_component, mat9, pz_add, pz_axpby, pz_copy,
-                 pz_lin_const, pz_prod, pz_set_mat, pz_set_scalar, pz_set_vec, vec9, vec9d)
+from .pz import (OP_CROSS, OP_MM, OP_MTV, OP_MV, OP_SV, OP_VS, Arena, _err_component, mat9, pz_add, pz_axpby,
+                 pz_copy, pz_flatten_err, pz_lin_const, pz_prod, pz_set_mat, pz_set_scalar, pz_set_vec, vec9, vec9d)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -218,9 +218,23 @@ def rnea_pz(
             pz_copy(A, t, WON, NBM + 8 + f)
             pz_prod(A, t, WON, CV, WOF, OP_CROSS, one, 1)
         _set_params(A, t, f, m_mid, m_rad, c_mid, c_rad, i_mid, i_rad, pw, 2)
-        _body_mismatch(A, t, dst, f, m_mid[pw, 0, f], c_mid[pw, 0, f], FB + 8 + f)
+        ms = dst
+        if A.edense != 0:
+            # the mismatch only feeds w_M, a sup over the whole set: its inputs drop the dense error
+            # layer into their radii (the parent's buffer src is free now), which saves its cost
+            for i in range(4):
+                pz_copy(A, t, src + i, dst + i)
+                pz_flatten_err(A, t, src + i)
+            pz_flatten_err(A, t, T4)
+            pz_flatten_err(A, t, FB + 8 + f)
+            ms = src
+        _body_mismatch(A, t, ms, f, m_mid[pw, 0, f], c_mid[pw, 0, f], FB + 8 + f)
         tmp = src
         src = dst
         dst = tmp
     _backward(A, t, FB, NBM, TAU, c_mid, pw, pfix, 1, armature)
+    if A.edense != 0:
+        # the mismatch's backward pass as its forward inputs: the rotations' error layer to their radii
+        for f in range(NB):
+            pz_flatten_err(A, t, RL + f)
     _backward(A, t, DF, DN, TAU + 7, c_mid, pw, pfix, 0, armature)
