@@ -84,7 +84,7 @@ class Arena:
     flags: (n_t, 4) int32; nmono: term budget of k-only terms (centre included); nmono_e: budget of
     error terms (cap = nmono + nmono_e); tol: terms whose components sum below it in magnitude go
     to the radius. Dense error layer (edense != 0, see NE): ecoef (n_t, n_slots, NEB) vec9d, enz
-    (n_t, n_slots) int32 (mask of the factors in use), escr (n_t, NEB + 1) scratch; with edense = 0 they are (1, ...)
+    (n_t, n_slots) int32 (mask of the factors in use), escr (n_t, NEB) scratch; with edense = 0 they are (1, ...)
     placeholders and never read.
     """
 
@@ -917,41 +917,15 @@ def pz_lin_const(A: Arena, t: int, out: int, a: int, op: int, C: vec9d, const_le
 
 
 @wp.func
-def _err_ee(A: Arena, t: int, a: int, b: int, op: int, w: wp.float64, ea: vec9d, eb: vec9d, common: int) -> vec9d:
-    """Bound of the second-order part w op(E_a x, E_b x) = w sum_ij op(G_ai, G_bj) x_i x_j; on the
-    factors of both (common) the constant-constant pair d_i x_i^2 (x_i^2 in [0, 1]) is bounded as
-    d_i / 2 +- |d_i| / 2, its centre written to escr[t, NEB] (when common != 0)."""
-    one = wp.float64(1.0)
-    aw = wp.abs(w)
-    ee = aw * bil(op, ea, eb, one)
-    if common == 0:
-        return ee
-    dd = vec9d()
-    half_abs = vec9d()
-    csq = vec9d()
-    for i in range(NE):
-        if ((common >> i) & 1) != 0:
-            ga = A.ecoef[t, a, i * NEC]
-            gb = A.ecoef[t, b, i * NEC]
-            dd = dd + aw * bil(op, vabs(ga), vabs(gb), one)
-            d = w * bil(op, ga, gb, -one)
-            csq = csq + wp.float64(0.5) * d
-            half_abs = half_abs + wp.float64(0.5) * vabs(d)
-    A.escr[t, NEB] = csq
-    # ee - dd is the bound of the other pairs (>= 0); 1e-12 ee covers the rounding of the difference
-    r = vec9d()
-    for c in range(9):
-        r[c] = wp.max(ee[c] - dd[c], wp.float64(0.0)) + wp.float64(1e-12) * ee[c] + half_abs[c]
-    return r
-
-
-@wp.func
-def _prod_finish(A: Arena, t: int, out: int, he: int, acc: int, acc_e: int, csq: vec9d):
+def _prod_finish(A: Arena, t: int, out: int, he: int, acc: int, acc_e: int, csq: wp.float64):
     """After a product's _store: write its dense error block (escr on the factors he, out's own on
     acc_e) and a square's centre shift."""
     if he != 0:
         _err_write(A, t, out, he, acc_e)
-        pz_add_const(A, t, out, csq)
+        if csq != wp.float64(0.0):
+            c = vec9d()
+            c[0] = csq
+            pz_add_const(A, t, out, c)
     elif acc == 0:
         _err_clear(A, t, out)
 
@@ -983,18 +957,15 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
     if ha != 0 and a == b and op == OP_SS:
         square = 1
     rad = vec9d()
-    csq = vec9d()
+    csq = wp.float64(0.0)
     if square != 0:
         # a^2 = P^2 + 2 P D + D^2 with D = E x + rho: D^2 in [0, (|E| + r)^2] (centre shift csq)
         dd = ea + ra
         half = wp.float64(0.5)
         rad = wp.abs(w) * (wp.float64(2.0) * bil(op, pa, ra, one) + half * bil(op, dd, dd, one))
-        csq[0] = w * half * bil(op, dd, dd, one)[0]
+        csq = w * half * bil(op, dd, dd, one)[0]
     else:
-        rad = wp.abs(w) * (bil(op, ba, rb, one) + bil(op, ra, bb, one) + bil(op, ra, rb, one))
-        rad = rad + _err_ee(A, t, a, b, op, w, ea, eb, ha & hb)
-        if (ha & hb) != 0:
-            csq = csq + A.escr[t, NEB]
+        rad = wp.abs(w) * (bil(op, ba, rb, one) + bil(op, ra, bb, one) + bil(op, ra, rb, one) + bil(op, ea, eb, one))
     if na * nb + no > nscr:
         # cannot happen with n_scratch >= cap^2 + cap; stay sound anyway: centre product only
         A.flags[t, FLAG_SCRATCH_OVERFLOW] = A.flags[t, FLAG_SCRATCH_OVERFLOW] + 1

@@ -59,7 +59,7 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     ne = (n_t, n_slots, kpz.NEB) if dense_err else (1, 1, 1)
     A.ecoef = wp.zeros(ne, dtype=vec9d, device=device)
     A.enz = wp.zeros(ne[:2], dtype=wp.int32, device=device)
-    A.escr = wp.zeros((ne[0], ne[2] + 1), dtype=vec9d, device=device)
+    A.escr = wp.zeros((ne[0], ne[2]), dtype=vec9d, device=device)
     return A
 
 
