@@ -2,7 +2,8 @@
 # as factor_rows_at_k0.py, radii vs the dense affine error layer (dense_err): sup of the contact rows
 # at k = 0 over the 40 intervals and the first plan, V_M 0.015, the authors' k range, the level start
 # of scenarios/default.toml and a tilted one (joint 6 of the start + 0.2 rad).
-# Usage: dense_rows_at_k0.py [nmono,...] (default 8,16); --no-plan skips the plans.
+# Usage: dense_rows_at_k0.py [nmono,...] (default 8,12,16) [--no-plan] [--time-limit S] (per plan
+# iteration; default the scenario's t_plan).
 import dataclasses, math, sys, time
 import numpy as np
 from waitr_warp.scenario import load_scenario
@@ -12,16 +13,17 @@ from waitr_warp.collision import build
 from waitr_warp.sim.configs import tray_tilt
 KA = (math.pi/32, math.pi/32, math.pi/72, math.pi/72, math.pi/72, math.pi/32, math.pi/72)
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
-nmonos = [int(x) for x in args[0].split(",")] if args else [8, 16]
+nmonos = [int(x) for x in args[0].split(",")] if args and "." not in args[0] else [8, 12, 16]
 plan = "--no-plan" not in sys.argv
+tl = float(sys.argv[sys.argv.index("--time-limit") + 1]) if "--time-limit" in sys.argv else None
 w = load_scenario("scenarios/default.toml")
 w.planner = dataclasses.replace(w.planner, k_range=KA)
 for label, dq in (("level", 0.0), ("tilted", 0.2)):
     q0 = np.array(w.q_start, float); q0[5] += dq
     print(f"{label} start: tray tilt {math.degrees(tray_tilt(w.arm, q0)):.1f} deg", flush=True)
     for nm in nmonos:
-        for dense in (False, True):
-            pl = WaitrPlanner(w, V_M=0.015, nmono=nm, dense_err=dense)
+        for dense in (False, "box", "er"):
+            pl = WaitrPlanner(w, V_M=0.015, nmono=nm, dense_err=dense, time_limit=tl)
             z = np.zeros(7)
             R.reach_all(pl.m, pl.d, q0, z, z)
             build(pl.m, pl.d, pl.cd)
@@ -32,4 +34,4 @@ for label, dq in (("level", 0.0), ("tilted", 0.2)):
             if plan:
                 t = time.perf_counter(); res = pl.plan(q0, z, z, w.q_goal); dt = time.perf_counter() - t
                 msg = f"; first plan {res.status} ({dt:.1f} s) {(res.reason or '')[:70]}"
-            print(f"  nmono {nm:2d} {'dense' if dense else 'radii'}: rows at k=0 {out}{msg}", flush=True)
+            print(f"  nmono {nm:2d} {'dense ' + dense if dense else 'radii'}: rows at k=0 {out}{msg}", flush=True)
