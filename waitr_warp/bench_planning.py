@@ -119,7 +119,10 @@ def stage_iteration(ctx: BenchContext) -> list:
 
         w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, n_intervals=n_t))
         for contact in (True, False):
-            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0)
+            # with --dense-err the first --nmono value (the layer pays off with a few more k-terms)
+            nm = ctx.cfg.nmono[0] if ctx.cfg.dense_err else PLAN_NMONO
+            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm,
+                             dense_err=ctx.cfg.dense_err)
             compile_s, compiled = load_modules((krnea, kcon, kcol), ctx.device)
             q0 = w.q_start
             wpnt = q0 + 0.2 * (w.q_goal - q0) / np.linalg.norm(w.q_goal - q0)
@@ -131,7 +134,7 @@ def stage_iteration(ctx: BenchContext) -> list:
 
             timing = time_calls(fn, ctx.device, max(1, min(ctx.cfg.repeats, 10)), 1)
             br = {k: float(np.median([t[k] for _, t in parts if k in t])) for k in parts[-1][1]}
-            out.append(ctx.record("planning_iteration" + ("" if contact else "/armour"), n_t, PLAN_NMONO, timing,
+            out.append(ctx.record("planning_iteration" + ("" if contact else "/armour"), n_t, nm, timing,
                                   compile_s, compiled, None, None, obstacles=len(w.obstacles),
                                   status=parts[-1][0], breakdown_median_s=br))
     return out

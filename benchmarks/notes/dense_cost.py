@@ -12,7 +12,7 @@ from waitr_warp.robot import ExtendedArm, load_robot
 cfg = BenchConfig()
 arm = ExtendedArm(load_robot())
 m = R.make_model(arm, device="cpu")
-confs = [("radii", 8, False), ("radii", 16, False), ("dense er", 8, "er"), ("dense er", 12, "er"),
+confs = [("radii", 8, False), ("radii", 16, False), ("dense box", 8, "box"), ("dense er", 8, "er"), ("dense er", 10, "er"), ("dense er", 12, "er"),
          ("dense er", 16, "er")]
 data = []
 for name, nm, de in confs:
