@@ -731,6 +731,12 @@ def _int_list(s, what: str) -> tuple:
     return vals
 
 
+def _dense_mode(dense_err) -> str:
+    from .reach import dense_mode
+
+    return dense_mode(dense_err)
+
+
 def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optional[str] = None,
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
@@ -755,7 +761,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
-                      nmono_e=int(nmono_e), dense_err=dense_err)
+                      nmono_e=int(nmono_e), dense_err=_dense_mode(dense_err))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
