@@ -188,3 +188,21 @@ def test_dense_generators_are_the_point_derivatives_at_rest(arm, mode):
         G0 = G[0, :, 0, :]  # (14, 10)
         scale = np.abs(D).max(axis=0) + 1e-12
         np.testing.assert_allclose(G0 / scale, D / scale, rtol=0, atol=2e-6)
+
+
+def test_dense_batched_worlds_match_single_world(arm):
+    """Two worlds in one arena (rows w * n_t + t): world 1, started elsewhere, slices as it does alone."""
+    iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
+    m = R.model_with(arm, device="cpu", intervals=iv, V_M=0.015, k_range=KA)
+    q0s = np.stack([START[0], START[0] + np.eye(7)[5] * 0.2])
+    d2 = R.make_data(m, n_t=4, nmono=8, nworld=2, dense_err="er")
+    R.reach_all(m, d2, q0s, np.tile(START[1], (2, 1)), np.tile(START[2], (2, 1)))
+    d1 = R.make_data(m, n_t=4, nmono=8, dense_err="er")
+    R.reach_all(m, d1, q0s[1], START[1], START[2])
+    per = d1.n_t * L.NCON
+    k = np.linspace(-0.8, 0.8, 7)
+    v2, J2 = R.ConstraintSlicer(m, d2, np.arange(per, 2 * per, dtype=np.int32))(k)
+    v1, J1 = R.ConstraintSlicer(m, d1, np.arange(per, dtype=np.int32))(k)
+    np.testing.assert_array_equal(v2, v1)
+    np.testing.assert_array_equal(J2, J1)
+    assert np.abs(d2.con_sup.numpy()[: d1.n_t] - d2.con_sup.numpy()[d1.n_t:]).max() > 0  # the worlds differ
