@@ -195,6 +195,16 @@ def _check_trial_options(max_iterations, v_m, device, max_failures=None, goal_to
 MAX_IT_HELP = H("Planning iterations per trial, 1 to 100000 (the cap ends a trial as iteration_limit). [default: the scenario's planner.max_iterations, else the protocol's: 2000 for sl, 1000 for graph]")
 MAX_FAIL_HELP = H("Consecutive failed plans that end a trial as safe_stop. [default: the scenario's planner.max_failures, else the protocol's: 6 for sl, 3 for graph]")
 GOAL_TOL_HELP = H("Goal test: every joint within this of the goal (wrapped), at rest [rad], in (0, pi]. [default: the scenario's planner.goal_tolerance, pi/30]")
+NMONO_HELP = H("PZ term budget of the planner, 4 to 64 (8 by default; 10 with --error-layer er certifies V_M 0.015 with the authors' k range).")
+ERR_HELP = H("Tracking errors in the PZ-RNEA: off (independent radii), er or box (the dense affine error layer, (e, r) or (e, e_dot) factors).")
+
+
+def _check_planner_options(nmono: int, error_layer: str) -> None:
+    C.int_range("--nmono", nmono, 4, 64)
+    if error_layer not in ("off", "er", "box"):
+        raise InputError(C.CLI, "--error-layer", error_layer, "expected off, er or box")
+
+
 V_M_HELP = H("Override the controller's V_M [J], in (0, 1]. [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
 
 
@@ -211,6 +221,8 @@ def run(
     max_failures: Optional[int] = typer.Option(None, help=MAX_FAIL_HELP, show_default=False),
     goal_tolerance: Optional[float] = typer.Option(None, help=GOAL_TOL_HELP, show_default=False),
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
+    nmono: int = typer.Option(8, help=NMONO_HELP),
+    error_layer: str = typer.Option("off", help=ERR_HELP),
     quiet: bool = typer.Option(False, help=H("No per-iteration lines.")),
     hlp_options: Optional[str] = typer.Option(None, help=H("ARMTD's --hlp rrt options, key=value,... (seed, step, margin, max_samples, shortcut, lookahead, planned)."), show_default=False),
 ):
@@ -232,6 +244,7 @@ def run(
         if hlp not in ("sl", "graph"):
             raise InputError(C.CLI, "--hlp", hlp, "expected sl or graph")
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
+        _check_planner_options(nmono, error_layer)
         C.out_file("--json", json_out)
         C.out_file("--rrd", rrd, (".rrd",))
         C.out_file("--png", png, (".png",))
@@ -240,7 +253,8 @@ def run(
 
         world = load_scenario(scenario)
         cfg = TrialConfig(planner=planner, hlp=hlp, device=dev, max_iterations=max_iterations, V_M=v_m,
-                          max_failures=max_failures, goal_tolerance=goal_tolerance)
+                          max_failures=max_failures, goal_tolerance=goal_tolerance, nmono=nmono,
+                          error_layer=error_layer)
 
         def log(i, res):
             if not quiet:
@@ -290,6 +304,8 @@ def study(
     max_failures: Optional[int] = typer.Option(None, help=MAX_FAIL_HELP, show_default=False),
     goal_tolerance: Optional[float] = typer.Option(None, help=GOAL_TOL_HELP, show_default=False),
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
+    nmono: int = typer.Option(8, help=NMONO_HELP),
+    error_layer: str = typer.Option("off", help=ERR_HELP),
     sim: str = typer.Option("auto", help=H("Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched).")),
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
     driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
@@ -323,10 +339,11 @@ def study(
         n_random = 3 if random is None else C.int_range("--random", random, 1, C.MAX_RANDOM_WORLDS)
         mlist = S.parse_methods(methods)
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
+        _check_planner_options(nmono, error_layer)
         C.out_dir("--out", out)
         specs = S.make_specs(out, mlist, worlds_dir=worlds, n_random=n_random, seed=seed, device=dev,
                              max_iterations=max_iterations, V_M=v_m, max_failures=max_failures,
-                             goal_tolerance=goal_tolerance)
+                             goal_tolerance=goal_tolerance, nmono=nmono, error_layer=error_layer)
         kept, again = S.resume(specs, rerun=rerun)
         if kept or again:
             console.print(escape(f"resuming {out}: {kept} of {len(specs)} trials already done, skipped"

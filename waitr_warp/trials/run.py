@@ -71,6 +71,10 @@ class TrialConfig:
         true_params: "sample" (drawn in [Delta] from the world's seed) or "nominal".
         timestep: MuJoCo step [s]. nmono: PZ term budget of the planner (8 suits k ranges of a few
             degrees; larger k ranges keep more k-monomials sliceable with 16-32).
+        error_layer: the tracking errors in the PZ-RNEA: "off" (independent radii), "er" or "box"
+            (the dense affine error layer, (e, r) or (e, e_dot) factors; see
+            :func:`waitr_warp.reachability.reach.make_data`): "er" with nmono 10 certifies V_M = 0.015
+            with the authors' k range (benchmarks/notes/error_factors.md).
     """
 
     planner: str = "waitr"
@@ -85,6 +89,7 @@ class TrialConfig:
     timestep: float = 0.001
     seed: int | None = None
     nmono: int = 8
+    error_layer: str = "off"
 
 
 class TrialFault(Exception):
@@ -501,7 +506,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     desired state, tracking measurements and torque).
     """
     planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
+                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono, dense_err=cfg.error_layer)
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     logic = trial_logic(world, cfg, log)
     setup = next(logic)
