@@ -6,6 +6,7 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2          # 20 scenes: 2 per box count
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + fixed normals
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
@@ -49,6 +50,9 @@ def main():
                          "value separates the sets' tightness from this machine's speed")
     ap.add_argument("--compare", action="store_true",
                     help="run each scene with the planner before the speed-ups and with the defaults, side by side")
+    ap.add_argument("--ablate", action="store_true",
+                    help="run each scene with armtd4's planner (fixed_normals=False, fallback=False), with the "
+                         "fallback only, and with the defaults (fixed normals + fallback), in turn")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
@@ -67,6 +71,9 @@ def main():
     idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
     variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
                 "after": {}} if a.compare else {"": {}}
+    if a.ablate:
+        variants = {"armtd4": dict(fixed_normals=False, fallback=False), "fallback": dict(fixed_normals=False),
+                    "armtd5": {}}
     results = {v: [] for v in variants}
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()

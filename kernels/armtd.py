@@ -293,9 +293,12 @@ def slice_obstacles_sliced(
     x: wp.array2d(dtype=wp.float64),
     rows: wp.array(dtype=wp.int32),
     need_jac: int,
+    fixed: wp.array(dtype=wp.int32),
+    use_fixed: int,
     # Data out:
     val: wp.array(dtype=wp.float64),
     jac: wp.array2d(dtype=wp.float64),
+    cand: wp.array(dtype=wp.int32),
 ):
     """h(k) = -max_n e(n) (see the section comment) and its gradient at the maximising candidate.
 
@@ -307,6 +310,11 @@ def slice_obstacles_sliced(
     (n_rows, n_q) [m]; 0: val only (jac untouched); 2: sign only, for the re-check: the search over
     the normals stops at the first that certifies the pair (val < 0 then is that normal's value, a
     sound certificate >= the full search's h; h >= 0 only where no normal certifies, as with 0/1).
+    cand (n_rows,) out: the candidate the value belongs to, a * 2 NDIR + b (a = NDIR: the centre
+    direction). use_fixed 1 (need_jac 0/1 only): row i evaluates the one candidate fixed[i] instead of
+    the search (a smooth row for the optimiser: h_fixed(k) = -(e_fixed(k) - pad) >= the search's h(k),
+    so h_fixed <= 0 still certifies the pair); a fixed candidate that is degenerate at k (parallel
+    directions, dc = 0) or negative falls back to the search.
     """
     i = wp.tid()
     r = rows[i]
@@ -342,6 +350,30 @@ def slice_obstacles_sliced(
     bi = int(-1)
     bj = int(-1)
     done = int(0)
+    fc = int(-1)
+    if use_fixed == 1 and need_jac != 2:
+        fc = fixed[i]
+    if fc >= 0:
+        fa = fc // (2 * NDIR)
+        fb = fc - fa * 2 * NDIR
+        if fa == NDIR:
+            if ldc > wp.float64(0.0):
+                best = _support_gap(dc / ldc, dc, g0, g1, g2, hb)
+                bi = NDIR
+                bj = 0
+                done = 1
+        elif fa < NDIR and fb < 2 * NDIR:
+            fb0 = fb % NDIR
+            n = wp.cross(D[fa], D[fb0])
+            ln = wp.length(n)
+            if fb0 > fa and ln > PARALLEL_TOL * wp.length(D[fa]) * wp.length(D[fb0]) and ln > wp.float64(0.0):
+                n = n / ln
+                if fb >= NDIR:
+                    n = -n
+                best = _support_gap(n, dc, g0, g1, g2, hb)
+                bi = fa
+                bj = fb
+                done = 1
     for a in range(NDIR):
         if done == 1:
             break
@@ -371,6 +403,7 @@ def slice_obstacles_sliced(
             bi = NDIR
             bj = 0
     val[i] = -(best - pad)
+    cand[i] = bi * 2 * NDIR + bj
     if need_jac != 1:
         return
     for d in range(nf):

@@ -339,12 +339,34 @@ class SlicedObstacleSlicer:
         # per mode (``record_cmd``) and replayed (a plain wp.launch packs every argument each call)
         self._xv = self.x.numpy() if wp.get_device(dev).is_cpu else None
         self._cmds = {}
+        # per-row fixed candidate normals (:meth:`fix`) and the candidate of each value (:meth:`candidates`)
+        self.fixed = wp.full(n, -1, dtype=wp.int32, device=dev)
+        self.cand = wp.full(n, -1, dtype=wp.int32, device=dev)
+        self.use_fixed = 0
 
     def _record(self, mode: int):
         d, cd = self.d, self.d.cd
         return wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device, record_cmd=True,
                          inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
-                                 cd.obs_h, self.x, self.rows, mode], outputs=[self.val, self.jac])
+                                 cd.obs_h, self.x, self.rows, mode, self.fixed, self.use_fixed],
+                         outputs=[self.val, self.jac, self.cand])
+
+    def candidates(self) -> np.ndarray:
+        """(n,) int: the candidate normal of each row's last value (a * 16 + b, ``kernels.armtd``)."""
+        return self.cand.numpy()[: self.n].copy()
+
+    def fix(self, cand: np.ndarray | None):
+        """Evaluate each row at its one candidate normal ``cand`` (n,) from now on (values and Jacobian
+        modes; the re-check's sign mode always searches): a smooth row h_fixed(k) >= h(k), so
+        h_fixed <= 0 still certifies the pair. None: back to the search over all candidates."""
+        self.use_fixed = 0 if cand is None else 1
+        if cand is not None:
+            c = np.asarray(cand, np.int32).ravel()
+            if c.shape != (self.n,):
+                raise ValueError(f"fix: {c.shape[0]} candidates for {self.n} rows")
+            if self.n:
+                self.fixed.assign(c)
+        self._cmds = {}
 
     def launch(self, k: np.ndarray, jac: bool | int = True):
         """One launch over every row at k ((n_q,) or (nx, n_q)): values, and the Jacobian with ``jac``

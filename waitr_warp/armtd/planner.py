@@ -91,7 +91,7 @@ class ArmtdPlanner:
                  nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
                  hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
                  lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None,
-                 acceptable: bool = True):
+                 acceptable: bool = True, fixed_normals: bool = True, fallback: bool = True):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -106,6 +106,7 @@ class ArmtdPlanner:
         self.select_rounds = max(int(select_rounds), 1)
         self.lazy, self.ipopt_tol, self.half_spaces = bool(lazy), float(ipopt_tol), half_spaces
         self.acceptable = bool(acceptable)
+        self.fixed_normals, self.fallback = bool(fixed_normals), bool(fallback)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -208,9 +209,15 @@ class ArmtdPlanner:
             t_sel = time.perf_counter() - tw
             t3 = time.perf_counter()
             x, t_cb, n_eval, rounds, n_work = None, 0.0, 0, 0, 0
+            spare = []  # (cost, x): the best row-feasible point IPOPT visited in each round
             while True:
                 rounds += 1
-                geo, _, _ = self._slicers(cr[keep_c], sr[keep_s])
+                geo, gcs, _ = self._slicers(cr[keep_c], sr[keep_s])
+                if self.fixed_normals and gcs.n and hasattr(gcs, "fix"):
+                    # each obstacle row at the candidate normal that is best at x0: smooth in k, and
+                    # >= the max-form row, so IPOPT's feasible points stay certified (re-check below)
+                    gcs.values(x0)
+                    gcs.fix(gcs.candidates())
                 # every row, the exact limit rows included, is asked for <= -margin (IPOPT's tolerances
                 # would otherwise let a limit row end a hair above 0 and fail the re-check)
                 nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
@@ -221,11 +228,14 @@ class ArmtdPlanner:
                     res.status, res.reason = "timeout", ("time limit: the reachable sets took the whole budget"
                                                          if rounds == 1 else f"time limit: before IPOPT round {rounds}")
                     x = None
+                    spare = []
                     break
                 x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol,
                            self.acceptable)
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
+                if self.fallback and getattr(nlp, "best_x", None) is not None:
+                    spare.append((nlp.best_cost, nlp.best_x))
                 # a sub-problem IPOPT did not solve (infeasible, iteration cap) is not re-solved with
                 # more rows: the re-check decides on its point
                 if (x is None or self.select_pad is None or rounds >= self.select_rounds
@@ -234,20 +244,33 @@ class ArmtdPlanner:
                 # rows left out of the working set that the solution comes close to: add and re-solve
                 x = np.clip(x, -1.0, 1.0)
                 add_c, add_s = self._near(cr, sr, full, keep_c, keep_s, x)
-                if not (add_c.any() or add_s.any()):
+                renormal = self.fixed_normals and self._renormal(gcs, x)
+                if not (add_c.any() or add_s.any() or renormal):
                     break
                 keep_c, keep_s, x0 = keep_c | add_c, keep_s | add_s, x
             t4 = time.perf_counter()
             res.n_active = n_work
+            tried = []
             if x is not None:
                 x = np.clip(x, -1.0, 1.0)
-                ok, why = self.recheck(w, x)
+                tried.append(x)
+            # IPOPT's point first, then the best row-feasible point it visited (lowest cost first)
+            tried += [xs for _, xs in sorted(spare, key=lambda p: p[0])[:2]
+                      if not any(np.array_equal(xs, y) for y in tried)]
+            why = ""
+            for j, xc in enumerate(tried):
+                ok, why_j = self.recheck(w, xc)
+                why = why or why_j
                 total = time.perf_counter() - t_start
                 if ok and total <= self.time_limit:
-                    res.k, res.status = x, "certified"
+                    res.k, res.status = xc, "certified"
+                    res.fallback = j > 0
+                    break
                 elif ok:
                     res.status, res.reason = "timeout", f"time limit: certified after {total:.3f} s"
-                else:
+                    break
+            else:
+                if tried:
                     res.reason = why
             res.iterations = n_eval
             res.times = {"reach": t_sets, "sets": tr.get("sets", 0.0), "screen": tr.get("screen", 0.0) + t_rows + t_sel,
@@ -256,6 +279,16 @@ class ArmtdPlanner:
                          "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start}
             out.append(res)
         return out
+
+    def _renormal(self, gcs, x) -> bool:
+        """True when an obstacle row of the working set is near its bound at x (within 2 mm of
+        -margin) and another candidate normal is better there by > 0.5 mm: re-solving with the normals
+        chosen at x can then go further."""
+        v_fix = gcs.values(x)
+        gcs.fix(None)
+        v = gcs.values(x)
+        near = v_fix > -self.margin - 2e-3
+        return bool(np.any(near & (v < v_fix - 5e-4)))
 
     def _select(self, cr, sr, full, x0):
         """Working-set masks (obstacle rows, self rows) at the start point x0: the rows that are a
@@ -304,9 +337,31 @@ def _interval_local_max(rows, v, period: int) -> np.ndarray:
 
 class _LazyNLP(_NLP):
     """_NLP whose constraint values are computed without the Jacobian where IPOPT asks for values
-    only (its line-search trial points); the Jacobian call at a point computes both (one launch)."""
+    only (its line-search trial points); the Jacobian call at a point computes both (one launch).
+
+    Every point IPOPT evaluates whose rows are all <= -``track_margin`` inside [-1, 1]^n is a
+    candidate: the one of lowest cost is kept in ``best_x`` (``best_cost``), a fallback for a solve
+    that ends elsewhere (iteration cap, a non-smooth stall); the planner's re-check decides on it."""
 
     _xv = None
+    best_x = None
+    best_cost = np.inf
+    track_margin = None
+
+    def _track(self, x, v):
+        if self.track_margin is None or (v.size and not v.max() <= -self.track_margin):
+            return
+        if np.abs(x).max() > 1.0:
+            return
+        c = self.objective(x)
+        if c < self.best_cost:
+            self.best_cost, self.best_x = c, np.array(x, copy=True)
+
+    def _eval(self, x):
+        fresh = self._x is None or not np.array_equal(x, self._x)
+        super()._eval(x)
+        if fresh:
+            self._track(x, self._v)
 
     def constraints(self, x):
         if self._x is not None and np.array_equal(x, self._x):
@@ -318,6 +373,7 @@ class _LazyNLP(_NLP):
                  for p in (self.con, self.col) if p is not None and p.n]
         self._vv = np.concatenate(parts) if parts else np.zeros(0)
         self._xv = np.array(x, copy=True)
+        self._track(x, self._vv)
         self.t_callbacks += time.perf_counter() - t0
         self.n_values += 1
         return self._vv
@@ -368,6 +424,8 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
         return x
     nlp.__class__ = {(True, True): _CostHessianNLP, (True, False): _EagerCostHessianNLP,
                      (False, True): _LazyNLP, (False, False): _NLP}[(hessian == "cost", lazy)]
+    if lazy:
+        nlp.track_margin = margin
     prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                            cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
     opts = OPTIONS + (ACCEPTABLE if acceptable else ()) + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
