@@ -430,3 +430,109 @@ def test_working_set_plans_pass_every_row(model):
             geo, _, _ = fast._slicers(col.active_rows(fast.d.cd), col.active_rows(fast.d.sd))
             assert geo.n == 0 or geo(r.k)[0].max() <= 0.0
     assert n_cert >= 2 and n_fewer >= 1
+
+
+def _cylinder_hits_box(pm, pd, arm, q, v, box, rng, n=200) -> bool:
+    """True when any of n random points of volume v's cylinder at configuration q (Pinocchio FK, an
+    independent point computation) lies inside the box (centre, size) [m]."""
+    f, a, b = CYL[v]
+    oc, osz = (np.asarray(c, float) for c in box)
+    u = rng.random(n)
+    ang = rng.uniform(0, 2 * math.pi, n)
+    rad = R_CYL * np.sqrt(rng.random(n))
+    p = (1 - u)[:, None] * np.asarray(a) + u[:, None] * np.asarray(b)
+    p = p + rad[:, None] * np.stack([0 * ang, np.cos(ang), np.sin(ang)], 1)
+    pin.forwardKinematics(pm, pd, q)
+    Mf = pd.oMi[f + 1]
+    pw = (Mf.rotation @ (arm.robot.joints[f].axis_R.T @ p.T)).T + Mf.translation
+    return bool(np.any(np.all(np.abs(pw - oc) <= 0.5 * osz, axis=1)))
+
+
+def test_fixed_normal_rows_sound_agree_and_smooth(model):
+    """Obstacle rows at one fixed candidate normal (the optimiser's smooth form): equal to the
+    max-form rows at the point where each row's candidate was chosen, never below the max form
+    elsewhere (so h_fixed <= 0 implies h <= 0), certify no sampled cylinder point inside a box, and
+    their Jacobians match central differences; the sign mode (re-check) ignores the fixed normals."""
+    from waitr_warp import collision as col
+
+    rng = np.random.default_rng(13)
+    s, arm = model.settings, model.arm
+    pm = build_model(arm, extended=False)
+    pd = pm.createData()
+    scene = random_scene(40, 0, model)
+    d = M.make_data(model, scene.obstacles)
+    qd0 = rng.uniform(-1, 1, 7)
+    M.reach(model, d, scene.start, qd0)
+    rows = col.all_rows(d.cd)
+    ref = M.SlicedObstacleSlicer(model, d, rows)  # max form
+    fx = M.SlicedObstacleSlicer(model, d, rows)
+    t_idx, v_idx, o_idx = d.cd.unflatten(rows)
+    n_above = n_cert = 0
+    for _ in range(2):
+        x0 = rng.uniform(-1, 1, 7)
+        v0 = fx.values(x0)
+        cand = fx.candidates()
+        fx.fix(cand)
+        assert np.array_equal(fx.values(x0), v0) and np.array_equal(fx.candidates(), cand)
+        for _ in range(3):
+            x = np.clip(x0 + rng.uniform(-0.4, 0.4, 7), -1, 1)
+            h, hf = ref.values(x), fx.values(x)
+            assert np.all(hf >= h)
+            assert np.array_equal(fx.signs(x) <= 0, h <= 0)  # sign mode searches every normal
+            n_above += int(np.sum(hf > h + 1e-9))
+            hf_, J = fx(x)
+            assert np.array_equal(hf_, hf)
+            e = 1e-6
+            for i in range(7):
+                dx = e * np.eye(7)[i]
+                fd = (fx.values(x + dx) - fx.values(x - dx)) / (2 * e)
+                assert np.mean(np.abs(fd - J[:, i]) < 1e-5) > 0.98
+            ka = d.ca[0] + d.dka[0] * x
+            cert = np.flatnonzero(hf < 0)
+            for j in rng.choice(cert, min(15, len(cert)), replace=False):
+                t, v, o = int(t_idx[j]), int(v_idx[j]), int(o_idx[j])
+                for tt in (t + rng.random(3)) * s.dt:
+                    q, _, _ = T.state(scene.start, qd0, ka, tt, s.t_plan, s.t_final)
+                    assert not _cylinder_hits_box(pm, pd, arm, q, v, scene.obstacles[o], rng)
+                n_cert += 1
+        fx.fix(None)
+        assert np.array_equal(fx.values(x0), v0)
+    assert n_above > 0 and n_cert > 40
+    with pytest.raises(ValueError, match="candidates"):
+        fx.fix(np.zeros(3, np.int32))
+
+
+def test_fallback_plans_certified_and_clear(model, monkeypatch):
+    """When IPOPT's returned point fails the re-check (here: made NaN after a real solve), the planner
+    falls back to the best row-feasible point IPOPT visited: every plan it then accepts passes the
+    re-check of all rows and, played in MuJoCo (exact cylinders, every 1 ms to rest), touches no box;
+    without the fallback no state gets a plan."""
+    import waitr_warp.armtd.planner as P
+    from waitr_warp.armtd.run import Playback
+
+    real = P._solve
+
+    def bad_end(*a, **k):
+        x = real(*a, **k)
+        return None if x is None else np.full_like(x, np.nan)
+
+    monkeypatch.setattr(P, "_solve", bad_end)
+    scene = random_scene(22, 0, model)
+    s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    on = ArmtdPlanner(scene.obstacles, settings=s)
+    off = ArmtdPlanner(scene.obstacles, settings=s, fallback=False)
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    n_on = n_off = 0
+    for i in range(4):
+        q0, qd0 = scene.start + 0.1 * i * u, 0.5 * i * u
+        wp_ = q0 + u
+        r, r_off = on.plan(q0, qd0, wp_)[0], off.plan(q0, qd0, wp_)[0]
+        n_on, n_off = n_on + r.ok, n_off + r_off.ok
+        if r.ok:
+            assert r.fallback and np.all(np.isfinite(r.k)) and on.recheck(0, r.k)[0]
+            geo, _, _ = on._slicers(P.col.active_rows(on.d.cd), P.col.active_rows(on.d.sd))
+            assert geo(r.k)[0].max() <= 0.0  # the max-form rows themselves, not only the fixed ones
+            sim = Playback(on.m.arm, on.m.volumes, on.m.pairs, scene.obstacles, q0)
+            sim.follow(q0, qd0, on.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
+            assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+    assert n_on >= 2 and n_off == 0
