@@ -53,6 +53,9 @@ def main():
     ap.add_argument("--ablate", action="store_true",
                     help="run each scene with armtd4's planner (fixed_normals=False, fallback=False), with the "
                          "fallback only, and with the defaults (fixed normals + fallback), in turn")
+    ap.add_argument("--variants", default=None,
+                    help="with --ablate: a comma-separated subset of armtd4,fallback,armtd5")
+    ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
@@ -69,11 +72,15 @@ def main():
     settings = ArmtdSettings(sliced=not a.boxed, time_limit=a.time_limit)
     m = make_model(settings=settings)
     idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
+    if a.scenes:
+        idx = [int(i) for i in a.scenes.split(",")]
     variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
                 "after": {}} if a.compare else {"": {}}
     if a.ablate:
         variants = {"armtd4": dict(fixed_normals=False, fallback=False), "fallback": dict(fixed_normals=False),
                     "armtd5": {}}
+        if a.variants:
+            variants = {k: variants[k] for k in a.variants.split(",")}
     results = {v: [] for v in variants}
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()

@@ -3,7 +3,8 @@ status, the re-check's reason, whether the arm was at rest and whether k = 0 (ho
 K^a) or any of ``--samples`` random x passes the exact re-check (a feasible plan exists that IPOPT
 missed), and the trial's progress towards the goal (stuck in a local minimum of the straight line).
 
-    .venv/bin/python benchmarks/diag_armtd.py --scenes 10,13,22 [--samples 200] [--json OUT]
+    .venv/bin/python benchmarks/diag_armtd.py --scenes 10,13,22 [--samples 200] [--json OUT] [--time-limit 5]
+        [--planner fixed_normals=False,fallback=False]   # ArmtdPlanner keywords (here: armtd4's planner)
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--time-limit", type=float, default=None, help="planning budget per iteration [s]")
     ap.add_argument("--planner", default="", help="ArmtdPlanner keyword overrides, key=value,...")
     a = ap.parse_args()
     import warp as wp
@@ -38,7 +40,7 @@ def main():
     for item in filter(None, a.planner.split(",")):
         k, v = item.split("=")
         kw[k] = eval(v)  # noqa: S307 - a diagnostic's own command line
-    settings = ArmtdSettings()
+    settings = ArmtdSettings(time_limit=a.time_limit)
     m = make_model(settings=settings)
     rng = np.random.default_rng(0)
     out = []

@@ -413,6 +413,10 @@ class SlicedSelfSlicer(SlicedObstacleSlicer):
         self.val = wp.zeros(max(self.n, 1), dtype=wp.float64, device=m.device)
         self.jac = wp.zeros((max(self.n, 1), m.n_q), dtype=wp.float64, device=m.device)
 
+    def fix(self, cand):
+        if cand is not None:
+            raise NotImplementedError("fixed normals exist for the obstacle rows only")
+
     def _record(self, mode: int):
         m, d = self.m, self.d
         return wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device, record_cmd=True,

@@ -79,6 +79,15 @@ class ArmtdPlanner:
             1e-8 with the objective's relative change below 1e-4 end the solve; the dual infeasibility
             is not required (the sliced rows are max-type, non-smooth, and IPOPT otherwise often spends
             its 60 iterations polishing a feasible point). The re-check decides acceptance as before.
+        fixed_normals: IPOPT sees each obstacle row at one fixed candidate normal, the one that is
+            best at the round's start point (``SlicedObstacleSlicer.fix``): a smooth function of k and
+            never below the max-form row, so every point feasible for IPOPT is feasible for the max
+            form; a round whose solution presses on a row that another normal would certify better
+            (:meth:`_renormal`) is re-solved with the normals chosen there. False: the max form and its
+            subgradient (the paper's). The re-check always uses the max form (every normal).
+        fallback: when IPOPT's point fails the re-check (iteration cap, a stall on the non-smooth
+            rows), the best row-feasible point IPOPT visited (lowest cost, ``_LazyNLP.best_x``) is
+            re-checked and, if it passes, planned (``PlanResult.fallback`` True).
         half_spaces: :func:`waitr_warp.armtd.model.reach`'s argument (None: boxed rows of the pairs
             the axis-aligned test separates only with ``settings.sliced`` False).
         (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False`` is the
@@ -244,7 +253,7 @@ class ArmtdPlanner:
                 # rows left out of the working set that the solution comes close to: add and re-solve
                 x = np.clip(x, -1.0, 1.0)
                 add_c, add_s = self._near(cr, sr, full, keep_c, keep_s, x)
-                renormal = self.fixed_normals and self._renormal(gcs, x)
+                renormal = self.fixed_normals and gcs.n > 0 and hasattr(gcs, "fix") and self._renormal(gcs, x)
                 if not (add_c.any() or add_s.any() or renormal):
                     break
                 keep_c, keep_s, x0 = keep_c | add_c, keep_s | add_s, x
