@@ -6,7 +6,7 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2          # 20 scenes: 2 per box count
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
-    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + fixed normals
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
@@ -51,10 +51,11 @@ def main():
     ap.add_argument("--compare", action="store_true",
                     help="run each scene with the planner before the speed-ups and with the defaults, side by side")
     ap.add_argument("--ablate", action="store_true",
-                    help="run each scene with armtd4's planner (fixed_normals=False, fallback=False), with the "
-                         "fallback only, and with the defaults (fixed normals + fallback), in turn")
+                    help="run each scene with armtd4's planner (fixed_normals=False, fallback=False, restarts=0), "
+                         "with the fallback only, fallback + restart, and the defaults (fixed normals, fallback, "
+                         "restart), in turn")
     ap.add_argument("--variants", default=None,
-                    help="with --ablate: a comma-separated subset of armtd4,fallback,armtd5")
+                    help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
@@ -77,7 +78,8 @@ def main():
     variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
                 "after": {}} if a.compare else {"": {}}
     if a.ablate:
-        variants = {"armtd4": dict(fixed_normals=False, fallback=False), "fallback": dict(fixed_normals=False),
+        variants = {"armtd4": dict(fixed_normals=False, fallback=False, restarts=0),
+                    "fallback": dict(fixed_normals=False, restarts=0), "restart": dict(fixed_normals=False),
                     "armtd5": {}}
         if a.variants:
             variants = {k: variants[k] for k in a.variants.split(",")}

@@ -536,3 +536,44 @@ def test_fallback_plans_certified_and_clear(model, monkeypatch):
             sim.follow(q0, qd0, on.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
             assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
     assert n_on >= 2 and n_off == 0
+
+
+def test_restart_after_a_stalled_solve(model, monkeypatch):
+    """When IPOPT ends unsolved (here: the first solve of each plan is reported as an iteration cap at
+    a NaN point), one more solve runs from the lowest-cost random point whose rows hold; its plans
+    pass the re-check of all rows and clear the boxes in MuJoCo; with neither restart nor fallback
+    no state gets a plan."""
+    import waitr_warp.armtd.planner as P
+    from waitr_warp.armtd.run import Playback
+
+    real, calls = P._solve, []
+
+    def stall_first(nlp, *a, **k):
+        x = real(nlp, *a, **k)
+        calls.append(1)
+        if len(calls) == 1 and x is not None:
+            nlp.ipopt_code = -1  # Maximum_Iterations_Exceeded
+            return np.full_like(x, np.nan)
+        return x
+
+    monkeypatch.setattr(P, "_solve", stall_first)
+    scene = random_scene(22, 0, model)
+    s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    on = ArmtdPlanner(scene.obstacles, settings=s, fallback=False)
+    off = ArmtdPlanner(scene.obstacles, settings=s, fallback=False, restarts=0)
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    n_on = n_off = 0
+    for i in range(3):
+        q0, qd0 = scene.start + 0.1 * i * u, 0.3 * i * u
+        calls.clear()
+        r = on.plan(q0, qd0, q0 + u)[0]
+        assert len(calls) >= 2 or not r.ok
+        calls.clear()
+        n_off += off.plan(q0, qd0, q0 + u)[0].ok
+        n_on += r.ok
+        if r.ok:
+            assert np.all(np.isfinite(r.k)) and on.recheck(0, r.k)[0]
+            sim = Playback(on.m.arm, on.m.volumes, on.m.pairs, scene.obstacles, q0)
+            sim.follow(q0, qd0, on.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
+            assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+    assert n_on >= 2 and n_off == 0

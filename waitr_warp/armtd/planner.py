@@ -88,6 +88,9 @@ class ArmtdPlanner:
         fallback: when IPOPT's point fails the re-check (iteration cap, a stall on the non-smooth
             rows), the best row-feasible point IPOPT visited (lowest cost, ``_LazyNLP.best_x``) is
             re-checked and, if it passes, planned (``PlanResult.fallback`` True).
+        restarts: when IPOPT ends unsolved, one more solve starts from the lowest-cost point among
+            this many random points of [-1, 1]^n (a fixed sequence) and the visited ones whose
+            working-set and limit rows all hold (0: no restart).
         half_spaces: :func:`waitr_warp.armtd.model.reach`'s argument (None: boxed rows of the pairs
             the axis-aligned test separates only with ``settings.sliced`` False).
         (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False`` is the
@@ -100,7 +103,8 @@ class ArmtdPlanner:
                  nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
                  hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
                  lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None,
-                 acceptable: bool = True, fixed_normals: bool = True, fallback: bool = True):
+                 acceptable: bool = True, fixed_normals: bool = True, fallback: bool = True,
+                 restarts: int = 32):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -116,6 +120,7 @@ class ArmtdPlanner:
         self.lazy, self.ipopt_tol, self.half_spaces = bool(lazy), float(ipopt_tol), half_spaces
         self.acceptable = bool(acceptable)
         self.fixed_normals, self.fallback = bool(fixed_normals), bool(fallback)
+        self.restarts = max(int(restarts), 0)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -219,6 +224,7 @@ class ArmtdPlanner:
             t3 = time.perf_counter()
             x, t_cb, n_eval, rounds, n_work = None, 0.0, 0, 0, 0
             spare = []  # (cost, x): the best row-feasible point IPOPT visited in each round
+            restarted = False
             while True:
                 rounds += 1
                 geo, gcs, _ = self._slicers(cr[keep_c], sr[keep_s])
@@ -245,6 +251,21 @@ class ArmtdPlanner:
                 n_eval += nlp.n_eval
                 if self.fallback and getattr(nlp, "best_x", None) is not None:
                     spare.append((nlp.best_cost, nlp.best_x))
+                if (self.restarts and not restarted and x is not None
+                        and getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED):
+                    # IPOPT stalled: one more solve from the lowest-cost start among random points of
+                    # K (and the best point it visited) whose working-set rows all hold
+                    restarted = True
+                    xs = self._restart_point(nlp, n, spare)
+                    remaining = self.time_limit - (time.perf_counter() - t_start)
+                    if xs is not None and remaining > 0.01:
+                        nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
+                        x = _solve(nlp, res, n, n_con, xs, remaining, self.margin, self.hessian, self.lazy,
+                                   self.ipopt_tol, self.acceptable)
+                        t_cb += nlp.t_callbacks
+                        n_eval += nlp.n_eval
+                        if self.fallback and getattr(nlp, "best_x", None) is not None:
+                            spare.append((nlp.best_cost, nlp.best_x))
                 # a sub-problem IPOPT did not solve (infeasible, iteration cap) is not re-solved with
                 # more rows: the re-check decides on its point
                 if (x is None or self.select_pad is None or rounds >= self.select_rounds
@@ -288,6 +309,27 @@ class ArmtdPlanner:
                          "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start}
             out.append(res)
         return out
+
+    def _restart_point(self, nlp, n: int, spare):
+        """The lowest-cost point among ``restarts`` random points of [-1, 1]^n (a fixed sequence)
+        and the visited points in ``spare`` whose rows in ``nlp`` (limits and working set) are all
+        <= 0; None when there is none."""
+        X = np.random.default_rng(0).uniform(-1.0, 1.0, (self.restarts, n))
+        best, xb = np.inf, None
+        for c, xs in spare:
+            if c < best:
+                best, xb = c, xs
+        for xs in X:
+            c = nlp.objective(xs)
+            if c >= best:
+                continue
+            v = nlp.con(xs)[0] if nlp.con is not None and nlp.con.n else np.zeros(0)
+            if v.size and v.max() > 0.0:
+                continue
+            if nlp.col is not None and nlp.col.n and _values(nlp.col, xs).max() > 0.0:
+                continue
+            best, xb = c, xs
+        return xb
 
     def _renormal(self, gcs, x) -> bool:
         """True when an obstacle row of the working set is near its bound at x (within 2 mm of
@@ -434,7 +476,7 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
     nlp.__class__ = {(True, True): _CostHessianNLP, (True, False): _EagerCostHessianNLP,
                      (False, True): _LazyNLP, (False, False): _NLP}[(hessian == "cost", lazy)]
     if lazy:
-        nlp.track_margin = margin
+        nlp.track_margin = 0.0  # the re-check's bound (IPOPT's is -margin): a start on it still counts
     prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                            cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
     opts = OPTIONS + (ACCEPTABLE if acceptable else ()) + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
