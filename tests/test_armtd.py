@@ -453,7 +453,7 @@ def test_fixed_normal_rows_sound_agree_and_smooth(model):
     max-form rows at the point where each row's candidate was chosen, never below the max form
     elsewhere (so h_fixed <= 0 implies h <= 0), certify no sampled cylinder point inside a box, and
     their Jacobians match central differences; the sign mode (re-check) ignores the fixed normals."""
-    from waitr_warp import collision as col
+    from waitr_warp.reachability import collision as col
 
     rng = np.random.default_rng(13)
     s, arm = model.settings, model.arm
