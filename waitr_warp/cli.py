@@ -289,6 +289,7 @@ def study(
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
     sim: str = typer.Option("auto", help=H("Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched).")),
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
+    ipopt_hessian: str = typer.Option("cost", help=H("WAITR/ARMOUR IPOPT Hessian: cost (the cost's exact Hessian, constraint curvature left out) or lbfgs (limited-memory, the earlier default).")),
     driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
@@ -320,10 +321,14 @@ def study(
         n_random = 3 if random is None else C.int_range("--random", random, 1, C.MAX_RANDOM_WORLDS)
         mlist = S.parse_methods(methods)
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
+        from .planner import HESSIANS
+
+        if ipopt_hessian not in HESSIANS:
+            raise InputError(C.CLI, "--ipopt-hessian", ipopt_hessian, f"expected {' or '.join(HESSIANS)}")
         C.out_dir("--out", out)
         specs = S.make_specs(out, mlist, worlds_dir=worlds, n_random=n_random, seed=seed, device=dev,
                              max_iterations=max_iterations, V_M=v_m, max_failures=max_failures,
-                             goal_tolerance=goal_tolerance)
+                             goal_tolerance=goal_tolerance, hessian=ipopt_hessian)
         kept, again = S.resume(specs, rerun=rerun)
         if kept or again:
             console.print(escape(f"resuming {out}: {kept} of {len(specs)} trials already done, skipped"

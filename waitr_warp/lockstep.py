@@ -6,7 +6,7 @@ answers the same generator for one trial). Its requests are answered here:
 
 - :class:`PlanRequest` by a :class:`PlanBatches`: the live trials are grouped by what one
   :class:`~waitr_warp.planner.BatchPlanner` must share (:func:`group_key`: planner kind (WAITR's
-  contact rows or ARMOUR), device, nmono, time limit, V_M, arm, controller settings, t_plan /
+  contact rows or ARMOUR), device, nmono, time limit, V_M, IPOPT Hessian, arm, controller settings, t_plan /
   t_final / n_intervals) and each group plans in one ``BatchPlanner.plan`` call.
 - :class:`TrackRequest` by a :class:`SegmentTracker`: "track every listed trial's plan for one
   segment". :class:`CpuTracker` gives each trial its own MuJoCo C :class:`~waitr_warp.sim.world.SimWorld`
@@ -57,7 +57,7 @@ def group_key(world, cfg: TrialConfig) -> tuple:
     from .planner import _arm_signature
 
     p = world.planner
-    return (cfg.planner == "waitr", cfg.device, cfg.nmono, cfg.time_limit, cfg.V_M, _arm_signature(world.arm),
+    return (cfg.planner == "waitr", cfg.device, cfg.nmono, cfg.time_limit, cfg.V_M, cfg.hessian, _arm_signature(world.arm),
             repr(world.controller), p.t_plan, p.t_final, p.n_intervals)
 
 
@@ -91,7 +91,7 @@ class PlanBatches:
         t0 = time.perf_counter()
         world0, cfg = members[ids[0]][0], members[ids[0]][1]
         planner = BatchPlanner([members[t][0] for t in ids], device=cfg.device, contact=(cfg.planner == "waitr"),
-                               nmono=cfg.nmono, time_limit=cfg.time_limit, V_M=cfg.V_M)
+                               nmono=cfg.nmono, time_limit=cfg.time_limit, V_M=cfg.V_M, hessian=cfg.hessian)
         if g is None:
             planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
         g = self.groups[key] = {"planner": planner, "ids": ids, "worlds": [members[t][0] for t in ids],

@@ -111,6 +111,18 @@ class _NLP:
     def gradient(self, x):
         return 2.0 * self.g * (self.q0 + self.g * x - self.wp) + 2.0 * self.we * self.ge * (self.e0 + self.ge * x - self.wp)
 
+    def hessianstructure(self):
+        """Lower-triangle sparsity of IPOPT's Hessian of the Lagrangian: the diagonal (n,), (n,)."""
+        n = self.g.shape[0]
+        return np.arange(n), np.arange(n)
+
+    def hessian(self, x, lagrange, obj_factor):
+        """The cost's Hessian (constant, diagonal: 2 (g^2 + end_weight ge^2)) times obj_factor; the
+        constraints' curvature is left out (a Gauss-Newton-like step for these near-linear rows; only
+        the step direction depends on it, never what is accepted: the re-check judges). Used with
+        ``hessian="cost"``; the 1e-9 keeps it positive definite when a joint has no cost."""
+        return obj_factor * 2.0 * (self.g ** 2 + self.we * self.ge ** 2) + 1e-9
+
     def constraints(self, x):
         self._eval(x)
         return self._v
@@ -130,12 +142,14 @@ class WaitrPlanner:
             nmono 16 certifies V_M = 0.015 with the authors' k range, see benchmarks/notes/error_factors.md).
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
+        hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`HESSIANS`).
     """
 
     def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, nmono_e: int = 0):
+                 end_weight: float = 1.0, nmono_e: int = 0, hessian: str = "cost"):
         self.end_weight = end_weight
+        self.hessian = check_hessian(hessian)
         self.world = world
         ps, cs = world.planner, world.controller
         self.contact = contact
@@ -231,7 +245,7 @@ class WaitrPlanner:
             res.times = times
             return res
         t3 = time.perf_counter()
-        x = _solve(nlp, res, self.m.n_q, n_con, k_init, remaining, self.margin)
+        x = _solve(nlp, res, self.m.n_q, n_con, k_init, remaining, self.margin, self.hessian)
         t4 = time.perf_counter()
         times["ipopt"] = t4 - t3
         times["callbacks"] = nlp.t_callbacks
@@ -273,18 +287,31 @@ def _verdict(m, cd, v, con_rows, vc, col_rows, n_t) -> tuple[bool, str]:
     return ok, bad
 
 
-IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("hessian_approximation", "limited-memory"), ("tol", 1e-5),
-                 ("constr_viol_tol", 1e-7), ("max_iter", 100), ("mu_strategy", "adaptive"))
+IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-5), ("constr_viol_tol", 1e-7), ("max_iter", 100),
+                 ("mu_strategy", "adaptive"))
+#: IPOPT's hessian_approximation per planner ``hessian`` setting: "cost" (exact mode fed the cost's
+#: Hessian, :meth:`_NLP.hessian`; ~2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
+#: at these sizes: benchmarks/notes/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
+HESSIANS = {"cost": "exact", "lbfgs": "limited-memory"}
 
 
-def _solve(nlp: _NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float):
+def check_hessian(hessian: str) -> str:
+    if hessian not in HESSIANS:
+        raise ValueError(f"unknown IPOPT Hessian mode {hessian!r} (one of {', '.join(HESSIANS)})")
+    return hessian
+
+
+def _solve(nlp: _NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float,
+           hessian: str = "cost"):
     """IPOPT on ``nlp`` from k_init (or 0), or the closed-form minimiser when nothing can bind; fills
-    res.ipopt_status / cost / status / reason and returns x (None on a solver error)."""
+    res.ipopt_status / cost / status / reason and returns x (None on a solver error). ``hessian``:
+    a :data:`HESSIANS` key."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
     if n_con:
         prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                                cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
-        for key, val in IPOPT_OPTIONS[:6] + (("max_wall_time", float(max(remaining - 0.02, 0.01))),) + IPOPT_OPTIONS[6:]:
+        for key, val in IPOPT_OPTIONS + (("hessian_approximation", HESSIANS[hessian]),
+                                         ("max_wall_time", float(max(remaining - 0.02, 0.01)))):
             prob.add_option(key, val)
         try:
             x, info = prob.solve(x0)
@@ -397,7 +424,7 @@ class BatchPlanner:
     inertial intervals [Delta] and trajectory box k_range; they must share the arm (kinematics,
     tray, object), the controller settings and t_plan / t_final / n_intervals (the model's constants).
     ``time_limit`` (default t_plan) bounds the whole batch's iteration: a plan certified after it is
-    reported as a timeout.
+    reported as a timeout. ``hessian``: as :class:`WaitrPlanner`'s.
 
     Results are per world identical to :class:`WaitrPlanner` (values, Jacobians, screening and the
     accepted k; tests/test_batch_planner.py), as long as no time limit cuts a solve.
@@ -405,7 +432,9 @@ class BatchPlanner:
 
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0):
+                 end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0,
+                 hessian: str = "cost"):
+        self.hessian = check_hessian(hessian)
         worlds = list(worlds)
         if not worlds:
             raise ValueError("BatchPlanner needs at least one world")
@@ -534,7 +563,8 @@ class BatchPlanner:
             def run(w):
                 try:
                     ki = None if k_init is None else np.asarray(k_init, float)[w]
-                    xs[w] = _solve(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin)
+                    xs[w] = _solve(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin,
+                                   self.hessian)
                 finally:
                     ls.finish(w)
 

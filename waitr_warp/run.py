@@ -71,6 +71,7 @@ class TrialConfig:
         true_params: "sample" (drawn in [Delta] from the world's seed) or "nominal".
         timestep: MuJoCo step [s]. nmono: PZ term budget of the planner (8 suits k ranges of a few
             degrees; larger k ranges keep more k-monomials sliceable with 16-32).
+        hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planner.HESSIANS).
     """
 
     planner: str = "waitr"
@@ -85,6 +86,7 @@ class TrialConfig:
     timestep: float = 0.001
     seed: int | None = None
     nmono: int = 8
+    hessian: str = "cost"
 
 
 class TrialFault(Exception):
@@ -200,7 +202,7 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
         "k_range": [float(x) for x in (kr if kr is not None else planner.m.kr_np if planner is not None else p.k_range)],
         "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
         "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
-        "nmono": int(cfg.nmono), "true_params": cfg.true_params,
+        "nmono": int(cfg.nmono), "true_params": cfg.true_params, "hessian": cfg.hessian,
     }
 
 
@@ -501,7 +503,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     desired state, tracking measurements and torque).
     """
     planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono)
+                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono, hessian=cfg.hessian)
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     logic = trial_logic(world, cfg, log)
     setup = next(logic)
