@@ -192,11 +192,13 @@ def slice_collision(
     hn: wp.array4d(dtype=wp.vec3d),
     hb: wp.array4d(dtype=wp.float64),
     nrow: wp.array3d(dtype=wp.int32),
+    want_jac: int,
     # Data out:
     val: wp.array(dtype=wp.float64),
     jac: wp.array2d(dtype=wp.float64),
 ):
-    """h(k) = -max_i (A_i c(k) - b_i) and its subgradient at each pair's world's k (thread = row).
+    """h(k) = -max_i (A_i c(k) - b_i) and its subgradient at each pair's world's k (thread = row;
+    want_jac = 0: values only, jac is not written).
 
     rows: (n_rows,) flattened pair indices (t * n_v + v) * max_o + o with t the arena row
     w * n_t + interval; x: (nx, n_q), world w's pairs sliced at x[w % nx]. Outputs val (n_rows,) and
@@ -223,6 +225,8 @@ def slice_collision(
             best = e
             ib = q
     val[i] = -best
+    if want_jac == 0:
+        return
     if ib < 0:
         for d in range(nf):
             jac[i, d] = wp.float64(0.0)

@@ -122,6 +122,7 @@ def slice_constraints(
     A: Arena,
     x: wp.array2d(dtype=wp.float64),
     rows: wp.array(dtype=wp.int32),
+    want_jac: int,
     # Data out:
     val: wp.array(dtype=wp.float64),
     jac: wp.array2d(dtype=wp.float64),
@@ -129,7 +130,8 @@ def slice_constraints(
     """Listed constraints at their world's k: val[i] = sup h(k) (slice + radius), jac[i, :] = dh/dk.
 
     rows: (n_rows,) flattened indices (w * n_t + t) * NCON + c; x: (nx, n_q) slice points, row i of
-    world w is sliced at x[w % nx] (nx = 1: one point for every listed row).
+    world w is sliced at x[w % nx] (nx = 1: one point for every listed row). want_jac = 0: values
+    only (jac is not written).
     """
     i = wp.tid()
     row = rows[i]
@@ -138,6 +140,8 @@ def slice_constraints(
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
     val[i] = pz_eval(A, t, s, xw, nf)[0] + A.rad[t, s][0] + pz_err_sup(A, t, s, xw, nf, 0)
+    if want_jac == 0:
+        return
     for d in range(nf):
         g = wp.float64(0.0)
         for m in range(1, A.cnt[t, s]):

@@ -217,11 +217,13 @@ def collision_free(values, margin: float = MARGIN) -> bool:
 
 class CollisionSlicer:
     """h(k) and its subgradient for fixed pairs in one launch, into fixed buffers (cf. reach.ConstraintSlicer;
-    ``nx`` slice points: 1 for all pairs, or one per world)."""
+    ``nx`` slice points: 1 for all pairs, or one per world; ``jacobian=False``: values only, the
+    Jacobian returned is None)."""
 
     def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray, nx: int = 1,
-                 slot0: int | None = None):
+                 slot0: int | None = None, jacobian: bool = True):
         self.m, self.d, self.cd = m, d, cd
+        self.jacobian = bool(jacobian)
         self.slot0 = int(L.VOLC) if slot0 is None else int(slot0)  # arena slot of volume / pair 0
         rows = np.asarray(rows, np.int32).ravel()
         if len(rows) and (rows.min() < 0 or rows.max() >= cd.n_pairs):
@@ -239,10 +241,11 @@ class CollisionSlicer:
         if self.n:
             cd = self.cd
             wp.launch(kcol.slice_collision, dim=self.n, device=self.m.device,
-                      inputs=[self.d.n_t, self.slot0, self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows],
+                      inputs=[self.d.n_t, self.slot0, self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows,
+                              int(self.jacobian)],
                       outputs=[self.val, self.jac])
 
     def __call__(self, k: np.ndarray):
-        """Returns (values (n,), jacobian (n, n_q)) of h at k in [-1, 1]^n_q (copies)."""
+        """Returns (values (n,), jacobian (n, n_q) or None) of h at k in [-1, 1]^n_q (copies)."""
         self.launch(k)
-        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()
+        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy() if self.jacobian else None

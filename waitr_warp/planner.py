@@ -167,8 +167,9 @@ class WaitrPlanner:
             rows = rows[~np.isin(rows % L.NCON, CONTACT_ROWS)]
         self.all_con_rows = rows
         self.all_col_rows = col.all_rows(self.cd)
-        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows)
-        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows)
+        # the re-check's slicers: values only (its verdict never reads a Jacobian)
+        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, jacobian=False)
+        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, jacobian=False)
 
     def warmup(self, q0):
         """Load (compile on a cache miss) every kernel once, outside any time budget."""
@@ -467,8 +468,9 @@ class BatchPlanner:
         self.all_con_rows = rows
         self.all_col_rows = col.all_rows(self.cd)
         self._con_per = n_t * L.NCON
-        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, nx=self.nworld)
-        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=self.nworld)
+        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, nx=self.nworld, jacobian=False)
+        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=self.nworld,
+                                               jacobian=False)
         self._rc_con = R.split_rows(self.all_con_rows, self.nworld, self._con_per)
         self._rc_col = R.split_rows(self.all_col_rows, self.nworld, self.cd.pairs_per_world)
         self.last_rounds = 0

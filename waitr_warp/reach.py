@@ -441,10 +441,13 @@ class ConstraintSlicer:
     world w at ``k[w]`` (one launch and one copy for all worlds). The launch is recorded once
     (``record_cmd``) and replayed per call; on the CPU the slice point is written through a
     zero-copy view and the results are copied out, on CUDA they travel by pinned host buffers.
+    ``jacobian=False``: values only (the re-check's slicers; ``__call__`` returns None for the
+    Jacobian).
     """
 
-    def __init__(self, m: ReachModel, d: ReachData, rows: np.ndarray, nx: int = 1):
+    def __init__(self, m: ReachModel, d: ReachData, rows: np.ndarray, nx: int = 1, jacobian: bool = True):
         self.m, self.d = m, d
+        self.jacobian = bool(jacobian)
         self.rows = wp.array(np.asarray(rows, np.int32), dtype=wp.int32, device=m.device)
         n = max(len(rows), 1)
         self.n = len(rows)
@@ -456,14 +459,15 @@ class ConstraintSlicer:
         self._cmd = None
         if self.n:
             self._cmd = wp.launch(kcon.slice_constraints, dim=self.n, device=m.device, record_cmd=True,
-                                  inputs=[d.n_t, d.arena, self.x, self.rows], outputs=[self.val, self.jac])
+                                  inputs=[d.n_t, d.arena, self.x, self.rows, int(self.jacobian)],
+                                  outputs=[self.val, self.jac])
 
     def __call__(self, k: np.ndarray):
-        """Returns (values (n,), jacobian (n, n_q)) of sup h(k) for the rows; k (n_q,) or (nx, n_q)."""
+        """Returns (values (n,), jacobian (n, n_q) or None) of sup h(k) for the rows; k (n_q,) or (nx, n_q)."""
         if self._cpu:
             self._xv[:] = k
         else:
             self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self._cmd is not None:
             self._cmd.launch()
-        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy()
+        return self.val.numpy()[: self.n].copy(), self.jac.numpy()[: self.n].copy() if self.jacobian else None

@@ -1,6 +1,7 @@
-"""The planner's IPOPT settings (``hessian="cost"``, the default, and ``"lbfgs"``): the cost's Hessian
-is the objective's true Hessian; the per-x callback cache gives what a fresh evaluation gives; and
-whatever IPOPT returns or starts from, only a k that passes the independent re-check is accepted."""
+"""The planner's speed paths: IPOPT's ``hessian="cost"`` (the default; ``"lbfgs"`` the earlier one)
+feeds the objective's true Hessian; the per-x callback cache gives what a fresh evaluation gives;
+the re-check's values-only slicers give the full slicers' values; and whatever IPOPT returns or
+starts from, only a k that passes the independent re-check is accepted."""
 
 import numpy as np
 import pytest
@@ -109,3 +110,25 @@ def test_start_from_an_uncertified_k(blocked, hessian):
         assert np.abs(res.k - k_bad).max() > 1e-6
     else:
         assert res.status in ("infeasible", "timeout", "solver_error") and res.reason
+
+
+def test_values_only_slicers_match_the_full_ones(world, rng):
+    """The re-check's slicers (jacobian=False) give bit-identical values to the IPOPT slicers over
+    every constraint row and every collision pair, at random k (obstacles near the arm)."""
+    obstacles = list(world.obstacles)
+    for _ in range(6):  # boxes near the tray and links at the start pose, so that many pairs have rows
+        _, p_tray, _ = geometry.tray_box(world.arm, world.q_start + rng.uniform(-0.05, 0.05, 7))
+        obstacles.append((p_tray + rng.uniform(-0.15, 0.15, 3), (0.04, 0.04, 0.04)))
+    w = make_world(world.q_start, world.q_goal, obstacles, arm=world.arm, validate=False)
+    p = WaitrPlanner(w)
+    R.reach_all(p.m, p.d, w.q_start, rng.uniform(-0.3, 0.3, 7), np.zeros(7))
+    col.build(p.m, p.d, p.cd)
+    full_con = R.ConstraintSlicer(p.m, p.d, p.all_con_rows)
+    full_col = col.CollisionSlicer(p.m, p.d, p.cd, p.all_col_rows)
+    assert full_col.n > 0 and int(p.cd.n_rows.numpy().max()) > 0  # some pairs carry half-space rows
+    for k in [np.zeros(7), np.ones(7), *rng.uniform(-1, 1, (4, 7))]:
+        v, j = p.recheck_con(k)
+        vc, jc = p.recheck_col(k)
+        assert j is None and jc is None
+        np.testing.assert_array_equal(v, full_con(k)[0])
+        np.testing.assert_array_equal(vc, full_col(k)[0])
