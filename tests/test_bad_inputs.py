@@ -124,6 +124,7 @@ ARGS = [
     ("run-goal-tolerance-0", ["run", "{toml}", "--goal-tolerance", "0"], "--goal-tolerance"),
     ("run-goal-tolerance-4", ["run", "{toml}", "--goal-tolerance", "4"], "--goal-tolerance"),
     ("study-max-failures-neg", ["study", "--max-failures", "-2"], "--max-failures"),
+    ("study-ipopt-hessian", ["study", "--ipopt-hessian", "newton"], "--ipopt-hessian"),
     ("run-v-m-negative", ["run", "{toml}", "--v-m", "-1"], "--v-m"),
     ("run-v-m-nan", ["run", "{toml}", "--v-m", "nan"], "--v-m"),
     ("run-json-dir", ["run", "{toml}", "--json", "{tmp}"], "--json"),
