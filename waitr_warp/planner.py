@@ -291,12 +291,13 @@ def _verdict(m, cd, v, con_rows, vc, col_rows, n_t) -> tuple[bool, str]:
 IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-5), ("constr_viol_tol", 1e-7), ("max_iter", 100),
                  ("mu_strategy", "adaptive"))
 #: IPOPT's hessian_approximation per planner ``hessian`` setting: "cost" (exact mode fed the cost's
-#: Hessian, :meth:`_NLP.hessian`; ~2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
+#: Hessian, :meth:`_NLP.hessian`; 1.5-2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
 #: at these sizes: benchmarks/notes/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
 HESSIANS = {"cost": "exact", "lbfgs": "limited-memory"}
 
 
 def check_hessian(hessian: str) -> str:
+    """``hessian`` if it is a :data:`HESSIANS` key, else a ValueError naming the choices."""
     if hessian not in HESSIANS:
         raise ValueError(f"unknown IPOPT Hessian mode {hessian!r} (one of {', '.join(HESSIANS)})")
     return hessian
