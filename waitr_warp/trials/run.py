@@ -75,6 +75,7 @@ class TrialConfig:
             (the dense affine error layer, (e, r) or (e, e_dot) factors; see
             :func:`waitr_warp.reachability.reach.make_data`): "er" with nmono 10 certifies V_M = 0.015
             with the authors' k range (benchmarks/notes/error_factors.md).
+        hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.planner.HESSIANS).
     """
 
     planner: str = "waitr"
@@ -90,6 +91,7 @@ class TrialConfig:
     seed: int | None = None
     nmono: int = 8
     error_layer: str = "off"
+    hessian: str = "cost"
 
 
 class TrialFault(Exception):
@@ -205,7 +207,7 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
         "k_range": [float(x) for x in (kr if kr is not None else planner.m.kr_np if planner is not None else p.k_range)],
         "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
         "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
-        "nmono": int(cfg.nmono), "true_params": cfg.true_params,
+        "nmono": int(cfg.nmono), "true_params": cfg.true_params, "hessian": cfg.hessian,
     }
 
 
@@ -506,7 +508,8 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     desired state, tracking measurements and torque).
     """
     planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono, dense_err=cfg.error_layer)
+                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono, dense_err=cfg.error_layer,
+                           hessian=cfg.hessian)
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     logic = trial_logic(world, cfg, log)
     setup = next(logic)
