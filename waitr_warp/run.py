@@ -136,13 +136,19 @@ def _failed_plan(status: str, reason: str):
     return PlanResult(k=None, status=status, reason=reason)
 
 
-def make_hlp(kind: str, world):
+GRAPH_RECEDING = {"margins": (0.07, 0.05, 0.035, 0.02), "stall_patience": 10}
+"""GraphHLP options of the receding-horizon trials (WAITR, ARMOUR): a clearance schedule the
+reachable sets can follow, and stall recovery (see :class:`waitr_warp.hlp.GraphHLP`)."""
+
+
+def make_hlp(kind: str, world, receding: bool = False):
+    """The trial's HLP: "sl" or "graph"; ``receding`` (the WAITR/ARMOUR trials) adds GRAPH_RECEDING."""
     from . import hlp
 
     if kind == "sl":
         return hlp.StraightLineHLP()
     if kind == "graph":
-        return hlp.GraphHLP(world)
+        return hlp.GraphHLP(world, **(GRAPH_RECEDING if receding else {}))
     raise ValueError(f"unknown high-level planner {kind!r} (sl or graph)")
 
 
@@ -388,7 +394,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     t_wall = time.perf_counter()
     arm = world.arm
     cont = ~np.isfinite(arm.lower)
-    hlp = make_hlp(cfg.hlp, world)
+    hlp = make_hlp(cfg.hlp, world, receding=True)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
     eps_p, eps_v, kr = tracking_bounds(world, cfg)
