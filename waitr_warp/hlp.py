@@ -645,6 +645,7 @@ class GraphHLP(HighLevelPlanner):
         self._olo, self._ohi = olo, ohi
         self._n_checked = 0
         self._status = {}                     # margin -> (node_ok (N,), edge status (E,)): 1 clear, 0 unknown, -1 not
+        self._n_flag = {}                     # margin -> edges whose swept box met an obstacle
         self._dead = np.zeros(len(rm.edges), bool)  # edges dropped by stall recovery
         self._index = rm.edge_index()
         self._adj = None
@@ -697,6 +698,7 @@ class GraphHLP(HighLevelPlanner):
         if len(olo):
             flag = (status == 1) & _boxes_overlap(rm.edge_lo, rm.edge_hi, olo, ohi, margin).any((1, 2))
             status[flag] = 0
+        self._n_flag[margin] = int((status == 0).sum())
         if not self.lazy:
             self._check_roadmap_edges(np.nonzero(status == 0)[0], status, margin)
         self._status[margin] = (node_ok, status)
@@ -724,7 +726,7 @@ class GraphHLP(HighLevelPlanner):
         N = len(rm.nodes)
         self._m = margin
         node_ok, status = self._prune(margin)
-        n_flag = int((status == 0).sum())
+        n_flag = self._n_flag[margin]
         # start (index N) and goal (N + 1): their own margin and tilt allowance
         self._allow = {}
         for v, q in ((N, q_from), (N + 1, q_to)):
