@@ -67,3 +67,29 @@ def _assert_close_masked(b1, b0, same, rtol, rtol_flipped, atol):
     r = np.where(same[..., None], rtol, rtol_flipped)
     bad = np.abs(b1 - b0) > atol + r * np.abs(b0)
     assert not bad.any(), f"{int(bad.sum())} bound components differ, e.g. at {np.argwhere(bad)[:3].tolist()}"
+
+
+def assert_slices_match_host_and_fd(m, d, rng, n_points: int = 4):
+    """Every constraint row of ``d``: the device slicer's values equal the host evaluation of the
+    read-back arena (``eval_batch``: value + radius, 1e-12) and its Jacobian equals central finite
+    differences of its own values, at ``n_points`` random k in [-0.9, 0.9]^7."""
+    from waitr_warp.kernels import layout as L
+    from waitr_warp.reachability import reach as R
+    from waitr_warp.reachability.arena import eval_batch, read_arena
+
+    rows = np.arange(d.n_t * L.NCON, dtype=np.int32)
+    sl = R.ConstraintSlicer(m, d, rows)
+    H = read_arena(d.arena)
+    t_idx, c_idx = rows // L.NCON, rows % L.NCON
+    for _ in range(n_points):
+        k = rng.uniform(-0.9, 0.9, 7)
+        v0, J = sl(k)
+        ref = np.empty(len(rows))
+        for c in np.unique(c_idx):
+            s = c_idx == c
+            val, rad = eval_batch(H, t_idx[s], L.CON + int(c), np.tile(k, (int(s.sum()), 1)))
+            ref[s] = val[:, 0] + rad[:, 0]
+        np.testing.assert_allclose(v0, ref, rtol=1e-12, atol=1e-12)
+        h = 1e-6
+        Jfd = np.stack([(sl(k + h * e)[0] - sl(k - h * e)[0]) / (2 * h) for e in np.eye(7)], axis=1)
+        np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * (1 + np.abs(v0).max()))

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from conftest import assert_slices_match_host_and_fd
+
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.bench import LEVEL_TRAY_Q0, desired_batch3, tracked_state
@@ -72,19 +74,4 @@ def test_factor_sets_contain_true_values_at_error_corners(arm, rng):
 
 def test_factor_slices_match_host_and_finite_differences(arm, rng):
     _, m, d = _setup(arm, n_t=6)
-    rows = np.arange(d.n_t * L.NCON, dtype=np.int32)
-    sl = R.ConstraintSlicer(m, d, rows)
-    H = read_arena(d.arena)
-    t_idx, c_idx = rows // L.NCON, rows % L.NCON
-    for _ in range(4):
-        k = rng.uniform(-0.9, 0.9, 7)
-        v0, J = sl(k)
-        ref = np.empty(len(rows))
-        for c in np.unique(c_idx):
-            s = c_idx == c
-            val, rad = eval_batch(H, t_idx[s], L.CON + int(c), np.tile(k, (int(s.sum()), 1)))
-            ref[s] = val[:, 0] + rad[:, 0]
-        np.testing.assert_allclose(v0, ref, rtol=1e-12, atol=1e-12)
-        h = 1e-6
-        Jfd = np.stack([(sl(k + h * e)[0] - sl(k - h * e)[0]) / (2 * h) for e in np.eye(7)], axis=1)
-        np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * (1 + np.abs(v0).max()))
+    assert_slices_match_host_and_fd(m, d, rng)
