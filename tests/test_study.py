@@ -256,3 +256,17 @@ def test_ray_backend_agrees_with_local(local_study, tmp_path, monkeypatch):
         ray.shutdown()
     assert [fingerprint(r) for r in got] == [fingerprint(r) for r in results]
     assert len({r["pid"] for r in got} - {os.getpid()}) >= 1  # the trials ran in Ray worker processes
+
+
+def test_long_trials_start_first():
+    """The worker pool gets the SL-HLP trials (cap 2000) before the GB-HLP ones (1000), world order
+    kept within each; an explicit max_iterations wins over the protocol's cap."""
+    specs = [{"world": f"w{i}", "method": m, "cfg": {"hlp": m.split("+")[1], "max_iterations": None}}
+             for i in range(3) for m in ("waitr+graph", "waitr+sl", "armour+graph")]
+    order = [(s["world"], s["method"]) for s in S.longest_first(specs)]
+    assert order[:3] == [("w0", "waitr+sl"), ("w1", "waitr+sl"), ("w2", "waitr+sl")]
+    assert order[3:] == [(s["world"], s["method"]) for s in specs if s["method"] != "waitr+sl"]
+    capped = [{"cfg": {"hlp": "sl", "max_iterations": 5}}, {"cfg": {"hlp": "graph", "max_iterations": None}},
+              {"cfg": {"hlp": "rrt", "max_iterations": None}}]
+    assert [S.iteration_cap(s) for s in capped] == [5, 1000, 0]
+    assert S.longest_first(capped) == [capped[1], capped[0], capped[2]]

@@ -39,6 +39,7 @@ import numpy as np
 
 from waitr_warp.errors import InputError, WaitrError
 from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, _stats
+from waitr_warp.trials.protocol import method_protocol
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
@@ -442,6 +443,24 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> str:
     return ray.get_runtime_context().gcs_address
 
 
+def iteration_cap(spec: dict) -> int:
+    """The planning-iteration cap a spec's trial runs under: its ``max_iterations``, else the
+    protocol's for its HLP (0 for methods the protocol does not cap, e.g. NoT's reactive loop)."""
+    cap = spec["cfg"].get("max_iterations")
+    if cap is not None:
+        return int(cap)
+    try:
+        return method_protocol(spec["cfg"].get("hlp", "")).max_iterations
+    except ValueError:
+        return 0
+
+
+def longest_first(todo: list[dict]) -> list[dict]:
+    """Trials ordered by descending iteration cap (stable): on a worker pool the long trials (the
+    SL-HLP's 2000-iteration cap) start first instead of running alone at the end of the study."""
+    return sorted(todo, key=lambda s: -iteration_cap(s))
+
+
 def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progress=None, retries: int = 1,
               trial_timeout: float | None = None, trial_fn=None) -> list[dict]:
     """Run the specs whose result file is missing; returns every result (old and new).
@@ -454,7 +473,7 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
     default :func:`run_one`) must write the spec's result file and return the result.
     """
     trial_fn = run_one if trial_fn is None else trial_fn
-    todo = [s for s in specs if not Path(s["out"]).exists()]
+    todo = longest_first([s for s in specs if not Path(s["out"]).exists()])
     done = len(specs) - len(todo)
     if progress:
         progress(done, len(specs), None)
