@@ -93,3 +93,20 @@ def assert_slices_match_host_and_fd(m, d, rng, n_points: int = 4):
         h = 1e-6
         Jfd = np.stack([(sl(k + h * e)[0] - sl(k - h * e)[0]) / (2 * h) for e in np.eye(7)], axis=1)
         np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * (1 + np.abs(v0).max()))
+
+
+def sample_error_points(m, rng, n: int, n_t: int):
+    """Sample points for the tracking-error containment tests: interval index i (n,), time t (n,) [s]
+    (10 % at interval ends), k (n, 7) (a quarter at box corners, a twelfth at 0) and the 14 error
+    factors x (n, 14) in [-1, 1] (70 % of the rows at box corners)."""
+    i = rng.integers(0, n_t, size=n)
+    u = rng.uniform(0, 1, size=n)
+    u[: n // 10] = rng.choice([0.0, 1.0], size=n // 10)
+    t = (i + u) * m.t_f / n_t
+    k = rng.uniform(-1, 1, size=(n, 7))
+    k[: n // 4] = np.sign(k[: n // 4])
+    k[n // 4: n // 3] = 0.0
+    x = rng.uniform(-1, 1, (n, 14))
+    corner = rng.uniform(size=n) < 0.7
+    x[corner] = np.sign(x[corner])
+    return i, t, k, x

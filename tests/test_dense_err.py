@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import assert_slices_match_host_and_fd
+from conftest import assert_slices_match_host_and_fd, sample_error_points
 
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, make_arena, read_arena
@@ -34,16 +34,7 @@ def _setup(arm, n_t=10, nmono=8, dense="er", start=START):
 
 def _truth(arm, iv, m, rng, n, n_t, start, mode):
     """Samples (interval, k, e, e_dot, parameters) and the point torques, wrench and contact rows."""
-    i = rng.integers(0, n_t, size=n)
-    u = rng.uniform(0, 1, size=n)
-    u[: n // 10] = rng.choice([0.0, 1.0], size=n // 10)
-    t = (i + u) * m.t_f / n_t
-    k = rng.uniform(-1, 1, size=(n, 7))
-    k[: n // 4] = np.sign(k[: n // 4])
-    k[n // 4: n // 3] = 0.0
-    x = rng.uniform(-1, 1, (n, 14))
-    corner = rng.uniform(size=n) < 0.7
-    x[corner] = np.sign(x[corner])
+    i, t, k, x = sample_error_points(m, rng, n, n_t)
     e = x[:, :7] * m.eps_p
     ed = x[:, 7:] * m.eps_v if mode == "box" else x[:, 7:] * m.k_r * m.eps_p - m.k_r * e
     q_d, qd_d, qdd_d = desired_batch3(*start, m.kr_np, k, t, m.t_f)

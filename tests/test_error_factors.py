@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from conftest import assert_slices_match_host_and_fd
+from conftest import assert_slices_match_host_and_fd, sample_error_points
 
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
@@ -35,16 +35,7 @@ def test_factor_sets_contain_true_values_at_error_corners(arm, rng):
     assert H.flag_dict()["scratch_overflow"] == 0
     assert ((H.key[:, L.WOF, :] >> 28) & 15).max() > 0  # the wrench does carry error terms
     wm = d.wm.numpy()
-    i = rng.integers(0, n_t, size=n)
-    u = rng.uniform(0, 1, size=n)
-    u[: n // 10] = rng.choice([0.0, 1.0], size=n // 10)
-    t = (i + u) * m.t_f / n_t
-    k = rng.uniform(-1, 1, size=(n, 7))
-    k[: n // 4] = np.sign(k[: n // 4])
-    k[n // 4: n // 3] = 0.0
-    x = rng.uniform(-1, 1, (n, 14))
-    corner = rng.uniform(size=n) < 0.7
-    x[corner] = np.sign(x[corner])
+    i, t, k, x = sample_error_points(m, rng, n, n_t)
     e, ed = x[:, :7] * m.eps_p, x[:, 7:] * m.eps_v
     q_d, qd_d, qdd_d = desired_batch3(*START, m.kr_np, k, t, m.t_f)
     args = tracked_state(m, q_d, qd_d, qdd_d, e, ed)
