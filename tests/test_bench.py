@@ -27,6 +27,24 @@ def test_bench_cpu_records_and_json(tmp_path):
     assert "2 of 4" in data[1]["reference"]  # FK reference on a subset, scaled
 
 
+@pytest.mark.skipif(not __import__("warp").is_cuda_available(), reason="no CUDA device on this machine")
+def test_kernel_times_cuda(capsys):
+    """--kernel-times: every rnea/constraint kernel appears with a GPU time, summing below the wall time."""
+    recs = bench.run_cli(device="cuda:0", repeats=3, stages="rnea+constraints", nmono="8", intervals="8",
+                         reference=False, tightness_report=False, kernel_times=True)
+    try:
+        k = recs[0].info["kernels_ms"]
+        assert k and all(v >= 0 for v in k.values())
+        assert any("rnea" in n for n in k), list(k)
+        assert 0 < sum(k.values()) <= 1e3 * recs[0].p90_s * 1.5
+        assert "GPU" in capsys.readouterr().out
+    finally:
+        bench.KERNEL_TIMES["on"] = False
+    recs = bench.run_cli(device="cuda:0", repeats=2, stages="rnea+constraints", nmono="8", intervals="8",
+                         reference=False, tightness_report=False)
+    assert "kernels_ms" not in recs[0].info
+
+
 def test_registry_and_unknown_stage():
     calls = []
 

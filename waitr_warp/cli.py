@@ -163,6 +163,7 @@ def bench(
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
     nmono_e: int = typer.Option(0, help=H("Term budget of the tracking-error factors (0: the errors are radii).")),
     dense_err: str = typer.Option("off", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)); not with --nmono-e.")),
+    kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
@@ -178,7 +179,7 @@ def bench(
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
-                nmono_e=nmono_e, dense_err=dense_err)
+                nmono_e=nmono_e, dense_err=dense_err, kernel_times=kernel_times)
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -310,6 +311,7 @@ def study(
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
     ipopt_hessian: str = typer.Option("cost", help=H("WAITR/ARMOUR IPOPT Hessian: cost (the cost's exact Hessian, constraint curvature left out) or lbfgs (limited-memory, the earlier default).")),
     driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
+    solver_procs: int = typer.Option(0, help=H("Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, 0 to 256 (0: in threads, one after another).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time
@@ -327,7 +329,11 @@ def study(
             raise InputError(C.CLI, "--backend", backend, "expected local or ray")
         if driver not in ("auto", "lockstep", "process"):
             raise InputError(C.CLI, "--driver", driver, "expected auto, lockstep or process")
+        C.int_range("--solver-procs", solver_procs, 0, 256)
         driver = ("process" if backend == "ray" else "lockstep") if driver == "auto" else driver
+        if solver_procs and driver != "lockstep":
+            raise InputError(C.CLI, "--solver-procs", solver_procs, "only the lockstep driver batches its NLPs: "
+                             "use --driver lockstep (or leave --solver-procs at 0)")
         if driver == "lockstep" and backend == "ray":
             raise InputError(C.CLI, "--driver", driver, "the Ray backend runs one trial per task: use --driver process")
         if sim not in ("auto", "mujoco", "mujoco_warp"):
@@ -371,7 +377,8 @@ def study(
             if driver == "lockstep":
                 from waitr_warp.trials.lockstep import run_lockstep_study
 
-                results = run_lockstep_study(specs, workers=workers, sim=sim_backend, device=dev, progress=progress)
+                results = run_lockstep_study(specs, workers=workers, sim=sim_backend, device=dev, progress=progress,
+                                             solver_procs=solver_procs)
             elif sim_backend == "mujoco_warp":
                 results = S.run_batched(specs, dev, progress=progress)
             else:

@@ -144,6 +144,8 @@ class BenchContext:
     def record(self, stage: str, n_t: int, nmono: int, timing: "Timing", compile_s: float, compiled: bool,
                reference: Optional[str] = None, reference_s: Optional[float] = None, **info) -> Record:
         ratio = None if reference_s is None else reference_s / timing.median
+        if timing.kernels:
+            info = {**info, "kernels_ms": timing.kernels}
         return Record(stage, self.device, self.device_name, n_t, nmono, timing.median, timing.p10, timing.p90,
                       timing.repeats, compile_s, compiled, reference, reference_s, ratio, dict(info))
 
@@ -190,7 +192,11 @@ def load_stage_modules():
 
 @dataclass
 class Timing:
+    """Wall-time samples [s]; ``kernels``: GPU time per call [ms] of each kernel/copy name (CUDA, when
+    ``--kernel-times`` is on; empty otherwise)."""
+
     samples: np.ndarray
+    kernels: dict = field(default_factory=dict)
 
     @property
     def median(self) -> float:
@@ -231,8 +237,31 @@ def load_modules(modules: Sequence, device: str) -> tuple[float, bool]:
     return dt, _cache_files() > before
 
 
+# Per-kernel GPU times (Warp's activity timing, CUDA events per launch) after each timed stage; set by
+# ``run_cli(kernel_times=True)``. Off by default: recording adds launch overhead, so the wall times of
+# the timed loop are taken before it, never under it.
+KERNEL_TIMES = {"on": False, "calls": 3}
+
+
+def kernel_times(fn: Callable[[], None], device: str, calls: int = 3) -> dict:
+    """GPU time per call [ms] of every kernel, memcpy and memset ``fn`` issues on a CUDA ``device``,
+    summed by name over ``calls`` calls and divided by ``calls``; {name: ms}, largest first."""
+    wp.synchronize_device(device)
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMCPY | wp.TIMING_MEMSET | wp.TIMING_GRAPH)
+    try:
+        for _ in range(calls):
+            fn()
+    finally:
+        results = wp.timing_end()
+    acc: dict = {}
+    for r in results:
+        acc[r.name] = acc.get(r.name, 0.0) + r.elapsed / calls
+    return dict(sorted(acc.items(), key=lambda kv: -kv[1]))
+
+
 def time_calls(fn: Callable[[], None], device: Optional[str], repeats: int, warmup: int = 0) -> Timing:
-    """Wall time of ``fn()`` (followed by a device synchronization when ``device``), ``repeats`` times."""
+    """Wall time of ``fn()`` (followed by a device synchronization when ``device``), ``repeats`` times;
+    then, on CUDA with ``KERNEL_TIMES["on"]``, the per-kernel GPU times of a few more calls."""
     for _ in range(warmup):
         fn()
     if device is not None:
@@ -250,7 +279,10 @@ def time_calls(fn: Callable[[], None], device: Optional[str], repeats: int, warm
     finally:
         if gc_on:
             gc.enable()
-    return Timing(samples)
+    kern = {}
+    if KERNEL_TIMES["on"] and device is not None and str(device).startswith("cuda"):
+        kern = kernel_times(fn, device, KERNEL_TIMES["calls"])
+    return Timing(samples, kern)
 
 
 def measure(ctx: BenchContext, fn: Callable[[], None], modules: Sequence = ()) -> tuple[Timing, float, bool]:
@@ -694,6 +726,13 @@ def print_records(records: Sequence[Record], console=None) -> None:
             rtf = ", ".join(f"{k} {v:.2f}x" for k, v in r.info["rtf"].items())
             console.print(f"{r.stage}: real-time factor (simulated s / wall s, one core) {rtf}; "
                           f"us/step " + ", ".join(f"{k} {v:.1f}" for k, v in r.info["us_per_step"].items()))
+    for r in records:
+        if "kernels_ms" in r.info:  # --kernel-times: GPU time per call of each kernel (CUDA events)
+            k = r.info["kernels_ms"]
+            tail = f" nworld {r.info['nworld']}" if "nworld" in r.info else ""
+            console.print(f"{r.stage} n_int {r.n_intervals}{tail}: GPU {sum(k.values()):.3f} ms of "
+                          f"{1e3 * r.median_s:.3f} ms wall per call; "
+                          + ", ".join(f"{n} {v:.3f}" for n, v in list(k.items())[:8]), style="dim")
 
 
 def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", console=None) -> None:
@@ -741,7 +780,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16", nmono_e: int = 0,
-            dense_err: str = "") -> list:
+            dense_err: str = "", kernel_times: bool = False) -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -756,6 +795,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     if opt_level is not None:  # Warp's compiler optimisation level (0-3; default -O3 on CUDA, -O2 on CPU)
         wp.config.optimization_level = int(opt_level)
     wp.init()
+    KERNEL_TIMES["on"] = bool(kernel_times)
     if cold:
         console.print(f"fresh kernel cache: {use_fresh_kernel_cache()}", style="dim")
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
@@ -802,6 +842,8 @@ def main(argv=None) -> int:
     p.add_argument("--opt-level", type=int, default=None, choices=range(4),
                    help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)")
     p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
+    p.add_argument("--kernel-times", action="store_true",
+                   help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage")
     a = p.parse_args(argv)
     try:
         run_cli(**vars(a))

@@ -430,6 +430,12 @@ class BatchPlanner:
     ``time_limit`` (default t_plan) bounds the whole batch's iteration: a plan certified after it is
     reported as a timeout. ``hessian``: as :class:`WaitrPlanner`'s.
 
+    ``pool``: a :class:`~waitr_warp.planning.solve_pool.SolvePool`: with more than one live world the
+    NLPs run in its worker processes, in parallel, on the screened rows gathered to the host in one
+    launch and one copy per array (``host_rows.gather_rows``) and sliced there; the device re-check
+    judges every returned k as before. Values then agree with the device slicers to rounding, not
+    bitwise, so a solve may take other IPOPT steps than without the pool (tests/test_solve_pool.py).
+
     Results are per world identical to :class:`WaitrPlanner` (values, Jacobians, screening and the
     accepted k; tests/test_batch_planner.py), as long as no time limit cuts a solve.
     """
@@ -437,8 +443,12 @@ class BatchPlanner:
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
                  end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0,
-                 dense_err: bool | str = False, hessian: str = "cost"):
+                 dense_err: bool | str = False, hessian: str = "cost", pool=None):
         self.hessian = check_hessian(hessian)
+        if pool is not None and nmono_e:
+            raise ValueError("a solve pool slices rows on the host, which the keyed error layer (nmono_e > 0) "
+                             "does not support: use dense_err='er'")
+        self.pool = pool
         worlds = list(worlds)
         if not worlds:
             raise ValueError("BatchPlanner needs at least one world")
@@ -542,6 +552,75 @@ class BatchPlanner:
             col_rows = col_rows[np.isin(col_rows // self.cd.pairs_per_world, live)]
         con_w = R.split_rows(con_rows, nw, self._con_per)
         col_w = R.split_rows(col_rows, nw, self.cd.pairs_per_world)
+        n_rows = [len(self._rc_con[w]) + len(self._rc_col[w]) for w in range(nw)]
+        results = [PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w])
+                   for w in range(nw)]
+        if self.pool is not None and len(live) > 1:
+            xs, n_eval, t_cb, t3 = self._solve_in_pool(con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP,
+                                                       k_init, t_start, results)
+        else:
+            xs, n_eval, t_cb, t3 = self._solve_lockstep(con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP,
+                                                        k_init, t_start, results)
+        t4 = time.perf_counter()
+        got = [w for w in range(nw) if xs[w] is not None]
+        if got:
+            K = np.zeros((nw, n))
+            for w in got:
+                K[w] = np.clip(xs[w], -1, 1)
+            verdicts = self.recheck(K)
+            total = time.perf_counter() - t_start
+            for w in got:
+                _accept(results[w], xs[w], *verdicts[w], total, self.time_limit)
+        t5 = time.perf_counter()
+        for w, r in enumerate(results):
+            r.iterations = n_eval[w]
+            r.times = {"reach": t1 - t_start, "collision": t2 - t1, "ipopt": t4 - t3,
+                       "callbacks": t_cb[w], "recheck": t5 - t4, "total": t5 - t_start}
+        live_set = set(live)
+        return results if len(live) == nw else [r if w in live_set else None for w, r in enumerate(results)]
+
+    def _nlp_inputs(self, w, Q0, QD0, QDD0, WP):
+        q_tp0, dq_dk = self.plan_position(w, Q0[w], QD0[w], QDD0[w])
+        return q_tp0, dq_dk, WP[w], Q0[w], self.m.kr_of(w)
+
+    def _solve_in_pool(self, con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results):
+        """The live worlds' NLPs in the pool's worker processes; (xs, n_eval, t_callbacks, t_solve_start)."""
+        from waitr_warp.planning.host_rows import gather_rows
+        from waitr_warp.planning.solve_pool import SolveTask
+
+        nw, n = self.nworld, self.m.n_q
+        xs, n_eval, t_cb = [None] * nw, [0] * nw, [0.0] * nw
+        packed = gather_rows(self.m, self.d, self.cd, con_rows, col_rows)
+        a = np.cumsum([0] + [len(c) for c in con_w])
+        b = np.cumsum([0] + [len(c) for c in col_w])
+        remaining = self.time_limit - (time.perf_counter() - t_start)
+        t3 = time.perf_counter()
+        if remaining <= 0.01:
+            for w in live:
+                results[w].status = "timeout"
+                results[w].reason = "time limit: the reachable sets took the whole time budget"
+            return xs, n_eval, t_cb, t3
+        deadline = time.time() + remaining
+        tasks = []
+        for w in live:
+            q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
+            ki = None if k_init is None else np.asarray(k_init, float)[w]
+            tasks.append(SolveTask(q_tp0, dq_dk, wpt, qe0, ge, self.end_weight,
+                                   packed.take(slice(a[w], a[w + 1]), slice(b[w], b[w + 1])), ki, deadline,
+                                   self.margin, self.hessian))
+        for w, o in zip(live, self.pool.solve(tasks)):
+            r = results[w]
+            r.status, r.ipopt_status = o.status, o.ipopt_status
+            r.reason = o.reason
+            if o.cost is not None:
+                r.cost = o.cost
+            xs[w], n_eval[w], t_cb[w] = o.x, o.n_eval, o.t_callbacks
+        self.last_rounds = max(n_eval)
+        return xs, n_eval, t_cb, t3
+
+    def _solve_lockstep(self, con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results):
+        """The live worlds' NLPs in threads, in lockstep on the device slicers; (xs, n_eval, t_callbacks, t_solve_start)."""
+        nw, n = self.nworld, self.m.n_q
         sls = [R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw),
                col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw)]
         segs = []
@@ -550,16 +629,11 @@ class BatchPlanner:
             segs.append([(int(ends[w]), int(ends[w + 1])) for w in range(nw)])
         ls = _Lockstep(nw, n, sls, segs)
         ls.live = set(live)
-        ls.live_set = frozenset(live)
-        n_rows = [len(self._rc_con[w]) + len(self._rc_col[w]) for w in range(nw)]
-        results = [PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w])
-                   for w in range(nw)]
         nlps, xs = [], [None] * nw
         for w in range(nw):
-            q_tp0, dq_dk = self.plan_position(w, Q0[w], QD0[w], QDD0[w])
+            q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
             rows = _WorldRows(ls, w, results[w].n_active)
-            nlps.append(_NLP(q_tp0, dq_dk, WP[w], rows, None, q_end0=Q0[w], dq_end_dk=self.m.kr_of(w),
-                             end_weight=self.end_weight))
+            nlps.append(_NLP(q_tp0, dq_dk, wpt, rows, None, q_end0=qe0, dq_end_dk=ge, end_weight=self.end_weight))
         remaining = self.time_limit - (time.perf_counter() - t_start)
         t3 = time.perf_counter()
         if remaining <= 0.01:
@@ -582,20 +656,5 @@ class BatchPlanner:
                     th.start()
                 for th in threads:
                     th.join()
-        t4 = time.perf_counter()
         self.last_rounds = ls.rounds
-        got = [w for w in range(nw) if xs[w] is not None]
-        if got:
-            K = np.zeros((nw, n))
-            for w in got:
-                K[w] = np.clip(xs[w], -1, 1)
-            verdicts = self.recheck(K)
-            total = time.perf_counter() - t_start
-            for w in got:
-                _accept(results[w], xs[w], *verdicts[w], total, self.time_limit)
-        t5 = time.perf_counter()
-        for w, r in enumerate(results):
-            r.iterations = nlps[w].n_eval
-            r.times = {"reach": t1 - t_start, "collision": t2 - t1, "ipopt": t4 - t3,
-                       "callbacks": nlps[w].t_callbacks, "recheck": t5 - t4, "total": t5 - t_start}
-        return results if len(live) == nw else [r if w in ls.live_set else None for w, r in enumerate(results)]
+        return xs, [p.n_eval for p in nlps], [p.t_callbacks for p in nlps], t3

@@ -73,10 +73,13 @@ class PlanBatches:
     out of it (``BatchPlanner.plan(worlds=...)``), and it is rebuilt for the live members once at
     most ``rebuild_fraction`` of its worlds are still live (or a new trial joins). Attributes:
     ``builds`` (BatchPlanner constructions) and ``build_s`` / ``plan_s`` (seconds spent in each).
+    ``pool``: a :class:`~waitr_warp.planning.solve_pool.SolvePool`: the groups' NLPs run in its worker
+    processes (see BatchPlanner).
     """
 
-    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION):
+    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION, pool=None):
         self.rebuild_fraction = rebuild_fraction
+        self.pool = pool  # a SolvePool shared by every group's BatchPlanner (None: threads in lockstep)
         self.groups: dict = {}  # key -> {"planner", "ids": [trial ids in world order]}
         self.builds, self.build_s, self.plan_s, self.calls = 0, 0.0, 0.0, 0
 
@@ -93,7 +96,7 @@ class PlanBatches:
         world0, cfg = members[ids[0]][0], members[ids[0]][1]
         planner = BatchPlanner([members[t][0] for t in ids], device=cfg.device, contact=(cfg.planner == "waitr"),
                                nmono=cfg.nmono, time_limit=cfg.time_limit, V_M=cfg.V_M, dense_err=cfg.error_layer,
-                               hessian=cfg.hessian)
+                               hessian=cfg.hessian, pool=self.pool)
         if g is None:
             planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
         g = self.groups[key] = {"planner": planner, "ids": ids, "worlds": [members[t][0] for t in ids],
@@ -320,14 +323,16 @@ class LockstepStats:
 
 def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on_result=None,
                  stats: LockstepStats | None = None, log=None,
-                 rebuild_fraction: float = REBUILD_FRACTION) -> list[dict]:
+                 rebuild_fraction: float = REBUILD_FRACTION, solver_procs: int = 0) -> list[dict]:
     """Run the lockstep-capable specs (:func:`lockstep_capable`) whose record is missing, in this process.
 
     Every record is written (``OUT/trials/<world>__<method>.json``, as study.run_one does) as soon
     as its trial ends; ``on_result(res)`` sees it. ``sim``: "mujoco" (CpuTracker), "mujoco_warp"
     (one BatchSimTracker per method on ``device``) or "mujoco_loop" (BatchSimTracker over MuJoCo C
     worlds: the batched path's logic with the CPU tracker's physics, for tests). ``log(spec, iteration, PlanResult)`` sees
-    every planning iteration. ``rebuild_fraction``: see :class:`PlanBatches`. Returns the new results.
+    every planning iteration. ``rebuild_fraction``: see :class:`PlanBatches`. ``solver_procs`` > 0:
+    the NLPs of each batched iteration run in that many worker processes (a
+    :class:`~waitr_warp.planning.solve_pool.SolvePool` for the whole run). Returns the new results.
     """
     from waitr_warp.trials.study import _load_world, _write_result, error_record
 
@@ -397,7 +402,21 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
             fail(t, e)
             continue
         advance(live[tid], trk)
-    batches = PlanBatches(rebuild_fraction)
+    pool = None
+    if solver_procs > 0 and live:
+        from waitr_warp.planning.solve_pool import SolvePool
+
+        pool = SolvePool(solver_procs)
+    try:
+        _lockstep_loop(live, trackers, advance, fail, stats, PlanBatches(rebuild_fraction, pool=pool))
+    finally:
+        if pool is not None:
+            pool.close()
+    return results
+
+
+def _lockstep_loop(live, trackers, advance, fail, stats, batches):
+    """Plan every asking trial in one batched call, then track every trial to its next request; until none is live."""
     while live:
         asking = {tid: (t.world, t.cfg, t.req) for tid, t in live.items() if isinstance(t.req, PlanRequest)}
         if asking:
@@ -428,23 +447,24 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
         stats.track_s += time.perf_counter() - t0
     stats.plan_calls, stats.builds, stats.build_s = (stats.plan_calls + batches.calls, stats.builds + batches.builds,
                                                      stats.build_s + batches.build_s)
-    return results
 
 
-def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str):
+def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str, solver_procs: int = 0):
     """A worker process: one lockstep driver over its share of the trials, results sent as they end."""
     from waitr_warp.trials.study import _exit_with_parent, _quiet_warp
 
     _exit_with_parent(parent_pid)
     _quiet_warp(device)
     stats = LockstepStats()
-    run_lockstep(specs, sim=sim, device=device, on_result=lambda r: conn.send(("result", r)), stats=stats)
+    run_lockstep(specs, sim=sim, device=device, on_result=lambda r: conn.send(("result", r)), stats=stats,
+                 solver_procs=solver_procs)
     conn.send(("stats", stats.__dict__))
     conn.close()
 
 
 def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco", device: str = "cpu",
-                       progress=None, retries: int = 1, stats: LockstepStats | None = None) -> list[dict]:
+                       progress=None, retries: int = 1, stats: LockstepStats | None = None,
+                       solver_procs: int = 0) -> list[dict]:
     """Run the specs whose record is missing with the lockstep driver; returns every result (old and new).
 
     Methods the driver does not plan (:func:`lockstep_capable`) run one trial per process
@@ -452,6 +472,7 @@ def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco",
     processes, each a lockstep driver of its share (``sim="mujoco_warp"`` stays in this process: one
     device batch). A process that dies has its unfinished trials run again (at most ``retries``
     times), then written as "error" records (kind "worker_crashed"); records already written stand.
+    ``solver_procs`` > 0: each lockstep driver solves its batches' NLPs in that many worker processes.
     """
     from waitr_warp.trials.study import _write_result, error_record, run_study
 
@@ -474,13 +495,13 @@ def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco",
     nproc = min(workers, len(mine)) if sim != "mujoco_warp" else 1
     if nproc <= 1:
         if mine:
-            run_lockstep(mine, sim=sim, device=device, on_result=on_result, stats=stats)
+            run_lockstep(mine, sim=sim, device=device, on_result=on_result, stats=stats, solver_procs=solver_procs)
     else:
-        _run_shards(mine, nproc, sim, device, on_result, retries, stats, _write_result, error_record)
+        _run_shards(mine, nproc, sim, device, on_result, retries, stats, _write_result, error_record, solver_procs)
     return [json.loads(Path(s["out"]).read_text()) for s in specs]
 
 
-def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_result, error_record):
+def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_result, error_record, solver_procs=0):
     import multiprocessing as mp
     from multiprocessing.connection import wait
 
@@ -492,7 +513,7 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
 
     def launch(share):
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_shard_main, args=(child, os.getpid(), share, sim, device), daemon=True,
+        proc = ctx.Process(target=_shard_main, args=(child, os.getpid(), share, sim, device, solver_procs), daemon=True,
                            name="waitr-lockstep-worker")
         proc.start()
         child.close()

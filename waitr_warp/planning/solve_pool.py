@@ -1,0 +1,160 @@
+"""Worker processes that solve a batch's NLPs in parallel on the host's cores.
+
+cyipopt holds the GIL inside IPOPT, so the threads of :class:`~waitr_warp.planning.planner.BatchPlanner`'s
+lockstep give no parallel solves. A :class:`SolvePool` runs each world's IPOPT in a worker process
+instead: the task carries the world's cost (affine in k) and its screened rows, packed
+(:class:`~waitr_warp.planning.host_rows.PackedRows`, gathered from the device once per iteration);
+the worker slices them on the host (:class:`~waitr_warp.planning.host_rows.HostRows`) and returns k.
+The parent re-checks every returned k on the device (the judge; nothing a worker says is trusted).
+
+Workers are spawned (never forked: the parent may hold a CUDA context), once per pool, and reused
+across iterations and batches; each runs single-threaded numpy. A worker that dies or raises gives
+its world a ``solver_error`` result (the trial brakes), never an exception in the parent.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+
+import numpy as np
+
+from waitr_warp.planning.host_rows import PackedRows
+
+_ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@dataclass
+class SolveTask:
+    """One world's NLP: cost ||q_tp0 + dq_dk k - waypoint||^2 + end_weight ||q_end0 + dq_end_dk k - waypoint||^2
+    (all (n_q,)), rows ``rows`` (sup h(k) <= -margin), start k_init (n_q,) or None, wall-clock
+    ``deadline`` (time.time() [s]) and IPOPT Hessian mode ``hessian``."""
+
+    q_tp0: np.ndarray
+    dq_dk: np.ndarray
+    waypoint: np.ndarray
+    q_end0: np.ndarray
+    dq_end_dk: np.ndarray
+    end_weight: float
+    rows: PackedRows
+    k_init: np.ndarray | None
+    deadline: float
+    margin: float
+    hessian: str
+
+
+@dataclass
+class SolveOutput:
+    """What a worker returns: k (n_q,) or None, and the PlanResult fields _solve fills."""
+
+    x: np.ndarray | None
+    status: str
+    reason: str
+    ipopt_status: str
+    cost: float | None
+    n_eval: int
+    t_callbacks: float
+    t_solve: float
+
+
+def _warm(_):
+    """Imports the solver stack in a fresh worker (its first task then pays no import)."""
+    from waitr_warp.planning import planner  # noqa: F401
+
+    return os.getpid()
+
+
+def solve_task(task: SolveTask) -> SolveOutput:
+    """Run one task (in a worker, or inline): IPOPT on the host-sliced rows (see planner._solve)."""
+    from waitr_warp.planning.host_rows import HostRows
+    from waitr_warp.planning.planner import PlanResult, _NLP, _solve
+
+    t0 = time.perf_counter()
+    n = int(task.q_tp0.shape[0])
+    rows = HostRows(task.rows, n)
+    nlp = _NLP(task.q_tp0, task.dq_dk, task.waypoint, rows, None, q_end0=task.q_end0,
+               dq_end_dk=task.dq_end_dk, end_weight=task.end_weight)
+    res = PlanResult(k=None, status="infeasible", n_active=rows.n)
+    remaining = task.deadline - time.time()
+    if remaining <= 0.01:
+        return SolveOutput(None, "timeout", "time limit: the batch's budget ran out before this world's solve",
+                           "", None, 0, 0.0, time.perf_counter() - t0)
+    x = _solve(nlp, res, n, rows.n, task.k_init, remaining, task.margin, task.hessian)
+    return SolveOutput(None if x is None else np.asarray(x, float), res.status, res.reason or "", res.ipopt_status or "",
+                       res.cost, nlp.n_eval, nlp.t_callbacks, time.perf_counter() - t0)
+
+
+class SolvePool:
+    """``procs`` worker processes solving :class:`SolveTask` s (see the module docstring).
+
+    ``solve(tasks)`` returns one :class:`SolveOutput` per task, in order; a task whose worker fails
+    gets status "solver_error" with the reason. ``close()`` (or ``with``) stops the workers."""
+
+    def __init__(self, procs: int):
+        procs = int(procs)
+        if procs < 1:
+            raise ValueError(f"a solve pool needs >= 1 worker process, got {procs}")
+        self.procs = procs
+        self._ex = None
+        self._start()
+
+    def _start(self):
+        saved = {k: os.environ.get(k) for k in _ONE_THREAD}
+        os.environ.update({k: "1" for k in _ONE_THREAD})  # the spawned workers inherit it
+        # A spawned worker re-runs the parent's main script unless told it has none; the tasks need
+        # only waitr_warp, so the main module is hidden while the workers start (all start at once,
+        # on the first submit): a user's script without an ``if __name__ == "__main__"`` guard works.
+        main = sys.modules.get("__main__")
+        hidden = {a: getattr(main, a) for a in ("__file__", "__spec__") if main is not None and hasattr(main, a)}
+        try:
+            if "__spec__" in hidden:
+                main.__spec__ = None
+            if "__file__" in hidden:
+                del main.__file__
+            self._ex = ProcessPoolExecutor(max_workers=self.procs, mp_context=mp.get_context("spawn"))
+            self.pids = sorted(set(self._ex.map(_warm, range(self.procs))))
+        finally:
+            for a, v in hidden.items():
+                setattr(main, a, v)
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+    def solve(self, tasks: list) -> list:
+        try:
+            futs = [self._ex.submit(solve_task, t) for t in tasks]
+        except BrokenProcessPool:  # a worker died between iterations: a fresh pool, then the same tasks
+            self._ex.shutdown(wait=False, cancel_futures=True)
+            self._start()
+            futs = [self._ex.submit(solve_task, t) for t in tasks]
+        out, broken = [], False
+        for f in futs:
+            try:
+                out.append(f.result())
+            except BrokenProcessPool as e:
+                broken = True
+                out.append(SolveOutput(None, "solver_error", f"solve worker died: {e}", "", None, 0, 0.0, 0.0))
+            except Exception as e:  # noqa: BLE001 - a failed solve brakes its world, never the batch
+                out.append(SolveOutput(None, "solver_error", f"{type(e).__name__}: {e}", "", None, 0, 0.0, 0.0))
+        if broken:  # replace the dead pool for the next iteration
+            self._ex.shutdown(wait=False, cancel_futures=True)
+            self._start()
+        return out
+
+    def close(self):
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
