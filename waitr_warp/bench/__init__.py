@@ -82,7 +82,8 @@ class BenchConfig:
     n_intervals: time intervals per trajectory (each a record); nmono: PZ term budget(s);
     repeats/warmup: timed/untimed calls of each stage; ref_repeats: timed reference runs;
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
-    nworld: batch sizes of the ``batch`` stage;
+    nworld: batch sizes of the ``batch`` and ``planning_batch`` stages; solver_procs: worker
+    processes of ``planning_batch`` (0: one per core but one, at most nworld);
     q0 [rad], qd0 [rad/s], qdd0 [rad/s^2]: initial desired state (a level-tray pose, moving).
     """
 
@@ -100,6 +101,7 @@ class BenchConfig:
     qdd0: tuple = (0.05,) * 7
     nmono_e: int = 0
     dense_err: str = ""
+    solver_procs: int = 0
 
 
 class BenchContext:
@@ -727,6 +729,13 @@ def print_records(records: Sequence[Record], console=None) -> None:
             console.print(f"{r.stage}: real-time factor (simulated s / wall s, one core) {rtf}; "
                           f"us/step " + ", ".join(f"{k} {v:.1f}" for k, v in r.info["us_per_step"].items()))
     for r in records:
+        if "solver_procs" in r.info:  # planning_batch: the pool's run against the threads' run
+            i = r.info
+            console.print(f"{r.stage}: {i['solver_procs']} solver processes; certified {i['certified_pool']} "
+                          f"(threads {i['certified_threads']}) of {i['nworld']}, same status {i['same_status']}, "
+                          f"max |k diff| {i['max_k_diff']:.1e}; last call [ms] "
+                          + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in i["last_call_s"].items()))
+    for r in records:
         if "kernels_ms" in r.info:  # --kernel-times: GPU time per call of each kernel (CUDA events)
             k = r.info["kernels_ms"]
             tail = f" nworld {r.info['nworld']}" if "nworld" in r.info else ""
@@ -780,7 +789,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16", nmono_e: int = 0,
-            dense_err: str = "", kernel_times: bool = False) -> list:
+            dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0) -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -801,7 +810,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
-                      nmono_e=int(nmono_e), dense_err=_dense_mode(dense_err))
+                      nmono_e=int(nmono_e), dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -842,6 +851,8 @@ def main(argv=None) -> int:
     p.add_argument("--opt-level", type=int, default=None, choices=range(4),
                    help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)")
     p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
+    p.add_argument("--solver-procs", type=int, default=0,
+                   help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)")
     p.add_argument("--kernel-times", action="store_true",
                    help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage")
     a = p.parse_args(argv)

@@ -200,3 +200,62 @@ def stage_batch(ctx: BenchContext) -> list:
                                  con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
                 out.append(rec)
     return out
+
+
+def batch_problems(nworld: int, seed: int = 0):
+    """``nworld`` random obstacle worlds, each moving (qd0 0.05 rad/s) toward a waypoint 0.2 rad along
+    its start-goal line: (worlds, q0, qd0, waypoints), arrays (nworld, 7)."""
+    from waitr_warp.scenes.worlds import generate_worlds
+
+    worlds = generate_worlds(nworld, seed=seed)
+    q0 = np.array([w.q_start for w in worlds])
+    qd0 = np.tile(np.full(7, 0.05), (nworld, 1))
+    wps = np.array([w.q_start + 0.2 * (w.q_goal - w.q_start) / np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
+    return worlds, q0, qd0, wps
+
+
+@register_stage("planning_batch", "one batched WAITR iteration of nworld worlds, NLPs in --solver-procs worker "
+                                  "processes (ratio: the same batch with the NLPs in threads, one after another)")
+def stage_planning_batch(ctx: BenchContext) -> list:
+    import os
+
+    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.planning.solve_pool import SolvePool
+
+    out = []
+    for nworld in ctx.cfg.nworld:
+        if nworld < 2:
+            continue
+        worlds, q0, qd0, wps = batch_problems(nworld)
+        procs = ctx.cfg.solver_procs or max(1, min(nworld, (os.cpu_count() or 2) - 1))
+        pool = SolvePool(procs)
+        try:
+            nm = ctx.cfg.nmono[0]
+            bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err)
+            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err,
+                              pool=pool)
+            bt.warmup()
+            bp.warmup()
+            got = {}
+
+            def run(planner, name):
+                def fn():
+                    got[name] = planner.plan(q0, qd0, None, wps)
+                return fn
+
+            reps = max(1, min(ctx.cfg.repeats, 5))
+            timing = time_calls(run(bp, "pool"), ctx.device, reps, 1)
+            ref = time_calls(run(bt, "threads"), ctx.device, max(1, min(reps, 3)), 0)
+        finally:
+            pool.close()
+        rp, rt = got["pool"], got["threads"]
+        same = [a.status == b.status for a, b in zip(rp, rt)]
+        dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rp, rt) if a.k is not None and b.k is not None]
+        br = {k: float(rp[0].times[k]) for k in ("reach", "collision", "ipopt", "recheck", "total")}
+        out.append(ctx.record(f"planning_batch/nworld={nworld}", worlds[0].planner.n_intervals, nm, timing, 0.0, False,
+                              f"the same batch, NLPs in threads one after another (median of {len(ref.samples)})",
+                              ref.median, nworld=nworld, solver_procs=procs,
+                              certified_pool=sum(r.ok for r in rp), certified_threads=sum(r.ok for r in rt),
+                              same_status=int(sum(same)), max_k_diff=max(dk) if dk else 0.0,
+                              last_call_s=br))
+    return out
