@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # One full call on the GPU machine (device tool), after the wheel parts were copied to /root/dev
 # (see ../shared/tools/device-pack): installs them, then runs side by side, on its 16 cores,
-#   bench:   cold compile + timing of rnea+constraints and the batch stage (nworld 1, 100) on cuda:0
-#            -> $OUT/bench.txt, and on the CPU beside it -> $OUT/bench_cpu.txt
+#   bench:   cold compile + timing on cuda:0 of rnea+constraints, slice+jacobian, planning_iteration, the batch
+#            stage (nworld 1, 100) and planning_batch (100 worlds, SOLVER_PROCS IPOPT processes), with
+#            each kernel's GPU time (--kernel-times) -> $OUT/bench.txt; on one CPU core beside it
+#            rnea+constraints and batch -> $OUT/bench_cpu.txt
 #   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, both graph forms -> $OUT/gpuloop.txt
 #   tests:   every CUDA test (-k "cuda or gpu_loop")                          -> $OUT/cuda_tests.txt
 # (the GPU parts run one after another, in that order)
@@ -26,11 +28,11 @@ PARTS=${PARTS:-tests bench study}
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
 # GPU work runs one step after another (timings clean); the CPU bench and the study run beside it.
 gpu_seq() {
-  if has bench; then timeout "${BENCH_S:-240}" python3 -c "$PY
+  if has bench; then timeout "${BENCH_S:-300}" python3 -c "$PY
 from waitr_warp.bench import main
-sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
+sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
-               '--no-tightness', '--no-reference']))" > "$OUT/bench.txt" 2>&1; fi
+               '--no-tightness', '--no-reference', '--kernel-times', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
   if has gpuloop; then for g in ${LOOP_GRAPHS:-unroll while}; do timeout "${LOOP_S:-150}" python3 -c "$PY
 from waitr_warp.bench.gpu_loop import main
 sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"

@@ -716,7 +716,7 @@ def print_records(records: Sequence[Record], console=None) -> None:
     for r in records:
         tab.add_row(r.stage, r.device, str(r.n_intervals), str(r.nmono), _ms(r.median_s),
                     f"{_ms(r.p10_s)}-{_ms(r.p90_s)}", f"{r.compile_s:.3f}{'*' if r.compiled else ''}",
-                    _ms(r.reference_s), "-" if r.ratio is None else f"{r.ratio:.0f}x")
+                    _ms(r.reference_s), "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x"))
     console.print(tab)
     console.print(f"{records[0].repeats} repeats; load s: kernel-module load before the first call "
                   "(* = compiled, else from the kernel cache); ref: numpy reference in this process")
