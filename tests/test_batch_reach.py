@@ -208,3 +208,35 @@ def test_batch_planner_matches_single_world_planner():
         else:
             assert np.array_equal(r.k, res_b[w].k)
     assert any(r.ok for r in res_b)
+
+
+@pytest.mark.parametrize("dense", ["", "er"])
+def test_interleaved_arena_layout_gives_identical_results(arm, dense):
+    """The arena's memory order (thread-major or interleaved, arena.LAYOUTS) changes no bit of any
+    set, row, screening flag or slice: 2 worlds, different intervals and obstacles."""
+    ivs = [intervals_from_percent(arm.nominal, p) for p in (3.0, 6.0)]
+    rng = np.random.default_rng(3)
+    q0 = rng.uniform(-1, 1, (2, 7))
+    qd0 = rng.uniform(-0.3, 0.3, (2, 7))
+    obs = [[((0.4, 0.1, 0.5), (0.1, 0.1, 0.1))], [((0.3, -0.2, 0.6), (0.05, 0.2, 0.1)), ((0.0, 0.5, 0.4), (0.1, 0.1, 0.1))]]
+    out = {}
+    for layout in ("thread", "interleaved"):
+        m = R.make_model(arm, intervals=ivs)
+        d = R.make_data(m, 6, 8, nworld=2, dense_err=dense or False, layout=layout)
+        cd = C.make_collision_data(m, d, obs)
+        R.reach_all(m, d, q0, qd0, np.zeros((2, 7)))
+        C.build(m, d, cd)
+        H = read_arena(d.arena)
+        k = rng.uniform(-1, 1, (2, 7)) if layout == "thread" else out["thread"]["k"]
+        rows = np.arange(2 * 6 * L.NCON, dtype=np.int32)
+        v, J = R.ConstraintSlicer(m, d, rows, nx=2)(k)
+        out[layout] = dict(k=k, key=H.key, coef=H.coef, cnt=H.cnt, rad=H.rad, flags=H.flags, wm=d.wm.numpy(),
+                           sup=d.con_sup.numpy(), active=cd.active.numpy(), v=v, J=J,
+                           ecoef=None if H.ecoef is None else H.ecoef)
+    assert not out["interleaved"]["key"].flags["C_CONTIGUOUS"]  # the other layout really is in use
+    for name, a in out["thread"].items():
+        b = out["interleaved"][name]
+        if a is None:
+            assert b is None
+            continue
+        assert np.array_equal(a, b), name

@@ -165,6 +165,7 @@ def bench(
     dense_err: str = typer.Option("off", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)); not with --nmono-e.")),
     kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
     solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
+    arena_layout: str = typer.Option("thread", help=H("Arena memory order(s) timed by rnea+constraints and batch: thread, interleaved or thread,interleaved.")),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
@@ -180,7 +181,8 @@ def bench(
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
-                nmono_e=nmono_e, dense_err=dense_err, kernel_times=kernel_times, solver_procs=solver_procs)
+                nmono_e=nmono_e, dense_err=dense_err, kernel_times=kernel_times, solver_procs=solver_procs,
+                arena_layout=arena_layout)
     except (InputError, WaitrError) as e:
         _fail(e)
 

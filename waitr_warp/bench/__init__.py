@@ -83,7 +83,8 @@ class BenchConfig:
     repeats/warmup: timed/untimed calls of each stage; ref_repeats: timed reference runs;
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
     nworld: batch sizes of the ``batch`` and ``planning_batch`` stages; solver_procs: worker
-    processes of ``planning_batch`` (0: one per core but one, at most nworld);
+    processes of ``planning_batch`` (0: one per core but one, at most nworld); layouts: arena memory
+    orders timed by ``rnea+constraints`` and ``batch`` (reachability.arena.LAYOUTS);
     q0 [rad], qd0 [rad/s], qdd0 [rad/s^2]: initial desired state (a level-tray pose, moving).
     """
 
@@ -102,6 +103,7 @@ class BenchConfig:
     nmono_e: int = 0
     dense_err: str = ""
     solver_procs: int = 0
+    layouts: tuple = ("thread",)
 
 
 class BenchContext:
@@ -132,13 +134,14 @@ class BenchContext:
             self._model = make_model(self.arm, device=self.device)
         return self._model
 
-    def data(self, n_t: int, nmono: int):
-        """ReachData for (n_t, nmono) with the configured initial state set."""
-        key = (n_t, nmono)
+    def data(self, n_t: int, nmono: int, layout: str = "thread"):
+        """ReachData for (n_t, nmono) (arena ``layout``) with the configured initial state set."""
+        key = (n_t, nmono, layout)
         if key not in self._data:
             from waitr_warp.reachability.reach import make_data, set_initial_state
 
-            d = make_data(self.model, n_t, nmono, nmono_e=self.cfg.nmono_e, dense_err=self.cfg.dense_err)
+            d = make_data(self.model, n_t, nmono, nmono_e=self.cfg.nmono_e, dense_err=self.cfg.dense_err,
+                          layout=layout)
             set_initial_state(self.model, d, self.cfg.q0, self.cfg.qd0, self.cfg.qdd0)
             self._data[key] = d
         return self._data[key]
@@ -779,6 +782,17 @@ def _int_list(s, what: str) -> tuple:
     return vals
 
 
+def _layouts(s: str) -> tuple:
+    from waitr_warp.errors import InputError
+    from waitr_warp.reachability.arena import LAYOUTS
+
+    out = tuple(x.strip() for x in str(s).split(",") if x.strip())
+    bad = [x for x in out if x not in LAYOUTS]
+    if bad or not out:
+        raise InputError("<command line>", "--arena-layout", s, f"expected a comma-separated subset of {', '.join(LAYOUTS)}")
+    return out
+
+
 def _dense_mode(dense_err) -> str:
     from waitr_warp.reachability.reach import dense_mode
 
@@ -789,7 +803,8 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16", nmono_e: int = 0,
-            dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0) -> list:
+            dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0,
+            arena_layout: str = "thread") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -810,7 +825,8 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
-                      nmono_e=int(nmono_e), dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs))
+                      nmono_e=int(nmono_e), dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs),
+                      layouts=_layouts(arena_layout))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -853,6 +869,8 @@ def main(argv=None) -> int:
     p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
     p.add_argument("--solver-procs", type=int, default=0,
                    help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)")
+    p.add_argument("--arena-layout", default="thread",
+                   help="arena memory order(s) for rnea+constraints and batch: thread, interleaved or both")
     p.add_argument("--kernel-times", action="store_true",
                    help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage")
     a = p.parse_args(argv)

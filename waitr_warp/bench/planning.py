@@ -3,6 +3,7 @@ iteration (registered into :mod:`waitr_warp.bench`)."""
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -13,11 +14,11 @@ from waitr_warp.bench import BenchContext, load_modules, register_stage, time_ca
 PLAN_NMONO = 8
 
 
-def _ready(ctx: BenchContext, n_t: int, nmono: int):
+def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread"):
     from waitr_warp.reachability import reach
 
     m = ctx.model
-    d = ctx.data(n_t, nmono)
+    d = ctx.data(n_t, nmono, layout)
     reach.trajectory(m, d)
     reach.fk(m, d)
     reach.volumes(m, d)
@@ -52,19 +53,24 @@ def stage_rnea(ctx: BenchContext) -> list:
     out = []
     for nmono in sorted(set(ctx.cfg.nmono) | {PLAN_NMONO}):
         for n_t in ctx.cfg.n_intervals:
-            m, d = _ready(ctx, n_t, nmono)
-            compile_s, compiled = load_modules((krnea, kcon), ctx.device)
+            for layout in ctx.cfg.layouts:
+                m, d = _ready(ctx, n_t, nmono, layout)
+                compile_s, compiled = load_modules((krnea, kcon), ctx.device)
 
-            def fn():
-                reach.rnea(m, d)
-                reach.constraints(m, d)
+                def fn():
+                    reach.rnea(m, d)
+                    reach.constraints(m, d)
 
-            timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
-            ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
-            out.append(ctx.record("rnea+constraints", n_t, nmono, timing, compile_s, compiled,
-                                  f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
-                                  ref_s, **d.flags()))
+                timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
+                ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
+                out.append(ctx.record("rnea+constraints" + _suffix(layout), n_t, nmono, timing, compile_s, compiled,
+                                      f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
+                                      ref_s, layout=layout, **d.flags()))
     return out
+
+
+def _suffix(layout: str) -> str:
+    return "" if layout == "thread" else f"/{layout}"
 
 
 @register_stage("slice+jacobian", "all active constraint values and Jacobians at k: 1 kernel + copy back")
@@ -169,36 +175,35 @@ def stage_batch(ctx: BenchContext) -> list:
     out = []
     for nworld in ctx.cfg.nworld:
         q0, qd0, qdd0, obs, ivs = _batch_problems(ctx, nworld)
-        for nmono in ctx.cfg.nmono:
-            for n_t in ctx.cfg.n_intervals:
-                m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
-                d = reach.make_data(m, n_t, nmono, nworld=nworld)
-                cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
-                singles = []
-                for w in range(nworld):
-                    mw = reach.make_model(ctx.arm, intervals=ivs[w], device=ctx.device)
-                    dw = reach.make_data(mw, n_t, nmono)
-                    singles.append((mw, dw, col.make_collision_data(mw, dw, obs[w])))
-                compile_s, compiled = load_modules((ktraj, kfk, krnea, kcon, kcol), ctx.device)
+        for nmono, n_t, layout in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals, ctx.cfg.layouts):
+            m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
+            d = reach.make_data(m, n_t, nmono, nworld=nworld, layout=layout)
+            cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
+            singles = []
+            for w in range(nworld):
+                mw = reach.make_model(ctx.arm, intervals=ivs[w], device=ctx.device)
+                dw = reach.make_data(mw, n_t, nmono)
+                singles.append((mw, dw, col.make_collision_data(mw, dw, obs[w])))
+            compile_s, compiled = load_modules((ktraj, kfk, krnea, kcon, kcol), ctx.device)
 
-                def fn():
-                    reach.reach_all(m, d, q0, qd0, qdd0)
-                    col.build(m, d, cd, check=False)
+            def fn():
+                reach.reach_all(m, d, q0, qd0, qdd0)
+                col.build(m, d, cd, check=False)
 
-                def seq():
-                    for w, (mw, dw, cw) in enumerate(singles):
-                        reach.reach_all(mw, dw, q0[w], qd0[w], qdd0[w])
-                        col.build(mw, dw, cw, check=False)
+            def seq():
+                for w, (mw, dw, cw) in enumerate(singles):
+                    reach.reach_all(mw, dw, q0[w], qd0[w], qdd0[w])
+                    col.build(mw, dw, cw, check=False)
 
-                reps = max(1, ctx.cfg.repeats)
-                timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
-                ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
-                rec = ctx.record(f"batch/nworld={nworld}", n_t, nmono, timing, compile_s, compiled,
-                                 f"the same {nworld} worlds one after another (median of {reps})", ref.median,
-                                 nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
-                                 sequential_per_world_ms=1e3 * ref.median / nworld,
-                                 con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
-                out.append(rec)
+            reps = max(1, ctx.cfg.repeats)
+            timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
+            ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
+            rec = ctx.record(f"batch/nworld={nworld}{_suffix(layout)}", n_t, nmono, timing, compile_s, compiled,
+                             f"the same {nworld} worlds one after another (median of {reps})", ref.median,
+                             nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
+                             sequential_per_world_ms=1e3 * ref.median / nworld,
+                             con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
+            out.append(rec)
     return out
 
 

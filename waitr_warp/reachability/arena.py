@@ -22,8 +22,26 @@ OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv"
        "mm": kpz.OP_MM, "cross": kpz.OP_CROSS, "dot": kpz.OP_DOT, "vs": kpz.OP_VS, "mtm": kpz.OP_MTM}
 
 
+#: arena memory layouts (``make_arena(layout=...)``): "thread", each thread's row contiguous (the
+#: first axis slowest, C order); "interleaved", the thread axis fastest, so that the threads of a GPU
+#: warp, all at the same slot and term, touch neighbouring addresses (coalesced). The kernels index
+#: A.key[t, s, m] either way (Warp arrays carry their strides): every result is bitwise the same.
+LAYOUTS = ("thread", "interleaved")
+
+
+def _alloc(shape: tuple, dtype, device, interleaved: bool, ones: bool = False):
+    """wp.zeros/ones of ``shape``; with ``interleaved`` a view of a buffer whose first axis is the
+    fastest (shape[1:] + shape[:1], transposed back)."""
+    make = wp.ones if ones else wp.zeros
+    if not interleaved:
+        return make(shape, dtype=dtype, device=device)
+    buf = make(tuple(shape[1:]) + (shape[0],), dtype=dtype, device=device)
+    nd = len(shape)
+    return buf.transpose((nd - 1,) + tuple(range(nd - 1)))
+
+
 def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, nmono_e: int = 0,
-               dense_err: bool = False) -> Arena:
+               dense_err: bool = False, layout: str = "thread") -> Arena:
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
@@ -33,7 +51,11 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     nmono + nmono_e; see kernels/pz.py, ESHIFT); 0 keeps every error effect in the radius.
     ``dense_err`` (bool) adds the dense affine error layer instead (a fixed block of NE x NEC coefficients per
     slot, kernels/pz.py, NE; n_t * n_slots * 112 * 72 bytes); not together with ``nmono_e``.
+    ``layout``: one of :data:`LAYOUTS` (memory order only; results are identical).
     """
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown arena layout {layout!r} (one of {', '.join(LAYOUTS)})")
+    il = layout == "interleaved"
     if dense_err and nmono_e:
         raise ValueError("dense_err and nmono_e > 0 are two forms of the error layer: choose one")
     if nmono_e < 0 or nmono_e > 4096:
@@ -43,23 +65,23 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     A = Arena()
     cap = nmono + nmono_e
     nscr = cap * cap + cap
-    A.key = wp.zeros((n_t, n_slots, cap), dtype=wp.int32, device=device)
-    A.coef = wp.zeros((n_t, n_slots, cap), dtype=vec9d, device=device)
-    A.cnt = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
-    A.rad = wp.zeros((n_t, n_slots), dtype=vec9d, device=device)
-    A.wid = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
-    A.skey = wp.zeros((n_t, 2, nscr), dtype=wp.int32, device=device)
-    A.scoef = wp.zeros((n_t, 2, nscr), dtype=vec9d, device=device)
-    A.mag = wp.zeros((n_t, nscr), dtype=wp.float64, device=device)
-    A.flags = wp.zeros((n_t, 4), dtype=wp.int32, device=device)
+    A.key = _alloc((n_t, n_slots, cap), wp.int32, device, il)
+    A.coef = _alloc((n_t, n_slots, cap), vec9d, device, il)
+    A.cnt = _alloc((n_t, n_slots), wp.int32, device, il, ones=True)
+    A.rad = _alloc((n_t, n_slots), vec9d, device, il)
+    A.wid = _alloc((n_t, n_slots), wp.int32, device, il, ones=True)
+    A.skey = _alloc((n_t, 2, nscr), wp.int32, device, il)
+    A.scoef = _alloc((n_t, 2, nscr), vec9d, device, il)
+    A.mag = _alloc((n_t, nscr), wp.float64, device, il)
+    A.flags = _alloc((n_t, 4), wp.int32, device, il)
     A.nmono = int(nmono)
     A.nmono_e = int(nmono_e)
     A.tol = float(tol)
     A.edense = int(bool(dense_err))
     ne = (n_t, n_slots, kpz.NEB) if dense_err else (1, 1, 1)
-    A.ecoef = wp.zeros(ne, dtype=vec9d, device=device)
-    A.enz = wp.zeros(ne[:2], dtype=wp.int32, device=device)
-    A.escr = wp.zeros((ne[0], ne[2]), dtype=vec9d, device=device)
+    A.ecoef = _alloc(ne, vec9d, device, il)
+    A.enz = _alloc(ne[:2], wp.int32, device, il)
+    A.escr = _alloc((ne[0], ne[2]), vec9d, device, il)
     return A
 
 

@@ -310,7 +310,7 @@ class ReachData:
 
 
 def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS,
-              nworld: int = 1, nmono_e: int = 0, dense_err: bool | str = False) -> ReachData:
+              nworld: int = 1, nmono_e: int = 0, dense_err: bool | str = False, layout: str = "thread") -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
     n_intervals) with ``nmono`` terms per PZ (fixed capacities). ``nmono_e`` > 0 keeps the tracking
     errors as PZ factors (terms linear in e, e_dot with k-dependent coefficients, their own budget
@@ -318,7 +318,8 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     dense affine error layer (per PZ 14 generators affine in k, kernels/pz.py NE; not with nmono_e):
     "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's composite error
     (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot) in their box
-    (|e_dot_j| <= eps_v), False / "" off."""
+    (|e_dot_j| <= eps_v), False / "" off. ``layout``: the arena's memory order (``arena.LAYOUTS``;
+    "interleaved" coalesces a GPU warp's accesses; results are bitwise the same)."""
     dense_err = dense_mode(dense_err)
     n_t = m.planner.n_intervals if n_t is None else n_t
     if n_t < 1:
@@ -330,7 +331,8 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     nr = nworld * n_t
     z = lambda: wp.zeros((nworld, m.n_q), dtype=wp.float64, device=dev)  # noqa: E731
     return ReachData(
-        arena=make_arena(nr, n_slots, nmono, tol, device=dev, nmono_e=nmono_e, dense_err=bool(dense_err)),
+        arena=make_arena(nr, n_slots, nmono, tol, device=dev, nmono_e=nmono_e, dense_err=bool(dense_err),
+                         layout=layout),
         n_t=n_t, nmono=nmono, nworld=nworld, nmono_e=nmono_e, dense_err=dense_err,
         q0=z(), qd0=z(), qdd0=z(),
         vol_gen=wp.zeros((nr, nv), dtype=wp.mat33d, device=dev),
