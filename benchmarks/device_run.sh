@@ -28,11 +28,11 @@ PARTS=${PARTS:-tests bench study}
 has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
 # GPU work runs one step after another (timings clean); the CPU bench and the study run beside it.
 gpu_seq() {
-  if has bench; then timeout "${BENCH_S:-300}" python3 -c "$PY
+  if has bench; then timeout "${BENCH_S:-420}" python3 -c "$PY
 from waitr_warp.bench import main
 sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
-               '--no-tightness', '--no-reference', '--kernel-times', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
+               '--no-tightness', '--no-reference', '--kernel-times', '--arena-layout', '${LAYOUTS:-thread,interleaved}', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
   if has gpuloop; then for g in ${LOOP_GRAPHS:-unroll while}; do timeout "${LOOP_S:-150}" python3 -c "$PY
 from waitr_warp.bench.gpu_loop import main
 sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"

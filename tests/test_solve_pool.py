@@ -179,3 +179,23 @@ def test_study_cli_solver_procs_checks(tmp_path):
     assert r.exit_code != 0 and "--solver-procs" in r.output and "lockstep" in r.output
     r = CliRunner().invoke(app, ["study", "--random", "1", "--solver-procs", "-1", "--out", str(tmp_path / "s")])
     assert r.exit_code != 0 and "--solver-procs" in r.output
+
+
+def test_engine_batch_with_solver_processes():
+    """The importers' batch form: with a pool, the same plans as without; each certified k gives
+    rows <= 0 through ``constraints``."""
+    from waitr_warp.api import EngineBatch
+
+    worlds, q0, qd0, wps = batch_problems(3)
+    plain = EngineBatch(worlds, time_limit=120.0).plan(q0, qd0, None, wps)
+    with EngineBatch(worlds, time_limit=120.0, solver_procs=2) as eng:
+        assert eng.pool is not None and len(eng.pool.pids) == 2
+        res = eng.plan(q0, qd0, None, wps)
+        assert [r.status for r in res] == [r.status for r in plain] and any(r.ok for r in res)
+        K = np.array([r.k if r.ok else np.zeros(7) for r in res])
+        rows = eng.constraints(K)
+        for w, r in enumerate(res):
+            if r.ok:
+                np.testing.assert_allclose(r.k, plain[w].k, rtol=0, atol=1e-7)
+                assert rows[w].max() <= 0.0
+    assert eng.pool is None

@@ -118,12 +118,20 @@ class EngineBatch:
             and t_plan / t_final / n_intervals; each has its own obstacles, [Delta] and k_range.
         device, contact, nmono, V_M: as for :class:`Engine`. time_limit: budget of one batched
             iteration [s] (default t_plan). max_obstacles: obstacle slots per world (default the most).
+        solver_procs: > 0 solves the worlds' NLPs in that many worker processes (the engine owns the
+            pool; ``close()`` or ``with`` stops it), 0 in threads one after another.
     """
 
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 V_M: float | None = None, time_limit: float | None = None, max_obstacles: int | None = None):
+                 V_M: float | None = None, time_limit: float | None = None, max_obstacles: int | None = None,
+                 solver_procs: int = 0):
+        self.pool = None
+        if solver_procs:
+            from waitr_warp.planning.solve_pool import SolvePool
+
+            self.pool = SolvePool(solver_procs)
         self.planner = BatchPlanner(worlds, device=device, contact=contact, nmono=nmono, V_M=V_M,
-                                    time_limit=time_limit, max_obstacles=max_obstacles)
+                                    time_limit=time_limit, max_obstacles=max_obstacles, pool=self.pool)
         self.worlds = self.planner.worlds
         self.m, self.d = self.planner.m, self.planner.d
 
@@ -151,3 +159,15 @@ class EngineBatch:
     def plan(self, q0, qd0, qdd0, waypoints, k_init=None) -> list:
         """One certified planning iteration of every world: a PlanResult per world."""
         return self.planner.plan(q0, qd0, qdd0, waypoints, k_init)
+
+    def close(self):
+        """Stop the solve pool's worker processes (if any)."""
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
