@@ -6,6 +6,8 @@
 #            each kernel's GPU time (--kernel-times) -> $OUT/bench.txt; on one CPU core beside it
 #            rnea+constraints and batch -> $OUT/bench_cpu.txt
 #   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, both graph forms -> $OUT/gpuloop.txt
+#   gpustudy: `waitr study --random 16 --max-iterations 20 --methods waitr+graph --device cuda --sim mujoco_warp
+#            --solver-procs 14` (issue 11's table row)                        -> $OUT/gstudy.txt
 #   tests:   every CUDA test (-k "cuda or gpu_loop")                          -> $OUT/cuda_tests.txt
 # (the GPU parts run one after another, in that order)
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
@@ -33,6 +35,12 @@ from waitr_warp.bench import main
 sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
                '--no-tightness', '--no-reference', '--kernel-times', '--arena-layout', '${LAYOUTS:-thread,interleaved}', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
+  if has gpustudy; then timeout "${GSTUDY_S:-240}" python3 -c "$PY
+from waitr_warp.cli import main
+sys.argv = ['waitr', 'study', '--random', '${GSTUDY_N:-16}', '--seed', '0', '--max-iterations', '20', '--methods',
+            'waitr+graph', '--device', 'cuda', '--sim', 'mujoco_warp', '--solver-procs', '${SOLVER_PROCS:-14}',
+            '--out', '/tmp/gstudy']
+main()" > "$OUT/gstudy.txt" 2>&1; fi
   if has gpuloop; then for g in ${LOOP_GRAPHS:-unroll while}; do timeout "${LOOP_S:-150}" python3 -c "$PY
 from waitr_warp.bench.gpu_loop import main
 sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"
