@@ -21,8 +21,8 @@ The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 import warp as wp
 
 from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
-from .pz import (ESHIFT, Arena, monomial_dx, pz_add_const, pz_dense_sup, pz_dense_sup_dx, pz_err_sup, pz_err_sup_dx, pz_eval, pz_inf, pz_mul, pz_scale, pz_set_scalar, pz_sup,
-                 vec9d)
+from .pz import (Arena, monomial_dx, pz_add_const, pz_dense_sup, pz_dense_sup_dx, pz_eval, pz_inf, pz_mul, pz_scale,
+                 pz_set_scalar, pz_sup, vec9d)
 from .rnea import pz_component
 from .rows import C_Q_HI, C_QD_HI, C_SEP, C_SLIP, C_TAU_HI, C_TAU_LO, C_TIP
 
@@ -139,14 +139,11 @@ def slice_constraints(
     s = CON + row % NCON
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
-    val[i] = (pz_eval(A, t, s, xw, nf)[0] + A.rad[t, s][0] + pz_err_sup(A, t, s, xw, nf, 0)
-              + pz_dense_sup(A, t, s, xw, 0))
+    val[i] = pz_eval(A, t, s, xw, nf)[0] + A.rad[t, s][0] + pz_dense_sup(A, t, s, xw, 0)
     if want_jac == 0:
         return
     for d in range(nf):
         g = wp.float64(0.0)
         for m in range(1, A.cnt[t, s]):
-            k = A.key[t, s, m]
-            if (k >> ESHIFT) == 0:
-                g += A.coef[t, s, m][0] * monomial_dx(k, xw, nf, d)
-        jac[i, d] = g + pz_err_sup_dx(A, t, s, xw, nf, 0, d) + pz_dense_sup_dx(A, t, s, xw, 0, d)
+            g += A.coef[t, s, m][0] * monomial_dx(A.key[t, s, m], xw, nf, d)
+        jac[i, d] = g + pz_dense_sup_dx(A, t, s, xw, 0, d)

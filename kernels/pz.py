@@ -39,11 +39,6 @@ CARRY_MASK = wp.constant(0x11111110)
 # lowest bit of each field: a key with none of them set has only even exponents
 ODD_MASK = wp.constant(0x1111111)
 ROUND = wp.constant(wp.float64(8.881784197001252e-16))  # 2^-50
-# tracking-error factors (opt-in, ``Arena.nmono_e > 0``): a term linear in one error factor x_i in
-# [-1, 1] (i = 1..14: e_1..e_7, e_dot_1..e_dot_7) carries i in key bits 28..31 above its k-exponents.
-# Keys order as unsigned integers, so k-only terms come first; a product of two error terms is
-# second order and goes to the radius; error terms have their own budget (nmono_e).
-ESHIFT = wp.constant(28)
 # dense affine error layer (opt-in, ``Arena.edense != 0``): per slot a fixed block of NE x NEC
 # coefficients, ecoef[t, s, i * NEC + c]: c = 0 the constant, c = 1 + j the k_j coefficient of the
 # generator G_i(k) of error factor x_i in [-1, 1] (i = 0..6: e_1..e_7, 7..13: e_dot_1..e_dot_7), so
@@ -81,9 +76,8 @@ class Arena:
     vec9d coefficients; cnt: (n_t, n_slots) int32 terms (>= 1, the centre); rad: (n_t, n_slots)
     vec9d radii >= 0; wid: (n_t, n_slots) int32 components in use (1, 3 or 9);
     skey/scoef: (n_t, 2, n_scratch) ping-pong scratch; mag: (n_t, n_scratch) selection scratch;
-    flags: (n_t, 4) int32; nmono: term budget of k-only terms (centre included); nmono_e: budget of
-    error terms (cap = nmono + nmono_e); tol: terms whose components sum below it in magnitude go
-    to the radius. Dense error layer (edense != 0, see NE): ecoef (n_t, n_slots, NEB) vec9d, enz
+    flags: (n_t, 4) int32; nmono: term budget (centre included, cap = nmono); tol: terms whose
+    components sum below it in magnitude go to the radius. Dense error layer (edense != 0, see NE): ecoef (n_t, n_slots, NEB) vec9d, enz
     (n_t, n_slots) int32 (mask of the factors in use), escr (n_t, NEB) scratch; with edense = 0 they are (1, ...)
     placeholders and never read.
     """
@@ -99,7 +93,6 @@ class Arena:
     flags: wp.array2d(dtype=wp.int32)
     nmono: int
     tol: wp.float64
-    nmono_e: int
     edense: int
     ecoef: wp.array3d(dtype=vec9d)
     enz: wp.array2d(dtype=wp.int32)
@@ -385,38 +378,10 @@ def pz_set_factor(A: Arena, t: int, s: int, c: wp.float64, i: int, g: wp.float64
 
 
 @wp.func
-def is_err(key: int) -> bool:
-    return (key >> ESHIFT) != 0
-
-
-@wp.func
-def pz_set_factor_err(A: Arena, t: int, s: int, c: wp.float64, i: int, g: wp.float64, ie: int,
-                      ge: wp.float64):
-    """Scalar c + g k_i + ge x_ie (error factor ie in 1..14; exact). Needs nmono_e >= 1."""
-    pz_set_factor(A, t, s, c, i, g, wp.float64(0.0))
-    n = A.cnt[t, s]
-    A.key[t, s, n] = ie << ESHIFT
-    v = vec9d()
-    v[0] = ge
-    A.coef[t, s, n] = v
-    A.cnt[t, s] = n + 1
-
-
-@wp.func
 def pz_flatten_err(A: Arena, t: int, s: int):
-    """Move every error term of slot s (keyed or dense) into its radius (|coefficient|): a k-only PZ again."""
-    n = A.cnt[t, s]
-    rad = A.rad[t, s] + pz_err_box(A, t, s)
+    """Move the dense error block of slot s into its radius (|coefficients|): a k-only PZ again."""
+    A.rad[t, s] = A.rad[t, s] + pz_err_box(A, t, s)
     _err_clear(A, t, s)
-    cnt = int(0)
-    for m in range(n):
-        k = A.key[t, s, m]
-        if is_err(k):
-            rad = rad + vabs(A.coef[t, s, m])
-        else:
-            cnt += 1
-    A.cnt[t, s] = cnt
-    A.rad[t, s] = rad
 
 
 @wp.func
@@ -489,7 +454,7 @@ def pz_dev_bound(A: Arena, t: int, s: int) -> vec9d:
 def mono_hi(key: int, g: wp.float64) -> wp.float64:
     """sup over the box [-1, 1]^nf of g x^alpha (key = alpha, not the centre): g^+ when every exponent
     is even (x^alpha in [0, 1]), |g| otherwise (x^alpha in [-1, 1]). The one even/odd rule of the engine."""
-    if (key & ODD_MASK) == 0 and (key >> ESHIFT) == 0:
+    if (key & ODD_MASK) == 0:
         return wp.max(g, wp.float64(0.0))
     return wp.abs(g)
 
@@ -497,7 +462,7 @@ def mono_hi(key: int, g: wp.float64) -> wp.float64:
 @wp.func
 def mono_lo(key: int, g: wp.float64) -> wp.float64:
     """inf over the box of g x^alpha: -(-g)^+ for even exponents, -|g| otherwise (see mono_hi)."""
-    if (key & ODD_MASK) == 0 and (key >> ESHIFT) == 0:
+    if (key & ODD_MASK) == 0:
         return wp.min(g, wp.float64(0.0))
     return -wp.abs(g)
 
@@ -546,55 +511,12 @@ def monomial_dx(key: int, x: wp.array(dtype=wp.float64), nf: int, d: int) -> wp.
 
 @wp.func
 def pz_eval(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> vec9d:
-    """Polynomial part at the slice point x (radius and error terms excluded: see pz_err_sup), all components."""
+    """Polynomial part at the slice point x (radius and dense error block excluded: see pz_dense_sup), all
+    components."""
     v = vec9d()
     for m in range(A.cnt[t, s]):
-        k = A.key[t, s, m]
-        if not is_err(k):
-            v = v + A.coef[t, s, m] * monomial(k, x, nf)
+        v = v + A.coef[t, s, m] * monomial(A.key[t, s, m], x, nf)
     return v
-
-
-@wp.func
-def pz_err_sup(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int, c: int) -> wp.float64:
-    """sup over the error factors of the error terms of component c at the slice point x:
-    sum_i |G_i(x)| with G_i(x) the k-polynomial multiplying x_i (terms of one i are adjacent)."""
-    tot = wp.float64(0.0)
-    g = wp.float64(0.0)
-    cur = int(0)
-    for m in range(1, A.cnt[t, s]):
-        k = A.key[t, s, m]
-        ie = (k >> ESHIFT) & 15
-        if ie != 0:
-            if ie != cur:
-                tot += wp.abs(g)
-                g = wp.float64(0.0)
-                cur = ie
-            g += A.coef[t, s, m][c] * monomial(k, x, nf)
-    return tot + wp.abs(g)
-
-
-@wp.func
-def pz_err_sup_dx(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int, c: int,
-                  d: int) -> wp.float64:
-    """A subgradient in x_d of pz_err_sup: sum_i sign(G_i(x)) dG_i/dx_d."""
-    tot = wp.float64(0.0)
-    g = wp.float64(0.0)
-    dg = wp.float64(0.0)
-    cur = int(0)
-    for m in range(1, A.cnt[t, s]):
-        k = A.key[t, s, m]
-        ie = (k >> ESHIFT) & 15
-        if ie != 0:
-            if ie != cur:
-                tot += wp.sign(g) * dg
-                g = wp.float64(0.0)
-                dg = wp.float64(0.0)
-                cur = ie
-            cf = A.coef[t, s, m][c]
-            g += cf * monomial(k, x, nf)
-            dg += cf * monomial_dx(k, x, nf, d)
-    return tot + wp.sign(g) * dg
 
 
 # ------------------------------------------------------------------------------------------------
@@ -613,7 +535,7 @@ def _merge(A: Arena, t: int, src: int, lo: int, mid: int, hi: int):
         if i < mid:
             if j >= hi:
                 take_i = True
-            elif wp.uint32(A.skey[t, src, i]) <= wp.uint32(A.skey[t, src, j]):
+            elif A.skey[t, src, i] <= A.skey[t, src, j]:
                 take_i = True
         if take_i:
             A.skey[t, dst, o] = A.skey[t, src, i]
@@ -627,38 +549,23 @@ def _merge(A: Arena, t: int, src: int, lo: int, mid: int, hi: int):
 
 
 @wp.func
-def _sort_seg(A: Arena, t: int, lo0: int, hi0: int, width: int) -> int:
-    """Bottom-up merge sort of buffer 0 [lo0, hi0) whose aligned runs (from lo0) of ``width`` are
-    sorted; returns the buffer holding the sorted segment."""
-    src = int(0)
-    w = wp.max(width, 1)
-    n = hi0 - lo0
-    while w < n:
-        lo = lo0
-        while lo < hi0:
-            mid = wp.min(lo + w, hi0)
-            hi = wp.min(lo + 2 * w, hi0)
-            _merge(A, t, src, lo, mid, hi)
-            lo += 2 * w
-        src = 1 - src
-        w = 2 * w
-    return src
-
-
-@wp.func
 def _sort(A: Arena, t: int, n: int, width: int) -> int:
     """Bottom-up merge sort of buffer 0 [0, n) whose aligned runs of ``width`` are sorted.
 
     Returns the buffer (0 or 1) that holds the sorted sequence.
     """
-    return _sort_seg(A, t, 0, n, width)
-
-
-@wp.func
-def _move(A: Arena, t: int, src: int, dst: int, lo: int, hi: int):
-    for q in range(lo, hi):
-        A.skey[t, dst, q] = A.skey[t, src, q]
-        A.scoef[t, dst, q] = A.scoef[t, src, q]
+    src = int(0)
+    w = wp.max(width, 1)
+    while w < n:
+        lo = int(0)
+        while lo < n:
+            mid = wp.min(lo + w, n)
+            hi = wp.min(lo + 2 * w, n)
+            _merge(A, t, src, lo, mid, hi)
+            lo += 2 * w
+        src = 1 - src
+        w = 2 * w
+    return src
 
 
 @wp.func
@@ -701,21 +608,18 @@ def _mag(c: vec9d, w: int) -> wp.float64:
 
 
 @wp.func
-def _select(A: Arena, t: int, dst: int, lo: int, hi: int, keep: int, w: int) -> wp.vec2d:
-    """Budget of the scratch terms [lo, hi) of buffer dst: (threshold, how many at it to keep);
-    threshold -1: keep all. keep 0 drops every term (threshold +inf)."""
-    n = hi - lo
+def _select(A: Arena, t: int, dst: int, n: int, keep: int, w: int) -> wp.vec2d:
+    """Budget of the scratch terms [0, n) of buffer dst, keep >= 1 of them: (threshold, how many at
+    it to keep); threshold -1: keep all."""
     if n <= keep:
         return wp.vec2d(wp.float64(-1.0), wp.float64(0.0))
     A.flags[t, FLAG_TRUNCATED] = A.flags[t, FLAG_TRUNCATED] + 1
-    if keep <= 0:
-        return wp.vec2d(wp.float64(1e308) * wp.float64(10.0), wp.float64(0.0))
     for q in range(n):
-        A.mag[t, q] = _mag(A.scoef[t, dst, lo + q], w)
+        A.mag[t, q] = _mag(A.scoef[t, dst, q], w)
     thr = _kth_largest(A, t, n, keep)
     above = int(0)
     for q in range(n):
-        if _mag(A.scoef[t, dst, lo + q], w) > thr:
+        if _mag(A.scoef[t, dst, q], w) > thr:
             above += 1
     return wp.vec2d(thr, wp.float64(keep - above))
 
@@ -750,12 +654,7 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: vec9d, w: int):
         nk += 1
     if nk + 1 > A.flags[t, FLAG_MAX_TERMS]:
         A.flags[t, FLAG_MAX_TERMS] = nk + 1
-    # k-only terms [0, nk0), error terms [nk0, nk) (unsigned key order): separate budgets
-    nk0 = int(0)
-    while nk0 < nk and not is_err(A.skey[t, dst, nk0]):
-        nk0 += 1
-    s0 = _select(A, t, dst, 0, nk0, A.nmono - 1, w)
-    s1 = _select(A, t, dst, nk0, nk, A.nmono_e, w)
+    s0 = _select(A, t, dst, nk, A.nmono - 1, w)
     A.key[t, out, 0] = 0
     A.coef[t, out, 0] = center
     bound = vabs(center)
@@ -763,9 +662,6 @@ def _store(A: Arena, t: int, buf: int, n: int, out: int, rad_in: vec9d, w: int):
     thr = s0[0]
     n_at_thr = int(s0[1])
     for q in range(nk):
-        if q == nk0:
-            thr = s1[0]
-            n_at_thr = int(s1[1])
         c = A.scoef[t, dst, q]
         a = _mag(c, w)
         take = True
@@ -994,35 +890,12 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
             rad = rad + _err_side(A, t, a, b, op, w, 1)
         if ha != 0:
             rad = rad + _err_side(A, t, b, a, op, w, 0)
-    # error terms sit after the k-only terms (unsigned key order); error x error is second order
-    nka = int(0)
-    while nka < na and not is_err(A.key[t, a, nka]):
-        nka += 1
-    nkb = int(0)
-    while nkb < nb and not is_err(A.key[t, b, nkb]):
-        nkb += 1
-    if nka < na and nkb < nb:
-        ea = vec9d()
-        for i in range(nka, na):
-            ea = ea + vabs(A.coef[t, a, i])
-        eb = vec9d()
-        for j in range(nkb, nb):
-            eb = eb + vabs(A.coef[t, b, j])
-        rad = rad + wp.abs(w) * bil(op, ea, eb, one)
     n = int(0)
     overflow = int(0)
-    n1 = int(0)
-    ov1 = int(0)
     for i in range(na):
         ka = A.key[t, a, i]
         ca = w * A.coef[t, a, i]
-        jhi = nb
-        if i >= nka:
-            jhi = nkb
-        if i == nka:
-            n1 = n
-            ov1 = overflow
-        for j in range(jhi):
+        for j in range(nb):
             kb = A.key[t, b, j]
             k = ka + kb
             c = bil(op, ca, A.coef[t, b, j], -one)
@@ -1033,58 +906,20 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
                 A.skey[t, 0, n] = k
                 A.scoef[t, 0, n] = c
                 n += 1
-    if nka == na:
-        n1 = n
-        ov1 = overflow
+    # aligned runs of width nb are sorted (a's term i times b's sorted terms), unless a term overflowed
+    width = nb
     if overflow > 0:
         A.flags[t, FLAG_EXP_OVERFLOW] = A.flags[t, FLAG_EXP_OVERFLOW] + overflow
-    if n1 == n and acc == 0:
-        # no error rows of a (the default path): aligned runs of width nb
-        width = nb
-        if overflow > 0:
-            width = 1
-        buf = _sort(A, t, n, width)
-        _store(A, t, buf, n, out, rad, wout)
-        _prod_finish(A, t, out, he, acc, acc_e, csq)
-        return
-    if n1 == n:
-        width = nb
-        if overflow > 0 or n % nb != 0:
-            width = 1
-        # out's terms are sorted; its aligned chunks stay sorted when it starts at a run boundary
-        for m in range(no):
-            A.skey[t, 0, n + m] = A.key[t, out, m]
-            A.scoef[t, 0, n + m] = A.coef[t, out, m]
-        n += no
-        rad = rad + A.rad[t, out]
-        buf = _sort(A, t, n, width)
-        _store(A, t, buf, n, out, rad, wout)
-        _prod_finish(A, t, out, he, acc, acc_e, csq)
-        return
-    # segments: [0, n1) runs of nb, [n1, n2) runs of nkb, [n2, n) out's sorted terms
-    n2 = n
+        width = 1
     if acc != 0:
+        # out's terms are sorted; its aligned chunks stay sorted as it starts at a run boundary
         for m in range(no):
             A.skey[t, 0, n + m] = A.key[t, out, m]
             A.scoef[t, 0, n + m] = A.coef[t, out, m]
         n += no
         rad = rad + A.rad[t, out]
-    w1 = nb
-    if ov1 > 0:
-        w1 = 1
-    w2 = nkb
-    if overflow > ov1 or nkb == 0:
-        w2 = 1
-    b1 = _sort_seg(A, t, 0, n1, w1)
-    b2 = _sort_seg(A, t, n1, n2, w2)
-    if b2 != b1:
-        _move(A, t, b2, b1, n1, n2)
-    if b1 != 0:
-        _move(A, t, 0, b1, n2, n)
-    _merge(A, t, b1, 0, n1, n2)
-    _move(A, t, b1, 1 - b1, n2, n)
-    _merge(A, t, 1 - b1, 0, n2, n)
-    _store(A, t, b1, n, out, rad, wout)
+    buf = _sort(A, t, n, width)
+    _store(A, t, buf, n, out, rad, wout)
     _prod_finish(A, t, out, he, acc, acc_e, csq)
 
 

@@ -12,7 +12,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
 from .layout import COS, Q, QD, QDA, QDDA, SIN, TD, TP
-from .pz import Arena, pz_add_err, pz_cos_sin, pz_set_err, pz_set_factor, pz_set_factor_err
+from .pz import Arena, pz_add_err, pz_cos_sin, pz_set_err, pz_set_factor
 
 vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
@@ -62,17 +62,6 @@ def _set_affine(A: Arena, t: int, s: int, j: int, ra: wp.vec2d, rc: wp.vec2d, kr
                   half * (ra[1] - ra[0]) + kr * half * (rc[1] - rc[0]) + extra)
 
 
-@wp.func
-def _set_affine_err(A: Arena, t: int, s: int, j: int, ra: wp.vec2d, rc: wp.vec2d, kr: wp.float64,
-                    ie: int, ge: wp.float64):
-    """As _set_affine, with the tracking error as the factor x_ie (coefficient ge) instead of a radius."""
-    half = wp.float64(0.5)
-    pz_set_factor_err(A, t, s, half * (ra[0] + ra[1]), j, kr * half * (rc[0] + rc[1]), ie, ge)
-    v = A.rad[t, s]
-    v[0] = half * (ra[1] - ra[0]) + kr * half * (rc[1] - rc[0])
-    A.rad[t, s] = v
-
-
 @wp.kernel(enable_backward=False)
 def trajectory_pz(
     # Model:
@@ -94,11 +83,10 @@ def trajectory_pz(
 
     kr: (nkr, n_q) trajectory-parameter scale [rad], world w reads row w % nkr. q0_in, qd0_in,
     qdd0_in: (nworld, n_q) initial desired state. A: arena rows w * n_t + t (written).
-    err_mode 0: the tracking errors as radii; 1: as factors (the controller's convention e = q_d - q,
-    e_dot = qd_d - qd, qd_a = qd_d + K_r e, qdd_a = qdd_d + K_r e_dot; e_j = eps_p x_{1+j},
-    e_dot_j = eps_v x_{8+j}; needs A.nmono_e >= 1); 2: the same convention in the dense error layer
-    (error factor j for e_j, 7 + j for e_dot_j; needs A.edense); 3: dense with the factors (e, r),
-    r = e_dot + K_r e (error factor j for e_j = eps_p x_j, 7 + j for r_j = K_r eps_p x_{7+j}).
+    err_mode 0: the tracking errors as radii; 1: in the dense error layer (needs A.edense) in the
+    controller's convention e = q_d - q, e_dot = qd_d - qd, qd_a = qd_d + K_r e, qdd_a = qdd_d + K_r e_dot,
+    error factor j for e_j = eps_p x_j, 7 + j for e_dot_j = eps_v x_{7+j}; 2: dense with the factors
+    (e, r), r = e_dot + K_r e (error factor j for e_j = eps_p x_j, 7 + j for r_j = K_r eps_p x_{7+j}).
     """
     w, t = wp.tid()
     nworld = q0_in.shape[0]
@@ -132,7 +120,7 @@ def trajectory_pz(
         rdda = bern_range(dda, 3, s0, s1)
         rddc = bern_range(ddc, 3, s0, s1)
         krj = kr[krw, j]
-        if err_mode == 3:
+        if err_mode == 2:
             # (e, r) factors: e_j = eps_p x_j, r_j = e_dot_j + K_r e_j = eps_r x_{7+j} (eps_r = K_r eps_p),
             # so qd = qd_d - r + K_r e, qd_a = qd_d + K_r e, qdd_a = qdd_d + K_r r - K_r^2 e
             z = wp.float64(0.0)
@@ -147,7 +135,7 @@ def trajectory_pz(
             _set_affine(A, row, QDDA + j, j, rdda, rddc, krj, z)
             pz_set_err(A, row, QDDA + j, 7 + j, k_r * eps_r)
             pz_add_err(A, row, QDDA + j, j, -k_r * k_r * eps_p)
-        elif err_mode == 2:
+        elif err_mode == 1:
             z = wp.float64(0.0)
             _set_affine(A, row, Q + j, j, ra, rc, krj, z)
             pz_set_err(A, row, Q + j, j, -eps_p)
@@ -157,11 +145,6 @@ def trajectory_pz(
             pz_set_err(A, row, QDA + j, j, k_r * eps_p)
             _set_affine(A, row, QDDA + j, j, rdda, rddc, krj, z)
             pz_set_err(A, row, QDDA + j, 7 + j, k_r * eps_v)
-        elif err_mode != 0:
-            _set_affine_err(A, row, Q + j, j, ra, rc, krj, 1 + j, -eps_p)
-            _set_affine_err(A, row, QD + j, j, rda, rdc, krj, 8 + j, -eps_v)
-            _set_affine_err(A, row, QDA + j, j, rda, rdc, krj, 1 + j, k_r * eps_p)
-            _set_affine_err(A, row, QDDA + j, j, rdda, rddc, krj, 8 + j, k_r * eps_v)
         else:
             _set_affine(A, row, Q + j, j, ra, rc, krj, eps_p)
             _set_affine(A, row, QD + j, j, rda, rdc, krj, eps_v)

@@ -160,6 +160,7 @@ ARGS = [
     ("bench-repeats-0", ["bench", "--repeats", "0"], "--repeats"),
     ("bench-json-dir", ["bench", "--json", "{tmp}"], "--json"),
     ("bench-device-bogus", ["bench", "--device", "cuda:x"], "--device"),
+    ("bench-nmono-e-removed", ["bench", "--nmono-e", "56"], "--error-layer er"),
     ("show-renderer", ["show", "{toml}", "--renderer", "povray"], "--renderer"),
     ("show-out-suffix", ["show", "{toml}", "--out", "{tmp}/x.docx"], "--out"),
     ("demo-seconds-negative", ["demo", "--seconds", "-1"], "--seconds"),

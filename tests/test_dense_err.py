@@ -1,9 +1,9 @@
 """Dense affine error layer (``make_data(..., dense_err="er" | "box")``, issue 10 part 2): every PZ
 carries 14 tracking-error generators G_i(k) affine in k. Containment with the errors sampled at the
-corners of their box in the controller's convention (as tests/test_error_factors.py; "box": e, e_dot;
+corners of their box in the controller's convention (e = q_d - q, e_dot = qd_d - qd; "box": e, e_dot;
 "er": e and r = e_dot + K_r e, the set the controller guarantees) against the independent point dynamics, on torques, mismatch, w_M, q, the wrench and every constraint row; the device slice
 equals the host's ``eval_batch``; its subgradient matches finite differences; the layer is tighter
-than the radii and bad settings raise."""
+than the radii and bad settings (and the removed keyed layer's nmono_e) raise."""
 
 import dataclasses
 import math
@@ -124,9 +124,18 @@ def test_dense_layer_is_tighter_than_radii_at_k0():
 
 
 def test_dense_bad_settings_raise(arm):
-    with pytest.raises(ValueError, match="choose one"):
-        make_arena(2, 4, nmono=4, nmono_e=8, dense_err=True)
+    from waitr_warp.errors import InputError
+    from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+    from waitr_warp.scenes.scenario import load_scenario
+
     m = R.model_with(arm, device="cpu", V_M=0.015)
+    w = load_scenario("scenarios/default.toml")
+    for make in (lambda: make_arena(2, 4, nmono=4, nmono_e=8), lambda: R.make_data(m, n_t=2, nmono=4, nmono_e=8),
+                 lambda: WaitrPlanner(w, nmono_e=56), lambda: BatchPlanner([w], nmono_e=56)):
+        with pytest.raises(InputError, match="nmono_e.*removed.*dense_err='er'"):
+            make()
+    with pytest.raises(TypeError, match="unexpected keyword argument 'nmono_f'"):
+        R.make_data(m, n_t=2, nmono=4, nmono_f=8)
     with pytest.raises(ValueError, match="off, er or box"):
         R.make_data(m, n_t=2, nmono=4, dense_err="yes")
     # (e, r) factors need eps_v = 2 K_r eps_p (ARMOUR eq. 10); other bounds must use "box"

@@ -15,7 +15,7 @@ from rich.markup import escape
 from typer.core import TyperGroup
 
 from waitr_warp import checks as C
-from waitr_warp.errors import InputError, WaitrError
+from waitr_warp.errors import REMOVED_OPTIONS, InputError, WaitrError
 
 
 # typer may carry its own copy of click: take its exception classes from the one it exports
@@ -161,8 +161,8 @@ def bench(
     tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file.")),
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
-    nmono_e: int = typer.Option(0, help=H("Term budget of the tracking-error factors (0: the errors are radii).")),
-    dense_err: str = typer.Option("off", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)); not with --nmono-e.")),
+    dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
+    nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
     try:
@@ -172,13 +172,15 @@ def bench(
         C.int_range("--ref-intervals", ref_intervals, 0)
         C.out_file("--json", json_out)
         C.out_file("--tightness-json", tightness_json)
+        if nmono_e is not None:
+            raise InputError("<command line>", "--nmono-e", nmono_e, REMOVED_OPTIONS["nmono_e"])
         if dense_err not in ("off", "er", "box"):
             raise InputError("<command line>", "--dense-err", dense_err, "expected off, er or box")
         from waitr_warp.bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
-                nmono_e=nmono_e, dense_err=dense_err)
+                dense_err=dense_err)
     except (InputError, WaitrError) as e:
         _fail(e)
 

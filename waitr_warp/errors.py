@@ -27,3 +27,19 @@ class InputError(WaitrError, ValueError):
 
 class CapacityError(WaitrError, RuntimeError):
     """A fixed capacity was exceeded where the result could not stay sound."""
+
+
+#: keyword arguments / options that were removed, with what to use instead
+REMOVED_OPTIONS = {
+    "nmono_e": "the keyed tracking-error layer (nmono_e, --nmono-e) was removed: use the dense error layer, "
+               "dense_err='er' in Python or --error-layer er on the command line",
+}
+
+
+def reject_removed(where: str, kwargs: dict) -> None:
+    """Raise for the leftover keyword arguments ``kwargs`` of ``where``: InputError naming a removed option
+    and its replacement (:data:`REMOVED_OPTIONS`), TypeError for any other unknown one."""
+    for name, value in kwargs.items():
+        if name in REMOVED_OPTIONS:
+            raise InputError("<api>", f"{where}({name}=...)", value, REMOVED_OPTIONS[name])
+        raise TypeError(f"{where}() got an unexpected keyword argument {name!r}")

@@ -98,7 +98,6 @@ class BenchConfig:
     q0: tuple = LEVEL_TRAY_Q0
     qd0: tuple = (0.1,) * 7
     qdd0: tuple = (0.05,) * 7
-    nmono_e: int = 0
     dense_err: str = ""
 
 
@@ -136,7 +135,7 @@ class BenchContext:
         if key not in self._data:
             from waitr_warp.reachability.reach import make_data, set_initial_state
 
-            d = make_data(self.model, n_t, nmono, nmono_e=self.cfg.nmono_e, dense_err=self.cfg.dense_err)
+            d = make_data(self.model, n_t, nmono, dense_err=self.cfg.dense_err)
             set_initial_state(self.model, d, self.cfg.q0, self.cfg.qd0, self.cfg.qdd0)
             self._data[key] = d
         return self._data[key]
@@ -740,7 +739,7 @@ def _dense_mode(dense_err) -> str:
 def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optional[str] = None,
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
-            console=None, opt_level: Optional[int] = None, nworld: str = "1,16", nmono_e: int = 0,
+            console=None, opt_level: Optional[int] = None, nworld: str = "1,16",
             dense_err: str = "") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
@@ -761,7 +760,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
-                      nmono_e=int(nmono_e), dense_err=_dense_mode(dense_err))
+                      dense_err=_dense_mode(dense_err))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -840,7 +839,7 @@ WRENCH_NAMES = ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")
 
 def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nmono: int = 8, n_k: int = 8,
                      n_slice: int = 64, seed: int = 0, q0=LEVEL_TRAY_Q0, qd0=(0.1,) * 7, qdd0=(0.05,) * 7,
-                     device: str = "cpu", arm=None, nmono_e: int = 0, dense_err: bool | str = False,
+                     device: str = "cpu", arm=None, dense_err: bool | str = False,
                      sample: str | None = None) -> dict:
     """Contact-wrench PZ slices against the point passivity RNEA, per component.
 
@@ -858,7 +857,7 @@ def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nm
 
     arm = arm or ExtendedArm(load_robot())
     m = reach.model_with(arm, k_range=k_range, V_M=V_M, device=resolve_device(device))
-    d = reach.make_data(m, n_t, nmono, nmono_e=nmono_e, dense_err=dense_err)
+    d = reach.make_data(m, n_t, nmono, dense_err=dense_err)
     reach.reach_all(m, d, q0, qd0, qdd0)
     H = read_arena(d.arena)
     rng = np.random.default_rng(seed)

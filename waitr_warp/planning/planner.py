@@ -22,7 +22,7 @@ import numpy as np
 
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
-from waitr_warp.errors import CapacityError
+from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
 from waitr_warp.reference.reach import desired_state
@@ -138,10 +138,8 @@ class WaitrPlanner:
     Args:
         world: a :class:`waitr_warp.scenes.scenario.World` (robot, object, [Delta], obstacles, settings).
         device: Warp device for the reachable sets. nmono: PZ term budget.
-        nmono_e: budget of tracking-error terms (0, the default: the errors are radii; e.g. 56 with
-            nmono 16 certifies V_M = 0.015 with the authors' k range, see benchmarks/notes/error_factors.md).
         dense_err: the tracking errors in the dense affine error layer: "er" (or True), "box", off by
-            default (see ``reach.make_data``; not with nmono_e).
+            default (the errors are radii; see ``reach.make_data``).
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
         hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`HESSIANS`).
@@ -149,7 +147,8 @@ class WaitrPlanner:
 
     def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, nmono_e: int = 0, dense_err: bool | str = False, hessian: str = "cost"):
+                 end_weight: float = 1.0, dense_err: bool | str = False, hessian: str = "cost", **removed):
+        reject_removed("WaitrPlanner", removed)
         self.end_weight = end_weight
         self.hessian = check_hessian(hessian)
         self.world = world
@@ -158,7 +157,7 @@ class WaitrPlanner:
         if V_M is not None:
             cs = dataclasses.replace(cs, V_M=float(V_M))
         self.m = R.make_model(world.arm, ps, cs, intervals=world.intervals, device=device)
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nmono_e=nmono_e, dense_err=dense_err)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, dense_err=dense_err)
         self.cd = col.make_collision_data(self.m, self.d, world.obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final
         self.time_limit = ps.t_plan if time_limit is None else time_limit
@@ -436,8 +435,9 @@ class BatchPlanner:
 
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, max_obstacles: int | None = None, nmono_e: int = 0,
-                 dense_err: bool | str = False, hessian: str = "cost"):
+                 end_weight: float = 1.0, max_obstacles: int | None = None, dense_err: bool | str = False,
+                 hessian: str = "cost", **removed):
+        reject_removed("BatchPlanner", removed)
         self.hessian = check_hessian(hessian)
         worlds = list(worlds)
         if not worlds:
@@ -459,8 +459,7 @@ class BatchPlanner:
         self.m = R.make_model(w0.arm, ps, cs, intervals=[w.intervals for w in worlds],
                               k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,))
                                                 for w in worlds]), device=device)
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, nmono_e=nmono_e,
-                             dense_err=dense_err)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, dense_err=dense_err)
         obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
         self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from waitr_warp.errors import reject_removed
 from waitr_warp.kernels import pz as kpz
 from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import Arena, vec9d
@@ -22,26 +23,21 @@ OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv"
        "mm": kpz.OP_MM, "cross": kpz.OP_CROSS, "dot": kpz.OP_DOT, "vs": kpz.OP_VS, "mtm": kpz.OP_MTM}
 
 
-def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, nmono_e: int = 0,
-               dense_err: bool = False) -> Arena:
+def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, dense_err: bool = False,
+               **removed) -> Arena:
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
     ``nmono`` >= 2: the kernels write a factor (centre + one term) into a slot without reduction,
     and a 1-term slot would be overrun (memory corruption, not a sound truncation).
-    ``nmono_e`` > 0 adds a separate budget for terms linear in a tracking-error factor (capacity
-    nmono + nmono_e; see kernels/pz.py, ESHIFT); 0 keeps every error effect in the radius.
-    ``dense_err`` (bool) adds the dense affine error layer instead (a fixed block of NE x NEC coefficients per
-    slot, kernels/pz.py, NE; n_t * n_slots * 112 * 72 bytes); not together with ``nmono_e``.
+    ``dense_err`` (bool) adds the dense affine error layer (a fixed block of NE x NEC coefficients per
+    slot, kernels/pz.py, NE; n_t * n_slots * 112 * 72 bytes).
     """
-    if dense_err and nmono_e:
-        raise ValueError("dense_err and nmono_e > 0 are two forms of the error layer: choose one")
-    if nmono_e < 0 or nmono_e > 4096:
-        raise ValueError(f"nmono_e must be in [0, 4096], got {nmono_e}")
+    reject_removed("make_arena", removed)
     if nmono < 2 or nmono > 4096:
         raise ValueError(f"nmono must be in [2, 4096] (a factor PZ has 2 terms), got {nmono}")
     A = Arena()
-    cap = nmono + nmono_e
+    cap = nmono
     nscr = cap * cap + cap
     A.key = wp.zeros((n_t, n_slots, cap), dtype=wp.int32, device=device)
     A.coef = wp.zeros((n_t, n_slots, cap), dtype=vec9d, device=device)
@@ -53,7 +49,6 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     A.mag = wp.zeros((n_t, nscr), dtype=wp.float64, device=device)
     A.flags = wp.zeros((n_t, 4), dtype=wp.int32, device=device)
     A.nmono = int(nmono)
-    A.nmono_e = int(nmono_e)
     A.tol = float(tol)
     A.edense = int(bool(dense_err))
     ne = (n_t, n_slots, kpz.NEB) if dense_err else (1, 1, 1)
@@ -171,9 +166,8 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     Args:
         H: arena read-back; t_idx: (N,) interval of each sample; X: (N, nf) factor values.
     Returns:
-        (val (N, w), rad (N, w)): polynomial part at X and the radius, per component; terms in a
-        tracking-error factor (key bits 28..31) add sum_i |G_i(X)| to the radius, and so does a
-        dense error block (G_i affine in the first NEC - 1 factors).
+        (val (N, w), rad (N, w)): polynomial part at X and the radius, per component; a dense error
+        block (G_i affine in the first NEC - 1 factors) adds sum_i |G_i(X)| to the radius.
     """
     w = int(H.wid[t_idx[0], s])
     keys = H.key[t_idx, s, :].astype(np.int64)  # (N, M)
@@ -183,11 +177,8 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     alpha = (keys[:, :, None] >> (4 * np.arange(nf))[None, None, :]) & 15  # (N, M, nf)
     mono = np.prod(X[:, None, :] ** alpha, axis=2)  # (N, M)
     mono = np.where(np.arange(keys.shape[1])[None, :] < cnt[:, None], mono, 0.0)
-    ie = (keys >> 28) & 15  # (N, M): 0 for k-only terms
-    val = np.einsum("nm,nmw->nw", np.where(ie == 0, mono, 0.0), coef)
+    val = np.einsum("nm,nmw->nw", mono, coef)
     rad = H.rad[t_idx, s, :w].copy()
-    for i in np.unique(ie[ie > 0]):
-        rad += np.abs(np.einsum("nm,nmw->nw", np.where(ie == i, mono, 0.0), coef))
     if H.ecoef is not None:
         E = H.err_blocks(t_idx, s)
         nec = E.shape[2]

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from waitr_warp.errors import reject_removed
 from waitr_warp.reachability.arena import make_arena, read_arena
 from waitr_warp.kernels import constraints as kcon
 from waitr_warp.kernels import fk as kfk
@@ -272,7 +273,6 @@ class ReachData:
     Attributes:
         arena: PZ storage, (nworld * n_t, n_slots, nmono) (see waitr_warp.kernels.layout for the slots).
         nworld: worlds. n_t: time intervals over [0, t_f] per world. nmono: PZ term budget.
-        nmono_e: budget of tracking-error terms (0: the errors are radii; see ``make_data``).
         dense_err: "" (off), "er" or "box": the tracking errors in the dense affine error layer (see ``make_data``).
         q0, qd0, qdd0: (nworld, n_q) initial desired states [rad, rad/s, rad/s^2].
         vol_gen: (nworld * n_t, n_vol) mat33d nominal world generators [m]; vol_box: (nworld * n_t, n_vol)
@@ -293,7 +293,6 @@ class ReachData:
     wm: wp.array = None
     con_sup: wp.array = None
     nworld: int = 1
-    nmono_e: int = 0
     dense_err: str = ""
 
     @property
@@ -310,15 +309,14 @@ class ReachData:
 
 
 def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS,
-              nworld: int = 1, nmono_e: int = 0, dense_err: bool | str = False) -> ReachData:
+              nworld: int = 1, dense_err: bool | str = False, **removed) -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
-    n_intervals) with ``nmono`` terms per PZ (fixed capacities). ``nmono_e`` > 0 keeps the tracking
-    errors as PZ factors (terms linear in e, e_dot with k-dependent coefficients, their own budget
-    of nmono_e terms); 0 (the default) bounds them as radii. ``dense_err`` keeps them instead in the
-    dense affine error layer (per PZ 14 generators affine in k, kernels/pz.py NE; not with nmono_e):
-    "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's composite error
-    (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot) in their box
-    (|e_dot_j| <= eps_v), False / "" off."""
+    n_intervals) with ``nmono`` terms per PZ (fixed capacities). The tracking errors are radii by
+    default; ``dense_err`` keeps them in the dense affine error layer (per PZ 14 generators affine in
+    k, kernels/pz.py NE): "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's
+    composite error (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot)
+    in their box (|e_dot_j| <= eps_v), False / "" off."""
+    reject_removed("make_data", removed)
     dense_err = dense_mode(dense_err)
     n_t = m.planner.n_intervals if n_t is None else n_t
     if n_t < 1:
@@ -330,8 +328,8 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     nr = nworld * n_t
     z = lambda: wp.zeros((nworld, m.n_q), dtype=wp.float64, device=dev)  # noqa: E731
     return ReachData(
-        arena=make_arena(nr, n_slots, nmono, tol, device=dev, nmono_e=nmono_e, dense_err=bool(dense_err)),
-        n_t=n_t, nmono=nmono, nworld=nworld, nmono_e=nmono_e, dense_err=dense_err,
+        arena=make_arena(nr, n_slots, nmono, tol, device=dev, dense_err=bool(dense_err)),
+        n_t=n_t, nmono=nmono, nworld=nworld, dense_err=dense_err,
         q0=z(), qd0=z(), qdd0=z(),
         vol_gen=wp.zeros((nr, nv), dtype=wp.mat33d, device=dev),
         vol_box=wp.zeros((nr, nv), dtype=wp.vec3d, device=dev), n_slots=n_slots,
@@ -351,16 +349,14 @@ def dense_mode(dense_err) -> str:
 
 
 def _err_mode(m: ReachModel, d: ReachData) -> int:
-    """The trajectory kernel's err_mode (0 radii, 1 keyed factors, 2 dense (e, e_dot), 3 dense (e, r))."""
+    """The trajectory kernel's err_mode (0 radii, 1 dense (e, e_dot), 2 dense (e, r))."""
     if d.dense_err == "er":
         # the (e, r) factors need the bounds of ARMOUR eq. 10: eps_p = eps / K_r, eps_v = 2 eps
         if not abs(m.eps_v - 2.0 * m.k_r * m.eps_p) <= 1e-9 * max(m.eps_v, 1e-300):
             raise ValueError(f"dense_err='er' needs eps_v = 2 K_r eps_p, got eps_p {m.eps_p}, eps_v {m.eps_v}, "
                              f"K_r {m.k_r}: use dense_err='box'")
-        return 3
-    if d.dense_err == "box":
         return 2
-    return int(d.nmono_e > 0)
+    return int(d.dense_err == "box")
 
 
 def set_initial_state(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
