@@ -72,14 +72,14 @@ class Arena:
     """Per-thread PZ storage. Row t of every array is one thread's: with a world axis the host lays
     the rows out world-major, t = w * n_t + interval (``waitr_warp.reachability.arena.make_arena``).
 
-    key: (n_t, n_slots, cap) int32 packed exponents (4 bits per factor); coef: (n_t, n_slots, cap)
+    key: (n_t, n_slots, nmono) int32 packed exponents (4 bits per factor); coef: (n_t, n_slots, nmono)
     vec9d coefficients; cnt: (n_t, n_slots) int32 terms (>= 1, the centre); rad: (n_t, n_slots)
     vec9d radii >= 0; wid: (n_t, n_slots) int32 components in use (1, 3 or 9);
     skey/scoef: (n_t, 2, n_scratch) ping-pong scratch; mag: (n_t, n_scratch) selection scratch;
-    flags: (n_t, 4) int32; nmono: term budget (centre included, cap = nmono); tol: terms whose
-    components sum below it in magnitude go to the radius. Dense error layer (edense != 0, see NE): ecoef (n_t, n_slots, NEB) vec9d, enz
-    (n_t, n_slots) int32 (mask of the factors in use), escr (n_t, NEB) scratch; with edense = 0 they are (1, ...)
-    placeholders and never read.
+    flags: (n_t, 4) int32; nmono: term budget (centre included); tol: terms whose components sum
+    below it in magnitude go to the radius. Dense error layer (edense != 0, see NE): ecoef
+    (n_t, n_slots, NEB) vec9d, enz (n_t, n_slots) int32 (mask of the factors in use), escr (n_t, NEB)
+    scratch; with edense = 0 they are (1, ...) placeholders and never read.
     """
 
     key: wp.array3d(dtype=wp.int32)
@@ -863,7 +863,7 @@ def pz_prod(A: Arena, t: int, out: int, a: int, b: int, op: int, w: wp.float64, 
     else:
         rad = wp.abs(w) * (bil(op, ba, rb, one) + bil(op, ra, bb, one) + bil(op, ra, rb, one) + bil(op, ea, eb, one))
     if na * nb + no > nscr:
-        # cannot happen with n_scratch >= cap^2 + cap; stay sound anyway: centre product only
+        # cannot happen with n_scratch >= nmono^2 + nmono; stay sound anyway: centre product only
         A.flags[t, FLAG_SCRATCH_OVERFLOW] = A.flags[t, FLAG_SCRATCH_OVERFLOW] + 1
         ca = A.coef[t, a, 0]
         cb = A.coef[t, b, 0]

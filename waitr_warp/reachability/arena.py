@@ -37,10 +37,9 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     if nmono < 2 or nmono > 4096:
         raise ValueError(f"nmono must be in [2, 4096] (a factor PZ has 2 terms), got {nmono}")
     A = Arena()
-    cap = nmono
-    nscr = cap * cap + cap
-    A.key = wp.zeros((n_t, n_slots, cap), dtype=wp.int32, device=device)
-    A.coef = wp.zeros((n_t, n_slots, cap), dtype=vec9d, device=device)
+    nscr = nmono * nmono + nmono
+    A.key = wp.zeros((n_t, n_slots, nmono), dtype=wp.int32, device=device)
+    A.coef = wp.zeros((n_t, n_slots, nmono), dtype=vec9d, device=device)
     A.cnt = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
     A.rad = wp.zeros((n_t, n_slots), dtype=vec9d, device=device)
     A.wid = wp.ones((n_t, n_slots), dtype=wp.int32, device=device)
