@@ -97,8 +97,11 @@ def test_dense_sets_contain_true_values_at_error_corners(arm, rng, mode, tilt):
     assert sum(misses.values()) == 0, {a: b for a, b in misses.items() if b}
 
 
-def test_dense_slices_match_host_and_finite_differences(arm, rng):
-    _, m, d = _setup(arm, n_t=6)
+@pytest.mark.parametrize("dense", ["er", "box", ""])
+def test_dense_slices_match_host_and_finite_differences(arm, rng, dense):
+    """Device slices = host eval_batch, Jacobian = finite differences: both error layers and the radii
+    path ("", the default; this also ran on the removed keyed layer)."""
+    _, m, d = _setup(arm, n_t=6, dense=dense)
     assert_slices_match_host_and_fd(m, d, rng)
 
 
