@@ -162,6 +162,9 @@ def bench(
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
     dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
+    kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
+    solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
+    arena_layout: str = typer.Option("thread", help=H("Arena memory order(s) timed by rnea+constraints and batch: thread, interleaved or thread,interleaved.")),
     nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
@@ -180,7 +183,8 @@ def bench(
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
-                dense_err=dense_err)
+                dense_err=dense_err, kernel_times=kernel_times, solver_procs=solver_procs,
+                arena_layout=arena_layout)
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -312,6 +316,7 @@ def study(
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
     ipopt_hessian: str = typer.Option("cost", help=H("WAITR/ARMOUR IPOPT Hessian: cost (the cost's exact Hessian, constraint curvature left out) or lbfgs (limited-memory, the earlier default).")),
     driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
+    solver_procs: int = typer.Option(0, help=H("Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, 0 to 256 (0: in threads, one after another).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time
@@ -329,7 +334,11 @@ def study(
             raise InputError(C.CLI, "--backend", backend, "expected local or ray")
         if driver not in ("auto", "lockstep", "process"):
             raise InputError(C.CLI, "--driver", driver, "expected auto, lockstep or process")
+        C.int_range("--solver-procs", solver_procs, 0, 256)
         driver = ("process" if backend == "ray" else "lockstep") if driver == "auto" else driver
+        if solver_procs and driver != "lockstep":
+            raise InputError(C.CLI, "--solver-procs", solver_procs, "only the lockstep driver batches its NLPs: "
+                             "use --driver lockstep (or leave --solver-procs at 0)")
         if driver == "lockstep" and backend == "ray":
             raise InputError(C.CLI, "--driver", driver, "the Ray backend runs one trial per task: use --driver process")
         if sim not in ("auto", "mujoco", "mujoco_warp"):
@@ -373,7 +382,8 @@ def study(
             if driver == "lockstep":
                 from waitr_warp.trials.lockstep import run_lockstep_study
 
-                results = run_lockstep_study(specs, workers=workers, sim=sim_backend, device=dev, progress=progress)
+                results = run_lockstep_study(specs, workers=workers, sim=sim_backend, device=dev, progress=progress,
+                                             solver_procs=solver_procs)
             elif sim_backend == "mujoco_warp":
                 results = S.run_batched(specs, dev, progress=progress)
             else:

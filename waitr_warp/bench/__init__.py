@@ -82,7 +82,9 @@ class BenchConfig:
     n_intervals: time intervals per trajectory (each a record); nmono: PZ term budget(s);
     repeats/warmup: timed/untimed calls of each stage; ref_repeats: timed reference runs;
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
-    nworld: batch sizes of the ``batch`` stage;
+    nworld: batch sizes of the ``batch`` and ``planning_batch`` stages; solver_procs: worker
+    processes of ``planning_batch`` (0: one per core but one, at most nworld); layouts: arena memory
+    orders timed by ``rnea+constraints`` and ``batch`` (reachability.arena.LAYOUTS);
     q0 [rad], qd0 [rad/s], qdd0 [rad/s^2]: initial desired state (a level-tray pose, moving).
     """
 
@@ -99,6 +101,8 @@ class BenchConfig:
     qd0: tuple = (0.1,) * 7
     qdd0: tuple = (0.05,) * 7
     dense_err: str = ""
+    solver_procs: int = 0
+    layouts: tuple = ("thread",)
 
 
 class BenchContext:
@@ -129,13 +133,13 @@ class BenchContext:
             self._model = make_model(self.arm, device=self.device)
         return self._model
 
-    def data(self, n_t: int, nmono: int):
-        """ReachData for (n_t, nmono) with the configured initial state set."""
-        key = (n_t, nmono)
+    def data(self, n_t: int, nmono: int, layout: str = "thread"):
+        """ReachData for (n_t, nmono) (arena ``layout``) with the configured initial state set."""
+        key = (n_t, nmono, layout)
         if key not in self._data:
             from waitr_warp.reachability.reach import make_data, set_initial_state
 
-            d = make_data(self.model, n_t, nmono, dense_err=self.cfg.dense_err)
+            d = make_data(self.model, n_t, nmono, dense_err=self.cfg.dense_err, layout=layout)
             set_initial_state(self.model, d, self.cfg.q0, self.cfg.qd0, self.cfg.qdd0)
             self._data[key] = d
         return self._data[key]
@@ -143,6 +147,8 @@ class BenchContext:
     def record(self, stage: str, n_t: int, nmono: int, timing: "Timing", compile_s: float, compiled: bool,
                reference: Optional[str] = None, reference_s: Optional[float] = None, **info) -> Record:
         ratio = None if reference_s is None else reference_s / timing.median
+        if timing.kernels:
+            info = {**info, "kernels_ms": timing.kernels}
         return Record(stage, self.device, self.device_name, n_t, nmono, timing.median, timing.p10, timing.p90,
                       timing.repeats, compile_s, compiled, reference, reference_s, ratio, dict(info))
 
@@ -189,7 +195,11 @@ def load_stage_modules():
 
 @dataclass
 class Timing:
+    """Wall-time samples [s]; ``kernels``: GPU time per call [ms] of each kernel/copy name (CUDA, when
+    ``--kernel-times`` is on; empty otherwise)."""
+
     samples: np.ndarray
+    kernels: dict = field(default_factory=dict)
 
     @property
     def median(self) -> float:
@@ -230,8 +240,31 @@ def load_modules(modules: Sequence, device: str) -> tuple[float, bool]:
     return dt, _cache_files() > before
 
 
+# Per-kernel GPU times (Warp's activity timing, CUDA events per launch) after each timed stage; set by
+# ``run_cli(kernel_times=True)``. Off by default: recording adds launch overhead, so the wall times of
+# the timed loop are taken before it, never under it.
+KERNEL_TIMES = {"on": False, "calls": 3}
+
+
+def kernel_times(fn: Callable[[], None], device: str, calls: int = 3) -> dict:
+    """GPU time per call [ms] of every kernel, memcpy and memset ``fn`` issues on a CUDA ``device``,
+    summed by name over ``calls`` calls and divided by ``calls``; {name: ms}, largest first."""
+    wp.synchronize_device(device)
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMCPY | wp.TIMING_MEMSET | wp.TIMING_GRAPH)
+    try:
+        for _ in range(calls):
+            fn()
+    finally:
+        results = wp.timing_end()
+    acc: dict = {}
+    for r in results:
+        acc[r.name] = acc.get(r.name, 0.0) + r.elapsed / calls
+    return dict(sorted(acc.items(), key=lambda kv: -kv[1]))
+
+
 def time_calls(fn: Callable[[], None], device: Optional[str], repeats: int, warmup: int = 0) -> Timing:
-    """Wall time of ``fn()`` (followed by a device synchronization when ``device``), ``repeats`` times."""
+    """Wall time of ``fn()`` (followed by a device synchronization when ``device``), ``repeats`` times;
+    then, on CUDA with ``KERNEL_TIMES["on"]``, the per-kernel GPU times of a few more calls."""
     for _ in range(warmup):
         fn()
     if device is not None:
@@ -249,7 +282,10 @@ def time_calls(fn: Callable[[], None], device: Optional[str], repeats: int, warm
     finally:
         if gc_on:
             gc.enable()
-    return Timing(samples)
+    kern = {}
+    if KERNEL_TIMES["on"] and device is not None and str(device).startswith("cuda"):
+        kern = kernel_times(fn, device, KERNEL_TIMES["calls"])
+    return Timing(samples, kern)
 
 
 def measure(ctx: BenchContext, fn: Callable[[], None], modules: Sequence = ()) -> tuple[Timing, float, bool]:
@@ -681,7 +717,7 @@ def print_records(records: Sequence[Record], console=None) -> None:
     for r in records:
         tab.add_row(r.stage, r.device, str(r.n_intervals), str(r.nmono), _ms(r.median_s),
                     f"{_ms(r.p10_s)}-{_ms(r.p90_s)}", f"{r.compile_s:.3f}{'*' if r.compiled else ''}",
-                    _ms(r.reference_s), "-" if r.ratio is None else f"{r.ratio:.0f}x")
+                    _ms(r.reference_s), "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x"))
     console.print(tab)
     console.print(f"{records[0].repeats} repeats; load s: kernel-module load before the first call "
                   "(* = compiled, else from the kernel cache); ref: numpy reference in this process")
@@ -693,6 +729,20 @@ def print_records(records: Sequence[Record], console=None) -> None:
             rtf = ", ".join(f"{k} {v:.2f}x" for k, v in r.info["rtf"].items())
             console.print(f"{r.stage}: real-time factor (simulated s / wall s, one core) {rtf}; "
                           f"us/step " + ", ".join(f"{k} {v:.1f}" for k, v in r.info["us_per_step"].items()))
+    for r in records:
+        if "solver_procs" in r.info:  # planning_batch: the pool's run against the threads' run
+            i = r.info
+            console.print(f"{r.stage}: {i['solver_procs']} solver processes; certified {i['certified_pool']} "
+                          f"(threads {i['certified_threads']}) of {i['nworld']}, same status {i['same_status']}, "
+                          f"max |k diff| {i['max_k_diff']:.1e}; last call [ms] "
+                          + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in i["last_call_s"].items()))
+    for r in records:
+        if "kernels_ms" in r.info:  # --kernel-times: GPU time per call of each kernel (CUDA events)
+            k = r.info["kernels_ms"]
+            tail = f" nworld {r.info['nworld']}" if "nworld" in r.info else ""
+            console.print(f"{r.stage} n_int {r.n_intervals}{tail}: GPU {sum(k.values()):.3f} ms of "
+                          f"{1e3 * r.median_s:.3f} ms wall per call; "
+                          + ", ".join(f"{n} {v:.3f}" for n, v in list(k.items())[:8]), style="dim")
 
 
 def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", console=None) -> None:
@@ -730,6 +780,17 @@ def _int_list(s, what: str) -> tuple:
     return vals
 
 
+def _layouts(s: str) -> tuple:
+    from waitr_warp.errors import InputError
+    from waitr_warp.reachability.arena import LAYOUTS
+
+    out = tuple(x.strip() for x in str(s).split(",") if x.strip())
+    bad = [x for x in out if x not in LAYOUTS]
+    if bad or not out:
+        raise InputError("<command line>", "--arena-layout", s, f"expected a comma-separated subset of {', '.join(LAYOUTS)}")
+    return out
+
+
 def _dense_mode(dense_err) -> str:
     from waitr_warp.reachability.reach import dense_mode
 
@@ -740,7 +801,8 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16",
-            dense_err: str = "") -> list:
+            dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0,
+            arena_layout: str = "thread") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -755,12 +817,14 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     if opt_level is not None:  # Warp's compiler optimisation level (0-3; default -O3 on CUDA, -O2 on CPU)
         wp.config.optimization_level = int(opt_level)
     wp.init()
+    KERNEL_TIMES["on"] = bool(kernel_times)
     if cold:
         console.print(f"fresh kernel cache: {use_fresh_kernel_cache()}", style="dim")
     cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
-                      dense_err=_dense_mode(dense_err))
+                      dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs),
+                      layouts=_layouts(arena_layout))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -801,6 +865,12 @@ def main(argv=None) -> int:
     p.add_argument("--opt-level", type=int, default=None, choices=range(4),
                    help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)")
     p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
+    p.add_argument("--solver-procs", type=int, default=0,
+                   help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)")
+    p.add_argument("--arena-layout", default="thread",
+                   help="arena memory order(s) for rnea+constraints and batch: thread, interleaved or both")
+    p.add_argument("--kernel-times", action="store_true",
+                   help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage")
     a = p.parse_args(argv)
     try:
         run_cli(**vars(a))

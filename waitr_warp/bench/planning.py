@@ -3,6 +3,7 @@ iteration (registered into :mod:`waitr_warp.bench`)."""
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -13,11 +14,11 @@ from waitr_warp.bench import BenchContext, load_modules, register_stage, time_ca
 PLAN_NMONO = 8
 
 
-def _ready(ctx: BenchContext, n_t: int, nmono: int):
+def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread"):
     from waitr_warp.reachability import reach
 
     m = ctx.model
-    d = ctx.data(n_t, nmono)
+    d = ctx.data(n_t, nmono, layout)
     reach.trajectory(m, d)
     reach.fk(m, d)
     reach.volumes(m, d)
@@ -52,19 +53,24 @@ def stage_rnea(ctx: BenchContext) -> list:
     out = []
     for nmono in sorted(set(ctx.cfg.nmono) | {PLAN_NMONO}):
         for n_t in ctx.cfg.n_intervals:
-            m, d = _ready(ctx, n_t, nmono)
-            compile_s, compiled = load_modules((krnea, kcon), ctx.device)
+            for layout in ctx.cfg.layouts:
+                m, d = _ready(ctx, n_t, nmono, layout)
+                compile_s, compiled = load_modules((krnea, kcon), ctx.device)
 
-            def fn():
-                reach.rnea(m, d)
-                reach.constraints(m, d)
+                def fn():
+                    reach.rnea(m, d)
+                    reach.constraints(m, d)
 
-            timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
-            ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
-            out.append(ctx.record("rnea+constraints", n_t, nmono, timing, compile_s, compiled,
-                                  f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
-                                  ref_s, **d.flags()))
+                timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
+                ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
+                out.append(ctx.record("rnea+constraints" + _suffix(layout), n_t, nmono, timing, compile_s, compiled,
+                                      f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
+                                      ref_s, layout=layout, **d.flags()))
     return out
+
+
+def _suffix(layout: str) -> str:
+    return "" if layout == "thread" else f"/{layout}"
 
 
 @register_stage("slice+jacobian", "all active constraint values and Jacobians at k: 1 kernel + copy back")
@@ -169,34 +175,92 @@ def stage_batch(ctx: BenchContext) -> list:
     out = []
     for nworld in ctx.cfg.nworld:
         q0, qd0, qdd0, obs, ivs = _batch_problems(ctx, nworld)
-        for nmono in ctx.cfg.nmono:
-            for n_t in ctx.cfg.n_intervals:
-                m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
-                d = reach.make_data(m, n_t, nmono, nworld=nworld)
-                cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
-                singles = []
-                for w in range(nworld):
-                    mw = reach.make_model(ctx.arm, intervals=ivs[w], device=ctx.device)
-                    dw = reach.make_data(mw, n_t, nmono)
-                    singles.append((mw, dw, col.make_collision_data(mw, dw, obs[w])))
-                compile_s, compiled = load_modules((ktraj, kfk, krnea, kcon, kcol), ctx.device)
+        for nmono, n_t, layout in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals, ctx.cfg.layouts):
+            m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
+            d = reach.make_data(m, n_t, nmono, nworld=nworld, layout=layout)
+            cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
+            singles = []
+            for w in range(nworld):
+                mw = reach.make_model(ctx.arm, intervals=ivs[w], device=ctx.device)
+                dw = reach.make_data(mw, n_t, nmono)
+                singles.append((mw, dw, col.make_collision_data(mw, dw, obs[w])))
+            compile_s, compiled = load_modules((ktraj, kfk, krnea, kcon, kcol), ctx.device)
 
+            def fn():
+                reach.reach_all(m, d, q0, qd0, qdd0)
+                col.build(m, d, cd, check=False)
+
+            def seq():
+                for w, (mw, dw, cw) in enumerate(singles):
+                    reach.reach_all(mw, dw, q0[w], qd0[w], qdd0[w])
+                    col.build(mw, dw, cw, check=False)
+
+            reps = max(1, ctx.cfg.repeats)
+            timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
+            ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
+            rec = ctx.record(f"batch/nworld={nworld}{_suffix(layout)}", n_t, nmono, timing, compile_s, compiled,
+                             f"the same {nworld} worlds one after another (median of {reps})", ref.median,
+                             nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
+                             sequential_per_world_ms=1e3 * ref.median / nworld,
+                             con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
+            out.append(rec)
+    return out
+
+
+def batch_problems(nworld: int, seed: int = 0):
+    """``nworld`` random obstacle worlds, each moving (qd0 0.05 rad/s) toward a waypoint 0.2 rad along
+    its start-goal line: (worlds, q0, qd0, waypoints), arrays (nworld, 7)."""
+    from waitr_warp.scenes.worlds import generate_worlds
+
+    worlds = generate_worlds(nworld, seed=seed)
+    q0 = np.array([w.q_start for w in worlds])
+    qd0 = np.tile(np.full(7, 0.05), (nworld, 1))
+    wps = np.array([w.q_start + 0.2 * (w.q_goal - w.q_start) / np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
+    return worlds, q0, qd0, wps
+
+
+@register_stage("planning_batch", "one batched WAITR iteration of nworld worlds, NLPs in --solver-procs worker "
+                                  "processes (ratio: the same batch with the NLPs in threads, one after another)")
+def stage_planning_batch(ctx: BenchContext) -> list:
+    import os
+
+    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.planning.solve_pool import SolvePool
+
+    out = []
+    for nworld in ctx.cfg.nworld:
+        if nworld < 2:
+            continue
+        worlds, q0, qd0, wps = batch_problems(nworld)
+        procs = ctx.cfg.solver_procs or max(1, min(nworld, (os.cpu_count() or 2) - 1))
+        pool = SolvePool(procs)
+        try:
+            nm = ctx.cfg.nmono[0]
+            bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err)
+            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err,
+                              pool=pool)
+            bt.warmup()
+            bp.warmup()
+            got = {}
+
+            def run(planner, name):
                 def fn():
-                    reach.reach_all(m, d, q0, qd0, qdd0)
-                    col.build(m, d, cd, check=False)
+                    got[name] = planner.plan(q0, qd0, None, wps)
+                return fn
 
-                def seq():
-                    for w, (mw, dw, cw) in enumerate(singles):
-                        reach.reach_all(mw, dw, q0[w], qd0[w], qdd0[w])
-                        col.build(mw, dw, cw, check=False)
-
-                reps = max(1, ctx.cfg.repeats)
-                timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
-                ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
-                rec = ctx.record(f"batch/nworld={nworld}", n_t, nmono, timing, compile_s, compiled,
-                                 f"the same {nworld} worlds one after another (median of {reps})", ref.median,
-                                 nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
-                                 sequential_per_world_ms=1e3 * ref.median / nworld,
-                                 con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
-                out.append(rec)
+            reps = max(1, min(ctx.cfg.repeats, 5))
+            timing = time_calls(run(bp, "pool"), ctx.device, reps, 1)
+            ref = time_calls(run(bt, "threads"), ctx.device, max(1, min(reps, 3)), 0)
+        finally:
+            pool.close()
+        rp, rt = got["pool"], got["threads"]
+        same = [a.status == b.status for a, b in zip(rp, rt)]
+        dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rp, rt) if a.k is not None and b.k is not None]
+        br = {k: float(rp[0].times[k]) for k in ("reach", "collision", "ipopt", "recheck", "total")}
+        out.append(ctx.record(f"planning_batch/nworld={nworld}", worlds[0].planner.n_intervals, nm, timing, 0.0, False,
+                              f"the same batch, NLPs in threads one after another (median of {len(ref.samples)})",
+                              ref.median, nworld=nworld, solver_procs=procs,
+                              certified_pool=sum(r.ok for r in rp), certified_threads=sum(r.ok for r in rt),
+                              same_status=int(sum(same)), max_k_diff=max(dk) if dk else 0.0,
+                              last_call_s=br))
     return out

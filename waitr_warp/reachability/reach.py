@@ -309,13 +309,14 @@ class ReachData:
 
 
 def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS,
-              nworld: int = 1, dense_err: bool | str = False, **removed) -> ReachData:
+              nworld: int = 1, dense_err: bool | str = False, layout: str = "thread", **removed) -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
     n_intervals) with ``nmono`` terms per PZ (fixed capacities). The tracking errors are radii by
     default; ``dense_err`` keeps them in the dense affine error layer (per PZ 14 generators affine in
     k, kernels/pz.py NE): "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's
     composite error (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot)
-    in their box (|e_dot_j| <= eps_v), False / "" off."""
+    in their box (|e_dot_j| <= eps_v), False / "" off. ``layout``: the arena's memory order
+    (``arena.LAYOUTS``; "interleaved" coalesces a GPU warp's accesses; results are bitwise the same)."""
     reject_removed("make_data", removed)
     dense_err = dense_mode(dense_err)
     n_t = m.planner.n_intervals if n_t is None else n_t
@@ -328,7 +329,7 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     nr = nworld * n_t
     z = lambda: wp.zeros((nworld, m.n_q), dtype=wp.float64, device=dev)  # noqa: E731
     return ReachData(
-        arena=make_arena(nr, n_slots, nmono, tol, device=dev, dense_err=bool(dense_err)),
+        arena=make_arena(nr, n_slots, nmono, tol, device=dev, dense_err=bool(dense_err), layout=layout),
         n_t=n_t, nmono=nmono, nworld=nworld, dense_err=dense_err,
         q0=z(), qd0=z(), qdd0=z(),
         vol_gen=wp.zeros((nr, nv), dtype=wp.mat33d, device=dev),
