@@ -1,9 +1,9 @@
 """Dense affine error layer (``make_data(..., dense_err="er" | "box")``, issue 10 part 2): every PZ
 carries 14 tracking-error generators G_i(k) affine in k. Containment with the errors sampled at the
-corners of their box in the controller's convention (as tests/test_error_factors.py; "box": e, e_dot;
+corners of their box in the controller's convention (e = q_d - q, e_dot = qd_d - qd; "box": e, e_dot;
 "er": e and r = e_dot + K_r e, the set the controller guarantees) against the independent point dynamics, on torques, mismatch, w_M, q, the wrench and every constraint row; the device slice
 equals the host's ``eval_batch``; its subgradient matches finite differences; the layer is tighter
-than the radii and bad settings raise."""
+than the radii and bad settings (and the removed keyed layer's nmono_e) raise."""
 
 import dataclasses
 import math
@@ -97,8 +97,11 @@ def test_dense_sets_contain_true_values_at_error_corners(arm, rng, mode, tilt):
     assert sum(misses.values()) == 0, {a: b for a, b in misses.items() if b}
 
 
-def test_dense_slices_match_host_and_finite_differences(arm, rng):
-    _, m, d = _setup(arm, n_t=6)
+@pytest.mark.parametrize("dense", ["er", "box", ""])
+def test_dense_slices_match_host_and_finite_differences(arm, rng, dense):
+    """Device slices = host eval_batch, Jacobian = finite differences: both error layers and the radii
+    path ("", the default; this also ran on the removed keyed layer)."""
+    _, m, d = _setup(arm, n_t=6, dense=dense)
     assert_slices_match_host_and_fd(m, d, rng)
 
 
@@ -124,9 +127,18 @@ def test_dense_layer_is_tighter_than_radii_at_k0():
 
 
 def test_dense_bad_settings_raise(arm):
-    with pytest.raises(ValueError, match="choose one"):
-        make_arena(2, 4, nmono=4, nmono_e=8, dense_err=True)
+    from waitr_warp.errors import InputError
+    from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+    from waitr_warp.scenes.scenario import load_scenario
+
     m = R.model_with(arm, device="cpu", V_M=0.015)
+    w = load_scenario("scenarios/default.toml")
+    for make in (lambda: make_arena(2, 4, nmono=4, nmono_e=8), lambda: R.make_data(m, n_t=2, nmono=4, nmono_e=8),
+                 lambda: WaitrPlanner(w, nmono_e=56), lambda: BatchPlanner([w], nmono_e=56)):
+        with pytest.raises(InputError, match="nmono_e.*removed.*dense_err='er'"):
+            make()
+    with pytest.raises(TypeError, match="unexpected keyword argument 'nmono_f'"):
+        R.make_data(m, n_t=2, nmono=4, nmono_f=8)
     with pytest.raises(ValueError, match="off, er or box"):
         R.make_data(m, n_t=2, nmono=4, dense_err="yes")
     # (e, r) factors need eps_v = 2 K_r eps_p (ARMOUR eq. 10); other bounds must use "box"

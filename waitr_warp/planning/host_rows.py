@@ -75,11 +75,7 @@ def gather_rows(m, d, cd, con_rows: np.ndarray, col_rows: np.ndarray, slot0: int
     """Gather the listed constraint rows (flattened (w * n_t + t) * NCON + c) and collision pairs
     (flattened pair indices of ``cd``) of the arena in ``d`` into one :class:`PackedRows` (host).
 
-    One launch per kind, one device-to-host copy per array. The keyed error layer (``nmono_e`` > 0)
-    is not supported here (its terms are sliced by other rules): a ValueError."""
-    if int(d.arena.nmono_e) > 0:
-        raise ValueError("host-side slicing does not support the keyed error layer (nmono_e > 0); "
-                         "use the dense layer (dense_err='er') or the default radii")
+    One launch per kind, one device-to-host copy per array."""
     dev = m.device
     A = d.arena
     cap = int(A.key.shape[2])
