@@ -49,6 +49,13 @@ H_NONE = wp.constant(wp.float64(1e300))
 
 
 @wp.func
+def unflatten_pair(r: int, n_v: int, n_o: int) -> wp.vec3i:
+    """Flattened pair index (t * n_v + v) * n_o + o -> (t, v, o) (t the arena row w * n_t + interval)."""
+    tv = r // n_o
+    return wp.vec3i(tv // n_v, tv % n_v, r % n_o)
+
+
+@wp.func
 def _row_inf(A: Arena, t: int, s: int, n: wp.vec3d) -> wp.float64:
     """Lower bound over the box K of n . P(k) for the vector PZ in slot s (radius included)."""
     c0 = A.coef[t, s, 0]
@@ -205,13 +212,10 @@ def slice_collision(
     jac (n_rows, n_k) = -A_{i*} dc/dk. h < 0: certified collision-free (see the module docstring).
     """
     i = wp.tid()
-    r = rows[i]
-    n_o = hn.shape[2]
-    n_v = hn.shape[1]
-    o = r % n_o
-    tv = r // n_o
-    v = tv % n_v
-    t = tv // n_v
+    tvo = unflatten_pair(rows[i], hn.shape[1], hn.shape[2])
+    t = tvo[0]
+    v = tvo[1]
+    o = tvo[2]
     s = slot0 + v
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]

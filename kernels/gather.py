@@ -11,6 +11,7 @@ half-space rows (collision rows).
 
 import warp as wp
 
+from .collision import unflatten_pair
 from .layout import CON, NCON
 from .pz import NE, NEC, Arena
 
@@ -79,13 +80,10 @@ def gather_collision_rows(
     centre's terms key/coef (n_rows, cap) (zero past cnt[i]) and the pair's half-space rows
     n_out/b_out (n_rows, row cap), nr[i] of them in use (see kernels/collision.py)."""
     i = wp.tid()
-    r = rows[i]
-    n_o = hn.shape[2]
-    n_v = hn.shape[1]
-    o = r % n_o
-    tv = r // n_o
-    v = tv % n_v
-    t = tv // n_v
+    tvo = unflatten_pair(rows[i], hn.shape[1], hn.shape[2])
+    t = tvo[0]
+    v = tvo[1]
+    o = tvo[2]
     s = slot0 + v
     n = A.cnt[t, s]
     cnt[i] = n
