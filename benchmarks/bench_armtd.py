@@ -6,7 +6,8 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2          # 20 scenes: 2 per box count
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
-    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals / + stall stop
+    .venv/bin/python benchmarks/bench_armtd.py --ablate --variants armtd5,armtd6   # before/after the IPOPT stall stop
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
@@ -51,11 +52,11 @@ def main():
     ap.add_argument("--compare", action="store_true",
                     help="run each scene with the planner before the speed-ups and with the defaults, side by side")
     ap.add_argument("--ablate", action="store_true",
-                    help="run each scene with armtd4's planner (fixed_normals=False, fallback=False, restarts=0), "
-                         "with the fallback only, fallback + restart, and the defaults (fixed normals, fallback, "
-                         "restart), in turn")
+                    help="run each scene with armtd4's planner (fixed_normals=False, fallback=False, restarts=0, "
+                         "stall_iters=0), with the fallback only, fallback + restart, armtd5 (fixed normals, fallback, "
+                         "restart; stall_iters=0) and the defaults (armtd6: + IPOPT's stall stop), in turn")
     ap.add_argument("--variants", default=None,
-                    help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5")
+                    help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5,armtd6")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
@@ -78,9 +79,10 @@ def main():
     variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
                 "after": {}} if a.compare else {"": {}}
     if a.ablate:
-        variants = {"armtd4": dict(fixed_normals=False, fallback=False, restarts=0),
-                    "fallback": dict(fixed_normals=False, restarts=0), "restart": dict(fixed_normals=False),
-                    "armtd5": {}}
+        variants = {"armtd4": dict(fixed_normals=False, fallback=False, restarts=0, stall_iters=0),
+                    "fallback": dict(fixed_normals=False, restarts=0, stall_iters=0),
+                    "restart": dict(fixed_normals=False, stall_iters=0), "armtd5": dict(stall_iters=0),
+                    "armtd6": {}}
         if a.variants:
             variants = {k: variants[k] for k in a.variants.split(",")}
     results = {v: [] for v in variants}

@@ -577,3 +577,53 @@ def test_restart_after_a_stalled_solve(model, monkeypatch):
             sim.follow(q0, qd0, on.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
             assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
     assert n_on >= 2 and n_off == 0
+
+
+def test_stall_stop_callback_and_plans_certified(model, monkeypatch):
+    """IPOPT's stall stop (ArmtdPlanner(stall_iters)): the per-iteration callback keeps IPOPT going
+    while the best row-feasible cost drops by a relative 1e-4 and stops it after ``stall_iters`` flat
+    iterations (never without a feasible point, never when off); on real states with an aggressive
+    setting (1 iteration) the stop fires (User_Requested_Stop) and every plan still passes the
+    re-check and clears the boxes in MuJoCo playback (exact cylinders, 1 ms steps)."""
+    import waitr_warp.armtd.planner as P
+    from waitr_warp.armtd.run import Playback
+
+    nlp = P._LazyNLP.__new__(P._LazyNLP)
+    nlp.stall_iters = 3
+    assert nlp.intermediate(0, 0)  # no feasible point yet
+    nlp.best_x, nlp.best_cost = np.zeros(7), 1.0
+    got = []
+    for it, c in enumerate([1.0, 0.5, 0.4999999, 0.4999999, 0.4999999, 0.4999999]):
+        nlp.best_cost = c
+        got.append(nlp.intermediate(0, it))
+    assert got == [True, True, True, True, False, False], got
+    off = P._LazyNLP.__new__(P._LazyNLP)
+    off.best_x, off.best_cost = np.zeros(7), 1.0
+    assert all(off.intermediate(0, it) for it in range(50))
+    with pytest.raises(ValueError, match="stall_iters"):
+        ArmtdPlanner([], stall_iters=-1)
+
+    real, codes = P._solve, []
+
+    def record(nlp, *a, **k):
+        x = real(nlp, *a, **k)
+        codes.append(getattr(nlp, "ipopt_code", None))
+        return x
+
+    monkeypatch.setattr(P, "_solve", record)
+    scene = random_scene(22, 0, model)
+    s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    pl = ArmtdPlanner(scene.obstacles, settings=s, stall_iters=1)
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    n_ok = 0
+    for i in range(4):
+        q0, qd0 = scene.start + 0.1 * i * u, 0.3 * i * u
+        r = pl.plan(q0, qd0, q0 + u)[0]
+        if r.ok:
+            n_ok += 1
+            assert pl.recheck(0, r.k)[0]
+            sim = Playback(pl.m.arm, pl.m.volumes, pl.m.pairs, scene.obstacles, q0)
+            sim.follow(q0, qd0, pl.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
+            assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+    assert 5 in codes, codes  # User_Requested_Stop: the callback stopped IPOPT
+    assert n_ok >= 1

@@ -91,6 +91,11 @@ class ArmtdPlanner:
         restarts: when IPOPT ends unsolved, one more solve starts from the lowest-cost point among
             this many random points of [-1, 1]^n (a fixed sequence) and the visited ones whose
             working-set and limit rows all hold (0: no restart).
+        stall_iters: stop IPOPT (status User_Requested_Stop, so the restart and the fallback follow)
+            when it has visited a row-feasible point and the best such point's cost has not dropped by
+            a relative 1e-4 over this many IPOPT iterations (a zig-zag on the non-smooth rows near a
+            box otherwise runs to the 60-iteration cap); 0: off. A speed heuristic only: the re-check
+            decides on whatever point is planned.
         half_spaces: :func:`waitr_warp.armtd.model.reach`'s argument (None: boxed rows of the pairs
             the axis-aligned test separates only with ``settings.sliced`` False).
         (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False`` is the
@@ -104,7 +109,7 @@ class ArmtdPlanner:
                  hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
                  lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None,
                  acceptable: bool = True, fixed_normals: bool = True, fallback: bool = True,
-                 restarts: int = 32):
+                 restarts: int = 32, stall_iters: int = 10):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -121,6 +126,9 @@ class ArmtdPlanner:
         self.acceptable = bool(acceptable)
         self.fixed_normals, self.fallback = bool(fixed_normals), bool(fallback)
         self.restarts = max(int(restarts), 0)
+        if isinstance(stall_iters, bool) or not isinstance(stall_iters, (int, np.integer)) or stall_iters < 0:
+            raise ValueError(f"stall_iters = {stall_iters!r}: must be an integer >= 0 (0: off)")
+        self.stall_iters = int(stall_iters)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -246,7 +254,7 @@ class ArmtdPlanner:
                     spare = []
                     break
                 x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol,
-                           self.acceptable)
+                           self.acceptable, self.stall_iters)
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
                 if self.fallback and getattr(nlp, "best_x", None) is not None:
@@ -261,7 +269,7 @@ class ArmtdPlanner:
                     if xs is not None and remaining > 0.01:
                         nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
                         x = _solve(nlp, res, n, n_con, xs, remaining, self.margin, self.hessian, self.lazy,
-                                   self.ipopt_tol, self.acceptable)
+                                   self.ipopt_tol, self.acceptable, self.stall_iters)
                         t_cb += nlp.t_callbacks
                         n_eval += nlp.n_eval
                         if self.fallback and getattr(nlp, "best_x", None) is not None:
@@ -430,6 +438,19 @@ class _LazyNLP(_NLP):
         return self._vv
 
     n_values = 0
+    stall_iters = 0
+    _ref = (np.inf, 0)  # (best cost when it last dropped by a relative 1e-4, IPOPT iteration then)
+
+    def intermediate(self, alg_mod, iter_count, *args):
+        """IPOPT's per-iteration callback: False (stop) once the best row-feasible cost has not
+        dropped by a relative 1e-4 for ``stall_iters`` iterations (0: never stop)."""
+        if not self.stall_iters or self.best_x is None:
+            return True
+        ref, it0 = self._ref
+        if self.best_cost < ref - 1e-4 * abs(ref) or not np.isfinite(ref):
+            self._ref = (self.best_cost, iter_count)
+            return True
+        return iter_count - it0 < self.stall_iters
 
 
 class _CostHessianNLP(_LazyNLP):
@@ -464,7 +485,7 @@ OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_i
 
 
 def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str,
-           lazy: bool = True, tol: float = 1e-4, acceptable: bool = True):
+           lazy: bool = True, tol: float = 1e-4, acceptable: bool = True, stall_iters: int = 0):
     """IPOPT on ``nlp`` from k_init (or 0), bounds x in [-1, 1]; fills res and returns x (None on error
     or when IPOPT's wall-time limit cut it off). With no rows the separable minimiser, clipped."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
@@ -476,6 +497,7 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
     nlp.__class__ = {(True, True): _CostHessianNLP, (True, False): _EagerCostHessianNLP,
                      (False, True): _LazyNLP, (False, False): _NLP}[(hessian == "cost", lazy)]
     if lazy:
+        nlp.stall_iters = int(stall_iters)
         nlp.track_margin = 0.0  # the re-check's bound (IPOPT's is -margin): a start on it still counts
     prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                            cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
