@@ -96,6 +96,14 @@ class ArmtdPlanner:
             a relative 1e-4 over this many IPOPT iterations (a zig-zag on the non-smooth rows near a
             box otherwise runs to the 60-iteration cap); 0: off. A speed heuristic only: the re-check
             decides on whatever point is planned.
+        stall_first: after a stall stop, re-check the best row-feasible point IPOPT visited first and
+            skip the restart when it passes (IPOPT had not improved on it for ``stall_iters``
+            iterations); False: the restart runs after every unsolved solve (armtd5).
+        ipopt_options: extra IPOPT options {name: value}, set after the defaults (:data:`OPTIONS`).
+        shortcut: before each IPOPT solve, evaluate the rows at the cost's minimiser over the box (the
+            cost is separable: the clipped per-joint minimiser); when all hold (<= -margin) that point
+            is the NLP's optimum and IPOPT is not run (the working-set rounds and the re-check follow
+            as after a solve).
         half_spaces: :func:`waitr_warp.armtd.model.reach`'s argument (None: boxed rows of the pairs
             the axis-aligned test separates only with ``settings.sliced`` False).
         (``select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False`` is the
@@ -109,7 +117,8 @@ class ArmtdPlanner:
                  hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
                  lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None,
                  acceptable: bool = True, fixed_normals: bool = True, fallback: bool = True,
-                 restarts: int = 32, stall_iters: int = 10):
+                 restarts: int = 32, stall_iters: int = 10, stall_first: bool = True,
+                 ipopt_options: dict | None = None, shortcut: bool = True):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -129,6 +138,9 @@ class ArmtdPlanner:
         if isinstance(stall_iters, bool) or not isinstance(stall_iters, (int, np.integer)) or stall_iters < 0:
             raise ValueError(f"stall_iters = {stall_iters!r}: must be an integer >= 0 (0: off)")
         self.stall_iters = int(stall_iters)
+        self.stall_first = bool(stall_first)
+        self.ipopt_options = tuple((ipopt_options or {}).items())
+        self.shortcut = bool(shortcut)
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
@@ -233,6 +245,15 @@ class ArmtdPlanner:
             x, t_cb, n_eval, rounds, n_work = None, 0.0, 0, 0, 0
             spare = []  # (cost, x): the best row-feasible point IPOPT visited in each round
             restarted = False
+            cache = {}
+
+            def checked(xc, w=w, cache=cache):
+                """The re-check of x (cached: a point is checked once per plan)."""
+                key = np.asarray(xc, float).tobytes()
+                if key not in cache:
+                    cache[key] = self.recheck(w, xc)
+                return cache[key]
+
             while True:
                 rounds += 1
                 geo, gcs, _ = self._slicers(cr[keep_c], sr[keep_s])
@@ -254,13 +275,15 @@ class ArmtdPlanner:
                     spare = []
                     break
                 x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol,
-                           self.acceptable, self.stall_iters)
+                           self.acceptable, self.stall_iters, self.ipopt_options, self.shortcut)
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
                 if self.fallback and getattr(nlp, "best_x", None) is not None:
                     spare.append((nlp.best_cost, nlp.best_x))
                 if (self.restarts and not restarted and x is not None
-                        and getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED):
+                        and getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED
+                        and not (self.stall_first and nlp.ipopt_code == IPOPT_USER_STOP and spare
+                                 and checked(min(spare, key=lambda p: p[0])[1])[0])):
                     # IPOPT stalled: one more solve from the lowest-cost start among random points of
                     # K (and the best point it visited) whose working-set rows all hold
                     restarted = True
@@ -269,7 +292,8 @@ class ArmtdPlanner:
                     if xs is not None and remaining > 0.01:
                         nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
                         x = _solve(nlp, res, n, n_con, xs, remaining, self.margin, self.hessian, self.lazy,
-                                   self.ipopt_tol, self.acceptable, self.stall_iters)
+                                   self.ipopt_tol, self.acceptable, self.stall_iters, self.ipopt_options,
+                                   self.shortcut)
                         t_cb += nlp.t_callbacks
                         n_eval += nlp.n_eval
                         if self.fallback and getattr(nlp, "best_x", None) is not None:
@@ -295,14 +319,17 @@ class ArmtdPlanner:
             # IPOPT's point first, then the best row-feasible point it visited (lowest cost first)
             tried += [xs for _, xs in sorted(spare, key=lambda p: p[0])[:2]
                       if not any(np.array_equal(xs, y) for y in tried)]
+            if self.stall_first and getattr(nlp, "ipopt_code", 0) == IPOPT_USER_STOP and len(tried) > 1:
+                # a stall stop: IPOPT's current iterate did not improve on the best visited point
+                tried = tried[1:] + tried[:1]
             why = ""
             for j, xc in enumerate(tried):
-                ok, why_j = self.recheck(w, xc)
+                ok, why_j = checked(xc)
                 why = why or why_j
                 total = time.perf_counter() - t_start
                 if ok and total <= self.time_limit:
                     res.k, res.status = xc, "certified"
-                    res.fallback = j > 0
+                    res.fallback = x is None or not np.array_equal(xc, x)
                     break
                 elif ok:
                     res.status, res.reason = "timeout", f"time limit: certified after {total:.3f} s"
@@ -480,12 +507,15 @@ ACCEPTABLE = (("acceptable_iter", 4), ("acceptable_tol", 1e10), ("acceptable_dua
               ("acceptable_obj_change_tol", 1e-4))
 #: IPOPT statuses of a solved problem (Solve_Succeeded, Solved_To_Acceptable_Level)
 IPOPT_SOLVED = (0, 1)
+#: IPOPT's User_Requested_Stop (the stall stop of ``_LazyNLP.intermediate``)
+IPOPT_USER_STOP = 5
 OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_iter", 60),
            ("mu_strategy", "adaptive"))
 
 
 def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str,
-           lazy: bool = True, tol: float = 1e-4, acceptable: bool = True, stall_iters: int = 0):
+           lazy: bool = True, tol: float = 1e-4, acceptable: bool = True, stall_iters: int = 0, extra=(),
+           shortcut: bool = False):
     """IPOPT on ``nlp`` from k_init (or 0), bounds x in [-1, 1]; fills res and returns x (None on error
     or when IPOPT's wall-time limit cut it off). With no rows the separable minimiser, clipped."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
@@ -499,10 +529,19 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
     if lazy:
         nlp.stall_iters = int(stall_iters)
         nlp.track_margin = 0.0  # the re-check's bound (IPOPT's is -margin): a start on it still counts
+    if shortcut:
+        # the cost is a separable convex quadratic, so its minimiser over [-1, 1]^n is the clipped
+        # per-joint one; when every row IPOPT would see holds there it is the NLP's optimum
+        den = nlp.g ** 2
+        xs = np.clip(np.divide(nlp.g * (nlp.wp - nlp.q0), den, out=np.zeros(n), where=den > 0), -1, 1)
+        if nlp.constraints(xs).max() <= -margin:
+            nlp.ipopt_code = 0
+            res.ipopt_status, res.cost = "separable minimiser feasible (IPOPT not run)", nlp.objective(xs)
+            return xs
     prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
                            cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
     opts = OPTIONS + (ACCEPTABLE if acceptable else ()) + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
-                      ("max_wall_time", float(max(remaining - 0.02, 0.01))))
+                      ("max_wall_time", float(max(remaining - 0.02, 0.01)))) + tuple(extra)
     for key, val in opts:
         prob.add_option(key, val)
     try:
