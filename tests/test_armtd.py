@@ -627,3 +627,49 @@ def test_stall_stop_callback_and_plans_certified(model, monkeypatch):
             assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
     assert 5 in codes, codes  # User_Requested_Stop: the callback stopped IPOPT
     assert n_ok >= 1
+
+
+def test_separable_minimiser_shortcut_is_the_optimum_and_certified(model):
+    """ArmtdPlanner(shortcut=True): where every row holds at the cost's box minimiser (the clipped
+    per-joint minimiser of ||q(t_f; k) - q_des||^2, computed here from final_affine) the plan is that
+    point, IPOPT (shortcut off) finds no lower cost, and the plan passes the re-check and MuJoCo
+    playback; with a box put where that plan's wrist ends, the shortcut is not taken and any plan is
+    certified and clear."""
+    from waitr_warp.armtd.run import Playback
+    from waitr_warp.armtd.trajectory import final_affine
+
+    s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    scene = random_scene(2, 0, model)
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    q0, qd0 = scene.start, 1.0 * u
+
+    def minimiser(pl, wp):
+        f0, f1 = final_affine(pl.d.q0[0], pl.d.qd0[0], pl.d.ca[0], pl.d.dka[0], s.t_plan, s.t_final)
+        return np.clip((wp - f0) / f1, -1, 1), f0 + f1 * np.clip((wp - f0) / f1, -1, 1)
+
+    def clear(pl, obstacles, r):
+        assert pl.recheck(0, r.k)[0]
+        sim = Playback(pl.m.arm, pl.m.volumes, pl.m.pairs, obstacles, q0)
+        sim.follow(q0, qd0, pl.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
+        assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+
+    on = ArmtdPlanner(scene.obstacles, settings=s)
+    off = ArmtdPlanner(scene.obstacles, settings=s, shortcut=False)
+    wp = q0 + u
+    r_on, r_off = on.plan(q0, qd0, wp)[0], off.plan(q0, qd0, wp)[0]
+    assert r_on.ok and r_off.ok
+    assert r_on.ipopt_status.startswith("separable"), r_on.ipopt_status
+    xs, q_end = minimiser(on, wp)
+    np.testing.assert_allclose(r_on.k, xs, atol=1e-12)
+    assert r_off.cost >= r_on.cost - 1e-9
+    clear(on, scene.obstacles, r_on)
+    # a box where the shortcut plan's wrist cylinder ends (its centre, URDF frame of wrist_roll_link)
+    R, p = urdf_fk(q_end)[6]
+    box = (p + R @ np.array([0.0139, 0.0, 0.0]), np.array([0.1, 0.1, 0.1]))
+    obstacles = list(scene.obstacles) + [box]
+    blocked = ArmtdPlanner(obstacles, settings=s)
+    r_b = blocked.plan(q0, qd0, wp)[0]
+    assert not r_b.ipopt_status.startswith("separable"), r_b.ipopt_status
+    assert not blocked.recheck(0, xs)[0]
+    if r_b.ok:
+        clear(blocked, obstacles, r_b)
