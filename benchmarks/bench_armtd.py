@@ -7,7 +7,7 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals / + stall stop
-    .venv/bin/python benchmarks/bench_armtd.py --ablate --variants armtd5,armtd6   # before/after the IPOPT stall stop
+    .venv/bin/python benchmarks/bench_armtd.py --ablate --variants armtd5,armtd6   # before/after armtd6's solver changes
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
@@ -53,8 +53,9 @@ def main():
                     help="run each scene with the planner before the speed-ups and with the defaults, side by side")
     ap.add_argument("--ablate", action="store_true",
                     help="run each scene with armtd4's planner (fixed_normals=False, fallback=False, restarts=0, "
-                         "stall_iters=0), with the fallback only, fallback + restart, armtd5 (fixed normals, fallback, "
-                         "restart; stall_iters=0) and the defaults (armtd6: + IPOPT's stall stop), in turn")
+                         "stall_iters=0, stall_first=False, shortcut=False), with the fallback only, fallback + restart, "
+                         "armtd5 (fixed normals, fallback, restart) and the defaults (armtd6: + IPOPT's stall stop, "
+                         "the re-check before a restart, the separable-minimiser shortcut), in turn")
     ap.add_argument("--variants", default=None,
                     help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5,armtd6")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
@@ -79,10 +80,10 @@ def main():
     variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
                 "after": {}} if a.compare else {"": {}}
     if a.ablate:
-        variants = {"armtd4": dict(fixed_normals=False, fallback=False, restarts=0, stall_iters=0),
-                    "fallback": dict(fixed_normals=False, restarts=0, stall_iters=0),
-                    "restart": dict(fixed_normals=False, stall_iters=0), "armtd5": dict(stall_iters=0),
-                    "armtd6": {}}
+        a5 = dict(stall_iters=0, stall_first=False, shortcut=False)  # armtd5's planner
+        variants = {"armtd4": dict(a5, fixed_normals=False, fallback=False, restarts=0),
+                    "fallback": dict(a5, fixed_normals=False, restarts=0),
+                    "restart": dict(a5, fixed_normals=False), "armtd5": a5, "armtd6": {}}
         if a.variants:
             variants = {k: variants[k] for k in a.variants.split(",")}
     results = {v: [] for v in variants}
