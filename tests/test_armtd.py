@@ -613,7 +613,7 @@ def test_stall_stop_callback_and_plans_certified(model, monkeypatch):
     monkeypatch.setattr(P, "_solve", record)
     scene = random_scene(22, 0, model)
     s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
-    pl = ArmtdPlanner(scene.obstacles, settings=s, stall_iters=1)
+    pl = ArmtdPlanner(scene.obstacles, settings=s, stall_iters=1, shortcut=False)  # IPOPT runs on every state
     u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
     n_ok = 0
     for i in range(4):
@@ -627,6 +627,15 @@ def test_stall_stop_callback_and_plans_certified(model, monkeypatch):
             assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
     assert 5 in codes, codes  # User_Requested_Stop: the callback stopped IPOPT
     assert n_ok >= 1
+    # stall_first=False: the restart follows every stall stop, so more solves for the same states
+    n_first = len(codes)
+    codes.clear()
+    late = ArmtdPlanner(scene.obstacles, settings=s, stall_iters=1, stall_first=False, shortcut=False)
+    for i in range(4):
+        q0, qd0 = scene.start + 0.1 * i * u, 0.3 * i * u
+        r = late.plan(q0, qd0, q0 + u)[0]
+        assert not r.ok or late.recheck(0, r.k)[0]
+    assert n_first < len(codes), (n_first, len(codes))
 
 
 def test_separable_minimiser_shortcut_is_the_optimum_and_certified(model):
