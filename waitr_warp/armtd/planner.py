@@ -323,7 +323,7 @@ class ArmtdPlanner:
                 # a stall stop: IPOPT's current iterate did not improve on the best visited point
                 tried = tried[1:] + tried[:1]
             why = ""
-            for j, xc in enumerate(tried):
+            for xc in tried:
                 ok, why_j = checked(xc)
                 why = why or why_j
                 total = time.perf_counter() - t_start
