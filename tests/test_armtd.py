@@ -577,3 +577,108 @@ def test_restart_after_a_stalled_solve(model, monkeypatch):
             sim.follow(q0, qd0, on.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
             assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
     assert n_on >= 2 and n_off == 0
+
+
+def test_stall_stop_callback_and_plans_certified(model, monkeypatch):
+    """IPOPT's stall stop (ArmtdPlanner(stall_iters)): the per-iteration callback keeps IPOPT going
+    while the best row-feasible cost drops by a relative 1e-4 and stops it after ``stall_iters`` flat
+    iterations (never without a feasible point, never when off); on real states with an aggressive
+    setting (1 iteration) the stop fires (User_Requested_Stop) and every plan still passes the
+    re-check and clears the boxes in MuJoCo playback (exact cylinders, 1 ms steps)."""
+    import waitr_warp.armtd.planner as P
+    from waitr_warp.armtd.run import Playback
+
+    nlp = P._LazyNLP.__new__(P._LazyNLP)
+    nlp.stall_iters = 3
+    assert nlp.intermediate(0, 0)  # no feasible point yet
+    nlp.best_x, nlp.best_cost = np.zeros(7), 1.0
+    got = []
+    for it, c in enumerate([1.0, 0.5, 0.4999999, 0.4999999, 0.4999999, 0.4999999]):
+        nlp.best_cost = c
+        got.append(nlp.intermediate(0, it))
+    assert got == [True, True, True, True, False, False], got
+    off = P._LazyNLP.__new__(P._LazyNLP)
+    off.best_x, off.best_cost = np.zeros(7), 1.0
+    assert all(off.intermediate(0, it) for it in range(50))
+    with pytest.raises(ValueError, match="stall_iters"):
+        ArmtdPlanner([], stall_iters=-1)
+
+    real, codes = P._solve, []
+
+    def record(nlp, *a, **k):
+        x = real(nlp, *a, **k)
+        codes.append(getattr(nlp, "ipopt_code", None))
+        return x
+
+    monkeypatch.setattr(P, "_solve", record)
+    scene = random_scene(22, 0, model)
+    s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    pl = ArmtdPlanner(scene.obstacles, settings=s, stall_iters=1, shortcut=False)  # IPOPT runs on every state
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    n_ok = 0
+    for i in range(4):
+        q0, qd0 = scene.start + 0.1 * i * u, 0.3 * i * u
+        r = pl.plan(q0, qd0, q0 + u)[0]
+        if r.ok:
+            n_ok += 1
+            assert pl.recheck(0, r.k)[0]
+            sim = Playback(pl.m.arm, pl.m.volumes, pl.m.pairs, scene.obstacles, q0)
+            sim.follow(q0, qd0, pl.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
+            assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+    assert 5 in codes, codes  # User_Requested_Stop: the callback stopped IPOPT
+    assert n_ok >= 1
+    # stall_first=False: the restart follows every stall stop, so more solves for the same states
+    n_first = len(codes)
+    codes.clear()
+    late = ArmtdPlanner(scene.obstacles, settings=s, stall_iters=1, stall_first=False, shortcut=False)
+    for i in range(4):
+        q0, qd0 = scene.start + 0.1 * i * u, 0.3 * i * u
+        r = late.plan(q0, qd0, q0 + u)[0]
+        assert not r.ok or late.recheck(0, r.k)[0]
+    assert n_first < len(codes), (n_first, len(codes))
+
+
+def test_separable_minimiser_shortcut_is_the_optimum_and_certified(model):
+    """ArmtdPlanner(shortcut=True): where every row holds at the cost's box minimiser (the clipped
+    per-joint minimiser of ||q(t_f; k) - q_des||^2, computed here from final_affine) the plan is that
+    point, IPOPT (shortcut off) finds no lower cost, and the plan passes the re-check and MuJoCo
+    playback; with a box put where that plan's wrist ends, the shortcut is not taken and any plan is
+    certified and clear."""
+    from waitr_warp.armtd.run import Playback
+    from waitr_warp.armtd.trajectory import final_affine
+
+    s = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
+    scene = random_scene(2, 0, model)
+    u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
+    q0, qd0 = scene.start, 1.0 * u
+
+    def minimiser(pl, wp):
+        f0, f1 = final_affine(pl.d.q0[0], pl.d.qd0[0], pl.d.ca[0], pl.d.dka[0], s.t_plan, s.t_final)
+        return np.clip((wp - f0) / f1, -1, 1), f0 + f1 * np.clip((wp - f0) / f1, -1, 1)
+
+    def clear(pl, obstacles, r):
+        assert pl.recheck(0, r.k)[0]
+        sim = Playback(pl.m.arm, pl.m.volumes, pl.m.pairs, obstacles, q0)
+        sim.follow(q0, qd0, pl.ka(0, r.k), 0.0, s.t_final, s.t_plan, s.t_final)
+        assert not [e for e in sim.events if e["kind"] != "joint_limit"], sim.events
+
+    on = ArmtdPlanner(scene.obstacles, settings=s)
+    off = ArmtdPlanner(scene.obstacles, settings=s, shortcut=False)
+    wp = q0 + u
+    r_on, r_off = on.plan(q0, qd0, wp)[0], off.plan(q0, qd0, wp)[0]
+    assert r_on.ok and r_off.ok
+    assert r_on.ipopt_status.startswith("separable"), r_on.ipopt_status
+    xs, q_end = minimiser(on, wp)
+    np.testing.assert_allclose(r_on.k, xs, atol=1e-12)
+    assert r_off.cost >= r_on.cost - 1e-9
+    clear(on, scene.obstacles, r_on)
+    # a box where the shortcut plan's wrist cylinder ends (its centre, URDF frame of wrist_roll_link)
+    R, p = urdf_fk(q_end)[6]
+    box = (p + R @ np.array([0.0139, 0.0, 0.0]), np.array([0.1, 0.1, 0.1]))
+    obstacles = list(scene.obstacles) + [box]
+    blocked = ArmtdPlanner(obstacles, settings=s)
+    r_b = blocked.plan(q0, qd0, wp)[0]
+    assert not r_b.ipopt_status.startswith("separable"), r_b.ipopt_status
+    assert not blocked.recheck(0, xs)[0]
+    if r_b.ok:
+        clear(blocked, obstacles, r_b)
