@@ -69,6 +69,18 @@ def _warm(_):
     return os.getpid()
 
 
+def solve_chunk(tasks: list) -> list:
+    """Several tasks in one worker call (one round trip for the chunk); a task that raises gives
+    its own solver_error output, the others still run."""
+    out = []
+    for t in tasks:
+        try:
+            out.append(solve_task(t))
+        except Exception as e:  # noqa: BLE001 - a failed solve brakes its world, never the batch
+            out.append(SolveOutput(None, "solver_error", f"{type(e).__name__}: {e}", "", None, 0, 0.0, 0.0))
+    return out
+
+
 def solve_task(task: SolveTask) -> SolveOutput:
     """Run one task (in a worker, or inline): IPOPT on the host-sliced rows (see planner._solve)."""
     from waitr_warp.planning.host_rows import HostRows
@@ -128,21 +140,25 @@ class SolvePool:
                     os.environ[k] = v
 
     def solve(self, tasks: list) -> list:
+        # chunks of about a quarter of the tasks per worker: a few round trips per worker (each costs
+        # a pickle and a pipe hop in the parent), while a slow solve still leaves others to balance
+        size = max(1, len(tasks) // (4 * self.procs))
+        chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
         try:
-            futs = [self._ex.submit(solve_task, t) for t in tasks]
+            futs = [self._ex.submit(solve_chunk, c) for c in chunks]
         except BrokenProcessPool:  # a worker died between iterations: a fresh pool, then the same tasks
             self._ex.shutdown(wait=False, cancel_futures=True)
             self._start()
-            futs = [self._ex.submit(solve_task, t) for t in tasks]
+            futs = [self._ex.submit(solve_chunk, c) for c in chunks]
         out, broken = [], False
-        for f in futs:
+        for f, c in zip(futs, chunks):
             try:
-                out.append(f.result())
+                out.extend(f.result())
             except BrokenProcessPool as e:
                 broken = True
-                out.append(SolveOutput(None, "solver_error", f"solve worker died: {e}", "", None, 0, 0.0, 0.0))
+                out.extend(SolveOutput(None, "solver_error", f"solve worker died: {e}", "", None, 0, 0.0, 0.0) for _ in c)
             except Exception as e:  # noqa: BLE001 - a failed solve brakes its world, never the batch
-                out.append(SolveOutput(None, "solver_error", f"{type(e).__name__}: {e}", "", None, 0, 0.0, 0.0))
+                out.extend(SolveOutput(None, "solver_error", f"{type(e).__name__}: {e}", "", None, 0, 0.0, 0.0) for _ in c)
         if broken:  # replace the dead pool for the next iteration
             self._ex.shutdown(wait=False, cancel_futures=True)
             self._start()
