@@ -33,7 +33,7 @@ gpu_seq() {
   if has bench; then timeout "${BENCH_S:-420}" python3 -c "$PY
 from waitr_warp.bench import main
 sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch}',
-               '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
+               '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '${REPEATS:-10}',
                '--no-tightness', '--no-reference', '--kernel-times', '--arena-layout', '${LAYOUTS:-thread,interleaved}', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
   if has gpustudy; then timeout "${GSTUDY_S:-240}" python3 -c "$PY
 from waitr_warp.cli import main
@@ -54,7 +54,7 @@ gpu_seq &
 has bench && ( timeout "$LIM" python3 -c "$PY
 from waitr_warp.bench import main
 sys.exit(main(['--device', 'cpu', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',
-               '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '10',
+               '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '${REPEATS:-10}',
                '--no-tightness', '--no-reference']))" > "$OUT/bench_cpu.txt" 2>&1 ) &
 has study && ( timeout --signal=TERM "${STUDY_S:-480}" python3 -c "$PY
 from waitr_warp.cli import main
