@@ -28,7 +28,7 @@ import sys
 import tempfile
 import time
 
-MODULES = ["trajectory", "fk", "rnea", "constraints", "collision", "pz_program"]
+MODULES = ["trajectory", "fk", "rnea", "constraints", "collision", "gather", "pz_program"]
 
 _CHILD = r"""
 import json, os, sys, time
