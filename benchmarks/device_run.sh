@@ -34,7 +34,7 @@ gpu_seq() {
 from waitr_warp.bench import main
 sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '${REPEATS:-10}',
-               '--no-tightness', '--no-reference', '--kernel-times', '--arena-layout', '${LAYOUTS:-thread,interleaved}', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
+               '--no-tightness', '--no-reference', '--kernel-times', '--arena-layout', '${LAYOUTS:-thread,interleaved}', '--block-dim', '${BLOCKS:-0,256}', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
   if has gpustudy; then timeout "${GSTUDY_S:-240}" python3 -c "$PY
 from waitr_warp.cli import main
 sys.argv = ['waitr', 'study', '--random', '${GSTUDY_N:-16}', '--seed', '0', '--max-iterations', '20', '--methods',

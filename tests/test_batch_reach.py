@@ -240,3 +240,34 @@ def test_interleaved_arena_layout_gives_identical_results(arm, dense):
             assert b is None
             continue
         assert np.array_equal(a, b), name
+
+
+def test_block_size_spreads_threads_over_the_sms(arm):
+    assert R.spread_block(40, 132) == 32  # one world: the smallest block
+    assert R.spread_block(4000, 132) == 32  # 100 worlds x 40 intervals: 125 blocks for 132 SMs
+    assert R.spread_block(8000, 132) == 64
+    assert R.spread_block(100000, 132) == 256  # capped at Warp's default
+    assert -(-8000 // R.spread_block(8000, 132)) <= 132  # never more blocks than needed to fill the SMs
+    with pytest.raises(ValueError, match="multiple of 32"):
+        R.make_data(R.make_model(arm), 4, 8, block=40)
+
+
+@pytest.mark.skipif(not __import__("warp").is_cuda_available(), reason="no CUDA device on this machine")
+@pytest.mark.parametrize("layout", ["thread", "interleaved"])
+def test_cuda_block_size_and_layout_change_no_result(arm, layout):
+    """On CUDA: Warp's 256-thread blocks, blocks spread over the SMs, and either arena layout give
+    the same arena, rows and sups bit for bit."""
+    from waitr_warp.reachability.arena import read_arena
+
+    ivs = [intervals_from_percent(arm.nominal, p) for p in (3.0, 6.0, 4.0)]
+    rng = np.random.default_rng(4)
+    q0, qd0 = rng.uniform(-1, 1, (3, 7)), rng.uniform(-0.3, 0.3, (3, 7))
+    got = []
+    for block, lay in ((256, "thread"), (0, layout)):
+        m = R.make_model(arm, intervals=ivs, device="cuda:0")
+        d = R.make_data(m, 8, 8, nworld=3, layout=lay, block=block)
+        R.reach_all(m, d, q0, qd0, np.zeros((3, 7)))
+        H = read_arena(d.arena)
+        got.append((H.key, H.coef, H.cnt, H.rad, H.flags, d.con_sup.numpy(), d.wm.numpy()))
+    for a, b in zip(*got):
+        assert np.array_equal(a, b)

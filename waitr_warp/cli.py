@@ -165,6 +165,7 @@ def bench(
     kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
     solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
     arena_layout: str = typer.Option("thread", help=H("Arena memory order(s) timed by rnea+constraints and batch: thread, interleaved or thread,interleaved.")),
+    block_dim: str = typer.Option("0", help=H("CUDA block size(s) of the per-interval kernels for rnea+constraints and batch: 0 (spread over the SMs) and/or multiples of 32, e.g. 0,256.")),
     nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
 ):
     """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
@@ -184,7 +185,7 @@ def bench(
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
                 tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
                 dense_err=dense_err, kernel_times=kernel_times, solver_procs=solver_procs,
-                arena_layout=arena_layout)
+                arena_layout=arena_layout, block_dim=block_dim)
     except (InputError, WaitrError) as e:
         _fail(e)
 

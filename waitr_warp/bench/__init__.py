@@ -84,7 +84,8 @@ class BenchConfig:
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
     nworld: batch sizes of the ``batch`` and ``planning_batch`` stages; solver_procs: worker
     processes of ``planning_batch`` (0: one per core but one, at most nworld); layouts: arena memory
-    orders timed by ``rnea+constraints`` and ``batch`` (reachability.arena.LAYOUTS);
+    orders timed by ``rnea+constraints`` and ``batch`` (reachability.arena.LAYOUTS); blocks: their
+    CUDA block sizes (0: spread over the SMs, reach.block_dim);
     q0 [rad], qd0 [rad/s], qdd0 [rad/s^2]: initial desired state (a level-tray pose, moving).
     """
 
@@ -103,6 +104,7 @@ class BenchConfig:
     dense_err: str = ""
     solver_procs: int = 0
     layouts: tuple = ("thread",)
+    blocks: tuple = (0,)
 
 
 class BenchContext:
@@ -133,13 +135,13 @@ class BenchContext:
             self._model = make_model(self.arm, device=self.device)
         return self._model
 
-    def data(self, n_t: int, nmono: int, layout: str = "thread"):
-        """ReachData for (n_t, nmono) (arena ``layout``) with the configured initial state set."""
-        key = (n_t, nmono, layout)
+    def data(self, n_t: int, nmono: int, layout: str = "thread", block: int = 0):
+        """ReachData for (n_t, nmono) (arena ``layout``, CUDA ``block``) with the configured initial state set."""
+        key = (n_t, nmono, layout, block)
         if key not in self._data:
             from waitr_warp.reachability.reach import make_data, set_initial_state
 
-            d = make_data(self.model, n_t, nmono, dense_err=self.cfg.dense_err, layout=layout)
+            d = make_data(self.model, n_t, nmono, dense_err=self.cfg.dense_err, layout=layout, block=block)
             set_initial_state(self.model, d, self.cfg.q0, self.cfg.qd0, self.cfg.qdd0)
             self._data[key] = d
         return self._data[key]
@@ -780,6 +782,18 @@ def _int_list(s, what: str) -> tuple:
     return vals
 
 
+def _blocks(s: str) -> tuple:
+    from waitr_warp.errors import InputError
+
+    try:
+        out = tuple(int(x) for x in str(s).split(",") if x.strip())
+    except ValueError:
+        out = ()
+    if not out or any(b < 0 or b > 1024 or b % 32 for b in out):
+        raise InputError("<command line>", "--block-dim", s, "expected 0 (spread over the SMs) or multiples of 32 up to 1024")
+    return out
+
+
 def _layouts(s: str) -> tuple:
     from waitr_warp.errors import InputError
     from waitr_warp.reachability.arena import LAYOUTS
@@ -802,7 +816,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16",
             dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0,
-            arena_layout: str = "thread") -> list:
+            arena_layout: str = "thread", block_dim: str = "0") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -824,7 +838,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
                       dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs),
-                      layouts=_layouts(arena_layout))
+                      layouts=_layouts(arena_layout), blocks=_blocks(block_dim))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -869,6 +883,8 @@ def main(argv=None) -> int:
                    help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)")
     p.add_argument("--arena-layout", default="thread",
                    help="arena memory order(s) for rnea+constraints and batch: thread, interleaved or both")
+    p.add_argument("--block-dim", default="0",
+                   help="CUDA block size(s) of the per-interval kernels for rnea+constraints and batch (0: spread over the SMs)")
     p.add_argument("--kernel-times", action="store_true",
                    help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage")
     a = p.parse_args(argv)

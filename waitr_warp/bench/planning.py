@@ -14,11 +14,11 @@ from waitr_warp.bench import BenchContext, load_modules, register_stage, time_ca
 PLAN_NMONO = 8
 
 
-def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread"):
+def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread", block: int = 0):
     from waitr_warp.reachability import reach
 
     m = ctx.model
-    d = ctx.data(n_t, nmono, layout)
+    d = ctx.data(n_t, nmono, layout, block)
     reach.trajectory(m, d)
     reach.fk(m, d)
     reach.volumes(m, d)
@@ -53,8 +53,8 @@ def stage_rnea(ctx: BenchContext) -> list:
     out = []
     for nmono in sorted(set(ctx.cfg.nmono) | {PLAN_NMONO}):
         for n_t in ctx.cfg.n_intervals:
-            for layout in ctx.cfg.layouts:
-                m, d = _ready(ctx, n_t, nmono, layout)
+            for layout, block in itertools.product(ctx.cfg.layouts, ctx.cfg.blocks):
+                m, d = _ready(ctx, n_t, nmono, layout, block)
                 compile_s, compiled = load_modules((krnea, kcon), ctx.device)
 
                 def fn():
@@ -63,14 +63,14 @@ def stage_rnea(ctx: BenchContext) -> list:
 
                 timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
                 ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
-                out.append(ctx.record("rnea+constraints" + _suffix(layout), n_t, nmono, timing, compile_s, compiled,
-                                      f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
-                                      ref_s, layout=layout, **d.flags()))
+                out.append(ctx.record("rnea+constraints" + _suffix(layout, block), n_t, nmono, timing, compile_s,
+                                      compiled, f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
+                                      ref_s, layout=layout, block=block, **d.flags()))
     return out
 
 
-def _suffix(layout: str) -> str:
-    return "" if layout == "thread" else f"/{layout}"
+def _suffix(layout: str, block: int = 0) -> str:
+    return ("" if layout == "thread" else f"/{layout}") + (f"/block{block}" if block else "")
 
 
 @register_stage("slice+jacobian", "all active constraint values and Jacobians at k: 1 kernel + copy back")
@@ -175,9 +175,10 @@ def stage_batch(ctx: BenchContext) -> list:
     out = []
     for nworld in ctx.cfg.nworld:
         q0, qd0, qdd0, obs, ivs = _batch_problems(ctx, nworld)
-        for nmono, n_t, layout in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals, ctx.cfg.layouts):
+        for nmono, n_t, layout, block in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals, ctx.cfg.layouts,
+                                                           ctx.cfg.blocks):
             m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
-            d = reach.make_data(m, n_t, nmono, nworld=nworld, layout=layout)
+            d = reach.make_data(m, n_t, nmono, nworld=nworld, layout=layout, block=block)
             cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
             singles = []
             for w in range(nworld):
@@ -198,7 +199,7 @@ def stage_batch(ctx: BenchContext) -> list:
             reps = max(1, ctx.cfg.repeats)
             timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
             ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
-            rec = ctx.record(f"batch/nworld={nworld}{_suffix(layout)}", n_t, nmono, timing, compile_s, compiled,
+            rec = ctx.record(f"batch/nworld={nworld}{_suffix(layout, block)}", n_t, nmono, timing, compile_s, compiled,
                              f"the same {nworld} worlds one after another (median of {reps})", ref.median,
                              nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
                              sequential_per_world_ms=1e3 * ref.median / nworld,

@@ -279,6 +279,9 @@ class ReachData:
             vec3d box half-widths [m].
         wm: (nworld * n_t, n_q) model-mismatch bounds w_M [N m].
         con_sup: (nworld * n_t, NCON) sup over K of every constraint row (table: kernels/rows.py).
+        block: CUDA threads per block of the per-(world, interval) kernels (trajectory, FK, volumes,
+            PZ-RNEA, constraints): 0 spreads them over the GPU's SMs (see :func:`block_dim`), N > 0
+            fixes it (256 is Warp's default). Ignored on the CPU; results are the same either way.
     """
 
     arena: Arena
@@ -294,6 +297,7 @@ class ReachData:
     con_sup: wp.array = None
     nworld: int = 1
     dense_err: str = ""
+    block: int = 0
 
     @property
     def n_rows(self) -> int:
@@ -309,15 +313,20 @@ class ReachData:
 
 
 def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS,
-              nworld: int = 1, dense_err: bool | str = False, layout: str = "thread", **removed) -> ReachData:
+              nworld: int = 1, dense_err: bool | str = False, layout: str = "thread", block: int = 0,
+              **removed) -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
     n_intervals) with ``nmono`` terms per PZ (fixed capacities). The tracking errors are radii by
     default; ``dense_err`` keeps them in the dense affine error layer (per PZ 14 generators affine in
     k, kernels/pz.py NE): "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's
     composite error (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot)
     in their box (|e_dot_j| <= eps_v), False / "" off. ``layout``: the arena's memory order
-    (``arena.LAYOUTS``; "interleaved" coalesces a GPU warp's accesses; results are bitwise the same)."""
+    (``arena.LAYOUTS``; "interleaved" coalesces a GPU warp's accesses; results are bitwise the same).
+    ``block``: CUDA threads per block of the per-interval kernels (0: spread over the SMs; see
+    :class:`ReachData`)."""
     reject_removed("make_data", removed)
+    if block < 0 or block > 1024 or block % 32:
+        raise ValueError(f"block must be 0 (spread over the SMs) or a multiple of 32 up to 1024, got {block}")
     dense_err = dense_mode(dense_err)
     n_t = m.planner.n_intervals if n_t is None else n_t
     if n_t < 1:
@@ -330,7 +339,7 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     z = lambda: wp.zeros((nworld, m.n_q), dtype=wp.float64, device=dev)  # noqa: E731
     return ReachData(
         arena=make_arena(nr, n_slots, nmono, tol, device=dev, dense_err=bool(dense_err), layout=layout),
-        n_t=n_t, nmono=nmono, nworld=nworld, dense_err=dense_err,
+        n_t=n_t, nmono=nmono, nworld=nworld, dense_err=dense_err, block=int(block),
         q0=z(), qd0=z(), qdd0=z(),
         vol_gen=wp.zeros((nr, nv), dtype=wp.mat33d, device=dev),
         vol_box=wp.zeros((nr, nv), dtype=wp.vec3d, device=dev), n_slots=n_slots,
@@ -372,10 +381,30 @@ def set_initial_state(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
         wp.copy(dst, wp.array(a, dtype=wp.float64, device=m.device))
 
 
+def block_dim(m: ReachModel, d: ReachData) -> int | None:
+    """Threads per CUDA block for the kernels with one long serial thread per (world, interval).
+
+    With Warp's default of 256, the 40 threads of one world fill one block on one SM and 100 worlds
+    x 40 intervals fill 16 blocks, i.e. 16 of an H100's 132 SMs, each thread's local memory shared
+    by 8 warps of one SM. ``d.block`` = 0 picks the smallest multiple of 32 (at most 256) that
+    spreads the ``nworld * n_t`` threads over every SM; None on the CPU (no blocks)."""
+    dev = wp.get_device(m.device)
+    if not dev.is_cuda:
+        return None
+    return int(d.block) if d.block else spread_block(d.nworld * d.n_t, int(dev.sm_count))
+
+
+def spread_block(n_threads: int, sm_count: int) -> int:
+    """The smallest multiple of 32 in [32, 256] with ceil(n_threads / block) >= sm_count blocks
+    when there are enough threads (one block per SM), else 32."""
+    per_sm = -(-int(n_threads) // max(1, int(sm_count)))
+    return int(min(256, max(32, 32 * -(-per_sm // 32))))
+
+
 def trajectory(m: ReachModel, d: ReachData):
     """Trajectory PZs (q, qd, qd_a, qdd_a) and cos/sin q per world and interval: one launch."""
     d.arena.flags.zero_()
-    wp.launch(ktraj.trajectory_pz, dim=(d.nworld, d.n_t), device=m.device,
+    wp.launch(ktraj.trajectory_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
               inputs=[m.kr, m.t_f, m.eps_p, m.eps_v, m.k_r, m.taylor_order, _err_mode(m, d), d.q0, d.qd0,
                       d.qdd0],
               outputs=[d.arena])
@@ -383,7 +412,7 @@ def trajectory(m: ReachModel, d: ReachData):
 
 def fk(m: ReachModel, d: ReachData):
     """World rotations/origins of the link frames and the contact frame per world and interval."""
-    wp.launch(kfk.fk_pz, dim=(d.nworld, d.n_t), device=m.device, inputs=[m.rfix, m.pfix, d.n_t],
+    wp.launch(kfk.fk_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d), inputs=[m.rfix, m.pfix, d.n_t],
               outputs=[d.arena])
 
 
@@ -396,7 +425,7 @@ def volumes(m: ReachModel, d: ReachData, gen_slot0: int = -1, res=None):
         if gen_slot0 >= 0:
             raise ValueError("gen_slot0 >= 0 needs a res array")
         res = wp.zeros((1, 1), dtype=wp.vec3d, device=m.device)
-    wp.launch(kfk.volumes_pz, dim=(d.nworld, d.n_t), device=m.device,
+    wp.launch(kfk.volumes_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
               inputs=[m.vol_frame, m.vol_mid, m.vol_gen, d.n_t, int(gen_slot0)],
               outputs=[d.arena, d.vol_gen, d.vol_box, res])
 
@@ -419,7 +448,7 @@ def rnea(m: ReachModel, d: ReachData):
     """PZ-RNEA (nominal and interval parameters): joint torques and the contact wrench per world and interval."""
     if d.n_slots < L.N_SLOTS:
         raise ValueError(f"the arena has {d.n_slots} slots, PZ-RNEA needs {L.N_SLOTS}")
-    wp.launch(krnea.rnea_pz, dim=(d.nworld, d.n_t), device=m.device,
+    wp.launch(krnea.rnea_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
               inputs=[m.rfix, m.pfix, m.gravity, m.m_mid, m.m_rad, m.c_mid, m.c_rad, m.i_mid, m.i_rad,
                       m.armature, d.n_t], outputs=[d.arena])
 
@@ -427,7 +456,7 @@ def rnea(m: ReachModel, d: ReachData):
 def constraints(m: ReachModel, d: ReachData):
     """Constraint PZs (separation, slip, tip, torque limits with the robust-input bound, joint limits)
     and their sup over the whole box K (``d.con_sup``, (nworld * n_t, NCON)): two launches."""
-    wp.launch(kcon.constraints_pz, dim=(d.nworld, d.n_t), device=m.device,
+    wp.launch(kcon.constraints_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
               inputs=[m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, m.q_lo, m.q_hi, m.qd_lim, d.n_t],
               outputs=[d.arena, d.wm])
     wp.launch(kcon.constraint_sup, dim=(d.nworld, d.n_t, L.NCON), device=m.device, inputs=[d.n_t, d.arena],
