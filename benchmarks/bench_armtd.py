@@ -8,6 +8,7 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals / + stall stop
     .venv/bin/python benchmarks/bench_armtd.py --ablate --variants armtd5,armtd6   # before/after armtd6's solver changes
+    .venv/bin/python benchmarks/bench_armtd.py --sl-steps 1,0.5,0.25   # straight-line waypoint lookahead A/B [rad]
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
@@ -58,6 +59,9 @@ def main():
                          "the re-check before a restart, the separable-minimiser shortcut), in turn")
     ap.add_argument("--variants", default=None,
                     help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5,armtd6")
+    ap.add_argument("--sl-steps", default=None,
+                    help="comma-separated straight-line waypoint steps [rad, max norm ahead of q] run in turn for "
+                         "each scene with the default planner (variants sl<step>); default: run.SL_STEP")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
@@ -67,7 +71,7 @@ def main():
     wp.config.quiet = True
     from waitr_warp.armtd.model import ArmtdSettings, make_model
     from waitr_warp.armtd.planner import ArmtdPlanner
-    from waitr_warp.armtd.run import run_trial
+    from waitr_warp.armtd.run import SL_STEP, run_trial
     from waitr_warp.armtd.scene import random_scene
 
     if a.time_limit is not None and not a.time_limit > 0:
@@ -86,6 +90,18 @@ def main():
                     "restart": dict(a5, fixed_normals=False), "armtd5": a5, "armtd6": {}}
         if a.variants:
             variants = {k: variants[k] for k in a.variants.split(",")}
+    steps = {v: SL_STEP for v in variants}
+    if a.sl_steps:
+        if a.ablate or a.compare:
+            ap.error("--sl-steps runs the default planner: not with --ablate or --compare")
+        try:
+            vals = [float(x) for x in a.sl_steps.split(",")]
+        except ValueError:
+            ap.error(f"--sl-steps = {a.sl_steps!r}: comma-separated numbers [rad]")
+        if not all(np.isfinite(x) and x > 0 for x in vals):
+            ap.error(f"--sl-steps = {a.sl_steps!r}: every step must be > 0 rad")
+        variants = {f"sl{x:g}": {} for x in vals}
+        steps = {f"sl{x:g}": x for x in vals}
     results = {v: [] for v in variants}
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()
@@ -95,7 +111,7 @@ def main():
             rec = stages[v]
             r = run_trial(s, hlp=a.hlp, settings=settings,
                           planner=ArmtdPlanner(s.obstacles, settings=settings, **kw),
-                          log=lambda it, res, rec=rec: rec.append(res.times))
+                          log=lambda it, res, rec=rec: rec.append(res.times), sl_step=steps[v])
             r["n_obstacles"] = len(s.obstacles)
             r["variant"] = v
             results[v].append(r)

@@ -26,6 +26,7 @@ from . import trajectory as T
 from .planner import ArmtdPlanner
 
 GOAL_TOLERANCE = math.pi / 30  # every joint within this of the goal [rad], at rest
+SL_STEP = 1.0  # straight-line waypoint distance ahead of q [rad, max norm]; the paper gives none
 
 
 def _with_self_pairs(xml: str, geoms: list) -> str:
@@ -94,12 +95,17 @@ class Playback:
 
 
 class StraightLineHLP:
-    """Waypoint on the straight joint-space line to the goal, ``step`` [rad] (max norm) ahead."""
+    """Waypoint on the straight joint-space line from q to the goal, ``step`` [rad] (max norm) ahead of q,
+    or the goal itself when it is nearer. goal: (n_q,) [rad]; cont: (n_q,) bool, the continuous joints,
+    on which the line takes the shorter way round (wrapped difference in [-pi, pi))."""
 
-    def __init__(self, goal, cont, step: float = 1.0):
-        self.goal, self.cont, self.step = np.asarray(goal, float), cont, float(step)
+    def __init__(self, goal, cont, step: float = SL_STEP):
+        if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+            raise ValueError(f"straight-line step = {step!r}: must be a finite number > 0 [rad]")
+        self.goal, self.cont, self.step = np.asarray(goal, float), np.asarray(cont, bool), float(step)
 
     def waypoint(self, q):
+        """(n_q,) waypoint [rad] for the configuration q (n_q,) [rad], in q's unwrapped coordinates."""
         d = wrap_diff(self.goal - q, self.cont)
         n = np.abs(d).max()
         return q + (d if n <= self.step else d * (self.step / n))
@@ -107,13 +113,14 @@ class StraightLineHLP:
 
 def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
               max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
-              hlp_options=None, warm_start: bool = False) -> dict:
+              hlp_options=None, warm_start: bool = False, sl_step: float = SL_STEP) -> dict:
     """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
     RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
     violations, times, path). ``hlp_options``: RrtOptions, a dict or a "key=value,..." string (rrt only).
     When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false).
     ``warm_start``: IPOPT starts from the executing plan's k^a (in the new K^a's coordinates,
-    clipped), else from the centre of K^a."""
+    clipped), else from the centre of K^a. ``sl_step``: the straight-line waypoint's distance ahead of
+    the current q [rad, max norm] (StraightLineHLP; also the RRT's fallback line)."""
     t_wall = time.perf_counter()
     pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
     m = pl.m
@@ -122,15 +129,15 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     cont = ~np.isfinite(arm.lower)
     pl.warmup(scene.start)
     if hlp == "sl":
-        H = StraightLineHLP(scene.goal, cont)
-        hlp_info = {}
+        H = StraightLineHLP(scene.goal, cont, sl_step)
+        hlp_info = {"sl_step": float(sl_step)}
     elif hlp == "rrt":
         from .rrt import PathFollowerHLP, RrtOptions, RrtPlanner
 
         opt = hlp_options if isinstance(hlp_options, RrtOptions) else (
             RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
         r = RrtPlanner(m, scene.obstacles, opt).plan(scene.start, scene.goal)
-        H = PathFollowerHLP(r["path"], cont, opt.lookahead) if r["found"] else StraightLineHLP(scene.goal, cont)
+        H = PathFollowerHLP(r["path"], cont, opt.lookahead) if r["found"] else StraightLineHLP(scene.goal, cont, sl_step)
         hlp_info = {k: v for k, v in r.items() if k != "path"}
         hlp_info["path"] = r["path"].tolist() if r["found"] else None
         hlp_info["options"] = {k: getattr(opt, k) for k in opt.__dataclass_fields__}
@@ -214,5 +221,5 @@ def run_spec(spec: dict) -> dict:
     cfg = spec["cfg"]
     scene = load_scene(spec["path"]) if spec.get("path") else random_scene(spec["index"], spec["seed"])
     scene.name = spec["world"]
-    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options") if cfg.get(k) is not None}
+    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step") if cfg.get(k) is not None}
     return run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)
