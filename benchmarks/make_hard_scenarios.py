@@ -119,6 +119,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0, help="scene generator seed")
     ap.add_argument("--hlp", choices=("sl", "rrt"), default="sl")
     ap.add_argument("--hlp-options", default="", help="RRT options key=value,... (waitr_warp/armtd/rrt.py RrtOptions)")
+    ap.add_argument("--sl-step", type=float, default=None,
+                    help="straight-line waypoint step [rad, max norm] (default waitr_warp.armtd.run.SL_STEP)")
     ap.add_argument("--only", default="", help="comma-separated substrings of scene names to run")
     ap.add_argument("--json", type=Path, default=None, help="write the per-scene results here")
     a = ap.parse_args()
@@ -138,7 +140,7 @@ def main():
     rows = []
     for p in paths:
         s = load_scene(p)
-        r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options)
+        r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options, **({} if a.sl_step is None else {"sl_step": a.sl_step}))
         rows.append(r)
         h = r["hlp_info"]
         extra = (f"  path {'found' if h.get('found') else 'NOT found'} in {h.get('time_s', 0):.1f} s" if a.hlp == "rrt" else "")
