@@ -1,5 +1,11 @@
 """Free-space ARMTD closed loop (no boxes): per joint the clipped minimiser of ||q(t_f;k) - q_des||^2 over
-K^a (eq. 36-37), the SL waypoint, the goal check of run.run_trial; path length from 1 ms samples."""
+K^a (eq. 36-37; in free space this is the exact optimum of the separable cost), the SL waypoint and the goal
+check of run.run_trial, path length from 1 ms samples; no joint-limit rows. Prints per lookahead the goals,
+MNPD, NPD median/max, the share of path length moving away from the goal and the mean iterations, then
+compares with a bench_armtd.py JSON (a run at the default 1 rad lookahead).
+
+    .venv/bin/python benchmarks/notes/armtd7_free_space.py runs/armtd6_random100.json   # ~40 s
+"""
 import sys, json, math
 import numpy as np
 from waitr_warp.armtd.model import ArmtdSettings, make_model
