@@ -270,3 +270,20 @@ def test_long_trials_start_first():
               {"cfg": {"hlp": "rrt", "max_iterations": None}}]
     assert [S.iteration_cap(s) for s in capped] == [5, 1000, 0]
     assert S.longest_first(capped) == [capped[1], capped[0], capped[2]]
+
+
+def test_resume_removes_half_written_records_of_dead_writers(tmp_path):
+    """A worker of a killed study can end between writing <trial>.<pid>.tmp and renaming it; the
+    next run's resume deletes such files of processes that are gone and keeps a live writer's."""
+    out = tmp_path / "study"
+    specs = S.make_specs(out, METHODS, n_random=1, seed=0)
+    trials = Path(specs[0]["out"]).parent
+    trials.mkdir(parents=True, exist_ok=True)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = trials / f"{Path(specs[0]['out']).stem}.{dead.pid}.tmp"
+    live = trials / f"{Path(specs[0]['out']).stem}.{os.getpid()}.tmp"
+    stale.write_text("{")
+    live.write_text("{")
+    assert S.resume(specs) == (0, 0)
+    assert not stale.exists() and live.exists()

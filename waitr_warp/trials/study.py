@@ -150,7 +150,31 @@ def resume(specs: list[dict], rerun: bool = False) -> tuple[int, int]:
                          "use a new --out, or --rerun to run those trials again")
     for s, _ in changed:
         Path(s["out"]).unlink()
+    for folder in {Path(s["out"]).parent for s in specs}:
+        remove_stale_tmp(folder)
     return done, len(changed)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_tmp(folder: Path) -> list[Path]:
+    """Delete the half-written records (``<trial>.<pid>.tmp``, see _write_result) whose writer process
+    is gone (a worker of a killed study can end between its write and its rename); returns them."""
+    gone = []
+    for f in Path(folder).glob("*.tmp"):
+        pid = f.suffixes[-2][1:] if len(f.suffixes) >= 2 else ""
+        if pid.isdigit() and not _alive(int(pid)):
+            f.unlink(missing_ok=True)
+            gone.append(f)
+    return gone
 
 
 def error_record(spec: dict, kind: str, detail: str, started_at: float | None = None, **extra) -> dict:
