@@ -187,26 +187,29 @@ def test_resume_after_kill(tmp_path):
     trial is on disk; the rerun runs only the missing trials and the study ends complete. Every
     version of every trial file seen from the kill to the end of the rerun is recorded: a trial run
     twice (by the rerun, or by a worker of the killed study still running) shows as a second version."""
-    out = tmp_path / "study"
-    expected = {Path(s["out"]).name for s in S.make_specs(out, METHODS, n_random=2, seed=0)}
-    assert len(expected) == 4
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    t_start = time.time()
-    p = subprocess.Popen(_study_cmd(out, workers=2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    try:
-        deadline = time.time() + 240
-        while not _trial_files(out):
-            assert p.poll() is None, f"study ended (rc {p.returncode}) before the kill: {p.stderr.read()[-2000:]}"
-            assert time.time() < deadline, "no trial finished within 240 s"
-            time.sleep(0.05)
-        p.send_signal(signal.SIGKILL)
-    finally:
-        p.kill()
-        p.wait()
-        p.stderr.close()
-    time.sleep(1.5)  # pool workers notice the lost parent within 0.5 s and exit without writing more
-    first = _trial_files(out)
-    assert 1 <= len(first) < len(expected), sorted(first)
+    for attempt in range(3):  # the kill must land between trials; on a starved host it may come too late
+        out = tmp_path / f"study{attempt}"
+        expected = {Path(s["out"]).name for s in S.make_specs(out, METHODS, n_random=2, seed=0)}
+        assert len(expected) == 4
+        t_start = time.time()
+        p = subprocess.Popen(_study_cmd(out, workers=2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+        try:
+            deadline = time.time() + 240
+            while not _trial_files(out):
+                assert p.poll() is None, f"study ended (rc {p.returncode}) before the kill: {p.stderr.read()[-2000:]}"
+                assert time.time() < deadline, "no trial finished within 240 s"
+                time.sleep(0.05)
+            p.send_signal(signal.SIGKILL)
+        finally:
+            p.kill()
+            p.wait()
+            p.stderr.close()
+        time.sleep(1.5)  # pool workers notice the lost parent within 0.5 s and exit without writing more
+        first = _trial_files(out)
+        if len(first) < len(expected):
+            break
+    assert 1 <= len(first) < len(expected), f"every trial was on disk before the kill, 3 times: {sorted(first)}"
     for data in first.values():
         assert json.loads(data)["started_at"] >= t_start - 1  # complete, valid results only
     seen = {name: {data} for name, data in first.items()}
