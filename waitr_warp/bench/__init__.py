@@ -554,11 +554,13 @@ def _pz_bounds(H, slot: int):
 
 def _pz_slice(H, slot: int, k: np.ndarray):
     """Polynomial part at k (n_k, 7) and radius of a slot: (n_t, n_k, w), (n_t, w)."""
+    from waitr_warp.reachability.arena import key_exponents
+
     w = int(H.wid[0, slot])
     key = H.key[:, slot, :].astype(np.int64)  # (n_t, M)
     coef = H.coef[:, slot, :, :w]  # (n_t, M, w)
     valid = np.arange(key.shape[1])[None, :] < H.cnt[:, slot][:, None]
-    alpha = (key[:, :, None] >> (4 * np.arange(k.shape[1]))[None, None, :]) & 15  # (n_t, M, 7)
+    alpha = key_exponents(key, k.shape[1])  # (n_t, M, 7)
     mono = np.prod(k[None, :, None, :] ** alpha[:, None, :, :], axis=3)  # (n_t, n_k, M)
     mono = np.where(valid[:, None, :], mono, 0.0)
     return np.einsum("tkm,tmw->tkw", mono, coef), H.rad[:, slot, :w]

@@ -25,12 +25,14 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from waitr_warp.kernels import collision as kcol
 from waitr_warp.kernels import gather as kg
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import pz as kpz
+from waitr_warp.reachability.arena import key_exponents
 
-#: value of a pair without half-space rows (as kernels/collision.py H_NONE): never certified
-H_NONE = 1e300
+#: value of a pair without half-space rows (the device's): never certified
+H_NONE = float(kcol.H_NONE)
 
 
 @dataclass
@@ -52,10 +54,6 @@ class PackedRows:
     col_n: np.ndarray
     col_b: np.ndarray
     col_nr: np.ndarray
-
-    @property
-    def n(self) -> int:
-        return int(self.con_key.shape[0] + self.col_key.shape[0])
 
     def take(self, con: slice, col: slice) -> "PackedRows":
         """The rows con (constraint) and col (collision) of this pack, as a pack of their own (copies)."""
@@ -110,12 +108,6 @@ def gather_rows(m, d, cd, con_rows: np.ndarray, col_rows: np.ndarray, slot0: int
                       pk.numpy()[:rp], pc.numpy()[:rp], hn.numpy()[:rp], hb.numpy()[:rp], nr.numpy()[:rp])
 
 
-def _exponents(keys: np.ndarray, n_q: int) -> np.ndarray:
-    """(U,) packed keys -> (U, n_q) exponents (4 bits per factor, kernels/pz.py BITS)."""
-    sh = int(kpz.BITS) * np.arange(n_q)
-    return (keys.astype(np.int64)[:, None] >> sh[None, :]) & int(kpz.EMAX)
-
-
 class HostRows:
     """A world's rows sliced on the host: ``n`` rows, ``__call__(x) -> (values (n,), jacobian (n, n_q))``,
     constraint rows first, then collision pairs (the order of the pack). See the module docstring."""
@@ -126,7 +118,7 @@ class HostRows:
         self.n = self.n_con + self.n_col
         keys = np.concatenate([np.ravel(p.con_key), np.ravel(p.col_key)])
         uk = np.unique(keys) if keys.size else np.zeros(1, np.int32)
-        self.alpha = _exponents(uk, self.n_q)  # (U, n_q)
+        self.alpha = key_exponents(uk, self.n_q)  # (U, n_q)
         self._emax = int(self.alpha.max()) if self.alpha.size else 0
         ucol = np.arange(self.n_q)
         self._pw_idx = ucol[None, :] * (self._emax + 1) + self.alpha  # into the (n_q, emax + 1) power table
@@ -143,13 +135,12 @@ class HostRows:
 
         self.C_con = dense_C(p.con_key, p.con_coef, 1)[0]  # (Rc, U)
         self.rad = np.asarray(p.con_rad, float)
-        self.err = None
+        self.err0 = self.err1 = None
         if p.con_err is not None and self.n_con:
             E = np.asarray(p.con_err, float)
             if E.shape[2] - 1 < self.n_q:
                 raise ValueError(f"dense error blocks have {E.shape[2] - 1} k coefficients, the problem {self.n_q}")
             self.err0, self.err1 = E[:, :, 0], E[:, :, 1:1 + self.n_q]  # (Rc, NE), (Rc, NE, n_q)
-            self.err = True
         self.C_col = dense_C(p.col_key, p.col_coef, 3)  # (3, Rp, U)
         self.hn = np.asarray(p.col_n, float)
         self.hb = np.asarray(p.col_b, float)
@@ -182,7 +173,7 @@ class HostRows:
         if nc:
             v[:nc] = self.C_con @ mono + self.rad
             J[:nc] = self.C_con @ dmono
-            if self.err is not None:
+            if self.err1 is not None:
                 G = self.err0 + self.err1 @ x  # (Rc, NE)
                 v[:nc] += np.abs(G).sum(axis=1)
                 J[:nc] += np.einsum("re,red->rd", np.sign(G), self.err1)

@@ -62,10 +62,21 @@ class SolveOutput:
     t_solve: float
 
 
-def _warm(_):
-    """Imports the solver stack in a fresh worker (its first task then pays no import)."""
+_BARRIER = None  # set in each worker by _init: the pool's start-up barrier
+
+
+def _init(barrier):
+    """Worker initializer: imports the solver stack (the first task then pays no import)."""
+    global _BARRIER
     from waitr_warp.planning import planner  # noqa: F401
 
+    _BARRIER = barrier
+
+
+def _warm(_):
+    """One start-up task per worker: each waits at the barrier until all ``procs`` tasks run, so no
+    worker takes two and every worker's pid is reported."""
+    _BARRIER.wait(timeout=300)
     return os.getpid()
 
 
@@ -128,8 +139,10 @@ class SolvePool:
                 main.__spec__ = None
             if "__file__" in hidden:
                 del main.__file__
-            self._ex = ProcessPoolExecutor(max_workers=self.procs, mp_context=mp.get_context("spawn"))
-            self.pids = sorted(set(self._ex.map(_warm, range(self.procs))))
+            ctx = mp.get_context("spawn")
+            self._ex = ProcessPoolExecutor(max_workers=self.procs, mp_context=ctx, initializer=_init,
+                                           initargs=(ctx.Barrier(self.procs),))
+            self.pids = sorted(self._ex.map(_warm, range(self.procs)))
         finally:
             for a, v in hidden.items():
                 setattr(main, a, v)

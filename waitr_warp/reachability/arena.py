@@ -181,6 +181,13 @@ class Program:
         wp.launch(prog.run_program, dim=n_t, inputs=[A, ops, fp], device=device)
 
 
+def key_exponents(keys: np.ndarray, nf: int) -> np.ndarray:
+    """Packed exponent keys (any shape) -> their exponents, shape keys.shape + (nf,) (kernels/pz.py:
+    BITS bits per factor)."""
+    sh = int(kpz.BITS) * np.arange(nf)
+    return (np.asarray(keys).astype(np.int64)[..., None] >> sh) & int(kpz.EMAX)
+
+
 def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     """Vectorised slice of slot ``s`` for many (interval, factor) samples.
 
@@ -195,7 +202,7 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
     coef = H.coef[t_idx, s, :, :w]  # (N, M, w)
     cnt = H.cnt[t_idx, s]
     nf = X.shape[1]
-    alpha = (keys[:, :, None] >> (4 * np.arange(nf))[None, None, :]) & 15  # (N, M, nf)
+    alpha = key_exponents(keys, nf)  # (N, M, nf)
     mono = np.prod(X[:, None, :] ** alpha, axis=2)  # (N, M)
     mono = np.where(np.arange(keys.shape[1])[None, :] < cnt[:, None], mono, 0.0)
     val = np.einsum("nm,nmw->nw", mono, coef)
