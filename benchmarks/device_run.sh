@@ -8,6 +8,8 @@
 #   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, both graph forms -> $OUT/gpuloop.txt
 #   gpustudy: `waitr study --random 16 --max-iterations 20 --methods waitr+graph --device cuda --sim mujoco_warp
 #            --solver-procs 14` (issue 11's table row)                        -> $OUT/gstudy.txt
+#   armtd:   ARMTD's batched planning iteration, nworld ARMTD_NWORLD (default 1,100), batch vs one world
+#            after another (benchmarks/bench_armtd_batch.py)                  -> $OUT/armtd_batch.txt
 #   tests:   every CUDA test (-k "cuda or gpu_loop")                          -> $OUT/cuda_tests.txt
 # (the GPU parts run one after another, in that order)
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
@@ -45,6 +47,9 @@ main()" > "$OUT/gstudy.txt" 2>&1; fi
 from waitr_warp.bench.gpu_loop import main
 sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"
     done > "$OUT/gpuloop.txt" 2>&1; fi
+  if has armtd; then timeout "${ARMTD_S:-240}" python3 -c "$PY
+sys.argv = ['bench_armtd_batch', '--device', 'cuda:0', '--nworld', '${ARMTD_NWORLD:-1,100}', '--repeats', '5']
+import runpy; runpy.run_path('benchmarks/bench_armtd_batch.py', run_name='__main__')" > "$OUT/armtd_batch.txt" 2>&1; fi
   if has tests; then timeout "${TESTS_S:-$LIM}" python3 -c "$PY
 import pytest
 sys.exit(pytest.main(['-v', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda or gpu_loop']))" \

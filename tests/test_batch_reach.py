@@ -242,6 +242,23 @@ def test_interleaved_arena_layout_gives_identical_results(arm, dense):
         assert np.array_equal(a, b), name
 
 
+def test_auto_layout_is_thread_on_cpu_interleaved_on_cuda(arm):
+    """The default arena layout ("auto") is thread-major on the CPU and interleaved on CUDA (the
+    faster of the two on each: benchmarks/notes/batch_planning.md); bad names are clear errors."""
+    from waitr_warp.reachability.arena import resolve_layout
+
+    assert resolve_layout("auto", "cpu") == "thread"
+    assert resolve_layout("interleaved", "cpu") == "interleaved"
+    d = R.make_data(R.make_model(arm), 4, 8)
+    assert d.arena.key.is_contiguous  # thread-major on the CPU
+    with pytest.raises(ValueError, match="unknown arena layout 'rows'"):
+        R.make_data(R.make_model(arm), 4, 8, layout="rows")
+    if __import__("warp").is_cuda_available():
+        assert resolve_layout("auto", "cuda:0") == "interleaved"
+        dc = R.make_data(R.make_model(arm, device="cuda:0"), 4, 8)
+        assert not dc.arena.key.is_contiguous
+
+
 def test_block_size_spreads_threads_over_the_sms(arm):
     assert R.spread_block(40, 132) == 32  # one world: the smallest block
     assert R.spread_block(4000, 132) == 32  # 100 worlds x 40 intervals: 125 blocks for 132 SMs

@@ -164,7 +164,7 @@ def bench(
     dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
     kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
     solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
-    arena_layout: str = typer.Option("thread", help=H("Arena memory order(s) timed by rnea+constraints and batch: thread, interleaved or thread,interleaved.")),
+    arena_layout: str = typer.Option("auto", help=H("Arena memory order(s) timed by rnea+constraints and batch: auto (interleaved on CUDA, thread on the CPU), thread, interleaved or thread,interleaved.")),
     block_dim: str = typer.Option("0", help=H("CUDA block size(s) of the per-interval kernels for rnea+constraints and batch: 0 (spread over the SMs) and/or multiples of 32, e.g. 0,256.")),
     nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
 ):

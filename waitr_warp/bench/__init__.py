@@ -135,7 +135,7 @@ class BenchContext:
             self._model = make_model(self.arm, device=self.device)
         return self._model
 
-    def data(self, n_t: int, nmono: int, layout: str = "thread", block: int = 0):
+    def data(self, n_t: int, nmono: int, layout: str = "auto", block: int = 0):
         """ReachData for (n_t, nmono) (arena ``layout``, CUDA ``block``) with the configured initial state set."""
         key = (n_t, nmono, layout, block)
         if key not in self._data:
@@ -796,15 +796,17 @@ def _blocks(s: str) -> tuple:
     return out
 
 
-def _layouts(s: str) -> tuple:
+def _layouts(s: str, device=None) -> tuple:
+    """--arena-layout's names, "auto" resolved for ``device`` (interleaved on CUDA, thread on the CPU)."""
     from waitr_warp.errors import InputError
-    from waitr_warp.reachability.arena import LAYOUTS
+    from waitr_warp.reachability.arena import LAYOUTS, resolve_layout
 
     out = tuple(x.strip() for x in str(s).split(",") if x.strip())
-    bad = [x for x in out if x not in LAYOUTS]
+    bad = [x for x in out if x not in LAYOUTS + ("auto",)]
     if bad or not out:
-        raise InputError("<command line>", "--arena-layout", s, f"expected a comma-separated subset of {', '.join(LAYOUTS)}")
-    return out
+        raise InputError("<command line>", "--arena-layout", s,
+                         f"expected auto or a comma-separated subset of {', '.join(LAYOUTS)}")
+    return tuple(dict.fromkeys(resolve_layout(x, device) for x in out))
 
 
 def _dense_mode(dense_err) -> str:
@@ -818,7 +820,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16",
             dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0,
-            arena_layout: str = "thread", block_dim: str = "0") -> list:
+            arena_layout: str = "auto", block_dim: str = "0") -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -840,7 +842,7 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
                       nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
                       ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
                       dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs),
-                      layouts=_layouts(arena_layout), blocks=_blocks(block_dim))
+                      layouts=_layouts(arena_layout, device), blocks=_blocks(block_dim))
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
@@ -883,8 +885,9 @@ def main(argv=None) -> int:
     p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
     p.add_argument("--solver-procs", type=int, default=0,
                    help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)")
-    p.add_argument("--arena-layout", default="thread",
-                   help="arena memory order(s) for rnea+constraints and batch: thread, interleaved or both")
+    p.add_argument("--arena-layout", default="auto",
+                   help="arena memory order(s) for rnea+constraints and batch: auto (interleaved on CUDA, thread on the "
+                        "CPU), thread, interleaved or both")
     p.add_argument("--block-dim", default="0",
                    help="CUDA block size(s) of the per-interval kernels for rnea+constraints and batch (0: spread over the SMs)")
     p.add_argument("--kernel-times", action="store_true",

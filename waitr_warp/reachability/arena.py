@@ -27,7 +27,19 @@ OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv"
 #: first axis slowest, C order); "interleaved", the thread axis fastest, so that the threads of a GPU
 #: warp, all at the same slot and term, touch neighbouring addresses (coalesced). The kernels index
 #: A.key[t, s, m] either way (Warp arrays carry their strides): every result is bitwise the same.
+#: "auto" (the default) picks "interleaved" on a CUDA device and "thread" on the CPU: measured on an
+#: H200, interleaved is 1.7-1.8x faster (batch of 100 worlds 25.3 vs 44.0 ms), on one CPU core
+#: thread-major is faster (benchmarks/notes/batch_planning.md).
 LAYOUTS = ("thread", "interleaved")
+
+
+def resolve_layout(layout: str, device=None) -> str:
+    """``layout`` ("auto" or one of :data:`LAYOUTS`) for ``device``; a clear error for anything else."""
+    if layout == "auto":
+        return "interleaved" if wp.get_device(device).is_cuda else "thread"
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown arena layout {layout!r} (auto or one of {', '.join(LAYOUTS)})")
+    return layout
 
 
 def _alloc(shape: tuple, dtype, device, interleaved: bool, ones: bool = False):
@@ -42,7 +54,7 @@ def _alloc(shape: tuple, dtype, device, interleaved: bool, ones: bool = False):
 
 
 def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, dense_err: bool = False,
-               layout: str = "thread", **removed) -> Arena:
+               layout: str = "auto", **removed) -> Arena:
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
@@ -50,12 +62,11 @@ def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device
     and a 1-term slot would be overrun (memory corruption, not a sound truncation).
     ``dense_err`` (bool) adds the dense affine error layer (a fixed block of NE x NEC coefficients per
     slot, kernels/pz.py, NE; n_t * n_slots * 112 * 72 bytes).
-    ``layout``: one of :data:`LAYOUTS` (memory order only; results are identical).
+    ``layout``: "auto" (interleaved on CUDA, thread on the CPU) or one of :data:`LAYOUTS` (memory
+    order only; results are identical).
     """
     reject_removed("make_arena", removed)
-    if layout not in LAYOUTS:
-        raise ValueError(f"unknown arena layout {layout!r} (one of {', '.join(LAYOUTS)})")
-    il = layout == "interleaved"
+    il = resolve_layout(layout, device) == "interleaved"
     if nmono < 2 or nmono > 4096:
         raise ValueError(f"nmono must be in [2, 4096] (a factor PZ has 2 terms), got {nmono}")
     A = Arena()

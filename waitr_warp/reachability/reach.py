@@ -313,7 +313,7 @@ class ReachData:
 
 
 def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS,
-              nworld: int = 1, dense_err: bool | str = False, layout: str = "thread", block: int = 0,
+              nworld: int = 1, dense_err: bool | str = False, layout: str = "auto", block: int = 0,
               **removed) -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
     n_intervals) with ``nmono`` terms per PZ (fixed capacities). The tracking errors are radii by
@@ -321,7 +321,8 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     k, kernels/pz.py NE): "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's
     composite error (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot)
     in their box (|e_dot_j| <= eps_v), False / "" off. ``layout``: the arena's memory order
-    (``arena.LAYOUTS``; "interleaved" coalesces a GPU warp's accesses; results are bitwise the same).
+    ("auto": interleaved on CUDA, thread on the CPU; or one of ``arena.LAYOUTS``; "interleaved"
+    coalesces a GPU warp's accesses; results are bitwise the same).
     ``block``: CUDA threads per block of the per-interval kernels (0: spread over the SMs; see
     :class:`ReachData`)."""
     reject_removed("make_data", removed)
