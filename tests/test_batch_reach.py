@@ -249,10 +249,10 @@ def test_auto_layout_is_thread_on_cpu_interleaved_on_cuda(arm):
 
     assert resolve_layout("auto", "cpu") == "thread"
     assert resolve_layout("interleaved", "cpu") == "interleaved"
-    d = R.make_data(R.make_model(arm), 4, 8)
+    d = R.make_data(R.make_model(arm, device="cpu"), 4, 8)
     assert d.arena.key.is_contiguous  # thread-major on the CPU
     with pytest.raises(ValueError, match="unknown arena layout 'rows'"):
-        R.make_data(R.make_model(arm), 4, 8, layout="rows")
+        R.make_data(R.make_model(arm, device="cpu"), 4, 8, layout="rows")
     if __import__("warp").is_cuda_available():
         assert resolve_layout("auto", "cuda:0") == "interleaved"
         dc = R.make_data(R.make_model(arm, device="cuda:0"), 4, 8)

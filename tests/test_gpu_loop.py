@@ -306,7 +306,14 @@ def test_gpu_loop_graph_modes_agree(arm):
                            kr=KR, graph=mode)
         z = np.zeros(7)
         trk.set_plans(None, w.q_start, z, z, ks, T_F)
-        out[mode] = [trk.segment(60), trk.segment(60)]
+        try:
+            out[mode] = [trk.segment(60), trk.segment(60)]
+        except RuntimeError as e:
+            # mujoco_warp 4.0's Euler step allocates (implicit damping): no conditional graph can hold
+            # it, and the tracker must say so (not fail obscurely); the unrolled graph must still work.
+            assert mode == "while" and "graph='while'" in str(e) and "unroll" in str(e), e
+            np.testing.assert_array_equal(np.isfinite(out["unroll"][0].q), True)
+            pytest.skip(f"device-side loop unavailable: {e}")
         assert len(trk.graphs) == 1
     tol = _tol("cuda:0")
     for a, b in zip(out["unroll"], out["while"]):

@@ -430,8 +430,18 @@ class BatchTracker:
         if key not in self.graphs:
             with wp.ScopedDevice(self.device):
                 wp.load_module(self.K, device=self.device)
-                with wp.ScopedCapture(device=self.device) as cap:
-                    self._segment_launches(nsteps, device_loop=(self.graph_mode == "while"))
+                try:
+                    with wp.ScopedCapture(device=self.device) as cap:
+                        self._segment_launches(nsteps, device_loop=(self.graph_mode == "while"))
+                except RuntimeError as e:
+                    if self.graph_mode == "while" and "memory allocation" in str(e):
+                        import mujoco_warp as mjw
+
+                        raise RuntimeError(
+                            f"graph='while': mujoco_warp {getattr(mjw, '__version__', '?')} allocates device memory "
+                            "inside its step (the Euler integrator's implicit damping), which a CUDA conditional "
+                            "graph cannot hold; use graph='unroll' (the default)") from e
+                    raise
             self.graphs[key] = cap.graph
         return self.graphs[key]
 
