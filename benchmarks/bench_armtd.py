@@ -9,6 +9,7 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals / + stall stop
     .venv/bin/python benchmarks/bench_armtd.py --ablate --variants armtd5,armtd6   # before/after armtd6's solver changes
     .venv/bin/python benchmarks/bench_armtd.py --sl-steps 1,0.5,0.25   # straight-line waypoint lookahead A/B [rad]
+    .venv/bin/python benchmarks/bench_armtd.py --link-radii 0.146,0.073  # link cylinder radius A/B [m]
 
 ``--compare`` runs every scene twice in turn (same process, same machine state): "before" is
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
@@ -62,6 +63,11 @@ def main():
     ap.add_argument("--sl-steps", default=None,
                     help="comma-separated straight-line waypoint steps [rad, max norm ahead of q] run in turn for "
                          "each scene with the default planner (variants sl<step>); default: run.SL_STEP")
+    ap.add_argument("--link-radii", default=None,
+                    help="comma-separated radii [m] of the arm's link cylinders run in turn for each scene (variants "
+                         "r<radius>; planning volumes and MuJoCo crash geoms alike, armtd.model.fetch_arm); the scenes "
+                         "stay those generated for the default 0.146 m arm")
+    ap.add_argument("--max-iterations", type=int, default=200, help="planning iterations per trial (default 200)")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
@@ -69,7 +75,7 @@ def main():
     import warp as wp
 
     wp.config.quiet = True
-    from waitr_warp.armtd.model import ArmtdSettings, make_model
+    from waitr_warp.armtd.model import ArmtdSettings, fetch_arm, make_model
     from waitr_warp.armtd.planner import ArmtdPlanner
     from waitr_warp.armtd.run import SL_STEP, run_trial
     from waitr_warp.armtd.scene import random_scene
@@ -102,6 +108,19 @@ def main():
             ap.error(f"--sl-steps = {a.sl_steps!r}: every step must be > 0 rad")
         variants = {f"sl{x:g}": {} for x in vals}
         steps = {f"sl{x:g}": x for x in vals}
+    arms = {v: None for v in variants}
+    if a.link_radii:
+        if a.ablate or a.compare or a.sl_steps:
+            ap.error("--link-radii runs the default planner: not with --ablate, --compare or --sl-steps")
+        try:
+            radii = [float(x) for x in a.link_radii.split(",")]
+            arms = {f"r{r:g}": fetch_arm(r) for r in radii}
+        except ValueError as e:
+            ap.error(f"--link-radii = {a.link_radii!r}: {e}")
+        variants = {v: {} for v in arms}
+        steps = {v: SL_STEP for v in arms}
+    if a.max_iterations < 1:
+        ap.error(f"--max-iterations = {a.max_iterations}: must be >= 1")
     results = {v: [] for v in variants}
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()
@@ -110,8 +129,9 @@ def main():
         for v, kw in variants.items():
             rec = stages[v]
             r = run_trial(s, hlp=a.hlp, settings=settings,
-                          planner=ArmtdPlanner(s.obstacles, settings=settings, **kw),
-                          log=lambda it, res, rec=rec: rec.append(res.times), sl_step=steps[v])
+                          planner=ArmtdPlanner(s.obstacles, arm=arms[v], settings=settings, **kw),
+                          log=lambda it, res, rec=rec: rec.append(res.times), sl_step=steps[v],
+                          max_iterations=a.max_iterations)
             r["n_obstacles"] = len(s.obstacles)
             r["variant"] = v
             results[v].append(r)

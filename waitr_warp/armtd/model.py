@@ -27,6 +27,38 @@ from waitr_warp.kernels import layout as L
 from waitr_warp.model.robot import DATA, ExtendedArm, load_arm
 
 FETCH = DATA / "fetch.toml"
+#: the radius [m] of ARMTD's link cylinders in ``data/fetch.toml`` (the paper's Sec. V-A value)
+LINK_RADIUS = 0.146
+
+
+def fetch_arm(link_radius: float = LINK_RADIUS, cache_dir: str | Path | None = None) -> ExtendedArm:
+    """The Fetch of ``data/fetch.toml`` with ARMTD's link cylinders of ``link_radius`` [m]: the planning
+    volumes ([armtd] volumes) and the MuJoCo geoms that find crashes change together.
+
+    The paper gives "cylinders of radius 0.146 m" (the default); the authors' public code buffers
+    each obstacle by 0.146 / 2 = 0.073 m per axis, i.e. links of radius 0.073 m
+    (benchmarks/notes/armtd.md, protocol section). Another radius writes a derived copy of the file
+    into ``cache_dir`` (default: a per-user temporary folder) and loads it."""
+    if not (isinstance(link_radius, (int, float)) and math.isfinite(link_radius) and 0 < link_radius < 1):
+        raise ValueError(f"link_radius = {link_radius!r}: must be a number in (0, 1) m")
+    if link_radius == LINK_RADIUS:
+        return load_arm(FETCH)
+    import tempfile
+
+    text = FETCH.read_text()
+    key = f"radius = {LINK_RADIUS}"
+    n = text.count(key + " ") + text.count(key + ",")
+    if n != 9:  # 6 MuJoCo cylinders + 3 planning volumes
+        raise RuntimeError(f"{FETCH}: expected 9 link cylinders of {key}, found {n}")
+    text = text.replace(key + " ", f"radius = {float(link_radius)!r} ").replace(key + ",", f"radius = {float(link_radius)!r},")
+    d = Path(cache_dir) if cache_dir else Path(tempfile.gettempdir()) / "waitr_warp_fetch"
+    d.mkdir(parents=True, exist_ok=True)
+    out = d / f"fetch_r{float(link_radius):.4f}.toml"
+    if not out.exists() or out.read_text() != text:
+        tmp = out.with_suffix(f".{__import__('os').getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(out)
+    return load_arm(out)
 #: half-space rows of a self-intersection pair: 2 x C(9, 2)
 SELF_ROWS = 72
 
