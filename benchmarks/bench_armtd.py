@@ -67,11 +67,24 @@ def main():
                     help="comma-separated radii [m] of the arm's link cylinders run in turn for each scene (variants "
                          "r<radius>; planning volumes and MuJoCo crash geoms alike, armtd.model.fetch_arm); the scenes "
                          "stay those generated for the default 0.146 m arm")
+    ap.add_argument("--link-radius", type=float, default=None,
+                    help="radius [m] of the link cylinders for every variant (default 0.146, the paper's text)")
     ap.add_argument("--max-iterations", type=int, default=200, help="planning iterations per trial (default 200)")
+    ap.add_argument("--sl-norm", default="max", choices=("max", "2"),
+                    help="norm of the straight-line lookahead (max: ours; 2: the authors' code)")
+    ap.add_argument("--goal-rule", default="rest", choices=("rest", "pass"),
+                    help="rest: a certified plan ends at rest in the goal box (ours); pass: any executed state in it "
+                         "(the authors' code)")
+    ap.add_argument("--authors", action="store_true",
+                    help="the authors' public-code protocol: --link-radius 0.073 --sl-steps 0.2 --sl-norm 2 "
+                         "--goal-rule pass --max-iterations 1000 (benchmarks/notes/armtd.md, armtd8)")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
+    if a.authors:
+        a.link_radius, a.sl_norm, a.goal_rule, a.max_iterations = 0.073, "2", "pass", 1000
+        a.sl_steps = a.sl_steps or "0.2"
     import warp as wp
 
     wp.config.quiet = True
@@ -108,10 +121,11 @@ def main():
             ap.error(f"--sl-steps = {a.sl_steps!r}: every step must be > 0 rad")
         variants = {f"sl{x:g}": {} for x in vals}
         steps = {f"sl{x:g}": x for x in vals}
-    arms = {v: None for v in variants}
+        arms = {v: arms.get("", None) if a.link_radius is None else fetch_arm(a.link_radius) for v in variants}
+    arms = {v: None if a.link_radius is None else fetch_arm(a.link_radius) for v in variants}
     if a.link_radii:
-        if a.ablate or a.compare or a.sl_steps:
-            ap.error("--link-radii runs the default planner: not with --ablate, --compare or --sl-steps")
+        if a.ablate or a.compare or a.sl_steps or a.link_radius is not None:
+            ap.error("--link-radii runs the default planner: not with --ablate, --compare, --sl-steps or --link-radius")
         try:
             radii = [float(x) for x in a.link_radii.split(",")]
             arms = {f"r{r:g}": fetch_arm(r) for r in radii}
@@ -131,7 +145,7 @@ def main():
             r = run_trial(s, hlp=a.hlp, settings=settings,
                           planner=ArmtdPlanner(s.obstacles, arm=arms[v], settings=settings, **kw),
                           log=lambda it, res, rec=rec: rec.append(res.times), sl_step=steps[v],
-                          max_iterations=a.max_iterations)
+                          max_iterations=a.max_iterations, sl_norm=a.sl_norm, goal_rule=a.goal_rule)
             r["n_obstacles"] = len(s.obstacles)
             r["variant"] = v
             results[v].append(r)
@@ -143,7 +157,8 @@ def main():
     sets = "boxed" if a.boxed else "sliced"
     print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
           f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
-          f"{time.perf_counter() - t0:.0f} s")
+          f"{time.perf_counter() - t0:.0f} s; link radius {a.link_radius or 0.146} m, lookahead norm {a.sl_norm}, "
+          f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most")
     print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"
           f"{'caps':>6s}{'timeouts':>10s}")
     for v, res in results.items():

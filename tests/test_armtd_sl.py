@@ -126,3 +126,78 @@ def test_short_lookahead_does_not_overshoot_in_free_space(model, monkeypatch):
         monkeypatch.undo()
     assert res[1.0][0] > 2.0 and res[1.0][1] > 0.3
     assert res[0.25][0] < 1.1 and res[0.25][1] <= R.GOAL_TOLERANCE + 1e-9
+
+
+def test_sl_two_norm_waypoint_and_bad_norm(model):
+    """norm="2" (the authors' code): the waypoint is ``step`` ahead in the 2-norm on the same short
+    line as the max-norm one; the goal itself when nearer; an unknown norm is a clear error."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q, g = rng.uniform(-3, 3, 7), rng.uniform(-3, 3, 7)
+        d = _short(g - q)
+        w2 = R.StraightLineHLP(g, CONT, 0.2, "2").waypoint(q)
+        wm = R.StraightLineHLP(g, CONT, 0.2).waypoint(q)
+        if np.linalg.norm(d) <= 0.2:
+            assert np.allclose(w2, q + d)
+            continue
+        assert np.linalg.norm(w2 - q) == pytest.approx(0.2, rel=1e-12)
+        u = d / np.linalg.norm(d)
+        assert np.allclose((w2 - q) / 0.2, u, atol=1e-12)  # along the short line
+        assert np.allclose((wm - q) / np.linalg.norm(wm - q), u, atol=1e-12)  # same direction as max norm
+        assert np.abs(wm - q).max() == pytest.approx(0.2, rel=1e-12)
+    with pytest.raises(ValueError, match="norm = 'l1'"):
+        R.StraightLineHLP(np.zeros(7), CONT, 0.2, "l1")
+
+
+def test_goal_rule_pass_ends_on_the_first_state_in_the_goal_box(model, monkeypatch):
+    """goal_rule "pass" (the authors' count): the trial ends as a goal at the first executed state
+    within the tolerance on every joint, moving or not (checked on the recorded 1 ms states against
+    atan2 distances); "rest" ends later, at rest in the box; a bad rule is a clear error."""
+    s = random_scene(39, 0, model)
+    scene = Scene("free39", s.start, s.goal, [])
+    out = {}
+    for rule in ("pass", "rest"):
+        Q = _record(monkeypatch)
+        r = R.run_trial(scene, settings=M.ArmtdSettings(time_limit=60.0), goal_rule=rule)
+        monkeypatch.undo()
+        assert r["outcome"] == "goal" and r["goal_rule"] == rule, r["stop_reason"]
+        err = np.abs(np.array([_short(s.goal - q) for q in Q])).max(axis=1)
+        out[rule] = (r, np.array(Q), err)
+    r, Q, err = out["pass"]
+    first = int(np.argmax(err <= R.GOAL_TOLERANCE))
+    assert err[first] <= R.GOAL_TOLERANCE and np.all(err[:first] > R.GOAL_TOLERANCE)
+    assert len(Q) - 1 - first <= 500  # stopped within the half-second segment that entered the box
+    assert r["goal_distance_rad"] <= R.GOAL_TOLERANCE + 1e-12
+    assert "passed within the goal tolerance" in r["stop_reason"]
+    rr, Qr, err_r = out["rest"]
+    assert rr["sim_time_s"] > r["sim_time_s"]  # at rest in the box comes after the first pass
+    assert err_r[-1] <= R.GOAL_TOLERANCE + 1e-12
+    with pytest.raises(ValueError, match="goal_rule = 'near'"):
+        R.run_trial(scene, goal_rule="near")
+
+
+def test_fetch_arm_link_radius_changes_planning_volumes_and_crash_geoms_together(model):
+    """fetch_arm(r): the [armtd] volumes and the MuJoCo cylinders both take r; a box 0.1 m from the
+    forearm's axis touches the 0.146 m arm in MuJoCo and ARMTD's exact check but not the 0.073 m arm;
+    bad radii are clear errors."""
+    import mujoco
+
+    thin = M.fetch_arm(0.073)
+    assert [v.radius for v in M.load_volumes(thin)[0]] == [0.073] * 3
+    assert [v.radius for v in M.load_volumes(M.fetch_arm())[0]] == [M.LINK_RADIUS] * 3
+    q = np.zeros(7)
+    hits = {}
+    for name, arm in (("thick", M.fetch_arm()), ("thin", thin)):
+        mm = M.make_model(arm, device="cpu")
+        # a 2 cm box whose near face is 0.1 m above the elbow cylinder's centre (q = 0)
+        pb = R.Playback(mm.arm, mm.volumes, mm.pairs, [], q)
+        mid = pb.data.geom_xpos[mujoco.mj_name2id(pb.model, mujoco.mjtObj.mjOBJ_GEOM, "elbow_flex_link_capsule")]
+        box = ((mid[0], mid[1], mid[2] + 0.1 + 0.01), (0.02, 0.02, 0.02))
+        pb = R.Playback(mm.arm, mm.volumes, mm.pairs, [box], q)
+        cyl = [pb.model.geom_size[g, 0] for g in range(pb.model.ngeom) if pb.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER]
+        assert cyl and np.allclose(cyl, 0.073 if name == "thin" else M.LINK_RADIUS)
+        hits[name] = any(e["kind"] == "collision" for e in pb.events)
+    assert hits == {"thick": True, "thin": False}
+    for bad in (0.0, -0.1, float("nan"), 2.0):
+        with pytest.raises(ValueError, match="link_radius"):
+            M.fetch_arm(bad)

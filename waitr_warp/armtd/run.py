@@ -27,6 +27,12 @@ from .planner import ArmtdPlanner
 
 GOAL_TOLERANCE = math.pi / 30  # every joint within this of the goal [rad], at rest
 SL_STEP = 1.0  # straight-line waypoint distance ahead of q [rad, max norm]; the paper gives none
+#: goal rules: "rest", a certified plan's rest point within GOAL_TOLERANCE of the goal on every joint
+#: (the arm then stops there; ours); "pass", any executed 1 ms state within it, moving or not (the
+#: authors' public code checks every stored state of the trajectory: benchmarks/notes/armtd.md)
+GOAL_RULES = ("rest", "pass")
+#: norms of the straight-line lookahead: "max" (ours) or "2" (the authors' code: 2-norm in joint space)
+SL_NORMS = ("max", "2")
 
 
 def _with_self_pairs(xml: str, geoms: list) -> str:
@@ -37,7 +43,8 @@ def _with_self_pairs(xml: str, geoms: list) -> str:
 class Playback:
     """MuJoCo model of the Fetch and the scene's boxes, driven kinematically along plans."""
 
-    def __init__(self, arm, volumes, pairs, obstacles, q0, timestep: float = 0.001):
+    def __init__(self, arm, volumes, pairs, obstacles, q0, timestep: float = 0.001, goal=None,
+                 goal_tolerance: float = GOAL_TOLERANCE):
         names = [j.child for j in arm.robot.joints]
         geoms = []  # each ARMTD volume is the cylinders of its frame and the frame before it
         for a, b in pairs:
@@ -58,6 +65,9 @@ class Playback:
         self.max_speed = 0.0
         self.path_length = 0.0
         self.q = np.asarray(q0, float).copy()
+        # the first executed state within goal_tolerance of ``goal`` on every joint (time [s]), if any
+        self.goal, self.goal_tol, self.goal_time = (None if goal is None else np.asarray(goal, float)), goal_tolerance, None
+        self.cont = ~np.isfinite(self.lo)
         self.set(self.q, np.zeros(self.n_q), np.zeros(self.n_q))
 
     def set(self, q, qd, qdd):
@@ -79,6 +89,9 @@ class Playback:
             self._event("joint_limit", f"joint {int(bad[0]) + 1} at {q[bad[0]]:.4f}")
         self.path_length += float(np.linalg.norm(np.asarray(q) - self.q))
         self.q = np.asarray(q, float).copy()
+        if (self.goal is not None and self.goal_time is None
+                and np.abs(wrap_diff(self.q - self.goal, self.cont)).max() <= self.goal_tol):
+            self.goal_time = self.time
         self.max_speed = max(self.max_speed, float(np.abs(qd).max()))
 
     def _event(self, kind, detail):
@@ -92,35 +105,46 @@ class Playback:
             q, qd, qdd = T.state(q0, qd0, ka, t_from + i * self.dt, t_p, t_f)
             self.time += self.dt
             self.set(q, qd, qdd)
+            if self.goal_time is not None:  # goal rule "pass": the trial ends at this state
+                break
 
 
 class StraightLineHLP:
-    """Waypoint on the straight joint-space line from q to the goal, ``step`` [rad] (max norm) ahead of q,
-    or the goal itself when it is nearer. goal: (n_q,) [rad]; cont: (n_q,) bool, the continuous joints,
+    """Waypoint on the straight joint-space line from q to the goal, ``step`` [rad] ahead of q (in the
+    max norm, or the 2-norm with ``norm="2"``), or the goal itself when it is nearer. goal: (n_q,) [rad]; cont: (n_q,) bool, the continuous joints,
     on which the line takes the shorter way round (wrapped difference in [-pi, pi))."""
 
-    def __init__(self, goal, cont, step: float = SL_STEP):
+    def __init__(self, goal, cont, step: float = SL_STEP, norm: str = "max"):
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ValueError(f"straight-line step = {step!r}: must be a finite number > 0 [rad]")
+        if norm not in SL_NORMS:
+            raise ValueError(f"straight-line norm = {norm!r}: expected one of {', '.join(SL_NORMS)}")
         self.goal, self.cont, self.step = np.asarray(goal, float), np.asarray(cont, bool), float(step)
+        self.norm = norm
 
     def waypoint(self, q):
         """(n_q,) waypoint [rad] for the configuration q (n_q,) [rad], in q's unwrapped coordinates."""
         d = wrap_diff(self.goal - q, self.cont)
-        n = np.abs(d).max()
+        n = np.abs(d).max() if self.norm == "max" else float(np.linalg.norm(d))
         return q + (d if n <= self.step else d * (self.step / n))
 
 
 def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
               max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
-              hlp_options=None, warm_start: bool = False, sl_step: float = SL_STEP) -> dict:
+              hlp_options=None, warm_start: bool = False, sl_step: float = SL_STEP, sl_norm: str = "max",
+              goal_rule: str = "rest") -> dict:
     """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
     RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
     violations, times, path). ``hlp_options``: RrtOptions, a dict or a "key=value,..." string (rrt only).
     When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false).
     ``warm_start``: IPOPT starts from the executing plan's k^a (in the new K^a's coordinates,
     clipped), else from the centre of K^a. ``sl_step``: the straight-line waypoint's distance ahead of
-    the current q [rad, max norm] (StraightLineHLP; also the RRT's fallback line)."""
+    the current q [rad] in the ``sl_norm`` ("max" or "2"; StraightLineHLP; also the RRT's fallback
+    line). ``goal_rule`` (:data:`GOAL_RULES`): "rest" (a certified plan that comes to rest within
+    ``goal_tolerance`` of the goal; the arm stops there) or "pass" (the first executed state within
+    it ends the trial as a goal, as the authors' code counts)."""
+    if goal_rule not in GOAL_RULES:
+        raise ValueError(f"goal_rule = {goal_rule!r}: expected one of {', '.join(GOAL_RULES)}")
     t_wall = time.perf_counter()
     pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
     m = pl.m
@@ -129,21 +153,23 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     cont = ~np.isfinite(arm.lower)
     pl.warmup(scene.start)
     if hlp == "sl":
-        H = StraightLineHLP(scene.goal, cont, sl_step)
-        hlp_info = {"sl_step": float(sl_step)}
+        H = StraightLineHLP(scene.goal, cont, sl_step, sl_norm)
+        hlp_info = {"sl_step": float(sl_step), "sl_norm": sl_norm}
     elif hlp == "rrt":
         from .rrt import PathFollowerHLP, RrtOptions, RrtPlanner
 
         opt = hlp_options if isinstance(hlp_options, RrtOptions) else (
             RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
         r = RrtPlanner(m, scene.obstacles, opt).plan(scene.start, scene.goal)
-        H = PathFollowerHLP(r["path"], cont, opt.lookahead) if r["found"] else StraightLineHLP(scene.goal, cont, sl_step)
+        H = (PathFollowerHLP(r["path"], cont, opt.lookahead) if r["found"]
+             else StraightLineHLP(scene.goal, cont, sl_step, sl_norm))
         hlp_info = {k: v for k, v in r.items() if k != "path"}
         hlp_info["path"] = r["path"].tolist() if r["found"] else None
         hlp_info["options"] = {k: getattr(opt, k) for k in opt.__dataclass_fields__}
     else:
         raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl and rrt)")
-    sim = Playback(arm, m.volumes, m.pairs, scene.obstacles, scene.start)
+    sim = Playback(arm, m.volumes, m.pairs, scene.obstacles, scene.start,
+                   goal=scene.goal if goal_rule == "pass" else None, goal_tolerance=goal_tolerance)
     z = np.zeros(arm.n_q)
     q, qd = scene.start.copy(), z.copy()
     plan = None  # (q0, qd0, ka) of the plan being executed
@@ -166,6 +192,10 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
             sim.follow(*plan, 0.0, t_p, t_p, t_f)
         if sim.events:
             break
+        if sim.goal_time is not None:  # goal_rule "pass": an executed state reached the goal box
+            outcome, stop_reason = "goal", f"passed within the goal tolerance at t = {sim.goal_time:.3f} s"
+            plan = None  # the trial ends here (the authors' rule), the arm is not brought to rest
+            break
         if res.ok:
             failures = 0
             plan = (q.copy(), qd.copy(), pl.ka(0, res.k))
@@ -173,6 +203,8 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
             if np.abs(wrap_diff(q_end - scene.goal, cont)).max() <= goal_tolerance:
                 sim.follow(*plan, 0.0, t_f, t_p, t_f)
                 outcome, stop_reason = "goal", ""
+                if sim.goal_time is not None:
+                    stop_reason = f"passed within the goal tolerance at t = {sim.goal_time:.3f} s"
                 break
         else:
             failures += 1
@@ -182,6 +214,9 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
                 sim.follow(*plan, t_p, t_f, t_p, t_f)
                 q, qd = T.state(*plan, t_f, t_p, t_f)[0], z.copy()
                 plan = None
+            if sim.goal_time is not None:
+                outcome, stop_reason = "goal", f"passed within the goal tolerance at t = {sim.goal_time:.3f} s"
+                break
             if failures >= max_failures:
                 outcome, stop_reason = "safe_stop", f"{max_failures} consecutive failed plans; last: {stop_reason}"
                 break
@@ -208,7 +243,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
         "normalized_path_distance": sim.path_length / dist if outcome == "goal" and dist > 0 else None,
         "goal_distance_rad": float(np.abs(wrap_diff(sim.q - scene.goal, cont)).max()),
         "max_torque_ratio": sim.max_torque_ratio, "max_speed_rad_s": sim.max_speed,
-        "max_slip_m": None, "max_tilt_rad": None, "hlp_info": hlp_info,
+        "max_slip_m": None, "max_tilt_rad": None, "hlp_info": hlp_info, "goal_rule": goal_rule,
         "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
     }
 
@@ -221,5 +256,6 @@ def run_spec(spec: dict) -> dict:
     cfg = spec["cfg"]
     scene = load_scene(spec["path"]) if spec.get("path") else random_scene(spec["index"], spec["seed"])
     scene.name = spec["world"]
-    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step") if cfg.get(k) is not None}
+    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step", "sl_norm",
+                              "goal_rule") if cfg.get(k) is not None}
     return run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)
