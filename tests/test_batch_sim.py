@@ -384,3 +384,115 @@ def test_settling_transient_ends_alike(runs):
         assert abs(gw[SETTLE] - gc[SETTLE]) < runs["tol"][name]["gap"], (name, gw[SETTLE], gc[SETTLE])
         assert gw[:SETTLE].max() < 1e-5 and gc[:SETTLE].max() < 1e-5, name  # no lift-off while settling
         assert gw[:SETTLE].min() > -1e-3 and gc[:SETTLE].min() > -1e-3, name  # at most 1 mm deep
+
+
+def _touch_worlds(arm, q0):
+    """Three obstacle sets for one batch: a 4 cm box pressed ~5 mm into the BUMP_LINK capsule at q0
+    (found with MuJoCo C) and two boxes far from the arm, in different orders: world 0 [touch, far1],
+    world 1 [far1, far2], world 2 [far2, touch]."""
+    from waitr_warp.sim.world import SimWorld
+
+    s = SimWorld(arm, [], q0=q0)
+    mujoco.mj_forward(s.model, s.data)
+    g = s.geom_names.index(BUMP_LINK)
+    c, axis = s.data.geom_xpos[g].copy(), s.data.geom_xmat[g].reshape(3, 3)[:, 2].copy()
+    n = np.cross(axis, [0.0, 0.0, 1.0])
+    n /= np.linalg.norm(n)
+    touch = (c + n * (s.model.geom_size[g][0] + 0.02 - 0.005), np.full(3, 0.04))
+    far1, far2 = ((-0.5, 0.6, 0.3), np.full(3, 0.04)), ((0.6, -0.6, 0.9), np.full(3, 0.04))
+    return [[touch, far1], [far1, far2], [far2, touch]]
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_obstacles_per_world_contacts(device):
+    """Worlds whose obstacles sit in different places batch (mujoco-warp >= 4.2 copies MjModel's
+    bounding-volume trees, whose world-body tree differs between these worlds) and each world collides
+    with its own obstacles: after one step the arm-obstacle contacts of every world are MuJoCo C's
+    (the touching box is obstacle_0 in world 0, none in world 1, obstacle_1 in world 2), the
+    penetration agrees to float32 accuracy, and the static obstacle poses and the body / site
+    rotation matrices BatchSim reads are each world's own."""
+    from waitr_warp.scenes.scenario import load_scenario
+    from waitr_warp.sim.batch import BatchSim, gravity_torque
+    from waitr_warp.sim.world import SimWorld
+
+    default = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
+    arm, q0 = default.arm, default.q_start
+    sets = _touch_worlds(arm, q0)
+    tau = gravity_torque(arm, q0)
+    ref = []
+    for obs in sets:
+        s = SimWorld(arm, obs, q0=q0)
+        s.step(tau)
+        ref.append(s.report())
+    want = [{(a, b) for a, b, _ in r.arm_contacts} for r in ref]
+    assert want == [{(BUMP_LINK, "obstacle_0")}, set(), {(BUMP_LINK, "obstacle_1")}]
+    assert not any(r.object_contacts for r in ref)
+
+    b = BatchSim.from_worlds(arm, sets, q0, device=device)
+    m = b.model
+    # static obstacle poses: each world's own boxes (mujoco_warp itself sets world 0's in all)
+    xpos = b.dw.geom_xpos.numpy()
+    for w, obs in enumerate(sets):
+        for i, (c, _) in enumerate(obs):
+            gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle_{i}")
+            assert np.abs(xpos[w, gid] - np.asarray(c)).max() < 1e-6, (w, i)
+    # rotations at the start state against MuJoCo C's (float32)
+    s = SimWorld(arm, sets[0], q0=q0)
+    mujoco.mj_kinematics(s.model, s.data)
+    xm, sm = b.xmat.numpy().reshape(3, m.nbody, 9), b.site_xmat.numpy().reshape(3, m.nsite, 9)
+    for w in range(3):
+        assert np.abs(xm[w] - s.data.xmat).max() < 1e-5 and np.abs(sm[w] - s.data.site_xmat).max() < 1e-5
+    b.step(tau)
+    reps = b.reports()
+    got = [{(a, c) for a, c, _ in r.arm_contacts} for r in reps]
+    assert got == want
+    assert not any(r.object_contacts for r in reps)
+    for r, rc in zip(reps, ref):
+        if rc.arm_contacts:
+            assert abs(max(p for *_, p in r.arm_contacts) - max(p for *_, p in rc.arm_contacts)) < 1e-5
+    # the step itself follows MuJoCo C's in each world (the touching ones are pushed by the contact)
+    # (observed on CPU: 2.6e-7 rad in the touching worlds, 5e-8 in the other; the object's slip is not
+    # compared: its soft contact settles faster in MuJoCo-Warp, see _diff)
+    dq = [float(np.abs(r.q - rc.q).max()) for r, rc in zip(reps, ref)]
+    print(f"\n[{device}] one step, max|q_warp - q_C| per world: {dq}")
+    assert max(dq) < 1e-5
+
+
+def test_bvh_fields_compared_only_where_read(arm, monkeypatch):
+    """bvh_nodeid / bvh_aabb (MuJoCo-Warp Model fields since mujoco-warp 4.2, one model-wide copy):
+    the worlds' body trees differ, which is allowed (mujoco_warp reads only mesh and flex trees),
+    but only while mujoco_warp has no body_bvhadr; the field specs are injected where the installed
+    mujoco-warp lacks them (4.0), so the rule is tested under every version."""
+    import types
+
+    from waitr_warp.model.mjcf import world_mjcf
+    from waitr_warp.sim import batch
+    from waitr_warp.scenes.scenario import load_scenario
+
+    default = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
+    models = [mujoco.MjModel.from_xml_string(world_mjcf(arm, batch.pad_obstacles(o, 2)))
+              for o in _touch_worlds(arm, default.q_start)]
+    m0 = models[0]
+    assert m0.nmesh == 0 and m0.nflex == 0  # this arm: boxes, capsules, ...: only body trees
+    # the world body's tree spans the obstacles: it differs between the worlds
+    assert not np.array_equal(models[0].bvh_aabb, models[1].bvh_aabb)
+    assert not np.array_equal(models[0].bvh_nodeid, models[2].bvh_nodeid)
+    real = batch._field_specs()
+    specs = dict(real)
+    for f, shape in (("bvh_nodeid", ("nbvh",)), ("bvh_aabb", ("nbvhstatic", 2)), ("bvh_child", ("nbvh",))):
+        specs.setdefault(f, types.SimpleNamespace(shape=shape))
+    monkeypatch.setattr(batch, "_field_specs", lambda: specs)
+    ok, bad = batch.batched_fields(models)
+    assert not bad and not set(ok) & set(batch._BVH_FIELDS)
+    assert "geom_pos" in ok  # the obstacles themselves: batched per world
+    # with a body_bvhadr in the Model (mujoco_warp would read the body trees) they are not batchable
+    specs["body_bvhadr"] = types.SimpleNamespace(shape=("nbody",))
+    ok, bad = batch.batched_fields(models)
+    assert {"bvh_nodeid", "bvh_aabb"} <= set(bad)
+    del specs["body_bvhadr"]
+    # nodes outside the body trees (a mesh or flex tree's) are compared: unmark the world body's tree
+    for mm in models:
+        mm.body_bvhnum[0] = 0
+    assert not batch._unread_bvh_nodes(m0, specs)[m0.body_bvhadr[0]:m0.body_bvhadr[1]].any()
+    ok, bad = batch.batched_fields(models)
+    assert {"bvh_nodeid", "bvh_aabb"} <= set(bad)

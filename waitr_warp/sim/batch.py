@@ -17,9 +17,14 @@ One model for all worlds
     checks that the compiled models agree in every field that cannot be batched, and batches exactly
     the fields that differ. Static geoms (the obstacles hang from the world body) get their world pose
     once, when the data is made, so :class:`BatchSim` writes each world's obstacle ``geom_xpos`` /
-    ``geom_xmat`` into the data too. Fields that cannot be batched (contact bits, geom types, the
-    number of geoms, the option struct) must be equal across the worlds of one batch; a batch that
-    differs in them raises ValueError naming the fields (split such worlds into several batches).
+    ``geom_xmat`` (mujoco-warp >= 4.2: ``geom_xquat``) into the data too. Fields that cannot be
+    batched (contact bits, geom types, the number of geoms, the option struct) must be equal across
+    the worlds of one batch; a batch that differs in them raises ValueError naming the fields (split
+    such worlds into several batches). mujoco-warp >= 4.2 also copies MjModel's bounding-volume
+    trees (``bvh_nodeid``, ``bvh_aabb``: one model-wide copy) but reads only their mesh and flex
+    trees; the world body's tree spans the obstacles and differs between worlds, so body-tree nodes
+    are left out of the comparison (``_BVH_FIELDS``). mujoco-warp >= 4.2 has no ``xmat`` /
+    ``site_xmat`` (quaternions only): :attr:`BatchSim.xmat` / ``site_xmat`` are filled from them.
 
 Precision
     MuJoCo-Warp computes in float32 (MuJoCo C in float64), and clamps the solver tolerance to >= 1e-6.
@@ -58,6 +63,18 @@ PLACEHOLDER_SIZE = np.array([1e-3, 1e-3, 1e-3])
 
 # Model fields that may differ between worlds but are never read by mujoco_warp.step (keyframes).
 _IGNORED_FIELDS = {"key_qpos", "key_qvel", "key_act", "key_time", "key_ctrl", "key_mpos", "key_mquat"}
+
+# MjModel's static bounding-volume hierarchies: one tree per body (over its geoms' boxes, in the
+# body frame), one per mesh and one per flex, all in the bvh_* arrays (nodes body_bvhadr[b] ..
+# + body_bvhnum[b], mesh_bvhadr / mesh_bvhnum, flex_bvhadr / flex_bvhnum). mujoco-warp >= 4.2 copies
+# bvh_child, bvh_nodeid and bvh_aabb into its Model, without a per-world dimension, and reads them only
+# through mesh_bvhadr (mesh SDF / mesh collision, collision_sdf.py) and flex_bvhadr / nbvhstatic + i
+# (flex collision, collision_flex.py and collision_continuous.py); it has no body_bvhadr field, its
+# broadphase uses geom_aabb and the geom poses (both per world). The world body's tree spans the
+# obstacles, so its nodes differ between worlds with different obstacles: those body-tree nodes are
+# left out of the comparison, every other node must agree. Should a mujoco-warp Model ever carry
+# body_bvhadr (it would then read the body trees), nothing is left out (see _unread_bvh_nodes).
+_BVH_FIELDS = ("bvh_child", "bvh_nodeid", "bvh_aabb", "bvh_depth")
 
 # Backend rule (world-steps per second of the default scenario, benchmarks/bench_batch_sim.py; this
 # machine: 2-core AMD EPYC, shared, so +-40 % run to run; MuJoCo 4.0.1, mujoco-warp 4.0.0, warp 1.19):
@@ -117,22 +134,49 @@ def _field_specs():
     return {f.name: f.type for f in dataclasses.fields(types.Model) if warp_util.is_array_spec(f.type)}
 
 
+def _unread_bvh_nodes(m: mujoco.MjModel, specs: dict) -> np.ndarray:
+    """(nbvh,) bool: the bvh_* nodes mujoco_warp never reads, i.e. those of body trees only (see
+    _BVH_FIELDS); none when its Model has a body_bvhadr field."""
+    unread = np.zeros(m.nbvh, bool)
+    if "body_bvhadr" in specs:
+        return unread
+    for adr, num in zip(m.body_bvhadr, m.body_bvhnum):
+        if adr >= 0:
+            unread[adr:adr + num] = True
+    for adr_f, num_f in (("mesh_bvhadr", "mesh_bvhnum"), ("flex_bvhadr", "flex_bvhnum")):
+        for adr, num in zip(getattr(m, adr_f), getattr(m, num_f)):
+            if adr >= 0:  # a node of a mesh or flex tree is read, whatever else it belongs to
+                unread[adr:adr + num] = False
+    return unread
+
+
 def batched_fields(models: Sequence[mujoco.MjModel]) -> tuple[list[str], list[str]]:
     """Model fields that differ across ``models``: (batchable by MuJoCo-Warp, not batchable).
 
     Only fields of ``mujoco_warp.Model`` that are arrays copied from the MjModel by name are compared;
-    keyframe fields are ignored (the step never reads them).
+    keyframe fields are ignored (the step never reads them), and so are the nodes of the body
+    bounding-volume trees in the bvh_* fields (mujoco-warp >= 4.2 has these fields but reads only
+    their mesh and flex trees: _BVH_FIELDS).
     """
     specs = _field_specs()
     ok, bad = [], []
     m0 = models[0]
+    unread = [_unread_bvh_nodes(m, specs) for m in models]
     for name, spec in specs.items():
         a0 = getattr(m0, name, None)
         if not isinstance(a0, np.ndarray) or name in _IGNORED_FIELDS:
             continue
-        for m in models[1:]:
+        for k, m in enumerate(models[1:], 1):
             a = getattr(m, name)
-            if a.shape != a0.shape or not np.array_equal(a, a0):
+            if a.shape != a0.shape:
+                differ = True
+            elif name in _BVH_FIELDS:  # bvh_aabb: the nbvhstatic first nodes only
+                n = len(a0)
+                differ = (unread[k].shape != unread[0].shape or not np.array_equal(unread[k], unread[0])
+                          or not np.array_equal(a[~unread[0][:n]], a0[~unread[0][:n]]))
+            else:
+                differ = not np.array_equal(a, a0)
+            if differ:
                 (ok if getattr(spec, "shape", ("",))[0] == "*" else bad).append(name)
                 break
     return ok, bad
@@ -176,6 +220,9 @@ class BatchSim:
     Attributes:
         nworld, n_q, device, model (host MjModel of world 0), models (host MjModels),
         batched (names of the per-world model fields), mw / dw (``mujoco_warp`` Model / Data),
+        xmat (nworld, nbody) / site_xmat (nworld, nsite) Warp mat33 arrays of body / site rotations
+        (dw's own with mujoco-warp 4.0; with >= 4.2, which has quaternions only, filled from them by
+        :meth:`update_rotations` after each kinematics call),
         time (nworld,) [s] (float64, counted on the host), tau (nworld, n_q) last torques [N m],
         compile_s (first-step time, kernel compile included [s]), overflow (an overflow was flagged).
     """
@@ -218,6 +265,13 @@ class BatchSim:
                 arr.assign(vals.reshape(tuple(arr.shape) + tail).astype(arr.numpy().dtype))
             mujoco.mj_forward(m, self._host)
             self.dw = mjw.put_data(m, self._host, nworld=nw, nconmax=nconmax, njmax=njmax)
+            # mujoco-warp >= 4.2 keeps orientations as quaternions only: fill our own matrices
+            self._quat_only = not hasattr(self.dw, "xmat")
+            if self._quat_only:
+                self.xmat = wp.zeros((nw, m.nbody), dtype=wp.mat33)
+                self.site_xmat = wp.zeros((nw, m.nsite), dtype=wp.mat33)
+            else:
+                self.xmat, self.site_xmat = self.dw.xmat, self.dw.site_xmat
             self._set_static_geoms()
         q0 = np.stack([self.start_q(w) for w in range(nw)]) if q0 is None else q0
         self.reset(q0)
@@ -262,10 +316,26 @@ class BatchSim:
         return cls(arm, xml, device=device, q0=q0s, **kw)
 
     def _set_static_geoms(self):
-        """World poses of static geoms (obstacles), per world (mujoco_warp sets them once, from world 0)."""
+        """World poses of static geoms (obstacles), per world (mujoco_warp sets them once, from world 0).
+
+        mujoco-warp 4.0 keeps geom orientations as matrices (geom_xmat), >= 4.2 as quaternions
+        (geom_xquat, (w, x, y, z))."""
         m, hd = self.model, self._host
         static = [g for g in range(m.ngeom) if m.body_weldid[m.geom_bodyid[g]] == 0]
         if not static:
+            return
+        if self._quat_only:
+            xpos, xquat = self.dw.geom_xpos.numpy(), self.dw.geom_xquat.numpy()
+            for w, mm in enumerate(self.models):
+                for g in static:
+                    b = m.geom_bodyid[g]
+                    xpos[w, g] = hd.xpos[b] + hd.xmat[b].reshape(3, 3) @ mm.geom_pos[g]
+                    q = np.zeros(4)
+                    mujoco.mju_mulQuat(q, hd.xquat[b], np.asarray(mm.geom_quat[g], float))
+                    mujoco.mju_normalize4(q)
+                    xquat[w, g] = q
+            self.dw.geom_xpos.assign(xpos.astype(np.float32))
+            self.dw.geom_xquat.assign(xquat.astype(np.float32))
             return
         xpos = self.dw.geom_xpos.numpy()
         xmat = self.dw.geom_xmat.numpy().reshape(self.nworld, m.ngeom, 3, 3)
@@ -321,6 +391,7 @@ class BatchSim:
         d.time.assign(tm)
         with self._wp.ScopedDevice(self.device):
             _mjw().kinematics(self.mw, d)
+            self.update_rotations()
         rel, _ = self._object_rel()
         if not hasattr(self, "_rel0"):
             self._rel0 = rel.copy()
@@ -336,6 +407,23 @@ class BatchSim:
         self.dw.overflow.zero_()
         with self._wp.ScopedDevice(self.device):
             _mjw().kinematics(self.mw, self.dw)
+            self.update_rotations()
+
+    def update_rotations(self):
+        """Bring :attr:`xmat` / :attr:`site_xmat` to the data's current orientations (call after every
+        ``mujoco_warp.kinematics``; launches on the sim's device, capturable). With
+        mujoco-warp 4.0 they are the data's own xmat / site_xmat and this does nothing; >= 4.2 keeps
+        quaternions only (xquat, site_xquat), converted here (waitr_warp.kernels.rotation)."""
+        if not self._quat_only:
+            return
+        from waitr_warp.kernels.rotation import quat_to_mat_kernel
+
+        wp, d = self._wp, self.dw
+        wp.launch(quat_to_mat_kernel, dim=self.xmat.shape, inputs=[d.xquat], outputs=[self.xmat],
+                  device=self.device)
+        if self.site_xmat.shape[1]:
+            wp.launch(quat_to_mat_kernel, dim=self.site_xmat.shape, inputs=[d.site_xquat], outputs=[self.site_xmat],
+                      device=self.device)
 
     @property
     def q(self) -> np.ndarray:
@@ -357,6 +445,7 @@ class BatchSim:
         with self._wp.ScopedDevice(self.device):
             mjw.step(self.mw, self.dw)
             mjw.kinematics(self.mw, self.dw)  # positions at the new qpos, as SimWorld.report measures
+            self.update_rotations()
 
     def step(self, tau, nsteps: int = 1):
         """Apply joint torques ``tau`` ((nworld, n_q) or (n_q,)) [N m] to every world for ``nsteps`` steps."""
@@ -387,9 +476,9 @@ class BatchSim:
     def _object_rel(self):
         d = self.dw
         p = d.site_xpos.numpy()[:, self._site].astype(float)
-        R = d.site_xmat.numpy()[:, self._site].reshape(-1, 3, 3).astype(float)
+        R = self.site_xmat.numpy()[:, self._site].reshape(-1, 3, 3).astype(float)
         po = d.xpos.numpy()[:, self._obody].astype(float)
-        Ro = d.xmat.numpy()[:, self._obody].reshape(-1, 3, 3).astype(float)
+        Ro = self.xmat.numpy()[:, self._obody].reshape(-1, 3, 3).astype(float)
         rel = np.einsum("wji,wj->wi", R, po - p)
         Rrel = np.einsum("wji,wjk->wik", R, Ro)
         return rel, Rrel

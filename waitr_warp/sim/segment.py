@@ -403,9 +403,10 @@ class BatchTracker:
         wp.launch(K.controller_kernel, dim=nw, inputs=[d, dw.qpos, dw.qvel], outputs=[dw.ctrl], device=self.device)
         mjw.step(s.mw, dw)
         mjw.kinematics(s.mw, dw)
+        s.update_rotations()  # s.xmat / s.site_xmat (mujoco-warp >= 4.2 has quaternions only)
         c = dw.contact
         wp.launch(K.contact_kernel, dim=dw.naconmax, inputs=[d, dw.nacon, c.geom, c.dist, c.worldid], device=self.device)
-        wp.launch(K.monitor_kernel, dim=nw, inputs=[d, dw.qpos, dw.qvel, dw.site_xpos, dw.site_xmat, dw.xpos, dw.xmat,
+        wp.launch(K.monitor_kernel, dim=nw, inputs=[d, dw.qpos, dw.qvel, dw.site_xpos, s.site_xmat, dw.xpos, s.xmat,
                                                     dw.nacon, c.geom, c.dist, c.worldid], device=self.device)
 
     def _loop_body(self):
