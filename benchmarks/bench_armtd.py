@@ -40,6 +40,14 @@ import numpy as np  # noqa: E402
 PAPER = {"goals": 84, "crashes": 0, "mst_s": 0.273, "mnpd": 1.076}
 
 
+def _write_json(path: str, results: dict):
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        json.dump([r for res in results.values() for r in res], f, indent=1)
+    os.replace(tmp, path)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100, help="scenes (0..n-1 of the seed)")
@@ -149,9 +157,12 @@ def main():
             r["n_obstacles"] = len(s.obstacles)
             r["variant"] = v
             results[v].append(r)
+            npd = r["normalized_path_distance"]
             print(f"{s.name} ({len(s.obstacles):2d} boxes){' ' + v if v else ''}: {r['outcome']:15s} it "
-                  f"{r['iterations']:3d}  MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  {r['stop_reason'][:80]}",
-                  flush=True)
+                  f"{r['iterations']:3d}  MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  "
+                  f"NPD {'-' if npd is None else f'{npd:.3f}'}  {r['stop_reason'][:80]}", flush=True)
+            if a.json:  # after every trial, so that a stopped run keeps what it did
+                _write_json(a.json, results)
     print()
     n = len(idx)
     sets = "boxed" if a.boxed else "sliced"
@@ -179,9 +190,7 @@ def main():
         print(f"{('this engine ' + v):22s}" + "".join(f"{1e3 * np.mean([t.get(k, 0.0) for t in rec]):10.1f}"
                                                       for k in keys) + f"{len(rec):12d}")
     if a.json:
-        os.makedirs(os.path.dirname(a.json) or ".", exist_ok=True)
-        with open(a.json, "w") as f:
-            json.dump([r for res in results.values() for r in res], f, indent=1)
+        _write_json(a.json, results)
 
 
 if __name__ == "__main__":
