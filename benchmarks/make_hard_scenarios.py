@@ -121,6 +121,9 @@ def main():
     ap.add_argument("--hlp-options", default="", help="RRT options key=value,... (waitr_warp/armtd/rrt.py RrtOptions)")
     ap.add_argument("--sl-step", type=float, default=None,
                     help="straight-line waypoint step [rad, max norm] (default waitr_warp.armtd.run.SL_STEP)")
+    ap.add_argument("--authors", action="store_true",
+                    help="the authors' public-code protocol: links of radius 0.073 m, lookahead 0.2 rad in the 2-norm "
+                         "(SL), goal rule pass, 1000 iterations (benchmarks/notes/armtd.md, armtd8)")
     ap.add_argument("--only", default="", help="comma-separated substrings of scene names to run")
     ap.add_argument("--json", type=Path, default=None, help="write the per-scene results here")
     a = ap.parse_args()
@@ -140,7 +143,14 @@ def main():
     rows = []
     for p in paths:
         s = load_scene(p)
-        r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options, **({} if a.sl_step is None else {"sl_step": a.sl_step}))
+        kw = {} if a.sl_step is None else {"sl_step": a.sl_step}
+        if a.authors:
+            from waitr_warp.armtd.model import fetch_arm
+            from waitr_warp.armtd.planner import ArmtdPlanner
+
+            kw = dict(planner=ArmtdPlanner(s.obstacles, arm=fetch_arm(0.073)), sl_step=a.sl_step or 0.2, sl_norm="2",
+                      goal_rule="pass", max_iterations=1000)
+        r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options, **kw)
         rows.append(r)
         h = r["hlp_info"]
         extra = (f"  path {'found' if h.get('found') else 'NOT found'} in {h.get('time_s', 0):.1f} s" if a.hlp == "rrt" else "")
