@@ -91,8 +91,10 @@ def main():
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
     if a.authors:
-        a.link_radius, a.sl_norm, a.goal_rule, a.max_iterations = 0.073, "2", "pass", 1000
-        a.sl_steps = a.sl_steps or "0.2"
+        from waitr_warp.armtd.run import AUTHORS
+
+        a.link_radius, a.sl_norm, a.goal_rule = AUTHORS["link_radius"], AUTHORS["sl_norm"], AUTHORS["goal_rule"]
+        a.max_iterations, a.sl_steps = AUTHORS["max_iterations"], a.sl_steps or str(AUTHORS["sl_step"])
     import warp as wp
 
     wp.config.quiet = True
@@ -129,7 +131,6 @@ def main():
             ap.error(f"--sl-steps = {a.sl_steps!r}: every step must be > 0 rad")
         variants = {f"sl{x:g}": {} for x in vals}
         steps = {f"sl{x:g}": x for x in vals}
-        arms = {v: arms.get("", None) if a.link_radius is None else fetch_arm(a.link_radius) for v in variants}
     arms = {v: None if a.link_radius is None else fetch_arm(a.link_radius) for v in variants}
     if a.link_radii:
         if a.ablate or a.compare or a.sl_steps or a.link_radius is not None:

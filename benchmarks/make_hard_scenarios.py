@@ -148,8 +148,11 @@ def main():
             from waitr_warp.armtd.model import fetch_arm
             from waitr_warp.armtd.planner import ArmtdPlanner
 
-            kw = dict(planner=ArmtdPlanner(s.obstacles, arm=fetch_arm(0.073)), sl_step=a.sl_step or 0.2, sl_norm="2",
-                      goal_rule="pass", max_iterations=1000)
+            from waitr_warp.armtd.run import AUTHORS
+
+            kw = {k: v for k, v in AUTHORS.items() if k != "link_radius"}
+            kw.update(planner=ArmtdPlanner(s.obstacles, arm=fetch_arm(AUTHORS["link_radius"])),
+                      sl_step=a.sl_step or AUTHORS["sl_step"])
         r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options, **kw)
         rows.append(r)
         h = r["hlp_info"]

@@ -11,6 +11,7 @@ self-intersection rows (``kernels/armtd.py``), obstacle rows (``kernels/collisio
 from __future__ import annotations
 
 import math
+import os
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -55,7 +56,7 @@ def fetch_arm(link_radius: float = LINK_RADIUS, cache_dir: str | Path | None = N
     d.mkdir(parents=True, exist_ok=True)
     out = d / f"fetch_r{float(link_radius):.4f}.toml"
     if not out.exists() or out.read_text() != text:
-        tmp = out.with_suffix(f".{__import__('os').getpid()}.tmp")
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)
         tmp.replace(out)
     return load_arm(out)

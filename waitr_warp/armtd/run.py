@@ -33,6 +33,9 @@ SL_STEP = 1.0  # straight-line waypoint distance ahead of q [rad, max norm]; the
 GOAL_RULES = ("rest", "pass")
 #: norms of the straight-line lookahead: "max" (ours) or "2" (the authors' code: 2-norm in joint space)
 SL_NORMS = ("max", "2")
+#: the protocol of the authors' public code (benchmarks/notes/armtd.md, armtd8): links of radius
+#: 0.073 m (model.fetch_arm), a 0.2 rad 2-norm lookahead, the pass rule, 1000 iterations per trial
+AUTHORS = {"link_radius": 0.073, "sl_step": 0.2, "sl_norm": "2", "goal_rule": "pass", "max_iterations": 1000}
 
 
 def _with_self_pairs(xml: str, geoms: list) -> str:
@@ -93,6 +96,10 @@ class Playback:
                 and np.abs(wrap_diff(self.q - self.goal, self.cont)).max() <= self.goal_tol):
             self.goal_time = self.time
         self.max_speed = max(self.max_speed, float(np.abs(qd).max()))
+
+    def passed(self) -> str:
+        """The stop reason of a trial ended by the "pass" goal rule."""
+        return f"passed within the goal tolerance at t = {self.goal_time:.3f} s"
 
     def _event(self, kind, detail):
         if not any(e["kind"] == kind for e in self.events):
@@ -193,7 +200,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
         if sim.events:
             break
         if sim.goal_time is not None:  # goal_rule "pass": an executed state reached the goal box
-            outcome, stop_reason = "goal", f"passed within the goal tolerance at t = {sim.goal_time:.3f} s"
+            outcome, stop_reason = "goal", sim.passed()
             plan = None  # the trial ends here (the authors' rule), the arm is not brought to rest
             break
         if res.ok:
@@ -204,7 +211,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
                 sim.follow(*plan, 0.0, t_f, t_p, t_f)
                 outcome, stop_reason = "goal", ""
                 if sim.goal_time is not None:
-                    stop_reason = f"passed within the goal tolerance at t = {sim.goal_time:.3f} s"
+                    stop_reason = sim.passed()
                 break
         else:
             failures += 1
@@ -215,7 +222,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
                 q, qd = T.state(*plan, t_f, t_p, t_f)[0], z.copy()
                 plan = None
             if sim.goal_time is not None:
-                outcome, stop_reason = "goal", f"passed within the goal tolerance at t = {sim.goal_time:.3f} s"
+                outcome, stop_reason = "goal", sim.passed()
                 break
             if failures >= max_failures:
                 outcome, stop_reason = "safe_stop", f"{max_failures} consecutive failed plans; last: {stop_reason}"
