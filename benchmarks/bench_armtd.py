@@ -87,6 +87,10 @@ def main():
                     help="the authors' public-code protocol: --link-radius 0.073 --sl-steps 0.2 --sl-norm 2 "
                          "--goal-rule pass --max-iterations 1000 (benchmarks/notes/armtd.md, armtd8)")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
+    ap.add_argument("--scene-style", default="paper", choices=("paper", "authors"),
+                    help="paper: our Random Obstacles generator (centres in the arm's reach); authors: the rules of "
+                         "the authors' public generator (centres in a box, 5 cm gaps, base/tower/head/floor as "
+                         "obstacles; waitr_warp.armtd.scene)")
     ap.add_argument("--boxed", action="store_true",
                     help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
     a = ap.parse_args()
@@ -148,7 +152,7 @@ def main():
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()
     for i in idx:
-        s = random_scene(i, a.seed, m)
+        s = random_scene(i, a.seed, m, a.scene_style)
         for v, kw in variants.items():
             rec = stages[v]
             r = run_trial(s, hlp=a.hlp, settings=settings,
@@ -170,7 +174,7 @@ def main():
     print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
           f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
           f"{time.perf_counter() - t0:.0f} s; link radius {a.link_radius or 0.146} m, lookahead norm {a.sl_norm}, "
-          f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most")
+          f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most, scene style {a.scene_style}")
     print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"
           f"{'caps':>6s}{'timeouts':>10s}")
     for v, res in results.items():

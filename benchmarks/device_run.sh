@@ -12,6 +12,10 @@
 #            after another (benchmarks/bench_armtd_batch.py)                  -> $OUT/armtd_batch.txt
 #   tests:   every CUDA test (-k "cuda or gpu_loop")                          -> $OUT/cuda_tests.txt
 # (the GPU parts run one after another, in that order)
+#   armtdcpu: Random Obstacles runs of benchmarks/bench_armtd.py on the host's cores: each run of ARMTD_RUNS
+#            ("label:args;label:args", default the authors' scene style with radius 0.073 under our rules
+#            and under --authors) over scenes 0..99 in shards of ARMTD_SHARD scenes, ARMTD_PROCS at once
+#                                                                             -> $OUT/armtd_<label>_<shard>.{log,json}
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
@@ -56,6 +60,22 @@ sys.exit(pytest.main(['-v', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tes
     > "$OUT/cuda_tests.txt" 2>&1; fi
 }
 gpu_seq &
+has armtdcpu && (
+  export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+  RUN() { timeout "${ARMTDCPU_S:-$LIM}" python3 -c "$PY
+import runpy; sys.argv = ['bench_armtd'] + sys.argv[1:]; runpy.run_path('benchmarks/bench_armtd.py', run_name='__main__')" "$@"; }
+  export -f RUN; export PY LIM ARMTDCPU_S
+  RUN --scenes 0 --max-iterations 1 > "$OUT/armtd_warm.log" 2>&1   # fills the kernel cache once
+  RUN --scenes 0 --max-iterations 1 --link-radius 0.073 --scene-style authors >> "$OUT/armtd_warm.log" 2>&1
+  SH=${ARMTD_SHARD:-5}
+  IFS=';' read -ra runs <<< "${ARMTD_RUNS:-auth_r073:--scene-style authors --link-radius 0.073;auth_full:--scene-style authors --authors}"
+  for r in "${runs[@]}"; do lab=${r%%:*}; args=${r#*:}
+    for ((j = 0; j < 100; j += SH)); do
+      echo "$lab $j $(seq -s, $j $((j + SH - 1))) $args"
+    done
+  done | xargs -P "${ARMTD_PROCS:-15}" -L 1 bash -c 'lab=$0; j=$1; sc=$2; shift 2
+    RUN --scenes "$sc" --json "'"$OUT"'/armtd_${lab}_$j.json" "$@" > "'"$OUT"'/armtd_${lab}_$j.log" 2>&1'
+) &
 has bench && ( timeout "$LIM" python3 -c "$PY
 from waitr_warp.bench import main
 sys.exit(main(['--device', 'cpu', '--cold', '--stages', '${BENCH_STAGES:-rnea+constraints,batch}',

@@ -324,6 +324,78 @@ def test_scene_validation_and_round_trip(tmp_path, model):
         scene_from_dict({**base, "goal": [0.0] * 6}, "f.toml")
 
 
+def _cylinder_points(q, radius, n=24):
+    """Points [m] (N, 3) on the axes, surfaces and end caps of ARMTD's three link cylinders at q,
+    from the fact sheet's URDF numbers (urdf_fk), independent of the loader and the prisms."""
+    fk = urdf_fk(q)
+    u, ang = np.linspace(0, 1, n), np.linspace(0, 2 * math.pi, n, endpoint=False)
+    U, A = (g.ravel() for g in np.meshgrid(u, ang))
+    out = []
+    for f, a, b in CYL:
+        R, p = fk[f]
+        for rad in (0.0, 0.5 * radius, radius):
+            loc = (1 - U)[:, None] * np.asarray(a) + U[:, None] * np.asarray(b)
+            loc = loc + rad * np.stack([0 * A, np.cos(A), np.sin(A)], 1)
+            out.append(loc @ R.T + p)
+    return np.concatenate(out)
+
+
+def _box_distance(P, c, size):
+    """Euclidean distance [m] of points P (N, 3) to the solid axis-aligned box (c, size) (0 inside)."""
+    return np.linalg.norm(np.maximum(np.abs(P - c) - 0.5 * np.asarray(size), 0.0), axis=1)
+
+
+def test_authors_style_scenes_follow_their_rules(tmp_path):
+    """random_scene(style="authors"): box counts, centres and sizes in range, 5 cm between boxes and
+    from the 0.073 m arm at start and goal (checked on sampled cylinder points with the fact sheet's
+    FK), start and goal >= 2.912 rad apart over the planned joints, the four fixed obstacles last and
+    clear of the arm; deterministic; the CLI writes loadable scenes and names a bad --style."""
+    from typer.testing import CliRunner
+
+    from waitr_warp.armtd import scene as S
+    from waitr_warp.cli import app
+    from waitr_warp.planning.hlp import wrap_diff
+
+    lo, hi = S.AUTHORS_CENTRES
+    fixed = [(np.array(c), np.array(sz)) for _, c, sz in S.AUTHORS_FIXED]
+    cont = np.array([False, False, True, False, True, False, True])
+    n_near = 0
+    for i in (0, 47, 93):
+        s = S.random_scene(i, 5, style="authors")
+        n_box = 4 * (1 + i // 10)
+        assert s.name == f"authors_5_{i:03d}" and len(s.obstacles) == n_box + 4
+        boxes = s.obstacles[:n_box]
+        for (c, sz), (fc, fsz) in zip(s.obstacles[n_box:], fixed):
+            assert np.array_equal(c, fc) and np.array_equal(sz, fsz)
+        C, Z = np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
+        assert np.all((C >= lo) & (C <= hi)) and np.all((Z >= 0.01) & (Z <= 0.5))
+        gap = np.abs(C[:, None] - C[None]) - 0.5 * (Z[:, None] + Z[None])  # (n, n, 3) axis gaps
+        off = ~np.eye(n_box, dtype=bool)
+        assert np.all(gap.max(-1)[off] >= S.AUTHORS_GAP - 1e-12)
+        assert s.goal[6] == s.start[6]
+        assert np.linalg.norm(wrap_diff(s.goal - s.start, cont)[:6]) >= S.AUTHORS_MIN_DIST
+        for q in (s.start, s.goal):
+            P = _cylinder_points(q, S.AUTHORS_RADIUS)
+            d = np.array([_box_distance(P, c, sz).min() for c, sz in boxes])
+            assert d.min() >= S.AUTHORS_GAP - 1e-9, (i, d.min())
+            n_near += int(d.min() < 0.15)
+            assert all(_box_distance(P, c, sz).min() > 0 for c, sz in fixed)
+    assert n_near > 0  # the gap rule binds somewhere, not only far-away boxes
+    a, b = S.random_scene(47, 5, style="authors"), S.random_scene(47, 5, style="authors")
+    assert np.array_equal(a.start, b.start) and all(np.array_equal(x[0], y[0]) for x, y in zip(a.obstacles, b.obstacles))
+    with pytest.raises(ValueError, match="style"):
+        S.random_scene(0, 0, style="nope")
+    r = CliRunner().invoke(app, ["worlds", "generate", "--robot", "fetch", "--style", "authors", "--n", "2",
+                                 "--seed", "5", "--out", str(tmp_path / "w")])
+    assert r.exit_code == 0, r.output
+    w = load_scene(tmp_path / "w" / "world_001.toml")
+    assert len(w.obstacles) == 8 and np.allclose(w.goal, S.random_scene(1, 5, style="authors").goal)
+    r = CliRunner().invoke(app, ["worlds", "generate", "--robot", "fetch", "--style", "nope", "--n", "1", "--out", str(tmp_path / "x")])
+    assert r.exit_code != 0 and "--style" in r.output
+    r = CliRunner().invoke(app, ["worlds", "generate", "--style", "authors", "--n", "1", "--out", str(tmp_path / "y")])
+    assert r.exit_code != 0 and "--style" in r.output
+
+
 def test_closed_loop_reaches_goal_without_crash(model):
     from waitr_warp.armtd.run import run_trial
 

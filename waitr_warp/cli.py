@@ -118,6 +118,7 @@ def worlds_generate(
     between: float = typer.Option(0.3, help=H("Fraction of obstacles placed near the straight joint-space path from start to goal, in [0, 1].")),
     fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario).")),
     robot: str = typer.Option("gen3", help=H("gen3 (WAITR worlds), or fetch: ARMTD's Random Obstacles (4, 8, ..., 40 boxes of 1-50 cm by world index; --obstacles and the tray options do not apply).")),
+    style: str = typer.Option("paper", help=H("With --robot fetch: paper (centres in the arm's reach) or authors (the rules of the ARMTD authors' public generator: centres in a box, 5 cm gaps, base, tower, head and floor as obstacles).")),
 ):
     """Generate random worlds (WAITR Sec. V-C): start/goal uniform within joint limits, collision-free, tray near level, object at rest."""
     try:
@@ -127,10 +128,15 @@ def worlds_generate(
         C.int_range("--seed", seed, 0)
         if robot not in ("gen3", "fetch"):
             raise InputError(C.CLI, "--robot", robot, "expected gen3 or fetch")
+        if robot == "gen3" and style != "paper":
+            raise InputError(C.CLI, "--style", style, "applies to --robot fetch only")
         if robot == "fetch":
+            from waitr_warp.armtd.scene import STYLES, generate_cli as fetch_generate
+
+            if style not in STYLES:
+                raise InputError(C.CLI, "--style", style, f"expected one of {', '.join(STYLES)}")
             C.out_dir("--out", out)
-            from waitr_warp.armtd.scene import generate_cli as fetch_generate
-            paths = fetch_generate(n=n, seed=seed, out=out)
+            paths = fetch_generate(n=n, seed=seed, out=out, style=style)
             print(f"wrote {len(paths)} ARMTD scenes to {out}")
             return
         C.int_range("--obstacles", obstacles, 0, MAX_OBSTACLES)

@@ -15,6 +15,15 @@ i = 0..99) of sides uniform in [1, 50] cm, centres uniform in the arm's reach (w
 shoulder, in front of the torso), none overlapping the base/torso keep-out box; start and goal uniform
 within the joint limits (the wrist roll shared), free of collision and self-intersection for ARMTD's
 volumes (their prisms, which contain the cylinders).
+
+Style ``"authors"`` follows the rules of the authors' public scene generator instead (facts read from
+GitHub ramvasudevan/arm_planning; benchmarks/notes/armtd.md, armtd8/armtd9; no code taken): centres
+uniform in a box around the arm, every box at least :data:`AUTHORS_GAP` from the arm (radius
+:data:`AUTHORS_RADIUS` volumes) at start and goal and from every other random box, start and goal at
+least :data:`AUTHORS_MIN_DIST` apart (2-norm over the planned joints), and the base, torso tower, head
+and floor as four more obstacles (:data:`AUTHORS_FIXED`). Their frame's origin lies 0.0653 m behind
+``base_link`` along x (their shoulder pan joint sits at x = -0.03265 m, ours at +0.03265 m); every
+number below is shifted into ``base_link`` so that the layout relative to the arm is theirs.
 """
 
 from __future__ import annotations
@@ -35,6 +44,20 @@ SHOULDER = np.array([0.14965, 0.0, 0.78601])  # shoulder_lift joint at q = 0 [m]
 REACH = 1.1
 #: base and torso keep-out box (lo, hi) [m]: generated obstacles stay out of it
 BASE_BOX = (np.array([-0.40, -0.32, -0.10]), np.array([0.22, 0.32, 0.90]))
+
+#: scene styles of :func:`random_scene`
+STYLES = ("paper", "authors")
+_DX = 0.0653  # their frame -> base_link: + this along x [m]
+#: the authors' box of obstacle centres (lo, hi) [m], base_link
+AUTHORS_CENTRES = (np.array([-0.48 + _DX, -1.14, 0.25]), np.array([1.11 + _DX, 1.14, 1.52]))
+AUTHORS_GAP = 0.05  # clearance of each random box from the arm (start, goal) and from the other boxes [m]
+AUTHORS_RADIUS = 0.073  # link radius the clearance is measured from [m] (their buffer 0.146 / 2)
+AUTHORS_MIN_DIST = 2.912  # smallest ||goal - start||_2 over the planned joints [rad]
+#: floor, base, tower, head: (name, centre, size) [m], base_link
+AUTHORS_FIXED = (("floor", (-0.0331 + _DX, 0.0, 0.005), (2.7196, 2.7196, 0.005)),
+                 ("base", (-0.058 + _DX, 0.0, 0.1778), (0.5588, 0.5588, 0.3556)),
+                 ("tower", (-0.2359 + _DX, 0.0, 0.6868), (0.2032, 0.3302, 0.6624)),
+                 ("head", (-0.058 + _DX, 0.0, 1.0816), (0.3302, 0.2794, 0.127)))
 
 
 @dataclass
@@ -141,10 +164,15 @@ def _sample_q(arm, rng) -> np.ndarray:
     return rng.uniform(lo, hi)
 
 
-def random_scene(index: int, seed: int = 0, m=None) -> Scene:
-    """Random Obstacles scene ``index`` of ``seed`` (depends only on both)."""
+def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Scene:
+    """Random Obstacles scene ``index`` of ``seed`` (depends only on both and ``style``: "paper", the
+    module docstring's rules, or "authors", the authors' generator's rules)."""
     from .model import make_model
 
+    if style not in STYLES:
+        raise ValueError(f"style = {style!r}: expected one of {', '.join(STYLES)}")
+    if style == "authors":
+        return _authors_scene(index, seed)
     m = make_model() if m is None else m
     arm, vols, pairs = m.arm, m.volumes, m.pairs
     rng = np.random.default_rng([seed, index, 13])
@@ -177,18 +205,59 @@ def random_scene(index: int, seed: int = 0, m=None) -> Scene:
     return Scene(f"random_{seed}_{index:03d}", start, goal, obstacles)
 
 
-def generate_cli(n: int, seed: int, out) -> list[Path]:
-    """Write ``n`` Random Obstacles scenes as TOML files under ``out`` (world_000.toml, ...)."""
+def _authors_scene(index: int, seed: int) -> Scene:
+    """Scene ``index`` of ``seed`` under the authors' generator's rules (module docstring): obstacles
+    are the random boxes followed by the four of :data:`AUTHORS_FIXED`."""
+    from .model import fetch_arm, make_model, load_volumes
+    from waitr_warp.planning.hlp import wrap_diff
+
+    arm = fetch_arm(AUTHORS_RADIUS)
+    vols, pairs = load_volumes(arm)
+    fixed = [(np.array(c, float), np.array(sz, float)) for _, c, sz in AUTHORS_FIXED]
+    cont = ~np.isfinite(arm.lower)
+    rng = np.random.default_rng([seed, index, 29])
+    n_obs = 4 * (1 + (index % 100) // 10)
+    for _ in range(100000):
+        start = _sample_q(arm, rng)
+        goal = _sample_q(arm, rng)
+        goal[-1] = start[-1]  # 6 planned joints: the wrist roll only turns the gripper
+        if np.linalg.norm(wrap_diff(goal - start, cont)[:-1]) < AUTHORS_MIN_DIST:
+            continue
+        hit, sx = config_checks(arm, vols, pairs, np.stack([start, goal]), fixed)
+        if not (hit.any() or sx.any()):
+            break
+    else:
+        raise RuntimeError(f"scene {index}: no start/goal pair free of the base, tower, head and floor found")
+    lo, hi = AUTHORS_CENTRES
+    boxes = []
+    tries = 0
+    while len(boxes) < n_obs:
+        tries += 1
+        if tries > 200000:
+            raise RuntimeError(f"scene {index}: could not place {n_obs} obstacles")
+        c, size = rng.uniform(lo, hi), rng.uniform(*SIZE_RANGE, size=3)
+        if any(_boxes_overlap(c, size + 2 * AUTHORS_GAP, oc - 0.5 * os_, oc + 0.5 * os_) for oc, os_ in boxes):
+            continue
+        hit, _ = config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)], margin=AUTHORS_GAP)
+        if hit.any():
+            continue
+        boxes.append((c, size))
+    return Scene(f"authors_{seed}_{index:03d}", start, goal, boxes + fixed)
+
+
+def generate_cli(n: int, seed: int, out, style: str = "paper") -> list[Path]:
+    """Write ``n`` Random Obstacles scenes of ``style`` as TOML files under ``out`` (world_000.toml, ...)."""
     from .model import make_model
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    m = make_model()
+    m = make_model() if style == "paper" else None
     paths = []
+    flag = "" if style == "paper" else f" --style {style}"
     for i in range(n):
-        s = random_scene(i, seed, m)
+        s = random_scene(i, seed, m, style)
         p = out / f"world_{i:03d}.toml"
         p.write_text(scene_to_toml(s, f"Random Obstacles scene {i} of seed {seed} "
-                                      f"(waitr worlds generate --robot fetch --n {n} --seed {seed}): {len(s.obstacles)} boxes"))
+                                      f"(waitr worlds generate --robot fetch --n {n} --seed {seed}{flag}): {len(s.obstacles)} boxes"))
         paths.append(p)
     return paths
