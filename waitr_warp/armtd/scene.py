@@ -186,29 +186,37 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
             break
     else:
         raise RuntimeError("no start/goal free of self-intersection found")
-    obstacles = []
-    tries = 0
-    while len(obstacles) < n_obs:
-        tries += 1
-        if tries > 200000:
-            raise RuntimeError(f"scene {index}: could not place {n_obs} obstacles")
+    def propose():
         size = rng.uniform(*SIZE_RANGE, size=3)
         d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        c = SHOULDER + d * REACH * rng.uniform(0, 1) ** (1 / 3)
-        if c[0] < -0.2 or _boxes_overlap(c, size, *BASE_BOX):
-            continue
-        hit, _ = config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])
-        if hit.any():
-            continue
-        obstacles.append((c, size))
-    return Scene(f"random_{seed}_{index:03d}", start, goal, obstacles)
+        return SHOULDER + d / np.linalg.norm(d) * REACH * rng.uniform(0, 1) ** (1 / 3), size
+
+    def accept(c, size, _):
+        return not (c[0] < -0.2 or _boxes_overlap(c, size, *BASE_BOX)
+                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any())
+
+    return Scene(f"random_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept))
+
+
+def _place(index: int, n_obs: int, propose, accept) -> list:
+    """Rejection sampling of ``n_obs`` boxes: ``propose()`` -> (centre, size), kept when
+    ``accept(centre, size, boxes so far)``."""
+    boxes = []
+    for _ in range(200000):
+        if len(boxes) == n_obs:
+            return boxes
+        c, size = propose()
+        if accept(c, size, boxes):
+            boxes.append((c, size))
+    if len(boxes) == n_obs:
+        return boxes
+    raise RuntimeError(f"scene {index}: could not place {n_obs} obstacles")
 
 
 def _authors_scene(index: int, seed: int) -> Scene:
     """Scene ``index`` of ``seed`` under the authors' generator's rules (module docstring): obstacles
     are the random boxes followed by the four of :data:`AUTHORS_FIXED`."""
-    from .model import fetch_arm, make_model, load_volumes
+    from .model import fetch_arm, load_volumes
     from waitr_warp.planning.hlp import wrap_diff
 
     arm = fetch_arm(AUTHORS_RADIUS)
@@ -228,21 +236,14 @@ def _authors_scene(index: int, seed: int) -> Scene:
             break
     else:
         raise RuntimeError(f"scene {index}: no start/goal pair free of the base, tower, head and floor found")
-    lo, hi = AUTHORS_CENTRES
-    boxes = []
-    tries = 0
-    while len(boxes) < n_obs:
-        tries += 1
-        if tries > 200000:
-            raise RuntimeError(f"scene {index}: could not place {n_obs} obstacles")
-        c, size = rng.uniform(lo, hi), rng.uniform(*SIZE_RANGE, size=3)
-        if any(_boxes_overlap(c, size + 2 * AUTHORS_GAP, oc - 0.5 * os_, oc + 0.5 * os_) for oc, os_ in boxes):
-            continue
-        hit, _ = config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)], margin=AUTHORS_GAP)
-        if hit.any():
-            continue
-        boxes.append((c, size))
-    return Scene(f"authors_{seed}_{index:03d}", start, goal, boxes + fixed)
+    def propose():
+        return rng.uniform(*AUTHORS_CENTRES), rng.uniform(*SIZE_RANGE, size=3)
+
+    def accept(c, size, boxes):
+        return not (any(_boxes_overlap(c, size + 2 * AUTHORS_GAP, oc - 0.5 * osz, oc + 0.5 * osz) for oc, osz in boxes)
+                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)], margin=AUTHORS_GAP)[0].any())
+
+    return Scene(f"authors_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept) + fixed)
 
 
 def generate_cli(n: int, seed: int, out, style: str = "paper") -> list[Path]:
