@@ -390,6 +390,9 @@ def test_authors_style_scenes_follow_their_rules(tmp_path):
     assert r.exit_code == 0, r.output
     w = load_scene(tmp_path / "w" / "world_001.toml")
     assert len(w.obstacles) == 8 and np.allclose(w.goal, S.random_scene(1, 5, style="authors").goal)
+    assert w.link_radius == S.AUTHORS_RADIUS and S.random_scene(1, 5).link_radius is None
+    with pytest.raises(InputError, match="link_radius"):
+        scene_from_dict({"robot": "fetch", "start": [0.0] * 7, "goal": [0.0] * 7, "link_radius": 2.0}, "f.toml")
     r = CliRunner().invoke(app, ["worlds", "generate", "--robot", "fetch", "--style", "nope", "--n", "1", "--out", str(tmp_path / "x")])
     assert r.exit_code != 0 and "--style" in r.output
     r = CliRunner().invoke(app, ["worlds", "generate", "--style", "authors", "--n", "1", "--out", str(tmp_path / "y")])
@@ -403,6 +406,18 @@ def test_closed_loop_reaches_goal_without_crash(model):
     assert r["outcome"] == "goal", r["stop_reason"]
     assert not r["violations"] and not r["crashed"]
     assert r["normalized_path_distance"] >= 1.0 - 1e-9
+    assert r["link_radius"] == 0.146
+
+
+def test_closed_loop_on_an_authors_scene_plans_with_its_link_radius():
+    """An authors-style scene (fixed base, tower, head and floor among its boxes) carries its 0.073 m
+    links: run_trial plans and detects crashes with them, and reaches the goal without a crash."""
+    from waitr_warp.armtd.run import run_trial
+
+    r = run_trial(random_scene(0, 0, style="authors"), settings=M.ArmtdSettings(time_limit=60.0))
+    assert r["link_radius"] == 0.073
+    assert r["outcome"] == "goal", r["stop_reason"]
+    assert not r["violations"] and not r["crashed"]
 
 
 def test_playback_detects_a_crash(model):

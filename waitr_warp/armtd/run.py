@@ -149,11 +149,18 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     the current q [rad] in the ``sl_norm`` ("max" or "2"; StraightLineHLP; also the RRT's fallback
     line). ``goal_rule`` (:data:`GOAL_RULES`): "rest" (a certified plan that comes to rest within
     ``goal_tolerance`` of the goal; the arm stops there) or "pass" (the first executed state within
-    it ends the trial as a goal, as the authors' code counts)."""
+    it ends the trial as a goal, as the authors' code counts). Without ``planner`` the arm's link
+    cylinders are the scene's ``link_radius`` (default 0.146 m); the result's ``link_radius`` is the
+    radius the trial planned and detected crashes with."""
     if goal_rule not in GOAL_RULES:
         raise ValueError(f"goal_rule = {goal_rule!r}: expected one of {', '.join(GOAL_RULES)}")
     t_wall = time.perf_counter()
-    pl = planner or ArmtdPlanner(scene.obstacles, settings=settings, device=device)
+    if planner is None:
+        from .model import fetch_arm
+
+        arm = None if getattr(scene, "link_radius", None) is None else fetch_arm(scene.link_radius)
+        planner = ArmtdPlanner(scene.obstacles, arm=arm, settings=settings, device=device)
+    pl = planner
     m = pl.m
     arm, s = m.arm, m.settings
     t_p, t_f = s.t_plan, s.t_final
@@ -251,6 +258,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
         "goal_distance_rad": float(np.abs(wrap_diff(sim.q - scene.goal, cont)).max()),
         "max_torque_ratio": sim.max_torque_ratio, "max_speed_rad_s": sim.max_speed,
         "max_slip_m": None, "max_tilt_rad": None, "hlp_info": hlp_info, "goal_rule": goal_rule,
+        "link_radius": float(m.volumes[0].radius),
         "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
     }
 

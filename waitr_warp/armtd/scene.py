@@ -6,6 +6,7 @@ Schema (every length in metres, robot base frame = Fetch ``base_link``; angles i
     robot = "fetch"              # marks an ARMTD scene (WAITR scenarios have no such key)
     start = [7 numbers]
     goal = [7 numbers]
+    link_radius = 0.073          # optional: ARMTD's link cylinders [m] for this scene (default 0.146)
     [[obstacles]]
     center = [x, y, z]
     size = [Lx, Ly, Lz]          # full side lengths, each in (0, 10]
@@ -62,13 +63,16 @@ AUTHORS_FIXED = (("floor", (-0.0331 + _DX, 0.0, 0.005), (2.7196, 2.7196, 0.005))
 
 @dataclass
 class Scene:
-    """One ARMTD task. start, goal: (7,) [rad]; obstacles: list of (center (3,), size (3,)) [m]."""
+    """One ARMTD task. start, goal: (7,) [rad]; obstacles: list of (center (3,), size (3,)) [m];
+    link_radius: the radius [m] of the arm's link cylinders the scene was made for (None: the
+    default arm's, 0.146 m); trials build their arm with it (armtd.model.fetch_arm)."""
 
     name: str
     start: np.ndarray
     goal: np.ndarray
     obstacles: list = field(default_factory=list)
     source: str = "<api>"
+    link_radius: float | None = None
 
 
 def is_armtd_scene(path) -> bool:
@@ -124,8 +128,11 @@ def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
         if np.any(np.abs(c) > 100.0):
             raise InputError(src, f"{w}center", list(c), "|each coordinate| must be <= 100 m")
         boxes.append((c, s))
+    r = d.get("link_radius")
+    if r is not None and not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and 0 < r < 1):
+        raise InputError(src, "link_radius", r, "must be a number in (0, 1) m")
     name = d.get("name", Path(src).stem if src != "<api>" else "scene")
-    return Scene(str(name), q["start"], q["goal"], boxes, src)
+    return Scene(str(name), q["start"], q["goal"], boxes, src, None if r is None else float(r))
 
 
 def load_scene(path, arm=None) -> Scene:
@@ -149,6 +156,8 @@ def scene_to_toml(s: Scene, comment: str = "") -> str:
     out = [f"# {line}" for line in comment.splitlines()] + ["# ARMTD scene (schema: waitr_warp/armtd/scene.py)",
                                                             f'name = "{s.name}"', 'robot = "fetch"',
                                                             f"start = {f(s.start)}", f"goal = {f(s.goal)}"]
+    if s.link_radius is not None:
+        out.append(f"link_radius = {float(s.link_radius)!r}")
     for c, sz in s.obstacles:
         out += ["", "[[obstacles]]", f"center = {f(c)}", f"size = {f(sz)}"]
     return "\n".join(out) + "\n"
@@ -243,7 +252,8 @@ def _authors_scene(index: int, seed: int) -> Scene:
         return not (any(_boxes_overlap(c, size + 2 * AUTHORS_GAP, oc - 0.5 * osz, oc + 0.5 * osz) for oc, osz in boxes)
                     or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)], margin=AUTHORS_GAP)[0].any())
 
-    return Scene(f"authors_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept) + fixed)
+    return Scene(f"authors_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept) + fixed,
+                 link_radius=AUTHORS_RADIUS)
 
 
 def generate_cli(n: int, seed: int, out, style: str = "paper") -> list[Path]:
