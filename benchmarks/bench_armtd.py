@@ -182,9 +182,10 @@ def main():
     print()
     n = len(idx)
     sets = "boxed" if a.boxed else "sliced"
+    radius_label = a.link_radius or ("the scenes' (0.073)" if a.scene_style == "authors" else 0.146)
     print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
           f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
-          f"{time.perf_counter() - t0:.0f} s; link radius {a.link_radius or (0.073 if a.scene_style == "authors" else 0.146)} m, lookahead norm {a.sl_norm}, "
+          f"{time.perf_counter() - t0:.0f} s; link radius {radius_label} m, lookahead norm {a.sl_norm}, "
           f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most, scene style {a.scene_style}")
     print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"
           f"{'caps':>6s}{'timeouts':>10s}")

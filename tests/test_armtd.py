@@ -769,3 +769,22 @@ def test_separable_minimiser_shortcut_is_the_optimum_and_certified(model):
     assert not blocked.recheck(0, xs)[0]
     if r_b.ok:
         clear(blocked, obstacles, r_b)
+
+
+def test_bench_armtd_script_runs_an_authors_scene(tmp_path):
+    """benchmarks/bench_armtd.py end to end on one authors-style scene (2 iterations): it runs, prints
+    its table and writes the trial to --json with the scene's 0.073 m links."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "b.json"
+    p = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_armtd.py"), "--scenes", "3",
+                        "--max-iterations", "2", "--scene-style", "authors", "--json", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=root)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "scene style authors" in p.stdout and "this engine" in p.stdout
+    (r,) = json.loads(out.read_text())
+    assert r["world"] == "authors_0_003" and r["link_radius"] == 0.073 and r["iterations"] == 2

@@ -195,6 +195,7 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
             break
     else:
         raise RuntimeError("no start/goal free of self-intersection found")
+
     def propose():
         size = rng.uniform(*SIZE_RANGE, size=3)
         d = rng.normal(size=3)
@@ -245,6 +246,7 @@ def _authors_scene(index: int, seed: int) -> Scene:
             break
     else:
         raise RuntimeError(f"scene {index}: no start/goal pair free of the base, tower, head and floor found")
+
     def propose():
         return rng.uniform(*AUTHORS_CENTRES), rng.uniform(*SIZE_RANGE, size=3)
 
