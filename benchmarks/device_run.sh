@@ -13,7 +13,7 @@
 #   tests:   every CUDA test (-k "cuda or gpu_loop")                          -> $OUT/cuda_tests.txt
 # (the GPU parts run one after another, in that order)
 #   armtdcpu: Random Obstacles runs of benchmarks/bench_armtd.py on the host's cores: each run of ARMTD_RUNS
-#            ("label:args;label:args", default the authors' scene style with radius 0.073 under our rules
+#            ("label:args;label:args", default our scenes with the defaults, and the authors' scene style with radius 0.073 under our rules
 #            and under --authors) over scenes 0..99 in shards of ARMTD_SHARD scenes, ARMTD_PROCS at once
 #                                                                             -> $OUT/armtd_<label>_<shard>.{log,json}
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
@@ -68,7 +68,7 @@ import runpy; sys.argv = ['bench_armtd'] + sys.argv[1:]; runpy.run_path('benchma
   RUN --scenes 0 --max-iterations 1 > "$OUT/armtd_warm.log" 2>&1   # fills the kernel cache once
   RUN --scenes 0 --max-iterations 1 --link-radius 0.073 --scene-style authors >> "$OUT/armtd_warm.log" 2>&1
   SH=${ARMTD_SHARD:-5}
-  IFS=';' read -ra runs <<< "${ARMTD_RUNS:-auth_r073:--scene-style authors --link-radius 0.073;auth_full:--scene-style authors --authors}"
+  IFS=";" read -ra runs <<< "${ARMTD_RUNS:-paper:--scene-style paper;auth_r073:--scene-style authors --link-radius 0.073;auth_full:--scene-style authors --authors}"
   for r in "${runs[@]}"; do lab=${r%%:*}; args=${r#*:}
     for ((j = 0; j < 100; j += SH)); do
       echo "$lab $j $(seq -s, $j $((j + SH - 1))) $args"
