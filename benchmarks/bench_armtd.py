@@ -149,16 +149,6 @@ def main():
         steps = {v: SL_STEP for v in arms}
     if a.max_iterations < 1:
         ap.error(f"--max-iterations = {a.max_iterations}: must be >= 1")
-    radius_arms = {}
-
-    def scene_arm(s):
-        """The arm of the scene's link radius (an authors-style scene's 0.073 m) when no radius is given."""
-        if s.link_radius is None:
-            return None
-        if s.link_radius not in radius_arms:
-            radius_arms[s.link_radius] = fetch_arm(s.link_radius)
-        return radius_arms[s.link_radius]
-
     results = {v: [] for v in variants}
     stages = {v: [] for v in variants}
     t0 = time.perf_counter()
@@ -167,7 +157,7 @@ def main():
         for v, kw in variants.items():
             rec = stages[v]
             r = run_trial(s, hlp=a.hlp, settings=settings,
-                          planner=ArmtdPlanner(s.obstacles, arm=arms[v] or scene_arm(s), settings=settings, **kw),
+                          planner=ArmtdPlanner(s.obstacles, arm=arms[v] or s.arm(), settings=settings, **kw),
                           log=lambda it, res, rec=rec: rec.append(res.times), sl_step=steps[v],
                           max_iterations=a.max_iterations, sl_norm=a.sl_norm, goal_rule=a.goal_rule)
             r["n_obstacles"] = len(s.obstacles)
@@ -182,7 +172,7 @@ def main():
     print()
     n = len(idx)
     sets = "boxed" if a.boxed else "sliced"
-    radius_label = a.link_radius or ("the scenes' (0.073)" if a.scene_style == "authors" else 0.146)
+    radius_label = ", ".join(f"{x:g}" for x in sorted({r["link_radius"] for res in results.values() for r in res}))
     print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
           f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
           f"{time.perf_counter() - t0:.0f} s; link radius {radius_label} m, lookahead norm {a.sl_norm}, "

@@ -66,7 +66,6 @@ has armtdcpu && (
 import runpy; sys.argv = ['bench_armtd'] + sys.argv[1:]; runpy.run_path('benchmarks/bench_armtd.py', run_name='__main__')" "$@"; }
   export -f RUN; export PY LIM ARMTDCPU_S
   RUN --scenes 0 --max-iterations 1 > "$OUT/armtd_warm.log" 2>&1   # fills the kernel cache once
-  RUN --scenes 0 --max-iterations 1 --link-radius 0.073 --scene-style authors >> "$OUT/armtd_warm.log" 2>&1
   SH=${ARMTD_SHARD:-5}
   IFS=";" read -ra runs <<< "${ARMTD_RUNS:-paper:--scene-style paper;auth_r073:--scene-style authors --link-radius 0.073;auth_full:--scene-style authors --authors}"
   for r in "${runs[@]}"; do lab=${r%%:*}; args=${r#*:}

@@ -10,6 +10,7 @@ self-intersection rows (``kernels/armtd.py``), obstacle rows (``kernels/collisio
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -39,9 +40,15 @@ def fetch_arm(link_radius: float = LINK_RADIUS, cache_dir: str | Path | None = N
     The paper gives "cylinders of radius 0.146 m" (the default); the authors' public code buffers
     each obstacle by 0.146 / 2 = 0.073 m per axis, i.e. links of radius 0.073 m
     (benchmarks/notes/armtd.md, protocol section). Another radius writes a derived copy of the file
-    into ``cache_dir`` (default: a per-user temporary folder) and loads it."""
+    into ``cache_dir`` (default: a per-user temporary folder) and loads it. Cached: a radius
+    gives the same (read-only) arm object on every call."""
     if not (isinstance(link_radius, (int, float)) and math.isfinite(link_radius) and 0 < link_radius < 1):
         raise ValueError(f"link_radius = {link_radius!r}: must be a number in (0, 1) m")
+    return _fetch_arm(float(link_radius), None if cache_dir is None else str(cache_dir))
+
+
+@functools.lru_cache(maxsize=8)
+def _fetch_arm(link_radius: float, cache_dir: str | None) -> ExtendedArm:
     if link_radius == LINK_RADIUS:
         return load_arm(FETCH)
     import tempfile

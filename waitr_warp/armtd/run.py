@@ -155,12 +155,7 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     if goal_rule not in GOAL_RULES:
         raise ValueError(f"goal_rule = {goal_rule!r}: expected one of {', '.join(GOAL_RULES)}")
     t_wall = time.perf_counter()
-    if planner is None:
-        from .model import fetch_arm
-
-        arm = None if getattr(scene, "link_radius", None) is None else fetch_arm(scene.link_radius)
-        planner = ArmtdPlanner(scene.obstacles, arm=arm, settings=settings, device=device)
-    pl = planner
+    pl = planner or ArmtdPlanner(scene.obstacles, arm=scene.arm(), settings=settings, device=device)
     m = pl.m
     arm, s = m.arm, m.settings
     t_p, t_f = s.t_plan, s.t_final

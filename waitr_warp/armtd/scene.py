@@ -74,6 +74,12 @@ class Scene:
     source: str = "<api>"
     link_radius: float | None = None
 
+    def arm(self):
+        """The Fetch with this scene's link cylinders (armtd.model.fetch_arm), or None for the default arm."""
+        from .model import fetch_arm
+
+        return None if self.link_radius is None else fetch_arm(self.link_radius)
+
 
 def is_armtd_scene(path) -> bool:
     """True for a TOML file whose top level says ``robot = "fetch"`` (cheap; no validation)."""
