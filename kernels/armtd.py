@@ -31,7 +31,7 @@ import warp as wp
 
 from .collision import H_NONE, _row_inf
 from .layout import COS, Q, SIN, TD, TP
-from .pz import Arena, monomial_dx, pz_axpby, pz_cos_sin, pz_eval, pz_set_factor
+from .pz import Arena, fp_pad, monomial_dx, pz_axpby, pz_cos_sin, pz_eval, pz_eval_mag, pz_set_factor
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -268,6 +268,13 @@ def _pz_vec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) ->
 
 
 @wp.func
+def _pz_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.float64:
+    """Sum over the 3 components of the magnitude bounding the rounding of ``_pz_vec`` (pz.FP_REL)."""
+    m = pz_eval_mag(A, t, s, x, nf)
+    return m[0] + m[1] + m[2]
+
+
+@wp.func
 def _pz_dvec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int, d: int) -> wp.vec3d:
     """d/dx_d of the vector PZ in slot s at x."""
     g = wp.vec3d()
@@ -337,7 +344,9 @@ def slice_obstacles_sliced(
     # rounding pad: float64 error of the dot products and sums (relative, about 20 ulp)
     scale = wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]) + wp.abs(co[0]) + wp.abs(co[1]) + wp.abs(co[2])
     scale += wp.length(g0) + wp.length(g1) + wp.length(g2) + hb[0] + hb[1] + hb[2]
-    pad = B_PAD * scale
+    # + the rounding of slicing c(k) and the generators at k (unit normals: |n_i| <= 1)
+    pad = B_PAD * scale + fp_pad(_pz_mag(A, t, sc, xw, nf) + _pz_mag(A, t, sg, xw, nf) + _pz_mag(A, t, sg + 1, xw, nf)
+                                 + _pz_mag(A, t, sg + 2, xw, nf))
     ldc = wp.length(dc)
     if need_jac == 2 and ldc > wp.float64(0.0):
         # sign only: the centre direction certifies most far pairs at once
@@ -590,7 +599,10 @@ def slice_self_sliced(
             bj = 0
     scale = wp.abs(dd[0]) + wp.abs(dd[1]) + wp.abs(dd[2]) + hb[0] + hb[1] + hb[2]
     scale += wp.length(a0) + wp.length(a1) + wp.length(a2) + wp.length(b0) + wp.length(b1) + wp.length(b2)
-    val[i] = -(best - B_PAD * scale)
+    smag = _pz_mag(A, t, slot0 + va, xw, nf) + _pz_mag(A, t, slot0 + vb, xw, nf)
+    for g in range(3):
+        smag += _pz_mag(A, t, sa + g, xw, nf) + _pz_mag(A, t, sb + g, xw, nf)
+    val[i] = -(best - B_PAD * scale - fp_pad(smag))
     if need_jac != 1:
         return
     for d in range(nf):

@@ -21,7 +21,7 @@ Index layouts (``EV_*`` event kinds, ``O_*`` output columns, ``G_*`` geom kinds)
 
 import warp as wp
 
-from .robust import N_PRM, P_MODE, P_T, P_VM, S_E, S_ED, S_FINITE, robust_law  # noqa: F401
+from .robust import N_PRM, P_MODE, P_T, P_VM, S_E, S_ED, S_FINITE, S_R, robust_law  # noqa: F401
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile
 
@@ -60,7 +60,7 @@ class LoopData:
         joint_R (n_b,) mat33d, joint_p (n_b,) vec3d [m], armature (n_q,) [kg m^2], cont (n_q,) int32;
         theta0, theta_true (nworld, n_b, 16) Delta_0 and the simulated parameters (linear coords);
         box (nworld, n_b, N_BOX) [Delta]; prm (nworld, N_PRM) gains, V_M, gravity, t_f, mode, plan time;
-        beta (nworld, n_q, 6) Bernstein coefficients [rad]; eps (nworld, 2) eps_p [rad], eps_v [rad/s];
+        beta (nworld, n_q, 6) Bernstein coefficients [rad]; eps (nworld, 3) eps_p [rad], eps_v [rad/s], eps_r [rad/s] (bound on |e_dot + K_r e|, inf: unchecked);
         lower, upper [rad], vlim [rad/s], tlim [N m] (n_q,); thr (N_THR,); qadr, vadr (n_q,) int32;
         site, obody: contact site and object body ids; bottom (k,) vec3d object bottom points [m];
         gkind (ngeom,) int32 G_* bits.
@@ -204,7 +204,7 @@ def controller_kernel(
     ed = d.sc[w, S_ED]
     d.res[w, O_MAX_E] = wp.max(d.res[w, O_MAX_E], e)
     d.res[w, O_MAX_ED] = wp.max(d.res[w, O_MAX_ED], ed)
-    if (e > d.eps[w, 0] or ed > d.eps[w, 1]) and d.res[w, O_BREACH_STEP] < f64(0.0):
+    if (e > d.eps[w, 0] or ed > d.eps[w, 1] or d.sc[w, S_R] > d.eps[w, 2]) and d.res[w, O_BREACH_STEP] < f64(0.0):
         d.res[w, O_BREACH_STEP] = k
         d.res[w, O_BREACH_T] = d.time[w]
         d.res[w, O_BREACH_E] = e

@@ -31,7 +31,7 @@ Per interval t, volume v (a link capsule, the tray, the object or the gripper) a
 
 import warp as wp
 
-from .pz import Arena, mono_lo, monomial_dx, pz_eval, pz_inf, pz_sup
+from .pz import Arena, fp_pad, mono_lo, monomial_dx, pz_eval, pz_eval_mag, pz_inf, pz_sup
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -221,14 +221,18 @@ def slice_collision(
     nf = xw.shape[0]
     c9 = pz_eval(A, t, s, xw, nf)
     c = wp.vec3d(c9[0], c9[1], c9[2])
+    m9 = pz_eval_mag(A, t, s, xw, nf)
     best = -H_NONE
     ib = int(-1)
+    bmax = wp.float64(0.0)
     for q in range(nrow[t, v, o]):
         e = wp.dot(hn[t, v, o, q], c) - hb[t, v, o, q]
+        bmax = wp.max(bmax, wp.abs(hb[t, v, o, q]))
         if e > best:
             best = e
             ib = q
-    val[i] = -best
+    # + the rounding of slicing c(k) and of n . c - b (unit normals: |n_i| <= 1)
+    val[i] = -best + fp_pad(m9[0] + m9[1] + m9[2] + bmax)
     if want_jac == 0:
         return
     if ib < 0:

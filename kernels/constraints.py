@@ -21,8 +21,8 @@ The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 import warp as wp
 
 from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
-from .pz import (Arena, monomial_dx, pz_add_const, pz_dense_sup, pz_dense_sup_dx, pz_eval, pz_inf, pz_mul, pz_scale,
-                 pz_set_scalar, pz_sup, vec9d)
+from .pz import (Arena, fp_pad, monomial_dx, pz_add_const, pz_dense_mag, pz_dense_sup, pz_dense_sup_dx, pz_eval,
+                 pz_eval_mag, pz_inf, pz_mul, pz_scale, pz_set_scalar, pz_sup, pz_sup_padded, vec9d)
 from .rnea import pz_component
 from .rows import C_Q_HI, C_QD_HI, C_SEP, C_SLIP, C_TAU_HI, C_TAU_LO, C_TIP
 
@@ -112,7 +112,7 @@ def constraint_sup(
     """sup over the whole box K of every constraint PZ, (nworld * n_t, NCON): <= 0 holds for all k."""
     w, it, c = wp.tid()
     t = w * n_t + it
-    sup_out[t, c] = pz_sup(A, t, CON + c, 0)
+    sup_out[t, c] = pz_sup_padded(A, t, CON + c, 0)
 
 
 @wp.kernel
@@ -127,7 +127,8 @@ def slice_constraints(
     val: wp.array(dtype=wp.float64),
     jac: wp.array2d(dtype=wp.float64),
 ):
-    """Listed constraints at their world's k: val[i] = sup h(k) (slice + radius), jac[i, :] = dh/dk.
+    """Listed constraints at their world's k: val[i] = sup h(k) (slice + radius + dense error part +
+    the bound of its own rounding, ``fp_pad``), jac[i, :] = dh/dk.
 
     rows: (n_rows,) flattened indices (w * n_t + t) * NCON + c; x: (nx, n_q) slice points, row i of
     world w is sliced at x[w % nx] (nx = 1: one point for every listed row). want_jac = 0: values
@@ -139,7 +140,9 @@ def slice_constraints(
     s = CON + row % NCON
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
-    val[i] = pz_eval(A, t, s, xw, nf)[0] + A.rad[t, s][0] + pz_dense_sup(A, t, s, xw, 0)
+    r0 = A.rad[t, s][0]
+    mag = pz_eval_mag(A, t, s, xw, nf)[0] + r0 + pz_dense_mag(A, t, s, xw, 0)
+    val[i] = pz_eval(A, t, s, xw, nf)[0] + r0 + pz_dense_sup(A, t, s, xw, 0) + fp_pad(mag)
     if want_jac == 0:
         return
     for d in range(nf):

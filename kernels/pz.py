@@ -39,6 +39,15 @@ CARRY_MASK = wp.constant(0x11111110)
 # lowest bit of each field: a key with none of them set has only even exponents
 ODD_MASK = wp.constant(0x1111111)
 ROUND = wp.constant(wp.float64(8.881784197001252e-16))  # 2^-50
+# Rounding of an *evaluation* (slicing a slot at k, a sup over K): the arena's sets are sound in
+# exact arithmetic (ROUND above), but summing a slot's terms in float64 errs by at most
+# gamma_n * (sum of |terms|), gamma_n ~ n u with u = 2^-53 and n the operations on the longest path:
+# <= 64 terms, monomials of degree <= 7 * 15, the 14 dense error generators and a few additions,
+# n < 200 so gamma_n < 2.3e-14. FP_REL = 2^-44 (5.7e-14) bounds it with a factor 2.5 to spare;
+# FP_ABS covers underflow. Every certified value (the re-check's slices) and every screening sup
+# carry this pad, so no rounding can flip a verdict. Every device computes in float64.
+FP_REL = wp.constant(wp.float64(5.684341886080802e-14))  # 2^-44
+FP_ABS = wp.constant(wp.float64(1e-300))
 # dense affine error layer (opt-in, ``Arena.edense != 0``): per slot a fixed block of NE x NEC
 # coefficients, ecoef[t, s, i * NEC + c]: c = 0 the constant, c = 1 + j the k_j coefficient of the
 # generator G_i(k) of error factor x_i in [-1, 1] (i = 0..6: e_1..e_7, 7..13: e_dot_1..e_dot_7), so
@@ -507,6 +516,45 @@ def monomial_dx(key: int, x: wp.array(dtype=wp.float64), nf: int, d: int) -> wp.
         for _ in range(e):
             v = v * x[i]
     return v
+
+
+@wp.func
+def pz_eval_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> vec9d:
+    """Entrywise sum of |coefficient * monomial| at x: the magnitude that bounds the rounding of
+    :func:`pz_eval` (see FP_REL)."""
+    v = vec9d()
+    for m in range(A.cnt[t, s]):
+        v = v + vabs(A.coef[t, s, m]) * wp.abs(monomial(A.key[t, s, m], x, nf))
+    return v
+
+
+@wp.func
+def pz_dense_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int) -> wp.float64:
+    """sum_i (|G_i0| + sum_j |G_ij x_j|) of component c: the magnitude that bounds the rounding of
+    :func:`pz_dense_sup` (see FP_REL)."""
+    tot = wp.float64(0.0)
+    mk = has_err(A, t, s)
+    for i in range(NE):
+        if ((mk >> i) & 1) != 0:
+            tot += wp.abs(A.ecoef[t, s, i * NEC][c])
+            for j in range(NEC - 1):
+                tot += wp.abs(A.ecoef[t, s, i * NEC + 1 + j][c] * x[j])
+    return tot
+
+
+@wp.func
+def fp_pad(mag: wp.float64) -> wp.float64:
+    """Bound on the float64 rounding error of a value evaluated from terms of total magnitude ``mag``
+    (FP_REL * mag + FP_ABS): added to every certified value and every screening sup."""
+    return FP_REL * mag + FP_ABS
+
+
+@wp.func
+def pz_sup_padded(A: Arena, t: int, s: int, c: int) -> wp.float64:
+    """:func:`pz_sup` plus the bound of its own rounding: a row screened out on it (<= 0) holds for
+    every k in exact arithmetic."""
+    mag = pz_poly_bound(A, t, s)[c] + A.rad[t, s][c] + pz_err_box(A, t, s)[c]
+    return pz_sup(A, t, s, c) + fp_pad(mag)
 
 
 @wp.func

@@ -3,8 +3,9 @@ slicing with gradients, and sup/inf bounds. One thread per time interval, or per
 
 import warp as wp
 
-from .pz import (Arena, monomial_dx, pz_add_rad, pz_axpby, pz_copy, pz_cos_sin, pz_eval, pz_inf,
-                 pz_lin_const, pz_prod, pz_scale, pz_set_const, pz_set_factor, pz_sup, vec9d)
+from .pz import (Arena, fp_pad, monomial_dx, pz_add_rad, pz_axpby, pz_copy, pz_cos_sin, pz_dense_mag, pz_dense_sup,
+                 pz_eval, pz_eval_mag, pz_inf, pz_lin_const, pz_prod, pz_scale, pz_set_const, pz_set_factor, pz_sup,
+                 vec9d)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -55,12 +56,21 @@ def run_program(A: Arena, ops: wp.array2d(dtype=wp.int32), fp: wp.array2d(dtype=
 def slice_slots(A: Arena, slots: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float64),
                 val: wp.array2d(dtype=vec9d), rad: wp.array2d(dtype=vec9d),
                 grad: wp.array3d(dtype=vec9d)):
-    """Slice PZs at factors x: val/rad (n_t, n_s) and d val / d x (n_t, n_s, nf). Thread (t, i)."""
+    """Slice PZs at factors x: val/rad (n_t, n_s) and d val / d x (n_t, n_s, nf) of the polynomial
+    part. Thread (t, i). ``rad`` is everything the slot leaves unresolved at x, per component: the
+    independent radius, the dense error part's sup over the error factors (sum_i |G_i(x)|) and the
+    bound of the evaluation's rounding (``fp_pad``), so [val - rad, val + rad] contains the set at x."""
     t, i = wp.tid()
     s = slots[i]
     nf = x.shape[0]
-    val[t, i] = pz_eval(A, t, s, x, nf)
-    rad[t, i] = A.rad[t, s]
+    v = pz_eval(A, t, s, x, nf)
+    mag = pz_eval_mag(A, t, s, x, nf) + A.rad[t, s]
+    r = A.rad[t, s]
+    for c in range(A.wid[t, s]):
+        dn = pz_dense_sup(A, t, s, x, c)
+        r[c] = r[c] + dn + fp_pad(mag[c] + pz_dense_mag(A, t, s, x, c))
+    val[t, i] = v
+    rad[t, i] = r
     for d in range(nf):
         g = vec9d()
         for m in range(1, A.cnt[t, s]):

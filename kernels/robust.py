@@ -14,8 +14,10 @@ import warp as wp
 P_KR, P_ALPHA, P_VM, P_ROBUST, P_G, P_TF, P_MODE, P_T, P_RMIN = range(9)
 N_PRM = 9
 # sc layout (float64 scalar outputs)
-S_VNOM, S_VSUP, S_H, S_LAM, S_VNORM, S_E, S_ED, S_FINITE, S_NR, S_WN = range(10)
-N_SC = 10
+# S_E, S_ED, S_R: max_j |wrap(q_d - q)_j|, |qd_d - qd|_j, |r_j| with r = e_dot + K_r e (the tracking
+# measurements the monitor holds against eps_p, eps_v and, for the dense (e, r) error layer, eps)
+S_VNOM, S_VSUP, S_H, S_LAM, S_VNORM, S_E, S_ED, S_FINITE, S_NR, S_WN, S_R = range(11)
+N_SC = 11
 # box columns per body: m_lo, m_hi, c_lo (3), c_hi (3), p_lo (6), p_hi (6), i_lo (6), i_hi (6)
 B_MLO, B_MHI, B_CLO, B_CHI, B_PLO, B_PHI, B_ILO, B_IHI = 0, 1, 2, 5, 8, 14, 20, 26
 N_BOX = 32
@@ -172,6 +174,7 @@ def robust_law(
     # --- errors, tracking-bound measurements ---
     e_max = zero
     ed_max = zero
+    r_max = zero
     pi = wp.acos(f64(-1.0))  # (a Python float literal would enter the kernel as float32)
     two_pi = f64(2.0) * pi
     rr = zero
@@ -192,8 +195,10 @@ def robust_law(
             ew = m - pi
         e_max = wp.max(e_max, wp.abs(ew))
         ed_max = wp.max(ed_max, wp.abs(edj))
+        r_max = wp.max(r_max, wp.abs(edj + K_r * ew))
     sc[S_E] = e_max
     sc[S_ED] = ed_max
+    sc[S_R] = r_max
     # --- forward pass (control.kinematics) ---
     a = wp.vec3d(zero, zero, prm[P_G])
     w = wp.vec3d()

@@ -22,6 +22,9 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from waitr_warp import api_checks as AC
+from waitr_warp import checks
+from waitr_warp.errors import InputError
 from waitr_warp.reachability import reach as R
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import pz_program as prog
@@ -30,6 +33,16 @@ from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.planning.planner import BatchPlanner, PlanResult, WaitrPlanner
 from waitr_warp.model.robot import InertialParams
 from waitr_warp.scenes.scenario import World, load_scenario
+
+
+def _device(device) -> str:
+    """The Warp device alias of ``device`` ("cpu", "cuda", "cuda:N"); InputError naming it otherwise."""
+    if not isinstance(device, str):
+        raise InputError(AC.API, "device", device, "expected cpu, cuda or cuda:N")
+    try:
+        return checks.resolve_device(device, "device")
+    except InputError as e:
+        raise InputError(AC.API, "device", device, e.reason) from None
 
 
 @dataclass
@@ -46,14 +59,24 @@ class Engine:
 
     Args:
         world: a World (see :func:`waitr_warp.scenes.scenario.load_scenario`).
-        device: Warp device ("cpu", "cuda:0"). contact: False gives the ARMOUR baseline.
-        nmono: PZ term budget. V_M: override of the controller's Lyapunov bound.
+        device: Warp device ("cpu", "cuda", "cuda:N"). contact: False gives the ARMOUR baseline.
+        nmono: PZ term budget, 4 to 64. V_M: override of the controller's Lyapunov bound [J], in (0, 1].
+        error_layer: the tracking errors in the PZ-RNEA: "off" (independent radii), "er" (dense
+            factors (e, r): assumes |e_j| <= eps_p and |r_j| = |e_dot_j + K_r e_j| <= eps) or "box"
+            (dense factors (e, e_dot): |e_j| <= eps_p, |e_dot_j| <= eps_v); see ``reach.make_data``.
+        hessian: IPOPT's Hessian, "cost" or "lbfgs". time_limit: budget of one plan [s] (default t_plan).
+
+    Every argument is checked (:mod:`waitr_warp.api_checks`): a bad one raises InputError (a
+    ValueError) naming it, before any set is computed.
     """
 
     def __init__(self, world: World, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 V_M: float | None = None):
+                 V_M: float | None = None, error_layer: str = "off", hessian: str = "cost",
+                 time_limit: float | None = None):
         self.world = world
-        self.planner = WaitrPlanner(world, device=device, contact=contact, nmono=nmono, V_M=V_M)
+        self.error_layer = AC.planner_options(nmono, error_layer, V_M, time_limit, contact)
+        self.planner = WaitrPlanner(world, device=_device(device), contact=contact, nmono=nmono,
+                                    V_M=V_M, dense_err=self.error_layer, hessian=hessian, time_limit=time_limit)
         self.m, self.d = self.planner.m, self.planner.d
         slots = ([L.Q + j for j in range(7)] + [L.QD + j for j in range(7)] + [L.TAU + j for j in range(7)]
                  + [L.TAU + 7 + j for j in range(7)] + [L.WOF, L.WON] + [L.CON + c for c in range(L.NCON)])
@@ -71,21 +94,27 @@ class Engine:
         return cls(load_scenario(path), **kw)
 
     def reachable_sets(self, q0, qd0=None, qdd0=None):
-        """Compute every set of one iteration from the initial desired state (n_q,) each."""
+        """Compute every set of one iteration from the initial desired state (n_q,) each [rad, rad/s,
+        rad/s^2] (qd0, qdd0 None: zeros)."""
+        n = self.m.n_q
+        q0 = AC.real_array("q0", q0, (n,))
+        qd0 = None if qd0 is None else AC.real_array("qd0", qd0, (n,))
+        qdd0 = None if qdd0 is None else AC.real_array("qdd0", qdd0, (n,))
+        self._ready = False
         R.reach_all(self.m, self.d, q0, qd0, qdd0)
         self._ready = True
 
     def bounds(self, k) -> dict:
-        """Bounds at trajectory parameter k in [-1, 1]^n_q, per time interval.
+        """Bounds at trajectory parameter k in [-1, 1]^n_q, per time interval: every term of the
+        sets is in them (the independent radius, the dense error layer's part at k, the rounding of
+        the evaluation), so every state the layer's assumptions allow lies inside.
 
         Returns {"q", "qd", "tau" (nominal input torque), "tau_mismatch", "wrench" (f_o, n_o in the
         contact frame), "constraints" (NCON columns, see reach.CONSTRAINT_NAMES)}: Bounds each.
         """
         if not self._ready:
             raise RuntimeError("call reachable_sets(q0, qd0, qdd0) first")
-        k = np.asarray(k, float)
-        if k.shape != (self.m.n_q,) or np.any(np.abs(k) > 1.0):
-            raise ValueError(f"k must be {self.m.n_q} numbers in [-1, 1], got {k!r}")
+        k = AC.k_rows("k", k, (self.m.n_q,))
         self._x.assign(k)
         wp.launch(prog.slice_slots, dim=(self.d.n_t, self._slots.shape[0]), device=self.m.device,
                   inputs=[self.d.arena, self._slots, self._x, self._val, self._rad, self._grad])
@@ -105,9 +134,12 @@ class Engine:
         """Pinocchio model of the (extended) arm with the given inertial parameters (nominal if None)."""
         return build_model(self.world.arm, params, extended=extended)
 
-    def plan(self, q0, qd0, qdd0, waypoint) -> PlanResult:
-        """One certified planning iteration (or a reason why none was found)."""
-        return self.planner.plan(q0, qd0, qdd0, waypoint)
+    def plan(self, q0, qd0, qdd0, waypoint, k_init=None) -> PlanResult:
+        """One certified planning iteration (or a reason why none was found): q0, qd0, qdd0 the
+        initial desired state, waypoint the target of the cost, (n_q,) each; k_init None or (n_q,)
+        in [-1, 1]. The sets of ``reachable_sets`` are recomputed from this state."""
+        self._ready = False
+        return self.planner.plan(q0, qd0, qdd0, waypoint, k_init)
 
 
 class EngineBatch:
@@ -124,14 +156,24 @@ class EngineBatch:
 
     def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
                  V_M: float | None = None, time_limit: float | None = None, max_obstacles: int | None = None,
-                 solver_procs: int = 0):
+                 solver_procs: int = 0, error_layer: str = "off", hessian: str = "cost"):
         self.pool = None
+        self.error_layer = AC.planner_options(nmono, error_layer, V_M, time_limit, contact)
+        AC.int_option("solver_procs", solver_procs, 0, 256)
+        if max_obstacles is not None:
+            AC.int_option("max_obstacles", max_obstacles, 0, 100_000)
+        device = _device(device)
         if solver_procs:
             from waitr_warp.planning.solve_pool import SolvePool
 
             self.pool = SolvePool(solver_procs)
-        self.planner = BatchPlanner(worlds, device=device, contact=contact, nmono=nmono, V_M=V_M,
-                                    time_limit=time_limit, max_obstacles=max_obstacles, pool=self.pool)
+        try:
+            self.planner = BatchPlanner(worlds, device=device, contact=contact, nmono=nmono, V_M=V_M,
+                                        time_limit=time_limit, max_obstacles=max_obstacles, pool=self.pool,
+                                        dense_err=self.error_layer, hessian=hessian)
+        except BaseException:
+            self.close()
+            raise
         self.worlds = self.planner.worlds
         self.m, self.d = self.planner.m, self.planner.d
 
@@ -141,7 +183,9 @@ class EngineBatch:
 
     def reachable_sets(self, q0, qd0=None, qdd0=None):
         """Every set of one iteration of every world: (nworld, n_q) each (or (n_q,) for all)."""
-        R.reach_all(self.m, self.d, q0, qd0, qdd0)
+        nw, n = self.nworld, self.m.n_q
+        R.reach_all(self.m, self.d, AC.state_rows("q0", q0, nw, n), AC.state_rows("qd0", qd0, nw, n, True),
+                    AC.state_rows("qdd0", qdd0, nw, n, True))
 
     def constraint_sup(self) -> np.ndarray:
         """(nworld, n_t, NCON) sup over the whole box K of every constraint row (<= 0: holds for every k)."""
@@ -149,9 +193,7 @@ class EngineBatch:
 
     def constraints(self, K) -> np.ndarray:
         """(nworld, n_t, NCON) sup of every constraint row of world w at K[w] (K: (nworld, n_q) in [-1, 1])."""
-        K = np.asarray(K, float)
-        if K.shape != (self.nworld, self.m.n_q) or np.any(np.abs(K) > 1.0):
-            raise ValueError(f"K must be ({self.nworld}, {self.m.n_q}) numbers in [-1, 1], got shape {K.shape}")
+        K = AC.k_rows("K", K, (self.nworld, self.m.n_q))
         v, _ = self.planner.recheck_con(K) if self.planner.contact else R.ConstraintSlicer(
             self.m, self.d, np.arange(self.d.n_rows * L.NCON, dtype=np.int32), nx=self.nworld)(K)
         return v.reshape(self.nworld, self.d.n_t, L.NCON)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import cyipopt
 import numpy as np
 
+from waitr_warp import api_checks as AC
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
 from waitr_warp.errors import CapacityError, reject_removed
@@ -149,6 +150,7 @@ class WaitrPlanner:
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
                  end_weight: float = 1.0, dense_err: bool | str = False, hessian: str = "cost", **removed):
         reject_removed("WaitrPlanner", removed)
+        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact)
         self.end_weight = end_weight
         self.hessian = check_hessian(hessian)
         self.world = world
@@ -207,7 +209,15 @@ class WaitrPlanner:
         """One iteration from the initial desired state (q0, qd0, qdd0) towards ``waypoint``.
 
         Never raises for a capacity overflow: it returns status "capacity" with the reason, no k.
+        Raises InputError (a ValueError) for an argument that is not (n_q,) finite numbers
+        (|x| <= api_checks.Q_ABS_MAX; qd0, qdd0 None: zeros) or a k_init outside [-1, 1]^n_q.
         """
+        n = self.m.n_q
+        q0 = AC.real_array("q0", q0, (n,))
+        qd0 = np.zeros(n) if qd0 is None else AC.real_array("qd0", qd0, (n,))
+        qdd0 = np.zeros(n) if qdd0 is None else AC.real_array("qdd0", qdd0, (n,))
+        waypoint = AC.real_array("waypoint", waypoint, (n,))
+        k_init = None if k_init is None else AC.k_rows("k_init", k_init, (n,))
         t_start = time.perf_counter()
         try:
             return self._plan(q0, qd0, qdd0, waypoint, k_init, t_start)
@@ -444,6 +454,7 @@ class BatchPlanner:
                  end_weight: float = 1.0, max_obstacles: int | None = None, dense_err: bool | str = False,
                  hessian: str = "cost", pool=None, **removed):
         reject_removed("BatchPlanner", removed)
+        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact)
         self.hessian = check_hessian(hessian)
         self.pool = pool
         worlds = list(worlds)
@@ -525,8 +536,10 @@ class BatchPlanner:
         live = list(range(nw)) if worlds is None else sorted({int(w) for w in worlds})
         if any(not 0 <= w < nw for w in live):
             raise ValueError(f"worlds {live} out of range for a batch of {nw}")
-        bc = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (nw, n)))  # noqa: E731
-        Q0, QD0, QDD0, WP = bc(q0), bc(np.zeros(n) if qd0 is None else qd0), bc(np.zeros(n) if qdd0 is None else qdd0), bc(waypoints)
+        Q0 = AC.state_rows("q0", q0, nw, n)
+        QD0, QDD0 = AC.state_rows("qd0", qd0, nw, n, True), AC.state_rows("qdd0", qdd0, nw, n, True)
+        WP = AC.state_rows("waypoints", waypoints, nw, n)
+        k_init = None if k_init is None else AC.k_rows("k_init", k_init, (nw, n))
         R.reach_all(self.m, self.d, Q0, QD0, QDD0)
         why = _arena_faults(self.d)
         if why:  # every world's sets share the arena: none of them is relied on

@@ -245,6 +245,8 @@ class BatchTracker:
         nominal: override Delta_0 (one or per world; None entries keep intervals.nominal).
         kr: (n_q,) default k scale of :meth:`set_plans`.
         graph: "unroll" (default on CUDA) or "while" (device-side loop); ignored on CPU.
+        eps_r [rad/s]: bound on |r_j| = |e_dot_j + K_r e_j| (scalar or (nworld,)): the dense (e, r)
+            error layer's assumption, checked with eps_p and eps_v (inf, the default: not checked).
     Every world is stepped in every segment (MuJoCo-Warp steps the whole batch): a world without a
     plan holds its pose at construction (or :meth:`hold`), and one whose plan ended holds the plan's
     final position at rest; a driver simply ignores the results of worlds whose trials are over.
@@ -254,7 +256,7 @@ class BatchTracker:
     """
 
     def __init__(self, sim, intervals, settings, eps_p, eps_v, true_params=None, robust=True, nominal=None,
-                 kr=None, graph: str | None = None):
+                 kr=None, graph: str | None = None, eps_r=np.inf):
         import warp as wp
 
         K = _kernels()
@@ -287,7 +289,8 @@ class BatchTracker:
             prm[w, [R.P_KR, R.P_ALPHA, R.P_VM, R.P_ROBUST, R.P_G, R.P_TF, R.P_MODE, R.P_RMIN]] = [
                 s.K_r, s.alpha, s.V_M, 1.0 if rob[w] else 0.0, arm.robot.gravity, 1.0, 1.0, 1e-12]
         eps = np.stack([np.broadcast_to(np.asarray(eps_p, float), (nw,)),
-                        np.broadcast_to(np.asarray(eps_v, float), (nw,))], 1)
+                        np.broadcast_to(np.asarray(eps_v, float), (nw,)),
+                        np.broadcast_to(np.asarray(eps_r, float), (nw,))], 1)
         self.eps = eps
         m = sim.model
         gkind = (sim._obstacle.astype(np.int32) * K.G_OBSTACLE + sim._armside.astype(np.int32) * K.G_ARMSIDE)

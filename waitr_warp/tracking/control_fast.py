@@ -29,7 +29,7 @@ import warp as wp
 
 from waitr_warp.tracking.control import BoxBound, theta_of
 from waitr_warp.kernels.robust import (B_CHI, B_CLO, B_IHI, B_ILO, B_MHI, B_MLO, B_PHI, B_PLO, N_BOX, N_PRM, N_SC,  # noqa: F401
-                             P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE,
+                             P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE, S_R,
                              S_H, S_LAM, S_NR, S_VNOM, S_VNORM, S_VSUP, S_WN, StepData, robust_step_kernel)
 from waitr_warp.reference.reach import bernstein_coefficients
 
@@ -170,7 +170,8 @@ class FastRobustController:
 
     def track(self, t: float, q, qd) -> np.ndarray:
         """u (a buffer, overwritten by the next call) at plan time t [s] and the measured (q, qd);
-        afterwards ``sc[S_E]``, ``sc[S_ED]`` hold max |wrap(q_d - q)|, max |qd_d - qd| and
+        afterwards ``sc[S_E]``, ``sc[S_ED]``, ``sc[S_R]`` hold max |wrap(q_d - q)|, max |qd_d - qd|,
+        max |qd_d - qd + K_r wrap(q_d - q)| and
         ``sc[S_FINITE]`` is 1.0 when u is finite; q_d, qd_d, qdd_d hold the desired state."""
         self.q[:], self.qd[:] = q, qd
         prm = self._prm

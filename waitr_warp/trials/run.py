@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from waitr_warp.planning.certify import plan_reference
-from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE
+from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.errors import InputError
 from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.trials.protocol import final_outcome
@@ -228,17 +228,21 @@ class PlanTracker:
         monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
         eps_p, eps_v: the tracking bounds. kr, t_f: the plans' k scale and final time.
         timestep [s]. rep: the current StepReport (already checked by sim_fault).
+        eps_r: the bound on |r_j| = |e_dot_j + K_r e_j| that the dense (e, r) error layer assumes
+            (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain.
     Attributes:
         rep: the latest report; last: the latest that passed sim_fault; tracking: {"max_e",
         "max_edot", "event"} (the first tracking-bound breach, or None).
     """
 
-    def __init__(self, controller, monitor, cont, eps_p, eps_v, kr, t_f, timestep, rep):
+    def __init__(self, controller, monitor, cont, eps_p, eps_v, kr, t_f, timestep, rep, eps_r: float = math.inf,
+                 K_r: float = 0.0):
         self.controller, self.monitor, self.cont = controller, monitor, cont
+        self.eps_r, self.K_r = float(eps_r), float(K_r)
         self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep = eps_p, eps_v, kr, t_f, timestep
         self.fast = controller if hasattr(controller, "track") else None
         self.rep = self.last = rep
-        self.tracking = {"max_e": 0.0, "max_edot": 0.0, "event": None}
+        self.tracking = {"max_e": 0.0, "max_edot": 0.0, "max_r": 0.0, "event": None}
         self.fault: TrialFault | None = None  # how the last segment ended, when in a fault (drivers set it)
         self.controller_kind = "robust" if self.fast is not None else "unknown"
 
@@ -262,13 +266,15 @@ class PlanTracker:
             rep = self.rep
             q_d, qd_d, qdd_d = ref(rep.time - t0)
             q, qd = rep.q, rep.qd
-            e = np.abs(wrap_diff(q_d, q, cont)).max()
+            ew = wrap_diff(q_d, q, cont)
+            e = np.abs(ew).max()
             ed = np.abs(qd_d - qd).max()
+            rr = np.abs(qd_d - qd + self.K_r * ew).max()
             tracking["max_e"] = max(tracking["max_e"], float(e))
             tracking["max_edot"] = max(tracking["max_edot"], float(ed))
-            if tracking["event"] is None and (e > eps_p or ed > eps_v):
-                tracking["event"] = {"kind": "tracking_bound", "time": rep.time,
-                                     "detail": f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"}
+            tracking["max_r"] = max(tracking["max_r"], float(rr))
+            if tracking["event"] is None and (e > eps_p or ed > eps_v or rr > self.eps_r):
+                tracking["event"] = _breach(rep.time, e, ed, rr, eps_p, eps_v, self.eps_r)
             u = controller(q, qd, q_d, qd_d, qdd_d)
             if not np.all(np.isfinite(u)):
                 raise TrialFault("controller_nonfinite", rep.time, f"torque {np.asarray(u).tolist()} at q {q.tolist()}")
@@ -289,21 +295,22 @@ class PlanTracker:
         t0 = rep.time - t_in
         self.monitor.new_plan(rep.time)
         steps = int(round(duration / self.timestep))
-        max_e, max_ed = tracking["max_e"], tracking["max_edot"]
+        max_e, max_ed, max_r, eps_r = tracking["max_e"], tracking["max_edot"], tracking["max_r"], self.eps_r
         update = self.monitor.update
         last = self.last
         try:
             for _ in range(steps):
                 q = rep.q
                 u = fast.track(rep.time - t0, q, rep.qd)
-                e, ed, finite = sc[S_E], sc[S_ED], sc[S_FINITE]
+                e, ed, rr, finite = sc[S_E], sc[S_ED], sc[S_R], sc[S_FINITE]
                 if e > max_e:
                     max_e = float(e)
                 if ed > max_ed:
                     max_ed = float(ed)
-                if (e > eps_p or ed > eps_v) and tracking["event"] is None:
-                    tracking["event"] = {"kind": "tracking_bound", "time": rep.time,
-                                         "detail": f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"}
+                if rr > max_r:
+                    max_r = float(rr)
+                if (e > eps_p or ed > eps_v or rr > eps_r) and tracking["event"] is None:
+                    tracking["event"] = _breach(rep.time, e, ed, rr, eps_p, eps_v, eps_r)
                 if finite == 0.0:
                     raise TrialFault("controller_nonfinite", rep.time, f"torque {u.tolist()} at q {q.tolist()}")
                 rep = self.rep = yield u.copy()
@@ -313,7 +320,15 @@ class PlanTracker:
                 last = self.last = rep
                 update(rep)
         finally:
-            tracking["max_e"], tracking["max_edot"] = max_e, max_ed
+            tracking["max_e"], tracking["max_edot"], tracking["max_r"] = max_e, max_ed, max_r
+
+
+def _breach(t: float, e, ed, rr, eps_p: float, eps_v: float, eps_r: float) -> dict:
+    """The tracking_bound event of a step whose |e|, |e_dot| or |r| is over its bound."""
+    detail = f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"
+    if math.isfinite(eps_r):
+        detail += f", |r| = {rr:.4g} (eps {eps_r:.4g}, the er error layer's bound)"
+    return {"kind": "tracking_bound", "time": t, "detail": detail}
 
 
 @dataclass
@@ -323,7 +338,9 @@ class TrialSetup:
     Attributes:
         world, cfg: the trial's World and TrialConfig. params: the true inertial parameters the
             simulator must use. eps_p [rad], eps_v [rad/s]: tracking bounds. kr: (n_q,) plan k scale
-            [rad]. t_f: plan duration [s]. cont: (n_q,) continuous-joint mask.
+            [rad]. t_f: plan duration [s]. cont: (n_q,) continuous-joint mask. eps_r, K_r: the
+            bound on |r| the trial's error layer assumes (inf: none) and the controller's gain
+            (:func:`tracking_eps_r`).
     The answer is the trial's tracking state (a PlanTracker or the same attributes: ``rep``,
     ``last``, ``monitor``, ``tracking``, ``fault``, ``controller_kind``), ``rep`` the initial report.
     """
@@ -336,6 +353,8 @@ class TrialSetup:
     kr: np.ndarray
     t_f: float
     cont: np.ndarray
+    eps_r: float = math.inf
+    K_r: float = 0.0
 
 
 @dataclass
@@ -376,6 +395,15 @@ def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
     return float(cs.eps_p), float(cs.eps_v), kr
 
 
+def tracking_eps_r(world, cfg: TrialConfig) -> tuple[float, float]:
+    """(eps_r, K_r): the bound on |r_j| = |e_dot_j + K_r e_j| [rad/s] the trial's planner assumes
+    and the controller's K_r [1/s]. The dense (e, r) error layer (``error_layer="er"``) bounds the
+    sets for |e_j| <= eps_p and |r_j| <= eps (ARMOUR eq. 10), which |e| <= eps_p, |e_dot| <= eps_v
+    alone do not imply, so its trials check it; inf for the other layers (nothing beyond eps_p, eps_v)."""
+    cs = world.controller if cfg.V_M is None else dataclasses.replace(world.controller, V_M=float(cfg.V_M))
+    return (float(cs.eps) if cfg.error_layer == "er" else math.inf), float(cs.K_r)
+
+
 def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker:
     """The per-trial tracking state of :class:`TrialSetup` on a per-step simulator whose first report is ``rep``."""
     if reference:
@@ -383,7 +411,7 @@ def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker
     else:  # (the three-argument call: tests wrap make_controller)
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
     trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.kr, setup.t_f,
-                      setup.cfg.timestep, rep)
+                      setup.cfg.timestep, rep, eps_r=setup.eps_r, K_r=setup.K_r)
     trk.controller_kind = kind
     return trk
 
@@ -407,7 +435,8 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     eps_p, eps_v, kr = tracking_bounds(world, cfg)
     t_p, t_f = world.planner.t_plan, world.planner.t_final
     proto = resolve_protocol(world, cfg, kr=kr)
-    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, kr, t_f, cont)
+    eps_r, K_r = tracking_eps_r(world, cfg)
+    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, kr, t_f, cont, eps_r, K_r)
     max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
 
     def execute(state, k, duration, t_in=0.0):
