@@ -103,3 +103,48 @@ def planner_options(nmono, error_layer, V_M, time_limit, contact) -> str:
     if not isinstance(contact, (bool, np.bool_)):
         raise InputError(API, "contact", contact, "expected True (WAITR) or False (ARMOUR)")
     return error_layer
+
+
+#: TrialConfig's choices (waitr_warp.trials.run): planners of the Gen3 trials, their HLPs, true parameters
+TRIAL_PLANNERS = ("waitr", "armour", "not")
+TRIAL_HLPS = ("sl", "graph")
+TRUE_PARAMS = ("sample", "nominal")
+#: MuJoCo step of a trial [s]: (0, 10 ms]; the protocol's is 1 ms
+TIMESTEP_MAX = 0.01
+#: caps of a trial's iterations and consecutive failures (the command line's, checks.MAX_ITERATIONS)
+MAX_ITERATIONS = 100_000
+
+
+def trial_config(cfg) -> None:
+    """Check every field of a :class:`~waitr_warp.trials.run.TrialConfig` (InputError naming
+    ``TrialConfig.<field>``)."""
+    from waitr_warp.planning.planner import HESSIANS
+
+    def field(name):
+        return f"TrialConfig.{name}"
+
+    def choice(name, options):
+        v = getattr(cfg, name)
+        if v not in options:
+            raise InputError(API, field(name), v, f"expected one of {', '.join(options)}")
+
+    choice("planner", TRIAL_PLANNERS)
+    choice("hlp", TRIAL_HLPS)
+    choice("true_params", TRUE_PARAMS)
+    choice("error_layer", ERROR_LAYERS)
+    choice("hessian", tuple(HESSIANS))
+    if not isinstance(cfg.device, str):
+        raise InputError(API, field("device"), cfg.device, "expected cpu, cuda or cuda:N")
+    for name in ("max_failures", "max_iterations"):
+        if getattr(cfg, name) is not None:
+            int_option(field(name), getattr(cfg, name), 1, MAX_ITERATIONS)
+    if cfg.seed is not None:
+        int_option(field("seed"), cfg.seed, 0, 2**63 - 1)
+    if cfg.goal_tolerance is not None:
+        float_option(field("goal_tolerance"), cfg.goal_tolerance, 0.0, math.pi, unit="rad")
+    if cfg.V_M is not None:
+        float_option(field("V_M"), cfg.V_M, *V_M_RANGE, unit="J")
+    if cfg.time_limit is not None:
+        float_option(field("time_limit"), cfg.time_limit, 0.0, 3600.0, unit="s")
+    float_option(field("timestep"), cfg.timestep, 0.0, TIMESTEP_MAX, unit="s")
+    int_option(field("nmono"), cfg.nmono, *NMONO_RANGE)

@@ -108,6 +108,9 @@ def gather_rows(m, d, cd, con_rows: np.ndarray, col_rows: np.ndarray, slot0: int
                       pk.numpy()[:rp], pc.numpy()[:rp], hn.numpy()[:rp], hb.numpy()[:rp], nr.numpy()[:rp])
 
 
+_FP_REL, _FP_ABS = float(kpz.FP_REL), float(kpz.FP_ABS)
+
+
 class HostRows:
     """A world's rows sliced on the host: ``n`` rows, ``__call__(x) -> (values (n,), jacobian (n, n_q))``,
     constraint rows first, then collision pairs (the order of the pack). See the module docstring."""
@@ -170,13 +173,17 @@ class HostRows:
         v = np.empty(self.n)
         J = np.empty((self.n, self.n_q))
         nc = self.n_con
+        amono = np.abs(mono)
         if nc:
             v[:nc] = self.C_con @ mono + self.rad
             J[:nc] = self.C_con @ dmono
+            mag = np.abs(self.C_con) @ amono + self.rad
             if self.err1 is not None:
                 G = self.err0 + self.err1 @ x  # (Rc, NE)
                 v[:nc] += np.abs(G).sum(axis=1)
                 J[:nc] += np.einsum("re,red->rd", np.sign(G), self.err1)
+                mag += np.abs(self.err0).sum(axis=1) + (np.abs(self.err1) @ np.abs(x)).sum(axis=1)
+            v[:nc] += _FP_REL * mag + _FP_ABS  # the device slicers' rounding pad (kernels/pz.py fp_pad)
         if self.n_col:
             c = self.C_col @ mono  # (3, Rp)
             dc = self.C_col @ dmono  # (3, Rp, n_q)
@@ -186,7 +193,8 @@ class HostRows:
             rr = np.arange(self.n_col)
             best = e[rr, ib]
             nb = self.hn[rr, ib]  # (Rp, 3)
-            vc = -best
+            bmax = np.where(self.row_on, np.abs(self.hb), 0.0).max(axis=1) if self.hb.size else np.zeros(self.n_col)
+            vc = -best + _FP_REL * ((np.abs(self.C_col) @ amono).sum(axis=0) + bmax) + _FP_ABS
             Jc = -np.einsum("rc,crd->rd", nb, dc)
             vc[self.no_rows] = H_NONE
             Jc[self.no_rows] = 0.0

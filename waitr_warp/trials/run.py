@@ -93,6 +93,11 @@ class TrialConfig:
     error_layer: str = "off"
     hessian: str = "cost"
 
+    def __post_init__(self):
+        from waitr_warp import api_checks
+
+        api_checks.trial_config(self)  # every field in its range, InputError naming it
+
 
 class TrialFault(Exception):
     """Ends a trial as outcome "error" (raised inside :func:`trial_process`, never escapes it)."""
