@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 import warp as wp
 
+from conftest import DEVICES, HAS_CUDA
+
 from waitr_warp.api import Engine, EngineBatch
 from waitr_warp.bench import desired_batch3
 from waitr_warp.errors import InputError
@@ -171,10 +173,11 @@ def _misses(lo, hi, truth, tol=1e-9):
     return int(((truth < lo - tol) | (truth > hi + tol)).sum())
 
 
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("layer,nmono,V_M", [("off", 8, None), ("er", 10, 0.015), ("box", 8, 0.015)])
-def test_engine_bounds_contain_sampled_truth(world, layer, nmono, V_M):
+def test_engine_bounds_contain_sampled_truth(world, layer, nmono, V_M, device):
     rng = np.random.default_rng(7)
-    eng = Engine(world, error_layer=layer, nmono=nmono, V_M=V_M)
+    eng = Engine(world, error_layer=layer, nmono=nmono, V_M=V_M, device=device)
     arm = world.arm
     eng.reachable_sets(world.q_start)
     model = build_model(arm, arm.nominal)
@@ -340,3 +343,19 @@ def test_certified_plan_passes_with_padding(world, engine):
     assert res.status == "certified"
     ok, why = engine.planner.recheck(res.k)
     assert ok, why
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not HAS_CUDA, reason="no CUDA device on this machine")
+@pytest.mark.parametrize("layer", ["off", "er"])
+def test_engine_bounds_cuda_agree_with_cpu(world, layer):
+    """The same bounds (rows, pads, dense part) on CUDA as on the CPU, float64 both, to rounding."""
+    out = []
+    for dev in ("cpu", "cuda:0"):
+        eng = Engine(world, error_layer=layer, nmono=10, V_M=0.015, device=dev)
+        eng.reachable_sets(world.q_start)
+        out.append(eng.bounds(np.full(7, 0.3)))
+    for key in ("q", "qd", "tau", "wrench", "constraints"):
+        scale = 1.0 + np.abs(out[0][key].hi).max()
+        np.testing.assert_allclose(out[1][key].lo, out[0][key].lo, rtol=1e-9, atol=1e-10 * scale)
+        np.testing.assert_allclose(out[1][key].hi, out[0][key].hi, rtol=1e-9, atol=1e-10 * scale)
