@@ -27,6 +27,14 @@ class _OneLineErrors(TyperGroup):
     """Usage errors (unknown option, a value of the wrong type, a missing argument) as one line
     ``error: <command line>: ...`` with exit code 2, like every other bad input."""
 
+    def get_command(self, ctx, name):
+        cmd = super().get_command(ctx, name)
+        for p in getattr(cmd, "params", ()):
+            fn = LAZY_HELP.get((name, p.name))
+            if fn is not None and not getattr(type(p), "lazy_help", False):
+                p.__class__ = _lazy_help_class(type(p), fn)
+        return cmd
+
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         try:
             rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
@@ -46,6 +54,22 @@ class _OneLineErrors(TyperGroup):
         if standalone_mode:
             sys.exit(rv if isinstance(rv, int) else 0)
         return rv
+
+
+def _lazy_help_class(base, fn):
+    """``base`` (a click parameter class) whose help text is ``fn()``, computed when it is shown (from a
+    registry that is slow to import)."""
+    return type("Lazy" + base.__name__, (base,), {"__slots__": (), "lazy_help": True,
+                                                 "help": property(lambda self: fn(), lambda self, v: None)})
+
+
+def _stages_help() -> str:
+    from waitr_warp.bench import stages_help
+
+    return H(stages_help())
+
+
+LAZY_HELP = {("bench", "stages"): _stages_help}  # (command, parameter) -> help text, built when shown
 
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
@@ -72,7 +96,7 @@ PICTURE_SUFFIXES = (".png", ".rrd", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".p
 @app.command()
 def demo(
     seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in (0, 60].")),
-    scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV); default: the embedded one.")),
+    scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV): move from its start toward its goal. [default: the embedded world]"), show_default=False),
 ):
     """Carry the object along a fixed smooth trajectory in MuJoCo and report the measured slip."""
     try:
@@ -157,24 +181,24 @@ def bench(
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
     json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the records (a JSON list) to this file.")),
     repeats: int = typer.Option(20, help=H("Timed calls per stage (after the warm-up), >= 1.")),
-    stages: Optional[str] = typer.Option(None, help=H("Comma-separated stages: trajectory, fk, trajectory+fk, trajectory+fk/graph (CUDA). [default: all that run on the device]")),
-    nmono: str = typer.Option("16", help=H("PZ term budget(s), e.g. 16 or 16,32.")),
+    stages: Optional[str] = typer.Option(None, help="(the stage registry's names, filled in when shown)"),
+    nmono: str = typer.Option("8", help=H("PZ term budget(s) timed by every stage, e.g. 8 or 8,16 (8: the planner's default).")),
     intervals: str = typer.Option("40,128", help=H("Numbers of time intervals, e.g. 40,128.")),
-    ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy reference, >= 1.")),
+    ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy PZ reference of the trajectory and fk stages, >= 1.")),
     ref_intervals: int = typer.Option(10, help=H("Time the reference FK on this many intervals, scaled linearly (0: all).")),
-    reference: bool = typer.Option(True, help=H("Time the numpy reference in the same run (ratio column).")),
-    tightness: bool = typer.Option(True, help=H("Print the tightness table (PZ widths over sampled ranges).")),
-    tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file.")),
+    reference: bool = typer.Option(True, help=H("Time each stage's reference (named under the table: the numpy PZ code, point RNEAs, the same work one world after another, ...) in the same run; ratio = reference median / stage median.")),
+    tightness: bool = typer.Option(False, help=H("Also compute and print the tightness table (PZ widths over sampled ranges, the first --intervals value, each --nmono).")),
+    tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file (implies --tightness).")),
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
-    nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
+    nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch and planning_batch stages (worlds planned at once; batch: N worlds x 10 obstacles), e.g. 1,16.")),
     dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
-    kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
+    kernel_times: bool = typer.Option(False, help=H("Print each kernel's time per call after each stage: GPU time from Warp's activity timing on CUDA, wall time of each launch (wp.ScopedTimer, synchronised) on the CPU.")),
     solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
     arena_layout: str = typer.Option("auto", help=H("Arena memory order(s) timed by rnea+constraints and batch: auto (interleaved on CUDA, thread on the CPU), thread, interleaved or thread,interleaved.")),
     block_dim: str = typer.Option("0", help=H("CUDA block size(s) of the per-interval kernels for rnea+constraints and batch: 0 (spread over the SMs) and/or multiples of 32, e.g. 0,256.")),
     nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
 ):
-    """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
+    """Time the pipeline's stages (median, p10-p90; kernel load apart), each beside its reference (ratio = reference median / stage median)."""
     try:
         device = C.resolve_device(device)
         C.int_range("--repeats", repeats, 1)
@@ -189,7 +213,7 @@ def bench(
         from waitr_warp.bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
-                tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
+                tightness_report=tightness or tightness_json is not None, tightness_json=tightness_json, cold=cold, nworld=nworld,
                 dense_err=dense_err, kernel_times=kernel_times, solver_procs=solver_procs,
                 arena_layout=arena_layout, block_dim=block_dim)
     except (InputError, WaitrError) as e:
@@ -305,8 +329,8 @@ def run(
 
 @app.command()
 def study(
-    worlds: Optional[Path] = typer.Option(None, help=H("Folder of TOML/CSV worlds. [default: random worlds]"), show_default=False),
-    random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given. [default: 3]"), show_default=False),
+    worlds: Optional[Path] = typer.Option(None, help=H("Folder of .toml/.csv worlds (distinct file stems). [default: random worlds]"), show_default=False),
+    random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given; not with --worlds. [default: 3]"), show_default=False),
     seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
     methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour|not, hlp sl|graph; not = the NoT reactive controller; or armtd+sl, armtd+rrt on Fetch scenes).")),
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
@@ -322,8 +346,8 @@ def study(
     sim: str = typer.Option("auto", help=H("Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched).")),
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
     ipopt_hessian: str = typer.Option("cost", help=H("WAITR/ARMOUR IPOPT Hessian: cost (the cost's exact Hessian, constraint curvature left out) or lbfgs (limited-memory, the earlier default).")),
-    driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
-    solver_procs: int = typer.Option(0, help=H("Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, 0 to 256 (0: in threads, one after another).")),
+    driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray); NoT and ARMTD trials always run one per process.")),
+    solver_procs: int = typer.Option(0, help=H("Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, on the screened rows copied to the host once per iteration, 0 to 256 (0: in threads, one after another; cyipopt holds the GIL).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time

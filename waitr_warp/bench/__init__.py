@@ -264,6 +264,38 @@ def kernel_times(fn: Callable[[], None], device: str, calls: int = 3) -> dict:
     return dict(sorted(acc.items(), key=lambda kv: -kv[1]))
 
 
+def cpu_kernel_times(fn: Callable[[], None], device: str = "cpu", calls: int = 3) -> dict:
+    """Wall time per call [ms] of every Warp kernel launch ``fn`` makes on the CPU (``wp.launch`` and
+    recorded ``wp.Launch`` commands, which run synchronously there), summed by kernel over ``calls``
+    calls and divided by ``calls``; {name: ms}, largest first. Launches that bypass both (the
+    closed loop's direct invocations) are not seen."""
+    acc: dict = {}
+    launch, cmd_launch = wp.launch, wp.Launch.launch
+
+    def timed(name, f, *args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return f(*args, **kw)
+        finally:
+            acc[name] = acc.get(name, 0.0) + 1e3 * (time.perf_counter() - t0) / calls
+
+    def launch_timed(kernel, *args, **kw):
+        if kw.get("record_cmd"):
+            return launch(kernel, *args, **kw)
+        return timed(getattr(kernel, "key", str(kernel)), launch, kernel, *args, **kw)
+
+    def cmd_timed(self, *args, **kw):
+        return timed(getattr(self.kernel, "key", "launch"), cmd_launch, self, *args, **kw)
+
+    wp.launch, wp.Launch.launch = launch_timed, cmd_timed
+    try:
+        for _ in range(calls):
+            fn()
+    finally:
+        wp.launch, wp.Launch.launch = launch, cmd_launch
+    return dict(sorted(acc.items(), key=lambda kv: -kv[1]))
+
+
 def time_calls(fn: Callable[[], None], device: Optional[str], repeats: int, warmup: int = 0) -> Timing:
     """Wall time of ``fn()`` (followed by a device synchronization when ``device``), ``repeats`` times;
     then, on CUDA with ``KERNEL_TIMES["on"]``, the per-kernel GPU times of a few more calls."""
@@ -285,8 +317,9 @@ def time_calls(fn: Callable[[], None], device: Optional[str], repeats: int, warm
         if gc_on:
             gc.enable()
     kern = {}
-    if KERNEL_TIMES["on"] and device is not None and str(device).startswith("cuda"):
-        kern = kernel_times(fn, device, KERNEL_TIMES["calls"])
+    if KERNEL_TIMES["on"] and device is not None:
+        timer = kernel_times if str(device).startswith("cuda") else cpu_kernel_times
+        kern = timer(fn, device, KERNEL_TIMES["calls"])
     return Timing(samples, kern)
 
 
@@ -458,6 +491,14 @@ def stage_trajectory_fk_graph(ctx: BenchContext) -> list:
 
 # ------------------------------------------------------------------------------------------------
 # running
+
+
+def stages_help() -> str:
+    """``--stages`` help: every registered stage with its description (and device, where limited)."""
+    load_stage_modules()
+    parts = [f"{s.name}: {s.description}{' (' + ', '.join(s.devices).upper() + ' only)' if s.devices else ''}"
+             for s in STAGES.values()]
+    return "Comma-separated stages: " + "; ".join(parts) + ". [default: all that run on the device]"
 
 
 def run_bench(cfg: BenchConfig, stages: Optional[Sequence[str]] = None, progress: Optional[Callable] = None) -> list:
@@ -724,10 +765,14 @@ def print_records(records: Sequence[Record], console=None) -> None:
                     _ms(r.reference_s), "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x"))
     console.print(tab)
     console.print(f"{records[0].repeats} repeats; load s: kernel-module load before the first call "
-                  "(* = compiled, else from the kernel cache); ref: numpy reference in this process")
-    refs = sorted({r.reference for r in records if r.reference})
-    for ref in refs:
-        console.print(f"  ref: {ref}", style="dim")
+                  "(* = compiled, else from the kernel cache); ref ms: the stage's reference, timed in this "
+                  "process; ratio = ref ms / median ms (> 1: the stage is that many times faster)")
+    refs = {}
+    for r in records:
+        if r.reference:
+            refs.setdefault(r.reference, []).append(r.stage)
+    for ref, stages in refs.items():
+        console.print(f"  ref of {', '.join(dict.fromkeys(stages))}: {ref}", style="dim")
     for r in records:
         if "rtf" in r.info:  # the closed_loop stage: real-time factors
             rtf = ", ".join(f"{k} {v:.2f}x" for k, v in r.info["rtf"].items())
@@ -741,10 +786,11 @@ def print_records(records: Sequence[Record], console=None) -> None:
                           f"max |k diff| {i['max_k_diff']:.1e}; last call [ms] "
                           + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in i["last_call_s"].items()))
     for r in records:
-        if "kernels_ms" in r.info:  # --kernel-times: GPU time per call of each kernel (CUDA events)
+        if "kernels_ms" in r.info:  # --kernel-times: time per call of each kernel (CUDA events; CPU wall)
             k = r.info["kernels_ms"]
             tail = f" nworld {r.info['nworld']}" if "nworld" in r.info else ""
-            console.print(f"{r.stage} n_int {r.n_intervals}{tail}: GPU {sum(k.values()):.3f} ms of "
+            what = "GPU" if str(r.device).startswith("cuda") else "CPU launches"
+            console.print(f"{r.stage} n_int {r.n_intervals}{tail}: {what} {sum(k.values()):.3f} ms of "
                           f"{1e3 * r.median_s:.3f} ms wall per call; "
                           + ", ".join(f"{n} {v:.3f}" for n, v in list(k.items())[:8]), style="dim")
 
@@ -816,8 +862,8 @@ def _dense_mode(dense_err) -> str:
 
 
 def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optional[str] = None,
-            nmono: str = "16", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
-            reference: bool = True, tightness_report: bool = True, tightness_json=None, cold: bool = False,
+            nmono: str = "8", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
+            reference: bool = True, tightness_report: bool = False, tightness_json=None, cold: bool = False,
             console=None, opt_level: Optional[int] = None, nworld: str = "1,16",
             dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0,
             arena_layout: str = "auto", block_dim: str = "0") -> list:
@@ -872,11 +918,13 @@ def main(argv=None) -> int:
     p.add_argument("--json", dest="json_out", default=None, help="write the records to this JSON file")
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--stages", default=None, help=f"comma-separated subset of: {', '.join(STAGES)}")
-    p.add_argument("--nmono", default="16", help="PZ term budget(s), e.g. 16 or 16,32")
+    p.add_argument("--nmono", default="8", help="PZ term budget(s) timed by every stage, e.g. 8 or 8,16")
     p.add_argument("--intervals", default="40,128", help="numbers of time intervals, e.g. 40,128")
     p.add_argument("--ref-repeats", type=int, default=3)
     p.add_argument("--ref-intervals", type=int, default=10, help="FK reference on this many intervals (0: all)")
     p.add_argument("--no-reference", dest="reference", action="store_false")
+    p.add_argument("--tightness", dest="tightness_report", action="store_true", default=False,
+                   help="also print the tightness table")
     p.add_argument("--no-tightness", dest="tightness_report", action="store_false")
     p.add_argument("--tightness-json", default=None)
     p.add_argument("--cold", action="store_true", help="use an empty kernel cache (compile_s includes compiles)")

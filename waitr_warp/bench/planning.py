@@ -11,8 +11,6 @@ import warp as wp
 
 from waitr_warp.bench import BenchContext, load_modules, register_stage, time_calls
 
-PLAN_NMONO = 8
-
 
 def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread", block: int = 0):
     from waitr_warp.reachability import reach
@@ -51,7 +49,7 @@ def stage_rnea(ctx: BenchContext) -> list:
     from waitr_warp.kernels import rnea as krnea
 
     out = []
-    for nmono in sorted(set(ctx.cfg.nmono) | {PLAN_NMONO}):
+    for nmono in ctx.cfg.nmono:
         for n_t in ctx.cfg.n_intervals:
             for layout, block in itertools.product(ctx.cfg.layouts, ctx.cfg.blocks):
                 m, d = _ready(ctx, n_t, nmono, layout, block)
@@ -64,7 +62,7 @@ def stage_rnea(ctx: BenchContext) -> list:
                 timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
                 ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
                 out.append(ctx.record("rnea+constraints" + _suffix(layout, block), n_t, nmono, timing, compile_s,
-                                      compiled, f"pinocchio rnea, 10 point samples per interval x {n_t}" if ref_s else None,
+                                      compiled, f"Pinocchio point RNEAs (no sets), 10 sampled points per interval x {n_t}" if ref_s else None,
                                       ref_s, layout=layout, block=block, **d.flags()))
     return out
 
@@ -81,8 +79,8 @@ def stage_slice(ctx: BenchContext) -> list:
     from waitr_warp.kernels import layout as L
 
     out = []
-    for n_t in ctx.cfg.n_intervals:
-        m, d = _ready(ctx, n_t, PLAN_NMONO)
+    for nmono, n_t in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals):
+        m, d = _ready(ctx, n_t, nmono)
         reach.rnea(m, d)
         reach.constraints(m, d)
         rows = reach.screen(d)
@@ -99,8 +97,8 @@ def stage_slice(ctx: BenchContext) -> list:
                 sel = c_idx == c
                 eval_batch(H, t_idx[sel], L.CON + int(c), np.tile(k, (int(sel.sum()), 1)))
             ref_s = time.perf_counter() - t0
-        out.append(ctx.record("slice+jacobian", n_t, PLAN_NMONO, timing, compile_s, compiled,
-                              "numpy slice of the same rows (values only)" if ref_s else None, ref_s,
+        out.append(ctx.record("slice+jacobian", n_t, nmono, timing, compile_s, compiled,
+                              "numpy slice of the same rows from the host arena (values only, no Jacobian)" if ref_s else None, ref_s,
                               active_rows=int(len(rows)), all_rows=int(n_t * L.NCON)))
     return out
 
@@ -120,13 +118,11 @@ def stage_iteration(ctx: BenchContext) -> list:
 
     world = _bench_world()
     out = []
-    for n_t in ctx.cfg.n_intervals:
+    for n_t, nm in itertools.product(ctx.cfg.n_intervals, ctx.cfg.nmono):
         import dataclasses
 
         w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, n_intervals=n_t))
         for contact in (True, False):
-            # with --dense-err the first --nmono value (the layer pays off with a few more k-terms)
-            nm = ctx.cfg.nmono[0] if ctx.cfg.dense_err else PLAN_NMONO
             p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm,
                              dense_err=ctx.cfg.dense_err)
             compile_s, compiled = load_modules((krnea, kcon, kcol), ctx.device)
@@ -229,14 +225,13 @@ def stage_planning_batch(ctx: BenchContext) -> list:
     from waitr_warp.planning.solve_pool import SolvePool
 
     out = []
-    for nworld in ctx.cfg.nworld:
+    for nworld, nm in itertools.product(ctx.cfg.nworld, ctx.cfg.nmono):
         if nworld < 2:
             continue
         worlds, q0, qd0, wps = batch_problems(nworld)
         procs = ctx.cfg.solver_procs or max(1, min(nworld, (os.cpu_count() or 2) - 1))
         pool = SolvePool(procs)
         try:
-            nm = ctx.cfg.nmono[0]
             bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err)
             bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err,
                               pool=pool)

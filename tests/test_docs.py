@@ -1,0 +1,94 @@
+"""README.md cannot drift from the code: the option table is --help's, every command of the summary
+parses, every Python block runs (on the CPU), and every output field is described."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from waitr_warp import cli_table
+from waitr_warp.cli import app
+
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+SKIP = "# not executed:"  # the first line of a README block that the suite does not run, with the reason
+
+
+def _readme() -> str:
+    return README.read_text()
+
+
+def python_blocks(text: str) -> list[str]:
+    """Every ```python block of ``text``, in order."""
+    return re.findall(r"^```python\n(.*?)^```", text, flags=re.S | re.M)
+
+
+def summary_commands(text: str) -> list[list[str]]:
+    """The commands of the README's command summary (the first block under "## Command line")."""
+    sec = text.split("## Command line", 1)[1]
+    block = re.search(r"^```\n(.*?)^```", sec, flags=re.S | re.M).group(1)
+    cmds = []
+    for line in block.splitlines():
+        m = re.match(r"\s*waitr ((?:[a-z]+ )*?[a-z]+)(?: |$)", line)
+        if m:
+            words = m.group(1).split()
+            cmds.append(words[:2] if words[0] == "worlds" else words[:1])
+    return cmds
+
+
+def test_option_table_matches_help():
+    text = _readme()
+    assert cli_table.rewrite(text) == text, (
+        f"README.md's option table differs from `waitr COMMAND --help`: run `{cli_table.UPDATE}`")
+
+
+def test_option_table_lists_every_option():
+    """The table names every visible option of every command (and the stages of the registry)."""
+    table = cli_table.table()
+    for name, cmd in cli_table.commands():
+        for p in cmd.params:
+            if not getattr(p, "hidden", False) and p.param_type_name == "option":
+                assert f"`{p.opts[0]}" in table, (name, p.opts)
+    import waitr_warp.bench as bench
+
+    bench.load_stage_modules()
+    assert all(s in table for s in bench.STAGES), "bench --stages help must list every registered stage"
+
+
+def test_summary_commands_parse():
+    cmds = summary_commands(_readme())
+    assert {c[0] for c in cmds} >= {"show", "worlds", "run", "study", "bench", "demo", "not"}, cmds
+    runner = CliRunner()
+    for c in cmds:
+        r = runner.invoke(app, c + ["--help"])
+        assert r.exit_code == 0, (c, r.output)
+        assert "Usage" in r.output, (c, r.output)
+
+
+BLOCKS = python_blocks(_readme())
+
+
+def test_blocks_found_and_only_marked_ones_skipped():
+    assert len(BLOCKS) >= 3
+    skipped = [b for b in BLOCKS if b.startswith(SKIP)]
+    for b in skipped:  # a stated reason, not a bare marker
+        assert len(b.splitlines()[0]) > len(SKIP) + 10, b.splitlines()[0]
+    assert len(skipped) <= 1, "only the blocks that cannot run on a CPU may be marked"
+
+
+@pytest.mark.parametrize("i", range(len(BLOCKS)))
+def test_readme_python_block_runs(i):
+    """Each block in a fresh interpreter from the repository root, CUDA hidden (the CPU only).
+    The first block on a machine without a kernel cache compiles the planner's kernels (~40 s)."""
+    code = BLOCKS[i]
+    if code.startswith(SKIP):
+        pytest.skip(code.splitlines()[0])
+    env = dict(os.environ, CUDA_VISIBLE_DEVICES="", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, f"README python block {i} failed:\n{code}\n--- stderr:\n{r.stderr[-3000:]}"
