@@ -63,6 +63,7 @@ def resolve_device(device: str, flag: str = "--device") -> str:
         available = wp.is_cuda_available()
     if not available:
         raise InputError(CLI, flag, device, "no CUDA device on this machine (use --device cpu)")
+    announce_compiles()
     n = wp.get_cuda_device_count()
     if idx and int(idx) >= n:
         raise InputError(CLI, flag, device, f"this machine has {n} CUDA device(s): cuda:0 ... cuda:{n - 1}")
@@ -76,6 +77,36 @@ def quiet_warp_init():
     wp.config.quiet = True
     with _native_output_silenced():
         wp.init()
+    announce_compiles()
+
+
+COMPILE_NOTE = "compiling Warp kernels (first run on this machine, ~40 s; cached afterwards in {cache})"
+
+
+def announce_compiles(stream=None):
+    """Print :data:`COMPILE_NOTE` to stderr once per process, when Warp is about to compile a kernel
+    module (a kernel-cache miss: Warp's ``build_cpu``/``build_cuda`` run only then). Idempotent."""
+    import sys
+
+    import warp as wp
+    from warp._src import build
+
+    if getattr(build, "_waitr_announced", False):
+        return
+    said = []
+
+    def wrap(fn):
+        def compile_announced(*args, **kw):
+            if not said:
+                said.append(True)
+                out = stream or sys.stderr
+                print(COMPILE_NOTE.format(cache=wp.config.kernel_cache_dir), file=out, flush=True)
+            return fn(*args, **kw)
+
+        return compile_announced
+
+    build.build_cpu, build.build_cuda = wrap(build.build_cpu), wrap(build.build_cuda)
+    build._waitr_announced = True
 
 
 class _native_output_silenced:

@@ -106,6 +106,7 @@ def demo(
 
             load_scenario(scenario)  # one clear line for a bad file, before MuJoCo starts
         from waitr_warp.demo import run_demo
+        C.quiet_warp_init()  # the demo's monitor runs Warp on the CPU: no CUDA probe
         run_demo(scenario=scenario, seconds=seconds)
     except (InputError, WaitrError) as e:
         _fail(e)
@@ -126,6 +127,13 @@ def show(
         show_world(scenario, out, renderer=renderer)
     except (InputError, WaitrError) as e:
         _fail(e)
+
+
+def _wrote(paths, folder, what: str) -> str:
+    """One line saying where the files went: the file, or the folder with the first and last names."""
+    if len(paths) == 1:
+        return f"wrote {paths[0]}"
+    return f"wrote {len(paths)} {what} ({Path(paths[0]).name} ... {Path(paths[-1]).name}): {folder}"
 
 
 @worlds_app.command("generate")
@@ -160,8 +168,9 @@ def worlds_generate(
             if style not in STYLES:
                 raise InputError(C.CLI, "--style", style, f"expected one of {', '.join(STYLES)}")
             C.out_dir("--out", out)
+            C.quiet_warp_init()  # the scene checks build ARMTD's model on the CPU: no CUDA probe
             paths = fetch_generate(n=n, seed=seed, out=out, style=style)
-            print(f"wrote {len(paths)} ARMTD scenes to {out}")
+            print(_wrote(paths, out, "ARMTD scenes"))
             return
         C.int_range("--obstacles", obstacles, 0, MAX_OBSTACLES)
         for flag, v in (("--size-min", size_min), ("--size-max", size_max), ("--max-tilt", max_tilt),
@@ -169,9 +178,10 @@ def worlds_generate(
             C.float_range(flag, v)
         C.out_dir("--out", out)
         from waitr_warp.scenes.worlds import generate_cli
-        generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
+        paths = generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
                      region=region, fmt=fmt, max_tilt_deg=max_tilt, min_separation=min_separation,
                      between=between)
+        print(_wrote(paths, out, "worlds"))
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -324,7 +334,9 @@ def run(
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(result, indent=2))
-        console.print(escape(f"wrote {json_out}"))
+    for p in (json_out, rrd, png):
+        if p is not None:
+            console.print(escape(f"wrote {p}"), soft_wrap=True)
 
 
 @app.command()
@@ -439,8 +451,9 @@ def study(
     console.print(t)
     console.print("goals / safe stops / violations as WAITR Table II counts them (a trial ended by the iteration "
                   "cap is a safe stop); 'cap' shows how many of the safe stops the cap ended.")
-    console.print(escape(f"wrote {out}/summary.json, trials.csv, outcomes.png, planning_time.png, max_slip.png "
-                         f"({_time.perf_counter() - t0:.0f} s)"))
+    console.print(escape(f"study done in {_time.perf_counter() - t0:.0f} s"))
+    for line in S.written(out):
+        console.print(escape(line), soft_wrap=True)
 
 
 @app.command("not")
@@ -464,6 +477,7 @@ def not_(
         C.out_file("--png", png, (".png",))
         from waitr_warp.reactive.experiment import plot, run, write_json
 
+        C.quiet_warp_init()  # the contact monitor runs Warp on the CPU: no CUDA probe
         r = run(motion, controller, tilt=not no_tilt, constraints=not no_constraints)
         for p in (json_out, png):
             if p is not None:
@@ -478,6 +492,9 @@ def not_(
                    f"tilt about X [{np.degrees(s['tilt_x_min_rad']):.1f}, {np.degrees(s['tilt_x_max_rad']):.1f}] deg, "
                    f"max |qd|/limit {s['max_qd_over_limit']:.2f}"
                    + (f", QP solve median {s['qp_solve_median_s'] * 1e3:.3f} ms" if "qp_solve_median_s" in s else ""))
+        for p in (json_out, png):
+            if p is not None:
+                typer.echo(f"wrote {p}")
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -487,6 +504,7 @@ def main():
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
+    C.announce_compiles()  # one line on stderr before the first kernel compile (a cache miss)
     app()
 
 

@@ -25,6 +25,7 @@ def run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goa
     opts = RrtOptions.parse(hlp_options, C.CLI) if hlp == "rrt" else None
     if device != "cpu":
         raise InputError(C.CLI, "--device", device, "ARMTD runs on cpu here")
+    C.quiet_warp_init()  # CUDA was not asked for: no CUDA-driver warning
     mi = 200 if max_iterations is None else C.int_range("--max-iterations", max_iterations, 1, 100000)
     mf = 5 if max_failures is None else C.int_range("--max-failures", max_failures, 1, 100000)
     tol = GOAL_TOLERANCE if goal_tolerance is None else goal_tolerance

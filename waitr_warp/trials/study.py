@@ -594,6 +594,17 @@ def write_outputs(out: Path, results: list[dict], summary: dict):
     _plots(out, results, summary)
 
 
+PLOTS = ("outcomes.png", "planning_time.png", "max_slip.png")
+
+
+def written(out: Path) -> list[str]:
+    """One ``wrote PATH`` line per file :func:`write_outputs` writes, and one for the trial records."""
+    out = Path(out)
+    lines = [f"wrote {out / n}" for n in ("summary.json", "trials.csv") + PLOTS]
+    n = len(list((out / "trials").glob("*.json"))) if (out / "trials").is_dir() else 0
+    return lines + [f"wrote {out / 'trials'}/ ({n} trial records, <world>__<method>.json)"]
+
+
 def _plots(out: Path, results, summary):
     import matplotlib
 
