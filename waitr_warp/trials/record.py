@@ -294,8 +294,11 @@ class Recorder:
             rec.log(f"{parent}/{g['name']}", shape, static=True)
 
     def plot_margins(self, path, title: str | None = None):
-        """PNG like WAITR Fig. 1c-e: planned h_sep, h_slip, h_tip over time (executed windows, step
-        curves, zero in red) and the measured slip [mm] / tilt [deg]. Returns the matplotlib Figure."""
+        """PNG like WAITR Fig. 1c-e: planned h_sep, h_slip, h_tip over time (the executed part of each
+        certified plan, step curves, each plan in the legend, zero in red, failed iterations dotted)
+        and the object's measured drift [mm] from its start point on the tray (creep included: the
+        trial's max_drift_m; the slip event uses the creep-tolerant slide) and tilt [deg]. Returns
+        the matplotlib Figure."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
@@ -304,40 +307,56 @@ class Recorder:
         fig = Figure(figsize=(9, 10), layout="constrained")
         FigureCanvasAgg(fig)
         axes = fig.subplots(4, 1, sharex=True)
-        colors = ("tab:blue", "tab:purple")
-        for i, (p, end) in enumerate(self.windows()):
+        windows = list(self.windows())
+        cmap = matplotlib_colors(len(windows))
+        each = len(windows) <= 12  # a legend entry per plan; beyond that, the first and the last
+        for i, (p, end) in enumerate(windows):
             e = p["t_start"] + np.linspace(0.0, p["t_f"], p["n_t"] + 1)
             keep = e[:-1] < end - 1e-9
             edges = np.append(e[:-1][keep], min(e[1:][keep][-1], end))
+            named = each or i in (0, len(windows) - 1)
+            label = f"plan {i + 1} (certified at {p['t_start']:.2f} s, executed part)" if named else None
             for c, ax in enumerate(axes[:3]):
                 v = p["h"][keep, c]
-                ax.step(edges, np.append(v, v[-1]), where="post", color=colors[i % 2], lw=1.4,
-                        label="planned (certified, executed part)" if i == 0 else None)
+                ax.step(edges, np.append(v, v[-1]), where="post", color=cmap[i], lw=1.4, label=label)
         for c, ax in enumerate(axes[:3]):
-            ax.axhline(0.0, color="red", lw=1.2, label="constraint boundary")
+            ax.axhline(0.0, color="red", lw=1.2, label="constraint boundary (<= 0 holds)")
             ax.set_ylabel(CONTACT_LABELS[c].split("  ")[0] + "\n" + CONTACT_LABELS[c].split("  ")[1], fontsize=8)
             ax.grid(alpha=0.3)
-        for p in self.plans:
-            if not p["ok"]:
-                for ax in axes:
-                    ax.axvline(p["t_start"], color="0.4", ls=":", lw=1.0)
+        failed = [p for p in self.plans if not p["ok"]]
+        for j, p in enumerate(failed):
+            for ax in axes:
+                ax.axvline(p["t_start"], color="0.4", ls=":", lw=1.0,
+                           label="no plan certified (braking)" if j == 0 and ax is axes[0] else None)
         st = self.measured()
         ax = axes[3]
+        lines = []
         if st["t"].size:
-            ax.plot(st["t"], st["slip"] * 1e3, color="tab:blue", label="slip [mm]")
+            lines += ax.plot(st["t"], st["slip"] * 1e3, color="tab:blue",
+                             label="drift from the start point [mm] (creep included)")
             tw = ax.twinx()
-            tw.plot(st["t"], np.degrees(st["tilt"]), color="tab:orange", label="tilt [deg]")
+            lines += tw.plot(st["t"], np.degrees(st["tilt"]), color="tab:orange", label="tilt on the tray [deg]")
             tw.set_ylabel("measured tilt [deg]", color="tab:orange")
-        ax.set_ylabel("measured slip [mm]", color="tab:blue")
+            ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8)
+        ax.set_ylabel("measured drift [mm]", color="tab:blue")
         ax.set_xlabel("time [s]")
         ax.grid(alpha=0.3)
-        if any(p["ok"] for p in self.plans):
-            axes[0].legend(loc="upper right", fontsize=8)
+        if axes[0].get_legend_handles_labels()[0]:
+            axes[0].legend(loc="upper right", fontsize=7, ncol=2 if len(windows) > 6 else 1)
         n_ok = sum(p["ok"] for p in self.plans)
-        fig.suptitle(title or f"{self.world.name}: contact constraints of {n_ok}/{len(self.plans)} certified plans "
-                              "(dotted: failed iterations)", fontsize=10)
+        fig.suptitle((title or self.world.name) + f"\ncontact constraints of the {n_ok} certified plans "
+                     f"of {len(self.plans)} iterations", fontsize=10)
         fig.savefig(path, dpi=100)
         return fig
+
+
+def matplotlib_colors(n: int) -> list:
+    """``n`` distinct colours, none red (red is the constraint boundary): tab10 less its red, else viridis."""
+    import matplotlib
+
+    if n <= 9:
+        return [matplotlib.colormaps["tab10"](i) for i in (0, 1, 2, 4, 5, 6, 7, 8, 9)[:n]]
+    return [matplotlib.colormaps["viridis"](i / max(1, n - 1)) for i in range(n)]
 
 
 def record_trial(world, cfg=None, rrd=None, png=None, every_n_steps: int = 20, recorder: Recorder | None = None,
@@ -354,7 +373,8 @@ def record_trial(world, cfg=None, rrd=None, png=None, every_n_steps: int = 20, r
     out["rrd"] = str(recorder.save_rrd(rrd)) if rrd is not None else None
     if png is not None:
         recorder.plot_margins(png, title=f"{world.name} ({cfg.planner}): {out['outcome']}, "
-                                         f"{out['iterations']} iterations, max slip {out['max_slip_m'] * 1e3:.3g} mm")
+                                         f"{out['iterations']} iterations, max slip {out['max_slip_m'] * 1e3:.3g} mm, "
+                                         f"max drift {out['max_drift_m'] * 1e3:.3g} mm")
         out["png"] = str(png)
     else:
         out["png"] = None

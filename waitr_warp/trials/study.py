@@ -606,12 +606,16 @@ def written(out: Path) -> list[str]:
 
 
 def _plots(out: Path, results, summary):
+    """outcomes.png (trials per outcome and method), planning_time.png (histogram of the planning
+    time per iteration, per method) and max_slip.png (each trial's max slip, by world and method)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     names = list(summary)
+    n_worlds = len({r["world"] for r in results})
     fig, ax = plt.subplots(figsize=(6, 3.5))
     x = np.arange(len(names))
     bars = (("goals", "tab:green"), ("safe_stops", "tab:blue"), ("iteration_limits", "tab:cyan"),
@@ -620,32 +624,53 @@ def _plots(out: Path, results, summary):
         ax.bar(x + (i - 2) * 0.17, [summary[n].get(key, 0) for n in names], 0.17, label=key, color=color)
     ax.set_xticks(x, names)
     ax.set_ylabel("trials")
-    ax.legend()
-    ax.set_title("Outcomes per method")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.legend(fontsize=8)
+    ax.set_title(f"Outcomes per method, {n_worlds} worlds (the table counts iteration_limits as safe stops)",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "outcomes.png", dpi=120)
     plt.close(fig)
+
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for n in names:
-        t = [1e3 * v for r in results if r["method"] == n for v in r.get("planning_times_s", [])]
+    times = {n: [1e3 * v for r in results if r["method"] == n for v in r.get("planning_times_s", [])] for n in names}
+    every = np.array([v for t in times.values() for v in t if v > 0])
+    logx = every.size > 1 and every.max() > 20 * every.min()
+    bins = (np.geomspace(every.min(), every.max(), 31) if logx else np.histogram_bin_edges(every, 30)) \
+        if every.size else 30
+    for n, t in times.items():  # the same bins for every method
         if t:
-            ax.hist(t, bins=30, alpha=0.5, label=n)
+            ax.hist(t, bins=bins, alpha=0.5, label=f"{n} ({len(t)} iterations)")
+    if logx:
+        ax.set_xscale("log")
     ax.set_xlabel("planning time per iteration [ms]")
     ax.set_ylabel("iterations")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_title(f"Planning time per iteration, all trials of each method ({n_worlds} worlds)", fontsize=9)
     if ax.get_legend_handles_labels()[0]:  # no histogram when no trial planned (e.g. all crashed)
-        ax.legend()
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "planning_time.png", dpi=120)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for n in names:
-        rs = sorted([r for r in results if r["method"] == n], key=lambda r: r["world"])
-        ax.plot([np.nan if r["max_slip_m"] is None else 1e3 * r["max_slip_m"] for r in rs], "o-", label=n)
+
+    worlds = sorted({r["world"] for r in results})
+    fig, ax = plt.subplots(figsize=(max(6, 0.35 * len(worlds) + 2), 3.8))
+    width = 0.8 / max(1, len(names))
+    for i, n in enumerate(names):  # one marker per trial at its world: nothing joins two worlds
+        rs = [r for r in results if r["method"] == n and r["max_slip_m"] is not None]
+        xs = [worlds.index(r["world"]) + (i - (len(names) - 1) / 2) * width for r in rs]
+        ax.plot(xs, [1e3 * r["max_slip_m"] for r in rs], "o", ls="none", label=n)
     ax.axhline(1e3 * SLIP_THRESHOLD, color="red", lw=1, ls="--", label="slip threshold")
-    ax.set_xlabel("trial (world)")
+    ax.set_xticks(np.arange(len(worlds)), worlds, rotation=45 if len(worlds) > 4 else 0, ha="right" if len(worlds) > 4 else "center",
+                  fontsize=7 if len(worlds) > 20 else 9)
+    ax.set_xlim(-0.6, len(worlds) - 0.4)
+    ax.set_xlabel("world")
     ax.set_ylabel("max slip [mm]")
-    ax.set_yscale("symlog", linthresh=0.01)
-    ax.legend()
+    ax.set_yscale("symlog", linthresh=0.01)  # 0 stays on the axis; linear below 0.01 mm, log above
+    top = max([1e3 * r["max_slip_m"] for r in results if r["max_slip_m"] is not None] + [1e3 * SLIP_THRESHOLD])
+    ax.set_ylim(0.0, 2.0 * top)  # the non-negative range only (room above the largest marker)
+    ax.set_title("Max slip of the object on the tray, per trial (a slip event above the threshold)", fontsize=9)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "max_slip.png", dpi=120)
     plt.close(fig)
