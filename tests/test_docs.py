@@ -92,3 +92,50 @@ def test_readme_python_block_runs(i):
     env = dict(os.environ, CUDA_VISIBLE_DEVICES="", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, f"README python block {i} failed:\n{code}\n--- stderr:\n{r.stderr[-3000:]}"
+
+
+def _outputs_section(text: str) -> str:
+    return text.split("## Outputs", 1)[1].split("\n## ", 1)[0]
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """A real study: 1 world x waitr+sl, 2 iterations (CPU)."""
+    tmp = tmp_path_factory.mktemp("study")
+    (tmp / "worlds").mkdir()
+    (tmp / "worlds" / "random_0_000.toml").write_text((ROOT / "scenarios/main/random_0_000.toml").read_text())
+    out = tmp / "out"
+    r = subprocess.run([sys.executable, "-c", "from waitr_warp.cli import main; main()", "study", "--worlds",
+                        str(tmp / "worlds"), "--methods", "waitr+sl", "--max-iterations", "2", "--out", str(out)],
+                       cwd=ROOT, env=dict(os.environ, CUDA_VISIBLE_DEVICES=""), capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    return out, r.stdout
+
+
+def test_study_outputs_described(tiny_study):
+    """Every key of summary.json, column of trials.csv and field of a trial record is in README's Outputs."""
+    import csv
+    import json
+
+    out, _ = tiny_study
+    doc = _outputs_section(_readme())
+    summary = json.loads((out / "summary.json").read_text())
+    keys = {k for m in summary.values() for k in m} | {k for m in summary.values() for k in m["planning_time_s"]}
+    kinds = {k for m in summary.values() for k in m["violations_by_kind"]}
+    with open(out / "trials.csv") as f:
+        columns = next(csv.reader(f))
+    record = json.loads(next((out / "trials").glob("*.json")).read_text())
+    fields = set(record) | set(record["planning_breakdown_median_s"]) | {k for v in record["violations"] for k in v}
+    missing = sorted(f"{what} {k}" for what, ks in (("summary.json", keys), ("trials.csv", columns),
+                                                      ("trial record", fields)) for k in ks if f"`{k}`" not in doc)
+    assert not missing, f"README.md '## Outputs' does not describe: {', '.join(missing)}"
+    assert not [k for k in kinds if f"`{k}`" not in _readme()], kinds
+
+
+def test_study_says_what_it_wrote(tiny_study):
+    out, stdout = tiny_study
+    wrote = [ln.split(" ", 1)[1] for ln in stdout.splitlines() if ln.startswith("wrote ")]
+    for name in ("summary.json", "trials.csv", "outcomes.png", "planning_time.png", "max_slip.png"):
+        assert str(out / name) in wrote and (out / name).exists(), (name, wrote)
+    assert any(w.startswith(str(out / "trials")) for w in wrote), wrote

@@ -245,5 +245,5 @@ def show_world(path, out=None, renderer: str = "auto", console=None) -> Path:
         console.print(t)
     out = Path(out) if out is not None else Path(path).with_suffix(".png")
     how = write_picture(w, out, renderer)
-    console.print(f"picture ({how}): {out}")
+    console.print(f"wrote {out} (picture: {how})", soft_wrap=True, markup=False)
     return out
