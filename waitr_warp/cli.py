@@ -115,7 +115,7 @@ def demo(
 @app.command()
 def show(
     scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
-    out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or .svg/.pdf (matplotlib). [default: <scenario>.png next to the scenario]")),
+    out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or another matplotlib format (.svg, .pdf, .jpg, .eps, .ps, .tif, .webp). [default: <scenario>.png next to the scenario]")),
     renderer: str = typer.Option("auto", help=H("PNG renderer: auto, mujoco or matplotlib.")),
 ):
     """Print a summary of a world (object, uncertainty, start/goal tilt and clearances, obstacles, settings) and write a picture of it at start and goal."""
@@ -458,7 +458,7 @@ def study(
 
 @app.command("not")
 def not_(
-    motion: str = typer.Argument(..., help=H("Test motion of the NoT paper: 1 (0.6 m along +Y in 1 s) or 2 (0.6 m in 0.85 s).")),
+    motion: str = typer.Argument(..., help=H("Test motion of the NoT paper: 1 (0.6 m along +Y in 1 s) or 2 (0.6 m in 0.85 s), quintic.")),
     controller: str = typer.Option("not", help=H("not (QP + OSC, adaptive tilting), id (inverse dynamics on IK references) or osc (OSC with object dynamics).")),
     no_tilt: bool = typer.Option(False, "--no-tilt", help=H("NoT without the adaptive tilting function (tray kept level).")),
     no_constraints: bool = typer.Option(False, "--no-constraints", help=H("NoT without the system constraints (joint position, velocity, torque rows of the QP).")),
