@@ -85,7 +85,9 @@ def test_blocks_found_and_only_marked_ones_skipped():
 @pytest.mark.parametrize("i", range(len(BLOCKS)))
 def test_readme_python_block_runs(i):
     """Each block in a fresh interpreter from the repository root, CUDA hidden (the CPU only).
-    The first block on a machine without a kernel cache compiles the planner's kernels (~40 s)."""
+    Long by necessity: a fresh interpreter loads the planner's kernels (block 0, 1: 3-14 s) and the
+    BatchTracker block MuJoCo-Warp's (16-31 s on 2 busy cores with a warm kernel cache; ~95 s when the
+    cache is cold and it compiles them)."""
     code = BLOCKS[i]
     if code.startswith(SKIP):
         pytest.skip(code.splitlines()[0])
@@ -110,6 +112,7 @@ def tiny_study(tmp_path_factory):
                        cwd=ROOT, env=dict(os.environ, CUDA_VISIBLE_DEVICES=""), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
+    assert "CUDA" not in r.stderr, r.stderr  # a CPU study probes no CUDA
     return out, r.stdout
 
 
