@@ -202,7 +202,7 @@ def bench(
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch and planning_batch stages (worlds planned at once; batch: N worlds x 10 obstacles), e.g. 1,16.")),
     dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
-    kernel_times: bool = typer.Option(False, help=H("Print each kernel's time per call after each stage: GPU time from Warp's activity timing on CUDA, wall time of each launch (wp.ScopedTimer, synchronised) on the CPU.")),
+    kernel_times: bool = typer.Option(False, help=H("Print each kernel's time per call after each stage: GPU time from Warp's activity timing on CUDA, wall time of each kernel launch on the CPU (launches run synchronously there).")),
     solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
     arena_layout: str = typer.Option("auto", help=H("Arena memory order(s) timed by rnea+constraints and batch: auto (interleaved on CUDA, thread on the CPU), thread, interleaved or thread,interleaved.")),
     block_dim: str = typer.Option("0", help=H("CUDA block size(s) of the per-interval kernels for rnea+constraints and batch: 0 (spread over the SMs) and/or multiples of 32, e.g. 0,256.")),
