@@ -27,6 +27,14 @@ class _OneLineErrors(TyperGroup):
     """Usage errors (unknown option, a value of the wrong type, a missing argument) as one line
     ``error: <command line>: ...`` with exit code 2, like every other bad input."""
 
+    def get_command(self, ctx, name):
+        cmd = super().get_command(ctx, name)
+        for p in getattr(cmd, "params", ()):
+            fn = LAZY_HELP.get((name, p.name))
+            if fn is not None and not getattr(type(p), "lazy_help", False):
+                p.__class__ = _lazy_help_class(type(p), fn)
+        return cmd
+
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         try:
             rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
@@ -46,6 +54,22 @@ class _OneLineErrors(TyperGroup):
         if standalone_mode:
             sys.exit(rv if isinstance(rv, int) else 0)
         return rv
+
+
+def _lazy_help_class(base, fn):
+    """``base`` (a click parameter class) whose help text is ``fn()``, computed when it is shown (from a
+    registry that is slow to import)."""
+    return type("Lazy" + base.__name__, (base,), {"__slots__": (), "lazy_help": True,
+                                                 "help": property(lambda self: fn(), lambda self, v: None)})
+
+
+def _stages_help() -> str:
+    from waitr_warp.bench import stages_help
+
+    return H(stages_help())
+
+
+LAZY_HELP = {("bench", "stages"): _stages_help}  # (command, parameter) -> help text, built when shown
 
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
@@ -72,7 +96,7 @@ PICTURE_SUFFIXES = (".png", ".rrd", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".p
 @app.command()
 def demo(
     seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in (0, 60].")),
-    scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV); default: the embedded one.")),
+    scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV): move from its start toward its goal. [default: the embedded world]"), show_default=False),
 ):
     """Carry the object along a fixed smooth trajectory in MuJoCo and report the measured slip."""
     try:
@@ -82,6 +106,7 @@ def demo(
 
             load_scenario(scenario)  # one clear line for a bad file, before MuJoCo starts
         from waitr_warp.demo import run_demo
+        C.quiet_warp_init()  # the demo's monitor runs Warp on the CPU: no CUDA probe
         run_demo(scenario=scenario, seconds=seconds)
     except (InputError, WaitrError) as e:
         _fail(e)
@@ -90,7 +115,7 @@ def demo(
 @app.command()
 def show(
     scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
-    out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or .svg/.pdf (matplotlib). [default: <scenario>.png next to the scenario]")),
+    out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or another matplotlib format (.svg, .pdf, .jpg, .eps, .ps, .tif, .webp). [default: <scenario>.png next to the scenario]")),
     renderer: str = typer.Option("auto", help=H("PNG renderer: auto, mujoco or matplotlib.")),
 ):
     """Print a summary of a world (object, uncertainty, start/goal tilt and clearances, obstacles, settings) and write a picture of it at start and goal."""
@@ -102,6 +127,13 @@ def show(
         show_world(scenario, out, renderer=renderer)
     except (InputError, WaitrError) as e:
         _fail(e)
+
+
+def _wrote(paths, folder, what: str) -> str:
+    """One line saying where the files went: the file, or the folder with the first and last names."""
+    if len(paths) == 1:
+        return f"wrote {paths[0]}"
+    return f"wrote {len(paths)} {what} ({Path(paths[0]).name} ... {Path(paths[-1]).name}): {folder}"
 
 
 @worlds_app.command("generate")
@@ -136,8 +168,9 @@ def worlds_generate(
             if style not in STYLES:
                 raise InputError(C.CLI, "--style", style, f"expected one of {', '.join(STYLES)}")
             C.out_dir("--out", out)
+            C.quiet_warp_init()  # the scene checks build ARMTD's model on the CPU: no CUDA probe
             paths = fetch_generate(n=n, seed=seed, out=out, style=style)
-            print(f"wrote {len(paths)} ARMTD scenes to {out}")
+            print(_wrote(paths, out, "ARMTD scenes"))
             return
         C.int_range("--obstacles", obstacles, 0, MAX_OBSTACLES)
         for flag, v in (("--size-min", size_min), ("--size-max", size_max), ("--max-tilt", max_tilt),
@@ -145,9 +178,10 @@ def worlds_generate(
             C.float_range(flag, v)
         C.out_dir("--out", out)
         from waitr_warp.scenes.worlds import generate_cli
-        generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
+        paths = generate_cli(n=n, seed=seed, out=out, n_obstacles=obstacles, size_range=(size_min, size_max),
                      region=region, fmt=fmt, max_tilt_deg=max_tilt, min_separation=min_separation,
                      between=between)
+        print(_wrote(paths, out, "worlds"))
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -157,24 +191,24 @@ def bench(
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
     json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the records (a JSON list) to this file.")),
     repeats: int = typer.Option(20, help=H("Timed calls per stage (after the warm-up), >= 1.")),
-    stages: Optional[str] = typer.Option(None, help=H("Comma-separated stages: trajectory, fk, trajectory+fk, trajectory+fk/graph (CUDA). [default: all that run on the device]")),
-    nmono: str = typer.Option("16", help=H("PZ term budget(s), e.g. 16 or 16,32.")),
+    stages: Optional[str] = typer.Option(None, help="(the stage registry's names, filled in when shown)"),
+    nmono: str = typer.Option("8", help=H("PZ term budget(s) timed by every stage, e.g. 8 or 8,16 (8: the planner's default).")),
     intervals: str = typer.Option("40,128", help=H("Numbers of time intervals, e.g. 40,128.")),
-    ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy reference, >= 1.")),
+    ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy PZ reference of the trajectory and fk stages, >= 1.")),
     ref_intervals: int = typer.Option(10, help=H("Time the reference FK on this many intervals, scaled linearly (0: all).")),
-    reference: bool = typer.Option(True, help=H("Time the numpy reference in the same run (ratio column).")),
-    tightness: bool = typer.Option(True, help=H("Print the tightness table (PZ widths over sampled ranges).")),
-    tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file.")),
+    reference: bool = typer.Option(True, help=H("Time each stage's reference (named under the table: the numpy PZ code, point RNEAs, the same work one world after another, ...) in the same run; ratio = reference median / stage median.")),
+    tightness: bool = typer.Option(False, help=H("Also compute and print the tightness table (PZ widths over sampled ranges, the first --intervals value, each --nmono).")),
+    tightness_json: Optional[Path] = typer.Option(None, help=H("Write the tightness rows to this JSON file (implies --tightness).")),
     cold: bool = typer.Option(False, help=H("Use an empty kernel cache so the load column includes compiles.")),
-    nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch stage (worlds planned at once), e.g. 1,16.")),
+    nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch and planning_batch stages (worlds planned at once; batch: N worlds x 10 obstacles), e.g. 1,16.")),
     dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
-    kernel_times: bool = typer.Option(False, help=H("CUDA: print each kernel's GPU time per call (Warp activity timing) after each stage.")),
+    kernel_times: bool = typer.Option(False, help=H("Print each kernel's time per call after each stage: GPU time from Warp's activity timing on CUDA, wall time of each kernel launch on the CPU (launches run synchronously there).")),
     solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
     arena_layout: str = typer.Option("auto", help=H("Arena memory order(s) timed by rnea+constraints and batch: auto (interleaved on CUDA, thread on the CPU), thread, interleaved or thread,interleaved.")),
     block_dim: str = typer.Option("0", help=H("CUDA block size(s) of the per-interval kernels for rnea+constraints and batch: 0 (spread over the SMs) and/or multiples of 32, e.g. 0,256.")),
     nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
 ):
-    """Time the reachability stages (median, p10-p90; kernel load apart) and compare with the numpy reference."""
+    """Time the pipeline's stages (median, p10-p90; kernel load apart), each beside its reference (ratio = reference median / stage median)."""
     try:
         device = C.resolve_device(device)
         C.int_range("--repeats", repeats, 1)
@@ -189,7 +223,7 @@ def bench(
         from waitr_warp.bench import run_cli
         run_cli(device=device, json_out=json_out, repeats=repeats, stages=stages, nmono=nmono,
                 intervals=intervals, ref_repeats=ref_repeats, ref_intervals=ref_intervals, reference=reference,
-                tightness_report=tightness, tightness_json=tightness_json, cold=cold, nworld=nworld,
+                tightness_report=tightness or tightness_json is not None, tightness_json=tightness_json, cold=cold, nworld=nworld,
                 dense_err=dense_err, kernel_times=kernel_times, solver_procs=solver_procs,
                 arena_layout=arena_layout, block_dim=block_dim)
     except (InputError, WaitrError) as e:
@@ -300,13 +334,15 @@ def run(
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(result, indent=2))
-        console.print(escape(f"wrote {json_out}"))
+    for p in (json_out, rrd, png):
+        if p is not None:
+            console.print(escape(f"wrote {p}"), soft_wrap=True)
 
 
 @app.command()
 def study(
-    worlds: Optional[Path] = typer.Option(None, help=H("Folder of TOML/CSV worlds. [default: random worlds]"), show_default=False),
-    random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given. [default: 3]"), show_default=False),
+    worlds: Optional[Path] = typer.Option(None, help=H("Folder of .toml/.csv worlds (distinct file stems). [default: random worlds]"), show_default=False),
+    random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given; not with --worlds. [default: 3]"), show_default=False),
     seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
     methods: str = typer.Option(",".join(("waitr+sl", "waitr+graph", "armour+graph")), help=H("Comma-separated planner+hlp, each at most once (planner waitr|armour|not, hlp sl|graph; not = the NoT reactive controller; or armtd+sl, armtd+rrt on Fetch scenes).")),
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
@@ -322,8 +358,8 @@ def study(
     sim: str = typer.Option("auto", help=H("Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched).")),
     rerun: bool = typer.Option(False, "--rerun", help=H("Run again the trials in --out whose recorded settings differ from these (instead of refusing).")),
     ipopt_hessian: str = typer.Option("cost", help=H("WAITR/ARMOUR IPOPT Hessian: cost (the cost's exact Hessian, constraint curvature left out) or lbfgs (limited-memory, the earlier default).")),
-    driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray).")),
-    solver_procs: int = typer.Option(0, help=H("Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, 0 to 256 (0: in threads, one after another).")),
+    driver: str = typer.Option("auto", help=H("lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray); NoT and ARMTD trials always run one per process.")),
+    solver_procs: int = typer.Option(0, help=H("Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, on the screened rows copied to the host once per iteration, 0 to 256 (0: in threads, one after another; cyipopt holds the GIL).")),
 ):
     """Run every method on every world (WAITR Table II), resumable; writes summary.json, CSV, plots."""
     import time as _time
@@ -415,13 +451,14 @@ def study(
     console.print(t)
     console.print("goals / safe stops / violations as WAITR Table II counts them (a trial ended by the iteration "
                   "cap is a safe stop); 'cap' shows how many of the safe stops the cap ended.")
-    console.print(escape(f"wrote {out}/summary.json, trials.csv, outcomes.png, planning_time.png, max_slip.png "
-                         f"({_time.perf_counter() - t0:.0f} s)"))
+    console.print(escape(f"study done in {_time.perf_counter() - t0:.0f} s"))
+    for line in S.written(out):
+        console.print(escape(line), soft_wrap=True)
 
 
 @app.command("not")
 def not_(
-    motion: str = typer.Argument(..., help=H("Test motion of the NoT paper: 1 (0.6 m along +Y in 1 s) or 2 (0.6 m in 0.85 s).")),
+    motion: str = typer.Argument(..., help=H("Test motion of the NoT paper: 1 (0.6 m along +Y in 1 s) or 2 (0.6 m in 0.85 s), quintic.")),
     controller: str = typer.Option("not", help=H("not (QP + OSC, adaptive tilting), id (inverse dynamics on IK references) or osc (OSC with object dynamics).")),
     no_tilt: bool = typer.Option(False, "--no-tilt", help=H("NoT without the adaptive tilting function (tray kept level).")),
     no_constraints: bool = typer.Option(False, "--no-constraints", help=H("NoT without the system constraints (joint position, velocity, torque rows of the QP).")),
@@ -440,6 +477,7 @@ def not_(
         C.out_file("--png", png, (".png",))
         from waitr_warp.reactive.experiment import plot, run, write_json
 
+        C.quiet_warp_init()  # the contact monitor runs Warp on the CPU: no CUDA probe
         r = run(motion, controller, tilt=not no_tilt, constraints=not no_constraints)
         for p in (json_out, png):
             if p is not None:
@@ -454,6 +492,9 @@ def not_(
                    f"tilt about X [{np.degrees(s['tilt_x_min_rad']):.1f}, {np.degrees(s['tilt_x_max_rad']):.1f}] deg, "
                    f"max |qd|/limit {s['max_qd_over_limit']:.2f}"
                    + (f", QP solve median {s['qp_solve_median_s'] * 1e3:.3f} ms" if "qp_solve_median_s" in s else ""))
+        for p in (json_out, png):
+            if p is not None:
+                typer.echo(f"wrote {p}")
     except (InputError, WaitrError) as e:
         _fail(e)
 
@@ -463,6 +504,7 @@ def main():
 
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines
+    C.announce_compiles()  # one line on stderr before the first kernel compile (a cache miss)
     app()
 
 
