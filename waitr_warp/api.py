@@ -1,17 +1,7 @@
-"""Python API for use inside other planners.
-
-    from waitr_warp.api import Engine
-    eng = Engine.from_scenario("scenarios/default.toml")        # or Engine(world)
-    eng.reachable_sets(q0, qd0, qdd0)                          # all sets of one iteration over K
-    b = eng.bounds(k)                                          # per-interval bounds at k
-    b["q"].lo, b["q"].hi        # (n_t, 7) joint positions [rad] (tracking error included)
-    b["tau"], b["wrench"]       # nominal input torques [N m], contact wrench (f [N], n [N m])
-    model = eng.pinocchio_model(params)                        # extended arm for given parameters
-    res = eng.plan(q0, qd0, qdd0, waypoint)                    # one certified planning iteration
-
-    from waitr_warp.api import EngineBatch                     # many worlds at once
-    eb = EngineBatch([world_a, world_b, ...])                  # shared arm/controller, own states/obstacles/[Delta]/K
-    results = eb.plan(Q0, QD0, QDD0, waypoints)                # (nworld, 7) each -> [PlanResult per world]
+"""Python API for use inside other planners: :class:`Engine` (one world) and :class:`EngineBatch`
+(many worlds at once). The README's section "Python API" has runnable examples (executed by
+tests/test_docs.py). Every argument is checked (:mod:`waitr_warp.api_checks`): a bad one raises
+InputError, a ValueError naming it.
 """
 
 from __future__ import annotations

@@ -351,17 +351,16 @@ class BatchTracker:
         idx = _mask(worlds, self.nworld)
         if idx.size == 0:
             return
-        from waitr_warp import api_checks as AC
-
-        m, n = len(idx), self.n_q
+        m = len(idx)
+        b = lambda x: np.broadcast_to(np.asarray(x, float), (m, self.n_q))  # noqa: E731
         kr = self.kr if kr is None else kr
         if kr is None:
             raise ValueError("set_plans needs kr (or BatchTracker(kr=...))")
-        q0, qd0, qdd0 = (AC.state_rows(name, x, m, n) for name, x in (("q0", q0), ("qd0", qd0), ("qdd0", qdd0)))
-        k = np.broadcast_to(AC.k_rows("k", k, (n,) if np.ndim(k) == 1 else (m, n)), (m, n))
-        kr = AC.state_rows("kr", kr, m, n)
-        t_f = np.broadcast_to(AC.real_array("t_f", t_f, np.shape(t_f), 1e-6, 3600.0), (m,))
-        t_in = np.broadcast_to(AC.real_array("t_in", t_in, np.shape(t_in), 0.0, 3600.0), (m,))
+        # (not range-checked: a non-finite k is how tests/test_gpu_loop.py injects a controller fault,
+        # and a negative t_in starts a world before its plan's time 0)
+        q0, qd0, qdd0, k, kr = b(q0), b(qd0), b(qdd0), b(k), b(kr)
+        t_f = np.broadcast_to(np.asarray(t_f, float), (m,))
+        t_in = np.broadcast_to(np.asarray(t_in, float), (m,))
         beta = self.data.beta.numpy()
         plan_t = self.data.plan_t.numpy()
         for i, w in enumerate(idx):
