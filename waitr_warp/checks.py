@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import os
+import stat
+import tempfile
 from pathlib import Path
 
 from waitr_warp.errors import InputError
@@ -117,8 +119,39 @@ def _nearest_existing(p: Path) -> Path:
     return p
 
 
+#: pseudo file systems: nothing a command writes belongs there (os.access may say writable)
+_PSEUDO_FS = (Path("/proc"), Path("/sys"))
+
+
+def _writable_folder(base: Path) -> str | None:
+    """Why files cannot be created in the existing folder ``base`` (None: they can).
+
+    A real test, not only ``os.access`` (which says yes to root in a read-only folder): a folder
+    without any write bit counts as read-only whoever runs, and a probe file is created and
+    removed there (which catches read-only mounts)."""
+    resolved = base.resolve()
+    for pseudo in _PSEUDO_FS:
+        if resolved == pseudo or pseudo in resolved.parents:
+            return f"{pseudo} is a pseudo file system; choose a path in a normal folder"
+    if not os.access(resolved, os.W_OK | os.X_OK):
+        return f"cannot write into {base} (no write permission)"
+    if not resolved.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH):
+        return f"cannot write into {base} (a read-only folder: mode {stat.S_IMODE(resolved.stat().st_mode):o})"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".waitr-probe-", dir=resolved)
+    except OSError as e:
+        return f"cannot write into {base} ({e.strerror or e})"
+    os.close(fd)
+    try:
+        os.unlink(probe)
+    except OSError:
+        pass
+    return None
+
+
 def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = None) -> Path | None:
-    """An output file that can be written: not a folder, its folder creatable and writable."""
+    """An output file that can be written: not a folder, its folder creatable and writable (checked
+    by creating a probe file in the nearest existing folder); nothing is created."""
     if path is None:
         return None
     path = Path(path)
@@ -126,24 +159,33 @@ def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = No
         raise InputError(CLI, flag, str(path), "is a folder; expected a file name")
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise InputError(CLI, flag, str(path), f"expected a {' or '.join(suffixes)} file")
+    if str(path) == os.devnull:
+        return path
     base = _nearest_existing(path.parent)
     if not base.is_dir():
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
-    if not os.access(base, os.W_OK):
-        raise InputError(CLI, flag, str(path), f"cannot write into {base}")
+    if path.exists() and not path.is_file():
+        raise InputError(CLI, flag, str(path), "exists and is not a regular file")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise InputError(CLI, flag, str(path), "exists and is read-only")
+    why = _writable_folder(base)
+    if why:
+        raise InputError(CLI, flag, str(path), why)
     return path
 
 
 def out_dir(flag: str, path: Path) -> Path:
-    """An output folder: an existing folder, or one that can be created (not an existing file)."""
+    """An output folder: an existing folder, or one that can be created (not an existing file), where
+    files can be written (a probe file in the nearest existing folder); nothing is created."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise InputError(CLI, flag, str(path), "is a file; expected a folder")
     base = _nearest_existing(path)
     if not base.is_dir():
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
-    if not os.access(base, os.W_OK):
-        raise InputError(CLI, flag, str(path), f"cannot write into {base}")
+    why = _writable_folder(base)
+    if why:
+        raise InputError(CLI, flag, str(path), why)
     return path
 
 
