@@ -20,7 +20,19 @@ CLI = "<command line>"
 MAX_WORKERS = 256
 MAX_RANDOM_WORLDS = 100_000
 MAX_ITERATIONS = 100_000
-V_M_RANGE = (0.0, 1.0)  # (exclusive, inclusive) [J], the same range as controller.V_M in a scenario
+SIM_TIMESTEP = 0.001  # [s]: the MuJoCo step of every simulation (waitr_warp.sim)
+MIN_SIM_STEPS = 10  # a simulated duration (t_plan, t_final, demo --seconds) is at least this many steps
+#: V_M [J], inclusive: the same range as controller.V_M in a scenario. At 1e-9 J the tracking bounds are
+#: eps_p = sqrt(2 V_M / sigma_m) / K_r = 3.2e-6 rad and eps_v = 3.2e-5 rad/s (sigma_m 8.03, K_r 5): one 1 ms
+#: step of a joint at the rest speed (1e-2 rad/s) moves it 1e-5 rad, more than eps_p; below that the bound
+#: is breached by the simulation's own resolution, and eps**2 nears float64's underflow for far smaller V_M.
+V_M_RANGE = (1e-9, 1.0)
+#: smallest goal tolerance [rad]: one simulation step at the rest speed (REST_SPEED 1e-2 rad/s x 1 ms) moves a
+#: joint 1e-5 rad, so a tighter goal test cannot tell "at the goal" from "still moving"
+GOAL_TOLERANCE_MIN = 1e-5
+#: largest |joint angle| accepted in a start or goal [rad]: the ulp of 1e4 is 1.8e-12 rad, so wrapping a
+#: continuous joint to (-pi, pi] still keeps the angle to ~1e-12 rad; beyond, wrapping is meaningless
+Q_ABS_MAX = 1e4
 
 
 def int_range(flag: str, value, lo: int | None = None, hi: int | None = None):

@@ -71,12 +71,12 @@ PICTURE_SUFFIXES = (".png", ".rrd", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".p
 
 @app.command()
 def demo(
-    seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in (0, 60].")),
+    seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in [0.01, 60] (at least 10 steps of 1 ms).")),
     scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV); default: the embedded one.")),
 ):
     """Carry the object along a fixed smooth trajectory in MuJoCo and report the measured slip."""
     try:
-        C.float_range("--seconds", seconds, 0.0, 60.0, lo_open=True, unit="s")
+        C.float_range("--seconds", seconds, C.MIN_SIM_STEPS * C.SIM_TIMESTEP, 60.0, unit="s")
         if scenario is not None:
             from waitr_warp.scenes.scenario import load_scenario
 
@@ -199,15 +199,15 @@ def bench(
 def _check_trial_options(max_iterations, v_m, device, max_failures=None, goal_tolerance=None) -> str:
     C.int_range("--max-iterations", max_iterations, 1, C.MAX_ITERATIONS)
     C.int_range("--max-failures", max_failures, 1, C.MAX_ITERATIONS)
-    C.float_range("--goal-tolerance", goal_tolerance, 0.0, float(np.pi), lo_open=True, unit="rad")
+    C.float_range("--goal-tolerance", goal_tolerance, C.GOAL_TOLERANCE_MIN, float(np.pi), unit="rad")
     lo, hi = C.V_M_RANGE
-    C.float_range("--v-m", v_m, lo, hi, lo_open=True, unit="J")
+    C.float_range("--v-m", v_m, lo, hi, unit="J")
     return C.resolve_device(device)
 
 
 MAX_IT_HELP = H("Planning iterations per trial, 1 to 100000 (the cap ends a trial as iteration_limit). [default: the scenario's planner.max_iterations, else the protocol's: 2000 for sl, 1000 for graph]")
 MAX_FAIL_HELP = H("Consecutive failed plans that end a trial as safe_stop. [default: the scenario's planner.max_failures, else the protocol's: 6 for sl, 3 for graph]")
-GOAL_TOL_HELP = H("Goal test: every joint within this of the goal (wrapped), at rest [rad], in (0, pi]. [default: the scenario's planner.goal_tolerance, pi/30]")
+GOAL_TOL_HELP = H("Goal test: every joint within this of the goal (wrapped), at rest [rad], in [1e-5, pi] (1e-5: one 1 ms step at the rest speed). [default: the scenario's planner.goal_tolerance, pi/30]")
 NMONO_HELP = H("PZ term budget of the planner, 4 to 64 (8 by default; 10 with --error-layer er certifies V_M 0.015 with the authors' k range).")
 ERR_HELP = H("Tracking errors in the PZ-RNEA: off (independent radii), er or box (the dense affine error layer, (e, r) or (e, e_dot) factors).")
 
@@ -218,7 +218,7 @@ def _check_planner_options(nmono: int, error_layer: str) -> None:
         raise InputError(C.CLI, "--error-layer", error_layer, "expected off, er or box")
 
 
-V_M_HELP = H("Override the controller's V_M [J], in (0, 1]. [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
+V_M_HELP = H("Override the controller's V_M [J], in [1e-9, 1] (below 1e-9 the tracking bounds are under what a 1 ms step resolves). [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
 
 
 @app.command()

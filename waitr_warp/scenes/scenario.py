@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from waitr_warp import checks as C
 from waitr_warp.scenes import geometry
 from waitr_warp.errors import InputError
 from waitr_warp.model.objects import ObjectSpec, TraySpec
@@ -40,8 +41,27 @@ MU_RANGE = (0.0, 2.0)  # static friction coefficient, (0, 2]
 OBSTACLE_SIZE_MAX = 10.0  # each side [m]
 OBSTACLE_CENTER_MAX = 100.0  # |each coordinate| [m]
 T_FINAL_MAX = 60.0  # [s]
+#: shortest t_plan [s]: MIN_SIM_STEPS simulation steps; t_plan and t_final are whole numbers of steps
+T_MIN = C.MIN_SIM_STEPS * C.SIM_TIMESTEP
+Q_ABS_MAX = C.Q_ABS_MAX  # |start|, |goal| per joint [rad], before continuous joints are wrapped
+#: the tray frame (tray.xyz), and the plate centre, COM and contact point in the gripper frame, lie within
+#: this of the gripper frame [m]: about half the Gen3's 0.9 m reach from the shoulder, 3.3x the default 0.15 m
+TRAY_REACH = 0.5
 CONTROLLER_RANGES = {  # (exclusive lower, inclusive upper); sigma_m must also stay <= sigma_M
     "alpha": (0.0, 1e3), "V_M": (0.0, 1.0), "K_r": (0.0, 1e3), "sigma_m": (0.0, 1e3), "sigma_M": (0.0, 1e3)}
+V_M_MIN = C.V_M_RANGE[0]  # [J], inclusive (checks.V_M_RANGE says why)
+
+
+def check_angles(src: str, label: str, q) -> None:
+    """Every finite entry of ``q`` within +-Q_ABS_MAX rad (raise InputError naming ``label[j]``); run
+    before :func:`wrap_continuous`, which makes a huge angle look small."""
+    a = np.atleast_1d(np.asarray(q, float))
+    big = np.flatnonzero(np.isfinite(a) & (np.abs(a) > Q_ABS_MAX))
+    if big.size:
+        j = int(big[0])
+        raise InputError(src, f"{label}[{j}]", float(a[j]),
+                         f"|angle| must be <= {Q_ABS_MAX:g} rad (float64 keeps it to 1.8e-12 rad there; "
+                         "continuous joints are wrapped to (-pi, pi])")
 
 
 def wrap_continuous(arm, q) -> np.ndarray:
@@ -226,6 +246,9 @@ def make_world(q_start, q_goal, obstacles=(), arm: ExtendedArm | None = None, na
     arm = arm or ExtendedArm(load_robot())
     unc = uncertainty or UncertaintySpec()
     obs = [o if isinstance(o, Obstacle) else Obstacle(*o) for o in obstacles]
+    if validate:
+        check_angles(source, "start", q_start)
+        check_angles(source, "goal", q_goal)
     w = World(name=name, source=source, arm=arm, intervals=unc.intervals(arm, source), obstacles=obs,
               q_start=wrap_continuous(arm, q_start), q_goal=wrap_continuous(arm, q_goal),
               planner=planner or PlannerSettings(), controller=controller or ControllerSettings(),
@@ -475,8 +498,10 @@ def world_from_dict(d: dict, source: str = "<api>", base_dir: Path | None = None
     arm = ExtendedArm(robot, _tray(r, d), _object(r, d))
     n = arm.n_q
     unc = _uncertainty(r, d, n)
-    q_start = wrap_continuous(arm, r.vec(d, "start", "start", n))
-    q_goal = wrap_continuous(arm, r.vec(d, "goal", "goal", n))
+    q_start, q_goal = r.vec(d, "start", "start", n), r.vec(d, "goal", "goal", n)
+    check_angles(source, "start", q_start)
+    check_angles(source, "goal", q_goal)
+    q_start, q_goal = wrap_continuous(arm, q_start), wrap_continuous(arm, q_goal)
     world = World(name=name, source=source, arm=arm, intervals=unc.intervals(arm, source),
                   obstacles=_obstacles(r, d), q_start=q_start, q_goal=q_goal,
                   planner=_planner(r, d, n), controller=_controller(r, d), seed=seed, uncertainty=unc)
@@ -498,6 +523,8 @@ def validate_world(w: World) -> None:
     """
     src = w.source
     p = w.planner
+    for fld, t in (("planner.t_plan", p.t_plan), ("planner.t_final", p.t_final)):
+        _check_duration(src, fld, t)
     if p.t_plan >= p.t_final:
         raise InputError(src, "planner.t_plan", p.t_plan, f"must be below planner.t_final = {p.t_final}")
     if p.n_intervals < 1:
@@ -516,6 +543,9 @@ def validate_world(w: World) -> None:
         raise InputError(src, "planner.k_range", list(p.k_range), "every entry must be <= pi rad")
     if p.goal_tolerance > math.pi:
         raise InputError(src, "planner.goal_tolerance", p.goal_tolerance, "must be <= pi rad")
+    if not p.goal_tolerance >= C.GOAL_TOLERANCE_MIN:
+        raise InputError(src, "planner.goal_tolerance", p.goal_tolerance,
+                         f"must be >= {C.GOAL_TOLERANCE_MIN:g} rad (one 1 ms step at the rest speed 1e-2 rad/s)")
     _check_physical(w)
     arm = w.arm
     n = arm.n_q
@@ -558,6 +588,33 @@ def validate_world(w: World) -> None:
                              f"object cannot rest on the tray: {detail}; tray tilt {tilt:.1f} deg from level")
 
 
+def _check_duration(src, fld, t) -> None:
+    """A simulated duration [s]: at least T_MIN and a whole number of simulation steps."""
+    if not (math.isfinite(t) and t >= T_MIN - 1e-12):
+        raise InputError(src, fld, t, f"must be >= {T_MIN:g} s ({C.MIN_SIM_STEPS} simulation steps of "
+                                      f"{C.SIM_TIMESTEP:g} s)")
+    steps = t / C.SIM_TIMESTEP
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise InputError(src, fld, t, f"must be a whole number of {C.SIM_TIMESTEP:g} s simulation steps")
+
+
+def _check_tray_placement(src, tray) -> None:
+    """The tray frame, and the plate centre, COM and contact point, within TRAY_REACH of the gripper frame."""
+    from waitr_warp.model.spatial import rpy_to_matrix
+
+    xyz = np.asarray(tray.xyz, float)
+    R = rpy_to_matrix(np.asarray(tray.rpy, float))
+    for fld, v in (("tray.xyz", np.zeros(3)), ("tray.center", tray.center), ("tray.com", tray.com),
+                   ("tray.contact_xyz", tray.contact_xyz)):
+        v = np.asarray(v, float)
+        d = float(np.linalg.norm(xyz + R @ v))
+        if not d <= TRAY_REACH:
+            shown = list(tray.xyz) if fld == "tray.xyz" else list(v)
+            what = "the tray frame" if fld == "tray.xyz" else f"{fld.split('.')[1]} (in the gripper frame)"
+            raise InputError(src, fld, shown, f"{what} is {d:.3g} m from the gripper frame; must be within "
+                                              f"{TRAY_REACH:g} m")
+
+
 def _in_range(src, fld, value, rng, unit, shown=None):
     lo, hi = rng
     a = np.atleast_1d(np.asarray(value, float))
@@ -576,10 +633,14 @@ def _check_physical(w: World) -> None:
         raise InputError(src, "object.mu", obj.mu, f"must be in ({MU_RANGE[0]:g}, {MU_RANGE[1]:g}]")
     _in_range(src, "tray.size", list(tray.size), TRAY_SIZE_RANGE, "m (each side)")
     _in_range(src, "tray.mass", tray.mass, TRAY_MASS_RANGE, "kg")
+    _check_tray_placement(src, tray)
     for k, (lo, hi) in CONTROLLER_RANGES.items():
         v = getattr(c, k)
         if not (math.isfinite(v) and lo < v <= hi):
             raise InputError(src, f"controller.{k}", v, f"must be in ({lo:g}, {hi:g}]")
+    if c.V_M < V_M_MIN:
+        raise InputError(src, "controller.V_M", c.V_M, f"must be >= {V_M_MIN:g} J (tracking bounds below what a "
+                                                        "1 ms simulation step resolves)")
     if c.sigma_m > c.sigma_M:
         raise InputError(src, "controller.sigma_m", c.sigma_m,
                          f"must be <= controller.sigma_M = {c.sigma_M:g} kg m^2 (bounds on M's eigenvalues)")
@@ -631,6 +692,7 @@ def _parse_csv(text: str, src: str, n_q: int) -> dict:
         bad = [v for v in vals if not math.isfinite(v)]
         if bad:
             raise InputError(src, label, vals, f"row {k + 1}: must be finite (no NaN/inf)")
+        check_angles(src, label, vals)
         d[label] = vals
     if not (len(rows[2][1]) in (n_q, 7) and all(math.isnan(v) for v in rows[2][1])):
         raise InputError(src, "row 3", rows[2][1], "expected the separator row of NaN")
