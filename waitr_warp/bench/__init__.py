@@ -772,7 +772,16 @@ def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", cons
                   style="dim")
 
 
-def _int_list(s, what: str) -> tuple:
+#: documented ranges of bench's lists and counts (README "Command line"): the planner's term budget (as
+#: ``waitr run --nmono``), the scenarios' planner.n_intervals cap (the arena grows linearly in it: 2,000,000
+#: intervals would allocate 27 GB), and the solver pool's processes (as ``waitr study --solver-procs``)
+NMONO_RANGE = (4, 64)
+INTERVALS_RANGE = (1, 1000)
+SOLVER_PROCS_RANGE = (0, 256)
+
+
+def _int_list(s, what: str, rng: tuple | None = None) -> tuple:
+    """Comma-separated positive integers, each within ``rng`` (inclusive) when given."""
     from waitr_warp.errors import InputError
 
     try:
@@ -781,7 +790,25 @@ def _int_list(s, what: str) -> tuple:
         raise InputError("<command line>", what, s, "expected comma-separated integers") from None
     if not vals or any(v < 1 for v in vals):
         raise InputError("<command line>", what, s, "expected positive integers")
+    if rng is not None and any(not rng[0] <= v <= rng[1] for v in vals):
+        raise InputError("<command line>", what, s, f"each must be in [{rng[0]}, {rng[1]}]")
     return vals
+
+
+def check_stages(names: Optional[Sequence[str]], device: str) -> None:
+    """Named stages exist, and at least one of them runs on ``device`` (else nothing would be timed)."""
+    from waitr_warp.errors import InputError
+
+    if not names:
+        return
+    load_stage_modules()
+    unknown = [n for n in names if n not in STAGES]
+    if unknown:
+        raise InputError("<command line>", "--stages", ",".join(unknown), f"unknown stage; known: {', '.join(STAGES)}")
+    if not any(STAGES[n].runs_on(device) for n in names):
+        where = "; ".join(f"{n} runs on {', '.join(STAGES[n].devices)} only" for n in names)
+        raise InputError("<command line>", "--stages", ",".join(names),
+                         f"no stage to run on --device {device}: {where}")
 
 
 def _blocks(s: str) -> tuple:
@@ -831,6 +858,14 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     console = console or (Console() if sys.stdout.isatty() else Console(width=150))
     if repeats < 1:
         raise InputError("<command line>", "--repeats", repeats, "expected >= 1")
+    n_intervals = _int_list(intervals, "--intervals", INTERVALS_RANGE)
+    nmonos = _int_list(nmono, "--nmono", NMONO_RANGE)
+    nworlds = _int_list(nworld, "--nworld")
+    if not SOLVER_PROCS_RANGE[0] <= int(solver_procs) <= SOLVER_PROCS_RANGE[1]:
+        raise InputError("<command line>", "--solver-procs", solver_procs,
+                         f"must be in [{SOLVER_PROCS_RANGE[0]}, {SOLVER_PROCS_RANGE[1]}] (0: one per core but one)")
+    names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
+    check_stages(names, device)
     wp.config.log_level = max(wp.config.log_level, 30)  # warnings only: no banner, no module-load lines
     if opt_level is not None:  # Warp's compiler optimisation level (0-3; default -O3 on CUDA, -O2 on CPU)
         wp.config.optimization_level = int(opt_level)
@@ -838,12 +873,11 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     KERNEL_TIMES["on"] = bool(kernel_times)
     if cold:
         console.print(f"fresh kernel cache: {use_fresh_kernel_cache()}", style="dim")
-    cfg = BenchConfig(device=device, n_intervals=_int_list(intervals, "--intervals"),
-                      nmono=_int_list(nmono, "--nmono"), repeats=repeats, ref_repeats=ref_repeats,
-                      ref_intervals=ref_intervals, reference=reference, nworld=_int_list(nworld, "--nworld"),
+    cfg = BenchConfig(device=device, n_intervals=n_intervals,
+                      nmono=nmonos, repeats=repeats, ref_repeats=ref_repeats,
+                      ref_intervals=ref_intervals, reference=reference, nworld=nworlds,
                       dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs),
                       layouts=_layouts(arena_layout, device), blocks=_blocks(block_dim))
-    names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
     if json_out:
