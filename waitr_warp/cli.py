@@ -60,6 +60,19 @@ def H(text: str) -> str:
     return escape(text)
 
 
+def _given(ctx, *names: str) -> list[str]:
+    """The options among ``names`` (parameter names) given on the command line, not left at their default."""
+    def given(n):
+        src = ctx.get_parameter_source(n)  # an enum of typer's click, which may not be the installed one
+        return src is not None and src.name not in ("DEFAULT", "DEFAULT_MAP")
+
+    return [n for n in names if given(n)]
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
 def _fail(e: Exception, code: int = 2):
     typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code)
@@ -106,6 +119,7 @@ def show(
 
 @worlds_app.command("generate")
 def worlds_generate(
+    ctx: typer.Context,
     n: int = typer.Option(..., "--n", help=H("Number of worlds, 1 to 100000.")),
     seed: int = typer.Option(0, help=H("Random seed >= 0 (the same seed gives the same worlds; world i depends only on seed and i).")),
     out: Path = typer.Option(..., help=H("Output folder: writes world_000.csv, world_001.csv, ...")),
@@ -116,7 +130,7 @@ def worlds_generate(
     max_tilt: float = typer.Option(17.0, help=H("Largest tilt of the tray's contact normal from vertical at start and goal [deg], in (0, 90].")),
     min_separation: float = typer.Option(0.5, help=H("Smallest ||q_goal - q_start|| [rad].")),
     between: float = typer.Option(0.3, help=H("Fraction of obstacles placed near the straight joint-space path from start to goal, in [0, 1].")),
-    fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario).")),
+    fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario); --robot fetch writes TOML scenes (ARMTD's format) only.")),
     robot: str = typer.Option("gen3", help=H("gen3 (WAITR worlds), or fetch: ARMTD's Random Obstacles (4, 8, ..., 40 boxes of 1-50 cm by world index; --obstacles and the tray options do not apply).")),
     style: str = typer.Option("paper", help=H("With --robot fetch: paper (centres in the arm's reach) or authors (the rules of the ARMTD authors' public generator: centres in a box, 5 cm gaps, base, tower, head and floor as obstacles).")),
 ):
@@ -135,6 +149,13 @@ def worlds_generate(
 
             if style not in STYLES:
                 raise InputError(C.CLI, "--style", style, f"expected one of {', '.join(STYLES)}")
+            if fmt != "toml" and _given(ctx, "fmt"):
+                raise InputError(C.CLI, "--format", fmt, "--robot fetch writes ARMTD scenes, which are TOML only "
+                                 "(the CSV world format holds Gen3 worlds): leave --format out or give toml")
+            for name in _given(ctx, "obstacles", "size_min", "size_max", "region", "max_tilt", "min_separation",
+                               "between"):
+                raise InputError(C.CLI, _flag(name), ctx.params[name], "does not apply to --robot fetch (ARMTD's Random "
+                                 "Obstacles: 4, 8, ..., 40 boxes of 1-50 cm by world index)")
             C.out_dir("--out", out)
             paths = fetch_generate(n=n, seed=seed, out=out, style=style)
             print(f"wrote {len(paths)} ARMTD scenes to {out}")

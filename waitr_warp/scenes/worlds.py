@@ -23,6 +23,14 @@ Obstacles (each drawn by rejection, after start and goal):
   * none touching the base, nor within ``clearance`` of the arm, tray or object at start or goal.
 World i of seed s uses ``numpy.random.default_rng([s, i])``: the same (seed, i) always gives the
 same world, whatever n is.
+
+Infeasible settings fail fast, with a hint naming the option to change (:class:`InputError`): settings
+that no world can meet are refused before any draw (:func:`check_feasible`: the region out of reach or
+below the floor for the smallest box, a separation larger than the joint ranges allow); otherwise each
+start or goal gets at most :data:`MAX_CONFIG_DRAWS` draws and each obstacle :data:`MAX_OBSTACLE_DRAWS`,
+and a world whose obstacles would need more than :data:`OBSTACLE_DRAW_BUDGET` draws at the acceptance
+rate seen so far is given up early. (Over 150 worlds of seed 0 at the defaults, the most draws were
+337 for a configuration and 10 for an obstacle.)
 """
 
 from __future__ import annotations
@@ -35,12 +43,29 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.scenes import geometry
-from waitr_warp.errors import InputError, WaitrError
+from waitr_warp.errors import InputError
 from waitr_warp.model.robot import ExtendedArm, load_robot
 from waitr_warp.scenes.scenario import Obstacle, World, make_world, world_to_csv, world_to_toml
 
 DEFAULT_REGION = (-0.9, 0.9, -0.9, 0.9, 0.0, 1.2)
 DEFAULT_MAX_TILT = math.radians(17.0)
+MAX_CONFIG_DRAWS = 20_000  # draws for one start or goal configuration (about 1.3 s)
+MAX_GOAL_TRIES = 1000  # goal configurations drawn for one start before min_separation is given up
+MAX_OBSTACLE_DRAWS = 1000  # consecutive rejected draws for one obstacle (about 1.5 s)
+OBSTACLE_DRAW_BUDGET = 20_000  # projected draws for every obstacle of one world (about 30 s)
+
+#: what to change, by the reason most draws were rejected for: (option field, hint)
+_HINTS = {
+    "arm": ("n_obstacles", "boxes this large do not fit >= clearance from the arm at start and goal: use smaller "
+                           "--size-min/--size-max, fewer --obstacles or a smaller --between"),
+    "region": ("region", "few centres fall inside --region and within the reach of the shoulder: enlarge --region"),
+    "floor": ("region", "boxes this large reach below the floor: raise --region's zmin or use smaller sizes"),
+    "base": ("region", "boxes this large touch the robot base: move --region away from the base or use smaller sizes"),
+    "tilt": ("max_tilt", "few configurations keep the tray this level: raise --max-tilt"),
+    "rest": ("max_tilt", "the object cannot rest at these tilts: lower --max-tilt"),
+    "config_floor": ("max_tilt", "the arm reaches below the floor in most configurations"),
+    "config_base": ("max_tilt", "the arm touches its base in most configurations"),
+}
 
 
 @dataclass(frozen=True)
@@ -100,24 +125,53 @@ def _base_box(arm: ExtendedArm) -> Obstacle:
 
 def config_ok(arm: ExtendedArm, q, opts: GeneratorOptions, base_box: Obstacle | None = None) -> bool:
     """The start/goal acceptance test of the generator (tilt, rest, floor, base), without obstacles."""
+    return _config_reject(arm, q, opts, base_box) is None
+
+
+def _config_reject(arm, q, opts, base_box=None) -> str | None:
+    """Why configuration q fails the start/goal test (a key of _HINTS), or None."""
     if geometry.contact_normal_tilt(arm, q) > opts.max_tilt:
-        return False
+        return "tilt"
     if not geometry.rests(arm, q)[0]:
-        return False
+        return "rest"
     if geometry.min_height(arm, q) < opts.floor_z:
-        return False
+        return "config_floor"
     bb = base_box or _base_box(arm)
     d = geometry.arm_obstacle_distances(arm, q, [bb])[3:, 0]      # forearm onward, tray, object, gripper
-    return bool(np.all(d > 0.0))
+    return None if bool(np.all(d > 0.0)) else "config_base"
+
+
+def _give_up(what: str, draws: int, reasons: dict, value, src: str = "<api>"):
+    """InputError naming the option to change: the one behind most rejections (_HINTS)."""
+    total = max(1, sum(reasons.values()))
+    top = max(reasons, key=reasons.get) if reasons else "arm"
+    sized = {k: v for k, v in reasons.items() if k in ("arm", "floor", "base")}
+    if top == "region" and sum(sized.values()) > 0.1 * total:  # many centres miss the region even at the
+        top = max(sized, key=sized.get)                         # defaults (near-path draws): not the culprit
+    fld, hint = _HINTS[top]
+    shares = ", ".join(f"{100 * n / total:.0f}% {k.replace('config_', '')}" for k, n in
+                       sorted(reasons.items(), key=lambda kv: -kv[1]))
+    return InputError(src, fld, value(fld) if callable(value) else value,
+                      f"{what} after {draws} draws (rejected: {shares}): {hint}")
+
+
+def _option_value(opts):
+    return lambda fld: list(opts.region) if fld == "region" else (
+        round(math.degrees(opts.max_tilt), 6) if fld == "max_tilt" else getattr(opts, fld))
 
 
 def _sample_config(arm, rng, opts, bb, lo, hi, budget):
-    for _ in range(budget[0]):
+    reasons: dict = {}
+    n = 0
+    while budget[0] > 0 and n < MAX_CONFIG_DRAWS:
         budget[0] -= 1
+        n += 1
         q = rng.uniform(lo, hi)
-        if config_ok(arm, q, opts, bb):
+        why = _config_reject(arm, q, opts, bb)
+        if why is None:
             return q
-    raise WaitrError(f"no admissible configuration found within {opts.max_tries} draws; relax max_tilt")
+        reasons[why] = reasons.get(why, 0) + 1
+    raise _give_up("no admissible start/goal configuration", n, reasons, _option_value(opts))
 
 
 def _between_point(arm, rng, q_start, q_goal, sigma):
@@ -137,26 +191,62 @@ def _between_point(arm, rng, q_start, q_goal, sigma):
     return p + rng.normal(0.0, sigma, 3)
 
 
-def _sample_obstacle(arm, rng, opts, q_start, q_goal, between, shoulder, budget):
+def _sample_obstacle(arm, rng, opts, q_start, q_goal, between, shoulder, budget, reasons=None):
+    """One obstacle by rejection (at most MAX_OBSTACLE_DRAWS draws); ``reasons`` counts the rejections."""
     r = np.asarray(opts.region, float)
     rlo, rhi = r[0::2], r[1::2]
-    for _ in range(budget[0]):
+    reasons = {} if reasons is None else reasons
+    n = 0
+
+    def no(why):
+        reasons[why] = reasons.get(why, 0) + 1
+
+    while budget[0] > 0 and n < MAX_OBSTACLE_DRAWS:
         budget[0] -= 1
+        n += 1
         size = rng.uniform(opts.size_range[0], opts.size_range[1], 3)
         c = _between_point(arm, rng, q_start, q_goal, opts.between_sigma) if between else rng.uniform(rlo, rhi)
         if np.any(c < rlo) or np.any(c > rhi) or np.linalg.norm(c - shoulder) > opts.reach:
+            no("region")
             continue
         if c[2] - 0.5 * size[2] < opts.floor_z:
+            no("floor")
             continue
         o = Obstacle(c, size)
         if geometry.base_obstacle_distances(arm, [o])[0] <= 0.0:
+            no("base")
             continue
         if geometry.in_collision(arm, q_start, [o], opts.clearance):
+            no("arm")
             continue
         if geometry.in_collision(arm, q_goal, [o], opts.clearance):
+            no("arm")
             continue
         return o
-    raise WaitrError(f"could not place an obstacle within {opts.max_tries} draws; enlarge region or reach")
+    raise _give_up("could not place an obstacle" + (" near the start-goal path" if between else ""), n, reasons,
+                   _option_value(opts))
+
+
+def check_feasible(arm: ExtendedArm, opts: GeneratorOptions, src: str = "<api>") -> None:
+    """Refuse, before any draw, settings no world can meet (InputError naming the option)."""
+    r = np.asarray(opts.region, float)
+    rlo, rhi = r[0::2], r[1::2]
+    shoulder = geometry.link_poses(arm, np.zeros(arm.n_q))[1][1]
+    near = np.clip(shoulder, rlo, rhi)
+    gap = float(np.linalg.norm(near - shoulder))
+    if opts.n_obstacles and gap > opts.reach:
+        raise InputError(src, "region", list(opts.region), f"no centre in it is within reach {opts.reach:g} m of the "
+                         f"shoulder at {np.round(shoulder, 3).tolist()} (nearest point {gap:.3f} m away): move or "
+                         "enlarge --region")
+    s_min = float(opts.size_range[0])
+    if opts.n_obstacles and rhi[2] - 0.5 * s_min < opts.floor_z:
+        raise InputError(src, "region", list(opts.region), f"zmax {rhi[2]:g} m is below half the smallest side "
+                         f"({s_min:g} m) above the floor: every box would reach below it; raise zmax or use smaller sizes")
+    lo, hi = _sampling_box(arm)
+    widest = float(np.linalg.norm(hi - lo))
+    if opts.min_separation >= widest:
+        raise InputError(src, "min_separation", opts.min_separation,
+                         f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)")
 
 
 def generate_world(index: int, seed: int, arm: ExtendedArm | None = None,
@@ -169,14 +259,28 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None,
     bb = _base_box(arm)
     budget = [int(opts.max_tries)]
     q_start = _sample_config(arm, rng, opts, bb, lo, hi, budget)
-    while True:
+    for _ in range(MAX_GOAL_TRIES):
         q_goal = _sample_config(arm, rng, opts, bb, lo, hi, budget)
         if np.linalg.norm(q_goal - q_start) > opts.min_separation:
             break
+    else:
+        raise InputError("<api>", "min_separation", opts.min_separation,
+                         f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation")
     shoulder = geometry.link_poses(arm, np.zeros(arm.n_q))[1][1]
-    n_between = int(round(opts.between * opts.n_obstacles))
-    obstacles = [_sample_obstacle(arm, rng, opts, q_start, q_goal, k < n_between, shoulder, budget)
-                 for k in range(int(opts.n_obstacles))]
+    n = int(opts.n_obstacles)
+    n_between = int(round(opts.between * n))
+    obstacles, reasons, used = [], {}, {True: 0, False: 0}
+    for k in range(n):
+        between = k < n_between
+        b0 = budget[0]
+        obstacles.append(_sample_obstacle(arm, rng, opts, q_start, q_goal, between, shoulder, budget, reasons))
+        used[between] += b0 - budget[0]
+        placed = (k + 1) if between else (k + 1 - n_between)
+        left = (n_between - k - 1) if between else (n - k - 1)
+        projected = used[True] + used[False] + used[between] / placed * left + (n - n_between if between else 0)
+        if placed >= 5 and projected > OBSTACLE_DRAW_BUDGET:
+            raise _give_up(f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; "
+                           f"{placed} placed)", used[True] + used[False], reasons, _option_value(opts))
     return make_world(q_start, q_goal, obstacles, arm=arm, name=f"world_{index:03d}", seed=index)
 
 
@@ -202,6 +306,7 @@ def generate_worlds(n: int, seed: int, n_obstacles: int = 10, size_range=(0.01, 
     if isinstance(n, bool) or int(n) != n or n < 0:
         raise InputError("<api>", "n", n, "must be an integer >= 0")
     arm = arm or ExtendedArm(load_robot())
+    check_feasible(arm, opts)
     out = []
     for i in range(int(n)):
         out.append(generate_world(i, seed, arm, opts))
@@ -223,6 +328,30 @@ def _parse_region(region) -> tuple:
     return vals
 
 
+def _world_or_say_which(i, seed, arm, opts) -> World:
+    """generate_world, its InputError saying which world (of which seed) could not be made."""
+    try:
+        return generate_world(i, seed, arm, opts)
+    except InputError as e:
+        raise InputError(e.file, e.field, e.value, f"world {i} of seed {seed}: {e.reason}") from None
+
+
+_FLAGS = {"n_obstacles": "--obstacles", "size_range": "--size-min/--size-max", "region": "--region",
+          "max_tilt": "--max-tilt", "min_separation": "--min-separation", "between": "--between"}
+
+
+class _as_flags:
+    """InputErrors of the generator's options re-raised naming the command-line flags (one line)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, e, tb):
+        if isinstance(e, InputError):
+            raise InputError("<command line>", _FLAGS.get(e.field, e.field), e.value, e.reason) from None
+        return False
+
+
 def generate_cli(n: int, seed: int, out, n_obstacles: int = 10, size_range=(0.01, 0.05),
                  region=DEFAULT_REGION, fmt: str = "csv", max_tilt_deg: float = 17.0,
                  min_separation: float = 0.5, between: float = 0.3) -> list[Path]:
@@ -241,28 +370,24 @@ def generate_cli(n: int, seed: int, out, n_obstacles: int = 10, size_range=(0.01
         raise InputError("<command line>", "--max-tilt", max_tilt_deg, "must be in (0, 90] deg")
     opts = GeneratorOptions(n_obstacles=n_obstacles, size_range=tuple(size_range), region=region,
                             max_tilt=math.radians(max_tilt_deg), min_separation=min_separation, between=between)
-    try:
-        _check_options(opts, "<command line>")
-    except InputError as e:
-        flag = {"n_obstacles": "--obstacles", "size_range": "--size-min/--size-max", "region": "--region",
-                "max_tilt": "--max-tilt", "min_separation": "--min-separation",
-                "between": "--between"}.get(e.field, e.field)
-        raise InputError(e.file, flag, e.value, e.reason) from None
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    console = Console()
     arm = ExtendedArm(load_robot())
+    with _as_flags():
+        _check_options(opts, "<command line>")
+        check_feasible(arm, opts, "<command line>")
+    console = Console()
     t0 = time.perf_counter()
     worlds, paths = [], []
-    with Progress(console=console, transient=True) as bar:
+    with Progress(console=console, transient=True) as bar, _as_flags():  # every world before any file is written
         task = bar.add_task("generating worlds", total=n)
         for i in range(n):
-            w = generate_world(i, seed, arm, opts)
-            p = out / f"{w.name}.{fmt}"
-            p.write_text(world_to_csv(w) if fmt == "csv" else world_to_toml(w))
-            worlds.append(w)
-            paths.append(p)
+            worlds.append(_world_or_say_which(i, seed, arm, opts))
             bar.advance(task)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for w in worlds:
+        p = out / f"{w.name}.{fmt}"
+        p.write_text(world_to_csv(w) if fmt == "csv" else world_to_toml(w))
+        paths.append(p)
     dt = time.perf_counter() - t0
     tilts = np.degrees([[geometry.contact_normal_tilt(arm, w.q_start), geometry.contact_normal_tilt(arm, w.q_goal)]
                         for w in worlds])
