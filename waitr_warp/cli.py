@@ -242,8 +242,20 @@ def _check_planner_options(nmono: int, error_layer: str) -> None:
 V_M_HELP = H("Override the controller's V_M [J], in [1e-9, 1] (below 1e-9 the tracking bounds are under what a 1 ms step resolves). [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
 
 
+#: options of the WAITR/ARMOUR planner (PZ reachability) that ARMTD has no use for
+PZ_OPTIONS = ("v_m", "nmono", "error_layer")
+
+
+def _refuse_for_armtd(ctx) -> None:
+    """ARMTD (zonotopes of a kinematic arm, no robust controller) takes no PZ options: refuse those given."""
+    for name in _given(ctx, *PZ_OPTIONS):
+        raise InputError(C.CLI, _flag(name), ctx.params[name], "does not apply to ARMTD (its reachable sets have "
+                         "no tracking-error layer, term budget or V_M): only --planner waitr/armour take it")
+
+
 @app.command()
 def run(
+    ctx: typer.Context,
     scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
     planner: str = typer.Option("waitr", help=H("waitr, armour (no contact constraints) or armtd (ARMTD on the Fetch; a Fetch scene, hlp sl or rrt).")),
     hlp: str = typer.Option("sl", help=H("High-level planner: sl (straight line) or graph; rrt for armtd.")),
@@ -270,6 +282,11 @@ def run(
     try:  # every check before the scenario's kernels load
         if planner == "armtd":  # ARMTD on the Fetch (waitr_warp.armtd): its own scene format and trial
             from waitr_warp.armtd.cli import run_armtd
+
+            _refuse_for_armtd(ctx)
+            if rrd is not None or png is not None:
+                raise InputError(C.CLI, "--rrd" if rrd is not None else "--png", str(rrd or png),
+                                 "the rerun recording and the margin plot are of WAITR/ARMOUR trials: only --json with armtd")
             return run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console, hlp_options)
         if planner not in ("waitr", "armour"):
             raise InputError(C.CLI, "--planner", planner, "expected waitr, armour or armtd")
@@ -326,6 +343,7 @@ def run(
 
 @app.command()
 def study(
+    ctx: typer.Context,
     worlds: Optional[Path] = typer.Option(None, help=H("Folder of TOML/CSV worlds. [default: random worlds]"), show_default=False),
     random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given. [default: 3]"), show_default=False),
     seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
@@ -378,6 +396,8 @@ def study(
         C.in_dir("--worlds", worlds)
         n_random = 3 if random is None else C.int_range("--random", random, 1, C.MAX_RANDOM_WORLDS)
         mlist = S.parse_methods(methods)
+        if all(p == "armtd" for p, _ in mlist):
+            _refuse_for_armtd(ctx)
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
         _check_planner_options(nmono, error_layer)
         from waitr_warp.planning.planner import HESSIANS

@@ -28,8 +28,7 @@ def run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goa
     mi = 200 if max_iterations is None else C.int_range("--max-iterations", max_iterations, 1, 100000)
     mf = 5 if max_failures is None else C.int_range("--max-failures", max_failures, 1, 100000)
     tol = GOAL_TOLERANCE if goal_tolerance is None else goal_tolerance
-    if not 0 < tol <= 3.1416:
-        raise InputError(C.CLI, "--goal-tolerance", tol, "expected a number in (0, pi]")
+    C.float_range("--goal-tolerance", tol, C.GOAL_TOLERANCE_MIN, 3.1416, unit="rad")
     C.out_file("--json", json_out)
     scene = load_scene(scenario)
 

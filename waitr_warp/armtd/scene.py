@@ -40,6 +40,10 @@ from waitr_warp.errors import InputError
 from .geometry import config_checks
 
 MAX_OBSTACLES = 1000
+#: the reason given when the ARMTD planner is handed a Gen3 (WAITR) scenario or CSV world
+GEN3_SCENE_HINT = ('not an ARMTD scene (no robot = "fetch"): a Gen3 (WAITR) scenario, for --planner waitr or armour '
+                   '(study: waitr+..., armour+..., not+...); ARMTD plans on Fetch scenes (scenarios/armtd/, '
+                   'waitr worlds generate --robot fetch)')
 SIZE_RANGE = (0.01, 0.50)
 SHOULDER = np.array([0.14965, 0.0, 0.78601])  # shoulder_lift joint at q = 0 [m]
 REACH = 1.1
@@ -109,10 +113,18 @@ def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
 
     arm = load_arm(FETCH) if arm is None else arm
     if d.get("robot") != "fetch":
-        raise InputError(src, "robot", d.get("robot"), 'expected "fetch" (an ARMTD scene)')
+        raise InputError(src, "robot", d.get("robot"), GEN3_SCENE_HINT if "robot" not in d or isinstance(d.get("robot"), dict)
+                         else 'expected "fetch" (an ARMTD scene)')
+    known = {"name", "robot", "start", "goal", "link_radius", "obstacles", "description"}
+    for k in d:
+        if k not in known:
+            raise InputError(src, k, d[k], f"unknown key of an ARMTD scene (allowed: {', '.join(sorted(known))})")
+    from waitr_warp.scenes.scenario import check_angles
+
     q = {}
     for key in ("start", "goal"):
         q[key] = _vec(src, d, key, arm.n_q, "")
+        check_angles(src, key, q[key])  # |q| <= 1e4 rad: the continuous joints have no limits to catch 1e20
         bad = np.flatnonzero((q[key] < arm.lower - 1e-9) | (q[key] > arm.upper + 1e-9))
         if bad.size:
             j = int(bad[0])
@@ -128,6 +140,9 @@ def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
         w = f"obstacles[{i}]."
         if not isinstance(o, dict):
             raise InputError(src, f"obstacles[{i}]", o, "expected a table {center, size}")
+        for k in o:
+            if k not in ("center", "size"):
+                raise InputError(src, f"{w}{k}", o[k], "unknown key (allowed: center, size)")
         c, s = _vec(src, o, "center", 3, w), _vec(src, o, "size", 3, w)
         if np.any(s <= 0) or np.any(s > 10.0):
             raise InputError(src, f"{w}size", list(s), "every side must be in (0, 10] m")
@@ -146,6 +161,9 @@ def load_scene(path, arm=None) -> Scene:
     p = Path(path)
     if not p.is_file():
         raise InputError(p, "scene", str(p), "file not found" if not p.exists() else "not a file")
+    if p.suffix.lower() == ".csv":
+        raise InputError(p, "scene", str(p), "a CSV world is a Gen3 (WAITR) world, for --planner waitr or armour; "
+                                             "ARMTD plans on Fetch scenes (TOML with robot = \"fetch\")")
     if p.stat().st_size > 1_000_000:
         raise InputError(p, "scene", str(p), "file too large for a scene (> 1 MB)")
     try:

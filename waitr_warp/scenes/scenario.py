@@ -466,6 +466,11 @@ def _obstacles(r: _Reader, d) -> list[Obstacle]:
     return out
 
 
+#: the reason given when a Gen3 command is handed an ARMTD scene (robot = "fetch")
+FETCH_SCENE_HINT = ("a Fetch (ARMTD) scene, for the ARMTD planner only: use waitr run SCENE --planner armtd "
+                    "(--hlp sl or rrt), waitr study --methods armtd+sl,armtd+rrt, or waitr show SCENE; "
+                    "waitr/armour/not plan on Gen3 scenarios")
+
 _TOP_KEYS = {"name", "seed", "description", "robot", "tray", "object", "uncertainty", "start", "goal",
              "obstacles", "planner", "controller"}
 
@@ -474,6 +479,8 @@ def world_from_dict(d: dict, source: str = "<api>", base_dir: Path | None = None
                     default_name: str = "world") -> World:
     """Build and validate a World from a parsed TOML table (schema: ``scenarios/README.md``)."""
     r = _Reader(source)
+    if d.get("robot") == "fetch":
+        raise r.err("robot", "fetch", FETCH_SCENE_HINT)
     for k in d:
         if k not in _TOP_KEYS:
             raise r.err(k, d[k], f"unknown key (allowed: {', '.join(sorted(_TOP_KEYS))})")

@@ -35,6 +35,7 @@ import numpy as np
 
 from waitr_warp.planning.certify import plan_reference
 from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE
+from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
 from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.trials.protocol import final_outcome
@@ -202,8 +203,9 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
         v = getattr(cfg, name)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
             raise InputError("<api>", f"TrialConfig.{name}", v, "must be an integer >= 1")
-    if cfg.goal_tolerance is not None and not (0 < cfg.goal_tolerance <= np.pi):
-        raise InputError("<api>", "TrialConfig.goal_tolerance", cfg.goal_tolerance, "must be in (0, pi] rad")
+    if cfg.goal_tolerance is not None and not (GOAL_TOLERANCE_MIN <= cfg.goal_tolerance <= np.pi):
+        raise InputError("<api>", "TrialConfig.goal_tolerance", cfg.goal_tolerance,
+                         f"must be in [{GOAL_TOLERANCE_MIN:g}, pi] rad")
     return {
         "planner": cfg.planner, "hlp": cfg.hlp,
         "max_iterations": int(pick(cfg.max_iterations, p.max_iterations, mp.max_iterations)),

@@ -414,6 +414,18 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
             conn.close()
 
 
+def check_world_for_methods(path: Path, fetch: bool, methods) -> None:
+    """Every method can run on the world file ``path``: ARMTD on Fetch scenes (robot = "fetch") only,
+    WAITR, ARMOUR and NoT on Gen3 scenarios and CSV worlds only (InputError naming file and method)."""
+    for planner, hlp in methods:
+        if fetch and planner != "armtd":
+            raise InputError(path, "--methods", f"{planner}+{hlp}", "a Fetch (ARMTD) scene: only armtd+sl and "
+                             "armtd+rrt run on it; keep Gen3 worlds and Fetch scenes in separate --worlds folders")
+        if not fetch and planner == "armtd":
+            raise InputError(path, "--methods", f"{planner}+{hlp}", "a Gen3 (WAITR) world: armtd runs on Fetch "
+                             "scenes (robot = \"fetch\") only; keep Gen3 worlds and Fetch scenes in separate --worlds folders")
+
+
 def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
                device: str = "cpu", max_iterations: int | None = None, V_M: float | None = None,
                **overrides) -> list[dict]:
@@ -426,7 +438,9 @@ def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int
         from waitr_warp.armtd.scene import is_armtd_scene, load_scene
 
         for p in world_files(worlds_dir):
-            load_scene(p) if is_armtd_scene(p) else load_scenario(p)  # validate every world before any trial starts
+            fetch = is_armtd_scene(p)
+            check_world_for_methods(p, fetch, methods)
+            load_scene(p) if fetch else load_scenario(p)  # validate every world before any trial starts
             worlds.append({"world": p.stem, "path": str(p)})
     else:
         worlds = [{"world": f"random_{seed}_{i:03d}", "index": i, "seed": seed} for i in range(n_random)]
