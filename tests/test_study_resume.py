@@ -75,7 +75,7 @@ def test_changed_world_file_is_noticed(tmp_path):
     w = wdir / "w.csv"
     w.write_text((root / "scenarios/random/world_000.csv").read_text())
     sp = S.make_specs(tmp_path / "out", METHODS, worlds_dir=wdir, max_iterations=1)
-    rec = {"config": S.trial_config(sp[0])}
+    rec = {**S.error_record(sp[0], "exception", "a stand-in record"), "config": S.trial_config(sp[0])}
     Path(sp[0]["out"]).write_text(json.dumps(rec))
     assert S.resume(sp) == (1, 0)
     w.write_text(w.read_text() + "5.0,5.0,0.5,0.01,0.01,0.01,NaN\n")

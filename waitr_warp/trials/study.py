@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 from dataclasses import asdict
@@ -39,7 +40,7 @@ import numpy as np
 
 from waitr_warp.errors import InputError, WaitrError
 from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, _stats
-from waitr_warp.trials.protocol import method_protocol
+from waitr_warp.trials.protocol import OUTCOMES, method_protocol
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
@@ -118,6 +119,59 @@ def _differences(old: dict | None, new: dict) -> list[str]:
             for k in sorted(set(old) | set(new)) if old.get(k, "<missing>") != new.get(k, "<missing>")]
 
 
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _num_or_none(v) -> bool:
+    return v is None or _is_num(v)
+
+
+#: the fields of a trial record the study's table, CSV and plots read: (field, test, what it must be)
+RECORD_FIELDS = (
+    ("world", lambda v: isinstance(v, str), "a string"),
+    ("method", lambda v: isinstance(v, str), "a string"),
+    ("outcome", lambda v: v in OUTCOMES, f"one of {', '.join(OUTCOMES)}"),
+    ("iterations", _is_count, "an integer >= 0"),
+    ("braking_iterations", _is_count, "an integer >= 0"),
+    ("violations", lambda v: isinstance(v, list) and all(isinstance(x, dict) and isinstance(x.get("kind"), str)
+                                                         for x in v), "a list of {kind, ...} tables"),
+    ("max_slip_m", _num_or_none, "a finite number or null"),
+    ("max_tilt_rad", _num_or_none, "a finite number or null"),
+    ("goal_distance_rad", _num_or_none, "a finite number or null"),
+    ("wall_time_s", _num_or_none, "a finite number or null"),
+    ("planning_time_s", lambda v: isinstance(v, dict) and all(_num_or_none(v.get(k)) for k in ("median", "p95", "max")),
+     "a table {median, p95, max} of numbers or null"),
+)
+
+
+def check_record(rec, path: Path, spec: dict | None = None) -> None:
+    """A trial record read back on resume holds what the study reads from it, of the right types
+    (InputError naming the file and the field; delete the file to run that trial again)."""
+    fix = "delete the file to run that trial again"
+    if not isinstance(rec, dict):
+        raise InputError(path, "record", f"<{type(rec).__name__}>", f"expected a JSON object; {fix}")
+    for fld, ok, what in RECORD_FIELDS:
+        if fld not in rec:
+            raise InputError(path, fld, None, f"missing from the trial record; {fix}")
+        if not ok(rec[fld]):
+            raise InputError(path, fld, rec[fld], f"expected {what}; {fix}")
+    times = rec.get("planning_times_s", [])
+    if not (isinstance(times, list) and all(_is_num(t) for t in times)):
+        raise InputError(path, "planning_times_s", times, f"expected a list of finite numbers; {fix}")
+    err = rec.get("error")
+    if err is not None and not (isinstance(err, dict) and isinstance(err.get("kind", ""), str)):
+        raise InputError(path, "error", err, f"expected null or a table {{kind, time, detail}}; {fix}")
+    if spec is not None:
+        for fld in ("world", "method"):
+            if rec[fld] != spec[fld]:
+                raise InputError(path, fld, rec[fld], f"this record's file is for {fld} {spec[fld]!r}; {fix}")
+
+
 def resume(specs: list[dict], rerun: bool = False) -> tuple[int, int]:
     """Check the trial records already on disk against these specs, before any trial starts.
 
@@ -139,6 +193,7 @@ def resume(specs: list[dict], rerun: bool = False) -> tuple[int, int]:
         if diff:
             changed.append((s, diff))
         else:
+            check_record(rec, out, s)
             done += 1
     if changed and not rerun:
         fields = sorted({x.split(" ")[0] for _, diffs in changed for x in diffs})
