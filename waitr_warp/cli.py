@@ -440,6 +440,12 @@ def study(
         S.write_outputs(out, results, summary)
     except (InputError, WaitrError) as e:
         _fail(e)
+    except KeyboardInterrupt:  # the workers ignore Ctrl-C (waitr_warp.interrupt) and end with this process
+        todo = locals().get("specs") or []
+        n_done = sum(Path(s["out"]).exists() for s in todo)
+        typer.echo(f"interrupted: {n_done} of {len(todo)} trials done (records in {out / 'trials'}); "
+                   "resume with the same command", err=True)
+        raise typer.Exit(130)
     from waitr_warp.trials.protocol import TABLE_II, paper_columns
 
     t = Table(title=escape(f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}"))

@@ -68,6 +68,9 @@ _BARRIER = None  # set in each worker by _init: the pool's start-up barrier
 def _init(barrier):
     """Worker initializer: imports the solver stack (the first task then pays no import)."""
     global _BARRIER
+    from waitr_warp.interrupt import ignore_sigint
+
+    ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
     from waitr_warp.planning import planner  # noqa: F401
 
     _BARRIER = barrier
@@ -142,7 +145,11 @@ class SolvePool:
             ctx = mp.get_context("spawn")
             self._ex = ProcessPoolExecutor(max_workers=self.procs, mp_context=ctx, initializer=_init,
                                            initargs=(ctx.Barrier(self.procs),))
-            self.pids = sorted(self._ex.map(_warm, range(self.procs)))
+            from waitr_warp.interrupt import children_ignore_sigint
+
+            with children_ignore_sigint():  # the workers start on these submits, ignoring Ctrl-C
+                warm = [self._ex.submit(_warm, i) for i in range(self.procs)]
+            self.pids = sorted(f.result() for f in warm)
         finally:
             for a, v in hidden.items():
                 setattr(main, a, v)

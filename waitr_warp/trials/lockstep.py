@@ -451,8 +451,10 @@ def _lockstep_loop(live, trackers, advance, fail, stats, batches):
 
 def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str, solver_procs: int = 0):
     """A worker process: one lockstep driver over its share of the trials, results sent as they end."""
+    from waitr_warp.interrupt import ignore_sigint
     from waitr_warp.trials.study import _exit_with_parent, _quiet_warp
 
+    ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
     _exit_with_parent(parent_pid)
     _quiet_warp(device)
     stats = LockstepStats()
@@ -505,6 +507,7 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
     import multiprocessing as mp
     from multiprocessing.connection import wait
 
+    from waitr_warp.interrupt import children_ignore_sigint
     from waitr_warp.trials.study import _death
 
     ctx = mp.get_context("spawn")
@@ -515,7 +518,8 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
         parent, child = ctx.Pipe()
         proc = ctx.Process(target=_shard_main, args=(child, os.getpid(), share, sim, device, solver_procs), daemon=True,
                            name="waitr-lockstep-worker")
-        proc.start()
+        with children_ignore_sigint():
+            proc.start()
         child.close()
         running[parent] = (proc, share)
 

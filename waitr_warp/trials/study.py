@@ -326,6 +326,9 @@ STARTUP_GRACE_S = 120.0  # [s] allowed for a new worker process to start (spawn 
 
 def _worker_main(conn, parent_pid: int, trial_fn):
     """A study worker: runs the specs the study sends over ``conn`` until it sends None or goes."""
+    from waitr_warp.interrupt import ignore_sigint
+
+    ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
     _exit_with_parent(parent_pid)
     while True:
         try:
@@ -369,6 +372,8 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
     import multiprocessing as mp
     from multiprocessing.connection import wait
 
+    from waitr_warp.interrupt import children_ignore_sigint
+
     ctx = mp.get_context("spawn")
     queue = list(todo)
     attempts: dict[str, int] = {}
@@ -378,7 +383,8 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
         parent, child = ctx.Pipe()
         proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), trial_fn), daemon=True,
                            name="waitr-study-worker")
-        proc.start()
+        with children_ignore_sigint():
+            proc.start()
         child.close()
         everyone.append((proc, parent))
         return proc, parent
