@@ -231,7 +231,7 @@ def show_world(path, out=None, renderer: str = "auto", console=None) -> Path:
     """Print a summary of the world in ``path`` and write a picture of it.
 
     Args:
-        path: TOML scenario or CSV world.
+        path: TOML scenario or CSV world, or a Fetch (ARMTD) scene (:func:`show_fetch_scene`).
         out: picture path (.png, .rrd, or a matplotlib format); default ``<scenario>.png`` next to it.
         renderer: "auto" (MuJoCo for PNG, matplotlib fallback), "mujoco" or "matplotlib".
     Returns:
@@ -239,11 +239,182 @@ def show_world(path, out=None, renderer: str = "auto", console=None) -> Path:
     """
     from rich.console import Console
 
+    from waitr_warp.armtd.scene import is_armtd_scene
+
+    if is_armtd_scene(path):  # a Fetch (ARMTD) scene: its own summary and drawing
+        return show_fetch_scene(path, out, renderer, console)
     console = console or Console(width=160)
     w = load_scenario(path)
     for t in summary_tables(w):
         console.print(t)
     out = Path(out) if out is not None else Path(path).with_suffix(".png")
     how = write_picture(w, out, renderer)
+    console.print(f"picture ({how}): {out}")
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Fetch (ARMTD) scenes: the same summary and pictures, of ARMTD's link volumes
+
+
+def _fetch_parts(scene):
+    """(arm, volumes, pairs) of a Fetch scene (its link radius, else the default 0.146 m)."""
+    from waitr_warp.armtd.model import fetch_arm, load_volumes
+
+    arm = scene.arm() or fetch_arm()
+    vols, pairs = load_volumes(arm)
+    return arm, vols, pairs
+
+
+def fetch_segments(arm, vols, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World end points a, b (n_v, 3) [m] and radii (n_v,) [m] of ARMTD's link cylinders at q."""
+    from waitr_warp.planning.hlp import batch_link_frames
+
+    Rf, pf = batch_link_frames(arm, np.asarray(q, float)[None])
+    a = np.array([pf[0, v.frame] + Rf[0, v.frame] @ v.a for v in vols])
+    b = np.array([pf[0, v.frame] + Rf[0, v.frame] @ v.b for v in vols])
+    return a, b, np.array([v.radius for v in vols])
+
+
+def fetch_summary_tables(scene, arm, vols, pairs):
+    """Rich tables of a Fetch scene: overview, start/goal (clear for ARMTD's volumes and for the RRT), obstacles."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from waitr_warp.armtd.geometry import config_checks
+    from waitr_warp.armtd.rrt import RrtOptions
+
+    margin = RrtOptions().margin
+    info = Table(title=escape(f"Fetch (ARMTD) scene {scene.name!r}  ({scene.source})"), show_header=False)
+    info.add_column("item", style="bold")
+    info.add_column("value")
+    for k, v in (("robot", f"{arm.robot.name}, {arm.n_q} joints ({arm.robot.source})"),
+                 ("link cylinders", f"{len(vols)} of radius {vols[0].radius:g} m"),
+                 ("planners", "ARMTD only: waitr run SCENE --planner armtd --hlp sl|rrt, study --methods armtd+sl,armtd+rrt"),
+                 ("obstacles", str(len(scene.obstacles)))):
+        info.add_row(k, escape(v))
+    pose = Table(title="start and goal")
+    for col in ("", "q [rad]", "collision / self-intersection", f"clear by the RRT's {margin:g} m"):
+        pose.add_column(escape(col))
+    for label, q in (("start", scene.start), ("goal", scene.goal)):
+        hit, selfx = config_checks(arm, vols, pairs, q[None], scene.obstacles)
+        hit_m, selfx_m = config_checks(arm, vols, pairs, q[None], scene.obstacles, margin, octagon=True)
+        pose.add_row(label, "(" + ", ".join(f"{x:.3f}" for x in q) + ")",
+                     f"{'yes' if hit[0] else 'no'} / {'yes' if selfx[0] else 'no'}",
+                     "no" if (hit_m[0] or selfx_m[0]) else "yes")
+    obs = Table(title=f"{len(scene.obstacles)} obstacles")
+    for col in ("#", "center [m]", "size [m]"):
+        obs.add_column(escape(col))
+    for i, (c, sz) in enumerate(scene.obstacles):
+        obs.add_row(str(i), "(" + ", ".join(f"{x:.3f}" for x in c) + ")", "(" + ", ".join(f"{x:.3f}" for x in sz) + ")")
+    return [info, pose, obs]
+
+
+def render_fetch_mujoco(scene, arm, width: int = 640, height: int = 480) -> np.ndarray:
+    """(height, 2 width, 3) uint8: the Fetch scene at start (left) and goal (right), MuJoCo offscreen."""
+    if "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from waitr_warp.model.mjcf import world_mjcf
+
+    model = mujoco.MjModel.from_xml_string(world_mjcf(arm, scene.obstacles, scene.start, object_mode="none"))
+    data = mujoco.MjData(model)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = (0.4, 0.0, 0.6), 3.6, 200.0, -20.0
+    images = []
+    renderer = mujoco.Renderer(model, height, width)
+    try:
+        for q in (scene.start, scene.goal):
+            data.qpos[: arm.n_q] = q
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=cam)
+            images.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    return np.concatenate(images, axis=1)
+
+
+def draw_fetch_matplotlib(scene, arm, vols, path: Path) -> None:
+    """Matplotlib 3-D drawing of a Fetch scene: link cylinders as thick lines, boxes as faces."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(12, 6))
+    for k, (label, q) in enumerate((("start", scene.start), ("goal", scene.goal))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        a, b, r = fetch_segments(arm, vols, q)
+        for s, e, rad in zip(a, b, r):
+            ax.plot(*np.stack([s, e]).T, color="0.45", lw=rad * 60, solid_capstyle="round", alpha=0.8)
+        for c, sz in scene.obstacles:
+            ax.add_collection3d(Poly3DCollection(_box_faces(np.eye(3), np.asarray(c), 0.5 * np.asarray(sz)),
+                                                 facecolor="tab:red", edgecolor="darkred", alpha=0.5))
+        ax.set_xlim(-0.5, 1.5)
+        ax.set_ylim(-1.0, 1.0)
+        ax.set_zlim(0.0, 1.8)
+        ax.set_box_aspect((2.0, 2.0, 1.8))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.set_title(f"{scene.name}: {label} (Fetch, ARMTD link cylinders)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def record_fetch_rerun(scene, arm, vols, path: Path) -> None:
+    """A rerun .rrd recording of a Fetch scene: obstacles and the link cylinders at start and goal."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("waitr_show")
+    rec.save(str(path))
+    if scene.obstacles:
+        rec.log("world/obstacles", rr.Boxes3D(centers=[c for c, _ in scene.obstacles],
+                                              half_sizes=[0.5 * np.asarray(s) for _, s in scene.obstacles],
+                                              colors=[200, 50, 50]), static=True)
+    for t, q in enumerate((scene.start, scene.goal)):
+        rec.set_time("pose", sequence=t)
+        a, b, r = fetch_segments(arm, vols, q)
+        rec.log("world/links", rr.LineStrips3D([np.stack(s) for s in zip(a, b)], radii=r, colors=[150, 150, 170]))
+    rec.flush()
+
+
+def show_fetch_scene(path, out=None, renderer: str = "auto", console=None) -> Path:
+    """:func:`show_world` for a Fetch (ARMTD) scene file."""
+    from rich.console import Console
+
+    from waitr_warp.armtd.scene import load_scene
+
+    console = console or Console(width=160)
+    scene = load_scene(path)
+    arm, vols, pairs = _fetch_parts(scene)
+    for t in fetch_summary_tables(scene, arm, vols, pairs):
+        console.print(t)
+    out = Path(out) if out is not None else Path(path).with_suffix(".png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    suffix = out.suffix.lower()
+    how = "matplotlib"
+    if suffix == ".rrd":
+        record_fetch_rerun(scene, arm, vols, out)
+        how = "rerun"
+    elif suffix == ".png" and renderer in ("auto", "mujoco"):
+        try:
+            img = render_fetch_mujoco(scene, arm)
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            plt.imsave(out, img)
+            how = "mujoco"
+        except Exception as e:  # no OpenGL backend: fall back to matplotlib
+            if renderer == "mujoco":
+                raise
+            print(f"note: MuJoCo rendering failed ({type(e).__name__}: {e}); drawing with matplotlib", file=sys.stderr)
+    if how == "matplotlib":
+        draw_fetch_matplotlib(scene, arm, vols, out)
     console.print(f"picture ({how}): {out}")
     return out
