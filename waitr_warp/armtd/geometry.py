@@ -12,6 +12,11 @@ import numpy as np
 
 from waitr_warp.planning.hlp import batch_link_frames
 
+#: clearance [m] of start and goal that the RRT high-level planner demands (``RrtOptions.margin``'s default,
+#: octagonal prisms) and that the scene generator (``armtd.scene.random_scene``) guarantees, so that every
+#: generated scene is valid for ``--hlp sl`` and ``--hlp rrt`` alike
+CLEARANCE = 0.02
+
 
 def prisms(arm, volumes, Q, turn: float = 0.0, frames=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World oriented boxes of the volumes' prisms at configurations Q (N, n_q), each prism turned by

@@ -29,7 +29,7 @@ import numpy as np
 
 from waitr_warp.errors import InputError
 from waitr_warp.planning.hlp import wrap_diff
-from .geometry import config_checks
+from .geometry import CLEARANCE, config_checks
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ class RrtOptions:
 
     seed: int = 0
     step: float = 0.3
-    margin: float = 0.02
+    margin: float = CLEARANCE
     max_samples: int = 20000
     shortcut: int = 300
     lookahead: float = 0.6

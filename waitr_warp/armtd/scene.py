@@ -15,14 +15,16 @@ Random Obstacles (paper, Sec. V-B): scene i has 4 (1 + (i mod 100) // 10) boxes 
 i = 0..99) of sides uniform in [1, 50] cm, centres uniform in the arm's reach (within 1.1 m of the
 shoulder, in front of the torso), none overlapping the base/torso keep-out box; start and goal uniform
 within the joint limits (the wrist roll shared), free of collision and self-intersection for ARMTD's
-volumes (their prisms, which contain the cylinders).
+volumes (their prisms, which contain the cylinders) and clear by the RRT's :data:`CLEARANCE` (its
+octagonal prisms, ``RrtOptions.margin``), so that every scene is valid for ``--hlp sl`` and ``--hlp rrt``.
 
 Style ``"authors"`` follows the rules of the authors' public scene generator instead (facts read from
 GitHub ramvasudevan/arm_planning; benchmarks/notes/armtd.md, armtd8/armtd9; no code taken): centres
 uniform in a box around the arm, every box at least :data:`AUTHORS_GAP` from the arm (radius
 :data:`AUTHORS_RADIUS` volumes) at start and goal and from every other random box, start and goal at
 least :data:`AUTHORS_MIN_DIST` apart (2-norm over the planned joints), and the base, torso tower, head
-and floor as four more obstacles (:data:`AUTHORS_FIXED`). Their frame's origin lies 0.0653 m behind
+and floor as four more obstacles (:data:`AUTHORS_FIXED`); start and goal also clear by the RRT's
+:data:`CLEARANCE` of those four and of self-intersection. Their frame's origin lies 0.0653 m behind
 ``base_link`` along x (their shoulder pan joint sits at x = -0.03265 m, ours at +0.03265 m); every
 number below is shifted into ``base_link`` so that the layout relative to the arm is theirs.
 """
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.errors import InputError
-from .geometry import config_checks
+from .geometry import CLEARANCE, config_checks
 
 MAX_OBSTACLES = 1000
 #: the reason given when the ARMTD planner is handed a Gen3 (WAITR) scenario or CSV world
@@ -214,8 +216,8 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
         start = _sample_q(arm, rng)
         goal = _sample_q(arm, rng)
         goal[-1] = start[-1]  # ARMTD plans 6 DOFs: the wrist roll only turns the gripper
-        _, sx = config_checks(arm, vols, pairs, np.stack([start, goal]), [])
-        if not sx.any():
+        if _rrt_clear(arm, vols, pairs, np.stack([start, goal]), []) and not config_checks(
+                arm, vols, pairs, np.stack([start, goal]), [])[1].any():
             break
     else:
         raise RuntimeError("no start/goal free of self-intersection found")
@@ -227,9 +229,17 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
 
     def accept(c, size, _):
         return not (c[0] < -0.2 or _boxes_overlap(c, size, *BASE_BOX)
-                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any())
+                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any()
+                    or not _rrt_clear(arm, vols, pairs, np.stack([start, goal]), [(c, size)], self_too=False))
 
     return Scene(f"random_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept))
+
+
+def _rrt_clear(arm, vols, pairs, Q, obstacles, self_too: bool = True) -> bool:
+    """Every configuration of Q clear of ``obstacles`` (and of self-intersection) by :data:`CLEARANCE`,
+    as the RRT checks start and goal (octagonal prisms, ``armtd.rrt.ConfigChecker``)."""
+    hit, sx = config_checks(arm, vols, pairs, Q, obstacles, CLEARANCE, octagon=True)
+    return not (hit.any() or (self_too and sx.any()))
 
 
 def _place(index: int, n_obs: int, propose, accept) -> list:
@@ -266,7 +276,7 @@ def _authors_scene(index: int, seed: int) -> Scene:
         if np.linalg.norm(wrap_diff(goal - start, cont)[:-1]) < AUTHORS_MIN_DIST:
             continue
         hit, sx = config_checks(arm, vols, pairs, np.stack([start, goal]), fixed)
-        if not (hit.any() or sx.any()):
+        if not (hit.any() or sx.any()) and _rrt_clear(arm, vols, pairs, np.stack([start, goal]), fixed):
             break
     else:
         raise RuntimeError(f"scene {index}: no start/goal pair free of the base, tower, head and floor found")
