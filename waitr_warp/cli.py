@@ -102,7 +102,7 @@ def demo(
 
 @app.command()
 def show(
-    scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
+    scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world, or a Fetch (ARMTD) scene.")),
     out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or .svg/.pdf (matplotlib). [default: <scenario>.png next to the scenario]")),
     renderer: str = typer.Option("auto", help=H("PNG renderer: auto, mujoco or matplotlib.")),
 ):
