@@ -113,3 +113,17 @@ def test_study_accepts_armtd_rrt():
     assert parse_methods("armtd+rrt,armtd+sl") == [("armtd", "rrt"), ("armtd", "sl")]
     with pytest.raises(InputError):
         parse_methods("waitr+rrt")
+
+
+@pytest.mark.parametrize("style", ["paper", "authors"])
+def test_generated_scenes_are_valid_for_the_rrt(model, style):
+    """Every generated scene's start and goal pass the RRT's check (margin CLEARANCE, octagonal prisms), so a
+    scene of ``waitr worlds generate --robot fetch`` runs with --hlp rrt as with sl (world 0 of seed 0 included)."""
+    from waitr_warp.armtd.scene import random_scene
+
+    assert R.RrtOptions().margin == G.CLEARANCE
+    for i in range(0, 40, 3):
+        s = random_scene(i, 0, model if style == "paper" else None, style)
+        m = model if style == "paper" else M.make_model(s.arm())
+        check = R.ConfigChecker(m, s.obstacles, G.CLEARANCE)
+        assert check.free(np.stack([s.start, s.goal])).all(), (style, i)

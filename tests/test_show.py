@@ -48,3 +48,12 @@ def test_mujoco_png_is_not_blank(tmp_path):
     assert img.shape[0] > 100 and img.shape[1] > 100
     assert np.std(img[..., :3]) > 0.05
     assert how in ("mujoco", "matplotlib")
+
+
+@pytest.mark.parametrize("suffix", [".svg", ".rrd"])
+def test_show_draws_a_fetch_scene(tmp_path, suffix):
+    """Fetch (ARMTD) scenes are shown too: their summary names the planner they are for."""
+    out = tmp_path / f"f{suffix}"
+    r = CliRunner().invoke(app, ["show", str(ROOT / "scenarios/armtd/hard_1_table.toml"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "ARMTD" in r.output and out.stat().st_size > 1000
