@@ -226,6 +226,8 @@ ARGS = [
     ("run-json-proc", ["run", "{toml}", "--json", "/proc/nonexistent/x.json"], "--json"),
     ("run-json-read-only", ["run", "{toml}", "--json", "{ro}/x.json"], "--json"),
     ("run-json-read-only-sub", ["run", "{toml}", "--json", "{ro}/sub/x.json"], "--json"),
+    ("run-json-read-only-file", ["run", "{toml}", "--json", "{tmp}/locked.json"], "--json"),
+    ("bench-json-read-only-file", ["bench", "--json", "{tmp}/locked.json"], "--json"),
     ("run-png-read-only", ["run", "{toml}", "--png", "{ro}/x.png"], "--png"),
     ("run-rrd-sys", ["run", "{toml}", "--rrd", "/sys/x/x.rrd"], "--rrd"),
     ("run-armtd-json-read-only", ["run", "{fetch}", "--planner", "armtd", "--json", "{ro}/x.json"], "--json"),
@@ -335,6 +337,8 @@ def read_only(tmp_path):
     ro = tmp_path / "ro"
     ro.mkdir()
     (ro / "s.toml").write_text(TOML)
+    (tmp_path / "locked.json").write_text("[]")
+    (tmp_path / "locked.json").chmod(0o444)
     ro.chmod(0o500)
     yield ro
     ro.chmod(0o700)

@@ -178,7 +178,8 @@ def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = No
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
     if path.exists() and not path.is_file():
         raise InputError(CLI, flag, str(path), "exists and is not a regular file")
-    if path.exists() and not os.access(path, os.W_OK):
+    if path.exists() and (not os.access(path, os.W_OK)
+                          or not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)):
         raise InputError(CLI, flag, str(path), "exists and is read-only")
     why = _writable_folder(base)
     if why:
