@@ -171,13 +171,13 @@ def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = No
         raise InputError(CLI, flag, str(path), "is a folder; expected a file name")
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise InputError(CLI, flag, str(path), f"expected a {' or '.join(suffixes)} file")
-    if str(path) == os.devnull:
+    if path.exists() and not path.is_file():  # a device or a pipe (/dev/null, /dev/stdout): written in place
+        if not os.access(path, os.W_OK):
+            raise InputError(CLI, flag, str(path), "cannot be written (not a regular file)")
         return path
     base = _nearest_existing(path.parent)
     if not base.is_dir():
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
-    if path.exists() and not path.is_file():
-        raise InputError(CLI, flag, str(path), "exists and is not a regular file")
     if path.exists() and (not os.access(path, os.W_OK)
                           or not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)):
         raise InputError(CLI, flag, str(path), "exists and is read-only")
