@@ -12,20 +12,21 @@ import math
 
 import numpy as np
 
+from waitr_warp import checks
 from waitr_warp.errors import InputError
 
 API = "<api>"
 
 #: largest |angle| [rad] (and |rate| [rad/s, rad/s^2]) of a state or waypoint: beyond it float64
 #: cannot resolve the angle (the ulp of 1e4 is 1.8e-12 rad; cos/sin of 1e20 rad are meaningless)
-Q_ABS_MAX = 1e4
+Q_ABS_MAX = checks.Q_ABS_MAX
 #: PZ term budget (centre included): fewer than 4 terms cannot hold a trajectory's k_j; more than
 #: 64 overflows the scratch sized for products of two full PZs
 NMONO_RANGE = (4, 64)
 #: tracking-error layers of the PZ-RNEA: "off" (independent radii), "er", "box" (dense, reach.make_data)
 ERROR_LAYERS = ("off", "er", "box")
-#: V_M [J]: (exclusive, inclusive) as controller.V_M in a scenario and --v-m on the command line
-V_M_RANGE = (0.0, 1.0)
+#: V_M [J]: [lo, hi] as controller.V_M in a scenario and --v-m on the command line (checks.V_M_RANGE)
+V_M_RANGE = checks.V_M_RANGE
 
 
 def real_array(name: str, value, shape: tuple, lo: float | None = None, hi: float | None = None) -> np.ndarray:
@@ -97,7 +98,7 @@ def planner_options(nmono, error_layer, V_M, time_limit, contact) -> str:
     if error_layer not in ERROR_LAYERS:
         raise InputError(API, "error_layer", error_layer, f"expected one of {', '.join(ERROR_LAYERS)}")
     if V_M is not None:
-        float_option("V_M", V_M, *V_M_RANGE, unit="J")
+        float_option("V_M", V_M, *V_M_RANGE, lo_open=False, unit="J")
     if time_limit is not None:
         float_option("time_limit", time_limit, 0.0, 3600.0, unit="s")
     if not isinstance(contact, (bool, np.bool_)):
@@ -111,8 +112,8 @@ TRIAL_HLPS = ("sl", "graph")
 TRUE_PARAMS = ("sample", "nominal")
 #: MuJoCo step of a trial [s]: (0, 10 ms]; the protocol's is 1 ms
 TIMESTEP_MAX = 0.01
-#: caps of a trial's iterations and consecutive failures (the command line's, checks.MAX_ITERATIONS)
-MAX_ITERATIONS = 100_000
+#: caps of a trial's iterations and consecutive failures (the command line's)
+MAX_ITERATIONS = checks.MAX_ITERATIONS
 
 
 def trial_config(cfg) -> None:
@@ -141,9 +142,10 @@ def trial_config(cfg) -> None:
     if cfg.seed is not None:
         int_option(field("seed"), cfg.seed, 0, 2**63 - 1)
     if cfg.goal_tolerance is not None:
-        float_option(field("goal_tolerance"), cfg.goal_tolerance, 0.0, math.pi, unit="rad")
+        float_option(field("goal_tolerance"), cfg.goal_tolerance, checks.GOAL_TOLERANCE_MIN, math.pi, lo_open=False,
+                     unit="rad")
     if cfg.V_M is not None:
-        float_option(field("V_M"), cfg.V_M, *V_M_RANGE, unit="J")
+        float_option(field("V_M"), cfg.V_M, *V_M_RANGE, lo_open=False, unit="J")
     if cfg.time_limit is not None:
         float_option(field("time_limit"), cfg.time_limit, 0.0, 3600.0, unit="s")
     float_option(field("timestep"), cfg.timestep, 0.0, TIMESTEP_MAX, unit="s")

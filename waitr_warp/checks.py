@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import os
+import stat
+import tempfile
 from pathlib import Path
 
 from waitr_warp.errors import InputError
@@ -18,7 +20,19 @@ CLI = "<command line>"
 MAX_WORKERS = 256
 MAX_RANDOM_WORLDS = 100_000
 MAX_ITERATIONS = 100_000
-V_M_RANGE = (0.0, 1.0)  # (exclusive, inclusive) [J], the same range as controller.V_M in a scenario
+SIM_TIMESTEP = 0.001  # [s]: the MuJoCo step of every simulation (waitr_warp.sim)
+MIN_SIM_STEPS = 10  # a simulated duration (t_plan, t_final, demo --seconds) is at least this many steps
+#: V_M [J], inclusive: the same range as controller.V_M in a scenario. At 1e-9 J the tracking bounds are
+#: eps_p = sqrt(2 V_M / sigma_m) / K_r = 3.2e-6 rad and eps_v = 3.2e-5 rad/s (sigma_m 8.03, K_r 5): one 1 ms
+#: step of a joint at the rest speed (1e-2 rad/s) moves it 1e-5 rad, more than eps_p; below that the bound
+#: is breached by the simulation's own resolution, and eps**2 nears float64's underflow for far smaller V_M.
+V_M_RANGE = (1e-9, 1.0)
+#: smallest goal tolerance [rad]: one simulation step at the rest speed (REST_SPEED 1e-2 rad/s x 1 ms) moves a
+#: joint 1e-5 rad, so a tighter goal test cannot tell "at the goal" from "still moving"
+GOAL_TOLERANCE_MIN = 1e-5
+#: largest |joint angle| accepted in a start or goal [rad]: the ulp of 1e4 is 1.8e-12 rad, so wrapping a
+#: continuous joint to (-pi, pi] still keeps the angle to ~1e-12 rad; beyond, wrapping is meaningless
+Q_ABS_MAX = 1e4
 
 
 def int_range(flag: str, value, lo: int | None = None, hi: int | None = None):
@@ -148,8 +162,39 @@ def _nearest_existing(p: Path) -> Path:
     return p
 
 
+#: pseudo file systems: nothing a command writes belongs there (os.access may say writable)
+_PSEUDO_FS = (Path("/proc"), Path("/sys"))
+
+
+def _writable_folder(base: Path) -> str | None:
+    """Why files cannot be created in the existing folder ``base`` (None: they can).
+
+    A real test, not only ``os.access`` (which says yes to root in a read-only folder): a folder
+    without any write bit counts as read-only whoever runs, and a probe file is created and
+    removed there (which catches read-only mounts)."""
+    resolved = base.resolve()
+    for pseudo in _PSEUDO_FS:
+        if resolved == pseudo or pseudo in resolved.parents:
+            return f"{pseudo} is a pseudo file system; choose a path in a normal folder"
+    if not os.access(resolved, os.W_OK | os.X_OK):
+        return f"cannot write into {base} (no write permission)"
+    if not resolved.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH):
+        return f"cannot write into {base} (a read-only folder: mode {stat.S_IMODE(resolved.stat().st_mode):o})"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".waitr-probe-", dir=resolved)
+    except OSError as e:
+        return f"cannot write into {base} ({e.strerror or e})"
+    os.close(fd)
+    try:
+        os.unlink(probe)
+    except OSError:
+        pass
+    return None
+
+
 def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = None) -> Path | None:
-    """An output file that can be written: not a folder, its folder creatable and writable."""
+    """An output file that can be written: not a folder, its folder creatable and writable (checked
+    by creating a probe file in the nearest existing folder); nothing is created."""
     if path is None:
         return None
     path = Path(path)
@@ -157,24 +202,34 @@ def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = No
         raise InputError(CLI, flag, str(path), "is a folder; expected a file name")
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise InputError(CLI, flag, str(path), f"expected a {' or '.join(suffixes)} file")
+    if path.exists() and not path.is_file():  # a device or a pipe (/dev/null, /dev/stdout): written in place
+        if not os.access(path, os.W_OK):
+            raise InputError(CLI, flag, str(path), "cannot be written (not a regular file)")
+        return path
     base = _nearest_existing(path.parent)
     if not base.is_dir():
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
-    if not os.access(base, os.W_OK):
-        raise InputError(CLI, flag, str(path), f"cannot write into {base}")
+    if path.exists() and (not os.access(path, os.W_OK)
+                          or not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)):
+        raise InputError(CLI, flag, str(path), "exists and is read-only")
+    why = _writable_folder(base)
+    if why:
+        raise InputError(CLI, flag, str(path), why)
     return path
 
 
 def out_dir(flag: str, path: Path) -> Path:
-    """An output folder: an existing folder, or one that can be created (not an existing file)."""
+    """An output folder: an existing folder, or one that can be created (not an existing file), where
+    files can be written (a probe file in the nearest existing folder); nothing is created."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise InputError(CLI, flag, str(path), "is a file; expected a folder")
     base = _nearest_existing(path)
     if not base.is_dir():
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
-    if not os.access(base, os.W_OK):
-        raise InputError(CLI, flag, str(path), f"cannot write into {base}")
+    why = _writable_folder(base)
+    if why:
+        raise InputError(CLI, flag, str(path), why)
     return path
 
 

@@ -84,6 +84,19 @@ def H(text: str) -> str:
     return escape(text)
 
 
+def _given(ctx, *names: str) -> list[str]:
+    """The options among ``names`` (parameter names) given on the command line, not left at their default."""
+    def given(n):
+        src = ctx.get_parameter_source(n)  # an enum of typer's click, which may not be the installed one
+        return src is not None and src.name not in ("DEFAULT", "DEFAULT_MAP")
+
+    return [n for n in names if given(n)]
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
 def _fail(e: Exception, code: int = 2):
     typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code)
@@ -95,12 +108,12 @@ PICTURE_SUFFIXES = (".png", ".rrd", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".p
 
 @app.command()
 def demo(
-    seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in (0, 60].")),
+    seconds: float = typer.Option(3.0, help=H("Length of the demo trajectory [s], in [0.01, 60] (at least 10 steps of 1 ms).")),
     scenario: Optional[Path] = typer.Option(None, help=H("Scenario (TOML or CSV): move from its start toward its goal. [default: the embedded world]"), show_default=False),
 ):
     """Carry the object along a fixed smooth trajectory in MuJoCo and report the measured slip."""
     try:
-        C.float_range("--seconds", seconds, 0.0, 60.0, lo_open=True, unit="s")
+        C.float_range("--seconds", seconds, C.MIN_SIM_STEPS * C.SIM_TIMESTEP, 60.0, unit="s")
         if scenario is not None:
             from waitr_warp.scenes.scenario import load_scenario
 
@@ -114,7 +127,7 @@ def demo(
 
 @app.command()
 def show(
-    scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
+    scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world, or a Fetch (ARMTD) scene.")),
     out: Optional[Path] = typer.Option(None, help=H("Picture to write: .png (MuJoCo, matplotlib fallback), .rrd (rerun) or another matplotlib format (.svg, .pdf, .jpg, .eps, .ps, .tif, .webp). [default: <scenario>.png next to the scenario]")),
     renderer: str = typer.Option("auto", help=H("PNG renderer: auto, mujoco or matplotlib.")),
 ):
@@ -138,6 +151,7 @@ def _wrote(paths, folder, what: str) -> str:
 
 @worlds_app.command("generate")
 def worlds_generate(
+    ctx: typer.Context,
     n: int = typer.Option(..., "--n", help=H("Number of worlds, 1 to 100000.")),
     seed: int = typer.Option(0, help=H("Random seed >= 0 (the same seed gives the same worlds; world i depends only on seed and i).")),
     out: Path = typer.Option(..., help=H("Output folder: writes world_000.csv, world_001.csv, ...")),
@@ -148,7 +162,7 @@ def worlds_generate(
     max_tilt: float = typer.Option(17.0, help=H("Largest tilt of the tray's contact normal from vertical at start and goal [deg], in (0, 90].")),
     min_separation: float = typer.Option(0.5, help=H("Smallest ||q_goal - q_start|| [rad].")),
     between: float = typer.Option(0.3, help=H("Fraction of obstacles placed near the straight joint-space path from start to goal, in [0, 1].")),
-    fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario).")),
+    fmt: str = typer.Option("csv", "--format", help=H("csv (WAITR world format) or toml (full scenario); --robot fetch writes TOML scenes (ARMTD's format) only.")),
     robot: str = typer.Option("gen3", help=H("gen3 (WAITR worlds), or fetch: ARMTD's Random Obstacles (4, 8, ..., 40 boxes of 1-50 cm by world index; --obstacles and the tray options do not apply).")),
     style: str = typer.Option("paper", help=H("With --robot fetch: paper (centres in the arm's reach) or authors (the rules of the ARMTD authors' public generator: centres in a box, 5 cm gaps, base, tower, head and floor as obstacles).")),
 ):
@@ -167,6 +181,13 @@ def worlds_generate(
 
             if style not in STYLES:
                 raise InputError(C.CLI, "--style", style, f"expected one of {', '.join(STYLES)}")
+            if fmt != "toml" and _given(ctx, "fmt"):
+                raise InputError(C.CLI, "--format", fmt, "--robot fetch writes ARMTD scenes, which are TOML only "
+                                 "(the CSV world format holds Gen3 worlds): leave --format out or give toml")
+            for name in _given(ctx, "obstacles", "size_min", "size_max", "region", "max_tilt", "min_separation",
+                               "between"):
+                raise InputError(C.CLI, _flag(name), ctx.params[name], "does not apply to --robot fetch (ARMTD's Random "
+                                 "Obstacles: 4, 8, ..., 40 boxes of 1-50 cm by world index)")
             C.out_dir("--out", out)
             C.quiet_warp_init()  # the scene checks build ARMTD's model on the CPU: no CUDA probe
             paths = fetch_generate(n=n, seed=seed, out=out, style=style)
@@ -192,8 +213,8 @@ def bench(
     json_out: Optional[Path] = typer.Option(None, "--json", help=H("Write the records (a JSON list) to this file.")),
     repeats: int = typer.Option(20, help=H("Timed calls per stage (after the warm-up), >= 1.")),
     stages: Optional[str] = typer.Option(None, help="(the stage registry's names, filled in when shown)"),
-    nmono: str = typer.Option("8", help=H("PZ term budget(s) timed by every stage, e.g. 8 or 8,16 (8: the planner's default).")),
-    intervals: str = typer.Option("40,128", help=H("Numbers of time intervals, e.g. 40,128.")),
+    nmono: str = typer.Option("8", help=H("PZ term budget(s) timed by every stage, each 4 to 64, e.g. 8 or 8,16 (8: the planner's default).")),
+    intervals: str = typer.Option("40,128", help=H("Numbers of time intervals, each 1 to 1000, e.g. 40,128.")),
     ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy PZ reference of the trajectory and fk stages, >= 1.")),
     ref_intervals: int = typer.Option(10, help=H("Time the reference FK on this many intervals, scaled linearly (0: all).")),
     reference: bool = typer.Option(True, help=H("Time each stage's reference (named under the table: the numpy PZ code, point RNEAs, the same work one world after another, ...) in the same run; ratio = reference median / stage median.")),
@@ -203,7 +224,7 @@ def bench(
     nworld: str = typer.Option("1,16", help=H("Batch size(s) of the batch and planning_batch stages (worlds planned at once; batch: N worlds x 10 obstacles), e.g. 1,16.")),
     dense_err: str = typer.Option("off", "--dense-err", "--error-layer", help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot)).")),
     kernel_times: bool = typer.Option(False, help=H("Print each kernel's time per call after each stage: GPU time from Warp's activity timing on CUDA, wall time of each kernel launch on the CPU (launches run synchronously there).")),
-    solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes (0: one per core but one, at most nworld).")),
+    solver_procs: int = typer.Option(0, help=H("planning_batch: IPOPT worker processes, 0 to 256 (0: one per core but one, at most nworld).")),
     arena_layout: str = typer.Option("auto", help=H("Arena memory order(s) timed by rnea+constraints and batch: auto (interleaved on CUDA, thread on the CPU), thread, interleaved or thread,interleaved.")),
     block_dim: str = typer.Option("0", help=H("CUDA block size(s) of the per-interval kernels for rnea+constraints and batch: 0 (spread over the SMs) and/or multiples of 32, e.g. 0,256.")),
     nmono_e: Optional[int] = typer.Option(None, "--nmono-e", hidden=True, help="Removed (the keyed error layer)."),
@@ -233,15 +254,15 @@ def bench(
 def _check_trial_options(max_iterations, v_m, device, max_failures=None, goal_tolerance=None) -> str:
     C.int_range("--max-iterations", max_iterations, 1, C.MAX_ITERATIONS)
     C.int_range("--max-failures", max_failures, 1, C.MAX_ITERATIONS)
-    C.float_range("--goal-tolerance", goal_tolerance, 0.0, float(np.pi), lo_open=True, unit="rad")
+    C.float_range("--goal-tolerance", goal_tolerance, C.GOAL_TOLERANCE_MIN, float(np.pi), unit="rad")
     lo, hi = C.V_M_RANGE
-    C.float_range("--v-m", v_m, lo, hi, lo_open=True, unit="J")
+    C.float_range("--v-m", v_m, lo, hi, unit="J")
     return C.resolve_device(device)
 
 
 MAX_IT_HELP = H("Planning iterations per trial, 1 to 100000 (the cap ends a trial as iteration_limit). [default: the scenario's planner.max_iterations, else the protocol's: 2000 for sl, 1000 for graph]")
 MAX_FAIL_HELP = H("Consecutive failed plans that end a trial as safe_stop. [default: the scenario's planner.max_failures, else the protocol's: 6 for sl, 3 for graph]")
-GOAL_TOL_HELP = H("Goal test: every joint within this of the goal (wrapped), at rest [rad], in (0, pi]. [default: the scenario's planner.goal_tolerance, pi/30]")
+GOAL_TOL_HELP = H("Goal test: every joint within this of the goal (wrapped), at rest [rad], in [1e-5, pi] (1e-5: one 1 ms step at the rest speed). [default: the scenario's planner.goal_tolerance, pi/30]")
 NMONO_HELP = H("PZ term budget of the planner, 4 to 64 (8 by default; 10 with --error-layer er certifies V_M 0.015 with the authors' k range).")
 ERR_HELP = H("Tracking errors in the PZ-RNEA: off (independent radii), er or box (the dense affine error layer, (e, r) or (e, e_dot) factors).")
 
@@ -252,11 +273,23 @@ def _check_planner_options(nmono: int, error_layer: str) -> None:
         raise InputError(C.CLI, "--error-layer", error_layer, "expected off, er or box")
 
 
-V_M_HELP = H("Override the controller's V_M [J], in (0, 1]. [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
+V_M_HELP = H("Override the controller's V_M [J], in [1e-9, 1] (below 1e-9 the tracking bounds are under what a 1 ms step resolves). [default: the scenario's controller.V_M, 0.001 for CSV worlds]")
+
+
+#: options of the WAITR/ARMOUR planner (PZ reachability) that ARMTD has no use for
+PZ_OPTIONS = ("v_m", "nmono", "error_layer")
+
+
+def _refuse_for_armtd(ctx) -> None:
+    """ARMTD (zonotopes of a kinematic arm, no robust controller) takes no PZ options: refuse those given."""
+    for name in _given(ctx, *PZ_OPTIONS):
+        raise InputError(C.CLI, _flag(name), ctx.params[name], "does not apply to ARMTD (its reachable sets have "
+                         "no tracking-error layer, term budget or V_M): only --planner waitr/armour take it")
 
 
 @app.command()
 def run(
+    ctx: typer.Context,
     scenario: Path = typer.Argument(..., help=H("Scenario TOML or CSV world.")),
     planner: str = typer.Option("waitr", help=H("waitr, armour (no contact constraints) or armtd (ARMTD on the Fetch; a Fetch scene, hlp sl or rrt).")),
     hlp: str = typer.Option("sl", help=H("High-level planner: sl (straight line) or graph; rrt for armtd.")),
@@ -283,6 +316,11 @@ def run(
     try:  # every check before the scenario's kernels load
         if planner == "armtd":  # ARMTD on the Fetch (waitr_warp.armtd): its own scene format and trial
             from waitr_warp.armtd.cli import run_armtd
+
+            _refuse_for_armtd(ctx)
+            if rrd is not None or png is not None:
+                raise InputError(C.CLI, "--rrd" if rrd is not None else "--png", str(rrd or png),
+                                 "the rerun recording and the margin plot are of WAITR/ARMOUR trials: only --json with armtd")
             return run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console, hlp_options)
         if planner not in ("waitr", "armour"):
             raise InputError(C.CLI, "--planner", planner, "expected waitr, armour or armtd")
@@ -341,6 +379,7 @@ def run(
 
 @app.command()
 def study(
+    ctx: typer.Context,
     worlds: Optional[Path] = typer.Option(None, help=H("Folder of .toml/.csv worlds (distinct file stems). [default: random worlds]"), show_default=False),
     random: Optional[int] = typer.Option(None, "--random", help=H("Number of random worlds (1 to 100000) when --worlds is not given; not with --worlds. [default: 3]"), show_default=False),
     seed: int = typer.Option(0, help=H("Seed of the random worlds, >= 0.")),
@@ -393,6 +432,8 @@ def study(
         C.in_dir("--worlds", worlds)
         n_random = 3 if random is None else C.int_range("--random", random, 1, C.MAX_RANDOM_WORLDS)
         mlist = S.parse_methods(methods)
+        if all(p == "armtd" for p, _ in mlist):
+            _refuse_for_armtd(ctx)
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
         _check_planner_options(nmono, error_layer)
         from waitr_warp.planning.planner import HESSIANS
@@ -435,6 +476,12 @@ def study(
         S.write_outputs(out, results, summary)
     except (InputError, WaitrError) as e:
         _fail(e)
+    except KeyboardInterrupt:  # the workers ignore Ctrl-C (waitr_warp.interrupt) and end with this process
+        todo = locals().get("specs") or []
+        n_done = sum(Path(s["out"]).exists() for s in todo)
+        typer.echo(f"interrupted: {n_done} of {len(todo)} trials done (records in {out / 'trials'}); "
+                   "resume with the same command", err=True)
+        raise typer.Exit(130)
     from waitr_warp.trials.protocol import TABLE_II, paper_columns
 
     t = Table(title=escape(f"study: {len(specs) // len(mlist)} worlds, planner device {dev}; {sim_line}"))

@@ -15,14 +15,16 @@ Random Obstacles (paper, Sec. V-B): scene i has 4 (1 + (i mod 100) // 10) boxes 
 i = 0..99) of sides uniform in [1, 50] cm, centres uniform in the arm's reach (within 1.1 m of the
 shoulder, in front of the torso), none overlapping the base/torso keep-out box; start and goal uniform
 within the joint limits (the wrist roll shared), free of collision and self-intersection for ARMTD's
-volumes (their prisms, which contain the cylinders).
+volumes (their prisms, which contain the cylinders) and clear by the RRT's :data:`CLEARANCE` (its
+octagonal prisms, ``RrtOptions.margin``), so that every scene is valid for ``--hlp sl`` and ``--hlp rrt``.
 
 Style ``"authors"`` follows the rules of the authors' public scene generator instead (facts read from
 GitHub ramvasudevan/arm_planning; benchmarks/notes/armtd.md, armtd8/armtd9; no code taken): centres
 uniform in a box around the arm, every box at least :data:`AUTHORS_GAP` from the arm (radius
 :data:`AUTHORS_RADIUS` volumes) at start and goal and from every other random box, start and goal at
 least :data:`AUTHORS_MIN_DIST` apart (2-norm over the planned joints), and the base, torso tower, head
-and floor as four more obstacles (:data:`AUTHORS_FIXED`). Their frame's origin lies 0.0653 m behind
+and floor as four more obstacles (:data:`AUTHORS_FIXED`); start and goal also clear by the RRT's
+:data:`CLEARANCE` of those four and of self-intersection. Their frame's origin lies 0.0653 m behind
 ``base_link`` along x (their shoulder pan joint sits at x = -0.03265 m, ours at +0.03265 m); every
 number below is shifted into ``base_link`` so that the layout relative to the arm is theirs.
 """
@@ -37,9 +39,13 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.errors import InputError
-from .geometry import config_checks
+from .geometry import CLEARANCE, config_checks
 
 MAX_OBSTACLES = 1000
+#: the reason given when the ARMTD planner is handed a Gen3 (WAITR) scenario or CSV world
+GEN3_SCENE_HINT = ('not an ARMTD scene (no robot = "fetch"): a Gen3 (WAITR) scenario, for --planner waitr or armour '
+                   '(study: waitr+..., armour+..., not+...); ARMTD plans on Fetch scenes (scenarios/armtd/, '
+                   'waitr worlds generate --robot fetch)')
 SIZE_RANGE = (0.01, 0.50)
 SHOULDER = np.array([0.14965, 0.0, 0.78601])  # shoulder_lift joint at q = 0 [m]
 REACH = 1.1
@@ -109,10 +115,18 @@ def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
 
     arm = load_arm(FETCH) if arm is None else arm
     if d.get("robot") != "fetch":
-        raise InputError(src, "robot", d.get("robot"), 'expected "fetch" (an ARMTD scene)')
+        raise InputError(src, "robot", d.get("robot"), GEN3_SCENE_HINT if "robot" not in d or isinstance(d.get("robot"), dict)
+                         else 'expected "fetch" (an ARMTD scene)')
+    known = {"name", "robot", "start", "goal", "link_radius", "obstacles", "description"}
+    for k in d:
+        if k not in known:
+            raise InputError(src, k, d[k], f"unknown key of an ARMTD scene (allowed: {', '.join(sorted(known))})")
+    from waitr_warp.scenes.scenario import check_angles
+
     q = {}
     for key in ("start", "goal"):
         q[key] = _vec(src, d, key, arm.n_q, "")
+        check_angles(src, key, q[key])  # |q| <= 1e4 rad: the continuous joints have no limits to catch 1e20
         bad = np.flatnonzero((q[key] < arm.lower - 1e-9) | (q[key] > arm.upper + 1e-9))
         if bad.size:
             j = int(bad[0])
@@ -128,6 +142,9 @@ def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
         w = f"obstacles[{i}]."
         if not isinstance(o, dict):
             raise InputError(src, f"obstacles[{i}]", o, "expected a table {center, size}")
+        for k in o:
+            if k not in ("center", "size"):
+                raise InputError(src, f"{w}{k}", o[k], "unknown key (allowed: center, size)")
         c, s = _vec(src, o, "center", 3, w), _vec(src, o, "size", 3, w)
         if np.any(s <= 0) or np.any(s > 10.0):
             raise InputError(src, f"{w}size", list(s), "every side must be in (0, 10] m")
@@ -146,6 +163,9 @@ def load_scene(path, arm=None) -> Scene:
     p = Path(path)
     if not p.is_file():
         raise InputError(p, "scene", str(p), "file not found" if not p.exists() else "not a file")
+    if p.suffix.lower() == ".csv":
+        raise InputError(p, "scene", str(p), "a CSV world is a Gen3 (WAITR) world, for --planner waitr or armour; "
+                                             "ARMTD plans on Fetch scenes (TOML with robot = \"fetch\")")
     if p.stat().st_size > 1_000_000:
         raise InputError(p, "scene", str(p), "file too large for a scene (> 1 MB)")
     try:
@@ -196,8 +216,8 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
         start = _sample_q(arm, rng)
         goal = _sample_q(arm, rng)
         goal[-1] = start[-1]  # ARMTD plans 6 DOFs: the wrist roll only turns the gripper
-        _, sx = config_checks(arm, vols, pairs, np.stack([start, goal]), [])
-        if not sx.any():
+        if _rrt_clear(arm, vols, pairs, np.stack([start, goal]), []) and not config_checks(
+                arm, vols, pairs, np.stack([start, goal]), [])[1].any():
             break
     else:
         raise RuntimeError("no start/goal free of self-intersection found")
@@ -209,9 +229,17 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
 
     def accept(c, size, _):
         return not (c[0] < -0.2 or _boxes_overlap(c, size, *BASE_BOX)
-                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any())
+                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any()
+                    or not _rrt_clear(arm, vols, pairs, np.stack([start, goal]), [(c, size)], self_too=False))
 
     return Scene(f"random_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept))
+
+
+def _rrt_clear(arm, vols, pairs, Q, obstacles, self_too: bool = True) -> bool:
+    """Every configuration of Q clear of ``obstacles`` (and of self-intersection) by :data:`CLEARANCE`,
+    as the RRT checks start and goal (octagonal prisms, ``armtd.rrt.ConfigChecker``)."""
+    hit, sx = config_checks(arm, vols, pairs, Q, obstacles, CLEARANCE, octagon=True)
+    return not (hit.any() or (self_too and sx.any()))
 
 
 def _place(index: int, n_obs: int, propose, accept) -> list:
@@ -248,7 +276,7 @@ def _authors_scene(index: int, seed: int) -> Scene:
         if np.linalg.norm(wrap_diff(goal - start, cont)[:-1]) < AUTHORS_MIN_DIST:
             continue
         hit, sx = config_checks(arm, vols, pairs, np.stack([start, goal]), fixed)
-        if not (hit.any() or sx.any()):
+        if not (hit.any() or sx.any()) and _rrt_clear(arm, vols, pairs, np.stack([start, goal]), fixed):
             break
     else:
         raise RuntimeError(f"scene {index}: no start/goal pair free of the base, tower, head and floor found")
