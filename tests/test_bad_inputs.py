@@ -636,7 +636,8 @@ def test_continuous_joint_rows_never_bind():
     for j in np.flatnonzero(cont):
         for kind in ("q_hi", "q_lo"):
             c = names.index(f"{kind}_{j + 1}")
-            assert np.all(sup[:, c] == -1.0), (kind, j, sup[:, c])
+            # -1 plus the screening sup's rounding pad (kernels/pz.py fp_pad: 2^-44 of |-1|)
+            assert np.all((sup[:, c] >= -1.0) & (sup[:, c] <= -1.0 + 1e-12)), (kind, j, sup[:, c])
     for j in np.flatnonzero(~cont):
         c = names.index(f"q_hi_{j + 1}")
         assert np.all(np.isfinite(sup[:, c])) and np.all(sup[:, c] < 0)

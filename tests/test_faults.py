@@ -341,7 +341,7 @@ def test_tiny_nmono_is_sound_or_refused(world):
     from waitr_warp.reachability.arena import read_arena
     from waitr_warp.planning.planner import WaitrPlanner
 
-    with pytest.raises(ValueError, match="nmono must be in"):
+    with pytest.raises(ValueError, match="nmono.*must be in"):
         WaitrPlanner(world, nmono=1)
     p = WaitrPlanner(world, time_limit=5.0, nmono=2)
     p.warmup(world.q_start)

@@ -20,9 +20,12 @@ API = "<api>"
 #: largest |angle| [rad] (and |rate| [rad/s, rad/s^2]) of a state or waypoint: beyond it float64
 #: cannot resolve the angle (the ulp of 1e4 is 1.8e-12 rad; cos/sin of 1e20 rad are meaningless)
 Q_ABS_MAX = checks.Q_ABS_MAX
-#: PZ term budget (centre included): fewer than 4 terms cannot hold a trajectory's k_j; more than
-#: 64 overflows the scratch sized for products of two full PZs
+#: PZ term budget (centre included) of the engine, the command line and a trial: 4 to 64 (fewer
+#: truncates nearly every term into the radii, more costs memory and time for nothing measured)
 NMONO_RANGE = (4, 64)
+#: what the arena itself can hold (reachability.arena.make_arena; a factor PZ has 2 terms): the
+#: planners' lower layer accepts it, for stress tests of the truncation (tests/test_faults.py)
+ARENA_NMONO_RANGE = (2, 4096)
 #: tracking-error layers of the PZ-RNEA: "off" (independent radii), "er", "box" (dense, reach.make_data)
 ERROR_LAYERS = ("off", "er", "box")
 #: V_M [J]: [lo, hi] as controller.V_M in a scenario and --v-m on the command line (checks.V_M_RANGE)
@@ -88,9 +91,9 @@ def float_option(name: str, value, lo: float, hi: float, lo_open: bool = True, u
     return v
 
 
-def planner_options(nmono, error_layer, V_M, time_limit, contact) -> str:
+def planner_options(nmono, error_layer, V_M, time_limit, contact, nmono_range=NMONO_RANGE) -> str:
     """Check the planner options an importer passes; returns the error layer ("off", "er", "box")."""
-    int_option("nmono", nmono, *NMONO_RANGE)
+    int_option("nmono", nmono, *nmono_range)
     if error_layer is True:
         error_layer = "er"
     elif error_layer is False or error_layer is None or error_layer == "":

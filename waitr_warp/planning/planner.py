@@ -150,7 +150,7 @@ class WaitrPlanner:
                  time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
                  end_weight: float = 1.0, dense_err: bool | str = False, hessian: str = "cost", **removed):
         reject_removed("WaitrPlanner", removed)
-        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact)
+        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact, AC.ARENA_NMONO_RANGE)
         self.end_weight = end_weight
         self.hessian = check_hessian(hessian)
         self.world = world
@@ -454,7 +454,7 @@ class BatchPlanner:
                  end_weight: float = 1.0, max_obstacles: int | None = None, dense_err: bool | str = False,
                  hessian: str = "cost", pool=None, **removed):
         reject_removed("BatchPlanner", removed)
-        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact)
+        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact, AC.ARENA_NMONO_RANGE)
         self.hessian = check_hessian(hessian)
         self.pool = pool
         worlds = list(worlds)
