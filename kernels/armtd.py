@@ -31,7 +31,7 @@ import warp as wp
 
 from .collision import H_NONE, _row_inf
 from .layout import COS, Q, SIN, TD, TP
-from .pz import Arena, fp_pad, monomial_dx, pz_axpby, pz_cos_sin, pz_eval, pz_eval_mag, pz_set_factor
+from .pz import Arena, fp_pad, monomial_dx, pz_axpby, pz_cos_sin, pz_eval3, pz_set_factor
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -263,15 +263,14 @@ def _support_gap(n: wp.vec3d, dc: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.v
 
 @wp.func
 def _pz_vec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.vec3d:
-    v = pz_eval(A, t, s, x, nf)
+    v = pz_eval3(A, t, s, x, nf)
     return wp.vec3d(v[0], v[1], v[2])
 
 
 @wp.func
 def _pz_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.float64:
     """Sum over the 3 components of the magnitude bounding the rounding of ``_pz_vec`` (pz.FP_REL)."""
-    m = pz_eval_mag(A, t, s, x, nf)
-    return m[0] + m[1] + m[2]
+    return pz_eval3(A, t, s, x, nf)[3]
 
 
 @wp.func
@@ -334,10 +333,14 @@ def slice_obstacles_sliced(
     nf = xw.shape[0]
     sc = slot0 + v
     sg = gen_slot0 + 3 * v
-    c = _pz_vec(A, t, sc, xw, nf)
-    g0 = _pz_vec(A, t, sg, xw, nf)
-    g1 = _pz_vec(A, t, sg + 1, xw, nf)
-    g2 = _pz_vec(A, t, sg + 2, xw, nf)
+    c4 = pz_eval3(A, t, sc, xw, nf)
+    g04 = pz_eval3(A, t, sg, xw, nf)
+    g14 = pz_eval3(A, t, sg + 1, xw, nf)
+    g24 = pz_eval3(A, t, sg + 2, xw, nf)
+    c = wp.vec3d(c4[0], c4[1], c4[2])
+    g0 = wp.vec3d(g04[0], g04[1], g04[2])
+    g1 = wp.vec3d(g14[0], g14[1], g14[2])
+    g2 = wp.vec3d(g24[0], g24[1], g24[2])
     co = obs_c[w, o]
     hb = obs_h[w, o] + res[t, v]
     dc = c - co
@@ -345,8 +348,7 @@ def slice_obstacles_sliced(
     scale = wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]) + wp.abs(co[0]) + wp.abs(co[1]) + wp.abs(co[2])
     scale += wp.length(g0) + wp.length(g1) + wp.length(g2) + hb[0] + hb[1] + hb[2]
     # + the rounding of slicing c(k) and the generators at k (unit normals: |n_i| <= 1)
-    pad = B_PAD * scale + fp_pad(_pz_mag(A, t, sc, xw, nf) + _pz_mag(A, t, sg, xw, nf) + _pz_mag(A, t, sg + 1, xw, nf)
-                                 + _pz_mag(A, t, sg + 2, xw, nf))
+    pad = B_PAD * scale + fp_pad(c4[3] + g04[3] + g14[3] + g24[3])
     ldc = wp.length(dc)
     if need_jac == 2 and ldc > wp.float64(0.0):
         # sign only: the centre direction certifies most far pairs at once

@@ -31,7 +31,7 @@ Per interval t, volume v (a link capsule, the tray, the object or the gripper) a
 
 import warp as wp
 
-from .pz import Arena, fp_pad, mono_lo, monomial_dx, pz_eval, pz_eval_mag, pz_inf, pz_sup
+from .pz import Arena, fp_pad, mono_lo, monomial_dx, pz_eval3, pz_inf, pz_sup
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -219,9 +219,8 @@ def slice_collision(
     s = slot0 + v
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
-    c9 = pz_eval(A, t, s, xw, nf)
-    c = wp.vec3d(c9[0], c9[1], c9[2])
-    m9 = pz_eval_mag(A, t, s, xw, nf)
+    c4 = pz_eval3(A, t, s, xw, nf)
+    c = wp.vec3d(c4[0], c4[1], c4[2])
     best = -H_NONE
     ib = int(-1)
     bmax = wp.float64(0.0)
@@ -232,7 +231,7 @@ def slice_collision(
             best = e
             ib = q
     # + the rounding of slicing c(k) and of n . c - b (unit normals: |n_i| <= 1)
-    val[i] = -best + fp_pad(m9[0] + m9[1] + m9[2] + bmax)
+    val[i] = -best + fp_pad(c4[3] + bmax)
     if want_jac == 0:
         return
     if ib < 0:

@@ -22,7 +22,7 @@ import warp as wp
 
 from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
 from .pz import (Arena, fp_pad, monomial_dx, pz_add_const, pz_dense_mag, pz_dense_sup, pz_dense_sup_dx, pz_eval,
-                 pz_eval_mag, pz_inf, pz_mul, pz_scale, pz_set_scalar, pz_sup, pz_sup_padded, vec9d)
+                 pz_eval_c, pz_inf, pz_mul, pz_scale, pz_set_scalar, pz_sup, pz_sup_padded, vec9d)
 from .rnea import pz_component
 from .rows import C_Q_HI, C_QD_HI, C_SEP, C_SLIP, C_TAU_HI, C_TAU_LO, C_TIP
 
@@ -141,8 +141,8 @@ def slice_constraints(
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
     r0 = A.rad[t, s][0]
-    mag = pz_eval_mag(A, t, s, xw, nf)[0] + r0 + pz_dense_mag(A, t, s, xw, 0)
-    val[i] = pz_eval(A, t, s, xw, nf)[0] + r0 + pz_dense_sup(A, t, s, xw, 0) + fp_pad(mag)
+    pv = pz_eval_c(A, t, s, xw, nf, 0)
+    val[i] = pv[0] + r0 + pz_dense_sup(A, t, s, xw, 0) + fp_pad(pv[1] + r0 + pz_dense_mag(A, t, s, xw, 0))
     if want_jac == 0:
         return
     for d in range(nf):

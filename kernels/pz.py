@@ -529,6 +529,35 @@ def pz_eval_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int
 
 
 @wp.func
+def pz_eval_c(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int, c: int) -> wp.vec2d:
+    """(value, magnitude) of component c's polynomial part at x: the value as :func:`pz_eval` sums
+    it (the same operations, so the same bits) and the sum of |coefficient * monomial| that bounds
+    its rounding (see FP_REL), in one pass over the terms."""
+    v = wp.float64(0.0)
+    mag = wp.float64(0.0)
+    for m in range(A.cnt[t, s]):
+        term = A.coef[t, s, m][c] * monomial(A.key[t, s, m], x, nf)
+        v = v + term
+        mag = mag + wp.abs(term)
+    return wp.vec2d(v, mag)
+
+
+@wp.func
+def pz_eval3(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.vec4d:
+    """(x, y, z, magnitude) of a vector slot's polynomial part at x: the components as :func:`pz_eval`
+    sums them (same bits) and the sum over the 3 components of |coefficient * monomial| (FP_REL)."""
+    v = wp.vec4d()
+    for m in range(A.cnt[t, s]):
+        mono = monomial(A.key[t, s, m], x, nf)
+        cf = A.coef[t, s, m]
+        for c in range(3):
+            term = cf[c] * mono
+            v[c] = v[c] + term
+            v[3] = v[3] + wp.abs(term)
+    return v
+
+
+@wp.func
 def pz_dense_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), c: int) -> wp.float64:
     """sum_i (|G_i0| + sum_j |G_ij x_j|) of component c: the magnitude that bounds the rounding of
     :func:`pz_dense_sup` (see FP_REL)."""
