@@ -109,6 +109,8 @@ def planner_options(nmono, error_layer, V_M, time_limit, contact, nmono_range=NM
     return error_layer
 
 
+#: the planners' IPOPT Hessian settings (waitr_warp.planning.planner.HESSIANS maps them to IPOPT's names)
+HESSIAN_MODES = ("cost", "lbfgs")
 #: TrialConfig's choices (waitr_warp.trials.run): planners of the Gen3 trials, their HLPs, true parameters
 TRIAL_PLANNERS = ("waitr", "armour", "not")
 TRIAL_HLPS = ("sl", "graph")
@@ -122,8 +124,6 @@ MAX_ITERATIONS = checks.MAX_ITERATIONS
 def trial_config(cfg) -> None:
     """Check every field of a :class:`~waitr_warp.trials.run.TrialConfig` (InputError naming
     ``TrialConfig.<field>``)."""
-    from waitr_warp.planning.planner import HESSIANS
-
     def field(name):
         return f"TrialConfig.{name}"
 
@@ -136,7 +136,7 @@ def trial_config(cfg) -> None:
     choice("hlp", TRIAL_HLPS)
     choice("true_params", TRUE_PARAMS)
     choice("error_layer", ERROR_LAYERS)
-    choice("hessian", tuple(HESSIANS))
+    choice("hessian", HESSIAN_MODES)
     if not isinstance(cfg.device, str):
         raise InputError(API, field("device"), cfg.device, "expected cpu, cuda or cuda:N")
     for name in ("max_failures", "max_iterations"):

@@ -305,6 +305,7 @@ IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-5), ("constr_viol
 #: Hessian, :meth:`_NLP.hessian`; 1.5-2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
 #: at these sizes: benchmarks/notes/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
 HESSIANS = {"cost": "exact", "lbfgs": "limited-memory"}
+assert tuple(HESSIANS) == AC.HESSIAN_MODES  # one list of the settings (api_checks checks TrialConfig by it)
 
 
 def check_hessian(hessian: str) -> str:
