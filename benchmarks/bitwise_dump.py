@@ -1,9 +1,16 @@
-# Bitwise check for benchmarks/notes/nmono_e_removal.md (run from the repo root with .venv/bin/python):
-#   .venv/bin/python benchmarks/notes/bitwise_dump.py OUT.npz            # dump
-#   .venv/bin/python benchmarks/notes/bitwise_dump.py NEW.npz OLD.npz    # dump, then compare (np.array_equal)
-# For fixed inputs (1 and 2 worlds, 40 and 12 intervals, nmono 8 and 16, radii and dense_err "er") it
-# dumps the whole arena read-back, w_M, the constraint sups, the volume zonotopes, and every constraint
-# and collision row's value and Jacobian at five slice points.
+"""Bitwise dump of the planning kernels' outputs, for refactors that must not change a bit.
+
+For fixed inputs (1 and 2 worlds, 40 and 12 intervals, nmono 8 and 16, radii and dense_err "er": 16 cases,
+random starts with qd0, qdd0 != 0, k range 0.1 rad, 5 % interval inertias, 4 obstacles per world) it dumps
+the whole arena read-back, w_M, the constraint sups, the volume zonotopes, and every constraint and collision
+row's value and Jacobian at five slice points. Dump before a change, then dump again and compare:
+
+    .venv/bin/python benchmarks/bitwise_dump.py /tmp/old.npz               # before the change
+    .venv/bin/python benchmarks/bitwise_dump.py /tmp/new.npz /tmp/old.npz  # after: "496 arrays compared, 0 differ, 0 new"
+
+Exit status 1 when an array differs or is new. Used for docs/nmono_e_removal.md and docs/compile.md.
+"""
+import argparse
 import sys
 
 import numpy as np
@@ -55,6 +62,10 @@ def dump_one(arm, nworld, n_t, nmono, dense):
 
 
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("out", help="write the dump here (.npz)")
+    ap.add_argument("ref", nargs="?", default=None, help="compare with this earlier dump (np.array_equal)")
+    args = ap.parse_args()
     arm = ExtendedArm(load_robot())
     res = {}
     for nworld in (1, 2):
@@ -65,9 +76,9 @@ def main():
                     for k, v in dump_one(arm, nworld, n_t, nmono, dense).items():
                         res[f"{tag}/{k}"] = v
                     print(tag, flush=True)
-    np.savez(sys.argv[1], **res)
-    if len(sys.argv) > 2:
-        ref = np.load(sys.argv[2])
+    np.savez(args.out, **res)
+    if args.ref:
+        ref = np.load(args.ref)
         bad = [k for k in ref.files if k not in res or not np.array_equal(ref[k], res[k])]
         extra = [k for k in res if k not in ref.files]
         print(f"{len(ref.files)} arrays compared, {len(bad)} differ, {len(extra)} new: {bad[:10]} {extra[:10]}")
