@@ -85,7 +85,7 @@ def main():
                          "(the authors' code)")
     ap.add_argument("--authors", action="store_true",
                     help="the authors' public-code protocol: --link-radius 0.073 --sl-steps 0.2 --sl-norm 2 "
-                         "--goal-rule pass --max-iterations 1000 (benchmarks/notes/armtd.md, armtd8); the scenes "
+                         "--goal-rule pass --max-iterations 1000 (docs/armtd.md, armtd8); the scenes "
                          "stay --scene-style's (add --scene-style authors for theirs, armtd9)")
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument("--scene-style", default="paper", choices=("paper", "authors"),

@@ -1,4 +1,4 @@
-"""Lockstep study driver vs one trial per process, side by side in one run (benchmarks/notes/lockstep.md).
+"""Lockstep study driver vs one trial per process, side by side in one run (docs/lockstep.md).
 
     .venv/bin/python benchmarks/bench_lockstep.py [--worlds 6] [--iterations 5] [--workers 1,2]
 

@@ -123,7 +123,7 @@ def main():
                     help="straight-line waypoint step [rad, max norm] (default waitr_warp.armtd.run.SL_STEP)")
     ap.add_argument("--authors", action="store_true",
                     help="the authors' public-code protocol: links of radius 0.073 m, lookahead 0.2 rad in the 2-norm "
-                         "(SL), goal rule pass, 1000 iterations (benchmarks/notes/armtd.md, armtd8)")
+                         "(SL), goal rule pass, 1000 iterations (docs/armtd.md, armtd8)")
     ap.add_argument("--only", default="", help="comma-separated substrings of scene names to run")
     ap.add_argument("--json", type=Path, default=None, help="write the per-scene results here")
     a = ap.parse_args()

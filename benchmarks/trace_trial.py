@@ -7,7 +7,7 @@ World INDEX of seed SEED (``waitr study --random N --seed SEED`` names it random
 authors' protocol (as ``waitr study``: ``run_trial`` with the default TrialConfig of the method).
 Rows: q (the planned configuration the iteration plans from) [rad], wp (the waypoint) [rad],
 s / d (arc length of the nearest path point and the distance to it [rad]; graph HLP only),
-status, reason, k, t (planning time [s]), cost. benchmarks/notes/goals_gb_hlp.md was made with it.
+status, reason, k, t (planning time [s]), cost. docs/goals_gb_hlp.md was made with it.
 """
 
 from __future__ import annotations

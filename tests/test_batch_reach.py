@@ -244,7 +244,7 @@ def test_interleaved_arena_layout_gives_identical_results(arm, dense):
 
 def test_auto_layout_is_thread_on_cpu_interleaved_on_cuda(arm):
     """The default arena layout ("auto") is thread-major on the CPU and interleaved on CUDA (the
-    faster of the two on each: benchmarks/notes/batch_planning.md); bad names are clear errors."""
+    faster of the two on each: docs/batch_planning.md); bad names are clear errors."""
     from waitr_warp.reachability.arena import resolve_layout
 
     assert resolve_layout("auto", "cpu") == "thread"

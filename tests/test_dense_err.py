@@ -107,7 +107,7 @@ def test_dense_slices_match_host_and_finite_differences(arm, rng, dense):
 
 def test_dense_layer_is_tighter_than_radii_at_k0():
     """scenarios/default.toml's start at rest, V_M 0.015, the authors' k range: sup h_slip at k = 0
-    (benchmarks/notes/error_factors.md: +1.58 radii, -0.02 box, -0.12 (e, r) at nmono 8)."""
+    (docs/error_factors.md: +1.58 radii, -0.02 box, -0.12 (e, r) at nmono 8)."""
     from waitr_warp.planning.planner import WaitrPlanner
     from waitr_warp.scenes.scenario import load_scenario
 

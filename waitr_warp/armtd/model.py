@@ -39,7 +39,7 @@ def fetch_arm(link_radius: float = LINK_RADIUS, cache_dir: str | Path | None = N
 
     The paper gives "cylinders of radius 0.146 m" (the default); the authors' public code buffers
     each obstacle by 0.146 / 2 = 0.073 m per axis, i.e. links of radius 0.073 m
-    (benchmarks/notes/armtd.md, protocol section). Another radius writes a derived copy of the file
+    (docs/armtd.md, protocol section). Another radius writes a derived copy of the file
     into ``cache_dir`` (default: a per-user temporary folder) and loads it. Cached: a radius
     gives the same (read-only) arm object on every call."""
     if not (isinstance(link_radius, (int, float)) and math.isfinite(link_radius) and 0 < link_radius < 1):

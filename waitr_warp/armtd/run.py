@@ -29,11 +29,11 @@ GOAL_TOLERANCE = math.pi / 30  # every joint within this of the goal [rad], at r
 SL_STEP = 1.0  # straight-line waypoint distance ahead of q [rad, max norm]; the paper gives none
 #: goal rules: "rest", a certified plan's rest point within GOAL_TOLERANCE of the goal on every joint
 #: (the arm then stops there; ours); "pass", any executed 1 ms state within it, moving or not (the
-#: authors' public code checks every stored state of the trajectory: benchmarks/notes/armtd.md)
+#: authors' public code checks every stored state of the trajectory: docs/armtd.md)
 GOAL_RULES = ("rest", "pass")
 #: norms of the straight-line lookahead: "max" (ours) or "2" (the authors' code: 2-norm in joint space)
 SL_NORMS = ("max", "2")
-#: the protocol of the authors' public code (benchmarks/notes/armtd.md, armtd8): links of radius
+#: the protocol of the authors' public code (docs/armtd.md, armtd8): links of radius
 #: 0.073 m (model.fetch_arm), a 0.2 rad 2-norm lookahead, the pass rule, 1000 iterations per trial
 AUTHORS = {"link_radius": 0.073, "sl_step": 0.2, "sl_norm": "2", "goal_rule": "pass", "max_iterations": 1000}
 

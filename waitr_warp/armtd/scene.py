@@ -19,7 +19,7 @@ volumes (their prisms, which contain the cylinders) and clear by the RRT's :data
 octagonal prisms, ``RrtOptions.margin``), so that every scene is valid for ``--hlp sl`` and ``--hlp rrt``.
 
 Style ``"authors"`` follows the rules of the authors' public scene generator instead (facts read from
-GitHub ramvasudevan/arm_planning; benchmarks/notes/armtd.md, armtd8/armtd9; no code taken): centres
+GitHub ramvasudevan/arm_planning; docs/armtd.md, armtd8/armtd9; no code taken): centres
 uniform in a box around the arm, every box at least :data:`AUTHORS_GAP` from the arm (radius
 :data:`AUTHORS_RADIUS` volumes) at start and goal and from every other random box, start and goal at
 least :data:`AUTHORS_MIN_DIST` apart (2-norm over the planned joints), and the base, torso tower, head

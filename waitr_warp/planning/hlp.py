@@ -18,7 +18,7 @@ HLP need not be safe (WAITR's guarantees do not depend on it). Two planners, as 
   the first that connects) and recover from stalls (a detour around the route node ahead, or a
   target inside the goal region): the planner's reachable sets need 3-5 cm more than the arm's
   own clearance, and a path 2 cm from an obstacle leads it into certified plans that stop moving
-  (benchmarks/notes/goals_gb_hlp.md). Edges pruned at a margin m >= the roadmap's margin m0 keep
+  (docs/goals_gb_hlp.md). Edges pruned at a margin m >= the roadmap's margin m0 keep
   clearance > m - m0 >= 0 between their samples (the samples are at most 2 m0 of body motion apart).
   Typical (Gen3, 1000 nodes, 10-obstacle worlds of worlds.py): roadmap 2-5 s once per process,
   0.1-0.5 s per world; paths of 3-8 vertices, 5-12 rad (about 1.6 x the straight-line length, whose

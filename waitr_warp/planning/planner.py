@@ -303,7 +303,7 @@ IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-5), ("constr_viol
                  ("mu_strategy", "adaptive"))
 #: IPOPT's hessian_approximation per planner ``hessian`` setting: "cost" (exact mode fed the cost's
 #: Hessian, :meth:`_NLP.hessian`; 1.5-2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
-#: at these sizes: benchmarks/notes/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
+#: at these sizes: docs/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
 HESSIANS = {"cost": "exact", "lbfgs": "limited-memory"}
 assert tuple(HESSIANS) == AC.HESSIAN_MODES  # one list of the settings (api_checks checks TrialConfig by it)
 

@@ -29,7 +29,7 @@ OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv"
 #: A.key[t, s, m] either way (Warp arrays carry their strides): every result is bitwise the same.
 #: "auto" (the default) picks "interleaved" on a CUDA device and "thread" on the CPU: measured on an
 #: H200, interleaved is 1.7-1.8x faster (batch of 100 worlds 25.3 vs 44.0 ms), on one CPU core
-#: thread-major is faster (benchmarks/notes/batch_planning.md).
+#: thread-major is faster (docs/batch_planning.md).
 LAYOUTS = ("thread", "interleaved")
 
 

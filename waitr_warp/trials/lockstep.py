@@ -21,7 +21,7 @@ have). Results per trial are identical to the one-trial driver's as long as no t
 
 Workers: :func:`run_lockstep_study` splits the trials over ``workers`` processes, each a lockstep
 driver of its share (cyipopt holds the GIL during a solve and the per-step tracker is Python, so
-threads would not run in parallel; see benchmarks/notes/lockstep.md).
+threads would not run in parallel; see docs/lockstep.md).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ LOCKSTEP_PLANNERS = ("waitr", "armour")
 #: simulators of run_lockstep (see there)
 SIMS = ("mujoco", "mujoco_warp", "mujoco_loop")
 #: a batch is rebuilt for its live worlds once at most this fraction of it is still live (1.0: whenever
-#: a trial ends). Measured (benchmarks/notes/lockstep.md): a rebuild costs 6-31 ms, while planning 1 live
+#: a trial ends). Measured (docs/lockstep.md): a rebuild costs 6-31 ms, while planning 1 live
 #: world of 6 through the mask costs 333 ms against 105 ms in a rebuilt batch of 1 (the sets of every
 #: world are still computed), so the default rebuilds at once.
 REBUILD_FRACTION = 1.0

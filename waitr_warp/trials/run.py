@@ -75,7 +75,7 @@ class TrialConfig:
         error_layer: the tracking errors in the PZ-RNEA: "off" (independent radii), "er" or "box"
             (the dense affine error layer, (e, r) or (e, e_dot) factors; see
             :func:`waitr_warp.reachability.reach.make_data`): "er" with nmono 10 certifies V_M = 0.015
-            with the authors' k range (benchmarks/notes/error_factors.md).
+            with the authors' k range (docs/error_factors.md).
         hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.planner.HESSIANS).
     """
 
