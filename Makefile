@@ -5,21 +5,28 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
 
 .PHONY: study test bench clean upgrade-deps
 
 # constraints.txt pins every package to the versions the suite was last run with, so a new
 # release upstream cannot change a fresh install; `make upgrade-deps` moves the pins.
+# $(STAMP): the package and what it needs to run (make study); $(TEST_STAMP): also the test and ray
+# extras (make test: the suite runs the Ray backend too).
 $(STAMP): pyproject.toml constraints.txt
 	test -d $(VENV) || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q "pip==26.3.1"
 	$(BIN)/pip install -q -c constraints.txt -e .
 	touch $(STAMP)
 
+$(TEST_STAMP): $(STAMP)
+	$(BIN)/pip install -q -c constraints.txt -e ".[test,ray]"
+	touch $(TEST_STAMP)
+
 study: $(STAMP)
 	$(BIN)/waitr study --worlds scenarios/main --methods waitr+sl,waitr+graph,armour+graph,not+graph --workers 2 --out runs/study
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
@@ -34,8 +41,8 @@ upgrade-deps:
 	rm -rf $(VENV)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e .
+	$(BIN)/pip install -q -e ".[test,ray]"
 	$(BIN)/python -m pytest -q
 	( sed -n '1,2p' constraints.txt; $(BIN)/pip freeze --exclude-editable ) > constraints.txt.new
 	mv constraints.txt.new constraints.txt
-	touch $(STAMP)
+	touch $(STAMP) $(TEST_STAMP)

@@ -423,6 +423,8 @@ def study(
                              "use --driver lockstep (or leave --solver-procs at 0)")
         if driver == "lockstep" and backend == "ray":
             raise InputError(C.CLI, "--driver", driver, "the Ray backend runs one trial per task: use --driver process")
+        if backend == "ray":
+            S.import_ray()  # a missing Ray (the ray extra) fails here, before any world loads
         if sim not in ("auto", "mujoco", "mujoco_warp"):
             raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
         C.int_range("--workers", workers, 1, C.MAX_WORKERS)

@@ -518,6 +518,20 @@ def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int
     return specs
 
 
+#: the one line a missing Ray gives (Ray is an optional dependency: ``pip install waitr_warp[ray]``)
+RAY_MISSING = "--backend ray needs the ray extra: pip install waitr_warp[ray]"
+
+
+def import_ray():
+    """The ``ray`` module, imported only where ``--backend ray`` is used; a missing Ray is a
+    :class:`WaitrError` naming the extra that installs it."""
+    try:
+        import ray
+    except ImportError as e:
+        raise WaitrError(RAY_MISSING) from e
+    return ray
+
+
 def connect_ray(address: str | None = None, num_cpus: int | None = None) -> str:
     """Join the Ray cluster at ``address`` (or ``RAY_ADDRESS``), or start a local one; returns its GCS address.
 
@@ -527,7 +541,7 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> str:
     ``RAY_AUTH_MODE`` is never changed here, since Ray reads it once at ``import ray``. A local
     cluster starts without the dashboard. A driver that already called ``ray.init`` is kept.
     """
-    import ray
+    ray = import_ray()
 
     if not ray.is_initialized():
         address = address or os.environ.get("RAY_ADDRESS") or None
@@ -577,8 +591,7 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
     if progress:
         progress(done, len(specs), None)
     if backend == "ray":
-        import ray
-
+        ray = import_ray()
         connect_ray()
         remote = ray.remote(trial_fn)
         pending = {remote.remote(s): s for s in todo}
