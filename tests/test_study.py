@@ -248,7 +248,7 @@ def test_resume_after_kill(tmp_path):
 
 
 def test_ray_backend_agrees_with_local(local_study, tmp_path, monkeypatch):
-    import ray  # a declared dependency (pyproject): no skip when it is missing
+    import ray  # the ray extra, which make test installs: no skip when it is missing
 
     _, _, results = local_study
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
