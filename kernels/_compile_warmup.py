@@ -7,6 +7,9 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.kernel
-def warmup(x: wp.array(dtype=wp.float64)):
+def warmup(
+    # Data out:
+    x: wp.array(dtype=wp.float64),
+):
     i = wp.tid()
     x[i] = x[i] + wp.float64(1.0)

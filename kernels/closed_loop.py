@@ -145,7 +145,10 @@ class LoopData:
 
 
 @wp.kernel
-def segment_reset_kernel(d: LoopData):
+def segment_reset_kernel(
+    # Data out: LoopData (its per-segment results are cleared)
+    d: LoopData,
+):
     """Clear the per-segment results of every world (dim nworld)."""
     w = wp.tid()
     for i in range(N_FIXED):
@@ -175,6 +178,7 @@ def segment_reset_kernel(d: LoopData):
 
 @wp.kernel
 def controller_kernel(
+    # Model: LoopData, which also carries the loop's state, scratch and results (written here)
     d: LoopData,
     # Data in:
     qpos: wp.array2d(dtype=float),
@@ -234,6 +238,7 @@ def controller_kernel(
 
 @wp.kernel
 def contact_kernel(
+    # Model: LoopData, which also carries the loop's state, scratch and results (written here)
     d: LoopData,
     # Data in:
     nacon: wp.array(dtype=int),
@@ -278,6 +283,7 @@ def _event(d: LoopData, w: int, kind: int, k: f64, t: f64, value: f64, aux: int,
 
 @wp.kernel
 def monitor_kernel(
+    # Model: LoopData, which also carries the loop's state, scratch and results (written here)
     d: LoopData,
     # Data in:
     qpos: wp.array2d(dtype=float),
@@ -440,8 +446,16 @@ def monitor_kernel(
 
 
 @wp.kernel
-def pack_kernel(d: LoopData, qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float),
-                overflow: wp.array(dtype=int), out: wp.array2d(dtype=f64)):
+def pack_kernel(
+    # Model: LoopData, which also carries the loop's state, scratch and results (written here)
+    d: LoopData,
+    # Data in:
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+    overflow: wp.array(dtype=int),
+    # Data out:
+    out: wp.array2d(dtype=f64),
+):
     """Every per-world result of the segment into one row of ``out`` (dim nworld)."""
     w = wp.tid()
     n = d.q.shape[1]
@@ -467,7 +481,11 @@ def pack_kernel(d: LoopData, qpos: wp.array2d(dtype=float), qvel: wp.array2d(dty
 
 
 @wp.kernel
-def countdown_kernel(remaining: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32)):
+def countdown_kernel(
+    # Data out:
+    remaining: wp.array(dtype=wp.int32),
+    cond: wp.array(dtype=wp.int32),
+):
     """One step done (dim 1): the condition of a device-side step loop (wp.capture_while)."""
     r = remaining[0] - 1
     remaining[0] = r

@@ -40,7 +40,10 @@ class MeasureData:
 
 
 @wp.kernel
-def measure_kernel(d: MeasureData):
+def measure_kernel(
+    # Data out: MeasureData (MjData's arrays and the limits in, the measurements out)
+    d: MeasureData,
+):
     site = d.idx[0]
     ob = d.idx[1]
     R = d.site_xmat[site]

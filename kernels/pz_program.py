@@ -21,7 +21,12 @@ OP_ADD_RAD = wp.constant(8)
 
 
 @wp.kernel
-def run_program(A: Arena, ops: wp.array2d(dtype=wp.int32), fp: wp.array2d(dtype=wp.float64)):
+def run_program(
+    # Data in: the arena is also written (the program's output slots)
+    A: Arena,
+    ops: wp.array2d(dtype=wp.int32),
+    fp: wp.array2d(dtype=wp.float64),
+):
     """Execute ``ops`` (n_ops, 7: code, out, a, b, c, d, e) with float parameters ``fp`` (n_ops, 9)."""
     t = wp.tid()
     for p in range(ops.shape[0]):
@@ -53,9 +58,16 @@ def run_program(A: Arena, ops: wp.array2d(dtype=wp.int32), fp: wp.array2d(dtype=
 
 
 @wp.kernel
-def slice_slots(A: Arena, slots: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float64),
-                val: wp.array2d(dtype=vec9d), rad: wp.array2d(dtype=vec9d),
-                grad: wp.array3d(dtype=vec9d)):
+def slice_slots(
+    # Data in:
+    A: Arena,
+    slots: wp.array(dtype=wp.int32),
+    x: wp.array(dtype=wp.float64),
+    # Data out:
+    val: wp.array2d(dtype=vec9d),
+    rad: wp.array2d(dtype=vec9d),
+    grad: wp.array3d(dtype=vec9d),
+):
     """Slice PZs at factors x: val/rad (n_t, n_s) and d val / d x (n_t, n_s, nf) of the polynomial
     part. Thread (t, i). ``rad`` is everything the slot leaves unresolved at x, per component: the
     independent radius, the dense error part's sup over the error factors (sum_i |G_i(x)|) and the
@@ -79,8 +91,14 @@ def slice_slots(A: Arena, slots: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.
 
 
 @wp.kernel
-def bound_slots(A: Arena, slots: wp.array(dtype=wp.int32), lo: wp.array2d(dtype=vec9d),
-                hi: wp.array2d(dtype=vec9d)):
+def bound_slots(
+    # Data in:
+    A: Arena,
+    slots: wp.array(dtype=wp.int32),
+    # Data out:
+    lo: wp.array2d(dtype=vec9d),
+    hi: wp.array2d(dtype=vec9d),
+):
     """inf/sup over the whole factor box of the PZs in ``slots``, (n_t, n_s). Thread (t, i)."""
     t, i = wp.tid()
     s = slots[i]

@@ -384,7 +384,10 @@ class StepData:
 
 
 @wp.kernel
-def robust_step_kernel(d: StepData):
+def robust_step_kernel(
+    # Data out: StepData (the controller's model, its inputs and its outputs in one struct)
+    d: StepData,
+):
     """One controller step (kernels.robust.robust_law) on the buffers of one FastRobustController."""
     robust_law(d.joint_R, d.joint_p, d.theta0, d.box, d.armature, d.cont, d.prm, d.beta, d.q, d.qd, d.q_d, d.qd_d,
                d.qdd_d, d.RW, d.PW, d.A, d.W, d.WA, d.WD, d.Jv, d.Jw, d.Y, d.e, d.e_dot, d.r, d.qd_a, d.qdd_a, d.u,

@@ -23,7 +23,12 @@ def quat_wxyz_to_mat(q: wp.quat) -> wp.mat33:
 
 
 @wp.kernel
-def quat_to_mat_kernel(quat: wp.array2d(dtype=wp.quat), mat: wp.array2d(dtype=wp.mat33)):
+def quat_to_mat_kernel(
+    # Data in:
+    quat: wp.array2d(dtype=wp.quat),
+    # Data out:
+    mat: wp.array2d(dtype=wp.mat33),
+):
     """mat[w, i] = R(quat[w, i]) (dim (nworld, n))."""
     w, i = wp.tid()
     mat[w, i] = quat_wxyz_to_mat(quat[w, i])
