@@ -34,7 +34,7 @@ def main():
     from waitr_warp.armtd.planner import ArmtdPlanner
     from waitr_warp.armtd.run import run_trial
     from waitr_warp.armtd.scene import random_scene
-    from waitr_warp.planning.hlp import wrap_diff
+    from waitr_warp.model.joint_space import wrap_diff
 
     kw = {}
     for item in filter(None, a.planner.split(",")):

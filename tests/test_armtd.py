@@ -354,7 +354,7 @@ def test_authors_style_scenes_follow_their_rules(tmp_path):
 
     from waitr_warp.armtd import scene as S
     from waitr_warp.cli import app
-    from waitr_warp.planning.hlp import wrap_diff
+    from waitr_warp.model.joint_space import wrap_diff
 
     lo, hi = S.AUTHORS_CENTRES
     fixed = [(np.array(c), np.array(sz)) for _, c, sz in S.AUTHORS_FIXED]

@@ -10,7 +10,7 @@ from waitr_warp.armtd import geometry as G
 from waitr_warp.armtd import model as M
 from waitr_warp.armtd import rrt as R
 from waitr_warp.errors import InputError
-from waitr_warp.planning.hlp import wrap_diff
+from waitr_warp.model.joint_space import wrap_diff
 
 START = np.array([0.8, 0, 0, 0, 0, 0, 0.0])
 GOAL = np.array([-0.8, 0, 0, 0, 0, 0, 0.0])

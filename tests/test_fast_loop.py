@@ -15,7 +15,8 @@ from waitr_warp.planning.certify import plan_reference
 from waitr_warp.tracking.control import RobustController, run_robust_tracking, sigma_m_lower_bound
 from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.trials.run import TrialConfig, run_trial, wrap_diff
+from waitr_warp.model.joint_space import wrap_diff
+from waitr_warp.trials.run import TrialConfig, run_trial
 from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec, load_scenario
 from waitr_warp.sim.configs import HOME_LEVEL
 from waitr_warp.sim.world import SimWorld
@@ -98,7 +99,7 @@ def test_plan_mode_matches_plan_reference(arm, iv, settings, rng):
             close(fast.q_d, q_d, "q_d", rtol=1e-12)
             close(fast.qd_d, qd_d, "qd_d", rtol=1e-12)
             close(fast.qdd_d, qdd_d, "qdd_d", rtol=1e-12)
-            e = np.abs(wrap_diff(q_d, q, cont)).max()
+            e = np.abs(wrap_diff(q_d - q, cont)).max()
             assert abs(fast.sc[S_E] - e) <= 1e-12 and abs(fast.sc[S_ED] - np.abs(qd_d - qd).max()) <= 1e-12
             assert fast.sc[S_FINITE] == 1.0
             close(u, ref_ctrl.step(q, qd, q_d, qd_d, qdd_d)[0], "u")

@@ -31,7 +31,8 @@ from waitr_warp.planning.certify import plan_reference
 from waitr_warp.tracking.control import RobustController, theta_of
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
 from waitr_warp.model.mjcf import world_mjcf
-from waitr_warp.trials.run import PlanTracker, wrap_diff
+from waitr_warp.model.joint_space import wrap_diff
+from waitr_warp.trials.run import PlanTracker
 from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.sim.batch import BatchSim, pad_obstacles
 from waitr_warp.sim.monitor import SLIP_THRESHOLD, TrialMonitor
@@ -203,7 +204,7 @@ def test_gpu_loop_controller_matches_reference(arm, device):
             sc = out["sc"][i]
             assert abs(sc[S_VSUP] - info["V_sup"]) <= 1e-9 * abs(info["V_sup"])
             assert abs(sc[S_VNOM] - info["V_nominal"]) <= 1e-9 * abs(info["V_nominal"])
-            assert abs(sc[S_E] - np.abs(wrap_diff(des[i][0], q, cont)).max()) <= 1e-12
+            assert abs(sc[S_E] - np.abs(wrap_diff(des[i][0] - q, cont)).max()) <= 1e-12
             assert abs(sc[S_ED] - np.abs(des[i][1] - qd).max()) <= 1e-12
             v_true = ref.lyapunov(info, theta_of(params[i]))
             assert abs(out["res"][i, trk.K.O_MAX_V] - v_true / sets[i].V_M) <= 1e-9 * max(1.0, v_true / sets[i].V_M)

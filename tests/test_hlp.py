@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp.scenes import geometry
+from waitr_warp.scenes import geometry, geometry_batch
 
 from waitr_warp.planning import hlp
 from waitr_warp.scenes.scenario import make_world
@@ -46,9 +46,9 @@ def _dense(path, cont, step=0.01):
 
 def test_batched_kinematics_and_clearance_match_geometry(arm, worlds, rng):
     Q = rng.uniform(-math.pi, math.pi, (60, 7))
-    R, p = hlp.batch_link_frames(arm, Q)
-    b = hlp.batch_bodies(arm, Q)
-    tilt = hlp.batch_tilt(arm, Q)
+    R, p = geometry_batch.batch_link_frames(arm, Q)
+    b = geometry_batch.batch_bodies(arm, Q)
+    tilt = geometry_batch.batch_tilt(arm, Q)
     for i, q in enumerate(Q):
         R0, p0 = geometry.link_poses(arm, q)
         assert np.allclose(R[i], R0, atol=1e-12) and np.allclose(p[i], p0, atol=1e-12)
@@ -66,7 +66,7 @@ def test_batched_kinematics_and_clearance_match_geometry(arm, worlds, rng):
     s = np.linspace(0, 1, 80)
     Q2 = w.q_start + s[:, None] * hlp.wrap_diff(w.q_goal - w.q_start, hlp.continuous_mask(arm))
     for margin in (0.0, 0.02):
-        ok = hlp._clear(hlp.batch_bodies(arm, Q2), lo, hi, margin)
+        ok = geometry_batch.bodies_clear(geometry_batch.batch_bodies(arm, Q2), lo, hi, margin)
         ref = np.array([not geometry.in_collision(arm, q, w.obstacles, margin) for q in Q2])
         assert np.array_equal(ok, ref)
     assert not ok.all() and ok.any()           # the straight line of this world hits an obstacle
@@ -74,16 +74,16 @@ def test_batched_kinematics_and_clearance_match_geometry(arm, worlds, rng):
 
 def test_reach_bounds_bound_point_motion(arm, rng):
     """Body points move no more than sum_i |dq_i| rho_i (the Lipschitz bound behind the edge checks)."""
-    rho = hlp._reach_bounds(arm)
+    rho = geometry_batch.reach_bounds(arm)
     for _ in range(200):
         q = rng.uniform(-math.pi, math.pi, 7)
         dq = rng.normal(0, 1, 7) * 1e-4
         pts = []
         for x in (q, q + dq):
-            b = hlp.batch_bodies(arm, x[None])
+            b = geometry_batch.batch_bodies(arm, x[None])
             c = [b.cap_a[0], b.cap_b[0]]
             for k in range(2):
-                c.append(b.box_c[0, k] + (hlp._UNIT * b.box_half[k]) @ b.box_R[0, k].T)
+                c.append(b.box_c[0, k] + (geometry.UNIT_CORNERS * b.box_half[k]) @ b.box_R[0, k].T)
             pts.append(np.concatenate(c))
         assert np.linalg.norm(pts[1] - pts[0], axis=1).max() <= np.abs(dq) @ rho * (1 + 1e-6)
 
@@ -189,7 +189,7 @@ def test_roadmap_deterministic_per_seed(arm):
     assert np.array_equal(a.nodes, b.nodes) and np.array_equal(a.edges, b.edges)
     assert np.array_equal(a.edge_lo, b.edge_lo) and np.array_equal(a.nseg, b.nseg)
     assert not np.array_equal(a.nodes, c.nodes)
-    assert np.all(hlp.batch_tilt(arm, a.nodes) < 1e-6)
+    assert np.all(geometry_batch.batch_tilt(arm, a.nodes) < 1e-6)
     assert all(geometry.min_height(arm, q) >= 0.0 for q in a.nodes[:50])
     # cache: same object for the same options
     assert hlp.build_roadmap(arm, n_nodes=200, seed=3) is hlp.build_roadmap(arm, n_nodes=200, seed=3)
@@ -247,9 +247,8 @@ def test_world_pruning_is_cheap_with_a_cached_roadmap(graphs):
 
 
 def test_make_hlp(arm, worlds):
-    import dataclasses
     w = worlds[0]
-    sl = hlp.make_hlp(w)
-    assert isinstance(sl, hlp.StraightLineHLP)
-    w2 = dataclasses.replace(w, planner=dataclasses.replace(w.planner, hlp="graph"))
-    assert isinstance(hlp.make_hlp(w2), hlp.GraphHLP)
+    assert isinstance(hlp.make_hlp("sl", w), hlp.StraightLineHLP)
+    assert isinstance(hlp.make_hlp("graph", w), hlp.GraphHLP)
+    with pytest.raises(ValueError):
+        hlp.make_hlp("straight_line", w)

@@ -17,10 +17,9 @@ from waitr_warp.scenes import geometry
 
 from waitr_warp.planning import hlp
 
-from waitr_warp.trials import run
 from waitr_warp.scenes.worlds import generate_world
 
-SCHEDULE = run.GRAPH_RECEDING["margins"]
+SCHEDULE = hlp.GRAPH_RECEDING["margins"]
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +140,7 @@ def test_goal_region_target_clears_the_obstacles_inside_the_goal_region(arm, wor
 
 def test_receding_trials_use_the_schedule_and_recovery(worlds):
     w = worlds[0]
-    g = run.make_hlp("graph", w, receding=True)
-    assert g.margins == tuple(sorted(SCHEDULE, reverse=True)) and g.stall_patience == run.GRAPH_RECEDING["stall_patience"]
-    plain = run.make_hlp("graph", w)                       # NoT's reactive trials: the plain roadmap
+    g = hlp.make_hlp("graph", w, receding=True)
+    assert g.margins == tuple(sorted(SCHEDULE, reverse=True)) and g.stall_patience == hlp.GRAPH_RECEDING["stall_patience"]
+    plain = hlp.make_hlp("graph", w)                       # NoT's reactive trials: the plain roadmap
     assert plain.margins == (plain.margin,) and plain.stall_patience is None

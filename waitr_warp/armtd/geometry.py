@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from waitr_warp.planning.hlp import batch_link_frames
+from waitr_warp.scenes.geometry_batch import batch_link_frames
 
 #: clearance [m] of start and goal that the RRT high-level planner demands (``RrtOptions.margin``'s default,
 #: octagonal prisms) and that the scene generator (``armtd.scene.random_scene``) guarantees, so that every
@@ -21,7 +21,7 @@ CLEARANCE = 0.02
 def prisms(arm, volumes, Q, turn: float = 0.0, frames=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World oriented boxes of the volumes' prisms at configurations Q (N, n_q), each prism turned by
     ``turn`` [rad] about its cylinder's axis (any turn still contains the cylinder). ``frames``: the
-    (R, p) of hlp.batch_link_frames(arm, Q) when already computed.
+    (R, p) of geometry_batch.batch_link_frames(arm, Q) when already computed.
 
     Returns centres (N, n_v, 3) [m], axes (N, n_v, 3, 3) (unit columns) and half sizes (n_v, 3) [m].
     """

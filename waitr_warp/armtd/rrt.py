@@ -28,7 +28,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from waitr_warp.errors import InputError
-from waitr_warp.planning.hlp import wrap_diff
+from waitr_warp.model.joint_space import wrap_diff
 from .geometry import CLEARANCE, config_checks
 
 

@@ -20,7 +20,7 @@ import time
 import mujoco
 import numpy as np
 
-from waitr_warp.planning.hlp import wrap_diff
+from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.mjcf import world_mjcf
 from . import trajectory as T
 from .planner import ArmtdPlanner

@@ -261,7 +261,7 @@ def _authors_scene(index: int, seed: int) -> Scene:
     """Scene ``index`` of ``seed`` under the authors' generator's rules (module docstring): obstacles
     are the random boxes followed by the four of :data:`AUTHORS_FIXED`."""
     from .model import fetch_arm, load_volumes
-    from waitr_warp.planning.hlp import wrap_diff
+    from waitr_warp.model.joint_space import wrap_diff
 
     arm = fetch_arm(AUTHORS_RADIUS)
     vols, pairs = load_volumes(arm)

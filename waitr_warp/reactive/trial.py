@@ -1,6 +1,6 @@
 """NoT on a study world (the ``not+graph`` / ``not+sl`` methods of ``waitr study``): one trial record.
 
-The controller tracks the waypoints the high-level planner gives (:func:`waitr_warp.trials.run.make_hlp`),
+The controller tracks the waypoints the high-level planner gives (:func:`waitr_warp.planning.hlp.make_hlp`),
 with the carried object, in the same MuJoCo world, true parameters and monitor as a WAITR trial
 (:func:`waitr_warp.trials.run.trial_process`); the record has the same fields. NoT has no certificate: a
 trial's violations are only what the physics shows (slip, tip, lift-off, collisions with the
@@ -29,7 +29,9 @@ import numpy as np
 import pinocchio as pin
 
 from waitr_warp.trials.protocol import final_outcome
-from waitr_warp.trials.run import TrialConfig, TrialFault, _stats, make_hlp, resolve_protocol, sim_fault, wrap_diff
+from waitr_warp.model.joint_space import wrap_diff
+from waitr_warp.planning.hlp import make_hlp
+from waitr_warp.trials.run import TrialConfig, TrialFault, _stats, resolve_protocol, sim_fault
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
 from waitr_warp.model.uncertainty import sample_params
@@ -175,9 +177,9 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
             t0 = time.perf_counter()
             q_a = ref.end
             w = hlp.waypoint(q_a, world.q_goal)
-            w = q_a + wrap_diff(w, q_a, cont)
-            if np.abs(wrap_diff(world.q_goal, w, cont)).max() <= tol:
-                w = q_a + wrap_diff(world.q_goal, q_a, cont)  # the last segment ends on the goal itself
+            w = q_a + wrap_diff(w - q_a, cont)
+            if np.abs(wrap_diff(world.q_goal - w, cont)).max() <= tol:
+                w = q_a + wrap_diff(world.q_goal - q_a, cont)  # the last segment ends on the goal itself
                 reached = True
             ref.append(w, segment_duration(model, ref, q_a, w))
             plan_times.append(time.perf_counter() - t0)
@@ -195,7 +197,7 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
                 if not np.all(np.isfinite(tau)):
                     raise TrialFault("controller_nonfinite", rep.time, f"torque {tau.tolist()} at q {rep.q.tolist()}")
                 q_r, qd_r, _ = ref.joint(rep.time)
-                max_e = max(max_e, float(np.abs(wrap_diff(q_r, rep.q, cont)).max()))
+                max_e = max(max_e, float(np.abs(wrap_diff(q_r - rep.q, cont)).max()))
                 max_ed = max(max_ed, float(np.abs(qd_r - rep.qd).max()))
                 try:
                     sim.step(tau)
@@ -221,7 +223,7 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
         error = {"kind": f.kind, "time": f.time, "detail": f.detail}
         stop_reason = f"{f.kind} at t = {f.time:.4f} s: {f.detail}"
     violations = [{"kind": e.kind, "time": e.time, "detail": e.detail} for e in monitor.events.values()]
-    goal_dist = float(np.abs(wrap_diff(last.q, world.q_goal, cont)).max())
+    goal_dist = float(np.abs(wrap_diff(last.q - world.q_goal, cont)).max())
     if outcome == "goal" and goal_dist > tol:  # the arm did not get there (tracking error)
         outcome, stop_reason = "iteration_limit", f"path ended {goal_dist:.3g} rad from the goal (tolerance {tol:.3g})"
     outcome, stop_reason = final_outcome(outcome, stop_reason, violations, error)

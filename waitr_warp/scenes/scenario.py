@@ -122,7 +122,8 @@ class PlannerSettings:
             (None: the protocol's value for the high-level planner).
         goal_tolerance: a trial reaches its goal when every joint is within this of q_goal
             (continuous joints wrapped) at rest [rad]; the protocol's pi/30 by default.
-        hlp: high-level planner giving waypoints: "straight_line" (SL-HLP) or "graph" (GB-HLP).
+        hlp: high-level planner giving waypoints: "sl" (straight line, SL-HLP) or "graph" (GB-HLP);
+            a file's ``hlp = "straight_line"`` reads as "sl".
     """
 
     t_plan: float = 1.0
@@ -132,7 +133,7 @@ class PlannerSettings:
     max_iterations: int | None = None
     max_failures: int | None = None
     goal_tolerance: float = GOAL_TOLERANCE
-    hlp: str = "straight_line"
+    hlp: str = "sl"
 
     @property
     def dt(self) -> float:
@@ -140,7 +141,8 @@ class PlannerSettings:
         return self.t_final / self.n_intervals
 
 
-HLP_KINDS = ("straight_line", "graph")
+HLP_KINDS = ("sl", "graph")
+HLP_ALIASES = {"straight_line": "sl"}  # the scenario files' long spelling of "sl"
 
 
 @dataclass(frozen=True)
@@ -422,6 +424,7 @@ def _planner(r: _Reader, d, n_q) -> PlannerSettings:
     t = r.table(d, "planner", _PLANNER_KEYS)
     b = PlannerSettings()
     hlp = t.get("hlp", b.hlp)
+    hlp = HLP_ALIASES.get(hlp, hlp) if isinstance(hlp, str) else hlp
     if hlp not in HLP_KINDS:
         raise r.err("planner.hlp", hlp, f"expected one of {', '.join(HLP_KINDS)}")
     kr = b.k_range if "k_range" not in t else tuple(

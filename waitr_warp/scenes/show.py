@@ -129,7 +129,7 @@ def render_mujoco(w: World, width: int = 640, height: int = 480) -> np.ndarray:
 
 
 def _box_faces(R, p, half):
-    corners = p + (geometry._UNIT_CORNERS * half) @ np.asarray(R).T
+    corners = p + (geometry.UNIT_CORNERS * half) @ np.asarray(R).T
     idx = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
     return [[corners[i] for i in f] for f in idx]
 
@@ -268,7 +268,7 @@ def _fetch_parts(scene):
 
 def fetch_segments(arm, vols, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World end points a, b (n_v, 3) [m] and radii (n_v,) [m] of ARMTD's link cylinders at q."""
-    from waitr_warp.planning.hlp import batch_link_frames
+    from waitr_warp.scenes.geometry_batch import batch_link_frames
 
     Rf, pf = batch_link_frames(arm, np.asarray(q, float)[None])
     a = np.array([pf[0, v.frame] + Rf[0, v.frame] @ v.a for v in vols])

@@ -38,6 +38,8 @@ from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
 from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.planning.hlp import make_hlp
+from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.trials.protocol import final_outcome
 from waitr_warp.reference.reach import desired_state
 from waitr_warp.sim.monitor import TrialMonitor
@@ -48,12 +50,6 @@ OUTCOMES = ("goal", "safe_stop", "violation", "error")
 ERROR_KINDS = ("sim_diverged", "controller_nonfinite", "exception", "worker_crashed", "trial_timeout")
 VIOLATION_KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit",
                    "tracking_bound")
-
-
-def wrap_diff(a, b, continuous):
-    """a - b with continuous joints wrapped to (-pi, pi]."""
-    d = np.asarray(a, float) - np.asarray(b, float)
-    return np.where(continuous, (d + np.pi) % (2 * np.pi) - np.pi, d)
 
 
 @dataclass
@@ -147,22 +143,6 @@ def _failed_plan(status: str, reason: str):
     from waitr_warp.planning.planner import PlanResult
 
     return PlanResult(k=None, status=status, reason=reason)
-
-
-GRAPH_RECEDING = {"margins": (0.07, 0.05, 0.035, 0.02), "stall_patience": 10}
-"""GraphHLP options of the receding-horizon trials (WAITR, ARMOUR): a clearance schedule the
-reachable sets can follow, and stall recovery (see :class:`waitr_warp.planning.hlp.GraphHLP`)."""
-
-
-def make_hlp(kind: str, world, receding: bool = False):
-    """The trial's HLP: "sl" or "graph"; ``receding`` (the WAITR/ARMOUR trials) adds GRAPH_RECEDING."""
-    from waitr_warp.planning import hlp
-
-    if kind == "sl":
-        return hlp.StraightLineHLP()
-    if kind == "graph":
-        return hlp.GraphHLP(world, **(GRAPH_RECEDING if receding else {}))
-    raise ValueError(f"unknown high-level planner {kind!r} (sl or graph)")
 
 
 def make_controller(world, params, V_M, reference: bool = False):
@@ -273,7 +253,7 @@ class PlanTracker:
             rep = self.rep
             q_d, qd_d, qdd_d = ref(rep.time - t0)
             q, qd = rep.q, rep.qd
-            ew = wrap_diff(q_d, q, cont)
+            ew = wrap_diff(q_d - q, cont)
             e = np.abs(ew).max()
             ed = np.abs(qd_d - qd).max()
             rr = np.abs(qd_d - qd + self.K_r * ew).max()
@@ -469,7 +449,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
             q_now = q_from[0]
             waypoint = hlp.waypoint(q_now, world.q_goal)
             # unwrap the waypoint of continuous joints next to the current configuration
-            waypoint = q_now + wrap_diff(waypoint, q_now, cont)
+            waypoint = q_now + wrap_diff(waypoint - q_now, cont)
             res = yield PlanRequest(*q_from, waypoint)
             iterations += 1
             plan_times.append(res.times.get("total", 0.0))
@@ -482,7 +462,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
                 failures = 0
                 state, k_cur = tuple(np.array(x) for x in q_from), res.k
                 q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
-                if np.abs(wrap_diff(q_end, world.q_goal, cont)).max() <= tol:
+                if np.abs(wrap_diff(q_end - world.q_goal, cont)).max() <= tol:
                     yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
                     outcome = "goal"
                     break
@@ -526,7 +506,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
         "eps_p": eps_p, "eps_v": eps_v, "controller": trk.controller_kind,
-        "goal_distance_rad": float(np.abs(wrap_diff(q_final, world.q_goal, cont)).max())
+        "goal_distance_rad": float(np.abs(wrap_diff(q_final - world.q_goal, cont)).max())
         if q_final is not None else float("nan"),
         "final_speed_rad_s": float(np.abs(last.qd).max()) if q_final is not None else float("nan"),
         "protocol": proto,
