@@ -24,7 +24,7 @@ import warp as wp
 from conftest import DEVICES, HAS_CUDA
 
 from waitr_warp.api import Engine, EngineBatch
-from waitr_warp.bench import desired_batch3
+from waitr_warp.bench import desired_q_qd_qdd
 from waitr_warp.errors import InputError
 from waitr_warp.kernels import constraints as kcon
 from waitr_warp.kernels import layout as L
@@ -161,7 +161,7 @@ def _samples(eng, world, rng, k, n_per, layer):
     else:  # the box |e_dot| <= eps_v
         ed = x[:, 7:] * m.eps_v
     K = np.broadcast_to(k, (i.size, 7))
-    q_d, qd_d, qdd_d = desired_batch3(world.q_start, np.zeros(7), np.zeros(7), m.kr_np, K, t, m.t_f)
+    q_d, qd_d, qdd_d = desired_q_qd_qdd(world.q_start, np.zeros(7), np.zeros(7), m.kr_np, K, t, m.t_f)
     q, qd, qd_a, qdd_a = q_d - e, qd_d - ed, qd_d + m.k_r * e, qdd_d + m.k_r * ed
     iv = world.intervals
     pool = [sample_params(iv, rng) for _ in range(20)] + [vertex_params(iv, rng) for _ in range(20)]

@@ -70,7 +70,7 @@ def test_desired_batch_matches_reference():
     kr = np.full(7, np.pi / 72)
     k = rng.uniform(-1, 1, (5, 7))
     t = rng.uniform(0, 2.0, 5)
-    q, qd = bench.desired_batch(q0, qd0, qdd0, kr, k, t, 2.0)
+    q, qd = bench.desired_q_qd(q0, qd0, qdd0, kr, k, t, 2.0)
     for i in range(5):
         qr, qdr, _ = desired_state(q0, qd0, qdd0, kr, k[i], t[i], 2.0)
         np.testing.assert_allclose(q[i], qr, atol=1e-12)

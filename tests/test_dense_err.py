@@ -15,7 +15,7 @@ from conftest import assert_slices_match_host_and_fd, sample_error_points
 
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, make_arena, read_arena
-from waitr_warp.bench import LEVEL_TRAY_Q0, desired_batch3, tracked_state
+from waitr_warp.bench import LEVEL_TRAY_Q0, desired_q_qd_qdd, tracked_state
 from waitr_warp.model.dynamics import contact_constraints, passivity_rnea_batch
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
@@ -37,7 +37,7 @@ def _truth(arm, iv, m, rng, n, n_t, start, mode):
     i, t, k, x = sample_error_points(m, rng, n, n_t)
     e = x[:, :7] * m.eps_p
     ed = x[:, 7:] * m.eps_v if mode == "box" else x[:, 7:] * m.k_r * m.eps_p - m.k_r * e
-    q_d, qd_d, qdd_d = desired_batch3(*start, m.kr_np, k, t, m.t_f)
+    q_d, qd_d, qdd_d = desired_q_qd_qdd(*start, m.kr_np, k, t, m.t_f)
     args = tracked_state(m, q_d, qd_d, qdd_d, e, ed)
     pool = [sample_params(iv, rng) for _ in range(50)] + [vertex_params(iv, rng) for _ in range(50)]
     pick = rng.integers(0, len(pool), size=n)

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from waitr_warp.bench import BenchContext, Timing, register_stage
+from waitr_warp.bench.registry import BenchContext, register_stage
+from waitr_warp.bench.timing import Timing
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "default.toml"
 

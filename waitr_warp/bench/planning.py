@@ -1,5 +1,5 @@
 """Benchmark stages of the PZ-RNEA, constraint slicing, collision constraints and a whole planning
-iteration (registered into :mod:`waitr_warp.bench`)."""
+iteration (registered into :mod:`waitr_warp.bench.registry`)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import itertools
 import time
 
 import numpy as np
-import warp as wp
 
-from waitr_warp.bench import BenchContext, load_modules, register_stage, time_calls
+from waitr_warp.bench.registry import BenchContext, register_stage
+from waitr_warp.bench.timing import load_modules, time_calls
 
 
 def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread", block: int = 0):
