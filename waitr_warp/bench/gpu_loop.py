@@ -50,8 +50,8 @@ class BatchLoopSetup:
         self.sim = BatchSim.from_worlds(w.arm, [w.obstacles] * nworld, w.q_start, params=self.params, device=device)
         self.sim_build_s = time.perf_counter() - t0
         self.dt = float(self.sim.model.opt.timestep)
-        kr = np.full(w.arm.n_q, np.pi / 24)
-        self.tracker = BatchTracker(self.sim, w.intervals, w.controller, 0.05, 0.1, true_params=self.params, kr=kr,
+        k_scale = np.full(w.arm.n_q, np.pi / 24)
+        self.tracker = BatchTracker(self.sim, w.intervals, w.controller, 0.05, 0.1, true_params=self.params, kr=k_scale,
                                     graph=graph)
         z = np.zeros(w.arm.n_q)
         self.k = rng.uniform(-0.5, 0.5, (nworld, w.arm.n_q))

@@ -71,7 +71,7 @@ class LoopSetup:
         if not res.ok:
             raise RuntimeError(f"no certified plan for the closed-loop benchmark: {res.status} ({res.reason})")
         self.k = res.k
-        self.kr, self.t_f = planner.m.kr_np, planner.t_final
+        self.k_scale, self.t_f = planner.m.kr_np, planner.t_final
         self.eps_p, self.eps_v = planner.m.eps_p, planner.m.eps_v
         self.duration = self.t_f + 0.2
 
@@ -88,7 +88,7 @@ class LoopSetup:
         mon = TrialMonitor()
         cont = ~np.isfinite(w.arm.lower)
         rep = report()
-        trk = PlanTracker(ctrl, mon, cont, self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep, rep)
+        trk = PlanTracker(ctrl, mon, cont, self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep, rep)
         gen = trk.execute(self.state, self.k, self.duration)
         us = []
         t0 = time.perf_counter()

@@ -63,25 +63,25 @@ def certify_k(m: R.ReachModel, d: R.ReachData, k, slicer: R.ConstraintSlicer | N
     return bool(np.all(v <= 0.0)), worst_by_kind(v)
 
 
-def _end_state(q0, qd0, qdd0, kr, k, t_f):
-    return desired_state(q0, qd0, qdd0, kr, k, t_f, t_f)[0]
+def _end_state(q0, qd0, qdd0, k_scale, k, t_f):
+    return desired_state(q0, qd0, qdd0, k_scale, k, t_f, t_f)[0]
 
 
-def plan_reference(q0, qd0, qdd0, kr, k, t_f):
+def plan_reference(q0, qd0, qdd0, k_scale, k, t_f):
     """t [s] -> (q_d, qd_d, qdd_d) of the Bernstein plan; holds the final position (at rest) for t > t_f."""
-    q0, qd0, qdd0, kr, k = (np.asarray(x, float) for x in (q0, qd0, qdd0, kr, k))
-    q_end = _end_state(q0, qd0, qdd0, kr, k, t_f)
+    q0, qd0, qdd0, k_scale, k = (np.asarray(x, float) for x in (q0, qd0, qdd0, k_scale, k))
+    q_end = _end_state(q0, qd0, qdd0, k_scale, k, t_f)
     z = np.zeros_like(q0)
 
     def ref(t: float):
         if t >= t_f:
             return q_end, z, z
-        return desired_state(q0, qd0, qdd0, kr, k, max(t, 0.0), t_f)
+        return desired_state(q0, qd0, qdd0, k_scale, k, max(t, 0.0), t_f)
 
     return ref
 
 
-def point_constraints(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, times, params: InertialParams | None = None):
+def point_constraints(arm: ExtendedArm, q0, qd0, qdd0, k_scale, k, t_f, times, params: InertialParams | None = None):
     """(len(times), NCON) constraint values on the desired trajectory q_d(t; k) (no tracking error).
 
     Contact rows from the point wrench (:func:`waitr_warp.model.dynamics.contact_constraints`), torque rows
@@ -90,7 +90,7 @@ def point_constraints(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, times, params
     """
     params = arm.nominal if params is None else params
     ulim = arm.torque_limit
-    ref = plan_reference(q0, qd0, qdd0, kr, k, t_f)
+    ref = plan_reference(q0, qd0, qdd0, k_scale, k, t_f)
     out = np.empty((len(times), L.NCON))
     for i, t in enumerate(times):
         q, qd, qdd = ref(float(t))
@@ -106,7 +106,7 @@ def point_constraints(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, times, params
     return out
 
 
-def simulate_plan(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, hold: float = 0.3, timestep: float = 0.001,
+def simulate_plan(arm: ExtendedArm, q0, qd0, qdd0, k_scale, k, t_f, hold: float = 0.3, timestep: float = 0.001,
                   controller=None, obstacles=()) -> dict:
     """Follow the desired trajectory q_d(t; k) in MuJoCo with the object free on the tray, then hold.
 
@@ -119,7 +119,7 @@ def simulate_plan(arm: ExtendedArm, q0, qd0, qdd0, kr, k, t_f, hold: float = 0.3
         ...) plus ``max_tracking_error_rad`` (max |q - q_d| over the run), ``max_velocity_error_rad_s``
         (max |qd - qd_d|), ``max_abs_tau`` (n_q,) [N m] and ``duration_s``.
     """
-    ref = plan_reference(q0, qd0, qdd0, kr, k, t_f)
+    ref = plan_reference(q0, qd0, qdd0, k_scale, k, t_f)
     world = SimWorld(arm, obstacles, np.asarray(q0, float), timestep=timestep)
     world.reset(np.asarray(q0, float), np.asarray(qd0, float))
     ctrl = controller if controller is not None else ComputedTorque(arm)

@@ -71,7 +71,7 @@ class _NLP:
 
     WAITR's cost is the first term. Alone it lets a plan pass the waypoint at t_p at speed and come
     to rest beyond it, and near the goal successive plans then overshoot back and forth; the second
-    term (q_end = q0 + kr k, where the plan rests) damps that. Both are affine in k.
+    term (q_end = q0 + k_scale k, where the plan rests) damps that. Both are affine in k.
     """
 
     def __init__(self, q_tp0: np.ndarray, dq_dk: np.ndarray, waypoint: np.ndarray, con_slicer, col_slicer,
@@ -183,9 +183,9 @@ class WaitrPlanner:
 
     def plan_position(self, q0, qd0, qdd0):
         """q_d(t_p; k) = q_tp0 + dq_dk * k (affine in k): returns (q_tp0, dq_dk) (n_q,) each."""
-        kr = self.m.kr_np
-        q_tp0 = desired_state(q0, qd0, qdd0, kr, np.zeros_like(kr), self.t_plan, self.t_final)[0]
-        q_tp1 = desired_state(q0, qd0, qdd0, kr, np.ones_like(kr), self.t_plan, self.t_final)[0]
+        k_scale = self.m.kr_np
+        q_tp0 = desired_state(q0, qd0, qdd0, k_scale, np.zeros_like(k_scale), self.t_plan, self.t_final)[0]
+        q_tp1 = desired_state(q0, qd0, qdd0, k_scale, np.ones_like(k_scale), self.t_plan, self.t_final)[0]
         return q_tp0, q_tp1 - q_tp0
 
     def recheck(self, k) -> tuple[bool, str]:
@@ -499,9 +499,9 @@ class BatchPlanner:
 
     def plan_position(self, w: int, q0, qd0, qdd0):
         """World w's q_d(t_p; k) = q_tp0 + dq_dk * k: (q_tp0, dq_dk)."""
-        kr = self.m.kr_of(w)
-        q_tp0 = desired_state(q0, qd0, qdd0, kr, np.zeros_like(kr), self.t_plan, self.t_final)[0]
-        q_tp1 = desired_state(q0, qd0, qdd0, kr, np.ones_like(kr), self.t_plan, self.t_final)[0]
+        k_scale = self.m.kr_of(w)
+        q_tp0 = desired_state(q0, qd0, qdd0, k_scale, np.zeros_like(k_scale), self.t_plan, self.t_final)[0]
+        q_tp1 = desired_state(q0, qd0, qdd0, k_scale, np.ones_like(k_scale), self.t_plan, self.t_final)[0]
         return q_tp0, q_tp1 - q_tp0
 
     def recheck(self, K) -> list:

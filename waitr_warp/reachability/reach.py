@@ -172,10 +172,10 @@ def make_model(arm: ExtendedArm, planner: PlannerSettings | None = None, control
     if arm.n_q != L.NQ:
         raise ValueError(f"the kernels are laid out for {L.NQ} joints, got {arm.n_q}")
     device = device or wp.get_device().alias
-    kr = np.asarray(ps.k_range if k_range is None else k_range, float)
-    kr = np.broadcast_to(kr, (arm.n_q,) if kr.ndim < 2 else kr.shape).reshape(-1, arm.n_q).copy()
-    if kr.shape[0] < 1 or not np.all(np.isfinite(kr)):
-        raise ValueError(f"k_range must be finite, shape (n_q,) or (nkr, n_q), got {kr.shape}")
+    k_scale = np.asarray(ps.k_range if k_range is None else k_range, float)
+    k_scale = np.broadcast_to(k_scale, (arm.n_q,) if k_scale.ndim < 2 else k_scale.shape).reshape(-1, arm.n_q).copy()
+    if k_scale.shape[0] < 1 or not np.all(np.isfinite(k_scale)):
+        raise ValueError(f"k_range must be finite, shape (n_q,) or (nkr, n_q), got {k_scale.shape}")
     frames, mids, gens, balls, names = [], [], [], [], []
     for j, cap in enumerate(arm.robot.capsules):
         frames.append(j)
@@ -225,7 +225,7 @@ def make_model(arm: ExtendedArm, planner: PlannerSettings | None = None, control
         arm=arm,
         rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
         pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
-        kr=wp.array(kr, dtype=wp.float64, device=device),
+        kr=wp.array(k_scale, dtype=wp.float64, device=device),
         t_f=float(ps.t_final), eps_p=cs.eps_p, eps_v=cs.eps_v, k_r=float(cs.K_r),
         vol_frame=wp.array(np.array(frames, np.int32), dtype=wp.int32, device=device),
         vol_mid=wp.array(np.array(mids), dtype=wp.vec3d, device=device),
@@ -257,9 +257,9 @@ def model_with(arm: ExtendedArm, *, intervals=None, taylor_order: int = 3, objec
                device=None, **fields) -> ReachModel:
     """:func:`make_model` with default settings but the named fields replaced (see :func:`settings_with`);
     a ``k_range`` of shape (nkr, n_q) gives per-world boxes."""
-    kr = fields.pop("k_range", None)
+    k_scale = fields.pop("k_range", None)
     ps, cs = settings_with(**fields)
-    return make_model(arm, ps, cs, intervals=intervals, k_range=kr, taylor_order=taylor_order, object_pad=object_pad,
+    return make_model(arm, ps, cs, intervals=intervals, k_range=k_scale, taylor_order=taylor_order, object_pad=object_pad,
                       device=device)
 
 

@@ -41,12 +41,12 @@ def _diff(b, scale):
     return scale * deg * np.diff(b)
 
 
-def desired_state(q0, qd0, qdd0, kr, k, t, t_f):
+def desired_state(q0, qd0, qdd0, k_scale, k, t, t_f):
     """Point desired trajectory q_d, qd_d, qdd_d at time t [s] for parameter k (each (n_q,))."""
     from math import comb
 
     a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
-    beta = a + np.outer(np.asarray(kr) * np.asarray(k), c)
+    beta = a + np.outer(np.asarray(k_scale) * np.asarray(k), c)
     s = t / t_f
 
     def bern(coefs, s):
@@ -59,7 +59,7 @@ def desired_state(q0, qd0, qdd0, kr, k, t, t_f):
     return bern(beta, s), bern(d1, s), bern(d2, s)
 
 
-def trajectory_pz(q0, qd0, qdd0, kr, t_f, n_t, eps_p, eps_v, K_r, order=3, nmono=None):
+def trajectory_pz(q0, qd0, qdd0, k_scale, t_f, n_t, eps_p, eps_v, K_r, order=3, nmono=None):
     """Per interval: dict of lists q, qd, qd_a, qdd_a, cos, sin (n_q scalar PZs each)."""
     a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
     n_q = a.shape[0]
@@ -74,8 +74,8 @@ def trajectory_pz(q0, qd0, qdd0, kr, t_f, n_t, eps_p, eps_v, K_r, order=3, nmono
             def affine(pa, pc, extra):
                 la, ha = bern_range(pa, s0, s1)
                 lc, hc = bern_range(pc, s0, s1)
-                return PZ.factor(j, kr[j] * 0.5 * (lc + hc), 0.5 * (la + ha),
-                                 0.5 * (ha - la) + kr[j] * 0.5 * (hc - lc) + extra)
+                return PZ.factor(j, k_scale[j] * 0.5 * (lc + hc), 0.5 * (la + ha),
+                                 0.5 * (ha - la) + k_scale[j] * 0.5 * (hc - lc) + extra)
 
             d["q"].append(affine(a[j], c, eps_p))
             d["qd"].append(affine(da, dc, eps_v))

@@ -427,15 +427,15 @@ def _planner(r: _Reader, d, n_q) -> PlannerSettings:
     hlp = HLP_ALIASES.get(hlp, hlp) if isinstance(hlp, str) else hlp
     if hlp not in HLP_KINDS:
         raise r.err("planner.hlp", hlp, f"expected one of {', '.join(HLP_KINDS)}")
-    kr = b.k_range if "k_range" not in t else tuple(
+    k_range = b.k_range if "k_range" not in t else tuple(
         float(x) for x in r.vec(t, "k_range", "planner.k_range", n_q, positive=True, scalar_ok=True))
-    if len(kr) != n_q:
-        kr = tuple([kr[0]] * n_q)
+    if len(k_range) != n_q:
+        k_range = tuple([k_range[0]] * n_q)
     p = PlannerSettings(
         t_plan=r.num(t, "t_plan", "planner.t_plan", b.t_plan, positive=True),
         t_final=r.num(t, "t_final", "planner.t_final", b.t_final, positive=True),
         n_intervals=r.num(t, "n_intervals", "planner.n_intervals", b.n_intervals, integer=True),
-        k_range=kr,
+        k_range=k_range,
         max_iterations=r.num(t, "max_iterations", "planner.max_iterations", b.max_iterations, integer=True),
         max_failures=r.num(t, "max_failures", "planner.max_failures", b.max_failures, integer=True),
         goal_tolerance=r.num(t, "goal_tolerance", "planner.goal_tolerance", b.goal_tolerance, positive=True),

@@ -161,11 +161,11 @@ class FastRobustController:
         return 0.5 * (float(np.sum(info["E"] * th)) + float(self.armature @ (r * r)))
 
     # --- closed loop: the desired state from the segment's plan -----------------------------------
-    def set_plan(self, q0, qd0, qdd0, kr, k, t_f):
-        """Track the Bernstein plan (q0, qd0, qdd0; k scaled by kr) of final time t_f from now on:
+    def set_plan(self, q0, qd0, qdd0, k_scale, k, t_f):
+        """Track the Bernstein plan (q0, qd0, qdd0; k scaled by k_scale) of final time t_f from now on:
         its coefficients, as :func:`waitr_warp.reference.reach.desired_state` forms them."""
         a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
-        self._beta[:] = a + np.outer(np.asarray(kr, float) * np.asarray(k, float), c)
+        self._beta[:] = a + np.outer(np.asarray(k_scale, float) * np.asarray(k, float), c)
         self._prm[P_TF] = float(t_f)
 
     def track(self, t: float, q, qd) -> np.ndarray:

@@ -176,10 +176,10 @@ def _stats(x):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
-def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
+def resolve_protocol(world, cfg: TrialConfig, planner=None, k_scale=None) -> dict:
     """The settings a trial runs with: the config's overrides, else the world's [planner] values, else
     the protocol's (waitr_warp.trials.protocol). Stored in the trial record as ``result["protocol"]``.
-    k_range: ``kr`` (n_q,), else the planner model's, else the world's."""
+    k_range: ``k_scale`` (n_q,), else the planner model's, else the world's."""
     from waitr_warp.trials.protocol import method_protocol
 
     p, c, mp = world.planner, world.controller, method_protocol(cfg.hlp)
@@ -197,7 +197,7 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
         "max_failures": int(pick(cfg.max_failures, p.max_failures, mp.max_failures)),
         "goal_tolerance": float(pick(cfg.goal_tolerance, p.goal_tolerance)),
         "t_plan": float(p.t_plan), "t_final": float(p.t_final), "n_intervals": int(p.n_intervals),
-        "k_range": [float(x) for x in (kr if kr is not None else planner.m.kr_np if planner is not None else p.k_range)],
+        "k_range": [float(x) for x in (k_scale if k_scale is not None else planner.m.kr_np if planner is not None else p.k_range)],
         "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
         "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
         "nmono": int(cfg.nmono), "true_params": cfg.true_params, "hessian": cfg.hessian,
@@ -213,7 +213,7 @@ class PlanTracker:
         controller: callable (q, qd, q_d, qd_d, qdd_d) -> u; one with ``set_plan``/``track``
             (:class:`~waitr_warp.tracking.control_fast.FastRobustController`) runs the fast path.
         monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
-        eps_p, eps_v: the tracking bounds. kr, t_f: the plans' k scale and final time.
+        eps_p, eps_v: the tracking bounds. k_scale, t_f: the plans' k scale and final time.
         timestep [s]. rep: the current StepReport (already checked by sim_fault).
         eps_r: the bound on |r_j| = |e_dot_j + K_r e_j| that the dense (e, r) error layer assumes
             (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain.
@@ -222,11 +222,11 @@ class PlanTracker:
         "max_edot", "event"} (the first tracking-bound breach, or None).
     """
 
-    def __init__(self, controller, monitor, cont, eps_p, eps_v, kr, t_f, timestep, rep, eps_r: float = math.inf,
+    def __init__(self, controller, monitor, cont, eps_p, eps_v, k_scale, t_f, timestep, rep, eps_r: float = math.inf,
                  K_r: float = 0.0):
         self.controller, self.monitor, self.cont = controller, monitor, cont
         self.eps_r, self.K_r = float(eps_r), float(K_r)
-        self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep = eps_p, eps_v, kr, t_f, timestep
+        self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep = eps_p, eps_v, k_scale, t_f, timestep
         self.fast = controller if hasattr(controller, "track") else None
         self.rep = self.last = rep
         self.tracking = {"max_e": 0.0, "max_edot": 0.0, "max_r": 0.0, "event": None}
@@ -244,7 +244,7 @@ class PlanTracker:
         """The reference loop: plan_reference, numpy tracking check, any controller callable."""
         cont, eps_p, eps_v, tracking, monitor = self.cont, self.eps_p, self.eps_v, self.tracking, self.monitor
         controller = self.controller
-        ref = plan_reference(*state, self.kr, k, self.t_f)
+        ref = plan_reference(*state, self.k_scale, k, self.t_f)
         rep = self.rep
         t0 = rep.time - t_in
         monitor.new_plan(rep.time)  # plan boundary: per-plan slide reporting (TrialMonitor.plan_slips)
@@ -276,7 +276,7 @@ class PlanTracker:
         """The same loop with the plan evaluated, the tracking bound checked and the torque computed
         in one FastRobustController launch per step (the same numbers as the reference loop)."""
         fast, tracking, eps_p, eps_v = self.fast, self.tracking, self.eps_p, self.eps_v
-        fast.set_plan(*state, self.kr, k, self.t_f)
+        fast.set_plan(*state, self.k_scale, k, self.t_f)
         sc = fast.sc
         rep = self.rep
         t0 = rep.time - t_in
@@ -324,7 +324,7 @@ class TrialSetup:
 
     Attributes:
         world, cfg: the trial's World and TrialConfig. params: the true inertial parameters the
-            simulator must use. eps_p [rad], eps_v [rad/s]: tracking bounds. kr: (n_q,) plan k scale
+            simulator must use. eps_p [rad], eps_v [rad/s]: tracking bounds. k_scale: (n_q,) plan k scale
             [rad]. t_f: plan duration [s]. cont: (n_q,) continuous-joint mask. eps_r, K_r: the
             bound on |r| the trial's error layer assumes (inf: none) and the controller's gain
             (:func:`tracking_eps_r`).
@@ -337,7 +337,7 @@ class TrialSetup:
     params: object
     eps_p: float
     eps_v: float
-    kr: np.ndarray
+    k_scale: np.ndarray
     t_f: float
     cont: np.ndarray
     eps_r: float = math.inf
@@ -376,10 +376,10 @@ def answer_plan(planner, req: PlanRequest):
 
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
-    """(eps_p [rad], eps_v [rad/s], kr (n_q,) [rad]) of a trial: what its planner's model holds."""
+    """(eps_p [rad], eps_v [rad/s], k_scale (n_q,) [rad]) of a trial: what its planner's model holds."""
     cs = world.controller if cfg.V_M is None else dataclasses.replace(world.controller, V_M=float(cfg.V_M))
-    kr = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
-    return float(cs.eps_p), float(cs.eps_v), kr
+    k_scale = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
+    return float(cs.eps_p), float(cs.eps_v), k_scale
 
 
 def tracking_eps_r(world, cfg: TrialConfig) -> tuple[float, float]:
@@ -397,7 +397,7 @@ def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M, reference=True)
     else:  # (the three-argument call: tests wrap make_controller)
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
-    trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.kr, setup.t_f,
+    trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.k_scale, setup.t_f,
                       setup.cfg.timestep, rep, eps_r=setup.eps_r, K_r=setup.K_r)
     trk.controller_kind = kind
     return trk
@@ -419,11 +419,11 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     hlp = make_hlp(cfg.hlp, world, receding=True)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
-    eps_p, eps_v, kr = tracking_bounds(world, cfg)
+    eps_p, eps_v, k_scale = tracking_bounds(world, cfg)
     t_p, t_f = world.planner.t_plan, world.planner.t_final
-    proto = resolve_protocol(world, cfg, kr=kr)
+    proto = resolve_protocol(world, cfg, k_scale=k_scale)
     eps_r, K_r = tracking_eps_r(world, cfg)
-    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, kr, t_f, cont, eps_r, K_r)
+    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, k_scale, t_f, cont, eps_r, K_r)
     max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
 
     def execute(state, k, duration, t_in=0.0):
@@ -445,7 +445,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         if why:
             raise TrialFault("sim_diverged", trk.rep.time if np.isfinite(trk.rep.time) else 0.0, why)
         while iterations < max_it:
-            q_from = desired_state(*state, kr, k_cur, t_p, t_f) if k_cur is not None else state
+            q_from = desired_state(*state, k_scale, k_cur, t_p, t_f) if k_cur is not None else state
             q_now = q_from[0]
             waypoint = hlp.waypoint(q_now, world.q_goal)
             # unwrap the waypoint of continuous joints next to the current configuration
@@ -461,7 +461,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
             if res.ok:
                 failures = 0
                 state, k_cur = tuple(np.array(x) for x in q_from), res.k
-                q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
+                q_end = desired_state(*state, k_scale, k_cur, t_f, t_f)[0]
                 if np.abs(wrap_diff(q_end - world.q_goal, cont)).max() <= tol:
                     yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
                     outcome = "goal"
@@ -472,7 +472,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
                 stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
                 if k_cur is not None:
                     yield from execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
-                    state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
+                    state = (desired_state(*state, k_scale, k_cur, t_f, t_f)[0], z.copy(), z.copy())
                     k_cur = None
                 if failures >= max_fail:
                     outcome = "safe_stop"
