@@ -92,6 +92,18 @@ def test_reach_bounds_bound_point_motion(arm, rng):
 # SL-HLP
 
 
+def test_wrap_diff_returns_the_documented_range(arm):
+    """Continuous joints to [-pi, pi) (an error of exactly +-pi reads -pi, as kernels/robust.py's floor
+    modulo); the other joints untouched."""
+    cont = hlp.continuous_mask(arm)
+    d = np.array([math.pi, math.pi, -math.pi, 5.0, 3 * math.pi, -3.5, 2 * math.pi])
+    w = hlp.wrap_diff(d, cont)
+    assert np.all((w[cont] >= -math.pi) & (w[cont] < math.pi))
+    assert w[0] == -math.pi and w[2] == -math.pi and w[4] == -math.pi and w[6] == 0.0
+    assert np.array_equal(w[~cont], d[~cont])
+    assert np.array_equal(hlp.wrap_diff(np.stack([d, d]), cont), np.stack([w, w]))
+
+
 def test_straight_line_waypoints_on_segment_with_step_and_wrapping(arm, rng):
     cont = hlp.continuous_mask(arm)
     assert cont.tolist() == [True, False, True, False, True, False, True]

@@ -32,6 +32,7 @@ def test_default_scenario_loads(world):
     assert world.name == "default" and len(world.obstacles) == 4
     assert world.arm.obj.mu == 0.6 and world.planner.n_intervals == 40
     assert world.planner.k_range == tuple([math.pi / 72] * 7)
+    assert world.planner.hlp == "sl"  # the file says hlp = "straight_line", the long spelling of "sl"
     for q in (world.q_start, world.q_goal):
         assert geometry.contact_normal_tilt(world.arm, q) < math.radians(1.0)
         assert not geometry.in_collision(world.arm, q, world.obstacles)
