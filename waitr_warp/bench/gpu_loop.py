@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from waitr_warp.bench import BenchContext, Timing, register_stage
+from waitr_warp.bench.registry import BenchContext, register_stage
+from waitr_warp.bench.timing import Timing
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "default.toml"
 
@@ -49,8 +50,8 @@ class BatchLoopSetup:
         self.sim = BatchSim.from_worlds(w.arm, [w.obstacles] * nworld, w.q_start, params=self.params, device=device)
         self.sim_build_s = time.perf_counter() - t0
         self.dt = float(self.sim.model.opt.timestep)
-        kr = np.full(w.arm.n_q, np.pi / 24)
-        self.tracker = BatchTracker(self.sim, w.intervals, w.controller, 0.05, 0.1, true_params=self.params, kr=kr,
+        k_scale = np.full(w.arm.n_q, np.pi / 24)
+        self.tracker = BatchTracker(self.sim, w.intervals, w.controller, 0.05, 0.1, true_params=self.params, kr=k_scale,
                                     graph=graph)
         z = np.zeros(w.arm.n_q)
         self.k = rng.uniform(-0.5, 0.5, (nworld, w.arm.n_q))

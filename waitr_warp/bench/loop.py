@@ -26,7 +26,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from waitr_warp.bench import BenchContext, Timing, register_stage
+from waitr_warp.bench.registry import BenchContext, register_stage
+from waitr_warp.bench.timing import Timing
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "default.toml"
 
@@ -70,7 +71,7 @@ class LoopSetup:
         if not res.ok:
             raise RuntimeError(f"no certified plan for the closed-loop benchmark: {res.status} ({res.reason})")
         self.k = res.k
-        self.kr, self.t_f = planner.m.kr_np, planner.t_final
+        self.k_scale, self.t_f = planner.m.kr_np, planner.t_final
         self.eps_p, self.eps_v = planner.m.eps_p, planner.m.eps_v
         self.duration = self.t_f + 0.2
 
@@ -87,7 +88,7 @@ class LoopSetup:
         mon = TrialMonitor()
         cont = ~np.isfinite(w.arm.lower)
         rep = report()
-        trk = PlanTracker(ctrl, mon, cont, self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep, rep)
+        trk = PlanTracker(ctrl, mon, cont, self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep, rep)
         gen = trk.execute(self.state, self.k, self.duration)
         us = []
         t0 = time.perf_counter()

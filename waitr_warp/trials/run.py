@@ -38,6 +38,8 @@ from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
 from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.planning.hlp import make_hlp
+from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.trials.protocol import final_outcome
 from waitr_warp.reference.reach import desired_state
 from waitr_warp.sim.monitor import TrialMonitor
@@ -48,12 +50,6 @@ OUTCOMES = ("goal", "safe_stop", "violation", "error")
 ERROR_KINDS = ("sim_diverged", "controller_nonfinite", "exception", "worker_crashed", "trial_timeout")
 VIOLATION_KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit",
                    "tracking_bound")
-
-
-def wrap_diff(a, b, continuous):
-    """a - b with continuous joints wrapped to (-pi, pi]."""
-    d = np.asarray(a, float) - np.asarray(b, float)
-    return np.where(continuous, (d + np.pi) % (2 * np.pi) - np.pi, d)
 
 
 @dataclass
@@ -149,22 +145,6 @@ def _failed_plan(status: str, reason: str):
     return PlanResult(k=None, status=status, reason=reason)
 
 
-GRAPH_RECEDING = {"margins": (0.07, 0.05, 0.035, 0.02), "stall_patience": 10}
-"""GraphHLP options of the receding-horizon trials (WAITR, ARMOUR): a clearance schedule the
-reachable sets can follow, and stall recovery (see :class:`waitr_warp.planning.hlp.GraphHLP`)."""
-
-
-def make_hlp(kind: str, world, receding: bool = False):
-    """The trial's HLP: "sl" or "graph"; ``receding`` (the WAITR/ARMOUR trials) adds GRAPH_RECEDING."""
-    from waitr_warp.planning import hlp
-
-    if kind == "sl":
-        return hlp.StraightLineHLP()
-    if kind == "graph":
-        return hlp.GraphHLP(world, **(GRAPH_RECEDING if receding else {}))
-    raise ValueError(f"unknown high-level planner {kind!r} (sl or graph)")
-
-
 def make_controller(world, params, V_M, reference: bool = False):
     """The robust passivity controller (Lemma 5) when available, else nominal computed torque.
 
@@ -196,10 +176,10 @@ def _stats(x):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
-def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
+def resolve_protocol(world, cfg: TrialConfig, planner=None, k_scale=None) -> dict:
     """The settings a trial runs with: the config's overrides, else the world's [planner] values, else
     the protocol's (waitr_warp.trials.protocol). Stored in the trial record as ``result["protocol"]``.
-    k_range: ``kr`` (n_q,), else the planner model's, else the world's."""
+    k_range: ``k_scale`` (n_q,), else the planner model's, else the world's."""
     from waitr_warp.trials.protocol import method_protocol
 
     p, c, mp = world.planner, world.controller, method_protocol(cfg.hlp)
@@ -217,7 +197,7 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None, kr=None) -> dict:
         "max_failures": int(pick(cfg.max_failures, p.max_failures, mp.max_failures)),
         "goal_tolerance": float(pick(cfg.goal_tolerance, p.goal_tolerance)),
         "t_plan": float(p.t_plan), "t_final": float(p.t_final), "n_intervals": int(p.n_intervals),
-        "k_range": [float(x) for x in (kr if kr is not None else planner.m.kr_np if planner is not None else p.k_range)],
+        "k_range": [float(x) for x in (k_scale if k_scale is not None else planner.m.kr_np if planner is not None else p.k_range)],
         "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
         "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
         "nmono": int(cfg.nmono), "true_params": cfg.true_params, "hessian": cfg.hessian,
@@ -233,7 +213,7 @@ class PlanTracker:
         controller: callable (q, qd, q_d, qd_d, qdd_d) -> u; one with ``set_plan``/``track``
             (:class:`~waitr_warp.tracking.control_fast.FastRobustController`) runs the fast path.
         monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
-        eps_p, eps_v: the tracking bounds. kr, t_f: the plans' k scale and final time.
+        eps_p, eps_v: the tracking bounds. k_scale, t_f: the plans' k scale and final time.
         timestep [s]. rep: the current StepReport (already checked by sim_fault).
         eps_r: the bound on |r_j| = |e_dot_j + K_r e_j| that the dense (e, r) error layer assumes
             (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain.
@@ -242,11 +222,11 @@ class PlanTracker:
         "max_edot", "event"} (the first tracking-bound breach, or None).
     """
 
-    def __init__(self, controller, monitor, cont, eps_p, eps_v, kr, t_f, timestep, rep, eps_r: float = math.inf,
+    def __init__(self, controller, monitor, cont, eps_p, eps_v, k_scale, t_f, timestep, rep, eps_r: float = math.inf,
                  K_r: float = 0.0):
         self.controller, self.monitor, self.cont = controller, monitor, cont
         self.eps_r, self.K_r = float(eps_r), float(K_r)
-        self.eps_p, self.eps_v, self.kr, self.t_f, self.timestep = eps_p, eps_v, kr, t_f, timestep
+        self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep = eps_p, eps_v, k_scale, t_f, timestep
         self.fast = controller if hasattr(controller, "track") else None
         self.rep = self.last = rep
         self.tracking = {"max_e": 0.0, "max_edot": 0.0, "max_r": 0.0, "event": None}
@@ -264,7 +244,7 @@ class PlanTracker:
         """The reference loop: plan_reference, numpy tracking check, any controller callable."""
         cont, eps_p, eps_v, tracking, monitor = self.cont, self.eps_p, self.eps_v, self.tracking, self.monitor
         controller = self.controller
-        ref = plan_reference(*state, self.kr, k, self.t_f)
+        ref = plan_reference(*state, self.k_scale, k, self.t_f)
         rep = self.rep
         t0 = rep.time - t_in
         monitor.new_plan(rep.time)  # plan boundary: per-plan slide reporting (TrialMonitor.plan_slips)
@@ -273,7 +253,7 @@ class PlanTracker:
             rep = self.rep
             q_d, qd_d, qdd_d = ref(rep.time - t0)
             q, qd = rep.q, rep.qd
-            ew = wrap_diff(q_d, q, cont)
+            ew = wrap_diff(q_d - q, cont)
             e = np.abs(ew).max()
             ed = np.abs(qd_d - qd).max()
             rr = np.abs(qd_d - qd + self.K_r * ew).max()
@@ -296,7 +276,7 @@ class PlanTracker:
         """The same loop with the plan evaluated, the tracking bound checked and the torque computed
         in one FastRobustController launch per step (the same numbers as the reference loop)."""
         fast, tracking, eps_p, eps_v = self.fast, self.tracking, self.eps_p, self.eps_v
-        fast.set_plan(*state, self.kr, k, self.t_f)
+        fast.set_plan(*state, self.k_scale, k, self.t_f)
         sc = fast.sc
         rep = self.rep
         t0 = rep.time - t_in
@@ -344,7 +324,7 @@ class TrialSetup:
 
     Attributes:
         world, cfg: the trial's World and TrialConfig. params: the true inertial parameters the
-            simulator must use. eps_p [rad], eps_v [rad/s]: tracking bounds. kr: (n_q,) plan k scale
+            simulator must use. eps_p [rad], eps_v [rad/s]: tracking bounds. k_scale: (n_q,) plan k scale
             [rad]. t_f: plan duration [s]. cont: (n_q,) continuous-joint mask. eps_r, K_r: the
             bound on |r| the trial's error layer assumes (inf: none) and the controller's gain
             (:func:`tracking_eps_r`).
@@ -357,7 +337,7 @@ class TrialSetup:
     params: object
     eps_p: float
     eps_v: float
-    kr: np.ndarray
+    k_scale: np.ndarray
     t_f: float
     cont: np.ndarray
     eps_r: float = math.inf
@@ -396,10 +376,10 @@ def answer_plan(planner, req: PlanRequest):
 
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
-    """(eps_p [rad], eps_v [rad/s], kr (n_q,) [rad]) of a trial: what its planner's model holds."""
+    """(eps_p [rad], eps_v [rad/s], k_scale (n_q,) [rad]) of a trial: what its planner's model holds."""
     cs = world.controller if cfg.V_M is None else dataclasses.replace(world.controller, V_M=float(cfg.V_M))
-    kr = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
-    return float(cs.eps_p), float(cs.eps_v), kr
+    k_scale = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
+    return float(cs.eps_p), float(cs.eps_v), k_scale
 
 
 def tracking_eps_r(world, cfg: TrialConfig) -> tuple[float, float]:
@@ -417,7 +397,7 @@ def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M, reference=True)
     else:  # (the three-argument call: tests wrap make_controller)
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
-    trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.kr, setup.t_f,
+    trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.k_scale, setup.t_f,
                       setup.cfg.timestep, rep, eps_r=setup.eps_r, K_r=setup.K_r)
     trk.controller_kind = kind
     return trk
@@ -439,11 +419,11 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     hlp = make_hlp(cfg.hlp, world, receding=True)
     rng = np.random.default_rng(world.seed if cfg.seed is None else cfg.seed)
     params = sample_params(world.intervals, rng) if cfg.true_params == "sample" else arm.nominal
-    eps_p, eps_v, kr = tracking_bounds(world, cfg)
+    eps_p, eps_v, k_scale = tracking_bounds(world, cfg)
     t_p, t_f = world.planner.t_plan, world.planner.t_final
-    proto = resolve_protocol(world, cfg, kr=kr)
+    proto = resolve_protocol(world, cfg, k_scale=k_scale)
     eps_r, K_r = tracking_eps_r(world, cfg)
-    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, kr, t_f, cont, eps_r, K_r)
+    trk = yield TrialSetup(world, cfg, params, eps_p, eps_v, k_scale, t_f, cont, eps_r, K_r)
     max_it, max_fail, tol = proto["max_iterations"], proto["max_failures"], proto["goal_tolerance"]
 
     def execute(state, k, duration, t_in=0.0):
@@ -465,11 +445,11 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         if why:
             raise TrialFault("sim_diverged", trk.rep.time if np.isfinite(trk.rep.time) else 0.0, why)
         while iterations < max_it:
-            q_from = desired_state(*state, kr, k_cur, t_p, t_f) if k_cur is not None else state
+            q_from = desired_state(*state, k_scale, k_cur, t_p, t_f) if k_cur is not None else state
             q_now = q_from[0]
             waypoint = hlp.waypoint(q_now, world.q_goal)
             # unwrap the waypoint of continuous joints next to the current configuration
-            waypoint = q_now + wrap_diff(waypoint, q_now, cont)
+            waypoint = q_now + wrap_diff(waypoint - q_now, cont)
             res = yield PlanRequest(*q_from, waypoint)
             iterations += 1
             plan_times.append(res.times.get("total", 0.0))
@@ -481,8 +461,8 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
             if res.ok:
                 failures = 0
                 state, k_cur = tuple(np.array(x) for x in q_from), res.k
-                q_end = desired_state(*state, kr, k_cur, t_f, t_f)[0]
-                if np.abs(wrap_diff(q_end, world.q_goal, cont)).max() <= tol:
+                q_end = desired_state(*state, k_scale, k_cur, t_f, t_f)[0]
+                if np.abs(wrap_diff(q_end - world.q_goal, cont)).max() <= tol:
                     yield from execute(state, k_cur, t_f + 0.2)  # run the plan to rest at the goal
                     outcome = "goal"
                     break
@@ -492,7 +472,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
                 stop_reason = f"iteration {iterations}: {res.status} ({res.reason})"
                 if k_cur is not None:
                     yield from execute(state, k_cur, t_f - t_p + 0.1, t_in=t_p)  # braking tail: the plan ends at rest
-                    state = (desired_state(*state, kr, k_cur, t_f, t_f)[0], z.copy(), z.copy())
+                    state = (desired_state(*state, k_scale, k_cur, t_f, t_f)[0], z.copy(), z.copy())
                     k_cur = None
                 if failures >= max_fail:
                     outcome = "safe_stop"
@@ -526,7 +506,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
         "eps_p": eps_p, "eps_v": eps_v, "controller": trk.controller_kind,
-        "goal_distance_rad": float(np.abs(wrap_diff(q_final, world.q_goal, cont)).max())
+        "goal_distance_rad": float(np.abs(wrap_diff(q_final - world.q_goal, cont)).max())
         if q_final is not None else float("nan"),
         "final_speed_rad_s": float(np.abs(last.qd).max()) if q_final is not None else float("nan"),
         "protocol": proto,
