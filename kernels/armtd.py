@@ -29,7 +29,7 @@ module evaluates h(x) = -max(A d(x) - b) on the difference PZ's slot (h < 0: cer
 
 import warp as wp
 
-from .collision import H_NONE, _row_inf
+from .collision import H_NONE, row_inf
 from .layout import COS, Q, SIN, TD, TP
 from .pz import Arena, fp_pad, monomial_dx, pz_axpby, pz_cos_sin, pz_eval3, pz_set_factor
 
@@ -202,7 +202,7 @@ def build_self(
                     nn = n
                     if sg == 1:
                         nn = -n
-                    if _row_inf(A, t, s, nn) - off > SCREEN_TOL:
+                    if row_inf(A, t, s, nn) - off > SCREEN_TOL:
                         sep = 1
                     if cnt < cap:
                         hn[t, p, 0, cnt] = nn

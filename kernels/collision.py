@@ -56,7 +56,7 @@ def unflatten_pair(r: int, n_v: int, n_o: int) -> wp.vec3i:
 
 
 @wp.func
-def _row_inf(A: Arena, t: int, s: int, n: wp.vec3d) -> wp.float64:
+def row_inf(A: Arena, t: int, s: int, n: wp.vec3d) -> wp.float64:
     """Lower bound over the box K of n . P(k) for the vector PZ in slot s (radius included)."""
     c0 = A.coef[t, s, 0]
     r = A.rad[t, s]
@@ -173,7 +173,7 @@ def build_collision(
                 if sg == 1:
                     nn = -n
                     off = -nc + spread + pad
-                if _row_inf(A, t, s, nn) - off > SCREEN_TOL:
+                if row_inf(A, t, s, nn) - off > SCREEN_TOL:
                     sep = 1
                 if cnt < cap:
                     hn[t, v, o, cnt] = nn

@@ -305,7 +305,7 @@ def _err_write(A: Arena, t: int, out: int, mk: int, mk_acc: int):
 
 
 @wp.func
-def _err_component(A: Arena, t: int, out: int, v: int, c: int):
+def err_component(A: Arena, t: int, out: int, v: int, c: int):
     """Block of scalar slot out = component c of slot v's block (out != v)."""
     mk = has_err(A, t, v)
     if mk != 0:

@@ -22,7 +22,7 @@ import warp as wp
 from .fk import rz_pz
 from .layout import (COS, CV, DF, DN, FB, FC, FO, FWD, IM, MS, NB, NBM, NC, NO, NQ, QD, QDA, QDDA, RL, RZ,
                      SIN, T1, T2, T3, T4, TAU, TG, WOF, WON)
-from .pz import (OP_CROSS, OP_MM, OP_MTV, OP_MV, OP_SV, OP_VS, Arena, _err_component, mat9, pz_add, pz_axpby,
+from .pz import (OP_CROSS, OP_MM, OP_MTV, OP_MV, OP_SV, OP_VS, Arena, err_component, mat9, pz_add, pz_axpby,
                  pz_copy, pz_flatten_err, pz_lin_const, pz_prod, pz_set_mat, pz_set_scalar, pz_set_vec, vec9, vec9d)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
@@ -42,7 +42,7 @@ def pz_component(A: Arena, t: int, out: int, v: int, c: int):
     A.rad[t, out] = r
     A.cnt[t, out] = n
     A.wid[t, out] = 1
-    _err_component(A, t, out, v, c)
+    err_component(A, t, out, v, c)
 
 
 @wp.func

@@ -20,16 +20,13 @@ arena row (``w * n_t + t``: world w, interval t) and ``c`` the column of this ta
 
 from __future__ import annotations
 
-from enum import IntEnum
-
-import numpy as np
 import warp as wp
 
 NQ = 7
 
 
-class Kind(IntEnum):
-    """Constraint kinds, in row order."""
+class Kind:
+    """Constraint kinds, in row order (plain ints: kernels/ imports only warp)."""
 
     SEP = 0
     SLIP = 1
@@ -58,7 +55,7 @@ TABLE = (
 #: first column of each kind
 OFFSET = {}
 NAMES: list[str] = []
-KIND_OF: list[Kind] = []
+KIND_OF: list[int] = []
 for _kind, _name, _n, _group in TABLE:
     OFFSET[_kind] = len(NAMES)
     NAMES += [_name] if _n == 1 else [f"{_name}_{j + 1}" for j in range(_n)]
@@ -68,12 +65,12 @@ NCON = len(NAMES)
 GROUPS = tuple(dict.fromkeys(g for *_, g in TABLE))
 
 
-def rows_of_group(group: str) -> np.ndarray:
-    """Columns (int) of the rows of a group ("contact", "tau", "joint")."""
+def rows_of_group(group: str) -> list[int]:
+    """Columns of the rows of a group ("contact", "tau", "joint")."""
     if group not in GROUPS:
         raise ValueError(f"unknown constraint group {group!r}; known: {', '.join(GROUPS)}")
     kinds = {k for k, _, _, g in TABLE if g == group}
-    return np.array([c for c, k in enumerate(KIND_OF) if k in kinds], dtype=int)
+    return [c for c, k in enumerate(KIND_OF) if k in kinds]
 
 
 #: the contact rows (separation, slip, tip): what the ARMOUR baseline leaves out
