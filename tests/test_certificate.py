@@ -41,6 +41,7 @@ from waitr_warp.model.objects import ObjectSpec
 from waitr_warp.model.robot import ExtendedArm, load_robot
 from waitr_warp.sim.configs import HOME_LEVEL, tray_tilt
 from waitr_warp.sim.monitor import GAP_THRESHOLD, SLIP_THRESHOLD, TILT_THRESHOLD
+from waitr_warp.sim.rollout import simulate_plan
 from waitr_warp.model.uncertainty import sample_params, vertex_params
 
 MU = 0.15
@@ -88,7 +89,7 @@ def test_gentle_plan_certified_and_does_not_slip(low_mu_arm, models, which, caps
     ok, worst = C.certify_k(m, d, k, sl)
     assert ok, worst
     assert all(v < 0.0 for v in worst.values()), worst
-    s = C.simulate_plan(low_mu_arm, HOME_LEVEL, Z, Z, m.kr_np, k, m.t_f, hold=HOLD)
+    s = simulate_plan(low_mu_arm, HOME_LEVEL, Z, Z, m.kr_np, k, m.t_f, hold=HOLD)
     with capsys.disabled():
         print(f"\n[gentle {which}] PZ worst {({a: round(b, 4) for a, b in worst.items()})}; sim slip "
               f"{1e3 * s['max_slip_m']:.4f} mm, tilt {s['max_tilt_rad']:.2e} rad, tracking "
@@ -111,7 +112,7 @@ def test_aggressive_plan_rejected_and_slips(low_mu_arm, models, capsys):
     viol = np.flatnonzero(pt[:, 1] > 0.0)
     assert viol.size > 0
     assert pt[:, 3:].max() < 0.0  # torques of the plan within the limits: slip is the only failure
-    s = C.simulate_plan(low_mu_arm, HOME_LEVEL, Z, Z, m.kr_np, k, m.t_f, hold=HOLD)
+    s = simulate_plan(low_mu_arm, HOME_LEVEL, Z, Z, m.kr_np, k, m.t_f, hold=HOLD)
     with capsys.disabled():
         print(f"\n[aggressive] PZ worst {({a: round(b, 4) for a, b in worst.items()})}; point h_slip max "
               f"{pt[:, 1].max():.4f} (> 0 from t = {times[viol[0]]:.3f} s); sim slip {1e3 * s['max_slip_m']:.1f} mm, "

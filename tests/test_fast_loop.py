@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from waitr_warp.planning.certify import plan_reference
+from waitr_warp.planning.plan import plan_reference
 from waitr_warp.tracking.control import RobustController, run_robust_tracking, sigma_m_lower_bound
 from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
 from waitr_warp.reference.reach import desired_state

@@ -136,14 +136,14 @@ def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
 
     p = P.WaitrPlanner(world, time_limit=1.0)
     p.warmup(world.q_start)
-    real = P._NLP._eval
+    real = P.NLP._eval
 
     def slow(self, x):
         if self._x is None or not np.array_equal(x, self._x):
             time.sleep(0.3)
         real(self, x)
 
-    monkeypatch.setattr(P._NLP, "_eval", slow)
+    monkeypatch.setattr(P.NLP, "_eval", slow)
     qd0 = 0.3 * np.array([1, -1, 1, 1, -1, 1, 1.0])
     res = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)
     assert res.status == "timeout" and res.k is None, (res.status, res.reason)

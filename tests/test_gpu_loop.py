@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from conftest import DEVICES, HAS_CUDA
-from waitr_warp.planning.certify import plan_reference
+from waitr_warp.planning.plan import plan_reference
 from waitr_warp.tracking.control import RobustController, theta_of
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
 from waitr_warp.model.mjcf import world_mjcf

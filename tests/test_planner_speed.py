@@ -29,14 +29,14 @@ def blocked(world):
 
 
 def _nlp(planner, q0, wpt):
-    """The iteration's _NLP (screened rows, as plan() builds it) after reach_all / col.build at q0."""
+    """The iteration's NLP (screened rows, as plan() builds it) after reach_all / col.build at q0."""
     z = np.zeros(planner.m.n_q)
     R.reach_all(planner.m, planner.d, q0, z, z)
     col.build(planner.m, planner.d, planner.cd)
     con = R.ConstraintSlicer(planner.m, planner.d, R.screen(planner.d))
     cs = col.CollisionSlicer(planner.m, planner.d, planner.cd, col.active_rows(planner.cd))
     q_tp0, dq_dk = planner.plan_position(q0, z, z)
-    nlp = P._NLP(q_tp0, dq_dk, wpt, con, cs, q_end0=q0, dq_end_dk=planner.m.kr_np, end_weight=planner.end_weight)
+    nlp = P.NLP(q_tp0, dq_dk, wpt, con, cs, q_end0=q0, dq_end_dk=planner.m.kr_np, end_weight=planner.end_weight)
     return nlp, con, cs
 
 
@@ -59,7 +59,7 @@ def test_cost_hessian_is_the_objectives_hessian(world, rng):
 
 
 def test_callback_cache_matches_fresh_evaluation(world, rng):
-    """_NLP's per-x cache: constraints/jacobian equal a fresh slicer evaluation at the same x, also when
+    """NLP's per-x cache: constraints/jacobian equal a fresh slicer evaluation at the same x, also when
     the caller mutates its x array in place between calls (the cache keeps its own copy)."""
     p = WaitrPlanner(world)
     nlp, con, cs = _nlp(p, world.q_start, world.q_start + 0.2)
@@ -89,7 +89,7 @@ def test_an_uncertified_solver_answer_is_rejected(blocked, monkeypatch, hessian)
     p = WaitrPlanner(blocked, time_limit=5.0, hessian=hessian)
     p.warmup(blocked.q_start)
     bad = np.eye(7)[0]
-    monkeypatch.setattr(P, "_solve", lambda nlp, res, *a, **k: bad.copy())
+    monkeypatch.setattr(P, "solve_nlp", lambda nlp, res, *a, **k: bad.copy())
     res = p.plan(blocked.q_start, np.zeros(7), np.zeros(7), blocked.q_start + bad * np.pi / 72)
     assert res.k is None and res.status == "infeasible"
     assert "collision" in res.reason, res.reason

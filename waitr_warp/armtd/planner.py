@@ -22,7 +22,7 @@ import numpy as np
 from waitr_warp.reachability import collision as col
 import cyipopt
 
-from waitr_warp.planning.planner import IPOPT_TIME_LIMIT, PlanResult, _NLP
+from waitr_warp.planning.nlp import IPOPT_TIME_LIMIT, NLP, PlanResult
 from . import model as M
 from .trajectory import LimitRows, final_affine
 
@@ -264,7 +264,7 @@ class ArmtdPlanner:
                     gcs.fix(gcs.candidates())
                 # every row, the exact limit rows included, is asked for <= -margin (IPOPT's tolerances
                 # would otherwise let a limit row end a hair above 0 and fail the re-check)
-                nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
+                nlp = NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
                 n_con = lim.n + geo.n
                 n_work = n_con
                 remaining = self.time_limit - (time.perf_counter() - t_start)
@@ -290,7 +290,7 @@ class ArmtdPlanner:
                     xs = self._restart_point(nlp, n, spare)
                     remaining = self.time_limit - (time.perf_counter() - t_start)
                     if xs is not None and remaining > 0.01:
-                        nlp = _NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
+                        nlp = NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
                         x = _solve(nlp, res, n, n_con, xs, remaining, self.margin, self.hessian, self.lazy,
                                    self.ipopt_tol, self.acceptable, self.stall_iters, self.ipopt_options,
                                    self.shortcut)
@@ -421,8 +421,8 @@ def _interval_local_max(rows, v, period: int) -> np.ndarray:
     return out
 
 
-class _LazyNLP(_NLP):
-    """_NLP whose constraint values are computed without the Jacobian where IPOPT asks for values
+class _LazyNLP(NLP):
+    """NLP whose constraint values are computed without the Jacobian where IPOPT asks for values
     only (its line-search trial points); the Jacobian call at a point computes both (one launch).
 
     Every point IPOPT evaluates whose rows are all <= -``track_margin`` inside [-1, 1]^n is a
@@ -493,8 +493,8 @@ class _CostHessianNLP(_LazyNLP):
 
 #: tol is ArmtdPlanner(ipopt_tol=1e-4) (was 1e-6): the cost is in rad^2 and a plan's acceptance is the
 #: re-check, not IPOPT's optimality (the constraint tolerance stays 1e-8, every row asked for <= -margin)
-class _EagerCostHessianNLP(_NLP):
-    """_NLP (values and Jacobian at every evaluation) with the cost's Hessian (the earlier behaviour)."""
+class _EagerCostHessianNLP(NLP):
+    """NLP (values and Jacobian at every evaluation) with the cost's Hessian (the earlier behaviour)."""
 
     hessianstructure = _CostHessianNLP.hessianstructure
     hessian = _CostHessianNLP.hessian
@@ -525,7 +525,7 @@ def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, m
         res.ipopt_status, res.cost = "no active constraints", nlp.objective(x)
         return x
     nlp.__class__ = {(True, True): _CostHessianNLP, (True, False): _EagerCostHessianNLP,
-                     (False, True): _LazyNLP, (False, False): _NLP}[(hessian == "cost", lazy)]
+                     (False, True): _LazyNLP, (False, False): NLP}[(hessian == "cost", lazy)]
     if lazy:
         nlp.stall_iters = int(stall_iters)
         nlp.track_margin = 0.0  # the re-check's bound (IPOPT's is -margin): a start on it still counts

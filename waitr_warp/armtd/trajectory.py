@@ -47,7 +47,7 @@ class LimitRows:
     [t_p, t_f] it is monotone (the velocity keeps its sign while braking), so its extreme is q(t_f).
     Rows per joint with finite limits: max_[0,t_p] q - q_hi, q(t_f) - q_hi, q_lo - min_[0,t_p] q,
     q_lo - q(t_f); per joint: v_p - qd_lim, -qd_lim - v_p. Each row <= 0 holds iff the limit holds.
-    ``__call__(x)`` returns (values (n,), jacobian (n, n_q)), the face ``planner._NLP`` expects.
+    ``__call__(x)`` returns (values (n,), jacobian (n, n_q)), the face ``waitr_warp.planning.nlp.NLP`` expects.
     """
 
     def __init__(self, q0, qd0, ca, dka, q_lo, q_hi, qd_lim, t_p: float, t_f: float):

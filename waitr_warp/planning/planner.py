@@ -15,9 +15,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from dataclasses import dataclass, field
 
-import cyipopt
 import numpy as np
 
 from waitr_warp import api_checks as AC
@@ -26,113 +24,10 @@ from waitr_warp.reachability import reach as R
 from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
-from waitr_warp.reference.reach import desired_state
+from waitr_warp.planning.nlp import HESSIANS, IPOPT_OPTIONS, IPOPT_TIME_LIMIT, NLP, PlanResult, check_hessian, solve_nlp  # noqa: F401
+from waitr_warp.planning.plan import desired_state
 
 CONTACT_ROWS = ROWS.CONTACT_ROWS
-#: IPOPT ApplicationReturnStatus values of a solve cut off by a time limit (CPU time, wall time)
-IPOPT_TIME_LIMIT = (-4, -5)
-
-
-@dataclass
-class PlanResult:
-    """Outcome of one planning iteration.
-
-    Attributes:
-        k: (n_q,) certified trajectory parameter, or None when no plan is certified.
-        status: "certified", or why not: "infeasible" (IPOPT found nothing that passes the re-check),
-            "timeout" (over the time budget: the reachable sets took it all, IPOPT was stopped at its
-            wall-time limit, or the re-check ended after it; the reason names the time limit),
-            "solver_error" (IPOPT raised), "capacity" (a fixed PZ or collision capacity was exceeded:
-            the sets are not trusted, nothing is certified; see :meth:`WaitrPlanner.arena_faults`).
-        reason: human-readable detail (the worst violated constraint on rejection).
-        times: seconds per stage: reach (sets + constraint build), collision (build), ipopt (solve,
-            callbacks included), callbacks, recheck, total.
-        n_active: constraint rows the optimizer saw (after screening); n_rows: all rows.
-        ipopt_status: IPOPT's own status message; cost: final cost.
-    """
-
-    k: np.ndarray | None
-    status: str
-    reason: str = ""
-    times: dict = field(default_factory=dict)
-    n_active: int = 0
-    n_rows: int = 0
-    ipopt_status: str = ""
-    cost: float = float("nan")
-    iterations: int = 0
-
-    @property
-    def ok(self) -> bool:
-        return self.k is not None
-
-
-class _NLP:
-    """cyipopt problem: cost ||q_d(t_p; k) - wp||^2 + end_weight ||q_end(k) - wp||^2, sup h(k) <= 0.
-
-    WAITR's cost is the first term. Alone it lets a plan pass the waypoint at t_p at speed and come
-    to rest beyond it, and near the goal successive plans then overshoot back and forth; the second
-    term (q_end = q0 + kr k, where the plan rests) damps that. Both are affine in k.
-    """
-
-    def __init__(self, q_tp0: np.ndarray, dq_dk: np.ndarray, waypoint: np.ndarray, con_slicer, col_slicer,
-                 q_end0: np.ndarray | None = None, dq_end_dk: np.ndarray | None = None, end_weight: float = 0.0):
-        self.q0, self.g, self.wp = q_tp0, dq_dk, waypoint
-        self.e0 = q_tp0 if q_end0 is None else q_end0
-        self.ge = np.zeros_like(dq_dk) if dq_end_dk is None else dq_end_dk
-        self.we = float(end_weight)
-        self.con, self.col = con_slicer, col_slicer
-        self._x = None
-        self.t_callbacks = 0.0
-        self.n_eval = 0
-
-    def _eval(self, x):
-        if self._x is not None and np.array_equal(x, self._x):
-            return
-        t0 = time.perf_counter()
-        parts_v, parts_j = [], []
-        if self.con is not None and self.con.n:
-            v, j = self.con(x)
-            parts_v.append(v)
-            parts_j.append(j)
-        if self.col is not None and self.col.n:
-            v, j = self.col(x)
-            parts_v.append(v)
-            parts_j.append(j)
-        self._v = np.concatenate(parts_v) if parts_v else np.zeros(0)
-        self._j = np.concatenate(parts_j) if parts_j else np.zeros((0, x.shape[0]))
-        self._x = np.array(x, copy=True)
-        self.t_callbacks += time.perf_counter() - t0
-        self.n_eval += 1
-
-    def objective(self, x):
-        r = self.q0 + self.g * x - self.wp
-        re = self.e0 + self.ge * x - self.wp
-        return float(r @ r + self.we * (re @ re))
-
-    def gradient(self, x):
-        return 2.0 * self.g * (self.q0 + self.g * x - self.wp) + 2.0 * self.we * self.ge * (self.e0 + self.ge * x - self.wp)
-
-    def hessianstructure(self):
-        """Lower-triangle sparsity of IPOPT's Hessian of the Lagrangian: the diagonal (n,), (n,)."""
-        n = self.g.shape[0]
-        return np.arange(n), np.arange(n)
-
-    def hessian(self, x, lagrange, obj_factor):
-        """The cost's Hessian (constant, diagonal: 2 (g^2 + end_weight ge^2)) times obj_factor; the
-        constraints' curvature is left out (a Gauss-Newton-like step for these near-linear rows; only
-        the step direction depends on it, never what is accepted: the re-check judges). Used with
-        ``hessian="cost"``; the 1e-9 keeps it positive definite when a joint has no cost."""
-        return obj_factor * 2.0 * (self.g ** 2 + self.we * self.ge ** 2) + 1e-9
-
-    def constraints(self, x):
-        self._eval(x)
-        return self._v
-
-    def jacobian(self, x):
-        self._eval(x)
-        return self._j.ravel()
-
-
 class WaitrPlanner:
     """WAITR (or ARMOUR with ``contact=False``) planner for one world.
 
@@ -244,7 +139,7 @@ class WaitrPlanner:
         con_sl = R.ConstraintSlicer(self.m, self.d, con_rows)
         col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows)
         q_tp0, dq_dk = self.plan_position(q0, qd0, qdd0)
-        nlp = _NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl, q_end0=np.asarray(q0, float),
+        nlp = NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl, q_end0=np.asarray(q0, float),
                    dq_end_dk=self.m.kr_np, end_weight=self.end_weight)
         n_con = len(con_rows) + len(col_rows)
         res = PlanResult(k=None, status="infeasible", n_active=n_con,
@@ -257,7 +152,7 @@ class WaitrPlanner:
             res.times = times
             return res
         t3 = time.perf_counter()
-        x = _solve(nlp, res, self.m.n_q, n_con, k_init, remaining, self.margin, self.hessian)
+        x = solve_nlp(nlp, res, self.m.n_q, n_con, k_init, remaining, self.margin, self.hessian)
         t4 = time.perf_counter()
         times["ipopt"] = t4 - t3
         times["callbacks"] = nlp.t_callbacks
@@ -299,57 +194,6 @@ def _verdict(m, cd, v, con_rows, vc, col_rows, n_t) -> tuple[bool, str]:
     return ok, bad
 
 
-IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-5), ("constr_viol_tol", 1e-7), ("max_iter", 100),
-                 ("mu_strategy", "adaptive"))
-#: IPOPT's hessian_approximation per planner ``hessian`` setting: "cost" (exact mode fed the cost's
-#: Hessian, :meth:`_NLP.hessian`; 1.5-2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
-#: at these sizes: benchmarks/notes/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
-HESSIANS = {"cost": "exact", "lbfgs": "limited-memory"}
-assert tuple(HESSIANS) == AC.HESSIAN_MODES  # one list of the settings (api_checks checks TrialConfig by it)
-
-
-def check_hessian(hessian: str) -> str:
-    """``hessian`` if it is a :data:`HESSIANS` key, else a ValueError naming the choices."""
-    if hessian not in HESSIANS:
-        raise ValueError(f"unknown IPOPT Hessian mode {hessian!r} (one of {', '.join(HESSIANS)})")
-    return hessian
-
-
-def _solve(nlp: _NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float,
-           hessian: str = "cost"):
-    """IPOPT on ``nlp`` from k_init (or 0), or the closed-form minimiser when nothing can bind; fills
-    res.ipopt_status / cost / status / reason and returns x (None on a solver error). ``hessian``:
-    a :data:`HESSIANS` key."""
-    x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
-    if n_con:
-        prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
-                               cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
-        for key, val in IPOPT_OPTIONS + (("hessian_approximation", HESSIANS[hessian]),
-                                         ("max_wall_time", float(max(remaining - 0.02, 0.01)))):
-            prob.add_option(key, val)
-        try:
-            x, info = prob.solve(x0)
-            res.ipopt_status = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
-            res.cost = float(info["obj_val"])
-            if int(info["status"]) in IPOPT_TIME_LIMIT:
-                # cut off by the budget: its iterate is not a finished solve, and is not used
-                res.ipopt_status = "Maximum wall time exceeded" if info["status"] == -5 else "Maximum CPU time exceeded"
-                x, res.status = None, "timeout"
-                res.reason = (f"time limit: IPOPT stopped at its {max(remaining - 0.02, 0.01):.3f} s limit "
-                              f"({res.ipopt_status}, IPOPT status {int(info['status'])})")
-        except Exception as e:  # noqa: BLE001 - solver failures must brake, not crash
-            x, res.status, res.reason = None, "solver_error", str(e)
-        return x
-    # nothing can bind: the unconstrained minimiser (separable per joint), clipped to the box
-    wpt, q0, g, ge, we = nlp.wp, nlp.e0, nlp.g, nlp.ge, nlp.we
-    num = g * (wpt - nlp.q0) + we * ge * (wpt - q0)
-    den = g ** 2 + we * ge ** 2
-    x = np.clip(np.divide(num, den, out=np.zeros(n), where=den > 0), -1, 1)
-    res.ipopt_status = "no active constraints"
-    res.cost = nlp.objective(x)
-    return x
-
-
 def _accept(res: PlanResult, x, ok: bool, why: str, total: float, time_limit: float):
     if ok and total <= time_limit:
         res.k, res.status = np.clip(x, -1, 1), "certified"
@@ -363,8 +207,8 @@ def _accept(res: PlanResult, x, ok: bool, why: str, total: float, time_limit: fl
 # a batch of worlds
 
 
-def _arm_signature(arm) -> tuple:
-    """What the shared ReachModel takes from an arm (kinematics, volumes, limits, object, gravity)."""
+def arm_signature(arm) -> tuple:
+    """Bytes of what the shared ReachModel takes from an arm (kinematics, volumes, limits, object, gravity)."""
     return tuple(np.round(np.ravel(np.asarray(a, float)), 15).tobytes() for a in (
         arm.joint_R, arm.joint_p, arm.torque_limit, arm.velocity_limit, arm.armature, arm.lower, arm.upper,
         arm.T_link_tray, *arm.object_box_in_link(), *arm.gripper_box_in_link(), arm.tray.center, arm.tray.size,
@@ -415,7 +259,7 @@ class _Lockstep:
 
 
 class _WorldRows:
-    """The slicer face _NLP expects (``n`` and ``__call__(x)``) for one world of a :class:`_Lockstep`."""
+    """The slicer face NLP expects (``n`` and ``__call__(x)``) for one world of a :class:`_Lockstep`."""
 
     def __init__(self, ls: _Lockstep, w: int, n: int):
         self.ls, self.w, self.n = ls, w, n
@@ -463,13 +307,13 @@ class BatchPlanner:
             raise ValueError("BatchPlanner needs at least one world")
         w0 = worlds[0]
         ps, cs = w0.planner, w0.controller
-        sig = _arm_signature(w0.arm)
+        sig = arm_signature(w0.arm)
         for i, w in enumerate(worlds[1:], 1):
             if w.controller != cs:
                 raise ValueError(f"world {i}: controller settings differ from world 0's (one model per batch)")
             if (w.planner.t_plan, w.planner.t_final, w.planner.n_intervals) != (ps.t_plan, ps.t_final, ps.n_intervals):
                 raise ValueError(f"world {i}: t_plan / t_final / n_intervals differ from world 0's")
-            if w.arm is not w0.arm and _arm_signature(w.arm) != sig:
+            if w.arm is not w0.arm and arm_signature(w.arm) != sig:
                 raise ValueError(f"world {i}: the arm, tray or object differs from world 0's")
         if V_M is not None:
             cs = dataclasses.replace(cs, V_M=float(V_M))
@@ -643,7 +487,7 @@ class BatchPlanner:
         for w in range(nw):
             q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
             rows = _WorldRows(ls, w, results[w].n_active)
-            nlps.append(_NLP(q_tp0, dq_dk, wpt, rows, None, q_end0=qe0, dq_end_dk=ge, end_weight=self.end_weight))
+            nlps.append(NLP(q_tp0, dq_dk, wpt, rows, None, q_end0=qe0, dq_end_dk=ge, end_weight=self.end_weight))
         remaining = self.time_limit - (time.perf_counter() - t_start)
         t3 = time.perf_counter()
         if remaining <= 0.01:
@@ -653,7 +497,7 @@ class BatchPlanner:
             def run(w):
                 try:
                     ki = None if k_init is None else np.asarray(k_init, float)[w]
-                    xs[w] = _solve(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin,
+                    xs[w] = solve_nlp(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin,
                                    self.hessian)
                 finally:
                     ls.finish(w)

@@ -50,7 +50,7 @@ class SolveTask:
 
 @dataclass
 class SolveOutput:
-    """What a worker returns: k (n_q,) or None, and the PlanResult fields _solve fills."""
+    """What a worker returns: k (n_q,) or None, and the PlanResult fields nlp.solve_nlp fills."""
 
     x: np.ndarray | None
     status: str
@@ -71,7 +71,7 @@ def _init(barrier):
     from waitr_warp.interrupt import ignore_sigint
 
     ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
-    from waitr_warp.planning import planner  # noqa: F401
+    from waitr_warp.planning import host_rows, nlp  # noqa: F401
 
     _BARRIER = barrier
 
@@ -96,21 +96,21 @@ def solve_chunk(tasks: list) -> list:
 
 
 def solve_task(task: SolveTask) -> SolveOutput:
-    """Run one task (in a worker, or inline): IPOPT on the host-sliced rows (see planner._solve)."""
+    """Run one task (in a worker, or inline): IPOPT on the host-sliced rows (see nlp.solve_nlp)."""
     from waitr_warp.planning.host_rows import HostRows
-    from waitr_warp.planning.planner import PlanResult, _NLP, _solve
+    from waitr_warp.planning.nlp import NLP, PlanResult, solve_nlp
 
     t0 = time.perf_counter()
     n = int(task.q_tp0.shape[0])
     rows = HostRows(task.rows, n)
-    nlp = _NLP(task.q_tp0, task.dq_dk, task.waypoint, rows, None, q_end0=task.q_end0,
+    nlp = NLP(task.q_tp0, task.dq_dk, task.waypoint, rows, None, q_end0=task.q_end0,
                dq_end_dk=task.dq_end_dk, end_weight=task.end_weight)
     res = PlanResult(k=None, status="infeasible", n_active=rows.n)
     remaining = task.deadline - time.time()
     if remaining <= 0.01:
         return SolveOutput(None, "timeout", "time limit: the batch's budget ran out before this world's solve",
                            "", None, 0, 0.0, time.perf_counter() - t0)
-    x = _solve(nlp, res, n, rows.n, task.k_init, remaining, task.margin, task.hessian)
+    x = solve_nlp(nlp, res, n, rows.n, task.k_init, remaining, task.margin, task.hessian)
     return SolveOutput(None if x is None else np.asarray(x, float), res.status, res.reason or "", res.ipopt_status or "",
                        res.cost, nlp.n_eval, nlp.t_callbacks, time.perf_counter() - t0)
 

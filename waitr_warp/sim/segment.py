@@ -37,7 +37,7 @@ import numpy as np
 
 from waitr_warp.tracking.control import BoxBound, theta_of
 from waitr_warp.tracking.control_fast import box_table
-from waitr_warp.reference.reach import bernstein_coefficients
+from waitr_warp.planning.plan import bernstein_coefficients
 from . import monitor as _mon
 
 GRAPH_MODES = ("unroll", "while")

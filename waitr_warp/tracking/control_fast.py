@@ -16,8 +16,8 @@ zero-copy with the kernel, allocated once: a step is a few buffer writes, one la
 Two modes per launch: desired state given (``step``: q_d, qd_d, qdd_d copied into the input
 buffers) or evaluated in the kernel from the Bernstein plan of the current segment (``set_plan`` +
 ``track``: the plan's coefficients are computed once per segment as
-:func:`waitr_warp.reference.reach.desired_state` does, then q_d(t) is evaluated at the measured time,
-holding the final position at rest for t >= t_f, like :func:`waitr_warp.planning.certify.plan_reference`).
+:func:`waitr_warp.planning.plan.desired_state` does, then q_d(t) is evaluated at the measured time,
+holding the final position at rest for t >= t_f, like :func:`waitr_warp.planning.plan.plan_reference`).
 ``track`` also returns the tracking-bound measurements of :func:`waitr_warp.trials.run.trial_process`
 (max |wrap(q_d - q)|, max |qd_d - qd|) and whether u is finite.
 """
@@ -31,7 +31,7 @@ from waitr_warp.tracking.control import BoxBound, theta_of
 from waitr_warp.kernels.robust import (B_CHI, B_CLO, B_IHI, B_ILO, B_MHI, B_MLO, B_PHI, B_PLO, N_BOX, N_PRM, N_SC,  # noqa: F401
                              P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE, S_R,
                              S_H, S_LAM, S_NR, S_VNOM, S_VNORM, S_VSUP, S_WN, StepData, robust_step_kernel)
-from waitr_warp.reference.reach import bernstein_coefficients
+from waitr_warp.planning.plan import bernstein_coefficients
 
 wp.config.quiet = True
 
@@ -163,7 +163,7 @@ class FastRobustController:
     # --- closed loop: the desired state from the segment's plan -----------------------------------
     def set_plan(self, q0, qd0, qdd0, kr, k, t_f):
         """Track the Bernstein plan (q0, qd0, qdd0; k scaled by kr) of final time t_f from now on:
-        its coefficients, as :func:`waitr_warp.reference.reach.desired_state` forms them."""
+        its coefficients, as :func:`waitr_warp.planning.plan.desired_state` forms them."""
         a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
         self._beta[:] = a + np.outer(np.asarray(kr, float) * np.asarray(k, float), c)
         self._prm[P_TF] = float(t_f)

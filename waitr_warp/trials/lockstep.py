@@ -54,11 +54,11 @@ def lockstep_capable(spec: dict) -> bool:
 
 def group_key(world, cfg: TrialConfig) -> tuple:
     """What the trials of one BatchPlanner must share (BatchPlanner's own checks plus its arguments)."""
-    from waitr_warp.planning.planner import _arm_signature
+    from waitr_warp.planning.planner import arm_signature
 
     p = world.planner
     return (cfg.planner == "waitr", cfg.device, cfg.nmono, cfg.error_layer, cfg.time_limit, cfg.V_M, cfg.hessian,
-            _arm_signature(world.arm),
+            arm_signature(world.arm),
             repr(world.controller), p.t_plan, p.t_final, p.n_intervals)
 
 

@@ -33,13 +33,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from waitr_warp.planning.certify import plan_reference
 from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
 from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.trials.protocol import final_outcome
-from waitr_warp.reference.reach import desired_state
+from waitr_warp.planning.plan import desired_state, plan_reference
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
 from waitr_warp.model.uncertainty import sample_params
@@ -144,7 +143,7 @@ def _nonfinite(rep) -> str:
 
 
 def _failed_plan(status: str, reason: str):
-    from waitr_warp.planning.planner import PlanResult
+    from waitr_warp.planning.nlp import PlanResult
 
     return PlanResult(k=None, status=status, reason=reason)
 
