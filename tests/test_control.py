@@ -11,8 +11,9 @@ import pinocchio as pin
 import pytest
 
 from waitr_warp.tracking.control import (RobustController, armour_input_bound, derived_input_bound, energy_regressor,
-                                kinematics, mass_matrix, mass_matrix_bounds, run_robust_tracking,
-                                sigma_m_lower_bound, theta_of, torque_regressor)
+                                kinematics, mass_matrix, mass_matrix_bounds, sigma_m_lower_bound, theta_of,
+                                torque_regressor)
+from waitr_warp.sim.rollout import run_robust_tracking
 from waitr_warp.model.dynamics import passivity_rnea
 from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.reference.reach import desired_state

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from waitr_warp.planning.plan import plan_reference
-from waitr_warp.tracking.control import RobustController, run_robust_tracking, sigma_m_lower_bound
+from waitr_warp.sim.rollout import run_robust_tracking
+from waitr_warp.tracking.control import RobustController, sigma_m_lower_bound
 from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
 from waitr_warp.reference.reach import desired_state
 from waitr_warp.trials.run import TrialConfig, run_trial, wrap_diff

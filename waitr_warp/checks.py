@@ -27,6 +27,11 @@ MIN_SIM_STEPS = 10  # a simulated duration (t_plan, t_final, demo --seconds) is 
 #: step of a joint at the rest speed (1e-2 rad/s) moves it 1e-5 rad, more than eps_p; below that the bound
 #: is breached by the simulation's own resolution, and eps**2 nears float64's underflow for far smaller V_M.
 V_M_RANGE = (1e-9, 1.0)
+#: the protocol's goal test (waitr_warp.trials.protocol): every joint within GOAL_TOLERANCE [rad] of the goal
+#: (max norm, wrapped) at rest, a joint speed at most REST_SPEED [rad/s]; here, below the scenario parser,
+#: whose [planner] goal_tolerance defaults to it
+GOAL_TOLERANCE = math.pi / 30
+REST_SPEED = 1e-2
 #: smallest goal tolerance [rad]: one simulation step at the rest speed (REST_SPEED 1e-2 rad/s x 1 ms) moves a
 #: joint 1e-5 rad, so a tighter goal test cannot tell "at the goal" from "still moving"
 GOAL_TOLERANCE_MIN = 1e-5

@@ -21,7 +21,7 @@ from waitr_warp import checks as C
 from waitr_warp.scenes import geometry
 from waitr_warp.errors import InputError
 from waitr_warp.model.objects import ObjectSpec, TraySpec
-from waitr_warp.trials.protocol import GOAL_TOLERANCE
+from waitr_warp.checks import GOAL_TOLERANCE
 from waitr_warp.model.robot import DEFAULT_ROBOT, ExtendedArm, load_robot
 from waitr_warp.model.spatial import inertia_matrix, is_physical_inertia
 from waitr_warp.model.uncertainty import InertialIntervals, intervals_from_percent

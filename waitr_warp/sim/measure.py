@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
+from waitr_warp.launch import direct_launcher
 from waitr_warp.kernels.measure import M_BREACH, M_GAP, M_SLIP, M_SUSPECT, M_TILT, MeasureData, measure_kernel  # noqa: F401
 
 wp.config.quiet = True
@@ -63,8 +64,6 @@ class Measure:
             assert src.ctypes.data == dst.ptr
         self._md = md
         self._cmd = wp.launch(measure_kernel, dim=1, inputs=[md], device="cpu", record_cmd=True)
-        from waitr_warp.tracking.control_fast import direct_launcher
-
         self._launch = direct_launcher(self._cmd)
         self.m, self.d = world.model, d
 

@@ -1,5 +1,6 @@
 """The robust passivity-based tracking controller of WAITR Lemma 5 (ARMOUR Sec. VII), its sound
-per-step bounds, and a MuJoCo rollout that checks the lemma's guarantees.
+per-step bounds (the MuJoCo rollout that checks the lemma's guarantees is
+:func:`waitr_warp.sim.rollout.run_robust_tracking`: the simulator sits above tracking).
 
 Control law (q, qd measured; q_d, qd_d, qdd_d desired)::
 
@@ -50,8 +51,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
-from typing import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -404,127 +404,3 @@ def settings_with_mass_bounds(settings: ControllerSettings, arm: ExtendedArm, in
     each widened by the relative ``margin`` (sigma_m (1 - margin), sigma_M (1 + margin))."""
     lmin, lmax = mass_matrix_bounds(arm, intervals, n_samples, seed)
     return dataclasses.replace(settings, sigma_m=lmin * (1 - margin), sigma_M=lmax * (1 + margin))
-
-
-# --------------------------------------------------------------------------------------------------
-# MuJoCo rollout with true parameters
-
-
-@dataclass
-class TrackingBoundEvent:
-    """A breach of Lemma 5's guarantees at one step.
-
-    Attributes:
-        kind: "position" (|e_j| > eps_p), "velocity" (|e_dot_j| > eps_v) or "lyapunov" (V > V_M, true M).
-        time [s]; joint (-1 for "lyapunov"); value; limit.
-    """
-
-    kind: str
-    time: float
-    joint: int
-    value: float
-    limit: float
-
-
-@dataclass
-class RobustTrackingResult:
-    """Per-step records of :func:`run_robust_tracking` (index k: the state at t[k], before step k).
-
-    Attributes:
-        t (K,); e, e_dot, v, w_M, u (K, n_q); V (true M), V_sup, V_nominal, v_norm, lam (K,).
-        events: TrackingBoundEvent list (every breaching step and joint). monitor: TrialMonitor of
-            the object (slip/tip/lift-off, limits). settings: the ControllerSettings checked.
-    """
-
-    t: np.ndarray
-    e: np.ndarray
-    e_dot: np.ndarray
-    V: np.ndarray
-    V_sup: np.ndarray
-    V_nominal: np.ndarray
-    v: np.ndarray
-    v_norm: np.ndarray
-    lam: np.ndarray
-    w_M: np.ndarray
-    u: np.ndarray
-    settings: ControllerSettings
-    events: list = field(default_factory=list)
-    monitor: object = None
-
-    @property
-    def tracking_bound(self) -> list:
-        """The breach events (alias of ``events``)."""
-        return self.events
-
-    @property
-    def ok(self) -> bool:
-        return not self.events
-
-    def ratios(self) -> dict:
-        """max |e|/eps_p, max |e_dot|/eps_v, max V/V_M, max |v_j| / ARMOUR bound, max lambda / derived bound."""
-        s = self.settings
-        ab = np.stack([armour_input_bound(s, w) for w in self.w_M])
-        db = np.array([derived_input_bound(s, w) for w in self.w_M])
-        return dict(e=float(np.abs(self.e).max() / s.eps_p), e_dot=float(np.abs(self.e_dot).max() / s.eps_v),
-                    V=float(self.V.max() / s.V_M), v_armour=float((np.abs(self.v) / ab).max()),
-                    v_derived=float((np.abs(self.v).max(1) / db).max()))
-
-
-def run_robust_tracking(world_or_arm, intervals: InertialIntervals, settings: ControllerSettings,
-                        reference: Callable, duration: float, true_params: InertialParams | None = None,
-                        dt: float = 0.001, controller: RobustController | None = None,
-                        obstacles=(), stop_on_breach: bool = False) -> RobustTrackingResult:
-    """Track ``reference`` in MuJoCo with the robust controller and check Lemma 5 at every step.
-
-    Args:
-        world_or_arm: an ExtendedArm (a SimWorld with ``true_params`` is built, step ``dt``) or a
-            SimWorld (its ``params`` are the truth unless ``true_params`` is given; ``dt`` ignored).
-        reference: t [s] -> (q_d, qd_d, qdd_d), each (n_q,). The arm starts on it: q(0) = q_d(0),
-            qd(0) = qd_d(0), the object at rest on the tray.
-        true_params: the parameters MuJoCo simulates (arm.nominal when None) and V is evaluated with.
-        controller: defaults to RobustController(arm, intervals, settings).
-        stop_on_breach: end the rollout at the first step with a tracking_bound event.
-    Returns:
-        RobustTrackingResult; its events list breaches of |e_j| <= eps_p, |e_dot_j| <= eps_v and
-        V <= V_M (``settings``' eps_p, eps_v, V_M).
-    """
-    from waitr_warp.sim.monitor import TrialMonitor
-    from waitr_warp.sim.world import SimWorld
-
-    q0, qd0, _ = reference(0.0)
-    if isinstance(world_or_arm, SimWorld):
-        world = world_or_arm
-        arm = world.arm
-        true_params = true_params if true_params is not None else world.params
-    else:
-        arm = world_or_arm
-        true_params = true_params if true_params is not None else arm.nominal
-        world = SimWorld(arm, obstacles, q0=q0, timestep=dt, params=true_params)
-    world.reset(np.asarray(q0, float), np.asarray(qd0, float))
-    ctrl = controller or RobustController(arm, intervals, settings)
-    mon = TrialMonitor()
-    n_steps = int(round(duration / world.model.opt.timestep))
-    rec = {k: [] for k in ("t", "e", "e_dot", "V", "V_sup", "V_nominal", "v", "v_norm", "lam", "w_M", "u")}
-    events = []
-    theta_true = theta_of(true_params)
-    for k in range(n_steps + 1):
-        t = world.time
-        q_d, qd_d, qdd_d = reference(t)
-        u, info = ctrl.step(world.q, world.qd, q_d, qd_d, qdd_d)
-        V = ctrl.lyapunov(info, theta_true)
-        for key, val in (("t", t), ("e", info["e"]), ("e_dot", info["e_dot"]), ("V", V), ("V_sup", info["V_sup"]),
-                         ("V_nominal", info["V_nominal"]), ("v", info["v"]), ("v_norm", info["v_norm"]),
-                         ("lam", info["lam"]), ("w_M", info["w_M"]), ("u", u)):
-            rec[key].append(val)
-        for j in np.flatnonzero(np.abs(info["e"]) > settings.eps_p):
-            events.append(TrackingBoundEvent("position", t, int(j), float(info["e"][j]), settings.eps_p))
-        for j in np.flatnonzero(np.abs(info["e_dot"]) > settings.eps_v):
-            events.append(TrackingBoundEvent("velocity", t, int(j), float(info["e_dot"][j]), settings.eps_v))
-        if V > settings.V_M:
-            events.append(TrackingBoundEvent("lyapunov", t, -1, V, settings.V_M))
-        if k == n_steps or (stop_on_breach and events):
-            break
-        world.step(u)
-        mon.update(world.report())
-    arr = {k: np.asarray(v) for k, v in rec.items()}
-    return RobustTrackingResult(settings=settings, events=events, monitor=mon, **arr)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from waitr_warp.launch import direct_launcher
 from waitr_warp.tracking.control import BoxBound, theta_of
 from waitr_warp.kernels.robust import (B_CHI, B_CLO, B_IHI, B_ILO, B_MHI, B_MLO, B_PHI, B_PLO, N_BOX, N_PRM, N_SC,  # noqa: F401
                              P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE, S_R,
@@ -36,37 +37,6 @@ from waitr_warp.planning.plan import bernstein_coefficients
 wp.config.quiet = True
 
 f64 = wp.float64
-
-
-def direct_launcher(cmd):
-    """A zero-argument callable that replays the recorded CPU launch ``cmd`` (wp.Launch) by calling
-    the compiled kernel directly with its argument structure built once (``Launch.launch`` rebuilds
-    it on every call: ~1.5 us of a ~4 us step). Falls back to ``cmd.launch`` where this Warp's
-    internals differ or a CPU graph capture is active."""
-    import ctypes
-
-    cmd.launch()  # fills the kernel's invoke cache
-    try:
-        from warp._src import context as _ctx
-
-        params = cmd.params
-        ArgsStruct, fields = cmd.kernel._invoke_cache[(tuple(type(p) for p in params[1:]), False)]
-        args = ArgsStruct()
-        for i, f in enumerate(fields):
-            setattr(args, f[0], params[1 + i])
-        fwd, bounds, argp = cmd.hooks.forward, ctypes.byref(params[0]), ctypes.byref(args)
-        capture = _ctx._get_apic_capture_for_device
-        dev = cmd.device
-        if cmd.adjoint or cmd.block_dim > 1 or capture(dev) is not None:
-            return cmd.launch
-    except Exception:  # noqa: BLE001 - any mismatch: the public path
-        return cmd.launch
-
-    def launch():
-        fwd(bounds, argp)
-
-    launch._keep = (params, args)  # the structures the pointers refer to
-    return launch
 
 
 def box_table(box: BoxBound) -> np.ndarray:

@@ -24,13 +24,14 @@ Outcomes (``OUTCOMES``), each trial exactly one:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from waitr_warp.checks import GOAL_TOLERANCE, REST_SPEED  # noqa: F401  (the goal test)
 
 OUTCOMES = ("goal", "safe_stop", "iteration_limit", "violation", "error")
 
-GOAL_TOLERANCE = math.pi / 30  # [rad], per joint (max norm), wrapped
-REST_SPEED = 1e-2  # [rad/s]: largest joint speed that counts as at rest for the goal test
+# the goal test, GOAL_TOLERANCE [rad] per joint (max norm, wrapped) at rest (joint speeds <= REST_SPEED [rad/s]),
+# is imported above from waitr_warp.checks: below the scenario parser, which takes it as goal_tolerance's default
 
 
 @dataclass(frozen=True)
