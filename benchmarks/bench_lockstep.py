@@ -89,7 +89,7 @@ def main(argv=None):
         print(f"bench_lockstep: --worlds, --iterations and --workers must be integers >= 1 (got {args.worlds}, "
               f"{args.iterations}, {args.workers!r})", file=sys.stderr)
         return 2
-    S._quiet_warp("cpu")
+    S.quiet_warp("cpu")
     n_trials = args.worlds * len(args.methods.split(","))
     print(f"# lockstep vs process driver: {args.worlds} random worlds (seed {args.seed}) x {args.methods}, "
           f"cap {args.iterations} iterations; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")

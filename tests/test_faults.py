@@ -400,7 +400,7 @@ def fake_trial(spec):
     time.sleep(spec.get("sleep", 0.2))
     res = S.error_record(spec, "none", "")
     res.update(outcome="goal", error=None, stop_reason="", max_slip_m=0.0, max_tilt_rad=0.0, goal_distance_rad=0.0)
-    S._write_result(spec, res)
+    S.write_result(spec, res)
     return res
 
 

@@ -46,10 +46,10 @@ def both(tmp_path_factory):
 
     for s in single:  # the one-trial driver, with every iteration's k seen
         ks = ks_single[s["out"].replace("single", "lock")] = []
-        res = run_trial(S._load_world(s), TrialConfig(**s["cfg"]),
+        res = run_trial(S.load_world(s), TrialConfig(**s["cfg"]),
                         log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k)))
         res.update(world=s["world"], method=s["method"], started_at=time.time(), pid=os.getpid())  # as S.run_one
-        S._write_result(s, res)
+        S.write_result(s, res)
     lock, ks_lock = specs_of(root / "lock"), {}
     stats = LS.LockstepStats()
     LS.run_lockstep(lock, stats=stats, rebuild_fraction=0.5,

@@ -342,7 +342,7 @@ def test_not_trial_on_a_study_world(tmp_path):
     summary = S.summarize([res], [("not", "graph")])
     assert summary["not+graph"]["trials"] == 1
     # segment timing: the object's horizontal acceleration along a segment scales as 1 / T^2
-    world = S._load_world(specs[0])
+    world = S.load_world(specs[0])
     m = NotModel(world.arm)
     ref = JointPathReference(m, world.q_start)
     q_b = world.q_start + 0.2

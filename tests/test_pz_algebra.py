@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from waitr_warp.reachability.arena import Program, eval_batch, make_arena, read_arena, upload_pzs
+from waitr_warp.reachability.arena import Program, eval_batch, make_arena, read_arena
+from waitr_warp.reference.arena import arena_pz, upload_pzs
 from waitr_warp.reference import pz as ref
 from waitr_warp.reference.pz import PZ
 
@@ -97,7 +98,7 @@ def test_products_match_reference(device, op, rng):
         H = run(device, {0: a, 1: b}, lambda p: p.prod(2, 0, 1, op=op, w=w))
         expect = ref_op(op, a, b)
         expect = expect.scale(w) if isinstance(expect, PZ) else np.vectorize(lambda x: x.scale(w), otypes=[object])(expect)
-        assert_same(H.pz(1, 2), expect)
+        assert_same(arena_pz(H, 1, 2), expect)
         assert H.flag_dict()["exponent_overflow"] == 0
 
 
@@ -110,11 +111,11 @@ def test_linear_ops_match_reference(device, rng):
     H = run(device, {0: a, 1: b, 2: m},
             lambda p: p.axpby(3, 0, 0.5, 1, -2.0).scale(4, 0, -3.0).lin_const(5, 2, "mm", C, const_left=False)
             .lin_const(6, 2, "mv", v, const_left=False).copy(7, 2))
-    assert_same(H.pz(0, 3), a * 0.5 + b * -2.0 if False else np.array([x.scale(0.5) + y.scale(-2.0) for x, y in zip(a, b)], dtype=object))
-    assert_same(H.pz(0, 4), np.array([x.scale(-3.0) for x in a], dtype=object))
-    assert_same(H.pz(0, 5), ref.matmul(m, C))
-    assert_same(H.pz(0, 6), ref.matvec(m, v))
-    assert_same(H.pz(0, 7), m, tol=0.0)
+    assert_same(arena_pz(H, 0, 3), a * 0.5 + b * -2.0 if False else np.array([x.scale(0.5) + y.scale(-2.0) for x, y in zip(a, b)], dtype=object))
+    assert_same(arena_pz(H, 0, 4), np.array([x.scale(-3.0) for x in a], dtype=object))
+    assert_same(arena_pz(H, 0, 5), ref.matmul(m, C))
+    assert_same(arena_pz(H, 0, 6), ref.matvec(m, v))
+    assert_same(arena_pz(H, 0, 7), m, tol=0.0)
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -123,7 +124,7 @@ def test_accumulate_matches_reference(device, rng):
     H = run(device, {0: a, 1: b, 2: c}, lambda p: p.prod(3, 0, 1, op="mv").prod(3, 1, 2, op="cross", w=-1.0, acc=True))
     cr = ref.cross(b, c)
     expect = ref.matvec(a, b) + np.array([x.scale(-1.0) for x in cr], dtype=object)
-    assert_same(H.pz(0, 3), expect, tol=1e-11)
+    assert_same(arena_pz(H, 0, 3), expect, tol=1e-11)
 
 
 def sample_set(p: PZ, rng, n):
@@ -149,7 +150,7 @@ def test_exact_ops_are_exact_and_bounds_contain_samples(device, rng):
         val, rad = eval_batch(H, t_idx, slot, X)
         np.testing.assert_allclose(val, expect, rtol=1e-12, atol=1e-12)
         assert np.all(rad < 1e-12 * (1 + np.abs(expect)))
-        kp = H.pz(0, slot)
+        kp = arena_pz(H, 0, slot)
         lo = np.array([x.inf() for x in kp])
         hi = np.array([x.sup() for x in kp])
         assert np.all(expect >= lo - 1e-12) and np.all(expect <= hi + 1e-12)
@@ -162,7 +163,7 @@ def test_cos_sin_enclose_samples(device, order, rng):
         q = PZ({0: rng.uniform(-3, 3), ref.key_of([0, 1, 0, 0, 0, 0, 0]): rng.uniform(0.01, 0.3),
                 ref.key_of([1, 0, 0, 0, 0, 0, 0]): rng.uniform(-0.05, 0.05)}, rng.uniform(0, 0.05))
         H = run(device, {0: q}, lambda p: p.cos_sin(0, 1, 2, 3, 4, order=order))
-        kc, ks = H.pz(0, 1), H.pz(0, 2)
+        kc, ks = arena_pz(H, 0, 1), arena_pz(H, 0, 2)
         rc, rs = ref.cos_sin(q, order)
         assert_same(kc, rc, tol=1e-11)
         assert_same(ks, rs, tol=1e-11)
@@ -180,7 +181,7 @@ def test_exponent_overflow_reported_and_sound(device, rng):
     hi = PZ({0: 0.5, ref.key_of([9, 0, 0, 0, 0, 0, 0]): 0.8, ref.key_of([1, 0, 0, 0, 0, 0, 0]): 0.3}, 0.01)
     H = run(device, {0: hi}, lambda p: p.prod(1, 0, 0))
     assert H.flag_dict()["exponent_overflow"] > 0
-    out = H.pz(0, 1)
+    out = arena_pz(H, 0, 1)
     assert all(max(ref.alpha_of(k)) <= ref.EMAX for k in out.terms)
     X = rng.uniform(-1, 1, size=(3000, NF))
     X[:500] = np.sign(X[:500])
@@ -200,9 +201,9 @@ def test_budget_truncation_reported_and_sound(device, rng):
     flags = Hcut.flag_dict()
     assert flags["truncations"] > 0 and flags["max_terms"] > 8
     assert Hfull.flag_dict()["truncations"] == 0
-    cut = Hcut.pz(0, 2)
+    cut = arena_pz(Hcut, 0, 2)
     assert all(c.n_terms() <= 8 for c in cut)
-    full = Hfull.pz(0, 2)
+    full = arena_pz(Hfull, 0, 2)
     X = rng.uniform(-1, 1, size=(2000, NF))
     X[:400] = np.sign(X[:400])
     for x in X:

@@ -7,6 +7,7 @@ import pytest
 
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
+from waitr_warp.reference.arena import arena_pz
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.reference import reach as RR
@@ -31,8 +32,8 @@ def test_point_pz_reproduces_pinocchio_fk(arm, device, rng):
         cid = model.getFrameId("contact")
         for f in range(L.NFRAME):
             M = data.oMi[f + 1] if f < 7 else data.oMf[cid]
-            Rk = H.pz(1, L.R0 + f)
-            pk = H.pz(1, L.P0 + f)
+            Rk = arena_pz(H, 1, L.R0 + f)
+            pk = arena_pz(H, 1, L.P0 + f)
             np.testing.assert_allclose(np.vectorize(lambda p: p.center)(Rk), M.rotation, atol=1e-9)
             np.testing.assert_allclose(np.vectorize(lambda p: p.center)(pk), M.translation, atol=1e-9)
             assert max(p.rad for p in np.ravel(Rk)) < 1e-12 and max(p.rad for p in pk) < 1e-12
@@ -53,11 +54,11 @@ def test_kernels_match_numpy_reference(arm, device, rng):
     for t in range(3):
         for name, base in (("q", L.Q), ("qd", L.QD), ("qd_a", L.QDA), ("qdd_a", L.QDDA), ("cos", L.COS), ("sin", L.SIN)):
             for j in range(7):
-                assert_same(H.pz(t, base + j), traj[t][name][j], tol=1e-11)
+                assert_same(arena_pz(H, t, base + j), traj[t][name][j], tol=1e-11)
         Rs, Ps = RR.fk_pz(arm.joint_R, arm.joint_p, traj[t]["cos"], traj[t]["sin"])
         for f in range(L.NFRAME):
-            assert_same(H.pz(t, L.R0 + f), Rs[f], tol=1e-10)
-            assert_same(H.pz(t, L.P0 + f), Ps[f], tol=1e-10)
+            assert_same(arena_pz(H, t, L.R0 + f), Rs[f], tol=1e-10)
+            assert_same(arena_pz(H, t, L.P0 + f), Ps[f], tol=1e-10)
 
 
 def _sample(m, n_t, q0, qd0, qdd0, rng, n):
@@ -132,8 +133,8 @@ def test_reachable_sets_contain_sampled_truth(arm, config, rng, capsys):
     for f in range(8):
         misses[f"R{f}"] = _inside(H, i, L.R0 + f, k, Rt[:, f].reshape(n, 9))
         misses[f"p{f}"] = _inside(H, i, L.P0 + f, k, pt[:, f])
-        pz_p = H.pz(0, L.P0 + f)
-        width.append(np.mean([[H.pz(t, L.P0 + f)[c].sup() - H.pz(t, L.P0 + f)[c].inf() for c in range(3)] for t in range(n_t)]))
+        pz_p = arena_pz(H, 0, L.P0 + f)
+        width.append(np.mean([[arena_pz(H, t, L.P0 + f)[c].sup() - arena_pz(H, t, L.P0 + f)[c].inf() for c in range(3)] for t in range(n_t)]))
     # volumes: capsule segment points and tray points inside c(k) + G lam + box (ball handled exactly)
     gen, box = d.vol_gen.numpy(), d.vol_box.numpy()
     lam = rng.uniform(-1, 1, size=(n, 3))
@@ -168,5 +169,5 @@ def test_128_intervals_and_devices_agree(arm, device):
     print(f"\n[{device}] slots with identical terms: {100 * same:.2f} %")
     np.testing.assert_allclose(b1, b0, rtol=1e-9, atol=1e-12)
     # later intervals end at rest: the last interval's velocity PZ is small around 0
-    v = H0.pz(127, L.QD + 6)
+    v = arena_pz(H0, 127, L.QD + 6)
     assert abs(v.center) < 0.2

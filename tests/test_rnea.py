@@ -6,7 +6,8 @@ import pinocchio as pin
 import pytest
 
 from waitr_warp.reachability import reach as R
-from waitr_warp.reachability.arena import Program, eval_batch, read_arena, upload_pzs
+from waitr_warp.reachability.arena import Program, eval_batch, read_arena
+from waitr_warp.reference.arena import arena_pz, upload_pzs
 from waitr_warp.model.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.pinocchio_model import build_model, rnea_extended
@@ -46,19 +47,19 @@ def test_point_pz_reproduces_pinocchio_rnea(arm, device, rng):
         q, qd, qdd = rng.uniform(-2, 2, 7), rng.uniform(-1, 1, 7), rng.uniform(-2, 2, 7)
         H, _ = _point_state_rnea(m, q, qd, qd, qdd, device)
         tau_ref, w_ref = rnea_extended(model, data, q, qd, qdd)
-        tau = np.array([H.pz(0, L.TAU + j).center for j in range(7)])
+        tau = np.array([arena_pz(H, 0, L.TAU + j).center for j in range(7)])
         np.testing.assert_allclose(tau, tau_ref, atol=1e-9)
         # point intervals: no mismatch at all
-        assert max(abs(H.pz(0, L.TAU + 7 + j).center) + H.pz(0, L.TAU + 7 + j).rad for j in range(7)) < 1e-10
-        w = np.array([p.center for p in H.pz(0, L.WOF)] + [p.center for p in H.pz(0, L.WON)])
+        assert max(abs(arena_pz(H, 0, L.TAU + 7 + j).center) + arena_pz(H, 0, L.TAU + 7 + j).rad for j in range(7)) < 1e-10
+        w = np.array([p.center for p in arena_pz(H, 0, L.WOF)] + [p.center for p in arena_pz(H, 0, L.WON)])
         np.testing.assert_allclose(w, w_ref, atol=1e-9)
-        assert max(H.pz(0, L.WOF)[c].rad for c in range(3)) < 1e-10  # only rounding guards
+        assert max(arena_pz(H, 0, L.WOF)[c].rad for c in range(3)) < 1e-10  # only rounding guards
         # passivity form with qd_a != qd against the numpy point recursion
         qa, qdda = rng.uniform(-1, 1, 7), rng.uniform(-2, 2, 7)
         H, _ = _point_state_rnea(m, q, qd, qa, qdda, device)
         tau_p, w_p = passivity_rnea(arm, arm.nominal, q, qd, qa, qdda)
-        np.testing.assert_allclose([H.pz(0, L.TAU + j).center for j in range(7)], tau_p, atol=1e-9)
-        np.testing.assert_allclose([p.center for p in H.pz(0, L.WON)], w_p[3:], atol=1e-9)
+        np.testing.assert_allclose([arena_pz(H, 0, L.TAU + j).center for j in range(7)], tau_p, atol=1e-9)
+        np.testing.assert_allclose([p.center for p in arena_pz(H, 0, L.WON)], w_p[3:], atol=1e-9)
 
 
 def test_passivity_form_is_skew_symmetric(arm, rng):
@@ -179,7 +180,7 @@ def test_slice_gradients_match_finite_differences(arm, device, rng):
         # slice values are the PZ sup at k: never below the polynomial part
         H = read_arena(d.arena)
         t, c = rows[3] // L.NCON, rows[3] % L.NCON
-        assert abs(v0[3] - (H.pz(t, L.CON + c).eval_poly(k) + H.pz(t, L.CON + c).rad)) < 1e-9
+        assert abs(v0[3] - (arena_pz(H, t, L.CON + c).eval_poly(k) + arena_pz(H, t, L.CON + c).rad)) < 1e-9
 
 
 @pytest.mark.parametrize("device", DEVICES)

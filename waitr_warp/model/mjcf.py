@@ -128,7 +128,7 @@ def object_pose(arm: ExtendedArm, q) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, 3].copy(), _quat(T[:3, :3])
 
 
-def _obstacle_list(obstacles):
+def obstacle_list(obstacles):
     """Accept (center, size) pairs or objects with ``.center``/``.size`` (full side lengths [m])."""
     out = []
     for o in obstacles:
@@ -247,7 +247,7 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
         x.append(_inertial_xml(nom.mass[n], nom.com[n], nom.inertia[n]))
         x.append(_object_geom_xml(arm.obj, obj_bits))
         x.append('</body>')
-    for i, (c, s) in enumerate(_obstacle_list(obstacles)):
+    for i, (c, s) in enumerate(obstacle_list(obstacles)):
         x.append(f'<geom name="obstacle_{i}" type="box" pos="{_f(c)}" size="{_f(s / 2)}" '
                  f'contype="{BIT_OBSTACLE}" conaffinity="{BIT_ARM | BIT_TRAY | BIT_OBJECT}" rgba="0.8 0.2 0.2 0.6"/>')
     x.append('</worldbody>')

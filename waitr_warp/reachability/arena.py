@@ -1,4 +1,4 @@
-"""Host side of the PZ arena: allocation, read-back into reference PZs, and an op builder.
+"""Host side of the PZ arena: allocation, read-back (ArenaHost, eval_batch), and an op builder.
 
 The arena holds every PZ of a reachability computation, per time interval (see
 ``waitr_warp.kernels.pz``). Capacities are fixed at allocation; the kernels report exponent
@@ -16,7 +16,6 @@ from waitr_warp.errors import reject_removed
 from waitr_warp.kernels import pz as kpz
 from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import Arena, vec9d
-from waitr_warp.reference.pz import PZ
 
 FLAG_NAMES = ("exponent_overflow", "scratch_overflow", "truncations", "max_terms")
 OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv": kpz.OP_MTV,
@@ -113,24 +112,6 @@ class ArenaHost:
         on = (self.enz[t_idx, s][:, None] >> np.arange(ne)[None, :]) & 1  # (N, NE)
         return np.where(on[:, :, None, None] != 0, E, 0.0)
 
-    def pz(self, t: int, s: int):
-        """Slot s of interval t as reference PZs: a PZ (scalar), (3,) or (3, 3) object array.
-        A dense error block is not representable there: it raises ValueError."""
-        if self.enz is not None and self.enz[t, s]:
-            raise ValueError(f"slot {s} of interval {t} has a dense error block: use eval_batch")
-        n = int(self.cnt[t, s])
-        w = int(self.wid[t, s])
-        comps = []
-        for c in range(w):
-            terms = {}
-            for k, cf in zip(self.key[t, s, :n], self.coef[t, s, :n, c]):
-                terms[int(k)] = terms.get(int(k), 0.0) + float(cf)
-            comps.append(PZ(terms, float(self.rad[t, s, c])))
-        if w == 1:
-            return comps[0]
-        arr = np.array(comps, dtype=object)
-        return arr.reshape(3, 3) if w == 9 else arr
-
     def flag_dict(self) -> dict:
         return {n: int(self.flags[:, i].max() if n == "max_terms" else self.flags[:, i].sum())
                 for i, n in enumerate(FLAG_NAMES)}
@@ -224,33 +205,3 @@ def eval_batch(H: ArenaHost, t_idx: np.ndarray, s: int, X: np.ndarray):
         G = E[:, :, 0, :] + np.einsum("nj,nijw->niw", X[:, : nec - 1], E[:, :, 1:, :])
         rad += np.abs(G).sum(axis=1)
     return val, rad
-
-
-def upload_pzs(A: Arena, items: dict):
-    """Write reference PZs into arena slots (tests and tools; slow, copies the arena arrays).
-
-    Args:
-        items: {(t, slot): PZ | (3,) | (3, 3) object array of PZs}. Components share the union of
-            their keys; a slot must fit the arena's capacity.
-    """
-    key, coef, cnt, rad, wid = (A.key.numpy(), A.coef.numpy(), A.cnt.numpy(), A.rad.numpy(), A.wid.numpy())
-    cap = key.shape[2]
-    for (t, s), v in items.items():
-        comps = [v] if isinstance(v, PZ) else list(np.ravel(v))
-        keys = sorted(set().union(*[set(c.terms) for c in comps]) | {0})
-        if len(keys) > cap:
-            raise ValueError(f"slot {s}: {len(keys)} terms exceed the capacity {cap}")
-        key[t, s, :] = 0
-        coef[t, s] = 0.0
-        rad[t, s] = 0.0
-        for m, k in enumerate(keys):
-            key[t, s, m] = k
-            for c, p in enumerate(comps):
-                coef[t, s, m, c] = p.terms.get(k, 0.0)
-        for c, p in enumerate(comps):
-            rad[t, s, c] = p.rad
-        cnt[t, s] = len(keys)
-        wid[t, s] = len(comps)
-    dev = A.key.device
-    for dst, src in ((A.key, key), (A.coef, coef), (A.cnt, cnt), (A.rad, rad), (A.wid, wid)):
-        wp.copy(dst, wp.array(src, dtype=dst.dtype, device=dev))

@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from waitr_warp.trials.protocol import final_outcome
-from waitr_warp.trials.run import TrialConfig, TrialFault, _stats, make_hlp, resolve_protocol, sim_fault, wrap_diff
+from waitr_warp.trials.run import TrialConfig, TrialFault, summary_stats, make_hlp, resolve_protocol, sim_fault, wrap_diff
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
 from waitr_warp.model.uncertainty import sample_params
@@ -231,10 +231,10 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
         "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": "cpu",
         "outcome": outcome, "error": error, "violations": violations, "iterations": iterations,
         "braking_iterations": 0, "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": _stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
+        "planning_time_s": summary_stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {},
-        "control_time_s": _stats(ctrl_times),
-        "qp_solve_time_s": _stats([]) if qp is None else _stats(qp.wall_times[1:]),
+        "control_time_s": summary_stats(ctrl_times),
+        "qp_solve_time_s": summary_stats([]) if qp is None else summary_stats(qp.wall_times[1:]),
         "max_slip_m": mon["max_slip_m"], "total_slip_m": mon["total_slip_m"], "max_drift_m": mon["max_drift_m"],
         "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
         "max_tracking_error_rad": max_e, "max_tracking_velocity_error_rad_s": max_ed,

@@ -82,14 +82,15 @@ def segment_box_distance(a, b, lo, hi) -> np.ndarray:
     return point_box_distance(pts, lo[..., None, :], hi[..., None, :]).min(-1)
 
 
-_UNIT_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+#: (8, 3) the corners of the cube [-1, 1]^3 (a box's corners: p + (UNIT_CORNERS * half) R^T)
+UNIT_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 _EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
-                   if np.sum(_UNIT_CORNERS[i] != _UNIT_CORNERS[j]) == 1])       # (12, 2)
+                   if np.sum(UNIT_CORNERS[i] != UNIT_CORNERS[j]) == 1])       # (12, 2)
 
 
 def box_edges(R, p, half) -> tuple[np.ndarray, np.ndarray]:
     """End points (12, 3), (12, 3) of the edges of the box R diag(half) [-1, 1]^3 + p."""
-    corners = p + (_UNIT_CORNERS * half) @ np.asarray(R).T
+    corners = p + (UNIT_CORNERS * half) @ np.asarray(R).T
     return corners[_EDGES[:, 0]], corners[_EDGES[:, 1]]
 
 

@@ -129,7 +129,7 @@ def render_mujoco(w: World, width: int = 640, height: int = 480) -> np.ndarray:
 
 
 def _box_faces(R, p, half):
-    corners = p + (geometry._UNIT_CORNERS * half) @ np.asarray(R).T
+    corners = p + (geometry.UNIT_CORNERS * half) @ np.asarray(R).T
     idx = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
     return [[corners[i] for i in f] for f in idx]
 

@@ -50,7 +50,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from waitr_warp.model.mjcf import _obstacle_list, world_mjcf
+from waitr_warp.model.mjcf import obstacle_list, world_mjcf
 from waitr_warp.model.robot import ExtendedArm
 from .world import SimWorld, StepReport, bind_model_indices, limit_breaches
 
@@ -116,7 +116,7 @@ def simulator_name(backend: str) -> str:
 
 def pad_obstacles(obstacles, n: int) -> list:
     """The (center, size) boxes of ``obstacles`` followed by placeholder boxes up to ``n`` in all."""
-    obs = _obstacle_list(obstacles)
+    obs = obstacle_list(obstacles)
     if len(obs) > n:
         raise ValueError(f"{len(obs)} obstacles do not fit into {n} slots")
     return obs + [(PLACEHOLDER_CENTER.copy(), PLACEHOLDER_SIZE.copy()) for _ in range(n - len(obs))]

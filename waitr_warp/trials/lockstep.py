@@ -107,7 +107,7 @@ class PlanBatches:
 
     def plan(self, requests: dict) -> dict:
         """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult."""
-        from waitr_warp.trials.run import _failed_plan
+        from waitr_warp.trials.run import failed_plan
 
         by_key: dict = {}
         for tid, (world, cfg, req) in requests.items():
@@ -132,7 +132,7 @@ class PlanBatches:
                     out[tid] = res[i]
             except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends a trial unsafely
                 for tid in members:
-                    out[tid] = _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+                    out[tid] = failed_plan("planner_error", f"{type(e).__name__}: {e}")
         return out
 
 
@@ -334,7 +334,7 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
     the NLPs of each batched iteration run in that many worker processes (a
     :class:`~waitr_warp.planning.solve_pool.SolvePool` for the whole run). Returns the new results.
     """
-    from waitr_warp.trials.study import _load_world, _write_result, error_record
+    from waitr_warp.trials.study import load_world, write_result, error_record
 
     todo = [s for s in specs if not Path(s["out"]).exists()]
     bad = [s["method"] for s in todo if not lockstep_capable(s)]
@@ -346,7 +346,7 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
     def finish(t: _Trial, res: dict):
         res["world"], res["method"] = t.spec["world"], t.spec["method"]
         res["started_at"], res["pid"] = t.started_at, os.getpid()
-        _write_result(t.spec, res)
+        write_result(t.spec, res)
         results.append(res)
         if on_result is not None:
             on_result(res)
@@ -363,7 +363,7 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
     for tid, s in enumerate(todo):
         t = _Trial(tid, s, None, TrialConfig(**s["cfg"]), None)
         try:
-            t.world = _load_world(s)
+            t.world = load_world(s)
             t.gen = trial_logic(t.world, t.cfg, None if log is None else (lambda i, r, s=s: log(s, i, r)))
             setups[tid] = next(t.gen)
             live[tid] = t
@@ -452,11 +452,11 @@ def _lockstep_loop(live, trackers, advance, fail, stats, batches):
 def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str, solver_procs: int = 0):
     """A worker process: one lockstep driver over its share of the trials, results sent as they end."""
     from waitr_warp.interrupt import ignore_sigint
-    from waitr_warp.trials.study import _exit_with_parent, _quiet_warp
+    from waitr_warp.trials.study import exit_with_parent, quiet_warp
 
     ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
-    _exit_with_parent(parent_pid)
-    _quiet_warp(device)
+    exit_with_parent(parent_pid)
+    quiet_warp(device)
     stats = LockstepStats()
     run_lockstep(specs, sim=sim, device=device, on_result=lambda r: conn.send(("result", r)), stats=stats,
                  solver_procs=solver_procs)
@@ -476,7 +476,7 @@ def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco",
     times), then written as "error" records (kind "worker_crashed"); records already written stand.
     ``solver_procs`` > 0: each lockstep driver solves its batches' NLPs in that many worker processes.
     """
-    from waitr_warp.trials.study import _write_result, error_record, run_study
+    from waitr_warp.trials.study import write_result, error_record, run_study
 
     todo = [s for s in specs if not Path(s["out"]).exists()]
     done = len(specs) - len(todo)
@@ -499,7 +499,7 @@ def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco",
         if mine:
             run_lockstep(mine, sim=sim, device=device, on_result=on_result, stats=stats, solver_procs=solver_procs)
     else:
-        _run_shards(mine, nproc, sim, device, on_result, retries, stats, _write_result, error_record, solver_procs)
+        _run_shards(mine, nproc, sim, device, on_result, retries, stats, write_result, error_record, solver_procs)
     return [json.loads(Path(s["out"]).read_text()) for s in specs]
 
 
@@ -508,7 +508,7 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
     from multiprocessing.connection import wait
 
     from waitr_warp.interrupt import children_ignore_sigint
-    from waitr_warp.trials.study import _death
+    from waitr_warp.trials.study import death_reason
 
     ctx = mp.get_context("spawn")
     attempts: dict[str, int] = {}
@@ -551,7 +551,7 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
                     if n <= retries:
                         again.append(s)
                     else:
-                        rec = error_record(s, "worker_crashed", _death(proc) + (f" (after {n} attempts)" if n > 1 else ""),
+                        rec = error_record(s, "worker_crashed", death_reason(proc) + (f" (after {n} attempts)" if n > 1 else ""),
                                            attempts=n)
                         write_result(s, rec)
                         on_result(rec)

@@ -142,7 +142,8 @@ def _nonfinite(rep) -> str:
     return ""
 
 
-def _failed_plan(status: str, reason: str):
+def failed_plan(status: str, reason: str):
+    """A PlanResult with no plan: ``status`` and ``reason`` (a planner that raised, in the trial and lockstep drivers)."""
     from waitr_warp.planning.nlp import PlanResult
 
     return PlanResult(k=None, status=status, reason=reason)
@@ -188,7 +189,8 @@ def make_controller(world, params, V_M, reference: bool = False):
         return ComputedTorque(world.arm), "computed_torque"
 
 
-def _stats(x):
+def summary_stats(x):
+    """{median, p95, max} of a list of times [s] (None each when empty), as the trial records store them."""
     if not x:
         return {"median": None, "p95": None, "max": None}
     a = np.asarray(x)
@@ -391,7 +393,7 @@ def answer_plan(planner, req: PlanRequest):
     try:
         return planner.plan(req.q0, req.qd0, req.qdd0, req.waypoint, k_init=None)
     except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends the trial unsafely
-        return _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+        return failed_plan("planner_error", f"{type(e).__name__}: {e}")
 
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
@@ -519,7 +521,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         "outcome": outcome, "error": error, "violations": violations, "iterations": iterations,
         "braking_iterations": braking,
         "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": _stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
+        "planning_time_s": summary_stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
         "max_slip_m": mon["max_slip_m"], "total_slip_m": mon["total_slip_m"], "max_drift_m": mon["max_drift_m"],
         "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],

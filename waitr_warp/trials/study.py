@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.errors import InputError, WaitrError
-from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, _stats
+from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, summary_stats
 from waitr_warp.trials.protocol import OUTCOMES, method_protocol
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
 
@@ -104,7 +104,8 @@ def trial_config(spec: dict) -> dict:
     return {**spec["cfg"], "method": spec["method"], "world_source": world_source(spec)}
 
 
-def _write_result(spec: dict, res: dict):
+def write_result(spec: dict, res: dict):
+    """Write trial record ``res`` (with the spec's config) to ``spec["out"]``, atomically (process and lockstep drivers)."""
     res["config"] = trial_config(spec)
     out = Path(spec["out"])
     tmp = out.with_suffix(f".{os.getpid()}.tmp")
@@ -221,7 +222,7 @@ def _alive(pid: int) -> bool:
 
 
 def remove_stale_tmp(folder: Path) -> list[Path]:
-    """Delete the half-written records (``<trial>.<pid>.tmp``, see _write_result) whose writer process
+    """Delete the half-written records (``<trial>.<pid>.tmp``, see write_result) whose writer process
     is gone (a worker of a killed study can end between its write and its rename); returns them."""
     gone = []
     for f in Path(folder).glob("*.tmp"):
@@ -238,7 +239,7 @@ def error_record(spec: dict, kind: str, detail: str, started_at: float | None = 
     rec = {"world": spec["world"], "method": spec["method"], "planner": cfg.get("planner"), "hlp": cfg.get("hlp"),
            "device": cfg.get("device"), "outcome": "error", "error": {"kind": kind, "time": None, "detail": detail},
            "violations": [], "iterations": 0, "braking_iterations": 0, "stop_reason": f"{kind}: {detail}",
-           "planning_time_s": _stats([]), "planning_times_s": [], "planning_breakdown_median_s": {},
+           "planning_time_s": summary_stats([]), "planning_times_s": [], "planning_breakdown_median_s": {},
            "max_slip_m": None, "max_tilt_rad": None, "max_gap_m": None, "max_tracking_error_rad": None,
            "max_tracking_velocity_error_rad_s": None, "goal_distance_rad": None, "sim_time_s": None,
            "wall_time_s": 0.0 if started_at is None else time.time() - started_at,
@@ -266,11 +267,11 @@ def run_one(spec: dict) -> dict:
     res["method"] = spec["method"]
     res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
     res["pid"] = os.getpid()
-    _write_result(spec, res)
+    write_result(spec, res)
     return res
 
 
-def _quiet_warp(device: str) -> None:
+def quiet_warp(device: str) -> None:
     """Warp without per-module load lines (and, for a CPU study, without the CUDA warning)."""
     import warp as wp
 
@@ -283,7 +284,7 @@ def _quiet_warp(device: str) -> None:
 
 
 def _run_one(spec: dict) -> dict:
-    _quiet_warp(spec["cfg"].get("device", "cpu"))
+    quiet_warp(spec["cfg"].get("device", "cpu"))
     if spec["cfg"].get("planner") == "armtd":  # ARMTD on the Fetch: its scenes and trial loop
         from waitr_warp.armtd.run import run_spec
         return run_spec(spec)
@@ -304,7 +305,7 @@ def _run_one(spec: dict) -> dict:
     return run_trial(world, cfg)
 
 
-def _exit_with_parent(parent_pid: int, period: float = 0.5):
+def exit_with_parent(parent_pid: int, period: float = 0.5):
     """Pool-worker initializer: end this worker as soon as the study process is gone.
 
     A killed study (SIGKILL or SIGTERM of the main process only) would otherwise leave its workers
@@ -329,7 +330,7 @@ def _worker_main(conn, parent_pid: int, trial_fn):
     from waitr_warp.interrupt import ignore_sigint
 
     ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
-    _exit_with_parent(parent_pid)
+    exit_with_parent(parent_pid)
     while True:
         try:
             spec = conn.recv()
@@ -348,7 +349,8 @@ def _worker_main(conn, parent_pid: int, trial_fn):
             return
 
 
-def _death(proc) -> str:
+def death_reason(proc) -> str:
+    """Why a worker process ended without a result: the signal that killed it or its exit code."""
     import signal
 
     code = proc.exitcode
@@ -367,7 +369,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
     Each worker holds one trial, so a worker that dies is known by its trial: that trial is run
     again (at most ``retries`` times) or written as an "error" record ("worker_crashed", or
     "trial_timeout" for one killed after ``trial_timeout`` seconds), a new worker takes its place,
-    and the other workers go on undisturbed. Workers end with the study (``_exit_with_parent``).
+    and the other workers go on undisturbed. Workers end with the study (``exit_with_parent``).
     """
     import multiprocessing as mp
     from multiprocessing.connection import wait
@@ -393,7 +395,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
         conn.close()
         proc.join(5)  # reaped first: its exit code (the signal) is known only then
         if why is None:
-            why = _death(proc)
+            why = death_reason(proc)
         if Path(spec["out"]).exists():  # it died after its result was written: that result stands
             on_result(json.loads(Path(spec["out"]).read_text()))
             return
@@ -403,7 +405,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
             return
         detail = why + (f" (after {n} attempts)" if n > 1 else "")
         rec = error_record(spec, kind, detail, started_at=started, attempts=n)
-        _write_result(spec, rec)
+        write_result(spec, rec)
         on_result(rec)
 
     try:
@@ -589,7 +591,7 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
                 res = ray.get(ready[0])
             except Exception as e:  # noqa: BLE001 - a lost worker (after Ray's own retries) is an error record
                 res = error_record(spec, "worker_crashed", f"ray: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
-                _write_result(spec, res)
+                write_result(spec, res)
             done += 1
             if progress:
                 progress(done, len(specs), res)
@@ -751,7 +753,8 @@ def _plots(out: Path, results, summary):
     plt.close(fig)
 
 
-def _load_world(spec):
+def load_world(spec):
+    """The World of a trial spec: its scenario file, or random world ``index`` of ``seed``."""
     from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.scenes.worlds import generate_world
 
@@ -784,7 +787,7 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
                 if progress:
                     progress(done, len(specs), res)
             continue
-        worlds = [_load_world(s) for s in group]
+        worlds = [load_world(s) for s in group]
         arm = worlds[0].arm
         gens = [trial_process(w, TrialConfig(**s["cfg"])) for w, s in zip(worlds, group)]
         params = [next(g)[1] for g in gens]
@@ -805,7 +808,7 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
                     res = stop.value
                     res["world"], res["method"] = group[i]["world"], method
                     res["simulator"] = sim.backend
-                    _write_result(group[i], res)
+                    write_result(group[i], res)
                     live[i] = False
                     q = reps[i].q
                     # a diverged world gets no torque: NaNs stay out of the batch
