@@ -109,7 +109,7 @@ def planner_options(nmono, error_layer, V_M, time_limit, contact, nmono_range=NM
     return error_layer
 
 
-#: the planners' IPOPT Hessian settings (waitr_warp.planning.planner.HESSIANS maps them to IPOPT's names)
+#: the planners' IPOPT Hessian settings (waitr_warp.planning.nlp.HESSIANS maps them to IPOPT's names)
 HESSIAN_MODES = ("cost", "lbfgs")
 #: TrialConfig's choices (waitr_warp.trials.run): planners of the Gen3 trials, their HLPs, true parameters
 TRIAL_PLANNERS = ("waitr", "armour", "not")

@@ -436,7 +436,7 @@ def study(
             _refuse_for_armtd(ctx)
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
         _check_planner_options(nmono, error_layer)
-        from waitr_warp.planning.planner import HESSIANS
+        from waitr_warp.planning.nlp import HESSIANS
 
         if ipopt_hessian not in HESSIANS:
             raise InputError(C.CLI, "--ipopt-hessian", ipopt_hessian, f"expected {' or '.join(HESSIANS)}")

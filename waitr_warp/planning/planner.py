@@ -24,7 +24,7 @@ from waitr_warp.reachability import reach as R
 from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
-from waitr_warp.planning.nlp import HESSIANS, IPOPT_OPTIONS, IPOPT_TIME_LIMIT, NLP, PlanResult, check_hessian, solve_nlp  # noqa: F401
+from waitr_warp.planning.nlp import NLP, PlanResult, check_hessian, solve_nlp
 from waitr_warp.planning.plan import desired_state
 
 CONTACT_ROWS = ROWS.CONTACT_ROWS
@@ -38,7 +38,7 @@ class WaitrPlanner:
             default (the errors are radii; see ``reach.make_data``).
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
-        hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`HESSIANS`).
+        hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`~waitr_warp.planning.nlp.HESSIANS`).
     """
 
     def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,

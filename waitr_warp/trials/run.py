@@ -75,7 +75,7 @@ class TrialConfig:
             (the dense affine error layer, (e, r) or (e, e_dot) factors; see
             :func:`waitr_warp.reachability.reach.make_data`): "er" with nmono 10 certifies V_M = 0.015
             with the authors' k range (benchmarks/notes/error_factors.md).
-        hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.planner.HESSIANS).
+        hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.nlp.HESSIANS).
     """
 
     planner: str = "waitr"
