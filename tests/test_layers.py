@@ -89,8 +89,9 @@ def _known(name: str) -> str | None:
 
 
 def _imports(mod: str):
-    """(line, text, target module or None, imported name or None) of every import in ``mod``, with
-    ``raw``: the dotted name as written (resolved when relative)."""
+    """(line, text, raw, target, name) of every import in ``mod`` (inside functions too): ``raw`` the dotted
+    module as written (resolved when relative), ``target`` the module of ours it loads (None: another
+    package), ``name`` the imported name when it is not itself a module (None otherwise)."""
     path = FILES[mod]
     tree = ast.parse(path.read_text(), str(path))
     package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
@@ -152,6 +153,15 @@ def _edges():
         for line, text, raw, target, _ in _imports(mod):
             if target is not None and target != mod:
                 yield mod, target, line, text
+
+
+def test_the_graph_is_seen():
+    """Guards against a vacuous pass: the parser finds the package's imports, lazy ones included."""
+    edges = {(a, b) for a, b, _, _ in _edges()}
+    assert len(FILES) > 80 and len(edges) > 200
+    assert ("waitr_warp.planning.planner", "waitr_warp.planning.nlp") in edges
+    assert ("waitr_warp.planning.planner", "waitr_warp.planning.solve_pool") in edges  # a lazy import
+    assert ("waitr_warp.kernels.rnea", "waitr_warp.kernels.pz") in edges  # a relative import
 
 
 def test_every_module_has_a_layer():
