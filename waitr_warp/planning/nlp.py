@@ -137,7 +137,7 @@ def check_hessian(hessian: str) -> str:
 
 
 def solve_nlp(nlp: NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float,
-           hessian: str = "cost"):
+              hessian: str = "cost"):
     """IPOPT on ``nlp`` from k_init (or 0), or the closed-form minimiser when nothing can bind; fills
     res.ipopt_status / cost / status / reason and returns x (None on a solver error). ``hessian``:
     a :data:`HESSIANS` key."""

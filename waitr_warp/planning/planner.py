@@ -140,7 +140,7 @@ class WaitrPlanner:
         col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows)
         q_tp0, dq_dk = self.plan_position(q0, qd0, qdd0)
         nlp = NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl, q_end0=np.asarray(q0, float),
-                   dq_end_dk=self.m.kr_np, end_weight=self.end_weight)
+                  dq_end_dk=self.m.kr_np, end_weight=self.end_weight)
         n_con = len(con_rows) + len(col_rows)
         res = PlanResult(k=None, status="infeasible", n_active=n_con,
                          n_rows=len(self.all_con_rows) + len(self.all_col_rows))
@@ -498,7 +498,7 @@ class BatchPlanner:
                 try:
                     ki = None if k_init is None else np.asarray(k_init, float)[w]
                     xs[w] = solve_nlp(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin,
-                                   self.hessian)
+                                      self.hessian)
                 finally:
                     ls.finish(w)
 

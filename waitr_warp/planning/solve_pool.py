@@ -104,7 +104,7 @@ def solve_task(task: SolveTask) -> SolveOutput:
     n = int(task.q_tp0.shape[0])
     rows = HostRows(task.rows, n)
     nlp = NLP(task.q_tp0, task.dq_dk, task.waypoint, rows, None, q_end0=task.q_end0,
-               dq_end_dk=task.dq_end_dk, end_weight=task.end_weight)
+              dq_end_dk=task.dq_end_dk, end_weight=task.end_weight)
     res = PlanResult(k=None, status="infeasible", n_active=rows.n)
     remaining = task.deadline - time.time()
     if remaining <= 0.01:
