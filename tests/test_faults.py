@@ -113,6 +113,7 @@ def cutting_cyipopt(cut_from: int):
 
 
 def test_ipopt_cut_off_is_a_timeout(world, monkeypatch):
+    import waitr_warp.planning.nlp as N
     import waitr_warp.planning.planner as P
 
     p = P.WaitrPlanner(world, time_limit=5.0)
@@ -121,7 +122,7 @@ def test_ipopt_cut_off_is_a_timeout(world, monkeypatch):
     free = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)
     assert free.ok and free.n_active > 0, (free.status, free.reason)
     shim, Problem = cutting_cyipopt(1)
-    monkeypatch.setattr(P, "cyipopt", shim)
+    monkeypatch.setattr(N, "cyipopt", shim)  # the IPOPT solve lives in planning/nlp.py
     res = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)
     assert Problem.solves == 1
     assert not res.ok and res.k is None
@@ -154,11 +155,11 @@ def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
 def test_trial_brakes_when_ipopt_is_cut_off(world, monkeypatch):
     """Iteration 1 is certified, iteration 2's solve is cut off: the arm runs plan 1's braking tail
     to rest and the trial stops safely with the reason; every accepted k passes the re-check."""
-    import waitr_warp.planning.planner as P
+    import waitr_warp.planning.nlp as N
     from waitr_warp.reference.reach import desired_state
 
     shim, Problem = cutting_cyipopt(2)
-    monkeypatch.setattr(P, "cyipopt", shim)
+    monkeypatch.setattr(N, "cyipopt", shim)  # the IPOPT solve lives in planning/nlp.py
     plans = []
 
     kr = []
