@@ -82,6 +82,7 @@ def segment_box_distance(a, b, lo, hi) -> np.ndarray:
     return point_box_distance(pts, lo[..., None, :], hi[..., None, :]).min(-1)
 
 
+#: (8, 3) the corners of the cube [-1, 1]^3 (a box's corners: p + (UNIT_CORNERS * half) R^T)
 UNIT_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
                       if np.sum(UNIT_CORNERS[i] != UNIT_CORNERS[j]) == 1])    # (12, 2)

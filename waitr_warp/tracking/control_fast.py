@@ -16,8 +16,8 @@ zero-copy with the kernel, allocated once: a step is a few buffer writes, one la
 Two modes per launch: desired state given (``step``: q_d, qd_d, qdd_d copied into the input
 buffers) or evaluated in the kernel from the Bernstein plan of the current segment (``set_plan`` +
 ``track``: the plan's coefficients are computed once per segment as
-:func:`waitr_warp.reference.reach.desired_state` does, then q_d(t) is evaluated at the measured time,
-holding the final position at rest for t >= t_f, like :func:`waitr_warp.planning.certify.plan_reference`).
+:func:`waitr_warp.planning.plan.desired_state` does, then q_d(t) is evaluated at the measured time,
+holding the final position at rest for t >= t_f, like :func:`waitr_warp.planning.plan.plan_reference`).
 ``track`` also returns the tracking-bound measurements of :func:`waitr_warp.trials.run.trial_process`
 (max |wrap(q_d - q)|, max |qd_d - qd|) and whether u is finite.
 """
@@ -27,46 +27,16 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from waitr_warp.launch import direct_launcher
 from waitr_warp.tracking.control import BoxBound, theta_of
 from waitr_warp.kernels.robust import (B_CHI, B_CLO, B_IHI, B_ILO, B_MHI, B_MLO, B_PHI, B_PLO, N_BOX, N_PRM, N_SC,  # noqa: F401
                              P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE, S_R,
                              S_H, S_LAM, S_NR, S_VNOM, S_VNORM, S_VSUP, S_WN, StepData, robust_step_kernel)
-from waitr_warp.reference.reach import bernstein_coefficients
+from waitr_warp.planning.plan import bernstein_coefficients
 
 wp.config.quiet = True
 
 f64 = wp.float64
-
-
-def direct_launcher(cmd):
-    """A zero-argument callable that replays the recorded CPU launch ``cmd`` (wp.Launch) by calling
-    the compiled kernel directly with its argument structure built once (``Launch.launch`` rebuilds
-    it on every call: ~1.5 us of a ~4 us step). Falls back to ``cmd.launch`` where this Warp's
-    internals differ or a CPU graph capture is active."""
-    import ctypes
-
-    cmd.launch()  # fills the kernel's invoke cache
-    try:
-        from warp._src import context as _ctx
-
-        params = cmd.params
-        ArgsStruct, fields = cmd.kernel._invoke_cache[(tuple(type(p) for p in params[1:]), False)]
-        args = ArgsStruct()
-        for i, f in enumerate(fields):
-            setattr(args, f[0], params[1 + i])
-        fwd, bounds, argp = cmd.hooks.forward, ctypes.byref(params[0]), ctypes.byref(args)
-        capture = _ctx._get_apic_capture_for_device
-        dev = cmd.device
-        if cmd.adjoint or cmd.block_dim > 1 or capture(dev) is not None:
-            return cmd.launch
-    except Exception:  # noqa: BLE001 - any mismatch: the public path
-        return cmd.launch
-
-    def launch():
-        fwd(bounds, argp)
-
-    launch._keep = (params, args)  # the structures the pointers refer to
-    return launch
 
 
 def box_table(box: BoxBound) -> np.ndarray:
@@ -163,7 +133,7 @@ class FastRobustController:
     # --- closed loop: the desired state from the segment's plan -----------------------------------
     def set_plan(self, q0, qd0, qdd0, k_scale, k, t_f):
         """Track the Bernstein plan (q0, qd0, qdd0; k scaled by k_scale) of final time t_f from now on:
-        its coefficients, as :func:`waitr_warp.reference.reach.desired_state` forms them."""
+        its coefficients, as :func:`waitr_warp.planning.plan.desired_state` forms them."""
         a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
         self._beta[:] = a + np.outer(np.asarray(k_scale, float) * np.asarray(k, float), c)
         self._prm[P_TF] = float(t_f)

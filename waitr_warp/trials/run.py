@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from waitr_warp.planning.certify import plan_reference
 from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
@@ -41,7 +40,7 @@ from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.planning.hlp import make_hlp
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.trials.protocol import final_outcome
-from waitr_warp.reference.reach import desired_state
+from waitr_warp.planning.plan import desired_state, plan_reference
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
 from waitr_warp.model.uncertainty import sample_params
@@ -72,7 +71,7 @@ class TrialConfig:
             (the dense affine error layer, (e, r) or (e, e_dot) factors; see
             :func:`waitr_warp.reachability.reach.make_data`): "er" with nmono 10 certifies V_M = 0.015
             with the authors' k range (docs/error_factors.md).
-        hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.planner.HESSIANS).
+        hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.nlp.HESSIANS).
     """
 
     planner: str = "waitr"
@@ -139,8 +138,9 @@ def _nonfinite(rep) -> str:
     return ""
 
 
-def _failed_plan(status: str, reason: str):
-    from waitr_warp.planning.planner import PlanResult
+def failed_plan(status: str, reason: str):
+    """A PlanResult with no plan: ``status`` and ``reason`` (a planner that raised, in the trial and lockstep drivers)."""
+    from waitr_warp.planning.nlp import PlanResult
 
     return PlanResult(k=None, status=status, reason=reason)
 
@@ -169,7 +169,8 @@ def make_controller(world, params, V_M, reference: bool = False):
         return ComputedTorque(world.arm), "computed_torque"
 
 
-def _stats(x):
+def summary_stats(x):
+    """{median, p95, max} of a list of times [s] (None each when empty), as the trial records store them."""
     if not x:
         return {"median": None, "p95": None, "max": None}
     a = np.asarray(x)
@@ -372,7 +373,7 @@ def answer_plan(planner, req: PlanRequest):
     try:
         return planner.plan(req.q0, req.qd0, req.qdd0, req.waypoint, k_init=None)
     except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends the trial unsafely
-        return _failed_plan("planner_error", f"{type(e).__name__}: {e}")
+        return failed_plan("planner_error", f"{type(e).__name__}: {e}")
 
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
@@ -500,7 +501,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         "outcome": outcome, "error": error, "violations": violations, "iterations": iterations,
         "braking_iterations": braking,
         "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": _stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
+        "planning_time_s": summary_stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
         "max_slip_m": mon["max_slip_m"], "total_slip_m": mon["total_slip_m"], "max_drift_m": mon["max_drift_m"],
         "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
