@@ -19,8 +19,10 @@ $(STAMP): pyproject.toml constraints.txt
 study: $(STAMP)
 	$(BIN)/waitr study --worlds scenarios/main --methods waitr+sl,waitr+graph,armour+graph,not+graph --workers 2 --out runs/study
 
+# Two pytest-xdist workers (CI's 2 cores; tests/conftest.py fills the Warp kernel cache first, and
+# groups the tests of a file that share a module-scoped fixture); the 15 slowest tests are printed.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15
 
 bench: $(STAMP)
 	$(BIN)/waitr bench

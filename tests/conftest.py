@@ -1,6 +1,10 @@
 """Shared fixtures: Warp devices (CPU always, CUDA where present), the default extended arm."""
 
 import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +21,42 @@ DEVICES = [
     "cpu",
     pytest.param("cuda:0", marks=pytest.mark.skipif(not HAS_CUDA, reason="no CUDA device on this machine")),
 ]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """Under pytest-xdist (``make test``: ``-n 2``), the controller fills the Warp kernel cache before
+    any worker starts (xdist starts them in its own, trylast, ``pytest_sessionstart``), so that on a cold cache
+    (a fresh clone, CI) each module compiles once, not once per worker: tests/_warm_kernels.py, its
+    groups run as parallel processes. A serial run compiles on first use, as before."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    t = time.perf_counter()
+    here = Path(__file__).resolve().parent
+    procs = [subprocess.Popen([sys.executable, str(here / "_warm_kernels.py"), g], stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True) for g in ("waitr", "mujoco_warp")]
+    outs = [(p, p.communicate()[0]) for p in procs]
+    lines = [next((ln for ln in o.splitlines() if ln.startswith("warm ")), "?") if p.returncode == 0 else
+             f"kernel warm-up failed (rc {p.returncode}; the workers compile on first use): {o.strip()[-2000:]}"
+             for p, o in outs]
+    msg = f"Warp kernel cache filled in {time.perf_counter() - t:.1f} s ({'; '.join(lines)})"
+    tr = config.pluginmanager.get_plugin("terminalreporter")
+    tr.write_line(msg) if tr is not None else print(msg)
+
+
+def pytest_collection_modifyitems(config, items):
+    """``make test`` runs ``--dist loadgroup``: the tests of a file that share a module-scoped fixture
+    (a planned world, a simulated batch, a study run once) go to one worker, so that the fixture is
+    built once, not once per worker; every other test is spread over the workers one by one."""
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        if any(defs and defs[-1].scope in ("module", "class", "package") for defs in info.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
 
 
 @pytest.fixture(scope="session")
