@@ -355,6 +355,9 @@ def test_make_batch_loop_backend(arm):
     assert len(reps) == 2 and reps[0].time == pytest.approx(0.001)
 
 
+# Over 20 s on 2 cores (~20-30 s): a physical claim about 120 s of simulated time (soft friction
+# creeps ~0.02-0.09 mm per 10 s without noslip, so a shorter hold could not tell creep from none);
+# 120,000 steps of 4 worlds, replayed from a captured graph, are the cost.
 @pytest.mark.parametrize("device", DEVICES)
 def test_static_tilt_120s_no_slip_mujoco_warp(device):
     """Trays held at 5 / 10 / 15 / 20 deg for 120 s on MuJoCo-Warp (one batch of 4 worlds, noslip on

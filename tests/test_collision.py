@@ -97,7 +97,11 @@ def test_sampled_collisions_are_never_certified(arm, worlds, capsys):
     """>= 50,000 (sample, pair) checks with many real collisions: zero misses (h < 0 or screened out
     while the true volume meets the obstacle); far pairs are mostly certified (not vacuous)."""
     rng = np.random.default_rng(99)
-    n_k, per_interval = 16, 2
+    # 3 worlds x n_k x 40 intervals x 2 times = 1,920 arm states, each against 10 volumes x 12
+    # obstacles: 230,400 checks with ~19,000 true collisions (measured), over 4x and 38x the bounds
+    # asserted below (n_k was 16, twice the checks for twice the time: ~25 s of Pinocchio FK and
+    # exact distances per state in Python)
+    n_k, per_interval = 8, 2
     checks = hits = misses = far = far_cert = 0
     for q0, qd0, qdd0, obs, m, d, cd in worlds:
         active = cd.active.numpy()

@@ -43,6 +43,9 @@ def _clearance(arm, w, q) -> float:
     return float(geometry.arm_obstacle_distances(arm, q, w.obstacles).min())
 
 
+# ~15-20 s on 2 cores: "the largest margin that connects" needs, per world, the roadmap at every
+# margin of the schedule above the one taken (each must fail to connect), and the path's exact
+# clearance (waitr_warp.scenes.geometry) at 1 cm steps; the four worlds are the study's hard cases.
 def test_schedule_takes_the_largest_margin_that_connects(arm, worlds):
     cont = hlp.continuous_mask(arm)
     for i, w in worlds.items():

@@ -72,15 +72,32 @@ def _sample(m, n_t, q0, qd0, qdd0, rng, n):
     ev = rng.uniform(-1, 1, size=(n, 7)) * m.eps_v
     ep[n // 2: n // 2 + n // 8] = np.sign(ep[n // 2: n // 2 + n // 8]) * m.eps_p
     ev[n // 2: n // 2 + n // 8] = np.sign(ev[n // 2: n // 2 + n // 8]) * m.eps_v
-    qd_, qdd_, qddd_ = [], [], []
-    for s in range(n):
-        a, b, c = RR.desired_state(q0, qd0, qdd0, m.kr_np, k[s], t[s], m.t_f)
-        qd_.append(a)
-        qdd_.append(b)
-        qddd_.append(c)
-    q_d, qd_d, qdd_d = np.array(qd_), np.array(qdd_), np.array(qddd_)
+    q_d, qd_d, qdd_d = _desired_states(q0, qd0, qdd0, m.kr_np, k, t, m.t_f)
+    for s in range(0, n, n // 500):  # the vectorised truth is the reference's, sample by sample
+        for got, want in zip((q_d[s], qd_d[s], qdd_d[s]), RR.desired_state(q0, qd0, qdd0, m.kr_np, k[s], t[s], m.t_f)):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     true = {"q": q_d + ep, "qd": qd_d + ev, "qd_a": qd_d + m.k_r * ep, "qdd_a": qdd_d + m.k_r * ev}
     return i, k, true
+
+
+def _desired_states(q0, qd0, qdd0, kr, k, t, t_f):
+    """RR.desired_state at n samples at once (k (n, 7), t (n,)): (q_d, qd_d, qdd_d), each (n, 7); the
+    same Bernstein form (RR.bernstein_coefficients), vectorised (the per-sample loop cost ~10 s per
+    100,000 samples); _sample checks it against RR.desired_state on 500 of them."""
+    from math import comb
+
+    a, c = RR.bernstein_coefficients(q0, qd0, qdd0, t_f)
+    beta = a[None] + (np.asarray(kr) * k)[:, :, None] * c[None, None, :]  # (n, 7, 6)
+    s = np.asarray(t, float) / t_f
+
+    def bern(coefs):
+        deg = coefs.shape[-1] - 1
+        basis = np.stack([comb(deg, i) * s ** i * (1 - s) ** (deg - i) for i in range(deg + 1)], axis=1)  # (n, deg + 1)
+        return np.einsum("njd,nd->nj", coefs, basis)
+
+    d1 = 5 * np.diff(beta, axis=2) / t_f
+    d2 = 4 * np.diff(d1, axis=2) / t_f
+    return bern(beta), bern(d1), bern(d2)
 
 
 def _inside(H, i, slot, k, truth, slack=1e-12):
@@ -97,6 +114,10 @@ CONFIGS = [
 ]
 
 
+# Over 20 s per configuration (~20-30 s on 2 cores): a soundness claim by sampling, 100,000 samples
+# each (the stated bound), checked against Pinocchio FK per sample and against the host evaluation of
+# every sliced slot (eval_batch, ~60 calls over 100,000 samples: most of the time); the two
+# configurations run on separate xdist workers.
 @pytest.mark.parametrize("config", range(len(CONFIGS)))
 def test_reachable_sets_contain_sampled_truth(arm, config, rng, capsys):
     """>= 100,000 samples per configuration: q, qd, qd_a, qdd_a, cos q, sin q, every frame's rotation
