@@ -36,9 +36,15 @@ def pytest_sessionstart(session):
     here = Path(__file__).resolve().parent
     procs = [subprocess.Popen([sys.executable, str(here / "_warm_kernels.py"), g], stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True) for g in ("waitr", "mujoco_warp")]
-    outs = [(p, p.communicate()[0]) for p in procs]
+    outs = []
+    for p in procs:  # a cold compile of either group takes ~1 min on 2 cores; a stuck one is cut off
+        try:
+            outs.append((p, p.communicate(timeout=max(1.0, 900 - (time.perf_counter() - t)))[0]))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            outs.append((p, p.communicate()[0] + "\n(killed after 900 s)"))
     lines = [next((ln for ln in o.splitlines() if ln.startswith("warm ")), "?") if p.returncode == 0 else
-             f"kernel warm-up failed (rc {p.returncode}; the workers compile on first use): {o.strip()[-2000:]}"
+             f"kernel warm-up failed (rc {p.returncode}; the workers compile on first use): {o.strip()[-600:]}"
              for p, o in outs]
     msg = f"Warp kernel cache filled in {time.perf_counter() - t:.1f} s ({'; '.join(lines)})"
     tr = config.pluginmanager.get_plugin("terminalreporter")
