@@ -6,8 +6,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+LINT_STAMP := $(VENV)/.installed-lint
 
-.PHONY: study test bench clean upgrade-deps
+.PHONY: study test lint bench clean upgrade-deps
 
 # constraints.txt pins every package to the versions the suite was last run with, so a new
 # release upstream cannot change a fresh install; `make upgrade-deps` moves the pins.
@@ -23,6 +24,10 @@ $(TEST_STAMP): $(STAMP)
 	$(BIN)/pip install -q -c constraints.txt -e ".[test,ray]"
 	touch $(TEST_STAMP)
 
+$(LINT_STAMP): $(STAMP)
+	$(BIN)/pip install -q -c constraints.txt -e ".[lint]"
+	touch $(LINT_STAMP)
+
 study: $(STAMP)
 	$(BIN)/waitr study --worlds scenarios/main --methods waitr+sl,waitr+graph,armour+graph,not+graph --workers 2 --out runs/study
 
@@ -30,6 +35,11 @@ study: $(STAMP)
 # groups the tests of a file that share a module-scoped fixture); the 15 slowest tests are printed.
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15
+
+# ruff: lint (pycodestyle, pyflakes, import order) and format, settings in pyproject.toml [tool.ruff]
+lint: $(LINT_STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 bench: $(STAMP)
 	$(BIN)/waitr bench
@@ -43,8 +53,8 @@ upgrade-deps:
 	rm -rf $(VENV)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[test,ray]"
+	$(BIN)/pip install -q -e ".[test,ray,lint]"
 	$(BIN)/python -m pytest -q
 	( sed -n '1,2p' constraints.txt; $(BIN)/pip freeze --exclude-editable ) > constraints.txt.new
 	mv constraints.txt.new constraints.txt
-	touch $(STAMP) $(TEST_STAMP)
+	touch $(STAMP) $(TEST_STAMP) $(LINT_STAMP)

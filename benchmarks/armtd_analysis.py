@@ -80,8 +80,15 @@ def stall_gap(args):
                 for o in sim.obst:
                     best.append((mujoco.mj_geomDistance(M_, D, g, o, 1.0, ft), name(g), name(o)))
             best.sort()
-            print(sc.name, r["outcome"], r["iterations"], "goal dist %.3f" % r["goal_distance_rad"], "closest:",
-                  [(round(d * 1000, 1), a, b) for d, a, b in best[:3]], flush=True)
+            print(
+                sc.name,
+                r["outcome"],
+                r["iterations"],
+                "goal dist %.3f" % r["goal_distance_rad"],
+                "closest:",
+                [(round(d * 1000, 1), a, b) for d, a, b in best[:3]],
+                flush=True,
+            )
     finally:
         R.Playback = orig
 
@@ -119,8 +126,14 @@ def trace(args):
         print(f"scene {i}: {res['outcome']} it {res['iterations']} npd {res['normalized_path_distance']}")
         print("  start", np.round(s.start, 3))
         print("  goal ", np.round(s.goal, 3))
-        print("  wrapped d", np.round(d, 3), "|d|", round(float(np.linalg.norm(d)), 3), " raw |g-s|",
-              round(float(np.linalg.norm(s.goal - s.start)), 3))
+        print(
+            "  wrapped d",
+            np.round(d, 3),
+            "|d|",
+            round(float(np.linalg.norm(d)), 3),
+            " raw |g-s|",
+            round(float(np.linalg.norm(s.goal - s.start)), 3),
+        )
         print("  per-joint travelled", np.round(perj, 3))
         print("  per-joint |net|    ", np.round(np.abs(Q[-1] - Q[0]), 3))
         print("  path", round(float(seg.sum()), 3), "L1-path", round(float(perj.sum()), 3))
@@ -181,19 +194,24 @@ def free_space(args):
         out[j] = rows
         g = [r for r in rows if r[0]]
         on = [rows[i][1] for i in goals if i < len(rows)]
-        print(f"{kw}: goals {len(g)}/{args.n}, MNPD {np.mean([r[1] for r in g]):.3f} (on the JSON's {len(on)} goal "
-              f"scenes {np.mean(on):.3f}), median NPD {np.median([r[1] for r in g]):.3f}, "
-              f"max {np.max([r[1] for r in g]):.3f}, share of path moving away from the goal "
-              f"{np.mean([r[2] for r in g]):.3f}, mean iterations {np.mean([r[0] for r in g]):.1f}", flush=True)
+        print(
+            f"{kw}: goals {len(g)}/{args.n}, MNPD {np.mean([r[1] for r in g]):.3f} (on the JSON's {len(on)} goal "
+            f"scenes {np.mean(on):.3f}), median NPD {np.median([r[1] for r in g]):.3f}, "
+            f"max {np.max([r[1] for r in g]):.3f}, share of path moving away from the goal "
+            f"{np.mean([r[2] for r in g]):.3f}, mean iterations {np.mean([r[0] for r in g]):.1f}",
+            flush=True,
+        )
     j1 = [j for j, kw in enumerate(variants) if kw == dict(step=1.0)][0]
     goals = [i for i in goals if i < args.n]
     real = np.array([runs[i]["normalized_path_distance"] for i in goals])
     free = np.array([out[j1][i][1] for i in goals])
     same = np.abs(real - free) < 1e-3
-    print(f"JSON goal trials: real MNPD {real.mean():.3f}; free-space (step 1) on the same scenes {free.mean():.3f}; "
-          f"{same.sum()}/{len(goals)} trials equal the free-space NPD within 1e-3 (real MNPD on those "
-          f"{real[same].mean():.3f}, on the other {(~same).sum()}: real {real[~same].mean():.3f} vs free "
-          f"{free[~same].mean():.3f}); real NPD < free on {(real < free - 1e-3).sum()}")
+    print(
+        f"JSON goal trials: real MNPD {real.mean():.3f}; free-space (step 1) on the same scenes {free.mean():.3f}; "
+        f"{same.sum()}/{len(goals)} trials equal the free-space NPD within 1e-3 (real MNPD on those "
+        f"{real[same].mean():.3f}, on the other {(~same).sum()}: real {real[~same].mean():.3f} vs free "
+        f"{free[~same].mean():.3f}); real NPD < free on {(real < free - 1e-3).sum()}"
+    )
 
 
 def npd(args):
@@ -204,18 +222,22 @@ def npd(args):
     for r in recs:
         by[r.get("variant") or "default"][r["world"]] = r
     common = set.intersection(*[{w for w, r in d.items() if r["outcome"] == "goal"} for d in by.values()])
-    print(f"{'variant':10s} {'goals':>6s} {'crash':>6s} {'stops':>6s} {'caps':>5s} {'MST ms':>7s} {'MNPD':>6s} "
-          f"{'q25':>6s} {'median':>6s} {'q75':>6s} {'max':>6s} {'it(goal)':>8s} {'MNPD common':>12s}")
+    print(
+        f"{'variant':10s} {'goals':>6s} {'crash':>6s} {'stops':>6s} {'caps':>5s} {'MST ms':>7s} {'MNPD':>6s} "
+        f"{'q25':>6s} {'median':>6s} {'q75':>6s} {'max':>6s} {'it(goal)':>8s} {'MNPD common':>12s}"
+    )
     for v, d in by.items():
         rs = list(d.values())
         g = [r for r in rs if r["outcome"] == "goal"]
         x = np.array([r["normalized_path_distance"] for r in g])
         t = [y for r in rs for y in r["planning_times_s"]]
         q = np.percentile(x, [25, 50, 75])
-        print(f"{v:10s} {len(g):6d} {sum(r['crashed'] for r in rs):6d} {sum(r['outcome'] == 'safe_stop' for r in rs):6d} "
-              f"{sum(r['outcome'] == 'iteration_limit' for r in rs):5d} {1e3 * np.mean(t):7.1f} {x.mean():6.3f} "
-              f"{q[0]:6.3f} {q[1]:6.3f} {q[2]:6.3f} {x.max():6.3f} {np.mean([r['iterations'] for r in g]):8.1f} "
-              f"{np.mean([d[w]['normalized_path_distance'] for w in common]):12.3f}")
+        print(
+            f"{v:10s} {len(g):6d} {sum(r['crashed'] for r in rs):6d} {sum(r['outcome'] == 'safe_stop' for r in rs):6d} "
+            f"{sum(r['outcome'] == 'iteration_limit' for r in rs):5d} {1e3 * np.mean(t):7.1f} {x.mean():6.3f} "
+            f"{q[0]:6.3f} {q[1]:6.3f} {q[2]:6.3f} {x.max():6.3f} {np.mean([r['iterations'] for r in g]):8.1f} "
+            f"{np.mean([d[w]['normalized_path_distance'] for w in common]):12.3f}"
+        )
     print(f"common goal scenes: {len(common)}")
     vs = list(by)
     for w in sorted(set.union(*[set(d) for d in by.values()])):
@@ -235,10 +257,12 @@ def tally(args):
     t = np.array([x for r in rs for x in r["planning_times_s"]])
     x = [r["normalized_path_distance"] for r in rs if r["normalized_path_distance"] is not None]
     tmo = sum("time limit" in r["stop_reason"] for r in rs)
-    print(f"{len(rs)} scenes: goals {count('goal')}, crashes {sum(bool(r['crashed']) for r in rs)}, violations "
-          f"{count('violation')}, safe stops {count('safe_stop')} (timeouts {tmo}), caps {count('iteration_limit')}; "
-          f"MST {1e3 * t.mean():.1f} ms median {1e3 * np.median(t):.1f} p95 {1e3 * np.percentile(t, 95):.0f} ms, "
-          f"iterations {t.size}; MNPD {np.mean(x):.3f} (n {len(x)})")
+    print(
+        f"{len(rs)} scenes: goals {count('goal')}, crashes {sum(bool(r['crashed']) for r in rs)}, violations "
+        f"{count('violation')}, safe stops {count('safe_stop')} (timeouts {tmo}), caps {count('iteration_limit')}; "
+        f"MST {1e3 * t.mean():.1f} ms median {1e3 * np.median(t):.1f} p95 {1e3 * np.percentile(t, 95):.0f} ms, "
+        f"iterations {t.size}; MNPD {np.mean(x):.3f} (n {len(x)})"
+    )
     print("not goal:", [r["world"][-3:] + ":" + r["outcome"][:4] for r in rs if r["outcome"] != "goal"])
 
 
@@ -253,10 +277,17 @@ def fixed_obstacles(args):
             sc = copy.copy(s)
             sc.obstacles = obs
             rec = []
-            r = run_trial(sc, settings=st, planner=ArmtdPlanner(obs, arm=arm, settings=st),
-                          log=lambda it, res: rec.append(res.times))
-            print(i, lab, r["outcome"], r["iterations"],
-                  " ".join(f"{k} {1e3 * np.mean([t.get(k, 0) for t in rec]):.1f}" for k in STAGES), flush=True)
+            r = run_trial(
+                sc, settings=st, planner=ArmtdPlanner(obs, arm=arm, settings=st), log=lambda it, res: rec.append(res.times)
+            )
+            print(
+                i,
+                lab,
+                r["outcome"],
+                r["iterations"],
+                " ".join(f"{k} {1e3 * np.mean([t.get(k, 0) for t in rec]):.1f}" for k in STAGES),
+                flush=True,
+            )
 
 
 def mst(args):
@@ -267,10 +298,17 @@ def mst(args):
     s = ArmtdSettings()
     m = make_model(settings=s)
     thin = fetch_arm(AUTHORS["link_radius"])
-    full = dict(sl_step=AUTHORS["sl_step"], sl_norm=AUTHORS["sl_norm"], goal_rule=AUTHORS["goal_rule"],
-                max_iterations=AUTHORS["max_iterations"])
-    cfg = {"paper": ("paper", None, dict(sl_step=SL_STEP)), "auth_r073": ("authors", thin, dict(sl_step=SL_STEP)),
-           "auth_full": ("authors", thin, full)}
+    full = dict(
+        sl_step=AUTHORS["sl_step"],
+        sl_norm=AUTHORS["sl_norm"],
+        goal_rule=AUTHORS["goal_rule"],
+        max_iterations=AUTHORS["max_iterations"],
+    )
+    cfg = {
+        "paper": ("paper", None, dict(sl_step=SL_STEP)),
+        "auth_r073": ("authors", thin, dict(sl_step=SL_STEP)),
+        "auth_full": ("authors", thin, full),
+    }
     rec = {k: [] for k in cfg}
     goals = {k: 0 for k in cfg}
     n, t0 = 0, time.perf_counter()
@@ -279,25 +317,39 @@ def mst(args):
         for name, (style, arm, kw) in cfg.items():
             sc = random_scene(i, 0, m, style)
             r0 = len(rec[name])
-            r = run_trial(sc, settings=s, planner=ArmtdPlanner(sc.obstacles, arm=arm, settings=s),
-                          log=lambda it, res, name=name: rec[name].append(res.times), **kw)
+            r = run_trial(
+                sc,
+                settings=s,
+                planner=ArmtdPlanner(sc.obstacles, arm=arm, settings=s),
+                log=lambda it, res, name=name: rec[name].append(res.times),
+                **kw,
+            )
             goals[name] += r["outcome"] == "goal"
             t = np.array([x["total"] for x in rec[name][r0:]])
-            print(f"{sc.name:14s} {name:10s} {r['outcome']:15s} it {r['iterations']:4d} MST {1e3 * t.mean():6.1f} ms",
-                  flush=True)
-    print(f"\n{n} scenes of seed 0, interleaved, Warp cpu, one process, {time.perf_counter() - t0:.0f} s; "
-          "per-stage mean per iteration [ms]")
+            print(
+                f"{sc.name:14s} {name:10s} {r['outcome']:15s} it {r['iterations']:4d} MST {1e3 * t.mean():6.1f} ms", flush=True
+            )
+    print(
+        f"\n{n} scenes of seed 0, interleaved, Warp cpu, one process, {time.perf_counter() - t0:.0f} s; "
+        "per-stage mean per iteration [ms]"
+    )
     print(f"{'':10s}{'goals':>7s}" + "".join(f"{k:>10s}" for k in STAGES) + f"{'iterations':>12s}{'vs paper':>10s}")
     base = np.mean([x["total"] for x in rec["paper"]])
     for name in cfg:
         tot = np.mean([x["total"] for x in rec[name]])
-        print(f"{name:10s}{goals[name]:7d}" + "".join(f"{1e3 * np.mean([x.get(k, 0.0) for x in rec[name]]):10.1f}"
-                                                      for k in STAGES) + f"{len(rec[name]):12d}{tot / base:9.2f}x")
+        print(
+            f"{name:10s}{goals[name]:7d}"
+            + "".join(f"{1e3 * np.mean([x.get(k, 0.0) for x in rec[name]]):10.1f}" for k in STAGES)
+            + f"{len(rec[name]):12d}{tot / base:9.2f}x"
+        )
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(__doc__.split("\n")[2:]))
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.split("\n")[2:]),
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("stall-gap", help=stall_gap.__doc__)
     p.add_argument("scenes", help="comma-separated scene indices of seed 0")
@@ -317,8 +369,15 @@ def main(argv=None):
     p = sub.add_parser("mst", help=mst.__doc__)
     p.add_argument("scenes", help="comma-separated scene indices of seed 0")
     args = ap.parse_args(argv)
-    {"stall-gap": stall_gap, "trace": trace, "free-space": free_space, "npd": npd, "tally": tally,
-     "fixed-obstacles": fixed_obstacles, "mst": mst}[args.cmd](args)
+    {
+        "stall-gap": stall_gap,
+        "trace": trace,
+        "free-space": free_space,
+        "npd": npd,
+        "tally": tally,
+        "fixed-obstacles": fixed_obstacles,
+        "mst": mst,
+    }[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2          # 20 scenes: 2 per box count
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --boxed  # the boxed sets, for comparison
     .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --compare  # before/after the speed-ups, per scene
-    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate   # armtd4 / + fallback / + restart / + fixed normals / + stall stop
+    .venv/bin/python benchmarks/bench_armtd.py --per-count 2 --ablate
+        # armtd4 / + fallback / + restart / + fixed normals / + stall stop
     .venv/bin/python benchmarks/bench_armtd.py --ablate --variants armtd5,armtd6   # before/after armtd6's solver changes
     .venv/bin/python benchmarks/bench_armtd.py --sl-steps 1,0.5,0.25   # straight-line waypoint lookahead A/B [rad]
     .venv/bin/python benchmarks/bench_armtd.py --link-radii 0.146,0.073  # link cylinder radius A/B [m]
@@ -15,7 +16,8 @@
 ArmtdPlanner(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False) (every
 screened row in IPOPT, Jacobians at every evaluation, IPOPT tol 1e-6 and no acceptable-level stop,
 boxed half-spaces of every pair), "after" the defaults (working-set rows, values-only and sign-only
-launches, tol 1e-4 with the acceptable-level stop, no half-spaces for far pairs). Both print goals, crashes, MST and the mean per-stage times of an iteration [ms]: sets
+launches, tol 1e-4 with the acceptable-level stop, no half-spaces for far pairs). Both print goals, crashes, MST and
+the mean per-stage times of an iteration [ms]: sets
 (JRS, FK, volumes, self rows), screen (obstacle half-spaces, screening, row selection), ipopt
 (callbacks included), callbacks, recheck (every row at the solution).
 
@@ -54,46 +56,83 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--hlp", default="sl", choices=("sl",))
     ap.add_argument("--json", default=None, help="write every trial's result here")
-    ap.add_argument("--per-count", type=int, default=None,
-                    help="only the first K scenes of each box count (of scenes 0..n-1)")
-    ap.add_argument("--time-limit", type=float, default=None,
-                    help="wall-time budget per planning iteration [s] (default t_plan = 0.5 s, the paper's); a large "
-                         "value separates the sets' tightness from this machine's speed")
-    ap.add_argument("--compare", action="store_true",
-                    help="run each scene with the planner before the speed-ups and with the defaults, side by side")
-    ap.add_argument("--ablate", action="store_true",
-                    help="run each scene with armtd4's planner (fixed_normals=False, fallback=False, restarts=0, "
-                         "stall_iters=0, stall_first=False, shortcut=False), with the fallback only, fallback + restart, "
-                         "armtd5 (fixed normals, fallback, restart) and the defaults (armtd6: + IPOPT's stall stop, "
-                         "the re-check before a restart, the separable-minimiser shortcut), in turn")
-    ap.add_argument("--variants", default=None,
-                    help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5,armtd6")
-    ap.add_argument("--sl-steps", default=None,
-                    help="comma-separated straight-line waypoint steps [rad, max norm ahead of q] run in turn for "
-                         "each scene with the default planner (variants sl<step>); default: run.SL_STEP")
-    ap.add_argument("--link-radii", default=None,
-                    help="comma-separated radii [m] of the arm's link cylinders run in turn for each scene (variants "
-                         "r<radius>; planning volumes and MuJoCo crash geoms alike, armtd.model.fetch_arm); the scenes "
-                         "stay those generated for the default 0.146 m arm")
-    ap.add_argument("--link-radius", type=float, default=None,
-                    help="radius [m] of the link cylinders for every variant (default 0.146, the paper's text)")
+    ap.add_argument("--per-count", type=int, default=None, help="only the first K scenes of each box count (of scenes 0..n-1)")
+    ap.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="wall-time budget per planning iteration [s] (default t_plan = 0.5 s, the paper's); a large "
+        "value separates the sets' tightness from this machine's speed",
+    )
+    ap.add_argument(
+        "--compare",
+        action="store_true",
+        help="run each scene with the planner before the speed-ups and with the defaults, side by side",
+    )
+    ap.add_argument(
+        "--ablate",
+        action="store_true",
+        help="run each scene with armtd4's planner (fixed_normals=False, fallback=False, restarts=0, "
+        "stall_iters=0, stall_first=False, shortcut=False), with the fallback only, fallback + restart, "
+        "armtd5 (fixed normals, fallback, restart) and the defaults (armtd6: + IPOPT's stall stop, "
+        "the re-check before a restart, the separable-minimiser shortcut), in turn",
+    )
+    ap.add_argument(
+        "--variants", default=None, help="with --ablate: a comma-separated subset of armtd4,fallback,restart,armtd5,armtd6"
+    )
+    ap.add_argument(
+        "--sl-steps",
+        default=None,
+        help="comma-separated straight-line waypoint steps [rad, max norm ahead of q] run in turn for "
+        "each scene with the default planner (variants sl<step>); default: run.SL_STEP",
+    )
+    ap.add_argument(
+        "--link-radii",
+        default=None,
+        help="comma-separated radii [m] of the arm's link cylinders run in turn for each scene (variants "
+        "r<radius>; planning volumes and MuJoCo crash geoms alike, armtd.model.fetch_arm); the scenes "
+        "stay those generated for the default 0.146 m arm",
+    )
+    ap.add_argument(
+        "--link-radius",
+        type=float,
+        default=None,
+        help="radius [m] of the link cylinders for every variant (default 0.146, the paper's text)",
+    )
     ap.add_argument("--max-iterations", type=int, default=200, help="planning iterations per trial (default 200)")
-    ap.add_argument("--sl-norm", default="max", choices=("max", "2"),
-                    help="norm of the straight-line lookahead (max: ours; 2: the authors' code)")
-    ap.add_argument("--goal-rule", default="rest", choices=("rest", "pass"),
-                    help="rest: a certified plan ends at rest in the goal box (ours); pass: any executed state in it "
-                         "(the authors' code)")
-    ap.add_argument("--authors", action="store_true",
-                    help="the authors' public-code protocol: --link-radius 0.073 --sl-steps 0.2 --sl-norm 2 "
-                         "--goal-rule pass --max-iterations 1000 (docs/armtd.md, armtd8); the scenes "
-                         "stay --scene-style's (add --scene-style authors for theirs, armtd9)")
+    ap.add_argument(
+        "--sl-norm",
+        default="max",
+        choices=("max", "2"),
+        help="norm of the straight-line lookahead (max: ours; 2: the authors' code)",
+    )
+    ap.add_argument(
+        "--goal-rule",
+        default="rest",
+        choices=("rest", "pass"),
+        help="rest: a certified plan ends at rest in the goal box (ours); pass: any executed state in it (the authors' code)",
+    )
+    ap.add_argument(
+        "--authors",
+        action="store_true",
+        help="the authors' public-code protocol: --link-radius 0.073 --sl-steps 0.2 --sl-norm 2 "
+        "--goal-rule pass --max-iterations 1000 (docs/armtd.md, armtd8); the scenes "
+        "stay --scene-style's (add --scene-style authors for theirs, armtd9)",
+    )
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
-    ap.add_argument("--scene-style", default="paper", choices=("paper", "authors"),
-                    help="paper: our Random Obstacles generator (centres in the arm's reach); authors: the rules of "
-                         "the authors' public generator (centres in a box, 5 cm gaps, base/tower/head/floor as "
-                         "obstacles; waitr_warp.armtd.scene)")
-    ap.add_argument("--boxed", action="store_true",
-                    help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))")
+    ap.add_argument(
+        "--scene-style",
+        default="paper",
+        choices=("paper", "authors"),
+        help="paper: our Random Obstacles generator (centres in the arm's reach); authors: the rules of "
+        "the authors' public generator (centres in a box, 5 cm gaps, base/tower/head/floor as "
+        "obstacles; waitr_warp.armtd.scene)",
+    )
+    ap.add_argument(
+        "--boxed",
+        action="store_true",
+        help="the generators' k-dependence boxed and the square prism (ArmtdSettings(sliced=False))",
+    )
     a = ap.parse_args()
     if a.authors:
         from waitr_warp.armtd.run import AUTHORS
@@ -115,13 +154,20 @@ def main():
     idx = [i for i in range(a.n) if a.per_count is None or i % 10 < a.per_count]
     if a.scenes:
         idx = [int(i) for i in a.scenes.split(",")]
-    variants = {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False),
-                "after": {}} if a.compare else {"": {}}
+    variants = (
+        {"before": dict(select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False), "after": {}}
+        if a.compare
+        else {"": {}}
+    )
     if a.ablate:
         a5 = dict(stall_iters=0, stall_first=False, shortcut=False)  # armtd5's planner
-        variants = {"armtd4": dict(a5, fixed_normals=False, fallback=False, restarts=0),
-                    "fallback": dict(a5, fixed_normals=False, restarts=0),
-                    "restart": dict(a5, fixed_normals=False), "armtd5": a5, "armtd6": {}}
+        variants = {
+            "armtd4": dict(a5, fixed_normals=False, fallback=False, restarts=0),
+            "fallback": dict(a5, fixed_normals=False, restarts=0),
+            "restart": dict(a5, fixed_normals=False),
+            "armtd5": a5,
+            "armtd6": {},
+        }
         if a.variants:
             variants = {k: variants[k] for k in a.variants.split(",")}
     steps = {v: SL_STEP for v in variants}
@@ -156,46 +202,65 @@ def main():
         s = random_scene(i, a.seed, m, a.scene_style)
         for v, kw in variants.items():
             rec = stages[v]
-            r = run_trial(s, hlp=a.hlp, settings=settings,
-                          planner=ArmtdPlanner(s.obstacles, arm=arms[v] or s.arm(), settings=settings, **kw),
-                          log=lambda it, res, rec=rec: rec.append(res.times), sl_step=steps[v],
-                          max_iterations=a.max_iterations, sl_norm=a.sl_norm, goal_rule=a.goal_rule)
+            r = run_trial(
+                s,
+                hlp=a.hlp,
+                settings=settings,
+                planner=ArmtdPlanner(s.obstacles, arm=arms[v] or s.arm(), settings=settings, **kw),
+                log=lambda it, res, rec=rec: rec.append(res.times),
+                sl_step=steps[v],
+                max_iterations=a.max_iterations,
+                sl_norm=a.sl_norm,
+                goal_rule=a.goal_rule,
+            )
             r["n_obstacles"] = len(s.obstacles)
             r["variant"] = v
             results[v].append(r)
             npd = r["normalized_path_distance"]
-            print(f"{s.name} ({len(s.obstacles):2d} boxes){' ' + v if v else ''}: {r['outcome']:15s} it "
-                  f"{r['iterations']:3d}  MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  "
-                  f"NPD {'-' if npd is None else f'{npd:.3f}'}  {r['stop_reason'][:80]}", flush=True)
+            print(
+                f"{s.name} ({len(s.obstacles):2d} boxes){' ' + v if v else ''}: {r['outcome']:15s} it "
+                f"{r['iterations']:3d}  MST {1e3 * r['planning_time_s']['mean']:6.1f} ms  "
+                f"NPD {'-' if npd is None else f'{npd:.3f}'}  {r['stop_reason'][:80]}",
+                flush=True,
+            )
             if a.json:  # after every trial, so that a stopped run keeps what it did
                 _write_json(a.json, results)
     print()
     n = len(idx)
     sets = "boxed" if a.boxed else "sliced"
     radius_label = ", ".join(f"{x:g}" for x in sorted({r["link_radius"] for res in results.values() for r in res}))
-    print(f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
-          f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
-          f"{time.perf_counter() - t0:.0f} s; link radius {radius_label} m, lookahead norm {a.sl_norm}, "
-          f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most, scene style {a.scene_style}")
-    print(f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"
-          f"{'caps':>6s}{'timeouts':>10s}")
+    print(
+        f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
+        f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
+        f"{time.perf_counter() - t0:.0f} s; link radius {radius_label} m, lookahead norm {a.sl_norm}, "
+        f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most, scene style {a.scene_style}"
+    )
+    print(
+        f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"
+        f"{'caps':>6s}{'timeouts':>10s}"
+    )
     for v, res in results.items():
         times = [t for r in res for t in r["planning_times_s"]]
         goals = sum(r["outcome"] == "goal" for r in res)
         crashes = sum(r["crashed"] for r in res)
         npd = [r["normalized_path_distance"] for r in res if r["normalized_path_distance"] is not None]
         tmo = sum("time limit" in r["stop_reason"] for r in res)
-        print(f"{('this engine ' + v):22s}{f'{goals}/{n}':>10s}{f'{crashes}/{n}':>10s}{np.mean(times):10.4f}"
-              f"{(np.mean(npd) if npd else float('nan')):8.3f}{1e3 * np.median(times):7.1f}ms"
-              f"{1e3 * np.percentile(times, 95):6.0f}ms{sum(r['outcome'] == 'safe_stop' for r in res):7d}"
-              f"{sum(r['outcome'] == 'iteration_limit' for r in res):6d}{tmo:10d}")
+        print(
+            f"{('this engine ' + v):22s}{f'{goals}/{n}':>10s}{f'{crashes}/{n}':>10s}{np.mean(times):10.4f}"
+            f"{(np.mean(npd) if npd else float('nan')):8.3f}{1e3 * np.median(times):7.1f}ms"
+            f"{1e3 * np.percentile(times, 95):6.0f}ms{sum(r['outcome'] == 'safe_stop' for r in res):7d}"
+            f"{sum(r['outcome'] == 'iteration_limit' for r in res):6d}{tmo:10d}"
+        )
     print(f"{'paper (Table I, GPU)':22s}{'84/100':>10s}{'0/100':>10s}{PAPER['mst_s']:10.3f}{PAPER['mnpd']:8.3f}")
     print("\nper-stage mean per iteration [ms] (timeouts: safe stops whose last failure was the time limit)")
     keys = ("sets", "screen", "ipopt", "callbacks", "recheck", "total")
     print(f"{'':22s}" + "".join(f"{k:>10s}" for k in keys) + f"{'iterations':>12s}")
     for v, rec in stages.items():
-        print(f"{('this engine ' + v):22s}" + "".join(f"{1e3 * np.mean([t.get(k, 0.0) for t in rec]):10.1f}"
-                                                      for k in keys) + f"{len(rec):12d}")
+        print(
+            f"{('this engine ' + v):22s}"
+            + "".join(f"{1e3 * np.mean([t.get(k, 0.0) for t in rec]):10.1f}" for k in keys)
+            + f"{len(rec):12d}"
+        )
     if a.json:
         _write_json(a.json, results)
 

@@ -63,8 +63,10 @@ def main(argv=None):
     cont = ~np.isfinite(m.arm.lower)
     name = wp.get_device(a.device).name if wp.get_device(a.device).is_cuda else (platform.processor() or "cpu")
     print(f"ARMTD batched planning iteration, {a.device} ({name}), median of {a.repeats}")
-    print(f"{'nworld':>7s}{'reach batch':>13s}{'reach seq':>11s}{'ratio':>7s}{'plan batch':>12s}{'plan seq':>10s}"
-          f"{'ratio':>7s}{'certified':>11s}{'agree':>7s}")
+    print(
+        f"{'nworld':>7s}{'reach batch':>13s}{'reach seq':>11s}{'ratio':>7s}{'plan batch':>12s}{'plan seq':>10s}"
+        f"{'ratio':>7s}{'certified':>11s}{'agree':>7s}"
+    )
     for nw in sizes:
         scenes = [random_scene(i, a.seed, m) for i in range(nw)]
         rng = np.random.default_rng([a.seed, nw])
@@ -73,8 +75,9 @@ def main(argv=None):
         qd0[:, -1] = 0.0  # the wrist roll is held (scenes plan 6 DOFs)
         wps = np.stack([StraightLineHLP(s.goal, cont).waypoint(s.start) for s in scenes])
         obs = [s.obstacles for s in scenes] if nw > 1 else scenes[0].obstacles
-        batch = ArmtdPlanner(obs, settings=settings, device=a.device, nworld=nw,
-                             max_obstacles=max(len(s.obstacles) for s in scenes))
+        batch = ArmtdPlanner(
+            obs, settings=settings, device=a.device, nworld=nw, max_obstacles=max(len(s.obstacles) for s in scenes)
+        )
         singles = [ArmtdPlanner(s.obstacles, settings=settings, device=a.device) for s in scenes]
         reach_b = _median_s(lambda: (M.reach(batch.m, batch.d, q0, qd0), wp.synchronize_device(a.device)), a.repeats)
 
@@ -87,14 +90,19 @@ def main(argv=None):
         res_b = []
         plan_b = _median_s(lambda: res_b.append(batch.plan(q0, qd0, wps)), max(1, a.repeats // 2))
         res_s = []
-        plan_s = _median_s(lambda: res_s.append([p.plan(q0[w], qd0[w], wps[w])[0] for w, p in enumerate(singles)]),
-                           max(1, a.repeats // 2))
+        plan_s = _median_s(
+            lambda: res_s.append([p.plan(q0[w], qd0[w], wps[w])[0] for w, p in enumerate(singles)]), max(1, a.repeats // 2)
+        )
         rb, rs = res_b[-1], res_s[-1]
         ok_b = [r.k is not None for r in rb]
-        agree = sum(bool(x == (r.k is not None)) and (not x or np.allclose(r.k, q.k, atol=1e-6))
-                    for x, r, q in zip(ok_b, rs, rb))
-        print(f"{nw:7d}{1e3 * reach_b:11.1f}ms{1e3 * reach_s:9.1f}ms{reach_s / reach_b:6.1f}x{1e3 * plan_b:10.1f}ms"
-              f"{1e3 * plan_s:8.1f}ms{plan_s / plan_b:6.2f}x{sum(ok_b):>7d}/{nw:<3d}{agree:>4d}/{nw}", flush=True)
+        agree = sum(
+            bool(x == (r.k is not None)) and (not x or np.allclose(r.k, q.k, atol=1e-6)) for x, r, q in zip(ok_b, rs, rb)
+        )
+        print(
+            f"{nw:7d}{1e3 * reach_b:11.1f}ms{1e3 * reach_s:9.1f}ms{reach_s / reach_b:6.1f}x{1e3 * plan_b:10.1f}ms"
+            f"{1e3 * plan_s:8.1f}ms{plan_s / plan_b:6.2f}x{sum(ok_b):>7d}/{nw:<3d}{agree:>4d}/{nw}",
+            flush=True,
+        )
         if agree != nw:
             raise SystemExit(f"nworld {nw}: the batch and the single-world planners disagree on {nw - agree} worlds")
 

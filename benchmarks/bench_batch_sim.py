@@ -44,9 +44,11 @@ def main(argv=None):
         r["faster"] = "mujoco_warp" if r["mujoco_warp_report"] > r["mujoco_report"] else "mujoco"
         r["rule"] = pick_backend(a.device, n)
         rows.append(r)
-        print(f"{n:>6} {r['mujoco']:>10.0f} {r['mujoco_report']:>10.0f} {r['mujoco_warp']:>10.0f} "
-              f"{r['mujoco_warp_report']:>10.0f} {r['compile_s']:>9.1f}  {describe_backend(r['faster'], a.device, n)}"
-              f"{'' if r['rule'] == r['faster'] else '  (rule says ' + r['rule'] + ')'}")
+        print(
+            f"{n:>6} {r['mujoco']:>10.0f} {r['mujoco_report']:>10.0f} {r['mujoco_warp']:>10.0f} "
+            f"{r['mujoco_warp_report']:>10.0f} {r['compile_s']:>9.1f}  {describe_backend(r['faster'], a.device, n)}"
+            f"{'' if r['rule'] == r['faster'] else '  (rule says ' + r['rule'] + ')'}"
+        )
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)

@@ -65,14 +65,19 @@ def _measure(module: str, target: str, opt: int, timeout: float) -> dict:
         env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
         t0 = time.perf_counter()
         try:
-            p = subprocess.run([sys.executable, "-c", _CHILD, cache, target, str(opt), module], env=env,
-                               capture_output=True, text=True, timeout=timeout, cwd=root)
+            p = subprocess.run(
+                [sys.executable, "-c", _CHILD, cache, target, str(opt), module],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                cwd=root,
+            )
         except subprocess.TimeoutExpired:
             return {"module": module, "target": target, "opt": opt, "compile_s": None, "timeout_s": timeout}
         wall = time.perf_counter() - t0
         if p.returncode != 0:
-            return {"module": module, "target": target, "opt": opt, "compile_s": None,
-                    "error": (p.stderr or p.stdout)[-2000:]}
+            return {"module": module, "target": target, "opt": opt, "compile_s": None, "error": (p.stderr or p.stdout)[-2000:]}
         rec = json.loads(p.stdout.strip().splitlines()[-1])
         rec.update(module=module, target=target, opt=opt, wall_s=wall)
         return rec
@@ -82,8 +87,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--modules", default=",".join(MODULES))
     ap.add_argument("--targets", default="cpu,sm90", help="cpu and/or smNN (CUDA arch through NVRTC)")
-    ap.add_argument("--opt", default="-1",
-                    help="wp.config.optimization_level values; -1 = Warp's default (2 on CPU, 3 on CUDA)")
+    ap.add_argument(
+        "--opt", default="-1", help="wp.config.optimization_level values; -1 = Warp's default (2 on CPU, 3 on CUDA)"
+    )
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per (module, target, opt)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)

@@ -77,15 +77,15 @@ def rows(args):
                     build(pl.m, pl.d, pl.cd)
                     v, _ = pl.recheck_con(np.zeros(7))
                     names = np.array(R.CONSTRAINT_NAMES)[pl.all_con_rows % R.L.NCON]
-                    out = {n: round(float(v[names == n].max()), 3) for n in ("h_sep", "h_slip", "h_tip")
-                           if (names == n).any()}
+                    out = {n: round(float(v[names == n].max()), 3) for n in ("h_sep", "h_slip", "h_tip") if (names == n).any()}
                     msg = ""
                     if not args.no_plan:
                         t = time.perf_counter()
                         res = pl.plan(q0, z, z, w.q_goal)
                         msg = f"; first plan {res.status} ({time.perf_counter() - t:.1f} s) {(res.reason or '')[:70]}"
-                    print(f"  V_M {vm} nmono {nm:2d} {'dense ' + dense if dense else 'radii'}: rows at k=0 {out}{msg}",
-                          flush=True)
+                    print(
+                        f"  V_M {vm} nmono {nm:2d} {'dense ' + dense if dense else 'radii'}: rows at k=0 {out}{msg}", flush=True
+                    )
 
 
 def _vertex_search(f, rng):
@@ -126,8 +126,10 @@ def slip_ratio(args):
 
         best = _vertex_search(lambda x: ratio(x)[0], rng)
         _, w0 = ratio(np.zeros((1, 14)))
-        print(f"V_M {vm}: eps_p {ep:.4f} eps_v {ev:.4f} mu {mu}; at rest f = {w0[0, :3].round(3)}; "
-              f"worst |f_t|/(mu f_n) = {best:.3f} (vertex search)")
+        print(
+            f"V_M {vm}: eps_p {ep:.4f} eps_v {ev:.4f} mu {mu}; at rest f = {w0[0, :3].round(3)}; "
+            f"worst |f_t|/(mu f_n) = {best:.3f} (vertex search)"
+        )
 
 
 def hslip(args):
@@ -148,16 +150,25 @@ def hslip(args):
             return contact_constraints(wr, arm.obj.mu, arm.obj.contact_radius)[:, 1]
 
         best = _vertex_search(hs, rng)
-        print(f"dq {dq}: eps_p {m.eps_p:.4f} eps_v {m.eps_v:.4f}: worst h_slip (nominal params, at rest, vertex search) "
-              f"{best:.3f}; at e=0 {hs(np.zeros((1, 14)))[0]:.3f}")
+        print(
+            f"dq {dq}: eps_p {m.eps_p:.4f} eps_v {m.eps_v:.4f}: worst h_slip (nominal params, at rest, vertex search) "
+            f"{best:.3f}; at e=0 {hs(np.zeros((1, 14)))[0]:.3f}"
+        )
 
 
 def cost(args):
     """rnea+constraints (one CPU thread, 40 intervals, the bench's moving start), interleaved per round."""
     cfg = BenchConfig()
     m = R.make_model(ExtendedArm(load_robot()), device="cpu")
-    confs = [("radii", 8, False), ("radii", 16, False), ("dense box", 8, "box"), ("dense er", 8, "er"),
-             ("dense er", 10, "er"), ("dense er", 12, "er"), ("dense er", 16, "er")]
+    confs = [
+        ("radii", 8, False),
+        ("radii", 16, False),
+        ("dense box", 8, "box"),
+        ("dense er", 8, "er"),
+        ("dense er", 10, "er"),
+        ("dense er", 12, "er"),
+        ("dense er", 16, "er"),
+    ]
     data = []
     for _, nm, de in confs:
         d = R.make_data(m, 40, nm, dense_err=de)
@@ -180,25 +191,46 @@ def cost(args):
             times[c].append(1e3 * (time.perf_counter() - t))
     base = np.median(times[0])
     for (name, nm, _), ts in zip(confs, times):
-        print(f"{name:9s} nmono {nm:2d}: median {np.median(ts):7.1f} ms  p10 {np.percentile(ts, 10):7.1f} ms  "
-              f"({np.median(ts) / base:.2f}x radii nmono 8)")
+        print(
+            f"{name:9s} nmono {nm:2d}: median {np.median(ts):7.1f} ms  p10 {np.percentile(ts, 10):7.1f} ms  "
+            f"({np.median(ts) / base:.2f}x radii nmono 8)"
+        )
 
 
 def wrench(args):
     """Width / sampled spread of the contact wrench, V_M 0.015 (sample: box = (e, e_dot), er = (e, r))."""
     ka = np.array(KA)
-    for nm, de, smp in ((8, False, "box"), (8, "box", "box"), (8, False, "er"), (8, "er", "er"), (10, "er", "er"),
-                        (16, False, "er"), (16, "er", "er")):
+    for nm, de, smp in (
+        (8, False, "box"),
+        (8, "box", "box"),
+        (8, False, "er"),
+        (8, "er", "er"),
+        (10, "er", "er"),
+        (16, False, "er"),
+        (16, "er", "er"),
+    ):
         r = wrench_tightness(V_M=0.015, k_range=ka, nmono=nm, dense_err=de, sample=smp)
-        print(f"| nmono {nm}, {de or 'radii'}, sample {smp} | " + " | ".join(f"{r['ratio'][n]:.2f}" for n in WRENCH_NAMES)
-              + f" | {r['outside']} |", flush=True)
+        print(
+            f"| nmono {nm}, {de or 'radii'}, sample {smp} | "
+            + " | ".join(f"{r['ratio'][n]:.2f}" for n in WRENCH_NAMES)
+            + f" | {r['outside']} |",
+            flush=True,
+        )
 
 
 def trial(args):
     """Closed-loop trials, V_M 0.015: the planner option is not a TrialConfig field, so the planner class
     that waitr_warp.trials.run builds is wrapped."""
-    keys = ("outcome", "iterations", "braking_iterations", "violations", "max_slip_m", "max_tilt_rad",
-            "goal_distance_rad", "sim_time_s")
+    keys = (
+        "outcome",
+        "iterations",
+        "braking_iterations",
+        "violations",
+        "max_slip_m",
+        "max_tilt_rad",
+        "goal_distance_rad",
+        "sim_time_s",
+    )
     try:
         for label, dq in STARTS.items():
             for name, nm, de in (("radii", 8, False), ("dense er", 10, "er")):
@@ -209,15 +241,22 @@ def trial(args):
                 RUN.WaitrPlanner = functools.partial(WaitrPlanner, dense_err=de)
                 t = time.perf_counter()
                 r = run_trial(w, TrialConfig(V_M=0.015, nmono=nm, max_iterations=args.max_iterations))
-                print(f"{label} {name} nmono {nm}: " + ", ".join(f"{k} {r.get(k)}" for k in keys if k in r)
-                      + f" ({time.perf_counter() - t:.0f} s)", flush=True)
+                print(
+                    f"{label} {name} nmono {nm}: "
+                    + ", ".join(f"{k} {r.get(k)}" for k in keys if k in r)
+                    + f" ({time.perf_counter() - t:.0f} s)",
+                    flush=True,
+                )
     finally:
         RUN.WaitrPlanner = WaitrPlanner
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(__doc__.split("\n")[2:]))
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.split("\n")[2:]),
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("rows", help=rows.__doc__)
     p.add_argument("--nmono", default="8,12,16", help="comma-separated term budgets (default 8,12,16)")

@@ -29,8 +29,14 @@ METHODS = "waitr+sl,waitr+graph,armour+graph"
 
 def run(driver: str, workers: int, args, root: Path):
     out = root / f"{driver}_{workers}"
-    specs = S.make_specs(out, S.parse_methods(args.methods), n_random=args.worlds, seed=args.seed,
-                         max_iterations=args.iterations, time_limit=args.time_limit)
+    specs = S.make_specs(
+        out,
+        S.parse_methods(args.methods),
+        n_random=args.worlds,
+        seed=args.seed,
+        max_iterations=args.iterations,
+        time_limit=args.time_limit,
+    )
     stats = LS.LockstepStats()
     t0 = time.perf_counter()
     if driver == "process":
@@ -86,13 +92,18 @@ def main(argv=None):
         if args.worlds < 1 or args.iterations < 1 or min(workers) < 1:
             raise ValueError
     except ValueError:
-        print(f"bench_lockstep: --worlds, --iterations and --workers must be integers >= 1 (got {args.worlds}, "
-              f"{args.iterations}, {args.workers!r})", file=sys.stderr)
+        print(
+            f"bench_lockstep: --worlds, --iterations and --workers must be integers >= 1 (got {args.worlds}, "
+            f"{args.iterations}, {args.workers!r})",
+            file=sys.stderr,
+        )
         return 2
     S.quiet_warp("cpu")
     n_trials = args.worlds * len(args.methods.split(","))
-    print(f"# lockstep vs process driver: {args.worlds} random worlds (seed {args.seed}) x {args.methods}, "
-          f"cap {args.iterations} iterations; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
+    print(
+        f"# lockstep vs process driver: {args.worlds} random worlds (seed {args.seed}) x {args.methods}, "
+        f"cap {args.iterations} iterations; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}"
+    )
     rows, results = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         for w in workers:
@@ -100,15 +111,23 @@ def main(argv=None):
                 wall, res, st = run(driver, w, args, Path(tmp))
                 results[(driver, w)] = {key(r): r for r in res}
                 its = sum(r["iterations"] for r in res)
-                extra = (f"{st.rounds} rounds, {st.plan_calls} BatchPlanner calls, {st.builds} builds "
-                         f"({st.build_s:.2f} s), plan {st.plan_s:.1f} s, track {st.track_s:.1f} s"
-                         if driver == "lockstep" and w == 1 else "")
+                extra = (
+                    f"{st.rounds} rounds, {st.plan_calls} BatchPlanner calls, {st.builds} builds "
+                    f"({st.build_s:.2f} s), plan {st.plan_s:.1f} s, track {st.track_s:.1f} s"
+                    if driver == "lockstep" and w == 1
+                    else ""
+                )
                 rows.append((driver, w, wall, its, extra))
                 print(f"  {driver:8s} workers {w}: {wall:6.1f} s ({its} trial-iterations)", flush=True)
     base = results[("process", workers[0])]
-    same = {k: sum(all(results[k][t][f] == base[t][f] for f in ("outcome", "iterations", "braking_iterations"))
-                   and abs(results[k][t]["goal_distance_rad"] - base[t]["goal_distance_rad"]) < 1e-9 for t in base)
-            for k in results}
+    same = {
+        k: sum(
+            all(results[k][t][f] == base[t][f] for f in ("outcome", "iterations", "braking_iterations"))
+            and abs(results[k][t]["goal_distance_rad"] - base[t]["goal_distance_rad"]) < 1e-9
+            for t in base
+        )
+        for k in results
+    }
     print(f"\n| driver | workers | wall [s] | trial-iterations / s | same trials as process,{workers[0]} | notes |")
     print("|---|---|---|---|---|---|")
     for driver, w, wall, its, extra in rows:
@@ -117,8 +136,13 @@ def main(argv=None):
     print(f"\nshrinking batch ({args.worlds} worlds, one iteration each, median of 3):")
     print("| BatchPlanner build, n | plan all n | plan 1 of n (mask) | build for 1 | plan 1 (rebuilt) |")
     print("|---|---|---|---|---|")
-    print("| " + " | ".join(f"{1e3 * c[k]:.0f} ms" for k in ("build_n", "plan_all_n", "plan_1_of_n_masked", "build_1",
-                                                            "plan_1_rebuilt")) + " |")
+    print(
+        "| "
+        + " | ".join(
+            f"{1e3 * c[k]:.0f} ms" for k in ("build_n", "plan_all_n", "plan_1_of_n_masked", "build_1", "plan_1_rebuilt")
+        )
+        + " |"
+    )
     print(json.dumps({"rows": rows, "mask_costs": c}), file=sys.stderr)
     return 0
 

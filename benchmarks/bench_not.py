@@ -37,11 +37,15 @@ CASES = [  # (label, motion, controller, tilt, constraints, paper's max slip)
 
 def main():
     model = iiwa_model()
-    print(f"device: CPU ({platform.processor() or platform.machine()}), one thread; OSQP; 1 ms MuJoCo step; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    hdr = (f"{'run':22s} {'slip max':>9s} {'paper':>18s} {'track max':>9s} {'tilt_x [deg]':>14s} {'qd/lim':>6s} "
-           f"{'tau/lim':>7s} {'QP med':>7s} {'QP p95':>7s} {'QP max':>7s} | {'cpu med':>7s} {'p95':>6s} {'p99':>6s} "
-           f"{'max':>6s} {'>1ms':>4s} | {'wall p99':>8s} {'max':>6s}")
+    print(
+        f"device: CPU ({platform.processor() or platform.machine()}), one thread; OSQP; 1 ms MuJoCo step; "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
+    hdr = (
+        f"{'run':22s} {'slip max':>9s} {'paper':>18s} {'track max':>9s} {'tilt_x [deg]':>14s} {'qd/lim':>6s} "
+        f"{'tau/lim':>7s} {'QP med':>7s} {'QP p95':>7s} {'QP max':>7s} | {'cpu med':>7s} {'p95':>6s} {'p99':>6s} "
+        f"{'max':>6s} {'>1ms':>4s} | {'wall p99':>8s} {'max':>6s}"
+    )
     print(hdr)
     print("-" * len(hdr))
     solve_all, cpu_all, wall_all = [], [], []
@@ -59,22 +63,32 @@ def main():
         if ctrl == "not":
             cpu_all.append(c)
             wall_all.append(w)
-        print(f"{label:22s} {s['max_slip_m'] * 1e3:6.1f} mm {paper:>18s} {s['max_tracking_error_m'] * 1e3:6.1f} mm "
-              f"{np.degrees(s['tilt_x_min_rad']):6.1f},{np.degrees(s['tilt_x_max_rad']):6.1f} {s['max_qd_over_limit']:6.2f} "
-              f"{s['max_tau_over_limit']:7.2f} {qs} | {np.median(c):7.3f} {np.percentile(c, 95):6.3f} "
-              f"{np.percentile(c, 99):6.3f} {c.max():6.3f} {int(np.sum(c > 1.0)):4d} | {np.percentile(w, 99):8.3f} "
-              f"{w.max():6.3f}   ({time.perf_counter() - t0:.1f} s)")
+        print(
+            f"{label:22s} {s['max_slip_m'] * 1e3:6.1f} mm {paper:>18s} {s['max_tracking_error_m'] * 1e3:6.1f} mm "
+            f"{np.degrees(s['tilt_x_min_rad']):6.1f},{np.degrees(s['tilt_x_max_rad']):6.1f} {s['max_qd_over_limit']:6.2f} "
+            f"{s['max_tau_over_limit']:7.2f} {qs} | {np.median(c):7.3f} {np.percentile(c, 95):6.3f} "
+            f"{np.percentile(c, 99):6.3f} {c.max():6.3f} {int(np.sum(c > 1.0)):4d} | {np.percentile(w, 99):8.3f} "
+            f"{w.max():6.3f}   ({time.perf_counter() - t0:.1f} s)"
+        )
     a = np.concatenate(solve_all) * 1e3
-    print(f"\nall QP solves ({a.size}): median {np.median(a):.3f} ms, p95 {np.percentile(a, 95):.3f} ms, "
-          f"p99 {np.percentile(a, 99):.3f} ms, max {a.max():.3f} ms (target <= 0.3 ms; OSQP's timer, wall)")
+    print(
+        f"\nall QP solves ({a.size}): median {np.median(a):.3f} ms, p95 {np.percentile(a, 95):.3f} ms, "
+        f"p99 {np.percentile(a, 99):.3f} ms, max {a.max():.3f} ms (target <= 0.3 ms; OSQP's timer, wall)"
+    )
     c, w = np.concatenate(cpu_all), np.concatenate(wall_all)
-    print(f"NoT controller step ({c.size} steps), CPU: median {np.median(c):.3f} ms, p95 {np.percentile(c, 95):.3f}, "
-          f"p99 {np.percentile(c, 99):.3f}, p99.9 {np.percentile(c, 99.9):.3f}, max {c.max():.3f} ms; "
-          f"{int(np.sum(c > 1.0))} steps over the 1 ms period (target: none)")
-    print(f"NoT controller step, wall: median {np.median(w):.3f} ms, p95 {np.percentile(w, 95):.3f}, "
-          f"p99 {np.percentile(w, 99):.3f}, max {w.max():.3f} ms; {int(np.sum(w > 1.0))} over 1 ms")
-    print("times in ms; CPU = time.thread_time of the control thread; wall = time.perf_counter around the call; "
-          "'>1ms' = control steps over the 1 kHz budget")
+    print(
+        f"NoT controller step ({c.size} steps), CPU: median {np.median(c):.3f} ms, p95 {np.percentile(c, 95):.3f}, "
+        f"p99 {np.percentile(c, 99):.3f}, p99.9 {np.percentile(c, 99.9):.3f}, max {c.max():.3f} ms; "
+        f"{int(np.sum(c > 1.0))} steps over the 1 ms period (target: none)"
+    )
+    print(
+        f"NoT controller step, wall: median {np.median(w):.3f} ms, p95 {np.percentile(w, 95):.3f}, "
+        f"p99 {np.percentile(w, 99):.3f}, max {w.max():.3f} ms; {int(np.sum(w > 1.0))} over 1 ms"
+    )
+    print(
+        "times in ms; CPU = time.thread_time of the control thread; wall = time.perf_counter around the call; "
+        "'>1ms' = control steps over the 1 kHz budget"
+    )
 
 
 if __name__ == "__main__":

@@ -20,8 +20,8 @@ import numpy as np
 import waitr_warp.trials.run as run
 from waitr_warp.bench.loop import one_core
 from waitr_warp.planning.planner import WaitrPlanner
-from waitr_warp.trials.run import TrialConfig, run_trial
 from waitr_warp.scenes.worlds import generate_world
+from waitr_warp.trials.run import TrialConfig, run_trial
 
 SETTINGS = ("lbfgs", "cost")
 STAGES = ("reach", "collision", "ipopt", "callbacks", "recheck", "total")
@@ -82,11 +82,15 @@ def main(argv=None):
     print(f"world {a.world} seed {a.seed} hlp {a.hlp}: {len(reqs)} iterations x {a.repeats}")
     for h in SETTINGS:
         med = " ".join(f"{s} {1e3 * np.median(stages[h][s]):.2f}" for s in STAGES)
-        print(f"  {h:5s}: cpu {1e3 * cpu[h] / n:.2f} ms/it, wall {1e3 * wall[h] / n:.2f} ms/it; "
-              f"median wall ms: {med}; certified {ok[h]}/{n}")
-    print(f"  cost/lbfgs: cpu {cpu['cost'] / cpu['lbfgs']:.3f}, wall {wall['cost'] / wall['lbfgs']:.3f}, "
-          f"median ipopt {np.median(stages['cost']['ipopt']) / np.median(stages['lbfgs']['ipopt']):.3f}; "
-          f"max |dk| {max(dk) if dk else float('nan'):.3g}, median {np.median(dk) if dk else float('nan'):.3g}")
+        print(
+            f"  {h:5s}: cpu {1e3 * cpu[h] / n:.2f} ms/it, wall {1e3 * wall[h] / n:.2f} ms/it; "
+            f"median wall ms: {med}; certified {ok[h]}/{n}"
+        )
+    print(
+        f"  cost/lbfgs: cpu {cpu['cost'] / cpu['lbfgs']:.3f}, wall {wall['cost'] / wall['lbfgs']:.3f}, "
+        f"median ipopt {np.median(stages['cost']['ipopt']) / np.median(stages['lbfgs']['ipopt']):.3f}; "
+        f"max |dk| {max(dk) if dk else float('nan'):.3g}, median {np.median(dk) if dk else float('nan'):.3g}"
+    )
 
 
 if __name__ == "__main__":

@@ -18,8 +18,8 @@ import pstats
 import time
 
 from waitr_warp.bench.loop import one_core
-from waitr_warp.trials.run import TrialConfig, run_trial
 from waitr_warp.scenes.worlds import generate_world
+from waitr_warp.trials.run import TrialConfig, run_trial
 
 
 def main(argv=None):
@@ -28,13 +28,24 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--iterations", type=int, default=25, help="planning iterations (0: the protocol's cap)")
     ap.add_argument("--hlp", choices=("graph", "sl"), default="graph")
-    ap.add_argument("--hessian", choices=("cost", "lbfgs"), default="cost", help="IPOPT Hessian (waitr_warp.planning.planner.HESSIANS)")
+    ap.add_argument(
+        "--hessian", choices=("cost", "lbfgs"), default="cost", help="IPOPT Hessian (waitr_warp.planning.planner.HESSIANS)"
+    )
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--profile", action="store_true")
     a = ap.parse_args(argv)
     cfg = TrialConfig(planner="waitr", hlp=a.hlp, max_iterations=a.iterations or None, hessian=a.hessian)
-    keys = ("outcome", "iterations", "max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad",
-            "max_tracking_velocity_error_rad_s", "goal_distance_rad", "sim_time_s")
+    keys = (
+        "outcome",
+        "iterations",
+        "max_slip_m",
+        "max_tilt_rad",
+        "max_gap_m",
+        "max_tracking_error_rad",
+        "max_tracking_velocity_error_rad_s",
+        "goal_distance_rad",
+        "sim_time_s",
+    )
     with one_core():
         run_trial(generate_world(a.world, a.seed), TrialConfig(planner="waitr", hlp=a.hlp, max_iterations=1))
         walls, cpus, shares = [], [], []
@@ -53,9 +64,11 @@ def main(argv=None):
             pstats.Stats(pr).sort_stats("tottime").print_stats(25)
     best = min(walls)
     print(json.dumps({k: res[k] for k in keys}))
-    print(f"trial wall [s]: {' '.join(f'{x:.2f}' for x in walls)}  best {best:.2f}; cpu [s]: "
-          f"{' '.join(f'{x:.2f}' for x in cpus)}; planning share {' '.join(f'{x:.2f}' for x in shares)}; "
-          f"sim {res['sim_time_s']:.1f} s -> {res['sim_time_s'] / best:.1f} sim s per wall s")
+    print(
+        f"trial wall [s]: {' '.join(f'{x:.2f}' for x in walls)}  best {best:.2f}; cpu [s]: "
+        f"{' '.join(f'{x:.2f}' for x in cpus)}; planning share {' '.join(f'{x:.2f}' for x in shares)}; "
+        f"sim {res['sim_time_s']:.1f} s -> {res['sim_time_s'] / best:.1f} sim s per wall s"
+    )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ row's value and Jacobian at five slice points. Dump before a change, then dump a
 
 Exit status 1 when an array differs or is new. Used for docs/nmono_e_removal.md and docs/compile.md.
 """
+
 import argparse
 import sys
 
@@ -47,9 +48,18 @@ def dump_one(arm, nworld, n_t, nmono, dense):
         obs.append(ow)
     cd = C.make_collision_data(m, d, obs[0] if nworld == 1 else obs)
     C.build(m, d, cd, check=False)
-    out = {"key": H.key, "coef": H.coef, "cnt": H.cnt, "rad": H.rad, "wid": H.wid, "flags": H.flags,
-           "wm": d.wm.numpy(), "con_sup": d.con_sup.numpy(), "vol_gen": d.vol_gen.numpy(),
-           "vol_box": d.vol_box.numpy()}
+    out = {
+        "key": H.key,
+        "coef": H.coef,
+        "cnt": H.cnt,
+        "rad": H.rad,
+        "wid": H.wid,
+        "flags": H.flags,
+        "wm": d.wm.numpy(),
+        "con_sup": d.con_sup.numpy(),
+        "vol_gen": d.vol_gen.numpy(),
+        "vol_box": d.vol_box.numpy(),
+    }
     if H.ecoef is not None:
         out["ecoef"], out["enz"] = H.ecoef, H.enz
     con = R.ConstraintSlicer(m, d, np.arange(d.n_rows * L.NCON, dtype=np.int32), nx=nworld)

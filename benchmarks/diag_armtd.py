@@ -53,9 +53,16 @@ def main():
             def plan(self, q0, qd0, wp_, k_init=None):
                 r = super().plan(q0, qd0, wp_, k_init)
                 res = r[0]
-                rec = {"status": res.status, "reason": res.reason[:90], "ipopt": res.ipopt_status,
-                       "rest": bool(np.abs(qd0).max() < 1e-9), "goal_dist": float(np.abs(wrap_diff(s.goal - q0, cont)).max()),
-                       "rounds": res.times.get("rounds"), "n_active": res.n_active, "fallback": bool(getattr(res, "fallback", False))}
+                rec = {
+                    "status": res.status,
+                    "reason": res.reason[:90],
+                    "ipopt": res.ipopt_status,
+                    "rest": bool(np.abs(qd0).max() < 1e-9),
+                    "goal_dist": float(np.abs(wrap_diff(s.goal - q0, cont)).max()),
+                    "rounds": res.times.get("rounds"),
+                    "n_active": res.n_active,
+                    "fallback": bool(getattr(res, "fallback", False)),
+                }
                 if not res.ok:
                     ok0, why0 = self.recheck(0, np.zeros(len(q0)))
                     rec["k0_ok"], rec["k0_why"] = ok0, why0[:60]
@@ -70,13 +77,20 @@ def main():
         r = run_trial(s, planner=pl)
         fails = [x for x in recs if x["status"] != "certified"]
         gd = [x["goal_dist"] for x in recs]
-        print(f"{s.name} ({len(s.obstacles)} boxes): {r['outcome']} it {r['iterations']} fails {len(fails)} fallbacks {sum(x['fallback'] for x in recs)} "
-              f"goal dist start {gd[0]:.2f} min {min(gd):.2f} last {gd[-1]:.2f}", flush=True)
+        print(
+            f"{s.name} ({len(s.obstacles)} boxes): {r['outcome']} it {r['iterations']} fails {len(fails)} "
+            f"fallbacks {sum(x['fallback'] for x in recs)} "
+            f"goal dist start {gd[0]:.2f} min {min(gd):.2f} last {gd[-1]:.2f}",
+            flush=True,
+        )
         for j, x in enumerate(recs):
             if x["status"] != "certified":
-                print(f"   it {j + 1:3d} rest={x['rest']:d} {x['status']:10s} ipopt={x['ipopt'][:40]:40s} "
-                      f"k0={x['k0_ok']:d} samples_ok={x['samples_ok']:3d} rounds={x['rounds']} rows={x['n_active']} "
-                      f"gd={x['goal_dist']:.2f} | {x['reason'][:70]} | k0: {x['k0_why'][:50]}", flush=True)
+                print(
+                    f"   it {j + 1:3d} rest={x['rest']:d} {x['status']:10s} ipopt={x['ipopt'][:40]:40s} "
+                    f"k0={x['k0_ok']:d} samples_ok={x['samples_ok']:3d} rounds={x['rounds']} rows={x['n_active']} "
+                    f"gd={x['goal_dist']:.2f} | {x['reason'][:70]} | k0: {x['k0_why'][:50]}",
+                    flush=True,
+                )
         out.append({"scene": s.name, "outcome": r["outcome"], "iterations": r["iterations"], "recs": recs})
     if a.json:
         with open(a.json, "w") as f:

@@ -21,8 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def dump(max_iterations: int) -> dict:
-    from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.checks import quiet_warp_init
+    from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.trials.run import TrialConfig, run_trial
 
     quiet_warp_init()

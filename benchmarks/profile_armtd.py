@@ -50,9 +50,13 @@ def main():
             prof.disable()
         keys = sorted({k for x in recs for k in x})
         mean = {k: np.mean([x.get(k, 0.0) for x in recs]) for k in keys}
-        print(f"{sc.name} ({len(sc.obstacles)} boxes) {r['outcome']} it {len(recs)}: " + "  ".join(
-            f"{k} {1e3 * v:.1f}" if k not in ("n_active", "evals", "rounds") else f"{k} {v:.2f}" for k, v in mean.items()),
-            flush=True)
+        print(
+            f"{sc.name} ({len(sc.obstacles)} boxes) {r['outcome']} it {len(recs)}: "
+            + "  ".join(
+                f"{k} {1e3 * v:.1f}" if k not in ("n_active", "evals", "rounds") else f"{k} {v:.2f}" for k, v in mean.items()
+            ),
+            flush=True,
+        )
     if prof:
         pstats.Stats(prof).sort_stats("cumulative").print_stats(35)
         pstats.Stats(prof).sort_stats("tottime").print_stats(25)

@@ -22,8 +22,8 @@ def trace(index: int, seed: int = 0, hlp: str = "graph", planner: str = "waitr")
     import warp as wp
 
     wp.config.quiet = True
-    from waitr_warp.trials import run
     from waitr_warp.scenes.worlds import generate_world
+    from waitr_warp.trials import run
 
     rows, made = [], {}
     make = run.make_hlp
@@ -45,8 +45,13 @@ def trace(index: int, seed: int = 0, hlp: str = "graph", planner: str = "waitr")
         return h
 
     def log(it, res):
-        rows[-1].update(status=res.status, reason=res.reason, t=res.times.get("total", 0.0), cost=res.cost,
-                        k=None if res.k is None else np.asarray(res.k).tolist())
+        rows[-1].update(
+            status=res.status,
+            reason=res.reason,
+            t=res.times.get("total", 0.0),
+            cost=res.cost,
+            k=None if res.k is None else np.asarray(res.k).tolist(),
+        )
 
     run.make_hlp = logged_hlp
     try:
@@ -54,8 +59,13 @@ def trace(index: int, seed: int = 0, hlp: str = "graph", planner: str = "waitr")
     finally:
         run.make_hlp = make
     h = made.get("hlp")
-    return {"result": result, "rows": rows, "info": getattr(h, "info", {}), "replans": getattr(h, "replans", []),
-            "path": None if getattr(h, "path", None) is None else h.path.tolist()}
+    return {
+        "result": result,
+        "rows": rows,
+        "info": getattr(h, "info", {}),
+        "replans": getattr(h, "replans", []),
+        "path": None if getattr(h, "path", None) is None else h.path.tolist(),
+    }
 
 
 def main(argv=None):

@@ -30,7 +30,7 @@ module evaluates h(x) = -max(A d(x) - b) on the difference PZ's slot (h < 0: cer
 import warp as wp
 
 from .collision import H_NONE, row_inf
-from .layout import COS, Q, SIN, TD, TP
+from .layout import COS, SIN, TD, TP, Q
 from .pz import Arena, fp_pad, monomial_dx, pz_axpby, pz_cos_sin, pz_eval3, pz_set_factor
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
@@ -61,8 +61,9 @@ def _range_at(lo: wp.vec2d, x: wp.float64) -> wp.vec2d:
 
 
 @wp.func
-def _ranges(q0: wp.float64, v0: wp.float64, ca: wp.float64, t0: wp.float64, t1: wp.float64,
-            t_p: wp.float64, t_b: wp.float64) -> wp.vec4d:
+def _ranges(
+    q0: wp.float64, v0: wp.float64, ca: wp.float64, t0: wp.float64, t1: wp.float64, t_p: wp.float64, t_b: wp.float64
+) -> wp.vec4d:
     """[lo A, hi A, lo C, hi C] over [t0, t1]: A = q(t; c_a), C = dq/da (exact ranges, see module doc)."""
     zero = wp.float64(0.0)
     one = wp.float64(1.0)
@@ -484,8 +485,9 @@ def _disk_support(n: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d) -> wp.f
 
 
 @wp.func
-def _disk_support_d(u: wp.vec3d, du: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d, dg0: wp.vec3d,
-                    dg1: wp.vec3d, dg2: wp.vec3d) -> wp.float64:
+def _disk_support_d(
+    u: wp.vec3d, du: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: wp.vec3d, dg0: wp.vec3d, dg1: wp.vec3d, dg2: wp.vec3d
+) -> wp.float64:
     """Directional derivative of _disk_support along (du, dg) (subgradient at the kinks)."""
     p0 = wp.dot(u, g0)
     dp0 = wp.dot(du, g0) + wp.dot(u, dg0)
@@ -501,8 +503,7 @@ def _disk_support_d(u: wp.vec3d, du: wp.vec3d, g0: wp.vec3d, g1: wp.vec3d, g2: w
 
 
 @wp.func
-def _dirs_self(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d,
-               axes: wp.float64) -> mat133d:
+def _dirs_self(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d, axes: wp.float64) -> mat133d:
     """Candidate directions (axes = 1: e_x, e_y, e_z first; 0: zeros there, for derivatives)."""
     D = mat133d()
     D[0] = wp.vec3d(axes, wp.float64(0.0), wp.float64(0.0))
@@ -522,8 +523,9 @@ def _dirs_self(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.ve
 
 
 @wp.func
-def _gap_self(n: wp.vec3d, dd: wp.vec3d, a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d,
-              b2: wp.vec3d, hb: wp.vec3d) -> wp.float64:
+def _gap_self(
+    n: wp.vec3d, dd: wp.vec3d, a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d, hb: wp.vec3d
+) -> wp.float64:
     s = _disk_support(n, a0, a1, a2) + _disk_support(n, b0, b1, b2)
     s += wp.abs(n[0]) * hb[0] + wp.abs(n[1]) * hb[1] + wp.abs(n[2]) * hb[2]
     return wp.dot(n, dd) - s

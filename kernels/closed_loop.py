@@ -60,7 +60,8 @@ class LoopData:
         joint_R (n_b,) mat33d, joint_p (n_b,) vec3d [m], armature (n_q,) [kg m^2], cont (n_q,) int32;
         theta0, theta_true (nworld, n_b, 16) Delta_0 and the simulated parameters (linear coords);
         box (nworld, n_b, N_BOX) [Delta]; prm (nworld, N_PRM) gains, V_M, gravity, t_f, mode, plan time;
-        beta (nworld, n_q, 6) Bernstein coefficients [rad]; eps (nworld, 3) eps_p [rad], eps_v [rad/s], eps_r [rad/s] (bound on |e_dot + K_r e|, inf: unchecked);
+        beta (nworld, n_q, 6) Bernstein coefficients [rad]; eps (nworld, 3) eps_p [rad], eps_v [rad/s], eps_r [rad/s]
+        (bound on |e_dot + K_r e|, inf: unchecked);
         lower, upper [rad], vlim [rad/s], tlim [N m] (n_q,); thr (N_THR,); qadr, vadr (n_q,) int32;
         site, obody: contact site and object body ids; bottom (k,) vec3d object bottom points [m];
         gkind (ngeom,) int32 G_* bits.
@@ -198,10 +199,41 @@ def controller_kernel(
         d.qd[w, j] = f64(qvel[w, d.vadr[j]])
     d.prm[w, P_MODE] = f64(1.0)
     d.prm[w, P_T] = d.plan_t[w]
-    robust_law(d.joint_R, d.joint_p, d.theta0[w], d.box[w], d.armature, d.cont, d.prm[w], d.beta[w], d.q[w], d.qd[w],
-               d.q_d[w], d.qd_d[w], d.qdd_d[w], d.RW[w], d.PW[w], d.A[w], d.W[w], d.WA[w], d.WD[w], d.Jv[w], d.Jw[w],
-               d.Y[w], d.e[w], d.e_dot[w], d.r[w], d.qd_a[w], d.qdd_a[w], d.u[w], d.tau0[w], d.w_M[w], d.v[w],
-               d.E[w], d.sc[w])
+    robust_law(
+        d.joint_R,
+        d.joint_p,
+        d.theta0[w],
+        d.box[w],
+        d.armature,
+        d.cont,
+        d.prm[w],
+        d.beta[w],
+        d.q[w],
+        d.qd[w],
+        d.q_d[w],
+        d.qd_d[w],
+        d.qdd_d[w],
+        d.RW[w],
+        d.PW[w],
+        d.A[w],
+        d.W[w],
+        d.WA[w],
+        d.WD[w],
+        d.Jv[w],
+        d.Jw[w],
+        d.Y[w],
+        d.e[w],
+        d.e_dot[w],
+        d.r[w],
+        d.qd_a[w],
+        d.qdd_a[w],
+        d.u[w],
+        d.tau0[w],
+        d.w_M[w],
+        d.v[w],
+        d.E[w],
+        d.sc[w],
+    )
     k = d.res[w, O_STEPS]
     # tracking bound (PlanTracker's check, on the state before the step)
     e = d.sc[w, S_E]
@@ -268,8 +300,7 @@ def contact_kernel(
 
 
 @wp.func
-def _event(d: LoopData, w: int, kind: int, k: f64, t: f64, value: f64, aux: int, aux2: int, count: int,
-           extra: f64):
+def _event(d: LoopData, w: int, kind: int, k: f64, t: f64, value: f64, aux: int, aux2: int, count: int, extra: f64):
     """TrialMonitor._event: the first occurrence (step, time, value, ids, extra) and a count."""
     if d.ev_step[w, kind] < 0:
         d.ev_step[w, kind] = int(k)
@@ -330,10 +361,28 @@ def monitor_kernel(
     sR = site_xmat[w, d.site]
     op = xpos[w, d.obody]
     oR = xmat[w, d.obody]
-    R = wp.mat33d(f64(sR[0, 0]), f64(sR[0, 1]), f64(sR[0, 2]), f64(sR[1, 0]), f64(sR[1, 1]), f64(sR[1, 2]),
-                  f64(sR[2, 0]), f64(sR[2, 1]), f64(sR[2, 2]))
-    Ro = wp.mat33d(f64(oR[0, 0]), f64(oR[0, 1]), f64(oR[0, 2]), f64(oR[1, 0]), f64(oR[1, 1]), f64(oR[1, 2]),
-                   f64(oR[2, 0]), f64(oR[2, 1]), f64(oR[2, 2]))
+    R = wp.mat33d(
+        f64(sR[0, 0]),
+        f64(sR[0, 1]),
+        f64(sR[0, 2]),
+        f64(sR[1, 0]),
+        f64(sR[1, 1]),
+        f64(sR[1, 2]),
+        f64(sR[2, 0]),
+        f64(sR[2, 1]),
+        f64(sR[2, 2]),
+    )
+    Ro = wp.mat33d(
+        f64(oR[0, 0]),
+        f64(oR[0, 1]),
+        f64(oR[0, 2]),
+        f64(oR[1, 0]),
+        f64(oR[1, 1]),
+        f64(oR[1, 2]),
+        f64(oR[2, 0]),
+        f64(oR[2, 1]),
+        f64(oR[2, 2]),
+    )
     dp = wp.vec3d(f64(op[0]) - f64(sp[0]), f64(op[1]) - f64(sp[1]), f64(op[2]) - f64(sp[2]))
     rel = wp.transpose(R) * dp
     Rrel = wp.transpose(R) * Ro

@@ -20,9 +20,24 @@ The optimizer sees sup(h(k)) = slice value + radius and its gradient in k.
 
 import warp as wp
 
-from .layout import CON, NCON, NQ, Q, QD, TAU, TS1, TS2, TS3, WOF, WON
-from .pz import (Arena, fp_pad, monomial_dx, pz_add_const, pz_dense_mag, pz_dense_sup, pz_dense_sup_dx, pz_eval,
-                 pz_eval_c, pz_inf, pz_mul, pz_scale, pz_set_scalar, pz_sup, pz_sup_padded, vec9d)
+from .layout import CON, NCON, NQ, QD, TAU, TS1, TS2, TS3, WOF, WON, Q
+from .pz import (
+    Arena,
+    fp_pad,
+    monomial_dx,
+    pz_add_const,
+    pz_dense_mag,
+    pz_dense_sup,
+    pz_dense_sup_dx,
+    pz_eval_c,
+    pz_inf,
+    pz_mul,
+    pz_scale,
+    pz_set_scalar,
+    pz_sup,
+    pz_sup_padded,
+    vec9d,
+)
 from .rnea import pz_component
 from .rows import C_Q_HI, C_QD_HI, C_SEP, C_SLIP, C_TAU_HI, C_TAU_LO, C_TIP
 
@@ -71,8 +86,7 @@ def constraints_pz(
         norm2 += wm * wm
     norm = wp.sqrt(norm2)
     for j in range(NQ):
-        vb = wp.max(alpha_eps_dsigma + wp.float64(0.5) * (norm + wm_out[t, j]),
-                    norm + wp.float64(0.5) * alpha_eps_dsigma)
+        vb = wp.max(alpha_eps_dsigma + wp.float64(0.5) * (norm + wm_out[t, j]), norm + wp.float64(0.5) * alpha_eps_dsigma)
         c = vec9d()
         c[0] = vb - u_lim[j]
         pz_scale(A, t, CON + C_TAU_HI + j, TAU + j, one)

@@ -15,8 +15,23 @@ For every k the volume lies inside c(k) + G [-1, 1]^3 + box + ball.
 import warp as wp
 
 from .layout import COS, NQ, P0, R0, RZ, SIN, TA, TG, TV, VOLC
-from .pz import (OP_MM, OP_MV, OP_SM, Arena, mat9, pz_add, pz_add_const, pz_dev_bound, pz_lin_const,
-                 pz_flatten_err, pz_prod, pz_set_mat, pz_set_vec, vec9, vec9d)
+from .pz import (
+    OP_MM,
+    OP_MV,
+    OP_SM,
+    Arena,
+    mat9,
+    pz_add,
+    pz_add_const,
+    pz_dev_bound,
+    pz_flatten_err,
+    pz_lin_const,
+    pz_prod,
+    pz_set_mat,
+    pz_set_vec,
+    vec9,
+    vec9d,
+)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 

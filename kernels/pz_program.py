@@ -3,9 +3,27 @@ slicing with gradients, and sup/inf bounds. One thread per time interval, or per
 
 import warp as wp
 
-from .pz import (Arena, fp_pad, monomial_dx, pz_add_rad, pz_axpby, pz_copy, pz_cos_sin, pz_dense_mag, pz_dense_sup,
-                 pz_eval, pz_eval_mag, pz_inf, pz_lin_const, pz_prod, pz_scale, pz_set_const, pz_set_factor, pz_sup,
-                 vec9d)
+from .pz import (
+    Arena,
+    fp_pad,
+    monomial_dx,
+    pz_add_rad,
+    pz_axpby,
+    pz_copy,
+    pz_cos_sin,
+    pz_dense_mag,
+    pz_dense_sup,
+    pz_eval,
+    pz_eval_mag,
+    pz_inf,
+    pz_lin_const,
+    pz_prod,
+    pz_scale,
+    pz_set_const,
+    pz_set_factor,
+    pz_sup,
+    vec9d,
+)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 

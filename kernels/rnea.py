@@ -20,10 +20,59 @@ rows nominal, interval, interval - nominal.
 import warp as wp
 
 from .fk import rz_pz
-from .layout import (COS, CV, DF, DN, FB, FC, FO, FWD, IM, MS, NB, NBM, NC, NO, NQ, QD, QDA, QDDA, RL, RZ,
-                     SIN, T1, T2, T3, T4, TAU, TG, WOF, WON)
-from .pz import (OP_CROSS, OP_MM, OP_MTV, OP_MV, OP_SV, OP_VS, Arena, err_component, mat9, pz_add, pz_axpby,
-                 pz_copy, pz_flatten_err, pz_lin_const, pz_prod, pz_set_mat, pz_set_scalar, pz_set_vec, vec9, vec9d)
+from .layout import (
+    COS,
+    CV,
+    DF,
+    DN,
+    FB,
+    FC,
+    FO,
+    FWD,
+    IM,
+    MS,
+    NB,
+    NBM,
+    NC,
+    NO,
+    NQ,
+    QD,
+    QDA,
+    QDDA,
+    RL,
+    RZ,
+    SIN,
+    T1,
+    T2,
+    T3,
+    T4,
+    TAU,
+    TG,
+    WOF,
+    WON,
+)
+from .pz import (
+    OP_CROSS,
+    OP_MM,
+    OP_MTV,
+    OP_MV,
+    OP_SV,
+    OP_VS,
+    Arena,
+    err_component,
+    mat9,
+    pz_add,
+    pz_axpby,
+    pz_copy,
+    pz_flatten_err,
+    pz_lin_const,
+    pz_prod,
+    pz_set_mat,
+    pz_set_scalar,
+    pz_set_vec,
+    vec9,
+    vec9d,
+)
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
@@ -125,17 +174,37 @@ def _body_mismatch(A: Arena, t: int, st: int, f: int, m0: wp.float64, c0: wp.vec
 
 
 @wp.func
-def _set_params(A: Arena, t: int, f: int, m_mid: wp.array3d(dtype=wp.float64), m_rad: wp.array3d(dtype=wp.float64),
-                c_mid: wp.array3d(dtype=wp.vec3d), c_rad: wp.array3d(dtype=wp.vec3d),
-                i_mid: wp.array3d(dtype=wp.mat33d), i_rad: wp.array3d(dtype=wp.mat33d), pw: int, ps: int):
+def _set_params(
+    A: Arena,
+    t: int,
+    f: int,
+    m_mid: wp.array3d(dtype=wp.float64),
+    m_rad: wp.array3d(dtype=wp.float64),
+    c_mid: wp.array3d(dtype=wp.vec3d),
+    c_rad: wp.array3d(dtype=wp.vec3d),
+    i_mid: wp.array3d(dtype=wp.mat33d),
+    i_rad: wp.array3d(dtype=wp.mat33d),
+    pw: int,
+    ps: int,
+):
     pz_set_scalar(A, t, MS, m_mid[pw, ps, f], m_rad[pw, ps, f])
     pz_set_vec(A, t, CV, c_mid[pw, ps, f], c_rad[pw, ps, f])
     pz_set_mat(A, t, IM, i_mid[pw, ps, f], i_rad[pw, ps, f])
 
 
 @wp.func
-def _backward(A: Arena, t: int, Fb: int, Nb: int, tau: int, c_mid: wp.array3d(dtype=wp.vec3d), pw: int,
-              pfix: wp.array(dtype=wp.vec3d), with_cf: int, armature: wp.array(dtype=wp.float64)):
+def _backward(
+    A: Arena,
+    t: int,
+    Fb: int,
+    Nb: int,
+    tau: int,
+    c_mid: wp.array3d(dtype=wp.vec3d),
+    pw: int,
+    pfix: wp.array(dtype=wp.vec3d),
+    with_cf: int,
+    armature: wp.array(dtype=wp.float64),
+):
     """Backward pass over body forces/moments Fb + f, Nb + f into joint torques tau + j.
 
     with_cf != 0 adds the moment c x F of each body (row 0 COMs) and the armature term; otherwise

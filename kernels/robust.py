@@ -30,15 +30,26 @@ f64 = wp.float64
 @wp.func
 def _bern5(c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, c5: f64, s: f64):
     u = f64(1.0) - s
-    return (c0 * u * u * u * u * u + f64(5.0) * c1 * s * u * u * u * u + f64(10.0) * c2 * s * s * u * u * u
-            + f64(10.0) * c3 * s * s * s * u * u + f64(5.0) * c4 * s * s * s * s * u + c5 * s * s * s * s * s)
+    return (
+        c0 * u * u * u * u * u
+        + f64(5.0) * c1 * s * u * u * u * u
+        + f64(10.0) * c2 * s * s * u * u * u
+        + f64(10.0) * c3 * s * s * s * u * u
+        + f64(5.0) * c4 * s * s * s * s * u
+        + c5 * s * s * s * s * s
+    )
 
 
 @wp.func
 def _bern4(c0: f64, c1: f64, c2: f64, c3: f64, c4: f64, s: f64):
     u = f64(1.0) - s
-    return (c0 * u * u * u * u + f64(4.0) * c1 * s * u * u * u + f64(6.0) * c2 * s * s * u * u
-            + f64(4.0) * c3 * s * s * s * u + c4 * s * s * s * s)
+    return (
+        c0 * u * u * u * u
+        + f64(4.0) * c1 * s * u * u * u
+        + f64(6.0) * c2 * s * s * u * u
+        + f64(4.0) * c3 * s * s * s * u
+        + c4 * s * s * s * s
+    )
 
 
 @wp.func
@@ -169,8 +180,13 @@ def robust_law(
                 d3 = f64(5.0) * (b4 - b3) / t_f
                 d4 = f64(5.0) * (b5 - b4) / t_f
                 qd_d[j] = _bern4(d0, d1, d2, d3, d4, s)
-                qdd_d[j] = _bern3(f64(4.0) * (d1 - d0) / t_f, f64(4.0) * (d2 - d1) / t_f,
-                                  f64(4.0) * (d3 - d2) / t_f, f64(4.0) * (d4 - d3) / t_f, s)
+                qdd_d[j] = _bern3(
+                    f64(4.0) * (d1 - d0) / t_f,
+                    f64(4.0) * (d2 - d1) / t_f,
+                    f64(4.0) * (d3 - d2) / t_f,
+                    f64(4.0) * (d4 - d3) / t_f,
+                    s,
+                )
     # --- errors, tracking-bound measurements ---
     e_max = zero
     ed_max = zero
@@ -389,6 +405,38 @@ def robust_step_kernel(
     d: StepData,
 ):
     """One controller step (kernels.robust.robust_law) on the buffers of one FastRobustController."""
-    robust_law(d.joint_R, d.joint_p, d.theta0, d.box, d.armature, d.cont, d.prm, d.beta, d.q, d.qd, d.q_d, d.qd_d,
-               d.qdd_d, d.RW, d.PW, d.A, d.W, d.WA, d.WD, d.Jv, d.Jw, d.Y, d.e, d.e_dot, d.r, d.qd_a, d.qdd_a, d.u,
-               d.tau0, d.w_M, d.v, d.E, d.sc)
+    robust_law(
+        d.joint_R,
+        d.joint_p,
+        d.theta0,
+        d.box,
+        d.armature,
+        d.cont,
+        d.prm,
+        d.beta,
+        d.q,
+        d.qd,
+        d.q_d,
+        d.qd_d,
+        d.qdd_d,
+        d.RW,
+        d.PW,
+        d.A,
+        d.W,
+        d.WA,
+        d.WD,
+        d.Jv,
+        d.Jw,
+        d.Y,
+        d.e,
+        d.e_dot,
+        d.r,
+        d.qd_a,
+        d.qdd_a,
+        d.u,
+        d.tau0,
+        d.w_M,
+        d.v,
+        d.E,
+        d.sc,
+    )

@@ -17,9 +17,17 @@ def quat_wxyz_to_mat(q: wp.quat) -> wp.mat33:
     """The rotation matrix of a unit quaternion stored as (w, x, y, z) (MuJoCo's mju_quat2Mat)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     ww, xx, yy, zz = w * w, x * x, y * y, z * z
-    return wp.mat33(ww + xx - yy - zz, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-                    2.0 * (x * y + w * z), ww - xx + yy - zz, 2.0 * (y * z - w * x),
-                    2.0 * (x * z - w * y), 2.0 * (y * z + w * x), ww - xx - yy + zz)
+    return wp.mat33(
+        ww + xx - yy - zz,
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        ww - xx + yy - zz,
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        ww - xx - yy + zz,
+    )
 
 
 @wp.kernel

@@ -11,8 +11,8 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False, "max_unroll": 1})
 
-from .layout import COS, Q, QD, QDA, QDDA, SIN, TD, TP
-from .pz import Arena, pz_add_err, pz_cos_sin, pz_set_err, pz_set_factor
+from .layout import COS, QD, QDA, QDDA, SIN, TD, TP, Q  # noqa: E402 (module options first)
+from .pz import Arena, pz_add_err, pz_cos_sin, pz_set_err, pz_set_factor  # noqa: E402
 
 vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
@@ -55,11 +55,17 @@ def _diff(b: vec6d, deg: int, scale: wp.float64) -> vec6d:
 
 
 @wp.func
-def _set_affine(A: Arena, t: int, s: int, j: int, ra: wp.vec2d, rc: wp.vec2d, kr: wp.float64,
-                extra: wp.float64):
+def _set_affine(A: Arena, t: int, s: int, j: int, ra: wp.vec2d, rc: wp.vec2d, kr: wp.float64, extra: wp.float64):
     half = wp.float64(0.5)
-    pz_set_factor(A, t, s, half * (ra[0] + ra[1]), j, kr * half * (rc[0] + rc[1]),
-                  half * (ra[1] - ra[0]) + kr * half * (rc[1] - rc[0]) + extra)
+    pz_set_factor(
+        A,
+        t,
+        s,
+        half * (ra[0] + ra[1]),
+        j,
+        kr * half * (rc[0] + rc[1]),
+        half * (ra[1] - ra[0]) + kr * half * (rc[1] - rc[0]) + extra,
+    )
 
 
 @wp.kernel(enable_backward=False)
@@ -107,8 +113,7 @@ def trajectory_pz(
         a[3] = q0
         a[4] = q0
         a[5] = q0
-        c = vec6d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(1.0),
-                  wp.float64(1.0), wp.float64(1.0))
+        c = vec6d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(1.0), wp.float64(1.0), wp.float64(1.0))
         da = _diff(a, 5, inv_tf)
         dc = _diff(c, 5, inv_tf)
         dda = _diff(da, 4, inv_tf)

@@ -34,8 +34,12 @@ def pytest_sessionstart(session):
         return
     t = time.perf_counter()
     here = Path(__file__).resolve().parent
-    procs = [subprocess.Popen([sys.executable, str(here / "_warm_kernels.py"), g], stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True) for g in ("waitr", "mujoco_warp")]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(here / "_warm_kernels.py"), g], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        for g in ("waitr", "mujoco_warp")
+    ]
     outs = []
     for p in procs:  # a cold compile of either group takes ~1 min on 2 cores; a stuck one is cut off
         try:
@@ -43,9 +47,12 @@ def pytest_sessionstart(session):
         except subprocess.TimeoutExpired:
             p.kill()
             outs.append((p, p.communicate()[0] + "\n(killed after 900 s)"))
-    lines = [next((ln for ln in o.splitlines() if ln.startswith("warm ")), "?") if p.returncode == 0 else
-             f"kernel warm-up failed (rc {p.returncode}; the workers compile on first use): {o.strip()[-600:]}"
-             for p, o in outs]
+    lines = [
+        next((ln for ln in o.splitlines() if ln.startswith("warm ")), "?")
+        if p.returncode == 0
+        else f"kernel warm-up failed (rc {p.returncode}; the workers compile on first use): {o.strip()[-600:]}"
+        for p, o in outs
+    ]
     msg = f"Warp kernel cache filled in {time.perf_counter() - t:.1f} s ({'; '.join(lines)})"
     tr = config.pluginmanager.get_plugin("terminalreporter")
     tr.write_line(msg) if tr is not None else print(msg)
@@ -98,10 +105,13 @@ def assert_arenas_agree(H0, H1, slots=slice(None), rtol=1e-9, atol=1e-12, rtol_b
     same = (cnt0 == cnt1) & np.all(np.where(live0, k0, -1) == np.where(live1, k1, -1), axis=-1)
     c0, c1 = H0.coef[:, slots], H1.coef[:, slots]
     r0, r1 = H0.rad[:, slots], H1.rad[:, slots]
-    np.testing.assert_allclose(np.where(live0[..., None] & same[..., None, None], c1, 0.0),
-                               np.where(live0[..., None] & same[..., None, None], c0, 0.0), rtol=rtol, atol=atol)
-    np.testing.assert_allclose(np.where(same[..., None], r1, 0.0), np.where(same[..., None], r0, 0.0),
-                               rtol=rtol, atol=atol)
+    np.testing.assert_allclose(
+        np.where(live0[..., None] & same[..., None, None], c1, 0.0),
+        np.where(live0[..., None] & same[..., None, None], c0, 0.0),
+        rtol=rtol,
+        atol=atol,
+    )
+    np.testing.assert_allclose(np.where(same[..., None], r1, 0.0), np.where(same[..., None], r0, 0.0), rtol=rtol, atol=atol)
     np.testing.assert_allclose(c1[..., 0, :], c0[..., 0, :], rtol=rtol, atol=atol)
     b0 = np.where(live0[..., None], np.abs(c0), 0.0).sum(-2) + r0
     b1 = np.where(live1[..., None], np.abs(c1), 0.0).sum(-2) + r1
@@ -151,7 +161,7 @@ def sample_error_points(m, rng, n: int, n_t: int):
     t = (i + u) * m.t_f / n_t
     k = rng.uniform(-1, 1, size=(n, 7))
     k[: n // 4] = np.sign(k[: n // 4])
-    k[n // 4: n // 3] = 0.0
+    k[n // 4 : n // 3] = 0.0
     x = rng.uniform(-1, 1, (n, 14))
     corner = rng.uniform(size=n) < 0.7
     x[corner] = np.sign(x[corner])

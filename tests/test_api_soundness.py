@@ -20,7 +20,6 @@ from fractions import Fraction
 import numpy as np
 import pytest
 import warp as wp
-
 from conftest import DEVICES, HAS_CUDA
 
 from waitr_warp.api import Engine, EngineBatch
@@ -91,12 +90,22 @@ def test_engine_arguments_are_checked(world, engine):
     assert res.status == "certified" and res.k is not None and np.all(np.isfinite(res.k))
 
 
-@pytest.mark.parametrize("kw,field", [
-    (dict(nmono=2), "nmono"), (dict(nmono=100000), "nmono"), (dict(nmono=8.5), "nmono"),
-    (dict(error_layer="dense"), "error_layer"), (dict(V_M=0.0), "V_M"), (dict(V_M=float("nan")), "V_M"),
-    (dict(V_M=2.0), "V_M"), (dict(time_limit=-1.0), "time_limit"), (dict(contact="yes"), "contact"),
-    (dict(device="gpu"), "device"), (dict(device=0), "device"),
-])
+@pytest.mark.parametrize(
+    "kw,field",
+    [
+        (dict(nmono=2), "nmono"),
+        (dict(nmono=100000), "nmono"),
+        (dict(nmono=8.5), "nmono"),
+        (dict(error_layer="dense"), "error_layer"),
+        (dict(V_M=0.0), "V_M"),
+        (dict(V_M=float("nan")), "V_M"),
+        (dict(V_M=2.0), "V_M"),
+        (dict(time_limit=-1.0), "time_limit"),
+        (dict(contact="yes"), "contact"),
+        (dict(device="gpu"), "device"),
+        (dict(device=0), "device"),
+    ],
+)
 def test_engine_options_are_checked(world, kw, field):
     with pytest.raises(InputError) as ei:
         Engine(world, **kw)
@@ -104,19 +113,25 @@ def test_engine_options_are_checked(world, kw, field):
 
 
 def test_engine_batch_arguments_are_checked(world):
-    for kw, field in ((dict(solver_procs=-3), "solver_procs"), (dict(nmono=1), "nmono"),
-                      (dict(error_layer="x"), "error_layer"), (dict(max_obstacles=-1), "max_obstacles")):
+    for kw, field in (
+        (dict(solver_procs=-3), "solver_procs"),
+        (dict(nmono=1), "nmono"),
+        (dict(error_layer="x"), "error_layer"),
+        (dict(max_obstacles=-1), "max_obstacles"),
+    ):
         with pytest.raises(InputError) as ei:
             EngineBatch([world, world], **kw)
         assert ei.value.field == field
     eb = EngineBatch([world, world])
     Q = np.array([world.q_start, world.q_start])
-    for call, field in ((lambda: eb.plan(Q, None, None, np.zeros((3, 7))), "waypoints"),
-                        (lambda: eb.plan(Q, None, None, np.full((2, 7), np.nan)), "waypoints"),
-                        (lambda: eb.plan(Q * np.nan, None, None, Q), "q0"),
-                        (lambda: eb.plan(Q, None, None, Q, k_init=np.ones((1, 7))), "k_init"),
-                        (lambda: eb.reachable_sets(Q[:, :3]), "q0"),
-                        (lambda: eb.constraints(np.full((2, 7), np.nan)), "K")):
+    for call, field in (
+        (lambda: eb.plan(Q, None, None, np.zeros((3, 7))), "waypoints"),
+        (lambda: eb.plan(Q, None, None, np.full((2, 7), np.nan)), "waypoints"),
+        (lambda: eb.plan(Q * np.nan, None, None, Q), "q0"),
+        (lambda: eb.plan(Q, None, None, Q, k_init=np.ones((1, 7))), "k_init"),
+        (lambda: eb.reachable_sets(Q[:, :3]), "q0"),
+        (lambda: eb.constraints(np.full((2, 7), np.nan)), "K"),
+    ):
         with pytest.raises(InputError) as ei:
             call()
         assert ei.value.field == field
@@ -232,8 +247,7 @@ def _one_step_event(world, layer, reference):
     from waitr_warp.sim.monitor import TrialMonitor
     from waitr_warp.sim.world import SimWorld
     from waitr_warp.trials.lockstep import _drive
-    from waitr_warp.trials.run import PlanTracker, TrackRequest, TrialConfig, make_controller, tracking_bounds, \
-        tracking_eps_r
+    from waitr_warp.trials.run import PlanTracker, TrackRequest, TrialConfig, make_controller, tracking_bounds, tracking_eps_r
 
     cfg = TrialConfig(planner="waitr", error_layer=layer)
     eps_p, eps_v, kr = tracking_bounds(world, cfg)
@@ -243,8 +257,19 @@ def _one_step_event(world, layer, reference):
     sim = SimWorld(world.arm, world.obstacles, q0=q0 - e, timestep=0.001, params=world.arm.nominal)
     sim.reset(q0 - e, -ed)
     ctrl, _ = make_controller(world, world.arm.nominal, None, reference=reference)
-    trk = PlanTracker(ctrl, TrialMonitor(), ~np.isfinite(world.arm.lower), eps_p, eps_v, kr, world.planner.t_final,
-                      0.001, sim.report(), eps_r=eps_r, K_r=K_r)
+    trk = PlanTracker(
+        ctrl,
+        TrialMonitor(),
+        ~np.isfinite(world.arm.lower),
+        eps_p,
+        eps_v,
+        kr,
+        world.planner.t_final,
+        0.001,
+        sim.report(),
+        eps_r=eps_r,
+        K_r=K_r,
+    )
     _drive(trk, TrackRequest((q0, np.zeros(7), np.zeros(7)), np.zeros(7), 0.001), sim.step, sim.report)
     return trk.tracking, eps_r
 

@@ -15,16 +15,22 @@ from waitr_warp.armtd import model as M
 from waitr_warp.armtd import trajectory as T
 from waitr_warp.armtd.planner import ArmtdPlanner
 from waitr_warp.armtd.scene import load_scene, random_scene, scene_from_dict, scene_to_toml
-from waitr_warp.reachability.arena import read_arena
 from waitr_warp.errors import InputError
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.model.robot import load_arm
+from waitr_warp.reachability.arena import read_arena
 
 # fetch_arm.md, URDF form: origin xyz in the parent link, axis in the child link
-URDF = [((0.03265, 0, 0.72601), (0, 0, 1)), ((0.117, 0, 0.06), (0, 1, 0)), ((0.219, 0, 0), (1, 0, 0)),
-        ((0.133, 0, 0), (0, 1, 0)), ((0.197, 0, 0), (1, 0, 0)), ((0.1245, 0, 0), (0, 1, 0)),
-        ((0.1385, 0, 0), (1, 0, 0))]
+URDF = [
+    ((0.03265, 0, 0.72601), (0, 0, 1)),
+    ((0.117, 0, 0.06), (0, 1, 0)),
+    ((0.219, 0, 0), (1, 0, 0)),
+    ((0.133, 0, 0), (0, 1, 0)),
+    ((0.197, 0, 0), (1, 0, 0)),
+    ((0.1245, 0, 0), (0, 1, 0)),
+    ((0.1385, 0, 0), (1, 0, 0)),
+]
 CYL = [(2, (-0.219, 0, 0), (0.133, 0, 0)), (4, (-0.197, 0, 0), (0.1245, 0, 0)), (6, (-0.1385, 0, 0), (0.16645, 0, 0))]
 R_CYL = 0.146
 
@@ -174,7 +180,7 @@ def test_jrs_and_volumes_contain_sampled_motion(model, arm, speed):
                     # support-function test of the sliced set in 48 random directions and along pw - c
                     dv = pw - c
                     nn = np.vstack([dirs, dv / max(np.linalg.norm(dv), 1e-300)])
-                    sup = (np.abs(nn @ g0) + np.hypot(nn @ g1, nn @ g2) + np.abs(nn) @ res[it, v_i])
+                    sup = np.abs(nn @ g0) + np.hypot(nn @ g1, nn @ g2) + np.abs(nn) @ res[it, v_i]
                     sl_checks += 1
                     sl_misses += bool(np.any(nn @ dv > sup + 1e-12))
     assert checks > 3000
@@ -198,17 +204,25 @@ def test_limit_rows_are_exact_and_differentiate(model):
         v, J = rows(x)
         q, qd, _ = T.state(q0, qd0, ca + dk * x, tt, s.t_plan, s.t_final)
         L_ = rows.lim
-        dense = np.concatenate([q[:, L_].max(0) - hi[L_], q[-1, L_] - hi[L_], lo[L_] - q[:, L_].min(0), lo[L_] - q[-1, L_],
-                                qd.max(0) - model.qd_lim, -model.qd_lim - qd.min(0)])
+        dense = np.concatenate(
+            [
+                q[:, L_].max(0) - hi[L_],
+                q[-1, L_] - hi[L_],
+                lo[L_] - q[:, L_].min(0),
+                lo[L_] - q[-1, L_],
+                qd.max(0) - model.qd_lim,
+                -model.qd_lim - qd.min(0),
+            ]
+        )
         n = len(L_)
         # the plan-phase rows bound the whole plan together with the final rows
-        assert np.all(np.maximum(v[:n], v[n:2 * n]) >= dense[:n] - 1e-9)
-        assert np.all(np.maximum(v[2 * n:3 * n], v[3 * n:4 * n]) >= dense[2 * n:3 * n] - 1e-9)
-        assert np.all(np.abs(np.maximum(v[:n], v[n:2 * n]) - dense[:n]) < 1e-5)
+        assert np.all(np.maximum(v[:n], v[n : 2 * n]) >= dense[:n] - 1e-9)
+        assert np.all(np.maximum(v[2 * n : 3 * n], v[3 * n : 4 * n]) >= dense[2 * n : 3 * n] - 1e-9)
+        assert np.all(np.abs(np.maximum(v[:n], v[n : 2 * n]) - dense[:n]) < 1e-5)
         # speed: max over the plan is max(qd0, v_p, 0) (rest at t_f); the rows bound v_p, |qd0| <= qd_lim is the state's
         lim = model.qd_lim
-        assert np.allclose(np.maximum(v[4 * n:4 * n + 7], np.maximum(qd0, 0) - lim), dense[4 * n:4 * n + 7], atol=1e-9)
-        assert np.allclose(np.maximum(v[4 * n + 7:], -lim - np.minimum(qd0, 0)), dense[4 * n + 7:], atol=1e-9)
+        assert np.allclose(np.maximum(v[4 * n : 4 * n + 7], np.maximum(qd0, 0) - lim), dense[4 * n : 4 * n + 7], atol=1e-9)
+        assert np.allclose(np.maximum(v[4 * n + 7 :], -lim - np.minimum(qd0, 0)), dense[4 * n + 7 :], atol=1e-9)
         agree += 1
         e = 1e-6
         for i in range(7):
@@ -385,15 +399,32 @@ def test_authors_style_scenes_follow_their_rules(tmp_path):
     assert np.array_equal(a.start, b.start) and all(np.array_equal(x[0], y[0]) for x, y in zip(a.obstacles, b.obstacles))
     with pytest.raises(ValueError, match="style"):
         S.random_scene(0, 0, style="nope")
-    r = CliRunner().invoke(app, ["worlds", "generate", "--robot", "fetch", "--style", "authors", "--n", "2",
-                                 "--seed", "5", "--out", str(tmp_path / "w")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "worlds",
+            "generate",
+            "--robot",
+            "fetch",
+            "--style",
+            "authors",
+            "--n",
+            "2",
+            "--seed",
+            "5",
+            "--out",
+            str(tmp_path / "w"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     w = load_scene(tmp_path / "w" / "world_001.toml")
     assert len(w.obstacles) == 8 and np.allclose(w.goal, S.random_scene(1, 5, style="authors").goal)
     assert w.link_radius == S.AUTHORS_RADIUS and S.random_scene(1, 5).link_radius is None
     with pytest.raises(InputError, match="link_radius"):
         scene_from_dict({"robot": "fetch", "start": [0.0] * 7, "goal": [0.0] * 7, "link_radius": 2.0}, "f.toml")
-    r = CliRunner().invoke(app, ["worlds", "generate", "--robot", "fetch", "--style", "nope", "--n", "1", "--out", str(tmp_path / "x")])
+    r = CliRunner().invoke(
+        app, ["worlds", "generate", "--robot", "fetch", "--style", "nope", "--n", "1", "--out", str(tmp_path / "x")]
+    )
     assert r.exit_code != 0 and "--style" in r.output
     r = CliRunner().invoke(app, ["worlds", "generate", "--style", "authors", "--n", "1", "--out", str(tmp_path / "y")])
     assert r.exit_code != 0 and "--style" in r.output
@@ -497,8 +528,9 @@ def test_working_set_plans_pass_every_row(model):
     scene = random_scene(52, 0, model)
     st = M.ArmtdSettings(time_limit=60.0)  # wall budget: not under test here
     fast = ArmtdPlanner(scene.obstacles, settings=st)
-    full = ArmtdPlanner(scene.obstacles, settings=st, select_pad=None, lazy=False, ipopt_tol=1e-6,
-                        half_spaces=True, acceptable=False)
+    full = ArmtdPlanner(
+        scene.obstacles, settings=st, select_pad=None, lazy=False, ipopt_tol=1e-6, half_spaces=True, acceptable=False
+    )
     n_cert = n_fewer = 0
     u = (scene.goal - scene.start) / np.abs(scene.goal - scene.start).max()
     for i in range(4):
@@ -781,9 +813,24 @@ def test_bench_armtd_script_runs_an_authors_scene(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "b.json"
-    p = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_armtd.py"), "--scenes", "3",
-                        "--max-iterations", "2", "--scene-style", "authors", "--json", str(out)],
-                       capture_output=True, text=True, timeout=600, cwd=root)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(root / "benchmarks" / "bench_armtd.py"),
+            "--scenes",
+            "3",
+            "--max-iterations",
+            "2",
+            "--scene-style",
+            "authors",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=root,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "scene style authors" in p.stdout and "this engine" in p.stdout
     (r,) = json.loads(out.read_text())

@@ -100,8 +100,9 @@ def test_bad_options_one_line(tmp_path):
     for text, word in (("step=-1", "step"), ("bogus=1", "bogus"), ("seed=1.5", "seed"), ("step", "key=value")):
         with pytest.raises(InputError, match=word):
             R.RrtOptions.parse(text)
-    r = CliRunner().invoke(app, ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--hlp", "rrt",
-                                 "--hlp-options", "margin=5"])
+    r = CliRunner().invoke(
+        app, ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--hlp", "rrt", "--hlp-options", "margin=5"]
+    )
     assert r.exit_code == 2 and "margin" in r.output and len(r.output.strip().splitlines()) == 1, r.output
     r = CliRunner().invoke(app, ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--hlp", "rrx"])
     assert r.exit_code == 2 and "rrt" in r.output and len(r.output.strip().splitlines()) == 1, r.output

@@ -194,7 +194,9 @@ def test_fetch_arm_link_radius_changes_planning_volumes_and_crash_geoms_together
         mid = pb.data.geom_xpos[mujoco.mj_name2id(pb.model, mujoco.mjtObj.mjOBJ_GEOM, "elbow_flex_link_capsule")]
         box = ((mid[0], mid[1], mid[2] + 0.1 + 0.01), (0.02, 0.02, 0.02))
         pb = R.Playback(mm.arm, mm.volumes, mm.pairs, [box], q)
-        cyl = [pb.model.geom_size[g, 0] for g in range(pb.model.ngeom) if pb.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER]
+        cyl = [
+            pb.model.geom_size[g, 0] for g in range(pb.model.ngeom) if pb.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        ]
         assert cyl and np.allclose(cyl, 0.073 if name == "thin" else M.LINK_RADIUS)
         hits[name] = any(e["kind"] == "collision" for e in pb.events)
     assert hits == {"thick": True, "thin": False}

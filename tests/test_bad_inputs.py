@@ -37,7 +37,7 @@ def fetch_set(key: str, value: str, text: str = FETCH) -> str:
     """The Fetch scene with the top-level ``key = value`` (replaced, or added after ``robot``)."""
     lines = [ln for ln in text.splitlines() if not re.match(rf"{re.escape(key)}\s*=", ln)]
     i = next(k for k, ln in enumerate(lines) if ln.startswith("robot"))
-    return "\n".join(lines[: i + 1] + [f"{key} = {value}"] + lines[i + 1:]) + "\n"
+    return "\n".join(lines[: i + 1] + [f"{key} = {value}"] + lines[i + 1 :]) + "\n"
 
 
 def tree(folder: Path) -> set:
@@ -91,10 +91,22 @@ FILES = [
     ("toml-start-6-values", "s.toml", toml_set(None, "start", "[0, 0, 0, 0, 0, 0]"), (), "start"),
     ("toml-goal-nan", "s.toml", toml_set(None, "goal", "[nan, 1.57, -0.704, -0.799, -0.573, -1.744, -0.982]"), (), "goal"),
     ("toml-start-inf", "s.toml", toml_set(None, "start", "[inf, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]"), (), "start"),
-    ("toml-goal-outside-limits", "s.toml", toml_set(None, "goal", "[-1.545, 3.0, -0.704, -0.799, -0.573, -1.744, -0.982]"), (), "goal[1]"),
+    (
+        "toml-goal-outside-limits",
+        "s.toml",
+        toml_set(None, "goal", "[-1.545, 3.0, -0.704, -0.799, -0.573, -1.744, -0.982]"),
+        (),
+        "goal[1]",
+    ),
     ("toml-seed-negative", "s.toml", toml_set(None, "seed", "-5"), (), "seed"),
     ("toml-name-number", "s.toml", toml_set(None, "name", "5"), (), "name"),
-    ("toml-planner-not-table", "s.toml", toml_set(None, "planner", "5", TOML.replace("[planner]", "[plannerx]")), (), "planner"),
+    (
+        "toml-planner-not-table",
+        "s.toml",
+        toml_set(None, "planner", "5", TOML.replace("[planner]", "[plannerx]")),
+        (),
+        "planner",
+    ),
     ("toml-n-intervals-huge", "s.toml", toml_set("planner", "n_intervals", "100000000"), (), "planner.n_intervals"),
     ("toml-n-intervals-float", "s.toml", toml_set("planner", "n_intervals", "1e8"), (), "planner.n_intervals"),
     ("toml-n-intervals-zero", "s.toml", toml_set("planner", "n_intervals", "0"), (), "planner.n_intervals"),
@@ -106,19 +118,65 @@ FILES = [
     ("toml-sigma-m-huge", "s.toml", toml_set("controller", "sigma_m", "1e9"), (), "controller.sigma_m"),
     ("toml-v-m-negative", "s.toml", toml_set("controller", "V_M", "-1.0"), (), "controller.V_M"),
     ("toml-mu-huge", "s.toml", toml_set("object", "mu", "1e308"), (), "object.mu"),
-    ("toml-object-tiny", "s.toml", toml_set("object", "size", "[1e-9, 1e-9, 1e-9]",
-                                            TOML.replace("com_height = 0.029\n", "").replace("contact_radius = 0.029\n", "")
-                                            .replace("inertia = [7.385e-5, 7.385e-5, 7.385e-5, 0.0, 0.0, 0.0]\n", "")), (), "object.size"),
+    (
+        "toml-object-tiny",
+        "s.toml",
+        toml_set(
+            "object",
+            "size",
+            "[1e-9, 1e-9, 1e-9]",
+            TOML.replace("com_height = 0.029\n", "")
+            .replace("contact_radius = 0.029\n", "")
+            .replace("inertia = [7.385e-5, 7.385e-5, 7.385e-5, 0.0, 0.0, 0.0]\n", ""),
+        ),
+        (),
+        "object.size",
+    ),
     ("toml-object-mass-huge", "s.toml", toml_set("object", "mass", "1e6"), (), "object.mass"),
     ("toml-object-shape", "s.toml", toml_set("object", "shape", '"sphere"'), (), "object.shape"),
     ("toml-object-size-negative", "s.toml", toml_set("object", "size", "[-0.05, 0.05, 0.05]"), (), "object.size"),
-    ("toml-uncertainty-100", "s.toml", toml_set("uncertainty", "object_mass_percent", "100.0"), (), "uncertainty.object_mass_percent"),
-    ("toml-obstacle-size-zero", "s.toml", TOML + "\n[[obstacles]]\ncenter = [0.5, 0.5, 0.5]\nsize = [0.0, 0.1, 0.1]\n", (), "obstacles[4].size"),
-    ("toml-obstacle-unknown-key", "s.toml", TOML + "\n[[obstacles]]\ncentre = [0.5, 0.5, 0.5]\nsize = [0.1, 0.1, 0.1]\n", (), "obstacles[4].centre"),
-    ("toml-obstacle-on-base", "s.toml", TOML + "\n[[obstacles]]\ncenter = [0.0, 0.0, 0.05]\nsize = [0.1, 0.1, 0.1]\n", (), "obstacles[4]"),
-    ("toml-start-in-collision", "s.toml", TOML + "\n[[obstacles]]\ncenter = [0.45, -0.35, 0.45]\nsize = [0.3, 0.3, 0.3]\n", (), "start"),
-    ("toml-too-many-obstacles", "s.toml", TOML + "".join(f"\n[[obstacles]]\ncenter = [5.0, {i * 0.01}, 0.5]\nsize = [0.01, 0.01, 0.01]\n"
-                                                         for i in range(1001)), (), "obstacles"),
+    (
+        "toml-uncertainty-100",
+        "s.toml",
+        toml_set("uncertainty", "object_mass_percent", "100.0"),
+        (),
+        "uncertainty.object_mass_percent",
+    ),
+    (
+        "toml-obstacle-size-zero",
+        "s.toml",
+        TOML + "\n[[obstacles]]\ncenter = [0.5, 0.5, 0.5]\nsize = [0.0, 0.1, 0.1]\n",
+        (),
+        "obstacles[4].size",
+    ),
+    (
+        "toml-obstacle-unknown-key",
+        "s.toml",
+        TOML + "\n[[obstacles]]\ncentre = [0.5, 0.5, 0.5]\nsize = [0.1, 0.1, 0.1]\n",
+        (),
+        "obstacles[4].centre",
+    ),
+    (
+        "toml-obstacle-on-base",
+        "s.toml",
+        TOML + "\n[[obstacles]]\ncenter = [0.0, 0.0, 0.05]\nsize = [0.1, 0.1, 0.1]\n",
+        (),
+        "obstacles[4]",
+    ),
+    (
+        "toml-start-in-collision",
+        "s.toml",
+        TOML + "\n[[obstacles]]\ncenter = [0.45, -0.35, 0.45]\nsize = [0.3, 0.3, 0.3]\n",
+        (),
+        "start",
+    ),
+    (
+        "toml-too-many-obstacles",
+        "s.toml",
+        TOML + "".join(f"\n[[obstacles]]\ncenter = [5.0, {i * 0.01}, 0.5]\nsize = [0.01, 0.01, 0.01]\n" for i in range(1001)),
+        (),
+        "obstacles",
+    ),
     ("toml-robot-file-dir", "s.toml", toml_set("robot", "file", "'.'"), (), "robot.file"),
     ("toml-robot-file-missing", "s.toml", toml_set("robot", "file", "'nope.toml'"), (), "robot.file"),
     ("csv-wrong-columns", "w.csv", csv_with(0, ",".join(CSV_ROWS[0].split(",")[:6])), (), "start"),
@@ -140,12 +198,42 @@ FILES = [
     ("toml-tray-com-far", "s.toml", toml_set("tray", "com", "[1.0, 1.0, 0.0]"), (), "tray.com"),
     ("toml-t-plan-1e-9", "s.toml", toml_set("planner", "t_plan", "1e-9"), (), "planner.t_plan"),
     ("toml-t-plan-half-step", "s.toml", toml_set("planner", "t_plan", "0.5005"), (), "planner.t_plan"),
-    ("toml-t-final-5-steps", "s.toml", toml_set("planner", "t_final", "0.005", toml_set("planner", "t_plan", "0.01")), (), "planner.t_final"),
+    (
+        "toml-t-final-5-steps",
+        "s.toml",
+        toml_set("planner", "t_final", "0.005", toml_set("planner", "t_plan", "0.01")),
+        (),
+        "planner.t_final",
+    ),
     ("toml-t-final-not-steps", "s.toml", toml_set("planner", "t_final", "1.99999"), (), "planner.t_final"),
-    ("toml-start-1e20", "s.toml", toml_set(None, "start", "[1e20, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]"), (), "start[0]"),
-    ("toml-goal-1e308", "s.toml", toml_set(None, "goal", "[-1.545, 1.57, -0.704, -0.799, -0.573, -1.744, 1e308]"), (), "goal[6]"),
-    ("toml-goal-minus-1e5", "s.toml", toml_set(None, "goal", "[-1e5, 1.57, -0.704, -0.799, -0.573, -1.744, -0.982]"), (), "goal[0]"),
-    ("toml-start-limited-1e20", "s.toml", toml_set(None, "start", "[-0.384, 1e20, -0.851, -1.069, -0.474, -1.483, -0.959]"), (), "start[1]"),
+    (
+        "toml-start-1e20",
+        "s.toml",
+        toml_set(None, "start", "[1e20, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]"),
+        (),
+        "start[0]",
+    ),
+    (
+        "toml-goal-1e308",
+        "s.toml",
+        toml_set(None, "goal", "[-1.545, 1.57, -0.704, -0.799, -0.573, -1.744, 1e308]"),
+        (),
+        "goal[6]",
+    ),
+    (
+        "toml-goal-minus-1e5",
+        "s.toml",
+        toml_set(None, "goal", "[-1e5, 1.57, -0.704, -0.799, -0.573, -1.744, -0.982]"),
+        (),
+        "goal[0]",
+    ),
+    (
+        "toml-start-limited-1e20",
+        "s.toml",
+        toml_set(None, "start", "[-0.384, 1e20, -0.851, -1.069, -0.474, -1.483, -0.959]"),
+        (),
+        "start[1]",
+    ),
     ("toml-v-m-1e-300", "s.toml", toml_set("controller", "V_M", "1e-300"), (), "controller.V_M"),
     ("toml-v-m-1e-10", "s.toml", toml_set("controller", "V_M", "1e-10"), (), "controller.V_M"),
     ("toml-goal-tolerance-1e-300", "s.toml", toml_set("planner", "goal_tolerance", "1e-300"), (), "planner.goal_tolerance"),
@@ -161,9 +249,27 @@ FILES = [
     ("fetch-goal-outside-limits", "f.toml", fetch_set("goal", "[-0.13, 5.0, 1.97, 0.07, 2.3, 0.72, 0.0]"), (), "goal[1]"),
     ("fetch-unknown-key", "f.toml", fetch_set("strat", "[0.0]"), (), "strat"),
     ("fetch-link-radius", "f.toml", fetch_set("link_radius", "2.0"), (), "link_radius"),
-    ("fetch-obstacle-size", "f.toml", FETCH.replace("size = [0.6, 1.2, 0.04]", "size = [0.6, -1.2, 0.04]"), (), "obstacles[0].size"),
-    ("fetch-obstacle-far", "f.toml", FETCH.replace("center = [0.85, 0.0, 0.55]", "center = [850.0, 0.0, 0.55]"), (), "obstacles[0].center"),
-    ("fetch-obstacle-unknown-key", "f.toml", FETCH.replace("size = [0.6, 1.2, 0.04]", "sise = [0.6, 1.2, 0.04]"), (), "obstacles[0].sise"),
+    (
+        "fetch-obstacle-size",
+        "f.toml",
+        FETCH.replace("size = [0.6, 1.2, 0.04]", "size = [0.6, -1.2, 0.04]"),
+        (),
+        "obstacles[0].size",
+    ),
+    (
+        "fetch-obstacle-far",
+        "f.toml",
+        FETCH.replace("center = [0.85, 0.0, 0.55]", "center = [850.0, 0.0, 0.55]"),
+        (),
+        "obstacles[0].center",
+    ),
+    (
+        "fetch-obstacle-unknown-key",
+        "f.toml",
+        FETCH.replace("size = [0.6, 1.2, 0.04]", "sise = [0.6, 1.2, 0.04]"),
+        (),
+        "obstacles[0].sise",
+    ),
     ("fetch-obstacles-not-array", "f.toml", FETCH.split("[[obstacles]]")[0] + "obstacles = 5\n", (), "obstacles"),
     ("fetch-syntax", "f.toml", 'robot = "fetch"\nstart = [1, 2\n', (), "<toml>"),
 ]
@@ -259,7 +365,11 @@ ARGS = [
     ("study-v-m-1e-300", ["study", "--v-m", "1e-300"], "--v-m"),
     ("run-goal-tolerance-1e-300", ["run", "{toml}", "--goal-tolerance", "1e-300"], "--goal-tolerance"),
     ("study-goal-tolerance-1e-300", ["study", "--goal-tolerance", "1e-300"], "--goal-tolerance"),
-    ("run-armtd-goal-tolerance-1e-300", ["run", "{fetch}", "--planner", "armtd", "--goal-tolerance", "1e-300"], "--goal-tolerance"),
+    (
+        "run-armtd-goal-tolerance-1e-300",
+        ["run", "{fetch}", "--planner", "armtd", "--goal-tolerance", "1e-300"],
+        "--goal-tolerance",
+    ),
     ("demo-seconds-0.0001", ["demo", "--seconds", "0.0001"], "--seconds"),
     ("demo-seconds-1000", ["demo", "--seconds", "1000"], "--seconds"),
     # options that do not apply are refused, not ignored
@@ -269,24 +379,58 @@ ARGS = [
     ("run-armtd-rrd", ["run", "{fetch}", "--planner", "armtd", "--rrd", "{tmp}/x.rrd"], "--rrd"),
     ("run-armtd-hlp-graph", ["run", "{fetch}", "--planner", "armtd", "--hlp", "graph"], "--hlp"),
     ("run-armtd-device-cuda", ["run", "{fetch}", "--planner", "armtd", "--device", "cuda"], "--device"),
-    ("run-armtd-hlp-options", ["run", "{fetch}", "--planner", "armtd", "--hlp", "rrt", "--hlp-options", "warp=9"], "--hlp-options"),
+    (
+        "run-armtd-hlp-options",
+        ["run", "{fetch}", "--planner", "armtd", "--hlp", "rrt", "--hlp-options", "warp=9"],
+        "--hlp-options",
+    ),
     ("study-armtd-nmono", ["study", "--methods", "armtd+sl", "--nmono", "10"], "--nmono"),
     ("study-armtd-error-layer", ["study", "--methods", "armtd+sl,armtd+rrt", "--error-layer", "er"], "--error-layer"),
-    ("worlds-fetch-format-csv", ["worlds", "generate", "--n", "1", "--robot", "fetch", "--format", "csv", "--out", "{tmp}/w"], "--format"),
-    ("worlds-fetch-obstacles", ["worlds", "generate", "--n", "1", "--robot", "fetch", "--obstacles", "3", "--out", "{tmp}/w"], "--obstacles"),
-    ("worlds-fetch-style", ["worlds", "generate", "--n", "1", "--robot", "fetch", "--style", "mine", "--out", "{tmp}/w"], "--style"),
+    (
+        "worlds-fetch-format-csv",
+        ["worlds", "generate", "--n", "1", "--robot", "fetch", "--format", "csv", "--out", "{tmp}/w"],
+        "--format",
+    ),
+    (
+        "worlds-fetch-obstacles",
+        ["worlds", "generate", "--n", "1", "--robot", "fetch", "--obstacles", "3", "--out", "{tmp}/w"],
+        "--obstacles",
+    ),
+    (
+        "worlds-fetch-style",
+        ["worlds", "generate", "--n", "1", "--robot", "fetch", "--style", "mine", "--out", "{tmp}/w"],
+        "--style",
+    ),
     ("worlds-gen3-style", ["worlds", "generate", "--n", "1", "--style", "authors", "--out", "{tmp}/w"], "--style"),
     ("worlds-robot", ["worlds", "generate", "--n", "1", "--robot", "ur5", "--out", "{tmp}/w"], "--robot"),
     # infeasible generator settings: refused within seconds, naming what to change
-    ("worlds-1000-big-obstacles", ["worlds", "generate", "--n", "1", "--obstacles", "1000", "--size-min", "0.5",
-                                   "--size-max", "0.5", "--out", "{tmp}/w"], "--obstacles"),
+    (
+        "worlds-1000-big-obstacles",
+        ["worlds", "generate", "--n", "1", "--obstacles", "1000", "--size-min", "0.5", "--size-max", "0.5", "--out", "{tmp}/w"],
+        "--obstacles",
+    ),
     ("worlds-max-tilt-tiny", ["worlds", "generate", "--n", "1", "--max-tilt", "0.001", "--out", "{tmp}/w"], "--max-tilt"),
     ("worlds-max-tilt-0", ["worlds", "generate", "--n", "1", "--max-tilt", "0", "--out", "{tmp}/w"], "--max-tilt"),
-    ("worlds-min-separation-100", ["worlds", "generate", "--n", "1", "--min-separation", "100", "--out", "{tmp}/w"], "--min-separation"),
-    ("worlds-region-out-of-reach", ["worlds", "generate", "--n", "1", "--region", "5,6,5,6,0,1", "--out", "{tmp}/w"], "--region"),
-    ("worlds-region-below-floor", ["worlds", "generate", "--n", "1", "--region", "-0.9,0.9,-0.9,0.9,0,0.01",
-                                   "--size-min", "0.05", "--out", "{tmp}/w"], "--region"),
-    ("worlds-size-min-above-max", ["worlds", "generate", "--n", "1", "--size-min", "0.2", "--size-max", "0.1", "--out", "{tmp}/w"], "--size-min/--size-max"),
+    (
+        "worlds-min-separation-100",
+        ["worlds", "generate", "--n", "1", "--min-separation", "100", "--out", "{tmp}/w"],
+        "--min-separation",
+    ),
+    (
+        "worlds-region-out-of-reach",
+        ["worlds", "generate", "--n", "1", "--region", "5,6,5,6,0,1", "--out", "{tmp}/w"],
+        "--region",
+    ),
+    (
+        "worlds-region-below-floor",
+        ["worlds", "generate", "--n", "1", "--region", "-0.9,0.9,-0.9,0.9,0,0.01", "--size-min", "0.05", "--out", "{tmp}/w"],
+        "--region",
+    ),
+    (
+        "worlds-size-min-above-max",
+        ["worlds", "generate", "--n", "1", "--size-min", "0.2", "--size-max", "0.1", "--out", "{tmp}/w"],
+        "--size-min/--size-max",
+    ),
     ("worlds-between-2", ["worlds", "generate", "--n", "1", "--between", "2", "--out", "{tmp}/w"], "--between"),
     # a scene handed to the wrong planner says which planners it is for
     ("run-waitr-on-fetch-scene", ["run", "{fetch}"], "robot"),
@@ -312,9 +456,11 @@ def _cuda_available() -> bool:
 
 
 if not _cuda_available():
-    ARGS += [("run-device-cuda-none", ["run", "{toml}", "--device", "cuda"], "--device"),
-             ("study-device-cuda-none", ["study", "--device", "cuda"], "--device"),
-             ("bench-device-cuda-none", ["bench", "--device", "cuda"], "--device")]
+    ARGS += [
+        ("run-device-cuda-none", ["run", "{toml}", "--device", "cuda"], "--device"),
+        ("study-device-cuda-none", ["study", "--device", "cuda"], "--device"),
+        ("bench-device-cuda-none", ["bench", "--device", "cuda"], "--device"),
+    ]
 else:  # a bench run whose only stage cannot run on the device: refused, not "no records"
     ARGS += [("bench-cpu-only-stage-on-cuda", ["bench", "--device", "cuda", "--stages", "closed_loop"], "--stages")]
 ARGS += [("bench-cuda-only-stage-on-cpu", ["bench", "--stages", "trajectory+fk/graph"], "--stages")]
@@ -440,8 +586,20 @@ def _study_with_record(tmp_path, change):
     from waitr_warp.trials import study as S
 
     out = tmp_path / "study"
-    specs = S.make_specs(out, [("armour", "sl")], n_random=1, seed=0, device="cpu", max_iterations=None, V_M=None,
-                         max_failures=None, goal_tolerance=None, nmono=8, error_layer="off", hessian="cost")
+    specs = S.make_specs(
+        out,
+        [("armour", "sl")],
+        n_random=1,
+        seed=0,
+        device="cpu",
+        max_iterations=None,
+        V_M=None,
+        max_failures=None,
+        goal_tolerance=None,
+        nmono=8,
+        error_layer="off",
+        hessian="cost",
+    )
     rec = {**S.error_record(specs[0], "exception", "a stand-in record"), "config": S.trial_config(specs[0])}
     change(rec)
     Path(specs[0]["out"]).write_text(json.dumps(rec))
@@ -462,8 +620,20 @@ def test_valid_resumed_record_is_kept(tmp_path):
     from waitr_warp.trials import study as S
 
     out, _ = _study_with_record(tmp_path, lambda r: None)
-    specs = S.make_specs(out, [("armour", "sl")], n_random=1, seed=0, device="cpu", max_iterations=None, V_M=None,
-                         max_failures=None, goal_tolerance=None, nmono=8, error_layer="off", hessian="cost")
+    specs = S.make_specs(
+        out,
+        [("armour", "sl")],
+        n_random=1,
+        seed=0,
+        device="cpu",
+        max_iterations=None,
+        V_M=None,
+        max_failures=None,
+        goal_tolerance=None,
+        nmono=8,
+        error_layer="off",
+        hessian="cost",
+    )
     assert S.resume(specs) == (1, 0)
 
 
@@ -482,6 +652,7 @@ def _api_load_scenario(text, name="s.toml"):
         from waitr_warp.scenes.scenario import load_scenario
 
         load_scenario(_api_file(tmp_path, name, text))
+
     return call
 
 
@@ -490,6 +661,7 @@ def _api_load_scene(text, name="f.toml"):
         from waitr_warp.armtd.scene import load_scene
 
         load_scene(_api_file(tmp_path, name, text))
+
     return call
 
 
@@ -498,6 +670,7 @@ def _api_generate(**kw):
         from waitr_warp.scenes.worlds import generate_worlds
 
         generate_worlds(1, 0, **kw)
+
     return call
 
 
@@ -510,6 +683,7 @@ def _api_make_world(**kw):
         w = load_scenario(ROOT / "scenarios/default.toml")
         args = {"q_start": w.q_start, "q_goal": w.q_goal, **kw}
         make_world(np.asarray(args["q_start"], float), np.asarray(args["q_goal"], float))
+
     return call
 
 
@@ -519,11 +693,16 @@ def _api_check_record(change):
 
         _, record = _study_with_record(tmp_path, change)
         S.check_record(json.loads(record.read_text()), record)
+
     return call
 
 
 API = [
-    ("load_scenario-start-1e20", _api_load_scenario(toml_set(None, "start", "[1e20, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]")), "start[0]"),
+    (
+        "load_scenario-start-1e20",
+        _api_load_scenario(toml_set(None, "start", "[1e20, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]")),
+        "start[0]",
+    ),
     ("load_scenario-t-plan-1e-9", _api_load_scenario(toml_set("planner", "t_plan", "1e-9")), "planner.t_plan"),
     ("load_scenario-tray-far", _api_load_scenario(toml_set("tray", "xyz", "[10.0, 0.0, 0.0]")), "tray.xyz"),
     ("load_scenario-csv-goal-1e308", _api_load_scenario(csv_with(1, ",".join(["1e308"] * 7)), "w.csv"), "goal[0]"),
@@ -556,10 +735,27 @@ def test_bad_api_input(tmp_path, name, call, field):
 
 def test_sigint_during_lockstep_study(tmp_path):
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", "waitr_warp.cli", "study", "--random", "2", "--methods", "armour+sl", "--workers", "2",
-           "--driver", "lockstep", "--max-iterations", "50", "--out", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                         start_new_session=True)  # its own process group, as a terminal's foreground job
+    cmd = [
+        sys.executable,
+        "-m",
+        "waitr_warp.cli",
+        "study",
+        "--random",
+        "2",
+        "--methods",
+        "armour+sl",
+        "--workers",
+        "2",
+        "--driver",
+        "lockstep",
+        "--max-iterations",
+        "50",
+        "--out",
+        str(out),
+    ]
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True
+    )  # its own process group, as a terminal's foreground job
     try:
         t0 = time.perf_counter()
         while not (out / "trials").exists() and p.poll() is None and time.perf_counter() - t0 < 60:
@@ -644,9 +840,12 @@ def test_continuous_joint_rows_never_bind():
 
 
 def test_help_keeps_bracketed_units(runner):
-    for args, units in ((["run", "--help"], ["[J]"]), (["demo", "--help"], ["[s]"]),
-                        (["worlds", "generate", "--help"], ["[m]", "[deg]", "[rad]"]),
-                        (["study", "--help"], ["[J]", "--rerun", "planner.max_iterations"])):
+    for args, units in (
+        (["run", "--help"], ["[J]"]),
+        (["demo", "--help"], ["[s]"]),
+        (["worlds", "generate", "--help"], ["[m]", "[deg]", "[rad]"]),
+        (["study", "--help"], ["[J]", "--rerun", "planner.max_iterations"]),
+    ):
         result = runner.invoke(cli.app, args, terminal_width=200)
         assert result.exit_code == 0, result.output
         for u in units:

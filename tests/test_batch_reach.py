@@ -5,21 +5,19 @@ padding never changes a world; per-world containment against Pinocchio by sampli
 import dataclasses
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from conftest import DEVICES
 
+from waitr_warp.kernels import layout as L
+from waitr_warp.kernels import rows as ROWS
+from waitr_warp.model.dynamics import contact_constraints
+from waitr_warp.model.pinocchio_model import build_model, rnea_extended
+from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
+from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
 from waitr_warp.reachability import collision as C
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.model.dynamics import contact_constraints
-from waitr_warp.kernels import layout as L
-from waitr_warp.kernels import rows as ROWS
-from waitr_warp.model.pinocchio_model import build_model, rnea_extended
-from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
 from waitr_warp.reference.reach import desired_state
-from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
-
-from conftest import DEVICES
 
 N_T, NMONO = 10, 8
 
@@ -57,8 +55,7 @@ def _single(arm, p, device, max_obstacles=None):
 
 
 def _batch(arm, probs, device):
-    m = R.model_with(arm, device=device, k_range=np.array([p["kr"] for p in probs]),
-                     intervals=[p["iv"] for p in probs])
+    m = R.model_with(arm, device=device, k_range=np.array([p["kr"] for p in probs]), intervals=[p["iv"] for p in probs])
     d = R.make_data(m, n_t=N_T, nmono=NMONO, nworld=len(probs))
     R.reach_all(m, d, *(np.array([p[f] for p in probs]) for f in ("q0", "qd0", "qdd0")))
     cd = C.make_collision_data(m, d, [p["obs"] for p in probs])
@@ -147,8 +144,10 @@ def test_batch_contains_pinocchio_per_world(arm, capsys):
     nom_data = nom_model.createData()
     misses, n = 0, 150
     for w, p in enumerate(probs):
-        models = [build_model(arm, prm) for prm in [sample_params(p["iv"], rng) for _ in range(3)]
-                  + [vertex_params(p["iv"], rng) for _ in range(3)]]
+        models = [
+            build_model(arm, prm)
+            for prm in [sample_params(p["iv"], rng) for _ in range(3)] + [vertex_params(p["iv"], rng) for _ in range(3)]
+        ]
         datas = [md.createData() for md in models]
         i = rng.integers(0, n_t, n)
         t = (i + rng.uniform(0, 1, n)) * mb.t_f / n_t
@@ -230,9 +229,20 @@ def test_interleaved_arena_layout_gives_identical_results(arm, dense):
         k = rng.uniform(-1, 1, (2, 7)) if layout == "thread" else out["thread"]["k"]
         rows = np.arange(2 * 6 * L.NCON, dtype=np.int32)
         v, J = R.ConstraintSlicer(m, d, rows, nx=2)(k)
-        out[layout] = dict(k=k, key=H.key, coef=H.coef, cnt=H.cnt, rad=H.rad, flags=H.flags, wm=d.wm.numpy(),
-                           sup=d.con_sup.numpy(), active=cd.active.numpy(), v=v, J=J,
-                           ecoef=None if H.ecoef is None else H.ecoef)
+        out[layout] = dict(
+            k=k,
+            key=H.key,
+            coef=H.coef,
+            cnt=H.cnt,
+            rad=H.rad,
+            flags=H.flags,
+            wm=d.wm.numpy(),
+            sup=d.con_sup.numpy(),
+            active=cd.active.numpy(),
+            v=v,
+            J=J,
+            ecoef=None if H.ecoef is None else H.ecoef,
+        )
     assert not out["interleaved"]["key"].flags["C_CONTIGUOUS"]  # the other layout really is in use
     for name, a in out["thread"].items():
         b = out["interleaved"][name]

@@ -64,7 +64,6 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import DEVICES
 
 T = 400  # steps of 1 ms
@@ -84,7 +83,7 @@ BUMP_LINK = "half_arm_2_link_capsule"
 
 
 def _ref(q0, t):
-    return q0 + A * (1 - np.cos(OMEGA * t)), A * OMEGA * np.sin(OMEGA * t), A * OMEGA ** 2 * np.cos(OMEGA * t)
+    return q0 + A * (1 - np.cos(OMEGA * t)), A * OMEGA * np.sin(OMEGA * t), A * OMEGA**2 * np.cos(OMEGA * t)
 
 
 def _torques(ct, q0):
@@ -142,15 +141,18 @@ def _run_c(arm, obstacles, q0, tau, params=None, mode="float64"):
             # a contact that has just touched (penetration -> 0, the object placed exactly on the tray at
             # t = 0) carries a force that is ~0 too; scale by at least PEN_FLOOR so that c_k stays finite
             c_k = xmax / max(np.mean(pens), PEN_FLOOR) if pens else 0.0
-            rec["a"].append(np.abs(np.linalg.inv(M)).sum(1).max()
-                            * (np.linalg.cond(M) * (np.abs(tau[k]).max() + np.abs(d.qfrc_bias[v]).max())
-                               + c_k * np.abs(d.qfrc_constraint[v]).max()))
+            rec["a"].append(
+                np.abs(np.linalg.inv(M)).sum(1).max()
+                * (
+                    np.linalg.cond(M) * (np.abs(tau[k]).max() + np.abs(d.qfrc_bias[v]).max())
+                    + c_k * np.abs(d.qfrc_constraint[v]).max()
+                )
+            )
             rec["x"].append(np.abs(d.xpos).max())
         r = s.report()
         for key in ("q", "qd", "slip", "tilt", "gap"):
             rec[key].append(getattr(r, key))
-        rec["contact"].append(sorted({(a, b) for a, b, _ in r.arm_contacts}
-                                     | {("object", b) for b, _ in r.object_contacts}))
+        rec["contact"].append(sorted({(a, b) for a, b, _ in r.arm_contacts} | {("object", b) for b, _ in r.object_contacts}))
     return {k: (v if k == "contact" else np.array(v)) for k, v in rec.items()}
 
 
@@ -185,11 +187,11 @@ def _check_ceilings(tol, keys):
 def runs(request):
     import time
 
+    from waitr_warp.model.uncertainty import sample_params
     from waitr_warp.scenes.scenario import load_scenario
+    from waitr_warp.scenes.worlds import generate_world
     from waitr_warp.sim.batch import BatchSim
     from waitr_warp.sim.control import ComputedTorque
-    from waitr_warp.model.uncertainty import sample_params
-    from waitr_warp.scenes.worlds import generate_world
 
     device = request.param
     default = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
@@ -212,21 +214,25 @@ def runs(request):
         reps = b.reports()
         for key in ("q", "qd", "slip", "tilt", "gap"):
             rec[key].append([getattr(r, key) for r in reps])
-        rec["contact"].append([sorted({(a, c) for a, c, _ in r.arm_contacts}
-                                      | {("object", c) for c, _ in r.object_contacts}) for r in reps])
+        rec["contact"].append(
+            [sorted({(a, c) for a, c, _ in r.arm_contacts} | {("object", c) for c, _ in r.object_contacts}) for r in reps]
+        )
     step_s = (time.perf_counter() - t) / T
     warp = {k: (v if k == "contact" else np.array(v)) for k, v in rec.items()}
-    cases = {"default": (default.obstacles, default.q_start, tau_d, None),
-             "bump": (bump, default.q_start, tau_d, None),
-             "random": (rand.obstacles, rand.q_start, tau_r, p_rand)}
+    cases = {
+        "default": (default.obstacles, default.q_start, tau_d, None),
+        "bump": (bump, default.q_start, tau_d, None),
+        "random": (rand.obstacles, rand.q_start, tau_r, p_rand),
+    }
     c = {name: _run_c(arm, obs, q0, tq, params=pp) for name, (obs, q0, tq, pp) in cases.items()}
     tol = {name: _tolerances(arm, obs, q0, tq, pp, c[name]) for name, (obs, q0, tq, pp) in cases.items()}
     for name, t in tol.items():
         print(f"\n[{device}] derived tolerances {name}: " + ", ".join(f"{k} {v:.2e}" for k, v in t.items()))
-    print(f"\n[{device}] BatchSim build {build_s:.1f} s (first step incl. kernel load/compile {b.compile_s:.1f} s), "
-          f"{1e3 * step_s:.1f} ms per batched step + reports (nworld {b.nworld}); batched fields {b.batched}")
-    return {"b": b, "warp": warp, "c": c, "tol": tol, "device": device,
-            "bump_geom": f"obstacle_{len(default.obstacles)}"}
+    print(
+        f"\n[{device}] BatchSim build {build_s:.1f} s (first step incl. kernel load/compile {b.compile_s:.1f} s), "
+        f"{1e3 * step_s:.1f} ms per batched step + reports (nworld {b.nworld}); batched fields {b.batched}"
+    )
+    return {"b": b, "warp": warp, "c": c, "tol": tol, "device": device, "bump_geom": f"obstacle_{len(default.obstacles)}"}
 
 
 SETTLE = 50  # steps: the object starts exactly on the tray and sinks into the soft contact (~0.11 mm)
@@ -247,8 +253,10 @@ def _diff(runs, w, name, key):
 def test_parity_with_mujoco_c(runs, w, name):
     dq, dqd = _diff(runs, w, name, "q"), _diff(runs, w, name, "qd")
     ds, dt, dg = (_diff(runs, w, name, k) for k in ("slip", "tilt", "gap"))
-    print(f"\n[{runs['device']}] {name}: max|dq| {dq:.2e} rad, max|dqd| {dqd:.2e} rad/s, slip {ds:.2e} m, "
-          f"tilt {dt:.2e} rad, gap {dg:.2e} m")
+    print(
+        f"\n[{runs['device']}] {name}: max|dq| {dq:.2e} rad, max|dqd| {dqd:.2e} rad/s, slip {ds:.2e} m, "
+        f"tilt {dt:.2e} rad, gap {dg:.2e} m"
+    )
     tol = runs["tol"][name]
     _check_ceilings(tol, CEIL)
     got = {"q": dq, "qd": dqd, "slip": ds, "tilt": dt, "gap": dg}
@@ -274,8 +282,10 @@ def test_different_obstacles_differ_only_at_contact(runs):
     con = runs["warp"]["contact"]
     first_w = next(k for k in range(T) if con[k][2])
     first_c = next(k for k in range(T) if runs["c"]["bump"]["contact"][k])
-    print(f"\n[{runs['device']}] bump world: first contact step MuJoCo-Warp {first_w}, MuJoCo C {first_c}; "
-          f"after it max|q_warp - q_C| {np.abs(q[:, 2] - runs['c']['bump']['q']).max():.2e} rad")
+    print(
+        f"\n[{runs['device']}] bump world: first contact step MuJoCo-Warp {first_w}, MuJoCo C {first_c}; "
+        f"after it max|q_warp - q_C| {np.abs(q[:, 2] - runs['c']['bump']['q']).max():.2e} rad"
+    )
     assert 150 < first_c < T - 20 and abs(first_w - first_c) <= 2
     assert {p for k in range(T) for p in con[k][2]} == {(BUMP_LINK, runs["bump_geom"])}
     assert not any(con[k][0] or con[k][1] for k in range(T))  # the other copies never touch anything
@@ -373,8 +383,10 @@ def test_static_tilt_120s_no_slip_mujoco_warp(device):
         mon = TrialMonitor()
         for rep in r.reports():
             mon.update(rep)
-        print(f"\nMuJoCo-Warp {deg:g} deg 120 s: drift {r.slip.max() * 1e3:.5f} mm, slide {mon.max_slip * 1e3:.5f} mm, "
-              f"tilt {r.tilt.max():.1e} rad")
+        print(
+            f"\nMuJoCo-Warp {deg:g} deg 120 s: drift {r.slip.max() * 1e3:.5f} mm, slide {mon.max_slip * 1e3:.5f} mm, "
+            f"tilt {r.tilt.max():.1e} rad"
+        )
         assert r.t[-1] == pytest.approx(120.0)
         assert r.slip.max() < 2e-5 and not mon.failed and mon.max_slip < 1e-6
 
@@ -469,12 +481,13 @@ def test_bvh_fields_compared_only_where_read(arm, monkeypatch):
     import types
 
     from waitr_warp.model.mjcf import world_mjcf
-    from waitr_warp.sim import batch
     from waitr_warp.scenes.scenario import load_scenario
+    from waitr_warp.sim import batch
 
     default = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "default.toml")
-    models = [mujoco.MjModel.from_xml_string(world_mjcf(arm, batch.pad_obstacles(o, 2)))
-              for o in _touch_worlds(arm, default.q_start)]
+    models = [
+        mujoco.MjModel.from_xml_string(world_mjcf(arm, batch.pad_obstacles(o, 2))) for o in _touch_worlds(arm, default.q_start)
+    ]
     m0 = models[0]
     assert m0.nmesh == 0 and m0.nflex == 0  # this arm: boxes, capsules, ...: only body trees
     # the world body's tree spans the obstacles: it differs between the worlds
@@ -496,6 +509,6 @@ def test_bvh_fields_compared_only_where_read(arm, monkeypatch):
     # nodes outside the body trees (a mesh or flex tree's) are compared: unmark the world body's tree
     for mm in models:
         mm.body_bvhnum[0] = 0
-    assert not batch._unread_bvh_nodes(m0, specs)[m0.body_bvhadr[0]:m0.body_bvhadr[1]].any()
+    assert not batch._unread_bvh_nodes(m0, specs)[m0.body_bvhadr[0] : m0.body_bvhadr[1]].any()
     ok, bad = batch.batched_fields(models)
     assert {"bvh_nodeid", "bvh_aabb"} <= set(bad)

@@ -7,14 +7,35 @@ import pytest
 
 from waitr_warp import bench
 
-FIELDS = {"stage", "device", "n_intervals", "median_s", "p10_s", "p90_s", "reference", "ratio", "nmono",
-          "compile_s", "repeats", "device_name"}
+FIELDS = {
+    "stage",
+    "device",
+    "n_intervals",
+    "median_s",
+    "p10_s",
+    "p90_s",
+    "reference",
+    "ratio",
+    "nmono",
+    "compile_s",
+    "repeats",
+    "device_name",
+}
 
 
 def test_bench_cpu_records_and_json(tmp_path):
     out = tmp_path / "bench.json"
-    recs = bench.run_cli(device="cpu", json_out=out, repeats=3, stages="trajectory,fk,trajectory+fk",
-                         nmono="8", intervals="4", ref_repeats=1, ref_intervals=2, tightness_report=False)
+    recs = bench.run_cli(
+        device="cpu",
+        json_out=out,
+        repeats=3,
+        stages="trajectory,fk,trajectory+fk",
+        nmono="8",
+        intervals="4",
+        ref_repeats=1,
+        ref_intervals=2,
+        tightness_report=False,
+    )
     assert [r.stage for r in recs] == ["trajectory", "fk", "trajectory+fk"]
     data = json.loads(out.read_text())
     assert isinstance(data, list) and len(data) == 3
@@ -30,8 +51,16 @@ def test_bench_cpu_records_and_json(tmp_path):
 @pytest.mark.skipif(not __import__("warp").is_cuda_available(), reason="no CUDA device on this machine")
 def test_kernel_times_cuda(capsys):
     """--kernel-times: every rnea/constraint kernel appears with a GPU time, summing below the wall time."""
-    recs = bench.run_cli(device="cuda:0", repeats=3, stages="rnea+constraints", nmono="8", intervals="8",
-                         reference=False, tightness_report=False, kernel_times=True)
+    recs = bench.run_cli(
+        device="cuda:0",
+        repeats=3,
+        stages="rnea+constraints",
+        nmono="8",
+        intervals="8",
+        reference=False,
+        tightness_report=False,
+        kernel_times=True,
+    )
     try:
         k = recs[0].info["kernels_ms"]
         assert k and all(v >= 0 for v in k.values())
@@ -40,8 +69,9 @@ def test_kernel_times_cuda(capsys):
         assert "GPU" in capsys.readouterr().out
     finally:
         bench.KERNEL_TIMES["on"] = False
-    recs = bench.run_cli(device="cuda:0", repeats=2, stages="rnea+constraints", nmono="8", intervals="8",
-                         reference=False, tightness_report=False)
+    recs = bench.run_cli(
+        device="cuda:0", repeats=2, stages="rnea+constraints", nmono="8", intervals="8", reference=False, tightness_report=False
+    )
     assert "kernels_ms" not in recs[0].info
 
 

@@ -12,8 +12,15 @@ from waitr_warp import bench
 
 def _run(**kw):
     buf = io.StringIO()
-    args = dict(device="cpu", repeats=2, stages="rnea+constraints,slice+jacobian", nmono="6", intervals="4",
-                ref_repeats=1, ref_intervals=2)
+    args = dict(
+        device="cpu",
+        repeats=2,
+        stages="rnea+constraints,slice+jacobian",
+        nmono="6",
+        intervals="4",
+        ref_repeats=1,
+        ref_intervals=2,
+    )
     args.update(kw)
     recs = bench.run_cli(console=Console(file=buf, width=250), **args)
     return recs, buf.getvalue()

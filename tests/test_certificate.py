@@ -34,15 +34,15 @@ are <= 0 at 200 random k).
 import numpy as np
 import pytest
 
-from waitr_warp.planning import certify as C
-from waitr_warp.reachability import reach as R
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.objects import ObjectSpec
 from waitr_warp.model.robot import ExtendedArm, load_robot
+from waitr_warp.model.uncertainty import sample_params, vertex_params
+from waitr_warp.planning import certify as C
+from waitr_warp.reachability import reach as R
 from waitr_warp.sim.configs import HOME_LEVEL, tray_tilt
 from waitr_warp.sim.monitor import GAP_THRESHOLD, SLIP_THRESHOLD, TILT_THRESHOLD
 from waitr_warp.sim.rollout import simulate_plan
-from waitr_warp.model.uncertainty import sample_params, vertex_params
 
 MU = 0.15
 V_M = 1e-4
@@ -91,9 +91,11 @@ def test_gentle_plan_certified_and_does_not_slip(low_mu_arm, models, which, caps
     assert all(v < 0.0 for v in worst.values()), worst
     s = simulate_plan(low_mu_arm, HOME_LEVEL, Z, Z, m.kr_np, k, m.t_f, hold=HOLD)
     with capsys.disabled():
-        print(f"\n[gentle {which}] PZ worst {({a: round(b, 4) for a, b in worst.items()})}; sim slip "
-              f"{1e3 * s['max_slip_m']:.4f} mm, tilt {s['max_tilt_rad']:.2e} rad, tracking "
-              f"{s['max_tracking_error_rad']:.1e} rad / {s['max_velocity_error_rad_s']:.1e} rad/s, events {list(s['events'])}")
+        print(
+            f"\n[gentle {which}] PZ worst { ({a: round(b, 4) for a, b in worst.items()}) }; sim slip "
+            f"{1e3 * s['max_slip_m']:.4f} mm, tilt {s['max_tilt_rad']:.2e} rad, tracking "
+            f"{s['max_tracking_error_rad']:.1e} rad / {s['max_velocity_error_rad_s']:.1e} rad/s, events {list(s['events'])}"
+        )
     assert s["max_slip_m"] < SLIP_THRESHOLD
     assert s["max_tilt_rad"] < TILT_THRESHOLD and s["max_gap_m"] < GAP_THRESHOLD
     assert not s["failed"], s["events"]  # no slip, tip, lift-off, torque/velocity/position limit
@@ -114,9 +116,11 @@ def test_aggressive_plan_rejected_and_slips(low_mu_arm, models, capsys):
     assert pt[:, 3:].max() < 0.0  # torques of the plan within the limits: slip is the only failure
     s = simulate_plan(low_mu_arm, HOME_LEVEL, Z, Z, m.kr_np, k, m.t_f, hold=HOLD)
     with capsys.disabled():
-        print(f"\n[aggressive] PZ worst {({a: round(b, 4) for a, b in worst.items()})}; point h_slip max "
-              f"{pt[:, 1].max():.4f} (> 0 from t = {times[viol[0]]:.3f} s); sim slip {1e3 * s['max_slip_m']:.1f} mm, "
-              f"events {({a: round(e['time'], 3) for a, e in s['events'].items()})}")
+        print(
+            f"\n[aggressive] PZ worst { ({a: round(b, 4) for a, b in worst.items()}) }; point h_slip max "
+            f"{pt[:, 1].max():.4f} (> 0 from t = {times[viol[0]]:.3f} s); sim slip {1e3 * s['max_slip_m']:.1f} mm, "
+            f"events { ({a: round(e['time'], 3) for a, e in s['events'].items()}) }"
+        )
     assert "slip" in s["events"] and s["first_event"] == "slip", s["events"]
     assert s["max_slip_m"] > 5 * SLIP_THRESHOLD
     assert "torque_limit" not in s["events"]
@@ -132,8 +136,11 @@ def test_point_trajectory_lies_under_sliced_constraints(low_mu_arm, models, name
     edges = R.interval_times(m, d)
     s = np.linspace(0.0, 1.0, 5)
     times = (edges[:, :1] + (edges[:, 1:] - edges[:, :1]) * s[None]).ravel()
-    ks = [*K_GENTLE.values(), K_AGGRESSIVE] + [rng.uniform(-1, 1, 7) for _ in range(3)] + [
-        np.sign(rng.uniform(-1, 1, 7)) for _ in range(3)]
+    ks = (
+        [*K_GENTLE.values(), K_AGGRESSIVE]
+        + [rng.uniform(-1, 1, 7) for _ in range(3)]
+        + [np.sign(rng.uniform(-1, 1, 7)) for _ in range(3)]
+    )
     worst = -np.inf
     for i, k in enumerate(ks):
         params = (None, sample_params(m.intervals, rng), vertex_params(m.intervals, rng))[i % 3]
@@ -142,8 +149,10 @@ def test_point_trajectory_lies_under_sliced_constraints(low_mu_arm, models, name
         excess = pt.reshape(d.n_t, len(s), L.NCON) - v[:, None, :]
         worst = max(worst, float(excess.max()))
         bad = np.argwhere(excess > 1e-9)
-        assert bad.size == 0, (f"{name}: point outside PZ at k={np.round(k, 3).tolist()}, "
-                               f"(interval, sample, row) {bad[:5].tolist()}, excess {excess.max():.3e}")
+        assert bad.size == 0, (
+            f"{name}: point outside PZ at k={np.round(k, 3).tolist()}, "
+            f"(interval, sample, row) {bad[:5].tolist()}, excess {excess.max():.3e}"
+        )
     assert worst <= 0.0
 
 

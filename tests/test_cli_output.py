@@ -19,16 +19,14 @@ def _env(**kw):
 
 
 def _waitr(*args, env=None, timeout=300):
-    return subprocess.run(WAITR + list(args), cwd=ROOT, env=env or _env(), capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(WAITR + list(args), cwd=ROOT, env=env or _env(), capture_output=True, text=True, timeout=timeout)
 
 
 # the commands that once printed Warp's CUDA-driver warning on a CPU run (fast variants)
 CPU_COMMANDS = {
     "demo": ["demo", "--seconds", "0.05"],
     "not": ["not", "1"],
-    "run_armtd": ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--max-iterations", "1",
-                  "--quiet"],
+    "run_armtd": ["run", "scenarios/armtd/hard_1_table.toml", "--planner", "armtd", "--max-iterations", "1", "--quiet"],
     "worlds_fetch": ["worlds", "generate", "--robot", "fetch", "--n", "1", "--out", "{tmp}/fetch"],
 }
 
@@ -71,11 +69,9 @@ def test_compile_note_only_on_a_cache_miss(tmp_path):
     env = _env(WARP_CACHE_PATH=str(tmp_path / "cache"))
     script = tmp_path / "twice.py"  # Warp kernels need a source file
     script.write_text(KERNEL)
-    first = subprocess.run([sys.executable, str(script)], cwd=ROOT, env=env, capture_output=True, text=True,
-                           timeout=300)
+    first = subprocess.run([sys.executable, str(script)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stderr
     notes = [ln for ln in first.stderr.splitlines() if ln.startswith("compiling Warp kernels")]
     assert len(notes) == 1 and str(tmp_path / "cache") in notes[0], first.stderr
-    again = subprocess.run([sys.executable, str(script)], cwd=ROOT, env=env, capture_output=True, text=True,
-                           timeout=300)
+    again = subprocess.run([sys.executable, str(script)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "compiling" not in again.stderr, again.stderr

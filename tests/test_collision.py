@@ -2,7 +2,8 @@
 subgradients, the half-space representation, and simple geometric cases.
 
 The truth is ``waitr_warp.scenes.geometry`` (Pinocchio FK of the link capsules, the tray plate, the object's
-box and the gripper's box, exact segment-box and box-box distances), independent of the PZ code. A sample is (k, t, eps_p): the arm at
+box and the gripper's box, exact segment-box and box-box distances), independent of the PZ code. A sample is (k, t,
+eps_p): the arm at
 q = q_d(t; k) + eps_p; wherever a true volume meets an obstacle (distance <= 0) the constraint of
 that (interval, volume, obstacle) at k must not certify (h >= 0), and the pair must not be screened.
 """
@@ -10,12 +11,12 @@ that (interval, volume, obstacle) at k must not certify (h >= 0), and the pair m
 import numpy as np
 import pytest
 
+from waitr_warp.kernels import layout as L
 from waitr_warp.reachability import collision as C
-from waitr_warp.scenes import geometry
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.kernels import layout as L
 from waitr_warp.reference.reach import desired_state
+from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import Obstacle
 
 N_T = 40
@@ -116,7 +117,7 @@ def test_sampled_collisions_are_never_certified(arm, worlds, capsys):
             ep[::3] = np.sign(ep[::3]) * m.eps_p
             q = _true_q(m, q0, qd0, qdd0, k, t, ep)
             for s in range(len(i)):
-                dist = _true_dist(arm, q[s], obs)                      # (10, n_o)
+                dist = _true_dist(arm, q[s], obs)  # (10, n_o)
                 hit = dist <= 0.0
                 bad = hit & ((h[i[s]] < 0.0) | (active[i[s]] == 0))
                 checks += dist.size
@@ -126,8 +127,10 @@ def test_sampled_collisions_are_never_certified(arm, worlds, capsys):
                 far += int(f.sum())
                 far_cert += int((f & (h[i[s]] < 0.0)).sum())
     with capsys.disabled():
-        print(f"\n[collision soundness] {checks} checks, {hits} true collisions, {misses} misses; "
-              f"pairs > 15 cm apart certified: {far_cert}/{far}")
+        print(
+            f"\n[collision soundness] {checks} checks, {hits} true collisions, {misses} misses; "
+            f"pairs > 15 cm apart certified: {far_cert}/{far}"
+        )
     assert checks >= 50_000
     assert hits >= 500
     assert misses == 0
@@ -194,7 +197,7 @@ def test_values_and_subgradient(worlds):
             ok = gap > 1e-4
             n_checked += int(ok.sum())
             np.testing.assert_allclose(J[ok], fd[ok], atol=1e-7, rtol=1e-5)
-            assert np.abs(J[ok]).max() > 1e-3     # the motion in k does move the volumes
+            assert np.abs(J[ok]).max() > 1e-3  # the motion in k does move the volumes
     assert n_checked >= 100
 
 
@@ -216,8 +219,8 @@ def test_halfspaces_describe_the_buffered_obstacle(arm, worlds):
         assert n == (30 if v >= 7 else 12)  # boxes (tray, object, gripper): 6 generators; capsules 4
         An, bn = A[t, v, o, :n], b[t, v, o, :n]
         np.testing.assert_allclose(np.linalg.norm(An, axis=1), 1.0, atol=1e-14)
-        sup_pts = co[o] + np.sign(An @ g.T) @ g                       # (n, 3) support points
-        e = sup_pts @ An.T - bn                                        # e[r, s]: row s at point r
+        sup_pts = co[o] + np.sign(An @ g.T) @ g  # (n, 3) support points
+        e = sup_pts @ An.T - bn  # e[r, s]: row s at point r
         np.testing.assert_allclose(np.diag(e), 0.0, atol=1e-12)
         assert e.max() <= 1e-12
         u = rng.normal(size=(200, 3))
@@ -235,8 +238,11 @@ def test_far_obstacle_screened_and_obstacle_on_a_link_not_certified(arm, rng):
     q0, qd0, qdd0 = np.array([0.2, 0.6, -0.3, 1.4, 0.2, 1.1, 0.3]), np.full(7, 0.2), np.full(7, -0.1)
     a, b, _ = geometry.capsule_points(arm, q0)
     _, tray_c, _ = geometry.tray_box(arm, q0)
-    obs = [Obstacle([3.0, 3.0, 3.0], [0.1, 0.1, 0.1]), Obstacle(0.5 * (a[3] + b[3]), [0.02, 0.02, 0.02]),
-           Obstacle(tray_c, [0.01, 0.01, 0.01])]
+    obs = [
+        Obstacle([3.0, 3.0, 3.0], [0.1, 0.1, 0.1]),
+        Obstacle(0.5 * (a[3] + b[3]), [0.02, 0.02, 0.02]),
+        Obstacle(tray_c, [0.01, 0.01, 0.01]),
+    ]
     m, d, cd = _setup(arm, q0, qd0, qdd0, obs)
     act = cd.active.numpy()
     assert np.all(act[:, :, 0] == 0) and np.all(cd.aabb_active.numpy()[:, :, 0] == 0)

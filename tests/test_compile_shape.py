@@ -3,7 +3,8 @@
 NVRTC inlines every device function into its call sites by default; with ~40 PZ products per RNEA
 step that made one kernel the size of hundreds of product/merge/sort copies and its first CUDA
 compile take minutes (issue 11). The two entry points below (each with one inlined copy of the sort/merge/
-store machinery) are out-of-line functions called with runtime op codes (``benchmarks/bench_compile.py`` measures the effect); these tests keep it that way.
+store machinery) are out-of-line functions called with runtime op codes (``benchmarks/bench_compile.py`` measures the
+effect); these tests keep it that way.
 """
 
 import warp as wp

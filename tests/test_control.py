@@ -10,18 +10,27 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp.tracking.control import (RobustController, armour_input_bound, derived_input_bound, energy_regressor,
-                                kinematics, mass_matrix, mass_matrix_bounds, sigma_m_lower_bound, theta_of,
-                                torque_regressor)
-from waitr_warp.sim.rollout import run_robust_tracking
 from waitr_warp.model.dynamics import passivity_rnea
 from waitr_warp.model.pinocchio_model import build_model
-from waitr_warp.reference.reach import desired_state
 from waitr_warp.model.robot import InertialParams
+from waitr_warp.model.uncertainty import sample_params, vertex_params
+from waitr_warp.reference.reach import desired_state
 from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec
 from waitr_warp.sim.configs import HOME_LEVEL
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
-from waitr_warp.model.uncertainty import sample_params, vertex_params
+from waitr_warp.sim.rollout import run_robust_tracking
+from waitr_warp.tracking.control import (
+    RobustController,
+    armour_input_bound,
+    derived_input_bound,
+    energy_regressor,
+    kinematics,
+    mass_matrix,
+    mass_matrix_bounds,
+    sigma_m_lower_bound,
+    theta_of,
+    torque_regressor,
+)
 
 # The ARMOUR constants ControllerSettings ships with (reported for Kinova's Gen3 in ARMOUR)
 ARMOUR_SIGMA_M, ARMOUR_SIGMA_m = 18.2726, 8.29982
@@ -30,8 +39,9 @@ ARMOUR_SIGMA_M, ARMOUR_SIGMA_m = 18.2726, 8.29982
 @pytest.fixture(scope="module")
 def iv(arm):
     """+-3 % link masses / inertias, +-5 % object."""
-    return UncertaintySpec(link_mass_percent=3.0, link_inertia_percent=3.0, object_mass_percent=5.0,
-                           object_inertia_percent=5.0).intervals(arm)
+    return UncertaintySpec(
+        link_mass_percent=3.0, link_inertia_percent=3.0, object_mass_percent=5.0, object_inertia_percent=5.0
+    ).intervals(arm)
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +54,7 @@ def settings(arm):
 def _pin_M(arm, p, q):
     model = build_model(arm, p, extended=True)
     M = pin.crba(model, model.createData(), np.r_[q, 0.0])
-    return (np.triu(M) + np.triu(M, 1).T)[:arm.n_q, :arm.n_q]
+    return (np.triu(M) + np.triu(M, 1).T)[: arm.n_q, : arm.n_q]
 
 
 def _random_state(rng, n=7):
@@ -54,6 +64,7 @@ def _random_state(rng, n=7):
 
 
 # --- exactness of the linear parameterisation ---------------------------------------------------
+
 
 def test_regressor_matches_rnea_and_pinocchio(arm, iv, rng):
     for _ in range(10):
@@ -72,11 +83,11 @@ def test_regressor_matches_rnea_and_pinocchio(arm, iv, rng):
 
 # --- w_M and sup V: sound, and attained at a box vertex (COM intervals points) -----------------
 
+
 def _argmax_vertex(iv, y, sign):
     """Box vertex maximising sign * y . theta (y: (n_b, 16)), COM at its (point) interval."""
     c = iv.nominal.com
-    cc = np.stack([c[:, 0] ** 2, c[:, 1] ** 2, c[:, 2] ** 2, c[:, 0] * c[:, 1], c[:, 0] * c[:, 2],
-                   c[:, 1] * c[:, 2]], 1)
+    cc = np.stack([c[:, 0] ** 2, c[:, 1] ** 2, c[:, 2] ** 2, c[:, 0] * c[:, 1], c[:, 0] * c[:, 2], c[:, 1] * c[:, 2]], 1)
     g = y[:, 0] + np.einsum("bi,bi->b", y[:, 1:4], c) + np.einsum("bi,bi->b", y[:, 10:16], cc)
     m = np.where(sign * g > 0, iv.mass_hi, iv.mass_lo)
     six = np.where(sign * y[:, 4:10] > 0, iv.inertia_hi, iv.inertia_lo)
@@ -118,8 +129,9 @@ def test_mismatch_and_energy_bounds_are_sound_and_tight(arm, iv, settings, rng):
 
 def test_mismatch_bound_sound_with_com_intervals(arm, rng):
     """With uncertain COMs the interval enclosure stays sound (no longer exact)."""
-    ivc = UncertaintySpec(link_com_abs=0.005, object_com_abs=0.003, object_mass_percent=5.0,
-                          object_inertia_percent=5.0).intervals(arm)
+    ivc = UncertaintySpec(
+        link_com_abs=0.005, object_com_abs=0.003, object_mass_percent=5.0, object_inertia_percent=5.0
+    ).intervals(arm)
     s = dataclasses.replace(ControllerSettings(), sigma_m=sigma_m_lower_bound(arm))
     ctrl = RobustController(arm, ivc, s)
     for _ in range(15):
@@ -135,10 +147,13 @@ def test_mismatch_bound_sound_with_com_intervals(arm, rng):
 
 # --- mass-matrix eigenvalue bounds ------------------------------------------------------------
 
+
 def test_mass_matrix_eigenvalue_bounds(arm, iv, settings, rng):
     lmin, lmax = mass_matrix_bounds(arm, iv, n_samples=400, seed=1)
-    print(f"\nsampled lambda(M) in [{lmin:.4f}, {lmax:.4f}] kg m^2; min armature {sigma_m_lower_bound(arm):.4f}; "
-          f"ARMOUR's sigma_m = {ARMOUR_SIGMA_m}, sigma_M = {ARMOUR_SIGMA_M}")
+    print(
+        f"\nsampled lambda(M) in [{lmin:.4f}, {lmax:.4f}] kg m^2; min armature {sigma_m_lower_bound(arm):.4f}; "
+        f"ARMOUR's sigma_m = {ARMOUR_SIGMA_m}, sigma_M = {ARMOUR_SIGMA_M}"
+    )
     assert sigma_m_lower_bound(arm) <= lmin
     assert lmax <= ARMOUR_SIGMA_M
     # fresh (q, Delta) through this module's own M: inside the bounds the controller tests use
@@ -157,6 +172,7 @@ def test_shipped_sigma_m_is_a_lower_bound(arm, iv):
 
 
 # --- MuJoCo with true parameters ------------------------------------------------------------
+
 
 def test_mujoco_world_uses_true_parameters(arm, iv, rng):
     """world_mjcf(..., params=) / SimWorld(params=) simulate the given Delta: MuJoCo's M (object welded)
@@ -181,6 +197,7 @@ def test_mujoco_world_uses_true_parameters(arm, iv, rng):
 
 
 # --- the input bound ---------------------------------------------------------------------------
+
 
 def test_armour_input_bound_needs_alpha_eps_sigma_term(arm, iv, settings):
     """ARMOUR's |v_j| <= alpha eps (sigma_M - sigma_m) + (||w_M|| + w_M,j) / 2 does not follow from the law
@@ -214,6 +231,7 @@ def _plan(name):
 
     def ref(t):
         return desired_state(HOME_LEVEL, qd0, np.zeros(7), np.ones(7), k, min(t, T_F), T_F)
+
     return ref
 
 
@@ -233,9 +251,11 @@ def test_tracking_bounds_with_true_parameters_in_box(arm, iv, settings, seed, pl
     assert iv.contains(p)
     res = run_robust_tracking(arm, iv, settings, _plan(plan), T_F, true_params=p)
     r = res.ratios()
-    print(f"\nseed {seed} plan {plan}: max |e|/eps_p {r['e']:.3f}, |e_dot|/eps_v {r['e_dot']:.3f}, V/V_M {r['V']:.3f}, "
-          f"|v_j|/ARMOUR bound {r['v_armour']:.3f}, lambda/derived {r['v_derived']:.3f}, "
-          f"robust input on {np.mean(res.lam > 0):.0%} of steps, slip {res.monitor.max_slip * 1e3:.3f} mm")
+    print(
+        f"\nseed {seed} plan {plan}: max |e|/eps_p {r['e']:.3f}, |e_dot|/eps_v {r['e_dot']:.3f}, V/V_M {r['V']:.3f}, "
+        f"|v_j|/ARMOUR bound {r['v_armour']:.3f}, lambda/derived {r['v_derived']:.3f}, "
+        f"robust input on {np.mean(res.lam > 0):.0%} of steps, slip {res.monitor.max_slip * 1e3:.3f} mm"
+    )
     _check(res, settings)
 
 
@@ -271,8 +291,7 @@ def test_wrong_nominal_model_breaches(arm, iv, settings):
     """A 30 % mass error in the controller's model without the robust input breaks the bounds fast."""
     wrong = dataclasses.replace(iv.nominal, mass=iv.nominal.mass * 0.7)
     weak = RobustController(arm, iv, settings, robust=False, nominal=wrong)
-    res = run_robust_tracking(arm, iv, settings, _plan("A"), T_F, true_params=iv.nominal, controller=weak,
-                              stop_on_breach=True)
+    res = run_robust_tracking(arm, iv, settings, _plan("A"), T_F, true_params=iv.nominal, controller=weak, stop_on_breach=True)
     assert res.tracking_bound, "a 30 % mass error must breach the tracking bounds"
     print(f"\n30 % mass error, v = 0: first breach {res.tracking_bound[0]}")
 

@@ -1,7 +1,8 @@
 """Dense affine error layer (``make_data(..., dense_err="er" | "box")``, issue 10 part 2): every PZ
 carries 14 tracking-error generators G_i(k) affine in k. Containment with the errors sampled at the
 corners of their box in the controller's convention (e = q_d - q, e_dot = qd_d - qd; "box": e, e_dot;
-"er": e and r = e_dot + K_r e, the set the controller guarantees) against the independent point dynamics, on torques, mismatch, w_M, q, the wrench and every constraint row; the device slice
+"er": e and r = e_dot + K_r e, the set the controller guarantees) against the independent point dynamics, on torques,
+mismatch, w_M, q, the wrench and every constraint row; the device slice
 equals the host's ``eval_batch``; its subgradient matches finite differences; the layer is tighter
 than the radii and bad settings (and the removed keyed layer's nmono_e) raise."""
 
@@ -10,15 +11,14 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import assert_slices_match_host_and_fd, sample_error_points
 
+from waitr_warp.bench import LEVEL_TRAY_Q0, desired_q_qd_qdd, tracked_state
+from waitr_warp.kernels import layout as L
+from waitr_warp.model.dynamics import contact_constraints, passivity_rnea_batch
+from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, make_arena, read_arena
-from waitr_warp.bench import LEVEL_TRAY_Q0, desired_q_qd_qdd, tracked_state
-from waitr_warp.model.dynamics import contact_constraints, passivity_rnea_batch
-from waitr_warp.kernels import layout as L
-from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
 
 KA = np.array([math.pi / 32, math.pi / 32, math.pi / 72, math.pi / 72, math.pi / 72, math.pi / 32, math.pi / 72])
 START = (np.array(LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05))
@@ -87,8 +87,12 @@ def test_dense_sets_contain_true_values_at_error_corners(arm, rng, mode, tilt):
     # position / velocity rows (the limits that are finite)
     q_hi, q_lo, qd_lim = m.q_hi.numpy(), m.q_lo.numpy(), m.qd_lim.numpy()
     for j in range(7):
-        for c, truth in ((17 + j, args[0][:, j] - q_hi[j]), (24 + j, q_lo[j] - args[0][:, j]),
-                         (31 + j, args[1][:, j] - qd_lim[j]), (38 + j, -qd_lim[j] - args[1][:, j])):
+        for c, truth in (
+            (17 + j, args[0][:, j] - q_hi[j]),
+            (24 + j, q_lo[j] - args[0][:, j]),
+            (31 + j, args[1][:, j] - qd_lim[j]),
+            (38 + j, -qd_lim[j] - args[1][:, j]),
+        ):
             if not np.isfinite(truth).all():
                 continue
             val, rad = eval_batch(H, i, L.CON + c, k)
@@ -133,8 +137,12 @@ def test_dense_bad_settings_raise(arm):
 
     m = R.model_with(arm, device="cpu", V_M=0.015)
     w = load_scenario("scenarios/default.toml")
-    for make in (lambda: make_arena(2, 4, nmono=4, nmono_e=8), lambda: R.make_data(m, n_t=2, nmono=4, nmono_e=8),
-                 lambda: WaitrPlanner(w, nmono_e=56), lambda: BatchPlanner([w], nmono_e=56)):
+    for make in (
+        lambda: make_arena(2, 4, nmono=4, nmono_e=8),
+        lambda: R.make_data(m, n_t=2, nmono=4, nmono_e=8),
+        lambda: WaitrPlanner(w, nmono_e=56),
+        lambda: BatchPlanner([w], nmono_e=56),
+    ):
         with pytest.raises(InputError, match="nmono_e.*removed.*dense_err='er'"):
             make()
     with pytest.raises(TypeError, match="unexpected keyword argument 'nmono_f'"):
@@ -195,4 +203,4 @@ def test_dense_batched_worlds_match_single_world(arm):
     v1, J1 = R.ConstraintSlicer(m, d1, np.arange(per, dtype=np.int32))(k)
     np.testing.assert_array_equal(v2, v1)
     np.testing.assert_array_equal(J2, J1)
-    assert np.abs(d2.con_sup.numpy()[: d1.n_t] - d2.con_sup.numpy()[d1.n_t:]).max() > 0  # the worlds differ
+    assert np.abs(d2.con_sup.numpy()[: d1.n_t] - d2.con_sup.numpy()[d1.n_t :]).max() > 0  # the worlds differ

@@ -45,7 +45,8 @@ def summary_commands(text: str) -> list[list[str]]:
 def test_option_table_matches_help():
     text = _readme()
     assert cli_table.rewrite(text) == text, (
-        f"README.md's option table differs from `waitr COMMAND --help`: run `{cli_table.UPDATE}`")
+        f"README.md's option table differs from `waitr COMMAND --help`: run `{cli_table.UPDATE}`"
+    )
 
 
 def test_option_table_lists_every_option():
@@ -107,10 +108,27 @@ def tiny_study(tmp_path_factory):
     (tmp / "worlds").mkdir()
     (tmp / "worlds" / "random_0_000.toml").write_text((ROOT / "scenarios/main/random_0_000.toml").read_text())
     out = tmp / "out"
-    r = subprocess.run([sys.executable, "-c", "from waitr_warp.cli import main; main()", "study", "--worlds",
-                        str(tmp / "worlds"), "--methods", "waitr+sl", "--max-iterations", "2", "--out", str(out)],
-                       cwd=ROOT, env=dict(os.environ, CUDA_VISIBLE_DEVICES=""), capture_output=True, text=True,
-                       timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from waitr_warp.cli import main; main()",
+            "study",
+            "--worlds",
+            str(tmp / "worlds"),
+            "--methods",
+            "waitr+sl",
+            "--max-iterations",
+            "2",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=dict(os.environ, CUDA_VISIBLE_DEVICES=""),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     assert "CUDA" not in r.stderr, r.stderr  # a CPU study probes no CUDA
     return out, r.stdout
@@ -130,8 +148,12 @@ def test_study_outputs_described(tiny_study):
         columns = next(csv.reader(f))
     record = json.loads(next((out / "trials").glob("*.json")).read_text())
     fields = set(record) | set(record["planning_breakdown_median_s"]) | {k for v in record["violations"] for k in v}
-    missing = sorted(f"{what} {k}" for what, ks in (("summary.json", keys), ("trials.csv", columns),
-                                                      ("trial record", fields)) for k in ks if f"`{k}`" not in doc)
+    missing = sorted(
+        f"{what} {k}"
+        for what, ks in (("summary.json", keys), ("trials.csv", columns), ("trial record", fields))
+        for k in ks
+        if f"`{k}`" not in doc
+    )
     assert not missing, f"README.md '## Outputs' does not describe: {', '.join(missing)}"
     assert not [k for k in kinds if f"`{k}`" not in _readme()], kinds
 

@@ -11,17 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from waitr_warp.planning.plan import plan_reference
-from waitr_warp.sim.rollout import run_robust_tracking
-from waitr_warp.tracking.control import RobustController, sigma_m_lower_bound
-from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
-from waitr_warp.reference.reach import desired_state
 from waitr_warp.model.joint_space import wrap_diff
-from waitr_warp.trials.run import TrialConfig, run_trial
+from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.planning.plan import plan_reference
 from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec, load_scenario
 from waitr_warp.sim.configs import HOME_LEVEL
+from waitr_warp.sim.rollout import run_robust_tracking
 from waitr_warp.sim.world import SimWorld
-from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.tracking.control import RobustController, sigma_m_lower_bound
+from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
+from waitr_warp.trials.run import TrialConfig, run_trial
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"
 RTOL = 1e-9
@@ -43,8 +42,9 @@ def settings(arm):
 @pytest.fixture(scope="module", params=["point_com", "com_box"])
 def iv(arm, request):
     extra = {} if request.param == "point_com" else {"link_com_abs": 0.004, "object_com_abs": 0.003}
-    return UncertaintySpec(link_mass_percent=3.0, link_inertia_percent=3.0, object_mass_percent=5.0,
-                           object_inertia_percent=5.0, **extra).intervals(arm)
+    return UncertaintySpec(
+        link_mass_percent=3.0, link_inertia_percent=3.0, object_mass_percent=5.0, object_inertia_percent=5.0, **extra
+    ).intervals(arm)
 
 
 def _state(rng, n=7):
@@ -169,19 +169,18 @@ def test_fast_report_fault_after_nan_torque(arm):
 def test_weak_fast_controllers_are_caught(arm, settings):
     """The tracking check catches the fast controller without v at a wrong nominal model, as it
     does the reference one (tests/test_control.py)."""
-    iv = UncertaintySpec(link_mass_percent=3.0, link_inertia_percent=3.0, object_mass_percent=5.0,
-                         object_inertia_percent=5.0).intervals(arm)
+    iv = UncertaintySpec(
+        link_mass_percent=3.0, link_inertia_percent=3.0, object_mass_percent=5.0, object_inertia_percent=5.0
+    ).intervals(arm)
     wrong = dataclasses.replace(iv.nominal, mass=iv.nominal.mass * 0.7)
     kr = np.full(7, np.pi / 24)
     q0 = np.array(HOME_LEVEL)
     ref = plan_reference(q0, np.zeros(7), np.zeros(7), kr, np.full(7, 0.8), 1.5)
     weak = FastRobustController(arm, iv, settings, robust=False, nominal=wrong)
-    res = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=weak,
-                              stop_on_breach=True)
+    res = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=weak, stop_on_breach=True)
     assert res.tracking_bound, "a 30 % mass error without v must breach the tracking bounds"
     weak_ref = RobustController(arm, iv, settings, robust=False, nominal=wrong)
-    res_ref = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=weak_ref,
-                                  stop_on_breach=True)
+    res_ref = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=weak_ref, stop_on_breach=True)
     assert res.tracking_bound[0].kind == res_ref.tracking_bound[0].kind
     assert abs(res.tracking_bound[0].time - res_ref.tracking_bound[0].time) < 1e-9
     good = FastRobustController(arm, iv, settings)
@@ -199,8 +198,18 @@ def test_trial_fast_equals_reference():
     for k in ("outcome", "iterations", "braking_iterations", "stop_reason", "error", "controller"):
         assert a[k] == b[k], (k, a[k], b[k])
     assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
-    for k in ("max_slip_m", "total_slip_m", "max_drift_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad",
-              "max_tracking_velocity_error_rad_s", "goal_distance_rad", "final_speed_rad_s", "sim_time_s"):
+    for k in (
+        "max_slip_m",
+        "total_slip_m",
+        "max_drift_m",
+        "max_tilt_rad",
+        "max_gap_m",
+        "max_tracking_error_rad",
+        "max_tracking_velocity_error_rad_s",
+        "goal_distance_rad",
+        "final_speed_rad_s",
+        "sim_time_s",
+    ):
         assert abs(a[k] - b[k]) <= 1e-9, (k, a[k], b[k])
     assert a["sim_time_s"] > 3.0
 

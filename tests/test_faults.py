@@ -54,8 +54,8 @@ def drive(world, config, on_plan=None, before_step=None, after_step=None):
     """run_trial's loop with hooks: before_step(i, sim, u) -> u, after_step(i, sim, rep) -> rep.
 
     Returns (result, trace) with trace[i] = (time, q, qd) of the report after step i as sent."""
-    from waitr_warp.trials.run import trial_process
     from waitr_warp.sim.world import SimWorld
+    from waitr_warp.trials.run import trial_process
 
     gen = trial_process(world, config, on_plan=on_plan)
     _, params = next(gen)
@@ -94,6 +94,7 @@ def check_error_result(res, kind, *phrases):
 
 
 # --- (a) IPOPT cut off at its time limit ------------------------------------------------------
+
 
 def cutting_cyipopt(cut_from: int):
     """A cyipopt stand-in whose Problem gets a tiny max_wall_time from its ``cut_from``-th solve on
@@ -188,6 +189,7 @@ def test_trial_brakes_when_ipopt_is_cut_off(world, monkeypatch):
 
 # --- (b), (c) a simulator that stops being physics --------------------------------------------
 
+
 def test_nan_report_ends_trial_as_error(world):
     def poison(i, sim, rep):
         if i == 300:
@@ -205,6 +207,7 @@ def test_nan_report_ends_trial_as_error(world):
 def test_nan_velocity_in_mujoco_ends_trial_as_error(world):
     """NaN written into MuJoCo's qvel: MuJoCo warns and auto-resets to qpos0 (finite, but not this
     trial's physics); SimWorld's fault names it."""
+
     def poison(i, sim, u):
         if i == 250:
             sim.data.qvel[sim._vadr[3]] = np.nan
@@ -223,8 +226,16 @@ def test_huge_torque_divergence_ends_trial_as_error(world):
     assert len(trace) < 260, len(trace)  # caught within a few steps of the blow-up
     check_error_result(res, "sim_diverged", "MuJoCo: NaN, inf or huge value")
     # the breaches measured before MuJoCo gave up are kept for inspection
-    assert {v["kind"] for v in res["violations"]} <= {"torque_limit", "velocity_limit", "joint_limit", "collision",
-                                                      "slip", "tip", "lift_off", "tracking_bound"}
+    assert {v["kind"] for v in res["violations"]} <= {
+        "torque_limit",
+        "velocity_limit",
+        "joint_limit",
+        "collision",
+        "slip",
+        "tip",
+        "lift_off",
+        "tracking_bound",
+    }
 
 
 def test_velocity_blow_up_ends_trial_as_error(world):
@@ -240,8 +251,8 @@ def test_velocity_blow_up_ends_trial_as_error(world):
 
 def test_simulator_reset_without_warning_is_caught():
     """A simulator that resets silently (time goes back) or reports inf: sim_fault says so."""
-    from waitr_warp.trials.run import sim_fault
     from waitr_warp.sim.world import StepReport
+    from waitr_warp.trials.run import sim_fault
 
     ok = StepReport(time=0.5, rel=np.zeros(3), slip=0.0, tilt=0.0, gap=0.0, q=np.zeros(7), qd=np.zeros(7))
     assert sim_fault(ok, 0.499) == ""
@@ -290,6 +301,7 @@ def test_nonfinite_controller_torque_ends_trial(world, monkeypatch):
 
 # --- (d) capacity overflow --------------------------------------------------------------------
 
+
 def inject_scratch_overflow(monkeypatch, from_call: int):
     """After the real reach_all (from its ``from_call``-th call on) mark a scratch overflow in
     interval 3, as the product kernel does when a product does not fit."""
@@ -323,8 +335,8 @@ def test_scratch_overflow_refuses_to_certify(world, monkeypatch):
 
 
 def test_collision_capacity_refuses_to_certify(world):
-    from waitr_warp.reachability import collision as col
     from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.reachability import collision as col
 
     p = WaitrPlanner(world, time_limit=5.0)
     p.cd = col.make_collision_data(p.m, p.d, world.obstacles, max_rows=1)  # a pair needs up to 30
@@ -339,8 +351,8 @@ def test_tiny_nmono_is_sound_or_refused(world):
     """nmono = 2 (the least that holds a factor) truncates nearly everything into radii (sound,
     counted): the iteration either refuses with a reason or returns a k that passes the independent
     re-check. nmono = 1 is refused before any kernel runs (a factor would overrun its slot)."""
-    from waitr_warp.reachability.arena import read_arena
     from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.reachability.arena import read_arena
 
     with pytest.raises(ValueError, match="nmono.*must be in"):
         WaitrPlanner(world, nmono=1)
@@ -386,6 +398,7 @@ def test_planner_exception_brakes(world, monkeypatch):
 
 # --- (e) the study: killed, hung and raising trials -------------------------------------------
 
+
 def fake_trial(spec):
     """A study trial stand-in (runs in the worker processes): writes its pid, sleeps, writes a
     result; spec["fault"] = "hang" sleeps for ever, "self_kill" SIGKILLs its own worker."""
@@ -409,8 +422,12 @@ def fake_specs(out: Path, n: int, **faults):
     (out / "trials").mkdir(parents=True, exist_ok=True)
     specs = []
     for i in range(n):
-        s = {"world": f"w{i}", "method": "waitr+sl", "out": str(out / "trials" / f"w{i}__waitr+sl.json"),
-             "cfg": {"planner": "waitr", "hlp": "sl"}}
+        s = {
+            "world": f"w{i}",
+            "method": "waitr+sl",
+            "out": str(out / "trials" / f"w{i}__waitr+sl.json"),
+            "cfg": {"planner": "waitr", "hlp": "sl"},
+        }
         s.update(faults.get(f"w{i}", {}))
         specs.append(s)
     return specs
@@ -452,7 +469,9 @@ def _check_study(specs, results, errors: dict):
     assert not list(Path(specs[0]["out"]).parent.glob("*.tmp"))
     summary = S.summarize(results, [("waitr", "sl")])["waitr+sl"]
     assert summary["errors"] == len(errors) and summary["goals"] == len(specs) - len(errors)
-    assert summary["goals"] + summary["safe_stops"] + summary["iteration_limits"] + summary["violations"] + summary["errors"] == len(specs)
+    assert summary["goals"] + summary["safe_stops"] + summary["iteration_limits"] + summary["violations"] + summary[
+        "errors"
+    ] == len(specs)
 
 
 def test_killed_worker_is_reported(tmp_path):
@@ -474,8 +493,13 @@ def test_killed_worker_trial_is_rerun(tmp_path):
     specs = fake_specs(tmp_path, 4, w2={"sleep": 1.0})
     th = kill_when_started(specs[2])
     seen = []
-    results = S.run_study(specs, workers=2, retries=1, trial_fn=fake_trial,
-                          progress=lambda d, n, r: seen.append(None if r is None else r["world"]))
+    results = S.run_study(
+        specs,
+        workers=2,
+        retries=1,
+        trial_fn=fake_trial,
+        progress=lambda d, n, r: seen.append(None if r is None else r["world"]),
+    )
     th.join(5)
     _check_study(specs, results, {})
     assert sorted(w for w in seen if w) == [s["world"] for s in specs]  # each reported once

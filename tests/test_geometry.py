@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp.scenes import geometry as g
 from waitr_warp.model.robot import ExtendedArm, load_robot
-from waitr_warp.scenes.scenario import Obstacle
 from waitr_warp.model.spatial import rot_z, rpy_to_matrix
+from waitr_warp.scenes import geometry as g
+from waitr_warp.scenes.scenario import Obstacle
 
 
 @pytest.fixture(scope="module")
@@ -27,12 +27,13 @@ def _random_q(arm, rng):
 
 # ---------------------------------------------------------------------------------------------- primitives
 
+
 def test_segment_box_distance_matches_dense_sampling():
     rng = np.random.default_rng(0)
     t = np.linspace(0.0, 1.0, 20001)[:, None]
     for i in range(200):
         a, b = rng.uniform(-1, 1, (2, 3))
-        if i % 4 == 0:                        # axis-parallel segments (zero direction components)
+        if i % 4 == 0:  # axis-parallel segments (zero direction components)
             b = a.copy()
             b[i % 3] += rng.uniform(0.1, 0.8)
         c, h = rng.uniform(-0.5, 0.5, 3), rng.uniform(0.01, 0.4, 3)
@@ -45,12 +46,12 @@ def test_segment_box_distance_matches_dense_sampling():
 
 def test_segment_box_distance_special_cases():
     lo, hi = -np.ones(3), np.ones(3)
-    assert g.segment_box_distance([-5, 0, 0], [5, 0, 0], lo, hi) == 0.0           # passes through
-    assert g.segment_box_distance([0, 0, 0], [0.5, 0, 0], lo, hi) == 0.0          # inside
-    assert g.segment_box_distance([3, 0, 0], [3, 0, 0], lo, hi) == pytest.approx(2.0)   # a point
+    assert g.segment_box_distance([-5, 0, 0], [5, 0, 0], lo, hi) == 0.0  # passes through
+    assert g.segment_box_distance([0, 0, 0], [0.5, 0, 0], lo, hi) == 0.0  # inside
+    assert g.segment_box_distance([3, 0, 0], [3, 0, 0], lo, hi) == pytest.approx(2.0)  # a point
     assert g.segment_box_distance([2, 2, -5], [2, 2, 5], lo, hi) == pytest.approx(math.sqrt(2))  # edge
     # closest to the box corner (1, 1) at the segment point (4.5, 4.5)
-    assert g.segment_box_distance([4, 5, 0], [5, 4, 0], lo, hi) == pytest.approx(math.sqrt(2 * 3.5 ** 2))
+    assert g.segment_box_distance([4, 5, 0], [5, 4, 0], lo, hi) == pytest.approx(math.sqrt(2 * 3.5**2))
     # broadcasting: (n, 1, 3) segments against (1, m, 3) boxes
     a = np.zeros((4, 1, 3))
     b = np.ones((4, 1, 3))
@@ -90,6 +91,7 @@ def test_obb_box_distance_overlap_and_containment_are_zero():
 
 
 # ---------------------------------------------------------------------------------------------- kinematics
+
 
 def _numpy_chain(arm, q):
     """World poses of the link frames from arm.joint_R / joint_p (no Pinocchio)."""
@@ -171,6 +173,7 @@ def test_base_distance(arm):
 
 
 # ---------------------------------------------------------------------------------------------- static rest
+
 
 def test_static_wrench_is_weight_and_moment_about_contact_origin(arm):
     m, h, grav = arm.obj.mass, arm.obj.com_height, arm.robot.gravity

@@ -25,19 +25,19 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import DEVICES, HAS_CUDA
-from waitr_warp.planning.plan import plan_reference
-from waitr_warp.tracking.control import RobustController, theta_of
+
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
-from waitr_warp.model.mjcf import world_mjcf
 from waitr_warp.model.joint_space import wrap_diff
-from waitr_warp.trials.run import PlanTracker
+from waitr_warp.model.mjcf import world_mjcf
+from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.planning.plan import plan_reference
 from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.sim.batch import BatchSim, pad_obstacles
 from waitr_warp.sim.monitor import SLIP_THRESHOLD, TrialMonitor
 from waitr_warp.sim.segment import BatchTracker
-from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.tracking.control import RobustController, theta_of
+from waitr_warp.trials.run import PlanTracker
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"
 NW = 4
@@ -51,8 +51,14 @@ BUMP_GEOM = "forearm_link_capsule"
 
 
 def _ks():
-    return np.array([[0.6, -0.4, 0.5, 0.7, -0.5, 0.4, 0.3], [0.8, 0.5, -0.6, 0.4, 0.6, -0.5, 0.5],
-                     [0.9, -0.8, 0.7, 0.9, -0.7, 0.6, -0.6], [1.0, 0.9, 0.0, 0.9, 0.0, 0.0, 0.0]])
+    return np.array(
+        [
+            [0.6, -0.4, 0.5, 0.7, -0.5, 0.4, 0.3],
+            [0.8, 0.5, -0.6, 0.4, 0.6, -0.5, 0.5],
+            [0.9, -0.8, 0.7, 0.9, -0.7, 0.6, -0.6],
+            [1.0, 0.9, 0.0, 0.9, 0.0, 0.0, 0.0],
+        ]
+    )
 
 
 def _bump_box(arm, world, k):
@@ -83,8 +89,7 @@ def build_worlds(arm, device):
     n = max(len(o) for o in obstacles)
     models = []
     for i in range(NW):
-        m = mujoco.MjModel.from_xml_string(world_mjcf(arm, pad_obstacles(obstacles[i], n), w.q_start, 0.001, "free",
-                                                      params[i]))
+        m = mujoco.MjModel.from_xml_string(world_mjcf(arm, pad_obstacles(obstacles[i], n), w.q_start, 0.001, "free", params[i]))
         if i == 1:
             m.pair_friction[:, :2] = MU_SLIDE
         models.append(m)
@@ -124,8 +129,14 @@ def run_per_step(arm, device, nsteps_list):
                 u[i] = gens[i].send(reps[i])
             except StopIteration:
                 live[i] = False
-    return {"sim": sim, "monitors": mons, "tracking": [t.tracking for t in trks], "q": sim.q, "qd": sim.qd,
-            "time": sim.time.copy()}
+    return {
+        "sim": sim,
+        "monitors": mons,
+        "tracking": [t.tracking for t in trks],
+        "q": sim.q,
+        "qd": sim.qd,
+        "time": sim.time.copy(),
+    }
 
 
 def run_segments(arm, device, nsteps_list):
@@ -170,8 +181,12 @@ def test_gpu_loop_controller_matches_reference(arm, device):
     tracking measurements equal the numpy RobustController's + plan_reference's (1e-9 relative)."""
     sim, w, params, sets, nominal, robust, ks = build_worlds(arm, device)
     rng = np.random.default_rng(7)
-    sets = [dataclasses.replace(s, alpha=float(rng.uniform(1, 20)), V_M=float(rng.uniform(1e-3, 2e-2)),
-                                K_r=float(rng.uniform(2, 10))) for s in sets]
+    sets = [
+        dataclasses.replace(
+            s, alpha=float(rng.uniform(1, 20)), V_M=float(rng.uniform(1e-3, 2e-2)), K_r=float(rng.uniform(2, 10))
+        )
+        for s in sets
+    ]
     nominal = [None, sample_params(w.intervals, rng), nominal[2], sample_params(w.intervals, rng)]
     trk = BatchTracker(sim, w.intervals, sets, EPS_P, EPS_V, true_params=params, robust=robust, nominal=nominal, kr=KR)
     cont = ~np.isfinite(arm.lower)
@@ -196,8 +211,7 @@ def test_gpu_loop_controller_matches_reference(arm, device):
                 np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
             ref = RobustController(arm, w.intervals, sets[i], robust=robust[i], nominal=nominal[i])
             u, info = ref.step(q, qd, *des[i])
-            for key, val in (("u", u), ("tau0", info["tau0"]), ("w_M", info["w_M"]), ("v", info["v"]),
-                             ("r", info["r"])):
+            for key, val in (("u", u), ("tau0", info["tau0"]), ("w_M", info["w_M"]), ("v", info["v"]), ("r", info["r"])):
                 scale = max(1e-300, np.abs(val).max())
                 assert np.abs(out[key][i] - val).max() <= 1e-9 * scale, (key, i, trial)
             np.testing.assert_allclose(out["ctrl"][i, :7], u.astype(np.float32), rtol=1e-6)
@@ -223,8 +237,15 @@ def test_gpu_loop_segments_match_per_step(both):
     for i in range(NW):
         a, b = seg["monitors"][i], ref["monitors"][i]
         assert a.steps == b.steps == sum(SEG), (i, a.steps, b.steps)
-        for f, t in (("max_slip", "slip"), ("total_slip", "slip"), ("slip", "slip"), ("max_drift", "slip"),
-                     ("max_tilt", "tilt"), ("max_gap", "gap"), ("max_penetration", "gap")):
+        for f, t in (
+            ("max_slip", "slip"),
+            ("total_slip", "slip"),
+            ("slip", "slip"),
+            ("max_drift", "slip"),
+            ("max_tilt", "tilt"),
+            ("max_gap", "gap"),
+            ("max_penetration", "gap"),
+        ):
             assert abs(getattr(a, f) - getattr(b, f)) <= tol[t], (i, f, getattr(a, f), getattr(b, f))
         ta, tb = seg["tracking"][i], ref["tracking"][i]
         assert abs(ta["max_e"] - tb["max_e"]) <= tol["e"] and abs(ta["max_edot"] - tb["max_edot"]) <= 10 * tol["e"]
@@ -251,8 +272,7 @@ def test_gpu_loop_weak_controller_caught(both):
     assert breached[2] and ref["tracking"][2]["event"] is not None
     assert not breached[0] and not breached[1]
     assert max(r0.max_V_ratio[0], r1.max_V_ratio[0], r0.max_V_ratio[1], r1.max_V_ratio[1]) <= 1.0
-    assert seg["tracking"][2]["event"]["time"] == pytest.approx(ref["tracking"][2]["event"]["time"],
-                                                                abs=_tol(dev)["t_event"])
+    assert seg["tracking"][2]["event"]["time"] == pytest.approx(ref["tracking"][2]["event"]["time"], abs=_tol(dev)["t_event"])
 
 
 def test_gpu_loop_monitor_slide_and_contacts(both):
@@ -303,8 +323,9 @@ def test_gpu_loop_graph_modes_agree(arm):
     out = {}
     for mode in ("unroll", "while"):
         sim, w, params, sets, nominal, robust, ks = build_worlds(arm, "cuda:0")
-        trk = BatchTracker(sim, w.intervals, sets, EPS_P, EPS_V, true_params=params, robust=robust, nominal=nominal,
-                           kr=KR, graph=mode)
+        trk = BatchTracker(
+            sim, w.intervals, sets, EPS_P, EPS_V, true_params=params, robust=robust, nominal=nominal, kr=KR, graph=mode
+        )
         z = np.zeros(7)
         trk.set_plans(None, w.q_start, z, z, ks, T_F)
         try:

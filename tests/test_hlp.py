@@ -7,9 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp.scenes import geometry, geometry_batch
-
 from waitr_warp.planning import hlp
+from waitr_warp.scenes import geometry, geometry_batch
 from waitr_warp.scenes.scenario import make_world
 from waitr_warp.scenes.worlds import generate_world
 
@@ -69,7 +68,7 @@ def test_batched_kinematics_and_clearance_match_geometry(arm, worlds, rng):
         ok = geometry_batch.bodies_clear(geometry_batch.batch_bodies(arm, Q2), lo, hi, margin)
         ref = np.array([not geometry.in_collision(arm, q, w.obstacles, margin) for q in Q2])
         assert np.array_equal(ok, ref)
-    assert not ok.all() and ok.any()           # the straight line of this world hits an obstacle
+    assert not ok.all() and ok.any()  # the straight line of this world hits an obstacle
 
 
 def test_reach_bounds_bound_point_motion(arm, rng):
@@ -115,7 +114,7 @@ def test_straight_line_waypoints_on_segment_with_step_and_wrapping(arm, rng):
         w = sl.waypoint(q, g)
         u = w - q
         assert np.linalg.norm(u) == pytest.approx(min(0.3, np.linalg.norm(d)), rel=1e-12)
-        assert np.allclose(u / np.linalg.norm(u), d / np.linalg.norm(d), atol=1e-12)   # on the segment
+        assert np.allclose(u / np.linalg.norm(u), d / np.linalg.norm(d), atol=1e-12)  # on the segment
         assert np.all(np.abs(d[cont]) <= math.pi + 1e-12)
     # wrapping: joint 1 from 3.0 to -3.0 goes forward through pi (0.283 rad), not back 6 rad
     q = np.zeros(7)
@@ -123,7 +122,7 @@ def test_straight_line_waypoints_on_segment_with_step_and_wrapping(arm, rng):
     g = np.zeros(7)
     g[0] = -3.0
     w = sl.waypoint(q, g)
-    assert w[0] == pytest.approx(3.0 + (2 * math.pi - 6.0))      # the whole (shorter) way: 0.283 < 0.3
+    assert w[0] == pytest.approx(3.0 + (2 * math.pi - 6.0))  # the whole (shorter) way: 0.283 < 0.3
     assert np.allclose(np.delete(w, 0), 0.0)
     # limited joint 2: no wrapping
     q = np.zeros(7)
@@ -177,7 +176,7 @@ def test_graph_detours_where_the_straight_line_fails(arm, worlds, graphs):
     assert any(geometry.in_collision(arm, q, w.obstacles) for q in Q)
     assert not g.info["direct_edge"]
     assert g.info["path_length"] > g.info["straight_length"]
-    assert g.info["nodes_kept"] < g.info["n_nodes"]            # some nodes pruned for the obstacles
+    assert g.info["nodes_kept"] < g.info["n_nodes"]  # some nodes pruned for the obstacles
     # the same roadmap blind to the obstacles leads through one of them: pruning matters here
     blind = hlp.GraphHLP(make_world(w.q_start, w.q_goal, [], arm=arm))
     Q, _ = _dense(blind.path, cont, 0.01)
@@ -214,7 +213,7 @@ def test_graph_hlp_deterministic_and_lazy_equals_full(arm, worlds, graphs):
     lazy = hlp.GraphHLP(w, n_nodes=300)
     full = hlp.GraphHLP(w, n_nodes=300, lazy=False)
     assert not lazy.fallback
-    assert full.route == lazy.route                                # same shortest route before shortcuts
+    assert full.route == lazy.route  # same shortest route before shortcuts
     assert np.array_equal(full.path, lazy.path)
     assert lazy.info["edges_checked"] < full.info["edges_checked"] == full.info["edges_flagged"]
 
@@ -245,7 +244,7 @@ def test_waypoints_progress_along_the_path(arm, worlds, graphs):
 
 def test_disconnected_graph_falls_back_to_the_straight_line(arm, worlds):
     w = worlds[1]
-    g = hlp.GraphHLP(w, k_terminal=0)       # start and goal joined to nothing; the direct edge collides
+    g = hlp.GraphHLP(w, k_terminal=0)  # start and goal joined to nothing; the direct edge collides
     assert g.fallback and g.path is None and g.info["fallback_reason"]
     sl = hlp.StraightLineHLP(step=g.lookahead, arm=arm)
     assert np.allclose(g.waypoint(w.q_start, w.q_goal), sl.waypoint(w.q_start, w.q_goal))

@@ -13,10 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from waitr_warp.scenes import geometry
-
 from waitr_warp.planning import hlp
-
+from waitr_warp.scenes import geometry
 from waitr_warp.scenes.worlds import generate_world
 
 SCHEDULE = hlp.GRAPH_RECEDING["margins"]
@@ -52,7 +50,7 @@ def test_schedule_takes_the_largest_margin_that_connects(arm, worlds):
         assert not g.fallback, (i, g.info)
         m = g.info["margin"]
         assert m in SCHEDULE
-        for larger in [x for x in SCHEDULE if x > m]:      # every larger margin leaves them apart
+        for larger in [x for x in SCHEDULE if x > m]:  # every larger margin leaves them apart
             assert hlp.GraphHLP(w, margins=(larger,)).fallback, (i, larger)
         # clear everywhere along the path, and by more than the margin at the roadmap vertices
         Q = _dense(g.path, cont)
@@ -91,8 +89,8 @@ def test_waypoints_never_in_collision_before_and_after_a_replan(arm, worlds):
     for _ in range(g.stall_patience + 1):
         g.waypoint(q_stuck, w.q_goal)
     assert len(g.replans) == 1 and g.replans[0]["kind"] == "detour" and g.replans[0]["connected"]
-    assert np.allclose(g.path[0], q_stuck)                          # the new path leaves from the arm
-    assert heading not in g._route_full                             # and avoids the node it headed for
+    assert np.allclose(g.path[0], q_stuck)  # the new path leaves from the arm
+    assert heading not in g._route_full  # and avoids the node it headed for
     assert g.path_vertices != old_vertices
     assert np.allclose(hlp.wrap_diff(g.path[-1] - w.q_goal, cont), 0.0, atol=1e-12)
     Q = _dense(g.path, cont)
@@ -105,10 +103,10 @@ def test_progress_resets_the_stall_count(worlds):
     w = worlds[0]
     g = hlp.GraphHLP(w, margins=SCHEDULE, stall_patience=3)
     L = g.info["path_length"]
-    for s in np.linspace(0.0, L, 30):                      # steady progress: never a replan
+    for s in np.linspace(0.0, L, 30):  # steady progress: never a replan
         g.waypoint(g.point_at(s), w.q_goal)
     assert g.replans == []
-    off = hlp.GraphHLP(w, margins=SCHEDULE)                # stall_patience None: never a replan
+    off = hlp.GraphHLP(w, margins=SCHEDULE)  # stall_patience None: never a replan
     q = off.point_at(0.3 * L)
     for _ in range(50):
         off.waypoint(q, w.q_goal)
@@ -121,16 +119,15 @@ def test_goal_region_target_clears_the_obstacles_inside_the_goal_region(arm, wor
     g = hlp.GraphHLP(w, margins=SCHEDULE, stall_patience=3)
     tol = g.goal_tolerance
     c_goal = _clearance(arm, w, w.q_goal)
-    assert c_goal < 0.015                                  # the case: the goal is 1 cm from an obstacle
-    q_near = w.q_goal + np.array([0.12, 0.14, 0.0, 0.0, 0.0, 0.0, 0.0])      # where the study's trial stalled
+    assert c_goal < 0.015  # the case: the goal is 1 cm from an obstacle
+    q_near = w.q_goal + np.array([0.12, 0.14, 0.0, 0.0, 0.0, 0.0, 0.0])  # where the study's trial stalled
     t = g.goal_region_target(q_near)
     d = hlp.wrap_diff(t - w.q_goal, cont)
     assert np.abs(d).max() <= g.goal_shrink * tol + 1e-12
     assert np.all(t[~cont] >= arm.lower[~cont]) and np.all(t[~cont] <= arm.upper[~cont])
-    assert _clearance(arm, w, t) > c_goal + 0.003          # farther than the goal (by ~4.5 mm here: at most 1.5 cm fits)
-    assert geometry.contact_normal_tilt(arm, t) <= max(hlp.DEFAULT_MAX_TILT,
-                                                       geometry.contact_normal_tilt(arm, w.q_goal)) + 1e-9
-    assert np.abs(t - q_near).max() < 1.0                  # expressed near q_now (continuous joints)
+    assert _clearance(arm, w, t) > c_goal + 0.003  # farther than the goal (by ~4.5 mm here: at most 1.5 cm fits)
+    assert geometry.contact_normal_tilt(arm, t) <= max(hlp.DEFAULT_MAX_TILT, geometry.contact_normal_tilt(arm, w.q_goal)) + 1e-9
+    assert np.abs(t - q_near).max() < 1.0  # expressed near q_now (continuous joints)
     # the stalled arm near the goal: the path is searched again toward the target
     for _ in range(g.stall_patience + 1):
         g.waypoint(q_near, w.q_goal)
@@ -145,5 +142,5 @@ def test_receding_trials_use_the_schedule_and_recovery(worlds):
     w = worlds[0]
     g = hlp.make_hlp("graph", w, receding=True)
     assert g.margins == tuple(sorted(SCHEDULE, reverse=True)) and g.stall_patience == hlp.GRAPH_RECEDING["stall_patience"]
-    plain = hlp.make_hlp("graph", w)                       # NoT's reactive trials: the plain roadmap
+    plain = hlp.make_hlp("graph", w)  # NoT's reactive trials: the plain roadmap
     assert plain.margins == (plain.margin,) and plain.stall_patience is None

@@ -24,14 +24,18 @@ def _is_kernel(dec: ast.expr) -> bool:
 def kernels(path: Path):
     """(name, def line, [(param, line)], [(group, line)]) of every @wp.kernel in ``path``."""
     src = path.read_text()
-    comments = [(tok.start[0], tok.string) for tok in tokenize.generate_tokens(io.StringIO(src).readline)
-                if tok.type == tokenize.COMMENT]
+    comments = [
+        (tok.start[0], tok.string)
+        for tok in tokenize.generate_tokens(io.StringIO(src).readline)
+        if tok.type == tokenize.COMMENT
+    ]
     for node in ast.walk(ast.parse(src)):
         if isinstance(node, ast.FunctionDef) and any(_is_kernel(d) for d in node.decorator_list):
             params = [(a.arg, a.lineno) for a in node.args.posonlyargs + node.args.args + node.args.kwonlyargs]
             end = node.body[0].lineno
-            groups = [(m.group(1), line) for line, text in comments if node.lineno <= line < end
-                      for m in [GROUP_RE.match(text)] if m]
+            groups = [
+                (m.group(1), line) for line, text in comments if node.lineno <= line < end for m in [GROUP_RE.match(text)] if m
+            ]
             yield node.name, node.lineno, params, groups
 
 

@@ -25,41 +25,86 @@ PACKAGE = "waitr_warp"
 #: The layers, lowest first: (name, module prefixes, why it sits there). A module belongs to the layer of
 #: its longest matching prefix; it may import modules of its own layer or of a lower one.
 LAYERS = (
-    ("device", ("waitr_warp.kernels",),
-     "Warp functions and kernels, the design card: they import only warp and each other, so every host "
-     "layer may launch them and none of them knows the host."),
-    ("base", ("waitr_warp.errors", "waitr_warp.interrupt", "waitr_warp.launch"),
-     "the error types, the Ctrl-C guard and the direct CPU launcher of a recorded Warp launch: no robot, "
-     "no plan; every layer above uses them."),
-    ("description", ("waitr_warp", "waitr_warp.checks", "waitr_warp.api_checks", "waitr_warp.model",
-                     "waitr_warp.scenes.geometry", "waitr_warp.scenes.scenario", "waitr_warp.scenes.worlds"),
-     "what the robot, its payload, the uncertainty and the world are (the package's re-exports, models, "
-     "scenario parsing, input checks, geometry, random worlds): data every later stage reads."),
-    ("reachability", ("waitr_warp.reachability", "waitr_warp.reference"),
-     "the reachable sets (PZ trajectory, FK, RNEA, constraint PZs in the arena) of a described robot; "
-     "reference/ is the numpy oracle of the same sets, for tests and bench only."),
-    ("rows", ("waitr_warp.reachability.collision", "waitr_warp.planning.host_rows"),
-     "constraint rows made from the reachable sets: the collision rows against the obstacles and the "
-     "host-side row values the solvers slice; they know sets, not the planner."),
-    ("planning", ("waitr_warp.planning",),
-     "the plan (desired trajectory, Bernstein coefficients), the NLP over the rows, the planners, the "
-     "solve pool, the HLPs and the PZ certificate of a plan."),
-    ("tracking", ("waitr_warp.tracking",),
-     "the robust control law and its bounds around the plan's desired state: arithmetic on the model, "
-     "no simulator."),
-    ("sim", ("waitr_warp.sim",),
-     "MuJoCo (C and Warp) running a controller on the world, and the monitor that measures it."),
-    ("trials", ("waitr_warp.trials.protocol", "waitr_warp.trials.run", "waitr_warp.trials.record"),
-     "one trial of WAITR/ARMOUR: plan, track, simulate, judge by the protocol, record."),
-    ("systems", ("waitr_warp.armtd", "waitr_warp.reactive"),
-     "the other methods as complete systems on the layers below (ARMTD on the Fetch, NoT's reactive QP), "
-     "each run as trials of the study."),
-    ("study", ("waitr_warp.trials.study", "waitr_warp.trials.lockstep"),
-     "many trials of every method (process and lockstep drivers): above every system it runs."),
-    ("entry", ("waitr_warp.cli", "waitr_warp.cli_table", "waitr_warp.api", "waitr_warp.demo", "waitr_warp.bench",
-               "waitr_warp.scenes.show", "waitr_warp.armtd.cli"),
-     "what a person or an importer calls: the command line, the Engine, the demo, the benchmarks and "
-     "`waitr show` (it draws any scene, ARMTD's included)."),
+    (
+        "device",
+        ("waitr_warp.kernels",),
+        "Warp functions and kernels, the design card: they import only warp and each other, so every host "
+        "layer may launch them and none of them knows the host.",
+    ),
+    (
+        "base",
+        ("waitr_warp.errors", "waitr_warp.interrupt", "waitr_warp.launch"),
+        "the error types, the Ctrl-C guard and the direct CPU launcher of a recorded Warp launch: no robot, "
+        "no plan; every layer above uses them.",
+    ),
+    (
+        "description",
+        (
+            "waitr_warp",
+            "waitr_warp.checks",
+            "waitr_warp.api_checks",
+            "waitr_warp.model",
+            "waitr_warp.scenes.geometry",
+            "waitr_warp.scenes.scenario",
+            "waitr_warp.scenes.worlds",
+        ),
+        "what the robot, its payload, the uncertainty and the world are (the package's re-exports, models, "
+        "scenario parsing, input checks, geometry, random worlds): data every later stage reads.",
+    ),
+    (
+        "reachability",
+        ("waitr_warp.reachability", "waitr_warp.reference"),
+        "the reachable sets (PZ trajectory, FK, RNEA, constraint PZs in the arena) of a described robot; "
+        "reference/ is the numpy oracle of the same sets, for tests and bench only.",
+    ),
+    (
+        "rows",
+        ("waitr_warp.reachability.collision", "waitr_warp.planning.host_rows"),
+        "constraint rows made from the reachable sets: the collision rows against the obstacles and the "
+        "host-side row values the solvers slice; they know sets, not the planner.",
+    ),
+    (
+        "planning",
+        ("waitr_warp.planning",),
+        "the plan (desired trajectory, Bernstein coefficients), the NLP over the rows, the planners, the "
+        "solve pool, the HLPs and the PZ certificate of a plan.",
+    ),
+    (
+        "tracking",
+        ("waitr_warp.tracking",),
+        "the robust control law and its bounds around the plan's desired state: arithmetic on the model, no simulator.",
+    ),
+    ("sim", ("waitr_warp.sim",), "MuJoCo (C and Warp) running a controller on the world, and the monitor that measures it."),
+    (
+        "trials",
+        ("waitr_warp.trials.protocol", "waitr_warp.trials.run", "waitr_warp.trials.record"),
+        "one trial of WAITR/ARMOUR: plan, track, simulate, judge by the protocol, record.",
+    ),
+    (
+        "systems",
+        ("waitr_warp.armtd", "waitr_warp.reactive"),
+        "the other methods as complete systems on the layers below (ARMTD on the Fetch, NoT's reactive QP), "
+        "each run as trials of the study.",
+    ),
+    (
+        "study",
+        ("waitr_warp.trials.study", "waitr_warp.trials.lockstep"),
+        "many trials of every method (process and lockstep drivers): above every system it runs.",
+    ),
+    (
+        "entry",
+        (
+            "waitr_warp.cli",
+            "waitr_warp.cli_table",
+            "waitr_warp.api",
+            "waitr_warp.demo",
+            "waitr_warp.bench",
+            "waitr_warp.scenes.show",
+            "waitr_warp.armtd.cli",
+        ),
+        "what a person or an importer calls: the command line, the Engine, the demo, the benchmarks and "
+        "`waitr show` (it draws any scene, ARMTD's included).",
+    ),
 )
 
 #: production modules allowed to import waitr_warp.reference (the oracle is what they time)
@@ -103,7 +148,7 @@ def _imports(mod: str):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
-                base = base[:len(base) - (node.level - 1)]
+                base = base[: len(base) - (node.level - 1)]
                 full = ".".join(base + ([node.module] if node.module else []))
             else:
                 full = node.module
@@ -126,7 +171,7 @@ def _aliases(mod: str) -> dict[str, str]:
                 if a.asname and a.name in FILES:
                     out[a.asname] = a.name
         elif isinstance(node, ast.ImportFrom):
-            base = package.split(".")[:len(package.split(".")) - (node.level - 1)] if node.level else []
+            base = package.split(".")[: len(package.split(".")) - (node.level - 1)] if node.level else []
             full = ".".join(base + ([node.module] if node.module else []))
             for a in node.names:
                 if f"{full}.{a.name}" in FILES:
@@ -223,14 +268,18 @@ def test_no_private_names_across_modules():
     bad = []
     for mod in FILES:
         for line, text, raw, target, name in _imports(mod):
-            if target is not None and target != mod and name is not None and name.startswith("_") \
-                    and not name.startswith("__"):
+            if target is not None and target != mod and name is not None and name.startswith("_") and not name.startswith("__"):
                 bad.append(_where(mod, line, text))
         aliases = _aliases(mod)
         for node in ast.walk(ast.parse(FILES[mod].read_text())):
-            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.attr.startswith("_")
-                    and not node.attr.startswith("__") and node.value.id in aliases
-                    and aliases[node.value.id] != mod):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+                and node.value.id in aliases
+                and aliases[node.value.id] != mod
+            ):
                 bad.append(_where(mod, node.lineno, f"{node.value.id}.{node.attr} ({aliases[node.value.id]})"))
     assert not bad, "private names of other modules:\n" + "\n".join(bad)
 
@@ -251,8 +300,11 @@ def test_kernels_import_only_warp():
 def test_production_code_does_not_import_the_oracle():
     bad = []
     for a, b, line, text in _edges():
-        if b.startswith(f"{PACKAGE}.reference") and not a.startswith(f"{PACKAGE}.reference") \
-                and not any(a == u or a.startswith(u + ".") for u in REFERENCE_USERS):
+        if (
+            b.startswith(f"{PACKAGE}.reference")
+            and not a.startswith(f"{PACKAGE}.reference")
+            and not any(a == u or a.startswith(u + ".") for u in REFERENCE_USERS)
+        ):
             bad.append(_where(a, line, text))
     assert not bad, "production modules importing the test oracle waitr_warp.reference:\n" + "\n".join(bad)
 

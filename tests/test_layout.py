@@ -21,8 +21,11 @@ def test_every_subpackage_is_installed():
     silently leave out any that it misses)."""
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     listed = set(cfg["packages"])
-    on_disk = {"waitr_warp." + ".".join(p.parent.relative_to(ROOT / "waitr_warp").parts)
-               for p in (ROOT / "waitr_warp").rglob("__init__.py") if p.parent != ROOT / "waitr_warp"}
+    on_disk = {
+        "waitr_warp." + ".".join(p.parent.relative_to(ROOT / "waitr_warp").parts)
+        for p in (ROOT / "waitr_warp").rglob("__init__.py")
+        if p.parent != ROOT / "waitr_warp"
+    }
     on_disk |= {"waitr_warp", "waitr_warp.kernels"}
     assert on_disk - listed == set(), f"not in pyproject [tool.setuptools] packages: {sorted(on_disk - listed)}"
     assert listed - on_disk == set(), f"listed but missing: {sorted(listed - on_disk)}"

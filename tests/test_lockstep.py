@@ -25,10 +25,29 @@ from waitr_warp.trials import study as S
 
 METHODS = [("waitr", "sl"), ("armour", "sl")]
 CAPS = (2, 4, 3)  # per world: trials end in different rounds, so the batch first masks, then rebuilds
-EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol",
-         "stop_reason", "error", "config")
-FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s",
-          "final_speed_rad_s")
+EXACT = (
+    "world",
+    "method",
+    "planner",
+    "hlp",
+    "outcome",
+    "iterations",
+    "braking_iterations",
+    "controller",
+    "protocol",
+    "stop_reason",
+    "error",
+    "config",
+)
+FLOATS = (
+    "max_slip_m",
+    "max_tilt_rad",
+    "max_gap_m",
+    "max_tracking_error_rad",
+    "goal_distance_rad",
+    "sim_time_s",
+    "final_speed_rad_s",
+)
 
 
 def specs_of(out: Path) -> list[dict]:
@@ -46,14 +65,19 @@ def both(tmp_path_factory):
 
     for s in single:  # the one-trial driver, with every iteration's k seen
         ks = ks_single[s["out"].replace("single", "lock")] = []
-        res = run_trial(S.load_world(s), TrialConfig(**s["cfg"]),
-                        log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k)))
+        res = run_trial(
+            S.load_world(s), TrialConfig(**s["cfg"]), log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k))
+        )
         res.update(world=s["world"], method=s["method"], started_at=time.time(), pid=os.getpid())  # as S.run_one
         S.write_result(s, res)
     lock, ks_lock = specs_of(root / "lock"), {}
     stats = LS.LockstepStats()
-    LS.run_lockstep(lock, stats=stats, rebuild_fraction=0.5,
-                    log=lambda s, i, r: ks_lock.setdefault(s["out"], []).append(None if r.k is None else np.array(r.k)))
+    LS.run_lockstep(
+        lock,
+        stats=stats,
+        rebuild_fraction=0.5,
+        log=lambda s, i, r: ks_lock.setdefault(s["out"], []).append(None if r.k is None else np.array(r.k)),
+    )
     load = lambda sp: [json.loads(Path(s["out"]).read_text()) for s in sp]  # noqa: E731
     return load(single), load(lock), ks_single, ks_lock, stats
 
@@ -133,15 +157,17 @@ def test_killed_lockstep_study_resumes(tmp_path):
     script = tmp_path / "killed.py"
     script.write_text(KILLED)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    p = subprocess.run([sys.executable, str(script), str(spec_file), "kill", "2"], env=env, capture_output=True,
-                       text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, str(script), str(spec_file), "kill", "2"], env=env, capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == -9, p.stderr[-2000:]
     time.sleep(1.5)  # workers notice the lost parent within 0.5 s and end
     first = {Path(s["out"]).name: Path(s["out"]).read_bytes() for s in sp if Path(s["out"]).exists()}
     assert 1 <= len(first) < len(sp), sorted(first)
     t_rerun = time.time()
-    p = subprocess.run([sys.executable, str(script), str(spec_file), "go", "2"], env=env, capture_output=True,
-                       text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, str(script), str(spec_file), "go", "2"], env=env, capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     final = {Path(s["out"]).name: Path(s["out"]).read_bytes() for s in sp}
     assert len(final) == len(sp)  # none lost

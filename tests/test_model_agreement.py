@@ -9,8 +9,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from waitr_warp.model.mjcf import (BIT_ARM, BIT_OBJECT, BIT_OBSTACLE, BIT_TRAY, contact_pose, link_poses,
-                             object_pose, world_mjcf, world_model)
+from waitr_warp.model.mjcf import (
+    BIT_ARM,
+    BIT_OBJECT,
+    BIT_OBSTACLE,
+    BIT_TRAY,
+    contact_pose,
+    link_poses,
+    object_pose,
+    world_mjcf,
+    world_model,
+)
 from waitr_warp.model.objects import ObjectSpec
 from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.model.robot import ExtendedArm, load_robot
@@ -66,8 +75,9 @@ def test_forward_kinematics_links_and_contact(arm, configs):
         for site in ("gripper_base", "tray", "contact"):
             s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
             oMf = pd.oMf[pm.getFrameId(site)]
-            worst = max(worst, np.abs(d.site_xpos[s] - oMf.translation).max(),
-                        np.abs(d.site_xmat[s].reshape(3, 3) - oMf.rotation).max())
+            worst = max(
+                worst, np.abs(d.site_xpos[s] - oMf.translation).max(), np.abs(d.site_xmat[s].reshape(3, 3) - oMf.rotation).max()
+            )
         Tc = contact_pose(arm, q)
         oMc = pd.oMf[pm.getFrameId("contact")]
         worst = max(worst, np.abs(Tc[:3, 3] - oMc.translation).max(), np.abs(Tc[:3, :3] - oMc.rotation).max())
@@ -176,8 +186,17 @@ def test_contact_masks_and_pair_friction(arm):
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(m.ngeom)]
     kind = {}
     for i, n in enumerate(names):
-        kind[i] = ("arm" if n.endswith("_capsule") or n == "gripper" else "tray" if n == "tray" else "object" if n == "object"
-                   else "obstacle" if n.startswith("obstacle_") else "visual")
+        kind[i] = (
+            "arm"
+            if n.endswith("_capsule") or n == "gripper"
+            else "tray"
+            if n == "tray"
+            else "object"
+            if n == "object"
+            else "obstacle"
+            if n.startswith("obstacle_")
+            else "visual"
+        )
     expected = {("arm", "obstacle"), ("tray", "obstacle"), ("object", "obstacle")}
     for i, j in itertools.combinations(range(m.ngeom), 2):
         pair = tuple(sorted((kind[i], kind[j])))
@@ -197,8 +216,7 @@ def test_contact_masks_and_pair_friction(arm):
 
 
 def test_cylinder_object_and_bad_mode(arm):
-    cyl = ExtendedArm(arm.robot, arm.tray, ObjectSpec(shape="cylinder", size=(0.06, 0.06, 0.08), inertia=None,
-                                                      com_height=0.04))
+    cyl = ExtendedArm(arm.robot, arm.tray, ObjectSpec(shape="cylinder", size=(0.06, 0.06, 0.08), inertia=None, com_height=0.04))
     m = world_model(cyl)
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
     assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER

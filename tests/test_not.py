@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -13,14 +11,13 @@ from typer.testing import CliRunner
 from waitr_warp import cli
 from waitr_warp.model.mjcf import world_model
 from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.model.robot import DATA, load_arm
+from waitr_warp.model.spatial import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
 from waitr_warp.reactive.experiment import run
 from waitr_warp.reactive.model import dynamics_terms, iiwa_model
 from waitr_warp.reactive.motions import MOTIONS, quintic, start_configuration
-from waitr_warp.reactive.osc import NotController, make_reference
 from waitr_warp.reactive.qp import NotQP
 from waitr_warp.reactive.tilting import TiltProfile, lean_angle, tilt_angle
-from waitr_warp.model.robot import DATA, load_arm
-from waitr_warp.model.spatial import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +60,12 @@ def test_rotation_conversions_round_trip():
         R = quat_to_matrix(q)
         assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1)
         assert np.allclose(rpy_to_matrix(matrix_to_rpy(R)), R, atol=1e-12)
-    for R in (quat_to_matrix([0, 0, 0.707107, 0.707107]), quat_to_matrix([0.707107, 0.707107, 0, 0]),
-              rpy_to_matrix([0.3, np.pi / 2, 0.2]), rpy_to_matrix([0.3, -np.pi / 2, -1.0])):
+    for R in (
+        quat_to_matrix([0, 0, 0.707107, 0.707107]),
+        quat_to_matrix([0.707107, 0.707107, 0, 0]),
+        rpy_to_matrix([0.3, np.pi / 2, 0.2]),
+        rpy_to_matrix([0.3, -np.pi / 2, -1.0]),
+    ):
         assert np.allclose(rpy_to_matrix(matrix_to_rpy(R)), R, atol=1e-9)
     # 180 deg about (0, 1, 1)/sqrt 2: x -> -x, y <-> z
     assert np.allclose(quat_to_matrix([0, 0, 1, 1]), [[-1, 0, 0], [0, 0, 1], [0, 1, 0]])
@@ -93,8 +94,11 @@ def test_pinocchio_agrees_with_mujoco(configs):
         pin.forwardKinematics(pm, pd, qq)
         pin.updateFramePlacements(pm, pd)
         oMt = pd.oMf[pm.getFrameId("tray")]
-        errT = max(errT, np.abs(d.site_xpos[tray] - oMt.translation).max(),
-                   np.abs(d.site_xmat[tray].reshape(3, 3) - oMt.rotation).max())
+        errT = max(
+            errT,
+            np.abs(d.site_xpos[tray] - oMt.translation).max(),
+            np.abs(d.site_xmat[tray].reshape(3, 3) - oMt.rotation).max(),
+        )
     assert errM < 1e-6 and errB < 1e-6 and errT < 1e-9, (errM, errB, errT)
 
 
@@ -237,9 +241,15 @@ def test_tilt_profile_knots_and_smoothness():
 
 @pytest.fixture(scope="module")
 def motion2(model):
-    return {name: run("2", ctrl, tilt=tilt, constraints=cons, model=model) for name, ctrl, tilt, cons in
-            (("not", "not", True, True), ("not_no_tilt", "not", False, True), ("id", "id", False, True),
-             ("not_woSC", "not", True, False))}
+    return {
+        name: run("2", ctrl, tilt=tilt, constraints=cons, model=model)
+        for name, ctrl, tilt, cons in (
+            ("not", "not", True, True),
+            ("not_no_tilt", "not", False, True),
+            ("id", "id", False, True),
+            ("not_woSC", "not", True, False),
+        )
+    }
 
 
 def test_tilting_reduces_slip(motion2):
@@ -286,13 +296,16 @@ def test_system_constraints_hold_the_joint_limits_in_physics(model, motion2):
 # CLI
 
 
-@pytest.mark.parametrize("args,field", [
-    (["not", "3"], "MOTION"),
-    (["not", "2", "--controller", "mpc"], "--controller"),
-    (["not", "2", "--controller", "id", "--no-tilt"], "--no-tilt"),
-    (["not", "2", "--json", "{tmp}/out.txt"], "--json"),
-    (["not", "2", "--png", "{tmp}"], "--png"),
-])
+@pytest.mark.parametrize(
+    "args,field",
+    [
+        (["not", "3"], "MOTION"),
+        (["not", "2", "--controller", "mpc"], "--controller"),
+        (["not", "2", "--controller", "id", "--no-tilt"], "--no-tilt"),
+        (["not", "2", "--json", "{tmp}/out.txt"], "--json"),
+        (["not", "2", "--png", "{tmp}"], "--png"),
+    ],
+)
 def test_bad_cli_inputs(tmp_path, args, field):
     res = CliRunner().invoke(cli.app, [a.format(tmp=tmp_path) for a in args])
     assert res.exit_code == 2, res.output
@@ -303,8 +316,9 @@ def test_bad_cli_inputs(tmp_path, args, field):
 def test_cli_writes_json_and_png(tmp_path):
     import json
 
-    res = CliRunner().invoke(cli.app, ["not", "1", "--controller", "osc", "--json", str(tmp_path / "r.json"),
-                                       "--png", str(tmp_path / "r.png")])
+    res = CliRunner().invoke(
+        cli.app, ["not", "1", "--controller", "osc", "--json", str(tmp_path / "r.json"), "--png", str(tmp_path / "r.png")]
+    )
     assert res.exit_code == 0, res.output
     j = json.loads((tmp_path / "r.json").read_text())
     assert j["summary"]["controller"] == "osc" and len(j["curves"]["slip"]) == len(j["curves"]["t"])
@@ -317,9 +331,9 @@ def test_cli_writes_json_and_png(tmp_path):
 
 def test_not_trial_on_a_study_world(tmp_path):
     """One Gen3 world, 2 waypoints: the trial record has the WAITR trial's fields, measured in physics."""
-    from waitr_warp.trials import study as S
-    from waitr_warp.reactive.trial import JointPathReference, segment_duration
     from waitr_warp.reactive.model import NotModel
+    from waitr_warp.reactive.trial import JointPathReference, segment_duration
+    from waitr_warp.trials import study as S
 
     world_dir = tmp_path / "worlds"
     world_dir.mkdir()
@@ -355,8 +369,8 @@ def test_not_trial_on_a_study_world(tmp_path):
 
 
 def test_bad_study_method():
-    from waitr_warp.trials import study as S
     from waitr_warp.errors import InputError
+    from waitr_warp.trials import study as S
 
     with pytest.raises(InputError, match="--methods"):
         S.parse_methods("nott+graph")
@@ -367,13 +381,14 @@ def test_not_follows_the_joint_path_through_the_elbow_singularity():
     through 0 (the arm stretched, J rank-deficient); with the exact task inertia NoT (and OSC) left
     it there by > 0.25 rad (1.6 rad by 7 s); the joints must stay within 0.05 rad of it."""
     from waitr_warp.reactive import trial as T
-    from waitr_warp.trials.run import TrialConfig
     from waitr_warp.scenes.scenario import load_scenario
+    from waitr_warp.trials.run import TrialConfig
 
     world = load_scenario(DATA.parent.parent / "scenarios" / "main" / "random_0_000.toml")
     seen = []
-    res = T.run_not_trial(world, TrialConfig(planner="not", hlp="graph", max_iterations=6),
-                          log=lambda i, w: seen.append(np.array(w)))
+    res = T.run_not_trial(
+        world, TrialConfig(planner="not", hlp="graph", max_iterations=6), log=lambda i, w: seen.append(np.array(w))
+    )
     assert res["error"] is None and res["iterations"] == 6, res["stop_reason"]
     assert res["sim_time_s"] > 3.0
     q4 = np.array([world.q_start[3]] + [w[3] for w in seen])
@@ -391,8 +406,8 @@ def test_start_inside_the_limit_margin_band_keeps_the_torque_within_limits():
     the first segment tracked in physics without a torque_limit event."""
     from waitr_warp.reactive import trial as T
     from waitr_warp.reactive.model import NotModel, Weights
-    from waitr_warp.trials.run import TrialConfig
     from waitr_warp.scenes.worlds import generate_world
+    from waitr_warp.trials.run import TrialConfig
 
     world = generate_world(41, 0)
     m = NotModel(world.arm, weights=Weights(force=(T.FORCE_WEIGHT,) * 6), task_damping=T.TASK_DAMPING)

@@ -14,16 +14,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from waitr_warp.reachability import collision as C
-from waitr_warp.scenes import geometry
-from waitr_warp.reachability import reach as R
-from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.mjcf import world_model
 from waitr_warp.model.objects import ObjectSpec
-from waitr_warp.planning.planner import WaitrPlanner
-from waitr_warp.reference.reach import desired_state
 from waitr_warp.model.robot import ExtendedArm
+from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.reachability import collision as C
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
+from waitr_warp.reference.reach import desired_state
+from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import Obstacle, load_scenario, make_world
 from waitr_warp.sim.world import SimWorld
 
@@ -129,7 +129,7 @@ def _volume_misses(m, d, H, v, i, k, q, pts_fn):
 def _object_points(arm, m):
     """True object points (box corners / cylinder rim) and their coordinates in the padded volume."""
     v = m.vol_names.index("object")
-    hv = np.linalg.norm(m.vol_gen.numpy()[v], axis=0)      # generator lengths = padded half sizes
+    hv = np.linalg.norm(m.vol_gen.numpy()[v], axis=0)  # generator lengths = padded half sizes
     obj = arm.obj
     if obj.shape == "box":
         loc = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * obj.box_half
@@ -142,6 +142,7 @@ def _object_points(arm, m):
     def fn(q):
         Rw, cw, _ = geometry.object_box(arm, q)
         return cw + loc @ Rw.T, lam
+
     return v, fn
 
 
@@ -153,6 +154,7 @@ def _gripper_points(arm, m):
     def fn(q):
         Rw, cw, _ = geometry.gripper_box(arm, q)
         return cw + (s * half) @ Rw.T, s
+
     return v, fn
 
 
@@ -164,8 +166,10 @@ def test_object_and_gripper_points_inside_their_volumes(arm, obj, rng, capsys):
     """Random k in K (corners included) and the certified plans of the object-only world: every
     sampled object point and gripper corner lies in its occupancy zonotope (zero misses)."""
     a = ExtendedArm(arm.robot, arm.tray, obj)
-    states = [(np.array([0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0]), np.zeros(7), np.zeros(7)),
-              (rng.uniform(-2, 2, 7), rng.uniform(-0.6, 0.6, 7), rng.uniform(-1, 1, 7))]
+    states = [
+        (np.array([0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0]), np.zeros(7), np.zeros(7)),
+        (rng.uniform(-2, 2, 7), rng.uniform(-0.6, 0.6, 7), rng.uniform(-1, 1, 7)),
+    ]
     n_pts = misses = 0
     for q0, qd0, qdd0 in states:
         m = R.model_with(a, device="cpu", V_M=0.015, k_range=0.1)
@@ -196,7 +200,7 @@ def test_certified_plans_keep_object_and_gripper_clear(default_world, body, rng)
     box = geometry.object_box if body == "object" else geometry.gripper_box
     Rb, cb, hb = box(arm, q0)
     obs = []
-    for e in (Rb[:, 0], -Rb[:, 1], Rb[:, 2]):                 # three sides of the body, 4 cm off
+    for e in (Rb[:, 0], -Rb[:, 1], Rb[:, 2]):  # three sides of the body, 4 cm off
         j = np.argmax(np.abs(Rb.T @ e))
         obs.append(Obstacle(cb + e * (hb[j] + 0.04 + 0.015), [0.03, 0.03, 0.03]))
     obs = [o for o in obs if geometry.arm_obstacle_distances(arm, q0, [o]).min() > 0.002]

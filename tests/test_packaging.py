@@ -56,13 +56,14 @@ def test_missing_ray_is_one_line_naming_the_extra(monkeypatch):
         S.import_ray()
     assert str(e.value) == "--backend ray needs the ray extra: pip install waitr_warp[ray]"
     with pytest.raises(WaitrError, match="ray extra"):
-        S.run_study([{"world": "w", "method": "waitr+sl", "cfg": {}, "out": "/nonexistent/never_written.json"}],
-                    backend="ray")
+        S.run_study([{"world": "w", "method": "waitr+sl", "cfg": {}, "out": "/nonexistent/never_written.json"}], backend="ray")
 
 
 def test_cli_backend_ray_without_ray_fails_before_any_world(tmp_path):
-    code = ("import sys; sys.modules['ray'] = None; sys.argv = ['waitr', 'study', '--backend', 'ray', "
-            f"'--random', '1', '--out', {str(tmp_path / 'out')!r}]; from waitr_warp.cli import main; main()")
+    code = (
+        "import sys; sys.modules['ray'] = None; sys.argv = ['waitr', 'study', '--backend', 'ray', "
+        f"'--random', '1', '--out', {str(tmp_path / 'out')!r}]; from waitr_warp.cli import main; main()"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]

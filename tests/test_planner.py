@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from waitr_warp.planning.planner import WaitrPlanner
-from waitr_warp.trials.run import TrialConfig, run_trial
 from waitr_warp.scenes.scenario import load_scenario, make_world
 from waitr_warp.scenes.worlds import generate_worlds
+from waitr_warp.trials.run import TrialConfig, run_trial
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +41,8 @@ def test_iteration_returns_rechecked_k_or_brakes(default_world, rng):
 def test_recheck_rejects_a_colliding_k(default_world):
     """A box placed where the tray ends up for k = e_1: the independent re-check refuses that k."""
     from waitr_warp.reachability import collision as col
-    from waitr_warp.scenes import geometry
     from waitr_warp.reachability import reach as R
+    from waitr_warp.scenes import geometry
 
     w0 = default_world
     q_end = w0.q_start.copy()

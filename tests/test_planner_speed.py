@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import waitr_warp.planning.planner as P
-from waitr_warp.reachability import collision as col
-from waitr_warp.scenes import geometry
-from waitr_warp.reachability import reach as R
 from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.reachability import collision as col
+from waitr_warp.reachability import reach as R
+from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import load_scenario, make_world
 
 

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from waitr_warp.planning import planner as P
+from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.trials.protocol import GOAL_TOLERANCE, HLP_PROTOCOL, OUTCOMES, method_protocol
 from waitr_warp.trials.run import TrialConfig, resolve_protocol, run_trial
-from pathlib import Path
-
-from waitr_warp.scenes.scenario import load_scenario
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "default.toml"
 
@@ -39,8 +38,9 @@ def test_defaults_are_the_authors(world):
 
 def test_overrides_win_in_order(world):
     """The config beats the scenario's [planner] table, which beats the protocol."""
-    w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, max_iterations=77, max_failures=2,
-                                                               goal_tolerance=0.2))
+    w = dataclasses.replace(
+        world, planner=dataclasses.replace(world.planner, max_iterations=77, max_failures=2, goal_tolerance=0.2)
+    )
     p = resolve_protocol(w, TrialConfig(hlp="sl"))
     assert (p["max_iterations"], p["max_failures"], p["goal_tolerance"]) == (77, 2, 0.2)
     p = resolve_protocol(w, TrialConfig(hlp="sl", max_iterations=5, max_failures=1, goal_tolerance=0.1, V_M=0.002))
@@ -48,8 +48,11 @@ def test_overrides_win_in_order(world):
 
 
 def test_toml_overrides(tmp_path):
-    src = open(DEFAULT_SCENARIO).read().replace('hlp = "straight_line"',
-                                                'hlp = "straight_line"\nmax_iterations = 9\nmax_failures = 4')
+    src = (
+        open(DEFAULT_SCENARIO)
+        .read()
+        .replace('hlp = "straight_line"', 'hlp = "straight_line"\nmax_iterations = 9\nmax_failures = 4')
+    )
     f = tmp_path / "w.toml"
     f.write_text(src)
     w = load_scenario(f)

@@ -6,14 +6,12 @@ sup/inf contain every sample, overflow of exponents or of the term budget is rep
 
 import numpy as np
 import pytest
-import warp as wp
+from conftest import DEVICES
 
 from waitr_warp.reachability.arena import Program, eval_batch, make_arena, read_arena
-from waitr_warp.reference.arena import arena_pz, upload_pzs
 from waitr_warp.reference import pz as ref
+from waitr_warp.reference.arena import arena_pz, upload_pzs
 from waitr_warp.reference.pz import PZ
-
-from conftest import DEVICES
 
 NF = 7
 
@@ -64,9 +62,18 @@ def ref_op(op, a, b):
     raise ValueError(op)
 
 
-SHAPES = {"ss": ((), ()), "sv": ((), (3,)), "vs": ((3,), ()), "sm": ((), (3, 3)), "mv": ((3, 3), (3,)),
-          "mtv": ((3, 3), (3,)), "mm": ((3, 3), (3, 3)), "mtm": ((3, 3), (3, 3)), "cross": ((3,), (3,)),
-          "dot": ((3,), (3,))}
+SHAPES = {
+    "ss": ((), ()),
+    "sv": ((), (3,)),
+    "vs": ((3,), ()),
+    "sm": ((), (3, 3)),
+    "mv": ((3, 3), (3,)),
+    "mtv": ((3, 3), (3,)),
+    "mm": ((3, 3), (3, 3)),
+    "mtm": ((3, 3), (3, 3)),
+    "cross": ((3,), (3,)),
+    "dot": ((3,), (3,)),
+}
 
 
 def assert_same(kpz, rpz, tol=1e-12):
@@ -108,10 +115,21 @@ def test_linear_ops_match_reference(device, rng):
     m = rand_pz_array(rng, (3, 3))
     C = rng.normal(size=(3, 3))
     v = rng.normal(size=3)
-    H = run(device, {0: a, 1: b, 2: m},
-            lambda p: p.axpby(3, 0, 0.5, 1, -2.0).scale(4, 0, -3.0).lin_const(5, 2, "mm", C, const_left=False)
-            .lin_const(6, 2, "mv", v, const_left=False).copy(7, 2))
-    assert_same(arena_pz(H, 0, 3), a * 0.5 + b * -2.0 if False else np.array([x.scale(0.5) + y.scale(-2.0) for x, y in zip(a, b)], dtype=object))
+    H = run(
+        device,
+        {0: a, 1: b, 2: m},
+        lambda p: (
+            p.axpby(3, 0, 0.5, 1, -2.0)
+            .scale(4, 0, -3.0)
+            .lin_const(5, 2, "mm", C, const_left=False)
+            .lin_const(6, 2, "mv", v, const_left=False)
+            .copy(7, 2)
+        ),
+    )
+    assert_same(
+        arena_pz(H, 0, 3),
+        a * 0.5 + b * -2.0 if False else np.array([x.scale(0.5) + y.scale(-2.0) for x, y in zip(a, b)], dtype=object),
+    )
     assert_same(arena_pz(H, 0, 4), np.array([x.scale(-3.0) for x in a], dtype=object))
     assert_same(arena_pz(H, 0, 5), ref.matmul(m, C))
     assert_same(arena_pz(H, 0, 6), ref.matvec(m, v))
@@ -160,8 +178,14 @@ def test_exact_ops_are_exact_and_bounds_contain_samples(device, rng):
 @pytest.mark.parametrize("order", [1, 3, 5])
 def test_cos_sin_enclose_samples(device, order, rng):
     for trial in range(4):
-        q = PZ({0: rng.uniform(-3, 3), ref.key_of([0, 1, 0, 0, 0, 0, 0]): rng.uniform(0.01, 0.3),
-                ref.key_of([1, 0, 0, 0, 0, 0, 0]): rng.uniform(-0.05, 0.05)}, rng.uniform(0, 0.05))
+        q = PZ(
+            {
+                0: rng.uniform(-3, 3),
+                ref.key_of([0, 1, 0, 0, 0, 0, 0]): rng.uniform(0.01, 0.3),
+                ref.key_of([1, 0, 0, 0, 0, 0, 0]): rng.uniform(-0.05, 0.05),
+            },
+            rng.uniform(0, 0.05),
+        )
         H = run(device, {0: q}, lambda p: p.cos_sin(0, 1, 2, 3, 4, order=order))
         kc, ks = arena_pz(H, 0, 1), arena_pz(H, 0, 2)
         rc, rs = ref.cos_sin(q, order)

@@ -4,16 +4,15 @@ reference, and set containment by sampling against Pinocchio (layers 2-4 of the 
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from waitr_warp.reachability import reach as R
-from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.reference.arena import arena_pz
-from waitr_warp.kernels import layout as L
-from waitr_warp.model.pinocchio_model import build_model
-from waitr_warp.reference import reach as RR
-
 from conftest import DEVICES, assert_arenas_agree
 from test_pz_algebra import assert_same
+
+from waitr_warp.kernels import layout as L
+from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.arena import eval_batch, read_arena
+from waitr_warp.reference import reach as RR
+from waitr_warp.reference.arena import arena_pz
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -71,8 +70,8 @@ def _sample(m, n_t, q0, qd0, qdd0, rng, n):
     k[: n // 4] = np.sign(k[: n // 4])
     ep = rng.uniform(-1, 1, size=(n, 7)) * m.eps_p
     ev = rng.uniform(-1, 1, size=(n, 7)) * m.eps_v
-    ep[n // 2: n // 2 + n // 8] = np.sign(ep[n // 2: n // 2 + n // 8]) * m.eps_p
-    ev[n // 2: n // 2 + n // 8] = np.sign(ev[n // 2: n // 2 + n // 8]) * m.eps_v
+    ep[n // 2 : n // 2 + n // 8] = np.sign(ep[n // 2 : n // 2 + n // 8]) * m.eps_p
+    ev[n // 2 : n // 2 + n // 8] = np.sign(ev[n // 2 : n // 2 + n // 8]) * m.eps_v
     q_d, qd_d, qdd_d = _desired_states(q0, qd0, qdd0, m.kr_np, k, t, m.t_f)
     for s in range(0, n, n // 500):  # the vectorised truth is the reference's, sample by sample
         for got, want in zip((q_d[s], qd_d[s], qdd_d[s]), RR.desired_state(q0, qd0, qdd0, m.kr_np, k[s], t[s], m.t_f)):
@@ -93,7 +92,7 @@ def _desired_states(q0, qd0, qdd0, kr, k, t, t_f):
 
     def bern(coefs):
         deg = coefs.shape[-1] - 1
-        basis = np.stack([comb(deg, i) * s ** i * (1 - s) ** (deg - i) for i in range(deg + 1)], axis=1)  # (n, deg + 1)
+        basis = np.stack([comb(deg, i) * s**i * (1 - s) ** (deg - i) for i in range(deg + 1)], axis=1)  # (n, deg + 1)
         return np.einsum("njd,nd->nj", coefs, basis)
 
     d1 = 5 * np.diff(beta, axis=2) / t_f
@@ -110,8 +109,11 @@ def _inside(H, i, slot, k, truth, slack=1e-12):
 CONFIGS = [
     # (q0, qd0, qdd0): a level-tray pose moving, and a fast wrist-heavy state
     (np.array([0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0]), np.full(7, 0.1), np.full(7, 0.05)),
-    (np.array([1.2, -0.8, 2.0, -1.9, 0.7, 1.4, -2.5]), np.array([0.5, -0.4, 0.6, 0.3, -0.9, 0.8, 1.0]),
-     np.array([-1.0, 0.8, 0.5, -0.6, 1.2, -0.7, 0.9])),
+    (
+        np.array([1.2, -0.8, 2.0, -1.9, 0.7, 1.4, -2.5]),
+        np.array([0.5, -0.4, 0.6, 0.3, -0.9, 0.8, 1.0]),
+        np.array([-1.0, 0.8, 0.5, -0.6, 1.2, -0.7, 0.9]),
+    ),
 ]
 
 
@@ -150,12 +152,15 @@ def test_reachable_sets_contain_sampled_truth(arm, config, rng, capsys):
             pt[s, f] = data.oMi[f + 1].translation
         Mc = data.oMi[7] * model.frames[cid].placement
         Rt[s, 7], pt[s, 7] = Mc.rotation, Mc.translation
-    width, spread = [], []
+    width = []
     for f in range(8):
         misses[f"R{f}"] = _inside(H, i, L.R0 + f, k, Rt[:, f].reshape(n, 9))
         misses[f"p{f}"] = _inside(H, i, L.P0 + f, k, pt[:, f])
-        pz_p = arena_pz(H, 0, L.P0 + f)
-        width.append(np.mean([[arena_pz(H, t, L.P0 + f)[c].sup() - arena_pz(H, t, L.P0 + f)[c].inf() for c in range(3)] for t in range(n_t)]))
+        width.append(
+            np.mean(
+                [[arena_pz(H, t, L.P0 + f)[c].sup() - arena_pz(H, t, L.P0 + f)[c].inf() for c in range(3)] for t in range(n_t)]
+            )
+        )
     # volumes: capsule segment points and tray points inside c(k) + G lam + box (ball handled exactly)
     gen, box = d.vol_gen.numpy(), d.vol_box.numpy()
     lam = rng.uniform(-1, 1, size=(n, 3))
@@ -169,8 +174,7 @@ def test_reachable_sets_contain_sampled_truth(arm, config, rng, capsys):
         misses[f"vol{v}"] = int((np.abs(resid) > box[i, v] + 1e-12).sum())
     total = sum(misses.values())
     with capsys.disabled():
-        print(f"\n[config {config}] {n} samples, misses {total}; mean position width per frame [m]:",
-              np.round(width, 4))
+        print(f"\n[config {config}] {n} samples, misses {total}; mean position width per frame [m]:", np.round(width, 4))
     assert total == 0, {k_: v for k_, v in misses.items() if v}
 
 

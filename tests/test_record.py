@@ -9,9 +9,9 @@ import pytest
 
 import waitr_warp.trials.run as run_mod
 from waitr_warp.reachability.reach import vol_geom_name
+from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.trials.record import CONTACT_NAMES, Recorder, _quat_rotate, record_trial
 from waitr_warp.trials.run import TrialConfig
-from waitr_warp.scenes.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT / "scenarios" / "default.toml"
@@ -100,8 +100,12 @@ def test_arm_stays_inside_the_recorded_reach_boxes(trial):
                 elif g["type"] == 2:
                     loc = [g["pos"]]
                 else:  # box: its corners
-                    loc = [g["pos"] + _quat_rotate(g["quat"], np.array([a, b, c]) * size)
-                           for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]
+                    loc = [
+                        g["pos"] + _quat_rotate(g["quat"], np.array([a, b, c]) * size)
+                        for a in (-1, 1)
+                        for b in (-1, 1)
+                        for c in (-1, 1)
+                    ]
                 xp, xq = st["xpos"][s, g["body"]], st["xquat"][s, g["body"]]
                 pts = np.array([xp + _quat_rotate(xq, x) for x in loc])
                 excess = np.abs(pts - p["box_c"][i, v]) - (p["box_h"][i, v] - ball[v])
@@ -116,9 +120,18 @@ def test_rrd_contents(trial):
     chunk = pytest.importorskip("rerun.chunk")
     chunks = list(chunk.RrdReader(rrd).stream())
     paths = {c.entity_path for c in chunks}
-    expected = {"/world/obstacles", "/world/plan/reach", "/world/bodies/object", "/world/bodies/object/object",
-                "/world/bodies/bracelet_link/tray", "/world/static/base_capsule", "/measured/slip_mm",
-                "/measured/tilt_deg", "/plan/status", "/robot/q/joint_1"}
+    expected = {
+        "/world/obstacles",
+        "/world/plan/reach",
+        "/world/bodies/object",
+        "/world/bodies/object/object",
+        "/world/bodies/bracelet_link/tray",
+        "/world/static/base_capsule",
+        "/measured/slip_mm",
+        "/measured/tilt_deg",
+        "/plan/status",
+        "/robot/q/joint_1",
+    }
     expected |= {f"/margins/{n}" for n in CONTACT_NAMES}
     expected |= {f"/world/bodies/{j.child}" for j in world.arm.robot.joints}
     assert expected <= paths, expected - paths
@@ -158,9 +171,20 @@ def test_windows_follow_the_schedule():
     rec = Recorder(world)
     t_p, t_f = rec.t_plan, rec.t_final
     for ok, t0 in ((True, 0.0), (True, 1.0), (False, 2.0), (True, 4.1)):
-        rec.plans.append({"ok": ok, "t_start": t0, "t_f": t_f, "n_t": 4, "h": -np.ones((4, 3)),
-                          "status": "certified" if ok else "infeasible", "reason": "", "t": t0, "iteration": 0,
-                          "plan_time": 0.1})
+        rec.plans.append(
+            {
+                "ok": ok,
+                "t_start": t0,
+                "t_f": t_f,
+                "n_t": 4,
+                "h": -np.ones((4, 3)),
+                "status": "certified" if ok else "infeasible",
+                "reason": "",
+                "t": t0,
+                "iteration": 0,
+                "plan_time": 0.1,
+            }
+        )
     ends = [e for _, e in rec.windows()]
     assert ends == [1.0, 1.0 + t_f, 4.1 + t_f] and t_p == 1.0
     t, h = rec.margin_series()

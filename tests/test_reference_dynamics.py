@@ -70,8 +70,10 @@ def test_wrench_matches_mujoco_contact_forces(arm, pin_ext, duration):
         worst_f = max(worst_f, np.abs(a[:3] - b[:3]).max())
         worst_n = max(worst_n, np.abs(a[3:] - b[3:]).max())
         dyn = max(dyn, np.abs(b[:3] - s[:3]).max())
-    print(f"\n{duration} s move: |f_mj - f_rnea| <= {worst_f:.2e} N, |n_mj - n_rnea| <= {worst_n:.2e} N m, "
-          f"dynamic part of f up to {dyn:.3f} N")
+    print(
+        f"\n{duration} s move: |f_mj - f_rnea| <= {worst_f:.2e} N, |n_mj - n_rnea| <= {worst_n:.2e} N m, "
+        f"dynamic part of f up to {dyn:.3f} N"
+    )
     assert dyn > 0.02  # the motion's inertial forces are visible, so the comparison is not just statics
     assert worst_f < 0.01  # N (weight 1.69 N)
     assert worst_n < 1e-3  # N m

@@ -4,18 +4,17 @@ true torques / contact wrench / constraint values by sampling, gradients, device
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import DEVICES, assert_arenas_agree
 
+from waitr_warp.kernels import layout as L
+from waitr_warp.model.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
+from waitr_warp.model.pinocchio_model import build_model, rnea_extended
+from waitr_warp.model.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import Program, eval_batch, read_arena
 from waitr_warp.reference.arena import arena_pz, upload_pzs
-from waitr_warp.model.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
-from waitr_warp.kernels import layout as L
-from waitr_warp.model.pinocchio_model import build_model, rnea_extended
 from waitr_warp.reference.pz import PZ
 from waitr_warp.reference.reach import bernstein_coefficients
-from waitr_warp.model.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
-
-from conftest import DEVICES, assert_arenas_agree
 
 
 def _point_state_rnea(m, q, qd, qd_a, qdd_a, device):
@@ -85,8 +84,11 @@ def test_passivity_form_is_skew_symmetric(arm, rng):
 
 CONFIGS = [
     (np.array([0.0, 0.4, 0.0, 1.9, 0.0, 0.85, 0.0]), np.full(7, 0.08), np.full(7, 0.05)),
-    (np.array([1.0, -0.6, 1.5, -1.7, 0.6, 1.2, -2.0]), np.array([0.4, -0.3, 0.5, 0.3, -0.6, 0.5, 0.8]),
-     np.array([-0.8, 0.6, 0.4, -0.5, 0.9, -0.6, 0.7])),
+    (
+        np.array([1.0, -0.6, 1.5, -1.7, 0.6, 1.2, -2.0]),
+        np.array([0.4, -0.3, 0.5, 0.3, -0.6, 0.5, 0.8]),
+        np.array([-0.8, 0.6, 0.4, -0.5, 0.9, -0.6, 0.7]),
+    ),
 ]
 
 
@@ -100,7 +102,7 @@ def _desired_batch(q0, qd0, qdd0, kr, k, t, t_f):
 
     def bern(b):
         n = b.shape[-1] - 1
-        basis = np.stack([comb(n, i) * s ** i * (1 - s) ** (n - i) for i in range(n + 1)], axis=-1)  # (N,1,n+1)
+        basis = np.stack([comb(n, i) * s**i * (1 - s) ** (n - i) for i in range(n + 1)], axis=-1)  # (N,1,n+1)
         return (b * basis).sum(-1)
 
     d1 = 5 * np.diff(beta, axis=-1) / t_f
@@ -159,8 +161,12 @@ def test_sets_contain_true_torques_wrench_and_constraints(arm, config, rng, caps
     val, rad = eval_batch(H, i, L.WOF, k)
     spread = np.ptp(wr[:, :3] - val, axis=0)
     with capsys.disabled():
-        print(f"\n[config {config}] {n} samples, misses {sum(misses.values())}; force width/spread:",
-              np.round(2 * rad.mean(0) / spread, 2), "w_M max [N m]", np.round(wm.max(0), 2))
+        print(
+            f"\n[config {config}] {n} samples, misses {sum(misses.values())}; force width/spread:",
+            np.round(2 * rad.mean(0) / spread, 2),
+            "w_M max [N m]",
+            np.round(wm.max(0), 2),
+        )
     assert sum(misses.values()) == 0, {a: b for a, b in misses.items() if b}
 
 

@@ -11,12 +11,19 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from waitr_warp.scenes import geometry
 from waitr_warp.cli import app
 from waitr_warp.errors import InputError
 from waitr_warp.model.robot import DEFAULT_ROBOT
-from waitr_warp.scenes.scenario import (Obstacle, PlannerSettings, UncertaintySpec, load_scenario, make_world,
-                                 world_to_csv, world_to_toml)
+from waitr_warp.scenes import geometry
+from waitr_warp.scenes.scenario import (
+    Obstacle,
+    PlannerSettings,
+    UncertaintySpec,
+    load_scenario,
+    make_world,
+    world_to_csv,
+    world_to_toml,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT / "scenarios" / "default.toml"
@@ -58,8 +65,15 @@ def test_toml_round_trip(world, tmp_path):
     p.write_text(text)
     w2 = load_scenario(p)
     _same_world(world, w2)
-    assert (w2.arm.tray, w2.arm.obj, w2.planner, w2.controller, w2.uncertainty, w2.seed, w2.name) == \
-           (world.arm.tray, world.arm.obj, world.planner, world.controller, world.uncertainty, world.seed, world.name)
+    assert (w2.arm.tray, w2.arm.obj, w2.planner, w2.controller, w2.uncertainty, w2.seed, w2.name) == (
+        world.arm.tray,
+        world.arm.obj,
+        world.planner,
+        world.controller,
+        world.uncertainty,
+        world.seed,
+        world.name,
+    )
     np.testing.assert_array_equal(w2.intervals.inertia_hi, world.intervals.inertia_hi)
     assert world_to_toml(w2) == text
 
@@ -68,18 +82,20 @@ def test_toml_round_trip_with_custom_object_robot_file_and_per_link_uncertainty(
     robot = tmp_path / "robots" / "gen3_copy.toml"
     robot.parent.mkdir()
     robot.write_text(DEFAULT_ROBOT.read_text())
-    text = BASE.replace('[object]\nshape = "box"\nsize = [0.058, 0.058, 0.058]\nmass = 0.172\n'
-                        'inertia = [7.385e-5, 7.385e-5, 7.385e-5, 0.0, 0.0, 0.0]\ncom_height = 0.029\n'
-                        'contact_radius = 0.029\nmu = 0.6\n',
-                        '[robot]\nfile = "robots/gen3_copy.toml"\n\n'
-                        '[object]\nshape = "cylinder"\nsize = [0.07, 0.07, 0.1]\nmass = 0.3\nmu = 0.4\n')
+    text = BASE.replace(
+        '[object]\nshape = "box"\nsize = [0.058, 0.058, 0.058]\nmass = 0.172\n'
+        "inertia = [7.385e-5, 7.385e-5, 7.385e-5, 0.0, 0.0, 0.0]\ncom_height = 0.029\n"
+        "contact_radius = 0.029\nmu = 0.6\n",
+        '[robot]\nfile = "robots/gen3_copy.toml"\n\n'
+        '[object]\nshape = "cylinder"\nsize = [0.07, 0.07, 0.1]\nmass = 0.3\nmu = 0.4\n',
+    )
     text = text.replace("link_mass_percent = 3.0", "link_mass_percent = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]")
     assert "cylinder" in text and "[1.0, 2.0" in text
     p = tmp_path / "custom.toml"
     p.write_text(text)
     w = load_scenario(p)
     o = w.arm.obj
-    assert o.shape == "cylinder" and o.inertia is None            # derived from shape, size, mass
+    assert o.shape == "cylinder" and o.inertia is None  # derived from shape, size, mass
     assert o.com_height == pytest.approx(0.05) and o.contact_radius == pytest.approx(0.035)
     np.testing.assert_allclose(w.intervals.mass_hi[:7] / w.intervals.nominal.mass[:7], 1 + np.arange(1, 8) / 100)
     assert Path(w.arm.robot.source).resolve() == robot.resolve()
@@ -126,6 +142,7 @@ def test_make_world_validates(world):
 
 # ---------------------------------------------------------------------------------------------- bad input
 
+
 def _tray_center_at_start():
     w = load_scenario(DEFAULT)
     return geometry.tray_box(w.arm, w.q_start)[1]
@@ -142,7 +159,7 @@ OLD_GOAL = "goal = [-1.545, 1.57, -0.704, -0.799, -0.573, -1.744, -0.982]"
 
 def _tipping_goal():
     q = np.array(START)
-    q[5] += 0.2          # tilt the tray by about 11 deg: no slip (mu 0.6), but a tall narrow object tips
+    q[5] += 0.2  # tilt the tray by about 11 deg: no slip (mu 0.6), but a tall narrow object tips
     return q
 
 
@@ -150,62 +167,106 @@ TOML_CASES = {
     "unknown top key": (lambda s: s.replace("seed = 0\n", "seed = 0\nobstacle = 3\n"), "obstacle", "unknown key"),
     "typo in a table": (lambda s: s.replace("mu = 0.6", "muu = 0.6"), "object.muu", "unknown key"),
     "typo in planner": (lambda s: s.replace("t_plan = 1.0", "tplan = 1.0"), "planner.tplan", "unknown key"),
-    "typo in obstacle": (lambda s: s.replace("center = [0.5, 0.0, 0.72]", "centre = [0.5, 0.0, 0.72]"),
-                         "obstacles[0].centre", "unknown key"),
+    "typo in obstacle": (
+        lambda s: s.replace("center = [0.5, 0.0, 0.72]", "centre = [0.5, 0.0, 0.72]"),
+        "obstacles[0].centre",
+        "unknown key",
+    ),
     "not a number": (lambda s: s.replace("mass = 0.172", 'mass = "heavy"'), "object.mass", "number"),
-    "nan in start": (lambda s: s.replace(OLD_START, "start = [nan, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]"),
-                     "start", "finite"),
-    "inf in a size": (lambda s: s.replace("size = [0.05, 0.05, 0.05]", "size = [0.05, inf, 0.05]"),
-                      "obstacles[0].size", "finite"),
-    "wrong length": (lambda s: s.replace(OLD_START, "start = [-0.384, 1.583, -0.851, -1.069, -0.474, -1.483]"),
-                     "start", "7"),
-    "negative size": (lambda s: s.replace("size = [0.05, 0.05, 0.05]", "size = [-0.05, 0.05, 0.05]"),
-                      "obstacles[0].size", "> 0"),
+    "nan in start": (
+        lambda s: s.replace(OLD_START, "start = [nan, 1.583, -0.851, -1.069, -0.474, -1.483, -0.959]"),
+        "start",
+        "finite",
+    ),
+    "inf in a size": (
+        lambda s: s.replace("size = [0.05, 0.05, 0.05]", "size = [0.05, inf, 0.05]"),
+        "obstacles[0].size",
+        "finite",
+    ),
+    "wrong length": (lambda s: s.replace(OLD_START, "start = [-0.384, 1.583, -0.851, -1.069, -0.474, -1.483]"), "start", "7"),
+    "negative size": (
+        lambda s: s.replace("size = [0.05, 0.05, 0.05]", "size = [-0.05, 0.05, 0.05]"),
+        "obstacles[0].size",
+        "> 0",
+    ),
     "zero mass": (lambda s: s.replace("mass = 0.172", "mass = 0.0"), "object.mass", "> 0"),
     "negative mu": (lambda s: s.replace("mu = 0.6", "mu = -0.6"), "object.mu", "> 0"),
     "unknown shape": (lambda s: s.replace('shape = "box"', 'shape = "sphere"'), "object.shape", "box"),
-    "joint limit": (lambda s: s.replace(OLD_START, "start = [-0.384, 2.5, -0.851, -1.069, -0.474, -1.483, -0.959]"),
-                    "start[1]", "limits"),
+    "joint limit": (
+        lambda s: s.replace(OLD_START, "start = [-0.384, 2.5, -0.851, -1.069, -0.474, -1.483, -0.959]"),
+        "start[1]",
+        "limits",
+    ),
     "t_plan >= t_final": (lambda s: s.replace("t_plan = 1.0", "t_plan = 2.0"), "planner.t_plan", "t_final"),
     "n_intervals 0": (lambda s: s.replace("n_intervals = 40", "n_intervals = 0"), "planner.n_intervals", ">= 1"),
     "n_intervals float": (lambda s: s.replace("n_intervals = 40", "n_intervals = 4.5"), "planner.n_intervals", "integer"),
-    "k_range length": (lambda s: s.replace("k_range = 0.04363323129985824", "k_range = [0.1, 0.2]"),
-                       "planner.k_range", "7"),
+    "k_range length": (lambda s: s.replace("k_range = 0.04363323129985824", "k_range = [0.1, 0.2]"), "planner.k_range", "7"),
     "controller zero": (lambda s: s.replace("K_r = 5.0", "K_r = 0.0"), "controller.K_r", "> 0"),
-    "uncertainty >= 100%": (lambda s: s.replace("object_mass_percent = 3.0", "object_mass_percent = 150.0"),
-                            "uncertainty.object_mass_percent", "100"),
-    "start in collision": (lambda s: s + "\n[[obstacles]]\ncenter = [%r, %r, %r]\nsize = [0.02, 0.02, 0.02]\n"
-                           % tuple(map(float, _tray_center_at_start())), "start", "collision"),
-    "obstacle in the base": (lambda s: s + "\n[[obstacles]]\ncenter = [0.0, 0.0, 0.08]\nsize = [0.02, 0.02, 0.02]\n",
-                             "obstacles[4]", "base"),
-    "goal: object slides off": (lambda s: s.replace(OLD_GOAL, "goal = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"),
-                                "goal", "slip"),
-    "start: tray upside down": (lambda s: s.replace(OLD_START, _start(np.array(START) + [0, 0, 0, 0, 0, 0, math.pi])),
-                                "start", "f_z"),
-    "goal: tall object tips": (lambda s: s.replace(OLD_GOAL, "goal = " + _start(_tipping_goal())[8:])
-                               .replace("size = [0.058, 0.058, 0.058]", "size = [0.02, 0.02, 0.2]")
-                               .replace("com_height = 0.029", "com_height = 0.1")
-                               .replace("contact_radius = 0.029", "contact_radius = 0.01")
-                               .replace("inertia = [7.385e-5, 7.385e-5, 7.385e-5, 0.0, 0.0, 0.0]\n", ""),
-                               "goal", "tip"),
+    "uncertainty >= 100%": (
+        lambda s: s.replace("object_mass_percent = 3.0", "object_mass_percent = 150.0"),
+        "uncertainty.object_mass_percent",
+        "100",
+    ),
+    "start in collision": (
+        lambda s: (
+            s
+            + "\n[[obstacles]]\ncenter = [%r, %r, %r]\nsize = [0.02, 0.02, 0.02]\n" % tuple(map(float, _tray_center_at_start()))
+        ),
+        "start",
+        "collision",
+    ),
+    "obstacle in the base": (
+        lambda s: s + "\n[[obstacles]]\ncenter = [0.0, 0.0, 0.08]\nsize = [0.02, 0.02, 0.02]\n",
+        "obstacles[4]",
+        "base",
+    ),
+    "goal: object slides off": (lambda s: s.replace(OLD_GOAL, "goal = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"), "goal", "slip"),
+    "start: tray upside down": (
+        lambda s: s.replace(OLD_START, _start(np.array(START) + [0, 0, 0, 0, 0, 0, math.pi])),
+        "start",
+        "f_z",
+    ),
+    "goal: tall object tips": (
+        lambda s: (
+            s.replace(OLD_GOAL, "goal = " + _start(_tipping_goal())[8:])
+            .replace("size = [0.058, 0.058, 0.058]", "size = [0.02, 0.02, 0.2]")
+            .replace("com_height = 0.029", "com_height = 0.1")
+            .replace("contact_radius = 0.029", "contact_radius = 0.01")
+            .replace("inertia = [7.385e-5, 7.385e-5, 7.385e-5, 0.0, 0.0, 0.0]\n", "")
+        ),
+        "goal",
+        "tip",
+    ),
     "TOML syntax": (lambda s: s.replace("seed = 0", "seed = = 0"), "<toml>", "TOML"),
-    "missing robot file": (lambda s: s.replace("[object]", '[robot]\nfile = "nowhere.toml"\n\n[object]'),
-                           "robot.file", "not found"),
+    "missing robot file": (
+        lambda s: s.replace("[object]", '[robot]\nfile = "nowhere.toml"\n\n[object]'),
+        "robot.file",
+        "not found",
+    ),
 }
 
-CSV_BASE = ("-0.384,1.583,-0.851,-1.069,-0.474,-1.483,-0.959\n-1.545,1.57,-0.704,-0.799,-0.573,-1.744,-0.982\n"
-            "NaN,NaN,NaN,NaN,NaN,NaN,NaN\n0.5,0.0,0.72,0.05,0.05,0.05,NaN\n")
+CSV_BASE = (
+    "-0.384,1.583,-0.851,-1.069,-0.474,-1.483,-0.959\n-1.545,1.57,-0.704,-0.799,-0.573,-1.744,-0.982\n"
+    "NaN,NaN,NaN,NaN,NaN,NaN,NaN\n0.5,0.0,0.72,0.05,0.05,0.05,NaN\n"
+)
 
 CSV_CASES = {
     "csv short start": (lambda s: s.replace("-0.384,1.583,", "1.583,", 1), "start", "7"),
     "csv not a number": (lambda s: s.replace("-1.545,1.57,-0.704", "-1.545,1.57,abc"), "row 2, column 3", "number"),
     "csv no separator": (lambda s: s.replace("NaN,NaN,NaN,NaN,NaN,NaN,NaN\n", ""), "row 3", "NaN"),
     "csv nan in goal": (lambda s: s.replace("-1.545,1.57", "NaN,1.57"), "goal", "finite"),
-    "csv short obstacle": (lambda s: s.replace("0.5,0.0,0.72,0.05,0.05,0.05,NaN", "0.5,0.0,0.72,0.05,0.05"),
-                           "obstacles[0] (row 4)", "Lx"),
+    "csv short obstacle": (
+        lambda s: s.replace("0.5,0.0,0.72,0.05,0.05,0.05,NaN", "0.5,0.0,0.72,0.05,0.05"),
+        "obstacles[0] (row 4)",
+        "Lx",
+    ),
     "csv negative size": (lambda s: s.replace("0.05,0.05,0.05,NaN", "0.05,-0.05,0.05,NaN"), "obstacles[0].size", "> 0"),
     "csv joint limit": (lambda s: s.replace("-0.384,1.583", "-0.384,2.9"), "start[1]", "limits"),
-    "csv goal collision": (lambda s: s + "%r,%r,%r,0.03,0.03,0.03,NaN\n" % tuple(map(float, _goal_tray_center())), "goal", "collision"),
+    "csv goal collision": (
+        lambda s: s + "%r,%r,%r,0.03,0.03,0.03,NaN\n" % tuple(map(float, _goal_tray_center())),
+        "goal",
+        "collision",
+    ),
 }
 
 
@@ -244,11 +305,14 @@ def test_bad_input_is_one_error_line_and_exit_code_2(name, tmp_path):
 def test_missing_file_and_subprocess_exit_code(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(BASE.replace("mu = 0.6", "muu = 0.6"))
-    r = subprocess.run([sys.executable, "-m", "waitr_warp.cli", "show", str(bad)], capture_output=True, text=True,
-                       cwd=ROOT, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "waitr_warp.cli", "show", str(bad)], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
     assert r.returncode == 2
-    assert r.stderr.strip() == f"error: {bad}: object.muu = 0.6: unknown key " \
-                               f"(allowed: com_height, contact_radius, inertia, mass, mu, shape, size)"
+    assert (
+        r.stderr.strip() == f"error: {bad}: object.muu = 0.6: unknown key "
+        f"(allowed: com_height, contact_radius, inertia, mass, mu, shape, size)"
+    )
     assert "Traceback" not in r.stderr + r.stdout
     result = CliRunner().invoke(app, ["show", str(tmp_path / "nowhere.csv")])
     assert result.exit_code == 2 and "file not found" in result.output

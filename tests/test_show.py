@@ -8,16 +8,18 @@ import pytest
 from typer.testing import CliRunner
 
 from waitr_warp.cli import app
-from waitr_warp.scenes.show import write_picture
 from waitr_warp.scenes.scenario import load_scenario
+from waitr_warp.scenes.show import write_picture
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT / "scenarios" / "default.toml"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("name,renderer,magic", [("w.png", "auto", PNG), ("w_mpl.png", "matplotlib", PNG),
-                                                   ("w.rrd", "auto", None), ("w.svg", "auto", b"<?xml")])
+@pytest.mark.parametrize(
+    "name,renderer,magic",
+    [("w.png", "auto", PNG), ("w_mpl.png", "matplotlib", PNG), ("w.rrd", "auto", None), ("w.svg", "auto", b"<?xml")],
+)
 def test_show_writes_a_picture(name, renderer, magic, tmp_path):
     out = tmp_path / name
     r = CliRunner().invoke(app, ["show", str(DEFAULT), "--out", str(out), "--renderer", renderer])
@@ -40,8 +42,8 @@ def test_show_on_a_csv_world_defaults_next_to_it(tmp_path):
 
 def test_mujoco_png_is_not_blank(tmp_path):
     """Where MuJoCo renders headless (EGL), the picture has the arm in it, not one flat colour."""
-    import numpy as np
     import matplotlib.pyplot as plt
+    import numpy as np
 
     how = write_picture(load_scenario(DEFAULT), tmp_path / "m.png", renderer="auto")
     img = plt.imread(tmp_path / "m.png")

@@ -43,14 +43,17 @@ def _hold(world, ctrl, seconds):
 
 # --- (a) at rest -------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("guess", [HOME_LEVEL, np.array([1.0, -0.5, 0.3, -1.5, 0.2, -1.0, 0.1])])
 def test_object_stays_put_under_gravity_compensation(arm, guess):
     q0 = level_config(arm, guess)
     assert tray_tilt(arm, q0) < 1e-6
     world = SimWorld(arm, q0=q0)
     mon = _hold(world, ComputedTorque(arm), 1.0)
-    print(f"\nrest 1 s at {np.round(q0, 3)}: slip {mon.max_slip * 1e3:.4f} mm, tilt {mon.max_tilt:.2e} rad, "
-          f"gap {mon.max_gap * 1e3:.3f} mm, arm drift {np.abs(world.q - q0).max():.1e} rad")
+    print(
+        f"\nrest 1 s at {np.round(q0, 3)}: slip {mon.max_slip * 1e3:.4f} mm, tilt {mon.max_tilt:.2e} rad, "
+        f"gap {mon.max_gap * 1e3:.3f} mm, arm drift {np.abs(world.q - q0).max():.1e} rad"
+    )
     assert mon.max_slip < 1e-3 and mon.max_tilt < 0.01
     assert np.abs(world.q - q0).max() < 1e-4
     assert not mon.failed
@@ -66,6 +69,7 @@ def test_tilted_tray_beyond_friction_angle_slides(arm):
 
 
 # --- (b) slip onset on the rig ---------------------------------------------------------------
+
 
 def _planar(ratio, mu, deg):
     th = np.radians(deg)
@@ -109,6 +113,7 @@ def test_creep_below_threshold_is_small(rig):
 
 # --- static tilt: creep vs. slides (the slip rule) ------------------------------------------------
 
+
 def _monitor(res):
     mon = TrialMonitor()
     for r in res.reports():
@@ -129,8 +134,10 @@ def test_static_tilt_120s_no_slip_mujoco_c(rig):
     on = rig.hold_tilted(np.radians(20.0), 120.0, every=10)
     off = rig.hold_tilted(np.radians(20.0), 120.0, every=10, noslip_iterations=0)
     m_on, m_off = _monitor(on), _monitor(off)
-    print(f"\n20 deg 120 s, MuJoCo C: drift {on.slip[-1] * 1e3:.5f} mm with noslip, {off.slip[-1] * 1e3:.3f} mm "
-          f"without; slide {m_on.max_slip * 1e3:.4f} / {m_off.max_slip * 1e3:.4f} mm")
+    print(
+        f"\n20 deg 120 s, MuJoCo C: drift {on.slip[-1] * 1e3:.5f} mm with noslip, {off.slip[-1] * 1e3:.3f} mm "
+        f"without; slide {m_on.max_slip * 1e3:.4f} / {m_off.max_slip * 1e3:.4f} mm"
+    )
     assert on.slip.max() < 5e-6 and not m_on.failed and m_on.max_slip < 1e-6
     assert 0.5e-3 < off.slip[-1] < 2e-3  # the creep noslip removes (~0.09 mm / 10 s)
     assert not m_off.failed and m_off.max_slip < 1e-6
@@ -159,14 +166,17 @@ def test_half_mm_slide_caught_creep_not(rig, noslip):
     slide = rig.hold_tilted(_bump(33.0, 0.17), 1.0, noslip_iterations=noslip)
     creep = rig.hold_tilted(np.radians(20.0), 1.0, noslip_iterations=noslip)
     ms, mc = _monitor(slide), _monitor(creep)
-    print(f"\nnoslip {noslip}: bump slide {slide.slip.max() * 1e3:.3f} mm (measure {ms.max_slip * 1e3:.3f} mm), "
-          f"20 deg creep {creep.slip.max() * 1e3:.5f} mm (measure {mc.max_slip * 1e3:.5f} mm)")
+    print(
+        f"\nnoslip {noslip}: bump slide {slide.slip.max() * 1e3:.3f} mm (measure {ms.max_slip * 1e3:.3f} mm), "
+        f"20 deg creep {creep.slip.max() * 1e3:.5f} mm (measure {mc.max_slip * 1e3:.5f} mm)"
+    )
     assert 0.4e-3 < slide.slip.max() < 0.7e-3
     assert ms.first_event.kind == "slip" and ms.max_slip > SLIP_THRESHOLD
     assert not mc.failed and mc.max_slip < 1e-6
 
 
 # --- tipping and lift-off ----------------------------------------------------------------------
+
 
 def test_tall_box_tips_about_an_edge():
     """Tipping (not sliding) at a/g = (w/2)/h_com = 1/3 along x; along the diagonal sqrt(2)/3."""
@@ -190,6 +200,7 @@ def test_lift_off_when_tray_falls_faster_than_g(rig):
 
 
 # --- arm world: creep on a rotating tray, collisions, breaches, controller ---------------------
+
 
 def test_rotating_tray_creep_is_small(arm):
     """A 0.5 rad joint-1 swing in 1 s (centripetal 0.6 m/s^2): MuJoCo's missing J'qd term makes the
@@ -227,6 +238,7 @@ def test_computed_torque_tracks(arm):
 def test_collision_detected_with_names(arm):
     # a box in the path of the tray during a joint-1 swing
     from waitr_warp.model.mjcf import contact_pose
+
     q1 = HOME_LEVEL + [0.5, 0, 0, 0, 0, 0, 0]
     box_c = contact_pose(arm, q1)[:3, 3] + [0.0, 0.0, -0.021]  # top 1 mm above the tray bottom
     world = SimWorld(arm, [(box_c, (0.08, 0.08, 0.04))], q0=HOME_LEVEL)
@@ -241,6 +253,7 @@ def test_collision_detected_with_names(arm):
 
 def test_object_obstacle_contact_reported(arm):
     from waitr_warp.model.mjcf import contact_pose
+
     Tc = contact_pose(arm, HOME_LEVEL)
     top = Tc[:3, 3] + [0, 0, 0.058 + 0.02 - 0.002]  # box overlapping the object's top by 2 mm
     world = SimWorld(arm, [(top, (0.02, 0.02, 0.04))], q0=HOME_LEVEL)
@@ -265,6 +278,7 @@ def test_limit_breaches_classified(arm):
 
 def test_monitor_thresholds_and_summary():
     from waitr_warp.sim.world import StepReport
+
     mon = TrialMonitor()
     x = lambda d: np.array([d, 0.0, 0.0])  # noqa: E731  object position in the contact frame [m]
     mon.update(StepReport(0.0, x(0.0), 0.0, 0.0, -1e-4))
@@ -275,8 +289,16 @@ def test_monitor_thresholds_and_summary():
     mon.update(StepReport(0.11, x(0.5 * SLIP_THRESHOLD + 3 * SLIP_THRESHOLD), 4 * SLIP_THRESHOLD, 0.0, -1e-4))
     slide = 3 * SLIP_THRESHOLD - 0.01 * mon.creep_speed
     assert mon.max_slip == pytest.approx(slide) and mon.events["slip"].time == 0.11
-    mon.update(StepReport(0.3, x(0.5 * SLIP_THRESHOLD + 3 * SLIP_THRESHOLD), 4 * SLIP_THRESHOLD,
-                          2 * TILT_THRESHOLD, 2 * GAP_THRESHOLD, arm_contacts=[("tray", "obstacle_3", 1e-3)]))
+    mon.update(
+        StepReport(
+            0.3,
+            x(0.5 * SLIP_THRESHOLD + 3 * SLIP_THRESHOLD),
+            4 * SLIP_THRESHOLD,
+            2 * TILT_THRESHOLD,
+            2 * GAP_THRESHOLD,
+            arm_contacts=[("tray", "obstacle_3", 1e-3)],
+        )
+    )
     s = mon.summary()
     assert s["first_event"] == "slip" and set(s["events"]) == {"slip", "tip", "lift_off", "collision"}
     assert s["collisions"] == ["tray - obstacle_3"] and s["max_slip_m"] == pytest.approx(slide)
@@ -287,8 +309,10 @@ def test_monitor_thresholds_and_summary():
 
 # --- demo --------------------------------------------------------------------------------------
 
+
 def test_demo_runs_clean(capsys):
     from waitr_warp.demo import run_demo
+
     out = run_demo(seconds=1.5)
     text = capsys.readouterr().out
     assert "max slip" in text
@@ -299,9 +323,13 @@ def test_demo_runs_clean(capsys):
 def test_demo_with_scenario(monkeypatch, tmp_path, arm):
     """The scenario path uses waitr_warp.scenes.scenario.load_scenario (stubbed here)."""
     from waitr_warp.demo import run_demo
-    sc = types.SimpleNamespace(arm=arm, obstacles=[types.SimpleNamespace(center=np.array([-0.6, 0.5, 0.2]),
-                                                                           size=np.array([0.1, 0.1, 0.1]))],
-                               q_start=HOME_LEVEL.copy(), q_goal=HOME_LEVEL + [1.0, 0, 0, 0, 0, 0, 0])
+
+    sc = types.SimpleNamespace(
+        arm=arm,
+        obstacles=[types.SimpleNamespace(center=np.array([-0.6, 0.5, 0.2]), size=np.array([0.1, 0.1, 0.1]))],
+        q_start=HOME_LEVEL.copy(),
+        q_goal=HOME_LEVEL + [1.0, 0, 0, 0, 0, 0, 0],
+    )
     stub = types.ModuleType("waitr_warp.scenes.scenario")
     stub.load_scenario = lambda path: sc
     monkeypatch.setitem(sys.modules, "waitr_warp.scenes.scenario", stub)

@@ -69,17 +69,44 @@ def test_host_rows_match_device_slicers(dense):
 
 def test_host_rows_without_rows_and_bad_blocks():
     z = np.zeros((0, 8))
-    empty = HR.PackedRows(z.astype(np.int32), z, np.zeros(0), None, z.astype(np.int32), np.zeros((0, 8, 3)),
-                          np.zeros((0, 4, 3)), np.zeros((0, 4)), np.zeros(0, np.int32))
+    empty = HR.PackedRows(
+        z.astype(np.int32),
+        z,
+        np.zeros(0),
+        None,
+        z.astype(np.int32),
+        np.zeros((0, 8, 3)),
+        np.zeros((0, 4, 3)),
+        np.zeros((0, 4)),
+        np.zeros(0, np.int32),
+    )
     v, J = HR.HostRows(empty, 7)(np.zeros(7))
     assert v.shape == (0,) and J.shape == (0, 7)
     # a pair without half-space rows is never certified (as on the device)
-    one = HR.PackedRows(z.astype(np.int32), z, np.zeros(0), None, np.zeros((1, 8), np.int32), np.zeros((1, 8, 3)),
-                        np.zeros((1, 4, 3)), np.zeros((1, 4)), np.zeros(1, np.int32))
+    one = HR.PackedRows(
+        z.astype(np.int32),
+        z,
+        np.zeros(0),
+        None,
+        np.zeros((1, 8), np.int32),
+        np.zeros((1, 8, 3)),
+        np.zeros((1, 4, 3)),
+        np.zeros((1, 4)),
+        np.zeros(1, np.int32),
+    )
     v, J = HR.HostRows(one, 7)(np.zeros(7))
     assert v[0] >= 1e300 and not J.any()
-    bad = HR.PackedRows(np.zeros((1, 8), np.int32), np.zeros((1, 8)), np.zeros(1), np.zeros((1, 14, 4)),
-                        z.astype(np.int32), np.zeros((0, 8, 3)), np.zeros((0, 4, 3)), np.zeros((0, 4)), np.zeros(0, np.int32))
+    bad = HR.PackedRows(
+        np.zeros((1, 8), np.int32),
+        np.zeros((1, 8)),
+        np.zeros(1),
+        np.zeros((1, 14, 4)),
+        z.astype(np.int32),
+        np.zeros((0, 8, 3)),
+        np.zeros((0, 4, 3)),
+        np.zeros((0, 4)),
+        np.zeros(0, np.int32),
+    )
     with pytest.raises(ValueError, match="k coefficients"):
         HR.HostRows(bad, 7)
 
@@ -115,9 +142,17 @@ def test_pool_plans_match_threads_and_pass_the_recheck(pool):
 def test_pool_failures_brake(pool):
     """A task that raises in its worker and a worker killed between iterations: solver_error results
     (or a fresh pool), never an exception in the parent."""
-    bad = HR.PackedRows(np.zeros((1, 8), np.int32), np.zeros((1, 8)), np.zeros(1), np.zeros((1, 14, 4)),
-                        np.zeros((0, 8), np.int32), np.zeros((0, 8, 3)), np.zeros((0, 4, 3)), np.zeros((0, 4)),
-                        np.zeros(0, np.int32))
+    bad = HR.PackedRows(
+        np.zeros((1, 8), np.int32),
+        np.zeros((1, 8)),
+        np.zeros(1),
+        np.zeros((1, 14, 4)),
+        np.zeros((0, 8), np.int32),
+        np.zeros((0, 8, 3)),
+        np.zeros((0, 4, 3)),
+        np.zeros((0, 4)),
+        np.zeros(0, np.int32),
+    )
     z = np.zeros(7)
     import time
 
@@ -150,13 +185,13 @@ def test_lockstep_study_with_solver_processes(tmp_path):
     ks = {}
     out = {}
     for procs in (0, 2):
-        specs = S.make_specs(tmp_path / f"p{procs}", [("waitr", "sl"), ("armour", "sl")], n_random=2, seed=5,
-                             time_limit=60.0)
+        specs = S.make_specs(tmp_path / f"p{procs}", [("waitr", "sl"), ("armour", "sl")], n_random=2, seed=5, time_limit=60.0)
         for s in specs:
             s["cfg"]["max_iterations"] = 3
         got = ks[procs] = {}
-        LS.run_lockstep(specs, solver_procs=procs,
-                        log=lambda s, i, r, got=got: got.setdefault(Path(s["out"]).name, []).append(r.k))
+        LS.run_lockstep(
+            specs, solver_procs=procs, log=lambda s, i, r, got=got: got.setdefault(Path(s["out"]).name, []).append(r.k)
+        )
         out[procs] = {Path(s["out"]).name: json.loads(Path(s["out"]).read_text()) for s in specs}
     assert out[0].keys() == out[2].keys() and len(out[0]) == 4
     for name, a in out[0].items():
@@ -174,8 +209,9 @@ def test_study_cli_solver_procs_checks(tmp_path):
 
     from waitr_warp.cli import app
 
-    r = CliRunner().invoke(app, ["study", "--random", "1", "--driver", "process", "--solver-procs", "2",
-                                 "--out", str(tmp_path / "s")])
+    r = CliRunner().invoke(
+        app, ["study", "--random", "1", "--driver", "process", "--solver-procs", "2", "--out", str(tmp_path / "s")]
+    )
     assert r.exit_code != 0 and "--solver-procs" in r.output and "lockstep" in r.output
     r = CliRunner().invoke(app, ["study", "--random", "1", "--solver-procs", "-1", "--out", str(tmp_path / "s")])
     assert r.exit_code != 0 and "--solver-procs" in r.output

@@ -30,8 +30,16 @@ ITERS = 2
 OUTPUT_FILES = ("summary.json", "trials.csv", "outcomes.png", "planning_time.png", "max_slip.png")
 # fields that must agree between two runs of one trial (timing fields, pid and started_at excluded)
 EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol")
-FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s",
-          "eps_p", "eps_v")
+FLOATS = (
+    "max_slip_m",
+    "max_tilt_rad",
+    "max_gap_m",
+    "max_tracking_error_rad",
+    "goal_distance_rad",
+    "sim_time_s",
+    "eps_p",
+    "eps_v",
+)
 
 
 def tiny_specs(out: Path, n_worlds: int = 1) -> list[dict]:
@@ -71,10 +79,15 @@ def expected_summary(results: list[dict], methods) -> dict:
             if r["method"] == name:
                 for k in set(v["kind"] for v in r["violations"]):
                     kinds[k] += 1
-        exp[name] = {"trials": len(outcomes), "goals": outcomes.count("goal"),
-                     "safe_stops": outcomes.count("safe_stop"), "iteration_limits": outcomes.count("iteration_limit"),
-                     "violations": outcomes.count("violation"), "errors": outcomes.count("error"),
-                     "violations_by_kind": kinds}
+        exp[name] = {
+            "trials": len(outcomes),
+            "goals": outcomes.count("goal"),
+            "safe_stops": outcomes.count("safe_stop"),
+            "iteration_limits": outcomes.count("iteration_limit"),
+            "violations": outcomes.count("violation"),
+            "errors": outcomes.count("error"),
+            "violations_by_kind": kinds,
+        }
     return exp
 
 
@@ -88,7 +101,9 @@ def check_summary(summary: dict, results: list[dict], methods):
         assert s["goals"] + s["safe_stops"] + s["iteration_limits"] + s["violations"] + s["errors"] == s["trials"], name
         goals, stops, viol = paper_columns(s)  # Table II's columns: the cap counts as a safe stop
         assert (goals, stops, viol) == (e["goals"], e["safe_stops"] + e["iteration_limits"], e["violations"]), name
-        assert {k: v for k, v in s["violations_by_kind"].items() if v} == {k: v for k, v in e["violations_by_kind"].items() if v}, name
+        assert {k: v for k, v in s["violations_by_kind"].items() if v} == {
+            k: v for k, v in e["violations_by_kind"].items() if v
+        }, name
 
 
 def test_summary_counts_equal_records(local_study, tmp_path):
@@ -126,14 +141,24 @@ def test_summary_counts_mixed_outcomes(local_study, tmp_path):
     _, _, results = local_study
     base = results[0]
     recs = []
-    plan = [("waitr+sl", "goal", []), ("waitr+sl", "safe_stop", []), ("waitr+sl", "iteration_limit", []),
-            ("waitr+sl", "error", []), ("waitr+sl", "violation", ["slip", "slip", "tip"]),
-            ("armour+sl", "violation", ["slip"]), ("armour+sl", "violation", ["collision", "tracking_bound"]),
-            ("armour+sl", "goal", [])]
+    plan = [
+        ("waitr+sl", "goal", []),
+        ("waitr+sl", "safe_stop", []),
+        ("waitr+sl", "iteration_limit", []),
+        ("waitr+sl", "error", []),
+        ("waitr+sl", "violation", ["slip", "slip", "tip"]),
+        ("armour+sl", "violation", ["slip"]),
+        ("armour+sl", "violation", ["collision", "tracking_bound"]),
+        ("armour+sl", "goal", []),
+    ]
     for i, (method, outcome, kinds) in enumerate(plan):
         r = copy.deepcopy(base)
-        r.update(world=f"w{i}", method=method, outcome=outcome,
-                 violations=[{"kind": k, "time": 0.1 * j, "detail": ""} for j, k in enumerate(kinds)])
+        r.update(
+            world=f"w{i}",
+            method=method,
+            outcome=outcome,
+            violations=[{"kind": k, "time": 0.1 * j, "detail": ""} for j, k in enumerate(kinds)],
+        )
         recs.append(r)
     summary = S.summarize(recs, METHODS)
     check_summary(summary, recs, METHODS)
@@ -167,9 +192,26 @@ def _study_cmd(out: Path, workers: int) -> list[str]:
     # the process driver: one trial per worker, so trials end one by one and the kill lands between them
     # (the lockstep driver ends a worker's trials in the same round; its kill test, with trials of
     # different lengths, is tests/test_lockstep.py::test_killed_lockstep_study_resumes)
-    return [sys.executable, "-m", "waitr_warp.cli", "study", "--random", "2", "--seed", "0", "--workers", str(workers),
-            "--methods", "waitr+sl,armour+sl", "--max-iterations", str(ITERS), "--driver", "process",
-            "--out", str(out)]
+    return [
+        sys.executable,
+        "-m",
+        "waitr_warp.cli",
+        "study",
+        "--random",
+        "2",
+        "--seed",
+        "0",
+        "--workers",
+        str(workers),
+        "--methods",
+        "waitr+sl,armour+sl",
+        "--max-iterations",
+        str(ITERS),
+        "--driver",
+        "process",
+        "--out",
+        str(out),
+    ]
 
 
 def _trial_files(out: Path) -> dict[str, bytes]:
@@ -214,8 +256,7 @@ def test_resume_after_kill(tmp_path):
         assert json.loads(data)["started_at"] >= t_start - 1  # complete, valid results only
     seen = {name: {data} for name, data in first.items()}
     t_rerun = time.time()
-    rerun = subprocess.Popen(_study_cmd(out, workers=2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                             text=True, env=env)
+    rerun = subprocess.Popen(_study_cmd(out, workers=2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     try:
         deadline = time.time() + 300
         while rerun.poll() is None:
@@ -264,13 +305,19 @@ def test_ray_backend_agrees_with_local(local_study, tmp_path, monkeypatch):
 def test_long_trials_start_first():
     """The worker pool gets the SL-HLP trials (cap 2000) before the GB-HLP ones (1000), world order
     kept within each; an explicit max_iterations wins over the protocol's cap."""
-    specs = [{"world": f"w{i}", "method": m, "cfg": {"hlp": m.split("+")[1], "max_iterations": None}}
-             for i in range(3) for m in ("waitr+graph", "waitr+sl", "armour+graph")]
+    specs = [
+        {"world": f"w{i}", "method": m, "cfg": {"hlp": m.split("+")[1], "max_iterations": None}}
+        for i in range(3)
+        for m in ("waitr+graph", "waitr+sl", "armour+graph")
+    ]
     order = [(s["world"], s["method"]) for s in S.longest_first(specs)]
     assert order[:3] == [("w0", "waitr+sl"), ("w1", "waitr+sl"), ("w2", "waitr+sl")]
     assert order[3:] == [(s["world"], s["method"]) for s in specs if s["method"] != "waitr+sl"]
-    capped = [{"cfg": {"hlp": "sl", "max_iterations": 5}}, {"cfg": {"hlp": "graph", "max_iterations": None}},
-              {"cfg": {"hlp": "rrt", "max_iterations": None}}]
+    capped = [
+        {"cfg": {"hlp": "sl", "max_iterations": 5}},
+        {"cfg": {"hlp": "graph", "max_iterations": None}},
+        {"cfg": {"hlp": "rrt", "max_iterations": None}},
+    ]
     assert [S.iteration_cap(s) for s in capped] == [5, 1000, 0]
     assert S.longest_first(capped) == [capped[1], capped[0], capped[2]]
 

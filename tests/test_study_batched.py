@@ -6,8 +6,12 @@ from waitr_warp.trials import study as S
 
 
 def _strip(r):
-    return {k: v for k, v in r.items() if not k.endswith("_s") and k not in ("planning_time_s", "planning_times_s",
-            "planning_breakdown_median_s", "simulator", "pid", "started_at")}
+    return {
+        k: v
+        for k, v in r.items()
+        if not k.endswith("_s")
+        and k not in ("planning_time_s", "planning_times_s", "planning_breakdown_median_s", "simulator", "pid", "started_at")
+    }
 
 
 def test_batched_driver_matches_per_trial(tmp_path):

@@ -16,8 +16,8 @@ import pytest
 from typer.testing import CliRunner
 
 from waitr_warp import cli
-from waitr_warp.trials import study as S
 from waitr_warp.errors import InputError
+from waitr_warp.trials import study as S
 from waitr_warp.trials.run import TrialConfig
 
 METHODS = [("armour", "sl")]

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from waitr_warp.scenes import geometry
 from waitr_warp.cli import app
+from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import load_scenario, world_to_csv
 from waitr_warp.scenes.worlds import DEFAULT_REGION, GeneratorOptions, generate_cli, generate_worlds
 
@@ -74,12 +74,13 @@ def test_some_obstacles_lie_near_the_start_goal_line(worlds):
     near, uniform = [], []
     s = np.linspace(0, 1, 21)
     for w in worlds:
-        d = np.array([geometry.arm_obstacle_distances(w.arm, w.q_start + t * (w.q_goal - w.q_start), w.obstacles).min(0)
-                      for t in s]).min(0)
+        d = np.array(
+            [geometry.arm_obstacle_distances(w.arm, w.q_start + t * (w.q_goal - w.q_start), w.obstacles).min(0) for t in s]
+        ).min(0)
         near += list(d[:3])
         uniform += list(d[3:])
     assert np.median(near) < 0.5 * np.median(uniform)
-    assert np.mean(np.array(near) <= 0.0) > 0.3      # many actually block the naive path
+    assert np.mean(np.array(near) <= 0.0) > 0.3  # many actually block the naive path
 
 
 def test_every_generated_file_passes_validation(tmp_path):
@@ -89,8 +90,9 @@ def test_every_generated_file_passes_validation(tmp_path):
         w = load_scenario(p)
         assert len(w.obstacles) == (10 if p.suffix == ".csv" else 4)
     # the TOML and CSV of the same (seed, index) hold the same start and goal
-    np.testing.assert_array_equal(load_scenario(tmp_path / "csv" / "world_001.csv").q_start,
-                                  load_scenario(tmp_path / "toml" / "world_001.toml").q_start)
+    np.testing.assert_array_equal(
+        load_scenario(tmp_path / "csv" / "world_001.csv").q_start, load_scenario(tmp_path / "toml" / "world_001.toml").q_start
+    )
 
 
 def test_options_change_the_worlds():
@@ -108,14 +110,17 @@ def test_packaged_random_worlds_load():
         assert len(load_scenario(p).obstacles) == 10
 
 
-@pytest.mark.parametrize("args,flag", [
-    (["--region", "1,2,3"], "--region"),
-    (["--region", "0,-1,0,1,0,1"], "--region"),
-    (["--size-min", "0.05", "--size-max", "0.01"], "--size-min/--size-max"),
-    (["--max-tilt", "120"], "--max-tilt"),
-    (["--format", "xml"], "--format"),
-    (["--between", "2"], "--between"),
-])
+@pytest.mark.parametrize(
+    "args,flag",
+    [
+        (["--region", "1,2,3"], "--region"),
+        (["--region", "0,-1,0,1,0,1"], "--region"),
+        (["--size-min", "0.05", "--size-max", "0.01"], "--size-min/--size-max"),
+        (["--max-tilt", "120"], "--max-tilt"),
+        (["--format", "xml"], "--format"),
+        (["--between", "2"], "--between"),
+    ],
+)
 def test_cli_rejects_bad_options(args, flag, tmp_path):
     r = CliRunner().invoke(app, ["worlds", "generate", "--n", "1", "--out", str(tmp_path / "o"), *args])
     assert r.exit_code == 2

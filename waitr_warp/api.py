@@ -15,13 +15,13 @@ import warp as wp
 from waitr_warp import api_checks as AC
 from waitr_warp import checks
 from waitr_warp.errors import InputError
-from waitr_warp.reachability import reach as R
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import vec9d
 from waitr_warp.model.pinocchio_model import build_model
-from waitr_warp.planning.planner import BatchPlanner, PlanResult, WaitrPlanner
 from waitr_warp.model.robot import InertialParams
+from waitr_warp.planning.planner import BatchPlanner, PlanResult, WaitrPlanner
+from waitr_warp.reachability import reach as R
 from waitr_warp.scenes.scenario import World, load_scenario
 
 
@@ -60,16 +60,38 @@ class Engine:
     ValueError) naming it, before any set is computed.
     """
 
-    def __init__(self, world: World, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 V_M: float | None = None, error_layer: str = "off", hessian: str = "cost",
-                 time_limit: float | None = None):
+    def __init__(
+        self,
+        world: World,
+        device: str = "cpu",
+        contact: bool = True,
+        nmono: int = 8,
+        V_M: float | None = None,
+        error_layer: str = "off",
+        hessian: str = "cost",
+        time_limit: float | None = None,
+    ):
         self.world = world
         self.error_layer = AC.planner_options(nmono, error_layer, V_M, time_limit, contact)
-        self.planner = WaitrPlanner(world, device=_device(device), contact=contact, nmono=nmono,
-                                    V_M=V_M, dense_err=self.error_layer, hessian=hessian, time_limit=time_limit)
+        self.planner = WaitrPlanner(
+            world,
+            device=_device(device),
+            contact=contact,
+            nmono=nmono,
+            V_M=V_M,
+            dense_err=self.error_layer,
+            hessian=hessian,
+            time_limit=time_limit,
+        )
         self.m, self.d = self.planner.m, self.planner.d
-        slots = ([L.Q + j for j in range(7)] + [L.QD + j for j in range(7)] + [L.TAU + j for j in range(7)]
-                 + [L.TAU + 7 + j for j in range(7)] + [L.WOF, L.WON] + [L.CON + c for c in range(L.NCON)])
+        slots = (
+            [L.Q + j for j in range(7)]
+            + [L.QD + j for j in range(7)]
+            + [L.TAU + j for j in range(7)]
+            + [L.TAU + 7 + j for j in range(7)]
+            + [L.WOF, L.WON]
+            + [L.CON + c for c in range(L.NCON)]
+        )
         self._slots = wp.array(np.array(slots, np.int32), dtype=wp.int32, device=self.m.device)
         n_t, ns = self.d.n_t, len(slots)
         dev = self.m.device
@@ -106,8 +128,12 @@ class Engine:
             raise RuntimeError("call reachable_sets(q0, qd0, qdd0) first")
         k = AC.k_rows("k", k, (self.m.n_q,))
         self._x.assign(k)
-        wp.launch(prog.slice_slots, dim=(self.d.n_t, self._slots.shape[0]), device=self.m.device,
-                  inputs=[self.d.arena, self._slots, self._x, self._val, self._rad, self._grad])
+        wp.launch(
+            prog.slice_slots,
+            dim=(self.d.n_t, self._slots.shape[0]),
+            device=self.m.device,
+            inputs=[self.d.arena, self._slots, self._x, self._val, self._rad, self._grad],
+        )
         val, rad = self._val.numpy(), self._rad.numpy()
         times = R.interval_times(self.m, self.d)
 
@@ -117,8 +143,14 @@ class Engine:
 
         w = np.concatenate([val[:, 28, :3], val[:, 29, :3]], axis=1)
         wr = np.concatenate([rad[:, 28, :3], rad[:, 29, :3]], axis=1)
-        return {"q": scalar(0, 7), "qd": scalar(7, 14), "tau": scalar(14, 21), "tau_mismatch": scalar(21, 28),
-                "wrench": Bounds(w - wr, w + wr, times), "constraints": scalar(30, 30 + L.NCON)}
+        return {
+            "q": scalar(0, 7),
+            "qd": scalar(7, 14),
+            "tau": scalar(14, 21),
+            "tau_mismatch": scalar(21, 28),
+            "wrench": Bounds(w - wr, w + wr, times),
+            "constraints": scalar(30, 30 + L.NCON),
+        }
 
     def pinocchio_model(self, params: InertialParams | None = None, extended: bool = True):
         """Pinocchio model of the (extended) arm with the given inertial parameters (nominal if None)."""
@@ -144,9 +176,19 @@ class EngineBatch:
             pool; ``close()`` or ``with`` stops it), 0 in threads one after another.
     """
 
-    def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 V_M: float | None = None, time_limit: float | None = None, max_obstacles: int | None = None,
-                 solver_procs: int = 0, error_layer: str = "off", hessian: str = "cost"):
+    def __init__(
+        self,
+        worlds,
+        device: str = "cpu",
+        contact: bool = True,
+        nmono: int = 8,
+        V_M: float | None = None,
+        time_limit: float | None = None,
+        max_obstacles: int | None = None,
+        solver_procs: int = 0,
+        error_layer: str = "off",
+        hessian: str = "cost",
+    ):
         self.pool = None
         self.error_layer = AC.planner_options(nmono, error_layer, V_M, time_limit, contact)
         AC.int_option("solver_procs", solver_procs, 0, 256)
@@ -158,9 +200,18 @@ class EngineBatch:
 
             self.pool = SolvePool(solver_procs)
         try:
-            self.planner = BatchPlanner(worlds, device=device, contact=contact, nmono=nmono, V_M=V_M,
-                                        time_limit=time_limit, max_obstacles=max_obstacles, pool=self.pool,
-                                        dense_err=self.error_layer, hessian=hessian)
+            self.planner = BatchPlanner(
+                worlds,
+                device=device,
+                contact=contact,
+                nmono=nmono,
+                V_M=V_M,
+                time_limit=time_limit,
+                max_obstacles=max_obstacles,
+                pool=self.pool,
+                dense_err=self.error_layer,
+                hessian=hessian,
+            )
         except BaseException:
             self.close()
             raise
@@ -174,8 +225,13 @@ class EngineBatch:
     def reachable_sets(self, q0, qd0=None, qdd0=None):
         """Every set of one iteration of every world: (nworld, n_q) each (or (n_q,) for all)."""
         nw, n = self.nworld, self.m.n_q
-        R.reach_all(self.m, self.d, AC.state_rows("q0", q0, nw, n), AC.state_rows("qd0", qd0, nw, n, True),
-                    AC.state_rows("qdd0", qdd0, nw, n, True))
+        R.reach_all(
+            self.m,
+            self.d,
+            AC.state_rows("q0", q0, nw, n),
+            AC.state_rows("qd0", qd0, nw, n, True),
+            AC.state_rows("qdd0", qdd0, nw, n, True),
+        )
 
     def constraint_sup(self) -> np.ndarray:
         """(nworld, n_t, NCON) sup over the whole box K of every constraint row (<= 0: holds for every k)."""
@@ -184,8 +240,11 @@ class EngineBatch:
     def constraints(self, K) -> np.ndarray:
         """(nworld, n_t, NCON) sup of every constraint row of world w at K[w] (K: (nworld, n_q) in [-1, 1])."""
         K = AC.k_rows("K", K, (self.nworld, self.m.n_q))
-        v, _ = self.planner.recheck_con(K) if self.planner.contact else R.ConstraintSlicer(
-            self.m, self.d, np.arange(self.d.n_rows * L.NCON, dtype=np.int32), nx=self.nworld)(K)
+        v, _ = (
+            self.planner.recheck_con(K)
+            if self.planner.contact
+            else R.ConstraintSlicer(self.m, self.d, np.arange(self.d.n_rows * L.NCON, dtype=np.int32), nx=self.nworld)(K)
+        )
         return v.reshape(self.nworld, self.d.n_t, L.NCON)
 
     def plan(self, q0, qd0, qdd0, waypoints, k_init=None) -> list:

@@ -124,6 +124,7 @@ MAX_ITERATIONS = checks.MAX_ITERATIONS
 def trial_config(cfg) -> None:
     """Check every field of a :class:`~waitr_warp.trials.run.TrialConfig` (InputError naming
     ``TrialConfig.<field>``)."""
+
     def field(name):
         return f"TrialConfig.{name}"
 
@@ -145,8 +146,7 @@ def trial_config(cfg) -> None:
     if cfg.seed is not None:
         int_option(field("seed"), cfg.seed, 0, 2**63 - 1)
     if cfg.goal_tolerance is not None:
-        float_option(field("goal_tolerance"), cfg.goal_tolerance, checks.GOAL_TOLERANCE_MIN, math.pi, lo_open=False,
-                     unit="rad")
+        float_option(field("goal_tolerance"), cfg.goal_tolerance, checks.GOAL_TOLERANCE_MIN, math.pi, lo_open=False, unit="rad")
     if cfg.V_M is not None:
         float_option(field("V_M"), cfg.V_M, *V_M_RANGE, lo_open=False, unit="J")
     if cfg.time_limit is not None:

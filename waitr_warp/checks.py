@@ -51,8 +51,7 @@ def int_range(flag: str, value, lo: int | None = None, hi: int | None = None):
     return value
 
 
-def float_range(flag: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
-                unit: str = ""):
+def float_range(flag: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False, unit: str = ""):
     """``value`` (a float or None) finite and within [lo, hi] ((lo, hi] with ``lo_open``); None passes."""
     if value is None:
         return None
@@ -214,8 +213,9 @@ def out_file(flag: str, path: Path | None, suffixes: tuple[str, ...] | None = No
     base = _nearest_existing(path.parent)
     if not base.is_dir():
         raise InputError(CLI, flag, str(path), f"{base} is a file, not a folder")
-    if path.exists() and (not os.access(path, os.W_OK)
-                          or not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)):
+    if path.exists() and (
+        not os.access(path, os.W_OK) or not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)
+    ):
         raise InputError(CLI, flag, str(path), "exists and is read-only")
     why = _writable_folder(base)
     if why:

@@ -11,8 +11,7 @@ from waitr_warp import checks as C
 from waitr_warp.errors import InputError
 
 
-def run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console,
-              hlp_options=None):
+def run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goal_tolerance, quiet, console, hlp_options=None):
     """Validate the options, run the trial, print the result (and write JSON with ``--json``)."""
     from .rrt import RrtOptions
     from .run import GOAL_TOLERANCE, run_trial
@@ -35,23 +34,45 @@ def run_armtd(scenario, hlp, device, json_out, max_iterations, max_failures, goa
 
     def log(i, res):
         if not quiet:
-            console.print(escape(f"iter {i:3d}  {res.status:10s} {1e3 * res.times.get('total', 0):7.1f} ms  "
-                                 f"active {res.n_active:4d}/{res.n_rows}  {res.reason}"))
+            console.print(
+                escape(
+                    f"iter {i:3d}  {res.status:10s} {1e3 * res.times.get('total', 0):7.1f} ms  "
+                    f"active {res.n_active:4d}/{res.n_rows}  {res.reason}"
+                )
+            )
 
     r = run_trial(scene, hlp=hlp, max_iterations=mi, max_failures=mf, goal_tolerance=tol, log=log, hlp_options=opts)
     t = Table(title=escape(f"{scene.name}: armtd+{hlp} on cpu (kinematic tracking, MuJoCo playback)"))
     t.add_column("field")
     t.add_column("value")
     pt = r["planning_time_s"]
-    for a, b in (("outcome", r["outcome"]), ("iterations", r["iterations"]), ("braking iterations", r["braking_iterations"]),
-                 ("violations", ", ".join(f"{v['kind']}@{v['time']:.2f}s" for v in r["violations"]) or "none"),
-                 ("solve time mean/median/max [ms]", "/".join(f"{1e3 * pt[k]:.1f}" for k in ("mean", "median", "max"))),
-                 ("normalized path distance", r["normalized_path_distance"]), ("goal distance [rad]", f"{r['goal_distance_rad']:.3f}"),
-                 ("max |torque| / effort (inverse dynamics)", f"{r['max_torque_ratio']:.2f}"),
-                 *((("RRT path", (f"found: {len(r['hlp_info']['path'])} points, {r['hlp_info']['length_rad']:.2f} rad, "
-                                  if r["hlp_info"]["found"] else "NOT found (straight line used), ")
-                     + f"{r['hlp_info']['samples']} samples, {r['hlp_info']['time_s']:.1f} s"),) if hlp == "rrt" else ()),
-                 ("stop reason", r["stop_reason"] or "-"), ("wall time [s]", f"{r['wall_time_s']:.1f}")):
+    for a, b in (
+        ("outcome", r["outcome"]),
+        ("iterations", r["iterations"]),
+        ("braking iterations", r["braking_iterations"]),
+        ("violations", ", ".join(f"{v['kind']}@{v['time']:.2f}s" for v in r["violations"]) or "none"),
+        ("solve time mean/median/max [ms]", "/".join(f"{1e3 * pt[k]:.1f}" for k in ("mean", "median", "max"))),
+        ("normalized path distance", r["normalized_path_distance"]),
+        ("goal distance [rad]", f"{r['goal_distance_rad']:.3f}"),
+        ("max |torque| / effort (inverse dynamics)", f"{r['max_torque_ratio']:.2f}"),
+        *(
+            (
+                (
+                    "RRT path",
+                    (
+                        f"found: {len(r['hlp_info']['path'])} points, {r['hlp_info']['length_rad']:.2f} rad, "
+                        if r["hlp_info"]["found"]
+                        else "NOT found (straight line used), "
+                    )
+                    + f"{r['hlp_info']['samples']} samples, {r['hlp_info']['time_s']:.1f} s",
+                ),
+            )
+            if hlp == "rrt"
+            else ()
+        ),
+        ("stop reason", r["stop_reason"] or "-"),
+        ("wall time [s]", f"{r['wall_time_s']:.1f}"),
+    ):
         t.add_row(escape(a), escape(str(b)))
     console.print(t)
     if json_out is not None:

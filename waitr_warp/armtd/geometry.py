@@ -82,7 +82,9 @@ def sat_overlap(t, R, ha, hb, eps: float = 1e-9) -> np.ndarray:
     return ~sep
 
 
-def config_checks(arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def config_checks(
+    arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """(collides (N,), self_intersects (N,)) of configurations Q (N, n_q) [rad] against box obstacles
     [(center, size)] [m], with the prisms (which contain ARMTD's cylinders).
 
@@ -103,8 +105,12 @@ def config_checks(arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octago
         oh = 0.5 * np.array([o[1] for o in obstacles], float) + margin
         pair_hit = np.ones((Q.shape[0], len(volumes), len(obstacles)), bool)
         for c, A, h in boxes:  # each box (axis-aligned) is box a; the prism is box b
-            pair_hit &= sat_overlap(c[:, :, None] - oc[None, None], A[:, :, None], oh[None, None],
-                                    np.broadcast_to(h[:, None], (len(volumes), len(obstacles), 3)))
+            pair_hit &= sat_overlap(
+                c[:, :, None] - oc[None, None],
+                A[:, :, None],
+                oh[None, None],
+                np.broadcast_to(h[:, None], (len(volumes), len(obstacles), 3)),
+            )
         hit = pair_hit.any((-1, -2))
     selfx = np.zeros(Q.shape[0], bool)
     for a, b in pairs:
@@ -112,7 +118,11 @@ def config_checks(arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octago
         for ca, Aa, ha in boxes:
             for cb, Ab, hb in boxes:
                 AaT = np.swapaxes(Aa[:, a], -1, -2)
-                both &= sat_overlap(np.einsum("nij,nj->ni", AaT, cb[:, b] - ca[:, a]), AaT @ Ab[:, b],
-                                    np.broadcast_to(ha[a] + 2.0 * margin, (Q.shape[0], 3)), np.broadcast_to(hb[b], (Q.shape[0], 3)))
+                both &= sat_overlap(
+                    np.einsum("nij,nj->ni", AaT, cb[:, b] - ca[:, a]),
+                    AaT @ Ab[:, b],
+                    np.broadcast_to(ha[a] + 2.0 * margin, (Q.shape[0], 3)),
+                    np.broadcast_to(hb[b], (Q.shape[0], 3)),
+                )
         selfx |= both
     return hit, selfx

@@ -15,18 +15,18 @@ import math
 import os
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
-from waitr_warp.reachability import collision as col
-from waitr_warp.reachability import reach as R
 from waitr_warp.errors import InputError
 from waitr_warp.kernels import armtd as karmtd
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.robot import DATA, ExtendedArm, load_arm
+from waitr_warp.reachability import collision as col
+from waitr_warp.reachability import reach as R
 
 FETCH = DATA / "fetch.toml"
 #: the radius [m] of ARMTD's link cylinders in ``data/fetch.toml`` (the paper's Sec. V-A value)
@@ -67,6 +67,8 @@ def _fetch_arm(link_radius: float, cache_dir: str | None) -> ExtendedArm:
         tmp.write_text(text)
         tmp.replace(out)
     return load_arm(out)
+
+
 #: half-space rows of a self-intersection pair: 2 x C(9, 2)
 SELF_ROWS = 72
 
@@ -240,19 +242,37 @@ def make_model(arm: ExtendedArm | None = None, settings: ArmtdSettings | None = 
     vols, pairs = load_volumes(arm)
     mids, gens = zip(*(v.prism() for v in vols))
     rm = R.ReachModel(
-        arm=arm, rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
+        arm=arm,
+        rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
         pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
-        kr=wp.zeros((1, arm.n_q), dtype=wp.float64, device=device), t_f=float(s.t_final), eps_p=0.0, eps_v=0.0,
-        k_r=0.0, vol_frame=wp.array(np.array([v.frame for v in vols], np.int32), dtype=wp.int32, device=device),
+        kr=wp.zeros((1, arm.n_q), dtype=wp.float64, device=device),
+        t_f=float(s.t_final),
+        eps_p=0.0,
+        eps_v=0.0,
+        k_r=0.0,
+        vol_frame=wp.array(np.array([v.frame for v in vols], np.int32), dtype=wp.int32, device=device),
         vol_mid=wp.array(np.array(mids), dtype=wp.vec3d, device=device),
-        vol_gen=wp.array(np.array(gens), dtype=wp.mat33d, device=device), vol_ball=np.zeros(len(vols)),
-        vol_names=[v.name for v in vols], taylor_order=int(s.taylor_order), device=device)
+        vol_gen=wp.array(np.array(gens), dtype=wp.mat33d, device=device),
+        vol_ball=np.zeros(len(vols)),
+        vol_names=[v.name for v in vols],
+        taylor_order=int(s.taylor_order),
+        device=device,
+    )
     pa = np.array([p[0] for p in pairs] or [0], np.int32)[: len(pairs)]
     pb = np.array([p[1] for p in pairs] or [0], np.int32)[: len(pairs)]
-    return ArmtdModel(arm=arm, settings=s, volumes=vols, pairs=np.array(pairs, int).reshape(-1, 2), reach=rm,
-                      pair_a=wp.array(pa, dtype=wp.int32, device=device), pair_b=wp.array(pb, dtype=wp.int32, device=device),
-                      q_lo=np.asarray(arm.lower, float), q_hi=np.asarray(arm.upper, float),
-                      qd_lim=np.full(arm.n_q, float(s.qd_lim)), diff_slot=int(L.VOLC) + len(vols))
+    return ArmtdModel(
+        arm=arm,
+        settings=s,
+        volumes=vols,
+        pairs=np.array(pairs, int).reshape(-1, 2),
+        reach=rm,
+        pair_a=wp.array(pa, dtype=wp.int32, device=device),
+        pair_b=wp.array(pb, dtype=wp.int32, device=device),
+        q_lo=np.asarray(arm.lower, float),
+        q_hi=np.asarray(arm.upper, float),
+        qd_lim=np.full(arm.n_q, float(s.qd_lim)),
+        diff_slot=int(L.VOLC) + len(vols),
+    )
 
 
 @dataclass
@@ -291,14 +311,23 @@ def _self_data(m: ArmtdModel, n_t: int, nworld: int) -> col.CollisionData:
     shape = (nworld * n_t, n_p, 1)
     z3 = wp.zeros((nworld, 1), dtype=wp.vec3d, device=dev)
     return col.CollisionData(
-        n_t=n_t, n_v=n_p, n_o=1, max_rows=SELF_ROWS, obs_c=z3, obs_h=z3,
+        n_t=n_t,
+        n_v=n_p,
+        n_o=1,
+        max_rows=SELF_ROWS,
+        obs_c=z3,
+        obs_h=z3,
         ball=wp.zeros(n_p, dtype=wp.float64, device=dev),
         A=wp.zeros(shape + (SELF_ROWS,), dtype=wp.vec3d, device=dev),
         b=wp.zeros(shape + (SELF_ROWS,), dtype=wp.float64, device=dev),
-        n_rows=wp.zeros(shape, dtype=wp.int32, device=dev), need=wp.zeros(shape, dtype=wp.int32, device=dev),
-        active=wp.zeros(shape, dtype=wp.int32, device=dev), aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev),
-        nworld=nworld, obs_n=wp.ones(nworld, dtype=wp.int32, device=dev),
-        obs_count=np.full(nworld, 1 if len(m.pairs) else 0, np.int32))
+        n_rows=wp.zeros(shape, dtype=wp.int32, device=dev),
+        need=wp.zeros(shape, dtype=wp.int32, device=dev),
+        active=wp.zeros(shape, dtype=wp.int32, device=dev),
+        aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev),
+        nworld=nworld,
+        obs_n=wp.ones(nworld, dtype=wp.int32, device=dev),
+        obs_count=np.full(nworld, 1 if len(m.pairs) else 0, np.int32),
+    )
 
 
 def make_data(m: ArmtdModel, obstacles, nworld: int = 1, max_obstacles: int | None = None) -> ArmtdData:
@@ -307,10 +336,17 @@ def make_data(m: ArmtdModel, obstacles, nworld: int = 1, max_obstacles: int | No
     n_t = m.settings.n_intervals
     rd = R.make_data(m.reach, n_t=n_t, nmono=m.settings.nmono, n_slots=m.n_slots, nworld=nworld)
     z = np.zeros((nworld, m.n_q))
-    d = ArmtdData(rd=rd, nworld=nworld, q0=z.copy(), qd0=z.copy(), ca=z.copy(), dka=z.copy(),
-                  ca_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
-                  dka_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
-                  res=wp.zeros((nworld * n_t, len(m.volumes)), dtype=wp.vec3d, device=m.device))
+    d = ArmtdData(
+        rd=rd,
+        nworld=nworld,
+        q0=z.copy(),
+        qd0=z.copy(),
+        ca=z.copy(),
+        dka=z.copy(),
+        ca_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
+        dka_dev=wp.zeros((nworld, m.n_q), dtype=wp.float64, device=m.device),
+        res=wp.zeros((nworld * n_t, len(m.volumes)), dtype=wp.vec3d, device=m.device),
+    )
     d.cd = col.make_collision_data(m.reach, rd, obstacles, max_obstacles=max_obstacles)
     d.sd = _self_data(m, n_t, nworld)
     return d
@@ -343,16 +379,24 @@ def reach(m: ArmtdModel, d: ArmtdData, q0, qd0, times: dict | None = None, half_
     set_state(m, d, q0, qd0)
     rd, s = d.rd, m.settings
     rd.arena.flags.zero_()
-    wp.launch(karmtd.armtd_trajectory_pz, dim=(d.nworld, rd.n_t), device=m.device,
-              inputs=[float(s.t_plan), float(s.t_final), int(s.taylor_order), rd.q0, rd.qd0, d.ca_dev, d.dka_dev],
-              outputs=[rd.arena])
+    wp.launch(
+        karmtd.armtd_trajectory_pz,
+        dim=(d.nworld, rd.n_t),
+        device=m.device,
+        inputs=[float(s.t_plan), float(s.t_final), int(s.taylor_order), rd.q0, rd.qd0, d.ca_dev, d.dka_dev],
+        outputs=[rd.arena],
+    )
     R.fk(m.reach, rd)
     R.volumes(m.reach, rd, m.gen_slot, d.res)
     if len(m.pairs):
         sd = d.sd
-        wp.launch(karmtd.build_self, dim=(d.nworld, rd.n_t), device=m.device,
-                  inputs=[m.pair_a, m.pair_b, rd.n_t, int(L.VOLC), m.diff_slot, rd.vol_gen, rd.vol_box],
-                  outputs=[rd.arena, sd.A, sd.b, sd.n_rows, sd.need, sd.active])
+        wp.launch(
+            karmtd.build_self,
+            dim=(d.nworld, rd.n_t),
+            device=m.device,
+            inputs=[m.pair_a, m.pair_b, rd.n_t, int(L.VOLC), m.diff_slot, rd.vol_gen, rd.vol_box],
+            outputs=[rd.arena, sd.A, sd.b, sd.n_rows, sd.need, sd.active],
+        )
     t1 = time.perf_counter()
     col.build(m.reach, rd, d.cd, far_rows=(not s.sliced) if half_spaces is None else bool(half_spaces))
     if times is not None:
@@ -386,10 +430,29 @@ class SlicedObstacleSlicer:
 
     def _record(self, mode: int):
         d, cd = self.d, self.d.cd
-        return wp.launch(karmtd.slice_obstacles_sliced, dim=self.n, device=self.m.device, record_cmd=True,
-                         inputs=[d.n_t, cd.n_v, cd.n_o, int(L.VOLC), self.m.gen_slot, d.rd.arena, d.res, cd.obs_c,
-                                 cd.obs_h, self.x, self.rows, mode, self.fixed, self.use_fixed],
-                         outputs=[self.val, self.jac, self.cand])
+        return wp.launch(
+            karmtd.slice_obstacles_sliced,
+            dim=self.n,
+            device=self.m.device,
+            record_cmd=True,
+            inputs=[
+                d.n_t,
+                cd.n_v,
+                cd.n_o,
+                int(L.VOLC),
+                self.m.gen_slot,
+                d.rd.arena,
+                d.res,
+                cd.obs_c,
+                cd.obs_h,
+                self.x,
+                self.rows,
+                mode,
+                self.fixed,
+                self.use_fixed,
+            ],
+            outputs=[self.val, self.jac, self.cand],
+        )
 
     def candidates(self) -> np.ndarray:
         """(n,) int: the candidate normal of each row's last value (a * 16 + b, ``kernels.armtd``)."""
@@ -459,6 +522,11 @@ class SlicedSelfSlicer(SlicedObstacleSlicer):
 
     def _record(self, mode: int):
         m, d = self.m, self.d
-        return wp.launch(karmtd.slice_self_sliced, dim=self.n, device=m.device, record_cmd=True,
-                         inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x,
-                                 self.rows, mode], outputs=[self.val, self.jac])
+        return wp.launch(
+            karmtd.slice_self_sliced,
+            dim=self.n,
+            device=m.device,
+            record_cmd=True,
+            inputs=[m.pair_a, m.pair_b, int(L.VOLC), m.gen_slot, d.n_t, d.rd.arena, d.res, self.x, self.rows, mode],
+            outputs=[self.val, self.jac],
+        )

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import time
 
+import cyipopt
 import numpy as np
 
-from waitr_warp.reachability import collision as col
-import cyipopt
-
 from waitr_warp.planning.nlp import IPOPT_TIME_LIMIT, NLP, PlanResult
+from waitr_warp.reachability import collision as col
+
 from . import model as M
 from .trajectory import LimitRows, final_affine
 
@@ -112,13 +112,30 @@ class ArmtdPlanner:
         ``bench_armtd.py --compare`` runs both.)
     """
 
-    def __init__(self, obstacles, arm=None, settings: M.ArmtdSettings | None = None, device: str = "cpu",
-                 nworld: int = 1, margin: float = col.MARGIN, max_obstacles: int | None = None,
-                 hessian: str = "cost", select_pad: float | None = 0.03, select_rounds: int = 4,
-                 lazy: bool = True, ipopt_tol: float = 1e-4, half_spaces: bool | None = None,
-                 acceptable: bool = True, fixed_normals: bool = True, fallback: bool = True,
-                 restarts: int = 32, stall_iters: int = 10, stall_first: bool = True,
-                 ipopt_options: dict | None = None, shortcut: bool = True):
+    def __init__(
+        self,
+        obstacles,
+        arm=None,
+        settings: M.ArmtdSettings | None = None,
+        device: str = "cpu",
+        nworld: int = 1,
+        margin: float = col.MARGIN,
+        max_obstacles: int | None = None,
+        hessian: str = "cost",
+        select_pad: float | None = 0.03,
+        select_rounds: int = 4,
+        lazy: bool = True,
+        ipopt_tol: float = 1e-4,
+        half_spaces: bool | None = None,
+        acceptable: bool = True,
+        fixed_normals: bool = True,
+        fallback: bool = True,
+        restarts: int = 32,
+        stall_iters: int = 10,
+        stall_first: bool = True,
+        ipopt_options: dict | None = None,
+        shortcut: bool = True,
+    ):
         self.m = M.make_model(arm, settings, device=device)
         self.nworld = nworld
         self.d = M.make_data(self.m, obstacles, nworld=nworld, max_obstacles=max_obstacles)
@@ -144,8 +161,13 @@ class ArmtdPlanner:
         self.all_col = col.all_rows(self.d.cd)
         self.all_self = col.all_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
         # re-check slicers over every row of each world (fixed for the planner's life)
-        self._rc = [self._slicers(_world_rows(self.all_col, w, self.d.cd.pairs_per_world),
-                                  _world_rows(self.all_self, w, self.d.sd.pairs_per_world)) for w in range(nworld)]
+        self._rc = [
+            self._slicers(
+                _world_rows(self.all_col, w, self.d.cd.pairs_per_world),
+                _world_rows(self.all_self, w, self.d.sd.pairs_per_world),
+            )
+            for w in range(nworld)
+        ]
 
     def warmup(self, q0):
         """Load (compile on a cache miss) every kernel once, outside any time budget."""
@@ -188,15 +210,16 @@ class ArmtdPlanner:
         rows = _world_rows(self.all_col, w, cd.pairs_per_world)
         _, cs, ss = self._rc[w]
         # signs(): the kernel stops at the first certifying normal (same h <= 0 decisions as values())
-        val = (lambda sl, y: sl.signs(y) if hasattr(sl, "signs") else _values(sl, y)) if self.lazy else (
-            lambda sl, y: sl(y)[0])
+        val = (lambda sl, y: sl.signs(y) if hasattr(sl, "signs") else _values(sl, y)) if self.lazy else (lambda sl, y: sl(y)[0])
         if cs.n:
             h = val(cs, x)
             if not h.max() <= 0.0:
                 i = int(np.argmax(h))
                 t, vol, o = cd.unflatten(np.array([rows[i]]))
-                return False, (f"collision of {self.m.volumes[int(vol[0])].name} with obstacle {int(o[0])} in "
-                               f"interval {int(t[0])} (h = {h[i]:.3g})")
+                return False, (
+                    f"collision of {self.m.volumes[int(vol[0])].name} with obstacle {int(o[0])} in "
+                    f"interval {int(t[0])} (h = {h[i]:.3g})"
+                )
         if ss is not None and ss.n:
             h = val(ss, x)
             if not h.max() <= 0.0:
@@ -218,8 +241,15 @@ class ArmtdPlanner:
         M.reach(self.m, self.d, q0, qd0, times=tr, half_spaces=self.half_spaces)
         flags = self.d.rd.arena.flags.numpy()
         if np.any(flags[:, 1]):
-            return [PlanResult(k=None, status="capacity", reason="PZ scratch overflow: arena capacity exceeded",
-                               times={"total": time.perf_counter() - t_start}) for _ in range(nw)]
+            return [
+                PlanResult(
+                    k=None,
+                    status="capacity",
+                    reason="PZ scratch overflow: arena capacity exceeded",
+                    times={"total": time.perf_counter() - t_start},
+                )
+                for _ in range(nw)
+            ]
         t1 = time.perf_counter()
         col_rows = col.active_rows(self.d.cd)
         self_rows = col.active_rows(self.d.sd) if len(self.m.pairs) else np.zeros(0, np.int32)
@@ -235,9 +265,14 @@ class ArmtdPlanner:
             f0, f1 = final_affine(self.d.q0[w], self.d.qd0[w], self.d.ca[w], self.d.dka[w], s.t_plan, s.t_final)
             ki = None if k_init is None else np.asarray(k_init, float).reshape(nw, n)[w]
             x0 = np.zeros(n) if ki is None else np.clip(ki, -1.0, 1.0)
-            res = PlanResult(k=None, status="infeasible", n_active=lim.n + len(cr) + len(sr),
-                             n_rows=lim.n + len(_world_rows(self.all_col, w, self.d.cd.pairs_per_world))
-                             + len(_world_rows(self.all_self, w, self.d.sd.pairs_per_world)))
+            res = PlanResult(
+                k=None,
+                status="infeasible",
+                n_active=lim.n + len(cr) + len(sr),
+                n_rows=lim.n
+                + len(_world_rows(self.all_col, w, self.d.cd.pairs_per_world))
+                + len(_world_rows(self.all_self, w, self.d.sd.pairs_per_world)),
+            )
             full, _, _ = self._slicers(cr, sr)
             keep_c, keep_s = self._select(cr, sr, full, x0)
             t_sel = time.perf_counter() - tw
@@ -269,21 +304,49 @@ class ArmtdPlanner:
                 n_work = n_con
                 remaining = self.time_limit - (time.perf_counter() - t_start)
                 if remaining <= 0.01:
-                    res.status, res.reason = "timeout", ("time limit: the reachable sets took the whole budget"
-                                                         if rounds == 1 else f"time limit: before IPOPT round {rounds}")
+                    res.status, res.reason = (
+                        "timeout",
+                        (
+                            "time limit: the reachable sets took the whole budget"
+                            if rounds == 1
+                            else f"time limit: before IPOPT round {rounds}"
+                        ),
+                    )
                     x = None
                     spare = []
                     break
-                x = _solve(nlp, res, n, n_con, x0, remaining, self.margin, self.hessian, self.lazy, self.ipopt_tol,
-                           self.acceptable, self.stall_iters, self.ipopt_options, self.shortcut)
+                x = _solve(
+                    nlp,
+                    res,
+                    n,
+                    n_con,
+                    x0,
+                    remaining,
+                    self.margin,
+                    self.hessian,
+                    self.lazy,
+                    self.ipopt_tol,
+                    self.acceptable,
+                    self.stall_iters,
+                    self.ipopt_options,
+                    self.shortcut,
+                )
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
                 if self.fallback and getattr(nlp, "best_x", None) is not None:
                     spare.append((nlp.best_cost, nlp.best_x))
-                if (self.restarts and not restarted and x is not None
-                        and getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED
-                        and not (self.stall_first and nlp.ipopt_code == IPOPT_USER_STOP and spare
-                                 and checked(min(spare, key=lambda p: p[0])[1])[0])):
+                if (
+                    self.restarts
+                    and not restarted
+                    and x is not None
+                    and getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED
+                    and not (
+                        self.stall_first
+                        and nlp.ipopt_code == IPOPT_USER_STOP
+                        and spare
+                        and checked(min(spare, key=lambda p: p[0])[1])[0]
+                    )
+                ):
                     # IPOPT stalled: one more solve from the lowest-cost start among random points of
                     # K (and the best point it visited) whose working-set rows all hold
                     restarted = True
@@ -291,17 +354,34 @@ class ArmtdPlanner:
                     remaining = self.time_limit - (time.perf_counter() - t_start)
                     if xs is not None and remaining > 0.01:
                         nlp = NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
-                        x = _solve(nlp, res, n, n_con, xs, remaining, self.margin, self.hessian, self.lazy,
-                                   self.ipopt_tol, self.acceptable, self.stall_iters, self.ipopt_options,
-                                   self.shortcut)
+                        x = _solve(
+                            nlp,
+                            res,
+                            n,
+                            n_con,
+                            xs,
+                            remaining,
+                            self.margin,
+                            self.hessian,
+                            self.lazy,
+                            self.ipopt_tol,
+                            self.acceptable,
+                            self.stall_iters,
+                            self.ipopt_options,
+                            self.shortcut,
+                        )
                         t_cb += nlp.t_callbacks
                         n_eval += nlp.n_eval
                         if self.fallback and getattr(nlp, "best_x", None) is not None:
                             spare.append((nlp.best_cost, nlp.best_x))
                 # a sub-problem IPOPT did not solve (infeasible, iteration cap) is not re-solved with
                 # more rows: the re-check decides on its point
-                if (x is None or self.select_pad is None or rounds >= self.select_rounds
-                        or getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED):
+                if (
+                    x is None
+                    or self.select_pad is None
+                    or rounds >= self.select_rounds
+                    or getattr(nlp, "ipopt_code", 0) not in IPOPT_SOLVED
+                ):
                     break
                 # rows left out of the working set that the solution comes close to: add and re-solve
                 x = np.clip(x, -1.0, 1.0)
@@ -317,8 +397,7 @@ class ArmtdPlanner:
                 x = np.clip(x, -1.0, 1.0)
                 tried.append(x)
             # IPOPT's point first, then the best row-feasible point it visited (lowest cost first)
-            tried += [xs for _, xs in sorted(spare, key=lambda p: p[0])[:2]
-                      if not any(np.array_equal(xs, y) for y in tried)]
+            tried += [xs for _, xs in sorted(spare, key=lambda p: p[0])[:2] if not any(np.array_equal(xs, y) for y in tried)]
             if self.stall_first and getattr(nlp, "ipopt_code", 0) == IPOPT_USER_STOP and len(tried) > 1:
                 # a stall stop: IPOPT's current iterate did not improve on the best visited point
                 tried = tried[1:] + tried[:1]
@@ -338,10 +417,16 @@ class ArmtdPlanner:
                 if tried:
                     res.reason = why
             res.iterations = n_eval
-            res.times = {"reach": t_sets, "sets": tr.get("sets", 0.0), "screen": tr.get("screen", 0.0) + t_rows + t_sel,
-                         "ipopt": t4 - t3, "callbacks": t_cb, "recheck": time.perf_counter() - t4,
-                         "rounds": rounds,
-                         "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start}
+            res.times = {
+                "reach": t_sets,
+                "sets": tr.get("sets", 0.0),
+                "screen": tr.get("screen", 0.0) + t_rows + t_sel,
+                "ipopt": t4 - t3,
+                "callbacks": t_cb,
+                "recheck": time.perf_counter() - t4,
+                "rounds": rounds,
+                "total": t_sets + (time.perf_counter() - tw) if nw > 1 else time.perf_counter() - t_start,
+            }
             out.append(res)
         return out
 
@@ -387,21 +472,22 @@ class ArmtdPlanner:
         v, J = full(x0)
         reach_max = v - J @ x0 + np.abs(J).sum(axis=1)
         keep = (reach_max > -self.margin - self.select_pad) & self._local_max(cr, sr, v)
-        return keep[: len(cr)], keep[len(cr):]
+        return keep[: len(cr)], keep[len(cr) :]
 
     def _near(self, cr, sr, full, kc, ks, x):
         """Masks of the rows outside the working set to add after a solve at x: every row above
         -margin (IPOPT's bound) and the interval-wise local maxima above -margin - select_pad."""
         v = full.values(x)
         add = (v > -self.margin) | ((v > -self.margin - self.select_pad) & self._local_max(cr, sr, v))
-        return add[: len(cr)] & ~kc, add[len(cr):] & ~ks
+        return add[: len(cr)] & ~kc, add[len(cr) :] & ~ks
 
     def _local_max(self, cr, sr, v):
         """(len(cr) + len(sr),) bool: the row's value is >= those of the same pair's rows in the two
         neighbouring intervals (rows not in cr/sr count as -inf)."""
         cd, sd = self.d.cd, self.d.sd
-        return np.concatenate([_interval_local_max(cr, v[: len(cr)], cd.n_v * cd.n_o),
-                               _interval_local_max(sr, v[len(cr):], sd.n_v * sd.n_o)])
+        return np.concatenate(
+            [_interval_local_max(cr, v[: len(cr)], cd.n_v * cd.n_o), _interval_local_max(sr, v[len(cr) :], sd.n_v * sd.n_o)]
+        )
 
 
 def _interval_local_max(rows, v, period: int) -> np.ndarray:
@@ -455,8 +541,7 @@ class _LazyNLP(NLP):
         if self._xv is not None and np.array_equal(x, self._xv):
             return self._vv
         t0 = time.perf_counter()
-        parts = [p(x)[0] if not hasattr(p, "values") else p.values(x)
-                 for p in (self.con, self.col) if p is not None and p.n]
+        parts = [p(x)[0] if not hasattr(p, "values") else p.values(x) for p in (self.con, self.col) if p is not None and p.n]
         self._vv = np.concatenate(parts) if parts else np.zeros(0)
         self._xv = np.array(x, copy=True)
         self._track(x, self._vv)
@@ -488,7 +573,7 @@ class _CostHessianNLP(_LazyNLP):
         return np.arange(n), np.arange(n)
 
     def hessian(self, x, lagrange, obj_factor):
-        return 2.0 * obj_factor * self.g ** 2 + 1e-9
+        return 2.0 * obj_factor * self.g**2 + 1e-9
 
 
 #: tol is ArmtdPlanner(ipopt_tol=1e-4) (was 1e-6): the cost is in rad^2 and a plan's acceptance is the
@@ -502,46 +587,76 @@ class _EagerCostHessianNLP(NLP):
 
 #: IPOPT's acceptable-level stop for ArmtdPlanner(acceptable=True): feasibility kept at 1e-8, the
 #: objective's relative change < 1e-4 over 4 iterates, complementarity < 1e-2, no dual-infeasibility test
-ACCEPTABLE = (("acceptable_iter", 4), ("acceptable_tol", 1e10), ("acceptable_dual_inf_tol", 1e10),
-              ("acceptable_constr_viol_tol", 1e-8), ("acceptable_compl_inf_tol", 1e-2),
-              ("acceptable_obj_change_tol", 1e-4))
+ACCEPTABLE = (
+    ("acceptable_iter", 4),
+    ("acceptable_tol", 1e10),
+    ("acceptable_dual_inf_tol", 1e10),
+    ("acceptable_constr_viol_tol", 1e-8),
+    ("acceptable_compl_inf_tol", 1e-2),
+    ("acceptable_obj_change_tol", 1e-4),
+)
 #: IPOPT statuses of a solved problem (Solve_Succeeded, Solved_To_Acceptable_Level)
 IPOPT_SOLVED = (0, 1)
 #: IPOPT's User_Requested_Stop (the stall stop of ``_LazyNLP.intermediate``)
 IPOPT_USER_STOP = 5
-OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_iter", 60),
-           ("mu_strategy", "adaptive"))
+OPTIONS = (("print_level", 0), ("sb", "yes"), ("constr_viol_tol", 1e-8), ("max_iter", 60), ("mu_strategy", "adaptive"))
 
 
-def _solve(nlp, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str,
-           lazy: bool = True, tol: float = 1e-4, acceptable: bool = True, stall_iters: int = 0, extra=(),
-           shortcut: bool = False):
+def _solve(
+    nlp,
+    res: PlanResult,
+    n: int,
+    n_con: int,
+    k_init,
+    remaining: float,
+    margin: float,
+    hessian: str,
+    lazy: bool = True,
+    tol: float = 1e-4,
+    acceptable: bool = True,
+    stall_iters: int = 0,
+    extra=(),
+    shortcut: bool = False,
+):
     """IPOPT on ``nlp`` from k_init (or 0), bounds x in [-1, 1]; fills res and returns x (None on error
     or when IPOPT's wall-time limit cut it off). With no rows the separable minimiser, clipped."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
     if not n_con:
-        den = nlp.g ** 2
+        den = nlp.g**2
         x = np.clip(np.divide(nlp.g * (nlp.wp - nlp.q0), den, out=np.zeros(n), where=den > 0), -1, 1)
         res.ipopt_status, res.cost = "no active constraints", nlp.objective(x)
         return x
-    nlp.__class__ = {(True, True): _CostHessianNLP, (True, False): _EagerCostHessianNLP,
-                     (False, True): _LazyNLP, (False, False): NLP}[(hessian == "cost", lazy)]
+    nlp.__class__ = {
+        (True, True): _CostHessianNLP,
+        (True, False): _EagerCostHessianNLP,
+        (False, True): _LazyNLP,
+        (False, False): NLP,
+    }[(hessian == "cost", lazy)]
     if lazy:
         nlp.stall_iters = int(stall_iters)
         nlp.track_margin = 0.0  # the re-check's bound (IPOPT's is -margin): a start on it still counts
     if shortcut:
         # the cost is a separable convex quadratic, so its minimiser over [-1, 1]^n is the clipped
         # per-joint one; when every row IPOPT would see holds there it is the NLP's optimum
-        den = nlp.g ** 2
+        den = nlp.g**2
         xs = np.clip(np.divide(nlp.g * (nlp.wp - nlp.q0), den, out=np.zeros(n), where=den > 0), -1, 1)
         if nlp.constraints(xs).max() <= -margin:
             nlp.ipopt_code = 0
             res.ipopt_status, res.cost = "separable minimiser feasible (IPOPT not run)", nlp.objective(xs)
             return xs
-    prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
-                           cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
-    opts = OPTIONS + (ACCEPTABLE if acceptable else ()) + (("tol", float(tol)), ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
-                      ("max_wall_time", float(max(remaining - 0.02, 0.01)))) + tuple(extra)
+    prob = cyipopt.Problem(
+        n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n), cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin)
+    )
+    opts = (
+        OPTIONS
+        + (ACCEPTABLE if acceptable else ())
+        + (
+            ("tol", float(tol)),
+            ("hessian_approximation", "exact" if hessian == "cost" else "limited-memory"),
+            ("max_wall_time", float(max(remaining - 0.02, 0.01))),
+        )
+        + tuple(extra)
+    )
     for key, val in opts:
         prob.add_option(key, val)
     try:

@@ -29,6 +29,7 @@ import numpy as np
 
 from waitr_warp.errors import InputError
 from waitr_warp.model.joint_space import wrap_diff
+
 from .geometry import CLEARANCE, config_checks
 
 
@@ -55,8 +56,15 @@ class RrtOptions:
     lookahead: float = 0.6
     planned: int = 6
 
-    _RANGES = {"seed": (0, 2**63 - 1), "step": (1e-3, math.pi), "margin": (0.0, 0.2), "max_samples": (1, 10**7),
-               "shortcut": (0, 10**6), "lookahead": (1e-3, 10.0), "planned": (1, 64)}
+    _RANGES = {
+        "seed": (0, 2**63 - 1),
+        "step": (1e-3, math.pi),
+        "margin": (0.0, 0.2),
+        "max_samples": (1, 10**7),
+        "shortcut": (0, 10**6),
+        "lookahead": (1e-3, 10.0),
+        "planned": (1, 64),
+    }
 
     @classmethod
     def parse(cls, text: str | None, src: str = "<cli>", field: str = "--hlp-options") -> "RrtOptions":
@@ -89,7 +97,9 @@ class RrtOptions:
             out[f.name] = int(x) if integer else x
         unknown = set(d) - {f.name for f in fields(cls)}
         if unknown:
-            raise InputError(src, field, sorted(unknown)[0], f"unknown option (known: {', '.join(f.name for f in fields(cls))})")
+            raise InputError(
+                src, field, sorted(unknown)[0], f"unknown option (known: {', '.join(f.name for f in fields(cls))})"
+            )
         return cls(**out)
 
 
@@ -102,7 +112,7 @@ def lever_arms(arm, volumes) -> np.ndarray:
         mid, G = v.prism()
         far = np.linalg.norm(mid) + np.linalg.norm(np.linalg.norm(G, axis=0))  # |mid| + half diagonal
         for j in range(v.frame + 1):
-            r[j] = max(r[j], link[j + 1: v.frame + 1].sum() + far)
+            r[j] = max(r[j], link[j + 1 : v.frame + 1].sum() + far)
     return r
 
 
@@ -138,7 +148,7 @@ class ConfigChecker:
         n = self.n_samples(d)
         order = _coarse_first(n)  # sample indices 1..n
         for i in range(0, n, chunk):
-            t = order[i:i + chunk] / n
+            t = order[i : i + chunk] / n
             if not self.free(qa + t[:, None] * d).all():
                 return False
         return True
@@ -229,14 +239,22 @@ class RrtPlanner:
         start, goal = np.asarray(start, float), np.asarray(goal, float)
         for name, q in (("start", start), ("goal", goal)):
             if not self.check.free(q)[0]:
-                raise InputError("<scene>", name, [round(float(x), 4) for x in q],
-                                 f"not clear of the obstacles/self-intersection by margin {self.opt.margin} m (RRT)")
+                raise InputError(
+                    "<scene>",
+                    name,
+                    [round(float(x), 4) for x in q],
+                    f"not clear of the obstacles/self-intersection by margin {self.opt.margin} m (RRT)",
+                )
         rng = np.random.default_rng(self.opt.seed)
         # the unplanned joints (wrist roll) stay at their start values; a last edge turns them to the goal's
         g0 = self._hold(goal, start)
         if not (self.check.free(g0)[0] and self.check.edge_free(g0, goal)):
-            raise InputError("<scene>", "goal", [round(float(x), 4) for x in goal],
-                             "the unplanned joints cannot turn to their goal values here (RRT planned joints too few)")
+            raise InputError(
+                "<scene>",
+                "goal",
+                [round(float(x), 4) for x in goal],
+                "the unplanned joints cannot turn to their goal values here (RRT planned joints too few)",
+            )
         A, B = _Tree(start, 1024), _Tree(g0, 1024)
         sA, sB = 0.0, 1.0
         path, k = None, 0
@@ -262,9 +280,15 @@ class RrtPlanner:
             path = self._shortcut(self._unwrap(np.array(path)), rng)
             if np.abs(wrap_diff(goal - path[-1], self.cont)).max() > 1e-12:
                 path = self._unwrap(np.concatenate([path, goal[None]]))
-        return {"found": found, "path": path, "samples": k, "checks": self.check.n_checks,
-                "nodes": A.n + B.n, "time_s": time.perf_counter() - t0,
-                "length_rad": float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if found else None}
+        return {
+            "found": found,
+            "path": path,
+            "samples": k,
+            "checks": self.check.n_checks,
+            "nodes": A.n + B.n,
+            "time_s": time.perf_counter() - t0,
+            "length_rad": float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if found else None,
+        }
 
     def _unwrap(self, P):
         """Consecutive configurations joined by shortest angles (the edges that were checked)."""
@@ -286,7 +310,7 @@ class RrtPlanner:
             qa, qb = _at(P, s, a), _at(P, s, b)
             if self.check.free(qa)[0] and self.check.free(qb)[0] and self.check.edge_free(qa, qb):
                 # the checked edge is the shortest-angle one: re-join (shifts later points by 2 pi k)
-                P = self._unwrap(np.concatenate([P[: ia + 1], [qa, qb], P[ib + 1:]]))
+                P = self._unwrap(np.concatenate([P[: ia + 1], [qa, qb], P[ib + 1 :]]))
         keep = [0]  # drop repeated points
         for i in range(1, len(P)):
             if np.linalg.norm(P[i] - P[keep[-1]]) > 1e-9:

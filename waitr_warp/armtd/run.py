@@ -22,6 +22,7 @@ import numpy as np
 
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.mjcf import world_mjcf
+
 from . import trajectory as T
 from .planner import ArmtdPlanner
 
@@ -46,8 +47,9 @@ def _with_self_pairs(xml: str, geoms: list) -> str:
 class Playback:
     """MuJoCo model of the Fetch and the scene's boxes, driven kinematically along plans."""
 
-    def __init__(self, arm, volumes, pairs, obstacles, q0, timestep: float = 0.001, goal=None,
-                 goal_tolerance: float = GOAL_TOLERANCE):
+    def __init__(
+        self, arm, volumes, pairs, obstacles, q0, timestep: float = 0.001, goal=None, goal_tolerance: float = GOAL_TOLERANCE
+    ):
         names = [j.child for j in arm.robot.joints]
         geoms = []  # each ARMTD volume is the cylinders of its frame and the frame before it
         for a, b in pairs:
@@ -83,8 +85,11 @@ class Playback:
             if c.dist < 0.0:
                 g1, g2 = int(c.geom1), int(c.geom2)
                 kind = "collision" if (g1 in self.obst or g2 in self.obst) else "self_intersection"
-                self._event(kind, f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g1)} / "
-                                  f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g2)}, depth {-c.dist:.2e} m")
+                self._event(
+                    kind,
+                    f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g1)} / "
+                    f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g2)}, depth {-c.dist:.2e} m",
+                )
         mujoco.mj_inverse(self.model, d)
         self.max_torque_ratio = max(self.max_torque_ratio, float(np.max(np.abs(d.qfrc_inverse[: self.n_q]) / self.effort)))
         bad = np.flatnonzero((q < self.lo - 1e-9) | (q > self.hi + 1e-9))
@@ -92,8 +97,11 @@ class Playback:
             self._event("joint_limit", f"joint {int(bad[0]) + 1} at {q[bad[0]]:.4f}")
         self.path_length += float(np.linalg.norm(np.asarray(q) - self.q))
         self.q = np.asarray(q, float).copy()
-        if (self.goal is not None and self.goal_time is None
-                and np.abs(wrap_diff(self.q - self.goal, self.cont)).max() <= self.goal_tol):
+        if (
+            self.goal is not None
+            and self.goal_time is None
+            and np.abs(wrap_diff(self.q - self.goal, self.cont)).max() <= self.goal_tol
+        ):
             self.goal_time = self.time
         self.max_speed = max(self.max_speed, float(np.abs(qd).max()))
 
@@ -118,7 +126,8 @@ class Playback:
 
 class StraightLineHLP:
     """Waypoint on the straight joint-space line from q to the goal, ``step`` [rad] ahead of q (in the
-    max norm, or the 2-norm with ``norm="2"``), or the goal itself when it is nearer. goal: (n_q,) [rad]; cont: (n_q,) bool, the continuous joints,
+    max norm, or the 2-norm with ``norm="2"``), or the goal itself when it is nearer. goal: (n_q,) [rad]; cont: (n_q,)
+    bool, the continuous joints,
     on which the line takes the shorter way round (wrapped difference in [-pi, pi))."""
 
     def __init__(self, goal, cont, step: float = SL_STEP, norm: str = "max"):
@@ -136,10 +145,22 @@ class StraightLineHLP:
         return q + (d if n <= self.step else d * (self.step / n))
 
 
-def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_iterations: int = 200,
-              max_failures: int = 5, goal_tolerance: float = GOAL_TOLERANCE, log=None, planner=None,
-              hlp_options=None, warm_start: bool = False, sl_step: float = SL_STEP, sl_norm: str = "max",
-              goal_rule: str = "rest") -> dict:
+def run_trial(
+    scene,
+    hlp: str = "sl",
+    settings=None,
+    device: str = "cpu",
+    max_iterations: int = 200,
+    max_failures: int = 5,
+    goal_tolerance: float = GOAL_TOLERANCE,
+    log=None,
+    planner=None,
+    hlp_options=None,
+    warm_start: bool = False,
+    sl_step: float = SL_STEP,
+    sl_norm: str = "max",
+    goal_rule: str = "rest",
+) -> dict:
     """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
     RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
     violations, times, path). ``hlp_options``: RrtOptions, a dict or a "key=value,..." string (rrt only).
@@ -167,18 +188,31 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     elif hlp == "rrt":
         from .rrt import PathFollowerHLP, RrtOptions, RrtPlanner
 
-        opt = hlp_options if isinstance(hlp_options, RrtOptions) else (
-            RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
+        opt = (
+            hlp_options
+            if isinstance(hlp_options, RrtOptions)
+            else (RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
+        )
         r = RrtPlanner(m, scene.obstacles, opt).plan(scene.start, scene.goal)
-        H = (PathFollowerHLP(r["path"], cont, opt.lookahead) if r["found"]
-             else StraightLineHLP(scene.goal, cont, sl_step, sl_norm))
+        H = (
+            PathFollowerHLP(r["path"], cont, opt.lookahead)
+            if r["found"]
+            else StraightLineHLP(scene.goal, cont, sl_step, sl_norm)
+        )
         hlp_info = {k: v for k, v in r.items() if k != "path"}
         hlp_info["path"] = r["path"].tolist() if r["found"] else None
         hlp_info["options"] = {k: getattr(opt, k) for k in opt.__dataclass_fields__}
     else:
         raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl and rrt)")
-    sim = Playback(arm, m.volumes, m.pairs, scene.obstacles, scene.start,
-                   goal=scene.goal if goal_rule == "pass" else None, goal_tolerance=goal_tolerance)
+    sim = Playback(
+        arm,
+        m.volumes,
+        m.pairs,
+        scene.obstacles,
+        scene.start,
+        goal=scene.goal if goal_rule == "pass" else None,
+        goal_tolerance=goal_tolerance,
+    )
     z = np.zeros(arm.n_q)
     q, qd = scene.start.copy(), z.copy()
     plan = None  # (q0, qd0, ka) of the plan being executed
@@ -240,21 +274,35 @@ def run_trial(scene, hlp: str = "sl", settings=None, device: str = "cpu", max_it
     dist = float(np.linalg.norm(wrap_diff(scene.goal - scene.start, cont)))
     arr = np.array(times)
     return {
-        "world": scene.name, "planner": "armtd", "hlp": hlp, "device": device, "outcome": outcome,
+        "world": scene.name,
+        "planner": "armtd",
+        "hlp": hlp,
+        "device": device,
+        "outcome": outcome,
         "crashed": any(e["kind"] in ("collision", "self_intersection") for e in sim.events),
-        "error": None, "violations": sim.events, "iterations": iterations, "braking_iterations": braking,
+        "error": None,
+        "violations": sim.events,
+        "iterations": iterations,
+        "braking_iterations": braking,
         "stop_reason": stop_reason,
-        "planning_time_s": {"mean": float(arr.mean()) if arr.size else None,
-                            "median": float(np.median(arr)) if arr.size else None,
-                            "p95": float(np.percentile(arr, 95)) if arr.size else None,
-                            "max": float(arr.max()) if arr.size else None},
+        "planning_time_s": {
+            "mean": float(arr.mean()) if arr.size else None,
+            "median": float(np.median(arr)) if arr.size else None,
+            "p95": float(np.percentile(arr, 95)) if arr.size else None,
+            "max": float(arr.max()) if arr.size else None,
+        },
         "planning_times_s": [float(x) for x in times],
         "normalized_path_distance": sim.path_length / dist if outcome == "goal" and dist > 0 else None,
         "goal_distance_rad": float(np.abs(wrap_diff(sim.q - scene.goal, cont)).max()),
-        "max_torque_ratio": sim.max_torque_ratio, "max_speed_rad_s": sim.max_speed,
-        "max_slip_m": None, "max_tilt_rad": None, "hlp_info": hlp_info, "goal_rule": goal_rule,
+        "max_torque_ratio": sim.max_torque_ratio,
+        "max_speed_rad_s": sim.max_speed,
+        "max_slip_m": None,
+        "max_tilt_rad": None,
+        "hlp_info": hlp_info,
+        "goal_rule": goal_rule,
         "link_radius": float(m.volumes[0].radius),
-        "sim_time_s": sim.time, "wall_time_s": time.perf_counter() - t_wall,
+        "sim_time_s": sim.time,
+        "wall_time_s": time.perf_counter() - t_wall,
     }
 
 
@@ -266,6 +314,9 @@ def run_spec(spec: dict) -> dict:
     cfg = spec["cfg"]
     scene = load_scene(spec["path"]) if spec.get("path") else random_scene(spec["index"], spec["seed"])
     scene.name = spec["world"]
-    kw = {k: cfg[k] for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step", "sl_norm",
-                              "goal_rule") if cfg.get(k) is not None}
+    kw = {
+        k: cfg[k]
+        for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step", "sl_norm", "goal_rule")
+        if cfg.get(k) is not None
+    }
     return run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)

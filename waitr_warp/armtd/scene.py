@@ -39,13 +39,16 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.errors import InputError
+
 from .geometry import CLEARANCE, config_checks
 
 MAX_OBSTACLES = 1000
 #: the reason given when the ARMTD planner is handed a Gen3 (WAITR) scenario or CSV world
-GEN3_SCENE_HINT = ('not an ARMTD scene (no robot = "fetch"): a Gen3 (WAITR) scenario, for --planner waitr or armour '
-                   '(study: waitr+..., armour+..., not+...); ARMTD plans on Fetch scenes (scenarios/armtd/, '
-                   'waitr worlds generate --robot fetch)')
+GEN3_SCENE_HINT = (
+    'not an ARMTD scene (no robot = "fetch"): a Gen3 (WAITR) scenario, for --planner waitr or armour '
+    "(study: waitr+..., armour+..., not+...); ARMTD plans on Fetch scenes (scenarios/armtd/, "
+    "waitr worlds generate --robot fetch)"
+)
 SIZE_RANGE = (0.01, 0.50)
 SHOULDER = np.array([0.14965, 0.0, 0.78601])  # shoulder_lift joint at q = 0 [m]
 REACH = 1.1
@@ -61,10 +64,12 @@ AUTHORS_GAP = 0.05  # clearance of each random box from the arm (start, goal) an
 AUTHORS_RADIUS = 0.073  # link radius the clearance is measured from [m] (their buffer 0.146 / 2)
 AUTHORS_MIN_DIST = 2.912  # smallest ||goal - start||_2 over the planned joints [rad]
 #: floor, base, tower, head: (name, centre, size) [m], base_link
-AUTHORS_FIXED = (("floor", (-0.0331 + _DX, 0.0, 0.005), (2.7196, 2.7196, 0.005)),
-                 ("base", (-0.058 + _DX, 0.0, 0.1778), (0.5588, 0.5588, 0.3556)),
-                 ("tower", (-0.2359 + _DX, 0.0, 0.6868), (0.2032, 0.3302, 0.6624)),
-                 ("head", (-0.058 + _DX, 0.0, 1.0816), (0.3302, 0.2794, 0.127)))
+AUTHORS_FIXED = (
+    ("floor", (-0.0331 + _DX, 0.0, 0.005), (2.7196, 2.7196, 0.005)),
+    ("base", (-0.058 + _DX, 0.0, 0.1778), (0.5588, 0.5588, 0.3556)),
+    ("tower", (-0.2359 + _DX, 0.0, 0.6868), (0.2032, 0.3302, 0.6624)),
+    ("head", (-0.058 + _DX, 0.0, 1.0816), (0.3302, 0.2794, 0.127)),
+)
 
 
 @dataclass
@@ -110,13 +115,18 @@ def _vec(src, d, key, n, where):
 
 def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
     """Validate a parsed scene table (errors name the file, field and value)."""
-    from .model import FETCH
     from waitr_warp.model.robot import load_arm
+
+    from .model import FETCH
 
     arm = load_arm(FETCH) if arm is None else arm
     if d.get("robot") != "fetch":
-        raise InputError(src, "robot", d.get("robot"), GEN3_SCENE_HINT if "robot" not in d or isinstance(d.get("robot"), dict)
-                         else 'expected "fetch" (an ARMTD scene)')
+        raise InputError(
+            src,
+            "robot",
+            d.get("robot"),
+            GEN3_SCENE_HINT if "robot" not in d or isinstance(d.get("robot"), dict) else 'expected "fetch" (an ARMTD scene)',
+        )
     known = {"name", "robot", "start", "goal", "link_radius", "obstacles", "description"}
     for k in d:
         if k not in known:
@@ -130,8 +140,12 @@ def scene_from_dict(d: dict, src: str = "<api>", arm=None) -> Scene:
         bad = np.flatnonzero((q[key] < arm.lower - 1e-9) | (q[key] > arm.upper + 1e-9))
         if bad.size:
             j = int(bad[0])
-            raise InputError(src, f"{key}[{j}]", float(q[key][j]),
-                             f"outside the joint limits [{arm.lower[j]}, {arm.upper[j]}] of {arm.robot.joints[j].name}")
+            raise InputError(
+                src,
+                f"{key}[{j}]",
+                float(q[key][j]),
+                f"outside the joint limits [{arm.lower[j]}, {arm.upper[j]}] of {arm.robot.joints[j].name}",
+            )
     obs = d.get("obstacles", [])
     if not isinstance(obs, list):
         raise InputError(src, "obstacles", obs, "expected an array of tables [[obstacles]]")
@@ -164,8 +178,13 @@ def load_scene(path, arm=None) -> Scene:
     if not p.is_file():
         raise InputError(p, "scene", str(p), "file not found" if not p.exists() else "not a file")
     if p.suffix.lower() == ".csv":
-        raise InputError(p, "scene", str(p), "a CSV world is a Gen3 (WAITR) world, for --planner waitr or armour; "
-                                             "ARMTD plans on Fetch scenes (TOML with robot = \"fetch\")")
+        raise InputError(
+            p,
+            "scene",
+            str(p),
+            "a CSV world is a Gen3 (WAITR) world, for --planner waitr or armour; "
+            'ARMTD plans on Fetch scenes (TOML with robot = "fetch")',
+        )
     if p.stat().st_size > 1_000_000:
         raise InputError(p, "scene", str(p), "file too large for a scene (> 1 MB)")
     try:
@@ -179,9 +198,13 @@ def load_scene(path, arm=None) -> Scene:
 
 def scene_to_toml(s: Scene, comment: str = "") -> str:
     f = lambda a: "[" + ", ".join(repr(float(x)) for x in a) + "]"  # noqa: E731
-    out = [f"# {line}" for line in comment.splitlines()] + ["# ARMTD scene (schema: waitr_warp/armtd/scene.py)",
-                                                            f'name = "{s.name}"', 'robot = "fetch"',
-                                                            f"start = {f(s.start)}", f"goal = {f(s.goal)}"]
+    out = [f"# {line}" for line in comment.splitlines()] + [
+        "# ARMTD scene (schema: waitr_warp/armtd/scene.py)",
+        f'name = "{s.name}"',
+        'robot = "fetch"',
+        f"start = {f(s.start)}",
+        f"goal = {f(s.goal)}",
+    ]
     if s.link_radius is not None:
         out.append(f"link_radius = {float(s.link_radius)!r}")
     for c, sz in s.obstacles:
@@ -216,8 +239,10 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
         start = _sample_q(arm, rng)
         goal = _sample_q(arm, rng)
         goal[-1] = start[-1]  # ARMTD plans 6 DOFs: the wrist roll only turns the gripper
-        if _rrt_clear(arm, vols, pairs, np.stack([start, goal]), []) and not config_checks(
-                arm, vols, pairs, np.stack([start, goal]), [])[1].any():
+        if (
+            _rrt_clear(arm, vols, pairs, np.stack([start, goal]), [])
+            and not config_checks(arm, vols, pairs, np.stack([start, goal]), [])[1].any()
+        ):
             break
     else:
         raise RuntimeError("no start/goal free of self-intersection found")
@@ -228,9 +253,12 @@ def random_scene(index: int, seed: int = 0, m=None, style: str = "paper") -> Sce
         return SHOULDER + d / np.linalg.norm(d) * REACH * rng.uniform(0, 1) ** (1 / 3), size
 
     def accept(c, size, _):
-        return not (c[0] < -0.2 or _boxes_overlap(c, size, *BASE_BOX)
-                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any()
-                    or not _rrt_clear(arm, vols, pairs, np.stack([start, goal]), [(c, size)], self_too=False))
+        return not (
+            c[0] < -0.2
+            or _boxes_overlap(c, size, *BASE_BOX)
+            or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)])[0].any()
+            or not _rrt_clear(arm, vols, pairs, np.stack([start, goal]), [(c, size)], self_too=False)
+        )
 
     return Scene(f"random_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept))
 
@@ -260,8 +288,9 @@ def _place(index: int, n_obs: int, propose, accept) -> list:
 def _authors_scene(index: int, seed: int) -> Scene:
     """Scene ``index`` of ``seed`` under the authors' generator's rules (module docstring): obstacles
     are the random boxes followed by the four of :data:`AUTHORS_FIXED`."""
-    from .model import fetch_arm, load_volumes
     from waitr_warp.model.joint_space import wrap_diff
+
+    from .model import fetch_arm, load_volumes
 
     arm = fetch_arm(AUTHORS_RADIUS)
     vols, pairs = load_volumes(arm)
@@ -285,11 +314,14 @@ def _authors_scene(index: int, seed: int) -> Scene:
         return rng.uniform(*AUTHORS_CENTRES), rng.uniform(*SIZE_RANGE, size=3)
 
     def accept(c, size, boxes):
-        return not (any(_boxes_overlap(c, size + 2 * AUTHORS_GAP, oc - 0.5 * osz, oc + 0.5 * osz) for oc, osz in boxes)
-                    or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)], margin=AUTHORS_GAP)[0].any())
+        return not (
+            any(_boxes_overlap(c, size + 2 * AUTHORS_GAP, oc - 0.5 * osz, oc + 0.5 * osz) for oc, osz in boxes)
+            or config_checks(arm, vols, pairs, np.stack([start, goal]), [(c, size)], margin=AUTHORS_GAP)[0].any()
+        )
 
-    return Scene(f"authors_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept) + fixed,
-                 link_radius=AUTHORS_RADIUS)
+    return Scene(
+        f"authors_{seed}_{index:03d}", start, goal, _place(index, n_obs, propose, accept) + fixed, link_radius=AUTHORS_RADIUS
+    )
 
 
 def generate_cli(n: int, seed: int, out, style: str = "paper") -> list[Path]:
@@ -304,7 +336,12 @@ def generate_cli(n: int, seed: int, out, style: str = "paper") -> list[Path]:
     for i in range(n):
         s = random_scene(i, seed, m, style)
         p = out / f"world_{i:03d}.toml"
-        p.write_text(scene_to_toml(s, f"Random Obstacles scene {i} of seed {seed} "
-                                      f"(waitr worlds generate --robot fetch --n {n} --seed {seed}{flag}): {len(s.obstacles)} boxes"))
+        p.write_text(
+            scene_to_toml(
+                s,
+                f"Random Obstacles scene {i} of seed {seed} "
+                f"(waitr worlds generate --robot fetch --n {n} --seed {seed}{flag}): {len(s.obstacles)} boxes",
+            )
+        )
         paths.append(p)
     return paths

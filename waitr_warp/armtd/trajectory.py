@@ -17,11 +17,11 @@ def state(q0, qd0, ka, t, t_p: float, t_f: float) -> tuple[np.ndarray, np.ndarra
     t = np.asarray(t, float)
     tt = np.clip(t, 0.0, t_f)[..., None]
     t_b = t_f - t_p
-    q_p = q0 + qd0 * t_p + 0.5 * ka * t_p ** 2
+    q_p = q0 + qd0 * t_p + 0.5 * ka * t_p**2
     v_p = qd0 + ka * t_p
     tau = np.clip(tt - t_p, 0.0, t_b)
     first = tt <= t_p
-    q = np.where(first, q0 + qd0 * tt + 0.5 * ka * tt ** 2, q_p + v_p * (tau - 0.5 * tau ** 2 / t_b))
+    q = np.where(first, q0 + qd0 * tt + 0.5 * ka * tt**2, q_p + v_p * (tau - 0.5 * tau**2 / t_b))
     qd = np.where(first, qd0 + ka * tt, v_p * (1.0 - tau / t_b))
     qdd = np.where(first, ka + 0 * tt, np.where(tt < t_f, -v_p / t_b + 0 * tt, 0 * tt))
     if t.ndim == 0:
@@ -32,7 +32,7 @@ def state(q0, qd0, ka, t, t_p: float, t_f: float) -> tuple[np.ndarray, np.ndarra
 def final_affine(q0, qd0, ca, dka, t_p: float, t_f: float) -> tuple[np.ndarray, np.ndarray]:
     """q(t_f; x) = f0 + f1 * x (affine in x): returns (f0, f1)."""
     t_b = t_f - t_p
-    c = 0.5 * t_p ** 2 + 0.5 * t_p * t_b
+    c = 0.5 * t_p**2 + 0.5 * t_p * t_b
     f0 = np.asarray(q0, float) + np.asarray(qd0, float) * (t_p + 0.5 * t_b) + np.asarray(ca, float) * c
     return f0, np.asarray(dka, float) * c
 
@@ -56,9 +56,14 @@ class LimitRows:
         self.t_p, self.t_f = float(t_p), float(t_f)
         self.lim = np.flatnonzero(np.isfinite(self.q_lo) & np.isfinite(self.q_hi))
         nq = self.q0.shape[0]
-        self.names = ([f"q_hi_plan_{j + 1}" for j in self.lim] + [f"q_hi_final_{j + 1}" for j in self.lim]
-                      + [f"q_lo_plan_{j + 1}" for j in self.lim] + [f"q_lo_final_{j + 1}" for j in self.lim]
-                      + [f"qd_hi_{j + 1}" for j in range(nq)] + [f"qd_lo_{j + 1}" for j in range(nq)])
+        self.names = (
+            [f"q_hi_plan_{j + 1}" for j in self.lim]
+            + [f"q_hi_final_{j + 1}" for j in self.lim]
+            + [f"q_lo_plan_{j + 1}" for j in self.lim]
+            + [f"q_lo_final_{j + 1}" for j in self.lim]
+            + [f"qd_hi_{j + 1}" for j in range(nq)]
+            + [f"qd_lo_{j + 1}" for j in range(nq)]
+        )
         self.n = len(self.names)
         # the affine rows' parts (final position, speed at t_p) and the Jacobian's constant rows
         self._f0, self._f1 = final_affine(self.q0, self.qd0, self.ca, self.dka, self.t_p, self.t_f)
@@ -75,12 +80,12 @@ class LimitRows:
         """(max, d max/dx, min, d min/dx) of q over [0, t_p], per joint."""
         q0, v0, tp, dk = self.q0, self.qd0, self.t_p, self.dka
         a = self.ca + dk * x
-        cands = [(q0, np.zeros_like(q0)), (q0 + v0 * tp + 0.5 * a * tp ** 2, 0.5 * dk * tp ** 2)]
+        cands = [(q0, np.zeros_like(q0)), (q0 + v0 * tp + 0.5 * a * tp**2, 0.5 * dk * tp**2)]
         with np.errstate(divide="ignore", invalid="ignore"):
             ts = np.where(a != 0.0, -v0 / a, -1.0)
             inside = (ts > 0.0) & (ts < tp)
-            qs = np.where(inside, q0 - v0 ** 2 / (2.0 * np.where(a != 0, a, 1.0)), q0)
-            gs = np.where(inside, dk * v0 ** 2 / (2.0 * np.where(a != 0, a, 1.0) ** 2), 0.0)
+            qs = np.where(inside, q0 - v0**2 / (2.0 * np.where(a != 0, a, 1.0)), q0)
+            gs = np.where(inside, dk * v0**2 / (2.0 * np.where(a != 0, a, 1.0) ** 2), 0.0)
         cands.append((qs, gs))
         vals = np.stack([c[0] for c in cands])
         grads = np.stack([c[1] for c in cands])
@@ -94,8 +99,16 @@ class LimitRows:
         qf = self._f0 + self._f1 * x
         vp = self.qd0 + (self.ca + self.dka * x) * self.t_p
         L = self.lim
-        vals = np.concatenate([hi[L] - self.q_hi[L], qf[L] - self.q_hi[L], self.q_lo[L] - lo[L], self.q_lo[L] - qf[L],
-                               vp - self.qd_lim, -self.qd_lim - vp])
+        vals = np.concatenate(
+            [
+                hi[L] - self.q_hi[L],
+                qf[L] - self.q_hi[L],
+                self.q_lo[L] - lo[L],
+                self.q_lo[L] - qf[L],
+                vp - self.qd_lim,
+                -self.qd_lim - vp,
+            ]
+        )
         jac = self._jac0.copy()
         jac[self._rhi, L] = ghi[L]
         jac[self._rlo, L] = -glo[L]

@@ -15,7 +15,6 @@ from waitr_warp.bench.report import print_records, print_tightness, write_json
 from waitr_warp.bench.tightness import tightness
 from waitr_warp.bench.timing import KERNEL_TIMES, use_fresh_kernel_cache
 
-
 #: documented ranges of bench's lists and counts (README "Command line"): the planner's term budget (as
 #: ``waitr run --nmono``), the scenarios' planner.n_intervals cap (the arena grows linearly in it: 2,000,000
 #: intervals would allocate 27 GB), and the solver pool's processes (as ``waitr study --solver-procs``)
@@ -51,8 +50,7 @@ def check_stages(names: Optional[Sequence[str]], device: str) -> None:
         raise InputError("<command line>", "--stages", ",".join(unknown), f"unknown stage; known: {', '.join(STAGES)}")
     if not any(STAGES[n].runs_on(device) for n in names):
         where = "; ".join(f"{n} runs on {', '.join(STAGES[n].devices)} only" for n in names)
-        raise InputError("<command line>", "--stages", ",".join(names),
-                         f"no stage to run on --device {device}: {where}")
+        raise InputError("<command line>", "--stages", ",".join(names), f"no stage to run on --device {device}: {where}")
 
 
 def _blocks(s: str) -> tuple:
@@ -75,8 +73,9 @@ def _layouts(s: str, device=None) -> tuple:
     out = tuple(x.strip() for x in str(s).split(",") if x.strip())
     bad = [x for x in out if x not in LAYOUTS + ("auto",)]
     if bad or not out:
-        raise InputError("<command line>", "--arena-layout", s,
-                         f"expected auto or a comma-separated subset of {', '.join(LAYOUTS)}")
+        raise InputError(
+            "<command line>", "--arena-layout", s, f"expected auto or a comma-separated subset of {', '.join(LAYOUTS)}"
+        )
     return tuple(dict.fromkeys(resolve_layout(x, device) for x in out))
 
 
@@ -86,12 +85,28 @@ def _dense_mode(dense_err) -> str:
     return dense_mode(dense_err)
 
 
-def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optional[str] = None,
-            nmono: str = "8", intervals: str = "40,128", ref_repeats: int = 3, ref_intervals: int = 10,
-            reference: bool = True, tightness_report: bool = False, tightness_json=None, cold: bool = False,
-            console=None, opt_level: Optional[int] = None, nworld: str = "1,16",
-            dense_err: str = "", kernel_times: bool = False, solver_procs: int = 0,
-            arena_layout: str = "auto", block_dim: str = "0") -> list:
+def run_cli(
+    device: str = "cpu",
+    json_out=None,
+    repeats: int = 20,
+    stages: Optional[str] = None,
+    nmono: str = "8",
+    intervals: str = "40,128",
+    ref_repeats: int = 3,
+    ref_intervals: int = 10,
+    reference: bool = True,
+    tightness_report: bool = False,
+    tightness_json=None,
+    cold: bool = False,
+    console=None,
+    opt_level: Optional[int] = None,
+    nworld: str = "1,16",
+    dense_err: str = "",
+    kernel_times: bool = False,
+    solver_procs: int = 0,
+    arena_layout: str = "auto",
+    block_dim: str = "0",
+) -> list:
     """Run the benchmark, print the tables, write JSON; returns the records."""
     import sys
 
@@ -106,8 +121,12 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     nmonos = _int_list(nmono, "--nmono", NMONO_RANGE)
     nworlds = _int_list(nworld, "--nworld")
     if not SOLVER_PROCS_RANGE[0] <= int(solver_procs) <= SOLVER_PROCS_RANGE[1]:
-        raise InputError("<command line>", "--solver-procs", solver_procs,
-                         f"must be in [{SOLVER_PROCS_RANGE[0]}, {SOLVER_PROCS_RANGE[1]}] (0: one per core but one)")
+        raise InputError(
+            "<command line>",
+            "--solver-procs",
+            solver_procs,
+            f"must be in [{SOLVER_PROCS_RANGE[0]}, {SOLVER_PROCS_RANGE[1]}] (0: one per core but one)",
+        )
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     check_stages(names, device)
     wp.config.log_level = max(wp.config.log_level, 30)  # warnings only: no banner, no module-load lines
@@ -117,11 +136,20 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
     KERNEL_TIMES["on"] = bool(kernel_times)
     if cold:
         console.print(f"fresh kernel cache: {use_fresh_kernel_cache()}", style="dim")
-    cfg = BenchConfig(device=device, n_intervals=n_intervals,
-                      nmono=nmonos, repeats=repeats, ref_repeats=ref_repeats,
-                      ref_intervals=ref_intervals, reference=reference, nworld=nworlds,
-                      dense_err=_dense_mode(dense_err), solver_procs=int(solver_procs),
-                      layouts=_layouts(arena_layout, device), blocks=_blocks(block_dim))
+    cfg = BenchConfig(
+        device=device,
+        n_intervals=n_intervals,
+        nmono=nmonos,
+        repeats=repeats,
+        ref_repeats=ref_repeats,
+        ref_intervals=ref_intervals,
+        reference=reference,
+        nworld=nworlds,
+        dense_err=_dense_mode(dense_err),
+        solver_procs=int(solver_procs),
+        layouts=_layouts(arena_layout, device),
+        blocks=_blocks(block_dim),
+    )
     records = run_bench(cfg, names, progress=lambda msg: console.print(msg, style="dim"))
     print_records(records, console)
     if json_out:
@@ -133,8 +161,11 @@ def run_cli(device: str = "cpu", json_out=None, repeats: int = 20, stages: Optio
             n_t = cfg.n_intervals[0]
             rows = tightness(device=cfg.device, n_t=n_t, nmono=nm, q0=cfg.q0, qd0=cfg.qd0, qdd0=cfg.qdd0)
             allrows[f"n_t={n_t},nmono={nm}"] = [asdict(r) for r in rows]
-            print_tightness(rows, title=f"tightness: n_t {n_t}, nmono {nm}, {cfg.device} (1024 samples over K "
-                            "and 8 k x 64 samples per interval)", console=console)
+            print_tightness(
+                rows,
+                title=f"tightness: n_t {n_t}, nmono {nm}, {cfg.device} (1024 samples over K and 8 k x 64 samples per interval)",
+                console=console,
+            )
         if tightness_json:
             Path(tightness_json).write_text(json.dumps(allrows, indent=2) + "\n")
             console.print(f"wrote {tightness_json}")
@@ -155,23 +186,42 @@ def main(argv=None) -> int:
     p.add_argument("--ref-repeats", type=int, default=3)
     p.add_argument("--ref-intervals", type=int, default=10, help="FK reference on this many intervals (0: all)")
     p.add_argument("--no-reference", dest="reference", action="store_false")
-    p.add_argument("--tightness", dest="tightness_report", action="store_true", default=False,
-                   help="also print the tightness table")
+    p.add_argument(
+        "--tightness", dest="tightness_report", action="store_true", default=False, help="also print the tightness table"
+    )
     p.add_argument("--no-tightness", dest="tightness_report", action="store_false")
     p.add_argument("--tightness-json", default=None)
     p.add_argument("--cold", action="store_true", help="use an empty kernel cache (compile_s includes compiles)")
-    p.add_argument("--opt-level", type=int, default=None, choices=range(4),
-                   help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)")
+    p.add_argument(
+        "--opt-level",
+        type=int,
+        default=None,
+        choices=range(4),
+        help="Warp's compiler optimisation level (default: Warp's, -O3 CUDA / -O2 CPU)",
+    )
     p.add_argument("--nworld", default="1,16", help="batch size(s) of the batch stage, e.g. 1,16,100")
-    p.add_argument("--solver-procs", type=int, default=0,
-                   help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)")
-    p.add_argument("--arena-layout", default="auto",
-                   help="arena memory order(s) for rnea+constraints and batch: auto (interleaved on CUDA, thread on the "
-                        "CPU), thread, interleaved or both")
-    p.add_argument("--block-dim", default="0",
-                   help="CUDA block size(s) of the per-interval kernels for rnea+constraints and batch (0: spread over the SMs)")
-    p.add_argument("--kernel-times", action="store_true",
-                   help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage")
+    p.add_argument(
+        "--solver-procs",
+        type=int,
+        default=0,
+        help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)",
+    )
+    p.add_argument(
+        "--arena-layout",
+        default="auto",
+        help="arena memory order(s) for rnea+constraints and batch: auto (interleaved on CUDA, thread on the "
+        "CPU), thread, interleaved or both",
+    )
+    p.add_argument(
+        "--block-dim",
+        default="0",
+        help="CUDA block size(s) of the per-interval kernels for rnea+constraints and batch (0: spread over the SMs)",
+    )
+    p.add_argument(
+        "--kernel-times",
+        action="store_true",
+        help="CUDA: GPU time of each kernel per call (Warp activity timing), after each stage",
+    )
     a = p.parse_args(argv)
     try:
         run_cli(**vars(a))

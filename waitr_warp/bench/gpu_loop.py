@@ -35,12 +35,11 @@ DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "default.
 class BatchLoopSetup:
     """nworld copies of the default world with their own true parameters and plans."""
 
-    def __init__(self, nworld: int, device: str = "cpu", scenario=DEFAULT_SCENARIO, seed: int = 0,
-                 graph: str | None = None):
+    def __init__(self, nworld: int, device: str = "cpu", scenario=DEFAULT_SCENARIO, seed: int = 0, graph: str | None = None):
+        from waitr_warp.model.uncertainty import sample_params
         from waitr_warp.scenes.scenario import load_scenario
         from waitr_warp.sim.batch import BatchSim
         from waitr_warp.sim.segment import BatchTracker
-        from waitr_warp.model.uncertainty import sample_params
 
         self.world = w = load_scenario(scenario)
         self.nworld, self.device = nworld, device
@@ -51,8 +50,9 @@ class BatchLoopSetup:
         self.sim_build_s = time.perf_counter() - t0
         self.dt = float(self.sim.model.opt.timestep)
         k_scale = np.full(w.arm.n_q, np.pi / 24)
-        self.tracker = BatchTracker(self.sim, w.intervals, w.controller, 0.05, 0.1, true_params=self.params, kr=k_scale,
-                                    graph=graph)
+        self.tracker = BatchTracker(
+            self.sim, w.intervals, w.controller, 0.05, 0.1, true_params=self.params, kr=k_scale, graph=graph
+        )
         z = np.zeros(w.arm.n_q)
         self.k = rng.uniform(-0.5, 0.5, (nworld, w.arm.n_q))
         self.tracker.set_plans(None, w.q_start, z, z, self.k, 1.0)
@@ -91,8 +91,9 @@ class BatchLoopSetup:
             return time.perf_counter() - t0
 
 
-def batch_loop_rates(nworld: int, device: str = "cpu", seconds: float = 1.0, repeats: int = 3,
-                     graph: str | None = None, bare: bool = True) -> dict:
+def batch_loop_rates(
+    nworld: int, device: str = "cpu", seconds: float = 1.0, repeats: int = 3, graph: str | None = None, bare: bool = True
+) -> dict:
     """Rates of the batched closed loop and of bare stepping for ``nworld`` worlds on ``device``.
 
     Returns {"nworld", "device", "steps", "sim_s" (per world per segment), "first_s" (first segment:
@@ -104,10 +105,19 @@ def batch_loop_rates(nworld: int, device: str = "cpu", seconds: float = 1.0, rep
     first = s.loop(nsteps)
     walls = [s.loop(nsteps) for _ in range(repeats)]
     res = s.tracker.segment(1)
-    out = {"nworld": nworld, "device": str(s.sim.device), "steps": nsteps, "sim_s": nsteps * s.dt, "first_s": first,
-           "loop_wall_s": walls, "loop_rate": nworld * nsteps * s.dt / min(walls),
-           "graph": s.tracker.graph_mode, "ok": bool(np.all(np.isfinite(res.q)) and not res.faulted.any()),
-           "max_e": float(res.max_e.max()), "sim_build_s": s.sim_build_s}
+    out = {
+        "nworld": nworld,
+        "device": str(s.sim.device),
+        "steps": nsteps,
+        "sim_s": nsteps * s.dt,
+        "first_s": first,
+        "loop_wall_s": walls,
+        "loop_rate": nworld * nsteps * s.dt / min(walls),
+        "graph": s.tracker.graph_mode,
+        "ok": bool(np.all(np.isfinite(res.q)) and not res.faulted.any()),
+        "max_e": float(res.max_e.max()),
+        "sim_build_s": s.sim_build_s,
+    }
     if bare:
         s.bare(nsteps)  # capture / warm
         bw = [s.bare(nsteps) for _ in range(repeats)]
@@ -118,20 +128,29 @@ def batch_loop_rates(nworld: int, device: str = "cpu", seconds: float = 1.0, rep
 
 
 def format_rates(rows) -> str:
-    lines = ["closed loop, batched (controller + tracking check + monitor as kernels next to MuJoCo-Warp): "
-             "simulated s per wall s, all worlds together"]
-    lines.append(f"  {'device':8s} {'nworld':>6s} {'steps':>6s} {'graph':>7s} {'first s':>8s} {'loop s':>8s} "
-                 f"{'loop sim/wall':>14s} {'bare s':>8s} {'bare sim/wall':>14s} {'loop/bare':>9s}")
+    lines = [
+        "closed loop, batched (controller + tracking check + monitor as kernels next to MuJoCo-Warp): "
+        "simulated s per wall s, all worlds together"
+    ]
+    lines.append(
+        f"  {'device':8s} {'nworld':>6s} {'steps':>6s} {'graph':>7s} {'first s':>8s} {'loop s':>8s} "
+        f"{'loop sim/wall':>14s} {'bare s':>8s} {'bare sim/wall':>14s} {'loop/bare':>9s}"
+    )
     for r in rows:
-        lines.append(f"  {r['device']:8s} {r['nworld']:6d} {r['steps']:6d} {str(r['graph']):>7s} {r['first_s']:8.2f} "
-                     f"{min(r['loop_wall_s']):8.3f} {r['loop_rate']:14.4g} "
-                     f"{min(r.get('bare_wall_s', [np.nan])):8.3f} {r.get('bare_rate', np.nan):14.4g} "
-                     f"{r.get('ratio', np.nan):9.2f}" + ("" if r["ok"] else "  (NON-FINITE STATE)"))
+        lines.append(
+            f"  {r['device']:8s} {r['nworld']:6d} {r['steps']:6d} {str(r['graph']):>7s} {r['first_s']:8.2f} "
+            f"{min(r['loop_wall_s']):8.3f} {r['loop_rate']:14.4g} "
+            f"{min(r.get('bare_wall_s', [np.nan])):8.3f} {r.get('bare_rate', np.nan):14.4g} "
+            f"{r.get('ratio', np.nan):9.2f}" + ("" if r["ok"] else "  (NON-FINITE STATE)")
+        )
     return "\n".join(lines)
 
 
-@register_stage("closed_loop_batch", "nworld worlds tracking together: robust controller, tracking check and "
-                "monitor as kernels next to MuJoCo-Warp (one CUDA graph per segment), vs bare MuJoCo-Warp stepping")
+@register_stage(
+    "closed_loop_batch",
+    "nworld worlds tracking together: robust controller, tracking check and "
+    "monitor as kernels next to MuJoCo-Warp (one CUDA graph per segment), vs bare MuJoCo-Warp stepping",
+)
 def stage_closed_loop_batch(ctx: BenchContext) -> list:
     import warp as wp
 
@@ -142,11 +161,24 @@ def stage_closed_loop_batch(ctx: BenchContext) -> list:
     for nw in ctx.cfg.nworld:
         r = batch_loop_rates(int(nw), ctx.device, seconds=seconds, repeats=repeats)
         timing = Timing(np.asarray(sorted(r["loop_wall_s"])))
-        out.append(ctx.record("closed_loop_batch", 0, 0, timing, r["first_s"], False,
-                              reference="bare mujoco_warp.step, same worlds and steps" if "bare_rate" in r else None,
-                              reference_s=min(r["bare_wall_s"]) if "bare_wall_s" in r else None,
-                              nworld=r["nworld"], steps=r["steps"], sim_s=r["sim_s"], graph=r["graph"],
-                              sim_s_per_wall_s={"loop": r["loop_rate"], "bare": r.get("bare_rate")}, ok=r["ok"]))
+        out.append(
+            ctx.record(
+                "closed_loop_batch",
+                0,
+                0,
+                timing,
+                r["first_s"],
+                False,
+                reference="bare mujoco_warp.step, same worlds and steps" if "bare_rate" in r else None,
+                reference_s=min(r["bare_wall_s"]) if "bare_wall_s" in r else None,
+                nworld=r["nworld"],
+                steps=r["steps"],
+                sim_s=r["sim_s"],
+                graph=r["graph"],
+                sim_s_per_wall_s={"loop": r["loop_rate"], "bare": r.get("bare_rate")},
+                ok=r["ok"],
+            )
+        )
     return out
 
 

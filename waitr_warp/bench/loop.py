@@ -55,10 +55,10 @@ class LoopSetup:
     """A world, its true parameters and one certified plan from the start pose (planned here)."""
 
     def __init__(self, scenario=DEFAULT_SCENARIO, timestep: float = 0.001):
+        from waitr_warp.model.uncertainty import sample_params
         from waitr_warp.planning.hlp import StraightLineHLP
         from waitr_warp.planning.planner import WaitrPlanner
         from waitr_warp.scenes.scenario import load_scenario
-        from waitr_warp.model.uncertainty import sample_params
 
         self.world = w = load_scenario(scenario)
         self.timestep = timestep
@@ -77,9 +77,9 @@ class LoopSetup:
 
     def run(self, reference: bool = False, record_u: bool = False) -> dict:
         """Track the plan once; {"sim_s", "wall_s", "rtf", "steps", "tracking", "monitor", "u"}."""
-        from waitr_warp.trials.run import PlanTracker, make_controller
         from waitr_warp.sim.monitor import TrialMonitor
         from waitr_warp.sim.world import SimWorld
+        from waitr_warp.trials.run import PlanTracker, make_controller
 
         w = self.world
         sim = SimWorld(w.arm, w.obstacles, q0=w.q_start, timestep=self.timestep, params=self.params)
@@ -103,8 +103,15 @@ class LoopSetup:
             pass
         wall = time.perf_counter() - t0
         sim_s = sim.time
-        return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "steps": mon.steps,
-                "tracking": dict(trk.tracking), "monitor": mon.summary(), "u": us}
+        return {
+            "sim_s": sim_s,
+            "wall_s": wall,
+            "rtf": sim_s / wall,
+            "steps": mon.steps,
+            "tracking": dict(trk.tracking),
+            "monitor": mon.summary(),
+            "u": us,
+        }
 
     def bare(self, torques) -> dict:
         """mj_step alone on the same model, replaying ``torques``: {"sim_s", "wall_s", "rtf"}."""
@@ -134,9 +141,15 @@ def closed_loop_rtf(repeats: int = 3, reference: bool = True, setup: LoopSetup |
         bare = [s.bare(torques) for _ in range(repeats)]
         ref = s.run(reference=True) if reference else None
     best = lambda runs: min(runs, key=lambda r: r["wall_s"])  # noqa: E731
-    out = {"cpu": cpu, "sim_s": fast[0]["sim_s"], "steps": fast[0]["steps"],
-           "fast": {k: best(fast)[k] for k in ("wall_s", "rtf")}, "fast_wall_s": [r["wall_s"] for r in fast],
-           "bare": {k: best(bare)[k] for k in ("wall_s", "rtf")}, "bare_wall_s": [r["wall_s"] for r in bare]}
+    out = {
+        "cpu": cpu,
+        "sim_s": fast[0]["sim_s"],
+        "steps": fast[0]["steps"],
+        "fast": {k: best(fast)[k] for k in ("wall_s", "rtf")},
+        "fast_wall_s": [r["wall_s"] for r in fast],
+        "bare": {k: best(bare)[k] for k in ("wall_s", "rtf")},
+        "bare_wall_s": [r["wall_s"] for r in bare],
+    }
     if ref is not None:
         out["reference"] = {k: ref[k] for k in ("wall_s", "rtf")}
         f, r = fast[0], ref
@@ -154,33 +167,57 @@ def closed_loop_rtf(repeats: int = 3, reference: bool = True, setup: LoopSetup |
 
 
 def format_rtf(r: dict) -> str:
-    lines = [f"closed loop, scenarios/default.toml, one certified plan to rest: {r['sim_s']:.3f} s simulated, "
-             f"{r['steps']} steps, pinned to cpu {r['cpu']}"]
+    lines = [
+        f"closed loop, scenarios/default.toml, one certified plan to rest: {r['sim_s']:.3f} s simulated, "
+        f"{r['steps']} steps, pinned to cpu {r['cpu']}"
+    ]
     for name in ("reference", "fast", "bare"):
         if name in r:
-            lines.append(f"  {name:9s}  wall {r[name]['wall_s']:7.3f} s   {r['us_per_step'][name]:8.1f} us/step   "
-                         f"real-time factor {r[name]['rtf']:7.2f}x")
+            lines.append(
+                f"  {name:9s}  wall {r[name]['wall_s']:7.3f} s   {r['us_per_step'][name]:8.1f} us/step   "
+                f"real-time factor {r[name]['rtf']:7.2f}x"
+            )
     if "agreement" in r:
         a = r["agreement"]
-        lines.append(f"  fast vs reference: |d max_e| {a['max_e']:.2e}, |d max_edot| {a['max_edot']:.2e}, "
-                     f"|d max_slip| {a['max_slip']:.2e}, same events {a['events']}")
+        lines.append(
+            f"  fast vs reference: |d max_e| {a['max_e']:.2e}, |d max_edot| {a['max_edot']:.2e}, "
+            f"|d max_slip| {a['max_slip']:.2e}, same events {a['events']}"
+        )
     return "\n".join(lines)
 
 
-@register_stage("closed_loop", "one trial's closed loop (controller, report, monitor, mj_step) vs the "
-                "reference loop and bare mj_step: real-time factors on one core", devices=("cpu",))
+@register_stage(
+    "closed_loop",
+    "one trial's closed loop (controller, report, monitor, mj_step) vs the "
+    "reference loop and bare mj_step: real-time factors on one core",
+    devices=("cpu",),
+)
 def stage_closed_loop(ctx: BenchContext) -> list:
     repeats = max(1, min(ctx.cfg.repeats, 5))
     r = closed_loop_rtf(repeats=repeats, reference=ctx.cfg.reference)
     walls = sorted(r["fast_wall_s"])
     timing = Timing(np.asarray(walls))
     ref_s = r["reference"]["wall_s"] if "reference" in r else None
-    return [ctx.record("closed_loop", 0, 0, timing, 0.0, False,
-                       reference="reference loop (numpy RobustController, plan_reference, report_reference), "
-                                 "one run" if ref_s is not None else None,
-                       reference_s=ref_s, sim_s=r["sim_s"], steps=r["steps"],
-                       rtf={k: r[k]["rtf"] for k in ("reference", "fast", "bare") if k in r},
-                       us_per_step=r["us_per_step"], agreement=r.get("agreement"), cpu=r["cpu"])]
+    return [
+        ctx.record(
+            "closed_loop",
+            0,
+            0,
+            timing,
+            0.0,
+            False,
+            reference="reference loop (numpy RobustController, plan_reference, report_reference), one run"
+            if ref_s is not None
+            else None,
+            reference_s=ref_s,
+            sim_s=r["sim_s"],
+            steps=r["steps"],
+            rtf={k: r[k]["rtf"] for k in ("reference", "fast", "bare") if k in r},
+            us_per_step=r["us_per_step"],
+            agreement=r.get("agreement"),
+            cpu=r["cpu"],
+        )
+    ]
 
 
 def profile_fast(setup: LoopSetup | None = None, top: int = 18) -> str:

@@ -44,9 +44,9 @@ def _pinocchio_loop(ctx: BenchContext, n_t: int, per_interval: int = 10) -> floa
 
 @register_stage("rnea+constraints", "PZ-RNEA (nominal, interval, mismatch) + constraint PZs + sup: 3 kernels")
 def stage_rnea(ctx: BenchContext) -> list:
-    from waitr_warp.reachability import reach
     from waitr_warp.kernels import constraints as kcon
     from waitr_warp.kernels import rnea as krnea
+    from waitr_warp.reachability import reach
 
     out = []
     for nmono in ctx.cfg.nmono:
@@ -61,9 +61,21 @@ def stage_rnea(ctx: BenchContext) -> list:
 
                 timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
                 ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
-                out.append(ctx.record("rnea+constraints" + _suffix(layout, block), n_t, nmono, timing, compile_s,
-                                      compiled, f"Pinocchio point RNEAs (no sets), 10 sampled points per interval x {n_t}" if ref_s else None,
-                                      ref_s, layout=layout, block=block, **d.flags()))
+                out.append(
+                    ctx.record(
+                        "rnea+constraints" + _suffix(layout, block),
+                        n_t,
+                        nmono,
+                        timing,
+                        compile_s,
+                        compiled,
+                        f"Pinocchio point RNEAs (no sets), 10 sampled points per interval x {n_t}" if ref_s else None,
+                        ref_s,
+                        layout=layout,
+                        block=block,
+                        **d.flags(),
+                    )
+                )
     return out
 
 
@@ -73,10 +85,10 @@ def _suffix(layout: str, block: int = 0) -> str:
 
 @register_stage("slice+jacobian", "all active constraint values and Jacobians at k: 1 kernel + copy back")
 def stage_slice(ctx: BenchContext) -> list:
-    from waitr_warp.reachability import reach
-    from waitr_warp.reachability.arena import eval_batch, read_arena
     from waitr_warp.kernels import constraints as kcon
     from waitr_warp.kernels import layout as L
+    from waitr_warp.reachability import reach
+    from waitr_warp.reachability.arena import eval_batch, read_arena
 
     out = []
     for nmono, n_t in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals):
@@ -97,9 +109,20 @@ def stage_slice(ctx: BenchContext) -> list:
                 sel = c_idx == c
                 eval_batch(H, t_idx[sel], L.CON + int(c), np.tile(k, (int(sel.sum()), 1)))
             ref_s = time.perf_counter() - t0
-        out.append(ctx.record("slice+jacobian", n_t, nmono, timing, compile_s, compiled,
-                              "numpy slice of the same rows from the host arena (values only, no Jacobian)" if ref_s else None, ref_s,
-                              active_rows=int(len(rows)), all_rows=int(n_t * L.NCON)))
+        out.append(
+            ctx.record(
+                "slice+jacobian",
+                n_t,
+                nmono,
+                timing,
+                compile_s,
+                compiled,
+                "numpy slice of the same rows from the host arena (values only, no Jacobian)" if ref_s else None,
+                ref_s,
+                active_rows=int(len(rows)),
+                all_rows=int(n_t * L.NCON),
+            )
+        )
     return out
 
 
@@ -123,8 +146,7 @@ def stage_iteration(ctx: BenchContext) -> list:
 
         w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, n_intervals=n_t))
         for contact in (True, False):
-            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm,
-                             dense_err=ctx.cfg.dense_err)
+            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm, dense_err=ctx.cfg.dense_err)
             compile_s, compiled = load_modules((krnea, kcon, kcol), ctx.device)
             q0 = w.q_start
             wpnt = q0 + 0.2 * (w.q_goal - q0) / np.linalg.norm(w.q_goal - q0)
@@ -136,9 +158,21 @@ def stage_iteration(ctx: BenchContext) -> list:
 
             timing = time_calls(fn, ctx.device, max(1, min(ctx.cfg.repeats, 10)), 1)
             br = {k: float(np.median([t[k] for _, t in parts if k in t])) for k in parts[-1][1]}
-            out.append(ctx.record("planning_iteration" + ("" if contact else "/armour"), n_t, nm, timing,
-                                  compile_s, compiled, None, None, obstacles=len(w.obstacles),
-                                  status=parts[-1][0], breakdown_median_s=br))
+            out.append(
+                ctx.record(
+                    "planning_iteration" + ("" if contact else "/armour"),
+                    n_t,
+                    nm,
+                    timing,
+                    compile_s,
+                    compiled,
+                    None,
+                    None,
+                    obstacles=len(w.obstacles),
+                    status=parts[-1][0],
+                    breakdown_median_s=br,
+                )
+            )
     return out
 
 
@@ -151,28 +185,32 @@ def _batch_problems(ctx: BenchContext, nworld: int, n_obstacles: int = 10):
     q0 = np.asarray(ctx.cfg.q0) + rng.uniform(-0.3, 0.3, (nworld, 7))
     qd0 = np.tile(ctx.cfg.qd0, (nworld, 1)) * rng.uniform(0.5, 1.5, (nworld, 7))
     qdd0 = np.tile(ctx.cfg.qdd0, (nworld, 1)) * rng.uniform(0.5, 1.5, (nworld, 7))
-    obs = [[(rng.uniform((-0.7, -0.7, 0.05), (0.7, 0.7, 1.0)), rng.uniform(0.01, 0.05, 3)) for _ in range(n_obstacles)]
-           for _ in range(nworld)]
+    obs = [
+        [(rng.uniform((-0.7, -0.7, 0.05), (0.7, 0.7, 1.0)), rng.uniform(0.01, 0.05, 3)) for _ in range(n_obstacles)]
+        for _ in range(nworld)
+    ]
     ivs = [intervals_from_percent(ctx.arm.nominal, float(p)) for p in rng.uniform(3.0, 8.0, nworld)]
     return q0, qd0, qdd0, obs, ivs
 
 
-@register_stage("batch", "nworld worlds' sets + every constraint and collision row + screening: one launch per "
-                         "stage (ratio: the same worlds one after another)")
+@register_stage(
+    "batch",
+    "nworld worlds' sets + every constraint and collision row + screening: one launch per "
+    "stage (ratio: the same worlds one after another)",
+)
 def stage_batch(ctx: BenchContext) -> list:
-    from waitr_warp.reachability import collision as col
-    from waitr_warp.reachability import reach
     from waitr_warp.kernels import collision as kcol
     from waitr_warp.kernels import constraints as kcon
     from waitr_warp.kernels import fk as kfk
     from waitr_warp.kernels import rnea as krnea
     from waitr_warp.kernels import trajectory as ktraj
+    from waitr_warp.reachability import collision as col
+    from waitr_warp.reachability import reach
 
     out = []
     for nworld in ctx.cfg.nworld:
         q0, qd0, qdd0, obs, ivs = _batch_problems(ctx, nworld)
-        for nmono, n_t, layout, block in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals, ctx.cfg.layouts,
-                                                           ctx.cfg.blocks):
+        for nmono, n_t, layout, block in itertools.product(ctx.cfg.nmono, ctx.cfg.n_intervals, ctx.cfg.layouts, ctx.cfg.blocks):
             m = reach.make_model(ctx.arm, intervals=ivs, device=ctx.device)
             d = reach.make_data(m, n_t, nmono, nworld=nworld, layout=layout, block=block)
             cd = col.make_collision_data(m, d, obs if nworld > 1 else obs[0])
@@ -195,11 +233,23 @@ def stage_batch(ctx: BenchContext) -> list:
             reps = max(1, ctx.cfg.repeats)
             timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
             ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
-            rec = ctx.record(f"batch/nworld={nworld}{_suffix(layout, block)}", n_t, nmono, timing, compile_s, compiled,
-                             f"the same {nworld} worlds one after another (median of {reps})", ref.median,
-                             nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld,
-                             sequential_per_world_ms=1e3 * ref.median / nworld,
-                             con_rows=int(nworld * n_t * 45), col_pairs=int(cd.n_pairs), **d.flags())
+            rec = ctx.record(
+                f"batch/nworld={nworld}{_suffix(layout, block)}",
+                n_t,
+                nmono,
+                timing,
+                compile_s,
+                compiled,
+                f"the same {nworld} worlds one after another (median of {reps})",
+                ref.median,
+                nworld=nworld,
+                obstacles_per_world=10,
+                per_world_ms=1e3 * timing.median / nworld,
+                sequential_per_world_ms=1e3 * ref.median / nworld,
+                con_rows=int(nworld * n_t * 45),
+                col_pairs=int(cd.n_pairs),
+                **d.flags(),
+            )
             out.append(rec)
     return out
 
@@ -216,8 +266,11 @@ def batch_problems(nworld: int, seed: int = 0):
     return worlds, q0, qd0, wps
 
 
-@register_stage("planning_batch", "one batched WAITR iteration of nworld worlds, NLPs in --solver-procs worker "
-                                  "processes (ratio: the same batch with the NLPs in threads, one after another)")
+@register_stage(
+    "planning_batch",
+    "one batched WAITR iteration of nworld worlds, NLPs in --solver-procs worker "
+    "processes (ratio: the same batch with the NLPs in threads, one after another)",
+)
 def stage_planning_batch(ctx: BenchContext) -> list:
     import os
 
@@ -233,8 +286,7 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         pool = SolvePool(procs)
         try:
             bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err)
-            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err,
-                              pool=pool)
+            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err, pool=pool)
             bt.warmup()
             bp.warmup()
             got = {}
@@ -242,6 +294,7 @@ def stage_planning_batch(ctx: BenchContext) -> list:
             def run(planner, name):
                 def fn():
                     got[name] = planner.plan(q0, qd0, None, wps)
+
                 return fn
 
             reps = max(1, min(ctx.cfg.repeats, 5))
@@ -253,10 +306,23 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         same = [a.status == b.status for a, b in zip(rp, rt)]
         dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rp, rt) if a.k is not None and b.k is not None]
         br = {k: float(rp[0].times[k]) for k in ("reach", "collision", "ipopt", "recheck", "total")}
-        out.append(ctx.record(f"planning_batch/nworld={nworld}", worlds[0].planner.n_intervals, nm, timing, 0.0, False,
-                              f"the same batch, NLPs in threads one after another (median of {len(ref.samples)})",
-                              ref.median, nworld=nworld, solver_procs=procs,
-                              certified_pool=sum(r.ok for r in rp), certified_threads=sum(r.ok for r in rt),
-                              same_status=int(sum(same)), max_k_diff=max(dk) if dk else 0.0,
-                              last_call_s=br))
+        out.append(
+            ctx.record(
+                f"planning_batch/nworld={nworld}",
+                worlds[0].planner.n_intervals,
+                nm,
+                timing,
+                0.0,
+                False,
+                f"the same batch, NLPs in threads one after another (median of {len(ref.samples)})",
+                ref.median,
+                nworld=nworld,
+                solver_procs=procs,
+                certified_pool=sum(r.ok for r in rp),
+                certified_threads=sum(r.ok for r in rt),
+                same_status=int(sum(same)),
+                max_k_diff=max(dk) if dk else 0.0,
+                last_call_s=br,
+            )
+        )
     return out

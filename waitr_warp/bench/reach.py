@@ -26,9 +26,11 @@ class RefTiming:
 
     def describe(self, what: str, n_t: int, repeats: int) -> str:
         sub = "all" if self.n_fk == n_t else f"{self.n_fk} of {n_t} (evenly spaced, scaled x{n_t / self.n_fk:.1f})"
-        parts = {"trajectory": f"numpy reference.reach.trajectory_pz, all {n_t} intervals",
-                 "fk": f"numpy reference.reach.fk_pz (no volumes), {sub} intervals",
-                 "trajectory+fk": f"numpy reference.reach.trajectory_pz (all {n_t}) + fk_pz (no volumes, {sub}) intervals"}
+        parts = {
+            "trajectory": f"numpy reference.reach.trajectory_pz, all {n_t} intervals",
+            "fk": f"numpy reference.reach.fk_pz (no volumes), {sub} intervals",
+            "trajectory+fk": f"numpy reference.reach.trajectory_pz (all {n_t}) + fk_pz (no volumes, {sub}) intervals",
+        }
         return f"{parts[what]}; median of {repeats}"
 
 
@@ -46,8 +48,7 @@ def reference_timing(ctx: BenchContext, n_t: int, nmono: int) -> RefTiming:
     n_fk = len(idx)
 
     def traj():
-        return ref.trajectory_pz(cfg.q0, cfg.qd0, cfg.qdd0, k_scale, m.t_f, n_t, m.eps_p, m.eps_v, m.k_r,
-                                 m.taylor_order, nmono)
+        return ref.trajectory_pz(cfg.q0, cfg.qd0, cfg.qdd0, k_scale, m.t_f, n_t, m.eps_p, m.eps_v, m.k_r, m.taylor_order, nmono)
 
     tr = traj()
     tt, tf = [], []
@@ -69,9 +70,9 @@ def reference_timing(ctx: BenchContext, n_t: int, nmono: int) -> RefTiming:
 
 
 def _reach_stage(ctx: BenchContext, name: str, what: str) -> list:
-    from waitr_warp.reachability import reach
     from waitr_warp.kernels import fk as kfk
     from waitr_warp.kernels import trajectory as ktraj
+    from waitr_warp.reachability import reach
 
     m = ctx.model
     mods = {"trajectory": (ktraj,), "fk": (kfk,), "trajectory+fk": (ktraj, kfk)}[what]
@@ -82,17 +83,21 @@ def _reach_stage(ctx: BenchContext, name: str, what: str) -> list:
             compile_s, compiled = load_modules(mods, ctx.device)
             reach.trajectory(m, d)  # FK reads the trajectory's cos/sin
             if what == "trajectory":
+
                 def fn():
                     reach.trajectory(m, d)
             elif what == "fk":
+
                 def fn():
                     reach.fk(m, d)
                     reach.volumes(m, d)
             else:
+
                 def fn():
                     reach.trajectory(m, d)
                     reach.fk(m, d)
                     reach.volumes(m, d)
+
             timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
             flags = d.flags()
             ref_desc = ref_s = None
@@ -101,9 +106,21 @@ def _reach_stage(ctx: BenchContext, name: str, what: str) -> list:
                 samples = {"trajectory": r.traj, "fk": r.fk, "trajectory+fk": r.traj + r.fk}[what]
                 ref_s = float(np.median(samples))
                 ref_desc = r.describe(what, n_t, len(samples))
-            out.append(ctx.record(name, n_t, nmono, timing, compile_s, compiled, ref_desc, ref_s,
-                                  truncations=flags["truncations"], max_terms=flags["max_terms"],
-                                  exponent_overflow=flags["exponent_overflow"]))
+            out.append(
+                ctx.record(
+                    name,
+                    n_t,
+                    nmono,
+                    timing,
+                    compile_s,
+                    compiled,
+                    ref_desc,
+                    ref_s,
+                    truncations=flags["truncations"],
+                    max_terms=flags["max_terms"],
+                    exponent_overflow=flags["exponent_overflow"],
+                )
+            )
     return out
 
 
@@ -124,9 +141,9 @@ def stage_trajectory_fk(ctx: BenchContext) -> list:
 
 @register_stage("trajectory+fk/graph", "trajectory+fk replayed as one CUDA graph", devices=("cuda",))
 def stage_trajectory_fk_graph(ctx: BenchContext) -> list:
-    from waitr_warp.reachability import reach
     from waitr_warp.kernels import fk as kfk
     from waitr_warp.kernels import trajectory as ktraj
+    from waitr_warp.reachability import reach
 
     m = ctx.model
     out = []
@@ -139,8 +156,7 @@ def stage_trajectory_fk_graph(ctx: BenchContext) -> list:
                 reach.fk(m, d)
                 reach.volumes(m, d)
             graph = cap.graph
-            timing = time_calls(lambda: wp.capture_launch(graph), ctx.device, max(1, ctx.cfg.repeats),
-                                ctx.cfg.warmup)
+            timing = time_calls(lambda: wp.capture_launch(graph), ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
             ref_desc = ref_s = None
             if ctx.cfg.reference:
                 r = reference_timing(ctx, n_t, nmono)

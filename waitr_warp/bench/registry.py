@@ -125,13 +125,38 @@ class BenchContext:
             self._data[key] = d
         return self._data[key]
 
-    def record(self, stage: str, n_t: int, nmono: int, timing: "Timing", compile_s: float, compiled: bool,
-               reference: Optional[str] = None, reference_s: Optional[float] = None, **info) -> Record:
+    def record(
+        self,
+        stage: str,
+        n_t: int,
+        nmono: int,
+        timing: "Timing",
+        compile_s: float,
+        compiled: bool,
+        reference: Optional[str] = None,
+        reference_s: Optional[float] = None,
+        **info,
+    ) -> Record:
         ratio = None if reference_s is None else reference_s / timing.median
         if timing.kernels:
             info = {**info, "kernels_ms": timing.kernels}
-        return Record(stage, self.device, self.device_name, n_t, nmono, timing.median, timing.p10, timing.p90,
-                      timing.repeats, compile_s, compiled, reference, reference_s, ratio, dict(info))
+        return Record(
+            stage,
+            self.device,
+            self.device_name,
+            n_t,
+            nmono,
+            timing.median,
+            timing.p10,
+            timing.p90,
+            timing.repeats,
+            compile_s,
+            compiled,
+            reference,
+            reference_s,
+            ratio,
+            dict(info),
+        )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -158,8 +183,9 @@ def register_stage(name: str, description: str = "", devices: Optional[Sequence[
     def deco(fn):
         if name in STAGES and STAGES[name].fn is not fn:
             raise ValueError(f"bench stage {name!r} is already registered")
-        STAGES[name] = Stage(name, fn, description or (fn.__doc__ or "").strip().split("\n")[0],
-                             None if devices is None else tuple(devices))
+        STAGES[name] = Stage(
+            name, fn, description or (fn.__doc__ or "").strip().split("\n")[0], None if devices is None else tuple(devices)
+        )
         return fn
 
     return deco
@@ -173,8 +199,10 @@ def load_stage_modules():
 def stages_help() -> str:
     """``--stages`` help: every registered stage with its description (and device, where limited)."""
     load_stage_modules()
-    parts = [f"{s.name}: {s.description}{' (' + ', '.join(s.devices).upper() + ' only)' if s.devices else ''}"
-             for s in STAGES.values()]
+    parts = [
+        f"{s.name}: {s.description}{' (' + ', '.join(s.devices).upper() + ' only)' if s.devices else ''}"
+        for s in STAGES.values()
+    ]
     return "Comma-separated stages: " + "; ".join(parts) + ". [default: all that run on the device]"
 
 
@@ -187,8 +215,7 @@ def run_bench(cfg: BenchConfig, stages: Optional[Sequence[str]] = None, progress
     if unknown:
         from waitr_warp.errors import InputError
 
-        raise InputError("<command line>", "--stages", ",".join(unknown),
-                         f"unknown stage; known: {', '.join(STAGES)}")
+        raise InputError("<command line>", "--stages", ",".join(unknown), f"unknown stage; known: {', '.join(STAGES)}")
     ctx = BenchContext(cfg, device)
     records = []
     for n in names:

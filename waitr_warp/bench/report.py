@@ -31,18 +31,36 @@ def print_records(records: Sequence[Record], console=None) -> None:
         console.print("no records")
         return
     tab = Table(title=f"waitr bench: {records[0].device_name}", show_lines=False)
-    for col, just in (("stage", "left"), ("device", "left"), ("n_int", "right"), ("nmono", "right"),
-                      ("median ms", "right"), ("p10-p90 ms", "right"), ("load s", "right"),
-                      ("ref ms", "right"), ("ratio", "right")):
+    for col, just in (
+        ("stage", "left"),
+        ("device", "left"),
+        ("n_int", "right"),
+        ("nmono", "right"),
+        ("median ms", "right"),
+        ("p10-p90 ms", "right"),
+        ("load s", "right"),
+        ("ref ms", "right"),
+        ("ratio", "right"),
+    ):
         tab.add_column(col, justify=just, no_wrap=True)
     for r in records:
-        tab.add_row(r.stage, r.device, str(r.n_intervals), str(r.nmono), _ms(r.median_s),
-                    f"{_ms(r.p10_s)}-{_ms(r.p90_s)}", f"{r.compile_s:.3f}{'*' if r.compiled else ''}",
-                    _ms(r.reference_s), "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x"))
+        tab.add_row(
+            r.stage,
+            r.device,
+            str(r.n_intervals),
+            str(r.nmono),
+            _ms(r.median_s),
+            f"{_ms(r.p10_s)}-{_ms(r.p90_s)}",
+            f"{r.compile_s:.3f}{'*' if r.compiled else ''}",
+            _ms(r.reference_s),
+            "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x"),
+        )
     console.print(tab)
-    console.print(f"{records[0].repeats} repeats; load s: kernel-module load before the first call "
-                  "(* = compiled, else from the kernel cache); ref ms: the stage's reference, timed in this "
-                  "process; ratio = ref ms / median ms (> 1: the stage is that many times faster)")
+    console.print(
+        f"{records[0].repeats} repeats; load s: kernel-module load before the first call "
+        "(* = compiled, else from the kernel cache); ref ms: the stage's reference, timed in this "
+        "process; ratio = ref ms / median ms (> 1: the stage is that many times faster)"
+    )
     refs = {}
     for r in records:
         if r.reference:
@@ -52,23 +70,29 @@ def print_records(records: Sequence[Record], console=None) -> None:
     for r in records:
         if "rtf" in r.info:  # the closed_loop stage: real-time factors
             rtf = ", ".join(f"{k} {v:.2f}x" for k, v in r.info["rtf"].items())
-            console.print(f"{r.stage}: real-time factor (simulated s / wall s, one core) {rtf}; "
-                          f"us/step " + ", ".join(f"{k} {v:.1f}" for k, v in r.info["us_per_step"].items()))
+            console.print(
+                f"{r.stage}: real-time factor (simulated s / wall s, one core) {rtf}; "
+                f"us/step " + ", ".join(f"{k} {v:.1f}" for k, v in r.info["us_per_step"].items())
+            )
     for r in records:
         if "solver_procs" in r.info:  # planning_batch: the pool's run against the threads' run
             i = r.info
-            console.print(f"{r.stage}: {i['solver_procs']} solver processes; certified {i['certified_pool']} "
-                          f"(threads {i['certified_threads']}) of {i['nworld']}, same status {i['same_status']}, "
-                          f"max |k diff| {i['max_k_diff']:.1e}; last call [ms] "
-                          + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in i["last_call_s"].items()))
+            console.print(
+                f"{r.stage}: {i['solver_procs']} solver processes; certified {i['certified_pool']} "
+                f"(threads {i['certified_threads']}) of {i['nworld']}, same status {i['same_status']}, "
+                f"max |k diff| {i['max_k_diff']:.1e}; last call [ms] "
+                + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in i["last_call_s"].items())
+            )
     for r in records:
         if "kernels_ms" in r.info:  # --kernel-times: time per call of each kernel (CUDA events; CPU wall)
             k = r.info["kernels_ms"]
             tail = f" nworld {r.info['nworld']}" if "nworld" in r.info else ""
             what = "GPU" if str(r.device).startswith("cuda") else "CPU launches"
-            console.print(f"{r.stage} n_int {r.n_intervals}{tail}: {what} {sum(k.values()):.3f} ms of "
-                          f"{1e3 * r.median_s:.3f} ms wall per call; "
-                          + ", ".join(f"{n} {v:.3f}" for n, v in list(k.items())[:8]), style="dim")
+            console.print(
+                f"{r.stage} n_int {r.n_intervals}{tail}: {what} {sum(k.values()):.3f} ms of "
+                f"{1e3 * r.median_s:.3f} ms wall per call; " + ", ".join(f"{n} {v:.3f}" for n, v in list(k.items())[:8]),
+                style="dim",
+            )
 
 
 def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", console=None) -> None:
@@ -77,18 +101,35 @@ def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", cons
 
     console = console or Console()
     tab = Table(title=title)
-    for col, just in (("quantity", "left"), ("PZ width", "right"), ("sampled", "right"),
-                      ("box ratio", "right"), ("min", "right"), ("slice ratio", "right"),
-                      ("min", "right"), ("outside", "right")):
+    for col, just in (
+        ("quantity", "left"),
+        ("PZ width", "right"),
+        ("sampled", "right"),
+        ("box ratio", "right"),
+        ("min", "right"),
+        ("slice ratio", "right"),
+        ("min", "right"),
+        ("outside", "right"),
+    ):
         tab.add_column(col, justify=just, no_wrap=True)
 
     def f(x):
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2f}"
 
     for r in rows:
-        tab.add_row(r.quantity, f"{r.pz_width:.3g}", f"{r.sampled_width:.3g}", f(r.box_ratio_mean),
-                    f(r.box_ratio_min), f(r.slice_ratio_mean), f(r.slice_ratio_min), str(r.outside))
+        tab.add_row(
+            r.quantity,
+            f"{r.pz_width:.3g}",
+            f"{r.sampled_width:.3g}",
+            f(r.box_ratio_mean),
+            f(r.box_ratio_min),
+            f(r.slice_ratio_mean),
+            f(r.slice_ratio_min),
+            str(r.outside),
+        )
     console.print(tab)
-    console.print("box ratio: PZ width over all of K / sampled range; slice ratio: 2 r at fixed k / sampled "
-                  "spread over t and tracking error; >= 1 is consistent with soundness; outside must be 0",
-                  style="dim")
+    console.print(
+        "box ratio: PZ width over all of K / sampled range; slice ratio: 2 r at fixed k / sampled "
+        "spread over t and tracking error; >= 1 is consistent with soundness; outside must be 0",
+        style="dim",
+    )

@@ -48,8 +48,7 @@ def desired_q_qd_qdd(q0, qd0, qdd0, k_scale, k: np.ndarray, t: np.ndarray, t_f: 
     da, dc = 5.0 * np.diff(a, axis=1) / t_f, 5.0 * np.diff(c) / t_f
     dda, ddc = 4.0 * np.diff(da, axis=1) / t_f, 4.0 * np.diff(dc) / t_f
     kk = np.asarray(k_scale) * k
-    return (b5 @ a.T + (b5 @ c)[:, None] * kk, b4 @ da.T + (b4 @ dc)[:, None] * kk,
-            b3 @ dda.T + (b3 @ ddc)[:, None] * kk)
+    return (b5 @ a.T + (b5 @ c)[:, None] * kk, b4 @ da.T + (b4 @ dc)[:, None] * kk, b3 @ dda.T + (b3 @ ddc)[:, None] * kk)
 
 
 def _extreme_uniform(rng, shape, p_edge: float = 0.5) -> np.ndarray:
@@ -121,9 +120,19 @@ def _ratio_stats(pz_w: np.ndarray, samp_w: np.ndarray, floor: float):
     return float(r.mean()), float(r.min())
 
 
-def tightness(device: str = "cpu", n_t: int = 40, nmono: int = 16, n_box: int = 1024, n_k: int = 8,
-              n_slice: int = 64, seed: int = 0, q0=LEVEL_TRAY_Q0, qd0=(0.1,) * 7, qdd0=(0.05,) * 7,
-              ctx: Optional[BenchContext] = None) -> list:
+def tightness(
+    device: str = "cpu",
+    n_t: int = 40,
+    nmono: int = 16,
+    n_box: int = 1024,
+    n_k: int = 8,
+    n_slice: int = 64,
+    seed: int = 0,
+    q0=LEVEL_TRAY_Q0,
+    qd0=(0.1,) * 7,
+    qdd0=(0.05,) * 7,
+    ctx: Optional[BenchContext] = None,
+) -> list:
     """Compare the PZs of one reach computation with sampled true values (Pinocchio FK).
 
     Per interval: ``n_box`` samples of (k in [-1, 1]^7, t in the interval, position/velocity
@@ -132,10 +141,10 @@ def tightness(device: str = "cpu", n_t: int = 40, nmono: int = 16, n_box: int = 
     """
     import pinocchio as pin
 
-    from waitr_warp.reachability import reach
-    from waitr_warp.reachability.arena import read_arena
     from waitr_warp.kernels import layout as L
     from waitr_warp.model.pinocchio_model import build_model
+    from waitr_warp.reachability import reach
+    from waitr_warp.reachability.arena import read_arena
 
     device = resolve_device(device)
     cfg = BenchConfig(device=device, q0=tuple(q0), qd0=tuple(qd0), qdd0=tuple(qdd0))
@@ -207,15 +216,22 @@ def tightness(device: str = "cpu", n_t: int = 40, nmono: int = 16, n_box: int = 
         bm, bmin = _ratio_stats(pz_w, samp_w, floor)
         sm, smin = _ratio_stats(np.broadcast_to(2 * rad[:, None, :], spread.shape), spread, floor)
         ok = samp_w > floor
-        return TightnessRow(name, float(pz_w[ok].mean()) if ok.any() else float(pz_w.mean()),
-                            float(samp_w[ok].mean()) if ok.any() else float(samp_w.mean()),
-                            bm, bmin, sm, smin, out_box + out_sl)
+        return TightnessRow(
+            name,
+            float(pz_w[ok].mean()) if ok.any() else float(pz_w.mean()),
+            float(samp_w[ok].mean()) if ok.any() else float(samp_w.mean()),
+            bm,
+            bmin,
+            sm,
+            smin,
+            out_box + out_sl,
+        )
 
     rows = []
     for j in range(n_q):
-        rows.append(row(f"q{j + 1} [rad]", int(L.Q) + j, qb[:, :, j:j + 1], qs[:, :, :, j:j + 1], 1e-12))
+        rows.append(row(f"q{j + 1} [rad]", int(L.Q) + j, qb[:, :, j : j + 1], qs[:, :, :, j : j + 1], 1e-12))
     for j in range(n_q):
-        rows.append(row(f"qd{j + 1} [rad/s]", int(L.QD) + j, qdb[:, :, j:j + 1], qds[:, :, :, j:j + 1], 1e-12))
+        rows.append(row(f"qd{j + 1} [rad/s]", int(L.QD) + j, qdb[:, :, j : j + 1], qds[:, :, :, j : j + 1], 1e-12))
     frames = [arm.robot.joints[j].child for j in range(n_q)] + ["contact"]
     for f in range(n_q + 1):
         # components whose sampled range is below 1 um (e.g. the first frame's) are left out of ratios
@@ -236,23 +252,36 @@ def tracked_state(m, q_d, qd_d, qdd_d, e, e_dot):
 WRENCH_NAMES = ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")
 
 
-def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nmono: int = 8, n_k: int = 8,
-                     n_slice: int = 64, seed: int = 0, q0=LEVEL_TRAY_Q0, qd0=(0.1,) * 7, qdd0=(0.05,) * 7,
-                     device: str = "cpu", arm=None, dense_err: bool | str = False,
-                     sample: str | None = None) -> dict:
+def wrench_tightness(
+    V_M: float = 0.001,
+    k_range=math.pi / 72,
+    n_t: int = 40,
+    nmono: int = 8,
+    n_k: int = 8,
+    n_slice: int = 64,
+    seed: int = 0,
+    q0=LEVEL_TRAY_Q0,
+    qd0=(0.1,) * 7,
+    qdd0=(0.05,) * 7,
+    device: str = "cpu",
+    arm=None,
+    dense_err: bool | str = False,
+    sample: str | None = None,
+) -> dict:
     """Contact-wrench PZ slices against the point passivity RNEA, per component.
 
     For ``n_k`` fixed k (two corners) and every interval, ``n_slice`` samples of (t in the interval,
     tracking errors e, e_dot within eps_p / eps_v, half of them at corners, true parameters inside
     [Delta]): ratio = (slice width 2 r at (interval, k)) / (sampled spread there), mean over
     (interval, k). ``sample`` "box": e, e_dot in their box; "er": e and r = e_dot + K_r e in theirs
-    (the controller's guarantee, a subset); default "er" with dense_err "er", else "box". Returns {"ratio": {name: mean}, "ratio_min": {...}, "outside": samples outside}.
+    (the controller's guarantee, a subset); default "er" with dense_err "er", else "box". Returns {"ratio": {name:
+    mean}, "ratio_min": {...}, "outside": samples outside}.
     """
-    from waitr_warp.reachability import reach
-    from waitr_warp.reachability.arena import eval_batch, read_arena
     from waitr_warp.model.dynamics import passivity_rnea_batch
     from waitr_warp.model.robot import ExtendedArm, load_robot
     from waitr_warp.model.uncertainty import sample_params, vertex_params
+    from waitr_warp.reachability import reach
+    from waitr_warp.reachability.arena import eval_batch, read_arena
 
     arm = arm or ExtendedArm(load_robot())
     m = reach.model_with(arm, k_range=k_range, V_M=V_M, device=resolve_device(device))
@@ -298,8 +327,13 @@ def wrench_tightness(V_M: float = 0.001, k_range=math.pi / 72, n_t: int = 40, nm
     width = np.zeros((ng, 6))
     width[g] = 2.0 * rad
     r = width / np.maximum(hi - lo, 1e-12)
-    return {"ratio": {n: float(r[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
-            "ratio_min": {n: float(r[:, c].min()) for c, n in enumerate(WRENCH_NAMES)},
-            "width": {n: float(width[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
-            "spread": {n: float((hi - lo)[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
-            "outside": outside, "eps_p": m.eps_p, "eps_v": m.eps_v, "flags": d.flags()}
+    return {
+        "ratio": {n: float(r[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
+        "ratio_min": {n: float(r[:, c].min()) for c, n in enumerate(WRENCH_NAMES)},
+        "width": {n: float(width[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
+        "spread": {n: float((hi - lo)[:, c].mean()) for c, n in enumerate(WRENCH_NAMES)},
+        "outside": outside,
+        "eps_p": m.eps_p,
+        "eps_v": m.eps_v,
+        "flags": d.flags(),
+    }

@@ -58,17 +58,18 @@ def passivity_rnea_batch(arm: ExtendedArm, mass, com, inertia, q, qd, qd_a, qdd_
         a = _mtv(R, a + np.cross(wd, p) + np.cross(w, np.cross(wa, p)))
         wa_prev = _mtv(R, wa)
         if f < n:
-            w = _mtv(R, w) + qd[:, f:f + 1] * z
-            wa = wa_prev + qd_a[:, f:f + 1] * z
-            wd = _mtv(R, wd) + np.cross(wa_prev, qd[:, f:f + 1] * z) + qdd_a[:, f:f + 1] * z
+            w = _mtv(R, w) + qd[:, f : f + 1] * z
+            wa = wa_prev + qd_a[:, f : f + 1] * z
+            wd = _mtv(R, wd) + np.cross(wa_prev, qd[:, f : f + 1] * z) + qdd_a[:, f : f + 1] * z
         else:
             w, wa, wd = _mtv(R, w), wa_prev, _mtv(R, wd)
-        c, m, I = com[:, f], mass[:, f:f + 1], inertia[:, f]
+        c, m, I = com[:, f], mass[:, f : f + 1], inertia[:, f]
         ac = a + np.cross(wd, c) + np.cross(w, np.cross(wa, c))
         F.append(m * ac)
         Nm.append(_mv(I, wd) + np.cross(wa, _mv(I, w)))
         Rl.append(R)
     tau = np.zeros((N, n))
+    fc = nc = None  # the child body's force and moment, carried down the chain
     for f in range(n, -1, -1):
         c = com[:, f]
         if f == n:
@@ -93,5 +94,11 @@ def contact_constraints(wrench, mu: float, r: float):
     """WAITR eq. 3-5 at point wrenches (..., 6): (h_sep, h_slip, h_tip); all <= 0 means no relative motion."""
     w = np.asarray(wrench, float)
     f, n = w[..., :3], w[..., 3:]
-    return np.stack([-f[..., 2], f[..., 0] ** 2 + f[..., 1] ** 2 - (mu * f[..., 2]) ** 2,
-                     n[..., 0] ** 2 + n[..., 1] ** 2 - (r * f[..., 2]) ** 2], axis=-1)
+    return np.stack(
+        [
+            -f[..., 2],
+            f[..., 0] ** 2 + f[..., 1] ** 2 - (mu * f[..., 2]) ** 2,
+            n[..., 0] ** 2 + n[..., 1] ** 2 - (r * f[..., 2]) ** 2,
+        ],
+        axis=-1,
+    )

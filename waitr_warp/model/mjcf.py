@@ -141,14 +141,18 @@ def obstacle_list(obstacles):
 
 
 def _option_xml(timestep: float, gravity: float) -> str:
-    return (f'<option timestep="{timestep!r}" gravity="0 0 {-gravity!r}" cone="{CONE}" '
-            f'impratio="{IMPRATIO!r}" noslip_iterations="{NOSLIP_ITERATIONS}" integrator="implicitfast"/>')
+    return (
+        f'<option timestep="{timestep!r}" gravity="0 0 {-gravity!r}" cone="{CONE}" '
+        f'impratio="{IMPRATIO!r}" noslip_iterations="{NOSLIP_ITERATIONS}" integrator="implicitfast"/>'
+    )
 
 
 def _pair_xml(geom1: str, geom2: str, mu: float) -> str:
     # spin/roll entries are unused with condim 3 (kept tiny, MuJoCo clamps at mjMINMU)
-    return (f'<pair geom1="{geom1}" geom2="{geom2}" condim="{CONDIM}" friction="{mu!r} {mu!r} 0 0 0" '
-            f'solref="{_f(SOLREF)}" solimp="{_f(SOLIMP)}" solreffriction="{_f(SOLREF_FRICTION)}"/>')
+    return (
+        f'<pair geom1="{geom1}" geom2="{geom2}" condim="{CONDIM}" friction="{mu!r} {mu!r} 0 0 0" '
+        f'solref="{_f(SOLREF)}" solimp="{_f(SOLIMP)}" solreffriction="{_f(SOLREF_FRICTION)}"/>'
+    )
 
 
 def _object_geom_xml(obj: ObjectSpec, bits: tuple[int, int], name: str = "object") -> str:
@@ -173,14 +177,21 @@ def _capsule_xml(name, cap, bits) -> str:
     a, b = np.asarray(cap.a, float), np.asarray(cap.b, float)
     ct, ca = bits
     kind = getattr(cap, "kind", "capsule")
-    shape = (f'type="sphere" pos="{_f(a)}"' if np.linalg.norm(b - a) < 1e-9
-             else f'type="{kind}" fromto="{_f(a)} {_f(b)}"')
-    return (f'<geom name="{name}" {shape} size="{cap.radius!r}" contype="{ct}" conaffinity="{ca}" '
-            f'group="1" rgba="0.6 0.6 0.7 0.5"/>')
+    shape = f'type="sphere" pos="{_f(a)}"' if np.linalg.norm(b - a) < 1e-9 else f'type="{kind}" fromto="{_f(a)} {_f(b)}"'
+    return (
+        f'<geom name="{name}" {shape} size="{cap.radius!r}" contype="{ct}" conaffinity="{ca}" '
+        f'group="1" rgba="0.6 0.6 0.7 0.5"/>'
+    )
 
 
-def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
-               object_mode: str = "free", params: InertialParams | None = None) -> str:
+def world_mjcf(
+    arm: ExtendedArm,
+    obstacles=(),
+    q0=None,
+    timestep: float = 0.001,
+    object_mode: str = "free",
+    params: InertialParams | None = None,
+) -> str:
     """MJCF of the arm, tray, object and box obstacles.
 
     Args:
@@ -206,16 +217,18 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
     nom = arm.nominal if params is None else params
     arm_bits, tray_bits = (BIT_ARM, BIT_OBSTACLE), (BIT_TRAY, BIT_OBSTACLE)
     obj_bits = (BIT_OBJECT, BIT_OBSTACLE)
-    x = [f'<mujoco model="{r.name}_world">',
-         '<compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
-         _option_xml(timestep, r.gravity),
-         '<visual><global offwidth="1280" offheight="960"/></visual>',
-         '<default><joint damping="0" armature="0" limited="false"/>'
-         '<geom contype="0" conaffinity="0" friction="1 0.005 0.0001"/></default>',
-         '<worldbody>',
-         '<light pos="0 0 3" dir="0 0 -1" directional="true"/>',
-         '<geom name="floor" type="plane" size="2 2 0.01" rgba="0.85 0.85 0.85 1" group="2"/>',
-         _capsule_xml("base_capsule", r.base_capsule, arm_bits)]
+    x = [
+        f'<mujoco model="{r.name}_world">',
+        '<compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
+        _option_xml(timestep, r.gravity),
+        '<visual><global offwidth="1280" offheight="960"/></visual>',
+        '<default><joint damping="0" armature="0" limited="false"/>'
+        '<geom contype="0" conaffinity="0" friction="1 0.005 0.0001"/></default>',
+        "<worldbody>",
+        '<light pos="0 0 3" dir="0 0 -1" directional="true"/>',
+        '<geom name="floor" type="plane" size="2 2 0.01" rgba="0.85 0.85 0.85 1" group="2"/>',
+        _capsule_xml("base_capsule", r.base_capsule, arm_bits),
+    ]
     for j, spec in enumerate(r.joints):
         x.append(f'<body name="{spec.child}" pos="{_f(arm.joint_p[j])}" quat="{_f(_quat(arm.joint_R[j]))}">')
         x.append(f'<joint name="{spec.name}" type="hinge" axis="0 0 1" armature="{spec.armature!r}"/>')
@@ -226,39 +239,45 @@ def world_mjcf(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
         x.append(f'<site name="{name}" pos="{_f(T[:3, 3])}" quat="{_f(_quat(T[:3, :3]))}" size="0.005"/>')
     if r.gripper_box is not None:  # a robot description without a gripper box has no gripper geom
         Rg, cg, hg = arm.gripper_box_in_link()
-        x.append(f'<geom name="gripper" type="box" size="{_f(hg)}" pos="{_f(cg)}" quat="{_f(_quat(Rg))}" '
-                 f'contype="{arm_bits[0]}" conaffinity="{arm_bits[1]}" rgba="0.2 0.2 0.2 1"/>')
+        x.append(
+            f'<geom name="gripper" type="box" size="{_f(hg)}" pos="{_f(cg)}" quat="{_f(_quat(Rg))}" '
+            f'contype="{arm_bits[0]}" conaffinity="{arm_bits[1]}" rgba="0.2 0.2 0.2 1"/>'
+        )
     tray = arm.tray
     Tt = arm.T_link_tray
-    x.append(f'<geom name="tray" type="box" size="{_f(np.asarray(tray.size) / 2)}" '
-             f'pos="{_f(Tt[:3, :3] @ np.asarray(tray.center) + Tt[:3, 3])}" quat="{_f(_quat(Tt[:3, :3]))}" '
-             f'contype="{tray_bits[0]}" conaffinity="{tray_bits[1]}" rgba="0.3 0.5 0.8 1"/>')
+    x.append(
+        f'<geom name="tray" type="box" size="{_f(np.asarray(tray.size) / 2)}" '
+        f'pos="{_f(Tt[:3, :3] @ np.asarray(tray.center) + Tt[:3, 3])}" quat="{_f(_quat(Tt[:3, :3]))}" '
+        f'contype="{tray_bits[0]}" conaffinity="{tray_bits[1]}" rgba="0.3 0.5 0.8 1"/>'
+    )
     if object_mode == "welded":
         Tc = arm.T_link_contact
         x.append(f'<body name="object" pos="{_f(Tc[:3, 3])}" quat="{_f(_quat(Tc[:3, :3]))}">')
         x.append(_inertial_xml(nom.mass[n], nom.com[n], nom.inertia[n]))
         x.append(_object_geom_xml(arm.obj, (0, 0)))
-        x.append('</body>')
-    x.extend(['</body>'] * n)
+        x.append("</body>")
+    x.extend(["</body>"] * n)
     if object_mode == "free":
         pos, quat = object_pose(arm, q0)
         x.append(f'<body name="object" pos="{_f(pos)}" quat="{_f(quat)}">')
         x.append('<freejoint name="object_free"/>')
         x.append(_inertial_xml(nom.mass[n], nom.com[n], nom.inertia[n]))
         x.append(_object_geom_xml(arm.obj, obj_bits))
-        x.append('</body>')
+        x.append("</body>")
     for i, (c, s) in enumerate(obstacle_list(obstacles)):
-        x.append(f'<geom name="obstacle_{i}" type="box" pos="{_f(c)}" size="{_f(s / 2)}" '
-                 f'contype="{BIT_OBSTACLE}" conaffinity="{BIT_ARM | BIT_TRAY | BIT_OBJECT}" rgba="0.8 0.2 0.2 0.6"/>')
-    x.append('</worldbody>')
+        x.append(
+            f'<geom name="obstacle_{i}" type="box" pos="{_f(c)}" size="{_f(s / 2)}" '
+            f'contype="{BIT_OBSTACLE}" conaffinity="{BIT_ARM | BIT_TRAY | BIT_OBJECT}" rgba="0.8 0.2 0.2 0.6"/>'
+        )
+    x.append("</worldbody>")
     if object_mode == "free":
-        x.append(f'<contact>{_pair_xml("tray", "object", arm.obj.mu)}</contact>')
-    x.append('<actuator>')
+        x.append(f"<contact>{_pair_xml('tray', 'object', arm.obj.mu)}</contact>")
+    x.append("<actuator>")
     for spec in r.joints:
         x.append(f'<motor name="{spec.name}_motor" joint="{spec.name}" gear="1"/>')
-    x.append('</actuator>')
+    x.append("</actuator>")
     x.append(f'<keyframe><key name="q0" qpos="{_f(list(q0) + _free_qpos(arm, q0, object_mode))}"/></keyframe>')
-    x.append('</mujoco>')
+    x.append("</mujoco>")
     return "\n".join(x)
 
 
@@ -269,8 +288,14 @@ def _free_qpos(arm, q0, object_mode) -> list:
     return list(pos) + list(quat)
 
 
-def world_model(arm: ExtendedArm, obstacles=(), q0=None, timestep: float = 0.001,
-                object_mode: str = "free", params: InertialParams | None = None) -> mujoco.MjModel:
+def world_model(
+    arm: ExtendedArm,
+    obstacles=(),
+    q0=None,
+    timestep: float = 0.001,
+    object_mode: str = "free",
+    params: InertialParams | None = None,
+) -> mujoco.MjModel:
     """Compiled :func:`world_mjcf`."""
     return mujoco.MjModel.from_xml_string(world_mjcf(arm, obstacles, q0, timestep, object_mode, params))
 
@@ -294,8 +319,13 @@ class RigSpec:
     height: float = 0.5
 
 
-def slip_rig_mjcf(obj: ObjectSpec = ObjectSpec(), tray: TraySpec = TraySpec(), timestep: float = 0.001,
-                  gravity: float = 9.81, rig: RigSpec = RigSpec()) -> str:
+def slip_rig_mjcf(
+    obj: ObjectSpec = ObjectSpec(),
+    tray: TraySpec = TraySpec(),
+    timestep: float = 0.001,
+    gravity: float = 9.81,
+    rig: RigSpec = RigSpec(),
+) -> str:
     """MJCF of a level plate on x/y/z slide joints (``rig_x``, ``rig_y``, ``rig_z``) with the object on it.
 
     The plate's top surface is the contact plane (z = ``rig.height`` at rig q = 0); the object's body
@@ -303,26 +333,28 @@ def slip_rig_mjcf(obj: ObjectSpec = ObjectSpec(), tray: TraySpec = TraySpec(), t
     """
     sx, sy, th = tray.size
     hz = rig.height
-    x = ['<mujoco model="slip_rig">',
-         '<compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
-         _option_xml(timestep, gravity),
-         '<default><joint damping="0" armature="0" limited="false"/><geom contype="0" conaffinity="0"/></default>',
-         '<worldbody>',
-         f'<body name="plate" pos="0 0 {hz!r}">',
-         '<joint name="rig_x" type="slide" axis="1 0 0"/>',
-         '<joint name="rig_y" type="slide" axis="0 1 0"/>',
-         '<joint name="rig_z" type="slide" axis="0 0 1"/>',
-         f'<inertial pos="0 0 0" mass="{rig.tray_mass!r}" diaginertia="1 1 1"/>',
-         f'<geom name="tray" type="box" size="{sx / 2!r} {sy / 2!r} {th / 2!r}" pos="0 0 {-th / 2!r}" '
-         f'contype="{BIT_TRAY}" conaffinity="{BIT_OBSTACLE}"/>',
-         '<site name="contact" pos="0 0 0"/>',
-         '</body>',
-         f'<body name="object" pos="0 0 {hz!r}">',
-         '<freejoint name="object_free"/>',
-         _inertial_xml(obj.mass, obj.com, obj.inertia_matrix),
-         _object_geom_xml(obj, (BIT_OBJECT, BIT_OBSTACLE)),
-         '</body>',
-         '</worldbody>',
-         f'<contact>{_pair_xml("tray", "object", obj.mu)}</contact>',
-         '</mujoco>']
+    x = [
+        '<mujoco model="slip_rig">',
+        '<compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
+        _option_xml(timestep, gravity),
+        '<default><joint damping="0" armature="0" limited="false"/><geom contype="0" conaffinity="0"/></default>',
+        "<worldbody>",
+        f'<body name="plate" pos="0 0 {hz!r}">',
+        '<joint name="rig_x" type="slide" axis="1 0 0"/>',
+        '<joint name="rig_y" type="slide" axis="0 1 0"/>',
+        '<joint name="rig_z" type="slide" axis="0 0 1"/>',
+        f'<inertial pos="0 0 0" mass="{rig.tray_mass!r}" diaginertia="1 1 1"/>',
+        f'<geom name="tray" type="box" size="{sx / 2!r} {sy / 2!r} {th / 2!r}" pos="0 0 {-th / 2!r}" '
+        f'contype="{BIT_TRAY}" conaffinity="{BIT_OBSTACLE}"/>',
+        '<site name="contact" pos="0 0 0"/>',
+        "</body>",
+        f'<body name="object" pos="0 0 {hz!r}">',
+        '<freejoint name="object_free"/>',
+        _inertial_xml(obj.mass, obj.com, obj.inertia_matrix),
+        _object_geom_xml(obj, (BIT_OBJECT, BIT_OBSTACLE)),
+        "</body>",
+        "</worldbody>",
+        f"<contact>{_pair_xml('tray', 'object', obj.mu)}</contact>",
+        "</mujoco>",
+    ]
     return "\n".join(x)

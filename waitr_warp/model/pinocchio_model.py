@@ -18,8 +18,9 @@ def _se3(R, p) -> pin.SE3:
     return pin.SE3(np.asarray(R, float), np.asarray(p, float))
 
 
-def build_model(arm: ExtendedArm, params: InertialParams | None = None, extended: bool = True,
-                armature: bool = True) -> pin.Model:
+def build_model(
+    arm: ExtendedArm, params: InertialParams | None = None, extended: bool = True, armature: bool = True
+) -> pin.Model:
     """Pinocchio model of the arm with the given inertial parameters (nominal when None).
 
     Args:
@@ -36,10 +37,16 @@ def build_model(arm: ExtendedArm, params: InertialParams | None = None, extended
     model.gravity = pin.Motion(np.array([0, 0, -arm.robot.gravity, 0, 0, 0]))
     parent = 0
     for j, spec in enumerate(arm.robot.joints):
-        jid = model.addJoint(parent, pin.JointModelRZ(), _se3(arm.joint_R[j], arm.joint_p[j]), spec.name,
-                             np.array([1e3]), np.array([spec.velocity_limit]),
-                             np.array([spec.lower if np.isfinite(spec.lower) else -1e3]),
-                             np.array([spec.upper if np.isfinite(spec.upper) else 1e3]))
+        jid = model.addJoint(
+            parent,
+            pin.JointModelRZ(),
+            _se3(arm.joint_R[j], arm.joint_p[j]),
+            spec.name,
+            np.array([1e3]),
+            np.array([spec.velocity_limit]),
+            np.array([spec.lower if np.isfinite(spec.lower) else -1e3]),
+            np.array([spec.upper if np.isfinite(spec.upper) else 1e3]),
+        )
         model.appendBodyToJoint(jid, pin.Inertia(params.mass[j], params.com[j], params.inertia[j]), pin.SE3.Identity())
         model.addFrame(pin.Frame(spec.child, jid, 0, pin.SE3.Identity(), pin.FrameType.BODY))
         parent = jid

@@ -20,8 +20,15 @@ import numpy as np
 
 from waitr_warp.errors import InputError
 from waitr_warp.model.objects import ObjectSpec, TraySpec
-from waitr_warp.model.spatial import (combine_bodies, inertia_matrix, inertia_six, is_physical_inertia, matrix_to_rpy,
-                      quat_to_matrix, rpy_to_matrix)
+from waitr_warp.model.spatial import (
+    combine_bodies,
+    inertia_matrix,
+    inertia_six,
+    is_physical_inertia,
+    matrix_to_rpy,
+    quat_to_matrix,
+    rpy_to_matrix,
+)
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 DEFAULT_ROBOT = DATA / "kinova_gen3.toml"
@@ -195,8 +202,7 @@ def _capsule(src, d, where) -> Capsule:
     kind = d.get("kind", "capsule")
     if kind not in ("capsule", "cylinder"):
         raise InputError(src, f"{where}.kind", kind, "expected 'capsule' or 'cylinder'")
-    return Capsule(_vec(src, d, "a", 3, where), _vec(src, d, "b", 3, where),
-                   _num(src, d, "radius", where, positive=True), kind)
+    return Capsule(_vec(src, d, "a", 3, where), _vec(src, d, "b", 3, where), _num(src, d, "radius", where, positive=True), kind)
 
 
 def _box(src, d, where) -> CollisionBox:
@@ -233,15 +239,22 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
         upper = _num(source, jd, "upper", w, default=math.inf) if "upper" in jd else math.inf
         if lower >= upper:
             raise InputError(source, f"{w}.lower", lower, f"must be below upper = {upper}")
-        joints.append(JointSpec(
-            name=str(jd.get("name", f"joint_{i + 1}")), child=str(jd.get("child", f"link_{i + 1}")),
-            xyz=_vec(source, jd, "xyz", 3, w), rpy=_orientation(source, jd, w),
-            lower=lower, upper=upper,
-            velocity_limit=_num(source, jd, "velocity_limit", w, positive=True),
-            torque_limit=_num(source, jd, "torque_limit", w, positive=True),
-            armature=_num(source, jd, "armature", w, default=0.0, nonneg=True),
-            mass=_num(source, jd, "mass", w, positive=True), com=_vec(source, jd, "com", 3, w),
-            inertia=_inertia(source, jd, w)))
+        joints.append(
+            JointSpec(
+                name=str(jd.get("name", f"joint_{i + 1}")),
+                child=str(jd.get("child", f"link_{i + 1}")),
+                xyz=_vec(source, jd, "xyz", 3, w),
+                rpy=_orientation(source, jd, w),
+                lower=lower,
+                upper=upper,
+                velocity_limit=_num(source, jd, "velocity_limit", w, positive=True),
+                torque_limit=_num(source, jd, "torque_limit", w, positive=True),
+                armature=_num(source, jd, "armature", w, default=0.0, nonneg=True),
+                mass=_num(source, jd, "mass", w, positive=True),
+                com=_vec(source, jd, "com", 3, w),
+                inertia=_inertia(source, jd, w),
+            )
+        )
     if len(joints) > 7:
         raise InputError(source, "joints", len(joints), "at most 7 joints (one PZ factor per joint)")
     axes = [_axis(source, jd, f"joints[{i}]") for i, jd in enumerate(d["joints"])]
@@ -268,17 +281,26 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
     gripper = _fixed(source, grip, "gripper", parent=joints[-1].child, massless_ok=True)
     if urdf:  # the gripper's pose was given in the last URDF link frame
         Ra = joints[-1].axis_R
-        gripper = FixedBody(gripper.name, gripper.parent, Ra.T @ gripper.xyz,
-                            matrix_to_rpy(Ra.T @ rpy_to_matrix(gripper.rpy)), gripper.mass, gripper.com, gripper.inertia)
+        gripper = FixedBody(
+            gripper.name,
+            gripper.parent,
+            Ra.T @ gripper.xyz,
+            matrix_to_rpy(Ra.T @ rpy_to_matrix(gripper.rpy)),
+            gripper.mass,
+            gripper.com,
+            gripper.inertia,
+        )
     return RobotDescription(
         name=str(d.get("name", "robot")),
         gravity=_num(source, d, "gravity", "robot", default=9.81, positive=True),
         base=_fixed(source, base, "base"),
         base_capsule=_capsule(source, base.get("capsule"), "base.capsule"),
-        joints=tuple(joints), capsules=tuple(capsules),
+        joints=tuple(joints),
+        capsules=tuple(capsules),
         gripper=gripper,
         gripper_box=_box(source, grip["collision"], "gripper.collision") if "collision" in grip else None,
-        source=source)
+        source=source,
+    )
 
 
 def _axis(src, d, where) -> np.ndarray:
@@ -313,11 +335,23 @@ def _about_z(joints, axes) -> list:
     out, Rp = [], np.eye(3)
     for j, a in zip(joints, axes):
         Ra = axis_frame(a)
-        out.append(JointSpec(
-            name=j.name, child=j.child, xyz=Rp.T @ j.xyz, rpy=matrix_to_rpy(Rp.T @ rpy_to_matrix(j.rpy) @ Ra),
-            lower=j.lower, upper=j.upper, velocity_limit=j.velocity_limit, torque_limit=j.torque_limit,
-            armature=j.armature, mass=j.mass, com=Ra.T @ j.com,
-            inertia=inertia_six(Ra.T @ inertia_matrix(j.inertia) @ Ra), axis_R=Ra))
+        out.append(
+            JointSpec(
+                name=j.name,
+                child=j.child,
+                xyz=Rp.T @ j.xyz,
+                rpy=matrix_to_rpy(Rp.T @ rpy_to_matrix(j.rpy) @ Ra),
+                lower=j.lower,
+                upper=j.upper,
+                velocity_limit=j.velocity_limit,
+                torque_limit=j.torque_limit,
+                armature=j.armature,
+                mass=j.mass,
+                com=Ra.T @ j.com,
+                inertia=inertia_six(Ra.T @ inertia_matrix(j.inertia) @ Ra),
+                axis_R=Ra,
+            )
+        )
         Rp = Ra
     return out
 
@@ -360,12 +394,16 @@ def load_arm(path: str | Path | None = None) -> "ExtendedArm":
         size = _vec(src, t, "size", 3, "tray")
         if np.any(size <= 0):
             raise InputError(src, "tray.size", list(size), "side lengths must be > 0")
-        tray = TraySpec(size=tuple(size), center=tuple(_vec(src, t, "center", 3, "tray")),
-                        mass=_num(src, t, "mass", "tray", positive=True), com=tuple(_vec(src, t, "com", 3, "tray")),
-                        inertia=tuple(_inertia(src, t, "tray")),
-                        xyz=tuple(_vec(src, t, "xyz", 3, "tray", default=(0, 0, 0))),
-                        rpy=tuple(_vec(src, t, "rpy", 3, "tray", default=(0, 0, 0))),
-                        contact_xyz=tuple(_vec(src, t, "contact_xyz", 3, "tray")))
+        tray = TraySpec(
+            size=tuple(size),
+            center=tuple(_vec(src, t, "center", 3, "tray")),
+            mass=_num(src, t, "mass", "tray", positive=True),
+            com=tuple(_vec(src, t, "com", 3, "tray")),
+            inertia=tuple(_inertia(src, t, "tray")),
+            xyz=tuple(_vec(src, t, "xyz", 3, "tray", default=(0, 0, 0))),
+            rpy=tuple(_vec(src, t, "rpy", 3, "tray", default=(0, 0, 0))),
+            contact_xyz=tuple(_vec(src, t, "contact_xyz", 3, "tray")),
+        )
     if "object" in d:
         o = d["object"]
         if not isinstance(o, dict):
@@ -376,11 +414,15 @@ def load_arm(path: str | Path | None = None) -> "ExtendedArm":
         size = _vec(src, o, "size", 3, "object")
         if np.any(size <= 0):
             raise InputError(src, "object.size", list(size), "side lengths must be > 0")
-        obj = ObjectSpec(shape=shape, size=tuple(size), mass=_num(src, o, "mass", "object", positive=True),
-                         inertia=tuple(_inertia(src, o, "object")),
-                         com_height=_num(src, o, "com_height", "object", positive=True),
-                         contact_radius=_num(src, o, "contact_radius", "object", positive=True),
-                         mu=_num(src, o, "mu", "object", positive=True))
+        obj = ObjectSpec(
+            shape=shape,
+            size=tuple(size),
+            mass=_num(src, o, "mass", "object", positive=True),
+            inertia=tuple(_inertia(src, o, "object")),
+            com_height=_num(src, o, "com_height", "object", positive=True),
+            contact_radius=_num(src, o, "contact_radius", "object", positive=True),
+            mu=_num(src, o, "mu", "object", positive=True),
+        )
     return ExtendedArm(robot, tray, obj)
 
 
@@ -454,8 +496,12 @@ class ExtendedArm:
         """The gripper's collision box in the last link's frame: rotation (3, 3), centre (3,), half sizes (3,) [m]."""
         T, b = self.T_link_gripper, self.robot.gripper_box
         if b is None:
-            raise InputError(self.robot.source, "gripper.collision", None,
-                             "missing: the planner's collision volumes need the gripper's collision box")
+            raise InputError(
+                self.robot.source,
+                "gripper.collision",
+                None,
+                "missing: the planner's collision volumes need the gripper's collision box",
+            )
         return T[:3, :3].copy(), T[:3, :3] @ np.asarray(b.center, float) + T[:3, 3], b.half
 
     def object_box_in_link(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -497,9 +543,11 @@ class ExtendedArm:
         g = r.gripper
         parts_m = [last.mass, g.mass, self.tray.mass]
         parts_c = [last.com, Tg[:3, :3] @ g.com + Tg[:3, 3], Tt[:3, :3] @ np.asarray(self.tray.com) + Tt[:3, 3]]
-        parts_i = [inertia_matrix(last.inertia),
-                   Tg[:3, :3] @ inertia_matrix(g.inertia) @ Tg[:3, :3].T,
-                   Tt[:3, :3] @ self.tray.inertia_matrix @ Tt[:3, :3].T]
+        parts_i = [
+            inertia_matrix(last.inertia),
+            Tg[:3, :3] @ inertia_matrix(g.inertia) @ Tg[:3, :3].T,
+            Tt[:3, :3] @ self.tray.inertia_matrix @ Tt[:3, :3].T,
+        ]
         m7, c7, i7 = combine_bodies(parts_m, parts_c, parts_i)
         masses.append(m7)
         coms.append(c7)

@@ -35,11 +35,13 @@ def matrix_to_rpy(R) -> np.ndarray:
 def quat_to_matrix(wxyz) -> np.ndarray:
     """Quaternion (w, x, y, z), normalised first (MuJoCo's convention) -> rotation matrix (3, 3)."""
     w, x, y, z = np.asarray(wxyz, float) / np.linalg.norm(wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def rot_z(angle: float) -> np.ndarray:

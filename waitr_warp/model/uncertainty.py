@@ -40,14 +40,18 @@ class InertialIntervals:
 
     def inertia_matrix_bounds(self):
         """Entry-wise (n_b, 3, 3) lower and upper bounds of the COM inertia tensors."""
-        return (np.stack([inertia_matrix(r) for r in self.inertia_lo]),
-                np.stack([inertia_matrix(r) for r in self.inertia_hi]))
+        return (np.stack([inertia_matrix(r) for r in self.inertia_lo]), np.stack([inertia_matrix(r) for r in self.inertia_hi]))
 
     def contains(self, p: InertialParams, tol: float = 1e-12) -> bool:
         six = np.stack([inertia_six(i) for i in p.inertia])
-        return bool(np.all(p.mass >= self.mass_lo - tol) and np.all(p.mass <= self.mass_hi + tol)
-                    and np.all(p.com >= self.com_lo - tol) and np.all(p.com <= self.com_hi + tol)
-                    and np.all(six >= self.inertia_lo - tol) and np.all(six <= self.inertia_hi + tol))
+        return bool(
+            np.all(p.mass >= self.mass_lo - tol)
+            and np.all(p.mass <= self.mass_hi + tol)
+            and np.all(p.com >= self.com_lo - tol)
+            and np.all(p.com <= self.com_hi + tol)
+            and np.all(six >= self.inertia_lo - tol)
+            and np.all(six <= self.inertia_hi + tol)
+        )
 
 
 def _interval(nominal: np.ndarray, pct: np.ndarray):
@@ -55,8 +59,15 @@ def _interval(nominal: np.ndarray, pct: np.ndarray):
     return nominal - d, nominal + d
 
 
-def intervals_from_percent(nominal: InertialParams, mass_pct, inertia_pct=None, com_pct=0.0,
-                           com_abs=0.0, source: str = "<api>", field: str = "uncertainty"):
+def intervals_from_percent(
+    nominal: InertialParams,
+    mass_pct,
+    inertia_pct=None,
+    com_pct=0.0,
+    com_abs=0.0,
+    source: str = "<api>",
+    field: str = "uncertainty",
+):
     """Intervals of +-pct % of each nominal value, per body.
 
     Args:

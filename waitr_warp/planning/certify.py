@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from waitr_warp.reachability import reach as R
-from waitr_warp.model.dynamics import contact_constraints, passivity_rnea
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
+from waitr_warp.model.dynamics import contact_constraints, passivity_rnea
 from waitr_warp.model.robot import ExtendedArm, InertialParams
 from waitr_warp.planning.plan import plan_reference
+from waitr_warp.reachability import reach as R
 
 #: Constraint kinds reported by :func:`certify_k`: the three contact constraints and "tau" (the
 #: largest of the 14 torque-limit rows tau_hi_j / tau_lo_j) and "joint" (position and velocity limits).

@@ -58,14 +58,23 @@ class PackedRows:
     def take(self, con: slice, col: slice) -> "PackedRows":
         """The rows con (constraint) and col (collision) of this pack, as a pack of their own (copies)."""
         e = None if self.con_err is None else self.con_err[con].copy()
-        return PackedRows(self.con_key[con].copy(), self.con_coef[con].copy(), self.con_rad[con].copy(), e,
-                          self.col_key[col].copy(), self.col_coef[col].copy(), self.col_n[col].copy(),
-                          self.col_b[col].copy(), self.col_nr[col].copy())
+        return PackedRows(
+            self.con_key[con].copy(),
+            self.con_coef[con].copy(),
+            self.con_rad[con].copy(),
+            e,
+            self.col_key[col].copy(),
+            self.col_coef[col].copy(),
+            self.col_n[col].copy(),
+            self.col_b[col].copy(),
+            self.col_nr[col].copy(),
+        )
 
     @property
     def nbytes(self) -> int:
-        arrs = [self.con_key, self.con_coef, self.con_rad, self.col_key, self.col_coef, self.col_n, self.col_b,
-                self.col_nr] + ([] if self.con_err is None else [self.con_err])
+        arrs = [self.con_key, self.con_coef, self.con_rad, self.col_key, self.col_coef, self.col_n, self.col_b, self.col_nr] + (
+            [] if self.con_err is None else [self.con_err]
+        )
         return int(sum(a.nbytes for a in arrs))
 
 
@@ -90,8 +99,13 @@ def gather_rows(m, d, cd, con_rows: np.ndarray, col_rows: np.ndarray, slot0: int
     cr = wp.zeros(max(rc, 1), dtype=wp.float64, device=dev)
     ce = wp.zeros((max(rc, 1) if dense else 1, nb), dtype=wp.float64, device=dev)
     if rc:
-        wp.launch(kg.gather_constraint_rows, dim=rc, device=dev,
-                  inputs=[A, wp.array(con_rows, dtype=wp.int32, device=dev)], outputs=[ck, cc, cn, cr, ce])
+        wp.launch(
+            kg.gather_constraint_rows,
+            dim=rc,
+            device=dev,
+            inputs=[A, wp.array(con_rows, dtype=wp.int32, device=dev)],
+            outputs=[ck, cc, cn, cr, ce],
+        )
     pk = wp.zeros((max(rp, 1), cap), dtype=wp.int32, device=dev)
     pc = wp.zeros((max(rp, 1), cap), dtype=wp.vec3d, device=dev)
     pn = wp.zeros(max(rp, 1), dtype=wp.int32, device=dev)
@@ -100,12 +114,25 @@ def gather_rows(m, d, cd, con_rows: np.ndarray, col_rows: np.ndarray, slot0: int
     nr = wp.zeros(max(rp, 1), dtype=wp.int32, device=dev)
     if rp:
         s0 = int(L.VOLC) if slot0 is None else int(slot0)
-        wp.launch(kg.gather_collision_rows, dim=rp, device=dev,
-                  inputs=[s0, A, wp.array(col_rows, dtype=wp.int32, device=dev), cd.A, cd.b, cd.n_rows],
-                  outputs=[pk, pc, pn, hn, hb, nr])
+        wp.launch(
+            kg.gather_collision_rows,
+            dim=rp,
+            device=dev,
+            inputs=[s0, A, wp.array(col_rows, dtype=wp.int32, device=dev), cd.A, cd.b, cd.n_rows],
+            outputs=[pk, pc, pn, hn, hb, nr],
+        )
     err = ce.numpy()[:rc].reshape(rc, int(kpz.NE), int(kpz.NEC)) if dense else None
-    return PackedRows(ck.numpy()[:rc], cc.numpy()[:rc], cr.numpy()[:rc], err,
-                      pk.numpy()[:rp], pc.numpy()[:rp], hn.numpy()[:rp], hb.numpy()[:rp], nr.numpy()[:rp])
+    return PackedRows(
+        ck.numpy()[:rc],
+        cc.numpy()[:rc],
+        cr.numpy()[:rc],
+        err,
+        pk.numpy()[:rp],
+        pc.numpy()[:rp],
+        hn.numpy()[:rp],
+        hb.numpy()[:rp],
+        nr.numpy()[:rp],
+    )
 
 
 _FP_REL, _FP_ABS = float(kpz.FP_REL), float(kpz.FP_ABS)
@@ -143,7 +170,7 @@ class HostRows:
             E = np.asarray(p.con_err, float)
             if E.shape[2] - 1 < self.n_q:
                 raise ValueError(f"dense error blocks have {E.shape[2] - 1} k coefficients, the problem {self.n_q}")
-            self.err0, self.err1 = E[:, :, 0], E[:, :, 1:1 + self.n_q]  # (Rc, NE), (Rc, NE, n_q)
+            self.err0, self.err1 = E[:, :, 0], E[:, :, 1 : 1 + self.n_q]  # (Rc, NE), (Rc, NE, n_q)
         self.C_col = dense_C(p.col_key, p.col_coef, 3)  # (3, Rp, U)
         self.hn = np.asarray(p.col_n, float)
         self.hb = np.asarray(p.col_b, float)

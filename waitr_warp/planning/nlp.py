@@ -54,15 +54,25 @@ class PlanResult:
 
 
 class NLP:
-    """The planning iteration's cyipopt problem (WaitrPlanner, BatchPlanner, the solve pool, ARMTD): cost ||q_d(t_p; k) - wp||^2 + end_weight ||q_end(k) - wp||^2, sup h(k) <= 0.
+    """The planning iteration's cyipopt problem (WaitrPlanner, BatchPlanner, the solve pool, ARMTD): cost ||q_d(t_p; k)
+    - wp||^2 + end_weight ||q_end(k) - wp||^2, sup h(k) <= 0.
 
     WAITR's cost is the first term. Alone it lets a plan pass the waypoint at t_p at speed and come
     to rest beyond it, and near the goal successive plans then overshoot back and forth; the second
     term (q_end = q0 + k_scale k, where the plan rests) damps that. Both are affine in k.
     """
 
-    def __init__(self, q_tp0: np.ndarray, dq_dk: np.ndarray, waypoint: np.ndarray, con_slicer, col_slicer,
-                 q_end0: np.ndarray | None = None, dq_end_dk: np.ndarray | None = None, end_weight: float = 0.0):
+    def __init__(
+        self,
+        q_tp0: np.ndarray,
+        dq_dk: np.ndarray,
+        waypoint: np.ndarray,
+        con_slicer,
+        col_slicer,
+        q_end0: np.ndarray | None = None,
+        dq_end_dk: np.ndarray | None = None,
+        end_weight: float = 0.0,
+    ):
         self.q0, self.g, self.wp = q_tp0, dq_dk, waypoint
         self.e0 = q_tp0 if q_end0 is None else q_end0
         self.ge = np.zeros_like(dq_dk) if dq_end_dk is None else dq_end_dk
@@ -109,7 +119,7 @@ class NLP:
         constraints' curvature is left out (a Gauss-Newton-like step for these near-linear rows; only
         the step direction depends on it, never what is accepted: the re-check judges). Used with
         ``hessian="cost"``; the 1e-9 keeps it positive definite when a joint has no cost."""
-        return obj_factor * 2.0 * (self.g ** 2 + self.we * self.ge ** 2) + 1e-9
+        return obj_factor * 2.0 * (self.g**2 + self.we * self.ge**2) + 1e-9
 
     def constraints(self, x):
         self._eval(x)
@@ -120,8 +130,14 @@ class NLP:
         return self._j.ravel()
 
 
-IPOPT_OPTIONS = (("print_level", 0), ("sb", "yes"), ("tol", 1e-5), ("constr_viol_tol", 1e-7), ("max_iter", 100),
-                 ("mu_strategy", "adaptive"))
+IPOPT_OPTIONS = (
+    ("print_level", 0),
+    ("sb", "yes"),
+    ("tol", 1e-5),
+    ("constr_viol_tol", 1e-7),
+    ("max_iter", 100),
+    ("mu_strategy", "adaptive"),
+)
 #: IPOPT's hessian_approximation per planner ``hessian`` setting: "cost" (exact mode fed the cost's
 #: Hessian, :meth:`NLP.hessian`; 1.5-2x less IPOPT time than L-BFGS, whose low-rank KKT solves dominate
 #: at these sizes: docs/trial_speed.md) or "lbfgs" (limited-memory, the earlier default)
@@ -136,17 +152,19 @@ def check_hessian(hessian: str) -> str:
     return hessian
 
 
-def solve_nlp(nlp: NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float,
-              hessian: str = "cost"):
+def solve_nlp(nlp: NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str = "cost"):
     """IPOPT on ``nlp`` from k_init (or 0), or the closed-form minimiser when nothing can bind; fills
     res.ipopt_status / cost / status / reason and returns x (None on a solver error). ``hessian``:
     a :data:`HESSIANS` key."""
     x0 = np.zeros(n) if k_init is None else np.clip(np.asarray(k_init, float), -1, 1)
     if n_con:
-        prob = cyipopt.Problem(n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n),
-                               cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin))
-        for key, val in IPOPT_OPTIONS + (("hessian_approximation", HESSIANS[hessian]),
-                                         ("max_wall_time", float(max(remaining - 0.02, 0.01)))):
+        prob = cyipopt.Problem(
+            n=n, m=n_con, problem_obj=nlp, lb=-np.ones(n), ub=np.ones(n), cl=np.full(n_con, -1e20), cu=np.full(n_con, -margin)
+        )
+        for key, val in IPOPT_OPTIONS + (
+            ("hessian_approximation", HESSIANS[hessian]),
+            ("max_wall_time", float(max(remaining - 0.02, 0.01))),
+        ):
             prob.add_option(key, val)
         try:
             x, info = prob.solve(x0)
@@ -156,15 +174,17 @@ def solve_nlp(nlp: NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: 
                 # cut off by the budget: its iterate is not a finished solve, and is not used
                 res.ipopt_status = "Maximum wall time exceeded" if info["status"] == -5 else "Maximum CPU time exceeded"
                 x, res.status = None, "timeout"
-                res.reason = (f"time limit: IPOPT stopped at its {max(remaining - 0.02, 0.01):.3f} s limit "
-                              f"({res.ipopt_status}, IPOPT status {int(info['status'])})")
+                res.reason = (
+                    f"time limit: IPOPT stopped at its {max(remaining - 0.02, 0.01):.3f} s limit "
+                    f"({res.ipopt_status}, IPOPT status {int(info['status'])})"
+                )
         except Exception as e:  # noqa: BLE001 - solver failures must brake, not crash
             x, res.status, res.reason = None, "solver_error", str(e)
         return x
     # nothing can bind: the unconstrained minimiser (separable per joint), clipped to the box
     wpt, q0, g, ge, we = nlp.wp, nlp.e0, nlp.g, nlp.ge, nlp.we
     num = g * (wpt - nlp.q0) + we * ge * (wpt - q0)
-    den = g ** 2 + we * ge ** 2
+    den = g**2 + we * ge**2
     x = np.clip(np.divide(num, den, out=np.zeros(n), where=den > 0), -1, 1)
     res.ipopt_status = "no active constraints"
     res.cost = nlp.objective(x)

@@ -22,14 +22,14 @@ import numpy as np
 def bernstein_coefficients(q0, qd0, qdd0, t_f):
     """(n_q, 6) Bernstein coefficients of A_j(s) (the k-free part) and (6,) of C(s) (the k part, times k_scale_j k_j)."""
     q0, qd0, qdd0 = (np.asarray(x, float) for x in (q0, qd0, qdd0))
-    a = np.stack([q0, q0 + t_f * qd0 / 5, q0 + 2 * t_f * qd0 / 5 + t_f ** 2 * qdd0 / 20, q0, q0, q0], axis=1)
+    a = np.stack([q0, q0 + t_f * qd0 / 5, q0 + 2 * t_f * qd0 / 5 + t_f**2 * qdd0 / 20, q0, q0, q0], axis=1)
     return a, np.array([0.0, 0, 0, 1, 1, 1])
 
 
 def _bernstein(coefs, s):
     """Bernstein polynomial(s) of the coefficient rows ``coefs`` at s in [0, 1]."""
     n = coefs.shape[-1] - 1
-    basis = np.array([comb(n, i) * s ** i * (1 - s) ** (n - i) for i in range(n + 1)])
+    basis = np.array([comb(n, i) * s**i * (1 - s) ** (n - i) for i in range(n + 1)])
     return coefs @ basis
 
 

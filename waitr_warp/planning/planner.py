@@ -19,15 +19,17 @@ import time
 import numpy as np
 
 from waitr_warp import api_checks as AC
-from waitr_warp.reachability import collision as col
-from waitr_warp.reachability import reach as R
 from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
 from waitr_warp.planning.nlp import NLP, PlanResult, check_hessian, solve_nlp
 from waitr_warp.planning.plan import desired_state
+from waitr_warp.reachability import collision as col
+from waitr_warp.reachability import reach as R
 
 CONTACT_ROWS = ROWS.CONTACT_ROWS
+
+
 class WaitrPlanner:
     """WAITR (or ARMOUR with ``contact=False``) planner for one world.
 
@@ -41,9 +43,20 @@ class WaitrPlanner:
         hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`~waitr_warp.planning.nlp.HESSIANS`).
     """
 
-    def __init__(self, world, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, dense_err: bool | str = False, hessian: str = "cost", **removed):
+    def __init__(
+        self,
+        world,
+        device: str = "cpu",
+        contact: bool = True,
+        nmono: int = 8,
+        time_limit: float | None = None,
+        margin: float = 1e-6,
+        V_M: float | None = None,
+        end_weight: float = 1.0,
+        dense_err: bool | str = False,
+        hessian: str = "cost",
+        **removed,
+    ):
         reject_removed("WaitrPlanner", removed)
         dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact, AC.ARENA_NMONO_RANGE)
         self.end_weight = end_weight
@@ -117,9 +130,13 @@ class WaitrPlanner:
         try:
             return self._plan(q0, qd0, qdd0, waypoint, k_init, t_start)
         except CapacityError as e:
-            return PlanResult(k=None, status="capacity", reason=f"{type(e).__name__}: {e}",
-                              times={"total": time.perf_counter() - t_start},
-                              n_rows=len(self.all_con_rows) + len(self.all_col_rows))
+            return PlanResult(
+                k=None,
+                status="capacity",
+                reason=f"{type(e).__name__}: {e}",
+                times={"total": time.perf_counter() - t_start},
+                n_rows=len(self.all_con_rows) + len(self.all_col_rows),
+            )
 
     def _plan(self, q0, qd0, qdd0, waypoint, k_init, t_start) -> PlanResult:
         times = {}
@@ -139,15 +156,24 @@ class WaitrPlanner:
         con_sl = R.ConstraintSlicer(self.m, self.d, con_rows)
         col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows)
         q_tp0, dq_dk = self.plan_position(q0, qd0, qdd0)
-        nlp = NLP(q_tp0, dq_dk, np.asarray(waypoint, float), con_sl, col_sl, q_end0=np.asarray(q0, float),
-                  dq_end_dk=self.m.kr_np, end_weight=self.end_weight)
+        nlp = NLP(
+            q_tp0,
+            dq_dk,
+            np.asarray(waypoint, float),
+            con_sl,
+            col_sl,
+            q_end0=np.asarray(q0, float),
+            dq_end_dk=self.m.kr_np,
+            end_weight=self.end_weight,
+        )
         n_con = len(con_rows) + len(col_rows)
-        res = PlanResult(k=None, status="infeasible", n_active=n_con,
-                         n_rows=len(self.all_con_rows) + len(self.all_col_rows))
+        res = PlanResult(k=None, status="infeasible", n_active=n_con, n_rows=len(self.all_con_rows) + len(self.all_col_rows))
         remaining = self.time_limit - (time.perf_counter() - t_start)
         if remaining <= 0.01:
-            res.status, res.reason = "timeout", (f"time limit: the reachable sets took "
-                                                 f"{self.time_limit - remaining:.3f} s of {self.time_limit:.3f} s")
+            res.status, res.reason = (
+                "timeout",
+                (f"time limit: the reachable sets took {self.time_limit - remaining:.3f} s of {self.time_limit:.3f} s"),
+            )
             times["total"] = time.perf_counter() - t_start
             res.times = times
             return res
@@ -170,8 +196,10 @@ def _arena_faults(d) -> str:
     flags = d.arena.flags.numpy()
     n = int(np.count_nonzero(flags[:, 1]))
     if n:
-        return (f"PZ scratch overflow in {n} of {flags.shape[0]} intervals ({int(flags[:, 1].sum())} products; "
-                f"nmono {d.nmono}): arena capacity exceeded")
+        return (
+            f"PZ scratch overflow in {n} of {flags.shape[0]} intervals ({int(flags[:, 1].sum())} products; "
+            f"nmono {d.nmono}): arena capacity exceeded"
+        )
     return ""
 
 
@@ -189,8 +217,8 @@ def _verdict(m, cd, v, con_rows, vc, col_rows, n_t) -> tuple[bool, str]:
         t, vol, o = cd.unflatten(np.array([col_rows[i]]))
         ok = False
         bad = (bad + "; " if bad else "") + (
-            f"collision of {m.vol_names[int(vol[0])]} with obstacle {int(o[0])} in interval "
-            f"{int(t[0])} (h = {vc[i]:.3g})")
+            f"collision of {m.vol_names[int(vol[0])]} with obstacle {int(o[0])} in interval {int(t[0])} (h = {vc[i]:.3g})"
+        )
     return ok, bad
 
 
@@ -209,10 +237,24 @@ def _accept(res: PlanResult, x, ok: bool, why: str, total: float, time_limit: fl
 
 def arm_signature(arm) -> tuple:
     """Bytes of what the shared ReachModel takes from an arm (kinematics, volumes, limits, object, gravity)."""
-    return tuple(np.round(np.ravel(np.asarray(a, float)), 15).tobytes() for a in (
-        arm.joint_R, arm.joint_p, arm.torque_limit, arm.velocity_limit, arm.armature, arm.lower, arm.upper,
-        arm.T_link_tray, *arm.object_box_in_link(), *arm.gripper_box_in_link(), arm.tray.center, arm.tray.size,
-        [arm.obj.mu, arm.obj.contact_radius, arm.robot.gravity]))
+    return tuple(
+        np.round(np.ravel(np.asarray(a, float)), 15).tobytes()
+        for a in (
+            arm.joint_R,
+            arm.joint_p,
+            arm.torque_limit,
+            arm.velocity_limit,
+            arm.armature,
+            arm.lower,
+            arm.upper,
+            arm.T_link_tray,
+            *arm.object_box_in_link(),
+            *arm.gripper_box_in_link(),
+            arm.tray.center,
+            arm.tray.size,
+            [arm.obj.mu, arm.obj.contact_radius, arm.robot.gravity],
+        )
+    )
 
 
 class _Lockstep:
@@ -237,8 +279,8 @@ class _Lockstep:
             self.X[w] = x
         outs = [sl(self.X) if sl.n else (np.zeros(0), np.zeros((0, self.X.shape[1]))) for sl in self.slicers]
         for w in self.pending:
-            v = [o[0][seg[w][0]:seg[w][1]] for o, seg in zip(outs, self.segments)]
-            j = [o[1][seg[w][0]:seg[w][1]] for o, seg in zip(outs, self.segments)]
+            v = [o[0][seg[w][0] : seg[w][1]] for o, seg in zip(outs, self.segments)]
+            j = [o[1][seg[w][0] : seg[w][1]] for o, seg in zip(outs, self.segments)]
             self.results[w] = (np.concatenate(v), np.concatenate(j))
         self.pending.clear()
         self.rounds += 1
@@ -294,10 +336,22 @@ class BatchPlanner:
     accepted k; tests/test_batch_planner.py), as long as no time limit cuts a solve.
     """
 
-    def __init__(self, worlds, device: str = "cpu", contact: bool = True, nmono: int = 8,
-                 time_limit: float | None = None, margin: float = 1e-6, V_M: float | None = None,
-                 end_weight: float = 1.0, max_obstacles: int | None = None, dense_err: bool | str = False,
-                 hessian: str = "cost", pool=None, **removed):
+    def __init__(
+        self,
+        worlds,
+        device: str = "cpu",
+        contact: bool = True,
+        nmono: int = 8,
+        time_limit: float | None = None,
+        margin: float = 1e-6,
+        V_M: float | None = None,
+        end_weight: float = 1.0,
+        max_obstacles: int | None = None,
+        dense_err: bool | str = False,
+        hessian: str = "cost",
+        pool=None,
+        **removed,
+    ):
         reject_removed("BatchPlanner", removed)
         dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact, AC.ARENA_NMONO_RANGE)
         self.hessian = check_hessian(hessian)
@@ -319,9 +373,14 @@ class BatchPlanner:
             cs = dataclasses.replace(cs, V_M=float(V_M))
         self.worlds, self.contact, self.margin, self.end_weight = worlds, contact, margin, end_weight
         self.nworld = len(worlds)
-        self.m = R.make_model(w0.arm, ps, cs, intervals=[w.intervals for w in worlds],
-                              k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,))
-                                                for w in worlds]), device=device)
+        self.m = R.make_model(
+            w0.arm,
+            ps,
+            cs,
+            intervals=[w.intervals for w in worlds],
+            k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,)) for w in worlds]),
+            device=device,
+        )
         self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, dense_err=dense_err)
         obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
         self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
@@ -335,8 +394,7 @@ class BatchPlanner:
         self.all_col_rows = col.all_rows(self.cd)
         self._con_per = n_t * L.NCON
         self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, nx=self.nworld, jacobian=False)
-        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=self.nworld,
-                                               jacobian=False)
+        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=self.nworld, jacobian=False)
         self._rc_con = R.split_rows(self.all_con_rows, self.nworld, self._con_per)
         self._rc_col = R.split_rows(self.all_col_rows, self.nworld, self.cd.pairs_per_world)
         self.last_rounds = 0
@@ -356,7 +414,7 @@ class BatchPlanner:
         out, a, b = [], 0, 0
         for w in range(self.nworld):
             rc, rl = self._rc_con[w], self._rc_col[w]
-            out.append(_verdict(self.m, self.cd, v[a:a + len(rc)], rc, vc[b:b + len(rl)], rl, self.d.n_t))
+            out.append(_verdict(self.m, self.cd, v[a : a + len(rc)], rc, vc[b : b + len(rl)], rl, self.d.n_t))
             a += len(rc)
             b += len(rl)
         return out
@@ -388,14 +446,26 @@ class BatchPlanner:
         R.reach_all(self.m, self.d, Q0, QD0, QDD0)
         why = _arena_faults(self.d)
         if why:  # every world's sets share the arena: none of them is relied on
-            return [PlanResult(k=None, status="capacity", reason=f"CapacityError: {why}",
-                               times={"total": time.perf_counter() - t_start}) if w in live else None for w in range(nw)]
+            return [
+                PlanResult(
+                    k=None, status="capacity", reason=f"CapacityError: {why}", times={"total": time.perf_counter() - t_start}
+                )
+                if w in live
+                else None
+                for w in range(nw)
+            ]
         t1 = time.perf_counter()
         try:
             col.build(self.m, self.d, self.cd)
         except CapacityError as e:
-            return [PlanResult(k=None, status="capacity", reason=f"{type(e).__name__}: {e}",
-                               times={"total": time.perf_counter() - t_start}) if w in live else None for w in range(nw)]
+            return [
+                PlanResult(
+                    k=None, status="capacity", reason=f"{type(e).__name__}: {e}", times={"total": time.perf_counter() - t_start}
+                )
+                if w in live
+                else None
+                for w in range(nw)
+            ]
         t2 = time.perf_counter()
         con_rows = R.screen(self.d)
         if not self.contact:
@@ -407,14 +477,17 @@ class BatchPlanner:
         con_w = R.split_rows(con_rows, nw, self._con_per)
         col_w = R.split_rows(col_rows, nw, self.cd.pairs_per_world)
         n_rows = [len(self._rc_con[w]) + len(self._rc_col[w]) for w in range(nw)]
-        results = [PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w])
-                   for w in range(nw)]
+        results = [
+            PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w]) for w in range(nw)
+        ]
         if self.pool is not None and len(live) > 1:
-            xs, n_eval, t_cb, t3 = self._solve_in_pool(con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP,
-                                                       k_init, t_start, results)
+            xs, n_eval, t_cb, t3 = self._solve_in_pool(
+                con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results
+            )
         else:
-            xs, n_eval, t_cb, t3 = self._solve_lockstep(con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP,
-                                                        k_init, t_start, results)
+            xs, n_eval, t_cb, t3 = self._solve_lockstep(
+                con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results
+            )
         t4 = time.perf_counter()
         got = [w for w in range(nw) if xs[w] is not None]
         if got:
@@ -428,8 +501,14 @@ class BatchPlanner:
         t5 = time.perf_counter()
         for w, r in enumerate(results):
             r.iterations = n_eval[w]
-            r.times = {"reach": t1 - t_start, "collision": t2 - t1, "ipopt": t4 - t3,
-                       "callbacks": t_cb[w], "recheck": t5 - t4, "total": t5 - t_start}
+            r.times = {
+                "reach": t1 - t_start,
+                "collision": t2 - t1,
+                "ipopt": t4 - t3,
+                "callbacks": t_cb[w],
+                "recheck": t5 - t4,
+                "total": t5 - t_start,
+            }
         live_set = set(live)
         return results if len(live) == nw else [r if w in live_set else None for w, r in enumerate(results)]
 
@@ -442,7 +521,7 @@ class BatchPlanner:
         from waitr_warp.planning.host_rows import gather_rows
         from waitr_warp.planning.solve_pool import SolveTask
 
-        nw, n = self.nworld, self.m.n_q
+        nw = self.nworld
         xs, n_eval, t_cb = [None] * nw, [0] * nw, [0.0] * nw
         packed = gather_rows(self.m, self.d, self.cd, con_rows, col_rows)
         a = np.cumsum([0] + [len(c) for c in con_w])
@@ -459,9 +538,21 @@ class BatchPlanner:
         for w in live:
             q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
             ki = None if k_init is None else np.asarray(k_init, float)[w]
-            tasks.append(SolveTask(q_tp0, dq_dk, wpt, qe0, ge, self.end_weight,
-                                   packed.take(slice(a[w], a[w + 1]), slice(b[w], b[w + 1])), ki, deadline,
-                                   self.margin, self.hessian))
+            tasks.append(
+                SolveTask(
+                    q_tp0,
+                    dq_dk,
+                    wpt,
+                    qe0,
+                    ge,
+                    self.end_weight,
+                    packed.take(slice(a[w], a[w + 1]), slice(b[w], b[w + 1])),
+                    ki,
+                    deadline,
+                    self.margin,
+                    self.hessian,
+                )
+            )
         for w, o in zip(live, self.pool.solve(tasks)):
             r = results[w]
             r.status, r.ipopt_status = o.status, o.ipopt_status
@@ -475,8 +566,10 @@ class BatchPlanner:
     def _solve_lockstep(self, con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results):
         """The live worlds' NLPs in threads, in lockstep on the device slicers; (xs, n_eval, t_callbacks, t_solve_start)."""
         nw, n = self.nworld, self.m.n_q
-        sls = [R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw),
-               col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw)]
+        sls = [
+            R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw),
+            col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw),
+        ]
         segs = []
         for parts in (con_w, col_w):
             ends = np.cumsum([0] + [len(p) for p in parts])
@@ -494,11 +587,11 @@ class BatchPlanner:
             for r in results:
                 r.status, r.reason = "timeout", "time limit: the reachable sets took the whole time budget"
         else:
+
             def run(w):
                 try:
                     ki = None if k_init is None else np.asarray(k_init, float)[w]
-                    xs[w] = solve_nlp(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin,
-                                      self.hessian)
+                    xs[w] = solve_nlp(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin, self.hessian)
                 finally:
                     ls.finish(w)
 

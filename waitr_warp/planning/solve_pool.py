@@ -103,16 +103,40 @@ def solve_task(task: SolveTask) -> SolveOutput:
     t0 = time.perf_counter()
     n = int(task.q_tp0.shape[0])
     rows = HostRows(task.rows, n)
-    nlp = NLP(task.q_tp0, task.dq_dk, task.waypoint, rows, None, q_end0=task.q_end0,
-              dq_end_dk=task.dq_end_dk, end_weight=task.end_weight)
+    nlp = NLP(
+        task.q_tp0,
+        task.dq_dk,
+        task.waypoint,
+        rows,
+        None,
+        q_end0=task.q_end0,
+        dq_end_dk=task.dq_end_dk,
+        end_weight=task.end_weight,
+    )
     res = PlanResult(k=None, status="infeasible", n_active=rows.n)
     remaining = task.deadline - time.time()
     if remaining <= 0.01:
-        return SolveOutput(None, "timeout", "time limit: the batch's budget ran out before this world's solve",
-                           "", None, 0, 0.0, time.perf_counter() - t0)
+        return SolveOutput(
+            None,
+            "timeout",
+            "time limit: the batch's budget ran out before this world's solve",
+            "",
+            None,
+            0,
+            0.0,
+            time.perf_counter() - t0,
+        )
     x = solve_nlp(nlp, res, n, rows.n, task.k_init, remaining, task.margin, task.hessian)
-    return SolveOutput(None if x is None else np.asarray(x, float), res.status, res.reason or "", res.ipopt_status or "",
-                       res.cost, nlp.n_eval, nlp.t_callbacks, time.perf_counter() - t0)
+    return SolveOutput(
+        None if x is None else np.asarray(x, float),
+        res.status,
+        res.reason or "",
+        res.ipopt_status or "",
+        res.cost,
+        nlp.n_eval,
+        nlp.t_callbacks,
+        time.perf_counter() - t0,
+    )
 
 
 class SolvePool:
@@ -143,8 +167,9 @@ class SolvePool:
             if "__file__" in hidden:
                 del main.__file__
             ctx = mp.get_context("spawn")
-            self._ex = ProcessPoolExecutor(max_workers=self.procs, mp_context=ctx, initializer=_init,
-                                           initargs=(ctx.Barrier(self.procs),))
+            self._ex = ProcessPoolExecutor(
+                max_workers=self.procs, mp_context=ctx, initializer=_init, initargs=(ctx.Barrier(self.procs),)
+            )
             from waitr_warp.interrupt import children_ignore_sigint
 
             with children_ignore_sigint():  # the workers start on these submits, ignoring Ctrl-C
@@ -163,7 +188,7 @@ class SolvePool:
         # chunks of about a quarter of the tasks per worker: a few round trips per worker (each costs
         # a pickle and a pipe hop in the parent), while a slow solve still leaves others to balance
         size = max(1, len(tasks) // (4 * self.procs))
-        chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
+        chunks = [tasks[i : i + size] for i in range(0, len(tasks), size)]
         try:
             futs = [self._ex.submit(solve_chunk, c) for c in chunks]
         except BrokenProcessPool:  # a worker died between iterations: a fresh pool, then the same tasks

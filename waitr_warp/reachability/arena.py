@@ -18,8 +18,18 @@ from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import Arena, vec9d
 
 FLAG_NAMES = ("exponent_overflow", "scratch_overflow", "truncations", "max_terms")
-OPS = {"ss": kpz.OP_SS, "sv": kpz.OP_SV, "sm": kpz.OP_SM, "mv": kpz.OP_MV, "mtv": kpz.OP_MTV,
-       "mm": kpz.OP_MM, "cross": kpz.OP_CROSS, "dot": kpz.OP_DOT, "vs": kpz.OP_VS, "mtm": kpz.OP_MTM}
+OPS = {
+    "ss": kpz.OP_SS,
+    "sv": kpz.OP_SV,
+    "sm": kpz.OP_SM,
+    "mv": kpz.OP_MV,
+    "mtv": kpz.OP_MTV,
+    "mm": kpz.OP_MM,
+    "cross": kpz.OP_CROSS,
+    "dot": kpz.OP_DOT,
+    "vs": kpz.OP_VS,
+    "mtm": kpz.OP_MTM,
+}
 
 
 #: arena memory layouts (``make_arena(layout=...)``): "thread", each thread's row contiguous (the
@@ -52,8 +62,16 @@ def _alloc(shape: tuple, dtype, device, interleaved: bool, ones: bool = False):
     return buf.transpose((nd - 1,) + tuple(range(nd - 1)))
 
 
-def make_arena(n_t: int, n_slots: int, nmono: int = 32, tol: float = 0.0, device=None, dense_err: bool = False,
-               layout: str = "auto", **removed) -> Arena:
+def make_arena(
+    n_t: int,
+    n_slots: int,
+    nmono: int = 32,
+    tol: float = 0.0,
+    device=None,
+    dense_err: bool = False,
+    layout: str = "auto",
+    **removed,
+) -> Arena:
     """Allocate an arena of ``n_t`` threads x ``n_slots`` PZs with at most ``nmono`` terms each.
 
     Scratch holds the worst-case product of two full PZs plus an accumulator (nmono^2 + nmono).
@@ -113,14 +131,23 @@ class ArenaHost:
         return np.where(on[:, :, None, None] != 0, E, 0.0)
 
     def flag_dict(self) -> dict:
-        return {n: int(self.flags[:, i].max() if n == "max_terms" else self.flags[:, i].sum())
-                for i, n in enumerate(FLAG_NAMES)}
+        return {
+            n: int(self.flags[:, i].max() if n == "max_terms" else self.flags[:, i].sum()) for i, n in enumerate(FLAG_NAMES)
+        }
 
 
 def read_arena(A: Arena) -> ArenaHost:
     dense = A.edense != 0
-    return ArenaHost(A.key.numpy(), A.coef.numpy(), A.cnt.numpy(), A.rad.numpy(), A.wid.numpy(),
-                     A.flags.numpy(), A.ecoef.numpy() if dense else None, A.enz.numpy() if dense else None)
+    return ArenaHost(
+        A.key.numpy(),
+        A.coef.numpy(),
+        A.cnt.numpy(),
+        A.rad.numpy(),
+        A.wid.numpy(),
+        A.flags.numpy(),
+        A.ecoef.numpy() if dense else None,
+        A.enz.numpy() if dense else None,
+    )
 
 
 class Program:

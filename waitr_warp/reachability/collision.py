@@ -124,8 +124,9 @@ class CollisionData:
         return np.asarray(rows) // self.pairs_per_world
 
 
-def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = MAX_ROWS,
-                        max_obstacles: int | None = None) -> CollisionData:
+def make_collision_data(
+    m: ReachModel, d: ReachData, obstacles, max_rows: int = MAX_ROWS, max_obstacles: int | None = None
+) -> CollisionData:
     """Upload the obstacles and allocate the buffers.
 
     ``obstacles``: Obstacle objects or (center, size) pairs [m]; one list when d.nworld == 1, else one
@@ -148,14 +149,23 @@ def make_collision_data(m: ReachModel, d: ReachData, obstacles, max_rows: int = 
     n_t, n_v = d.n_t, int(m.vol_frame.shape[0])
     shape = (d.nworld * n_t, n_v, n_o)
     return CollisionData(
-        n_t=n_t, n_v=n_v, n_o=n_o, max_rows=int(max_rows), nworld=d.nworld,
-        obs_c=wp.array(c, dtype=wp.vec3d, device=dev), obs_h=wp.array(h, dtype=wp.vec3d, device=dev),
-        obs_n=wp.array(counts, dtype=wp.int32, device=dev), obs_count=counts,
+        n_t=n_t,
+        n_v=n_v,
+        n_o=n_o,
+        max_rows=int(max_rows),
+        nworld=d.nworld,
+        obs_c=wp.array(c, dtype=wp.vec3d, device=dev),
+        obs_h=wp.array(h, dtype=wp.vec3d, device=dev),
+        obs_n=wp.array(counts, dtype=wp.int32, device=dev),
+        obs_count=counts,
         ball=wp.array(np.asarray(m.vol_ball, float), dtype=wp.float64, device=dev),
         A=wp.zeros(shape + (max_rows,), dtype=wp.vec3d, device=dev),
         b=wp.zeros(shape + (max_rows,), dtype=wp.float64, device=dev),
-        n_rows=wp.zeros(shape, dtype=wp.int32, device=dev), need=wp.zeros(shape, dtype=wp.int32, device=dev),
-        active=wp.zeros(shape, dtype=wp.int32, device=dev), aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev))
+        n_rows=wp.zeros(shape, dtype=wp.int32, device=dev),
+        need=wp.zeros(shape, dtype=wp.int32, device=dev),
+        active=wp.zeros(shape, dtype=wp.int32, device=dev),
+        aabb_active=wp.zeros(shape, dtype=wp.int32, device=dev),
+    )
 
 
 def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True, far_rows: bool = True):
@@ -173,10 +183,13 @@ def build(m: ReachModel, d: ReachData, cd: CollisionData, check: bool = True, fa
         raise ValueError("CollisionData was made for another ReachData/ReachModel")
     if cd.n_o == 0:
         return
-    wp.launch(kcol.build_collision, dim=(cd.nworld, cd.n_t, cd.n_v, cd.n_o), device=m.device,
-              inputs=[cd.ball, d.n_t, int(L.VOLC), d.arena, d.vol_gen, d.vol_box, cd.obs_c, cd.obs_h, cd.obs_n,
-                      int(bool(far_rows))],
-              outputs=[cd.A, cd.b, cd.n_rows, cd.need, cd.active, cd.aabb_active])
+    wp.launch(
+        kcol.build_collision,
+        dim=(cd.nworld, cd.n_t, cd.n_v, cd.n_o),
+        device=m.device,
+        inputs=[cd.ball, d.n_t, int(L.VOLC), d.arena, d.vol_gen, d.vol_box, cd.obs_c, cd.obs_h, cd.obs_n, int(bool(far_rows))],
+        outputs=[cd.A, cd.b, cd.n_rows, cd.need, cd.active, cd.aabb_active],
+    )
     if check:
         need = int(cd.need.numpy().max())
         if need > cd.max_rows:
@@ -193,8 +206,12 @@ def active_rows(cd: CollisionData) -> np.ndarray:
 def all_rows(cd: CollisionData, w: int | None = None) -> np.ndarray:
     """Every flattened pair index of real obstacles (int32): of world w, or of all worlds (None)."""
     worlds = range(cd.nworld) if w is None else [w]
-    out = [cd.pair_index(*np.meshgrid(np.arange(cd.n_t), np.arange(cd.n_v), np.arange(cd.obs_count[i]),
-                                      indexing="ij"), w=i).ravel() for i in worlds]
+    out = [
+        cd.pair_index(
+            *np.meshgrid(np.arange(cd.n_t), np.arange(cd.n_v), np.arange(cd.obs_count[i]), indexing="ij"), w=i
+        ).ravel()
+        for i in worlds
+    ]
     return np.sort(np.concatenate(out)).astype(np.int32) if out else np.zeros(0, np.int32)
 
 
@@ -220,8 +237,16 @@ class CollisionSlicer:
     ``nx`` slice points: 1 for all pairs, or one per world; ``jacobian=False``: values only, the
     Jacobian returned is None)."""
 
-    def __init__(self, m: ReachModel, d: ReachData, cd: CollisionData, rows: np.ndarray, nx: int = 1,
-                 slot0: int | None = None, jacobian: bool = True):
+    def __init__(
+        self,
+        m: ReachModel,
+        d: ReachData,
+        cd: CollisionData,
+        rows: np.ndarray,
+        nx: int = 1,
+        slot0: int | None = None,
+        jacobian: bool = True,
+    ):
         self.m, self.d, self.cd = m, d, cd
         self.jacobian = bool(jacobian)
         self.slot0 = int(L.VOLC) if slot0 is None else int(slot0)  # arena slot of volume / pair 0
@@ -240,10 +265,13 @@ class CollisionSlicer:
         self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
         if self.n:
             cd = self.cd
-            wp.launch(kcol.slice_collision, dim=self.n, device=self.m.device,
-                      inputs=[self.d.n_t, self.slot0, self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows,
-                              int(self.jacobian)],
-                      outputs=[self.val, self.jac])
+            wp.launch(
+                kcol.slice_collision,
+                dim=self.n,
+                device=self.m.device,
+                inputs=[self.d.n_t, self.slot0, self.d.arena, self.x, self.rows, cd.A, cd.b, cd.n_rows, int(self.jacobian)],
+                outputs=[self.val, self.jac],
+            )
 
     def __call__(self, k: np.ndarray):
         """Returns (values (n,), jacobian (n, n_q) or None) of h at k in [-1, 1]^n_q (copies)."""

@@ -13,23 +13,23 @@ per-interval output array shares that first axis). Every stage is one launch ove
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from waitr_warp.errors import reject_removed
-from waitr_warp.reachability.arena import make_arena, read_arena
 from waitr_warp.kernels import constraints as kcon
 from waitr_warp.kernels import fk as kfk
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rnea as krnea
+from waitr_warp.kernels import rows as ROWS
 from waitr_warp.kernels import trajectory as ktraj
 from waitr_warp.kernels.pz import Arena
-from waitr_warp.kernels import rows as ROWS
 from waitr_warp.model.robot import ExtendedArm
-from waitr_warp.scenes.scenario import ControllerSettings, PlannerSettings
 from waitr_warp.model.uncertainty import InertialIntervals
+from waitr_warp.reachability.arena import make_arena, read_arena
+from waitr_warp.scenes.scenario import ControllerSettings, PlannerSettings
 
 
 #: MuJoCo geom of each planner volume (``ReachModel.vol_names`` -> geom name in :mod:`waitr_warp.model.mjcf`)
@@ -128,9 +128,14 @@ def _param_sets(iv: InertialIntervals):
     lo_i, hi_i = iv.inertia_matrix_bounds()
     mm, cm, im = 0.5 * (iv.mass_lo + iv.mass_hi), 0.5 * (iv.com_lo + iv.com_hi), 0.5 * (lo_i + hi_i)
     mr, cr, ir = 0.5 * (iv.mass_hi - iv.mass_lo), 0.5 * (iv.com_hi - iv.com_lo), 0.5 * (hi_i - lo_i)
-    return (np.stack([nom.mass, mm, mm - nom.mass]), np.stack([np.zeros(n), mr, mr]),
-            np.stack([nom.com, cm, cm - nom.com]), np.stack([np.zeros((n, 3)), cr, cr]),
-            np.stack([nom.inertia, im, im - nom.inertia]), np.stack([np.zeros((n, 3, 3)), ir, ir]))
+    return (
+        np.stack([nom.mass, mm, mm - nom.mass]),
+        np.stack([np.zeros(n), mr, mr]),
+        np.stack([nom.com, cm, cm - nom.com]),
+        np.stack([np.zeros((n, 3)), cr, cr]),
+        np.stack([nom.inertia, im, im - nom.inertia]),
+        np.stack([np.zeros((n, 3, 3)), ir, ir]),
+    )
 
 
 def _param_arrays(ivs, device):
@@ -140,9 +145,17 @@ def _param_arrays(ivs, device):
     return (f(0, wp.float64), f(1, wp.float64), f(2, wp.vec3d), f(3, wp.vec3d), f(4, wp.mat33d), f(5, wp.mat33d))
 
 
-def make_model(arm: ExtendedArm, planner: PlannerSettings | None = None, controller: ControllerSettings | None = None,
-               *, intervals=None, k_range=None, taylor_order: int = 3, object_pad: float | None = None,
-               device=None) -> ReachModel:
+def make_model(
+    arm: ExtendedArm,
+    planner: PlannerSettings | None = None,
+    controller: ControllerSettings | None = None,
+    *,
+    intervals=None,
+    k_range=None,
+    taylor_order: int = 3,
+    object_pad: float | None = None,
+    device=None,
+) -> ReachModel:
     """Build the device constants from the extended arm and the planner/controller settings.
 
     The settings objects are the only source of defaults (``PlannerSettings()`` and
@@ -188,10 +201,11 @@ def make_model(arm: ExtendedArm, planner: PlannerSettings | None = None, control
     # boxes fixed to the last link (3 generators each: the half sizes along the box axes)
     T = arm.T_link_tray
     Ro, co, ho = arm.object_box_in_link()
-    boxes = [("tray", T[:3, :3], T[:3, :3] @ np.asarray(arm.tray.center) + T[:3, 3],
-              0.5 * np.asarray(arm.tray.size, float)),
-             ("object", Ro, co, ho + float(object_pad)),
-             ("gripper", *arm.gripper_box_in_link())]
+    boxes = [
+        ("tray", T[:3, :3], T[:3, :3] @ np.asarray(arm.tray.center) + T[:3, 3], 0.5 * np.asarray(arm.tray.size, float)),
+        ("object", Ro, co, ho + float(object_pad)),
+        ("gripper", *arm.gripper_box_in_link()),
+    ]
     for name, Rb, cb, hb in boxes:
         frames.append(arm.n_q - 1)
         mids.append(cb)
@@ -213,9 +227,20 @@ def make_model(arm: ExtendedArm, planner: PlannerSettings | None = None, control
             raise ValueError(f"intervals have {iv.n_bodies} bodies, the extended arm {arm.n_q + 1}")
     m_mid, m_rad, c_mid, c_rad, i_mid, i_rad = _param_arrays(ivs, device)
     return ReachModel(
-        intervals=ivs[0], intervals_all=ivs, planner=ps, controller=cs, m_mid=m_mid, m_rad=m_rad, c_mid=c_mid, c_rad=c_rad, i_mid=i_mid, i_rad=i_rad,
-        armature=wp.array(arm.armature, dtype=wp.float64, device=device), gravity=arm.robot.gravity,
-        u_lim=wp.array(arm.torque_limit, dtype=wp.float64, device=device), mu=float(arm.obj.mu),
+        intervals=ivs[0],
+        intervals_all=ivs,
+        planner=ps,
+        controller=cs,
+        m_mid=m_mid,
+        m_rad=m_rad,
+        c_mid=c_mid,
+        c_rad=c_rad,
+        i_mid=i_mid,
+        i_rad=i_rad,
+        armature=wp.array(arm.armature, dtype=wp.float64, device=device),
+        gravity=arm.robot.gravity,
+        u_lim=wp.array(arm.torque_limit, dtype=wp.float64, device=device),
+        mu=float(arm.obj.mu),
         contact_radius=float(arm.obj.contact_radius),
         alpha_eps_dsigma=float(cs.alpha * cs.eps * (cs.sigma_M - cs.sigma_m)),
         # continuous joints keep their +-inf limits: the constraint kernel makes those rows never bind
@@ -226,15 +251,23 @@ def make_model(arm: ExtendedArm, planner: PlannerSettings | None = None, control
         rfix=wp.array(arm.joint_R, dtype=wp.mat33d, device=device),
         pfix=wp.array(arm.joint_p, dtype=wp.vec3d, device=device),
         kr=wp.array(k_scale, dtype=wp.float64, device=device),
-        t_f=float(ps.t_final), eps_p=cs.eps_p, eps_v=cs.eps_v, k_r=float(cs.K_r),
+        t_f=float(ps.t_final),
+        eps_p=cs.eps_p,
+        eps_v=cs.eps_v,
+        k_r=float(cs.K_r),
         vol_frame=wp.array(np.array(frames, np.int32), dtype=wp.int32, device=device),
         vol_mid=wp.array(np.array(mids), dtype=wp.vec3d, device=device),
         vol_gen=wp.array(np.array(gens), dtype=wp.mat33d, device=device),
-        vol_ball=np.array(balls), vol_names=names, taylor_order=int(taylor_order), device=device)
+        vol_ball=np.array(balls),
+        vol_names=names,
+        taylor_order=int(taylor_order),
+        device=device,
+    )
 
 
-def settings_with(planner: PlannerSettings | None = None, controller: ControllerSettings | None = None,
-                  **fields) -> tuple[PlannerSettings, ControllerSettings]:
+def settings_with(
+    planner: PlannerSettings | None = None, controller: ControllerSettings | None = None, **fields
+) -> tuple[PlannerSettings, ControllerSettings]:
     """Copies of the settings with fields replaced by name (each name a field of PlannerSettings or
     ControllerSettings, e.g. ``t_final``, ``k_range``, ``V_M``); a scalar k_range is broadcast."""
     import dataclasses
@@ -249,18 +282,19 @@ def settings_with(planner: PlannerSettings | None = None, controller: Controller
     p_kw = {k: v for k, v in fields.items() if k in pf}
     if "k_range" in p_kw:
         p_kw["k_range"] = tuple(np.broadcast_to(np.asarray(p_kw["k_range"], float), (L.NQ,)).tolist())
-    return (dataclasses.replace(ps, **p_kw),
-            dataclasses.replace(cs, **{k: v for k, v in fields.items() if k in cf}))
+    return (dataclasses.replace(ps, **p_kw), dataclasses.replace(cs, **{k: v for k, v in fields.items() if k in cf}))
 
 
-def model_with(arm: ExtendedArm, *, intervals=None, taylor_order: int = 3, object_pad: float | None = None,
-               device=None, **fields) -> ReachModel:
+def model_with(
+    arm: ExtendedArm, *, intervals=None, taylor_order: int = 3, object_pad: float | None = None, device=None, **fields
+) -> ReachModel:
     """:func:`make_model` with default settings but the named fields replaced (see :func:`settings_with`);
     a ``k_range`` of shape (nkr, n_q) gives per-world boxes."""
     k_scale = fields.pop("k_range", None)
     ps, cs = settings_with(**fields)
-    return make_model(arm, ps, cs, intervals=intervals, k_range=k_scale, taylor_order=taylor_order, object_pad=object_pad,
-                      device=device)
+    return make_model(
+        arm, ps, cs, intervals=intervals, k_range=k_scale, taylor_order=taylor_order, object_pad=object_pad, device=device
+    )
 
 
 @dataclass
@@ -312,9 +346,18 @@ class ReachData:
         return read_arena(self.arena).flag_dict()
 
 
-def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float = 0.0, n_slots: int = L.N_SLOTS,
-              nworld: int = 1, dense_err: bool | str = False, layout: str = "auto", block: int = 0,
-              **removed) -> ReachData:
+def make_data(
+    m: ReachModel,
+    n_t: int | None = None,
+    nmono: int = 16,
+    tol: float = 0.0,
+    n_slots: int = L.N_SLOTS,
+    nworld: int = 1,
+    dense_err: bool | str = False,
+    layout: str = "auto",
+    block: int = 0,
+    **removed,
+) -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
     n_intervals) with ``nmono`` terms per PZ (fixed capacities). The tracking errors are radii by
     default; ``dense_err`` keeps them in the dense affine error layer (per PZ 14 generators affine in
@@ -340,12 +383,20 @@ def make_data(m: ReachModel, n_t: int | None = None, nmono: int = 16, tol: float
     z = lambda: wp.zeros((nworld, m.n_q), dtype=wp.float64, device=dev)  # noqa: E731
     return ReachData(
         arena=make_arena(nr, n_slots, nmono, tol, device=dev, dense_err=bool(dense_err), layout=layout),
-        n_t=n_t, nmono=nmono, nworld=nworld, dense_err=dense_err, block=int(block),
-        q0=z(), qd0=z(), qdd0=z(),
+        n_t=n_t,
+        nmono=nmono,
+        nworld=nworld,
+        dense_err=dense_err,
+        block=int(block),
+        q0=z(),
+        qd0=z(),
+        qdd0=z(),
         vol_gen=wp.zeros((nr, nv), dtype=wp.mat33d, device=dev),
-        vol_box=wp.zeros((nr, nv), dtype=wp.vec3d, device=dev), n_slots=n_slots,
+        vol_box=wp.zeros((nr, nv), dtype=wp.vec3d, device=dev),
+        n_slots=n_slots,
         wm=wp.zeros((nr, m.n_q), dtype=wp.float64, device=dev),
-        con_sup=wp.zeros((nr, L.NCON), dtype=wp.float64, device=dev))
+        con_sup=wp.zeros((nr, L.NCON), dtype=wp.float64, device=dev),
+    )
 
 
 def dense_mode(dense_err) -> str:
@@ -364,8 +415,10 @@ def _err_mode(m: ReachModel, d: ReachData) -> int:
     if d.dense_err == "er":
         # the (e, r) factors need the bounds of ARMOUR eq. 10: eps_p = eps / K_r, eps_v = 2 eps
         if not abs(m.eps_v - 2.0 * m.k_r * m.eps_p) <= 1e-9 * max(m.eps_v, 1e-300):
-            raise ValueError(f"dense_err='er' needs eps_v = 2 K_r eps_p, got eps_p {m.eps_p}, eps_v {m.eps_v}, "
-                             f"K_r {m.k_r}: use dense_err='box'")
+            raise ValueError(
+                f"dense_err='er' needs eps_v = 2 K_r eps_p, got eps_p {m.eps_p}, eps_v {m.eps_v}, "
+                f"K_r {m.k_r}: use dense_err='box'"
+            )
         return 2
     return int(d.dense_err == "box")
 
@@ -405,16 +458,26 @@ def spread_block(n_threads: int, sm_count: int) -> int:
 def trajectory(m: ReachModel, d: ReachData):
     """Trajectory PZs (q, qd, qd_a, qdd_a) and cos/sin q per world and interval: one launch."""
     d.arena.flags.zero_()
-    wp.launch(ktraj.trajectory_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
-              inputs=[m.kr, m.t_f, m.eps_p, m.eps_v, m.k_r, m.taylor_order, _err_mode(m, d), d.q0, d.qd0,
-                      d.qdd0],
-              outputs=[d.arena])
+    wp.launch(
+        ktraj.trajectory_pz,
+        dim=(d.nworld, d.n_t),
+        device=m.device,
+        block_dim=block_dim(m, d),
+        inputs=[m.kr, m.t_f, m.eps_p, m.eps_v, m.k_r, m.taylor_order, _err_mode(m, d), d.q0, d.qd0, d.qdd0],
+        outputs=[d.arena],
+    )
 
 
 def fk(m: ReachModel, d: ReachData):
     """World rotations/origins of the link frames and the contact frame per world and interval."""
-    wp.launch(kfk.fk_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d), inputs=[m.rfix, m.pfix, d.n_t],
-              outputs=[d.arena])
+    wp.launch(
+        kfk.fk_pz,
+        dim=(d.nworld, d.n_t),
+        device=m.device,
+        block_dim=block_dim(m, d),
+        inputs=[m.rfix, m.pfix, d.n_t],
+        outputs=[d.arena],
+    )
 
 
 def volumes(m: ReachModel, d: ReachData, gen_slot0: int = -1, res=None):
@@ -426,9 +489,14 @@ def volumes(m: ReachModel, d: ReachData, gen_slot0: int = -1, res=None):
         if gen_slot0 >= 0:
             raise ValueError("gen_slot0 >= 0 needs a res array")
         res = wp.zeros((1, 1), dtype=wp.vec3d, device=m.device)
-    wp.launch(kfk.volumes_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
-              inputs=[m.vol_frame, m.vol_mid, m.vol_gen, d.n_t, int(gen_slot0)],
-              outputs=[d.arena, d.vol_gen, d.vol_box, res])
+    wp.launch(
+        kfk.volumes_pz,
+        dim=(d.nworld, d.n_t),
+        device=m.device,
+        block_dim=block_dim(m, d),
+        inputs=[m.vol_frame, m.vol_mid, m.vol_gen, d.n_t, int(gen_slot0)],
+        outputs=[d.arena, d.vol_gen, d.vol_box, res],
+    )
 
 
 def reach(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
@@ -449,19 +517,28 @@ def rnea(m: ReachModel, d: ReachData):
     """PZ-RNEA (nominal and interval parameters): joint torques and the contact wrench per world and interval."""
     if d.n_slots < L.N_SLOTS:
         raise ValueError(f"the arena has {d.n_slots} slots, PZ-RNEA needs {L.N_SLOTS}")
-    wp.launch(krnea.rnea_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
-              inputs=[m.rfix, m.pfix, m.gravity, m.m_mid, m.m_rad, m.c_mid, m.c_rad, m.i_mid, m.i_rad,
-                      m.armature, d.n_t], outputs=[d.arena])
+    wp.launch(
+        krnea.rnea_pz,
+        dim=(d.nworld, d.n_t),
+        device=m.device,
+        block_dim=block_dim(m, d),
+        inputs=[m.rfix, m.pfix, m.gravity, m.m_mid, m.m_rad, m.c_mid, m.c_rad, m.i_mid, m.i_rad, m.armature, d.n_t],
+        outputs=[d.arena],
+    )
 
 
 def constraints(m: ReachModel, d: ReachData):
     """Constraint PZs (separation, slip, tip, torque limits with the robust-input bound, joint limits)
     and their sup over the whole box K (``d.con_sup``, (nworld * n_t, NCON)): two launches."""
-    wp.launch(kcon.constraints_pz, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d),
-              inputs=[m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, m.q_lo, m.q_hi, m.qd_lim, d.n_t],
-              outputs=[d.arena, d.wm])
-    wp.launch(kcon.constraint_sup, dim=(d.nworld, d.n_t, L.NCON), device=m.device, inputs=[d.n_t, d.arena],
-              outputs=[d.con_sup])
+    wp.launch(
+        kcon.constraints_pz,
+        dim=(d.nworld, d.n_t),
+        device=m.device,
+        block_dim=block_dim(m, d),
+        inputs=[m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, m.q_lo, m.q_hi, m.qd_lim, d.n_t],
+        outputs=[d.arena, d.wm],
+    )
+    wp.launch(kcon.constraint_sup, dim=(d.nworld, d.n_t, L.NCON), device=m.device, inputs=[d.n_t, d.arena], outputs=[d.con_sup])
 
 
 def reach_all(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
@@ -516,9 +593,14 @@ class ConstraintSlicer:
         self._xv = self.x.numpy() if self._cpu else None
         self._cmd = None
         if self.n:
-            self._cmd = wp.launch(kcon.slice_constraints, dim=self.n, device=m.device, record_cmd=True,
-                                  inputs=[d.n_t, d.arena, self.x, self.rows, int(self.jacobian)],
-                                  outputs=[self.val, self.jac])
+            self._cmd = wp.launch(
+                kcon.slice_constraints,
+                dim=self.n,
+                device=m.device,
+                record_cmd=True,
+                inputs=[d.n_t, d.arena, self.x, self.rows, int(self.jacobian)],
+                outputs=[self.val, self.jac],
+            )
 
     def __call__(self, k: np.ndarray):
         """Returns (values (n,), jacobian (n, n_q) or None) of sup h(k) for the rows; k (n_q,) or (nx, n_q)."""

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.sim.world import SimWorld
+
 from .model import NotModel, iiwa_model
 from .motions import MOTIONS, start_configuration
 from .osc import IdController, NotController, make_reference
@@ -62,38 +63,64 @@ class RunResult:
         """Max slip [m], max / final tracking error of the object COM [m], tilt extremes [rad],
         joint velocity and torque ratios to their limits, QP and controller timings [s]."""
         err = np.linalg.norm(self.p - self.p_des, axis=1)
-        out = {**self.settings,
-               "max_slip_m": float(self.slip.max()),
-               "final_slip_m": float(self.slip[-1]),
-               "max_tracking_error_m": float(err.max()),
-               "final_tracking_error_m": float(err[-1]),
-               "max_py_error_m": float(np.abs(self.p[:, 1] - self.p_des[:, 1]).max()),
-               "tilt_x_min_rad": float(self.tilt_x.min()), "tilt_x_max_rad": float(self.tilt_x.max()),
-               "max_qd_over_limit": float(np.max(np.abs(self.qd) / self.qd_limit)),
-               "max_tau_over_limit": float(np.max(np.abs(self.tau) / self.tau_limit)),
-               "control_median_s": float(np.median(self.control_wall_s)),
-               "control_p95_s": float(np.percentile(self.control_wall_s, 95)),
-               "control_p99_s": float(np.percentile(self.control_wall_s, 99)),
-               "control_max_s": float(np.max(self.control_wall_s))}
+        out = {
+            **self.settings,
+            "max_slip_m": float(self.slip.max()),
+            "final_slip_m": float(self.slip[-1]),
+            "max_tracking_error_m": float(err.max()),
+            "final_tracking_error_m": float(err[-1]),
+            "max_py_error_m": float(np.abs(self.p[:, 1] - self.p_des[:, 1]).max()),
+            "tilt_x_min_rad": float(self.tilt_x.min()),
+            "tilt_x_max_rad": float(self.tilt_x.max()),
+            "max_qd_over_limit": float(np.max(np.abs(self.qd) / self.qd_limit)),
+            "max_tau_over_limit": float(np.max(np.abs(self.tau) / self.tau_limit)),
+            "control_median_s": float(np.median(self.control_wall_s)),
+            "control_p95_s": float(np.percentile(self.control_wall_s, 95)),
+            "control_p99_s": float(np.percentile(self.control_wall_s, 99)),
+            "control_max_s": float(np.max(self.control_wall_s)),
+        }
         if self.control_cpu_s is not None:
             c = self.control_cpu_s
-            out.update(control_cpu_median_s=float(np.median(c)), control_cpu_p95_s=float(np.percentile(c, 95)),
-                       control_cpu_p99_s=float(np.percentile(c, 99)), control_cpu_max_s=float(c.max()))
+            out.update(
+                control_cpu_median_s=float(np.median(c)),
+                control_cpu_p95_s=float(np.percentile(c, 95)),
+                control_cpu_p99_s=float(np.percentile(c, 99)),
+                control_cpu_max_s=float(c.max()),
+            )
         if self.qp_solve_s.size:
-            out.update(qp_solve_median_s=float(np.median(self.qp_solve_s)),
-                       qp_solve_p95_s=float(np.percentile(self.qp_solve_s, 95)),
-                       qp_wall_median_s=float(np.median(self.qp_wall_s)),
-                       qp_wall_p95_s=float(np.percentile(self.qp_wall_s, 95)))
+            out.update(
+                qp_solve_median_s=float(np.median(self.qp_solve_s)),
+                qp_solve_p95_s=float(np.percentile(self.qp_solve_s, 95)),
+                qp_wall_median_s=float(np.median(self.qp_wall_s)),
+                qp_wall_p95_s=float(np.percentile(self.qp_wall_s, 95)),
+            )
         return out
 
     def to_json(self) -> dict:
-        curves = {k: getattr(self, k).tolist() for k in ("t", "slip", "p", "p_des", "tilt_x", "tilt_x_des",
-                                                          "fy_opt", "fy_des", "qd", "tau")}
-        curves = {k: [None if isinstance(v, float) and not np.isfinite(v) else v for v in c]
-                  if c and isinstance(c[0], float) else c for k, c in curves.items()}
-        return {"summary": self.summary(), "curves": curves,
-                "units": {"t": "s", "slip": "m", "p": "m", "p_des": "m", "tilt_x": "rad", "tilt_x_des": "rad",
-                          "fy_opt": "N", "fy_des": "N", "qd": "rad/s", "tau": "N m"}}
+        curves = {
+            k: getattr(self, k).tolist()
+            for k in ("t", "slip", "p", "p_des", "tilt_x", "tilt_x_des", "fy_opt", "fy_des", "qd", "tau")
+        }
+        curves = {
+            k: [None if isinstance(v, float) and not np.isfinite(v) else v for v in c] if c and isinstance(c[0], float) else c
+            for k, c in curves.items()
+        }
+        return {
+            "summary": self.summary(),
+            "curves": curves,
+            "units": {
+                "t": "s",
+                "slip": "m",
+                "p": "m",
+                "p_des": "m",
+                "tilt_x": "rad",
+                "tilt_x_des": "rad",
+                "fy_opt": "N",
+                "fy_des": "N",
+                "qd": "rad/s",
+                "tau": "N m",
+            },
+        }
 
 
 def _tilt_x(R) -> float:
@@ -101,8 +128,14 @@ def _tilt_x(R) -> float:
     return float(np.arctan2(-n[1], n[2]))
 
 
-def run(motion: str = "2", controller: str = "not", tilt: bool = True, constraints: bool = True,
-        model: NotModel | None = None, **qp_settings) -> RunResult:
+def run(
+    motion: str = "2",
+    controller: str = "not",
+    tilt: bool = True,
+    constraints: bool = True,
+    model: NotModel | None = None,
+    **qp_settings,
+) -> RunResult:
     """Simulate one test motion with one controller (1 kHz control, 1 ms MuJoCo step).
 
     Args:
@@ -123,15 +156,13 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
     if controller == "id":
         ctrl = IdController(model, ref, q0, horizon)
     else:
-        ctrl = NotController(model, ref, use_qp=(controller == "not"), system_constraints=constraints,
-                             **qp_settings)
+        ctrl = NotController(model, ref, use_qp=(controller == "not"), system_constraints=constraints, **qp_settings)
     world = SimWorld(model.arm, q0=q0, timestep=model.dt)
     if hasattr(ctrl, "reset"):
         ctrl.reset(q0)  # set-up before the loop: every timed call is a control step
     n_steps = int(round(horizon / model.dt))
     k, n = n_steps, model.n
-    rec = {name: np.full(k, np.nan) for name in ("t", "slip", "tilt_x", "tilt_x_des", "fy_opt", "fy_des",
-                                                 "ctrl", "cpu")}
+    rec = {name: np.full(k, np.nan) for name in ("t", "slip", "tilt_x", "tilt_x_des", "fy_opt", "fy_des", "ctrl", "cpu")}
     P, Pd, QD, TAU, Q = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, n))
     qp_solve, qp_wall = [], []
     ob = world._obody
@@ -141,11 +172,32 @@ def run(motion: str = "2", controller: str = "not", tilt: bool = True, constrain
         _loop(n_steps, world, ctrl, ref, rec, P, Pd, QD, TAU, Q, qp_solve, qp_wall, ob)
     finally:
         gc.unfreeze()
-    settings = {"motion": motion, "controller": controller, "tilt": bool(use_tilt),
-                "constraints": bool(constraints) if controller == "not" else None}
-    return RunResult(settings, rec["t"], rec["slip"], P, Pd, rec["tilt_x"], rec["tilt_x_des"], rec["fy_opt"],
-                     rec["fy_des"], QD, TAU, np.array(qp_solve), np.array(qp_wall), rec["ctrl"],
-                     model.qd_limit, model.tau_limit, rec["cpu"], Q)
+    settings = {
+        "motion": motion,
+        "controller": controller,
+        "tilt": bool(use_tilt),
+        "constraints": bool(constraints) if controller == "not" else None,
+    }
+    return RunResult(
+        settings,
+        rec["t"],
+        rec["slip"],
+        P,
+        Pd,
+        rec["tilt_x"],
+        rec["tilt_x_des"],
+        rec["fy_opt"],
+        rec["fy_des"],
+        QD,
+        TAU,
+        np.array(qp_solve),
+        np.array(qp_wall),
+        rec["ctrl"],
+        model.qd_limit,
+        model.tau_limit,
+        rec["cpu"],
+        Q,
+    )
 
 
 def _loop(n_steps, world, ctrl, ref, rec, P, Pd, QD, TAU, Q, qp_solve, qp_wall, ob):
@@ -172,7 +224,6 @@ def _loop(n_steps, world, ctrl, ref, rec, P, Pd, QD, TAU, Q, qp_solve, qp_wall, 
         P[i], Pd[i], QD[i], TAU[i], Q[i] = world.data.xipos[ob], p_d, r.qd, tau, r.q
 
 
-
 def write_json(result: RunResult, path: Path):
     Path(path).write_text(json.dumps(result.to_json(), indent=1))
 
@@ -180,15 +231,21 @@ def write_json(result: RunResult, path: Path):
 def plot(result: RunResult, path: Path):
     """PNG with the curves of Fig. 4-7: p_y (desired / simulated), tilt about X, f_y, ||slip||, joint velocities."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     r = result
     fig, ax = plt.subplots(2, 3, figsize=(14, 7))
     s = r.settings
-    fig.suptitle(f"test motion {s['motion']}, {s['controller'].upper()}"
-                 + (f", tilt {'on' if s['tilt'] else 'off'}, system constraints {'on' if s['constraints'] else 'off'}"
-                    if s["controller"] == "not" else ""))
+    fig.suptitle(
+        f"test motion {s['motion']}, {s['controller'].upper()}"
+        + (
+            f", tilt {'on' if s['tilt'] else 'off'}, system constraints {'on' if s['constraints'] else 'off'}"
+            if s["controller"] == "not"
+            else ""
+        )
+    )
     ax[0, 0].plot(r.t, r.p_des[:, 1], "k--", label="p_y desired")
     ax[0, 0].plot(r.t, r.p[:, 1], label="p_y object")
     ax[0, 0].set(xlabel="t [s]", ylabel="p_y [m]")

@@ -81,8 +81,8 @@ def grasp_matrix(points: np.ndarray) -> np.ndarray:
     n_c = points.shape[0]
     G = np.zeros((6, 3 * n_c))
     for i, p in enumerate(points):
-        G[:3, 3 * i:3 * i + 3] = np.eye(3)
-        G[3:, 3 * i:3 * i + 3] = pin.skew(p)
+        G[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        G[3:, 3 * i : 3 * i + 3] = pin.skew(p)
     return G
 
 
@@ -96,7 +96,7 @@ def pyramid(mu: float, n_c: int, k: int = 4) -> np.ndarray:
     edges = np.stack([mu * np.cos(a), mu * np.sin(a), np.ones(k)]) / np.sqrt(1 + mu * mu)
     F = np.zeros((3 * n_c, k * n_c))
     for i in range(n_c):
-        F[3 * i:3 * i + 3, k * i:k * i + k] = edges
+        F[3 * i : 3 * i + 3, k * i : k * i + k] = edges
     return F
 
 
@@ -152,11 +152,11 @@ class NotModel:
         last = m.njoints - 1
         T = arm.T_link_contact.copy()
         T[:3, 3] = T[:3, 3] + T[:3, :3] @ arm.obj.com
-        self.frame_task = m.addFrame(pin.Frame("object_com", last, 0, pin.SE3(T[:3, :3], T[:3, 3]),
-                                               pin.FrameType.OP_FRAME))
+        self.frame_task = m.addFrame(pin.Frame("object_com", last, 0, pin.SE3(T[:3, :3], T[:3, 3]), pin.FrameType.OP_FRAME))
         j = self.posture_link + 1
-        self.frame_posture = m.addFrame(pin.Frame("posture_com", j, 0, pin.SE3(np.eye(3), m.inertias[j].lever),
-                                                  pin.FrameType.OP_FRAME))
+        self.frame_posture = m.addFrame(
+            pin.Frame("posture_com", j, 0, pin.SE3(np.eye(3), m.inertias[j].lever), pin.FrameType.OP_FRAME)
+        )
         self.pin_model = m
         self.n = arm.n_q
         self.mass_o = float(arm.obj.mass)

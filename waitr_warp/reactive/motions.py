@@ -16,7 +16,7 @@ SQRT3 = np.sqrt(3.0)
 def quintic(t: float, T: float, x0, x1):
     """Rest-to-rest quintic from x0 to x1 in T [s] at time t in [0, T]: (x, xd, xdd) (scalars or arrays)."""
     tau = min(max(t / T, 0.0), 1.0)
-    s = tau ** 3 * (10 - 15 * tau + 6 * tau * tau)
+    s = tau**3 * (10 - 15 * tau + 6 * tau * tau)
     sd = 30 * tau * tau * (1 - tau) ** 2 / T
     sdd = 60 * tau * (1 - tau) * (1 - 2 * tau) / (T * T)
     d = np.asarray(x1, float) - np.asarray(x0, float)
@@ -45,7 +45,7 @@ class TestMotion:
     @property
     def peak_acceleration(self) -> float:
         """|xdd| max of the quintic: 10 sqrt(3) / 3 * D / T^2 [m/s^2], at t = T (1/2 -+ sqrt(3)/6)."""
-        return 10 * SQRT3 / 3 * self.distance / self.duration ** 2
+        return 10 * SQRT3 / 3 * self.distance / self.duration**2
 
     @property
     def peak_times(self) -> tuple[float, float]:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .model import NotModel, dynamics_terms, LWA
+from .model import LWA, NotModel, dynamics_terms
 from .motions import TestMotion, level_rotation
 from .qp import NotQP
 from .tilting import TiltProfile
@@ -90,8 +90,16 @@ class NotController:
         (fo_opt) and from xdd_c (fo_des), the QP result.
     """
 
-    def __init__(self, model: NotModel, reference: TaskReference, use_qp: bool = True,
-                 system_constraints: bool = True, joint_posture=None, joint_gains=(25.0, 10.0), **qp_settings):
+    def __init__(
+        self,
+        model: NotModel,
+        reference: TaskReference,
+        use_qp: bool = True,
+        system_constraints: bool = True,
+        joint_posture=None,
+        joint_gains=(25.0, 10.0),
+        **qp_settings,
+    ):
         self.model, self.ref, self.use_qp = model, reference, use_qp
         self.joint_posture, self.joint_gains = joint_posture, joint_gains
         self.data = model.make_data()
@@ -166,8 +174,16 @@ class IdController:
         kp [1/s^2], kd [1/s]: joint gains (the paper gives none; chosen stiff: 400 and 40).
     """
 
-    def __init__(self, model: NotModel, reference: TaskReference, q0, horizon: float,
-                 kp: float = 400.0, kd: float = 40.0, k_ik: float = 50.0):
+    def __init__(
+        self,
+        model: NotModel,
+        reference: TaskReference,
+        q0,
+        horizon: float,
+        kp: float = 400.0,
+        kd: float = 40.0,
+        k_ik: float = 50.0,
+    ):
         self.model, self.ref, self.kp, self.kd = model, reference, kp, kd
         self.data = model.make_data()
         pm, pd = model.pin_model, model.pin_model.createData()

@@ -107,15 +107,24 @@ class NotQP:
         self.model = model
         self.system_constraints = system_constraints
         n, nc, k = model.n, model.n_c, model.k_faces
-        sizes = [("xd", 6), ("xdd", 6), ("F", 6), ("lam", k * nc), ("s_dyn", 6), ("s_grasp", 3 * nc),
-                 ("s_lam", k * nc), ("s_qd", n), ("s_q", n), ("a_null", n - 6)]
+        sizes = [
+            ("xd", 6),
+            ("xdd", 6),
+            ("F", 6),
+            ("lam", k * nc),
+            ("s_dyn", 6),
+            ("s_grasp", 3 * nc),
+            ("s_lam", k * nc),
+            ("s_qd", n),
+            ("s_q", n),
+            ("a_null", n - 6),
+        ]
         self.slices, o = {}, 0
         for name, s in sizes:
             self.slices[name] = slice(o, o + s)
             o += s
         self.nz = o
-        rows = [("dyn", 6), ("grasp", 3 * nc), ("lam", k * nc), ("xdd", 6), ("integ", 6), ("tau", n),
-                ("qd", n), ("q", n)]
+        rows = [("dyn", 6), ("grasp", 3 * nc), ("lam", k * nc), ("xdd", 6), ("integ", 6), ("tau", n), ("qd", n), ("q", n)]
         self.rows, o = {}, 0
         for name, s in rows:
             self.rows[name] = slice(o, o + s)
@@ -154,10 +163,10 @@ class NotQP:
                 A[r, c] = value
                 mask[r, c] = value != 0
 
-        block(R["dyn"], S["xdd"])                      # M_u
+        block(R["dyn"], S["xdd"])  # M_u
         block(R["dyn"], S["F"], -np.eye(6))
         block(R["dyn"], S["s_dyn"], np.eye(6))
-        block(R["grasp"], S["xdd"])                    # -G^+ R_b M_o
+        block(R["grasp"], S["xdd"])  # -G^+ R_b M_o
         block(R["grasp"], S["lam"], model.F_hat)
         block(R["grasp"], S["s_grasp"], np.eye(3 * nc))
         block(R["lam"], S["lam"], np.eye(k * nc))
@@ -165,14 +174,14 @@ class NotQP:
         block(R["xdd"], S["xdd"], np.eye(6))
         block(R["integ"], S["xd"], np.eye(6))
         block(R["integ"], S["xdd"], -model.dt * np.eye(6))
-        block(R["tau"], S["F"])                        # J^T
-        block(R["qd"], S["F"])                         # h_v M_w^-1 J^T
+        block(R["tau"], S["F"])  # J^T
+        block(R["qd"], S["F"])  # h_v M_w^-1 J^T
         block(R["qd"], S["s_qd"], np.eye(n))
-        block(R["q"], S["F"])                          # h_q h_v M_w^-1 J^T
+        block(R["q"], S["F"])  # h_q h_v M_w^-1 J^T
         block(R["q"], S["s_q"], np.eye(n))
-        block(R["tau"], S["a_null"])                   # M_w N
-        block(R["qd"], S["a_null"])                    # h_v N
-        block(R["q"], S["a_null"])                     # h_q h_v N
+        block(R["tau"], S["a_null"])  # M_w N
+        block(R["qd"], S["a_null"])  # h_v N
+        block(R["q"], S["a_null"])  # h_q h_v N
         pattern = sp.csc_matrix(mask.astype(float))
         pattern.sort_indices()
         self._indices, self._indptr = pattern.indices, pattern.indptr
@@ -192,8 +201,17 @@ class NotQP:
         # interval is set from measured setup time, so on a loaded core it refactors at random
         # steps; at the cap the warm-started iterate is used (tests 1 and 2: the same slip within
         # 0.5 mm and the same limits as with 200 iterations; median 20 iterations)
-        opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
-                    max_iter=50, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25)
+        opts = dict(
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=1e-4,
+            eps_rel=1e-4,
+            max_iter=50,
+            check_termination=10,
+            adaptive_rho=True,
+            adaptive_rho_interval=25,
+        )
         opts.update(settings)
         self._P, self._opts = P, opts
         self.solver = None  # set up at the first solve, on that step's values
@@ -218,7 +236,7 @@ class NotQP:
         self.l[R["integ"]] = self.u[R["integ"]] = xd0
         if self.system_constraints:
             hv, hq = m.qd_horizon, m.q_horizon
-            B = d.MwiJT * hv                                 # (n, 6): h_v qdd per unit F
+            B = d.MwiJT * hv  # (n, 6): h_v qdd per unit F
             qd_free = qd0 + hv * (d.Mw_inv @ (tau_null - d.hw))  # h_v ahead with F = 0
             A[R["qd"], S["F"]] = B
             A[R["q"], S["F"]] = B * hq
@@ -265,13 +283,21 @@ class NotQP:
             raise RuntimeError(f"OSQP returned no solution ({info.status})")
         x = np.array(x)  # the results below are views of this copy
         S = self.slices
-        tau_sys = (self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]] if self.system_constraints
-                   else np.zeros(self.model.n))
+        tau_sys = self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]] if self.system_constraints else np.zeros(self.model.n)
         wall = time.perf_counter() - t0
         self.wall_times.append(wall)
-        return QPResult(xd=x[S["xd"]], xdd=x[S["xdd"]], F=x[S["F"]], lam=x[S["lam"]], tau_null=tau_sys,
-                        slacks={k: x[S[k]] for k in self.SLACKS}, status=info.status, iterations=info.iter,
-                        solve_s=info.solve_time, wall_s=wall)
+        return QPResult(
+            xd=x[S["xd"]],
+            xdd=x[S["xdd"]],
+            F=x[S["F"]],
+            lam=x[S["lam"]],
+            tau_null=tau_sys,
+            slacks={k: x[S[k]] for k in self.SLACKS},
+            status=info.status,
+            iterations=info.iter,
+            solve_s=info.solve_time,
+            wall_s=wall,
+        )
 
     def null_basis(self, J) -> np.ndarray:
         """(n, n-6) orthonormal basis of the null space of J (6, n), its sign kept continuous from
@@ -291,8 +317,13 @@ class NotQP:
     def _args(self, xdd_c, xd0, q0, qd0, tau_null):
         n = self.model.n
         z = np.zeros(n)
-        return (np.asarray(xdd_c, float), np.asarray(xd0, float), np.asarray(q0, float),
-                z if qd0 is None else np.asarray(qd0, float), z if tau_null is None else np.asarray(tau_null, float))
+        return (
+            np.asarray(xdd_c, float),
+            np.asarray(xd0, float),
+            np.asarray(q0, float),
+            z if qd0 is None else np.asarray(qd0, float),
+            z if tau_null is None else np.asarray(tau_null, float),
+        )
 
     def matrices(self, d: NotData, xdd_c, xd0, q0, qd0=None, tau_null=None):
         """(A (nrow, nz) dense, l, u) of the problem at this state, for checks."""

@@ -45,10 +45,10 @@ class TiltProfile:
         self.angles = np.asarray(angles, float)
 
     @classmethod
-    def from_motion(cls, mu: float, t_peak_acc: float, a_max: float, t_peak_dec: float, a_min: float,
-                    duration: float, g: float = 9.81) -> "TiltProfile":
-        return cls([0.0, t_peak_acc, t_peak_dec, duration],
-                   [0.0, lean_angle(mu, a_max, g), lean_angle(mu, a_min, g), 0.0])
+    def from_motion(
+        cls, mu: float, t_peak_acc: float, a_max: float, t_peak_dec: float, a_min: float, duration: float, g: float = 9.81
+    ) -> "TiltProfile":
+        return cls([0.0, t_peak_acc, t_peak_dec, duration], [0.0, lean_angle(mu, a_max, g), lean_angle(mu, a_min, g), 0.0])
 
     def __call__(self, t: float) -> tuple[float, float, float]:
         """(phi [rad], phi_dot [rad/s], phi_ddot [rad/s^2]) at time t [s]; held constant outside the knots."""

@@ -28,13 +28,14 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from waitr_warp.trials.protocol import final_outcome
 from waitr_warp.model.joint_space import wrap_diff
+from waitr_warp.model.uncertainty import sample_params
 from waitr_warp.planning.hlp import make_hlp
-from waitr_warp.trials.run import TrialConfig, TrialFault, resolve_protocol, sim_fault, summary_stats
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
-from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.trials.protocol import final_outcome
+from waitr_warp.trials.run import TrialConfig, TrialFault, resolve_protocol, sim_fault, summary_stats
+
 from .model import LWA, NotModel, Weights
 from .motions import quintic
 from .osc import NotController
@@ -69,7 +70,7 @@ class JointPathReference:
     def __init__(self, model: NotModel, q0):
         self.model = model
         self._pd = model.pin_model.createData()
-        self.starts = [0.0]          # segment start times [s]; the last entry is the path's end
+        self.starts = [0.0]  # segment start times [s]; the last entry is the path's end
         self.nodes = [np.asarray(q0, float).copy()]
         self._cache = (None, None)
 
@@ -230,18 +231,35 @@ def run_not_trial(world, cfg: TrialConfig = TrialConfig(), log=None) -> dict:
     mon = monitor.summary()
     qp = ctrl.qp
     return {
-        "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": "cpu",
-        "outcome": outcome, "error": error, "violations": violations, "iterations": iterations,
-        "braking_iterations": 0, "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": summary_stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
+        "world": world.name,
+        "planner": cfg.planner,
+        "hlp": cfg.hlp,
+        "device": "cpu",
+        "outcome": outcome,
+        "error": error,
+        "violations": violations,
+        "iterations": iterations,
+        "braking_iterations": 0,
+        "stop_reason": stop_reason if outcome != "goal" else "",
+        "planning_time_s": summary_stats(plan_times),
+        "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {},
         "control_time_s": summary_stats(ctrl_times),
         "qp_solve_time_s": summary_stats([]) if qp is None else summary_stats(qp.wall_times[1:]),
-        "max_slip_m": mon["max_slip_m"], "total_slip_m": mon["total_slip_m"], "max_drift_m": mon["max_drift_m"],
-        "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
-        "max_tracking_error_rad": max_e, "max_tracking_velocity_error_rad_s": max_ed,
-        "eps_p": None, "eps_v": None, "controller": "not",
-        "max_qd_over_limit": max_v, "goal_distance_rad": goal_dist,
+        "max_slip_m": mon["max_slip_m"],
+        "total_slip_m": mon["total_slip_m"],
+        "max_drift_m": mon["max_drift_m"],
+        "max_tilt_rad": mon["max_tilt_rad"],
+        "max_gap_m": mon["max_gap_m"],
+        "max_tracking_error_rad": max_e,
+        "max_tracking_velocity_error_rad_s": max_ed,
+        "eps_p": None,
+        "eps_v": None,
+        "controller": "not",
+        "max_qd_over_limit": max_v,
+        "goal_distance_rad": goal_dist,
         "final_speed_rad_s": float(np.abs(last.qd).max()),
-        "protocol": proto, "sim_time_s": last.time, "wall_time_s": time.perf_counter() - t_wall,
+        "protocol": proto,
+        "sim_time_s": last.time,
+        "wall_time_s": time.perf_counter() - t_wall,
     }

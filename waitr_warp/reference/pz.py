@@ -27,7 +27,7 @@ import numpy as np
 
 BITS = 4
 EMAX = (1 << BITS) - 1
-ROUND = 2.0 ** -50  # relative inflation per operation, covers float64 rounding
+ROUND = 2.0**-50  # relative inflation per operation, covers float64 rounding
 
 
 def key_of(alpha) -> int:
@@ -129,7 +129,7 @@ class PZ:
                 if a[i]:
                     b = a.copy()
                     b[i] -= 1
-                    out[i] += g * a[i] * float(np.prod(x ** b))
+                    out[i] += g * a[i] * float(np.prod(x**b))
         return out
 
     def slice(self, x):
@@ -198,7 +198,7 @@ class PZ:
                 rest.append((k, g))
         rest.sort(key=lambda kg: (-abs(kg[1]), kg[0]))
         keep = rest[: nmono - 1]
-        for _, g in rest[nmono - 1:]:
+        for _, g in rest[nmono - 1 :]:
             rad += abs(g)
         t = {0: self.center}
         t.update(dict(keep))

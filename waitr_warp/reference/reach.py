@@ -32,7 +32,7 @@ def bern_range(b, s0: float, s1: float):
 def bernstein_coefficients(q0, qd0, qdd0, t_f):
     """(n_q, 6) Bernstein coefficients of A_j(s) (the k-free part) and (6,) of C(s)."""
     q0, qd0, qdd0 = (np.asarray(x, float) for x in (q0, qd0, qdd0))
-    a = np.stack([q0, q0 + t_f * qd0 / 5, q0 + 2 * t_f * qd0 / 5 + t_f ** 2 * qdd0 / 20, q0, q0, q0], axis=1)
+    a = np.stack([q0, q0 + t_f * qd0 / 5, q0 + 2 * t_f * qd0 / 5 + t_f**2 * qdd0 / 20, q0, q0, q0], axis=1)
     return a, np.array([0.0, 0, 0, 1, 1, 1])
 
 
@@ -51,7 +51,7 @@ def desired_state(q0, qd0, qdd0, k_scale, k, t, t_f):
 
     def bern(coefs, s):
         n = coefs.shape[-1] - 1
-        basis = np.array([comb(n, i) * s ** i * (1 - s) ** (n - i) for i in range(n + 1)])
+        basis = np.array([comb(n, i) * s**i * (1 - s) ** (n - i) for i in range(n + 1)])
         return coefs @ basis
 
     d1 = 5 * np.diff(beta, axis=1) / t_f
@@ -74,8 +74,9 @@ def trajectory_pz(q0, qd0, qdd0, k_scale, t_f, n_t, eps_p, eps_v, K_r, order=3, 
             def affine(pa, pc, extra):
                 la, ha = bern_range(pa, s0, s1)
                 lc, hc = bern_range(pc, s0, s1)
-                return PZ.factor(j, k_scale[j] * 0.5 * (lc + hc), 0.5 * (la + ha),
-                                 0.5 * (ha - la) + k_scale[j] * 0.5 * (hc - lc) + extra)
+                return PZ.factor(
+                    j, k_scale[j] * 0.5 * (lc + hc), 0.5 * (la + ha), 0.5 * (ha - la) + k_scale[j] * 0.5 * (hc - lc) + extra
+                )
 
             d["q"].append(affine(a[j], c, eps_p))
             d["qd"].append(affine(da, dc, eps_v))

@@ -62,11 +62,10 @@ def segment_box_distance(a, b, lo, hi) -> np.ndarray:
         t_hi = (hi - a) / d
     cross = np.concatenate([t_lo, t_hi], -1)
     cross = np.where(np.isfinite(cross), np.clip(cross, 0.0, 1.0), 0.0)
-    knots = np.sort(np.concatenate([np.zeros(a.shape[:-1] + (1,)), cross,
-                                    np.ones(a.shape[:-1] + (1,))], -1), -1)      # (..., 8)
-    t0, t1 = knots[..., :-1], knots[..., 1:]                                      # pieces (..., 7)
+    knots = np.sort(np.concatenate([np.zeros(a.shape[:-1] + (1,)), cross, np.ones(a.shape[:-1] + (1,))], -1), -1)  # (..., 8)
+    t0, t1 = knots[..., :-1], knots[..., 1:]  # pieces (..., 7)
     tm = 0.5 * (t0 + t1)
-    pm = a[..., None, :] + tm[..., None] * d[..., None, :]                        # (..., 7, 3)
+    pm = a[..., None, :] + tm[..., None] * d[..., None, :]  # (..., 7, 3)
     below = pm < lo[..., None, :]
     above = pm > hi[..., None, :]
     target = np.where(below, lo[..., None, :], np.where(above, hi[..., None, :], 0.0))
@@ -77,15 +76,16 @@ def segment_box_distance(a, b, lo, hi) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         ts = np.where(den > 0, num / den, tm)
     ts = np.clip(ts, t0, t1)
-    cand = np.concatenate([knots, ts], -1)                                        # (..., 15)
+    cand = np.concatenate([knots, ts], -1)  # (..., 15)
     pts = a[..., None, :] + cand[..., None] * d[..., None, :]
     return point_box_distance(pts, lo[..., None, :], hi[..., None, :]).min(-1)
 
 
 #: (8, 3) the corners of the cube [-1, 1]^3 (a box's corners: p + (UNIT_CORNERS * half) R^T)
 UNIT_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
-                      if np.sum(UNIT_CORNERS[i] != UNIT_CORNERS[j]) == 1])    # (12, 2)
+BOX_EDGES = np.array(
+    [(i, j) for i in range(8) for j in range(i + 1, 8) if np.sum(UNIT_CORNERS[i] != UNIT_CORNERS[j]) == 1]
+)  # (12, 2)
 
 
 def box_edges(R, p, half) -> tuple[np.ndarray, np.ndarray]:
@@ -111,11 +111,11 @@ def obb_box_distance(R, p, half, lo, hi) -> np.ndarray:
     """
     R, p, half = np.asarray(R, float), np.asarray(p, float), np.asarray(half, float)
     lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
-    ea, eb = box_edges(R, p, half)                                                # world frame
+    ea, eb = box_edges(R, p, half)  # world frame
     d1 = segment_box_distance(ea[None], eb[None], lo[:, None], hi[:, None]).min(-1)
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     ends = [box_edges(np.eye(3), c[i], h[i]) for i in range(len(c))]
-    ua = np.stack([(e[0] - p) @ R for e in ends])                                 # (n, 12, 3) in OBB frame
+    ua = np.stack([(e[0] - p) @ R for e in ends])  # (n, 12, 3) in OBB frame
     ub = np.stack([(e[1] - p) @ R for e in ends])
     d2 = segment_box_distance(ua, ub, -half, half).min(-1)
     return np.minimum(d1, d2)
@@ -296,9 +296,11 @@ def rest_margins(arm: ExtendedArm, q, wrench=None) -> dict[str, float]:
     w = static_wrench(arm, q) if wrench is None else np.asarray(wrench, float)
     f, n = w[:3], w[3:]
     mu, r = arm.obj.mu, arm.obj.contact_radius
-    return {"separation": float(-f[2]),
-            "slip": float(f[0] ** 2 + f[1] ** 2 - (mu * f[2]) ** 2),
-            "tip": float(n[0] ** 2 + n[1] ** 2 - (r * f[2]) ** 2)}
+    return {
+        "separation": float(-f[2]),
+        "slip": float(f[0] ** 2 + f[1] ** 2 - (mu * f[2]) ** 2),
+        "tip": float(n[0] ** 2 + n[1] ** 2 - (r * f[2]) ** 2),
+    }
 
 
 def rests(arm: ExtendedArm, q) -> tuple[bool, str]:

@@ -17,6 +17,7 @@ import numpy as np
 from waitr_warp.model.robot import ExtendedArm
 from waitr_warp.scenes.geometry import BOX_EDGES, UNIT_CORNERS, point_box_distance, segment_box_distance
 
+
 def batch_link_frames(arm: ExtendedArm, Q) -> tuple[np.ndarray, np.ndarray]:
     """World poses of the link frames for many configurations.
 
@@ -48,13 +49,13 @@ def batch_link_frames(arm: ExtendedArm, Q) -> tuple[np.ndarray, np.ndarray]:
 class Bodies:
     """Moving bodies at N configurations, rows as geometry.body_names (links, tray, object)."""
 
-    cap_a: np.ndarray      # (N, n, 3)
-    cap_b: np.ndarray      # (N, n, 3)
-    cap_r: np.ndarray      # (n,)
-    box_R: np.ndarray      # (N, 2, 3, 3) tray, object
-    box_c: np.ndarray      # (N, 2, 3)
-    box_half: np.ndarray   # (2, 3)
-    z_axes: np.ndarray     # (N, n, 3) joint axes in the world
+    cap_a: np.ndarray  # (N, n, 3)
+    cap_b: np.ndarray  # (N, n, 3)
+    cap_r: np.ndarray  # (n,)
+    box_R: np.ndarray  # (N, 2, 3, 3) tray, object
+    box_c: np.ndarray  # (N, 2, 3)
+    box_half: np.ndarray  # (2, 3)
+    z_axes: np.ndarray  # (N, n, 3) joint axes in the world
 
     @property
     def normal(self) -> np.ndarray:
@@ -65,8 +66,7 @@ class Bodies:
         """Bounding spheres: centres (N, n + 2, 3), radii (n + 2,)."""
         mid = 0.5 * (self.cap_a + self.cap_b)
         rc = 0.5 * np.linalg.norm(self.cap_b[0] - self.cap_a[0], axis=-1) + self.cap_r
-        return (np.concatenate([mid, self.box_c], 1),
-                np.concatenate([rc, np.linalg.norm(self.box_half, axis=-1)]))
+        return (np.concatenate([mid, self.box_c], 1), np.concatenate([rc, np.linalg.norm(self.box_half, axis=-1)]))
 
 
 def batch_bodies(arm: ExtendedArm, Q) -> Bodies:
@@ -75,7 +75,7 @@ def batch_bodies(arm: ExtendedArm, Q) -> Bodies:
     A = np.stack([c.a for c in caps])
     B = np.stack([c.b for c in caps])
     N, n = p.shape[:2]
-    AB = np.stack([A, B], -1)                                                  # (n, 3, 2)
+    AB = np.stack([A, B], -1)  # (n, 3, 2)
     cap = np.stack([(R[:, k].reshape(3 * N, 3) @ AB[k]).reshape(N, 3, 2) for k in range(n)], 1)
     cap_a = cap[..., 0] + p
     cap_b = cap[..., 1] + p
@@ -86,9 +86,15 @@ def batch_bodies(arm: ExtendedArm, Q) -> Bodies:
     Ro = Rl @ Tc[:3, :3]
     half_o = 0.5 * np.asarray(arm.obj.size, float)
     co = pl + Rl @ Tc[:3, 3] + Ro @ np.array([0.0, 0.0, half_o[2]])
-    return Bodies(cap_a, cap_b, np.array([c.radius for c in caps]), np.stack([Rt, Ro], 1),
-                   np.stack([ct, co], 1), np.stack([0.5 * np.asarray(arm.tray.size, float), half_o]),
-                   R[:, :, :, 2])
+    return Bodies(
+        cap_a,
+        cap_b,
+        np.array([c.radius for c in caps]),
+        np.stack([Rt, Ro], 1),
+        np.stack([ct, co], 1),
+        np.stack([0.5 * np.asarray(arm.tray.size, float), half_o]),
+        R[:, :, :, 2],
+    )
 
 
 def batch_tilt(arm: ExtendedArm, Q) -> np.ndarray:
@@ -135,8 +141,7 @@ def bodies_clear(b: Bodies, lo, hi, margin, rows=None) -> np.ndarray:
     if rows is not None:
         cen, rad = cen[:, rows], rad[rows]
     rows = np.arange(cen.shape[1]) if rows is None else np.asarray(rows)
-    near = (point_box_distance(cen[:, :, None], lo[None, None], hi[None, None]) - rad[None, :, None]
-            <= margin[:, None, None])
+    near = point_box_distance(cen[:, :, None], lo[None, None], hi[None, None]) - rad[None, :, None] <= margin[:, None, None]
     iq, ir, io = np.nonzero(near)
     if len(iq):
         d = _pair_distances(b, iq, rows[ir], lo[io], hi[io])
@@ -194,5 +199,5 @@ def reach_bounds(arm: ExtendedArm) -> np.ndarray:
     step = np.linalg.norm(arm.joint_p[:n], axis=1)
     rho = np.empty(n)
     for i in range(n):
-        rho[i] = max(step[i + 1:k + 1].sum() + ext[k] for k in range(i, n))
+        rho[i] = max(step[i + 1 : k + 1].sum() + ext[k] for k in range(i, n))
     return rho

@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp import checks as C
-from waitr_warp.scenes import geometry
+from waitr_warp.checks import GOAL_TOLERANCE
 from waitr_warp.errors import InputError
 from waitr_warp.model.objects import ObjectSpec, TraySpec
-from waitr_warp.checks import GOAL_TOLERANCE
 from waitr_warp.model.robot import DEFAULT_ROBOT, ExtendedArm, load_robot
 from waitr_warp.model.spatial import inertia_matrix, is_physical_inertia
 from waitr_warp.model.uncertainty import InertialIntervals, intervals_from_percent
+from waitr_warp.scenes import geometry
 
 # --------------------------------------------------------------------------------------------------
 # Caps and physical ranges (documented in scenarios/README.md); checked before any expensive work
@@ -48,7 +48,12 @@ Q_ABS_MAX = C.Q_ABS_MAX  # |start|, |goal| per joint [rad], before continuous jo
 #: this of the gripper frame [m]: about half the Gen3's 0.9 m reach from the shoulder, 3.3x the default 0.15 m
 TRAY_REACH = 0.5
 CONTROLLER_RANGES = {  # (exclusive lower, inclusive upper); sigma_m must also stay <= sigma_M
-    "alpha": (0.0, 1e3), "V_M": (0.0, 1.0), "K_r": (0.0, 1e3), "sigma_m": (0.0, 1e3), "sigma_M": (0.0, 1e3)}
+    "alpha": (0.0, 1e3),
+    "V_M": (0.0, 1.0),
+    "K_r": (0.0, 1e3),
+    "sigma_m": (0.0, 1e3),
+    "sigma_M": (0.0, 1e3),
+}
 V_M_MIN = C.V_M_RANGE[0]  # [J], inclusive (checks.V_M_RANGE says why)
 
 
@@ -59,9 +64,13 @@ def check_angles(src: str, label: str, q) -> None:
     big = np.flatnonzero(np.isfinite(a) & (np.abs(a) > Q_ABS_MAX))
     if big.size:
         j = int(big[0])
-        raise InputError(src, f"{label}[{j}]", float(a[j]),
-                         f"|angle| must be <= {Q_ABS_MAX:g} rad (float64 keeps it to 1.8e-12 rad there; "
-                         "continuous joints are wrapped to (-pi, pi])")
+        raise InputError(
+            src,
+            f"{label}[{j}]",
+            float(a[j]),
+            f"|angle| must be <= {Q_ABS_MAX:g} rad (float64 keeps it to 1.8e-12 rad there; "
+            "continuous joints are wrapped to (-pi, pi])",
+        )
 
 
 def wrap_continuous(arm, q) -> np.ndarray:
@@ -237,10 +246,19 @@ class World:
     uncertainty: UncertaintySpec = field(default_factory=UncertaintySpec)
 
 
-def make_world(q_start, q_goal, obstacles=(), arm: ExtendedArm | None = None, name: str = "world",
-               seed: int = 0, planner: PlannerSettings | None = None,
-               controller: ControllerSettings | None = None, uncertainty: UncertaintySpec | None = None,
-               source: str = "<api>", validate: bool = True) -> World:
+def make_world(
+    q_start,
+    q_goal,
+    obstacles=(),
+    arm: ExtendedArm | None = None,
+    name: str = "world",
+    seed: int = 0,
+    planner: PlannerSettings | None = None,
+    controller: ControllerSettings | None = None,
+    uncertainty: UncertaintySpec | None = None,
+    source: str = "<api>",
+    validate: bool = True,
+) -> World:
     """Build a World from Python values (defaults: packaged Gen3, default tray/object/settings).
 
     Obstacles may be Obstacle objects or (center, size) pairs. Validated like a file when
@@ -251,10 +269,19 @@ def make_world(q_start, q_goal, obstacles=(), arm: ExtendedArm | None = None, na
     if validate:
         check_angles(source, "start", q_start)
         check_angles(source, "goal", q_goal)
-    w = World(name=name, source=source, arm=arm, intervals=unc.intervals(arm, source), obstacles=obs,
-              q_start=wrap_continuous(arm, q_start), q_goal=wrap_continuous(arm, q_goal),
-              planner=planner or PlannerSettings(), controller=controller or ControllerSettings(),
-              seed=int(seed), uncertainty=unc)
+    w = World(
+        name=name,
+        source=source,
+        arm=arm,
+        intervals=unc.intervals(arm, source),
+        obstacles=obs,
+        q_start=wrap_continuous(arm, q_start),
+        q_goal=wrap_continuous(arm, q_goal),
+        planner=planner or PlannerSettings(),
+        controller=controller or ControllerSettings(),
+        seed=int(seed),
+        uncertainty=unc,
+    )
     if validate:
         validate_world(w)
     return w
@@ -378,8 +405,7 @@ def _object(r: _Reader, d) -> ObjectSpec:
         inertia = _ft(six)
     else:
         inertia = base.inertia if geometry_default else None
-    com_h = r.num(t, "com_height", "object.com_height", base.com_height if geometry_default else 0.5 * size[2],
-                  positive=True)
+    com_h = r.num(t, "com_height", "object.com_height", base.com_height if geometry_default else 0.5 * size[2], positive=True)
     if com_h > size[2]:
         raise r.err("object.com_height", t.get("com_height", com_h), f"must not exceed the height {size[2]} m")
     r_default = base.contact_radius if geometry_default else 0.5 * min(size[0], size[1])
@@ -387,8 +413,7 @@ def _object(r: _Reader, d) -> ObjectSpec:
     if radius > 0.5 * math.hypot(size[0], size[1]) + 1e-12:
         raise r.err("object.contact_radius", radius, "larger than the object's footprint")
     mu = r.num(t, "mu", "object.mu", base.mu, positive=True)
-    return ObjectSpec(shape=shape, size=size, mass=mass, inertia=inertia, com_height=com_h,
-                      contact_radius=radius, mu=mu)
+    return ObjectSpec(shape=shape, size=size, mass=mass, inertia=inertia, com_height=com_h, contact_radius=radius, mu=mu)
 
 
 _UNC_KEYS = {f.name for f in dataclasses.fields(UncertaintySpec)}
@@ -427,8 +452,11 @@ def _planner(r: _Reader, d, n_q) -> PlannerSettings:
     hlp = HLP_ALIASES.get(hlp, hlp) if isinstance(hlp, str) else hlp
     if hlp not in HLP_KINDS:
         raise r.err("planner.hlp", hlp, f"expected one of {', '.join(HLP_KINDS)}")
-    k_range = b.k_range if "k_range" not in t else tuple(
-        float(x) for x in r.vec(t, "k_range", "planner.k_range", n_q, positive=True, scalar_ok=True))
+    k_range = (
+        b.k_range
+        if "k_range" not in t
+        else tuple(float(x) for x in r.vec(t, "k_range", "planner.k_range", n_q, positive=True, scalar_ok=True))
+    )
     if len(k_range) != n_q:
         k_range = tuple([k_range[0]] * n_q)
     p = PlannerSettings(
@@ -439,15 +467,15 @@ def _planner(r: _Reader, d, n_q) -> PlannerSettings:
         max_iterations=r.num(t, "max_iterations", "planner.max_iterations", b.max_iterations, integer=True),
         max_failures=r.num(t, "max_failures", "planner.max_failures", b.max_failures, integer=True),
         goal_tolerance=r.num(t, "goal_tolerance", "planner.goal_tolerance", b.goal_tolerance, positive=True),
-        hlp=hlp)
+        hlp=hlp,
+    )
     return p
 
 
 def _controller(r: _Reader, d) -> ControllerSettings:
     t = r.table(d, "controller", _CONTROLLER_KEYS)
     b = ControllerSettings()
-    return ControllerSettings(**{k: r.num(t, k, f"controller.{k}", getattr(b, k), positive=True)
-                                 for k in _CONTROLLER_KEYS})
+    return ControllerSettings(**{k: r.num(t, k, f"controller.{k}", getattr(b, k), positive=True) for k in _CONTROLLER_KEYS})
 
 
 def _obstacles(r: _Reader, d) -> list[Obstacle]:
@@ -464,22 +492,34 @@ def _obstacles(r: _Reader, d) -> list[Obstacle]:
         for k in o:
             if k not in ("center", "size"):
                 raise r.err(f"{w}.{k}", o[k], "unknown key (allowed: center, size)")
-        out.append(Obstacle(r.vec(o, "center", f"{w}.center", 3),
-                            r.vec(o, "size", f"{w}.size", 3, positive=True)))
+        out.append(Obstacle(r.vec(o, "center", f"{w}.center", 3), r.vec(o, "size", f"{w}.size", 3, positive=True)))
     return out
 
 
 #: the reason given when a Gen3 command is handed an ARMTD scene (robot = "fetch")
-FETCH_SCENE_HINT = ("a Fetch (ARMTD) scene, for the ARMTD planner only: use waitr run SCENE --planner armtd "
-                    "(--hlp sl or rrt), waitr study --methods armtd+sl,armtd+rrt, or waitr show SCENE; "
-                    "waitr/armour/not plan on Gen3 scenarios")
+FETCH_SCENE_HINT = (
+    "a Fetch (ARMTD) scene, for the ARMTD planner only: use waitr run SCENE --planner armtd "
+    "(--hlp sl or rrt), waitr study --methods armtd+sl,armtd+rrt, or waitr show SCENE; "
+    "waitr/armour/not plan on Gen3 scenarios"
+)
 
-_TOP_KEYS = {"name", "seed", "description", "robot", "tray", "object", "uncertainty", "start", "goal",
-             "obstacles", "planner", "controller"}
+_TOP_KEYS = {
+    "name",
+    "seed",
+    "description",
+    "robot",
+    "tray",
+    "object",
+    "uncertainty",
+    "start",
+    "goal",
+    "obstacles",
+    "planner",
+    "controller",
+}
 
 
-def world_from_dict(d: dict, source: str = "<api>", base_dir: Path | None = None,
-                    default_name: str = "world") -> World:
+def world_from_dict(d: dict, source: str = "<api>", base_dir: Path | None = None, default_name: str = "world") -> World:
     """Build and validate a World from a parsed TOML table (schema: ``scenarios/README.md``)."""
     r = _Reader(source)
     if d.get("robot") == "fetch":
@@ -512,9 +552,19 @@ def world_from_dict(d: dict, source: str = "<api>", base_dir: Path | None = None
     check_angles(source, "start", q_start)
     check_angles(source, "goal", q_goal)
     q_start, q_goal = wrap_continuous(arm, q_start), wrap_continuous(arm, q_goal)
-    world = World(name=name, source=source, arm=arm, intervals=unc.intervals(arm, source),
-                  obstacles=_obstacles(r, d), q_start=q_start, q_goal=q_goal,
-                  planner=_planner(r, d, n), controller=_controller(r, d), seed=seed, uncertainty=unc)
+    world = World(
+        name=name,
+        source=source,
+        arm=arm,
+        intervals=unc.intervals(arm, source),
+        obstacles=_obstacles(r, d),
+        q_start=q_start,
+        q_goal=q_goal,
+        planner=_planner(r, d, n),
+        controller=_controller(r, d),
+        seed=seed,
+        uncertainty=unc,
+    )
     validate_world(world)
     return world
 
@@ -554,8 +604,12 @@ def validate_world(w: World) -> None:
     if p.goal_tolerance > math.pi:
         raise InputError(src, "planner.goal_tolerance", p.goal_tolerance, "must be <= pi rad")
     if not p.goal_tolerance >= C.GOAL_TOLERANCE_MIN:
-        raise InputError(src, "planner.goal_tolerance", p.goal_tolerance,
-                         f"must be >= {C.GOAL_TOLERANCE_MIN:g} rad (one 1 ms step at the rest speed 1e-2 rad/s)")
+        raise InputError(
+            src,
+            "planner.goal_tolerance",
+            p.goal_tolerance,
+            f"must be >= {C.GOAL_TOLERANCE_MIN:g} rad (one 1 ms step at the rest speed 1e-2 rad/s)",
+        )
     _check_physical(w)
     arm = w.arm
     n = arm.n_q
@@ -568,8 +622,12 @@ def validate_world(w: World) -> None:
             raise InputError(src, label, q.tolist(), "must be finite (no NaN/inf)")
         for j in range(n):
             if not lower[j] <= q[j] <= upper[j]:
-                raise InputError(src, f"{label}[{j}]", float(q[j]),
-                                 f"outside the limits of {arm.robot.joints[j].name} [{lower[j]}, {upper[j]}] rad")
+                raise InputError(
+                    src,
+                    f"{label}[{j}]",
+                    float(q[j]),
+                    f"outside the limits of {arm.robot.joints[j].name} [{lower[j]}, {upper[j]}] rad",
+                )
     for i, o in enumerate(w.obstacles):
         if not (np.all(np.isfinite(o.center)) and np.all(np.isfinite(o.size))):
             raise InputError(src, f"obstacles[{i}]", _obs_value(o), "must be finite (no NaN/inf)")
@@ -586,23 +644,27 @@ def validate_world(w: World) -> None:
             d = geometry.arm_obstacle_distances(arm, q, w.obstacles)
             b, i = np.unravel_index(int(np.argmin(d)), d.shape)
             if d[b, i] <= 0:
-                raise InputError(src, label, np.asarray(q).tolist(),
-                                 f"in collision: {names[b]} touches obstacles[{i}]")
+                raise InputError(src, label, np.asarray(q).tolist(), f"in collision: {names[b]} touches obstacles[{i}]")
         ok, why = geometry.rests(arm, q)
         if not ok:
             tilt = math.degrees(geometry.contact_normal_tilt(arm, q))
-            detail = {"separation": "separation (the tray does not press on it: f_z <= 0)",
-                      "slip": "slip (friction cannot hold it: f_x^2 + f_y^2 >= (mu f_z)^2)",
-                      "tip": "tip (n_x^2 + n_y^2 >= (r f_z)^2)"}[why]
-            raise InputError(src, label, np.asarray(q).tolist(),
-                             f"object cannot rest on the tray: {detail}; tray tilt {tilt:.1f} deg from level")
+            detail = {
+                "separation": "separation (the tray does not press on it: f_z <= 0)",
+                "slip": "slip (friction cannot hold it: f_x^2 + f_y^2 >= (mu f_z)^2)",
+                "tip": "tip (n_x^2 + n_y^2 >= (r f_z)^2)",
+            }[why]
+            raise InputError(
+                src,
+                label,
+                np.asarray(q).tolist(),
+                f"object cannot rest on the tray: {detail}; tray tilt {tilt:.1f} deg from level",
+            )
 
 
 def _check_duration(src, fld, t) -> None:
     """A simulated duration [s]: at least T_MIN and a whole number of simulation steps."""
     if not (math.isfinite(t) and t >= T_MIN - 1e-12):
-        raise InputError(src, fld, t, f"must be >= {T_MIN:g} s ({C.MIN_SIM_STEPS} simulation steps of "
-                                      f"{C.SIM_TIMESTEP:g} s)")
+        raise InputError(src, fld, t, f"must be >= {T_MIN:g} s ({C.MIN_SIM_STEPS} simulation steps of {C.SIM_TIMESTEP:g} s)")
     steps = t / C.SIM_TIMESTEP
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise InputError(src, fld, t, f"must be a whole number of {C.SIM_TIMESTEP:g} s simulation steps")
@@ -614,23 +676,30 @@ def _check_tray_placement(src, tray) -> None:
 
     xyz = np.asarray(tray.xyz, float)
     R = rpy_to_matrix(np.asarray(tray.rpy, float))
-    for fld, v in (("tray.xyz", np.zeros(3)), ("tray.center", tray.center), ("tray.com", tray.com),
-                   ("tray.contact_xyz", tray.contact_xyz)):
+    for fld, v in (
+        ("tray.xyz", np.zeros(3)),
+        ("tray.center", tray.center),
+        ("tray.com", tray.com),
+        ("tray.contact_xyz", tray.contact_xyz),
+    ):
         v = np.asarray(v, float)
         d = float(np.linalg.norm(xyz + R @ v))
         if not d <= TRAY_REACH:
             shown = list(tray.xyz) if fld == "tray.xyz" else list(v)
             what = "the tray frame" if fld == "tray.xyz" else f"{fld.split('.')[1]} (in the gripper frame)"
-            raise InputError(src, fld, shown, f"{what} is {d:.3g} m from the gripper frame; must be within "
-                                              f"{TRAY_REACH:g} m")
+            raise InputError(src, fld, shown, f"{what} is {d:.3g} m from the gripper frame; must be within {TRAY_REACH:g} m")
 
 
 def _in_range(src, fld, value, rng, unit, shown=None):
     lo, hi = rng
     a = np.atleast_1d(np.asarray(value, float))
     if np.any(a < lo) or np.any(a > hi):
-        raise InputError(src, fld, value if shown is None else shown,
-                         f"outside the physically sensible range [{lo:g}, {hi:g}] {unit}".rstrip())
+        raise InputError(
+            src,
+            fld,
+            value if shown is None else shown,
+            f"outside the physically sensible range [{lo:g}, {hi:g}] {unit}".rstrip(),
+        )
 
 
 def _check_physical(w: World) -> None:
@@ -649,19 +718,28 @@ def _check_physical(w: World) -> None:
         if not (math.isfinite(v) and lo < v <= hi):
             raise InputError(src, f"controller.{k}", v, f"must be in ({lo:g}, {hi:g}]")
     if c.V_M < V_M_MIN:
-        raise InputError(src, "controller.V_M", c.V_M, f"must be >= {V_M_MIN:g} J (tracking bounds below what a "
-                                                        "1 ms simulation step resolves)")
+        raise InputError(
+            src,
+            "controller.V_M",
+            c.V_M,
+            f"must be >= {V_M_MIN:g} J (tracking bounds below what a 1 ms simulation step resolves)",
+        )
     if c.sigma_m > c.sigma_M:
-        raise InputError(src, "controller.sigma_m", c.sigma_m,
-                         f"must be <= controller.sigma_M = {c.sigma_M:g} kg m^2 (bounds on M's eigenvalues)")
+        raise InputError(
+            src,
+            "controller.sigma_m",
+            c.sigma_m,
+            f"must be <= controller.sigma_M = {c.sigma_M:g} kg m^2 (bounds on M's eigenvalues)",
+        )
     if len(w.obstacles) > MAX_OBSTACLES:
         raise InputError(src, "obstacles", f"<{len(w.obstacles)} obstacles>", f"at most {MAX_OBSTACLES} obstacles per world")
     for i, o in enumerate(w.obstacles):
         if np.all(np.isfinite(o.size)) and np.any(o.size > OBSTACLE_SIZE_MAX):
             raise InputError(src, f"obstacles[{i}].size", o.size.tolist(), f"every side must be <= {OBSTACLE_SIZE_MAX:g} m")
         if np.all(np.isfinite(o.center)) and np.any(np.abs(o.center) > OBSTACLE_CENTER_MAX):
-            raise InputError(src, f"obstacles[{i}].center", o.center.tolist(),
-                             f"every coordinate must be within +-{OBSTACLE_CENTER_MAX:g} m")
+            raise InputError(
+                src, f"obstacles[{i}].center", o.center.tolist(), f"every coordinate must be within +-{OBSTACLE_CENTER_MAX:g} m"
+            )
 
 
 def _obs_value(o: Obstacle):
@@ -676,8 +754,12 @@ def _parse_csv(text: str, src: str, n_q: int) -> dict:
     lines = text.splitlines()
     n_rows = sum(1 for ln in lines if ln.strip())
     if n_rows > MAX_OBSTACLES + 3:
-        raise InputError(src, "rows", n_rows, f"too many rows: at most {MAX_OBSTACLES} obstacles "
-                                              f"({MAX_OBSTACLES + 3} rows with start, goal and the NaN row)")
+        raise InputError(
+            src,
+            "rows",
+            n_rows,
+            f"too many rows: at most {MAX_OBSTACLES} obstacles ({MAX_OBSTACLES + 3} rows with start, goal and the NaN row)",
+        )
     rows = []
     for line_no, line in enumerate(lines, 1):
         if not line.strip():
@@ -728,8 +810,7 @@ def world_to_csv(w: World) -> str:
     Only q_start, q_goal and the obstacles are stored: a CSV world gets the default robot, tray,
     object, uncertainty and settings when read back."""
     n = w.arm.n_q
-    lines = [",".join(repr(float(v)) for v in w.q_start), ",".join(repr(float(v)) for v in w.q_goal),
-             ",".join(["NaN"] * n)]
+    lines = [",".join(repr(float(v)) for v in w.q_start), ",".join(repr(float(v)) for v in w.q_goal), ",".join(["NaN"] * n)]
     for o in w.obstacles:
         lines.append(",".join(repr(float(v)) for v in (*o.center, *o.size)) + ",NaN")
     return "\n".join(lines) + "\n"
@@ -755,8 +836,14 @@ def _t(v) -> str:
 
 def world_to_toml(w: World) -> str:
     """The world as a TOML scenario (every setting written out; floats round trip exactly)."""
-    out = [f"# WAITR scenario (schema: scenarios/README.md)", f"name = {_t(w.name)}", f"seed = {_t(w.seed)}",
-           f"start = {_t(np.asarray(w.q_start, float))}", f"goal = {_t(np.asarray(w.q_goal, float))}", ""]
+    out = [
+        "# WAITR scenario (schema: scenarios/README.md)",
+        f"name = {_t(w.name)}",
+        f"seed = {_t(w.seed)}",
+        f"start = {_t(np.asarray(w.q_start, float))}",
+        f"goal = {_t(np.asarray(w.q_goal, float))}",
+        "",
+    ]
     src = w.arm.robot.source
     if src not in ("<api>", str(DEFAULT_ROBOT)) and Path(src).resolve() != DEFAULT_ROBOT.resolve():
         out += ["[robot]", f"file = {_t(str(Path(src).resolve()))}", ""]
@@ -802,8 +889,9 @@ def read_text_file(path: Path, src: str, field: str = "scenario", max_bytes: int
         raise InputError(src, field, src, "not a regular file")
     size = path.stat().st_size
     if size > max_bytes:
-        raise InputError(src, field, src, f"file too large ({size} bytes; at most {max_bytes}, "
-                                          f"about {MAX_OBSTACLES} obstacles)")
+        raise InputError(
+            src, field, src, f"file too large ({size} bytes; at most {max_bytes}, about {MAX_OBSTACLES} obstacles)"
+        )
     try:
         data = path.read_bytes()
     except OSError as e:
@@ -837,9 +925,16 @@ def load_scenario(path: str | Path) -> World:
         d = _parse_csv(text, src, arm.n_q)
         r = _Reader(src)
         unc = UncertaintySpec()
-        world = World(name=path.stem, source=src, arm=arm, intervals=unc.intervals(arm, src),
-                      obstacles=_obstacles(r, d), q_start=wrap_continuous(arm, d["start"]),
-                      q_goal=wrap_continuous(arm, d["goal"]), uncertainty=unc)
+        world = World(
+            name=path.stem,
+            source=src,
+            arm=arm,
+            intervals=unc.intervals(arm, src),
+            obstacles=_obstacles(r, d),
+            q_start=wrap_continuous(arm, d["start"]),
+            q_goal=wrap_continuous(arm, d["goal"]),
+            uncertainty=unc,
+        )
         validate_world(world)
         return world
     try:

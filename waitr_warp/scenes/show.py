@@ -41,14 +41,24 @@ def summary_tables(w: World):
         ("tray", f"plate {vec(tray.size)} m, {tray.mass:.4g} kg"),
         ("object", f"{o.shape} {vec(o.size)} m, {o.mass:.4g} kg, COM {o.com_height:.4g} m above contact"),
         ("contact", f"mu = {o.mu:.3g}, contact radius r = {o.contact_radius:.4g} m"),
-        ("uncertainty", f"links: mass +-{u.link_mass_percent}%, inertia +-{u.link_inertia_percent}%, "
-                        f"COM +-{u.link_com_abs} m; object: mass +-{u.object_mass_percent}%, "
-                        f"inertia +-{u.object_inertia_percent}%, COM +-{u.object_com_abs} m"),
-        ("planner", f"t_p = {p.t_plan} s, t_f = {p.t_final} s, {p.n_intervals} intervals, "
-                    f"k_range = {vec(p.k_range, '{:.4f}')} rad, {p.hlp}, max {p.max_iterations if p.max_iterations is not None else 'protocol (per HLP)'} iterations, "
-                    f"goal tolerance {p.goal_tolerance} rad"),
-        ("controller", f"alpha = {c.alpha}, V_M = {c.V_M}, K_r = {c.K_r}, sigma_m = {c.sigma_m} "
-                       f"-> eps_p = {c.eps_p:.4f} rad, eps_v = {c.eps_v:.4f} rad/s"),
+        (
+            "uncertainty",
+            f"links: mass +-{u.link_mass_percent}%, inertia +-{u.link_inertia_percent}%, "
+            f"COM +-{u.link_com_abs} m; object: mass +-{u.object_mass_percent}%, "
+            f"inertia +-{u.object_inertia_percent}%, COM +-{u.object_com_abs} m",
+        ),
+        (
+            "planner",
+            f"t_p = {p.t_plan} s, t_f = {p.t_final} s, {p.n_intervals} intervals, "
+            f"k_range = {vec(p.k_range, '{:.4f}')} rad, {p.hlp}, "
+            f"max {p.max_iterations if p.max_iterations is not None else 'protocol (per HLP)'} iterations, "
+            f"goal tolerance {p.goal_tolerance} rad",
+        ),
+        (
+            "controller",
+            f"alpha = {c.alpha}, V_M = {c.V_M}, K_r = {c.K_r}, sigma_m = {c.sigma_m} "
+            f"-> eps_p = {c.eps_p:.4f} rad, eps_v = {c.eps_v:.4f} rad/s",
+        ),
         ("seed", str(w.seed)),
     ]
     info = Table(title=escape(f"world {w.name!r}  ({w.source})"), show_header=False)
@@ -74,8 +84,14 @@ def summary_tables(w: World):
             clear = f"{d[b, i]:.3f} ({names[b]} - obstacle {i})"
         else:
             clear = "no obstacles"
-        pose.add_row(label, vec(q, "{:.3f}"), f"{math.degrees(geometry.contact_normal_tilt(arm, q)):.2f}",
-                     f"{f[2]:.3f}", f"{slip_use:.2f} / {tip_use:.2f} (< 1 rests)", escape(clear))
+        pose.add_row(
+            label,
+            vec(q, "{:.3f}"),
+            f"{math.degrees(geometry.contact_normal_tilt(arm, q)):.2f}",
+            f"{f[2]:.3f}",
+            f"{slip_use:.2f} / {tip_use:.2f} (< 1 rests)",
+            escape(clear),
+        )
 
     obs = Table(title=f"{len(w.obstacles)} obstacles (clearance: exact distance to the nearest body)")
     for col in ("#", "center [m]", "size [m]", "clearance at start [m]", "clearance at goal [m]"):
@@ -111,8 +127,7 @@ def render_mujoco(w: World, width: int = 640, height: int = 480) -> np.ndarray:
 
     from waitr_warp.model.mjcf import world_mjcf
 
-    xml = world_mjcf(w.arm, obstacles=[(o.center, o.size) for o in w.obstacles], q0=w.q_start,
-                     object_mode="welded")
+    xml = world_mjcf(w.arm, obstacles=[(o.center, o.size) for o in w.obstacles], q0=w.q_start, object_mode="welded")
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     images = []
@@ -153,8 +168,11 @@ def draw_matplotlib(w: World, path: Path) -> None:
         for box, col in ((geometry.tray_box(arm, q), "tab:blue"), (geometry.object_box(arm, q), "tab:orange")):
             ax.add_collection3d(Poly3DCollection(_box_faces(*box), facecolor=col, edgecolor="k", alpha=0.8))
         for o in w.obstacles:
-            ax.add_collection3d(Poly3DCollection(_box_faces(np.eye(3), o.center, 0.5 * o.size),
-                                                 facecolor="tab:red", edgecolor="darkred", alpha=0.6))
+            ax.add_collection3d(
+                Poly3DCollection(
+                    _box_faces(np.eye(3), o.center, 0.5 * o.size), facecolor="tab:red", edgecolor="darkred", alpha=0.6
+                )
+            )
         ax.set_xlim(-0.9, 0.9)
         ax.set_ylim(-0.9, 0.9)
         ax.set_zlim(0.0, 1.2)
@@ -176,20 +194,30 @@ def record_rerun(w: World, path: Path) -> None:
     rec = rr.RecordingStream("waitr_show")
     rec.save(str(path))
     if w.obstacles:
-        rec.log("world/obstacles", rr.Boxes3D(centers=[o.center for o in w.obstacles],
-                                              half_sizes=[0.5 * o.size for o in w.obstacles],
-                                              colors=[200, 50, 50]), static=True)
+        rec.log(
+            "world/obstacles",
+            rr.Boxes3D(
+                centers=[o.center for o in w.obstacles], half_sizes=[0.5 * o.size for o in w.obstacles], colors=[200, 50, 50]
+            ),
+            static=True,
+        )
     bc = w.arm.robot.base_capsule
     rec.log("world/base", rr.LineStrips3D([np.stack([bc.a, bc.b])], radii=[bc.radius]), static=True)
     for t, q in enumerate((w.q_start, w.q_goal)):
         rec.set_time("pose", sequence=t)
         a, b, r = geometry.capsule_points(w.arm, q)
         rec.log("world/links", rr.LineStrips3D([np.stack(s) for s in zip(a, b)], radii=r, colors=[150, 150, 170]))
-        for name, (R, p, half), col in (("tray", geometry.tray_box(w.arm, q), [60, 110, 200]),
-                                        ("object", geometry.object_box(w.arm, q), [240, 150, 40])):
+        for name, (R, p, half), col in (
+            ("tray", geometry.tray_box(w.arm, q), [60, 110, 200]),
+            ("object", geometry.object_box(w.arm, q), [240, 150, 40]),
+        ):
             quat = _quat_xyzw(R)
-            rec.log(f"world/{name}", rr.Boxes3D(centers=[p], half_sizes=[half], quaternions=[rr.Quaternion(xyzw=quat)],
-                                                colors=[col], fill_mode="solid"))
+            rec.log(
+                f"world/{name}",
+                rr.Boxes3D(
+                    centers=[p], half_sizes=[half], quaternions=[rr.Quaternion(xyzw=quat)], colors=[col], fill_mode="solid"
+                ),
+            )
     rec.flush()
 
 
@@ -221,8 +249,7 @@ def write_picture(w: World, out: Path, renderer: str = "auto") -> str:
         except Exception as e:  # no OpenGL backend: fall back to matplotlib
             if renderer == "mujoco":
                 raise
-            print(f"note: MuJoCo rendering failed ({type(e).__name__}: {e}); drawing with matplotlib",
-                  file=sys.stderr)
+            print(f"note: MuJoCo rendering failed ({type(e).__name__}: {e}); drawing with matplotlib", file=sys.stderr)
     draw_matplotlib(w, out)
     return "matplotlib"
 
@@ -288,10 +315,12 @@ def fetch_summary_tables(scene, arm, vols, pairs):
     info = Table(title=escape(f"Fetch (ARMTD) scene {scene.name!r}  ({scene.source})"), show_header=False)
     info.add_column("item", style="bold")
     info.add_column("value")
-    for k, v in (("robot", f"{arm.robot.name}, {arm.n_q} joints ({arm.robot.source})"),
-                 ("link cylinders", f"{len(vols)} of radius {vols[0].radius:g} m"),
-                 ("planners", "ARMTD only: waitr run SCENE --planner armtd --hlp sl|rrt, study --methods armtd+sl,armtd+rrt"),
-                 ("obstacles", str(len(scene.obstacles)))):
+    for k, v in (
+        ("robot", f"{arm.robot.name}, {arm.n_q} joints ({arm.robot.source})"),
+        ("link cylinders", f"{len(vols)} of radius {vols[0].radius:g} m"),
+        ("planners", "ARMTD only: waitr run SCENE --planner armtd --hlp sl|rrt, study --methods armtd+sl,armtd+rrt"),
+        ("obstacles", str(len(scene.obstacles))),
+    ):
         info.add_row(k, escape(v))
     pose = Table(title="start and goal")
     for col in ("", "q [rad]", "collision / self-intersection", f"clear by the RRT's {margin:g} m"):
@@ -299,9 +328,12 @@ def fetch_summary_tables(scene, arm, vols, pairs):
     for label, q in (("start", scene.start), ("goal", scene.goal)):
         hit, selfx = config_checks(arm, vols, pairs, q[None], scene.obstacles)
         hit_m, selfx_m = config_checks(arm, vols, pairs, q[None], scene.obstacles, margin, octagon=True)
-        pose.add_row(label, "(" + ", ".join(f"{x:.3f}" for x in q) + ")",
-                     f"{'yes' if hit[0] else 'no'} / {'yes' if selfx[0] else 'no'}",
-                     "no" if (hit_m[0] or selfx_m[0]) else "yes")
+        pose.add_row(
+            label,
+            "(" + ", ".join(f"{x:.3f}" for x in q) + ")",
+            f"{'yes' if hit[0] else 'no'} / {'yes' if selfx[0] else 'no'}",
+            "no" if (hit_m[0] or selfx_m[0]) else "yes",
+        )
     obs = Table(title=f"{len(scene.obstacles)} obstacles")
     for col in ("#", "center [m]", "size [m]"):
         obs.add_column(escape(col))
@@ -350,8 +382,14 @@ def draw_fetch_matplotlib(scene, arm, vols, path: Path) -> None:
         for s, e, rad in zip(a, b, r):
             ax.plot(*np.stack([s, e]).T, color="0.45", lw=rad * 60, solid_capstyle="round", alpha=0.8)
         for c, sz in scene.obstacles:
-            ax.add_collection3d(Poly3DCollection(_box_faces(np.eye(3), np.asarray(c), 0.5 * np.asarray(sz)),
-                                                 facecolor="tab:red", edgecolor="darkred", alpha=0.5))
+            ax.add_collection3d(
+                Poly3DCollection(
+                    _box_faces(np.eye(3), np.asarray(c), 0.5 * np.asarray(sz)),
+                    facecolor="tab:red",
+                    edgecolor="darkred",
+                    alpha=0.5,
+                )
+            )
         ax.set_xlim(-0.5, 1.5)
         ax.set_ylim(-1.0, 1.0)
         ax.set_zlim(0.0, 1.8)
@@ -372,9 +410,15 @@ def record_fetch_rerun(scene, arm, vols, path: Path) -> None:
     rec = rr.RecordingStream("waitr_show")
     rec.save(str(path))
     if scene.obstacles:
-        rec.log("world/obstacles", rr.Boxes3D(centers=[c for c, _ in scene.obstacles],
-                                              half_sizes=[0.5 * np.asarray(s) for _, s in scene.obstacles],
-                                              colors=[200, 50, 50]), static=True)
+        rec.log(
+            "world/obstacles",
+            rr.Boxes3D(
+                centers=[c for c, _ in scene.obstacles],
+                half_sizes=[0.5 * np.asarray(s) for _, s in scene.obstacles],
+                colors=[200, 50, 50],
+            ),
+            static=True,
+        )
     for t, q in enumerate((scene.start, scene.goal)):
         rec.set_time("pose", sequence=t)
         a, b, r = fetch_segments(arm, vols, q)

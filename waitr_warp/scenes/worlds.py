@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from waitr_warp.scenes import geometry
 from waitr_warp.errors import InputError
 from waitr_warp.model.robot import ExtendedArm, load_robot
+from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import Obstacle, World, make_world, world_to_csv, world_to_toml
 
 DEFAULT_REGION = (-0.9, 0.9, -0.9, 0.9, 0.0, 1.2)
@@ -56,8 +56,11 @@ OBSTACLE_DRAW_BUDGET = 20_000  # projected draws for every obstacle of one world
 
 #: what to change, by the reason most draws were rejected for: (option field, hint)
 _HINTS = {
-    "arm": ("n_obstacles", "boxes this large do not fit >= clearance from the arm at start and goal: use smaller "
-                           "--size-min/--size-max, fewer --obstacles or a smaller --between"),
+    "arm": (
+        "n_obstacles",
+        "boxes this large do not fit >= clearance from the arm at start and goal: use smaller "
+        "--size-min/--size-max, fewer --obstacles or a smaller --between",
+    ),
     "region": ("region", "few centres fall inside --region and within the reach of the shoulder: enlarge --region"),
     "floor": ("region", "boxes this large reach below the floor: raise --region's zmin or use smaller sizes"),
     "base": ("region", "boxes this large touch the robot base: move --region away from the base or use smaller sizes"),
@@ -137,7 +140,7 @@ def _config_reject(arm, q, opts, base_box=None) -> str | None:
     if geometry.min_height(arm, q) < opts.floor_z:
         return "config_floor"
     bb = base_box or _base_box(arm)
-    d = geometry.arm_obstacle_distances(arm, q, [bb])[3:, 0]      # forearm onward, tray, object, gripper
+    d = geometry.arm_obstacle_distances(arm, q, [bb])[3:, 0]  # forearm onward, tray, object, gripper
     return None if bool(np.all(d > 0.0)) else "config_base"
 
 
@@ -147,17 +150,22 @@ def _give_up(what: str, draws: int, reasons: dict, value, src: str = "<api>"):
     top = max(reasons, key=reasons.get) if reasons else "arm"
     sized = {k: v for k, v in reasons.items() if k in ("arm", "floor", "base")}
     if top == "region" and sum(sized.values()) > 0.1 * total:  # many centres miss the region even at the
-        top = max(sized, key=sized.get)                         # defaults (near-path draws): not the culprit
+        top = max(sized, key=sized.get)  # defaults (near-path draws): not the culprit
     fld, hint = _HINTS[top]
-    shares = ", ".join(f"{100 * n / total:.0f}% {k.replace('config_', '')}" for k, n in
-                       sorted(reasons.items(), key=lambda kv: -kv[1]))
-    return InputError(src, fld, value(fld) if callable(value) else value,
-                      f"{what} after {draws} draws (rejected: {shares}): {hint}")
+    shares = ", ".join(
+        f"{100 * n / total:.0f}% {k.replace('config_', '')}" for k, n in sorted(reasons.items(), key=lambda kv: -kv[1])
+    )
+    return InputError(
+        src, fld, value(fld) if callable(value) else value, f"{what} after {draws} draws (rejected: {shares}): {hint}"
+    )
 
 
 def _option_value(opts):
-    return lambda fld: list(opts.region) if fld == "region" else (
-        round(math.degrees(opts.max_tilt), 6) if fld == "max_tilt" else getattr(opts, fld))
+    return lambda fld: (
+        list(opts.region)
+        if fld == "region"
+        else (round(math.degrees(opts.max_tilt), 6) if fld == "max_tilt" else getattr(opts, fld))
+    )
 
 
 def _sample_config(arm, rng, opts, bb, lo, hi, budget):
@@ -178,14 +186,14 @@ def _between_point(arm, rng, q_start, q_goal, sigma):
     s = rng.uniform(0.15, 0.85)
     q = q_start + s * (q_goal - q_start)
     which = rng.integers(0, 3)
-    if which == 0:                                   # a point on a wrist/bracelet capsule axis
+    if which == 0:  # a point on a wrist/bracelet capsule axis
         a, b, _ = geometry.capsule_points(arm, q)
         j = rng.integers(3, arm.n_q)
         p = a[j] + rng.uniform() * (b[j] - a[j])
-    elif which == 1:                                 # a point on the tray plate
+    elif which == 1:  # a point on the tray plate
         R, c, half = geometry.tray_box(arm, q)
         p = c + R @ (half * rng.uniform(-1, 1, 3))
-    else:                                            # the object's centre
+    else:  # the object's centre
         R, c, _ = geometry.object_box(arm, q)
         p = c
     return p + rng.normal(0.0, sigma, 3)
@@ -223,8 +231,9 @@ def _sample_obstacle(arm, rng, opts, q_start, q_goal, between, shoulder, budget,
             no("arm")
             continue
         return o
-    raise _give_up("could not place an obstacle" + (" near the start-goal path" if between else ""), n, reasons,
-                   _option_value(opts))
+    raise _give_up(
+        "could not place an obstacle" + (" near the start-goal path" if between else ""), n, reasons, _option_value(opts)
+    )
 
 
 def check_feasible(arm: ExtendedArm, opts: GeneratorOptions, src: str = "<api>") -> None:
@@ -235,22 +244,35 @@ def check_feasible(arm: ExtendedArm, opts: GeneratorOptions, src: str = "<api>")
     near = np.clip(shoulder, rlo, rhi)
     gap = float(np.linalg.norm(near - shoulder))
     if opts.n_obstacles and gap > opts.reach:
-        raise InputError(src, "region", list(opts.region), f"no centre in it is within reach {opts.reach:g} m of the "
-                         f"shoulder at {np.round(shoulder, 3).tolist()} (nearest point {gap:.3f} m away): move or "
-                         "enlarge --region")
+        raise InputError(
+            src,
+            "region",
+            list(opts.region),
+            f"no centre in it is within reach {opts.reach:g} m of the "
+            f"shoulder at {np.round(shoulder, 3).tolist()} (nearest point {gap:.3f} m away): move or "
+            "enlarge --region",
+        )
     s_min = float(opts.size_range[0])
     if opts.n_obstacles and rhi[2] - 0.5 * s_min < opts.floor_z:
-        raise InputError(src, "region", list(opts.region), f"zmax {rhi[2]:g} m is below half the smallest side "
-                         f"({s_min:g} m) above the floor: every box would reach below it; raise zmax or use smaller sizes")
+        raise InputError(
+            src,
+            "region",
+            list(opts.region),
+            f"zmax {rhi[2]:g} m is below half the smallest side "
+            f"({s_min:g} m) above the floor: every box would reach below it; raise zmax or use smaller sizes",
+        )
     lo, hi = _sampling_box(arm)
     widest = float(np.linalg.norm(hi - lo))
     if opts.min_separation >= widest:
-        raise InputError(src, "min_separation", opts.min_separation,
-                         f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)")
+        raise InputError(
+            src,
+            "min_separation",
+            opts.min_separation,
+            f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)",
+        )
 
 
-def generate_world(index: int, seed: int, arm: ExtendedArm | None = None,
-                   opts: GeneratorOptions | None = None) -> World:
+def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: GeneratorOptions | None = None) -> World:
     """World ``index`` of ``seed`` (see the module docstring); validated like a loaded file."""
     arm = arm or ExtendedArm(load_robot())
     opts = opts or GeneratorOptions()
@@ -264,8 +286,12 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None,
         if np.linalg.norm(q_goal - q_start) > opts.min_separation:
             break
     else:
-        raise InputError("<api>", "min_separation", opts.min_separation,
-                         f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation")
+        raise InputError(
+            "<api>",
+            "min_separation",
+            opts.min_separation,
+            f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation",
+        )
     shoulder = geometry.link_poses(arm, np.zeros(arm.n_q))[1][1]
     n = int(opts.n_obstacles)
     n_between = int(round(opts.between * n))
@@ -279,14 +305,26 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None,
         left = (n_between - k - 1) if between else (n - k - 1)
         projected = used[True] + used[False] + used[between] / placed * left + (n - n_between if between else 0)
         if placed >= 5 and projected > OBSTACLE_DRAW_BUDGET:
-            raise _give_up(f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; "
-                           f"{placed} placed)", used[True] + used[False], reasons, _option_value(opts))
+            raise _give_up(
+                f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; {placed} placed)",
+                used[True] + used[False],
+                reasons,
+                _option_value(opts),
+            )
     return make_world(q_start, q_goal, obstacles, arm=arm, name=f"world_{index:03d}", seed=index)
 
 
-def generate_worlds(n: int, seed: int, n_obstacles: int = 10, size_range=(0.01, 0.05),
-                    region=DEFAULT_REGION, max_tilt: float = DEFAULT_MAX_TILT, arm: ExtendedArm | None = None,
-                    progress=None, **options) -> list[World]:
+def generate_worlds(
+    n: int,
+    seed: int,
+    n_obstacles: int = 10,
+    size_range=(0.01, 0.05),
+    region=DEFAULT_REGION,
+    max_tilt: float = DEFAULT_MAX_TILT,
+    arm: ExtendedArm | None = None,
+    progress=None,
+    **options,
+) -> list[World]:
     """``n`` random worlds (WAITR Sec. V-C protocol, choices in the module docstring).
 
     Args:
@@ -300,8 +338,9 @@ def generate_worlds(n: int, seed: int, n_obstacles: int = 10, size_range=(0.01, 
     Returns:
         list of validated World objects named world_000, world_001, ...
     """
-    opts = GeneratorOptions(n_obstacles=n_obstacles, size_range=tuple(size_range), region=tuple(region),
-                            max_tilt=max_tilt, **options)
+    opts = GeneratorOptions(
+        n_obstacles=n_obstacles, size_range=tuple(size_range), region=tuple(region), max_tilt=max_tilt, **options
+    )
     _check_options(opts, "<api>")
     if isinstance(n, bool) or int(n) != n or n < 0:
         raise InputError("<api>", "n", n, "must be an integer >= 0")
@@ -336,8 +375,14 @@ def _world_or_say_which(i, seed, arm, opts) -> World:
         raise InputError(e.file, e.field, e.value, f"world {i} of seed {seed}: {e.reason}") from None
 
 
-_FLAGS = {"n_obstacles": "--obstacles", "size_range": "--size-min/--size-max", "region": "--region",
-          "max_tilt": "--max-tilt", "min_separation": "--min-separation", "between": "--between"}
+_FLAGS = {
+    "n_obstacles": "--obstacles",
+    "size_range": "--size-min/--size-max",
+    "region": "--region",
+    "max_tilt": "--max-tilt",
+    "min_separation": "--min-separation",
+    "between": "--between",
+}
 
 
 class _as_flags:
@@ -352,13 +397,22 @@ class _as_flags:
         return False
 
 
-def generate_cli(n: int, seed: int, out, n_obstacles: int = 10, size_range=(0.01, 0.05),
-                 region=DEFAULT_REGION, fmt: str = "csv", max_tilt_deg: float = 17.0,
-                 min_separation: float = 0.5, between: float = 0.3) -> list[Path]:
+def generate_cli(
+    n: int,
+    seed: int,
+    out,
+    n_obstacles: int = 10,
+    size_range=(0.01, 0.05),
+    region=DEFAULT_REGION,
+    fmt: str = "csv",
+    max_tilt_deg: float = 17.0,
+    min_separation: float = 0.5,
+    between: float = 0.3,
+) -> list[Path]:
     """Write DIR/world_000.csv (or .toml) ... and print a summary table; returns the paths."""
     from rich.console import Console
-    from rich.progress import Progress
     from rich.markup import escape
+    from rich.progress import Progress
     from rich.table import Table
 
     if fmt not in ("csv", "toml"):
@@ -368,8 +422,14 @@ def generate_cli(n: int, seed: int, out, n_obstacles: int = 10, size_range=(0.01
     region = _parse_region(region)
     if not 0 < max_tilt_deg <= 90:
         raise InputError("<command line>", "--max-tilt", max_tilt_deg, "must be in (0, 90] deg")
-    opts = GeneratorOptions(n_obstacles=n_obstacles, size_range=tuple(size_range), region=region,
-                            max_tilt=math.radians(max_tilt_deg), min_separation=min_separation, between=between)
+    opts = GeneratorOptions(
+        n_obstacles=n_obstacles,
+        size_range=tuple(size_range),
+        region=region,
+        max_tilt=math.radians(max_tilt_deg),
+        min_separation=min_separation,
+        between=between,
+    )
     arm = ExtendedArm(load_robot())
     with _as_flags():
         _check_options(opts, "<command line>")
@@ -389,22 +449,34 @@ def generate_cli(n: int, seed: int, out, n_obstacles: int = 10, size_range=(0.01
         p.write_text(world_to_csv(w) if fmt == "csv" else world_to_toml(w))
         paths.append(p)
     dt = time.perf_counter() - t0
-    tilts = np.degrees([[geometry.contact_normal_tilt(arm, w.q_start), geometry.contact_normal_tilt(arm, w.q_goal)]
-                        for w in worlds])
+    tilts = np.degrees(
+        [[geometry.contact_normal_tilt(arm, w.q_start), geometry.contact_normal_tilt(arm, w.q_goal)] for w in worlds]
+    )
     seps = np.array([np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
-    clear = np.array([min(geometry.arm_obstacle_distances(arm, w.q_start, w.obstacles).min(initial=np.inf),
-                          geometry.arm_obstacle_distances(arm, w.q_goal, w.obstacles).min(initial=np.inf))
-                      for w in worlds])
+    clear = np.array(
+        [
+            min(
+                geometry.arm_obstacle_distances(arm, w.q_start, w.obstacles).min(initial=np.inf),
+                geometry.arm_obstacle_distances(arm, w.q_goal, w.obstacles).min(initial=np.inf),
+            )
+            for w in worlds
+        ]
+    )
     t = Table(title=f"{n} worlds, seed {seed} -> {out}")
     t.add_column("quantity")
     t.add_column("min", justify="right")
     t.add_column("median", justify="right")
     t.add_column("max", justify="right")
-    for label, v in (("tray tilt at start/goal [deg]", tilts.ravel()), ("||q_goal - q_start|| [rad]", seps),
-                     ("clearance at start/goal [m]", clear)):
+    for label, v in (
+        ("tray tilt at start/goal [deg]", tilts.ravel()),
+        ("||q_goal - q_start|| [rad]", seps),
+        ("clearance at start/goal [m]", clear),
+    ):
         t.add_row(escape(label), f"{np.min(v):.3f}", f"{np.median(v):.3f}", f"{np.max(v):.3f}")
     console.print(t)
-    console.print(f"{n_obstacles} obstacles per world (sides {size_range[0]}-{size_range[1]} m, "
-                  f"{int(round(between * n_obstacles))} near the start-goal line); {fmt.upper()} files; "
-                  f"{dt:.2f} s ({1e3 * dt / n:.0f} ms per world)")
+    console.print(
+        f"{n_obstacles} obstacles per world (sides {size_range[0]}-{size_range[1]} m, "
+        f"{int(round(between * n_obstacles))} near the start-goal line); {fmt.upper()} files; "
+        f"{dt:.2f} s ({1e3 * dt / n:.0f} ms per world)"
+    )
     return paths

@@ -52,6 +52,7 @@ import numpy as np
 
 from waitr_warp.model.mjcf import obstacle_list, world_mjcf
 from waitr_warp.model.robot import ExtendedArm
+
 from .world import SimWorld, StepReport, bind_model_indices, limit_breaches
 
 BACKENDS = ("mujoco", "mujoco_warp")
@@ -142,11 +143,11 @@ def _unread_bvh_nodes(m: mujoco.MjModel, specs: dict) -> np.ndarray:
         return unread
     for adr, num in zip(m.body_bvhadr, m.body_bvhnum):
         if adr >= 0:
-            unread[adr:adr + num] = True
+            unread[adr : adr + num] = True
     for adr_f, num_f in (("mesh_bvhadr", "mesh_bvhnum"), ("flex_bvhadr", "flex_bvhnum")):
         for adr, num in zip(getattr(m, adr_f), getattr(m, num_f)):
             if adr >= 0:  # a node of a mesh or flex tree is read, whatever else it belongs to
-                unread[adr:adr + num] = False
+                unread[adr : adr + num] = False
     return unread
 
 
@@ -172,8 +173,11 @@ def batched_fields(models: Sequence[mujoco.MjModel]) -> tuple[list[str], list[st
                 differ = True
             elif name in _BVH_FIELDS:  # bvh_aabb: the nbvhstatic first nodes only
                 n = len(a0)
-                differ = (unread[k].shape != unread[0].shape or not np.array_equal(unread[k], unread[0])
-                          or not np.array_equal(a[~unread[0][:n]], a0[~unread[0][:n]]))
+                differ = (
+                    unread[k].shape != unread[0].shape
+                    or not np.array_equal(unread[k], unread[0])
+                    or not np.array_equal(a[~unread[0][:n]], a0[~unread[0][:n]])
+                )
             else:
                 differ = not np.array_equal(a, a0)
             if differ:
@@ -187,11 +191,23 @@ def _check_same_structure(models: Sequence[mujoco.MjModel]):
     for k, m in enumerate(models[1:], 1):
         for size in ("nq", "nv", "nu", "nbody", "ngeom", "nsite", "njnt", "npair", "nexclude", "neq"):
             if getattr(m, size) != getattr(m0, size):
-                raise ValueError(f"world {k}: {size} = {getattr(m, size)} but world 0 has {getattr(m0, size)}: "
-                                 f"MuJoCo-Warp batches copies of one model (pad obstacles with pad_obstacles)")
-        for f in ("timestep", "integrator", "cone", "impratio", "solver", "iterations", "ls_iterations",
-                  "noslip_iterations",
-                  "tolerance", "disableflags", "enableflags"):
+                raise ValueError(
+                    f"world {k}: {size} = {getattr(m, size)} but world 0 has {getattr(m0, size)}: "
+                    f"MuJoCo-Warp batches copies of one model (pad obstacles with pad_obstacles)"
+                )
+        for f in (
+            "timestep",
+            "integrator",
+            "cone",
+            "impratio",
+            "solver",
+            "iterations",
+            "ls_iterations",
+            "noslip_iterations",
+            "tolerance",
+            "disableflags",
+            "enableflags",
+        ):
             if not np.array_equal(getattr(m.opt, f), getattr(m0.opt, f)):
                 raise ValueError(f"world {k}: opt.{f} differs from world 0's (one option struct per batch)")
         if not np.array_equal(m.opt.gravity, m0.opt.gravity):
@@ -227,8 +243,16 @@ class BatchSim:
         compile_s (first-step time, kernel compile included [s]), overflow (an overflow was flagged).
     """
 
-    def __init__(self, arm: ExtendedArm, models, device: str = "cpu", q0=None, nconmax: int = 48,
-                 njmax: int = 96, graph: bool | None = None):
+    def __init__(
+        self,
+        arm: ExtendedArm,
+        models,
+        device: str = "cpu",
+        q0=None,
+        nconmax: int = 48,
+        njmax: int = 96,
+        graph: bool | None = None,
+    ):
         import warp as wp
 
         mjw = _mjw()
@@ -296,9 +320,17 @@ class BatchSim:
 
     # --- construction ----------------------------------------------------------------------------
     @classmethod
-    def from_worlds(cls, arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001,
-                    params: Sequence | None = None, device: str = "cpu", n_obstacles: int | None = None,
-                    **kw) -> "BatchSim":
+    def from_worlds(
+        cls,
+        arm: ExtendedArm,
+        obstacle_sets: Sequence,
+        q0s=None,
+        timestep: float = 0.001,
+        params: Sequence | None = None,
+        device: str = "cpu",
+        n_obstacles: int | None = None,
+        **kw,
+    ) -> "BatchSim":
         """One world per obstacle set: obstacles padded to ``n_obstacles`` (default: the largest set).
 
         Args:
@@ -311,8 +343,9 @@ class BatchSim:
         q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
         params = [None] * nw if params is None else list(params)
         n = max(len(list(o)) for o in obstacle_sets) if n_obstacles is None else n_obstacles
-        xml = [world_mjcf(arm, pad_obstacles(obs, n), q0s[i], timestep, "free", params[i])
-               for i, obs in enumerate(obstacle_sets)]
+        xml = [
+            world_mjcf(arm, pad_obstacles(obs, n), q0s[i], timestep, "free", params[i]) for i, obs in enumerate(obstacle_sets)
+        ]
         return cls(arm, xml, device=device, q0=q0s, **kw)
 
     def _set_static_geoms(self):
@@ -357,12 +390,12 @@ class BatchSim:
         d.qvel[self._vadr] = qd0
         mujoco.mj_forward(m, d)
         p, R = d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
-        d.qpos[self._oq:self._oq + 3] = p
-        mujoco.mju_mat2Quat(d.qpos[self._oq + 3:self._oq + 7], R.ravel())
+        d.qpos[self._oq : self._oq + 3] = p
+        mujoco.mju_mat2Quat(d.qpos[self._oq + 3 : self._oq + 7], R.ravel())
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
-        d.qvel[self._ov:self._ov + 3] = vel[3:]
-        d.qvel[self._ov + 3:self._ov + 6] = R.T @ vel[:3]
+        d.qvel[self._ov : self._ov + 3] = vel[3:]
+        d.qvel[self._ov + 3 : self._ov + 6] = R.T @ vel[:3]
         return d.qpos.copy(), d.qvel.copy()
 
     def reset(self, q0, qd0=None, worlds=None):
@@ -419,11 +452,15 @@ class BatchSim:
         from waitr_warp.kernels.rotation import quat_to_mat_kernel
 
         wp, d = self._wp, self.dw
-        wp.launch(quat_to_mat_kernel, dim=self.xmat.shape, inputs=[d.xquat], outputs=[self.xmat],
-                  device=self.device)
+        wp.launch(quat_to_mat_kernel, dim=self.xmat.shape, inputs=[d.xquat], outputs=[self.xmat], device=self.device)
         if self.site_xmat.shape[1]:
-            wp.launch(quat_to_mat_kernel, dim=self.site_xmat.shape, inputs=[d.site_xquat], outputs=[self.site_xmat],
-                      device=self.device)
+            wp.launch(
+                quat_to_mat_kernel,
+                dim=self.site_xmat.shape,
+                inputs=[d.site_xquat],
+                outputs=[self.site_xmat],
+                device=self.device,
+            )
 
     @property
     def q(self) -> np.ndarray:
@@ -452,7 +489,7 @@ class BatchSim:
         tau = np.broadcast_to(np.asarray(tau, float), (self.nworld, self.n_q))
         self.tau = tau.copy()
         ctrl = np.zeros((self.nworld, self.model.nu), np.float32)
-        ctrl[:, :self.n_q] = tau  # actuators are the arm joints' motors, in joint order
+        ctrl[:, : self.n_q] = tau  # actuators are the arm joints' motors, in joint order
         self.dw.ctrl.assign(ctrl)
         for _ in range(nsteps):
             if self._graph is not None:
@@ -466,8 +503,12 @@ class BatchSim:
         ov = self.dw.overflow.numpy()
         if ov.any():
             self.overflow = True
-            warnings.warn(f"MuJoCo-Warp overflow flags {np.unique(ov[ov != 0]).tolist()} in worlds "
-                          f"{np.flatnonzero(ov).tolist()}: raise nconmax / njmax", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"MuJoCo-Warp overflow flags {np.unique(ov[ov != 0]).tolist()} in worlds "
+                f"{np.flatnonzero(ov).tolist()}: raise nconmax / njmax",
+                RuntimeWarning,
+                stacklevel=2,
+            )
             self.dw.overflow.zero_()
             return True
         return False
@@ -495,8 +536,7 @@ class BatchSim:
         # small tilts (arccos near 1 resolves only ~3e-4 rad in float32)
         tilt = np.arctan2(np.hypot(Rrel[:, 0, 2], Rrel[:, 1, 2]), Rrel[:, 2, 2])
         gap = np.min(rel[:, 2:3] + np.einsum("kj,wj->wk", self._bottom, Rrel[:, 2]), axis=1)
-        return {"time": self.time.copy(), "q": self.q, "qd": self.qd, "rel": rel, "slip": slip, "tilt": tilt,
-                "gap": gap}
+        return {"time": self.time.copy(), "q": self.q, "qd": self.qd, "rel": rel, "slip": slip, "tilt": tilt, "gap": gap}
 
     def contacts(self) -> list[tuple[list, list]]:
         """Per world: (arm_contacts, object_contacts) of the last step, named as in StepReport."""
@@ -530,12 +570,22 @@ class BatchSim:
         self.check_overflow()
         mm = self.measure()
         con = self.contacts()
-        return [StepReport(time=float(mm["time"][w]), rel=mm["rel"][w], slip=float(mm["slip"][w]),
-                           tilt=float(mm["tilt"][w]), gap=float(mm["gap"][w]), arm_contacts=con[w][0],
-                           object_contacts=con[w][1],
-                           breaches=self.breaches(mm["q"][w], mm["qd"][w], self.tau[w]),
-                           q=mm["q"][w], qd=mm["qd"][w], tau=self.tau[w].copy())
-                for w in range(self.nworld)]
+        return [
+            StepReport(
+                time=float(mm["time"][w]),
+                rel=mm["rel"][w],
+                slip=float(mm["slip"][w]),
+                tilt=float(mm["tilt"][w]),
+                gap=float(mm["gap"][w]),
+                arm_contacts=con[w][0],
+                object_contacts=con[w][1],
+                breaches=self.breaches(mm["q"][w], mm["qd"][w], self.tau[w]),
+                q=mm["q"][w],
+                qd=mm["qd"][w],
+                tau=self.tau[w].copy(),
+            )
+            for w in range(self.nworld)
+        ]
 
     def report(self, world: int) -> StepReport:
         """The :class:`StepReport` of one world."""
@@ -548,13 +598,15 @@ class LoopSim:
     Args: as :meth:`BatchSim.from_worlds` (obstacles are not padded: each world is its own model).
     """
 
-    def __init__(self, arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001,
-                 params: Sequence | None = None):
+    def __init__(
+        self, arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001, params: Sequence | None = None
+    ):
         nw = len(obstacle_sets)
         q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
         params = [None] * nw if params is None else list(params)
-        self.worlds = [SimWorld(arm, obs, q0=q0s[i], timestep=timestep, params=params[i])
-                       for i, obs in enumerate(obstacle_sets)]
+        self.worlds = [
+            SimWorld(arm, obs, q0=q0s[i], timestep=timestep, params=params[i]) for i, obs in enumerate(obstacle_sets)
+        ]
         self.nworld, self.n_q = nw, arm.n_q
         self.device = "cpu"
 
@@ -612,11 +664,19 @@ def gravity_torque(arm: ExtendedArm, q) -> np.ndarray:
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(q, float)
     mujoco.mj_forward(m, d)
-    return d.qfrc_bias[:arm.n_q].copy()
+    return d.qfrc_bias[: arm.n_q].copy()
 
 
-def time_backends(nworld: int, device: str = "cpu", steps: int = 50, arm: ExtendedArm | None = None,
-                  obstacles=None, q0=None, backends=BACKENDS, report: bool = True) -> dict:
+def time_backends(
+    nworld: int,
+    device: str = "cpu",
+    steps: int = 50,
+    arm: ExtendedArm | None = None,
+    obstacles=None,
+    q0=None,
+    backends=BACKENDS,
+    report: bool = True,
+) -> dict:
     """Measured world-steps per second of each backend for ``nworld`` worlds on ``device``.
 
     MuJoCo C: ``steps`` ``mj_step`` calls on each of ``nworld`` worlds in a loop (host CPU, whatever
@@ -672,9 +732,8 @@ def time_backends(nworld: int, device: str = "cpu", steps: int = 50, arm: Extend
     return out
 
 
-def pick_backend(device: str = "cpu", nworld: int = 1, measure: bool = False, report: bool = True,
-                 **kw) -> str:
-    """"mujoco" (MuJoCo C in a loop) or "mujoco_warp" (BatchSim) for ``nworld`` worlds on ``device``.
+def pick_backend(device: str = "cpu", nworld: int = 1, measure: bool = False, report: bool = True, **kw) -> str:
+    """ "mujoco" (MuJoCo C in a loop) or "mujoco_warp" (BatchSim) for ``nworld`` worlds on ``device``.
 
     Args:
         report: the caller reads every world's StepReport after every step (a closed-loop trial
@@ -704,8 +763,16 @@ def describe_backend(backend: str, device: str = "cpu", nworld: int = 1) -> str:
     return f"simulator: MuJoCo-Warp ({device}, {nworld} world{'s' * (nworld != 1)} batched, float32)"
 
 
-def make_batch(arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001,
-               params: Sequence | None = None, device: str = "cpu", backend: str | None = None, **kw):
+def make_batch(
+    arm: ExtendedArm,
+    obstacle_sets: Sequence,
+    q0s=None,
+    timestep: float = 0.001,
+    params: Sequence | None = None,
+    device: str = "cpu",
+    backend: str | None = None,
+    **kw,
+):
     """BatchSim or LoopSim for these worlds; ``backend`` None picks with :func:`pick_backend`.
 
     Both have ``step(tau (nworld, n_q))``, ``reports()``, ``report(i)``, ``reset(q0, qd0, worlds)``,

@@ -32,7 +32,7 @@ def level_config(arm: ExtendedArm, q_guess, joints=(4, 5, 6), tol: float = 1e-10
 
     r, lam = resid(q), 1e-3
     for _ in range(iters):
-        if r @ r < tol ** 2:
+        if r @ r < tol**2:
             break
         J = np.empty((3, len(idx)))
         for c, j in enumerate(idx):

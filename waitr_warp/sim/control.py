@@ -27,8 +27,16 @@ class ComputedTorque:
     Shapes: q, qd, q_d, qd_d, qdd_d are (n_q,); returns (n_q,) torques [N m].
     """
 
-    def __init__(self, arm: ExtendedArm, params: InertialParams | None = None, kp: float = 400.0,
-                 kd: float = 40.0, k_r: float = 10.0, form: str = "rnea", include_object: bool = True):
+    def __init__(
+        self,
+        arm: ExtendedArm,
+        params: InertialParams | None = None,
+        kp: float = 400.0,
+        kd: float = 40.0,
+        k_r: float = 10.0,
+        form: str = "rnea",
+        include_object: bool = True,
+    ):
         if form not in ("rnea", "passivity"):
             raise ValueError(f"form = {form!r}: expected 'rnea' or 'passivity'")
         self.n = arm.n_q

@@ -199,13 +199,18 @@ class TrialMonitor:
         """Plain-JSON summary: maxima (SI units), event kinds with first time and value."""
         first = self.first_event
         return {
-            "max_slip_m": self.max_slip, "total_slip_m": self.total_slip, "max_drift_m": self.max_drift,
-            "plan_max_slip_m": list(self.plan_slips), "max_tilt_rad": self.max_tilt,
+            "max_slip_m": self.max_slip,
+            "total_slip_m": self.total_slip,
+            "max_drift_m": self.max_drift,
+            "plan_max_slip_m": list(self.plan_slips),
+            "max_tilt_rad": self.max_tilt,
             "max_gap_m": self.max_gap if self.steps else 0.0,
             "max_penetration_m": self.max_penetration,
             "collisions": sorted(f"{a} - {b}" for a, b in self.collisions),
-            "events": {k: {"time": e.time, "value": e.value, "detail": e.detail, "steps": e.count}
-                       for k, e in self.events.items()},
+            "events": {
+                k: {"time": e.time, "value": e.value, "detail": e.detail, "steps": e.count} for k, e in self.events.items()
+            },
             "first_event": None if first is None else first.kind,
-            "failed": self.failed, "steps": self.steps,
+            "failed": self.failed,
+            "steps": self.steps,
         }

@@ -43,8 +43,10 @@ class RigResult:
         """The run as :class:`~waitr_warp.sim.world.StepReport` s (time, rel, slip, tilt, gap)."""
         from .world import StepReport
 
-        return [StepReport(time=float(t), rel=r, slip=float(s), tilt=float(a), gap=float(g))
-                for t, r, s, a, g in zip(self.t, self.rel, self.slip, self.tilt, self.gap)]
+        return [
+            StepReport(time=float(t), rel=r, slip=float(s), tilt=float(a), gap=float(g))
+            for t, r, s, a, g in zip(self.t, self.rel, self.slip, self.tilt, self.gap)
+        ]
 
 
 def tilted_gravity(tilt: float, gravity: float = 9.81) -> np.ndarray:
@@ -54,8 +56,8 @@ def tilted_gravity(tilt: float, gravity: float = 9.81) -> np.ndarray:
 
 def _rig_sample(qpos, oq, plate, height):
     """(rel (3,), tilt) of the object relative to the plate from one world's qpos."""
-    rel = qpos[oq:oq + 3] - qpos[plate] - [0.0, 0.0, height]
-    qw = qpos[oq + 3:oq + 7]
+    rel = qpos[oq : oq + 3] - qpos[plate] - [0.0, 0.0, height]
+    qw = qpos[oq + 3 : oq + 7]
     zz = 1.0 - 2.0 * (qw[1] ** 2 + qw[2] ** 2)  # R[2, 2] of the object
     return rel, float(np.arctan2(2.0 * np.hypot(qw[1] * qw[3] + qw[0] * qw[2], qw[2] * qw[3] - qw[0] * qw[1]), zz))
 
@@ -66,9 +68,17 @@ def _result(ts, rels, tilts) -> RigResult:
     return RigResult(np.array(ts), slip, np.array(tilts), rels[:, 2].copy(), rels)
 
 
-def hold_tilted_warp(tilts, duration: float, obj: ObjectSpec = ObjectSpec(), timestep: float = 0.001,
-                     every: int = 10, settle: float = 0.2, device: str = "cpu", gravity: float = 9.81,
-                     noslip_iterations: int | None = None) -> list[RigResult]:
+def hold_tilted_warp(
+    tilts,
+    duration: float,
+    obj: ObjectSpec = ObjectSpec(),
+    timestep: float = 0.001,
+    every: int = 10,
+    settle: float = 0.2,
+    device: str = "cpu",
+    gravity: float = 9.81,
+    noslip_iterations: int | None = None,
+) -> list[RigResult]:
     """:meth:`SlipRig.hold_tilted` on MuJoCo-Warp: one world per tilt [rad], all stepped together.
 
     The plate is held by a constant force (gravity is per world: ``Model.opt.gravity`` is batched).
@@ -77,9 +87,8 @@ def hold_tilted_warp(tilts, duration: float, obj: ObjectSpec = ObjectSpec(), tim
     ~6 ms when mujoco_warp.step is launched from Python). ``noslip_iterations`` overrides the
     model's (None keeps waitr_warp.model.mjcf's). Returns one RigResult per tilt.
     """
-    import warp as wp
-
     import mujoco_warp as mjw
+    import warp as wp
 
     rig = SlipRig(obj, timestep=timestep, gravity=gravity)
     m, d = rig.model, rig.data
@@ -124,8 +133,14 @@ class SlipRig:
         obj: the object (mu, size, mass); tray: plate size; timestep [s]; gravity [m/s^2].
     """
 
-    def __init__(self, obj: ObjectSpec = ObjectSpec(), tray: TraySpec = TraySpec(), timestep: float = 0.001,
-                 gravity: float = 9.81, rig: RigSpec = RigSpec()):
+    def __init__(
+        self,
+        obj: ObjectSpec = ObjectSpec(),
+        tray: TraySpec = TraySpec(),
+        timestep: float = 0.001,
+        gravity: float = 9.81,
+        rig: RigSpec = RigSpec(),
+    ):
         self.obj, self.gravity, self.rig = obj, gravity, rig
         tray = TraySpec(size=(rig.plate_size, rig.plate_size, tray.size[2]))
         self.model = mujoco.MjModel.from_xml_string(slip_rig_mjcf(obj, tray, timestep, gravity, rig))
@@ -153,15 +168,14 @@ class SlipRig:
         ts, slips, tilts, gaps, rels = [], [], [], [], []
         rel0 = None
         for k in range(n_settle + n_run):
-            t = max(0.0, (k - n_settle) * h)
             acc = a if k >= n_settle else np.zeros(3)
             d.qfrc_applied[self._pv] = mass * (acc + [0.0, 0.0, self.gravity])
             mujoco.mj_step(m, d)
-            rel = d.qpos[self._oq:self._oq + 3] - d.qpos[self._plate] - [0.0, 0.0, self.rig.height]
+            rel = d.qpos[self._oq : self._oq + 3] - d.qpos[self._plate] - [0.0, 0.0, self.rig.height]
             if k == n_settle - 1 or (n_settle == 0 and k == 0):
                 rel0 = rel.copy()
             if k >= n_settle:
-                qw = d.qpos[self._oq + 3:self._oq + 7]
+                qw = d.qpos[self._oq + 3 : self._oq + 7]
                 zz = 1.0 - 2.0 * (qw[1] ** 2 + qw[2] ** 2)  # R[2, 2] of the object
                 ts.append((k - n_settle + 1) * h)
                 slips.append(float(np.linalg.norm((rel - rel0)[:2])))
@@ -170,8 +184,9 @@ class SlipRig:
                 rels.append(rel.copy())
         return RigResult(np.array(ts), np.array(slips), np.array(tilts), np.array(gaps), np.array(rels))
 
-    def hold_tilted(self, tilt, duration: float, settle: float = 0.2, every: int = 1,
-                    noslip_iterations: int | None = None) -> RigResult:
+    def hold_tilted(
+        self, tilt, duration: float, settle: float = 0.2, every: int = 1, noslip_iterations: int | None = None
+    ) -> RigResult:
         """Hold the plate still under gravity tilted by ``tilt`` [rad] (a float, or t [s] -> rad with
         t from the end of the settling phase): the static tilted tray of the arm world, without an arm.
 
@@ -213,8 +228,15 @@ class SlipRig:
         a = ratio * self.obj.mu * self.gravity * np.array([np.cos(th), np.sin(th), 0.0])
         return self.run(a, duration).max_slip > threshold
 
-    def onset_ratio(self, direction_deg: float, lo: float = 0.8, hi: float = 1.2, iters: int = 8,
-                    duration: float = 0.5, threshold: float = 0.002) -> float:
+    def onset_ratio(
+        self,
+        direction_deg: float,
+        lo: float = 0.8,
+        hi: float = 1.2,
+        iters: int = 8,
+        duration: float = 0.5,
+        threshold: float = 0.002,
+    ) -> float:
         """Bisection for the smallest a / (mu g) that slips (see :meth:`slips`); resolution (hi-lo)/2^iters."""
         if self.slips(lo, direction_deg, duration, threshold) or not self.slips(hi, direction_deg, duration, threshold):
             raise RuntimeError(f"onset not bracketed in [{lo}, {hi}] at {direction_deg} deg")

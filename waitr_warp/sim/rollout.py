@@ -24,8 +24,14 @@ from .monitor import TrialMonitor
 from .world import SimWorld
 
 
-def run_tracking(world: SimWorld, controller: Callable, reference: Callable, duration: float,
-                 monitor: TrialMonitor | None = None, on_step: Callable | None = None) -> TrialMonitor:
+def run_tracking(
+    world: SimWorld,
+    controller: Callable,
+    reference: Callable,
+    duration: float,
+    monitor: TrialMonitor | None = None,
+    on_step: Callable | None = None,
+) -> TrialMonitor:
     """Step ``world`` for ``duration`` [s] from its current state.
 
     Args:
@@ -53,8 +59,9 @@ def tracking_error(world: SimWorld, reference: Callable) -> float:
     return float(np.abs(world.q - reference(world.time)[0]).max())
 
 
-def simulate_plan(arm: ExtendedArm, q0, qd0, qdd0, k_scale, k, t_f, hold: float = 0.3, timestep: float = 0.001,
-                  controller=None, obstacles=()) -> dict:
+def simulate_plan(
+    arm: ExtendedArm, q0, qd0, qdd0, k_scale, k, t_f, hold: float = 0.3, timestep: float = 0.001, controller=None, obstacles=()
+) -> dict:
     """Follow the desired trajectory q_d(t; k) in MuJoCo with the object free on the tray, then hold.
 
     The arm starts on the plan (q0, qd0) with the object at rest relative to the tray; torques come
@@ -147,15 +154,27 @@ class RobustTrackingResult:
         s = self.settings
         ab = np.stack([armour_input_bound(s, w) for w in self.w_M])
         db = np.array([derived_input_bound(s, w) for w in self.w_M])
-        return dict(e=float(np.abs(self.e).max() / s.eps_p), e_dot=float(np.abs(self.e_dot).max() / s.eps_v),
-                    V=float(self.V.max() / s.V_M), v_armour=float((np.abs(self.v) / ab).max()),
-                    v_derived=float((np.abs(self.v).max(1) / db).max()))
+        return dict(
+            e=float(np.abs(self.e).max() / s.eps_p),
+            e_dot=float(np.abs(self.e_dot).max() / s.eps_v),
+            V=float(self.V.max() / s.V_M),
+            v_armour=float((np.abs(self.v) / ab).max()),
+            v_derived=float((np.abs(self.v).max(1) / db).max()),
+        )
 
 
-def run_robust_tracking(world_or_arm, intervals: InertialIntervals, settings: ControllerSettings,
-                        reference: Callable, duration: float, true_params: InertialParams | None = None,
-                        dt: float = 0.001, controller: RobustController | None = None,
-                        obstacles=(), stop_on_breach: bool = False) -> RobustTrackingResult:
+def run_robust_tracking(
+    world_or_arm,
+    intervals: InertialIntervals,
+    settings: ControllerSettings,
+    reference: Callable,
+    duration: float,
+    true_params: InertialParams | None = None,
+    dt: float = 0.001,
+    controller: RobustController | None = None,
+    obstacles=(),
+    stop_on_breach: bool = False,
+) -> RobustTrackingResult:
     """Track ``reference`` in MuJoCo with the robust controller and check Lemma 5 at every step.
 
     Args:
@@ -191,9 +210,19 @@ def run_robust_tracking(world_or_arm, intervals: InertialIntervals, settings: Co
         q_d, qd_d, qdd_d = reference(t)
         u, info = ctrl.step(world.q, world.qd, q_d, qd_d, qdd_d)
         V = ctrl.lyapunov(info, theta_true)
-        for key, val in (("t", t), ("e", info["e"]), ("e_dot", info["e_dot"]), ("V", V), ("V_sup", info["V_sup"]),
-                         ("V_nominal", info["V_nominal"]), ("v", info["v"]), ("v_norm", info["v_norm"]),
-                         ("lam", info["lam"]), ("w_M", info["w_M"]), ("u", u)):
+        for key, val in (
+            ("t", t),
+            ("e", info["e"]),
+            ("e_dot", info["e_dot"]),
+            ("V", V),
+            ("V_sup", info["V_sup"]),
+            ("V_nominal", info["V_nominal"]),
+            ("v", info["v"]),
+            ("v_norm", info["v_norm"]),
+            ("lam", info["lam"]),
+            ("w_M", info["w_M"]),
+            ("u", u),
+        ):
             rec[key].append(val)
         for j in np.flatnonzero(np.abs(info["e"]) > settings.eps_p):
             events.append(TrackingBoundEvent("position", t, int(j), float(info["e"][j]), settings.eps_p))

@@ -35,9 +35,10 @@ from typing import Sequence
 
 import numpy as np
 
+from waitr_warp.planning.plan import bernstein_coefficients
 from waitr_warp.tracking.control import BoxBound, theta_of
 from waitr_warp.tracking.control_fast import box_table
-from waitr_warp.planning.plan import bernstein_coefficients
+
 from . import monitor as _mon
 
 GRAPH_MODES = ("unroll", "while")
@@ -133,21 +134,48 @@ class SegmentResult:
         events = {}
         for kind_i, kind in enumerate(_mon.KINDS):
             o = base + K.EVF * kind_i
-            events[kind] = {"step": ci(o + K.E_STEP), "time": c(o + K.E_TIME), "value": c(o + K.E_VAL),
-                            "count": ci(o + K.E_CNT), "aux": ci(o + K.E_AUX), "aux2": ci(o + K.E_AUX2),
-                            "extra": c(o + K.E_EXTRA)}
+            events[kind] = {
+                "step": ci(o + K.E_STEP),
+                "time": c(o + K.E_TIME),
+                "value": c(o + K.E_VAL),
+                "count": ci(o + K.E_CNT),
+                "aux": ci(o + K.E_AUX),
+                "aux2": ci(o + K.E_AUX2),
+                "extra": c(o + K.E_EXTRA),
+            }
         f = K.N_FIXED
-        return cls(nsteps=nsteps, t_start=np.array(t_start, float), max_e=c(K.O_MAX_E), max_edot=c(K.O_MAX_ED),
-                   breach_step=ci(K.O_BREACH_STEP),
-                   breach_time=c(K.O_BREACH_T), breach_e=c(K.O_BREACH_E), breach_edot=c(K.O_BREACH_ED),
-                   max_V_ratio=c(K.O_MAX_V), lyapunov_step=ci(K.O_LYAP_STEP), max_slip=c(K.O_MAX_SLIP),
-                   total_slip=c(K.O_TOTAL_SLIP), slip=c(K.O_SLIP), max_drift=c(K.O_MAX_DRIFT),
-                   max_tilt=c(K.O_MAX_TILT), max_gap=c(K.O_MAX_GAP), max_penetration=c(K.O_MAX_PEN),
-                   collision_steps=ci(K.O_NCOLL), events=events, ctrl_fault_step=ci(K.O_CTRL_FAULT),
-                   sim_fault_step=ci(K.O_SIM_FAULT), fault_time=c(K.O_FAULT_T), time=c(K.O_TIME),
-                   plan_time=c(K.O_PLAN_T), steps_monitored=ci(K.O_STEPS), q=out[:, f:f + n_q].copy(),
-                   qd=out[:, f + n_q:f + 2 * n_q].copy(), u=out[:, f + 2 * n_q:f + 3 * n_q].copy(),
-                   overflow=ci(K.O_OVERFLOW), pairs=pairs)
+        return cls(
+            nsteps=nsteps,
+            t_start=np.array(t_start, float),
+            max_e=c(K.O_MAX_E),
+            max_edot=c(K.O_MAX_ED),
+            breach_step=ci(K.O_BREACH_STEP),
+            breach_time=c(K.O_BREACH_T),
+            breach_e=c(K.O_BREACH_E),
+            breach_edot=c(K.O_BREACH_ED),
+            max_V_ratio=c(K.O_MAX_V),
+            lyapunov_step=ci(K.O_LYAP_STEP),
+            max_slip=c(K.O_MAX_SLIP),
+            total_slip=c(K.O_TOTAL_SLIP),
+            slip=c(K.O_SLIP),
+            max_drift=c(K.O_MAX_DRIFT),
+            max_tilt=c(K.O_MAX_TILT),
+            max_gap=c(K.O_MAX_GAP),
+            max_penetration=c(K.O_MAX_PEN),
+            collision_steps=ci(K.O_NCOLL),
+            events=events,
+            ctrl_fault_step=ci(K.O_CTRL_FAULT),
+            sim_fault_step=ci(K.O_SIM_FAULT),
+            fault_time=c(K.O_FAULT_T),
+            time=c(K.O_TIME),
+            plan_time=c(K.O_PLAN_T),
+            steps_monitored=ci(K.O_STEPS),
+            q=out[:, f : f + n_q].copy(),
+            qd=out[:, f + n_q : f + 2 * n_q].copy(),
+            u=out[:, f + 2 * n_q : f + 3 * n_q].copy(),
+            overflow=ci(K.O_OVERFLOW),
+            pairs=pairs,
+        )
 
     @property
     def breached(self) -> np.ndarray:
@@ -161,21 +189,27 @@ class SegmentResult:
 
     def failed(self, w: int) -> bool:
         """World ``w`` saw a monitor event, a tracking breach or a fault."""
-        return bool(any(ev["step"][w] >= 0 for ev in self.events.values()) or self.breach_step[w] >= 0
-                    or self.faulted[w])
+        return bool(any(ev["step"][w] >= 0 for ev in self.events.values()) or self.breach_step[w] >= 0 or self.faulted[w])
 
     def fault(self, w: int):
         """(kind, time [s], detail) of world ``w``'s fault (run.TrialFault's fields), or None."""
         if self.ctrl_fault_step[w] >= 0:
-            return ("controller_nonfinite", float(self.fault_time[w]),
-                    f"non-finite torque at segment step {int(self.ctrl_fault_step[w])}")
+            return (
+                "controller_nonfinite",
+                float(self.fault_time[w]),
+                f"non-finite torque at segment step {int(self.ctrl_fault_step[w])}",
+            )
         if self.sim_fault_step[w] >= 0:
-            return ("sim_diverged", float(self.fault_time[w]),
-                    f"non-finite qpos/qvel after segment step {int(self.sim_fault_step[w])}")
+            return (
+                "sim_diverged",
+                float(self.fault_time[w]),
+                f"non-finite qpos/qvel after segment step {int(self.sim_fault_step[w])}",
+            )
         return None
 
-    def fold(self, w: int, monitor: _mon.TrialMonitor, tracking: dict | None = None, geom_names=None,
-             limits=None, eps=None) -> None:
+    def fold(
+        self, w: int, monitor: _mon.TrialMonitor, tracking: dict | None = None, geom_names=None, limits=None, eps=None
+    ) -> None:
         """Add world ``w``'s segment into ``monitor`` (what its per-step updates would have done) and
         into ``tracking`` ({"max_e", "max_edot", "event"} of PlanTracker). Plan windows stay the
         caller's: call ``monitor.new_plan(t)`` at a plan boundary, as PlanTracker does; the segment's
@@ -216,8 +250,11 @@ class SegmentResult:
                 detail = f"{a} - {name(int(ev['aux2'][w]))}"
             elif limits is not None and aux >= 0:
                 lower, upper, vlim, tlim = limits
-                lim = {"joint_limit": lower[aux] if val < lower[aux] else upper[aux],
-                       "velocity_limit": np.sign(val) * vlim[aux], "torque_limit": np.sign(val) * tlim[aux]}[kind]
+                lim = {
+                    "joint_limit": lower[aux] if val < lower[aux] else upper[aux],
+                    "velocity_limit": np.sign(val) * vlim[aux],
+                    "torque_limit": np.sign(val) * tlim[aux],
+                }[kind]
                 detail = f"joint {aux + 1} limit {float(lim):g}"
             m.events[kind] = _mon.Event(kind, float(ev["time"][w]), val, detail, cnt)
         if tracking is not None:
@@ -226,8 +263,11 @@ class SegmentResult:
             if tracking["event"] is None and self.breach_step[w] >= 0:
                 e, ed = float(self.breach_e[w]), float(self.breach_edot[w])
                 ep, ev = (np.nan, np.nan) if eps is None else eps
-                tracking["event"] = {"kind": "tracking_bound", "time": float(self.breach_time[w]),
-                                     "detail": f"|e| = {e:.4g} (eps_p {ep:.4g}), |e_dot| = {ed:.4g} (eps_v {ev:.4g})"}
+                tracking["event"] = {
+                    "kind": "tracking_bound",
+                    "time": float(self.breach_time[w]),
+                    "detail": f"|e| = {e:.4g} (eps_p {ep:.4g}), |e_dot| = {ed:.4g} (eps_v {ev:.4g})",
+                }
 
 
 class BatchTracker:
@@ -255,8 +295,20 @@ class BatchTracker:
         load/compile time [s]), graphs ({nsteps: captured graph}).
     """
 
-    def __init__(self, sim, intervals, settings, eps_p, eps_v, true_params=None, robust=True, nominal=None,
-                 kr=None, graph: str | None = None, eps_r=np.inf):
+    def __init__(
+        self,
+        sim,
+        intervals,
+        settings,
+        eps_p,
+        eps_v,
+        true_params=None,
+        robust=True,
+        nominal=None,
+        kr=None,
+        graph: str | None = None,
+        eps_r=np.inf,
+    ):
         import warp as wp
 
         K = _kernels()
@@ -287,17 +339,35 @@ class BatchTracker:
 
         for w, s in enumerate(sets):
             prm[w, [R.P_KR, R.P_ALPHA, R.P_VM, R.P_ROBUST, R.P_G, R.P_TF, R.P_MODE, R.P_RMIN]] = [
-                s.K_r, s.alpha, s.V_M, 1.0 if rob[w] else 0.0, arm.robot.gravity, 1.0, 1.0, 1e-12]
-        eps = np.stack([np.broadcast_to(np.asarray(eps_p, float), (nw,)),
-                        np.broadcast_to(np.asarray(eps_v, float), (nw,)),
-                        np.broadcast_to(np.asarray(eps_r, float), (nw,))], 1)
+                s.K_r,
+                s.alpha,
+                s.V_M,
+                1.0 if rob[w] else 0.0,
+                arm.robot.gravity,
+                1.0,
+                1.0,
+                1e-12,
+            ]
+        eps = np.stack(
+            [
+                np.broadcast_to(np.asarray(eps_p, float), (nw,)),
+                np.broadcast_to(np.asarray(eps_v, float), (nw,)),
+                np.broadcast_to(np.asarray(eps_r, float), (nw,)),
+            ],
+            1,
+        )
         self.eps = eps
         m = sim.model
-        gkind = (sim._obstacle.astype(np.int32) * K.G_OBSTACLE + sim._armside.astype(np.int32) * K.G_ARMSIDE)
+        gkind = sim._obstacle.astype(np.int32) * K.G_OBSTACLE + sim._armside.astype(np.int32) * K.G_ARMSIDE
         gkind[sim._object_geom] |= K.G_OBJECT
         thr = np.zeros(K.N_THR)
-        thr[[K.T_SLIP, K.T_TILT, K.T_GAP, K.T_CREEP, K.T_DT]] = [_mon.SLIP_THRESHOLD, _mon.TILT_THRESHOLD,
-                                                               _mon.GAP_THRESHOLD, _mon.CREEP_SPEED, self.dt]
+        thr[[K.T_SLIP, K.T_TILT, K.T_GAP, K.T_CREEP, K.T_DT]] = [
+            _mon.SLIP_THRESHOLD,
+            _mon.TILT_THRESHOLD,
+            _mon.GAP_THRESHOLD,
+            _mon.CREEP_SPEED,
+            self.dt,
+        ]
         dev = self.device
         f64 = wp.float64
         A = lambda x, dtype=f64: wp.array(np.ascontiguousarray(x), dtype=dtype, device=dev)  # noqa: E731
@@ -411,8 +481,12 @@ class BatchTracker:
         s.update_rotations()  # s.xmat / s.site_xmat (mujoco-warp >= 4.2 has quaternions only)
         c = dw.contact
         wp.launch(K.contact_kernel, dim=dw.naconmax, inputs=[d, dw.nacon, c.geom, c.dist, c.worldid], device=self.device)
-        wp.launch(K.monitor_kernel, dim=nw, inputs=[d, dw.qpos, dw.qvel, dw.site_xpos, s.site_xmat, dw.xpos, s.xmat,
-                                                    dw.nacon, c.geom, c.dist, c.worldid], device=self.device)
+        wp.launch(
+            K.monitor_kernel,
+            dim=nw,
+            inputs=[d, dw.qpos, dw.qvel, dw.site_xpos, s.site_xmat, dw.xpos, s.xmat, dw.nacon, c.geom, c.dist, c.worldid],
+            device=self.device,
+        )
 
     def _loop_body(self):
         self._step_launches()
@@ -426,8 +500,9 @@ class BatchTracker:
         else:
             for _ in range(nsteps):
                 self._step_launches()
-        wp.launch(K.pack_kernel, dim=self.nworld, inputs=[d, dw.qpos, dw.qvel, dw.overflow], outputs=[self._out],
-                  device=self.device)
+        wp.launch(
+            K.pack_kernel, dim=self.nworld, inputs=[d, dw.qpos, dw.qvel, dw.overflow], outputs=[self._out], device=self.device
+        )
 
     def capture(self, nsteps: int):
         """The CUDA graph of an ``nsteps`` segment (captured once, then cached)."""
@@ -446,7 +521,8 @@ class BatchTracker:
                         raise RuntimeError(
                             f"graph='while': mujoco_warp {getattr(mjw, '__version__', '?')} allocates device memory "
                             "inside its step (the Euler integrator's implicit damping), which a CUDA conditional "
-                            "graph cannot hold; use graph='unroll' (the default)") from e
+                            "graph cannot hold; use graph='unroll' (the default)"
+                        ) from e
                     raise
             self.graphs[key] = cap.graph
         return self.graphs[key]
@@ -500,10 +576,11 @@ class BatchTracker:
         d.time.assign(self.sim.time)
         with wp.ScopedDevice(self.device):
             wp.launch(K.segment_reset_kernel, dim=self.nworld, inputs=[d], device=self.device)
-            wp.launch(K.controller_kernel, dim=self.nworld, inputs=[d, dw.qpos, dw.qvel], outputs=[dw.ctrl],
-                      device=self.device)
-        out = {k: getattr(d, k).numpy().copy() for k in ("q", "qd", "q_d", "qd_d", "qdd_d", "u", "tau0", "w_M", "v",
-                                                           "r", "sc", "res")}
+            wp.launch(K.controller_kernel, dim=self.nworld, inputs=[d, dw.qpos, dw.qvel], outputs=[dw.ctrl], device=self.device)
+        out = {
+            k: getattr(d, k).numpy().copy()
+            for k in ("q", "qd", "q_d", "qd_d", "qdd_d", "u", "tau0", "w_M", "v", "r", "sc", "res")
+        }
         out["ctrl"] = dw.ctrl.numpy().copy()
         return out
 

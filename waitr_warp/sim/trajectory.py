@@ -26,7 +26,7 @@ class Quintic:
         T = self.duration
         s = min(max(t / T, 0.0), 1.0)
         dq = self.q1 - self.q0
-        p = s ** 3 * (10 - 15 * s + 6 * s * s)
+        p = s**3 * (10 - 15 * s + 6 * s * s)
         dp = 30 * s * s * (1 - s) ** 2 / T
         ddp = 60 * s * (1 - s) * (1 - 2 * s) / (T * T)
         return self.q0 + dq * p, dq * dp, dq * ddp

@@ -221,12 +221,12 @@ class SimWorld:
         d.qvel[self._vadr] = 0.0 if qd0 is None else qd0
         mujoco.mj_forward(m, d)
         p, R = self.contact_frame()
-        d.qpos[self._oq:self._oq + 3] = p
-        mujoco.mju_mat2Quat(d.qpos[self._oq + 3:self._oq + 7], R.ravel())
+        d.qpos[self._oq : self._oq + 3] = p
+        mujoco.mju_mat2Quat(d.qpos[self._oq + 3 : self._oq + 7], R.ravel())
         vel = np.zeros(6)  # [angular, linear] of the contact site, world orientation
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
-        d.qvel[self._ov:self._ov + 3] = vel[3:]  # free joint: linear velocity in the world frame
-        d.qvel[self._ov + 3:self._ov + 6] = R.T @ vel[:3]  # angular velocity in the body frame
+        d.qvel[self._ov : self._ov + 3] = vel[3:]  # free joint: linear velocity in the world frame
+        d.qvel[self._ov + 3 : self._ov + 6] = R.T @ vel[:3]  # angular velocity in the body frame
         mujoco.mj_forward(m, d)
         self.tau[:] = 0.0
         self._pending = None
@@ -279,10 +279,20 @@ class SimWorld:
             arm_c, obj_c = self._obstacle_contacts()
         slip, tilt, gap, breach, _ = ms.sc.tolist()
         q, qd, tau = ms.q.copy(), ms.qd.copy(), self.tau.copy()
-        return StepReport(time=float(d.time), rel=ms.rel.copy(), slip=slip, tilt=tilt, gap=gap,
-                          arm_contacts=list(arm_c), object_contacts=list(obj_c),
-                          breaches=self.breaches(q, qd, tau) if breach else [], q=q, qd=qd, tau=tau,
-                          fault=self._fault)
+        return StepReport(
+            time=float(d.time),
+            rel=ms.rel.copy(),
+            slip=slip,
+            tilt=tilt,
+            gap=gap,
+            arm_contacts=list(arm_c),
+            object_contacts=list(obj_c),
+            breaches=self.breaches(q, qd, tau) if breach else [],
+            q=q,
+            qd=qd,
+            tau=tau,
+            fault=self._fault,
+        )
 
     def _obstacle_contacts(self):
         """(arm_contacts, object_contacts) of the last step (StepReport's fields)."""
@@ -309,9 +319,20 @@ class SimWorld:
         gap = float(np.min(rel[2] + self._bottom @ Rrel[2]))
         arm_c, obj_c = self._obstacle_contacts()  # the same contact listing as report()
         q, qd = self.q, self.qd
-        return StepReport(time=float(d.time), rel=rel, slip=slip, tilt=tilt, gap=gap, arm_contacts=arm_c,
-                          object_contacts=obj_c, breaches=self.breaches(q, qd, self.tau), q=q, qd=qd,
-                          tau=self.tau.copy(), fault=self.fault)
+        return StepReport(
+            time=float(d.time),
+            rel=rel,
+            slip=slip,
+            tilt=tilt,
+            gap=gap,
+            arm_contacts=arm_c,
+            object_contacts=obj_c,
+            breaches=self.breaches(q, qd, self.tau),
+            q=q,
+            qd=qd,
+            tau=self.tau.copy(),
+            fault=self.fault,
+        )
 
     def breaches(self, q, qd, tau) -> list:
         """Joint position, velocity and torque limits exceeded by (q, qd, tau)."""
@@ -324,8 +345,7 @@ class SimWorld:
         Uses the contact frame pose at the state the contacts were computed for (call before
         :meth:`report`, which moves the kinematics to the new qpos — or after ``mj_forward``).
         """
-        return contact_wrench(self.model, self.data, self.geom_names.index("tray"), self._object_geom,
-                              *self.contact_frame())
+        return contact_wrench(self.model, self.data, self.geom_names.index("tray"), self._object_geom, *self.contact_frame())
 
 
 def contact_wrench(m: mujoco.MjModel, d: mujoco.MjData, geom_a: int, geom_b: int, origin, R) -> np.ndarray:

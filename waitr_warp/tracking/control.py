@@ -56,9 +56,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from waitr_warp.model.robot import ExtendedArm, InertialParams
-from waitr_warp.scenes.scenario import ControllerSettings
 from waitr_warp.model.spatial import inertia_six
 from waitr_warp.model.uncertainty import InertialIntervals
+from waitr_warp.scenes.scenario import ControllerSettings
 
 N_THETA = 16  # [m, h (3), I_c six (6), P six (6)]
 _SEL = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # trace selector on six-vectors
@@ -73,15 +73,20 @@ def theta_of(params: InertialParams) -> np.ndarray:
     """(n_b, 16) linear parameter coordinates [m, m c, six(I_c), m six(c c^T)] of point parameters."""
     m, c = np.asarray(params.mass, float), np.asarray(params.com, float)
     six = np.stack([inertia_six(i) for i in params.inertia])
-    cc = np.stack([c[:, 0] ** 2, c[:, 1] ** 2, c[:, 2] ** 2, c[:, 0] * c[:, 1], c[:, 0] * c[:, 2],
-                   c[:, 1] * c[:, 2]], 1)
+    cc = np.stack([c[:, 0] ** 2, c[:, 1] ** 2, c[:, 2] ** 2, c[:, 0] * c[:, 1], c[:, 0] * c[:, 2], c[:, 1] * c[:, 2]], 1)
     return np.concatenate([m[:, None], m[:, None] * c, six, m[:, None] * cc], 1)
 
 
 def _cx(a, b):
     """Cross product of (..., 3) arrays (np.cross is slow on tiny arrays)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], -1)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        -1,
+    )
 
 
 def _c3(a, b):
@@ -108,8 +113,17 @@ def _L(x):
 
 def _quad(w):
     """(..., 3) -> (..., 6): w^T I w = quad(w) . six(I)."""
-    return np.stack([w[..., 0] ** 2, w[..., 1] ** 2, w[..., 2] ** 2, 2 * w[..., 0] * w[..., 1],
-                     2 * w[..., 0] * w[..., 2], 2 * w[..., 1] * w[..., 2]], -1)
+    return np.stack(
+        [
+            w[..., 0] ** 2,
+            w[..., 1] ** 2,
+            w[..., 2] ** 2,
+            2 * w[..., 0] * w[..., 1],
+            2 * w[..., 0] * w[..., 2],
+            2 * w[..., 1] * w[..., 2],
+        ],
+        -1,
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -234,12 +248,11 @@ class BoxBound:
         clo, chi = np.asarray(iv.com_lo, float), np.asarray(iv.com_hi, float)
         self.c_lo, self.c_hi = clo, chi
         # intervals of c_i^2 and c_i c_k (exact for each single entry)
-        sq_lo = np.where((clo <= 0) & (chi >= 0), 0.0, np.minimum(clo ** 2, chi ** 2))
-        sq_hi = np.maximum(clo ** 2, chi ** 2)
+        sq_lo = np.where((clo <= 0) & (chi >= 0), 0.0, np.minimum(clo**2, chi**2))
+        sq_hi = np.maximum(clo**2, chi**2)
         pl, ph = [sq_lo[:, 0], sq_lo[:, 1], sq_lo[:, 2]], [sq_hi[:, 0], sq_hi[:, 1], sq_hi[:, 2]]
         for i, k in ((0, 1), (0, 2), (1, 2)):
-            cand = np.stack([clo[:, i] * clo[:, k], clo[:, i] * chi[:, k], chi[:, i] * clo[:, k],
-                             chi[:, i] * chi[:, k]])
+            cand = np.stack([clo[:, i] * clo[:, k], clo[:, i] * chi[:, k], chi[:, i] * clo[:, k], chi[:, i] * chi[:, k]])
             pl.append(cand.min(0))
             ph.append(cand.max(0))
         self.p_lo, self.p_hi = np.stack(pl, 1), np.stack(ph, 1)  # (n_b, 6)
@@ -295,8 +308,14 @@ class RobustController:
     Shapes: q, qd, q_d, qd_d, qdd_d (n_q,); :meth:`step` returns u (n_q,) [N m] and an info dict.
     """
 
-    def __init__(self, arm: ExtendedArm, intervals: InertialIntervals, settings: ControllerSettings,
-                 robust: bool = True, nominal: InertialParams | None = None):
+    def __init__(
+        self,
+        arm: ExtendedArm,
+        intervals: InertialIntervals,
+        settings: ControllerSettings,
+        robust: bool = True,
+        nominal: InertialParams | None = None,
+    ):
         self.arm, self.intervals, self.settings, self.robust = arm, intervals, settings, robust
         self.n = arm.n_q
         self.armature = arm.armature
@@ -333,8 +352,23 @@ class RobustController:
             v = lam * r / nr
         else:
             lam, v = 0.0, np.zeros(self.n)
-        info = dict(e=e, e_dot=e_dot, r=r, qd_a=qd_a, qdd_a=qdd_a, tau0=tau0, w_M=w_M, V_nominal=V_nom,
-                    V_sup=V_sup, h=h, lam=lam, v=v, v_norm=float(np.linalg.norm(v)), kin=kin, E=E)
+        info = dict(
+            e=e,
+            e_dot=e_dot,
+            r=r,
+            qd_a=qd_a,
+            qdd_a=qdd_a,
+            tau0=tau0,
+            w_M=w_M,
+            V_nominal=V_nom,
+            V_sup=V_sup,
+            h=h,
+            lam=lam,
+            v=v,
+            v_norm=float(np.linalg.norm(v)),
+            kin=kin,
+            E=E,
+        )
         return tau0 + v, info
 
     def __call__(self, q, qd, q_d, qd_d, qdd_d) -> np.ndarray:
@@ -363,8 +397,9 @@ def sigma_m_lower_bound(arm: ExtendedArm) -> float:
     return float(np.min(arm.armature))
 
 
-def mass_matrix_bounds(arm: ExtendedArm, intervals: InertialIntervals, n_samples: int = 500,
-                       seed: int = 0) -> tuple[float, float]:
+def mass_matrix_bounds(
+    arm: ExtendedArm, intervals: InertialIntervals, n_samples: int = 500, seed: int = 0
+) -> tuple[float, float]:
     """Sampled (min lambda_min, max lambda_max) of M(q; Delta) [kg m^2] (object rigid, armature in).
 
     q uniform within the joint limits (continuous joints in [-pi, pi]), Delta from
@@ -398,8 +433,14 @@ def mass_matrix_bounds(arm: ExtendedArm, intervals: InertialIntervals, n_samples
     return float(lmin), float(lmax)
 
 
-def settings_with_mass_bounds(settings: ControllerSettings, arm: ExtendedArm, intervals: InertialIntervals,
-                              n_samples: int = 500, seed: int = 0, margin: float = 0.02) -> ControllerSettings:
+def settings_with_mass_bounds(
+    settings: ControllerSettings,
+    arm: ExtendedArm,
+    intervals: InertialIntervals,
+    n_samples: int = 500,
+    seed: int = 0,
+    margin: float = 0.02,
+) -> ControllerSettings:
     """``settings`` with sigma_m, sigma_M replaced by :func:`mass_matrix_bounds`' sampled extremes,
     each widened by the relative ``margin`` (sigma_m (1 - margin), sigma_M (1 + margin))."""
     lmin, lmax = mass_matrix_bounds(arm, intervals, n_samples, seed)

@@ -27,12 +27,29 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from waitr_warp.kernels.robust import (
+    N_PRM,
+    N_SC,  # noqa: F401
+    P_ALPHA,
+    P_G,
+    P_KR,
+    P_MODE,
+    P_RMIN,
+    P_ROBUST,
+    P_T,
+    P_TF,
+    P_VM,
+    S_H,
+    S_LAM,
+    S_VNOM,
+    S_VNORM,
+    S_VSUP,
+    StepData,
+    robust_step_kernel,
+)
 from waitr_warp.launch import direct_launcher
-from waitr_warp.tracking.control import BoxBound, theta_of
-from waitr_warp.kernels.robust import (B_CHI, B_CLO, B_IHI, B_ILO, B_MHI, B_MLO, B_PHI, B_PLO, N_BOX, N_PRM, N_SC,  # noqa: F401
-                             P_ALPHA, P_G, P_KR, P_MODE, P_RMIN, P_ROBUST, P_T, P_TF, P_VM, S_E, S_ED, S_FINITE, S_R,
-                             S_H, S_LAM, S_NR, S_VNOM, S_VNORM, S_VSUP, S_WN, StepData, robust_step_kernel)
 from waitr_warp.planning.plan import bernstein_coefficients
+from waitr_warp.tracking.control import BoxBound, theta_of
 
 wp.config.quiet = True
 
@@ -41,8 +58,9 @@ f64 = wp.float64
 
 def box_table(box: BoxBound) -> np.ndarray:
     """(n_b, N_BOX) the BoxBound's per-body intervals in the kernel's column layout."""
-    return np.ascontiguousarray(np.concatenate(
-        [box.m_lo[:, None], box.m_hi[:, None], box.c_lo, box.c_hi, box.p_lo, box.p_hi, box.i_lo, box.i_hi], 1))
+    return np.ascontiguousarray(
+        np.concatenate([box.m_lo[:, None], box.m_hi[:, None], box.c_lo, box.c_hi, box.p_lo, box.p_hi, box.i_lo, box.i_hi], 1)
+    )
 
 
 class FastRobustController:
@@ -62,8 +80,13 @@ class FastRobustController:
         self.theta0 = np.ascontiguousarray(theta_of(intervals.nominal if nominal is None else nominal))
         self.box = BoxBound(intervals)
         self._prm = np.zeros(N_PRM)
-        self._prm[[P_KR, P_ALPHA, P_VM, P_ROBUST, P_G]] = [settings.K_r, settings.alpha, settings.V_M,
-                                                           1.0 if robust else 0.0, arm.robot.gravity]
+        self._prm[[P_KR, P_ALPHA, P_VM, P_ROBUST, P_G]] = [
+            settings.K_r,
+            settings.alpha,
+            settings.V_M,
+            1.0 if robust else 0.0,
+            arm.robot.gravity,
+        ]
         self._prm[P_TF] = 1.0
         self._prm[P_RMIN] = 1e-12  # ||r|| below which v = 0 (RobustController.step)
         self._beta = np.zeros((n, 6))
@@ -82,14 +105,36 @@ class FastRobustController:
         jr = np.ascontiguousarray(arm.joint_R, float)
         jp = np.ascontiguousarray(arm.joint_p, float)
         sd = StepData()
-        vals = dict(joint_R=arr(jr, wp.mat33d), joint_p=arr(jp, wp.vec3d), theta0=arr(self.theta0),
-                    box=arr(box_table(self.box)), armature=arr(self.armature), cont=arr(self._cont, wp.int32),
-                    prm=arr(self._prm), beta=arr(self._beta), q=arr(self.q), qd=arr(self.qd), q_d=arr(self.q_d),
-                    qd_d=arr(self.qd_d), qdd_d=arr(self.qdd_d), RW=arr(np.zeros((nb, 3, 3)), wp.mat33d),
-                    Jv=arr(np.zeros((nb, n, 3)), wp.vec3d), Jw=arr(np.zeros((nb, n, 3)), wp.vec3d),
-                    Y=arr(np.zeros((nb, 16))), e=arr(self.e), e_dot=arr(self.e_dot), r=arr(self.r),
-                    qd_a=arr(self.qd_a), qdd_a=arr(self.qdd_a), u=arr(self.u), tau0=arr(self.tau0),
-                    w_M=arr(self.w_M), v=arr(self.v), E=arr(self.E), sc=arr(self.sc))
+        vals = dict(
+            joint_R=arr(jr, wp.mat33d),
+            joint_p=arr(jp, wp.vec3d),
+            theta0=arr(self.theta0),
+            box=arr(box_table(self.box)),
+            armature=arr(self.armature),
+            cont=arr(self._cont, wp.int32),
+            prm=arr(self._prm),
+            beta=arr(self._beta),
+            q=arr(self.q),
+            qd=arr(self.qd),
+            q_d=arr(self.q_d),
+            qd_d=arr(self.qd_d),
+            qdd_d=arr(self.qdd_d),
+            RW=arr(np.zeros((nb, 3, 3)), wp.mat33d),
+            Jv=arr(np.zeros((nb, n, 3)), wp.vec3d),
+            Jw=arr(np.zeros((nb, n, 3)), wp.vec3d),
+            Y=arr(np.zeros((nb, 16))),
+            e=arr(self.e),
+            e_dot=arr(self.e_dot),
+            r=arr(self.r),
+            qd_a=arr(self.qd_a),
+            qdd_a=arr(self.qdd_a),
+            u=arr(self.u),
+            tau0=arr(self.tau0),
+            w_M=arr(self.w_M),
+            v=arr(self.v),
+            E=arr(self.E),
+            sc=arr(self.sc),
+        )
         for name in ("PW", "A", "W", "WA", "WD"):
             vals[name] = arr(np.zeros((nb, 3)), wp.vec3d)
         for name, val in vals.items():
@@ -102,10 +147,22 @@ class FastRobustController:
     # --- per step --------------------------------------------------------------------------------
     def _info(self) -> dict:
         sc = self.sc
-        return dict(e=self.e.copy(), e_dot=self.e_dot.copy(), r=self.r.copy(), qd_a=self.qd_a.copy(),
-                    qdd_a=self.qdd_a.copy(), tau0=self.tau0.copy(), w_M=self.w_M.copy(),
-                    V_nominal=float(sc[S_VNOM]), V_sup=float(sc[S_VSUP]), h=float(sc[S_H]),
-                    lam=float(sc[S_LAM]), v=self.v.copy(), v_norm=float(sc[S_VNORM]), E=self.E.copy())
+        return dict(
+            e=self.e.copy(),
+            e_dot=self.e_dot.copy(),
+            r=self.r.copy(),
+            qd_a=self.qd_a.copy(),
+            qdd_a=self.qdd_a.copy(),
+            tau0=self.tau0.copy(),
+            w_M=self.w_M.copy(),
+            V_nominal=float(sc[S_VNOM]),
+            V_sup=float(sc[S_VSUP]),
+            h=float(sc[S_H]),
+            lam=float(sc[S_LAM]),
+            v=self.v.copy(),
+            v_norm=float(sc[S_VNORM]),
+            E=self.E.copy(),
+        )
 
     def step(self, q, qd, q_d, qd_d, qdd_d):
         """One control step with the desired state given: (u (n_q,), info) as RobustController.step

@@ -57,9 +57,20 @@ def group_key(world, cfg: TrialConfig) -> tuple:
     from waitr_warp.planning.planner import arm_signature
 
     p = world.planner
-    return (cfg.planner == "waitr", cfg.device, cfg.nmono, cfg.error_layer, cfg.time_limit, cfg.V_M, cfg.hessian,
-            arm_signature(world.arm),
-            repr(world.controller), p.t_plan, p.t_final, p.n_intervals)
+    return (
+        cfg.planner == "waitr",
+        cfg.device,
+        cfg.nmono,
+        cfg.error_layer,
+        cfg.time_limit,
+        cfg.V_M,
+        cfg.hessian,
+        arm_signature(world.arm),
+        repr(world.controller),
+        p.t_plan,
+        p.t_final,
+        p.n_intervals,
+    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -89,18 +100,31 @@ class PlanBatches:
 
         g = self.groups.get(key)
         ids = sorted(members)
-        if g is not None and (ids == g["ids"] or (set(ids) <= set(g["ids"])
-                                                  and len(ids) > self.rebuild_fraction * len(g["ids"]))):
+        if g is not None and (
+            ids == g["ids"] or (set(ids) <= set(g["ids"]) and len(ids) > self.rebuild_fraction * len(g["ids"]))
+        ):
             return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
         t0 = time.perf_counter()
-        world0, cfg = members[ids[0]][0], members[ids[0]][1]
-        planner = BatchPlanner([members[t][0] for t in ids], device=cfg.device, contact=(cfg.planner == "waitr"),
-                               nmono=cfg.nmono, time_limit=cfg.time_limit, V_M=cfg.V_M, dense_err=cfg.error_layer,
-                               hessian=cfg.hessian, pool=self.pool)
+        cfg = members[ids[0]][1]
+        planner = BatchPlanner(
+            [members[t][0] for t in ids],
+            device=cfg.device,
+            contact=(cfg.planner == "waitr"),
+            nmono=cfg.nmono,
+            time_limit=cfg.time_limit,
+            V_M=cfg.V_M,
+            dense_err=cfg.error_layer,
+            hessian=cfg.hessian,
+            pool=self.pool,
+        )
         if g is None:
             planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
-        g = self.groups[key] = {"planner": planner, "ids": ids, "worlds": [members[t][0] for t in ids],
-                                "budget": planner.time_limit}
+        g = self.groups[key] = {
+            "planner": planner,
+            "ids": ids,
+            "worlds": [members[t][0] for t in ids],
+            "budget": planner.time_limit,
+        }
         self.builds += 1
         self.build_s += time.perf_counter() - t0
         return planner, {tid: i for i, tid in enumerate(ids)}, g
@@ -222,9 +246,15 @@ class BatchSimTracker(SegmentTracker):
         self.ids = list(setups)
         ws = [setups[t].world for t in self.ids]
         self.arm = ws[0].arm
-        self.sim = make_batch(self.arm, [w.obstacles for w in ws], [w.q_start for w in ws],
-                              timestep=setups[self.ids[0]].cfg.timestep, params=[setups[t].params for t in self.ids],
-                              device=device, backend=backend)
+        self.sim = make_batch(
+            self.arm,
+            [w.obstacles for w in ws],
+            [w.q_start for w in ws],
+            timestep=setups[self.ids[0]].cfg.timestep,
+            params=[setups[t].params for t in self.ids],
+            device=device,
+            backend=backend,
+        )
         self.backend = self.sim.backend if hasattr(self.sim, "backend") else backend
         reps = self.sim.reports()
         self.trk = {t: make_tracker(setups[t], reps[i]) for i, t in enumerate(self.ids)}
@@ -321,9 +351,16 @@ class LockstepStats:
     build_s: float = 0.0
 
 
-def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on_result=None,
-                 stats: LockstepStats | None = None, log=None,
-                 rebuild_fraction: float = REBUILD_FRACTION, solver_procs: int = 0) -> list[dict]:
+def run_lockstep(
+    specs: list[dict],
+    sim: str = "mujoco",
+    device: str = "cpu",
+    on_result=None,
+    stats: LockstepStats | None = None,
+    log=None,
+    rebuild_fraction: float = REBUILD_FRACTION,
+    solver_procs: int = 0,
+) -> list[dict]:
     """Run the lockstep-capable specs (:func:`lockstep_capable`) whose record is missing, in this process.
 
     Every record is written (``OUT/trials/<world>__<method>.json``, as study.run_one does) as soon
@@ -334,7 +371,7 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
     the NLPs of each batched iteration run in that many worker processes (a
     :class:`~waitr_warp.planning.solve_pool.SolvePool` for the whole run). Returns the new results.
     """
-    from waitr_warp.trials.study import load_world, write_result, error_record
+    from waitr_warp.trials.study import error_record, load_world, write_result
 
     todo = [s for s in specs if not Path(s["out"]).exists()]
     bad = [s["method"] for s in todo if not lockstep_capable(s)]
@@ -375,8 +412,9 @@ def run_lockstep(specs: list[dict], sim: str = "mujoco", device: str = "cpu", on
     if sim != "mujoco":
         for method in sorted({live[t].spec["method"] for t in live}):
             ids = [t for t in live if live[t].spec["method"] == method]
-            tr = BatchSimTracker({t: setups[t] for t in ids}, device=device,
-                                 backend="mujoco" if sim == "mujoco_loop" else "mujoco_warp")
+            tr = BatchSimTracker(
+                {t: setups[t] for t in ids}, device=device, backend="mujoco" if sim == "mujoco_loop" else "mujoco_warp"
+            )
             trackers.update({t: tr for t in ids})
     else:
         cpu = CpuTracker()
@@ -445,8 +483,11 @@ def _lockstep_loop(live, trackers, advance, fail, stats, batches):
                 for tid, trk in done.items():
                     advance(live[tid], trk)
         stats.track_s += time.perf_counter() - t0
-    stats.plan_calls, stats.builds, stats.build_s = (stats.plan_calls + batches.calls, stats.builds + batches.builds,
-                                                     stats.build_s + batches.build_s)
+    stats.plan_calls, stats.builds, stats.build_s = (
+        stats.plan_calls + batches.calls,
+        stats.builds + batches.builds,
+        stats.build_s + batches.build_s,
+    )
 
 
 def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str, solver_procs: int = 0):
@@ -458,15 +499,23 @@ def _shard_main(conn, parent_pid: int, specs: list[dict], sim: str, device: str,
     exit_with_parent(parent_pid)
     quiet_warp(device)
     stats = LockstepStats()
-    run_lockstep(specs, sim=sim, device=device, on_result=lambda r: conn.send(("result", r)), stats=stats,
-                 solver_procs=solver_procs)
+    run_lockstep(
+        specs, sim=sim, device=device, on_result=lambda r: conn.send(("result", r)), stats=stats, solver_procs=solver_procs
+    )
     conn.send(("stats", stats.__dict__))
     conn.close()
 
 
-def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco", device: str = "cpu",
-                       progress=None, retries: int = 1, stats: LockstepStats | None = None,
-                       solver_procs: int = 0) -> list[dict]:
+def run_lockstep_study(
+    specs: list[dict],
+    workers: int = 1,
+    sim: str = "mujoco",
+    device: str = "cpu",
+    progress=None,
+    retries: int = 1,
+    stats: LockstepStats | None = None,
+    solver_procs: int = 0,
+) -> list[dict]:
     """Run the specs whose record is missing with the lockstep driver; returns every result (old and new).
 
     Methods the driver does not plan (:func:`lockstep_capable`) run one trial per process
@@ -476,7 +525,7 @@ def run_lockstep_study(specs: list[dict], workers: int = 1, sim: str = "mujoco",
     times), then written as "error" records (kind "worker_crashed"); records already written stand.
     ``solver_procs`` > 0: each lockstep driver solves its batches' NLPs in that many worker processes.
     """
-    from waitr_warp.trials.study import write_result, error_record, run_study
+    from waitr_warp.trials.study import error_record, run_study, write_result
 
     todo = [s for s in specs if not Path(s["out"]).exists()]
     done = len(specs) - len(todo)
@@ -516,8 +565,12 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
 
     def launch(share):
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_shard_main, args=(child, os.getpid(), share, sim, device, solver_procs), daemon=True,
-                           name="waitr-lockstep-worker")
+        proc = ctx.Process(
+            target=_shard_main,
+            args=(child, os.getpid(), share, sim, device, solver_procs),
+            daemon=True,
+            name="waitr-lockstep-worker",
+        )
         with children_ignore_sigint():
             proc.start()
         child.close()
@@ -551,8 +604,9 @@ def _run_shards(todo, nproc, sim, device, on_result, retries, stats, write_resul
                     if n <= retries:
                         again.append(s)
                     else:
-                        rec = error_record(s, "worker_crashed", death_reason(proc) + (f" (after {n} attempts)" if n > 1 else ""),
-                                           attempts=n)
+                        rec = error_record(
+                            s, "worker_crashed", death_reason(proc) + (f" (after {n} attempts)" if n > 1 else ""), attempts=n
+                        )
                         write_result(s, rec)
                         on_result(rec)
                 if again:

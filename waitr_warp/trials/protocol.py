@@ -70,8 +70,7 @@ def paper_columns(summary_row: dict) -> tuple[int, int, int]:
     """(goals, safe stops, violations) as Table II counts them: the iteration cap is a safe stop.
 
     Trials that ended in ``error`` are in none of the three columns (they are shown apart)."""
-    return (summary_row["goals"], summary_row["safe_stops"] + summary_row["iteration_limits"],
-            summary_row["violations"])
+    return (summary_row["goals"], summary_row["safe_stops"] + summary_row["iteration_limits"], summary_row["violations"])
 
 
 TABLE_II = {"waitr+sl": (44, 56, 0), "waitr+graph": (91, 9, 0), "armour+graph": (64, 30, 6)}

@@ -9,7 +9,8 @@
   for a certified plan, the contact constraints sliced at k on every interval (h_sep [N],
   h_slip [N^2], h_tip [N^2 m^2], each the sup over the interval's set: slice value + radius, exactly
   the rows the planner's re-check certified <= 0) and the interval-wise axis-aligned boxes around the
-  planner's volumes at k (link capsules, tray, object, gripper) (centre c(k) from arena slot VOLC + v; half widths |G| row sums + the
+  planner's volumes at k (link capsules, tray, object, gripper) (centre c(k) from arena slot VOLC + v; half widths |G|
+  row sums + the
   k-independent box + the capsule's ball radius).
 
 Plan timing follows run_trial's schedule (Alg. 3): an iteration that starts while a certified plan is
@@ -45,13 +46,16 @@ from pathlib import Path
 
 import numpy as np
 
-from waitr_warp.reachability.arena import eval_batch, read_arena
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
+from waitr_warp.reachability.arena import eval_batch, read_arena
 
 CONTACT_NAMES = ROWS.CONTACT_NAMES  # columns ROWS.CONTACT_ROWS of the constraint table
-CONTACT_LABELS = ("separation  $h_{sep} = -f_z$ [N]", "slip  $h_{slip} = f_x^2 + f_y^2 - \\mu^2 f_z^2$ [N$^2$]",
-                  "tip  $h_{tip} = n_x^2 + n_y^2 - r^2 f_z^2$ [N$^2$ m$^2$]")
+CONTACT_LABELS = (
+    "separation  $h_{sep} = -f_z$ [N]",
+    "slip  $h_{slip} = f_x^2 + f_y^2 - \\mu^2 f_z^2$ [N$^2$]",
+    "tip  $h_{tip} = n_x^2 + n_y^2 - r^2 f_z^2$ [N$^2$ m$^2$]",
+)
 # MuJoCo geom types (mjtGeom)
 _PLANE, _HFIELD, _SPHERE, _CAPSULE, _ELLIPSOID, _CYLINDER, _BOX, _MESH = range(8)
 
@@ -109,11 +113,17 @@ class Recorder:
         self.bodies = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}" for b in range(m.nbody)]
         self.geoms = []
         for g in range(m.ngeom):
-            self.geoms.append({
-                "name": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom_{g}",
-                "type": int(m.geom_type[g]), "size": m.geom_size[g].copy(), "body": int(m.geom_bodyid[g]),
-                "pos": m.geom_pos[g].copy(), "quat": m.geom_quat[g].copy(),
-                "rgba": m.geom_rgba[g].copy()})
+            self.geoms.append(
+                {
+                    "name": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom_{g}",
+                    "type": int(m.geom_type[g]),
+                    "size": m.geom_size[g].copy(),
+                    "body": int(m.geom_bodyid[g]),
+                    "pos": m.geom_pos[g].copy(),
+                    "quat": m.geom_quat[g].copy(),
+                    "rgba": m.geom_rgba[g].copy(),
+                }
+            )
 
     def step(self, sim) -> None:
         """After a MuJoCo step: keep every n-th state."""
@@ -150,9 +160,18 @@ class Recorder:
         d = planner.d
         n_t = d.n_t
         t_start = float(t) + (self.t_plan if self._tracking else 0.0)
-        rec = {"iteration": len(self.plans) + 1, "t": float(t), "t_start": t_start, "status": res.status,
-               "reason": res.reason, "ok": bool(res.ok), "k": None if res.k is None else np.array(res.k, float),
-               "plan_time": float(res.times.get("total", np.nan)), "n_t": n_t, "t_f": float(planner.t_final)}
+        rec = {
+            "iteration": len(self.plans) + 1,
+            "t": float(t),
+            "t_start": t_start,
+            "status": res.status,
+            "reason": res.reason,
+            "ok": bool(res.ok),
+            "k": None if res.k is None else np.array(res.k, float),
+            "plan_time": float(res.times.get("total", np.nan)),
+            "n_t": n_t,
+            "t_f": float(planner.t_final),
+        }
         if res.ok:
             k = np.asarray(res.k, float)
             v, _ = self._contact_slicer(planner)(k)
@@ -225,22 +244,32 @@ class Recorder:
                 for b, name in enumerate(self.bodies):
                     if b == 0:
                         continue
-                    rec.send_columns(f"world/bodies/{name}", indexes=[tcol], columns=rr.Transform3D.columns(
-                        translation=st["xpos"][:, b], quaternion=_wxyz_to_xyzw(st["xquat"][:, b])))
-                for key, scale, label in (("slip", 1e3, "slip_mm"), ("tilt", np.degrees(1.0), "tilt_deg"),
-                                          ("gap", 1e3, "gap_mm")):
-                    rec.send_columns(f"measured/{label}", indexes=[tcol],
-                                     columns=rr.Scalars.columns(scalars=st[key] * scale))
+                    rec.send_columns(
+                        f"world/bodies/{name}",
+                        indexes=[tcol],
+                        columns=rr.Transform3D.columns(
+                            translation=st["xpos"][:, b], quaternion=_wxyz_to_xyzw(st["xquat"][:, b])
+                        ),
+                    )
+                for key, scale, label in (
+                    ("slip", 1e3, "slip_mm"),
+                    ("tilt", np.degrees(1.0), "tilt_deg"),
+                    ("gap", 1e3, "gap_mm"),
+                ):
+                    rec.send_columns(f"measured/{label}", indexes=[tcol], columns=rr.Scalars.columns(scalars=st[key] * scale))
                 for j in range(st["q"].shape[1]):
-                    rec.send_columns(f"robot/q/joint_{j + 1}", indexes=[tcol],
-                                     columns=rr.Scalars.columns(scalars=st["q"][:, j]))
+                    rec.send_columns(
+                        f"robot/q/joint_{j + 1}", indexes=[tcol], columns=rr.Scalars.columns(scalars=st["q"][:, j])
+                    )
             tm, hm = self.margin_series()
             if tm.size:
                 for c, name in enumerate(CONTACT_NAMES):
-                    rec.log(f"margins/{name}", rr.SeriesLines(interpolation_mode="StepAfter", names=name),
-                            static=True)
-                    rec.send_columns(f"margins/{name}", indexes=[rr.TimeColumn(TL, duration=tm)],
-                                     columns=rr.Scalars.columns(scalars=hm[:, c]))
+                    rec.log(f"margins/{name}", rr.SeriesLines(interpolation_mode="StepAfter", names=name), static=True)
+                    rec.send_columns(
+                        f"margins/{name}",
+                        indexes=[rr.TimeColumn(TL, duration=tm)],
+                        columns=rr.Scalars.columns(scalars=hm[:, c]),
+                    )
             for p in self.plans:
                 rec.set_time(TL, duration=p["t"])
                 msg = f"iteration {p['iteration']}: {p['status']}" + (f" ({p['reason']})" if p["reason"] else "")
@@ -251,9 +280,17 @@ class Recorder:
                     rec.set_time(TL, duration=p["t_start"])
                     n_t, n_vol = p["box_c"].shape[:2]
                     labels = [f"{n} t{i}" for i in range(n_t) for n in self.vol_names[:n_vol]]
-                    rec.log("world/plan/reach", rr.Boxes3D(
-                        centers=p["box_c"].reshape(-1, 3), half_sizes=p["box_h"].reshape(-1, 3),
-                        colors=[150, 80, 210, 40], fill_mode="solid", labels=labels, show_labels=False))
+                    rec.log(
+                        "world/plan/reach",
+                        rr.Boxes3D(
+                            centers=p["box_c"].reshape(-1, 3),
+                            half_sizes=p["box_h"].reshape(-1, 3),
+                            colors=[150, 80, 210, 40],
+                            fill_mode="solid",
+                            labels=labels,
+                            show_labels=False,
+                        ),
+                    )
             rec.flush()
         finally:
             rec.disconnect()
@@ -263,8 +300,16 @@ class Recorder:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         obs = list(self.world.obstacles)
         if obs:
-            rec.log("world/obstacles", rr.Boxes3D(centers=[o.center for o in obs], half_sizes=[0.5 * o.size for o in obs],
-                                                  colors=[200, 50, 50, 160], fill_mode="solid"), static=True)
+            rec.log(
+                "world/obstacles",
+                rr.Boxes3D(
+                    centers=[o.center for o in obs],
+                    half_sizes=[0.5 * o.size for o in obs],
+                    colors=[200, 50, 50, 160],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
         for g in self.geoms:
             if g["name"].startswith("obstacle_") or g["type"] in (_PLANE, _HFIELD, _MESH):
                 continue  # obstacles come from the world; the floor is left out
@@ -275,20 +320,23 @@ class Recorder:
             q_xyzw = rr.Quaternion(xyzw=_wxyz_to_xyzw(quat))
             t = g["type"]
             if t == _CAPSULE:  # MuJoCo: centred, along local z, half length size[1]; rerun: from 0 to +z
-                shape = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]],
-                                      translations=[pos + _quat_rotate(quat, [0.0, 0.0, -size[1]])],
-                                      quaternions=[q_xyzw], colors=[col])
+                shape = rr.Capsules3D(
+                    lengths=[2 * size[1]],
+                    radii=[size[0]],
+                    translations=[pos + _quat_rotate(quat, [0.0, 0.0, -size[1]])],
+                    quaternions=[q_xyzw],
+                    colors=[col],
+                )
             elif t == _BOX:
-                shape = rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[q_xyzw], colors=[col],
-                                   fill_mode="solid")
+                shape = rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[q_xyzw], colors=[col], fill_mode="solid")
             elif t == _CYLINDER:
-                shape = rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[pos], quaternions=[q_xyzw],
-                                       colors=[col], fill_mode="solid")
+                shape = rr.Cylinders3D(
+                    lengths=[2 * size[1]], radii=[size[0]], centers=[pos], quaternions=[q_xyzw], colors=[col], fill_mode="solid"
+                )
             elif t == _SPHERE:
                 shape = rr.Ellipsoids3D(radii=[size[0]], centers=[pos], colors=[col], fill_mode="solid")
             elif t == _ELLIPSOID:
-                shape = rr.Ellipsoids3D(half_sizes=[size], centers=[pos], quaternions=[q_xyzw], colors=[col],
-                                        fill_mode="solid")
+                shape = rr.Ellipsoids3D(half_sizes=[size], centers=[pos], quaternions=[q_xyzw], colors=[col], fill_mode="solid")
             else:
                 continue
             rec.log(f"{parent}/{g['name']}", shape, static=True)
@@ -326,14 +374,20 @@ class Recorder:
         failed = [p for p in self.plans if not p["ok"]]
         for j, p in enumerate(failed):
             for ax in axes:
-                ax.axvline(p["t_start"], color="0.4", ls=":", lw=1.0,
-                           label="no plan certified (braking)" if j == 0 and ax is axes[0] else None)
+                ax.axvline(
+                    p["t_start"],
+                    color="0.4",
+                    ls=":",
+                    lw=1.0,
+                    label="no plan certified (braking)" if j == 0 and ax is axes[0] else None,
+                )
         st = self.measured()
         ax = axes[3]
         lines = []
         if st["t"].size:
-            lines += ax.plot(st["t"], st["slip"] * 1e3, color="tab:blue",
-                             label="drift from the start point [mm] (creep included)")
+            lines += ax.plot(
+                st["t"], st["slip"] * 1e3, color="tab:blue", label="drift from the start point [mm] (creep included)"
+            )
             tw = ax.twinx()
             lines += tw.plot(st["t"], np.degrees(st["tilt"]), color="tab:orange", label="tilt on the tray [deg]")
             tw.set_ylabel("measured tilt [deg]", color="tab:orange")
@@ -344,8 +398,10 @@ class Recorder:
         if axes[0].get_legend_handles_labels()[0]:
             axes[0].legend(loc="upper right", fontsize=7, ncol=2 if len(windows) > 6 else 1)
         n_ok = sum(p["ok"] for p in self.plans)
-        fig.suptitle((title or self.world.name) + f"\ncontact constraints of the {n_ok} certified plans "
-                     f"of {len(self.plans)} iterations", fontsize=10)
+        fig.suptitle(
+            (title or self.world.name) + f"\ncontact constraints of the {n_ok} certified plans of {len(self.plans)} iterations",
+            fontsize=10,
+        )
         fig.savefig(path, dpi=100)
         return fig
 
@@ -359,8 +415,9 @@ def matplotlib_colors(n: int) -> list:
     return [matplotlib.colormaps["viridis"](i / max(1, n - 1)) for i in range(n)]
 
 
-def record_trial(world, cfg=None, rrd=None, png=None, every_n_steps: int = 20, recorder: Recorder | None = None,
-                 log=None) -> dict:
+def record_trial(
+    world, cfg=None, rrd=None, png=None, every_n_steps: int = 20, recorder: Recorder | None = None, log=None
+) -> dict:
     """Run one trial with a :class:`Recorder`; write the ``.rrd`` and/or the margin PNG.
 
     Returns run_trial's result with ``rrd`` and ``png`` (paths written, or None) added.
@@ -372,9 +429,12 @@ def record_trial(world, cfg=None, rrd=None, png=None, every_n_steps: int = 20, r
     out = run_trial(world, cfg, log=log, recorder=recorder)
     out["rrd"] = str(recorder.save_rrd(rrd)) if rrd is not None else None
     if png is not None:
-        recorder.plot_margins(png, title=f"{world.name} ({cfg.planner}): {out['outcome']}, "
-                                         f"{out['iterations']} iterations, max slip {out['max_slip_m'] * 1e3:.3g} mm, "
-                                         f"max drift {out['max_drift_m'] * 1e3:.3g} mm")
+        recorder.plot_margins(
+            png,
+            title=f"{world.name} ({cfg.planner}): {out['outcome']}, "
+            f"{out['iterations']} iterations, max slip {out['max_slip_m'] * 1e3:.3g} mm, "
+            f"max drift {out['max_drift_m'] * 1e3:.3g} mm",
+        )
         out["png"] = str(png)
     else:
         out["png"] = None

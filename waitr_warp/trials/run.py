@@ -29,26 +29,25 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
-from waitr_warp.planning.planner import WaitrPlanner
-from waitr_warp.planning.hlp import make_hlp
 from waitr_warp.model.joint_space import wrap_diff
-from waitr_warp.trials.protocol import final_outcome
+from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.planning.hlp import make_hlp
 from waitr_warp.planning.plan import desired_state, plan_reference
+from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
-from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
+from waitr_warp.trials.protocol import final_outcome
 
 OUTCOMES = ("goal", "safe_stop", "violation", "error")
 ERROR_KINDS = ("sim_diverged", "controller_nonfinite", "exception", "worker_crashed", "trial_timeout")
-VIOLATION_KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit",
-                   "tracking_bound")
+VIOLATION_KINDS = ("slip", "tip", "lift_off", "collision", "torque_limit", "joint_limit", "velocity_limit", "tracking_bound")
 
 
 @dataclass
@@ -112,8 +111,12 @@ def sim_fault(rep, t_prev: float | None = None) -> str:
         return why
     q, qd, rel = rep.q, rep.qd, rep.rel
     # fast path: everything finite (a sum of squares overflowing is decided by the detailed check)
-    if not (isinstance(q, np.ndarray) and isinstance(qd, np.ndarray) and isinstance(rel, np.ndarray)
-            and math.isfinite(rep.time + rep.slip + rep.tilt + rep.gap + (q @ q) + (qd @ qd) + (rel @ rel))):
+    if not (
+        isinstance(q, np.ndarray)
+        and isinstance(qd, np.ndarray)
+        and isinstance(rel, np.ndarray)
+        and math.isfinite(rep.time + rep.slip + rep.tilt + rep.gap + (q @ q) + (qd @ qd) + (rel @ rel))
+    ):
         why = _nonfinite(rep)
         if why:
             return why
@@ -153,8 +156,9 @@ def make_controller(world, params, V_M, reference: bool = False):
     the closed-loop path of :func:`trial_process`); ``reference=True``: the numpy
     :class:`~waitr_warp.tracking.control.RobustController` (same results; the test oracle)."""
     try:
-        from waitr_warp.tracking.control import RobustController
         import dataclasses
+
+        from waitr_warp.tracking.control import RobustController
 
         settings = world.controller if V_M is None else dataclasses.replace(world.controller, V_M=V_M)
         if not reference:
@@ -190,18 +194,29 @@ def resolve_protocol(world, cfg: TrialConfig, planner=None, k_scale=None) -> dic
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
             raise InputError("<api>", f"TrialConfig.{name}", v, "must be an integer >= 1")
     if cfg.goal_tolerance is not None and not (GOAL_TOLERANCE_MIN <= cfg.goal_tolerance <= np.pi):
-        raise InputError("<api>", "TrialConfig.goal_tolerance", cfg.goal_tolerance,
-                         f"must be in [{GOAL_TOLERANCE_MIN:g}, pi] rad")
+        raise InputError(
+            "<api>", "TrialConfig.goal_tolerance", cfg.goal_tolerance, f"must be in [{GOAL_TOLERANCE_MIN:g}, pi] rad"
+        )
     return {
-        "planner": cfg.planner, "hlp": cfg.hlp,
+        "planner": cfg.planner,
+        "hlp": cfg.hlp,
         "max_iterations": int(pick(cfg.max_iterations, p.max_iterations, mp.max_iterations)),
         "max_failures": int(pick(cfg.max_failures, p.max_failures, mp.max_failures)),
         "goal_tolerance": float(pick(cfg.goal_tolerance, p.goal_tolerance)),
-        "t_plan": float(p.t_plan), "t_final": float(p.t_final), "n_intervals": int(p.n_intervals),
-        "k_range": [float(x) for x in (k_scale if k_scale is not None else planner.m.kr_np if planner is not None else p.k_range)],
-        "V_M": float(pick(cfg.V_M, c.V_M)), "K_r": float(c.K_r), "sigma_m": float(c.sigma_m),
-        "time_limit": float(pick(cfg.time_limit, p.t_plan)), "timestep": float(cfg.timestep),
-        "nmono": int(cfg.nmono), "true_params": cfg.true_params, "hessian": cfg.hessian,
+        "t_plan": float(p.t_plan),
+        "t_final": float(p.t_final),
+        "n_intervals": int(p.n_intervals),
+        "k_range": [
+            float(x) for x in (k_scale if k_scale is not None else planner.m.kr_np if planner is not None else p.k_range)
+        ],
+        "V_M": float(pick(cfg.V_M, c.V_M)),
+        "K_r": float(c.K_r),
+        "sigma_m": float(c.sigma_m),
+        "time_limit": float(pick(cfg.time_limit, p.t_plan)),
+        "timestep": float(cfg.timestep),
+        "nmono": int(cfg.nmono),
+        "true_params": cfg.true_params,
+        "hessian": cfg.hessian,
     }
 
 
@@ -223,8 +238,9 @@ class PlanTracker:
         "max_edot", "event"} (the first tracking-bound breach, or None).
     """
 
-    def __init__(self, controller, monitor, cont, eps_p, eps_v, k_scale, t_f, timestep, rep, eps_r: float = math.inf,
-                 K_r: float = 0.0):
+    def __init__(
+        self, controller, monitor, cont, eps_p, eps_v, k_scale, t_f, timestep, rep, eps_r: float = math.inf, K_r: float = 0.0
+    ):
         self.controller, self.monitor, self.cont = controller, monitor, cont
         self.eps_r, self.K_r = float(eps_r), float(K_r)
         self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep = eps_p, eps_v, k_scale, t_f, timestep
@@ -398,8 +414,19 @@ def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M, reference=True)
     else:  # (the three-argument call: tests wrap make_controller)
         controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
-    trk = PlanTracker(controller, TrialMonitor(), setup.cont, setup.eps_p, setup.eps_v, setup.k_scale, setup.t_f,
-                      setup.cfg.timestep, rep, eps_r=setup.eps_r, K_r=setup.K_r)
+    trk = PlanTracker(
+        controller,
+        TrialMonitor(),
+        setup.cont,
+        setup.eps_p,
+        setup.eps_v,
+        setup.k_scale,
+        setup.t_f,
+        setup.cfg.timestep,
+        rep,
+        eps_r=setup.eps_r,
+        K_r=setup.K_r,
+    )
     trk.controller_kind = kind
     return trk
 
@@ -497,21 +524,36 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     mon = monitor.summary()
     keys = sorted({k for b in breakdown for k in b})
     return {
-        "world": world.name, "planner": cfg.planner, "hlp": cfg.hlp, "device": cfg.device,
-        "outcome": outcome, "error": error, "violations": violations, "iterations": iterations,
+        "world": world.name,
+        "planner": cfg.planner,
+        "hlp": cfg.hlp,
+        "device": cfg.device,
+        "outcome": outcome,
+        "error": error,
+        "violations": violations,
+        "iterations": iterations,
         "braking_iterations": braking,
         "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": summary_stats(plan_times), "planning_times_s": [float(x) for x in plan_times],
+        "planning_time_s": summary_stats(plan_times),
+        "planning_times_s": [float(x) for x in plan_times],
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
-        "max_slip_m": mon["max_slip_m"], "total_slip_m": mon["total_slip_m"], "max_drift_m": mon["max_drift_m"],
-        "max_tilt_rad": mon["max_tilt_rad"], "max_gap_m": mon["max_gap_m"],
-        "max_tracking_error_rad": tracking["max_e"], "max_tracking_velocity_error_rad_s": tracking["max_edot"],
-        "eps_p": eps_p, "eps_v": eps_v, "controller": trk.controller_kind,
+        "max_slip_m": mon["max_slip_m"],
+        "total_slip_m": mon["total_slip_m"],
+        "max_drift_m": mon["max_drift_m"],
+        "max_tilt_rad": mon["max_tilt_rad"],
+        "max_gap_m": mon["max_gap_m"],
+        "max_tracking_error_rad": tracking["max_e"],
+        "max_tracking_velocity_error_rad_s": tracking["max_edot"],
+        "eps_p": eps_p,
+        "eps_v": eps_v,
+        "controller": trk.controller_kind,
         "goal_distance_rad": float(np.abs(wrap_diff(q_final - world.q_goal, cont)).max())
-        if q_final is not None else float("nan"),
+        if q_final is not None
+        else float("nan"),
         "final_speed_rad_s": float(np.abs(last.qd).max()) if q_final is not None else float("nan"),
         "protocol": proto,
-        "sim_time_s": last.time, "wall_time_s": time.perf_counter() - t_wall,
+        "sim_time_s": last.time,
+        "wall_time_s": time.perf_counter() - t_wall,
     }
 
 
@@ -530,9 +572,16 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
     desired state, tracking measurements and torque).
     """
-    planner = WaitrPlanner(world, device=cfg.device, contact=(cfg.planner == "waitr"),
-                           time_limit=cfg.time_limit, V_M=cfg.V_M, nmono=cfg.nmono, dense_err=cfg.error_layer,
-                           hessian=cfg.hessian)
+    planner = WaitrPlanner(
+        world,
+        device=cfg.device,
+        contact=(cfg.planner == "waitr"),
+        time_limit=cfg.time_limit,
+        V_M=cfg.V_M,
+        nmono=cfg.nmono,
+        dense_err=cfg.error_layer,
+        hessian=cfg.hessian,
+    )
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     logic = trial_logic(world, cfg, log)
     setup = next(logic)

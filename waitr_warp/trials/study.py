@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.errors import InputError, WaitrError
-from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, summary_stats
-from waitr_warp.trials.protocol import OUTCOMES, method_protocol
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
+from waitr_warp.trials.protocol import OUTCOMES, method_protocol
+from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, summary_stats
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
 PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.reactive.trial)
@@ -52,8 +52,12 @@ def parse_methods(text: str) -> list[tuple[str, str]]:
     for item in [s.strip() for s in text.split(",") if s.strip()]:
         planner, _, hlp = item.partition("+")
         if not ((planner in PLANNERS and hlp in ("sl", "graph")) or (planner == "armtd" and hlp in ("sl", "rrt"))):
-            raise InputError("<cli>", "--methods", item, "expected planner+hlp with planner waitr|armour|not, "
-                             "hlp sl|graph, or armtd+sl|armtd+rrt")
+            raise InputError(
+                "<cli>",
+                "--methods",
+                item,
+                "expected planner+hlp with planner waitr|armour|not, hlp sl|graph, or armtd+sl|armtd+rrt",
+            )
         if (planner, hlp) in out:
             raise InputError("<command line>", "--methods", text, f"{item} given twice (each trial would count twice)")
         out.append((planner, hlp))
@@ -72,8 +76,12 @@ def world_files(folder: Path) -> list[Path]:
     stems = {}
     for p in files:
         if p.stem in stems:
-            raise InputError(folder, "--worlds", str(folder), f"{stems[p.stem].name} and {p.name} have the same "
-                             "world name (trial records are named after the file stem)")
+            raise InputError(
+                folder,
+                "--worlds",
+                str(folder),
+                f"{stems[p.stem].name} and {p.name} have the same world name (trial records are named after the file stem)",
+            )
         stems[p.stem] = p
     return files
 
@@ -116,8 +124,11 @@ def write_result(spec: dict, res: dict):
 def _differences(old: dict | None, new: dict) -> list[str]:
     if not isinstance(old, dict):
         return ["config (not recorded: an older record)"]
-    return [f"{k} {old.get(k, '<missing>')!r} -> {new.get(k, '<missing>')!r}"
-            for k in sorted(set(old) | set(new)) if old.get(k, "<missing>") != new.get(k, "<missing>")]
+    return [
+        f"{k} {old.get(k, '<missing>')!r} -> {new.get(k, '<missing>')!r}"
+        for k in sorted(set(old) | set(new))
+        if old.get(k, "<missing>") != new.get(k, "<missing>")
+    ]
 
 
 def _is_num(v) -> bool:
@@ -139,14 +150,20 @@ RECORD_FIELDS = (
     ("outcome", lambda v: v in OUTCOMES, f"one of {', '.join(OUTCOMES)}"),
     ("iterations", _is_count, "an integer >= 0"),
     ("braking_iterations", _is_count, "an integer >= 0"),
-    ("violations", lambda v: isinstance(v, list) and all(isinstance(x, dict) and isinstance(x.get("kind"), str)
-                                                         for x in v), "a list of {kind, ...} tables"),
+    (
+        "violations",
+        lambda v: isinstance(v, list) and all(isinstance(x, dict) and isinstance(x.get("kind"), str) for x in v),
+        "a list of {kind, ...} tables",
+    ),
     ("max_slip_m", _num_or_none, "a finite number or null"),
     ("max_tilt_rad", _num_or_none, "a finite number or null"),
     ("goal_distance_rad", _num_or_none, "a finite number or null"),
     ("wall_time_s", _num_or_none, "a finite number or null"),
-    ("planning_time_s", lambda v: isinstance(v, dict) and all(_num_or_none(v.get(k)) for k in ("median", "p95", "max")),
-     "a table {median, p95, max} of numbers or null"),
+    (
+        "planning_time_s",
+        lambda v: isinstance(v, dict) and all(_num_or_none(v.get(k)) for k in ("median", "p95", "max")),
+        "a table {median, p95, max} of numbers or null",
+    ),
 )
 
 
@@ -200,10 +217,14 @@ def resume(specs: list[dict], rerun: bool = False) -> tuple[int, int]:
         fields = sorted({x.split(" ")[0] for _, diffs in changed for x in diffs})
         s, diff = changed[0]
         out_dir = Path(s["out"]).parent.parent
-        raise InputError("<command line>", "--out", str(out_dir),
-                         f"{len(changed)} trial record(s) there were run with other settings "
-                         f"({', '.join(fields)}; e.g. {s['world']} {s['method']}: {'; '.join(diff)}); "
-                         "use a new --out, or --rerun to run those trials again")
+        raise InputError(
+            "<command line>",
+            "--out",
+            str(out_dir),
+            f"{len(changed)} trial record(s) there were run with other settings "
+            f"({', '.join(fields)}; e.g. {s['world']} {s['method']}: {'; '.join(diff)}); "
+            "use a new --out, or --rerun to run those trials again",
+        )
     for s, _ in changed:
         Path(s["out"]).unlink()
     for folder in {Path(s["out"]).parent for s in specs}:
@@ -236,14 +257,32 @@ def remove_stale_tmp(folder: Path) -> list[Path]:
 def error_record(spec: dict, kind: str, detail: str, started_at: float | None = None, **extra) -> dict:
     """The result of a trial that produced none: outcome "error", why, and empty measurements."""
     cfg = spec.get("cfg", {})
-    rec = {"world": spec["world"], "method": spec["method"], "planner": cfg.get("planner"), "hlp": cfg.get("hlp"),
-           "device": cfg.get("device"), "outcome": "error", "error": {"kind": kind, "time": None, "detail": detail},
-           "violations": [], "iterations": 0, "braking_iterations": 0, "stop_reason": f"{kind}: {detail}",
-           "planning_time_s": summary_stats([]), "planning_times_s": [], "planning_breakdown_median_s": {},
-           "max_slip_m": None, "max_tilt_rad": None, "max_gap_m": None, "max_tracking_error_rad": None,
-           "max_tracking_velocity_error_rad_s": None, "goal_distance_rad": None, "sim_time_s": None,
-           "wall_time_s": 0.0 if started_at is None else time.time() - started_at,
-           "started_at": started_at, "pid": os.getpid()}
+    rec = {
+        "world": spec["world"],
+        "method": spec["method"],
+        "planner": cfg.get("planner"),
+        "hlp": cfg.get("hlp"),
+        "device": cfg.get("device"),
+        "outcome": "error",
+        "error": {"kind": kind, "time": None, "detail": detail},
+        "violations": [],
+        "iterations": 0,
+        "braking_iterations": 0,
+        "stop_reason": f"{kind}: {detail}",
+        "planning_time_s": summary_stats([]),
+        "planning_times_s": [],
+        "planning_breakdown_median_s": {},
+        "max_slip_m": None,
+        "max_tilt_rad": None,
+        "max_gap_m": None,
+        "max_tracking_error_rad": None,
+        "max_tracking_velocity_error_rad_s": None,
+        "goal_distance_rad": None,
+        "sim_time_s": None,
+        "wall_time_s": 0.0 if started_at is None else time.time() - started_at,
+        "started_at": started_at,
+        "pid": os.getpid(),
+    }
     rec.update(extra)
     return rec
 
@@ -287,10 +326,11 @@ def _run_one(spec: dict) -> dict:
     quiet_warp(spec["cfg"].get("device", "cpu"))
     if spec["cfg"].get("planner") == "armtd":  # ARMTD on the Fetch: its scenes and trial loop
         from waitr_warp.armtd.run import run_spec
+
         return run_spec(spec)
-    from waitr_warp.trials.run import run_trial
     from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.scenes.worlds import generate_world
+    from waitr_warp.trials.run import run_trial
 
     if spec.get("path"):
         world = load_scenario(spec["path"])
@@ -383,8 +423,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
 
     def start():
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), trial_fn), daemon=True,
-                           name="waitr-study-worker")
+        proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), trial_fn), daemon=True, name="waitr-study-worker")
         with children_ignore_sigint():
             proc.start()
         child.close()
@@ -457,8 +496,7 @@ def _run_workers(todo: list[dict], workers: int, trial_fn, on_result, retries: i
                 elif deadline is not None and time.time() >= deadline:
                     del busy[conn]
                     proc.kill()
-                    lost(proc, conn, spec, started, f"killed after {trial_timeout:g} s (trial_timeout)",
-                         "trial_timeout")
+                    lost(proc, conn, spec, started, f"killed after {trial_timeout:g} s (trial_timeout)", "trial_timeout")
                 else:
                     continue
                 if queue and len(idle) + len(busy) < min(workers, len(queue) + len(busy)):
@@ -482,23 +520,40 @@ def check_world_for_methods(path: Path, fetch: bool, methods) -> None:
     WAITR, ARMOUR and NoT on Gen3 scenarios and CSV worlds only (InputError naming file and method)."""
     for planner, hlp in methods:
         if fetch and planner != "armtd":
-            raise InputError(path, "--methods", f"{planner}+{hlp}", "a Fetch (ARMTD) scene: only armtd+sl and "
-                             "armtd+rrt run on it; keep Gen3 worlds and Fetch scenes in separate --worlds folders")
+            raise InputError(
+                path,
+                "--methods",
+                f"{planner}+{hlp}",
+                "a Fetch (ARMTD) scene: only armtd+sl and "
+                "armtd+rrt run on it; keep Gen3 worlds and Fetch scenes in separate --worlds folders",
+            )
         if not fetch and planner == "armtd":
-            raise InputError(path, "--methods", f"{planner}+{hlp}", "a Gen3 (WAITR) world: armtd runs on Fetch "
-                             "scenes (robot = \"fetch\") only; keep Gen3 worlds and Fetch scenes in separate --worlds folders")
+            raise InputError(
+                path,
+                "--methods",
+                f"{planner}+{hlp}",
+                "a Gen3 (WAITR) world: armtd runs on Fetch "
+                'scenes (robot = "fetch") only; keep Gen3 worlds and Fetch scenes in separate --worlds folders',
+            )
 
 
-def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int = 0, seed: int = 0,
-               device: str = "cpu", max_iterations: int | None = None, V_M: float | None = None,
-               **overrides) -> list[dict]:
+def make_specs(
+    out: Path,
+    methods,
+    worlds_dir: Path | None = None,
+    n_random: int = 0,
+    seed: int = 0,
+    device: str = "cpu",
+    max_iterations: int | None = None,
+    V_M: float | None = None,
+    **overrides,
+) -> list[dict]:
     """One spec per (world, method). ``overrides`` are further TrialConfig fields (max_failures, ...)."""
     trials = out / "trials"
     worlds = []
     if worlds_dir is not None:
-        from waitr_warp.scenes.scenario import load_scenario
-
         from waitr_warp.armtd.scene import is_armtd_scene, load_scene
+        from waitr_warp.scenes.scenario import load_scenario
 
         for p in world_files(worlds_dir):
             fetch = is_armtd_scene(p)
@@ -514,8 +569,9 @@ def make_specs(out: Path, methods, worlds_dir: Path | None = None, n_random: int
     for w in worlds:
         for planner, hlp in methods:
             name = _trial_name(w["world"], planner, hlp)
-            cfg = asdict(TrialConfig(planner=planner, hlp=hlp, device=device, max_iterations=max_iterations, V_M=V_M,
-                                     **overrides))
+            cfg = asdict(
+                TrialConfig(planner=planner, hlp=hlp, device=device, max_iterations=max_iterations, V_M=V_M, **overrides)
+            )
             specs.append({**w, "method": f"{planner}+{hlp}", "cfg": cfg, "out": str(trials / f"{name}.json")})
     return specs
 
@@ -553,8 +609,10 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> str:
         try:
             ray.init(address=address, **kw)
         except Exception as e:  # a cluster that cannot be reached or refuses the token: one clear line
-            raise WaitrError(f"ray: cannot {'join ' + address if address else 'start a local cluster'}: "
-                             f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from e
+            raise WaitrError(
+                f"ray: cannot {'join ' + address if address else 'start a local cluster'}: "
+                f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            ) from e
     return ray.get_runtime_context().gcs_address
 
 
@@ -576,8 +634,15 @@ def longest_first(todo: list[dict]) -> list[dict]:
     return sorted(todo, key=lambda s: -iteration_cap(s))
 
 
-def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progress=None, retries: int = 1,
-              trial_timeout: float | None = None, trial_fn=None) -> list[dict]:
+def run_study(
+    specs: list[dict],
+    workers: int = 1,
+    backend: str = "local",
+    progress=None,
+    retries: int = 1,
+    trial_timeout: float | None = None,
+    trial_fn=None,
+) -> list[dict]:
     """Run the specs whose result file is missing; returns every result (old and new).
 
     With ``workers`` > 1 (local backend) each trial runs in a worker process; a trial whose worker
@@ -603,12 +668,15 @@ def run_study(specs: list[dict], workers: int = 1, backend: str = "local", progr
             try:
                 res = ray.get(ready[0])
             except Exception as e:  # noqa: BLE001 - a lost worker (after Ray's own retries) is an error record
-                res = error_record(spec, "worker_crashed", f"ray: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+                res = error_record(
+                    spec, "worker_crashed", f"ray: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                )
                 write_result(spec, res)
             done += 1
             if progress:
                 progress(done, len(specs), res)
     elif workers > 1 and len(todo) > 1:
+
         def on_result(res):
             nonlocal done
             done += 1
@@ -638,15 +706,19 @@ def summarize(results: list[dict], methods) -> dict:
             for kind in {v["kind"] for v in r["violations"]}:
                 by_kind[kind] = by_kind.get(kind, 0) + 1
         summary[name] = {
-            "trials": len(rs), "goals": sum(r["outcome"] == "goal" for r in rs),
+            "trials": len(rs),
+            "goals": sum(r["outcome"] == "goal" for r in rs),
             "safe_stops": sum(r["outcome"] == "safe_stop" for r in rs),
             "iteration_limits": sum(r["outcome"] == "iteration_limit" for r in rs),
             "violations": sum(r["outcome"] == "violation" for r in rs),
-            "errors": sum(r["outcome"] == "error" for r in rs), "errors_by_kind": _count_errors(rs),
+            "errors": sum(r["outcome"] == "error" for r in rs),
+            "errors_by_kind": _count_errors(rs),
             "violations_by_kind": by_kind,
-            "planning_time_s": {"median": float(np.median(times)) if times else None,
-                                "p95": float(np.percentile(times, 95)) if times else None,
-                                "max": float(np.max(times)) if times else None},
+            "planning_time_s": {
+                "median": float(np.median(times)) if times else None,
+                "p95": float(np.percentile(times, 95)) if times else None,
+                "max": float(np.max(times)) if times else None,
+            },
             "max_slip_m": max((r["max_slip_m"] for r in rs if r["max_slip_m"] is not None), default=0.0),
         }
     return summary
@@ -665,8 +737,20 @@ def _num(x, fmt: str) -> str:
     return "" if x is None else format(x, fmt)
 
 
-CSV_FIELDS = ("world", "method", "outcome", "iterations", "braking_iterations", "violation_kinds", "max_slip_m",
-              "max_tilt_rad", "goal_distance_rad", "planning_median_s", "planning_max_s", "wall_time_s")
+CSV_FIELDS = (
+    "world",
+    "method",
+    "outcome",
+    "iterations",
+    "braking_iterations",
+    "violation_kinds",
+    "max_slip_m",
+    "max_tilt_rad",
+    "goal_distance_rad",
+    "planning_median_s",
+    "planning_max_s",
+    "wall_time_s",
+)
 
 
 def write_outputs(out: Path, results: list[dict], summary: dict):
@@ -677,10 +761,22 @@ def write_outputs(out: Path, results: list[dict], summary: dict):
         w.writerow(CSV_FIELDS)
         for r in sorted(results, key=lambda r: (r["world"], r["method"])):
             pt = r["planning_time_s"]
-            w.writerow([r["world"], r["method"], r["outcome"], r["iterations"], r["braking_iterations"],
-                        ";".join(sorted({v["kind"] for v in r["violations"]})), _num(r["max_slip_m"], ".6g"),
-                        _num(r["max_tilt_rad"], ".6g"), _num(r["goal_distance_rad"], ".4g"), pt["median"], pt["max"],
-                        _num(r["wall_time_s"], ".2f")])
+            w.writerow(
+                [
+                    r["world"],
+                    r["method"],
+                    r["outcome"],
+                    r["iterations"],
+                    r["braking_iterations"],
+                    ";".join(sorted({v["kind"] for v in r["violations"]})),
+                    _num(r["max_slip_m"], ".6g"),
+                    _num(r["max_tilt_rad"], ".6g"),
+                    _num(r["goal_distance_rad"], ".4g"),
+                    pt["median"],
+                    pt["max"],
+                    _num(r["wall_time_s"], ".2f"),
+                ]
+            )
     _plots(out, results, summary)
 
 
@@ -708,16 +804,20 @@ def _plots(out: Path, results, summary):
     n_worlds = len({r["world"] for r in results})
     fig, ax = plt.subplots(figsize=(6, 3.5))
     x = np.arange(len(names))
-    bars = (("goals", "tab:green"), ("safe_stops", "tab:blue"), ("iteration_limits", "tab:cyan"),
-            ("violations", "tab:red"), ("errors", "tab:gray"))
+    bars = (
+        ("goals", "tab:green"),
+        ("safe_stops", "tab:blue"),
+        ("iteration_limits", "tab:cyan"),
+        ("violations", "tab:red"),
+        ("errors", "tab:gray"),
+    )
     for i, (key, color) in enumerate(bars):
         ax.bar(x + (i - 2) * 0.17, [summary[n].get(key, 0) for n in names], 0.17, label=key, color=color)
     ax.set_xticks(x, names)
     ax.set_ylabel("trials")
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
-    ax.set_title(f"Outcomes per method, {n_worlds} worlds (the table counts iteration_limits as safe stops)",
-                 fontsize=9)
+    ax.set_title(f"Outcomes per method, {n_worlds} worlds (the table counts iteration_limits as safe stops)", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "outcomes.png", dpi=120)
     plt.close(fig)
@@ -726,8 +826,7 @@ def _plots(out: Path, results, summary):
     times = {n: [1e3 * v for r in results if r["method"] == n for v in r.get("planning_times_s", [])] for n in names}
     every = np.array([v for t in times.values() for v in t if v > 0])
     logx = every.size > 1 and every.max() > 20 * every.min()
-    bins = (np.geomspace(every.min(), every.max(), 31) if logx else np.histogram_bin_edges(every, 30)) \
-        if every.size else 30
+    bins = (np.geomspace(every.min(), every.max(), 31) if logx else np.histogram_bin_edges(every, 30)) if every.size else 30
     for n, t in times.items():  # the same bins for every method
         if t:
             ax.hist(t, bins=bins, alpha=0.5, label=f"{n} ({len(t)} iterations)")
@@ -751,8 +850,13 @@ def _plots(out: Path, results, summary):
         xs = [worlds.index(r["world"]) + (i - (len(names) - 1) / 2) * width for r in rs]
         ax.plot(xs, [1e3 * r["max_slip_m"] for r in rs], "o", ls="none", label=n)
     ax.axhline(1e3 * SLIP_THRESHOLD, color="red", lw=1, ls="--", label="slip threshold")
-    ax.set_xticks(np.arange(len(worlds)), worlds, rotation=45 if len(worlds) > 4 else 0, ha="right" if len(worlds) > 4 else "center",
-                  fontsize=7 if len(worlds) > 20 else 9)
+    ax.set_xticks(
+        np.arange(len(worlds)),
+        worlds,
+        rotation=45 if len(worlds) > 4 else 0,
+        ha="right" if len(worlds) > 4 else "center",
+        fontsize=7 if len(worlds) > 20 else 9,
+    )
     ax.set_xlim(-0.6, len(worlds) - 0.4)
     ax.set_xlabel("world")
     ax.set_ylabel("max slip [mm]")
@@ -784,8 +888,8 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
     Worlds of one batch must share the robot, tray and object (true parameters and obstacles may
     differ); trials that finish hold their last pose with gravity torques until the batch ends.
     """
-    from waitr_warp.trials.run import TrialConfig, trial_process
     from waitr_warp.sim.batch import gravity_torque, make_batch
+    from waitr_warp.trials.run import TrialConfig, trial_process
 
     todo = [s for s in specs if not Path(s["out"]).exists()]
     done = len(specs) - len(todo)
@@ -804,8 +908,15 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
         arm = worlds[0].arm
         gens = [trial_process(w, TrialConfig(**s["cfg"])) for w, s in zip(worlds, group)]
         params = [next(g)[1] for g in gens]
-        sim = make_batch(arm, [w.obstacles for w in worlds], [w.q_start for w in worlds],
-                         timestep=group[0]["cfg"]["timestep"], params=params, device=device, backend=backend)
+        sim = make_batch(
+            arm,
+            [w.obstacles for w in worlds],
+            [w.q_start for w in worlds],
+            timestep=group[0]["cfg"]["timestep"],
+            params=params,
+            device=device,
+            backend=backend,
+        )
         reps = sim.reports()
         us = [g.send(r) for g, r in zip(gens, reps)]
         live = [True] * len(gens)

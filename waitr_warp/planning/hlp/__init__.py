@@ -49,9 +49,24 @@ from waitr_warp.planning.hlp.graph import GraphHLP
 from waitr_warp.planning.hlp.roadmap import DEFAULT_MAX_TILT, Roadmap, adjacency, build_roadmap, dijkstra, level_batch
 from waitr_warp.planning.hlp.straight_line import DEFAULT_K_RANGE, HighLevelPlanner, StraightLineHLP, default_step
 
-__all__ = ["DEFAULT_K_RANGE", "DEFAULT_MAX_TILT", "GRAPH_RECEDING", "GraphHLP", "HighLevelPlanner", "Roadmap",
-           "StraightLineHLP", "adjacency", "build_roadmap", "config_distance", "continuous_mask", "default_step",
-           "dijkstra", "level_batch", "make_hlp", "wrap_diff"]
+__all__ = [
+    "DEFAULT_K_RANGE",
+    "DEFAULT_MAX_TILT",
+    "GRAPH_RECEDING",
+    "GraphHLP",
+    "HighLevelPlanner",
+    "Roadmap",
+    "StraightLineHLP",
+    "adjacency",
+    "build_roadmap",
+    "config_distance",
+    "continuous_mask",
+    "default_step",
+    "dijkstra",
+    "level_batch",
+    "make_hlp",
+    "wrap_diff",
+]
 
 GRAPH_RECEDING = {"margins": (0.07, 0.05, 0.035, 0.02), "stall_patience": 10}
 """GraphHLP options of the receding-horizon trials (WAITR, ARMOUR): a clearance schedule the

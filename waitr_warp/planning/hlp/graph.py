@@ -10,8 +10,7 @@ import time
 import numpy as np
 
 from waitr_warp.model.joint_space import config_distance, continuous_mask, wrap_diff
-from waitr_warp.planning.hlp.roadmap import (DEFAULT_MAX_TILT, adjacency, build_roadmap, dijkstra, edge_samples,
-                                             segment_counts)
+from waitr_warp.planning.hlp.roadmap import DEFAULT_MAX_TILT, adjacency, build_roadmap, dijkstra, edge_samples, segment_counts
 from waitr_warp.planning.hlp.straight_line import HighLevelPlanner, default_step, straight_waypoint
 from waitr_warp.scenes.geometry import arm_obstacle_distances
 from waitr_warp.scenes.geometry_batch import batch_bodies, batch_tilt, bodies_clear, min_clearance, static_ok
@@ -72,11 +71,26 @@ class GraphHLP(HighLevelPlanner):
 
     TERMINAL_TILT_SLACK = math.radians(0.5)
 
-    def __init__(self, world, n_nodes: int = 1000, seed: int = 0, max_tilt: float = DEFAULT_MAX_TILT,
-                 k_neighbors: int = 10, margin: float = 0.02, resolution: float = 0.05,
-                 lookahead: float | None = None, k_terminal: int = 20, floor_z: float | None = 0.0,
-                 lazy: bool = True, shortcut: bool = True, margins=None, stall_patience: int | None = None,
-                 progress_tol: float = 0.02, max_replans: int = 8, goal_shrink: float = 0.7):
+    def __init__(
+        self,
+        world,
+        n_nodes: int = 1000,
+        seed: int = 0,
+        max_tilt: float = DEFAULT_MAX_TILT,
+        k_neighbors: int = 10,
+        margin: float = 0.02,
+        resolution: float = 0.05,
+        lookahead: float | None = None,
+        k_terminal: int = 20,
+        floor_z: float | None = 0.0,
+        lazy: bool = True,
+        shortcut: bool = True,
+        margins=None,
+        stall_patience: int | None = None,
+        progress_tol: float = 0.02,
+        max_replans: int = 8,
+        goal_shrink: float = 0.7,
+    ):
         t0 = time.perf_counter()
         arm = world.arm
         self.arm = arm
@@ -102,8 +116,8 @@ class GraphHLP(HighLevelPlanner):
         ohi = np.array([o.hi for o in world.obstacles]).reshape(-1, 3)
         self._olo, self._ohi = olo, ohi
         self._n_checked = 0
-        self._status = {}                     # margin -> (node_ok (N,), edge status (E,)): 1 clear, 0 unknown, -1 not
-        self._n_flag = {}                     # margin -> edges whose swept box met an obstacle
+        self._status = {}  # margin -> (node_ok (N,), edge status (E,)): 1 clear, 0 unknown, -1 not
+        self._n_flag = {}  # margin -> edges whose swept box met an obstacle
         self._dead = np.zeros(len(rm.edges), bool)  # edges dropped by stall recovery
         self._index = rm.edge_index()
         self._adj = None
@@ -120,20 +134,33 @@ class GraphHLP(HighLevelPlanner):
         self.fallback = self.path is None
         st = self._status[found["margin"]]
         self.info = {
-            "kind": "graph", "fallback": self.fallback,
+            "kind": "graph",
+            "fallback": self.fallback,
             "fallback_reason": "start and goal not connected in the roadmap" if self.fallback else "",
-            "n_nodes": len(rm.nodes), "nodes_kept": int(st[0].sum()), "edges_roadmap": int(len(rm.edges)),
-            "edges_flagged": found["n_flag"], "edges_checked": self._n_checked,
-            "edges_removed": int((st[1] == -1).sum()), "searches": found["searches"],
-            "start_edges": found["n_term"][0], "goal_edges": found["n_term"][1], "direct_edge": found["direct"],
+            "n_nodes": len(rm.nodes),
+            "nodes_kept": int(st[0].sum()),
+            "edges_roadmap": int(len(rm.edges)),
+            "edges_flagged": found["n_flag"],
+            "edges_checked": self._n_checked,
+            "edges_removed": int((st[1] == -1).sum()),
+            "searches": found["searches"],
+            "start_edges": found["n_term"][0],
+            "goal_edges": found["n_term"][1],
+            "direct_edge": found["direct"],
             "route_nodes": 0 if self.route is None else len(self.route),
-            "path_vertices": 0 if self.path is None else len(self.path), "shortcuts": found["n_short"],
+            "path_vertices": 0 if self.path is None else len(self.path),
+            "shortcuts": found["n_short"],
             "path_length": float(self._cum[-1]) if self.path is not None else math.nan,
             "straight_length": float(config_distance(world.q_start, world.q_goal, self.cont)),
-            "margin": found["margin"], "margins": list(self.margins),
-            "roadmap_build_s": rm.build_time, "roadmap_cached": t1 - t0 < 0.5 * rm.build_time,
-            "search_s": t2 - t1 - found["shortcut_s"], "shortcut_s": found["shortcut_s"], "world_s": t3 - t1,
-            "total_s": time.perf_counter() - t0, "lookahead": self.lookahead,
+            "margin": found["margin"],
+            "margins": list(self.margins),
+            "roadmap_build_s": rm.build_time,
+            "roadmap_cached": t1 - t0 < 0.5 * rm.build_time,
+            "search_s": t2 - t1 - found["shortcut_s"],
+            "shortcut_s": found["shortcut_s"],
+            "world_s": t3 - t1,
+            "total_s": time.perf_counter() - t0,
+            "lookahead": self.lookahead,
         }
 
     # ----------------------------------------------------------------------------------------------
@@ -197,7 +224,7 @@ class GraphHLP(HighLevelPlanner):
             if not len(cand):
                 break
             d = config_distance(self._q(v), rm.nodes[cand], self.cont)
-            order = np.argsort(d, kind="stable")[:self.k_terminal]
+            order = np.argsort(d, kind="stable")[: self.k_terminal]
             nb = cand[order]
             ok = self._check_motions([v] * len(nb), nb.tolist())
             n_term[t] = int(ok.sum())
@@ -226,8 +253,7 @@ class GraphHLP(HighLevelPlanner):
             if not len(unknown):
                 break
             self._check_roadmap_edges(unknown, status, margin)
-        return {"route": route, "margin": margin, "n_flag": n_flag, "n_term": n_term, "direct": direct,
-                "searches": searches}
+        return {"route": route, "margin": margin, "n_flag": n_flag, "n_term": n_term, "direct": direct, "searches": searches}
 
     def _q(self, v):
         N = len(self.roadmap.nodes)
@@ -282,8 +308,7 @@ class GraphHLP(HighLevelPlanner):
             return out
         qa = np.array([self._q(v) for v in va])
         d = wrap_diff(np.array([self._q(v) for v in vb]) - qa, self.cont)
-        allow = [(self._allow.get(a, (self._m, 0.0)), self._allow.get(b, (self._m, 0.0)))
-                 for a, b in zip(va, vb)]
+        allow = [(self._allow.get(a, (self._m, 0.0)), self._allow.get(b, (self._m, 0.0))) for a, b in zip(va, vb)]
         m = np.array([min(x[0], y[0]) for x, y in allow])
         t_end = np.array([max(x[1], y[1]) for x, y in allow])
         good = m > 0
@@ -305,8 +330,11 @@ class GraphHLP(HighLevelPlanner):
             S, owner = edge_samples(qa[sel], d[sel], nseg[sel])
             b = batch_bodies(self.arm, S)
             tilt = np.arccos(np.clip(b.normal[:, 2], -1.0, 1.0))
-            ok = ((tilt <= lim[sel][owner]) & static_ok(self.arm, b, self.floor_z)
-                  & bodies_clear(b, self._olo, self._ohi, m[sel][owner]))
+            ok = (
+                (tilt <= lim[sel][owner])
+                & static_ok(self.arm, b, self.floor_z)
+                & bodies_clear(b, self._olo, self._ohi, m[sel][owner])
+            )
             out[sel] = np.bincount(owner, weights=~ok, minlength=len(sel)) == 0
             s0 = s1
         return out
@@ -331,7 +359,7 @@ class GraphHLP(HighLevelPlanner):
         q_now = np.asarray(q_now, float)
         P = self.path
         a, d = P[:-1], np.diff(P, axis=0)
-        x = a + wrap_diff(q_now - a, self.cont)                       # nearest copy of q_now per segment
+        x = a + wrap_diff(q_now - a, self.cont)  # nearest copy of q_now per segment
         L2 = np.einsum("ij,ij->i", d, d)
         t = np.clip(np.einsum("ij,ij->i", x - a, d) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
         dist = np.linalg.norm(x - a - t[:, None] * d, axis=1)
@@ -381,7 +409,7 @@ class GraphHLP(HighLevelPlanner):
         target = self.q_goal
         if self.path is not None and not near:
             nxt = self._next_route_node(q_now)
-            if nxt is None:                              # the arm is on the last leg: the goal is the problem
+            if nxt is None:  # the arm is on the last leg: the goal is the problem
                 kind = "goal_region"
             else:
                 rm = self.roadmap
@@ -389,13 +417,19 @@ class GraphHLP(HighLevelPlanner):
         if kind == "goal_region":
             target = self.goal_region_target(q_now, seed=len(self.replans))
         found = self._search(q_now, target)
-        rec = {"call": self._calls, "kind": kind, "q": q_now.tolist(), "target": target.tolist(),
-               "connected": found["route"] is not None, "margin": found["margin"]}
+        rec = {
+            "call": self._calls,
+            "kind": kind,
+            "q": q_now.tolist(),
+            "target": target.tolist(),
+            "connected": found["route"] is not None,
+            "margin": found["margin"],
+        }
         if found["route"] is not None:
             self._set_path(found)
             self.fallback = False
             rec["path_length"] = float(self._cum[-1])
-        else:                                            # keep the old path; try again after another stall
+        else:  # keep the old path; try again after another stall
             self._best, self._since = rem, 0
         self.replans.append(rec)
         self.info["replans"] = len(self.replans)

@@ -16,7 +16,7 @@ from waitr_warp.model.joint_space import config_distance, continuous_mask, wrap_
 from waitr_warp.model.robot import ExtendedArm
 from waitr_warp.scenes.geometry_batch import batch_bodies, batch_link_frames, reach_bounds, static_ok
 
-DEFAULT_MAX_TILT = math.radians(17.0)          # = worlds.DEFAULT_MAX_TILT (start/goal tilt bound)
+DEFAULT_MAX_TILT = math.radians(17.0)  # = worlds.DEFAULT_MAX_TILT (start/goal tilt bound)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -41,14 +41,13 @@ def level_batch(arm: ExtendedArm, Q, joints=(4, 5, 6), iters: int = 40, tol: flo
     r = nrm - ez
     for _ in range(iters):
         err = np.einsum("ni,ni->n", r, r)
-        act = err > tol ** 2
+        act = err > tol**2
         if not np.any(act):
             break
-        J = np.cross(z[:, idx], nrm[:, None, :]).transpose(0, 2, 1)           # (N, 3, m)
+        J = np.cross(z[:, idx], nrm[:, None, :]).transpose(0, 2, 1)  # (N, 3, m)
         H = J.transpose(0, 2, 1) @ J
         g = np.einsum("nim,ni->nm", J, r)
-        Hd = H + lam[:, None, None] * (np.eye(len(idx)) * np.diagonal(H, 0, 1, 2)[:, None, :]
-                                        + 1e-9 * np.eye(len(idx)))
+        Hd = H + lam[:, None, None] * (np.eye(len(idx)) * np.diagonal(H, 0, 1, 2)[:, None, :] + 1e-9 * np.eye(len(idx)))
         step = -np.linalg.solve(Hd, g[..., None])[..., 0]
         Qn = Q.copy()
         Qn[:, idx] += np.where(act[:, None], step, 0.0)
@@ -123,9 +122,18 @@ def _arm_key(arm: ExtendedArm) -> tuple:
     return (arm.robot.source, arm.tray, arm.obj, arm.joint_p.tobytes(), arm.joint_R.tobytes())
 
 
-def build_roadmap(arm: ExtendedArm, n_nodes: int = 1000, seed: int = 0, max_tilt: float = DEFAULT_MAX_TILT,
-                  k_neighbors: int = 10, margin: float = 0.02, resolution: float = 0.05,
-                  floor_z: float | None = 0.0, chunk: int = 20000, cache: bool = True) -> Roadmap:
+def build_roadmap(
+    arm: ExtendedArm,
+    n_nodes: int = 1000,
+    seed: int = 0,
+    max_tilt: float = DEFAULT_MAX_TILT,
+    k_neighbors: int = 10,
+    margin: float = 0.02,
+    resolution: float = 0.05,
+    floor_z: float | None = 0.0,
+    chunk: int = 20000,
+    cache: bool = True,
+) -> Roadmap:
     """The world-independent roadmap (cached in memory per arm and options).
 
     Nodes: joints uniform within the limits (continuous ones in [-pi, pi)), the wrist joints 5-7
@@ -136,8 +144,7 @@ def build_roadmap(arm: ExtendedArm, n_nodes: int = 1000, seed: int = 0, max_tilt
     when every sample passes the floor/base checks and has tilt <= max_tilt - (half the largest
     frame rotation between samples), so the tilt stays <= max_tilt along the whole edge.
     """
-    key = (_arm_key(arm), int(n_nodes), int(seed), float(max_tilt), int(k_neighbors), float(margin),
-           float(resolution), floor_z)
+    key = (_arm_key(arm), int(n_nodes), int(seed), float(max_tilt), int(k_neighbors), float(margin), float(resolution), floor_z)
     if cache and key in _ROADMAPS:
         return _ROADMAPS[key]
     t0 = time.perf_counter()
@@ -153,7 +160,7 @@ def build_roadmap(arm: ExtendedArm, n_nodes: int = 1000, seed: int = 0, max_tilt
         G = rng.uniform(lo, hi, (max(64, int(1.5 * n_nodes)), n))
         drawn += len(G)
         Q, tilt = level_batch(arm, G)
-        Q = wrap_diff(Q, cont) if cont.any() else Q                 # continuous joints to [-pi, pi)
+        Q = wrap_diff(Q, cont) if cont.any() else Q  # continuous joints to [-pi, pi)
         ok = (tilt < 1e-6) & np.all((Q >= lo - 1e-12) & (Q <= hi + 1e-12), axis=1)
         Q = Q[ok]
         Q = Q[static_ok(arm, batch_bodies(arm, Q), floor_z)]
@@ -172,7 +179,7 @@ def build_roadmap(arm: ExtendedArm, n_nodes: int = 1000, seed: int = 0, max_tilt
     delta = wrap_diff(nodes[edges[:, 1]] - nodes[edges[:, 0]], cont)
     rho = reach_bounds(arm)
     nseg = segment_counts(delta, rho, resolution, margin)
-    tilt_slack = 0.5 * np.abs(delta).sum(1) / nseg                  # frame rotation bound / 2
+    tilt_slack = 0.5 * np.abs(delta).sum(1) / nseg  # frame rotation bound / 2
 
     # all samples, in chunks of edges: tilt, floor/base, swept per-body boxes
     E = len(edges)
@@ -199,15 +206,30 @@ def build_roadmap(arm: ExtendedArm, n_nodes: int = 1000, seed: int = 0, max_tilt
         edge_hi[e0:e1] = np.maximum.reduceat(c + r[:, None], starts, axis=0)
         e0 = e1
     keep = edge_ok
-    rm = Roadmap(nodes=nodes, edges=edges[keep], delta=delta[keep], length=np.linalg.norm(delta[keep], axis=1),
-                 nseg=nseg[keep], node_lo=node_lo, node_hi=node_hi, edge_lo=edge_lo[keep],
-                 edge_hi=edge_hi[keep],
-                 options=dict(n_nodes=n_nodes, seed=seed, max_tilt=max_tilt, k_neighbors=k_neighbors,
-                              margin=margin, resolution=resolution, floor_z=floor_z),
-                 rho=rho, cont=cont)
+    rm = Roadmap(
+        nodes=nodes,
+        edges=edges[keep],
+        delta=delta[keep],
+        length=np.linalg.norm(delta[keep], axis=1),
+        nseg=nseg[keep],
+        node_lo=node_lo,
+        node_hi=node_hi,
+        edge_lo=edge_lo[keep],
+        edge_hi=edge_hi[keep],
+        options=dict(
+            n_nodes=n_nodes,
+            seed=seed,
+            max_tilt=max_tilt,
+            k_neighbors=k_neighbors,
+            margin=margin,
+            resolution=resolution,
+            floor_z=floor_z,
+        ),
+        rho=rho,
+        cont=cont,
+    )
     rm.build_time = time.perf_counter() - t0
-    rm.stats = {"draws": drawn, "edges_candidate": int(E), "edges_kept": int(keep.sum()),
-                "samples": int(n_samples)}
+    rm.stats = {"draws": drawn, "edges_candidate": int(E), "edges_kept": int(keep.sum()), "samples": int(n_samples)}
     if cache:
         _ROADMAPS[key] = rm
     return rm

@@ -13,7 +13,7 @@ import numpy as np
 from waitr_warp.model.joint_space import continuous_mask, wrap_diff
 from waitr_warp.model.robot import ExtendedArm
 
-DEFAULT_K_RANGE = (math.pi / 72,) * 7          # = scenario.PlannerSettings().k_range
+DEFAULT_K_RANGE = (math.pi / 72,) * 7  # = scenario.PlannerSettings().k_range
 
 
 def default_step(k_range=DEFAULT_K_RANGE, factor: float = 2.0) -> float:
