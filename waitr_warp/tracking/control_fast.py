@@ -28,8 +28,17 @@ import numpy as np
 import warp as wp
 
 from waitr_warp.kernels.robust import (
+    B_CHI,
+    B_CLO,
+    B_IHI,
+    B_ILO,
+    B_MHI,
+    B_MLO,
+    B_PHI,
+    B_PLO,
+    N_BOX,
     N_PRM,
-    N_SC,  # noqa: F401
+    N_SC,
     P_ALPHA,
     P_G,
     P_KR,
@@ -39,17 +48,44 @@ from waitr_warp.kernels.robust import (
     P_T,
     P_TF,
     P_VM,
+    S_E,
+    S_ED,
+    S_FINITE,
     S_H,
     S_LAM,
+    S_NR,
+    S_R,
     S_VNOM,
     S_VNORM,
     S_VSUP,
+    S_WN,
     StepData,
     robust_step_kernel,
 )
 from waitr_warp.launch import direct_launcher
 from waitr_warp.planning.plan import bernstein_coefficients
 from waitr_warp.tracking.control import BoxBound, theta_of
+
+# the controller's layout constants (kernels/robust.py) are re-exported here for the trial loop and tests
+__all__ = [
+    "FastRobustController",
+    "N_SC",
+    "N_BOX",
+    "B_CHI",
+    "B_CLO",
+    "B_IHI",
+    "B_ILO",
+    "B_MHI",
+    "B_MLO",
+    "B_PHI",
+    "B_PLO",
+    "S_E",
+    "S_ED",
+    "S_FINITE",
+    "S_NR",
+    "S_R",
+    "S_WN",
+]
 
 wp.config.quiet = True
 
