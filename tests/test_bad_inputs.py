@@ -359,7 +359,8 @@ ARGS = [
     ("bench-solver-procs-huge", ["bench", "--stages", "planning_batch", "--solver-procs", "100000"], "--solver-procs"),
     ("bench-stage-unknown", ["bench", "--stages", "warp_speed"], "--stages"),
     ("bench-nworld-0", ["bench", "--nworld", "0"], "--nworld"),
-    ("bench-error-layer", ["bench", "--error-layer", "keyed"], "--dense-err"),
+    ("bench-error-layer", ["bench", "--error-layer", "keyed"], "--error-layer"),
+    ("bench-dense-err-alias", ["bench", "--dense-err", "keyed"], "--error-layer"),
     # floors derived from the simulation step and float precision
     ("run-v-m-1e-300", ["run", "{toml}", "--v-m", "1e-300"], "--v-m"),
     ("study-v-m-1e-300", ["study", "--v-m", "1e-300"], "--v-m"),

@@ -43,6 +43,7 @@ LAYERS = (
             "waitr_warp",
             "waitr_warp.checks",
             "waitr_warp.api_checks",
+            "waitr_warp.options",
             "waitr_warp.model",
             "waitr_warp.scenes.geometry",
             "waitr_warp.scenes.scenario",

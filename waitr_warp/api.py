@@ -20,6 +20,7 @@ from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import vec9d
 from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.model.robot import InertialParams
+from waitr_warp.options import PLANNER
 from waitr_warp.planning.planner import BatchPlanner, PlanResult, WaitrPlanner
 from waitr_warp.reachability import reach as R
 from waitr_warp.scenes.scenario import World, load_scenario
@@ -64,12 +65,12 @@ class Engine:
         self,
         world: World,
         device: str = "cpu",
-        contact: bool = True,
-        nmono: int = 8,
-        V_M: float | None = None,
-        error_layer: str = "off",
-        hessian: str = "cost",
-        time_limit: float | None = None,
+        contact: bool = PLANNER.contact,
+        nmono: int = PLANNER.nmono,
+        V_M: float | None = PLANNER.V_M,
+        error_layer: str = PLANNER.error_layer,
+        hessian: str = PLANNER.hessian,
+        time_limit: float | None = PLANNER.time_limit,
     ):
         self.world = world
         self.error_layer = AC.planner_options(nmono, error_layer, V_M, time_limit, contact)
@@ -79,7 +80,7 @@ class Engine:
             contact=contact,
             nmono=nmono,
             V_M=V_M,
-            dense_err=self.error_layer,
+            error_layer=self.error_layer,
             hessian=hessian,
             time_limit=time_limit,
         )
@@ -180,14 +181,14 @@ class EngineBatch:
         self,
         worlds,
         device: str = "cpu",
-        contact: bool = True,
-        nmono: int = 8,
-        V_M: float | None = None,
-        time_limit: float | None = None,
+        contact: bool = PLANNER.contact,
+        nmono: int = PLANNER.nmono,
+        V_M: float | None = PLANNER.V_M,
+        time_limit: float | None = PLANNER.time_limit,
         max_obstacles: int | None = None,
         solver_procs: int = 0,
-        error_layer: str = "off",
-        hessian: str = "cost",
+        error_layer: str = PLANNER.error_layer,
+        hessian: str = PLANNER.hessian,
     ):
         self.pool = None
         self.error_layer = AC.planner_options(nmono, error_layer, V_M, time_limit, contact)
@@ -209,7 +210,7 @@ class EngineBatch:
                 time_limit=time_limit,
                 max_obstacles=max_obstacles,
                 pool=self.pool,
-                dense_err=self.error_layer,
+                error_layer=self.error_layer,
                 hessian=hessian,
             )
         except BaseException:

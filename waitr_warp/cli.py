@@ -16,6 +16,7 @@ from typer.core import TyperGroup
 
 from waitr_warp import checks as C
 from waitr_warp.errors import REMOVED_OPTIONS, InputError, WaitrError
+from waitr_warp.options import MAX_TILT_DEG, PLANNER
 
 # typer may carry its own copy of click: take its exception classes from the one it exports
 _CLICK_ERRORS = {c.__name__: c for c in typer.BadParameter.__mro__}
@@ -182,7 +183,7 @@ def worlds_generate(
         ),
     ),
     max_tilt: float = typer.Option(
-        17.0, help=H("Largest tilt of the tray's contact normal from vertical at start and goal [deg], in (0, 90].")
+        MAX_TILT_DEG, help=H("Largest tilt of the tray's contact normal from vertical at start and goal [deg], in (0, 90].")
     ),
     min_separation: float = typer.Option(0.5, help=H("Smallest ||q_goal - q_start|| [rad].")),
     between: float = typer.Option(
@@ -278,7 +279,8 @@ def bench(
     repeats: int = typer.Option(20, help=H("Timed calls per stage (after the warm-up), >= 1.")),
     stages: Optional[str] = typer.Option(None, help="(the stage registry's names, filled in when shown)"),
     nmono: str = typer.Option(
-        "8", help=H("PZ term budget(s) timed by every stage, each 4 to 64, e.g. 8 or 8,16 (8: the planner's default).")
+        str(PLANNER.nmono),
+        help=H("PZ term budget(s) timed by every stage, each 4 to 64, e.g. 8 or 8,16 (8: the planner's default)."),
     ),
     intervals: str = typer.Option("40,128", help=H("Numbers of time intervals, each 1 to 1000, e.g. 40,128.")),
     ref_repeats: int = typer.Option(3, help=H("Timed runs of the numpy PZ reference of the trajectory and fk stages, >= 1.")),
@@ -305,10 +307,10 @@ def bench(
             "Batch size(s) of the batch and planning_batch stages (worlds planned at once; batch: N worlds x 10 obstacles), e.g. 1,16."
         ),
     ),
-    dense_err: str = typer.Option(
-        "off",
-        "--dense-err",
+    error_layer: str = typer.Option(
+        PLANNER.error_layer,
         "--error-layer",
+        "--dense-err",
         help=H("Tracking errors in the dense affine error layer: off, er ((e, r) factors) or box ((e, e_dot))."),
     ),
     kernel_times: bool = typer.Option(
@@ -344,8 +346,8 @@ def bench(
         C.out_file("--tightness-json", tightness_json)
         if nmono_e is not None:
             raise InputError("<command line>", "--nmono-e", nmono_e, REMOVED_OPTIONS["nmono_e"])
-        if dense_err not in ("off", "er", "box"):
-            raise InputError("<command line>", "--dense-err", dense_err, "expected off, er or box")
+        if error_layer not in ("off", "er", "box"):
+            raise InputError("<command line>", "--error-layer", error_layer, "expected off, er or box")
         from waitr_warp.bench import run_cli
 
         run_cli(
@@ -362,7 +364,7 @@ def bench(
             tightness_json=tightness_json,
             cold=cold,
             nworld=nworld,
-            dense_err=dense_err,
+            error_layer=error_layer,
             kernel_times=kernel_times,
             solver_procs=solver_procs,
             arena_layout=arena_layout,
@@ -441,8 +443,8 @@ def run(
     max_failures: Optional[int] = typer.Option(None, help=MAX_FAIL_HELP, show_default=False),
     goal_tolerance: Optional[float] = typer.Option(None, help=GOAL_TOL_HELP, show_default=False),
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
-    nmono: int = typer.Option(8, help=NMONO_HELP),
-    error_layer: str = typer.Option("off", help=ERR_HELP),
+    nmono: int = typer.Option(PLANNER.nmono, help=NMONO_HELP),
+    error_layer: str = typer.Option(PLANNER.error_layer, help=ERR_HELP),
     quiet: bool = typer.Option(False, help=H("No per-iteration lines.")),
     hlp_options: Optional[str] = typer.Option(
         None,
@@ -578,8 +580,8 @@ def study(
     max_failures: Optional[int] = typer.Option(None, help=MAX_FAIL_HELP, show_default=False),
     goal_tolerance: Optional[float] = typer.Option(None, help=GOAL_TOL_HELP, show_default=False),
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
-    nmono: int = typer.Option(8, help=NMONO_HELP),
-    error_layer: str = typer.Option("off", help=ERR_HELP),
+    nmono: int = typer.Option(PLANNER.nmono, help=NMONO_HELP),
+    error_layer: str = typer.Option(PLANNER.error_layer, help=ERR_HELP),
     sim: str = typer.Option(
         "auto",
         help=H(

@@ -14,6 +14,7 @@ from waitr_warp.bench.registry import STAGES, BenchConfig, load_stage_modules, r
 from waitr_warp.bench.report import print_records, print_tightness, write_json
 from waitr_warp.bench.tightness import tightness
 from waitr_warp.bench.timing import KERNEL_TIMES, use_fresh_kernel_cache
+from waitr_warp.options import PLANNER, error_layer_alias
 
 #: documented ranges of bench's lists and counts (README "Command line"): the planner's term budget (as
 #: ``waitr run --nmono``), the scenarios' planner.n_intervals cap (the arena grows linearly in it: 2,000,000
@@ -79,10 +80,11 @@ def _layouts(s: str, device=None) -> tuple:
     return tuple(dict.fromkeys(resolve_layout(x, device) for x in out))
 
 
-def _dense_mode(dense_err) -> str:
+def _error_layer(error_layer) -> str:
+    """``error_layer`` normalised: "off", "er" or "box" (ValueError otherwise)."""
     from waitr_warp.reachability.reach import dense_mode
 
-    return dense_mode(dense_err)
+    return dense_mode(error_layer) or "off"
 
 
 def run_cli(
@@ -90,7 +92,7 @@ def run_cli(
     json_out=None,
     repeats: int = 20,
     stages: Optional[str] = None,
-    nmono: str = "8",
+    nmono: str = str(PLANNER.nmono),
     intervals: str = "40,128",
     ref_repeats: int = 3,
     ref_intervals: int = 10,
@@ -101,13 +103,15 @@ def run_cli(
     console=None,
     opt_level: Optional[int] = None,
     nworld: str = "1,16",
-    dense_err: str = "",
+    error_layer: str = PLANNER.error_layer,
     kernel_times: bool = False,
     solver_procs: int = 0,
     arena_layout: str = "auto",
     block_dim: str = "0",
+    dense_err: str | None = None,
 ) -> list:
-    """Run the benchmark, print the tables, write JSON; returns the records."""
+    """Run the benchmark, print the tables, write JSON; returns the records (``dense_err``: the deprecated
+    alias of ``error_layer``)."""
     import sys
 
     from rich.console import Console
@@ -145,7 +149,7 @@ def run_cli(
         ref_intervals=ref_intervals,
         reference=reference,
         nworld=nworlds,
-        dense_err=_dense_mode(dense_err),
+        error_layer=_error_layer(error_layer_alias(error_layer, dense_err, "run_cli")),
         solver_procs=int(solver_procs),
         layouts=_layouts(arena_layout, device),
         blocks=_blocks(block_dim),
@@ -181,7 +185,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", dest="json_out", default=None, help="write the records to this JSON file")
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--stages", default=None, help=f"comma-separated subset of: {', '.join(STAGES)}")
-    p.add_argument("--nmono", default="8", help="PZ term budget(s) timed by every stage, e.g. 8 or 8,16")
+    p.add_argument("--nmono", default=str(PLANNER.nmono), help="PZ term budget(s) timed by every stage, e.g. 8 or 8,16")
     p.add_argument("--intervals", default="40,128", help="numbers of time intervals, e.g. 40,128")
     p.add_argument("--ref-repeats", type=int, default=3)
     p.add_argument("--ref-intervals", type=int, default=10, help="FK reference on this many intervals (0: all)")

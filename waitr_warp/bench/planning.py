@@ -146,7 +146,7 @@ def stage_iteration(ctx: BenchContext) -> list:
 
         w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, n_intervals=n_t))
         for contact in (True, False):
-            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm, dense_err=ctx.cfg.dense_err)
+            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm, error_layer=ctx.cfg.error_layer)
             compile_s, compiled = load_modules((krnea, kcon, kcol), ctx.device)
             q0 = w.q_start
             wpnt = q0 + 0.2 * (w.q_goal - q0) / np.linalg.norm(w.q_goal - q0)
@@ -285,8 +285,8 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         procs = ctx.cfg.solver_procs or max(1, min(nworld, (os.cpu_count() or 2) - 1))
         pool = SolvePool(procs)
         try:
-            bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err)
-            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, dense_err=ctx.cfg.dense_err, pool=pool)
+            bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer)
+            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer, pool=pool)
             bt.warmup()
             bp.warmup()
             got = {}

@@ -12,6 +12,7 @@ from importlib import import_module
 from typing import Callable, Optional, Sequence
 
 from waitr_warp.bench.timing import Timing, device_name, resolve_device
+from waitr_warp.options import PLANNER, REACH_NMONO
 
 # modules that register stages at import (besides waitr_warp.bench.reach, which the package imports); later
 # issues append theirs
@@ -70,7 +71,7 @@ class BenchConfig:
 
     device: str = "cpu"
     n_intervals: tuple = (40, 128)
-    nmono: tuple = (16,)
+    nmono: tuple = (REACH_NMONO,)  # make_data's own default: the stages time the reach layer
     repeats: int = 20
     warmup: int = 2
     ref_repeats: int = 3
@@ -80,7 +81,7 @@ class BenchConfig:
     q0: tuple = LEVEL_TRAY_Q0
     qd0: tuple = (0.1,) * 7
     qdd0: tuple = (0.05,) * 7
-    dense_err: str = ""
+    error_layer: str = PLANNER.error_layer
     solver_procs: int = 0
     layouts: tuple = ("thread",)
     blocks: tuple = (0,)
@@ -120,7 +121,7 @@ class BenchContext:
         if key not in self._data:
             from waitr_warp.reachability.reach import make_data, set_initial_state
 
-            d = make_data(self.model, n_t, nmono, dense_err=self.cfg.dense_err, layout=layout, block=block)
+            d = make_data(self.model, n_t, nmono, error_layer=self.cfg.error_layer, layout=layout, block=block)
             set_initial_state(self.model, d, self.cfg.q0, self.cfg.qd0, self.cfg.qdd0)
             self._data[key] = d
         return self._data[key]

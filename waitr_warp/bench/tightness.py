@@ -16,6 +16,7 @@ import warp as wp
 
 from waitr_warp.bench.registry import LEVEL_TRAY_Q0, BenchConfig, BenchContext
 from waitr_warp.bench.timing import resolve_device
+from waitr_warp.options import K_RANGE, PLANNER, REACH_NMONO, error_layer_alias
 
 
 def _bern_basis(s: np.ndarray, deg: int) -> np.ndarray:
@@ -123,7 +124,7 @@ def _ratio_stats(pz_w: np.ndarray, samp_w: np.ndarray, floor: float):
 def tightness(
     device: str = "cpu",
     n_t: int = 40,
-    nmono: int = 16,
+    nmono: int = REACH_NMONO,
     n_box: int = 1024,
     n_k: int = 8,
     n_slice: int = 64,
@@ -254,9 +255,9 @@ WRENCH_NAMES = ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")
 
 def wrench_tightness(
     V_M: float = 0.001,
-    k_range=math.pi / 72,
+    k_range=K_RANGE,
     n_t: int = 40,
-    nmono: int = 8,
+    nmono: int = PLANNER.nmono,
     n_k: int = 8,
     n_slice: int = 64,
     seed: int = 0,
@@ -265,8 +266,9 @@ def wrench_tightness(
     qdd0=(0.05,) * 7,
     device: str = "cpu",
     arm=None,
-    dense_err: bool | str = False,
+    error_layer: bool | str = PLANNER.error_layer,
     sample: str | None = None,
+    dense_err: bool | str | None = None,
 ) -> dict:
     """Contact-wrench PZ slices against the point passivity RNEA, per component.
 
@@ -274,8 +276,8 @@ def wrench_tightness(
     tracking errors e, e_dot within eps_p / eps_v, half of them at corners, true parameters inside
     [Delta]): ratio = (slice width 2 r at (interval, k)) / (sampled spread there), mean over
     (interval, k). ``sample`` "box": e, e_dot in their box; "er": e and r = e_dot + K_r e in theirs
-    (the controller's guarantee, a subset); default "er" with dense_err "er", else "box". Returns {"ratio": {name:
-    mean}, "ratio_min": {...}, "outside": samples outside}.
+    (the controller's guarantee, a subset); default "er" with error_layer "er" (``dense_err``: its deprecated
+    alias), else "box". Returns {"ratio": {name: mean}, "ratio_min": {...}, "outside": samples outside}.
     """
     from waitr_warp.model.dynamics import passivity_rnea_batch
     from waitr_warp.model.robot import ExtendedArm, load_robot
@@ -283,9 +285,10 @@ def wrench_tightness(
     from waitr_warp.reachability import reach
     from waitr_warp.reachability.arena import eval_batch, read_arena
 
+    error_layer = error_layer_alias(error_layer, dense_err, "wrench_tightness")
     arm = arm or ExtendedArm(load_robot())
     m = reach.model_with(arm, k_range=k_range, V_M=V_M, device=resolve_device(device))
-    d = reach.make_data(m, n_t, nmono, dense_err=dense_err)
+    d = reach.make_data(m, n_t, nmono, error_layer=error_layer)
     reach.reach_all(m, d, q0, qd0, qdd0)
     H = read_arena(d.arena)
     rng = np.random.default_rng(seed)
@@ -299,7 +302,7 @@ def wrench_tightness(
     u = np.clip(rng.uniform(-0.1, 1.1, len(ti)), 0.0, 1.0)
     t = edges[ti, 0] + u * (edges[ti, 1] - edges[ti, 0])
     q_d, qd_d, qdd_d = desired_q_qd_qdd(q0, qd0, qdd0, m.kr_np, k, t, m.t_f)
-    sample = sample or ("er" if reach.dense_mode(dense_err) == "er" else "box")
+    sample = sample or ("er" if reach.dense_mode(error_layer) == "er" else "box")
     e = m.eps_p * _extreme_uniform(rng, q_d.shape)
     if sample == "er":
         ed = m.k_r * m.eps_p * _extreme_uniform(rng, q_d.shape) - m.k_r * e  # r - K_r e, |r| <= K_r eps_p

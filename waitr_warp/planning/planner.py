@@ -12,7 +12,6 @@ tip constraints.
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 
@@ -22,6 +21,7 @@ from waitr_warp import api_checks as AC
 from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
+from waitr_warp.options import PLANNER, error_layer_alias
 from waitr_warp.planning.nlp import NLP, PlanResult, check_hessian, solve_nlp
 from waitr_warp.planning.plan import desired_state
 from waitr_warp.reachability import collision as col
@@ -36,8 +36,9 @@ class WaitrPlanner:
     Args:
         world: a :class:`waitr_warp.scenes.scenario.World` (robot, object, [Delta], obstacles, settings).
         device: Warp device for the reachable sets. nmono: PZ term budget.
-        dense_err: the tracking errors in the dense affine error layer: "er" (or True), "box", off by
-            default (the errors are radii; see ``reach.make_data``).
+        error_layer: the tracking errors in the dense affine error layer: "er" (or True), "box", off by
+            default (the errors are radii; see ``reach.make_data``). dense_err: its deprecated alias.
+        Defaults: :data:`waitr_warp.options.PLANNER`.
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
         hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`~waitr_warp.planning.nlp.HESSIANS`).
@@ -47,27 +48,29 @@ class WaitrPlanner:
         self,
         world,
         device: str = "cpu",
-        contact: bool = True,
-        nmono: int = 8,
-        time_limit: float | None = None,
-        margin: float = 1e-6,
-        V_M: float | None = None,
-        end_weight: float = 1.0,
-        dense_err: bool | str = False,
-        hessian: str = "cost",
+        contact: bool = PLANNER.contact,
+        nmono: int = PLANNER.nmono,
+        time_limit: float | None = PLANNER.time_limit,
+        margin: float = PLANNER.margin,
+        V_M: float | None = PLANNER.V_M,
+        end_weight: float = PLANNER.end_weight,
+        error_layer: bool | str = PLANNER.error_layer,
+        hessian: str = PLANNER.hessian,
+        dense_err: bool | str | None = None,
         **removed,
     ):
         reject_removed("WaitrPlanner", removed)
-        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact, AC.ARENA_NMONO_RANGE)
+        error_layer = AC.planner_options(
+            nmono, error_layer_alias(error_layer, dense_err, "WaitrPlanner"), V_M, time_limit, contact, AC.ARENA_NMONO_RANGE
+        )
         self.end_weight = end_weight
         self.hessian = check_hessian(hessian)
         self.world = world
         ps, cs = world.planner, world.controller
         self.contact = contact
-        if V_M is not None:
-            cs = dataclasses.replace(cs, V_M=float(V_M))
+        cs = cs.with_V_M(V_M)
         self.m = R.make_model(world.arm, ps, cs, intervals=world.intervals, device=device)
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, dense_err=dense_err)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, error_layer=error_layer)
         self.cd = col.make_collision_data(self.m, self.d, world.obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final
         self.time_limit = ps.t_plan if time_limit is None else time_limit
@@ -340,20 +343,23 @@ class BatchPlanner:
         self,
         worlds,
         device: str = "cpu",
-        contact: bool = True,
-        nmono: int = 8,
-        time_limit: float | None = None,
-        margin: float = 1e-6,
-        V_M: float | None = None,
-        end_weight: float = 1.0,
+        contact: bool = PLANNER.contact,
+        nmono: int = PLANNER.nmono,
+        time_limit: float | None = PLANNER.time_limit,
+        margin: float = PLANNER.margin,
+        V_M: float | None = PLANNER.V_M,
+        end_weight: float = PLANNER.end_weight,
         max_obstacles: int | None = None,
-        dense_err: bool | str = False,
-        hessian: str = "cost",
+        error_layer: bool | str = PLANNER.error_layer,
+        hessian: str = PLANNER.hessian,
         pool=None,
+        dense_err: bool | str | None = None,
         **removed,
     ):
         reject_removed("BatchPlanner", removed)
-        dense_err = AC.planner_options(nmono, dense_err, V_M, time_limit, contact, AC.ARENA_NMONO_RANGE)
+        error_layer = AC.planner_options(
+            nmono, error_layer_alias(error_layer, dense_err, "BatchPlanner"), V_M, time_limit, contact, AC.ARENA_NMONO_RANGE
+        )
         self.hessian = check_hessian(hessian)
         self.pool = pool
         worlds = list(worlds)
@@ -369,8 +375,7 @@ class BatchPlanner:
                 raise ValueError(f"world {i}: t_plan / t_final / n_intervals differ from world 0's")
             if w.arm is not w0.arm and arm_signature(w.arm) != sig:
                 raise ValueError(f"world {i}: the arm, tray or object differs from world 0's")
-        if V_M is not None:
-            cs = dataclasses.replace(cs, V_M=float(V_M))
+        cs = cs.with_V_M(V_M)
         self.worlds, self.contact, self.margin, self.end_weight = worlds, contact, margin, end_weight
         self.nworld = len(worlds)
         self.m = R.make_model(
@@ -381,7 +386,7 @@ class BatchPlanner:
             k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,)) for w in worlds]),
             device=device,
         )
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, dense_err=dense_err)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, error_layer=error_layer)
         obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
         self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final

@@ -16,6 +16,7 @@ from waitr_warp.errors import reject_removed
 from waitr_warp.kernels import pz as kpz
 from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import Arena, vec9d
+from waitr_warp.options import ARENA_NMONO
 
 FLAG_NAMES = ("exponent_overflow", "scratch_overflow", "truncations", "max_terms")
 OPS = {
@@ -65,7 +66,7 @@ def _alloc(shape: tuple, dtype, device, interleaved: bool, ones: bool = False):
 def make_arena(
     n_t: int,
     n_slots: int,
-    nmono: int = 32,
+    nmono: int = ARENA_NMONO,
     tol: float = 0.0,
     device=None,
     dense_err: bool = False,

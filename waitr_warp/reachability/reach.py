@@ -28,6 +28,7 @@ from waitr_warp.kernels import trajectory as ktraj
 from waitr_warp.kernels.pz import Arena
 from waitr_warp.model.robot import ExtendedArm
 from waitr_warp.model.uncertainty import InertialIntervals
+from waitr_warp.options import PLANNER, REACH_NMONO, error_layer_alias
 from waitr_warp.reachability.arena import make_arena, read_arena
 from waitr_warp.scenes.scenario import ControllerSettings, PlannerSettings
 
@@ -349,29 +350,30 @@ class ReachData:
 def make_data(
     m: ReachModel,
     n_t: int | None = None,
-    nmono: int = 16,
+    nmono: int = REACH_NMONO,
     tol: float = 0.0,
     n_slots: int = L.N_SLOTS,
     nworld: int = 1,
-    dense_err: bool | str = False,
+    error_layer: bool | str = PLANNER.error_layer,
     layout: str = "auto",
     block: int = 0,
+    dense_err: bool | str | None = None,
     **removed,
 ) -> ReachData:
     """Allocate the arena for ``nworld`` worlds x ``n_t`` intervals (default the planner settings'
     n_intervals) with ``nmono`` terms per PZ (fixed capacities). The tracking errors are radii by
-    default; ``dense_err`` keeps them in the dense affine error layer (per PZ 14 generators affine in
-    k, kernels/pz.py NE): "er" (or True) with the factors (e, r), r = e_dot + K_r e the controller's
-    composite error (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR eq. 10), "box" with (e, e_dot)
-    in their box (|e_dot_j| <= eps_v), False / "" off. ``layout``: the arena's memory order
-    ("auto": interleaved on CUDA, thread on the CPU; or one of ``arena.LAYOUTS``; "interleaved"
-    coalesces a GPU warp's accesses; results are bitwise the same).
+    default; ``error_layer`` (``dense_err``: its deprecated alias) keeps them in the dense affine error
+    layer (per PZ 14 generators affine in k, kernels/pz.py NE): "er" (or True) with the factors (e, r),
+    r = e_dot + K_r e the controller's composite error (|e_j| <= eps_p, |r_j| <= eps = K_r eps_p, ARMOUR
+    eq. 10), "box" with (e, e_dot) in their box (|e_dot_j| <= eps_v), "off" (or False / "") off.
+    ``layout``: the arena's memory order ("auto": interleaved on CUDA, thread on the CPU; or one of
+    ``arena.LAYOUTS``; "interleaved" coalesces a GPU warp's accesses; results are bitwise the same).
     ``block``: CUDA threads per block of the per-interval kernels (0: spread over the SMs; see
     :class:`ReachData`)."""
     reject_removed("make_data", removed)
     if block < 0 or block > 1024 or block % 32:
         raise ValueError(f"block must be 0 (spread over the SMs) or a multiple of 32 up to 1024, got {block}")
-    dense_err = dense_mode(dense_err)
+    dense_err = dense_mode(error_layer_alias(error_layer, dense_err, "make_data"))
     n_t = m.planner.n_intervals if n_t is None else n_t
     if n_t < 1:
         raise ValueError(f"n_t must be >= 1, got {n_t}")

@@ -24,6 +24,7 @@ from waitr_warp.model.objects import ObjectSpec, TraySpec
 from waitr_warp.model.robot import DEFAULT_ROBOT, ExtendedArm, load_robot
 from waitr_warp.model.spatial import inertia_matrix, is_physical_inertia
 from waitr_warp.model.uncertainty import InertialIntervals, intervals_from_percent
+from waitr_warp.options import K_RANGE
 from waitr_warp.scenes import geometry
 
 # --------------------------------------------------------------------------------------------------
@@ -113,7 +114,7 @@ class Obstacle:
 
 
 def _default_k_range():
-    return tuple([math.pi / 72] * 7)
+    return tuple([K_RANGE] * 7)
 
 
 @dataclass(frozen=True)
@@ -189,6 +190,10 @@ class ControllerSettings:
     def eps_v(self) -> float:
         """Tracking velocity error bound [rad/s] (eq. 10)."""
         return 2.0 * self.eps
+
+    def with_V_M(self, V_M: float | None) -> "ControllerSettings":
+        """These settings with V_M [J] overridden (``PlannerOptions.V_M``, ``--v-m``); None keeps them."""
+        return self if V_M is None else dataclasses.replace(self, V_M=float(V_M))
 
 
 @dataclass(frozen=True)

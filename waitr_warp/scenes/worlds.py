@@ -44,11 +44,12 @@ import numpy as np
 
 from waitr_warp.errors import InputError
 from waitr_warp.model.robot import ExtendedArm, load_robot
+from waitr_warp.options import MAX_TILT_DEG
 from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import Obstacle, World, make_world, world_to_csv, world_to_toml
 
 DEFAULT_REGION = (-0.9, 0.9, -0.9, 0.9, 0.0, 1.2)
-DEFAULT_MAX_TILT = math.radians(17.0)
+DEFAULT_MAX_TILT = math.radians(MAX_TILT_DEG)
 MAX_CONFIG_DRAWS = 20_000  # draws for one start or goal configuration (about 1.3 s)
 MAX_GOAL_TRIES = 1000  # goal configurations drawn for one start before min_separation is given up
 MAX_OBSTACLE_DRAWS = 1000  # consecutive rejected draws for one obstacle (about 1.5 s)
@@ -405,7 +406,7 @@ def generate_cli(
     size_range=(0.01, 0.05),
     region=DEFAULT_REGION,
     fmt: str = "csv",
-    max_tilt_deg: float = 17.0,
+    max_tilt_deg: float = MAX_TILT_DEG,
     min_separation: float = 0.5,
     between: float = 0.3,
 ) -> list[Path]:

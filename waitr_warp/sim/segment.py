@@ -593,7 +593,5 @@ class BatchTracker:
 def make_tracker(sim, worlds: Sequence, eps_p, eps_v, kr, params=None, V_M=None, **kw) -> BatchTracker:
     """A BatchTracker for scenario worlds (waitr_warp.scenes.scenario.World, one per BatchSim world):
     their intervals and controller settings (V_M overridden when given), true ``params``."""
-    import dataclasses
-
-    sets = [w.controller if V_M is None else dataclasses.replace(w.controller, V_M=V_M) for w in worlds]
+    sets = [w.controller.with_V_M(V_M) for w in worlds]
     return BatchTracker(sim, [w.intervals for w in worlds], sets, eps_p, eps_v, true_params=params, kr=kr, **kw)

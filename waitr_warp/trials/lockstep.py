@@ -113,7 +113,7 @@ class PlanBatches:
             nmono=cfg.nmono,
             time_limit=cfg.time_limit,
             V_M=cfg.V_M,
-            dense_err=cfg.error_layer,
+            error_layer=cfg.error_layer,
             hessian=cfg.hessian,
             pool=self.pool,
         )

@@ -26,7 +26,6 @@ executed.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -35,14 +34,15 @@ import numpy as np
 
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
 from waitr_warp.errors import InputError
+from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
+from waitr_warp.options import PLANNER
 from waitr_warp.planning.hlp import make_hlp
 from waitr_warp.planning.plan import desired_state, plan_reference
 from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
-from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.trials.protocol import final_outcome
 
 OUTCOMES = ("goal", "safe_stop", "violation", "error")
@@ -79,14 +79,14 @@ class TrialConfig:
     max_failures: int | None = None
     max_iterations: int | None = None
     goal_tolerance: float | None = None
-    V_M: float | None = None
-    time_limit: float | None = None
+    V_M: float | None = PLANNER.V_M
+    time_limit: float | None = PLANNER.time_limit
     true_params: str = "sample"
     timestep: float = 0.001
     seed: int | None = None
-    nmono: int = 8
-    error_layer: str = "off"
-    hessian: str = "cost"
+    nmono: int = PLANNER.nmono
+    error_layer: str = PLANNER.error_layer
+    hessian: str = PLANNER.hessian
 
     def __post_init__(self):
         from waitr_warp import api_checks
@@ -156,11 +156,9 @@ def make_controller(world, params, V_M, reference: bool = False):
     the closed-loop path of :func:`trial_process`); ``reference=True``: the numpy
     :class:`~waitr_warp.tracking.control.RobustController` (same results; the test oracle)."""
     try:
-        import dataclasses
-
         from waitr_warp.tracking.control import RobustController
 
-        settings = world.controller if V_M is None else dataclasses.replace(world.controller, V_M=V_M)
+        settings = world.controller.with_V_M(V_M)
         if not reference:
             from waitr_warp.tracking.control_fast import FastRobustController
 
@@ -394,7 +392,7 @@ def answer_plan(planner, req: PlanRequest):
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
     """(eps_p [rad], eps_v [rad/s], k_scale (n_q,) [rad]) of a trial: what its planner's model holds."""
-    cs = world.controller if cfg.V_M is None else dataclasses.replace(world.controller, V_M=float(cfg.V_M))
+    cs = world.controller.with_V_M(cfg.V_M)
     k_scale = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
     return float(cs.eps_p), float(cs.eps_v), k_scale
 
@@ -404,7 +402,7 @@ def tracking_eps_r(world, cfg: TrialConfig) -> tuple[float, float]:
     and the controller's K_r [1/s]. The dense (e, r) error layer (``error_layer="er"``) bounds the
     sets for |e_j| <= eps_p and |r_j| <= eps (ARMOUR eq. 10), which |e| <= eps_p, |e_dot| <= eps_v
     alone do not imply, so its trials check it; inf for the other layers (nothing beyond eps_p, eps_v)."""
-    cs = world.controller if cfg.V_M is None else dataclasses.replace(world.controller, V_M=float(cfg.V_M))
+    cs = world.controller.with_V_M(cfg.V_M)
     return (float(cs.eps) if cfg.error_layer == "er" else math.inf), float(cs.K_r)
 
 
@@ -579,7 +577,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
         time_limit=cfg.time_limit,
         V_M=cfg.V_M,
         nmono=cfg.nmono,
-        dense_err=cfg.error_layer,
+        error_layer=cfg.error_layer,
         hessian=cfg.hessian,
     )
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts

@@ -14,9 +14,10 @@ import numpy as np
 
 from waitr_warp.model.joint_space import config_distance, continuous_mask, wrap_diff
 from waitr_warp.model.robot import ExtendedArm
+from waitr_warp.options import MAX_TILT_DEG
 from waitr_warp.scenes.geometry_batch import batch_bodies, batch_link_frames, reach_bounds, static_ok
 
-DEFAULT_MAX_TILT = math.radians(17.0)  # = worlds.DEFAULT_MAX_TILT (start/goal tilt bound)
+DEFAULT_MAX_TILT = math.radians(MAX_TILT_DEG)  # = worlds.DEFAULT_MAX_TILT (start/goal tilt bound)
 
 
 # --------------------------------------------------------------------------------------------------

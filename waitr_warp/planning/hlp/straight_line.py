@@ -6,14 +6,13 @@ collision checking; continuous joints wrap (the shortest angle, :func:`~waitr_wa
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from waitr_warp.model.joint_space import continuous_mask, wrap_diff
 from waitr_warp.model.robot import ExtendedArm
+from waitr_warp.options import K_RANGE
 
-DEFAULT_K_RANGE = (math.pi / 72,) * 7  # = scenario.PlannerSettings().k_range
+DEFAULT_K_RANGE = (K_RANGE,) * 7  # = scenario.PlannerSettings().k_range
 
 
 def default_step(k_range=DEFAULT_K_RANGE, factor: float = 2.0) -> float:
