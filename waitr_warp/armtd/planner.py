@@ -20,6 +20,7 @@ import time
 import cyipopt
 import numpy as np
 
+from waitr_warp.options import PLANNER
 from waitr_warp.planning.nlp import IPOPT_TIME_LIMIT, NLP, PlanResult
 from waitr_warp.reachability import collision as col
 
@@ -121,7 +122,7 @@ class ArmtdPlanner:
         nworld: int = 1,
         margin: float = col.MARGIN,
         max_obstacles: int | None = None,
-        hessian: str = "cost",
+        hessian: str = PLANNER.hessian,
         select_pad: float | None = 0.03,
         select_rounds: int = 4,
         lazy: bool = True,

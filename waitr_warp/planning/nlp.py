@@ -15,6 +15,7 @@ import cyipopt
 import numpy as np
 
 from waitr_warp.api_checks import HESSIAN_MODES
+from waitr_warp.options import PLANNER
 
 #: IPOPT ApplicationReturnStatus values of a solve cut off by a time limit (CPU time, wall time)
 IPOPT_TIME_LIMIT = (-4, -5)
@@ -152,7 +153,9 @@ def check_hessian(hessian: str) -> str:
     return hessian
 
 
-def solve_nlp(nlp: NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str = "cost"):
+def solve_nlp(
+    nlp: NLP, res: PlanResult, n: int, n_con: int, k_init, remaining: float, margin: float, hessian: str = PLANNER.hessian
+):
     """IPOPT on ``nlp`` from k_init (or 0), or the closed-form minimiser when nothing can bind; fills
     res.ipopt_status / cost / status / reason and returns x (None on a solver error). ``hessian``:
     a :data:`HESSIANS` key."""

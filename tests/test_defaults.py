@@ -1,0 +1,222 @@
+"""One place for a default (issue 22, item 2): :mod:`waitr_warp.options`.
+
+(a) the options dataclass is frozen, checks its fields, and every field's default is the value the
+    signatures had before the options existed (hard-coded here: the contract; changing one is a
+    behaviour change);
+(b) an :mod:`ast` scan of waitr_warp/: no function signature, dataclass field or ``typer.Option``
+    types a literal default for an option that lives in options.py; the default must name it
+    (``PLANNER.nmono``, ``REACH_NMONO``, ...) or be None (use the options / the world's). The
+    deliberate exceptions are listed in :data:`EXCEPTIONS` with the reason;
+(c) ``dense_err=`` is still accepted as the deprecated alias of ``error_layer=``.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+
+from waitr_warp import options as O
+from waitr_warp.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: the defaults the signatures typed before options.py (WaitrPlanner, BatchPlanner, Engine, EngineBatch,
+#: TrialConfig, the CLI); error_layer "off" was dense_err=False in the planners (the same setting)
+OLD_PLANNER_DEFAULTS = {
+    "nmono": 8,
+    "error_layer": "off",
+    "hessian": "cost",
+    "V_M": None,
+    "time_limit": None,
+    "margin": 1e-6,
+    "end_weight": 1.0,
+    "contact": True,
+}
+
+
+def test_planner_options_frozen_and_defaults_are_the_old_ones():
+    assert dataclasses.is_dataclass(O.PlannerOptions)
+    assert O.PlannerOptions.__dataclass_params__.frozen
+    fields = {f.name: f.default for f in dataclasses.fields(O.PlannerOptions)}
+    assert fields == OLD_PLANNER_DEFAULTS
+    assert dataclasses.asdict(O.PLANNER) == OLD_PLANNER_DEFAULTS
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        O.PLANNER.nmono = 16
+    # the named constants of the lower layers and the scenes, as they were typed
+    assert O.REACH_NMONO == 16  # reach.make_data(nmono=16)
+    assert O.ARENA_NMONO == 32  # arena.make_arena(nmono=32)
+    assert O.K_RANGE == math.pi / 72  # scenario.PlannerSettings().k_range, straight_line.DEFAULT_K_RANGE
+    assert O.MAX_TILT_DEG == 17.0  # scenes.worlds, the roadmap HLP, waitr worlds --max-tilt
+
+
+def test_signatures_take_their_defaults_from_options():
+    import inspect
+
+    from waitr_warp.api import Engine, EngineBatch
+    from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+    from waitr_warp.reachability.arena import make_arena
+    from waitr_warp.reachability.reach import make_data
+    from waitr_warp.trials.run import TrialConfig
+
+    for fn in (WaitrPlanner, BatchPlanner, Engine, EngineBatch, TrialConfig):
+        ps = inspect.signature(fn).parameters
+        for name, old in OLD_PLANNER_DEFAULTS.items():
+            if name in ps:
+                assert ps[name].default == old, (fn.__name__, name)
+    assert inspect.signature(make_data).parameters["nmono"].default == 16
+    assert inspect.signature(make_data).parameters["error_layer"].default == "off"
+    assert inspect.signature(make_arena).parameters["nmono"].default == 32
+
+
+@pytest.mark.parametrize(
+    "kw,name",
+    [
+        (dict(nmono=3), "nmono"),
+        (dict(nmono=8.0), "nmono"),
+        (dict(error_layer="keyed"), "error_layer"),
+        (dict(hessian="exact"), "hessian"),
+        (dict(V_M=0.0), "V_M"),
+        (dict(time_limit=-1.0), "time_limit"),
+        (dict(contact="yes"), "contact"),
+    ],
+)
+def test_planner_options_check_their_ranges(kw, name):
+    with pytest.raises(InputError, match=name):
+        O.PlannerOptions(**kw)
+
+
+def test_planner_options_accept_the_documented_values():
+    o = O.PlannerOptions(nmono=10, error_layer="er", hessian="lbfgs", V_M=0.015, time_limit=5.0, contact=False)
+    assert o.check() == "er"
+
+
+# --- (b) the ast scan --------------------------------------------------------------------------------
+
+#: parameter / field names whose default lives in options.py, and the names a default may take
+OPTION_NAMES = {
+    "nmono",
+    "error_layer",
+    "dense_err",
+    "hessian",
+    "V_M",
+    "time_limit",
+    "end_weight",
+    "k_range",
+    "max_tilt_deg",
+}
+#: not scanned, although PlannerOptions has them: other quantities of the same name ("margin": the HLPs' and
+#: the geometry's clearances [m], the mass-bound margin of tracking.control; "max_tilt": the monitor's
+#: measured tilt [rad]); the planners' margin is checked by test_signatures_take_their_defaults_from_options
+
+#: (file, function or class, parameter): a literal default kept on purpose, with the reason
+EXCEPTIONS = {
+    ("waitr_warp/armtd/model.py", "ArmtdSettings", "nmono"): "ARMTD's own JRS term budget (the Fetch, not the PZ planner)",
+    ("waitr_warp/bench/tightness.py", "wrench_tightness", "V_M"): (
+        "the tightness study's own V_M (the ControllerSettings default 1e-3), not an override"
+    ),
+    ("waitr_warp/scenes/scenario.py", "ControllerSettings", "V_M"): (
+        "the world's [controller] V_M, the one place that default lives; PlannerOptions.V_M is an override"
+    ),
+    ("waitr_warp/planning/nlp.py", "__init__", "end_weight"): (
+        "the NLP alone has no end term (ARMTD passes 0.0); the planners always pass their end_weight"
+    ),
+    ("waitr_warp/reachability/arena.py", "make_arena", "dense_err"): (
+        "the arena's bool (a dense error block or none), below the layer's name; make_data passes it"
+    ),
+    ("waitr_warp/reachability/reach.py", "ReachData", "dense_err"): (
+        "the kernels' data field ('' off, 'er', 'box'), set by make_data from error_layer"
+    ),
+}
+
+
+def _is_literal(node) -> bool:
+    """A default typed in place: a number, a string, a bool, or a tuple / unary minus / arithmetic of them."""
+    if isinstance(node, ast.Constant):
+        return node.value is not None  # None: "use the options / the world's"
+    if isinstance(node, ast.UnaryOp):
+        return _is_literal(node.operand)
+    if isinstance(node, ast.Tuple):
+        return any(_is_literal(e) for e in node.elts)
+    if isinstance(node, ast.BinOp):  # math.pi / 72, (x,) * 7
+        return _has_constant(node)
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "str":
+        return all(_is_literal(a) for a in node.args)
+    return False
+
+
+def _has_constant(node) -> bool:
+    return any(
+        isinstance(n, ast.Constant) and n.value is not None and not isinstance(n.value, bool) for n in ast.walk(node)
+    ) and not any(isinstance(n, ast.Name) and n.id.isupper() for n in ast.walk(node))
+
+
+def _option_default(call):
+    """The default of a ``typer.Option(default, ...)`` call, else None."""
+    if isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute) and call.func.attr == "Option" and call.args:
+        return call.args[0]
+    return None
+
+
+def _defaults(tree):
+    """(owner, name, default node) of every function parameter and dataclass-like class field."""
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            a = node.args
+            pos = a.posonlyargs + a.args
+            for arg, d in zip(pos[len(pos) - len(a.defaults) :], a.defaults):
+                yield node.name, arg.arg, d
+            for arg, d in zip(a.kwonlyargs, a.kw_defaults):
+                if d is not None:
+                    yield node.name, arg.arg, d
+        elif isinstance(node, ast.ClassDef):
+            for st in node.body:
+                if isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name) and st.value is not None:
+                    yield node.name, st.target.id, st.value
+
+
+def _offenders():
+    out = []
+    for path in sorted((ROOT / "waitr_warp").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel == "waitr_warp/options.py":
+            continue
+        for owner, name, d in _defaults(ast.parse(path.read_text())):
+            if name not in OPTION_NAMES or (rel, owner, name) in EXCEPTIONS:
+                continue
+            d = _option_default(d) or d
+            if _is_literal(d):
+                out.append(f"{rel}: {owner}({name}={ast.unparse(d)})")
+    return out
+
+
+def test_no_literal_option_defaults_outside_options():
+    bad = _offenders()
+    assert not bad, "literal defaults of options (name them from waitr_warp.options):\n" + "\n".join(bad)
+
+
+def test_the_scan_sees_a_literal():
+    tree = ast.parse("def f(nmono: int = 8, error_layer='off', V_M=None, k_range=math.pi / 72, hessian=PLANNER.hessian): pass")
+    found = {name for _, name, d in _defaults(tree) if _is_literal(d)}
+    assert found == {"nmono", "error_layer", "k_range"}
+
+
+def test_exceptions_still_exist():
+    """Every listed exception still names a literal default (a stale entry would hide nothing)."""
+    for rel, owner, name in EXCEPTIONS:
+        hits = [d for o, n, d in _defaults(ast.parse((ROOT / rel).read_text())) if (o, n) == (owner, name)]
+        assert hits and _is_literal(_option_default(hits[0]) or hits[0]), (rel, owner, name)
+
+
+# --- (c) the alias -------------------------------------------------------------------------------------
+
+
+def test_dense_err_is_a_deprecated_alias_of_error_layer():
+    assert O.error_layer_alias("er", None, "f") == "er"
+    with pytest.warns(DeprecationWarning, match="dense_err"):
+        assert O.error_layer_alias(O.PLANNER.error_layer, "box", "f") == "box"
+    with pytest.warns(DeprecationWarning), pytest.raises(TypeError, match="disagree"):
+        O.error_layer_alias("er", "box", "f")
