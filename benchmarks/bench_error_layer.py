@@ -71,7 +71,7 @@ def rows(args):
             for nm in _ints(args.nmono):
                 for layer in args.layers.split(","):
                     dense = LAYERS[layer]
-                    pl = WaitrPlanner(w, V_M=vm, nmono=nm, dense_err=dense, time_limit=args.time_limit)
+                    pl = WaitrPlanner(w, V_M=vm, nmono=nm, error_layer=dense, time_limit=args.time_limit)
                     z = np.zeros(7)
                     R.reach_all(pl.m, pl.d, q0, z, z)
                     build(pl.m, pl.d, pl.cd)
@@ -171,7 +171,7 @@ def cost(args):
     ]
     data = []
     for _, nm, de in confs:
-        d = R.make_data(m, 40, nm, dense_err=de)
+        d = R.make_data(m, 40, nm, error_layer=de)
         R.set_initial_state(m, d, cfg.q0, cfg.qd0, cfg.qdd0)
         R.trajectory(m, d)
         R.fk(m, d)
@@ -209,7 +209,7 @@ def wrench(args):
         (16, False, "er"),
         (16, "er", "er"),
     ):
-        r = wrench_tightness(V_M=0.015, k_range=ka, nmono=nm, dense_err=de, sample=smp)
+        r = wrench_tightness(V_M=0.015, k_range=ka, nmono=nm, error_layer=de, sample=smp)
         print(
             f"| nmono {nm}, {de or 'radii'}, sample {smp} | "
             + " | ".join(f"{r['ratio'][n]:.2f}" for n in WRENCH_NAMES)
@@ -238,7 +238,7 @@ def trial(args):
                 q0 = np.array(w.q_start, float)
                 q0[5] += dq
                 w = dataclasses.replace(w, q_start=q0) if dataclasses.is_dataclass(w) else w
-                RUN.WaitrPlanner = functools.partial(WaitrPlanner, dense_err=de)
+                RUN.WaitrPlanner = functools.partial(WaitrPlanner, error_layer=de)
                 t = time.perf_counter()
                 r = run_trial(w, TrialConfig(V_M=0.015, nmono=nm, max_iterations=args.max_iterations))
                 print(

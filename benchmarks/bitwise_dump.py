@@ -34,7 +34,7 @@ def dump_one(arm, nworld, n_t, nmono, dense):
     rng = np.random.default_rng(1000 * nworld + 10 * n_t + nmono)
     iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
     m = R.model_with(arm, device="cpu", intervals=[iv] * nworld, k_range=np.full((nworld, 7), 0.1))
-    d = R.make_data(m, n_t=n_t, nmono=nmono, nworld=nworld, dense_err=dense)
+    d = R.make_data(m, n_t=n_t, nmono=nmono, nworld=nworld, error_layer=dense)
     q0, qd0, qdd0 = problems(arm, rng, nworld)
     R.reach_all(m, d, q0, qd0, qdd0)
     H = read_arena(d.arena)
