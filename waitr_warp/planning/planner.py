@@ -38,10 +38,11 @@ class WaitrPlanner:
         device: Warp device for the reachable sets. nmono: PZ term budget.
         error_layer: the tracking errors in the dense affine error layer: "er" (or True), "box", off by
             default (the errors are radii; see ``reach.make_data``). dense_err: its deprecated alias.
-        Defaults: :data:`waitr_warp.options.PLANNER`.
         time_limit: wall-time budget per iteration [s] (default the world's t_plan).
         margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
         hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`~waitr_warp.planning.nlp.HESSIANS`).
+
+    The defaults are :data:`waitr_warp.options.PLANNER`'s (:class:`~waitr_warp.options.PlannerOptions`).
     """
 
     def __init__(
