@@ -144,7 +144,7 @@ def test_planner_checks_its_arguments(world):
     with pytest.raises(InputError):
         p.plan(world.q_start, None, None, np.full(7, np.nan))
     with pytest.raises(InputError):
-        WaitrPlanner(world, dense_err="dense")
+        WaitrPlanner(world, error_layer="dense")
 
 
 @pytest.mark.parametrize("layer,expect", [("off", ""), ("er", "er"), ("box", "box"), (True, "er"), (False, "")])

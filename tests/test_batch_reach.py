@@ -221,7 +221,7 @@ def test_interleaved_arena_layout_gives_identical_results(arm, dense):
     out = {}
     for layout in ("thread", "interleaved"):
         m = R.make_model(arm, intervals=ivs)
-        d = R.make_data(m, 6, 8, nworld=2, dense_err=dense or False, layout=layout)
+        d = R.make_data(m, 6, 8, nworld=2, error_layer=dense or False, layout=layout)
         cd = C.make_collision_data(m, d, obs)
         R.reach_all(m, d, q0, qd0, np.zeros((2, 7)))
         C.build(m, d, cd)

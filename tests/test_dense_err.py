@@ -1,4 +1,4 @@
-"""Dense affine error layer (``make_data(..., dense_err="er" | "box")``, issue 10 part 2): every PZ
+"""Dense affine error layer (``make_data(..., error_layer="er" | "box")``, issue 10 part 2): every PZ
 carries 14 tracking-error generators G_i(k) affine in k. Containment with the errors sampled at the
 corners of their box in the controller's convention (e = q_d - q, e_dot = qd_d - qd; "box": e, e_dot;
 "er": e and r = e_dot + K_r e, the set the controller guarantees) against the independent point dynamics, on torques,
@@ -27,7 +27,7 @@ START = (np.array(LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05))
 def _setup(arm, n_t=10, nmono=8, dense="er", start=START):
     iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
     m = R.model_with(arm, device="cpu", intervals=iv, V_M=0.015, k_range=KA)
-    d = R.make_data(m, n_t=n_t, nmono=nmono, dense_err=dense)
+    d = R.make_data(m, n_t=n_t, nmono=nmono, error_layer=dense)
     R.reach_all(m, d, *start)
     return iv, m, d
 
@@ -120,7 +120,7 @@ def test_dense_layer_is_tighter_than_radii_at_k0():
     z = np.zeros(7)
     sup = {}
     for mode in (False, "box", "er"):
-        pl = WaitrPlanner(w, V_M=0.015, nmono=8, dense_err=mode)
+        pl = WaitrPlanner(w, V_M=0.015, nmono=8, error_layer=mode)
         R.reach_all(pl.m, pl.d, np.array(w.q_start, float), z, z)
         rows = np.arange(pl.d.n_t * L.NCON, dtype=np.int32)
         v, _ = R.ConstraintSlicer(pl.m, pl.d, rows)(z)
@@ -143,18 +143,18 @@ def test_dense_bad_settings_raise(arm):
         lambda: WaitrPlanner(w, nmono_e=56),
         lambda: BatchPlanner([w], nmono_e=56),
     ):
-        with pytest.raises(InputError, match="nmono_e.*removed.*dense_err='er'"):
+        with pytest.raises(InputError, match="nmono_e.*removed.*error_layer='er'"):
             make()
     with pytest.raises(TypeError, match="unexpected keyword argument 'nmono_f'"):
         R.make_data(m, n_t=2, nmono=4, nmono_f=8)
     with pytest.raises(ValueError, match="off, er or box"):
-        R.make_data(m, n_t=2, nmono=4, dense_err="yes")
+        R.make_data(m, n_t=2, nmono=4, error_layer="yes")
     # (e, r) factors need eps_v = 2 K_r eps_p (ARMOUR eq. 10); other bounds must use "box"
     m.eps_v = 1.5 * m.eps_v
-    d = R.make_data(m, n_t=2, nmono=4, dense_err="er")
+    d = R.make_data(m, n_t=2, nmono=4, error_layer="er")
     with pytest.raises(ValueError, match="eps_v = 2 K_r eps_p"):
         R.reach(m, d, np.array(LEVEL_TRAY_Q0))
-    R.reach(m, R.make_data(m, n_t=2, nmono=4, dense_err="box"), np.array(LEVEL_TRAY_Q0))
+    R.reach(m, R.make_data(m, n_t=2, nmono=4, error_layer="box"), np.array(LEVEL_TRAY_Q0))
 
 
 @pytest.mark.parametrize("mode", ["er", "box"])
@@ -193,9 +193,9 @@ def test_dense_batched_worlds_match_single_world(arm):
     iv = intervals_from_percent(arm.nominal, 5.0, com_abs=0.002)
     m = R.model_with(arm, device="cpu", intervals=iv, V_M=0.015, k_range=KA)
     q0s = np.stack([START[0], START[0] + np.eye(7)[5] * 0.2])
-    d2 = R.make_data(m, n_t=4, nmono=8, nworld=2, dense_err="er")
+    d2 = R.make_data(m, n_t=4, nmono=8, nworld=2, error_layer="er")
     R.reach_all(m, d2, q0s, np.tile(START[1], (2, 1)), np.tile(START[2], (2, 1)))
-    d1 = R.make_data(m, n_t=4, nmono=8, dense_err="er")
+    d1 = R.make_data(m, n_t=4, nmono=8, error_layer="er")
     R.reach_all(m, d1, q0s[1], START[1], START[2])
     per = d1.n_t * L.NCON
     k = np.linspace(-0.8, 0.8, 7)

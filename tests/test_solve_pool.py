@@ -33,7 +33,7 @@ def test_host_rows_match_device_slicers(dense):
     """Every screened row of every world: host values and Jacobians equal the device slicers' to
     rounding, at random k, box corners and k = 0 (constraint rows, dense error blocks, collision pairs)."""
     worlds, q0, qd0, _ = batch_problems(3)
-    bp = BatchPlanner(worlds, dense_err=dense or False)
+    bp = BatchPlanner(worlds, error_layer=dense or False)
     con_rows, col_rows = _screened(bp, q0, 4 * qd0)
     assert len(con_rows) > 0 and len(col_rows) > 0  # the comparison has rows of both kinds
     packed = HR.gather_rows(bp.m, bp.d, bp.cd, con_rows, col_rows)

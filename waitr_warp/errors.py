@@ -32,7 +32,7 @@ class CapacityError(WaitrError, RuntimeError):
 #: keyword arguments / options that were removed, with what to use instead
 REMOVED_OPTIONS = {
     "nmono_e": "the keyed tracking-error layer (nmono_e, --nmono-e) was removed: use the dense error layer, "
-    "dense_err='er' in Python or --error-layer er on the command line",
+    "error_layer='er' in Python or --error-layer er on the command line",
 }
 
 

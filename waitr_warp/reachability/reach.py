@@ -409,7 +409,7 @@ def dense_mode(dense_err) -> str:
         return "er"
     if dense_err in ("er", "box"):
         return dense_err
-    raise ValueError(f"dense_err must be off, er or box (or a bool), got {dense_err!r}")
+    raise ValueError(f"error_layer must be off, er or box (or a bool), got {dense_err!r}")
 
 
 def _err_mode(m: ReachModel, d: ReachData) -> int:
@@ -418,8 +418,8 @@ def _err_mode(m: ReachModel, d: ReachData) -> int:
         # the (e, r) factors need the bounds of ARMOUR eq. 10: eps_p = eps / K_r, eps_v = 2 eps
         if not abs(m.eps_v - 2.0 * m.k_r * m.eps_p) <= 1e-9 * max(m.eps_v, 1e-300):
             raise ValueError(
-                f"dense_err='er' needs eps_v = 2 K_r eps_p, got eps_p {m.eps_p}, eps_v {m.eps_v}, "
-                f"K_r {m.k_r}: use dense_err='box'"
+                f"error_layer='er' needs eps_v = 2 K_r eps_p, got eps_p {m.eps_p}, eps_v {m.eps_v}, "
+                f"K_r {m.k_r}: use error_layer='box'"
             )
         return 2
     return int(d.dense_err == "box")
