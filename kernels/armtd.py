@@ -269,12 +269,6 @@ def _pz_vec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) ->
 
 
 @wp.func
-def _pz_mag(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int) -> wp.float64:
-    """Sum over the 3 components of the magnitude bounding the rounding of ``_pz_vec`` (pz.FP_REL)."""
-    return pz_eval3(A, t, s, x, nf)[3]
-
-
-@wp.func
 def _pz_dvec(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64), nf: int, d: int) -> wp.vec3d:
     """d/dx_d of the vector PZ in slot s at x."""
     g = wp.vec3d()
@@ -566,13 +560,22 @@ def slice_self_sliced(
     vb = pair_b[p]
     sa = gen_slot0 + 3 * va
     sb = gen_slot0 + 3 * vb
-    dd = _pz_vec(A, t, slot0 + va, xw, nf) - _pz_vec(A, t, slot0 + vb, xw, nf)
-    a0 = _pz_vec(A, t, sa, xw, nf)
-    a1 = _pz_vec(A, t, sa + 1, xw, nf)
-    a2 = _pz_vec(A, t, sa + 2, xw, nf)
-    b0 = _pz_vec(A, t, sb, xw, nf)
-    b1 = _pz_vec(A, t, sb + 1, xw, nf)
-    b2 = _pz_vec(A, t, sb + 2, xw, nf)
+    # each slot evaluated once: its value and the magnitude bounding its rounding (pz_eval3)
+    ca4 = pz_eval3(A, t, slot0 + va, xw, nf)
+    cb4 = pz_eval3(A, t, slot0 + vb, xw, nf)
+    a04 = pz_eval3(A, t, sa, xw, nf)
+    a14 = pz_eval3(A, t, sa + 1, xw, nf)
+    a24 = pz_eval3(A, t, sa + 2, xw, nf)
+    b04 = pz_eval3(A, t, sb, xw, nf)
+    b14 = pz_eval3(A, t, sb + 1, xw, nf)
+    b24 = pz_eval3(A, t, sb + 2, xw, nf)
+    dd = wp.vec3d(ca4[0], ca4[1], ca4[2]) - wp.vec3d(cb4[0], cb4[1], cb4[2])
+    a0 = wp.vec3d(a04[0], a04[1], a04[2])
+    a1 = wp.vec3d(a14[0], a14[1], a14[2])
+    a2 = wp.vec3d(a24[0], a24[1], a24[2])
+    b0 = wp.vec3d(b04[0], b04[1], b04[2])
+    b1 = wp.vec3d(b14[0], b14[1], b14[2])
+    b2 = wp.vec3d(b24[0], b24[1], b24[2])
     hb = res[t, va] + res[t, vb]
     D = _dirs_self(a0, a1, a2, b0, b1, b2, wp.float64(1.0))
     best = -H_NONE
@@ -603,9 +606,7 @@ def slice_self_sliced(
             bj = 0
     scale = wp.abs(dd[0]) + wp.abs(dd[1]) + wp.abs(dd[2]) + hb[0] + hb[1] + hb[2]
     scale += wp.length(a0) + wp.length(a1) + wp.length(a2) + wp.length(b0) + wp.length(b1) + wp.length(b2)
-    smag = _pz_mag(A, t, slot0 + va, xw, nf) + _pz_mag(A, t, slot0 + vb, xw, nf)
-    for g in range(3):
-        smag += _pz_mag(A, t, sa + g, xw, nf) + _pz_mag(A, t, sb + g, xw, nf)
+    smag = ca4[3] + cb4[3] + a04[3] + a14[3] + a24[3] + b04[3] + b14[3] + b24[3]
     val[i] = -(best - B_PAD * scale - fp_pad(smag))
     if need_jac != 1:
         return

@@ -258,6 +258,17 @@ class ArmtdPlanner:
         out = []
         t_rows = time.perf_counter() - t1
         t_sets = time.perf_counter() - t_start
+        # _solve's settings after (nlp, res, n, n_con, x0, remaining), the same for every solve
+        solver_settings = (
+            self.margin,
+            self.hessian,
+            self.lazy,
+            self.ipopt_tol,
+            self.acceptable,
+            self.stall_iters,
+            self.ipopt_options,
+            self.shortcut,
+        )
         for w in range(nw):
             tw = time.perf_counter()
             cr = _world_rows(col_rows, w, self.d.cd.pairs_per_world)
@@ -316,22 +327,7 @@ class ArmtdPlanner:
                     x = None
                     spare = []
                     break
-                x = _solve(
-                    nlp,
-                    res,
-                    n,
-                    n_con,
-                    x0,
-                    remaining,
-                    self.margin,
-                    self.hessian,
-                    self.lazy,
-                    self.ipopt_tol,
-                    self.acceptable,
-                    self.stall_iters,
-                    self.ipopt_options,
-                    self.shortcut,
-                )
+                x = _solve(nlp, res, n, n_con, x0, remaining, *solver_settings)
                 t_cb += nlp.t_callbacks
                 n_eval += nlp.n_eval
                 if self.fallback and getattr(nlp, "best_x", None) is not None:
@@ -355,22 +351,7 @@ class ArmtdPlanner:
                     remaining = self.time_limit - (time.perf_counter() - t_start)
                     if xs is not None and remaining > 0.01:
                         nlp = NLP(f0, f1, WP[w], lim, geo, end_weight=0.0)
-                        x = _solve(
-                            nlp,
-                            res,
-                            n,
-                            n_con,
-                            xs,
-                            remaining,
-                            self.margin,
-                            self.hessian,
-                            self.lazy,
-                            self.ipopt_tol,
-                            self.acceptable,
-                            self.stall_iters,
-                            self.ipopt_options,
-                            self.shortcut,
-                        )
+                        x = _solve(nlp, res, n, n_con, xs, remaining, *solver_settings)
                         t_cb += nlp.t_callbacks
                         n_eval += nlp.n_eval
                         if self.fallback and getattr(nlp, "best_x", None) is not None:

@@ -164,6 +164,7 @@ class HostRows:
             return C
 
         self.C_con = dense_C(p.con_key, p.con_coef, 1)[0]  # (Rc, U)
+        self.C_con_abs = np.abs(self.C_con)  # for the rounding pad's magnitude (kernels/pz.py fp_pad)
         self.rad = np.asarray(p.con_rad, float)
         self.err0 = self.err1 = None
         if p.con_err is not None and self.n_con:
@@ -171,11 +172,15 @@ class HostRows:
             if E.shape[2] - 1 < self.n_q:
                 raise ValueError(f"dense error blocks have {E.shape[2] - 1} k coefficients, the problem {self.n_q}")
             self.err0, self.err1 = E[:, :, 0], E[:, :, 1 : 1 + self.n_q]  # (Rc, NE), (Rc, NE, n_q)
+            self.err0_mag, self.err1_abs = np.abs(self.err0).sum(axis=1), np.abs(self.err1)
         self.C_col = dense_C(p.col_key, p.col_coef, 3)  # (3, Rp, U)
+        self.C_col_abs = np.abs(self.C_col).sum(axis=0)  # (Rp, U): |c(k)|'s magnitude over the 3 components
         self.hn = np.asarray(p.col_n, float)
         self.hb = np.asarray(p.col_b, float)
         q = np.arange(self.hb.shape[1]) if self.hb.ndim == 2 else np.zeros(0, int)
         self.row_on = q[None, :] < np.asarray(p.col_nr)[:, None]  # (Rp, Q)
+        # largest |b| of each pair's rows (the rounding pad's part from n . c - b)
+        self.b_mag = np.where(self.row_on, np.abs(self.hb), 0.0).max(axis=1) if self.hb.size else np.zeros(self.n_col)
         self.no_rows = np.asarray(p.col_nr) == 0
 
     def monomials(self, x: np.ndarray):
@@ -204,12 +209,12 @@ class HostRows:
         if nc:
             v[:nc] = self.C_con @ mono + self.rad
             J[:nc] = self.C_con @ dmono
-            mag = np.abs(self.C_con) @ amono + self.rad
+            mag = self.C_con_abs @ amono + self.rad
             if self.err1 is not None:
                 G = self.err0 + self.err1 @ x  # (Rc, NE)
                 v[:nc] += np.abs(G).sum(axis=1)
                 J[:nc] += np.einsum("re,red->rd", np.sign(G), self.err1)
-                mag += np.abs(self.err0).sum(axis=1) + (np.abs(self.err1) @ np.abs(x)).sum(axis=1)
+                mag += self.err0_mag + (self.err1_abs @ np.abs(x)).sum(axis=1)
             v[:nc] += _FP_REL * mag + _FP_ABS  # the device slicers' rounding pad (kernels/pz.py fp_pad)
         if self.n_col:
             c = self.C_col @ mono  # (3, Rp)
@@ -220,8 +225,7 @@ class HostRows:
             rr = np.arange(self.n_col)
             best = e[rr, ib]
             nb = self.hn[rr, ib]  # (Rp, 3)
-            bmax = np.where(self.row_on, np.abs(self.hb), 0.0).max(axis=1) if self.hb.size else np.zeros(self.n_col)
-            vc = -best + _FP_REL * ((np.abs(self.C_col) @ amono).sum(axis=0) + bmax) + _FP_ABS
+            vc = -best + _FP_REL * (self.C_col_abs @ amono + self.b_mag) + _FP_ABS
             Jc = -np.einsum("rc,crd->rd", nb, dc)
             vc[self.no_rows] = H_NONE
             Jc[self.no_rows] = 0.0
