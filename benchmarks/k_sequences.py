@@ -8,6 +8,8 @@ A refactor that claims "behaviour unchanged" runs this on the tree before and af
 Trials: the worlds of scenarios/main x WAITR+SL, WAITR+GB, ARMOUR+GB, each capped at --max-iterations
 (default 12), on the CPU, one after another in this process (run_trial: the process driver's trial logic). Every
 PlanResult's status and k (as float64 hex, so equality is bitwise) and each trial's outcome are dumped.
+Each plan gets --time-limit seconds (default 30, far above any plan's need: the baseline has no timeout),
+so that a loaded machine cannot turn a slow plan into a "timeout" and a difference means different bits.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def dump(max_iterations: int) -> dict:
+def dump(max_iterations: int, time_limit: float = 30.0) -> dict:
     from waitr_warp.checks import quiet_warp_init
     from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.trials.run import TrialConfig, run_trial
@@ -36,7 +38,7 @@ def dump(max_iterations: int) -> dict:
             def log(_i, res, seq=seq):
                 seq.append([res.status, None if res.k is None else [float(x).hex() for x in res.k]])
 
-            cfg = TrialConfig(planner=planner, hlp=hlp, max_iterations=max_iterations)
+            cfg = TrialConfig(planner=planner, hlp=hlp, max_iterations=max_iterations, time_limit=time_limit)
             result = run_trial(world, cfg, log=log)
             out[f"{path.stem}__{planner}+{hlp}"] = {"outcome": result["outcome"], "plans": seq}
     return out
@@ -47,8 +49,9 @@ def main(argv=None) -> int:
     ap.add_argument("out", type=Path)
     ap.add_argument("old", type=Path, nargs="?")
     ap.add_argument("--max-iterations", type=int, default=12)
+    ap.add_argument("--time-limit", type=float, default=30.0, help="planning budget per iteration [s]")
     a = ap.parse_args(argv)
-    new = dump(a.max_iterations)
+    new = dump(a.max_iterations, a.time_limit)
     a.out.write_text(json.dumps(new, indent=1))
     print(f"wrote {a.out}: {len(new)} trials, {sum(len(v['plans']) for v in new.values())} plans")
     if a.old is None:

@@ -188,6 +188,33 @@ def build_collision(
         active[t, v, o] = 0
 
 
+@wp.func
+def pair_value(
+    hn: wp.array4d(dtype=wp.vec3d),
+    hb: wp.array4d(dtype=wp.float64),
+    nrow: wp.array3d(dtype=wp.int32),
+    t: int,
+    v: int,
+    o: int,
+    c4: wp.vec4d,
+):
+    """(h, i*) of pair (t, v, o) at the volume centre c4 = (c(k), its slicing magnitude) (``pz_eval3``):
+    h = -max_i (A_i c - b_i) + the rounding of slicing c(k) and of n . c - b (unit normals: |n_i| <= 1),
+    i* the maximising row (-1: no rows, h = H_NONE, not certified). The one formula of every
+    certified collision value (the slicers, the re-check, the candidate scorer)."""
+    c = wp.vec3d(c4[0], c4[1], c4[2])
+    best = -H_NONE
+    ib = int(-1)
+    bmax = wp.float64(0.0)
+    for q in range(nrow[t, v, o]):
+        e = wp.dot(hn[t, v, o, q], c) - hb[t, v, o, q]
+        bmax = wp.max(bmax, wp.abs(hb[t, v, o, q]))
+        if e > best:
+            best = e
+            ib = q
+    return -best + fp_pad(c4[3] + bmax), ib
+
+
 @wp.kernel
 def slice_collision(
     # Data in:
@@ -219,19 +246,8 @@ def slice_collision(
     s = slot0 + v
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
-    c4 = pz_eval3(A, t, s, xw, nf)
-    c = wp.vec3d(c4[0], c4[1], c4[2])
-    best = -H_NONE
-    ib = int(-1)
-    bmax = wp.float64(0.0)
-    for q in range(nrow[t, v, o]):
-        e = wp.dot(hn[t, v, o, q], c) - hb[t, v, o, q]
-        bmax = wp.max(bmax, wp.abs(hb[t, v, o, q]))
-        if e > best:
-            best = e
-            ib = q
-    # + the rounding of slicing c(k) and of n . c - b (unit normals: |n_i| <= 1)
-    val[i] = -best + fp_pad(c4[3] + bmax)
+    h, ib = pair_value(hn, hb, nrow, t, v, o, pz_eval3(A, t, s, xw, nf))
+    val[i] = h
     if want_jac == 0:
         return
     if ib < 0:

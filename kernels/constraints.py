@@ -129,6 +129,16 @@ def constraint_sup(
     sup_out[t, c] = pz_sup_padded(A, t, CON + c, 0)
 
 
+@wp.func
+def con_row_value(A: Arena, t: int, s: int, x: wp.array(dtype=wp.float64)) -> wp.float64:
+    """sup of constraint slot s of arena row t at k = x: slice + radius + the dense error part's sup +
+    the bound of its own rounding (``fp_pad``). The one formula of every certified constraint value
+    (the slicers, the re-check, the candidate scorer)."""
+    r0 = A.rad[t, s][0]
+    pv = pz_eval_c(A, t, s, x, x.shape[0], 0)
+    return pv[0] + r0 + pz_dense_sup(A, t, s, x, 0) + fp_pad(pv[1] + r0 + pz_dense_mag(A, t, s, x, 0))
+
+
 @wp.kernel
 def slice_constraints(
     # Data in:
@@ -154,9 +164,7 @@ def slice_constraints(
     s = CON + row % NCON
     xw = x[(t // n_t) % x.shape[0]]
     nf = xw.shape[0]
-    r0 = A.rad[t, s][0]
-    pv = pz_eval_c(A, t, s, xw, nf, 0)
-    val[i] = pv[0] + r0 + pz_dense_sup(A, t, s, xw, 0) + fp_pad(pv[1] + r0 + pz_dense_mag(A, t, s, xw, 0))
+    val[i] = con_row_value(A, t, s, xw)
     if want_jac == 0:
         return
     for d in range(nf):
