@@ -71,3 +71,13 @@ def test_nan_candidate_is_never_certified(batch):
     s = CandidateScorer(p.m, p.d, p.cd)(K, np.array([0, 0]))
     assert s.certified[0] and not s.certified[1]
     assert np.isnan(s.margin[1])
+
+
+def test_bench_stage_records_candidates():
+    """`waitr bench --stages candidates`: one record per M, its verdicts those of the re-check."""
+    from waitr_warp.bench.registry import BenchConfig, run_bench
+
+    cfg = BenchConfig(n_intervals=(8,), nmono=(8,), repeats=1, warmup=0, candidates=(5,))
+    (rec,) = run_bench(cfg, ["candidates"])
+    assert rec.stage == "candidates/M=5" and rec.info["candidates"] == 5
+    assert rec.info["recheck_agrees"] == "5/5" and 0 <= rec.info["certified"] <= 5

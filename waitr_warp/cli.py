@@ -322,6 +322,10 @@ def bench(
     solver_procs: int = typer.Option(
         0, help=H("planning_batch: IPOPT worker processes, 0 to 256 (0: one per core but one, at most nworld).")
     ),
+    candidates: str = typer.Option(
+        "256",
+        help=H("candidates: numbers M of candidate k of one world scored against its sets computed once, e.g. 256,4096."),
+    ),
     arena_layout: str = typer.Option(
         "auto",
         help=H(
@@ -367,6 +371,7 @@ def bench(
             error_layer=error_layer,
             kernel_times=kernel_times,
             solver_procs=solver_procs,
+            candidates=candidates,
             arena_layout=arena_layout,
             block_dim=block_dim,
         )

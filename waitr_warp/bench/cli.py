@@ -106,6 +106,7 @@ def run_cli(
     error_layer: str = PLANNER.error_layer,
     kernel_times: bool = False,
     solver_procs: int = 0,
+    candidates: str = "256",
     arena_layout: str = "auto",
     block_dim: str = "0",
     dense_err: str | None = None,
@@ -124,6 +125,7 @@ def run_cli(
     n_intervals = _int_list(intervals, "--intervals", INTERVALS_RANGE)
     nmonos = _int_list(nmono, "--nmono", NMONO_RANGE)
     nworlds = _int_list(nworld, "--nworld")
+    n_candidates = _int_list(candidates, "--candidates", (1, 1 << 20))
     if not SOLVER_PROCS_RANGE[0] <= int(solver_procs) <= SOLVER_PROCS_RANGE[1]:
         raise InputError(
             "<command line>",
@@ -151,6 +153,7 @@ def run_cli(
         nworld=nworlds,
         error_layer=_error_layer(error_layer_alias(error_layer, dense_err, "run_cli")),
         solver_procs=int(solver_procs),
+        candidates=n_candidates,
         layouts=_layouts(arena_layout, device),
         blocks=_blocks(block_dim),
     )
@@ -210,6 +213,7 @@ def main(argv=None) -> int:
         default=0,
         help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)",
     )
+    p.add_argument("--candidates", default="256", help="candidates: M candidate k of one world, e.g. 256,4096")
     p.add_argument(
         "--arena-layout",
         default="auto",

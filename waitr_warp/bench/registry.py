@@ -16,7 +16,12 @@ from waitr_warp.options import PLANNER, REACH_NMONO
 
 # modules that register stages at import (besides waitr_warp.bench.reach, which the package imports); later
 # issues append theirs
-STAGE_MODULES: list[str] = ["waitr_warp.bench.planning", "waitr_warp.bench.loop", "waitr_warp.bench.gpu_loop"]
+STAGE_MODULES: list[str] = [
+    "waitr_warp.bench.planning",
+    "waitr_warp.bench.candidates",
+    "waitr_warp.bench.loop",
+    "waitr_warp.bench.gpu_loop",
+]
 
 LEVEL_TRAY_Q0 = (0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0)
 
@@ -63,7 +68,8 @@ class BenchConfig:
     repeats/warmup: timed/untimed calls of each stage; ref_repeats: timed reference runs;
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
     nworld: batch sizes of the ``batch`` and ``planning_batch`` stages; solver_procs: worker
-    processes of ``planning_batch`` (0: one per core but one, at most nworld); layouts: arena memory
+    processes of ``planning_batch`` (0: one per core but one, at most nworld); candidates: M of the
+    ``candidates`` stage; layouts: arena memory
     orders timed by ``rnea+constraints`` and ``batch`` (reachability.arena.LAYOUTS); blocks: their
     CUDA block sizes (0: spread over the SMs, reach.block_dim);
     q0 [rad], qd0 [rad/s], qdd0 [rad/s^2]: initial desired state (a level-tray pose, moving).
@@ -83,6 +89,7 @@ class BenchConfig:
     qdd0: tuple = (0.05,) * 7
     error_layer: str = PLANNER.error_layer
     solver_procs: int = 0
+    candidates: tuple = (256,)
     layouts: tuple = ("thread",)
     blocks: tuple = (0,)
 
