@@ -4,6 +4,7 @@ its verdict."""
 
 import numpy as np
 import pytest
+from conftest import DEVICES
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
@@ -17,15 +18,15 @@ from waitr_warp.scenes.scenario import load_scenario, make_world
 pytestmark = pytest.mark.xdist_group("candidates")
 
 
-@pytest.fixture(scope="module")
-def batch():
+@pytest.fixture(scope="module", params=DEVICES)
+def batch(request):
     """Two worlds: the default scene, and one with a box where the tray comes to rest for k = e_1."""
     w0 = load_scenario("scenarios/default.toml")
     q_end = w0.q_start.copy()
     q_end[0] += np.pi / 72
     _, p_tray, _ = geometry.tray_box(w0.arm, q_end)
     w1 = make_world(w0.q_start + 0.01, w0.q_goal, [(p_tray, (0.03, 0.03, 0.03))], arm=w0.arm, validate=False)
-    p = BatchPlanner([w0, w1])
+    p = BatchPlanner([w0, w1], device=request.param)
     q0 = np.array([w0.q_start, w0.q_start])
     qd0 = np.array([np.zeros(7), np.full(7, 0.3)])
     R.reach_all(p.m, p.d, q0, qd0, np.zeros((2, 7)))
