@@ -2,7 +2,7 @@
 # One full call on the GPU machine (device tool), after the wheel parts were copied to /root/dev
 # (see ../shared/tools/device-pack): installs them, then runs side by side, on its 16 cores,
 #   bench:   cold compile + timing on cuda:0 of rnea+constraints, slice+jacobian, planning_iteration, the batch
-#            stage (nworld 1, 100) and planning_batch (100 worlds, SOLVER_PROCS IPOPT processes), with
+#            stage (nworld 1, 100), planning_batch (100 worlds, SOLVER_PROCS IPOPT processes) and candidates (M 256, 4096), with
 #            each kernel's GPU time (--kernel-times) -> $OUT/bench.txt; on one CPU core beside it
 #            rnea+constraints and batch -> $OUT/bench_cpu.txt
 #   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, both graph forms -> $OUT/gpuloop.txt
@@ -38,7 +38,7 @@ has() { case " $PARTS " in *" $1 "*) return 0;; esac; return 1; }
 gpu_seq() {
   if has bench; then timeout "${BENCH_S:-420}" python3 -c "$PY
 from waitr_warp.bench import main
-sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch}',
+sys.exit(main(['--device', 'cuda:0', '--cold', '--stages', '${GPU_STAGES:-rnea+constraints,slice+jacobian,planning_iteration,batch,planning_batch,candidates}', '--candidates', '${CANDIDATES:-256,4096}',
                '--intervals', '40', '--nmono', '8', '--nworld', '${NWORLD:-1,100}', '--repeats', '${REPEATS:-10}',
                '--no-tightness', '--no-reference', '--kernel-times', '--arena-layout', '${LAYOUTS:-thread,interleaved}', '--block-dim', '${BLOCKS:-0,256}', '--solver-procs', '${SOLVER_PROCS:-14}']))" > "$OUT/bench.txt" 2>&1; fi
   if has gpustudy; then timeout "${GSTUDY_S:-240}" python3 -c "$PY

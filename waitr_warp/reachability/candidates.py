@@ -49,8 +49,8 @@ class CandidateScores:
 class CandidateScorer:
     """Scores candidates against the sets now in ``d`` / ``cd`` (of ``m``'s nworld worlds).
 
-    ``contact=False`` leaves out the separation, slip and tip rows (ARMOUR). Buffers grow to the
-    largest M asked for and are kept."""
+    ``contact=False`` leaves out the separation, slip and tip rows (ARMOUR). The buffers are sized for
+    the last M and kept while M stays."""
 
     def __init__(self, m, d, cd, contact: bool = True):
         self.m, self.d, self.cd = m, d, cd
@@ -65,7 +65,8 @@ class CandidateScorer:
         self.cap = M
         self.x = wp.zeros((M, self.m.n_q), dtype=wp.float64, device=dev)
         self.world = wp.zeros(M, dtype=wp.int32, device=dev)
-        self.per = [wp.zeros((M, n_t), dtype=dt, device=dev) for dt in (wp.float64, wp.int32, wp.float64, wp.int32)]
+        parts = (n_t, 1 + self.cd.n_v, M)
+        self.part = [wp.zeros(parts, dtype=dt, device=dev) for dt in (wp.float64, wp.int32)]
         self.out = [wp.zeros(M, dtype=dt, device=dev) for dt in (wp.float64, wp.int32, wp.float64, wp.int32)]
 
     def __call__(self, K: np.ndarray, world: np.ndarray) -> CandidateScores:
@@ -73,23 +74,20 @@ class CandidateScorer:
         K = np.ascontiguousarray(K, dtype=np.float64)
         world = np.ascontiguousarray(world, dtype=np.int32)
         M = K.shape[0]
-        if M > self.cap:
+        if M != self.cap:  # the part buffers' last axis is M
             self._grow(M)
-        x, wv = self.x[:M], self.world[:M]
-        x.assign(K)
-        wv.assign(world)
+        self.x.assign(K)
+        self.world.assign(world)
         cd, dev = self.cd, self.m.device
-        per = [a[:M] for a in self.per]
-        out = [a[:M] for a in self.out]
         wp.launch(
-            kc.score_intervals,
-            dim=(M, self.d.n_t),
+            kc.score_parts,
+            dim=(self.d.n_t, 1 + cd.n_v, M),
             device=dev,
-            inputs=[self.d.n_t, int(L.VOLC), self.d.arena, x, wv, self.con, cd.A, cd.b, cd.n_rows, cd.obs_n],
-            outputs=per,
+            inputs=[self.d.n_t, int(L.VOLC), self.d.arena, self.x, self.world, self.con, cd.A, cd.b, cd.n_rows, cd.obs_n],
+            outputs=self.part,
         )
-        wp.launch(kc.reduce_candidates, dim=M, device=dev, inputs=[cd.n_v * cd.n_o, *per], outputs=out)
-        con_h, con_row, col_h, col_pair = (a.numpy().copy() for a in out)
+        wp.launch(kc.reduce_candidates, dim=M, device=dev, inputs=[cd.n_v * cd.n_o, *self.part], outputs=self.out)
+        con_h, con_row, col_h, col_pair = (a.numpy().copy() for a in self.out)
         certified = (con_h <= 0.0) & (col_h <= 0.0)
         return CandidateScores(world, con_h, con_row, col_h, col_pair, certified, np.fmax(con_h, col_h))
 
