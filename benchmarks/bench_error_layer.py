@@ -24,7 +24,6 @@ dense_wrench_tightness, dense_trial}.py.
 
 import argparse
 import dataclasses
-import functools
 import math
 import time
 
@@ -36,12 +35,12 @@ wp.config.log_level = 30
 from waitr_warp.bench import WRENCH_NAMES, BenchConfig, tracked_state, wrench_tightness  # noqa: E402
 from waitr_warp.model.dynamics import contact_constraints, passivity_rnea_batch  # noqa: E402
 from waitr_warp.model.robot import ExtendedArm, load_robot  # noqa: E402
-from waitr_warp.planning.planner import WaitrPlanner  # noqa: E402
+from waitr_warp.options import PlannerOptions  # noqa: E402
+from waitr_warp.planning.planner import Planner  # noqa: E402
 from waitr_warp.reachability import reach as R  # noqa: E402
 from waitr_warp.reachability.collision import build  # noqa: E402
 from waitr_warp.scenes.scenario import load_scenario  # noqa: E402
 from waitr_warp.sim.configs import tray_tilt  # noqa: E402
-from waitr_warp.trials import run as RUN  # noqa: E402
 from waitr_warp.trials.run import TrialConfig, run_trial  # noqa: E402
 
 KA = (math.pi / 32, math.pi / 32, math.pi / 72, math.pi / 72, math.pi / 72, math.pi / 32, math.pi / 72)
@@ -71,7 +70,7 @@ def rows(args):
             for nm in _ints(args.nmono):
                 for layer in args.layers.split(","):
                     dense = LAYERS[layer]
-                    pl = WaitrPlanner(w, V_M=vm, nmono=nm, error_layer=dense, time_limit=args.time_limit)
+                    pl = Planner([w], PlannerOptions(V_M=vm, nmono=nm, error_layer=dense, time_limit=args.time_limit))
                     z = np.zeros(7)
                     R.reach_all(pl.m, pl.d, q0, z, z)
                     build(pl.m, pl.d, pl.cd)
@@ -81,7 +80,7 @@ def rows(args):
                     msg = ""
                     if not args.no_plan:
                         t = time.perf_counter()
-                        res = pl.plan(q0, z, z, w.q_goal)
+                        res = pl.plan(q0, z, z, w.q_goal)[0]
                         msg = f"; first plan {res.status} ({time.perf_counter() - t:.1f} s) {(res.reason or '')[:70]}"
                     print(
                         f"  V_M {vm} nmono {nm:2d} {'dense ' + dense if dense else 'radii'}: rows at k=0 {out}{msg}", flush=True
@@ -136,7 +135,7 @@ def hslip(args):
     """Worst h_slip over the (e, e_dot) box at rest (k = 0), nominal parameters, V_M 0.015."""
     w = load_scenario(SCENARIO)
     arm = w.arm
-    m = WaitrPlanner(w, V_M=0.015, nmono=8).m
+    m = Planner([w], PlannerOptions(V_M=0.015, nmono=8)).m
     p = arm.nominal
     rng = np.random.default_rng(0)
     for dq in STARTS.values():
@@ -231,24 +230,20 @@ def trial(args):
         "goal_distance_rad",
         "sim_time_s",
     )
-    try:
-        for label, dq in STARTS.items():
-            for name, nm, de in (("radii", 8, False), ("dense er", 10, "er")):
-                w = _scenario()
-                q0 = np.array(w.q_start, float)
-                q0[5] += dq
-                w = dataclasses.replace(w, q_start=q0) if dataclasses.is_dataclass(w) else w
-                RUN.WaitrPlanner = functools.partial(WaitrPlanner, error_layer=de)
-                t = time.perf_counter()
-                r = run_trial(w, TrialConfig(V_M=0.015, nmono=nm, max_iterations=args.max_iterations))
-                print(
-                    f"{label} {name} nmono {nm}: "
-                    + ", ".join(f"{k} {r.get(k)}" for k in keys if k in r)
-                    + f" ({time.perf_counter() - t:.0f} s)",
-                    flush=True,
-                )
-    finally:
-        RUN.WaitrPlanner = WaitrPlanner
+    for label, dq in STARTS.items():
+        for name, nm, de in (("radii", 8, False), ("dense er", 10, "er")):
+            w = _scenario()
+            q0 = np.array(w.q_start, float)
+            q0[5] += dq
+            w = dataclasses.replace(w, q_start=q0) if dataclasses.is_dataclass(w) else w
+            t = time.perf_counter()
+            r = run_trial(w, TrialConfig(V_M=0.015, nmono=nm, error_layer=de or "off", max_iterations=args.max_iterations))
+            print(
+                f"{label} {name} nmono {nm}: "
+                + ", ".join(f"{k} {r.get(k)}" for k in keys if k in r)
+                + f" ({time.perf_counter() - t:.0f} s)",
+                flush=True,
+            )
 
 
 def main(argv=None):

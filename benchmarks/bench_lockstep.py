@@ -5,7 +5,7 @@
 Times a study of N random worlds x 3 methods (waitr+sl, waitr+graph, armour+graph) at a small
 iteration cap with each driver and worker count, checks that both drivers give the same trials
 (outcome, iterations, braking iterations, final goal distance), and times what a shrinking batch
-costs: one BatchPlanner.plan of N worlds with all live, with one live (the mask), and a rebuild for one.
+costs: one Planner.plan of N worlds with all live, with one live (the mask), and a rebuild for one.
 Every study gets a large per-iteration budget (--time-limit) so that outcomes do not depend on load.
 """
 
@@ -47,9 +47,10 @@ def run(driver: str, workers: int, args, root: Path):
 
 
 def mask_costs(n: int, seed: int) -> dict:
-    """Seconds of: BatchPlanner build for n worlds; plan with all n live; plan with 1 of n live
+    """Seconds of: Planner build for n worlds; plan with all n live; plan with 1 of n live
     (mask); build for 1; plan of that 1 (median of 3 each)."""
-    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.scenes.worlds import generate_worlds
 
     ws = generate_worlds(n, seed=seed)
@@ -57,13 +58,14 @@ def mask_costs(n: int, seed: int) -> dict:
     wp = np.array([w.q_start + 0.2 * (w.q_goal - w.q_start) / np.linalg.norm(w.q_goal - w.q_start) for w in ws])
     z = np.zeros_like(q0)
     med = lambda f: float(np.median([_t(f) for _ in range(3)]))  # noqa: E731
-    out = {"build_n": med(lambda: BatchPlanner(ws, time_limit=60.0))}
-    bp = BatchPlanner(ws, time_limit=60.0)
+    opts = PlannerOptions(time_limit=60.0)
+    out = {"build_n": med(lambda: Planner(ws, opts))}
+    bp = Planner(ws, opts)
     bp.warmup()
     out["plan_all_n"] = med(lambda: bp.plan(q0, z, z, wp))
     out["plan_1_of_n_masked"] = med(lambda: bp.plan(q0, z, z, wp, worlds=[0]))
-    out["build_1"] = med(lambda: BatchPlanner(ws[:1], time_limit=60.0))
-    b1 = BatchPlanner(ws[:1], time_limit=60.0)
+    out["build_1"] = med(lambda: Planner(ws[:1], opts))
+    b1 = Planner(ws[:1], opts)
     out["plan_1_rebuilt"] = med(lambda: b1.plan(q0[:1], z[:1], z[:1], wp[:1]))
     return out
 
@@ -112,7 +114,7 @@ def main(argv=None):
                 results[(driver, w)] = {key(r): r for r in res}
                 its = sum(r["iterations"] for r in res)
                 extra = (
-                    f"{st.rounds} rounds, {st.plan_calls} BatchPlanner calls, {st.builds} builds "
+                    f"{st.rounds} rounds, {st.plan_calls} Planner calls, {st.builds} builds "
                     f"({st.build_s:.2f} s), plan {st.plan_s:.1f} s, track {st.track_s:.1f} s"
                     if driver == "lockstep" and w == 1
                     else ""
@@ -134,7 +136,7 @@ def main(argv=None):
         print(f"| {driver} | {w} | {wall:.1f} | {its / wall:.1f} | {same[(driver, w)]}/{n_trials} | {extra} |")
     c = mask_costs(args.worlds, args.seed)
     print(f"\nshrinking batch ({args.worlds} worlds, one iteration each, median of 3):")
-    print("| BatchPlanner build, n | plan all n | plan 1 of n (mask) | build for 1 | plan 1 (rebuilt) |")
+    print("| Planner build, n | plan all n | plan 1 of n (mask) | build for 1 | plan 1 (rebuilt) |")
     print("|---|---|---|---|---|")
     print(
         "| "

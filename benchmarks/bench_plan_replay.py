@@ -4,7 +4,7 @@
                                            [--repeats 1]
 
 Runs one WAITR trial (IPOPT Hessian "cost") and records its PlanRequests (start state, waypoint),
-then replays every request through two WaitrPlanners of the same world, ``hessian="lbfgs"`` (the
+then replays every request through two one-world Planners of the same world, ``hessian="lbfgs"`` (the
 earlier default) and ``"cost"``, alternating per request so that both see the same load (one core,
 ``bench_loop.one_core``). Prints per setting the CPU and wall ms per iteration, the medians of the
 stages (reach, collision, ipopt, callbacks, recheck), how many iterations each certified, and the
@@ -19,7 +19,8 @@ import numpy as np
 
 import waitr_warp.trials.run as run
 from waitr_warp.bench.loop import one_core
-from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.planner import Planner
 from waitr_warp.scenes.worlds import generate_world
 from waitr_warp.trials.run import TrialConfig, run_trial
 
@@ -55,7 +56,7 @@ def main(argv=None):
     with one_core():
         world = generate_world(a.world, a.seed)
         reqs = record(world, a.hlp, a.iterations)
-        planners = {h: WaitrPlanner(world, hessian=h) for h in SETTINGS}
+        planners = {h: Planner([world], PlannerOptions(hessian=h)) for h in SETTINGS}
         for p in planners.values():
             p.warmup(world.q_start)
         cpu = {h: 0.0 for h in SETTINGS}
@@ -69,7 +70,7 @@ def main(argv=None):
                 ks = {}
                 for h in order:
                     c0, t0 = time.process_time(), time.perf_counter()
-                    res = planners[h].plan(req.q0, req.qd0, req.qdd0, req.waypoint)
+                    res = planners[h].plan(req.q0, req.qd0, req.qdd0, req.waypoint)[0]
                     cpu[h] += time.process_time() - c0
                     wall[h] += time.perf_counter() - t0
                     for s in STAGES:

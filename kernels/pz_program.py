@@ -78,33 +78,36 @@ def run_program(
 @wp.kernel
 def slice_slots(
     # Data in:
+    n_t: int,
     A: Arena,
     slots: wp.array(dtype=wp.int32),
-    x: wp.array(dtype=wp.float64),
+    x: wp.array2d(dtype=wp.float64),
     # Data out:
     val: wp.array2d(dtype=vec9d),
     rad: wp.array2d(dtype=vec9d),
     grad: wp.array3d(dtype=vec9d),
 ):
-    """Slice PZs at factors x: val/rad (n_t, n_s) and d val / d x (n_t, n_s, nf) of the polynomial
-    part. Thread (t, i). ``rad`` is everything the slot leaves unresolved at x, per component: the
+    """Slice PZs at factors x: val/rad (nworld * n_t, n_s) and d val / d x (nworld * n_t, n_s, nf) of
+    the polynomial part; arena row t = w * n_t + interval is sliced at x[w % nx] (x: (nx, nf)).
+    Thread (t, i). ``rad`` is everything the slot leaves unresolved at x, per component: the
     independent radius, the dense error part's sup over the error factors (sum_i |G_i(x)|) and the
     bound of the evaluation's rounding (``fp_pad``), so [val - rad, val + rad] contains the set at x."""
     t, i = wp.tid()
     s = slots[i]
-    nf = x.shape[0]
-    v = pz_eval(A, t, s, x, nf)
-    mag = pz_eval_mag(A, t, s, x, nf) + A.rad[t, s]
+    xw = x[(t // n_t) % x.shape[0]]
+    nf = xw.shape[0]
+    v = pz_eval(A, t, s, xw, nf)
+    mag = pz_eval_mag(A, t, s, xw, nf) + A.rad[t, s]
     r = A.rad[t, s]
     for c in range(A.wid[t, s]):
-        dn = pz_dense_sup(A, t, s, x, c)
-        r[c] = r[c] + dn + fp_pad(mag[c] + pz_dense_mag(A, t, s, x, c))
+        dn = pz_dense_sup(A, t, s, xw, c)
+        r[c] = r[c] + dn + fp_pad(mag[c] + pz_dense_mag(A, t, s, xw, c))
     val[t, i] = v
     rad[t, i] = r
     for d in range(nf):
         g = vec9d()
         for m in range(1, A.cnt[t, s]):
-            g = g + A.coef[t, s, m] * monomial_dx(A.key[t, s, m], x, nf, d)
+            g = g + A.coef[t, s, m] * monomial_dx(A.key[t, s, m], xw, nf, d)
         grad[t, i, d] = g
 
 

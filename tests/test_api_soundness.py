@@ -1,11 +1,12 @@
 """Soundness of what an importer can call (issue 21, part 1).
 
-- Every argument of the API (Engine, EngineBatch, the planners) is checked: a NaN, a wrong shape, a
+- Every argument of the API (Engine, the planner) is checked: a NaN, a wrong shape, a
   value outside its range raises InputError (a ValueError) naming it; nothing is planned from it.
-- Every error layer ("off", "er", "box") is reachable through Engine and EngineBatch, and
-  ``Engine.bounds`` contains every term of the sets: sampled true states inside the layer's own
-  assumptions (torques and contact wrench from the numpy point passivity RNEA, itself checked
-  against Pinocchio in the same test) lie inside the bounds, zero misses.
+- Every error layer ("off", "er", "box") is reachable through Engine, and ``Engine.bounds``
+  contains every term of the sets: sampled true states inside the layer's own assumptions (torques
+  and contact wrench from the numpy point passivity RNEA, itself checked against Pinocchio in the
+  same test) lie inside the bounds, zero misses; one world, and each world of a batch of two with
+  different obstacles and start states (its own samples inside its own bounds).
 - The "er" layer assumes |r_j| = |e_dot_j + K_r e_j| <= eps: the trial's tracking monitor checks it.
 - Rounding cannot flip a verdict: every certified value and screening sup is padded by a bound on
   its float64 evaluation error; checked at a constructed edge and against exact rational arithmetic.
@@ -22,7 +23,7 @@ import pytest
 import warp as wp
 from conftest import DEVICES, HAS_CUDA
 
-from waitr_warp.api import Engine, EngineBatch
+from waitr_warp.api import Bounds, Engine, EngineBatch
 from waitr_warp.bench import desired_q_qd_qdd
 from waitr_warp.errors import InputError
 from waitr_warp.kernels import constraints as kcon
@@ -30,7 +31,8 @@ from waitr_warp.kernels import layout as L
 from waitr_warp.model.dynamics import contact_constraints, passivity_rnea_batch
 from waitr_warp.model.pinocchio_model import build_model, rnea_passivity
 from waitr_warp.model.uncertainty import sample_params, vertex_params
-from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.planner import Planner
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import key_exponents, read_arena
 from waitr_warp.scenes.scenario import load_scenario
@@ -57,24 +59,26 @@ def _bad_calls(world):
     q, z = np.asarray(world.q_start, float), np.zeros(7)
     nan = np.full(7, np.nan)
     return [
-        ("plan-waypoint-nan", lambda e: e.plan(q, z, z, nan), "waypoint"),
-        ("plan-waypoint-3", lambda e: e.plan(q, z, z, np.zeros(3)), "waypoint"),
-        ("plan-waypoint-inf", lambda e: e.plan(q, z, z, np.full(7, np.inf)), "waypoint"),
-        ("plan-waypoint-string", lambda e: e.plan(q, z, z, "goal"), "waypoint"),
-        ("plan-waypoint-complex", lambda e: e.plan(q, z, z, q + 1j), "waypoint"),
-        ("plan-waypoint-ragged", lambda e: e.plan(q, z, z, [[1, 2], [3]]), "waypoint"),
+        ("plan-waypoint-nan", lambda e: e.plan(q, z, z, nan), "waypoints"),
+        ("plan-waypoint-3", lambda e: e.plan(q, z, z, np.zeros(3)), "waypoints"),
+        ("plan-waypoint-inf", lambda e: e.plan(q, z, z, np.full(7, np.inf)), "waypoints"),
+        ("plan-waypoint-string", lambda e: e.plan(q, z, z, "goal"), "waypoints"),
+        ("plan-waypoint-complex", lambda e: e.plan(q, z, z, q + 1j), "waypoints"),
+        ("plan-waypoint-ragged", lambda e: e.plan(q, z, z, [[1, 2], [3]]), "waypoints"),
         ("plan-q0-nan", lambda e: e.plan(nan, z, z, q), "q0"),
         ("plan-q0-huge", lambda e: e.plan(q + 1e20, z, z, q), "q0"),
-        ("plan-q0-2d", lambda e: e.plan(q[None], z, z, q), "q0"),
+        ("plan-q0-2-worlds", lambda e: e.plan(np.stack([q, q]), z, z, q), "q0"),
+        ("plan-q0-3d", lambda e: e.plan(q[None, None], z, z, q), "q0"),
         ("plan-qd0-nan", lambda e: e.plan(q, nan, z, q), "qd0"),
         ("plan-qdd0-8", lambda e: e.plan(q, z, np.zeros(8), q), "qdd0"),
         ("plan-k-init-outside", lambda e: e.plan(q, z, z, q, k_init=np.full(7, 1.5)), "k_init"),
         ("plan-k-init-nan", lambda e: e.plan(q, z, z, q, k_init=nan), "k_init"),
         ("sets-q0-nan", lambda e: e.reachable_sets(nan), "q0"),
         ("sets-qd0-shape", lambda e: e.reachable_sets(q, np.zeros(6)), "qd0"),
-        ("bounds-k-nan", lambda e: (e.reachable_sets(q), e.bounds(nan)), "k"),
-        ("bounds-k-outside", lambda e: (e.reachable_sets(q), e.bounds(np.full(7, 1.01))), "k"),
-        ("bounds-k-shape", lambda e: (e.reachable_sets(q), e.bounds(np.zeros(6))), "k"),
+        ("bounds-k-nan", lambda e: (e.reachable_sets(q), e.bounds(nan)), "K"),
+        ("bounds-k-outside", lambda e: (e.reachable_sets(q), e.bounds(np.full(7, 1.01))), "K"),
+        ("bounds-k-shape", lambda e: (e.reachable_sets(q), e.bounds(np.zeros(6))), "K"),
+        ("bounds-k-2-worlds", lambda e: (e.reachable_sets(q), e.bounds(np.zeros((2, 7)))), "K"),
     ]
 
 
@@ -86,7 +90,7 @@ def test_engine_arguments_are_checked(world, engine):
             call(engine)
         assert ei.value.file == "<api>" and ei.value.field == field, (name, str(ei.value))
         assert isinstance(ei.value, ValueError)
-    res = engine.plan(world.q_start, None, None, world.q_goal)
+    res = engine.plan(world.q_start, None, None, world.q_goal)[0]
     assert res.status == "certified" and res.k is not None and np.all(np.isfinite(res.k))
 
 
@@ -104,6 +108,9 @@ def test_engine_arguments_are_checked(world, engine):
         (dict(contact="yes"), "contact"),
         (dict(device="gpu"), "device"),
         (dict(device=0), "device"),
+        (dict(hessian="exact"), "hessian"),
+        (dict(options="fast"), "options"),
+        (dict(solver_procs=-1), "solver_procs"),
     ],
 )
 def test_engine_options_are_checked(world, kw, field):
@@ -118,11 +125,18 @@ def test_engine_batch_arguments_are_checked(world):
         (dict(nmono=1), "nmono"),
         (dict(error_layer="x"), "error_layer"),
         (dict(max_obstacles=-1), "max_obstacles"),
+        (dict(options=PlannerOptions(), nmono=3), "nmono"),
     ):
         with pytest.raises(InputError) as ei:
-            EngineBatch([world, world], **kw)
+            Engine([world, world], **kw)
         assert ei.value.field == field
-    eb = EngineBatch([world, world])
+    for worlds in ([], [world, "world"], "world"):
+        with pytest.raises(InputError) as ei:
+            Engine(worlds)
+        assert ei.value.field == "worlds"
+    with pytest.raises(TypeError, match="nmonoo"):
+        Engine(world, nmonoo=8)
+    eb = Engine([world, world])
     Q = np.array([world.q_start, world.q_start])
     for call, field in (
         (lambda: eb.plan(Q, None, None, np.zeros((3, 7))), "waypoints"),
@@ -131,6 +145,7 @@ def test_engine_batch_arguments_are_checked(world):
         (lambda: eb.plan(Q, None, None, Q, k_init=np.ones((1, 7))), "k_init"),
         (lambda: eb.reachable_sets(Q[:, :3]), "q0"),
         (lambda: eb.constraints(np.full((2, 7), np.nan)), "K"),
+        (lambda: eb.bounds(np.zeros((3, 7))), "K"),
     ):
         with pytest.raises(InputError) as ei:
             call()
@@ -140,18 +155,30 @@ def test_engine_batch_arguments_are_checked(world):
 
 
 def test_planner_checks_its_arguments(world):
-    p = WaitrPlanner(world)
+    p = Planner([world])
     with pytest.raises(InputError):
         p.plan(world.q_start, None, None, np.full(7, np.nan))
     with pytest.raises(InputError):
-        WaitrPlanner(world, error_layer="dense")
+        Planner([world], PlannerOptions(error_layer="dense"))
+    with pytest.raises(TypeError, match="PlannerOptions"):
+        Planner([world], {"nmono": 8})
+    with pytest.raises(TypeError, match="list of World"):
+        Planner(world)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'nmono'"):
+        Planner([world], nmono=8)  # the options travel in one PlannerOptions
+
+
+def test_engine_batch_is_a_deprecated_alias(world):
+    with pytest.warns(DeprecationWarning, match="EngineBatch"):
+        eb = EngineBatch([world], nmono=10)
+    assert isinstance(eb, Engine) and eb.nworld == 1 and eb.options.nmono == 10
 
 
 @pytest.mark.parametrize("layer,expect", [("off", ""), ("er", "er"), ("box", "box"), (True, "er"), (False, "")])
 def test_every_error_layer_is_reachable_through_the_api(world, layer, expect):
     eng = Engine(world, error_layer=layer)
-    assert eng.planner.d.dense_err == expect
-    eb = EngineBatch([world], error_layer=layer)
+    assert eng.planner.d.dense_err == expect and eng.options.error_layer == (expect or "off")
+    eb = Engine([world, world], options=PlannerOptions(error_layer=layer))
     assert eb.planner.d.dense_err == expect
 
 
@@ -159,8 +186,9 @@ def test_every_error_layer_is_reachable_through_the_api(world, layer, expect):
 # 2. Engine.bounds contains every term: sampling against Pinocchio / the numpy point RNEA
 
 
-def _samples(eng, world, rng, k, n_per, layer):
-    """Per interval, n_per samples of (t, e, e_dot, parameters) inside the layer's assumptions, at k."""
+def _samples(eng, w, world, rng, k, n_per, layer, qd0):
+    """Per interval, n_per samples of (t, e, e_dot, parameters) of world w (its start (q_start, qd0, 0),
+    its k scale and [Delta]) inside the layer's assumptions, at k."""
     m = eng.m
     n_t = eng.d.n_t
     i = np.repeat(np.arange(n_t), n_per)
@@ -176,7 +204,7 @@ def _samples(eng, world, rng, k, n_per, layer):
     else:  # the box |e_dot| <= eps_v
         ed = x[:, 7:] * m.eps_v
     K = np.broadcast_to(k, (i.size, 7))
-    q_d, qd_d, qdd_d = desired_q_qd_qdd(world.q_start, np.zeros(7), np.zeros(7), m.kr_np, K, t, m.t_f)
+    q_d, qd_d, qdd_d = desired_q_qd_qdd(world.q_start, qd0, np.zeros(7), m.kr_of(w), K, t, m.t_f)
     q, qd, qd_a, qdd_a = q_d - e, qd_d - ed, qd_d + m.k_r * e, qdd_d + m.k_r * ed
     iv = world.intervals
     pool = [sample_params(iv, rng) for _ in range(20)] + [vertex_params(iv, rng) for _ in range(20)]
@@ -188,20 +216,19 @@ def _misses(lo, hi, truth, tol=1e-9):
     return int(((truth < lo - tol) | (truth > hi + tol)).sum())
 
 
-@pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("layer,nmono,V_M", [("off", 8, None), ("er", 10, 0.015), ("box", 8, 0.015)])
-def test_engine_bounds_contain_sampled_truth(world, layer, nmono, V_M, device):
-    rng = np.random.default_rng(7)
-    eng = Engine(world, error_layer=layer, nmono=nmono, V_M=V_M, device=device)
+def _containment(eng, w, world, rng, layer, Ks, qd0=np.zeros(7), n_per=150, bounds_of=None):
+    """Sampled true states of world w at its k against the bounds of world ``bounds_of`` (default w) of
+    ``eng.bounds(K)`` for each K of ``Ks`` ((n_q,): every world's k, or (nworld, n_q): world w's is K[w]):
+    (misses per quantity, largest sampled spread of f_n, largest bound width of f_n)."""
     arm = world.arm
-    eng.reachable_sets(world.q_start)
     model = build_model(arm, arm.nominal)
     data = model.createData()
-    ks = [np.zeros(7), np.ones(7), -np.ones(7), rng.uniform(-1, 1, 7), np.sign(rng.uniform(-1, 1, 7))]
+    bw = w if bounds_of is None else bounds_of
     misses, spread, width = {}, 0.0, 0.0
-    for k in ks:
-        b = eng.bounds(k)
-        i, pool, pick, (q, qd, qd_a, qdd_a) = _samples(eng, world, rng, k, 150, layer)
+    for K in Ks:
+        b = {key: Bounds(v.lo[bw], v.hi[bw], v.times) for key, v in eng.bounds(K).items()}
+        k = K if np.ndim(K) == 1 else K[w]
+        i, pool, pick, (q, qd, qd_a, qdd_a) = _samples(eng, w, world, rng, k, n_per, layer, qd0)
         mass, com, inert = (np.stack([getattr(p, a) for p in pool])[pick] for a in ("mass", "com", "inertia"))
         nom = arm.nominal
         tau_i, wr = passivity_rnea_batch(arm, mass, com, inert, q, qd, qd_a, qdd_a)
@@ -219,9 +246,50 @@ def test_engine_bounds_contain_sampled_truth(world, layer, nmono, V_M, device):
         misses["contact_rows"] = misses.get("contact_rows", 0) + int((hc > b["constraints"].hi[i, :3] + 1e-9).sum())
         spread = max(spread, float(np.ptp(wr[:, 2])))
         width = max(width, float((b["wrench"].hi[:, 2] - b["wrench"].lo[:, 2]).max()))
+    return misses, spread, width
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("layer,nmono,V_M", [("off", 8, None), ("er", 10, 0.015), ("box", 8, 0.015)])
+def test_engine_bounds_contain_sampled_truth(world, layer, nmono, V_M, device):
+    rng = np.random.default_rng(7)
+    eng = Engine(world, error_layer=layer, nmono=nmono, V_M=V_M, device=device)
+    eng.reachable_sets(world.q_start)
+    ks = [np.zeros(7), np.ones(7), -np.ones(7), rng.uniform(-1, 1, 7), np.sign(rng.uniform(-1, 1, 7))]
+    misses, spread, width = _containment(eng, 0, world, rng, layer, ks)
     assert misses == {k: 0 for k in misses}, misses
     # the bounds are not vacuous: the normal force's width within 20x its sampled spread
     assert 0 < width < 20 * spread, (width, spread)
+
+
+@pytest.mark.parametrize("layer,nmono,V_M", [("off", 8, None), ("er", 10, 0.015)])
+def test_engine_batch_bounds_contain_each_worlds_truth(world, layer, nmono, V_M):
+    """Two worlds in one Engine, with different obstacles, start states (q0, qd0), k boxes and [Delta]:
+    each world's sampled truth lies inside its own bounds (one slice launch for both, world w at K[w]),
+    and world 0's truth is not inside world 1's bounds (the world axis is not mixed up)."""
+    from waitr_warp.model.uncertainty import intervals_from_percent
+
+    rng = np.random.default_rng(11)
+    q1 = np.asarray(world.q_start, float) + np.array([0.3, -0.2, 0.2, 0.25, -0.3, 0.2, 0.4])
+    w1 = dataclasses.replace(
+        world,
+        q_start=q1,
+        obstacles=list(world.obstacles[:2]),
+        intervals=intervals_from_percent(world.arm.nominal, 6.0),
+        planner=dataclasses.replace(world.planner, k_range=(0.05,) * 7),
+    )
+    worlds, qd0s = [world, w1], [np.zeros(7), np.full(7, 0.05)]
+    assert len(w1.obstacles) != len(world.obstacles)
+    eng = Engine(worlds, error_layer=layer, nmono=nmono, V_M=V_M)
+    eng.reachable_sets(np.array([w.q_start for w in worlds]), np.array(qd0s))
+    Ks = [np.zeros((2, 7)), np.array([np.ones(7), -np.ones(7)]), rng.uniform(-1, 1, (2, 7)), np.full(7, 0.5)]
+    for w in (0, 1):
+        misses, spread, width = _containment(eng, w, worlds[w], rng, layer, Ks, qd0=qd0s[w], n_per=60)
+        assert misses == {k: 0 for k in misses}, (w, misses)
+        assert 0 < width < 20 * spread, (w, width, spread)
+    # world 0's states (its start, its k) against world 1's bounds: nearly every q sample lies outside
+    cross, _, _ = _containment(eng, 0, world, rng, layer, Ks[:1], n_per=20, bounds_of=1)
+    assert cross["q"] > 0.9 * 7 * 20 * eng.d.n_t, cross
 
 
 def test_engine_bounds_include_the_dense_part():
@@ -234,7 +302,7 @@ def test_engine_bounds_include_the_dense_part():
     b = eng.bounds(np.zeros(7))
     H = read_arena(eng.d.arena)
     r_only = H.rad[:N_T, L.WOF, :3]
-    width = 0.5 * (b["wrench"].hi[:, :3] - b["wrench"].lo[:, :3])
+    width = 0.5 * (b["wrench"].hi[0, :, :3] - b["wrench"].lo[0, :, :3])
     assert (width > 1.5 * r_only).any() and (width >= r_only).all()
 
 
@@ -364,9 +432,9 @@ def test_padded_slices_bound_the_exact_values(world):
 
 def test_certified_plan_passes_with_padding(world, engine):
     """The pads (~1e-13 of a row's magnitude) leave plans certifiable: the default world's first plan."""
-    res = engine.plan(world.q_start, None, None, world.q_goal)
+    res = engine.plan(world.q_start, None, None, world.q_goal)[0]
     assert res.status == "certified"
-    ok, why = engine.planner.recheck(res.k)
+    ok, why = engine.planner.recheck(res.k)[0]
     assert ok, why
 
 

@@ -13,7 +13,8 @@ from waitr_warp.kernels import rows as ROWS
 from waitr_warp.model.dynamics import contact_constraints
 from waitr_warp.model.pinocchio_model import build_model, rnea_extended
 from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
-from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.planner import Planner
 from waitr_warp.reachability import collision as C
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
@@ -184,7 +185,7 @@ def test_constraint_table():
     assert list(ROWS.rows_of_group("tau")) == list(range(3, 17))
 
 
-def test_batch_planner_matches_single_world_planner():
+def test_batch_planner_matches_each_world_planned_alone():
     from waitr_warp.scenes.worlds import generate_worlds
 
     worlds = generate_worlds(3, seed=0)
@@ -194,12 +195,13 @@ def test_batch_planner_matches_single_world_planner():
     q0 = np.array([w.q_start for w in worlds])
     qd0 = np.tile(np.full(7, 0.05), (3, 1))
     wps = np.array([w.q_start + 0.2 * (w.q_goal - w.q_start) / np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
-    bp = BatchPlanner(worlds, time_limit=120.0)
+    opts = PlannerOptions(time_limit=120.0)
+    bp = Planner(worlds, opts)
     res_b = bp.plan(q0, qd0, None, wps)
     assert bp.last_rounds >= max(r.iterations for r in res_b)
     for w, world in enumerate(worlds):
-        p = WaitrPlanner(world, time_limit=120.0)
-        r = p.plan(q0[w], qd0[w], np.zeros(7), wps[w])
+        p = Planner([world], opts)
+        r = p.plan(q0[w], qd0[w], np.zeros(7), wps[w])[0]
         assert r.status == res_b[w].status and r.n_active == res_b[w].n_active and r.n_rows == res_b[w].n_rows
         assert r.iterations == res_b[w].iterations
         if r.k is None:

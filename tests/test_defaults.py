@@ -7,7 +7,7 @@
     types a literal default for an option that lives in options.py; the default must name it
     (``PLANNER.nmono``, ``REACH_NMONO``, ...) or be None (use the options / the world's). The
     deliberate exceptions are listed in :data:`EXCEPTIONS` with the reason;
-(c) ``dense_err=`` is still accepted as the deprecated alias of ``error_layer=``.
+(c) ``dense_err=`` is still accepted as the deprecated alias of ``error_layer=`` (by the public Engine).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from waitr_warp.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: the defaults the signatures typed before options.py (WaitrPlanner, BatchPlanner, Engine, EngineBatch,
-#: TrialConfig, the CLI); error_layer "off" was dense_err=False in the planners (the same setting)
+#: the defaults the signatures typed before options.py (the planners, the engines, TrialConfig, the CLI);
+#: error_layer "off" was dense_err=False in the planners (the same setting)
 OLD_PLANNER_DEFAULTS = {
     "nmono": 8,
     "error_layer": "off",
@@ -56,17 +56,22 @@ def test_planner_options_frozen_and_defaults_are_the_old_ones():
 def test_signatures_take_their_defaults_from_options():
     import inspect
 
-    from waitr_warp.api import Engine, EngineBatch
-    from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+    from waitr_warp.api import Engine
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.reachability.arena import make_arena
     from waitr_warp.reachability.reach import make_data
+    from waitr_warp.scenes.scenario import load_scenario
     from waitr_warp.trials.run import TrialConfig
 
-    for fn in (WaitrPlanner, BatchPlanner, Engine, EngineBatch, TrialConfig):
-        ps = inspect.signature(fn).parameters
-        for name, old in OLD_PLANNER_DEFAULTS.items():
-            if name in ps:
-                assert ps[name].default == old, (fn.__name__, name)
+    ps = inspect.signature(TrialConfig).parameters
+    for name, old in OLD_PLANNER_DEFAULTS.items():
+        if name in ps:
+            assert ps[name].default == old, name
+    assert dataclasses.asdict(TrialConfig().planner_options()) == OLD_PLANNER_DEFAULTS
+    # the planner takes one resolved PlannerOptions (no loose option keywords); the Engine resolves its keywords
+    assert inspect.signature(Planner).parameters["options"].default is O.PLANNER
+    assert not set(OLD_PLANNER_DEFAULTS) & set(inspect.signature(Planner).parameters)
+    assert Engine(load_scenario("scenarios/default.toml")).options == O.PLANNER
     assert inspect.signature(make_data).parameters["nmono"].default == 16
     assert inspect.signature(make_data).parameters["error_layer"].default == "off"
     assert inspect.signature(make_arena).parameters["nmono"].default == 32
@@ -75,7 +80,8 @@ def test_signatures_take_their_defaults_from_options():
 @pytest.mark.parametrize(
     "kw,name",
     [
-        (dict(nmono=3), "nmono"),
+        (dict(nmono=1), "nmono"),
+        (dict(nmono=5000), "nmono"),
         (dict(nmono=8.0), "nmono"),
         (dict(error_layer="keyed"), "error_layer"),
         (dict(hessian="exact"), "hessian"),
@@ -92,6 +98,18 @@ def test_planner_options_check_their_ranges(kw, name):
 def test_planner_options_accept_the_documented_values():
     o = O.PlannerOptions(nmono=10, error_layer="er", hessian="lbfgs", V_M=0.015, time_limit=5.0, contact=False)
     assert o.check() == "er"
+    assert O.PlannerOptions(error_layer=True).error_layer == "er" and O.PlannerOptions(error_layer=False).error_layer == "off"
+
+
+def test_nmono_ranges_public_and_arena():
+    """The public faces' term budget (4 to 64, ``check()``) is narrower than what the planner runs (the
+    arena's 2 to 4096: stress tests of the truncation)."""
+    from waitr_warp import api_checks as AC
+
+    o = O.PlannerOptions(nmono=3)  # the arena holds it
+    assert o.check(AC.ARENA_NMONO_RANGE) == "off"
+    with pytest.raises(InputError, match="nmono"):
+        o.check()
 
 
 # --- (b) the ast scan --------------------------------------------------------------------------------
@@ -220,3 +238,17 @@ def test_dense_err_is_a_deprecated_alias_of_error_layer():
         assert O.error_layer_alias(O.PLANNER.error_layer, "box", "f") == "box"
     with pytest.warns(DeprecationWarning), pytest.raises(TypeError, match="disagree"):
         O.error_layer_alias("er", "box", "f")
+
+
+def test_engine_takes_dense_err_as_the_alias():
+    from waitr_warp.api import Engine
+    from waitr_warp.scenes.scenario import load_scenario
+
+    w = load_scenario("scenarios/default.toml")
+    with pytest.warns(DeprecationWarning, match="dense_err"):
+        eng = Engine(w, dense_err="box")
+    assert eng.options.error_layer == "box" and eng.d.dense_err == "box"
+    with pytest.warns(DeprecationWarning), pytest.raises(TypeError, match="disagree"):
+        Engine(w, error_layer="er", dense_err="box")
+    with pytest.warns(DeprecationWarning), pytest.raises(TypeError, match="disagree"):
+        Engine(w, options=O.PlannerOptions(error_layer="er"), dense_err="box")

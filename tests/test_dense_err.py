@@ -112,7 +112,8 @@ def test_dense_slices_match_host_and_finite_differences(arm, rng, dense):
 def test_dense_layer_is_tighter_than_radii_at_k0():
     """scenarios/default.toml's start at rest, V_M 0.015, the authors' k range: sup h_slip at k = 0
     (docs/error_factors.md: +1.58 radii, -0.02 box, -0.12 (e, r) at nmono 8)."""
-    from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.scenes.scenario import load_scenario
 
     w = load_scenario("scenarios/default.toml")
@@ -120,7 +121,7 @@ def test_dense_layer_is_tighter_than_radii_at_k0():
     z = np.zeros(7)
     sup = {}
     for mode in (False, "box", "er"):
-        pl = WaitrPlanner(w, V_M=0.015, nmono=8, error_layer=mode)
+        pl = Planner([w], PlannerOptions(V_M=0.015, nmono=8, error_layer=mode))
         R.reach_all(pl.m, pl.d, np.array(w.q_start, float), z, z)
         rows = np.arange(pl.d.n_t * L.NCON, dtype=np.int32)
         v, _ = R.ConstraintSlicer(pl.m, pl.d, rows)(z)
@@ -131,8 +132,9 @@ def test_dense_layer_is_tighter_than_radii_at_k0():
 
 
 def test_dense_bad_settings_raise(arm):
+    from waitr_warp.api import Engine
     from waitr_warp.errors import InputError
-    from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.scenes.scenario import load_scenario
 
     m = R.model_with(arm, device="cpu", V_M=0.015)
@@ -140,8 +142,8 @@ def test_dense_bad_settings_raise(arm):
     for make in (
         lambda: make_arena(2, 4, nmono=4, nmono_e=8),
         lambda: R.make_data(m, n_t=2, nmono=4, nmono_e=8),
-        lambda: WaitrPlanner(w, nmono_e=56),
-        lambda: BatchPlanner([w], nmono_e=56),
+        lambda: Planner([w], nmono_e=56),
+        lambda: Engine(w, nmono_e=56),
     ):
         with pytest.raises(InputError, match="nmono_e.*removed.*error_layer='er'"):
             make()

@@ -117,14 +117,14 @@ def test_ipopt_cut_off_is_a_timeout(world, monkeypatch):
     import waitr_warp.planning.nlp as N
     import waitr_warp.planning.planner as P
 
-    p = P.WaitrPlanner(world, time_limit=5.0)
+    p = P.Planner([world], P.PlannerOptions(time_limit=5.0))
     p.warmup(world.q_start)
     qd0 = 0.3 * np.array([1, -1, 1, 1, -1, 1, 1.0])  # moving: constraints bind, IPOPT runs
-    free = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)
+    free = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)[0]
     assert free.ok and free.n_active > 0, (free.status, free.reason)
     shim, Problem = cutting_cyipopt(1)
     monkeypatch.setattr(N, "cyipopt", shim)  # the IPOPT solve lives in planning/nlp.py
-    res = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)
+    res = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)[0]
     assert Problem.solves == 1
     assert not res.ok and res.k is None
     assert res.status == "timeout" and res.reason.startswith("time limit: IPOPT stopped"), res.reason
@@ -136,7 +136,7 @@ def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
     loaded machine, the reachable sets) runs out of it; the iteration is a timeout, no k."""
     import waitr_warp.planning.planner as P
 
-    p = P.WaitrPlanner(world, time_limit=1.0)
+    p = P.Planner([world], P.PlannerOptions(time_limit=1.0))
     p.warmup(world.q_start)
     real = P.NLP._eval
 
@@ -147,7 +147,7 @@ def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
 
     monkeypatch.setattr(P.NLP, "_eval", slow)
     qd0 = 0.3 * np.array([1, -1, 1, 1, -1, 1, 1.0])
-    res = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)
+    res = p.plan(world.q_start, qd0, np.zeros(7), world.q_goal)[0]
     assert res.status == "timeout" and res.k is None, (res.status, res.reason)
     assert res.reason.startswith("time limit:"), res.reason
     assert res.times["total"] < 1.0 + 0.6  # stopped near the budget (one callback late at most)
@@ -166,7 +166,7 @@ def test_trial_brakes_when_ipopt_is_cut_off(world, monkeypatch):
     kr = []
 
     def on_plan(planner, res, t):
-        ok = None if res.k is None else planner.recheck(res.k)
+        ok = None if res.k is None else planner.recheck(res.k)[0]
         plans.append((res.status, res.reason, res.k, ok, t))
         kr.append(planner.m.kr_np)
 
@@ -323,26 +323,28 @@ def inject_scratch_overflow(monkeypatch, from_call: int):
 
 
 def test_scratch_overflow_refuses_to_certify(world, monkeypatch):
-    from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
 
-    p = WaitrPlanner(world, time_limit=5.0)
+    p = Planner([world], PlannerOptions(time_limit=5.0))
     p.warmup(world.q_start)
-    assert p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal).ok
+    assert p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)[0].ok
     inject_scratch_overflow(monkeypatch, 1)
-    res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)
+    res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)[0]
     assert not res.ok and res.k is None and res.status == "capacity"
     assert "PZ scratch overflow in 1 of" in res.reason and "capacity exceeded" in res.reason, res.reason
 
 
 def test_collision_capacity_refuses_to_certify(world):
-    from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.reachability import collision as col
 
-    p = WaitrPlanner(world, time_limit=5.0)
+    p = Planner([world], PlannerOptions(time_limit=5.0))
     p.cd = col.make_collision_data(p.m, p.d, world.obstacles, max_rows=1)  # a pair needs up to 30
     p.recheck_col = col.CollisionSlicer(p.m, p.d, p.cd, col.all_rows(p.cd))
     p.warmup(world.q_start)  # loads kernels: capacities are plan()'s business
-    res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)
+    res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)[0]
     assert not res.ok and res.status == "capacity"
     assert res.reason.startswith("CollisionCapacityError: a pair needs") and "buffers hold 1" in res.reason
 
@@ -351,17 +353,18 @@ def test_tiny_nmono_is_sound_or_refused(world):
     """nmono = 2 (the least that holds a factor) truncates nearly everything into radii (sound,
     counted): the iteration either refuses with a reason or returns a k that passes the independent
     re-check. nmono = 1 is refused before any kernel runs (a factor would overrun its slot)."""
-    from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.reachability.arena import read_arena
 
     with pytest.raises(ValueError, match="nmono.*must be in"):
-        WaitrPlanner(world, nmono=1)
-    p = WaitrPlanner(world, time_limit=5.0, nmono=2)
+        Planner([world], PlannerOptions(nmono=1))
+    p = Planner([world], PlannerOptions(time_limit=5.0, nmono=2))
     p.warmup(world.q_start)
-    res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)
+    res = p.plan(world.q_start, np.zeros(7), np.zeros(7), world.q_goal)[0]
     assert read_arena(p.d.arena).flag_dict()["truncations"] > 0
     if res.ok:
-        assert p.recheck(res.k) == (True, "")
+        assert p.recheck(res.k)[0] == (True, "")
     else:
         assert res.k is None and res.reason
 
@@ -380,7 +383,7 @@ def test_planner_exception_brakes(world, monkeypatch):
     """A planner that raises (a bug) fails its iteration ("planner_error") and the arm brakes."""
     import waitr_warp.trials.run as run
 
-    real = run.WaitrPlanner.plan
+    real = run.Planner.plan
     n = [0]
 
     def plan(self, *a, **k):
@@ -389,7 +392,7 @@ def test_planner_exception_brakes(world, monkeypatch):
             raise ZeroDivisionError("bug in the planner")
         return real(self, *a, **k)
 
-    monkeypatch.setattr(run.WaitrPlanner, "plan", plan)
+    monkeypatch.setattr(run.Planner, "plan", plan)
     res, trace = drive(world, cfg())
     assert res["outcome"] == "safe_stop" and res["error"] is None
     assert "planner_error (ZeroDivisionError: bug in the planner)" in res["stop_reason"], res["stop_reason"]

@@ -113,14 +113,15 @@ def test_lockstep_batches_and_shrinks(both):
 
 
 def test_batch_planner_world_mask():
-    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.scenes.worlds import generate_worlds
 
     worlds = generate_worlds(3, seed=0)
     q0 = np.array([w.q_start for w in worlds])
     qd0 = np.tile(np.full(7, 0.05), (3, 1))
     wps = np.array([w.q_start + 0.2 * (w.q_goal - w.q_start) / np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
-    bp = BatchPlanner(worlds, time_limit=120.0)
+    bp = Planner(worlds, PlannerOptions(time_limit=120.0))
     full = bp.plan(q0, qd0, None, wps)
     masked = bp.plan(q0, qd0, None, wps, worlds=[0, 2])
     assert masked[1] is None and all(r is not None for r in full)

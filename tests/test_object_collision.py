@@ -18,7 +18,8 @@ from waitr_warp.kernels import layout as L
 from waitr_warp.model.mjcf import world_model
 from waitr_warp.model.objects import ObjectSpec
 from waitr_warp.model.robot import ExtendedArm
-from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.planner import Planner
 from waitr_warp.reachability import collision as C
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
@@ -86,21 +87,21 @@ def test_object_only_obstacle_is_never_certified_into_contact(default_world, rng
     others = np.arange(len(d_start)) != ob
     assert d_start[ob] > 0.01 and d_hit[ob] <= 0.0
     assert d_start[others].min() > 0.04 and d_hit[others].min() > 0.04
-    p = WaitrPlanner(w, time_limit=10.0)
+    p = Planner([w], PlannerOptions(time_limit=10.0))
     p.warmup(w.q_start)
     R.reach_all(p.m, p.d, w.q_start)
     C.build(p.m, p.d, p.cd)
     # the plan k = e_1 (rest at q_hit) is refused, for the object
     k_hit = np.zeros(7)
     k_hit[0] = 1.0
-    ok, why = p.recheck(k_hit)
+    ok, why = p.recheck(k_hit)[0]
     assert not ok and "collision of object" in why, why
     # the planner pulls joint 1 towards the obstacle; whatever it certifies keeps the object clear
     n_cert = 0
     for trial in range(4):
         q0 = w.q_start
         wp_ = w.q_goal + (0 if trial == 0 else rng.uniform(-0.1, 0.1, 7))
-        res = p.plan(q0, np.zeros(7), np.zeros(7), wp_, k_init=k_hit if trial == 1 else None)
+        res = p.plan(q0, np.zeros(7), np.zeros(7), wp_, k_init=k_hit[None] if trial == 1 else None)[0]
         if not res.ok:
             continue
         n_cert += 1
@@ -206,7 +207,7 @@ def test_certified_plans_keep_object_and_gripper_clear(default_world, body, rng)
     obs = [o for o in obs if geometry.arm_obstacle_distances(arm, q0, [o]).min() > 0.002]
     assert obs
     w = make_world(q0, w0.q_goal, obs, arm=arm, name=f"{body}_close", validate=False)
-    p = WaitrPlanner(w, time_limit=10.0)
+    p = Planner([w], PlannerOptions(time_limit=10.0))
     p.warmup(q0)
     row = _row(arm, body)
     R.reach_all(p.m, p.d, q0)
@@ -215,7 +216,7 @@ def test_certified_plans_keep_object_and_gripper_clear(default_world, body, rng)
     n_cert = n_samples = 0
     for _ in range(6):
         wp_ = q0 + rng.uniform(-0.3, 0.3, 7)
-        res = p.plan(q0, np.zeros(7), np.zeros(7), wp_)
+        res = p.plan(q0, np.zeros(7), np.zeros(7), wp_)[0]
         if not res.ok:
             continue
         n_cert += 1

@@ -4,7 +4,8 @@ goal in MuJoCo with no physics-measured violation."""
 import numpy as np
 import pytest
 
-from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.planner import Planner
 from waitr_warp.scenes.scenario import load_scenario, make_world
 from waitr_warp.scenes.worlds import generate_worlds
 from waitr_warp.trials.run import TrialConfig, run_trial
@@ -21,17 +22,17 @@ def test_iteration_returns_rechecked_k_or_brakes(default_world, rng):
     worlds = [default_world] + generate_worlds(2, seed=3)
     seen = set()
     for w in worlds:
-        p = WaitrPlanner(w, time_limit=5.0)
+        p = Planner([w], PlannerOptions(time_limit=5.0))
         p.warmup(w.q_start)
         for trial in range(6):
             qd0 = rng.uniform(-0.6, 0.6, 7) * (trial % 3 == 2)
             q0 = w.q_start + rng.uniform(-0.05, 0.05, 7)
             wp_ = q0 + rng.uniform(-0.5, 0.5, 7)
-            res = p.plan(q0, qd0, np.zeros(7), wp_)
+            res = p.plan(q0, qd0, np.zeros(7), wp_)[0]
             seen.add(res.status)
             if res.ok:
                 assert np.all(np.abs(res.k) <= 1.0)
-                ok, why = p.recheck(res.k)
+                ok, why = p.recheck(res.k)[0]
                 assert ok, why
             else:
                 assert res.k is None and res.status in ("infeasible", "timeout", "solver_error") and res.reason
@@ -49,12 +50,12 @@ def test_recheck_rejects_a_colliding_k(default_world):
     q_end[0] += np.pi / 72  # where the plan k = e_1 comes to rest
     _, p_tray, _ = geometry.tray_box(w0.arm, q_end)
     w = make_world(w0.q_start, w0.q_goal, [(p_tray, (0.03, 0.03, 0.03))], arm=w0.arm, validate=False)
-    p = WaitrPlanner(w)
+    p = Planner([w])
     R.reach_all(p.m, p.d, w.q_start)
     col.build(p.m, p.d, p.cd)
     k = np.zeros(7)
     k[0] = 1.0
-    ok, why = p.recheck(k)
+    ok, why = p.recheck(k)[0]
     assert not ok and "collision" in why, why
 
 

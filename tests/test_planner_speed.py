@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import waitr_warp.planning.planner as P
-from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.planner import Planner
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
 from waitr_warp.scenes import geometry
@@ -35,7 +36,7 @@ def _nlp(planner, q0, wpt):
     col.build(planner.m, planner.d, planner.cd)
     con = R.ConstraintSlicer(planner.m, planner.d, R.screen(planner.d))
     cs = col.CollisionSlicer(planner.m, planner.d, planner.cd, col.active_rows(planner.cd))
-    q_tp0, dq_dk = planner.plan_position(q0, z, z)
+    q_tp0, dq_dk = planner.plan_position(0, q0, z, z)
     nlp = P.NLP(q_tp0, dq_dk, wpt, con, cs, q_end0=q0, dq_end_dk=planner.m.kr_np, end_weight=planner.end_weight)
     return nlp, con, cs
 
@@ -43,7 +44,7 @@ def _nlp(planner, q0, wpt):
 def test_cost_hessian_is_the_objectives_hessian(world, rng):
     """hessian(x, lam, f) = f * d2 objective / dx2 (+1e-9 on the diagonal), checked against central
     differences of the objective's gradient at random x; lagrange multipliers do not enter."""
-    p = WaitrPlanner(world)
+    p = Planner([world])
     nlp, _, _ = _nlp(p, world.q_start, world.q_start + rng.uniform(-0.3, 0.3, 7))
     rows, cols = nlp.hessianstructure()
     assert np.array_equal(rows, np.arange(7)) and np.array_equal(cols, np.arange(7))
@@ -61,7 +62,7 @@ def test_cost_hessian_is_the_objectives_hessian(world, rng):
 def test_callback_cache_matches_fresh_evaluation(world, rng):
     """NLP's per-x cache: constraints/jacobian equal a fresh slicer evaluation at the same x, also when
     the caller mutates its x array in place between calls (the cache keeps its own copy)."""
-    p = WaitrPlanner(world)
+    p = Planner([world])
     nlp, con, cs = _nlp(p, world.q_start, world.q_start + 0.2)
     assert con.n + cs.n > 0
     x = rng.uniform(-1, 1, 7)
@@ -86,11 +87,11 @@ def test_bad_hessian_setting():
 def test_an_uncertified_solver_answer_is_rejected(blocked, monkeypatch, hessian):
     """IPOPT replaced by a solver that 'succeeds' with the colliding k = e_1: the re-check refuses
     it, no k is returned and the reason names the collision."""
-    p = WaitrPlanner(blocked, time_limit=5.0, hessian=hessian)
+    p = Planner([blocked], PlannerOptions(time_limit=5.0, hessian=hessian))
     p.warmup(blocked.q_start)
     bad = np.eye(7)[0]
     monkeypatch.setattr(P, "solve_nlp", lambda nlp, res, *a, **k: bad.copy())
-    res = p.plan(blocked.q_start, np.zeros(7), np.zeros(7), blocked.q_start + bad * np.pi / 72)
+    res = p.plan(blocked.q_start, np.zeros(7), np.zeros(7), blocked.q_start + bad * np.pi / 72)[0]
     assert res.k is None and res.status == "infeasible"
     assert "collision" in res.reason, res.reason
 
@@ -99,13 +100,13 @@ def test_an_uncertified_solver_answer_is_rejected(blocked, monkeypatch, hessian)
 def test_start_from_an_uncertified_k(blocked, hessian):
     """IPOPT started at the colliding k = e_1 (a warm start from a bad k) towards a waypoint there:
     the answer is either no k, or a k that passes the re-check (so not e_1 itself)."""
-    p = WaitrPlanner(blocked, time_limit=5.0, hessian=hessian)
+    p = Planner([blocked], PlannerOptions(time_limit=5.0, hessian=hessian))
     p.warmup(blocked.q_start)
     k_bad = np.eye(7)[0]
-    assert not p.recheck(k_bad)[0]
-    res = p.plan(blocked.q_start, np.zeros(7), np.zeros(7), blocked.q_start + k_bad * np.pi / 72, k_init=k_bad)
+    assert not p.recheck(k_bad)[0][0]
+    res = p.plan(blocked.q_start, np.zeros(7), np.zeros(7), blocked.q_start + k_bad * np.pi / 72, k_init=k_bad[None])[0]
     if res.ok:
-        ok, why = p.recheck(res.k)
+        ok, why = p.recheck(res.k)[0]
         assert ok, why
         assert np.abs(res.k - k_bad).max() > 1e-6
     else:
@@ -120,7 +121,7 @@ def test_values_only_slicers_match_the_full_ones(world, rng):
         _, p_tray, _ = geometry.tray_box(world.arm, world.q_start + rng.uniform(-0.05, 0.05, 7))
         obstacles.append((p_tray + rng.uniform(-0.15, 0.15, 3), (0.04, 0.04, 0.04)))
     w = make_world(world.q_start, world.q_goal, obstacles, arm=world.arm, validate=False)
-    p = WaitrPlanner(w)
+    p = Planner([w])
     R.reach_all(p.m, p.d, w.q_start, rng.uniform(-0.3, 0.3, 7), np.zeros(7))
     col.build(p.m, p.d, p.cd)
     full_con = R.ConstraintSlicer(p.m, p.d, p.all_con_rows)

@@ -59,12 +59,12 @@ def test_toml_overrides(tmp_path):
     assert (w.planner.max_iterations, w.planner.max_failures) == (9, 4)
 
 
-def _failing_plan(self, q0, qd0, qdd0, waypoint, k_init=None):
-    return P.PlanResult(None, "infeasible", "forced by the test", times={"total": 0.0})
+def _failing_plan(self, q0, qd0, qdd0, waypoints, k_init=None, worlds=None):
+    return [P.PlanResult(None, "infeasible", "forced by the test", times={"total": 0.0})]
 
 
 def test_failure_streak_is_a_safe_stop_and_the_cap_an_iteration_limit(world, monkeypatch):
-    monkeypatch.setattr(P.WaitrPlanner, "plan", _failing_plan)
+    monkeypatch.setattr(P.Planner, "plan", _failing_plan)
     r = run_trial(world, TrialConfig(hlp="sl", max_failures=2, max_iterations=10))
     assert r["outcome"] == "safe_stop" and r["iterations"] == 2 and r["braking_iterations"] == 2
     assert "2 consecutive failed plans" in r["stop_reason"] and r["violations"] == []

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from waitr_warp.bench.planning import batch_problems
+from waitr_warp.options import PlannerOptions
 from waitr_warp.planning import host_rows as HR
-from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
+from waitr_warp.planning.planner import Planner
 from waitr_warp.planning.solve_pool import SolvePool, SolveTask
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
@@ -33,7 +34,7 @@ def test_host_rows_match_device_slicers(dense):
     """Every screened row of every world: host values and Jacobians equal the device slicers' to
     rounding, at random k, box corners and k = 0 (constraint rows, dense error blocks, collision pairs)."""
     worlds, q0, qd0, _ = batch_problems(3)
-    bp = BatchPlanner(worlds, error_layer=dense or False)
+    bp = Planner(worlds, PlannerOptions(error_layer=dense or False))
     con_rows, col_rows = _screened(bp, q0, 4 * qd0)
     assert len(con_rows) > 0 and len(col_rows) > 0  # the comparison has rows of both kinds
     packed = HR.gather_rows(bp.m, bp.d, bp.cd, con_rows, col_rows)
@@ -116,8 +117,8 @@ def test_pool_plans_match_threads_and_pass_the_recheck(pool):
     passes an independent single-world planner's re-check."""
     worlds, q0, qd0, wps = batch_problems(4)
     worlds[1] = dataclasses.replace(worlds[1], planner=dataclasses.replace(worlds[1].planner, k_range=(0.05,) * 7))
-    bt = BatchPlanner(worlds, time_limit=120.0)
-    bp = BatchPlanner(worlds, time_limit=120.0, pool=pool)
+    bt = Planner(worlds, PlannerOptions(time_limit=120.0))
+    bp = Planner(worlds, PlannerOptions(time_limit=120.0), pool=pool)
     rt = bt.plan(q0, qd0, None, wps)
     rp = bp.plan(q0, qd0, None, wps)
     assert sum(r.ok for r in rp) >= 2
@@ -127,10 +128,10 @@ def test_pool_plans_match_threads_and_pass_the_recheck(pool):
             assert b.k is None
             continue
         np.testing.assert_allclose(b.k, a.k, rtol=0, atol=1e-7)
-        single = WaitrPlanner(worlds[w])
+        single = Planner([worlds[w]])
         R.reach_all(single.m, single.d, q0[w], qd0[w], np.zeros(7))
         col.build(single.m, single.d, single.cd)
-        ok, why = single.recheck(b.k)
+        ok, why = single.recheck(b.k)[0]
         assert ok, why
     # a world mask plans only the listed worlds, in the pool as without it
     masked = bp.plan(q0, qd0, None, wps, worlds=[0, 2])
@@ -161,7 +162,7 @@ def test_pool_failures_brake(pool):
     assert out[0].status == "solver_error" and out[0].x is None and "k coefficients" in out[0].reason
     os.kill(pool.pids[0], signal.SIGKILL)
     worlds, q0, qd0, wps = batch_problems(3)
-    bp = BatchPlanner(worlds, time_limit=120.0, pool=pool)
+    bp = Planner(worlds, PlannerOptions(time_limit=120.0), pool=pool)
     res = bp.plan(q0, qd0, None, wps)  # every world gets a result: planned by the fresh pool or braking
     assert all(r.status in ("certified", "infeasible", "solver_error") for r in res)
     res = bp.plan(q0, qd0, None, wps)
@@ -220,11 +221,11 @@ def test_study_cli_solver_procs_checks(tmp_path):
 def test_engine_batch_with_solver_processes():
     """The importers' batch form: with a pool, the same plans as without; each certified k gives
     rows <= 0 through ``constraints``."""
-    from waitr_warp.api import EngineBatch
+    from waitr_warp.api import Engine
 
     worlds, q0, qd0, wps = batch_problems(3)
-    plain = EngineBatch(worlds, time_limit=120.0).plan(q0, qd0, None, wps)
-    with EngineBatch(worlds, time_limit=120.0, solver_procs=2) as eng:
+    plain = Engine(worlds, time_limit=120.0).plan(q0, qd0, None, wps)
+    with Engine(worlds, time_limit=120.0, solver_procs=2) as eng:
         assert eng.pool is not None and len(eng.pool.pids) == 2
         res = eng.plan(q0, qd0, None, wps)
         assert [r.status for r in res] == [r.status for r in plain] and any(r.ok for r in res)

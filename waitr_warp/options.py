@@ -1,14 +1,18 @@
 """The planner's options and their defaults, in one place (issue 22, item 2).
 
-:class:`PlannerOptions` holds the planner-side knobs that the planners (``WaitrPlanner``,
-``BatchPlanner``), the engine (``Engine``, ``EngineBatch``), a trial (``TrialConfig``) and the
-command line take as keyword arguments. Each field's default is the only place that default lives:
-a signature elsewhere names it as ``PLANNER.<field>`` (tests/test_defaults.py fails on a literal).
+:class:`PlannerOptions` holds the planner-side knobs: the planner (``planning.planner.Planner``) takes
+one resolved object, the engine (``api.Engine``) resolves its keyword arguments into one, a trial
+(``TrialConfig.planner_options()``) and the command line produce one. Each field's default is the only
+place that default lives: a signature elsewhere names it as ``PLANNER.<field>`` (tests/test_defaults.py
+fails on a literal).
 Numbers that differ on purpose (the lower layers' term budgets) are named constants below, each
 with the reason it differs.
 
-The ranges are :mod:`waitr_warp.api_checks`' (the command line's): ``PlannerOptions(...)`` checks
-every field and raises InputError (a ValueError) naming it.
+The ranges are :mod:`waitr_warp.api_checks`': ``PlannerOptions(...)`` checks every field and raises
+InputError (a ValueError) naming it; nmono there is checked against what the arena holds
+(``ARENA_NMONO_RANGE``, the planner's own range: stress tests of the truncation), and the public faces
+(Engine, TrialConfig, the command line) call :meth:`PlannerOptions.check` with the narrower
+``NMONO_RANGE``. The error layer is stored normalised ("off", "er", "box"; True means "er").
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ class PlannerOptions:
     contact: bool = True
 
     def __post_init__(self):
-        self.check()
+        object.__setattr__(self, "error_layer", self.check(AC.ARENA_NMONO_RANGE))
 
     def check(self, nmono_range=AC.NMONO_RANGE) -> str:
         """Every field in its range (InputError naming it); returns the normalised error layer."""

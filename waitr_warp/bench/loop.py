@@ -57,17 +57,17 @@ class LoopSetup:
     def __init__(self, scenario=DEFAULT_SCENARIO, timestep: float = 0.001):
         from waitr_warp.model.uncertainty import sample_params
         from waitr_warp.planning.hlp import StraightLineHLP
-        from waitr_warp.planning.planner import WaitrPlanner
+        from waitr_warp.planning.planner import Planner
         from waitr_warp.scenes.scenario import load_scenario
 
         self.world = w = load_scenario(scenario)
         self.timestep = timestep
         self.params = sample_params(w.intervals, np.random.default_rng(w.seed))
-        planner = WaitrPlanner(w, device="cpu", contact=True)
+        planner = Planner([w], device="cpu")
         planner.warmup(w.q_start)
         z = np.zeros(w.arm.n_q)
         self.state = (w.q_start.copy(), z.copy(), z.copy())
-        res = planner.plan(*self.state, StraightLineHLP().waypoint(w.q_start, w.q_goal))
+        res = planner.plan(*self.state, StraightLineHLP().waypoint(w.q_start, w.q_goal))[0]
         if not res.ok:
             raise RuntimeError(f"no certified plan for the closed-loop benchmark: {res.status} ({res.reason})")
         self.k = res.k

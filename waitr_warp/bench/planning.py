@@ -137,7 +137,8 @@ def stage_iteration(ctx: BenchContext) -> list:
     from waitr_warp.kernels import collision as kcol
     from waitr_warp.kernels import constraints as kcon
     from waitr_warp.kernels import rnea as krnea
-    from waitr_warp.planning.planner import WaitrPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
 
     world = _bench_world()
     out = []
@@ -146,14 +147,15 @@ def stage_iteration(ctx: BenchContext) -> list:
 
         w = dataclasses.replace(world, planner=dataclasses.replace(world.planner, n_intervals=n_t))
         for contact in (True, False):
-            p = WaitrPlanner(w, device=ctx.device, contact=contact, time_limit=10.0, nmono=nm, error_layer=ctx.cfg.error_layer)
+            opts = PlannerOptions(contact=contact, time_limit=10.0, nmono=nm, error_layer=ctx.cfg.error_layer)
+            p = Planner([w], opts, device=ctx.device)
             compile_s, compiled = load_modules((krnea, kcon, kcol), ctx.device)
             q0 = w.q_start
             wpnt = q0 + 0.2 * (w.q_goal - q0) / np.linalg.norm(w.q_goal - q0)
             parts = []
 
             def fn():
-                r = p.plan(q0, np.zeros(7), np.zeros(7), wpnt)
+                r = p.plan(q0, np.zeros(7), np.zeros(7), wpnt)[0]
                 parts.append((r.status, r.times))
 
             timing = time_calls(fn, ctx.device, max(1, min(ctx.cfg.repeats, 10)), 1)
@@ -274,7 +276,8 @@ def batch_problems(nworld: int, seed: int = 0):
 def stage_planning_batch(ctx: BenchContext) -> list:
     import os
 
-    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.planning.solve_pool import SolvePool
 
     out = []
@@ -285,8 +288,9 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         procs = ctx.cfg.solver_procs or max(1, min(nworld, (os.cpu_count() or 2) - 1))
         pool = SolvePool(procs)
         try:
-            bt = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer)
-            bp = BatchPlanner(worlds, device=ctx.device, time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer, pool=pool)
+            opts = PlannerOptions(time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer)
+            bt = Planner(worlds, opts, device=ctx.device)
+            bp = Planner(worlds, opts, device=ctx.device, pool=pool)
             bt.warmup()
             bp.warmup()
             got = {}

@@ -1,6 +1,6 @@
 """Screened constraint and collision rows, gathered from the device once and sliced on the host.
 
-A batched planning iteration (:class:`waitr_warp.planning.planner.BatchPlanner` with a solve pool)
+A batched planning iteration (:class:`waitr_warp.planning.planner.Planner` with a solve pool)
 gathers every live world's screened rows into packed arrays in one launch per kind
 (``kernels/gather.py``) and one copy per array, splits them per world (:class:`PackedRows`, plain
 numpy, picklable) and hands each world to a worker process, whose IPOPT callbacks slice the rows
@@ -15,7 +15,7 @@ Row values (as on the device; x = k in [-1, 1]^n_q):
 The terms of a world are expanded over its distinct monomials (U of them): values and Jacobians
 are two small matrix products per call. Floating-point sums run in another order than on the
 device, so values agree to rounding (~1e-15 relative), not bitwise; the device re-check of every
-returned k stays the judge (``BatchPlanner.recheck``).
+returned k stays the judge (``Planner.recheck``).
 """
 
 from __future__ import annotations

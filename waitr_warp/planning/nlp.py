@@ -2,7 +2,7 @@
 
 :class:`NLP` is the cyipopt problem (an affine cost in k, the sliced constraint rows); :func:`solve_nlp` runs
 IPOPT on it (or the closed-form minimiser when no row can bind); :class:`PlanResult` is what an iteration
-returns. ``planning/planner.py`` (WaitrPlanner, BatchPlanner), ``planning/solve_pool.py`` (worker processes)
+returns. ``planning/planner.py`` (Planner), ``planning/solve_pool.py`` (worker processes)
 and ``armtd/planner.py`` build on them.
 """
 
@@ -31,7 +31,7 @@ class PlanResult:
             "timeout" (over the time budget: the reachable sets took it all, IPOPT was stopped at its
             wall-time limit, or the re-check ended after it; the reason names the time limit),
             "solver_error" (IPOPT raised), "capacity" (a fixed PZ or collision capacity was exceeded:
-            the sets are not trusted, nothing is certified; see :meth:`WaitrPlanner.arena_faults`).
+            the sets are not trusted, nothing is certified; see :meth:`Planner.arena_faults`).
         reason: human-readable detail (the worst violated constraint on rejection).
         times: seconds per stage: reach (sets + constraint build), collision (build), ipopt (solve,
             callbacks included), callbacks, recheck, total.
@@ -55,7 +55,7 @@ class PlanResult:
 
 
 class NLP:
-    """The planning iteration's cyipopt problem (WaitrPlanner, BatchPlanner, the solve pool, ARMTD): cost ||q_d(t_p; k)
+    """The planning iteration's cyipopt problem (Planner, the solve pool, ARMTD): cost ||q_d(t_p; k)
     - wp||^2 + end_weight ||q_end(k) - wp||^2, sup h(k) <= 0.
 
     WAITR's cost is the first term. Alone it lets a plan pass the waypoint at t_p at speed and come

@@ -1,13 +1,15 @@
-"""One WAITR planning iteration (Alg. 2): reachable sets, screening, IPOPT, independent re-check.
+"""One WAITR planning iteration (Alg. 2) over a batch of worlds: reachable sets, screening, IPOPT,
+independent re-check. One world is nworld = 1.
 
-Everything set-valued is computed once per iteration over the whole box K; IPOPT then only slices:
-each callback evaluates all constraints and their Jacobian at k in two launches (contact/torque/
-joint rows and collision rows), cached per k so ``constraints`` and ``jacobian`` at the same k cost
-one evaluation. The returned k is accepted only if it passes an independent re-check of *every*
-row (screened ones included) at k, whatever IPOPT's status says.
+Everything set-valued is computed once per iteration over the whole box K, for every world in one
+launch per stage; IPOPT then only slices: each callback evaluates its world's constraints and their
+Jacobian at k in two launches (contact/torque/joint rows and collision rows), cached per k so
+``constraints`` and ``jacobian`` at the same k cost one evaluation. A returned k is accepted only if
+it passes an independent re-check of *every* row of its world (screened ones included) at k,
+whatever IPOPT's status says.
 
-``contact=False`` gives the ARMOUR baseline: the same planner without the separation, slip and
-tip constraints.
+``PlannerOptions(contact=False)`` gives the ARMOUR baseline: the same planner without the
+separation, slip and tip constraints.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from waitr_warp import api_checks as AC
 from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
-from waitr_warp.options import PLANNER, error_layer_alias
+from waitr_warp.options import PLANNER, PlannerOptions
 from waitr_warp.planning.nlp import NLP, PlanResult, check_hessian, solve_nlp
 from waitr_warp.planning.plan import desired_state
 from waitr_warp.reachability import collision as col
@@ -30,170 +32,10 @@ from waitr_warp.reachability import reach as R
 CONTACT_ROWS = ROWS.CONTACT_ROWS
 
 
-class WaitrPlanner:
-    """WAITR (or ARMOUR with ``contact=False``) planner for one world.
-
-    Args:
-        world: a :class:`waitr_warp.scenes.scenario.World` (robot, object, [Delta], obstacles, settings).
-        device: Warp device for the reachable sets. nmono: PZ term budget.
-        error_layer: the tracking errors in the dense affine error layer: "er" (or True), "box", off by
-            default (the errors are radii; see ``reach.make_data``). dense_err: its deprecated alias.
-        time_limit: wall-time budget per iteration [s] (default the world's t_plan).
-        margin: constraint back-off; IPOPT is asked for h <= -margin, the re-check needs h <= 0.
-        hessian: IPOPT's Hessian, "cost" or "lbfgs" (:data:`~waitr_warp.planning.nlp.HESSIANS`).
-
-    The defaults are :data:`waitr_warp.options.PLANNER`'s (:class:`~waitr_warp.options.PlannerOptions`).
-    """
-
-    def __init__(
-        self,
-        world,
-        device: str = "cpu",
-        contact: bool = PLANNER.contact,
-        nmono: int = PLANNER.nmono,
-        time_limit: float | None = PLANNER.time_limit,
-        margin: float = PLANNER.margin,
-        V_M: float | None = PLANNER.V_M,
-        end_weight: float = PLANNER.end_weight,
-        error_layer: bool | str = PLANNER.error_layer,
-        hessian: str = PLANNER.hessian,
-        dense_err: bool | str | None = None,
-        **removed,
-    ):
-        reject_removed("WaitrPlanner", removed)
-        error_layer = AC.planner_options(
-            nmono, error_layer_alias(error_layer, dense_err, "WaitrPlanner"), V_M, time_limit, contact, AC.ARENA_NMONO_RANGE
-        )
-        self.end_weight = end_weight
-        self.hessian = check_hessian(hessian)
-        self.world = world
-        ps, cs = world.planner, world.controller
-        self.contact = contact
-        cs = cs.with_V_M(V_M)
-        self.m = R.make_model(world.arm, ps, cs, intervals=world.intervals, device=device)
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, error_layer=error_layer)
-        self.cd = col.make_collision_data(self.m, self.d, world.obstacles)
-        self.t_plan, self.t_final = ps.t_plan, ps.t_final
-        self.time_limit = ps.t_plan if time_limit is None else time_limit
-        self.margin = margin
-        n_t = ps.n_intervals
-        rows = np.arange(n_t * L.NCON, dtype=np.int32)
-        if not contact:
-            rows = rows[~np.isin(rows % L.NCON, CONTACT_ROWS)]
-        self.all_con_rows = rows
-        self.all_col_rows = col.all_rows(self.cd)
-        # the re-check's slicers: values only (its verdict never reads a Jacobian)
-        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, jacobian=False)
-        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, jacobian=False)
-
-    def warmup(self, q0):
-        """Load (compile on a cache miss) every kernel once, outside any time budget."""
-        R.reach_all(self.m, self.d, q0)
-        col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
-        self.recheck(np.zeros(self.m.n_q))
-        R.ConstraintSlicer(self.m, self.d, self.all_con_rows[:1])(np.zeros(self.m.n_q))
-
-    def plan_position(self, q0, qd0, qdd0):
-        """q_d(t_p; k) = q_tp0 + dq_dk * k (affine in k): returns (q_tp0, dq_dk) (n_q,) each."""
-        k_scale = self.m.kr_np
-        q_tp0 = desired_state(q0, qd0, qdd0, k_scale, np.zeros_like(k_scale), self.t_plan, self.t_final)[0]
-        q_tp1 = desired_state(q0, qd0, qdd0, k_scale, np.ones_like(k_scale), self.t_plan, self.t_final)[0]
-        return q_tp0, q_tp1 - q_tp0
-
-    def recheck(self, k) -> tuple[bool, str]:
-        """Independent check of every constraint row at k (no screening, no solver state)."""
-        if not np.all(np.isfinite(k)):
-            return False, f"non-finite k {np.asarray(k).tolist()}"
-        v, _ = self.recheck_con(k)
-        vc = self.recheck_col(k)[0] if self.recheck_col.n else np.zeros(0)
-        return _verdict(self.m, self.cd, v, self.all_con_rows, vc, self.all_col_rows, self.d.n_t)
-
-    def arena_faults(self) -> str:
-        """Why the arena's sets of the last ``reach_all`` cannot be trusted ("" when they can).
-
-        Exponent overflows and truncations move terms to the radius (sound, counted in the flags);
-        a scratch overflow means a product did not fit its buffer, which the capacities rule out:
-        its result is not relied on.
-        """
-        return _arena_faults(self.d)
-
-    def plan(self, q0, qd0, qdd0, waypoint, k_init=None) -> PlanResult:
-        """One iteration from the initial desired state (q0, qd0, qdd0) towards ``waypoint``.
-
-        Never raises for a capacity overflow: it returns status "capacity" with the reason, no k.
-        Raises InputError (a ValueError) for an argument that is not (n_q,) finite numbers
-        (|x| <= api_checks.Q_ABS_MAX; qd0, qdd0 None: zeros) or a k_init outside [-1, 1]^n_q.
-        """
-        n = self.m.n_q
-        q0 = AC.real_array("q0", q0, (n,))
-        qd0 = np.zeros(n) if qd0 is None else AC.real_array("qd0", qd0, (n,))
-        qdd0 = np.zeros(n) if qdd0 is None else AC.real_array("qdd0", qdd0, (n,))
-        waypoint = AC.real_array("waypoint", waypoint, (n,))
-        k_init = None if k_init is None else AC.k_rows("k_init", k_init, (n,))
-        t_start = time.perf_counter()
-        try:
-            return self._plan(q0, qd0, qdd0, waypoint, k_init, t_start)
-        except CapacityError as e:
-            return PlanResult(
-                k=None,
-                status="capacity",
-                reason=f"{type(e).__name__}: {e}",
-                times={"total": time.perf_counter() - t_start},
-                n_rows=len(self.all_con_rows) + len(self.all_col_rows),
-            )
-
-    def _plan(self, q0, qd0, qdd0, waypoint, k_init, t_start) -> PlanResult:
-        times = {}
-        R.reach_all(self.m, self.d, q0, qd0, qdd0)
-        why = self.arena_faults()
-        if why:
-            raise CapacityError(why)
-        t1 = time.perf_counter()
-        times["reach"] = t1 - t_start
-        col.build(self.m, self.d, self.cd)
-        t2 = time.perf_counter()
-        times["collision"] = t2 - t1
-        con_rows = R.screen(self.d)
-        if not self.contact:
-            con_rows = con_rows[~np.isin(con_rows % L.NCON, CONTACT_ROWS)]
-        col_rows = col.active_rows(self.cd)
-        con_sl = R.ConstraintSlicer(self.m, self.d, con_rows)
-        col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows)
-        q_tp0, dq_dk = self.plan_position(q0, qd0, qdd0)
-        nlp = NLP(
-            q_tp0,
-            dq_dk,
-            np.asarray(waypoint, float),
-            con_sl,
-            col_sl,
-            q_end0=np.asarray(q0, float),
-            dq_end_dk=self.m.kr_np,
-            end_weight=self.end_weight,
-        )
-        n_con = len(con_rows) + len(col_rows)
-        res = PlanResult(k=None, status="infeasible", n_active=n_con, n_rows=len(self.all_con_rows) + len(self.all_col_rows))
-        remaining = self.time_limit - (time.perf_counter() - t_start)
-        if remaining <= 0.01:
-            res.status, res.reason = (
-                "timeout",
-                (f"time limit: the reachable sets took {self.time_limit - remaining:.3f} s of {self.time_limit:.3f} s"),
-            )
-            times["total"] = time.perf_counter() - t_start
-            res.times = times
-            return res
-        t3 = time.perf_counter()
-        x = solve_nlp(nlp, res, self.m.n_q, n_con, k_init, remaining, self.margin, self.hessian)
-        t4 = time.perf_counter()
-        times["ipopt"] = t4 - t3
-        times["callbacks"] = nlp.t_callbacks
-        res.iterations = nlp.n_eval
-        if x is not None:
-            ok, why = self.recheck(np.clip(x, -1, 1))
-            times["recheck"] = time.perf_counter() - t4
-            _accept(res, x, ok, why, time.perf_counter() - t_start, self.time_limit)
-        times["total"] = time.perf_counter() - t_start
-        res.times = times
-        return res
+def planned_rows(rows: np.ndarray, contact: bool) -> np.ndarray:
+    """The flattened constraint rows (``(w * n_t + t) * NCON + c``) a planner plans with: all of
+    ``rows`` for WAITR (``contact``), without the contact rows (separation, slip, tip) for ARMOUR."""
+    return rows if contact else rows[~np.isin(rows % L.NCON, CONTACT_ROWS)]
 
 
 def _arena_faults(d) -> str:
@@ -236,7 +78,7 @@ def _accept(res: PlanResult, x, ok: bool, why: str, total: float, time_limit: fl
 
 
 # ------------------------------------------------------------------------------------------------
-# a batch of worlds
+# the batch: what its worlds share, the lockstep solves, the planner
 
 
 def arm_signature(arm) -> tuple:
@@ -314,58 +156,57 @@ class _WorldRows:
         return self.ls.request(self.w, x)
 
 
-class BatchPlanner:
-    """One WAITR planning iteration for a batch of worlds (one per trial), batched on the device.
+class Planner:
+    """WAITR (or ARMOUR with ``options.contact`` False) planning iterations of a batch of worlds.
 
     Every world's reachable sets, constraint rows, collision rows and screening come from one launch
-    per stage (``nworld`` leading axis, see :mod:`waitr_warp.reachability.reach`); the NLPs run per world with
-    IPOPT, in lockstep: each callback round slices every live world's rows at its own k in one
-    launch (contact/torque/joint rows) plus one (collision rows), one copy back each. Every
-    returned k is re-checked independently against all of its world's rows (screened ones
-    included), as :meth:`WaitrPlanner.recheck` does, in one batched launch.
+    per stage (``nworld`` leading axis, see :mod:`waitr_warp.reachability.reach`). The NLPs run per
+    world with IPOPT: one live world slices its rows itself; several run in threads in lockstep (each
+    callback round slices every live world's rows at its own k in one launch for the contact /
+    torque / joint rows and one for the collision rows, one copy back each), or, with ``pool``, in
+    worker processes. Every returned k is re-checked independently against all of its world's rows
+    (screened ones included) in one batched launch.
 
-    The worlds may differ in start state, waypoint, obstacles (padded to the largest count),
-    inertial intervals [Delta] and trajectory box k_range; they must share the arm (kinematics,
-    tray, object), the controller settings and t_plan / t_final / n_intervals (the model's constants).
-    ``time_limit`` (default t_plan) bounds the whole batch's iteration: a plan certified after it is
-    reported as a timeout. ``hessian``: as :class:`WaitrPlanner`'s.
+    Args:
+        worlds: a sequence of :class:`waitr_warp.scenes.scenario.World` (nworld >= 1; one world:
+            ``[world]``). They may differ in start state, waypoint, obstacles (padded to the largest
+            count), inertial intervals [Delta] and trajectory box k_range; they must share the arm
+            (kinematics, tray, object), the controller settings and t_plan / t_final / n_intervals
+            (the model's constants).
+        options: the resolved :class:`~waitr_warp.options.PlannerOptions` (nmono, error layer, IPOPT
+            Hessian, V_M override, time limit, margin, end weight, contact); ``time_limit`` (None: the
+            worlds' t_plan) bounds the whole batch's iteration: a plan certified after it is a timeout.
+        device: Warp device of the reachable sets.
+        max_obstacles: obstacle slots per world (None: the most any world has).
+        pool: a :class:`~waitr_warp.planning.solve_pool.SolvePool`: with more than one live world the
+            NLPs run in its worker processes, in parallel, on the screened rows gathered to the host in
+            one launch and one copy per array (``host_rows.gather_rows``) and sliced there; the device
+            re-check judges every returned k as before. Values then agree with the device slicers to
+            rounding, not bitwise, so a solve may take other IPOPT steps (tests/test_solve_pool.py).
 
-    ``pool``: a :class:`~waitr_warp.planning.solve_pool.SolvePool`: with more than one live world the
-    NLPs run in its worker processes, in parallel, on the screened rows gathered to the host in one
-    launch and one copy per array (``host_rows.gather_rows``) and sliced there; the device re-check
-    judges every returned k as before. Values then agree with the device slicers to rounding, not
-    bitwise, so a solve may take other IPOPT steps than without the pool (tests/test_solve_pool.py).
-
-    Results are per world identical to :class:`WaitrPlanner` (values, Jacobians, screening and the
-    accepted k; tests/test_batch_planner.py), as long as no time limit cuts a solve.
+    Without a pool each world's result is the one it gets planned alone (values, Jacobians,
+    screening and the accepted k; tests/test_batch_reach.py), as long as no time limit cuts a solve.
     """
 
     def __init__(
         self,
         worlds,
+        options: PlannerOptions = PLANNER,
         device: str = "cpu",
-        contact: bool = PLANNER.contact,
-        nmono: int = PLANNER.nmono,
-        time_limit: float | None = PLANNER.time_limit,
-        margin: float = PLANNER.margin,
-        V_M: float | None = PLANNER.V_M,
-        end_weight: float = PLANNER.end_weight,
         max_obstacles: int | None = None,
-        error_layer: bool | str = PLANNER.error_layer,
-        hessian: str = PLANNER.hessian,
         pool=None,
-        dense_err: bool | str | None = None,
         **removed,
     ):
-        reject_removed("BatchPlanner", removed)
-        error_layer = AC.planner_options(
-            nmono, error_layer_alias(error_layer, dense_err, "BatchPlanner"), V_M, time_limit, contact, AC.ARENA_NMONO_RANGE
-        )
-        self.hessian = check_hessian(hessian)
-        self.pool = pool
+        reject_removed("Planner", removed)
+        if not isinstance(options, PlannerOptions):
+            raise TypeError(f"Planner: options must be a PlannerOptions, got {type(options).__name__}")
+        options.check(AC.ARENA_NMONO_RANGE)
+        check_hessian(options.hessian)
+        if not isinstance(worlds, (list, tuple)):
+            raise TypeError(f"Planner: worlds must be a list of World (one world: [world]), got {type(worlds).__name__}")
         worlds = list(worlds)
         if not worlds:
-            raise ValueError("BatchPlanner needs at least one world")
+            raise ValueError("Planner needs at least one world")
         w0 = worlds[0]
         ps, cs = w0.planner, w0.controller
         sig = arm_signature(w0.arm)
@@ -376,65 +217,90 @@ class BatchPlanner:
                 raise ValueError(f"world {i}: t_plan / t_final / n_intervals differ from world 0's")
             if w.arm is not w0.arm and arm_signature(w.arm) != sig:
                 raise ValueError(f"world {i}: the arm, tray or object differs from world 0's")
-        cs = cs.with_V_M(V_M)
-        self.worlds, self.contact, self.margin, self.end_weight = worlds, contact, margin, end_weight
-        self.nworld = len(worlds)
+        self.options, self.pool = options, pool
+        self.contact, self.margin, self.end_weight, self.hessian = (
+            options.contact,
+            options.margin,
+            options.end_weight,
+            options.hessian,
+        )
+        self.worlds = worlds
+        self.nworld = nw = len(worlds)
         self.m = R.make_model(
             w0.arm,
             ps,
-            cs,
+            cs.with_V_M(options.V_M),
             intervals=[w.intervals for w in worlds],
             k_range=np.array([np.broadcast_to(np.asarray(w.planner.k_range, float), (w0.arm.n_q,)) for w in worlds]),
             device=device,
         )
-        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=nmono, nworld=self.nworld, error_layer=error_layer)
-        obstacles = worlds[0].obstacles if self.nworld == 1 else [w.obstacles for w in worlds]  # (one world: its list)
+        self.d = R.make_data(self.m, n_t=ps.n_intervals, nmono=options.nmono, nworld=nw, error_layer=options.error_layer)
+        obstacles = w0.obstacles if nw == 1 else [w.obstacles for w in worlds]  # (one world: its list)
         self.cd = col.make_collision_data(self.m, self.d, obstacles, max_obstacles=max_obstacles)
         self.t_plan, self.t_final = ps.t_plan, ps.t_final
-        self.time_limit = ps.t_plan if time_limit is None else time_limit
-        n_t = ps.n_intervals
-        rows = np.arange(self.nworld * n_t * L.NCON, dtype=np.int32)
-        if not contact:
-            rows = rows[~np.isin(rows % L.NCON, CONTACT_ROWS)]
-        self.all_con_rows = rows
+        self.time_limit = ps.t_plan if options.time_limit is None else options.time_limit
+        self._con_per = ps.n_intervals * L.NCON
+        self.all_con_rows = planned_rows(np.arange(nw * self._con_per, dtype=np.int32), self.contact)
         self.all_col_rows = col.all_rows(self.cd)
-        self._con_per = n_t * L.NCON
-        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, nx=self.nworld, jacobian=False)
-        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=self.nworld, jacobian=False)
-        self._rc_con = R.split_rows(self.all_con_rows, self.nworld, self._con_per)
-        self._rc_col = R.split_rows(self.all_col_rows, self.nworld, self.cd.pairs_per_world)
+        # the re-check's slicers: values only (its verdict never reads a Jacobian)
+        self.recheck_con = R.ConstraintSlicer(self.m, self.d, self.all_con_rows, nx=nw, jacobian=False)
+        self.recheck_col = col.CollisionSlicer(self.m, self.d, self.cd, self.all_col_rows, nx=nw, jacobian=False)
+        self._rc_con = R.split_rows(self.all_con_rows, nw, self._con_per)
+        self._rc_col = R.split_rows(self.all_col_rows, nw, self.cd.pairs_per_world)
         self.last_rounds = 0
 
     def plan_position(self, w: int, q0, qd0, qdd0):
-        """World w's q_d(t_p; k) = q_tp0 + dq_dk * k: (q_tp0, dq_dk)."""
+        """World w's q_d(t_p; k) = q_tp0 + dq_dk * k (affine in k): (q_tp0, dq_dk), (n_q,) each."""
         k_scale = self.m.kr_of(w)
         q_tp0 = desired_state(q0, qd0, qdd0, k_scale, np.zeros_like(k_scale), self.t_plan, self.t_final)[0]
         q_tp1 = desired_state(q0, qd0, qdd0, k_scale, np.ones_like(k_scale), self.t_plan, self.t_final)[0]
         return q_tp0, q_tp1 - q_tp0
 
     def recheck(self, K) -> list:
-        """Independent check of every row of every world at its k (K: (nworld, n_q)); [(ok, why)]."""
-        K = np.asarray(K, float).reshape(self.nworld, self.m.n_q)
+        """Independent check of every row of every world at its k (K: (nworld, n_q), or (n_q,) for
+        all; no screening, no solver state): [(ok, worst violation)] per world. A non-finite k fails."""
+        K = np.array(np.broadcast_to(np.asarray(K, float), (self.nworld, self.m.n_q)))
+        finite = np.all(np.isfinite(K), axis=1)
+        K[~finite] = 0.0
         v, _ = self.recheck_con(K)
         vc = self.recheck_col(K)[0] if self.recheck_col.n else np.zeros(0)
         out, a, b = [], 0, 0
         for w in range(self.nworld):
             rc, rl = self._rc_con[w], self._rc_col[w]
-            out.append(_verdict(self.m, self.cd, v[a : a + len(rc)], rc, vc[b : b + len(rl)], rl, self.d.n_t))
+            if finite[w]:
+                out.append(_verdict(self.m, self.cd, v[a : a + len(rc)], rc, vc[b : b + len(rl)], rl, self.d.n_t))
+            else:
+                out.append((False, f"non-finite k {np.asarray(K, float)[w].tolist()}"))
             a += len(rc)
             b += len(rl)
         return out
 
     def warmup(self, q0=None):
-        """Load (compile on a cache miss) every kernel once, outside any time budget."""
+        """Load (compile on a cache miss) every kernel once, outside any time budget (q0: (n_q,) or
+        (nworld, n_q); None: the worlds' starts)."""
         q0 = np.array([w.q_start for w in self.worlds]) if q0 is None else q0
         R.reach_all(self.m, self.d, q0)
         col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
         self.recheck(np.zeros((self.nworld, self.m.n_q)))
+        R.ConstraintSlicer(self.m, self.d, self.all_con_rows[:1])(np.zeros(self.m.n_q))
+
+    def arena_faults(self) -> str:
+        """Why the arena's sets of the last ``reach_all`` cannot be trusted ("" when they can).
+
+        Exponent overflows and truncations move terms to the radius (sound, counted in the flags);
+        a scratch overflow means a product did not fit its buffer, which the capacities rule out:
+        its result is not relied on (every world's sets share the arena: none of them).
+        """
+        return _arena_faults(self.d)
 
     def plan(self, q0, qd0, qdd0, waypoints, k_init=None, worlds=None) -> list:
-        """One iteration of every world: q0, qd0, qdd0, waypoints (nworld, n_q) (or (n_q,) for all);
-        k_init None or (nworld, n_q). Returns one PlanResult per world.
+        """One iteration of every world from its initial desired state towards its waypoint: q0, qd0,
+        qdd0, waypoints (nworld, n_q) (or (n_q,) for all; qd0, qdd0 None: zeros), k_init None or
+        (nworld, n_q) in [-1, 1]. Returns one PlanResult per world.
+
+        Never raises for a capacity overflow: every planned world's result is status "capacity" with
+        the reason, no k. Raises InputError (a ValueError) for an argument that is not finite numbers
+        of those shapes (|x| <= api_checks.Q_ABS_MAX) or a k_init outside [-1, 1].
 
         ``worlds``: indices of the worlds to plan (None: all). The others' rows are not screened
         into the NLP rounds, no NLP runs for them and their result is None: a study whose trials end
@@ -449,51 +315,29 @@ class BatchPlanner:
         QD0, QDD0 = AC.state_rows("qd0", qd0, nw, n, True), AC.state_rows("qdd0", qdd0, nw, n, True)
         WP = AC.state_rows("waypoints", waypoints, nw, n)
         k_init = None if k_init is None else AC.k_rows("k_init", k_init, (nw, n))
-        R.reach_all(self.m, self.d, Q0, QD0, QDD0)
-        why = _arena_faults(self.d)
-        if why:  # every world's sets share the arena: none of them is relied on
-            return [
-                PlanResult(
-                    k=None, status="capacity", reason=f"CapacityError: {why}", times={"total": time.perf_counter() - t_start}
-                )
-                if w in live
-                else None
-                for w in range(nw)
-            ]
-        t1 = time.perf_counter()
         try:
+            R.reach_all(self.m, self.d, Q0, QD0, QDD0)
+            why = _arena_faults(self.d)
+            if why:
+                raise CapacityError(why)
+            t1 = time.perf_counter()
             col.build(self.m, self.d, self.cd)
         except CapacityError as e:
-            return [
-                PlanResult(
-                    k=None, status="capacity", reason=f"{type(e).__name__}: {e}", times={"total": time.perf_counter() - t_start}
-                )
-                if w in live
-                else None
-                for w in range(nw)
-            ]
+            return self._capacity(live, f"{type(e).__name__}: {e}", t_start)
         t2 = time.perf_counter()
-        con_rows = R.screen(self.d)
-        if not self.contact:
-            con_rows = con_rows[~np.isin(con_rows % L.NCON, CONTACT_ROWS)]
+        con_rows = planned_rows(R.screen(self.d), self.contact)
         col_rows = col.active_rows(self.cd)
         if len(live) < nw:
             con_rows = con_rows[np.isin(con_rows // self._con_per, live)]
             col_rows = col_rows[np.isin(col_rows // self.cd.pairs_per_world, live)]
         con_w = R.split_rows(con_rows, nw, self._con_per)
         col_w = R.split_rows(col_rows, nw, self.cd.pairs_per_world)
-        n_rows = [len(self._rc_con[w]) + len(self._rc_col[w]) for w in range(nw)]
         results = [
-            PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=n_rows[w]) for w in range(nw)
+            PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=self._n_rows(w))
+            for w in range(nw)
         ]
-        if self.pool is not None and len(live) > 1:
-            xs, n_eval, t_cb, t3 = self._solve_in_pool(
-                con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results
-            )
-        else:
-            xs, n_eval, t_cb, t3 = self._solve_lockstep(
-                con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results
-            )
+        solve = self._solve_in_pool if self.pool is not None and len(live) > 1 else self._solve_on_device
+        xs, n_eval, t_cb, t3 = solve(con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results)
         t4 = time.perf_counter()
         got = [w for w in range(nw) if xs[w] is not None]
         if got:
@@ -518,6 +362,28 @@ class BatchPlanner:
         live_set = set(live)
         return results if len(live) == nw else [r if w in live_set else None for w, r in enumerate(results)]
 
+    def _n_rows(self, w: int) -> int:
+        return len(self._rc_con[w]) + len(self._rc_col[w])
+
+    def _capacity(self, live, reason: str, t_start: float) -> list:
+        """Every planned world's result when the sets cannot be trusted: status "capacity", no k."""
+        total = time.perf_counter() - t_start
+        return [
+            PlanResult(k=None, status="capacity", reason=reason, times={"total": total}, n_rows=self._n_rows(w))
+            if w in live
+            else None
+            for w in range(self.nworld)
+        ]
+
+    def _budget(self, t_start: float, live, results) -> float:
+        """Seconds left for the solves; at most 10 ms: the live worlds time out (the reachable sets took it)."""
+        remaining = self.time_limit - (time.perf_counter() - t_start)
+        if remaining <= 0.01:
+            why = f"time limit: the reachable sets took {self.time_limit - remaining:.3f} s of {self.time_limit:.3f} s"
+            for w in live:
+                results[w].status, results[w].reason = "timeout", why
+        return remaining
+
     def _nlp_inputs(self, w, Q0, QD0, QDD0, WP):
         q_tp0, dq_dk = self.plan_position(w, Q0[w], QD0[w], QDD0[w])
         return q_tp0, dq_dk, WP[w], Q0[w], self.m.kr_of(w)
@@ -532,33 +398,17 @@ class BatchPlanner:
         packed = gather_rows(self.m, self.d, self.cd, con_rows, col_rows)
         a = np.cumsum([0] + [len(c) for c in con_w])
         b = np.cumsum([0] + [len(c) for c in col_w])
-        remaining = self.time_limit - (time.perf_counter() - t_start)
+        remaining = self._budget(t_start, live, results)
         t3 = time.perf_counter()
         if remaining <= 0.01:
-            for w in live:
-                results[w].status = "timeout"
-                results[w].reason = "time limit: the reachable sets took the whole time budget"
             return xs, n_eval, t_cb, t3
         deadline = time.time() + remaining
         tasks = []
         for w in live:
             q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
-            ki = None if k_init is None else np.asarray(k_init, float)[w]
-            tasks.append(
-                SolveTask(
-                    q_tp0,
-                    dq_dk,
-                    wpt,
-                    qe0,
-                    ge,
-                    self.end_weight,
-                    packed.take(slice(a[w], a[w + 1]), slice(b[w], b[w + 1])),
-                    ki,
-                    deadline,
-                    self.margin,
-                    self.hessian,
-                )
-            )
+            ki = None if k_init is None else k_init[w]
+            rows = packed.take(slice(a[w], a[w + 1]), slice(b[w], b[w + 1]))
+            tasks.append(SolveTask(q_tp0, dq_dk, wpt, qe0, ge, self.end_weight, rows, ki, deadline, self.margin, self.hessian))
         for w, o in zip(live, self.pool.solve(tasks)):
             r = results[w]
             r.status, r.ipopt_status = o.status, o.ipopt_status
@@ -569,39 +419,38 @@ class BatchPlanner:
         self.last_rounds = max(n_eval)
         return xs, n_eval, t_cb, t3
 
-    def _solve_lockstep(self, con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results):
-        """The live worlds' NLPs in threads, in lockstep on the device slicers; (xs, n_eval, t_callbacks, t_solve_start)."""
+    def _solve_on_device(self, con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results):
+        """The live worlds' NLPs on the device slicers: one live world calls them itself, several run
+        in threads in lockstep; (xs, n_eval, t_callbacks, t_solve_start)."""
         nw, n = self.nworld, self.m.n_q
-        sls = [
-            R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw),
-            col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw),
-        ]
-        segs = []
-        for parts in (con_w, col_w):
-            ends = np.cumsum([0] + [len(p) for p in parts])
-            segs.append([(int(ends[w]), int(ends[w + 1])) for w in range(nw)])
-        ls = _Lockstep(nw, n, sls, segs)
-        ls.live = set(live)
-        nlps, xs = [], [None] * nw
-        for w in range(nw):
+        con_sl = R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw)
+        col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw)
+        ls = None
+        if len(live) != 1:
+            segs = []
+            for parts in (con_w, col_w):
+                ends = np.cumsum([0] + [len(p) for p in parts])
+                segs.append([(int(ends[w]), int(ends[w + 1])) for w in range(nw)])
+            ls = _Lockstep(nw, n, [con_sl, col_sl], segs)
+            ls.live = set(live)
+        nlps, xs = {}, [None] * nw
+        for w in live:
             q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
-            rows = _WorldRows(ls, w, results[w].n_active)
-            nlps.append(NLP(q_tp0, dq_dk, wpt, rows, None, q_end0=qe0, dq_end_dk=ge, end_weight=self.end_weight))
-        remaining = self.time_limit - (time.perf_counter() - t_start)
+            rows = (con_sl, col_sl) if ls is None else (_WorldRows(ls, w, results[w].n_active), None)
+            nlps[w] = NLP(q_tp0, dq_dk, wpt, *rows, q_end0=qe0, dq_end_dk=ge, end_weight=self.end_weight)
+        remaining = self._budget(t_start, live, results)
         t3 = time.perf_counter()
-        if remaining <= 0.01:
-            for r in results:
-                r.status, r.reason = "timeout", "time limit: the reachable sets took the whole time budget"
-        else:
+        if remaining > 0.01:
 
             def run(w):
                 try:
-                    ki = None if k_init is None else np.asarray(k_init, float)[w]
+                    ki = None if k_init is None else k_init[w]
                     xs[w] = solve_nlp(nlps[w], results[w], n, results[w].n_active, ki, remaining, self.margin, self.hessian)
                 finally:
-                    ls.finish(w)
+                    if ls is not None:
+                        ls.finish(w)
 
-            if len(live) == 1:
+            if ls is None:
                 run(live[0])
             else:
                 threads = [threading.Thread(target=run, args=(w,), daemon=True) for w in live]
@@ -609,5 +458,6 @@ class BatchPlanner:
                     th.start()
                 for th in threads:
                     th.join()
-        self.last_rounds = ls.rounds
-        return xs, [p.n_eval for p in nlps], [p.t_callbacks for p in nlps], t3
+        self.last_rounds = nlps[live[0]].n_eval if ls is None else ls.rounds
+        n_eval = [nlps[w].n_eval if w in nlps else 0 for w in range(nw)]
+        return xs, n_eval, [nlps[w].t_callbacks if w in nlps else 0.0 for w in range(nw)], t3

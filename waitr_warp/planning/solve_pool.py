@@ -1,6 +1,6 @@
 """Worker processes that solve a batch's NLPs in parallel on the host's cores.
 
-cyipopt holds the GIL inside IPOPT, so the threads of :class:`~waitr_warp.planning.planner.BatchPlanner`'s
+cyipopt holds the GIL inside IPOPT, so the threads of :class:`~waitr_warp.planning.planner.Planner`'s
 lockstep give no parallel solves. A :class:`SolvePool` runs each world's IPOPT in a worker process
 instead: the task carries the world's cost (affine in k) and its screened rows, packed
 (:class:`~waitr_warp.planning.host_rows.PackedRows`, gathered from the device once per iteration);

@@ -96,7 +96,7 @@ class PlanBatches:
 
     def _planner(self, key, members: dict):
         """The group's BatchPlanner and the world index of each trial id (rebuilt when it does not fit)."""
-        from waitr_warp.planning.planner import BatchPlanner
+        from waitr_warp.planning.planner import Planner
 
         g = self.groups.get(key)
         ids = sorted(members)
@@ -106,17 +106,7 @@ class PlanBatches:
             return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
         t0 = time.perf_counter()
         cfg = members[ids[0]][1]
-        planner = BatchPlanner(
-            [members[t][0] for t in ids],
-            device=cfg.device,
-            contact=(cfg.planner == "waitr"),
-            nmono=cfg.nmono,
-            time_limit=cfg.time_limit,
-            V_M=cfg.V_M,
-            error_layer=cfg.error_layer,
-            hessian=cfg.hessian,
-            pool=self.pool,
-        )
+        planner = Planner([members[t][0] for t in ids], cfg.planner_options(), device=cfg.device, pool=self.pool)
         if g is None:
             planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
         g = self.groups[key] = {

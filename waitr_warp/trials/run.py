@@ -26,6 +26,7 @@ executed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -37,10 +38,10 @@ from waitr_warp.errors import InputError
 from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
-from waitr_warp.options import PLANNER
+from waitr_warp.options import PLANNER, PlannerOptions
 from waitr_warp.planning.hlp import make_hlp
 from waitr_warp.planning.plan import desired_state, plan_reference
-from waitr_warp.planning.planner import WaitrPlanner
+from waitr_warp.planning.planner import Planner
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
 from waitr_warp.trials.protocol import final_outcome
@@ -92,6 +93,17 @@ class TrialConfig:
         from waitr_warp import api_checks
 
         api_checks.trial_config(self)  # every field in its range, InputError naming it
+
+    def planner_options(self) -> PlannerOptions:
+        """The trial's planner options, resolved once (its planner, the lockstep groups and the record take them)."""
+        return PlannerOptions(
+            nmono=self.nmono,
+            error_layer=self.error_layer,
+            hessian=self.hessian,
+            V_M=self.V_M,
+            time_limit=self.time_limit,
+            contact=self.planner == "waitr",
+        )
 
 
 class TrialFault(Exception):
@@ -383,9 +395,10 @@ class TrackRequest:
 
 
 def answer_plan(planner, req: PlanRequest):
-    """One planner's answer to a PlanRequest; a planner that raises fails the iteration ("planner_error")."""
+    """A one-world planner's answer to a PlanRequest (``plan(...)[0]``); a planner that raises fails the iteration
+    ("planner_error")."""
     try:
-        return planner.plan(req.q0, req.qd0, req.qdd0, req.waypoint, k_init=None)
+        return planner.plan(req.q0, req.qd0, req.qdd0, req.waypoint, k_init=None)[0]
     except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends the trial unsafely
         return failed_plan("planner_error", f"{type(e).__name__}: {e}")
 
@@ -550,13 +563,14 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         else float("nan"),
         "final_speed_rad_s": float(np.abs(last.qd).max()) if q_final is not None else float("nan"),
         "protocol": proto,
+        "options": {"planner": dataclasses.asdict(cfg.planner_options())},
         "sim_time_s": last.time,
         "wall_time_s": time.perf_counter() - t_wall,
     }
 
 
 def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None, reference: bool = False):
-    """One trial as a per-step generator: :func:`trial_logic` answered by its own WaitrPlanner and
+    """One trial as a per-step generator: :func:`trial_logic` answered by its own one-world Planner and
     :class:`PlanTracker`, so that a driver steps the simulator.
 
     Protocol: the first ``next()`` yields ("init", params) with the true inertial parameters the
@@ -570,16 +584,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
     desired state, tracking measurements and torque).
     """
-    planner = WaitrPlanner(
-        world,
-        device=cfg.device,
-        contact=(cfg.planner == "waitr"),
-        time_limit=cfg.time_limit,
-        V_M=cfg.V_M,
-        nmono=cfg.nmono,
-        error_layer=cfg.error_layer,
-        hessian=cfg.hessian,
-    )
+    planner = Planner([world], cfg.planner_options(), device=cfg.device)
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     logic = trial_logic(world, cfg, log)
     setup = next(logic)
