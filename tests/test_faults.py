@@ -335,6 +335,24 @@ def test_scratch_overflow_refuses_to_certify(world, monkeypatch):
     assert "PZ scratch overflow in 1 of" in res.reason and "capacity exceeded" in res.reason, res.reason
 
 
+def test_engine_refuses_sets_past_capacity(world, monkeypatch):
+    """Engine: a scratch overflow in reachable_sets raises CapacityError and leaves no bounds to read;
+    in plan it is status "capacity" for every world and bounds stay unreadable."""
+    from waitr_warp.api import Engine
+    from waitr_warp.errors import CapacityError
+
+    eng = Engine([world, world])
+    inject_scratch_overflow(monkeypatch, 1)
+    with pytest.raises(CapacityError, match="scratch overflow"):
+        eng.reachable_sets(world.q_start)
+    with pytest.raises(RuntimeError, match="reachable_sets"):
+        eng.bounds(np.zeros(7))
+    res = eng.plan(world.q_start, None, None, world.q_goal)
+    assert [r.status for r in res] == ["capacity", "capacity"] and all(r.k is None and r.n_rows > 0 for r in res)
+    with pytest.raises(RuntimeError, match="reachable_sets"):
+        eng.constraints(np.zeros(7))
+
+
 def test_collision_capacity_refuses_to_certify(world):
     from waitr_warp.options import PlannerOptions
     from waitr_warp.planning.planner import Planner

@@ -16,7 +16,7 @@ import warp as wp
 
 from waitr_warp import api_checks as AC
 from waitr_warp import checks
-from waitr_warp.errors import REMOVED_OPTIONS, InputError, reject_removed
+from waitr_warp.errors import REMOVED_OPTIONS, CapacityError, InputError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import pz_program as prog
 from waitr_warp.kernels.pz import vec9d
@@ -158,12 +158,16 @@ class Engine:
 
     def reachable_sets(self, q0, qd0=None, qdd0=None):
         """Compute every set of one iteration of every world from its initial desired state: (nworld,
-        n_q) each, or (n_q,) for every world [rad, rad/s, rad/s^2] (qd0, qdd0 None: zeros)."""
+        n_q) each, or (n_q,) for every world [rad, rad/s, rad/s^2] (qd0, qdd0 None: zeros). Raises
+        CapacityError when the arena's capacity was exceeded (the sets are then not relied on)."""
         nw, n = self.nworld, self.m.n_q
         Q0 = AC.state_rows("q0", q0, nw, n)
         QD0, QDD0 = AC.state_rows("qd0", qd0, nw, n, True), AC.state_rows("qdd0", qdd0, nw, n, True)
         self._ready = False
         R.reach_all(self.m, self.d, Q0, QD0, QDD0)
+        why = self.planner.arena_faults()
+        if why:
+            raise CapacityError(why)
         self._ready = True
 
     def _k_rows(self, K) -> np.ndarray:
@@ -248,7 +252,7 @@ class Engine:
         rows. The sets are recomputed from these states (``bounds`` then reads them)."""
         self._ready = False
         out = self.planner.plan(q0, qd0, qdd0, waypoints, k_init)
-        self._ready = True
+        self._ready = not self.planner.arena_faults()
         return out
 
     def close(self):

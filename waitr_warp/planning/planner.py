@@ -24,7 +24,7 @@ from waitr_warp.errors import CapacityError, reject_removed
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
 from waitr_warp.options import PLANNER, PlannerOptions
-from waitr_warp.planning.nlp import NLP, PlanResult, check_hessian, solve_nlp
+from waitr_warp.planning.nlp import NLP, PlanResult, solve_nlp
 from waitr_warp.planning.plan import desired_state
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
@@ -199,9 +199,7 @@ class Planner:
     ):
         reject_removed("Planner", removed)
         if not isinstance(options, PlannerOptions):
-            raise TypeError(f"Planner: options must be a PlannerOptions, got {type(options).__name__}")
-        options.check(AC.ARENA_NMONO_RANGE)
-        check_hessian(options.hessian)
+            raise TypeError(f"Planner: options must be a PlannerOptions, got {type(options).__name__}")  # (checked when made)
         if not isinstance(worlds, (list, tuple)):
             raise TypeError(f"Planner: worlds must be a list of World (one world: [world]), got {type(worlds).__name__}")
         worlds = list(worlds)
