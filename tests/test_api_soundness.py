@@ -262,8 +262,9 @@ def test_engine_bounds_contain_sampled_truth(world, layer, nmono, V_M, device):
     assert 0 < width < 20 * spread, (width, spread)
 
 
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("layer,nmono,V_M", [("off", 8, None), ("er", 10, 0.015)])
-def test_engine_batch_bounds_contain_each_worlds_truth(world, layer, nmono, V_M):
+def test_engine_batch_bounds_contain_each_worlds_truth(world, layer, nmono, V_M, device):
     """Two worlds in one Engine, with different obstacles, start states (q0, qd0), k boxes and [Delta]:
     each world's sampled truth lies inside its own bounds (one slice launch for both, world w at K[w]),
     and world 0's truth is not inside world 1's bounds (the world axis is not mixed up)."""
@@ -280,7 +281,7 @@ def test_engine_batch_bounds_contain_each_worlds_truth(world, layer, nmono, V_M)
     )
     worlds, qd0s = [world, w1], [np.zeros(7), np.full(7, 0.05)]
     assert len(w1.obstacles) != len(world.obstacles)
-    eng = Engine(worlds, error_layer=layer, nmono=nmono, V_M=V_M)
+    eng = Engine(worlds, error_layer=layer, nmono=nmono, V_M=V_M, device=device)
     eng.reachable_sets(np.array([w.q_start for w in worlds]), np.array(qd0s))
     Ks = [np.zeros((2, 7)), np.array([np.ones(7), -np.ones(7)]), rng.uniform(-1, 1, (2, 7)), np.full(7, 0.5)]
     for w in (0, 1):

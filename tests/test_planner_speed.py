@@ -8,6 +8,7 @@ import pytest
 
 import waitr_warp.planning.planner as P
 from waitr_warp.options import PlannerOptions
+from waitr_warp.planning.nlp import check_hessian
 from waitr_warp.planning.planner import Planner
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
@@ -80,7 +81,7 @@ def test_callback_cache_matches_fresh_evaluation(world, rng):
 
 def test_bad_hessian_setting():
     with pytest.raises(ValueError, match="IPOPT Hessian"):
-        P.check_hessian("newton")
+        check_hessian("newton")
 
 
 @pytest.mark.parametrize("hessian", ["cost", "lbfgs"])

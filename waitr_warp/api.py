@@ -40,7 +40,7 @@ def _device(device) -> str:
         raise InputError(AC.API, "device", device, e.reason) from None
 
 
-def planner_options(options: PlannerOptions | None, dense_err=None, **kw) -> PlannerOptions:
+def resolve_options(options: PlannerOptions | None, dense_err=None, **kw) -> PlannerOptions:
     """``options`` (default :data:`~waitr_warp.options.PLANNER`) with the keyword overrides ``kw`` (PlannerOptions
     fields), checked in the public ranges (InputError naming a bad value, TypeError an unknown name).
     ``dense_err``: the deprecated alias of ``error_layer`` (a DeprecationWarning; both given and different:
@@ -116,7 +116,7 @@ class Engine:
         **option_kw,
     ):
         self.pool = None
-        self.options = planner_options(options, dense_err, **option_kw)
+        self.options = resolve_options(options, dense_err, **option_kw)
         self.error_layer = self.options.error_layer
         worlds = [worlds] if isinstance(worlds, World) else worlds
         if not isinstance(worlds, (list, tuple)) or not worlds or not all(isinstance(w, World) for w in worlds):
