@@ -8,7 +8,7 @@ from conftest import DEVICES
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
-from waitr_warp.planning.planner import BatchPlanner
+from waitr_warp.planning.planner import Planner
 from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.candidates import CandidateScorer
@@ -26,7 +26,7 @@ def batch(request):
     q_end[0] += np.pi / 72
     _, p_tray, _ = geometry.tray_box(w0.arm, q_end)
     w1 = make_world(w0.q_start + 0.01, w0.q_goal, [(p_tray, (0.03, 0.03, 0.03))], arm=w0.arm, validate=False)
-    p = BatchPlanner([w0, w1], device=request.param)
+    p = Planner([w0, w1], device=request.param)
     q0 = np.array([w0.q_start, w0.q_start])
     qd0 = np.array([np.zeros(7), np.full(7, 0.3)])
     R.reach_all(p.m, p.d, q0, qd0, np.zeros((2, 7)))
@@ -82,3 +82,29 @@ def test_bench_stage_records_candidates():
     (rec,) = run_bench(cfg, ["candidates"])
     assert rec.stage == "candidates/M=5" and rec.info["candidates"] == 5
     assert rec.info["recheck_agrees"] == "5/5" and 0 <= rec.info["certified"] <= 5
+
+
+def test_engine_candidates_match_its_plan_and_bounds():
+    """Engine.candidates: the planner's accepted k is certified among the candidates, with the cost
+    the planner reports; bad arguments are refused by name; constraint values agree with bounds()."""
+    from waitr_warp.api import Engine
+    from waitr_warp.errors import InputError
+
+    world = load_scenario("scenarios/default.toml")
+    eng = Engine(world)
+    q0 = world.q_start
+    wpt = q0 + 0.2 * (world.q_goal - q0) / np.linalg.norm(world.q_goal - q0)
+    res = eng.plan(q0, None, None, wpt)[0]
+    assert res.ok, res.reason
+    K = np.vstack([res.k, np.zeros(7), np.full(7, -1.0)])
+    s = eng.candidates(K, waypoints=wpt)
+    assert s.certified[0]
+    assert s.cost[0] == pytest.approx(res.cost, rel=1e-6, abs=1e-9)
+    assert s.cost[1] > s.cost[0]  # the planner's k improves on standing still
+    b = eng.bounds(K[1])["constraints"].hi[0]  # (n_t, NCON): sup of each row at K[1]
+    assert s.con_h[1] == b.max()
+    for bad, msg in ((np.full((2, 7), 2.0), "K"), (np.zeros(7), "K")):
+        with pytest.raises(InputError, match=msg):
+            eng.candidates(bad)
+    with pytest.raises(InputError, match="worlds"):
+        eng.candidates(np.zeros((2, 7)), worlds=[0, 1])

@@ -24,7 +24,9 @@ from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.model.robot import InertialParams
 from waitr_warp.options import PLANNER, PlannerOptions, error_layer_alias
 from waitr_warp.planning.planner import Planner, PlanResult
+from waitr_warp.reachability import collision as col
 from waitr_warp.reachability import reach as R
+from waitr_warp.reachability.candidates import CandidateScorer, CandidateScores
 from waitr_warp.scenes.scenario import World, load_scenario
 
 __all__ = ["Bounds", "Engine", "EngineBatch", "PlanResult", "PlannerOptions"]
@@ -146,6 +148,9 @@ class Engine:
         self._grad = wp.zeros((nr, ns, self.m.n_q), dtype=vec9d, device=dev)
         self._all_rows = None
         self._ready = False
+        self._scorer = None
+        self._state = None  # (Q0, QD0, QDD0) of the sets now in the arena
+        self._collision_built = False
 
     @classmethod
     def from_scenario(cls, path: str | Path, **kw) -> "Engine":
@@ -163,11 +168,12 @@ class Engine:
         nw, n = self.nworld, self.m.n_q
         Q0 = AC.state_rows("q0", q0, nw, n)
         QD0, QDD0 = AC.state_rows("qd0", qd0, nw, n, True), AC.state_rows("qdd0", qdd0, nw, n, True)
-        self._ready = False
+        self._ready = self._collision_built = False
         R.reach_all(self.m, self.d, Q0, QD0, QDD0)
         why = self.planner.arena_faults()
         if why:
             raise CapacityError(why)
+        self._state = (Q0, QD0, QDD0)
         self._ready = True
 
     def _k_rows(self, K) -> np.ndarray:
@@ -240,6 +246,57 @@ class Engine:
             v, _ = self._all_rows(K)
         return v.reshape(self.nworld, self.d.n_t, L.NCON)
 
+    def candidates(self, K, worlds=None, waypoints=None) -> CandidateScores:
+        """Score M candidate trajectory parameters against the sets of the last ``reachable_sets``,
+        computed once per world: for sampling-based or learned planners.
+
+        K: (M, n_q) in [-1, 1]; worlds: (M,) the world of each candidate (None: world 0 for all);
+        waypoints: None, or (nworld, n_q) (or (n_q,) for every world) targets of the planner's cost,
+        which is then returned per candidate in ``scores.cost``. Returns
+        :class:`~waitr_warp.reachability.candidates.CandidateScores`: per candidate the worst constraint
+        row and obstacle pair (value and index) and ``certified``, the planner's re-check's verdict at
+        that k bit for bit (every row of the world, screened ones included, by the same formulas), so
+        a certified candidate is as safe to execute as a planned k. Two launches and one copy for all M;
+        ``engine.why(scores, j)`` says why candidate j is not certified.
+        """
+        nw, n = self.nworld, self.m.n_q
+        try:
+            M = len(K) if np.ndim(K) == 2 else -1
+        except Exception:  # noqa: BLE001 - ragged: k_rows says why
+            M = -1
+        K = AC.k_rows("K", K, (M, n))
+        if worlds is None:
+            worlds = np.zeros(M, np.int32)
+        else:
+            worlds = AC.real_array("worlds", worlds, (M,))
+            if np.any(worlds != np.round(worlds)) or np.any((worlds < 0) | (worlds >= nw)):
+                raise InputError(AC.API, "worlds", worlds.tolist(), f"expected integers in [0, {nw})")
+            worlds = worlds.astype(np.int32)
+        WP = None if waypoints is None else AC.state_rows("waypoints", waypoints, nw, n)
+        if not self._ready:
+            raise RuntimeError("call reachable_sets(q0, qd0, qdd0) first")
+        if not self._collision_built:
+            col.build(self.m, self.d, self.planner.cd)  # CapacityError past the row capacity
+            self._collision_built = True
+        if self._scorer is None:
+            self._scorer = CandidateScorer(self.m, self.d, self.planner.cd, contact=self.planner.contact)
+        scores = self._scorer(K, worlds)
+        if WP is not None:
+            Q0, QD0, QDD0 = self._state
+            cost = np.empty(M)
+            for w in np.unique(worlds):
+                sel = worlds == w
+                q_tp0, dq_dk, wpt, qe0, ge = self.planner.nlp_inputs(int(w), Q0, QD0, QDD0, WP)
+                r = q_tp0 + dq_dk * K[sel] - wpt
+                re = qe0 + ge * K[sel] - wpt
+                cost[sel] = np.sum(r * r, axis=1) + self.planner.end_weight * np.sum(re * re, axis=1)
+            scores.cost = cost
+        return scores
+
+    def why(self, scores: CandidateScores, j: int) -> str:
+        """Why candidate j of ``scores`` is not certified: its worst row in words ("" when it is)."""
+        return self._scorer.why(scores, j)
+
     def pinocchio_model(self, params: InertialParams | None = None, extended: bool = True):
         """Pinocchio model of the (extended) arm with the given inertial parameters (nominal if None)."""
         return build_model(self.world.arm, params, extended=extended)
@@ -250,8 +307,15 @@ class Engine:
         for every world (qd0, qdd0 None: zeros); k_init None or (nworld, n_q) in [-1, 1]. Returns a
         PlanResult per world (one world: ``eng.plan(...)[0]``); each k is re-checked on all its world's
         rows. The sets are recomputed from these states (``bounds`` then reads them)."""
-        self._ready = False
+        nw, n = self.nworld, self.m.n_q
+        state = (
+            AC.state_rows("q0", q0, nw, n),
+            AC.state_rows("qd0", qd0, nw, n, True),
+            AC.state_rows("qdd0", qdd0, nw, n, True),
+        )
+        self._ready = self._collision_built = False
         out = self.planner.plan(q0, qd0, qdd0, waypoints, k_init)
+        self._state = state
         self._ready = not self.planner.arena_faults()
         return out
 

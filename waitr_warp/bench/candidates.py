@@ -17,7 +17,8 @@ from waitr_warp.bench.timing import load_modules, time_calls
 def stage_candidates(ctx: BenchContext) -> list:
     from waitr_warp.bench.planning import batch_problems
     from waitr_warp.kernels import candidates as kc
-    from waitr_warp.planning.planner import BatchPlanner
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
     from waitr_warp.reachability import collision as col
     from waitr_warp.reachability import reach
     from waitr_warp.reachability.candidates import CandidateScorer
@@ -26,7 +27,7 @@ def stage_candidates(ctx: BenchContext) -> list:
     worlds, q0, qd0, _ = batch_problems(1)
     rng = np.random.default_rng(7)
     for nm in ctx.cfg.nmono:
-        p = BatchPlanner(worlds, device=ctx.device, nmono=nm, error_layer=ctx.cfg.error_layer)
+        p = Planner(worlds, PlannerOptions(nmono=nm, error_layer=ctx.cfg.error_layer), device=ctx.device)
         sets = time_calls(lambda: (reach.reach_all(p.m, p.d, q0, qd0, None), col.build(p.m, p.d, p.cd)), ctx.device, 3, 1)
         scorer = CandidateScorer(p.m, p.d, p.cd)
         compile_s, compiled = load_modules((kc,), ctx.device)

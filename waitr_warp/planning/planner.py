@@ -382,7 +382,9 @@ class Planner:
                 results[w].status, results[w].reason = "timeout", why
         return remaining
 
-    def _nlp_inputs(self, w, Q0, QD0, QDD0, WP):
+    def nlp_inputs(self, w, Q0, QD0, QDD0, WP):
+        """World w's cost data from the (nworld, n_q) initial states and waypoints: (q_tp0, dq_dk, waypoint,
+        q_end0, dq_end_dk), the cost ||q_tp0 + dq_dk k - waypoint||^2 + end_weight ||q_end0 + dq_end_dk k - waypoint||^2."""
         q_tp0, dq_dk = self.plan_position(w, Q0[w], QD0[w], QDD0[w])
         return q_tp0, dq_dk, WP[w], Q0[w], self.m.kr_of(w)
 
@@ -403,7 +405,7 @@ class Planner:
         deadline = time.time() + remaining
         tasks = []
         for w in live:
-            q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
+            q_tp0, dq_dk, wpt, qe0, ge = self.nlp_inputs(w, Q0, QD0, QDD0, WP)
             ki = None if k_init is None else k_init[w]
             rows = packed.take(slice(a[w], a[w + 1]), slice(b[w], b[w + 1]))
             tasks.append(SolveTask(q_tp0, dq_dk, wpt, qe0, ge, self.end_weight, rows, ki, deadline, self.margin, self.hessian))
@@ -433,7 +435,7 @@ class Planner:
             ls.live = set(live)
         nlps, xs = {}, [None] * nw
         for w in live:
-            q_tp0, dq_dk, wpt, qe0, ge = self._nlp_inputs(w, Q0, QD0, QDD0, WP)
+            q_tp0, dq_dk, wpt, qe0, ge = self.nlp_inputs(w, Q0, QD0, QDD0, WP)
             rows = (con_sl, col_sl) if ls is None else (_WorldRows(ls, w, results[w].n_active), None)
             nlps[w] = NLP(q_tp0, dq_dk, wpt, *rows, q_end0=qe0, dq_end_dk=ge, end_weight=self.end_weight)
         remaining = self._budget(t_start, live, results)

@@ -35,6 +35,7 @@ class CandidateScores:
         col_pair: the local pair (it * n_v + v) * n_o + o of that max (-1: no pair).
         certified: con_h <= 0 and col_h <= 0 (a NaN is never certified).
         margin: max(con_h, col_h), the candidate's worst row.
+        cost: the planner's cost at each candidate when waypoints were given (``Engine.candidates``), else None.
     """
 
     world: np.ndarray
@@ -44,6 +45,7 @@ class CandidateScores:
     col_pair: np.ndarray
     certified: np.ndarray
     margin: np.ndarray
+    cost: np.ndarray | None = None
 
 
 class CandidateScorer:
