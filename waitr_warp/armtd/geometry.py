@@ -126,3 +126,59 @@ def config_checks(
                 )
         selfx |= both
     return hit, selfx
+
+
+def segments(arm, volumes, Q, frames=None) -> tuple[np.ndarray, np.ndarray]:
+    """World midpoints (N, n_v, 3) and half vectors (N, n_v, 3) [m] of the volumes' axis segments a -> b
+    at configurations Q (N, n_q)."""
+    Rf, pf = batch_link_frames(arm, np.atleast_2d(np.asarray(Q, float))) if frames is None else frames
+    mids, halves = [], []
+    for v in volumes:
+        R = Rf[:, v.frame]
+        mids.append(pf[:, v.frame] + R @ (0.5 * (v.a + v.b)))
+        halves.append(R @ (0.5 * (v.b - v.a)))
+    return np.stack(mids, 1), np.stack(halves, 1)
+
+
+def _sep(L, d, gens, hb) -> np.ndarray:
+    """True where the axis L (..., 3) separates the zonotope d + sum_i [-1, 1] g_i from the origin-centred
+    axis-aligned box of half sizes hb (..., 3); L = 0 separates nothing."""
+    r = np.sum(np.abs(L) * hb, -1)
+    for g in gens:
+        r = r + np.abs(np.sum(L * g, -1))
+    return (np.linalg.norm(L, axis=-1) > 1e-12) & (np.abs(np.sum(L * d, -1)) > r * (1 + 1e-12) + 1e-12)
+
+
+def cube_checks(arm, volumes, pairs, Q, obstacles, cube: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (collides (N,), self_intersects (N,)) of the authors' link volumes at configurations Q: each
+    volume's segment swept by the axis-aligned cube of half-side ``cube`` [m], against box obstacles
+    [(centre, size)] and for the self pairs. Separating axes: segment + cube against a box is the segment
+    against the box grown by ``cube`` (axes e_i and u x e_i); two swept segments meet where the
+    parallelogram of their difference meets the cube of half-side 2 ``cube`` (axes e_i, u_a x u_b,
+    u_a x e_i, u_b x e_i). Touching counts as contact."""
+    Q = np.atleast_2d(np.asarray(Q, float))
+    m, g = segments(arm, volumes, Q)
+    E = np.eye(3)
+    hit = np.zeros(Q.shape[0], bool)
+    if len(obstacles):
+        oc = np.array([o[0] for o in obstacles], float)
+        oh = 0.5 * np.array([o[1] for o in obstacles], float) + cube
+        d = m[:, :, None] - oc[None, None]  # (N, n_v, n_o, 3)
+        gg = np.broadcast_to(g[:, :, None], d.shape)
+        hb = np.broadcast_to(oh[None, None], d.shape)
+        sep = np.zeros(d.shape[:-1], bool)
+        for k in range(3):
+            sep |= _sep(np.broadcast_to(E[k], d.shape), d, [gg], hb)
+            sep |= _sep(np.cross(gg, E[k]), d, [gg], hb)
+        hit = (~sep).any((-1, -2))
+    selfx = np.zeros(Q.shape[0], bool)
+    for a, b in pairs:
+        d, ga, gb = m[:, a] - m[:, b], g[:, a], g[:, b]
+        hb = np.full(d.shape, 2.0 * cube)
+        axes = [np.broadcast_to(E[k], d.shape) for k in range(3)] + [np.cross(ga, gb)]
+        axes += [np.cross(ga, E[k]) for k in range(3)] + [np.cross(gb, E[k]) for k in range(3)]
+        sep = np.zeros(Q.shape[0], bool)
+        for L in axes:
+            sep |= _sep(L, d, [ga, gb], hb)
+        selfx |= ~sep
+    return hit, selfx

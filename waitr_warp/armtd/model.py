@@ -87,6 +87,10 @@ class ArmtdSettings:
         sliced: obstacle constraints with the volumes' generators sliced at k and the cylinders'
             exact cross-section (``kernels.armtd.slice_obstacles_sliced``); False: the generators'
             k-dependence boxed over K and the square prism (``kernels.collision.slice_collision``).
+        cube [m]: half-side of an axis-aligned cube swept along every volume (the authors' link
+            volume: their obstacles buffered by ``buffer_dist / 2 * eye(3)``); added to each volume's
+            k-independent box (``res`` and ``vol_box``) after every FK, so every obstacle and self row
+            sees volume + cube (exactly the Minkowski sum). 0: none (the cylinders alone).
     """
 
     t_plan: float = 0.5
@@ -101,8 +105,11 @@ class ArmtdSettings:
     nmono: int = 8
     time_limit: float | None = None
     sliced: bool = True
+    cube: float = 0.0
 
     def __post_init__(self):
+        if not (isinstance(self.cube, (int, float)) and math.isfinite(self.cube) and 0 <= self.cube < 1):
+            raise InputError("<settings>", "armtd.cube", self.cube, "must be a number in [0, 1) m")
         for name in ("t_plan", "t_final", "dt", "qd_lim", "qdd_lim", "r_a1", "r_a2"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -388,6 +395,9 @@ def reach(m: ArmtdModel, d: ArmtdData, q0, qd0, times: dict | None = None, half_
     )
     R.fk(m.reach, rd)
     R.volumes(m.reach, rd, m.gen_slot, d.res)
+    if s.cube > 0:  # the authors' cube swept along each volume: Minkowski sum with its axis-aligned box
+        for a in (d.res, rd.vol_box):
+            a.assign(a.numpy() + s.cube)
     if len(m.pairs):
         sd = d.sd
         wp.launch(

@@ -37,6 +37,31 @@ SL_NORMS = ("max", "2")
 #: the protocol of the authors' public code (docs/armtd.md, armtd8): links of radius
 #: 0.073 m (model.fetch_arm), a 0.2 rad 2-norm lookahead, the pass rule, 1000 iterations per trial
 AUTHORS = {"link_radius": 0.073, "sl_step": 0.2, "sl_norm": "2", "goal_rule": "pass", "max_iterations": 1000}
+#: link volumes of a trial: "cylinder" (cylinders of the link radius around the link segments, ours and the
+#: paper's text) or "cube" (each segment swept by an axis-aligned cube of half-side the link radius: the
+#: authors' code, which buffers every obstacle by ``buffer_dist / 2 * eye(3)``)
+VOLUMES = ("cylinder", "cube")
+#: radius [m] of the planning arm's cylinders with the cube volume: the segment itself, up to 1 um
+#: (the cube, added to each volume's box by ``ArmtdSettings.cube``, is the whole buffer)
+CUBE_CORE = 1e-6
+#: the trial protocols ``waitr study --protocol`` selects for ARMTD (run_trial keyword arguments):
+#: "project" (run_trial's defaults: 0.146 m cylinders, 1 rad max-norm lookahead, rest rule, 200
+#: iterations, 5 failures) and "authors" (the authors' public code: the cube of half-side 0.073 m,
+#: the whole robot collidable, 0.2 rad 2-norm lookahead, pass rule, 1000 iterations)
+PROTOCOLS = {
+    "project": {},
+    "authors": {
+        "volume": "cube",
+        "link_radius": 0.073,
+        "robot_body": True,
+        "sl_step": 0.2,
+        "sl_norm": "2",
+        "goal_rule": "pass",
+        "max_iterations": 1000,
+    },
+}
+#: the outcome of a trial refused before it starts: its start is in contact for the set-up's volumes
+REFUSED = "refused"
 
 
 def _with_self_pairs(xml: str, geoms: list) -> str:
@@ -48,8 +73,22 @@ class Playback:
     """MuJoCo model of the Fetch and the scene's boxes, driven kinematically along plans."""
 
     def __init__(
-        self, arm, volumes, pairs, obstacles, q0, timestep: float = 0.001, goal=None, goal_tolerance: float = GOAL_TOLERANCE
+        self,
+        arm,
+        volumes,
+        pairs,
+        obstacles,
+        q0,
+        timestep: float = 0.001,
+        goal=None,
+        goal_tolerance: float = GOAL_TOLERANCE,
+        cube: float = 0.0,
     ):
+        """``cube`` > 0 [m]: the link volumes are the authors' (segments swept by that cube); contacts are
+        then found by ``geometry.cube_checks`` at every state (exact), besides MuJoCo's cylinders (which
+        should be of radius ``cube``, inside the cube volume, for the torques)."""
+        self.cube, self.volumes, self.pairs, self.obstacles = float(cube), volumes, pairs, obstacles
+        self.arm = arm
         names = [j.child for j in arm.robot.joints]
         geoms = []  # each ARMTD volume is the cylinders of its frame and the frame before it
         for a, b in pairs:
@@ -75,7 +114,9 @@ class Playback:
         self.cont = ~np.isfinite(self.lo)
         self.set(self.q, np.zeros(self.n_q), np.zeros(self.n_q))
 
-    def set(self, q, qd, qdd):
+    def set(self, q, qd, qdd, cube_hits=None):
+        """Put the arm at (q, qd, qdd) and record its contacts; ``cube_hits``: this state's (collides,
+        self-intersects) by ``geometry.cube_checks`` when already computed (``follow`` batches them)."""
         d = self.data
         d.qpos[: self.n_q], d.qvel[: self.n_q], d.qacc[: self.n_q] = q, qd, qdd
         mujoco.mj_forward(self.model, d)
@@ -90,6 +131,14 @@ class Playback:
                     f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g1)} / "
                     f"{mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g2)}, depth {-c.dist:.2e} m",
                 )
+        if self.cube > 0:
+            if cube_hits is None:
+                h, x = self._cube_checks(np.asarray(q)[None])
+                cube_hits = (h[0], x[0])
+            if cube_hits[0]:
+                self._event("collision", f"the {self.cube} m cube-swept links touch an obstacle")
+            if cube_hits[1]:
+                self._event("self_intersection", f"the {self.cube} m cube-swept links touch each other")
         mujoco.mj_inverse(self.model, d)
         self.max_torque_ratio = max(self.max_torque_ratio, float(np.max(np.abs(d.qfrc_inverse[: self.n_q]) / self.effort)))
         bad = np.flatnonzero((q < self.lo - 1e-9) | (q > self.hi + 1e-9))
@@ -105,6 +154,11 @@ class Playback:
             self.goal_time = self.time
         self.max_speed = max(self.max_speed, float(np.abs(qd).max()))
 
+    def _cube_checks(self, Q):
+        from .geometry import cube_checks
+
+        return cube_checks(self.arm, self.volumes, self.pairs, Q, self.obstacles, self.cube)
+
     def passed(self) -> str:
         """The stop reason of a trial ended by the "pass" goal rule."""
         return f"passed within the goal tolerance at t = {self.goal_time:.3f} s"
@@ -116,10 +170,12 @@ class Playback:
     def follow(self, q0, qd0, ka, t_from: float, t_to: float, t_p: float, t_f: float):
         """Move along the plan (q0, qd0, ka) from plan time t_from to t_to, one MuJoCo step at a time."""
         n = max(int(round((t_to - t_from) / self.dt)), 0)
+        states = [T.state(q0, qd0, ka, t_from + i * self.dt, t_p, t_f) for i in range(1, n + 1)]
+        hits = self._cube_checks(np.array([x[0] for x in states])) if self.cube > 0 and n else None
         for i in range(1, n + 1):
-            q, qd, qdd = T.state(q0, qd0, ka, t_from + i * self.dt, t_p, t_f)
+            q, qd, qdd = states[i - 1]
             self.time += self.dt
-            self.set(q, qd, qdd)
+            self.set(q, qd, qdd, None if hits is None else (hits[0][i - 1], hits[1][i - 1]))
             if self.goal_time is not None:  # goal rule "pass": the trial ends at this state
                 break
 
@@ -160,6 +216,9 @@ def run_trial(
     sl_step: float = SL_STEP,
     sl_norm: str = "max",
     goal_rule: str = "rest",
+    volume: str = "cylinder",
+    link_radius: float | None = None,
+    robot_body: bool = False,
 ) -> dict:
     """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
     RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
@@ -172,11 +231,49 @@ def run_trial(
     ``goal_tolerance`` of the goal; the arm stops there) or "pass" (the first executed state within
     it ends the trial as a goal, as the authors' code counts). Without ``planner`` the arm's link
     cylinders are the scene's ``link_radius`` (default 0.146 m); the result's ``link_radius`` is the
-    radius the trial planned and detected crashes with."""
+    radius the trial planned and detected crashes with.
+
+    ``volume`` (:data:`VOLUMES`): "cylinder" (links of radius ``link_radius``, default the scene's) or
+    "cube" (each link segment swept by the axis-aligned cube of half-side ``link_radius``, default 0.073
+    m: the authors' volume; planned as the segment plus ``ArmtdSettings.cube``, crashes found exactly by
+    ``geometry.cube_checks``). ``robot_body``: the Fetch's floor, base, torso tower and head
+    (``scene.BODY``) are obstacles too, for planning and crash detection (scenes that carry them
+    already, e.g. the authors', are unchanged). A start in contact for these volumes (obstacles or
+    self-intersection) refuses the trial before it starts: outcome :data:`REFUSED`, no plan, no crash;
+    a goal in contact is flagged (``goal_in_contact``)."""
+    from dataclasses import replace
+
+    from .model import ArmtdSettings, fetch_arm
+    from .scene import AUTHORS_RADIUS, with_body
+
     if goal_rule not in GOAL_RULES:
         raise ValueError(f"goal_rule = {goal_rule!r}: expected one of {', '.join(GOAL_RULES)}")
+    if volume not in VOLUMES:
+        raise ValueError(f"volume = {volume!r}: expected one of {', '.join(VOLUMES)}")
     t_wall = time.perf_counter()
-    pl = planner or ArmtdPlanner(scene.obstacles, arm=scene.arm(), settings=settings, device=device)
+    obstacles = with_body(scene.obstacles) if robot_body else list(scene.obstacles)
+    r = link_radius if link_radius is not None else scene.link_radius
+    cube = 0.0
+    if planner is not None:
+        cube = float(planner.m.settings.cube)
+        sim_arm = fetch_arm(cube) if cube > 0 else planner.m.arm
+    elif volume == "cube":
+        cube = float(AUTHORS_RADIUS if r is None else r)
+        settings = replace(settings or ArmtdSettings(), cube=cube)
+        plan_arm, sim_arm = fetch_arm(CUBE_CORE), fetch_arm(cube)
+    else:
+        plan_arm = None if r is None else fetch_arm(r)
+        sim_arm = plan_arm if plan_arm is not None else fetch_arm()
+    from .model import load_volumes
+
+    vols, pairs = load_volumes(sim_arm)
+    start_sim = Playback(sim_arm, vols, pairs, obstacles, scene.start, cube=cube)
+    goal_sim = Playback(sim_arm, vols, pairs, obstacles, scene.goal, cube=cube)
+    refused = [e for e in start_sim.events if e["kind"] in ("collision", "self_intersection")]
+    goal_contact = [e["detail"] for e in goal_sim.events if e["kind"] in ("collision", "self_intersection")]
+    if refused:
+        return _refused_result(scene, hlp, device, refused, goal_contact, goal_rule, vols, cube, volume, robot_body, t_wall)
+    pl = planner or ArmtdPlanner(obstacles, arm=plan_arm, settings=settings, device=device)
     m = pl.m
     arm, s = m.arm, m.settings
     t_p, t_f = s.t_plan, s.t_final
@@ -193,7 +290,9 @@ def run_trial(
             if isinstance(hlp_options, RrtOptions)
             else (RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
         )
-        r = RrtPlanner(m, scene.obstacles, opt).plan(scene.start, scene.goal)
+        # the cube volume: the (segment) volumes against boxes grown by the cube, i.e. the cube volumes
+        rrt_obs = [(np.asarray(c, float), np.asarray(sz, float) + 2 * cube) for c, sz in obstacles]
+        r = RrtPlanner(m, rrt_obs, opt).plan(scene.start, scene.goal)
         H = (
             PathFollowerHLP(r["path"], cont, opt.lookahead)
             if r["found"]
@@ -205,13 +304,14 @@ def run_trial(
     else:
         raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl and rrt)")
     sim = Playback(
-        arm,
-        m.volumes,
-        m.pairs,
-        scene.obstacles,
+        sim_arm,
+        vols,
+        pairs,
+        obstacles,
         scene.start,
         goal=scene.goal if goal_rule == "pass" else None,
         goal_tolerance=goal_tolerance,
+        cube=cube,
     )
     z = np.zeros(arm.n_q)
     q, qd = scene.start.copy(), z.copy()
@@ -300,8 +400,45 @@ def run_trial(
         "max_tilt_rad": None,
         "hlp_info": hlp_info,
         "goal_rule": goal_rule,
-        "link_radius": float(m.volumes[0].radius),
+        "link_radius": float(cube if cube > 0 else m.volumes[0].radius),
+        "volume": "cube" if cube > 0 else "cylinder",
+        "robot_body": bool(robot_body),
+        "goal_in_contact": goal_contact,
         "sim_time_s": sim.time,
+        "wall_time_s": time.perf_counter() - t_wall,
+    }
+
+
+def _refused_result(scene, hlp, device, contacts, goal_contact, goal_rule, vols, cube, volume, robot_body, t_wall) -> dict:
+    """The result of a trial refused before it starts (its start in contact): outcome REFUSED."""
+    return {
+        "world": scene.name,
+        "planner": "armtd",
+        "hlp": hlp,
+        "device": device,
+        "outcome": REFUSED,
+        "crashed": False,
+        "error": None,
+        "violations": [],
+        "start_contacts": contacts,
+        "iterations": 0,
+        "braking_iterations": 0,
+        "stop_reason": f"refused: the start is in contact for these volumes ({contacts[0]['detail']})",
+        "planning_time_s": {"mean": None, "median": None, "p95": None, "max": None},
+        "planning_times_s": [],
+        "normalized_path_distance": None,
+        "goal_distance_rad": None,
+        "max_torque_ratio": None,
+        "max_speed_rad_s": 0.0,
+        "max_slip_m": None,
+        "max_tilt_rad": None,
+        "hlp_info": {},
+        "goal_rule": goal_rule,
+        "link_radius": float(cube if cube > 0 else vols[0].radius),
+        "volume": "cube" if cube > 0 else "cylinder",
+        "robot_body": bool(robot_body),
+        "goal_in_contact": goal_contact,
+        "sim_time_s": 0.0,
         "wall_time_s": time.perf_counter() - t_wall,
     }
 
@@ -314,9 +451,17 @@ def run_spec(spec: dict) -> dict:
     cfg = spec["cfg"]
     scene = load_scene(spec["path"]) if spec.get("path") else random_scene(spec["index"], spec["seed"])
     scene.name = spec["world"]
-    kw = {
-        k: cfg[k]
-        for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step", "sl_norm", "goal_rule")
-        if cfg.get(k) is not None
-    }
-    return run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)
+    proto = cfg.get("armtd_protocol") or "project"
+    if proto not in PROTOCOLS:
+        raise ValueError(f"armtd_protocol = {proto!r}: expected one of {', '.join(PROTOCOLS)}")
+    kw = dict(PROTOCOLS[proto])
+    kw.update(
+        {
+            k: cfg[k]
+            for k in ("max_iterations", "max_failures", "goal_tolerance", "hlp_options", "sl_step", "sl_norm", "goal_rule")
+            if cfg.get(k) is not None
+        }
+    )
+    res = run_trial(scene, hlp=cfg.get("hlp", "sl"), **kw)
+    res["armtd_protocol"] = proto
+    return res

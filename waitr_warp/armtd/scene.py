@@ -72,6 +72,21 @@ AUTHORS_FIXED = (
 )
 
 
+#: the Fetch's own body as boxes (floor, base, torso tower, head; the authors' four fixed obstacles, in
+#: base_link): ``run_trial(robot_body=True)`` and the authors' scenes make the whole robot collidable
+BODY = tuple((np.array(c, float), np.array(sz, float)) for _, c, sz in AUTHORS_FIXED)
+
+
+def with_body(obstacles) -> list:
+    """``obstacles`` [(centre, size)] followed by those of :data:`BODY` not already among them (equal
+    centre and size to 1e-9 m)."""
+    out = [(np.asarray(c, float), np.asarray(sz, float)) for c, sz in ((o[0], o[1]) for o in obstacles)]
+    for c, sz in BODY:
+        if not any(np.allclose(c, oc, atol=1e-9) and np.allclose(sz, osz, atol=1e-9) for oc, osz in out):
+            out.append((c.copy(), sz.copy()))
+    return out
+
+
 @dataclass
 class Scene:
     """One ARMTD task. start, goal: (7,) [rad]; obstacles: list of (center (3,), size (3,)) [m];
