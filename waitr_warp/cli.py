@@ -384,10 +384,10 @@ def _check_trial_options(max_iterations, v_m, device, max_failures=None, goal_to
 
 
 MAX_IT_HELP = H(
-    "Planning iterations per trial, 1 to 100000 (the cap ends a trial as iteration_limit). [default: the scenario's planner.max_iterations, else the protocol's: 2000 for sl, 1000 for graph]"
+    "Planning iterations per trial, 1 to 100000 (the cap ends a trial as iteration_limit). [default: the scenario's planner.max_iterations, else the protocol's: waitr/armour 2000 for sl, 1000 for graph; armtd 200 (1000 with --protocol authors)]"
 )
 MAX_FAIL_HELP = H(
-    "Consecutive failed plans that end a trial as safe_stop. [default: the scenario's planner.max_failures, else the protocol's: 6 for sl, 3 for graph]"
+    "Consecutive failed plans that end a trial as safe_stop. [default: the scenario's planner.max_failures, else the protocol's: waitr/armour 6 for sl, 3 for graph; armtd 5]"
 )
 GOAL_TOL_HELP = H(
     "Goal test: every joint within this of the goal (wrapped), at rest [rad], in [1e-5, pi] (1e-5: one 1 ms step at the rest speed). [default: the scenario's planner.goal_tolerance, pi/30]"
@@ -579,6 +579,12 @@ def study(
     max_iterations: Optional[int] = typer.Option(None, help=MAX_IT_HELP, show_default=False),
     max_failures: Optional[int] = typer.Option(None, help=MAX_FAIL_HELP, show_default=False),
     goal_tolerance: Optional[float] = typer.Option(None, help=GOAL_TOL_HELP, show_default=False),
+    protocol: str = typer.Option(
+        "project",
+        help=H(
+            "ARMTD trials' protocol: project (links as cylinders of the scene's radius, default 0.146 m; 1 rad max-norm lookahead; a plan resting within the goal tolerance; 200 iterations, 5 failures) or authors (the authors' code: links swept by a 0.073 m cube, the robot's base, tower, head and floor collidable, 0.2 rad 2-norm lookahead, any executed state within the tolerance, 1000 iterations, 5 failures). A start in contact for the volumes is refused (outcome refused)."
+        ),
+    ),
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
     nmono: int = typer.Option(PLANNER.nmono, help=NMONO_HELP),
     error_layer: str = typer.Option(PLANNER.error_layer, help=ERR_HELP),
@@ -650,6 +656,12 @@ def study(
         C.in_dir("--worlds", worlds)
         n_random = 3 if random is None else C.int_range("--random", random, 1, C.MAX_RANDOM_WORLDS)
         mlist = S.parse_methods(methods)
+        from waitr_warp.armtd.run import PROTOCOLS
+
+        if protocol not in PROTOCOLS:
+            raise InputError(C.CLI, "--protocol", protocol, f"expected {' or '.join(PROTOCOLS)}")
+        if protocol != "project" and not any(p == "armtd" for p, _ in mlist):
+            raise InputError(C.CLI, "--protocol", protocol, "selects the ARMTD trials' protocol: add armtd+sl or armtd+rrt")
         if all(p == "armtd" for p, _ in mlist):
             _refuse_for_armtd(ctx)
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
@@ -668,6 +680,7 @@ def study(
             device=dev,
             max_iterations=max_iterations,
             V_M=v_m,
+            armtd_protocol=protocol,
             max_failures=max_failures,
             goal_tolerance=goal_tolerance,
             nmono=nmono,
@@ -733,6 +746,7 @@ def study(
         "goals / safe stops / violations",
         "of the safe stops: cap",
         "errors",
+        "refused (start in contact)",
         "paper (100 worlds)",
         "violations by kind",
         "plan median/p95/max [ms]",
@@ -749,6 +763,7 @@ def study(
             "/".join(map(str, paper_columns(r))),
             str(r["iteration_limits"]),
             str(r["errors"]),
+            str(r.get("refusals", 0)),
             paper,
             kinds,
             times,

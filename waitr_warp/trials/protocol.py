@@ -19,7 +19,9 @@ Outcomes (``OUTCOMES``), each trial exactly one:
 - ``violation``: the physics measured a constraint violation (slip, tip, lift-off, collision,
   limits, tracking bound) — whatever else happened;
 - ``error``: the trial could not run to an end (a non-finite or diverging simulation, a crashed
-  worker); never counted as a goal or a safe stop.
+  worker); never counted as a goal or a safe stop;
+- ``refused``: the trial was not run, its start being in contact for its set-up's volumes (ARMTD on
+  the authors' scenes, ``waitr_warp.armtd.run.REFUSED``); never a goal, a safe stop or a crash.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import dataclass
 
 from waitr_warp.checks import GOAL_TOLERANCE, REST_SPEED  # noqa: F401  (the goal test)
 
-OUTCOMES = ("goal", "safe_stop", "iteration_limit", "violation", "error")
+OUTCOMES = ("goal", "safe_stop", "iteration_limit", "violation", "error", "refused")
 
 # the goal test, GOAL_TOLERANCE [rad] per joint (max norm, wrapped) at rest (joint speeds <= REST_SPEED [rad/s]),
 # is imported above from waitr_warp.checks: below the scenario parser, which takes it as goal_tolerance's default

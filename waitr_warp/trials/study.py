@@ -546,9 +546,12 @@ def make_specs(
     device: str = "cpu",
     max_iterations: int | None = None,
     V_M: float | None = None,
+    armtd_protocol: str | None = None,
     **overrides,
 ) -> list[dict]:
-    """One spec per (world, method). ``overrides`` are further TrialConfig fields (max_failures, ...)."""
+    """One spec per (world, method). ``overrides`` are further TrialConfig fields (max_failures, ...).
+    ``armtd_protocol``: the ARMTD trials' protocol (``waitr_warp.armtd.run.PROTOCOLS``; None: "project",
+    recorded in no spec, so that earlier studies resume unchanged)."""
     trials = out / "trials"
     worlds = []
     if worlds_dir is not None:
@@ -569,11 +572,21 @@ def make_specs(
     for w in worlds:
         for planner, hlp in methods:
             name = _trial_name(w["world"], planner, hlp)
-            cfg = asdict(
-                TrialConfig(planner=planner, hlp=hlp, device=device, max_iterations=max_iterations, V_M=V_M, **overrides)
-            )
+            if planner == "armtd":  # ARMTD's own trial (armtd.run.run_spec): not a TrialConfig (Gen3 planners only)
+                cfg = {"planner": planner, "hlp": hlp, "device": device, "max_iterations": max_iterations}
+                cfg.update({k: overrides.get(k) for k in ARMTD_CFG if overrides.get(k) is not None})
+                if armtd_protocol not in (None, "project"):
+                    cfg["armtd_protocol"] = armtd_protocol
+            else:
+                cfg = asdict(
+                    TrialConfig(planner=planner, hlp=hlp, device=device, max_iterations=max_iterations, V_M=V_M, **overrides)
+                )
             specs.append({**w, "method": f"{planner}+{hlp}", "cfg": cfg, "out": str(trials / f"{name}.json")})
     return specs
+
+
+#: the study options an ARMTD trial's spec carries (besides planner, hlp, device, max_iterations)
+ARMTD_CFG = ("max_failures", "goal_tolerance")
 
 
 #: the one line a missing Ray gives (Ray is an optional dependency: ``pip install waitr_warp[ray]``)
@@ -712,6 +725,7 @@ def summarize(results: list[dict], methods) -> dict:
             "iteration_limits": sum(r["outcome"] == "iteration_limit" for r in rs),
             "violations": sum(r["outcome"] == "violation" for r in rs),
             "errors": sum(r["outcome"] == "error" for r in rs),
+            "refusals": sum(r["outcome"] == "refused" for r in rs),
             "errors_by_kind": _count_errors(rs),
             "violations_by_kind": by_kind,
             "planning_time_s": {
