@@ -166,10 +166,15 @@ def cube_checks(arm, volumes, pairs, Q, obstacles, cube: float) -> tuple[np.ndar
         d = m[:, :, None] - oc[None, None]  # (N, n_v, n_o, 3)
         gg = np.broadcast_to(g[:, :, None], d.shape)
         hb = np.broadcast_to(oh[None, None], d.shape)
-        sep = np.zeros(d.shape[:-1], bool)
-        for k in range(3):
-            sep |= _sep(np.broadcast_to(E[k], d.shape), d, [gg], hb)
-            sep |= _sep(np.cross(gg, E[k]), d, [gg], hb)
+        # the axes e_i (the boxes' bounds) first, the cross axes only for the pairs they leave
+        sep = np.any(np.abs(d) > (np.abs(gg) + hb) * (1 + 1e-12) + 1e-12, -1)
+        left = np.nonzero(~sep)
+        if left[0].size:
+            dl, gl, hl = d[left], gg[left], hb[left]
+            sl = np.zeros(dl.shape[0], bool)
+            for k in range(3):
+                sl |= _sep(np.cross(gl, E[k]), dl, [gl], hl)
+            sep[left] = sl
         hit = (~sep).any((-1, -2))
     selfx = np.zeros(Q.shape[0], bool)
     for a, b in pairs:
