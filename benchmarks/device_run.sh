@@ -16,6 +16,10 @@
 #            ("label:args;label:args", default our scenes with the defaults, and the authors' scene style with radius 0.073 under our rules
 #            and under --authors) over scenes 0..99 in shards of ARMTD_SHARD scenes, ARMTD_PROCS at once
 #                                                                             -> $OUT/armtd_<label>_<shard>.{log,json}
+#   armtd_authors: ARMTD on the authors' 100 saved scenes (scenarios/armtd_authors), set-ups paper and authors,
+#            AUTHORS_PROCS (default 16) trials at once until AUTHORS_S seconds (default LIMIT_S); resumes from
+#            runs/armtd_authors (carry an earlier call's $OUT/armtd_authors back in there)
+#                                                                             -> $OUT/armtd_authors/{results.jsonl,summary.json,table.md}, $OUT/armtd_authors.log
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
@@ -74,6 +78,15 @@ import runpy; sys.argv = ['bench_armtd'] + sys.argv[1:]; runpy.run_path('benchma
     done
   done | xargs -P "${ARMTD_PROCS:-15}" -L 1 bash -c 'lab=$0; j=$1; sc=$2; shift 2
     RUN --scenes "$sc" --json "'"$OUT"'/armtd_${lab}_$j.json" "$@" > "'"$OUT"'/armtd_${lab}_$j.log" 2>&1'
+) &
+has armtd_authors && (
+  export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+  mkdir -p runs/armtd_authors
+  # run as a file (its spawned workers import it again), the wheels via EXTRA_SITE
+  EXTRA_SITE=/root/site timeout --signal=INT "${AUTHORS_S:-$LIM}" python3 benchmarks/bench_armtd_authors.py \
+    --procs "${AUTHORS_PROCS:-16}" --out runs/armtd_authors > "$OUT/armtd_authors.log" 2>&1
+  EXTRA_SITE=/root/site python3 benchmarks/bench_armtd_authors.py --tally runs/armtd_authors >> "$OUT/armtd_authors.log" 2>&1
+  cp -r runs/armtd_authors "$OUT/"
 ) &
 has bench && ( timeout "$LIM" python3 -c "$PY
 from waitr_warp.bench import main
