@@ -154,6 +154,26 @@ class Playback:
             self.goal_time = self.time
         self.max_speed = max(self.max_speed, float(np.abs(qd).max()))
 
+    def contacts_at(self, q) -> list[str]:
+        """The contacts of the volumes at configuration q (obstacles and self pairs; "" details), without
+        moving the playback (its state, events and statistics are unchanged)."""
+        d, out = self.data, []
+        d.qpos[: self.n_q] = q
+        mujoco.mj_forward(self.model, d)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist < 0.0:
+                g1, g2 = (mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in (c.geom1, c.geom2))
+                out.append(f"{g1} / {g2}, depth {-c.dist:.2e} m")
+        if self.cube > 0:
+            h, x = self._cube_checks(np.asarray(q, float)[None])
+            out += (["cube-swept links touch an obstacle"] if h[0] else []) + (
+                ["cube-swept links touch each other"] if x[0] else []
+            )
+        d.qpos[: self.n_q] = self.q
+        mujoco.mj_forward(self.model, d)
+        return out
+
     def _cube_checks(self, Q):
         from .geometry import cube_checks
 
@@ -175,7 +195,10 @@ class Playback:
         for i in range(1, n + 1):
             q, qd, qdd = states[i - 1]
             self.time += self.dt
-            self.set(q, qd, qdd, None if hits is None else (hits[0][i - 1], hits[1][i - 1]))
+            if hits is None:
+                self.set(q, qd, qdd)
+            else:
+                self.set(q, qd, qdd, (hits[0][i - 1], hits[1][i - 1]))
             if self.goal_time is not None:  # goal rule "pass": the trial ends at this state
                 break
 
@@ -267,10 +290,18 @@ def run_trial(
     from .model import load_volumes
 
     vols, pairs = load_volumes(sim_arm)
-    start_sim = Playback(sim_arm, vols, pairs, obstacles, scene.start, cube=cube)
-    goal_sim = Playback(sim_arm, vols, pairs, obstacles, scene.goal, cube=cube)
-    refused = [e for e in start_sim.events if e["kind"] in ("collision", "self_intersection")]
-    goal_contact = [e["detail"] for e in goal_sim.events if e["kind"] in ("collision", "self_intersection")]
+    sim = Playback(
+        sim_arm,
+        vols,
+        pairs,
+        obstacles,
+        scene.start,
+        goal=scene.goal if goal_rule == "pass" else None,
+        goal_tolerance=goal_tolerance,
+        cube=cube,
+    )
+    refused = [e for e in sim.events if e["kind"] in ("collision", "self_intersection")]  # at the start
+    goal_contact = sim.contacts_at(scene.goal)
     if refused:
         return _refused_result(scene, hlp, device, refused, goal_contact, goal_rule, vols, cube, volume, robot_body, t_wall)
     pl = planner or ArmtdPlanner(obstacles, arm=plan_arm, settings=settings, device=device)
@@ -303,16 +334,6 @@ def run_trial(
         hlp_info["options"] = {k: getattr(opt, k) for k in opt.__dataclass_fields__}
     else:
         raise ValueError(f"unknown high-level planner {hlp!r} (ARMTD has sl and rrt)")
-    sim = Playback(
-        sim_arm,
-        vols,
-        pairs,
-        obstacles,
-        scene.start,
-        goal=scene.goal if goal_rule == "pass" else None,
-        goal_tolerance=goal_tolerance,
-        cube=cube,
-    )
     z = np.zeros(arm.n_q)
     q, qd = scene.start.copy(), z.copy()
     plan = None  # (q0, qd0, ka) of the plan being executed
