@@ -322,3 +322,34 @@ def test_protocols_and_study_option(tmp_path, scenes):
     cap, fails = sig["max_iterations"].default, sig["max_failures"].default
     assert f"armtd {cap} (1000 with --protocol authors)" in MAX_IT_HELP and f"armtd {fails}]" in MAX_FAIL_HELP
     assert "2000 for sl" in MAX_IT_HELP and "6 for sl" in MAX_FAIL_HELP
+
+
+def test_bench_armtd_authors_script_runs_and_resumes(tmp_path):
+    """benchmarks/bench_armtd_authors.py end to end on one scene (authors' set-up): results.jsonl,
+    summary.json and table.md agree; a rerun skips the finished trial; --tally reprints; bad set-ups and
+    scenes are one-line errors."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    script = str(root / "benchmarks" / "bench_armtd_authors.py")
+    out = tmp_path / "aa"
+
+    def run(*args):
+        return subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=600, cwd=root)
+
+    p = run("--scenes", "0", "--setups", "authors", "--procs", "1", "--out", str(out))
+    assert p.returncode == 0, p.stderr[-2000:]
+    (row,) = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+    assert row["world"] == "scene_004_001" and row["volume"] == "cube" and row["goal_rule"] == "pass"
+    s = json.loads((out / "summary.json").read_text())["setups"]["authors"]
+    assert s["trials"] == 1 and s["goals"] == (row["outcome"] == "goal") and s["iterations"] == len(row["planning_times_s"])
+    assert s["crashes"] == 0 and "| authors | 1 |" in (out / "table.md").read_text()
+    p = run("--scenes", "0", "--setups", "authors", "--procs", "1", "--out", str(out))
+    assert p.returncode == 0 and "0 trials to run (1 already" in p.stdout
+    p = run("--tally", str(out))
+    assert p.returncode == 0 and "| authors | 1 |" in p.stdout
+    assert "unknown set-up" in run("--setups", "nope", "--out", str(out)).stderr
+    assert "unknown scene" in run("--scenes", "scene_999_001", "--out", str(out)).stderr
