@@ -188,6 +188,10 @@ def main():
         "setups": setups,
     }
     print(f"{len(tasks)} trials to run ({len(have)} already in {res_file}), {a.procs} at once", flush=True)
+    if tasks:  # compile (or load) the kernels once here, so that the workers do not all compile them at once
+        from waitr_warp.armtd.planner import ArmtdPlanner
+
+        ArmtdPlanner([(np.array([0.6, 0.0, 0.8]), np.full(3, 0.1))]).plan(np.zeros(7), np.zeros(7), np.full(7, 0.3))
     t0 = time.perf_counter()
     rows = list(done)
     with mp.get_context("spawn").Pool(a.procs, maxtasksperchild=20) as pool, open(res_file, "a") as f:
