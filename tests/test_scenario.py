@@ -343,9 +343,12 @@ def test_every_shipped_scenario_loads():
     from waitr_warp.scenes.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
-    files = sorted(p for p in root.rglob("*") if p.suffix in (".toml", ".csv"))
+    # scenarios/armtd_authors/raw/: the ARMTD authors' files verbatim (their own format, converted by
+    # waitr_warp.armtd.authors into the TOML scenes one folder up; tests/test_armtd_authors.py reads them)
+    files = sorted(p for p in root.rglob("*") if p.suffix in (".toml", ".csv") and "raw" not in p.relative_to(root).parts)
     assert len([p for p in files if p.parent.name == "main"]) == 3
     assert len([p for p in files if p.parent.name == "armtd"]) >= 6
+    assert len([p for p in files if p.parent.name == "armtd_authors"]) == 100
     for p in files:
         if is_armtd_scene(p):
             sc = load_scene(p)
