@@ -1,6 +1,6 @@
-"""Real-time factor of the closed loop on one core: the reference loop, the fast loop, bare mj_step.
+"""Real-time factor of the closed loop on one core: the trial's loop and bare mj_step.
 
-    python benchmarks/bench_closed_loop.py [--repeats 3] [--no-reference] [--profile]
+    python benchmarks/bench_closed_loop.py [--repeats 3] [--profile]
 
 The same measurement as ``waitr bench --stages closed_loop`` (waitr_warp/bench/loop.py).
 """

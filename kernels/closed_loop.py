@@ -21,7 +21,7 @@ Index layouts (``EV_*`` event kinds, ``O_*`` output columns, ``G_*`` geom kinds)
 
 import warp as wp
 
-from .robust import N_PRM, P_MODE, P_T, P_VM, S_E, S_ED, S_FINITE, S_R, robust_law  # noqa: F401
+from .robust import N_PRM, P_MODE, P_T, P_VM, S_E, S_ED, S_FINITE, S_R, StepData, robust_world  # noqa: F401
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile
 
@@ -56,11 +56,11 @@ def n_out(n_q: int) -> int:
 class LoopData:
     """Buffers of the batched loop (leading axis nworld where it has one; n_b = n_q + 1 bodies).
 
+    Controller: ctl (kernels.robust.StepData, world axis nworld): the robust controller's model, inputs,
+        scratch and outputs (q .. sc), the one controller state of every tracker.
     Model (constants, per world where shaped so):
-        joint_R (n_b,) mat33d, joint_p (n_b,) vec3d [m], armature (n_q,) [kg m^2], cont (n_q,) int32;
-        theta0, theta_true (nworld, n_b, 16) Delta_0 and the simulated parameters (linear coords);
-        box (nworld, n_b, N_BOX) [Delta]; prm (nworld, N_PRM) gains, V_M, gravity, t_f, mode, plan time;
-        beta (nworld, n_q, 6) Bernstein coefficients [rad]; eps (nworld, 3) eps_p [rad], eps_v [rad/s], eps_r [rad/s]
+        theta_true (nworld, n_b, 16) the simulated parameters (linear coords);
+        eps (nworld, 3) eps_p [rad], eps_v [rad/s], eps_r [rad/s]
         (bound on |e_dot + K_r e|, inf: unchecked);
         lower, upper [rad], vlim [rad/s], tlim [N m] (n_q,); thr (N_THR,); qadr, vadr (n_q,) int32;
         site, obody: contact site and object body ids; bottom (k,) vec3d object bottom points [m];
@@ -68,22 +68,16 @@ class LoopData:
     State (kept across segments): time, plan_t (nworld,) [s]; rel0 (nworld, 3) [m] start pose;
         anchor (nworld, 2) [m], anchor_ok (nworld,) int32, last_t (nworld,) [s], slip (nworld,) [m]
         (TrialMonitor's slip anchor); dead (nworld,) int32 (a fault ended this world's segment).
-    Scratch (per world): q .. sc as in robust_law; step_hit (nworld,) int32, step_pen (nworld,)
+    Scratch (per world): step_hit (nworld,) int32, step_pen (nworld,)
         float32 (this step's obstacle contacts).
     Segment results: see the O_* columns; ev_step, ev_cnt, ev_aux, ev_aux2 (nworld, N_EV) int32,
         ev_time [s], ev_val, ev_extra (nworld, N_EV) float64; pair_hit (nworld, ngeom, ngeom) int32 (geom a touched obstacle b).
     """
 
+    # Controller
+    ctl: StepData
     # Model
-    joint_R: wp.array(dtype=wp.mat33d)
-    joint_p: wp.array(dtype=wp.vec3d)
-    armature: wp.array(dtype=f64)
-    cont: wp.array(dtype=wp.int32)
-    theta0: wp.array3d(dtype=f64)
     theta_true: wp.array3d(dtype=f64)
-    box: wp.array3d(dtype=f64)
-    prm: wp.array2d(dtype=f64)
-    beta: wp.array3d(dtype=f64)
     eps: wp.array2d(dtype=f64)
     lower: wp.array(dtype=f64)
     upper: wp.array(dtype=f64)
@@ -106,31 +100,6 @@ class LoopData:
     slip: wp.array(dtype=f64)
     dead: wp.array(dtype=wp.int32)
     # Scratch
-    q: wp.array2d(dtype=f64)
-    qd: wp.array2d(dtype=f64)
-    q_d: wp.array2d(dtype=f64)
-    qd_d: wp.array2d(dtype=f64)
-    qdd_d: wp.array2d(dtype=f64)
-    RW: wp.array2d(dtype=wp.mat33d)
-    PW: wp.array2d(dtype=wp.vec3d)
-    A: wp.array2d(dtype=wp.vec3d)
-    W: wp.array2d(dtype=wp.vec3d)
-    WA: wp.array2d(dtype=wp.vec3d)
-    WD: wp.array2d(dtype=wp.vec3d)
-    Jv: wp.array3d(dtype=wp.vec3d)
-    Jw: wp.array3d(dtype=wp.vec3d)
-    Y: wp.array3d(dtype=f64)
-    e: wp.array2d(dtype=f64)
-    e_dot: wp.array2d(dtype=f64)
-    r: wp.array2d(dtype=f64)
-    qd_a: wp.array2d(dtype=f64)
-    qdd_a: wp.array2d(dtype=f64)
-    u: wp.array2d(dtype=f64)
-    tau0: wp.array2d(dtype=f64)
-    w_M: wp.array2d(dtype=f64)
-    v: wp.array2d(dtype=f64)
-    E: wp.array3d(dtype=f64)
-    sc: wp.array2d(dtype=f64)
     step_hit: wp.array(dtype=wp.int32)
     step_pen: wp.array(dtype=wp.float32)
     # Segment results
@@ -189,75 +158,42 @@ def controller_kernel(
 ):
     """Robust control of every world at its current state (dim nworld): u into ``ctrl``."""
     w = wp.tid()
-    n = d.q.shape[1]
+    c = d.ctl
+    n = c.q.shape[1]
     if d.dead[w] != 0:
         for j in range(n):
             ctrl[w, j] = float(0.0)
         return
     for j in range(n):
-        d.q[w, j] = f64(qpos[w, d.qadr[j]])
-        d.qd[w, j] = f64(qvel[w, d.vadr[j]])
-    d.prm[w, P_MODE] = f64(1.0)
-    d.prm[w, P_T] = d.plan_t[w]
-    robust_law(
-        d.joint_R,
-        d.joint_p,
-        d.theta0[w],
-        d.box[w],
-        d.armature,
-        d.cont,
-        d.prm[w],
-        d.beta[w],
-        d.q[w],
-        d.qd[w],
-        d.q_d[w],
-        d.qd_d[w],
-        d.qdd_d[w],
-        d.RW[w],
-        d.PW[w],
-        d.A[w],
-        d.W[w],
-        d.WA[w],
-        d.WD[w],
-        d.Jv[w],
-        d.Jw[w],
-        d.Y[w],
-        d.e[w],
-        d.e_dot[w],
-        d.r[w],
-        d.qd_a[w],
-        d.qdd_a[w],
-        d.u[w],
-        d.tau0[w],
-        d.w_M[w],
-        d.v[w],
-        d.E[w],
-        d.sc[w],
-    )
+        c.q[w, j] = f64(qpos[w, d.qadr[j]])
+        c.qd[w, j] = f64(qvel[w, d.vadr[j]])
+    c.prm[w, P_MODE] = f64(1.0)
+    c.prm[w, P_T] = d.plan_t[w]
+    robust_world(c, w)
     k = d.res[w, O_STEPS]
     # tracking bound (PlanTracker's check, on the state before the step)
-    e = d.sc[w, S_E]
-    ed = d.sc[w, S_ED]
+    e = c.sc[w, S_E]
+    ed = c.sc[w, S_ED]
     d.res[w, O_MAX_E] = wp.max(d.res[w, O_MAX_E], e)
     d.res[w, O_MAX_ED] = wp.max(d.res[w, O_MAX_ED], ed)
-    if (e > d.eps[w, 0] or ed > d.eps[w, 1] or d.sc[w, S_R] > d.eps[w, 2]) and d.res[w, O_BREACH_STEP] < f64(0.0):
+    if (e > d.eps[w, 0] or ed > d.eps[w, 1] or c.sc[w, S_R] > d.eps[w, 2]) and d.res[w, O_BREACH_STEP] < f64(0.0):
         d.res[w, O_BREACH_STEP] = k
         d.res[w, O_BREACH_T] = d.time[w]
         d.res[w, O_BREACH_E] = e
         d.res[w, O_BREACH_ED] = ed
     # V = 1/2 r^T M(q; true parameters) r (Lemma 5 keeps it <= V_M)
     vt = f64(0.0)
-    nb = d.E.shape[1]
+    nb = c.E.shape[1]
     for b in range(nb):
         for i in range(16):
-            vt += d.E[w, b, i] * d.theta_true[w, b, i]
+            vt += c.E[w, b, i] * d.theta_true[w, b, i]
     for j in range(n):
-        vt += d.armature[j] * d.r[w, j] * d.r[w, j]
-    ratio = f64(0.5) * vt / d.prm[w, P_VM]
+        vt += c.armature[j] * c.r[w, j] * c.r[w, j]
+    ratio = f64(0.5) * vt / c.prm[w, P_VM]
     d.res[w, O_MAX_V] = wp.max(d.res[w, O_MAX_V], ratio)
     if ratio > f64(1.0) and d.res[w, O_LYAP_STEP] < f64(0.0):
         d.res[w, O_LYAP_STEP] = k
-    if d.sc[w, S_FINITE] == f64(0.0):  # the trial would end here (controller_nonfinite)
+    if c.sc[w, S_FINITE] == f64(0.0):  # the trial would end here (controller_nonfinite)
         d.res[w, O_CTRL_FAULT] = k
         d.res[w, O_FAULT_T] = d.time[w]
         d.dead[w] = 1
@@ -265,7 +201,7 @@ def controller_kernel(
             ctrl[w, j] = float(0.0)
         return
     for j in range(n):
-        ctrl[w, j] = float(d.u[w, j])
+        ctrl[w, j] = float(c.u[w, j])
 
 
 @wp.kernel
@@ -457,7 +393,7 @@ def monitor_kernel(
         else:
             d.ev_cnt[w, EV_COLL] = d.ev_cnt[w, EV_COLL] + 1
     # joint limits (limit_breaches' order: below lower, above upper, velocity, torque)
-    n = d.q.shape[1]
+    n = d.ctl.q.shape[1]
     nlo = int(0)
     nvel = int(0)
     ntq = int(0)
@@ -482,7 +418,7 @@ def monitor_kernel(
             nvel += 1
             if jv < 0:
                 jv = j
-        if wp.abs(d.u[w, j]) > d.tlim[j]:
+        if wp.abs(d.ctl.u[w, j]) > d.tlim[j]:
             ntq += 1
             if jt < 0:
                 jt = j
@@ -491,7 +427,7 @@ def monitor_kernel(
     if nvel > 0:
         _event(d, w, EV_VEL, k, t, f64(qvel[w, d.vadr[jv]]), jv, -1, nvel, f64(0.0))
     if ntq > 0:
-        _event(d, w, EV_TORQUE, k, t, d.u[w, jt], jt, -1, ntq, f64(0.0))
+        _event(d, w, EV_TORQUE, k, t, d.ctl.u[w, jt], jt, -1, ntq, f64(0.0))
 
 
 @wp.kernel
@@ -507,7 +443,7 @@ def pack_kernel(
 ):
     """Every per-world result of the segment into one row of ``out`` (dim nworld)."""
     w = wp.tid()
-    n = d.q.shape[1]
+    n = d.ctl.q.shape[1]
     d.res[w, O_TIME] = d.time[w]
     d.res[w, O_PLAN_T] = d.plan_t[w]
     d.res[w, O_OVERFLOW] = f64(overflow[w])
@@ -516,7 +452,7 @@ def pack_kernel(
     for j in range(n):
         out[w, N_FIXED + j] = f64(qpos[w, d.qadr[j]])
         out[w, N_FIXED + n + j] = f64(qvel[w, d.vadr[j]])
-        out[w, N_FIXED + 2 * n + j] = d.u[w, j]
+        out[w, N_FIXED + 2 * n + j] = d.ctl.u[w, j]
     base = N_FIXED + 3 * n
     for kk in range(N_EV):
         o = base + EVF * kk

@@ -1,8 +1,9 @@
 """The robust passivity controller's per-step math as Warp functions (device code, any device).
 
-Shared by :mod:`waitr_warp.tracking.control_fast` (one world, one CPU launch per step) and
-:mod:`waitr_warp.kernels.closed_loop` (all worlds of a MuJoCo-Warp batch per launch, CPU or CUDA).
-The math is :class:`waitr_warp.tracking.control.RobustController`'s (the numpy reference and test oracle):
+One controller state with a world axis (:class:`StepData`), used by
+:class:`waitr_warp.tracking.control.BatchController` (the MuJoCo C trials: one recorded CPU launch per step)
+and by :mod:`waitr_warp.kernels.closed_loop` (all worlds of a MuJoCo-Warp batch per launch, CPU or CUDA).
+The math is that of the numpy test oracle (tests/oracle/control.py, ``RobustController``):
 passivity-RNEA forward pass, body Jacobians, torque and energy regressors contracted on the fly with
 Delta_0 and with the interval box (exact w_M and sup V over [Delta]), u = tau(Delta_0) + v.
 All float64. Layout constants of the ``prm``, ``sc`` and ``box`` arrays live here.
@@ -150,7 +151,7 @@ def robust_law(
     E: wp.array2d(dtype=f64),  # (n_b, 16) energy regressor at r
     sc: wp.array(dtype=f64),  # (N_SC,) scalars (V, h, lambda, tracking measurements, finite flag)
 ):
-    """One control step of RobustController (mode prm[P_MODE] = 0: q_d, qd_d, qdd_d given; 1: from
+    """One control step of one world (mode prm[P_MODE] = 0: q_d, qd_d, qdd_d given; 1: from
     the Bernstein plan ``beta`` at plan time prm[P_T] [s], held at rest for t >= prm[P_TF])."""
     n = q.shape[0]
     nb = n + 1
@@ -331,7 +332,7 @@ def robust_law(
     nr = wp.sqrt(rr)
     wn = wp.sqrt(wn2)
     lam = zero
-    if prm[P_ROBUST] > f64(0.5) and nr > f64(1e-12):
+    if prm[P_ROBUST] > f64(0.5) and nr > prm[P_RMIN]:
         lam = wp.max(zero, wn - prm[P_ALPHA] * h / nr)
     finite = f64(1.0)
     vn2 = zero
@@ -356,87 +357,112 @@ def robust_law(
 
 
 # ------------------------------------------------------------------------------------------------
-# one world, one CPU launch per step (waitr_warp.tracking.control_fast)
+# the controller's state with a world axis (waitr_warp.tracking.control.BatchController; the batched
+# loop of waitr_warp.kernels.closed_loop carries one as LoopData.ctl)
 
 
 @wp.struct
 class StepData:
-    """All buffers of one controller (one struct: a single launch argument; ctypes marshals
-    each kernel argument separately, ~0.5 us apiece)."""
+    """All buffers of the controllers of nworld worlds (one struct: a single launch argument; ctypes
+    marshals each kernel argument separately, ~0.5 us apiece). n_b = n_q + 1 bodies.
 
+    Model: joint_R (n_b,) mat33d, joint_p (n_b,) vec3d [m], armature (n_q,) [kg m^2], cont (n_q,) int32
+        (1: continuous joint); theta0 (nworld, n_b, 16) Delta_0 in linear coordinates; box (nworld, n_b,
+        N_BOX) [Delta]; prm (nworld, N_PRM) gains, V_M, gravity, plan final time, mode, plan time;
+        beta (nworld, n_q, 6) Bernstein coefficients of the plan [rad].
+    Data in: q (nworld, n_q) [rad], qd [rad/s]; q_d, qd_d, qdd_d (nworld, n_q) in (mode 0) or out (mode 1).
+    Scratch: RW, PW, A, W, WA, WD (nworld, n_b); Jv, Jw (nworld, n_b, n_q); Y (nworld, n_b, 16).
+    Data out: e, e_dot, r, qd_a, qdd_a, u [N m], tau0, w_M, v (nworld, n_q); E (nworld, n_b, 16) energy
+        regressor at r; sc (nworld, N_SC) scalars.
+    """
+
+    # Model
     joint_R: wp.array(dtype=wp.mat33d)
     joint_p: wp.array(dtype=wp.vec3d)
-    theta0: wp.array2d(dtype=f64)
-    box: wp.array2d(dtype=f64)
     armature: wp.array(dtype=f64)
     cont: wp.array(dtype=wp.int32)
-    prm: wp.array(dtype=f64)
-    beta: wp.array2d(dtype=f64)
-    q: wp.array(dtype=f64)
-    qd: wp.array(dtype=f64)
-    q_d: wp.array(dtype=f64)
-    qd_d: wp.array(dtype=f64)
-    qdd_d: wp.array(dtype=f64)
-    RW: wp.array(dtype=wp.mat33d)
-    PW: wp.array(dtype=wp.vec3d)
-    A: wp.array(dtype=wp.vec3d)
-    W: wp.array(dtype=wp.vec3d)
-    WA: wp.array(dtype=wp.vec3d)
-    WD: wp.array(dtype=wp.vec3d)
-    Jv: wp.array2d(dtype=wp.vec3d)
-    Jw: wp.array2d(dtype=wp.vec3d)
-    Y: wp.array2d(dtype=f64)
-    e: wp.array(dtype=f64)
-    e_dot: wp.array(dtype=f64)
-    r: wp.array(dtype=f64)
-    qd_a: wp.array(dtype=f64)
-    qdd_a: wp.array(dtype=f64)
-    u: wp.array(dtype=f64)
-    tau0: wp.array(dtype=f64)
-    w_M: wp.array(dtype=f64)
-    v: wp.array(dtype=f64)
-    E: wp.array2d(dtype=f64)
-    sc: wp.array(dtype=f64)
+    theta0: wp.array3d(dtype=f64)
+    box: wp.array3d(dtype=f64)
+    prm: wp.array2d(dtype=f64)
+    beta: wp.array3d(dtype=f64)
+    # Data in
+    q: wp.array2d(dtype=f64)
+    qd: wp.array2d(dtype=f64)
+    q_d: wp.array2d(dtype=f64)
+    qd_d: wp.array2d(dtype=f64)
+    qdd_d: wp.array2d(dtype=f64)
+    # Scratch
+    RW: wp.array2d(dtype=wp.mat33d)
+    PW: wp.array2d(dtype=wp.vec3d)
+    A: wp.array2d(dtype=wp.vec3d)
+    W: wp.array2d(dtype=wp.vec3d)
+    WA: wp.array2d(dtype=wp.vec3d)
+    WD: wp.array2d(dtype=wp.vec3d)
+    Jv: wp.array3d(dtype=wp.vec3d)
+    Jw: wp.array3d(dtype=wp.vec3d)
+    Y: wp.array3d(dtype=f64)
+    # Data out
+    e: wp.array2d(dtype=f64)
+    e_dot: wp.array2d(dtype=f64)
+    r: wp.array2d(dtype=f64)
+    qd_a: wp.array2d(dtype=f64)
+    qdd_a: wp.array2d(dtype=f64)
+    u: wp.array2d(dtype=f64)
+    tau0: wp.array2d(dtype=f64)
+    w_M: wp.array2d(dtype=f64)
+    v: wp.array2d(dtype=f64)
+    E: wp.array3d(dtype=f64)
+    sc: wp.array2d(dtype=f64)
+
+
+@wp.func
+def robust_world(
+    # Data in/out: StepData (world w's row of every per-world buffer)
+    d: StepData,
+    w: int,
+):
+    """One control step (:func:`robust_law`) of world ``w``."""
+    robust_law(
+        d.joint_R,
+        d.joint_p,
+        d.theta0[w],
+        d.box[w],
+        d.armature,
+        d.cont,
+        d.prm[w],
+        d.beta[w],
+        d.q[w],
+        d.qd[w],
+        d.q_d[w],
+        d.qd_d[w],
+        d.qdd_d[w],
+        d.RW[w],
+        d.PW[w],
+        d.A[w],
+        d.W[w],
+        d.WA[w],
+        d.WD[w],
+        d.Jv[w],
+        d.Jw[w],
+        d.Y[w],
+        d.e[w],
+        d.e_dot[w],
+        d.r[w],
+        d.qd_a[w],
+        d.qdd_a[w],
+        d.u[w],
+        d.tau0[w],
+        d.w_M[w],
+        d.v[w],
+        d.E[w],
+        d.sc[w],
+    )
 
 
 @wp.kernel
 def robust_step_kernel(
-    # Data out: StepData (the controller's model, its inputs and its outputs in one struct)
+    # Data out: StepData (the controllers' model, inputs and outputs in one struct)
     d: StepData,
 ):
-    """One controller step (kernels.robust.robust_law) on the buffers of one FastRobustController."""
-    robust_law(
-        d.joint_R,
-        d.joint_p,
-        d.theta0,
-        d.box,
-        d.armature,
-        d.cont,
-        d.prm,
-        d.beta,
-        d.q,
-        d.qd,
-        d.q_d,
-        d.qd_d,
-        d.qdd_d,
-        d.RW,
-        d.PW,
-        d.A,
-        d.W,
-        d.WA,
-        d.WD,
-        d.Jv,
-        d.Jw,
-        d.Y,
-        d.e,
-        d.e_dot,
-        d.r,
-        d.qd_a,
-        d.qdd_a,
-        d.u,
-        d.tau0,
-        d.w_M,
-        d.v,
-        d.E,
-        d.sc,
-    )
+    """One controller step of every world (dim nworld)."""
+    robust_world(d, wp.tid())

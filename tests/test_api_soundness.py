@@ -256,7 +256,13 @@ def _one_step_event(world, layer, reference):
     e, ed = np.full(7, 0.9 * eps_p), np.full(7, 0.9 * eps_v)
     sim = SimWorld(world.arm, world.obstacles, q0=q0 - e, timestep=0.001, params=world.arm.nominal)
     sim.reset(q0 - e, -ed)
-    ctrl, _ = make_controller(world, world.arm.nominal, None, reference=reference)
+    if reference:  # the numpy oracle through PlanTracker's per-step loop
+        from oracle.control import RobustController
+
+        oracle = RobustController(world.arm, world.intervals, world.controller)
+        ctrl = lambda *x: oracle.step(*x)[0]  # noqa: E731
+    else:
+        ctrl, _ = make_controller(world, world.arm.nominal)
     trk = PlanTracker(
         ctrl,
         TrialMonitor(),

@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from conftest import DEVICES
+from oracle.reach import desired_state
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.kernels import rows as ROWS
@@ -17,7 +18,6 @@ from waitr_warp.planning.planner import BatchPlanner, WaitrPlanner
 from waitr_warp.reachability import collision as C
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.reference.reach import desired_state
 
 N_T, NMONO = 10, 8
 

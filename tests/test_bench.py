@@ -93,7 +93,7 @@ def test_registry_and_unknown_stage():
 
 
 def test_desired_batch_matches_reference():
-    from waitr_warp.reference.reach import desired_state
+    from oracle.reach import desired_state
 
     rng = np.random.default_rng(0)
     q0, qd0, qdd0 = np.array(bench.LEVEL_TRAY_Q0), np.full(7, 0.1), np.full(7, 0.05)

@@ -10,12 +10,12 @@ that (interval, volume, obstacle) at k must not certify (h >= 0), and the pair m
 
 import numpy as np
 import pytest
+from oracle.reach import desired_state
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.reachability import collision as C
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.reference.reach import desired_state
 from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import Obstacle
 

@@ -1,4 +1,4 @@
-"""The robust passivity-based controller (WAITR Lemma 5 / ARMOUR Sec. VII) in waitr_warp.tracking.control:
+"""The robust passivity-based controller (WAITR Lemma 5 / ARMOUR Sec. VII), its numpy oracle (tests/oracle/control.py):
 regressor exactness, sound and tight per-step bounds (w_M, sup V), mass-matrix eigenvalue bounds,
 the Lemma-5 guarantees in MuJoCo with true parameters inside [Delta], and controllers that must fail."""
 
@@ -9,28 +9,26 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from waitr_warp.model.dynamics import passivity_rnea
-from waitr_warp.model.pinocchio_model import build_model
-from waitr_warp.model.robot import InertialParams
-from waitr_warp.model.uncertainty import sample_params, vertex_params
-from waitr_warp.reference.reach import desired_state
-from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec
-from waitr_warp.sim.configs import HOME_LEVEL
-from waitr_warp.sim.monitor import SLIP_THRESHOLD
-from waitr_warp.sim.rollout import run_robust_tracking
-from waitr_warp.tracking.control import (
+from oracle.control import (
     RobustController,
-    armour_input_bound,
-    derived_input_bound,
     energy_regressor,
     kinematics,
     mass_matrix,
     mass_matrix_bounds,
     sigma_m_lower_bound,
-    theta_of,
     torque_regressor,
 )
+from oracle.reach import desired_state
+
+from waitr_warp.model.dynamics import passivity_rnea
+from waitr_warp.model.pinocchio_model import build_model
+from waitr_warp.model.robot import InertialParams
+from waitr_warp.model.uncertainty import sample_params, vertex_params
+from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec
+from waitr_warp.sim.configs import HOME_LEVEL
+from waitr_warp.sim.monitor import SLIP_THRESHOLD
+from waitr_warp.sim.rollout import run_robust_tracking
+from waitr_warp.tracking.control import armour_input_bound, derived_input_bound, theta_of
 
 # The ARMOUR constants ControllerSettings ships with (reported for Kinova's Gen3 in ARMOUR)
 ARMOUR_SIGMA_M, ARMOUR_SIGMA_m = 18.2726, 8.29982

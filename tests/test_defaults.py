@@ -94,6 +94,77 @@ def test_planner_options_accept_the_documented_values():
     assert o.check() == "er"
 
 
+#: the controller's knobs as they were typed before ControllerOptions: V_M=None (trials/run.py, sim/segment.py
+#: make_tracker), |r| unchecked (eps_r=np.inf, BatchTracker), 1e-12 (the kernel's ||r|| floor, control_fast's
+#: P_RMIN), robust=True (RobustController, FastRobustController, BatchTracker), graph "unroll" (BatchTracker)
+OLD_CONTROLLER_DEFAULTS = {"V_M": None, "check_r": False, "r_min": 1e-12, "robust": True, "graph": "unroll"}
+
+
+def test_controller_options_frozen_and_defaults_are_the_old_ones():
+    assert O.ControllerOptions.__dataclass_params__.frozen
+    assert {f.name: f.default for f in dataclasses.fields(O.ControllerOptions)} == OLD_CONTROLLER_DEFAULTS
+    assert dataclasses.asdict(O.CONTROLLER) == OLD_CONTROLLER_DEFAULTS
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        O.CONTROLLER.robust = False
+
+
+@pytest.mark.parametrize(
+    "kw,name",
+    [
+        (dict(V_M=-1.0), "V_M"),
+        (dict(check_r=1), "check_r"),
+        (dict(r_min=-1e-9), "r_min"),
+        (dict(r_min=0.1), "r_min"),
+        (dict(robust="no"), "robust"),
+        (dict(graph="loop"), "graph"),
+    ],
+)
+def test_controller_options_check_their_ranges(kw, name):
+    with pytest.raises(InputError, match=name):
+        O.ControllerOptions(**kw)
+
+
+def test_controller_options_resolved_once_per_trial():
+    """A trial's options (ControllerOptions.for_trial): its V_M override and |r| checked under "er" only;
+    the trial's bounds and its controller follow them."""
+    import math
+
+    from waitr_warp.scenes.scenario import load_scenario
+
+    world = load_scenario(ROOT / "scenarios" / "default.toml")
+
+    from waitr_warp.kernels.robust import P_RMIN, P_VM
+    from waitr_warp.trials.run import TrialConfig, make_controller, tracking_bounds, tracking_eps_r
+
+    cfg = TrialConfig(V_M=0.004, error_layer="er")
+    opts = O.ControllerOptions.for_trial(cfg)
+    assert opts == O.ControllerOptions(V_M=0.004, check_r=True)
+    cs = world.controller.with_V_M(0.004)
+    assert tracking_eps_r(world, cfg) == (cs.eps, cs.K_r) and tracking_bounds(world, cfg)[:2] == (cs.eps_p, cs.eps_v)
+    assert math.isinf(tracking_eps_r(world, TrialConfig())[0])
+    ctrl, _ = make_controller(world, world.arm.nominal, opts)
+    assert ctrl.prm[0, P_VM] == 0.004 and ctrl.prm[0, P_RMIN] == O.CONTROLLER.r_min
+    with pytest.raises(TypeError, match="ControllerOptions"):
+        make_controller(world, world.arm.nominal, 0.004)
+
+
+def test_controller_signatures_name_the_options():
+    """The controller's constructors and builders take ControllerOptions (default: O.CONTROLLER) and no
+    loose default of their own for its knobs (None: the options')."""
+    import inspect
+
+    from waitr_warp.sim.segment import BatchTracker, make_tracker
+    from waitr_warp.tracking.control import BatchController
+    from waitr_warp.trials.run import make_controller
+
+    for fn in (BatchController, BatchTracker, make_tracker, make_controller):
+        ps = inspect.signature(fn).parameters
+        assert ps["options"].default is O.CONTROLLER, fn.__name__
+        for name in ("robust", "graph", "eps_r", "V_M"):
+            if name in ps:
+                assert ps[name].default is None, (fn.__name__, name)
+
+
 # --- (b) the ast scan --------------------------------------------------------------------------------
 
 #: parameter / field names whose default lives in options.py, and the names a default may take
@@ -107,6 +178,12 @@ OPTION_NAMES = {
     "end_weight",
     "k_range",
     "max_tilt_deg",
+    # ControllerOptions
+    "check_r",
+    "r_min",
+    "robust",
+    "graph",
+    "eps_r",
 }
 #: not scanned, although PlannerOptions has them: other quantities of the same name ("margin": the HLPs' and
 #: the geometry's clearances [m], the mass-bound margin of tracking.control; "max_tilt": the monitor's

@@ -1,5 +1,5 @@
-"""The fast closed loop against its reference implementations: FastRobustController vs
-RobustController (torques, w_M, V per step), the plan mode vs plan_reference and the trial's
+"""The fast closed loop against its reference implementations: BatchController (one world and several)
+vs the numpy oracle RobustController (torques, w_M, V per step), the plan mode vs plan_reference and the trial's
 tracking check, SimWorld.report vs report_reference, weakened fast controllers caught by the
 tracking check, a whole trial fast vs reference, and the closed_loop benchmark stage."""
 
@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracle.control import RobustController, sigma_m_lower_bound
 
+from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
 from waitr_warp.planning.plan import plan_reference
@@ -18,8 +20,7 @@ from waitr_warp.scenes.scenario import ControllerSettings, UncertaintySpec, load
 from waitr_warp.sim.configs import HOME_LEVEL
 from waitr_warp.sim.rollout import run_robust_tracking
 from waitr_warp.sim.world import SimWorld
-from waitr_warp.tracking.control import RobustController, sigma_m_lower_bound
-from waitr_warp.tracking.control_fast import S_E, S_ED, S_FINITE, FastRobustController
+from waitr_warp.tracking.control import BatchController
 from waitr_warp.trials.run import TrialConfig, run_trial
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"
@@ -61,7 +62,7 @@ def test_fast_controller_matches_reference(arm, iv, settings, rng, robust):
         nominal = None if trial == 0 else sample_params(iv, rng)
         s = dataclasses.replace(settings, alpha=float(rng.uniform(1, 20)), V_M=float(rng.uniform(1e-4, 2e-2)))
         ref = RobustController(arm, iv, s, robust=robust, nominal=nominal)
-        fast = FastRobustController(arm, iv, s, robust=robust, nominal=nominal)
+        fast = BatchController(arm, iv, s, robust=robust, nominal=nominal)
         truth = sample_params(iv, rng)
         for _ in range(25):
             x = _state(rng)
@@ -79,11 +80,41 @@ def test_fast_controller_matches_reference(arm, iv, settings, rng, robust):
             close(fast.lyapunov(i1, truth), ref.lyapunov(i0, truth), "V(true)")
 
 
+def test_world_axis_matches_reference_per_world(arm, iv, settings, rng):
+    """nworld = 3 worlds with their own gains, V_M, Delta_0 and robust flag in one StepData: each world's
+    u, w_M, V_sup and plan-mode desired state are the oracle's for that world (1e-9), whatever the others do."""
+    sets = [dataclasses.replace(settings, alpha=a, V_M=v) for a, v in ((2.0, 1e-3), (10.0, 5e-3), (17.0, 2e-2))]
+    noms = [None, sample_params(iv, rng), sample_params(iv, rng)]
+    robust = [True, False, True]
+    fast = BatchController(arm, iv, sets, robust=robust, nominal=noms)
+    assert fast.nworld == 3 and fast.u.shape == (3, 7)
+    refs = [RobustController(arm, iv, s, robust=r, nominal=n) for s, r, n in zip(sets, robust, noms)]
+    for _ in range(10):
+        xs = [_state(rng) for _ in range(3)]
+        u, info = fast.step(*(np.stack([x[i] for x in xs]) for i in range(5)))
+        for w, (ref, x) in enumerate(zip(refs, xs)):
+            u0, i0 = ref.step(*x)
+            close(u[w], u0, f"u of world {w}")
+            close(info["w_M"][w], i0["w_M"], f"w_M of world {w}")
+            close(info["V_sup"][w], i0["V_sup"], f"V_sup of world {w}")
+    kr = np.full(7, np.pi / 24)
+    q0s = rng.uniform(-2, 2, (3, 7))
+    ks = rng.uniform(-1, 1, (3, 7))
+    fast.set_plans(range(3), q0s, np.zeros((3, 7)), np.zeros((3, 7)), [kr] * 3, ks, [1.0, 1.5, 2.0])
+    t = np.array([0.3, 1.2, 2.5])
+    q = q0s + rng.normal(0, 0.01, (3, 7))
+    u = fast.track(t, q, np.zeros((3, 7))).copy()
+    for w, t_f in enumerate((1.0, 1.5, 2.0)):
+        q_d, qd_d, qdd_d = plan_reference(q0s[w], np.zeros(7), np.zeros(7), kr, ks[w], t_f)(float(t[w]))
+        close(fast.q_d[w], q_d, f"q_d of world {w}", rtol=1e-12)
+        close(u[w], refs[w].step(q[w], np.zeros(7), q_d, qd_d, qdd_d)[0], f"u (plan mode) of world {w}")
+
+
 def test_plan_mode_matches_plan_reference(arm, iv, settings, rng):
     """set_plan + track: the desired state is plan_reference's (before, inside and after [0, t_f]),
     the tracking measurements are the trial loop's (continuous joints wrapped), u the reference's."""
     ref_ctrl = RobustController(arm, iv, settings)
-    fast = FastRobustController(arm, iv, settings)
+    fast = BatchController(arm, iv, settings)
     cont = ~np.isfinite(arm.lower)
     assert cont.any()
     kr = np.full(7, np.pi / 24)
@@ -97,16 +128,16 @@ def test_plan_mode_matches_plan_reference(arm, iv, settings, rng):
             q = q_d + rng.normal(0, 0.01, 7) + 2 * np.pi * rng.integers(-1, 2, 7) * cont  # wrapped joints
             qd = qd_d + rng.normal(0, 0.05, 7)
             u = fast.track(float(t), q, qd)
-            close(fast.q_d, q_d, "q_d", rtol=1e-12)
-            close(fast.qd_d, qd_d, "qd_d", rtol=1e-12)
-            close(fast.qdd_d, qdd_d, "qdd_d", rtol=1e-12)
+            close(fast.q_d[0], q_d, "q_d", rtol=1e-12)
+            close(fast.qd_d[0], qd_d, "qd_d", rtol=1e-12)
+            close(fast.qdd_d[0], qdd_d, "qdd_d", rtol=1e-12)
             e = np.abs(wrap_diff(q_d - q, cont)).max()
-            assert abs(fast.sc[S_E] - e) <= 1e-12 and abs(fast.sc[S_ED] - np.abs(qd_d - qd).max()) <= 1e-12
-            assert fast.sc[S_FINITE] == 1.0
+            assert abs(fast.sc[0, S_E] - e) <= 1e-12 and abs(fast.sc[0, S_ED] - np.abs(qd_d - qd).max()) <= 1e-12
+            assert fast.sc[0, S_FINITE] == 1.0
             close(u, ref_ctrl.step(q, qd, q_d, qd_d, qdd_d)[0], "u")
     q_nan = np.full(7, np.nan)
     fast.track(0.5, q_nan, np.zeros(7))
-    assert fast.sc[S_FINITE] == 0.0
+    assert fast.sc[0, S_FINITE] == 0.0
 
 
 def _compare_reports(a, b):
@@ -176,25 +207,35 @@ def test_weak_fast_controllers_are_caught(arm, settings):
     kr = np.full(7, np.pi / 24)
     q0 = np.array(HOME_LEVEL)
     ref = plan_reference(q0, np.zeros(7), np.zeros(7), kr, np.full(7, 0.8), 1.5)
-    weak = FastRobustController(arm, iv, settings, robust=False, nominal=wrong)
+    weak = BatchController(arm, iv, settings, robust=False, nominal=wrong)
     res = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=weak, stop_on_breach=True)
     assert res.tracking_bound, "a 30 % mass error without v must breach the tracking bounds"
     weak_ref = RobustController(arm, iv, settings, robust=False, nominal=wrong)
     res_ref = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=weak_ref, stop_on_breach=True)
     assert res.tracking_bound[0].kind == res_ref.tracking_bound[0].kind
     assert abs(res.tracking_bound[0].time - res_ref.tracking_bound[0].time) < 1e-9
-    good = FastRobustController(arm, iv, settings)
+    good = BatchController(arm, iv, settings)
     ok = run_robust_tracking(arm, iv, settings, ref, 1.5, true_params=iv.nominal, controller=good)
     assert ok.ok, ok.events[:3]
 
 
-def test_trial_fast_equals_reference():
-    """A whole trial (planning included): the fast loop gives the reference loop's outcome,
-    iterations, violations and maxima (slip, drift, tilt, tracking errors within 1e-9)."""
+def test_trial_fast_equals_reference(monkeypatch):
+    """A whole trial (planning included): the fast loop gives the outcome, iterations, violations and
+    maxima (slip, drift, tilt, tracking errors within 1e-9) of the oracle's loop (the numpy
+    RobustController, plan_reference and the numpy tracking check of PlanTracker, SimWorld.report_reference)."""
+    import waitr_warp.trials.run as run
+
     w = load_scenario(DEFAULT)
     cfg = TrialConfig(max_iterations=3)
     a = run_trial(w, cfg)
-    b = run_trial(load_scenario(DEFAULT), cfg, reference=True)
+
+    def numpy_controller(world, params, options):
+        ctrl = RobustController(world.arm, world.intervals, options.settings(world.controller))
+        return (lambda *x: ctrl.step(*x)[0]), "robust"
+
+    monkeypatch.setattr(run, "make_controller", numpy_controller)
+    monkeypatch.setattr(SimWorld, "report", SimWorld.report_reference)
+    b = run_trial(load_scenario(DEFAULT), cfg)
     for k in ("outcome", "iterations", "braking_iterations", "stop_reason", "error", "controller"):
         assert a[k] == b[k], (k, a[k], b[k])
     assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
@@ -219,8 +260,17 @@ def test_closed_loop_stage():
 
     recs = bench.run_bench(bench.BenchConfig(device="cpu", repeats=1), ["closed_loop"])
     (r,) = recs
-    assert r.stage == "closed_loop" and r.reference_s > r.median_s > 0
+    assert r.stage == "closed_loop" and r.median_s > 0 and r.reference_s is None
     rtf = r.info["rtf"]
-    assert rtf["bare"] > rtf["fast"] > rtf["reference"] > 0
-    ag = r.info["agreement"]
-    assert ag["events"] and max(ag["max_e"], ag["max_edot"], ag["max_slip"]) <= 1e-9
+    assert rtf["bare"] > rtf["fast"] > 0
+
+
+def test_reference_loop_options_are_removed():
+    """run_trial(reference=...) and the bench's --no-reference name what replaced them."""
+    from waitr_warp.bench.loop import main
+    from waitr_warp.errors import InputError
+
+    with pytest.raises(InputError, match="tests/oracle"):
+        run_trial(load_scenario(DEFAULT), TrialConfig(max_iterations=1), reference=True)
+    with pytest.raises(SystemExit):
+        main(["--no-reference"])

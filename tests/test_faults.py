@@ -156,8 +156,9 @@ def test_ipopt_out_of_budget_with_slow_callbacks(world, monkeypatch):
 def test_trial_brakes_when_ipopt_is_cut_off(world, monkeypatch):
     """Iteration 1 is certified, iteration 2's solve is cut off: the arm runs plan 1's braking tail
     to rest and the trial stops safely with the reason; every accepted k passes the re-check."""
+    from oracle.reach import desired_state
+
     import waitr_warp.planning.nlp as N
-    from waitr_warp.reference.reach import desired_state
 
     shim, Problem = cutting_cyipopt(2)
     monkeypatch.setattr(N, "cyipopt", shim)  # the IPOPT solve lives in planning/nlp.py
@@ -282,8 +283,8 @@ def test_nonfinite_controller_torque_ends_trial(world, monkeypatch):
 
     real = run.make_controller
 
-    def nan_controller(world_, params, V_M):
-        ctrl, kind = real(world_, params, V_M)
+    def nan_controller(world_, params, options):
+        ctrl, kind = real(world_, params, options)
         calls = [0]
 
         def f(*a):

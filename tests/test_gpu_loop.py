@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import DEVICES, HAS_CUDA
+from oracle.control import RobustController
 
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
 from waitr_warp.model.joint_space import wrap_diff
@@ -36,7 +37,7 @@ from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.sim.batch import BatchSim, pad_obstacles
 from waitr_warp.sim.monitor import SLIP_THRESHOLD, TrialMonitor
 from waitr_warp.sim.segment import BatchTracker
-from waitr_warp.tracking.control import RobustController, theta_of
+from waitr_warp.tracking.control import theta_of
 from waitr_warp.trials.run import PlanTracker
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"

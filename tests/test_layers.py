@@ -8,8 +8,9 @@ parsed with :mod:`ast`; every import counts, those inside functions too. The tes
 (c) no module imports another module's private name (``from X import _name``, ``X._name`` on an
     imported module);
 (d) ``kernels/`` imports only warp (and its own modules): no numpy, no host code;
-(e) no production module imports the numpy test oracle ``waitr_warp.reference``, except ``bench/``
-    (it times the oracle: :data:`REFERENCE_USERS`).
+(e) no production module imports the numpy test oracle (``tests/oracle/``, imported by the tests as
+    ``oracle``) and there is no ``waitr_warp.reference`` any more; the one module that loads the oracle at
+    run time, from a source checkout's tests/, is the bench's reach stage (it times it: :data:`ORACLE_LOADERS`).
 """
 
 from __future__ import annotations
@@ -54,9 +55,9 @@ LAYERS = (
     ),
     (
         "reachability",
-        ("waitr_warp.reachability", "waitr_warp.reference"),
-        "the reachable sets (PZ trajectory, FK, RNEA, constraint PZs in the arena) of a described robot; "
-        "reference/ is the numpy oracle of the same sets, for tests and bench only.",
+        ("waitr_warp.reachability",),
+        "the reachable sets (PZ trajectory, FK, RNEA, constraint PZs in the arena) of a described robot "
+        "(their numpy oracle is the tests', tests/oracle/).",
     ),
     (
         "rows",
@@ -108,8 +109,8 @@ LAYERS = (
     ),
 )
 
-#: production modules allowed to import waitr_warp.reference (the oracle is what they time)
-REFERENCE_USERS = ("waitr_warp.bench",)
+#: production modules that load the tests' oracle at run time (importlib, from a source checkout): what they time
+ORACLE_LOADERS = ("waitr_warp.bench.reach",)
 
 
 def _module_name(path: Path) -> str:
@@ -299,15 +300,16 @@ def test_kernels_import_only_warp():
 
 
 def test_production_code_does_not_import_the_oracle():
+    assert not (ROOT / PACKAGE / "reference").exists(), "the numpy oracle lives in tests/oracle/"
     bad = []
-    for a, b, line, text in _edges():
-        if (
-            b.startswith(f"{PACKAGE}.reference")
-            and not a.startswith(f"{PACKAGE}.reference")
-            and not any(a == u or a.startswith(u + ".") for u in REFERENCE_USERS)
-        ):
-            bad.append(_where(a, line, text))
-    assert not bad, "production modules importing the test oracle waitr_warp.reference:\n" + "\n".join(bad)
+    for mod in FILES:
+        for line, text, raw, _, _ in _imports(mod):
+            if raw is not None and raw.split(".")[0] in ("oracle", "tests"):
+                bad.append(_where(mod, line, text))
+        src = FILES[mod].read_text()
+        if ('"oracle.' in src or "'oracle." in src) and mod not in ORACLE_LOADERS:
+            bad.append(f"{FILES[mod].relative_to(ROOT)}: loads the oracle by name")
+    assert not bad, "production modules importing the test oracle (tests/oracle/):\n" + "\n".join(bad)
 
 
 @pytest.mark.parametrize("name,prefixes,why", LAYERS)

@@ -13,6 +13,7 @@
 import mujoco
 import numpy as np
 import pytest
+from oracle.reach import desired_state
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.mjcf import world_model
@@ -22,7 +23,6 @@ from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.reachability import collision as C
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.reference.reach import desired_state
 from waitr_warp.scenes import geometry
 from waitr_warp.scenes.scenario import Obstacle, load_scenario, make_world
 from waitr_warp.sim.world import SimWorld

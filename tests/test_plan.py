@@ -1,11 +1,11 @@
-"""planning/plan.py (the production plan) against the numpy oracle's own copy (waitr_warp.reference.reach)."""
+"""planning/plan.py (the production plan) against the numpy oracle's own copy (tests/oracle/reach.py)."""
 
 from __future__ import annotations
 
 import numpy as np
+from oracle import reach as RR
 
 from waitr_warp.planning import plan as P
-from waitr_warp.reference import reach as RR
 
 
 def test_plan_equals_the_oracle_bitwise():

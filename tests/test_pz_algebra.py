@@ -7,11 +7,11 @@ sup/inf contain every sample, overflow of exponents or of the term budget is rep
 import numpy as np
 import pytest
 from conftest import DEVICES
+from oracle import pz as ref
+from oracle.arena import arena_pz, upload_pzs
+from oracle.pz import PZ
 
 from waitr_warp.reachability.arena import Program, eval_batch, make_arena, read_arena
-from waitr_warp.reference import pz as ref
-from waitr_warp.reference.arena import arena_pz, upload_pzs
-from waitr_warp.reference.pz import PZ
 
 NF = 7
 

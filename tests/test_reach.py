@@ -5,14 +5,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from conftest import DEVICES, assert_arenas_agree
+from oracle import reach as RR
+from oracle.arena import arena_pz
 from test_pz_algebra import assert_same
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.pinocchio_model import build_model
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import eval_batch, read_arena
-from waitr_warp.reference import reach as RR
-from waitr_warp.reference.arena import arena_pz
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -5,6 +5,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from conftest import DEVICES, assert_arenas_agree
+from oracle.arena import arena_pz, upload_pzs
+from oracle.pz import PZ
+from oracle.reach import bernstein_coefficients
 
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
@@ -12,9 +15,6 @@ from waitr_warp.model.pinocchio_model import build_model, rnea_extended
 from waitr_warp.model.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import Program, eval_batch, read_arena
-from waitr_warp.reference.arena import arena_pz, upload_pzs
-from waitr_warp.reference.pz import PZ
-from waitr_warp.reference.reach import bernstein_coefficients
 
 
 def _point_state_rnea(m, q, qd, qd_a, qdd_a, device):

@@ -33,6 +33,8 @@ class CapacityError(WaitrError, RuntimeError):
 REMOVED_OPTIONS = {
     "nmono_e": "the keyed tracking-error layer (nmono_e, --nmono-e) was removed: use the dense error layer, "
     "error_layer='er' in Python or --error-layer er on the command line",
+    "reference": "the numpy reference loop (RobustController, reference=True) moved to the tests (tests/oracle/): "
+    "trials always track with the Warp controller (waitr_warp.tracking.control.BatchController)",
 }
 
 

@@ -1,8 +1,9 @@
-"""The planner's options and their defaults, in one place (issue 22, item 2).
+"""The planner's and the controller's options and their defaults, in one place (issue 22, item 2).
 
 :class:`PlannerOptions` holds the planner-side knobs that the planners (``WaitrPlanner``,
 ``BatchPlanner``), the engine (``Engine``, ``EngineBatch``), a trial (``TrialConfig``) and the
-command line take as keyword arguments. Each field's default is the only place that default lives:
+command line take as keyword arguments; :class:`ControllerOptions` the tracking controller's
+(``BatchController``, ``BatchTracker``, a trial's ``PlanTracker``). Each field's default is the only place that default lives:
 a signature elsewhere names it as ``PLANNER.<field>`` (tests/test_defaults.py fails on a literal).
 Numbers that differ on purpose (the lower layers' term budgets) are named constants below, each
 with the reason it differs.
@@ -86,3 +87,56 @@ K_RANGE = math.pi / 72
 #: largest tilt of the tray's contact normal from world up at a random world's start and goal [deg], in (0, 90]
 #: (the "tray level" poses; ``waitr worlds --max-tilt``, scenes.worlds, the roadmap HLP's poses)
 MAX_TILT_DEG = 17.0
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """The tracking controller's options (issue 22, item 2): the knobs of
+    :class:`waitr_warp.tracking.control.BatchController`, :class:`waitr_warp.sim.segment.BatchTracker` and a
+    trial's :class:`waitr_warp.trials.run.PlanTracker`; a trial resolves them once
+    (:meth:`for_trial`). The gains and V_M themselves are the world's ``[controller]`` (ControllerSettings)."""
+
+    #: override of the controller's Lyapunov bound V_M [J] (the trial's ``PlannerOptions.V_M``: the planner
+    #: and the controller hold the same bound); None keeps the world's ``[controller] V_M``
+    V_M: float | None = None
+    #: also check |r_j| = |e_dot_j + K_r e_j| <= eps (the dense (e, r) error layer's assumption, ARMOUR eq. 10)
+    #: besides |e| <= eps_p, |e_dot| <= eps_v
+    check_r: bool = False
+    #: ||r|| [rad/s] at or below which the robust input v is 0 (its direction r / ||r|| is undefined there)
+    r_min: float = 1e-12
+    #: False drops v (the nominal passivity controller: a weakened controller, for tests that must fail)
+    robust: bool = True
+    #: the CUDA graph of a BatchTracker segment, one of :data:`GRAPH_MODES`: "unroll" (nsteps steps in one
+    #: graph) or "while" (one step under ``wp.capture_while``); ignored on CPU
+    graph: str = "unroll"
+
+    def __post_init__(self):
+        if self.V_M is not None:
+            AC.float_option("V_M", self.V_M, *AC.V_M_RANGE, lo_open=False, unit="J")
+        if not isinstance(self.check_r, bool):
+            raise InputError(AC.API, "ControllerOptions.check_r", self.check_r, "expected a bool")
+        if not isinstance(self.robust, bool):
+            raise InputError(AC.API, "ControllerOptions.robust", self.robust, "expected a bool")
+        if not (isinstance(self.r_min, (int, float)) and 0.0 <= self.r_min < 1e-3):
+            raise InputError(AC.API, "ControllerOptions.r_min", self.r_min, "expected a number in [0, 1e-3) rad/s")
+        if self.graph not in GRAPH_MODES:
+            raise InputError(AC.API, "ControllerOptions.graph", self.graph, f"expected one of {', '.join(GRAPH_MODES)}")
+
+    @classmethod
+    def for_trial(cls, cfg) -> "ControllerOptions":
+        """A trial's options from its TrialConfig: its V_M override, and |r| checked under the "er" layer."""
+        return cls(V_M=cfg.V_M, check_r=(cfg.error_layer == "er"))
+
+    def settings(self, controller):
+        """The world's ControllerSettings ``controller`` with this V_M override applied."""
+        return controller.with_V_M(self.V_M)
+
+    def eps_r(self, controller) -> float:
+        """The bound on |r_j| [rad/s] these options check with the (overridden) settings: eps, or inf."""
+        return float(self.settings(controller).eps) if self.check_r else math.inf
+
+
+#: the CUDA graph modes of a BatchTracker segment
+GRAPH_MODES = ("unroll", "while")
+#: the defaults, for signatures: ``robust: bool = CONTROLLER.robust``
+CONTROLLER = ControllerOptions()

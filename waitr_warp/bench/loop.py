@@ -3,11 +3,9 @@
 One certified plan of ``scenarios/default.toml`` (planned once, untimed) is tracked to rest
 (t_f + 0.2 s of simulation) by the trial's own loop (:class:`waitr_warp.trials.run.PlanTracker` driven as
 :func:`waitr_warp.trials.run.run_trial` drives it: SimWorld.step, report, generator send, monitor,
-tracking check, robust controller), in three ways, all in this process, pinned to one core:
+tracking check, robust controller), in two ways, all in this process, pinned to one core:
 
-- ``reference``: the reference implementations (numpy RobustController, plan_reference,
-  SimWorld.report_reference) -- the loop as it was before the fast path;
-- ``fast``: the default path (FastRobustController.track and the Warp-measured report);
+- ``fast``: the trial's path (BatchController.track and the Warp-measured report);
 - ``bare``: MuJoCo C alone (``mj_step`` of the same model replaying the fast run's torques): the
   ceiling of any closed loop on this simulator.
 
@@ -75,7 +73,7 @@ class LoopSetup:
         self.eps_p, self.eps_v = planner.m.eps_p, planner.m.eps_v
         self.duration = self.t_f + 0.2
 
-    def run(self, reference: bool = False, record_u: bool = False) -> dict:
+    def run(self, record_u: bool = False) -> dict:
         """Track the plan once; {"sim_s", "wall_s", "rtf", "steps", "tracking", "monitor", "u"}."""
         from waitr_warp.sim.monitor import TrialMonitor
         from waitr_warp.sim.world import SimWorld
@@ -83,8 +81,8 @@ class LoopSetup:
 
         w = self.world
         sim = SimWorld(w.arm, w.obstacles, q0=w.q_start, timestep=self.timestep, params=self.params)
-        ctrl, _ = make_controller(w, self.params, None, reference=reference)
-        report = sim.report_reference if reference else sim.report
+        ctrl, _ = make_controller(w, self.params)
+        report = sim.report
         mon = TrialMonitor()
         cont = ~np.isfinite(w.arm.lower)
         rep = report()
@@ -129,17 +127,15 @@ class LoopSetup:
         return {"sim_s": d.time, "wall_s": wall, "rtf": d.time / wall}
 
 
-def closed_loop_rtf(repeats: int = 3, reference: bool = True, setup: LoopSetup | None = None) -> dict:
-    """Real-time factors (best of ``repeats`` runs each, the reference once) of the reference loop,
-    the fast loop and bare mj_step, measured pinned to one core. Also checks that the fast and
-    reference loops agree (max tracking errors, max slip)."""
+def closed_loop_rtf(repeats: int = 3, setup: LoopSetup | None = None) -> dict:
+    """Real-time factors (best of ``repeats`` runs each) of the trial's loop and of bare mj_step,
+    measured pinned to one core."""
     s = setup or LoopSetup()
     with one_core() as cpu:
         s.run()  # warm: kernel loads, first-call costs
         fast = [s.run(record_u=(i == 0)) for i in range(repeats)]
         torques = fast[0]["u"]
         bare = [s.bare(torques) for _ in range(repeats)]
-        ref = s.run(reference=True) if reference else None
     best = lambda runs: min(runs, key=lambda r: r["wall_s"])  # noqa: E731
     out = {
         "cpu": cpu,
@@ -150,19 +146,8 @@ def closed_loop_rtf(repeats: int = 3, reference: bool = True, setup: LoopSetup |
         "bare": {k: best(bare)[k] for k in ("wall_s", "rtf")},
         "bare_wall_s": [r["wall_s"] for r in bare],
     }
-    if ref is not None:
-        out["reference"] = {k: ref[k] for k in ("wall_s", "rtf")}
-        f, r = fast[0], ref
-        out["agreement"] = {
-            "max_e": abs(f["tracking"]["max_e"] - r["tracking"]["max_e"]),
-            "max_edot": abs(f["tracking"]["max_edot"] - r["tracking"]["max_edot"]),
-            "max_slip": abs(f["monitor"]["max_slip_m"] - r["monitor"]["max_slip_m"]),
-            "events": sorted(f["monitor"]["events"]) == sorted(r["monitor"]["events"]),
-        }
     us = 1e6 / out["steps"]
     out["us_per_step"] = {"fast": out["fast"]["wall_s"] * us, "bare": out["bare"]["wall_s"] * us}
-    if ref is not None:
-        out["us_per_step"]["reference"] = out["reference"]["wall_s"] * us
     return out
 
 
@@ -171,33 +156,24 @@ def format_rtf(r: dict) -> str:
         f"closed loop, scenarios/default.toml, one certified plan to rest: {r['sim_s']:.3f} s simulated, "
         f"{r['steps']} steps, pinned to cpu {r['cpu']}"
     ]
-    for name in ("reference", "fast", "bare"):
+    for name in ("fast", "bare"):
         if name in r:
             lines.append(
                 f"  {name:9s}  wall {r[name]['wall_s']:7.3f} s   {r['us_per_step'][name]:8.1f} us/step   "
                 f"real-time factor {r[name]['rtf']:7.2f}x"
             )
-    if "agreement" in r:
-        a = r["agreement"]
-        lines.append(
-            f"  fast vs reference: |d max_e| {a['max_e']:.2e}, |d max_edot| {a['max_edot']:.2e}, "
-            f"|d max_slip| {a['max_slip']:.2e}, same events {a['events']}"
-        )
     return "\n".join(lines)
 
 
 @register_stage(
     "closed_loop",
-    "one trial's closed loop (controller, report, monitor, mj_step) vs the "
-    "reference loop and bare mj_step: real-time factors on one core",
+    "one trial's closed loop (controller, report, monitor, mj_step) and bare mj_step: real-time factors on one core",
     devices=("cpu",),
 )
 def stage_closed_loop(ctx: BenchContext) -> list:
     repeats = max(1, min(ctx.cfg.repeats, 5))
-    r = closed_loop_rtf(repeats=repeats, reference=ctx.cfg.reference)
-    walls = sorted(r["fast_wall_s"])
-    timing = Timing(np.asarray(walls))
-    ref_s = r["reference"]["wall_s"] if "reference" in r else None
+    r = closed_loop_rtf(repeats=repeats)
+    timing = Timing(np.asarray(sorted(r["fast_wall_s"])))
     return [
         ctx.record(
             "closed_loop",
@@ -206,15 +182,10 @@ def stage_closed_loop(ctx: BenchContext) -> list:
             timing,
             0.0,
             False,
-            reference="reference loop (numpy RobustController, plan_reference, report_reference), one run"
-            if ref_s is not None
-            else None,
-            reference_s=ref_s,
             sim_s=r["sim_s"],
             steps=r["steps"],
-            rtf={k: r[k]["rtf"] for k in ("reference", "fast", "bare") if k in r},
+            rtf={k: r[k]["rtf"] for k in ("fast", "bare")},
             us_per_step=r["us_per_step"],
-            agreement=r.get("agreement"),
             cpu=r["cpu"],
         )
     ]
@@ -243,11 +214,13 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(description="Real-time factor of the closed loop (see waitr_warp/bench/loop.py).")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--no-reference", action="store_true", help="skip the (slow) reference loop")
     p.add_argument("--profile", action="store_true", help="also print a cProfile of the fast loop")
+    p.add_argument("--no-reference", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
+    if a.no_reference:
+        p.error("--no-reference was removed with the reference loop (its numpy oracle is in tests/oracle/): nothing to skip")
     setup = LoopSetup()
-    print(format_rtf(closed_loop_rtf(a.repeats, not a.no_reference, setup)))
+    print(format_rtf(closed_loop_rtf(a.repeats, setup)))
     if a.profile:
         print(profile_fast(setup))
     return 0

@@ -1,5 +1,7 @@
 """Bench stages of the reachable sets: trajectory PZs and PZ forward kinematics (+ volumes), against the
-numpy reference (``waitr_warp.reference.reach``) timed in the same process.
+numpy oracle of the tests (``tests/oracle/reach.py`` of a source checkout) timed in the same process.
+The package never imports the oracle: the bench loads it from the checkout's tests/ when it is there
+(an installed package without its tests times no reference).
 
 The reference is slow: it runs ``ref_repeats`` times, and its FK on an evenly spaced subset of the
 intervals, scaled linearly to all of them (every interval does the same work); the record's
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -27,19 +30,35 @@ class RefTiming:
     def describe(self, what: str, n_t: int, repeats: int) -> str:
         sub = "all" if self.n_fk == n_t else f"{self.n_fk} of {n_t} (evenly spaced, scaled x{n_t / self.n_fk:.1f})"
         parts = {
-            "trajectory": f"numpy reference.reach.trajectory_pz, all {n_t} intervals",
-            "fk": f"numpy reference.reach.fk_pz (no volumes), {sub} intervals",
-            "trajectory+fk": f"numpy reference.reach.trajectory_pz (all {n_t}) + fk_pz (no volumes, {sub}) intervals",
+            "trajectory": f"numpy oracle/reach.trajectory_pz, all {n_t} intervals",
+            "fk": f"numpy oracle/reach.fk_pz (no volumes), {sub} intervals",
+            "trajectory+fk": f"numpy oracle/reach.trajectory_pz (all {n_t}) + fk_pz (no volumes, {sub}) intervals",
         }
         return f"{parts[what]}; median of {repeats}"
 
 
-def reference_timing(ctx: BenchContext, n_t: int, nmono: int) -> RefTiming:
-    """Time the numpy reference with the stage's settings (memoized per (n_t, nmono))."""
+def oracle_reach():
+    """The tests' numpy oracle of the reachable sets (tests/oracle/reach.py beside the package in a source
+    checkout), or None where there is none."""
+    import importlib
+    import sys
+
+    tests = Path(__file__).resolve().parents[2] / "tests"
+    if not (tests / "oracle" / "reach.py").is_file():
+        return None
+    if str(tests) not in sys.path:
+        sys.path.append(str(tests))
+    return importlib.import_module("oracle.reach")
+
+
+def reference_timing(ctx: BenchContext, n_t: int, nmono: int) -> RefTiming | None:
+    """Time the numpy oracle with the stage's settings (memoized per (n_t, nmono)); None without one."""
     key = (n_t, nmono)
     if key in ctx._ref:
         return ctx._ref[key]
-    from waitr_warp.reference import reach as ref
+    ref = oracle_reach()
+    if ref is None:
+        return None
 
     m, arm, cfg = ctx.model, ctx.arm, ctx.cfg
     k_scale = m.kr_np
@@ -101,8 +120,8 @@ def _reach_stage(ctx: BenchContext, name: str, what: str) -> list:
             timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
             flags = d.flags()
             ref_desc = ref_s = None
-            if ctx.cfg.reference:
-                r = reference_timing(ctx, n_t, nmono)
+            r = reference_timing(ctx, n_t, nmono) if ctx.cfg.reference else None
+            if r is not None:
                 samples = {"trajectory": r.traj, "fk": r.fk, "trajectory+fk": r.traj + r.fk}[what]
                 ref_s = float(np.median(samples))
                 ref_desc = r.describe(what, n_t, len(samples))
@@ -158,8 +177,8 @@ def stage_trajectory_fk_graph(ctx: BenchContext) -> list:
             graph = cap.graph
             timing = time_calls(lambda: wp.capture_launch(graph), ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
             ref_desc = ref_s = None
-            if ctx.cfg.reference:
-                r = reference_timing(ctx, n_t, nmono)
+            r = reference_timing(ctx, n_t, nmono) if ctx.cfg.reference else None
+            if r is not None:
                 ref_s = float(np.median(r.traj + r.fk))
                 ref_desc = r.describe("trajectory+fk", n_t, len(r.traj))
             out.append(ctx.record("trajectory+fk/graph", n_t, nmono, timing, compile_s, compiled, ref_desc, ref_s))

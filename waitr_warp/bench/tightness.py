@@ -28,7 +28,7 @@ def _bern_basis(s: np.ndarray, deg: int) -> np.ndarray:
 
 def desired_q_qd(q0, qd0, qdd0, k_scale, k: np.ndarray, t: np.ndarray, t_f: float):
     """Desired q_d, qd_d (N, n_q) at times t (N,) [s] for parameters k (N, n_q): vectorized."""
-    from waitr_warp.reference.reach import bernstein_coefficients
+    from waitr_warp.planning.plan import bernstein_coefficients
 
     a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
     s = np.clip(t / t_f, 0.0, 1.0)
@@ -41,7 +41,7 @@ def desired_q_qd(q0, qd0, qdd0, k_scale, k: np.ndarray, t: np.ndarray, t_f: floa
 
 def desired_q_qd_qdd(q0, qd0, qdd0, k_scale, k: np.ndarray, t: np.ndarray, t_f: float):
     """Desired q_d, qd_d, qdd_d (N, n_q) at times t (N,) [s] for parameters k (N, n_q)."""
-    from waitr_warp.reference.reach import bernstein_coefficients
+    from waitr_warp.planning.plan import bernstein_coefficients
 
     a, c = bernstein_coefficients(q0, qd0, qdd0, t_f)
     s = np.clip(t / t_f, 0.0, 1.0)

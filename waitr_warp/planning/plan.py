@@ -8,7 +8,7 @@ holds its final position after t_f. The planners (the cost's q_d(t_p; k)), the t
 desired state they track), the segment kernels (the coefficients they evaluate) and the trials use these.
 
 The trajectory kernels (``kernels/trajectory.py``) enclose the same polynomials over the box of k; the
-numpy test oracle (``waitr_warp.reference.reach``) has its own copy of these formulas, and the tests compare
+numpy test oracle (``tests/oracle/reach.py``) has its own copy of these formulas, and the tests compare
 the two (tests/test_plan.py).
 """
 

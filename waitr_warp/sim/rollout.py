@@ -17,7 +17,7 @@ from waitr_warp.model.robot import ExtendedArm, InertialParams
 from waitr_warp.model.uncertainty import InertialIntervals
 from waitr_warp.planning.plan import plan_reference
 from waitr_warp.scenes.scenario import ControllerSettings
-from waitr_warp.tracking.control import RobustController, armour_input_bound, derived_input_bound, theta_of
+from waitr_warp.tracking.control import BatchController, armour_input_bound, derived_input_bound, theta_of
 
 from .control import ComputedTorque
 from .monitor import TrialMonitor
@@ -171,7 +171,7 @@ def run_robust_tracking(
     duration: float,
     true_params: InertialParams | None = None,
     dt: float = 0.001,
-    controller: RobustController | None = None,
+    controller=None,
     obstacles=(),
     stop_on_breach: bool = False,
 ) -> RobustTrackingResult:
@@ -183,7 +183,7 @@ def run_robust_tracking(
         reference: t [s] -> (q_d, qd_d, qdd_d), each (n_q,). The arm starts on it: q(0) = q_d(0),
             qd(0) = qd_d(0), the object at rest on the tray.
         true_params: the parameters MuJoCo simulates (arm.nominal when None) and V is evaluated with.
-        controller: defaults to RobustController(arm, intervals, settings).
+        controller: one with ``step`` and ``lyapunov`` (default: BatchController(arm, intervals, settings)).
         stop_on_breach: end the rollout at the first step with a tracking_bound event.
     Returns:
         RobustTrackingResult; its events list breaches of |e_j| <= eps_p, |e_dot_j| <= eps_v and
@@ -199,7 +199,7 @@ def run_robust_tracking(
         true_params = true_params if true_params is not None else arm.nominal
         world = SimWorld(arm, obstacles, q0=q0, timestep=dt, params=true_params)
     world.reset(np.asarray(q0, float), np.asarray(qd0, float))
-    ctrl = controller or RobustController(arm, intervals, settings)
+    ctrl = controller or BatchController(arm, intervals, settings)
     mon = TrialMonitor()
     n_steps = int(round(duration / world.model.opt.timestep))
     rec = {k: [] for k in ("t", "e", "e_dot", "V", "V_sup", "V_nominal", "v", "v_norm", "lam", "w_M", "u")}

@@ -7,7 +7,8 @@
 (|wrap(q_d - q)| <= eps_p, |qd_d - qd| <= eps_v) and the contact monitor (creep-tolerant slide,
 drift, tilt, gap, obstacle contacts, joint limits: :class:`waitr_warp.sim.monitor.TrialMonitor`'s
 events). Per-world true parameters, [Delta], Delta_0, gains, plans and states are arrays with a
-leading nworld axis.
+leading nworld axis; the controller's are those of one :class:`waitr_warp.tracking.control.BatchController`
+(the controller of the MuJoCo C trials too), whose StepData the loop's kernels carry.
 
 :meth:`BatchTracker.segment` (``nsteps`` simulator steps) touches the host only before (plan and
 time uploads, done by :meth:`set_plans`/:meth:`start`) and after (one copy of the packed results):
@@ -30,33 +31,25 @@ records of :func:`waitr_warp.trials.run.trial_process`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from waitr_warp.planning.plan import bernstein_coefficients
-from waitr_warp.tracking.control import BoxBound, theta_of
-from waitr_warp.tracking.control_fast import box_table
+from waitr_warp.kernels import robust as R
+from waitr_warp.options import CONTROLLER, GRAPH_MODES, ControllerOptions
+from waitr_warp.tracking.control import BatchController, per_world, theta_of
 
 from . import monitor as _mon
 
-GRAPH_MODES = ("unroll", "while")
+__all__ = ["GRAPH_MODES", "BatchTracker", "SegmentResult", "make_tracker"]
 
 
 def _kernels():
     from waitr_warp.kernels import closed_loop as K
 
     return K
-
-
-def _per_world(x, nw: int, what: str) -> list:
-    """``x`` (one value or a sequence of nworld values) as a list of nworld values."""
-    if isinstance(x, (list, tuple)):
-        if len(x) != nw:
-            raise ValueError(f"{what}: {len(x)} values for {nw} worlds")
-        return list(x)
-    return [x] * nw
 
 
 def _mask(worlds, nw: int) -> np.ndarray:
@@ -281,17 +274,20 @@ class BatchTracker:
         eps_p [rad], eps_v [rad/s]: the tracking bounds (scalars or (nworld,)), e.g. planner.m.eps_p.
         true_params: InertialParams per world (or one) for V(true) (default: Delta_0); the physics
             uses the BatchSim's models, so pass the parameters they were built with.
-        robust: bool or (nworld,) bools; False drops v (a weakened controller, for tests).
+        robust: bool or (nworld,) bools (None: ``options.robust``); False drops v (a weakened controller).
         nominal: override Delta_0 (one or per world; None entries keep intervals.nominal).
         kr: (n_q,) default k scale of :meth:`set_plans`.
-        graph: "unroll" (default on CUDA) or "while" (device-side loop); ignored on CPU.
+        graph: "unroll" or "while" (device-side loop; None: ``options.graph``); ignored on CPU.
         eps_r [rad/s]: bound on |r_j| = |e_dot_j + K_r e_j| (scalar or (nworld,)): the dense (e, r)
-            error layer's assumption, checked with eps_p and eps_v (inf, the default: not checked).
+            error layer's assumption, checked with eps_p and eps_v (None: ``options.eps_r`` of each
+            world's settings, inf unless ``options.check_r``).
+        options: ControllerOptions (robust, graph, check_r, r_min).
     Every world is stepped in every segment (MuJoCo-Warp steps the whole batch): a world without a
     plan holds its pose at construction (or :meth:`hold`), and one whose plan ended holds the plan's
     final position at rest; a driver simply ignores the results of worlds whose trials are over.
     Attributes:
-        nworld, n_q, device, data (kernels.closed_loop.LoopData), compile_s (first-segment kernel
+        nworld, n_q, device, ctl (the BatchController), data (kernels.closed_loop.LoopData; data.ctl is
+        ctl.data), compile_s (first-segment kernel
         load/compile time [s]), graphs ({nsteps: captured graph}).
     """
 
@@ -303,11 +299,12 @@ class BatchTracker:
         eps_p,
         eps_v,
         true_params=None,
-        robust=True,
+        robust=None,
         nominal=None,
         kr=None,
         graph: str | None = None,
-        eps_r=np.inf,
+        eps_r=None,
+        options: ControllerOptions = CONTROLLER,
     ):
         import warp as wp
 
@@ -317,37 +314,21 @@ class BatchTracker:
         self.arm = arm
         nw = self.nworld = sim.nworld
         n = self.n_q = arm.n_q
-        nb = n + 1
         self.device = sim.device
         self._cuda = wp.get_device(self.device).is_cuda
-        if graph is not None and graph not in GRAPH_MODES:
+        graph = options.graph if graph is None else graph
+        if graph not in GRAPH_MODES:
             raise ValueError(f"graph {graph!r}: expected one of {GRAPH_MODES}")
-        self.graph_mode = (graph or "unroll") if self._cuda else None
+        self.graph_mode = graph if self._cuda else None
         self.graphs: dict = {}
         self.kr = None if kr is None else np.asarray(kr, float)
         self.dt = float(sim.model.opt.timestep)
-        ivs = _per_world(intervals, nw, "intervals")
-        sets = _per_world(settings, nw, "settings")
-        noms = _per_world(nominal, nw, "nominal")
-        trues = _per_world(true_params, nw, "true_params")
-        rob = np.broadcast_to(np.asarray(robust, bool), (nw,))
-        theta0 = np.stack([theta_of(iv.nominal if nm is None else nm) for iv, nm in zip(ivs, noms)])
-        theta_true = np.stack([theta_of(tp) if tp is not None else th for tp, th in zip(trues, theta0)])
-        box = np.stack([box_table(BoxBound(iv)) for iv in ivs])
-        prm = np.zeros((nw, K.N_PRM))
-        from waitr_warp.kernels import robust as R
-
-        for w, s in enumerate(sets):
-            prm[w, [R.P_KR, R.P_ALPHA, R.P_VM, R.P_ROBUST, R.P_G, R.P_TF, R.P_MODE, R.P_RMIN]] = [
-                s.K_r,
-                s.alpha,
-                s.V_M,
-                1.0 if rob[w] else 0.0,
-                arm.robot.gravity,
-                1.0,
-                1.0,
-                1e-12,
-            ]
+        sets = per_world(settings, nw, "settings")
+        self.ctl = ctl = BatchController(arm, intervals, sets, robust, nominal, nworld=nw, options=options, device=self.device)
+        trues = per_world(true_params, nw, "true_params")
+        theta_true = np.stack([theta_of(tp) if tp is not None else th for tp, th in zip(trues, ctl.theta0)])
+        if eps_r is None:
+            eps_r = [options.eps_r(s) for s in sets]
         eps = np.stack(
             [
                 np.broadcast_to(np.asarray(eps_p, float), (nw,)),
@@ -373,13 +354,11 @@ class BatchTracker:
         A = lambda x, dtype=f64: wp.array(np.ascontiguousarray(x), dtype=dtype, device=dev)  # noqa: E731
         Z = lambda shape, dtype=f64: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
         d = K.LoopData()
-        d.joint_R, d.joint_p = A(arm.joint_R, wp.mat33d), A(arm.joint_p, wp.vec3d)
-        d.armature = A(np.asarray(arm.armature, float))
-        d.cont = A((~np.isfinite(arm.lower)).astype(np.int32), wp.int32)
-        d.theta0, d.theta_true, d.box, d.prm = A(theta0), A(theta_true), A(box), A(prm)
-        q_now = sim.q
-        beta = np.repeat(q_now[:, :, None], 6, axis=2)  # hold the current pose until a plan is set
-        d.beta, d.eps = A(beta), A(eps)
+        ctl.beta[:] = sim.q[:, :, None]  # hold the current pose until a plan is set
+        ctl.prm[:, R.P_MODE] = 1.0
+        ctl.push("beta", "prm")
+        d.ctl = ctl.data
+        d.theta_true, d.eps = A(theta_true), A(eps)
         d.lower, d.upper = A(np.asarray(arm.lower, float)), A(np.asarray(arm.upper, float))
         d.vlim, d.tlim = A(np.asarray(arm.velocity_limit, float)), A(np.asarray(arm.torque_limit, float))
         d.thr = A(thr)
@@ -391,13 +370,6 @@ class BatchTracker:
         d.rel0 = A(sim._rel0)
         d.anchor, d.anchor_ok, d.last_t, d.slip = Z((nw, 2)), Z(nw, wp.int32), Z(nw), Z(nw)
         d.dead = Z(nw, wp.int32)
-        for name in ("q", "qd", "q_d", "qd_d", "qdd_d", "e", "e_dot", "r", "qd_a", "qdd_a", "u", "tau0", "w_M", "v"):
-            setattr(d, name, Z((nw, n)))
-        d.RW = Z((nw, nb), wp.mat33d)
-        for name in ("PW", "A", "W", "WA", "WD"):
-            setattr(d, name, Z((nw, nb), wp.vec3d))
-        d.Jv, d.Jw = Z((nw, nb, n), wp.vec3d), Z((nw, nb, n), wp.vec3d)
-        d.Y, d.E, d.sc = Z((nw, nb, 16)), Z((nw, nb, 16)), Z((nw, R.N_SC))
         d.step_hit, d.step_pen = Z(nw, wp.int32), Z(nw, wp.float32)
         d.res = Z((nw, K.N_FIXED))
         for name in ("ev_step", "ev_cnt", "ev_aux", "ev_aux2"):
@@ -408,7 +380,6 @@ class BatchTracker:
         self._out = Z((nw, K.n_out(n)))
         self._cond = Z(1, wp.int32)
         self._remaining = Z(1, wp.int32)
-        self._prm_host = prm
         self.compile_s = None
 
     # --- plans and trials ------------------------------------------------------------------------
@@ -417,7 +388,7 @@ class BatchTracker:
         (q0, qd0, qdd0; k scaled by kr; final time t_f [s]) from plan time ``t_in`` [s] on.
 
         q0, qd0, qdd0, k: (n_q,) or (len(worlds), n_q); kr: (n_q,) or per world (default: the
-        constructor's); t_f, t_in: scalars or per world. As FastRobustController.set_plan."""
+        constructor's); t_f, t_in: scalars or per world (BatchController.set_plans)."""
         idx = _mask(worlds, self.nworld)
         if idx.size == 0:
             return
@@ -431,16 +402,10 @@ class BatchTracker:
         q0, qd0, qdd0, k, kr = b(q0), b(qd0), b(qdd0), b(k), b(kr)
         t_f = np.broadcast_to(np.asarray(t_f, float), (m,))
         t_in = np.broadcast_to(np.asarray(t_in, float), (m,))
-        beta = self.data.beta.numpy()
+        self.ctl.set_plans(idx, q0, qd0, qdd0, kr, k, t_f)
         plan_t = self.data.plan_t.numpy()
-        for i, w in enumerate(idx):
-            a, c = bernstein_coefficients(q0[i], qd0[i], qdd0[i], t_f[i])
-            beta[w] = a + np.outer(kr[i] * k[i], c)
-            self._prm_host[w, 5] = t_f[i]  # P_TF
-            plan_t[w] = t_in[i]
-        self.data.beta.assign(beta)
+        plan_t[idx] = t_in
         self.data.plan_t.assign(plan_t)
-        self.data.prm.assign(self._prm_host)
 
     def hold(self, worlds, q=None) -> None:
         """Worlds ``worlds`` hold ``q`` ((n_q,) or per world; default: their current q) at rest."""
@@ -578,9 +543,9 @@ class BatchTracker:
             wp.launch(K.segment_reset_kernel, dim=self.nworld, inputs=[d], device=self.device)
             wp.launch(K.controller_kernel, dim=self.nworld, inputs=[d, dw.qpos, dw.qvel], outputs=[dw.ctrl], device=self.device)
         out = {
-            k: getattr(d, k).numpy().copy()
-            for k in ("q", "qd", "q_d", "qd_d", "qdd_d", "u", "tau0", "w_M", "v", "r", "sc", "res")
+            k: getattr(d.ctl, k).numpy().copy() for k in ("q", "qd", "q_d", "qd_d", "qdd_d", "u", "tau0", "w_M", "v", "r", "sc")
         }
+        out["res"] = d.res.numpy().copy()
         out["ctrl"] = dw.ctrl.numpy().copy()
         return out
 
@@ -590,8 +555,9 @@ class BatchTracker:
         return a.lower, a.upper, a.velocity_limit, a.torque_limit
 
 
-def make_tracker(sim, worlds: Sequence, eps_p, eps_v, kr, params=None, V_M=None, **kw) -> BatchTracker:
+def make_tracker(sim, worlds: Sequence, eps_p, eps_v, kr, params=None, V_M=None, options: ControllerOptions = CONTROLLER, **kw):
     """A BatchTracker for scenario worlds (waitr_warp.scenes.scenario.World, one per BatchSim world):
-    their intervals and controller settings (V_M overridden when given), true ``params``."""
-    sets = [w.controller.with_V_M(V_M) for w in worlds]
-    return BatchTracker(sim, [w.intervals for w in worlds], sets, eps_p, eps_v, true_params=params, kr=kr, **kw)
+    their intervals and controller settings (``options``' V_M override, or ``V_M`` when given), true ``params``."""
+    opts = options if V_M is None else dataclasses.replace(options, V_M=V_M)
+    sets = [opts.settings(w.controller) for w in worlds]
+    return BatchTracker(sim, [w.intervals for w in worlds], sets, eps_p, eps_v, true_params=params, kr=kr, options=opts, **kw)

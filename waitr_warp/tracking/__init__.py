@@ -1,5 +1,6 @@
 """Tracking a certified plan: the robust passivity controller of WAITR Lemma 5.
 
-- :mod:`.control`: the reference controller in numpy, its sound per-step bounds (the test oracle)
-- :mod:`.control_fast`: the same controller as one recorded Warp CPU launch per step
+- :mod:`.control`: :class:`~.control.BatchController`, the controllers of nworld worlds as one Warp state
+  with a world axis (one launch per step), its parameter box and input bounds; its numpy oracle is
+  tests/oracle/control.py
 """

@@ -33,16 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
-from waitr_warp.errors import InputError
+from waitr_warp.errors import InputError, reject_removed
 from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
-from waitr_warp.options import PLANNER
+from waitr_warp.options import CONTROLLER, PLANNER, ControllerOptions
 from waitr_warp.planning.hlp import make_hlp
 from waitr_warp.planning.plan import desired_state, plan_reference
 from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
+from waitr_warp.tracking.control import BatchController
 from waitr_warp.trials.protocol import final_outcome
 
 OUTCOMES = ("goal", "safe_stop", "violation", "error")
@@ -148,27 +149,18 @@ def failed_plan(status: str, reason: str):
     return PlanResult(k=None, status=status, reason=reason)
 
 
-def make_controller(world, params, V_M, reference: bool = False):
-    """The robust passivity controller (Lemma 5) when available, else nominal computed torque.
+def make_controller(world, params, options: ControllerOptions = CONTROLLER):
+    """The robust passivity controller (Lemma 5) of one world: (controller, kind).
 
-    Returns (controller, kind): a callable (q, qd, q_d, qd_d, qdd_d) -> u. By default the Warp
-    :class:`~waitr_warp.tracking.control_fast.FastRobustController` (which also has ``set_plan``/``track``,
-    the closed-loop path of :func:`trial_process`); ``reference=True``: the numpy
-    :class:`~waitr_warp.tracking.control.RobustController` (same results; the test oracle)."""
-    try:
-        from waitr_warp.tracking.control import RobustController
-
-        settings = world.controller.with_V_M(V_M)
-        if not reference:
-            from waitr_warp.tracking.control_fast import FastRobustController
-
-            return FastRobustController(world.arm, world.intervals, settings), "robust"
-        ctrl = RobustController(world.arm, world.intervals, settings)
-        return lambda q, qd, qdes, qddes, qdddes: ctrl.step(q, qd, qdes, qddes, qdddes)[0], "robust"
-    except ImportError:
-        from waitr_warp.sim.control import ComputedTorque
-
-        return ComputedTorque(world.arm), "computed_torque"
+    A :class:`~waitr_warp.tracking.control.BatchController` of nworld = 1 with the world's intervals and
+    controller settings (``options``' V_M override): a callable (q, qd, q_d, qd_d, qdd_d) -> u with
+    ``set_plan``/``track``, the closed-loop path of :func:`trial_process`. ``params`` (the true inertial
+    parameters) are the simulator's, not the controller's."""
+    if not isinstance(options, ControllerOptions):
+        raise TypeError(
+            f"make_controller: options must be a ControllerOptions, got {options!r} (the V_M override is ControllerOptions.V_M)"
+        )
+    return BatchController(world.arm, world.intervals, options.settings(world.controller), options=options), "robust"
 
 
 def summary_stats(x):
@@ -225,12 +217,13 @@ class PlanTracker:
 
     Args:
         controller: callable (q, qd, q_d, qd_d, qdd_d) -> u; one with ``set_plan``/``track``
-            (:class:`~waitr_warp.tracking.control_fast.FastRobustController`) runs the fast path.
+            (:class:`~waitr_warp.tracking.control.BatchController`, nworld = 1) runs the fast path, any
+            other (a test's oracle) the per-step loop of plan_reference and a numpy tracking check.
         monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
         eps_p, eps_v: the tracking bounds. k_scale, t_f: the plans' k scale and final time.
         timestep [s]. rep: the current StepReport (already checked by sim_fault).
         eps_r: the bound on |r_j| = |e_dot_j + K_r e_j| that the dense (e, r) error layer assumes
-            (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain.
+            (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain (TrialSetup's).
     Attributes:
         rep: the latest report; last: the latest that passed sim_fault; tracking: {"max_e",
         "max_edot", "event"} (the first tracking-bound breach, or None).
@@ -256,7 +249,7 @@ class PlanTracker:
             yield from self._execute_reference(state, k, duration, t_in)
 
     def _execute_reference(self, state, k, duration, t_in):
-        """The reference loop: plan_reference, numpy tracking check, any controller callable."""
+        """The per-step loop of any controller callable: plan_reference, numpy tracking check."""
         cont, eps_p, eps_v, tracking, monitor = self.cont, self.eps_p, self.eps_v, self.tracking, self.monitor
         controller = self.controller
         ref = plan_reference(*state, self.k_scale, k, self.t_f)
@@ -289,10 +282,10 @@ class PlanTracker:
 
     def _execute_fast(self, state, k, duration, t_in):
         """The same loop with the plan evaluated, the tracking bound checked and the torque computed
-        in one FastRobustController launch per step (the same numbers as the reference loop)."""
+        in one BatchController launch per step (the same numbers as the per-step loop)."""
         fast, tracking, eps_p, eps_v = self.fast, self.tracking, self.eps_p, self.eps_v
         fast.set_plan(*state, self.k_scale, k, self.t_f)
-        sc = fast.sc
+        sc = fast.sc[0]
         rep = self.rep
         t0 = rep.time - t_in
         self.monitor.new_plan(rep.time)
@@ -392,7 +385,7 @@ def answer_plan(planner, req: PlanRequest):
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
     """(eps_p [rad], eps_v [rad/s], k_scale (n_q,) [rad]) of a trial: what its planner's model holds."""
-    cs = world.controller.with_V_M(cfg.V_M)
+    cs = ControllerOptions.for_trial(cfg).settings(world.controller)
     k_scale = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
     return float(cs.eps_p), float(cs.eps_v), k_scale
 
@@ -401,17 +394,14 @@ def tracking_eps_r(world, cfg: TrialConfig) -> tuple[float, float]:
     """(eps_r, K_r): the bound on |r_j| = |e_dot_j + K_r e_j| [rad/s] the trial's planner assumes
     and the controller's K_r [1/s]. The dense (e, r) error layer (``error_layer="er"``) bounds the
     sets for |e_j| <= eps_p and |r_j| <= eps (ARMOUR eq. 10), which |e| <= eps_p, |e_dot| <= eps_v
-    alone do not imply, so its trials check it; inf for the other layers (nothing beyond eps_p, eps_v)."""
-    cs = world.controller.with_V_M(cfg.V_M)
-    return (float(cs.eps) if cfg.error_layer == "er" else math.inf), float(cs.K_r)
+    alone do not imply, so its trials check it (``ControllerOptions.check_r``); inf for the other layers."""
+    opts = ControllerOptions.for_trial(cfg)
+    return opts.eps_r(world.controller), float(opts.settings(world.controller).K_r)
 
 
-def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker:
+def make_tracker(setup: TrialSetup, rep) -> PlanTracker:
     """The per-trial tracking state of :class:`TrialSetup` on a per-step simulator whose first report is ``rep``."""
-    if reference:
-        controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M, reference=True)
-    else:  # (the three-argument call: tests wrap make_controller)
-        controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
+    controller, kind = make_controller(setup.world, setup.params, ControllerOptions.for_trial(setup.cfg))
     trk = PlanTracker(
         controller,
         TrialMonitor(),
@@ -555,7 +545,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     }
 
 
-def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None, reference: bool = False):
+def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None):
     """One trial as a per-step generator: :func:`trial_logic` answered by its own WaitrPlanner and
     :class:`PlanTracker`, so that a driver steps the simulator.
 
@@ -565,10 +555,8 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     ``time`` fields are read). Planning iterations run between steps. The generator returns the
     JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
 
-    ``reference=True`` runs the per-step loop on the reference implementations (numpy
-    RobustController, plan_reference, the per-step numpy tracking check): same results, ~50x
-    slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
-    desired state, tracking measurements and torque).
+    Each plan is tracked with one Warp launch per step (``BatchController.track``: desired state, tracking
+    measurements and torque); the numpy oracle of the same loop is the tests' (tests/oracle/).
     """
     planner = WaitrPlanner(
         world,
@@ -584,7 +572,7 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     logic = trial_logic(world, cfg, log)
     setup = next(logic)
     rep = yield ("init", setup.params)
-    trk = make_tracker(setup, rep, reference)
+    trk = make_tracker(setup, rep)
     try:
         req = logic.send(trk)
         while True:
@@ -604,15 +592,14 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
         return stop.value
 
 
-def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None, reference: bool = False) -> dict:
+def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None, **removed) -> dict:
     """Run one trial in its own MuJoCo world; returns the JSON-ready result (outcome, violations,
-    timing, maxima). ``recorder`` (waitr_warp.trials.record.Recorder) sees every step and iteration.
-    ``reference=True``: the reference per-step implementations (trial_process's, and
-    SimWorld.report_reference), for tests and the closed-loop benchmark's baseline."""
-    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan, reference=reference)
+    timing, maxima). ``recorder`` (waitr_warp.trials.record.Recorder) sees every step and iteration."""
+    reject_removed("run_trial", removed)
+    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan)
     _, params = next(gen)
     sim = SimWorld(world.arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep, params=params)
-    report = sim.report_reference if reference else sim.report
+    report = sim.report
     try:
         u = gen.send(report())
         while True:
