@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import DEVICES
 from oracle.control import RobustController, sigma_m_lower_bound
 
 from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE
@@ -80,13 +81,15 @@ def test_fast_controller_matches_reference(arm, iv, settings, rng, robust):
             close(fast.lyapunov(i1, truth), ref.lyapunov(i0, truth), "V(true)")
 
 
-def test_world_axis_matches_reference_per_world(arm, iv, settings, rng):
-    """nworld = 3 worlds with their own gains, V_M, Delta_0 and robust flag in one StepData: each world's
-    u, w_M, V_sup and plan-mode desired state are the oracle's for that world (1e-9), whatever the others do."""
+@pytest.mark.parametrize("device", DEVICES)
+def test_world_axis_matches_reference_per_world(arm, iv, settings, rng, device):
+    """nworld = 3 worlds with their own gains, V_M, Delta_0 and robust flag in one StepData (CPU and CUDA):
+    each world's u, w_M, V_sup and plan-mode desired state are the oracle's for that world (1e-9), whatever
+    the others do."""
     sets = [dataclasses.replace(settings, alpha=a, V_M=v) for a, v in ((2.0, 1e-3), (10.0, 5e-3), (17.0, 2e-2))]
     noms = [None, sample_params(iv, rng), sample_params(iv, rng)]
     robust = [True, False, True]
-    fast = BatchController(arm, iv, sets, robust=robust, nominal=noms)
+    fast = BatchController(arm, iv, sets, robust=robust, nominal=noms, device=device)
     assert fast.nworld == 3 and fast.u.shape == (3, 7)
     refs = [RobustController(arm, iv, s, robust=r, nominal=n) for s, r, n in zip(sets, robust, noms)]
     for _ in range(10):

@@ -30,9 +30,9 @@ class RefTiming:
     def describe(self, what: str, n_t: int, repeats: int) -> str:
         sub = "all" if self.n_fk == n_t else f"{self.n_fk} of {n_t} (evenly spaced, scaled x{n_t / self.n_fk:.1f})"
         parts = {
-            "trajectory": f"numpy oracle/reach.trajectory_pz, all {n_t} intervals",
-            "fk": f"numpy oracle/reach.fk_pz (no volumes), {sub} intervals",
-            "trajectory+fk": f"numpy oracle/reach.trajectory_pz (all {n_t}) + fk_pz (no volumes, {sub}) intervals",
+            "trajectory": f"numpy reference oracle/reach.trajectory_pz, all {n_t} intervals",
+            "fk": f"numpy reference oracle/reach.fk_pz (no volumes), {sub} intervals",
+            "trajectory+fk": f"numpy reference oracle/reach.trajectory_pz (all {n_t}) + fk_pz (no volumes, {sub}) intervals",
         }
         return f"{parts[what]}; median of {repeats}"
 
