@@ -58,6 +58,7 @@ from typing import Sequence
 import numpy as np
 
 from waitr_warp.kernels import robust as R
+from waitr_warp.kernels.robust import P_MODE, P_T
 from waitr_warp.model.robot import ExtendedArm, InertialParams
 from waitr_warp.model.spatial import inertia_six
 from waitr_warp.model.uncertainty import InertialIntervals
@@ -227,8 +228,10 @@ class BatchController:
             self._launch = lambda: wp.launch(R.robust_step_kernel, dim=nw, inputs=[sd], device=device)
         else:
             self._launch = direct_launcher(wp.launch(R.robust_step_kernel, dim=nw, inputs=[sd], device=device, record_cmd=True))
-        # world 0's rows (the one-world fast path of track)
+        # world 0's rows: one world on the CPU tracks through _track_one (the trial's per-step hot path)
         self._q0, self._qd0, self._prm0, self._u0 = self.q[0], self.qd[0], self.prm[0], self.u[0]
+        if nw == 1 and not self._cuda:
+            self.track = self._track_one
 
     # --- host <-> device (CUDA only; on CPU the host arrays are the kernel's) ---------------------
     def push(self, *names) -> None:
@@ -271,18 +274,20 @@ class BatchController:
         (nworld, n_q)); a buffer, overwritten by the next call. Afterwards ``sc[:, S_E]``, ``sc[:, S_ED]``,
         ``sc[:, S_R]`` hold max |wrap(q_d - q)|, max |qd_d - qd|, max |qd_d - qd + K_r wrap(q_d - q)|,
         ``sc[:, S_FINITE]`` is 1.0 when u is finite, and q_d, qd_d, qdd_d the desired state."""
-        if self.nworld == 1 and not self._cuda:
-            self._q0[:], self._qd0[:] = q, qd
-            prm = self._prm0
-            prm[R.P_MODE] = 1.0
-            prm[R.P_T] = t
-            self._launch()
-            return self._u0
         self.q[:], self.qd[:] = q, qd
         self.prm[:, R.P_MODE] = 1.0
         self.prm[:, R.P_T] = t
         self._run(("q", "qd", "prm"))
         return self.u[0] if self.nworld == 1 else self.u
+
+    def _track_one(self, t: float, q, qd) -> np.ndarray:
+        """:meth:`track` of one world on the CPU: buffer writes, one recorded launch, u's buffer."""
+        self._q0[:], self._qd0[:] = q, qd
+        prm = self._prm0
+        prm[P_MODE] = 1.0
+        prm[P_T] = t
+        self._launch()
+        return self._u0
 
     def _given(self, q, qd, q_d, qd_d, qdd_d) -> None:
         self.q[:], self.qd[:] = q, qd
