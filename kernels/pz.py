@@ -7,7 +7,7 @@ plus a non-negative radius per component that soundly absorbs everything that is
 polynomial in the factors k (time inside the interval, tracking error, interval inertias,
 truncated terms). Sharing keys across components makes a matrix product one merge, not nine.
 
-Rules (those of ``waitr_warp.reference.pz``, applied per component):
+Rules (those of the numpy oracle ``tests/oracle/pz.py``, applied per component):
 - sums merge terms and add radii; products are exact polynomial products with radius
   r = |P1| (x) r2 + r1 (x) |P2| + r1 (x) r2, where (x) is the same bilinear map on magnitudes and
   |P| the entrywise sum of |coefficients|;

@@ -1,6 +1,6 @@
 """Replaying a recorded Warp CPU launch without Warp's per-call argument packing.
 
-The per-step kernels of the CPU closed loop (the robust controller in ``tracking/control_fast.py``, the
+The per-step kernels of the CPU closed loop (the robust controller in ``tracking/control.py``, the
 measurement in ``sim/measure.py``) are launched some thousand times per simulated second; this helper is
 shared by both, below both.
 """

@@ -1,7 +1,7 @@
 """Arena slots as reference PZs and back: the bridge between the Warp arena and the numpy oracle (tests, tools).
 
 :func:`arena_pz` reads slot s of interval t of an :class:`~waitr_warp.reachability.arena.ArenaHost` as
-:class:`~waitr_warp.reference.pz.PZ` s; :func:`upload_pzs` writes reference PZs into arena slots. They live
+:class:`oracle.pz.PZ` s; :func:`upload_pzs` writes reference PZs into arena slots. They live
 here, beside the oracle, so that production code (``reachability/arena.py``) never imports it.
 """
 

@@ -1,7 +1,7 @@
 """Reference (numpy, reference PZ) trajectory PZs, PZ forward kinematics and link volumes.
 
 The same algorithms as the Warp kernels (``waitr_warp.kernels.trajectory`` / ``fk``), written
-plainly on :class:`waitr_warp.reference.pz.PZ`: used to test the kernels op by op and as the
+plainly on :class:`oracle.pz.PZ`: used to test the kernels op by op and as the
 baseline of the benchmarks.
 """
 
