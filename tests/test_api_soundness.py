@@ -256,14 +256,13 @@ def _one_step_event(world, layer, reference):
     e, ed = np.full(7, 0.9 * eps_p), np.full(7, 0.9 * eps_v)
     sim = SimWorld(world.arm, world.obstacles, q0=q0 - e, timestep=0.001, params=world.arm.nominal)
     sim.reset(q0 - e, -ed)
-    if reference:  # the numpy oracle through PlanTracker's per-step loop
-        from oracle.control import RobustController
+    if reference:  # the numpy oracle: controller and per-step loop
+        from oracle.loop import ReferenceTracker, numpy_controller
 
-        oracle = RobustController(world.arm, world.intervals, world.controller)
-        ctrl = lambda *x: oracle.step(*x)[0]  # noqa: E731
+        ctrl, tracker = numpy_controller(world), ReferenceTracker
     else:
-        ctrl, _ = make_controller(world, world.arm.nominal)
-    trk = PlanTracker(
+        (ctrl, _), tracker = make_controller(world, world.arm.nominal), PlanTracker
+    trk = tracker(
         ctrl,
         TrialMonitor(),
         ~np.isfinite(world.arm.lower),

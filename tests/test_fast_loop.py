@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from conftest import DEVICES
 from oracle.control import RobustController, sigma_m_lower_bound
+from oracle.loop import make_reference_tracker
 
 from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE
 from waitr_warp.model.joint_space import wrap_diff
@@ -225,18 +226,14 @@ def test_weak_fast_controllers_are_caught(arm, settings):
 def test_trial_fast_equals_reference(monkeypatch):
     """A whole trial (planning included): the fast loop gives the outcome, iterations, violations and
     maxima (slip, drift, tilt, tracking errors within 1e-9) of the oracle's loop (the numpy
-    RobustController, plan_reference and the numpy tracking check of PlanTracker, SimWorld.report_reference)."""
+    RobustController, plan_reference and the numpy tracking check: oracle/loop.py; SimWorld.report_reference)."""
     import waitr_warp.trials.run as run
 
     w = load_scenario(DEFAULT)
     cfg = TrialConfig(max_iterations=3)
     a = run_trial(w, cfg)
 
-    def numpy_controller(world, params, options):
-        ctrl = RobustController(world.arm, world.intervals, options.settings(world.controller))
-        return (lambda *x: ctrl.step(*x)[0]), "robust"
-
-    monkeypatch.setattr(run, "make_controller", numpy_controller)
+    monkeypatch.setattr(run, "make_tracker", make_reference_tracker)
     monkeypatch.setattr(SimWorld, "report", SimWorld.report_reference)
     b = run_trial(load_scenario(DEFAULT), cfg)
     for k in ("outcome", "iterations", "braking_iterations", "stop_reason", "error", "controller"):

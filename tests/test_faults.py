@@ -280,19 +280,30 @@ def test_run_trial_with_a_raising_simulator(world, monkeypatch):
 
 def test_nonfinite_controller_torque_ends_trial(world, monkeypatch):
     import waitr_warp.trials.run as run
+    from waitr_warp.kernels.robust import S_FINITE
 
     real = run.make_controller
 
+    class NanAfter100:
+        """The trial's controller whose torque turns NaN after 100 steps (u and its finite flag)."""
+
+        def __init__(self, ctrl):
+            self.ctrl, self.sc, self.calls = ctrl, ctrl.sc, 0
+
+        def set_plan(self, *a):
+            self.ctrl.set_plan(*a)
+
+        def track(self, t, q, qd):
+            self.calls += 1
+            u = self.ctrl.track(t, q, qd)
+            if self.calls > 100:
+                u[:] = np.nan
+                self.sc[0, S_FINITE] = 0.0
+            return u
+
     def nan_controller(world_, params, options):
         ctrl, kind = real(world_, params, options)
-        calls = [0]
-
-        def f(*a):
-            calls[0] += 1
-            u = ctrl(*a)
-            return np.full_like(u, np.nan) if calls[0] > 100 else u
-
-        return f, kind
+        return NanAfter100(ctrl), kind
 
     monkeypatch.setattr(run, "make_controller", nan_controller)
     res, trace = drive(world, cfg(max_failures=3))

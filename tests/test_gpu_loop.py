@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 from conftest import DEVICES, HAS_CUDA
 from oracle.control import RobustController
+from oracle.loop import ReferenceTracker
 
 from waitr_warp.kernels.robust import S_E, S_ED, S_VNOM, S_VSUP
 from waitr_warp.model.joint_space import wrap_diff
@@ -38,7 +39,6 @@ from waitr_warp.sim.batch import BatchSim, pad_obstacles
 from waitr_warp.sim.monitor import SLIP_THRESHOLD, TrialMonitor
 from waitr_warp.sim.segment import BatchTracker
 from waitr_warp.tracking.control import theta_of
-from waitr_warp.trials.run import PlanTracker
 
 DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "default.toml"
 NW = 4
@@ -115,8 +115,8 @@ def run_per_step(arm, device, nsteps_list):
     for i in range(NW):
         ctrl = RobustController(arm, w.intervals, sets[i], robust=robust[i], nominal=nominal[i])
         mon = TrialMonitor()
-        trk = PlanTracker(lambda *a, c=ctrl: c.step(*a)[0], mon, cont, EPS_P, EPS_V, KR, T_F, 0.001, reps[i])
-        gen = trk._execute_reference((w.q_start, z, z), ks[i], total * 0.001, 0.0)
+        trk = ReferenceTracker(lambda *a, c=ctrl: c.step(*a)[0], mon, cont, EPS_P, EPS_V, KR, T_F, 0.001, reps[i])
+        gen = trk.execute((w.q_start, z, z), ks[i], total * 0.001, 0.0)
         u[i] = next(gen)
         mons.append(mon), trks.append(trk), gens.append(gen)
     live = [True] * NW

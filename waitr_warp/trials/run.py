@@ -39,7 +39,7 @@ from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
 from waitr_warp.options import CONTROLLER, PLANNER, ControllerOptions
 from waitr_warp.planning.hlp import make_hlp
-from waitr_warp.planning.plan import desired_state, plan_reference
+from waitr_warp.planning.plan import desired_state
 from waitr_warp.planning.planner import WaitrPlanner
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
@@ -216,9 +216,8 @@ class PlanTracker:
     reports into the monitor.
 
     Args:
-        controller: callable (q, qd, q_d, qd_d, qdd_d) -> u; one with ``set_plan``/``track``
-            (:class:`~waitr_warp.tracking.control.BatchController`, nworld = 1) runs the fast path, any
-            other (a test's oracle) the per-step loop of plan_reference and a numpy tracking check.
+        controller: a :class:`~waitr_warp.tracking.control.BatchController` of nworld = 1 (``set_plan``,
+            ``track``, ``sc``); the numpy oracle of this loop is the tests' (tests/oracle/loop.py).
         monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
         eps_p, eps_v: the tracking bounds. k_scale, t_f: the plans' k scale and final time.
         timestep [s]. rep: the current StepReport (already checked by sim_fault).
@@ -235,55 +234,15 @@ class PlanTracker:
         self.controller, self.monitor, self.cont = controller, monitor, cont
         self.eps_r, self.K_r = float(eps_r), float(K_r)
         self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep = eps_p, eps_v, k_scale, t_f, timestep
-        self.fast = controller if hasattr(controller, "track") else None
         self.rep = self.last = rep
         self.tracking = {"max_e": 0.0, "max_edot": 0.0, "max_r": 0.0, "event": None}
         self.fault: TrialFault | None = None  # how the last segment ended, when in a fault (drivers set it)
-        self.controller_kind = "robust" if self.fast is not None else "unknown"
+        self.controller_kind = "robust"
 
     def execute(self, state, k, duration, t_in=0.0):
-        """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
-        if self.fast is not None:
-            yield from self._execute_fast(state, k, duration, t_in)
-        else:
-            yield from self._execute_reference(state, k, duration, t_in)
-
-    def _execute_reference(self, state, k, duration, t_in):
-        """The per-step loop of any controller callable: plan_reference, numpy tracking check."""
-        cont, eps_p, eps_v, tracking, monitor = self.cont, self.eps_p, self.eps_v, self.tracking, self.monitor
-        controller = self.controller
-        ref = plan_reference(*state, self.k_scale, k, self.t_f)
-        rep = self.rep
-        t0 = rep.time - t_in
-        monitor.new_plan(rep.time)  # plan boundary: per-plan slide reporting (TrialMonitor.plan_slips)
-        steps = int(round(duration / self.timestep))
-        for _ in range(steps):
-            rep = self.rep
-            q_d, qd_d, qdd_d = ref(rep.time - t0)
-            q, qd = rep.q, rep.qd
-            ew = wrap_diff(q_d - q, cont)
-            e = np.abs(ew).max()
-            ed = np.abs(qd_d - qd).max()
-            rr = np.abs(qd_d - qd + self.K_r * ew).max()
-            tracking["max_e"] = max(tracking["max_e"], float(e))
-            tracking["max_edot"] = max(tracking["max_edot"], float(ed))
-            tracking["max_r"] = max(tracking["max_r"], float(rr))
-            if tracking["event"] is None and (e > eps_p or ed > eps_v or rr > self.eps_r):
-                tracking["event"] = _breach(rep.time, e, ed, rr, eps_p, eps_v, self.eps_r)
-            u = controller(q, qd, q_d, qd_d, qdd_d)
-            if not np.all(np.isfinite(u)):
-                raise TrialFault("controller_nonfinite", rep.time, f"torque {np.asarray(u).tolist()} at q {q.tolist()}")
-            rep = self.rep = yield u
-            why = sim_fault(rep, self.last.time)
-            if why:
-                raise TrialFault("sim_diverged", self.last.time, why)
-            self.last = rep
-            monitor.update(rep)
-
-    def _execute_fast(self, state, k, duration, t_in):
-        """The same loop with the plan evaluated, the tracking bound checked and the torque computed
-        in one BatchController launch per step (the same numbers as the per-step loop)."""
-        fast, tracking, eps_p, eps_v = self.fast, self.tracking, self.eps_p, self.eps_v
+        """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation: the plan
+        evaluated, the tracking bound checked and the torque computed in one controller launch per step."""
+        fast, tracking, eps_p, eps_v = self.controller, self.tracking, self.eps_p, self.eps_v
         fast.set_plan(*state, self.k_scale, k, self.t_f)
         sc = fast.sc[0]
         rep = self.rep
@@ -305,7 +264,7 @@ class PlanTracker:
                 if rr > max_r:
                     max_r = float(rr)
                 if (e > eps_p or ed > eps_v or rr > eps_r) and tracking["event"] is None:
-                    tracking["event"] = _breach(rep.time, e, ed, rr, eps_p, eps_v, eps_r)
+                    tracking["event"] = tracking_event(rep.time, e, ed, rr, eps_p, eps_v, eps_r)
                 if finite == 0.0:
                     raise TrialFault("controller_nonfinite", rep.time, f"torque {u.tolist()} at q {q.tolist()}")
                 rep = self.rep = yield u.copy()
@@ -318,7 +277,7 @@ class PlanTracker:
             tracking["max_e"], tracking["max_edot"], tracking["max_r"] = max_e, max_ed, max_r
 
 
-def _breach(t: float, e, ed, rr, eps_p: float, eps_v: float, eps_r: float) -> dict:
+def tracking_event(t: float, e, ed, rr, eps_p: float, eps_v: float, eps_r: float) -> dict:
     """The tracking_bound event of a step whose |e|, |e_dot| or |r| is over its bound."""
     detail = f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"
     if math.isfinite(eps_r):
