@@ -34,16 +34,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from waitr_warp.checks import GOAL_TOLERANCE_MIN
-from waitr_warp.errors import InputError
+from waitr_warp.errors import InputError, reject_removed
 from waitr_warp.kernels.robust import S_E, S_ED, S_FINITE, S_R
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
-from waitr_warp.options import PLANNER, PlannerOptions
+from waitr_warp.options import CONTROLLER, PLANNER, ControllerOptions, PlannerOptions
 from waitr_warp.planning.hlp import make_hlp
-from waitr_warp.planning.plan import desired_state, plan_reference
+from waitr_warp.planning.plan import desired_state
 from waitr_warp.planning.planner import Planner
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
+from waitr_warp.tracking.control import BatchController
 from waitr_warp.trials.protocol import final_outcome
 
 OUTCOMES = ("goal", "safe_stop", "violation", "error")
@@ -160,27 +161,18 @@ def failed_plan(status: str, reason: str):
     return PlanResult(k=None, status=status, reason=reason)
 
 
-def make_controller(world, params, V_M, reference: bool = False):
-    """The robust passivity controller (Lemma 5) when available, else nominal computed torque.
+def make_controller(world, params, options: ControllerOptions = CONTROLLER):
+    """The robust passivity controller (Lemma 5) of one world: (controller, kind).
 
-    Returns (controller, kind): a callable (q, qd, q_d, qd_d, qdd_d) -> u. By default the Warp
-    :class:`~waitr_warp.tracking.control_fast.FastRobustController` (which also has ``set_plan``/``track``,
-    the closed-loop path of :func:`trial_process`); ``reference=True``: the numpy
-    :class:`~waitr_warp.tracking.control.RobustController` (same results; the test oracle)."""
-    try:
-        from waitr_warp.tracking.control import RobustController
-
-        settings = world.controller.with_V_M(V_M)
-        if not reference:
-            from waitr_warp.tracking.control_fast import FastRobustController
-
-            return FastRobustController(world.arm, world.intervals, settings), "robust"
-        ctrl = RobustController(world.arm, world.intervals, settings)
-        return lambda q, qd, qdes, qddes, qdddes: ctrl.step(q, qd, qdes, qddes, qdddes)[0], "robust"
-    except ImportError:
-        from waitr_warp.sim.control import ComputedTorque
-
-        return ComputedTorque(world.arm), "computed_torque"
+    A :class:`~waitr_warp.tracking.control.BatchController` of nworld = 1 with the world's intervals and
+    controller settings (``options``' V_M override): a callable (q, qd, q_d, qd_d, qdd_d) -> u with
+    ``set_plan``/``track``, the closed-loop path of :func:`trial_process`. ``params`` (the true inertial
+    parameters) are the simulator's, not the controller's."""
+    if not isinstance(options, ControllerOptions):
+        raise TypeError(
+            f"make_controller: options must be a ControllerOptions, got {options!r} (the V_M override is ControllerOptions.V_M)"
+        )
+    return BatchController(world.arm, world.intervals, options.settings(world.controller), options=options), "robust"
 
 
 def summary_stats(x):
@@ -236,13 +228,13 @@ class PlanTracker:
     reports into the monitor.
 
     Args:
-        controller: callable (q, qd, q_d, qd_d, qdd_d) -> u; one with ``set_plan``/``track``
-            (:class:`~waitr_warp.tracking.control_fast.FastRobustController`) runs the fast path.
+        controller: a :class:`~waitr_warp.tracking.control.BatchController` of nworld = 1 (``set_plan``,
+            ``track``, ``sc``); the numpy oracle of this loop is the tests' (tests/oracle/loop.py).
         monitor: the TrialMonitor. cont: (n_q,) continuous-joint mask (tracking errors wrapped).
         eps_p, eps_v: the tracking bounds. k_scale, t_f: the plans' k scale and final time.
         timestep [s]. rep: the current StepReport (already checked by sim_fault).
         eps_r: the bound on |r_j| = |e_dot_j + K_r e_j| that the dense (e, r) error layer assumes
-            (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain.
+            (inf: not checked; see :func:`tracking_eps_r`). K_r [1/s]: the controller's gain (TrialSetup's).
     Attributes:
         rep: the latest report; last: the latest that passed sim_fault; tracking: {"max_e",
         "max_edot", "event"} (the first tracking-bound breach, or None).
@@ -254,57 +246,17 @@ class PlanTracker:
         self.controller, self.monitor, self.cont = controller, monitor, cont
         self.eps_r, self.K_r = float(eps_r), float(K_r)
         self.eps_p, self.eps_v, self.k_scale, self.t_f, self.timestep = eps_p, eps_v, k_scale, t_f, timestep
-        self.fast = controller if hasattr(controller, "track") else None
         self.rep = self.last = rep
         self.tracking = {"max_e": 0.0, "max_edot": 0.0, "max_r": 0.0, "event": None}
         self.fault: TrialFault | None = None  # how the last segment ended, when in a fault (drivers set it)
-        self.controller_kind = "robust" if self.fast is not None else "unknown"
+        self.controller_kind = "robust"
 
     def execute(self, state, k, duration, t_in=0.0):
-        """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation."""
-        if self.fast is not None:
-            yield from self._execute_fast(state, k, duration, t_in)
-        else:
-            yield from self._execute_reference(state, k, duration, t_in)
-
-    def _execute_reference(self, state, k, duration, t_in):
-        """The reference loop: plan_reference, numpy tracking check, any controller callable."""
-        cont, eps_p, eps_v, tracking, monitor = self.cont, self.eps_p, self.eps_v, self.tracking, self.monitor
-        controller = self.controller
-        ref = plan_reference(*state, self.k_scale, k, self.t_f)
-        rep = self.rep
-        t0 = rep.time - t_in
-        monitor.new_plan(rep.time)  # plan boundary: per-plan slide reporting (TrialMonitor.plan_slips)
-        steps = int(round(duration / self.timestep))
-        for _ in range(steps):
-            rep = self.rep
-            q_d, qd_d, qdd_d = ref(rep.time - t0)
-            q, qd = rep.q, rep.qd
-            ew = wrap_diff(q_d - q, cont)
-            e = np.abs(ew).max()
-            ed = np.abs(qd_d - qd).max()
-            rr = np.abs(qd_d - qd + self.K_r * ew).max()
-            tracking["max_e"] = max(tracking["max_e"], float(e))
-            tracking["max_edot"] = max(tracking["max_edot"], float(ed))
-            tracking["max_r"] = max(tracking["max_r"], float(rr))
-            if tracking["event"] is None and (e > eps_p or ed > eps_v or rr > self.eps_r):
-                tracking["event"] = _breach(rep.time, e, ed, rr, eps_p, eps_v, self.eps_r)
-            u = controller(q, qd, q_d, qd_d, qdd_d)
-            if not np.all(np.isfinite(u)):
-                raise TrialFault("controller_nonfinite", rep.time, f"torque {np.asarray(u).tolist()} at q {q.tolist()}")
-            rep = self.rep = yield u
-            why = sim_fault(rep, self.last.time)
-            if why:
-                raise TrialFault("sim_diverged", self.last.time, why)
-            self.last = rep
-            monitor.update(rep)
-
-    def _execute_fast(self, state, k, duration, t_in):
-        """The same loop with the plan evaluated, the tracking bound checked and the torque computed
-        in one FastRobustController launch per step (the same numbers as the reference loop)."""
-        fast, tracking, eps_p, eps_v = self.fast, self.tracking, self.eps_p, self.eps_v
+        """Track the plan (state, k) from its time ``t_in`` for ``duration`` seconds of simulation: the plan
+        evaluated, the tracking bound checked and the torque computed in one controller launch per step."""
+        fast, tracking, eps_p, eps_v = self.controller, self.tracking, self.eps_p, self.eps_v
         fast.set_plan(*state, self.k_scale, k, self.t_f)
-        sc = fast.sc
+        sc = fast.sc[0]
         rep = self.rep
         t0 = rep.time - t_in
         self.monitor.new_plan(rep.time)
@@ -324,7 +276,7 @@ class PlanTracker:
                 if rr > max_r:
                     max_r = float(rr)
                 if (e > eps_p or ed > eps_v or rr > eps_r) and tracking["event"] is None:
-                    tracking["event"] = _breach(rep.time, e, ed, rr, eps_p, eps_v, eps_r)
+                    tracking["event"] = tracking_event(rep.time, e, ed, rr, eps_p, eps_v, eps_r)
                 if finite == 0.0:
                     raise TrialFault("controller_nonfinite", rep.time, f"torque {u.tolist()} at q {q.tolist()}")
                 rep = self.rep = yield u.copy()
@@ -337,7 +289,7 @@ class PlanTracker:
             tracking["max_e"], tracking["max_edot"], tracking["max_r"] = max_e, max_ed, max_r
 
 
-def _breach(t: float, e, ed, rr, eps_p: float, eps_v: float, eps_r: float) -> dict:
+def tracking_event(t: float, e, ed, rr, eps_p: float, eps_v: float, eps_r: float) -> dict:
     """The tracking_bound event of a step whose |e|, |e_dot| or |r| is over its bound."""
     detail = f"|e| = {e:.4g} (eps_p {eps_p:.4g}), |e_dot| = {ed:.4g} (eps_v {eps_v:.4g})"
     if math.isfinite(eps_r):
@@ -405,7 +357,7 @@ def answer_plan(planner, req: PlanRequest):
 
 def tracking_bounds(world, cfg: TrialConfig) -> tuple[float, float, np.ndarray]:
     """(eps_p [rad], eps_v [rad/s], k_scale (n_q,) [rad]) of a trial: what its planner's model holds."""
-    cs = world.controller.with_V_M(cfg.V_M)
+    cs = ControllerOptions.for_trial(cfg).settings(world.controller)
     k_scale = np.array(np.broadcast_to(np.asarray(world.planner.k_range, float), (world.arm.n_q,)))
     return float(cs.eps_p), float(cs.eps_v), k_scale
 
@@ -414,17 +366,14 @@ def tracking_eps_r(world, cfg: TrialConfig) -> tuple[float, float]:
     """(eps_r, K_r): the bound on |r_j| = |e_dot_j + K_r e_j| [rad/s] the trial's planner assumes
     and the controller's K_r [1/s]. The dense (e, r) error layer (``error_layer="er"``) bounds the
     sets for |e_j| <= eps_p and |r_j| <= eps (ARMOUR eq. 10), which |e| <= eps_p, |e_dot| <= eps_v
-    alone do not imply, so its trials check it; inf for the other layers (nothing beyond eps_p, eps_v)."""
-    cs = world.controller.with_V_M(cfg.V_M)
-    return (float(cs.eps) if cfg.error_layer == "er" else math.inf), float(cs.K_r)
+    alone do not imply, so its trials check it (``ControllerOptions.check_r``); inf for the other layers."""
+    opts = ControllerOptions.for_trial(cfg)
+    return opts.eps_r(world.controller), float(opts.settings(world.controller).K_r)
 
 
-def make_tracker(setup: TrialSetup, rep, reference: bool = False) -> PlanTracker:
+def make_tracker(setup: TrialSetup, rep) -> PlanTracker:
     """The per-trial tracking state of :class:`TrialSetup` on a per-step simulator whose first report is ``rep``."""
-    if reference:
-        controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M, reference=True)
-    else:  # (the three-argument call: tests wrap make_controller)
-        controller, kind = make_controller(setup.world, setup.params, setup.cfg.V_M)
+    controller, kind = make_controller(setup.world, setup.params, ControllerOptions.for_trial(setup.cfg))
     trk = PlanTracker(
         controller,
         TrialMonitor(),
@@ -569,7 +518,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
     }
 
 
-def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None, reference: bool = False):
+def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=None):
     """One trial as a per-step generator: :func:`trial_logic` answered by its own one-world Planner and
     :class:`PlanTracker`, so that a driver steps the simulator.
 
@@ -579,17 +528,15 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
     ``time`` fields are read). Planning iterations run between steps. The generator returns the
     JSON-ready result (StopIteration.value). ``on_plan(planner, res, t)`` sees every iteration.
 
-    ``reference=True`` runs the per-step loop on the reference implementations (numpy
-    RobustController, plan_reference, the per-step numpy tracking check): same results, ~50x
-    slower; the default tracks each plan with one Warp launch per step (``FastRobustController.track``:
-    desired state, tracking measurements and torque).
+    Each plan is tracked with one Warp launch per step (``BatchController.track``: desired state, tracking
+    measurements and torque); the numpy oracle of the same loop is the tests' (tests/oracle/).
     """
     planner = Planner([world], cfg.planner_options(), device=cfg.device)
     planner.warmup(world.q_start)  # kernel loads/compiles happen before the clock starts
     logic = trial_logic(world, cfg, log)
     setup = next(logic)
     rep = yield ("init", setup.params)
-    trk = make_tracker(setup, rep, reference)
+    trk = make_tracker(setup, rep)
     try:
         req = logic.send(trk)
         while True:
@@ -609,15 +556,14 @@ def trial_process(world, cfg: TrialConfig = TrialConfig(), log=None, on_plan=Non
         return stop.value
 
 
-def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None, reference: bool = False) -> dict:
+def run_trial(world, cfg: TrialConfig = TrialConfig(), log=None, recorder=None, **removed) -> dict:
     """Run one trial in its own MuJoCo world; returns the JSON-ready result (outcome, violations,
-    timing, maxima). ``recorder`` (waitr_warp.trials.record.Recorder) sees every step and iteration.
-    ``reference=True``: the reference per-step implementations (trial_process's, and
-    SimWorld.report_reference), for tests and the closed-loop benchmark's baseline."""
-    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan, reference=reference)
+    timing, maxima). ``recorder`` (waitr_warp.trials.record.Recorder) sees every step and iteration."""
+    reject_removed("run_trial", removed)
+    gen = trial_process(world, cfg, log, on_plan=None if recorder is None else recorder.plan)
     _, params = next(gen)
     sim = SimWorld(world.arm, world.obstacles, q0=world.q_start, timestep=cfg.timestep, params=params)
-    report = sim.report_reference if reference else sim.report
+    report = sim.report
     try:
         u = gen.send(report())
         while True:
