@@ -246,7 +246,7 @@ def _one_step_event(world, layer, reference):
     """Track a plan for one step from a state with |e| <= eps_p, |e_dot| <= eps_v but |r| = 2.7 eps."""
     from waitr_warp.sim.monitor import TrialMonitor
     from waitr_warp.sim.world import SimWorld
-    from waitr_warp.trials.lockstep import _drive
+    from waitr_warp.trials.lockstep import drive_segment
     from waitr_warp.trials.run import PlanTracker, TrackRequest, TrialConfig, make_controller, tracking_bounds, tracking_eps_r
 
     cfg = TrialConfig(planner="waitr", error_layer=layer)
@@ -270,7 +270,7 @@ def _one_step_event(world, layer, reference):
         eps_r=eps_r,
         K_r=K_r,
     )
-    _drive(trk, TrackRequest((q0, np.zeros(7), np.zeros(7)), np.zeros(7), 0.001), sim.step, sim.report)
+    drive_segment(trk, TrackRequest((q0, np.zeros(7), np.zeros(7)), np.zeros(7), 0.001), sim.step, sim.report)
     return trk.tracking, eps_r
 
 

@@ -77,6 +77,31 @@ def group_key(world, cfg: TrialConfig) -> tuple:
 # planning
 
 
+def share_times(times: dict, n: int, parallel: int = 1, latency: float | None = None) -> dict:
+    """Add one trial's planning times to ``times`` (a PlanResult's, of a batched call that planned ``n``
+    worlds); returns it. The one definition of the study's planning time (issue 25 item 6):
+
+    - ``compute`` [s]: the trial's share of the batch's compute, what its own planner would take: the
+      stages the batch shares (sets, collision build, screening, re-check: ``total - ipopt``) divided by
+      ``n``, plus its share of the solves: the batch's IPOPT wall x ``parallel`` (the processes that ran
+      them at once; 1 for the lockstep threads, which solve one after another under the GIL) / ``n``.
+      For n = 1 it is the call's ``total``.
+    - ``latency`` [s]: what the driver made the trial wait, request to answer (queueing and the whole
+      batch); None: the call's total.
+    - ``batch_size``: n; ``batch_s`` [s]: the batched call's wall time (``total``).
+
+    The time budget is the batch's (n x the trial's, :class:`PlanBatches`), so no trial's outcome
+    depends on how long the driver made it wait.
+    """
+    total = float(times.get("total", 0.0))
+    ipopt = min(float(times.get("ipopt", 0.0)), total)
+    par = max(1, min(int(parallel), n))
+    times["compute"] = (total - ipopt) / n + ipopt * par / n
+    times["latency"] = total if latency is None else float(latency)
+    times["batch_size"], times["batch_s"] = n, total
+    return times
+
+
 class PlanBatches:
     """Answers the PlanRequests of many trials with one BatchPlanner call per group and iteration.
 
@@ -88,26 +113,27 @@ class PlanBatches:
     processes (see BatchPlanner).
     """
 
-    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION, pool=None):
+    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION, pool=None, whole_groups: bool = False):
         self.rebuild_fraction = rebuild_fraction
         self.pool = pool  # a SolvePool shared by every group's BatchPlanner (None: threads in lockstep)
+        self.whole_groups = whole_groups  # build for every joined trial of a group (see join), not the askers
         self.groups: dict = {}  # key -> {"planner", "ids": [trial ids in world order]}
+        self.joined: dict = {}  # trial id -> (world, cfg) (whole_groups: the live trials, see join)
         self.builds, self.build_s, self.plan_s, self.calls = 0, 0.0, 0.0, 0
 
-    def _planner(self, key, members: dict):
-        """The group's BatchPlanner and the world index of each trial id (rebuilt when it does not fit)."""
+    def join(self, tid, world, cfg: TrialConfig) -> None:
+        """A live trial that will ask (whole_groups: a rebuilt planner holds it; others plan through the mask)."""
+        self.joined[tid] = (world, cfg)
+
+    def leave(self, tid) -> None:
+        self.joined.pop(tid, None)
+
+    def build(self, worlds: list, cfg: TrialConfig):
+        """The one BatchPlanner construction: ``worlds`` planned with a trial's settings ``cfg``."""
         from waitr_warp.planning.planner import BatchPlanner
 
-        g = self.groups.get(key)
-        ids = sorted(members)
-        if g is not None and (
-            ids == g["ids"] or (set(ids) <= set(g["ids"]) and len(ids) > self.rebuild_fraction * len(g["ids"]))
-        ):
-            return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
-        t0 = time.perf_counter()
-        cfg = members[ids[0]][1]
-        planner = BatchPlanner(
-            [members[t][0] for t in ids],
+        return BatchPlanner(
+            worlds,
             device=cfg.device,
             contact=(cfg.planner == "waitr"),
             nmono=cfg.nmono,
@@ -117,6 +143,30 @@ class PlanBatches:
             hessian=cfg.hessian,
             pool=self.pool,
         )
+
+    def warm(self, key, world, cfg: TrialConfig) -> None:
+        """Load (compile on a cache miss) a group's kernels before any trial asks (outside every budget)."""
+        if key not in self.groups:
+            t0 = time.perf_counter()
+            self.build([world], cfg).warmup()
+            self.build_s += time.perf_counter() - t0
+
+    def _planner(self, key, members: dict):
+        """The group's BatchPlanner and the world index of each trial id (rebuilt when it does not fit)."""
+        g = self.groups.get(key)
+        ids = sorted(members)
+        live = len(ids)
+        if self.whole_groups and g is not None:
+            live = sum(t in self.joined for t in g["ids"])
+        if g is not None and (ids == g["ids"] or (set(ids) <= set(g["ids"]) and live > self.rebuild_fraction * len(g["ids"]))):
+            return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
+        t0 = time.perf_counter()
+        cfg = members[ids[0]][1]
+        if self.whole_groups:  # every live trial of the group that will ask: the askers plan through the mask
+            more = {t: (w, c) for t, (w, c) in self.joined.items() if t not in members and group_key(w, c) == key}
+            ids = sorted(set(ids) | set(more))
+            members = {**more, **members}
+        planner = self.build([members[t][0] for t in ids], cfg)
         if g is None:
             planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
         g = self.groups[key] = {
@@ -129,10 +179,13 @@ class PlanBatches:
         self.build_s += time.perf_counter() - t0
         return planner, {tid: i for i, tid in enumerate(ids)}, g
 
-    def plan(self, requests: dict) -> dict:
-        """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult."""
+    def plan(self, requests: dict, asked: dict | None = None) -> dict:
+        """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult, its ``times``
+        completed by :func:`share_times`. ``asked``: trial id -> time.perf_counter() of its request
+        (default: this call's start), for the latency."""
         from waitr_warp.trials.run import failed_plan
 
+        t_call, asked = time.perf_counter(), asked or {}
         by_key: dict = {}
         for tid, (world, cfg, req) in requests.items():
             by_key.setdefault(group_key(world, cfg), {})[tid] = (world, cfg, req)
@@ -152,8 +205,11 @@ class PlanBatches:
                 res = planner.plan(Q0, QD0, QDD0, WP, worlds=sorted(index.values()))
                 self.plan_s += time.perf_counter() - t0
                 self.calls += 1
+                par = self.pool.procs if self.pool is not None and len(members) > 1 else 1
                 for tid, i in index.items():
+                    wait = time.perf_counter() - asked.get(tid, t_call)
                     out[tid] = res[i]
+                    share_times(res[i].times, len(members), par, wait)
             except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends a trial unsafely
                 for tid in members:
                     out[tid] = failed_plan("planner_error", f"{type(e).__name__}: {e}")
@@ -184,7 +240,7 @@ class SegmentTracker:
         pass
 
 
-def _drive(trk, segment, step, report):
+def drive_segment(trk, segment, step, report):
     """Run one PlanTracker segment against a per-step simulator (``step(u)``, ``report()``)."""
     trk.fault = None
     gen = trk.execute(segment.state, segment.k, segment.duration, segment.t_in)
@@ -224,7 +280,7 @@ class CpuTracker(SegmentTracker):
         out = {}
         for tid, seg in segments.items():
             sim, trk = self.trials[tid]
-            out[tid] = _drive(trk, seg, sim.step, sim.report)
+            out[tid] = drive_segment(trk, seg, sim.step, sim.report)
         return out
 
     def close(self, tid):
@@ -381,7 +437,7 @@ def run_lockstep(
     results: list[dict] = []
 
     def finish(t: _Trial, res: dict):
-        res["world"], res["method"] = t.spec["world"], t.spec["method"]
+        res["world"], res["method"], res["driver"] = t.spec["world"], t.spec["method"], "lockstep"
         res["started_at"], res["pid"] = t.started_at, os.getpid()
         write_result(t.spec, res)
         results.append(res)

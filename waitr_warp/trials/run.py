@@ -179,6 +179,29 @@ def summary_stats(x):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
+def plan_timing_fields(compute, latency=(), batch_size=(), batch_s=()) -> dict:
+    """A trial record's planning-time fields (issue 25 item 6), from per-iteration lists.
+
+    ``planning_time_s`` / ``planning_times_s``: the compute the trial's own plans took [s] (its share of
+    a batched call, see :func:`waitr_warp.trials.lockstep.share_times`; a one-trial planner's whole
+    call): what one robot's planner would take, the figure beside the paper's. Apart from it:
+    ``planning_latency_s`` / ``planning_latencies_s``, the wall time [s] the driver made the trial wait
+    from its request to the answer (queueing and the whole batch included); ``planning_batch_size``
+    (median, max worlds planned together) and ``planning_batch_time_s`` (the batch calls' wall [s]).
+    A PlanResult whose ``times`` carry no ``compute`` / ``latency`` / ``batch_s`` (one trial's own
+    planner) counts its ``total`` for each, batch size 1.
+    """
+    sizes = [float(x) for x in batch_size]
+    return {
+        "planning_time_s": summary_stats(compute),
+        "planning_times_s": [float(x) for x in compute],
+        "planning_latency_s": summary_stats(latency),
+        "planning_latencies_s": [float(x) for x in latency],
+        "planning_batch_size": {"median": float(np.median(sizes)) if sizes else None, "max": max(sizes, default=None)},
+        "planning_batch_time_s": summary_stats(batch_s),
+    }
+
+
 def resolve_protocol(world, cfg: TrialConfig, planner=None, k_scale=None) -> dict:
     """The settings a trial runs with: the config's overrides, else the world's [planner] values, else
     the protocol's (waitr_warp.trials.protocol). Stored in the trial record as ``result["protocol"]``.
@@ -457,7 +480,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         if done.fault is not None:
             raise done.fault
 
-    plan_times, breakdown = [], []
+    plan_times, latencies, batch_sizes, batch_times, breakdown = [], [], [], [], []
     iterations = braking = failures = 0
     outcome = "iteration_limit"
     stop_reason = ""
@@ -478,7 +501,10 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
             waypoint = q_now + wrap_diff(waypoint - q_now, cont)
             res = yield PlanRequest(*q_from, waypoint)
             iterations += 1
-            plan_times.append(res.times.get("total", 0.0))
+            plan_times.append(res.times.get("compute", res.times.get("total", 0.0)))  # see plan_timing_fields
+            latencies.append(res.times.get("latency", res.times.get("total", 0.0)))
+            batch_sizes.append(res.times.get("batch_size", 1))
+            batch_times.append(res.times.get("batch_s", res.times.get("total", 0.0)))
             breakdown.append(res.times)
             if log:
                 log(iterations, res)
@@ -532,8 +558,7 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         "iterations": iterations,
         "braking_iterations": braking,
         "stop_reason": stop_reason if outcome != "goal" else "",
-        "planning_time_s": summary_stats(plan_times),
-        "planning_times_s": [float(x) for x in plan_times],
+        **plan_timing_fields(plan_times, latencies, batch_sizes, batch_times),
         "planning_breakdown_median_s": {k: float(np.median([b.get(k, 0.0) for b in breakdown])) for k in keys},
         "max_slip_m": mon["max_slip_m"],
         "total_slip_m": mon["total_slip_m"],

@@ -41,7 +41,7 @@ import numpy as np
 from waitr_warp.errors import InputError, WaitrError
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
 from waitr_warp.trials.protocol import OUTCOMES, method_protocol
-from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, summary_stats
+from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, plan_timing_fields
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
 PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.reactive.trial)
@@ -269,8 +269,7 @@ def error_record(spec: dict, kind: str, detail: str, started_at: float | None = 
         "iterations": 0,
         "braking_iterations": 0,
         "stop_reason": f"{kind}: {detail}",
-        "planning_time_s": summary_stats([]),
-        "planning_times_s": [],
+        **plan_timing_fields([]),
         "planning_breakdown_median_s": {},
         "max_slip_m": None,
         "max_tilt_rad": None,
@@ -304,6 +303,7 @@ def run_one(spec: dict) -> dict:
         res = error_record(spec, "exception", f"{type(e).__name__}: {e}{where}", started_at)
     res["world"] = spec["world"]
     res["method"] = spec["method"]
+    res.setdefault("driver", "process")
     res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
     res["pid"] = os.getpid()
     write_result(spec, res)
@@ -695,12 +695,16 @@ def run_study(
 
 def summarize(results: list[dict], methods) -> dict:
     """Per method: trials, outcome counts (goals, safe_stops, iteration_limits, violations, errors;
-    see waitr_warp.trials.protocol.OUTCOMES), violation counts by kind (a trial counts once per kind), times."""
+    see waitr_warp.trials.protocol.OUTCOMES), violation counts by kind (a trial counts once per kind), times:
+    ``planning_time_s`` over every iteration's own compute (``planning_times_s``: the figure beside the
+    paper's), ``planning_latency_s`` over the waits the driver made (``planning_latencies_s``; records
+    without them count their compute), ``drivers`` the drivers that ran the method's trials."""
     summary = {}
     for planner, hlp in methods:
         name = f"{planner}+{hlp}"
         rs = [r for r in results if r["method"] == name]
         times = [t for r in rs for t in r.get("planning_times_s", [])]
+        waits = [t for r in rs for t in r.get("planning_latencies_s", r.get("planning_times_s", []))]
         by_kind = {k: 0 for k in VIOLATION_KINDS}
         for r in rs:
             for kind in {v["kind"] for v in r["violations"]}:
@@ -714,14 +718,20 @@ def summarize(results: list[dict], methods) -> dict:
             "errors": sum(r["outcome"] == "error" for r in rs),
             "errors_by_kind": _count_errors(rs),
             "violations_by_kind": by_kind,
-            "planning_time_s": {
-                "median": float(np.median(times)) if times else None,
-                "p95": float(np.percentile(times, 95)) if times else None,
-                "max": float(np.max(times)) if times else None,
-            },
+            "planning_time_s": _stats(times),
+            "planning_latency_s": _stats(waits),
+            "drivers": sorted({r.get("driver", "process") for r in rs}),
             "max_slip_m": max((r["max_slip_m"] for r in rs if r["max_slip_m"] is not None), default=0.0),
         }
     return summary
+
+
+def _stats(times) -> dict:
+    return {
+        "median": float(np.median(times)) if times else None,
+        "p95": float(np.percentile(times, 95)) if times else None,
+        "max": float(np.max(times)) if times else None,
+    }
 
 
 def _count_errors(rs) -> dict:
@@ -931,7 +941,7 @@ def run_batched(specs: list[dict], device: str, progress=None, backend: str = "m
                 except StopIteration as stop:
                     res = stop.value
                     res["world"], res["method"] = group[i]["world"], method
-                    res["simulator"] = sim.backend
+                    res["simulator"], res["driver"] = sim.backend, "batched"
                     write_result(group[i], res)
                     live[i] = False
                     q = reps[i].q

@@ -1,0 +1,140 @@
+"""The service study driver (issue 25): trials advance independently in actor processes, one planning
+service batches whatever requests are pending.
+
+Per trial it gives what the process driver (one trial, its own planner) gives: the same outcome,
+iteration count and final state, the accepted k sequence equal to 1e-9; its records say which driver
+ran them and keep the per-trial compute apart from the latency; a dead actor's trials are rerun.
+Tiny worlds, small iteration caps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from waitr_warp.trials import service as SV
+from waitr_warp.trials import study as S
+
+METHODS = [("waitr", "sl"), ("armour", "sl")]
+CAPS = (2, 4, 3)  # per world: trials end at different times, so the batches change
+EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol")
+EXACT += ("stop_reason", "error")
+FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s")
+FLOATS += ("final_speed_rad_s",)
+
+
+def specs_of(out: Path) -> list[dict]:
+    sp = S.make_specs(out, METHODS, n_random=3, seed=5, time_limit=60.0)  # budget far above the plans
+    for s in sp:
+        s["cfg"]["max_iterations"] = CAPS[int(s["world"][-3:])]
+    return sp
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory):
+    from waitr_warp.trials.run import TrialConfig, run_trial
+
+    root = tmp_path_factory.mktemp("service")
+    ks_single, ks_service = {}, {}
+    for s in specs_of(root / "single"):  # the process driver's trial, every iteration's k seen
+        ks = ks_single[Path(s["out"]).name] = []
+        res = run_trial(
+            S.load_world(s), TrialConfig(**s["cfg"]), log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k))
+        )
+        res.update(world=s["world"], method=s["method"], driver="process", started_at=time.time(), pid=os.getpid())
+        S.write_result(s, res)
+    stats = SV.ServiceStats()
+    sp = specs_of(root / "service")
+    SV.run_service_study(
+        sp,
+        workers=2,
+        per_worker=2,
+        stats=stats,
+        on_plan=lambda s, r: ks_service.setdefault(Path(s["out"]).name, []).append(None if r.k is None else np.array(r.k)),
+    )
+    load = lambda sp: {Path(s["out"]).name: json.loads(Path(s["out"]).read_text()) for s in sp}  # noqa: E731
+    return load(specs_of(root / "single")), load(sp), ks_single, ks_service, stats
+
+
+def test_service_matches_process_driver(both):
+    single, service, ks_single, ks_service, _ = both
+    assert len(single) == len(service) == 6
+    for name, a in single.items():
+        b = service[name]
+        assert set(a) == set(b)  # the same record fields
+        for k in EXACT:
+            assert a[k] == b[k], (name, k)
+        for k in FLOATS:
+            assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (name, k)
+        assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
+        assert (a["driver"], b["driver"]) == ("process", "service")
+        ref, ks = ks_single[name], ks_service[name]
+        assert len(ks) == len(ref) == b["iterations"] and any(k is not None for k in ks)
+        for x, y in zip(ref, ks):
+            assert (x is None) == (y is None) and (x is None or np.allclose(x, y, rtol=0, atol=1e-9)), name
+    assert {r["iterations"] for r in service.values()} == set(CAPS)
+
+
+def test_service_batches_and_times(both):
+    _, service, *_, stats = both
+    assert stats.requests == sum(r["iterations"] for r in service.values())
+    assert stats.batches < stats.requests and stats.max_batch >= 2  # requests of several trials planned together
+    for name, r in service.items():
+        n = r["iterations"]
+        comp, wait = r["planning_times_s"], r["planning_latencies_s"]
+        assert len(comp) == len(wait) == n
+        # a trial's own compute is its share of its batch: never more than the time the driver made it wait
+        assert all(0 < c <= w + 1e-9 for c, w in zip(comp, wait)), name
+        assert 1 <= r["planning_batch_size"]["max"] <= 4 and r["planning_batch_time_s"]["max"] <= max(wait) + 1e-9
+
+
+def test_share_times_definition():
+    from waitr_warp.trials.lockstep import share_times
+
+    one = share_times({"total": 0.5, "ipopt": 0.2}, 1)
+    assert one["compute"] == pytest.approx(0.5) and one["latency"] == 0.5 and (one["batch_size"], one["batch_s"]) == (1, 0.5)
+    # 4 worlds: shared stages 0.4 s / 4 + serial solves 0.8 s / 4; in 2 processes 0.8 s x 2 / 4
+    assert share_times({"total": 1.2, "ipopt": 0.8}, 4)["compute"] == pytest.approx(0.3)
+    t = share_times({"total": 1.2, "ipopt": 0.8}, 4, parallel=2, latency=2.0)
+    assert t["compute"] == pytest.approx(0.5) and t["latency"] == 2.0 and t["batch_size"] == 4
+
+
+def test_pick_sim():
+    assert SV.pick_sim("cpu", 4096, 16) == "mujoco"  # CPU only: MuJoCo C, whatever the size
+    assert SV.pick_sim("cuda:0", 300, 16) == "mujoco"  # 185 sim-s/s on the GPU < 16 cores x 30
+    assert SV.pick_sim("cuda:0", 300, 2) == "mujoco_warp"  # 2 cores: 60 sim-s/s
+    assert SV.pick_sim("cuda", 4096, 16, gpu_rates={1: 2.0, 4096: 2000.0}) == "mujoco_warp"
+    assert SV.pick_sim("cuda", 1, 16) == "mujoco"
+
+
+def _kill_first_actor(stats_holder):
+    """on_plan hook: SIGKILL the actor that sent the first answered request (once)."""
+
+    def hook(spec, res):
+        if not stats_holder:
+            import multiprocessing as mp
+
+            kids = [p for p in mp.active_children() if p.name == "waitr-study-actor"]
+            if kids:
+                os.kill(kids[0].pid, signal.SIGKILL)
+                stats_holder.append(kids[0].pid)
+
+    return hook
+
+
+def test_dead_actor_trials_rerun(tmp_path):
+    """An actor killed mid-study: its unfinished trials run again on a new actor; every record written once."""
+    sp = S.make_specs(tmp_path / "s", [("waitr", "sl")], n_random=2, seed=0, time_limit=30.0, max_iterations=3)
+    killed: list = []
+    t0 = time.perf_counter()
+    stats = SV.ServiceStats()
+    res = SV.run_service_study(sp, workers=2, per_worker=1, on_plan=_kill_first_actor(killed), stats=stats)
+    assert killed and len(res) == 2 and all(r["outcome"] != "error" for r in res), [r["outcome"] for r in res]
+    assert all(r["driver"] == "service" and r["iterations"] == 3 for r in res)
+    assert stats.stop_s < 3.0 and time.perf_counter() - t0 < 120
