@@ -18,18 +18,25 @@
 #                                                                             -> $OUT/armtd_<label>_<shard>.{log,json}
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
+#   study25: issue 25's targets side by side, one after the other on the whole host: the full protocol
+#            `waitr study --random S25_N (100) --seed 0` with the service driver, planning service on cuda
+#            (--workers S25_WORKERS (12) actors on MuJoCo C, --solver-procs S25_SOLVER (3)), cut at S25_GPU_S (270 s),
+#            then CPU-only (--device cpu --workers S25_CPU_WORKERS (16), --driver S25_CPU_DRIVER (auto)) cut at
+#            S25_CPU_S (270 s); trials done, wall, outcomes per method and the plan compute / latency medians
+#                                                                             -> $OUT/study25.txt (+ _gpu/_cpu logs)
+#            (it runs alone: PARTS=study25; S25_DEVICE=cpu runs its CPU form here, e.g. S25_N=2 with S25_ARGS)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
 # PARTS picks what runs (default "tests bench study"; add gpuloop), e.g. PARTS=study for the study alone.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 NCCL_NVLS_ENABLE=0
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-if [ ! -d /root/site/warp ]; then
+if [ ! -d /root/site/warp ] && [ -d /root/dev ]; then   # (no /root/dev: a local run on the installed venv)
   cat /root/dev/part* | tar -x -C /root/dev && python3 -m pip install -q --no-index --no-deps --no-compile \
     --target /root/site /root/dev/wheels/*.whl || exit 1
 fi
 ln -sfn ../kernels waitr_warp/kernels   # the source tree imports like the installed package
 PY="import site, sys; site.addsitedir('/root/site'); sys.path.insert(0, '.')"
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu.txt"
+command -v nvidia-smi > /dev/null && nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/gpu.txt"
 [ -f runs/carry.tgz ] && tar -xzf runs/carry.tgz   # an earlier call's $OUT/study100.tgz
 LIM=${LIMIT_S:-540}
 PARTS=${PARTS:-tests bench study}
@@ -87,3 +94,20 @@ sys.argv = ['waitr', 'study', '--random', '100', '--seed', '0', '--workers', '${
 main()" > "$OUT/study.txt" 2>&1; tar -czf "$OUT/study100.tgz" runs/study100 ) &
 wait
 has study && ls runs/study100/trials | wc -l >> "$OUT/study.txt"
+if has study25; then
+  s25() {  # label device workers driver extra-args limit
+    rm -rf "/tmp/s25_$1"; local t0=$SECONDS
+    timeout --signal=TERM "$6" python3 -c "$PY
+from waitr_warp.cli import main
+sys.argv = ['waitr', 'study', '--random', '${S25_N:-100}', '--seed', '0', '--device', '$2', '--workers', '$3',
+            '--driver', '$4', '--out', '/tmp/s25_$1'] + '$5 ${S25_ARGS:-}'.split()
+main()" > "$OUT/study25_$1.txt" 2>&1
+    echo "$1 rc $? wall $((SECONDS - t0)) s" >> "$OUT/study25_walls.txt"
+  }
+  : > "$OUT/study25_walls.txt"
+  s25 gpu "${S25_DEVICE:-cuda}" "${S25_WORKERS:-12}" service "--solver-procs ${S25_SOLVER:-3}" "${S25_GPU_S:-270}"
+  s25 cpu cpu "${S25_CPU_WORKERS:-16}" "${S25_CPU_DRIVER:-auto}" "" "${S25_CPU_S:-270}"
+  python3 benchmarks/study25_table.py "$OUT/study25_walls.txt" $((3 * ${S25_N:-100})) gpu=/tmp/s25_gpu cpu=/tmp/s25_cpu > "$OUT/study25.txt" 2>&1
+  grep -h "driver:\|study done\|shut\|Traceback\|Error" "$OUT"/study25_gpu.txt "$OUT"/study25_cpu.txt >> "$OUT/study25.txt"
+  cat "$OUT/study25.txt"
+fi

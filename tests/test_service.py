@@ -36,11 +36,11 @@ def specs_of(out: Path) -> list[dict]:
     return sp
 
 
-@pytest.fixture(scope="module")
-def both(tmp_path_factory):
+@pytest.fixture(scope="module", params=["service", "actors"])
+def both(tmp_path_factory, request):
     from waitr_warp.trials.run import TrialConfig, run_trial
 
-    root = tmp_path_factory.mktemp("service")
+    root = tmp_path_factory.mktemp(request.param)
     ks_single, ks_service = {}, {}
     for s in specs_of(root / "single"):  # the process driver's trial, every iteration's k seen
         ks = ks_single[Path(s["out"]).name] = []
@@ -56,10 +56,11 @@ def both(tmp_path_factory):
         workers=2,
         per_worker=2,
         stats=stats,
+        planning=request.param,
         on_plan=lambda s, r: ks_service.setdefault(Path(s["out"]).name, []).append(None if r.k is None else np.array(r.k)),
     )
     load = lambda sp: {Path(s["out"]).name: json.loads(Path(s["out"]).read_text()) for s in sp}  # noqa: E731
-    return load(specs_of(root / "single")), load(sp), ks_single, ks_service, stats
+    return load(specs_of(root / "single")), load(sp), ks_single, ks_service, (stats, request.param)
 
 
 def test_service_matches_process_driver(both):
@@ -82,16 +83,20 @@ def test_service_matches_process_driver(both):
 
 
 def test_service_batches_and_times(both):
-    _, service, *_, stats = both
-    assert stats.requests == sum(r["iterations"] for r in service.values())
-    assert stats.batches < stats.requests and stats.max_batch >= 2  # requests of several trials planned together
+    _, service, *_, (stats, planning) = both
+    if planning == "service":
+        assert stats.requests == sum(r["iterations"] for r in service.values())
+        assert stats.batches < stats.requests and stats.max_batch >= 2  # requests of several trials planned together
+    sizes = {r["planning_batch_size"]["max"] for r in service.values()}
+    # per_worker 2 of 2 actors; an actor's pair (one world's WAITR and ARMOUR trials) are two planner groups
+    assert max(sizes) <= (1 if planning == "actors" else 4) and (planning == "actors" or max(sizes) >= 2)
     for name, r in service.items():
         n = r["iterations"]
         comp, wait = r["planning_times_s"], r["planning_latencies_s"]
         assert len(comp) == len(wait) == n
         # a trial's own compute is its share of its batch: never more than the time the driver made it wait
         assert all(0 < c <= w + 1e-9 for c, w in zip(comp, wait)), name
-        assert 1 <= r["planning_batch_size"]["max"] <= 4 and r["planning_batch_time_s"]["max"] <= max(wait) + 1e-9
+        assert r["planning_batch_time_s"]["max"] <= max(wait) + 1e-9
 
 
 def test_share_times_definition():

@@ -168,6 +168,25 @@ def test_pool_failures_brake(pool):
     assert all(r.status != "solver_error" for r in res) and any(r.ok for r in res)
 
 
+def test_pool_closes_without_waiting():
+    """close() returns within about its grace, and no worker of the pool is left."""
+    import multiprocessing as mp
+    import time
+
+    from waitr_warp.planning import solve_pool as SP
+
+    p = SolvePool(2)
+    pids = set(p.pids)
+    assert {c.pid for c in mp.active_children()} >= pids
+    t = time.perf_counter()
+    p.close(grace=0.5)
+    assert time.perf_counter() - t < 3.0
+    time.sleep(0.1)
+    assert not pids & {c.pid for c in mp.active_children()}
+    p.close()  # twice: nothing to do
+    assert SP.CLOSE_GRACE_S <= 2.0
+
+
 def test_pool_refuses_bad_input():
     with pytest.raises(ValueError, match=">= 1 worker"):
         SolvePool(0)
@@ -212,7 +231,7 @@ def test_study_cli_solver_procs_checks(tmp_path):
     r = CliRunner().invoke(
         app, ["study", "--random", "1", "--driver", "process", "--solver-procs", "2", "--out", str(tmp_path / "s")]
     )
-    assert r.exit_code != 0 and "--solver-procs" in r.output and "lockstep" in r.output
+    assert r.exit_code != 0 and "--solver-procs" in r.output and "service" in r.output
     r = CliRunner().invoke(app, ["study", "--random", "1", "--solver-procs", "-1", "--out", str(tmp_path / "s")])
     assert r.exit_code != 0 and "--solver-procs" in r.output
 

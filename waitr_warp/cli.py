@@ -5,6 +5,7 @@ Bad input prints one line naming the file, field and value, and exits with code 
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -585,7 +586,7 @@ def study(
     sim: str = typer.Option(
         "auto",
         help=H(
-            "Simulator: auto (the faster for these worlds on the device), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched)."
+            "Simulator: auto (picked from measured rates for the device, world count and cores: MuJoCo C on a CPU-only host, and with the service and process drivers), mujoco (MuJoCo C per trial) or mujoco_warp (all worlds of a method batched; the lockstep driver)."
         ),
     ),
     rerun: bool = typer.Option(
@@ -602,13 +603,13 @@ def study(
     driver: str = typer.Option(
         "auto",
         help=H(
-            "lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes), process (one trial per worker process) or auto (lockstep, process with --backend ray); NoT and ARMTD trials always run one per process."
+            "service (trials advance independently in --workers processes, MuJoCo C; one planning service batches whatever plan requests are pending), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (see README: the measured faster, process with --backend ray, lockstep when the simulator is mujoco_warp); NoT and ARMTD trials run one per process."
         ),
     ),
     solver_procs: int = typer.Option(
         0,
         help=H(
-            "Lockstep driver: solve each batched iteration's NLPs (IPOPT) in this many worker processes per driver, on the screened rows copied to the host once per iteration, 0 to 256 (0: in threads, one after another; cyipopt holds the GIL)."
+            "Service and lockstep drivers: solve each batch's NLPs (IPOPT) in this many worker processes, on the screened rows copied to the host once per batch, 0 to 256 (0: in threads, one after another; cyipopt holds the GIL)."
         ),
     ),
 ):
@@ -626,23 +627,28 @@ def study(
     try:  # every check before the first world loads
         if backend not in ("local", "ray"):
             raise InputError(C.CLI, "--backend", backend, "expected local or ray")
-        if driver not in ("auto", "lockstep", "process"):
-            raise InputError(C.CLI, "--driver", driver, "expected auto, lockstep or process")
+        if driver not in ("auto",) + S.DRIVERS:
+            raise InputError(C.CLI, "--driver", driver, f"expected auto, {', '.join(S.DRIVERS)}")
         C.int_range("--solver-procs", solver_procs, 0, 256)
-        driver = ("process" if backend == "ray" else "lockstep") if driver == "auto" else driver
-        if solver_procs and driver != "lockstep":
+        if sim not in ("auto", "mujoco", "mujoco_warp"):
+            raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
+        if driver == "auto":
+            driver = "process" if backend == "ray" else "lockstep" if sim == "mujoco_warp" else S.DEFAULT_DRIVER
+        if solver_procs and driver == "process":
             raise InputError(
                 C.CLI,
                 "--solver-procs",
                 solver_procs,
-                "only the lockstep driver batches its NLPs: use --driver lockstep (or leave --solver-procs at 0)",
+                "only the service and lockstep drivers batch their NLPs: use --driver service (or leave --solver-procs at 0)",
             )
-        if driver == "lockstep" and backend == "ray":
+        if driver != "process" and backend == "ray":
             raise InputError(C.CLI, "--driver", driver, "the Ray backend runs one trial per task: use --driver process")
+        if driver == "service" and sim == "mujoco_warp":
+            raise InputError(
+                C.CLI, "--sim", sim, "the service driver simulates with MuJoCo C in its workers: use --driver lockstep"
+            )
         if backend == "ray":
             S.import_ray()  # a missing Ray (the ray extra) fails here, before any world loads
-        if sim not in ("auto", "mujoco", "mujoco_warp"):
-            raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
         C.int_range("--workers", workers, 1, C.MAX_WORKERS)
         C.int_range("--seed", seed, 0)
         if worlds is not None and random is not None:
@@ -682,12 +688,21 @@ def study(
                     + (f"; {again} with other settings run again (--rerun)" if again else "")
                 )
             )
-        from waitr_warp.sim.batch import describe_backend, pick_backend
+        from waitr_warp.sim.batch import describe_backend
+        from waitr_warp.trials.service import pick_sim
 
         n_worlds = len(specs) // len(mlist)
-        sim_backend = pick_backend(dev, n_worlds) if sim == "auto" else sim
+        sim_backend = sim
+        if sim == "auto":  # the service and process drivers simulate with MuJoCo C
+            sim_backend = pick_sim(dev, n_worlds, os.cpu_count() or 1) if driver == "lockstep" else "mujoco"
         sim_line = describe_backend(sim_backend, dev, n_worlds if sim_backend == "mujoco_warp" else 1)
-        console.print(escape(sim_line + (" [picked as the faster for this device and world count]" if sim == "auto" else "")))
+        console.print(
+            escape(
+                f"driver: {driver}; "
+                + sim_line
+                + (" [picked from the measured rates for this device and world count]" if sim == "auto" else "")
+            )
+        )
         with Progress(
             TextColumn("[bold]study"),
             BarColumn(),
@@ -702,7 +717,11 @@ def study(
                 desc = "" if res is None else f"{res['world']} {res['method']}: {res['outcome']}"
                 prog.update(task, completed=done, description=desc)
 
-            if driver == "lockstep":
+            if driver == "service":
+                from waitr_warp.trials.service import run_service_study
+
+                results = run_service_study(specs, workers=workers, device=dev, progress=progress, solver_procs=solver_procs)
+            elif driver == "lockstep":
                 from waitr_warp.trials.lockstep import run_lockstep_study
 
                 results = run_lockstep_study(
@@ -735,13 +754,16 @@ def study(
         "errors",
         "paper (100 worlds)",
         "violations by kind",
-        "plan median/p95/max [ms]",
+        "plan compute median/p95/max [ms]",
+        "plan latency median/p95/max [ms]",
     ):
         t.add_column(escape(c))
     for name, r in summary.items():
-        pt = r["planning_time_s"]
         kinds = ", ".join(f"{k} {v}" for k, v in r["violations_by_kind"].items() if v) or "-"
-        times = "/".join(f"{1e3 * pt[k]:.0f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))
+        times, waits = (
+            "/".join(f"{1e3 * pt[k]:.0f}" if pt[k] is not None else "-" for k in ("median", "p95", "max"))
+            for pt in (r["planning_time_s"], r["planning_latency_s"])
+        )
         paper = "/".join(map(str, TABLE_II[name])) if name in TABLE_II else "-"
         t.add_row(
             name,
@@ -752,8 +774,14 @@ def study(
             paper,
             kinds,
             times,
+            waits,
         )
     console.print(t)
+    console.print(
+        "plan compute: each plan's own compute (its share of a batched call; what one robot's planner would "
+        "take, the figure to set beside the paper's); plan latency: the time the driver made the trial wait "
+        "for it (queueing and the whole batch)."
+    )
     console.print(
         "goals / safe stops / violations as WAITR Table II counts them (a trial ended by the iteration "
         "cap is a safe stop); 'cap' shows how many of the safe stops the cap ended."

@@ -27,6 +27,8 @@ import numpy as np
 from waitr_warp.planning.host_rows import PackedRows
 
 _ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: [s] a closing pool gives its workers to exit before it kills them (SolvePool.close)
+CLOSE_GRACE_S = 1.0
 
 
 @dataclass
@@ -143,7 +145,8 @@ class SolvePool:
     """``procs`` worker processes solving :class:`SolveTask` s (see the module docstring).
 
     ``solve(tasks)`` returns one :class:`SolveOutput` per task, in order; a task whose worker fails
-    gets status "solver_error" with the reason. ``close()`` (or ``with``) stops the workers."""
+    gets status "solver_error" with the reason. ``close()`` (or ``with``) stops the workers in at
+    most about a second."""
 
     def __init__(self, procs: int):
         procs = int(procs)
@@ -209,10 +212,23 @@ class SolvePool:
             self._start()
         return out
 
-    def close(self):
-        if self._ex is not None:
-            self._ex.shutdown(wait=True, cancel_futures=True)
-            self._ex = None
+    def close(self, grace: float = CLOSE_GRACE_S):
+        """Stop the workers without waiting on them: pending tasks are cancelled, each idle worker is
+        told to end, and any still alive after ``grace`` seconds (busy in a solve, or slow to exit) is
+        killed. (Waiting for the workers to exit took 65 s on the GPU host, issue 25.)"""
+        if self._ex is None:
+            return
+        self._ex.shutdown(wait=False, cancel_futures=True)
+        self._ex = None
+        deadline = time.monotonic() + grace
+        while True:
+            left = [p for p in mp.active_children() if p.pid in self.pids]
+            if not left or time.monotonic() >= deadline:
+                break
+            time.sleep(0.02)
+        for p in left:
+            p.kill()
+            p.join(1.0)
 
     def __enter__(self):
         return self

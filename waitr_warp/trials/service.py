@@ -42,6 +42,10 @@ from waitr_warp.trials.run import PlanRequest, TrackRequest, TrialConfig, trial_
 GPU_LOOP_RATE = {1: 1.81, 16: 22.1, 300: 184.7}
 #: measured MuJoCo C rate of one trial on one host core [simulated s per wall s] (issue 25)
 CPU_CORE_RATE = 30.0
+#: where the plans are batched (run_service_study's ``planning``)
+PLANNING = ("service", "actors")
+#: the planning of a CPU-only study (measured: docs/service.md)
+CPU_PLANNING = "actors"
 
 
 def pick_sim(device: str, nworld: int, cores: int, gpu_rates: dict | None = None, cpu_rate: float = CPU_CORE_RATE) -> str:
@@ -91,11 +95,15 @@ class ServiceStats:
 class _Actor:
     """One actor process's trials: trial generators, their tracker, and the pipe to the service."""
 
-    def __init__(self, conn):
+    def __init__(self, conn, local=None, tell: bool = False):
         from waitr_warp.trials.lockstep import CpuTracker
 
         self.conn, self.cpu = conn, CpuTracker()
         self.trials: dict = {}  # tid -> [spec, gen, req, started_at]
+        self.local = local  # a PlanBatches: this actor plans its own trials' requests (None: the service does)
+        self.asking: dict = {}  # local planning: tid -> (world, cfg, PlanRequest)
+        self.asked: dict = {}
+        self.tell = tell  # local planning: send every answer to the service too (its on_plan)
 
     def start(self, tid, spec):
         from waitr_warp.trials.lockstep import lockstep_capable
@@ -106,10 +114,10 @@ class _Actor:
             self._send(("result", tid, run_one(spec)))
             return
         try:
-            world = load_world(spec)
-            gen = trial_logic(world, TrialConfig(**spec["cfg"]))
+            world, cfg = load_world(spec), TrialConfig(**spec["cfg"])
+            gen = trial_logic(world, cfg)
             setup = next(gen)
-            self.trials[tid] = [spec, gen, None, started]
+            self.trials[tid] = [spec, gen, None, started, world, cfg]
             self._advance(tid, self.cpu.start(tid, setup))
         except Exception as e:  # noqa: BLE001 - one bad trial stops no study
             self._fail(tid, spec, e, started)
@@ -125,12 +133,25 @@ class _Actor:
             self._fail(tid, t[0], e, t[3])
             return
         if isinstance(t[2], PlanRequest):
-            self._send(("plan", tid, t[2]))
+            if self.local is None:
+                self._send(("plan", tid, t[2]))
+            else:
+                self.asking[tid], self.asked[tid] = (t[4], t[5], t[2]), time.perf_counter()
+
+    def _plan_local(self):
+        """Local planning: every waiting trial of this actor in one PlanBatches call."""
+        asking, asked = self.asking, self.asked
+        self.asking, self.asked = {}, {}
+        for tid, res in self.local.plan(asking, asked).items():
+            if self.tell:
+                self._send(("answer", tid, res))
+            if tid in self.trials:
+                self._advance(tid, res)
 
     def _finish(self, tid, res):
         from waitr_warp.trials.study import write_result
 
-        spec, _, _, started = self.trials.pop(tid)
+        spec, _, _, started, *_ = self.trials.pop(tid)
         self.cpu.close(tid)
         res["world"], res["method"], res["driver"] = spec["world"], spec["method"], "service"
         res["started_at"], res["pid"] = started, os.getpid()
@@ -173,6 +194,9 @@ class _Actor:
                 if not self.handle(self.conn.recv()):
                     return
             ready = [tid for tid, t in self.trials.items() if isinstance(t[2], TrackRequest)]
+            if not ready and self.asking:
+                self._plan_local()
+                continue
             if not ready:
                 if not self.handle(self.conn.recv()):
                     return
@@ -182,16 +206,18 @@ class _Actor:
             self._advance(tid, self.cpu.track({tid: self.trials[tid][2]})[tid])
 
 
-def _actor_main(conn, parent_pid: int, device: str):
-    """An actor process (see the module docstring); ends with its parent."""
+def _actor_main(conn, parent_pid: int, device: str, local: bool = False, tell: bool = False):
+    """An actor process (see the module docstring); ends with its parent. ``local``: it plans its own
+    trials (one PlanBatches call over those waiting, whenever none can track)."""
     from waitr_warp.interrupt import ignore_sigint
+    from waitr_warp.trials.lockstep import PlanBatches
     from waitr_warp.trials.study import exit_with_parent, quiet_warp
 
     ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
     exit_with_parent(parent_pid)
     quiet_warp(device)
     try:
-        _Actor(conn).run()
+        _Actor(conn, PlanBatches() if local else None, tell).run()
     except (EOFError, OSError, BrokenPipeError):
         pass
     finally:
@@ -236,6 +262,7 @@ def run_service_study(
     per_worker: int | None = None,
     stats: ServiceStats | None = None,
     on_plan=None,
+    planning: str | None = None,
 ) -> list[dict]:
     """Run the specs whose record is missing with the service driver; returns every result (old and new).
 
@@ -246,6 +273,11 @@ def run_service_study(
     its unfinished trials run again (at most ``retries`` times), then written as "error" records
     (kind "worker_crashed"); records already written stand. ``on_plan(spec, PlanResult)`` sees every
     answer the service sends.
+
+    ``planning``: "service" (one planning service, this process, batches the requests of every actor)
+    or "actors" (each actor batches its own trials' requests, whenever none of them can track: on a
+    CPU-only host the sets are single-threaded Warp CPU kernels, so one service would plan on one core
+    for all of them); None: "service" on CUDA, else :data:`CPU_PLANNING`.
     """
     from waitr_warp.trials.lockstep import PlanBatches
     from waitr_warp.trials.study import longest_first
@@ -267,6 +299,9 @@ def run_service_study(
             progress(done, len(specs), res)
 
     cuda = str(device).startswith("cuda")
+    planning = planning or ("service" if cuda else CPU_PLANNING)
+    if planning not in PLANNING:
+        raise ValueError(f"run_service_study: planning {planning!r}, expected one of {PLANNING}")
     pool = None
     t0 = time.perf_counter()
     if solver_procs > 0:
@@ -276,7 +311,7 @@ def run_service_study(
     batches = PlanBatches(rebuild_fraction=0.5 if cuda else 1.0, pool=pool, whole_groups=cuda)
     try:
         warm_kernels(todo, batches)
-        _serve(todo, workers, per_worker, device, batches, on_result, retries, stats, t0, on_plan)
+        _serve(todo, workers, per_worker, device, batches, on_result, retries, stats, t0, on_plan, planning == "actors")
     finally:
         if pool is not None:
             pool.close()
@@ -284,7 +319,7 @@ def run_service_study(
     return [json.loads(Path(s["out"]).read_text()) for s in specs]
 
 
-def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats, t0, on_plan):
+def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats, t0, on_plan=None, local=False):
     """The service loop: deal specs to actors, batch their pending plan requests, answer them."""
     import multiprocessing as mp
     from multiprocessing.connection import wait
@@ -301,9 +336,13 @@ def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats
     pending: dict = {}  # tid -> (world, cfg, PlanRequest)
     asked: dict = {}
 
+    tell = on_plan is not None
+
     def launch():
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_actor_main, args=(child, os.getpid(), device), daemon=True, name="waitr-study-actor")
+        proc = ctx.Process(
+            target=_actor_main, args=(child, os.getpid(), device, local, tell), daemon=True, name="waitr-study-actor"
+        )
         with children_ignore_sigint():
             proc.start()
         child.close()
@@ -366,6 +405,8 @@ def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats
                         if kind == "plan":
                             _, world, cfg = trials[tid]
                             pending[tid], asked[tid] = (world, cfg, payload), time.perf_counter()
+                        elif kind == "answer" and on_plan is not None:  # local planning's answers
+                            on_plan(trials[tid][0], payload)
                         elif kind == "result":
                             ended(tid)
                             on_result(payload)

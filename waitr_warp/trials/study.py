@@ -44,6 +44,11 @@ from waitr_warp.trials.protocol import OUTCOMES, method_protocol
 from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, plan_timing_fields
 
 METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
+#: the study drivers (waitr study --driver): service (waitr_warp.trials.service), lockstep
+#: (waitr_warp.trials.lockstep), process (run_study: one trial per worker process, the reference)
+DRIVERS = ("service", "lockstep", "process")
+#: the driver of --driver auto on the local backend with MuJoCo C (measured: docs/service.md)
+DEFAULT_DRIVER = "service"
 PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.reactive.trial)
 
 
