@@ -89,8 +89,8 @@ LAYERS = (
     ),
     (
         "study",
-        ("waitr_warp.trials.study", "waitr_warp.trials.lockstep"),
-        "many trials of every method (process and lockstep drivers): above every system it runs.",
+        ("waitr_warp.trials.study", "waitr_warp.trials.lockstep", "waitr_warp.trials.service"),
+        "many trials of every method (process, lockstep and service drivers): above every system it runs.",
     ),
     (
         "entry",

@@ -603,7 +603,7 @@ def study(
     driver: str = typer.Option(
         "auto",
         help=H(
-            "service (trials advance independently in --workers processes, MuJoCo C; one planning service batches whatever plan requests are pending), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (see README: the measured faster, process with --backend ray, lockstep when the simulator is mujoco_warp); NoT and ARMTD trials run one per process."
+            "service (trials advance independently in --workers processes on MuJoCo C; their plans are batched: by one planning service for all of them with --device cuda, by each process over its own trials on the CPU), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (service; process with --backend ray; lockstep with --sim mujoco_warp); NoT and ARMTD trials run one per process."
         ),
     ),
     solver_procs: int = typer.Option(

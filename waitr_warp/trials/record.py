@@ -34,6 +34,7 @@ rest (all of [0, t_f]) otherwise.
 ``measured/slip_mm|tilt_deg|gap_mm``  Scalars from the physics
 ``robot/q/joint_<j>``              Scalars [rad]
 ``plan/status``                    TextLog per iteration; ``plan/certified``, ``plan/time_s`` Scalars
+                                   (the plan's own compute, as the trial record's planning_times_s)
 =================================  ===========================================================
 
 :meth:`Recorder.plot_margins` draws the PNG (matplotlib, Agg; no display needed).
@@ -168,7 +169,7 @@ class Recorder:
             "reason": res.reason,
             "ok": bool(res.ok),
             "k": None if res.k is None else np.array(res.k, float),
-            "plan_time": float(res.times.get("total", np.nan)),
+            "plan_time": float(res.times.get("compute", res.times.get("total", np.nan))),  # the plan's own compute
             "n_t": n_t,
             "t_f": float(planner.t_final),
         }

@@ -10,13 +10,17 @@ Shape (SEED RL's central inference with CPU actors, an inference server's dynami
   while one waits. It writes each record (``OUT/trials/<world>__<method>.json``) when the trial ends and
   takes the next spec. NoT and ARMTD trials (no batched planner) run whole in an actor
   (:func:`waitr_warp.trials.study.run_one`).
-- **Planning service**: this process. It waits for any request, drains every request already sent
+- **Planning service** (``planning="service"``, the default with a CUDA device): this process. It waits
+  for any request, drains every request already sent
   (nothing waits for a batch to fill), plans them in one :class:`~waitr_warp.trials.lockstep.PlanBatches`
   call (one batched planner call per compatible group of worlds: :func:`~waitr_warp.trials.lockstep.group_key`),
   answers each trial and goes back to waiting; requests that arrive meanwhile form the next batch.
   On the CPU a group's planner is rebuilt for exactly the pending worlds (the sets of a masked world
   cost as much as a planned one); on CUDA it holds every live trial of the group and plans the pending
   ones through its ``worlds=`` mask (sets of 100 worlds cost ~27 ms there), rebuilt when half have ended.
+- **Planning in the actors** (``planning="actors"``, the default on a CPU-only host): each actor batches
+  its own trials' requests (one PlanBatches call whenever none of its trials can track), since Warp's
+  CPU kernels are single-threaded and one service would plan every trial on one core.
 
 A trial's planning time is its own compute, apart from the latency the service made it wait
 (:func:`~waitr_warp.trials.lockstep.share_times`); a batch's time budget is n x the trial's, so
@@ -206,16 +210,19 @@ class _Actor:
             self._advance(tid, self.cpu.track({tid: self.trials[tid][2]})[tid])
 
 
-def _actor_main(conn, parent_pid: int, device: str, local: bool = False, tell: bool = False):
+def _actor_main(conn, parent_pid: int, device: str, local: bool = False, tell: bool = False, hide_cuda: bool = False):
     """An actor process (see the module docstring); ends with its parent. ``local``: it plans its own
-    trials (one PlanBatches call over those waiting, whenever none can track)."""
+    trials (one PlanBatches call over those waiting, whenever none can track). ``tell``: it sends
+    those answers to the service too. ``hide_cuda``: it tracks on the CPU only (no CUDA context)."""
     from waitr_warp.interrupt import ignore_sigint
     from waitr_warp.trials.lockstep import PlanBatches
     from waitr_warp.trials.study import exit_with_parent, quiet_warp
 
     ignore_sigint()  # Ctrl-C is the study process's to handle (waitr_warp.interrupt)
     exit_with_parent(parent_pid)
-    quiet_warp(device)
+    if hide_cuda:  # nothing here runs on a GPU: no CUDA context per actor (set before Warp initialises)
+        os.environ["CUDA_VISIBLE_DEVICES"] = ""
+    quiet_warp("cpu" if hide_cuda else device)
     try:
         _Actor(conn, PlanBatches() if local else None, tell).run()
     except (EOFError, OSError, BrokenPipeError):
@@ -337,11 +344,15 @@ def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats
     asked: dict = {}
 
     tell = on_plan is not None
+    # actors that neither plan nor run a whole trial (NoT, ARMTD) track on the CPU only: no CUDA there
+    from waitr_warp.trials.lockstep import lockstep_capable
+
+    hide_cuda = not local and all(lockstep_capable(s) for s in todo)
 
     def launch():
         parent, child = ctx.Pipe()
         proc = ctx.Process(
-            target=_actor_main, args=(child, os.getpid(), device, local, tell), daemon=True, name="waitr-study-actor"
+            target=_actor_main, args=(child, os.getpid(), device, local, tell, hide_cuda), daemon=True, name="waitr-study-actor"
         )
         with children_ignore_sigint():
             proc.start()

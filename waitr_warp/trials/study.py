@@ -16,12 +16,16 @@ code) or that overruns ``trial_timeout`` is written as outcome "error" with ``er
 last two); the other trials go on. ``summarize`` counts errors apart from goals, safe stops and
 violations. Deleting an error's trial file reruns it on resume.
 
-Drivers: :func:`run_study` runs one trial per worker process (or Ray task); the default driver of
-``waitr study`` is :func:`waitr_warp.trials.lockstep.run_lockstep_study`, which plans every live trial in
-one batched call per iteration and writes the same records.
+Drivers (:data:`DRIVERS`; every trial is :func:`waitr_warp.trials.run.trial_logic`, each driver only
+answers its requests): :func:`run_study` runs one trial per worker process (or Ray task), its own
+planner: the reference; the default of ``waitr study`` is
+:func:`waitr_warp.trials.service.run_service_study`: trials advance independently in actor processes and
+their plans are batched (by one planning service, or on a CPU-only host by each actor over its own trials);
+:func:`waitr_warp.trials.lockstep.run_lockstep_study` plans every live trial in one batched call per
+iteration (the driver of the batched GPU simulator). All write the same records, with ``driver`` set.
 
-Simulator: ``sim="auto"`` asks :func:`waitr_warp.sim.batch.pick_backend` which is faster for the
-number of worlds on the device. MuJoCo C runs each trial in its own world (parallel over workers);
+Simulator: ``waitr study --sim auto`` asks :func:`waitr_warp.trials.service.pick_sim` (measured rates:
+MuJoCo C on a CPU-only host). MuJoCo C runs each trial in its own world (parallel over workers);
 MuJoCo-Warp steps all worlds of a method together in one batch (:func:`run_batched`), the trials'
 planning iterations running between the batched steps.
 """
