@@ -110,6 +110,11 @@ def test_share_times_definition():
     assert t["compute"] == pytest.approx(0.5) and t["latency"] == 2.0 and t["batch_size"] == 4
 
 
+def test_default_driver():
+    assert S.default_driver("cpu") == "process" and S.default_driver("cuda:0") == S.default_driver("cuda") == "service"
+    assert set(S.DEFAULT_DRIVER.values()) <= set(S.DRIVERS)
+
+
 def test_pick_sim():
     assert SV.pick_sim("cpu", 4096, 16) == "mujoco"  # CPU only: MuJoCo C, whatever the size
     assert SV.pick_sim("cuda:0", 300, 16) == "mujoco"  # 185 sim-s/s on the GPU < 16 cores x 30

@@ -603,7 +603,7 @@ def study(
     driver: str = typer.Option(
         "auto",
         help=H(
-            "service (trials advance independently in --workers processes on MuJoCo C; their plans are batched: by one planning service for all of them with --device cuda, by each process over its own trials on the CPU), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (service; process with --backend ray; lockstep with --sim mujoco_warp); NoT and ARMTD trials run one per process."
+            "service (trials advance independently in --workers processes on MuJoCo C; their plans are batched: by one planning service for all of them with --device cuda, by each process over its own trials on the CPU), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (service with --device cuda, process on the CPU: the faster measured; process with --backend ray; lockstep with --sim mujoco_warp); NoT and ARMTD trials run one per process."
         ),
     ),
     solver_procs: int = typer.Option(
@@ -633,7 +633,7 @@ def study(
         if sim not in ("auto", "mujoco", "mujoco_warp"):
             raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
         if driver == "auto":
-            driver = "process" if backend == "ray" else "lockstep" if sim == "mujoco_warp" else S.DEFAULT_DRIVER
+            driver = "process" if backend == "ray" else "lockstep" if sim == "mujoco_warp" else S.default_driver(device)
         if solver_procs and driver == "process":
             raise InputError(
                 C.CLI,

@@ -273,9 +273,10 @@ def run_service_study(
 ) -> list[dict]:
     """Run the specs whose record is missing with the service driver; returns every result (old and new).
 
-    ``workers`` actor processes (at least 1), each holding ``per_worker`` trials at once (None: the
-    trials dealt evenly, ceil(n / workers)); new specs go to an actor as its trials end, longest
-    first. ``solver_procs`` > 0: the service solves each batch's NLPs in a
+    ``workers`` actor processes (at least 1), each holding ``per_worker`` trials at once (None:
+    ceil(n / (2 workers)): half the trials dealt at the start, round-robin, longest first, the others
+    to the actors whose trials end, since a static deal left one actor with the long trials, measured
+    in docs/service.md). ``solver_procs`` > 0: the service solves each batch's NLPs in a
     :class:`~waitr_warp.planning.solve_pool.SolvePool` of that many processes. An actor that dies has
     its unfinished trials run again (at most ``retries`` times), then written as "error" records
     (kind "worker_crashed"); records already written stand. ``on_plan(spec, PlanResult)`` sees every
@@ -297,7 +298,7 @@ def run_service_study(
     if not todo:
         return [json.loads(Path(s["out"]).read_text()) for s in specs]
     workers = max(1, min(int(workers), len(todo)))
-    per_worker = int(per_worker) if per_worker else math.ceil(len(todo) / workers)
+    per_worker = int(per_worker) if per_worker else math.ceil(len(todo) / (2 * workers))
 
     def on_result(res):
         nonlocal done
@@ -360,8 +361,11 @@ def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats
         actors[parent] = {"proc": proc, "tids": set()}
         return parent
 
-    def deal(conn):
-        while queue and len(actors[conn]["tids"]) < per_worker:
+    def deal(conn, most: int | None = None):
+        """Fill actor ``conn`` up to per_worker trials (``most``: at most that many more)."""
+        n = 0
+        while queue and len(actors[conn]["tids"]) < per_worker and (most is None or n < most):
+            n += 1
             tid, spec = queue.pop(0)
             try:
                 world = load_world(spec)
@@ -405,8 +409,11 @@ def _serve(todo, workers, per_worker, device, batches, on_result, retries, stats
             deal(launch())
 
     try:
-        for _ in range(workers):
-            deal(launch())
+        for conn in [launch() for _ in range(workers)]:  # round-robin: the longest trials spread over the actors
+            deal(conn, 1)
+        while queue and any(len(a["tids"]) < per_worker for a in actors.values()):
+            for conn in list(actors):
+                deal(conn, 1)
         stats.start_s = time.perf_counter() - t0
         while actors:
             for conn in wait(list(actors)):

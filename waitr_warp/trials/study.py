@@ -51,8 +51,16 @@ METHODS = ("waitr+sl", "waitr+graph", "armour+graph")
 #: the study drivers (waitr study --driver): service (waitr_warp.trials.service), lockstep
 #: (waitr_warp.trials.lockstep), process (run_study: one trial per worker process, the reference)
 DRIVERS = ("service", "lockstep", "process")
-#: the driver of --driver auto on the local backend with MuJoCo C (measured: docs/service.md)
-DEFAULT_DRIVER = "service"
+#: the driver of --driver auto on the local backend with MuJoCo C, per planner device (measured,
+#: docs/service.md: on a CPU-only host one trial per process beat batching the trials of a process)
+DEFAULT_DRIVER = {"cuda": "service", "cpu": "process"}
+
+
+def default_driver(device: str) -> str:
+    """The driver ``waitr study --driver auto`` runs for planner device ``device`` (local backend, MuJoCo C)."""
+    return DEFAULT_DRIVER["cuda" if str(device).startswith("cuda") else "cpu"]
+
+
 PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.reactive.trial)
 
 
