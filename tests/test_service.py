@@ -148,3 +148,39 @@ def test_dead_actor_trials_rerun(tmp_path):
     assert killed and len(res) == 2 and all(r["outcome"] != "error" for r in res), [r["outcome"] for r in res]
     assert all(r["driver"] == "service" and r["iterations"] == 3 for r in res)
     assert stats.stop_s < 3.0 and time.perf_counter() - t0 < 120
+
+
+def test_whole_groups_plan_the_askers_through_the_mask():
+    """PlanBatches as the CUDA service keeps it (every joined trial in the group's planner, the askers
+    planned through the mask, rebuilt once half have left): the same results as a planner built for
+    exactly the askers, and builds only when a new trial asks or half have left."""
+    from waitr_warp.scenes.worlds import generate_worlds
+    from waitr_warp.trials.lockstep import PlanBatches
+    from waitr_warp.trials.run import PlanRequest, TrialConfig
+
+    worlds = generate_worlds(3, seed=0)
+    cfg = TrialConfig(time_limit=120.0)
+    whole, exact = PlanBatches(rebuild_fraction=0.5, whole_groups=True), PlanBatches()
+    for t, w in enumerate(worlds):
+        whole.join(t, w, cfg)
+
+    def asks(ids):
+        out = {}
+        for t in ids:
+            w = worlds[t]
+            wp = w.q_start + 0.2 * (w.q_goal - w.q_start) / np.linalg.norm(w.q_goal - w.q_start)
+            out[t] = (w, cfg, PlanRequest(w.q_start, np.zeros(7), np.zeros(7), wp))
+        return out
+
+    for ids in ([0, 2], [1], [0, 1, 2]):
+        a, b = whole.plan(asks(ids)), exact.plan(asks(ids))
+        assert sorted(a) == sorted(b) == ids
+        for t in ids:
+            assert (a[t].status, a[t].n_active) == (b[t].status, b[t].n_active)
+            assert (a[t].k is None) == (b[t].k is None) and (a[t].k is None or np.array_equal(a[t].k, b[t].k))
+            assert a[t].times["batch_size"] == len(ids)
+    assert whole.builds == 1 and exact.builds == 3  # one planner of all three, masked, vs one per asking set
+    whole.leave(0)
+    whole.leave(1)
+    whole.plan(asks([2]))  # 1 of 3 live <= 0.5: rebuilt for the live one
+    assert whole.builds == 2 and whole.groups[next(iter(whole.groups))]["ids"] == [2]

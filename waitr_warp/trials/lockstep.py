@@ -161,7 +161,7 @@ class PlanBatches:
         if g is not None and (ids == g["ids"] or (set(ids) <= set(g["ids"]) and live > self.rebuild_fraction * len(g["ids"]))):
             return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
         t0 = time.perf_counter()
-        cfg = members[ids[0]][1]
+        cfg, askers = members[ids[0]][1], ids
         if self.whole_groups:  # every live trial of the group that will ask: the askers plan through the mask
             more = {t: (w, c) for t, (w, c) in self.joined.items() if t not in members and group_key(w, c) == key}
             ids = sorted(set(ids) | set(more))
@@ -177,7 +177,7 @@ class PlanBatches:
         }
         self.builds += 1
         self.build_s += time.perf_counter() - t0
-        return planner, {tid: i for i, tid in enumerate(ids)}, g
+        return planner, {tid: ids.index(tid) for tid in askers}, g
 
     def plan(self, requests: dict, asked: dict | None = None) -> dict:
         """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult, its ``times``

@@ -103,7 +103,7 @@ class _Actor:
         from waitr_warp.trials.lockstep import CpuTracker
 
         self.conn, self.cpu = conn, CpuTracker()
-        self.trials: dict = {}  # tid -> [spec, gen, req, started_at]
+        self.trials: dict = {}  # tid -> [spec, gen, req, started_at, world, cfg]
         self.local = local  # a PlanBatches: this actor plans its own trials' requests (None: the service does)
         self.asking: dict = {}  # local planning: tid -> (world, cfg, PlanRequest)
         self.asked: dict = {}
