@@ -20,9 +20,9 @@
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 #   study25: issue 25's targets side by side, one after the other on the whole host: the full protocol
 #            `waitr study --random S25_N (100) --seed 0` with the service driver, planning service on cuda
-#            (--workers S25_WORKERS (12) actors on MuJoCo C, --solver-procs S25_SOLVER (3)), cut at S25_GPU_S (270 s),
+#            (--workers S25_WORKERS (12) actors on MuJoCo C, --solver-procs S25_SOLVER (3)), cut at S25_GPU_S (255 s),
 #            then CPU-only (--device cpu --workers S25_CPU_WORKERS (16), --driver S25_CPU_DRIVER (auto)) cut at
-#            S25_CPU_S (270 s); trials done, wall, outcomes per method and the plan compute / latency medians
+#            S25_CPU_S (255 s); trials done, wall, outcomes per method and the plan compute / latency medians
 #                                                                             -> $OUT/study25.txt (+ _gpu/_cpu logs)
 #            (it runs alone: PARTS=study25; S25_DEVICE=cpu runs its CPU form here, e.g. S25_N=2 with S25_ARGS)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
@@ -97,7 +97,7 @@ has study && ls runs/study100/trials | wc -l >> "$OUT/study.txt"
 if has study25; then
   s25() {  # label device workers driver extra-args limit
     rm -rf "/tmp/s25_$1"; local t0=$SECONDS
-    timeout --signal=TERM "$6" python3 -c "$PY
+    timeout --signal=INT --kill-after=10 "$6" python3 -c "$PY
 from waitr_warp.cli import main
 sys.argv = ['waitr', 'study', '--random', '${S25_N:-100}', '--seed', '0', '--device', '$2', '--workers', '$3',
             '--driver', '$4', '--out', '/tmp/s25_$1'] + '$5 ${S25_ARGS:-}'.split()
@@ -105,8 +105,8 @@ main()" > "$OUT/study25_$1.txt" 2>&1
     echo "$1 rc $? wall $((SECONDS - t0)) s" >> "$OUT/study25_walls.txt"
   }
   : > "$OUT/study25_walls.txt"
-  s25 gpu "${S25_DEVICE:-cuda}" "${S25_WORKERS:-12}" service "--solver-procs ${S25_SOLVER:-3}" "${S25_GPU_S:-270}"
-  s25 cpu cpu "${S25_CPU_WORKERS:-16}" "${S25_CPU_DRIVER:-auto}" "" "${S25_CPU_S:-270}"
+  s25 gpu "${S25_DEVICE:-cuda}" "${S25_WORKERS:-12}" service "--solver-procs ${S25_SOLVER:-3}" "${S25_GPU_S:-255}"
+  s25 cpu cpu "${S25_CPU_WORKERS:-16}" "${S25_CPU_DRIVER:-auto}" "" "${S25_CPU_S:-255}"
   python3 benchmarks/study25_table.py "$OUT/study25_walls.txt" $((3 * ${S25_N:-100})) gpu=/tmp/s25_gpu cpu=/tmp/s25_cpu > "$OUT/study25.txt" 2>&1
   grep -h "driver:\|study done\|shut\|Traceback\|Error" "$OUT"/study25_gpu.txt "$OUT"/study25_cpu.txt >> "$OUT/study25.txt"
   cat "$OUT/study25.txt"
