@@ -68,7 +68,9 @@ def both(tmp_path_factory):
         res = run_trial(
             S.load_world(s), TrialConfig(**s["cfg"]), log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k))
         )
-        res.update(world=s["world"], method=s["method"], started_at=time.time(), pid=os.getpid())  # as S.run_one
+        res.update(
+            world=s["world"], method=s["method"], driver="process", started_at=time.time(), pid=os.getpid()
+        )  # as run_one
         S.write_result(s, res)
     lock, ks_lock = specs_of(root / "lock"), {}
     stats = LS.LockstepStats()
@@ -95,6 +97,7 @@ def test_lockstep_matches_one_trial_driver(both):
             assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (a["world"], a["method"], k)
         assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
         assert a["config"] == b["config"]
+        assert (a["driver"], b["driver"]) == ("process", "lockstep")
     assert {r["iterations"] for r in lock} == set(CAPS)  # the caps bound every trial here
     for out, ks in ks_lock.items():
         ref = ks_single[out]
