@@ -1,6 +1,6 @@
 """The lockstep study driver (issue 11 part 4, issue 12 part 3).
 
-Per trial the lockstep driver (every live trial planned by one BatchPlanner call per iteration,
+Per trial the lockstep driver (every live trial planned by one Planner call per iteration,
 finished trials masked out, then the batch rebuilt) gives what the one-trial driver gives: same
 outcome, accepted k sequence, iteration count and final state; a killed study resumes without
 losing or repeating a trial; records keep their fields. Tiny worlds, small iteration caps.
@@ -68,7 +68,9 @@ def both(tmp_path_factory):
         res = run_trial(
             S.load_world(s), TrialConfig(**s["cfg"]), log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k))
         )
-        res.update(world=s["world"], method=s["method"], started_at=time.time(), pid=os.getpid())  # as S.run_one
+        res.update(
+            world=s["world"], method=s["method"], driver="process", started_at=time.time(), pid=os.getpid()
+        )  # as run_one
         S.write_result(s, res)
     lock, ks_lock = specs_of(root / "lock"), {}
     stats = LS.LockstepStats()
@@ -95,6 +97,7 @@ def test_lockstep_matches_one_trial_driver(both):
             assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (a["world"], a["method"], k)
         assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
         assert a["config"] == b["config"]
+        assert (a["driver"], b["driver"]) == ("process", "lockstep")
     assert {r["iterations"] for r in lock} == set(CAPS)  # the caps bound every trial here
     for out, ks in ks_lock.items():
         ref = ks_single[out]
@@ -105,7 +108,7 @@ def test_lockstep_matches_one_trial_driver(both):
 
 def test_lockstep_batches_and_shrinks(both):
     *_, stats = both
-    # two groups (WAITR and ARMOUR) x max(CAPS) rounds, one BatchPlanner call per group and round
+    # two groups (WAITR and ARMOUR) x max(CAPS) rounds, one Planner call per group and round
     assert stats.rounds == max(CAPS) and stats.plan_calls == 2 * max(CAPS)
     # rebuild_fraction 0.5, per group: built once for 3 worlds; after the cap-2 trial ends 2 of 3 are
     # live (masked); after the cap-3 trial 1 of 3 (rebuilt for it)

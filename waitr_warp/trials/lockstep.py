@@ -5,9 +5,9 @@ Each trial is :func:`waitr_warp.trials.run.trial_logic` (the one trial logic; :f
 answers the same generator for one trial). Its requests are answered here:
 
 - :class:`PlanRequest` by a :class:`PlanBatches`: the live trials are grouped by what one
-  :class:`~waitr_warp.planning.planner.BatchPlanner` must share (:func:`group_key`: planner kind (WAITR's
+  :class:`~waitr_warp.planning.planner.Planner` must share (:func:`group_key`: planner kind (WAITR's
   contact rows or ARMOUR), device, nmono, error layer, time limit, V_M, IPOPT Hessian, arm, controller settings, t_plan /
-  t_final / n_intervals) and each group plans in one ``BatchPlanner.plan`` call.
+  t_final / n_intervals) and each group plans in one ``Planner.plan`` call.
 - :class:`TrackRequest` by a :class:`SegmentTracker`: "track every listed trial's plan for one
   segment". :class:`CpuTracker` gives each trial its own MuJoCo C :class:`~waitr_warp.sim.world.SimWorld`
   and fast tracker (:class:`~waitr_warp.trials.run.PlanTracker`); :class:`BatchSimTracker` steps the
@@ -48,12 +48,12 @@ REBUILD_FRACTION = 1.0
 
 
 def lockstep_capable(spec: dict) -> bool:
-    """Whether a study spec's trial is a :func:`~waitr_warp.trials.run.trial_logic` trial planned by BatchPlanner."""
+    """Whether a study spec's trial is a :func:`~waitr_warp.trials.run.trial_logic` trial planned by Planner."""
     return spec["cfg"].get("planner") in LOCKSTEP_PLANNERS
 
 
 def group_key(world, cfg: TrialConfig) -> tuple:
-    """What the trials of one BatchPlanner must share (BatchPlanner's own checks plus its arguments)."""
+    """What the trials of one Planner must share (Planner's own checks plus its arguments)."""
     from waitr_warp.planning.planner import arm_signature
 
     p = world.planner
@@ -77,36 +77,86 @@ def group_key(world, cfg: TrialConfig) -> tuple:
 # planning
 
 
-class PlanBatches:
-    """Answers the PlanRequests of many trials with one BatchPlanner call per group and iteration.
+def share_times(times: dict, n: int, parallel: int = 1, latency: float | None = None) -> dict:
+    """Add one trial's planning times to ``times`` (a PlanResult's, of a batched call that planned ``n``
+    worlds); returns it. The one definition of the study's planning time (issue 25 item 6):
 
-    A group's BatchPlanner is built for its members when first needed; trials that end are masked
-    out of it (``BatchPlanner.plan(worlds=...)``), and it is rebuilt for the live members once at
+    - ``compute`` [s]: the trial's share of the batch's compute, what its own planner would take: the
+      stages the batch shares (sets, collision build, screening, re-check: ``total - ipopt``) divided by
+      ``n``, plus its share of the solves: the batch's IPOPT wall x ``parallel`` (the processes that ran
+      them at once; 1 for the lockstep threads, which solve one after another under the GIL) / ``n``.
+      For n = 1 it is the call's ``total``.
+    - ``latency`` [s]: what the driver made the trial wait, request to answer (queueing and the whole
+      batch); None: the call's total.
+    - ``batch_size``: n; ``batch_s`` [s]: the batched call's wall time (``total``).
+
+    The time budget is the batch's (n x the trial's, :class:`PlanBatches`), so no trial's outcome
+    depends on how long the driver made it wait.
+    """
+    total = float(times.get("total", 0.0))
+    ipopt = min(float(times.get("ipopt", 0.0)), total)
+    par = max(1, min(int(parallel), n))
+    times["compute"] = (total - ipopt) / n + ipopt * par / n
+    times["latency"] = total if latency is None else float(latency)
+    times["batch_size"], times["batch_s"] = n, total
+    return times
+
+
+class PlanBatches:
+    """Answers the PlanRequests of many trials with one Planner call per group and iteration.
+
+    A group's Planner is built for its members when first needed; trials that end are masked
+    out of it (``Planner.plan(worlds=...)``), and it is rebuilt for the live members once at
     most ``rebuild_fraction`` of its worlds are still live (or a new trial joins). Attributes:
-    ``builds`` (BatchPlanner constructions) and ``build_s`` / ``plan_s`` (seconds spent in each).
+    ``builds`` (Planner constructions) and ``build_s`` / ``plan_s`` (seconds spent in each).
     ``pool``: a :class:`~waitr_warp.planning.solve_pool.SolvePool`: the groups' NLPs run in its worker
-    processes (see BatchPlanner).
+    processes (see Planner).
     """
 
-    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION, pool=None):
+    def __init__(self, rebuild_fraction: float = REBUILD_FRACTION, pool=None, whole_groups: bool = False):
         self.rebuild_fraction = rebuild_fraction
-        self.pool = pool  # a SolvePool shared by every group's BatchPlanner (None: threads in lockstep)
+        self.pool = pool  # a SolvePool shared by every group's Planner (None: threads in lockstep)
+        self.whole_groups = whole_groups  # build for every joined trial of a group (see join), not the askers
         self.groups: dict = {}  # key -> {"planner", "ids": [trial ids in world order]}
+        self.joined: dict = {}  # trial id -> (world, cfg) (whole_groups: the live trials, see join)
         self.builds, self.build_s, self.plan_s, self.calls = 0, 0.0, 0.0, 0
 
-    def _planner(self, key, members: dict):
-        """The group's BatchPlanner and the world index of each trial id (rebuilt when it does not fit)."""
+    def join(self, tid, world, cfg: TrialConfig) -> None:
+        """A live trial that will ask (whole_groups: a rebuilt planner holds it; others plan through the mask)."""
+        self.joined[tid] = (world, cfg)
+
+    def leave(self, tid) -> None:
+        self.joined.pop(tid, None)
+
+    def build(self, worlds: list, cfg: TrialConfig):
+        """The one Planner construction: ``worlds`` planned with a trial's resolved options."""
         from waitr_warp.planning.planner import Planner
 
+        return Planner(worlds, cfg.planner_options(), device=cfg.device, pool=self.pool)
+
+    def warm(self, key, world, cfg: TrialConfig) -> None:
+        """Load (compile on a cache miss) a group's kernels before any trial asks (outside every budget)."""
+        if key not in self.groups:
+            t0 = time.perf_counter()
+            self.build([world], cfg).warmup()
+            self.build_s += time.perf_counter() - t0
+
+    def _planner(self, key, members: dict):
+        """The group's Planner and the world index of each trial id (rebuilt when it does not fit)."""
         g = self.groups.get(key)
         ids = sorted(members)
-        if g is not None and (
-            ids == g["ids"] or (set(ids) <= set(g["ids"]) and len(ids) > self.rebuild_fraction * len(g["ids"]))
-        ):
+        live = len(ids)
+        if self.whole_groups and g is not None:
+            live = sum(t in self.joined for t in g["ids"])
+        if g is not None and (ids == g["ids"] or (set(ids) <= set(g["ids"]) and live > self.rebuild_fraction * len(g["ids"]))):
             return g["planner"], {tid: g["ids"].index(tid) for tid in ids}, g
         t0 = time.perf_counter()
-        cfg = members[ids[0]][1]
-        planner = Planner([members[t][0] for t in ids], cfg.planner_options(), device=cfg.device, pool=self.pool)
+        cfg, askers = members[ids[0]][1], ids
+        if self.whole_groups:  # every live trial of the group that will ask: the askers plan through the mask
+            more = {t: (w, c) for t, (w, c) in self.joined.items() if t not in members and group_key(w, c) == key}
+            ids = sorted(set(ids) | set(more))
+            members = {**more, **members}
+        planner = self.build([members[t][0] for t in ids], cfg)
         if g is None:
             planner.warmup()  # kernel loads (compiles on a cache miss) before any budget runs
         g = self.groups[key] = {
@@ -117,12 +167,15 @@ class PlanBatches:
         }
         self.builds += 1
         self.build_s += time.perf_counter() - t0
-        return planner, {tid: i for i, tid in enumerate(ids)}, g
+        return planner, {tid: ids.index(tid) for tid in askers}, g
 
-    def plan(self, requests: dict) -> dict:
-        """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult."""
+    def plan(self, requests: dict, asked: dict | None = None) -> dict:
+        """requests: trial id -> (world, cfg, PlanRequest); returns trial id -> PlanResult, its ``times``
+        completed by :func:`share_times`. ``asked``: trial id -> time.perf_counter() of its request
+        (default: this call's start), for the latency."""
         from waitr_warp.trials.run import failed_plan
 
+        t_call, asked = time.perf_counter(), asked or {}
         by_key: dict = {}
         for tid, (world, cfg, req) in requests.items():
             by_key.setdefault(group_key(world, cfg), {})[tid] = (world, cfg, req)
@@ -142,8 +195,11 @@ class PlanBatches:
                 res = planner.plan(Q0, QD0, QDD0, WP, worlds=sorted(index.values()))
                 self.plan_s += time.perf_counter() - t0
                 self.calls += 1
+                par = self.pool.procs if self.pool is not None and len(members) > 1 else 1
                 for tid, i in index.items():
+                    wait = time.perf_counter() - asked.get(tid, t_call)
                     out[tid] = res[i]
+                    share_times(res[i].times, len(members), par, wait)
             except Exception as e:  # noqa: BLE001 - a planner that fails brakes, it never ends a trial unsafely
                 for tid in members:
                     out[tid] = failed_plan("planner_error", f"{type(e).__name__}: {e}")
@@ -174,7 +230,7 @@ class SegmentTracker:
         pass
 
 
-def _drive(trk, segment, step, report):
+def drive_segment(trk, segment, step, report):
     """Run one PlanTracker segment against a per-step simulator (``step(u)``, ``report()``)."""
     trk.fault = None
     gen = trk.execute(segment.state, segment.k, segment.duration, segment.t_in)
@@ -214,7 +270,7 @@ class CpuTracker(SegmentTracker):
         out = {}
         for tid, seg in segments.items():
             sim, trk = self.trials[tid]
-            out[tid] = _drive(trk, seg, sim.step, sim.report)
+            out[tid] = drive_segment(trk, seg, sim.step, sim.report)
         return out
 
     def close(self, tid):
@@ -330,7 +386,7 @@ class _Trial:
 
 @dataclass
 class LockstepStats:
-    """What one driver run did: iterations (batched planning rounds), plan calls, BatchPlanner builds
+    """What one driver run did: iterations (batched planning rounds), plan calls, Planner builds
     and the seconds in planning, tracking and batch builds."""
 
     rounds: int = 0
@@ -366,12 +422,12 @@ def run_lockstep(
     todo = [s for s in specs if not Path(s["out"]).exists()]
     bad = [s["method"] for s in todo if not lockstep_capable(s)]
     if bad:
-        raise ValueError(f"run_lockstep: methods {sorted(set(bad))} are not planned by BatchPlanner")
+        raise ValueError(f"run_lockstep: methods {sorted(set(bad))} are not planned by Planner")
     stats = LockstepStats() if stats is None else stats
     results: list[dict] = []
 
     def finish(t: _Trial, res: dict):
-        res["world"], res["method"] = t.spec["world"], t.spec["method"]
+        res["world"], res["method"], res["driver"] = t.spec["world"], t.spec["method"], "lockstep"
         res["started_at"], res["pid"] = t.started_at, os.getpid()
         write_result(t.spec, res)
         results.append(res)
