@@ -2,42 +2,27 @@
 
 :class:`BatchSim` steps ``nworld`` worlds together (one ``mujoco_warp.step`` per step; on CUDA one
 captured CUDA graph launch) and fills, per world, the measurements of
-:meth:`waitr_warp.sim.world.SimWorld.report`: the object pose relative to the contact frame (slip,
-tilt, gap), arm/tray-obstacle and object-obstacle contacts, and joint limit breaches.
+:meth:`waitr_warp.sim.world.SimWorld.report` (object slip, tilt, gap; contacts; limit breaches).
 
 One model for all worlds
-    MuJoCo-Warp steps nworld copies of ONE ``mujoco_warp.Model``; a model field whose spec begins with
-    ``"*"`` may carry a leading per-world dimension (``put_model(mjm, batch_sizes={name: nworld})``;
-    kernels read ``field[worldid % field.shape[0]]``). Among those are ``geom_pos``, ``geom_size``,
-    ``geom_aabb``, ``geom_rbound``, ``geom_quat`` (obstacle boxes), ``body_mass``, ``body_inertia``,
-    ``body_ipos``, ``body_iquat``, ``body_invweight0``, ``dof_invweight0`` (sampled true inertial
-    parameters) and ``qpos0``. :meth:`BatchSim.from_worlds` therefore pads every world's obstacle list
-    to the same count with placeholder boxes (1 mm cubes 10 m below the floor: they never touch
-    anything, and static-static pairs are never collided), compiles each world's MJCF with MuJoCo C,
-    checks that the compiled models agree in every field that cannot be batched, and batches exactly
-    the fields that differ. Static geoms (the obstacles hang from the world body) get their world pose
-    once, when the data is made, so :class:`BatchSim` writes each world's obstacle ``geom_xpos`` /
-    ``geom_xmat`` (mujoco-warp >= 4.2: ``geom_xquat``) into the data too. Fields that cannot be
-    batched (contact bits, geom types, the number of geoms, the option struct) must be equal across
-    the worlds of one batch; a batch that differs in them raises ValueError naming the fields (split
-    such worlds into several batches). mujoco-warp >= 4.2 also copies MjModel's bounding-volume
-    trees (``bvh_nodeid``, ``bvh_aabb``: one model-wide copy) but reads only their mesh and flex
-    trees; the world body's tree spans the obstacles and differs between worlds, so body-tree nodes
-    are left out of the comparison (``_BVH_FIELDS``). mujoco-warp >= 4.2 has no ``xmat`` /
-    ``site_xmat`` (quaternions only): :attr:`BatchSim.xmat` / ``site_xmat`` are filled from them.
+    MuJoCo-Warp steps nworld copies of ONE ``mujoco_warp.Model``; a field whose spec begins with ``"*"``
+    may carry a leading per-world dimension (obstacle ``geom_*``, sampled inertial ``body_*``, ``qpos0``).
+    :meth:`BatchSim.from_worlds` pads every world's obstacles to one count with placeholder boxes (1 mm
+    cubes 10 m below the floor), compiles each world's MJCF with MuJoCo C and batches exactly the fields
+    that differ; a batch that differs in a field that cannot be batched (contact bits, geom types,
+    sizes, the option struct) raises ValueError naming the fields. Static geoms get their world pose
+    once, when the data is made, so each world's obstacle ``geom_xpos`` / ``geom_xmat`` (mujoco-warp
+    >= 4.2: ``geom_xquat``) is written into the data too; >= 4.2 has quaternions only, so
+    :attr:`BatchSim.xmat` / ``site_xmat`` are filled from them.
 
 Precision
     MuJoCo-Warp computes in float32 (MuJoCo C in float64), and clamps the solver tolerance to >= 1e-6.
     tests/test_batch_sim.py measures the agreement with MuJoCo C on the same world, state and torques.
 
 Backend choice
-    :func:`pick_backend` returns "mujoco" (MuJoCo C, one ``mj_step`` per world in a loop) or
-    "mujoco_warp" (:class:`BatchSim`), from a measurement (``measure=True``) or from the rule measured
-    here on CPU (:data:`CPU_MIN_NWORLD_REPORT`: since the report became one launch, MuJoCo C wins on
-    CPU at every size) and estimated for CUDA (:data:`CUDA_MIN_NWORLD_REPORT`). :func:`simulator_name`
-    gives the string to print ("MuJoCo C" / "MuJoCo-Warp"), :func:`describe_backend` a log line.
-    :func:`make_batch` builds either backend behind one interface (:class:`LoopSim` is the MuJoCo C
-    one: a list of :class:`SimWorld`).
+    :func:`pick_backend`: "mujoco" (one ``mj_step`` per world in a loop) or "mujoco_warp"
+    (:class:`BatchSim`), measured (``measure=True``) or by the rule below; :func:`make_batch` builds
+    either behind one interface (:class:`LoopSim`: a list of :class:`SimWorld`).
 """
 
 from __future__ import annotations
@@ -53,7 +38,7 @@ import numpy as np
 from waitr_warp.model.mjcf import obstacle_list, world_mjcf
 from waitr_warp.model.robot import ExtendedArm
 
-from .world import SimWorld, StepReport, bind_model_indices, limit_breaches
+from .world import SimWorld, StepReport, bind_model_indices, limit_breaches, obstacle_contacts
 
 BACKENDS = ("mujoco", "mujoco_warp")
 _NAMES = {"mujoco": "MuJoCo C", "mujoco_warp": "MuJoCo-Warp"}
@@ -65,32 +50,17 @@ PLACEHOLDER_SIZE = np.array([1e-3, 1e-3, 1e-3])
 # Model fields that may differ between worlds but are never read by mujoco_warp.step (keyframes).
 _IGNORED_FIELDS = {"key_qpos", "key_qvel", "key_act", "key_time", "key_ctrl", "key_mpos", "key_mquat"}
 
-# MjModel's static bounding-volume hierarchies: one tree per body (over its geoms' boxes, in the
-# body frame), one per mesh and one per flex, all in the bvh_* arrays (nodes body_bvhadr[b] ..
-# + body_bvhnum[b], mesh_bvhadr / mesh_bvhnum, flex_bvhadr / flex_bvhnum). mujoco-warp >= 4.2 copies
-# bvh_child, bvh_nodeid and bvh_aabb into its Model, without a per-world dimension, and reads them only
-# through mesh_bvhadr (mesh SDF / mesh collision, collision_sdf.py) and flex_bvhadr / nbvhstatic + i
-# (flex collision, collision_flex.py and collision_continuous.py); it has no body_bvhadr field, its
-# broadphase uses geom_aabb and the geom poses (both per world). The world body's tree spans the
-# obstacles, so its nodes differ between worlds with different obstacles: those body-tree nodes are
-# left out of the comparison, every other node must agree. Should a mujoco-warp Model ever carry
-# body_bvhadr (it would then read the body trees), nothing is left out (see _unread_bvh_nodes).
+# MjModel's bounding-volume trees (one per body, mesh and flex, nodes in the bvh_* arrays): mujoco-warp >= 4.2
+# copies them without a per-world dimension but reads only the mesh and flex trees (its broadphase uses the
+# per-world geom_aabb). The world body's tree spans the obstacles and differs between worlds, so body-tree
+# nodes are left out of the comparison; should its Model ever carry body_bvhadr, none is (_unread_bvh_nodes).
 _BVH_FIELDS = ("bvh_child", "bvh_nodeid", "bvh_aabb", "bvh_depth")
 
-# Backend rule (world-steps per second of the default scenario, benchmarks/bench_batch_sim.py; this
-# machine: 2-core AMD EPYC, shared, so +-40 % run to run; MuJoCo 4.0.1, mujoco-warp 4.0.0, warp 1.19):
-#
-#   nworld                      1      8     32     64    128    512
-#   MuJoCo C, step only     49-74k  33k  36-55k  30-63k 33-61k   38k
-#   MuJoCo C, step + report   2.2-3.3k (flat: SimWorld.report cost ~300 us then, the step ~20-30 us)
-#   MuJoCo-Warp CPU, step      49-98  416  1.6-2.5k 2.7-3.8k 4.1-4.7k 12k
-#   MuJoCo-Warp CPU, + reports 53-89  434  1.3-2.2k 2.3-3.6k 3.4-4.7k 7.8k
-#
-# A MuJoCo-Warp step on CPU costs ~10-20 ms whatever nworld up to ~32 (launch overhead of some
-# hundred single-threaded kernel launches), then ~80 us per world (float32, vs MuJoCo C's ~25 us).
-# Since the report became one Warp launch (sim/measure.py, 2026-12-16) MuJoCo C's step + report is
-# no longer flat at 2-3k: re-measured 2026-12-17 (same machine, `time_backends(n, "cpu", steps=20)`,
-# world-steps/s, after a warm-up call):
+# Backend rule, world-steps per second of the default scenario (benchmarks/bench_batch_sim.py,
+# `time_backends(n, "cpu", steps=20)` after a warm-up call; 2-core AMD EPYC, shared, +-40 % run to run;
+# MuJoCo 4.0.1, mujoco-warp 4.0.0, warp 1.19). A MuJoCo-Warp CPU step costs ~10-20 ms up to ~32 worlds
+# (launch overhead), then ~80 us per world (MuJoCo C: ~25 us); MuJoCo C steps alone at 30-60k whatever
+# nworld. With reports (one Warp launch since 2026-12-16, sim/measure.py; measured 2026-12-17):
 #
 #   nworld                      8      64     256    512
 #   MuJoCo C, step + report    -    22-27k   27k    26k
@@ -195,23 +165,16 @@ def _check_same_structure(models: Sequence[mujoco.MjModel]):
                     f"world {k}: {size} = {getattr(m, size)} but world 0 has {getattr(m0, size)}: "
                     f"MuJoCo-Warp batches copies of one model (pad obstacles with pad_obstacles)"
                 )
-        for f in (
-            "timestep",
-            "integrator",
-            "cone",
-            "impratio",
-            "solver",
-            "iterations",
-            "ls_iterations",
-            "noslip_iterations",
-            "tolerance",
-            "disableflags",
-            "enableflags",
-        ):
+        opt = "timestep integrator cone impratio solver iterations ls_iterations noslip_iterations tolerance"
+        for f in (opt + " disableflags enableflags gravity").split():
             if not np.array_equal(getattr(m.opt, f), getattr(m0.opt, f)):
                 raise ValueError(f"world {k}: opt.{f} differs from world 0's (one option struct per batch)")
-        if not np.array_equal(m.opt.gravity, m0.opt.gravity):
-            raise ValueError(f"world {k}: opt.gravity differs from world 0's")
+
+
+def _per_world(arm: ExtendedArm, nw: int, q0s, params) -> tuple[np.ndarray, list]:
+    """(nw, n_q) start configurations [rad] (zeros when None) and nw inertial parameter sets (None: nominal)."""
+    q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
+    return q0s, [None] * nw if params is None else list(params)
 
 
 def _quat2mat(q) -> np.ndarray:
@@ -339,9 +302,7 @@ class BatchSim:
             q0s: (nworld, n_q) or (n_q,) start configurations [rad] (zeros when None).
             params: per world, true inertial parameters (``arm.nominal`` where None).
         """
-        nw = len(obstacle_sets)
-        q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
-        params = [None] * nw if params is None else list(params)
+        q0s, params = _per_world(arm, len(obstacle_sets), q0s, params)
         n = max(len(list(o)) for o in obstacle_sets) if n_obstacles is None else n_obstacles
         xml = [
             world_mjcf(arm, pad_obstacles(obs, n), q0s[i], timestep, "free", params[i]) for i, obs in enumerate(obstacle_sets)
@@ -357,29 +318,22 @@ class BatchSim:
         static = [g for g in range(m.ngeom) if m.body_weldid[m.geom_bodyid[g]] == 0]
         if not static:
             return
-        if self._quat_only:
-            xpos, xquat = self.dw.geom_xpos.numpy(), self.dw.geom_xquat.numpy()
-            for w, mm in enumerate(self.models):
-                for g in static:
-                    b = m.geom_bodyid[g]
-                    xpos[w, g] = hd.xpos[b] + hd.xmat[b].reshape(3, 3) @ mm.geom_pos[g]
-                    q = np.zeros(4)
-                    mujoco.mju_mulQuat(q, hd.xquat[b], np.asarray(mm.geom_quat[g], float))
-                    mujoco.mju_normalize4(q)
-                    xquat[w, g] = q
-            self.dw.geom_xpos.assign(xpos.astype(np.float32))
-            self.dw.geom_xquat.assign(xquat.astype(np.float32))
-            return
-        xpos = self.dw.geom_xpos.numpy()
-        xmat = self.dw.geom_xmat.numpy().reshape(self.nworld, m.ngeom, 3, 3)
+        rot_field = self.dw.geom_xquat if self._quat_only else self.dw.geom_xmat
+        xpos, rot = self.dw.geom_xpos.numpy(), rot_field.numpy()
         for w, mm in enumerate(self.models):
             for g in static:
                 b = m.geom_bodyid[g]
                 Rb = hd.xmat[b].reshape(3, 3)
                 xpos[w, g] = hd.xpos[b] + Rb @ mm.geom_pos[g]
-                xmat[w, g] = Rb @ _quat2mat(mm.geom_quat[g])
+                if self._quat_only:
+                    q = np.zeros(4)
+                    mujoco.mju_mulQuat(q, hd.xquat[b], np.asarray(mm.geom_quat[g], float))
+                    mujoco.mju_normalize4(q)
+                    rot[w, g] = q
+                else:
+                    rot[w, g] = Rb @ _quat2mat(mm.geom_quat[g])
         self.dw.geom_xpos.assign(xpos.astype(np.float32))
-        self.dw.geom_xmat.assign(xmat.reshape(self.nworld, m.ngeom, 9).astype(np.float32))
+        rot_field.assign(rot.astype(np.float32))
 
     # --- state -----------------------------------------------------------------------------------
     def _rest_state(self, q0, qd0):
@@ -407,21 +361,15 @@ class BatchSim:
         q0 = np.broadcast_to(np.asarray(q0, float), (len(idx), self.n_q))
         qd0 = np.zeros_like(q0) if qd0 is None else np.broadcast_to(np.asarray(qd0, float), q0.shape)
         d = self.dw
-        qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
-        ws = d.qacc_warmstart.numpy()
-        ctrl, tm = d.ctrl.numpy(), d.time.numpy()
+        state = {k: getattr(d, k).numpy() for k in ("qpos", "qvel", "qacc_warmstart", "ctrl", "time")}
         for k, w in enumerate(idx):
-            qpos[w], qvel[w] = self._rest_state(q0[k], qd0[k])
-            ws[w] = 0.0
-            ctrl[w] = 0.0
-            tm[w] = 0.0
-            self.time[w] = 0.0
-            self.tau[w] = 0.0
-        d.qpos.assign(qpos)
-        d.qvel.assign(qvel)
-        d.qacc_warmstart.assign(ws)
-        d.ctrl.assign(ctrl)
-        d.time.assign(tm)
+            state["qpos"][w], state["qvel"][w] = self._rest_state(q0[k], qd0[k])
+        for key in ("qacc_warmstart", "ctrl", "time"):
+            state[key][idx] = 0.0
+        self.time[idx] = 0.0
+        self.tau[idx] = 0.0
+        for key, v in state.items():
+            getattr(d, key).assign(v)
         with self._wp.ScopedDevice(self.device):
             _mjw().kinematics(self.mw, d)
             self.update_rotations()
@@ -451,16 +399,9 @@ class BatchSim:
             return
         from waitr_warp.kernels.rotation import quat_to_mat_kernel
 
-        wp, d = self._wp, self.dw
-        wp.launch(quat_to_mat_kernel, dim=self.xmat.shape, inputs=[d.xquat], outputs=[self.xmat], device=self.device)
-        if self.site_xmat.shape[1]:
-            wp.launch(
-                quat_to_mat_kernel,
-                dim=self.site_xmat.shape,
-                inputs=[d.site_xquat],
-                outputs=[self.site_xmat],
-                device=self.device,
-            )
+        for quat, mat in ((self.dw.xquat, self.xmat), (self.dw.site_xquat, self.site_xmat)):
+            if mat.shape[1]:
+                self._wp.launch(quat_to_mat_kernel, dim=mat.shape, inputs=[quat], outputs=[mat], device=self.device)
 
     @property
     def q(self) -> np.ndarray:
@@ -548,17 +489,10 @@ class BatchSim:
         geom = d.contact.geom.numpy()[:n]
         dist = d.contact.dist.numpy()[:n]
         wid = d.contact.worldid.numpy()[:n]
-        for (g1, g2), dd, w in zip(geom, dist, wid):
-            g1, g2 = int(g1), int(g2)
-            if g1 < 0 or g2 < 0:
-                continue
-            pen = max(0.0, -float(dd))
-            for a, b in ((g1, g2), (g2, g1)):
-                if self._obstacle[b]:
-                    if self._armside[a]:
-                        out[w][0].append((self.geom_names[a], self.geom_names[b], pen))
-                    elif a == self._object_geom:
-                        out[w][1].append((self.geom_names[b], pen))
+        keep = (geom >= 0).all(axis=1)
+        for w in range(self.nworld):
+            sel = keep & (wid == w)
+            out[w] = obstacle_contacts(self, zip(geom[sel, 0], geom[sel, 1], dist[sel]))
         return out
 
     def breaches(self, q, qd, tau) -> list:
@@ -602,8 +536,7 @@ class LoopSim:
         self, arm: ExtendedArm, obstacle_sets: Sequence, q0s=None, timestep: float = 0.001, params: Sequence | None = None
     ):
         nw = len(obstacle_sets)
-        q0s = np.zeros((nw, arm.n_q)) if q0s is None else np.broadcast_to(np.asarray(q0s, float), (nw, arm.n_q))
-        params = [None] * nw if params is None else list(params)
+        q0s, params = _per_world(arm, nw, q0s, params)
         self.worlds = [
             SimWorld(arm, obs, q0=q0s[i], timestep=timestep, params=params[i]) for i, obs in enumerate(obstacle_sets)
         ]

@@ -44,8 +44,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from .world import StepReport
 
 SLIP_THRESHOLD = 0.00025  # [m] slide beyond creep
@@ -126,8 +124,7 @@ class TrialMonitor:
 
     def _update_slip(self, r: StepReport) -> float:
         """Creep-tolerant slide: distance of the object from an anchor that follows it at most
-        ``creep_speed`` (see the module docstring). Plain float math (the anchor is kept as two
-        floats; ``_anchor`` gives it as an array)."""
+        ``creep_speed`` (see the module docstring). Plain float math (the anchor is kept as two floats)."""
         rel = r.rel
         px, py = float(rel[0]), float(rel[1])
         t = r.time
@@ -145,10 +142,6 @@ class TrialMonitor:
             self._ax, self._ay = self._ax + dx * f, self._ay + dy * f
         self._last_t = t
         return math.hypot(px - self._ax, py - self._ay)
-
-    @property
-    def _anchor(self) -> np.ndarray | None:
-        return None if self._ax is None else np.array([self._ax, self._ay])
 
     def update(self, r: StepReport) -> None:
         """Fold in one report."""

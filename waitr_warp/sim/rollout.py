@@ -54,11 +54,6 @@ def run_tracking(
     return monitor
 
 
-def tracking_error(world: SimWorld, reference: Callable) -> float:
-    """max |q - q_d(t)| at the world's current time [rad]."""
-    return float(np.abs(world.q - reference(world.time)[0]).max())
-
-
 def simulate_plan(
     arm: ExtendedArm, q0, qd0, qdd0, k_scale, k, t_f, hold: float = 0.3, timestep: float = 0.001, controller=None, obstacles=()
 ) -> dict:
@@ -210,20 +205,9 @@ def run_robust_tracking(
         q_d, qd_d, qdd_d = reference(t)
         u, info = ctrl.step(world.q, world.qd, q_d, qd_d, qdd_d)
         V = ctrl.lyapunov(info, theta_true)
-        for key, val in (
-            ("t", t),
-            ("e", info["e"]),
-            ("e_dot", info["e_dot"]),
-            ("V", V),
-            ("V_sup", info["V_sup"]),
-            ("V_nominal", info["V_nominal"]),
-            ("v", info["v"]),
-            ("v_norm", info["v_norm"]),
-            ("lam", info["lam"]),
-            ("w_M", info["w_M"]),
-            ("u", u),
-        ):
-            rec[key].append(val)
+        row = {**info, "t": t, "V": V, "u": u}
+        for key, vals in rec.items():
+            vals.append(row[key])
         for j in np.flatnonzero(np.abs(info["e"]) > settings.eps_p):
             events.append(TrackingBoundEvent("position", t, int(j), float(info["e"][j]), settings.eps_p))
         for j in np.flatnonzero(np.abs(info["e_dot"]) > settings.eps_v):

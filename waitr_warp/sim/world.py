@@ -87,6 +87,22 @@ def bind_model_indices(obj, m: mujoco.MjModel, arm: ExtendedArm):
     obj._bottom = object_bottom_points(arm.obj)
 
 
+def obstacle_contacts(sim, contacts) -> tuple[list, list]:
+    """StepReport's (arm_contacts, object_contacts) of ``contacts``: (geom1, geom2, distance [m]) triples;
+    ``sim`` holds the tables of :func:`bind_model_indices`."""
+    arm_c, obj_c = [], []
+    for g1, g2, dist in contacts:
+        g1, g2 = int(g1), int(g2)
+        pen = max(0.0, -float(dist))
+        for a, b in ((g1, g2), (g2, g1)):
+            if sim._obstacle[b]:
+                if sim._armside[a]:
+                    arm_c.append((sim.geom_names[a], sim.geom_names[b], pen))
+                elif a == sim._object_geom:
+                    obj_c.append((sim.geom_names[b], pen))
+    return arm_c, obj_c
+
+
 #: MuJoCo warnings after which a state is no longer physics: (warning, what was bad, what MuJoCo did)
 UNSTABLE_WARNINGS = (
     (mujoco.mjtWarning.mjWARN_BADQPOS, "qpos", "reset the simulation"),
@@ -297,17 +313,7 @@ class SimWorld:
     def _obstacle_contacts(self):
         """(arm_contacts, object_contacts) of the last step (StepReport's fields)."""
         d = self.data
-        arm_c, obj_c = [], []
-        for c in d.contact[: d.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            pen = max(0.0, -float(c.dist))
-            for a, b in ((g1, g2), (g2, g1)):
-                if self._obstacle[b]:
-                    if self._armside[a]:
-                        arm_c.append((self.geom_names[a], self.geom_names[b], pen))
-                    elif a == self._object_geom:
-                        obj_c.append((self.geom_names[b], pen))
-        return arm_c, obj_c
+        return obstacle_contacts(self, ((c.geom1, c.geom2, c.dist) for c in d.contact[: d.ncon]))
 
     def report_reference(self) -> StepReport:
         """:meth:`report` in plain numpy (the reference implementation; same fields)."""
