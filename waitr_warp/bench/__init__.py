@@ -16,43 +16,19 @@ bench``, benchmarks/bench_reach.py). The names below are re-exported here.
 
 from __future__ import annotations
 
-from waitr_warp.bench.cli import check_stages, main, run_cli
-from waitr_warp.bench.reach import RefTiming, reference_timing  # registers the trajectory/FK stages
+from waitr_warp.bench.cli import main, run_cli
 from waitr_warp.bench.registry import (
     LEVEL_TRAY_Q0,
     STAGE_MODULES,
     STAGES,
     BenchConfig,
-    BenchContext,
-    Record,
-    Stage,
     load_stage_modules,
     register_stage,
     run_bench,
     stages_help,
 )
-from waitr_warp.bench.report import print_records, print_tightness, write_json
-from waitr_warp.bench.tightness import (
-    WRENCH_NAMES,
-    TightnessRow,
-    desired_q_qd,
-    desired_q_qd_qdd,
-    tightness,
-    tracked_state,
-    wrench_tightness,
-)
-from waitr_warp.bench.timing import (
-    KERNEL_TIMES,
-    Timing,
-    cpu_kernel_times,
-    device_name,
-    kernel_times,
-    load_modules,
-    measure,
-    resolve_device,
-    time_calls,
-    use_fresh_kernel_cache,
-)
+from waitr_warp.bench.tightness import WRENCH_NAMES, desired_q_qd, desired_q_qd_qdd, tightness, tracked_state, wrench_tightness
+from waitr_warp.bench.timing import KERNEL_TIMES, time_calls
 
 __all__ = [
     "KERNEL_TIMES",
@@ -61,34 +37,16 @@ __all__ = [
     "STAGE_MODULES",
     "WRENCH_NAMES",
     "BenchConfig",
-    "BenchContext",
-    "Record",
-    "RefTiming",
-    "Stage",
-    "TightnessRow",
-    "Timing",
-    "check_stages",
-    "cpu_kernel_times",
     "desired_q_qd",
     "desired_q_qd_qdd",
-    "device_name",
-    "kernel_times",
-    "load_modules",
     "load_stage_modules",
     "main",
-    "measure",
-    "print_records",
-    "print_tightness",
-    "reference_timing",
     "register_stage",
-    "resolve_device",
     "run_bench",
     "run_cli",
     "stages_help",
     "time_calls",
     "tightness",
     "tracked_state",
-    "use_fresh_kernel_cache",
     "wrench_tightness",
-    "write_json",
 ]

@@ -14,6 +14,7 @@ from waitr_warp.bench.registry import STAGES, BenchConfig, load_stage_modules, r
 from waitr_warp.bench.report import print_records, print_tightness, write_json
 from waitr_warp.bench.tightness import tightness
 from waitr_warp.bench.timing import KERNEL_TIMES, use_fresh_kernel_cache
+from waitr_warp.errors import InputError, WaitrError
 from waitr_warp.options import PLANNER, error_layer_alias
 
 #: documented ranges of bench's lists and counts (README "Command line"): the planner's term budget (as
@@ -24,15 +25,13 @@ INTERVALS_RANGE = (1, 1000)
 SOLVER_PROCS_RANGE = (0, 256)
 
 
-def _int_list(s, what: str, rng: tuple | None = None) -> tuple:
-    """Comma-separated positive integers, each within ``rng`` (inclusive) when given."""
-    from waitr_warp.errors import InputError
-
+def _int_list(s, what: str, rng: tuple | None = None, allow_zero: bool = False) -> tuple:
+    """Comma-separated positive (``allow_zero``: non-negative) integers, each within ``rng`` (inclusive) when given."""
     try:
         vals = tuple(int(x) for x in str(s).split(",") if x.strip())
     except ValueError:
         raise InputError("<command line>", what, s, "expected comma-separated integers") from None
-    if not vals or any(v < 1 for v in vals):
+    if not vals or any(v < (0 if allow_zero else 1) for v in vals):
         raise InputError("<command line>", what, s, "expected positive integers")
     if rng is not None and any(not rng[0] <= v <= rng[1] for v in vals):
         raise InputError("<command line>", what, s, f"each must be in [{rng[0]}, {rng[1]}]")
@@ -41,8 +40,6 @@ def _int_list(s, what: str, rng: tuple | None = None) -> tuple:
 
 def check_stages(names: Optional[Sequence[str]], device: str) -> None:
     """Named stages exist, and at least one of them runs on ``device`` (else nothing would be timed)."""
-    from waitr_warp.errors import InputError
-
     if not names:
         return
     load_stage_modules()
@@ -55,11 +52,9 @@ def check_stages(names: Optional[Sequence[str]], device: str) -> None:
 
 
 def _blocks(s: str) -> tuple:
-    from waitr_warp.errors import InputError
-
     try:
-        out = tuple(int(x) for x in str(s).split(",") if x.strip())
-    except ValueError:
+        out = _int_list(s, "--block-dim", allow_zero=True)
+    except InputError:
         out = ()
     if not out or any(b < 0 or b > 1024 or b % 32 for b in out):
         raise InputError("<command line>", "--block-dim", s, "expected 0 (spread over the SMs) or multiples of 32 up to 1024")
@@ -68,7 +63,6 @@ def _blocks(s: str) -> tuple:
 
 def _layouts(s: str, device=None) -> tuple:
     """--arena-layout's names, "auto" resolved for ``device`` (interleaved on CUDA, thread on the CPU)."""
-    from waitr_warp.errors import InputError
     from waitr_warp.reachability.arena import LAYOUTS, resolve_layout
 
     out = tuple(x.strip() for x in str(s).split(",") if x.strip())
@@ -115,8 +109,6 @@ def run_cli(
     import sys
 
     from rich.console import Console
-
-    from waitr_warp.errors import InputError
 
     console = console or (Console() if sys.stdout.isatty() else Console(width=150))
     if repeats < 1:
@@ -178,8 +170,7 @@ def run_cli(
 
 def main(argv=None) -> int:
     """argparse front end (``python benchmarks/bench_reach.py``); the same options as ``waitr bench``."""
-    from waitr_warp.errors import WaitrError
-
+    load_stage_modules()
     p = argparse.ArgumentParser(description="Benchmark the reachability stages (see benchmarks/README.md).")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument("--json", dest="json_out", default=None, help="write the records to this JSON file")

@@ -161,24 +161,11 @@ def stage_closed_loop_batch(ctx: BenchContext) -> list:
     for nw in ctx.cfg.nworld:
         r = batch_loop_rates(int(nw), ctx.device, seconds=seconds, repeats=repeats)
         timing = Timing(np.asarray(sorted(r["loop_wall_s"])))
-        out.append(
-            ctx.record(
-                "closed_loop_batch",
-                0,
-                0,
-                timing,
-                r["first_s"],
-                False,
-                reference="bare mujoco_warp.step, same worlds and steps" if "bare_rate" in r else None,
-                reference_s=min(r["bare_wall_s"]) if "bare_wall_s" in r else None,
-                nworld=r["nworld"],
-                steps=r["steps"],
-                sim_s=r["sim_s"],
-                graph=r["graph"],
-                sim_s_per_wall_s={"loop": r["loop_rate"], "bare": r.get("bare_rate")},
-                ok=r["ok"],
-            )
-        )
+        ref = "bare mujoco_warp.step, same worlds and steps" if "bare_rate" in r else None
+        ref_s = min(r["bare_wall_s"]) if "bare_wall_s" in r else None
+        info = {k: r[k] for k in ("nworld", "steps", "sim_s", "graph")}
+        info.update(sim_s_per_wall_s={"loop": r["loop_rate"], "bare": r.get("bare_rate")}, ok=r["ok"])
+        out.append(ctx.record("closed_loop_batch", 0, 0, timing, r["first_s"], False, ref, ref_s, **info))
     return out
 
 

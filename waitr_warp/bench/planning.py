@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from waitr_warp.bench.registry import BenchContext, register_stage
-from waitr_warp.bench.timing import load_modules, time_calls
+from waitr_warp.bench.timing import load_modules, measure, time_calls
 
 
 def _ready(ctx: BenchContext, n_t: int, nmono: int, layout: str = "thread", block: int = 0):
@@ -53,29 +53,17 @@ def stage_rnea(ctx: BenchContext) -> list:
         for n_t in ctx.cfg.n_intervals:
             for layout, block in itertools.product(ctx.cfg.layouts, ctx.cfg.blocks):
                 m, d = _ready(ctx, n_t, nmono, layout, block)
-                compile_s, compiled = load_modules((krnea, kcon), ctx.device)
 
                 def fn():
                     reach.rnea(m, d)
                     reach.constraints(m, d)
 
-                timing = time_calls(fn, ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
+                timing, compile_s, compiled = measure(ctx, fn, (krnea, kcon))
                 ref_s = _pinocchio_loop(ctx, n_t) if ctx.cfg.reference else None
-                out.append(
-                    ctx.record(
-                        "rnea+constraints" + _suffix(layout, block),
-                        n_t,
-                        nmono,
-                        timing,
-                        compile_s,
-                        compiled,
-                        f"Pinocchio point RNEAs (no sets), 10 sampled points per interval x {n_t}" if ref_s else None,
-                        ref_s,
-                        layout=layout,
-                        block=block,
-                        **d.flags(),
-                    )
-                )
+                ref = f"Pinocchio point RNEAs (no sets), 10 sampled points per interval x {n_t}" if ref_s else None
+                name = "rnea+constraints" + _suffix(layout, block)
+                info = dict(layout=layout, block=block, **d.flags())
+                out.append(ctx.record(name, n_t, nmono, timing, compile_s, compiled, ref, ref_s, **info))
     return out
 
 
@@ -97,9 +85,8 @@ def stage_slice(ctx: BenchContext) -> list:
         reach.constraints(m, d)
         rows = reach.screen(d)
         sl = reach.ConstraintSlicer(m, d, rows)
-        compile_s, compiled = load_modules((kcon,), ctx.device)
         k = np.full(m.n_q, 0.3)
-        timing = time_calls(lambda: sl(k), ctx.device, max(1, ctx.cfg.repeats), ctx.cfg.warmup)
+        timing, compile_s, compiled = measure(ctx, lambda: sl(k), (kcon,))
         ref_s = None
         if ctx.cfg.reference and len(rows):
             H = read_arena(d.arena)
@@ -109,20 +96,9 @@ def stage_slice(ctx: BenchContext) -> list:
                 sel = c_idx == c
                 eval_batch(H, t_idx[sel], L.CON + int(c), np.tile(k, (int(sel.sum()), 1)))
             ref_s = time.perf_counter() - t0
-        out.append(
-            ctx.record(
-                "slice+jacobian",
-                n_t,
-                nmono,
-                timing,
-                compile_s,
-                compiled,
-                "numpy slice of the same rows from the host arena (values only, no Jacobian)" if ref_s else None,
-                ref_s,
-                active_rows=int(len(rows)),
-                all_rows=int(n_t * L.NCON),
-            )
-        )
+        ref = "numpy slice of the same rows from the host arena (values only, no Jacobian)" if ref_s else None
+        rows_info = dict(active_rows=int(len(rows)), all_rows=int(n_t * L.NCON))
+        out.append(ctx.record("slice+jacobian", n_t, nmono, timing, compile_s, compiled, ref, ref_s, **rows_info))
     return out
 
 
@@ -158,21 +134,9 @@ def stage_iteration(ctx: BenchContext) -> list:
 
             timing = time_calls(fn, ctx.device, max(1, min(ctx.cfg.repeats, 10)), 1)
             br = {k: float(np.median([t[k] for _, t in parts if k in t])) for k in parts[-1][1]}
-            out.append(
-                ctx.record(
-                    "planning_iteration" + ("" if contact else "/armour"),
-                    n_t,
-                    nm,
-                    timing,
-                    compile_s,
-                    compiled,
-                    None,
-                    None,
-                    obstacles=len(w.obstacles),
-                    status=parts[-1][0],
-                    breakdown_median_s=br,
-                )
-            )
+            name = "planning_iteration" + ("" if contact else "/armour")
+            info = dict(obstacles=len(w.obstacles), status=parts[-1][0], breakdown_median_s=br)
+            out.append(ctx.record(name, n_t, nm, timing, compile_s, compiled, None, None, **info))
     return out
 
 
@@ -233,24 +197,13 @@ def stage_batch(ctx: BenchContext) -> list:
             reps = max(1, ctx.cfg.repeats)
             timing = time_calls(fn, ctx.device, reps, ctx.cfg.warmup)
             ref = time_calls(seq, ctx.device, reps, ctx.cfg.warmup)
-            rec = ctx.record(
-                f"batch/nworld={nworld}{_suffix(layout, block)}",
-                n_t,
-                nmono,
-                timing,
-                compile_s,
-                compiled,
-                f"the same {nworld} worlds one after another (median of {reps})",
-                ref.median,
-                nworld=nworld,
-                obstacles_per_world=10,
-                per_world_ms=1e3 * timing.median / nworld,
-                sequential_per_world_ms=1e3 * ref.median / nworld,
-                con_rows=int(nworld * n_t * 45),
-                col_pairs=int(cd.n_pairs),
-                **d.flags(),
+            name, desc = f"batch/nworld={nworld}{_suffix(layout, block)}", f"the same {nworld} worlds one after another"
+            info = dict(nworld=nworld, obstacles_per_world=10, per_world_ms=1e3 * timing.median / nworld)
+            info.update(sequential_per_world_ms=1e3 * ref.median / nworld, con_rows=int(nworld * n_t * 45))
+            info.update(col_pairs=int(cd.n_pairs), **d.flags())
+            out.append(
+                ctx.record(name, n_t, nmono, timing, compile_s, compiled, f"{desc} (median of {reps})", ref.median, **info)
             )
-            out.append(rec)
     return out
 
 
@@ -306,23 +259,10 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         same = [a.status == b.status for a, b in zip(rp, rt)]
         dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rp, rt) if a.k is not None and b.k is not None]
         br = {k: float(rp[0].times[k]) for k in ("reach", "collision", "ipopt", "recheck", "total")}
-        out.append(
-            ctx.record(
-                f"planning_batch/nworld={nworld}",
-                worlds[0].planner.n_intervals,
-                nm,
-                timing,
-                0.0,
-                False,
-                f"the same batch, NLPs in threads one after another (median of {len(ref.samples)})",
-                ref.median,
-                nworld=nworld,
-                solver_procs=procs,
-                certified_pool=sum(r.ok for r in rp),
-                certified_threads=sum(r.ok for r in rt),
-                same_status=int(sum(same)),
-                max_k_diff=max(dk) if dk else 0.0,
-                last_call_s=br,
-            )
-        )
+        desc = f"the same batch, NLPs in threads one after another (median of {len(ref.samples)})"
+        info = dict(nworld=nworld, solver_procs=procs, certified_pool=sum(r.ok for r in rp))
+        info.update(certified_threads=sum(r.ok for r in rt), same_status=int(sum(same)))
+        info.update(max_k_diff=max(dk) if dk else 0.0, last_call_s=br)
+        name, n_t = f"planning_batch/nworld={nworld}", worlds[0].planner.n_intervals
+        out.append(ctx.record(name, n_t, nm, timing, 0.0, False, desc, ref.median, **info))
     return out

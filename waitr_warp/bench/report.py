@@ -22,39 +22,30 @@ def _ms(x) -> str:
     return "-" if x is None else f"{1e3 * x:.3f}"
 
 
+def _table(title: str, columns: Sequence[str], n_left: int):
+    """A rich Table with these columns, the first ``n_left`` left-justified, the others right."""
+    from rich.table import Table
+
+    tab = Table(title=title)
+    for i, col in enumerate(columns):
+        tab.add_column(col, justify="left" if i < n_left else "right", no_wrap=True)
+    return tab
+
+
 def print_records(records: Sequence[Record], console=None) -> None:
     from rich.console import Console
-    from rich.table import Table
 
     console = console or Console()
     if not records:
         console.print("no records")
         return
-    tab = Table(title=f"waitr bench: {records[0].device_name}", show_lines=False)
-    for col, just in (
-        ("stage", "left"),
-        ("device", "left"),
-        ("n_int", "right"),
-        ("nmono", "right"),
-        ("median ms", "right"),
-        ("p10-p90 ms", "right"),
-        ("load s", "right"),
-        ("ref ms", "right"),
-        ("ratio", "right"),
-    ):
-        tab.add_column(col, justify=just, no_wrap=True)
+    cols = ("stage", "device", "n_int", "nmono", "median ms", "p10-p90 ms", "load s", "ref ms", "ratio")
+    tab = _table(f"waitr bench: {records[0].device_name}", cols, 2)
     for r in records:
-        tab.add_row(
-            r.stage,
-            r.device,
-            str(r.n_intervals),
-            str(r.nmono),
-            _ms(r.median_s),
-            f"{_ms(r.p10_s)}-{_ms(r.p90_s)}",
-            f"{r.compile_s:.3f}{'*' if r.compiled else ''}",
-            _ms(r.reference_s),
-            "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x"),
-        )
+        ratio = "-" if r.ratio is None else (f"{r.ratio:.2f}x" if r.ratio < 10 else f"{r.ratio:.0f}x")
+        load = f"{r.compile_s:.3f}{'*' if r.compiled else ''}"
+        span = f"{_ms(r.p10_s)}-{_ms(r.p90_s)}"
+        tab.add_row(r.stage, r.device, str(r.n_intervals), str(r.nmono), _ms(r.median_s), span, load, _ms(r.reference_s), ratio)
     console.print(tab)
     console.print(
         f"{records[0].repeats} repeats; load s: kernel-module load before the first call "
@@ -97,36 +88,16 @@ def print_records(records: Sequence[Record], console=None) -> None:
 
 def print_tightness(rows: Sequence[TightnessRow], title: str = "tightness", console=None) -> None:
     from rich.console import Console
-    from rich.table import Table
 
     console = console or Console()
-    tab = Table(title=title)
-    for col, just in (
-        ("quantity", "left"),
-        ("PZ width", "right"),
-        ("sampled", "right"),
-        ("box ratio", "right"),
-        ("min", "right"),
-        ("slice ratio", "right"),
-        ("min", "right"),
-        ("outside", "right"),
-    ):
-        tab.add_column(col, justify=just, no_wrap=True)
+    tab = _table(title, ("quantity", "PZ width", "sampled", "box ratio", "min", "slice ratio", "min", "outside"), 1)
 
     def f(x):
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2f}"
 
     for r in rows:
-        tab.add_row(
-            r.quantity,
-            f"{r.pz_width:.3g}",
-            f"{r.sampled_width:.3g}",
-            f(r.box_ratio_mean),
-            f(r.box_ratio_min),
-            f(r.slice_ratio_mean),
-            f(r.slice_ratio_min),
-            str(r.outside),
-        )
+        ratios = (f(r.box_ratio_mean), f(r.box_ratio_min), f(r.slice_ratio_mean), f(r.slice_ratio_min))
+        tab.add_row(r.quantity, f"{r.pz_width:.3g}", f"{r.sampled_width:.3g}", *ratios, str(r.outside))
     console.print(tab)
     console.print(
         "box ratio: PZ width over all of K / sampled range; slice ratio: 2 r at fixed k / sampled "
