@@ -263,7 +263,7 @@ def test_no_obstacles_and_capacity(arm):
     assert cd.n_o == 0 and len(C.active_rows(cd)) == 0
     h, J = C.CollisionSlicer(m, d, cd, C.active_rows(cd))(np.zeros(7))
     assert h.shape == (0,) and J.shape == (0, 7)
-    assert C.collision_free(h)
+    assert np.all(h <= -C.MARGIN)
     # (center, size) pairs are accepted; the tray needs 30 rows, so 12 is too few
     obs = [(np.array([0.4, 0.0, 0.4]), np.array([0.05, 0.05, 0.05]))]
     cd = C.make_collision_data(m, d, obs, max_rows=12)

@@ -19,18 +19,8 @@ from waitr_warp.kernels.pz import Arena, vec9d
 from waitr_warp.options import ARENA_NMONO
 
 FLAG_NAMES = ("exponent_overflow", "scratch_overflow", "truncations", "max_terms")
-OPS = {
-    "ss": kpz.OP_SS,
-    "sv": kpz.OP_SV,
-    "sm": kpz.OP_SM,
-    "mv": kpz.OP_MV,
-    "mtv": kpz.OP_MTV,
-    "mm": kpz.OP_MM,
-    "cross": kpz.OP_CROSS,
-    "dot": kpz.OP_DOT,
-    "vs": kpz.OP_VS,
-    "mtm": kpz.OP_MTM,
-}
+#: the product ops of kernels/pz.py by name ("ss" -> OP_SS, ...)
+OPS = {op: int(getattr(kpz, "OP_" + op.upper())) for op in ("ss", "sv", "sm", "mv", "mtv", "mm", "cross", "dot", "vs", "mtm")}
 
 
 #: arena memory layouts (``make_arena(layout=...)``): "thread", each thread's row contiguous (the
@@ -138,17 +128,8 @@ class ArenaHost:
 
 
 def read_arena(A: Arena) -> ArenaHost:
-    dense = A.edense != 0
-    return ArenaHost(
-        A.key.numpy(),
-        A.coef.numpy(),
-        A.cnt.numpy(),
-        A.rad.numpy(),
-        A.wid.numpy(),
-        A.flags.numpy(),
-        A.ecoef.numpy() if dense else None,
-        A.enz.numpy() if dense else None,
-    )
+    dense = [A.ecoef.numpy(), A.enz.numpy()] if A.edense != 0 else [None, None]
+    return ArenaHost(*(getattr(A, f).numpy() for f in ("key", "coef", "cnt", "rad", "wid", "flags")), *dense)
 
 
 class Program:
@@ -191,9 +172,6 @@ class Program:
     def lin_const(self, out, a, op, C, const_left=True):
         v = np.ravel(np.asarray(C, float))
         return self._add(prog.OP_LIN_CONST, out, a, 0, OPS[op], int(const_left), fp=v)
-
-    def add_rad(self, out, comp, r):
-        return self._add(prog.OP_ADD_RAD, out, comp, fp=(r,))
 
     def run(self, A: Arena, n_t: int, device=None):
         ops = wp.array(np.array(self.ops, dtype=np.int32).reshape(-1, 7), dtype=wp.int32, device=device)

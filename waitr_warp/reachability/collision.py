@@ -227,11 +227,6 @@ def screened_fraction(cd: CollisionData, w: int | None = None) -> dict:
     return {"total": 1.0 - float(act.sum() / n_real), "aabb": 1.0 - float(aabb.sum() / n_real)}
 
 
-def collision_free(values, margin: float = MARGIN) -> bool:
-    """True when every sliced value satisfies the optimizer's constraint h <= -margin."""
-    return bool(np.all(np.asarray(values) <= -margin))
-
-
 class CollisionSlicer:
     """h(k) and its subgradient for fixed pairs in one launch, into fixed buffers (cf. reach.ConstraintSlicer;
     ``nx`` slice points: 1 for all pairs, or one per world; ``jacobian=False``: values only, the

@@ -118,9 +118,6 @@ class ReachModel:
         k = self.kr.numpy()
         return k[w % k.shape[0]]
 
-    def intervals_of(self, w: int) -> InertialIntervals:
-        return self.intervals_all[w % len(self.intervals_all)]
-
 
 def _param_sets(iv: InertialIntervals):
     """numpy (3, n_b) midpoint/radius of one parameter set: rows nominal point, intervals, intervals - nominal."""
@@ -457,29 +454,21 @@ def spread_block(n_threads: int, sm_count: int) -> int:
     return int(min(256, max(32, 32 * -(-per_sm // 32))))
 
 
+def _launch(m: ReachModel, d: ReachData, kernel, inputs: list, outputs: list):
+    """One launch of ``kernel`` over (nworld, n_t), threads per block by :func:`block_dim`."""
+    wp.launch(kernel, dim=(d.nworld, d.n_t), device=m.device, block_dim=block_dim(m, d), inputs=inputs, outputs=outputs)
+
+
 def trajectory(m: ReachModel, d: ReachData):
     """Trajectory PZs (q, qd, qd_a, qdd_a) and cos/sin q per world and interval: one launch."""
     d.arena.flags.zero_()
-    wp.launch(
-        ktraj.trajectory_pz,
-        dim=(d.nworld, d.n_t),
-        device=m.device,
-        block_dim=block_dim(m, d),
-        inputs=[m.kr, m.t_f, m.eps_p, m.eps_v, m.k_r, m.taylor_order, _err_mode(m, d), d.q0, d.qd0, d.qdd0],
-        outputs=[d.arena],
-    )
+    inputs = [m.kr, m.t_f, m.eps_p, m.eps_v, m.k_r, m.taylor_order, _err_mode(m, d), d.q0, d.qd0, d.qdd0]
+    _launch(m, d, ktraj.trajectory_pz, inputs, [d.arena])
 
 
 def fk(m: ReachModel, d: ReachData):
     """World rotations/origins of the link frames and the contact frame per world and interval."""
-    wp.launch(
-        kfk.fk_pz,
-        dim=(d.nworld, d.n_t),
-        device=m.device,
-        block_dim=block_dim(m, d),
-        inputs=[m.rfix, m.pfix, d.n_t],
-        outputs=[d.arena],
-    )
+    _launch(m, d, kfk.fk_pz, [m.rfix, m.pfix, d.n_t], [d.arena])
 
 
 def volumes(m: ReachModel, d: ReachData, gen_slot0: int = -1, res=None):
@@ -491,14 +480,8 @@ def volumes(m: ReachModel, d: ReachData, gen_slot0: int = -1, res=None):
         if gen_slot0 >= 0:
             raise ValueError("gen_slot0 >= 0 needs a res array")
         res = wp.zeros((1, 1), dtype=wp.vec3d, device=m.device)
-    wp.launch(
-        kfk.volumes_pz,
-        dim=(d.nworld, d.n_t),
-        device=m.device,
-        block_dim=block_dim(m, d),
-        inputs=[m.vol_frame, m.vol_mid, m.vol_gen, d.n_t, int(gen_slot0)],
-        outputs=[d.arena, d.vol_gen, d.vol_box, res],
-    )
+    inputs = [m.vol_frame, m.vol_mid, m.vol_gen, d.n_t, int(gen_slot0)]
+    _launch(m, d, kfk.volumes_pz, inputs, [d.arena, d.vol_gen, d.vol_box, res])
 
 
 def reach(m: ReachModel, d: ReachData, q0, qd0=None, qdd0=None):
@@ -519,27 +502,15 @@ def rnea(m: ReachModel, d: ReachData):
     """PZ-RNEA (nominal and interval parameters): joint torques and the contact wrench per world and interval."""
     if d.n_slots < L.N_SLOTS:
         raise ValueError(f"the arena has {d.n_slots} slots, PZ-RNEA needs {L.N_SLOTS}")
-    wp.launch(
-        krnea.rnea_pz,
-        dim=(d.nworld, d.n_t),
-        device=m.device,
-        block_dim=block_dim(m, d),
-        inputs=[m.rfix, m.pfix, m.gravity, m.m_mid, m.m_rad, m.c_mid, m.c_rad, m.i_mid, m.i_rad, m.armature, d.n_t],
-        outputs=[d.arena],
-    )
+    inputs = [m.rfix, m.pfix, m.gravity, m.m_mid, m.m_rad, m.c_mid, m.c_rad, m.i_mid, m.i_rad, m.armature, d.n_t]
+    _launch(m, d, krnea.rnea_pz, inputs, [d.arena])
 
 
 def constraints(m: ReachModel, d: ReachData):
     """Constraint PZs (separation, slip, tip, torque limits with the robust-input bound, joint limits)
     and their sup over the whole box K (``d.con_sup``, (nworld * n_t, NCON)): two launches."""
-    wp.launch(
-        kcon.constraints_pz,
-        dim=(d.nworld, d.n_t),
-        device=m.device,
-        block_dim=block_dim(m, d),
-        inputs=[m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, m.q_lo, m.q_hi, m.qd_lim, d.n_t],
-        outputs=[d.arena, d.wm],
-    )
+    inputs = [m.mu, m.contact_radius, m.u_lim, m.alpha_eps_dsigma, m.q_lo, m.q_hi, m.qd_lim, d.n_t]
+    _launch(m, d, kcon.constraints_pz, inputs, [d.arena, d.wm])
     wp.launch(kcon.constraint_sup, dim=(d.nworld, d.n_t, L.NCON), device=m.device, inputs=[d.n_t, d.arena], outputs=[d.con_sup])
 
 
