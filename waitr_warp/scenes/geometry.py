@@ -121,11 +121,6 @@ def obb_box_distance(R, p, half, lo, hi) -> np.ndarray:
     return np.minimum(d1, d2)
 
 
-def boxes_overlap(lo1, hi1, lo2, hi2) -> bool:
-    """True where two axis-aligned boxes share a point."""
-    return bool(np.all(np.asarray(lo1) <= np.asarray(hi2)) and np.all(np.asarray(lo2) <= np.asarray(hi1)))
-
-
 # --------------------------------------------------------------------------------------------------
 # Kinematics
 

@@ -171,7 +171,7 @@ def _base_box(arm: ExtendedArm) -> tuple[np.ndarray, np.ndarray]:
 
 
 def static_ok(arm: ExtendedArm, b: Bodies, floor_z) -> np.ndarray:
-    """(N,) the world-independent checks of worlds.config_ok (bar tilt and rest): forearm onward,
+    """(N,) the world-independent start/goal checks of the world generator (bar tilt and rest): forearm onward,
     tray and object clear of the base capsule's box; everything from the elbow on above the floor."""
     n = arm.n_q
     lo, hi = _base_box(arm)

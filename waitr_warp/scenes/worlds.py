@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -125,11 +126,6 @@ def _base_box(arm: ExtendedArm) -> Obstacle:
     lo = np.minimum(c.a, c.b) - c.radius
     hi = np.maximum(c.a, c.b) + c.radius
     return Obstacle(0.5 * (lo + hi), hi - lo)
-
-
-def config_ok(arm: ExtendedArm, q, opts: GeneratorOptions, base_box: Obstacle | None = None) -> bool:
-    """The start/goal acceptance test of the generator (tilt, rest, floor, base), without obstacles."""
-    return _config_reject(arm, q, opts, base_box) is None
 
 
 def _config_reject(arm, q, opts, base_box=None) -> str | None:
@@ -225,10 +221,7 @@ def _sample_obstacle(arm, rng, opts, q_start, q_goal, between, shoulder, budget,
         if geometry.base_obstacle_distances(arm, [o])[0] <= 0.0:
             no("base")
             continue
-        if geometry.in_collision(arm, q_start, [o], opts.clearance):
-            no("arm")
-            continue
-        if geometry.in_collision(arm, q_goal, [o], opts.clearance):
+        if any(geometry.in_collision(arm, q, [o], opts.clearance) for q in (q_start, q_goal)):
             no("arm")
             continue
         return o
@@ -386,16 +379,13 @@ _FLAGS = {
 }
 
 
-class _as_flags:
+@contextmanager
+def _as_flags():
     """InputErrors of the generator's options re-raised naming the command-line flags (one line)."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, typ, e, tb):
-        if isinstance(e, InputError):
-            raise InputError("<command line>", _FLAGS.get(e.field, e.field), e.value, e.reason) from None
-        return False
+    try:
+        yield
+    except InputError as e:
+        raise InputError("<command line>", _FLAGS.get(e.field, e.field), e.value, e.reason) from None
 
 
 def generate_cli(
@@ -450,26 +440,17 @@ def generate_cli(
         p.write_text(world_to_csv(w) if fmt == "csv" else world_to_toml(w))
         paths.append(p)
     dt = time.perf_counter() - t0
-    tilts = np.degrees(
-        [[geometry.contact_normal_tilt(arm, w.q_start), geometry.contact_normal_tilt(arm, w.q_goal)] for w in worlds]
-    )
+    ends = [(w, q) for w in worlds for q in (w.q_start, w.q_goal)]
+    tilts = np.degrees([geometry.contact_normal_tilt(arm, q) for _, q in ends])
     seps = np.array([np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
-    clear = np.array(
-        [
-            min(
-                geometry.arm_obstacle_distances(arm, w.q_start, w.obstacles).min(initial=np.inf),
-                geometry.arm_obstacle_distances(arm, w.q_goal, w.obstacles).min(initial=np.inf),
-            )
-            for w in worlds
-        ]
-    )
+    clear = np.array([geometry.arm_obstacle_distances(arm, q, w.obstacles).min(initial=np.inf) for w, q in ends])
+    clear = clear.reshape(-1, 2).min(axis=1)
     t = Table(title=f"{n} worlds, seed {seed} -> {out}")
     t.add_column("quantity")
-    t.add_column("min", justify="right")
-    t.add_column("median", justify="right")
-    t.add_column("max", justify="right")
+    for col in ("min", "median", "max"):
+        t.add_column(col, justify="right")
     for label, v in (
-        ("tray tilt at start/goal [deg]", tilts.ravel()),
+        ("tray tilt at start/goal [deg]", tilts),
         ("||q_goal - q_start|| [rad]", seps),
         ("clearance at start/goal [m]", clear),
     ):

@@ -6,23 +6,15 @@ HLP need not be safe (WAITR's guarantees do not depend on it). Two planners, as 
 
 * :class:`StraightLineHLP` (SL-HLP): a point on the straight joint-space line from q_now to the
   goal, ``step`` [rad] ahead, with no collision checking.
-* :class:`GraphHLP` (GB-HLP): a roadmap of configurations with a level tray. The world-independent
-  part (nodes levelled by damped Gauss-Newton on the wrist, edges between k nearest neighbours,
-  tilt / floor / base checks along every edge) is built once per (arm, seed, options) and cached
-  in memory (:func:`build_roadmap`); a world then only prunes the nodes and edges that meet its
-  obstacles (cheap: swept bounding boxes per edge first, exact checks lazily for the edges a
-  shortest path uses), connects its start and goal, runs Dijkstra and shortcuts the path. The
-  waypoint is the path point ``lookahead`` [rad] of arc length beyond the path point nearest q_now.
-  A disconnected graph falls back to the straight line (recorded in ``info``). The receding-horizon
-  trials (WAITR, ARMOUR; :data:`GRAPH_RECEDING`) search at a clearance schedule (7, 5, 3.5, 2 cm:
-  the first that connects) and recover from stalls (a detour around the route node ahead, or a
-  target inside the goal region): the planner's reachable sets need 3-5 cm more than the arm's
-  own clearance, and a path 2 cm from an obstacle leads it into certified plans that stop moving
-  (docs/goals_gb_hlp.md). Edges pruned at a margin m >= the roadmap's margin m0 keep
-  clearance > m - m0 >= 0 between their samples (the samples are at most 2 m0 of body motion apart).
-  Typical (Gen3, 1000 nodes, 10-obstacle worlds of worlds.py): roadmap 2-5 s once per process,
-  0.1-0.5 s per world; paths of 3-8 vertices, 5-12 rad (about 1.6 x the straight-line length, whose
-  straight line usually collides or tilts the tray past 17 deg).
+* :class:`GraphHLP` (GB-HLP): a roadmap of configurations with a level tray, built once per (arm, seed,
+  options) and cached (:func:`build_roadmap`); a world prunes the nodes and edges that meet its
+  obstacles, connects start and goal, runs Dijkstra and shortcuts the path; the waypoint is the path
+  point ``lookahead`` [rad] of arc length beyond the point nearest q_now (a disconnected graph falls
+  back to the straight line). The receding-horizon trials add a clearance schedule and stall
+  recovery (:data:`GRAPH_RECEDING`; docs/goals_gb_hlp.md). Typical (Gen3, 1000 nodes, 10-obstacle
+  worlds of worlds.py): roadmap 2-5 s once per process, 0.1-0.5 s per world; paths of 3-8 vertices,
+  5-12 rad (about 1.6 x the straight-line length, whose straight line usually collides or tilts the
+  tray past 17 deg).
 
 Continuous joints (infinite limits) wrap: differences are taken as the shortest angle, and every
 waypoint is returned as q_now + (shortest difference), i.e. near q_now in unwrapped coordinates.
@@ -33,7 +25,8 @@ point moves more than 2 * margin between samples (a Lipschitz bound from the lin
 them; likewise the tilt at the samples is held below max_tilt minus half the largest rotation
 between samples. (Edges to the start and goal, whose own clearance and tilt may already be at the
 limits, use margin min(margin, clearance / 2) and the limit max(max_tilt, endpoint tilt + 0.5 deg).)
-The floor and base checks are made at the samples only.
+Edges pruned at a margin m >= the roadmap's margin m0 keep clearance > m - m0 >= 0 between their samples
+(the samples are at most 2 m0 of body motion apart). The floor and base checks are made at the samples only.
 
 Everything is batched numpy (forward kinematics included, :mod:`waitr_warp.scenes.geometry_batch`; it
 agrees with Pinocchio to ~1e-15, see tests/test_hlp.py) and deterministic for a seed.

@@ -10,7 +10,15 @@ import time
 import numpy as np
 
 from waitr_warp.model.joint_space import config_distance, continuous_mask, wrap_diff
-from waitr_warp.planning.hlp.roadmap import DEFAULT_MAX_TILT, adjacency, build_roadmap, dijkstra, edge_samples, segment_counts
+from waitr_warp.planning.hlp.roadmap import (
+    DEFAULT_MAX_TILT,
+    adjacency,
+    build_roadmap,
+    dijkstra,
+    edge_samples,
+    sample_chunks,
+    segment_counts,
+)
 from waitr_warp.planning.hlp.straight_line import HighLevelPlanner, default_step, straight_waypoint
 from waitr_warp.scenes.geometry import arm_obstacle_distances
 from waitr_warp.scenes.geometry_batch import batch_bodies, batch_tilt, bodies_clear, min_clearance, static_ok
@@ -120,7 +128,6 @@ class GraphHLP(HighLevelPlanner):
         self._n_flag = {}  # margin -> edges whose swept box met an obstacle
         self._dead = np.zeros(len(rm.edges), bool)  # edges dropped by stall recovery
         self._index = rm.edge_index()
-        self._adj = None
         self.q_goal = np.asarray(world.q_goal, float)
         self.replans: list[dict] = []
         self._calls = 0
@@ -286,17 +293,11 @@ class GraphHLP(HighLevelPlanner):
         margin = rm.options["margin"] if margin is None else margin
         idx = np.asarray(idx, int)
         self._n_checked += len(idx)
-        s0 = 0
-        while s0 < len(idx):
-            s1, cnt = s0, 0
-            while s1 < len(idx) and (cnt == 0 or cnt + rm.nseg[idx[s1]] + 1 <= chunk):
-                cnt += rm.nseg[idx[s1]] + 1
-                s1 += 1
+        for s0, s1 in sample_chunks(rm.nseg[idx], chunk):
             sel = idx[s0:s1]
             S, owner = edge_samples(rm.nodes[rm.edges[sel, 0]], rm.delta[sel], rm.nseg[sel])
             ok = bodies_clear(batch_bodies(self.arm, S), self._olo, self._ohi, margin)
             status[sel] = np.where(np.bincount(owner, weights=~ok, minlength=len(sel)) == 0, 1, -1)
-            s0 = s1
 
     def _check_motions(self, va, vb, chunk: int = 40000) -> np.ndarray:
         """Straight motions between vertices (roadmap nodes, or start/goal ids N, N + 1), checked
@@ -320,12 +321,7 @@ class GraphHLP(HighLevelPlanner):
         nseg[tight] = np.maximum(nseg[tight], np.ceil(0.5 * l1[tight] / self.TERMINAL_TILT_SLACK))
         lim = np.maximum(self.max_tilt - 0.5 * l1 / nseg, t_end)
         todo = np.nonzero(good)[0]
-        s0 = 0
-        while s0 < len(todo):
-            s1, cnt = s0, 0
-            while s1 < len(todo) and (cnt == 0 or cnt + nseg[todo[s1]] + 1 <= chunk):
-                cnt += nseg[todo[s1]] + 1
-                s1 += 1
+        for s0, s1 in sample_chunks(nseg[todo], chunk):
             sel = todo[s0:s1]
             S, owner = edge_samples(qa[sel], d[sel], nseg[sel])
             b = batch_bodies(self.arm, S)
@@ -336,7 +332,6 @@ class GraphHLP(HighLevelPlanner):
                 & bodies_clear(b, self._olo, self._ohi, m[sel][owner])
             )
             out[sel] = np.bincount(owner, weights=~ok, minlength=len(sel)) == 0
-            s0 = s1
         return out
 
     def _shortcut(self, route):

@@ -72,6 +72,19 @@ def edge_samples(qa, d, nseg) -> tuple[np.ndarray, np.ndarray]:
     return qa[owner] + t[:, None] * d[owner], owner
 
 
+def sample_chunks(nseg, chunk: int):
+    """Consecutive (start, stop) index ranges of edges whose nseg + 1 samples sum to at most ``chunk``
+    each (at least one edge per range)."""
+    i0 = 0
+    while i0 < len(nseg):
+        i1, cnt = i0, 0
+        while i1 < len(nseg) and (cnt == 0 or cnt + nseg[i1] + 1 <= chunk):
+            cnt += nseg[i1] + 1
+            i1 += 1
+        yield i0, i1
+        i0 = i1
+
+
 def segment_counts(d, rho, res, margin, cont_margin=True):
     length = np.linalg.norm(d, axis=-1)
     n = np.ceil(length / res)
@@ -139,7 +152,7 @@ def build_roadmap(
 
     Nodes: joints uniform within the limits (continuous ones in [-pi, pi)), the wrist joints 5-7
     then turned until the tray is level (tilt < 1e-6 rad); kept when within the limits and clear of
-    the floor and base (as worlds.config_ok). Edges: each node to its ``k_neighbors`` nearest
+    the floor and base (as the world generator's start/goal test). Edges: each node to its ``k_neighbors`` nearest
     (wrapped distance), straight in joint space, sampled every ``resolution`` [rad] at least and
     finely enough that no body point moves more than 2 * margin between samples; an edge is kept
     when every sample passes the floor/base checks and has tilt <= max_tilt - (half the largest
@@ -187,14 +200,8 @@ def build_roadmap(
     edge_ok = np.ones(E, bool)
     edge_lo = np.empty((E, n + 2, 3))
     edge_hi = np.empty((E, n + 2, 3))
-    e0 = 0
     n_samples = 0
-    while e0 < E:
-        e1 = e0
-        cnt = 0
-        while e1 < E and (cnt == 0 or cnt + nseg[e1] + 1 <= chunk):
-            cnt += nseg[e1] + 1
-            e1 += 1
+    for e0, e1 in sample_chunks(nseg, chunk):
         S, owner = edge_samples(nodes[edges[e0:e1, 0]], delta[e0:e1], nseg[e0:e1])
         n_samples += len(S)
         b = batch_bodies(arm, S)
@@ -205,7 +212,6 @@ def build_roadmap(
         starts = np.concatenate([[0], np.cumsum(nseg[e0:e1] + 1)[:-1]])
         edge_lo[e0:e1] = np.minimum.reduceat(c - r[:, None], starts, axis=0)
         edge_hi[e0:e1] = np.maximum.reduceat(c + r[:, None], starts, axis=0)
-        e0 = e1
     keep = edge_ok
     rm = Roadmap(
         nodes=nodes,
