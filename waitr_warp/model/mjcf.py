@@ -132,10 +132,7 @@ def obstacle_list(obstacles):
     """Accept (center, size) pairs or objects with ``.center``/``.size`` (full side lengths [m])."""
     out = []
     for o in obstacles:
-        if hasattr(o, "center"):
-            c, s = o.center, o.size
-        else:
-            c, s = o
+        c, s = (o.center, o.size) if hasattr(o, "center") else o
         out.append((np.asarray(c, float).reshape(3), np.asarray(s, float).reshape(3)))
     return out
 
@@ -288,16 +285,9 @@ def _free_qpos(arm, q0, object_mode) -> list:
     return list(pos) + list(quat)
 
 
-def world_model(
-    arm: ExtendedArm,
-    obstacles=(),
-    q0=None,
-    timestep: float = 0.001,
-    object_mode: str = "free",
-    params: InertialParams | None = None,
-) -> mujoco.MjModel:
-    """Compiled :func:`world_mjcf`."""
-    return mujoco.MjModel.from_xml_string(world_mjcf(arm, obstacles, q0, timestep, object_mode, params))
+def world_model(arm: ExtendedArm, *args, **kw) -> mujoco.MjModel:
+    """Compiled :func:`world_mjcf` (the same arguments)."""
+    return mujoco.MjModel.from_xml_string(world_mjcf(arm, *args, **kw))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -281,15 +281,7 @@ def robot_from_dict(d: dict, source: str = "<api>") -> RobotDescription:
     gripper = _fixed(source, grip, "gripper", parent=joints[-1].child, massless_ok=True)
     if urdf:  # the gripper's pose was given in the last URDF link frame
         Ra = joints[-1].axis_R
-        gripper = FixedBody(
-            gripper.name,
-            gripper.parent,
-            Ra.T @ gripper.xyz,
-            matrix_to_rpy(Ra.T @ rpy_to_matrix(gripper.rpy)),
-            gripper.mass,
-            gripper.com,
-            gripper.inertia,
-        )
+        gripper = replace(gripper, xyz=Ra.T @ gripper.xyz, rpy=matrix_to_rpy(Ra.T @ rpy_to_matrix(gripper.rpy)))
     return RobotDescription(
         name=str(d.get("name", "robot")),
         gravity=_num(source, d, "gravity", "robot", default=9.81, positive=True),
@@ -335,23 +327,9 @@ def _about_z(joints, axes) -> list:
     out, Rp = [], np.eye(3)
     for j, a in zip(joints, axes):
         Ra = axis_frame(a)
-        out.append(
-            JointSpec(
-                name=j.name,
-                child=j.child,
-                xyz=Rp.T @ j.xyz,
-                rpy=matrix_to_rpy(Rp.T @ rpy_to_matrix(j.rpy) @ Ra),
-                lower=j.lower,
-                upper=j.upper,
-                velocity_limit=j.velocity_limit,
-                torque_limit=j.torque_limit,
-                armature=j.armature,
-                mass=j.mass,
-                com=Ra.T @ j.com,
-                inertia=inertia_six(Ra.T @ inertia_matrix(j.inertia) @ Ra),
-                axis_R=Ra,
-            )
-        )
+        rpy = matrix_to_rpy(Rp.T @ rpy_to_matrix(j.rpy) @ Ra)
+        inertia = inertia_six(Ra.T @ inertia_matrix(j.inertia) @ Ra)
+        out.append(replace(j, xyz=Rp.T @ j.xyz, rpy=rpy, com=Ra.T @ j.com, inertia=inertia, axis_R=Ra))
         Rp = Ra
     return out
 
@@ -461,6 +439,11 @@ def _homog(xyz, rpy) -> np.ndarray:
     return t
 
 
+def _per_joint(attr: str, doc: str) -> property:
+    """A property: the ``attr`` of every joint of ``self.robot``, as an array."""
+    return property(lambda self: np.array([getattr(j, attr) for j in self.robot.joints]), doc=doc)
+
+
 @dataclass
 class ExtendedArm:
     """Robot + tray + object, with the fixed transforms and nominal parameters that every model uses.
@@ -510,25 +493,11 @@ class ExtendedArm:
         T = self.T_link_contact
         return T[:3, :3].copy(), T[:3, :3] @ self.obj.box_center + T[:3, 3], self.obj.box_half
 
-    @property
-    def lower(self) -> np.ndarray:
-        return np.array([j.lower for j in self.robot.joints])
-
-    @property
-    def upper(self) -> np.ndarray:
-        return np.array([j.upper for j in self.robot.joints])
-
-    @property
-    def velocity_limit(self) -> np.ndarray:
-        return np.array([j.velocity_limit for j in self.robot.joints])
-
-    @property
-    def torque_limit(self) -> np.ndarray:
-        return np.array([j.torque_limit for j in self.robot.joints])
-
-    @property
-    def armature(self) -> np.ndarray:
-        return np.array([j.armature for j in self.robot.joints])
+    lower = _per_joint("lower", "(n_q,) position lower limits [rad] (-inf: continuous)")
+    upper = _per_joint("upper", "(n_q,) position upper limits [rad] (inf: continuous)")
+    velocity_limit = _per_joint("velocity_limit", "(n_q,) velocity limits [rad/s]")
+    torque_limit = _per_joint("torque_limit", "(n_q,) torque limits [N m]")
+    armature = _per_joint("armature", "(n_q,) reflected rotor inertias [kg m^2]")
 
     def _nominal(self) -> InertialParams:
         r = self.robot

@@ -25,6 +25,10 @@ from waitr_warp.scenes.scenario import World, load_scenario
 # Summary
 
 
+def _vec(v, fmt="{:.4g}") -> str:
+    return "(" + ", ".join(fmt.format(float(x)) for x in np.atleast_1d(v)) + ")"
+
+
 def summary_tables(w: World):
     """Rich tables describing the world: overview, start/goal, obstacles (returned as a list)."""
     from rich.markup import escape
@@ -33,13 +37,10 @@ def summary_tables(w: World):
     arm = w.arm
     o, tray, u, p, c = arm.obj, arm.tray, w.uncertainty, w.planner, w.controller
 
-    def vec(v, fmt="{:.4g}"):
-        return "(" + ", ".join(fmt.format(float(x)) for x in np.atleast_1d(v)) + ")"
-
     rows = [
         ("robot", f"{arm.robot.name}, {arm.n_q} joints ({arm.robot.source})"),
-        ("tray", f"plate {vec(tray.size)} m, {tray.mass:.4g} kg"),
-        ("object", f"{o.shape} {vec(o.size)} m, {o.mass:.4g} kg, COM {o.com_height:.4g} m above contact"),
+        ("tray", f"plate {_vec(tray.size)} m, {tray.mass:.4g} kg"),
+        ("object", f"{o.shape} {_vec(o.size)} m, {o.mass:.4g} kg, COM {o.com_height:.4g} m above contact"),
         ("contact", f"mu = {o.mu:.3g}, contact radius r = {o.contact_radius:.4g} m"),
         (
             "uncertainty",
@@ -50,7 +51,7 @@ def summary_tables(w: World):
         (
             "planner",
             f"t_p = {p.t_plan} s, t_f = {p.t_final} s, {p.n_intervals} intervals, "
-            f"k_range = {vec(p.k_range, '{:.4f}')} rad, {p.hlp}, "
+            f"k_range = {_vec(p.k_range, '{:.4f}')} rad, {p.hlp}, "
             f"max {p.max_iterations if p.max_iterations is not None else 'protocol (per HLP)'} iterations, "
             f"goal tolerance {p.goal_tolerance} rad",
         ),
@@ -86,7 +87,7 @@ def summary_tables(w: World):
             clear = "no obstacles"
         pose.add_row(
             label,
-            vec(q, "{:.3f}"),
+            _vec(q, "{:.3f}"),
             f"{math.degrees(geometry.contact_normal_tilt(arm, q)):.2f}",
             f"{f[2]:.3f}",
             f"{slip_use:.2f} / {tip_use:.2f} (< 1 rests)",
@@ -102,7 +103,7 @@ def summary_tables(w: World):
             col = dists[label][:, i]
             b = int(np.argmin(col))
             cells.append(f"{col[b]:.3f} ({names[b]})")
-        obs.add_row(str(i), vec(ob.center, "{:.3f}"), vec(ob.size, "{:.3f}"), *map(escape, cells))
+        obs.add_row(str(i), _vec(ob.center, "{:.3f}"), _vec(ob.size, "{:.3f}"), *map(escape, cells))
     return [info, pose, obs]
 
 
@@ -110,37 +111,81 @@ def summary_tables(w: World):
 # Pictures
 
 
-def _camera(mujoco):
-    cam = mujoco.MjvCamera()
-    cam.lookat[:] = (0.3, 0.0, 0.35)
-    cam.distance = 1.7
-    cam.azimuth = 200.0
-    cam.elevation = -20.0
-    return cam
-
-
-def render_mujoco(w: World, width: int = 640, height: int = 480) -> np.ndarray:
-    """(height, 2 width, 3) uint8 image: the world at start (left) and goal (right), MuJoCo offscreen."""
+def _render_pair(arm, obstacles, qs, object_mode, lookat, distance, width, height) -> np.ndarray:
+    """(height, 2 width, 3) uint8: the world MJCF at the two configurations ``qs`` side by side, MuJoCo
+    offscreen (camera at ``lookat`` [m], ``distance`` [m], azimuth 200 deg, elevation -20 deg)."""
     if "mujoco" not in sys.modules:
         os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
     from waitr_warp.model.mjcf import world_mjcf
 
-    xml = world_mjcf(w.arm, obstacles=[(o.center, o.size) for o in w.obstacles], q0=w.q_start, object_mode="welded")
-    model = mujoco.MjModel.from_xml_string(xml)
+    model = mujoco.MjModel.from_xml_string(world_mjcf(arm, obstacles, qs[0], object_mode=object_mode))
     data = mujoco.MjData(model)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = lookat, distance, 200.0, -20.0
     images = []
     renderer = mujoco.Renderer(model, height, width)
     try:
-        for q in (w.q_start, w.q_goal):
-            data.qpos[: w.arm.n_q] = q
+        for q in qs:
+            data.qpos[: arm.n_q] = q
             mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=_camera(mujoco))
+            renderer.update_scene(data, camera=cam)
             images.append(renderer.render().copy())
     finally:
         renderer.close()
     return np.concatenate(images, axis=1)
+
+
+def render_mujoco(w: World, width: int = 640, height: int = 480) -> np.ndarray:
+    """(height, 2 width, 3) uint8 image: the world at start (left) and goal (right), MuJoCo offscreen."""
+    obstacles = [(o.center, o.size) for o in w.obstacles]
+    return _render_pair(w.arm, obstacles, (w.q_start, w.q_goal), "welded", (0.3, 0.0, 0.35), 1.7, width, height)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _set_axes(ax, lim, title: str) -> None:
+    """Axis limits ((x0, x1), (y0, y1), (z0, z1)) [m] at true aspect, labels and title of a 3-D subplot."""
+    for axis, (lo, hi) in zip("xyz", lim):
+        getattr(ax, f"set_{axis}lim")(lo, hi)
+        getattr(ax, f"set_{axis}label")(f"{axis} [m]")
+    ax.set_box_aspect(tuple(hi - lo for lo, hi in lim))
+    ax.set_title(title)
+
+
+def _rerun_obstacles(rec, rr, centers, sizes) -> None:
+    """Log the obstacle boxes (centres, full sizes [m]) to a rerun recording, once (static)."""
+    if len(centers):
+        half = [0.5 * np.asarray(s) for s in sizes]
+        rec.log("world/obstacles", rr.Boxes3D(centers=list(centers), half_sizes=half, colors=[200, 50, 50]), static=True)
+
+
+def _write_picture(out: Path, renderer: str, rerun, mujoco, matplotlib) -> str:
+    """Dispatch on the suffix of ``out`` (.rrd: ``rerun(out)``; .png: ``mujoco()``'s image, matplotlib when
+    it fails and ``renderer`` is "auto"; else ``matplotlib(out)``); returns how it was made."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    suffix = out.suffix.lower()
+    if suffix == ".rrd":
+        rerun(out)
+        return "rerun"
+    if suffix == ".png" and renderer in ("auto", "mujoco"):
+        try:
+            _pyplot().imsave(out, mujoco())
+            return "mujoco"
+        except Exception as e:  # no OpenGL backend: fall back to matplotlib
+            if renderer == "mujoco":
+                raise
+            print(f"note: MuJoCo rendering failed ({type(e).__name__}: {e}); drawing with matplotlib", file=sys.stderr)
+    matplotlib(out)
+    return "matplotlib"
 
 
 def _box_faces(R, p, half):
@@ -151,12 +196,9 @@ def _box_faces(R, p, half):
 
 def draw_matplotlib(w: World, path: Path) -> None:
     """Matplotlib 3-D drawing (capsule axes as thick lines, boxes as faces), start and goal."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+    plt = _pyplot()
     fig = plt.figure(figsize=(12, 6))
     arm = w.arm
     for k, (label, q) in enumerate((("start", w.q_start), ("goal", w.q_goal))):
@@ -168,20 +210,10 @@ def draw_matplotlib(w: World, path: Path) -> None:
         for box, col in ((geometry.tray_box(arm, q), "tab:blue"), (geometry.object_box(arm, q), "tab:orange")):
             ax.add_collection3d(Poly3DCollection(_box_faces(*box), facecolor=col, edgecolor="k", alpha=0.8))
         for o in w.obstacles:
-            ax.add_collection3d(
-                Poly3DCollection(
-                    _box_faces(np.eye(3), o.center, 0.5 * o.size), facecolor="tab:red", edgecolor="darkred", alpha=0.6
-                )
-            )
-        ax.set_xlim(-0.9, 0.9)
-        ax.set_ylim(-0.9, 0.9)
-        ax.set_zlim(0.0, 1.2)
-        ax.set_box_aspect((1.8, 1.8, 1.2))
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
+            faces = _box_faces(np.eye(3), o.center, 0.5 * o.size)
+            ax.add_collection3d(Poly3DCollection(faces, facecolor="tab:red", edgecolor="darkred", alpha=0.6))
         tilt = math.degrees(geometry.contact_normal_tilt(arm, q))
-        ax.set_title(f"{w.name}: {label} (tray tilt {tilt:.1f} deg)")
+        _set_axes(ax, ((-0.9, 0.9), (-0.9, 0.9), (0.0, 1.2)), f"{w.name}: {label} (tray tilt {tilt:.1f} deg)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -193,14 +225,7 @@ def record_rerun(w: World, path: Path) -> None:
 
     rec = rr.RecordingStream("waitr_show")
     rec.save(str(path))
-    if w.obstacles:
-        rec.log(
-            "world/obstacles",
-            rr.Boxes3D(
-                centers=[o.center for o in w.obstacles], half_sizes=[0.5 * o.size for o in w.obstacles], colors=[200, 50, 50]
-            ),
-            static=True,
-        )
+    _rerun_obstacles(rec, rr, [o.center for o in w.obstacles], [o.size for o in w.obstacles])
     bc = w.arm.robot.base_capsule
     rec.log("world/base", rr.LineStrips3D([np.stack([bc.a, bc.b])], radii=[bc.radius]), static=True)
     for t, q in enumerate((w.q_start, w.q_goal)):
@@ -230,28 +255,9 @@ def _quat_xyzw(R) -> np.ndarray:
 
 def write_picture(w: World, out: Path, renderer: str = "auto") -> str:
     """Write the picture; returns how it was made ("mujoco", "matplotlib", "rerun")."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    suffix = out.suffix.lower()
-    if suffix == ".rrd":
-        record_rerun(w, out)
-        return "rerun"
-    if suffix == ".png" and renderer in ("auto", "mujoco"):
-        try:
-            img = render_mujoco(w)
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-
-            plt.imsave(out, img)
-            return "mujoco"
-        except Exception as e:  # no OpenGL backend: fall back to matplotlib
-            if renderer == "mujoco":
-                raise
-            print(f"note: MuJoCo rendering failed ({type(e).__name__}: {e}); drawing with matplotlib", file=sys.stderr)
-    draw_matplotlib(w, out)
-    return "matplotlib"
+    return _write_picture(
+        Path(out), renderer, lambda p: record_rerun(w, p), lambda: render_mujoco(w), lambda p: draw_matplotlib(w, p)
+    )
 
 
 def show_world(path, out=None, renderer: str = "auto", console=None) -> Path:
@@ -330,7 +336,7 @@ def fetch_summary_tables(scene, arm, vols, pairs):
         hit_m, selfx_m = config_checks(arm, vols, pairs, q[None], scene.obstacles, margin, octagon=True)
         pose.add_row(
             label,
-            "(" + ", ".join(f"{x:.3f}" for x in q) + ")",
+            _vec(q, "{:.3f}"),
             f"{'yes' if hit[0] else 'no'} / {'yes' if selfx[0] else 'no'}",
             "no" if (hit_m[0] or selfx_m[0]) else "yes",
         )
@@ -338,43 +344,20 @@ def fetch_summary_tables(scene, arm, vols, pairs):
     for col in ("#", "center [m]", "size [m]"):
         obs.add_column(escape(col))
     for i, (c, sz) in enumerate(scene.obstacles):
-        obs.add_row(str(i), "(" + ", ".join(f"{x:.3f}" for x in c) + ")", "(" + ", ".join(f"{x:.3f}" for x in sz) + ")")
+        obs.add_row(str(i), _vec(c, "{:.3f}"), _vec(sz, "{:.3f}"))
     return [info, pose, obs]
 
 
 def render_fetch_mujoco(scene, arm, width: int = 640, height: int = 480) -> np.ndarray:
     """(height, 2 width, 3) uint8: the Fetch scene at start (left) and goal (right), MuJoCo offscreen."""
-    if "mujoco" not in sys.modules:
-        os.environ.setdefault("MUJOCO_GL", "egl")
-    import mujoco
-
-    from waitr_warp.model.mjcf import world_mjcf
-
-    model = mujoco.MjModel.from_xml_string(world_mjcf(arm, scene.obstacles, scene.start, object_mode="none"))
-    data = mujoco.MjData(model)
-    cam = mujoco.MjvCamera()
-    cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = (0.4, 0.0, 0.6), 3.6, 200.0, -20.0
-    images = []
-    renderer = mujoco.Renderer(model, height, width)
-    try:
-        for q in (scene.start, scene.goal):
-            data.qpos[: arm.n_q] = q
-            mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=cam)
-            images.append(renderer.render().copy())
-    finally:
-        renderer.close()
-    return np.concatenate(images, axis=1)
+    return _render_pair(arm, scene.obstacles, (scene.start, scene.goal), "none", (0.4, 0.0, 0.6), 3.6, width, height)
 
 
 def draw_fetch_matplotlib(scene, arm, vols, path: Path) -> None:
     """Matplotlib 3-D drawing of a Fetch scene: link cylinders as thick lines, boxes as faces."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+    plt = _pyplot()
     fig = plt.figure(figsize=(12, 6))
     for k, (label, q) in enumerate((("start", scene.start), ("goal", scene.goal))):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
@@ -382,22 +365,9 @@ def draw_fetch_matplotlib(scene, arm, vols, path: Path) -> None:
         for s, e, rad in zip(a, b, r):
             ax.plot(*np.stack([s, e]).T, color="0.45", lw=rad * 60, solid_capstyle="round", alpha=0.8)
         for c, sz in scene.obstacles:
-            ax.add_collection3d(
-                Poly3DCollection(
-                    _box_faces(np.eye(3), np.asarray(c), 0.5 * np.asarray(sz)),
-                    facecolor="tab:red",
-                    edgecolor="darkred",
-                    alpha=0.5,
-                )
-            )
-        ax.set_xlim(-0.5, 1.5)
-        ax.set_ylim(-1.0, 1.0)
-        ax.set_zlim(0.0, 1.8)
-        ax.set_box_aspect((2.0, 2.0, 1.8))
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
-        ax.set_title(f"{scene.name}: {label} (Fetch, ARMTD link cylinders)")
+            faces = _box_faces(np.eye(3), np.asarray(c), 0.5 * np.asarray(sz))
+            ax.add_collection3d(Poly3DCollection(faces, facecolor="tab:red", edgecolor="darkred", alpha=0.5))
+        _set_axes(ax, ((-0.5, 1.5), (-1.0, 1.0), (0.0, 1.8)), f"{scene.name}: {label} (Fetch, ARMTD link cylinders)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -409,16 +379,7 @@ def record_fetch_rerun(scene, arm, vols, path: Path) -> None:
 
     rec = rr.RecordingStream("waitr_show")
     rec.save(str(path))
-    if scene.obstacles:
-        rec.log(
-            "world/obstacles",
-            rr.Boxes3D(
-                centers=[c for c, _ in scene.obstacles],
-                half_sizes=[0.5 * np.asarray(s) for _, s in scene.obstacles],
-                colors=[200, 50, 50],
-            ),
-            static=True,
-        )
+    _rerun_obstacles(rec, rr, [c for c, _ in scene.obstacles], [s for _, s in scene.obstacles])
     for t, q in enumerate((scene.start, scene.goal)):
         rec.set_time("pose", sequence=t)
         a, b, r = fetch_segments(arm, vols, q)
@@ -438,27 +399,12 @@ def show_fetch_scene(path, out=None, renderer: str = "auto", console=None) -> Pa
     for t in fetch_summary_tables(scene, arm, vols, pairs):
         console.print(t)
     out = Path(out) if out is not None else Path(path).with_suffix(".png")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    suffix = out.suffix.lower()
-    how = "matplotlib"
-    if suffix == ".rrd":
-        record_fetch_rerun(scene, arm, vols, out)
-        how = "rerun"
-    elif suffix == ".png" and renderer in ("auto", "mujoco"):
-        try:
-            img = render_fetch_mujoco(scene, arm)
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-
-            plt.imsave(out, img)
-            how = "mujoco"
-        except Exception as e:  # no OpenGL backend: fall back to matplotlib
-            if renderer == "mujoco":
-                raise
-            print(f"note: MuJoCo rendering failed ({type(e).__name__}: {e}); drawing with matplotlib", file=sys.stderr)
-    if how == "matplotlib":
-        draw_fetch_matplotlib(scene, arm, vols, out)
+    how = _write_picture(
+        out,
+        renderer,
+        lambda p: record_fetch_rerun(scene, arm, vols, p),
+        lambda: render_fetch_mujoco(scene, arm),
+        lambda p: draw_fetch_matplotlib(scene, arm, vols, p),
+    )
     console.print(f"picture ({how}): {out}")
     return out
