@@ -10,6 +10,7 @@ import math
 import os
 import stat
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from waitr_warp.errors import InputError
@@ -127,36 +128,35 @@ def announce_compiles(stream=None):
     build._waitr_announced = True
 
 
-class _native_output_silenced:
+@contextmanager
+def _native_output_silenced():
     """Send file descriptors 1 and 2 to /dev/null meanwhile (messages printed by native code)."""
+    import sys
 
-    def __enter__(self):
-        import sys
-
-        for f in (sys.stdout, sys.stderr):
-            try:
-                f.flush()
-            except (AttributeError, ValueError, OSError):
-                pass
-        self.saved = []
+    for f in (sys.stdout, sys.stderr):
         try:
-            null = os.open(os.devnull, os.O_WRONLY)
+            f.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+    saved = []
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        null = None
+    for fd in (1, 2) if null is not None else ():
+        try:
+            saved.append((fd, os.dup(fd)))
+            os.dup2(null, fd)
         except OSError:
-            return self
-        for fd in (1, 2):
-            try:
-                self.saved.append((fd, os.dup(fd)))
-                os.dup2(null, fd)
-            except OSError:
-                pass
+            pass
+    if null is not None:
         os.close(null)
-        return self
-
-    def __exit__(self, *exc):
-        for fd, keep in self.saved:
+    try:
+        yield
+    finally:
+        for fd, keep in saved:
             os.dup2(keep, fd)
             os.close(keep)
-        return False
 
 
 def _nearest_existing(p: Path) -> Path:

@@ -70,9 +70,7 @@ def _default(p, help_text: str) -> tuple[str, str]:
     if p.required:
         return "required", help_text
     d = p.default
-    if getattr(p, "is_flag", False) and not getattr(p, "secondary_opts", None):
-        return ("on" if d else "off"), help_text
-    if isinstance(d, bool):
+    if isinstance(d, bool) or (getattr(p, "is_flag", False) and not getattr(p, "secondary_opts", None)):
         return ("on" if d else "off"), help_text
     if d is None or d == "":
         return "-", help_text

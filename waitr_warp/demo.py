@@ -32,10 +32,8 @@ def _load(scenario):
     if scenario is None:
         arm = ExtendedArm(load_robot())
         return arm, [], HOME_LEVEL.copy(), HOME_LEVEL + DEMO_DELTA
-    try:
-        from waitr_warp.scenes.scenario import load_scenario
-    except ImportError as e:  # the scenario module is written separately
-        raise WaitrError(f"cannot load {scenario}: scenario support is not available ({e})") from None
+    from waitr_warp.scenes.scenario import load_scenario
+
     sc = load_scenario(Path(scenario))
     q0 = np.asarray(sc.q_start, float)
     q1 = q0 + np.clip(np.asarray(sc.q_goal, float) - q0, -MAX_STEP, MAX_STEP)
