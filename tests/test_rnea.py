@@ -9,7 +9,7 @@ from conftest import DEVICES, assert_arenas_agree
 from waitr_warp.kernels import layout as L
 from waitr_warp.model.dynamics import contact_constraints, passivity_rnea, passivity_rnea_batch
 from waitr_warp.model.pinocchio_model import build_model, rnea_extended
-from waitr_warp.model.uncertainty import intervals_from_percent, point_intervals, sample_params, vertex_params
+from waitr_warp.model.uncertainty import intervals_from_percent, sample_params, vertex_params
 from waitr_warp.reachability import reach as R
 from waitr_warp.reachability.arena import Program, eval_batch, read_arena
 from waitr_warp.reference.arena import arena_pz, upload_pzs
@@ -39,7 +39,7 @@ def _point_state_rnea(m, q, qd, qd_a, qdd_a, device):
 @pytest.mark.parametrize("device", DEVICES)
 def test_point_pz_reproduces_pinocchio_rnea(arm, device, rng):
     """No generators, point parameters: torques and contact wrench equal Pinocchio to 1e-9."""
-    m = R.model_with(arm, device=device, intervals=point_intervals(arm.nominal))
+    m = R.model_with(arm, device=device, intervals=intervals_from_percent(arm.nominal, 0.0))
     model = build_model(arm)
     data = model.createData()
     for _ in range(4):

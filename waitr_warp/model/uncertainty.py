@@ -44,14 +44,12 @@ class InertialIntervals:
 
     def contains(self, p: InertialParams, tol: float = 1e-12) -> bool:
         six = np.stack([inertia_six(i) for i in p.inertia])
-        return bool(
-            np.all(p.mass >= self.mass_lo - tol)
-            and np.all(p.mass <= self.mass_hi + tol)
-            and np.all(p.com >= self.com_lo - tol)
-            and np.all(p.com <= self.com_hi + tol)
-            and np.all(six >= self.inertia_lo - tol)
-            and np.all(six <= self.inertia_hi + tol)
+        bounds = (
+            (p.mass, self.mass_lo, self.mass_hi),
+            (p.com, self.com_lo, self.com_hi),
+            (six, self.inertia_lo, self.inertia_hi),
         )
+        return all(np.all(x >= lo - tol) and np.all(x <= hi + tol) for x, lo, hi in bounds)
 
 
 def _interval(nominal: np.ndarray, pct: np.ndarray):
@@ -97,11 +95,6 @@ def intervals_from_percent(
     six = np.stack([inertia_six(i) for i in nominal.inertia])
     i_lo, i_hi = _interval(six, ip)
     return InertialIntervals(m_lo, m_hi, c_lo, c_hi, i_lo, i_hi, nominal)
-
-
-def point_intervals(nominal: InertialParams) -> InertialIntervals:
-    """Degenerate intervals (no uncertainty)."""
-    return intervals_from_percent(nominal, 0.0)
 
 
 def sample_params(iv: InertialIntervals, rng: np.random.Generator, max_tries: int = 1000) -> InertialParams:
