@@ -55,7 +55,6 @@ class Bodies:
     box_R: np.ndarray  # (N, 2, 3, 3) tray, object
     box_c: np.ndarray  # (N, 2, 3)
     box_half: np.ndarray  # (2, 3)
-    z_axes: np.ndarray  # (N, n, 3) joint axes in the world
 
     @property
     def normal(self) -> np.ndarray:
@@ -86,15 +85,8 @@ def batch_bodies(arm: ExtendedArm, Q) -> Bodies:
     Ro = Rl @ Tc[:3, :3]
     half_o = 0.5 * np.asarray(arm.obj.size, float)
     co = pl + Rl @ Tc[:3, 3] + Ro @ np.array([0.0, 0.0, half_o[2]])
-    return Bodies(
-        cap_a,
-        cap_b,
-        np.array([c.radius for c in caps]),
-        np.stack([Rt, Ro], 1),
-        np.stack([ct, co], 1),
-        np.stack([0.5 * np.asarray(arm.tray.size, float), half_o]),
-        R[:, :, :, 2],
-    )
+    box_half = np.stack([0.5 * np.asarray(arm.tray.size, float), half_o])
+    return Bodies(cap_a, cap_b, np.array([c.radius for c in caps]), np.stack([Rt, Ro], 1), np.stack([ct, co], 1), box_half)
 
 
 def batch_tilt(arm: ExtendedArm, Q) -> np.ndarray:
