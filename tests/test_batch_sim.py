@@ -332,15 +332,12 @@ def test_structure_mismatch_raises(arm):
 
 
 def test_backend_rule_and_names():
-    from waitr_warp.sim.batch import describe_backend, pick_backend, simulator_name
+    from waitr_warp.sim.batch import describe_backend, pick_backend
 
     assert pick_backend("cpu", 1) == pick_backend("cpu", 32) == "mujoco"
     assert pick_backend("cpu", 256) == "mujoco"  # with a report of every world per step too (re-measured)
     assert pick_backend("cpu", 4096, report=False) == "mujoco"  # stepping alone: MuJoCo C on CPU
-    assert simulator_name("mujoco") == "MuJoCo C" and simulator_name("mujoco_warp") == "MuJoCo-Warp"
     assert describe_backend("mujoco_warp", "cuda:0", 64).startswith("simulator: MuJoCo-Warp")
-    with pytest.raises(ValueError):
-        simulator_name("bullet")
 
 
 def test_measured_backend_choice(runs, arm):

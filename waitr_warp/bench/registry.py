@@ -1,9 +1,5 @@
-"""The bench's stage registry, records, settings and shared context, and the loop that runs the stages.
-
-A *stage* is a function ``fn(ctx: BenchContext) -> list[Record]`` registered with
-:func:`register_stage`; modules that define stages register them at import (list them in
-:data:`STAGE_MODULES` so that ``waitr bench`` imports them).
-"""
+"""The bench's stage registry, records, settings and shared context, and the loop that runs the stages
+(stages: see :mod:`waitr_warp.bench`)."""
 
 from __future__ import annotations
 

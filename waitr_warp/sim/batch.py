@@ -41,7 +41,6 @@ from waitr_warp.model.robot import ExtendedArm
 from .world import SimWorld, StepReport, bind_model_indices, limit_breaches, obstacle_contacts
 
 BACKENDS = ("mujoco", "mujoco_warp")
-_NAMES = {"mujoco": "MuJoCo C", "mujoco_warp": "MuJoCo-Warp"}
 
 # placeholder obstacle boxes that pad a world's obstacle list (far below the floor, never touched)
 PLACEHOLDER_CENTER = np.array([0.0, 0.0, -10.0])
@@ -76,13 +75,6 @@ CPU_MIN_NWORLD_STEP = None  # never
 # --device cuda:0 measures it on the machine at hand.
 CUDA_MIN_NWORLD_REPORT = 4
 CUDA_MIN_NWORLD_STEP = 32
-
-
-def simulator_name(backend: str) -> str:
-    """'MuJoCo C' or 'MuJoCo-Warp' for a backend key ("mujoco" / "mujoco_warp")."""
-    if backend not in _NAMES:
-        raise ValueError(f"backend {backend!r}: expected one of {BACKENDS}")
-    return _NAMES[backend]
 
 
 def pad_obstacles(obstacles, n: int) -> list:

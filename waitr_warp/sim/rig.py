@@ -146,8 +146,8 @@ class SlipRig:
         self.model = mujoco.MjModel.from_xml_string(slip_rig_mjcf(obj, tray, timestep, gravity, rig))
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._plate = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"rig_{a}")] for a in "xyz"]
-        self._pv = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"rig_{a}")] for a in "xyz"]
+        slides = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"rig_{a}") for a in "xyz"]
+        self._plate, self._pv = [m.jnt_qposadr[j] for j in slides], [m.jnt_dofadr[j] for j in slides]
         self._oq = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")]
 
     def run(self, accel, duration: float = 0.5, settle: float = 0.2) -> RigResult:
