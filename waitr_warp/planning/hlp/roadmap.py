@@ -21,7 +21,7 @@ DEFAULT_MAX_TILT = math.radians(MAX_TILT_DEG)  # = worlds.DEFAULT_MAX_TILT (star
 
 
 # --------------------------------------------------------------------------------------------------
-# Levelling (damped Gauss-Newton on the wrist joints, batched)
+# Levelling (damped Gauss-Newton on the wrist joints, batched; cf. sim.configs.level_config)
 
 
 def level_batch(arm: ExtendedArm, Q, joints=(4, 5, 6), iters: int = 40, tol: float = 1e-9):
