@@ -117,12 +117,8 @@ def run_cli(
     nmonos = _int_list(nmono, "--nmono", NMONO_RANGE)
     nworlds = _int_list(nworld, "--nworld")
     if not SOLVER_PROCS_RANGE[0] <= int(solver_procs) <= SOLVER_PROCS_RANGE[1]:
-        raise InputError(
-            "<command line>",
-            "--solver-procs",
-            solver_procs,
-            f"must be in [{SOLVER_PROCS_RANGE[0]}, {SOLVER_PROCS_RANGE[1]}] (0: one per core but one)",
-        )
+        why = f"must be in [{SOLVER_PROCS_RANGE[0]}, {SOLVER_PROCS_RANGE[1]}] (0: one per core but one)"
+        raise InputError("<command line>", "--solver-procs", solver_procs, why)
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     check_stages(names, device)
     wp.config.log_level = max(wp.config.log_level, 30)  # warnings only: no banner, no module-load lines

@@ -479,12 +479,8 @@ class ExtendedArm:
         """The gripper's collision box in the last link's frame: rotation (3, 3), centre (3,), half sizes (3,) [m]."""
         T, b = self.T_link_gripper, self.robot.gripper_box
         if b is None:
-            raise InputError(
-                self.robot.source,
-                "gripper.collision",
-                None,
-                "missing: the planner's collision volumes need the gripper's collision box",
-            )
+            why = "missing: the planner's collision volumes need the gripper's collision box"
+            raise InputError(self.robot.source, "gripper.collision", None, why)
         return T[:3, :3].copy(), T[:3, :3] @ np.asarray(b.center, float) + T[:3, 3], b.half
 
     def object_box_in_link(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

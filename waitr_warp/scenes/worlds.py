@@ -238,32 +238,17 @@ def check_feasible(arm: ExtendedArm, opts: GeneratorOptions, src: str = "<api>")
     near = np.clip(shoulder, rlo, rhi)
     gap = float(np.linalg.norm(near - shoulder))
     if opts.n_obstacles and gap > opts.reach:
-        raise InputError(
-            src,
-            "region",
-            list(opts.region),
-            f"no centre in it is within reach {opts.reach:g} m of the "
-            f"shoulder at {np.round(shoulder, 3).tolist()} (nearest point {gap:.3f} m away): move or "
-            "enlarge --region",
-        )
+        why = f"no centre in it is within reach {opts.reach:g} m of the shoulder at {np.round(shoulder, 3).tolist()}"
+        raise InputError(src, "region", list(opts.region), f"{why} (nearest point {gap:.3f} m away): move or enlarge --region")
     s_min = float(opts.size_range[0])
     if opts.n_obstacles and rhi[2] - 0.5 * s_min < opts.floor_z:
-        raise InputError(
-            src,
-            "region",
-            list(opts.region),
-            f"zmax {rhi[2]:g} m is below half the smallest side "
-            f"({s_min:g} m) above the floor: every box would reach below it; raise zmax or use smaller sizes",
-        )
+        why = f"zmax {rhi[2]:g} m is below half the smallest side ({s_min:g} m) above the floor: every box would reach below it"
+        raise InputError(src, "region", list(opts.region), f"{why}; raise zmax or use smaller sizes")
     lo, hi = _sampling_box(arm)
     widest = float(np.linalg.norm(hi - lo))
     if opts.min_separation >= widest:
-        raise InputError(
-            src,
-            "min_separation",
-            opts.min_separation,
-            f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)",
-        )
+        why = f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)"
+        raise InputError(src, "min_separation", opts.min_separation, why)
 
 
 def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: GeneratorOptions | None = None) -> World:
@@ -280,12 +265,8 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: 
         if np.linalg.norm(q_goal - q_start) > opts.min_separation:
             break
     else:
-        raise InputError(
-            "<api>",
-            "min_separation",
-            opts.min_separation,
-            f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation",
-        )
+        why = f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation"
+        raise InputError("<api>", "min_separation", opts.min_separation, why)
     shoulder = geometry.link_poses(arm, np.zeros(arm.n_q))[1][1]
     n = int(opts.n_obstacles)
     n_between = int(round(opts.between * n))
@@ -299,12 +280,8 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: 
         left = (n_between - k - 1) if between else (n - k - 1)
         projected = used[True] + used[False] + used[between] / placed * left + (n - n_between if between else 0)
         if placed >= 5 and projected > OBSTACLE_DRAW_BUDGET:
-            raise _give_up(
-                f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; {placed} placed)",
-                used[True] + used[False],
-                reasons,
-                _option_value(opts),
-            )
+            what = f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; {placed} placed)"
+            raise _give_up(what, used[True] + used[False], reasons, _option_value(opts))
     return make_world(q_start, q_goal, obstacles, arm=arm, name=f"world_{index:03d}", seed=index)
 
 
