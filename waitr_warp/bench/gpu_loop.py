@@ -22,6 +22,7 @@ waitr_warp.bench.gpu_loop`` / ``benchmarks/bench_gpu_loop.py`` print the table; 
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -71,22 +72,22 @@ class BatchLoopSetup:
 
         s = self.sim
         dev = s.device
+
+        def steps():
+            for _ in range(nsteps):
+                mjw.step(s.mw, s.dw)
+
         with wp.ScopedDevice(dev):
+            run = steps
             if wp.get_device(dev).is_cuda:
                 if nsteps not in self._bare_graph:
                     with wp.ScopedCapture(device=dev) as cap:
-                        for _ in range(nsteps):
-                            mjw.step(s.mw, s.dw)
+                        steps()
                     self._bare_graph[nsteps] = cap.graph
-                g = self._bare_graph[nsteps]
+                run = partial(wp.capture_launch, self._bare_graph[nsteps])
                 wp.synchronize_device(dev)
-                t0 = time.perf_counter()
-                wp.capture_launch(g)
-                wp.synchronize_device(dev)
-                return time.perf_counter() - t0
             t0 = time.perf_counter()
-            for _ in range(nsteps):
-                mjw.step(s.mw, s.dw)
+            run()
             wp.synchronize_device(dev)
             return time.perf_counter() - t0
 

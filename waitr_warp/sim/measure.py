@@ -59,13 +59,8 @@ class Measure:
         md.vlim, md.tlim = arr(np.asarray(world._vlim, float)), arr(np.asarray(world._tlim, float))
         md.q, md.qd, md.rel, md.sc = arr(self.q), arr(self.qd), arr(self.rel), arr(self.sc)
         # every bound array must alias the buffer it came from (no silent copies)
-        for src, dst in (
-            (d.qpos, md.qpos),
-            (d.xpos, md.xpos),
-            (world.tau, md.tau),
-            (self.q, md.q),
-            (self._warning, md.warning),
-        ):
+        bound = ((d.qpos, md.qpos), (d.xpos, md.xpos), (world.tau, md.tau), (self.q, md.q), (self._warning, md.warning))
+        for src, dst in bound:
             assert src.ctypes.data == dst.ptr
         self._md = md
         self._cmd = wp.launch(measure_kernel, dim=1, inputs=[md], device="cpu", record_cmd=True)
