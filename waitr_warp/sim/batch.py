@@ -116,11 +116,8 @@ def _unread_bvh_nodes(m: mujoco.MjModel, specs: dict) -> np.ndarray:
 def batched_fields(models: Sequence[mujoco.MjModel]) -> tuple[list[str], list[str]]:
     """Model fields that differ across ``models``: (batchable by MuJoCo-Warp, not batchable).
 
-    Only fields of ``mujoco_warp.Model`` that are arrays copied from the MjModel by name are compared;
-    keyframe fields are ignored (the step never reads them), and so are the nodes of the body
-    bounding-volume trees in the bvh_* fields (mujoco-warp >= 4.2 has these fields but reads only
-    their mesh and flex trees: _BVH_FIELDS).
-    """
+    Compared: the array fields ``mujoco_warp.Model`` copies from the MjModel by name, less the keyframes
+    (the step never reads them) and the body-tree nodes of the bvh_* fields (_BVH_FIELDS)."""
     specs = _field_specs()
     ok, bad = [], []
     m0 = models[0]
@@ -383,10 +380,8 @@ class BatchSim:
             self.update_rotations()
 
     def update_rotations(self):
-        """Bring :attr:`xmat` / :attr:`site_xmat` to the data's current orientations (call after every
-        ``mujoco_warp.kinematics``; launches on the sim's device, capturable). With
-        mujoco-warp 4.0 they are the data's own xmat / site_xmat and this does nothing; >= 4.2 keeps
-        quaternions only (xquat, site_xquat), converted here (waitr_warp.kernels.rotation)."""
+        """Bring :attr:`xmat` / :attr:`site_xmat` to the data's orientations after a ``mujoco_warp.kinematics``
+        (capturable; mujoco-warp >= 4.2 only: with 4.0 they are the data's own)."""
         if not self._quat_only:
             return
         from waitr_warp.kernels.rotation import quat_to_mat_kernel
