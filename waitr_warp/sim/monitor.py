@@ -23,9 +23,7 @@ tests/test_batch_sim.py):
   the 31 deg friction angle and back (sin^2 bump, real slides at 20-90 mm/s peak): a 0.28 mm slide
   (33 deg, 140 ms) measures 0.21 mm and is not flagged, 0.42 mm (160 ms) measures 0.32 mm and is
   flagged, 0.49 mm (170 ms) 0.38 mm, 0.61 mm (40 deg, 50 ms) 0.54 mm: the smallest slide caught is
-  ~0.3-0.4 mm. Reported: ``max_slip`` (the largest slide), ``total_slip`` (the sum of its
-  increases), ``plan_slips`` (largest slide per plan window, see :meth:`TrialMonitor.new_plan`)
-  and ``max_drift`` (largest distance from the start pose, creep included).
+  ~0.3-0.4 mm (what is reported: :class:`TrialMonitor`).
 - ``TILT_THRESHOLD = 0.05 rad`` (2.9 deg): soft-contact rocking stays below 0.015 rad away from the
   tipping limit (0.025 rad at 97% of it); a box that tips passes 0.05 rad within ~0.1 s.
 - ``GAP_THRESHOLD = 1 mm``: the resting soft contact penetrates ~0.11 mm (gap ~ -0.1 mm); a tray
