@@ -17,6 +17,7 @@ bench``, benchmarks/bench_reach.py). The names below are re-exported here.
 from __future__ import annotations
 
 from waitr_warp.bench.cli import main, run_cli
+from waitr_warp.bench.reach import RefTiming, reference_timing  # registers the trajectory/FK stages
 from waitr_warp.bench.registry import (
     LEVEL_TRAY_Q0,
     STAGE_MODULES,
@@ -37,10 +38,12 @@ __all__ = [
     "STAGE_MODULES",
     "WRENCH_NAMES",
     "BenchConfig",
+    "RefTiming",
     "desired_q_qd",
     "desired_q_qd_qdd",
     "load_stage_modules",
     "main",
+    "reference_timing",
     "register_stage",
     "run_bench",
     "run_cli",

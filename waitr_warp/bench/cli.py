@@ -166,7 +166,6 @@ def run_cli(
 
 def main(argv=None) -> int:
     """argparse front end (``python benchmarks/bench_reach.py``); the same options as ``waitr bench``."""
-    load_stage_modules()
     p = argparse.ArgumentParser(description="Benchmark the reachability stages (see benchmarks/README.md).")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument("--json", dest="json_out", default=None, help="write the records to this JSON file")

@@ -10,13 +10,9 @@ from typing import Callable, Optional, Sequence
 from waitr_warp.bench.timing import Timing, device_name, resolve_device
 from waitr_warp.options import PLANNER, REACH_NMONO
 
-# modules that register stages at import (load_stage_modules imports them, in this order)
-STAGE_MODULES: list[str] = [
-    "waitr_warp.bench.reach",
-    "waitr_warp.bench.planning",
-    "waitr_warp.bench.loop",
-    "waitr_warp.bench.gpu_loop",
-]
+# modules that register stages at import (besides waitr_warp.bench.reach, which the package imports); later
+# issues append theirs
+STAGE_MODULES: list[str] = ["waitr_warp.bench.planning", "waitr_warp.bench.loop", "waitr_warp.bench.gpu_loop"]
 
 LEVEL_TRAY_Q0 = (0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0)
 
