@@ -11,20 +11,23 @@ from __future__ import annotations
 
 import signal
 import threading
-from contextlib import contextmanager
 
 
-@contextmanager
-def children_ignore_sigint():
-    """Processes started meanwhile ignore SIGINT (this process's handler is back on exit).
+class children_ignore_sigint:
+    """Context manager: processes started meanwhile ignore SIGINT (this process's handler is back on exit).
 
     Only in the main thread (signal handlers can be set there only); elsewhere it does nothing."""
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() else None
-    try:
-        yield
-    finally:
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
+
+    def __enter__(self):
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
 
 
 def ignore_sigint() -> None:
