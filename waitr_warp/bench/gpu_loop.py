@@ -22,6 +22,7 @@ waitr_warp.bench.gpu_loop`` / ``benchmarks/bench_gpu_loop.py`` print the table; 
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -71,22 +72,22 @@ class BatchLoopSetup:
 
         s = self.sim
         dev = s.device
+
+        def steps():
+            for _ in range(nsteps):
+                mjw.step(s.mw, s.dw)
+
         with wp.ScopedDevice(dev):
+            run = steps
             if wp.get_device(dev).is_cuda:
                 if nsteps not in self._bare_graph:
                     with wp.ScopedCapture(device=dev) as cap:
-                        for _ in range(nsteps):
-                            mjw.step(s.mw, s.dw)
+                        steps()
                     self._bare_graph[nsteps] = cap.graph
-                g = self._bare_graph[nsteps]
+                run = partial(wp.capture_launch, self._bare_graph[nsteps])
                 wp.synchronize_device(dev)
-                t0 = time.perf_counter()
-                wp.capture_launch(g)
-                wp.synchronize_device(dev)
-                return time.perf_counter() - t0
             t0 = time.perf_counter()
-            for _ in range(nsteps):
-                mjw.step(s.mw, s.dw)
+            run()
             wp.synchronize_device(dev)
             return time.perf_counter() - t0
 
@@ -161,24 +162,11 @@ def stage_closed_loop_batch(ctx: BenchContext) -> list:
     for nw in ctx.cfg.nworld:
         r = batch_loop_rates(int(nw), ctx.device, seconds=seconds, repeats=repeats)
         timing = Timing(np.asarray(sorted(r["loop_wall_s"])))
-        out.append(
-            ctx.record(
-                "closed_loop_batch",
-                0,
-                0,
-                timing,
-                r["first_s"],
-                False,
-                reference="bare mujoco_warp.step, same worlds and steps" if "bare_rate" in r else None,
-                reference_s=min(r["bare_wall_s"]) if "bare_wall_s" in r else None,
-                nworld=r["nworld"],
-                steps=r["steps"],
-                sim_s=r["sim_s"],
-                graph=r["graph"],
-                sim_s_per_wall_s={"loop": r["loop_rate"], "bare": r.get("bare_rate")},
-                ok=r["ok"],
-            )
-        )
+        ref = "bare mujoco_warp.step, same worlds and steps" if "bare_rate" in r else None
+        ref_s = min(r["bare_wall_s"]) if "bare_wall_s" in r else None
+        info = {k: r[k] for k in ("nworld", "steps", "sim_s", "graph")}
+        info.update(sim_s_per_wall_s={"loop": r["loop_rate"], "bare": r.get("bare_rate")}, ok=r["ok"])
+        out.append(ctx.record("closed_loop_batch", 0, 0, timing, r["first_s"], False, ref, ref_s, **info))
     return out
 
 

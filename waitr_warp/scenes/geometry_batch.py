@@ -55,7 +55,6 @@ class Bodies:
     box_R: np.ndarray  # (N, 2, 3, 3) tray, object
     box_c: np.ndarray  # (N, 2, 3)
     box_half: np.ndarray  # (2, 3)
-    z_axes: np.ndarray  # (N, n, 3) joint axes in the world
 
     @property
     def normal(self) -> np.ndarray:
@@ -86,15 +85,8 @@ def batch_bodies(arm: ExtendedArm, Q) -> Bodies:
     Ro = Rl @ Tc[:3, :3]
     half_o = 0.5 * np.asarray(arm.obj.size, float)
     co = pl + Rl @ Tc[:3, 3] + Ro @ np.array([0.0, 0.0, half_o[2]])
-    return Bodies(
-        cap_a,
-        cap_b,
-        np.array([c.radius for c in caps]),
-        np.stack([Rt, Ro], 1),
-        np.stack([ct, co], 1),
-        np.stack([0.5 * np.asarray(arm.tray.size, float), half_o]),
-        R[:, :, :, 2],
-    )
+    box_half = np.stack([0.5 * np.asarray(arm.tray.size, float), half_o])
+    return Bodies(cap_a, cap_b, np.array([c.radius for c in caps]), np.stack([Rt, Ro], 1), np.stack([ct, co], 1), box_half)
 
 
 def batch_tilt(arm: ExtendedArm, Q) -> np.ndarray:
@@ -171,7 +163,7 @@ def _base_box(arm: ExtendedArm) -> tuple[np.ndarray, np.ndarray]:
 
 
 def static_ok(arm: ExtendedArm, b: Bodies, floor_z) -> np.ndarray:
-    """(N,) the world-independent checks of worlds.config_ok (bar tilt and rest): forearm onward,
+    """(N,) the world-independent start/goal checks of the world generator (bar tilt and rest): forearm onward,
     tray and object clear of the base capsule's box; everything from the elbow on above the floor."""
     n = arm.n_q
     lo, hi = _base_box(arm)

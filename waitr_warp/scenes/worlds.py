@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -125,11 +126,6 @@ def _base_box(arm: ExtendedArm) -> Obstacle:
     lo = np.minimum(c.a, c.b) - c.radius
     hi = np.maximum(c.a, c.b) + c.radius
     return Obstacle(0.5 * (lo + hi), hi - lo)
-
-
-def config_ok(arm: ExtendedArm, q, opts: GeneratorOptions, base_box: Obstacle | None = None) -> bool:
-    """The start/goal acceptance test of the generator (tilt, rest, floor, base), without obstacles."""
-    return _config_reject(arm, q, opts, base_box) is None
 
 
 def _config_reject(arm, q, opts, base_box=None) -> str | None:
@@ -225,10 +221,7 @@ def _sample_obstacle(arm, rng, opts, q_start, q_goal, between, shoulder, budget,
         if geometry.base_obstacle_distances(arm, [o])[0] <= 0.0:
             no("base")
             continue
-        if geometry.in_collision(arm, q_start, [o], opts.clearance):
-            no("arm")
-            continue
-        if geometry.in_collision(arm, q_goal, [o], opts.clearance):
+        if any(geometry.in_collision(arm, q, [o], opts.clearance) for q in (q_start, q_goal)):
             no("arm")
             continue
         return o
@@ -245,32 +238,17 @@ def check_feasible(arm: ExtendedArm, opts: GeneratorOptions, src: str = "<api>")
     near = np.clip(shoulder, rlo, rhi)
     gap = float(np.linalg.norm(near - shoulder))
     if opts.n_obstacles and gap > opts.reach:
-        raise InputError(
-            src,
-            "region",
-            list(opts.region),
-            f"no centre in it is within reach {opts.reach:g} m of the "
-            f"shoulder at {np.round(shoulder, 3).tolist()} (nearest point {gap:.3f} m away): move or "
-            "enlarge --region",
-        )
+        why = f"no centre in it is within reach {opts.reach:g} m of the shoulder at {np.round(shoulder, 3).tolist()}"
+        raise InputError(src, "region", list(opts.region), f"{why} (nearest point {gap:.3f} m away): move or enlarge --region")
     s_min = float(opts.size_range[0])
     if opts.n_obstacles and rhi[2] - 0.5 * s_min < opts.floor_z:
-        raise InputError(
-            src,
-            "region",
-            list(opts.region),
-            f"zmax {rhi[2]:g} m is below half the smallest side "
-            f"({s_min:g} m) above the floor: every box would reach below it; raise zmax or use smaller sizes",
-        )
+        why = f"zmax {rhi[2]:g} m is below half the smallest side ({s_min:g} m) above the floor: every box would reach below it"
+        raise InputError(src, "region", list(opts.region), f"{why}; raise zmax or use smaller sizes")
     lo, hi = _sampling_box(arm)
     widest = float(np.linalg.norm(hi - lo))
     if opts.min_separation >= widest:
-        raise InputError(
-            src,
-            "min_separation",
-            opts.min_separation,
-            f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)",
-        )
+        why = f"no start and goal are this far apart (the joint ranges allow < {widest:.3f} rad)"
+        raise InputError(src, "min_separation", opts.min_separation, why)
 
 
 def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: GeneratorOptions | None = None) -> World:
@@ -287,12 +265,8 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: 
         if np.linalg.norm(q_goal - q_start) > opts.min_separation:
             break
     else:
-        raise InputError(
-            "<api>",
-            "min_separation",
-            opts.min_separation,
-            f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation",
-        )
+        why = f"no goal this far from the start in {MAX_GOAL_TRIES} admissible goals: lower --min-separation"
+        raise InputError("<api>", "min_separation", opts.min_separation, why)
     shoulder = geometry.link_poses(arm, np.zeros(arm.n_q))[1][1]
     n = int(opts.n_obstacles)
     n_between = int(round(opts.between * n))
@@ -306,12 +280,8 @@ def generate_world(index: int, seed: int, arm: ExtendedArm | None = None, opts: 
         left = (n_between - k - 1) if between else (n - k - 1)
         projected = used[True] + used[False] + used[between] / placed * left + (n - n_between if between else 0)
         if placed >= 5 and projected > OBSTACLE_DRAW_BUDGET:
-            raise _give_up(
-                f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; {placed} placed)",
-                used[True] + used[False],
-                reasons,
-                _option_value(opts),
-            )
+            what = f"{n} obstacles would take about {projected:.0f} draws (at most {OBSTACLE_DRAW_BUDGET}; {placed} placed)"
+            raise _give_up(what, used[True] + used[False], reasons, _option_value(opts))
     return make_world(q_start, q_goal, obstacles, arm=arm, name=f"world_{index:03d}", seed=index)
 
 
@@ -386,16 +356,13 @@ _FLAGS = {
 }
 
 
-class _as_flags:
+@contextmanager
+def _as_flags():
     """InputErrors of the generator's options re-raised naming the command-line flags (one line)."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, typ, e, tb):
-        if isinstance(e, InputError):
-            raise InputError("<command line>", _FLAGS.get(e.field, e.field), e.value, e.reason) from None
-        return False
+    try:
+        yield
+    except InputError as e:
+        raise InputError("<command line>", _FLAGS.get(e.field, e.field), e.value, e.reason) from None
 
 
 def generate_cli(
@@ -450,26 +417,17 @@ def generate_cli(
         p.write_text(world_to_csv(w) if fmt == "csv" else world_to_toml(w))
         paths.append(p)
     dt = time.perf_counter() - t0
-    tilts = np.degrees(
-        [[geometry.contact_normal_tilt(arm, w.q_start), geometry.contact_normal_tilt(arm, w.q_goal)] for w in worlds]
-    )
+    ends = [(w, q) for w in worlds for q in (w.q_start, w.q_goal)]
+    tilts = np.degrees([geometry.contact_normal_tilt(arm, q) for _, q in ends])
     seps = np.array([np.linalg.norm(w.q_goal - w.q_start) for w in worlds])
-    clear = np.array(
-        [
-            min(
-                geometry.arm_obstacle_distances(arm, w.q_start, w.obstacles).min(initial=np.inf),
-                geometry.arm_obstacle_distances(arm, w.q_goal, w.obstacles).min(initial=np.inf),
-            )
-            for w in worlds
-        ]
-    )
+    clear = np.array([geometry.arm_obstacle_distances(arm, q, w.obstacles).min(initial=np.inf) for w, q in ends])
+    clear = clear.reshape(-1, 2).min(axis=1)
     t = Table(title=f"{n} worlds, seed {seed} -> {out}")
     t.add_column("quantity")
-    t.add_column("min", justify="right")
-    t.add_column("median", justify="right")
-    t.add_column("max", justify="right")
+    for col in ("min", "median", "max"):
+        t.add_column(col, justify="right")
     for label, v in (
-        ("tray tilt at start/goal [deg]", tilts.ravel()),
+        ("tray tilt at start/goal [deg]", tilts),
         ("||q_goal - q_start|| [rad]", seps),
         ("clearance at start/goal [m]", clear),
     ):

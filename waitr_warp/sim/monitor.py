@@ -23,9 +23,7 @@ tests/test_batch_sim.py):
   the 31 deg friction angle and back (sin^2 bump, real slides at 20-90 mm/s peak): a 0.28 mm slide
   (33 deg, 140 ms) measures 0.21 mm and is not flagged, 0.42 mm (160 ms) measures 0.32 mm and is
   flagged, 0.49 mm (170 ms) 0.38 mm, 0.61 mm (40 deg, 50 ms) 0.54 mm: the smallest slide caught is
-  ~0.3-0.4 mm. Reported: ``max_slip`` (the largest slide), ``total_slip`` (the sum of its
-  increases), ``plan_slips`` (largest slide per plan window, see :meth:`TrialMonitor.new_plan`)
-  and ``max_drift`` (largest distance from the start pose, creep included).
+  ~0.3-0.4 mm (what is reported: :class:`TrialMonitor`).
 - ``TILT_THRESHOLD = 0.05 rad`` (2.9 deg): soft-contact rocking stays below 0.015 rad away from the
   tipping limit (0.025 rad at 97% of it); a box that tips passes 0.05 rad within ~0.1 s.
 - ``GAP_THRESHOLD = 1 mm``: the resting soft contact penetrates ~0.11 mm (gap ~ -0.1 mm); a tray
@@ -43,8 +41,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from .world import StepReport
 
@@ -126,8 +122,7 @@ class TrialMonitor:
 
     def _update_slip(self, r: StepReport) -> float:
         """Creep-tolerant slide: distance of the object from an anchor that follows it at most
-        ``creep_speed`` (see the module docstring). Plain float math (the anchor is kept as two
-        floats; ``_anchor`` gives it as an array)."""
+        ``creep_speed`` (see the module docstring). Plain float math (the anchor is kept as two floats)."""
         rel = r.rel
         px, py = float(rel[0]), float(rel[1])
         t = r.time
@@ -145,10 +140,6 @@ class TrialMonitor:
             self._ax, self._ay = self._ax + dx * f, self._ay + dy * f
         self._last_t = t
         return math.hypot(px - self._ax, py - self._ay)
-
-    @property
-    def _anchor(self) -> np.ndarray | None:
-        return None if self._ax is None else np.array([self._ax, self._ay])
 
     def update(self, r: StepReport) -> None:
         """Fold in one report."""
