@@ -115,9 +115,23 @@ def main():
     ap.add_argument(
         "--authors",
         action="store_true",
-        help="the authors' public-code protocol: --link-radius 0.073 --sl-steps 0.2 --sl-norm 2 "
-        "--goal-rule pass --max-iterations 1000 (docs/armtd.md, armtd8); the scenes "
-        "stay --scene-style's (add --scene-style authors for theirs, armtd9)",
+        help="the authors' public-code protocol, as `waitr study --protocol authors` (run.PROTOCOLS['authors']): "
+        "--volume cube --link-radius 0.073 --robot-body --sl-steps 0.2 --sl-norm 2 --goal-rule pass "
+        "--max-iterations 1000 (docs/armtd.md, armtd8 and armtd10); the scenes stay --scene-style's (add "
+        "--scene-style authors for theirs, armtd9)",
+    )
+    ap.add_argument(
+        "--volume",
+        default="cylinder",
+        choices=("cylinder", "cube"),
+        help="link volumes: cylinder (of --link-radius, default 0.146 m) or cube (each segment swept by the "
+        "axis-aligned cube of half-side --link-radius, default 0.073 m: the authors' code; run.VOLUMES)",
+    )
+    ap.add_argument(
+        "--robot-body",
+        action="store_true",
+        help="the whole robot collidable: the floor, base, tower and head boxes (armtd.scene.BODY) are obstacles "
+        "for planning and crash detection",
     )
     ap.add_argument("--scenes", default=None, help="comma-separated scene indices (instead of --n/--per-count)")
     ap.add_argument(
@@ -135,17 +149,21 @@ def main():
     )
     a = ap.parse_args()
     if a.authors:
-        from waitr_warp.armtd.run import AUTHORS
+        from waitr_warp.armtd.run import PROTOCOLS
 
-        a.link_radius, a.sl_norm, a.goal_rule = AUTHORS["link_radius"], AUTHORS["sl_norm"], AUTHORS["goal_rule"]
-        a.max_iterations, a.sl_steps = AUTHORS["max_iterations"], a.sl_steps or str(AUTHORS["sl_step"])
+        P = PROTOCOLS["authors"]
+        a.volume, a.link_radius, a.robot_body = P["volume"], P["link_radius"], P["robot_body"]
+        a.sl_norm, a.goal_rule = P["sl_norm"], P["goal_rule"]
+        a.max_iterations, a.sl_steps = P["max_iterations"], a.sl_steps or str(P["sl_step"])
+    from dataclasses import replace
+
     import warp as wp
 
     wp.config.quiet = True
     from waitr_warp.armtd.model import ArmtdSettings, fetch_arm, make_model
     from waitr_warp.armtd.planner import ArmtdPlanner
-    from waitr_warp.armtd.run import SL_STEP, run_trial
-    from waitr_warp.armtd.scene import random_scene
+    from waitr_warp.armtd.run import CUBE_CORE, SL_STEP, run_trial
+    from waitr_warp.armtd.scene import AUTHORS_RADIUS, random_scene, with_body
 
     if a.time_limit is not None and not a.time_limit > 0:
         ap.error(f"--time-limit = {a.time_limit}: must be > 0 s")
@@ -183,9 +201,15 @@ def main():
         variants = {f"sl{x:g}": {} for x in vals}
         steps = {f"sl{x:g}": x for x in vals}
     arms = {v: None if a.link_radius is None else fetch_arm(a.link_radius) for v in variants}
+    if a.volume == "cube":  # planned as the segment plus the cube on every volume's box (run_trial(volume="cube"))
+        settings = replace(settings, cube=float(a.link_radius or AUTHORS_RADIUS))
+        arms = {v: fetch_arm(CUBE_CORE) for v in variants}
     if a.link_radii:
-        if a.ablate or a.compare or a.sl_steps or a.link_radius is not None:
-            ap.error("--link-radii runs the default planner: not with --ablate, --compare, --sl-steps or --link-radius")
+        if a.ablate or a.compare or a.sl_steps or a.link_radius is not None or a.volume == "cube":
+            ap.error(
+                "--link-radii runs the default planner: not with --ablate, --compare, --sl-steps, --link-radius, "
+                "--volume cube or --authors"
+            )
         try:
             radii = [float(x) for x in a.link_radii.split(",")]
             arms = {f"r{r:g}": fetch_arm(r) for r in radii}
@@ -206,7 +230,10 @@ def main():
                 s,
                 hlp=a.hlp,
                 settings=settings,
-                planner=ArmtdPlanner(s.obstacles, arm=arms[v] or s.arm(), settings=settings, **kw),
+                planner=ArmtdPlanner(
+                    with_body(s.obstacles) if a.robot_body else s.obstacles, arm=arms[v] or s.arm(), settings=settings, **kw
+                ),
+                robot_body=a.robot_body,
                 log=lambda it, res, rec=rec: rec.append(res.times),
                 sl_step=steps[v],
                 max_iterations=a.max_iterations,
@@ -233,7 +260,8 @@ def main():
         f"Random Obstacles, ARMTD ({sets}) + {a.hlp.upper()}, {n} scenes of seed {a.seed}, Warp cpu, "
         f"{platform.processor() or platform.machine()}, time limit {settings.time_limit or settings.t_plan} s, "
         f"{time.perf_counter() - t0:.0f} s; link radius {radius_label} m, lookahead norm {a.sl_norm}, "
-        f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most, scene style {a.scene_style}"
+        f"goal rule {a.goal_rule}, {a.max_iterations} iterations at most, scene style {a.scene_style}, "
+        f"volume {a.volume}, robot body {'collidable' if a.robot_body else 'not collidable'}"
     )
     print(
         f"{'':22s}{'goals':>10s}{'crashes':>10s}{'MST [s]':>10s}{'MNPD':>8s}{'median':>9s}{'p95':>8s}{'stops':>7s}"

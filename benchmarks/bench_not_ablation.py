@@ -9,7 +9,11 @@ and without the adaptive tilting (``waitr_warp.reactive.experiment.run``), plus 
 
 Variants: base; pyramidal (cone); impratio1 (MuJoCo's default impratio); solref_soft (normal time
 constant 0.04 s instead of 0.02); solimp_stiff (solimp 0.95 0.99 0.001); grasp1e4, grasp1e6
-(grasp-slack weight); w4_2e4 (Table I's printed W4 = 2e4 on each pyramid coefficient). The contact
+(grasp-slack weight); w4_2e4 (Table I's printed W4 = 2e4 on each pyramid coefficient); paper_qp (the
+paper-literal QP, ``waitr_warp.reactive.qp.PaperQP``: J+ joint rows, torque slack, no self-motion
+variable, no null-space damping; the project's weights, torque slack 1e6); paper_qp_table1 (the same QP
+with Table I's weights, ``reactive.model.TABLE_I_WEIGHTS``: W4 = 2e4, torque / velocity slacks 200 /
+100). The contact
 constants are module constants of ``waitr_warp.model.mjcf`` (read when the MJCF is written): a variant
 sets them for its runs only and restores them.
 
@@ -33,26 +37,30 @@ CONTACT = {
     "solimp_stiff": {"SOLIMP": (0.95, 0.99, 0.001, 0.5, 2.0)},
 }
 WEIGHTS = {"grasp1e4": {"grasp_slack": 1e4}, "grasp1e6": {"grasp_slack": 1e6}, "w4_2e4": {"lam": 2e4}}
-VARIANTS = ("base",) + tuple(CONTACT) + tuple(WEIGHTS)
+#: variants that solve the paper-literal QP (experiment.run(qp="paper")), with the weights they use
+PAPER_QP = {"paper_qp": None, "paper_qp_table1": "table1"}
+VARIANTS = ("base",) + tuple(CONTACT) + tuple(WEIGHTS) + tuple(PAPER_QP)
 
 
 def run_variant(name: str, motions, baselines: bool) -> list[dict]:
     from waitr_warp.model import mjcf
     from waitr_warp.reactive import experiment as E
-    from waitr_warp.reactive.model import Weights, iiwa_model
+    from waitr_warp.reactive.model import TABLE_I_WEIGHTS, Weights, iiwa_model
 
     saved = {k: getattr(mjcf, k) for k in CONTACT.get(name, {})}
     for k, v in CONTACT.get(name, {}).items():
         setattr(mjcf, k, v)
     try:
-        model = iiwa_model(weights=replace(Weights(), **WEIGHTS.get(name, {})))
+        weights = TABLE_I_WEIGHTS if PAPER_QP.get(name) == "table1" else replace(Weights(), **WEIGHTS.get(name, {}))
+        model = iiwa_model(weights=weights)
+        qp = "paper" if name in PAPER_QP else "project"
         rows = []
         cases = [(m, "not", t) for m in motions for t in (True, False)]
         if baselines:
             cases += [(m, c, None) for m in motions for c in ("id", "osc")]
         for motion, ctrl, tilt in cases:
             t0 = time.perf_counter()
-            r = E.run(motion, ctrl, tilt=bool(tilt), model=model).summary()
+            r = E.run(motion, ctrl, tilt=bool(tilt), model=model, qp=qp if ctrl == "not" else "project").summary()
             rows.append(
                 {
                     "variant": name,
@@ -63,6 +71,8 @@ def run_variant(name: str, motions, baselines: bool) -> list[dict]:
                     "final_slip_mm": 1e3 * r["final_slip_m"],
                     "max_tracking_error_mm": 1e3 * r["max_tracking_error_m"],
                     "max_qd_over_limit": r["max_qd_over_limit"],
+                    "max_tau_over_limit": r["max_tau_over_limit"],
+                    "qp": r["qp"],
                     "paper_mm": PAPER_MM.get((motion, ctrl if ctrl != "osc" else "id", tilt)),
                     "wall_s": time.perf_counter() - t0,
                 }

@@ -159,6 +159,12 @@ def main():
         help="the authors' public-code protocol: links of radius 0.073 m, lookahead 0.2 rad in the 2-norm "
         "(SL), goal rule pass, 1000 iterations (docs/armtd.md, armtd8)",
     )
+    ap.add_argument(
+        "--robot-body",
+        action="store_true",
+        help="the whole robot collidable: the Fetch's floor, base, torso tower and head boxes (armtd.scene.BODY) "
+        "are obstacles for planning and crash detection (run_trial(robot_body=True); the scene files lack them)",
+    )
     ap.add_argument("--only", default="", help="comma-separated substrings of scene names to run")
     ap.add_argument("--json", type=Path, default=None, help="write the per-scene results here")
     a = ap.parse_args()
@@ -189,13 +195,20 @@ def main():
                 planner=ArmtdPlanner(s.obstacles, arm=fetch_arm(AUTHORS["link_radius"])),
                 sl_step=a.sl_step or AUTHORS["sl_step"],
             )
+        if a.robot_body:
+            from waitr_warp.armtd.scene import with_body
+
+            kw["robot_body"] = True
+            if "planner" in kw:  # a planner built here must see the body too
+                kw["planner"] = ArmtdPlanner(with_body(s.obstacles), arm=fetch_arm(AUTHORS["link_radius"]))
         r = run_trial(s, hlp=a.hlp, hlp_options=a.hlp_options, **kw)
         rows.append(r)
         h = r["hlp_info"]
+        mst = "-" if r["planning_time_s"]["mean"] is None else f"{1e3 * r['planning_time_s']['mean']:6.1f} ms"
         extra = f"  path {'found' if h.get('found') else 'NOT found'} in {h.get('time_s', 0):.1f} s" if a.hlp == "rrt" else ""
         print(
             f"{s.name:26s} {r['outcome']:15s} it {r['iterations']:3d} crashed {r['crashed']}  "
-            f"MST {1e3 * r['planning_time_s']['mean']:6.1f} ms{extra}  {r['stop_reason'][:70]}",
+            f"MST {mst}{extra}  {r['stop_reason'][:70]}",
             flush=True,
         )
     done = sum(r["outcome"] == "goal" for r in rows)
@@ -209,7 +222,8 @@ def main():
             f"{(r['stop_reason'] or '-')[:60]} |"
         )
     print(
-        f"\nHard Scenarios, ARMTD + {a.hlp.upper()}: {done}/{len(rows)} completed, {crashes} crashes "
+        f"\nHard Scenarios, ARMTD + {a.hlp.upper()}{' (whole robot collidable)' if a.robot_body else ''}: "
+        f"{done}/{len(rows)} completed, {crashes} crashes, {sum(r['outcome'] == 'refused' for r in rows)} refused "
         f"(paper Table II: {PAPER[a.hlp]})"
     )
     if a.json is not None:

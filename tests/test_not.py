@@ -16,7 +16,7 @@ from waitr_warp.model.spatial import matrix_to_rpy, quat_to_matrix, rpy_to_matri
 from waitr_warp.reactive.experiment import run
 from waitr_warp.reactive.model import dynamics_terms, iiwa_model
 from waitr_warp.reactive.motions import MOTIONS, quintic, start_configuration
-from waitr_warp.reactive.qp import NotQP
+from waitr_warp.reactive.qp import NotQP, PaperQP
 from waitr_warp.reactive.tilting import TiltProfile, lean_angle, tilt_angle
 
 
@@ -193,6 +193,51 @@ def test_qp_limits_lateral_force_to_friction(model):
     assert 0.8 * mug < a_y < 1.3 * mug, a_y  # reduced from 6 m/s^2 to about mu g
 
 
+def test_paper_qp_solves_and_its_torques_satisfy_its_rows():
+    """The paper-literal QP (eq. 7 as printed) at sampled states, torque limits at 1/4 of the iiwa's and
+    joint speeds up to 1.1x their limits so that its torque and velocity rows bind: each row checked on
+    the solution from independent quantities (the pseudo-inverse by numpy, the object wrench through G)."""
+    model = iiwa_model()
+    model.tau_limit = 0.25 * model.tau_limit
+    kw = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=100000, polishing=True)
+    qp, loose = PaperQP(model, **kw), PaperQP(model, system_constraints=False, **kw)
+    assert qp.nz == 70 and qp.nrow == 67  # 18 task variables, 16 Lambda, the paper's 36 slacks
+    d = model.make_data()
+    rng = np.random.default_rng(5)
+    q0 = start_configuration(model, MOTIONS["2"])
+    tol = 1e-4
+    over_tau = over_qd = 0
+    for _ in range(12):
+        q = np.clip(q0 + rng.normal(scale=0.3, size=7), model.q_lower + 0.05, model.q_upper - 0.05)
+        qd = rng.uniform(-1.1, 1.1, 7) * model.qd_limit
+        dynamics_terms(model, d, q, qd)
+        xdd_c = rng.normal(scale=[15, 15, 10, 60, 60, 60])
+        r, rl = qp.solve(d, xdd_c, d.xd, q, qd), loose.solve(d, xdd_c, d.xd, q, qd)
+        assert r.status == "solved" and rl.status == "solved", (r.status, rl.status)
+        assert set(r.slacks) == {"s_dyn", "s_lam", "s_tau", "s_qd"} and not np.any(r.tau_null)
+        Jp = np.linalg.pinv(d.J)
+        s = r.slacks
+        # the application rows: integrated dynamics (soft), grasp (hard, as G F_c = F_o), Lambda >= 0 (soft)
+        assert np.allclose(d.Mu @ r.xdd + d.bu + s["s_dyn"], r.F, atol=tol * (1 + np.abs(r.F).max()))
+        wrench = d.Rb @ (d.Mo @ r.xdd + d.bo)  # the object's body-frame wrench this acceleration needs
+        assert np.allclose(model.G @ (model.F_hat @ r.lam), wrench, atol=tol)
+        assert np.all(r.lam + s["s_lam"] >= -tol)
+        assert np.all(np.abs(r.xdd) <= np.asarray(model.xdd_limit) + tol)
+        assert np.allclose(r.xd, d.xd + model.dt * r.xdd, atol=1e-6)
+        # the system rows: J^T F (+ slack) within the torque limits, J^+ xd (+ slack) within the speed
+        # limits, one step of J^+ xd within the position limits (hard)
+        tau = d.J.T @ r.F
+        assert np.all(np.abs(tau + s["s_tau"]) <= model.tau_limit * (1 + tol)), np.abs(tau) / model.tau_limit
+        assert np.abs(s["s_tau"]).max() < 1e-2 * model.tau_limit.min()  # the slack is small: F obeys the row
+        assert np.all(np.abs(Jp @ r.xd + s["s_qd"]) <= model.qd_limit * (1 + tol))
+        qn = q + model.dt * (Jp @ r.xd)
+        assert np.all(qn >= model.q_lower - tol) and np.all(qn <= model.q_upper + tol)
+        over_tau += bool(np.any(np.abs(d.J.T @ rl.F) > model.tau_limit * 1.01))
+        over_qd += bool(np.any(np.abs(Jp @ rl.xd) > model.qd_limit * 1.01))
+    # the rows do act: without them the same problems exceed the limits
+    assert over_tau >= 4 and over_qd >= 4, (over_tau, over_qd)
+
+
 # ---------------------------------------------------------------------------------------------------
 # tilting function
 
@@ -302,6 +347,8 @@ def test_system_constraints_hold_the_joint_limits_in_physics(model, motion2):
         (["not", "3"], "MOTION"),
         (["not", "2", "--controller", "mpc"], "--controller"),
         (["not", "2", "--controller", "id", "--no-tilt"], "--no-tilt"),
+        (["not", "2", "--qp", "literal"], "--qp"),
+        (["not", "2", "--controller", "osc", "--qp", "paper"], "--qp"),
         (["not", "2", "--json", "{tmp}/out.txt"], "--json"),
         (["not", "2", "--png", "{tmp}"], "--png"),
     ],

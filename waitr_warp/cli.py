@@ -798,6 +798,14 @@ def not_(
         "--no-constraints",
         help=H("NoT without the system constraints (joint position, velocity, torque rows of the QP)."),
     ),
+    qp: str = typer.Option(
+        "project",
+        "--qp",
+        help=H(
+            "NoT's QP: project (ours: joint rows on the whole torque's motion, self-motion variable, null-space damping) "
+            "or paper (eq. 7 as printed: J+ joint rows, torque slack, no self-motion variable, no damping)."
+        ),
+    ),
     json_out: Optional[Path] = typer.Option(
         None, "--json", help=H("Write the summary and the curves (slip, tracking, tilt, f_y, joint velocities) as JSON.")
     ),
@@ -811,12 +819,16 @@ def not_(
             raise InputError(C.CLI, "--controller", controller, "expected not, id or osc")
         if controller != "not" and (no_tilt or no_constraints):
             raise InputError(C.CLI, "--no-tilt/--no-constraints", controller, "only apply to --controller not")
+        if qp not in ("project", "paper"):
+            raise InputError(C.CLI, "--qp", qp, "expected project or paper")
+        if controller != "not" and qp != "project":
+            raise InputError(C.CLI, "--qp", controller, "only applies to --controller not")
         C.out_file("--json", json_out, (".json",))
         C.out_file("--png", png, (".png",))
         from waitr_warp.reactive.experiment import plot, run, write_json
 
         C.quiet_warp_init()  # the contact monitor runs Warp on the CPU: no CUDA probe
-        r = run(motion, controller, tilt=not no_tilt, constraints=not no_constraints)
+        r = run(motion, controller, tilt=not no_tilt, constraints=not no_constraints, qp=qp)
         for p in (json_out, png):
             if p is not None:
                 Path(p).parent.mkdir(parents=True, exist_ok=True)
@@ -826,7 +838,7 @@ def not_(
             plot(r, png)
         s = r.summary()
         typer.echo(
-            f"test motion {motion}, {controller}: max slip {s['max_slip_m'] * 1e3:.1f} mm, "
+            f"test motion {motion}, {controller}{' (paper QP)' if qp == 'paper' else ''}: max slip {s['max_slip_m'] * 1e3:.1f} mm, "
             f"max tracking error {s['max_tracking_error_m'] * 1e3:.1f} mm, "
             f"tilt about X [{np.degrees(s['tilt_x_min_rad']):.1f}, {np.degrees(s['tilt_x_max_rad']):.1f}] deg, "
             f"max |qd|/limit {s['max_qd_over_limit']:.2f}"

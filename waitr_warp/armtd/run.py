@@ -20,6 +20,7 @@ import time
 import mujoco
 import numpy as np
 
+from waitr_warp.errors import InputError
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.mjcf import world_mjcf
 
@@ -246,7 +247,8 @@ def run_trial(
     """Run ARMTD on ``scene`` (waitr_warp.armtd.scene.Scene) with the straight-line ("sl") or the
     RRT-Connect ("rrt", waitr_warp.armtd.rrt) high-level planner; returns a JSON-ready result (outcome,
     violations, times, path). ``hlp_options``: RrtOptions, a dict or a "key=value,..." string (rrt only).
-    When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false).
+    When the RRT finds no path the waypoints fall back to the straight line (``hlp_info.found`` false;
+    ``hlp_info.not_searched`` says why when the start or the goal is not clear by the RRT's margin).
     ``warm_start``: IPOPT starts from the executing plan's k^a (in the new K^a's coordinates,
     clipped), else from the centre of K^a. ``sl_step``: the straight-line waypoint's distance ahead of
     the current q [rad] in the ``sl_norm`` ("max" or "2"; StraightLineHLP; also the RRT's fallback
@@ -323,7 +325,10 @@ def run_trial(
         )
         # the cube volume: the (segment) volumes against boxes grown by the cube, i.e. the cube volumes
         rrt_obs = [(np.asarray(c, float), np.asarray(sz, float) + 2 * cube) for c, sz in obstacles]
-        r = RrtPlanner(m, rrt_obs, opt).plan(scene.start, scene.goal)
+        try:
+            r = RrtPlanner(m, rrt_obs, opt).plan(scene.start, scene.goal)
+        except InputError as e:  # start or goal not clear by the RRT's margin (e.g. a goal in contact)
+            r = {"found": False, "path": None, "not_searched": str(e)}
         H = (
             PathFollowerHLP(r["path"], cont, opt.lookahead)
             if r["found"]

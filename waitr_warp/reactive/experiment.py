@@ -10,7 +10,7 @@ from __future__ import annotations
 import gc
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,7 @@ from waitr_warp.sim.world import SimWorld
 from .model import NotModel, iiwa_model
 from .motions import MOTIONS, start_configuration
 from .osc import IdController, NotController, make_reference
+from .qp import QP_FORMS
 
 CONTROLLERS = ("not", "id", "osc")
 
@@ -134,6 +135,7 @@ def run(
     tilt: bool = True,
     constraints: bool = True,
     model: NotModel | None = None,
+    qp: str = "project",
     **qp_settings,
 ) -> RunResult:
     """Simulate one test motion with one controller (1 kHz control, 1 ms MuJoCo step).
@@ -142,12 +144,18 @@ def run(
         motion: "1" (0.6 m in 1 s) or "2" (0.6 m in 0.85 s). controller: "not", "id" or "osc".
         tilt: NoT with the adaptive tilting function (ignored by ID and OSC, which track the level path).
         constraints: NoT's system constraints (joint position, velocity, torque rows of the QP).
+        qp: NoT's QP form (``qp.QP_FORMS``): "project" or "paper" (the paper-literal
+            ``qp.PaperQP``, with the model's null-space and task damping set to 0: eq. 14-16 have none).
     """
     if motion not in MOTIONS:
         raise ValueError(f"motion {motion!r}: expected one of {sorted(MOTIONS)}")
     if controller not in CONTROLLERS:
         raise ValueError(f"controller {controller!r}: expected one of {CONTROLLERS}")
+    if qp not in QP_FORMS:
+        raise ValueError(f"qp {qp!r}: expected one of {sorted(QP_FORMS)}")
     model = model or iiwa_model()
+    if qp == "paper" and controller == "not":
+        model = replace(model, nullspace_damping=0.0, task_damping=0.0)
     mo = MOTIONS[motion]
     q0 = start_configuration(model, mo)
     use_tilt = tilt and controller == "not"
@@ -156,7 +164,9 @@ def run(
     if controller == "id":
         ctrl = IdController(model, ref, q0, horizon)
     else:
-        ctrl = NotController(model, ref, use_qp=(controller == "not"), system_constraints=constraints, **qp_settings)
+        ctrl = NotController(
+            model, ref, use_qp=(controller == "not"), system_constraints=constraints, qp_form=qp, **qp_settings
+        )
     world = SimWorld(model.arm, q0=q0, timestep=model.dt)
     if hasattr(ctrl, "reset"):
         ctrl.reset(q0)  # set-up before the loop: every timed call is a control step
@@ -177,6 +187,7 @@ def run(
         "controller": controller,
         "tilt": bool(use_tilt),
         "constraints": bool(constraints) if controller == "not" else None,
+        "qp": qp if controller == "not" else None,
     }
     return RunResult(
         settings,

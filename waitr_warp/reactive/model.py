@@ -58,6 +58,9 @@ class Weights:
             1e6 the slack only keeps the QP feasible.
         null_acc: weight on the self-motion acceleration a_null [1/(rad/s^2)^2] (not in the paper;
             see waitr_warp.reactive.qp).
+        tau_slack: W5 on the joint torque slack [1/(N m)^2] of the paper-literal QP
+            (waitr_warp.reactive.qp.PaperQP; the project's QP has hard torque rows): 1e6 like the other
+            limit slacks; :data:`TABLE_I_WEIGHTS` has Table I's.
     """
 
     xd: tuple = (1.0,) * 6
@@ -70,6 +73,13 @@ class Weights:
     dyn_slack: float = 100.0
     grasp_slack: float = 1e5
     null_acc: float = 1e-2
+    tau_slack: float = 1e6
+
+
+#: Table I's weights where they differ from :class:`Weights`, read onto the paper-literal QP's slacks:
+#: W4 = 2e4 on each of the 16 pyramid coefficients (printed as 2e4 I_6), W5's two n-blocks (200, 100) on
+#: the torque and the joint-velocity slacks (the order of Sec. III's list: torque, then velocity)
+TABLE_I_WEIGHTS = Weights(lam=2e4, tau_slack=200.0, qd_slack=100.0)
 
 
 def grasp_matrix(points: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .model import LWA, NotModel, dynamics_terms
 from .motions import TestMotion, level_rotation
-from .qp import NotQP
+from .qp import QP_FORMS
 from .tilting import TiltProfile
 
 
@@ -82,6 +82,9 @@ class NotController:
     Args:
         model: constants. reference: desired task trajectory. use_qp: solve (7) for F (else eq. 6).
         system_constraints: the QP's joint limit rows (wSC / woSC).
+        qp_form: "project" (:class:`~waitr_warp.reactive.qp.NotQP`) or "paper" (the paper-literal
+            :class:`~waitr_warp.reactive.qp.PaperQP`: J^+ joint rows, torque slack, no self-motion
+            variable; pair it with ``NotModel.nullspace_damping = 0``, as ``experiment.run`` does).
         joint_posture: None (the paper's posture task: link-4 COM height, eq. 14-16) or a callable
             t -> (q_r, qd_r, qdd_r) (n,) each: a joint-space posture task tau_pos = M_w (qdd_r +
             kp (q_r - q) + kd (qd_r - qd)) + h_w, in the same null space, with joint_gains = (kp
@@ -98,12 +101,15 @@ class NotController:
         system_constraints: bool = True,
         joint_posture=None,
         joint_gains=(25.0, 10.0),
+        qp_form: str = "project",
         **qp_settings,
     ):
+        if qp_form not in QP_FORMS:
+            raise ValueError(f"qp_form = {qp_form!r}: expected one of {', '.join(QP_FORMS)}")
         self.model, self.ref, self.use_qp = model, reference, use_qp
         self.joint_posture, self.joint_gains = joint_posture, joint_gains
         self.data = model.make_data()
-        self.qp = NotQP(model, system_constraints, **qp_settings) if use_qp else None
+        self.qp = QP_FORMS[qp_form](model, system_constraints, **qp_settings) if use_qp else None
         if hasattr(reference, "tabulate"):
             reference.tabulate(model.dt)
         self.posture_z = None

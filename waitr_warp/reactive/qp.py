@@ -102,12 +102,9 @@ class NotQP:
     """
 
     SLACKS = ("s_dyn", "s_grasp", "s_lam", "s_qd", "s_q", "a_null")
-
-    def __init__(self, model: NotModel, system_constraints: bool = True, **settings):
-        self.model = model
-        self.system_constraints = system_constraints
-        n, nc, k = model.n, model.n_c, model.k_faces
-        sizes = [
+    #: (name, size) of the variables and of the constraint rows, in order (n joints, n_c corners, k faces)
+    VARIABLES = staticmethod(
+        lambda n, nc, k: [
             ("xd", 6),
             ("xdd", 6),
             ("F", 6),
@@ -119,30 +116,52 @@ class NotQP:
             ("s_q", n),
             ("a_null", n - 6),
         ]
+    )
+    ROWS = staticmethod(
+        lambda n, nc, k: [
+            ("dyn", 6),
+            ("grasp", 3 * nc),
+            ("lam", k * nc),
+            ("xdd", 6),
+            ("integ", 6),
+            ("tau", n),
+            ("qd", n),
+            ("q", n),
+        ]
+    )
+    #: the Weights field of each variable block's diagonal cost (xdd's is about xdd - xdd_c)
+    COSTS = {
+        "xd": "xd",
+        "xdd": "xdd",
+        "F": "force",
+        "lam": "lam",
+        "s_dyn": "dyn_slack",
+        "s_grasp": "grasp_slack",
+        "s_lam": "lam_slack",
+        "s_qd": "qd_slack",
+        "s_q": "q_slack",
+        "a_null": "null_acc",
+    }
+
+    def __init__(self, model: NotModel, system_constraints: bool = True, **settings):
+        self.model = model
+        self.system_constraints = system_constraints
+        n, nc, k = model.n, model.n_c, model.k_faces
         self.slices, o = {}, 0
-        for name, s in sizes:
+        for name, s in self.VARIABLES(n, nc, k):
             self.slices[name] = slice(o, o + s)
             o += s
         self.nz = o
-        rows = [("dyn", 6), ("grasp", 3 * nc), ("lam", k * nc), ("xdd", 6), ("integ", 6), ("tau", n), ("qd", n), ("q", n)]
         self.rows, o = {}, 0
-        for name, s in rows:
+        for name, s in self.ROWS(n, nc, k):
             self.rows[name] = slice(o, o + s)
             o += s
         self.nrow = o
         w = model.weights
         diag = np.zeros(self.nz)
         S = self.slices
-        diag[S["xd"]] = w.xd
-        diag[S["xdd"]] = w.xdd
-        diag[S["F"]] = w.force
-        diag[S["lam"]] = w.lam
-        diag[S["s_dyn"]] = w.dyn_slack
-        diag[S["s_grasp"]] = w.grasp_slack
-        diag[S["s_lam"]] = w.lam_slack
-        diag[S["s_qd"]] = w.qd_slack
-        diag[S["s_q"]] = w.q_slack
-        diag[S["a_null"]] = w.null_acc
+        for name, field_name in self.COSTS.items():
+            diag[S[name]] = getattr(w, field_name)
         self.n_null = n - 6
         self._minor_idx = np.array([[j for j in range(n) if j != i] for i in range(n)])
         self._minor_sign = (-1.0) ** np.arange(n)
@@ -152,7 +171,6 @@ class NotQP:
         # constant part of A and the pattern of the per-step blocks
         self._A = np.zeros((self.nrow, self.nz))
         mask = np.zeros((self.nrow, self.nz), bool)
-        R = self.rows
         A = self._A
 
         def block(r, c, value=None):
@@ -163,31 +181,14 @@ class NotQP:
                 A[r, c] = value
                 mask[r, c] = value != 0
 
-        block(R["dyn"], S["xdd"])  # M_u
-        block(R["dyn"], S["F"], -np.eye(6))
-        block(R["dyn"], S["s_dyn"], np.eye(6))
-        block(R["grasp"], S["xdd"])  # -G^+ R_b M_o
-        block(R["grasp"], S["lam"], model.F_hat)
-        block(R["grasp"], S["s_grasp"], np.eye(3 * nc))
-        block(R["lam"], S["lam"], np.eye(k * nc))
-        block(R["lam"], S["s_lam"], np.eye(k * nc))
-        block(R["xdd"], S["xdd"], np.eye(6))
-        block(R["integ"], S["xd"], np.eye(6))
-        block(R["integ"], S["xdd"], -model.dt * np.eye(6))
-        block(R["tau"], S["F"])  # J^T
-        block(R["qd"], S["F"])  # h_v M_w^-1 J^T
-        block(R["qd"], S["s_qd"], np.eye(n))
-        block(R["q"], S["F"])  # h_q h_v M_w^-1 J^T
-        block(R["q"], S["s_q"], np.eye(n))
-        block(R["tau"], S["a_null"])  # M_w N
-        block(R["qd"], S["a_null"])  # h_v N
-        block(R["q"], S["a_null"])  # h_q h_v N
+        self._blocks(block)
         pattern = sp.csc_matrix(mask.astype(float))
         pattern.sort_indices()
         self._indices, self._indptr = pattern.indices, pattern.indptr
         # flat (row-major) positions in A of the CSC values, in CSC order: Ax = A.ravel()[_ax_idx]
         cols = np.repeat(np.arange(self.nz), np.diff(self._indptr))
         self._ax_idx = self._indices * self.nz + cols
+        R = self.rows
         self.l = np.zeros(self.nrow)
         self.u = np.zeros(self.nrow)
         self.l[R["lam"]], self.u[R["lam"]] = 0.0, INF
@@ -217,6 +218,30 @@ class NotQP:
         self.solver = None  # set up at the first solve, on that step's values
         self._ext = None
         self.wall_times: list = []
+
+    def _blocks(self, block):
+        """Declare A's blocks: ``block(rows, cols)`` a per-step one, ``block(rows, cols, value)`` a constant."""
+        model, R, S = self.model, self.rows, self.slices
+        n, nc, k = model.n, model.n_c, model.k_faces
+        block(R["dyn"], S["xdd"])  # M_u
+        block(R["dyn"], S["F"], -np.eye(6))
+        block(R["dyn"], S["s_dyn"], np.eye(6))
+        block(R["grasp"], S["xdd"])  # -G^+ R_b M_o
+        block(R["grasp"], S["lam"], model.F_hat)
+        block(R["grasp"], S["s_grasp"], np.eye(3 * nc))
+        block(R["lam"], S["lam"], np.eye(k * nc))
+        block(R["lam"], S["s_lam"], np.eye(k * nc))
+        block(R["xdd"], S["xdd"], np.eye(6))
+        block(R["integ"], S["xd"], np.eye(6))
+        block(R["integ"], S["xdd"], -model.dt * np.eye(6))
+        block(R["tau"], S["F"])  # J^T
+        block(R["qd"], S["F"])  # h_v M_w^-1 J^T
+        block(R["qd"], S["s_qd"], np.eye(n))
+        block(R["q"], S["F"])  # h_q h_v M_w^-1 J^T
+        block(R["q"], S["s_q"], np.eye(n))
+        block(R["tau"], S["a_null"])  # M_w N
+        block(R["qd"], S["a_null"])  # h_v N
+        block(R["q"], S["a_null"])  # h_q h_v N
 
     def _csc(self) -> sp.csc_matrix:
         return sp.csc_matrix((self._Ax(), self._indices, self._indptr), shape=(self.nrow, self.nz))
@@ -283,7 +308,7 @@ class NotQP:
             raise RuntimeError(f"OSQP returned no solution ({info.status})")
         x = np.array(x)  # the results below are views of this copy
         S = self.slices
-        tau_sys = self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]] if self.system_constraints else np.zeros(self.model.n)
+        tau_sys = self._system_torque(x)
         wall = time.perf_counter() - t0
         self.wall_times.append(wall)
         return QPResult(
@@ -298,6 +323,13 @@ class NotQP:
             solve_s=info.solve_time,
             wall_s=wall,
         )
+
+    def _system_torque(self, x) -> np.ndarray:
+        """(n,) the torque the solution adds to J^T F + tau_N: M_w N a_null [N m]."""
+        if not self.system_constraints:
+            return np.zeros(self.model.n)
+        S = self.slices
+        return self._A[self.rows["tau"], S["a_null"]] @ x[S["a_null"]]
 
     def null_basis(self, J) -> np.ndarray:
         """(n, n-6) orthonormal basis of the null space of J (6, n), its sign kept continuous from
@@ -329,3 +361,94 @@ class NotQP:
         """(A (nrow, nz) dense, l, u) of the problem at this state, for checks."""
         self._fill(d, *self._args(xdd_c, xd0, q0, qd0, tau_null))
         return self._A.copy(), self.l.copy(), self.u.copy()
+
+
+class PaperQP(NotQP):
+    """Problem (7) as the paper prints it (issue 24 item 5): the paper-literal form beside :class:`NotQP`.
+
+    Variables z (70,) for the 7-joint arm: xd, xdd, F (6 each), lam (16) and the paper's 36 slacks s
+    (Sec. III: the integrated dynamics (6), Lambda >= 0 (4 n_c = 16), the joint torque (n) and the joint
+    velocity (n) rows); no self-motion variable, no grasp or position slack. Rows (67):
+
+    - dynamics M_u xdd - F + s_dyn = -b_u (6); grasp -G^+ R_b M_o xdd + F_hat Lambda = G^+ R_b b_o (12,
+      hard: the text lists no slack for it; Table I's unit weight on one would let Lambda -> 0 and
+      switch friction off); Lambda + s_lam >= 0 (16); xdd box (6); xd - dt xdd = xd0 (6);
+    - torque tau_l <= J^T F + s_tau <= tau_u (7): the task torque only (the null-space posture torque
+      is added after the solve, unbounded, as eq. 12 composes them);
+    - velocity qd_l <= J^+ xd + s_qd <= qd_u (7) and position q_l <= q0 + J^+ xd dt <= q_u (7, hard),
+      J^+ the Moore-Penrose pseudo-inverse of the task Jacobian (6, n), the limits themselves (no
+      margin).
+
+    Weights: ``Weights.tau_slack`` on s_tau, ``qd_slack`` on s_qd, ``dyn_slack``, ``lam_slack``; the
+    rest as :class:`NotQP`. Without system constraints the last 21 rows get infinite bounds.
+    """
+
+    SLACKS = ("s_dyn", "s_lam", "s_tau", "s_qd")
+    VARIABLES = staticmethod(
+        lambda n, nc, k: [
+            ("xd", 6),
+            ("xdd", 6),
+            ("F", 6),
+            ("lam", k * nc),
+            ("s_dyn", 6),
+            ("s_lam", k * nc),
+            ("s_tau", n),
+            ("s_qd", n),
+        ]
+    )
+    COSTS = {
+        "xd": "xd",
+        "xdd": "xdd",
+        "F": "force",
+        "lam": "lam",
+        "s_dyn": "dyn_slack",
+        "s_lam": "lam_slack",
+        "s_tau": "tau_slack",
+        "s_qd": "qd_slack",
+    }
+
+    def _blocks(self, block):
+        model, R, S = self.model, self.rows, self.slices
+        n, nc, k = model.n, model.n_c, model.k_faces
+        block(R["dyn"], S["xdd"])  # M_u
+        block(R["dyn"], S["F"], -np.eye(6))
+        block(R["dyn"], S["s_dyn"], np.eye(6))
+        block(R["grasp"], S["xdd"])  # -G^+ R_b M_o
+        block(R["grasp"], S["lam"], model.F_hat)
+        block(R["lam"], S["lam"], np.eye(k * nc))
+        block(R["lam"], S["s_lam"], np.eye(k * nc))
+        block(R["xdd"], S["xdd"], np.eye(6))
+        block(R["integ"], S["xd"], np.eye(6))
+        block(R["integ"], S["xdd"], -model.dt * np.eye(6))
+        block(R["tau"], S["F"])  # J^T
+        block(R["tau"], S["s_tau"], np.eye(n))
+        block(R["qd"], S["xd"])  # J^+
+        block(R["qd"], S["s_qd"], np.eye(n))
+        block(R["q"], S["xd"])  # dt J^+
+
+    def _fill(self, d: NotData, xdd_c, xd0, q0, qd0, tau_null):
+        m, R, S, A = self.model, self.rows, self.slices, self._A
+        A[R["dyn"], S["xdd"]] = d.Mu
+        GRM = m.G_pinv @ d.Rb
+        A[R["grasp"], S["xdd"]] = -GRM @ d.Mo
+        A[R["tau"], S["F"]] = d.J.T
+        self.l[R["dyn"]] = self.u[R["dyn"]] = -d.bu
+        self.l[R["grasp"]] = self.u[R["grasp"]] = GRM @ d.bo
+        self.l[R["integ"]] = self.u[R["integ"]] = xd0
+        if self.system_constraints:
+            Jp = np.linalg.pinv(d.J)
+            A[R["qd"], S["xd"]] = Jp
+            A[R["q"], S["xd"]] = Jp * m.dt
+            self.l[R["tau"]], self.u[R["tau"]] = -m.tau_limit, m.tau_limit
+            self.l[R["qd"]], self.u[R["qd"]] = -m.qd_limit, m.qd_limit
+            bounded = np.isfinite(m.q_lower) & np.isfinite(m.q_upper)
+            self.l[R["q"]] = np.where(bounded, m.q_lower - q0, -INF)
+            self.u[R["q"]] = np.where(bounded, m.q_upper - q0, INF)
+        self.q[S["xdd"]] = -2.0 * self.w_xdd * xdd_c
+
+    def _system_torque(self, x) -> np.ndarray:
+        return np.zeros(self.model.n)
+
+
+#: the QP forms the NoT controller can solve: the project's (:class:`NotQP`) and the paper's (:class:`PaperQP`)
+QP_FORMS = {"project": NotQP, "paper": PaperQP}
