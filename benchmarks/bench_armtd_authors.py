@@ -17,6 +17,14 @@ goals), goals in contact.
     .venv/bin/python benchmarks/bench_armtd_authors.py --scenes 0,57 --procs 2 --out /tmp/aa    # 2 scenes
     .venv/bin/python benchmarks/bench_armtd_authors.py --tally runs/armtd_authors            # the table again
 
+``--serial`` measures the MST on one quiet core in the same run as the baseline set-up (issue 24 item 6):
+every trial in this one process, one after another, the set-ups interleaved scene by scene (their order
+alternating from scene to scene, so that a drift of the machine falls on both), pinned to ``--core``
+(sched_setaffinity); the table then adds each set-up's MST over the scenes both ran and its ratio to
+the first set-up's, scene by scene (median):
+
+    .venv/bin/python benchmarks/bench_armtd_authors.py --serial --core 0 --scenes 0,10,20 --out /tmp/mst
+
 Each finished trial is appended to ``OUT/results.jsonl`` at once (a run cut off by a time limit keeps
 what it finished; a rerun into the same folder skips those trials), then ``OUT/summary.json`` and
 ``OUT/table.md`` are written. One trial per process (Warp CPU device, OMP_NUM_THREADS=1), ``--procs``
@@ -151,11 +159,22 @@ def main():
     ap.add_argument("--procs", type=int, default=max(os.cpu_count() or 1, 1), help="trials at once (one process each)")
     ap.add_argument("--out", default="runs/armtd_authors", help="folder: results.jsonl, summary.json, table.md")
     ap.add_argument("--tally", default=None, help="only tally this folder's results.jsonl")
+    ap.add_argument(
+        "--serial",
+        action="store_true",
+        help="every trial in this process, one at a time, the set-ups interleaved scene by scene (MST on one core)",
+    )
+    ap.add_argument("--core", type=int, default=None, help="with --serial: pin this process to this CPU core")
     a = ap.parse_args()
+    if a.core is not None and not a.serial:
+        raise SystemExit("--core: only with --serial")
     if a.tally:
         out = Path(a.tally)
         rows = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines() if x.strip()]
         print(table(_write(out, rows, {"tallied": time.strftime("%Y-%m-%d %H:%M:%S")})))
+        present = [s for s in SETUPS if any(r["setup"] == s for r in rows)]
+        if len(present) > 1:
+            print(paired(rows, present))
         return 0
     from waitr_warp.armtd import authors as A
 
@@ -177,8 +196,14 @@ def main():
     res_file = out / "results.jsonl"
     done = [json.loads(x) for x in res_file.read_text().splitlines() if x.strip()] if res_file.exists() else []
     have = {(r["setup"], r["world"]) for r in done}
-    # the authors' set-up's 1000-iteration trials first, so that none starts last alone
-    tasks = [(s, n) for s in sorted(setups, key=lambda s: s != "authors") for n in names if (s, n) not in have]
+    if a.serial:  # scene by scene, the set-ups' order alternating
+        tasks = [(s, n) for i, n in enumerate(names) for s in (setups if i % 2 == 0 else setups[::-1]) if (s, n) not in have]
+        if a.core is not None:
+            if a.core not in os.sched_getaffinity(0):
+                raise SystemExit(f"--core = {a.core}: not among this process's cores {sorted(os.sched_getaffinity(0))}")
+            os.sched_setaffinity(0, {a.core})
+    else:  # the authors' set-up's 1000-iteration trials first, so that none starts last alone
+        tasks = [(s, n) for s in sorted(setups, key=lambda s: s != "authors") for n in names if (s, n) not in have]
     meta = {
         "host": platform.node(),
         "cpus": os.cpu_count(),
@@ -186,6 +211,9 @@ def main():
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
         "scenes": len(names),
         "setups": setups,
+        "serial": bool(a.serial),
+        "core": a.core,
+        "load_avg": os.getloadavg(),
     }
     print(f"{len(tasks)} trials to run ({len(have)} already in {res_file}), {a.procs} at once", flush=True)
     if tasks:  # compile (or load) the kernels once here, so that the workers do not all compile them at once
@@ -194,8 +222,13 @@ def main():
         ArmtdPlanner([(np.array([0.6, 0.0, 0.8]), np.full(3, 0.1))]).plan(np.zeros(7), np.zeros(7), np.full(7, 0.3))
     t0 = time.perf_counter()
     rows = list(done)
-    with mp.get_context("spawn").Pool(a.procs, maxtasksperchild=20) as pool, open(res_file, "a") as f:
-        for r in pool.imap_unordered(_trial, tasks):
+    if a.serial:
+        pool, results = None, map(_trial, tasks)
+    else:
+        pool = mp.get_context("spawn").Pool(a.procs, maxtasksperchild=20)
+        results = pool.imap_unordered(_trial, tasks)
+    with open(res_file, "a") as f:
+        for r in results:
             rows.append(r)
             f.write(json.dumps(r) + "\n")
             f.flush()
@@ -204,9 +237,37 @@ def main():
                 f"it {r.get('iterations')} crash {r.get('crashed')}",
                 flush=True,
             )
+    if pool is not None:
+        pool.close()
+        pool.join()
     meta["wall_s"] = time.perf_counter() - t0
     print(table(_write(out, rows, meta)))
+    if a.serial:
+        print(paired(rows, setups))
     return 0
+
+
+def paired(rows: list[dict], setups: list[str]) -> str:
+    """MST per set-up over the scenes every set-up planned in (not refused), and each set-up's per-scene
+    MST ratio to the first set-up's (median, min, max): the like-for-like comparison of one run."""
+    by = {(r["setup"], r["world"]): np.asarray(r.get("planning_times_s") or [], float) for r in rows}
+    scenes = sorted({w for _, w in by if all(by.get((s, w), np.zeros(0)).size for s in setups)})
+    lines = [
+        f"MST over the {len(scenes)} scenes every set-up planned in ({', '.join(setups)}; one process, interleaved):",
+        "| set-up | MST mean | MST p95 | iterations | per-scene MST ratio to " + setups[0] + " (median / min / max) |",
+        "|---|---|---|---|---|",
+    ]
+    if not scenes:
+        return "\n".join(lines[:1] + ["(none)"])
+    base = np.array([by[(setups[0], w)].mean() for w in scenes])
+    for s in setups:
+        t = np.concatenate([by[(s, w)] for w in scenes])
+        ratio = np.array([by[(s, w)].mean() for w in scenes]) / base
+        lines.append(
+            f"| {s} | {1e3 * t.mean():.1f} ms | {1e3 * np.percentile(t, 95):.1f} ms | {t.size} | "
+            f"{np.median(ratio):.2f} / {ratio.min():.2f} / {ratio.max():.2f} |"
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ constant 0.04 s instead of 0.02); solimp_stiff (solimp 0.95 0.99 0.001); grasp1e
 paper-literal QP, ``waitr_warp.reactive.qp.PaperQP``: J+ joint rows, torque slack, no self-motion
 variable, no null-space damping; the project's weights, torque slack 1e6); paper_qp_table1 (the same QP
 with Table I's weights, ``reactive.model.TABLE_I_WEIGHTS``: W4 = 2e4, torque / velocity slacks 200 /
-100). The contact
+100); paper_qp_pyramidal (paper_qp under MuJoCo's pyramidal cone); paper_qp_table1_grasp (paper_qp_table1 plus
+Table I's slack on the grasp relation, weight 1: ``qp.PaperGraspSlackQP``). The contact
 constants are module constants of ``waitr_warp.model.mjcf`` (read when the MJCF is written): a variant
 sets them for its runs only and restores them.
 
@@ -29,17 +30,20 @@ import json
 import time
 from dataclasses import replace
 
+import numpy as np
+
 PAPER_MM = {("2", "not", True): "< 5", ("2", "not", False): "~26", ("2", "id", None): "~45", ("1", "not", True): "~6"}
 CONTACT = {
     "pyramidal": {"CONE": "pyramidal"},
     "impratio1": {"IMPRATIO": 1.0},
     "solref_soft": {"SOLREF": (0.04, 1.0)},
     "solimp_stiff": {"SOLIMP": (0.95, 0.99, 0.001, 0.5, 2.0)},
+    "paper_qp_pyramidal": {"CONE": "pyramidal"},
 }
 WEIGHTS = {"grasp1e4": {"grasp_slack": 1e4}, "grasp1e6": {"grasp_slack": 1e6}, "w4_2e4": {"lam": 2e4}}
 #: variants that solve the paper-literal QP (experiment.run(qp="paper")), with the weights they use
-PAPER_QP = {"paper_qp": None, "paper_qp_table1": "table1"}
-VARIANTS = ("base",) + tuple(CONTACT) + tuple(WEIGHTS) + tuple(PAPER_QP)
+PAPER_QP = {"paper_qp": None, "paper_qp_table1": "table1", "paper_qp_pyramidal": None, "paper_qp_table1_grasp": "table1"}
+VARIANTS = tuple(dict.fromkeys(("base",) + tuple(CONTACT) + tuple(WEIGHTS) + tuple(PAPER_QP)))
 
 
 def run_variant(name: str, motions, baselines: bool) -> list[dict]:
@@ -53,14 +57,18 @@ def run_variant(name: str, motions, baselines: bool) -> list[dict]:
     try:
         weights = TABLE_I_WEIGHTS if PAPER_QP.get(name) == "table1" else replace(Weights(), **WEIGHTS.get(name, {}))
         model = iiwa_model(weights=weights)
-        qp = "paper" if name in PAPER_QP else "project"
+        qp = "paper_grasp_slack" if name == "paper_qp_table1_grasp" else ("paper" if name in PAPER_QP else "project")
+        if name == "paper_qp_table1_grasp":
+            weights = replace(weights, grasp_slack=1.0)
         rows = []
         cases = [(m, "not", t) for m in motions for t in (True, False)]
         if baselines:
             cases += [(m, c, None) for m in motions for c in ("id", "osc")]
         for motion, ctrl, tilt in cases:
             t0 = time.perf_counter()
-            r = E.run(motion, ctrl, tilt=bool(tilt), model=model, qp=qp if ctrl == "not" else "project").summary()
+            res = E.run(motion, ctrl, tilt=bool(tilt), model=model, qp=qp if ctrl == "not" else "project")
+            r = res.summary()
+            fy = np.abs(res.fy_opt[np.isfinite(res.fy_opt)])
             rows.append(
                 {
                     "variant": name,
@@ -72,6 +80,9 @@ def run_variant(name: str, motions, baselines: bool) -> list[dict]:
                     "max_tracking_error_mm": 1e3 * r["max_tracking_error_m"],
                     "max_qd_over_limit": r["max_qd_over_limit"],
                     "max_tau_over_limit": r["max_tau_over_limit"],
+                    # the object's body-frame y force the controller applies (NaN for ID), against mu m g
+                    "max_fy_opt_n": float(fy.max()) if fy.size else None,
+                    "mu_m_g_n": model.mu * model.mass_o * model.gravity,
                     "qp": r["qp"],
                     "paper_mm": PAPER_MM.get((motion, ctrl if ctrl != "osc" else "id", tilt)),
                     "wall_s": time.perf_counter() - t0,

@@ -20,6 +20,11 @@
 #            AUTHORS_PROCS (default 16) trials at once until AUTHORS_S seconds (default LIMIT_S); resumes from
 #            runs/armtd_authors (carry an earlier call's $OUT/armtd_authors back in there)
 #                                                                             -> $OUT/armtd_authors/{results.jsonl,summary.json,table.md}, $OUT/armtd_authors.log
+#   armtd_mst: MST on one quiet core in the same run as the baseline set-up (issue 24 item 6):
+#            bench_armtd_authors.py --serial --core MST_CORE (default 2), set-ups paper and authors interleaved scene by
+#            scene in one process, on MST_SCENES (default one scene per box count: 0,10,...,90), until MST_S seconds
+#            (default LIMIT_S); resumes from runs/armtd_mst. Run it alone (PARTS=armtd_mst) so that the core is quiet
+#                                                                             -> $OUT/armtd_mst/{results.jsonl,summary.json,table.md}, $OUT/armtd_mst.log
 #   study:   `waitr study --random 100 --seed 0` at the default protocol, 12 workers, until STUDY_S seconds,
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
@@ -87,6 +92,14 @@ has armtd_authors && (
     --procs "${AUTHORS_PROCS:-16}" --out runs/armtd_authors > "$OUT/armtd_authors.log" 2>&1
   EXTRA_SITE=/root/site python3 benchmarks/bench_armtd_authors.py --tally runs/armtd_authors >> "$OUT/armtd_authors.log" 2>&1
   cp -r runs/armtd_authors "$OUT/"
+) &
+has armtd_mst && (
+  export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+  mkdir -p runs/armtd_mst
+  EXTRA_SITE=/root/site timeout --signal=INT "${MST_S:-$LIM}" python3 benchmarks/bench_armtd_authors.py --serial \
+    --core "${MST_CORE:-2}" --scenes "${MST_SCENES:-0,10,20,30,40,50,60,70,80,90}" --out runs/armtd_mst > "$OUT/armtd_mst.log" 2>&1
+  EXTRA_SITE=/root/site python3 benchmarks/bench_armtd_authors.py --tally runs/armtd_mst >> "$OUT/armtd_mst.log" 2>&1
+  cp -r runs/armtd_mst "$OUT/"
 ) &
 has bench && ( timeout "$LIM" python3 -c "$PY
 from waitr_warp.bench import main

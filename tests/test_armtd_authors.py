@@ -253,6 +253,10 @@ def test_whole_robot_collidable_refuses_a_start_in_the_base():
     flipped = Scene("goal_in_base", np.zeros(7), INTO_BASE.copy(), [])
     r = run_trial(flipped, robot_body=True, max_iterations=1)
     assert r["outcome"] != REFUSED and r["goal_in_contact"]
+    # the RRT cannot search toward a goal in contact: the trial falls back to the straight line, not an error
+    r = run_trial(flipped, hlp="rrt", robot_body=True, max_iterations=1)
+    assert r["outcome"] != REFUSED and r["iterations"] == 1 and not r["hlp_info"]["found"]
+    assert "goal" in r["hlp_info"]["not_searched"] and "not clear" in r["hlp_info"]["not_searched"]
 
 
 def test_body_is_collidable_in_playback():

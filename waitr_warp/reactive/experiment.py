@@ -144,8 +144,9 @@ def run(
         motion: "1" (0.6 m in 1 s) or "2" (0.6 m in 0.85 s). controller: "not", "id" or "osc".
         tilt: NoT with the adaptive tilting function (ignored by ID and OSC, which track the level path).
         constraints: NoT's system constraints (joint position, velocity, torque rows of the QP).
-        qp: NoT's QP form (``qp.QP_FORMS``): "project" or "paper" (the paper-literal
-            ``qp.PaperQP``, with the model's null-space and task damping set to 0: eq. 14-16 have none).
+        qp: NoT's QP form (``qp.QP_FORMS``): "project", "paper" (the paper-literal ``qp.PaperQP``) or
+            "paper_grasp_slack" (``qp.PaperGraspSlackQP``); the paper's forms with the model's null-space and
+            task damping set to 0 (eq. 14-16 have none).
     """
     if motion not in MOTIONS:
         raise ValueError(f"motion {motion!r}: expected one of {sorted(MOTIONS)}")
@@ -154,7 +155,7 @@ def run(
     if qp not in QP_FORMS:
         raise ValueError(f"qp {qp!r}: expected one of {sorted(QP_FORMS)}")
     model = model or iiwa_model()
-    if qp == "paper" and controller == "not":
+    if qp != "project" and controller == "not":
         model = replace(model, nullspace_damping=0.0, task_damping=0.0)
     mo = MOTIONS[motion]
     q0 = start_configuration(model, mo)

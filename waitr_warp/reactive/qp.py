@@ -450,5 +450,19 @@ class PaperQP(NotQP):
         return np.zeros(self.model.n)
 
 
-#: the QP forms the NoT controller can solve: the project's (:class:`NotQP`) and the paper's (:class:`PaperQP`)
-QP_FORMS = {"project": NotQP, "paper": PaperQP}
+class PaperGraspSlackQP(PaperQP):
+    """:class:`PaperQP` with Table I's extra W5 block: a slack s_grasp (3 n_c) on the grasp relation,
+    weighted ``Weights.grasp_slack`` (Table I prints 1). Variables 82, rows 67."""
+
+    SLACKS = PaperQP.SLACKS + ("s_grasp",)
+    VARIABLES = staticmethod(lambda n, nc, k: PaperQP.VARIABLES(n, nc, k) + [("s_grasp", 3 * nc)])
+    COSTS = {**PaperQP.COSTS, "s_grasp": "grasp_slack"}
+
+    def _blocks(self, block):
+        super()._blocks(block)
+        block(self.rows["grasp"], self.slices["s_grasp"], np.eye(3 * self.model.n_c))
+
+
+#: the QP forms the NoT controller can solve: the project's (:class:`NotQP`), the paper's (:class:`PaperQP`)
+#: and the paper's with Table I's grasp slack (:class:`PaperGraspSlackQP`)
+QP_FORMS = {"project": NotQP, "paper": PaperQP, "paper_grasp_slack": PaperGraspSlackQP}
