@@ -1,5 +1,8 @@
 """The NoT quadratic program (paper eq. 7), solved by OSQP with fixed sparsity and per-step values.
 
+Two forms (``QP_FORMS``): :class:`NotQP`, the project's (below), and :class:`PaperQP`, eq. (7) as printed
+(J^+ joint rows, torque slack, no self-motion variable; docs/not_study.md compares them).
+
 Variables z (83,) for the 7-joint arm, in this order (``NotQP.slices``):
 
 =======  ====  ==========================================================  =======
