@@ -84,7 +84,7 @@ LAYERS = (
     ),
     (
         "systems",
-        ("waitr_warp.armtd", "waitr_warp.reactive"),
+        ("waitr_warp.armtd", "waitr_warp.reactive", "waitr_warp.trials.reactive"),
         "the other methods as complete systems on the layers below (ARMTD on the Fetch, NoT's reactive QP), "
         "each run as trials of the study.",
     ),
@@ -101,7 +101,7 @@ LAYERS = (
             "waitr_warp.api",
             "waitr_warp.demo",
             "waitr_warp.bench",
-            "waitr_warp.scenes.show",
+            "waitr_warp.show",
             "waitr_warp.armtd.cli",
         ),
         "what a person or an importer calls: the command line, the Engine, the demo, the benchmarks and "
@@ -315,3 +315,25 @@ def test_production_code_does_not_import_the_oracle():
 @pytest.mark.parametrize("name,prefixes,why", LAYERS)
 def test_layers_are_explained(name, prefixes, why):
     assert prefixes and len(why) > 20
+
+
+def _package(mod: str) -> str:
+    """The top-level folder of waitr_warp a module lives in (``waitr_warp`` itself for a top-level file)."""
+    parts = mod.split(".")
+    return parts[1] if len(parts) > 2 else PACKAGE
+
+
+def test_no_folder_imports_back():
+    """Folder by folder too (what a maintainer sees in the tree): no two folders of waitr_warp/ import each
+    other, so the folders themselves stack in one order."""
+    pairs: dict = {}
+    for mod in FILES:
+        src = _package(mod)
+        for line, text, _, target, _ in _imports(mod):
+            if target is None or target.startswith("waitr_warp.kernels"):
+                continue
+            dst = _package(target)
+            if dst != src and src != PACKAGE and dst != PACKAGE:
+                pairs.setdefault((src, dst), _where(mod, line, text))
+    both = sorted(f"{a} <-> {b}: {pairs[(a, b)]} / {pairs[(b, a)]}" for a, b in pairs if (b, a) in pairs and a < b)
+    assert not both, "folders that import each other:\n" + "\n".join(both)

@@ -379,8 +379,8 @@ def test_cli_writes_json_and_png(tmp_path):
 def test_not_trial_on_a_study_world(tmp_path):
     """One Gen3 world, 2 waypoints: the trial record has the WAITR trial's fields, measured in physics."""
     from waitr_warp.reactive.model import NotModel
-    from waitr_warp.reactive.trial import JointPathReference, segment_duration
     from waitr_warp.trials import study as S
+    from waitr_warp.trials.reactive import JointPathReference, segment_duration
 
     world_dir = tmp_path / "worlds"
     world_dir.mkdir()
@@ -427,8 +427,8 @@ def test_not_follows_the_joint_path_through_the_elbow_singularity():
     """NoT on the first 6 graph-HLP segments of random_0_000 (3.7 s): the path takes Gen3 joint 4
     through 0 (the arm stretched, J rank-deficient); with the exact task inertia NoT (and OSC) left
     it there by > 0.25 rad (1.6 rad by 7 s); the joints must stay within 0.05 rad of it."""
-    from waitr_warp.reactive import trial as T
     from waitr_warp.scenes.scenario import load_scenario
+    from waitr_warp.trials import reactive as T
     from waitr_warp.trials.run import TrialConfig
 
     world = load_scenario(DATA.parent.parent / "scenarios" / "main" / "random_0_000.toml")
@@ -451,9 +451,9 @@ def test_start_inside_the_limit_margin_band_keeps_the_torque_within_limits():
     task acceleration, the QP drove joint 5 to its 29.4 N m torque bound and OSQP's tolerance put it
     past (29.4018): a torque_limit violation at t = 1 ms. At rest the torque must be ~ gravity, and
     the first segment tracked in physics without a torque_limit event."""
-    from waitr_warp.reactive import trial as T
     from waitr_warp.reactive.model import NotModel, Weights
     from waitr_warp.scenes.worlds import generate_world
+    from waitr_warp.trials import reactive as T
     from waitr_warp.trials.run import TrialConfig
 
     world = generate_world(41, 0)

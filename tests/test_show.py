@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from waitr_warp.cli import app
 from waitr_warp.scenes.scenario import load_scenario
-from waitr_warp.scenes.show import write_picture
+from waitr_warp.show import write_picture
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT / "scenarios" / "default.toml"

@@ -152,7 +152,7 @@ def show(
         if renderer not in ("auto", "mujoco", "matplotlib"):
             raise InputError(C.CLI, "--renderer", renderer, "expected auto, mujoco or matplotlib")
         C.out_file("--out", out if out is not None else Path(scenario).with_suffix(".png"), PICTURE_SUFFIXES)
-        from waitr_warp.scenes.show import show_world
+        from waitr_warp.show import show_world
 
         show_world(scenario, out, renderer=renderer)
     except (InputError, WaitrError) as e:

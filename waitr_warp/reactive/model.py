@@ -140,7 +140,7 @@ class NotModel:
             with it) while the posture task, projected out of it, has no say; with d the inertia there
             is at most 1/d, the projector N^T = I - J^T Mu J Mw^-1 no longer removes that direction,
             and the posture task steers it (an exact projector wherever s >> d). Used by the study's
-            joint-path tracking (waitr_warp.reactive.trial), where the path itself fixes the branch.
+            joint-path tracking (waitr_warp.trials.reactive), where the path itself fixes the branch.
     """
 
     arm: ExtendedArm

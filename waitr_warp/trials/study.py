@@ -61,7 +61,7 @@ def default_driver(device: str) -> str:
     return DEFAULT_DRIVER["cuda" if str(device).startswith("cuda") else "cpu"]
 
 
-PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.reactive.trial)
+PLANNERS = ("waitr", "armour", "not")  # "not": the NoT reactive controller (waitr_warp.trials.reactive)
 
 
 def parse_methods(text: str) -> list[tuple[str, str]]:
@@ -356,7 +356,7 @@ def _run_one(spec: dict) -> dict:
         world.name = spec["world"]
     cfg = TrialConfig(**spec["cfg"])
     if cfg.planner == "not":
-        from waitr_warp.reactive.trial import run_not_trial
+        from waitr_warp.trials.reactive import run_not_trial
 
         return run_not_trial(world, cfg)
     return run_trial(world, cfg)

@@ -31,14 +31,13 @@ import pinocchio as pin
 from waitr_warp.model.joint_space import wrap_diff
 from waitr_warp.model.uncertainty import sample_params
 from waitr_warp.planning.hlp import make_hlp
+from waitr_warp.reactive.model import LWA, NotModel, Weights
+from waitr_warp.reactive.motions import quintic
+from waitr_warp.reactive.osc import NotController
 from waitr_warp.sim.monitor import TrialMonitor
 from waitr_warp.sim.world import SimWorld
 from waitr_warp.trials.protocol import final_outcome
 from waitr_warp.trials.run import TrialConfig, TrialFault, resolve_protocol, sim_fault, summary_stats
-
-from .model import LWA, NotModel, Weights
-from .motions import quintic
-from .osc import NotController
 
 SPEED_FRACTION = 0.5  # peak joint speed of a segment / velocity limit
 ACCEL_FRACTION = 0.5  # peak horizontal object acceleration of a segment / (mu g)
