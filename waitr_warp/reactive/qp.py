@@ -253,7 +253,8 @@ class NotQP:
         """A's values in the fixed CSC order (the pattern set at construction)."""
         return self._A.ravel().take(self._ax_idx)
 
-    def _fill(self, d: NotData, xdd_c, xd0, q0, qd0, tau_null):
+    def _fill_equalities(self, d: NotData, xd0):
+        """The rows both QP forms share: dynamics, grasp relation, torque map and the integration row."""
         m, R, S, A = self.model, self.rows, self.slices, self._A
         A[R["dyn"], S["xdd"]] = d.Mu
         GRM = m.G_pinv @ d.Rb
@@ -262,6 +263,10 @@ class NotQP:
         self.l[R["dyn"]] = self.u[R["dyn"]] = -d.bu
         self.l[R["grasp"]] = self.u[R["grasp"]] = GRM @ d.bo
         self.l[R["integ"]] = self.u[R["integ"]] = xd0
+
+    def _fill(self, d: NotData, xdd_c, xd0, q0, qd0, tau_null):
+        self._fill_equalities(d, xd0)
+        m, R, S, A = self.model, self.rows, self.slices, self._A
         if self.system_constraints:
             hv, hq = m.qd_horizon, m.q_horizon
             B = d.MwiJT * hv  # (n, 6): h_v qdd per unit F
@@ -430,14 +435,8 @@ class PaperQP(NotQP):
         block(R["q"], S["xd"])  # dt J^+
 
     def _fill(self, d: NotData, xdd_c, xd0, q0, qd0, tau_null):
+        self._fill_equalities(d, xd0)
         m, R, S, A = self.model, self.rows, self.slices, self._A
-        A[R["dyn"], S["xdd"]] = d.Mu
-        GRM = m.G_pinv @ d.Rb
-        A[R["grasp"], S["xdd"]] = -GRM @ d.Mo
-        A[R["tau"], S["F"]] = d.J.T
-        self.l[R["dyn"]] = self.u[R["dyn"]] = -d.bu
-        self.l[R["grasp"]] = self.u[R["grasp"]] = GRM @ d.bo
-        self.l[R["integ"]] = self.u[R["integ"]] = xd0
         if self.system_constraints:
             Jp = np.linalg.pinv(d.J)
             A[R["qd"], S["xd"]] = Jp
