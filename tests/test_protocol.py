@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from waitr_warp.options import ControllerOptions
 from waitr_warp.planning import planner as P
 from waitr_warp.scenes.scenario import load_scenario
 from waitr_warp.trials.protocol import GOAL_TOLERANCE, HLP_PROTOCOL, OUTCOMES, method_protocol
@@ -69,6 +70,9 @@ def test_failure_streak_is_a_safe_stop_and_the_cap_an_iteration_limit(world, mon
     assert r["outcome"] == "safe_stop" and r["iterations"] == 2 and r["braking_iterations"] == 2
     assert "2 consecutive failed plans" in r["stop_reason"] and r["violations"] == []
     assert r["protocol"]["max_failures"] == 2 and r["protocol"]["max_iterations"] == 10
+    # the options the trial resolved once, both of them, are in its record
+    assert r["options"]["planner"]["nmono"] == TrialConfig().nmono and r["options"]["planner"]["contact"] is True
+    assert r["options"]["controller"] == dataclasses.asdict(ControllerOptions.for_trial(TrialConfig(hlp="sl")))
     r = run_trial(world, TrialConfig(hlp="sl", max_failures=5, max_iterations=3))
     assert r["outcome"] == "iteration_limit" and r["iterations"] == 3
     assert "iteration limit (3)" in r["stop_reason"]

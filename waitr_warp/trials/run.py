@@ -537,7 +537,10 @@ def trial_logic(world, cfg: TrialConfig = TrialConfig(), log=None):
         else float("nan"),
         "final_speed_rad_s": float(np.abs(last.qd).max()) if q_final is not None else float("nan"),
         "protocol": proto,
-        "options": {"planner": dataclasses.asdict(cfg.planner_options())},
+        "options": {
+            "planner": dataclasses.asdict(cfg.planner_options()),
+            "controller": dataclasses.asdict(ControllerOptions.for_trial(cfg)),
+        },
         "sim_time_s": last.time,
         "wall_time_s": time.perf_counter() - t_wall,
     }
