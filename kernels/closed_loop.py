@@ -248,6 +248,22 @@ def _event(d: LoopData, w: int, kind: int, k: f64, t: f64, value: f64, aux: int,
     d.ev_cnt[w, kind] = d.ev_cnt[w, kind] + count
 
 
+@wp.func
+def mat33_f64(m: wp.mat33f) -> wp.mat33d:
+    """A float32 3x3 (MuJoCo-Warp's poses) as float64, element by element."""
+    return wp.mat33d(
+        f64(m[0, 0]),
+        f64(m[0, 1]),
+        f64(m[0, 2]),
+        f64(m[1, 0]),
+        f64(m[1, 1]),
+        f64(m[1, 2]),
+        f64(m[2, 0]),
+        f64(m[2, 1]),
+        f64(m[2, 2]),
+    )
+
+
 @wp.kernel
 def monitor_kernel(
     # Model: LoopData, which also carries the loop's state, scratch and results (written here)
@@ -297,28 +313,8 @@ def monitor_kernel(
     sR = site_xmat[w, d.site]
     op = xpos[w, d.obody]
     oR = xmat[w, d.obody]
-    R = wp.mat33d(
-        f64(sR[0, 0]),
-        f64(sR[0, 1]),
-        f64(sR[0, 2]),
-        f64(sR[1, 0]),
-        f64(sR[1, 1]),
-        f64(sR[1, 2]),
-        f64(sR[2, 0]),
-        f64(sR[2, 1]),
-        f64(sR[2, 2]),
-    )
-    Ro = wp.mat33d(
-        f64(oR[0, 0]),
-        f64(oR[0, 1]),
-        f64(oR[0, 2]),
-        f64(oR[1, 0]),
-        f64(oR[1, 1]),
-        f64(oR[1, 2]),
-        f64(oR[2, 0]),
-        f64(oR[2, 1]),
-        f64(oR[2, 2]),
-    )
+    R = mat33_f64(sR)
+    Ro = mat33_f64(oR)
     dp = wp.vec3d(f64(op[0]) - f64(sp[0]), f64(op[1]) - f64(sp[1]), f64(op[2]) - f64(sp[2]))
     rel = wp.transpose(R) * dp
     Rrel = wp.transpose(R) * Ro

@@ -307,15 +307,9 @@ class Engine:
         for every world (qd0, qdd0 None: zeros); k_init None or (nworld, n_q) in [-1, 1]. Returns a
         PlanResult per world (one world: ``eng.plan(...)[0]``); each k is re-checked on all its world's
         rows. The sets are recomputed from these states (``bounds`` then reads them)."""
-        nw, n = self.nworld, self.m.n_q
-        state = (
-            AC.state_rows("q0", q0, nw, n),
-            AC.state_rows("qd0", qd0, nw, n, True),
-            AC.state_rows("qdd0", qdd0, nw, n, True),
-        )
         self._ready = self._collision_built = False
         out = self.planner.plan(q0, qd0, qdd0, waypoints, k_init)
-        self._state = state
+        self._state = self.planner.state
         self._ready = not self.planner.arena_faults()
         return out
 

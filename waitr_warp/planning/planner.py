@@ -313,6 +313,7 @@ class Planner:
         QD0, QDD0 = AC.state_rows("qd0", qd0, nw, n, True), AC.state_rows("qdd0", qdd0, nw, n, True)
         WP = AC.state_rows("waypoints", waypoints, nw, n)
         k_init = None if k_init is None else AC.k_rows("k_init", k_init, (nw, n))
+        self.state = (Q0, QD0, QDD0)  # the initial desired states of the sets now in the arena
         try:
             R.reach_all(self.m, self.d, Q0, QD0, QDD0)
             why = _arena_faults(self.d)
