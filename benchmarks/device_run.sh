@@ -5,7 +5,8 @@
 #            stage (nworld 1, 100), planning_batch (100 worlds, SOLVER_PROCS IPOPT processes) and candidates (M 256, 4096), with
 #            each kernel's GPU time (--kernel-times) -> $OUT/bench.txt; on one CPU core beside it
 #            rnea+constraints and batch -> $OUT/bench_cpu.txt
-#   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, both graph forms -> $OUT/gpuloop.txt
+#   gpuloop: the batched closed loop vs bare MuJoCo-Warp, nworld 1,16,300, graph unroll (LOOP_GRAPHS; 'while' cannot hold
+#            mujoco_warp 4.0.0's step) -> $OUT/gpuloop.txt
 #   gpustudy: `waitr study --random 16 --max-iterations 20 --methods waitr+graph --device cuda --sim mujoco_warp
 #            --solver-procs 14` (issue 11's table row)                        -> $OUT/gstudy.txt
 #   armtd:   ARMTD's batched planning iteration, nworld ARMTD_NWORLD (default 1,100), batch vs one world
@@ -63,14 +64,15 @@ sys.argv = ['waitr', 'study', '--random', '${GSTUDY_N:-16}', '--seed', '0', '--m
             'waitr+graph', '--device', 'cuda', '--sim', 'mujoco_warp', '--solver-procs', '${SOLVER_PROCS:-14}',
             '--out', '/tmp/gstudy']
 main()" > "$OUT/gstudy.txt" 2>&1; fi
-  if has gpuloop; then for g in ${LOOP_GRAPHS:-unroll while}; do timeout "${LOOP_S:-150}" python3 -c "$PY
+  if has gpuloop; then for g in ${LOOP_GRAPHS:-unroll}; do timeout "${LOOP_S:-300}" python3 -c "$PY
 from waitr_warp.bench.gpu_loop import main
 sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--graph', '$g']))"
     done > "$OUT/gpuloop.txt" 2>&1; fi
   if has armtd; then timeout "${ARMTD_S:-240}" python3 -c "$PY
 sys.argv = ['bench_armtd_batch', '--device', 'cuda:0', '--nworld', '${ARMTD_NWORLD:-1,100}', '--repeats', '5']
 import runpy; runpy.run_path('benchmarks/bench_armtd_batch.py', run_name='__main__')" > "$OUT/armtd_batch.txt" 2>&1; fi
-  if has tests; then timeout "${TESTS_S:-$LIM}" python3 -c "$PY
+  # (the CLI tests start subprocesses: they find the wheels through PYTHONPATH)
+  if has tests; then PYTHONPATH="/root/site:$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout "${TESTS_S:-$LIM}" python3 -c "$PY
 import pytest
 sys.exit(pytest.main(['-v', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda or gpu_loop']))" \
     > "$OUT/cuda_tests.txt" 2>&1; fi
