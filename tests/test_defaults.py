@@ -35,6 +35,7 @@ OLD_PLANNER_DEFAULTS = {
     "margin": 1e-6,
     "end_weight": 1.0,
     "contact": True,
+    "solver": "ipopt",
 }
 
 

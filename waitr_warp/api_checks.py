@@ -111,6 +111,8 @@ def planner_options(nmono, error_layer, V_M, time_limit, contact, nmono_range=NM
 
 #: the planners' IPOPT Hessian settings (waitr_warp.planning.nlp.HESSIANS maps them to IPOPT's names)
 HESSIAN_MODES = ("cost", "lbfgs")
+#: the planners' NLP solvers: IPOPT per world on the host (the reference) or the batched device solver
+SOLVERS = ("ipopt", "device")
 #: TrialConfig's choices (waitr_warp.trials.run): planners of the Gen3 trials, their HLPs, true parameters
 TRIAL_PLANNERS = ("waitr", "armour", "not")
 TRIAL_HLPS = ("sl", "graph")

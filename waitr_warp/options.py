@@ -49,12 +49,17 @@ class PlannerOptions:
     end_weight: float = 1.0
     #: True: WAITR (contact constraints), False: ARMOUR (none)
     contact: bool = True
+    #: the NLP solver, one of ``api_checks.SOLVERS``: "ipopt" (per world on the host, the reference) or
+    #: "device" (batched SQP + interior-point QPs on the Warp device, ``planning.device_solver``)
+    solver: str = "ipopt"
 
     def __post_init__(self):
         object.__setattr__(self, "error_layer", self.check(AC.ARENA_NMONO_RANGE))
 
     def check(self, nmono_range=AC.NMONO_RANGE) -> str:
         """Every field in its range (InputError naming it); returns the normalised error layer."""
+        if self.solver not in AC.SOLVERS:
+            raise InputError(AC.API, "solver", self.solver, f"expected one of {', '.join(AC.SOLVERS)}")
         if self.hessian not in AC.HESSIAN_MODES:
             raise InputError(AC.API, "hessian", self.hessian, f"expected one of {', '.join(AC.HESSIAN_MODES)}")
         return AC.planner_options(self.nmono, self.error_layer, self.V_M, self.time_limit, self.contact, nmono_range)
@@ -62,6 +67,24 @@ class PlannerOptions:
 
 #: the defaults, for signatures: ``nmono: int = PLANNER.nmono``
 PLANNER = PlannerOptions()
+
+
+@dataclass(frozen=True)
+class DeviceSolverSettings:
+    """The device NLP solver's fixed iteration counts and penalties (``planning.device_solver``; docs/device_solver.md)."""
+
+    #: SQP (trust-region) iterations per solve: each slices every world's rows once at its trial point
+    sqp_iterations: int = 30
+    #: interior-point iterations per QP at most (Mehrotra; it stops early at mu < 1e-15)
+    ip_iterations: int = 25
+    #: l-inf penalty weight of the scaled violation (rows scaled to unit gradient norm in k)
+    rho: float = 10.0
+    #: initial and largest trust radius |d|_inf in k
+    delta0: float = 0.5
+    delta_max: float = 2.0
+
+
+DEVICE_SOLVER = DeviceSolverSettings()
 
 #: ``reach.make_data``'s term budget when a caller names none: the lower layer's own default, wider than
 #: the planner's (its direct users, the tests and the benchmark stages, slice the authors' larger k

@@ -246,6 +246,12 @@ class Planner:
         self._rc_con = R.split_rows(self.all_con_rows, nw, self._con_per)
         self._rc_col = R.split_rows(self.all_col_rows, nw, self.cd.pairs_per_world)
         self.last_rounds = 0
+        self.device_solver = None
+        if options.solver == "device":
+            from waitr_warp.planning.device_solver import DeviceSolver
+
+            cap = len(self.all_con_rows) + len(self.all_col_rows)
+            self.device_solver = DeviceSolver(nw, cap, options.margin, options.end_weight, device=device)
 
     def plan_position(self, w: int, q0, qd0, qdd0):
         """World w's q_d(t_p; k) = q_tp0 + dq_dk * k (affine in k): (q_tp0, dq_dk), (n_q,) each."""
@@ -335,7 +341,12 @@ class Planner:
             PlanResult(k=None, status="infeasible", n_active=len(con_w[w]) + len(col_w[w]), n_rows=self._n_rows(w))
             for w in range(nw)
         ]
-        solve = self._solve_in_pool if self.pool is not None and len(live) > 1 else self._solve_on_device
+        if self.options.solver == "device":
+            solve = self._solve_device
+        elif self.pool is not None and len(live) > 1:
+            solve = self._solve_in_pool
+        else:
+            solve = self._solve_on_device
         xs, n_eval, t_cb, t3 = solve(con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results)
         t4 = time.perf_counter()
         got = [w for w in range(nw) if xs[w] is not None]
@@ -354,6 +365,7 @@ class Planner:
                 "reach": t1 - t_start,
                 "collision": t2 - t1,
                 "ipopt": t4 - t3,
+                "solver": t4 - t3,
                 "callbacks": t_cb[w],
                 "recheck": t5 - t4,
                 "total": t5 - t_start,
@@ -462,3 +474,30 @@ class Planner:
         self.last_rounds = nlps[live[0]].n_eval if ls is None else ls.rounds
         n_eval = [nlps[w].n_eval if w in nlps else 0 for w in range(nw)]
         return xs, n_eval, [nlps[w].t_callbacks if w in nlps else 0.0 for w in range(nw)], t3
+
+    def _solve_device(self, con_rows, col_rows, con_w, col_w, live, Q0, QD0, QDD0, WP, k_init, t_start, results):
+        """The live worlds' NLPs by the batched device solver (``planning.device_solver``: no pool, no
+        threads, one read of the answer); (xs, n_eval, t_callbacks, t_solve_start). A world whose final
+        point misses a row is still returned: the re-check names the worst row."""
+        nw = self.nworld
+        con_sl = R.ConstraintSlicer(self.m, self.d, con_rows, nx=nw)
+        col_sl = col.CollisionSlicer(self.m, self.d, self.cd, col_rows, nx=nw)
+        xs, n_eval, t_cb = [None] * nw, [0] * nw, [0.0] * nw
+        cost = {w: self.nlp_inputs(w, Q0, QD0, QDD0, WP) for w in live}
+        remaining = self._budget(t_start, live, results)
+        t3 = time.perf_counter()
+        if remaining <= 0.01:
+            return xs, n_eval, t_cb, t3
+        out = self.device_solver.solve(con_sl, col_sl, con_w, col_w, live, cost, k_init, deadline=t3 + remaining - 0.02)
+        for w in live:
+            r = results[w]
+            r.ipopt_status = out.status(w)
+            r.cost = float(out.cost[w])
+            n_eval[w] = int(out.iterations[w])
+            if out.timed_out:
+                r.status = "timeout"
+                r.reason = f"time limit: the device solver stopped at its {max(remaining - 0.02, 0.0):.3f} s limit ({r.ipopt_status})"
+            else:
+                xs[w] = out.x[w]
+        self.last_rounds = max(n_eval) if n_eval else 0
+        return xs, n_eval, t_cb, t3

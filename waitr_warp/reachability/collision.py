@@ -258,6 +258,10 @@ class CollisionSlicer:
     def launch(self, k: np.ndarray):
         """Slice at k ((n_q,) or (nx, n_q)) without copying back (results stay in ``self.val`` / ``self.jac``)."""
         self.x.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(k, float), self.x.shape)))
+        self.relaunch()
+
+    def relaunch(self):
+        """Slice at the points already in ``self.x`` (written there by a device kernel; no copy either way)."""
         if self.n:
             cd = self.cd
             wp.launch(

@@ -575,6 +575,12 @@ class ConstraintSlicer:
                 outputs=[self.val, self.jac],
             )
 
+    def relaunch(self):
+        """Slice at the points already in ``self.x`` (written there by a device kernel; no copy either way):
+        the results stay in ``self.val`` / ``self.jac``."""
+        if self._cmd is not None:
+            self._cmd.launch()
+
     def __call__(self, k: np.ndarray):
         """Returns (values (n,), jacobian (n, n_q) or None) of sup h(k) for the rows; k (n_q,) or (nx, n_q)."""
         if self._cpu:
