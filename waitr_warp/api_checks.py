@@ -140,6 +140,7 @@ def trial_config(cfg) -> None:
     choice("true_params", TRUE_PARAMS)
     choice("error_layer", ERROR_LAYERS)
     choice("hessian", HESSIAN_MODES)
+    choice("solver", SOLVERS)
     if not isinstance(cfg.device, str):
         raise InputError(API, field("device"), cfg.device, "expected cpu, cuda or cuda:N")
     for name in ("max_failures", "max_iterations"):

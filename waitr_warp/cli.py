@@ -323,6 +323,12 @@ def bench(
     solver_procs: int = typer.Option(
         0, help=H("planning_batch: IPOPT worker processes, 0 to 256 (0: one per core but one, at most nworld).")
     ),
+    solver: str = typer.Option(
+        PLANNER.solver,
+        help=H(
+            "planning_batch: the NLP solver timed, ipopt (pool and threads) or device (the device solver, IPOPT on the same batch beside it)."
+        ),
+    ),
     candidates: str = typer.Option(
         "256",
         help=H("candidates: numbers M of candidate k of one world scored against its sets computed once, e.g. 256,4096."),
@@ -372,6 +378,7 @@ def bench(
             error_layer=error_layer,
             kernel_times=kernel_times,
             solver_procs=solver_procs,
+            solver=solver,
             candidates=candidates,
             arena_layout=arena_layout,
             block_dim=block_dim,
@@ -417,6 +424,18 @@ V_M_HELP = H(
 )
 
 
+SOLVER_HELP = H(
+    "WAITR/ARMOUR NLP solver: ipopt (per world on the host, the reference) or device (the batched SQP / interior-point solver on the Warp device; every k still passes the exact re-check)."
+)
+
+
+def _check_solver(solver: str) -> None:
+    from waitr_warp.api_checks import SOLVERS
+
+    if solver not in SOLVERS:
+        raise InputError(C.CLI, "--solver", solver, f"expected {' or '.join(SOLVERS)}")
+
+
 #: options of the WAITR/ARMOUR planner (PZ reachability) that ARMTD has no use for
 PZ_OPTIONS = ("v_m", "nmono", "error_layer")
 
@@ -451,6 +470,7 @@ def run(
     v_m: Optional[float] = typer.Option(None, "--v-m", help=V_M_HELP, show_default=False),
     nmono: int = typer.Option(PLANNER.nmono, help=NMONO_HELP),
     error_layer: str = typer.Option(PLANNER.error_layer, help=ERR_HELP),
+    solver: str = typer.Option(PLANNER.solver, help=SOLVER_HELP),
     quiet: bool = typer.Option(False, help=H("No per-iteration lines.")),
     hlp_options: Optional[str] = typer.Option(
         None,
@@ -470,6 +490,8 @@ def run(
             from waitr_warp.armtd.cli import run_armtd
 
             _refuse_for_armtd(ctx)
+            if solver != PLANNER.solver:
+                raise InputError(C.CLI, "--solver", solver, "ARMTD plans with IPOPT only: only --planner waitr/armour take it")
             if rrd is not None or png is not None:
                 raise InputError(
                     C.CLI,
@@ -488,6 +510,7 @@ def run(
             raise InputError(C.CLI, "--hlp", hlp, "expected sl or graph")
         dev = _check_trial_options(max_iterations, v_m, device, max_failures, goal_tolerance)
         _check_planner_options(nmono, error_layer)
+        _check_solver(solver)
         C.out_file("--json", json_out)
         C.out_file("--rrd", rrd, (".rrd",))
         C.out_file("--png", png, (".png",))
@@ -505,6 +528,7 @@ def run(
             goal_tolerance=goal_tolerance,
             nmono=nmono,
             error_layer=error_layer,
+            solver=solver,
         )
 
         def log(i, res):
@@ -611,6 +635,7 @@ def study(
             "WAITR/ARMOUR IPOPT Hessian: cost (the cost's exact Hessian, constraint curvature left out) or lbfgs (limited-memory, the earlier default)."
         ),
     ),
+    solver: str = typer.Option(PLANNER.solver, help=SOLVER_HELP),
     driver: str = typer.Option(
         "auto",
         help=H(
@@ -681,6 +706,7 @@ def study(
 
         if ipopt_hessian not in HESSIANS:
             raise InputError(C.CLI, "--ipopt-hessian", ipopt_hessian, f"expected {' or '.join(HESSIANS)}")
+        _check_solver(solver)
         C.out_dir("--out", out)
         specs = S.make_specs(
             out,
@@ -697,6 +723,7 @@ def study(
             nmono=nmono,
             error_layer=error_layer,
             hessian=ipopt_hessian,
+            solver=solver,
         )
         kept, again = S.resume(specs, rerun=rerun)
         if kept or again:

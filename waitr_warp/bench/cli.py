@@ -10,6 +10,7 @@ from typing import Optional, Sequence
 
 import warp as wp
 
+from waitr_warp.api_checks import SOLVERS
 from waitr_warp.bench.registry import STAGES, BenchConfig, load_stage_modules, run_bench
 from waitr_warp.bench.report import print_records, print_tightness, write_json
 from waitr_warp.bench.tightness import tightness
@@ -100,6 +101,7 @@ def run_cli(
     error_layer: str = PLANNER.error_layer,
     kernel_times: bool = False,
     solver_procs: int = 0,
+    solver: str = PLANNER.solver,
     candidates: str = "256",
     arena_layout: str = "auto",
     block_dim: str = "0",
@@ -121,6 +123,8 @@ def run_cli(
     if not SOLVER_PROCS_RANGE[0] <= int(solver_procs) <= SOLVER_PROCS_RANGE[1]:
         why = f"must be in [{SOLVER_PROCS_RANGE[0]}, {SOLVER_PROCS_RANGE[1]}] (0: one per core but one)"
         raise InputError("<command line>", "--solver-procs", solver_procs, why)
+    if solver not in SOLVERS:
+        raise InputError("<command line>", "--solver", solver, f"expected {' or '.join(SOLVERS)}")
     names = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     check_stages(names, device)
     wp.config.log_level = max(wp.config.log_level, 30)  # warnings only: no banner, no module-load lines
@@ -141,6 +145,7 @@ def run_cli(
         nworld=nworlds,
         error_layer=_error_layer(error_layer_alias(error_layer, dense_err, "run_cli")),
         solver_procs=int(solver_procs),
+        solver=solver,
         candidates=n_candidates,
         layouts=_layouts(arena_layout, device),
         blocks=_blocks(block_dim),

@@ -3,6 +3,7 @@ iteration (registered into :mod:`waitr_warp.bench.registry`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 
@@ -233,6 +234,8 @@ def stage_planning_batch(ctx: BenchContext) -> list:
     from waitr_warp.planning.planner import Planner
     from waitr_warp.planning.solve_pool import SolvePool
 
+    if ctx.cfg.solver == "device":
+        return _planning_batch_device(ctx)
     out = []
     for nworld, nm in itertools.product(ctx.cfg.nworld, ctx.cfg.nmono):
         if nworld < 2:
@@ -268,5 +271,69 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         info.update(certified_threads=sum(r.ok for r in rt), same_status=int(sum(same)))
         info.update(max_k_diff=max(dk) if dk else 0.0, last_call_s=br)
         name, n_t = f"planning_batch/nworld={nworld}", worlds[0].planner.n_intervals
+        out.append(ctx.record(name, n_t, nm, timing, 0.0, False, desc, ref.median, **info))
+    return out
+
+
+def cost_gaps(dev, ref) -> list:
+    """Relative cost gaps (device - IPOPT) / max(|IPOPT|, 1e-12) over the worlds both certify."""
+    return [(a.cost - b.cost) / max(abs(b.cost), 1e-12) for a, b in zip(dev, ref) if a.ok and b.ok]
+
+
+def _planning_batch_device(ctx: BenchContext) -> list:
+    """planning_batch with ``--solver device``: the device solver's batched iteration, timed, beside IPOPT on
+    the same batch (same worlds, sets, screened rows and starts: a second planner of the same inputs;
+    worker processes for nworld > 1, the one world's own solve for nworld = 1)."""
+    import os
+
+    from waitr_warp.options import PlannerOptions
+    from waitr_warp.planning.planner import Planner
+    from waitr_warp.planning.solve_pool import SolvePool
+
+    out = []
+    for nworld, nm in itertools.product(ctx.cfg.nworld, ctx.cfg.nmono):
+        worlds, q0, qd0, wps = batch_problems(nworld)
+        procs = ctx.cfg.solver_procs or max(1, min(nworld, (os.cpu_count() or 2) - 1))
+        pool = SolvePool(procs) if nworld > 1 else None
+        try:
+            opts = PlannerOptions(time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer)
+            dev = Planner(worlds, dataclasses.replace(opts, solver="device"), device=ctx.device)
+            ipo = Planner(worlds, opts, device=ctx.device, pool=pool)
+            dev.warmup()
+            ipo.warmup()
+            dev.plan(q0, qd0, None, wps)  # loads the solver's kernels
+            got = {}
+
+            def run(planner, name):
+                def fn():
+                    got[name] = planner.plan(q0, qd0, None, wps)
+
+                return fn
+
+            reps = max(1, min(ctx.cfg.repeats, 5))
+            timing = time_calls(run(dev, "device"), ctx.device, reps, 1)
+            ref = time_calls(run(ipo, "ipopt"), ctx.device, max(1, min(reps, 3)), 0)
+        finally:
+            if pool is not None:
+                pool.close()
+        rd, ri = got["device"], got["ipopt"]
+        gaps = cost_gaps(rd, ri)
+        dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rd, ri) if a.ok and b.ok]
+        keys = ("reach", "collision", "ipopt", "recheck", "total")
+        info = dict(nworld=nworld, solver="device", certified=sum(r.ok for r in rd), certified_ipopt=sum(r.ok for r in ri))
+        info.update(
+            same_status=int(sum(a.status == b.status for a, b in zip(rd, ri))),
+            max_cost_gap=max((abs(g) for g in gaps), default=0.0),
+            mean_cost_gap=float(np.mean(gaps)) if gaps else 0.0,
+            max_k_diff=max(dk, default=0.0),
+            solve_ms=1e3 * float(rd[0].times["ipopt"]),
+            solve_ms_ipopt=1e3 * float(ri[0].times["ipopt"]),
+            ipopt_procs=procs if pool is not None else 0,
+            last_call_s={k: float(rd[0].times[k]) for k in keys},
+            last_call_s_ipopt={k: float(ri[0].times[k]) for k in keys},
+        )
+        how = f"{procs} worker processes" if pool is not None else "its own solve"
+        desc = f"the same batch with IPOPT ({how}; median of {len(ref.samples)})"
+        name, n_t = f"planning_batch/device/nworld={nworld}", worlds[0].planner.n_intervals
         out.append(ctx.record(name, n_t, nm, timing, 0.0, False, desc, ref.median, **info))
     return out

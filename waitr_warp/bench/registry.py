@@ -64,7 +64,8 @@ class BenchConfig:
     repeats/warmup: timed/untimed calls of each stage; ref_repeats: timed reference runs;
     ref_intervals: FK reference on this many evenly spaced intervals, scaled to n_t (0: all);
     nworld: batch sizes of the ``batch`` and ``planning_batch`` stages; solver_procs: worker
-    processes of ``planning_batch`` (0: one per core but one, at most nworld); candidates: M of the
+    processes of ``planning_batch`` (0: one per core but one, at most nworld); solver: its NLP
+    solver ("ipopt" or "device": the device solver, IPOPT on the same batch beside it); candidates: M of the
     ``candidates`` stage; layouts: arena memory
     orders timed by ``rnea+constraints`` and ``batch`` (reachability.arena.LAYOUTS); blocks: their
     CUDA block sizes (0: spread over the SMs, reach.block_dim);
@@ -85,6 +86,7 @@ class BenchConfig:
     qdd0: tuple = (0.05,) * 7
     error_layer: str = PLANNER.error_layer
     solver_procs: int = 0
+    solver: str = PLANNER.solver
     candidates: tuple = (256,)
     layouts: tuple = ("thread",)
     blocks: tuple = (0,)

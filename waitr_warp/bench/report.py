@@ -75,6 +75,14 @@ def print_records(records: Sequence[Record], console=None) -> None:
                 + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in i["last_call_s"].items())
             )
     for r in records:
+        if r.info.get("solver") == "device":  # planning_batch --solver device: against IPOPT on the same batch
+            i = r.info
+            console.print(
+                f"{r.stage}: device solver certified {i['certified']} (IPOPT {i['certified_ipopt']}) of {i['nworld']}, "
+                f"same status {i['same_status']}, max cost gap {i['max_cost_gap']:.2e}, max |k diff| {i['max_k_diff']:.1e}; "
+                f"solve {i['solve_ms']:.1f} ms (IPOPT {i['solve_ms_ipopt']:.1f} ms)"
+            )
+    for r in records:
         if "kernels_ms" in r.info:  # --kernel-times: time per call of each kernel (CUDA events; CPU wall)
             k = r.info["kernels_ms"]
             tail = f" nworld {r.info['nworld']}" if "nworld" in r.info else ""

@@ -165,7 +165,9 @@ class DeviceSolver:
         cost_in = [self.q0, self.g, self.wpt, self.e0, self.ge]
 
         def slice_at(use_step: int):
-            wp.launch(knlp.write_points, dim=(nw, N_Q), device=dev, inputs=[self.x, self.step, use_step], outputs=[con_sl.x, col_sl.x])
+            wp.launch(
+                knlp.write_points, dim=(nw, N_Q), device=dev, inputs=[self.x, self.step, use_step], outputs=[con_sl.x, col_sl.x]
+            )
             con_sl.relaunch()
             col_sl.relaunch()
 
@@ -190,7 +192,19 @@ class DeviceSolver:
                 knlp.qp_step,
                 dim=nw,
                 device=dev,
-                inputs=[we, margin, rho, st.ip_iterations, self.live, self.row_off, *cost_in, self.x, self.delta, self.cval, self.cjac],
+                inputs=[
+                    we,
+                    margin,
+                    rho,
+                    st.ip_iterations,
+                    self.live,
+                    self.row_off,
+                    *cost_in,
+                    self.x,
+                    self.delta,
+                    self.cval,
+                    self.cjac,
+                ],
                 outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
             )
             slice_at(1)

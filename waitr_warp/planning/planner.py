@@ -496,7 +496,9 @@ class Planner:
             n_eval[w] = int(out.iterations[w])
             if out.timed_out:
                 r.status = "timeout"
-                r.reason = f"time limit: the device solver stopped at its {max(remaining - 0.02, 0.0):.3f} s limit ({r.ipopt_status})"
+                r.reason = (
+                    f"time limit: the device solver stopped at its {max(remaining - 0.02, 0.0):.3f} s limit ({r.ipopt_status})"
+                )
             else:
                 xs[w] = out.x[w]
         self.last_rounds = max(n_eval) if n_eval else 0

@@ -65,6 +65,7 @@ def group_key(world, cfg: TrialConfig) -> tuple:
         cfg.time_limit,
         cfg.V_M,
         cfg.hessian,
+        cfg.solver,
         arm_signature(world.arm),
         repr(world.controller),
         p.t_plan,

@@ -73,6 +73,7 @@ class TrialConfig:
             :func:`waitr_warp.reachability.reach.make_data`): "er" with nmono 10 certifies V_M = 0.015
             with the authors' k range (docs/error_factors.md).
         hessian: the planner's IPOPT Hessian, "cost" or "lbfgs" (waitr_warp.planning.nlp.HESSIANS).
+        solver: the planner's NLP solver, "ipopt" or "device" (waitr_warp.planning.device_solver).
     """
 
     planner: str = "waitr"
@@ -89,6 +90,7 @@ class TrialConfig:
     nmono: int = PLANNER.nmono
     error_layer: str = PLANNER.error_layer
     hessian: str = PLANNER.hessian
+    solver: str = PLANNER.solver
 
     def __post_init__(self):
         from waitr_warp import api_checks
@@ -101,6 +103,7 @@ class TrialConfig:
             nmono=self.nmono,
             error_layer=self.error_layer,
             hessian=self.hessian,
+            solver=self.solver,
             V_M=self.V_M,
             time_limit=self.time_limit,
             contact=self.planner == "waitr",

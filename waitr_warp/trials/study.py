@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from waitr_warp.errors import InputError, WaitrError
+from waitr_warp.options import PLANNER
 from waitr_warp.sim.monitor import SLIP_THRESHOLD
 from waitr_warp.trials.protocol import OUTCOMES, method_protocol
 from waitr_warp.trials.run import VIOLATION_KINDS, TrialConfig, plan_timing_fields
@@ -141,6 +142,8 @@ def write_result(spec: dict, res: dict):
 def _differences(old: dict | None, new: dict) -> list[str]:
     if not isinstance(old, dict):
         return ["config (not recorded: an older record)"]
+    if "solver" not in old and "hessian" in old:  # a record from before the device solver: IPOPT's
+        old = {**old, "solver": PLANNER.solver}
     return [
         f"{k} {old.get(k, '<missing>')!r} -> {new.get(k, '<missing>')!r}"
         for k in sorted(set(old) | set(new))
