@@ -34,6 +34,14 @@
 #            S25_CPU_S (255 s); trials done, wall, outcomes per method and the plan compute / latency medians
 #                                                                             -> $OUT/study25.txt (+ _gpu/_cpu logs)
 #            (it runs alone: PARTS=study25; S25_DEVICE=cpu runs its CPU form here, e.g. S25_N=2 with S25_ARGS)
+#   devsolver: the batched device NLP solver (issue 23 item 1), alone (PARTS=devsolver): on DS_DEVICE (cuda:0)
+#            planning_batch --solver device at nworld DS_NWORLD (1,100,1000; each row records certified,
+#            certified_ipopt and max_cost_gap against IPOPT on the same batch, its ref column IPOPT's time with
+#            DS_PROCS (14) worker processes), then `waitr study --random DS_N (100) --seed 0 --methods waitr+graph
+#            --solver device` on the service driver (DS_WORKERS 12 actors) cut at DS_STUDY_S (240) s
+#                                                                             -> $OUT/devsolver_bench.{txt,json},
+#                                                                                $OUT/devsolver_study.txt, $OUT/devsolver_summary.json
+#            (its CPU form here: DS_DEVICE=cpu DS_NWORLD=1,2 DS_N=1 DS_STUDY_S=60 DS_WORKERS=1 PARTS=devsolver)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
 # PARTS picks what runs (default "tests bench study"; add gpuloop), e.g. PARTS=study for the study alone.
 set -uo pipefail
@@ -136,4 +144,23 @@ main()" > "$OUT/study25_$1.txt" 2>&1
   python3 benchmarks/study25_table.py "$OUT/study25_walls.txt" $((3 * ${S25_N:-100})) gpu=/tmp/s25_gpu cpu=/tmp/s25_cpu > "$OUT/study25.txt" 2>&1
   grep -h "driver:\|study done\|shut\|Traceback\|Error" "$OUT"/study25_gpu.txt "$OUT"/study25_cpu.txt >> "$OUT/study25.txt"
   cat "$OUT/study25.txt"
+fi
+if has devsolver; then
+  timeout "${DS_BENCH_S:-420}" python3 -c "$PY
+from waitr_warp.bench import main
+sys.exit(main(['--device', '${DS_DEVICE:-cuda:0}', '--stages', 'planning_batch', '--solver', 'device', '--nworld', '${DS_NWORLD:-1,100,1000}',
+               '--intervals', '40', '--nmono', '8', '--repeats', '${DS_REPEATS:-5}', '--no-tightness', '--solver-procs', '${DS_PROCS:-14}',
+               '--json', '$OUT/devsolver_bench.json']))" > "$OUT/devsolver_bench.txt" 2>&1
+  echo "bench rc $?" >> "$OUT/devsolver_bench.txt"
+  rm -rf /tmp/ds_study; t0=$SECONDS
+  ds_dev=${DS_DEVICE:-cuda:0}; ds_driver=service; [ "$ds_dev" = cpu ] && ds_driver=process
+  timeout --signal=INT --kill-after=10 "${DS_STUDY_S:-240}" python3 -c "$PY
+from waitr_warp.cli import main
+sys.argv = ['waitr', 'study', '--random', '${DS_N:-100}', '--seed', '0', '--methods', 'waitr+graph', '--solver', 'device',
+            '--device', '${ds_dev%%:*}', '--workers', '${DS_WORKERS:-12}', '--driver', '$ds_driver', '--out', '/tmp/ds_study']
+main()" > "$OUT/devsolver_study.txt" 2>&1
+  echo "study rc $? wall $((SECONDS - t0)) s" >> "$OUT/devsolver_study.txt"
+  [ -f /tmp/ds_study/summary.json ] && cp /tmp/ds_study/summary.json "$OUT/devsolver_summary.json"
+  ls /tmp/ds_study/trials 2>/dev/null | wc -l | sed 's/^/trial records: /' >> "$OUT/devsolver_study.txt"
+  tail -5 "$OUT/devsolver_bench.txt"; tail -25 "$OUT/devsolver_study.txt"
 fi

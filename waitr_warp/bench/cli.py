@@ -204,6 +204,9 @@ def main(argv=None) -> int:
         default=0,
         help="planning_batch: IPOPT worker processes (0: one per core but one, at most nworld)",
     )
+    p.add_argument(
+        "--solver", default=PLANNER.solver, help="planning_batch: ipopt, or device (IPOPT on the same batch beside it)"
+    )
     p.add_argument("--candidates", default="256", help="candidates: M candidate k of one world, e.g. 256,4096")
     p.add_argument(
         "--arena-layout",
