@@ -512,18 +512,21 @@ def accept_step(
     delta: wp.array(dtype=wp.float64),
     take: wp.array(dtype=wp.int32),
     n_it: wp.array(dtype=wp.int32),
+    done: wp.array(dtype=wp.int32),
 ):
     """Thread w: the merit at the trial point x + step (its rows' values from the slicers, scaled as at x);
     accept on sufficient decrease (take[w] = 1: x moves there, the gathered rows take the trial's values),
     then grow or shrink the trust radius delta. pred ~ 0 (converged) leaves x and delta; n_it counts the
-    iterations that were not."""
+    iterations that were not and done[w] says which world has converged (or is not live)."""
     w = wp.tid()
     take[w] = 0
+    done[w] = 1
     zero = wp.float64(0.0)
     p = pred[w]
     m0 = merit0[w]
     if live[w] == 0 or not (p > wp.float64(1.0e-13) * (wp.float64(1.0) + wp.abs(m0))):
         return
+    done[w] = 0
     n_it[w] = n_it[w] + 1
     xt = vec8d()
     dn = zero

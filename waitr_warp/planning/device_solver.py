@@ -6,7 +6,8 @@ interior point per world (``kernels/nlp.py`` says the algorithm). One outer iter
 and no host copy: the QPs (one thread per world), the trial points into both slicers' point buffers, the
 two slicer launches (rows and Jacobians at the trial points), the acceptance test, and the gather of the
 accepted worlds' rows. The iteration counts are fixed (``options.DEVICE_SOLVER``), so the loop can be one
-CUDA graph; the host reads the answer once. The solver's answer is a candidate only: the planner's
+CUDA graph; the host reads the answer once. On the CPU (where reading a flag is free) the loop stops
+once every world has converged: the iterations left would change nothing (same x, same trust radius). The solver's answer is a candidate only: the planner's
 independent re-check judges every k it returns (soundness never rests on it).
 
 Model / Data split: :class:`DeviceSolverModel` holds the constants (nworld, row capacity, iteration
@@ -97,7 +98,7 @@ class DeviceSolver:
         self.q0, self.g, self.wpt, self.e0, self.ge = (z((nw, N_Q)) for _ in range(5))
         self.x, self.step = z((nw, N_Q)), z((nw, knlp.NV))
         self.delta, self.merit0, self.viol0, self.pred = z(nw), z(nw), z(nw), z(nw)
-        self.live, self.take, self.n_it = z(nw, wp.int32), z(nw, wp.int32), z(nw, wp.int32)
+        self.live, self.take, self.n_it, self.done = (z(nw, wp.int32) for _ in range(4))
         self.row_off = z(nw + 1, wp.int32)
         # per gathered row (world-major)
         self.src, self.row_world = z(cap, wp.int32), z(cap, wp.int32)
@@ -181,6 +182,7 @@ class DeviceSolver:
                     outputs=[self.cval, self.cjac],
                 )
 
+        cpu = wp.get_device(dev).is_cpu
         slice_at(0)
         gather()
         timed_out = False
@@ -228,9 +230,11 @@ class DeviceSolver:
                     self.merit0,
                     self.pred,
                 ],
-                outputs=[self.x, self.delta, self.take, self.n_it],
+                outputs=[self.x, self.delta, self.take, self.n_it, self.done],
             )
             gather()
+            if cpu and self.done.numpy().all():  # (a free read on the CPU; CUDA runs the fixed count, no sync)
+                break
         # the final point's violation and cost: one QP kernel pass with no IP iterations evaluates them
         wp.launch(
             knlp.qp_step,
