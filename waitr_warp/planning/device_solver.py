@@ -7,8 +7,9 @@ and no host copy: the QPs (one thread per world), the trial points into both sli
 two slicer launches (rows and Jacobians at the trial points), the acceptance test, and the gather of the
 accepted worlds' rows. The iteration counts are fixed (``options.DEVICE_SOLVER``), so the loop can be one
 CUDA graph; the host reads the answer once. On the CPU (where reading a flag is free) the loop stops
-once every world has converged: the iterations left would change nothing (same x, same trust radius). The solver's answer is a candidate only: the planner's
-independent re-check judges every k it returns (soundness never rests on it).
+once every world has converged: the iterations left would change nothing (same x, same trust radius).
+The solver's answer is a candidate only: the planner's independent re-check judges every k it returns
+(soundness never rests on it).
 
 Model / Data split: :class:`DeviceSolverModel` holds the constants (nworld, row capacity, iteration
 counts, penalties), :class:`DeviceSolver` the buffers, sized once per planner; a solve writes the
