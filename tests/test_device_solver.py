@@ -130,6 +130,16 @@ def test_time_limit_applies():
         assert r.status == "timeout" and r.k is None and "time limit" in r.reason
 
 
+def test_capacity_overflow_is_a_capacity_status():
+    from waitr_warp.planning.device_solver import DeviceSolver
+
+    worlds, q0, qd0, wps = batch_problems(2)
+    p = Planner(worlds, PlannerOptions(time_limit=600.0, solver="device"))
+    p.device_solver = DeviceSolver(2, 3)  # fewer rows than the screening keeps
+    for r in p.plan(q0, qd0, None, wps):
+        assert r.status == "capacity" and r.k is None and "exceed its capacity of 3" in r.reason
+
+
 @pytest.mark.cuda
 @pytest.mark.skipif(not HAS_CUDA, reason="no CUDA device on this machine")
 def test_cuda_agrees_with_cpu():

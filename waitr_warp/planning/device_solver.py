@@ -105,7 +105,6 @@ class DeviceSolver:
         self.src, self.row_world = z(cap, wp.int32), z(cap, wp.int32)
         self.cval, self.cjac = z(cap), z((cap, N_Q))
         self.scale, self.qb, self.s, self.lam = z(cap), z(cap), z(cap), z(cap)
-        self._one = wp.array(np.ones(1, np.int32), dtype=wp.int32, device=device)
 
     def _segments(self, con_w, col_w, live) -> tuple:
         """(src, row_world, row_off) of the gathered rows: world w's constraint rows (slicer indices in

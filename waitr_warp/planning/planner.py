@@ -488,7 +488,12 @@ class Planner:
         t3 = time.perf_counter()
         if remaining <= 0.01:
             return xs, n_eval, t_cb, t3
-        out = self.device_solver.solve(con_sl, col_sl, con_w, col_w, live, cost, k_init, deadline=t3 + remaining - 0.02)
+        try:
+            out = self.device_solver.solve(con_sl, col_sl, con_w, col_w, live, cost, k_init, deadline=t3 + remaining - 0.02)
+        except CapacityError as e:  # (sized to every row of every world: a smaller solver was swapped in)
+            for w in live:
+                results[w].status, results[w].reason = "capacity", f"{type(e).__name__}: {e}"
+            return xs, n_eval, t_cb, t3
         for w in live:
             r = results[w]
             r.ipopt_status = out.status(w)
