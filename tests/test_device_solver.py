@@ -130,6 +130,20 @@ def test_time_limit_applies():
         assert r.status == "timeout" and r.k is None and "time limit" in r.reason
 
 
+def test_engine_plans_with_the_device_solver():
+    from waitr_warp.api import Engine
+
+    w = load_scenario("scenarios/default.toml")
+    with pytest.raises(InputError, match="solver"):
+        Engine(w, solver="cplex")
+    eng = Engine(w, solver="device", time_limit=600.0)
+    assert eng.options.solver == "device"
+    wpt = w.q_start + 0.1 * (w.q_goal - w.q_start)
+    r = eng.plan(w.q_start, np.zeros(7), np.zeros(7), wpt)[0]
+    assert r.ok and r.ipopt_status.startswith("device SQP")
+    assert eng.planner.recheck(r.k)[0][0]
+
+
 def test_capacity_overflow_is_a_capacity_status():
     from waitr_warp.planning.device_solver import DeviceSolver
 

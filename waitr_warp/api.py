@@ -97,7 +97,9 @@ class Engine:
             independent radii, "er": dense factors (e, r), assumes |e_j| <= eps_p and |r_j| = |e_dot_j + K_r
             e_j| <= eps, "box": dense factors (e, e_dot), |e_j| <= eps_p, |e_dot_j| <= eps_v; see
             ``reach.make_data``), hessian ("cost" or "lbfgs"), time_limit (budget of one batched iteration
-            [s], default t_plan), margin, end_weight. ``dense_err``: the deprecated alias of error_layer.
+            [s], default t_plan), margin, end_weight, solver ("ipopt", or "device": the batched device NLP
+            solver, ``planning.device_solver``; solver_procs is then unused). ``dense_err``: the deprecated
+            alias of error_layer.
         max_obstacles: obstacle slots per world (default the most).
         solver_procs: > 0 solves the worlds' NLPs in that many worker processes (the engine owns the
             pool; ``close()`` or ``with`` stops it), 0 on the device slicers (threads in lockstep).
