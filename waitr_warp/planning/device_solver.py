@@ -106,6 +106,10 @@ class DeviceSolver:
         self.cval, self.cjac = z(cap), z((cap, N_Q))
         self.scale, self.qb, self.s, self.lam = z(cap), z(cap), z(cap), z(cap)
 
+    def warmup(self):
+        """Load (compile on a cache miss) the solver's kernels, outside any time budget."""
+        wp.load_module(knlp, device=self.m.device)
+
     def _segments(self, con_w, col_w, live) -> tuple:
         """(src, row_world, row_off) of the gathered rows: world w's constraint rows (slicer indices in
         order), then its collision rows (encoded -i - 1)."""

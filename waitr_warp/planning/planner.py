@@ -287,6 +287,8 @@ class Planner:
         col.build(self.m, self.d, self.cd, check=False)  # capacities are checked by plan()
         self.recheck(np.zeros((self.nworld, self.m.n_q)))
         R.ConstraintSlicer(self.m, self.d, self.all_con_rows[:1])(np.zeros(self.m.n_q))
+        if self.device_solver is not None:
+            self.device_solver.warmup()
 
     def arena_faults(self) -> str:
         """Why the arena's sets of the last ``reach_all`` cannot be trusted ("" when they can).
