@@ -50,13 +50,15 @@ class DeviceSolveResult:
     """One solve: x (nworld, 7) the final points (rows of non-live worlds are 0); cost (nworld,) f(x);
     violation (nworld,) the largest scaled row value h_i(x) + margin (<= 0: every row met with the margin);
     iterations (nworld,) SQP iterations that moved or tried to (the rest had converged); pred (nworld,)
-    the last predicted merit decrease; timed_out: the deadline cut the loop; seconds: wall time."""
+    the last predicted merit decrease; converged (nworld,) bool: the world's last iteration predicted no
+    decrease (its point is final); timed_out: the deadline cut the loop; seconds: wall time."""
 
     x: np.ndarray
     cost: np.ndarray
     violation: np.ndarray
     iterations: np.ndarray
     pred: np.ndarray
+    converged: np.ndarray
     timed_out: bool
     seconds: float
 
@@ -66,9 +68,9 @@ class DeviceSolveResult:
         if not np.isfinite(v):
             return "device SQP: non-finite row values"
         feas = "feasible" if v <= 0 else f"infeasible point (scaled violation {v:.3g})"
-        if self.timed_out:
+        if self.timed_out and not self.converged[w]:
             return f"device SQP: stopped at the time limit after {n} iterations, {feas}"
-        return f"device SQP: {feas} after {n} iterations"
+        return f"device SQP: {feas} after {n} iterations" + (", converged" if self.converged[w] else "")
 
 
 class DeviceSolver:
@@ -162,6 +164,7 @@ class DeviceSolver:
         self.live.assign(lv)
         self.take.assign(lv)
         self.n_it.zero_()
+        self.done.zero_()
         self.row_off.assign(off)
         if n:
             self.src.assign(np.concatenate([src, np.zeros(self.src.shape[0] - n, np.int32)]))
@@ -252,7 +255,8 @@ class DeviceSolver:
         cost = self.merit0.numpy() - st.rho * np.maximum(viol, 0.0)
         pred = self.pred.numpy().copy()
         it = self.n_it.numpy().copy()
+        conv = self.done.numpy().astype(bool) & (lv == 1)
         for w in range(nw):
             if w not in live:
                 x[w], cost[w], viol[w] = 0.0, np.nan, np.nan
-        return DeviceSolveResult(x, cost, viol, it, pred, timed_out, time.perf_counter() - t0)
+        return DeviceSolveResult(x, cost, viol, it, pred, conv, timed_out, time.perf_counter() - t0)

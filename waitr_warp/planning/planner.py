@@ -501,7 +501,7 @@ class Planner:
             r.ipopt_status = out.status(w)
             r.cost = float(out.cost[w])
             n_eval[w] = int(out.iterations[w])
-            if out.timed_out:
+            if out.timed_out and not out.converged[w]:  # (a world that had converged keeps its answer)
                 r.status = "timeout"
                 r.reason = (
                     f"time limit: the device solver stopped at its {max(remaining - 0.02, 0.0):.3f} s limit ({r.ipopt_status})"
