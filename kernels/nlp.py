@@ -167,6 +167,7 @@ def qp_step(
     n_ip: int,
     # Data in:
     live: wp.array(dtype=wp.int32),
+    done: wp.array(dtype=wp.int32),
     row_off: wp.array(dtype=wp.int32),
     q0: wp.array2d(dtype=wp.float64),
     g: wp.array2d(dtype=wp.float64),
@@ -192,11 +193,15 @@ def qp_step(
     Rows row_off[w] .. row_off[w + 1] of cval (values) / cjac (Jacobians, (cap, 7)); writes their scale
     and scaled rhs qb = -sc (c + margin) (BIG: left out), the IP's slacks s and multipliers lam (per row),
     step[w] = (d, t), the merit at x (merit0), its scaled max violation (viol0) and the predicted merit
-    decrease of the step (pred). A world with live[w] == 0 gets a zero step and pred 0.
+    decrease of the step (pred). A world with live[w] == 0 gets a zero step and pred 0; one with
+    done[w] != 0 (converged: x, the trust radius and its rows unchanged since its last QP) keeps every
+    output as it is, the same as solving again. n_ip < 0: only the merit and violation at x (no step).
     """
     w = wp.tid()
     zero = wp.float64(0.0)
     one = wp.float64(1.0)
+    if done[w] != 0:
+        return
     if live[w] == 0:
         for j in range(NV):
             step[w, j] = zero
@@ -259,6 +264,8 @@ def qp_step(
     f0 = cost(w, xv, q0, g, wpt, e0, ge, we)
     merit0[w] = f0 + rho * wp.max(viol, zero)
     viol0[w] = viol
+    if n_ip < 0:
+        return
     if not (viol == viol):
         for j in range(NV):
             step[w, j] = zero

@@ -67,7 +67,7 @@ class DeviceSolveResult:
         v, n = float(self.violation[w]), int(self.iterations[w])
         if not np.isfinite(v):
             return "device SQP: non-finite row values"
-        feas = "feasible" if v <= 0 else f"infeasible point (scaled violation {v:.3g})"
+        feas = "feasible" if v <= 1e-12 else f"infeasible point (scaled violation {v:.3g})"
         if self.timed_out and not self.converged[w]:
             return f"device SQP: stopped at the time limit after {n} iterations, {feas}"
         return f"device SQP: {feas} after {n} iterations" + (", converged" if self.converged[w] else "")
@@ -207,6 +207,7 @@ class DeviceSolver:
                     rho,
                     st.ip_iterations,
                     self.live,
+                    self.done,
                     self.row_off,
                     *cost_in,
                     self.x,
@@ -242,12 +243,25 @@ class DeviceSolver:
             gather()
             if cpu and self.done.numpy().all():  # (a free read on the CPU; CUDA runs the fixed count, no sync)
                 break
-        # the final point's violation and cost: one QP kernel pass with no IP iterations evaluates them
+        # the final point's violation and cost (the converged worlds' are already there)
         wp.launch(
             knlp.qp_step,
             dim=nw,
             device=dev,
-            inputs=[we, margin, rho, 0, self.live, self.row_off, *cost_in, self.x, self.delta, self.cval, self.cjac],
+            inputs=[
+                we,
+                margin,
+                rho,
+                -1,
+                self.live,
+                self.done,
+                self.row_off,
+                *cost_in,
+                self.x,
+                self.delta,
+                self.cval,
+                self.cjac,
+            ],
             outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
         )
         x = self.x.numpy().copy()
