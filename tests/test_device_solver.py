@@ -61,6 +61,33 @@ def test_device_matches_ipopt_on_the_same_batch(batch):
             assert a.ipopt_status.startswith("device SQP") and a.times["solver"] == a.times["ipopt"] > 0
 
 
+def test_device_matches_ipopt_on_random_states():
+    """Random initial states as tests/test_planner.py draws them (some fast: infeasible): per problem the same
+    status as IPOPT, the cost within 1 % where both certify; both outcomes are exercised."""
+    from waitr_warp.scenes.worlds import generate_worlds
+
+    rng = np.random.default_rng(0)
+    seen, gaps = set(), []
+    for w in [load_scenario("scenarios/default.toml")] + generate_worlds(1, seed=3):
+        pi = Planner([w], PlannerOptions(time_limit=600.0))
+        pd = Planner([w], PlannerOptions(time_limit=600.0, solver="device"))
+        for trial in range(8):
+            qd0 = rng.uniform(-0.6, 0.6, 7) * (trial % 3 == 2)
+            q0 = w.q_start + rng.uniform(-0.05, 0.05, 7)
+            wpt = q0 + rng.uniform(-0.5, 0.5, 7)
+            a = pi.plan(q0, qd0, np.zeros(7), wpt)[0]
+            b = pd.plan(q0, qd0, np.zeros(7), wpt)[0]
+            assert a.status == b.status, (a.reason, b.reason)
+            seen.add(b.status)
+            if a.ok:
+                gaps.append(abs(b.cost - a.cost) / max(abs(a.cost), 1e-12))
+                assert pd.recheck(b.k)[0][0]
+            else:
+                assert b.k is None and b.reason
+    assert {"certified", "infeasible"} <= seen, seen
+    assert max(gaps) < 1e-2, gaps
+
+
 def _sampled_violations(planner, w, world, q0, qd0, k, rng, n=60) -> int:
     """Pinocchio at n sampled times of world w's plan at k (true parameters sampled in [Delta] and at its
     vertices): contact constraints > 0, |nominal torque| > limit, q outside the limits. Returns the count."""
