@@ -39,7 +39,8 @@
 #            planning_batch --solver device at nworld DS_NWORLD (1,100,1000; each row records certified,
 #            certified_ipopt and max_cost_gap against IPOPT on the same batch, its ref column IPOPT's time with
 #            DS_PROCS (14) worker processes), then `waitr study --random DS_N (100) --seed 0 --methods waitr+graph
-#            --solver device` on the service driver (DS_WORKERS 12 actors) cut at DS_STUDY_S (240) s
+#            --solver device` on the service driver (DS_WORKERS 12 actors) cut at DS_STUDY_S (240) s (DS_METHODS: other
+#            methods); with DS_CPU_S > 0 then the same study CPU-only (IPOPT, process driver, DS_CPU_WORKERS 16) cut there
 #                                                                             -> $OUT/devsolver_bench.{txt,json},
 #                                                                                $OUT/devsolver_study.txt, $OUT/devsolver_summary.json
 #            (its CPU form here: DS_DEVICE=cpu DS_NWORLD=1,2 DS_N=1 DS_STUDY_S=60 DS_WORKERS=1 PARTS=devsolver)
@@ -158,11 +159,30 @@ sys.exit(main(['--device', '${DS_DEVICE:-cuda:0}', '--stages', 'planning_batch',
   ds_dev=${DS_DEVICE:-cuda:0}; ds_driver=service; [ "$ds_dev" = cpu ] && ds_driver=process
   timeout --signal=INT --kill-after=10 "${DS_STUDY_S:-240}" python3 -c "$PY
 from waitr_warp.cli import main
-sys.argv = ['waitr', 'study', '--random', '${DS_N:-100}', '--seed', '0', '--methods', 'waitr+graph', '--solver', 'device',
+sys.argv = ['waitr', 'study', '--random', '${DS_N:-100}', '--seed', '0', '--methods', '${DS_METHODS:-waitr+graph}', '--solver', 'device',
             '--device', '${ds_dev%%:*}', '--workers', '${DS_WORKERS:-12}', '--driver', '$ds_driver', '--out', '/tmp/ds_study']
 main()" > "$OUT/devsolver_study.txt" 2>&1
   echo "study rc $? wall $((SECONDS - t0)) s" >> "$OUT/devsolver_study.txt"
   [ -f /tmp/ds_study/summary.json ] && cp /tmp/ds_study/summary.json "$OUT/devsolver_summary.json"
   ls /tmp/ds_study/trials 2>/dev/null | wc -l | sed 's/^/trial records: /' >> "$OUT/devsolver_study.txt"
+  if [ "${DS_CPU_S:-0}" -gt 0 ]; then   # the same study CPU-only (issue 25's baseline), IPOPT, the process driver
+    rm -rf /tmp/ds_cpu; t0=$SECONDS
+    timeout --signal=INT --kill-after=10 "$DS_CPU_S" python3 -c "$PY
+from waitr_warp.cli import main
+sys.argv = ['waitr', 'study', '--random', '${DS_N:-100}', '--seed', '0', '--methods', '${DS_METHODS:-waitr+graph}', '--solver', 'ipopt',
+            '--device', 'cpu', '--workers', '${DS_CPU_WORKERS:-16}', '--driver', 'process', '--out', '/tmp/ds_cpu']
+main()" > "$OUT/devsolver_cpu.txt" 2>&1
+    echo "cpu study rc $? wall $((SECONDS - t0)) s" >> "$OUT/devsolver_cpu.txt"
+    [ -f /tmp/ds_cpu/summary.json ] && cp /tmp/ds_cpu/summary.json "$OUT/devsolver_cpu_summary.json"
+    ls /tmp/ds_cpu/trials 2>/dev/null | wc -l | sed 's/^/trial records: /' >> "$OUT/devsolver_cpu.txt"
+    python3 -c "$PY
+import json, pathlib, collections
+for tag, d in (('device solver, service, cuda', '/tmp/ds_study'), ('CPU only, IPOPT, process', '/tmp/ds_cpu')):
+    c = collections.Counter()
+    for f in pathlib.Path(d, 'trials').glob('*.json'):
+        r = json.loads(f.read_text()); c[(r.get('method'), r.get('outcome'))] += 1
+    print(tag, dict(sorted(c.items())))" >> "$OUT/devsolver_cpu.txt" 2>&1
+    tail -4 "$OUT/devsolver_cpu.txt"
+  fi
   tail -5 "$OUT/devsolver_bench.txt"; tail -25 "$OUT/devsolver_study.txt"
 fi
