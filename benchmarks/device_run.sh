@@ -80,8 +80,10 @@ sys.exit(main(['--device', 'cuda:0', '--nworld', '${LOOP_NWORLD:-1,16,300}', '--
   if has armtd; then timeout "${ARMTD_S:-240}" python3 -c "$PY
 sys.argv = ['bench_armtd_batch', '--device', 'cuda:0', '--nworld', '${ARMTD_NWORLD:-1,100}', '--repeats', '5']
 import runpy; runpy.run_path('benchmarks/bench_armtd_batch.py', run_name='__main__')" > "$OUT/armtd_batch.txt" 2>&1; fi
-  # (the CLI tests start subprocesses: they find the wheels through PYTHONPATH)
-  if has tests; then PYTHONPATH="/root/site:$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout "${TESTS_S:-$LIM}" python3 -c "$PY
+  # (the CLI tests start subprocesses: a sitecustomize on PYTHONPATH adds the wheels' folder as a site
+  # dir, so their .pth files (pinocchio's) are read too)
+  mkdir -p /tmp/sitecust && echo "import site; site.addsitedir('/root/site')" > /tmp/sitecust/sitecustomize.py
+  if has tests; then PYTHONPATH="/tmp/sitecust:$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout "${TESTS_S:-$LIM}" python3 -c "$PY
 import pytest
 sys.exit(pytest.main(['-v', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tests', '-k', 'cuda or gpu_loop']))" \
     > "$OUT/cuda_tests.txt" 2>&1; fi
