@@ -90,7 +90,7 @@ LAYERS = (
     ),
     (
         "study",
-        ("waitr_warp.trials.study", "waitr_warp.trials.lockstep", "waitr_warp.trials.service"),
+        ("waitr_warp.trials.study", "waitr_warp.trials.lockstep", "waitr_warp.trials.service", "waitr_warp.trials.ray_service"),
         "many trials of every method (process, lockstep and service drivers): above every system it runs.",
     ),
     (

@@ -574,7 +574,9 @@ def study(
         ),
     ),
     device: str = typer.Option("cpu", help=H("Warp device: cpu, cuda or cuda:N.")),
-    workers: int = typer.Option(1, help=H("Parallel trial processes (local backend), 1 to 256.")),
+    workers: int = typer.Option(
+        1, help=H("Parallel trial processes (local backend; Ray uses every CPU of its nodes), 1 to 256.")
+    ),
     backend: str = typer.Option("local", help=H("local or ray.")),
     out: Path = typer.Option(
         Path("runs/study"),
@@ -614,7 +616,7 @@ def study(
     driver: str = typer.Option(
         "auto",
         help=H(
-            "service (trials advance independently in --workers processes on MuJoCo C; their plans are batched: by one planning service for all of them with --device cuda, by each process over its own trials on the CPU), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (service with --device cuda, process on the CPU: the faster measured; process with --backend ray; lockstep with --sim mujoco_warp); NoT and ARMTD trials run one per process."
+            "service (trials advance independently in --workers processes on MuJoCo C; their plans are batched: by one planning service for all of them with --device cuda, by each process over its own trials on the CPU), lockstep (every live trial plans in one batched call per iteration, then tracks; --workers splits the trials over processes; the driver of --sim mujoco_warp), process (one trial per worker process, its own planner: the reference) or auto (service with --device cuda, process on the CPU: the faster measured; lockstep with --sim mujoco_warp); NoT and ARMTD trials run one per process. With --backend ray: service runs a planning service and one trial actor per CPU on every node, process one trial per Ray task."
         ),
     ),
     solver_procs: int = typer.Option(
@@ -644,7 +646,7 @@ def study(
         if sim not in ("auto", "mujoco", "mujoco_warp"):
             raise InputError(C.CLI, "--sim", sim, "expected auto, mujoco or mujoco_warp")
         if driver == "auto":
-            driver = "process" if backend == "ray" else "lockstep" if sim == "mujoco_warp" else S.default_driver(device)
+            driver = "lockstep" if sim == "mujoco_warp" else S.default_driver(device)
         if solver_procs and driver == "process":
             raise InputError(
                 C.CLI,
@@ -652,8 +654,13 @@ def study(
                 solver_procs,
                 "only the service and lockstep drivers batch their NLPs: use --driver service (or leave --solver-procs at 0)",
             )
-        if driver != "process" and backend == "ray":
-            raise InputError(C.CLI, "--driver", driver, "the Ray backend runs one trial per task: use --driver process")
+        if driver == "lockstep" and backend == "ray":
+            raise InputError(
+                C.CLI,
+                "--driver",
+                driver,
+                "the Ray backend runs the service driver (a planning service per node) or the process driver (a trial per task)",
+            )
         if driver == "service" and sim == "mujoco_warp":
             raise InputError(
                 C.CLI, "--sim", sim, "the service driver simulates with MuJoCo C in its workers: use --driver lockstep"
@@ -735,7 +742,11 @@ def study(
                 desc = "" if res is None else f"{res['world']} {res['method']}: {res['outcome']}"
                 prog.update(task, completed=done, description=desc)
 
-            if driver == "service":
+            if driver == "service" and backend == "ray":
+                from waitr_warp.trials.ray_service import run_ray_service_study
+
+                results = run_ray_service_study(specs, device=dev, progress=progress, solver_procs=solver_procs)
+            elif driver == "service":
                 from waitr_warp.trials.service import run_service_study
 
                 results = run_service_study(specs, workers=workers, device=dev, progress=progress, solver_procs=solver_procs)

@@ -90,19 +90,25 @@ class ServiceStats:
     start_s: float = 0.0
     stop_s: float = 0.0
     sizes: list = field(default_factory=list)
+    #: the Ray driver's planning services: service actor id -> {"node_id", "batches", "requests", "max_batch"}
+    services: dict = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------------------------
 # the actors
 
 
-class _Actor:
-    """One actor process's trials: trial generators, their tracker, and the pipe to the service."""
+class Actor:
+    """One actor process's trials: trial generators, their tracker, and the pipe to the service.
 
-    def __init__(self, conn, local=None, tell: bool = False):
+    ``conn`` is what the actor calls: ``send(msg)``, ``poll()`` and ``recv()`` (a multiprocessing pipe
+    here; :class:`waitr_warp.trials.ray_service.RayConn` on Ray)."""
+
+    def __init__(self, conn, local=None, tell: bool = False, write: bool = True):
         from waitr_warp.trials.lockstep import CpuTracker
 
         self.conn, self.cpu = conn, CpuTracker()
+        self.write = write  # write each record here (False: the study process writes what it is sent)
         self.trials: dict = {}  # tid -> [spec, gen, req, started_at, world, cfg]
         self.local = local  # a PlanBatches: this actor plans its own trials' requests (None: the service does)
         self.asking: dict = {}  # local planning: tid -> (world, cfg, PlanRequest)
@@ -115,7 +121,7 @@ class _Actor:
 
         started = time.time()
         if not lockstep_capable(spec):  # NoT, ARMTD: the whole trial here
-            self._send(("result", tid, run_one(spec)))
+            self._send(("result", tid, run_one(spec, write=self.write)))
             return
         try:
             world, cfg = load_world(spec), TrialConfig(**spec["cfg"])
@@ -159,7 +165,8 @@ class _Actor:
         self.cpu.close(tid)
         res["world"], res["method"], res["driver"] = spec["world"], spec["method"], "service"
         res["started_at"], res["pid"] = started, os.getpid()
-        write_result(spec, res)
+        if self.write:
+            write_result(spec, res)
         self._send(("result", tid, res))
 
     def _fail(self, tid, spec, e, started):
@@ -172,7 +179,8 @@ class _Actor:
         tb = traceback.extract_tb(e.__traceback__)
         where = f" ({tb[-1].filename}:{tb[-1].lineno})" if tb else ""
         rec = error_record(spec, "exception", f"{type(e).__name__}: {e}{where}", started, driver="service")
-        write_result(spec, rec)
+        if self.write:
+            write_result(spec, rec)
         self._send(("result", tid, rec))
 
     def _send(self, msg):
@@ -224,7 +232,7 @@ def _actor_main(conn, parent_pid: int, device: str, local: bool = False, tell: b
         os.environ["CUDA_VISIBLE_DEVICES"] = ""
     quiet_warp("cpu" if hide_cuda else device)
     try:
-        _Actor(conn, PlanBatches() if local else None, tell).run()
+        Actor(conn, PlanBatches() if local else None, tell).run()
     except (EOFError, OSError, BrokenPipeError):
         pass
     finally:

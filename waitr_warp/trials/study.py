@@ -303,10 +303,10 @@ def error_record(spec: dict, kind: str, detail: str, started_at: float | None = 
     return rec
 
 
-def run_one(spec: dict) -> dict:
+def run_one(spec: dict, write: bool = True) -> dict:
     """Run one trial from a picklable spec (world source or random index, method, config).
 
-    Writes and returns its result; a trial that raises gives an "error" record (kind "exception",
+    Writes (``write``) and returns its result; a trial that raises gives an "error" record (kind "exception",
     the exception in ``detail``) instead of an exception, so one bad trial stops no study.
     """
     started_at = time.time()
@@ -323,7 +323,8 @@ def run_one(spec: dict) -> dict:
     res.setdefault("driver", "process")
     res["started_at"] = started_at  # wall clock [s since epoch] and process: tell reruns apart on resume
     res["pid"] = os.getpid()
-    write_result(spec, res)
+    if write:
+        write_result(spec, res)
     return res
 
 
@@ -664,6 +665,16 @@ def longest_first(todo: list[dict]) -> list[dict]:
     return sorted(todo, key=lambda s: -iteration_cap(s))
 
 
+def ray_trial(trial_fn, spec: dict) -> dict:
+    """A Ray task of the process driver: ``trial_fn(spec)``'s record, with ``driver_info`` = {"backend": "ray",
+    "node_id"} (the study process writes it again, on its own disk)."""
+    import ray
+
+    res = trial_fn(spec)
+    res["driver_info"] = {"backend": "ray", "node_id": ray.get_runtime_context().get_node_id()}
+    return res
+
+
 def run_study(
     specs: list[dict],
     workers: int = 1,
@@ -690,8 +701,8 @@ def run_study(
     if backend == "ray":
         ray = import_ray()
         connect_ray()
-        remote = ray.remote(trial_fn)
-        pending = {remote.remote(s): s for s in todo}
+        remote = ray.remote(ray_trial)
+        pending = {remote.remote(trial_fn, s): s for s in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             spec = pending.pop(ready[0])
@@ -701,7 +712,8 @@ def run_study(
                 res = error_record(
                     spec, "worker_crashed", f"ray: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
                 )
-                write_result(spec, res)
+                res["driver_info"] = {"backend": "ray"}
+            write_result(spec, res)  # here, on the study's disk (the nodes need no shared file system)
             done += 1
             if progress:
                 progress(done, len(specs), res)
@@ -728,7 +740,8 @@ def summarize(results: list[dict], methods) -> dict:
     see waitr_warp.trials.protocol.OUTCOMES), violation counts by kind (a trial counts once per kind), times:
     ``planning_time_s`` over every iteration's own compute (``planning_times_s``: the figure beside the
     paper's), ``planning_latency_s`` over the waits the driver made (``planning_latencies_s``; records
-    without them count their compute), ``drivers`` the drivers that ran the method's trials."""
+    without them count their compute), ``drivers`` the drivers that ran the method's trials, ``backends``
+    where ("local", "ray": a record's ``driver_info``)."""
     summary = {}
     for planner, hlp in methods:
         name = f"{planner}+{hlp}"
@@ -752,6 +765,7 @@ def summarize(results: list[dict], methods) -> dict:
             "planning_time_s": _stats(times),
             "planning_latency_s": _stats(waits),
             "drivers": sorted({r.get("driver", "process") for r in rs}),
+            "backends": sorted({(r.get("driver_info") or {}).get("backend", "local") for r in rs}),
             "max_slip_m": max((r["max_slip_m"] for r in rs if r["max_slip_m"] is not None), default=0.0),
         }
     return summary

@@ -1,0 +1,123 @@
+"""The service driver on a Ray cluster (issue 25, item 3): a local cluster of two nodes, one CPU each.
+
+Each node's trials are planned by that node's planning service (their records say which), and per
+trial the results are the process driver's: the same outcomes and record fields, the accepted k
+sequence equal to 1e-9. Ray is in the test extra (``make test`` installs it): no skip without it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from waitr_warp.trials import study as S
+from waitr_warp.trials.service import ServiceStats
+
+METHODS = [("waitr", "sl"), ("armour", "sl")]
+CAPS = (2, 3)  # per world: trials end at different times
+EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol")
+EXACT += ("stop_reason", "error")
+FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s")
+FLOATS += ("final_speed_rad_s",)
+
+
+def specs_of(out: Path) -> list[dict]:
+    sp = S.make_specs(out, METHODS, n_random=2, seed=5, time_limit=60.0)  # budget far above the plans
+    for s in sp:
+        s["cfg"]["max_iterations"] = CAPS[int(s["world"][-3:])]
+    return sp
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    import ray  # the ray extra, which make test installs
+    from ray.cluster_utils import Cluster
+
+    os.environ.pop("RAY_ADDRESS", None)
+    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+    c.add_node(num_cpus=1)
+    ray.init(address=c.address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        c.wait_for_nodes()
+        yield c
+    finally:
+        ray.shutdown()
+        c.shutdown()
+
+
+@pytest.fixture(scope="module")
+def runs(cluster, tmp_path_factory):
+    from waitr_warp.trials.ray_service import run_ray_service_study
+    from waitr_warp.trials.run import TrialConfig, run_trial
+
+    root = tmp_path_factory.mktemp("ray")
+    ks_single, ks_ray = {}, {}
+    for s in specs_of(root / "single"):  # the process driver's trial, every iteration's k seen
+        ks = ks_single[Path(s["out"]).name] = []
+        res = run_trial(
+            S.load_world(s), TrialConfig(**s["cfg"]), log=lambda i, r, ks=ks: ks.append(None if r.k is None else np.array(r.k))
+        )
+        res.update(world=s["world"], method=s["method"], driver="process", started_at=time.time(), pid=os.getpid())
+        S.write_result(s, res)
+    stats = ServiceStats()
+    sp = specs_of(root / "ray")
+    t0 = time.perf_counter()
+    run_ray_service_study(
+        sp,
+        per_worker=2,
+        stats=stats,
+        on_plan=lambda s, r: ks_ray.setdefault(Path(s["out"]).name, []).append(None if r.k is None else np.array(r.k)),
+    )
+    wall = time.perf_counter() - t0
+    load = lambda sp: {Path(s["out"]).name: json.loads(Path(s["out"]).read_text()) for s in sp}  # noqa: E731
+    return load(specs_of(root / "single")), load(sp), ks_single, ks_ray, stats, wall
+
+
+def test_ray_service_matches_process_driver(runs):
+    single, got, ks_single, ks_ray, *_ = runs
+    assert len(single) == len(got) == 4
+    for name, a in single.items():
+        b = got[name]
+        assert set(a) | {"driver_info"} == set(b)  # the same record fields, and where it ran
+        for k in EXACT:
+            assert a[k] == b[k], (name, k)
+        for k in FLOATS:
+            assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (name, k)
+        assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
+        assert (a["driver"], b["driver"]) == ("process", "service")
+        ref, ks = ks_single[name], ks_ray[name]
+        assert len(ks) == len(ref) == b["iterations"] and any(k is not None for k in ks)
+        for x, y in zip(ref, ks):
+            assert (x is None) == (y is None) and (x is None or np.allclose(x, y, rtol=0, atol=1e-9)), name
+    assert {r["iterations"] for r in got.values()} == set(CAPS)
+
+
+def test_each_node_plans_its_own_trials(runs, cluster):
+    import ray
+
+    _, got, *_, stats, wall = runs
+    nodes = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
+    assert len(nodes) == 2 and len(stats.services) == 2
+    service_of = {v["node_id"]: sid for sid, v in stats.services.items()}
+    assert set(service_of) == nodes  # one service on each node
+    used = set()
+    for name, r in got.items():
+        info = r["driver_info"]
+        assert info["backend"] == "ray" and info["node_id"] in nodes, name
+        assert info["planned_by"] == [service_of[info["node_id"]]], name  # its own node's service, no other
+        used.add(info["node_id"])
+    assert used == nodes  # both nodes ran trials
+    for sid, v in stats.services.items():  # each service answered exactly its node's plan requests
+        mine = [r for r in got.values() if r["driver_info"]["node_id"] == v["node_id"]]
+        assert v["requests"] == sum(r["iterations"] for r in mine) > 0
+    assert stats.requests == sum(r["iterations"] for r in got.values())
+    assert sum(stats.sizes) == stats.requests and stats.max_batch <= 2  # a node's batch: at most its two trials
+    summary = S.summarize(list(got.values()), METHODS)
+    assert all(v["drivers"] == ["service"] and v["backends"] == ["ray"] for v in summary.values())
+    assert stats.stop_s < 3.0, stats.stop_s
+    print(f"ray service study: {wall:.1f} s, start {stats.start_s:.1f} s, stop {stats.stop_s:.2f} s, batches {stats.sizes}")
