@@ -121,3 +121,24 @@ def test_each_node_plans_its_own_trials(runs, cluster):
     assert all(v["drivers"] == ["service"] and v["backends"] == ["ray"] for v in summary.values())
     assert stats.stop_s < 3.0, stats.stop_s
     print(f"ray service study: {wall:.1f} s, start {stats.start_s:.1f} s, stop {stats.stop_s:.2f} s, batches {stats.sizes}")
+
+
+def test_cli_study_on_ray(cluster, tmp_path):
+    """``waitr study --backend ray --driver service`` on the cluster it finds (connect_ray keeps the test's):
+    the same OUT layout, the records and summary.json say driver and backend."""
+    from typer.testing import CliRunner
+
+    from waitr_warp import cli
+
+    out = tmp_path / "study"
+    args = ["study", "--random", "1", "--seed", "5", "--methods", "waitr+sl", "--max-iterations", "2"]
+    r = CliRunner().invoke(cli.app, args + ["--backend", "ray", "--driver", "service", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "driver: service" in r.output
+    rec = json.loads((out / "trials" / "random_5_000__waitr+sl.json").read_text())
+    assert rec["driver"] == "service" and rec["driver_info"]["backend"] == "ray" and rec["iterations"] == 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["waitr+sl"]["drivers"] == ["service"] and summary["waitr+sl"]["backends"] == ["ray"]
+    assert summary["waitr+sl"]["trials"] == 1 and (out / "trials.csv").exists()
+    r = CliRunner().invoke(cli.app, args + ["--backend", "ray", "--driver", "lockstep", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "Ray backend runs the service driver" in r.output

@@ -300,6 +300,8 @@ def test_ray_backend_agrees_with_local(local_study, tmp_path, monkeypatch):
         ray.shutdown()
     assert [fingerprint(r) for r in got] == [fingerprint(r) for r in results]
     assert len({r["pid"] for r in got} - {os.getpid()}) >= 1  # the trials ran in Ray worker processes
+    assert all(r["driver"] == "process" and r["driver_info"]["backend"] == "ray" for r in got)  # and say so
+    assert all(s["backends"] == ["ray"] for s in S.summarize(got, METHODS).values())
 
 
 def test_long_trials_start_first():

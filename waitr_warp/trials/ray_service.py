@@ -375,11 +375,11 @@ def run_ray_service_study(
     ``stats`` gets the services' sums, and per service (``stats.services``) its node and counts.
     ``on_plan(spec, PlanResult)``: every answer of every service, called once the trials have ended.
     """
-    import ray
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy as Pin
-
     from waitr_warp.trials.lockstep import lockstep_capable
-    from waitr_warp.trials.study import connect_ray, error_record, longest_first, write_result
+    from waitr_warp.trials.study import connect_ray, error_record, import_ray, longest_first, write_result
+
+    ray = import_ray()  # a missing Ray: one line naming the extra
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy as Pin
 
     todo = longest_first([s for s in specs if not Path(s["out"]).exists()])
     done = len(specs) - len(todo)
