@@ -2,7 +2,8 @@
 
 Each node's trials are planned by that node's planning service (their records say which), and per
 trial the results are the process driver's: the same outcomes and record fields, the accepted k
-sequence equal to 1e-9. Ray is in the test extra (``make test`` installs it): no skip without it.
+sequence equal to 1e-9, a trial actor killed mid-study included (its trials run again on its node).
+Ray is in the test extra (``make test`` installs it): no skip without it.
 """
 
 from __future__ import annotations
@@ -35,19 +36,25 @@ def specs_of(out: Path) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def cluster():
+    import tempfile
+
     import ray  # the ray extra, which make test installs
     from ray.cluster_utils import Cluster
 
-    os.environ.pop("RAY_ADDRESS", None)
-    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
-    c.add_node(num_cpus=1)
-    ray.init(address=c.address, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    try:
-        c.wait_for_nodes()
-        yield c
-    finally:
-        ray.shutdown()
-        c.shutdown()
+    # A private Ray temp dir: a Cluster writes its address to <temp>/ray/ray_current_cluster, which a plain
+    # ray.init() elsewhere on this machine (test_study's local cluster, other sessions) would otherwise join.
+    with pytest.MonkeyPatch.context() as mp, tempfile.TemporaryDirectory(prefix="wr", dir="/tmp") as tmp:
+        mp.delenv("RAY_ADDRESS", raising=False)
+        mp.setenv("RAY_TMPDIR", tmp)
+        c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+        try:
+            c.add_node(num_cpus=1)
+            ray.init(address=c.address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            c.wait_for_nodes()
+            yield c
+        finally:
+            ray.shutdown()
+            c.shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -66,16 +73,29 @@ def runs(cluster, tmp_path_factory):
         S.write_result(s, res)
     stats = ServiceStats()
     sp = specs_of(root / "ray")
+    killed: list = []
+
+    def kill_another(done, total, rec):  # at the first record: kill a trial actor that ran none (its trials rerun)
+        import ray
+
+        if rec is None or killed:
+            return
+        others = [n for n in ray.util.list_named_actors() if n.startswith("waitr-trials-") and n != rec["driver_info"]["actor"]]
+        if others:
+            ray.kill(ray.get_actor(others[0]), no_restart=True)
+            killed.append(others[0])
+
     t0 = time.perf_counter()
     run_ray_service_study(
         sp,
         per_worker=2,
         stats=stats,
+        progress=kill_another,
         on_plan=lambda s, r: ks_ray.setdefault(Path(s["out"]).name, []).append(None if r.k is None else np.array(r.k)),
     )
     wall = time.perf_counter() - t0
     load = lambda sp: {Path(s["out"]).name: json.loads(Path(s["out"]).read_text()) for s in sp}  # noqa: E731
-    return load(specs_of(root / "single")), load(sp), ks_single, ks_ray, stats, wall
+    return load(specs_of(root / "single")), load(sp), ks_single, ks_ray, stats, wall, killed
 
 
 def test_ray_service_matches_process_driver(runs):
@@ -100,7 +120,7 @@ def test_ray_service_matches_process_driver(runs):
 def test_each_node_plans_its_own_trials(runs, cluster):
     import ray
 
-    _, got, *_, stats, wall = runs
+    _, got, *_, stats, wall, killed = runs
     nodes = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
     assert len(nodes) == 2 and len(stats.services) == 2
     service_of = {v["node_id"]: sid for sid, v in stats.services.items()}
@@ -114,12 +134,16 @@ def test_each_node_plans_its_own_trials(runs, cluster):
     assert used == nodes  # both nodes ran trials
     for sid, v in stats.services.items():  # each service answered exactly its node's plan requests
         mine = [r for r in got.values() if r["driver_info"]["node_id"] == v["node_id"]]
-        assert v["requests"] == sum(r["iterations"] for r in mine) > 0
-    assert stats.requests == sum(r["iterations"] for r in got.values())
-    assert sum(stats.sizes) == stats.requests and stats.max_batch <= 2  # a node's batch: at most its two trials
+        assert v["requests"] >= sum(r["iterations"] for r in mine) > 0  # the killed actor's requests too
+    assert sum(stats.sizes) >= stats.requests and stats.max_batch <= 2  # a node's batch: at most its two trials
     summary = S.summarize(list(got.values()), METHODS)
     assert all(v["drivers"] == ["service"] and v["backends"] == ["ray"] for v in summary.values())
     assert stats.stop_s < 3.0, stats.stop_s
+    # the killed actor's trials ran again on a new actor of its node, planned by that node's service (above)
+    actors = {r["driver_info"]["actor"] for r in got.values()}
+    assert len(killed) == 1 and killed[0] not in actors and len(actors) == 2, (killed, actors)
+    again = [r for r in got.values() if r["driver_info"]["actor"].endswith("-2")]  # the third actor launched
+    assert again and all(r["driver_info"]["actor"].rsplit("-", 1)[0] == killed[0].rsplit("-", 1)[0] for r in again)
     print(f"ray service study: {wall:.1f} s, start {stats.start_s:.1f} s, stop {stats.stop_s:.2f} s, batches {stats.sizes}")
 
 

@@ -133,7 +133,9 @@ class PlanService:
         with self.lock:
             batch, self.pending = self.pending, {}
         for tid, (_, _, _, spec) in batch.items():
-            if spec is not None:
+            if spec is not None:  # a trial's first request (a rerun's too: its answers start again)
+                if self.told is not None:
+                    self.told[tid] = []
                 world, cfg = load_world(spec), TrialConfig(**spec["cfg"])
                 self.trials[tid] = (world, cfg)
                 self.batches.join(tid, world, cfg)
@@ -225,6 +227,10 @@ class Hub:
 
     async def requeue(self, items: list) -> None:
         self.queue[:0] = items
+
+    async def left(self) -> int:
+        """Specs not dealt yet."""
+        return len(self.queue)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -414,15 +420,14 @@ def run_ray_service_study(
     actor_cls = ray.remote(TrialActor)
     runs: dict = {}  # ObjectRef of run -> (key, node id, actor)
     attempts: dict = {}
-    serial = 0
+    serial, study = 0, os.urandom(3).hex()
 
     def launch(nid):
         nonlocal serial
-        key = f"{nid[:8]}-{serial}"
+        key = f"waitr-trials-{study}-{nid[:8]}-{serial}"  # also the actor's name (ray.get_actor)
         serial += 1
-        actor = actor_cls.options(num_cpus=1, max_restarts=0, scheduling_strategy=Pin(nid, soft=False)).remote(
-            device, hide_cuda
-        )
+        pin = Pin(nid, soft=False)
+        actor = actor_cls.options(name=key, num_cpus=1, max_restarts=0, scheduling_strategy=pin).remote(device, hide_cuda)
         runs[actor.run.remote(hub, services[nid], key, per_worker)] = (key, nid, actor)
 
     def take_records(timeout):
@@ -448,6 +453,7 @@ def run_ray_service_study(
             ray.get(hub.record.remote(key, tid, rec))
         if again:
             ray.get(hub.requeue.remote(again))
+        if ray.get(hub.left.remote()):  # a new actor on its node takes them (the others may have found the queue empty)
             alive = ray_nodes(ray, cuda)
             launch(nid if nid in alive else next(n for n in services if n in alive))
 
