@@ -577,7 +577,12 @@ def study(
     workers: int = typer.Option(
         1, help=H("Parallel trial processes (local backend; Ray uses every CPU of its nodes), 1 to 256.")
     ),
-    backend: str = typer.Option("local", help=H("local or ray.")),
+    backend: str = typer.Option(
+        "local",
+        help=H(
+            "local or ray: a Ray cluster (RAY_ADDRESS, else the one `ray start` started on this machine, else a new local one; docs/service.md)."
+        ),
+    ),
     out: Path = typer.Option(
         Path("runs/study"),
         help=H(

@@ -416,7 +416,9 @@ def run_ray_service_study(
         )
         for nid in nodes
     }
-    warmed = [s.warm.remote(todo) for s in services.values()]  # the kernels load while the trial actors start
+    # the kernels load while the trial actors start: one spec per method and world file (random worlds share a group)
+    firsts = list({(s["method"], s.get("path")): s for s in reversed(todo)}.values())
+    warmed = [s.warm.remote(firsts) for s in services.values()]
     actor_cls = ray.remote(TrialActor)
     runs: dict = {}  # ObjectRef of run -> (key, node id, actor)
     attempts: dict = {}
