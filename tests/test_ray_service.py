@@ -147,22 +147,34 @@ def test_each_node_plans_its_own_trials(runs, cluster):
     print(f"ray service study: {wall:.1f} s, start {stats.start_s:.1f} s, stop {stats.stop_s:.2f} s, batches {stats.sizes}")
 
 
-def test_cli_study_on_ray(cluster, tmp_path):
-    """``waitr study --backend ray --driver service`` on the cluster it finds (connect_ray keeps the test's):
-    the same OUT layout, the records and summary.json say driver and backend."""
+def test_cli_picks_the_ray_drivers(runs, tmp_path, monkeypatch):
+    """``waitr study --backend ray``: ``--driver service`` runs run_ray_service_study (given here the records of
+    the study above, which ran it on the cluster), ``auto`` on the CPU the process driver on Ray; summary.json
+    says driver and backend; lockstep is refused."""
     from typer.testing import CliRunner
 
     from waitr_warp import cli
+    from waitr_warp.trials import ray_service
 
-    out = tmp_path / "study"
-    args = ["study", "--random", "1", "--seed", "5", "--methods", "waitr+sl", "--max-iterations", "2"]
-    r = CliRunner().invoke(cli.app, args + ["--backend", "ray", "--driver", "service", "--out", str(out)])
+    _, got, *_ = runs
+    calls = []
+
+    def ran(name):
+        def run(specs, **kw):
+            calls.append((name, len(specs), kw.get("device"), kw.get("backend"), kw.get("solver_procs")))
+            return [got[Path(s["out"]).name.replace("random_0_", "random_5_")] for s in specs]
+
+        return run
+
+    monkeypatch.setattr(ray_service, "run_ray_service_study", ran("service"))
+    monkeypatch.setattr(S, "run_study", ran("process"))
+    args = ["study", "--random", "2", "--methods", "waitr+sl,armour+sl", "--max-iterations", "3", "--backend", "ray"]
+    r = CliRunner().invoke(cli.app, args + ["--driver", "service", "--out", str(tmp_path / "s")])
     assert r.exit_code == 0, r.output
-    assert "driver: service" in r.output
-    rec = json.loads((out / "trials" / "random_5_000__waitr+sl.json").read_text())
-    assert rec["driver"] == "service" and rec["driver_info"]["backend"] == "ray" and rec["iterations"] == 2
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["waitr+sl"]["drivers"] == ["service"] and summary["waitr+sl"]["backends"] == ["ray"]
-    assert summary["waitr+sl"]["trials"] == 1 and (out / "trials.csv").exists()
-    r = CliRunner().invoke(cli.app, args + ["--backend", "ray", "--driver", "lockstep", "--out", str(tmp_path / "x")])
+    assert "driver: service" in r.output and calls == [("service", 4, "cpu", None, 0)]
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert all(v["drivers"] == ["service"] and v["backends"] == ["ray"] and v["trials"] == 2 for v in summary.values())
+    r = CliRunner().invoke(cli.app, args + ["--out", str(tmp_path / "p")])  # --driver auto
+    assert r.exit_code == 0 and "driver: process" in r.output and calls[1] == ("process", 4, None, "ray", None), r.output
+    r = CliRunner().invoke(cli.app, args + ["--driver", "lockstep", "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "Ray backend runs the service driver" in r.output
