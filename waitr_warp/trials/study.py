@@ -667,10 +667,10 @@ def longest_first(todo: list[dict]) -> list[dict]:
 
 def ray_trial(trial_fn, spec: dict) -> dict:
     """A Ray task of the process driver: ``trial_fn(spec)``'s record, with ``driver_info`` = {"backend": "ray",
-    "node_id"} (the study process writes it again, on its own disk)."""
+    "node_id"}. The study process writes it, on its own disk (:func:`run_one` writes nothing on the node)."""
     import ray
 
-    res = trial_fn(spec)
+    res = run_one(spec, write=False) if trial_fn is run_one else trial_fn(spec)
     res["driver_info"] = {"backend": "ray", "node_id": ray.get_runtime_context().get_node_id()}
     return res
 
