@@ -1,5 +1,5 @@
 """ARMTD on the authors' own 100 saved Random Obstacles scenes (scenarios/armtd_authors/, converted by
-waitr_warp.armtd.authors), in two set-ups, once each, with every setting chosen elsewhere:
+waitr_warp.armtd.authors), in set-ups run once each, with every setting chosen elsewhere:
 
 - ``paper``: the paper's text and the project's protocol (links as cylinders of radius 0.146 m; 1 rad
   max-norm straight-line lookahead; the rest goal rule; 200 iterations, 5 failures): run_trial's
@@ -7,7 +7,12 @@ waitr_warp.armtd.authors), in two set-ups, once each, with every setting chosen 
 - ``authors``: the authors' public code (``run.PROTOCOLS["authors"]``: each link segment swept by a
   0.073 m axis-aligned cube, 0.2 rad 2-norm lookahead, the pass goal rule, 1000 iterations).
 
-Both have the whole robot collidable (the scenes carry the floor, base, tower and head boxes). A scene
+``paper_rrt`` and ``authors_rrt`` are the same two protocols with the RRT-Connect high-level planner
+(``armtd+rrt``; :data:`SETUP_SPECS` holds each set-up's protocol, HLP and RRT options, chosen on
+held-out scenes of our generator: docs/armtd.md, armtd11); ``--setups`` picks them (default the two
+straight-line set-ups).
+
+All have the whole robot collidable (the scenes carry the floor, base, tower and head boxes). A scene
 whose start is in contact for a set-up's volumes is refused for that set-up (outcome ``refused``);
 a goal in contact is flagged. Reported per set-up: goals (of all and of the accepted scenes), crashes,
 refusals, safe stops, iteration caps, MST mean / p95 (over every planning iteration), MNPD (over the
@@ -56,7 +61,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-SETUPS = ("paper", "authors")
+#: the set-ups: name -> (run.PROTOCOLS key, high-level planner, RRT options "key=value,..." or None)
+SETUP_SPECS = {
+    "paper": ("project", "sl", None),
+    "authors": ("authors", "sl", None),
+    "paper_rrt": ("project", "rrt", None),
+    "authors_rrt": ("authors", "rrt", None),
+}
+SETUPS = tuple(SETUP_SPECS)
+DEFAULT_SETUPS = ("paper", "authors")
+#: the hlp_info keys a result keeps (the RRT's: path found, search time [s], samples, why not searched)
+HLP_KEEP = ("found", "time_s", "samples", "timed_out", "not_searched", "margin_used", "sl_step", "sl_norm")
 PAPER = {"goals": 84, "crashes": 0, "mst_s": 0.273, "mnpd": 1.076}
 
 
@@ -68,10 +83,11 @@ def _trial(task):
     from waitr_warp.armtd.scene import load_scene
 
     scene = load_scene(A.ROOT / f"{name}.toml")
-    kw = dict(PROTOCOLS["authors"]) if setup == "authors" else {}
+    proto, hlp, hlp_options = SETUP_SPECS[setup]
+    kw = dict(PROTOCOLS[proto])
     t0 = time.perf_counter()
     try:
-        r = run_trial(scene, hlp="sl", **kw)
+        r = run_trial(scene, hlp=hlp, hlp_options=hlp_options, **kw)
     except Exception as e:  # noqa: BLE001 - recorded as an error row, the run goes on
         return {"setup": setup, "world": name, "outcome": "error", "error": f"{type(e).__name__}: {e}"}
     keep = (
@@ -90,6 +106,8 @@ def _trial(task):
     )
     out = {"setup": setup, "world": name, "wall_s": time.perf_counter() - t0}
     out.update({k: r.get(k) for k in keep})
+    out["hlp"] = hlp
+    out["hlp_info"] = {k: v for k, v in (r.get("hlp_info") or {}).items() if k in HLP_KEEP}
     return out
 
 
@@ -154,7 +172,11 @@ def _write(out: Path, rows: list[dict], meta: dict):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--setups", default=",".join(SETUPS), help="comma-separated: paper, authors")
+    ap.add_argument(
+        "--setups",
+        default=",".join(DEFAULT_SETUPS),
+        help=f"comma-separated, of {', '.join(SETUPS)} (SETUP_SPECS: protocol, HLP); default {','.join(DEFAULT_SETUPS)}",
+    )
     ap.add_argument("--scenes", default=None, help="comma-separated indices 0..99 (count-major order) or names; default all")
     ap.add_argument("--procs", type=int, default=max(os.cpu_count() or 1, 1), help="trials at once (one process each)")
     ap.add_argument("--out", default="runs/armtd_authors", help="folder: results.jsonl, summary.json, table.md")
@@ -188,7 +210,7 @@ def main():
     setups = [s.strip() for s in a.setups.split(",") if s.strip()]
     bad = [s for s in setups if s not in SETUPS]
     if bad:
-        raise SystemExit(f"--setups: unknown set-up {bad[0]!r} (paper, authors)")
+        raise SystemExit(f"--setups: unknown set-up {bad[0]!r} ({', '.join(SETUPS)})")
     if a.procs < 1:
         raise SystemExit(f"--procs = {a.procs}: must be >= 1")
     out = Path(a.out)
@@ -202,8 +224,9 @@ def main():
             if a.core not in os.sched_getaffinity(0):
                 raise SystemExit(f"--core = {a.core}: not among this process's cores {sorted(os.sched_getaffinity(0))}")
             os.sched_setaffinity(0, {a.core})
-    else:  # the authors' set-up's 1000-iteration trials first, so that none starts last alone
-        tasks = [(s, n) for s in sorted(setups, key=lambda s: s != "authors") for n in names if (s, n) not in have]
+    else:  # the authors' protocol's 1000-iteration trials first, so that none starts last alone
+        order = sorted(setups, key=lambda s: SETUP_SPECS[s][0] != "authors")
+        tasks = [(s, n) for s in order for n in names if (s, n) not in have]
     meta = {
         "host": platform.node(),
         "cpus": os.cpu_count(),

@@ -128,3 +128,69 @@ def test_generated_scenes_are_valid_for_the_rrt(model, style):
         m = model if style == "paper" else M.make_model(s.arm())
         check = R.ConfigChecker(m, s.obstacles, G.CLEARANCE)
         assert check.free(np.stack([s.start, s.goal])).all(), (style, i)
+
+
+CUBE = 0.073  # the authors' cube half-side [m]
+
+
+def _cube_path_min_linf(arm, vols, path, obstacles, step=0.005):
+    """Smallest L-inf distance [m] from densely sampled link-segment points (201 per segment, FK by
+    batch_link_frames) to the boxes, along the polyline ``path`` sampled every ``step`` [rad]."""
+    from waitr_warp.scenes.geometry_batch import batch_link_frames
+
+    cont = ~np.isfinite(arm.lower)
+    Q = [path[0]]
+    for a, b in zip(path[:-1], path[1:]):
+        d = wrap_diff(b - a, cont)
+        n = max(int(np.ceil(np.abs(d).max() / step)), 1)
+        Q += [a + t * d for t in np.arange(1, n + 1) / n]
+    Rf, pf = batch_link_frames(arm, np.array(Q))
+    u = np.linspace(0.0, 1.0, 201)[:, None]
+    best = np.inf
+    for v in vols:
+        a = pf[:, v.frame] + np.einsum("nij,j->ni", Rf[:, v.frame], v.a)
+        b = pf[:, v.frame] + np.einsum("nij,j->ni", Rf[:, v.frame], v.b)
+        P = a[:, None] + u[None] * (b - a)[:, None]  # (N, 201, 3)
+        for c, sz in obstacles:
+            best = min(best, float(np.max(np.maximum(np.abs(P - c) - 0.5 * sz, 0.0), -1).min()))
+    return best
+
+
+def test_cube_volume_path_clear_by_dense_sampling():
+    """RrtPlanner(cube=...) checks the authors' volume (segments swept by the cube) exactly: its path keeps
+    every densely sampled segment point farther than the cube from the boxes in the L-inf norm (the
+    straight line does not, so the check can fail); its checker agrees with cube_checks at cube + margin."""
+    from waitr_warp.armtd.run import CUBE_CORE
+
+    m = M.make_model(M.fetch_arm(CUBE_CORE))
+    obs = [(np.array([0.7, 0.0, 0.95]), np.array([0.1, 0.1, 0.2]))]
+    r = R.RrtPlanner(m, obs, R.RrtOptions(seed=1, shortcut=100), cube=CUBE).plan(START, GOAL)
+    assert r["found"]
+    assert _cube_path_min_linf(m.arm, m.volumes, r["path"], obs) > CUBE
+    assert _cube_path_min_linf(m.arm, m.volumes, np.stack([START, GOAL]), obs) < CUBE
+    check = R.ConfigChecker(m, obs, 0.02, cube=CUBE)
+    Q = np.random.default_rng(2).uniform(-1.5, 1.5, (200, 7))
+    hit, sx = G.cube_checks(m.arm, m.volumes, m.pairs, Q, obs, CUBE + 0.02)
+    free = check.free(Q)
+    assert np.array_equal(free, ~(hit | sx)) and 0 < free.sum() < len(Q)
+    # the cube's corners lie sqrt(3) cube off the segment: the edge sampling's lever arms include them
+    assert np.all(R.lever_arms(m.arm, m.volumes, CUBE) - R.lever_arms(m.arm, m.volumes) >= np.sqrt(3) * CUBE - 1e-12)
+
+
+def test_rrt_searches_without_margin_when_the_start_is_closer_than_it():
+    """A start clear of contact but nearer a box than the RRT's margin: run_trial searches again with
+    margin 0 (hlp_info.margin_used) instead of falling back to the straight line."""
+    from waitr_warp.armtd.run import CUBE_CORE, run_trial
+    from waitr_warp.armtd.scene import Scene
+
+    m = M.make_model(M.fetch_arm(CUBE_CORE))
+    mids, halves = G.segments(m.arm, m.volumes, START[None])
+    top = float(np.max(np.abs(halves[0, :, 2]) + mids[0, :, 2]))  # highest segment point at the start [m]
+    v = int(np.argmax(np.abs(halves[0, :, 2]) + mids[0, :, 2]))
+    box = (np.array([mids[0, v, 0], mids[0, v, 1], top + CUBE + 0.01 + 0.05]), np.array([0.1, 0.1, 0.1]))
+    hit, _ = G.cube_checks(m.arm, m.volumes, m.pairs, START[None], [box], CUBE)
+    hit2, _ = G.cube_checks(m.arm, m.volumes, m.pairs, START[None], [box], CUBE + 0.02)
+    assert not hit[0] and hit2[0]  # clear, but not by the 2 cm margin
+    scene = Scene("near_start", START.copy(), GOAL.copy(), [box])
+    r = run_trial(scene, hlp="rrt", volume="cube", max_iterations=1, hlp_options="seed=1,shortcut=50")
+    assert r["outcome"] != "refused" and r["hlp_info"]["found"] and r["hlp_info"]["margin_used"] == 0.0

@@ -140,6 +140,13 @@ def segments(arm, volumes, Q, frames=None) -> tuple[np.ndarray, np.ndarray]:
     return np.stack(mids, 1), np.stack(halves, 1)
 
 
+def _cross(a, b) -> np.ndarray:
+    """a x b over the last axis (..., 3) (np.cross without its axis handling, for small batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
 def _sep(L, d, gens, hb) -> np.ndarray:
     """True where the axis L (..., 3) separates the zonotope d + sum_i [-1, 1] g_i from the origin-centred
     axis-aligned box of half sizes hb (..., 3); L = 0 separates nothing."""
@@ -173,15 +180,15 @@ def cube_checks(arm, volumes, pairs, Q, obstacles, cube: float) -> tuple[np.ndar
             dl, gl, hl = d[left], gg[left], hb[left]
             sl = np.zeros(dl.shape[0], bool)
             for k in range(3):
-                sl |= _sep(np.cross(gl, E[k]), dl, [gl], hl)
+                sl |= _sep(_cross(gl, E[k]), dl, [gl], hl)
             sep[left] = sl
         hit = (~sep).any((-1, -2))
     selfx = np.zeros(Q.shape[0], bool)
     for a, b in pairs:
         d, ga, gb = m[:, a] - m[:, b], g[:, a], g[:, b]
         hb = np.full(d.shape, 2.0 * cube)
-        axes = [np.broadcast_to(E[k], d.shape) for k in range(3)] + [np.cross(ga, gb)]
-        axes += [np.cross(ga, E[k]) for k in range(3)] + [np.cross(gb, E[k]) for k in range(3)]
+        axes = [np.broadcast_to(E[k], d.shape) for k in range(3)] + [_cross(ga, gb)]
+        axes += [_cross(ga, E[k]) for k in range(3)] + [_cross(gb, E[k]) for k in range(3)]
         sep = np.zeros(Q.shape[0], bool)
         for L in axes:
             sep |= _sep(L, d, [ga, gb], hb)

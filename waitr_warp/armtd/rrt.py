@@ -30,7 +30,7 @@ import numpy as np
 from waitr_warp.errors import InputError
 from waitr_warp.model.joint_space import wrap_diff
 
-from .geometry import CLEARANCE, config_checks
+from .geometry import CLEARANCE, config_checks, cube_checks
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,8 @@ class RrtOptions:
         of the path nearest the arm.
     planned: how many leading joints are sampled (6: the wrist roll, which only turns the wrist
         cylinder about its axis, moves linearly from its start to its goal value, as ARMTD plans 6).
+    max_time: wall-time budget of the search [s] (0: none); past it the search gives up as after
+        ``max_samples`` (no path: the trial follows the straight line).
     """
 
     seed: int = 0
@@ -55,6 +57,7 @@ class RrtOptions:
     shortcut: int = 300
     lookahead: float = 0.6
     planned: int = 6
+    max_time: float = 0.0
 
     _RANGES = {
         "seed": (0, 2**63 - 1),
@@ -64,6 +67,7 @@ class RrtOptions:
         "shortcut": (0, 10**6),
         "lookahead": (1e-3, 10.0),
         "planned": (1, 64),
+        "max_time": (0.0, 1e6),
     }
 
     @classmethod
@@ -103,35 +107,44 @@ class RrtOptions:
         return cls(**out)
 
 
-def lever_arms(arm, volumes) -> np.ndarray:
+def lever_arms(arm, volumes, cube: float = 0.0) -> np.ndarray:
     """(n_q,) [m]: r_j >= the distance from joint j's axis of every point of the prisms moved by joint j
-    (frames >= j), bounded by the link offsets along the chain plus the prism's farthest corner."""
+    (frames >= j), bounded by the link offsets along the chain plus the prism's farthest corner (plus the
+    half diagonal sqrt(3) ``cube`` of the cube that sweeps each segment, for the cube volume)."""
     link = np.linalg.norm(np.asarray(arm.joint_p, float), axis=1)  # joint_p[j]: frame j-1 -> joint j [m]
     r = np.zeros(arm.n_q)
     for v in volumes:
         mid, G = v.prism()
-        far = np.linalg.norm(mid) + np.linalg.norm(np.linalg.norm(G, axis=0))  # |mid| + half diagonal
+        far = np.linalg.norm(mid) + np.linalg.norm(np.linalg.norm(G, axis=0)) + math.sqrt(3.0) * cube
         for j in range(v.frame + 1):
             r[j] = max(r[j], link[j + 1 : v.frame + 1].sum() + far)
     return r
 
 
 class ConfigChecker:
-    """Collision and self-intersection checks of configurations and straight edges (module doc)."""
+    """Collision and self-intersection checks of configurations and straight edges (module doc).
 
-    def __init__(self, m, obstacles, margin: float):
+    ``cube`` > 0 [m]: the volumes are the authors' (each segment of ``m``'s volumes swept by the
+    axis-aligned cube of that half-side): configurations are checked exactly by
+    ``geometry.cube_checks`` with the cube grown by ``margin`` (a point moved by at most ``margin`` in
+    any norm stays inside the grown volume), obstacles and self pairs alike."""
+
+    def __init__(self, m, obstacles, margin: float, cube: float = 0.0):
         self.arm, self.vols, self.pairs = m.arm, m.volumes, m.pairs
         self.obstacles = [(np.asarray(c, float), np.asarray(s, float)) for c, s in obstacles]
-        self.margin = float(margin)
+        self.margin, self.cube = float(margin), float(cube)
         self.cont = ~np.isfinite(m.arm.lower)
-        self.r = lever_arms(m.arm, m.volumes)
+        self.r = lever_arms(m.arm, m.volumes, self.cube)
         self.n_checks = 0
 
     def free(self, Q) -> np.ndarray:
         """(N,) bool: configurations Q (N, n_q) [rad] clear by ``margin``."""
         Q = np.atleast_2d(Q)
         self.n_checks += len(Q)
-        hit, selfx = config_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.margin, octagon=True)
+        if self.cube > 0:
+            hit, selfx = cube_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.cube + self.margin)
+        else:
+            hit, selfx = config_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.margin, octagon=True)
         return ~(hit | selfx)
 
     def n_samples(self, d) -> int:
@@ -193,11 +206,12 @@ class _Tree:
 
 class RrtPlanner:
     """RRT-Connect plus shortcutting from ``start`` to ``goal`` (n_q,) [rad] for model ``m``
-    (waitr_warp.armtd.model.ArmtdModel) among box ``obstacles`` [(center, size)] [m]."""
+    (waitr_warp.armtd.model.ArmtdModel) among box ``obstacles`` [(center, size)] [m]; ``cube`` > 0 [m]:
+    the authors' cube-swept segments (ConfigChecker)."""
 
-    def __init__(self, m, obstacles, options: RrtOptions | None = None):
+    def __init__(self, m, obstacles, options: RrtOptions | None = None, cube: float = 0.0):
         self.opt = options or RrtOptions()
-        self.check = ConfigChecker(m, obstacles, self.opt.margin)
+        self.check = ConfigChecker(m, obstacles, self.opt.margin, cube)
         arm = m.arm
         self.cont = self.check.cont
         self.lo = np.where(np.isfinite(arm.lower), arm.lower, -math.pi)
@@ -234,7 +248,8 @@ class RrtPlanner:
 
     def plan(self, start, goal) -> dict:
         """Search, shortcut; returns {found, path (K, n_q) [rad] (continuous, unwrapped; None if not
-        found), samples, checks, time_s, length_rad}. Raises InputError if start or goal is not clear."""
+        found), samples, timed_out (the search stopped at ``max_time``), checks, time_s, length_rad}.
+        Raises InputError if start or goal is not clear."""
         t0 = time.perf_counter()
         start, goal = np.asarray(start, float), np.asarray(goal, float)
         for name, q in (("start", start), ("goal", goal)):
@@ -257,10 +272,13 @@ class RrtPlanner:
             )
         A, B = _Tree(start, 1024), _Tree(g0, 1024)
         sA, sB = 0.0, 1.0
-        path, k = None, 0
+        path, k, timed_out = None, 0, False
         if self.check.edge_free(start, g0):
             path = [start, g0]
         while path is None and k < self.opt.max_samples:
+            if self.opt.max_time > 0 and time.perf_counter() - t0 > self.opt.max_time:
+                timed_out = True
+                break
             k += 1
             x = self._hold(rng.uniform(self.lo, self.hi), start)
             st, ia = self._extend(A, x, start)
@@ -284,6 +302,7 @@ class RrtPlanner:
             "found": found,
             "path": path,
             "samples": k,
+            "timed_out": timed_out,
             "checks": self.check.n_checks,
             "nodes": A.n + B.n,
             "time_s": time.perf_counter() - t0,

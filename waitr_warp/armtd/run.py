@@ -323,12 +323,18 @@ def run_trial(
             if isinstance(hlp_options, RrtOptions)
             else (RrtOptions.from_dict(hlp_options) if isinstance(hlp_options, dict) else RrtOptions.parse(hlp_options))
         )
-        # the cube volume: the (segment) volumes against boxes grown by the cube, i.e. the cube volumes
-        rrt_obs = [(np.asarray(c, float), np.asarray(sz, float) + 2 * cube) for c, sz in obstacles]
+        # the cube volume: checked exactly (segments swept by the cube), obstacles and self pairs
+        rrt_obs = [(np.asarray(c, float), np.asarray(sz, float)) for c, sz in obstacles]
         try:
-            r = RrtPlanner(m, rrt_obs, opt).plan(scene.start, scene.goal)
+            r = RrtPlanner(m, rrt_obs, opt, cube).plan(scene.start, scene.goal)
         except InputError as e:  # start or goal not clear by the RRT's margin (e.g. a goal in contact)
             r = {"found": False, "path": None, "not_searched": str(e)}
+            if opt.margin > 0:  # a start or goal closer than the margin but clear: search with no margin
+                try:
+                    r = RrtPlanner(m, rrt_obs, replace(opt, margin=0.0), cube).plan(scene.start, scene.goal)
+                    r["margin_used"] = 0.0
+                except InputError as e0:  # in contact: nothing to search toward
+                    r["not_searched"] = str(e0)
         H = (
             PathFollowerHLP(r["path"], cont, opt.lookahead)
             if r["found"]
