@@ -70,6 +70,13 @@ def main():
     ap.add_argument("--hlp", default="sl", help="comma-separated HLPs run in turn per scene (sl, rrt)")
     ap.add_argument("--hlp-options", default=None, help="RRT options key=value,... (rrt only)")
     ap.add_argument("--set", default="", help="run_trial overrides key=value,... (e.g. sl_step=0.4,max_iterations=500)")
+    ap.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="planning budget per iteration [s] (default the paper's t_plan 0.5 s); a large one keeps a loaded "
+        "machine's timeouts out of the causes",
+    )
     ap.add_argument("--json", default=None, help="append each trial's summary here (JSON lines)")
     ap.add_argument("--tally", default=None, help="print the causes table of a --json file and exit")
     a = ap.parse_args()
@@ -79,12 +86,17 @@ def main():
 
     wp.config.quiet = True
     from waitr_warp.armtd import run as R
+    from waitr_warp.armtd.model import ArmtdSettings
     from waitr_warp.armtd.scene import random_scene
     from waitr_warp.model.joint_space import wrap_diff
 
+    if a.time_limit is not None:
+        kw0 = {"settings": ArmtdSettings(time_limit=a.time_limit)}
+    else:
+        kw0 = {}
     if a.protocol not in R.PROTOCOLS:
         ap.error(f"--protocol = {a.protocol!r}: expected one of {', '.join(R.PROTOCOLS)}")
-    kw = dict(R.PROTOCOLS[a.protocol])
+    kw = dict(R.PROTOCOLS[a.protocol], **kw0)
     for item in filter(None, a.set.split(",")):
         k, _, v = item.partition("=")
         try:
@@ -118,6 +130,7 @@ def main():
                 "style": a.style,
                 "protocol": a.protocol,
                 "set": a.set,
+                "time_limit": a.time_limit,
                 "hlp": hlp,
                 "n_obstacles": len(s.obstacles),
                 "outcome": r["outcome"],
@@ -130,6 +143,8 @@ def main():
                 "mst_ms": None if r["planning_time_s"]["mean"] is None else 1e3 * r["planning_time_s"]["mean"],
                 "hlp_found": r["hlp_info"].get("found"),
                 "hlp_time_s": r["hlp_info"].get("time_s"),
+                "hlp_margin_used": r["hlp_info"].get("margin_used"),
+                "hlp_not_searched": r["hlp_info"].get("not_searched"),
                 "wall_s": time.perf_counter() - t0,
                 "stop_reason": r["stop_reason"][:120],
             }

@@ -61,17 +61,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+#: the RRT options of the rrt set-ups (armtd.rrt.RrtOptions): the defaults, with the search cut at 60 s (then
+#: the straight line), so that one 10-minute device call holds every trial
+RRT_FINAL = "max_time=60"
 #: the set-ups: name -> (run.PROTOCOLS key, high-level planner, RRT options "key=value,..." or None)
 SETUP_SPECS = {
     "paper": ("project", "sl", None),
     "authors": ("authors", "sl", None),
-    "paper_rrt": ("project", "rrt", None),
-    "authors_rrt": ("authors", "rrt", None),
+    "paper_rrt": ("project", "rrt", RRT_FINAL),
+    "authors_rrt": ("authors", "rrt", RRT_FINAL),
 }
 SETUPS = tuple(SETUP_SPECS)
 DEFAULT_SETUPS = ("paper", "authors")
 #: the hlp_info keys a result keeps (the RRT's: path found, search time [s], samples, why not searched)
-HLP_KEEP = ("found", "time_s", "samples", "timed_out", "not_searched", "margin_used", "sl_step", "sl_norm")
+HLP_KEEP = ("found", "time_s", "samples", "timed_out", "not_searched", "margin_used", "turns_used", "sl_step", "sl_norm")
 PAPER = {"goals": 84, "crashes": 0, "mst_s": 0.273, "mnpd": 1.076}
 
 

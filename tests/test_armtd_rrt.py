@@ -194,3 +194,27 @@ def test_rrt_searches_without_margin_when_the_start_is_closer_than_it():
     scene = Scene("near_start", START.copy(), GOAL.copy(), [box])
     r = run_trial(scene, hlp="rrt", volume="cube", max_iterations=1, hlp_options="seed=1,shortcut=50")
     assert r["outcome"] != "refused" and r["hlp_info"]["found"] and r["hlp_info"]["margin_used"] == 0.0
+
+
+def test_sixteen_gon_check_is_conservative_and_tighter(model):
+    """config_checks(turns=4) (four turned prisms, a 16-gonal prism around each cylinder): clear =>
+    MuJoCo finds no contact; it flags a subset of the octagon's hits, strictly smaller near the boxes."""
+    from waitr_warp.armtd.run import Playback
+
+    rng = np.random.default_rng(4)
+    arm = model.arm
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    Q = rng.uniform(lo, hi, (400, 7))
+    cs, _, _ = G.prisms(arm, model.volumes, Q)
+    obs = [(cs[i, 1] + rng.normal(0, 0.15, 3), rng.uniform(0.05, 0.3, 3)) for i in range(4)]
+    h2, s2 = G.config_checks(arm, model.volumes, model.pairs, Q, obs, octagon=True)
+    h4, s4 = G.config_checks(arm, model.volumes, model.pairs, Q, obs, turns=4)
+    assert not (h4 & ~h2).any() and not (s4 & ~s2).any() and (h2 & ~h4).any()
+    clear = np.flatnonzero(~h4 & ~s4 & (h2 | s2))  # clear only for the finer polygon: the cases that matter
+    assert len(clear) > 0
+    for i in clear:
+        sim = Playback(arm, model.volumes, model.pairs, obs, Q[i])
+        assert not [e for e in sim.events if e["kind"] != "joint_limit"], (i, sim.events)
+    with pytest.raises(ValueError, match="turns"):
+        G.config_checks(arm, model.volumes, model.pairs, Q[:1], obs, turns=-1)

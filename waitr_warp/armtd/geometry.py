@@ -83,7 +83,7 @@ def sat_overlap(t, R, ha, hb, eps: float = 1e-9) -> np.ndarray:
 
 
 def config_checks(
-    arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False
+    arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False, turns: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
     """(collides (N,), self_intersects (N,)) of configurations Q (N, n_q) [rad] against box obstacles
     [(center, size)] [m], with the prisms (which contain ARMTD's cylinders).
@@ -95,10 +95,16 @@ def config_checks(
     ``octagon``: each cylinder is also bounded by its prism turned by pi/4 (the two prisms' intersection
     is an octagonal prism, circumradius 1.08 r instead of 1.41 r); a pair is clear when either prism of
     a volume is clear of it, which is still conservative for the cylinders (they lie in both).
+    ``turns`` = n > 0 (instead): the n prisms turned by k pi / (2 n), k < n, a 4n-gonal prism of
+    circumradius r / cos(pi / (4 n)) (n = 2 is ``octagon``; n = 4: 1.02 r), for starts and goals nearer
+    the boxes than the octagon's corners.
     """
     Q = np.atleast_2d(np.asarray(Q, float))
     fr = batch_link_frames(arm, Q)
-    boxes = [prisms(arm, volumes, Q, 0.0, fr)] + ([prisms(arm, volumes, Q, math.pi / 4, fr)] if octagon else [])
+    n_turn = int(turns) if turns else (2 if octagon else 1)
+    if n_turn < 1:
+        raise ValueError(f"turns = {turns!r}: expected an integer >= 1 (or 0: by ``octagon``)")
+    boxes = [prisms(arm, volumes, Q, k * math.pi / (2 * n_turn), fr) for k in range(n_turn)]
     hit = np.zeros(Q.shape[0], bool)
     if len(obstacles):
         oc = np.array([o[0] for o in obstacles], float)  # (n_o, 3)

@@ -127,12 +127,13 @@ class ConfigChecker:
     ``cube`` > 0 [m]: the volumes are the authors' (each segment of ``m``'s volumes swept by the
     axis-aligned cube of that half-side): configurations are checked exactly by
     ``geometry.cube_checks`` with the cube grown by ``margin`` (a point moved by at most ``margin`` in
-    any norm stays inside the grown volume), obstacles and self pairs alike."""
+    any norm stays inside the grown volume), obstacles and self pairs alike. Else the cylinders are
+    bounded by ``turns`` turned prisms (``geometry.config_checks``: 2, the octagonal prism)."""
 
-    def __init__(self, m, obstacles, margin: float, cube: float = 0.0):
+    def __init__(self, m, obstacles, margin: float, cube: float = 0.0, turns: int = 2):
         self.arm, self.vols, self.pairs = m.arm, m.volumes, m.pairs
         self.obstacles = [(np.asarray(c, float), np.asarray(s, float)) for c, s in obstacles]
-        self.margin, self.cube = float(margin), float(cube)
+        self.margin, self.cube, self.turns = float(margin), float(cube), int(turns)
         self.cont = ~np.isfinite(m.arm.lower)
         self.r = lever_arms(m.arm, m.volumes, self.cube)
         self.n_checks = 0
@@ -144,7 +145,7 @@ class ConfigChecker:
         if self.cube > 0:
             hit, selfx = cube_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.cube + self.margin)
         else:
-            hit, selfx = config_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.margin, octagon=True)
+            hit, selfx = config_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.margin, turns=self.turns)
         return ~(hit | selfx)
 
     def n_samples(self, d) -> int:
@@ -207,11 +208,11 @@ class _Tree:
 class RrtPlanner:
     """RRT-Connect plus shortcutting from ``start`` to ``goal`` (n_q,) [rad] for model ``m``
     (waitr_warp.armtd.model.ArmtdModel) among box ``obstacles`` [(center, size)] [m]; ``cube`` > 0 [m]:
-    the authors' cube-swept segments (ConfigChecker)."""
+    the authors' cube-swept segments; ``turns``: the cylinders' bounding prisms (ConfigChecker)."""
 
-    def __init__(self, m, obstacles, options: RrtOptions | None = None, cube: float = 0.0):
+    def __init__(self, m, obstacles, options: RrtOptions | None = None, cube: float = 0.0, turns: int = 2):
         self.opt = options or RrtOptions()
-        self.check = ConfigChecker(m, obstacles, self.opt.margin, cube)
+        self.check = ConfigChecker(m, obstacles, self.opt.margin, cube, turns)
         arm = m.arm
         self.cont = self.check.cont
         self.lo = np.where(np.isfinite(arm.lower), arm.lower, -math.pi)
@@ -240,7 +241,7 @@ class RrtPlanner:
         for step in (self.opt.step, 0.25 * self.opt.step):
             reached = L <= step
             q = qn + (d if reached else d * (step / L))
-            if self.check.free(q)[0] and self.check.edge_free(qn, q):
+            if self.check.edge_free(qn, q):  # its samples include q itself (t = 1, checked first)
                 return ("reached" if reached else "advanced"), tree.add(q, i)
             if reached and L <= 0.25 * self.opt.step:
                 break
@@ -327,7 +328,7 @@ class RrtPlanner:
             if ib <= ia:
                 continue
             qa, qb = _at(P, s, a), _at(P, s, b)
-            if self.check.free(qa)[0] and self.check.free(qb)[0] and self.check.edge_free(qa, qb):
+            if self.check.free(qa)[0] and self.check.edge_free(qa, qb):  # the edge's samples include qb
                 # the checked edge is the shortest-angle one: re-join (shifts later points by 2 pi k)
                 P = self._unwrap(np.concatenate([P[: ia + 1], [qa, qb], P[ib + 1 :]]))
         keep = [0]  # drop repeated points

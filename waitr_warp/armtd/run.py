@@ -329,11 +329,14 @@ def run_trial(
             r = RrtPlanner(m, rrt_obs, opt, cube).plan(scene.start, scene.goal)
         except InputError as e:  # start or goal not clear by the RRT's margin (e.g. a goal in contact)
             r = {"found": False, "path": None, "not_searched": str(e)}
-            if opt.margin > 0:  # a start or goal closer than the margin but clear: search with no margin
+            # a start or goal nearer the boxes than the margin (or, for cylinders, than the octagonal
+            # prisms' corners) but clear: search with no margin, then with the 16-gonal prisms
+            for margin, turns in ((0.0, 2), (0.0, 4)) if cube == 0 else ((0.0, 2),):
                 try:
-                    r = RrtPlanner(m, rrt_obs, replace(opt, margin=0.0), cube).plan(scene.start, scene.goal)
-                    r["margin_used"] = 0.0
-                except InputError as e0:  # in contact: nothing to search toward
+                    r = RrtPlanner(m, rrt_obs, replace(opt, margin=margin), cube, turns).plan(scene.start, scene.goal)
+                    r["margin_used"], r["turns_used"] = margin, turns
+                    break
+                except InputError as e0:  # not clear for these prisms (in contact: nothing to search toward)
                     r["not_searched"] = str(e0)
         H = (
             PathFollowerHLP(r["path"], cont, opt.lookahead)
