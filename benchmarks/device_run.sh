@@ -22,7 +22,8 @@
 #                                                                             -> $OUT/armtd_authors/{results.jsonl,summary.json,table.md}, $OUT/armtd_authors.log
 #   armtd_final: ARMTD on the authors' 100 saved scenes once, in the set-ups chosen on held-out scenes (issue 24;
 #            docs/armtd.md armtd11): FINAL_SETUPS (default paper_rrt,authors_rrt: bench_armtd_authors.SETUP_SPECS),
-#            FINAL_PROCS (default 16) trials at once until FINAL_S seconds (default LIMIT_S); resumes from runs/armtd_final
+#            FINAL_PROCS (default 16) trials at once until FINAL_S seconds (default LIMIT_S), FINAL_SCENES (default all 100;
+#            e.g. 0,57 for a CPU check); resumes from runs/armtd_final
 #                                                                             -> $OUT/armtd_final/{results.jsonl,summary.json,table.md}, $OUT/armtd_final.log
 #   armtd_mst: MST on one quiet core in the same run as the baseline set-up (issue 24 item 6):
 #            bench_armtd_authors.py --serial --core MST_CORE (default 2), set-ups paper and authors interleaved scene by
@@ -108,7 +109,8 @@ has armtd_final && (
   export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
   mkdir -p runs/armtd_final
   EXTRA_SITE=/root/site timeout --signal=INT "${FINAL_S:-$LIM}" python3 benchmarks/bench_armtd_authors.py \
-    --setups "${FINAL_SETUPS:-paper_rrt,authors_rrt}" --procs "${FINAL_PROCS:-16}" --out runs/armtd_final > "$OUT/armtd_final.log" 2>&1
+    --setups "${FINAL_SETUPS:-paper_rrt,authors_rrt}" --procs "${FINAL_PROCS:-16}" ${FINAL_SCENES:+--scenes "$FINAL_SCENES"} \
+    --out runs/armtd_final > "$OUT/armtd_final.log" 2>&1
   EXTRA_SITE=/root/site python3 benchmarks/bench_armtd_authors.py --tally runs/armtd_final >> "$OUT/armtd_final.log" 2>&1
   cp -r runs/armtd_final "$OUT/"
 ) &
