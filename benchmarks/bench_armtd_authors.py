@@ -61,15 +61,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-#: the RRT options of the rrt set-ups (armtd.rrt.RrtOptions): the defaults, with the search cut at 60 s (then
-#: the straight line), so that one 10-minute device call holds every trial
-RRT_FINAL = "max_time=60"
+#: the RRT options of the rrt set-ups (armtd.rrt.RrtOptions), chosen on held-out scenes of seed 1 (authors' rules;
+#: docs/armtd.md armtd11): the search cut at 60 s (then the straight line), so that one 10-minute device call
+#: holds every trial; with the cube volume a 4 cm margin (at 2 cm scene 67 of seed 1 stalled on its path, at
+#: 4 cm 8 of 8 scenes reached the goal), with the 0.146 m cylinders the default 2 cm (at 4 cm scene 96 stalled)
+RRT_PAPER = "max_time=60"
+RRT_AUTHORS = "max_time=60,margin=0.04"
 #: the set-ups: name -> (run.PROTOCOLS key, high-level planner, RRT options "key=value,..." or None)
 SETUP_SPECS = {
     "paper": ("project", "sl", None),
     "authors": ("authors", "sl", None),
-    "paper_rrt": ("project", "rrt", RRT_FINAL),
-    "authors_rrt": ("authors", "rrt", RRT_FINAL),
+    "paper_rrt": ("project", "rrt", RRT_PAPER),
+    "authors_rrt": ("authors", "rrt", RRT_AUTHORS),
 }
 SETUPS = tuple(SETUP_SPECS)
 DEFAULT_SETUPS = ("paper", "authors")

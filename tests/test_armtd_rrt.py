@@ -218,3 +218,23 @@ def test_sixteen_gon_check_is_conservative_and_tighter(model):
         assert not [e for e in sim.events if e["kind"] != "joint_limit"], (i, sim.events)
     with pytest.raises(ValueError, match="turns"):
         G.config_checks(arm, model.volumes, model.pairs, Q[:1], obs, turns=-1)
+
+
+def test_bench_armtd_authors_setups_are_valid():
+    """Every set-up of benchmarks/bench_armtd_authors.py names a protocol of run.PROTOCOLS, an HLP of
+    ARMTD's and RRT options that parse (the device part armtd_final runs them once, unattended)."""
+    import importlib.util
+    from pathlib import Path
+
+    from waitr_warp.armtd.run import PROTOCOLS
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_armtd_authors.py"
+    spec = importlib.util.spec_from_file_location("bench_armtd_authors", path)
+    B = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(B)
+    assert {"paper", "authors", "paper_rrt", "authors_rrt"} <= set(B.SETUP_SPECS)
+    for name, (proto, hlp, opts) in B.SETUP_SPECS.items():
+        assert proto in PROTOCOLS and hlp in ("sl", "rrt"), name
+        if opts is not None:
+            o = R.RrtOptions.parse(opts)
+            assert o.max_time > 0, name  # every RRT set-up bounds its search
