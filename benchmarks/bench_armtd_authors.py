@@ -63,8 +63,9 @@ import numpy as np  # noqa: E402
 
 #: the RRT options of the rrt set-ups (armtd.rrt.RrtOptions), chosen on held-out scenes of seed 1 (authors' rules;
 #: docs/armtd.md armtd11): the search cut at 60 s (then the straight line), so that one 10-minute device call
-#: holds every trial; with the cube volume a 4 cm margin (at 2 cm scene 67 of seed 1 stalled on its path, at
-#: 4 cm 8 of 8 scenes reached the goal), with the 0.146 m cylinders the default 2 cm (at 4 cm scene 96 stalled)
+#: holds every trial; with the cube volume a 4 cm margin (at 2 cm the arm stalled on the path of scene 67 of
+#: seed 1; at 4 cm, or 0 where start or goal is nearer, 8 of 8 scenes reached the goal), with the 0.146 m
+#: cylinders the default 2 cm (at 4 cm scene 96 stalled)
 RRT_PAPER = "max_time=60"
 RRT_AUTHORS = "max_time=60,margin=0.04"
 #: the set-ups: name -> (run.PROTOCOLS key, high-level planner, RRT options "key=value,..." or None)

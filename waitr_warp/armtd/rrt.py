@@ -6,7 +6,9 @@ cylinders by construction, conservatively:
 
 * each configuration is checked with the octagonal prisms (two square prisms, one turned by pi/4) that
   contain ARMTD's cylinders (``geometry.config_checks(octagon=True)``) against the boxes grown by
-  ``margin`` on every side, and the self-intersection pair with one prism grown by 2 ``margin``;
+  ``margin`` on every side, and the self-intersection pair with one prism grown by 2 ``margin``
+  (``turns=4``: four turned prisms, a 16-gon, for starts and goals nearer the boxes); with the authors'
+  volume (``cube``) exactly by ``geometry.cube_checks``, the cube grown by ``margin``;
 * an edge q_a -> q_b (straight in joint space, shortest angle on the continuous joints) is checked at
   samples spaced so that no volume point moves more than 2 ``margin`` [m] between two samples: moving
   joint j by dq_j moves a point at most r_j |dq_j|, with r_j [m] a bound on the distance of every
