@@ -5,6 +5,8 @@ failure's status) and every non-goal trial gets one cause.
     .venv/bin/python benchmarks/armtd_causes.py --seed 1 --style authors --scenes 67,68,77 \
         --protocol authors --hlp sl,rrt --json /tmp/causes.json
     .venv/bin/python benchmarks/armtd_causes.py --tally /tmp/causes.json      # the causes table again
+    .venv/bin/python benchmarks/armtd_causes.py --search-only --scenes 64,67 --hlp-options max_time=150   # the RRT alone
+    .venv/bin/python benchmarks/armtd_causes.py --contacts    # starts/goals in contact on the authors' 100 (no planning)
 
 Causes (first match):
 
@@ -79,9 +81,24 @@ def main():
     )
     ap.add_argument("--json", default=None, help="append each trial's summary here (JSON lines)")
     ap.add_argument("--tally", default=None, help="print the causes table of a --json file and exit")
+    ap.add_argument(
+        "--search-only",
+        action="store_true",
+        help="only the RRT search of each scene (the authors' cube volume, the body; --hlp-options), no trial",
+    )
+    ap.add_argument(
+        "--contacts",
+        action="store_true",
+        help="geometry only: the authors' 100 saved scenes' starts and goals in contact for 0.146 m cylinders and for "
+        "the 0.073 m cube (with their body boxes), the bound they put on each set-up's goals",
+    )
     a = ap.parse_args()
     if a.tally:
         return tally(a.tally)
+    if a.contacts:
+        return contacts()
+    if a.search_only:
+        return search_only(a)
     import warp as wp
 
     wp.config.quiet = True
@@ -158,6 +175,51 @@ def main():
             if a.json:
                 with open(a.json, "a") as f:
                     f.write(json.dumps(row) + "\n")
+
+
+def search_only(a):
+    """The RRT search alone on each scene (cube volume 0.073 m, the body collidable): found, samples, time."""
+    import warp as wp
+
+    wp.config.quiet = True
+    from waitr_warp.armtd.model import fetch_arm, make_model
+    from waitr_warp.armtd.rrt import RrtOptions, RrtPlanner
+    from waitr_warp.armtd.run import CUBE_CORE
+    from waitr_warp.armtd.scene import AUTHORS_RADIUS, random_scene, with_body
+
+    m = make_model(fetch_arm(CUBE_CORE))
+    opt = RrtOptions.parse(a.hlp_options)
+    for i in [int(x) for x in a.scenes.split(",") if x]:
+        s = random_scene(i, a.seed, style=a.style)
+        r = RrtPlanner(m, with_body(s.obstacles), opt, AUTHORS_RADIUS).plan(s.start, s.goal)
+        print(f"seed {a.seed} scene {i}: " + ", ".join(f"{k} {v}" for k, v in r.items() if k != "path"), flush=True)
+
+
+def contacts():
+    """Starts and goals of the authors' 100 in contact, for the paper's 0.146 m cylinders (MuJoCo) and the
+    authors' 0.073 m cube (geometry.cube_checks); a refused start's goal is not counted as accepted."""
+    import warp as wp
+
+    wp.config.quiet = True
+    from waitr_warp.armtd import authors as A
+    from waitr_warp.armtd.model import fetch_arm, load_volumes
+    from waitr_warp.armtd.run import Playback
+    from waitr_warp.armtd.scene import AUTHORS_RADIUS, load_scene
+
+    for label, arm, cube in (("0.146 m cylinders", fetch_arm(0.146), 0.0), ("0.073 m cube", fetch_arm(AUTHORS_RADIUS), 0.073)):
+        vols, pairs = load_volumes(arm)
+        refused, goal_acc = [], []
+        for name in A.names():
+            s = load_scene(A.ROOT / f"{name}.toml")
+            sim = Playback(arm, vols, pairs, s.obstacles, s.start, cube=cube)
+            if [e for e in sim.events if e["kind"] in ("collision", "self_intersection")]:
+                refused.append(name)
+            elif sim.contacts_at(s.goal):
+                goal_acc.append(name)
+        n = len(A.names())
+        acc = n - len(refused)
+        print(f"{label}: {len(refused)} starts in contact (refused); of the {acc} accepted, {len(goal_acc)} goals in contact")
+        print(f"    goals in contact: {', '.join(goal_acc)}")
 
 
 def tally(path: str):
