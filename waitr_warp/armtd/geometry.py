@@ -83,7 +83,7 @@ def sat_overlap(t, R, ha, hb, eps: float = 1e-9) -> np.ndarray:
 
 
 def config_checks(
-    arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False
+    arm, volumes, pairs, Q, obstacles, margin: float = 0.0, octagon: bool = False, turns: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
     """(collides (N,), self_intersects (N,)) of configurations Q (N, n_q) [rad] against box obstacles
     [(center, size)] [m], with the prisms (which contain ARMTD's cylinders).
@@ -95,10 +95,16 @@ def config_checks(
     ``octagon``: each cylinder is also bounded by its prism turned by pi/4 (the two prisms' intersection
     is an octagonal prism, circumradius 1.08 r instead of 1.41 r); a pair is clear when either prism of
     a volume is clear of it, which is still conservative for the cylinders (they lie in both).
+    ``turns`` = n > 0 (instead): the n prisms turned by k pi / (2 n), k < n, a 4n-gonal prism of
+    circumradius r / cos(pi / (4 n)) (n = 2 is ``octagon``; n = 4: 1.02 r), for starts and goals nearer
+    the boxes than the octagon's corners.
     """
     Q = np.atleast_2d(np.asarray(Q, float))
     fr = batch_link_frames(arm, Q)
-    boxes = [prisms(arm, volumes, Q, 0.0, fr)] + ([prisms(arm, volumes, Q, math.pi / 4, fr)] if octagon else [])
+    n_turn = int(turns) if turns else (2 if octagon else 1)
+    if n_turn < 1:
+        raise ValueError(f"turns = {turns!r}: expected an integer >= 1 (or 0: by ``octagon``)")
+    boxes = [prisms(arm, volumes, Q, k * math.pi / (2 * n_turn), fr) for k in range(n_turn)]
     hit = np.zeros(Q.shape[0], bool)
     if len(obstacles):
         oc = np.array([o[0] for o in obstacles], float)  # (n_o, 3)
@@ -140,6 +146,13 @@ def segments(arm, volumes, Q, frames=None) -> tuple[np.ndarray, np.ndarray]:
     return np.stack(mids, 1), np.stack(halves, 1)
 
 
+def _cross(a, b) -> np.ndarray:
+    """a x b over the last axis (..., 3) (np.cross without its axis handling, for small batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
 def _sep(L, d, gens, hb) -> np.ndarray:
     """True where the axis L (..., 3) separates the zonotope d + sum_i [-1, 1] g_i from the origin-centred
     axis-aligned box of half sizes hb (..., 3); L = 0 separates nothing."""
@@ -173,15 +186,15 @@ def cube_checks(arm, volumes, pairs, Q, obstacles, cube: float) -> tuple[np.ndar
             dl, gl, hl = d[left], gg[left], hb[left]
             sl = np.zeros(dl.shape[0], bool)
             for k in range(3):
-                sl |= _sep(np.cross(gl, E[k]), dl, [gl], hl)
+                sl |= _sep(_cross(gl, E[k]), dl, [gl], hl)
             sep[left] = sl
         hit = (~sep).any((-1, -2))
     selfx = np.zeros(Q.shape[0], bool)
     for a, b in pairs:
         d, ga, gb = m[:, a] - m[:, b], g[:, a], g[:, b]
         hb = np.full(d.shape, 2.0 * cube)
-        axes = [np.broadcast_to(E[k], d.shape) for k in range(3)] + [np.cross(ga, gb)]
-        axes += [np.cross(ga, E[k]) for k in range(3)] + [np.cross(gb, E[k]) for k in range(3)]
+        axes = [np.broadcast_to(E[k], d.shape) for k in range(3)] + [_cross(ga, gb)]
+        axes += [_cross(ga, E[k]) for k in range(3)] + [_cross(gb, E[k]) for k in range(3)]
         sep = np.zeros(Q.shape[0], bool)
         for L in axes:
             sep |= _sep(L, d, [ga, gb], hb)

@@ -6,7 +6,9 @@ cylinders by construction, conservatively:
 
 * each configuration is checked with the octagonal prisms (two square prisms, one turned by pi/4) that
   contain ARMTD's cylinders (``geometry.config_checks(octagon=True)``) against the boxes grown by
-  ``margin`` on every side, and the self-intersection pair with one prism grown by 2 ``margin``;
+  ``margin`` on every side, and the self-intersection pair with one prism grown by 2 ``margin``
+  (``turns=4``: four turned prisms, a 16-gon, for starts and goals nearer the boxes); with the authors'
+  volume (``cube``) exactly by ``geometry.cube_checks``, the cube grown by ``margin``;
 * an edge q_a -> q_b (straight in joint space, shortest angle on the continuous joints) is checked at
   samples spaced so that no volume point moves more than 2 ``margin`` [m] between two samples: moving
   joint j by dq_j moves a point at most r_j |dq_j|, with r_j [m] a bound on the distance of every
@@ -30,7 +32,7 @@ import numpy as np
 from waitr_warp.errors import InputError
 from waitr_warp.model.joint_space import wrap_diff
 
-from .geometry import CLEARANCE, config_checks
+from .geometry import CLEARANCE, config_checks, cube_checks
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,8 @@ class RrtOptions:
         of the path nearest the arm.
     planned: how many leading joints are sampled (6: the wrist roll, which only turns the wrist
         cylinder about its axis, moves linearly from its start to its goal value, as ARMTD plans 6).
+    max_time: wall-time budget of the search [s] (0: none); past it the search gives up as after
+        ``max_samples`` (no path: the trial follows the straight line).
     """
 
     seed: int = 0
@@ -55,6 +59,7 @@ class RrtOptions:
     shortcut: int = 300
     lookahead: float = 0.6
     planned: int = 6
+    max_time: float = 0.0
 
     _RANGES = {
         "seed": (0, 2**63 - 1),
@@ -64,6 +69,7 @@ class RrtOptions:
         "shortcut": (0, 10**6),
         "lookahead": (1e-3, 10.0),
         "planned": (1, 64),
+        "max_time": (0.0, 1e6),
     }
 
     @classmethod
@@ -103,35 +109,45 @@ class RrtOptions:
         return cls(**out)
 
 
-def lever_arms(arm, volumes) -> np.ndarray:
+def lever_arms(arm, volumes, cube: float = 0.0) -> np.ndarray:
     """(n_q,) [m]: r_j >= the distance from joint j's axis of every point of the prisms moved by joint j
-    (frames >= j), bounded by the link offsets along the chain plus the prism's farthest corner."""
+    (frames >= j), bounded by the link offsets along the chain plus the prism's farthest corner (plus the
+    half diagonal sqrt(3) ``cube`` of the cube that sweeps each segment, for the cube volume)."""
     link = np.linalg.norm(np.asarray(arm.joint_p, float), axis=1)  # joint_p[j]: frame j-1 -> joint j [m]
     r = np.zeros(arm.n_q)
     for v in volumes:
         mid, G = v.prism()
-        far = np.linalg.norm(mid) + np.linalg.norm(np.linalg.norm(G, axis=0))  # |mid| + half diagonal
+        far = np.linalg.norm(mid) + np.linalg.norm(np.linalg.norm(G, axis=0)) + math.sqrt(3.0) * cube
         for j in range(v.frame + 1):
             r[j] = max(r[j], link[j + 1 : v.frame + 1].sum() + far)
     return r
 
 
 class ConfigChecker:
-    """Collision and self-intersection checks of configurations and straight edges (module doc)."""
+    """Collision and self-intersection checks of configurations and straight edges (module doc).
 
-    def __init__(self, m, obstacles, margin: float):
+    ``cube`` > 0 [m]: the volumes are the authors' (each segment of ``m``'s volumes swept by the
+    axis-aligned cube of that half-side): configurations are checked exactly by
+    ``geometry.cube_checks`` with the cube grown by ``margin`` (a point moved by at most ``margin`` in
+    any norm stays inside the grown volume), obstacles and self pairs alike. Else the cylinders are
+    bounded by ``turns`` turned prisms (``geometry.config_checks``: 2, the octagonal prism)."""
+
+    def __init__(self, m, obstacles, margin: float, cube: float = 0.0, turns: int = 2):
         self.arm, self.vols, self.pairs = m.arm, m.volumes, m.pairs
         self.obstacles = [(np.asarray(c, float), np.asarray(s, float)) for c, s in obstacles]
-        self.margin = float(margin)
+        self.margin, self.cube, self.turns = float(margin), float(cube), int(turns)
         self.cont = ~np.isfinite(m.arm.lower)
-        self.r = lever_arms(m.arm, m.volumes)
+        self.r = lever_arms(m.arm, m.volumes, self.cube)
         self.n_checks = 0
 
     def free(self, Q) -> np.ndarray:
         """(N,) bool: configurations Q (N, n_q) [rad] clear by ``margin``."""
         Q = np.atleast_2d(Q)
         self.n_checks += len(Q)
-        hit, selfx = config_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.margin, octagon=True)
+        if self.cube > 0:
+            hit, selfx = cube_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.cube + self.margin)
+        else:
+            hit, selfx = config_checks(self.arm, self.vols, self.pairs, Q, self.obstacles, self.margin, turns=self.turns)
         return ~(hit | selfx)
 
     def n_samples(self, d) -> int:
@@ -193,11 +209,12 @@ class _Tree:
 
 class RrtPlanner:
     """RRT-Connect plus shortcutting from ``start`` to ``goal`` (n_q,) [rad] for model ``m``
-    (waitr_warp.armtd.model.ArmtdModel) among box ``obstacles`` [(center, size)] [m]."""
+    (waitr_warp.armtd.model.ArmtdModel) among box ``obstacles`` [(center, size)] [m]; ``cube`` > 0 [m]:
+    the authors' cube-swept segments; ``turns``: the cylinders' bounding prisms (ConfigChecker)."""
 
-    def __init__(self, m, obstacles, options: RrtOptions | None = None):
+    def __init__(self, m, obstacles, options: RrtOptions | None = None, cube: float = 0.0, turns: int = 2):
         self.opt = options or RrtOptions()
-        self.check = ConfigChecker(m, obstacles, self.opt.margin)
+        self.check = ConfigChecker(m, obstacles, self.opt.margin, cube, turns)
         arm = m.arm
         self.cont = self.check.cont
         self.lo = np.where(np.isfinite(arm.lower), arm.lower, -math.pi)
@@ -226,7 +243,7 @@ class RrtPlanner:
         for step in (self.opt.step, 0.25 * self.opt.step):
             reached = L <= step
             q = qn + (d if reached else d * (step / L))
-            if self.check.free(q)[0] and self.check.edge_free(qn, q):
+            if self.check.edge_free(qn, q):  # its samples include q itself (t = 1, checked first)
                 return ("reached" if reached else "advanced"), tree.add(q, i)
             if reached and L <= 0.25 * self.opt.step:
                 break
@@ -234,7 +251,8 @@ class RrtPlanner:
 
     def plan(self, start, goal) -> dict:
         """Search, shortcut; returns {found, path (K, n_q) [rad] (continuous, unwrapped; None if not
-        found), samples, checks, time_s, length_rad}. Raises InputError if start or goal is not clear."""
+        found), samples, timed_out (the search stopped at ``max_time``), checks, time_s, length_rad}.
+        Raises InputError if start or goal is not clear."""
         t0 = time.perf_counter()
         start, goal = np.asarray(start, float), np.asarray(goal, float)
         for name, q in (("start", start), ("goal", goal)):
@@ -257,10 +275,13 @@ class RrtPlanner:
             )
         A, B = _Tree(start, 1024), _Tree(g0, 1024)
         sA, sB = 0.0, 1.0
-        path, k = None, 0
+        path, k, timed_out = None, 0, False
         if self.check.edge_free(start, g0):
             path = [start, g0]
         while path is None and k < self.opt.max_samples:
+            if self.opt.max_time > 0 and time.perf_counter() - t0 > self.opt.max_time:
+                timed_out = True
+                break
             k += 1
             x = self._hold(rng.uniform(self.lo, self.hi), start)
             st, ia = self._extend(A, x, start)
@@ -284,6 +305,7 @@ class RrtPlanner:
             "found": found,
             "path": path,
             "samples": k,
+            "timed_out": timed_out,
             "checks": self.check.n_checks,
             "nodes": A.n + B.n,
             "time_s": time.perf_counter() - t0,
@@ -308,7 +330,7 @@ class RrtPlanner:
             if ib <= ia:
                 continue
             qa, qb = _at(P, s, a), _at(P, s, b)
-            if self.check.free(qa)[0] and self.check.free(qb)[0] and self.check.edge_free(qa, qb):
+            if self.check.free(qa)[0] and self.check.edge_free(qa, qb):  # the edge's samples include qb
                 # the checked edge is the shortest-angle one: re-join (shifts later points by 2 pi k)
                 P = self._unwrap(np.concatenate([P[: ia + 1], [qa, qb], P[ib + 1 :]]))
         keep = [0]  # drop repeated points
