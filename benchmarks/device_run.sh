@@ -35,7 +35,8 @@
 #      resuming runs/study100 (carry an earlier call's $OUT/study100.tgz back in as runs/carry.tgz)
 #   study25: issue 25's targets side by side, one after the other on the whole host: the full protocol
 #            `waitr study --random S25_N (100) --seed 0` with the service driver, planning service on cuda
-#            (--workers S25_WORKERS (12) actors on MuJoCo C, --solver-procs S25_SOLVER (3)), cut at S25_GPU_S (255 s),
+#            (--workers S25_WORKERS (12) actors on MuJoCo C, --solver S25_GPU_SOLVER (ipopt; device: the batched device
+#            solver), --solver-procs S25_SOLVER (3)), cut at S25_GPU_S (255 s),
 #            then CPU-only (--device cpu --workers S25_CPU_WORKERS (16), --driver S25_CPU_DRIVER (auto)) cut at
 #            S25_CPU_S (255 s); trials done, wall, outcomes per method and the plan compute / latency medians
 #                                                                             -> $OUT/study25.txt (+ _gpu/_cpu logs)
@@ -158,7 +159,7 @@ main()" > "$OUT/study25_$1.txt" 2>&1
     echo "$1 rc $? wall $((SECONDS - t0)) s" >> "$OUT/study25_walls.txt"
   }
   : > "$OUT/study25_walls.txt"
-  s25 gpu "${S25_DEVICE:-cuda}" "${S25_WORKERS:-12}" service "--solver-procs ${S25_SOLVER:-3}" "${S25_GPU_S:-255}"
+  s25 gpu "${S25_DEVICE:-cuda}" "${S25_WORKERS:-12}" service "--solver-procs ${S25_SOLVER:-3} --solver ${S25_GPU_SOLVER:-ipopt}" "${S25_GPU_S:-255}"
   s25 cpu cpu "${S25_CPU_WORKERS:-16}" "${S25_CPU_DRIVER:-auto}" "" "${S25_CPU_S:-255}"
   python3 benchmarks/study25_table.py "$OUT/study25_walls.txt" $((3 * ${S25_N:-100})) gpu=/tmp/s25_gpu cpu=/tmp/s25_cpu > "$OUT/study25.txt" 2>&1
   grep -h "driver:\|study done\|shut\|Traceback\|Error" "$OUT"/study25_gpu.txt "$OUT"/study25_cpu.txt >> "$OUT/study25.txt"
