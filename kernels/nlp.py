@@ -28,6 +28,8 @@ vec8d = wp.types.vector(length=NV, dtype=wp.float64)
 mat88d = wp.types.matrix(shape=(NV, NV), dtype=wp.float64)
 NB = wp.constant(15)  # bounds: d_j <= hi_j (0..6), -d_j <= -lo_j (7..13), -t <= 0 (14)
 vec15d = wp.types.vector(length=NB, dtype=wp.float64)
+vec16d = wp.types.vector(length=16, dtype=wp.float64)  # the corrector's two sums
+vec45d = wp.types.vector(length=45, dtype=wp.float64)  # the normal matrix's lower triangle (36), rhs (8), mu's sum
 
 JFLOOR = wp.constant(wp.float64(1.0e-3))  # smallest row gradient norm a row is scaled by
 TAU = wp.constant(wp.float64(0.995))  # fraction to the boundary
@@ -158,6 +160,66 @@ def chol_solve(M: mat88d, b: vec8d) -> vec8d:
     return z
 
 
+@wp.func
+def block_sum(v: wp.float64) -> wp.float64:
+    """The sum of v over the block's lanes (a fixed-order tile reduction, broadcast to every lane)."""
+    return wp.tile_extract(wp.tile_sum(wp.tile(v)), 0)
+
+
+@wp.func
+def block_max(v: wp.float64) -> wp.float64:
+    """The largest v over the block's lanes (broadcast to every lane)."""
+    return wp.tile_extract(wp.tile_max(wp.tile(v)), 0)
+
+
+@wp.func
+def block_min(v: wp.float64) -> wp.float64:
+    """The smallest v over the block's lanes (broadcast to every lane)."""
+    return wp.tile_extract(wp.tile_min(wp.tile(v)), 0)
+
+
+@wp.func
+def block_sum45(v: vec45d) -> vec45d:
+    """The element-wise sum of v over the block's lanes (fixed order, broadcast to every lane)."""
+    return wp.tile_extract(wp.tile_sum(wp.tile(v, preserve_type=True)), 0)
+
+
+@wp.func
+def block_sum16(v: vec16d) -> vec16d:
+    """The element-wise sum of v over the block's lanes (fixed order, broadcast to every lane)."""
+    return wp.tile_extract(wp.tile_sum(wp.tile(v, preserve_type=True)), 0)
+
+
+@wp.func
+def block_max_nan(v: wp.float64) -> wp.float64:
+    """The largest v (>= 0 or NaN per lane) over the block's lanes; NaN when any lane's is."""
+    nan = wp.float64(0.0)
+    vc = v
+    if not (v == v):
+        nan = wp.float64(1.0)
+        vc = wp.float64(0.0)
+    out = block_max(vc)
+    if block_sum(nan) > wp.float64(0.0):
+        out = v - v + wp.float64(wp.nan)
+    return out
+
+
+@wp.func
+def block_normal(M: mat88d, rhs: vec8d, mus: wp.float64) -> vec45d:
+    """The block's sums of the lanes' normal matrices (lower triangle, 36), right-hand sides (8) and
+    complementarity sums (1), packed in one vector."""
+    p = vec45d()
+    k = int(0)
+    for i in range(NV):
+        for j in range(i + 1):
+            p[k] = M[i, j]
+            k += 1
+    for j in range(NV):
+        p[36 + j] = rhs[j]
+    p[44] = mus
+    return block_sum45(p)
+
+
 @wp.kernel
 def qp_step(
     # Model:
@@ -188,26 +250,33 @@ def qp_step(
     viol0: wp.array(dtype=wp.float64),
     pred: wp.array(dtype=wp.float64),
 ):
-    """Thread w: world w's QP at x[w] by a primal-dual interior point (Mehrotra, n_ip iterations at most).
+    """Block w (``wp.launch_tiled``, one block per world): world w's QP at x[w] by a primal-dual interior
+    point (Mehrotra, n_ip iterations at most).
 
-    Rows row_off[w] .. row_off[w + 1] of cval (values) / cjac (Jacobians, (cap, 7)); writes their scale
-    and scaled rhs qb = -sc (c + margin) (BIG: left out), the IP's slacks s and multipliers lam (per row),
+    Rows row_off[w] .. row_off[w + 1] of cval (values) / cjac (Jacobians, (cap, 7)); the block's lanes take
+    them strided (lane l: rows a0 + l, a0 + l + block_dim, ...; each lane owns its rows' s and lam) and
+    every per-row sum, max and min is a tile reduction of the lanes' partials, in a fixed order (lane 0's
+    partial starts from the rows-free terms, so one lane, as on the CPU, sums in the one-thread order).
+    The 8x8 factorisation and the scalar logic run on every lane, redundantly. Writes the rows' scale and
+    scaled rhs qb = -sc (c + margin) (BIG: left out), the IP's slacks s and multipliers lam (per row),
     step[w] = (d, t), the merit at x (merit0), its scaled max violation (viol0) and the predicted merit
     decrease of the step (pred). A world with live[w] == 0 gets a zero step and pred 0; one with
     done[w] != 0 (converged: x, the trust radius and its rows unchanged since its last QP) keeps every
     output as it is, the same as solving again. n_ip < 0: only the merit and violation at x (no step).
     """
-    w = wp.tid()
+    w, lane = wp.tid()
+    nb = wp.block_dim()
     zero = wp.float64(0.0)
     one = wp.float64(1.0)
     if done[w] != 0:
         return
     if live[w] == 0:
-        for j in range(NV):
-            step[w, j] = zero
-        pred[w] = zero
+        if lane == 0:
+            for j in range(NV):
+                step[w, j] = zero
+            pred[w] = zero
         return
-    a0 = row_off[w]
+    a0 = row_off[w] + lane
     a1 = row_off[w + 1]
     dl = delta[w]
     xv = vec8d()
@@ -242,8 +311,8 @@ def qp_step(
     for j in range(NQ):
         z[j] = wp.float64(0.5) * (lo[j] + hi[j])
     tneed = zero
-    nrow = int(0)
-    for r in range(a0, a1):
+    nrow = zero
+    for r in range(a0, a1, nb):
         nrm = zero
         for j in range(NQ):
             nrm += cjac[r, j] * cjac[r, j]
@@ -257,22 +326,27 @@ def qp_step(
             qb[r] = BIG
         else:
             qb[r] = b
-            nrow += 1
+            nrow += one
             a = row_vec(r, cjac, sc)
             tneed = wp.max(tneed, wp.dot(a, z) + z[NQ] - b)
+    viol = block_max_nan(viol)
+    tneed = block_max(tneed)
+    nrow = block_sum(nrow)
     z[NQ] = tneed + one
     f0 = cost(w, xv, q0, g, wpt, e0, ge, we)
-    merit0[w] = f0 + rho * wp.max(viol, zero)
-    viol0[w] = viol
+    if lane == 0:
+        merit0[w] = f0 + rho * wp.max(viol, zero)
+        viol0[w] = viol
     if n_ip < 0:
         return
     if not (viol == viol):
-        for j in range(NV):
-            step[w, j] = zero
-        pred[w] = zero
+        if lane == 0:
+            for j in range(NV):
+                step[w, j] = zero
+            pred[w] = zero
         return
     # centred start: s from the start point, lam = 1 / s
-    for r in range(a0, a1):
+    for r in range(a0, a1, nb):
         b = qb[r]
         if b < BIG:
             a = row_vec(r, cjac, scale[r])
@@ -288,17 +362,17 @@ def qp_step(
     for i in range(NB):
         bs[i] = wp.max(bs[i], wp.float64(1.0e-12))
         bl[i] = one / bs[i]
-    mtot = wp.float64(nrow + NB)
+    mtot = nrow + wp.float64(NB)
     for it in range(n_ip):
-        # pass A: residuals r = G z + s - h, normal matrix, affine rhs, mu
+        # pass A: residuals r = G z + s - h, normal matrix, affine rhs, mu (lane 0 starts from the cost's terms)
         M = mat88d()
-        for j in range(NV):
-            M[j, j] = hd[j]
         rhs = vec8d()
-        for j in range(NV):
-            rhs[j] = -(hd[j] * z[j] + gq[j])
+        if lane == 0:
+            for j in range(NV):
+                M[j, j] = hd[j]
+                rhs[j] = -(hd[j] * z[j] + gq[j])
         mus = zero
-        for r in range(a0, a1):
+        for r in range(a0, a1, nb):
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
@@ -307,6 +381,16 @@ def qp_step(
                 M += wr * wp.outer(a, a)
                 rhs -= (wr * rp) * a
                 mus += s[r] * lam[r]
+        p = block_normal(M, rhs, mus)
+        k = int(0)
+        for i in range(NV):
+            for j in range(i + 1):
+                M[i, j] = p[k]
+                M[j, i] = p[k]
+                k += 1
+        for j in range(NV):
+            rhs[j] = p[36 + j]
+        mus = p[44]
         for j in range(NQ):
             rpu = z[j] + bs[j] - hi[j]
             rpl = -z[j] + bs[NQ + j] + lo[j]
@@ -328,7 +412,7 @@ def qp_step(
         al = one
         u = vec8d()
         vv = vec8d()
-        for r in range(a0, a1):
+        for r in range(a0, a1, nb):
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
@@ -340,6 +424,15 @@ def qp_step(
                 al = max_step(lam[r], dla, al)
                 u += (dsa * dla / s[r]) * a
                 vv += (one / s[r]) * a
+        al = block_min(al)
+        uv = vec16d()
+        for j in range(NV):
+            uv[j] = u[j]
+            uv[NV + j] = vv[j]
+        uv = block_sum16(uv)
+        for j in range(NV):
+            u[j] = uv[j]
+            vv[j] = uv[NV + j]
         for i in range(NB):
             ai = wp.float64(0.0)
             rp = wp.float64(0.0)
@@ -369,7 +462,7 @@ def qp_step(
                 vv[NQ] -= c1
         # pass C: mu after the affine step, the centring sigma
         mua = zero
-        for r in range(a0, a1):
+        for r in range(a0, a1, nb):
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
@@ -378,6 +471,7 @@ def qp_step(
                 dsa = -rp - ad
                 dla = (lam[r] / s[r]) * (ad + rp) - lam[r]
                 mua += (s[r] + al * dsa) * (lam[r] + al * dla)
+        mua = block_sum(mua)
         for i in range(NB):
             ai = wp.float64(0.0)
             rp = wp.float64(0.0)
@@ -401,7 +495,7 @@ def qp_step(
         dz = chol_solve(M, rhs2)
         # pass D: step length of the combined direction (fraction to the boundary)
         am = one / TAU
-        for r in range(a0, a1):
+        for r in range(a0, a1, nb):
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
@@ -414,6 +508,7 @@ def qp_step(
                 dlm = (lam[r] / s[r]) * (ad + rp) - lam[r] - (dsa * dla - smu) / s[r]
                 am = max_step(s[r], ds, am)
                 am = max_step(lam[r], dlm, am)
+        am = block_min(am)
         for i in range(NB):
             ai = wp.float64(0.0)
             aa = wp.float64(0.0)
@@ -438,7 +533,7 @@ def qp_step(
             am = max_step(bl[i], dlm, am)
         alpha = wp.min(one, TAU * am)
         # pass E: the update
-        for r in range(a0, a1):
+        for r in range(a0, a1, nb):
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
@@ -478,18 +573,22 @@ def qp_step(
     tq = zero
     for j in range(NQ):
         z[j] = wp.clamp(z[j], lo[j], hi[j])
-    for r in range(a0, a1):
+    for r in range(a0, a1, nb):
         b = qb[r]
         if b < BIG:
             a = row_vec(r, cjac, scale[r])
             tq = wp.max(tq, wp.dot(a, z) + z[NQ] - b)
+    tq = block_max(tq)
     z[NQ] = tq
-    dec = zero
-    for j in range(NQ):
-        dec += gq[j] * z[j] + wp.float64(0.5) * (hd[j] - wp.float64(1.0e-9) / rho) * z[j] * z[j]
-        step[w, j] = z[j]
-    step[w, NQ] = tq
-    pred[w] = rho * (wp.max(viol, zero) - (dec + tq))
+    if lane == 0:
+        dec = zero
+        for j in range(NQ):
+            dec += gq[j] * z[j] + wp.float64(0.5) * (hd[j] - wp.float64(1.0e-9) / rho) * z[j] * z[j]
+            step[w, j] = z[j]
+        step[w, NQ] = tq
+        pred[w] = rho * (wp.max(viol, zero) - (dec + tq))
+
+
 
 
 @wp.kernel

@@ -82,6 +82,9 @@ class DeviceSolverSettings:
     #: initial and largest trust radius |d|_inf in k
     delta0: float = 0.5
     delta_max: float = 2.0
+    #: threads per world of the QP kernel (``wp.launch_tiled``: the world's rows strided over the block, tile
+    #: reductions); every kernel of the solver's module launches with it (one compiled module). The CPU runs 1
+    block_dim: int = 64
 
 
 DEVICE_SOLVER = DeviceSolverSettings()

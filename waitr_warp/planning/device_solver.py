@@ -110,7 +110,7 @@ class DeviceSolver:
 
     def warmup(self):
         """Load (compile on a cache miss) the solver's kernels, outside any time budget."""
-        wp.load_module(knlp, device=self.m.device)
+        wp.load_module(knlp, device=self.m.device, block_dim=self.m.settings.block_dim)
 
     def _segments(self, con_w, col_w, live) -> tuple:
         """(src, row_world, row_off) of the gathered rows: world w's constraint rows (slicer indices in
@@ -171,10 +171,18 @@ class DeviceSolver:
             self.row_world.assign(np.concatenate([rw, np.zeros(self.row_world.shape[0] - n, np.int32)]))
         we, margin, rho = wp.float64(m.end_weight), wp.float64(m.margin), wp.float64(st.rho)
         cost_in = [self.q0, self.g, self.wpt, self.e0, self.ge]
+        cpu = wp.get_device(dev).is_cpu
+        bd = st.block_dim  # (every launch of the module with one block size: one compiled module)
+        bo = 1 if cpu else bd  # (the CPU: one thread per block for the row-free kernels)
 
         def slice_at(use_step: int):
             wp.launch(
-                knlp.write_points, dim=(nw, N_Q), device=dev, inputs=[self.x, self.step, use_step], outputs=[con_sl.x, col_sl.x]
+                knlp.write_points,
+                dim=(nw, N_Q),
+                block_dim=bo,
+                device=dev,
+                inputs=[self.x, self.step, use_step],
+                outputs=[con_sl.x, col_sl.x],
             )
             con_sl.relaunch()
             col_sl.relaunch()
@@ -184,12 +192,12 @@ class DeviceSolver:
                 wp.launch(
                     knlp.gather_rows,
                     dim=n,
+                    block_dim=bo,
                     device=dev,
                     inputs=[self.src, self.row_world, self.take, con_sl.val, con_sl.jac, col_sl.val, col_sl.jac],
                     outputs=[self.cval, self.cjac],
                 )
 
-        cpu = wp.get_device(dev).is_cpu
         slice_at(0)
         gather()
         timed_out = False
@@ -197,9 +205,10 @@ class DeviceSolver:
             if deadline is not None and time.perf_counter() > deadline:
                 timed_out = True
                 break
-            wp.launch(
+            wp.launch_tiled(
                 knlp.qp_step,
-                dim=nw,
+                dim=[nw],
+                block_dim=bd,
                 device=dev,
                 inputs=[
                     we,
@@ -221,6 +230,7 @@ class DeviceSolver:
             wp.launch(
                 knlp.accept_step,
                 dim=nw,
+                block_dim=bo,
                 device=dev,
                 inputs=[
                     we,
@@ -244,9 +254,10 @@ class DeviceSolver:
             if cpu and self.done.numpy().all():  # (a free read on the CPU; CUDA runs the fixed count, no sync)
                 break
         # the final point's violation and cost (the converged worlds' are already there)
-        wp.launch(
+        wp.launch_tiled(
             knlp.qp_step,
-            dim=nw,
+            dim=[nw],
+            block_dim=bd,
             device=dev,
             inputs=[
                 we,
