@@ -589,8 +589,6 @@ def qp_step(
         pred[w] = rho * (wp.max(viol, zero) - (dec + tq))
 
 
-
-
 @wp.kernel
 def accept_step(
     # Model:
