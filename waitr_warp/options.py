@@ -75,6 +75,10 @@ class DeviceSolverSettings:
 
     #: SQP (trust-region) iterations per solve: each slices every world's rows once at its trial point
     sqp_iterations: int = 30
+    #: further SQP iterations, run only while a world still moves (CUDA: one check after sqp_iterations)
+    sqp_extra: int = 20
+    #: a second solve from the cost's minimiser in the box; each world keeps the better feasible answer
+    second_start: bool = True
     #: interior-point iterations per QP at most (Mehrotra; it stops early at mu < 1e-15)
     ip_iterations: int = 25
     #: l-inf penalty weight of the scaled violation (rows scaled to unit gradient norm in k)

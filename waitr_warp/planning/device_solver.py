@@ -73,6 +73,17 @@ class DeviceSolveResult:
         return f"device SQP: {feas} after {n} iterations" + (", converged" if self.converged[w] else "")
 
 
+def cost_minimiser(host: np.ndarray, end_weight: float) -> np.ndarray:
+    """The minimiser in [-1, 1]^7 of every world's separable cost (no rows): host (5, nworld, 7) the cost data
+    (q_tp0, dq_dk, waypoint, q_end0, dq_end_dk); per joint -(g (q_tp0 - wp) + we ge (q_end0 - wp)) / (g^2 + we ge^2),
+    clipped (0 where the joint's cost does not depend on k). Returns (nworld, 7)."""
+    a, g, wpt, e0, ge = host
+    den = g * g + end_weight * ge * ge
+    num = g * (a - wpt) + end_weight * ge * (e0 - wpt)
+    k = np.divide(-num, den, out=np.zeros_like(den), where=den > 0)
+    return np.clip(k, -1.0, 1.0)
+
+
 class DeviceSolver:
     """The device buffers of the batched solve (sized once: ``nworld`` worlds, ``capacity`` rows).
 
@@ -157,54 +168,110 @@ class DeviceSolver:
             buf.assign(host[i])
         x0 = np.zeros((nw, N_Q)) if k_init is None else np.clip(np.asarray(k_init, float).reshape(nw, N_Q), -1, 1)
         x0 = np.where(np.isfinite(x0), x0, 0.0)
-        self.x.assign(x0)
-        self.delta.fill_(st.delta0)
+        x0[[w for w in range(nw) if w not in set(live)]] = 0.0
         lv = np.zeros(nw, np.int32)
         lv[live] = 1
-        self.live.assign(lv)
-        self.take.assign(lv)
-        self.n_it.zero_()
-        self.done.zero_()
-        self.row_off.assign(off)
-        if n:
-            self.src.assign(np.concatenate([src, np.zeros(self.src.shape[0] - n, np.int32)]))
-            self.row_world.assign(np.concatenate([rw, np.zeros(self.row_world.shape[0] - n, np.int32)]))
-        we, margin, rho = wp.float64(m.end_weight), wp.float64(m.margin), wp.float64(st.rho)
-        cost_in = [self.q0, self.g, self.wpt, self.e0, self.ge]
-        cpu = wp.get_device(dev).is_cpu
-        bd = st.block_dim  # (every launch of the module with one block size: one compiled module)
-        bo = 1 if cpu else bd  # (the CPU: one thread per block for the row-free kernels)
 
-        def slice_at(use_step: int):
-            wp.launch(
-                knlp.write_points,
-                dim=(nw, N_Q),
-                block_dim=bo,
-                device=dev,
-                inputs=[self.x, self.step, use_step],
-                outputs=[con_sl.x, col_sl.x],
-            )
-            con_sl.relaunch()
-            col_sl.relaunch()
-
-        def gather():
+        def run(x_start):
+            self.x.assign(x_start)
+            self.delta.fill_(st.delta0)
+            self.live.assign(lv)
+            self.take.assign(lv)
+            self.n_it.zero_()
+            self.done.zero_()
+            self.row_off.assign(off)
             if n:
+                self.src.assign(np.concatenate([src, np.zeros(self.src.shape[0] - n, np.int32)]))
+                self.row_world.assign(np.concatenate([rw, np.zeros(self.row_world.shape[0] - n, np.int32)]))
+            we, margin, rho = wp.float64(m.end_weight), wp.float64(m.margin), wp.float64(st.rho)
+            cost_in = [self.q0, self.g, self.wpt, self.e0, self.ge]
+            cpu = wp.get_device(dev).is_cpu
+            bd = st.block_dim  # (every launch of the module with one block size: one compiled module)
+            bo = 1 if cpu else bd  # (the CPU: one thread per block for the row-free kernels)
+
+            def slice_at(use_step: int):
                 wp.launch(
-                    knlp.gather_rows,
-                    dim=n,
+                    knlp.write_points,
+                    dim=(nw, N_Q),
                     block_dim=bo,
                     device=dev,
-                    inputs=[self.src, self.row_world, self.take, con_sl.val, con_sl.jac, col_sl.val, col_sl.jac],
-                    outputs=[self.cval, self.cjac],
+                    inputs=[self.x, self.step, use_step],
+                    outputs=[con_sl.x, col_sl.x],
                 )
+                con_sl.relaunch()
+                col_sl.relaunch()
 
-        slice_at(0)
-        gather()
-        timed_out = False
-        for _ in range(st.sqp_iterations):
-            if deadline is not None and time.perf_counter() > deadline:
-                timed_out = True
-                break
+            def gather():
+                if n:
+                    wp.launch(
+                        knlp.gather_rows,
+                        dim=n,
+                        block_dim=bo,
+                        device=dev,
+                        inputs=[self.src, self.row_world, self.take, con_sl.val, con_sl.jac, col_sl.val, col_sl.jac],
+                        outputs=[self.cval, self.cjac],
+                    )
+
+            slice_at(0)
+            gather()
+            timed_out = False
+            for i in range(st.sqp_iterations + st.sqp_extra):
+                if (
+                    i == st.sqp_iterations and not cpu and self.done.numpy().all()
+                ):  # (one sync: extra iterations only if moving)
+                    break
+                if deadline is not None and time.perf_counter() > deadline:
+                    timed_out = True
+                    break
+                wp.launch_tiled(
+                    knlp.qp_step,
+                    dim=[nw],
+                    block_dim=bd,
+                    device=dev,
+                    inputs=[
+                        we,
+                        margin,
+                        rho,
+                        st.ip_iterations,
+                        self.live,
+                        self.done,
+                        self.row_off,
+                        *cost_in,
+                        self.x,
+                        self.delta,
+                        self.cval,
+                        self.cjac,
+                    ],
+                    outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
+                )
+                slice_at(1)
+                wp.launch(
+                    knlp.accept_step,
+                    dim=nw,
+                    block_dim=bo,
+                    device=dev,
+                    inputs=[
+                        we,
+                        margin,
+                        rho,
+                        wp.float64(st.delta_max),
+                        self.live,
+                        self.row_off,
+                        self.src,
+                        *cost_in,
+                        self.scale,
+                        con_sl.val,
+                        col_sl.val,
+                        self.step,
+                        self.merit0,
+                        self.pred,
+                    ],
+                    outputs=[self.x, self.delta, self.take, self.n_it, self.done],
+                )
+                gather()
+                if cpu and self.done.numpy().all():  # (a free read on the CPU; CUDA runs the fixed count, no sync)
+                    break
+            # the final point's violation and cost (the converged worlds' are already there)
             wp.launch_tiled(
                 knlp.qp_step,
                 dim=[nw],
@@ -214,7 +281,7 @@ class DeviceSolver:
                     we,
                     margin,
                     rho,
-                    st.ip_iterations,
+                    -1,
                     self.live,
                     self.done,
                     self.row_off,
@@ -226,62 +293,29 @@ class DeviceSolver:
                 ],
                 outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
             )
-            slice_at(1)
-            wp.launch(
-                knlp.accept_step,
-                dim=nw,
-                block_dim=bo,
-                device=dev,
-                inputs=[
-                    we,
-                    margin,
-                    rho,
-                    wp.float64(st.delta_max),
-                    self.live,
-                    self.row_off,
-                    self.src,
-                    *cost_in,
-                    self.scale,
-                    con_sl.val,
-                    col_sl.val,
-                    self.step,
-                    self.merit0,
-                    self.pred,
-                ],
-                outputs=[self.x, self.delta, self.take, self.n_it, self.done],
-            )
-            gather()
-            if cpu and self.done.numpy().all():  # (a free read on the CPU; CUDA runs the fixed count, no sync)
-                break
-        # the final point's violation and cost (the converged worlds' are already there)
-        wp.launch_tiled(
-            knlp.qp_step,
-            dim=[nw],
-            block_dim=bd,
-            device=dev,
-            inputs=[
-                we,
-                margin,
-                rho,
-                -1,
-                self.live,
-                self.done,
-                self.row_off,
-                *cost_in,
-                self.x,
-                self.delta,
-                self.cval,
-                self.cjac,
-            ],
-            outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
-        )
-        x = self.x.numpy().copy()
-        viol = self.viol0.numpy().copy()
-        cost = self.merit0.numpy() - st.rho * np.maximum(viol, 0.0)
-        pred = self.pred.numpy().copy()
-        it = self.n_it.numpy().copy()
-        conv = self.done.numpy().astype(bool) & (lv == 1)
-        for w in range(nw):
-            if w not in live:
-                x[w], cost[w], viol[w] = 0.0, np.nan, np.nan
+            x = self.x.numpy().copy()
+            viol = self.viol0.numpy().copy()
+            cost = self.merit0.numpy() - st.rho * np.maximum(viol, 0.0)
+            pred = self.pred.numpy().copy()
+            it = self.n_it.numpy().copy()
+            conv = self.done.numpy().astype(bool) & (lv == 1)
+            for w in range(nw):
+                if w not in live:
+                    x[w], cost[w], viol[w] = 0.0, np.nan, np.nan
+            return x, cost, viol, it, pred, conv, timed_out
+
+        x, cost, viol, it, pred, conv, timed_out = run(x0)
+        if st.second_start and not timed_out:
+            # a second start at the cost's minimiser in the box: the NLP is not convex (collision, contact), the
+            # first start's local minimum may be a worse one; each world keeps the better feasible answer
+            xu = cost_minimiser(host, m.end_weight)
+            if np.abs(xu - x0)[live].max(initial=0.0) > 0:
+                x2, cost2, viol2, it2, pred2, conv2, _ = run(xu)
+                ok1, ok2 = viol <= 1e-12, (viol2 <= 1e-12) & conv2
+                pick = (ok2 & (~ok1 | (cost2 < cost))) | (~ok1 & ~ok2 & (viol2 < viol))
+                x, cost, viol, pred, conv = (
+                    np.where(pick.reshape(-1, *[1] * (u.ndim - 1)), v, u)
+                    for u, v in ((x, x2), (cost, cost2), (viol, viol2), (pred, pred2), (conv, conv2))
+                )
+                it = it + it2
         return DeviceSolveResult(x, cost, viol, it, pred, conv, timed_out, time.perf_counter() - t0)
