@@ -44,6 +44,11 @@
 #                                                                             -> $OUT/devsolver_bench.{txt,json},
 #                                                                                $OUT/devsolver_study.txt, $OUT/devsolver_summary.json
 #            (its CPU form here: DS_DEVICE=cpu DS_NWORLD=1,2 DS_N=1 DS_STUDY_S=60 DS_WORKERS=1 PARTS=devsolver)
+#   devlanes: the device solver's QP kernel at block sizes DL_BLOCKS (1,32,64,128: threads per world, tile
+#            reductions) on DL_DEVICE (cuda:0), nworld DL_NWORLD (100,1000), against block size 1, then the CUDA
+#            test (tests/test_device_solver.py -m cuda: block sizes 1 and 64 against the CPU)
+#                                                                             -> $OUT/devlanes.{txt,json}
+#            (its CPU form here: DL_DEVICE=cpu DL_NWORLD=2 DL_BLOCKS=1,64 PARTS=devlanes)
 # Run from the repository root there:  STUDY_S=480 bash benchmarks/device_run.sh
 # PARTS picks what runs (default "tests bench study"; add gpuloop), e.g. PARTS=study for the study alone.
 set -uo pipefail
@@ -149,6 +154,22 @@ main()" > "$OUT/study25_$1.txt" 2>&1
   python3 benchmarks/study25_table.py "$OUT/study25_walls.txt" $((3 * ${S25_N:-100})) gpu=/tmp/s25_gpu cpu=/tmp/s25_cpu > "$OUT/study25.txt" 2>&1
   grep -h "driver:\|study done\|shut\|Traceback\|Error" "$OUT"/study25_gpu.txt "$OUT"/study25_cpu.txt >> "$OUT/study25.txt"
   cat "$OUT/study25.txt"
+fi
+if has devlanes; then
+  timeout "${DL_S:-420}" python3 -c "$PY
+import runpy
+sys.argv = ['devsolver_lanes.py', '--device', '${DL_DEVICE:-cuda:0}', '--nworld', '${DL_NWORLD:-100,1000}', '--blocks', '${DL_BLOCKS:-1,32,64,128}',
+            '--json', '$OUT/devlanes.json']
+runpy.run_path('benchmarks/devsolver_lanes.py', run_name='__main__')" > "$OUT/devlanes.txt" 2>&1
+  echo "lanes rc $?" >> "$OUT/devlanes.txt"
+  if [ "${DL_DEVICE:-cuda:0}" != cpu ]; then
+    mkdir -p /tmp/sitecust && echo "import site; site.addsitedir('/root/site')" > /tmp/sitecust/sitecustomize.py
+    PYTHONPATH="/tmp/sitecust:$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout 300 python3 -c "$PY
+import pytest
+sys.exit(pytest.main(['-q', '--tb=short', '-rfs', '-p', 'no:cacheprovider', 'tests/test_device_solver.py', '-m', 'cuda']))" >> "$OUT/devlanes.txt" 2>&1
+    echo "cuda test rc $?" >> "$OUT/devlanes.txt"
+  fi
+  grep -v "^Module\\|^Warp\\|^   " "$OUT/devlanes.txt" | tail -20
 fi
 if has devsolver; then
   timeout "${DS_BENCH_S:-420}" python3 -c "$PY

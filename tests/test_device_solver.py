@@ -184,15 +184,22 @@ def test_capacity_overflow_is_a_capacity_status():
 @pytest.mark.cuda
 @pytest.mark.skipif(not HAS_CUDA, reason="no CUDA device on this machine")
 def test_cuda_agrees_with_cpu():
+    from waitr_warp.options import DEVICE_SOLVER
+    from waitr_warp.planning.device_solver import DeviceSolver
+
     worlds, q0, qd0, wps = batch_problems(4)
     opts = PlannerOptions(time_limit=600.0, solver="device")
     rc = Planner(worlds, opts, device="cpu").plan(q0, qd0, None, wps)
-    rg = Planner(worlds, opts, device="cuda:0").plan(q0, qd0, None, wps)
-    assert [r.status for r in rc] == [r.status for r in rg]
-    for a, b in zip(rc, rg):
-        if a.ok:
-            # (CUDA may contract to FMAs: the rows agree to rounding, so the SQP path may differ in its last bits)
-            assert np.abs(a.k - b.k).max() < 1e-4 and abs(a.cost - b.cost) <= 1e-6 * max(1e-3, abs(a.cost))
+    for bd in (1, 64):  # one lane per world, and the world's rows strided over 64 lanes (tile reductions)
+        pg = Planner(worlds, opts, device="cuda:0")
+        cap = pg.device_solver.m.capacity
+        pg.device_solver = DeviceSolver(4, cap, settings=dataclasses.replace(DEVICE_SOLVER, block_dim=bd), device="cuda:0")
+        rg = pg.plan(q0, qd0, None, wps)
+        assert [r.status for r in rc] == [r.status for r in rg], bd
+        for a, b in zip(rc, rg):
+            if a.ok:
+                # (CUDA may contract to FMAs and the lanes sum in another order: the SQP path may differ in its last bits)
+                assert np.abs(a.k - b.k).max() < 1e-4 and abs(a.cost - b.cost) <= 1e-6 * max(1e-3, abs(a.cost)), bd
 
 
 # Two worlds of the 1000-world bench batch (``batch_problems(1000)``: worlds 303 and 620, each moving at 0.05 rad/s

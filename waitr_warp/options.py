@@ -87,8 +87,9 @@ class DeviceSolverSettings:
     delta0: float = 0.5
     delta_max: float = 2.0
     #: threads per world of the QP kernel (``wp.launch_tiled``: the world's rows strided over the block, tile
-    #: reductions); every kernel of the solver's module launches with it (one compiled module). The CPU runs 1
-    block_dim: int = 64
+    #: reductions); every kernel of the solver's module launches with it (one compiled module). The CPU runs 1.
+    #: 1 until the GPU confirms 64 (docs/device_solver.md, "Rows over a block of threads")
+    block_dim: int = 1
 
 
 DEVICE_SOLVER = DeviceSolverSettings()

@@ -84,6 +84,12 @@ def cost_minimiser(host: np.ndarray, end_weight: float) -> np.ndarray:
     return np.clip(k, -1.0, 1.0)
 
 
+def separable_cost(host: np.ndarray, end_weight: float, k: np.ndarray) -> np.ndarray:
+    """Every world's cost at k (nworld, 7): ||q_tp0 + g k - wp||^2 + we ||q_end0 + ge k - wp||^2 (host as above)."""
+    a, g, wpt, e0, ge = host
+    return ((a + g * k - wpt) ** 2).sum(axis=1) + end_weight * ((e0 + ge * k - wpt) ** 2).sum(axis=1)
+
+
 class DeviceSolver:
     """The device buffers of the batched solve (sized once: ``nworld`` worlds, ``capacity`` rows).
 
@@ -172,11 +178,11 @@ class DeviceSolver:
         lv = np.zeros(nw, np.int32)
         lv[live] = 1
 
-        def run(x_start):
+        def run(x_start, lv_run):
             self.x.assign(x_start)
             self.delta.fill_(st.delta0)
-            self.live.assign(lv)
-            self.take.assign(lv)
+            self.live.assign(lv_run)
+            self.take.assign(lv_run)
             self.n_it.zero_()
             self.done.zero_()
             self.row_off.assign(off)
@@ -298,21 +304,24 @@ class DeviceSolver:
             cost = self.merit0.numpy() - st.rho * np.maximum(viol, 0.0)
             pred = self.pred.numpy().copy()
             it = self.n_it.numpy().copy()
-            conv = self.done.numpy().astype(bool) & (lv == 1)
+            conv = self.done.numpy().astype(bool) & (lv_run == 1)
             for w in range(nw):
                 if w not in live:
                     x[w], cost[w], viol[w] = 0.0, np.nan, np.nan
             return x, cost, viol, it, pred, conv, timed_out
 
-        x, cost, viol, it, pred, conv, timed_out = run(x0)
+        x, cost, viol, it, pred, conv, timed_out = run(x0, lv)
         if st.second_start and not timed_out:
             # a second start at the cost's minimiser in the box: the NLP is not convex (collision, contact), the
-            # first start's local minimum may be a worse one; each world keeps the better feasible answer
+            # first start's local minimum may be a worse one; each world keeps the better feasible answer. Worlds
+            # already at the minimiser's cost (no row binds: the global minimum) or started there are not solved again
             xu = cost_minimiser(host, m.end_weight)
-            if np.abs(xu - x0)[live].max(initial=0.0) > 0:
-                x2, cost2, viol2, it2, pred2, conv2, _ = run(xu)
+            fu = separable_cost(host, m.end_weight, xu)
+            again = (lv == 1) & ~((viol <= 1e-12) & (cost <= fu * (1 + 1e-6))) & (np.abs(xu - x0).max(axis=1) > 0)
+            if again.any():
+                x2, cost2, viol2, it2, pred2, conv2, _ = run(xu, again.astype(np.int32))
                 ok1, ok2 = viol <= 1e-12, (viol2 <= 1e-12) & conv2
-                pick = (ok2 & (~ok1 | (cost2 < cost))) | (~ok1 & ~ok2 & (viol2 < viol))
+                pick = again & ((ok2 & (~ok1 | (cost2 < cost))) | (~ok1 & ~ok2 & (viol2 < viol)))
                 x, cost, viol, pred, conv = (
                     np.where(pick.reshape(-1, *[1] * (u.ndim - 1)), v, u)
                     for u, v in ((x, x2), (cost, cost2), (viol, viol2), (pred, pred2), (conv, conv2))
