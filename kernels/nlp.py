@@ -1,5 +1,7 @@
 """The batched planning NLP on the device (device code only): SQP with a trust region, each QP solved by a
-dense primal-dual interior point (Mehrotra predictor-corrector), one thread per world.
+dense primal-dual interior point (Mehrotra predictor-corrector), one block of threads per world (``qp_step``,
+launched tiled: the world's rows strided over the block's lanes, the row sums and extrema tile reductions in a
+fixed order; one lane per block on the CPU).
 
 The NLP of world w (``waitr_warp.planning.nlp.NLP``): min_k f(k) = ||q0 + g k - wp||^2 + we ||e0 + ge k - wp||^2
 s.t. h_i(k) <= -margin for its rows i, k in [-1, 1]^7. The rows' values c_i and Jacobians J_i at the current

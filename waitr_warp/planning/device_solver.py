@@ -3,11 +3,15 @@
 Every live world's NLP (``planning.nlp.NLP``: the separable quadratic cost, the screened rows h_i(k) <=
 -margin, the box [-1, 1]^7) is solved at once by SQP with a trust region, each QP by a dense primal-dual
 interior point per world (``kernels/nlp.py`` says the algorithm). One outer iteration is five launches
-and no host copy: the QPs (one thread per world), the trial points into both slicers' point buffers, the
+and no host copy: the QPs (one block of ``block_dim`` threads per world), the trial points into both slicers' point buffers, the
 two slicer launches (rows and Jacobians at the trial points), the acceptance test, and the gather of the
 accepted worlds' rows. The iteration counts are fixed (``options.DEVICE_SOLVER``), so the loop can be one
 CUDA graph; the host reads the answer once. On the CPU (where reading a flag is free) the loop stops
 once every world has converged: the iterations left would change nothing (same x, same trust radius).
+Worlds still moving after ``sqp_iterations`` get up to ``sqp_extra`` more (CUDA: one flag read decides). With
+``second_start`` the worlds whose answer is not the cost's own minimum are solved again from the cost's
+minimiser in the box (the NLP is not convex: the first start may end in a worse local minimum), and each
+keeps the better feasible answer.
 The solver's answer is a candidate only: the planner's independent re-check judges every k it returns
 (soundness never rests on it).
 
