@@ -53,7 +53,7 @@ class DeviceSolverModel:
 class DeviceSolveResult:
     """One solve: x (nworld, 7) the final points (rows of non-live worlds are 0); cost (nworld,) f(x);
     violation (nworld,) the largest scaled row value h_i(x) + margin (<= 0: every row met with the margin);
-    iterations (nworld,) SQP iterations that moved or tried to (the rest had converged); pred (nworld,)
+    iterations (nworld,) SQP iterations that moved or tried to, over both starts (the rest had converged); pred (nworld,)
     the last predicted merit decrease; converged (nworld,) bool: the world's last iteration predicted no
     decrease (its point is final); timed_out: the deadline cut the loop; seconds: wall time."""
 
