@@ -75,6 +75,10 @@ class DeviceSolverSettings:
 
     #: SQP (trust-region) iterations per solve: each slices every world's rows once at its trial point
     sqp_iterations: int = 30
+    #: further SQP iterations, run only while a world still moves (CUDA: one check after sqp_iterations)
+    sqp_extra: int = 20
+    #: a second solve from the cost's minimiser in the box; each world keeps the better feasible answer
+    second_start: bool = True
     #: interior-point iterations per QP at most (Mehrotra; it stops early at mu < 1e-15)
     ip_iterations: int = 25
     #: l-inf penalty weight of the scaled violation (rows scaled to unit gradient norm in k)
@@ -82,6 +86,10 @@ class DeviceSolverSettings:
     #: initial and largest trust radius |d|_inf in k
     delta0: float = 0.5
     delta_max: float = 2.0
+    #: threads per world of the QP kernel (``wp.launch_tiled``: the world's rows strided over the block, tile
+    #: reductions); every kernel of the solver's module launches with it (one compiled module). The CPU runs 1.
+    #: 1 until the GPU confirms 64 (docs/device_solver.md, "Rows over a block of threads")
+    block_dim: int = 1
 
 
 DEVICE_SOLVER = DeviceSolverSettings()
