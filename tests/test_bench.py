@@ -114,3 +114,27 @@ def test_tightness_sound():
         assert r.outside == 0, r
         if not np.isnan(r.box_ratio_min):
             assert r.box_ratio_min >= 1.0 - 1e-9 and r.slice_ratio_min >= 1.0 - 1e-9, r
+
+
+def test_planning_batch_device_solver_against_ipopt(tmp_path):
+    """``planning_batch --solver device`` (issue 23's interface): the device solver and IPOPT on the same
+    batch, with the counts and the signed cost gap (device - IPOPT, relative) the checks read."""
+    out = tmp_path / "pb.json"
+    recs = bench.run_cli(
+        device="cpu",
+        json_out=out,
+        repeats=1,
+        stages="planning_batch",
+        solver="device",
+        nworld="3",
+        intervals="40",
+        reference=False,
+    )
+    assert [r.stage for r in recs] == ["planning_batch/device/nworld=3"]
+    info = json.loads(out.read_text())[0]["info"]
+    assert info["nworld"] == 3 and info["solver"] == "device"
+    assert 0 <= info["certified"] <= 3 and 0 <= info["certified_ipopt"] <= 3 and info["certified_ipopt"] >= 1
+    assert info["same_status"] == 3  # these three worlds: both solvers agree on every status
+    assert info["max_cost_gap"] <= info["max_abs_cost_gap"] + 1e-15
+    assert info["max_cost_gap"] <= 0.01  # never 1 % costlier than IPOPT where both certify (the issue's target)
+    assert info["solve_ms"] > 0 and info["solve_ms_ipopt"] > 0

@@ -323,7 +323,10 @@ def _planning_batch_device(ctx: BenchContext) -> list:
         info = dict(nworld=nworld, solver="device", certified=sum(r.ok for r in rd), certified_ipopt=sum(r.ok for r in ri))
         info.update(
             same_status=int(sum(a.status == b.status for a, b in zip(rd, ri))),
-            max_cost_gap=max((abs(g) for g in gaps), default=0.0),
+            # how much costlier the device solver's answer is than IPOPT's (<= 0: never costlier), and the
+            # largest gap either way (a lower cost is another local minimum, not a failure)
+            max_cost_gap=max(gaps, default=0.0),
+            max_abs_cost_gap=max((abs(g) for g in gaps), default=0.0),
             mean_cost_gap=float(np.mean(gaps)) if gaps else 0.0,
             max_k_diff=max(dk, default=0.0),
             solve_ms=1e3 * float(rd[0].times["ipopt"]),

@@ -79,7 +79,8 @@ def print_records(records: Sequence[Record], console=None) -> None:
             i = r.info
             console.print(
                 f"{r.stage}: device solver certified {i['certified']} (IPOPT {i['certified_ipopt']}) of {i['nworld']}, "
-                f"same status {i['same_status']}, max cost gap {i['max_cost_gap']:.2e}, max |k diff| {i['max_k_diff']:.1e}; "
+                f"same status {i['same_status']}, max cost gap {i['max_cost_gap']:.2e} "
+                f"(|gap| {i.get('max_abs_cost_gap', 0.0):.2e}), max |k diff| {i['max_k_diff']:.1e}; "
                 f"solve {i['solve_ms']:.1f} ms (IPOPT {i['solve_ms_ipopt']:.1f} ms)"
             )
     for r in records:
