@@ -134,6 +134,39 @@ def max_step(s: wp.float64, ds: wp.float64, alpha: wp.float64) -> wp.float64:
 
 
 @wp.func
+def bound_dot(i: int, d: vec8d) -> wp.float64:
+    """a_i . d for bound row i (vec15d order): d_j (i = j < NQ), -d_j (i = NQ + j), -t (i = 2 NQ)."""
+    if i < NQ:
+        return d[i]
+    if i < 2 * NQ:
+        return -d[i - NQ]
+    return -d[NQ]
+
+
+@wp.func
+def bound_res(i: int, z: vec8d, bs: vec15d, lo: vec8d, hi: vec8d) -> wp.float64:
+    """Primal residual a_i . z + s_i - b_i of bound row i."""
+    if i < NQ:
+        return z[i] + bs[i] - hi[i]
+    if i < 2 * NQ:
+        return -z[i - NQ] + bs[i] + lo[i - NQ]
+    return -z[NQ] + bs[i]
+
+
+@wp.func
+def affine_dir(rp: wp.float64, ad: wp.float64, s: wp.float64, lam: wp.float64):
+    """(ds, dlam) of the affine (predictor) step of a row with residual rp and a . dz_aff = ad."""
+    return -rp - ad, (lam / s) * (ad + rp) - lam
+
+
+@wp.func
+def combined_dir(rp: wp.float64, ad: wp.float64, ada: wp.float64, s: wp.float64, lam: wp.float64, smu: wp.float64):
+    """(ds, dlam) of the combined (corrector + centring) step: a . dz = ad, a . dz_aff = ada."""
+    dsa, dla = affine_dir(rp, ada, s, lam)
+    return -rp - ad, (lam / s) * (ad + rp) - lam - (dsa * dla - smu) / s
+
+
+@wp.func
 def chol_solve(M: mat88d, b: vec8d) -> vec8d:
     """M^-1 b for a symmetric positive definite M by Cholesky (the lower factor kept in L; pivots floored)."""
     L = mat88d()
@@ -418,10 +451,8 @@ def qp_step(
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
-                ad = wp.dot(a, dza)
                 rp = wp.dot(a, z) + s[r] - b
-                dsa = -rp - ad
-                dla = (lam[r] / s[r]) * (ad + rp) - lam[r]
+                dsa, dla = affine_dir(rp, wp.dot(a, dza), s[r], lam[r])
                 al = max_step(s[r], dsa, al)
                 al = max_step(lam[r], dla, al)
                 u += (dsa * dla / s[r]) * a
@@ -436,19 +467,7 @@ def qp_step(
             u[j] = uv[j]
             vv[j] = uv[NV + j]
         for i in range(NB):
-            ai = wp.float64(0.0)
-            rp = wp.float64(0.0)
-            if i < NQ:
-                ai = dza[i]
-                rp = z[i] + bs[i] - hi[i]
-            elif i < 2 * NQ:
-                ai = -dza[i - NQ]
-                rp = -z[i - NQ] + bs[i] + lo[i - NQ]
-            else:
-                ai = -dza[NQ]
-                rp = -z[NQ] + bs[i]
-            dsa = -rp - ai
-            dla = (bl[i] / bs[i]) * (ai + rp) - bl[i]
+            dsa, dla = affine_dir(bound_res(i, z, bs, lo, hi), bound_dot(i, dza), bs[i], bl[i])
             al = max_step(bs[i], dsa, al)
             al = max_step(bl[i], dla, al)
             c = dsa * dla / bs[i]
@@ -468,26 +487,11 @@ def qp_step(
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
-                ad = wp.dot(a, dza)
-                rp = wp.dot(a, z) + s[r] - b
-                dsa = -rp - ad
-                dla = (lam[r] / s[r]) * (ad + rp) - lam[r]
+                dsa, dla = affine_dir(wp.dot(a, z) + s[r] - b, wp.dot(a, dza), s[r], lam[r])
                 mua += (s[r] + al * dsa) * (lam[r] + al * dla)
         mua = block_sum(mua)
         for i in range(NB):
-            ai = wp.float64(0.0)
-            rp = wp.float64(0.0)
-            if i < NQ:
-                ai = dza[i]
-                rp = z[i] + bs[i] - hi[i]
-            elif i < 2 * NQ:
-                ai = -dza[i - NQ]
-                rp = -z[i - NQ] + bs[i] + lo[i - NQ]
-            else:
-                ai = -dza[NQ]
-                rp = -z[NQ] + bs[i]
-            dsa = -rp - ai
-            dla = (bl[i] / bs[i]) * (ai + rp) - bl[i]
+            dsa, dla = affine_dir(bound_res(i, z, bs, lo, hi), bound_dot(i, dza), bs[i], bl[i])
             mua += (bs[i] + al * dsa) * (bl[i] + al * dla)
         ratio = mua / mtot / mu
         sigma = ratio * ratio * ratio
@@ -501,36 +505,12 @@ def qp_step(
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
-                ada = wp.dot(a, dza)
-                ad = wp.dot(a, dz)
-                rp = wp.dot(a, z) + s[r] - b
-                dsa = -rp - ada
-                dla = (lam[r] / s[r]) * (ada + rp) - lam[r]
-                ds = -rp - ad
-                dlm = (lam[r] / s[r]) * (ad + rp) - lam[r] - (dsa * dla - smu) / s[r]
+                ds, dlm = combined_dir(wp.dot(a, z) + s[r] - b, wp.dot(a, dz), wp.dot(a, dza), s[r], lam[r], smu)
                 am = max_step(s[r], ds, am)
                 am = max_step(lam[r], dlm, am)
         am = block_min(am)
         for i in range(NB):
-            ai = wp.float64(0.0)
-            aa = wp.float64(0.0)
-            rp = wp.float64(0.0)
-            if i < NQ:
-                ai = dz[i]
-                aa = dza[i]
-                rp = z[i] + bs[i] - hi[i]
-            elif i < 2 * NQ:
-                ai = -dz[i - NQ]
-                aa = -dza[i - NQ]
-                rp = -z[i - NQ] + bs[i] + lo[i - NQ]
-            else:
-                ai = -dz[NQ]
-                aa = -dza[NQ]
-                rp = -z[NQ] + bs[i]
-            dsa = -rp - aa
-            dla = (bl[i] / bs[i]) * (aa + rp) - bl[i]
-            ds = -rp - ai
-            dlm = (bl[i] / bs[i]) * (ai + rp) - bl[i] - (dsa * dla - smu) / bs[i]
+            ds, dlm = combined_dir(bound_res(i, z, bs, lo, hi), bound_dot(i, dz), bound_dot(i, dza), bs[i], bl[i], smu)
             am = max_step(bs[i], ds, am)
             am = max_step(bl[i], dlm, am)
         alpha = wp.min(one, TAU * am)
@@ -539,35 +519,11 @@ def qp_step(
             b = qb[r]
             if b < BIG:
                 a = row_vec(r, cjac, scale[r])
-                ada = wp.dot(a, dza)
-                ad = wp.dot(a, dz)
-                rp = wp.dot(a, z) + s[r] - b
-                dsa = -rp - ada
-                dla = (lam[r] / s[r]) * (ada + rp) - lam[r]
-                ds = -rp - ad
-                dlm = (lam[r] / s[r]) * (ad + rp) - lam[r] - (dsa * dla - smu) / s[r]
+                ds, dlm = combined_dir(wp.dot(a, z) + s[r] - b, wp.dot(a, dz), wp.dot(a, dza), s[r], lam[r], smu)
                 s[r] = s[r] + alpha * ds
                 lam[r] = lam[r] + alpha * dlm
         for i in range(NB):
-            ai = wp.float64(0.0)
-            aa = wp.float64(0.0)
-            rp = wp.float64(0.0)
-            if i < NQ:
-                ai = dz[i]
-                aa = dza[i]
-                rp = z[i] + bs[i] - hi[i]
-            elif i < 2 * NQ:
-                ai = -dz[i - NQ]
-                aa = -dza[i - NQ]
-                rp = -z[i - NQ] + bs[i] + lo[i - NQ]
-            else:
-                ai = -dz[NQ]
-                aa = -dza[NQ]
-                rp = -z[NQ] + bs[i]
-            dsa = -rp - aa
-            dla = (bl[i] / bs[i]) * (aa + rp) - bl[i]
-            ds = -rp - ai
-            dlm = (bl[i] / bs[i]) * (ai + rp) - bl[i] - (dsa * dla - smu) / bs[i]
+            ds, dlm = combined_dir(bound_res(i, z, bs, lo, hi), bound_dot(i, dz), bound_dot(i, dza), bs[i], bl[i], smu)
             bs[i] = bs[i] + alpha * ds
             bl[i] = bl[i] + alpha * dlm
         z = z + alpha * dz
