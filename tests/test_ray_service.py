@@ -13,25 +13,18 @@ import os
 import time
 from pathlib import Path
 
+import _drivers  # (tests/ is on sys.path)
 import numpy as np
 import pytest
 
 from waitr_warp.trials import study as S
 from waitr_warp.trials.service import ServiceStats
 
-METHODS = [("waitr", "sl"), ("armour", "sl")]
 CAPS = (2, 3)  # per world: trials end at different times
-EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol")
-EXACT += ("stop_reason", "error")
-FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s")
-FLOATS += ("final_speed_rad_s",)
 
 
 def specs_of(out: Path) -> list[dict]:
-    sp = S.make_specs(out, METHODS, n_random=2, seed=5, time_limit=60.0)  # budget far above the plans
-    for s in sp:
-        s["cfg"]["max_iterations"] = CAPS[int(s["world"][-3:])]
-    return sp
+    return _drivers.specs_of(out, 2, CAPS)
 
 
 @pytest.fixture(scope="module")
@@ -104,16 +97,7 @@ def test_ray_service_matches_process_driver(runs):
     for name, a in single.items():
         b = got[name]
         assert set(a) | {"driver_info"} == set(b)  # the same record fields, and where it ran
-        for k in EXACT:
-            assert a[k] == b[k], (name, k)
-        for k in FLOATS:
-            assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (name, k)
-        assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
-        assert (a["driver"], b["driver"]) == ("process", "service")
-        ref, ks = ks_single[name], ks_ray[name]
-        assert len(ks) == len(ref) == b["iterations"] and any(k is not None for k in ks)
-        for x, y in zip(ref, ks):
-            assert (x is None) == (y is None) and (x is None or np.allclose(x, y, rtol=0, atol=1e-9)), name
+        _drivers.assert_same_trial(name, a, b, "service", ks_single[name], ks_ray[name])
     assert {r["iterations"] for r in got.values()} == set(CAPS)
 
 
@@ -136,7 +120,7 @@ def test_each_node_plans_its_own_trials(runs, cluster):
         mine = [r for r in got.values() if r["driver_info"]["node_id"] == v["node_id"]]
         assert v["requests"] >= sum(r["iterations"] for r in mine) > 0  # the killed actor's requests too
     assert sum(stats.sizes) >= stats.requests and stats.max_batch <= 2  # a node's batch: at most its two trials
-    summary = S.summarize(list(got.values()), METHODS)
+    summary = S.summarize(list(got.values()), _drivers.METHODS)
     assert all(v["drivers"] == ["service"] and v["backends"] == ["ray"] for v in summary.values())
     assert stats.stop_s < 3.0, stats.stop_s
     # the killed actor's trials ran again on a new actor of its node, planned by that node's service (above)

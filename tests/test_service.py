@@ -15,25 +15,18 @@ import signal
 import time
 from pathlib import Path
 
+import _drivers  # (tests/ is on sys.path)
 import numpy as np
 import pytest
 
 from waitr_warp.trials import service as SV
 from waitr_warp.trials import study as S
 
-METHODS = [("waitr", "sl"), ("armour", "sl")]
 CAPS = (2, 4, 3)  # per world: trials end at different times, so the batches change
-EXACT = ("world", "method", "planner", "hlp", "outcome", "iterations", "braking_iterations", "controller", "protocol")
-EXACT += ("stop_reason", "error")
-FLOATS = ("max_slip_m", "max_tilt_rad", "max_gap_m", "max_tracking_error_rad", "goal_distance_rad", "sim_time_s")
-FLOATS += ("final_speed_rad_s",)
 
 
 def specs_of(out: Path) -> list[dict]:
-    sp = S.make_specs(out, METHODS, n_random=3, seed=5, time_limit=60.0)  # budget far above the plans
-    for s in sp:
-        s["cfg"]["max_iterations"] = CAPS[int(s["world"][-3:])]
-    return sp
+    return _drivers.specs_of(out, 3, CAPS)
 
 
 @pytest.fixture(scope="module", params=["service", "actors"])
@@ -69,16 +62,7 @@ def test_service_matches_process_driver(both):
     for name, a in single.items():
         b = service[name]
         assert set(a) == set(b)  # the same record fields
-        for k in EXACT:
-            assert a[k] == b[k], (name, k)
-        for k in FLOATS:
-            assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (name, k)
-        assert [(v["kind"], v["time"]) for v in a["violations"]] == [(v["kind"], v["time"]) for v in b["violations"]]
-        assert (a["driver"], b["driver"]) == ("process", "service")
-        ref, ks = ks_single[name], ks_service[name]
-        assert len(ks) == len(ref) == b["iterations"] and any(k is not None for k in ks)
-        for x, y in zip(ref, ks):
-            assert (x is None) == (y is None) and (x is None or np.allclose(x, y, rtol=0, atol=1e-9)), name
+        _drivers.assert_same_trial(name, a, b, "service", ks_single[name], ks_service[name])
     assert {r["iterations"] for r in service.values()} == set(CAPS)
 
 

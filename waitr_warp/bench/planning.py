@@ -247,22 +247,9 @@ def stage_planning_batch(ctx: BenchContext) -> list:
             opts = PlannerOptions(time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer)
             bt = Planner(worlds, opts, device=ctx.device)
             bp = Planner(worlds, opts, device=ctx.device, pool=pool)
-            bt.warmup()
-            bp.warmup()
-            got = {}
-
-            def run(planner, name):
-                def fn():
-                    got[name] = planner.plan(q0, qd0, None, wps)
-
-                return fn
-
-            reps = max(1, min(ctx.cfg.repeats, 5))
-            timing = time_calls(run(bp, "pool"), ctx.device, reps, 1)
-            ref = time_calls(run(bt, "threads"), ctx.device, max(1, min(reps, 3)), 0)
+            timing, ref, rp, rt = time_pair(ctx, bp, bt, q0, qd0, wps)
         finally:
             pool.close()
-        rp, rt = got["pool"], got["threads"]
         same = [a.status == b.status for a, b in zip(rp, rt)]
         dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rp, rt) if a.k is not None and b.k is not None]
         br = {k: float(rp[0].times[k]) for k in ("reach", "collision", "ipopt", "recheck", "total")}
@@ -273,6 +260,26 @@ def stage_planning_batch(ctx: BenchContext) -> list:
         name, n_t = f"planning_batch/nworld={nworld}", worlds[0].planner.n_intervals
         out.append(ctx.record(name, n_t, nm, timing, 0.0, False, desc, ref.median, **info))
     return out
+
+
+def time_pair(ctx: BenchContext, planner, reference, q0, qd0, wps):
+    """Time one batched iteration of ``planner`` (ctx's repeats, at most 5, after one warm call) and of
+    ``reference`` (at most 3) on the same inputs, each warmed up first: (timing, reference timing,
+    planner's results, reference's results) of their last calls."""
+    planner.warmup()
+    reference.warmup()
+    got = {}
+
+    def run(p, name):
+        def fn():
+            got[name] = p.plan(q0, qd0, None, wps)
+
+        return fn
+
+    reps = max(1, min(ctx.cfg.repeats, 5))
+    timing = time_calls(run(planner, "a"), ctx.device, reps, 1)
+    ref = time_calls(run(reference, "b"), ctx.device, max(1, min(reps, 3)), 0)
+    return timing, ref, got["a"], got["b"]
 
 
 def cost_gaps(dev, ref) -> list:
@@ -299,24 +306,10 @@ def _planning_batch_device(ctx: BenchContext) -> list:
             opts = PlannerOptions(time_limit=600.0, nmono=nm, error_layer=ctx.cfg.error_layer)
             dev = Planner(worlds, dataclasses.replace(opts, solver="device"), device=ctx.device)
             ipo = Planner(worlds, opts, device=ctx.device, pool=pool)
-            dev.warmup()
-            ipo.warmup()
-            dev.plan(q0, qd0, None, wps)  # loads the solver's kernels
-            got = {}
-
-            def run(planner, name):
-                def fn():
-                    got[name] = planner.plan(q0, qd0, None, wps)
-
-                return fn
-
-            reps = max(1, min(ctx.cfg.repeats, 5))
-            timing = time_calls(run(dev, "device"), ctx.device, reps, 1)
-            ref = time_calls(run(ipo, "ipopt"), ctx.device, max(1, min(reps, 3)), 0)
+            timing, ref, rd, ri = time_pair(ctx, dev, ipo, q0, qd0, wps)
         finally:
             if pool is not None:
                 pool.close()
-        rd, ri = got["device"], got["ipopt"]
         gaps = cost_gaps(rd, ri)
         dk = [float(np.abs(a.k - b.k).max()) for a, b in zip(rd, ri) if a.ok and b.ok]
         keys = ("reach", "collision", "ipopt", "recheck", "total")

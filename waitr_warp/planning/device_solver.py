@@ -222,17 +222,8 @@ class DeviceSolver:
                         outputs=[self.cval, self.cjac],
                     )
 
-            slice_at(0)
-            gather()
-            timed_out = False
-            for i in range(st.sqp_iterations + st.sqp_extra):
-                if (
-                    i == st.sqp_iterations and not cpu and self.done.numpy().all()
-                ):  # (one sync: extra iterations only if moving)
-                    break
-                if deadline is not None and time.perf_counter() > deadline:
-                    timed_out = True
-                    break
+            def qp(ip_iterations: int):
+                """One QP per live world at x (ip_iterations < 0: only the point's scales, violation and merit)."""
                 wp.launch_tiled(
                     knlp.qp_step,
                     dim=[nw],
@@ -242,7 +233,7 @@ class DeviceSolver:
                         we,
                         margin,
                         rho,
-                        st.ip_iterations,
+                        ip_iterations,
                         self.live,
                         self.done,
                         self.row_off,
@@ -254,6 +245,19 @@ class DeviceSolver:
                     ],
                     outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
                 )
+
+            slice_at(0)
+            gather()
+            timed_out = False
+            for i in range(st.sqp_iterations + st.sqp_extra):
+                if (
+                    i == st.sqp_iterations and not cpu and self.done.numpy().all()
+                ):  # (one sync: extra iterations only if moving)
+                    break
+                if deadline is not None and time.perf_counter() > deadline:
+                    timed_out = True
+                    break
+                qp(st.ip_iterations)
                 slice_at(1)
                 wp.launch(
                     knlp.accept_step,
@@ -282,27 +286,7 @@ class DeviceSolver:
                 if cpu and self.done.numpy().all():  # (a free read on the CPU; CUDA runs the fixed count, no sync)
                     break
             # the final point's violation and cost (the converged worlds' are already there)
-            wp.launch_tiled(
-                knlp.qp_step,
-                dim=[nw],
-                block_dim=bd,
-                device=dev,
-                inputs=[
-                    we,
-                    margin,
-                    rho,
-                    -1,
-                    self.live,
-                    self.done,
-                    self.row_off,
-                    *cost_in,
-                    self.x,
-                    self.delta,
-                    self.cval,
-                    self.cjac,
-                ],
-                outputs=[self.scale, self.qb, self.s, self.lam, self.step, self.merit0, self.viol0, self.pred],
-            )
+            qp(-1)  # (no interior point: it evaluates the final point's violation and cost)
             x = self.x.numpy().copy()
             viol = self.viol0.numpy().copy()
             cost = self.merit0.numpy() - st.rho * np.maximum(viol, 0.0)
